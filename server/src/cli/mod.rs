@@ -1,0 +1,105 @@
+//! The `softarm` command line: argument parsing and dispatch to the subcommands.
+//!
+//! Every mistake in the arguments ends with one human line on stderr and a non-zero exit.
+
+mod bench;
+mod doctor;
+mod model;
+mod plot;
+mod serve;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+
+#[derive(Debug, Parser)]
+#[command(name = "softarm", version, about = "Operator console for the sPAM soft continuum robot")]
+pub struct Cli {
+    /// A TOML config file layered over the built-in config/default.toml (repeatable; later files win).
+    #[arg(long, global = true, value_name = "FILE")]
+    pub config: Vec<PathBuf>,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the console: the robot (simulated by default), the web page and the API.
+    Serve(ServeArgs),
+    /// The paper's models: sPAM, forward and inverse kinematics, identification, workspace.
+    #[command(subcommand)]
+    Model(ModelCommand),
+    /// Benchmarks that print their figures against a baseline measured in the same run.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+    /// Check the installation: config, web page, OpenCV, rerun, the Python verifier.
+    Doctor,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Backend {
+    Sim,
+    Modbus,
+}
+
+#[derive(Debug, Args)]
+pub struct ServeArgs {
+    #[arg(long, value_enum, default_value = "sim")]
+    pub backend: Backend,
+    /// ADDRESS:PORT to listen on (default: server.bind from the config, 127.0.0.1:8080).
+    #[arg(long, value_name = "ADDR:PORT")]
+    pub bind: Option<std::net::SocketAddr>,
+    /// Directory for the .rrd recordings (default recordings/).
+    #[arg(long, value_name = "DIR", conflicts_with = "no_record")]
+    pub record: Option<PathBuf>,
+    /// Do not record.
+    #[arg(long)]
+    pub no_record: bool,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ModelCommand {
+    /// The sPAM actuator model (Eqs. 1-4) for one geometry.
+    Spam(model::SpamArgs),
+    /// Forward kinematics: the equilibrium at given sPAM pressures.
+    Fk(model::FkArgs),
+    /// Inverse kinematics: least pressures for a tip position or a bend.
+    Ik(model::IkArgs),
+    /// Fit the kinematic parameters to measured (pressures, tip) samples.
+    Identify(model::IdentifyArgs),
+    /// The reachable tip set for random pressure triples (Fig. 10).
+    Workspace(model::WorkspaceArgs),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Time one forward-kinematics solve (compare with benches/compare_scipy.py).
+    Fk(bench::FkBenchArgs),
+}
+
+/// Parses a comma-separated list of exactly N finite numbers.
+pub fn parse_floats<const N: usize>(text: &str) -> Result<[f64; N], String> {
+    let values: Vec<f64> = text
+        .split(',')
+        .map(|s| s.trim().parse::<f64>().map_err(|_| format!("{:?} is not a number", s.trim())))
+        .collect::<Result<_, _>>()?;
+    let array: [f64; N] = values.try_into().map_err(|v: Vec<f64>| format!("expected {N} comma-separated numbers, got {}", v.len()))?;
+    if let Some(bad) = array.iter().find(|v| !v.is_finite()) {
+        return Err(format!("{bad} is not a finite number"));
+    }
+    Ok(array)
+}
+
+/// Parses one finite number.
+pub fn parse_finite(text: &str) -> Result<f64, String> {
+    parse_floats::<1>(text).map(|[v]| v)
+}
+
+/// Runs the parsed command.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Serve(args) => serve::run(&cli.config, args),
+        Command::Model(command) => model::run(&cli.config, command),
+        Command::Bench(BenchCommand::Fk(args)) => bench::fk(&cli.config, &args),
+        Command::Doctor => doctor::run(&cli.config),
+    }
+}

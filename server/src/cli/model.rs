@@ -1,0 +1,320 @@
+//! `softarm model ...`: the paper's models from the command line, as ../shared/CONTRACT.md
+//! specifies their arguments and JSON keys.
+
+use super::{parse_finite, parse_floats, ModelCommand};
+use anyhow::{bail, Context};
+use clap::{ArgGroup, Args};
+use serde_json::{json, Value};
+use softarm_hardware::model::{identify, workspace, ArmParams, Equilibrium, IkSolution, RobotModel, Sample, SpamGeometry};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Args)]
+pub struct SpamArgs {
+    /// Flat width W of the tube, m.
+    #[arg(long, value_name = "W", value_parser = parse_finite)]
+    pub width: f64,
+    /// O-ring radius R, m.
+    #[arg(long, value_name = "R", value_parser = parse_finite)]
+    pub oring_radius: f64,
+    /// Deflated o-ring spacing l0, m.
+    #[arg(long, value_name = "L0", value_parser = parse_finite)]
+    pub spacing: f64,
+    /// Gauge pressure for the tension, Pa (with --contraction).
+    #[arg(long, value_name = "P", value_parser = parse_finite, requires = "contraction")]
+    pub pressure: Option<f64>,
+    /// Segment contraction eps = 1 - l/l0 for the tension (with --pressure).
+    #[arg(long, value_name = "EPS", value_parser = parse_finite, requires = "pressure")]
+    pub contraction: Option<f64>,
+    #[arg(long)]
+    pub json: bool,
+    /// Write the paper's Fig. 6 (a)-(d) for this geometry, as PNG and SVG, into DIR.
+    #[arg(long, value_name = "DIR")]
+    pub plot: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct FkArgs {
+    /// sPAM gauge pressures P1,P2,P3 in Pa.
+    #[arg(long, value_name = "P1,P2,P3", value_parser = parse_floats::<3>)]
+    pub pressures: [f64; 3],
+    /// Backbone gauge pressure, Pa (default: the configured nominal pressure).
+    #[arg(long, value_name = "P", value_parser = parse_finite)]
+    pub backbone: Option<f64>,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+#[command(group(ArgGroup::new("target").required(true).args(["tip", "bend"])))]
+pub struct IkArgs {
+    /// Tip position X,Y,Z in m (base frame).
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_floats::<3>)]
+    pub tip: Option<[f64; 3]>,
+    /// Bend angle and bending-plane angle THETA,PHI in rad.
+    #[arg(long, value_name = "THETA,PHI", value_parser = parse_floats::<2>)]
+    pub bend: Option<[f64; 2]>,
+    /// Hold the backbone at this pressure, Pa (default: free for --tip, nominal for --bend).
+    #[arg(long, value_name = "P", value_parser = parse_finite)]
+    pub backbone: Option<f64>,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct IdentifyArgs {
+    /// CSV with header p1,p2,p3,x,y,z and an optional backbone column (Pa and m).
+    #[arg(long, value_name = "FILE.csv")]
+    pub data: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct WorkspaceArgs {
+    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    pub samples: u32,
+    /// Upper end of each sPAM's pressure range, Pa (default: the configured sPAM limit).
+    #[arg(long, value_name = "P", value_parser = parse_finite)]
+    pub max_pressure: Option<f64>,
+    /// Backbone gauge pressure, Pa (default: nominal).
+    #[arg(long, value_name = "P", value_parser = parse_finite)]
+    pub backbone: Option<f64>,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Write a Fig. 10 style picture (.png or .svg).
+    #[arg(long, value_name = "FILE")]
+    pub plot: Option<PathBuf>,
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(config_files: &[PathBuf], command: ModelCommand) -> anyhow::Result<()> {
+    match command {
+        ModelCommand::Spam(args) => spam(&args),
+        ModelCommand::Fk(args) => fk(&load_model(config_files)?, &args),
+        ModelCommand::Ik(args) => ik(&load_model(config_files)?, &args),
+        ModelCommand::Identify(args) => identify_cmd(&load_model(config_files)?, &args),
+        ModelCommand::Workspace(args) => workspace_cmd(&load_model(config_files)?, &args),
+    }
+}
+
+pub fn load_model(config_files: &[PathBuf]) -> anyhow::Result<RobotModel> {
+    let config = crate::config::load(config_files)?;
+    Ok(RobotModel::new(&config.robot)?)
+}
+
+fn print(value: &Value, json: bool, human: impl FnOnce() -> String) -> anyhow::Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(value)?);
+    } else {
+        println!("{}", human());
+    }
+    Ok(())
+}
+
+fn spam(args: &SpamArgs) -> anyhow::Result<()> {
+    let geometry = SpamGeometry::new(args.width, args.oring_radius, args.spacing)?;
+    let analysis = geometry.analyse()?;
+    let mut value = serde_json::to_value(analysis)?;
+    let spring = geometry.spring_fit()?;
+    value["spring_stiffness_n_per_m_pa"] = json!(spring.stiffness_n_per_m_pa);
+    value["spring_rest_length_m"] = json!(spring.rest_length_m);
+    if let (Some(p), Some(eps)) = (args.pressure, args.contraction) {
+        value["tension_n"] = json!(geometry.tension(p, eps)?);
+    }
+    if let Some(dir) = &args.plot {
+        let written = super::plot::fig6(&geometry, args.pressure.unwrap_or(10_000.0), dir)?;
+        value["plots"] = json!(written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>());
+    }
+    print(&value, args.json, || {
+        let mut s = format!(
+            "d_tube {:.2} mm; PPAM zero-tension contraction {:.4} with bulge {:.2} mm ({})\n\
+             optimal spacing {:.2} mm (eps_max {:.4}); this sPAM's eps_max {:.4}\n\
+             spring fit per segment: k = {:.4e} N/(m Pa), rest length {:.2} mm (r^2 {:.4})",
+            analysis.d_tube_m * 1e3,
+            analysis.ppam_eps_max,
+            analysis.bulge_diameter_m * 1e3,
+            if analysis.ppam_valid { "fits the tube" } else { "wider than the tube: part of each segment is inactive" },
+            analysis.optimal_spacing_m * 1e3,
+            analysis.optimal_eps_max,
+            analysis.eps_max,
+            spring.stiffness_n_per_m_pa,
+            spring.rest_length_m * 1e3,
+            spring.r_squared,
+        );
+        if let Some(t) = value.get("tension_n") {
+            s.push_str(&format!("\ntension {t:.4} N"));
+        }
+        s
+    })
+}
+
+fn params_json(p: &ArmParams) -> Value {
+    json!({
+        "spam_offset_m": p.spam_offset_m,
+        "spam_angles_rad": p.spam_angles_rad,
+        "spam_stiffness_n_per_m_pa": p.spam_stiffness_n_per_m_pa,
+        "spam_rest_length_m": p.spam_rest_length_m,
+        "backbone_axial_stiffness_n_per_m": p.backbone_axial_stiffness_n_per_m,
+        "backbone_rest_length_m": p.backbone_rest_length_m,
+        "backbone_bending_stiffness_nm_per_rad": p.backbone_bending_stiffness_nm_per_rad,
+    })
+}
+
+/// The contract's fk object.
+fn fk_json(params: &ArmParams, e: &Equilibrium, backbone_pa: f64) -> Value {
+    json!({
+        "params": params_json(params),
+        "backbone_pa": backbone_pa,
+        "arc": e.arc(),
+        "spam_lengths_m": e.spam_lengths_m,
+        "tension_n": e.tension_n,
+        "tip_m": e.tip_m,
+    })
+}
+
+fn fk_human(e: &Equilibrium) -> String {
+    let arc = e.arc();
+    format!(
+        "tip ({:.4}, {:.4}, {:.4}) m; bend {:.2} deg toward {:.2} deg; backbone {:.4} m\n\
+         sPAM lengths {:.4?} m; tensions {:.3?} N",
+        e.tip_m[0],
+        e.tip_m[1],
+        e.tip_m[2],
+        arc.theta_rad.to_degrees(),
+        arc.phi_rad.to_degrees(),
+        arc.length_m,
+        e.spam_lengths_m,
+        e.tension_n
+    )
+}
+
+fn fk(model: &RobotModel, args: &FkArgs) -> anyhow::Result<()> {
+    let backbone = args.backbone.unwrap_or(model.nominal_backbone_pa());
+    let params = model.params_at(backbone)?;
+    let e = params.solve(args.pressures)?;
+    print(&fk_json(&params, &e, backbone), args.json, || fk_human(&e))
+}
+
+fn ik(model: &RobotModel, args: &IkArgs) -> anyhow::Result<()> {
+    let solution: IkSolution = match (args.tip, args.bend) {
+        (Some(tip), _) => model.ik_tip(tip, args.backbone)?,
+        (None, Some([theta, phi])) => model.ik_bend(theta, phi, args.backbone.unwrap_or(model.nominal_backbone_pa()))?,
+        (None, None) => bail!("give --tip X,Y,Z or --bend THETA,PHI"),
+    };
+    let mut value = fk_json(&solution.params, &solution.equilibrium, solution.backbone_pa);
+    value["pressures_pa"] = json!(solution.pressures_pa);
+    value["residual_m"] = json!(solution.residual_m);
+    value["reachable"] = json!(solution.reachable);
+    print(&value, args.json, || {
+        format!(
+            "pressures {:.1?} Pa, backbone {:.1} Pa; residual {:.3e} m{}\n{}",
+            solution.pressures_pa,
+            solution.backbone_pa,
+            solution.residual_m,
+            if solution.reachable { "" } else { " (not reachable within the limits: closest point)" },
+            fk_human(&solution.equilibrium)
+        )
+    })
+}
+
+/// Reads the identification CSV: header p1,p2,p3,x,y,z and optionally backbone, in any order.
+fn read_samples(path: &Path) -> anyhow::Result<(Vec<Sample>, Option<f64>)> {
+    let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_path(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let headers = reader.headers().with_context(|| format!("{}: no header", path.display()))?.clone();
+    let column = |name: &str| headers.iter().position(|h| h.eq_ignore_ascii_case(name));
+    let mut index = [0usize; 6];
+    for (slot, name) in ["p1", "p2", "p3", "x", "y", "z"].iter().enumerate() {
+        index[slot] = column(name).with_context(|| format!("{}: the header has no column {name:?} (it needs p1,p2,p3,x,y,z)", path.display()))?;
+    }
+    let backbone_col = column("backbone");
+    let mut samples = Vec::new();
+    let mut backbone: Option<f64> = None;
+    for (row, record) in reader.records().enumerate() {
+        let line = row + 2;
+        let record = record.with_context(|| format!("{}:{line}: malformed row", path.display()))?;
+        let get = |i: usize| -> anyhow::Result<f64> {
+            let text = record.get(i).unwrap_or("");
+            text.parse::<f64>().ok().filter(|v| v.is_finite()).with_context(|| format!("{}:{line}: {text:?} is not a finite number", path.display()))
+        };
+        let v: Vec<f64> = index.iter().map(|&i| get(i)).collect::<anyhow::Result<_>>()?;
+        if v[..3].iter().any(|p| *p < 0.0) {
+            bail!("{}:{line}: pressures must be >= 0 Pa", path.display());
+        }
+        if let Some(col) = backbone_col {
+            let pb = get(col)?;
+            match backbone {
+                None => backbone = Some(pb),
+                Some(first) if (pb - first).abs() > 1.0 => {
+                    bail!("{}:{line}: every sample must share one backbone pressure (got {pb} and {first} Pa)", path.display())
+                }
+                Some(_) => {}
+            }
+        }
+        samples.push(Sample { pressures_pa: [v[0], v[1], v[2]], tip_m: [v[3], v[4], v[5]] });
+    }
+    Ok((samples, backbone))
+}
+
+fn identify_cmd(model: &RobotModel, args: &IdentifyArgs) -> anyhow::Result<()> {
+    let (samples, backbone) = read_samples(&args.data)?;
+    let backbone = backbone.unwrap_or(model.nominal_backbone_pa());
+    let start = model.params_at(backbone)?;
+    let fit = identify(&samples, &start)?;
+    let value = json!({
+        "params": params_json(&fit.params),
+        "backbone_pa": backbone,
+        "mean_error_m": fit.mean_error_m,
+        "max_error_m": fit.max_error_m,
+        "samples": fit.samples,
+        "iterations": fit.iterations,
+        "fixed": ["spam_offset_m", "backbone_bending_stiffness_nm_per_rad"],
+    });
+    print(&value, args.json, || {
+        format!(
+            "{} samples: mean tip error {:.2} mm, max {:.2} mm ({} iterations)\n{}",
+            fit.samples,
+            fit.mean_error_m * 1e3,
+            fit.max_error_m * 1e3,
+            fit.iterations,
+            serde_json::to_string_pretty(&value["params"]).unwrap_or_default()
+        )
+    })
+}
+
+fn workspace_cmd(model: &RobotModel, args: &WorkspaceArgs) -> anyhow::Result<()> {
+    let max = args.max_pressure.unwrap_or(model.max_spam_pa());
+    if !(max > 0.0) {
+        bail!("--max-pressure must be > 0 Pa (got {max})");
+    }
+    let backbone = args.backbone.unwrap_or(model.nominal_backbone_pa());
+    let params = model.params_at(backbone)?;
+    let ws = workspace(&params, args.samples as usize, max, args.seed)?;
+    let mut value = json!({
+        "samples": args.samples,
+        "backbone_pa": backbone,
+        "max_pressure_pa": max,
+        "tip_min_m": ws.tip_min_m,
+        "tip_max_m": ws.tip_max_m,
+        "max_bend_rad": ws.max_bend_rad,
+    });
+    if let Some(file) = &args.plot {
+        // The paper's light grey set: the same pressures with the backbone softened (Fig. 10).
+        let soft = if backbone > 0.0 { Some(workspace(&model.params_at(0.0)?, args.samples as usize, max, args.seed)?) } else { None };
+        super::plot::workspace(&ws, backbone, soft.as_ref(), file)?;
+        value["plot"] = json!(file.display().to_string());
+    }
+    print(&value, args.json, || {
+        format!(
+            "{} samples in [0, {max}]^3 Pa at backbone {backbone} Pa: tip x {:.3}..{:.3}, y {:.3}..{:.3}, z {:.3}..{:.3} m; max bend {:.1} deg",
+            args.samples,
+            ws.tip_min_m[0],
+            ws.tip_max_m[0],
+            ws.tip_min_m[1],
+            ws.tip_max_m[1],
+            ws.tip_min_m[2],
+            ws.tip_max_m[2],
+            ws.max_bend_rad.to_degrees()
+        )
+    })
+}

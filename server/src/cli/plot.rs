@@ -1,0 +1,224 @@
+//! The paper's model figures drawn with plotters: Fig. 6 (a)-(d) for an sPAM geometry, and a
+//! Fig. 10 style workspace picture. Each chart is described once and rendered to PNG and SVG.
+
+use anyhow::{anyhow, Context};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use softarm_hardware::model::spam::{ppam_zero_tension, slender_limit_eps_max, SPRING_FIT_FROM};
+use softarm_hardware::model::{SpamGeometry, Workspace};
+use std::path::{Path, PathBuf};
+
+const PALETTE: [RGBColor; 4] = [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189)];
+
+/// One line on a chart.
+struct Series {
+    label: String,
+    points: Vec<(f64, f64)>,
+    color: RGBColor,
+    dashed: bool,
+}
+
+/// A line chart in data units.
+struct Chart {
+    title: String,
+    x_label: String,
+    y_label: String,
+    series: Vec<Series>,
+}
+
+impl Chart {
+    fn bounds(&self) -> ((f64, f64), (f64, f64)) {
+        let pts = self.series.iter().flat_map(|s| s.points.iter());
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        for &(x, y) in pts.filter(|p| p.0.is_finite() && p.1.is_finite()) {
+            (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+        }
+        let pad = |a: f64, b: f64| {
+            let d = if b > a { 0.05 * (b - a) } else { 1.0 };
+            (a - d, b + d)
+        };
+        (pad(x0, x1), pad(y0, y1))
+    }
+
+    fn draw<DB: DrawingBackend>(&self, area: &DrawingArea<DB, Shift>) -> anyhow::Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        area.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+        let ((x0, x1), (y0, y1)) = self.bounds();
+        let mut chart = ChartBuilder::on(area)
+            .caption(&self.title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| anyhow!("{e}"))?;
+        chart.configure_mesh().x_desc(&self.x_label).y_desc(&self.y_label).draw().map_err(|e| anyhow!("{e}"))?;
+        for s in &self.series {
+            let style = ShapeStyle::from(&s.color).stroke_width(2);
+            let annotation = if s.dashed {
+                chart.draw_series(DashedLineSeries::new(s.points.iter().copied(), 6, 4, style)).map_err(|e| anyhow!("{e}"))?
+            } else {
+                chart.draw_series(LineSeries::new(s.points.iter().copied(), style)).map_err(|e| anyhow!("{e}"))?
+            };
+            if !s.label.is_empty() {
+                let color = s.color;
+                annotation.label(&s.label).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+            }
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(|e| anyhow!("{e}"))?;
+        area.present().map_err(|e| anyhow!("{e}"))?;
+        Ok(())
+    }
+}
+
+/// Renders a chart to DIR/STEM.png and DIR/STEM.svg.
+fn render_chart(chart: &Chart, dir: &Path, stem: &str) -> anyhow::Result<Vec<PathBuf>> {
+    let png = dir.join(format!("{stem}.png"));
+    let svg = dir.join(format!("{stem}.svg"));
+    chart.draw(&BitMapBackend::new(&png, (800, 560)).into_drawing_area()).with_context(|| format!("drawing {}", png.display()))?;
+    chart.draw(&SVGBackend::new(&svg, (800, 560)).into_drawing_area()).with_context(|| format!("drawing {}", svg.display()))?;
+    Ok(vec![png, svg])
+}
+
+fn dotted_vertical(x: f64, y: (f64, f64), color: RGBColor) -> Series {
+    Series { label: String::new(), points: vec![(x, y.0), (x, y.1)], color, dashed: true }
+}
+
+/// The o-ring radii Fig. 6 (b) and (c) compare: half, the given and double the given radius.
+fn radii(g: &SpamGeometry) -> Vec<f64> {
+    [0.5, 1.0, 2.0].iter().map(|f| f * g.oring_radius_m).filter(|r| 2.0 * r < g.d_tube()).collect()
+}
+
+/// Writes Fig. 6 (a)-(d) for `g` into `dir`, the tension curve (d) at `pressure_pa`.
+pub fn fig6(g: &SpamGeometry, pressure_pa: f64, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let mut written = Vec::new();
+
+    // (a) PPAM zero-tension contraction against slenderness l0/R.
+    let aspect: Vec<f64> = (1..=200).map(|i| 0.5 * f64::from(i)).collect();
+    let curve = aspect.iter().filter_map(|&a| ppam_zero_tension(a).ok().map(|s| (a, s.eps))).collect();
+    let limit = slender_limit_eps_max();
+    let a = Chart {
+        title: "(a) PPAM zero-tension contraction".into(),
+        x_label: "aspect ratio l0 / R".into(),
+        y_label: "eps_max".into(),
+        series: vec![
+            Series { label: "PPAM model".into(), points: curve, color: PALETTE[0], dashed: false },
+            Series { label: format!("slender limit {limit:.4}"), points: vec![(0.5, limit), (100.0, limit)], color: BLACK, dashed: true },
+        ],
+    };
+    written.extend(render_chart(&a, dir, "fig6a")?);
+
+    // (b) bulge diameter against spacing, for several o-ring radii, with the tube's diameter.
+    let max_l0 = 3.0 * g.optimal().0.max(g.spacing_m);
+    let spacings: Vec<f64> = (1..=150).map(|i| max_l0 * f64::from(i) / 150.0).collect();
+    let mut series = Vec::new();
+    for (i, &r) in radii(g).iter().enumerate() {
+        let pts = spacings
+            .iter()
+            .filter_map(|&l0| ppam_zero_tension(l0 / r).ok().map(|s| (l0 * 1e3, s.bulge_diameter(r) * 1e3)))
+            .filter(|p| p.1 < 3.0 * g.d_tube() * 1e3)
+            .collect();
+        series.push(Series { label: format!("R = {:.2} mm", r * 1e3), points: pts, color: PALETTE[i], dashed: false });
+    }
+    let tube = g.d_tube() * 1e3;
+    series.push(Series { label: format!("D_tube = {tube:.1} mm"), points: vec![(0.0, tube), (max_l0 * 1e3, tube)], color: BLACK, dashed: true });
+    let b = Chart { title: "(b) bulge diameter at zero tension".into(), x_label: "o-ring spacing l0 (mm)".into(), y_label: "D_bulge (mm)".into(), series };
+    written.extend(render_chart(&b, dir, "fig6b")?);
+
+    // (c) the sPAM's own contraction, with the optimal spacing of each radius dotted.
+    let mut series = Vec::new();
+    for (i, &r) in radii(g).iter().enumerate() {
+        let pts: Vec<(f64, f64)> = spacings
+            .iter()
+            .filter_map(|&l0| SpamGeometry::new(g.width_m, r, l0).and_then(|s| s.analyse()).ok().map(|a| (l0 * 1e3, a.eps_max)))
+            .collect();
+        let Ok(geometry) = SpamGeometry::new(g.width_m, r, g.spacing_m) else { continue };
+        series.push(Series { label: format!("R = {:.2} mm", r * 1e3), points: pts, color: PALETTE[i], dashed: false });
+        series.push(dotted_vertical(geometry.optimal().0 * 1e3, (0.0, geometry.optimal().1.eps), PALETTE[i]));
+    }
+    let c = Chart { title: "(c) sPAM zero-tension contraction".into(), x_label: "o-ring spacing l0 (mm)".into(), y_label: "eps_max".into(), series };
+    written.extend(render_chart(&c, dir, "fig6c")?);
+
+    // (d) tension against contraction, normalised by pi p R^2, with the linear spring fit.
+    let norm = std::f64::consts::PI * pressure_pa * g.oring_radius_m.powi(2);
+    let curve: Vec<(f64, f64)> = g.tension_curve(pressure_pa, 120)?.into_iter().map(|(e, t)| (e, t / norm)).collect();
+    let spring = g.spring_fit()?;
+    let eps_max = g.analyse()?.eps_max;
+    let slope = spring.stiffness_n_per_m_pa * pressure_pa * g.spacing_m / norm;
+    let fit = vec![(SPRING_FIT_FROM * eps_max * 0.5, slope * eps_max * (1.0 - SPRING_FIT_FROM * 0.5)), (eps_max, 0.0)];
+    let d = Chart {
+        title: format!("(d) tension at {:.1} kPa", pressure_pa / 1e3),
+        x_label: "contraction eps".into(),
+        y_label: "F / (pi p R^2)".into(),
+        series: vec![
+            Series { label: "PPAM model (Eq. 4)".into(), points: curve, color: PALETTE[0], dashed: false },
+            Series { label: format!("linear fit (r^2 {:.3})", spring.r_squared), points: fit, color: PALETTE[1], dashed: true },
+        ],
+    };
+    written.extend(render_chart(&d, dir, "fig6d")?);
+    Ok(written)
+}
+
+fn draw_workspace<DB: DrawingBackend>(area: DrawingArea<DB, Shift>, ws: &Workspace, backbone_pa: f64, soft: Option<&Workspace>) -> anyhow::Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    area.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let area = area.titled(&format!("Reachable tip positions (backbone {:.1} kPa)", backbone_pa / 1e3), ("sans-serif", 22)).map_err(|e| anyhow!("{e}"))?;
+    let panels = area.split_evenly((1, 2));
+    let all: Vec<[f64; 3]> = ws.tips_m.iter().chain(soft.iter().flat_map(|s| s.tips_m.iter())).copied().collect();
+    let extent = all.iter().flat_map(|t| t.iter()).fold(0.05_f64, |m, v| m.max(v.abs())) * 1.05;
+    let views: [(&str, usize, usize, (f64, f64)); 2] = [("top view", 0, 1, (-extent, extent)), ("side view", 0, 2, (-extent, extent))];
+    for (panel, (name, xi, yi, range)) in panels.iter().zip(views) {
+        let y_range = if yi == 2 { (all.iter().map(|t| t[2]).fold(0.0_f64, f64::min) - 0.02, extent) } else { range };
+        let mut chart = ChartBuilder::on(panel)
+            .caption(name, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(36)
+            .y_label_area_size(50)
+            .build_cartesian_2d(range.0..range.1, y_range.0..y_range.1)
+            .map_err(|e| anyhow!("{e}"))?;
+        let axis = ["x (m)", "y (m)", "z (m)"];
+        chart.configure_mesh().x_desc(axis[xi]).y_desc(axis[yi]).draw().map_err(|e| anyhow!("{e}"))?;
+        if let Some(soft) = soft {
+            let light = RGBColor(200, 200, 200);
+            chart
+                .draw_series(soft.tips_m.iter().map(|t| Circle::new((t[xi], t[yi]), 2, light.filled())))
+                .map_err(|e| anyhow!("{e}"))?
+                .label("backbone 0 kPa (softer)")
+                .legend(move |(x, y)| Circle::new((x, y), 4, light.filled()));
+        }
+        let dark = RGBColor(80, 80, 80);
+        chart
+            .draw_series(ws.tips_m.iter().map(|t| Circle::new((t[xi], t[yi]), 2, dark.filled())))
+            .map_err(|e| anyhow!("{e}"))?
+            .label(format!("backbone {:.1} kPa", backbone_pa / 1e3))
+            .legend(move |(x, y)| Circle::new((x, y), 4, dark.filled()));
+        chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| anyhow!("{e}"))?;
+    }
+    area.present().map_err(|e| anyhow!("{e}"))?;
+    Ok(())
+}
+
+/// Writes a Fig. 10 style picture of the workspace to `file` (.svg, otherwise PNG).
+pub fn workspace(ws: &Workspace, backbone_pa: f64, soft: Option<&Workspace>, file: &Path) -> anyhow::Result<()> {
+    if let Some(parent) = file.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).with_context(|| format!("cannot create {}", parent.display()))?;
+    }
+    let size = (1200, 600);
+    let svg = file.extension().is_some_and(|e| e.eq_ignore_ascii_case("svg"));
+    if svg {
+        draw_workspace(SVGBackend::new(file, size).into_drawing_area(), ws, backbone_pa, soft)
+    } else {
+        draw_workspace(BitMapBackend::new(file, size).into_drawing_area(), ws, backbone_pa, soft)
+    }
+    .with_context(|| format!("drawing {}", file.display()))
+}

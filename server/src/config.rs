@@ -1,0 +1,204 @@
+//! Loading the console's TOML config: the built-in `config/default.toml`, then each `--config`
+//! file layered over it (later files override earlier ones, table by table).
+//!
+//! Unknown keys, wrong types and out-of-range values are refused with the key named.
+
+use serde::Deserialize;
+use softarm_hardware::config::RobotConfig;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+/// The compiled-in default, so the binary works from any directory.
+pub const DEFAULT_TOML: &str = include_str!("../../config/default.toml");
+
+/// The whole config file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    pub server: ServerConfig,
+    pub robot: RobotConfig,
+}
+
+/// `[server]`: where the console listens and what it serves.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServerConfig {
+    pub bind: String,
+    #[serde(default)]
+    pub token: Option<String>,
+    pub web_dir: PathBuf,
+}
+
+impl ServerConfig {
+    pub fn bind_addr(&self) -> Result<SocketAddr, ConfigLoadError> {
+        self.bind.parse().map_err(|_| ConfigLoadError::Invalid {
+            source_name: "config".into(),
+            key: "server.bind".into(),
+            reason: format!("must be ADDRESS:PORT, like 127.0.0.1:8080 (got {:?})", self.bind),
+        })
+    }
+}
+
+/// A config that cannot be used. Every message is one line and names the file and key.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigLoadError {
+    #[error("cannot read config {path}: {reason}")]
+    Read { path: String, reason: String },
+    #[error("{path}:{line}: {reason}")]
+    Syntax { path: String, line: usize, reason: String },
+    #[error("{source_name}: {key}: {reason}")]
+    Invalid { source_name: String, key: String, reason: String },
+}
+
+/// Parses one TOML document, with a one-line error giving its line number.
+fn parse(text: &str, name: &str) -> Result<toml::Table, ConfigLoadError> {
+    text.parse::<toml::Table>().map_err(|e| {
+        let line = e.span().map_or(0, |s| text[..s.start.min(text.len())].lines().count().max(1));
+        ConfigLoadError::Syntax { path: name.into(), line, reason: e.message().replace('\n', " ") }
+    })
+}
+
+/// Recursively overrides `base` with `top`: tables merge, any other value replaces.
+fn merge(base: &mut toml::Table, top: toml::Table) {
+    for (key, value) in top {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(t)) => merge(b, t),
+            (_, v) => {
+                base.insert(key, v);
+            }
+        }
+    }
+}
+
+/// Whether `table` defines the dotted `key` (array indices and all).
+fn defines(table: &toml::Table, key: &str) -> bool {
+    let mut current = Some(table);
+    let parts: Vec<&str> = key.split('.').collect();
+    for (i, part) in parts.iter().enumerate() {
+        let name = part.split('[').next().unwrap_or(part);
+        match current.and_then(|t| t.get(name)) {
+            Some(toml::Value::Table(t)) => current = Some(t),
+            Some(_) => return i + 1 == parts.len(),
+            None => return false,
+        }
+    }
+    true
+}
+
+/// Loads the built-in default, layered with `files` in order.
+pub fn load(files: &[PathBuf]) -> Result<Config, ConfigLoadError> {
+    let mut layers = vec![("built-in config/default.toml".to_string(), parse(DEFAULT_TOML, "config/default.toml")?)];
+    for path in files {
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigLoadError::Read { path: name.clone(), reason: e.to_string() })?;
+        layers.push((name.clone(), parse(&text, &name)?));
+    }
+    let mut merged = toml::Table::new();
+    for (_, layer) in &layers {
+        merge(&mut merged, layer.clone());
+    }
+    // The file to blame for a key is the last one that sets it.
+    let blame = |key: &str| -> String {
+        layers.iter().rev().find(|(_, t)| defines(t, key)).map_or_else(|| "config".to_string(), |(n, _)| n.clone())
+    };
+    let config: Config = serde_path_to_error::deserialize(toml::Value::Table(merged)).map_err(|e| {
+        let key = e.path().to_string();
+        let reason = e.inner().to_string().replace('\n', " ");
+        // An unknown field's path is its parent; find the field's name to blame the right file.
+        let unknown = reason.strip_prefix("unknown field `").and_then(|r| r.split('`').next()).map(str::to_string);
+        let full = match &unknown {
+            Some(field) if key == "." || key.is_empty() => field.clone(),
+            Some(field) => format!("{key}.{field}"),
+            None => key.clone(),
+        };
+        ConfigLoadError::Invalid { source_name: blame(&full), key: full, reason }
+    })?;
+    config.robot.validate().map_err(|e| ConfigLoadError::Invalid { source_name: blame(&e.key), key: e.key.clone(), reason: e.reason })?;
+    config.server.bind_addr().map_err(|e| match e {
+        ConfigLoadError::Invalid { key, reason, .. } => ConfigLoadError::Invalid { source_name: blame(&key), key, reason },
+        other => other,
+    })?;
+    Ok(config)
+}
+
+/// Every `.toml` file in a directory, sorted (used by the test that loads all of `config/`).
+pub fn toml_files_in(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("softarm-config-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    #[test]
+    fn every_file_in_config_loads() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
+        let files = toml_files_in(&dir).unwrap();
+        assert!(files.len() >= 3, "{files:?}");
+        for file in files {
+            load(std::slice::from_ref(&file)).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+        }
+    }
+
+    #[test]
+    fn default_is_the_papers_robot() {
+        let c = load(&[]).unwrap();
+        assert_eq!(c.robot.length_m, 0.42);
+        assert_eq!(c.robot.backbone.diameter_m, 0.048);
+        assert_eq!(c.robot.spam.flat_width_m, 0.038);
+        assert_eq!(c.robot.spam.wall_thickness_m, 0.000051);
+        assert_eq!(c.robot.spam.oring_outer_diameter_m, 0.00446);
+        assert_eq!(c.robot.spam.oring_spacing_m, 0.035);
+        let a = c.robot.spam.angles_rad;
+        assert!(((a[1] - a[0]).to_degrees() - 120.0).abs() < 1e-9 && ((a[2] - a[1]).to_degrees() - 120.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn later_files_override_and_bad_files_name_the_key() {
+        let dir = scratch("layers");
+        let a = write(&dir, "a.toml", "[robot.spam]\nmax_pressure_pa = 1000.0\n");
+        let b = write(&dir, "b.toml", "[robot.spam]\nmax_pressure_pa = 2000.0\n");
+        assert_eq!(load(&[a.clone(), b.clone()]).unwrap().robot.spam.max_pressure_pa, 2000.0);
+        assert_eq!(load(&[b, a.clone()]).unwrap().robot.spam.max_pressure_pa, 1000.0);
+
+        let unknown = write(&dir, "unknown.toml", "[robot.spam]\nmax_presure_pa = 1.0\n");
+        let e = load(&[a.clone(), unknown]).unwrap_err().to_string();
+        assert!(e.contains("unknown.toml") && e.contains("robot.spam.max_presure_pa"), "{e}");
+
+        let range = write(&dir, "range.toml", "[robot.backbone]\nmax_pressure_pa = -5.0\n");
+        let e = load(&[range]).unwrap_err().to_string();
+        assert!(e.contains("range.toml") && e.contains("robot.backbone.max_pressure_pa"), "{e}");
+
+        let wrong_type = write(&dir, "type.toml", "[robot]\nlength_m = \"long\"\n");
+        let e = load(&[wrong_type]).unwrap_err().to_string();
+        assert!(e.contains("robot.length_m"), "{e}");
+
+        let syntax = write(&dir, "syntax.toml", "[robot\nlength_m = 1\n");
+        let e = load(&[syntax]).unwrap_err().to_string();
+        assert!(e.contains("syntax.toml:1") && !e.contains('\n'), "{e}");
+
+        let bind = write(&dir, "bind.toml", "[server]\nbind = \"nowhere\"\n");
+        let e = load(&[bind]).unwrap_err().to_string();
+        assert!(e.contains("bind.toml") && e.contains("server.bind"), "{e}");
+
+        let missing = load(&[dir.join("absent.toml")]).unwrap_err().to_string();
+        assert!(missing.contains("absent.toml"), "{missing}");
+    }
+}

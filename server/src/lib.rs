@@ -1,0 +1,8 @@
+//! softarm-server: the operator console for the sPAM soft continuum robot.
+//!
+//! [`config`] loads the TOML config, [`cli`] is the `softarm` command line, [`api`] the HTTP side.
+#![cfg_attr(test, allow(clippy::unwrap_used))]
+
+pub mod api;
+pub mod cli;
+pub mod config;
