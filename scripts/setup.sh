@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# Installs what softarm needs on a Debian machine, skipping what is already there.
+# Safe to run any number of times. Uses sudo for apt when not run as root.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+APT_PACKAGES=(
+  libopencv-dev clang libclang-dev pkg-config   # the opencv crate generates its bindings with clang
+  libfontconfig1-dev libfreetype-dev fonts-dejavu-core   # plotters' text rendering
+  python3-venv                                  # the venv holding rerun-sdk (the .rrd verifier)
+  chromium                                      # browser tests (playwright-core drives it)
+)
+RERUN_SDK_VERSION=0.36.3
+
+say() { echo "setup: $*"; }
+
+missing=()
+for pkg in "${APT_PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  SUDO=""
+  [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+  say "installing ${missing[*]}"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+
+if ! command -v cargo >/dev/null; then
+  echo "setup: no Rust toolchain: install it with rustup (https://rustup.rs), then run this again" >&2
+  exit 1
+fi
+
+# Python tools: rerun-sdk to verify recordings (and the viewer), scipy for the model benchmark.
+if ! .venv/bin/python -c "import rerun, scipy, sys; sys.exit(0 if rerun.__version__ == '$RERUN_SDK_VERSION' else 1)" 2>/dev/null; then
+  say "creating .venv with rerun-sdk==$RERUN_SDK_VERSION"
+  python3 -m venv .venv
+  .venv/bin/pip install --quiet --disable-pip-version-check "rerun-sdk==$RERUN_SDK_VERSION" numpy scipy
+fi
+
+# Browser-side libraries for web/ and the browser tests.
+if [ -f package-lock.json ] && { [ ! -d node_modules ] || [ package-lock.json -nt node_modules/.package-lock.json ]; }; then
+  say "installing npm packages"
+  npm ci --silent --no-audit --no-fund
+fi
+say "ok"

@@ -1,0 +1,191 @@
+//! The `softarm` command line end to end: the contract's JSON keys, plots, and one-line errors.
+#![allow(clippy::unwrap_used)]
+
+use serde_json::Value;
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn softarm(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_softarm")).args(args).current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/..")).output().unwrap()
+}
+
+fn json(args: &[&str]) -> Value {
+    let out = softarm(args);
+    assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{args:?}: {e}: {}", String::from_utf8_lossy(&out.stdout)))
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("softarm-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+const SPAM: [&str; 8] = ["model", "spam", "--width", "0.038", "--oring-radius", "0.00223", "--spacing", "0.035"];
+
+#[test]
+fn spam_prints_the_contract_keys() {
+    let v = json(&[&SPAM[..], &["--json"]].concat());
+    for key in ["d_tube_m", "ppam_eps_max", "bulge_diameter_m", "ppam_valid", "optimal_spacing_m", "optimal_eps_max", "eps_max"] {
+        assert!(v.get(key).is_some(), "missing {key}: {v}");
+    }
+    assert!(v.get("tension_n").is_none(), "tension only with --pressure and --contraction");
+    assert!((f(&v["d_tube_m"]) - 2.0 * 0.038 / std::f64::consts::PI).abs() < 1e-15);
+    assert_eq!(v["ppam_valid"], Value::Bool(false));
+    assert!(f(&v["eps_max"]) < f(&v["optimal_eps_max"]));
+
+    let t = json(&[&SPAM[..], &["--pressure", "10000", "--contraction", "0.1", "--json"]].concat());
+    assert!(f(&t["tension_n"]) > 0.0);
+    let slack = json(&[&SPAM[..], &["--pressure", "10000", "--contraction", "0.5", "--json"]].concat());
+    assert_eq!(f(&slack["tension_n"]), 0.0);
+    let human = softarm(&SPAM);
+    assert!(human.status.success() && String::from_utf8_lossy(&human.stdout).contains("optimal spacing"));
+}
+
+#[test]
+fn spam_plot_writes_fig_6_as_png_and_svg() {
+    let dir = scratch("fig6");
+    let v = json(&[&SPAM[..], &["--json", "--plot", dir.to_str().unwrap()]].concat());
+    assert_eq!(v["plots"].as_array().unwrap().len(), 8);
+    for panel in ["a", "b", "c", "d"] {
+        let png = std::fs::read(dir.join(format!("fig6{panel}.png"))).unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "fig6{panel}.png");
+        let svg = std::fs::read_to_string(dir.join(format!("fig6{panel}.svg"))).unwrap();
+        assert!(svg.contains("<svg") && svg.contains("<polyline"), "fig6{panel}.svg");
+    }
+}
+
+#[test]
+fn fk_ik_and_workspace_follow_the_contract() {
+    let fk = json(&["model", "fk", "--pressures", "15000,0,0", "--json"]);
+    for key in [
+        "spam_offset_m",
+        "spam_angles_rad",
+        "spam_stiffness_n_per_m_pa",
+        "spam_rest_length_m",
+        "backbone_axial_stiffness_n_per_m",
+        "backbone_rest_length_m",
+        "backbone_bending_stiffness_nm_per_rad",
+    ] {
+        assert!(fk["params"].get(key).is_some(), "params.{key}");
+    }
+    for key in ["theta_rad", "phi_rad", "length_m"] {
+        assert!(fk["arc"].get(key).is_some(), "arc.{key}");
+    }
+    assert_eq!(fk["spam_lengths_m"].as_array().unwrap().len(), 3);
+    assert_eq!(fk["tension_n"].as_array().unwrap().len(), 3);
+    let tip: Vec<f64> = fk["tip_m"].as_array().unwrap().iter().map(f).collect();
+    assert!(tip[0] > 0.05 && tip[1].abs() < 1e-12, "sPAM 1 at psi = 0 bends toward +x: {tip:?}");
+
+    // ik back to the same tip, at the same backbone pressure, returns the same pressures.
+    let target = format!("{},{},{}", tip[0], tip[1], tip[2]);
+    let ik = json(&["model", "ik", "--tip", &target, "--backbone", "10000", "--json"]);
+    assert!(f(&ik["residual_m"]) < 1e-6);
+    let p: Vec<f64> = ik["pressures_pa"].as_array().unwrap().iter().map(f).collect();
+    assert!((p[0] - 15000.0).abs() < 1.0 && p[1] == 0.0 && p[2] == 0.0, "{p:?}");
+    let bend = json(&["model", "ik", "--bend", "0.5,2.0944", "--json"]);
+    assert!((f(&bend["arc"]["theta_rad"]) - 0.5).abs() < 1e-9);
+    assert!(f(&bend["pressures_pa"][1]) > 0.0);
+
+    let dir = scratch("workspace");
+    let plot = dir.join("fig10.png");
+    let ws = json(&["model", "workspace", "--samples", "200", "--json", "--plot", plot.to_str().unwrap()]);
+    assert_eq!(ws["samples"], 200);
+    assert!(f(&ws["max_bend_rad"]) > 0.5);
+    assert!(f(&ws["tip_min_m"][0]) < 0.0 && f(&ws["tip_max_m"][0]) > 0.0);
+    assert_eq!(&std::fs::read(&plot).unwrap()[..4], b"\x89PNG");
+    // The same seed gives the same set.
+    assert_eq!(ws["tip_min_m"], json(&["model", "workspace", "--samples", "200", "--json"])["tip_min_m"]);
+}
+
+#[test]
+fn identify_fits_a_csv() {
+    let dir = scratch("identify");
+    let csv = dir.join("data.csv");
+    // Samples from a robot whose sPAM 2 is 1.3 times stiffer than the configured one.
+    let mut text = String::from("p1,p2,p3,x,y,z,backbone\n");
+    for i in 0..30 {
+        let p = [(i * 7919 % 20000) as f64, (i * 104_729 % 20000) as f64, (i * 1299 % 20000) as f64];
+        let fk = json(&["model", "fk", "--pressures", &format!("{},{},{}", p[0], p[1] * 1.3, p[2]), "--json"]);
+        let t: Vec<f64> = fk["tip_m"].as_array().unwrap().iter().map(f).collect();
+        text.push_str(&format!("{},{},{},{},{},{},10000\n", p[0], p[1], p[2], t[0], t[1], t[2]));
+    }
+    std::fs::write(&csv, text).unwrap();
+    let v = json(&["model", "identify", "--data", csv.to_str().unwrap(), "--json"]);
+    assert_eq!(v["samples"], 30);
+    assert!(f(&v["mean_error_m"]) < 1e-4, "{v}");
+    let k: Vec<f64> = v["params"]["spam_stiffness_n_per_m_pa"].as_array().unwrap().iter().map(f).collect();
+    assert!((k[1] / k[0] - 1.3).abs() < 0.01, "{k:?}");
+    assert!(v["max_error_m"].is_number());
+}
+
+/// Each bad input: non-zero exit, nothing on stdout, exactly one line on stderr.
+#[test]
+fn bad_arguments_give_one_line_and_a_non_zero_exit() {
+    let dir = scratch("bad");
+    let bad_header = dir.join("header.csv");
+    std::fs::write(&bad_header, "a,b,c\n1,2,3\n").unwrap();
+    let bad_number = dir.join("number.csv");
+    std::fs::write(&bad_number, "p1,p2,p3,x,y,z\n1,2,3,0.1,0.2,oops\n").unwrap();
+    let two_backbones = dir.join("backbones.csv");
+    std::fs::write(&two_backbones, "p1,p2,p3,x,y,z,backbone\n1,2,3,0,0,0.4,100\n1,2,3,0,0,0.4,9000\n").unwrap();
+    let bad_config = dir.join("bad.toml");
+    std::fs::write(&bad_config, "[robot.spam]\nmax_presure_pa = 1\n").unwrap();
+    let cases: Vec<Vec<&str>> = vec![
+        vec!["model", "spam", "--width", "-1", "--oring-radius", "0.002", "--spacing", "0.03"],
+        vec!["model", "spam", "--width", "abc", "--oring-radius", "0.002", "--spacing", "0.03"],
+        vec!["model", "spam", "--width", "0.01", "--oring-radius", "0.005", "--spacing", "0.03"],
+        vec!["model", "spam", "--width", "0.038", "--oring-radius", "0.002"],
+        vec!["model", "spam", "--width", "0.038", "--oring-radius", "0.002", "--spacing", "0.03", "--pressure", "1000"],
+        vec!["model", "spam", "--width", "0.038", "--oring-radius", "0.002", "--spacing", "0.03", "--pressure", "1000", "--contraction", "1.5"],
+        vec!["model", "spam", "--width", "nan", "--oring-radius", "0.002", "--spacing", "0.03"],
+        vec!["model", "fk", "--pressures", "1,2"],
+        vec!["model", "fk", "--pressures", "1,2,x"],
+        vec!["model", "fk", "--pressures", "-5,0,0"],
+        vec!["model", "fk", "--pressures", "0,0,0", "--backbone", "1e9"],
+        vec!["model", "fk"],
+        vec!["model", "ik"],
+        vec!["model", "ik", "--tip", "0,0,0"],
+        vec!["model", "ik", "--tip", "0,0,0.3", "--bend", "1,0"],
+        vec!["model", "ik", "--bend", "-1,0"],
+        vec!["model", "identify", "--data", "/nonexistent/data.csv"],
+        vec!["model", "identify", "--data", bad_header.to_str().unwrap()],
+        vec!["model", "identify", "--data", bad_number.to_str().unwrap()],
+        vec!["model", "identify", "--data", two_backbones.to_str().unwrap()],
+        vec!["model", "workspace", "--samples", "0"],
+        vec!["model", "workspace", "--max-pressure", "-1"],
+        vec!["model", "workspace", "--backbone", "-1"],
+        vec!["--config", "/nonexistent.toml", "model", "fk", "--pressures", "0,0,0"],
+        vec!["--config", bad_config.to_str().unwrap(), "model", "fk", "--pressures", "0,0,0"],
+        vec!["serve", "--bind", "nowhere"],
+        vec!["serve", "--backend", "modbus", "--bind", "127.0.0.1:0"],
+        vec!["serve", "--record", "x", "--no-record"],
+        vec!["bench", "fk", "--samples", "0"],
+        vec!["model", "teleport"],
+        vec![],
+    ];
+    for args in cases {
+        let out = softarm(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        assert!(out.stdout.is_empty(), "{args:?} printed to stdout: {}", String::from_utf8_lossy(&out.stdout));
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: not one line: {stderr}");
+        assert!(stderr.starts_with("softarm: "), "{args:?}: {stderr}");
+    }
+    // The bad config error names the file and the key.
+    let out = softarm(&["--config", bad_config.to_str().unwrap(), "model", "fk", "--pressures", "0,0,0"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("bad.toml") && stderr.contains("robot.spam.max_presure_pa"), "{stderr}");
+}
+
+#[test]
+fn help_and_version_succeed() {
+    assert!(softarm(&["--help"]).status.success());
+    assert!(softarm(&["--version"]).status.success());
+    assert!(softarm(&["model", "fk", "--help"]).status.success());
+}
