@@ -103,13 +103,13 @@ pub fn load(files: &[PathBuf]) -> Result<Config, ConfigLoadError> {
     };
     let config: Config = serde_path_to_error::deserialize(toml::Value::Table(merged)).map_err(|e| {
         let key = e.path().to_string();
-        let reason = e.inner().to_string().replace('\n', " ");
-        // An unknown field's path is its parent; find the field's name to blame the right file.
+        let reason = e.inner().to_string().replace('\n', " ").trim().to_string();
+        // The path of an unknown field may or may not end with the field's own name.
         let unknown = reason.strip_prefix("unknown field `").and_then(|r| r.split('`').next()).map(str::to_string);
         let full = match &unknown {
             Some(field) if key == "." || key.is_empty() => field.clone(),
-            Some(field) => format!("{key}.{field}"),
-            None => key.clone(),
+            Some(field) if !key.ends_with(field.as_str()) => format!("{key}.{field}"),
+            _ => key.clone(),
         };
         ConfigLoadError::Invalid { source_name: blame(&full), key: full, reason }
     })?;

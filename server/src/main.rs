@@ -11,6 +11,10 @@ fn main() -> ExitCode {
             print!("{e}");
             return ExitCode::SUCCESS;
         }
+        Err(e) if e.kind() == clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
+            eprintln!("softarm: a subcommand is missing; see `softarm --help`");
+            return ExitCode::from(2);
+        }
         Err(e) => {
             let text = e.to_string();
             let line = text.lines().find(|l| !l.trim().is_empty()).unwrap_or("invalid arguments");

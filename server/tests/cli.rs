@@ -88,6 +88,12 @@ fn fk_ik_and_workspace_follow_the_contract() {
     assert!(f(&ik["residual_m"]) < 1e-6);
     let p: Vec<f64> = ik["pressures_pa"].as_array().unwrap().iter().map(f).collect();
     assert!((p[0] - 15000.0).abs() < 1.0 && p[1] == 0.0 && p[2] == 0.0, "{p:?}");
+    // Negative coordinates are values, not flags: sPAMs 2 and 3 together bend toward -x.
+    let back = json(&["model", "fk", "--pressures", "0,6000,6000", "--json"]);
+    let t: Vec<f64> = back["tip_m"].as_array().unwrap().iter().map(f).collect();
+    assert!(t[0] < -0.05, "{t:?}");
+    let mirrored = json(&["model", "ik", "--tip", &format!("{},{},{}", t[0], t[1], t[2]), "--json"]);
+    assert!(f(&mirrored["residual_m"]) < 1e-6 && f(&mirrored["pressures_pa"][0]) == 0.0, "{mirrored}");
     let bend = json(&["model", "ik", "--bend", "0.5,2.0944", "--json"]);
     assert!((f(&bend["arc"]["theta_rad"]) - 0.5).abs() < 1e-9);
     assert!(f(&bend["pressures_pa"][1]) > 0.0);

@@ -11,19 +11,19 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, Args)]
 pub struct SpamArgs {
     /// Flat width W of the tube, m.
-    #[arg(long, value_name = "W", value_parser = parse_finite)]
+    #[arg(long, value_name = "W", allow_hyphen_values = true, value_parser = parse_finite)]
     pub width: f64,
     /// O-ring radius R, m.
-    #[arg(long, value_name = "R", value_parser = parse_finite)]
+    #[arg(long, value_name = "R", allow_hyphen_values = true, value_parser = parse_finite)]
     pub oring_radius: f64,
     /// Deflated o-ring spacing l0, m.
-    #[arg(long, value_name = "L0", value_parser = parse_finite)]
+    #[arg(long, value_name = "L0", allow_hyphen_values = true, value_parser = parse_finite)]
     pub spacing: f64,
     /// Gauge pressure for the tension, Pa (with --contraction).
-    #[arg(long, value_name = "P", value_parser = parse_finite, requires = "contraction")]
+    #[arg(long, value_name = "P", allow_hyphen_values = true, value_parser = parse_finite, requires = "contraction")]
     pub pressure: Option<f64>,
     /// Segment contraction eps = 1 - l/l0 for the tension (with --pressure).
-    #[arg(long, value_name = "EPS", value_parser = parse_finite, requires = "pressure")]
+    #[arg(long, value_name = "EPS", allow_hyphen_values = true, value_parser = parse_finite, requires = "pressure")]
     pub contraction: Option<f64>,
     #[arg(long)]
     pub json: bool,
@@ -35,10 +35,10 @@ pub struct SpamArgs {
 #[derive(Debug, Args)]
 pub struct FkArgs {
     /// sPAM gauge pressures P1,P2,P3 in Pa.
-    #[arg(long, value_name = "P1,P2,P3", value_parser = parse_floats::<3>)]
+    #[arg(long, value_name = "P1,P2,P3", allow_hyphen_values = true, value_parser = parse_floats::<3>)]
     pub pressures: [f64; 3],
     /// Backbone gauge pressure, Pa (default: the configured nominal pressure).
-    #[arg(long, value_name = "P", value_parser = parse_finite)]
+    #[arg(long, value_name = "P", allow_hyphen_values = true, value_parser = parse_finite)]
     pub backbone: Option<f64>,
     #[arg(long)]
     pub json: bool,
@@ -48,13 +48,13 @@ pub struct FkArgs {
 #[command(group(ArgGroup::new("target").required(true).args(["tip", "bend"])))]
 pub struct IkArgs {
     /// Tip position X,Y,Z in m (base frame).
-    #[arg(long, value_name = "X,Y,Z", value_parser = parse_floats::<3>)]
+    #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true, value_parser = parse_floats::<3>)]
     pub tip: Option<[f64; 3]>,
     /// Bend angle and bending-plane angle THETA,PHI in rad.
-    #[arg(long, value_name = "THETA,PHI", value_parser = parse_floats::<2>)]
+    #[arg(long, value_name = "THETA,PHI", allow_hyphen_values = true, value_parser = parse_floats::<2>)]
     pub bend: Option<[f64; 2]>,
     /// Hold the backbone at this pressure, Pa (default: free for --tip, nominal for --bend).
-    #[arg(long, value_name = "P", value_parser = parse_finite)]
+    #[arg(long, value_name = "P", allow_hyphen_values = true, value_parser = parse_finite)]
     pub backbone: Option<f64>,
     #[arg(long)]
     pub json: bool,
@@ -74,10 +74,10 @@ pub struct WorkspaceArgs {
     #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
     pub samples: u32,
     /// Upper end of each sPAM's pressure range, Pa (default: the configured sPAM limit).
-    #[arg(long, value_name = "P", value_parser = parse_finite)]
+    #[arg(long, value_name = "P", allow_hyphen_values = true, value_parser = parse_finite)]
     pub max_pressure: Option<f64>,
     /// Backbone gauge pressure, Pa (default: nominal).
-    #[arg(long, value_name = "P", value_parser = parse_finite)]
+    #[arg(long, value_name = "P", allow_hyphen_values = true, value_parser = parse_finite)]
     pub backbone: Option<f64>,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
