@@ -1,7 +1,10 @@
 //! softarm-hardware: everything about the physical sPAM soft continuum robot.
 //!
-//! The paper's models live in [`model`]; the robot's description in [`config`].
+//! The paper's models live in [`model`], the robot's description in [`config`], the traits the
+//! control loop drives in [`rig`], and the simulated robot behind them in [`sim`].
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod config;
 pub mod model;
+pub mod rig;
+pub mod sim;

@@ -5,6 +5,7 @@
 
 use serde::Deserialize;
 use softarm_hardware::config::RobotConfig;
+use softarm_hardware::sim::config::SimConfig;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
@@ -17,6 +18,8 @@ pub const DEFAULT_TOML: &str = include_str!("../../config/default.toml");
 pub struct Config {
     pub server: ServerConfig,
     pub robot: RobotConfig,
+    /// The simulated robot; only the sim backend uses it.
+    pub sim: SimConfig,
 }
 
 /// `[server]`: where the console listens and what it serves.
@@ -75,8 +78,16 @@ fn defines(table: &toml::Table, key: &str) -> bool {
     let mut current = Some(table);
     let parts: Vec<&str> = key.split('.').collect();
     for (i, part) in parts.iter().enumerate() {
-        let name = part.split('[').next().unwrap_or(part);
-        match current.and_then(|t| t.get(name)) {
+        let (name, index) = match part.split_once('[') {
+            Some((n, rest)) => (n, rest.trim_end_matches(']').parse::<usize>().ok()),
+            None => (*part, None),
+        };
+        let value = current.and_then(|t| t.get(name));
+        let value = match (value, index) {
+            (Some(toml::Value::Array(a)), Some(k)) => a.get(k),
+            (v, _) => v,
+        };
+        match value {
             Some(toml::Value::Table(t)) => current = Some(t),
             Some(_) => return i + 1 == parts.len(),
             None => return false,
@@ -113,7 +124,11 @@ pub fn load(files: &[PathBuf]) -> Result<Config, ConfigLoadError> {
         };
         ConfigLoadError::Invalid { source_name: blame(&full), key: full, reason }
     })?;
-    config.robot.validate().map_err(|e| ConfigLoadError::Invalid { source_name: blame(&e.key), key: e.key.clone(), reason: e.reason })?;
+    config
+        .robot
+        .validate()
+        .and_then(|()| config.sim.validate())
+        .map_err(|e| ConfigLoadError::Invalid { source_name: blame(&e.key), key: e.key.clone(), reason: e.reason })?;
     config.server.bind_addr().map_err(|e| match e {
         ConfigLoadError::Invalid { key, reason, .. } => ConfigLoadError::Invalid { source_name: blame(&key), key, reason },
         other => other,

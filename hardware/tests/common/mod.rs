@@ -18,3 +18,9 @@ pub fn nominal_params() -> ArmParams {
     let m = model();
     m.params_at(m.nominal_backbone_pa()).unwrap()
 }
+
+pub fn default_sim() -> softarm_hardware::sim::config::SimConfig {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/default.toml")).unwrap();
+    let table: toml::Table = text.parse().unwrap();
+    table["sim"].clone().try_into().unwrap()
+}

@@ -7,6 +7,7 @@ mod doctor;
 mod model;
 mod plot;
 mod serve;
+pub mod sim;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
@@ -31,6 +32,9 @@ pub enum Command {
     /// Benchmarks that print their figures against a baseline measured in the same run.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// The simulated robot: tip-camera snapshots.
+    #[command(subcommand)]
+    Sim(sim::SimCommand),
     /// Check the installation: config, web page, OpenCV, rerun, the Python verifier.
     Doctor,
 }
@@ -100,6 +104,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Serve(args) => serve::run(&cli.config, args),
         Command::Model(command) => model::run(&cli.config, command),
         Command::Bench(BenchCommand::Fk(args)) => bench::fk(&cli.config, &args),
+        Command::Sim(command) => sim::run(&cli.config, command),
         Command::Doctor => doctor::run(&cli.config),
     }
 }

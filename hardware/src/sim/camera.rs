@@ -1,0 +1,249 @@
+//! The simulated tip camera: an equidistant fisheye (r = f theta, 170 degrees across the width)
+//! and a software raycaster that renders the room from the tip's pose.
+//!
+//! Rays are precomputed per pixel in the camera frame; a frame rotates them into the world and
+//! intersects the room's box, the tables and the boxes, all axis-aligned.
+
+use super::scene::{Scene, Solid, TipPose};
+use nalgebra::{Matrix3, Vector3};
+
+/// The equidistant fisheye model, pixel coordinates u right, v down, origin top-left.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Fisheye {
+    pub width: u32,
+    pub height: u32,
+    pub cx: f64,
+    pub cy: f64,
+    /// Focal length, px per radian off axis.
+    pub f: f64,
+    /// Largest angle off axis that the lens images, rad.
+    pub theta_max: f64,
+}
+
+impl Fisheye {
+    /// A lens whose `fov` (rad) spans the image width.
+    pub fn new(width: u32, height: u32, fov: f64) -> Self {
+        let theta_max = 0.5 * fov;
+        Self { width, height, cx: 0.5 * f64::from(width), cy: 0.5 * f64::from(height), f: 0.5 * f64::from(width) / theta_max, theta_max }
+    }
+
+    /// The pixel of a point in the camera frame (z forward), if the lens sees it.
+    pub fn project(&self, p: Vector3<f64>) -> Option<[f64; 2]> {
+        let rho = p[0].hypot(p[1]);
+        let theta = rho.atan2(p[2]);
+        if theta > self.theta_max || !theta.is_finite() {
+            return None;
+        }
+        let r = self.f * theta;
+        let (u, v) = if rho > 0.0 { (self.cx + r * p[0] / rho, self.cy + r * p[1] / rho) } else { (self.cx, self.cy) };
+        (u >= 0.0 && v >= 0.0 && u < f64::from(self.width) && v < f64::from(self.height)).then_some([u, v])
+    }
+
+    /// The unit ray in the camera frame through pixel position (u, v), if inside the image circle.
+    pub fn ray(&self, u: f64, v: f64) -> Option<Vector3<f64>> {
+        let (x, y) = (u - self.cx, v - self.cy);
+        let r = x.hypot(y);
+        let theta = r / self.f;
+        if theta > self.theta_max {
+            return None;
+        }
+        if r == 0.0 {
+            return Some(Vector3::new(0.0, 0.0, 1.0));
+        }
+        let s = theta.sin() / r;
+        Some(Vector3::new(s * x, s * y, theta.cos()))
+    }
+
+    /// The pixel of a world point seen from a tip pose.
+    pub fn project_world(&self, pose: &TipPose, p_world: Vector3<f64>) -> Option<[f64; 2]> {
+        self.project(pose.world_from_camera.transpose() * (p_world - pose.position_world))
+    }
+}
+
+/// Renders frames of a scene through a fisheye.
+#[derive(Debug, Clone)]
+pub struct Renderer {
+    pub lens: Fisheye,
+    /// Camera-frame ray per pixel; NaN marks pixels outside the image circle.
+    rays: Vec<[f32; 3]>,
+}
+
+const LIGHT: [f32; 3] = [-0.30, 0.20, 0.93];
+
+/// Face identifiers for shading and texturing: axis (0, 1, 2) and side.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Hit {
+    Room { axis: usize, positive: bool },
+    Solid { index: usize, axis: usize, positive: bool },
+}
+
+fn shade(color: [u8; 3], normal_axis: usize, positive: bool, t: f32) -> [u8; 3] {
+    let n = if positive { LIGHT[normal_axis] } else { -LIGHT[normal_axis] };
+    let light = 0.55 + 0.45 * n.max(0.0);
+    // A little atmospheric falloff gives distance a cue.
+    let fog = 1.0 / (1.0 + 0.04 * t);
+    let k = light * (0.75 + 0.25 * fog);
+    [(f32::from(color[0]) * k) as u8, (f32::from(color[1]) * k) as u8, (f32::from(color[2]) * k) as u8]
+}
+
+impl Renderer {
+    pub fn new(lens: Fisheye) -> Self {
+        let mut rays = Vec::with_capacity((lens.width * lens.height) as usize);
+        for v in 0..lens.height {
+            for u in 0..lens.width {
+                let ray = lens.ray(f64::from(u) + 0.5, f64::from(v) + 0.5);
+                rays.push(ray.map_or([f32::NAN; 3], |r| [r[0] as f32, r[1] as f32, r[2] as f32]));
+            }
+        }
+        Self { lens, rays }
+    }
+
+    /// Renders `scene` from `pose` into `rgb` (resized to width * height * 3).
+    pub fn render(&self, scene: &Scene, pose: &TipPose, rgb: &mut Vec<u8>) {
+        let n = self.rays.len();
+        rgb.resize(n * 3, 0);
+        let r: Matrix3<f32> = pose.world_from_camera.cast();
+        let o: Vector3<f32> = pose.position_world.cast();
+        let cfg = &scene.config;
+        let [x0, x1, y0, y1, h] = cfg.room_m.map(|v| v as f32);
+        let lo = [x0, y0, 0.0];
+        let hi = [x1, y1, h];
+        let solids: Vec<Solid> = scene.tables.iter().copied().chain(scene.boxes.iter().map(|b| b.solid())).collect();
+        let smin: Vec<[f32; 3]> = solids.iter().map(|s| [s.min[0] as f32, s.min[1] as f32, s.min[2] as f32]).collect();
+        let smax: Vec<[f32; 3]> = solids.iter().map(|s| [s.max[0] as f32, s.max[1] as f32, s.max[2] as f32]).collect();
+        let tile = cfg.floor_tile_m as f32;
+        for (i, ray) in self.rays.iter().enumerate() {
+            let out = &mut rgb[3 * i..3 * i + 3];
+            if ray[0].is_nan() {
+                out.copy_from_slice(&[0, 0, 0]);
+                continue;
+            }
+            let d = [
+                r[(0, 0)] * ray[0] + r[(0, 1)] * ray[1] + r[(0, 2)] * ray[2],
+                r[(1, 0)] * ray[0] + r[(1, 1)] * ray[1] + r[(1, 2)] * ray[2],
+                r[(2, 0)] * ray[0] + r[(2, 1)] * ray[1] + r[(2, 2)] * ray[2],
+            ];
+            let inv = [1.0 / d[0], 1.0 / d[1], 1.0 / d[2]];
+            // Leave the room through exactly one face.
+            let mut t_best = f32::INFINITY;
+            let mut hit = Hit::Room { axis: 2, positive: false };
+            for a in 0..3 {
+                let (t, positive) = if d[a] > 0.0 { ((hi[a] - o[a]) * inv[a], true) } else { ((lo[a] - o[a]) * inv[a], false) };
+                if t < t_best {
+                    t_best = t;
+                    // The face's inward normal points against the ray.
+                    hit = Hit::Room { axis: a, positive: !positive };
+                }
+            }
+            for (k, (mn, mx)) in smin.iter().zip(&smax).enumerate() {
+                let mut t_near = 0.0f32;
+                let mut t_far = t_best;
+                let mut axis = 0;
+                let mut ok = true;
+                for a in 0..3 {
+                    let t1 = (mn[a] - o[a]) * inv[a];
+                    let t2 = (mx[a] - o[a]) * inv[a];
+                    let (ta, tb) = if t1 < t2 { (t1, t2) } else { (t2, t1) };
+                    if ta > t_near {
+                        t_near = ta;
+                        axis = a;
+                    }
+                    t_far = t_far.min(tb);
+                    if t_near > t_far {
+                        ok = false;
+                        break;
+                    }
+                }
+                if ok && t_near > 0.0 && t_near < t_best {
+                    t_best = t_near;
+                    hit = Hit::Solid { index: k, axis, positive: d[axis] < 0.0 };
+                }
+            }
+            let p = [o[0] + t_best * d[0], o[1] + t_best * d[1], o[2] + t_best * d[2]];
+            let color = match hit {
+                Hit::Room { axis: 2, positive: true } => {
+                    // Floor: a checkerboard, with place markers painted on it.
+                    marker_color(scene, p).unwrap_or_else(|| {
+                        let parity = ((p[0] / tile).floor() as i64 + (p[1] / tile).floor() as i64) & 1;
+                        if parity == 0 { [150, 150, 145] } else { [95, 95, 100] }
+                    })
+                }
+                Hit::Room { axis: 2, positive: false } => [210, 210, 215],
+                Hit::Room { axis, .. } => wall_color(scene, axis, p),
+                Hit::Solid { index, axis, positive } => {
+                    let on_top = axis == 2 && positive;
+                    if on_top && index < scene.tables.len() {
+                        marker_color(scene, p).unwrap_or(solids[index].color)
+                    } else {
+                        solids[index].color
+                    }
+                }
+            };
+            let (axis, positive) = match hit {
+                Hit::Room { axis, positive } | Hit::Solid { axis, positive, .. } => (axis, positive),
+            };
+            out.copy_from_slice(&shade(color, axis, positive, t_best));
+        }
+    }
+}
+
+/// A place marker's colour if `p` (on a horizontal surface) lies on one.
+fn marker_color(scene: &Scene, p: [f32; 3]) -> Option<[u8; 3]> {
+    scene.config.markers.iter().find_map(|m| {
+        let half = 0.5 * m.size_m as f32;
+        let inside = (p[0] - m.position_m[0] as f32).abs() < half && (p[1] - m.position_m[1] as f32).abs() < half && (p[2] - m.position_m[2] as f32).abs() < 0.01;
+        inside.then_some(m.color)
+    })
+}
+
+/// Walls: a brick-like pattern (texture for the tracker and phase correlation), with targets.
+fn wall_color(scene: &Scene, axis: usize, p: [f32; 3]) -> [u8; 3] {
+    for t in &scene.config.targets {
+        let c = t.position_m;
+        let on_this_wall = if axis == 0 { (p[0] - c[0] as f32).abs() < 1e-3 } else { (p[1] - c[1] as f32).abs() < 1e-3 };
+        if on_this_wall {
+            let d2 = (p[0] - c[0] as f32).powi(2) + (p[1] - c[1] as f32).powi(2) + (p[2] - c[2] as f32).powi(2);
+            let r = t.radius_m as f32;
+            if d2 < r * r {
+                return t.color;
+            }
+            // A thin white ring makes the target stand out from the wall.
+            if d2 < (1.25 * r) * (1.25 * r) {
+                return [240, 240, 240];
+            }
+        }
+    }
+    let along = if axis == 0 { p[1] } else { p[0] };
+    let row = (p[2] / 0.15).floor();
+    let offset = if (row as i64) & 1 == 0 { 0.0 } else { 0.15 };
+    let mortar = (p[2] / 0.15).fract() < 0.06 || ((along + offset) / 0.3).rem_euclid(1.0) < 0.03;
+    if mortar {
+        [120, 110, 100]
+    } else {
+        // Slight per-brick variation.
+        let brick = ((along + offset) / 0.3).floor() as i64 * 31 + row as i64 * 17;
+        let v = (brick.rem_euclid(7)) as u8 * 4;
+        [178 + v, 150 + v / 2, 120]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn project_and_ray_are_inverse_and_equidistant() {
+        let lens = Fisheye::new(640, 480, 170f64.to_radians());
+        for (u, v) in [(320.0, 240.0), (10.0, 240.0), (500.0, 100.0), (320.0, 470.0)] {
+            let ray = lens.ray(u, v).unwrap();
+            let px = lens.project(ray * 3.0).unwrap();
+            assert!((px[0] - u).abs() < 1e-9 && (px[1] - v).abs() < 1e-9);
+        }
+        // Just under 85 degrees off axis lands at the image's right edge.
+        let a = 84.9f64.to_radians();
+        let edge = lens.project(Vector3::new(a.sin(), 0.0, a.cos())).unwrap();
+        assert!((edge[0] - (320.0 + 320.0 * 84.9 / 85.0)).abs() < 1e-9);
+        assert!(lens.project(Vector3::new(0.0, 0.0, -1.0)).is_none());
+        assert!(lens.ray(0.0, 0.0).is_none(), "the corners are outside the image circle");
+    }
+}

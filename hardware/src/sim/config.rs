@@ -1,0 +1,244 @@
+//! `[sim]`: the simulated robot's physics parameters and its room, as TOML.
+
+use crate::config::ConfigError;
+use serde::Deserialize;
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimConfig {
+    /// Seeds the sensor noise; a lockstep run is deterministic for a given seed.
+    pub seed: u64,
+    /// Physics integration step, s.
+    pub physics_step_s: f64,
+    pub pneumatics: PneumaticsConfig,
+    pub body: BodyConfig,
+    pub camera: CameraConfig,
+    pub scene: SceneConfig,
+}
+
+/// Valves (ISO 6358), chambers (ideal gas) and sensors (MPX5100DP).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PneumaticsConfig {
+    /// Regulated supply, gauge Pa.
+    pub supply_pressure_pa: f64,
+    pub atmosphere_pa: f64,
+    pub temperature_k: f64,
+    /// ISO 6358 sonic conductance C of one valve fully open, m^3/(s Pa).
+    pub valve_sonic_conductance: f64,
+    /// ISO 6358 critical pressure ratio b.
+    pub valve_critical_ratio: f64,
+    /// First-order lag of the valve spool, s.
+    pub valve_time_constant_s: f64,
+    /// Inflated volume of each chamber, m^3, in chamber order (backbone, sPAM 1-3).
+    pub chamber_volume_m3: [f64; 4],
+    /// Tubing and fittings: the volume left when a chamber is flat, m^3.
+    pub dead_volume_m3: f64,
+    /// A flat film tube fills most of its volume below this gauge pressure, Pa.
+    pub inflation_pressure_pa: f64,
+    /// MPX5100DP supply voltage, V.
+    pub sensor_supply_v: f64,
+    /// Sensor output noise, expressed in Pa (1 sigma).
+    pub sensor_noise_pa: f64,
+    pub adc_bits: u32,
+    pub adc_full_scale_v: f64,
+}
+
+/// The "truth" body: what the paper's model does not know.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BodyConfig {
+    /// First bending mode at nominal backbone pressure, Hz.
+    pub bending_frequency_hz: f64,
+    /// Axial mode, Hz.
+    pub axial_frequency_hz: f64,
+    pub damping_ratio: f64,
+    /// sPAM friction: tension rises this fraction while stretching and falls while returning (Fig. 8c).
+    pub hysteresis: f64,
+    /// Mounting errors of the sPAMs' angles, rad.
+    pub spam_angle_errors_rad: [f64; 3],
+    /// Manufacturing spread of the sPAMs' stiffness, as factors.
+    pub spam_stiffness_scale: [f64; 3],
+    /// The true backbone bending stiffness against the configured law, as a factor.
+    pub bending_stiffness_scale: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraConfig {
+    pub width: u32,
+    pub height: u32,
+    pub fps: f64,
+    /// Full field of view across the image width, rad (170 degrees for the paper's camera).
+    pub fov_rad: f64,
+}
+
+/// The room: world frame z up, robot base mounted on the wall x = 0 pointing along +x, with
+/// sPAM 1 (psi = 0) pulling the tip down.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneConfig {
+    /// Where the backbone starts, world m.
+    pub base_position_m: [f64; 3],
+    /// Room extent: [x_min, x_max, y_min, y_max, height], m.
+    pub room_m: [f64; 5],
+    /// Size of the floor's checker squares, m.
+    pub floor_tile_m: f64,
+    #[serde(default)]
+    pub tables: Vec<TableConfig>,
+    #[serde(default)]
+    pub boxes: Vec<BoxConfig>,
+    #[serde(default)]
+    pub targets: Vec<TargetConfig>,
+    #[serde(default)]
+    pub markers: Vec<MarkerConfig>,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TableConfig {
+    pub name: String,
+    /// Centre of the top face, m.
+    pub top_center_m: [f64; 3],
+    /// Extent in x and y, m.
+    pub size_m: [f64; 2],
+    pub color: [u8; 3],
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoxConfig {
+    pub name: String,
+    /// Centre of the bottom face, m (it drops onto whatever is below).
+    pub position_m: [f64; 3],
+    pub size_m: [f64; 3],
+    pub mass_kg: f64,
+    pub color: [u8; 3],
+}
+
+/// A coloured disc painted on a wall, for pointing at.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TargetConfig {
+    pub name: String,
+    /// Centre, m; it must lie on a wall.
+    pub position_m: [f64; 3],
+    pub radius_m: f64,
+    pub color: [u8; 3],
+}
+
+/// A coloured square painted on a table top or the floor: where to place a box.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MarkerConfig {
+    pub name: String,
+    pub position_m: [f64; 3],
+    pub size_m: f64,
+    pub color: [u8; 3],
+}
+
+fn positive(key: &str, v: f64) -> Result<(), ConfigError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigError::new(key, format!("must be a positive finite number (got {v})")))
+    }
+}
+
+impl SimConfig {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        positive("sim.physics_step_s", self.physics_step_s)?;
+        if self.physics_step_s > 0.002 {
+            return Err(ConfigError::new("sim.physics_step_s", "must be at most 0.002 s for the physics to stay stable"));
+        }
+        let p = &self.pneumatics;
+        positive("sim.pneumatics.supply_pressure_pa", p.supply_pressure_pa)?;
+        positive("sim.pneumatics.atmosphere_pa", p.atmosphere_pa)?;
+        positive("sim.pneumatics.temperature_k", p.temperature_k)?;
+        positive("sim.pneumatics.valve_sonic_conductance", p.valve_sonic_conductance)?;
+        if !(p.valve_critical_ratio > 0.0 && p.valve_critical_ratio < 1.0) {
+            return Err(ConfigError::new("sim.pneumatics.valve_critical_ratio", "must lie in (0, 1)"));
+        }
+        positive("sim.pneumatics.valve_time_constant_s", p.valve_time_constant_s)?;
+        for (i, v) in p.chamber_volume_m3.iter().enumerate() {
+            positive(&format!("sim.pneumatics.chamber_volume_m3[{i}]"), *v)?;
+        }
+        positive("sim.pneumatics.dead_volume_m3", p.dead_volume_m3)?;
+        positive("sim.pneumatics.inflation_pressure_pa", p.inflation_pressure_pa)?;
+        positive("sim.pneumatics.sensor_supply_v", p.sensor_supply_v)?;
+        if !(p.sensor_noise_pa.is_finite() && p.sensor_noise_pa >= 0.0) {
+            return Err(ConfigError::new("sim.pneumatics.sensor_noise_pa", "must be >= 0"));
+        }
+        if !(4..=24).contains(&p.adc_bits) {
+            return Err(ConfigError::new("sim.pneumatics.adc_bits", "must be within 4..=24"));
+        }
+        positive("sim.pneumatics.adc_full_scale_v", p.adc_full_scale_v)?;
+        let b = &self.body;
+        positive("sim.body.bending_frequency_hz", b.bending_frequency_hz)?;
+        positive("sim.body.axial_frequency_hz", b.axial_frequency_hz)?;
+        positive("sim.body.damping_ratio", b.damping_ratio)?;
+        if !(b.hysteresis.is_finite() && (0.0..0.5).contains(&b.hysteresis)) {
+            return Err(ConfigError::new("sim.body.hysteresis", "must lie in [0, 0.5)"));
+        }
+        for (i, s) in b.spam_stiffness_scale.iter().enumerate() {
+            positive(&format!("sim.body.spam_stiffness_scale[{i}]"), *s)?;
+        }
+        for (i, a) in b.spam_angle_errors_rad.iter().enumerate() {
+            if !(a.is_finite() && a.abs() < 0.5) {
+                return Err(ConfigError::new(format!("sim.body.spam_angle_errors_rad[{i}]"), "must be finite and under 0.5 rad"));
+            }
+        }
+        positive("sim.body.bending_stiffness_scale", b.bending_stiffness_scale)?;
+        let c = &self.camera;
+        if !(16..=4096).contains(&c.width) || !(16..=4096).contains(&c.height) {
+            return Err(ConfigError::new("sim.camera.width", "width and height must be within 16..=4096"));
+        }
+        positive("sim.camera.fps", c.fps)?;
+        if !(c.fov_rad > 0.1 && c.fov_rad < std::f64::consts::TAU * 0.5 * 1.2) {
+            return Err(ConfigError::new("sim.camera.fov_rad", "must lie in (0.1, 1.2 pi)"));
+        }
+        let s = &self.scene;
+        let [x0, x1, y0, y1, h] = s.room_m;
+        if !(x0 < x1 && y0 < y1 && h > 0.0) {
+            return Err(ConfigError::new("sim.scene.room_m", "must be [x_min, x_max, y_min, y_max, height] with min < max"));
+        }
+        let inside = |p: [f64; 3]| p[0] > x0 && p[0] < x1 && p[1] > y0 && p[1] < y1 && p[2] > 0.0 && p[2] < h;
+        let b = s.base_position_m;
+        let on_or_inside = b[0] >= x0 && b[0] <= x1 && b[1] >= y0 && b[1] <= y1 && b[2] >= 0.0 && b[2] <= h;
+        if !on_or_inside {
+            return Err(ConfigError::new("sim.scene.base_position_m", "must lie inside the room"));
+        }
+        positive("sim.scene.floor_tile_m", s.floor_tile_m)?;
+        for (i, b) in s.boxes.iter().enumerate() {
+            positive(&format!("sim.scene.boxes[{i}].mass_kg"), b.mass_kg)?;
+            if b.size_m.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+                return Err(ConfigError::new(format!("sim.scene.boxes[{i}].size_m"), "must be positive"));
+            }
+            if !inside(b.position_m) {
+                return Err(ConfigError::new(format!("sim.scene.boxes[{i}].position_m"), "must lie inside the room"));
+            }
+        }
+        for (i, t) in s.tables.iter().enumerate() {
+            if t.size_m.iter().any(|v| !(v.is_finite() && *v > 0.0)) || !inside(t.top_center_m) {
+                return Err(ConfigError::new(format!("sim.scene.tables[{i}]"), "needs a positive size and a top inside the room"));
+            }
+        }
+        for (i, t) in s.targets.iter().enumerate() {
+            positive(&format!("sim.scene.targets[{i}].radius_m"), t.radius_m)?;
+            let p = t.position_m;
+            let on_wall = [(p[0] - x0).abs(), (p[0] - x1).abs(), (p[1] - y0).abs(), (p[1] - y1).abs()].iter().any(|d| *d < 1e-6);
+            if !on_wall {
+                return Err(ConfigError::new(format!("sim.scene.targets[{i}].position_m"), "must lie on a wall (x or y at the room's bound)"));
+            }
+        }
+        for (i, m) in s.markers.iter().enumerate() {
+            positive(&format!("sim.scene.markers[{i}].size_m"), m.size_m)?;
+        }
+        let mut names: Vec<&str> = s.boxes.iter().map(|b| b.name.as_str()).chain(s.targets.iter().map(|t| t.name.as_str())).chain(s.markers.iter().map(|m| m.name.as_str())).chain(s.tables.iter().map(|t| t.name.as_str())).collect();
+        names.sort_unstable();
+        if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
+            return Err(ConfigError::new("sim.scene", format!("object name {:?} is used twice", w[0])));
+        }
+        Ok(())
+    }
+}

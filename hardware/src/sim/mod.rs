@@ -1,0 +1,343 @@
+//! The simulated robot behind the same traits as the real one: pneumatics, body, room, tip
+//! camera, gripper and injectable faults.
+//!
+//! Physics advances lazily to the clock's time, in fixed steps, whenever the rig is used: with a
+//! [`crate::rig::VirtualClock`] a run is deterministic for its seed and as fast as the CPU allows.
+
+pub mod body;
+pub mod camera;
+pub mod config;
+pub mod faults;
+pub mod pneumatics;
+pub mod scene;
+
+use crate::model::RobotModel;
+use crate::rig::{Camera, Chamber, Clock, Frame, Gripper, Pneumatics, PressureReading, RigError, ValveCommand};
+use body::{Body, TruthModel};
+use camera::{Fisheye, Renderer};
+use config::SimConfig;
+use faults::{ActiveFaults, Fault, Valve};
+use pneumatics::{mpx5100_pascals, mpx5100_volts, ChamberSim, SENSOR_VALID_RANGE};
+use rand::SeedableRng;
+use rand::Rng;
+use rand_distr::StandardNormal;
+use scene::{ObjectInfo, Scene, TipPose};
+use std::sync::{Arc, Mutex, MutexGuard};
+
+/// Something that happened in the simulated world, for the event log.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimEvent {
+    pub time_s: f64,
+    pub message: String,
+}
+
+/// The whole simulated world. Shared by the rig handles behind one mutex, held for microseconds.
+#[derive(Debug)]
+pub struct SimWorld {
+    pub config: SimConfig,
+    pub chambers: [ChamberSim; 4],
+    pub body: Body,
+    pub scene: Scene,
+    pub vacuum: bool,
+    pub faults: ActiveFaults,
+    /// Physics time, s.
+    pub time_s: f64,
+    /// Readings a stuck sensor keeps returning.
+    stuck: [Option<f64>; 4],
+    last_reading: [f64; 4],
+    rng: rand::rngs::StdRng,
+    /// Sensor noise, V (1 sigma).
+    noise_v: f64,
+    pub events: Vec<SimEvent>,
+    buckling_radius_m: f64,
+}
+
+impl SimWorld {
+    pub fn new(model: &RobotModel, config: &SimConfig) -> Self {
+        let p = &config.pneumatics;
+        let chambers = std::array::from_fn(|i| ChamberSim::new(p.chamber_volume_m3[i], p.atmosphere_pa));
+        // Noise in Pa maps to volts through the sensor's 0.009 Vs per kPa.
+        let sigma_v = p.sensor_noise_pa * 1e-3 * 0.009 * p.sensor_supply_v;
+        Self {
+            config: config.clone(),
+            chambers,
+            body: Body::new(TruthModel::new(model, &config.body)),
+            scene: Scene::new(&config.scene),
+            vacuum: false,
+            faults: ActiveFaults::default(),
+            time_s: 0.0,
+            stuck: [None; 4],
+            last_reading: [0.0; 4],
+            rng: rand::rngs::StdRng::seed_from_u64(config.seed),
+            noise_v: sigma_v.max(0.0),
+            events: Vec::new(),
+            buckling_radius_m: 0.5 * model.config.backbone.diameter_m,
+        }
+    }
+
+    /// True gauge pressures (backbone, sPAM 1-3), Pa.
+    pub fn true_pressures(&self) -> [f64; 4] {
+        std::array::from_fn(|i| self.chambers[i].gauge_pa(&self.config.pneumatics))
+    }
+
+    pub fn tip_pose(&self) -> TipPose {
+        TipPose::new(self.config.scene.base_position_m, self.body.state.bend, self.body.state.length_m)
+    }
+
+    /// The transverse buckling load of the inflated backbone, F = pi P R^3 / L (paper Section V).
+    pub fn buckling_load_n(&self) -> f64 {
+        let p = self.true_pressures()[0].max(0.0);
+        std::f64::consts::PI * p * self.buckling_radius_m.powi(3) / self.body.state.length_m.max(1e-3)
+    }
+
+    fn log(&mut self, message: String) {
+        self.events.push(SimEvent { time_s: self.time_s, message });
+    }
+
+    /// One physics step.
+    fn step(&mut self, dt: f64) {
+        for c in &mut self.chambers {
+            c.step(dt, &self.config.pneumatics);
+        }
+        let payload = self.scene.carried_mass_kg();
+        self.body.step(dt, self.true_pressures(), payload);
+        let pose = self.tip_pose();
+        if self.vacuum {
+            if let Some(name) = self.scene.try_grip(&pose) {
+                self.log(format!("gripper picked up {name}"));
+            }
+        }
+        let payload = self.scene.carried_mass_kg();
+        if payload > 0.0 && payload * body::G > self.buckling_load_n() {
+            if let Some(name) = self.scene.release() {
+                let load = self.buckling_load_n();
+                self.log(format!("backbone buckled under {name} ({:.2} N > {load:.2} N): load dropped", payload * body::G));
+            }
+        }
+        self.scene.step(dt, &pose);
+        self.time_s += dt;
+    }
+
+    /// Integrates up to time `t` in whole physics steps.
+    pub fn advance_to(&mut self, t: f64) {
+        let dt = self.config.physics_step_s;
+        // Bound the work of one call so that a stalled caller cannot make the next one hang.
+        let steps = (((t - self.time_s) / dt).floor().max(0.0) as u64).min((10.0 / dt) as u64);
+        for _ in 0..steps {
+            self.step(dt);
+        }
+    }
+
+    /// The sensor chain: transfer function, noise, ADC, then the faults.
+    pub fn read_sensors(&mut self) -> [PressureReading; 4] {
+        let p = self.config.pneumatics.clone();
+        let truth = self.true_pressures();
+        let levels = f64::from((1u32 << p.adc_bits) - 1);
+        std::array::from_fn(|i| {
+            let chamber = Chamber::ALL[i];
+            let z: f64 = self.rng.sample(StandardNormal);
+            let mut volts = mpx5100_volts(truth[i], p.sensor_supply_v) + self.noise_v * z;
+            let mut nan = false;
+            let mut offset = 0.0;
+            for f in self.faults.sensor(chamber) {
+                match *f {
+                    Fault::SensorOutOfRange { high, .. } => volts = if high { p.sensor_supply_v } else { 0.0 },
+                    Fault::SensorNan { .. } => nan = true,
+                    Fault::SensorOffset { offset_pa, .. } => offset += offset_pa,
+                    _ => {}
+                }
+            }
+            let code = (volts.clamp(0.0, p.adc_full_scale_v) / p.adc_full_scale_v * levels).round();
+            let measured_v = code / levels * p.adc_full_scale_v;
+            let fraction = measured_v / p.sensor_supply_v;
+            let valid = (SENSOR_VALID_RANGE.0..=SENSOR_VALID_RANGE.1).contains(&fraction);
+            let mut pa = mpx5100_pascals(measured_v, p.sensor_supply_v) + offset;
+            if let Some(held) = self.stuck[i] {
+                pa = held;
+            }
+            if nan {
+                pa = f64::NAN;
+            }
+            self.last_reading[i] = pa;
+            PressureReading { pressure_pa: pa, time_s: self.time_s, valid }
+        })
+    }
+
+    pub fn set_valves(&mut self, commands: &[ValveCommand; 4]) {
+        for (c, cmd) in self.chambers.iter_mut().zip(commands) {
+            c.commanded = cmd.clamped();
+        }
+    }
+
+    pub fn set_vacuum(&mut self, on: bool) {
+        if self.vacuum && !on {
+            if let Some(name) = self.scene.release() {
+                self.log(format!("gripper released {name}"));
+            }
+        }
+        self.vacuum = on;
+    }
+
+    pub fn inject(&mut self, fault: Fault) -> Result<(), String> {
+        fault.validate()?;
+        match fault {
+            Fault::ValveStuck { chamber, valve, opening } => {
+                let c = &mut self.chambers[chamber.index()];
+                match valve {
+                    Valve::Inlet => c.inlet_stuck = Some(opening),
+                    Valve::Exhaust => c.exhaust_stuck = Some(opening),
+                }
+            }
+            Fault::SensorStuck { chamber } => self.stuck[chamber.index()] = Some(self.last_reading[chamber.index()]),
+            Fault::Leak { chamber, fraction } => {
+                self.chambers[chamber.index()].leak_conductance = fraction * self.config.pneumatics.valve_sonic_conductance;
+            }
+            _ => {}
+        }
+        self.faults.list.push(fault);
+        self.log(format!("fault injected: {fault:?}"));
+        Ok(())
+    }
+
+    pub fn clear_faults(&mut self) {
+        for c in &mut self.chambers {
+            c.inlet_stuck = None;
+            c.exhaust_stuck = None;
+            c.leak_conductance = 0.0;
+        }
+        self.stuck = [None; 4];
+        self.faults.list.clear();
+        self.log("faults cleared".into());
+    }
+
+    /// Puts the body at rest in the truth model's equilibrium for these pressures, and the
+    /// chambers at them (for snapshots and for tests that start mid-task).
+    pub fn set_static(&mut self, pressures_pa: [f64; 4]) {
+        let atm = self.config.pneumatics.atmosphere_pa;
+        for (c, p) in self.chambers.iter_mut().zip(pressures_pa) {
+            c.pressure_abs = atm + p.max(0.0);
+        }
+        let spam = [pressures_pa[1], pressures_pa[2], pressures_pa[3]];
+        self.body.state = self.body.truth.equilibrium(spam, pressures_pa[0], self.scene.carried_mass_kg());
+    }
+}
+
+/// A handle on the shared world, cheap to clone: the rig side, the camera side and the API each hold one.
+#[derive(Debug, Clone)]
+pub struct SimHandle {
+    world: Arc<Mutex<SimWorld>>,
+    clock: Arc<dyn ClockDebug>,
+}
+
+/// A clock that can also be printed (for `Debug` on the handles).
+pub trait ClockDebug: Clock + std::fmt::Debug {}
+impl<T: Clock + std::fmt::Debug> ClockDebug for T {}
+
+impl SimHandle {
+    pub fn new(model: &RobotModel, config: &SimConfig, clock: Arc<dyn ClockDebug>) -> Self {
+        Self { world: Arc::new(Mutex::new(SimWorld::new(model, config))), clock }
+    }
+
+    /// The world, brought up to the clock's time. A poisoned lock (a panic elsewhere) still
+    /// yields the world: the simulation state stays usable for venting.
+    pub fn lock(&self) -> MutexGuard<'_, SimWorld> {
+        let mut w = self.world.lock().unwrap_or_else(|e| e.into_inner());
+        w.advance_to(self.clock.now_s());
+        w
+    }
+
+    pub fn clock(&self) -> &Arc<dyn ClockDebug> {
+        &self.clock
+    }
+
+    /// Objects with their pixels in the current view.
+    pub fn objects(&self, lens: &Fisheye) -> Vec<ObjectInfo> {
+        let w = self.lock();
+        let pose = w.tip_pose();
+        w.scene.objects(|p| lens.project_world(&pose, p))
+    }
+
+    pub fn camera(&self) -> SimCamera {
+        let c = self.lock().config.camera.clone();
+        SimCamera { sim: self.clone(), renderer: Renderer::new(Fisheye::new(c.width, c.height, c.fov_rad)), fps: c.fps, last_tick: None, seq: 0, last_frame_s: 0.0 }
+    }
+}
+
+impl Pneumatics for SimHandle {
+    fn read_pressures(&mut self) -> Result<[PressureReading; 4], RigError> {
+        Ok(self.lock().read_sensors())
+    }
+
+    fn write_valves(&mut self, commands: &[ValveCommand; 4]) -> Result<(), RigError> {
+        self.lock().set_valves(commands);
+        Ok(())
+    }
+}
+
+impl Gripper for SimHandle {
+    fn set_vacuum(&mut self, on: bool) -> Result<(), RigError> {
+        self.lock().set_vacuum(on);
+        Ok(())
+    }
+
+    fn holding(&self) -> Option<bool> {
+        Some(self.lock().scene.holding())
+    }
+}
+
+/// The simulated tip camera: a new frame at each 1/fps tick of the clock, rendered from the
+/// body's pose at that moment.
+#[derive(Debug)]
+pub struct SimCamera {
+    sim: SimHandle,
+    pub renderer: Renderer,
+    fps: f64,
+    last_tick: Option<u64>,
+    seq: u64,
+    last_frame_s: f64,
+}
+
+/// How long a camera may deliver nothing before `grab` reports a timeout, s.
+pub const CAMERA_TIMEOUT_S: f64 = 0.5;
+
+impl Camera for SimCamera {
+    fn size(&self) -> (u32, u32) {
+        (self.renderer.lens.width, self.renderer.lens.height)
+    }
+
+    fn fps(&self) -> f64 {
+        self.fps
+    }
+
+    fn grab(&mut self, frame: &mut Frame) -> Result<bool, RigError> {
+        let now = self.sim.clock.now_s();
+        // A hair of tolerance, so that advancing a clock by exactly 1/fps always makes a new tick.
+        let tick = (now * self.fps + 1e-6).floor() as u64;
+        if self.last_tick == Some(tick) {
+            return Ok(false);
+        }
+        // Copy what the renderer needs and let go of the world before rendering.
+        let (scene, pose, time, frozen, dropped) = {
+            let w = self.sim.lock();
+            (w.scene.clone(), w.tip_pose(), w.time_s, w.faults.camera_frozen(), w.faults.camera_dropped())
+        };
+        if dropped {
+            if now - self.last_frame_s > CAMERA_TIMEOUT_S {
+                return Err(RigError::CameraTimeout { timeout_s: CAMERA_TIMEOUT_S });
+            }
+            return Ok(false);
+        }
+        self.last_tick = Some(tick);
+        let (w, h) = self.size();
+        if !(frozen && frame.rgb.len() == (w * h * 3) as usize) {
+            self.renderer.render(&scene, &pose, &mut frame.rgb);
+        }
+        self.seq += 1;
+        self.last_frame_s = now;
+        frame.seq = self.seq;
+        frame.time_s = time;
+        frame.width = w;
+        frame.height = h;
+        Ok(true)
+    }
+}

@@ -1,0 +1,223 @@
+//! The simulated room: textured floor and walls, targets painted on the walls, tables, boxes
+//! that the gripper can carry, and place markers; and the poses that tie the robot into it.
+//!
+//! World frame: z up. The robot's base is on the wall x = x_min, its backbone pointing along
+//! world +x when straight, with robot x (sPAM 1's side) pointing down and robot y along world y.
+
+use super::config::{SceneConfig, TargetConfig};
+use crate::model::kinematics::tip_from_arc;
+use nalgebra::{Matrix3, Vector3};
+
+/// World from robot-base rotation: columns are the robot's axes in world coordinates.
+pub fn world_from_robot() -> Matrix3<f64> {
+    Matrix3::new(0.0, 0.0, 1.0, 0.0, 1.0, 0.0, -1.0, 0.0, 0.0)
+}
+
+/// The tip frame's rotation in the robot frame for a constant-curvature arc with bending vector
+/// `w`: a rotation by theta about (-sin phi, cos phi, 0), which turns z toward the bend.
+pub fn robot_from_tip(bend: [f64; 2]) -> Matrix3<f64> {
+    let theta = bend[0].hypot(bend[1]);
+    if theta < 1e-12 {
+        return Matrix3::identity();
+    }
+    let axis = Vector3::new(-bend[1] / theta, bend[0] / theta, 0.0);
+    nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_unchecked(axis), theta).into_inner()
+}
+
+/// Tip camera axes in the tip frame: image x right = -tip y, image y down = tip x (down when
+/// straight), optical axis = tip z.
+pub fn tip_from_camera() -> Matrix3<f64> {
+    Matrix3::new(0.0, 1.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+}
+
+/// Where the tip and its camera are in the world.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TipPose {
+    pub position_world: Vector3<f64>,
+    pub world_from_tip: Matrix3<f64>,
+    pub world_from_camera: Matrix3<f64>,
+}
+
+impl TipPose {
+    pub fn new(base_world: [f64; 3], bend: [f64; 2], length_m: f64) -> Self {
+        let tip = tip_from_arc(bend, length_m);
+        let wr = world_from_robot();
+        let position_world = Vector3::from(base_world) + wr * Vector3::from(tip);
+        let world_from_tip = wr * robot_from_tip(bend);
+        Self { position_world, world_from_tip, world_from_camera: world_from_tip * tip_from_camera() }
+    }
+}
+
+/// An axis-aligned solid: min and max corners, and a flat colour.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Solid {
+    pub min: Vector3<f64>,
+    pub max: Vector3<f64>,
+    pub color: [u8; 3],
+}
+
+/// A box the gripper can carry.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneBox {
+    pub name: String,
+    /// Centre of the bottom face.
+    pub position: Vector3<f64>,
+    pub size: Vector3<f64>,
+    pub mass_kg: f64,
+    pub color: [u8; 3],
+    /// Downward speed while falling, m/s.
+    pub fall_speed: f64,
+    /// Offset of the box's bottom centre from the tip, world frame, while carried.
+    pub carried_offset: Option<Vector3<f64>>,
+}
+
+impl SceneBox {
+    pub fn solid(&self) -> Solid {
+        let half = Vector3::new(0.5 * self.size[0], 0.5 * self.size[1], 0.0);
+        Solid { min: self.position - half, max: self.position + half + Vector3::new(0.0, 0.0, self.size[2]), color: self.color }
+    }
+
+    pub fn top_center(&self) -> Vector3<f64> {
+        self.position + Vector3::new(0.0, 0.0, self.size[2])
+    }
+}
+
+/// The whole room, mutable only in its boxes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scene {
+    pub config: SceneConfig,
+    pub tables: Vec<Solid>,
+    pub boxes: Vec<SceneBox>,
+}
+
+/// An object as `GET /api/sim/objects` reports it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ObjectInfo {
+    pub name: String,
+    pub kind: &'static str,
+    pub position_m: [f64; 3],
+    pub pixel: Option<[f64; 2]>,
+}
+
+/// How close (m) the gripper must come to a box's top face to seal on it.
+pub const GRIP_DISTANCE_M: f64 = 0.015;
+
+impl Scene {
+    pub fn new(config: &SceneConfig) -> Self {
+        let tables = config
+            .tables
+            .iter()
+            .map(|t| {
+                let c = Vector3::from(t.top_center_m);
+                Solid {
+                    min: Vector3::new(c[0] - 0.5 * t.size_m[0], c[1] - 0.5 * t.size_m[1], 0.0),
+                    max: Vector3::new(c[0] + 0.5 * t.size_m[0], c[1] + 0.5 * t.size_m[1], c[2]),
+                    color: t.color,
+                }
+            })
+            .collect();
+        let mut scene = Self { config: config.clone(), tables, boxes: Vec::new() };
+        scene.boxes = config
+            .boxes
+            .iter()
+            .map(|b| SceneBox {
+                name: b.name.clone(),
+                position: Vector3::from(b.position_m),
+                size: Vector3::from(b.size_m),
+                mass_kg: b.mass_kg,
+                color: b.color,
+                fall_speed: 0.0,
+                carried_offset: None,
+            })
+            .collect();
+        // Settle every box onto its support.
+        for i in 0..scene.boxes.len() {
+            let z = scene.support_height(i);
+            scene.boxes[i].position[2] = z;
+        }
+        scene
+    }
+
+    /// The height of the highest surface under box `i`'s centre (tables, other boxes, floor).
+    pub fn support_height(&self, i: usize) -> f64 {
+        let b = &self.boxes[i];
+        let (x, y, z) = (b.position[0], b.position[1], b.position[2]);
+        let under = |s: &Solid| x >= s.min[0] && x <= s.max[0] && y >= s.min[1] && y <= s.max[1] && s.max[2] <= z + 1e-9;
+        let tables = self.tables.iter().filter(|s| under(s)).map(|s| s.max[2]);
+        let boxes = self.boxes.iter().enumerate().filter(|(j, o)| *j != i && o.carried_offset.is_none()).map(|(_, o)| o.solid()).filter(|s| under(s)).map(|s| s.max[2]);
+        tables.chain(boxes).fold(0.0, f64::max)
+    }
+
+    pub fn carried_mass_kg(&self) -> f64 {
+        self.boxes.iter().filter(|b| b.carried_offset.is_some()).map(|b| b.mass_kg).sum()
+    }
+
+    pub fn holding(&self) -> bool {
+        self.boxes.iter().any(|b| b.carried_offset.is_some())
+    }
+
+    /// With the vacuum on and nothing held, seals onto a box whose top face the tip touches.
+    pub fn try_grip(&mut self, tip: &TipPose) -> Option<String> {
+        if self.holding() {
+            return None;
+        }
+        let p = tip.position_world;
+        let b = self.boxes.iter_mut().find(|b| {
+            let top = b.top_center();
+            (p[0] - top[0]).abs() <= 0.5 * b.size[0] && (p[1] - top[1]).abs() <= 0.5 * b.size[1] && (p[2] - top[2]).abs() <= GRIP_DISTANCE_M
+        })?;
+        b.carried_offset = Some(b.position - p);
+        b.fall_speed = 0.0;
+        Some(b.name.clone())
+    }
+
+    /// Lets go of whatever is held; it then falls to the surface below. Returns its name.
+    pub fn release(&mut self) -> Option<String> {
+        let b = self.boxes.iter_mut().find(|b| b.carried_offset.is_some())?;
+        b.carried_offset = None;
+        Some(b.name.clone())
+    }
+
+    /// Moves carried boxes with the tip and lets free ones fall under gravity.
+    pub fn step(&mut self, dt: f64, tip: &TipPose) {
+        for i in 0..self.boxes.len() {
+            if let Some(offset) = self.boxes[i].carried_offset {
+                self.boxes[i].position = tip.position_world + offset;
+                continue;
+            }
+            let support = self.support_height(i);
+            let b = &mut self.boxes[i];
+            if b.position[2] > support + 1e-9 {
+                b.fall_speed += super::body::G * dt;
+                b.position[2] = (b.position[2] - b.fall_speed * dt).max(support);
+            } else {
+                b.position[2] = support;
+                b.fall_speed = 0.0;
+            }
+        }
+    }
+
+    /// Every named object, with its pixel in the camera (if it is in view).
+    pub fn objects(&self, project: impl Fn(Vector3<f64>) -> Option<[f64; 2]>) -> Vec<ObjectInfo> {
+        let info = |name: &str, kind: &'static str, p: Vector3<f64>| ObjectInfo { name: name.to_string(), kind, position_m: [p[0], p[1], p[2]], pixel: project(p) };
+        let mut out = Vec::new();
+        for b in &self.boxes {
+            out.push(info(&b.name, "box", b.top_center()));
+        }
+        for t in &self.config.targets {
+            out.push(info(&t.name, "target", Vector3::from(t.position_m)));
+        }
+        for m in &self.config.markers {
+            out.push(info(&m.name, "marker", Vector3::from(m.position_m)));
+        }
+        for (t, solid) in self.config.tables.iter().zip(&self.tables) {
+            let c = 0.5 * (solid.min + solid.max);
+            out.push(info(&t.name, "table", Vector3::new(c[0], c[1], solid.max[2])));
+        }
+        out
+    }
+
+    pub fn target(&self, name: &str) -> Option<&TargetConfig> {
+        self.config.targets.iter().find(|t| t.name == name)
+    }
+}

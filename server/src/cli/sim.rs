@@ -1,0 +1,73 @@
+//! `softarm sim ...`: the simulated robot from the command line.
+
+use super::{parse_finite, parse_floats};
+use anyhow::{bail, Context};
+use clap::{Args, Subcommand};
+use softarm_hardware::model::RobotModel;
+use softarm_hardware::rig::{Camera, Frame, VirtualClock};
+use softarm_hardware::sim::SimHandle;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Subcommand)]
+pub enum SimCommand {
+    /// Render the tip camera's view with the arm at rest at these pressures.
+    Snapshot(SnapshotArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct SnapshotArgs {
+    /// sPAM gauge pressures P1,P2,P3 in Pa.
+    #[arg(long, value_name = "P1,P2,P3", allow_hyphen_values = true, value_parser = parse_floats::<3>)]
+    pub pressures: [f64; 3],
+    /// Backbone gauge pressure, Pa (default: nominal).
+    #[arg(long, value_name = "P", allow_hyphen_values = true, value_parser = parse_finite)]
+    pub backbone: Option<f64>,
+    /// The PNG file to write.
+    #[arg(long, value_name = "FILE.png")]
+    pub out: PathBuf,
+}
+
+pub fn run(config_files: &[PathBuf], command: SimCommand) -> anyhow::Result<()> {
+    match command {
+        SimCommand::Snapshot(args) => snapshot(config_files, &args),
+    }
+}
+
+/// Writes 8-bit RGB pixels as a PNG.
+pub fn write_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> anyhow::Result<()> {
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).with_context(|| format!("cannot create {}", parent.display()))?;
+    }
+    let file = std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?;
+    let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), width, height);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    let mut writer = encoder.write_header().context("png header")?;
+    writer.write_image_data(rgb).context("png data")?;
+    Ok(())
+}
+
+fn snapshot(config_files: &[PathBuf], args: &SnapshotArgs) -> anyhow::Result<()> {
+    let config = crate::config::load(config_files)?;
+    let model = RobotModel::new(&config.robot)?;
+    let backbone = args.backbone.unwrap_or(model.nominal_backbone_pa());
+    if !(0.0..=model.max_backbone_pa()).contains(&backbone) {
+        bail!("--backbone must lie within 0..={} Pa (got {backbone})", model.max_backbone_pa());
+    }
+    if let Some(p) = args.pressures.iter().find(|p| !(0.0..=model.max_spam_pa()).contains(*p)) {
+        bail!("sPAM pressures must lie within 0..={} Pa (got {p})", model.max_spam_pa());
+    }
+    let sim = SimHandle::new(&model, &config.sim, VirtualClock::new());
+    let [p1, p2, p3] = args.pressures;
+    let tip = {
+        let mut world = sim.lock();
+        world.set_static([backbone, p1, p2, p3]);
+        world.tip_pose().position_world
+    };
+    let mut camera = sim.camera();
+    let mut frame = Frame::default();
+    camera.grab(&mut frame)?;
+    write_png(&args.out, frame.width, frame.height, &frame.rgb)?;
+    println!("wrote {} ({}x{}); tip at ({:.3}, {:.3}, {:.3}) m in the room", args.out.display(), frame.width, frame.height, tip[0], tip[1], tip[2]);
+    Ok(())
+}
