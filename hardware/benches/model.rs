@@ -3,8 +3,8 @@
 //! Run: `cargo bench -p softarm-hardware --bench model`. The same-run comparison against scipy's
 //! fsolve is `python3 benches/compare_scipy.py` (see the README).
 //!
-//! Past results on the 2-core dev machine (2026-12-13): fk ~0.5 us per solve; identification
-//! ~25 ms for 50 samples.
+//! Past results on the 2-core dev machine (2026-12-13): fk 198 ns per random solve, 167 ns
+//! straight; identification 5.2 ms for 50 samples. Same run, scipy fsolve: 97.9 us (479x).
 #![allow(clippy::unwrap_used, missing_docs)]
 
 #[path = "../tests/common/mod.rs"]

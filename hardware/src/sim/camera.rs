@@ -112,6 +112,7 @@ impl Renderer {
         let smin: Vec<[f32; 3]> = solids.iter().map(|s| [s.min[0] as f32, s.min[1] as f32, s.min[2] as f32]).collect();
         let smax: Vec<[f32; 3]> = solids.iter().map(|s| [s.max[0] as f32, s.max[1] as f32, s.max[2] as f32]).collect();
         let tile = cfg.floor_tile_m as f32;
+        let paint = Paint::new(scene);
         for (i, ray) in self.rays.iter().enumerate() {
             let out = &mut rgb[3 * i..3 * i + 3];
             if ray[0].is_nan() {
@@ -163,17 +164,17 @@ impl Renderer {
             let color = match hit {
                 Hit::Room { axis: 2, positive: true } => {
                     // Floor: a checkerboard, with place markers painted on it.
-                    marker_color(scene, p).unwrap_or_else(|| {
+                    paint.marker(p).unwrap_or_else(|| {
                         let parity = ((p[0] / tile).floor() as i64 + (p[1] / tile).floor() as i64) & 1;
                         if parity == 0 { [150, 150, 145] } else { [95, 95, 100] }
                     })
                 }
                 Hit::Room { axis: 2, positive: false } => [210, 210, 215],
-                Hit::Room { axis, .. } => wall_color(scene, axis, p),
+                Hit::Room { axis, .. } => paint.wall(axis, p),
                 Hit::Solid { index, axis, positive } => {
                     let on_top = axis == 2 && positive;
                     if on_top && index < scene.tables.len() {
-                        marker_color(scene, p).unwrap_or(solids[index].color)
+                        paint.marker(p).unwrap_or(solids[index].color)
                     } else {
                         solids[index].color
                     }
@@ -187,42 +188,59 @@ impl Renderer {
     }
 }
 
-/// A place marker's colour if `p` (on a horizontal surface) lies on one.
-fn marker_color(scene: &Scene, p: [f32; 3]) -> Option<[u8; 3]> {
-    scene.config.markers.iter().find_map(|m| {
-        let half = 0.5 * m.size_m as f32;
-        let inside = (p[0] - m.position_m[0] as f32).abs() < half && (p[1] - m.position_m[1] as f32).abs() < half && (p[2] - m.position_m[2] as f32).abs() < 0.01;
-        inside.then_some(m.color)
-    })
+/// The painted detail of a frame (targets, markers), converted once per frame.
+struct Paint {
+    /// Centre, squared radius, squared ring radius, colour.
+    targets: Vec<([f32; 3], f32, f32, [u8; 3])>,
+    /// Centre, half size, colour.
+    markers: Vec<([f32; 3], f32, [u8; 3])>,
 }
 
-/// Walls: a brick-like pattern (texture for the tracker and phase correlation), with targets.
-fn wall_color(scene: &Scene, axis: usize, p: [f32; 3]) -> [u8; 3] {
-    for t in &scene.config.targets {
-        let c = t.position_m;
-        let on_this_wall = if axis == 0 { (p[0] - c[0] as f32).abs() < 1e-3 } else { (p[1] - c[1] as f32).abs() < 1e-3 };
-        if on_this_wall {
-            let d2 = (p[0] - c[0] as f32).powi(2) + (p[1] - c[1] as f32).powi(2) + (p[2] - c[2] as f32).powi(2);
-            let r = t.radius_m as f32;
-            if d2 < r * r {
-                return t.color;
-            }
-            // A thin white ring makes the target stand out from the wall.
-            if d2 < (1.25 * r) * (1.25 * r) {
-                return [240, 240, 240];
-            }
+impl Paint {
+    fn new(scene: &Scene) -> Self {
+        let f = |p: [f64; 3]| [p[0] as f32, p[1] as f32, p[2] as f32];
+        Self {
+            targets: scene.config.targets.iter().map(|t| {
+                let r = t.radius_m as f32;
+                (f(t.position_m), r * r, 1.5625 * r * r, t.color)
+            }).collect(),
+            markers: scene.config.markers.iter().map(|m| (f(m.position_m), 0.5 * m.size_m as f32, m.color)).collect(),
         }
     }
-    let along = if axis == 0 { p[1] } else { p[0] };
-    let row = (p[2] / 0.15).floor();
-    let offset = if (row as i64) & 1 == 0 { 0.0 } else { 0.15 };
-    let mortar = (p[2] / 0.15).fract() < 0.06 || ((along + offset) / 0.3).rem_euclid(1.0) < 0.03;
-    if mortar {
-        [120, 110, 100]
-    } else {
+
+    /// A place marker's colour if `p` (on a horizontal surface) lies on one.
+    fn marker(&self, p: [f32; 3]) -> Option<[u8; 3]> {
+        self.markers.iter().find_map(|(c, half, color)| {
+            let inside = (p[0] - c[0]).abs() < *half && (p[1] - c[1]).abs() < *half && (p[2] - c[2]).abs() < 0.01;
+            inside.then_some(*color)
+        })
+    }
+
+    /// Walls: a brick-like pattern (texture for the tracker and phase correlation), with targets
+    /// ringed in white.
+    fn wall(&self, axis: usize, p: [f32; 3]) -> [u8; 3] {
+        for (c, r2, ring2, color) in &self.targets {
+            if (p[axis] - c[axis]).abs() < 1e-3 {
+                let d2 = (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2);
+                if d2 < *r2 {
+                    return *color;
+                }
+                if d2 < *ring2 {
+                    return [240, 240, 240];
+                }
+            }
+        }
+        let along = if axis == 0 { p[1] } else { p[0] };
+        let rows = p[2] / 0.15;
+        let row = rows.floor();
+        let offset = if (row as i64) & 1 == 0 { 0.0 } else { 0.15 };
+        let cols = (along + offset) / 0.3;
+        let col = cols.floor();
+        if rows - row < 0.06 || cols - col < 0.03 {
+            return [120, 110, 100];
+        }
         // Slight per-brick variation.
-        let brick = ((along + offset) / 0.3).floor() as i64 * 31 + row as i64 * 17;
-        let v = (brick.rem_euclid(7)) as u8 * 4;
+        let v = ((col as i64 * 31 + row as i64 * 17).rem_euclid(7)) as u8 * 4;
         [178 + v, 150 + v / 2, 120]
     }
 }

@@ -78,6 +78,8 @@ pub enum ModelCommand {
 pub enum BenchCommand {
     /// Time one forward-kinematics solve (compare with benches/compare_scipy.py).
     Fk(bench::FkBenchArgs),
+    /// Simulator: render time per frame, headless lockstep speed, sPAM fill and vent times.
+    Sim(bench::SimBenchArgs),
 }
 
 /// Parses a comma-separated list of exactly N finite numbers.
@@ -104,6 +106,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Serve(args) => serve::run(&cli.config, args),
         Command::Model(command) => model::run(&cli.config, command),
         Command::Bench(BenchCommand::Fk(args)) => bench::fk(&cli.config, &args),
+        Command::Bench(BenchCommand::Sim(args)) => bench::sim(&cli.config, &args),
         Command::Sim(command) => sim::run(&cli.config, command),
         Command::Doctor => doctor::run(&cli.config),
     }
