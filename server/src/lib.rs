@@ -6,3 +6,6 @@
 pub mod api;
 pub mod cli;
 pub mod config;
+pub mod control;
+pub mod record;
+pub mod vision;

@@ -1,16 +1,26 @@
-//! The HTTP side of the console: routes, static files and graceful shutdown.
+//! The HTTP side of the console: routes, auth, static files and graceful shutdown.
 //!
-//! For now the console serves the web page and `GET /api/health`; the rest of
-//! ../shared/CONTRACT.md's routes arrive with the control core and console issues.
+//! Routes so far (../shared/CONTRACT.md): `GET /api/health`, `GET /api/state`,
+//! `PUT /api/setpoints`, `GET /api/diagnostics`, `POST /api/estop`, `POST /api/reset`. Every
+//! route but health needs `Authorization: Bearer TOKEN`; every client mistake is a 4xx with
+//! `{"error": {"code", "message"}}`.
 
-use anyhow::Context;
-use axum::http::StatusCode;
+use crate::control::{fault_list, ControlState, Mode, ResetOutcome, Setpoints, Shared, Source};
+use crate::record::RecorderInputs;
+use axum::extract::rejection::JsonRejection;
+use axum::extract::{Request, State};
+use axum::http::{header, StatusCode};
+use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
-use axum::routing::get;
+use axum::routing::{get, post, put};
 use axum::{Json, Router};
-use serde_json::json;
+use serde::Deserialize;
+use serde_json::{json, Value};
 use std::net::SocketAddr;
 use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::Duration;
 use tower_http::services::ServeDir;
 
 /// What `serve` needs to start.
@@ -22,6 +32,39 @@ pub struct ServeOptions {
     pub backend: &'static str,
 }
 
+/// Everything the handlers share.
+#[derive(Debug, Clone)]
+pub struct AppState {
+    pub shared: Arc<Shared>,
+    pub recorder: Option<RecorderInputs>,
+    pub token: Arc<str>,
+    pub backend: &'static str,
+    /// Limits: backbone and sPAM maximum pressures, Pa.
+    pub max_backbone_pa: f64,
+    pub max_spam_pa: f64,
+    pub camera: CameraInfo,
+}
+
+/// The camera's size and measured rate, for the state object and diagnostics.
+#[derive(Debug, Clone)]
+pub struct CameraInfo {
+    pub width: u32,
+    pub height: u32,
+    pub frames: Arc<std::sync::atomic::AtomicU64>,
+    pub started: std::time::Instant,
+}
+
+impl CameraInfo {
+    pub fn fps(&self) -> f64 {
+        let s = self.started.elapsed().as_secs_f64();
+        if s > 0.0 {
+            self.frames.load(Ordering::Relaxed) as f64 / s
+        } else {
+            0.0
+        }
+    }
+}
+
 /// A client mistake, answered as `{"error": {"code", "message"}}`.
 #[derive(Debug, Clone)]
 pub struct ApiError {
@@ -30,26 +73,191 @@ pub struct ApiError {
     pub message: String,
 }
 
+impl ApiError {
+    pub fn new(status: StatusCode, code: &'static str, message: impl Into<String>) -> Self {
+        Self { status, code, message: message.into() }
+    }
+}
+
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         (self.status, Json(json!({"error": {"code": self.code, "message": self.message}}))).into_response()
     }
 }
 
+impl From<JsonRejection> for ApiError {
+    fn from(r: JsonRejection) -> Self {
+        let code = match &r {
+            JsonRejection::JsonSyntaxError(_) => "bad_json",
+            JsonRejection::MissingJsonContentType(_) => "not_json",
+            JsonRejection::JsonDataError(_) => "invalid_body",
+            _ => "bad_request",
+        };
+        ApiError::new(r.status(), code, r.body_text())
+    }
+}
+
 async fn not_found(uri: axum::http::Uri) -> ApiError {
-    ApiError { status: StatusCode::NOT_FOUND, code: "not_found", message: format!("no route {}", uri.path()) }
+    ApiError::new(StatusCode::NOT_FOUND, "not_found", format!("no route {}", uri.path()))
+}
+
+async fn require_token(State(app): State<AppState>, request: Request, next: Next) -> Response {
+    let given = request.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer "));
+    if given.is_some_and(|t| constant_time_eq(t.as_bytes(), app.token.as_bytes())) {
+        next.run(request).await
+    } else {
+        ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", "missing or wrong bearer token").into_response()
+    }
+}
+
+fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+/// The contract's state object.
+pub fn state_json(s: &ControlState, app: &AppState) -> Value {
+    json!({
+        "time_s": s.time_s,
+        "mode": s.mode,
+        "pressure_pa": {"backbone": s.pressure_pa[0], "spam": [s.pressure_pa[1], s.pressure_pa[2], s.pressure_pa[3]]},
+        "setpoint_pa": {"backbone": s.setpoint_pa[0], "spam": [s.setpoint_pa[1], s.setpoint_pa[2], s.setpoint_pa[3]]},
+        "tip_m": s.tip_m,
+        "servo": {"state": "idle", "target_px": null, "error_px": null},
+        "gripper": {"vacuum": s.vacuum, "holding": s.holding},
+        "faults": fault_list(s).map(|f| json!({"code": f.code.code(), "message": f.code.message(), "since_s": f.since_s})).collect::<Vec<_>>(),
+        "camera": {"width": app.camera.width, "height": app.camera.height, "fps": app.camera.fps()},
+    })
+}
+
+fn current(app: &AppState) -> Result<ControlState, ApiError> {
+    app.shared.state.load().ok_or_else(|| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "starting", "the control loop has not run yet"))
+}
+
+async fn get_state(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+    Ok(Json(state_json(&current(&app)?, &app)))
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SetpointsBody {
+    backbone_pa: Option<f64>,
+    spam_pa: Option<[f64; 3]>,
+}
+
+fn check_limit(name: &str, value: f64, max: f64) -> Result<(), ApiError> {
+    if value.is_finite() && (0.0..=max).contains(&value) {
+        Ok(())
+    } else {
+        Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "out_of_range", format!("{name} must lie within 0..={max} Pa (got {value})")))
+    }
+}
+
+async fn put_setpoints(State(app): State<AppState>, body: Result<Json<SetpointsBody>, JsonRejection>) -> Result<Json<Value>, ApiError> {
+    let Json(body) = body?;
+    if let Some(b) = body.backbone_pa {
+        check_limit("backbone_pa", b, app.max_backbone_pa)?;
+    }
+    if let Some(s) = body.spam_pa {
+        for (i, p) in s.iter().enumerate() {
+            check_limit(&format!("spam_pa[{i}]"), *p, app.max_spam_pa)?;
+        }
+    }
+    let (mut sp, _) = app.shared.setpoints.load();
+    if let Some(b) = body.backbone_pa {
+        sp.backbone_pa = b;
+    }
+    if let Some(s) = body.spam_pa {
+        sp.spam_pa = s;
+    }
+    app.shared.setpoints.store((sp, Source::Manual));
+    if let Some(r) = &app.recorder {
+        r.event(app.shared.state.load().map_or(0.0, |s| s.time_s), "INFO", format!("setpoints: backbone {:.0} Pa, sPAMs {:.0?} Pa", sp.backbone_pa, sp.spam_pa));
+    }
+    Ok(Json(json!({"backbone_pa": sp.backbone_pa, "spam_pa": sp.spam_pa})))
+}
+
+/// Waits (briefly) for the loop to show a state that satisfies `done`.
+async fn wait_for(app: &AppState, done: impl Fn(&ControlState) -> bool) -> Option<ControlState> {
+    for _ in 0..200 {
+        if let Some(s) = app.shared.state.load().filter(|s| done(s)) {
+            return Some(s);
+        }
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+    None
+}
+
+async fn post_estop(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+    app.shared.estop.store(true, Ordering::Release);
+    if let Some(r) = &app.recorder {
+        r.event(app.shared.state.load().map_or(0.0, |s| s.time_s), "WARN", "e-stop pressed: all chambers vented");
+    }
+    let s = wait_for(&app, |s| s.mode == Mode::Estop).await;
+    Ok(Json(json!({"mode": s.map_or(Mode::Estop, |s| s.mode)})))
+}
+
+async fn post_reset(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+    let id = app.shared.reset_request.fetch_add(1, Ordering::AcqRel) + 1;
+    for _ in 0..500 {
+        let (answered, outcome) = app.shared.reset_answer.load();
+        if answered == id {
+            return match outcome {
+                ResetOutcome::Done => {
+                    // Manual control resumes from the pressures the arm has now.
+                    if let Some(r) = &app.recorder {
+                        r.event(app.shared.state.load().map_or(0.0, |s| s.time_s), "INFO", "reset: latches released");
+                    }
+                    let s = wait_for(&app, |s| s.mode != Mode::Estop && s.mode != Mode::Fault).await;
+                    Ok(Json(json!({"mode": s.map_or(Mode::Manual, |s| s.mode)})))
+                }
+                ResetOutcome::Refused(code) => Err(ApiError::new(StatusCode::CONFLICT, "fault_persists", format!("cannot reset while {} persists: {}", code.code(), code.message()))),
+                ResetOutcome::Pending => continue,
+            };
+        }
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+    Err(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "loop_unresponsive", "the control loop did not answer the reset"))
+}
+
+async fn get_diagnostics(State(app): State<AppState>) -> Json<Value> {
+    let st = app.shared.stats.load();
+    let span = st.last_s - st.started_s;
+    let rate = if span > 0.0 && st.cycles > 1 { (st.cycles - 1) as f64 / span } else { 0.0 };
+    Json(json!({
+        "loop": {
+            "rate_hz": rate,
+            "lateness_us": st.lateness_us.summary(),
+            "compute_us": st.compute_us.summary(),
+            "overruns": st.overruns,
+            "cycles": st.cycles,
+            "dropped_samples": app.shared.dropped_samples.load(Ordering::Relaxed),
+        },
+        "camera": {"fps": app.camera.fps()},
+        "servo": {"latency_ms": {"p50": null, "p99": null}},
+        "clients": 0,
+    }))
 }
 
 /// The console's routes.
-pub fn router(options: &ServeOptions) -> Router {
+pub fn router(options: &ServeOptions, app: AppState) -> Router {
     let backend = options.backend;
+    let protected = Router::new()
+        .route("/state", get(get_state))
+        .route("/setpoints", put(put_setpoints))
+        .route("/diagnostics", get(get_diagnostics))
+        .route("/estop", post(post_estop))
+        .route("/reset", post(post_reset))
+        .fallback(not_found)
+        .route_layer(axum::middleware::from_fn_with_state(app.clone(), require_token));
     let api = Router::new()
         .route("/health", get(move || async move { Json(json!({"status": "ok", "backend": backend, "version": env!("CARGO_PKG_VERSION")})) }))
-        .fallback(not_found);
+        .merge(protected)
+        .with_state(app);
     Router::new().nest("/api", api).fallback_service(ServeDir::new(&options.web_dir))
 }
 
-async fn shutdown_signal() {
+/// Resolves on SIGINT or SIGTERM.
+pub async fn shutdown_signal() {
     let ctrl_c = async {
         let _ = tokio::signal::ctrl_c().await;
     };
@@ -67,15 +275,31 @@ async fn shutdown_signal() {
     tokio::select! { () = ctrl_c => {}, () = terminate => {} }
 }
 
-/// Binds, prints the URL to open and serves until SIGINT or SIGTERM.
-pub async fn serve(options: ServeOptions) -> anyhow::Result<()> {
+/// Binds, prints the URL to open and serves until SIGINT or SIGTERM. The heartbeat task keeps
+/// the loop's setpoint watchdog fed while the async side is alive.
+pub async fn serve(options: ServeOptions, app: AppState) -> anyhow::Result<()> {
     let listener = tokio::net::TcpListener::bind(options.addr).await.with_context(|| format!("cannot listen on {}", options.addr))?;
     let local = listener.local_addr().context("no local address")?;
     if !local.ip().is_loopback() {
         tracing::warn!("listening on {local}, which is reachable from other machines: keep the token secret");
     }
+    let shared = app.shared.clone();
+    let heartbeat = tokio::spawn(async move {
+        let mut tick = tokio::time::interval(Duration::from_millis(100));
+        loop {
+            tick.tick().await;
+            shared.beat();
+        }
+    });
     println!("softarm console ({} backend): http://{local}/?token={}", options.backend, options.token);
-    axum::serve(listener, router(&options)).with_graceful_shutdown(shutdown_signal()).await.context("server failed")?;
-    println!("softarm: stopped");
-    Ok(())
+    let result = axum::serve(listener, router(&options, app)).with_graceful_shutdown(shutdown_signal()).await.context("server failed");
+    heartbeat.abort();
+    result
+}
+
+use anyhow::Context as _;
+
+/// Setpoints for tests and scripts that drive the shared cells directly.
+pub fn set_manual(shared: &Shared, setpoints: Setpoints) {
+    shared.setpoints.store((setpoints, Source::Manual));
 }

@@ -1,8 +1,19 @@
-//! `softarm serve`: loads the config, picks the backend and runs the console until SIGINT/SIGTERM.
+//! `softarm serve`: loads the config, starts the robot (simulated by default), the 500 Hz
+//! control thread, the camera thread, the recorder and the HTTP API; on SIGINT or SIGTERM it
+//! stops them in order: API, loop (vents), camera, recorder (flushes the file).
 
 use super::{Backend, ServeArgs};
+use crate::api::{AppState, CameraInfo, ServeOptions};
+use crate::control::{rt, ControlLoop, Shared};
+use crate::record::{EncodedFrame, Recorder, RecorderInputs};
+use crate::vision::jpeg::JpegEncoder;
 use anyhow::{bail, Context};
+use softarm_hardware::model::RobotModel;
+use softarm_hardware::rig::{Camera, Clock, Frame};
+use softarm_hardware::sim::SimHandle;
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
 
 /// The API token: SOFTARM_TOKEN, else `server.token`, else a fresh random one.
 fn token(configured: Option<&str>) -> String {
@@ -14,6 +25,25 @@ fn token(configured: Option<&str>) -> String {
     })
 }
 
+/// Grabs frames at camera rate, encodes each once, and hands it on.
+fn camera_thread(mut camera: impl Camera, stop: &AtomicBool, frames: &AtomicU64, recorder: Option<RecorderInputs>) {
+    let mut frame = Frame::default();
+    let mut encoder = JpegEncoder::new(85);
+    while !stop.load(Ordering::Acquire) {
+        match camera.grab(&mut frame) {
+            Ok(true) => {
+                frames.fetch_add(1, Ordering::Relaxed);
+                if let (Some(r), Ok(jpeg)) = (&recorder, encoder.encode(&frame)) {
+                    r.frame(EncodedFrame { time_s: frame.time_s, jpeg });
+                }
+            }
+            Ok(false) => {}
+            Err(e) => tracing::warn!("camera: {e}"),
+        }
+        std::thread::sleep(std::time::Duration::from_millis(3));
+    }
+}
+
 pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
     let config = crate::config::load(config_files)?;
     if args.backend == Backend::Modbus {
@@ -23,10 +53,72 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
         Some(addr) => addr,
         None => config.server.bind_addr()?,
     };
-    if args.record.is_some() {
-        tracing::warn!("recording is not built yet: --record is accepted but nothing is written");
-    }
-    let options = crate::api::ServeOptions { addr, token: token(config.server.token.as_deref()), web_dir: config.server.web_dir.clone(), backend: "sim" };
+    let model = RobotModel::new(&config.robot)?;
+    let params = model.params_at(model.nominal_backbone_pa())?;
+    let clock = Arc::new(rt::MonotonicClock::new());
+    let sim = SimHandle::new(&model, &config.sim, clock.clone());
+    let shared = Shared::new(config.control.sample_queue);
+
+    let recorder = if args.no_record {
+        None
+    } else {
+        let dir = args.record.clone().unwrap_or_else(|| PathBuf::from("recordings"));
+        Some(Recorder::start(&dir, shared.clone(), params.spam_offset_m, params.spam_angles_rad)?)
+    };
+    let (recorder, inputs) = match recorder {
+        Some((r, i)) => {
+            println!("recording to {}", r.path.display());
+            (Some(r), Some(i))
+        }
+        None => (None, None),
+    };
+
+    let max_pa = [model.max_backbone_pa(), model.max_spam_pa(), model.max_spam_pa(), model.max_spam_pa()];
+    let control = ControlLoop::new(sim.clone(), clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), params, max_pa);
+    let (priority, lock) = (config.control.realtime_priority, config.control.lock_memory);
+    let control_thread = std::thread::Builder::new()
+        .name("control".into())
+        .spawn(move || {
+            let report = rt::setup_current_thread(priority, lock);
+            tracing::info!("{}", report.describe());
+            control.run();
+        })
+        .context("cannot start the control thread")?;
+
+    let camera = sim.camera();
+    let (width, height) = camera.size();
+    let camera_stop = Arc::new(AtomicBool::new(false));
+    let frames = Arc::new(AtomicU64::new(0));
+    let camera_handle = {
+        let (stop, frames, inputs) = (camera_stop.clone(), frames.clone(), inputs.clone());
+        std::thread::Builder::new().name("camera".into()).spawn(move || camera_thread(camera, &stop, &frames, inputs)).context("cannot start the camera thread")?
+    };
+
+    let options = ServeOptions { addr, token: token(config.server.token.as_deref()), web_dir: config.server.web_dir.clone(), backend: "sim" };
+    let app = AppState {
+        shared: shared.clone(),
+        recorder: inputs,
+        token: options.token.clone().into(),
+        backend: "sim",
+        max_backbone_pa: model.max_backbone_pa(),
+        max_spam_pa: model.max_spam_pa(),
+        camera: CameraInfo { width, height, frames, started: std::time::Instant::now() },
+    };
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("cannot start the async runtime")?;
-    runtime.block_on(crate::api::serve(options))
+    let served = runtime.block_on(crate::api::serve(options, app));
+
+    // Stop in order: the loop vents on its way out, then the camera, then the recorder flushes.
+    shared.stop.store(true, Ordering::Release);
+    let loop_ok = control_thread.join().is_ok();
+    camera_stop.store(true, Ordering::Release);
+    let _ = camera_handle.join();
+    if let Some(r) = recorder {
+        r.finish()?;
+    }
+    if !loop_ok {
+        bail!("the control thread panicked (the chambers were vented)");
+    }
+    served?;
+    println!("softarm: stopped; chambers vented");
+    Ok(())
 }

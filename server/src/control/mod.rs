@@ -1,0 +1,439 @@
+//! The 500 Hz control core: on its own OS thread, it reads the four pressures, lets the safety
+//! supervisor judge them, runs the pressure controllers and writes the valves.
+//!
+//! Everything crosses to the async side through lock-free cells (latest value wins) or a bounded
+//! queue that drops and counts; a cycle never allocates, logs, or takes a lock shared with async code.
+
+pub mod pid;
+pub mod rt;
+pub mod stats;
+pub mod supervisor;
+
+use crossbeam_queue::ArrayQueue;
+use crossbeam_utils::atomic::AtomicCell;
+use pid::PressurePid;
+use serde::Deserialize;
+use softarm_hardware::model::ArmParams;
+use softarm_hardware::rig::{Chamber, Clock, Gripper, Pneumatics, PressureReading, ValveCommand};
+use stats::Histogram;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use supervisor::{Action, ActiveFault, FaultCode, Supervisor, MAX_FAULTS};
+
+/// `[control]` in the config.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlConfig {
+    pub rate_hz: f64,
+    /// Busy-wait this long before each deadline, for less wake-up jitter (0 disables).
+    pub spin_us: f64,
+    /// SCHED_FIFO priority to ask for (1-99); the loop runs at normal priority if refused.
+    pub realtime_priority: i32,
+    /// Lock the process's memory (mlockall) so that page faults cannot stall the loop.
+    pub lock_memory: bool,
+    pub kp_per_pa: f64,
+    pub ki_per_pa_s: f64,
+    pub kd_per_pa_per_s: f64,
+    pub integral_limit_pa_s: f64,
+    pub deadband_pa: f64,
+    /// How fast the internal setpoint may move, Pa/s.
+    pub setpoint_rate_pa_per_s: f64,
+    /// A chamber over its configured maximum by more than this is vented and latched.
+    pub pressure_margin_pa: f64,
+    /// A reading changing faster than this is implausible.
+    pub max_rate_pa_per_s: f64,
+    /// Cycles of bit-identical readings, while the valves move, that mean a stuck sensor.
+    pub stuck_cycles: u32,
+    /// The setpoint source must show signs of life this often, s.
+    pub watchdog_s: f64,
+    /// Overruns in a row that are a fault.
+    pub overrun_fault_after: u32,
+    /// Capacity of the queue of samples to the recorder.
+    pub sample_queue: usize,
+}
+
+impl ControlConfig {
+    pub fn validate(&self) -> Result<(), softarm_hardware::config::ConfigError> {
+        use softarm_hardware::config::ConfigError;
+        let positive = |key: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(ConfigError::new(format!("control.{key}"), format!("must be a positive finite number (got {v})")))
+            }
+        };
+        positive("rate_hz", self.rate_hz)?;
+        if self.rate_hz > 5000.0 {
+            return Err(ConfigError::new("control.rate_hz", "must be at most 5000"));
+        }
+        if !(self.spin_us.is_finite() && self.spin_us >= 0.0 && self.spin_us < 1e6 / self.rate_hz) {
+            return Err(ConfigError::new("control.spin_us", "must be >= 0 and shorter than one period"));
+        }
+        if !(1..=99).contains(&self.realtime_priority) {
+            return Err(ConfigError::new("control.realtime_priority", "must lie within 1..=99"));
+        }
+        positive("kp_per_pa", self.kp_per_pa)?;
+        for (k, v) in [("ki_per_pa_s", self.ki_per_pa_s), ("kd_per_pa_per_s", self.kd_per_pa_per_s), ("deadband_pa", self.deadband_pa)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(ConfigError::new(format!("control.{k}"), "must be a finite number >= 0"));
+            }
+        }
+        positive("integral_limit_pa_s", self.integral_limit_pa_s)?;
+        positive("setpoint_rate_pa_per_s", self.setpoint_rate_pa_per_s)?;
+        positive("pressure_margin_pa", self.pressure_margin_pa)?;
+        positive("max_rate_pa_per_s", self.max_rate_pa_per_s)?;
+        positive("watchdog_s", self.watchdog_s)?;
+        if self.stuck_cycles == 0 || self.overrun_fault_after == 0 || self.sample_queue == 0 {
+            return Err(ConfigError::new("control", "stuck_cycles, overrun_fault_after and sample_queue must be > 0"));
+        }
+        Ok(())
+    }
+
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+}
+
+/// Requested pressures, Pa (gauge).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Setpoints {
+    pub backbone_pa: f64,
+    pub spam_pa: [f64; 3],
+}
+
+impl Setpoints {
+    pub fn as_array(&self) -> [f64; 4] {
+        [self.backbone_pa, self.spam_pa[0], self.spam_pa[1], self.spam_pa[2]]
+    }
+}
+
+/// Who is setting the pressures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Source {
+    #[default]
+    Manual,
+    Servo,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    Manual,
+    Servo,
+    Estop,
+    Fault,
+}
+
+/// The loop's state, published every cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlState {
+    pub time_s: f64,
+    pub mode: Mode,
+    pub pressure_pa: [f64; 4],
+    pub valid: [bool; 4],
+    pub setpoint_pa: [f64; 4],
+    pub valves: [ValveCommand; 4],
+    pub faults: [Option<ActiveFault>; MAX_FAULTS],
+    /// The model's tip and shape at the measured pressures.
+    pub tip_m: [f64; 3],
+    pub bend: [f64; 2],
+    pub length_m: f64,
+    pub vacuum: bool,
+    pub holding: Option<bool>,
+    pub cycles: u64,
+}
+
+/// One cycle's record for the recorder.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    pub time_s: f64,
+    pub measured_pa: [f64; 4],
+    pub setpoint_pa: [f64; 4],
+    pub valves: [ValveCommand; 4],
+}
+
+/// Loop timing, published every few cycles.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LoopStats {
+    pub lateness_us: Histogram,
+    pub compute_us: Histogram,
+    pub overruns: u64,
+    pub cycles: u64,
+    pub started_s: f64,
+    pub last_s: f64,
+}
+
+/// The answer to a reset request.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ResetOutcome {
+    Pending,
+    Done,
+    Refused(FaultCode),
+}
+
+/// What the control thread shares with everyone else.
+#[derive(Debug)]
+pub struct Shared {
+    pub setpoints: AtomicCell<(Setpoints, Source)>,
+    /// Bumped by the setpoint source to show it is alive.
+    pub heartbeat: AtomicU64,
+    pub state: AtomicCell<Option<ControlState>>,
+    pub stats: AtomicCell<LoopStats>,
+    pub estop: AtomicBool,
+    pub reset_request: AtomicU64,
+    pub reset_answer: AtomicCell<(u64, ResetOutcome)>,
+    pub vacuum: AtomicCell<bool>,
+    pub samples: ArrayQueue<Sample>,
+    pub dropped_samples: AtomicU64,
+    pub stop: AtomicBool,
+}
+
+impl Shared {
+    pub fn new(queue: usize) -> Arc<Self> {
+        Arc::new(Self {
+            setpoints: AtomicCell::new((Setpoints::default(), Source::Manual)),
+            heartbeat: AtomicU64::new(0),
+            state: AtomicCell::new(None),
+            stats: AtomicCell::new(LoopStats::default()),
+            estop: AtomicBool::new(false),
+            reset_request: AtomicU64::new(0),
+            reset_answer: AtomicCell::new((0, ResetOutcome::Done)),
+            vacuum: AtomicCell::new(false),
+            samples: ArrayQueue::new(queue.max(1)),
+            dropped_samples: AtomicU64::new(0),
+            stop: AtomicBool::new(false),
+        })
+    }
+
+    pub fn beat(&self) {
+        self.heartbeat.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// The control loop. `process` is the hot path; `run` schedules it in real time.
+pub struct ControlLoop<R: Pneumatics + Gripper> {
+    rig: R,
+    clock: Arc<dyn Clock>,
+    cfg: ControlConfig,
+    shared: Arc<Shared>,
+    model: ArmParams,
+    max_pa: [f64; 4],
+    pids: [PressurePid; 4],
+    supervisor: Supervisor,
+    last_commands: [ValveCommand; 4],
+    last_readings: Option<[PressureReading; 4]>,
+    stats: LoopStats,
+    heartbeat_seen: u64,
+    heartbeat_at: f64,
+    reset_seen: u64,
+    vacuum: bool,
+    last_time: Option<f64>,
+}
+
+impl<R: Pneumatics + Gripper> std::fmt::Debug for ControlLoop<R> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ControlLoop").field("cfg", &self.cfg).field("cycles", &self.stats.cycles).finish_non_exhaustive()
+    }
+}
+
+impl<R: Pneumatics + Gripper> ControlLoop<R> {
+    /// `max_pa` is each chamber's configured limit (backbone, sPAM 1-3); `model` gives the tip.
+    pub fn new(rig: R, clock: Arc<dyn Clock>, cfg: ControlConfig, shared: Arc<Shared>, model: ArmParams, max_pa: [f64; 4]) -> Self {
+        Self {
+            rig,
+            clock,
+            cfg,
+            shared,
+            model,
+            max_pa,
+            pids: [PressurePid::default(); 4],
+            supervisor: Supervisor::new(max_pa),
+            last_commands: [ValveCommand::HOLD; 4],
+            last_readings: None,
+            stats: LoopStats::default(),
+            heartbeat_seen: 0,
+            heartbeat_at: 0.0,
+            reset_seen: 0,
+            vacuum: false,
+            last_time: None,
+        }
+    }
+
+    pub fn shared(&self) -> &Arc<Shared> {
+        &self.shared
+    }
+
+    /// One control cycle at the clock's current time. Returns the valve commands written.
+    pub fn process(&mut self) -> [ValveCommand; 4] {
+        let now = self.clock.now_s();
+        let dt = self.last_time.map_or(self.cfg.period_s(), |t| (now - t).max(1e-6));
+        self.last_time = Some(now);
+        let readings = self.rig.read_pressures().ok();
+        if readings.is_some() {
+            self.last_readings = readings;
+        }
+
+        // Requests from the async side.
+        if self.shared.estop.swap(false, Ordering::AcqRel) {
+            self.supervisor.estop = true;
+        }
+        let reset = self.shared.reset_request.load(Ordering::Acquire);
+        if reset != self.reset_seen {
+            self.reset_seen = reset;
+            let outcome = match self.supervisor.reset(readings.as_ref(), &self.cfg) {
+                Ok(()) => {
+                    for (pid, r) in self.pids.iter_mut().zip(readings.iter().flat_map(|r| r.iter())) {
+                        pid.reset(r.pressure_pa);
+                    }
+                    ResetOutcome::Done
+                }
+                Err(code) => ResetOutcome::Refused(code),
+            };
+            self.shared.reset_answer.store((reset, outcome));
+        }
+        let beat = self.shared.heartbeat.load(Ordering::Relaxed);
+        if beat != self.heartbeat_seen || self.stats.cycles == 0 {
+            self.heartbeat_seen = beat;
+            self.heartbeat_at = now;
+        }
+        let fresh = now - self.heartbeat_at <= self.cfg.watchdog_s;
+        let (setpoints, source) = self.shared.setpoints.load();
+        let targets = setpoints.as_array();
+
+        let actions = self.supervisor.check(&self.cfg, now, readings.as_ref(), &self.last_commands, fresh, dt);
+        let mut commands = [ValveCommand::VENT; 4];
+        for chamber in Chamber::ALL {
+            let i = chamber.index();
+            let measured = readings.map_or(f64::NAN, |r| r[i].pressure_pa);
+            commands[i] = match actions[i] {
+                Action::Control => self.pids[i].update(&self.cfg, targets[i].clamp(0.0, self.max_pa[i]), measured, dt),
+                Action::Hold => {
+                    self.pids[i].reset(measured);
+                    ValveCommand::HOLD
+                }
+                Action::Vent => {
+                    self.pids[i].reset(0.0);
+                    ValveCommand::VENT
+                }
+            };
+        }
+        // A failed write cannot be helped from here; the supervisor sees the rig fail on reads.
+        let _ = self.rig.write_valves(&commands);
+        self.last_commands = commands;
+
+        let vacuum = self.shared.vacuum.load();
+        if vacuum != self.vacuum && self.rig.set_vacuum(vacuum).is_ok() {
+            self.vacuum = vacuum;
+        }
+
+        let r = readings.or(self.last_readings);
+        let measured: [f64; 4] = std::array::from_fn(|i| r.map_or(f64::NAN, |r| r[i].pressure_pa));
+        let valid: [bool; 4] = std::array::from_fn(|i| r.is_some_and(|r| r[i].valid && r[i].pressure_pa.is_finite()));
+        let spam = [measured[1], measured[2], measured[3]].map(|p| if p.is_finite() { p.max(0.0) } else { 0.0 });
+        let (tip_m, bend, length_m) = match self.model.solve(spam) {
+            Ok(e) => (e.tip_m, e.bend, e.length_m),
+            Err(_) => ([f64::NAN; 3], [f64::NAN; 2], f64::NAN),
+        };
+        let mut faults = [None; MAX_FAULTS];
+        for (slot, f) in faults.iter_mut().zip(self.supervisor.faults()) {
+            *slot = Some(*f);
+        }
+        let mode = if self.supervisor.estop {
+            Mode::Estop
+        } else if self.supervisor.faults().next().is_some() {
+            Mode::Fault
+        } else if source == Source::Servo {
+            Mode::Servo
+        } else {
+            Mode::Manual
+        };
+        self.stats.cycles += 1;
+        self.shared.state.store(Some(ControlState {
+            time_s: now,
+            mode,
+            pressure_pa: measured,
+            valid,
+            setpoint_pa: targets,
+            valves: commands,
+            faults,
+            tip_m,
+            bend,
+            length_m,
+            vacuum: self.vacuum,
+            holding: self.rig.holding(),
+            cycles: self.stats.cycles,
+        }));
+        let sample = Sample { time_s: now, measured_pa: measured, setpoint_pa: targets, valves: commands };
+        if self.shared.samples.push(sample).is_err() {
+            self.shared.dropped_samples.fetch_add(1, Ordering::Relaxed);
+        }
+        commands
+    }
+
+    /// Records one cycle's timing: wake lateness and compute time, both in microseconds.
+    pub fn record_timing(&mut self, lateness_us: f64, compute_us: f64, now: f64) {
+        self.stats.lateness_us.record(lateness_us);
+        self.stats.compute_us.record(compute_us);
+        if compute_us > 1e6 * self.cfg.period_s() {
+            self.stats.overruns += 1;
+            self.supervisor.consecutive_overruns += 1;
+        } else {
+            self.supervisor.consecutive_overruns = 0;
+        }
+        if self.stats.cycles <= 1 {
+            self.stats.started_s = now;
+        }
+        self.stats.last_s = now;
+        if self.stats.cycles % 25 == 0 {
+            self.shared.stats.store(self.stats);
+        }
+    }
+
+    /// Vents every chamber: shut inlets, open exhausts.
+    pub fn vent(&mut self) {
+        let _ = self.rig.vent_all();
+        let _ = self.rig.set_vacuum(false);
+        self.last_commands = [ValveCommand::VENT; 4];
+    }
+
+    /// Runs on the calling thread until `shared.stop`, sleeping to absolute deadlines.
+    pub fn run(mut self) {
+        let period = self.cfg.period_s();
+        let spin = self.cfg.spin_us * 1e-6;
+        let mut deadline = self.clock.now_s() + period;
+        while !self.shared.stop.load(Ordering::Acquire) {
+            if spin > 0.0 {
+                self.clock.sleep_until(deadline - spin);
+                while self.clock.now_s() < deadline {
+                    std::hint::spin_loop();
+                }
+            } else {
+                self.clock.sleep_until(deadline);
+            }
+            let woke = self.clock.now_s();
+            let start = std::time::Instant::now();
+            self.process();
+            let compute_us = start.elapsed().as_secs_f64() * 1e6;
+            self.record_timing((woke - deadline) * 1e6, compute_us, woke);
+            deadline += period;
+            // After a long stall, skip the missed deadlines rather than run a burst of cycles.
+            let now = self.clock.now_s();
+            if now > deadline + period {
+                deadline = now + period;
+            }
+        }
+        self.shared.stats.store(self.stats);
+        self.vent();
+    }
+}
+
+impl<R: Pneumatics + Gripper> Drop for ControlLoop<R> {
+    fn drop(&mut self) {
+        self.vent();
+    }
+}
+
+/// Faults as the state object lists them.
+pub fn fault_list(state: &ControlState) -> impl Iterator<Item = &ActiveFault> {
+    state.faults.iter().flatten()
+}

@@ -1,0 +1,208 @@
+//! The safety supervisor: between the sensors and the valves, inside the control cycle.
+//!
+//! It decides each chamber's fate each cycle: controlled, held, or vented. Overpressure and
+//! sensor faults vent their chamber and latch; the e-stop vents everything and latches; a stale
+//! setpoint source holds; overruns in a row latch a fault. Only `reset` releases latches, and
+//! only once no fault condition remains.
+
+use super::ControlConfig;
+use softarm_hardware::rig::{Chamber, PressureReading, ValveCommand};
+
+/// A fault the supervisor raised. `Copy` and fixed-size, so it crosses to the async side without allocating.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FaultCode {
+    Overpressure(Chamber),
+    SensorInvalid(Chamber),
+    SensorStuck(Chamber),
+    SensorRate(Chamber),
+    RigError,
+    SetpointStale,
+    Overruns,
+}
+
+impl FaultCode {
+    pub fn code(&self) -> &'static str {
+        match self {
+            FaultCode::Overpressure(_) => "overpressure",
+            FaultCode::SensorInvalid(_) => "sensor_invalid",
+            FaultCode::SensorStuck(_) => "sensor_stuck",
+            FaultCode::SensorRate(_) => "sensor_rate",
+            FaultCode::RigError => "rig_error",
+            FaultCode::SetpointStale => "setpoint_stale",
+            FaultCode::Overruns => "overruns",
+        }
+    }
+
+    pub fn message(&self) -> String {
+        match self {
+            FaultCode::Overpressure(c) => format!("{} over its pressure limit: vented", c.name()),
+            FaultCode::SensorInvalid(c) => format!("{} pressure sensor out of range or NaN: chamber vented", c.name()),
+            FaultCode::SensorStuck(c) => format!("{} pressure sensor stuck while its valves move: chamber vented", c.name()),
+            FaultCode::SensorRate(c) => format!("{} pressure changing faster than physically possible: chamber vented", c.name()),
+            FaultCode::RigError => "the I/O device stopped answering: all chambers vented".into(),
+            FaultCode::SetpointStale => "no fresh setpoints from the console: holding pressures".into(),
+            FaultCode::Overruns => "the control loop overran repeatedly: all chambers vented".into(),
+        }
+    }
+
+    /// Faults that vent every chamber, not only their own.
+    fn global(&self) -> bool {
+        matches!(self, FaultCode::RigError | FaultCode::Overruns)
+    }
+}
+
+/// A latched fault and when it began.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ActiveFault {
+    pub code: FaultCode,
+    pub since_s: f64,
+}
+
+/// Room for every fault that can be active at once: 4 per chamber plus the global ones.
+pub const MAX_FAULTS: usize = 4 * 4 + 3;
+
+/// What a chamber does this cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Action {
+    Control,
+    Hold,
+    Vent,
+}
+
+#[derive(Debug, Clone)]
+pub struct Supervisor {
+    pub estop: bool,
+    faults: [Option<ActiveFault>; MAX_FAULTS],
+    last: [Option<f64>; 4],
+    same_count: [u32; 4],
+    pub consecutive_overruns: u32,
+    max_pa: [f64; 4],
+}
+
+impl Supervisor {
+    pub fn new(max_pa: [f64; 4]) -> Self {
+        Self { estop: false, faults: [None; MAX_FAULTS], last: [None; 4], same_count: [0; 4], consecutive_overruns: 0, max_pa }
+    }
+
+    pub fn faults(&self) -> impl Iterator<Item = &ActiveFault> {
+        self.faults.iter().flatten()
+    }
+
+    pub fn has_fault(&self, code: FaultCode) -> bool {
+        self.faults().any(|f| f.code == code)
+    }
+
+    /// Latches `code`; returns true if it is new.
+    fn raise(&mut self, code: FaultCode, now: f64) -> bool {
+        if self.has_fault(code) {
+            return false;
+        }
+        if let Some(slot) = self.faults.iter_mut().find(|f| f.is_none()) {
+            *slot = Some(ActiveFault { code, since_s: now });
+        }
+        true
+    }
+
+    fn clear(&mut self, code: FaultCode) {
+        for slot in &mut self.faults {
+            if slot.is_some_and(|f| f.code == code) {
+                *slot = None;
+            }
+        }
+    }
+
+    /// Checks the readings; returns each chamber's action and raises faults. `commands` are
+    /// last cycle's valve commands (a sensor that never changes while its valves move is stuck).
+    pub fn check(
+        &mut self,
+        cfg: &ControlConfig,
+        now: f64,
+        readings: Option<&[PressureReading; 4]>,
+        last_commands: &[ValveCommand; 4],
+        setpoints_fresh: bool,
+        dt: f64,
+    ) -> [Action; 4] {
+        let Some(readings) = readings else {
+            self.raise(FaultCode::RigError, now);
+            return [Action::Vent; 4];
+        };
+        self.clear(FaultCode::RigError);
+        for chamber in Chamber::ALL {
+            let i = chamber.index();
+            let r = readings[i];
+            if !r.valid || !r.pressure_pa.is_finite() {
+                self.raise(FaultCode::SensorInvalid(chamber), now);
+                self.last[i] = None;
+                continue;
+            }
+            if r.pressure_pa > self.max_pa[i] + cfg.pressure_margin_pa {
+                self.raise(FaultCode::Overpressure(chamber), now);
+            }
+            if let Some(last) = self.last[i] {
+                if ((r.pressure_pa - last) / dt).abs() > cfg.max_rate_pa_per_s {
+                    self.raise(FaultCode::SensorRate(chamber), now);
+                }
+                let moving = last_commands[i].inlet > 0.3 || last_commands[i].exhaust > 0.3;
+                if r.pressure_pa == last && moving {
+                    self.same_count[i] += 1;
+                } else if r.pressure_pa != last {
+                    self.same_count[i] = 0;
+                }
+                if self.same_count[i] >= cfg.stuck_cycles {
+                    self.raise(FaultCode::SensorStuck(chamber), now);
+                }
+            }
+            self.last[i] = Some(r.pressure_pa);
+        }
+        if setpoints_fresh {
+            self.clear(FaultCode::SetpointStale);
+        } else {
+            self.raise(FaultCode::SetpointStale, now);
+        }
+        if self.consecutive_overruns >= cfg.overrun_fault_after {
+            self.raise(FaultCode::Overruns, now);
+        }
+        if self.estop || self.faults().any(|f| f.code.global()) {
+            return [Action::Vent; 4];
+        }
+        let mut actions = [Action::Control; 4];
+        for chamber in Chamber::ALL {
+            let own = self.faults().any(|f| match f.code {
+                FaultCode::Overpressure(c) | FaultCode::SensorInvalid(c) | FaultCode::SensorStuck(c) | FaultCode::SensorRate(c) => c == chamber,
+                _ => false,
+            });
+            if own {
+                actions[chamber.index()] = Action::Vent;
+            } else if self.has_fault(FaultCode::SetpointStale) {
+                actions[chamber.index()] = Action::Hold;
+            }
+        }
+        actions
+    }
+
+    /// Whether the condition behind a fault still holds, judged from the latest readings.
+    fn persists(&self, f: &ActiveFault, readings: Option<&[PressureReading; 4]>, cfg: &ControlConfig) -> bool {
+        let Some(r) = readings else { return true };
+        match f.code {
+            FaultCode::Overpressure(c) => r[c.index()].pressure_pa > self.max_pa[c.index()] + cfg.pressure_margin_pa,
+            FaultCode::SensorInvalid(c) => !r[c.index()].valid || !r[c.index()].pressure_pa.is_finite(),
+            // A stuck sensor is proven healthy only by changing: it must have moved since.
+            FaultCode::SensorStuck(c) => self.same_count[c.index()] > 0,
+            FaultCode::SensorRate(_) | FaultCode::RigError | FaultCode::Overruns => false,
+            FaultCode::SetpointStale => false,
+        }
+    }
+
+    /// Releases the e-stop and every latched fault, unless a fault's condition persists: then
+    /// nothing is released and the first persisting fault is returned. Never allocates.
+    pub fn reset(&mut self, readings: Option<&[PressureReading; 4]>, cfg: &ControlConfig) -> Result<(), FaultCode> {
+        if let Some(f) = self.faults().find(|f| self.persists(f, readings, cfg)) {
+            return Err(f.code);
+        }
+        self.faults = [None; MAX_FAULTS];
+        self.estop = false;
+        self.consecutive_overruns = 0;
+        self.same_count = [0; 4];
+        Ok(())
+    }
+}

@@ -1,0 +1,203 @@
+//! The rerun recorder: its own thread, fed by the control loop's bounded sample queue, the
+//! camera's frames and the console's events, writing one `.rrd` per run.
+//!
+//! Entity paths (../shared/CONTRACT.md): `pressure/{measured,setpoint}/{backbone,spam1,spam2,spam3}`,
+//! `valve/{chamber}/{inlet,exhaust}`, `robot/backbone`, `robot/tip`, `camera/image`, `events`,
+//! all on the `time` timeline (the control clock, s).
+
+use crate::control::{fault_list, ControlState, Shared};
+use anyhow::Context;
+use rerun::log::TimeColumn;
+use softarm_hardware::model::tip_from_arc;
+use softarm_hardware::rig::Chamber;
+use softarm_hardware::sim::scene::robot_from_tip;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// An encoded camera frame.
+#[derive(Debug, Clone)]
+pub struct EncodedFrame {
+    pub time_s: f64,
+    pub jpeg: Vec<u8>,
+}
+
+/// A line for the `events` log.
+#[derive(Debug, Clone)]
+pub struct Event {
+    pub time_s: f64,
+    pub level: &'static str,
+    pub message: String,
+}
+
+/// The senders the rest of the console uses. Full channels drop and count, never block.
+#[derive(Debug, Clone)]
+pub struct RecorderInputs {
+    frames: SyncSender<EncodedFrame>,
+    events: SyncSender<Event>,
+    pub dropped: Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl RecorderInputs {
+    pub fn frame(&self, frame: EncodedFrame) {
+        if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = self.frames.try_send(frame) {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    pub fn event(&self, time_s: f64, level: &'static str, message: impl Into<String>) {
+        if self.events.try_send(Event { time_s, level, message: message.into() }).is_err() {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+/// The recording thread's handle: stop it to flush and close the file.
+#[derive(Debug)]
+pub struct Recorder {
+    thread: Option<std::thread::JoinHandle<anyhow::Result<()>>>,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+    pub path: PathBuf,
+}
+
+const CHAMBERS: [Chamber; 4] = Chamber::ALL;
+
+/// Points along the backbone arc and the three sPAM lines, robot frame.
+pub fn shape(state: &ControlState, offset_m: f64, angles: [f64; 3]) -> Vec<Vec<[f32; 3]>> {
+    const N: usize = 24;
+    let mut strips = vec![Vec::with_capacity(N + 1); 4];
+    for k in 0..=N {
+        let s = k as f64 / N as f64;
+        let bend = [state.bend[0] * s, state.bend[1] * s];
+        let p = tip_from_arc(bend, state.length_m * s);
+        strips[0].push([p[0] as f32, p[1] as f32, p[2] as f32]);
+        let r = robot_from_tip(bend);
+        for (i, a) in angles.iter().enumerate() {
+            let local = nalgebra::Vector3::new(offset_m * a.cos(), offset_m * a.sin(), 0.0);
+            let q = nalgebra::Vector3::from(p) + r * local;
+            strips[i + 1].push([q[0] as f32, q[1] as f32, q[2] as f32]);
+        }
+    }
+    strips
+}
+
+impl Recorder {
+    /// Starts recording into a new file under `dir`.
+    pub fn start(dir: &Path, shared: Arc<Shared>, spam_offset_m: f64, spam_angles: [f64; 3]) -> anyhow::Result<(Self, RecorderInputs)> {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create the recording directory {}", dir.display()))?;
+        let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis()).unwrap_or(0);
+        let path = dir.join(format!("softarm-{stamp}.rrd"));
+        let rec = rerun::RecordingStreamBuilder::new("softarm").save(&path).with_context(|| format!("cannot write {}", path.display()))?;
+        let (frames_tx, frames_rx) = std::sync::mpsc::sync_channel(8);
+        let (events_tx, events_rx) = std::sync::mpsc::sync_channel(1024);
+        let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let stop_thread = stop.clone();
+        let thread = std::thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || record_loop(rec, &shared, &frames_rx, &events_rx, &stop_thread, spam_offset_m, spam_angles))
+            .context("cannot start the recorder thread")?;
+        let inputs = RecorderInputs { frames: frames_tx, events: events_tx, dropped: Arc::default() };
+        Ok((Self { thread: Some(thread), stop, path }, inputs))
+    }
+
+    /// Drains what is queued, flushes and closes the file.
+    pub fn finish(mut self) -> anyhow::Result<()> {
+        self.stop.store(true, Ordering::Release);
+        match self.thread.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(result)) => result,
+            Some(Err(_)) => anyhow::bail!("the recorder thread panicked"),
+            None => Ok(()),
+        }
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Release);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn record_loop(
+    rec: rerun::RecordingStream,
+    shared: &Shared,
+    frames: &Receiver<EncodedFrame>,
+    events: &Receiver<Event>,
+    stop: &std::sync::atomic::AtomicBool,
+    offset: f64,
+    angles: [f64; 3],
+) -> anyhow::Result<()> {
+    let mut last_shape = f64::NEG_INFINITY;
+    let mut known_faults: Vec<&'static str> = Vec::new();
+    let mut times = Vec::new();
+    let mut columns: Vec<Vec<f64>> = vec![Vec::new(); 16];
+    loop {
+        let stopping = stop.load(Ordering::Acquire);
+        // Samples at full rate, as columns.
+        times.clear();
+        columns.iter_mut().for_each(Vec::clear);
+        while let Some(s) = shared.samples.pop() {
+            times.push(s.time_s);
+            for i in 0..4 {
+                columns[i].push(s.measured_pa[i]);
+                columns[4 + i].push(s.setpoint_pa[i]);
+                columns[8 + i].push(s.valves[i].inlet);
+                columns[12 + i].push(s.valves[i].exhaust);
+            }
+        }
+        if !times.is_empty() {
+            for (k, values) in columns.iter().enumerate() {
+                let chamber = CHAMBERS[k % 4].name();
+                let path = match k / 4 {
+                    0 => format!("pressure/measured/{chamber}"),
+                    1 => format!("pressure/setpoint/{chamber}"),
+                    2 => format!("valve/{chamber}/inlet"),
+                    _ => format!("valve/{chamber}/exhaust"),
+                };
+                rec.send_columns(path, [TimeColumn::new_duration_secs("time", times.iter().copied())], rerun::Scalars::new(values.iter().copied()).columns_of_unit_batches()?)?;
+            }
+        }
+        // Shape and tip at 20 Hz, faults as events.
+        if let Some(state) = shared.state.load() {
+            if state.time_s - last_shape >= 0.05 && state.length_m.is_finite() {
+                last_shape = state.time_s;
+                rec.set_duration_secs("time", state.time_s);
+                rec.log("robot/backbone", &rerun::LineStrips3D::new(shape(&state, offset, angles)))?;
+                let r = robot_from_tip(state.bend).cast::<f32>();
+                let mat: [[f32; 3]; 3] = [[r[(0, 0)], r[(1, 0)], r[(2, 0)]], [r[(0, 1)], r[(1, 1)], r[(2, 1)]], [r[(0, 2)], r[(1, 2)], r[(2, 2)]]];
+                let tip = state.tip_m.map(|v| v as f32);
+                rec.log("robot/tip", &rerun::Transform3D::from_translation_mat3x3(tip, rerun::datatypes::Mat3x3::from(mat)))?;
+            }
+            let codes: Vec<&'static str> = fault_list(&state).map(|f| f.code.code()).collect();
+            for f in fault_list(&state) {
+                if !known_faults.contains(&f.code.code()) {
+                    rec.set_duration_secs("time", f.since_s);
+                    rec.log("events", &rerun::TextLog::new(format!("fault {}: {}", f.code.code(), f.code.message())).with_level(rerun::TextLogLevel::WARN))?;
+                }
+            }
+            known_faults = codes;
+        }
+        while let Ok(frame) = frames.try_recv() {
+            rec.set_duration_secs("time", frame.time_s);
+            rec.log("camera/image", &rerun::EncodedImage::from_file_contents(frame.jpeg).with_media_type(rerun::MediaType::jpeg()))?;
+        }
+        while let Ok(e) = events.try_recv() {
+            rec.set_duration_secs("time", e.time_s);
+            rec.log("events", &rerun::TextLog::new(e.message).with_level(e.level))?;
+        }
+        if stopping {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let dropped = shared.dropped_samples.load(Ordering::Relaxed);
+    if dropped > 0 {
+        rec.log("events", &rerun::TextLog::new(format!("{dropped} loop samples were dropped (recorder too slow)")).with_level(rerun::TextLogLevel::WARN))?;
+    }
+    rec.flush_blocking().map_err(|e| anyhow::anyhow!("flushing the recording: {e}"))?;
+    Ok(())
+}
