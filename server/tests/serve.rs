@@ -20,6 +20,7 @@ fn get(addr: &str, path: &str) -> (u16, String) {
 fn serves_health_and_the_page_then_stops_on_sigterm() {
     let mut child = Command::new(env!("CARGO_BIN_EXE_softarm"))
         .args(["serve", "--bind", "127.0.0.1:0", "--no-record"])
+        .env("RUST_LOG", "warn")
         .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
         .env("SOFTARM_TOKEN", "test-token")
         .stdout(Stdio::piped())
@@ -51,4 +52,133 @@ fn serves_health_and_the_page_then_stops_on_sigterm() {
     assert!(kill.success());
     let status = child.wait().unwrap();
     assert!(status.success(), "exit {status:?}");
+}
+
+fn request(addr: &str, method: &str, path: &str, token: Option<&str>, body: Option<&str>) -> (u16, String) {
+    let mut stream = TcpStream::connect(addr).unwrap();
+    let auth = token.map(|t| format!("Authorization: Bearer {t}\r\n")).unwrap_or_default();
+    let body = body.unwrap_or("");
+    write!(stream, "{method} {path} HTTP/1.1\r\nHost: {addr}\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}", body.len()).unwrap();
+    let mut response = String::new();
+    stream.read_to_string(&mut response).unwrap();
+    let status = response.split_whitespace().nth(1).and_then(|s| s.parse().ok()).unwrap_or(0);
+    let body = response.split_once("\r\n\r\n").map(|(_, b)| b.to_string()).unwrap_or_default();
+    (status, body)
+}
+
+/// Starts `softarm serve` recording into `dir`; returns the child and its address.
+fn start(dir: &std::path::Path) -> (std::process::Child, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_softarm"))
+        .args(["serve", "--bind", "127.0.0.1:0", "--record", dir.to_str().unwrap()])
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+        .env("SOFTARM_TOKEN", "tok")
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    let mut addr = String::new();
+    for _ in 0..3 {
+        let mut line = String::new();
+        stdout.read_line(&mut line).unwrap();
+        if let Some(rest) = line.split("http://").nth(1) {
+            addr = rest.split('/').next().unwrap().to_string();
+            break;
+        }
+    }
+    assert!(!addr.is_empty());
+    // Keep reading, so that the server's last lines do not hit a closed pipe.
+    std::thread::spawn(move || std::io::copy(&mut stdout, &mut std::io::sink()));
+    (child, addr)
+}
+
+fn wait_for_state(addr: &str) -> serde_json::Value {
+    for _ in 0..500 {
+        let (status, body) = request(addr, "GET", "/api/state", Some("tok"), None);
+        if status == 200 {
+            return serde_json::from_str(body.trim()).unwrap();
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    panic!("no state");
+}
+
+#[test]
+fn the_first_routes_answer_with_auth_and_json_errors() {
+    let dir = std::env::temp_dir().join(format!("softarm-routes-{}", std::process::id()));
+    let (mut child, addr) = start(&dir);
+    let state = wait_for_state(&addr);
+    for key in ["time_s", "mode", "pressure_pa", "setpoint_pa", "tip_m", "servo", "gripper", "faults", "camera"] {
+        assert!(state.get(key).is_some(), "state.{key}: {state}");
+    }
+    assert_eq!(state["pressure_pa"]["spam"].as_array().unwrap().len(), 3);
+    // Auth: none, wrong, right.
+    assert_eq!(request(&addr, "GET", "/api/state", None, None).0, 401);
+    assert_eq!(request(&addr, "GET", "/api/state", Some("nope"), None).0, 401);
+    assert!(request(&addr, "GET", "/api/diagnostics", None, None).1.contains("unauthorized"));
+    // Setpoints: good, out of range, unknown field, bad JSON, wrong shape.
+    let (status, _) = request(&addr, "PUT", "/api/setpoints", Some("tok"), Some(r#"{"spam_pa":[4000,0,0]}"#));
+    assert_eq!(status, 200);
+    for (body, want, code) in [
+        (r#"{"spam_pa":[40000,0,0]}"#, 422, "out_of_range"),
+        (r#"{"backbone_pa":-1}"#, 422, "out_of_range"),
+        (r#"{"spam_pa":[1,2,3],"extra":1}"#, 422, "invalid_body"),
+        (r#"{"spam_pa":[1,2]}"#, 422, "invalid_body"),
+        (r#"{"spam_pa":"#, 400, "bad_json"),
+    ] {
+        let (status, text) = request(&addr, "PUT", "/api/setpoints", Some("tok"), Some(body));
+        assert_eq!(status, want, "{body}: {text}");
+        assert!(text.contains(&format!("\"code\":\"{code}\"")), "{body}: {text}");
+    }
+    let diag: serde_json::Value = serde_json::from_str(request(&addr, "GET", "/api/diagnostics", Some("tok"), None).1.trim()).unwrap();
+    for key in ["rate_hz", "lateness_us", "compute_us", "overruns", "cycles"] {
+        assert!(diag["loop"].get(key).is_some(), "loop.{key}: {diag}");
+    }
+    let (status, body) = request(&addr, "POST", "/api/estop", Some("tok"), None);
+    assert_eq!((status, body.contains("estop")), (200, true), "{body}");
+    assert_eq!(wait_for_state(&addr)["mode"], "estop");
+    let (status, body) = request(&addr, "POST", "/api/reset", Some("tok"), None);
+    assert_eq!(status, 200, "{body}");
+    assert_eq!(wait_for_state(&addr)["mode"], "manual");
+    Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    assert!(child.wait().unwrap().success());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The recording of a run stopped with SIGINT is complete: `rerun rrd verify` from rerun-sdk
+/// passes, and every entity path the control core writes is in it.
+#[test]
+fn a_recording_stopped_with_sigint_verifies_and_holds_the_entity_paths() {
+    let dir = std::env::temp_dir().join(format!("softarm-rrd-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (mut child, addr) = start(&dir);
+    wait_for_state(&addr);
+    request(&addr, "PUT", "/api/setpoints", Some("tok"), Some(r#"{"backbone_pa":8000,"spam_pa":[6000,0,0]}"#));
+    request(&addr, "POST", "/api/estop", Some("tok"), None);
+    request(&addr, "POST", "/api/reset", Some("tok"), None);
+    // Let the loop, the camera and the recorder run for a moment of real time.
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    assert!(child.wait().unwrap().success());
+    let files: Vec<_> = std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok().map(|e| e.path())).collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let rerun = concat!(env!("CARGO_MANIFEST_DIR"), "/../.venv/bin/rerun");
+    assert!(std::path::Path::new(rerun).exists(), "the verifier is missing: run scripts/setup.sh");
+    let verify = Command::new(rerun).args(["rrd", "verify"]).arg(&files[0]).env("RERUN_ANALYTICS", "false").output().unwrap();
+    assert!(verify.status.success(), "rrd verify: {}{}", String::from_utf8_lossy(&verify.stdout), String::from_utf8_lossy(&verify.stderr));
+    let print = Command::new(rerun).args(["rrd", "print", "-v"]).arg(&files[0]).env("RERUN_ANALYTICS", "false").output().unwrap();
+    let text = String::from_utf8_lossy(&print.stdout);
+    let mut paths = vec!["/robot/backbone".to_string(), "/robot/tip".to_string(), "/camera/image".to_string(), "/events".to_string()];
+    for c in ["backbone", "spam1", "spam2", "spam3"] {
+        paths.push(format!("/pressure/measured/{c}"));
+        paths.push(format!("/pressure/setpoint/{c}"));
+        paths.push(format!("/valve/{c}/inlet"));
+        paths.push(format!("/valve/{c}/exhaust"));
+    }
+    for p in paths {
+        assert!(text.contains(&p), "{p} missing from the recording");
+    }
+    assert!(text.contains("time"), "the time timeline");
+    let _ = std::fs::remove_dir_all(&dir);
 }

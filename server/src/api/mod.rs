@@ -291,7 +291,12 @@ pub async fn serve(options: ServeOptions, app: AppState) -> anyhow::Result<()> {
             shared.beat();
         }
     });
-    println!("softarm console ({} backend): http://{local}/?token={}", options.backend, options.token);
+    {
+        use std::io::Write as _;
+        let mut out = std::io::stdout();
+        let _ = writeln!(out, "softarm console ({} backend): http://{local}/?token={}", options.backend, options.token);
+        let _ = out.flush();
+    }
     let result = axum::serve(listener, router(&options, app)).with_graceful_shutdown(shutdown_signal()).await.context("server failed");
     heartbeat.abort();
     result

@@ -11,6 +11,7 @@ use anyhow::{bail, Context};
 use softarm_hardware::model::RobotModel;
 use softarm_hardware::rig::{Camera, Clock, Frame};
 use softarm_hardware::sim::SimHandle;
+use std::io::Write as _;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -67,7 +68,7 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
     };
     let (recorder, inputs) = match recorder {
         Some((r, i)) => {
-            println!("recording to {}", r.path.display());
+            let _ = writeln!(std::io::stdout(), "recording to {}", r.path.display());
             (Some(r), Some(i))
         }
         None => (None, None),
@@ -119,6 +120,6 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
         bail!("the control thread panicked (the chambers were vented)");
     }
     served?;
-    println!("softarm: stopped; chambers vented");
+    let _ = writeln!(std::io::stdout(), "softarm: stopped; chambers vented");
     Ok(())
 }

@@ -1,0 +1,220 @@
+//! The control core in lockstep with the simulator on the virtual clock: supervisor reactions
+//! within cycles, e-stop and reset, watchdog, and a stalled recorder.
+#![allow(clippy::unwrap_used)]
+
+use softarm_hardware::model::RobotModel;
+use softarm_hardware::rig::{Chamber, Clock, ValveCommand, VirtualClock};
+use softarm_hardware::sim::faults::{Fault, Valve};
+use softarm_hardware::sim::SimHandle;
+use softarm_server::control::supervisor::FaultCode;
+use softarm_server::control::{ControlLoop, Mode, ResetOutcome, Setpoints, Shared, Source};
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+
+struct Rig {
+    control: ControlLoop<SimHandle>,
+    sim: SimHandle,
+    clock: Arc<VirtualClock>,
+    shared: Arc<Shared>,
+}
+
+fn rig_with_queue(queue: usize) -> Rig {
+    let config = softarm_server::config::load(&[]).unwrap();
+    let model = RobotModel::new(&config.robot).unwrap();
+    let clock = VirtualClock::new();
+    let sim = SimHandle::new(&model, &config.sim, clock.clone());
+    let shared = Shared::new(queue);
+    let max = [model.max_backbone_pa(), model.max_spam_pa(), model.max_spam_pa(), model.max_spam_pa()];
+    let params = model.params_at(model.nominal_backbone_pa()).unwrap();
+    let control = ControlLoop::new(sim.clone(), clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), params, max);
+    Rig { control, sim, clock, shared }
+}
+
+fn rig() -> Rig {
+    rig_with_queue(1 << 16)
+}
+
+impl Rig {
+    /// One 2 ms cycle; the async side's heartbeat comes with it.
+    fn cycle(&mut self) -> [ValveCommand; 4] {
+        self.clock.advance(0.002);
+        self.shared.beat();
+        self.control.process()
+    }
+
+    fn run(&mut self, seconds: f64) {
+        for _ in 0..(seconds * 500.0) as usize {
+            self.cycle();
+        }
+    }
+
+    fn set(&self, backbone: f64, spam: [f64; 3]) {
+        self.shared.setpoints.store((Setpoints { backbone_pa: backbone, spam_pa: spam }, Source::Manual));
+    }
+
+    fn state(&self) -> softarm_server::control::ControlState {
+        self.shared.state.load().unwrap()
+    }
+
+    fn has(&self, code: FaultCode) -> bool {
+        softarm_server::control::fault_list(&self.state()).any(|f| f.code == code)
+    }
+
+    fn reset(&mut self) -> ResetOutcome {
+        let id = self.shared.reset_request.fetch_add(1, Ordering::AcqRel) + 1;
+        self.cycle();
+        let (answered, outcome) = self.shared.reset_answer.load();
+        assert_eq!(answered, id);
+        outcome
+    }
+}
+
+#[test]
+fn regulates_pressures_to_their_setpoints() {
+    let mut r = rig();
+    r.set(10_000.0, [8_000.0, 3_000.0, 0.0]);
+    r.run(8.0);
+    let s = r.state();
+    assert_eq!(s.mode, Mode::Manual);
+    for (i, target) in [10_000.0, 8_000.0, 3_000.0].iter().enumerate() {
+        assert!((s.pressure_pa[i] - target).abs() < 400.0, "chamber {i}: {} vs {target}", s.pressure_pa[i]);
+    }
+    assert!(s.pressure_pa[3].abs() < 400.0);
+}
+
+#[test]
+fn a_stuck_open_inlet_is_vented_within_two_cycles_and_latched() {
+    let mut r = rig();
+    r.set(0.0, [5_000.0, 0.0, 0.0]);
+    r.run(1.0);
+    r.sim.lock().inject(Fault::ValveStuck { chamber: Chamber::Spam1, valve: Valve::Inlet, opening: 1.0 }).unwrap();
+    let limit = 25_000.0 + 3_000.0;
+    // Run until a reading crosses the limit; the same or the next cycle must vent it.
+    let mut crossed = None;
+    for k in 0..20_000 {
+        let cmd = r.cycle();
+        let p = r.state().pressure_pa[1];
+        if crossed.is_none() && p > limit {
+            crossed = Some(k);
+        }
+        if let Some(c) = crossed {
+            if cmd[1] == ValveCommand::VENT {
+                assert!(k - c <= 1, "vented {} cycles after crossing", k - c);
+                break;
+            }
+            assert!(k - c <= 1, "not vented within 2 cycles");
+        }
+    }
+    assert!(crossed.is_some(), "the stuck inlet never over-pressured the chamber");
+    assert!(r.has(FaultCode::Overpressure(Chamber::Spam1)));
+    assert_eq!(r.state().mode, Mode::Fault);
+    // Latched: it stays vented, and the other chambers keep control.
+    r.run(0.5);
+    assert_eq!(r.state().valves[1], ValveCommand::VENT);
+    assert!(r.has(FaultCode::Overpressure(Chamber::Spam1)));
+}
+
+#[test]
+fn a_nan_or_stuck_sensor_puts_its_chamber_in_the_safe_state() {
+    let mut r = rig();
+    r.set(0.0, [0.0, 6_000.0, 0.0]);
+    r.run(1.0);
+    r.sim.lock().inject(Fault::SensorNan { chamber: Chamber::Spam2 }).unwrap();
+    let cmd = r.cycle();
+    assert_eq!(cmd[2], ValveCommand::VENT);
+    assert!(r.has(FaultCode::SensorInvalid(Chamber::Spam2)));
+    assert_ne!(cmd[1], ValveCommand::VENT, "other chambers are not touched");
+
+    let mut r = rig();
+    r.set(0.0, [0.0, 0.0, 0.0]);
+    r.run(0.2);
+    r.sim.lock().inject(Fault::SensorStuck { chamber: Chamber::Spam3 }).unwrap();
+    // The controller opens the inlet to reach 8 kPa; the reading never moves.
+    r.set(0.0, [0.0, 0.0, 8_000.0]);
+    let mut vented_at = None;
+    for k in 0..1000 {
+        if r.cycle()[3] == ValveCommand::VENT && k > 5 {
+            vented_at = Some(k);
+            break;
+        }
+    }
+    let k = vented_at.unwrap();
+    assert!((240..=260).contains(&k), "stuck detected after {k} cycles (configured 250)");
+    assert!(r.has(FaultCode::SensorStuck(Chamber::Spam3)));
+}
+
+#[test]
+fn estop_vents_everything_and_reset_refuses_while_a_fault_persists() {
+    let mut r = rig();
+    r.set(10_000.0, [6_000.0, 6_000.0, 0.0]);
+    r.run(2.0);
+    r.shared.estop.store(true, Ordering::Release);
+    let cmd = r.cycle();
+    assert_eq!(cmd, [ValveCommand::VENT; 4]);
+    assert_eq!(r.state().mode, Mode::Estop);
+    r.run(1.0);
+    assert_eq!(r.state().valves, [ValveCommand::VENT; 4], "latched");
+    // A fault that persists blocks the reset; nothing is released.
+    r.sim.lock().inject(Fault::SensorOutOfRange { chamber: Chamber::Backbone, high: true }).unwrap();
+    r.cycle();
+    assert!(matches!(r.reset(), ResetOutcome::Refused(FaultCode::SensorInvalid(Chamber::Backbone))));
+    assert_eq!(r.state().mode, Mode::Estop);
+    r.sim.lock().clear_faults();
+    r.cycle();
+    assert_eq!(r.reset(), ResetOutcome::Done);
+    r.run(0.1);
+    assert_eq!(r.state().mode, Mode::Manual);
+    assert_ne!(r.state().valves[1], ValveCommand::VENT, "control resumes");
+}
+
+#[test]
+fn a_silent_setpoint_source_holds_the_pressures() {
+    let mut r = rig();
+    r.set(0.0, [6_000.0, 0.0, 0.0]);
+    r.run(2.0);
+    // No heartbeats: after the watchdog's 0.5 s, every chamber holds.
+    let mut held_after = None;
+    for k in 0..1000 {
+        r.clock.advance(0.002);
+        let cmd = r.control.process();
+        if r.has(FaultCode::SetpointStale) {
+            assert_eq!(cmd, [ValveCommand::HOLD; 4]);
+            held_after = Some(k);
+            break;
+        }
+    }
+    let k = held_after.unwrap();
+    assert!((245..=255).contains(&k), "held after {k} cycles");
+    // Even a new setpoint is not acted on while the source is silent.
+    r.set(0.0, [12_000.0, 0.0, 0.0]);
+    r.clock.advance(0.002);
+    assert_eq!(r.control.process(), [ValveCommand::HOLD; 4]);
+    // The source comes back: the fault clears and control resumes.
+    r.run(0.1);
+    assert!(!r.has(FaultCode::SetpointStale));
+}
+
+#[test]
+fn a_stalled_recorder_costs_the_loop_no_cycles_and_drops_are_counted() {
+    let mut r = rig_with_queue(100);
+    r.set(5_000.0, [5_000.0, 0.0, 0.0]);
+    // Nobody drains the queue.
+    for _ in 0..1000 {
+        r.cycle();
+    }
+    assert_eq!(r.state().cycles, 1000);
+    assert_eq!(r.shared.samples.len(), 100);
+    assert_eq!(r.shared.dropped_samples.load(Ordering::Relaxed), 900);
+    assert!(r.state().pressure_pa[1] > 1_000.0, "the loop kept controlling");
+}
+
+#[test]
+fn dropping_the_loop_vents() {
+    let mut r = rig();
+    r.set(0.0, [8_000.0, 0.0, 0.0]);
+    r.run(2.0);
+    let sim = r.sim.clone();
+    drop(r.control);
+    let w = sim.lock();
+    assert!(w.chambers.iter().all(|c| c.commanded == ValveCommand::VENT));
+}

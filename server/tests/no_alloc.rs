@@ -1,0 +1,74 @@
+//! A control cycle never allocates: a counting global allocator watches 2000 cycles of the loop
+//! against the simulator, with the supervisor, the controllers and the state publishing.
+#![allow(clippy::unwrap_used, unsafe_code)]
+
+use softarm_hardware::model::RobotModel;
+use softarm_hardware::rig::{Clock, VirtualClock};
+use softarm_hardware::sim::SimHandle;
+use softarm_server::control::{ControlLoop, Setpoints, Shared, Source};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+
+struct Counting;
+
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: forwards to the system allocator unchanged; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: the caller's layout is passed through.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: ptr came from System.alloc with this layout.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: as for alloc and dealloc.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn a_control_cycle_does_not_allocate() {
+    let config = softarm_server::config::load(&[]).unwrap();
+    let model = RobotModel::new(&config.robot).unwrap();
+    let clock = VirtualClock::new();
+    let sim = SimHandle::new(&model, &config.sim, clock.clone());
+    let shared = Shared::new(8192);
+    let max = [model.max_backbone_pa(), model.max_spam_pa(), model.max_spam_pa(), model.max_spam_pa()];
+    let params = model.params_at(model.nominal_backbone_pa()).unwrap();
+    let mut control = ControlLoop::new(sim, clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), params, max);
+    shared.setpoints.store((Setpoints { backbone_pa: 10_000.0, spam_pa: [8_000.0, 2_000.0, 0.0] }, Source::Manual));
+    let mut cycle = |n: usize| {
+        for _ in 0..n {
+            clock.advance(0.002);
+            shared.beat();
+            control.process();
+            control.record_timing(10.0, 5.0, clock.now_s());
+            let _ = shared.samples.pop();
+        }
+    };
+    cycle(100);
+    // The counter counts: one box is one allocation.
+    COUNTING.store(true, Ordering::SeqCst);
+    let probe = std::hint::black_box(Box::new(7u64));
+    assert_eq!(ALLOCATIONS.swap(0, Ordering::SeqCst), 1);
+    drop(probe);
+    cycle(2000);
+    COUNTING.store(false, Ordering::SeqCst);
+    assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 0, "allocations in 2000 control cycles");
+}
