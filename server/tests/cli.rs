@@ -172,6 +172,12 @@ fn bad_arguments_give_one_line_and_a_non_zero_exit() {
         vec!["serve", "--backend", "modbus", "--bind", "127.0.0.1:0"],
         vec!["serve", "--record", "x", "--no-record"],
         vec!["bench", "fk", "--samples", "0"],
+        vec!["bench", "loop", "--seconds", "0"],
+        vec!["bench", "sim", "--seconds", "-3"],
+        vec!["serve", "--no-record", "--viewer", "spawn"],
+        vec!["sim", "snapshot", "--pressures", "1e9,0,0", "--out", "/tmp/never.png"],
+        vec!["sim", "snapshot", "--pressures", "0,0,0"],
+        vec!["sim", "snapshot", "--pressures", "0,0,0", "--backbone", "-1", "--out", "/tmp/never.png"],
         vec!["model", "teleport"],
         vec![],
     ];
@@ -194,4 +200,17 @@ fn help_and_version_succeed() {
     assert!(softarm(&["--help"]).status.success());
     assert!(softarm(&["--version"]).status.success());
     assert!(softarm(&["model", "fk", "--help"]).status.success());
+}
+
+#[test]
+fn sim_snapshot_writes_the_tip_view() {
+    let dir = scratch("snapshot");
+    let png = dir.join("view.png");
+    let out = softarm(&["sim", "snapshot", "--pressures", "12000,0,0", "--out", png.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    // 640 x 480 in the IHDR chunk.
+    assert_eq!(u32::from_be_bytes(bytes[16..20].try_into().unwrap()), 640);
+    assert_eq!(u32::from_be_bytes(bytes[20..24].try_into().unwrap()), 480);
 }

@@ -4,7 +4,7 @@
 //! times scipy's fsolve on the same equations.
 
 use clap::Args;
-use serde_json::json;
+use serde_json::{json, Value};
 use std::path::PathBuf;
 use softarm_hardware::rig::{Clock, Pneumatics, ValveCommand};
 use std::time::Instant;
@@ -157,6 +157,223 @@ pub fn sim(config_files: &[PathBuf], args: &SimBenchArgs) -> anyhow::Result<()> 
             fill,
             vent
         );
+    }
+    Ok(())
+}
+
+#[derive(Debug, Args)]
+pub struct LoopBenchArgs {
+    /// Seconds of the loaded control loop; the bare reference loop runs as long, in two halves
+    /// before and after it.
+    #[arg(long, default_value_t = 10.0, value_parser = super::parse_finite)]
+    pub seconds: f64,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// A loop that only sleeps to its deadlines, set up exactly as the control thread is.
+fn bare_loop(cfg: &crate::control::ControlConfig, seconds: f64) -> crate::control::stats::Histogram {
+    let cfg = cfg.clone();
+    let handle = std::thread::spawn(move || {
+        crate::control::rt::setup_current_thread(cfg.realtime_priority, false);
+        let clock = crate::control::rt::MonotonicClock::new();
+        let mut hist = crate::control::stats::Histogram::default();
+        let period = cfg.period_s();
+        let spin = cfg.spin_us * 1e-6;
+        let mut deadline = clock.now_s() + period;
+        while deadline < seconds {
+            clock.sleep_until(deadline - spin);
+            while clock.now_s() < deadline {
+                std::hint::spin_loop();
+            }
+            hist.record((clock.now_s() - deadline) * 1e6);
+            deadline += period;
+        }
+        hist
+    });
+    handle.join().unwrap_or_default()
+}
+
+/// `softarm bench loop`: the real control loop against the simulator with camera rendering,
+/// JPEG encoding and recording running, against a bare loop measured in the same run.
+pub fn loop_bench(config_files: &[PathBuf], args: &LoopBenchArgs) -> anyhow::Result<()> {
+    use crate::control::{rt, ControlLoop, Setpoints, Shared, Source};
+    use softarm_hardware::rig::Camera;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    if !(args.seconds >= 1.0 && args.seconds <= 3600.0) {
+        anyhow::bail!("--seconds must lie in [1, 3600] (got {})", args.seconds);
+    }
+    let config = crate::config::load(config_files)?;
+    let model = softarm_hardware::model::RobotModel::new(&config.robot)?;
+    let first = bare_loop(&config.control, args.seconds / 2.0);
+
+    let clock = Arc::new(rt::MonotonicClock::new());
+    let sim = softarm_hardware::sim::SimHandle::new(&model, &config.sim, clock.clone());
+    let shared = Shared::new(config.control.sample_queue);
+    let dir = std::env::temp_dir().join(format!("softarm-bench-{}", std::process::id()));
+    let params = model.params_at(model.nominal_backbone_pa())?;
+    let (recorder, inputs) = crate::record::Recorder::start(&dir, None, shared.clone(), params.spam_offset_m, params.spam_angles_rad)?;
+    let max = [model.max_backbone_pa(), model.max_spam_pa(), model.max_spam_pa(), model.max_spam_pa()];
+    let control = ControlLoop::new(sim.clone(), clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), params, max);
+    let cfg = config.control.clone();
+    let loop_thread = std::thread::spawn(move || {
+        rt::setup_current_thread(cfg.realtime_priority, false);
+        control.run();
+    });
+    let stop = Arc::new(AtomicBool::new(false));
+    let camera = {
+        let (stop, inputs, mut camera) = (stop.clone(), inputs.clone(), sim.camera());
+        std::thread::spawn(move || {
+            let mut frame = softarm_hardware::rig::Frame::default();
+            let mut jpeg = crate::vision::jpeg::JpegEncoder::new(85);
+            let mut frames = 0u64;
+            while !stop.load(Ordering::Acquire) {
+                if let Ok(true) = camera.grab(&mut frame) {
+                    frames += 1;
+                    if let Ok(bytes) = jpeg.encode(&frame) {
+                        inputs.frame(crate::record::EncodedFrame { time_s: frame.time_s, jpeg: bytes });
+                    }
+                }
+                std::thread::sleep(std::time::Duration::from_millis(3));
+            }
+            frames
+        })
+    };
+    // Keep the arm moving: a new sPAM setpoint every second.
+    let start = Instant::now();
+    let mut k = 0u32;
+    while start.elapsed().as_secs_f64() < args.seconds {
+        let p = [[8_000.0, 0.0, 0.0], [0.0, 8_000.0, 2_000.0], [3_000.0, 0.0, 9_000.0]][(k % 3) as usize];
+        shared.setpoints.store((Setpoints { backbone_pa: 10_000.0, spam_pa: p }, Source::Manual));
+        for _ in 0..10 {
+            shared.beat();
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+        k += 1;
+    }
+    shared.stop.store(true, Ordering::Release);
+    let _ = loop_thread.join();
+    stop.store(true, Ordering::Release);
+    let frames = camera.join().unwrap_or(0);
+    recorder.finish()?;
+    let _ = std::fs::remove_dir_all(&dir);
+    let loaded = shared.stats.load();
+    let second = bare_loop(&config.control, args.seconds / 2.0);
+    let b = (first.summary(), second.summary());
+    let mut bare = first;
+    bare.merge(&second);
+    let ratio = loaded.lateness_us.quantile(0.99) / bare.quantile(0.99).max(1.0);
+    let value = json!({
+        "seconds": args.seconds,
+        "bare": {"lateness_us": bare.summary(), "before": b.0, "after": b.1},
+        "softarm": {
+            "lateness_us": loaded.lateness_us.summary(),
+            "compute_us": loaded.compute_us.summary(),
+            "overruns": loaded.overruns,
+            "cycles": loaded.cycles,
+            "camera_frames": frames,
+            "dropped_samples": shared.dropped_samples.load(Ordering::Relaxed),
+        },
+        "p99_lateness_ratio": ratio,
+    });
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&value)?);
+    } else {
+        let l = loaded.lateness_us.summary();
+        println!(
+            "bare loop lateness p50/p99/max: {:.1}/{:.1}/{:.1} us then {:.1}/{:.1}/{:.1} us\nsoftarm loop lateness p50/p99/max: {:.1}/{:.1}/{:.1} us; compute p99 {:.1} us; {} overruns in {} cycles; {} frames rendered\np99 lateness ratio softarm/bare: {:.2}",
+            b.0.p50, b.0.p99, b.0.max, b.1.p50, b.1.p99, b.1.max, l.p50, l.p99, l.max, loaded.compute_us.quantile(0.99), loaded.overruns, loaded.cycles, frames, ratio
+        );
+    }
+    Ok(())
+}
+
+#[derive(Debug, Args)]
+pub struct StepBenchArgs {
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Rise time (10 % to 90 %) and overshoot of one chamber's closed-loop step, on the virtual clock,
+/// and the flow-limited optimum: the same chamber with its inlet held fully open.
+fn step_response(config: &crate::config::Config, model: &softarm_hardware::model::RobotModel, chamber: usize, target: f64) -> anyhow::Result<Value> {
+    use crate::control::{ControlLoop, Setpoints, Shared, Source};
+    use softarm_hardware::rig::VirtualClock;
+    use std::sync::Arc;
+    let clock = VirtualClock::new();
+    let sim = softarm_hardware::sim::SimHandle::new(model, &config.sim, clock.clone());
+    let shared = Shared::new(16);
+    let max = [model.max_backbone_pa(), model.max_spam_pa(), model.max_spam_pa(), model.max_spam_pa()];
+    let params = model.params_at(model.nominal_backbone_pa())?;
+    let mut control = ControlLoop::new(sim.clone(), clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), params, max);
+    let mut sp = [0.0; 4];
+    sp[chamber] = target;
+    shared.setpoints.store((Setpoints { backbone_pa: sp[0], spam_pa: [sp[1], sp[2], sp[3]] }, Source::Manual));
+    let (mut t10, mut t90, mut peak, mut settled) = (None, None, 0.0f64, None);
+    let steps = 5000;
+    let mut trace = Vec::with_capacity(steps);
+    for k in 0..steps {
+        clock.advance(0.002);
+        shared.beat();
+        control.process();
+        let _ = shared.samples.pop();
+        let p = sim.lock().true_pressures()[chamber];
+        let t = f64::from(k as u32 + 1) * 0.002;
+        trace.push((t, p));
+        peak = peak.max(p);
+        if t10.is_none() && p >= 0.1 * target {
+            t10 = Some(t);
+        }
+        if t90.is_none() && p >= 0.9 * target {
+            t90 = Some(t);
+        }
+    }
+    // Settled: within 2 % of the target from then on.
+    for &(t, p) in trace.iter().rev() {
+        if (p - target).abs() > 0.02 * target {
+            settled = Some(t);
+            break;
+        }
+    }
+    // The flow-limited optimum: inlet fully open from the same start.
+    let clock2 = VirtualClock::new();
+    let mut open = softarm_hardware::sim::SimHandle::new(model, &config.sim, clock2.clone());
+    let optimum = step_time(&mut open, &clock2, chamber, ValveCommand { inlet: 1.0, exhaust: 0.0 }, 0.9 * target);
+    Ok(json!({
+        "chamber": softarm_hardware::rig::Chamber::ALL[chamber].name(),
+        "target_pa": target,
+        "rise_time_10_90_s": match (t10, t90) { (Some(a), Some(b)) => Some(b - a), _ => None },
+        "time_to_90_s": t90,
+        "open_valve_time_to_90_s": optimum,
+        "overshoot_percent": 100.0 * (peak - target).max(0.0) / target,
+        "settling_2_percent_s": settled,
+    }))
+}
+
+/// `softarm bench step`: the tuned pressure controllers' steps, 0 to 10 kPa on sPAM 1 and 0 to
+/// 20 kPa on the backbone.
+pub fn step(config_files: &[PathBuf], args: &StepBenchArgs) -> anyhow::Result<()> {
+    let config = crate::config::load(config_files)?;
+    let model = softarm_hardware::model::RobotModel::new(&config.robot)?;
+    let spam = step_response(&config, &model, 1, 10_000.0)?;
+    let backbone = step_response(&config, &model, 0, 20_000.0)?;
+    let value = json!({"spam": spam, "backbone": backbone});
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&value)?);
+    } else {
+        for v in [&spam, &backbone] {
+            println!(
+                "{} 0 -> {} Pa: rise (10-90 %) {:.3} s, 90 % at {:.3} s (inlet wide open: {:.3} s), overshoot {:.1} %, settled (2 %) at {:.3} s",
+                v["chamber"].as_str().unwrap_or(""),
+                v["target_pa"],
+                v["rise_time_10_90_s"].as_f64().unwrap_or(f64::NAN),
+                v["time_to_90_s"].as_f64().unwrap_or(f64::NAN),
+                v["open_valve_time_to_90_s"].as_f64().unwrap_or(f64::NAN),
+                v["overshoot_percent"].as_f64().unwrap_or(f64::NAN),
+                v["settling_2_percent_s"].as_f64().unwrap_or(f64::NAN),
+            );
+        }
     }
     Ok(())
 }

@@ -58,6 +58,10 @@ pub struct ServeArgs {
     /// Do not record.
     #[arg(long)]
     pub no_record: bool,
+    /// Also stream the recording to a rerun viewer: `spawn`, `connect` (the default local
+    /// viewer) or a URL like rerun+http://127.0.0.1:9876/proxy.
+    #[arg(long, value_name = "spawn|connect|URL", conflicts_with = "no_record")]
+    pub viewer: Option<String>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -78,6 +82,10 @@ pub enum ModelCommand {
 pub enum BenchCommand {
     /// Time one forward-kinematics solve (compare with benches/compare_scipy.py).
     Fk(bench::FkBenchArgs),
+    /// The control loop's wake-up lateness with the console loaded, against a bare loop.
+    Loop(bench::LoopBenchArgs),
+    /// Pressure step responses of the tuned controllers (virtual clock).
+    Step(bench::StepBenchArgs),
     /// Simulator: render time per frame, headless lockstep speed, sPAM fill and vent times.
     Sim(bench::SimBenchArgs),
 }
@@ -107,6 +115,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Model(command) => model::run(&cli.config, command),
         Command::Bench(BenchCommand::Fk(args)) => bench::fk(&cli.config, &args),
         Command::Bench(BenchCommand::Sim(args)) => bench::sim(&cli.config, &args),
+        Command::Bench(BenchCommand::Loop(args)) => bench::loop_bench(&cli.config, &args),
+        Command::Bench(BenchCommand::Step(args)) => bench::step(&cli.config, &args),
         Command::Sim(command) => sim::run(&cli.config, command),
         Command::Doctor => doctor::run(&cli.config),
     }

@@ -64,7 +64,7 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
         None
     } else {
         let dir = args.record.clone().unwrap_or_else(|| PathBuf::from("recordings"));
-        Some(Recorder::start(&dir, shared.clone(), params.spam_offset_m, params.spam_angles_rad)?)
+        Some(Recorder::start(&dir, args.viewer.as_deref(), shared.clone(), params.spam_offset_m, params.spam_angles_rad)?)
     };
     let (recorder, inputs) = match recorder {
         Some((r, i)) => {

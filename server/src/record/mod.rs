@@ -84,12 +84,23 @@ pub fn shape(state: &ControlState, offset_m: f64, angles: [f64; 3]) -> Vec<Vec<[
 }
 
 impl Recorder {
-    /// Starts recording into a new file under `dir`.
-    pub fn start(dir: &Path, shared: Arc<Shared>, spam_offset_m: f64, spam_angles: [f64; 3]) -> anyhow::Result<(Self, RecorderInputs)> {
+    /// Starts recording into a new file under `dir`, and also to a viewer when asked:
+    /// `viewer` is "spawn" (start one from PATH) or a gRPC URL such as
+    /// `rerun+http://127.0.0.1:9876/proxy` ("connect" means that default).
+    pub fn start(dir: &Path, viewer: Option<&str>, shared: Arc<Shared>, spam_offset_m: f64, spam_angles: [f64; 3]) -> anyhow::Result<(Self, RecorderInputs)> {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create the recording directory {}", dir.display()))?;
         let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis()).unwrap_or(0);
         let path = dir.join(format!("softarm-{stamp}.rrd"));
-        let rec = rerun::RecordingStreamBuilder::new("softarm").save(&path).with_context(|| format!("cannot write {}", path.display()))?;
+        let file = rerun::RecordingStreamBuilder::new("softarm").save(&path).with_context(|| format!("cannot write {}", path.display()))?;
+        let mut rec = Sinks(vec![file]);
+        match viewer {
+            None => {}
+            Some("spawn") => rec.0.push(rerun::RecordingStreamBuilder::new("softarm").spawn().context("cannot spawn a rerun viewer (is `rerun` on PATH? it is in .venv/bin)")?),
+            Some(url) => {
+                let url = if url == "connect" { rerun::DEFAULT_CONNECT_URL.to_string() } else { url.to_string() };
+                rec.0.push(rerun::RecordingStreamBuilder::new("softarm").connect_grpc_opts(url.clone()).with_context(|| format!("cannot connect to a rerun viewer at {url}"))?);
+            }
+        }
         let (frames_tx, frames_rx) = std::sync::mpsc::sync_channel(8);
         let (events_tx, events_rx) = std::sync::mpsc::sync_channel(1024);
         let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -122,8 +133,40 @@ impl Drop for Recorder {
     }
 }
 
+/// The file and, optionally, a live viewer: every call goes to each.
+struct Sinks(Vec<rerun::RecordingStream>);
+
+impl Sinks {
+    fn set_time(&self, t: f64) {
+        for r in &self.0 {
+            r.set_duration_secs("time", t);
+        }
+    }
+
+    fn log(&self, path: &str, archetype: &impl rerun::AsComponents) -> rerun::RecordingStreamResult<()> {
+        for r in &self.0 {
+            r.log(path, archetype)?;
+        }
+        Ok(())
+    }
+
+    fn send_columns(&self, path: &str, times: &[f64], values: &[f64]) -> anyhow::Result<()> {
+        for r in &self.0 {
+            r.send_columns(path, [TimeColumn::new_duration_secs("time", times.iter().copied())], rerun::Scalars::new(values.iter().copied()).columns_of_unit_batches()?)?;
+        }
+        Ok(())
+    }
+
+    fn flush(&self) -> anyhow::Result<()> {
+        for r in &self.0 {
+            r.flush_blocking().map_err(|e| anyhow::anyhow!("flushing the recording: {e}"))?;
+        }
+        Ok(())
+    }
+}
+
 fn record_loop(
-    rec: rerun::RecordingStream,
+    rec: Sinks,
     shared: &Shared,
     frames: &Receiver<EncodedFrame>,
     events: &Receiver<Event>,
@@ -158,14 +201,14 @@ fn record_loop(
                     2 => format!("valve/{chamber}/inlet"),
                     _ => format!("valve/{chamber}/exhaust"),
                 };
-                rec.send_columns(path, [TimeColumn::new_duration_secs("time", times.iter().copied())], rerun::Scalars::new(values.iter().copied()).columns_of_unit_batches()?)?;
+                rec.send_columns(&path, &times, values)?;
             }
         }
         // Shape and tip at 20 Hz, faults as events.
         if let Some(state) = shared.state.load() {
             if state.time_s - last_shape >= 0.05 && state.length_m.is_finite() {
                 last_shape = state.time_s;
-                rec.set_duration_secs("time", state.time_s);
+                rec.set_time(state.time_s);
                 rec.log("robot/backbone", &rerun::LineStrips3D::new(shape(&state, offset, angles)))?;
                 let r = robot_from_tip(state.bend).cast::<f32>();
                 let mat: [[f32; 3]; 3] = [[r[(0, 0)], r[(1, 0)], r[(2, 0)]], [r[(0, 1)], r[(1, 1)], r[(2, 1)]], [r[(0, 2)], r[(1, 2)], r[(2, 2)]]];
@@ -175,18 +218,18 @@ fn record_loop(
             let codes: Vec<&'static str> = fault_list(&state).map(|f| f.code.code()).collect();
             for f in fault_list(&state) {
                 if !known_faults.contains(&f.code.code()) {
-                    rec.set_duration_secs("time", f.since_s);
+                    rec.set_time(f.since_s);
                     rec.log("events", &rerun::TextLog::new(format!("fault {}: {}", f.code.code(), f.code.message())).with_level(rerun::TextLogLevel::WARN))?;
                 }
             }
             known_faults = codes;
         }
         while let Ok(frame) = frames.try_recv() {
-            rec.set_duration_secs("time", frame.time_s);
+            rec.set_time(frame.time_s);
             rec.log("camera/image", &rerun::EncodedImage::from_file_contents(frame.jpeg).with_media_type(rerun::MediaType::jpeg()))?;
         }
         while let Ok(e) = events.try_recv() {
-            rec.set_duration_secs("time", e.time_s);
+            rec.set_time(e.time_s);
             rec.log("events", &rerun::TextLog::new(e.message).with_level(e.level))?;
         }
         if stopping {
@@ -198,6 +241,5 @@ fn record_loop(
     if dropped > 0 {
         rec.log("events", &rerun::TextLog::new(format!("{dropped} loop samples were dropped (recorder too slow)")).with_level(rerun::TextLogLevel::WARN))?;
     }
-    rec.flush_blocking().map_err(|e| anyhow::anyhow!("flushing the recording: {e}"))?;
-    Ok(())
+    rec.flush()
 }
