@@ -59,10 +59,12 @@ fn request(addr: &str, method: &str, path: &str, token: Option<&str>, body: Opti
     let auth = token.map(|t| format!("Authorization: Bearer {t}\r\n")).unwrap_or_default();
     let body = body.unwrap_or("");
     write!(stream, "{method} {path} HTTP/1.1\r\nHost: {addr}\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}", body.len()).unwrap();
-    let mut response = String::new();
-    stream.read_to_string(&mut response).unwrap();
+    let mut raw = Vec::new();
+    stream.read_to_end(&mut raw).unwrap();
+    let response = String::from_utf8_lossy(&raw);
     let status = response.split_whitespace().nth(1).and_then(|s| s.parse().ok()).unwrap_or(0);
-    let body = response.split_once("\r\n\r\n").map(|(_, b)| b.to_string()).unwrap_or_default();
+    // Headers stay readable for checks; a binary body arrives lossily.
+    let body = response.split_once("\r\n\r\n").map(|(h, b)| if h.contains("image/jpeg") { format!("{h}\r\n\r\n{b}") } else { b.to_string() }).unwrap_or_default();
     (status, body)
 }
 
@@ -135,6 +137,49 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
     for key in ["rate_hz", "lateness_us", "compute_us", "overruns", "cycles"] {
         assert!(diag["loop"].get(key).is_some(), "loop.{key}: {diag}");
     }
+    // Gripper, camera frame, and the simulator's routes.
+    assert_eq!(request(&addr, "PUT", "/api/gripper", Some("tok"), Some(r#"{"vacuum":true}"#)).0, 200);
+    assert_eq!(request(&addr, "PUT", "/api/gripper", Some("tok"), Some(r#"{"vacuum":"yes"}"#)).0, 422);
+    let mut jpeg = (0, String::new());
+    for _ in 0..200 {
+        jpeg = request(&addr, "GET", "/api/camera.jpg", Some("tok"), None);
+        if jpeg.0 == 200 {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    assert_eq!(jpeg.0, 200);
+    assert!(jpeg.1.contains("image/jpeg"), "content type");
+    let objects: serde_json::Value = serde_json::from_str(request(&addr, "GET", "/api/sim/objects", Some("tok"), None).1.trim()).unwrap();
+    let names: Vec<&str> = objects.as_array().unwrap().iter().filter_map(|o| o["name"].as_str()).collect();
+    assert!(names.contains(&"box") && names.contains(&"red") && names.contains(&"place"), "{objects}");
+    let red = objects.as_array().unwrap().iter().find(|o| o["name"] == "red").unwrap();
+    assert!(red["pixel"].is_array(), "the red target is in view at start: {red}");
+    let (status, text) = request(&addr, "POST", "/api/sim/faults", Some("tok"), Some(r#"{"kind":"sensor_nan","chamber":"spam3"}"#));
+    assert_eq!(status, 200, "{text}");
+    let mut seen = false;
+    for _ in 0..200 {
+        if wait_for_state(&addr)["faults"].as_array().unwrap().iter().any(|f| f["code"] == "sensor_invalid") {
+            seen = true;
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    assert!(seen, "the injected fault reached the supervisor");
+    assert_eq!(request(&addr, "POST", "/api/sim/faults", Some("tok"), Some(r#"{"kind":"gremlins"}"#)).0, 422);
+    assert_eq!(request(&addr, "POST", "/api/sim/faults", Some("tok"), Some(r#"{"kind":"leak","chamber":"spam1","fraction":-2}"#)).0, 422);
+    assert_eq!(request(&addr, "DELETE", "/api/sim/faults", Some("tok"), None).0, 200);
+    // While the fault's latch remains, reset works once the sensor is healthy again.
+    let mut reset = 0;
+    for _ in 0..100 {
+        reset = request(&addr, "POST", "/api/reset", Some("tok"), None).0;
+        if reset == 200 {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    assert_eq!(reset, 200);
+
     let (status, body) = request(&addr, "POST", "/api/estop", Some("tok"), None);
     assert_eq!((status, body.contains("estop")), (200, true), "{body}");
     assert_eq!(wait_for_state(&addr)["mode"], "estop");

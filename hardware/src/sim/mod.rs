@@ -250,7 +250,8 @@ impl SimHandle {
         &self.clock
     }
 
-    /// Objects with their pixels in the current view.
+    /// Objects with their pixels in the current view. (Locks the world: not for async code,
+    /// which reads [`SimCamera::objects`] through the camera thread instead.)
     pub fn objects(&self, lens: &Fisheye) -> Vec<ObjectInfo> {
         let w = self.lock();
         let pose = w.tip_pose();
@@ -259,7 +260,7 @@ impl SimHandle {
 
     pub fn camera(&self) -> SimCamera {
         let c = self.lock().config.camera.clone();
-        SimCamera { sim: self.clone(), renderer: Renderer::new(Fisheye::new(c.width, c.height, c.fov_rad)), fps: c.fps, last_tick: None, seq: 0, last_frame_s: 0.0 }
+        SimCamera { sim: self.clone(), renderer: Renderer::new(Fisheye::new(c.width, c.height, c.fov_rad)), fps: c.fps, last_tick: None, seq: 0, last_frame_s: 0.0, objects: Vec::new() }
     }
 }
 
@@ -295,6 +296,8 @@ pub struct SimCamera {
     last_tick: Option<u64>,
     seq: u64,
     last_frame_s: f64,
+    /// The scene's objects with their pixels, as of the last frame (for `GET /api/sim/objects`).
+    pub objects: Vec<ObjectInfo>,
 }
 
 /// How long a camera may deliver nothing before `grab` reports a timeout, s.
@@ -328,6 +331,8 @@ impl Camera for SimCamera {
             return Ok(false);
         }
         self.last_tick = Some(tick);
+        let lens = self.renderer.lens;
+        self.objects = scene.objects(|p| lens.project_world(&pose, p));
         let (w, h) = self.size();
         if !(frozen && frame.rgb.len() == (w * h * 3) as usize) {
             self.renderer.render(&scene, &pose, &mut frame.rgb);

@@ -42,27 +42,9 @@ pub struct AppState {
     /// Limits: backbone and sPAM maximum pressures, Pa.
     pub max_backbone_pa: f64,
     pub max_spam_pa: f64,
-    pub camera: CameraInfo,
-}
-
-/// The camera's size and measured rate, for the state object and diagnostics.
-#[derive(Debug, Clone)]
-pub struct CameraInfo {
-    pub width: u32,
-    pub height: u32,
-    pub frames: Arc<std::sync::atomic::AtomicU64>,
-    pub started: std::time::Instant,
-}
-
-impl CameraInfo {
-    pub fn fps(&self) -> f64 {
-        let s = self.started.elapsed().as_secs_f64();
-        if s > 0.0 {
-            self.frames.load(Ordering::Relaxed) as f64 / s
-        } else {
-            0.0
-        }
-    }
+    pub camera: Arc<crate::camera::CameraShared>,
+    /// Whether the simulator's routes exist.
+    pub simulated: bool,
 }
 
 /// A client mistake, answered as `{"error": {"code", "message"}}`.
@@ -219,6 +201,60 @@ async fn post_reset(State(app): State<AppState>) -> Result<Json<Value>, ApiError
     Err(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "loop_unresponsive", "the control loop did not answer the reset"))
 }
 
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GripperBody {
+    vacuum: bool,
+}
+
+async fn put_gripper(State(app): State<AppState>, body: Result<Json<GripperBody>, JsonRejection>) -> Result<Json<Value>, ApiError> {
+    let Json(body) = body?;
+    app.shared.vacuum.store(body.vacuum);
+    if let Some(r) = &app.recorder {
+        r.event(app.shared.state.load().map_or(0.0, |s| s.time_s), "INFO", format!("gripper vacuum {}", if body.vacuum { "on" } else { "off" }));
+    }
+    Ok(Json(json!({"vacuum": body.vacuum})))
+}
+
+async fn get_camera_jpg(State(app): State<AppState>) -> Result<Response, ApiError> {
+    let frame = app.camera.latest().ok_or_else(|| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "no_frame", "the camera has not delivered a frame yet"))?;
+    Ok((
+        [(header::CONTENT_TYPE, "image/jpeg".to_string()), (header::CACHE_CONTROL, "no-store".to_string()), (header::HeaderName::from_static("x-frame-seq"), frame.seq.to_string())],
+        frame.jpeg.to_vec(),
+    )
+        .into_response())
+}
+
+fn require_sim(app: &AppState) -> Result<(), ApiError> {
+    if app.simulated {
+        Ok(())
+    } else {
+        Err(ApiError::new(StatusCode::NOT_FOUND, "not_simulated", "this route exists only with the simulator backend"))
+    }
+}
+
+async fn get_sim_objects(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+    require_sim(&app)?;
+    Ok(Json(serde_json::to_value(app.camera.objects()).unwrap_or(Value::Null)))
+}
+
+async fn post_sim_faults(State(app): State<AppState>, body: Result<Json<softarm_hardware::sim::faults::Fault>, JsonRejection>) -> Result<Json<Value>, ApiError> {
+    require_sim(&app)?;
+    let Json(fault) = body?;
+    fault.validate().map_err(|m| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_fault", m))?;
+    app.camera
+        .sim_requests
+        .push(crate::camera::SimRequest::Inject(fault))
+        .map_err(|_| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", "too many fault requests queued"))?;
+    Ok(Json(json!({"injected": fault})))
+}
+
+async fn delete_sim_faults(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+    require_sim(&app)?;
+    app.camera.sim_requests.push(crate::camera::SimRequest::Clear).map_err(|_| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", "too many fault requests queued"))?;
+    Ok(Json(json!({"cleared": true})))
+}
+
 async fn get_diagnostics(State(app): State<AppState>) -> Json<Value> {
     let st = app.shared.stats.load();
     let span = st.last_s - st.started_s;
@@ -247,6 +283,10 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         .route("/diagnostics", get(get_diagnostics))
         .route("/estop", post(post_estop))
         .route("/reset", post(post_reset))
+        .route("/gripper", put(put_gripper))
+        .route("/camera.jpg", get(get_camera_jpg))
+        .route("/sim/objects", get(get_sim_objects))
+        .route("/sim/faults", post(post_sim_faults).delete(delete_sim_faults))
         .fallback(not_found)
         .route_layer(axum::middleware::from_fn_with_state(app.clone(), require_token));
     let api = Router::new()

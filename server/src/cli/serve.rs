@@ -3,17 +3,17 @@
 //! stops them in order: API, loop (vents), camera, recorder (flushes the file).
 
 use super::{Backend, ServeArgs};
-use crate::api::{AppState, CameraInfo, ServeOptions};
+use crate::api::{AppState, ServeOptions};
+use crate::camera::CameraShared;
 use crate::control::{rt, ControlLoop, Shared};
-use crate::record::{EncodedFrame, Recorder, RecorderInputs};
-use crate::vision::jpeg::JpegEncoder;
+use crate::record::Recorder;
 use anyhow::{bail, Context};
 use softarm_hardware::model::RobotModel;
-use softarm_hardware::rig::{Camera, Clock, Frame};
+use softarm_hardware::rig::{Camera, Clock};
 use softarm_hardware::sim::SimHandle;
 use std::io::Write as _;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::Arc;
 
 /// The API token: SOFTARM_TOKEN, else `server.token`, else a fresh random one.
@@ -24,25 +24,6 @@ fn token(configured: Option<&str>) -> String {
         let bytes: [u8; 16] = rand::rng().random();
         bytes.iter().map(|b| format!("{b:02x}")).collect()
     })
-}
-
-/// Grabs frames at camera rate, encodes each once, and hands it on.
-fn camera_thread(mut camera: impl Camera, stop: &AtomicBool, frames: &AtomicU64, recorder: Option<RecorderInputs>) {
-    let mut frame = Frame::default();
-    let mut encoder = JpegEncoder::new(85);
-    while !stop.load(Ordering::Acquire) {
-        match camera.grab(&mut frame) {
-            Ok(true) => {
-                frames.fetch_add(1, Ordering::Relaxed);
-                if let (Some(r), Ok(jpeg)) = (&recorder, encoder.encode(&frame)) {
-                    r.frame(EncodedFrame { time_s: frame.time_s, jpeg });
-                }
-            }
-            Ok(false) => {}
-            Err(e) => tracing::warn!("camera: {e}"),
-        }
-        std::thread::sleep(std::time::Duration::from_millis(3));
-    }
 }
 
 pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
@@ -88,11 +69,10 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
 
     let camera = sim.camera();
     let (width, height) = camera.size();
-    let camera_stop = Arc::new(AtomicBool::new(false));
-    let frames = Arc::new(AtomicU64::new(0));
+    let camera_shared = CameraShared::new(width, height);
     let camera_handle = {
-        let (stop, frames, inputs) = (camera_stop.clone(), frames.clone(), inputs.clone());
-        std::thread::Builder::new().name("camera".into()).spawn(move || camera_thread(camera, &stop, &frames, inputs)).context("cannot start the camera thread")?
+        let (shared, inputs, sim) = (camera_shared.clone(), inputs.clone(), sim.clone());
+        std::thread::Builder::new().name("camera".into()).spawn(move || crate::camera::run(camera, &sim, &shared, inputs)).context("cannot start the camera thread")?
     };
 
     let options = ServeOptions { addr, token: token(config.server.token.as_deref()), web_dir: config.server.web_dir.clone(), backend: "sim" };
@@ -101,9 +81,10 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
         recorder: inputs,
         token: options.token.clone().into(),
         backend: "sim",
+        simulated: true,
         max_backbone_pa: model.max_backbone_pa(),
         max_spam_pa: model.max_spam_pa(),
-        camera: CameraInfo { width, height, frames, started: std::time::Instant::now() },
+        camera: camera_shared.clone(),
     };
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("cannot start the async runtime")?;
     let served = runtime.block_on(crate::api::serve(options, app));
@@ -111,7 +92,7 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
     // Stop in order: the loop vents on its way out, then the camera, then the recorder flushes.
     shared.stop.store(true, Ordering::Release);
     let loop_ok = control_thread.join().is_ok();
-    camera_stop.store(true, Ordering::Release);
+    camera_shared.stop.store(true, Ordering::Release);
     let _ = camera_handle.join();
     if let Some(r) = recorder {
         r.finish()?;

@@ -1,0 +1,113 @@
+//! The camera thread: grabs each frame at camera rate, encodes it to JPEG once, and hands it to
+//! the recorder and to the API's latest-frame cell. With the simulator it also publishes the
+//! scene's objects and applies fault requests, so that async code never locks the simulated world.
+
+use crate::record::{EncodedFrame, RecorderInputs};
+use crate::vision::jpeg::JpegEncoder;
+use crossbeam_queue::ArrayQueue;
+use softarm_hardware::rig::{Camera, Frame};
+use softarm_hardware::sim::faults::Fault;
+use softarm_hardware::sim::scene::ObjectInfo;
+use softarm_hardware::sim::{SimCamera, SimHandle};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+/// A request for the simulated world.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SimRequest {
+    Inject(Fault),
+    Clear,
+}
+
+/// The newest encoded frame.
+#[derive(Debug, Clone)]
+pub struct LatestFrame {
+    pub seq: u64,
+    pub time_s: f64,
+    pub jpeg: Arc<Vec<u8>>,
+}
+
+/// What the camera thread shares with the API. The mutexes are shared with async code, never
+/// with the control thread.
+#[derive(Debug)]
+pub struct CameraShared {
+    pub width: u32,
+    pub height: u32,
+    pub frames: AtomicU64,
+    pub started: std::time::Instant,
+    pub latest: Mutex<Option<LatestFrame>>,
+    pub objects: Mutex<Vec<ObjectInfo>>,
+    pub sim_requests: ArrayQueue<SimRequest>,
+    pub stop: AtomicBool,
+}
+
+impl CameraShared {
+    pub fn new(width: u32, height: u32) -> Arc<Self> {
+        Arc::new(Self {
+            width,
+            height,
+            frames: AtomicU64::new(0),
+            started: std::time::Instant::now(),
+            latest: Mutex::new(None),
+            objects: Mutex::new(Vec::new()),
+            sim_requests: ArrayQueue::new(64),
+            stop: AtomicBool::new(false),
+        })
+    }
+
+    /// Frames per second since the start.
+    pub fn fps(&self) -> f64 {
+        let s = self.started.elapsed().as_secs_f64();
+        if s > 0.0 {
+            self.frames.load(Ordering::Relaxed) as f64 / s
+        } else {
+            0.0
+        }
+    }
+
+    pub fn latest(&self) -> Option<LatestFrame> {
+        self.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
+    }
+
+    pub fn objects(&self) -> Vec<ObjectInfo> {
+        self.objects.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
+    }
+}
+
+/// Runs until `shared.stop`.
+pub fn run(mut camera: SimCamera, sim: &SimHandle, shared: &CameraShared, recorder: Option<RecorderInputs>) {
+    let mut frame = Frame::default();
+    let mut encoder = JpegEncoder::new(85);
+    while !shared.stop.load(Ordering::Acquire) {
+        while let Some(request) = shared.sim_requests.pop() {
+            let mut world = sim.lock();
+            match request {
+                SimRequest::Inject(f) => {
+                    if let Err(e) = world.inject(f) {
+                        tracing::warn!("fault not injected: {e}");
+                    }
+                }
+                SimRequest::Clear => world.clear_faults(),
+            }
+        }
+        match camera.grab(&mut frame) {
+            Ok(true) => {
+                shared.frames.fetch_add(1, Ordering::Relaxed);
+                *shared.objects.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = camera.objects.clone();
+                match encoder.encode(&frame) {
+                    Ok(jpeg) => {
+                        let jpeg = Arc::new(jpeg);
+                        if let Some(r) = &recorder {
+                            r.frame(EncodedFrame { time_s: frame.time_s, jpeg: jpeg.to_vec() });
+                        }
+                        *shared.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(LatestFrame { seq: frame.seq, time_s: frame.time_s, jpeg });
+                    }
+                    Err(e) => tracing::warn!("JPEG encoding failed: {e}"),
+                }
+            }
+            Ok(false) => {}
+            Err(e) => tracing::warn!("camera: {e}"),
+        }
+        std::thread::sleep(std::time::Duration::from_millis(3));
+    }
+}
