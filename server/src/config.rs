@@ -18,6 +18,7 @@ pub const DEFAULT_TOML: &str = include_str!("../../config/default.toml");
 pub struct Config {
     pub server: ServerConfig,
     pub control: crate::control::ControlConfig,
+    pub servo: crate::servo::ServoConfig,
     pub robot: RobotConfig,
     /// The simulated robot; only the sim backend uses it.
     pub sim: SimConfig,
@@ -130,6 +131,7 @@ pub fn load(files: &[PathBuf]) -> Result<Config, ConfigLoadError> {
         .validate()
         .and_then(|()| config.sim.validate())
         .and_then(|()| config.control.validate())
+        .and_then(|()| config.servo.validate())
         .map_err(|e| ConfigLoadError::Invalid { source_name: blame(&e.key), key: e.key.clone(), reason: e.reason })?;
     config.server.bind_addr().map_err(|e| match e {
         ConfigLoadError::Invalid { key, reason, .. } => ConfigLoadError::Invalid { source_name: blame(&key), key, reason },

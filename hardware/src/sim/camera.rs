@@ -165,8 +165,9 @@ impl Renderer {
                 Hit::Room { axis: 2, positive: true } => {
                     // Floor: a checkerboard, with place markers painted on it.
                     paint.marker(p).unwrap_or_else(|| {
-                        let parity = ((p[0] / tile).floor() as i64 + (p[1] / tile).floor() as i64) & 1;
-                        if parity == 0 { [150, 150, 145] } else { [95, 95, 100] }
+                        // In float: a grazing ray can land at a huge or non-finite point.
+                        let parity = ((p[0] / tile).floor() + (p[1] / tile).floor()).rem_euclid(2.0);
+                        if parity < 0.5 { [150, 150, 145] } else { [95, 95, 100] }
                     })
                 }
                 Hit::Room { axis: 2, positive: false } => [210, 210, 215],
@@ -233,14 +234,14 @@ impl Paint {
         let along = if axis == 0 { p[1] } else { p[0] };
         let rows = p[2] / 0.15;
         let row = rows.floor();
-        let offset = if (row as i64) & 1 == 0 { 0.0 } else { 0.15 };
+        let offset = if row.rem_euclid(2.0) < 0.5 { 0.0 } else { 0.15 };
         let cols = (along + offset) / 0.3;
         let col = cols.floor();
         if rows - row < 0.06 || cols - col < 0.03 {
             return [120, 110, 100];
         }
         // Slight per-brick variation.
-        let v = ((col as i64 * 31 + row as i64 * 17).rem_euclid(7)) as u8 * 4;
+        let v = (col * 31.0 + row * 17.0).rem_euclid(7.0) as u8 * 4;
         [178 + v, 150 + v / 2, 120]
     }
 }

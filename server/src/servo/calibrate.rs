@@ -1,0 +1,62 @@
+//! Zero-pressure image-Jacobian calibration (paper Eq. 19): perturb each sPAM in turn and
+//! measure how the whole image moves by phase correlation, which needs no target.
+
+use super::{ImageJacobian, ServoConfig};
+use crate::vision::tracker::{frame_to_mat, gray};
+use nalgebra::Matrix2x3;
+use opencv::core::{Mat, Rect, Size};
+use opencv::prelude::*;
+use softarm_hardware::rig::Frame;
+
+/// What calibration needs from the robot: set sPAM pressures, let time pass, see a frame.
+pub trait CalibrationRig {
+    fn set_spam_pa(&mut self, pressures: [f64; 3]);
+    fn wait_s(&mut self, seconds: f64);
+    fn frame(&mut self) -> anyhow::Result<Frame>;
+}
+
+/// The central crop of a frame as float grey, for phase correlation.
+fn central(frame: &Frame, side: i32) -> anyhow::Result<Mat> {
+    let g = gray(&frame_to_mat(frame)?)?;
+    let (w, h) = (frame.width as i32, frame.height as i32);
+    let side = side.min(w).min(h);
+    let roi = Mat::roi(&g, Rect::new((w - side) / 2, (h - side) / 2, side, side))?;
+    let mut f = Mat::default();
+    roi.convert_to(&mut f, opencv::core::CV_64F, 1.0, 0.0)?;
+    Ok(f)
+}
+
+/// The image motion (px) from `a` to `b`.
+pub fn image_shift(a: &Frame, b: &Frame) -> anyhow::Result<[f64; 2]> {
+    let (fa, fb) = (central(a, 256)?, central(b, 256)?);
+    let mut window = Mat::default();
+    opencv::imgproc::create_hanning_window(&mut window, Size::new(fa.cols(), fa.rows()), opencv::core::CV_64F)?;
+    let shift = opencv::imgproc::phase_correlate(&fa, &fb, &window, None)?;
+    Ok([shift.x, shift.y])
+}
+
+/// Runs the calibration from zero pressure and returns J (px/Pa). Leaves the sPAMs at zero.
+pub fn calibrate(rig: &mut impl CalibrationRig, cfg: &ServoConfig) -> anyhow::Result<ImageJacobian> {
+    let dp = cfg.calibration_step_pa;
+    rig.set_spam_pa([0.0; 3]);
+    rig.wait_s(cfg.calibration_settle_s);
+    let mut j = Matrix2x3::zeros();
+    for i in 0..3 {
+        let rest = rig.frame()?;
+        let mut p = [0.0; 3];
+        p[i] = dp;
+        rig.set_spam_pa(p);
+        rig.wait_s(cfg.calibration_settle_s);
+        let moved = rig.frame()?;
+        let shift = image_shift(&rest, &moved)?;
+        j[(0, i)] = shift[0] / dp;
+        j[(1, i)] = shift[1] / dp;
+        rig.set_spam_pa([0.0; 3]);
+        rig.wait_s(cfg.calibration_settle_s);
+    }
+    let jac = ImageJacobian(j);
+    if jac.pseudo_inverse().is_none() {
+        anyhow::bail!("calibration found a singular Jacobian {:?}: did the camera see the arm move?", jac.rows());
+    }
+    Ok(jac)
+}

@@ -1,0 +1,139 @@
+//! The whole robot in lockstep on the virtual clock: the control loop, the simulator and its
+//! camera, cycle by cycle in one thread. Tests and `softarm bench servo` drive the servo on it.
+
+use super::calibrate::CalibrationRig;
+use super::{ImageJacobian, LawStep, ServoLaw, ServoState};
+use crate::config::Config;
+use crate::control::{ControlLoop, Setpoints, Shared, Source};
+use crate::vision::tracker::{FeatureTracker, TrackerKind};
+use softarm_hardware::model::RobotModel;
+use softarm_hardware::rig::{Camera, Clock, Frame, VirtualClock};
+use softarm_hardware::sim::{SimCamera, SimHandle};
+use std::sync::Arc;
+
+#[derive(Debug)]
+pub struct LockstepRobot {
+    pub config: Config,
+    pub model: RobotModel,
+    pub control: ControlLoop<SimHandle>,
+    pub sim: SimHandle,
+    pub clock: Arc<VirtualClock>,
+    pub shared: Arc<Shared>,
+    pub camera: SimCamera,
+    pub frame: Frame,
+}
+
+/// How a servo run ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ServoRun {
+    pub outcome: ServoState,
+    pub elapsed_s: f64,
+    pub error_px: [f64; 2],
+    pub frames: u32,
+}
+
+impl LockstepRobot {
+    pub fn new(config: &Config) -> anyhow::Result<Self> {
+        let model = RobotModel::new(&config.robot)?;
+        let clock = VirtualClock::new();
+        let sim = SimHandle::new(&model, &config.sim, clock.clone());
+        let shared = Shared::new(64);
+        let max = [model.max_backbone_pa(), model.max_spam_pa(), model.max_spam_pa(), model.max_spam_pa()];
+        let params = model.params_at(model.nominal_backbone_pa())?;
+        let control = ControlLoop::new(sim.clone(), clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), params, max);
+        let mut camera = sim.camera();
+        let mut frame = Frame::default();
+        camera.grab(&mut frame)?;
+        Ok(Self { config: config.clone(), model, control, sim, clock, shared, camera, frame })
+    }
+
+    /// One control period; true when the camera delivered a new frame.
+    pub fn cycle(&mut self) -> bool {
+        self.clock.advance(self.config.control.period_s());
+        self.shared.beat();
+        self.control.process();
+        let _ = self.shared.samples.pop();
+        matches!(self.camera.grab(&mut self.frame), Ok(true))
+    }
+
+    /// Runs until the next camera frame.
+    pub fn next_frame(&mut self) {
+        for _ in 0..10_000 {
+            if self.cycle() {
+                return;
+            }
+        }
+    }
+
+    pub fn set(&self, backbone_pa: f64, spam_pa: [f64; 3], source: Source) {
+        self.shared.setpoints.store((Setpoints { backbone_pa, spam_pa }, source));
+    }
+
+    pub fn clock_now(&self) -> f64 {
+        self.clock.now_s()
+    }
+
+    /// The measured sPAM pressures.
+    pub fn spam_pa(&self) -> [f64; 3] {
+        self.shared.state.load().map_or([0.0; 3], |s| [s.pressure_pa[1], s.pressure_pa[2], s.pressure_pa[3]])
+    }
+
+    /// Where the simulator says an object is in the current frame.
+    pub fn pixel_of(&self, name: &str) -> Option<[f64; 2]> {
+        self.camera.objects.iter().find(|o| o.name == name).and_then(|o| o.pixel)
+    }
+
+    /// Servos the feature at (u, v) to the image centre until settled, lost or `timeout_s`.
+    /// `on_step` sees each frame's law output.
+    pub fn servo(&mut self, jacobian: ImageJacobian, u: f64, v: f64, kind: TrackerKind, timeout_s: f64, mut on_step: impl FnMut(&Self, &LawStep)) -> anyhow::Result<ServoRun> {
+        let cfg = self.config.servo.clone();
+        let size = box_size(&self.frame, u, v, cfg.default_box_px);
+        let mut tracker = FeatureTracker::start(kind, &self.frame, u, v, size)?;
+        let center = [0.5 * f64::from(self.frame.width), 0.5 * f64::from(self.frame.height)];
+        let mut law = ServoLaw::new(jacobian, center, self.spam_pa().map(|p| p.max(0.0)), self.model.max_spam_pa());
+        let backbone = self.shared.setpoints.load().0.backbone_pa;
+        let start = self.clock.now_s();
+        let mut frames = 0;
+        loop {
+            self.next_frame();
+            frames += 1;
+            let track = tracker.update(&self.frame)?;
+            let step = law.step(&cfg, track.map(|t| t.center), Some(self.spam_pa()));
+            self.set(backbone, step.pressures_pa, Source::Servo);
+            on_step(self, &step);
+            let elapsed = self.clock.now_s() - start;
+            if step.state == ServoState::Settled || step.state == ServoState::Lost || elapsed >= timeout_s {
+                let outcome = if elapsed >= timeout_s && step.state == ServoState::Tracking { ServoState::Tracking } else { step.state };
+                return Ok(ServoRun { outcome, elapsed_s: elapsed, error_px: step.error_px, frames });
+            }
+        }
+    }
+}
+
+/// The tracker's box: a little larger than the colour blob under the click, or the default.
+pub fn box_size(frame: &Frame, u: f64, v: f64, default: i32) -> i32 {
+    let blobs = crate::vision::features::detect(frame, 20).unwrap_or_default();
+    blobs
+        .iter()
+        .find(|b| (b.u - u).hypot(b.v - v) < 0.75 * b.size_px + 4.0)
+        .map_or(default, |b| ((b.size_px * 1.8) as i32).clamp(24, 96))
+}
+
+impl CalibrationRig for LockstepRobot {
+    fn set_spam_pa(&mut self, pressures: [f64; 3]) {
+        let backbone = self.shared.setpoints.load().0.backbone_pa;
+        self.set(backbone, pressures, Source::Manual);
+    }
+
+    fn wait_s(&mut self, seconds: f64) {
+        let end = self.clock.now_s() + seconds;
+        while self.clock.now_s() < end {
+            self.cycle();
+        }
+    }
+
+    fn frame(&mut self) -> anyhow::Result<Frame> {
+        self.next_frame();
+        Ok(self.frame.clone())
+    }
+}

@@ -1,0 +1,276 @@
+//! The eye-in-hand visual servo (paper Section V): the image Jacobian of Eq. (19), its
+//! zero-pressure calibration, and the control law delta p = -lambda(|e|) J+ e.
+//!
+//! J's null space is roughly equal pressure on all three sPAMs, so after each step the smallest
+//! pressure is shifted back to zero: the least-pressure way to hold the same bend. A guarded
+//! Broyden update corrects J as the arm moves away from straight.
+
+use nalgebra::{Matrix2x3, Vector2, Vector3};
+
+pub mod calibrate;
+pub mod lockstep;
+
+/// `[servo]` in the config.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServoConfig {
+    /// ViSP's adaptive gain: lambda(0), lambda(infinity), and the slope at 0 (per px).
+    pub gain_at_zero: f64,
+    pub gain_at_infinity: f64,
+    pub gain_slope: f64,
+    /// Largest change of one sPAM's setpoint per frame, Pa.
+    pub max_step_pa: f64,
+    /// How far a command may lead the pressure the chamber has reached, Pa (anti-windup).
+    pub lead_pa: f64,
+    /// The null-space shift keeps the smallest sPAM pressure here rather than at zero: a flat
+    /// film tube must first fill its volume before it pulls, which makes a servo from zero slow.
+    pub min_pressure_pa: f64,
+    /// Settled: the error stays below this fraction of the initial error...
+    pub settle_fraction: f64,
+    /// ... for this many frames; and at most this many pixels when the step was tiny.
+    pub settle_frames: u32,
+    pub settle_floor_px: f64,
+    /// Broyden's update rate (0 disables), and the smallest pressure change it learns from, Pa.
+    pub broyden_rate: f64,
+    pub broyden_min_step_pa: f64,
+    /// Calibration: the pressure each sPAM is perturbed by, and the wait for the arm to settle.
+    pub calibration_step_pa: f64,
+    pub calibration_settle_s: f64,
+    /// The tracker's box when no blob is found under the click, pixels.
+    pub default_box_px: i32,
+}
+
+impl ServoConfig {
+    pub fn validate(&self) -> Result<(), softarm_hardware::config::ConfigError> {
+        use softarm_hardware::config::ConfigError;
+        for (k, v) in [
+            ("gain_at_zero", self.gain_at_zero),
+            ("gain_at_infinity", self.gain_at_infinity),
+            ("max_step_pa", self.max_step_pa),
+            ("lead_pa", self.lead_pa),
+            ("settle_fraction", self.settle_fraction),
+            ("settle_floor_px", self.settle_floor_px),
+            ("calibration_step_pa", self.calibration_step_pa),
+            ("calibration_settle_s", self.calibration_settle_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(ConfigError::new(format!("servo.{k}"), format!("must be a positive finite number (got {v})")));
+            }
+        }
+        if !(self.min_pressure_pa.is_finite() && self.min_pressure_pa >= 0.0) {
+            return Err(ConfigError::new("servo.min_pressure_pa", "must be a finite number >= 0"));
+        }
+        if !(self.gain_slope.is_finite() && self.gain_slope >= 0.0) || !(0.0..=1.0).contains(&self.broyden_rate) || self.settle_frames == 0 || !(16..=256).contains(&self.default_box_px) {
+            return Err(ConfigError::new("servo", "gain_slope >= 0, broyden_rate in [0, 1], settle_frames > 0, default_box_px in 16..=256"));
+        }
+        Ok(())
+    }
+
+    /// ViSP's adaptive gain lambda(x) = (l0 - linf) exp(-l0' x / (l0 - linf)) + linf.
+    pub fn gain(&self, error_px: f64) -> f64 {
+        let span = self.gain_at_zero - self.gain_at_infinity;
+        if span.abs() < 1e-12 {
+            return self.gain_at_zero;
+        }
+        span * (-self.gain_slope * error_px / span).exp() + self.gain_at_infinity
+    }
+}
+
+/// The image Jacobian, pixels per pascal of each sPAM (Eq. 19).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImageJacobian(pub Matrix2x3<f64>);
+
+impl ImageJacobian {
+    pub fn rows(&self) -> [[f64; 3]; 2] {
+        [[self.0[(0, 0)], self.0[(0, 1)], self.0[(0, 2)]], [self.0[(1, 0)], self.0[(1, 1)], self.0[(1, 2)]]]
+    }
+
+    /// The minimum-norm pseudo-inverse J^T (J J^T)^-1.
+    pub fn pseudo_inverse(&self) -> Option<nalgebra::Matrix3x2<f64>> {
+        let jjt = self.0 * self.0.transpose();
+        jjt.try_inverse().map(|inv| self.0.transpose() * inv)
+    }
+}
+
+/// The servo's verdict on the current frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ServoState {
+    Idle,
+    Tracking,
+    Settled,
+    Lost,
+}
+
+/// One control-law step's output.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LawStep {
+    pub pressures_pa: [f64; 3],
+    pub error_px: [f64; 2],
+    pub state: ServoState,
+    /// Set when the Jacobian was corrected this step.
+    pub broyden_update: bool,
+}
+
+/// The control law's memory between frames.
+#[derive(Debug, Clone)]
+pub struct ServoLaw {
+    pub jacobian: ImageJacobian,
+    pub desired_px: [f64; 2],
+    pressures: Vector3<f64>,
+    initial_error: Option<f64>,
+    settled_frames: u32,
+    last: Option<(Vector2<f64>, Vector3<f64>)>,
+    max_pa: f64,
+    pub broyden_updates: u32,
+}
+
+impl ServoLaw {
+    /// Starts from the pressures the arm has now, driving features to `desired_px` (the centre).
+    pub fn new(jacobian: ImageJacobian, desired_px: [f64; 2], pressures_pa: [f64; 3], max_pa: f64) -> Self {
+        Self {
+            jacobian,
+            desired_px,
+            pressures: Vector3::from(pressures_pa),
+            initial_error: None,
+            settled_frames: 0,
+            last: None,
+            max_pa,
+            broyden_updates: 0,
+        }
+    }
+
+    /// One frame: the feature is at `feature_px` (None: lost, hold the pressures). `measured_pa`
+    /// are the sPAM pressures the arm has now; Broyden learns from those, not from commands the
+    /// valves have not yet delivered.
+    pub fn step(&mut self, cfg: &ServoConfig, feature_px: Option<[f64; 2]>, measured_pa: Option<[f64; 3]>) -> LawStep {
+        let Some(s) = feature_px else {
+            self.last = None;
+            return LawStep { pressures_pa: self.pressures.into(), error_px: [f64::NAN; 2], state: ServoState::Lost, broyden_update: false };
+        };
+        let s = Vector2::from(s);
+        let e = s - Vector2::from(self.desired_px);
+        let norm = e.norm();
+        let e0 = *self.initial_error.get_or_insert(norm);
+
+        // Guarded Broyden: learn from what the last pressure change did to the feature.
+        let mut updated = false;
+        let now_p = measured_pa.map_or(self.pressures, Vector3::from);
+        if let Some((s_prev, p_prev)) = self.last {
+            let dp = now_p - p_prev;
+            let ds = s - s_prev;
+            if cfg.broyden_rate > 0.0 && dp.norm() >= cfg.broyden_min_step_pa {
+                let predicted = self.jacobian.0 * dp;
+                let correction = (ds - predicted) * dp.transpose() / dp.norm_squared() * cfg.broyden_rate;
+                // Guard: small corrections only, and never a J that loses rank.
+                let candidate = self.jacobian.0 + correction;
+                let relative = correction.norm() / self.jacobian.0.norm().max(1e-12);
+                let well_posed = (candidate * candidate.transpose()).determinant().abs() > 1e-3 * (self.jacobian.0 * self.jacobian.0.transpose()).determinant().abs();
+                if relative < 0.3 && well_posed {
+                    self.jacobian = ImageJacobian(candidate);
+                    self.broyden_updates += 1;
+                    updated = true;
+                }
+            }
+        }
+
+        let settled_now = norm <= (cfg.settle_fraction * e0).max(cfg.settle_floor_px);
+        self.settled_frames = if settled_now { self.settled_frames + 1 } else { 0 };
+        let state = if self.settled_frames >= cfg.settle_frames { ServoState::Settled } else { ServoState::Tracking };
+
+        if let Some(pinv) = self.jacobian.pseudo_inverse() {
+            let mut dp = -cfg.gain(norm) * pinv * e;
+            // Rate limit, shrinking the whole step to keep its direction.
+            let biggest = dp.abs().max();
+            if biggest > cfg.max_step_pa {
+                dp *= cfg.max_step_pa / biggest;
+            }
+            let mut p = self.pressures + dp;
+            // Anti-windup: the command may lead what a slow chamber has reached by at most
+            // `lead_pa`, so that it cannot run away while the valves catch up.
+            if let Some(m) = measured_pa {
+                for i in 0..3 {
+                    let reached = m[i].max(0.0);
+                    p[i] = p[i].clamp(reached - cfg.lead_pa, reached + cfg.lead_pa);
+                }
+            }
+            // The null space (equal pressures) keeps the smallest at min_pressure_pa.
+            let lowest = p.min();
+            p.add_scalar_mut(cfg.min_pressure_pa - lowest);
+            self.pressures = p.map(|v| v.clamp(0.0, self.max_pa));
+        }
+        self.last = Some((s, now_p));
+        LawStep { pressures_pa: self.pressures.into(), error_px: [e[0], e[1]], state, broyden_update: updated }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg() -> ServoConfig {
+        ServoConfig {
+            gain_at_zero: 0.6,
+            gain_at_infinity: 0.3,
+            gain_slope: 0.01,
+            max_step_pa: 2000.0,
+            lead_pa: 1e9,
+            min_pressure_pa: 0.0,
+            settle_fraction: 0.05,
+            settle_frames: 5,
+            settle_floor_px: 1.0,
+            broyden_rate: 0.3,
+            broyden_min_step_pa: 100.0,
+            calibration_step_pa: 3000.0,
+            calibration_settle_s: 2.0,
+            default_box_px: 40,
+        }
+    }
+
+    #[test]
+    fn converges_on_a_linear_plant_and_keeps_the_smallest_pressure_at_zero() {
+        // Three sPAMs at 120 degrees, 0.02 px/Pa.
+        let j = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
+        let mut law = ServoLaw::new(ImageJacobian(j), [320.0, 240.0], [0.0; 3], 25_000.0);
+        let start = Vector2::new(400.0, 180.0);
+        let mut state = ServoState::Tracking;
+        for _ in 0..60 {
+            let s = start + j * Vector3::from(law.pressures_pa());
+            state = law.step(&cfg(), Some([s[0], s[1]]), None).state;
+        }
+        let s = start + j * Vector3::from(law.pressures_pa());
+        assert!((s - Vector2::new(320.0, 240.0)).norm() < 1.0);
+        assert_eq!(state, ServoState::Settled);
+        assert!(law.pressures_pa().iter().any(|p| *p == 0.0) && law.pressures_pa().iter().all(|p| *p >= 0.0));
+        assert!(law.step(&cfg(), None, None).state == ServoState::Lost);
+    }
+
+    #[test]
+    fn broyden_corrects_a_wrong_jacobian() {
+        let truth = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
+        let wrong = truth * 1.6;
+        let mut law = ServoLaw::new(ImageJacobian(wrong), [320.0, 240.0], [0.0; 3], 25_000.0);
+        let start = Vector2::new(420.0, 300.0);
+        for _ in 0..80 {
+            let s = start + truth * Vector3::from(law.pressures_pa());
+            let p = law.pressures_pa();
+            law.step(&cfg(), Some([s[0], s[1]]), Some(p));
+        }
+        let s = start + truth * Vector3::from(law.pressures_pa());
+        assert!((s - Vector2::new(320.0, 240.0)).norm() < 1.0);
+        assert!(law.broyden_updates > 0);
+    }
+
+    #[test]
+    fn adaptive_gain_falls_from_zero_to_infinity() {
+        let c = cfg();
+        assert!((c.gain(0.0) - 0.6).abs() < 1e-12);
+        assert!(c.gain(50.0) < c.gain(0.0) && c.gain(1e6) - 0.3 < 1e-9);
+    }
+}
+
+impl ServoLaw {
+    pub fn pressures_pa(&self) -> [f64; 3] {
+        self.pressures.into()
+    }
+}

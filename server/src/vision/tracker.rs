@@ -1,0 +1,169 @@
+//! Feature tracking with OpenCV: normalised cross-correlation template matching (the default),
+//! or OpenCV's KCF and CSRT trackers, behind one interface. `softarm bench track` compares them.
+//!
+//! A track starts from a pixel with a box sized automatically and reports itself lost when the
+//! match is poor or the feature leaves the fisheye's image circle.
+
+use opencv::core::{Mat, Point, Rect};
+use opencv::prelude::*;
+use softarm_hardware::rig::Frame;
+
+/// Which algorithm follows the feature.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum TrackerKind {
+    /// Normalised cross-correlation in a window around the last position (cv::matchTemplate).
+    Template,
+    Kcf,
+    Csrt,
+}
+
+/// Where the feature is in one frame.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Track {
+    /// Centre, pixels (u right, v down).
+    pub center: [f64; 2],
+    /// Box side, pixels.
+    pub size: f64,
+    /// Match quality in [0, 1] (template: the correlation peak; KCF and CSRT: 1 when found).
+    pub score: f64,
+}
+
+/// An RGB frame as an OpenCV 8UC3 image (copied once).
+pub fn frame_to_mat(frame: &Frame) -> opencv::Result<Mat> {
+    let flat = Mat::from_slice(&frame.rgb)?;
+    flat.reshape(3, frame.height as i32)?.try_clone()
+}
+
+pub fn gray(rgb: &Mat) -> opencv::Result<Mat> {
+    let mut g = Mat::default();
+    opencv::imgproc::cvt_color(rgb, &mut g, opencv::imgproc::COLOR_RGB2GRAY, 0)?;
+    Ok(g)
+}
+
+enum Inner {
+    Template { templ: Mat },
+    Kcf(opencv::core::Ptr<opencv::tracking::TrackerKCF>),
+    Csrt(opencv::core::Ptr<opencv::tracking::TrackerCSRT>),
+}
+
+/// A feature being tracked.
+pub struct FeatureTracker {
+    pub kind: TrackerKind,
+    inner: Inner,
+    last: [f64; 2],
+    size: i32,
+    width: i32,
+    height: i32,
+    /// Radius of the usable image circle around the centre, pixels.
+    circle: f64,
+}
+
+impl std::fmt::Debug for FeatureTracker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FeatureTracker").field("kind", &self.kind).field("last", &self.last).field("size", &self.size).finish_non_exhaustive()
+    }
+}
+
+/// The score below which a template match counts as lost.
+pub const MIN_SCORE: f64 = 0.55;
+
+fn clip(r: Rect, w: i32, h: i32) -> Rect {
+    let x0 = r.x.clamp(0, w);
+    let y0 = r.y.clamp(0, h);
+    let x1 = (r.x + r.width).clamp(0, w);
+    let y1 = (r.y + r.height).clamp(0, h);
+    Rect::new(x0, y0, x1 - x0, y1 - y0)
+}
+
+impl FeatureTracker {
+    /// Starts tracking the feature at (u, v) in `frame`, with a `size`-pixel box.
+    pub fn start(kind: TrackerKind, frame: &Frame, u: f64, v: f64, size: i32) -> opencv::Result<Self> {
+        let (w, h) = (frame.width as i32, frame.height as i32);
+        let size = size.clamp(16, (w.min(h) / 2).max(16));
+        let rect = clip(Rect::new(u.round() as i32 - size / 2, v.round() as i32 - size / 2, size, size), w, h);
+        if rect.width < size || rect.height < size {
+            return Err(opencv::Error::new(opencv::core::StsOutOfRange, format!("({u:.0}, {v:.0}) is too close to the image edge to track")));
+        }
+        let rgb = frame_to_mat(frame)?;
+        let inner = match kind {
+            TrackerKind::Template => Inner::Template { templ: Mat::roi(&gray(&rgb)?, rect)?.try_clone()? },
+            TrackerKind::Kcf => {
+                let mut t = opencv::tracking::TrackerKCF::create(opencv::tracking::TrackerKCF_Params::default()?)?;
+                t.init(&rgb, rect)?;
+                Inner::Kcf(t)
+            }
+            TrackerKind::Csrt => {
+                let mut t = opencv::tracking::TrackerCSRT::create(&opencv::tracking::TrackerCSRT_Params::default()?)?;
+                t.init(&rgb, rect)?;
+                Inner::Csrt(t)
+            }
+        };
+        let circle = 0.5 * f64::from(w) * 0.97;
+        Ok(Self { kind, inner, last: [f64::from(rect.x) + 0.5 * f64::from(size), f64::from(rect.y) + 0.5 * f64::from(size)], size, width: w, height: h, circle })
+    }
+
+    /// Follows the feature into `frame`; None when it is lost.
+    pub fn update(&mut self, frame: &Frame) -> opencv::Result<Option<Track>> {
+        let rgb = frame_to_mat(frame)?;
+        let (w, h, size) = (self.width, self.height, self.size);
+        let found = match &mut self.inner {
+            Inner::Template { templ } => {
+                let g = gray(&rgb)?;
+                let margin = size.max(48);
+                let region = clip(Rect::new(self.last[0].round() as i32 - size / 2 - margin, self.last[1].round() as i32 - size / 2 - margin, size + 2 * margin, size + 2 * margin), w, h);
+                if region.width <= size || region.height <= size {
+                    return Ok(None);
+                }
+                let window = Mat::roi(&g, region)?;
+                let mut result = Mat::default();
+                opencv::imgproc::match_template(&window, templ, &mut result, opencv::imgproc::TM_CCOEFF_NORMED, &opencv::core::no_array())?;
+                let (mut best, mut at) = (0.0, Point::default());
+                opencv::core::min_max_loc(&result, None, Some(&mut best), None, Some(&mut at), &opencv::core::no_array())?;
+                // Sub-pixel peak by a parabola through the neighbours.
+                let value = |x: i32, y: i32| result.at_2d::<f32>(y, x).map(|v| f64::from(*v)).unwrap_or(0.0);
+                let sub = |m: f64, c: f64, p: f64| {
+                    let d = m - 2.0 * c + p;
+                    if d.abs() > 1e-9 { (0.5 * (m - p) / d).clamp(-0.5, 0.5) } else { 0.0 }
+                };
+                let dx = if at.x > 0 && at.x + 1 < result.cols() { sub(value(at.x - 1, at.y), best, value(at.x + 1, at.y)) } else { 0.0 };
+                let dy = if at.y > 0 && at.y + 1 < result.rows() { sub(value(at.x, at.y - 1), best, value(at.x, at.y + 1)) } else { 0.0 };
+                if best < MIN_SCORE {
+                    None
+                } else {
+                    let cx = f64::from(region.x + at.x) + dx + 0.5 * f64::from(size);
+                    let cy = f64::from(region.y + at.y) + dy + 0.5 * f64::from(size);
+                    // Follow slow changes of appearance (the fisheye stretches features off axis).
+                    if best > 0.8 {
+                        let patch_rect = clip(Rect::new(region.x + at.x, region.y + at.y, size, size), w, h);
+                        if patch_rect.width == size && patch_rect.height == size {
+                            let patch = Mat::roi(&g, patch_rect)?;
+                            let mut blended = Mat::default();
+                            opencv::core::add_weighted(&*templ, 0.9, &patch, 0.1, 0.0, &mut blended, -1)?;
+                            *templ = blended;
+                        }
+                    }
+                    Some(([cx, cy], best))
+                }
+            }
+            Inner::Kcf(t) => {
+                let mut r = Rect::default();
+                t.update(&rgb, &mut r)?.then(|| ([f64::from(r.x) + 0.5 * f64::from(r.width), f64::from(r.y) + 0.5 * f64::from(r.height)], 1.0))
+            }
+            Inner::Csrt(t) => {
+                let mut r = Rect::default();
+                t.update(&rgb, &mut r)?.then(|| ([f64::from(r.x) + 0.5 * f64::from(r.width), f64::from(r.y) + 0.5 * f64::from(r.height)], 1.0))
+            }
+        };
+        let Some((center, score)) = found else { return Ok(None) };
+        // Off the lens's image circle, or at the frame's edge: gone.
+        let off = (center[0] - 0.5 * f64::from(w)).hypot(center[1] - 0.5 * f64::from(h));
+        let edge = 0.5 * f64::from(size);
+        if off > self.circle || center[0] < edge || center[1] < edge || center[0] > f64::from(w) - edge || center[1] > f64::from(h) - edge {
+            return Ok(None);
+        }
+        self.last = center;
+        Ok(Some(Track { center, size: f64::from(size), score }))
+    }
+}
+
