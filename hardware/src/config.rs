@@ -87,7 +87,8 @@ impl SpamConfig {
     }
 }
 
-fn positive(key: &str, value: f64) -> Result<(), ConfigError> {
+/// `value` must be finite and > 0, else the error names `key`.
+pub fn positive(key: &str, value: f64) -> Result<(), ConfigError> {
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
@@ -95,7 +96,8 @@ fn positive(key: &str, value: f64) -> Result<(), ConfigError> {
     }
 }
 
-fn non_negative(key: &str, value: f64) -> Result<(), ConfigError> {
+/// `value` must be finite and >= 0, else the error names `key`.
+pub fn non_negative(key: &str, value: f64) -> Result<(), ConfigError> {
     if value.is_finite() && value >= 0.0 {
         Ok(())
     } else {

@@ -1,6 +1,6 @@
 //! `[sim]`: the simulated robot's physics parameters and its room, as TOML.
 
-use crate::config::ConfigError;
+use crate::config::{non_negative, positive, ConfigError};
 use serde::Deserialize;
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -137,14 +137,6 @@ pub struct MarkerConfig {
     pub color: [u8; 3],
 }
 
-fn positive(key: &str, v: f64) -> Result<(), ConfigError> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(ConfigError::new(key, format!("must be a positive finite number (got {v})")))
-    }
-}
-
 impl SimConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         positive("sim.physics_step_s", self.physics_step_s)?;
@@ -166,9 +158,7 @@ impl SimConfig {
         positive("sim.pneumatics.dead_volume_m3", p.dead_volume_m3)?;
         positive("sim.pneumatics.inflation_pressure_pa", p.inflation_pressure_pa)?;
         positive("sim.pneumatics.sensor_supply_v", p.sensor_supply_v)?;
-        if !(p.sensor_noise_pa.is_finite() && p.sensor_noise_pa >= 0.0) {
-            return Err(ConfigError::new("sim.pneumatics.sensor_noise_pa", "must be >= 0"));
-        }
+        non_negative("sim.pneumatics.sensor_noise_pa", p.sensor_noise_pa)?;
         if !(4..=24).contains(&p.adc_bits) {
             return Err(ConfigError::new("sim.pneumatics.adc_bits", "must be within 4..=24"));
         }

@@ -55,13 +55,7 @@ pub struct ControlConfig {
 impl ControlConfig {
     pub fn validate(&self) -> Result<(), softarm_hardware::config::ConfigError> {
         use softarm_hardware::config::ConfigError;
-        let positive = |key: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(ConfigError::new(format!("control.{key}"), format!("must be a positive finite number (got {v})")))
-            }
-        };
+        let positive = |key: &str, v: f64| softarm_hardware::config::positive(&format!("control.{key}"), v);
         positive("rate_hz", self.rate_hz)?;
         if self.rate_hz > 5000.0 {
             return Err(ConfigError::new("control.rate_hz", "must be at most 5000"));
@@ -74,9 +68,7 @@ impl ControlConfig {
         }
         positive("kp_per_pa", self.kp_per_pa)?;
         for (k, v) in [("ki_per_pa_s", self.ki_per_pa_s), ("kd_per_pa_per_s", self.kd_per_pa_per_s), ("deadband_pa", self.deadband_pa)] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(ConfigError::new(format!("control.{k}"), "must be a finite number >= 0"));
-            }
+            softarm_hardware::config::non_negative(&format!("control.{k}"), v)?;
         }
         positive("integral_limit_pa_s", self.integral_limit_pa_s)?;
         positive("setpoint_rate_pa_per_s", self.setpoint_rate_pa_per_s)?;

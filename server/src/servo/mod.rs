@@ -53,13 +53,9 @@ impl ServoConfig {
             ("calibration_step_pa", self.calibration_step_pa),
             ("calibration_settle_s", self.calibration_settle_s),
         ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(ConfigError::new(format!("servo.{k}"), format!("must be a positive finite number (got {v})")));
-            }
+            softarm_hardware::config::positive(&format!("servo.{k}"), v)?;
         }
-        if !(self.min_pressure_pa.is_finite() && self.min_pressure_pa >= 0.0) {
-            return Err(ConfigError::new("servo.min_pressure_pa", "must be a finite number >= 0"));
-        }
+        softarm_hardware::config::non_negative("servo.min_pressure_pa", self.min_pressure_pa)?;
         if !(self.gain_slope.is_finite() && self.gain_slope >= 0.0) || !(0.0..=1.0).contains(&self.broyden_rate) || self.settle_frames == 0 || !(16..=256).contains(&self.default_box_px) {
             return Err(ConfigError::new("servo", "gain_slope >= 0, broyden_rate in [0, 1], settle_frames > 0, default_box_px in 16..=256"));
         }
