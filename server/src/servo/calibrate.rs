@@ -1,5 +1,6 @@
 //! Zero-pressure image-Jacobian calibration (paper Eq. 19): perturb each sPAM in turn and
-//! measure how the whole image moves by phase correlation, which needs no target.
+//! measure how the image moves: a salient feature tracked through the move, or, with none in
+//! view, whole-image phase correlation, which needs no target.
 
 use super::{ImageJacobian, ServoConfig};
 use crate::vision::tracker::{frame_to_mat, gray};
@@ -35,6 +36,34 @@ pub fn image_shift(a: &Frame, b: &Frame) -> anyhow::Result<[f64; 2]> {
     Ok([shift.x, shift.y])
 }
 
+/// How far a feature moved between two frames: tracked (template matching, following it frame
+/// by frame while the arm moves) when there is a salient feature near the centre, else by
+/// whole-image phase correlation, which needs no target but can alias on periodic texture.
+fn feature_shift(rig: &mut impl CalibrationRig, rest: &Frame, settle_s: f64) -> anyhow::Result<[f64; 2]> {
+    let (cx, cy) = (0.5 * f64::from(rest.width), 0.5 * f64::from(rest.height));
+    let blobs = crate::vision::features::detect(rest, 30)?;
+    let near = blobs.iter().filter(|b| (b.u - cx).hypot(b.v - cy) < 0.4 * cy).min_by(|a, b| (a.u - cx).hypot(a.v - cy).total_cmp(&(b.u - cx).hypot(b.v - cy)));
+    if let Some(b) = near {
+        let size = ((b.size_px * 1.8) as i32).clamp(24, 96);
+        let mut tracker = crate::vision::tracker::FeatureTracker::start(crate::vision::tracker::TrackerKind::Template, rest, b.u, b.v, size)?;
+        let start = tracker.update(rest)?.map(|t| t.center);
+        let frames = (settle_s * 30.0).ceil() as usize;
+        let mut last = start;
+        for _ in 0..frames {
+            let f = rig.frame()?;
+            if let Some(t) = tracker.update(&f)? {
+                last = Some(t.center);
+            }
+        }
+        if let (Some(a), Some(b)) = (start, last) {
+            return Ok([b[0] - a[0], b[1] - a[1]]);
+        }
+    }
+    rig.wait_s(0.0);
+    let moved = rig.frame()?;
+    image_shift(rest, &moved)
+}
+
 /// Runs the calibration from zero pressure and returns J (px/Pa). Leaves the sPAMs at zero.
 pub fn calibrate(rig: &mut impl CalibrationRig, cfg: &ServoConfig) -> anyhow::Result<ImageJacobian> {
     let dp = cfg.calibration_step_pa;
@@ -46,9 +75,7 @@ pub fn calibrate(rig: &mut impl CalibrationRig, cfg: &ServoConfig) -> anyhow::Re
         let mut p = [0.0; 3];
         p[i] = dp;
         rig.set_spam_pa(p);
-        rig.wait_s(cfg.calibration_settle_s);
-        let moved = rig.frame()?;
-        let shift = image_shift(&rest, &moved)?;
+        let shift = feature_shift(rig, &rest, cfg.calibration_settle_s)?;
         j[(0, i)] = shift[0] / dp;
         j[(1, i)] = shift[1] / dp;
         rig.set_spam_pa([0.0; 3]);
