@@ -173,6 +173,7 @@ fn bad_arguments_give_one_line_and_a_non_zero_exit() {
         vec!["serve", "--record", "x", "--no-record"],
         vec!["bench", "fk", "--samples", "0"],
         vec!["bench", "loop", "--seconds", "0"],
+        vec!["bench", "track", "--frames", "0"],
         vec!["bench", "sim", "--seconds", "-3"],
         vec!["serve", "--no-record", "--viewer", "spawn"],
         vec!["sim", "snapshot", "--pressures", "1e9,0,0", "--out", "/tmp/never.png"],

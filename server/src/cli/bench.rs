@@ -377,3 +377,79 @@ pub fn step(config_files: &[PathBuf], args: &StepBenchArgs) -> anyhow::Result<()
     }
     Ok(())
 }
+
+#[derive(Debug, Args)]
+pub struct TrackBenchArgs {
+    /// Frames to track while the arm sweeps.
+    #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u32).range(5..=10_000))]
+    pub frames: u32,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `softarm bench track`: template matching, KCF and CSRT on the same rendered frames of a
+/// sweeping arm (lockstep), timed per frame and scored against the scene's true pixel.
+pub fn track(config_files: &[PathBuf], args: &TrackBenchArgs) -> anyhow::Result<()> {
+    use crate::control::Source;
+    use crate::servo::calibrate::CalibrationRig;
+    use crate::servo::lockstep::LockstepRobot;
+    use crate::vision::tracker::{FeatureTracker, TrackerKind};
+    let config = crate::config::load(config_files)?;
+    let mut robot = LockstepRobot::new(&config)?;
+    let nominal = robot.model.nominal_backbone_pa();
+    robot.set(nominal, [0.0; 3], Source::Manual);
+    robot.wait_s(6.0);
+    // Record the frames once, with the truth, so that every tracker sees the same images.
+    let mut frames = Vec::new();
+    let mut truth = Vec::new();
+    let start = robot.pixel_of("blue").ok_or_else(|| anyhow::anyhow!("the blue target is not in view"))?;
+    let first = robot.frame.clone();
+    for k in 0..args.frames {
+        let p = 120.0 * f64::from(k);
+        robot.set(nominal, [0.0, p, 0.5 * p], Source::Manual);
+        robot.next_frame();
+        let Some(t) = robot.pixel_of("blue") else { break };
+        frames.push(robot.frame.clone());
+        truth.push(t);
+    }
+    let mut rows = Vec::new();
+    for kind in [TrackerKind::Template, TrackerKind::Kcf, TrackerKind::Csrt] {
+        let mut tracker = FeatureTracker::start(kind, &first, start[0], start[1], 40)?;
+        let mut ms = Vec::new();
+        let mut worst: f64 = 0.0;
+        let mut lost = 0;
+        for (f, t) in frames.iter().zip(&truth) {
+            let s = Instant::now();
+            let track = tracker.update(f)?;
+            ms.push(s.elapsed().as_secs_f64() * 1e3);
+            match track {
+                Some(tr) => worst = worst.max((tr.center[0] - t[0]).hypot(tr.center[1] - t[1])),
+                None => lost += 1,
+            }
+        }
+        ms.sort_by(f64::total_cmp);
+        rows.push(json!({"tracker": kind, "ms_p50": percentile(&ms, 0.5), "ms_p99": percentile(&ms, 0.99), "worst_error_px": worst, "lost_frames": lost, "frames": ms.len()}));
+    }
+    let base = rows[0]["ms_p50"].as_f64().unwrap_or(f64::NAN);
+    for r in &mut rows {
+        let v = r["ms_p50"].as_f64().unwrap_or(f64::NAN) / base;
+        r["time_vs_template"] = json!(v);
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+    } else {
+        for r in &rows {
+            println!(
+                "{:8} p50 {:.2} ms, p99 {:.2} ms ({:.1}x template), worst error {:.2} px, lost {} of {} frames",
+                r["tracker"].as_str().unwrap_or(""),
+                r["ms_p50"].as_f64().unwrap_or(f64::NAN),
+                r["ms_p99"].as_f64().unwrap_or(f64::NAN),
+                r["time_vs_template"].as_f64().unwrap_or(f64::NAN),
+                r["worst_error_px"].as_f64().unwrap_or(f64::NAN),
+                r["lost_frames"],
+                r["frames"]
+            );
+        }
+    }
+    Ok(())
+}

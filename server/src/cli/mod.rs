@@ -86,6 +86,8 @@ pub enum BenchCommand {
     Loop(bench::LoopBenchArgs),
     /// Pressure step responses of the tuned controllers (virtual clock).
     Step(bench::StepBenchArgs),
+    /// Feature trackers (template, KCF, CSRT) on the same rendered frames: time and accuracy.
+    Track(bench::TrackBenchArgs),
     /// Simulator: render time per frame, headless lockstep speed, sPAM fill and vent times.
     Sim(bench::SimBenchArgs),
 }
@@ -117,6 +119,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(BenchCommand::Sim(args)) => bench::sim(&cli.config, &args),
         Command::Bench(BenchCommand::Loop(args)) => bench::loop_bench(&cli.config, &args),
         Command::Bench(BenchCommand::Step(args)) => bench::step(&cli.config, &args),
+        Command::Bench(BenchCommand::Track(args)) => bench::track(&cli.config, &args),
         Command::Sim(command) => sim::run(&cli.config, command),
         Command::Doctor => doctor::run(&cli.config),
     }
