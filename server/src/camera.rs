@@ -36,6 +36,8 @@ pub struct CameraShared {
     pub frames: AtomicU64,
     pub started: std::time::Instant,
     pub latest: Mutex<Option<LatestFrame>>,
+    /// The newest raw frame, for feature detection.
+    pub latest_rgb: Mutex<Option<Arc<Frame>>>,
     pub objects: Mutex<Vec<ObjectInfo>>,
     pub sim_requests: ArrayQueue<SimRequest>,
     pub stop: AtomicBool,
@@ -49,6 +51,7 @@ impl CameraShared {
             frames: AtomicU64::new(0),
             started: std::time::Instant::now(),
             latest: Mutex::new(None),
+            latest_rgb: Mutex::new(None),
             objects: Mutex::new(Vec::new()),
             sim_requests: ArrayQueue::new(64),
             stop: AtomicBool::new(false),
@@ -67,6 +70,10 @@ impl CameraShared {
 
     pub fn latest(&self) -> Option<LatestFrame> {
         self.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
+    }
+
+    pub fn latest_rgb(&self) -> Option<Arc<Frame>> {
+        self.latest_rgb.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
     }
 
     pub fn objects(&self) -> Vec<ObjectInfo> {
@@ -94,6 +101,7 @@ pub fn run(mut camera: SimCamera, sim: &SimHandle, shared: &CameraShared, record
             Ok(true) => {
                 shared.frames.fetch_add(1, Ordering::Relaxed);
                 *shared.objects.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = camera.objects.clone();
+                *shared.latest_rgb.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(Arc::new(frame.clone()));
                 match encoder.encode(&frame) {
                     Ok(jpeg) => {
                         let jpeg = Arc::new(jpeg);

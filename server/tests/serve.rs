@@ -140,6 +140,15 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
     }
     assert_eq!(jpeg.0, 200);
     assert!(jpeg.1.contains("image/jpeg"), "content type");
+    // Features: the coloured targets in view.
+    let features: serde_json::Value = serde_json::from_str(request(&addr, "GET", "/api/features", Some("tok"), None).1.trim()).unwrap();
+    let labels: Vec<&str> = features.as_array().unwrap().iter().filter_map(|f| f["label"].as_str()).collect();
+    for colour in ["red", "blue", "yellow", "orange", "green"] {
+        assert!(labels.contains(&colour), "{colour} missing from {features}");
+    }
+    for key in ["u", "v", "size_px", "label"] {
+        assert!(features[0].get(key).is_some(), "{key}");
+    }
     let objects: serde_json::Value = serde_json::from_str(request(&addr, "GET", "/api/sim/objects", Some("tok"), None).1.trim()).unwrap();
     let names: Vec<&str> = objects.as_array().unwrap().iter().filter_map(|o| o["name"].as_str()).collect();
     assert!(names.contains(&"box") && names.contains(&"red") && names.contains(&"place"), "{objects}");

@@ -225,6 +225,16 @@ async fn get_camera_jpg(State(app): State<AppState>) -> Result<Response, ApiErro
         .into_response())
 }
 
+async fn get_features(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+    let frame = app.camera.latest_rgb().ok_or_else(|| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "no_frame", "the camera has not delivered a frame yet"))?;
+    // OpenCV work off the async threads.
+    let features = tokio::task::spawn_blocking(move || crate::vision::features::detect(&frame, 30))
+        .await
+        .map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", e.to_string()))?
+        .map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "vision_failed", e.to_string()))?;
+    Ok(Json(serde_json::to_value(features).unwrap_or(Value::Null)))
+}
+
 fn require_sim(app: &AppState) -> Result<(), ApiError> {
     if app.simulated {
         Ok(())
@@ -285,6 +295,7 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         .route("/reset", post(post_reset))
         .route("/gripper", put(put_gripper))
         .route("/camera.jpg", get(get_camera_jpg))
+        .route("/features", get(get_features))
         .route("/sim/objects", get(get_sim_objects))
         .route("/sim/faults", post(post_sim_faults).delete(delete_sim_faults))
         .fallback(not_found)
