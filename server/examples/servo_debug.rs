@@ -14,7 +14,7 @@ fn main() {
     println!("J = {:?}", j.rows());
     let [u, v] = r.pixel_of("red").unwrap();
     let run = r.servo(j, u, v, TrackerKind::Template, 6.0, |rb, s| {
-        println!("t {:.2} e {:?} p {:.0?} meas {:.0?} truth {:?} {:?}", rb.clock_now(), s.error_px.map(|x| x.round()), s.pressures_pa, rb.spam_pa(), rb.pixel_of("red").map(|p| p.map(|x| x.round())), s.state);
+        println!("t {:.2} e {:?} p {:.0?} meas {:.0?} truth {:?} {:?}", rb.clock_now(), s.step.error_px.map(|x| x.round()), s.step.pressures_pa, rb.spam_pa(), rb.pixel_of("red").map(|p| p.map(|x| x.round())), s.step.state);
     }).unwrap();
     println!("{run:?}");
 }

@@ -10,7 +10,7 @@ use softarm_hardware::sim::faults::Fault;
 use softarm_hardware::sim::scene::ObjectInfo;
 use softarm_hardware::sim::{SimCamera, SimHandle};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Condvar, Mutex};
 
 /// A request for the simulated world.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -36,8 +36,9 @@ pub struct CameraShared {
     pub frames: AtomicU64,
     pub started: std::time::Instant,
     pub latest: Mutex<Option<LatestFrame>>,
-    /// The newest raw frame, for feature detection.
-    pub latest_rgb: Mutex<Option<Arc<Frame>>>,
+    /// The newest raw frame and when it was published, for the servo and feature detection.
+    latest_rgb: Mutex<Option<(Arc<Frame>, std::time::Instant)>>,
+    new_frame: Condvar,
     pub objects: Mutex<Vec<ObjectInfo>>,
     pub sim_requests: ArrayQueue<SimRequest>,
     pub stop: AtomicBool,
@@ -52,6 +53,7 @@ impl CameraShared {
             started: std::time::Instant::now(),
             latest: Mutex::new(None),
             latest_rgb: Mutex::new(None),
+            new_frame: Condvar::new(),
             objects: Mutex::new(Vec::new()),
             sim_requests: ArrayQueue::new(64),
             stop: AtomicBool::new(false),
@@ -73,7 +75,23 @@ impl CameraShared {
     }
 
     pub fn latest_rgb(&self) -> Option<Arc<Frame>> {
-        self.latest_rgb.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
+        self.latest_rgb.lock().unwrap_or_else(std::sync::PoisonError::into_inner).as_ref().map(|(f, _)| f.clone())
+    }
+
+    /// Publishes a raw frame and wakes whoever waits for one.
+    pub fn publish_rgb(&self, frame: Arc<Frame>) {
+        *self.latest_rgb.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some((frame, std::time::Instant::now()));
+        self.new_frame.notify_all();
+    }
+
+    /// Waits up to `timeout` for a frame newer than `after_seq`; returns it and when it was published.
+    pub fn wait_frame(&self, after_seq: u64, timeout: std::time::Duration) -> Option<(Arc<Frame>, std::time::Instant)> {
+        let guard = self.latest_rgb.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let (guard, _) = self
+            .new_frame
+            .wait_timeout_while(guard, timeout, |latest| latest.as_ref().is_none_or(|(f, _)| f.seq <= after_seq))
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        guard.as_ref().filter(|(f, _)| f.seq > after_seq).cloned()
     }
 
     pub fn objects(&self) -> Vec<ObjectInfo> {
@@ -101,7 +119,7 @@ pub fn run(mut camera: SimCamera, sim: &SimHandle, shared: &CameraShared, record
             Ok(true) => {
                 shared.frames.fetch_add(1, Ordering::Relaxed);
                 *shared.objects.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = camera.objects.clone();
-                *shared.latest_rgb.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(Arc::new(frame.clone()));
+                shared.publish_rgb(Arc::new(frame.clone()));
                 match encoder.encode(&frame) {
                     Ok(jpeg) => {
                         let jpeg = Arc::new(jpeg);

@@ -32,6 +32,8 @@ pub struct ServerConfig {
     #[serde(default)]
     pub token: Option<String>,
     pub web_dir: PathBuf,
+    /// Inflate the backbone to its nominal pressure when the console starts.
+    pub inflate_backbone_at_start: bool,
 }
 
 impl ServerConfig {

@@ -1,6 +1,6 @@
 //! The visual servo's parts on the simulated robot, in lockstep on the virtual clock:
-//! calibration against the model, and tracking accuracy on rendered frames.
-//! (Closed-loop settling tests come with the servo thread: see issue 5's notes.)
+//! calibration against the model, tracking accuracy on rendered frames, and the closed loop:
+//! targets in each quadrant and 60 degrees off axis settle; a target driven out of view is lost.
 #![allow(clippy::unwrap_used)]
 
 use nalgebra::Vector3;
@@ -9,7 +9,7 @@ use softarm_hardware::sim::scene::TipPose;
 use softarm_server::control::Source;
 use softarm_server::servo::calibrate::{calibrate, CalibrationRig};
 use softarm_server::servo::lockstep::LockstepRobot;
-use softarm_server::servo::ImageJacobian;
+use softarm_server::servo::{ImageJacobian, ServoState};
 use softarm_server::vision::tracker::{FeatureTracker, TrackerKind};
 use std::sync::OnceLock;
 
@@ -80,4 +80,62 @@ fn tracking_on_rendered_frames_stays_within_a_few_pixels_of_the_scene() {
         r.set(r.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
         r.wait_s(3.0);
     }
+}
+
+/// Servos `name` from straight and returns the run.
+fn settle_on(name: &str) -> (softarm_server::servo::lockstep::ServoRun, [f64; 2], [f64; 3]) {
+    let mut r = robot();
+    let [u, v] = r.pixel_of(name).unwrap_or_else(|| panic!("{name} is not in view from straight"));
+    let run = r.servo(jacobian(), u, v, TrackerKind::Template, 8.0, |_, _| {}).unwrap();
+    // Where the scene says the target is now, and the pressures.
+    let truth = r.pixel_of(name).unwrap();
+    (run, truth, r.spam_pa())
+}
+
+#[test]
+fn a_target_in_each_quadrant_settles_at_the_centre() {
+    let r = robot();
+    let mut quadrants = Vec::new();
+    for name in ["red", "yellow", "blue", "orange"] {
+        let [u, v] = r.pixel_of(name).unwrap();
+        quadrants.push((u > 320.0, v > 240.0));
+    }
+    quadrants.sort_unstable();
+    quadrants.dedup();
+    assert_eq!(quadrants.len(), 4, "the four targets should sit in the four quadrants");
+    for name in ["red", "yellow", "blue", "orange"] {
+        let (run, truth, p) = settle_on(name);
+        assert_eq!(run.outcome, ServoState::Settled, "{name}: {run:?}");
+        let off = (truth[0] - 320.0).hypot(truth[1] - 240.0);
+        assert!(off < 6.0, "{name}: the scene puts the target {off:.1} px from the centre");
+        // The least-pressure solution: one sPAM near the floor.
+        assert!(p.iter().copied().fold(f64::INFINITY, f64::min) < 2500.0, "{name}: pressures {p:?}");
+    }
+}
+
+#[test]
+fn a_target_sixty_degrees_off_axis_settles() {
+    let r = robot();
+    let [u, v] = r.pixel_of("green").unwrap();
+    let lens = Fisheye::new(640, 480, r.config.sim.camera.fov_rad);
+    let angle = lens.ray(u, v).unwrap().z.acos();
+    assert!((angle.to_degrees() - 60.0).abs() < 8.0, "green is {:.1} degrees off axis", angle.to_degrees());
+    let (run, truth, _) = settle_on("green");
+    assert_eq!(run.outcome, ServoState::Settled, "{run:?}");
+    assert!((truth[0] - 320.0).hypot(truth[1] - 240.0) < 8.0, "green ends at {truth:?}");
+}
+
+#[test]
+fn a_target_driven_out_of_view_is_lost_and_the_servo_holds() {
+    let mut r = robot();
+    // Green sits near the edge of the view; ask for a point far beyond that edge, so that the
+    // servo pushes the feature out of the image.
+    let [u, v] = r.pixel_of("green").unwrap();
+    let mut session = r.session(jacobian(), u, v, TrackerKind::Template).unwrap();
+    session.set_desired([320.0 + 4.0 * (u - 320.0), 240.0 + 4.0 * (v - 240.0)]);
+    let run = r.run_session(&mut session, 10.0, |_, _| {}).unwrap();
+    assert_eq!(run.outcome, ServoState::Lost, "{run:?}");
+    let held = r.shared.setpoints.load().0.spam_pa;
+    r.wait_s(1.0);
+    assert_eq!(r.shared.setpoints.load().0.spam_pa, held, "the setpoints must hold once the target is lost");
 }

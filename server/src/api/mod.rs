@@ -45,6 +45,7 @@ pub struct AppState {
     pub camera: Arc<crate::camera::CameraShared>,
     /// Whether the simulator's routes exist.
     pub simulated: bool,
+    pub servo: Arc<crate::servo::service::ServoShared>,
 }
 
 /// A client mistake, answered as `{"error": {"code", "message"}}`.
@@ -104,10 +105,23 @@ pub fn state_json(s: &ControlState, app: &AppState) -> Value {
         "pressure_pa": {"backbone": s.pressure_pa[0], "spam": [s.pressure_pa[1], s.pressure_pa[2], s.pressure_pa[3]]},
         "setpoint_pa": {"backbone": s.setpoint_pa[0], "spam": [s.setpoint_pa[1], s.setpoint_pa[2], s.setpoint_pa[3]]},
         "tip_m": s.tip_m,
-        "servo": {"state": "idle", "target_px": null, "error_px": null},
+        "servo": servo_json(&app.servo.status()),
         "gripper": {"vacuum": s.vacuum, "holding": s.holding},
         "faults": fault_list(s).map(|f| json!({"code": f.code.code(), "message": f.code.message(), "since_s": f.since_s})).collect::<Vec<_>>(),
         "camera": {"width": app.camera.width, "height": app.camera.height, "fps": app.camera.fps()},
+    })
+}
+
+/// The state object's `servo` member, with the overlay extras the page uses.
+fn servo_json(s: &crate::servo::service::ServoStatus) -> Value {
+    json!({
+        "state": s.state,
+        "target_px": s.target_px,
+        "error_px": s.error_px,
+        "target_id": s.target_id,
+        "box_px": s.box_px,
+        "jacobian_px_per_pa": s.jacobian_px_per_pa,
+        "calibrating": s.calibrating,
     })
 }
 
@@ -144,14 +158,20 @@ async fn put_setpoints(State(app): State<AppState>, body: Result<Json<SetpointsB
             check_limit(&format!("spam_pa[{i}]"), *p, app.max_spam_pa)?;
         }
     }
-    let (mut sp, _) = app.shared.setpoints.load();
-    if let Some(b) = body.backbone_pa {
-        sp.backbone_pa = b;
-    }
-    if let Some(s) = body.spam_pa {
-        sp.spam_pa = s;
-    }
-    app.shared.setpoints.store((sp, Source::Manual));
+    // sPAM setpoints take the arm back from the servo; the backbone alone does not (it stays
+    // the operator's command for stiffness and lift while the servo points the tip).
+    let sp = match body.spam_pa {
+        Some(spam) => app.servo.write_manual(&app.shared, |sp| {
+            sp.spam_pa = spam;
+            if let Some(b) = body.backbone_pa {
+                sp.backbone_pa = b;
+            }
+        }),
+        None => match body.backbone_pa {
+            Some(b) => app.servo.write_backbone(&app.shared, b),
+            None => app.shared.setpoints.load().0,
+        },
+    };
     if let Some(r) = &app.recorder {
         r.event(app.shared.state.load().map_or(0.0, |s| s.time_s), "INFO", format!("setpoints: backbone {:.0} Pa, sPAMs {:.0?} Pa", sp.backbone_pa, sp.spam_pa));
     }
@@ -171,6 +191,7 @@ async fn wait_for(app: &AppState, done: impl Fn(&ControlState) -> bool) -> Optio
 
 async fn post_estop(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
     app.shared.estop.store(true, Ordering::Release);
+    app.servo.release(&app.shared);
     if let Some(r) = &app.recorder {
         r.event(app.shared.state.load().map_or(0.0, |s| s.time_s), "WARN", "e-stop pressed: all chambers vented");
     }
@@ -265,6 +286,117 @@ async fn delete_sim_faults(State(app): State<AppState>) -> Result<Json<Value>, A
     Ok(Json(json!({"cleared": true})))
 }
 
+fn servo_latency_json(h: &crate::control::stats::Histogram) -> Value {
+    if h.count() == 0 {
+        json!({"latency_ms": {"p50": null, "p99": null}, "frames": 0})
+    } else {
+        json!({"latency_ms": {"p50": h.quantile(0.5) * 1e-3, "p99": h.quantile(0.99) * 1e-3, "max": h.max() * 1e-3}, "frames": h.count()})
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TargetBody {
+    u: f64,
+    v: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TargetQuery {
+    wait_s: Option<f64>,
+}
+
+/// The longest `wait_s` a request may ask for.
+const MAX_WAIT_S: f64 = 120.0;
+
+/// Checks a click: inside the frame, and a servo ready to take it.
+fn check_target(app: &AppState, u: f64, v: f64) -> Result<(), ApiError> {
+    let (w, h) = (f64::from(app.camera.width), f64::from(app.camera.height));
+    if !(u.is_finite() && v.is_finite() && (0.0..w).contains(&u) && (0.0..h).contains(&v)) {
+        return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "out_of_range", format!("(u, v) must lie inside the {w}x{h} image (got ({u}, {v}))")));
+    }
+    let mode = app.shared.state.load().map(|s| s.mode);
+    if matches!(mode, Some(Mode::Estop | Mode::Fault)) {
+        return Err(ApiError::new(StatusCode::CONFLICT, "halted", "the robot is e-stopped or faulted: POST /api/reset first"));
+    }
+    let status = app.servo.status();
+    if status.calibrating {
+        return Err(ApiError::new(StatusCode::CONFLICT, "calibrating", "the image Jacobian is being calibrated; try again in a few seconds"));
+    }
+    if status.jacobian_px_per_pa.is_none() {
+        return Err(ApiError::new(StatusCode::CONFLICT, "not_calibrated", "the image Jacobian is not calibrated: POST /api/calibrate first"));
+    }
+    Ok(())
+}
+
+/// Sets a target; the servo thread starts on the next frame.
+pub fn set_target(app: &AppState, u: f64, v: f64) -> Result<u64, ApiError> {
+    check_target(app, u, v)?;
+    let id = app.servo.request_target(u, v).map_err(|m| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", m))?;
+    Ok(id)
+}
+
+async fn post_target(
+    State(app): State<AppState>,
+    query: Result<axum::extract::Query<TargetQuery>, axum::extract::rejection::QueryRejection>,
+    body: Result<Json<TargetBody>, JsonRejection>,
+) -> Result<Response, ApiError> {
+    let axum::extract::Query(query) = query.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "bad_query", e.body_text()))?;
+    let Json(body) = body?;
+    if let Some(w) = query.wait_s {
+        if !(w.is_finite() && (0.0..=MAX_WAIT_S).contains(&w)) {
+            return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "out_of_range", format!("wait_s must lie within 0..={MAX_WAIT_S} s (got {w})")));
+        }
+    }
+    let id = set_target(&app, body.u, body.v)?;
+    let Some(wait_s) = query.wait_s else {
+        return Ok((StatusCode::ACCEPTED, Json(json!({"target_id": id}))).into_response());
+    };
+    let start = tokio::time::Instant::now();
+    let deadline = start + Duration::from_secs_f64(wait_s);
+    let outcome = loop {
+        let s = app.servo.status();
+        let mine = s.target_id == id;
+        if mine && s.state == crate::servo::ServoState::Settled {
+            break ("settled", s);
+        }
+        // Lost, refused, cleared, stopped by an e-stop or a manual command, or replaced by a newer target.
+        if (mine && matches!(s.state, crate::servo::ServoState::Lost | crate::servo::ServoState::Idle)) || s.target_id > id {
+            break ("lost", s);
+        }
+        if tokio::time::Instant::now() >= deadline {
+            break ("timeout", s);
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    };
+    let (outcome, s) = outcome;
+    Ok(Json(json!({"target_id": id, "outcome": outcome, "elapsed_s": start.elapsed().as_secs_f64(), "error_px": s.error_px})).into_response())
+}
+
+async fn delete_target(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+    app.servo.release(&app.shared);
+    app.servo.request(crate::servo::service::Request::Clear).map_err(|m| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", m))?;
+    Ok(Json(json!({"servo": "idle"})))
+}
+
+async fn post_calibrate(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+    if matches!(app.shared.state.load().map(|s| s.mode), Some(Mode::Estop | Mode::Fault)) {
+        return Err(ApiError::new(StatusCode::CONFLICT, "halted", "the robot is e-stopped or faulted: POST /api/reset first"));
+    }
+    // A calibration already running (the one at start): wait for its answer.
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    app.servo.request(crate::servo::service::Request::Calibrate { reply: tx }).map_err(|m| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", m))?;
+    let answer = tokio::time::timeout(Duration::from_secs(180), rx)
+        .await
+        .map_err(|_| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "timeout", "calibration did not finish in 180 s"))?
+        .map_err(|_| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "servo_stopped", "the servo thread stopped"))?;
+    match answer {
+        Ok(j) => Ok(Json(json!({"jacobian_px_per_pa": j.rows()}))),
+        Err(message) => Err(ApiError::new(StatusCode::CONFLICT, "calibration_failed", message)),
+    }
+}
+
 async fn get_diagnostics(State(app): State<AppState>) -> Json<Value> {
     let st = app.shared.stats.load();
     let span = st.last_s - st.started_s;
@@ -279,7 +411,7 @@ async fn get_diagnostics(State(app): State<AppState>) -> Json<Value> {
             "dropped_samples": app.shared.dropped_samples.load(Ordering::Relaxed),
         },
         "camera": {"fps": app.camera.fps()},
-        "servo": {"latency_ms": {"p50": null, "p99": null}},
+        "servo": servo_latency_json(&app.servo.latency()),
         "clients": 0,
     }))
 }
@@ -296,6 +428,8 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         .route("/gripper", put(put_gripper))
         .route("/camera.jpg", get(get_camera_jpg))
         .route("/features", get(get_features))
+        .route("/target", post(post_target).delete(delete_target))
+        .route("/calibrate", post(post_calibrate))
         .route("/sim/objects", get(get_sim_objects))
         .route("/sim/faults", post(post_sim_faults).delete(delete_sim_faults))
         .fallback(not_found)

@@ -1,11 +1,12 @@
 //! `softarm serve`: loads the config, starts the robot (simulated by default), the 500 Hz
-//! control thread, the camera thread, the recorder and the HTTP API; on SIGINT or SIGTERM it
-//! stops them in order: API, loop (vents), camera, recorder (flushes the file).
+//! control thread, the camera thread, the servo thread, the recorder and the HTTP API; on SIGINT
+//! or SIGTERM it stops them in order: API, servo, loop (vents), camera, recorder (flushes the file).
 
 use super::{Backend, ServeArgs};
 use crate::api::{AppState, ServeOptions};
 use crate::camera::CameraShared;
-use crate::control::{rt, ControlLoop, Shared};
+use crate::control::{rt, ControlLoop, Setpoints, Shared, Source};
+use crate::servo::service::{ServoContext, ServoShared};
 use crate::record::Recorder;
 use anyhow::{bail, Context};
 use softarm_hardware::model::RobotModel;
@@ -40,6 +41,9 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
     let clock = Arc::new(rt::MonotonicClock::new());
     let sim = SimHandle::new(&model, &config.sim, clock.clone());
     let shared = Shared::new(config.control.sample_queue);
+    if config.server.inflate_backbone_at_start {
+        shared.setpoints.store((Setpoints { backbone_pa: model.nominal_backbone_pa(), spam_pa: [0.0; 3] }, Source::Manual));
+    }
 
     let recorder = if args.no_record {
         None
@@ -75,6 +79,19 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
         std::thread::Builder::new().name("camera".into()).spawn(move || crate::camera::run(camera, &sim, &shared, inputs)).context("cannot start the camera thread")?
     };
 
+    let servo = ServoShared::new();
+    let servo_handle = crate::servo::service::spawn(ServoContext {
+        servo: servo.clone(),
+        control: shared.clone(),
+        camera: camera_shared.clone(),
+        cfg: config.servo.clone(),
+        kind: config.servo.tracker,
+        max_spam_pa: model.max_spam_pa(),
+        deadband_pa: config.control.deadband_pa,
+        recorder: inputs.clone(),
+        calibrate_at_start: config.servo.calibrate_at_start,
+    })?;
+
     let options = ServeOptions { addr, token: token(config.server.token.as_deref()), web_dir: config.server.web_dir.clone(), backend: "sim" };
     let app = AppState {
         shared: shared.clone(),
@@ -85,11 +102,15 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
         max_backbone_pa: model.max_backbone_pa(),
         max_spam_pa: model.max_spam_pa(),
         camera: camera_shared.clone(),
+        servo: servo.clone(),
     };
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("cannot start the async runtime")?;
     let served = runtime.block_on(crate::api::serve(options, app));
 
-    // Stop in order: the loop vents on its way out, then the camera, then the recorder flushes.
+    // Stop in order: the servo, the loop (it vents on its way out), the camera, and last the
+    // recorder, which flushes the file.
+    servo.stop.store(true, Ordering::Release);
+    let _ = servo_handle.join();
     shared.stop.store(true, Ordering::Release);
     let loop_ok = control_thread.join().is_ok();
     camera_shared.stop.store(true, Ordering::Release);

@@ -2,7 +2,8 @@
 //! camera's frames and the console's events, writing one `.rrd` per run.
 //!
 //! Entity paths (../shared/CONTRACT.md): `pressure/{measured,setpoint}/{backbone,spam1,spam2,spam3}`,
-//! `valve/{chamber}/{inlet,exhaust}`, `robot/backbone`, `robot/tip`, `camera/image`, `events`,
+//! `valve/{chamber}/{inlet,exhaust}`, `robot/backbone`, `robot/tip`, `camera/image`,
+//! `camera/track`, `servo/error_px`, `events`,
 //! all on the `time` timeline (the control clock, s).
 
 use crate::control::{fault_list, ControlState, Shared};
@@ -32,17 +33,32 @@ pub struct Event {
     pub message: String,
 }
 
+/// One servo frame: the error from the image centre and the track box (left, top, w, h), px.
+#[derive(Debug, Clone, Copy)]
+pub struct ServoSample {
+    pub time_s: f64,
+    pub error_px: Option<[f64; 2]>,
+    pub box_px: Option<[f64; 4]>,
+}
+
 /// The senders the rest of the console uses. Full channels drop and count, never block.
 #[derive(Debug, Clone)]
 pub struct RecorderInputs {
     frames: SyncSender<EncodedFrame>,
     events: SyncSender<Event>,
+    servo: SyncSender<ServoSample>,
     pub dropped: Arc<std::sync::atomic::AtomicU64>,
 }
 
 impl RecorderInputs {
     pub fn frame(&self, frame: EncodedFrame) {
         if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = self.frames.try_send(frame) {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    pub fn servo(&self, sample: ServoSample) {
+        if self.servo.try_send(sample).is_err() {
             self.dropped.fetch_add(1, Ordering::Relaxed);
         }
     }
@@ -103,13 +119,14 @@ impl Recorder {
         }
         let (frames_tx, frames_rx) = std::sync::mpsc::sync_channel(8);
         let (events_tx, events_rx) = std::sync::mpsc::sync_channel(1024);
+        let (servo_tx, servo_rx) = std::sync::mpsc::sync_channel(256);
         let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
         let stop_thread = stop.clone();
         let thread = std::thread::Builder::new()
             .name("recorder".into())
-            .spawn(move || record_loop(rec, &shared, &frames_rx, &events_rx, &stop_thread, spam_offset_m, spam_angles))
+            .spawn(move || record_loop(rec, &shared, Inputs { frames: frames_rx, events: events_rx, servo: servo_rx }, &stop_thread, spam_offset_m, spam_angles))
             .context("cannot start the recorder thread")?;
-        let inputs = RecorderInputs { frames: frames_tx, events: events_tx, dropped: Arc::default() };
+        let inputs = RecorderInputs { frames: frames_tx, events: events_tx, servo: servo_tx, dropped: Arc::default() };
         Ok((Self { thread: Some(thread), stop, path }, inputs))
     }
 
@@ -165,11 +182,17 @@ impl Sinks {
     }
 }
 
+/// The recorder thread's receiving ends.
+struct Inputs {
+    frames: Receiver<EncodedFrame>,
+    events: Receiver<Event>,
+    servo: Receiver<ServoSample>,
+}
+
 fn record_loop(
     rec: Sinks,
     shared: &Shared,
-    frames: &Receiver<EncodedFrame>,
-    events: &Receiver<Event>,
+    inputs: Inputs,
     stop: &std::sync::atomic::AtomicBool,
     offset: f64,
     angles: [f64; 3],
@@ -224,11 +247,21 @@ fn record_loop(
             }
             known_faults = codes;
         }
-        while let Ok(frame) = frames.try_recv() {
+        while let Ok(frame) = inputs.frames.try_recv() {
             rec.set_time(frame.time_s);
             rec.log("camera/image", &rerun::EncodedImage::from_file_contents(frame.jpeg).with_media_type(rerun::MediaType::jpeg()))?;
         }
-        while let Ok(e) = events.try_recv() {
+        while let Ok(s) = inputs.servo.try_recv() {
+            rec.set_time(s.time_s);
+            match (s.error_px, s.box_px) {
+                (Some(e), Some(b)) => {
+                    rec.log("servo/error_px", &rerun::Scalars::new(e))?;
+                    rec.log("camera/track", &rerun::Boxes2D::from_mins_and_sizes([(b[0] as f32, b[1] as f32)], [(b[2] as f32, b[3] as f32)]))?;
+                }
+                _ => rec.log("camera/track", &rerun::Clear::flat())?,
+            }
+        }
+        while let Ok(e) = inputs.events.try_recv() {
             rec.set_time(e.time_s);
             rec.log("events", &rerun::TextLog::new(e.message).with_level(e.level))?;
         }

@@ -2,10 +2,11 @@
 //! camera, cycle by cycle in one thread. Tests and `softarm bench servo` drive the servo on it.
 
 use super::calibrate::CalibrationRig;
-use super::{ImageJacobian, LawStep, ServoLaw, ServoState};
+use super::session::{FrameOutcome, ServoSession};
+use super::{ImageJacobian, ServoState};
 use crate::config::Config;
 use crate::control::{ControlLoop, Setpoints, Shared, Source};
-use crate::vision::tracker::{FeatureTracker, TrackerKind};
+use crate::vision::tracker::TrackerKind;
 use softarm_hardware::model::RobotModel;
 use softarm_hardware::rig::{Camera, Clock, Frame, VirtualClock};
 use softarm_hardware::sim::{SimCamera, SimHandle};
@@ -83,40 +84,39 @@ impl LockstepRobot {
         self.camera.objects.iter().find(|o| o.name == name).and_then(|o| o.pixel)
     }
 
-    /// Servos the feature at (u, v) to the image centre until settled, lost or `timeout_s`.
-    /// `on_step` sees each frame's law output.
-    pub fn servo(&mut self, jacobian: ImageJacobian, u: f64, v: f64, kind: TrackerKind, timeout_s: f64, mut on_step: impl FnMut(&Self, &LawStep)) -> anyhow::Result<ServoRun> {
+    /// Starts a servo session on the feature at (u, v) of the current frame.
+    pub fn session(&self, jacobian: ImageJacobian, u: f64, v: f64, kind: TrackerKind) -> anyhow::Result<ServoSession> {
+        ServoSession::start(&self.config.servo, kind, jacobian, &self.frame, (u, v), self.spam_pa(), self.model.max_spam_pa(), self.config.control.deadband_pa)
+    }
+
+    /// Runs `session` frame by frame until settled, lost or `timeout_s`; `on_step` sees each
+    /// frame's outcome. The backbone setpoint is left as it is.
+    pub fn run_session(&mut self, session: &mut ServoSession, timeout_s: f64, mut on_step: impl FnMut(&Self, &FrameOutcome)) -> anyhow::Result<ServoRun> {
         let cfg = self.config.servo.clone();
-        let size = box_size(&self.frame, u, v, cfg.default_box_px);
-        let mut tracker = FeatureTracker::start(kind, &self.frame, u, v, size)?;
-        let center = [0.5 * f64::from(self.frame.width), 0.5 * f64::from(self.frame.height)];
-        let mut law = ServoLaw::new(jacobian, center, self.spam_pa().map(|p| p.max(0.0)), self.model.max_spam_pa());
         let backbone = self.shared.setpoints.load().0.backbone_pa;
         let start = self.clock.now_s();
         let mut frames = 0;
         loop {
             self.next_frame();
             frames += 1;
-            let track = tracker.update(&self.frame)?;
-            let step = law.step(&cfg, track.map(|t| t.center), Some(self.spam_pa()));
-            self.set(backbone, step.pressures_pa, Source::Servo);
-            on_step(self, &step);
+            let out = session.on_frame(&cfg, &self.frame, self.spam_pa())?;
+            if out.step.state != ServoState::Lost {
+                self.set(backbone, out.step.pressures_pa, Source::Servo);
+            }
+            on_step(self, &out);
             let elapsed = self.clock.now_s() - start;
-            if step.state == ServoState::Settled || step.state == ServoState::Lost || elapsed >= timeout_s {
-                let outcome = if elapsed >= timeout_s && step.state == ServoState::Tracking { ServoState::Tracking } else { step.state };
-                return Ok(ServoRun { outcome, elapsed_s: elapsed, error_px: step.error_px, frames });
+            if out.step.state == ServoState::Settled || out.step.state == ServoState::Lost || elapsed >= timeout_s {
+                return Ok(ServoRun { outcome: out.step.state, elapsed_s: elapsed, error_px: out.step.error_px, frames });
             }
         }
     }
-}
 
-/// The tracker's box: a little larger than the colour blob under the click, or the default.
-pub fn box_size(frame: &Frame, u: f64, v: f64, default: i32) -> i32 {
-    let blobs = crate::vision::features::detect(frame, 20).unwrap_or_default();
-    blobs
-        .iter()
-        .find(|b| (b.u - u).hypot(b.v - v) < 0.75 * b.size_px + 4.0)
-        .map_or(default, |b| ((b.size_px * 1.8) as i32).clamp(24, 96))
+    /// Servos the feature at (u, v) to the image centre until settled, lost or `timeout_s`
+    /// (then the outcome is `Tracking`).
+    pub fn servo(&mut self, jacobian: ImageJacobian, u: f64, v: f64, kind: TrackerKind, timeout_s: f64, on_step: impl FnMut(&Self, &FrameOutcome)) -> anyhow::Result<ServoRun> {
+        let mut session = self.session(jacobian, u, v, kind)?;
+        self.run_session(&mut session, timeout_s, on_step)
+    }
 }
 
 impl CalibrationRig for LockstepRobot {

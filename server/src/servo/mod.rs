@@ -9,6 +9,8 @@ use nalgebra::{Matrix2x3, Vector2, Vector3};
 
 pub mod calibrate;
 pub mod lockstep;
+pub mod service;
+pub mod session;
 
 /// `[servo]` in the config.
 #[derive(Debug, Clone, PartialEq, serde::Deserialize)]
@@ -33,9 +35,16 @@ pub struct ServoConfig {
     /// Broyden's update rate (0 disables), and the smallest pressure change it learns from, Pa.
     pub broyden_rate: f64,
     pub broyden_min_step_pa: f64,
+    /// How much of each new pressure reading enters the filtered pressure the predictor uses (0-1].
+    pub pressure_filter: f64,
     /// Calibration: the pressure each sPAM is perturbed by, and the wait for the arm to settle.
     pub calibration_step_pa: f64,
     pub calibration_settle_s: f64,
+    /// Calibrate J once the backbone is up at start; else the first target waits for
+    /// `POST /api/calibrate`.
+    pub calibrate_at_start: bool,
+    /// The tracker: "template" (matching in a window, the default), "kcf" or "csrt".
+    pub tracker: crate::vision::tracker::TrackerKind,
     /// The tracker's box when no blob is found under the click, pixels.
     pub default_box_px: i32,
 }
@@ -52,11 +61,12 @@ impl ServoConfig {
             ("settle_floor_px", self.settle_floor_px),
             ("calibration_step_pa", self.calibration_step_pa),
             ("calibration_settle_s", self.calibration_settle_s),
+            ("pressure_filter", self.pressure_filter),
         ] {
             softarm_hardware::config::positive(&format!("servo.{k}"), v)?;
         }
         softarm_hardware::config::non_negative("servo.min_pressure_pa", self.min_pressure_pa)?;
-        if !(self.gain_slope.is_finite() && self.gain_slope >= 0.0) || !(0.0..=1.0).contains(&self.broyden_rate) || self.settle_frames == 0 || !(16..=256).contains(&self.default_box_px) {
+        if !(self.gain_slope.is_finite() && self.gain_slope >= 0.0) || !(0.0..=1.0).contains(&self.broyden_rate) || self.pressure_filter > 1.0 || self.settle_frames == 0 || !(16..=256).contains(&self.default_box_px) {
             return Err(ConfigError::new("servo", "gain_slope >= 0, broyden_rate in [0, 1], settle_frames > 0, default_box_px in 16..=256"));
         }
         Ok(())
@@ -119,6 +129,10 @@ pub struct ServoLaw {
     last: Option<(Vector2<f64>, Vector3<f64>)>,
     max_pa: f64,
     pub broyden_updates: u32,
+    /// The measured sPAM pressures, low-pass filtered against sensor noise.
+    filtered_pa: Option<Vector3<f64>>,
+    /// The pressure loop's deadband: a chamber may settle this far from its setpoint.
+    deadband_pa: f64,
 }
 
 impl ServoLaw {
@@ -133,7 +147,17 @@ impl ServoLaw {
             last: None,
             max_pa,
             broyden_updates: 0,
+            filtered_pa: None,
+            deadband_pa: 0.0,
         }
+    }
+
+    /// Tells the predictor that the pressure loop stops within `deadband_pa` of a setpoint, so
+    /// that the last part of a gap is not counted on to close by itself.
+    #[must_use]
+    pub fn with_deadband(mut self, deadband_pa: f64) -> Self {
+        self.deadband_pa = deadband_pa.max(0.0);
+        self
     }
 
     /// One frame: the feature is at `feature_px` (None: lost, hold the pressures). `measured_pa`
@@ -175,7 +199,20 @@ impl ServoLaw {
         let state = if self.settled_frames >= cfg.settle_frames { ServoState::Settled } else { ServoState::Tracking };
 
         if let Some(pinv) = self.jacobian.pseudo_inverse() {
-            let mut dp = -cfg.gain(norm) * pinv * e;
+            // Predict the error the commanded pressures will give once the valves have
+            // delivered them (a Smith predictor): the valves are the slowest part of the loop,
+            // and an integrator blind to them winds past the target and cycles.
+            let predicted = match measured_pa {
+                Some(m) => {
+                    let m = Vector3::from(m);
+                    let f = self.filtered_pa.map_or(m, |f| f + cfg.pressure_filter * (m - f));
+                    self.filtered_pa = Some(f);
+                    let gap = (self.pressures - f).map(|g| g.signum() * (g.abs() - self.deadband_pa).max(0.0));
+                    e + self.jacobian.0 * gap
+                }
+                None => e,
+            };
+            let mut dp = -cfg.gain(norm) * pinv * predicted;
             // Rate limit, shrinking the whole step to keep its direction.
             let biggest = dp.abs().max();
             if biggest > cfg.max_step_pa {
@@ -217,9 +254,12 @@ mod tests {
             settle_floor_px: 1.0,
             broyden_rate: 0.3,
             broyden_min_step_pa: 100.0,
+            pressure_filter: 0.5,
             calibration_step_pa: 3000.0,
             calibration_settle_s: 2.0,
             default_box_px: 40,
+            calibrate_at_start: false,
+            tracker: crate::vision::tracker::TrackerKind::Template,
         }
     }
 

@@ -1,0 +1,441 @@
+//! The live visual servo: its own thread, woken by each camera frame. It tracks the clicked
+//! feature, runs the control law and writes the sPAM setpoints; the backbone stays the
+//! operator's. Requests (target, clear, calibrate) arrive through a queue; the status and the
+//! frame-to-setpoint latency are published for the API.
+//!
+//! Setpoint ownership: the API and the servo write the shared setpoint cell under one mutex that
+//! holds a generation number. A manual write (or an e-stop, or a clear) bumps the generation, and
+//! the servo writes only while the generation is the one it started with, so an operator's
+//! command can never be overwritten by a servo frame that was already in flight. The control
+//! thread never takes this mutex: it reads the lock-free cell.
+
+use super::calibrate::{calibrate, CalibrationRig};
+use super::session::ServoSession;
+use super::{ImageJacobian, ServoConfig, ServoState};
+use crate::camera::CameraShared;
+use crate::control::stats::Histogram;
+use crate::control::{Mode, Setpoints, Shared, Source};
+use crate::record::{RecorderInputs, ServoSample};
+use crate::vision::tracker::TrackerKind;
+use crossbeam_queue::ArrayQueue;
+use softarm_hardware::rig::Frame;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
+use std::time::{Duration, Instant};
+
+/// Something asked of the servo thread.
+#[derive(Debug)]
+pub enum Request {
+    Target { id: u64, u: f64, v: f64 },
+    Clear,
+    Calibrate { reply: tokio::sync::oneshot::Sender<Result<ImageJacobian, String>> },
+}
+
+/// What the servo is doing, for the state object and the page's overlays.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ServoStatus {
+    pub state: ServoState,
+    /// The target request this status is about (0: none yet).
+    pub target_id: u64,
+    /// The tracked feature's pixel, and its error from the image centre.
+    pub target_px: Option<[f64; 2]>,
+    pub error_px: Option<[f64; 2]>,
+    /// The track box: left, top, width, height, pixels.
+    pub box_px: Option<[f64; 4]>,
+    pub jacobian_px_per_pa: Option<[[f64; 3]; 2]>,
+    pub calibrating: bool,
+    /// Control-clock time the current target was set, and when it first settled.
+    pub started_s: Option<f64>,
+    pub settled_s: Option<f64>,
+    pub broyden_updates: u32,
+}
+
+impl Default for ServoStatus {
+    fn default() -> Self {
+        Self {
+            state: ServoState::Idle,
+            target_id: 0,
+            target_px: None,
+            error_px: None,
+            box_px: None,
+            jacobian_px_per_pa: None,
+            calibrating: false,
+            started_s: None,
+            settled_s: None,
+            broyden_updates: 0,
+        }
+    }
+}
+
+/// What the servo thread shares with the API.
+#[derive(Debug)]
+pub struct ServoShared {
+    /// The setpoint writers' mutex, holding the current owner generation.
+    owner: Mutex<u64>,
+    requests: ArrayQueue<Request>,
+    status: Mutex<ServoStatus>,
+    latency_us: Mutex<Histogram>,
+    next_id: AtomicU64,
+    pub stop: AtomicBool,
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+impl ServoShared {
+    pub fn new() -> Arc<Self> {
+        Arc::new(Self {
+            owner: Mutex::new(0),
+            requests: ArrayQueue::new(32),
+            status: Mutex::new(ServoStatus::default()),
+            latency_us: Mutex::new(Histogram::default()),
+            next_id: AtomicU64::new(1),
+            stop: AtomicBool::new(false),
+        })
+    }
+
+    pub fn status(&self) -> ServoStatus {
+        lock(&self.status).clone()
+    }
+
+    /// Frame-to-setpoint latency so far, microseconds.
+    pub fn latency(&self) -> Histogram {
+        *lock(&self.latency_us)
+    }
+
+    /// Queues a target; returns its id.
+    pub fn request_target(&self, u: f64, v: f64) -> Result<u64, &'static str> {
+        let id = self.next_id.fetch_add(1, Ordering::Relaxed);
+        self.requests.push(Request::Target { id, u, v }).map_err(|_| "too many servo requests queued")?;
+        Ok(id)
+    }
+
+    pub fn request(&self, request: Request) -> Result<(), &'static str> {
+        self.requests.push(request).map_err(|_| "too many servo requests queued")
+    }
+
+    /// A manual write: takes the setpoints back from the servo and applies `change`.
+    pub fn write_manual(&self, control: &Shared, change: impl FnOnce(&mut Setpoints)) -> Setpoints {
+        let mut owner = lock(&self.owner);
+        *owner += 1;
+        let (mut sp, _) = control.setpoints.load();
+        change(&mut sp);
+        control.setpoints.store((sp, Source::Manual));
+        sp
+    }
+
+    /// The backbone is the operator's even while servoing: change it without stopping the servo.
+    pub fn write_backbone(&self, control: &Shared, backbone_pa: f64) -> Setpoints {
+        let _owner = lock(&self.owner);
+        let (mut sp, source) = control.setpoints.load();
+        sp.backbone_pa = backbone_pa;
+        control.setpoints.store((sp, source));
+        sp
+    }
+
+    /// Stops any servo run (e-stop, clear): the pressures hold where they are.
+    pub fn release(&self, control: &Shared) {
+        self.write_manual(control, |_| {});
+    }
+
+    fn claim(&self) -> u64 {
+        let mut owner = lock(&self.owner);
+        *owner += 1;
+        *owner
+    }
+
+    /// Writes the sPAM setpoints if the servo run `generation` still owns them.
+    fn write_servo(&self, control: &Shared, generation: u64, spam_pa: [f64; 3]) -> bool {
+        let owner = lock(&self.owner);
+        if *owner != generation {
+            return false;
+        }
+        let (mut sp, _) = control.setpoints.load();
+        sp.spam_pa = spam_pa;
+        control.setpoints.store((sp, Source::Servo));
+        true
+    }
+
+    fn owns(&self, generation: u64) -> bool {
+        *lock(&self.owner) == generation
+    }
+
+    fn update(&self, change: impl FnOnce(&mut ServoStatus)) {
+        change(&mut lock(&self.status));
+    }
+}
+
+/// Everything the servo thread needs.
+#[derive(Debug, Clone)]
+pub struct ServoContext {
+    pub servo: Arc<ServoShared>,
+    pub control: Arc<Shared>,
+    pub camera: Arc<CameraShared>,
+    pub cfg: ServoConfig,
+    pub kind: TrackerKind,
+    pub max_spam_pa: f64,
+    pub deadband_pa: f64,
+    pub recorder: Option<RecorderInputs>,
+    /// Calibrate once the backbone is up, before the first target (the simulator's default).
+    pub calibrate_at_start: bool,
+}
+
+impl ServoContext {
+    fn now_s(&self) -> f64 {
+        self.control.state.load().map_or(0.0, |s| s.time_s)
+    }
+
+    fn event(&self, level: &'static str, message: String) {
+        tracing::info!("servo: {message}");
+        if let Some(r) = &self.recorder {
+            r.event(self.now_s(), level, message);
+        }
+    }
+
+    fn measured_spam(&self) -> [f64; 3] {
+        self.control.state.load().map_or([0.0; 3], |s| [s.pressure_pa[1], s.pressure_pa[2], s.pressure_pa[3]].map(|p| if p.is_finite() { p.max(0.0) } else { 0.0 }))
+    }
+
+    fn halted(&self) -> bool {
+        self.control.state.load().is_some_and(|s| matches!(s.mode, Mode::Estop | Mode::Fault))
+    }
+}
+
+/// An active servo run.
+struct Active {
+    session: ServoSession,
+    generation: u64,
+    id: u64,
+}
+
+/// The servo thread's body: runs until `servo.stop`.
+pub fn run(ctx: &ServoContext) {
+    let mut last_seq = 0;
+    let mut jacobian: Option<ImageJacobian> = None;
+    let mut active: Option<Active> = None;
+    if ctx.calibrate_at_start {
+        wait_for_backbone(ctx);
+        if !ctx.servo.stop.load(Ordering::Acquire) {
+            jacobian = run_calibration(ctx, &mut last_seq).ok();
+        }
+    }
+    while !ctx.servo.stop.load(Ordering::Acquire) {
+        let Some((frame, published)) = ctx.camera.wait_frame(last_seq, Duration::from_millis(100)) else {
+            continue;
+        };
+        last_seq = frame.seq;
+        while let Some(request) = ctx.servo.requests.pop() {
+            match request {
+                Request::Target { id, u, v } => {
+                    let Some(j) = jacobian else {
+                        ctx.servo.update(|s| *s = ServoStatus { state: ServoState::Lost, target_id: id, ..s.clone() });
+                        ctx.event("WARN", "target refused: the image Jacobian is not calibrated".into());
+                        continue;
+                    };
+                    match ServoSession::start(&ctx.cfg, ctx.kind, j, &frame, (u, v), ctx.measured_spam(), ctx.max_spam_pa, ctx.deadband_pa) {
+                        Ok(session) => {
+                            let generation = ctx.servo.claim();
+                            active = Some(Active { session, generation, id });
+                            let t = ctx.now_s();
+                            ctx.servo.update(|s| {
+                                *s = ServoStatus { state: ServoState::Tracking, target_id: id, target_px: Some([u, v]), started_s: Some(t), jacobian_px_per_pa: Some(j.rows()), ..ServoStatus::default() };
+                            });
+                            ctx.event("INFO", format!("target {id}: servoing the feature at ({u:.1}, {v:.1}) px to the image centre"));
+                        }
+                        Err(e) => {
+                            ctx.servo.update(|s| *s = ServoStatus { state: ServoState::Lost, target_id: id, jacobian_px_per_pa: jacobian.map(|j| j.rows()), ..ServoStatus::default() });
+                            ctx.event("WARN", format!("target {id} refused: {e}"));
+                        }
+                    }
+                }
+                Request::Clear => {
+                    if active.take().is_some() {
+                        ctx.servo.release(&ctx.control);
+                        ctx.event("INFO", "target cleared: holding the pressures".into());
+                    }
+                    ctx.servo.update(|s| *s = ServoStatus { target_id: s.target_id, jacobian_px_per_pa: s.jacobian_px_per_pa, ..ServoStatus::default() });
+                }
+                Request::Calibrate { reply } => {
+                    active = None;
+                    let result = run_calibration(ctx, &mut last_seq).map_err(|e| e.to_string());
+                    if let Ok(j) = result {
+                        jacobian = Some(j);
+                    }
+                    let _ = reply.send(result);
+                }
+            }
+        }
+        if let Some(run) = &mut active {
+            if !step_active(ctx, run, &frame, published) {
+                active = None;
+            }
+        }
+    }
+}
+
+/// One frame of an active run; false when the run has ended.
+fn step_active(ctx: &ServoContext, run: &mut Active, frame: &Frame, published: Instant) -> bool {
+    if ctx.halted() {
+        ctx.servo.release(&ctx.control);
+        ctx.servo.update(|s| *s = ServoStatus { target_id: s.target_id, jacobian_px_per_pa: s.jacobian_px_per_pa, ..ServoStatus::default() });
+        ctx.event("WARN", format!("target {}: servo stopped by the e-stop or a fault", run.id));
+        return false;
+    }
+    if !ctx.servo.owns(run.generation) {
+        // An operator's manual command took the setpoints back.
+        ctx.servo.update(|s| *s = ServoStatus { target_id: s.target_id, jacobian_px_per_pa: s.jacobian_px_per_pa, ..ServoStatus::default() });
+        return false;
+    }
+    let out = match run.session.on_frame(&ctx.cfg, frame, ctx.measured_spam()) {
+        Ok(out) => out,
+        Err(e) => {
+            ctx.event("WARN", format!("target {}: tracking failed: {e}", run.id));
+            return true;
+        }
+    };
+    let state = out.step.state;
+    let still_owner = state == ServoState::Lost || ctx.servo.write_servo(&ctx.control, run.generation, out.step.pressures_pa);
+    let latency_us = published.elapsed().as_secs_f64() * 1e6;
+    lock(&ctx.servo.latency_us).record(latency_us);
+    if !still_owner {
+        return false;
+    }
+    let t = ctx.now_s();
+    let error = out.track.map(|_| out.step.error_px);
+    let box_px = out.track.map(|tr| [tr.center[0] - 0.5 * tr.size, tr.center[1] - 0.5 * tr.size, tr.size, tr.size]);
+    if out.step.broyden_update {
+        ctx.event("INFO", format!("Broyden update of J: {:?} px/Pa", run.session.jacobian().rows()));
+    }
+    let mut first_settle = false;
+    ctx.servo.update(|s| {
+        s.state = state;
+        s.target_px = out.track.map(|tr| tr.center).or(s.target_px);
+        s.error_px = error.or(s.error_px);
+        s.box_px = box_px;
+        s.jacobian_px_per_pa = Some(run.session.jacobian().rows());
+        s.broyden_updates = run.session.broyden_updates();
+        if state == ServoState::Settled && s.settled_s.is_none() {
+            s.settled_s = Some(t);
+            first_settle = true;
+        }
+    });
+    if let Some(r) = &ctx.recorder {
+        r.servo(ServoSample { time_s: frame.time_s, error_px: error, box_px });
+    }
+    if first_settle {
+        ctx.event("INFO", format!("target {}: settled, error ({:.1}, {:.1}) px", run.id, out.step.error_px[0], out.step.error_px[1]));
+    }
+    if state == ServoState::Lost {
+        // Hold: the last servo setpoints become the manual ones.
+        ctx.servo.release(&ctx.control);
+        ctx.event("WARN", format!("target {}: the feature is lost; holding the pressures", run.id));
+        return false;
+    }
+    true
+}
+
+/// Waits, at most 15 s, for the backbone to reach its setpoint, and then a settling time.
+fn wait_for_backbone(ctx: &ServoContext) {
+    let start = Instant::now();
+    while !ctx.servo.stop.load(Ordering::Acquire) && start.elapsed() < Duration::from_secs(15) {
+        if let Some(s) = ctx.control.state.load() {
+            let target = s.setpoint_pa[0];
+            if (s.pressure_pa[0] - target).abs() <= 0.05 * target.max(1000.0) {
+                break;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    sleep_unless_stopped(ctx, ctx.cfg.calibration_settle_s);
+}
+
+fn sleep_unless_stopped(ctx: &ServoContext, seconds: f64) {
+    let end = Instant::now() + Duration::from_secs_f64(seconds.max(0.0));
+    while Instant::now() < end && !ctx.servo.stop.load(Ordering::Acquire) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn run_calibration(ctx: &ServoContext, last_seq: &mut u64) -> anyhow::Result<ImageJacobian> {
+    if ctx.halted() {
+        anyhow::bail!("cannot calibrate during an e-stop or a fault");
+    }
+    ctx.servo.update(|s| *s = ServoStatus { target_id: s.target_id, calibrating: true, ..ServoStatus::default() });
+    ctx.event("INFO", "calibrating the image Jacobian at zero pressure".into());
+    let mut rig = LiveRig { ctx, generation: ctx.servo.claim(), last_seq: *last_seq, interrupted: None };
+    let result = calibrate(&mut rig, &ctx.cfg);
+    *last_seq = rig.last_seq;
+    let result = match rig.interrupted {
+        Some(why) => Err(anyhow::anyhow!("calibration interrupted: {why}")),
+        None => result,
+    };
+    // Hand the (zero) sPAM setpoints back to manual control.
+    ctx.servo.release(&ctx.control);
+    let rows = result.as_ref().ok().map(|j| j.rows());
+    ctx.servo.update(|s| *s = ServoStatus { target_id: s.target_id, jacobian_px_per_pa: rows, ..ServoStatus::default() });
+    match &result {
+        Ok(j) => ctx.event("INFO", format!("calibrated J = {:?} px/Pa", j.rows())),
+        Err(e) => ctx.event("WARN", format!("calibration failed: {e}")),
+    }
+    result
+}
+
+/// The live robot, for calibration: real time, real frames, and an operator who may interrupt.
+struct LiveRig<'a> {
+    ctx: &'a ServoContext,
+    generation: u64,
+    last_seq: u64,
+    interrupted: Option<&'static str>,
+}
+
+impl LiveRig<'_> {
+    fn check(&mut self) {
+        if self.interrupted.is_some() {
+            return;
+        }
+        if self.ctx.servo.stop.load(Ordering::Acquire) {
+            self.interrupted = Some("the console is stopping");
+        } else if self.ctx.halted() {
+            self.interrupted = Some("e-stop or fault");
+        } else if !self.ctx.servo.owns(self.generation) {
+            self.interrupted = Some("a manual command took over");
+        }
+    }
+}
+
+impl CalibrationRig for LiveRig<'_> {
+    fn set_spam_pa(&mut self, pressures: [f64; 3]) {
+        self.check();
+        if self.interrupted.is_none() && !self.ctx.servo.write_servo(&self.ctx.control, self.generation, pressures) {
+            self.interrupted = Some("a manual command took over");
+        }
+    }
+
+    fn wait_s(&mut self, seconds: f64) {
+        let end = Instant::now() + Duration::from_secs_f64(seconds.max(0.0));
+        while Instant::now() < end {
+            self.check();
+            if self.interrupted.is_some() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    fn frame(&mut self) -> anyhow::Result<Frame> {
+        self.check();
+        if let Some(why) = self.interrupted {
+            anyhow::bail!("calibration interrupted: {why}");
+        }
+        let (frame, _) = self.ctx.camera.wait_frame(self.last_seq, Duration::from_secs(2)).ok_or_else(|| anyhow::anyhow!("no camera frame for 2 s"))?;
+        self.last_seq = frame.seq;
+        Ok((*frame).clone())
+    }
+}
+
+/// Starts the servo thread.
+pub fn spawn(ctx: ServoContext) -> anyhow::Result<std::thread::JoinHandle<()>> {
+    use anyhow::Context as _;
+    std::thread::Builder::new().name("servo".into()).spawn(move || run(&ctx)).context("cannot start the servo thread")
+}

@@ -1,0 +1,96 @@
+//! One servo run on a target: the tracker that follows the clicked feature, and the control law
+//! that drives it to the image centre. The lockstep harness and the live servo thread both feed
+//! it frames, so that tests exercise the same code the console runs.
+
+use super::{ImageJacobian, LawStep, ServoConfig, ServoLaw, ServoState};
+use crate::vision::tracker::{FeatureTracker, Track, TrackerKind};
+use softarm_hardware::rig::Frame;
+
+/// Frames in a row without the feature before the servo gives up and holds.
+pub const LOST_AFTER_FRAMES: u32 = 3;
+
+/// What one frame did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameOutcome {
+    pub step: LawStep,
+    /// The feature in this frame, when found.
+    pub track: Option<Track>,
+}
+
+#[derive(Debug)]
+pub struct ServoSession {
+    tracker: FeatureTracker,
+    law: ServoLaw,
+    missed: u32,
+    /// The newest good track.
+    pub last_track: Option<Track>,
+}
+
+impl ServoSession {
+    /// Starts tracking the feature at (u, v) of `frame`, from the sPAM pressures the arm has now.
+    pub fn start(
+        cfg: &ServoConfig,
+        kind: TrackerKind,
+        jacobian: ImageJacobian,
+        frame: &Frame,
+        (u, v): (f64, f64),
+        spam_pa: [f64; 3],
+        max_pa: f64,
+        deadband_pa: f64,
+    ) -> anyhow::Result<Self> {
+        let (w, h) = (f64::from(frame.width), f64::from(frame.height));
+        if !(u.is_finite() && v.is_finite() && (0.0..w).contains(&u) && (0.0..h).contains(&v)) {
+            anyhow::bail!("pixel ({u}, {v}) is outside the {}x{} image", frame.width, frame.height);
+        }
+        let size = box_size(frame, u, v, cfg.default_box_px);
+        let tracker = FeatureTracker::start(kind, frame, u, v, size)?;
+        let center = [0.5 * w, 0.5 * h];
+        let law = ServoLaw::new(jacobian, center, spam_pa.map(|p| p.max(0.0)), max_pa).with_deadband(deadband_pa);
+        Ok(Self { tracker, law, missed: 0, last_track: None })
+    }
+
+    /// Moves the image point the feature is servoed to (the centre by default).
+    pub fn set_desired(&mut self, px: [f64; 2]) {
+        self.law.desired_px = px;
+    }
+
+    pub fn jacobian(&self) -> ImageJacobian {
+        self.law.jacobian
+    }
+
+    pub fn broyden_updates(&self) -> u32 {
+        self.law.broyden_updates
+    }
+
+    /// Tracks the feature in `frame` and runs one law step. A feature missing for a frame or
+    /// two holds the pressures; missing for [`LOST_AFTER_FRAMES`] it is lost.
+    pub fn on_frame(&mut self, cfg: &ServoConfig, frame: &Frame, measured_spam_pa: [f64; 3]) -> anyhow::Result<FrameOutcome> {
+        let track = self.tracker.update(frame)?;
+        if track.is_some() {
+            self.missed = 0;
+            self.last_track = track;
+        } else {
+            self.missed += 1;
+        }
+        let step = match track {
+            Some(t) => self.law.step(cfg, Some(t.center), Some(measured_spam_pa)),
+            None => {
+                let mut held = self.law.step(cfg, None, None);
+                if self.missed < LOST_AFTER_FRAMES {
+                    held.state = ServoState::Tracking;
+                }
+                held
+            }
+        };
+        Ok(FrameOutcome { step, track })
+    }
+}
+
+/// The tracker's box: a little larger than the colour blob under the click, or the default.
+pub fn box_size(frame: &Frame, u: f64, v: f64, default: i32) -> i32 {
+    let blobs = crate::vision::features::detect(frame, 20).unwrap_or_default();
+    blobs
+        .iter()
+        .find(|b| (b.u - u).hypot(b.v - v) < 0.75 * b.size_px + 4.0)
+        .map_or(default, |b| ((b.size_px * 1.8) as i32).clamp(24, 96))
+}
