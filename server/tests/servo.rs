@@ -122,7 +122,10 @@ fn a_target_sixty_degrees_off_axis_settles() {
     assert!((angle.to_degrees() - 60.0).abs() < 8.0, "green is {:.1} degrees off axis", angle.to_degrees());
     let (run, truth, _) = settle_on("green");
     assert_eq!(run.outcome, ServoState::Settled, "{run:?}");
-    assert!((truth[0] - 320.0).hypot(truth[1] - 240.0) < 8.0, "green ends at {truth:?}");
+    // Settled is the paper's criterion, 5 % of the initial error; allow the tracker's 3 px.
+    let step = (u - 320.0).hypot(v - 240.0);
+    let off = (truth[0] - 320.0).hypot(truth[1] - 240.0);
+    assert!(off < 0.05 * step + 3.0, "green ends {off:.1} px from the centre after a {step:.0} px step");
 }
 
 #[test]

@@ -6,6 +6,7 @@ mod bench;
 mod doctor;
 mod model;
 mod plot;
+mod reproduce;
 mod serve;
 pub mod sim;
 
@@ -35,6 +36,8 @@ pub enum Command {
     /// The simulated robot: tip-camera snapshots.
     #[command(subcommand)]
     Sim(sim::SimCommand),
+    /// Regenerate one of the paper's figures (in the simulator where it needs the robot).
+    Reproduce(reproduce::ReproduceArgs),
     /// Check the installation: config, web page, OpenCV, rerun, the Python verifier.
     Doctor,
 }
@@ -121,6 +124,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(BenchCommand::Step(args)) => bench::step(&cli.config, &args),
         Command::Bench(BenchCommand::Track(args)) => bench::track(&cli.config, &args),
         Command::Sim(command) => sim::run(&cli.config, command),
+        Command::Reproduce(args) => reproduce::run(&cli.config, &args),
         Command::Doctor => doctor::run(&cli.config),
     }
 }

@@ -222,3 +222,32 @@ pub fn workspace(ws: &Workspace, backbone_pa: f64, soft: Option<&Workspace>, fil
     }
     .with_context(|| format!("drawing {}", file.display()))
 }
+
+/// Fig. 11 (c)-(d): the servo's pixel error after a step, against the flow-limited optimum, and
+/// the commanded and measured sPAM pressures.
+pub fn fig11(exp: &crate::servo::experiment::StepExperiment, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let norm = |t: &crate::servo::experiment::StepTrace| t.time_s.iter().zip(&t.error_px).map(|(t, e)| (*t, e[0].hypot(e[1]))).collect::<Vec<_>>();
+    let step = exp.step_px();
+    let mut files = render_chart(
+        &Chart {
+            title: format!("Step of {step:.0} px: pixel error"),
+            x_label: "time after the step (s)".into(),
+            y_label: "|error| (px)".into(),
+            series: vec![
+                Series { label: "visual servo".into(), points: norm(&exp.servo), color: PALETTE[0], dashed: false },
+                Series { label: "final pressures at once (optimum)".into(), points: norm(&exp.optimum), color: PALETTE[1], dashed: true },
+                Series { label: "5 % of the step".into(), points: vec![(0.0, 0.05 * step), (*exp.servo.time_s.last().unwrap_or(&1.0), 0.05 * step)], color: RGBColor(120, 120, 120), dashed: true },
+            ],
+        },
+        dir,
+        "fig11c_error",
+    )?;
+    let mut series = Vec::new();
+    for i in 0..3 {
+        let t = &exp.servo.time_s;
+        series.push(Series { label: format!("sPAM {} command", i + 1), points: t.iter().zip(&exp.servo.command_pa).map(|(t, p)| (*t, p[i] * 1e-3)).collect(), color: PALETTE[i + 1], dashed: true });
+        series.push(Series { label: format!("sPAM {} measured", i + 1), points: t.iter().zip(&exp.servo.measured_pa).map(|(t, p)| (*t, p[i] * 1e-3)).collect(), color: PALETTE[i + 1], dashed: false });
+    }
+    files.extend(render_chart(&Chart { title: "Step: sPAM pressures under the servo".into(), x_label: "time after the step (s)".into(), y_label: "pressure (kPa)".into(), series }, dir, "fig11d_pressures")?);
+    Ok(files)
+}

@@ -8,6 +8,7 @@
 use nalgebra::{Matrix2x3, Vector2, Vector3};
 
 pub mod calibrate;
+pub mod experiment;
 pub mod lockstep;
 pub mod service;
 pub mod session;
@@ -66,13 +67,14 @@ impl ServoConfig {
             softarm_hardware::config::positive(&format!("servo.{k}"), v)?;
         }
         softarm_hardware::config::non_negative("servo.min_pressure_pa", self.min_pressure_pa)?;
-        if !(self.gain_slope.is_finite() && self.gain_slope >= 0.0) || !(0.0..=1.0).contains(&self.broyden_rate) || self.pressure_filter > 1.0 || self.settle_frames == 0 || !(16..=256).contains(&self.default_box_px) {
-            return Err(ConfigError::new("servo", "gain_slope >= 0, broyden_rate in [0, 1], settle_frames > 0, default_box_px in 16..=256"));
+        if !(self.gain_slope.is_finite() && self.gain_slope * (self.gain_at_zero - self.gain_at_infinity) >= 0.0) || !(0.0..=1.0).contains(&self.broyden_rate) || self.pressure_filter > 1.0 || self.settle_frames == 0 || !(16..=256).contains(&self.default_box_px) {
+            return Err(ConfigError::new("servo", "gain_slope of the sign of gain_at_zero - gain_at_infinity, broyden_rate in [0, 1], settle_frames > 0, default_box_px in 16..=256"));
         }
         Ok(())
     }
 
-    /// ViSP's adaptive gain lambda(x) = (l0 - linf) exp(-l0' x / (l0 - linf)) + linf.
+    /// ViSP's adaptive gain lambda(x) = (l0 - linf) exp(-l0' x / (l0 - linf)) + linf. The slope
+    /// l0' has the sign of l0 - linf, so that lambda moves monotonically from l0 to linf.
     pub fn gain(&self, error_px: f64) -> f64 {
         let span = self.gain_at_zero - self.gain_at_infinity;
         if span.abs() < 1e-12 {
@@ -98,6 +100,9 @@ impl ImageJacobian {
     }
 }
 
+/// How far (relative Frobenius norm) Broyden may take J from the calibrated one.
+pub const MAX_BROYDEN_DRIFT: f64 = 0.5;
+
 /// The servo's verdict on the current frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -122,6 +127,8 @@ pub struct LawStep {
 #[derive(Debug, Clone)]
 pub struct ServoLaw {
     pub jacobian: ImageJacobian,
+    /// The calibrated J that Broyden starts from and may not stray far from.
+    calibrated: ImageJacobian,
     pub desired_px: [f64; 2],
     pressures: Vector3<f64>,
     initial_error: Option<f64>,
@@ -140,6 +147,7 @@ impl ServoLaw {
     pub fn new(jacobian: ImageJacobian, desired_px: [f64; 2], pressures_pa: [f64; 3], max_pa: f64) -> Self {
         Self {
             jacobian,
+            calibrated: jacobian,
             desired_px,
             pressures: Vector3::from(pressures_pa),
             initial_error: None,
@@ -186,7 +194,10 @@ impl ServoLaw {
                 let candidate = self.jacobian.0 + correction;
                 let relative = correction.norm() / self.jacobian.0.norm().max(1e-12);
                 let well_posed = (candidate * candidate.transpose()).determinant().abs() > 1e-3 * (self.jacobian.0 * self.jacobian.0.transpose()).determinant().abs();
-                if relative < 0.3 && well_posed {
+                // And a bounded total change: secants measured while the arm is still moving
+                // are biased by its lag, and many small biased updates add up.
+                let drift = (candidate - self.calibrated.0).norm() / self.calibrated.0.norm().max(1e-12);
+                if relative < 0.3 && well_posed && drift <= MAX_BROYDEN_DRIFT {
                     self.jacobian = ImageJacobian(candidate);
                     self.broyden_updates += 1;
                     updated = true;

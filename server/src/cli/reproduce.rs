@@ -1,0 +1,89 @@
+//! `softarm reproduce FIGURE --out DIR`: regenerates a figure's experiment (in the simulator
+//! where it needs the robot) and writes the plots and a `summary.json` of the headline numbers.
+
+use super::plot;
+use crate::servo::experiment::step_response;
+use anyhow::{bail, Context};
+use serde_json::json;
+use softarm_hardware::model::{workspace, RobotModel, SpamGeometry};
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Figure {
+    Fig6,
+    Fig8,
+    Fig10,
+    Fig11,
+    Fig12,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ReproduceArgs {
+    #[arg(value_enum)]
+    pub figure: Figure,
+    /// Directory for the plots and summary.json.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+}
+
+pub fn run(config_files: &[PathBuf], args: &ReproduceArgs) -> anyhow::Result<()> {
+    let config = crate::config::load(config_files)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let model = RobotModel::new(&config.robot)?;
+    let (summary, files) = match args.figure {
+        Figure::Fig6 => {
+            let s = &config.robot.spam;
+            let g = SpamGeometry::new(s.flat_width_m, s.oring_radius_m(), s.oring_spacing_m)?;
+            let files = plot::fig6(&g, 10_000.0, &args.out)?;
+            (json!({"figure": "fig6", "spam": g.analyse()?}), files)
+        }
+        Figure::Fig10 => {
+            let backbone = model.nominal_backbone_pa();
+            let ws = workspace(&model.params_at(backbone)?, 2000, model.max_spam_pa(), 1)?;
+            let file = args.out.join("fig10_workspace.png");
+            plot::workspace(&ws, backbone, None, &file)?;
+            (json!({"figure": "fig10", "samples": 2000, "tip_min_m": ws.tip_min_m, "tip_max_m": ws.tip_max_m, "max_bend_rad": ws.max_bend_rad}), vec![file])
+        }
+        Figure::Fig11 => fig11(&config, &args.out)?,
+        Figure::Fig8 | Figure::Fig12 => bail!("{:?} is not reproduced yet (fig6, fig10 and fig11 are)", args.figure),
+    };
+    let path = args.out.join("summary.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n").with_context(|| format!("cannot write {}", path.display()))?;
+    let mut out = std::io::stdout();
+    writeln!(out, "{}", serde_json::to_string_pretty(&summary)?)?;
+    for f in files.iter().chain(std::iter::once(&path)) {
+        writeln!(out, "wrote {}", f.display())?;
+    }
+    Ok(())
+}
+
+/// The step-response experiment: the servo against the flow-limited optimum.
+fn fig11(config: &crate::config::Config, dir: &Path) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
+    let offset = [40.0, 30.0];
+    let exp = step_response(config, "red", offset, 4.0)?;
+    let step = exp.step_px();
+    let figures = |t: &crate::servo::experiment::StepTrace| json!({"rise_time_s": t.rise_s(step, 0.1), "settling_time_s": t.settle_s(step, 0.05)});
+    let (servo, optimum) = (figures(&exp.servo), figures(&exp.optimum));
+    let ratio = |key: &str| match (servo[key].as_f64(), optimum[key].as_f64()) {
+        (Some(a), Some(b)) if b > 0.0 => json!(a / b),
+        _ => serde_json::Value::Null,
+    };
+    let summary = json!({
+        "figure": "fig11",
+        "target": exp.target,
+        "step_px": step,
+        "offset_px": exp.offset_px,
+        "criterion": "rise: error below 10 % of the step; settling: below 5 % and staying there (the paper's)",
+        "servo": servo,
+        "optimum": optimum,
+        "settling_ratio": ratio("settling_time_s"),
+        "rise_ratio": ratio("rise_time_s"),
+        "final_pressures_pa": exp.final_pa,
+        "jacobian_px_per_pa": exp.jacobian_px_per_pa,
+    });
+    let files = plot::fig11(&exp, dir)?;
+    let trace = dir.join("fig11_traces.json");
+    std::fs::write(&trace, serde_json::to_string(&json!({"servo": exp.servo, "optimum": exp.optimum}))?).with_context(|| format!("cannot write {}", trace.display()))?;
+    Ok((summary, files.into_iter().chain(std::iter::once(trace)).collect()))
+}

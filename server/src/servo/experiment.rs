@@ -1,0 +1,125 @@
+//! The step-response experiment (paper Fig. 11c-d), in lockstep on the simulator: settle on a
+//! target, step the desired image point by a fixed offset, and log the pixel error and the
+//! pressures. The baseline is the flow-limited optimum: the same step made by commanding the
+//! servo's final pressures at once, from the same starting state (the lockstep run is
+//! deterministic, so both runs replay an identical prefix).
+
+use super::calibrate::{calibrate, CalibrationRig as _};
+use super::lockstep::LockstepRobot;
+use super::session::ServoSession;
+use super::{ImageJacobian, ServoState};
+use crate::config::Config;
+use crate::control::Source;
+
+/// One run after the step, frame by frame (time from the step, s).
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct StepTrace {
+    pub time_s: Vec<f64>,
+    pub error_px: Vec<[f64; 2]>,
+    pub command_pa: Vec<[f64; 3]>,
+    pub measured_pa: Vec<[f64; 3]>,
+}
+
+impl StepTrace {
+    fn norms(&self) -> impl Iterator<Item = (f64, f64)> + '_ {
+        self.time_s.iter().zip(&self.error_px).map(|(t, e)| (*t, e[0].hypot(e[1])))
+    }
+
+    /// The first time the error falls to `fraction` of `step_px`.
+    pub fn rise_s(&self, step_px: f64, fraction: f64) -> Option<f64> {
+        self.norms().find(|(_, e)| *e <= fraction * step_px).map(|(t, _)| t)
+    }
+
+    /// The time after which the error stays within `fraction` of `step_px` to the end.
+    pub fn settle_s(&self, step_px: f64, fraction: f64) -> Option<f64> {
+        let mut settled_at = None;
+        for (t, e) in self.norms() {
+            if e > fraction * step_px || !e.is_finite() {
+                settled_at = None;
+            } else if settled_at.is_none() {
+                settled_at = Some(t);
+            }
+        }
+        settled_at
+    }
+}
+
+/// Both runs and their figures.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct StepExperiment {
+    pub target: String,
+    pub offset_px: [f64; 2],
+    pub jacobian_px_per_pa: [[f64; 3]; 2],
+    pub final_pa: [f64; 3],
+    pub servo: StepTrace,
+    pub optimum: StepTrace,
+}
+
+impl StepExperiment {
+    pub fn step_px(&self) -> f64 {
+        self.offset_px[0].hypot(self.offset_px[1])
+    }
+}
+
+/// The shared prefix: inflate the backbone, calibrate J, servo `target` to the centre and hold.
+fn prefix(config: &Config, target: &str) -> anyhow::Result<(LockstepRobot, ImageJacobian, ServoSession)> {
+    let mut r = LockstepRobot::new(config)?;
+    r.set(r.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
+    r.wait_s(7.0);
+    let j = calibrate(&mut r, &config.servo)?;
+    let [u, v] = r.pixel_of(target).ok_or_else(|| anyhow::anyhow!("{target} is not in view from straight"))?;
+    let mut session = r.session(j, u, v, config.servo.tracker)?;
+    let run = r.run_session(&mut session, 10.0, |_, _| {})?;
+    if run.outcome != ServoState::Settled {
+        anyhow::bail!("the servo did not settle on {target} before the step: {run:?}");
+    }
+    // Hold a second so that the step starts from rest.
+    r.run_session(&mut session, 1.0, |_, _| {})?;
+    Ok((r, j, session))
+}
+
+/// Runs the experiment: a step of `offset_px` on `target`, observed for `window_s`.
+pub fn step_response(config: &Config, target: &str, offset_px: [f64; 2], window_s: f64) -> anyhow::Result<StepExperiment> {
+    let center = [320.0, 240.0];
+    let desired = [center[0] + offset_px[0], center[1] + offset_px[1]];
+    let cfg = config.servo.clone();
+
+    // The servo: move the desired point and let the law bring the feature there.
+    let (mut r, j, mut session) = prefix(config, target)?;
+    session.set_desired(desired);
+    let backbone = r.shared.setpoints.load().0.backbone_pa;
+    let t0 = r.clock_now();
+    let mut servo = StepTrace::default();
+    while r.clock_now() - t0 < window_s {
+        r.next_frame();
+        let out = session.on_frame(&cfg, &r.frame, r.spam_pa())?;
+        if out.step.state == ServoState::Lost {
+            anyhow::bail!("the servo lost {target} during the step");
+        }
+        r.set(backbone, out.step.pressures_pa, Source::Servo);
+        servo.time_s.push(r.clock_now() - t0);
+        servo.error_px.push(out.track.map_or([f64::NAN; 2], |t| [t.center[0] - desired[0], t.center[1] - desired[1]]));
+        servo.command_pa.push(out.step.pressures_pa);
+        servo.measured_pa.push(r.spam_pa());
+    }
+    // The final pressures: the servo's command, averaged over the last half second.
+    let tail: Vec<&[f64; 3]> = servo.command_pa.iter().rev().take(15).collect();
+    let final_pa: [f64; 3] = std::array::from_fn(|i| tail.iter().map(|p| p[i]).sum::<f64>() / tail.len().max(1) as f64);
+
+    // The optimum: the same start, the final pressures commanded at once.
+    let (mut r, _, mut session) = prefix(config, target)?;
+    r.set(backbone, final_pa, Source::Manual);
+    let t0 = r.clock_now();
+    let mut optimum = StepTrace::default();
+    while r.clock_now() - t0 < window_s {
+        r.next_frame();
+        // The session only tracks here; its law's output is not applied.
+        let out = session.on_frame(&cfg, &r.frame, r.spam_pa())?;
+        optimum.time_s.push(r.clock_now() - t0);
+        optimum.error_px.push(out.track.map_or([f64::NAN; 2], |t| [t.center[0] - desired[0], t.center[1] - desired[1]]));
+        optimum.command_pa.push(final_pa);
+        optimum.measured_pa.push(r.spam_pa());
+    }
+    Ok(StepExperiment { target: target.to_string(), offset_px, jacobian_px_per_pa: j.rows(), final_pa, servo, optimum })
+}
+
