@@ -7,7 +7,8 @@ use clap::Args;
 use serde_json::{json, Value};
 use std::path::PathBuf;
 use softarm_hardware::rig::{Clock, Pneumatics, ValveCommand};
-use std::time::Instant;
+use crate::control::stats::Histogram;
+use std::time::{Duration, Instant};
 
 #[derive(Debug, Args)]
 pub struct FkBenchArgs {
@@ -450,6 +451,109 @@ pub fn track(config_files: &[PathBuf], args: &TrackBenchArgs) -> anyhow::Result<
                 r["frames"]
             );
         }
+    }
+    Ok(())
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ServoBenchArgs {
+    /// Seconds of live servoing to measure.
+    #[arg(long, default_value_t = 20.0, value_parser = super::parse_finite)]
+    pub seconds: f64,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `softarm bench servo`: frame-to-setpoint latency of the live servo thread (the real control,
+/// camera and servo threads on the wall clock, servoing between targets), against the baseline
+/// of the same per-frame work (track and law step) run back to back on one thread, in the same run.
+pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<()> {
+    use crate::control::Source;
+    use crate::servo::calibrate::{calibrate, CalibrationRig};
+    use crate::servo::lockstep::LockstepRobot;
+    if !(1.0..=3600.0).contains(&args.seconds) {
+        anyhow::bail!("--seconds must lie within 1..=3600 (got {})", args.seconds);
+    }
+    let config = crate::config::load(config_files)?;
+
+    // J and the baseline, in lockstep.
+    let mut lock = LockstepRobot::new(&config)?;
+    lock.set(lock.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
+    lock.wait_s(7.0);
+    let j = calibrate(&mut lock, &config.servo)?;
+    let [u, v] = lock.pixel_of("red").ok_or_else(|| anyhow::anyhow!("the red target is not in view"))?;
+    let mut session = lock.session(j, u, v, config.servo.tracker)?;
+    let mut baseline = Histogram::default();
+    for _ in 0..120 {
+        lock.next_frame();
+        let t = Instant::now();
+        let out = session.on_frame(&config.servo, &lock.frame, lock.spam_pa())?;
+        baseline.record(t.elapsed().as_secs_f64() * 1e6);
+        lock.set(lock.model.nominal_backbone_pa(), out.step.pressures_pa, Source::Servo);
+    }
+
+    // Live: the real threads, switching targets whenever one settles or is lost.
+    let robot = super::serve::Robot::start(&config, None, Some(j))?;
+    // The API's heartbeat, which feeds the loop's setpoint watchdog, is not running here.
+    let beating = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let heartbeat = {
+        let (shared, beating) = (robot.shared.clone(), beating.clone());
+        std::thread::spawn(move || {
+            while beating.load(std::sync::atomic::Ordering::Relaxed) {
+                shared.beat();
+                std::thread::sleep(Duration::from_millis(100));
+            }
+        })
+    };
+    std::thread::sleep(Duration::from_secs(6));
+    let end = Instant::now() + Duration::from_secs_f64(args.seconds);
+    let mut targets = 0;
+    let names = ["red", "blue", "yellow", "orange"];
+    while Instant::now() < end {
+        let objects = robot.camera.objects();
+        let name = names[targets % names.len()];
+        let Some(px) = objects.iter().find(|o| o.name == name).and_then(|o| o.pixel) else {
+            targets += 1;
+            continue;
+        };
+        let id = robot.servo.request_target(px[0], px[1]).map_err(|e| anyhow::anyhow!(e))?;
+        targets += 1;
+        let give_up = Instant::now() + Duration::from_secs(6);
+        while Instant::now() < give_up.min(end) {
+            let s = robot.servo.status();
+            if s.target_id == id && matches!(s.state, crate::servo::ServoState::Settled | crate::servo::ServoState::Lost) {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        // Stay settled for a moment: those frames count too.
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    let live = robot.servo.latency();
+    let loop_stats = robot.shared.stats.load();
+    beating.store(false, std::sync::atomic::Ordering::Relaxed);
+    let _ = heartbeat.join();
+    robot.stop()?;
+
+    let ms = |h: &Histogram, q: f64| h.quantile(q) * 1e-3;
+    let value = json!({
+        "frames": live.count(),
+        "targets": targets,
+        "latency_ms": {"p50": ms(&live, 0.5), "p99": ms(&live, 0.99), "max": live.max() * 1e-3},
+        "baseline_compute_ms": {"p50": ms(&baseline, 0.5), "p99": ms(&baseline, 0.99)},
+        "p99_ratio_to_baseline": ms(&live, 0.99) / ms(&baseline, 0.99).max(1e-9),
+        "budget_ms": 10.0,
+        "p99_fraction_of_budget": ms(&live, 0.99) / 10.0,
+        "loop_lateness_us_p99": loop_stats.lateness_us.quantile(0.99),
+    });
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&value)?);
+    } else {
+        println!(
+            "servo frame-to-setpoint latency over {} frames ({} targets): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (budget 10 ms)\n\
+             baseline, the same work back to back on one thread: p50 {:.2} ms, p99 {:.2} ms; live p99 / baseline p99 = {:.2}",
+            live.count(), targets, ms(&live, 0.5), ms(&live, 0.99), live.max() * 1e-3, ms(&baseline, 0.5), ms(&baseline, 0.99), value["p99_ratio_to_baseline"].as_f64().unwrap_or(f64::NAN)
+        );
     }
     Ok(())
 }

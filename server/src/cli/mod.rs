@@ -7,7 +7,7 @@ mod doctor;
 mod model;
 mod plot;
 mod reproduce;
-mod serve;
+pub mod serve;
 pub mod sim;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -91,6 +91,8 @@ pub enum BenchCommand {
     Step(bench::StepBenchArgs),
     /// Feature trackers (template, KCF, CSRT) on the same rendered frames: time and accuracy.
     Track(bench::TrackBenchArgs),
+    /// The live servo thread's frame-to-setpoint latency, against its compute alone.
+    Servo(bench::ServoBenchArgs),
     /// Simulator: render time per frame, headless lockstep speed, sPAM fill and vent times.
     Sim(bench::SimBenchArgs),
 }
@@ -123,6 +125,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(BenchCommand::Loop(args)) => bench::loop_bench(&cli.config, &args),
         Command::Bench(BenchCommand::Step(args)) => bench::step(&cli.config, &args),
         Command::Bench(BenchCommand::Track(args)) => bench::track(&cli.config, &args),
+        Command::Bench(BenchCommand::Servo(args)) => bench::servo(&cli.config, &args),
         Command::Sim(command) => sim::run(&cli.config, command),
         Command::Reproduce(args) => reproduce::run(&cli.config, &args),
         Command::Doctor => doctor::run(&cli.config),

@@ -179,6 +179,8 @@ pub struct ServoContext {
     pub recorder: Option<RecorderInputs>,
     /// Calibrate once the backbone is up, before the first target (the simulator's default).
     pub calibrate_at_start: bool,
+    /// A Jacobian known in advance (benchmarks), instead of a calibration.
+    pub jacobian: Option<ImageJacobian>,
 }
 
 impl ServoContext {
@@ -212,8 +214,11 @@ struct Active {
 /// The servo thread's body: runs until `servo.stop`.
 pub fn run(ctx: &ServoContext) {
     let mut last_seq = 0;
-    let mut jacobian: Option<ImageJacobian> = None;
+    let mut jacobian: Option<ImageJacobian> = ctx.jacobian;
     let mut active: Option<Active> = None;
+    if let Some(j) = jacobian {
+        ctx.servo.update(|s| s.jacobian_px_per_pa = Some(j.rows()));
+    }
     if ctx.calibrate_at_start {
         wait_for_backbone(ctx);
         if !ctx.servo.stop.load(Ordering::Acquire) {
