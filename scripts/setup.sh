@@ -10,6 +10,8 @@ APT_PACKAGES=(
   python3-venv                                  # the venv holding rerun-sdk (the .rrd verifier)
   chromium                                      # browser tests (playwright-core drives it)
 )
+# Node and npm (the page's uPlot, the browser tests), unless a node install is already there.
+command -v npm >/dev/null || APT_PACKAGES+=(nodejs npm)
 RERUN_SDK_VERSION=0.36.3
 
 say() { echo "setup: $*"; }
@@ -43,4 +45,7 @@ if [ -f package-lock.json ] && { [ ! -d node_modules ] || [ package-lock.json -n
   say "installing npm packages"
   npm ci --silent --no-audit --no-fund
 fi
+# The page loads uPlot from web/vendor (copied from the npm package, not committed).
+mkdir -p web/vendor
+cp -u node_modules/uplot/dist/uPlot.iife.min.js node_modules/uplot/dist/uPlot.min.css web/vendor/
 say "ok"

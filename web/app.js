@@ -1,27 +1,394 @@
-// The console page: for now, the server's health, polled once a second.
+// The softarm console page: live tip video on a canvas (click to servo a feature to the
+// centre), overlays, manual pressures, charts, the e-stop. One websocket carries video frames
+// (binary), state (text, 20 Hz) and commands; REST does reset and calibration.
 "use strict";
 
-const statusEl = document.getElementById("status");
-const healthEl = document.getElementById("health");
+const params = new URLSearchParams(location.search);
+if (params.get("token")) localStorage.setItem("softarm-token", params.get("token"));
+const TOKEN = params.get("token") || localStorage.getItem("softarm-token") || "";
 
-async function poll() {
-  try {
-    const res = await fetch("/api/health");
-    const health = await res.json();
-    statusEl.textContent = `connected · ${health.backend}`;
-    statusEl.className = "status ok";
-    healthEl.replaceChildren(...Object.entries(health).flatMap(([k, v]) => {
-      const dt = document.createElement("dt");
-      dt.textContent = k;
-      const dd = document.createElement("dd");
-      dd.textContent = String(v);
-      return [dt, dd];
-    }));
-  } catch (err) {
-    statusEl.textContent = "disconnected";
-    statusEl.className = "status down";
+const $ = (id) => document.getElementById(id);
+const canvas = $("view");
+const ctx = canvas.getContext("2d");
+const SPAM_COLORS = ["#e4572e", "#29b6f6", "#f3c623"];
+const CHAMBERS = ["backbone", "sPAM 1", "sPAM 2", "sPAM 3"];
+const HISTORY_S = 20;
+
+// What the page knows, newest first.
+const view = {
+  state: null,
+  limits: { backbone_pa: 20000, spam_pa: 25000 },
+  bitmap: null,
+  frameSeq: 0,
+  frameTimes: [],
+  rttMs: null,
+  decoding: false,
+  ws: null,
+};
+window.softarm = view; // for the browser test and for curious operators
+
+// ---- REST -------------------------------------------------------------------------------
+async function api(method, path, body) {
+  const res = await fetch(`/api${path}`, {
+    method,
+    headers: { Authorization: `Bearer ${TOKEN}`, "Content-Type": "application/json" },
+    body: body === undefined ? undefined : JSON.stringify(body),
+  });
+  const data = await res.json().catch(() => ({}));
+  if (!res.ok) throw new Error(data.error ? `${data.error.code}: ${data.error.message}` : `HTTP ${res.status}`);
+  return data;
+}
+
+function say(message, level = "info") {
+  const el = $("events");
+  el.textContent = message;
+  el.className = level === "error" || level === "WARN" || level === "ERROR" ? "bad" : "muted";
+}
+
+// ---- websocket --------------------------------------------------------------------------
+function send(msg) {
+  if (view.ws && view.ws.readyState === WebSocket.OPEN) {
+    view.ws.send(JSON.stringify(msg));
+    return true;
+  }
+  return false;
+}
+
+function connect() {
+  const scheme = location.protocol === "https:" ? "wss" : "ws";
+  const ws = new WebSocket(`${scheme}://${location.host}/ws?token=${encodeURIComponent(TOKEN)}`);
+  ws.binaryType = "arraybuffer";
+  view.ws = ws;
+  ws.onopen = () => setConn("ok", "connected");
+  ws.onclose = () => {
+    setConn("down", "disconnected: retrying");
+    setTimeout(connect, 1000);
+  };
+  ws.onmessage = (m) => (typeof m.data === "string" ? onText(JSON.parse(m.data)) : onFrame(m.data));
+}
+
+function setConn(cls, text) {
+  const el = $("conn");
+  el.className = `pill ${cls}`;
+  el.textContent = text;
+}
+
+let pingId = 0;
+const pings = new Map();
+setInterval(() => {
+  pingId += 1;
+  if (send({ type: "ping", id: pingId })) pings.set(pingId, performance.now());
+}, 1000);
+
+function onText(msg) {
+  switch (msg.type) {
+    case "hello":
+      view.limits = msg.limits;
+      buildSliders();
+      break;
+    case "state":
+      onState(msg);
+      break;
+    case "event":
+      say(msg.message, msg.level);
+      break;
+    case "error":
+      say(`${msg.code}: ${msg.message}`, "error");
+      break;
+    case "pong": {
+      const sent = pings.get(msg.id);
+      pings.delete(msg.id);
+      if (sent !== undefined) view.rttMs = performance.now() - sent;
+      setConn("ok", `connected · ${view.rttMs.toFixed(0)} ms`);
+      break;
+    }
+    default:
+      break;
   }
 }
 
-poll();
-setInterval(poll, 1000);
+function onFrame(buffer) {
+  const data = new DataView(buffer);
+  const seq = Number(data.getBigUint64(0, true));
+  view.frameTimes.push(performance.now());
+  while (view.frameTimes.length > 30) view.frameTimes.shift();
+  // Keep only the newest: a frame that arrives while one decodes replaces nothing queued.
+  if (view.decoding) {
+    view.pending = buffer;
+    return;
+  }
+  view.decoding = true;
+  createImageBitmap(new Blob([new Uint8Array(buffer, 16)], { type: "image/jpeg" }))
+    .then((bmp) => {
+      if (view.bitmap) view.bitmap.close();
+      view.bitmap = bmp;
+      view.frameSeq = seq;
+      draw();
+    })
+    .catch(() => {})
+    .finally(() => {
+      view.decoding = false;
+      const next = view.pending;
+      view.pending = null;
+      if (next) onFrame(next);
+    });
+}
+
+// ---- drawing ----------------------------------------------------------------------------
+function draw() {
+  const { width: w, height: h } = canvas;
+  if (view.bitmap) ctx.drawImage(view.bitmap, 0, 0, w, h);
+  else {
+    ctx.fillStyle = "#000";
+    ctx.fillRect(0, 0, w, h);
+  }
+  const s = view.state;
+  const cx = w / 2;
+  const cy = h / 2;
+  // The image centre.
+  ctx.strokeStyle = "rgba(255,255,255,0.8)";
+  ctx.lineWidth = 1;
+  ctx.beginPath();
+  ctx.moveTo(cx - 12, cy); ctx.lineTo(cx + 12, cy);
+  ctx.moveTo(cx, cy - 12); ctx.lineTo(cx, cy + 12);
+  ctx.stroke();
+  if (!s) return;
+  const servo = s.servo;
+  // The Jacobian: where 5 kPa on each sPAM moves the image, and the ellipse of unit pressure.
+  if (servo.jacobian_px_per_pa && $("show-jacobian").checked) drawJacobian(servo.jacobian_px_per_pa, cx, cy);
+  // The track box and the error vector.
+  if (servo.box_px) {
+    const [x, y, bw, bh] = servo.box_px;
+    ctx.strokeStyle = servo.state === "settled" ? "#4caf50" : "#00e5ff";
+    ctx.lineWidth = 2;
+    ctx.strokeRect(x, y, bw, bh);
+  }
+  if (servo.target_px && servo.state !== "idle") {
+    const [u, v] = servo.target_px;
+    arrow(cx, cy, u, v, "#ff4081");
+  }
+  drawTipInset(s.tip_m);
+}
+
+function arrow(x0, y0, x1, y1, color) {
+  const a = Math.atan2(y1 - y0, x1 - x0);
+  ctx.strokeStyle = color;
+  ctx.fillStyle = color;
+  ctx.lineWidth = 2;
+  ctx.beginPath();
+  ctx.moveTo(x0, y0);
+  ctx.lineTo(x1, y1);
+  ctx.stroke();
+  ctx.beginPath();
+  ctx.moveTo(x1, y1);
+  ctx.lineTo(x1 - 9 * Math.cos(a - 0.4), y1 - 9 * Math.sin(a - 0.4));
+  ctx.lineTo(x1 - 9 * Math.cos(a + 0.4), y1 - 9 * Math.sin(a + 0.4));
+  ctx.fill();
+}
+
+const JACOBIAN_SCALE_PA = 5000;
+
+function drawJacobian(j, cx, cy) {
+  // J J^T's eigen-decomposition gives the ellipse swept by J u for |u| = 1 (scaled).
+  const a = j[0][0] ** 2 + j[0][1] ** 2 + j[0][2] ** 2;
+  const b = j[0][0] * j[1][0] + j[0][1] * j[1][1] + j[0][2] * j[1][2];
+  const c = j[1][0] ** 2 + j[1][1] ** 2 + j[1][2] ** 2;
+  const mean = (a + c) / 2;
+  const spread = Math.sqrt(((a - c) / 2) ** 2 + b * b);
+  const r1 = Math.sqrt(Math.max(mean + spread, 0)) * JACOBIAN_SCALE_PA;
+  const r2 = Math.sqrt(Math.max(mean - spread, 0)) * JACOBIAN_SCALE_PA;
+  ctx.strokeStyle = "rgba(255,255,255,0.45)";
+  ctx.setLineDash([5, 4]);
+  ctx.lineWidth = 1.5;
+  ctx.beginPath();
+  ctx.ellipse(cx, cy, r1, r2, 0.5 * Math.atan2(2 * b, a - c), 0, 2 * Math.PI);
+  ctx.stroke();
+  ctx.setLineDash([]);
+  for (let i = 0; i < 3; i += 1) arrow(cx, cy, cx + j[0][i] * JACOBIAN_SCALE_PA, cy + j[1][i] * JACOBIAN_SCALE_PA, SPAM_COLORS[i]);
+}
+
+function drawTipInset(tip) {
+  // Top view of the model's tip (x, y) in a 30 cm circle, at the top right.
+  const r = 42;
+  const x0 = canvas.width - r - 10;
+  const y0 = r + 10;
+  ctx.fillStyle = "rgba(0,0,0,0.55)";
+  ctx.beginPath();
+  ctx.arc(x0, y0, r, 0, 2 * Math.PI);
+  ctx.fill();
+  ctx.strokeStyle = "rgba(255,255,255,0.4)";
+  ctx.lineWidth = 1;
+  ctx.stroke();
+  if (!tip || !tip.every(Number.isFinite)) return;
+  const k = r / 0.3;
+  ctx.fillStyle = "#ffeb3b";
+  ctx.beginPath();
+  ctx.arc(x0 + tip[0] * k, y0 - tip[1] * k, 4, 0, 2 * Math.PI);
+  ctx.fill();
+  ctx.fillStyle = "#ddd";
+  ctx.font = "11px system-ui";
+  ctx.fillText("tip (model)", x0 - 28, y0 + r + 12);
+}
+
+// ---- state ------------------------------------------------------------------------------
+function onState(s) {
+  view.state = s;
+  const mode = $("mode");
+  mode.textContent = s.mode;
+  mode.className = `pill ${s.mode === "estop" || s.mode === "fault" ? "down" : s.mode === "servo" ? "busy" : "ok"}`;
+  const faults = $("faults");
+  if (s.faults.length || s.mode === "estop") {
+    faults.hidden = false;
+    const lines = s.faults.map((f) => `${f.code}: ${f.message} (since ${f.since_s.toFixed(1)} s)`);
+    if (s.mode === "estop") lines.unshift("E-STOP latched: every chamber vented. Press Reset to release.");
+    faults.textContent = lines.join(" · ");
+  } else faults.hidden = true;
+  const servo = s.servo;
+  const st = $("servo");
+  st.textContent = servo.calibrating ? "calibrating…" : `servo ${servo.state}`;
+  st.className = `pill ${servo.state === "settled" ? "ok" : servo.state === "lost" ? "down" : servo.state === "tracking" || servo.calibrating ? "busy" : "unknown"}`;
+  $("error").textContent = servo.error_px ? `error ${servo.error_px[0].toFixed(1)}, ${servo.error_px[1].toFixed(1)} px` : "";
+  $("tip").textContent = s.tip_m.every(Number.isFinite) ? s.tip_m.map((v) => (100 * v).toFixed(1)).join(", ") : "—";
+  $("holding").textContent = s.gripper.holding === null ? "" : s.gripper.holding ? "holding an object" : "empty";
+  if (document.activeElement !== $("vacuum")) $("vacuum").checked = s.gripper.vacuum;
+  updateSliders(s);
+  pushCharts(s);
+  const times = view.frameTimes;
+  if (times.length > 1) $("fps").textContent = `${((1000 * (times.length - 1)) / (times[times.length - 1] - times[0])).toFixed(0)} fps`;
+  if (!view.decoding) draw();
+}
+
+// ---- manual pressures -------------------------------------------------------------------
+const sliders = [];
+
+function buildSliders() {
+  const host = $("sliders");
+  host.replaceChildren();
+  sliders.length = 0;
+  CHAMBERS.forEach((name, i) => {
+    const max = (i === 0 ? view.limits.backbone_pa : view.limits.spam_pa) / 1000;
+    const row = document.createElement("label");
+    row.className = "slider";
+    const title = document.createElement("span");
+    title.textContent = name;
+    if (i > 0) title.style.color = SPAM_COLORS[i - 1];
+    const input = document.createElement("input");
+    Object.assign(input, { type: "range", min: 0, max, step: 0.1, value: 0 });
+    input.dataset.chamber = String(i);
+    const readout = document.createElement("span");
+    readout.className = "mono";
+    input.addEventListener("pointerdown", () => (input.dragging = true));
+    input.addEventListener("change", () => {
+      input.dragging = false;
+      sendSetpoints(i, Number(input.value) * 1000);
+    });
+    row.append(title, input, readout);
+    host.append(row);
+    sliders.push({ input, readout });
+  });
+}
+
+function sendSetpoints(chamber, pa) {
+  const s = view.state;
+  if (!s) return;
+  const msg = { type: "setpoints" };
+  if (chamber === 0) msg.backbone_pa = pa;
+  else {
+    msg.spam_pa = s.setpoint_pa.spam.slice();
+    msg.spam_pa[chamber - 1] = pa;
+  }
+  send(msg);
+}
+
+function updateSliders(s) {
+  const measured = [s.pressure_pa.backbone, ...s.pressure_pa.spam];
+  const setpoint = [s.setpoint_pa.backbone, ...s.setpoint_pa.spam];
+  sliders.forEach(({ input, readout }, i) => {
+    if (!input.dragging && document.activeElement !== input) input.value = (setpoint[i] / 1000).toFixed(1);
+    readout.textContent = `${(measured[i] / 1000).toFixed(1)} / ${(setpoint[i] / 1000).toFixed(1)}`;
+  });
+}
+
+// ---- charts (uPlot) ---------------------------------------------------------------------
+const series = { t: [], p: [[], [], [], [], [], [], [], []], e: [[], []] };
+let pressureChart = null;
+let errorChart = null;
+
+function makeCharts() {
+  const width = Math.min(420, $("chart-pressure").clientWidth || 420);
+  const axes = [{ stroke: "#9aa4b2", grid: { stroke: "#2a303a" } }, { stroke: "#9aa4b2", grid: { stroke: "#2a303a" } }];
+  const pressureSeries = [{}];
+  CHAMBERS.forEach((name, i) => {
+    const color = i === 0 ? "#bbbbbb" : SPAM_COLORS[i - 1];
+    pressureSeries.push({ label: `${name}`, stroke: color, width: 1.5 });
+    pressureSeries.push({ label: `${name} set`, stroke: color, dash: [4, 4], width: 1 });
+  });
+  pressureChart = new uPlot({ width, height: 180, series: pressureSeries, axes, scales: { x: { time: false } }, legend: { show: false } }, [[]].concat(series.p.map(() => [])), $("chart-pressure"));
+  errorChart = new uPlot(
+    { width, height: 140, series: [{}, { label: "u", stroke: "#ff4081" }, { label: "v", stroke: "#00e5ff" }], axes, scales: { x: { time: false } }, legend: { show: false } },
+    [[], [], []],
+    $("chart-error"),
+  );
+}
+
+let lastChart = 0;
+function pushCharts(s) {
+  const t = s.time_s;
+  series.t.push(t);
+  const values = [s.pressure_pa.backbone, s.setpoint_pa.backbone];
+  s.pressure_pa.spam.forEach((p, i) => values.push(p, s.setpoint_pa.spam[i]));
+  // Order: backbone, backbone set, sPAM1, sPAM1 set, ...
+  values.forEach((v, i) => series.p[i].push(v / 1000));
+  const e = s.servo.error_px;
+  series.e[0].push(e ? e[0] : null);
+  series.e[1].push(e ? e[1] : null);
+  while (series.t.length && series.t[0] < t - HISTORY_S) {
+    series.t.shift();
+    series.p.forEach((a) => a.shift());
+    series.e.forEach((a) => a.shift());
+  }
+  const now = performance.now();
+  if (now - lastChart < 200 || !pressureChart) return;
+  lastChart = now;
+  pressureChart.setData([series.t, ...series.p]);
+  errorChart.setData([series.t, ...series.e]);
+}
+
+// ---- operator input ---------------------------------------------------------------------
+canvas.addEventListener("click", (ev) => {
+  const rect = canvas.getBoundingClientRect();
+  const u = ((ev.clientX - rect.left) * canvas.width) / rect.width;
+  const v = ((ev.clientY - rect.top) * canvas.height) / rect.height;
+  if (!send({ type: "target", u, v })) api("POST", "/target", { u, v }).catch((e) => say(e.message, "error"));
+  say(`target at (${u.toFixed(0)}, ${v.toFixed(0)}) px`);
+});
+
+async function estop() {
+  send({ type: "estop" });
+  try {
+    await api("POST", "/estop");
+  } catch (e) {
+    say(e.message, "error");
+  }
+}
+
+$("estop").addEventListener("click", estop);
+document.addEventListener("keydown", (ev) => {
+  if (ev.key === "Escape") {
+    ev.preventDefault();
+    estop();
+  }
+});
+$("reset").addEventListener("click", () => api("POST", "/reset").then(() => say("reset: latches released")).catch((e) => say(e.message, "error")));
+$("clear").addEventListener("click", () => send({ type: "clear_target" }));
+$("calibrate").addEventListener("click", () => {
+  say("calibrating the image Jacobian…");
+  api("POST", "/calibrate").then((r) => say(`calibrated: J = ${JSON.stringify(r.jacobian_px_per_pa.map((row) => row.map((v) => v.toFixed(4))))} px/Pa`)).catch((e) => say(e.message, "error"));
+});
+$("vacuum").addEventListener("change", (ev) => send({ type: "gripper", vacuum: ev.target.checked }));
+$("show-jacobian").addEventListener("change", draw);
+
+buildSliders();
+makeCharts();
+draw();
+connect();

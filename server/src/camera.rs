@@ -42,6 +42,8 @@ pub struct CameraShared {
     pub objects: Mutex<Vec<ObjectInfo>>,
     pub sim_requests: ArrayQueue<SimRequest>,
     pub stop: AtomicBool,
+    /// The newest frame as a finished websocket message, for every viewer.
+    video: tokio::sync::watch::Sender<Option<axum::body::Bytes>>,
 }
 
 impl CameraShared {
@@ -57,6 +59,7 @@ impl CameraShared {
             objects: Mutex::new(Vec::new()),
             sim_requests: ArrayQueue::new(64),
             stop: AtomicBool::new(false),
+            video: tokio::sync::watch::Sender::new(None),
         })
     }
 
@@ -94,6 +97,11 @@ impl CameraShared {
         guard.as_ref().filter(|(f, _)| f.seq > after_seq).cloned()
     }
 
+    /// A receiver of the newest video message (see `api::ws::frame_message`).
+    pub fn subscribe(&self) -> tokio::sync::watch::Receiver<Option<axum::body::Bytes>> {
+        self.video.subscribe()
+    }
+
     pub fn objects(&self) -> Vec<ObjectInfo> {
         self.objects.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
     }
@@ -126,6 +134,7 @@ pub fn run(mut camera: SimCamera, sim: &SimHandle, shared: &CameraShared, record
                         if let Some(r) = &recorder {
                             r.frame(EncodedFrame { time_s: frame.time_s, jpeg: jpeg.to_vec() });
                         }
+                        shared.video.send_replace(Some(crate::api::ws::frame_message(frame.seq, frame.time_s, &jpeg)));
                         *shared.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(LatestFrame { seq: frame.seq, time_s: frame.time_s, jpeg });
                     }
                     Err(e) => tracing::warn!("JPEG encoding failed: {e}"),

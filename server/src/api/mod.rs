@@ -5,6 +5,8 @@
 //! route but health needs `Authorization: Bearer TOKEN`; every client mistake is a 4xx with
 //! `{"error": {"code", "message"}}`.
 
+pub mod ws;
+
 use crate::control::{fault_list, ControlState, Mode, ResetOutcome, Setpoints, Shared, Source};
 use crate::record::RecorderInputs;
 use axum::extract::rejection::JsonRejection;
@@ -46,6 +48,21 @@ pub struct AppState {
     /// Whether the simulator's routes exist.
     pub simulated: bool,
     pub servo: Arc<crate::servo::service::ServoShared>,
+    /// Connected websocket viewers.
+    pub clients: Arc<std::sync::atomic::AtomicUsize>,
+    /// Events for the viewers, as finished JSON text.
+    pub events: tokio::sync::broadcast::Sender<String>,
+}
+
+impl AppState {
+    /// Logs an event to the recording and to every viewer.
+    pub fn event(&self, level: &'static str, message: impl Into<String>) {
+        let message = message.into();
+        if let Some(r) = &self.recorder {
+            r.event(self.shared.state.load().map_or(0.0, |s| s.time_s), level, message.clone());
+        }
+        let _ = self.events.send(json!({"type": "event", "level": level, "message": message}).to_string());
+    }
 }
 
 /// A client mistake, answered as `{"error": {"code", "message"}}`.
@@ -148,34 +165,62 @@ fn check_limit(name: &str, value: f64, max: f64) -> Result<(), ApiError> {
     }
 }
 
-async fn put_setpoints(State(app): State<AppState>, body: Result<Json<SetpointsBody>, JsonRejection>) -> Result<Json<Value>, ApiError> {
-    let Json(body) = body?;
-    if let Some(b) = body.backbone_pa {
+/// Checks manual setpoints against the configured limits.
+pub fn check_limit_setpoints(app: &AppState, backbone_pa: Option<f64>, spam_pa: Option<[f64; 3]>) -> Result<(), ApiError> {
+    if let Some(b) = backbone_pa {
         check_limit("backbone_pa", b, app.max_backbone_pa)?;
     }
-    if let Some(s) = body.spam_pa {
+    if let Some(s) = spam_pa {
         for (i, p) in s.iter().enumerate() {
             check_limit(&format!("spam_pa[{i}]"), *p, app.max_spam_pa)?;
         }
     }
-    // sPAM setpoints take the arm back from the servo; the backbone alone does not (it stays
-    // the operator's command for stiffness and lift while the servo points the tip).
-    let sp = match body.spam_pa {
+    Ok(())
+}
+
+/// Applies checked manual setpoints. sPAM setpoints take the arm back from the servo; the
+/// backbone alone does not (it stays the operator's command for stiffness and lift while the
+/// servo points the tip).
+pub fn apply_setpoints(app: &AppState, backbone_pa: Option<f64>, spam_pa: Option<[f64; 3]>) -> Setpoints {
+    let sp = match spam_pa {
         Some(spam) => app.servo.write_manual(&app.shared, |sp| {
             sp.spam_pa = spam;
-            if let Some(b) = body.backbone_pa {
+            if let Some(b) = backbone_pa {
                 sp.backbone_pa = b;
             }
         }),
-        None => match body.backbone_pa {
+        None => match backbone_pa {
             Some(b) => app.servo.write_backbone(&app.shared, b),
             None => app.shared.setpoints.load().0,
         },
     };
-    if let Some(r) = &app.recorder {
-        r.event(app.shared.state.load().map_or(0.0, |s| s.time_s), "INFO", format!("setpoints: backbone {:.0} Pa, sPAMs {:.0?} Pa", sp.backbone_pa, sp.spam_pa));
-    }
+    app.event("INFO", format!("setpoints: backbone {:.0} Pa, sPAMs {:.0?} Pa", sp.backbone_pa, sp.spam_pa));
+    sp
+}
+
+async fn put_setpoints(State(app): State<AppState>, body: Result<Json<SetpointsBody>, JsonRejection>) -> Result<Json<Value>, ApiError> {
+    let Json(body) = body?;
+    check_limit_setpoints(&app, body.backbone_pa, body.spam_pa)?;
+    let sp = apply_setpoints(&app, body.backbone_pa, body.spam_pa);
     Ok(Json(json!({"backbone_pa": sp.backbone_pa, "spam_pa": sp.spam_pa})))
+}
+
+/// Latches the e-stop: the loop vents every chamber, and any servo run ends.
+pub fn estop(app: &AppState) {
+    app.shared.estop.store(true, Ordering::Release);
+    app.servo.release(&app.shared);
+    app.event("WARN", "e-stop pressed: all chambers vented");
+}
+
+pub fn set_vacuum(app: &AppState, vacuum: bool) {
+    app.shared.vacuum.store(vacuum);
+    app.event("INFO", format!("gripper vacuum {}", if vacuum { "on" } else { "off" }));
+}
+
+/// Stops servoing; the pressures hold.
+pub fn clear_target(app: &AppState) -> Result<(), ApiError> {
+    app.servo.release(&app.shared);
+    app.servo.request(crate::servo::service::Request::Clear).map_err(|m| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", m))
 }
 
 /// Waits (briefly) for the loop to show a state that satisfies `done`.
@@ -190,11 +235,7 @@ async fn wait_for(app: &AppState, done: impl Fn(&ControlState) -> bool) -> Optio
 }
 
 async fn post_estop(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
-    app.shared.estop.store(true, Ordering::Release);
-    app.servo.release(&app.shared);
-    if let Some(r) = &app.recorder {
-        r.event(app.shared.state.load().map_or(0.0, |s| s.time_s), "WARN", "e-stop pressed: all chambers vented");
-    }
+    estop(&app);
     let s = wait_for(&app, |s| s.mode == Mode::Estop).await;
     Ok(Json(json!({"mode": s.map_or(Mode::Estop, |s| s.mode)})))
 }
@@ -207,9 +248,7 @@ async fn post_reset(State(app): State<AppState>) -> Result<Json<Value>, ApiError
             return match outcome {
                 ResetOutcome::Done => {
                     // Manual control resumes from the pressures the arm has now.
-                    if let Some(r) = &app.recorder {
-                        r.event(app.shared.state.load().map_or(0.0, |s| s.time_s), "INFO", "reset: latches released");
-                    }
+                    app.event("INFO", "reset: latches released");
                     let s = wait_for(&app, |s| s.mode != Mode::Estop && s.mode != Mode::Fault).await;
                     Ok(Json(json!({"mode": s.map_or(Mode::Manual, |s| s.mode)})))
                 }
@@ -230,10 +269,7 @@ struct GripperBody {
 
 async fn put_gripper(State(app): State<AppState>, body: Result<Json<GripperBody>, JsonRejection>) -> Result<Json<Value>, ApiError> {
     let Json(body) = body?;
-    app.shared.vacuum.store(body.vacuum);
-    if let Some(r) = &app.recorder {
-        r.event(app.shared.state.load().map_or(0.0, |s| s.time_s), "INFO", format!("gripper vacuum {}", if body.vacuum { "on" } else { "off" }));
-    }
+    set_vacuum(&app, body.vacuum);
     Ok(Json(json!({"vacuum": body.vacuum})))
 }
 
@@ -375,8 +411,7 @@ async fn post_target(
 }
 
 async fn delete_target(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
-    app.servo.release(&app.shared);
-    app.servo.request(crate::servo::service::Request::Clear).map_err(|m| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", m))?;
+    clear_target(&app)?;
     Ok(Json(json!({"servo": "idle"})))
 }
 
@@ -412,13 +447,17 @@ async fn get_diagnostics(State(app): State<AppState>) -> Json<Value> {
         },
         "camera": {"fps": app.camera.fps()},
         "servo": servo_latency_json(&app.servo.latency()),
-        "clients": 0,
+        "clients": app.clients.load(Ordering::Relaxed),
     }))
 }
+
+/// Longer than the longest legitimate request (calibration, a target's `wait_s`).
+const REQUEST_TIMEOUT: Duration = Duration::from_secs(200);
 
 /// The console's routes.
 pub fn router(options: &ServeOptions, app: AppState) -> Router {
     let backend = options.backend;
+    let app_for_ws = app.clone();
     let protected = Router::new()
         .route("/state", get(get_state))
         .route("/setpoints", put(put_setpoints))
@@ -438,7 +477,14 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         .route("/health", get(move || async move { Json(json!({"status": "ok", "backend": backend, "version": env!("CARGO_PKG_VERSION")})) }))
         .merge(protected)
         .with_state(app);
-    Router::new().nest("/api", api).fallback_service(ServeDir::new(&options.web_dir))
+    let ws = Router::new().route("/ws", get(ws::upgrade)).with_state(app_for_ws);
+    Router::new()
+        .nest("/api", api)
+        .merge(ws)
+        .fallback_service(ServeDir::new(&options.web_dir))
+        .layer(tower_http::compression::CompressionLayer::new())
+        .layer(tower_http::timeout::TimeoutLayer::with_status_code(StatusCode::REQUEST_TIMEOUT, REQUEST_TIMEOUT))
+        .layer(tower_http::trace::TraceLayer::new_for_http())
 }
 
 /// Resolves on SIGINT or SIGTERM.

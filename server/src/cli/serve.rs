@@ -36,6 +36,8 @@ pub struct Robot {
     pub camera: Arc<CameraShared>,
     pub servo: Arc<ServoShared>,
     pub inputs: Option<crate::record::RecorderInputs>,
+    /// Events for websocket viewers (JSON text).
+    pub events: tokio::sync::broadcast::Sender<String>,
     recorder: Option<Recorder>,
     control_thread: std::thread::JoinHandle<()>,
     camera_thread: std::thread::JoinHandle<()>,
@@ -90,6 +92,7 @@ impl Robot {
         };
 
         let servo = ServoShared::new();
+        let (events, _) = tokio::sync::broadcast::channel(64);
         let servo_thread = crate::servo::service::spawn(ServoContext {
             servo: servo.clone(),
             control: shared.clone(),
@@ -99,10 +102,11 @@ impl Robot {
             max_spam_pa: model.max_spam_pa(),
             deadband_pa: config.control.deadband_pa,
             recorder: inputs.clone(),
+            events: Some(events.clone()),
             calibrate_at_start: config.servo.calibrate_at_start && jacobian.is_none(),
             jacobian,
         })?;
-        Ok(Self { model, shared, camera: camera_shared, servo, inputs, recorder, control_thread, camera_thread, servo_thread })
+        Ok(Self { model, shared, camera: camera_shared, servo, inputs, events, recorder, control_thread, camera_thread, servo_thread })
     }
 
     /// Stops in order: the servo, the loop (it vents on its way out), the camera, and last the
@@ -146,6 +150,8 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
         max_spam_pa: robot.model.max_spam_pa(),
         camera: robot.camera.clone(),
         servo: robot.servo.clone(),
+        clients: Arc::default(),
+        events: robot.events.clone(),
     };
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("cannot start the async runtime")?;
     let served = runtime.block_on(crate::api::serve(options, app));

@@ -177,6 +177,8 @@ pub struct ServoContext {
     pub max_spam_pa: f64,
     pub deadband_pa: f64,
     pub recorder: Option<RecorderInputs>,
+    /// Events for websocket viewers (JSON text).
+    pub events: Option<tokio::sync::broadcast::Sender<String>>,
     /// Calibrate once the backbone is up, before the first target (the simulator's default).
     pub calibrate_at_start: bool,
     /// A Jacobian known in advance (benchmarks), instead of a calibration.
@@ -190,6 +192,9 @@ impl ServoContext {
 
     fn event(&self, level: &'static str, message: String) {
         tracing::info!("servo: {message}");
+        if let Some(tx) = &self.events {
+            let _ = tx.send(serde_json::json!({"type": "event", "level": level, "message": message}).to_string());
+        }
         if let Some(r) = &self.recorder {
             r.event(self.now_s(), level, message);
         }

@@ -1,0 +1,178 @@
+//! `/ws`: one websocket per viewer, carrying the video (binary), the state at 20 Hz, events
+//! and command answers (text), and the viewer's commands.
+//!
+//! Video fan-out: the camera thread encodes each frame once and puts the finished message
+//! (16-byte header + JPEG) into a watch channel. Every connection waits on that channel and
+//! sends whatever is newest when it is ready, so a slow viewer skips frames instead of
+//! queueing them, and never slows the others. A viewer that stops answering pings is dropped.
+
+use super::{check_limit_setpoints, state_json, ApiError, AppState};
+use axum::body::Bytes;
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::{Query, State};
+use axum::http::{header, HeaderMap, StatusCode};
+use axum::response::{IntoResponse, Response};
+use serde::Deserialize;
+use serde_json::{json, Value};
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+/// How often the state goes out, and how long a viewer may stay silent to pings.
+const STATE_PERIOD: Duration = Duration::from_millis(50);
+const PING_PERIOD: Duration = Duration::from_secs(5);
+const PONG_TIMEOUT: Duration = Duration::from_secs(15);
+
+/// A binary video message: bytes 0..8 the sequence number (u64 LE), 8..16 the capture time in
+/// seconds (f64 LE), then the JPEG.
+pub fn frame_message(seq: u64, time_s: f64, jpeg: &[u8]) -> Bytes {
+    let mut out = Vec::with_capacity(16 + jpeg.len());
+    out.extend_from_slice(&seq.to_le_bytes());
+    out.extend_from_slice(&time_s.to_le_bytes());
+    out.extend_from_slice(jpeg);
+    Bytes::from(out)
+}
+
+/// Splits a video message into (seq, time_s, jpeg); None when it is too short.
+pub fn parse_frame_message(bytes: &[u8]) -> Option<(u64, f64, &[u8])> {
+    let seq = u64::from_le_bytes(bytes.get(0..8)?.try_into().ok()?);
+    let time = f64::from_le_bytes(bytes.get(8..16)?.try_into().ok()?);
+    Some((seq, time, &bytes[16..]))
+}
+
+/// A command from a viewer.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ClientMessage {
+    Target { u: f64, v: f64 },
+    ClearTarget,
+    Setpoints { backbone_pa: Option<f64>, spam_pa: Option<[f64; 3]> },
+    Gripper { vacuum: bool },
+    Estop,
+    /// The page measures its round trip with these; the answer is `{"type":"pong","id"}`.
+    Ping { id: u64 },
+}
+
+#[derive(Debug, Deserialize)]
+pub struct WsQuery {
+    token: Option<String>,
+}
+
+/// A browser's Origin must name the host it connected to; clients that send none (scripts) pass.
+fn origin_allowed(headers: &HeaderMap) -> bool {
+    let Some(origin) = headers.get(header::ORIGIN) else { return true };
+    let (Ok(origin), Some(Ok(host))) = (origin.to_str(), headers.get(header::HOST).map(|h| h.to_str())) else { return false };
+    origin.split_once("://").is_some_and(|(_, rest)| rest.trim_end_matches('/') == host)
+}
+
+pub async fn upgrade(State(app): State<AppState>, Query(query): Query<WsQuery>, headers: HeaderMap, ws: WebSocketUpgrade) -> Response {
+    let bearer = headers.get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer ")).map(str::to_string);
+    let given = query.token.or(bearer);
+    if !given.is_some_and(|t| super::constant_time_eq(t.as_bytes(), app.token.as_bytes())) {
+        return ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", "missing or wrong token (use /ws?token=...)").into_response();
+    }
+    if !origin_allowed(&headers) {
+        return ApiError::new(StatusCode::FORBIDDEN, "bad_origin", "the Origin header does not match the host").into_response();
+    }
+    ws.on_upgrade(move |socket| viewer(socket, app))
+}
+
+/// Runs one viewer's connection until it closes, fails or stops answering.
+async fn viewer(mut socket: WebSocket, app: AppState) {
+    app.clients.fetch_add(1, Ordering::Relaxed);
+    let mut frames = app.camera.subscribe();
+    let mut events = app.events.subscribe();
+    let mut state_tick = tokio::time::interval(STATE_PERIOD);
+    state_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut ping_tick = tokio::time::interval(PING_PERIOD);
+    let mut last_pong = tokio::time::Instant::now();
+    let hello = json!({
+        "type": "hello",
+        "limits": {"backbone_pa": app.max_backbone_pa, "spam_pa": app.max_spam_pa},
+        "camera": {"width": app.camera.width, "height": app.camera.height},
+        "backend": app.backend,
+    });
+    let mut alive = socket.send(Message::Text(hello.to_string().into())).await.is_ok();
+    while alive {
+        tokio::select! {
+            changed = frames.changed() => {
+                if changed.is_err() {
+                    break;
+                }
+                let message = frames.borrow_and_update().clone();
+                if let Some(bytes) = message {
+                    alive = socket.send(Message::Binary(bytes)).await.is_ok();
+                }
+            }
+            _ = state_tick.tick() => {
+                if let Some(s) = app.shared.state.load() {
+                    let mut value = state_json(&s, &app);
+                    value["type"] = json!("state");
+                    alive = socket.send(Message::Text(value.to_string().into())).await.is_ok();
+                }
+            }
+            _ = ping_tick.tick() => {
+                if last_pong.elapsed() > PONG_TIMEOUT {
+                    tracing::info!("dropping a viewer that stopped answering pings");
+                    break;
+                }
+                alive = socket.send(Message::Ping(Bytes::from_static(b"softarm"))).await.is_ok();
+            }
+            event = events.recv() => {
+                match event {
+                    Ok(e) => alive = socket.send(Message::Text(e.into())).await.is_ok(),
+                    Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {}
+                    Err(tokio::sync::broadcast::error::RecvError::Closed) => break,
+                }
+            }
+            incoming = socket.recv() => {
+                match incoming {
+                    Some(Ok(Message::Text(text))) => {
+                        if let Some(answer) = handle_text(&app, text.as_str()) {
+                            alive = socket.send(Message::Text(answer.to_string().into())).await.is_ok();
+                        }
+                    }
+                    Some(Ok(Message::Pong(_))) => last_pong = tokio::time::Instant::now(),
+                    Some(Ok(Message::Binary(_))) => {
+                        let answer = json!({"type": "error", "code": "binary_not_accepted", "message": "commands are JSON text messages"});
+                        alive = socket.send(Message::Text(answer.to_string().into())).await.is_ok();
+                    }
+                    Some(Ok(Message::Ping(_))) => {}
+                    Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break,
+                }
+            }
+        }
+    }
+    app.clients.fetch_sub(1, Ordering::Relaxed);
+}
+
+/// Carries out one text command; the answer, if any, goes back to this viewer only.
+pub fn handle_text(app: &AppState, text: &str) -> Option<Value> {
+    let error = |e: ApiError| Some(json!({"type": "error", "code": e.code, "message": e.message}));
+    let message: ClientMessage = match serde_json::from_str(text) {
+        Ok(m) => m,
+        Err(e) if e.is_syntax() || e.is_eof() => return error(ApiError::new(StatusCode::BAD_REQUEST, "bad_json", e.to_string())),
+        Err(e) => return error(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_message", e.to_string())),
+    };
+    let result = match message {
+        ClientMessage::Target { u, v } => super::set_target(app, u, v).map(|id| Some(json!({"type": "target", "target_id": id}))),
+        ClientMessage::ClearTarget => super::clear_target(app).map(|()| None),
+        ClientMessage::Setpoints { backbone_pa, spam_pa } => check_limit_setpoints(app, backbone_pa, spam_pa).map(|()| {
+            super::apply_setpoints(app, backbone_pa, spam_pa);
+            None
+        }),
+        ClientMessage::Gripper { vacuum } => {
+            super::set_vacuum(app, vacuum);
+            Ok(None)
+        }
+        ClientMessage::Estop => {
+            super::estop(app);
+            Ok(None)
+        }
+        ClientMessage::Ping { id } => Ok(Some(json!({"type": "pong", "id": id}))),
+    };
+    match result {
+        Ok(answer) => answer,
+        Err(e) => error(e),
+    }
+}
+

@@ -1,0 +1,69 @@
+// Browser test of the console page, driven by playwright-core on Debian's Chromium:
+// the page shows frames, a click on the red target servos it to the centre (settled), a
+// second viewer sees the same state, and Esc e-stops. Saves a screenshot.
+//   node tests/browser/console.mjs http://127.0.0.1:PORT TOKEN SCREENSHOT.png
+import { chromium } from "playwright-core";
+
+const [url, token, shot] = process.argv.slice(2);
+if (!url || !token || !shot) {
+  console.error("usage: console.mjs URL TOKEN SCREENSHOT");
+  process.exit(2);
+}
+const fail = (msg) => {
+  console.error(`browser test: ${msg}`);
+  process.exit(1);
+};
+
+const browser = await chromium.launch({
+  executablePath: "/usr/bin/chromium",
+  args: ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"],
+});
+try {
+  const page = await browser.newPage({ viewport: { width: 1280, height: 820 } });
+  const errors = [];
+  page.on("pageerror", (e) => errors.push(e.message));
+  await page.goto(`${url}/?token=${token}`);
+  const state = () => page.evaluate(() => window.softarm.state);
+
+  // Frames arrive and keep arriving.
+  await page.waitForFunction(() => window.softarm.frameSeq > 0, null, { timeout: 20000 });
+  const first = await page.evaluate(() => window.softarm.frameSeq);
+  await page.waitForFunction((s) => window.softarm.frameSeq > s + 10, first, { timeout: 20000 });
+
+  // The servo is ready once the start-up calibration is done.
+  await page.waitForFunction(() => {
+    const s = window.softarm.state;
+    return s && s.servo.jacobian_px_per_pa && !s.servo.calibrating;
+  }, null, { timeout: 120000 });
+
+  // Click on the red target where the scene says it is.
+  const objects = await page.evaluate(async (t) => (await fetch("/api/sim/objects", { headers: { Authorization: `Bearer ${t}` } })).json(), token);
+  const red = objects.find((o) => o.name === "red");
+  if (!red || !red.pixel) fail("the red target is not in view");
+  const box = await page.locator("#view").boundingBox();
+  await page.mouse.click(box.x + (red.pixel[0] * box.width) / 640, box.y + (red.pixel[1] * box.height) / 480);
+  await page.waitForFunction(() => window.softarm.state && window.softarm.state.servo.state === "settled", null, { timeout: 30000 });
+  const settled = await state();
+  const [eu, ev] = settled.servo.error_px;
+  if (Math.hypot(eu, ev) > 5) fail(`settled with an error of ${eu.toFixed(1)}, ${ev.toFixed(1)} px`);
+  if (!(await page.locator("#servo").textContent()).includes("settled")) fail("the servo pill does not say settled");
+
+  // A second viewer sees the same target and state.
+  const second = await browser.newPage();
+  await second.goto(`${url}/?token=${token}`);
+  await second.waitForFunction(() => window.softarm.state && window.softarm.frameSeq > 0, null, { timeout: 20000 });
+  const other = await second.evaluate(() => window.softarm.state);
+  if (other.servo.target_id !== settled.servo.target_id || other.mode !== settled.mode) fail(`the second viewer sees ${JSON.stringify(other.servo)}`);
+
+  await page.waitForTimeout(1500); // let the charts fill in
+  await page.screenshot({ path: shot });
+
+  // Esc is the e-stop, and the banner says so.
+  await page.keyboard.press("Escape");
+  await page.waitForFunction(() => window.softarm.state && window.softarm.state.mode === "estop", null, { timeout: 5000 });
+  await page.waitForSelector("#faults:not([hidden])", { timeout: 5000 });
+  if (errors.length) fail(`page errors: ${errors.join("; ")}`);
+  console.log(`browser test: ok (settled at ${eu.toFixed(1)}, ${ev.toFixed(1)} px; screenshot ${shot})`);
+} finally {
+  await browser.close();
+}
