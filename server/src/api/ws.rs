@@ -39,15 +39,16 @@ pub fn parse_frame_message(bytes: &[u8]) -> Option<(u64, f64, &[u8])> {
     Some((seq, time, &bytes[16..]))
 }
 
-/// A command from a viewer.
+/// A command from a viewer. (The bodiless commands are empty struct variants so that serde
+/// refuses unknown fields on them too.)
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ClientMessage {
     Target { u: f64, v: f64 },
-    ClearTarget,
+    ClearTarget {},
     Setpoints { backbone_pa: Option<f64>, spam_pa: Option<[f64; 3]> },
     Gripper { vacuum: bool },
-    Estop,
+    Estop {},
     /// The page measures its round trip with these; the answer is `{"type":"pong","id"}`.
     Ping { id: u64 },
 }
@@ -155,7 +156,7 @@ pub fn handle_text(app: &AppState, text: &str) -> Option<Value> {
     };
     let result = match message {
         ClientMessage::Target { u, v } => super::set_target(app, u, v).map(|id| Some(json!({"type": "target", "target_id": id}))),
-        ClientMessage::ClearTarget => super::clear_target(app).map(|()| None),
+        ClientMessage::ClearTarget {} => super::clear_target(app).map(|()| None),
         ClientMessage::Setpoints { backbone_pa, spam_pa } => check_limit_setpoints(app, backbone_pa, spam_pa).map(|()| {
             super::apply_setpoints(app, backbone_pa, spam_pa);
             None
@@ -164,7 +165,7 @@ pub fn handle_text(app: &AppState, text: &str) -> Option<Value> {
             super::set_vacuum(app, vacuum);
             Ok(None)
         }
-        ClientMessage::Estop => {
+        ClientMessage::Estop {} => {
             super::estop(app);
             Ok(None)
         }

@@ -1,0 +1,181 @@
+//! The websocket protocol: the binary frame header round-trips (property test), commands parse
+//! or are refused, and against a live server: token and Origin checks, hello, frames that keep
+//! coming, state at 20 Hz or more, and a bad command answered with an error on a connection
+//! that stays open.
+#![allow(clippy::unwrap_used)]
+
+use futures_util::{SinkExt, StreamExt};
+use proptest::prelude::*;
+use softarm_server::api::ws::{frame_message, parse_frame_message, ClientMessage};
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+use tokio_tungstenite::tungstenite::Message;
+
+proptest! {
+    #[test]
+    fn frame_messages_round_trip(seq in any::<u64>(), time in any::<f64>(), jpeg in proptest::collection::vec(any::<u8>(), 0..2048)) {
+        let bytes = frame_message(seq, time, &jpeg);
+        let (s, t, j) = parse_frame_message(&bytes).unwrap();
+        prop_assert_eq!(s, seq);
+        prop_assert!(t == time || (t.is_nan() && time.is_nan()));
+        prop_assert_eq!(j, &jpeg[..]);
+    }
+
+    #[test]
+    fn short_messages_do_not_parse(bytes in proptest::collection::vec(any::<u8>(), 0..16)) {
+        prop_assert!(parse_frame_message(&bytes).is_none());
+    }
+
+    #[test]
+    fn target_commands_round_trip(u in -1e6f64..1e6, v in -1e6f64..1e6) {
+        let text = serde_json::json!({"type": "target", "u": u, "v": v}).to_string();
+        prop_assert_eq!(serde_json::from_str::<ClientMessage>(&text).unwrap(), ClientMessage::Target { u, v });
+    }
+
+    #[test]
+    fn arbitrary_text_never_panics_the_parser(text in ".{0,200}") {
+        let _ = serde_json::from_str::<ClientMessage>(&text);
+    }
+}
+
+#[test]
+fn commands_parse_and_unknown_ones_are_refused() {
+    let ok = [
+        (r#"{"type":"clear_target"}"#, ClientMessage::ClearTarget {}),
+        (r#"{"type":"estop"}"#, ClientMessage::Estop {}),
+        (r#"{"type":"gripper","vacuum":true}"#, ClientMessage::Gripper { vacuum: true }),
+        (r#"{"type":"setpoints","backbone_pa":9000}"#, ClientMessage::Setpoints { backbone_pa: Some(9000.0), spam_pa: None }),
+        (r#"{"type":"ping","id":7}"#, ClientMessage::Ping { id: 7 }),
+    ];
+    for (text, want) in ok {
+        assert_eq!(serde_json::from_str::<ClientMessage>(text).unwrap(), want, "{text}");
+    }
+    for bad in [r#"{"type":"fly"}"#, r#"{"type":"target","u":1}"#, r#"{"type":"estop","now":true}"#, r#"{"u":1,"v":2}"#, "[]"] {
+        assert!(serde_json::from_str::<ClientMessage>(bad).is_err(), "{bad}");
+    }
+}
+
+struct Server {
+    child: std::process::Child,
+    addr: String,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = Command::new("kill").args(["-TERM", &self.child.id().to_string()]).status();
+        let _ = self.child.wait();
+    }
+}
+
+fn start() -> Server {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_softarm"))
+        .args(["serve", "--bind", "127.0.0.1:0", "--no-record"])
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+        .env("SOFTARM_TOKEN", "ws-token")
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    stdout.read_line(&mut line).unwrap();
+    let addr = line.split("http://").nth(1).and_then(|r| r.split('/').next()).unwrap().to_string();
+    Server { child, addr }
+}
+
+fn status_of(err: tokio_tungstenite::tungstenite::Error) -> u16 {
+    match err {
+        tokio_tungstenite::tungstenite::Error::Http(r) => r.status().as_u16(),
+        other => panic!("expected an HTTP refusal, got {other}"),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_viewer_gets_frames_and_state_and_bad_commands_get_errors() {
+    let server = start();
+    let url = format!("ws://{}/ws?token=ws-token", server.addr);
+
+    // Refusals: no token, a wrong token, a foreign Origin.
+    let no_token = tokio_tungstenite::connect_async(format!("ws://{}/ws", server.addr)).await.unwrap_err();
+    assert_eq!(status_of(no_token), 401);
+    let wrong = tokio_tungstenite::connect_async(format!("ws://{}/ws?token=nope", server.addr)).await.unwrap_err();
+    assert_eq!(status_of(wrong), 401);
+    let mut request = url.as_str().into_client_request().unwrap();
+    request.headers_mut().insert("Origin", "http://evil.example".parse().unwrap());
+    assert_eq!(status_of(tokio_tungstenite::connect_async(request).await.unwrap_err()), 403);
+    let mut request = url.as_str().into_client_request().unwrap();
+    request.headers_mut().insert("Origin", format!("http://{}", server.addr).parse().unwrap());
+    let (same_origin, _) = tokio_tungstenite::connect_async(request).await.unwrap();
+    drop(same_origin);
+
+    let (mut ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
+    let first = ws.next().await.unwrap().unwrap();
+    let hello: serde_json::Value = serde_json::from_str(first.to_text().unwrap()).unwrap();
+    assert_eq!(hello["type"], "hello");
+    assert!(hello["limits"]["spam_pa"].as_f64().unwrap() > 0.0);
+
+    // Two seconds of traffic.
+    let start = std::time::Instant::now();
+    let (mut frames, mut states, mut last_seq) = (0, 0, 0u64);
+    let mut state_times = Vec::new();
+    while start.elapsed() < std::time::Duration::from_secs(2) {
+        match ws.next().await.unwrap().unwrap() {
+            Message::Binary(bytes) => {
+                let (seq, _, jpeg) = parse_frame_message(&bytes).unwrap();
+                assert!(seq > last_seq, "frames arrive in order, newest only");
+                assert_eq!(&jpeg[..2], &[0xFF, 0xD8], "a JPEG");
+                last_seq = seq;
+                frames += 1;
+            }
+            Message::Text(text) => {
+                let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+                if v["type"] == "state" {
+                    states += 1;
+                    state_times.push(v["time_s"].as_f64().unwrap());
+                    for key in ["mode", "pressure_pa", "setpoint_pa", "tip_m", "servo", "gripper", "faults", "camera"] {
+                        assert!(v.get(key).is_some(), "state.{key}");
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    assert!(frames >= 20, "{frames} frames in 2 s");
+    assert!(states >= 36, "{states} states in 2 s: 20 Hz is 40");
+
+    // A bad command is answered, and the connection stays open for a good one.
+    ws.send(Message::Text(r#"{"type":"fly"}"#.into())).await.unwrap();
+    ws.send(Message::Text(r#"{"type":"setpoints","spam_pa":[99999,0,0]}"#.into())).await.unwrap();
+    ws.send(Message::Text("not json".into())).await.unwrap();
+    ws.send(Message::Text(r#"{"type":"ping","id":42}"#.into())).await.unwrap();
+    let mut codes = Vec::new();
+    let mut pong = false;
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+    while std::time::Instant::now() < deadline && !(pong && codes.len() == 3) {
+        if let Message::Text(text) = ws.next().await.unwrap().unwrap() {
+            let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+            if v["type"] == "error" {
+                codes.push(v["code"].as_str().unwrap().to_string());
+            }
+            pong |= v["type"] == "pong" && v["id"] == 42;
+        }
+    }
+    assert_eq!(codes, ["invalid_message", "out_of_range", "bad_json"]);
+    assert!(pong, "the connection stayed open after the errors");
+
+    // A command through the socket reaches the robot, and another viewer sees it.
+    let (mut other, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
+    ws.send(Message::Text(r#"{"type":"setpoints","backbone_pa":8000}"#.into())).await.unwrap();
+    let mut seen = false;
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+    while std::time::Instant::now() < deadline && !seen {
+        if let Message::Text(text) = other.next().await.unwrap().unwrap() {
+            let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+            seen = v["type"] == "state" && v["setpoint_pa"]["backbone"] == 8000.0;
+        }
+    }
+    assert!(seen, "the second viewer sees the new backbone setpoint");
+    drop(server);
+}
