@@ -34,6 +34,19 @@ fn serves_health_and_the_page_then_stops_on_sigterm() {
     let (status, body) = request(&addr, "GET", "/", None, None);
     assert_eq!(status, 200);
     assert!(body.contains("softarm"));
+    // The OpenAPI description covers every route of the contract.
+    let (status, body) = request(&addr, "GET", "/api/openapi.json", Some("test-token"), None);
+    assert_eq!(status, 200, "{body}");
+    let doc: serde_json::Value = serde_json::from_str(body.trim()).unwrap();
+    assert!(doc["openapi"].as_str().unwrap().starts_with("3."), "{}", doc["openapi"]);
+    for (path, method) in [
+        ("/api/health", "get"), ("/api/state", "get"), ("/api/setpoints", "put"), ("/api/target", "post"), ("/api/target", "delete"),
+        ("/api/calibrate", "post"), ("/api/gripper", "put"), ("/api/estop", "post"), ("/api/reset", "post"), ("/api/camera.jpg", "get"),
+        ("/api/features", "get"), ("/api/diagnostics", "get"), ("/api/sim/objects", "get"), ("/api/sim/faults", "post"), ("/api/sim/faults", "delete"),
+    ] {
+        assert!(doc["paths"][path][method].is_object(), "{method} {path} missing from the OpenAPI description");
+    }
+    assert!(doc["components"]["securitySchemes"]["bearer"].is_object());
     let (status, body) = request(&addr, "GET", "/api/nothing", Some("test-token"), None);
     assert_eq!(status, 404);
     assert!(body.contains("\"code\":\"not_found\""), "{body}");

@@ -5,6 +5,7 @@
 //! route but health needs `Authorization: Bearer TOKEN`; every client mistake is a 4xx with
 //! `{"error": {"code", "message"}}`.
 
+pub mod openapi;
 pub mod ws;
 
 use crate::control::{fault_list, ControlState, Mode, ResetOutcome, Setpoints, Shared, Source};
@@ -63,6 +64,19 @@ impl AppState {
         }
         let _ = self.events.send(json!({"type": "event", "level": level, "message": message}).to_string());
     }
+}
+
+/// The error body, for the OpenAPI description.
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+pub struct ErrorBody {
+    pub error: ErrorDetail,
+}
+
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+pub struct ErrorDetail {
+    /// snake_case, stable: scripts may match on it.
+    pub code: String,
+    pub message: String,
 }
 
 /// A client mistake, answered as `{"error": {"code", "message"}}`.
@@ -146,11 +160,13 @@ fn current(app: &AppState) -> Result<ControlState, ApiError> {
     app.shared.state.load().ok_or_else(|| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "starting", "the control loop has not run yet"))
 }
 
+#[utoipa::path(get, path = "/api/state", tag = "robot", security(("bearer" = [])), responses((status = 200, description = "the state object (CONTRACT.md)", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 503, description = "the loop has not run yet", body = ErrorBody)))]
 async fn get_state(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
     Ok(Json(state_json(&current(&app)?, &app)))
 }
 
-#[derive(Debug, Deserialize)]
+/// Manual setpoints, Pa (gauge). Either or both.
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 struct SetpointsBody {
     backbone_pa: Option<f64>,
@@ -198,6 +214,7 @@ pub fn apply_setpoints(app: &AppState, backbone_pa: Option<f64>, spam_pa: Option
     sp
 }
 
+#[utoipa::path(put, path = "/api/setpoints", tag = "robot", security(("bearer" = [])), request_body = SetpointsBody, responses((status = 200, description = "the setpoints now in force", body = Value), (status = 400, description = "bad JSON", body = ErrorBody), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "out of range or an unknown field", body = ErrorBody)))]
 async fn put_setpoints(State(app): State<AppState>, body: Result<Json<SetpointsBody>, JsonRejection>) -> Result<Json<Value>, ApiError> {
     let Json(body) = body?;
     check_limit_setpoints(&app, body.backbone_pa, body.spam_pa)?;
@@ -234,12 +251,14 @@ async fn wait_for(app: &AppState, done: impl Fn(&ControlState) -> bool) -> Optio
     None
 }
 
+#[utoipa::path(post, path = "/api/estop", tag = "safety", security(("bearer" = [])), responses((status = 200, description = "latched: every chamber vented", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
 async fn post_estop(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
     estop(&app);
     let s = wait_for(&app, |s| s.mode == Mode::Estop).await;
     Ok(Json(json!({"mode": s.map_or(Mode::Estop, |s| s.mode)})))
 }
 
+#[utoipa::path(post, path = "/api/reset", tag = "safety", security(("bearer" = [])), responses((status = 200, description = "latches released", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "a fault persists", body = ErrorBody)))]
 async fn post_reset(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
     let id = app.shared.reset_request.fetch_add(1, Ordering::AcqRel) + 1;
     for _ in 0..500 {
@@ -261,18 +280,20 @@ async fn post_reset(State(app): State<AppState>) -> Result<Json<Value>, ApiError
     Err(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "loop_unresponsive", "the control loop did not answer the reset"))
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 struct GripperBody {
     vacuum: bool,
 }
 
+#[utoipa::path(put, path = "/api/gripper", tag = "robot", security(("bearer" = [])), request_body = GripperBody, responses((status = 200, description = "the vacuum command", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not a boolean", body = ErrorBody)))]
 async fn put_gripper(State(app): State<AppState>, body: Result<Json<GripperBody>, JsonRejection>) -> Result<Json<Value>, ApiError> {
     let Json(body) = body?;
     set_vacuum(&app, body.vacuum);
     Ok(Json(json!({"vacuum": body.vacuum})))
 }
 
+#[utoipa::path(get, path = "/api/camera.jpg", tag = "camera", security(("bearer" = [])), responses((status = 200, description = "the newest frame", content_type = "image/jpeg"), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 503, description = "no frame yet", body = ErrorBody)))]
 async fn get_camera_jpg(State(app): State<AppState>) -> Result<Response, ApiError> {
     let frame = app.camera.latest().ok_or_else(|| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "no_frame", "the camera has not delivered a frame yet"))?;
     Ok((
@@ -282,6 +303,7 @@ async fn get_camera_jpg(State(app): State<AppState>) -> Result<Response, ApiErro
         .into_response())
 }
 
+#[utoipa::path(get, path = "/api/features", tag = "camera", security(("bearer" = [])), responses((status = 200, description = "salient features: [{u, v, size_px, label}]", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
 async fn get_features(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
     let frame = app.camera.latest_rgb().ok_or_else(|| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "no_frame", "the camera has not delivered a frame yet"))?;
     // OpenCV work off the async threads.
@@ -300,11 +322,13 @@ fn require_sim(app: &AppState) -> Result<(), ApiError> {
     }
 }
 
+#[utoipa::path(get, path = "/api/sim/objects", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "[{name, kind, position_m, pixel}]", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "not the simulator backend", body = ErrorBody)))]
 async fn get_sim_objects(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
     require_sim(&app)?;
     Ok(Json(serde_json::to_value(app.camera.objects()).unwrap_or(Value::Null)))
 }
 
+#[utoipa::path(post, path = "/api/sim/faults", tag = "simulator", security(("bearer" = [])), request_body(content = Value, description = "a fault: {\"kind\": \"valve_stuck\"|\"sensor_stuck\"|\"sensor_out_of_range\"|\"sensor_nan\"|\"leak\"|\"camera_freeze\", ...}"), responses((status = 200, description = "injected", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not a valid fault", body = ErrorBody)))]
 async fn post_sim_faults(State(app): State<AppState>, body: Result<Json<softarm_hardware::sim::faults::Fault>, JsonRejection>) -> Result<Json<Value>, ApiError> {
     require_sim(&app)?;
     let Json(fault) = body?;
@@ -316,6 +340,7 @@ async fn post_sim_faults(State(app): State<AppState>, body: Result<Json<softarm_
     Ok(Json(json!({"injected": fault})))
 }
 
+#[utoipa::path(delete, path = "/api/sim/faults", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "cleared", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
 async fn delete_sim_faults(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
     require_sim(&app)?;
     app.camera.sim_requests.push(crate::camera::SimRequest::Clear).map_err(|_| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", "too many fault requests queued"))?;
@@ -330,16 +355,19 @@ fn servo_latency_json(h: &crate::control::stats::Histogram) -> Value {
     }
 }
 
-#[derive(Debug, Deserialize)]
+/// A pixel of the full frame: u right, v down.
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 struct TargetBody {
     u: f64,
     v: f64,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 #[serde(deny_unknown_fields)]
 struct TargetQuery {
+    /// Answer once the servo settles or loses the target, or after this many seconds (at most 120).
     wait_s: Option<f64>,
 }
 
@@ -373,6 +401,7 @@ pub fn set_target(app: &AppState, u: f64, v: f64) -> Result<u64, ApiError> {
     Ok(id)
 }
 
+#[utoipa::path(post, path = "/api/target", tag = "servo", security(("bearer" = [])), params(TargetQuery), request_body = TargetBody, responses((status = 202, description = "{target_id}", body = Value), (status = 200, description = "with wait_s: {target_id, outcome: settled|lost|timeout, elapsed_s, error_px}", body = Value), (status = 400, description = "bad JSON or query", body = ErrorBody), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "halted, calibrating or not calibrated", body = ErrorBody), (status = 422, description = "outside the image, or a bad wait_s", body = ErrorBody)))]
 async fn post_target(
     State(app): State<AppState>,
     query: Result<axum::extract::Query<TargetQuery>, axum::extract::rejection::QueryRejection>,
@@ -410,11 +439,13 @@ async fn post_target(
     Ok(Json(json!({"target_id": id, "outcome": outcome, "elapsed_s": start.elapsed().as_secs_f64(), "error_px": s.error_px})).into_response())
 }
 
+#[utoipa::path(delete, path = "/api/target", tag = "servo", security(("bearer" = [])), responses((status = 200, description = "servo stopped; the pressures hold", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
 async fn delete_target(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
     clear_target(&app)?;
     Ok(Json(json!({"servo": "idle"})))
 }
 
+#[utoipa::path(post, path = "/api/calibrate", tag = "servo", security(("bearer" = [])), responses((status = 200, description = "{jacobian_px_per_pa: [[f,f,f],[f,f,f]]}", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "halted, or the calibration failed", body = ErrorBody)))]
 async fn post_calibrate(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
     if matches!(app.shared.state.load().map(|s| s.mode), Some(Mode::Estop | Mode::Fault)) {
         return Err(ApiError::new(StatusCode::CONFLICT, "halted", "the robot is e-stopped or faulted: POST /api/reset first"));
@@ -432,6 +463,7 @@ async fn post_calibrate(State(app): State<AppState>) -> Result<Json<Value>, ApiE
     }
 }
 
+#[utoipa::path(get, path = "/api/diagnostics", tag = "robot", security(("bearer" = [])), responses((status = 200, description = "loop, camera, servo and client timing", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
 async fn get_diagnostics(State(app): State<AppState>) -> Json<Value> {
     let st = app.shared.stats.load();
     let span = st.last_s - st.started_s;
@@ -469,6 +501,7 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         .route("/features", get(get_features))
         .route("/target", post(post_target).delete(delete_target))
         .route("/calibrate", post(post_calibrate))
+        .route("/openapi.json", get(openapi::get_openapi))
         .route("/sim/objects", get(get_sim_objects))
         .route("/sim/faults", post(post_sim_faults).delete(delete_sim_faults))
         .fallback(not_found)

@@ -1,0 +1,51 @@
+//! `GET /api/openapi.json`: the OpenAPI 3 description, generated from the handlers' annotations.
+
+use super::{ErrorBody, ErrorDetail, GripperBody, SetpointsBody, TargetBody};
+use axum::Json;
+use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+use utoipa::{Modify, OpenApi};
+
+#[derive(OpenApi)]
+#[openapi(
+    info(title = "softarm console API", description = "The operator console of the sPAM soft continuum robot. SI units: metres, pascals (gauge), seconds, radians. Every route but /api/health needs `Authorization: Bearer TOKEN`; the websocket /ws takes `?token=`."),
+    paths(
+        super::get_state,
+        super::put_setpoints,
+        super::post_target,
+        super::delete_target,
+        super::post_calibrate,
+        super::put_gripper,
+        super::post_estop,
+        super::post_reset,
+        super::get_camera_jpg,
+        super::get_features,
+        super::get_diagnostics,
+        super::get_sim_objects,
+        super::post_sim_faults,
+        super::delete_sim_faults,
+        health,
+    ),
+    components(schemas(SetpointsBody, TargetBody, GripperBody, ErrorBody, ErrorDetail)),
+    modifiers(&BearerAuth)
+)]
+#[derive(Debug)]
+pub struct ApiDoc;
+
+#[derive(Debug)]
+struct BearerAuth;
+
+impl Modify for BearerAuth {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        let components = openapi.components.get_or_insert_with(Default::default);
+        components.add_security_scheme("bearer", SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build()));
+    }
+}
+
+/// Liveness, without a token: `{"status": "ok", "backend", "version"}`.
+#[utoipa::path(get, path = "/api/health", tag = "robot", responses((status = 200, description = "the console is up", body = serde_json::Value)))]
+#[allow(dead_code)]
+fn health() {}
+
+pub async fn get_openapi() -> Json<utoipa::openapi::OpenApi> {
+    Json(ApiDoc::openapi())
+}
