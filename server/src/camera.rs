@@ -43,7 +43,14 @@ pub struct CameraShared {
     pub sim_requests: ArrayQueue<SimRequest>,
     pub stop: AtomicBool,
     /// The newest frame as a finished websocket message, for every viewer.
-    video: tokio::sync::watch::Sender<Option<axum::body::Bytes>>,
+    video: tokio::sync::watch::Sender<Option<VideoFrame>>,
+}
+
+/// A frame ready for the viewers: the finished websocket message, and when it was captured.
+#[derive(Debug, Clone)]
+pub struct VideoFrame {
+    pub message: axum::body::Bytes,
+    pub captured: std::time::Instant,
 }
 
 impl CameraShared {
@@ -98,7 +105,7 @@ impl CameraShared {
     }
 
     /// A receiver of the newest video message (see `api::ws::frame_message`).
-    pub fn subscribe(&self) -> tokio::sync::watch::Receiver<Option<axum::body::Bytes>> {
+    pub fn subscribe(&self) -> tokio::sync::watch::Receiver<Option<VideoFrame>> {
         self.video.subscribe()
     }
 
@@ -125,6 +132,7 @@ pub fn run(mut camera: SimCamera, sim: &SimHandle, shared: &CameraShared, record
         }
         match camera.grab(&mut frame) {
             Ok(true) => {
+                let captured = std::time::Instant::now();
                 shared.frames.fetch_add(1, Ordering::Relaxed);
                 *shared.objects.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = camera.objects.clone();
                 shared.publish_rgb(Arc::new(frame.clone()));
@@ -134,7 +142,7 @@ pub fn run(mut camera: SimCamera, sim: &SimHandle, shared: &CameraShared, record
                         if let Some(r) = &recorder {
                             r.frame(EncodedFrame { time_s: frame.time_s, jpeg: jpeg.to_vec() });
                         }
-                        shared.video.send_replace(Some(crate::api::ws::frame_message(frame.seq, frame.time_s, &jpeg)));
+                        shared.video.send_replace(Some(VideoFrame { message: crate::api::ws::frame_message(frame.seq, frame.time_s, &jpeg), captured }));
                         *shared.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(LatestFrame { seq: frame.seq, time_s: frame.time_s, jpeg });
                     }
                     Err(e) => tracing::warn!("JPEG encoding failed: {e}"),

@@ -53,6 +53,8 @@ pub struct AppState {
     pub clients: Arc<std::sync::atomic::AtomicUsize>,
     /// Events for the viewers, as finished JSON text.
     pub events: tokio::sync::broadcast::Sender<String>,
+    /// Per frame and viewer: capture to sent, microseconds.
+    pub video_latency_us: Arc<std::sync::Mutex<crate::control::stats::Histogram>>,
 }
 
 impl AppState {
@@ -347,6 +349,11 @@ async fn delete_sim_faults(State(app): State<AppState>) -> Result<Json<Value>, A
     Ok(Json(json!({"cleared": true})))
 }
 
+fn video_latency_json(h: &crate::control::stats::Histogram) -> Value {
+    let ms = |q: f64| if h.count() == 0 { Value::Null } else { json!(h.quantile(q) * 1e-3) };
+    json!({"latency_ms": {"p50": ms(0.5), "p99": ms(0.99), "max": ms(1.0)}, "frames_sent": h.count()})
+}
+
 fn servo_latency_json(h: &crate::control::stats::Histogram) -> Value {
     if h.count() == 0 {
         json!({"latency_ms": {"p50": null, "p99": null}, "frames": 0})
@@ -480,6 +487,7 @@ async fn get_diagnostics(State(app): State<AppState>) -> Json<Value> {
         "camera": {"fps": app.camera.fps()},
         "servo": servo_latency_json(&app.servo.latency()),
         "clients": app.clients.load(Ordering::Relaxed),
+        "video": video_latency_json(&app.video_latency_us.lock().unwrap_or_else(std::sync::PoisonError::into_inner)),
     }))
 }
 

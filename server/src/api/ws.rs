@@ -99,9 +99,12 @@ async fn viewer(mut socket: WebSocket, app: AppState) {
                 if changed.is_err() {
                     break;
                 }
-                let message = frames.borrow_and_update().clone();
-                if let Some(bytes) = message {
-                    alive = socket.send(Message::Binary(bytes)).await.is_ok();
+                let frame = frames.borrow_and_update().clone();
+                if let Some(frame) = frame {
+                    alive = socket.send(Message::Binary(frame.message)).await.is_ok();
+                    if alive {
+                        app.video_latency_us.lock().unwrap_or_else(std::sync::PoisonError::into_inner).record(frame.captured.elapsed().as_secs_f64() * 1e6);
+                    }
                 }
             }
             _ = state_tick.tick() => {

@@ -557,3 +557,175 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     }
     Ok(())
 }
+
+#[derive(Debug, clap::Args)]
+pub struct ViewersBenchArgs {
+    /// Websocket viewers in the loaded run.
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u32).range(1..=64))]
+    pub viewers: u32,
+    /// Seconds each run is measured for (after a few seconds of warm-up).
+    #[arg(long, default_value_t = 15.0, value_parser = super::parse_finite)]
+    pub seconds: f64,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// A console under test: `softarm serve` as a child process, so that its CPU is its own.
+struct Child {
+    child: std::process::Child,
+    addr: String,
+}
+
+impl Drop for Child {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("kill").args(["-TERM", &self.child.id().to_string()]).status();
+        let _ = self.child.wait();
+    }
+}
+
+fn start_console(config_files: &[PathBuf], token: &str) -> anyhow::Result<Child> {
+    use std::io::BufRead as _;
+    let mut command = std::process::Command::new(std::env::current_exe()?);
+    for c in config_files {
+        command.arg("--config").arg(c);
+    }
+    let mut child = command
+        .args(["serve", "--bind", "127.0.0.1:0", "--no-record"])
+        .env("SOFTARM_TOKEN", token)
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()?;
+    let stdout = child.stdout.take().ok_or_else(|| anyhow::anyhow!("no stdout"))?;
+    let mut lines = std::io::BufReader::new(stdout).lines();
+    let addr = loop {
+        let line = lines.next().ok_or_else(|| anyhow::anyhow!("the console exited before printing its URL"))??;
+        if let Some(rest) = line.split("http://").nth(1) {
+            break rest.split('/').next().unwrap_or_default().to_string();
+        }
+    };
+    Ok(Child { child, addr })
+}
+
+/// CPU seconds (user + system) the process has used, from /proc.
+fn cpu_seconds(pid: u32) -> anyhow::Result<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat"))?;
+    // Fields after the command name (which may hold spaces) start at field 3.
+    let rest = stat.rsplit_once(')').map(|(_, r)| r).ok_or_else(|| anyhow::anyhow!("odd /proc stat"))?;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = fields.get(11).and_then(|u| u.parse().ok()).unwrap_or(0.0) + fields.get(12).and_then(|s| s.parse().ok()).unwrap_or(0.0);
+    let hz = crate::control::rt::clock_ticks_per_second();
+    Ok(ticks / hz)
+}
+
+fn diagnostics(addr: &str, token: &str) -> anyhow::Result<Value> {
+    use std::io::{Read as _, Write as _};
+    let mut stream = std::net::TcpStream::connect(addr)?;
+    write!(stream, "GET /api/diagnostics HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {token}\r\nConnection: close\r\n\r\n")?;
+    let mut raw = String::new();
+    stream.read_to_string(&mut raw)?;
+    let body = raw.split_once("\r\n\r\n").map(|(_, b)| b).unwrap_or_default();
+    Ok(serde_json::from_str(body.trim())?)
+}
+
+/// One measured run with `viewers` websocket viewers: the console's CPU, its diagnostics, and
+/// the slowest viewer's frame rate.
+fn viewer_run(config_files: &[PathBuf], viewers: u32, seconds: f64) -> anyhow::Result<Value> {
+    use futures_util::StreamExt as _;
+    let token = "bench-viewers";
+    let console = start_console(config_files, token)?;
+    let warmup = Duration::from_secs(3);
+    let measure = Duration::from_secs_f64(seconds);
+    if viewers == 0 {
+        // The idle console, over the same span.
+        std::thread::sleep(warmup);
+        let cpu0 = cpu_seconds(console.child.id())?;
+        let t0 = Instant::now();
+        std::thread::sleep(measure);
+        let cpu = (cpu_seconds(console.child.id())? - cpu0) / t0.elapsed().as_secs_f64();
+        let diag = diagnostics(&console.addr, token)?;
+        return Ok(json!({"viewers": 0, "cpu_cores": cpu, "diagnostics": diag}));
+    }
+    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
+    let url = format!("ws://{}/ws?token={token}", console.addr);
+    let counts = runtime.block_on(async {
+        let mut tasks = Vec::new();
+        for _ in 0..viewers {
+            let url = url.clone();
+            tasks.push(tokio::spawn(async move {
+                let (mut ws, _) = tokio_tungstenite::connect_async(&url).await?;
+                let start = tokio::time::Instant::now();
+                let mut frames = 0u64;
+                while start.elapsed() < warmup + measure {
+                    let Ok(Some(message)) = tokio::time::timeout(Duration::from_secs(2), ws.next()).await else { break };
+                    if matches!(message?, tokio_tungstenite::tungstenite::Message::Binary(_)) && start.elapsed() >= warmup {
+                        frames += 1;
+                    }
+                }
+                anyhow::Ok(frames)
+            }));
+        }
+        tokio::time::sleep(warmup).await;
+        let cpu0 = cpu_seconds(console.child.id())?;
+        let t0 = Instant::now();
+        let mut frames = Vec::new();
+        for t in tasks {
+            frames.push(t.await??);
+        }
+        let cpu = (cpu_seconds(console.child.id())? - cpu0) / t0.elapsed().as_secs_f64();
+        anyhow::Ok((frames, cpu))
+    });
+    let (frames, cpu) = match counts {
+        Ok(c) => c,
+        Err(e) => anyhow::bail!("viewer run failed: {e}"),
+    };
+    let diag = diagnostics(&console.addr, token)?;
+    let min_fps = frames.iter().copied().min().unwrap_or(0) as f64 / seconds;
+    Ok(json!({"viewers": viewers, "cpu_cores": cpu, "min_viewer_fps": min_fps, "diagnostics": diag}))
+}
+
+/// `softarm bench viewers`: the console with N websocket viewers against the same console with
+/// none, in one run: server CPU, per-frame capture-to-sent latency, and the control loop's lateness.
+pub fn viewers(config_files: &[PathBuf], args: &ViewersBenchArgs) -> anyhow::Result<()> {
+    if !(2.0..=600.0).contains(&args.seconds) {
+        anyhow::bail!("--seconds must lie within 2..=600 (got {})", args.seconds);
+    }
+    crate::config::load(config_files)?;
+    let idle = viewer_run(config_files, 0, args.seconds)?;
+    let loaded = viewer_run(config_files, args.viewers, args.seconds)?;
+    let late = |v: &Value, q: &str| v["diagnostics"]["loop"]["lateness_us"][q].as_f64().unwrap_or(f64::NAN);
+    let value = json!({
+        "viewers": args.viewers,
+        "seconds": args.seconds,
+        "idle": {"cpu_cores": idle["cpu_cores"], "loop_lateness_us": idle["diagnostics"]["loop"]["lateness_us"], "overruns": idle["diagnostics"]["loop"]["overruns"]},
+        "loaded": {
+            "cpu_cores": loaded["cpu_cores"],
+            "min_viewer_fps": loaded["min_viewer_fps"],
+            "video_latency_ms": loaded["diagnostics"]["video"]["latency_ms"],
+            "frames_sent": loaded["diagnostics"]["video"]["frames_sent"],
+            "loop_lateness_us": loaded["diagnostics"]["loop"]["lateness_us"],
+            "overruns": loaded["diagnostics"]["loop"]["overruns"],
+        },
+        "cpu_ratio": loaded["cpu_cores"].as_f64().unwrap_or(f64::NAN) / idle["cpu_cores"].as_f64().unwrap_or(f64::NAN),
+        "lateness_p99_ratio": late(&loaded, "p99") / late(&idle, "p99"),
+    });
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&value)?);
+    } else {
+        println!(
+            "{} viewers for {} s against none:\n  server CPU {:.2} cores (idle {:.2}; {:.2}x)\n  capture-to-sent latency per frame p50 {:.2} ms, p99 {:.2} ms; slowest viewer {:.1} fps\n  loop lateness p99 {:.1} us (idle {:.1} us; {:.2}x)",
+            args.viewers,
+            args.seconds,
+            value["loaded"]["cpu_cores"].as_f64().unwrap_or(f64::NAN),
+            value["idle"]["cpu_cores"].as_f64().unwrap_or(f64::NAN),
+            value["cpu_ratio"].as_f64().unwrap_or(f64::NAN),
+            value["loaded"]["video_latency_ms"]["p50"].as_f64().unwrap_or(f64::NAN),
+            value["loaded"]["video_latency_ms"]["p99"].as_f64().unwrap_or(f64::NAN),
+            value["loaded"]["min_viewer_fps"].as_f64().unwrap_or(f64::NAN),
+            late(&loaded, "p99"),
+            late(&idle, "p99"),
+            value["lateness_p99_ratio"].as_f64().unwrap_or(f64::NAN),
+        );
+    }
+    Ok(())
+}

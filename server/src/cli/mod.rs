@@ -93,6 +93,8 @@ pub enum BenchCommand {
     Track(bench::TrackBenchArgs),
     /// The live servo thread's frame-to-setpoint latency, against its compute alone.
     Servo(bench::ServoBenchArgs),
+    /// The console with N websocket viewers against none: CPU, frame latency, loop lateness.
+    Viewers(bench::ViewersBenchArgs),
     /// Simulator: render time per frame, headless lockstep speed, sPAM fill and vent times.
     Sim(bench::SimBenchArgs),
 }
@@ -126,6 +128,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(BenchCommand::Step(args)) => bench::step(&cli.config, &args),
         Command::Bench(BenchCommand::Track(args)) => bench::track(&cli.config, &args),
         Command::Bench(BenchCommand::Servo(args)) => bench::servo(&cli.config, &args),
+        Command::Bench(BenchCommand::Viewers(args)) => bench::viewers(&cli.config, &args),
         Command::Sim(command) => sim::run(&cli.config, command),
         Command::Reproduce(args) => reproduce::run(&cli.config, &args),
         Command::Doctor => doctor::run(&cli.config),

@@ -152,6 +152,7 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
         servo: robot.servo.clone(),
         clients: Arc::default(),
         events: robot.events.clone(),
+        video_latency_us: Arc::default(),
     };
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("cannot start the async runtime")?;
     let served = runtime.block_on(crate::api::serve(options, app));

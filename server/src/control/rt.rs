@@ -95,3 +95,13 @@ mod tests {
         clock.sleep_until(0.0);
     }
 }
+
+/// The kernel's clock tick rate, for CPU times read from /proc.
+pub fn clock_ticks_per_second() -> f64 {
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    if hz > 0 {
+        hz as f64
+    } else {
+        100.0
+    }
+}
