@@ -64,21 +64,28 @@ fn feature_shift(rig: &mut impl CalibrationRig, rest: &Frame, settle_s: f64) -> 
     image_shift(rest, &moved)
 }
 
-/// Runs the calibration from zero pressure and returns J (px/Pa). Leaves the sPAMs at zero.
+/// Runs the calibration from zero pressure (paper Eq. 19) and returns J (px/Pa). Leaves the
+/// sPAMs at zero.
 pub fn calibrate(rig: &mut impl CalibrationRig, cfg: &ServoConfig) -> anyhow::Result<ImageJacobian> {
+    calibrate_at(rig, cfg, [0.0; 3])
+}
+
+/// The same calibration around other sPAM pressures: far from straight, J differs much from
+/// its zero-pressure value. Leaves the sPAMs at `base_pa`.
+pub fn calibrate_at(rig: &mut impl CalibrationRig, cfg: &ServoConfig, base_pa: [f64; 3]) -> anyhow::Result<ImageJacobian> {
     let dp = cfg.calibration_step_pa;
-    rig.set_spam_pa([0.0; 3]);
+    rig.set_spam_pa(base_pa);
     rig.wait_s(cfg.calibration_settle_s);
     let mut j = Matrix2x3::zeros();
     for i in 0..3 {
         let rest = rig.frame()?;
-        let mut p = [0.0; 3];
-        p[i] = dp;
+        let mut p = base_pa;
+        p[i] += dp;
         rig.set_spam_pa(p);
         let shift = feature_shift(rig, &rest, cfg.calibration_settle_s)?;
         j[(0, i)] = shift[0] / dp;
         j[(1, i)] = shift[1] / dp;
-        rig.set_spam_pa([0.0; 3]);
+        rig.set_spam_pa(base_pa);
         rig.wait_s(cfg.calibration_settle_s);
     }
     let jac = ImageJacobian(j);
