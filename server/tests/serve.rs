@@ -47,6 +47,18 @@ fn serves_health_and_the_page_then_stops_on_sigterm() {
         assert!(doc["paths"][path][method].is_object(), "{method} {path} missing from the OpenAPI description");
     }
     assert!(doc["components"]["securitySchemes"]["bearer"].is_object());
+    // Every protected route refuses a request without the token, and one with a wrong token.
+    for (path, method) in [
+        ("/api/state", "GET"), ("/api/setpoints", "PUT"), ("/api/target", "POST"), ("/api/target", "DELETE"), ("/api/calibrate", "POST"),
+        ("/api/gripper", "PUT"), ("/api/estop", "POST"), ("/api/reset", "POST"), ("/api/camera.jpg", "GET"), ("/api/features", "GET"),
+        ("/api/diagnostics", "GET"), ("/api/openapi.json", "GET"), ("/api/sim/objects", "GET"), ("/api/sim/faults", "POST"), ("/api/sim/faults", "DELETE"),
+    ] {
+        for token in [None, Some("wrong")] {
+            let (status, text) = request(&addr, method, path, token, Some("{}"));
+            assert_eq!(status, 401, "{method} {path} with {token:?}: {text}");
+            assert!(text.contains("\"code\":\"unauthorized\""), "{method} {path}: {text}");
+        }
+    }
     let (status, body) = request(&addr, "GET", "/api/nothing", Some("test-token"), None);
     assert_eq!(status, 404);
     assert!(body.contains("\"code\":\"not_found\""), "{body}");

@@ -85,6 +85,16 @@ fn start() -> Server {
     Server { child, addr }
 }
 
+fn http_get(addr: &str, path: &str) -> (u16, String) {
+    use std::io::{Read as _, Write as _};
+    let mut stream = std::net::TcpStream::connect(addr).unwrap();
+    write!(stream, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer ws-token\r\nConnection: close\r\n\r\n").unwrap();
+    let mut raw = String::new();
+    stream.read_to_string(&mut raw).unwrap();
+    let status = raw.split_whitespace().nth(1).and_then(|s| s.parse().ok()).unwrap_or(0);
+    (status, raw.split_once("\r\n\r\n").map(|(_, b)| b.to_string()).unwrap_or_default())
+}
+
 fn status_of(err: tokio_tungstenite::tungstenite::Error) -> u16 {
     match err {
         tokio_tungstenite::tungstenite::Error::Http(r) => r.status().as_u16(),
@@ -177,5 +187,40 @@ async fn a_viewer_gets_frames_and_state_and_bad_commands_get_errors() {
         }
     }
     assert!(seen, "the second viewer sees the new backbone setpoint");
+
+    // A viewer that stops reading does not slow the others: they keep getting 30 fps.
+    let (stalled, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
+    let start = std::time::Instant::now();
+    let mut frames = 0;
+    while start.elapsed() < std::time::Duration::from_secs(3) {
+        if let Message::Binary(_) = other.next().await.unwrap().unwrap() {
+            frames += 1;
+        }
+    }
+    assert!(frames >= 75, "{frames} frames in 3 s beside a stalled viewer");
+
+    // The stalled viewers (this one, and `ws`, unread since) are dropped; the reading one stays.
+    let addr = server.addr.clone();
+    let clients = move || {
+        let (status, body) = http_get(&addr, "/api/diagnostics");
+        assert_eq!(status, 200);
+        serde_json::from_str::<serde_json::Value>(body.trim()).unwrap()["clients"].as_u64().unwrap()
+    };
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    let mut last_check = std::time::Instant::now();
+    let mut remaining = u64::MAX;
+    while std::time::Instant::now() < deadline {
+        let _ = other.next().await.unwrap().unwrap();
+        if last_check.elapsed() > std::time::Duration::from_secs(1) {
+            last_check = std::time::Instant::now();
+            let c = clients.clone();
+            remaining = tokio::task::spawn_blocking(c).await.unwrap();
+            if remaining == 1 {
+                break;
+            }
+        }
+    }
+    assert_eq!(remaining, 1, "stalled viewers are dropped, the reading one stays");
+    drop((ws, stalled));
     drop(server);
 }

@@ -4,7 +4,8 @@
 //! Video fan-out: the camera thread encodes each frame once and puts the finished message
 //! (16-byte header + JPEG) into a watch channel. Every connection waits on that channel and
 //! sends whatever is newest when it is ready, so a slow viewer skips frames instead of
-//! queueing them, and never slows the others. A viewer that stops answering pings is dropped.
+//! queueing them, and never slows the others. A viewer that stops answering pings, or stops
+//! reading so that a send cannot complete, is dropped.
 
 use super::{check_limit_setpoints, state_json, ApiError, AppState};
 use axum::body::Bytes;
@@ -21,6 +22,13 @@ use std::time::Duration;
 const STATE_PERIOD: Duration = Duration::from_millis(50);
 const PING_PERIOD: Duration = Duration::from_secs(5);
 const PONG_TIMEOUT: Duration = Duration::from_secs(15);
+/// A send that has not completed in this long means a viewer that stopped reading: drop it.
+const SEND_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// Sends one message; false when the viewer is gone or has stopped reading.
+async fn send(socket: &mut WebSocket, message: Message) -> bool {
+    matches!(tokio::time::timeout(SEND_TIMEOUT, socket.send(message)).await, Ok(Ok(())))
+}
 
 /// A binary video message: bytes 0..8 the sequence number (u64 LE), 8..16 the capture time in
 /// seconds (f64 LE), then the JPEG.
@@ -92,7 +100,7 @@ async fn viewer(mut socket: WebSocket, app: AppState) {
         "camera": {"width": app.camera.width, "height": app.camera.height},
         "backend": app.backend,
     });
-    let mut alive = socket.send(Message::Text(hello.to_string().into())).await.is_ok();
+    let mut alive = send(&mut socket, Message::Text(hello.to_string().into())).await;
     while alive {
         tokio::select! {
             changed = frames.changed() => {
@@ -101,7 +109,7 @@ async fn viewer(mut socket: WebSocket, app: AppState) {
                 }
                 let frame = frames.borrow_and_update().clone();
                 if let Some(frame) = frame {
-                    alive = socket.send(Message::Binary(frame.message)).await.is_ok();
+                    alive = send(&mut socket, Message::Binary(frame.message)).await;
                     if alive {
                         app.video_latency_us.lock().unwrap_or_else(std::sync::PoisonError::into_inner).record(frame.captured.elapsed().as_secs_f64() * 1e6);
                     }
@@ -111,7 +119,7 @@ async fn viewer(mut socket: WebSocket, app: AppState) {
                 if let Some(s) = app.shared.state.load() {
                     let mut value = state_json(&s, &app);
                     value["type"] = json!("state");
-                    alive = socket.send(Message::Text(value.to_string().into())).await.is_ok();
+                    alive = send(&mut socket, Message::Text(value.to_string().into())).await;
                 }
             }
             _ = ping_tick.tick() => {
@@ -119,11 +127,11 @@ async fn viewer(mut socket: WebSocket, app: AppState) {
                     tracing::info!("dropping a viewer that stopped answering pings");
                     break;
                 }
-                alive = socket.send(Message::Ping(Bytes::from_static(b"softarm"))).await.is_ok();
+                alive = send(&mut socket, Message::Ping(Bytes::from_static(b"softarm"))).await;
             }
             event = events.recv() => {
                 match event {
-                    Ok(e) => alive = socket.send(Message::Text(e.into())).await.is_ok(),
+                    Ok(e) => alive = send(&mut socket, Message::Text(e.into())).await,
                     Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {}
                     Err(tokio::sync::broadcast::error::RecvError::Closed) => break,
                 }
@@ -132,13 +140,13 @@ async fn viewer(mut socket: WebSocket, app: AppState) {
                 match incoming {
                     Some(Ok(Message::Text(text))) => {
                         if let Some(answer) = handle_text(&app, text.as_str()) {
-                            alive = socket.send(Message::Text(answer.to_string().into())).await.is_ok();
+                            alive = send(&mut socket, Message::Text(answer.to_string().into())).await;
                         }
                     }
                     Some(Ok(Message::Pong(_))) => last_pong = tokio::time::Instant::now(),
                     Some(Ok(Message::Binary(_))) => {
                         let answer = json!({"type": "error", "code": "binary_not_accepted", "message": "commands are JSON text messages"});
-                        alive = socket.send(Message::Text(answer.to_string().into())).await.is_ok();
+                        alive = send(&mut socket, Message::Text(answer.to_string().into())).await;
                     }
                     Some(Ok(Message::Ping(_))) => {}
                     Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break,
