@@ -68,7 +68,10 @@ impl Robot {
                 let _ = writeln!(std::io::stdout(), "recording to {}", rec.path.display());
                 (Some(rec), Some(inputs))
             }
-            None => (None, None),
+            None => {
+                shared.recording.store(false, Ordering::Relaxed);
+                (None, None)
+            }
         };
 
         let max_pa = [model.max_backbone_pa(), model.max_spam_pa(), model.max_spam_pa(), model.max_spam_pa()];

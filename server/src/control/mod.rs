@@ -177,6 +177,8 @@ pub struct Shared {
     pub vacuum: AtomicCell<bool>,
     pub samples: ArrayQueue<Sample>,
     pub dropped_samples: AtomicU64,
+    /// Whether a recorder drains `samples` (without one, the loop does not queue them).
+    pub recording: AtomicBool,
     pub stop: AtomicBool,
 }
 
@@ -193,6 +195,7 @@ impl Shared {
             vacuum: AtomicCell::new(false),
             samples: ArrayQueue::new(queue.max(1)),
             dropped_samples: AtomicU64::new(0),
+            recording: AtomicBool::new(true),
             stop: AtomicBool::new(false),
         })
     }
@@ -356,7 +359,7 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
             cycles: self.stats.cycles,
         }));
         let sample = Sample { time_s: now, measured_pa: measured, setpoint_pa: targets, valves: commands };
-        if self.shared.samples.push(sample).is_err() {
+        if self.shared.recording.load(Ordering::Relaxed) && self.shared.samples.push(sample).is_err() {
             self.shared.dropped_samples.fetch_add(1, Ordering::Relaxed);
         }
         commands
