@@ -28,6 +28,8 @@ pub fn run(config_files: &[PathBuf]) -> anyhow::Result<()> {
     if let Ok(c) = &config {
         let index = c.server.web_dir.join("index.html");
         check("web page", if index.is_file() { Ok(index.display().to_string()) } else { Err(format!("{} is missing (run from the repository root)", index.display())) }, &mut failures);
+        let uplot = c.server.web_dir.join("vendor/uPlot.iife.min.js");
+        check("charts (uPlot)", if uplot.is_file() { Ok(uplot.display().to_string()) } else { Err(format!("{} is missing: run scripts/setup.sh (it copies it from node_modules)", uplot.display())) }, &mut failures);
     }
     check("OpenCV", opencv::core::get_version_string().map_err(|e| e.to_string()), &mut failures);
     let rerun_ok = rerun::RecordingStreamBuilder::new("softarm-doctor")
@@ -40,6 +42,12 @@ pub fn run(config_files: &[PathBuf]) -> anyhow::Result<()> {
     check(
         "rerun verifier",
         if verifier.is_file() { Ok(verifier.display().to_string()) } else { Err("no .venv/bin/rerun: run scripts/setup.sh".into()) },
+        &mut failures,
+    );
+    let browser = Path::new("node_modules/playwright-core");
+    check(
+        "browser tests",
+        if browser.is_dir() && Path::new("/usr/bin/chromium").is_file() { Ok("playwright-core and /usr/bin/chromium".into()) } else { Err("playwright-core or /usr/bin/chromium missing: run scripts/setup.sh".into()) },
         &mut failures,
     );
     if failures > 0 {
