@@ -38,6 +38,11 @@ pub struct ServoConfig {
     pub broyden_min_step_pa: f64,
     /// How much of each new pressure reading enters the filtered pressure the predictor uses (0-1].
     pub pressure_filter: f64,
+    /// The servo's model of the arm's bending mechanics (second order): natural frequency (0
+    /// disables it) and damping ratio. The predictor counts only the pressure the arm has
+    /// expressed in the image so far, which lags the measured pressure by these dynamics.
+    pub body_frequency_hz: f64,
+    pub body_damping: f64,
     /// Calibration: the pressure each sPAM is perturbed by, and the wait for the arm to settle.
     pub calibration_step_pa: f64,
     pub calibration_settle_s: f64,
@@ -63,10 +68,12 @@ impl ServoConfig {
             ("calibration_step_pa", self.calibration_step_pa),
             ("calibration_settle_s", self.calibration_settle_s),
             ("pressure_filter", self.pressure_filter),
+            ("body_damping", self.body_damping),
         ] {
             softarm_hardware::config::positive(&format!("servo.{k}"), v)?;
         }
         softarm_hardware::config::non_negative("servo.min_pressure_pa", self.min_pressure_pa)?;
+        softarm_hardware::config::non_negative("servo.body_frequency_hz", self.body_frequency_hz)?;
         if !(self.gain_slope.is_finite() && self.gain_slope * (self.gain_at_zero - self.gain_at_infinity) >= 0.0) || !(0.0..=1.0).contains(&self.broyden_rate) || self.pressure_filter > 1.0 || self.settle_frames == 0 || !(16..=256).contains(&self.default_box_px) {
             return Err(ConfigError::new("servo", "gain_slope of the sign of gain_at_zero - gain_at_infinity, broyden_rate in [0, 1], settle_frames > 0, default_box_px in 16..=256"));
         }
@@ -138,6 +145,9 @@ pub struct ServoLaw {
     pub broyden_updates: u32,
     /// The measured sPAM pressures, low-pass filtered against sensor noise.
     filtered_pa: Option<Vector3<f64>>,
+    /// The body model's state: the pressure expressed in the image, and its rate.
+    body: Option<(Vector3<f64>, Vector3<f64>)>,
+    frame_period_s: f64,
     /// The pressure loop's deadband: a chamber may settle this far from its setpoint.
     deadband_pa: f64,
 }
@@ -156,6 +166,8 @@ impl ServoLaw {
             max_pa,
             broyden_updates: 0,
             filtered_pa: None,
+            body: None,
+            frame_period_s: 1.0 / 30.0,
             deadband_pa: 0.0,
         }
     }
@@ -218,6 +230,7 @@ impl ServoLaw {
                     let m = Vector3::from(m);
                     let f = self.filtered_pa.map_or(m, |f| f + cfg.pressure_filter * (m - f));
                     self.filtered_pa = Some(f);
+                    let f = self.express(cfg, f);
                     let gap = (self.pressures - f).map(|g| g.signum() * (g.abs() - self.deadband_pa).max(0.0));
                     e + self.jacobian.0 * gap
                 }
@@ -266,6 +279,8 @@ mod tests {
             broyden_rate: 0.3,
             broyden_min_step_pa: 100.0,
             pressure_filter: 0.5,
+            body_frequency_hz: 0.0,
+            body_damping: 0.7,
             calibration_step_pa: 3000.0,
             calibration_settle_s: 2.0,
             default_box_px: 40,
@@ -317,6 +332,32 @@ mod tests {
 }
 
 impl ServoLaw {
+    /// The time between frames, s (the session measures it from the frames' timestamps).
+    pub fn set_frame_period(&mut self, seconds: f64) {
+        if seconds.is_finite() && seconds > 0.0 && seconds < 1.0 {
+            self.frame_period_s = seconds;
+        }
+    }
+
+    /// Advances the body model by one frame toward the filtered pressure `f`, and returns the
+    /// pressure it says the image shows.
+    fn express(&mut self, cfg: &ServoConfig, f: Vector3<f64>) -> Vector3<f64> {
+        if cfg.body_frequency_hz <= 0.0 {
+            return f;
+        }
+        let w = 2.0 * std::f64::consts::PI * cfg.body_frequency_hz;
+        let (mut x, mut v) = self.body.unwrap_or((f, Vector3::zeros()));
+        const SUBSTEPS: u32 = 20;
+        let h = self.frame_period_s / f64::from(SUBSTEPS);
+        for _ in 0..SUBSTEPS {
+            let a = (f - x) * (w * w) - v * (2.0 * cfg.body_damping * w);
+            v += a * h;
+            x += v * h;
+        }
+        self.body = Some((x, v));
+        x
+    }
+
     pub fn pressures_pa(&self) -> [f64; 3] {
         self.pressures.into()
     }

@@ -22,6 +22,7 @@ pub struct ServoSession {
     tracker: FeatureTracker,
     law: ServoLaw,
     missed: u32,
+    last_frame_s: Option<f64>,
     /// The newest good track.
     pub last_track: Option<Track>,
 }
@@ -46,7 +47,7 @@ impl ServoSession {
         let tracker = FeatureTracker::start(kind, frame, u, v, size)?;
         let center = [0.5 * w, 0.5 * h];
         let law = ServoLaw::new(jacobian, center, spam_pa.map(|p| p.max(0.0)), max_pa).with_deadband(deadband_pa);
-        Ok(Self { tracker, law, missed: 0, last_track: None })
+        Ok(Self { tracker, law, missed: 0, last_frame_s: None, last_track: None })
     }
 
     /// Moves the image point the feature is servoed to (the centre by default).
@@ -65,6 +66,10 @@ impl ServoSession {
     /// Tracks the feature in `frame` and runs one law step. A feature missing for a frame or
     /// two holds the pressures; missing for [`LOST_AFTER_FRAMES`] it is lost.
     pub fn on_frame(&mut self, cfg: &ServoConfig, frame: &Frame, measured_spam_pa: [f64; 3]) -> anyhow::Result<FrameOutcome> {
+        if let Some(t) = self.last_frame_s {
+            self.law.set_frame_period(frame.time_s - t);
+        }
+        self.last_frame_s = Some(frame.time_s);
         let track = self.tracker.update(frame)?;
         if track.is_some() {
             self.missed = 0;
