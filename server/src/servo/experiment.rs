@@ -102,8 +102,9 @@ pub fn step_response(config: &Config, target: &str, offset_px: [f64; 2], window_
         servo.command_pa.push(out.step.pressures_pa);
         servo.measured_pa.push(r.spam_pa());
     }
-    // The final pressures: the servo's command, averaged over the last half second.
-    let tail: Vec<&[f64; 3]> = servo.command_pa.iter().rev().take(15).collect();
+    // The final pressures: the servo's command, averaged over the last 1.5 s (sensor noise
+    // and friction make single frames scatter).
+    let tail: Vec<&[f64; 3]> = servo.command_pa.iter().rev().take(45).collect();
     let final_pa: [f64; 3] = std::array::from_fn(|i| tail.iter().map(|p| p[i]).sum::<f64>() / tail.len().max(1) as f64);
 
     // The optimum: the same start, the final pressures commanded at once.
