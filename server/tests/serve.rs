@@ -315,6 +315,19 @@ fn the_servo_routes_settle_a_target_and_refuse_bad_ones() {
     assert_eq!(state["servo"]["state"], "idle", "{state}");
     assert_eq!(state["mode"], "manual");
 
+    // Calibration around other pressures: bad bodies are refused, a good one answers J.
+    for (body, want, code) in [(r#"{"around_pa":[99999,0,0]}"#, 422, "out_of_range"), (r#"{"around":[0,0,0]}"#, 422, "invalid_body"), (r#"{"around_pa":"#, 400, "bad_json")] {
+        let (status, text) = request(&addr, "POST", "/api/calibrate", Some("tok"), Some(body));
+        assert_eq!(status, want, "{body}: {text}");
+        assert!(text.contains(&format!("\"code\":\"{code}\"")), "{body}: {text}");
+    }
+    let (status, text) = request(&addr, "POST", "/api/calibrate", Some("tok"), Some(r#"{"around_pa":[4000,0,0]}"#));
+    assert_eq!(status, 200, "{text}");
+    let around: serde_json::Value = serde_json::from_str(text.trim()).unwrap();
+    assert_eq!(around["jacobian_px_per_pa"].as_array().unwrap().len(), 2, "{around}");
+    let state = wait_for_state(&addr);
+    assert_eq!(state["setpoint_pa"]["spam"][0], 4000.0, "calibration leaves the sPAMs where it started: {state}");
+
     // A 202 without wait_s, then an e-stop: the run ends, and new targets are refused until reset.
     let (status, text) = request(&addr, "POST", "/api/target", Some("tok"), Some(&body));
     assert_eq!(status, 202, "{text}");

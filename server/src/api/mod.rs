@@ -55,6 +55,8 @@ pub struct AppState {
     pub events: tokio::sync::broadcast::Sender<String>,
     /// Per frame and viewer: capture to sent, microseconds.
     pub video_latency_us: Arc<std::sync::Mutex<crate::control::stats::Histogram>>,
+    /// The calibration's perturbation, Pa: `around_pa` must leave room for it.
+    pub servo_calibration_step_pa: f64,
 }
 
 impl AppState {
@@ -452,14 +454,38 @@ async fn delete_target(State(app): State<AppState>) -> Result<Json<Value>, ApiEr
     Ok(Json(json!({"servo": "idle"})))
 }
 
-#[utoipa::path(post, path = "/api/calibrate", tag = "servo", security(("bearer" = [])), responses((status = 200, description = "{jacobian_px_per_pa: [[f,f,f],[f,f,f]]}", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "halted, or the calibration failed", body = ErrorBody)))]
-async fn post_calibrate(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+/// Optional: the sPAM pressures to calibrate around (default zero, the paper's Eq. 19).
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+struct CalibrateBody {
+    around_pa: Option<[f64; 3]>,
+}
+
+#[utoipa::path(post, path = "/api/calibrate", tag = "servo", security(("bearer" = [])), request_body(content = Option<CalibrateBody>, description = "optional; no body calibrates at zero pressure"), responses((status = 400, description = "bad JSON", body = ErrorBody), (status = 422, description = "unknown field or pressures out of range", body = ErrorBody), (status = 200, description = "{jacobian_px_per_pa: [[f,f,f],[f,f,f]]}", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "halted, or the calibration failed", body = ErrorBody)))]
+async fn post_calibrate(State(app): State<AppState>, body: axum::body::Bytes) -> Result<Json<Value>, ApiError> {
+    // No body: the paper's zero-pressure calibration. `{"around_pa": [f,f,f]}` calibrates around
+    // other sPAM pressures, for servoing far from straight.
+    let around_pa = if body.iter().all(u8::is_ascii_whitespace) {
+        [0.0; 3]
+    } else {
+        let parsed: CalibrateBody = serde_json::from_slice(&body).map_err(|e| {
+            let code = if e.is_syntax() || e.is_eof() { "bad_json" } else { "invalid_body" };
+            let status = if code == "bad_json" { StatusCode::BAD_REQUEST } else { StatusCode::UNPROCESSABLE_ENTITY };
+            ApiError::new(status, code, e.to_string())
+        })?;
+        let around = parsed.around_pa.unwrap_or([0.0; 3]);
+        for (i, p) in around.iter().enumerate() {
+            // Room for the perturbation on top.
+            check_limit(&format!("around_pa[{i}]"), *p, app.max_spam_pa - app.servo_calibration_step_pa)?;
+        }
+        around
+    };
     if matches!(app.shared.state.load().map(|s| s.mode), Some(Mode::Estop | Mode::Fault)) {
         return Err(ApiError::new(StatusCode::CONFLICT, "halted", "the robot is e-stopped or faulted: POST /api/reset first"));
     }
     // A calibration already running (the one at start): wait for its answer.
     let (tx, rx) = tokio::sync::oneshot::channel();
-    app.servo.request(crate::servo::service::Request::Calibrate { reply: tx }).map_err(|m| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", m))?;
+    app.servo.request(crate::servo::service::Request::Calibrate { around_pa, reply: tx }).map_err(|m| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", m))?;
     let answer = tokio::time::timeout(Duration::from_secs(180), rx)
         .await
         .map_err(|_| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "timeout", "calibration did not finish in 180 s"))?

@@ -1,6 +1,6 @@
 //! `GET /api/openapi.json`: the OpenAPI 3 description, generated from the handlers' annotations.
 
-use super::{ErrorBody, ErrorDetail, GripperBody, SetpointsBody, TargetBody};
+use super::{CalibrateBody, ErrorBody, ErrorDetail, GripperBody, SetpointsBody, TargetBody};
 use axum::Json;
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::{Modify, OpenApi};
@@ -25,7 +25,7 @@ use utoipa::{Modify, OpenApi};
         super::delete_sim_faults,
         health,
     ),
-    components(schemas(SetpointsBody, TargetBody, GripperBody, ErrorBody, ErrorDetail)),
+    components(schemas(SetpointsBody, TargetBody, GripperBody, CalibrateBody, ErrorBody, ErrorDetail)),
     modifiers(&BearerAuth)
 )]
 #[derive(Debug)]

@@ -9,7 +9,7 @@
 //! command can never be overwritten by a servo frame that was already in flight. The control
 //! thread never takes this mutex: it reads the lock-free cell.
 
-use super::calibrate::{calibrate, CalibrationRig};
+use super::calibrate::{calibrate_at, CalibrationRig};
 use super::session::ServoSession;
 use super::{ImageJacobian, ServoConfig, ServoState};
 use crate::camera::CameraShared;
@@ -28,7 +28,8 @@ use std::time::{Duration, Instant};
 pub enum Request {
     Target { id: u64, u: f64, v: f64 },
     Clear,
-    Calibrate { reply: tokio::sync::oneshot::Sender<Result<ImageJacobian, String>> },
+    /// Calibrate around these sPAM pressures (zero: the paper's calibration).
+    Calibrate { around_pa: [f64; 3], reply: tokio::sync::oneshot::Sender<Result<ImageJacobian, String>> },
 }
 
 /// What the servo is doing, for the state object and the page's overlays.
@@ -227,7 +228,7 @@ pub fn run(ctx: &ServoContext) {
     if ctx.calibrate_at_start {
         wait_for_backbone(ctx);
         if !ctx.servo.stop.load(Ordering::Acquire) {
-            jacobian = run_calibration(ctx, &mut last_seq).ok();
+            jacobian = run_calibration(ctx, &mut last_seq, [0.0; 3]).ok();
         }
     }
     while !ctx.servo.stop.load(Ordering::Acquire) {
@@ -266,9 +267,9 @@ pub fn run(ctx: &ServoContext) {
                     }
                     ctx.servo.update(|s| *s = ServoStatus { target_id: s.target_id, jacobian_px_per_pa: s.jacobian_px_per_pa, ..ServoStatus::default() });
                 }
-                Request::Calibrate { reply } => {
+                Request::Calibrate { around_pa, reply } => {
                     active = None;
-                    let result = run_calibration(ctx, &mut last_seq).map_err(|e| e.to_string());
+                    let result = run_calibration(ctx, &mut last_seq, around_pa).map_err(|e| e.to_string());
                     if let Ok(j) = result {
                         jacobian = Some(j);
                     }
@@ -367,20 +368,20 @@ fn sleep_unless_stopped(ctx: &ServoContext, seconds: f64) {
     }
 }
 
-fn run_calibration(ctx: &ServoContext, last_seq: &mut u64) -> anyhow::Result<ImageJacobian> {
+fn run_calibration(ctx: &ServoContext, last_seq: &mut u64, around_pa: [f64; 3]) -> anyhow::Result<ImageJacobian> {
     if ctx.halted() {
         anyhow::bail!("cannot calibrate during an e-stop or a fault");
     }
     ctx.servo.update(|s| *s = ServoStatus { target_id: s.target_id, calibrating: true, ..ServoStatus::default() });
-    ctx.event("INFO", "calibrating the image Jacobian at zero pressure".into());
+    ctx.event("INFO", format!("calibrating the image Jacobian around sPAM pressures {around_pa:.0?} Pa"));
     let mut rig = LiveRig { ctx, generation: ctx.servo.claim(), last_seq: *last_seq, interrupted: None };
-    let result = calibrate(&mut rig, &ctx.cfg);
+    let result = calibrate_at(&mut rig, &ctx.cfg, around_pa);
     *last_seq = rig.last_seq;
     let result = match rig.interrupted {
         Some(why) => Err(anyhow::anyhow!("calibration interrupted: {why}")),
         None => result,
     };
-    // Hand the (zero) sPAM setpoints back to manual control.
+    // Hand the sPAM setpoints (back where calibration started) to manual control.
     ctx.servo.release(&ctx.control);
     let rows = result.as_ref().ok().map(|j| j.rows());
     ctx.servo.update(|s| *s = ServoStatus { target_id: s.target_id, jacobian_px_per_pa: rows, ..ServoStatus::default() });
