@@ -161,10 +161,10 @@ fn the_gripper_picks_up_and_releases_a_box() {
     {
         let mut w = sim.lock();
         w.set_static([10_000.0, 20_000.0, 0.0, 0.0]);
-        // Put the box right under the tip.
-        let tip = w.tip_pose().position_world;
+        // Put the box right under the vacuum cup.
+        let cup = w.tip_pose().cup_world(w.scene.config.gripper_reach_m);
         let b = &mut w.scene.boxes[0];
-        b.position = tip - Vector3::new(0.0, 0.0, b.size[2] + 0.005);
+        b.position = cup - Vector3::new(0.0, 0.0, b.size[2] + 0.005);
         support = b.position[2];
     }
     sim.set_vacuum(true).unwrap();
@@ -189,9 +189,9 @@ fn a_soft_backbone_buckles_and_drops_its_load() {
     {
         let mut w = sim.lock();
         w.set_static([2_000.0, 15_000.0, 0.0, 0.0]);
-        let tip = w.tip_pose().position_world;
+        let cup = w.tip_pose().cup_world(w.scene.config.gripper_reach_m);
         let b = &mut w.scene.boxes[0];
-        b.position = tip - Vector3::new(0.0, 0.0, b.size[2]);
+        b.position = cup - Vector3::new(0.0, 0.0, b.size[2]);
         // 0.49 N against pi P R^3 / L = 0.21 N at 2 kPa.
         assert!(w.buckling_load_n() < 0.05 * 9.81);
     }

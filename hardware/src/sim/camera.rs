@@ -176,6 +176,8 @@ impl Renderer {
                     let on_top = axis == 2 && positive;
                     if on_top && index < scene.tables.len() {
                         paint.marker(p).unwrap_or(solids[index].color)
+                    } else if on_top {
+                        solids[index].top_color
                     } else {
                         solids[index].color
                     }
@@ -209,11 +211,15 @@ impl Paint {
         }
     }
 
-    /// A place marker's colour if `p` (on a horizontal surface) lies on one.
+    /// A place marker's colour if `p` (on a horizontal surface) lies on one. Its centre is a
+    /// white square a quarter of its size, so that a tracker has an edge to hold on to.
     fn marker(&self, p: [f32; 3]) -> Option<[u8; 3]> {
         self.markers.iter().find_map(|(c, half, color)| {
-            let inside = (p[0] - c[0]).abs() < *half && (p[1] - c[1]).abs() < *half && (p[2] - c[2]).abs() < 0.01;
-            inside.then_some(*color)
+            let (dx, dy) = ((p[0] - c[0]).abs(), (p[1] - c[1]).abs());
+            if (p[2] - c[2]).abs() >= 0.01 || dx >= *half || dy >= *half {
+                return None;
+            }
+            Some(if dx < 0.25 * half && dy < 0.25 * half { [240, 240, 240] } else { *color })
         })
     }
 

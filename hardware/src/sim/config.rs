@@ -84,6 +84,10 @@ pub struct SceneConfig {
     pub room_m: [f64; 5],
     /// Size of the floor's checker squares, m.
     pub floor_tile_m: f64,
+    /// How far the vacuum cup sticks out of the tip's centre along its axis, m. The tip camera
+    /// looks along the same axis, so a feature at the image centre and this far away is where
+    /// the cup seals.
+    pub gripper_reach_m: f64,
     #[serde(default)]
     pub tables: Vec<TableConfig>,
     #[serde(default)]
@@ -113,7 +117,11 @@ pub struct BoxConfig {
     pub position_m: [f64; 3],
     pub size_m: [f64; 3],
     pub mass_kg: f64,
+    /// The top face (a coloured lid: the feature to servo onto).
     pub color: [u8; 3],
+    /// The four sides (default: the lid's colour).
+    #[serde(default)]
+    pub side_color: Option<[u8; 3]>,
 }
 
 /// A coloured disc painted on a wall, for pointing at.
@@ -199,6 +207,9 @@ impl SimConfig {
             return Err(ConfigError::new("sim.scene.base_position_m", "must lie inside the room"));
         }
         positive("sim.scene.floor_tile_m", s.floor_tile_m)?;
+        if !(s.gripper_reach_m.is_finite() && (0.0..=0.2).contains(&s.gripper_reach_m)) {
+            return Err(ConfigError::new("sim.scene.gripper_reach_m", "must lie within 0..=0.2 m"));
+        }
         for (i, b) in s.boxes.iter().enumerate() {
             positive(&format!("sim.scene.boxes[{i}].mass_kg"), b.mass_kg)?;
             if b.size_m.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
@@ -225,6 +236,9 @@ impl SimConfig {
             positive(&format!("sim.scene.markers[{i}].size_m"), m.size_m)?;
         }
         let mut names: Vec<&str> = s.boxes.iter().map(|b| b.name.as_str()).chain(s.targets.iter().map(|t| t.name.as_str())).chain(s.markers.iter().map(|m| m.name.as_str())).chain(s.tables.iter().map(|t| t.name.as_str())).collect();
+        if let Some(n) = names.iter().find(|n| **n == "cup") {
+            return Err(ConfigError::new("sim.scene", format!("object name {n:?} is the gripper's")));
+        }
         names.sort_unstable();
         if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
             return Err(ConfigError::new("sim.scene", format!("object name {:?} is used twice", w[0])));

@@ -222,6 +222,14 @@ impl SimWorld {
     }
 }
 
+/// The scene's objects and the vacuum cup (kind "gripper"), with their pixels from `pose`.
+fn objects_seen(scene: &Scene, pose: &TipPose, lens: &Fisheye) -> Vec<ObjectInfo> {
+    let mut objects = scene.objects(|p| lens.project_world(pose, p));
+    let cup = pose.cup_world(scene.config.gripper_reach_m);
+    objects.push(ObjectInfo { name: "cup".into(), kind: "gripper", position_m: [cup[0], cup[1], cup[2]], pixel: lens.project_world(pose, cup) });
+    objects
+}
+
 /// A handle on the shared world, cheap to clone: the rig side, the camera side and the API each hold one.
 #[derive(Debug, Clone)]
 pub struct SimHandle {
@@ -252,10 +260,10 @@ impl SimHandle {
 
     /// Objects with their pixels in the current view. (Locks the world: not for async code,
     /// which reads [`SimCamera::objects`] through the camera thread instead.)
+    /// Every named object, and the vacuum cup (kind "gripper"), with their pixels in this view.
     pub fn objects(&self, lens: &Fisheye) -> Vec<ObjectInfo> {
         let w = self.lock();
-        let pose = w.tip_pose();
-        w.scene.objects(|p| lens.project_world(&pose, p))
+        objects_seen(&w.scene, &w.tip_pose(), lens)
     }
 
     pub fn camera(&self) -> SimCamera {
@@ -332,7 +340,7 @@ impl Camera for SimCamera {
         }
         self.last_tick = Some(tick);
         let lens = self.renderer.lens;
-        self.objects = scene.objects(|p| lens.project_world(&pose, p));
+        self.objects = objects_seen(&scene, &pose, &lens);
         let (w, h) = self.size();
         if !(frozen && frame.rgb.len() == (w * h * 3) as usize) {
             self.renderer.render(&scene, &pose, &mut frame.rgb);

@@ -46,14 +46,25 @@ impl TipPose {
         let world_from_tip = wr * robot_from_tip(bend);
         Self { position_world, world_from_tip, world_from_camera: world_from_tip * tip_from_camera() }
     }
+
+    /// The tip's axis (where the camera looks), a unit vector in the world.
+    pub fn axis_world(&self) -> Vector3<f64> {
+        self.world_from_tip.column(2).into_owned()
+    }
+
+    /// The vacuum cup's face: `reach` m out of the tip's centre along its axis.
+    pub fn cup_world(&self, reach: f64) -> Vector3<f64> {
+        self.position_world + reach * self.axis_world()
+    }
 }
 
-/// An axis-aligned solid: min and max corners, and a flat colour.
+/// An axis-aligned solid: min and max corners, and flat colours for its sides and its top.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Solid {
     pub min: Vector3<f64>,
     pub max: Vector3<f64>,
     pub color: [u8; 3],
+    pub top_color: [u8; 3],
 }
 
 /// A box the gripper can carry.
@@ -64,17 +75,19 @@ pub struct SceneBox {
     pub position: Vector3<f64>,
     pub size: Vector3<f64>,
     pub mass_kg: f64,
+    /// The top face's colour (its lid, what the camera and `/api/features` find).
     pub color: [u8; 3],
+    pub side_color: [u8; 3],
     /// Downward speed while falling, m/s.
     pub fall_speed: f64,
-    /// Offset of the box's bottom centre from the tip, world frame, while carried.
+    /// Offset of the box's bottom centre from the vacuum cup, world frame, while carried.
     pub carried_offset: Option<Vector3<f64>>,
 }
 
 impl SceneBox {
     pub fn solid(&self) -> Solid {
         let half = Vector3::new(0.5 * self.size[0], 0.5 * self.size[1], 0.0);
-        Solid { min: self.position - half, max: self.position + half + Vector3::new(0.0, 0.0, self.size[2]), color: self.color }
+        Solid { min: self.position - half, max: self.position + half + Vector3::new(0.0, 0.0, self.size[2]), color: self.side_color, top_color: self.color }
     }
 
     pub fn top_center(&self) -> Vector3<f64> {
@@ -99,7 +112,7 @@ pub struct ObjectInfo {
     pub pixel: Option<[f64; 2]>,
 }
 
-/// How close (m) the gripper must come to a box's top face to seal on it.
+/// How close (m) the vacuum cup must come to a box (its top, or the upper half of a side) to seal on it.
 pub const GRIP_DISTANCE_M: f64 = 0.015;
 
 impl Scene {
@@ -113,6 +126,7 @@ impl Scene {
                     min: Vector3::new(c[0] - 0.5 * t.size_m[0], c[1] - 0.5 * t.size_m[1], 0.0),
                     max: Vector3::new(c[0] + 0.5 * t.size_m[0], c[1] + 0.5 * t.size_m[1], c[2]),
                     color: t.color,
+                    top_color: t.color,
                 }
             })
             .collect();
@@ -126,6 +140,7 @@ impl Scene {
                 size: Vector3::from(b.size_m),
                 mass_kg: b.mass_kg,
                 color: b.color,
+                side_color: b.side_color.unwrap_or(b.color),
                 fall_speed: 0.0,
                 carried_offset: None,
             })
@@ -139,9 +154,10 @@ impl Scene {
     }
 
     /// The height of the highest surface under box `i`'s centre (tables, other boxes, floor).
+    /// A box released partly inside a surface (the cup pressed it there) rests on top of it.
     pub fn support_height(&self, i: usize) -> f64 {
         let b = &self.boxes[i];
-        let (x, y, z) = (b.position[0], b.position[1], b.position[2]);
+        let (x, y, z) = (b.position[0], b.position[1], b.position[2] + b.size[2]);
         let under = |s: &Solid| x >= s.min[0] && x <= s.max[0] && y >= s.min[1] && y <= s.max[1] && s.max[2] <= z + 1e-9;
         let tables = self.tables.iter().filter(|s| under(s)).map(|s| s.max[2]);
         let boxes = self.boxes.iter().enumerate().filter(|(j, o)| *j != i && o.carried_offset.is_none()).map(|(_, o)| o.solid()).filter(|s| under(s)).map(|s| s.max[2]);
@@ -156,15 +172,17 @@ impl Scene {
         self.boxes.iter().any(|b| b.carried_offset.is_some())
     }
 
-    /// With the vacuum on and nothing held, seals onto a box whose top face the tip touches.
+    /// With the vacuum on and nothing held, seals onto a box the cup touches.
     pub fn try_grip(&mut self, tip: &TipPose) -> Option<String> {
         if self.holding() {
             return None;
         }
-        let p = tip.position_world;
+        let p = tip.cup_world(self.config.gripper_reach_m);
         let b = self.boxes.iter_mut().find(|b| {
-            let top = b.top_center();
-            (p[0] - top[0]).abs() <= 0.5 * b.size[0] && (p[1] - top[1]).abs() <= 0.5 * b.size[1] && (p[2] - top[2]).abs() <= GRIP_DISTANCE_M
+            // Distance from the cup to the box (zero inside it).
+            let s = b.solid();
+            let gap = Vector3::from_fn(|k, _| (s.min[k] - p[k]).max(p[k] - s.max[k]).max(0.0));
+            gap.norm() <= GRIP_DISTANCE_M && p[2] >= s.max[2] - 0.5 * b.size[2]
         })?;
         b.carried_offset = Some(b.position - p);
         b.fall_speed = 0.0;
@@ -178,11 +196,12 @@ impl Scene {
         Some(b.name.clone())
     }
 
-    /// Moves carried boxes with the tip and lets free ones fall under gravity.
+    /// Moves carried boxes with the cup and lets free ones fall under gravity.
     pub fn step(&mut self, dt: f64, tip: &TipPose) {
+        let cup = tip.cup_world(self.config.gripper_reach_m);
         for i in 0..self.boxes.len() {
             if let Some(offset) = self.boxes[i].carried_offset {
-                self.boxes[i].position = tip.position_world + offset;
+                self.boxes[i].position = cup + offset;
                 continue;
             }
             let support = self.support_height(i);

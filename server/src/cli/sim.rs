@@ -5,6 +5,7 @@ use anyhow::{bail, Context};
 use clap::{Args, Subcommand};
 use softarm_hardware::model::RobotModel;
 use softarm_hardware::rig::{Camera, Frame, VirtualClock};
+use softarm_hardware::sim::camera::Fisheye;
 use softarm_hardware::sim::SimHandle;
 use std::path::{Path, PathBuf};
 
@@ -25,6 +26,10 @@ pub struct SnapshotArgs {
     /// The PNG file to write.
     #[arg(long, value_name = "FILE.png")]
     pub out: PathBuf,
+    /// Also print, as JSON, the tip's pose, its vacuum cup and every object's pixel in this view
+    /// (for laying out a scene).
+    #[arg(long)]
+    pub json: bool,
 }
 
 pub fn run(config_files: &[PathBuf], command: SimCommand) -> anyhow::Result<()> {
@@ -59,15 +64,30 @@ fn snapshot(config_files: &[PathBuf], args: &SnapshotArgs) -> anyhow::Result<()>
     }
     let sim = SimHandle::new(&model, &config.sim, VirtualClock::new());
     let [p1, p2, p3] = args.pressures;
-    let tip = {
+    let (pose, reach) = {
         let mut world = sim.lock();
         world.set_static([backbone, p1, p2, p3]);
-        world.tip_pose().position_world
+        (world.tip_pose(), world.scene.config.gripper_reach_m)
     };
     let mut camera = sim.camera();
     let mut frame = Frame::default();
     camera.grab(&mut frame)?;
     write_png(&args.out, frame.width, frame.height, &frame.rgb)?;
-    println!("wrote {} ({}x{}); tip at ({:.3}, {:.3}, {:.3}) m in the room", args.out.display(), frame.width, frame.height, tip[0], tip[1], tip[2]);
+    let tip = pose.position_world;
+    if args.json {
+        let c = &config.sim.camera;
+        let objects = sim.objects(&Fisheye::new(c.width, c.height, c.fov_rad));
+        let v = |p: nalgebra::Vector3<f64>| [p[0], p[1], p[2]];
+        let out = serde_json::json!({
+            "png": args.out.display().to_string(),
+            "tip_m": v(tip),
+            "axis": v(pose.axis_world()),
+            "cup_m": v(pose.cup_world(reach)),
+            "objects": objects,
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        println!("wrote {} ({}x{}); tip at ({:.3}, {:.3}, {:.3}) m in the room", args.out.display(), frame.width, frame.height, tip[0], tip[1], tip[2]);
+    }
     Ok(())
 }

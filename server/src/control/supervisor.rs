@@ -139,7 +139,10 @@ impl Supervisor {
                 self.raise(FaultCode::Overpressure(chamber), now);
             }
             if let Some(last) = self.last[i] {
-                if ((r.pressure_pa - last) / dt).abs() > cfg.max_rate_pa_per_s {
+                // Over at least one nominal period: two reads that bunch up after a late
+                // cycle are microseconds apart, and their sensor noise alone would look like
+                // an impossible rate.
+                if ((r.pressure_pa - last) / dt.max(cfg.period_s())).abs() > cfg.max_rate_pa_per_s {
                     self.raise(FaultCode::SensorRate(chamber), now);
                 }
                 let moving = last_commands[i].inlet > 0.3 || last_commands[i].exhaust > 0.3;
@@ -204,5 +207,28 @@ impl Supervisor {
         self.consecutive_overruns = 0;
         self.same_count = [0; 4];
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn readings(p: f64, t: f64) -> [PressureReading; 4] {
+        [PressureReading { pressure_pa: p, time_s: t, valid: true }; 4]
+    }
+
+    #[test]
+    fn an_impossible_rate_is_a_fault_but_noise_between_bunched_reads_is_not() {
+        let cfg = crate::config::load(&[]).unwrap().control;
+        let hold = [ValveCommand::HOLD; 4];
+        let mut s = Supervisor::new([30_000.0; 4]);
+        s.check(&cfg, 0.0, Some(&readings(5_000.0, 0.0)), &hold, true, cfg.period_s());
+        // Two reads 2 us apart after a late cycle: 100 Pa of sensor noise is 5e7 Pa/s over 2 us.
+        s.check(&cfg, 2e-6, Some(&readings(5_100.0, 2e-6)), &hold, true, 2e-6);
+        assert!(!s.has_fault(FaultCode::SensorRate(Chamber::Backbone)));
+        // 15 kPa in one period is no valve's doing.
+        s.check(&cfg, 0.002, Some(&readings(20_100.0, 0.002)), &hold, true, cfg.period_s());
+        assert!(s.has_fault(FaultCode::SensorRate(Chamber::Backbone)));
     }
 }

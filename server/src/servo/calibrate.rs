@@ -37,12 +37,13 @@ pub fn image_shift(a: &Frame, b: &Frame) -> anyhow::Result<[f64; 2]> {
 }
 
 /// How far a feature moved between two frames: tracked (template matching, following it frame
-/// by frame while the arm moves) when there is a salient feature near the centre, else by
+/// by frame while the arm moves) when there is a salient feature of moderate size within the
+/// central part of the image (the one nearest the centre), else by
 /// whole-image phase correlation, which needs no target but can alias on periodic texture.
 fn feature_shift(rig: &mut impl CalibrationRig, rest: &Frame, settle_s: f64) -> anyhow::Result<[f64; 2]> {
     let (cx, cy) = (0.5 * f64::from(rest.width), 0.5 * f64::from(rest.height));
     let blobs = crate::vision::features::detect(rest, 30)?;
-    let near = blobs.iter().filter(|b| (b.u - cx).hypot(b.v - cy) < 0.4 * cy).min_by(|a, b| (a.u - cx).hypot(a.v - cy).total_cmp(&(b.u - cx).hypot(b.v - cy)));
+    let near = blobs.iter().filter(|b| (b.u - cx).hypot(b.v - cy) < 0.8 * cy && b.size_px < 0.5 * cy).min_by(|a, b| (a.u - cx).hypot(a.v - cy).total_cmp(&(b.u - cx).hypot(b.v - cy)));
     if let Some(b) = near {
         let size = ((b.size_px * 1.8) as i32).clamp(24, 96);
         let mut tracker = crate::vision::tracker::FeatureTracker::start(crate::vision::tracker::TrackerKind::Template, rest, b.u, b.v, size)?;

@@ -110,6 +110,11 @@ impl ImageJacobian {
 /// How far (relative Frobenius norm) Broyden may take J from the calibrated one.
 pub const MAX_BROYDEN_DRIFT: f64 = 0.5;
 
+/// Each reversal of the image error beyond the settling band scales the gain by this...
+pub const OVERSHOOT_GAIN_FACTOR: f64 = 0.7;
+/// ...down to this fraction of the configured gain.
+pub const MIN_GAIN_SCALE: f64 = 0.2;
+
 /// The servo's verdict on the current frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -150,6 +155,10 @@ pub struct ServoLaw {
     frame_period_s: f64,
     /// The pressure loop's deadband: a chamber may settle this far from its setpoint.
     deadband_pa: f64,
+    /// Shrinks each time the error reverses: the loop overshot, so it is faster than this pose
+    /// allows (the image Jacobian and the arm's dynamics change from pose to pose).
+    gain_scale: f64,
+    last_error: Option<Vector2<f64>>,
 }
 
 impl ServoLaw {
@@ -169,6 +178,8 @@ impl ServoLaw {
             body: None,
             frame_period_s: 1.0 / 30.0,
             deadband_pa: 0.0,
+            gain_scale: 1.0,
+            last_error: None,
         }
     }
 
@@ -186,6 +197,7 @@ impl ServoLaw {
     pub fn step(&mut self, cfg: &ServoConfig, feature_px: Option<[f64; 2]>, measured_pa: Option<[f64; 3]>) -> LawStep {
         let Some(s) = feature_px else {
             self.last = None;
+            self.last_error = None;
             return LawStep { pressures_pa: self.pressures.into(), error_px: [f64::NAN; 2], state: ServoState::Lost, broyden_update: false };
         };
         let s = Vector2::from(s);
@@ -217,7 +229,14 @@ impl ServoLaw {
             }
         }
 
-        let settled_now = norm <= (cfg.settle_fraction * e0).max(cfg.settle_floor_px);
+        let band = (cfg.settle_fraction * e0).max(cfg.settle_floor_px);
+        if let Some(prev) = self.last_error {
+            if norm > band && e.dot(&prev) < -0.25 * norm * prev.norm() {
+                self.gain_scale = (self.gain_scale * OVERSHOOT_GAIN_FACTOR).max(MIN_GAIN_SCALE);
+            }
+        }
+        self.last_error = Some(e);
+        let settled_now = norm <= band;
         self.settled_frames = if settled_now { self.settled_frames + 1 } else { 0 };
         let state = if self.settled_frames >= cfg.settle_frames { ServoState::Settled } else { ServoState::Tracking };
 
@@ -236,7 +255,7 @@ impl ServoLaw {
                 }
                 None => e,
             };
-            let mut dp = -cfg.gain(norm) * pinv * predicted;
+            let mut dp = -cfg.gain(norm) * self.gain_scale * pinv * predicted;
             // Rate limit, shrinking the whole step to keep its direction.
             let biggest = dp.abs().max();
             if biggest > cfg.max_step_pa {

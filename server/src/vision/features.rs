@@ -17,38 +17,55 @@ pub struct Feature {
     pub label: String,
 }
 
-fn hue_name(h: f64) -> &'static str {
-    // OpenCV hue runs 0..180.
-    match h as u32 {
-        0..=8 | 170..=180 => "red",
-        9..=20 => "orange",
-        21..=34 => "yellow",
-        35..=80 => "green",
-        81..=100 => "cyan",
-        101..=135 => "blue",
-        _ => "magenta",
-    }
-}
+/// The colour classes, as OpenCV hue ranges (0..180; red wraps around).
+const CLASSES: [(&str, &[(f64, f64)]); 7] = [
+    ("red", &[(0.0, 8.0), (170.0, 180.0)]),
+    ("orange", &[(9.0, 20.0)]),
+    ("yellow", &[(21.0, 34.0)]),
+    ("green", &[(35.0, 80.0)]),
+    ("cyan", &[(81.0, 100.0)]),
+    ("blue", &[(101.0, 135.0)]),
+    ("magenta", &[(136.0, 169.0)]),
+];
 
-/// Blobs of at least `min_area` pixels, largest first.
+/// Saturated, not-too-dark pixels count as colour; greys, whites and dull browns do not.
+const MIN_SATURATION: f64 = 120.0;
+const MIN_VALUE: f64 = 60.0;
+
+/// Blobs of at least `min_area` pixels, largest first. Each colour is segmented on its own, so
+/// a red box on a green mat is two features, not one.
 pub fn detect(frame: &Frame, min_area: i32) -> opencv::Result<Vec<Feature>> {
     let rgb = frame_to_mat(frame)?;
     let mut hsv = Mat::default();
     opencv::imgproc::cvt_color(&rgb, &mut hsv, opencv::imgproc::COLOR_RGB2HSV, 0)?;
-    let mut mask = Mat::default();
-    opencv::core::in_range(&hsv, &Scalar::new(0.0, 120.0, 60.0, 0.0), &Scalar::new(180.0, 255.0, 255.0, 0.0), &mut mask)?;
-    let (mut labels, mut stats, mut centroids) = (Mat::default(), Mat::default(), Mat::default());
-    let n = opencv::imgproc::connected_components_with_stats(&mask, &mut labels, &mut stats, &mut centroids, 8, opencv::core::CV_32S)?;
     let mut out = Vec::new();
-    for i in 1..n {
-        let area = *stats.at_2d::<i32>(i, opencv::imgproc::CC_STAT_AREA)?;
-        if area < min_area {
+    let (mut labels, mut stats, mut centroids) = (Mat::default(), Mat::default(), Mat::default());
+    for (label, ranges) in CLASSES {
+        let mut mask = Mat::default();
+        for (k, (lo, hi)) in ranges.iter().enumerate() {
+            let mut part = Mat::default();
+            opencv::core::in_range(&hsv, &Scalar::new(*lo, MIN_SATURATION, MIN_VALUE, 0.0), &Scalar::new(*hi, 255.0, 255.0, 0.0), &mut part)?;
+            if k == 0 {
+                mask = part;
+            } else {
+                let mut both = Mat::default();
+                opencv::core::bitwise_or(&mask, &part, &mut both, &opencv::core::no_array())?;
+                mask = both;
+            }
+        }
+        if opencv::core::count_non_zero(&mask)? < min_area {
             continue;
         }
-        let (w, h) = (*stats.at_2d::<i32>(i, opencv::imgproc::CC_STAT_WIDTH)?, *stats.at_2d::<i32>(i, opencv::imgproc::CC_STAT_HEIGHT)?);
-        let (cu, cv) = (*centroids.at_2d::<f64>(i, 0)?, *centroids.at_2d::<f64>(i, 1)?);
-        let px = hsv.at_2d::<opencv::core::Vec3b>(cv.round() as i32, cu.round() as i32).map(|p| f64::from(p[0])).unwrap_or(0.0);
-        out.push((area, Feature { u: cu + 0.5, v: cv + 0.5, size_px: f64::from(w.max(h)), label: hue_name(px).to_string() }));
+        let n = opencv::imgproc::connected_components_with_stats(&mask, &mut labels, &mut stats, &mut centroids, 8, opencv::core::CV_32S)?;
+        for i in 1..n {
+            let area = *stats.at_2d::<i32>(i, opencv::imgproc::CC_STAT_AREA)?;
+            if area < min_area {
+                continue;
+            }
+            let (w, h) = (*stats.at_2d::<i32>(i, opencv::imgproc::CC_STAT_WIDTH)?, *stats.at_2d::<i32>(i, opencv::imgproc::CC_STAT_HEIGHT)?);
+            let (cu, cv) = (*centroids.at_2d::<f64>(i, 0)?, *centroids.at_2d::<f64>(i, 1)?);
+            out.push((area, Feature { u: cu + 0.5, v: cv + 0.5, size_px: f64::from(w.max(h)), label: label.to_string() }));
+        }
     }
     out.sort_by(|a, b| b.0.cmp(&a.0));
     Ok(out.into_iter().map(|(_, f)| f).collect())

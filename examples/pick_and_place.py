@@ -1,0 +1,263 @@
+#!/usr/bin/env python3
+"""Pick and place, as in the paper's Fig. 12, through the console's REST API only.
+
+The arm hangs off a wall and bends down toward a table. The script
+
+1. looks down at the table and calibrates the image Jacobian around that pose;
+2. servos the tip camera onto the place mat and remembers the pressures of that pose
+   (once the box hangs from the cup it hides whatever lies under it, so the place pose is
+   found first, while the camera can still see the mat);
+3. looks down again, finds the box, and servos onto it: centred in the image, the box is
+   where the vacuum cup is;
+4. turns the vacuum on and waits for the cup to seal;
+5. raises the backbone pressure: the stiffer backbone bends less and lifts the box;
+6. swings to the place pose and releases the box a few centimetres above the mat (the
+   stiffer backbone holds the load higher than the pose was found at; that lift is the margin
+   that the box's weight would otherwise take away);
+7. checks, from the simulator's ground truth, that the box rests on the mat.
+
+Usage: SOFTARM_TOKEN=... examples/pick_and_place.py [--url http://127.0.0.1:8080]
+
+It needs nothing beyond the Python standard library. It exits 0 when the box ends on the
+place marker, 1 when the task fails, and 2 on a usage or connection error.
+"""
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+import urllib.error
+import urllib.request
+
+
+class TaskFailed(Exception):
+    """The robot did not do what the step needed."""
+
+
+class Console:
+    """A thin client for the softarm REST API."""
+
+    def __init__(self, url, token, timeout_s=60.0):
+        self.url = url.rstrip("/")
+        self.token = token
+        self.timeout_s = timeout_s
+
+    def call(self, method, path, body=None, timeout_s=None):
+        data = None if body is None else json.dumps(body).encode()
+        request = urllib.request.Request(self.url + path, data=data, method=method)
+        request.add_header("Authorization", "Bearer " + self.token)
+        if data is not None:
+            request.add_header("Content-Type", "application/json")
+        try:
+            with urllib.request.urlopen(request, timeout=timeout_s or self.timeout_s) as response:
+                text = response.read().decode()
+        except urllib.error.HTTPError as e:
+            detail = e.read().decode(errors="replace")
+            try:
+                detail = json.loads(detail)["error"]["message"]
+            except (ValueError, KeyError, TypeError):
+                pass
+            raise TaskFailed(f"{method} {path} answered {e.code}: {detail}") from None
+        return json.loads(text) if text else None
+
+    def state(self):
+        return self.call("GET", "/api/state")
+
+    def objects(self):
+        return {o["name"]: o for o in self.call("GET", "/api/sim/objects")}
+
+    def set_pressures(self, spam_pa=None, backbone_pa=None):
+        body = {}
+        if spam_pa is not None:
+            body["spam_pa"] = list(spam_pa)
+        if backbone_pa is not None:
+            body["backbone_pa"] = backbone_pa
+        self.call("PUT", "/api/setpoints", body)
+
+    def wait_still(self, tolerance_pa=400.0, still_s=1.5, timeout_s=15.0):
+        """Waits for the pressures to reach their setpoints, then for the arm to stop swinging."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            s = self.state()
+            if s["mode"] in ("estop", "fault"):
+                raise TaskFailed(f"the robot is in {s['mode']}: {s['faults']}")
+            measured = [s["pressure_pa"]["backbone"], *s["pressure_pa"]["spam"]]
+            wanted = [s["setpoint_pa"]["backbone"], *s["setpoint_pa"]["spam"]]
+            if all(abs(m - w) < tolerance_pa for m, w in zip(measured, wanted)):
+                break
+            if time.monotonic() > deadline:
+                raise TaskFailed(f"pressures {measured} did not reach {wanted} in {timeout_s} s")
+            time.sleep(0.05)
+        # The arm's first bending mode is slow and lightly damped: let it ring down.
+        time.sleep(still_s)
+
+    def find(self, label):
+        """The largest feature of that colour in the newest frame."""
+        features = [f for f in self.call("GET", "/api/features") if f["label"] == label]
+        if not features:
+            raise TaskFailed(f"no {label} feature in view")
+        return max(features, key=lambda f: f["size_px"])
+
+    def servo_onto(self, label, wait_s):
+        f = self.find(label)
+        print(f"  {label} feature at ({f['u']:.0f}, {f['v']:.0f}), {f['size_px']:.0f} px")
+        result = self.call("POST", f"/api/target?wait_s={wait_s}", {"u": f["u"], "v": f["v"]}, timeout_s=wait_s + 30)
+        if result["outcome"] != "settled":
+            raise TaskFailed(f"servoing onto the {label} feature ended {result['outcome']} (error {result['error_px']} px)")
+        print(f"  settled in {result['elapsed_s']:.2f} s, error {result['error_px'][0]:+.1f}, {result['error_px'][1]:+.1f} px")
+        self.call("DELETE", "/api/target")
+        return self.state()["setpoint_pa"]["spam"]
+
+    def set_vacuum(self, on):
+        self.call("PUT", "/api/gripper", {"vacuum": on})
+
+    def wait_holding(self, holding, timeout_s):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self.state()["gripper"]["holding"] == holding:
+                return True
+            time.sleep(0.05)
+        return False
+
+
+def parse_triple(text):
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not three comma-separated numbers") from None
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"{text!r} is not three comma-separated numbers")
+    return values
+
+
+def pick_and_place(console, args):
+    objects = console.objects()
+    box = next((o for o in objects.values() if o["kind"] == "box"), None)
+    mat = objects.get(args.place) or next((o for o in objects.values() if o["kind"] == "marker"), None)
+    if box is None or mat is None:
+        raise TaskFailed("the scene needs a box and a place marker")
+    print(f"moving {box['name']} from {fmt(box['position_m'])} to {mat['name']} at {fmt(mat['position_m'])}")
+
+    s = console.state()
+    if s["mode"] in ("estop", "fault"):
+        raise TaskFailed(f"the robot is in {s['mode']}; reset it first")
+    deadline = time.monotonic() + 60.0
+    while console.state()["servo"].get("calibrating") and time.monotonic() < deadline:
+        time.sleep(0.2)  # the console's start-up calibration
+    working_backbone = args.backbone_pa if args.backbone_pa is not None else s["setpoint_pa"]["backbone"]
+    if s["gripper"]["holding"] or s["gripper"]["vacuum"]:
+        console.set_vacuum(False)
+
+    print("1. look down at the table, find the box and the mat, and calibrate there")
+    console.set_pressures(spam_pa=args.look_pa, backbone_pa=working_backbone)
+    console.wait_still()
+    for label in (args.box_color, args.place_color):
+        f = console.find(label)
+        print(f"  {label} feature at ({f['u']:.0f}, {f['v']:.0f}), {f['size_px']:.0f} px")
+    console.call("POST", "/api/calibrate", {"around_pa": args.look_pa}, timeout_s=120)
+
+    print("2. servo onto the place mat, and remember that pose")
+    place_pa = console.servo_onto(args.place_color, args.wait_s)
+    print(f"  place pose: sPAMs at {fmt(place_pa, 0)} Pa")
+
+    print("3. look down again and servo onto the box")
+    console.set_pressures(spam_pa=args.look_pa)
+    console.wait_still()
+    console.servo_onto(args.box_color, args.wait_s)
+    # Seen from close up the box's outline has changed: centre it once more.
+    console.servo_onto(args.box_color, args.wait_s)
+
+    print("4. vacuum on")
+    console.set_vacuum(True)
+    if not console.wait_holding(True, 2.0):
+        console.set_vacuum(False)
+        cup = console.objects().get("cup")
+        where = f" (cup at {fmt(cup['position_m'])}, box top at {fmt(console.objects()[box['name']]['position_m'])})" if cup else ""
+        raise TaskFailed("the cup did not seal on the box" + where)
+    lifted_from = console.objects()[box["name"]]["position_m"]
+
+    print(f"5. lift: backbone to {args.lift_pa:.0f} Pa")
+    console.set_pressures(backbone_pa=args.lift_pa)
+    console.wait_still()
+    lifted = console.objects()[box["name"]]["position_m"]
+    print(f"  the box rose {100 * (lifted[2] - lifted_from[2]):.1f} cm")
+    if lifted[2] - lifted_from[2] < 0.01:
+        raise TaskFailed("raising the backbone did not lift the box")
+
+    print("6. swing to the place pose and release")
+    console.set_pressures(spam_pa=place_pa)
+    console.wait_still()
+    if not console.state()["gripper"]["holding"]:
+        raise TaskFailed("the box was dropped on the way")
+    # The stiffer backbone holds the box a few cm above the mat: let it drop.
+    console.set_vacuum(False)
+    console.wait_holding(False, 2.0)
+    time.sleep(1.0)  # let it fall and come to rest
+
+    print("7. check where the box is, and look down again")
+    console.set_pressures(spam_pa=args.look_pa, backbone_pa=working_backbone)
+    placed = console.objects()[box["name"]]["position_m"]
+    target = mat["position_m"]
+    off = math.hypot(placed[0] - target[0], placed[1] - target[1])
+    # Resting on the mat: its top is one box height above the mat.
+    height = box["position_m"][2] - support_under(objects, box["position_m"])
+    rests = abs(placed[2] - height - target[2]) < 0.005
+    print(f"  the box is at {fmt(placed)}: {100 * off:.1f} cm from the mat's centre, {'resting on' if rests else 'not on'} its surface")
+    if off > args.tolerance_m or not rests:
+        raise TaskFailed(f"the box missed the place marker ({100 * off:.1f} cm off, tolerance {100 * args.tolerance_m:.1f} cm)")
+    return off
+
+
+def support_under(objects, top):
+    """The height of the highest table top below a point (the floor is at 0)."""
+    tops = [o["position_m"][2] for o in objects.values() if o["kind"] == "table" and o["position_m"][2] < top[2]]
+    return max(tops, default=0.0)
+
+
+def fmt(values, digits=3):
+    return "(" + ", ".join(f"{v:.{digits}f}" for v in values) + ")"
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--url", default="http://127.0.0.1:8080", help="the console's address")
+    parser.add_argument("--look-pa", type=parse_triple, default=[12000.0, 1500.0, 1500.0], help="sPAM pressures P1,P2,P3 (Pa) that look down at the table")
+    parser.add_argument("--backbone-pa", type=float, help="working backbone pressure, Pa (default: the current setpoint)")
+    parser.add_argument("--lift-pa", type=float, default=20000.0, help="backbone pressure that lifts the box, Pa")
+    parser.add_argument("--box-color", default="red", help="the box's colour label in /api/features")
+    parser.add_argument("--place-color", default="green", help="the place mat's colour label in /api/features")
+    parser.add_argument("--place", default="place", help="the place marker's name in /api/sim/objects")
+    parser.add_argument("--wait-s", type=float, default=20.0, help="how long one servo move may take, s")
+    parser.add_argument("--tolerance-m", type=float, default=0.04, help="how far from the mat's centre the box may land, m (the default mat is 12 cm wide)")
+    args = parser.parse_args()
+    token = os.environ.get("SOFTARM_TOKEN", "").strip()
+    if not token:
+        print("pick_and_place: set SOFTARM_TOKEN to the console's API token", file=sys.stderr)
+        return 2
+    console = Console(args.url, token)
+    try:
+        console.call("GET", "/api/health")
+    except (urllib.error.URLError, OSError, TaskFailed) as e:
+        print(f"pick_and_place: cannot reach the console at {args.url}: {e}", file=sys.stderr)
+        return 2
+    started = time.monotonic()
+    try:
+        off = pick_and_place(console, args)
+    except TaskFailed as e:
+        print(f"pick_and_place: FAILED: {e}", file=sys.stderr)
+        try:
+            console.call("DELETE", "/api/target")
+        except (TaskFailed, OSError):
+            pass
+        return 1
+    except (urllib.error.URLError, OSError) as e:
+        print(f"pick_and_place: lost the console: {e}", file=sys.stderr)
+        return 2
+    print(f"done in {time.monotonic() - started:.1f} s: the box is on the place marker, {100 * off:.1f} cm from its centre")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
