@@ -110,6 +110,18 @@ class Console:
         self.call("DELETE", "/api/target")
         return self.state()["setpoint_pa"]["spam"]
 
+    def snapshot(self, directory, name):
+        """Saves the tip camera's newest frame as DIRECTORY/NAME.jpg (when a directory is given)."""
+        if not directory:
+            return
+        request = urllib.request.Request(self.url + "/api/camera.jpg")
+        request.add_header("Authorization", "Bearer " + self.token)
+        with urllib.request.urlopen(request, timeout=self.timeout_s) as response:
+            data = response.read()
+        os.makedirs(directory, exist_ok=True)
+        with open(os.path.join(directory, name + ".jpg"), "wb") as f:
+            f.write(data)
+
     def set_vacuum(self, on):
         self.call("PUT", "/api/gripper", {"vacuum": on})
 
@@ -133,6 +145,12 @@ def parse_triple(text):
 
 
 def pick_and_place(console, args):
+    s = console.state()
+    if s["mode"] in ("estop", "fault"):
+        raise TaskFailed(f"the robot is in {s['mode']}; reset it first")
+    deadline = time.monotonic() + 60.0
+    while console.state()["servo"].get("calibrating") and time.monotonic() < deadline:
+        time.sleep(0.2)  # the console's start-up calibration
     objects = console.objects()
     box = next((o for o in objects.values() if o["kind"] == "box"), None)
     mat = objects.get(args.place) or next((o for o in objects.values() if o["kind"] == "marker"), None)
@@ -140,12 +158,6 @@ def pick_and_place(console, args):
         raise TaskFailed("the scene needs a box and a place marker")
     print(f"moving {box['name']} from {fmt(box['position_m'])} to {mat['name']} at {fmt(mat['position_m'])}")
 
-    s = console.state()
-    if s["mode"] in ("estop", "fault"):
-        raise TaskFailed(f"the robot is in {s['mode']}; reset it first")
-    deadline = time.monotonic() + 60.0
-    while console.state()["servo"].get("calibrating") and time.monotonic() < deadline:
-        time.sleep(0.2)  # the console's start-up calibration
     working_backbone = args.backbone_pa if args.backbone_pa is not None else s["setpoint_pa"]["backbone"]
     if s["gripper"]["holding"] or s["gripper"]["vacuum"]:
         console.set_vacuum(False)
@@ -166,10 +178,11 @@ def pick_and_place(console, args):
     console.set_pressures(spam_pa=args.look_pa)
     console.wait_still()
     console.servo_onto(args.box_color, args.wait_s)
-    # Seen from close up the box's outline has changed: centre it once more.
+    # Centre the lid once more, from close up, where the tracker sees it more squarely.
     console.servo_onto(args.box_color, args.wait_s)
 
     print("4. vacuum on")
+    console.snapshot(args.snapshots, "a-contact")
     console.set_vacuum(True)
     if not console.wait_holding(True, 2.0):
         console.set_vacuum(False)
@@ -183,6 +196,7 @@ def pick_and_place(console, args):
     console.wait_still()
     lifted = console.objects()[box["name"]]["position_m"]
     print(f"  the box rose {100 * (lifted[2] - lifted_from[2]):.1f} cm")
+    console.snapshot(args.snapshots, "b-lifted")
     if lifted[2] - lifted_from[2] < 0.01:
         raise TaskFailed("raising the backbone did not lift the box")
 
@@ -195,6 +209,7 @@ def pick_and_place(console, args):
     console.set_vacuum(False)
     console.wait_holding(False, 2.0)
     time.sleep(1.0)  # let it fall and come to rest
+    console.snapshot(args.snapshots, "c-released")
 
     print("7. check where the box is, and look down again")
     console.set_pressures(spam_pa=args.look_pa, backbone_pa=working_backbone)
@@ -231,6 +246,7 @@ def main():
     parser.add_argument("--place", default="place", help="the place marker's name in /api/sim/objects")
     parser.add_argument("--wait-s", type=float, default=20.0, help="how long one servo move may take, s")
     parser.add_argument("--tolerance-m", type=float, default=0.04, help="how far from the mat's centre the box may land, m (the default mat is 12 cm wide)")
+    parser.add_argument("--snapshots", metavar="DIR", help="save the tip camera's view at contact, lift and release (paper Fig. 12 a-c) as JPEGs here")
     args = parser.parse_args()
     token = os.environ.get("SOFTARM_TOKEN", "").strip()
     if not token:
@@ -238,7 +254,7 @@ def main():
         return 2
     console = Console(args.url, token)
     try:
-        console.call("GET", "/api/health")
+        console.call("GET", "/api/state")
     except (urllib.error.URLError, OSError, TaskFailed) as e:
         print(f"pick_and_place: cannot reach the console at {args.url}: {e}", file=sys.stderr)
         return 2

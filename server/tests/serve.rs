@@ -2,9 +2,11 @@
 //! stops cleanly on SIGTERM.
 #![allow(clippy::unwrap_used)]
 
-use std::io::{BufRead, BufReader, Read, Write};
-use std::net::TcpStream;
+mod support;
+
+use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
+use support::request;
 
 #[test]
 fn serves_health_and_the_page_then_stops_on_sigterm() {
@@ -69,45 +71,9 @@ fn serves_health_and_the_page_then_stops_on_sigterm() {
     assert!(status.success(), "exit {status:?}");
 }
 
-fn request(addr: &str, method: &str, path: &str, token: Option<&str>, body: Option<&str>) -> (u16, String) {
-    let mut stream = TcpStream::connect(addr).unwrap();
-    let auth = token.map(|t| format!("Authorization: Bearer {t}\r\n")).unwrap_or_default();
-    let body = body.unwrap_or("");
-    write!(stream, "{method} {path} HTTP/1.1\r\nHost: {addr}\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}", body.len()).unwrap();
-    let mut raw = Vec::new();
-    stream.read_to_end(&mut raw).unwrap();
-    let response = String::from_utf8_lossy(&raw);
-    let status = response.split_whitespace().nth(1).and_then(|s| s.parse().ok()).unwrap_or(0);
-    // Headers stay readable for checks; a binary body arrives lossily.
-    let body = response.split_once("\r\n\r\n").map(|(h, b)| if h.contains("image/jpeg") { format!("{h}\r\n\r\n{b}") } else { b.to_string() }).unwrap_or_default();
-    (status, body)
-}
-
 /// Starts `softarm serve` recording into `dir`; returns the child and its address.
 fn start(dir: &std::path::Path) -> (std::process::Child, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_softarm"))
-        .args(["serve", "--bind", "127.0.0.1:0", "--record", dir.to_str().unwrap()])
-        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-        .env("SOFTARM_TOKEN", "tok")
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut stdout = BufReader::new(child.stdout.take().unwrap());
-    let mut addr = String::new();
-    for _ in 0..3 {
-        let mut line = String::new();
-        stdout.read_line(&mut line).unwrap();
-        if let Some(rest) = line.split("http://").nth(1) {
-            addr = rest.split('/').next().unwrap().to_string();
-            break;
-        }
-    }
-    assert!(!addr.is_empty());
-    // Keep reading, so that the server's last lines do not hit a closed pipe.
-    std::thread::spawn(move || std::io::copy(&mut stdout, &mut std::io::sink()));
-    (child, addr)
+    support::spawn(&["--record", dir.to_str().unwrap()], "tok")
 }
 
 fn wait_for_state(addr: &str) -> serde_json::Value {

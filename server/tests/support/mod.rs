@@ -1,0 +1,76 @@
+//! Shared by the tests that drive `softarm serve` as a child process.
+#![allow(clippy::unwrap_used, dead_code)]
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::TcpStream;
+use std::process::{Child, Command, Stdio};
+
+/// The repository root (the console's working directory: `web/`, `node_modules/`, `examples/`).
+pub const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+
+/// Starts `softarm serve` on the simulator on a free loopback port, with `args` added and the
+/// API token `token`; returns the child and its address (`127.0.0.1:PORT`).
+pub fn spawn(args: &[&str], token: &str) -> (Child, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_softarm"))
+        .args(["serve", "--bind", "127.0.0.1:0"])
+        .args(args)
+        .current_dir(ROOT)
+        .env("SOFTARM_TOKEN", token)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    let mut addr = String::new();
+    for _ in 0..3 {
+        let mut line = String::new();
+        stdout.read_line(&mut line).unwrap();
+        if let Some(rest) = line.split("http://").nth(1) {
+            addr = rest.split('/').next().unwrap().to_string();
+            break;
+        }
+    }
+    assert!(!addr.is_empty(), "softarm serve did not print its address");
+    // Keep reading, so that the server's last lines do not hit a closed pipe.
+    std::thread::spawn(move || std::io::copy(&mut stdout, &mut std::io::sink()));
+    (child, addr)
+}
+
+/// One HTTP/1.1 request; returns the status and the body (with the headers for a JPEG).
+pub fn request(addr: &str, method: &str, path: &str, token: Option<&str>, body: Option<&str>) -> (u16, String) {
+    let mut stream = TcpStream::connect(addr).unwrap();
+    let auth = token.map(|t| format!("Authorization: Bearer {t}\r\n")).unwrap_or_default();
+    let body = body.unwrap_or("");
+    write!(stream, "{method} {path} HTTP/1.1\r\nHost: {addr}\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}", body.len()).unwrap();
+    let mut raw = Vec::new();
+    stream.read_to_end(&mut raw).unwrap();
+    let response = String::from_utf8_lossy(&raw);
+    let status = response.split_whitespace().nth(1).and_then(|s| s.parse().ok()).unwrap_or(0);
+    // Headers stay readable for checks; a binary body arrives lossily.
+    let body = response.split_once("\r\n\r\n").map(|(h, b)| if h.contains("image/jpeg") { format!("{h}\r\n\r\n{b}") } else { b.to_string() }).unwrap_or_default();
+    (status, body)
+}
+
+/// `softarm serve` on the simulator, not recording. Stops (SIGTERM) on drop.
+pub struct Console {
+    pub child: Child,
+    /// `127.0.0.1:PORT`
+    pub addr: String,
+    /// `http://127.0.0.1:PORT`
+    pub url: String,
+}
+
+impl Console {
+    pub fn start(token: &str) -> Self {
+        let (child, addr) = spawn(&["--no-record"], token);
+        Self { child, url: format!("http://{addr}"), addr }
+    }
+}
+
+impl Drop for Console {
+    fn drop(&mut self) {
+        let _ = Command::new("kill").args(["-TERM", &self.child.id().to_string()]).status();
+        let _ = self.child.wait();
+    }
+}
