@@ -8,6 +8,7 @@ use serde_json::{json, Value};
 use std::path::PathBuf;
 use softarm_hardware::rig::{Clock, Pneumatics, ValveCommand};
 use crate::control::stats::Histogram;
+use super::console::{get_json, start_console};
 use std::time::{Duration, Instant};
 
 #[derive(Debug, Args)]
@@ -570,43 +571,6 @@ pub struct ViewersBenchArgs {
     pub json: bool,
 }
 
-/// A console under test: `softarm serve` as a child process, so that its CPU is its own.
-struct Child {
-    child: std::process::Child,
-    addr: String,
-}
-
-impl Drop for Child {
-    fn drop(&mut self) {
-        let _ = std::process::Command::new("kill").args(["-TERM", &self.child.id().to_string()]).status();
-        let _ = self.child.wait();
-    }
-}
-
-fn start_console(config_files: &[PathBuf], token: &str) -> anyhow::Result<Child> {
-    use std::io::BufRead as _;
-    let mut command = std::process::Command::new(std::env::current_exe()?);
-    for c in config_files {
-        command.arg("--config").arg(c);
-    }
-    let mut child = command
-        .args(["serve", "--bind", "127.0.0.1:0", "--no-record"])
-        .env("SOFTARM_TOKEN", token)
-        .env("RUST_LOG", "warn")
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()?;
-    let stdout = child.stdout.take().ok_or_else(|| anyhow::anyhow!("no stdout"))?;
-    let mut lines = std::io::BufReader::new(stdout).lines();
-    let addr = loop {
-        let line = lines.next().ok_or_else(|| anyhow::anyhow!("the console exited before printing its URL"))??;
-        if let Some(rest) = line.split("http://").nth(1) {
-            break rest.split('/').next().unwrap_or_default().to_string();
-        }
-    };
-    Ok(Child { child, addr })
-}
-
 /// CPU seconds (user + system) the process has used, from /proc.
 fn cpu_seconds(pid: u32) -> anyhow::Result<f64> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat"))?;
@@ -619,13 +583,7 @@ fn cpu_seconds(pid: u32) -> anyhow::Result<f64> {
 }
 
 fn diagnostics(addr: &str, token: &str) -> anyhow::Result<Value> {
-    use std::io::{Read as _, Write as _};
-    let mut stream = std::net::TcpStream::connect(addr)?;
-    write!(stream, "GET /api/diagnostics HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {token}\r\nConnection: close\r\n\r\n")?;
-    let mut raw = String::new();
-    stream.read_to_string(&mut raw)?;
-    let body = raw.split_once("\r\n\r\n").map(|(_, b)| b).unwrap_or_default();
-    Ok(serde_json::from_str(body.trim())?)
+    get_json(addr, "/api/diagnostics", token)
 }
 
 /// One measured run with `viewers` websocket viewers: the console's CPU, its diagnostics, and

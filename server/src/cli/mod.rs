@@ -3,6 +3,7 @@
 //! Every mistake in the arguments ends with one human line on stderr and a non-zero exit.
 
 mod bench;
+mod console;
 mod doctor;
 mod model;
 mod plot;

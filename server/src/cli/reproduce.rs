@@ -4,6 +4,7 @@
 use super::plot;
 use crate::servo::experiment::step_response;
 use anyhow::{bail, Context};
+use opencv::prelude::*;
 use serde_json::json;
 use softarm_hardware::model::{workspace, RobotModel, SpamGeometry};
 use std::io::Write as _;
@@ -46,7 +47,8 @@ pub fn run(config_files: &[PathBuf], args: &ReproduceArgs) -> anyhow::Result<()>
             (json!({"figure": "fig10", "samples": 2000, "tip_min_m": ws.tip_min_m, "tip_max_m": ws.tip_max_m, "max_bend_rad": ws.max_bend_rad}), vec![file])
         }
         Figure::Fig11 => fig11(&config, &args.out)?,
-        Figure::Fig8 | Figure::Fig12 => bail!("{:?} is not reproduced yet (fig6, fig10 and fig11 are)", args.figure),
+        Figure::Fig12 => fig12(config_files, &args.out)?,
+        Figure::Fig8 => bail!("fig8 is not reproduced yet (fig6, fig10, fig11 and fig12 are)"),
     };
     let path = args.out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n").with_context(|| format!("cannot write {}", path.display()))?;
@@ -86,4 +88,56 @@ fn fig11(config: &crate::config::Config, dir: &Path) -> anyhow::Result<(serde_js
     let trace = dir.join("fig11_traces.json");
     std::fs::write(&trace, serde_json::to_string(&json!({"servo": exp.servo, "optimum": exp.optimum}))?).with_context(|| format!("cannot write {}", trace.display()))?;
     Ok((summary, files.into_iter().chain(std::iter::once(trace)).collect()))
+}
+
+/// Fig. 12, pick and place: runs `examples/pick_and_place.py` (REST only, as a user would)
+/// against a console on the simulator, saving the tip camera's view at contact, lift and
+/// release, and checks where the box ended from `/api/sim/objects`.
+fn fig12(config_files: &[PathBuf], out: &Path) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
+    let script = Path::new("examples/pick_and_place.py");
+    if !script.exists() {
+        bail!("{} not found: run this from the repository root", script.display());
+    }
+    let token = "reproduce-fig12";
+    let console = super::console::start_console(config_files, token)?;
+    let started = std::time::Instant::now();
+    let status = std::process::Command::new("python3")
+        .arg(script)
+        .args(["--url", &format!("http://{}", console.addr), "--snapshots"])
+        .arg(out)
+        .env("SOFTARM_TOKEN", token)
+        .status()
+        .context("cannot run python3")?;
+    if !status.success() {
+        bail!("the pick and place failed ({status})");
+    }
+    let seconds = started.elapsed().as_secs_f64();
+    let objects = super::console::get_json(&console.addr, "/api/sim/objects", token)?;
+    let find = |kind: &str| objects.as_array().and_then(|a| a.iter().find(|o| o["kind"] == kind)).map(|o| o["position_m"].clone());
+    let (Some(placed), Some(mat)) = (find("box"), find("marker")) else { bail!("the scene has no box or no place marker") };
+    let xy = |v: &serde_json::Value, i: usize| v[i].as_f64().unwrap_or(f64::NAN);
+    let off = (xy(&placed, 0) - xy(&mat, 0)).hypot(xy(&placed, 1) - xy(&mat, 1));
+    let mut files: Vec<PathBuf> = ["a-contact", "b-lifted", "c-released"].iter().map(|n| out.join(format!("{n}.jpg"))).collect();
+    files.push(side_by_side(&files, &out.join("fig12.jpg"))?);
+    Ok((json!({"figure": "fig12", "seconds": seconds, "box_top_m": placed, "place_m": mat, "off_center_m": off}), files))
+}
+
+/// The images side by side, in one JPEG (OpenCV).
+fn side_by_side(images: &[PathBuf], path: &Path) -> anyhow::Result<PathBuf> {
+    use opencv::core::{Mat, Vector};
+    let mut row = Vector::<Mat>::new();
+    for image in images {
+        let m = opencv::imgcodecs::imread(image, opencv::imgcodecs::IMREAD_COLOR)?;
+        if m.empty() {
+            bail!("cannot read {}", image.display());
+        }
+        row.push(m);
+    }
+    let mut joined = Mat::default();
+    opencv::core::hconcat(&row, &mut joined)?;
+    let params = Vector::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, 85]);
+    if !opencv::imgcodecs::imwrite(path, &joined, &params)? {
+        bail!("cannot write {}", path.display());
+    }
+    Ok(path.to_path_buf())
 }
