@@ -13,6 +13,8 @@ const ctx = canvas.getContext("2d");
 const SPAM_COLORS = ["#e4572e", "#29b6f6", "#f3c623"];
 const CHAMBERS = ["backbone", "sPAM 1", "sPAM 2", "sPAM 3"];
 const HISTORY_S = 20;
+// Above this sPAM setpoint (Pa) the Calibrate button calibrates around the current pose.
+const BENT_PA = 3000;
 
 // What the page knows, newest first.
 const view = {
@@ -382,8 +384,11 @@ document.addEventListener("keydown", (ev) => {
 $("reset").addEventListener("click", () => api("POST", "/reset").then(() => say("reset: latches released")).catch((e) => say(e.message, "error")));
 $("clear").addEventListener("click", () => send({ type: "clear_target" }));
 $("calibrate").addEventListener("click", () => {
-  say("calibrating the image Jacobian…");
-  api("POST", "/calibrate").then((r) => say(`calibrated: J = ${JSON.stringify(r.jacobian_px_per_pa.map((row) => row.map((v) => v.toFixed(4))))} px/Pa`)).catch((e) => say(e.message, "error"));
+  // Far from straight the zero-pressure J is wrong: calibrate around the pose the arm holds.
+  const spam = view.state ? view.state.setpoint_pa.spam : [0, 0, 0];
+  const bent = Math.max(...spam) > BENT_PA;
+  say(bent ? `calibrating the image Jacobian around ${spam.map((p) => (p / 1000).toFixed(1)).join(", ")} kPa…` : "calibrating the image Jacobian at zero pressure…");
+  api("POST", "/calibrate", bent ? { around_pa: spam } : undefined).then((r) => say(`calibrated: J = ${JSON.stringify(r.jacobian_px_per_pa.map((row) => row.map((v) => v.toFixed(4))))} px/Pa`)).catch((e) => say(e.message, "error"));
 });
 $("vacuum").addEventListener("change", (ev) => send({ type: "gripper", vacuum: ev.target.checked }));
 $("show-jacobian").addEventListener("change", draw);
