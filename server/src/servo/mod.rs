@@ -343,6 +343,27 @@ mod tests {
     }
 
     #[test]
+    fn the_gain_backs_off_when_a_delay_makes_the_loop_overshoot() {
+        // Full gain on a plant whose image answers three frames late: z^4 - z^3 + 1 has roots
+        // outside the unit circle, so a fixed gain of 1 oscillates ever wider.
+        let c = ServoConfig { gain_at_zero: 1.0, gain_at_infinity: 1.0, max_step_pa: 1e9, broyden_rate: 0.0, ..cfg() };
+        let j = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
+        let mut law = ServoLaw::new(ImageJacobian(j), [320.0, 240.0], [5000.0; 3], 25_000.0);
+        let start = Vector2::new(380.0, 200.0);
+        let mut applied = std::collections::VecDeque::from(vec![Vector3::from([5000.0; 3]); 3]);
+        let mut last = f64::INFINITY;
+        for _ in 0..400 {
+            let p = applied.pop_front().unwrap();
+            let s = start + j * p;
+            last = (s - Vector2::new(320.0, 240.0)).norm();
+            law.step(&c, Some([s[0], s[1]]), None);
+            applied.push_back(Vector3::from(law.pressures_pa()));
+        }
+        assert!(last < 0.5, "it converged: {last} px left");
+        assert!(law.gain_scale < 1.0 && law.gain_scale >= MIN_GAIN_SCALE);
+    }
+
+    #[test]
     fn adaptive_gain_falls_from_zero_to_infinity() {
         let c = cfg();
         assert!((c.gain(0.0) - 0.6).abs() < 1e-12);
