@@ -26,6 +26,13 @@ pub struct ReproduceArgs {
     /// Directory for the plots and summary.json.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
+    /// fig11: the wall target to settle on before the step (red, blue, yellow, orange, green).
+    #[arg(long, default_value = "red")]
+    pub target: String,
+    /// fig11: once settled, calibrate J around that pose before the step (what
+    /// `POST /api/calibrate {"around_pa"}` does), instead of keeping the zero-pressure J.
+    #[arg(long)]
+    pub calibrate_at_pose: bool,
 }
 
 pub fn run(config_files: &[PathBuf], args: &ReproduceArgs) -> anyhow::Result<()> {
@@ -46,7 +53,7 @@ pub fn run(config_files: &[PathBuf], args: &ReproduceArgs) -> anyhow::Result<()>
             plot::workspace(&ws, backbone, None, &file)?;
             (json!({"figure": "fig10", "samples": 2000, "tip_min_m": ws.tip_min_m, "tip_max_m": ws.tip_max_m, "max_bend_rad": ws.max_bend_rad}), vec![file])
         }
-        Figure::Fig11 => fig11(&config, &args.out)?,
+        Figure::Fig11 => fig11(&config, &args.target, args.calibrate_at_pose, &args.out)?,
         Figure::Fig12 => fig12(config_files, &args.out)?,
         Figure::Fig8 => bail!("fig8 is not reproduced yet (fig6, fig10, fig11 and fig12 are)"),
     };
@@ -61,9 +68,12 @@ pub fn run(config_files: &[PathBuf], args: &ReproduceArgs) -> anyhow::Result<()>
 }
 
 /// The step-response experiment: the servo against the flow-limited optimum.
-fn fig11(config: &crate::config::Config, dir: &Path) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
+fn fig11(config: &crate::config::Config, target: &str, calibrate_at_pose: bool, dir: &Path) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
+    if config.sim.scene.targets.iter().all(|t| t.name != target) {
+        bail!("--target {target:?} is not a target of the scene");
+    }
     let offset = [40.0, 30.0];
-    let exp = step_response(config, "red", offset, 4.0)?;
+    let exp = step_response(config, target, offset, 4.0, calibrate_at_pose)?;
     let step = exp.step_px();
     let figures = |t: &crate::servo::experiment::StepTrace| json!({"rise_time_s": t.rise_s(step, 0.1), "settling_time_s": t.settle_s(step, 0.05)});
     let (servo, optimum) = (figures(&exp.servo), figures(&exp.optimum));
@@ -74,6 +84,7 @@ fn fig11(config: &crate::config::Config, dir: &Path) -> anyhow::Result<(serde_js
     let summary = json!({
         "figure": "fig11",
         "target": exp.target,
+        "jacobian": if calibrate_at_pose { "calibrated around the settled pose" } else { "zero-pressure calibration (the paper's)" },
         "step_px": step,
         "offset_px": exp.offset_px,
         "criterion": "rise: error below 10 % of the step; settling: below 5 % and staying there (the paper's)",

@@ -4,7 +4,7 @@
 //! servo's final pressures at once, from the same starting state (the lockstep run is
 //! deterministic, so both runs replay an identical prefix).
 
-use super::calibrate::{calibrate, CalibrationRig as _};
+use super::calibrate::{calibrate, calibrate_at, CalibrationRig as _};
 use super::lockstep::LockstepRobot;
 use super::session::ServoSession;
 use super::{ImageJacobian, ServoState};
@@ -61,8 +61,9 @@ impl StepExperiment {
     }
 }
 
-/// The shared prefix: inflate the backbone, calibrate J, servo `target` to the centre and hold.
-fn prefix(config: &Config, target: &str) -> anyhow::Result<(LockstepRobot, ImageJacobian, ServoSession)> {
+/// The shared prefix: inflate the backbone, calibrate J, servo `target` to the centre and hold;
+/// with `calibrate_at_pose`, then calibrate J around that pose and track the target afresh.
+fn prefix(config: &Config, target: &str, calibrate_at_pose: bool) -> anyhow::Result<(LockstepRobot, ImageJacobian, ServoSession)> {
     let mut r = LockstepRobot::new(config)?;
     r.set(r.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
     r.wait_s(7.0);
@@ -75,17 +76,25 @@ fn prefix(config: &Config, target: &str) -> anyhow::Result<(LockstepRobot, Image
     }
     // Hold a second so that the step starts from rest.
     r.run_session(&mut session, 1.0, |_, _| {})?;
-    Ok((r, j, session))
+    if !calibrate_at_pose {
+        return Ok((r, j, session));
+    }
+    let local = calibrate_at(&mut r, &config.servo, session.pressures_pa())?;
+    let [u, v] = r.pixel_of(target).ok_or_else(|| anyhow::anyhow!("{target} left the view while calibrating"))?;
+    let mut session = r.session(local, u, v, config.servo.tracker)?;
+    r.run_session(&mut session, 2.0, |_, _| {})?;
+    Ok((r, local, session))
 }
 
-/// Runs the experiment: a step of `offset_px` on `target`, observed for `window_s`.
-pub fn step_response(config: &Config, target: &str, offset_px: [f64; 2], window_s: f64) -> anyhow::Result<StepExperiment> {
+/// Runs the experiment: a step of `offset_px` on `target`, observed for `window_s`, with the
+/// zero-pressure J or (`calibrate_at_pose`) one calibrated around the settled pose.
+pub fn step_response(config: &Config, target: &str, offset_px: [f64; 2], window_s: f64, calibrate_at_pose: bool) -> anyhow::Result<StepExperiment> {
     let center = [320.0, 240.0];
     let desired = [center[0] + offset_px[0], center[1] + offset_px[1]];
     let cfg = config.servo.clone();
 
     // The servo: move the desired point and let the law bring the feature there.
-    let (mut r, j, mut session) = prefix(config, target)?;
+    let (mut r, j, mut session) = prefix(config, target, calibrate_at_pose)?;
     session.set_desired(desired);
     let backbone = r.shared.setpoints.load().0.backbone_pa;
     let t0 = r.clock_now();
@@ -108,7 +117,7 @@ pub fn step_response(config: &Config, target: &str, offset_px: [f64; 2], window_
     let final_pa: [f64; 3] = std::array::from_fn(|i| tail.iter().map(|p| p[i]).sum::<f64>() / tail.len().max(1) as f64);
 
     // The optimum: the same start, the final pressures commanded at once.
-    let (mut r, _, mut session) = prefix(config, target)?;
+    let (mut r, _, mut session) = prefix(config, target, calibrate_at_pose)?;
     r.set(backbone, final_pa, Source::Manual);
     let t0 = r.clock_now();
     let mut optimum = StepTrace::default();

@@ -155,9 +155,11 @@ pub struct ServoLaw {
     frame_period_s: f64,
     /// The pressure loop's deadband: a chamber may settle this far from its setpoint.
     deadband_pa: f64,
-    /// Shrinks each time the error reverses: the loop overshot, so it is faster than this pose
-    /// allows (the image Jacobian and the arm's dynamics change from pose to pose).
+    /// Shrinks each time the error crosses the desired point: the loop overshot, so it is
+    /// faster than this pose allows (the image Jacobian and the arm's dynamics change from pose
+    /// to pose).
     gain_scale: f64,
+    /// The error when the servo started or last crossed over.
     last_error: Option<Vector2<f64>>,
 }
 
@@ -230,12 +232,18 @@ impl ServoLaw {
         }
 
         let band = (cfg.settle_fraction * e0).max(cfg.settle_floor_px);
-        if let Some(prev) = self.last_error {
-            if norm > band && e.dot(&prev) < -0.25 * norm * prev.norm() {
-                self.gain_scale = (self.gain_scale * OVERSHOOT_GAIN_FACTOR).max(MIN_GAIN_SCALE);
+        // Overshoot: the error has crossed to the other side of the desired point from where it
+        // was when last checked (the start, or the last crossing).
+        if norm > band {
+            match self.last_error {
+                Some(reference) if e.dot(&reference) < 0.0 => {
+                    self.gain_scale = (self.gain_scale * OVERSHOOT_GAIN_FACTOR).max(MIN_GAIN_SCALE);
+                    self.last_error = Some(e);
+                }
+                None => self.last_error = Some(e),
+                Some(_) => {}
             }
         }
-        self.last_error = Some(e);
         let settled_now = norm <= band;
         self.settled_frames = if settled_now { self.settled_frames + 1 } else { 0 };
         let state = if self.settled_frames >= cfg.settle_frames { ServoState::Settled } else { ServoState::Tracking };

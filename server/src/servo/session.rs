@@ -59,6 +59,11 @@ impl ServoSession {
         self.law.jacobian
     }
 
+    /// The sPAM pressures the law last commanded.
+    pub fn pressures_pa(&self) -> [f64; 3] {
+        self.law.pressures_pa()
+    }
+
     pub fn broyden_updates(&self) -> u32 {
         self.law.broyden_updates
     }
