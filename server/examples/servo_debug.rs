@@ -1,30 +1,62 @@
-//! Developer tool: calibrates and servos one target (default red) in lockstep, printing every
-//! few frames. `cargo run --release -p softarm-server --example servo_debug -- green`
+//! Developer tool: servos one target in lockstep, printing every few frames.
+//!
+//! `cargo run --release -p softarm-server --example servo_debug -- red` calibrates at zero
+//! pressure and servos the wall target `red` from straight. With a look pose, as the
+//! pick-and-place script does, it looks there, calibrates around it and servos the colour blob:
+//! `... --example servo_debug -- red 12000,1500,1500 [extra-config.toml]`.
 use softarm_server::control::Source;
-use softarm_server::servo::calibrate::{calibrate, CalibrationRig};
+use softarm_server::servo::calibrate::{calibrate, calibrate_at, CalibrationRig};
 use softarm_server::servo::lockstep::LockstepRobot;
 use softarm_server::vision::tracker::TrackerKind;
 fn main() {
     let name = std::env::args().nth(1).unwrap_or_else(|| "red".into());
-    let extra: Vec<std::path::PathBuf> = std::env::args().nth(2).into_iter().map(Into::into).collect();
+    let pose: Option<[f64; 3]> = std::env::args().nth(2).filter(|a| a.contains(',')).map(|a| softarm_server::cli::parse_floats::<3>(&a).unwrap());
+    let extra: Vec<std::path::PathBuf> = std::env::args().skip(2).filter(|a| a.ends_with(".toml")).map(Into::into).collect();
     let config = softarm_server::config::load(&extra).unwrap();
     let mut r = LockstepRobot::new(&config).unwrap();
     r.set(r.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
     r.wait_s(7.0);
     let cfg = r.config.servo.clone();
-    let j = calibrate(&mut r, &cfg).unwrap();
-    // As the tests do: servo from a fresh robot, straight after the backbone is up.
-    let mut r = LockstepRobot::new(&config).unwrap();
-    r.set(r.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
-    r.wait_s(7.0);
-    println!("J = {:?}", j.rows());
-    let [u, v] = r.pixel_of(&name).unwrap();
-    let mut n = 0;
-    let run = r.servo(j, u, v, TrackerKind::Template, 8.0, |rb, s| {
-        n += 1;
-        if n % 5 == 0 {
-            println!("t {:.2} e {:?} p {:.0?} meas {:.0?} truth {:?} {:?}", rb.clock_now(), s.step.error_px.map(|x| x.round()), s.step.pressures_pa, rb.spam_pa(), rb.pixel_of(&name).map(|p| p.map(|x| x.round())), s.step.state);
+    let (j, [u, v]) = match pose {
+        None => {
+            let j = calibrate(&mut r, &cfg).unwrap();
+            // As the tests do: servo from a fresh robot, straight after the backbone is up.
+            r = LockstepRobot::new(&config).unwrap();
+            r.set(r.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
+            r.wait_s(7.0);
+            (j, r.pixel_of(&name).unwrap())
         }
-    }).unwrap();
+        Some(look) => {
+            if std::env::var("PROBE").is_ok() {
+                for i in 0..4 {
+                    let mut p = look;
+                    if i < 3 {
+                        p[i] += cfg.calibration_step_pa;
+                    }
+                    r.set_spam_pa(p);
+                    r.wait_s(std::env::var("PROBE").ok().and_then(|v| v.parse().ok()).unwrap_or(2.0));
+                    println!("  measured {:.0?}", r.spam_pa());
+                    let blobs = softarm_server::vision::features::detect(&r.frame, 20).unwrap();
+                    let b = blobs.iter().filter(|b| b.label == name).max_by(|a, b| a.size_px.total_cmp(&b.size_px));
+                    println!("at {p:?}: {name} blob {:?}", b.map(|b| (b.u.round(), b.v.round(), b.size_px.round())));
+                }
+            }
+            let j = calibrate_at(&mut r, &cfg, look).unwrap();
+            r.wait_s(1.0);
+            let blobs = softarm_server::vision::features::detect(&r.frame, 20).unwrap();
+            let b = blobs.iter().filter(|b| b.label == name).max_by(|a, b| a.size_px.total_cmp(&b.size_px)).expect("no blob of that colour");
+            (j, [b.u, b.v])
+        }
+    };
+    println!("J = {:?}, feature at ({u:.0}, {v:.0})", j.rows());
+    let mut n = 0;
+    let run = r
+        .servo(j, u, v, TrackerKind::Template, 20.0, |rb, s| {
+            n += 1;
+            if n % std::env::var("EVERY").ok().and_then(|v| v.parse().ok()).unwrap_or(3) == 0 {
+                println!("t {:.2} e {:?} p {:.0?} meas {:.0?} {:?}", rb.clock_now(), s.step.error_px.map(|x| x.round()), s.step.pressures_pa, rb.spam_pa(), s.step.state);
+            }
+        })
+        .unwrap();
     println!("{run:?}");
 }

@@ -51,7 +51,7 @@ fn calibration_recovers_the_models_jacobian() {
         let pose = TipPose::new(base, e.bend, e.length_m);
         let px = lens.project_world(&pose, target).unwrap();
         let model_col = [(px[0] - 320.0) / dp, (px[1] - 240.0) / dp];
-        let cal_col = [j.0[(0, i)], j.0[(1, i)]];
+        let cal_col = [j.px_per_pa[(0, i)], j.px_per_pa[(1, i)]];
         let dot = model_col[0] * cal_col[0] + model_col[1] * cal_col[1];
         let (nm, nc) = (model_col[0].hypot(model_col[1]), cal_col[0].hypot(cal_col[1]));
         assert!(dot / (nm * nc) > 0.95, "sPAM {}: direction {cal_col:?} vs model {model_col:?}", i + 1);

@@ -461,24 +461,26 @@ struct CalibrateBody {
     around_pa: Option<[f64; 3]>,
 }
 
-#[utoipa::path(post, path = "/api/calibrate", tag = "servo", security(("bearer" = [])), request_body(content = Option<CalibrateBody>, description = "optional; no body calibrates at zero pressure"), responses((status = 400, description = "bad JSON", body = ErrorBody), (status = 422, description = "unknown field or pressures out of range", body = ErrorBody), (status = 200, description = "{jacobian_px_per_pa: [[f,f,f],[f,f,f]]}", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "halted, or the calibration failed", body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/calibrate", tag = "servo", security(("bearer" = [])), request_body(content = Option<CalibrateBody>, description = "optional; no body calibrates at the servo's rest pose (straight, every sPAM at servo.min_pressure_pa; the paper's zero pressure when that is 0)"), responses((status = 400, description = "bad JSON", body = ErrorBody), (status = 422, description = "unknown field or pressures out of range", body = ErrorBody), (status = 200, description = "{jacobian_px_per_pa: [[f,f,f],[f,f,f]]}", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "halted, or the calibration failed", body = ErrorBody)))]
 async fn post_calibrate(State(app): State<AppState>, body: axum::body::Bytes) -> Result<Json<Value>, ApiError> {
-    // No body: the paper's zero-pressure calibration. `{"around_pa": [f,f,f]}` calibrates around
-    // other sPAM pressures, for servoing far from straight.
+    // No body: the calibration at the servo's rest pose (the paper's zero pressure when
+    // servo.min_pressure_pa is 0). `{"around_pa": [f,f,f]}` calibrates around other sPAM
+    // pressures, for servoing far from straight.
     let around_pa = if body.iter().all(u8::is_ascii_whitespace) {
-        [0.0; 3]
+        None
     } else {
         let parsed: CalibrateBody = serde_json::from_slice(&body).map_err(|e| {
             let code = if e.is_syntax() || e.is_eof() { "bad_json" } else { "invalid_body" };
             let status = if code == "bad_json" { StatusCode::BAD_REQUEST } else { StatusCode::UNPROCESSABLE_ENTITY };
             ApiError::new(status, code, e.to_string())
         })?;
-        let around = parsed.around_pa.unwrap_or([0.0; 3]);
-        for (i, p) in around.iter().enumerate() {
-            // Room for the perturbation on top.
-            check_limit(&format!("around_pa[{i}]"), *p, app.max_spam_pa - app.servo_calibration_step_pa)?;
+        if let Some(around) = parsed.around_pa {
+            for (i, p) in around.iter().enumerate() {
+                // Room for the perturbation on top.
+                check_limit(&format!("around_pa[{i}]"), *p, app.max_spam_pa - app.servo_calibration_step_pa)?;
+            }
         }
-        around
+        parsed.around_pa
     };
     if matches!(app.shared.state.load().map(|s| s.mode), Some(Mode::Estop | Mode::Fault)) {
         return Err(ApiError::new(StatusCode::CONFLICT, "halted", "the robot is e-stopped or faulted: POST /api/reset first"));

@@ -108,6 +108,7 @@ impl Robot {
             events: Some(events.clone()),
             calibrate_at_start: config.servo.calibrate_at_start && jacobian.is_none(),
             jacobian,
+            arm: model.params_at(model.nominal_backbone_pa()).ok(),
         })?;
         Ok(Self { model, shared, camera: camera_shared, servo, inputs, events, recorder, control_thread, camera_thread, servo_thread })
     }

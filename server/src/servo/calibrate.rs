@@ -1,6 +1,12 @@
-//! Zero-pressure image-Jacobian calibration (paper Eq. 19): perturb each sPAM in turn and
-//! measure how the image moves: a salient feature tracked through the move, or, with none in
-//! view, whole-image phase correlation, which needs no target.
+//! Image-Jacobian calibration (paper Eq. 19): perturb each sPAM in turn and measure how the
+//! image moves: a salient feature tracked through the move, or, with none in view, whole-image
+//! phase correlation, which needs no target.
+//!
+//! The paper calibrates at zero pressure, where its servo keeps the smallest sPAM. This servo
+//! keeps it at `servo.min_pressure_pa` (a flat film tube must fill before it pulls), so the
+//! default calibration is around that rest pose: the straight arm with every sPAM at the floor.
+//! With `min_pressure_pa = 0` it is the paper's. The two differ by a factor of 1.4 in the
+//! simulator, because a little pressure already stiffens every sPAM.
 
 use super::{ImageJacobian, ServoConfig};
 use crate::vision::tracker::{frame_to_mat, gray};
@@ -9,11 +15,44 @@ use opencv::core::{Mat, Rect, Size};
 use opencv::prelude::*;
 use softarm_hardware::rig::Frame;
 
-/// What calibration needs from the robot: set sPAM pressures, let time pass, see a frame.
+/// What calibration needs from the robot: set sPAM pressures, read them back, let time pass,
+/// see a frame.
 pub trait CalibrationRig {
     fn set_spam_pa(&mut self, pressures: [f64; 3]);
+    /// The measured sPAM pressures.
+    fn measured_spam_pa(&mut self) -> [f64; 3];
     fn wait_s(&mut self, seconds: f64);
     fn frame(&mut self) -> anyhow::Result<Frame>;
+}
+
+/// A chamber counts as there within this much of its setpoint.
+pub const REACHED_TOLERANCE_PA: f64 = 300.0;
+/// The longest wait for the chambers to get there. Venting to zero gauge is slow (the flow
+/// falls with the pressure difference), so a calibration from zero may give up waiting.
+pub const REACH_TIMEOUT_S: f64 = 8.0;
+
+/// Waits until every sPAM is within [`REACHED_TOLERANCE_PA`] of `target` (at most
+/// [`REACH_TIMEOUT_S`]); true when they got there.
+pub fn wait_reached(rig: &mut impl CalibrationRig, target: [f64; 3]) -> bool {
+    const POLL_S: f64 = 0.05;
+    let mut waited = 0.0;
+    loop {
+        let m = rig.measured_spam_pa();
+        if m.iter().zip(target).all(|(m, t)| (m - t).abs() <= REACHED_TOLERANCE_PA) {
+            return true;
+        }
+        if waited >= REACH_TIMEOUT_S {
+            return false;
+        }
+        rig.wait_s(POLL_S);
+        waited += POLL_S;
+    }
+}
+
+/// The pose the servo rests at and the default calibration is made around: straight, every
+/// sPAM at `min_pressure_pa`.
+pub fn rest_pose(cfg: &ServoConfig) -> [f64; 3] {
+    [cfg.min_pressure_pa; 3]
 }
 
 /// The central crop of a frame as float grey, for phase correlation.
@@ -36,60 +75,77 @@ pub fn image_shift(a: &Frame, b: &Frame) -> anyhow::Result<[f64; 2]> {
     Ok([shift.x, shift.y])
 }
 
-/// How far a feature moved between two frames: tracked (template matching, following it frame
-/// by frame while the arm moves) when there is a salient feature of moderate size within the
-/// central part of the image (the one nearest the centre), else by
+/// How far the image moved from `rest` once the arm has come to rest at `target` (the
+/// chambers there, then `settle_s`). Measured by tracking (template matching, frame by frame
+/// while the arm moves) when there is a salient feature of moderate size within the central
+/// part of the image (the one nearest the centre) and it is still tracked at the end; else by
 /// whole-image phase correlation, which needs no target but can alias on periodic texture.
-fn feature_shift(rig: &mut impl CalibrationRig, rest: &Frame, settle_s: f64) -> anyhow::Result<[f64; 2]> {
+fn feature_shift(rig: &mut impl CalibrationRig, rest: &Frame, target: [f64; 3], settle_s: f64) -> anyhow::Result<[f64; 2]> {
     let (cx, cy) = (0.5 * f64::from(rest.width), 0.5 * f64::from(rest.height));
     let blobs = crate::vision::features::detect(rest, 30)?;
     let near = blobs.iter().filter(|b| (b.u - cx).hypot(b.v - cy) < 0.8 * cy && b.size_px < 0.5 * cy).min_by(|a, b| (a.u - cx).hypot(a.v - cy).total_cmp(&(b.u - cx).hypot(b.v - cy)));
-    if let Some(b) = near {
-        let size = ((b.size_px * 1.8) as i32).clamp(24, 96);
-        let mut tracker = crate::vision::tracker::FeatureTracker::start(crate::vision::tracker::TrackerKind::Template, rest, b.u, b.v, size)?;
-        let start = tracker.update(rest)?.map(|t| t.center);
-        let frames = (settle_s * 30.0).ceil() as usize;
-        let mut last = start;
-        for _ in 0..frames {
-            let f = rig.frame()?;
-            if let Some(t) = tracker.update(&f)? {
-                last = Some(t.center);
-            }
+    let mut tracker = match near {
+        Some(b) => {
+            let size = ((b.size_px * 1.8) as i32).clamp(24, 96);
+            let mut t = crate::vision::tracker::FeatureTracker::start(crate::vision::tracker::TrackerKind::Template, rest, b.u, b.v, size)?;
+            t.update(rest)?.map(|start| (t, start.center))
         }
-        if let (Some(a), Some(b)) = (start, last) {
-            return Ok([b[0] - a[0], b[1] - a[1]]);
+        None => None,
+    };
+    // Follow the feature until the chambers are there, then for `settle_s` more.
+    let frame_s = 1.0 / 30.0;
+    let (mut waited, mut reached_at) = (0.0, None::<f64>);
+    let mut last;
+    let mut tracked = tracker.as_ref().map(|(_, start)| *start);
+    loop {
+        last = rig.frame()?;
+        waited += frame_s;
+        if let Some((t, _)) = tracker.as_mut() {
+            tracked = t.update(&last)?.map(|t| t.center);
+        }
+        if reached_at.is_none() && (waited >= REACH_TIMEOUT_S || rig.measured_spam_pa().iter().zip(target).all(|(m, t)| (m - t).abs() <= REACHED_TOLERANCE_PA)) {
+            reached_at = Some(waited);
+        }
+        if reached_at.is_some_and(|r| waited - r >= settle_s) {
+            break;
         }
     }
-    rig.wait_s(0.0);
-    let moved = rig.frame()?;
-    image_shift(rest, &moved)
+    if let (Some((_, a)), Some(b)) = (tracker, tracked) {
+        return Ok([b[0] - a[0], b[1] - a[1]]);
+    }
+    image_shift(rest, &last)
 }
 
-/// Runs the calibration from zero pressure (paper Eq. 19) and returns J (px/Pa). Leaves the
-/// sPAMs at zero.
+/// Runs the calibration around the servo's rest pose ([`rest_pose`]; the paper's zero pressure
+/// when `min_pressure_pa` is 0) and returns J (px/Pa). Leaves the sPAMs there.
 pub fn calibrate(rig: &mut impl CalibrationRig, cfg: &ServoConfig) -> anyhow::Result<ImageJacobian> {
-    calibrate_at(rig, cfg, [0.0; 3])
+    calibrate_at(rig, cfg, rest_pose(cfg))
 }
 
 /// The same calibration around other sPAM pressures: far from straight, J differs much from
-/// its zero-pressure value. Leaves the sPAMs at `base_pa`.
+/// its value at the rest pose. Leaves the sPAMs at `base_pa`.
+///
+/// Each measurement starts from rest: the chambers back at `base_pa` and then
+/// `calibration_settle_s` for the arm. A move measured while the arm still swings back from the
+/// last one, or still travels to the base pose, gave columns off by a factor of 1.4 and more.
 pub fn calibrate_at(rig: &mut impl CalibrationRig, cfg: &ServoConfig, base_pa: [f64; 3]) -> anyhow::Result<ImageJacobian> {
     let dp = cfg.calibration_step_pa;
-    rig.set_spam_pa(base_pa);
-    rig.wait_s(cfg.calibration_settle_s);
     let mut j = Matrix2x3::zeros();
     for i in 0..3 {
+        rig.set_spam_pa(base_pa);
+        wait_reached(rig, base_pa);
+        rig.wait_s(cfg.calibration_settle_s);
         let rest = rig.frame()?;
         let mut p = base_pa;
         p[i] += dp;
         rig.set_spam_pa(p);
-        let shift = feature_shift(rig, &rest, cfg.calibration_settle_s)?;
+        let shift = feature_shift(rig, &rest, p, cfg.calibration_settle_s)?;
         j[(0, i)] = shift[0] / dp;
         j[(1, i)] = shift[1] / dp;
-        rig.set_spam_pa(base_pa);
-        rig.wait_s(cfg.calibration_settle_s);
     }
-    let jac = ImageJacobian(j);
+    rig.set_spam_pa(base_pa);
+    wait_reached(rig, base_pa);
+    let jac = ImageJacobian { px_per_pa: j, at_pa: base_pa };
     if jac.pseudo_inverse().is_none() {
         anyhow::bail!("calibration found a singular Jacobian {:?}: did the camera see the arm move?", jac.rows());
     }

@@ -86,7 +86,8 @@ impl LockstepRobot {
 
     /// Starts a servo session on the feature at (u, v) of the current frame.
     pub fn session(&self, jacobian: ImageJacobian, u: f64, v: f64, kind: TrackerKind) -> anyhow::Result<ServoSession> {
-        ServoSession::start(&self.config.servo, kind, jacobian, &self.frame, (u, v), self.spam_pa(), self.model.max_spam_pa(), self.config.control.deadband_pa)
+        let params = self.model.params_at(self.shared.setpoints.load().0.backbone_pa).ok();
+        ServoSession::start(&self.config.servo, kind, jacobian, &self.frame, (u, v), self.spam_pa(), self.model.max_spam_pa(), self.config.control.deadband_pa, params)
     }
 
     /// Runs `session` frame by frame until settled, lost or `timeout_s`; `on_step` sees each
@@ -123,6 +124,10 @@ impl CalibrationRig for LockstepRobot {
     fn set_spam_pa(&mut self, pressures: [f64; 3]) {
         let backbone = self.shared.setpoints.load().0.backbone_pa;
         self.set(backbone, pressures, Source::Manual);
+    }
+
+    fn measured_spam_pa(&mut self) -> [f64; 3] {
+        self.spam_pa()
     }
 
     fn wait_s(&mut self, seconds: f64) {

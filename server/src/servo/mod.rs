@@ -10,6 +10,7 @@ use nalgebra::{Matrix2x3, Vector2, Vector3};
 pub mod calibrate;
 pub mod experiment;
 pub mod lockstep;
+pub mod schedule;
 pub mod service;
 pub mod session;
 
@@ -53,6 +54,9 @@ pub struct ServoConfig {
     pub tracker: crate::vision::tracker::TrackerKind,
     /// The tracker's box when no blob is found under the click, pixels.
     pub default_box_px: i32,
+    /// Schedule J with the pressures by the paper's model (see [`schedule`]); false: the
+    /// calibrated J everywhere, corrected by Broyden only.
+    pub model_jacobian: bool,
 }
 
 impl ServoConfig {
@@ -91,20 +95,28 @@ impl ServoConfig {
     }
 }
 
-/// The image Jacobian, pixels per pascal of each sPAM (Eq. 19).
+/// The image Jacobian, pixels per pascal of each sPAM (Eq. 19), and the sPAM pressures it
+/// holds at.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ImageJacobian(pub Matrix2x3<f64>);
+pub struct ImageJacobian {
+    pub px_per_pa: Matrix2x3<f64>,
+    pub at_pa: [f64; 3],
+}
 
 impl ImageJacobian {
     pub fn rows(&self) -> [[f64; 3]; 2] {
-        [[self.0[(0, 0)], self.0[(0, 1)], self.0[(0, 2)]], [self.0[(1, 0)], self.0[(1, 1)], self.0[(1, 2)]]]
+        let j = &self.px_per_pa;
+        [[j[(0, 0)], j[(0, 1)], j[(0, 2)]], [j[(1, 0)], j[(1, 1)], j[(1, 2)]]]
     }
 
     /// The minimum-norm pseudo-inverse J^T (J J^T)^-1.
     pub fn pseudo_inverse(&self) -> Option<nalgebra::Matrix3x2<f64>> {
-        let jjt = self.0 * self.0.transpose();
-        jjt.try_inverse().map(|inv| self.0.transpose() * inv)
+        pseudo_inverse(&self.px_per_pa)
     }
+}
+
+fn pseudo_inverse(j: &Matrix2x3<f64>) -> Option<nalgebra::Matrix3x2<f64>> {
+    (j * j.transpose()).try_inverse().map(|inv| j.transpose() * inv)
 }
 
 /// How far (relative Frobenius norm) Broyden may take J from the calibrated one.
@@ -114,6 +126,12 @@ pub const MAX_BROYDEN_DRIFT: f64 = 0.5;
 pub const OVERSHOOT_GAIN_FACTOR: f64 = 0.7;
 /// ...down to this fraction of the configured gain.
 pub const MIN_GAIN_SCALE: f64 = 0.2;
+
+/// At rest: over this many frames the feature stays within [`REST_PX`] of its mean, and the
+/// chambers are within the deadband plus [`REST_PRESSURE_PA`] of the command.
+pub const REST_FRAMES: usize = 6;
+pub const REST_PX: f64 = 0.4;
+pub const REST_PRESSURE_PA: f64 = 250.0;
 
 /// The servo's verdict on the current frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -138,14 +156,22 @@ pub struct LawStep {
 /// The control law's memory between frames.
 #[derive(Debug, Clone)]
 pub struct ServoLaw {
+    /// The J the last step used.
     pub jacobian: ImageJacobian,
-    /// The calibrated J that Broyden starts from and may not stray far from.
+    /// The calibrated J, which the schedule starts from.
     calibrated: ImageJacobian,
+    /// J at other pressures, from the paper's model; None: the calibrated J everywhere.
+    schedule: Option<schedule::JacobianSchedule>,
+    /// What Broyden has learned on top, bounded relative to the calibrated J.
+    correction: Matrix2x3<f64>,
     pub desired_px: [f64; 2],
     pressures: Vector3<f64>,
     initial_error: Option<f64>,
     settled_frames: u32,
-    last: Option<(Vector2<f64>, Vector3<f64>)>,
+    /// The feature and the measured pressures over the last [`REST_FRAMES`] frames.
+    recent: std::collections::VecDeque<(Vector2<f64>, Vector3<f64>)>,
+    /// Where the arm last was at rest: feature and pressures, averaged over the rest frames.
+    rest_anchor: Option<(Vector2<f64>, Vector3<f64>)>,
     max_pa: f64,
     pub broyden_updates: u32,
     /// The measured sPAM pressures, low-pass filtered against sensor noise.
@@ -169,11 +195,14 @@ impl ServoLaw {
         Self {
             jacobian,
             calibrated: jacobian,
+            schedule: None,
+            correction: Matrix2x3::zeros(),
             desired_px,
             pressures: Vector3::from(pressures_pa),
             initial_error: None,
             settled_frames: 0,
-            last: None,
+            recent: std::collections::VecDeque::with_capacity(REST_FRAMES + 1),
+            rest_anchor: None,
             max_pa,
             broyden_updates: 0,
             filtered_pa: None,
@@ -183,6 +212,25 @@ impl ServoLaw {
             gain_scale: 1.0,
             last_error: None,
         }
+    }
+
+    /// A new move to `desired_px` from where the arm is: the settling band, the settled count
+    /// and the overshoot back-off start afresh, as for a new target; J and the predictor's
+    /// state carry over.
+    pub fn retarget(&mut self, desired_px: [f64; 2]) {
+        self.desired_px = desired_px;
+        self.initial_error = None;
+        self.settled_frames = 0;
+        self.gain_scale = 1.0;
+        self.last_error = None;
+    }
+
+    /// Schedules J with the sPAM pressures by the paper's model at these parameters (see
+    /// [`schedule`]); without it the calibrated J is used everywhere.
+    #[must_use]
+    pub fn with_model(mut self, params: softarm_hardware::model::ArmParams) -> Self {
+        self.schedule = schedule::JacobianSchedule::new(params, self.calibrated);
+        self
     }
 
     /// Tells the predictor that the pressure loop stops within `deadband_pa` of a setpoint, so
@@ -198,7 +246,7 @@ impl ServoLaw {
     /// valves have not yet delivered.
     pub fn step(&mut self, cfg: &ServoConfig, feature_px: Option<[f64; 2]>, measured_pa: Option<[f64; 3]>) -> LawStep {
         let Some(s) = feature_px else {
-            self.last = None;
+            self.recent.clear();
             self.last_error = None;
             return LawStep { pressures_pa: self.pressures.into(), error_px: [f64::NAN; 2], state: ServoState::Lost, broyden_update: false };
         };
@@ -207,29 +255,56 @@ impl ServoLaw {
         let norm = e.norm();
         let e0 = *self.initial_error.get_or_insert(norm);
 
-        // Guarded Broyden: learn from what the last pressure change did to the feature.
+        // J for this step: scheduled at the middle of the move under way, from the pressure
+        // the image shows now to the command, so that it is the secant of the gap the
+        // predictor counts on; plus what Broyden has learned.
+        let shown = self.body.map(|(x, _)| x).or(self.filtered_pa).unwrap_or(self.pressures);
+        let middle: [f64; 3] = (0.5 * (shown + self.pressures)).into();
+        let base = self.schedule.as_ref().map_or(self.calibrated, |s| s.at(middle));
+        let mut j = base.px_per_pa + self.correction;
+
+        // Guarded Broyden: learn from what the pressure change between two rests did to the
+        // feature. Secants taken while the arm moves are biased by its lag (the image answers
+        // the pressure a few frames late), and per-frame updates from them wound J up until
+        // the servo rang; between rests, the secant is the plant's.
         let mut updated = false;
         let now_p = measured_pa.map_or(self.pressures, Vector3::from);
-        if let Some((s_prev, p_prev)) = self.last {
-            let dp = now_p - p_prev;
-            let ds = s - s_prev;
-            if cfg.broyden_rate > 0.0 && dp.norm() >= cfg.broyden_min_step_pa {
-                let predicted = self.jacobian.0 * dp;
-                let correction = (ds - predicted) * dp.transpose() / dp.norm_squared() * cfg.broyden_rate;
-                // Guard: small corrections only, and never a J that loses rank.
-                let candidate = self.jacobian.0 + correction;
-                let relative = correction.norm() / self.jacobian.0.norm().max(1e-12);
-                let well_posed = (candidate * candidate.transpose()).determinant().abs() > 1e-3 * (self.jacobian.0 * self.jacobian.0.transpose()).determinant().abs();
-                // And a bounded total change: secants measured while the arm is still moving
-                // are biased by its lag, and many small biased updates add up.
-                let drift = (candidate - self.calibrated.0).norm() / self.calibrated.0.norm().max(1e-12);
-                if relative < 0.3 && well_posed && drift <= MAX_BROYDEN_DRIFT {
-                    self.jacobian = ImageJacobian(candidate);
-                    self.broyden_updates += 1;
-                    updated = true;
+        // The first frame is taken as a rest: a servo starts from a still arm (a click on a
+        // still image). If it was not, the guards below bound the harm.
+        if self.rest_anchor.is_none() && self.recent.is_empty() && self.broyden_updates == 0 {
+            self.rest_anchor = Some((s, now_p));
+        }
+        self.recent.push_back((s, now_p));
+        if self.recent.len() > REST_FRAMES {
+            self.recent.pop_front();
+        }
+        if let Some((s1, p1)) = self.at_rest() {
+            match self.rest_anchor {
+                None => self.rest_anchor = Some((s1, p1)),
+                Some((s0, p0)) if cfg.broyden_rate > 0.0 && (p1 - p0).norm() >= cfg.broyden_min_step_pa => {
+                    self.rest_anchor = Some((s1, p1));
+                    let (ds, dp) = (s1 - s0, p1 - p0);
+                    // The J that secant belongs to: the one at the middle of the move.
+                    let secant_middle: [f64; 3] = (0.5 * (p0 + p1)).into();
+                    let j_move = self.schedule.as_ref().map_or(self.calibrated, |s| s.at(secant_middle)).px_per_pa + self.correction;
+                    let step = (ds - j_move * dp) * dp.transpose() / dp.norm_squared() * cfg.broyden_rate;
+                    // Guard: small corrections only, never a J that loses rank, and a bounded
+                    // total change from the calibrated (or scheduled) J.
+                    let candidate = j + step;
+                    let relative = step.norm() / j.norm().max(1e-12);
+                    let well_posed = (candidate * candidate.transpose()).determinant().abs() > 1e-3 * (j * j.transpose()).determinant().abs();
+                    let drift = (self.correction + step).norm() / self.calibrated.px_per_pa.norm().max(1e-12);
+                    if relative < 0.3 && well_posed && drift <= MAX_BROYDEN_DRIFT {
+                        self.correction += step;
+                        j = candidate;
+                        self.broyden_updates += 1;
+                        updated = true;
+                    }
                 }
+                Some(_) => {}
             }
         }
+        self.jacobian = ImageJacobian { px_per_pa: j, at_pa: middle };
 
         let band = (cfg.settle_fraction * e0).max(cfg.settle_floor_px);
         // Overshoot: the error has crossed to the other side of the desired point from where it
@@ -248,7 +323,7 @@ impl ServoLaw {
         self.settled_frames = if settled_now { self.settled_frames + 1 } else { 0 };
         let state = if self.settled_frames >= cfg.settle_frames { ServoState::Settled } else { ServoState::Tracking };
 
-        if let Some(pinv) = self.jacobian.pseudo_inverse() {
+        if let Some(pinv) = pseudo_inverse(&j) {
             // Predict the error the commanded pressures will give once the valves have
             // delivered them (a Smith predictor): the valves are the slowest part of the loop,
             // and an integrator blind to them winds past the target and cycles.
@@ -257,9 +332,10 @@ impl ServoLaw {
                     let m = Vector3::from(m);
                     let f = self.filtered_pa.map_or(m, |f| f + cfg.pressure_filter * (m - f));
                     self.filtered_pa = Some(f);
-                    let f = self.express(cfg, f);
+                    let stiffening = self.schedule.as_ref().map_or(1.0, |s| s.stiffening(middle));
+                    let f = self.express(cfg, f, stiffening);
                     let gap = (self.pressures - f).map(|g| g.signum() * (g.abs() - self.deadband_pa).max(0.0));
-                    e + self.jacobian.0 * gap
+                    e + j * gap
                 }
                 None => e,
             };
@@ -283,7 +359,6 @@ impl ServoLaw {
             p.add_scalar_mut(cfg.min_pressure_pa - lowest);
             self.pressures = p.map(|v| v.clamp(0.0, self.max_pa));
         }
-        self.last = Some((s, now_p));
         LawStep { pressures_pa: self.pressures.into(), error_px: [e[0], e[1]], state, broyden_update: updated }
     }
 }
@@ -313,6 +388,7 @@ mod tests {
             default_box_px: 40,
             calibrate_at_start: false,
             tracker: crate::vision::tracker::TrackerKind::Template,
+            model_jacobian: false,
         }
     }
 
@@ -320,7 +396,7 @@ mod tests {
     fn converges_on_a_linear_plant_and_keeps_the_smallest_pressure_at_zero() {
         // Three sPAMs at 120 degrees, 0.02 px/Pa.
         let j = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
-        let mut law = ServoLaw::new(ImageJacobian(j), [320.0, 240.0], [0.0; 3], 25_000.0);
+        let mut law = ServoLaw::new(ImageJacobian { px_per_pa: j, at_pa: [0.0; 3] }, [320.0, 240.0], [0.0; 3], 25_000.0);
         let start = Vector2::new(400.0, 180.0);
         let mut state = ServoState::Tracking;
         for _ in 0..60 {
@@ -338,7 +414,7 @@ mod tests {
     fn broyden_corrects_a_wrong_jacobian() {
         let truth = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
         let wrong = truth * 1.6;
-        let mut law = ServoLaw::new(ImageJacobian(wrong), [320.0, 240.0], [0.0; 3], 25_000.0);
+        let mut law = ServoLaw::new(ImageJacobian { px_per_pa: wrong, at_pa: [0.0; 3] }, [320.0, 240.0], [0.0; 3], 25_000.0);
         let start = Vector2::new(420.0, 300.0);
         for _ in 0..80 {
             let s = start + truth * Vector3::from(law.pressures_pa());
@@ -356,7 +432,7 @@ mod tests {
         // outside the unit circle, so a fixed gain of 1 oscillates ever wider.
         let c = ServoConfig { gain_at_zero: 1.0, gain_at_infinity: 1.0, max_step_pa: 1e9, broyden_rate: 0.0, ..cfg() };
         let j = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
-        let mut law = ServoLaw::new(ImageJacobian(j), [320.0, 240.0], [5000.0; 3], 25_000.0);
+        let mut law = ServoLaw::new(ImageJacobian { px_per_pa: j, at_pa: [5000.0; 3] }, [320.0, 240.0], [5000.0; 3], 25_000.0);
         let start = Vector2::new(380.0, 200.0);
         let mut applied = std::collections::VecDeque::from(vec![Vector3::from([5000.0; 3]); 3]);
         let mut last = f64::INFINITY;
@@ -380,6 +456,20 @@ mod tests {
 }
 
 impl ServoLaw {
+    /// The feature's and the pressures' means over the last frames, when the arm is at rest
+    /// there (see [`REST_FRAMES`]).
+    fn at_rest(&self) -> Option<(Vector2<f64>, Vector3<f64>)> {
+        if self.recent.len() < REST_FRAMES {
+            return None;
+        }
+        let n = self.recent.len() as f64;
+        let s = self.recent.iter().map(|r| r.0).sum::<Vector2<f64>>() / n;
+        let p = self.recent.iter().map(|r| r.1).sum::<Vector3<f64>>() / n;
+        let still = self.recent.iter().all(|r| (r.0 - s).norm() <= REST_PX);
+        let there = (p - self.pressures).abs().max() <= self.deadband_pa + REST_PRESSURE_PA;
+        (still && there).then_some((s, p))
+    }
+
     /// The time between frames, s (the session measures it from the frames' timestamps).
     pub fn set_frame_period(&mut self, seconds: f64) {
         if seconds.is_finite() && seconds > 0.0 && seconds < 1.0 {
@@ -388,12 +478,13 @@ impl ServoLaw {
     }
 
     /// Advances the body model by one frame toward the filtered pressure `f`, and returns the
-    /// pressure it says the image shows.
-    fn express(&mut self, cfg: &ServoConfig, f: Vector3<f64>) -> Vector3<f64> {
+    /// pressure it says the image shows. `stiffening` scales the bending stiffness from the
+    /// straight arm's, where `body_frequency_hz` was measured.
+    fn express(&mut self, cfg: &ServoConfig, f: Vector3<f64>, stiffening: f64) -> Vector3<f64> {
         if cfg.body_frequency_hz <= 0.0 {
             return f;
         }
-        let w = 2.0 * std::f64::consts::PI * cfg.body_frequency_hz;
+        let w = 2.0 * std::f64::consts::PI * cfg.body_frequency_hz * stiffening.max(1e-3).sqrt();
         let (mut x, mut v) = self.body.unwrap_or((f, Vector3::zeros()));
         const SUBSTEPS: u32 = 20;
         let h = self.frame_period_s / f64::from(SUBSTEPS);

@@ -9,7 +9,7 @@
 //! command can never be overwritten by a servo frame that was already in flight. The control
 //! thread never takes this mutex: it reads the lock-free cell.
 
-use super::calibrate::{calibrate_at, CalibrationRig};
+use super::calibrate::{calibrate_at, rest_pose, CalibrationRig};
 use super::session::ServoSession;
 use super::{ImageJacobian, ServoConfig, ServoState};
 use crate::camera::CameraShared;
@@ -29,7 +29,7 @@ pub enum Request {
     Target { id: u64, u: f64, v: f64 },
     Clear,
     /// Calibrate around these sPAM pressures (zero: the paper's calibration).
-    Calibrate { around_pa: [f64; 3], reply: tokio::sync::oneshot::Sender<Result<ImageJacobian, String>> },
+    Calibrate { around_pa: Option<[f64; 3]>, reply: tokio::sync::oneshot::Sender<Result<ImageJacobian, String>> },
 }
 
 /// What the servo is doing, for the state object and the page's overlays.
@@ -184,6 +184,8 @@ pub struct ServoContext {
     pub calibrate_at_start: bool,
     /// A Jacobian known in advance (benchmarks), instead of a calibration.
     pub jacobian: Option<ImageJacobian>,
+    /// The paper's model at the nominal backbone pressure, to schedule J with the pressures.
+    pub arm: Option<softarm_hardware::model::ArmParams>,
 }
 
 impl ServoContext {
@@ -228,7 +230,7 @@ pub fn run(ctx: &ServoContext) {
     if ctx.calibrate_at_start {
         wait_for_backbone(ctx);
         if !ctx.servo.stop.load(Ordering::Acquire) {
-            jacobian = run_calibration(ctx, &mut last_seq, [0.0; 3]).ok();
+            jacobian = run_calibration(ctx, &mut last_seq, rest_pose(&ctx.cfg)).ok();
         }
     }
     while !ctx.servo.stop.load(Ordering::Acquire) {
@@ -244,7 +246,7 @@ pub fn run(ctx: &ServoContext) {
                         ctx.event("WARN", "target refused: the image Jacobian is not calibrated".into());
                         continue;
                     };
-                    match ServoSession::start(&ctx.cfg, ctx.kind, j, &frame, (u, v), ctx.measured_spam(), ctx.max_spam_pa, ctx.deadband_pa) {
+                    match ServoSession::start(&ctx.cfg, ctx.kind, j, &frame, (u, v), ctx.measured_spam(), ctx.max_spam_pa, ctx.deadband_pa, ctx.arm) {
                         Ok(session) => {
                             let generation = ctx.servo.claim();
                             active = Some(Active { session, generation, id });
@@ -269,7 +271,7 @@ pub fn run(ctx: &ServoContext) {
                 }
                 Request::Calibrate { around_pa, reply } => {
                     active = None;
-                    let result = run_calibration(ctx, &mut last_seq, around_pa).map_err(|e| e.to_string());
+                    let result = run_calibration(ctx, &mut last_seq, around_pa.unwrap_or_else(|| rest_pose(&ctx.cfg))).map_err(|e| e.to_string());
                     if let Ok(j) = result {
                         jacobian = Some(j);
                     }
@@ -421,6 +423,10 @@ impl CalibrationRig for LiveRig<'_> {
         if self.interrupted.is_none() && !self.ctx.servo.write_servo(&self.ctx.control, self.generation, pressures) {
             self.interrupted = Some("a manual command took over");
         }
+    }
+
+    fn measured_spam_pa(&mut self) -> [f64; 3] {
+        self.ctx.measured_spam()
     }
 
     fn wait_s(&mut self, seconds: f64) {

@@ -4,6 +4,7 @@
 
 use super::{ImageJacobian, LawStep, ServoConfig, ServoLaw, ServoState};
 use crate::vision::tracker::{FeatureTracker, Track, TrackerKind};
+use softarm_hardware::model::ArmParams;
 use softarm_hardware::rig::Frame;
 
 /// Frames in a row without the feature before the servo gives up and holds.
@@ -38,6 +39,7 @@ impl ServoSession {
         spam_pa: [f64; 3],
         max_pa: f64,
         deadband_pa: f64,
+        model: Option<ArmParams>,
     ) -> anyhow::Result<Self> {
         let (w, h) = (f64::from(frame.width), f64::from(frame.height));
         if !(u.is_finite() && v.is_finite() && (0.0..w).contains(&u) && (0.0..h).contains(&v)) {
@@ -46,13 +48,17 @@ impl ServoSession {
         let size = box_size(frame, u, v, cfg.default_box_px);
         let tracker = FeatureTracker::start(kind, frame, u, v, size)?;
         let center = [0.5 * w, 0.5 * h];
-        let law = ServoLaw::new(jacobian, center, spam_pa.map(|p| p.max(0.0)), max_pa).with_deadband(deadband_pa);
+        let mut law = ServoLaw::new(jacobian, center, spam_pa.map(|p| p.max(0.0)), max_pa).with_deadband(deadband_pa);
+        if let Some(params) = model.filter(|_| cfg.model_jacobian) {
+            law = law.with_model(params);
+        }
         Ok(Self { tracker, law, missed: 0, last_frame_s: None, last_track: None })
     }
 
-    /// Moves the image point the feature is servoed to (the centre by default).
+    /// Moves the image point the feature is servoed to (the centre by default): a new move,
+    /// as a new target would be.
     pub fn set_desired(&mut self, px: [f64; 2]) {
-        self.law.desired_px = px;
+        self.law.retarget(px);
     }
 
     pub fn jacobian(&self) -> ImageJacobian {
