@@ -448,6 +448,28 @@ mod tests {
     }
 
     #[test]
+    fn broyden_learns_the_plant_between_rests_even_when_the_image_lags() {
+        // The image answers three frames late. Secants between consecutive frames would see
+        // pressure change with no image motion; the secant between two rests is the plant's.
+        let c = ServoConfig { broyden_rate: 1.0, ..cfg() };
+        let truth = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
+        let start_pa = [2000.0; 3];
+        let mut law = ServoLaw::new(ImageJacobian { px_per_pa: truth * 1.6, at_pa: start_pa }, [320.0, 240.0], start_pa, 25_000.0);
+        let start = Vector2::new(380.0, 270.0);
+        let mut applied = std::collections::VecDeque::from(vec![Vector3::from(start_pa); 3]);
+        for _ in 0..150 {
+            let p = applied.pop_front().unwrap();
+            let s = start + truth * (p - Vector3::from(start_pa));
+            law.step(&c, Some([s[0], s[1]]), Some(p.into()));
+            applied.push_back(Vector3::from(law.pressures_pa()));
+        }
+        assert_eq!(law.broyden_updates, 1, "one update, at the rest after the move");
+        let moved = (Vector3::from(law.pressures_pa()) - Vector3::from(start_pa)).normalize();
+        let along = (law.jacobian.px_per_pa - truth) * moved;
+        assert!(along.norm() < 0.05 * (truth * moved).norm(), "J along the move is the plant's: off by {along}");
+    }
+
+    #[test]
     fn adaptive_gain_falls_from_zero_to_infinity() {
         let c = cfg();
         assert!((c.gain(0.0) - 0.6).abs() < 1e-12);
