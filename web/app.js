@@ -384,10 +384,10 @@ document.addEventListener("keydown", (ev) => {
 $("reset").addEventListener("click", () => api("POST", "/reset").then(() => say("reset: latches released")).catch((e) => say(e.message, "error")));
 $("clear").addEventListener("click", () => send({ type: "clear_target" }));
 $("calibrate").addEventListener("click", () => {
-  // Far from straight the zero-pressure J is wrong: calibrate around the pose the arm holds.
+  // Far from straight J differs from the rest pose's: calibrate around the pose the arm holds.
   const spam = view.state ? view.state.setpoint_pa.spam : [0, 0, 0];
   const bent = Math.max(...spam) > BENT_PA;
-  say(bent ? `calibrating the image Jacobian around ${spam.map((p) => (p / 1000).toFixed(1)).join(", ")} kPa…` : "calibrating the image Jacobian at zero pressure…");
+  say(bent ? `calibrating the image Jacobian around ${spam.map((p) => (p / 1000).toFixed(1)).join(", ")} kPa…` : "calibrating the image Jacobian at the rest pose…");
   api("POST", "/calibrate", bent ? { around_pa: spam } : undefined).then((r) => say(`calibrated: J = ${JSON.stringify(r.jacobian_px_per_pa.map((row) => row.map((v) => v.toFixed(4))))} px/Pa`)).catch((e) => say(e.message, "error"));
 });
 $("vacuum").addEventListener("change", (ev) => send({ type: "gripper", vacuum: ev.target.checked }));

@@ -30,7 +30,7 @@ pub struct ReproduceArgs {
     #[arg(long, default_value = "red")]
     pub target: String,
     /// fig11: once settled, calibrate J around that pose before the step (what
-    /// `POST /api/calibrate {"around_pa"}` does), instead of keeping the zero-pressure J.
+    /// `POST /api/calibrate {"around_pa"}` does), instead of keeping the rest-pose J.
     #[arg(long)]
     pub calibrate_at_pose: bool,
 }
@@ -84,7 +84,7 @@ fn fig11(config: &crate::config::Config, target: &str, calibrate_at_pose: bool, 
     let summary = json!({
         "figure": "fig11",
         "target": exp.target,
-        "jacobian": if calibrate_at_pose { "calibrated around the settled pose" } else { "zero-pressure calibration (the paper's)" },
+        "jacobian": if calibrate_at_pose { "calibrated around the settled pose" } else { "calibrated at the rest pose, scheduled by the model" },
         "step_px": step,
         "offset_px": exp.offset_px,
         "criterion": "rise: error below 10 % of the step; settling: below 5 % and staying there (the paper's)",

@@ -87,7 +87,7 @@ fn prefix(config: &Config, target: &str, calibrate_at_pose: bool) -> anyhow::Res
 }
 
 /// Runs the experiment: a step of `offset_px` on `target`, observed for `window_s`, with the
-/// zero-pressure J or (`calibrate_at_pose`) one calibrated around the settled pose.
+/// rest-pose J (scheduled by the model) or (`calibrate_at_pose`) one calibrated around the settled pose.
 pub fn step_response(config: &Config, target: &str, offset_px: [f64; 2], window_s: f64, calibrate_at_pose: bool) -> anyhow::Result<StepExperiment> {
     let center = [320.0, 240.0];
     let desired = [center[0] + offset_px[0], center[1] + offset_px[1]];

@@ -1,5 +1,6 @@
 //! The eye-in-hand visual servo (paper Section V): the image Jacobian of Eq. (19), its
-//! zero-pressure calibration, and the control law delta p = -lambda(|e|) J+ e.
+//! calibration (at the servo's rest pose; see `calibrate`), its schedule with the pressures by
+//! the paper's model (`schedule`), and the control law delta p = -lambda(|e|) J+ e.
 //!
 //! J's null space is roughly equal pressure on all three sPAMs, so after each step the smallest
 //! pressure is shifted back to zero: the least-pressure way to hold the same bend. A guarded
