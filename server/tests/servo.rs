@@ -40,17 +40,20 @@ fn calibration_recovers_the_models_jacobian() {
     let params = model.params_at(model.nominal_backbone_pa()).unwrap();
     let lens = Fisheye::new(640, 480, config.sim.camera.fov_rad);
     let base = config.sim.scene.base_position_m;
-    let straight = params.solve([0.0; 3]).unwrap();
+    // Around the pose the calibration was made at (the servo's rest pose, straight).
+    let rest = j.at_pa;
+    let straight = params.solve(rest).unwrap();
     let pose0 = TipPose::new(base, straight.bend, straight.length_m);
     let target = pose0.position_world + pose0.world_from_camera * Vector3::new(0.0, 0.0, 2.0 - pose0.position_world[0]);
     let dp = config.servo.calibration_step_pa;
+    let centre = lens.project_world(&pose0, target).unwrap();
     for i in 0..3 {
-        let mut p = [0.0; 3];
-        p[i] = dp;
+        let mut p = rest;
+        p[i] += dp;
         let e = params.solve(p).unwrap();
         let pose = TipPose::new(base, e.bend, e.length_m);
         let px = lens.project_world(&pose, target).unwrap();
-        let model_col = [(px[0] - 320.0) / dp, (px[1] - 240.0) / dp];
+        let model_col = [(px[0] - centre[0]) / dp, (px[1] - centre[1]) / dp];
         let cal_col = [j.px_per_pa[(0, i)], j.px_per_pa[(1, i)]];
         let dot = model_col[0] * cal_col[0] + model_col[1] * cal_col[1];
         let (nm, nc) = (model_col[0].hypot(model_col[1]), cal_col[0].hypot(cal_col[1]));
