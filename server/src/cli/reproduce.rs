@@ -26,7 +26,8 @@ pub struct ReproduceArgs {
     /// Directory for the plots and summary.json.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
-    /// fig11: the wall target to settle on before the step (red, blue, yellow, orange, green).
+    /// fig11: the wall target to settle on before the step (red, blue, yellow, orange, green),
+    /// or `all`: each in turn, in a directory of its own, with a table of the ratios.
     #[arg(long, default_value = "red")]
     pub target: String,
     /// fig11: once settled, calibrate J around that pose before the step (what
@@ -67,8 +68,32 @@ pub fn run(config_files: &[PathBuf], args: &ReproduceArgs) -> anyhow::Result<()>
     Ok(())
 }
 
-/// The step-response experiment: the servo against the flow-limited optimum.
+/// The step-response experiment: the servo against the flow-limited optimum, on one target or
+/// on every target of the scene.
 fn fig11(config: &crate::config::Config, target: &str, calibrate_at_pose: bool, dir: &Path) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
+    if target != "all" {
+        return fig11_on(config, target, calibrate_at_pose, dir);
+    }
+    let mut rows = Vec::new();
+    let mut files = Vec::new();
+    for t in &config.sim.scene.targets {
+        let sub = dir.join(&t.name);
+        std::fs::create_dir_all(&sub).with_context(|| format!("cannot create {}", sub.display()))?;
+        match fig11_on(config, &t.name, calibrate_at_pose, &sub) {
+            Ok((summary, f)) => {
+                let path = sub.join("summary.json");
+                std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n").with_context(|| format!("cannot write {}", path.display()))?;
+                files.extend(f);
+                files.push(path);
+                rows.push(json!({"target": t.name, "servo": summary["servo"], "optimum": summary["optimum"], "settling_ratio": summary["settling_ratio"], "rise_ratio": summary["rise_ratio"]}));
+            }
+            Err(e) => rows.push(json!({"target": t.name, "error": format!("{e:#}")})),
+        }
+    }
+    Ok((json!({"figure": "fig11", "targets": rows}), files))
+}
+
+fn fig11_on(config: &crate::config::Config, target: &str, calibrate_at_pose: bool, dir: &Path) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
     if config.sim.scene.targets.iter().all(|t| t.name != target) {
         bail!("--target {target:?} is not a target of the scene");
     }
