@@ -4,6 +4,9 @@
 //! pressure and servos the wall target `red` from straight. With a look pose, as the
 //! pick-and-place script does, it looks there, calibrates around it and servos the colour blob:
 //! `... --example servo_debug -- red 12000,1500,1500 [extra-config.toml]`.
+//! Environment: `EVERY=n` prints every n-th frame (3); `PROBE=s` first measures the blob's shift
+//! for each sPAM perturbed, waiting s seconds; `TWICE=1` then servos the colour again from
+//! close up, as the pick-and-place script does.
 use softarm_server::control::Source;
 use softarm_server::servo::calibrate::{calibrate, calibrate_at, CalibrationRig};
 use softarm_server::servo::lockstep::LockstepRobot;
@@ -59,4 +62,18 @@ fn main() {
         })
         .unwrap();
     println!("{run:?}");
+    if std::env::var("TWICE").is_ok() {
+        // As the pick-and-place script does: servo onto the same colour again, from close up.
+        let blobs = softarm_server::vision::features::detect(&r.frame, 20).unwrap();
+        let b = blobs.iter().filter(|b| b.label == name).max_by(|a, b| a.size_px.total_cmp(&b.size_px)).expect("no blob of that colour");
+        println!("again, from ({:.0}, {:.0}), {:.0} px", b.u, b.v, b.size_px);
+        let mut n = 0;
+        let run = r
+            .servo(j, b.u, b.v, TrackerKind::Template, 20.0, |rb, s| {
+                n += 1;
+                println!("t {:.2} e {:?} p {:.0?} meas {:.0?} {:?}", rb.clock_now(), s.step.error_px.map(|x| x.round()), s.step.pressures_pa, rb.spam_pa(), s.step.state);
+            })
+            .unwrap();
+        println!("{run:?}");
+    }
 }

@@ -58,6 +58,9 @@ pub struct ServoConfig {
     /// Schedule J with the pressures by the paper's model (see [`schedule`]); false: the
     /// calibrated J everywhere, corrected by Broyden only.
     pub model_jacobian: bool,
+    /// The image speed (px/s) at which the motion gate halves the gain (see
+    /// `ServoLaw::motion_gate`); 0 disables it.
+    pub motion_gate_px_s: f64,
 }
 
 impl ServoConfig {
@@ -79,6 +82,7 @@ impl ServoConfig {
         }
         softarm_hardware::config::non_negative("servo.min_pressure_pa", self.min_pressure_pa)?;
         softarm_hardware::config::non_negative("servo.body_frequency_hz", self.body_frequency_hz)?;
+        softarm_hardware::config::non_negative("servo.motion_gate_px_s", self.motion_gate_px_s)?;
         if !(self.gain_slope.is_finite() && self.gain_slope * (self.gain_at_zero - self.gain_at_infinity) >= 0.0) || !(0.0..=1.0).contains(&self.broyden_rate) || self.pressure_filter > 1.0 || self.settle_frames == 0 || !(16..=256).contains(&self.default_box_px) {
             return Err(ConfigError::new("servo", "gain_slope of the sign of gain_at_zero - gain_at_infinity, broyden_rate in [0, 1], settle_frames > 0, default_box_px in 16..=256"));
         }
@@ -340,7 +344,7 @@ impl ServoLaw {
                 }
                 None => e,
             };
-            let mut dp = -cfg.gain(norm) * self.gain_scale * pinv * predicted;
+            let mut dp = -cfg.gain(norm) * self.gain_scale * self.motion_gate(cfg) * pinv * predicted;
             // Rate limit, shrinking the whole step to keep its direction.
             let biggest = dp.abs().max();
             if biggest > cfg.max_step_pa {
@@ -390,6 +394,7 @@ mod tests {
             calibrate_at_start: false,
             tracker: crate::vision::tracker::TrackerKind::Template,
             model_jacobian: false,
+            motion_gate_px_s: 0.0,
         }
     }
 
@@ -479,6 +484,21 @@ mod tests {
 }
 
 impl ServoLaw {
+    /// The motion gate, 1 / (1 + (v / v0)^2) for the image speed v (the fastest of the last
+    /// three frames) and v0 = `motion_gate_px_s`. While the arm swings, the body model's guess
+    /// of where it will stop is at its worst (friction makes the real arm's swing die faster
+    /// than the model's, and its creep slower), and acting on it pushed the wrong way or pulled
+    /// the command back; so the command mostly holds until the image slows down. The first
+    /// push, from rest, is not gated.
+    fn motion_gate(&self, cfg: &ServoConfig) -> f64 {
+        if cfg.motion_gate_px_s <= 0.0 {
+            return 1.0;
+        }
+        let per_frame = self.recent.iter().zip(self.recent.iter().skip(1)).rev().take(3).map(|(a, b)| (b.0 - a.0).norm()).fold(0.0, f64::max);
+        let speed = per_frame / self.frame_period_s;
+        1.0 / (1.0 + (speed / cfg.motion_gate_px_s).powi(2))
+    }
+
     /// The feature's and the pressures' means over the last frames, when the arm is at rest
     /// there (see [`REST_FRAMES`]).
     fn at_rest(&self) -> Option<(Vector2<f64>, Vector3<f64>)> {
