@@ -476,6 +476,31 @@ mod tests {
     }
 
     #[test]
+    fn the_motion_gate_holds_the_command_while_the_image_sweeps() {
+        // The feature sweeps towards the centre at 10 px a frame with the pressures fixed (the
+        // arm still swinging from an earlier push). Ungated, the law keeps pushing on the error;
+        // gated at 150 px/s (5 px a frame), the gain is 1 / (1 + 2^2) of that.
+        let j = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
+        let push = |gate: f64| {
+            let c = ServoConfig { motion_gate_px_s: gate, max_step_pa: 1e9, broyden_rate: 0.0, ..cfg() };
+            let mut law = ServoLaw::new(ImageJacobian { px_per_pa: j, at_pa: [3000.0; 3] }, [320.0, 240.0], [3000.0; 3], 25_000.0);
+            law.set_frame_period(1.0 / 30.0);
+            let mut moved = 0.0;
+            for k in 0..8 {
+                let before = Vector3::from(law.pressures_pa());
+                let u = 420.0 - 10.0 * f64::from(k);
+                law.step(&c, Some([u, 240.0]), Some([3000.0; 3]));
+                if k >= 3 {
+                    moved += (Vector3::from(law.pressures_pa()) - before).norm();
+                }
+            }
+            moved
+        };
+        let (free, gated) = (push(0.0), push(150.0));
+        assert!(gated < 0.3 * free, "gated the command moved {gated:.0} Pa, ungated {free:.0} Pa");
+    }
+
+    #[test]
     fn adaptive_gain_falls_from_zero_to_infinity() {
         let c = cfg();
         assert!((c.gain(0.0) - 0.6).abs() < 1e-12);
