@@ -2,7 +2,7 @@
 //! camera, cycle by cycle in one thread. Tests and `softarm bench servo` drive the servo on it.
 
 use super::calibrate::CalibrationRig;
-use super::session::{FrameOutcome, ServoSession};
+use super::session::{FrameOutcome, Robot, ServoSession};
 use super::{ImageJacobian, ServoState};
 use crate::config::Config;
 use crate::control::{ControlLoop, Setpoints, Shared, Source};
@@ -86,8 +86,12 @@ impl LockstepRobot {
 
     /// Starts a servo session on the feature at (u, v) of the current frame.
     pub fn session(&self, jacobian: ImageJacobian, u: f64, v: f64, kind: TrackerKind) -> anyhow::Result<ServoSession> {
-        let params = self.model.params_at(self.shared.setpoints.load().0.backbone_pa).ok();
-        ServoSession::start(&self.config.servo, kind, jacobian, &self.frame, (u, v), self.spam_pa(), self.model.max_spam_pa(), self.config.control.deadband_pa, params)
+        let robot = Robot {
+            max_spam_pa: self.model.max_spam_pa(),
+            deadband_pa: self.config.control.deadband_pa,
+            model: self.model.params_at(self.shared.setpoints.load().0.backbone_pa).ok(),
+        };
+        ServoSession::start(&self.config.servo, kind, jacobian, &self.frame, (u, v), self.spam_pa(), robot)
     }
 
     /// Runs `session` frame by frame until settled, lost or `timeout_s`; `on_step` sees each

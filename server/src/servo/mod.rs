@@ -368,6 +368,68 @@ impl ServoLaw {
     }
 }
 
+impl ServoLaw {
+    /// The motion gate, 1 / (1 + (v / v0)^2) for the image speed v (the fastest of the last
+    /// three frames) and v0 = `motion_gate_px_s`. While the arm swings, the body model's guess
+    /// of where it will stop is at its worst (friction makes the real arm's swing die faster
+    /// than the model's, and its creep slower), and acting on it pushed the wrong way or pulled
+    /// the command back; so the command mostly holds until the image slows down. The first
+    /// push, from rest, is not gated.
+    fn motion_gate(&self, cfg: &ServoConfig) -> f64 {
+        if cfg.motion_gate_px_s <= 0.0 {
+            return 1.0;
+        }
+        let per_frame = self.recent.iter().zip(self.recent.iter().skip(1)).rev().take(3).map(|(a, b)| (b.0 - a.0).norm()).fold(0.0, f64::max);
+        let speed = per_frame / self.frame_period_s;
+        1.0 / (1.0 + (speed / cfg.motion_gate_px_s).powi(2))
+    }
+
+    /// The feature's and the pressures' means over the last frames, when the arm is at rest
+    /// there (see [`REST_FRAMES`]).
+    fn at_rest(&self) -> Option<(Vector2<f64>, Vector3<f64>)> {
+        if self.recent.len() < REST_FRAMES {
+            return None;
+        }
+        let n = self.recent.len() as f64;
+        let s = self.recent.iter().map(|r| r.0).sum::<Vector2<f64>>() / n;
+        let p = self.recent.iter().map(|r| r.1).sum::<Vector3<f64>>() / n;
+        let still = self.recent.iter().all(|r| (r.0 - s).norm() <= REST_PX);
+        let there = (p - self.pressures).abs().max() <= self.deadband_pa + REST_PRESSURE_PA;
+        (still && there).then_some((s, p))
+    }
+
+    /// The time between frames, s (the session measures it from the frames' timestamps).
+    pub fn set_frame_period(&mut self, seconds: f64) {
+        if seconds.is_finite() && seconds > 0.0 && seconds < 1.0 {
+            self.frame_period_s = seconds;
+        }
+    }
+
+    /// Advances the body model by one frame toward the filtered pressure `f`, and returns the
+    /// pressure it says the image shows. `stiffening` scales the bending stiffness from the
+    /// straight arm's, where `body_frequency_hz` was measured.
+    fn express(&mut self, cfg: &ServoConfig, f: Vector3<f64>, stiffening: f64) -> Vector3<f64> {
+        if cfg.body_frequency_hz <= 0.0 {
+            return f;
+        }
+        let w = 2.0 * std::f64::consts::PI * cfg.body_frequency_hz * stiffening.max(1e-3).sqrt();
+        let (mut x, mut v) = self.body.unwrap_or((f, Vector3::zeros()));
+        const SUBSTEPS: u32 = 20;
+        let h = self.frame_period_s / f64::from(SUBSTEPS);
+        for _ in 0..SUBSTEPS {
+            let a = (f - x) * (w * w) - v * (2.0 * cfg.body_damping * w);
+            v += a * h;
+            x += v * h;
+        }
+        self.body = Some((x, v));
+        x
+    }
+
+    pub fn pressures_pa(&self) -> [f64; 3] {
+        self.pressures.into()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -505,67 +567,5 @@ mod tests {
         let c = cfg();
         assert!((c.gain(0.0) - 0.6).abs() < 1e-12);
         assert!(c.gain(50.0) < c.gain(0.0) && c.gain(1e6) - 0.3 < 1e-9);
-    }
-}
-
-impl ServoLaw {
-    /// The motion gate, 1 / (1 + (v / v0)^2) for the image speed v (the fastest of the last
-    /// three frames) and v0 = `motion_gate_px_s`. While the arm swings, the body model's guess
-    /// of where it will stop is at its worst (friction makes the real arm's swing die faster
-    /// than the model's, and its creep slower), and acting on it pushed the wrong way or pulled
-    /// the command back; so the command mostly holds until the image slows down. The first
-    /// push, from rest, is not gated.
-    fn motion_gate(&self, cfg: &ServoConfig) -> f64 {
-        if cfg.motion_gate_px_s <= 0.0 {
-            return 1.0;
-        }
-        let per_frame = self.recent.iter().zip(self.recent.iter().skip(1)).rev().take(3).map(|(a, b)| (b.0 - a.0).norm()).fold(0.0, f64::max);
-        let speed = per_frame / self.frame_period_s;
-        1.0 / (1.0 + (speed / cfg.motion_gate_px_s).powi(2))
-    }
-
-    /// The feature's and the pressures' means over the last frames, when the arm is at rest
-    /// there (see [`REST_FRAMES`]).
-    fn at_rest(&self) -> Option<(Vector2<f64>, Vector3<f64>)> {
-        if self.recent.len() < REST_FRAMES {
-            return None;
-        }
-        let n = self.recent.len() as f64;
-        let s = self.recent.iter().map(|r| r.0).sum::<Vector2<f64>>() / n;
-        let p = self.recent.iter().map(|r| r.1).sum::<Vector3<f64>>() / n;
-        let still = self.recent.iter().all(|r| (r.0 - s).norm() <= REST_PX);
-        let there = (p - self.pressures).abs().max() <= self.deadband_pa + REST_PRESSURE_PA;
-        (still && there).then_some((s, p))
-    }
-
-    /// The time between frames, s (the session measures it from the frames' timestamps).
-    pub fn set_frame_period(&mut self, seconds: f64) {
-        if seconds.is_finite() && seconds > 0.0 && seconds < 1.0 {
-            self.frame_period_s = seconds;
-        }
-    }
-
-    /// Advances the body model by one frame toward the filtered pressure `f`, and returns the
-    /// pressure it says the image shows. `stiffening` scales the bending stiffness from the
-    /// straight arm's, where `body_frequency_hz` was measured.
-    fn express(&mut self, cfg: &ServoConfig, f: Vector3<f64>, stiffening: f64) -> Vector3<f64> {
-        if cfg.body_frequency_hz <= 0.0 {
-            return f;
-        }
-        let w = 2.0 * std::f64::consts::PI * cfg.body_frequency_hz * stiffening.max(1e-3).sqrt();
-        let (mut x, mut v) = self.body.unwrap_or((f, Vector3::zeros()));
-        const SUBSTEPS: u32 = 20;
-        let h = self.frame_period_s / f64::from(SUBSTEPS);
-        for _ in 0..SUBSTEPS {
-            let a = (f - x) * (w * w) - v * (2.0 * cfg.body_damping * w);
-            v += a * h;
-            x += v * h;
-        }
-        self.body = Some((x, v));
-        x
-    }
-
-    pub fn pressures_pa(&self) -> [f64; 3] {
-        self.pressures.into()
     }
 }

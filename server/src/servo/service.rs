@@ -10,7 +10,7 @@
 //! thread never takes this mutex: it reads the lock-free cell.
 
 use super::calibrate::{calibrate_at, rest_pose, CalibrationRig};
-use super::session::ServoSession;
+use super::session::{Robot, ServoSession};
 use super::{ImageJacobian, ServoConfig, ServoState};
 use crate::camera::CameraShared;
 use crate::control::stats::Histogram;
@@ -246,7 +246,7 @@ pub fn run(ctx: &ServoContext) {
                         ctx.event("WARN", "target refused: the image Jacobian is not calibrated".into());
                         continue;
                     };
-                    match ServoSession::start(&ctx.cfg, ctx.kind, j, &frame, (u, v), ctx.measured_spam(), ctx.max_spam_pa, ctx.deadband_pa, ctx.arm) {
+                    match ServoSession::start(&ctx.cfg, ctx.kind, j, &frame, (u, v), ctx.measured_spam(), Robot { max_spam_pa: ctx.max_spam_pa, deadband_pa: ctx.deadband_pa, model: ctx.arm }) {
                         Ok(session) => {
                             let generation = ctx.servo.claim();
                             active = Some(Active { session, generation, id });

@@ -28,19 +28,20 @@ pub struct ServoSession {
     pub last_track: Option<Track>,
 }
 
+/// What a session needs to know about the robot it drives.
+#[derive(Debug, Clone, Copy)]
+pub struct Robot {
+    /// The sPAMs' pressure limit, Pa.
+    pub max_spam_pa: f64,
+    /// The pressure loop's deadband, Pa.
+    pub deadband_pa: f64,
+    /// The paper's model, to schedule J with the pressures (`servo.model_jacobian`).
+    pub model: Option<ArmParams>,
+}
+
 impl ServoSession {
     /// Starts tracking the feature at (u, v) of `frame`, from the sPAM pressures the arm has now.
-    pub fn start(
-        cfg: &ServoConfig,
-        kind: TrackerKind,
-        jacobian: ImageJacobian,
-        frame: &Frame,
-        (u, v): (f64, f64),
-        spam_pa: [f64; 3],
-        max_pa: f64,
-        deadband_pa: f64,
-        model: Option<ArmParams>,
-    ) -> anyhow::Result<Self> {
+    pub fn start(cfg: &ServoConfig, kind: TrackerKind, jacobian: ImageJacobian, frame: &Frame, (u, v): (f64, f64), spam_pa: [f64; 3], robot: Robot) -> anyhow::Result<Self> {
         let (w, h) = (f64::from(frame.width), f64::from(frame.height));
         if !(u.is_finite() && v.is_finite() && (0.0..w).contains(&u) && (0.0..h).contains(&v)) {
             anyhow::bail!("pixel ({u}, {v}) is outside the {}x{} image", frame.width, frame.height);
@@ -48,8 +49,8 @@ impl ServoSession {
         let size = box_size(frame, u, v, cfg.default_box_px);
         let tracker = FeatureTracker::start(kind, frame, u, v, size)?;
         let center = [0.5 * w, 0.5 * h];
-        let mut law = ServoLaw::new(jacobian, center, spam_pa.map(|p| p.max(0.0)), max_pa).with_deadband(deadband_pa);
-        if let Some(params) = model.filter(|_| cfg.model_jacobian) {
+        let mut law = ServoLaw::new(jacobian, center, spam_pa.map(|p| p.max(0.0)), robot.max_spam_pa).with_deadband(robot.deadband_pa);
+        if let Some(params) = robot.model.filter(|_| cfg.model_jacobian) {
             law = law.with_model(params);
         }
         Ok(Self { tracker, law, missed: 0, last_frame_s: None, last_track: None })
