@@ -1,6 +1,7 @@
 // Browser test of the console page, driven by playwright-core on Debian's Chromium:
 // the page shows frames, a click on the red target servos it to the centre (settled), a
-// second viewer sees the same state, and Esc e-stops. Saves a screenshot.
+// second viewer sees the same state, Calibrate on the bent arm calibrates around its pose, and
+// Esc e-stops. Saves a screenshot.
 //   node tests/browser/console.mjs http://127.0.0.1:PORT TOKEN SCREENSHOT.png
 import { chromium } from "playwright-core";
 
@@ -57,6 +58,24 @@ try {
 
   await page.waitForTimeout(1500); // let the charts fill in
   await page.screenshot({ path: shot });
+
+  // With the arm bent by the servo, Calibrate calibrates around the pose it holds.
+  const before = await state();
+  const held = before.setpoint_pa.spam;
+  if (Math.max(...held) <= 3000) fail(`the arm is not bent after the servo: sPAMs at ${held}`);
+  const [request] = await Promise.all([
+    page.waitForRequest((r) => r.url().endsWith("/api/calibrate") && r.method() === "POST", { timeout: 5000 }),
+    page.click("#calibrate"),
+  ]);
+  const sent = request.postDataJSON();
+  if (!sent || !Array.isArray(sent.around_pa) || sent.around_pa.some((p, i) => Math.abs(p - held[i]) > 500)) fail(`Calibrate sent ${request.postData()} with the sPAMs at ${held}`);
+  await page.waitForFunction(() => window.softarm.state && window.softarm.state.servo.calibrating, null, { timeout: 10000 });
+  await page.waitForFunction(() => {
+    const s = window.softarm.state;
+    return s && !s.servo.calibrating && s.servo.jacobian_px_per_pa;
+  }, null, { timeout: 90000 });
+  const recalibrated = await state();
+  if (JSON.stringify(recalibrated.servo.jacobian_px_per_pa) === JSON.stringify(before.servo.jacobian_px_per_pa)) fail("Calibrate did not change the Jacobian");
 
   // Esc is the e-stop, and the banner says so.
   await page.keyboard.press("Escape");
