@@ -14,7 +14,9 @@ The arm hangs off a wall and bends down toward a table. The script
 6. swings to the place pose and releases the box a few centimetres above the mat (the
    stiffer backbone holds the load higher than the pose was found at; that lift is the margin
    that the box's weight would otherwise take away);
-7. checks, from the simulator's ground truth, that the box rests on the mat.
+7. checks that the box rests on the mat: from the simulator's ground truth where the backend
+   offers it (`/api/sim/objects`), and otherwise from the camera, looking down again: the box's
+   lid must lie on the mat in the image.
 
 Usage: SOFTARM_TOKEN=... examples/pick_and_place.py [--url http://127.0.0.1:8080]
 
@@ -67,6 +69,16 @@ class Console:
 
     def objects(self):
         return {o["name"]: o for o in self.call("GET", "/api/sim/objects")}
+
+    def simulated(self):
+        """Whether the backend offers the simulator's ground truth."""
+        try:
+            self.call("GET", "/api/sim/objects")
+            return True
+        except TaskFailed as e:
+            if "answered 404" in str(e):
+                return False
+            raise
 
     def set_pressures(self, spam_pa=None, backbone_pa=None):
         body = {}
@@ -151,12 +163,16 @@ def pick_and_place(console, args):
     deadline = time.monotonic() + 60.0
     while console.state()["servo"].get("calibrating") and time.monotonic() < deadline:
         time.sleep(0.2)  # the console's start-up calibration
-    objects = console.objects()
-    box = next((o for o in objects.values() if o["kind"] == "box"), None)
-    mat = objects.get(args.place) or next((o for o in objects.values() if o["kind"] == "marker"), None)
-    if box is None or mat is None:
-        raise TaskFailed("the scene needs a box and a place marker")
-    print(f"moving {box['name']} from {fmt(box['position_m'])} to {mat['name']} at {fmt(mat['position_m'])}")
+    truth = console.simulated()
+    if truth:
+        objects = console.objects()
+        box = next((o for o in objects.values() if o["kind"] == "box"), None)
+        mat = objects.get(args.place) or next((o for o in objects.values() if o["kind"] == "marker"), None)
+        if box is None or mat is None:
+            raise TaskFailed("the scene needs a box and a place marker")
+        print(f"moving {box['name']} from {fmt(box['position_m'])} to {mat['name']} at {fmt(mat['position_m'])}")
+    else:
+        print("no simulator ground truth on this backend: the camera judges the result")
 
     working_backbone = args.backbone_pa if args.backbone_pa is not None else s["setpoint_pa"]["backbone"]
     if s["gripper"]["holding"] or s["gripper"]["vacuum"]:
@@ -184,26 +200,31 @@ def pick_and_place(console, args):
     print("4. vacuum on")
     console.snapshot(args.snapshots, "a-contact")
     console.set_vacuum(True)
-    if not console.wait_holding(True, 2.0):
+    if console.state()["gripper"]["holding"] is None and not truth:
+        # A rig without a vacuum sensor cannot say whether the cup sealed.
+        print("  no vacuum sensor on this rig: giving the cup 1 s to seal")
+        time.sleep(1.0)
+    elif not console.wait_holding(True, 2.0):
         console.set_vacuum(False)
-        cup = console.objects().get("cup")
+        cup = console.objects().get("cup") if truth else None
         where = f" (cup at {fmt(cup['position_m'])}, box top at {fmt(console.objects()[box['name']]['position_m'])})" if cup else ""
         raise TaskFailed("the cup did not seal on the box" + where)
-    lifted_from = console.objects()[box["name"]]["position_m"]
+    lifted_from = console.objects()[box["name"]]["position_m"] if truth else None
 
     print(f"5. lift: backbone to {args.lift_pa:.0f} Pa")
     console.set_pressures(backbone_pa=args.lift_pa)
     console.wait_still()
-    lifted = console.objects()[box["name"]]["position_m"]
-    print(f"  the box rose {100 * (lifted[2] - lifted_from[2]):.1f} cm")
     console.snapshot(args.snapshots, "b-lifted")
-    if lifted[2] - lifted_from[2] < 0.01:
-        raise TaskFailed("raising the backbone did not lift the box")
+    if truth:
+        lifted = console.objects()[box["name"]]["position_m"]
+        print(f"  the box rose {100 * (lifted[2] - lifted_from[2]):.1f} cm")
+        if lifted[2] - lifted_from[2] < 0.01:
+            raise TaskFailed("raising the backbone did not lift the box")
 
     print("6. swing to the place pose and release")
     console.set_pressures(spam_pa=place_pa)
     console.wait_still()
-    if not console.state()["gripper"]["holding"]:
+    if console.state()["gripper"]["holding"] is False:
         raise TaskFailed("the box was dropped on the way")
     # The stiffer backbone holds the box a few cm above the mat: let it drop.
     console.set_vacuum(False)
@@ -213,6 +234,8 @@ def pick_and_place(console, args):
 
     print("7. check where the box is, and look down again")
     console.set_pressures(spam_pa=args.look_pa, backbone_pa=working_backbone)
+    if not truth:
+        return judge_by_camera(console, args)
     placed = console.objects()[box["name"]]["position_m"]
     target = mat["position_m"]
     off = math.hypot(placed[0] - target[0], placed[1] - target[1])
@@ -222,7 +245,24 @@ def pick_and_place(console, args):
     print(f"  the box is at {fmt(placed)}: {100 * off:.1f} cm from the mat's centre, {'resting on' if rests else 'not on'} its surface")
     if off > args.tolerance_m or not rests:
         raise TaskFailed(f"the box missed the place marker ({100 * off:.1f} cm off, tolerance {100 * args.tolerance_m:.1f} cm)")
-    return off
+    return f"{100 * off:.1f} cm from its centre"
+
+
+def judge_by_camera(console, args):
+    """From the look pose: the box's lid must lie within the mat in the image."""
+    console.wait_still()
+    lid = console.find(args.box_color)
+    features = [f for f in console.call("GET", "/api/features") if f["label"] == args.place_color]
+    if not features:
+        raise TaskFailed(f"no {args.place_color} mat in view after the release")
+    # The lid covers the mat's middle: the nearest green region is the mat around it.
+    mat = min(features, key=lambda f: math.hypot(f["u"] - lid["u"], f["v"] - lid["v"]))
+    off_px = math.hypot(lid["u"] - mat["u"], lid["v"] - mat["v"])
+    allowed = max(0.5 * mat["size_px"], 12.0)
+    print(f"  in the image the lid is {off_px:.0f} px from the mat's centre (the mat is {mat['size_px']:.0f} px across)")
+    if off_px > allowed:
+        raise TaskFailed(f"the box's lid is not on the mat in the image ({off_px:.0f} px off, at most {allowed:.0f})")
+    return f"{off_px:.0f} px from its centre in the image"
 
 
 def support_under(objects, top):
@@ -260,7 +300,7 @@ def main():
         return 2
     started = time.monotonic()
     try:
-        off = pick_and_place(console, args)
+        where = pick_and_place(console, args)
     except TaskFailed as e:
         print(f"pick_and_place: FAILED: {e}", file=sys.stderr)
         try:
@@ -271,7 +311,7 @@ def main():
     except (urllib.error.URLError, OSError) as e:
         print(f"pick_and_place: lost the console: {e}", file=sys.stderr)
         return 2
-    print(f"done in {time.monotonic() - started:.1f} s: the box is on the place marker, {100 * off:.1f} cm from its centre")
+    print(f"done in {time.monotonic() - started:.1f} s: the box is on the place marker, {where}")
     return 0
 
 

@@ -9,10 +9,12 @@ APT_PACKAGES=(
   libfontconfig1-dev libfreetype-dev fonts-dejavu-core   # plotters' text rendering
   python3-venv                                  # the venv holding rerun-sdk (the .rrd verifier)
   chromium                                      # browser tests (playwright-core drives it)
+  socat                                         # Modbus RTU tests: a pseudo-terminal pair
 )
 # Node and npm (the page's uPlot, the browser tests), unless a node install is already there.
 command -v npm >/dev/null || APT_PACKAGES+=(nodejs npm)
 RERUN_SDK_VERSION=0.36.3
+PYMODBUS_VERSION=3.16.1
 
 say() { echo "setup: $*"; }
 
@@ -33,11 +35,12 @@ if ! command -v cargo >/dev/null; then
   exit 1
 fi
 
-# Python tools: rerun-sdk to verify recordings (and the viewer), scipy for the model benchmark.
-if ! .venv/bin/python -c "import rerun, scipy, sys; sys.exit(0 if rerun.__version__ == '$RERUN_SDK_VERSION' else 1)" 2>/dev/null; then
-  say "creating .venv with rerun-sdk==$RERUN_SDK_VERSION"
+# Python tools: rerun-sdk to verify recordings (and the viewer), scipy for the model benchmark,
+# pymodbus (and pyserial, for RTU) as the independent Modbus peer of the hardware tests.
+if ! .venv/bin/python -c "import rerun, scipy, serial, pymodbus, sys; sys.exit(0 if rerun.__version__ == '$RERUN_SDK_VERSION' and pymodbus.__version__ == '$PYMODBUS_VERSION' else 1)" 2>/dev/null; then
+  say "creating .venv with rerun-sdk==$RERUN_SDK_VERSION and pymodbus==$PYMODBUS_VERSION"
   python3 -m venv .venv
-  .venv/bin/pip install --quiet --disable-pip-version-check "rerun-sdk==$RERUN_SDK_VERSION" numpy scipy
+  .venv/bin/pip install --quiet --disable-pip-version-check "rerun-sdk==$RERUN_SDK_VERSION" numpy scipy "pymodbus==$PYMODBUS_VERSION" pyserial
 fi
 
 # Browser-side libraries for web/ and the browser tests.

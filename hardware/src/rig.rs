@@ -88,6 +88,12 @@ pub trait Pneumatics {
     fn vent_all(&mut self) -> Result<(), RigError> {
         self.write_valves(&[ValveCommand::VENT; 4])
     }
+    /// Opens or closes the master supply valve upstream of every inlet. A rig without one
+    /// accepts the call and does nothing (its supply is always open).
+    fn set_supply(&mut self, open: bool) -> Result<(), RigError> {
+        let _ = open;
+        Ok(())
+    }
 }
 
 /// The vacuum gripper at the tip.
@@ -200,6 +206,8 @@ pub mod doubles {
         pub valid: [bool; 4],
         pub time_s: f64,
         pub commands: Vec<[ValveCommand; 4]>,
+        /// The last supply command, if any.
+        pub supply_open: Option<bool>,
         /// When set, every call fails as a disconnected device would.
         pub disconnected: bool,
     }
@@ -227,6 +235,11 @@ pub mod doubles {
                 return Err(RigError::Disconnected("scripted".into()));
             }
             self.commands.push(*commands);
+            Ok(())
+        }
+
+        fn set_supply(&mut self, open: bool) -> Result<(), RigError> {
+            self.supply_open = Some(open);
             Ok(())
         }
     }

@@ -1,6 +1,8 @@
-//! The camera thread: grabs each frame at camera rate, encodes it to JPEG once, and hands it to
-//! the recorder and to the API's latest-frame cell. With the simulator it also publishes the
-//! scene's objects and applies fault requests, so that async code never locks the simulated world.
+//! The camera thread: grabs each frame at camera rate from any [`Camera`] (the simulator's, or
+//! OpenCV capture), encodes it to JPEG once, and hands it to the recorder and to the API's
+//! latest-frame cell. A camera that stops delivering is a camera fault until it delivers again.
+//! With the simulator it also publishes the scene's objects and applies fault requests, so that
+//! async code never locks the simulated world.
 
 use crate::record::{EncodedFrame, RecorderInputs};
 use crate::vision::jpeg::JpegEncoder;
@@ -8,7 +10,8 @@ use crossbeam_queue::ArrayQueue;
 use softarm_hardware::rig::{Camera, Frame};
 use softarm_hardware::sim::faults::Fault;
 use softarm_hardware::sim::scene::ObjectInfo;
-use softarm_hardware::sim::{SimCamera, SimHandle};
+use softarm_hardware::sim::camera::Fisheye;
+use softarm_hardware::sim::SimHandle;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 
@@ -41,6 +44,8 @@ pub struct CameraShared {
     new_frame: Condvar,
     pub objects: Mutex<Vec<ObjectInfo>>,
     pub sim_requests: ArrayQueue<SimRequest>,
+    /// Why the camera delivers no frames, and since when (seconds since `started`).
+    fault: Mutex<Option<(String, f64)>>,
     pub stop: AtomicBool,
     /// The newest frame as a finished websocket message, for every viewer.
     video: tokio::sync::watch::Sender<Option<VideoFrame>>,
@@ -65,6 +70,7 @@ impl CameraShared {
             new_frame: Condvar::new(),
             objects: Mutex::new(Vec::new()),
             sim_requests: ArrayQueue::new(64),
+            fault: Mutex::new(None),
             stop: AtomicBool::new(false),
             video: tokio::sync::watch::Sender::new(None),
         })
@@ -109,18 +115,43 @@ impl CameraShared {
         self.video.subscribe()
     }
 
+    /// The camera fault, if the camera delivers nothing: (message, since_s).
+    pub fn fault(&self) -> Option<(String, f64)> {
+        self.fault.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
+    }
+
+    fn set_fault(&self, message: Option<String>) {
+        let mut f = self.fault.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        match message {
+            None => *f = None,
+            Some(m) => {
+                let since = f.as_ref().map_or_else(|| self.started.elapsed().as_secs_f64(), |(_, s)| *s);
+                *f = Some((m, since));
+            }
+        }
+    }
+
     pub fn objects(&self) -> Vec<ObjectInfo> {
         self.objects.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
     }
 }
 
+/// The simulator's side of the camera thread: its world (for fault requests) and its lens (for
+/// the objects' pixels).
+#[derive(Debug, Clone)]
+pub struct SimSide {
+    pub handle: SimHandle,
+    pub lens: Fisheye,
+}
+
 /// Runs until `shared.stop`.
-pub fn run(mut camera: SimCamera, sim: &SimHandle, shared: &CameraShared, recorder: Option<RecorderInputs>) {
+pub fn run<C: Camera>(mut camera: C, sim: Option<SimSide>, shared: &CameraShared, recorder: Option<RecorderInputs>) {
     let mut frame = Frame::default();
     let mut encoder = JpegEncoder::new(85);
     while !shared.stop.load(Ordering::Acquire) {
-        while let Some(request) = shared.sim_requests.pop() {
-            let mut world = sim.lock();
+        while let Some(request) = sim.as_ref().and_then(|_| shared.sim_requests.pop()) {
+            let Some(sim) = &sim else { break };
+            let mut world = sim.handle.lock();
             match request {
                 SimRequest::Inject(f) => {
                     if let Err(e) = world.inject(f) {
@@ -134,7 +165,10 @@ pub fn run(mut camera: SimCamera, sim: &SimHandle, shared: &CameraShared, record
             Ok(true) => {
                 let captured = std::time::Instant::now();
                 shared.frames.fetch_add(1, Ordering::Relaxed);
-                *shared.objects.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = camera.objects.clone();
+                shared.set_fault(None);
+                if let Some(sim) = &sim {
+                    *shared.objects.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = sim.handle.objects(&sim.lens);
+                }
                 shared.publish_rgb(Arc::new(frame.clone()));
                 match encoder.encode(&frame) {
                     Ok(jpeg) => {
@@ -149,7 +183,12 @@ pub fn run(mut camera: SimCamera, sim: &SimHandle, shared: &CameraShared, record
                 }
             }
             Ok(false) => {}
-            Err(e) => tracing::warn!("camera: {e}"),
+            Err(e) => {
+                if shared.fault().is_none() {
+                    tracing::warn!("camera: {e}");
+                }
+                shared.set_fault(Some(e.to_string()));
+            }
         }
         std::thread::sleep(std::time::Duration::from_millis(3));
     }

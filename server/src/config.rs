@@ -22,6 +22,9 @@ pub struct Config {
     pub robot: RobotConfig,
     /// The simulated robot; only the sim backend uses it.
     pub sim: SimConfig,
+    /// The real robot's I/O; only the Modbus backend uses it.
+    #[serde(default)]
+    pub rig: Option<crate::robot::RigConfig>,
 }
 
 /// `[server]`: where the console listens and what it serves.
@@ -100,6 +103,14 @@ fn defines(table: &toml::Table, key: &str) -> bool {
     true
 }
 
+/// The documented real-rig profile, compiled in (the sim rig's register map by default).
+pub const HARDWARE_TOML: &str = include_str!("../../config/hardware.toml");
+
+/// The built-in default with the built-in `config/hardware.toml` over it.
+pub fn hardware_profile() -> Result<Config, ConfigLoadError> {
+    load_layers(vec![("built-in config/default.toml".into(), parse(DEFAULT_TOML, "config/default.toml")?), ("built-in config/hardware.toml".into(), parse(HARDWARE_TOML, "config/hardware.toml")?)])
+}
+
 /// Loads the built-in default, layered with `files` in order.
 pub fn load(files: &[PathBuf]) -> Result<Config, ConfigLoadError> {
     let mut layers = vec![("built-in config/default.toml".to_string(), parse(DEFAULT_TOML, "config/default.toml")?)];
@@ -108,6 +119,11 @@ pub fn load(files: &[PathBuf]) -> Result<Config, ConfigLoadError> {
         let text = std::fs::read_to_string(path).map_err(|e| ConfigLoadError::Read { path: name.clone(), reason: e.to_string() })?;
         layers.push((name.clone(), parse(&text, &name)?));
     }
+    load_layers(layers)
+}
+
+/// Merges named TOML layers (later win) and checks the result.
+fn load_layers(layers: Vec<(String, toml::Table)>) -> Result<Config, ConfigLoadError> {
     let mut merged = toml::Table::new();
     for (_, layer) in &layers {
         merge(&mut merged, layer.clone());
@@ -134,6 +150,7 @@ pub fn load(files: &[PathBuf]) -> Result<Config, ConfigLoadError> {
         .and_then(|()| config.sim.validate())
         .and_then(|()| config.control.validate())
         .and_then(|()| config.servo.validate())
+        .and_then(|()| config.rig.as_ref().map_or(Ok(()), crate::robot::RigConfig::validate))
         .map_err(|e| ConfigLoadError::Invalid { source_name: blame(&e.key), key: e.key.clone(), reason: e.reason })?;
     config.server.bind_addr().map_err(|e| match e {
         ConfigLoadError::Invalid { key, reason, .. } => ConfigLoadError::Invalid { source_name: blame(&key), key, reason },

@@ -5,9 +5,13 @@
 
 pub mod api;
 pub mod camera;
+pub mod capture;
 pub mod cli;
 pub mod config;
 pub mod control;
+pub mod lab;
 pub mod record;
+pub mod robot;
 pub mod servo;
+pub mod simrig;
 pub mod vision;

@@ -39,6 +39,9 @@ pub struct SimWorld {
     pub body: Body,
     pub scene: Scene,
     pub vacuum: bool,
+    /// The master supply valve upstream of every inlet. Open until a console closes it, so
+    /// that a world driven without one behaves as a rig without a supply valve.
+    pub supply_open: bool,
     pub faults: ActiveFaults,
     /// Physics time, s.
     pub time_s: f64,
@@ -64,6 +67,7 @@ impl SimWorld {
             body: Body::new(TruthModel::new(model, &config.body)),
             scene: Scene::new(&config.scene),
             vacuum: false,
+            supply_open: true,
             faults: ActiveFaults::default(),
             time_s: 0.0,
             stuck: [None; 4],
@@ -97,7 +101,7 @@ impl SimWorld {
     /// One physics step.
     fn step(&mut self, dt: f64) {
         for c in &mut self.chambers {
-            c.step(dt, &self.config.pneumatics);
+            c.step(dt, &self.config.pneumatics, self.supply_open);
         }
         let payload = self.scene.carried_mass_kg();
         self.body.step(dt, self.true_pressures(), payload);
@@ -167,6 +171,26 @@ impl SimWorld {
         for (c, cmd) in self.chambers.iter_mut().zip(commands) {
             c.commanded = cmd.clamped();
         }
+    }
+
+    pub fn set_supply(&mut self, open: bool) {
+        if open != self.supply_open {
+            self.log(format!("supply valve {}", if open { "opened" } else { "closed" }));
+        }
+        self.supply_open = open;
+    }
+
+    /// The tip in the robot's base frame, from the truth body (what a perfect tracker sees).
+    pub fn true_tip_m(&self) -> [f64; 3] {
+        let [wx, wy] = self.body.state.bend;
+        let theta = wx.hypot(wy);
+        let l = self.body.state.length_m;
+        if theta < 1e-9 {
+            return [0.0, 0.0, l];
+        }
+        let (c, s) = (wx / theta, wy / theta);
+        let r = l / theta;
+        [r * (1.0 - theta.cos()) * c, r * (1.0 - theta.cos()) * s, r * theta.sin()]
     }
 
     pub fn set_vacuum(&mut self, on: bool) {
@@ -279,6 +303,11 @@ impl Pneumatics for SimHandle {
 
     fn write_valves(&mut self, commands: &[ValveCommand; 4]) -> Result<(), RigError> {
         self.lock().set_valves(commands);
+        Ok(())
+    }
+
+    fn set_supply(&mut self, open: bool) -> Result<(), RigError> {
+        self.lock().set_supply(open);
         Ok(())
     }
 }

@@ -90,8 +90,9 @@ impl ChamberSim {
         (cfg.dead_volume_m3 + self.volume_full_m3 * fill, self.volume_full_m3 * d_fill)
     }
 
-    /// Advances the chamber by `dt` s.
-    pub fn step(&mut self, dt: f64, cfg: &PneumaticsConfig) {
+    /// Advances the chamber by `dt` s. With the master supply valve closed, the inlet opens
+    /// onto a sealed line: nothing flows through it either way.
+    pub fn step(&mut self, dt: f64, cfg: &PneumaticsConfig, supply_open: bool) {
         let lag = (dt / cfg.valve_time_constant_s).min(1.0);
         let cmd = self.commanded.clamped();
         self.inlet += lag * (self.inlet_stuck.unwrap_or(cmd.inlet) - self.inlet);
@@ -99,7 +100,7 @@ impl ChamberSim {
         let supply = cfg.atmosphere_pa + cfg.supply_pressure_pa;
         let (c, b, t) = (cfg.valve_sonic_conductance, cfg.valve_critical_ratio, cfg.temperature_k);
         let p = self.pressure_abs;
-        let q_in = iso6358_mass_flow(c * self.inlet, b, supply, p, t) - iso6358_mass_flow(c * self.inlet, b, p, supply, t);
+        let q_in = if supply_open { iso6358_mass_flow(c * self.inlet, b, supply, p, t) - iso6358_mass_flow(c * self.inlet, b, p, supply, t) } else { 0.0 };
         let q_out = iso6358_mass_flow(c * self.exhaust + self.leak_conductance, b, p, cfg.atmosphere_pa, t)
             - iso6358_mass_flow(c * self.exhaust + self.leak_conductance, b, cfg.atmosphere_pa, p, t);
         // Isothermal ideal gas in a pressure-dependent volume:

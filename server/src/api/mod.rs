@@ -46,8 +46,10 @@ pub struct AppState {
     pub max_backbone_pa: f64,
     pub max_spam_pa: f64,
     pub camera: Arc<crate::camera::CameraShared>,
-    /// Whether the simulator's routes exist.
-    pub simulated: bool,
+    /// The simulated world, with the sim backend: its routes exist only then.
+    pub sim: Option<softarm_hardware::sim::SimHandle>,
+    /// The DAQ link, with the Modbus backend.
+    pub link: Option<softarm_modbus::LinkMonitor>,
     pub servo: Arc<crate::servo::service::ServoShared>,
     /// Connected websocket viewers.
     pub clients: Arc<std::sync::atomic::AtomicUsize>,
@@ -142,9 +144,28 @@ pub fn state_json(s: &ControlState, app: &AppState) -> Value {
         "tip_m": s.tip_m,
         "servo": servo_json(&app.servo.status()),
         "gripper": {"vacuum": s.vacuum, "holding": s.holding},
-        "faults": fault_list(s).map(|f| json!({"code": f.code.code(), "message": f.code.message(), "since_s": f.since_s})).collect::<Vec<_>>(),
+        "faults": faults_json(s, app),
         "camera": {"width": app.camera.width, "height": app.camera.height, "fps": app.camera.fps()},
     })
+}
+
+/// The loop's latched faults, then the camera's and the link's, each `{code, message, since_s}`.
+fn faults_json(s: &ControlState, app: &AppState) -> Vec<Value> {
+    let link_error = app.link.as_ref().and_then(|l| l.status().last_error);
+    let mut faults: Vec<Value> = fault_list(s)
+        .map(|f| {
+            let mut message = f.code.message();
+            if let (crate::control::supervisor::FaultCode::SensorLink, Some(why)) = (f.code, &link_error) {
+                message = format!("{message} (last error: {why})");
+            }
+            json!({"code": f.code.code(), "message": message, "since_s": f.since_s})
+        })
+        .collect();
+    if let Some((why, since)) = app.camera.fault() {
+        // The camera's clock starts with the console, as the loop's does.
+        faults.push(json!({"code": "camera", "message": format!("the camera delivers no frames: {why}"), "since_s": since}));
+    }
+    faults
 }
 
 /// The state object's `servo` member, with the overlay extras the page uses.
@@ -319,7 +340,7 @@ async fn get_features(State(app): State<AppState>) -> Result<Json<Value>, ApiErr
 }
 
 fn require_sim(app: &AppState) -> Result<(), ApiError> {
-    if app.simulated {
+    if app.sim.is_some() {
         Ok(())
     } else {
         Err(ApiError::new(StatusCode::NOT_FOUND, "not_simulated", "this route exists only with the simulator backend"))
@@ -330,6 +351,21 @@ fn require_sim(app: &AppState) -> Result<(), ApiError> {
 async fn get_sim_objects(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
     require_sim(&app)?;
     Ok(Json(serde_json::to_value(app.camera.objects()).unwrap_or(Value::Null)))
+}
+
+#[utoipa::path(get, path = "/api/sim/truth", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "{pressure_pa: {backbone, spam[3]}, supply_open, tip_m[3]}: what no sensor can lie about", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "not the simulator backend", body = ErrorBody)))]
+async fn get_sim_truth(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+    require_sim(&app)?;
+    let Some(sim) = app.sim.clone() else { return Err(ApiError::new(StatusCode::NOT_FOUND, "not_simulated", "this route exists only with the simulator backend")) };
+    // The world's lock is held for microseconds, but never on an async worker.
+    let truth = tokio::task::spawn_blocking(move || {
+        let w = sim.lock();
+        let p = w.true_pressures();
+        json!({"time_s": w.time_s, "pressure_pa": {"backbone": p[0], "spam": [p[1], p[2], p[3]]}, "supply_open": w.supply_open, "tip_m": w.true_tip_m()})
+    })
+    .await
+    .map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", e.to_string()))?;
+    Ok(Json(truth))
 }
 
 #[utoipa::path(post, path = "/api/sim/faults", tag = "simulator", security(("bearer" = [])), request_body(content = Value, description = "a fault: {\"kind\": \"valve_stuck\"|\"sensor_stuck\"|\"sensor_out_of_range\"|\"sensor_nan\"|\"leak\"|\"camera_freeze\", ...}"), responses((status = 200, description = "injected", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not a valid fault", body = ErrorBody)))]
@@ -516,6 +552,10 @@ async fn get_diagnostics(State(app): State<AppState>) -> Json<Value> {
         "servo": servo_latency_json(&app.servo.latency()),
         "clients": app.clients.load(Ordering::Relaxed),
         "video": video_latency_json(&app.video_latency_us.lock().unwrap_or_else(std::sync::PoisonError::into_inner)),
+        "rig": app.link.as_ref().map(|l| {
+            let s = l.status();
+            json!({"connected": s.connected, "io_hz": s.io_hz, "round_trip_ms": {"p50": s.round_trip_ms_p50, "p99": s.round_trip_ms_p99}, "transactions": s.transactions, "errors": s.errors, "last_error": s.last_error})
+        }),
     }))
 }
 
@@ -539,6 +579,7 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         .route("/calibrate", post(post_calibrate))
         .route("/openapi.json", get(openapi::get_openapi))
         .route("/sim/objects", get(get_sim_objects))
+        .route("/sim/truth", get(get_sim_truth))
         .route("/sim/faults", post(post_sim_faults).delete(delete_sim_faults))
         .fallback(not_found)
         .route_layer(axum::middleware::from_fn_with_state(app.clone(), require_token));

@@ -21,6 +21,7 @@ use utoipa::{Modify, OpenApi};
         super::get_features,
         super::get_diagnostics,
         super::get_sim_objects,
+        super::get_sim_truth,
         super::post_sim_faults,
         super::delete_sim_faults,
         health,

@@ -174,7 +174,7 @@ pub struct LoopBenchArgs {
 }
 
 /// A loop that only sleeps to its deadlines, set up exactly as the control thread is.
-fn bare_loop(cfg: &crate::control::ControlConfig, seconds: f64) -> crate::control::stats::Histogram {
+pub(crate) fn bare_loop(cfg: &crate::control::ControlConfig, seconds: f64) -> crate::control::stats::Histogram {
     let cfg = cfg.clone();
     let handle = std::thread::spawn(move || {
         crate::control::rt::setup_current_thread(cfg.realtime_priority, false);
@@ -494,7 +494,7 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     }
 
     // Live: the real threads, switching targets whenever one settles or is lost.
-    let robot = super::serve::Robot::start(&config, None, Some(j))?;
+    let robot = crate::robot::Robot::start(&config, crate::robot::Backend::Sim, None, Some(j))?;
     // The API's heartbeat, which feeds the loop's setpoint watchdog, is not running here.
     let beating = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
     let heartbeat = {

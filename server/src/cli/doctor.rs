@@ -1,7 +1,28 @@
 //! `softarm doctor`: checks that each piece the console needs is installed and works.
 
+use crate::capture::CaptureCamera;
+use crate::robot::Backend;
 use anyhow::bail;
+use clap::Args;
+use softarm_hardware::rig::{Camera, Chamber, Clock, Frame, Pneumatics, RealClock, ValveCommand};
+use softarm_modbus::ModbusRig;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Args)]
+pub struct DoctorArgs {
+    /// Also check the rig of this backend: `modbus` checks the link, each sensor at rest, each
+    /// valve moving its chamber (at most 5 kPa for at most 1 s, announced first) and the camera.
+    #[arg(long, value_enum, default_value = "sim")]
+    pub backend: Backend,
+    /// Do not pause after announcing the valve steps.
+    #[arg(long)]
+    pub yes: bool,
+    /// Zero the sensors: write each sensor's offset at rest to this overlay config.
+    #[arg(long, value_name = "FILE.toml")]
+    pub write_offsets: Option<PathBuf>,
+}
 
 fn check(name: &str, result: Result<String, String>, failures: &mut usize) {
     match result {
@@ -13,7 +34,7 @@ fn check(name: &str, result: Result<String, String>, failures: &mut usize) {
     }
 }
 
-pub fn run(config_files: &[PathBuf]) -> anyhow::Result<()> {
+pub fn run(config_files: &[PathBuf], args: &DoctorArgs) -> anyhow::Result<()> {
     let mut failures = 0;
     let config = crate::config::load(config_files);
     check("config", config.as_ref().map(|_| "loads and validates".to_string()).map_err(|e| e.to_string()), &mut failures);
@@ -50,8 +71,153 @@ pub fn run(config_files: &[PathBuf]) -> anyhow::Result<()> {
         if browser.is_dir() && Path::new("/usr/bin/chromium").is_file() { Ok("playwright-core and /usr/bin/chromium".into()) } else { Err("playwright-core or /usr/bin/chromium missing: run scripts/setup.sh".into()) },
         &mut failures,
     );
+    if args.backend == Backend::Modbus {
+        match &config {
+            Ok(c) => rig_checks(c, args, &mut failures),
+            Err(_) => check("rig", Err("the config does not load".into()), &mut failures),
+        }
+    }
     if failures > 0 {
         bail!("{failures} check(s) failed");
     }
     Ok(())
+}
+
+/// The largest step a valve check may make, Pa, and for how long at most.
+const STEP_LIMIT_PA: f64 = 5000.0;
+const STEP_TIME_S: f64 = 1.0;
+
+/// The newest reading, after waiting a few I/O cycles for it to be fresh.
+fn fresh(rig: &mut ModbusRig, clock: &dyn Clock) -> Option<[f64; 4]> {
+    let t = clock.now_s();
+    let deadline = Instant::now() + Duration::from_millis(300);
+    while Instant::now() < deadline {
+        if let Ok(r) = rig.read_pressures() {
+            if r.iter().all(|r| r.time_s > t && r.valid) {
+                return Some(r.map(|r| r.pressure_pa));
+            }
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    None
+}
+
+/// The rig: link, sensors at rest, each valve, the camera. Each check is bounded in time.
+fn rig_checks(config: &crate::config::Config, args: &DoctorArgs, failures: &mut usize) {
+    let Some(rig_cfg) = &config.rig else {
+        check("rig", Err("--backend modbus needs a [rig] table (see config/hardware.toml)".into()), failures);
+        return;
+    };
+    let clock = Arc::new(RealClock::new());
+    let started = Instant::now();
+    let mut rig = match ModbusRig::start(rig_cfg.map(), clock.clone()) {
+        Ok(r) => r,
+        Err(e) => {
+            check("link", Err(e.to_string()), failures);
+            return;
+        }
+    };
+    std::thread::sleep(Duration::from_millis(300));
+    let status = rig.monitor().status();
+    check("link", Ok(format!("answers; safe outputs written in {:.0} ms; {:.0} I/O cycles/s, round trip p50 {:.2} ms", started.elapsed().as_secs_f64() * 1e3 - 300.0, status.io_hz, status.round_trip_ms_p50)), failures);
+
+    // At rest, every chamber vented: each sensor should read about zero.
+    let rest = fresh(&mut rig, clock.as_ref());
+    let mut offsets = [0.0; 4];
+    for c in Chamber::ALL {
+        let result = match rest {
+            None => Err("no fresh, valid reading in 300 ms".to_string()),
+            Some(p) if p[c.index()].abs() <= 2000.0 => {
+                offsets[c.index()] = p[c.index()];
+                Ok(format!("{:.0} Pa at rest", p[c.index()]))
+            }
+            Some(p) => Err(format!("{:.0} Pa at rest, vented: more than 2 kPa off (wiring, supply_v, or a chamber that cannot vent)", p[c.index()])),
+        };
+        check(&format!("sensor {}", c.name()), result, failures);
+    }
+
+    println!("doctor: stepping each chamber in turn by at most {:.0} kPa for at most {STEP_TIME_S} s", STEP_LIMIT_PA / 1e3);
+    if !args.yes {
+        std::thread::sleep(Duration::from_secs(3));
+    }
+    let _ = rig.set_supply(true);
+    for c in Chamber::ALL {
+        let mut commands = [ValveCommand::VENT; 4];
+        let base = fresh(&mut rig, clock.as_ref()).map_or(f64::NAN, |p| p[c.index()]);
+        commands[c.index()] = ValveCommand { inlet: 0.5, exhaust: 0.0 };
+        let _ = rig.write_valves(&commands);
+        let t = Instant::now();
+        let mut rise = 0.0;
+        while t.elapsed().as_secs_f64() < STEP_TIME_S {
+            if let Ok(r) = rig.read_pressures() {
+                rise = r[c.index()].pressure_pa - base;
+                if rise >= 0.6 * STEP_LIMIT_PA {
+                    break;
+                }
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let took = t.elapsed().as_secs_f64();
+        let _ = rig.write_valves(&[ValveCommand::VENT; 4]);
+        let vent_t = Instant::now();
+        let mut fell = 0.0;
+        while vent_t.elapsed().as_secs_f64() < STEP_TIME_S && rise > 0.0 {
+            if let Ok(r) = rig.read_pressures() {
+                fell = base + rise - r[c.index()].pressure_pa;
+                if fell >= 0.5 * rise {
+                    break;
+                }
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let result = if !base.is_finite() {
+            Err("no reading".into())
+        } else if rise < 1000.0 {
+            Err(format!("inlet half open for {took:.2} s raised it only {rise:.0} Pa (supply, valve driver or wiring)"))
+        } else if fell < 0.5 * rise {
+            Err(format!("filled {rise:.0} Pa in {took:.2} s but the exhaust let out only {fell:.0} Pa in {STEP_TIME_S} s"))
+        } else {
+            Ok(format!("inlet: +{rise:.0} Pa in {took:.2} s; exhaust: -{fell:.0} Pa in {:.2} s", vent_t.elapsed().as_secs_f64()))
+        };
+        check(&format!("valves {}", c.name()), result, failures);
+    }
+    let _ = rig.set_supply(false);
+    let _ = rig.vent_all();
+
+    let camera = CaptureCamera::start(rig_cfg.camera.clone(), clock.clone());
+    let result = camera.map_err(|e| e.to_string()).and_then(|mut cam| {
+        let (mut frame, mut frames) = (Frame::default(), 0u32);
+        let t = Instant::now();
+        while t.elapsed() < Duration::from_secs(2) {
+            if let Ok(true) = cam.grab(&mut frame) {
+                frames += 1;
+            }
+            std::thread::sleep(Duration::from_millis(3));
+        }
+        let fps = f64::from(frames) / 2.0;
+        if fps >= 0.5 * cam.fps() {
+            Ok(format!("{fps:.1} fps from {} ({}x{})", rig_cfg.camera.source, frame.width, frame.height))
+        } else {
+            Err(format!("{fps:.1} fps from {} in 2 s (configured {})", rig_cfg.camera.source, cam.fps()))
+        }
+    });
+    check("camera", result, failures);
+
+    if let (Some(path), Some(_)) = (&args.write_offsets, rest) {
+        check("sensor offsets", write_offsets(path, rig_cfg, offsets).map(|()| format!("written to {}", path.display())), failures);
+    }
+}
+
+/// An overlay that zeroes each sensor: its channel with the offset (volts) that cancels the
+/// reading at rest.
+fn write_offsets(path: &Path, rig: &crate::robot::RigConfig, at_rest_pa: [f64; 4]) -> Result<(), String> {
+    let mut text = String::from("# Sensor zero offsets measured at rest by `softarm doctor --backend modbus --write-offsets`.\n[rig.sensors]\n");
+    for c in Chamber::ALL {
+        let ch = rig.sensors.channel(c);
+        // V = Vs (0.009 P_kPa + 0.04): a reading of P at rest is Vs 0.009 P/1000 volts too many.
+        let offset = ch.offset - rig.sensors.supply_v * 0.009 * at_rest_pa[c.index()] * 1e-3;
+        let kind = ch.kind.map(|k| format!(", type = \"{}\"", format!("{k:?}").to_lowercase())).unwrap_or_default();
+        text.push_str(&format!("{} = {{ table = \"{}\", address = {}{kind}, scale = {}, offset = {offset:.6} }}\n", c.name(), ch.table.name(), ch.address, ch.scale));
+    }
+    std::fs::write(path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))
 }

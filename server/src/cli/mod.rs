@@ -2,7 +2,8 @@
 //!
 //! Every mistake in the arguments ends with one human line on stderr and a non-zero exit.
 
-mod bench;
+pub(crate) mod bench;
+mod calibrate;
 mod console;
 mod doctor;
 mod model;
@@ -11,7 +12,7 @@ mod reproduce;
 pub mod serve;
 pub mod sim;
 
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
 #[derive(Debug, Parser)]
@@ -37,17 +38,17 @@ pub enum Command {
     /// The simulated robot: tip-camera snapshots.
     #[command(subcommand)]
     Sim(sim::SimCommand),
+    /// Calibrate the rig: `camera` fits the tip camera's fisheye intrinsics to checkerboard views.
+    #[command(subcommand)]
+    Calibrate(calibrate::CalibrateCommand),
     /// Regenerate one of the paper's figures (in the simulator where it needs the robot).
     Reproduce(reproduce::ReproduceArgs),
-    /// Check the installation: config, web page, OpenCV, rerun, the Python verifier.
-    Doctor,
+    /// Check the installation: config, web page, OpenCV, rerun, the Python verifier; with
+    /// `--backend modbus`, the rig too.
+    Doctor(doctor::DoctorArgs),
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Backend {
-    Sim,
-    Modbus,
-}
+pub use crate::robot::Backend;
 
 #[derive(Debug, Args)]
 pub struct ServeArgs {
@@ -98,6 +99,8 @@ pub enum BenchCommand {
     Viewers(bench::ViewersBenchArgs),
     /// Simulator: render time per frame, headless lockstep speed, sPAM fill and vent times.
     Sim(bench::SimBenchArgs),
+    /// The Modbus link against pymodbus and the sim rig: transactions/s, round trip; loop lateness.
+    Modbus(crate::lab::modbus::ModbusBenchArgs),
 }
 
 /// Parses a comma-separated list of exactly N finite numbers.
@@ -130,8 +133,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(BenchCommand::Track(args)) => bench::track(&cli.config, &args),
         Command::Bench(BenchCommand::Servo(args)) => bench::servo(&cli.config, &args),
         Command::Bench(BenchCommand::Viewers(args)) => bench::viewers(&cli.config, &args),
+        Command::Bench(BenchCommand::Modbus(args)) => crate::lab::modbus::run(&cli.config, &args),
         Command::Sim(command) => sim::run(&cli.config, command),
+        Command::Calibrate(command) => calibrate::run(command),
         Command::Reproduce(args) => reproduce::run(&cli.config, &args),
-        Command::Doctor => doctor::run(&cli.config),
+        Command::Doctor(args) => doctor::run(&cli.config, &args),
     }
 }

@@ -13,6 +13,20 @@ use std::path::{Path, PathBuf};
 pub enum SimCommand {
     /// Render the tip camera's view with the arm at rest at these pressures.
     Snapshot(SnapshotArgs),
+    /// The simulated robot as a device: a Modbus TCP server with the `[rig]` register map (that
+    /// of config/hardware.toml unless --config gives one) and the tip camera as MJPEG over HTTP.
+    Rig(RigArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct RigArgs {
+    /// ADDRESS:PORT for the Modbus TCP server (port 0: any free port; the line printed at start
+    /// names it).
+    #[arg(long, value_name = "ADDR:PORT", default_value = "127.0.0.1:5020")]
+    pub modbus: std::net::SocketAddr,
+    /// ADDRESS:PORT for the camera's MJPEG stream at /video.mjpg.
+    #[arg(long, value_name = "ADDR:PORT", default_value = "127.0.0.1:8081")]
+    pub camera_http: std::net::SocketAddr,
 }
 
 #[derive(Debug, Args)]
@@ -35,6 +49,13 @@ pub struct SnapshotArgs {
 pub fn run(config_files: &[PathBuf], command: SimCommand) -> anyhow::Result<()> {
     match command {
         SimCommand::Snapshot(args) => snapshot(config_files, &args),
+        SimCommand::Rig(args) => {
+            let mut config = crate::config::load(config_files)?;
+            if config.rig.is_none() {
+                config.rig = crate::config::hardware_profile()?.rig;
+            }
+            crate::simrig::run(&config, args.modbus, args.camera_http)
+        }
     }
 }
 

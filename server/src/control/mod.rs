@@ -99,6 +99,14 @@ impl Setpoints {
     }
 }
 
+/// How old a remote DAQ's readings may get: older than `stale_after_s` the loop holds the
+/// chambers; older than `link_timeout_s` it raises `sensor_link` and vents.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkLimits {
+    pub stale_after_s: f64,
+    pub link_timeout_s: f64,
+}
+
 /// Who is setting the pressures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Source {
@@ -222,6 +230,9 @@ pub struct ControlLoop<R: Pneumatics + Gripper> {
     heartbeat_at: f64,
     reset_seen: u64,
     vacuum: bool,
+    /// The supply valve as last commanded (none yet: the first cycle writes it).
+    supply_open: Option<bool>,
+    link: Option<LinkLimits>,
     last_time: Option<f64>,
 }
 
@@ -250,8 +261,16 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
             heartbeat_at: 0.0,
             reset_seen: 0,
             vacuum: false,
+            supply_open: None,
+            link: None,
             last_time: None,
         }
+    }
+
+    /// A rig whose readings arrive over a link judges their age (see [`LinkLimits`]).
+    pub fn with_link_limits(mut self, limits: LinkLimits) -> Self {
+        self.link = Some(limits);
+        self
     }
 
     pub fn shared(&self) -> &Arc<Shared> {
@@ -295,7 +314,19 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
         let (setpoints, source) = self.shared.setpoints.load();
         let targets = setpoints.as_array();
 
-        let actions = self.supervisor.check(&self.cfg, now, readings.as_ref(), &self.last_commands, fresh, dt);
+        // A reading from a remote DAQ is only as good as its age.
+        let age = match (self.link, readings) {
+            (Some(_), Some(r)) => r.iter().map(|r| now - r.time_s).fold(0.0, f64::max),
+            _ => 0.0,
+        };
+        let stale = self.link.is_some_and(|l| age > l.stale_after_s);
+        self.supervisor.link_fresh = !stale;
+        let actions = if stale {
+            let lost = self.link.is_some_and(|l| age > l.link_timeout_s);
+            self.supervisor.check_stale(now, lost)
+        } else {
+            self.supervisor.check(&self.cfg, now, readings.as_ref(), &self.last_commands, fresh, dt)
+        };
         let mut commands = [ValveCommand::VENT; 4];
         for chamber in Chamber::ALL {
             let i = chamber.index();
@@ -315,6 +346,11 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
         // A failed write cannot be helped from here; the supervisor sees the rig fail on reads.
         let _ = self.rig.write_valves(&commands);
         self.last_commands = commands;
+
+        let supply = self.supervisor.supply_allowed();
+        if self.supply_open != Some(supply) && self.rig.set_supply(supply).is_ok() {
+            self.supply_open = Some(supply);
+        }
 
         let vacuum = self.shared.vacuum.load();
         if vacuum != self.vacuum && self.rig.set_vacuum(vacuum).is_ok() {
@@ -387,6 +423,8 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
     /// Vents every chamber: shut inlets, open exhausts.
     pub fn vent(&mut self) {
         let _ = self.rig.vent_all();
+        let _ = self.rig.set_supply(false);
+        self.supply_open = Some(false);
         let _ = self.rig.set_vacuum(false);
         self.last_commands = [ValveCommand::VENT; 4];
     }

@@ -16,6 +16,8 @@ pub enum FaultCode {
     SensorStuck(Chamber),
     SensorRate(Chamber),
     RigError,
+    /// The DAQ's readings are older than the link timeout.
+    SensorLink,
     SetpointStale,
     Overruns,
 }
@@ -28,6 +30,7 @@ impl FaultCode {
             FaultCode::SensorStuck(_) => "sensor_stuck",
             FaultCode::SensorRate(_) => "sensor_rate",
             FaultCode::RigError => "rig_error",
+            FaultCode::SensorLink => "sensor_link",
             FaultCode::SetpointStale => "setpoint_stale",
             FaultCode::Overruns => "overruns",
         }
@@ -40,6 +43,7 @@ impl FaultCode {
             FaultCode::SensorStuck(c) => format!("{} pressure sensor stuck while its valves move: chamber vented", c.name()),
             FaultCode::SensorRate(c) => format!("{} pressure changing faster than physically possible: chamber vented", c.name()),
             FaultCode::RigError => "the I/O device stopped answering: all chambers vented".into(),
+            FaultCode::SensorLink => "no fresh reading from the DAQ: the link is lost, all chambers vented".into(),
             FaultCode::SetpointStale => "no fresh setpoints from the console: holding pressures".into(),
             FaultCode::Overruns => "the control loop overran repeatedly: all chambers vented".into(),
         }
@@ -47,7 +51,7 @@ impl FaultCode {
 
     /// Faults that vent every chamber, not only their own.
     fn global(&self) -> bool {
-        matches!(self, FaultCode::RigError | FaultCode::Overruns)
+        matches!(self, FaultCode::RigError | FaultCode::SensorLink | FaultCode::Overruns)
     }
 }
 
@@ -59,7 +63,7 @@ pub struct ActiveFault {
 }
 
 /// Room for every fault that can be active at once: 4 per chamber plus the global ones.
-pub const MAX_FAULTS: usize = 4 * 4 + 3;
+pub const MAX_FAULTS: usize = 4 * 4 + 4;
 
 /// What a chamber does this cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -76,12 +80,14 @@ pub struct Supervisor {
     last: [Option<f64>; 4],
     same_count: [u32; 4],
     pub consecutive_overruns: u32,
+    /// Whether the newest readings are fresh (always, for a rig in the same process).
+    pub link_fresh: bool,
     max_pa: [f64; 4],
 }
 
 impl Supervisor {
     pub fn new(max_pa: [f64; 4]) -> Self {
-        Self { estop: false, faults: [None; MAX_FAULTS], last: [None; 4], same_count: [0; 4], consecutive_overruns: 0, max_pa }
+        Self { estop: false, faults: [None; MAX_FAULTS], last: [None; 4], same_count: [0; 4], consecutive_overruns: 0, link_fresh: true, max_pa }
     }
 
     pub fn faults(&self) -> impl Iterator<Item = &ActiveFault> {
@@ -183,6 +189,26 @@ impl Supervisor {
         actions
     }
 
+    /// A cycle whose readings are stale: nothing new to judge. Holds every chamber, or vents
+    /// them all after `link_lost` (the readings are older than the link timeout), on the e-stop
+    /// or on any global fault.
+    pub fn check_stale(&mut self, now: f64, link_lost: bool) -> [Action; 4] {
+        if link_lost {
+            self.raise(FaultCode::SensorLink, now);
+        }
+        if self.estop || self.faults().any(|f| f.code.global()) {
+            [Action::Vent; 4]
+        } else {
+            [Action::Hold; 4]
+        }
+    }
+
+    /// Whether the master supply may be open: regulating, with no latched fault but a stale
+    /// setpoint source (which only holds).
+    pub fn supply_allowed(&self) -> bool {
+        !self.estop && self.link_fresh && self.faults().all(|f| f.code == FaultCode::SetpointStale)
+    }
+
     /// Whether the condition behind a fault still holds, judged from the latest readings.
     fn persists(&self, f: &ActiveFault, readings: Option<&[PressureReading; 4]>, cfg: &ControlConfig) -> bool {
         let Some(r) = readings else { return true };
@@ -191,6 +217,7 @@ impl Supervisor {
             FaultCode::SensorInvalid(c) => !r[c.index()].valid || !r[c.index()].pressure_pa.is_finite(),
             // A stuck sensor is proven healthy only by changing: it must have moved since.
             FaultCode::SensorStuck(c) => self.same_count[c.index()] > 0,
+            FaultCode::SensorLink => !self.link_fresh,
             FaultCode::SensorRate(_) | FaultCode::RigError | FaultCode::Overruns => false,
             FaultCode::SetpointStale => false,
         }

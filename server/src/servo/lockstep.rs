@@ -90,6 +90,7 @@ impl LockstepRobot {
             max_spam_pa: self.model.max_spam_pa(),
             deadband_pa: self.config.control.deadband_pa,
             model: self.model.params_at(self.shared.setpoints.load().0.backbone_pa).ok(),
+            principal_px: None,
         };
         ServoSession::start(&self.config.servo, kind, jacobian, &self.frame, (u, v), self.spam_pa(), robot)
     }

@@ -186,6 +186,8 @@ pub struct ServoContext {
     pub jacobian: Option<ImageJacobian>,
     /// The paper's model at the nominal backbone pressure, to schedule J with the pressures.
     pub arm: Option<softarm_hardware::model::ArmParams>,
+    /// The camera's principal point, where the backend knows it.
+    pub principal_px: Option<[f64; 2]>,
 }
 
 impl ServoContext {
@@ -235,6 +237,13 @@ pub fn run(ctx: &ServoContext) {
     }
     while !ctx.servo.stop.load(Ordering::Acquire) {
         let Some((frame, published)) = ctx.camera.wait_frame(last_seq, Duration::from_millis(100)) else {
+            // A camera that delivers nothing stops the servo: it would steer blind.
+            if let (Some(run), Some((why, _))) = (&active, ctx.camera.fault()) {
+                ctx.servo.release(&ctx.control);
+                ctx.servo.update(|s| *s = ServoStatus { state: ServoState::Lost, target_id: s.target_id, jacobian_px_per_pa: s.jacobian_px_per_pa, ..ServoStatus::default() });
+                ctx.event("WARN", format!("target {}: camera fault ({why}): servo stopped, holding the pressures", run.id));
+                active = None;
+            }
             continue;
         };
         last_seq = frame.seq;
@@ -246,7 +255,7 @@ pub fn run(ctx: &ServoContext) {
                         ctx.event("WARN", "target refused: the image Jacobian is not calibrated".into());
                         continue;
                     };
-                    match ServoSession::start(&ctx.cfg, ctx.kind, j, &frame, (u, v), ctx.measured_spam(), Robot { max_spam_pa: ctx.max_spam_pa, deadband_pa: ctx.deadband_pa, model: ctx.arm }) {
+                    match ServoSession::start(&ctx.cfg, ctx.kind, j, &frame, (u, v), ctx.measured_spam(), Robot { max_spam_pa: ctx.max_spam_pa, deadband_pa: ctx.deadband_pa, model: ctx.arm, principal_px: ctx.principal_px }) {
                         Ok(session) => {
                             let generation = ctx.servo.claim();
                             active = Some(Active { session, generation, id });

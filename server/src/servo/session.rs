@@ -37,6 +37,9 @@ pub struct Robot {
     pub deadband_pa: f64,
     /// The paper's model, to schedule J with the pressures (`servo.model_jacobian`).
     pub model: Option<ArmParams>,
+    /// Where the lens's axis meets the image (the principal point from the camera's
+    /// intrinsics); the image centre when unknown. Features are servoed there.
+    pub principal_px: Option<[f64; 2]>,
 }
 
 impl ServoSession {
@@ -48,7 +51,7 @@ impl ServoSession {
         }
         let size = box_size(frame, u, v, cfg.default_box_px);
         let tracker = FeatureTracker::start(kind, frame, u, v, size)?;
-        let center = [0.5 * w, 0.5 * h];
+        let center = robot.principal_px.unwrap_or([0.5 * w, 0.5 * h]);
         let mut law = ServoLaw::new(jacobian, center, spam_pa.map(|p| p.max(0.0)), robot.max_spam_pa).with_deadband(robot.deadband_pa);
         if let Some(params) = robot.model.filter(|_| cfg.model_jacobian) {
             law = law.with_model(params);

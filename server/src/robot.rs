@@ -1,0 +1,219 @@
+//! The composition root: picks a backend (the simulator in process, or the real rig over Modbus
+//! with an OpenCV camera), and starts the threads around it: the 500 Hz control loop, the
+//! camera, the servo, and the recorder. `serve` puts the API in front of it; benchmarks load it.
+
+use crate::camera::{CameraShared, SimSide};
+use crate::capture::{CameraConfig, CaptureCamera};
+use crate::control::{rt, ControlLoop, LinkLimits, Setpoints, Shared, Source};
+use crate::record::Recorder;
+use crate::servo::service::{ServoContext, ServoShared};
+use anyhow::{bail, Context};
+use serde::Deserialize;
+use softarm_hardware::model::RobotModel;
+use softarm_hardware::rig::{Camera, Clock, Gripper, Pneumatics};
+use softarm_hardware::sim::SimHandle;
+use softarm_modbus::map::{GripperMap, LinkConfig, SensorMap, SupplyMap, ValveMap};
+use softarm_modbus::{LinkMonitor, ModbusRig, RigMap};
+use std::io::Write as _;
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+
+/// Which robot the console drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Backend {
+    /// The simulated robot, in this process.
+    Sim,
+    /// A DAQ over Modbus TCP or RTU, and a camera through OpenCV (`[rig]` in the config).
+    Modbus,
+}
+
+impl Backend {
+    pub fn name(self) -> &'static str {
+        match self {
+            Backend::Sim => "sim",
+            Backend::Modbus => "modbus",
+        }
+    }
+}
+
+/// `[rig]`: the real robot's I/O. See `config/hardware.toml` and CONTRACT.md "Real hardware".
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RigConfig {
+    pub modbus: LinkConfig,
+    pub sensors: SensorMap,
+    pub valves: ValveMap,
+    #[serde(default)]
+    pub supply: Option<SupplyMap>,
+    #[serde(default)]
+    pub gripper: Option<GripperMap>,
+    pub camera: CameraConfig,
+}
+
+impl RigConfig {
+    pub fn map(&self) -> RigMap {
+        RigMap { link: self.modbus.clone(), sensors: self.sensors.clone(), valves: self.valves.clone(), supply: self.supply, gripper: self.gripper }
+    }
+
+    pub fn validate(&self) -> Result<(), softarm_hardware::config::ConfigError> {
+        self.map().validate()?;
+        self.camera.validate()
+    }
+
+    pub fn link_limits(&self) -> LinkLimits {
+        LinkLimits { stale_after_s: self.modbus.stale_after_s, link_timeout_s: self.modbus.link_timeout_s }
+    }
+}
+
+/// The running robot: the rig with its control, camera and servo threads, and the recorder.
+#[derive(Debug)]
+pub struct Robot {
+    pub backend: Backend,
+    pub model: RobotModel,
+    pub shared: Arc<Shared>,
+    pub camera: Arc<CameraShared>,
+    pub servo: Arc<ServoShared>,
+    pub inputs: Option<crate::record::RecorderInputs>,
+    /// Events for websocket viewers (JSON text).
+    pub events: tokio::sync::broadcast::Sender<String>,
+    /// The simulated world, with the sim backend (for `/api/sim/truth`).
+    pub sim: Option<SimHandle>,
+    /// The DAQ link's health, with the Modbus backend.
+    pub link: Option<LinkMonitor>,
+    recorder: Option<Recorder>,
+    control_thread: std::thread::JoinHandle<()>,
+    camera_thread: std::thread::JoinHandle<()>,
+    servo_thread: std::thread::JoinHandle<()>,
+}
+
+/// Where to record, if at all.
+#[derive(Debug)]
+pub struct Recording<'a> {
+    pub dir: PathBuf,
+    pub viewer: Option<&'a str>,
+}
+
+/// Runs the control loop on its own OS thread, with real-time scheduling where permitted.
+fn spawn_control<R: Pneumatics + Gripper + Send + 'static>(control: ControlLoop<R>, priority: i32, lock: bool) -> anyhow::Result<std::thread::JoinHandle<()>> {
+    std::thread::Builder::new()
+        .name("control".into())
+        .spawn(move || {
+            let report = rt::setup_current_thread(priority, lock);
+            tracing::info!("{}", report.describe());
+            control.run();
+        })
+        .context("cannot start the control thread")
+}
+
+fn spawn_camera<C: Camera + Send + 'static>(camera: C, sim: Option<SimSide>, shared: Arc<CameraShared>, inputs: Option<crate::record::RecorderInputs>) -> anyhow::Result<std::thread::JoinHandle<()>> {
+    std::thread::Builder::new().name("camera".into()).spawn(move || crate::camera::run(camera, sim, &shared, inputs)).context("cannot start the camera thread")
+}
+
+impl Robot {
+    /// Starts the robot on `backend`. `jacobian` skips the calibration at start. With the
+    /// Modbus backend the rig is reached, and its outputs made safe, before anything else
+    /// starts: an unreachable or refusing device is an error, and nothing is left running.
+    pub fn start(config: &crate::config::Config, backend: Backend, recording: Option<Recording<'_>>, jacobian: Option<crate::servo::ImageJacobian>) -> anyhow::Result<Self> {
+        let model = RobotModel::new(&config.robot)?;
+        let params = model.params_at(model.nominal_backbone_pa())?;
+        let clock = Arc::new(rt::MonotonicClock::new());
+        let max_pa = [model.max_backbone_pa(), model.max_spam_pa(), model.max_spam_pa(), model.max_spam_pa()];
+        let shared = Shared::new(config.control.sample_queue);
+        let (priority, lock) = (config.control.realtime_priority, config.control.lock_memory);
+
+        // The rig first: with real hardware, its safe outputs come before anything else.
+        enum Rig {
+            Sim(SimHandle),
+            Modbus(ModbusRig, CaptureCamera),
+        }
+        let rig = match backend {
+            Backend::Sim => Rig::Sim(SimHandle::new(&model, &config.sim, clock.clone())),
+            Backend::Modbus => {
+                let Some(rig) = &config.rig else {
+                    bail!("rig: --backend modbus needs a [rig] table in the config (see config/hardware.toml)");
+                };
+                let modbus = ModbusRig::start(rig.map(), clock.clone() as Arc<dyn Clock>)?;
+                let camera = CaptureCamera::start(rig.camera.clone(), clock.clone() as Arc<dyn Clock>)?;
+                Rig::Modbus(modbus, camera)
+            }
+        };
+
+        if config.server.inflate_backbone_at_start {
+            shared.setpoints.store((Setpoints { backbone_pa: model.nominal_backbone_pa(), spam_pa: [0.0; 3] }, Source::Manual));
+        }
+        let (recorder, inputs) = match recording {
+            Some(r) => {
+                let (rec, inputs) = Recorder::start(&r.dir, r.viewer, shared.clone(), params.spam_offset_m, params.spam_angles_rad)?;
+                let _ = writeln!(std::io::stdout(), "recording to {}", rec.path.display());
+                (Some(rec), Some(inputs))
+            }
+            None => {
+                shared.recording.store(false, Ordering::Relaxed);
+                (None, None)
+            }
+        };
+
+        let clock_dyn = clock.clone() as Arc<dyn Clock>;
+        let (control_thread, camera_thread, camera_shared, sim, link, principal_px) = match rig {
+            Rig::Sim(sim) => {
+                let control = ControlLoop::new(sim.clone(), clock_dyn, config.control.clone(), shared.clone(), params, max_pa);
+                let control_thread = spawn_control(control, priority, lock)?;
+                let camera = sim.camera();
+                let (width, height) = camera.size();
+                let camera_shared = CameraShared::new(width, height);
+                let side = SimSide { handle: sim.clone(), lens: camera.renderer.lens };
+                let camera_thread = spawn_camera(camera, Some(side), camera_shared.clone(), inputs.clone())?;
+                (control_thread, camera_thread, camera_shared, Some(sim), None, None)
+            }
+            Rig::Modbus(modbus, camera) => {
+                let rig_cfg = config.rig.as_ref().context("rig: missing")?;
+                let link = modbus.monitor();
+                let control = ControlLoop::new(modbus, clock_dyn, config.control.clone(), shared.clone(), params, max_pa).with_link_limits(rig_cfg.link_limits());
+                let control_thread = spawn_control(control, priority, lock)?;
+                let (width, height) = camera.size();
+                let camera_shared = CameraShared::new(width, height);
+                let principal = rig_cfg.camera.principal_point_px();
+                let camera_thread = spawn_camera(camera, None, camera_shared.clone(), inputs.clone())?;
+                (control_thread, camera_thread, camera_shared, None, Some(link), Some(principal))
+            }
+        };
+
+        let servo = ServoShared::new();
+        let (events, _) = tokio::sync::broadcast::channel(64);
+        let servo_thread = crate::servo::service::spawn(ServoContext {
+            servo: servo.clone(),
+            control: shared.clone(),
+            camera: camera_shared.clone(),
+            cfg: config.servo.clone(),
+            kind: config.servo.tracker,
+            max_spam_pa: model.max_spam_pa(),
+            deadband_pa: config.control.deadband_pa,
+            recorder: inputs.clone(),
+            events: Some(events.clone()),
+            calibrate_at_start: config.servo.calibrate_at_start && jacobian.is_none(),
+            jacobian,
+            arm: model.params_at(model.nominal_backbone_pa()).ok(),
+            principal_px,
+        })?;
+        Ok(Self { backend, model, shared, camera: camera_shared, servo, inputs, events, sim, link, recorder, control_thread, camera_thread, servo_thread })
+    }
+
+    /// Stops in order: the servo, the loop (it vents on its way out, and a real rig writes its
+    /// safe outputs), the camera, and last the recorder, which flushes the file.
+    pub fn stop(self) -> anyhow::Result<()> {
+        self.servo.stop.store(true, Ordering::Release);
+        let _ = self.servo_thread.join();
+        self.shared.stop.store(true, Ordering::Release);
+        let loop_ok = self.control_thread.join().is_ok();
+        self.camera.stop.store(true, Ordering::Release);
+        let _ = self.camera_thread.join();
+        if let Some(r) = self.recorder {
+            r.finish()?;
+        }
+        if !loop_ok {
+            bail!("the control thread panicked (the chambers were vented)");
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,427 @@
+//! The Modbus backend against peers no one here wrote: a pneumatic plant behind a pymodbus
+//! server (`tests/peers/pneumatic_plant.py`, over TCP and over RTU on a pseudo-terminal pair),
+//! and the whole console over Modbus + MJPEG against `softarm sim rig`. Loopback only.
+#![allow(clippy::unwrap_used)]
+
+mod support;
+
+use serde_json::Value;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use support::{request, ROOT};
+
+const TOKEN: &str = "modbus-token";
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("softarm-modbus-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// The pymodbus plant; killed on drop.
+struct Plant {
+    child: Child,
+    state: PathBuf,
+}
+
+impl Plant {
+    fn start(dir: &Path, args: &[&str]) -> Self {
+        let state = dir.join("plant.json");
+        let child = Command::new(format!("{ROOT}/.venv/bin/python"))
+            .arg(format!("{ROOT}/tests/peers/pneumatic_plant.py"))
+            .args(["--state", state.to_str().unwrap()])
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("the plant needs .venv with pymodbus: run scripts/setup.sh");
+        let plant = Self { child, state };
+        let t = Instant::now();
+        while plant.read().is_none() {
+            assert!(t.elapsed() < Duration::from_secs(20), "the plant did not start");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        plant
+    }
+
+    fn tcp(dir: &Path) -> (Self, u16) {
+        let port = free_port();
+        (Self::start(dir, &["--port", &port.to_string()]), port)
+    }
+
+    /// The plant's own account of its outputs and pressures.
+    fn read(&self) -> Option<Value> {
+        serde_json::from_str(&std::fs::read_to_string(&self.state).ok()?).ok()
+    }
+
+    fn signal(&self, sig: &str) {
+        Command::new("kill").args([sig, &self.child.id().to_string()]).status().unwrap();
+    }
+}
+
+impl Drop for Plant {
+    fn drop(&mut self) {
+        let _ = Command::new("kill").args(["-CONT", &self.child.id().to_string()]).status();
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// An overlay over config/hardware.toml that points it at loopback.
+fn overlay(dir: &Path, rig: &str) -> PathBuf {
+    let path = dir.join("rig.toml");
+    std::fs::write(&path, rig).unwrap();
+    path
+}
+
+fn console_args(rig: &Path) -> Vec<String> {
+    ["--backend", "modbus", "--no-record", "--config", &format!("{ROOT}/config/hardware.toml"), "--config", rig.to_str().unwrap()].iter().map(|s| s.to_string()).collect()
+}
+
+struct Console {
+    child: Child,
+    addr: String,
+}
+
+impl Console {
+    fn start(rig: &Path) -> Self {
+        let args = console_args(rig);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let (child, addr) = support::spawn(&args, TOKEN);
+        Self { child, addr }
+    }
+
+    fn get(&self, path: &str) -> Value {
+        let (status, body) = request(&self.addr, "GET", path, Some(TOKEN), None);
+        assert_eq!(status, 200, "{path}: {body}");
+        serde_json::from_str(body.trim()).unwrap()
+    }
+
+    fn send(&self, method: &str, path: &str, body: &str) -> (u16, Value) {
+        let (status, text) = request(&self.addr, method, path, Some(TOKEN), Some(body));
+        (status, serde_json::from_str(text.trim()).unwrap_or(Value::Null))
+    }
+
+    fn wait(&self, seconds: f64, what: &str, done: impl Fn(&Value) -> bool) -> Value {
+        let t = Instant::now();
+        loop {
+            let s = self.get("/api/state");
+            if done(&s) {
+                return s;
+            }
+            assert!(t.elapsed().as_secs_f64() < seconds, "{what} within {seconds} s: {s}");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Console {
+    fn drop(&mut self) {
+        let _ = Command::new("kill").args(["-TERM", &self.child.id().to_string()]).status();
+        let _ = self.child.wait();
+    }
+}
+
+fn has_fault(state: &Value, code: &str) -> bool {
+    state["faults"].as_array().is_some_and(|f| f.iter().any(|f| f["code"] == code))
+}
+
+fn tcp_rig(port: u16) -> String {
+    // No camera behind the plant: the camera fault it causes is not what these tests look at.
+    format!("[rig.modbus]\naddress = \"127.0.0.1:{port}\"\n[rig.camera]\nsource = \"/nonexistent/camera\"\n")
+}
+
+#[test]
+fn regulates_through_the_wire_and_a_frozen_peer_is_a_fault_within_half_a_second() {
+    let dir = scratch("regulate");
+    let (plant, port) = Plant::tcp(&dir);
+    let console = Console::start(&overlay(&dir, &tcp_rig(port)));
+    let (status, health) = request(&console.addr, "GET", "/api/health", None, None);
+    assert_eq!(status, 200);
+    assert!(health.contains("\"backend\":\"modbus\""), "{health}");
+    for route in ["/api/sim/objects", "/api/sim/truth"] {
+        let (status, body) = request(&console.addr, "GET", route, Some(TOKEN), None);
+        assert_eq!(status, 404, "{route}: {body}");
+        assert!(body.contains("not_simulated"), "{body}");
+    }
+
+    // Regulation to a setpoint through the wire: the plant's own pressure gets there.
+    let (status, body) = console.send("PUT", "/api/setpoints", r#"{"spam_pa": [8000, 0, 0]}"#);
+    assert_eq!(status, 200, "{body}");
+    console.wait(10.0, "sPAM 1 at 8 kPa", |s| (s["pressure_pa"]["spam"][0].as_f64().unwrap_or(0.0) - 8000.0).abs() < 400.0);
+    std::thread::sleep(Duration::from_millis(500));
+    let p = plant.read().unwrap();
+    assert!((p["pressure_kpa"][1].as_f64().unwrap() - 8.0).abs() < 0.6, "the plant's sPAM 1: {p}");
+    assert_eq!(p["supply"], 1, "the supply opens once the loop regulates: {p}");
+    let d = console.get("/api/diagnostics");
+    assert!(d["rig"]["io_hz"].as_f64().unwrap() > 20.0, "{d}");
+    assert!(d["rig"]["round_trip_ms"]["p99"].as_f64().unwrap() > 0.0, "{d}");
+
+    // A peer frozen with SIGSTOP: sensor_link within 0.5 s (2x margin here), the loop keeps 500 Hz.
+    let cycles = |c: &Console| c.get("/api/diagnostics")["loop"]["cycles"].as_f64().unwrap();
+    let before = (Instant::now(), cycles(&console));
+    plant.signal("-STOP");
+    let frozen = Instant::now();
+    let s = console.wait(2.0, "a sensor_link fault", |s| has_fault(s, "sensor_link"));
+    let took = frozen.elapsed().as_secs_f64();
+    assert!(took < 1.0, "sensor_link after {took:.3} s (contract: 0.5 s)");
+    assert_eq!(s["mode"], "fault", "{s}");
+    std::thread::sleep(Duration::from_millis(500));
+    let after = (Instant::now(), cycles(&console));
+    let rate = (after.1 - before.1) / after.0.duration_since(before.0).as_secs_f64();
+    assert!(rate > 250.0, "the loop ran at {rate:.0} Hz while the link was lost");
+
+    // The link comes back: reset works again, and the supply reopens.
+    plant.signal("-CONT");
+    let t = Instant::now();
+    loop {
+        let (status, body) = console.send("POST", "/api/reset", "{}");
+        if status == 200 {
+            break;
+        }
+        assert!(t.elapsed() < Duration::from_secs(5), "reset after the link came back: {status} {body}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    console.wait(3.0, "no fault but the camera's", |s| !has_fault(s, "sensor_link") && s["mode"] != "fault");
+}
+
+#[test]
+fn after_kill_9_the_next_start_closes_the_open_inlet_before_anything_else() {
+    let dir = scratch("kill9");
+    let (plant, port) = Plant::tcp(&dir);
+    let rig = overlay(&dir, &tcp_rig(port));
+    let inlet = |p: &Value| p["valve_v"]["30000"].as_f64().unwrap();
+    {
+        let mut console = Console::start(&rig);
+        let (status, body) = console.send("PUT", "/api/setpoints", r#"{"spam_pa": [15000, 0, 0]}"#);
+        assert_eq!(status, 200, "{body}");
+        let t = Instant::now();
+        while inlet(&plant.read().unwrap()) < 1.0 {
+            assert!(t.elapsed() < Duration::from_secs(5), "the inlet never opened: {}", plant.read().unwrap());
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        console.child.kill().unwrap();
+        console.child.wait().unwrap();
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let p = plant.read().unwrap();
+    assert!(inlet(&p) > 1.0, "a DAQ keeps its last outputs when its master dies: {p}");
+
+    // The next start: the URL is printed only after the safe outputs are written.
+    let console = Console::start(&rig);
+    std::thread::sleep(Duration::from_millis(60));
+    let p = plant.read().unwrap();
+    assert_eq!(inlet(&p), 0.0, "{p}");
+    assert_eq!(p["valve_v"]["30002"].as_f64().unwrap(), 10.0, "the exhaust is open: {p}");
+    // The T7's watchdog registers were written (u32 1 at 61600, 61604, 61620).
+    assert_eq!(p["watchdog"], serde_json::json!([0, 1, 0, 1, 0, 1]), "{p}");
+    drop(console);
+}
+
+#[test]
+fn bad_maps_dead_addresses_and_exception_answers_are_one_line_errors_or_faults() {
+    let dir = scratch("bad");
+    let run = |rig: &str| {
+        let path = dir.join("bad.toml");
+        std::fs::write(&path, rig).unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_softarm"))
+            .args(["serve", "--bind", "127.0.0.1:0"])
+            .args(console_args(&path))
+            .current_dir(ROOT)
+            .env("SOFTARM_TOKEN", TOKEN)
+            .env("RUST_LOG", "off")
+            .stdin(Stdio::null())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr).trim().to_string();
+        assert!(!out.status.success(), "{rig} started");
+        assert_eq!(err.lines().count(), 1, "{err}");
+        err
+    };
+    // A closed port fails fast, naming the key.
+    let t = Instant::now();
+    let e = run(&tcp_rig(free_port()));
+    assert!(e.contains("rig.modbus.address"), "{e}");
+    assert!(t.elapsed() < Duration::from_secs(10));
+    // A wrong register type, an unknown table and an overlapping map.
+    let e = run("[rig.supply]\nvalve = { table = \"coil\", address = 1, type = \"f32\" }\n");
+    assert!(e.contains("rig.supply.valve.type"), "{e}");
+    let e = run("[rig.supply]\nvalve = { table = \"registers\", address = 1 }\n");
+    assert!(e.contains("rig.supply.valve"), "{e}");
+    let e = run("[rig.gripper]\nvacuum = { table = \"holding\", address = 1001 }\n");
+    assert!(e.contains("rig.gripper.vacuum.address") && e.contains("overlaps"), "{e}");
+    let e = run("[rig.sensorz]\nsupply_v = 5.0\n");
+    assert!(e.contains("rig.sensorz"), "{e}");
+
+    // The plant answers an exception for an address it does not have: a start-up error.
+    let (plant, port) = Plant::tcp(&dir);
+    let e = run(&format!("{}[rig.sensors]\nspam3 = {{ table = \"input\", address = 100, type = \"f32\" }}\n", tcp_rig(port)));
+    assert!(e.contains("rig.sensors") && e.contains("exception"), "{e}");
+    drop(plant);
+
+    // A plant that starts answering DEVICE_FAILURE: a sensor_link fault that says so.
+    let plant = Plant::start(&dir, &["--port", &port.to_string(), "--fail-reads-after", "3"]);
+    let console = Console::start(&overlay(&dir, &tcp_rig(port)));
+    let s = console.wait(8.0, "a sensor_link fault", |s| has_fault(s, "sensor_link"));
+    let message = s["faults"].as_array().unwrap().iter().find(|f| f["code"] == "sensor_link").unwrap()["message"].to_string();
+    assert!(message.contains("exception"), "{message}");
+    drop(console);
+    drop(plant);
+}
+
+#[test]
+fn regulates_over_rtu_on_a_pseudo_terminal_pair() {
+    let dir = scratch("rtu");
+    let (a, b) = (dir.join("plant-tty"), dir.join("console-tty"));
+    let mut socat = Command::new("socat")
+        .args([format!("pty,raw,echo=0,link={}", a.display()), format!("pty,raw,echo=0,link={}", b.display())])
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("socat: run scripts/setup.sh");
+    let t = Instant::now();
+    while !(a.exists() && b.exists()) {
+        assert!(t.elapsed() < Duration::from_secs(5), "socat made no pty pair");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let plant = Plant::start(&dir, &["--rtu", a.to_str().unwrap(), "--baud", "115200"]);
+    let rig = format!(
+        "[rig.modbus]\ntransport = \"rtu\"\ndevice = \"{}\"\nbaud = 115200\ntimeout_ms = 100\nstale_after_s = 0.2\nlink_timeout_s = 0.45\n[rig.camera]\nsource = \"/nonexistent/camera\"\n",
+        b.display()
+    );
+    let console = Console::start(&overlay(&dir, &rig));
+    let (status, body) = console.send("PUT", "/api/setpoints", r#"{"spam_pa": [6000, 0, 0]}"#);
+    assert_eq!(status, 200, "{body}");
+    console.wait(15.0, "sPAM 1 at 6 kPa over RTU", |s| (s["pressure_pa"]["spam"][0].as_f64().unwrap_or(0.0) - 6000.0).abs() < 500.0);
+    let d = console.get("/api/diagnostics");
+    assert!(d["rig"]["io_hz"].as_f64().unwrap() > 5.0, "{d}");
+    drop(console);
+    drop(plant);
+    let _ = socat.kill();
+    let _ = socat.wait();
+}
+
+/// `softarm sim rig` on free loopback ports; returns the child, the Modbus and camera addresses.
+fn sim_rig() -> (Child, String, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_softarm"))
+        .args(["sim", "rig", "--modbus", "127.0.0.1:0", "--camera-http", "127.0.0.1:0"])
+        .current_dir(ROOT)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+    // "softarm sim rig: modbus tcp 127.0.0.1:P, camera http://127.0.0.1:Q/video.mjpg"
+    let modbus = line.split("modbus tcp ").nth(1).and_then(|r| r.split(',').next()).unwrap_or_else(|| panic!("{line}")).to_string();
+    let camera = line.split("camera ").nth(1).unwrap().trim().to_string();
+    (child, modbus, camera)
+}
+
+#[test]
+fn the_console_over_modbus_and_mjpeg_calibrates_and_servoes_against_the_sim_rig() {
+    let dir = scratch("simrig");
+    let (mut rig_child, modbus, camera) = sim_rig();
+    let rig = overlay(&dir, &format!("[server]\ninflate_backbone_at_start = true\n[servo]\ncalibrate_at_start = true\n[rig.modbus]\naddress = \"{modbus}\"\n[rig.camera]\nsource = \"{camera}\"\n"));
+    let console = Console::start(&rig);
+    // Frames arrive over HTTP; the start-up calibration runs over Modbus.
+    let s = console.wait(60.0, "the start-up calibration", |s| s["servo"]["jacobian_px_per_pa"].is_array() && s["servo"]["calibrating"] != true);
+    assert!(!has_fault(&s, "camera"), "{s}");
+    let features = console.get("/api/features");
+    let feature = features.as_array().unwrap().iter().find(|f| f["label"] == "red").or_else(|| features.as_array().unwrap().first()).unwrap_or_else(|| panic!("no features: {features}")).clone();
+    let (u, v) = (feature["u"].as_f64().unwrap(), feature["v"].as_f64().unwrap());
+    let (status, answer) = console.send("POST", "/api/target?wait_s=20", &format!(r#"{{"u": {u}, "v": {v}}}"#));
+    assert_eq!(status, 200, "{answer}");
+    assert_eq!(answer["outcome"], "settled", "{answer}");
+    let e = &answer["error_px"];
+    assert!(e[0].as_f64().unwrap().hypot(e[1].as_f64().unwrap()) < 10.0, "{answer}");
+    let (status, _) = console.send("DELETE", "/api/target", "");
+    assert_eq!(status, 200);
+
+    // Pick and place on a backend without /api/sim/objects: the script judges from the camera,
+    // and the sim rig's own ground truth agrees.
+    let run = Command::new(format!("{ROOT}/.venv/bin/python"))
+        .args([format!("{ROOT}/examples/pick_and_place.py"), "--url".into(), format!("http://{}", console.addr)])
+        .env("SOFTARM_TOKEN", TOKEN)
+        .output()
+        .unwrap();
+    let out = format!("{}{}", String::from_utf8_lossy(&run.stdout), String::from_utf8_lossy(&run.stderr));
+    assert!(run.status.success(), "{out}");
+    assert!(out.contains("the camera judges the result") && out.contains("in the image"), "{out}");
+    let truth_url = camera.replace("/video.mjpg", "/objects");
+    let host = truth_url.trim_start_matches("http://").split('/').next().unwrap().to_string();
+    let (status, body) = request(&host, "GET", "/objects", None, None);
+    assert_eq!(status, 200);
+    let objects: Value = serde_json::from_str(body.trim()).unwrap();
+    let find = |kind: &str| objects.as_array().unwrap().iter().find(|o| o["kind"] == kind).unwrap()["position_m"].clone();
+    let (b, m) = (find("box"), find("marker"));
+    let off = (b[0].as_f64().unwrap() - m[0].as_f64().unwrap()).hypot(b[1].as_f64().unwrap() - m[1].as_f64().unwrap());
+    assert!(off < 0.04, "the box is {off:.3} m from the mat: {objects}\n{out}");
+    drop(console);
+    let _ = rig_child.kill();
+    let _ = rig_child.wait();
+}
+
+/// A short video the camera check can play (written with OpenCV, as a lab's file would be).
+fn test_video(dir: &Path) -> PathBuf {
+    use opencv::prelude::*;
+    let path = dir.join("camera.avi");
+    let fourcc = opencv::videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
+    let mut w = opencv::videoio::VideoWriter::new(path.to_str().unwrap(), fourcc, 30.0, opencv::core::Size::new(320, 240), true).unwrap();
+    for i in 0..10 {
+        let m = opencv::core::Mat::new_rows_cols_with_default(240, 320, opencv::core::CV_8UC3, opencv::core::Scalar::all(f64::from(i * 20))).unwrap();
+        w.write(&m).unwrap();
+    }
+    w.release().unwrap();
+    path
+}
+
+fn doctor(rig: &Path, extra: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_softarm"))
+        .args(["doctor", "--backend", "modbus", "--yes", "--config", &format!("{ROOT}/config/hardware.toml"), "--config", rig.to_str().unwrap()])
+        .args(extra)
+        .current_dir(ROOT)
+        .env("RUST_LOG", "off")
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    (out.status.success(), String::from_utf8_lossy(&out.stdout).to_string())
+}
+
+#[test]
+fn doctor_checks_the_rig_zeroes_the_sensors_and_fails_fast_against_a_dead_address() {
+    let dir = scratch("doctor");
+    let (plant, port) = Plant::tcp(&dir);
+    let video = test_video(&dir);
+    let rig = overlay(&dir, &format!("[rig.modbus]\naddress = \"127.0.0.1:{port}\"\n[rig.camera]\nsource = \"{}\"\n", video.display()));
+    let offsets = dir.join("offsets.toml");
+    let (ok, out) = doctor(&rig, &["--write-offsets", offsets.to_str().unwrap()]);
+    assert!(ok, "{out}");
+    for name in ["link", "sensor backbone", "sensor spam3", "valves backbone", "valves spam1", "valves spam2", "valves spam3", "camera", "sensor offsets"] {
+        assert!(out.lines().any(|l| l.starts_with(&format!("ok    {name}:"))), "{name}: {out}");
+    }
+    // The offsets file is an overlay the console loads.
+    let text = std::fs::read_to_string(&offsets).unwrap();
+    assert!(text.contains("[rig.sensors]") && text.contains("offset ="), "{text}");
+    let check = Command::new(env!("CARGO_BIN_EXE_softarm"))
+        .args(["doctor", "--config", &format!("{ROOT}/config/hardware.toml"), "--config", rig.to_str().unwrap(), "--config", offsets.to_str().unwrap()])
+        .current_dir(ROOT)
+        .output()
+        .unwrap();
+    let printed = String::from_utf8_lossy(&check.stdout);
+    assert!(printed.contains("ok    config"), "{printed}");
+    drop(plant);
+
+    // A dead address: every check is bounded, and the run fails fast.
+    let t = Instant::now();
+    let (ok, out) = doctor(&overlay(&dir, &tcp_rig(free_port())), &[]);
+    assert!(!ok && out.contains("FAIL  link"), "{out}");
+    assert!(t.elapsed() < Duration::from_secs(10), "took {:?}", t.elapsed());
+}
