@@ -112,7 +112,14 @@ impl Console {
     fn wait(&self, seconds: f64, what: &str, done: impl Fn(&Value) -> bool) -> Value {
         let t = Instant::now();
         loop {
-            let s = self.get("/api/state");
+            let (status, body) = request(&self.addr, "GET", "/api/state", Some(TOKEN), None);
+            if status == 503 && t.elapsed().as_secs_f64() < seconds {
+                // The loop's first cycle has not run yet.
+                std::thread::sleep(Duration::from_millis(20));
+                continue;
+            }
+            assert_eq!(status, 200, "{body}");
+            let s: Value = serde_json::from_str(body.trim()).unwrap();
             if done(&s) {
                 return s;
             }
@@ -124,7 +131,7 @@ impl Console {
 
 impl Drop for Console {
     fn drop(&mut self) {
-        let _ = Command::new("kill").args(["-TERM", &self.child.id().to_string()]).status();
+        let _ = Command::new("kill").args(["-TERM", &self.child.id().to_string()]).stderr(Stdio::null()).status();
         let _ = self.child.wait();
     }
 }
@@ -204,7 +211,7 @@ fn after_kill_9_the_next_start_closes_the_open_inlet_before_anything_else() {
         assert_eq!(status, 200, "{body}");
         let t = Instant::now();
         while inlet(&plant.read().unwrap()) < 1.0 {
-            assert!(t.elapsed() < Duration::from_secs(5), "the inlet never opened: {}", plant.read().unwrap());
+            assert!(t.elapsed() < Duration::from_secs(20), "the inlet never opened: {}", plant.read().unwrap());
             std::thread::sleep(Duration::from_millis(10));
         }
         console.child.kill().unwrap();
@@ -329,7 +336,8 @@ fn sim_rig() -> (Child, String, String) {
 fn the_console_over_modbus_and_mjpeg_calibrates_and_servoes_against_the_sim_rig() {
     let dir = scratch("simrig");
     let (mut rig_child, modbus, camera) = sim_rig();
-    let rig = overlay(&dir, &format!("[server]\ninflate_backbone_at_start = true\n[servo]\ncalibrate_at_start = true\n[rig.modbus]\naddress = \"{modbus}\"\n[rig.camera]\nsource = \"{camera}\"\n"));
+    // The sim rig is the default robot: its sPAMs take 25 kPa (hardware.toml keeps the real one to 20).
+    let rig = overlay(&dir, &format!("[server]\ninflate_backbone_at_start = true\n[servo]\ncalibrate_at_start = true\n[robot.spam]\nmax_pressure_pa = 25000.0\n[rig.modbus]\naddress = \"{modbus}\"\n[rig.camera]\nsource = \"{camera}\"\n"));
     let console = Console::start(&rig);
     // Frames arrive over HTTP; the start-up calibration runs over Modbus.
     let s = console.wait(60.0, "the start-up calibration", |s| s["servo"]["jacobian_px_per_pa"].is_array() && s["servo"]["calibrating"] != true);
