@@ -10,8 +10,7 @@ use crossbeam_queue::ArrayQueue;
 use softarm_hardware::rig::{Camera, Frame};
 use softarm_hardware::sim::faults::Fault;
 use softarm_hardware::sim::scene::ObjectInfo;
-use softarm_hardware::sim::camera::Fisheye;
-use softarm_hardware::sim::SimHandle;
+use softarm_hardware::sim::{SimCamera, SimHandle};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 
@@ -136,16 +135,30 @@ impl CameraShared {
     }
 }
 
-/// The simulator's side of the camera thread: its world (for fault requests) and its lens (for
-/// the objects' pixels).
+/// A camera that also knows where the scene's objects are in its view: only the simulator's.
+pub trait SceneView {
+    /// The objects with their pixels as of the last frame, where the camera knows them.
+    fn objects(&self) -> Option<&[ObjectInfo]> {
+        None
+    }
+}
+
+impl SceneView for SimCamera {
+    fn objects(&self) -> Option<&[ObjectInfo]> {
+        Some(&self.objects)
+    }
+}
+
+impl SceneView for crate::capture::CaptureCamera {}
+
+/// The simulator's side of the camera thread: its world, for fault requests.
 #[derive(Debug, Clone)]
 pub struct SimSide {
     pub handle: SimHandle,
-    pub lens: Fisheye,
 }
 
 /// Runs until `shared.stop`.
-pub fn run<C: Camera>(mut camera: C, sim: Option<SimSide>, shared: &CameraShared, recorder: Option<RecorderInputs>) {
+pub fn run<C: Camera + SceneView>(mut camera: C, sim: Option<SimSide>, shared: &CameraShared, recorder: Option<RecorderInputs>) {
     let mut frame = Frame::default();
     let mut encoder = JpegEncoder::new(85);
     while !shared.stop.load(Ordering::Acquire) {
@@ -166,8 +179,8 @@ pub fn run<C: Camera>(mut camera: C, sim: Option<SimSide>, shared: &CameraShared
                 let captured = std::time::Instant::now();
                 shared.frames.fetch_add(1, Ordering::Relaxed);
                 shared.set_fault(None);
-                if let Some(sim) = &sim {
-                    *shared.objects.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = sim.handle.objects(&sim.lens);
+                if let Some(objects) = camera.objects() {
+                    *shared.objects.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = objects.to_vec();
                 }
                 shared.publish_rgb(Arc::new(frame.clone()));
                 match encoder.encode(&frame) {

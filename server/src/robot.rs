@@ -106,7 +106,7 @@ fn spawn_control<R: Pneumatics + Gripper + Send + 'static>(control: ControlLoop<
         .context("cannot start the control thread")
 }
 
-fn spawn_camera<C: Camera + Send + 'static>(camera: C, sim: Option<SimSide>, shared: Arc<CameraShared>, inputs: Option<crate::record::RecorderInputs>) -> anyhow::Result<std::thread::JoinHandle<()>> {
+fn spawn_camera<C: Camera + crate::camera::SceneView + Send + 'static>(camera: C, sim: Option<SimSide>, shared: Arc<CameraShared>, inputs: Option<crate::record::RecorderInputs>) -> anyhow::Result<std::thread::JoinHandle<()>> {
     std::thread::Builder::new().name("camera".into()).spawn(move || crate::camera::run(camera, sim, &shared, inputs)).context("cannot start the camera thread")
 }
 
@@ -162,7 +162,7 @@ impl Robot {
                 let camera = sim.camera();
                 let (width, height) = camera.size();
                 let camera_shared = CameraShared::new(width, height);
-                let side = SimSide { handle: sim.clone(), lens: camera.renderer.lens };
+                let side = SimSide { handle: sim.clone() };
                 let camera_thread = spawn_camera(camera, Some(side), camera_shared.clone(), inputs.clone())?;
                 (control_thread, camera_thread, camera_shared, Some(sim), None, None)
             }

@@ -287,11 +287,12 @@ fn bad_maps_dead_addresses_and_exception_answers_are_one_line_errors_or_faults()
 fn regulates_over_rtu_on_a_pseudo_terminal_pair() {
     let dir = scratch("rtu");
     let (a, b) = (dir.join("plant-tty"), dir.join("console-tty"));
-    let mut socat = Command::new("socat")
+    let socat = Command::new("socat")
         .args([format!("pty,raw,echo=0,link={}", a.display()), format!("pty,raw,echo=0,link={}", b.display())])
         .stderr(Stdio::null())
         .spawn()
         .expect("socat: run scripts/setup.sh");
+    let socat = Killed(socat);
     let t = Instant::now();
     while !(a.exists() && b.exists()) {
         assert!(t.elapsed() < Duration::from_secs(5), "socat made no pty pair");
@@ -310,12 +311,21 @@ fn regulates_over_rtu_on_a_pseudo_terminal_pair() {
     assert!(d["rig"]["io_hz"].as_f64().unwrap() > 5.0, "{d}");
     drop(console);
     drop(plant);
-    let _ = socat.kill();
-    let _ = socat.wait();
+    drop(socat);
+}
+
+/// A child process killed on drop, so that a failing test leaves nothing running.
+struct Killed(Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
 }
 
 /// `softarm sim rig` on free loopback ports; returns the child, the Modbus and camera addresses.
-fn sim_rig() -> (Child, String, String) {
+fn sim_rig() -> (Killed, String, String) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_softarm"))
         .args(["sim", "rig", "--modbus", "127.0.0.1:0", "--camera-http", "127.0.0.1:0"])
         .current_dir(ROOT)
@@ -329,13 +339,13 @@ fn sim_rig() -> (Child, String, String) {
     // "softarm sim rig: modbus tcp 127.0.0.1:P, camera http://127.0.0.1:Q/video.mjpg"
     let modbus = line.split("modbus tcp ").nth(1).and_then(|r| r.split(',').next()).unwrap_or_else(|| panic!("{line}")).to_string();
     let camera = line.split("camera ").nth(1).unwrap().trim().to_string();
-    (child, modbus, camera)
+    (Killed(child), modbus, camera)
 }
 
 #[test]
 fn the_console_over_modbus_and_mjpeg_calibrates_and_servoes_against_the_sim_rig() {
     let dir = scratch("simrig");
-    let (mut rig_child, modbus, camera) = sim_rig();
+    let (rig_child, modbus, camera) = sim_rig();
     // The sim rig is the default robot: its sPAMs take 25 kPa (hardware.toml keeps the real one to 20).
     let rig = overlay(&dir, &format!("[server]\ninflate_backbone_at_start = true\n[servo]\ncalibrate_at_start = true\n[robot.spam]\nmax_pressure_pa = 25000.0\n[rig.modbus]\naddress = \"{modbus}\"\n[rig.camera]\nsource = \"{camera}\"\n"));
     let console = Console::start(&rig);
@@ -373,8 +383,7 @@ fn the_console_over_modbus_and_mjpeg_calibrates_and_servoes_against_the_sim_rig(
     let off = (b[0].as_f64().unwrap() - m[0].as_f64().unwrap()).hypot(b[1].as_f64().unwrap() - m[1].as_f64().unwrap());
     assert!(off < 0.04, "the box is {off:.3} m from the mat: {objects}\n{out}");
     drop(console);
-    let _ = rig_child.kill();
-    let _ = rig_child.wait();
+    drop(rig_child);
 }
 
 /// A short video the camera check can play (written with OpenCV, as a lab's file would be).

@@ -188,16 +188,19 @@ async fn a_viewer_gets_frames_and_state_and_bad_commands_get_errors() {
     }
     assert!(seen, "the second viewer sees the new backbone setpoint");
 
-    // A viewer that stops reading does not slow the others: they keep getting 30 fps.
+    // A viewer that stops reading does not slow the others: they keep getting every frame the
+    // camera makes (judged by the frames' sequence numbers, whatever this machine's render rate).
     let (stalled, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
     let start = std::time::Instant::now();
-    let mut frames = 0;
+    let mut seqs = Vec::new();
     while start.elapsed() < std::time::Duration::from_secs(3) {
-        if let Message::Binary(_) = other.next().await.unwrap().unwrap() {
-            frames += 1;
+        if let Message::Binary(bytes) = other.next().await.unwrap().unwrap() {
+            seqs.push(u64::from_le_bytes(bytes[..8].try_into().unwrap()));
         }
     }
-    assert!(frames >= 75, "{frames} frames in 3 s beside a stalled viewer");
+    let made = seqs.last().unwrap() - seqs.first().unwrap() + 1;
+    assert!(seqs.len() >= 20, "{} frames in 3 s beside a stalled viewer", seqs.len());
+    assert!(seqs.len() as f64 >= 0.9 * made as f64, "{} of the camera's {made} frames reached the reading viewer beside a stalled one", seqs.len());
 
     // The stalled viewers (this one, and `ws`, unread since) are dropped; the reading one stays.
     let addr = server.addr.clone();

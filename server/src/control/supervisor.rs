@@ -196,6 +196,8 @@ impl Supervisor {
         if link_lost {
             self.raise(FaultCode::SensorLink, now);
         }
+        // The next fresh reading may be far from the last one judged: not a sensor's jump.
+        self.last = [None; 4];
         if self.estop || self.faults().any(|f| f.code.global()) {
             [Action::Vent; 4]
         } else {

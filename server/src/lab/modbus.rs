@@ -56,6 +56,10 @@ pub struct ModbusReport {
     pub modbus_loop_lateness_us: Summary,
     pub modbus_loop_cycles: u64,
     pub modbus_loop_overruns: u64,
+    /// From SIGSTOP of the pymodbus peer to the loop's `sensor_link` fault (contract: 0.5 s).
+    pub sensor_link_fault_after_s: Option<f64>,
+    /// The loop's rate over the 2 s after the peer froze.
+    pub loop_rate_while_link_lost_hz: f64,
     /// p99 lateness, the loop on the Modbus backend over the bare loop.
     pub p99_lateness_ratio: f64,
     pub servo: Vec<SettleFigures>,
@@ -199,13 +203,13 @@ pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<(
     let mut peers = Vec::new();
     let (plant, py_addr) = start_pymodbus()?;
     peers.push(measure("pymodbus", with_address(&map, py_addr), args.seconds)?);
-    drop(plant);
     peers.push(measure("sim rig", with_address(&map, sim_addr), args.seconds)?);
 
-    // The loop over the link, against the bare loop in the same run.
+    // The loop over the link (to the pymodbus plant), against the bare loop in the same run;
+    // at the end the plant is frozen with SIGSTOP, and the loop must fault and keep its period.
     let bare = crate::cli::bench::bare_loop(&config.control, args.seconds);
     let rig_cfg = config.rig.as_ref().context("rig: missing")?;
-    let rig = ModbusRig::start(with_address(&map, sim_addr), clock.clone() as Arc<dyn Clock>).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let rig = ModbusRig::start(with_address(&map, py_addr), clock.clone() as Arc<dyn Clock>).map_err(|e| anyhow::anyhow!("{e}"))?;
     let shared = Shared::new(config.control.sample_queue);
     shared.recording.store(false, Ordering::Relaxed);
     let params = model.params_at(model.nominal_backbone_pa())?;
@@ -227,9 +231,26 @@ pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<(
         }
         k += 1;
     }
+    let before_stop = shared.stats.load();
+    std::process::Command::new("kill").args(["-STOP", &plant.0.id().to_string()]).status()?;
+    let frozen = Instant::now();
+    let mut fault_after_s = None;
+    while frozen.elapsed() < Duration::from_secs(2) {
+        shared.beat();
+        let faulted = shared.state.load().is_some_and(|s| crate::control::fault_list(&s).any(|f| f.code == crate::control::supervisor::FaultCode::SensorLink));
+        if faulted && fault_after_s.is_none() {
+            fault_after_s = Some(frozen.elapsed().as_secs_f64());
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let during = shared.stats.load();
+    std::process::Command::new("kill").args(["-CONT", &plant.0.id().to_string()]).status()?;
     shared.stop.store(true, Ordering::Release);
     let _ = thread.join();
+    drop(plant);
     let loaded = shared.stats.load();
+    let span = |a: &crate::control::LoopStats, b: &crate::control::LoopStats| (b.cycles - a.cycles) as f64 / (b.last_s - a.last_s).max(1e-9);
+    let rate_while_lost_hz = span(&before_stop, &during);
     let mut servo = Vec::new();
     if args.servo {
         let in_process = settle_times(&config, crate::robot::Backend::Sim)?;
@@ -250,6 +271,8 @@ pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<(
         modbus_loop_lateness_us: loaded.lateness_us.summary(),
         modbus_loop_cycles: loaded.cycles,
         modbus_loop_overruns: loaded.overruns,
+        sensor_link_fault_after_s: fault_after_s,
+        loop_rate_while_link_lost_hz: rate_while_lost_hz,
         p99_lateness_ratio: loaded.lateness_us.quantile(0.99) / bare.quantile(0.99).max(1.0),
         servo,
     };
@@ -257,6 +280,7 @@ pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<(
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         println!("Modbus TCP on loopback, the register map of config/hardware.toml, {} s each:", args.seconds);
+        println!("(a cycle reads the four sensors and writes the eight valves: 3 transactions)");
         println!("{:<10} {:>10} {:>14} {:>12} {:>12} {:>7}", "peer", "cycles/s", "transactions/s", "rt p50 ms", "rt p99 ms", "errors");
         for p in &report.peers {
             println!("{:<10} {:>10.0} {:>14.0} {:>12.3} {:>12.3} {:>7}", p.peer, p.cycles_per_s, p.transactions_per_s, p.round_trip_ms_p50, p.round_trip_ms_p99, p.errors);
@@ -264,6 +288,11 @@ pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<(
         let (b, m) = (report.bare_loop_lateness_us, report.modbus_loop_lateness_us);
         println!("loop lateness p50/p99/max: bare {:.1}/{:.1}/{:.1} us, on the Modbus backend {:.1}/{:.1}/{:.1} us ({} cycles, {} overruns)", b.p50, b.p99, b.max, m.p50, m.p99, m.max, report.modbus_loop_cycles, report.modbus_loop_overruns);
         println!("p99 lateness ratio modbus/bare: {:.2}", report.p99_lateness_ratio);
+        println!(
+            "pymodbus frozen with SIGSTOP: sensor_link after {} (contract 0.5 s); the loop ran at {:.1} Hz meanwhile",
+            report.sensor_link_fault_after_s.map_or("never".to_string(), |s| format!("{:.3} s", s)),
+            report.loop_rate_while_link_lost_hz
+        );
         let show = |v: Option<f64>| v.map_or("none".to_string(), |s| format!("{s:.2} s"));
         for f in &report.servo {
             let ratio = match (f.in_process_s, f.modbus_mjpeg_s) {

@@ -1,0 +1,43 @@
+//! `GET /api/sim/truth` on the simulator: the true pressures, the supply valve and the tip,
+//! and the supply that the e-stop closes and a reset reopens.
+#![allow(clippy::unwrap_used)]
+
+mod support;
+
+use std::time::{Duration, Instant};
+use support::{request, Console};
+
+fn truth(c: &Console) -> serde_json::Value {
+    let (status, body) = request(&c.addr, "GET", "/api/sim/truth", Some("truth-token"), None);
+    assert_eq!(status, 200, "{body}");
+    serde_json::from_str(body.trim()).unwrap()
+}
+
+fn wait_supply(c: &Console, open: bool) -> serde_json::Value {
+    let t = Instant::now();
+    loop {
+        let v = truth(c);
+        if v["supply_open"] == open {
+            return v;
+        }
+        assert!(t.elapsed() < Duration::from_secs(5), "supply_open never became {open}: {v}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn the_truth_shows_the_supply_the_estop_closes_and_a_reset_reopens() {
+    let c = Console::start("truth-token");
+    let v = wait_supply(&c, true);
+    assert_eq!(v["pressure_pa"]["spam"].as_array().unwrap().len(), 3, "{v}");
+    let tip = v["tip_m"].as_array().unwrap();
+    assert!(tip[2].as_f64().unwrap() > 0.3, "the straight arm's tip is about 0.41 m up: {v}");
+    let (status, _) = request(&c.addr, "POST", "/api/estop", Some("truth-token"), Some("{}"));
+    assert_eq!(status, 200);
+    wait_supply(&c, false);
+    let (status, body) = request(&c.addr, "POST", "/api/reset", Some("truth-token"), Some("{}"));
+    assert_eq!(status, 200, "{body}");
+    wait_supply(&c, true);
+    let (status, _) = request(&c.addr, "GET", "/api/sim/truth", None, None);
+    assert_eq!(status, 401);
+}
