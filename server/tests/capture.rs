@@ -68,14 +68,24 @@ fn a_video_file_plays_at_its_rate_at_the_configured_size_and_loops() {
     assert!(frames.windows(2).all(|w| w[1].seq > w[0].seq));
 }
 
-/// Serves `/video.mjpg` as multipart JPEG while `up`; while not, refuses to stream.
+/// Serves `/video.mjpg` as multipart JPEG while `up`; while not, refuses to stream. The JPEGs
+/// are made up front: the server's threads never call OpenCV, which may be torn down at exit.
 fn mjpeg_server(up: Arc<AtomicBool>) -> u16 {
     let listener = TcpListener::bind("127.0.0.1:0").unwrap();
     let port = listener.local_addr().unwrap().port();
+    let jpegs: Arc<Vec<Vec<u8>>> = Arc::new(
+        (0..30)
+            .map(|i| {
+                let mut jpeg = Vector::<u8>::new();
+                imgcodecs::imencode(".jpg", &picture(i), &mut jpeg, &Vector::new()).unwrap();
+                jpeg.to_vec()
+            })
+            .collect(),
+    );
     std::thread::spawn(move || {
         for stream in listener.incoming() {
             let Ok(mut stream) = stream else { continue };
-            let up = up.clone();
+            let (up, jpegs) = (up.clone(), jpegs.clone());
             std::thread::spawn(move || {
                 let mut request = [0u8; 1024];
                 let _ = stream.read(&mut request);
@@ -85,10 +95,9 @@ fn mjpeg_server(up: Arc<AtomicBool>) -> u16 {
                 let _ = stream.write_all(b"HTTP/1.1 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary=frame\r\nCache-Control: no-cache\r\n\r\n");
                 let mut i = 0;
                 while up.load(Ordering::Acquire) {
-                    let mut jpeg = Vector::<u8>::new();
-                    imgcodecs::imencode(".jpg", &picture(i), &mut jpeg, &Vector::new()).unwrap();
+                    let jpeg = &jpegs[i % jpegs.len()];
                     let head = format!("--frame\r\nContent-Type: image/jpeg\r\nContent-Length: {}\r\n\r\n", jpeg.len());
-                    if stream.write_all(head.as_bytes()).and_then(|()| stream.write_all(jpeg.as_slice())).and_then(|()| stream.write_all(b"\r\n")).is_err() {
+                    if stream.write_all(head.as_bytes()).and_then(|()| stream.write_all(jpeg)).and_then(|()| stream.write_all(b"\r\n")).is_err() {
                         return;
                     }
                     i += 1;
@@ -125,4 +134,7 @@ fn an_mjpeg_stream_that_drops_is_a_camera_error_and_capture_reconnects_on_its_ow
     }
     let (again, error) = grab_for(&mut camera, 1.0);
     assert!(again.len() >= 10 && error.is_none(), "{} frames, {error:?}", again.len());
+    // Stop the stream and the capture thread before the process exits.
+    up.store(false, Ordering::Release);
+    drop(camera);
 }
