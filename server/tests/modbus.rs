@@ -14,6 +14,14 @@ use support::{request, ROOT};
 
 const TOKEN: &str = "modbus-token";
 
+/// These tests run one at a time: a Python peer starved of CPU by a neighbouring test would miss
+/// its deadlines, and the faults under test would no longer be the only ones.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("softarm-modbus-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -59,6 +67,19 @@ impl Plant {
     /// The plant's own account of its outputs and pressures.
     fn read(&self) -> Option<Value> {
         serde_json::from_str(&std::fs::read_to_string(&self.state).ok()?).ok()
+    }
+
+    /// The plant's account, written after now (a loaded machine can delay its writes).
+    fn read_fresh(&self) -> Value {
+        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64();
+        let t = Instant::now();
+        loop {
+            if let Some(v) = self.read().filter(|v| v["written_unix_s"].as_f64().unwrap_or(0.0) > now) {
+                return v;
+            }
+            assert!(t.elapsed() < Duration::from_secs(10), "the plant wrote no state for 10 s");
+            std::thread::sleep(Duration::from_millis(5));
+        }
     }
 
     fn signal(&self, sig: &str) {
@@ -147,6 +168,7 @@ fn tcp_rig(port: u16) -> String {
 
 #[test]
 fn regulates_through_the_wire_and_a_frozen_peer_is_a_fault_within_half_a_second() {
+    let _serial = serial();
     let dir = scratch("regulate");
     let (plant, port) = Plant::tcp(&dir);
     let console = Console::start(&overlay(&dir, &tcp_rig(port)));
@@ -164,7 +186,7 @@ fn regulates_through_the_wire_and_a_frozen_peer_is_a_fault_within_half_a_second(
     assert_eq!(status, 200, "{body}");
     console.wait(10.0, "sPAM 1 at 8 kPa", |s| (s["pressure_pa"]["spam"][0].as_f64().unwrap_or(0.0) - 8000.0).abs() < 400.0);
     std::thread::sleep(Duration::from_millis(500));
-    let p = plant.read().unwrap();
+    let p = plant.read_fresh();
     assert!((p["pressure_kpa"][1].as_f64().unwrap() - 8.0).abs() < 0.6, "the plant's sPAM 1: {p}");
     assert_eq!(p["supply"], 1, "the supply opens once the loop regulates: {p}");
     let d = console.get("/api/diagnostics");
@@ -201,6 +223,7 @@ fn regulates_through_the_wire_and_a_frozen_peer_is_a_fault_within_half_a_second(
 
 #[test]
 fn after_kill_9_the_next_start_closes_the_open_inlet_before_anything_else() {
+    let _serial = serial();
     let dir = scratch("kill9");
     let (plant, port) = Plant::tcp(&dir);
     let rig = overlay(&dir, &tcp_rig(port));
@@ -218,13 +241,12 @@ fn after_kill_9_the_next_start_closes_the_open_inlet_before_anything_else() {
         console.child.wait().unwrap();
     }
     std::thread::sleep(Duration::from_millis(300));
-    let p = plant.read().unwrap();
+    let p = plant.read_fresh();
     assert!(inlet(&p) > 1.0, "a DAQ keeps its last outputs when its master dies: {p}");
 
     // The next start: the URL is printed only after the safe outputs are written.
     let console = Console::start(&rig);
-    std::thread::sleep(Duration::from_millis(60));
-    let p = plant.read().unwrap();
+    let p = plant.read_fresh();
     assert_eq!(inlet(&p), 0.0, "{p}");
     assert_eq!(p["valve_v"]["30002"].as_f64().unwrap(), 10.0, "the exhaust is open: {p}");
     // The T7's watchdog registers were written (u32 1 at 61600, 61604, 61620).
@@ -234,6 +256,7 @@ fn after_kill_9_the_next_start_closes_the_open_inlet_before_anything_else() {
 
 #[test]
 fn bad_maps_dead_addresses_and_exception_answers_are_one_line_errors_or_faults() {
+    let _serial = serial();
     let dir = scratch("bad");
     let run = |rig: &str| {
         let path = dir.join("bad.toml");
@@ -285,6 +308,7 @@ fn bad_maps_dead_addresses_and_exception_answers_are_one_line_errors_or_faults()
 
 #[test]
 fn regulates_over_rtu_on_a_pseudo_terminal_pair() {
+    let _serial = serial();
     let dir = scratch("rtu");
     let (a, b) = (dir.join("plant-tty"), dir.join("console-tty"));
     let socat = Command::new("socat")
@@ -344,6 +368,7 @@ fn sim_rig() -> (Killed, String, String) {
 
 #[test]
 fn the_console_over_modbus_and_mjpeg_calibrates_and_servoes_against_the_sim_rig() {
+    let _serial = serial();
     let dir = scratch("simrig");
     let (rig_child, modbus, camera) = sim_rig();
     // The sim rig is the default robot: its sPAMs take 25 kPa (hardware.toml keeps the real one to 20).
@@ -414,6 +439,7 @@ fn doctor(rig: &Path, extra: &[&str]) -> (bool, String) {
 
 #[test]
 fn doctor_checks_the_rig_zeroes_the_sensors_and_fails_fast_against_a_dead_address() {
+    let _serial = serial();
     let dir = scratch("doctor");
     let (plant, port) = Plant::tcp(&dir);
     let video = test_video(&dir);

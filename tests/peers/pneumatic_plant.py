@@ -87,6 +87,9 @@ class Plant:
     def state(self):
         return {
             "time_s": time.monotonic() - self.started,
+            # When this state was written, on the wall clock (so that a reader can ask for one
+            # newer than an event of its own, whatever the plant's scheduling).
+            "written_unix_s": time.time(),
             "pressure_kpa": self.p_kpa,
             "valve_v": {str(a): self.volts(a) for pair in VALVES for a in pair[:2]},
             "supply": self.hr.get(SUPPLY_REG, 0),
