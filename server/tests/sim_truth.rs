@@ -41,3 +41,39 @@ fn the_truth_shows_the_supply_the_estop_closes_and_a_reset_reopens() {
     let (status, _) = request(&c.addr, "GET", "/api/sim/truth", None, None);
     assert_eq!(status, 401);
 }
+
+#[test]
+fn a_camera_that_stops_delivering_is_a_fault_and_stops_the_servo() {
+    let c = Console::start("truth-token");
+    let state = |c: &Console| -> serde_json::Value {
+        let (status, body) = request(&c.addr, "GET", "/api/state", Some("truth-token"), None);
+        assert_eq!(status, 200, "{body}");
+        serde_json::from_str(body.trim()).unwrap()
+    };
+    let wait = |what: &str, done: &dyn Fn(&serde_json::Value) -> bool| {
+        let t = Instant::now();
+        loop {
+            let s = state(&c);
+            if done(&s) {
+                return s;
+            }
+            assert!(t.elapsed() < Duration::from_secs(60), "{what}: {s}");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    };
+    wait("the start-up calibration", &|s| s["servo"]["jacobian_px_per_pa"].is_array() && s["servo"]["calibrating"] != true);
+    let (_, body) = request(&c.addr, "GET", "/api/features", Some("truth-token"), None);
+    let features: serde_json::Value = serde_json::from_str(body.trim()).unwrap();
+    let f = features.as_array().unwrap().iter().find(|f| f["label"] == "red").unwrap().clone();
+    let (status, body) = request(&c.addr, "POST", "/api/target", Some("truth-token"), Some(&format!(r#"{{"u": {}, "v": {}}}"#, f["u"], f["v"])));
+    assert_eq!(status, 202, "{body}");
+    let (status, body) = request(&c.addr, "POST", "/api/sim/faults", Some("truth-token"), Some(r#"{"kind": "camera_dropout"}"#));
+    assert_eq!(status, 200, "{body}");
+    let s = wait("a camera fault", &|s| s["faults"].as_array().unwrap().iter().any(|f| f["code"] == "camera"));
+    let s = if s["servo"]["state"] == "lost" { s } else { wait("the servo stopped", &|s| s["servo"]["state"] == "lost") };
+    assert_ne!(s["mode"], "servo", "{s}");
+    // The camera comes back: the fault clears.
+    let (status, _) = request(&c.addr, "DELETE", "/api/sim/faults", Some("truth-token"), None);
+    assert_eq!(status, 200);
+    wait("the camera fault cleared", &|s| !s["faults"].as_array().unwrap().iter().any(|f| f["code"] == "camera"));
+}
