@@ -112,13 +112,19 @@ class Console:
             raise TaskFailed(f"no {label} feature in view")
         return max(features, key=lambda f: f["size_px"])
 
-    def servo_onto(self, label, wait_s):
+    def servo_onto(self, label, wait_s, accept_px):
         f = self.find(label)
         print(f"  {label} feature at ({f['u']:.0f}, {f['v']:.0f}), {f['size_px']:.0f} px")
         result = self.call("POST", f"/api/target?wait_s={wait_s}", {"u": f["u"], "v": f["v"]}, timeout_s=wait_s + 30)
-        if result["outcome"] != "settled":
+        error = result.get("error_px") or [math.inf, math.inf]
+        if result["outcome"] == "timeout" and math.hypot(*error) <= accept_px:
+            # A jittery image (a compressed stream) can keep the servo from holding its settle
+            # band for long enough, while the tip is where it should be.
+            print(f"  within {math.hypot(*error):.1f} px after {result['elapsed_s']:.2f} s without settling: close enough")
+        elif result["outcome"] != "settled":
             raise TaskFailed(f"servoing onto the {label} feature ended {result['outcome']} (error {result['error_px']} px)")
-        print(f"  settled in {result['elapsed_s']:.2f} s, error {result['error_px'][0]:+.1f}, {result['error_px'][1]:+.1f} px")
+        else:
+            print(f"  settled in {result['elapsed_s']:.2f} s, error {error[0]:+.1f}, {error[1]:+.1f} px")
         self.call("DELETE", "/api/target")
         return self.state()["setpoint_pa"]["spam"]
 
@@ -187,15 +193,15 @@ def pick_and_place(console, args):
     console.call("POST", "/api/calibrate", {"around_pa": args.look_pa}, timeout_s=120)
 
     print("2. servo onto the place mat, and remember that pose")
-    place_pa = console.servo_onto(args.place_color, args.wait_s)
+    place_pa = console.servo_onto(args.place_color, args.wait_s, args.accept_px)
     print(f"  place pose: sPAMs at {fmt(place_pa, 0)} Pa")
 
     print("3. look down again and servo onto the box")
     console.set_pressures(spam_pa=args.look_pa)
     console.wait_still()
-    console.servo_onto(args.box_color, args.wait_s)
+    console.servo_onto(args.box_color, args.wait_s, args.accept_px)
     # Centre the lid once more, from close up, where the tracker sees it more squarely.
-    console.servo_onto(args.box_color, args.wait_s)
+    console.servo_onto(args.box_color, args.wait_s, args.accept_px)
 
     print("4. vacuum on")
     console.snapshot(args.snapshots, "a-contact")
@@ -285,6 +291,7 @@ def main():
     parser.add_argument("--place-color", default="green", help="the place mat's colour label in /api/features")
     parser.add_argument("--place", default="place", help="the place marker's name in /api/sim/objects")
     parser.add_argument("--wait-s", type=float, default=20.0, help="how long one servo move may take, s")
+    parser.add_argument("--accept-px", type=float, default=4.0, help="a move that runs out of time this close to the target still counts, px")
     parser.add_argument("--tolerance-m", type=float, default=0.04, help="how far from the mat's centre the box may land, m (the default mat is 12 cm wide)")
     parser.add_argument("--snapshots", metavar="DIR", help="save the tip camera's view at contact, lift and release (paper Fig. 12 a-c) as JPEGs here")
     args = parser.parse_args()

@@ -225,7 +225,10 @@ fn regulates_through_the_wire_and_a_frozen_peer_is_a_fault_within_half_a_second(
 fn after_kill_9_the_next_start_closes_the_open_inlet_before_anything_else() {
     let _serial = serial();
     let dir = scratch("kill9");
-    let (plant, port) = Plant::tcp(&dir);
+    // A slow fill, so that the PI holds the inlet wide open for a good second (a fast plant
+    // overtakes the setpoint ramp, and the inlet may be shut at the moment of the kill).
+    let port = free_port();
+    let plant = Plant::start(&dir, &["--port", &port.to_string(), "--fill-per-s", "0.3"]);
     let rig = overlay(&dir, &tcp_rig(port));
     let inlet = |p: &Value| p["valve_v"]["30000"].as_f64().unwrap();
     {
@@ -240,9 +243,11 @@ fn after_kill_9_the_next_start_closes_the_open_inlet_before_anything_else() {
         console.child.kill().unwrap();
         console.child.wait().unwrap();
     }
+    let killed = plant.read_fresh();
     std::thread::sleep(Duration::from_millis(300));
     let p = plant.read_fresh();
     assert!(inlet(&p) > 1.0, "a DAQ keeps its last outputs when its master dies: {p}");
+    assert_eq!(p["valve_v"], killed["valve_v"], "nothing changed the outputs after the kill");
 
     // The next start: the URL is printed only after the safe outputs are written.
     let console = Console::start(&rig);

@@ -43,7 +43,8 @@ def words_f32(hi, lo):
 
 
 class Plant:
-    def __init__(self, fail_reads_after):
+    def __init__(self, fail_reads_after, fill_per_s):
+        self.fill_per_s = fill_per_s
         self.hr = {}
         self.p_kpa = [0.0] * 4
         self.started = time.monotonic()
@@ -63,7 +64,7 @@ class Plant:
             u_in = min(max(self.volts(inlet) / full, 0.0), 1.0)
             u_out = min(max(self.volts(exhaust) / full, 0.0), 1.0)
             p = self.p_kpa[i]
-            fill = 6.0 * u_in * (SUPPLY_KPA - p) if supply_open else 0.0
+            fill = self.fill_per_s * u_in * (SUPPLY_KPA - p) if supply_open else 0.0
             vent = 6.0 * u_out * p
             self.p_kpa[i] = max(0.0, p + dt * (fill - vent))
 
@@ -136,8 +137,9 @@ async def main():
     ap.add_argument("--rtu", default="", help="serve Modbus RTU on this serial device instead of TCP")
     ap.add_argument("--baud", type=int, default=115200)
     ap.add_argument("--fail-reads-after", type=float, default=None, help="answer DEVICE_FAILURE to sensor reads after S seconds")
+    ap.add_argument("--fill-per-s", type=float, default=6.0, help="the inlet's conductance: dp/dt = this * u (supply - p), 1/s")
     args = ap.parse_args()
-    plant = Plant(args.fail_reads_after)
+    plant = Plant(args.fail_reads_after, args.fill_per_s)
     if args.rtu:
         server = ModbusSerialServer(device(plant), port=args.rtu, baudrate=args.baud)
     else:
