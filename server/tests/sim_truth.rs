@@ -67,10 +67,12 @@ fn a_camera_that_stops_delivering_is_a_fault_and_stops_the_servo() {
     let f = features.as_array().unwrap().iter().find(|f| f["label"] == "red").unwrap().clone();
     let (status, body) = request(&c.addr, "POST", "/api/target", Some("truth-token"), Some(&format!(r#"{{"u": {}, "v": {}}}"#, f["u"], f["v"])));
     assert_eq!(status, 202, "{body}");
+    // The servo takes a request with its next frame: wait until it servoes.
+    wait("the servo tracking", &|s| s["servo"]["state"] == "tracking" || s["servo"]["state"] == "settled");
     let (status, body) = request(&c.addr, "POST", "/api/sim/faults", Some("truth-token"), Some(r#"{"kind": "camera_dropout"}"#));
     assert_eq!(status, 200, "{body}");
-    let s = wait("a camera fault", &|s| s["faults"].as_array().unwrap().iter().any(|f| f["code"] == "camera"));
-    let s = if s["servo"]["state"] == "lost" { s } else { wait("the servo stopped", &|s| s["servo"]["state"] == "lost") };
+    wait("a camera fault", &|s| s["faults"].as_array().unwrap().iter().any(|f| f["code"] == "camera"));
+    let s = wait("the servo stopped", &|s| s["servo"]["state"] == "lost");
     assert_ne!(s["mode"], "servo", "{s}");
     // The camera comes back: the fault clears.
     let (status, _) = request(&c.addr, "DELETE", "/api/sim/faults", Some("truth-token"), None);

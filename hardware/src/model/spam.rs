@@ -1,4 +1,4 @@
-//! The sPAM actuator model, paper Section III-A, Eqs. (1)-(4), read as ../shared/CONTRACT.md reads them.
+//! The sPAM actuator model, paper Section III-A, Eqs. (1)-(4), read as the contract reads them (README "The models from the command line").
 //!
 //! Each segment between two o-rings is a pleated PAM (Daerden); a segment too long for its tube
 //! has an active part of the optimal length and an inactive cylindrical rest (paper Fig. 5, 6c).

@@ -1,9 +1,10 @@
 //! The HTTP side of the console: routes, auth, static files and graceful shutdown.
 //!
-//! Routes so far (../shared/CONTRACT.md): `GET /api/health`, `GET /api/state`,
-//! `PUT /api/setpoints`, `GET /api/diagnostics`, `POST /api/estop`, `POST /api/reset`. Every
-//! route but health needs `Authorization: Bearer TOKEN`; every client mistake is a 4xx with
-//! `{"error": {"code", "message"}}`.
+//! Every route of the contract (README "API in brief"; `GET /api/openapi.json` describes them
+//! all, generated from these handlers). Every route but health needs
+//! `Authorization: Bearer TOKEN`; every client mistake is a 4xx with
+//! `{"error": {"code", "message"}}`. The simulator's routes answer 404 `not_simulated` on any
+//! other backend.
 
 pub mod openapi;
 pub mod ws;

@@ -1,4 +1,4 @@
-//! `softarm model ...`: the paper's models from the command line, as ../shared/CONTRACT.md
+//! `softarm model ...`: the paper's models from the command line, as the contract
 //! specifies their arguments and JSON keys.
 
 use super::{parse_finite, parse_floats, ModelCommand};

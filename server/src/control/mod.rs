@@ -421,11 +421,19 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
     }
 
     /// Vents every chamber: shut inlets, open exhausts.
+    /// Off the hot path (the stop and drop paths), so a failure is logged: a rig that cannot
+    /// vent must not fail silently.
     pub fn vent(&mut self) {
-        let _ = self.rig.vent_all();
-        let _ = self.rig.set_supply(false);
+        if let Err(e) = self.rig.vent_all() {
+            tracing::error!("venting failed: {e}: the chambers may still hold pressure");
+        }
+        if let Err(e) = self.rig.set_supply(false) {
+            tracing::error!("closing the supply failed: {e}");
+        }
         self.supply_open = Some(false);
-        let _ = self.rig.set_vacuum(false);
+        if let Err(e) = self.rig.set_vacuum(false) {
+            tracing::warn!("turning the vacuum off failed: {e}");
+        }
         self.last_commands = [ValveCommand::VENT; 4];
     }
 

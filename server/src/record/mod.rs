@@ -1,7 +1,7 @@
 //! The rerun recorder: its own thread, fed by the control loop's bounded sample queue, the
 //! camera's frames and the console's events, writing one `.rrd` per run.
 //!
-//! Entity paths (../shared/CONTRACT.md): `pressure/{measured,setpoint}/{backbone,spam1,spam2,spam3}`,
+//! Entity paths (the contract's, README "The control core"): `pressure/{measured,setpoint}/{backbone,spam1,spam2,spam3}`,
 //! `valve/{chamber}/{inlet,exhaust}`, `robot/backbone`, `robot/tip`, `camera/image`,
 //! `camera/track`, `servo/error_px`, `events`,
 //! all on the `time` timeline (the control clock, s).

@@ -1,4 +1,4 @@
-//! Image work with OpenCV: JPEG encoding now; tracking and feature detection with the servo.
+//! Image work with OpenCV: JPEG encoding, colour features, and the feature trackers the servo uses.
 
 pub mod features;
 pub mod jpeg;
