@@ -139,8 +139,14 @@ pub struct LinkError {
 pub struct LinkMonitor(Arc<LinkShared>);
 
 impl LinkMonitor {
+    /// Health and speed; sorts the recent round trips, so not for every state message.
     pub fn status(&self) -> LinkStatus {
         self.0.status()
+    }
+
+    /// The last error alone, cheaply.
+    pub fn last_error(&self) -> Option<String> {
+        self.0.last_error.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
     }
 }
 

@@ -152,11 +152,11 @@ pub fn state_json(s: &ControlState, app: &AppState) -> Value {
 
 /// The loop's latched faults, then the camera's and the link's, each `{code, message, since_s}`.
 fn faults_json(s: &ControlState, app: &AppState) -> Vec<Value> {
-    let link_error = app.link.as_ref().and_then(|l| l.status().last_error);
     let mut faults: Vec<Value> = fault_list(s)
         .map(|f| {
             let mut message = f.code.message();
-            if let (crate::control::supervisor::FaultCode::SensorLink, Some(why)) = (f.code, &link_error) {
+            // The link's own account, only when the link is what failed.
+            if let (crate::control::supervisor::FaultCode::SensorLink, Some(why)) = (f.code, app.link.as_ref().and_then(softarm_modbus::LinkMonitor::last_error)) {
                 message = format!("{message} (last error: {why})");
             }
             json!({"code": f.code.code(), "message": message, "since_s": f.since_s})
@@ -340,12 +340,9 @@ async fn get_features(State(app): State<AppState>) -> Result<Json<Value>, ApiErr
     Ok(Json(serde_json::to_value(features).unwrap_or(Value::Null)))
 }
 
-fn require_sim(app: &AppState) -> Result<(), ApiError> {
-    if app.sim.is_some() {
-        Ok(())
-    } else {
-        Err(ApiError::new(StatusCode::NOT_FOUND, "not_simulated", "this route exists only with the simulator backend"))
-    }
+/// The simulated world, or the 404 that every simulator route answers on another backend.
+fn require_sim(app: &AppState) -> Result<&softarm_hardware::sim::SimHandle, ApiError> {
+    app.sim.as_ref().ok_or_else(|| ApiError::new(StatusCode::NOT_FOUND, "not_simulated", "this route exists only with the simulator backend"))
 }
 
 #[utoipa::path(get, path = "/api/sim/objects", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "[{name, kind, position_m, pixel}]", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "not the simulator backend", body = ErrorBody)))]
@@ -356,8 +353,7 @@ async fn get_sim_objects(State(app): State<AppState>) -> Result<Json<Value>, Api
 
 #[utoipa::path(get, path = "/api/sim/truth", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "{pressure_pa: {backbone, spam[3]}, supply_open, tip_m[3]}: what no sensor can lie about", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "not the simulator backend", body = ErrorBody)))]
 async fn get_sim_truth(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
-    require_sim(&app)?;
-    let Some(sim) = app.sim.clone() else { return Err(ApiError::new(StatusCode::NOT_FOUND, "not_simulated", "this route exists only with the simulator backend")) };
+    let sim = require_sim(&app)?.clone();
     // The world's lock is held for microseconds, but never on an async worker.
     let truth = tokio::task::spawn_blocking(move || {
         let w = sim.lock();
