@@ -46,9 +46,17 @@ fn the_truth_shows_the_supply_the_estop_closes_and_a_reset_reopens() {
 fn a_camera_that_stops_delivering_is_a_fault_and_stops_the_servo() {
     let c = Console::start("truth-token");
     let state = |c: &Console| -> serde_json::Value {
-        let (status, body) = request(&c.addr, "GET", "/api/state", Some("truth-token"), None);
-        assert_eq!(status, 200, "{body}");
-        serde_json::from_str(body.trim()).unwrap()
+        let t = Instant::now();
+        loop {
+            let (status, body) = request(&c.addr, "GET", "/api/state", Some("truth-token"), None);
+            // 503 until the loop's first cycle (its thread may still be locking memory).
+            if status == 503 && t.elapsed() < Duration::from_secs(20) {
+                std::thread::sleep(Duration::from_millis(20));
+                continue;
+            }
+            assert_eq!(status, 200, "{body}");
+            return serde_json::from_str(body.trim()).unwrap();
+        }
     };
     let wait = |what: &str, done: &dyn Fn(&serde_json::Value) -> bool| {
         let t = Instant::now();
