@@ -26,6 +26,8 @@ const view = {
   rttMs: null,
   decoding: false,
   ws: null,
+  // The server's last events, oldest first (what the events line showed).
+  events: [],
 };
 window.softarm = view; // for the browser test and for curious operators
 
@@ -92,6 +94,8 @@ function onText(msg) {
       onState(msg);
       break;
     case "event":
+      view.events.push(`${msg.level}: ${msg.message}`);
+      if (view.events.length > 50) view.events.shift();
       say(msg.message, msg.level);
       break;
     case "error":

@@ -123,6 +123,7 @@ fn a_nan_or_stuck_sensor_puts_its_chamber_in_the_safe_state() {
     let cmd = r.cycle();
     assert_eq!(cmd[2], ValveCommand::VENT);
     assert!(r.has(FaultCode::SensorInvalid(Chamber::Spam2)));
+    assert!(r.state().halted(), "a vented chamber halts a servo run");
     assert_ne!(cmd[1], ValveCommand::VENT, "other chambers are not touched");
 
     let mut r = rig();
@@ -152,6 +153,7 @@ fn estop_vents_everything_and_reset_refuses_while_a_fault_persists() {
     let cmd = r.cycle();
     assert_eq!(cmd, [ValveCommand::VENT; 4]);
     assert_eq!(r.state().mode, Mode::Estop);
+    assert!(r.state().halted());
     r.run(1.0);
     assert_eq!(r.state().valves, [ValveCommand::VENT; 4], "latched");
     // A fault that persists blocks the reset; nothing is released.
@@ -179,6 +181,9 @@ fn a_silent_setpoint_source_holds_the_pressures() {
         let cmd = r.control.process();
         if r.has(FaultCode::SetpointStale) {
             assert_eq!(cmd, [ValveCommand::HOLD; 4]);
+            // A hold, not a halt: a servo run rides through it.
+            assert_eq!(r.state().mode, Mode::Fault);
+            assert!(!r.state().halted(), "a stale source halts: {:?}", r.state().faults);
             held_after = Some(k);
             break;
         }

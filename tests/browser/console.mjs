@@ -54,7 +54,10 @@ try {
   await second.goto(`${url}/?token=${token}`);
   await second.waitForFunction(() => window.softarm.state && window.softarm.frameSeq > 0, null, { timeout: 20000 });
   const other = await second.evaluate(() => window.softarm.state);
-  if (other.servo.target_id !== settled.servo.target_id || other.mode !== settled.mode) fail(`the second viewer sees ${JSON.stringify(other.servo)}`);
+  if (other.servo.target_id !== settled.servo.target_id || other.mode !== settled.mode) {
+    const events = await page.evaluate(() => window.softarm.events);
+    fail(`the second viewer sees mode ${other.mode}, faults ${JSON.stringify(other.faults)}, servo ${JSON.stringify(other.servo)}; the first saw mode ${settled.mode}, servo ${JSON.stringify(settled.servo)}; events: ${events.join(" | ")}`);
+  }
 
   await page.waitForTimeout(1500); // let the charts fill in
   await page.screenshot({ path: shot });

@@ -143,6 +143,19 @@ pub struct ControlState {
     pub cycles: u64,
 }
 
+impl ControlState {
+    /// The e-stop, or a latched fault that vents. A stale setpoint source is neither: the loop
+    /// holds the pressures and resumes by itself once the source beats again, so a servo run
+    /// (whose writes are beats) rides through it.
+    pub fn halted(&self) -> bool {
+        match self.mode {
+            Mode::Estop => true,
+            Mode::Fault => self.faults.iter().flatten().any(|f| f.code != FaultCode::SetpointStale),
+            _ => false,
+        }
+    }
+}
+
 /// One cycle's record for the recorder.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {

@@ -14,7 +14,7 @@ use super::session::{Robot, ServoSession};
 use super::{ImageJacobian, ServoConfig, ServoState};
 use crate::camera::CameraShared;
 use crate::control::stats::Histogram;
-use crate::control::{Mode, Setpoints, Shared, Source};
+use crate::control::{Setpoints, Shared, Source};
 use crate::record::{RecorderInputs, ServoSample};
 use crate::vision::tracker::TrackerKind;
 use crossbeam_queue::ArrayQueue;
@@ -155,6 +155,8 @@ impl ServoShared {
         let (mut sp, _) = control.setpoints.load();
         sp.spam_pa = spam_pa;
         control.setpoints.store((sp, Source::Servo));
+        // The servo is the setpoint source now: its writes are its signs of life.
+        control.beat();
         true
     }
 
@@ -210,7 +212,7 @@ impl ServoContext {
     }
 
     fn halted(&self) -> bool {
-        self.control.state.load().is_some_and(|s| matches!(s.mode, Mode::Estop | Mode::Fault))
+        self.control.state.load().is_some_and(|s| s.halted())
     }
 }
 
