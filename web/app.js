@@ -13,8 +13,6 @@ const ctx = canvas.getContext("2d");
 const SPAM_COLORS = ["#e4572e", "#29b6f6", "#f3c623"];
 const CHAMBERS = ["backbone", "sPAM 1", "sPAM 2", "sPAM 3"];
 const HISTORY_S = 20;
-// Above this sPAM setpoint (Pa) the Calibrate button calibrates around the current pose.
-const BENT_PA = 3000;
 
 // What the page knows, newest first.
 const view = {
@@ -369,13 +367,9 @@ canvas.addEventListener("click", (ev) => {
   say(`target at (${u.toFixed(0)}, ${v.toFixed(0)}) px`);
 });
 
-async function estop() {
-  send({ type: "estop" });
-  try {
-    await api("POST", "/estop");
-  } catch (e) {
-    say(e.message, "error");
-  }
+// Over the websocket when it is open, else over REST: one press, one e-stop.
+function estop() {
+  if (!send({ type: "estop" })) api("POST", "/estop").catch((e) => say(e.message, "error"));
 }
 
 $("estop").addEventListener("click", estop);
@@ -388,11 +382,9 @@ document.addEventListener("keydown", (ev) => {
 $("reset").addEventListener("click", () => api("POST", "/reset").then(() => say("reset: latches released")).catch((e) => say(e.message, "error")));
 $("clear").addEventListener("click", () => send({ type: "clear_target" }));
 $("calibrate").addEventListener("click", () => {
-  // Far from straight J differs from the rest pose's: calibrate around the pose the arm holds.
-  const spam = view.state ? view.state.setpoint_pa.spam : [0, 0, 0];
-  const bent = Math.max(...spam) > BENT_PA;
-  say(bent ? `calibrating the image Jacobian around ${spam.map((p) => (p / 1000).toFixed(1)).join(", ")} kPa…` : "calibrating the image Jacobian at the rest pose…");
-  api("POST", "/calibrate", bent ? { around_pa: spam } : undefined).then((r) => say(`calibrated: J = ${JSON.stringify(r.jacobian_px_per_pa.map((row) => row.map((v) => v.toFixed(4))))} px/Pa`)).catch((e) => say(e.message, "error"));
+  // Around the pose the arm holds: the server decides what that means.
+  say("calibrating the image Jacobian around the pose held now…");
+  api("POST", "/calibrate", { around: "current" }).then((r) => say(`calibrated: J = ${JSON.stringify(r.jacobian_px_per_pa.map((row) => row.map((v) => v.toFixed(4))))} px/Pa`)).catch((e) => say(e.message, "error"));
 });
 $("vacuum").addEventListener("change", (ev) => send({ type: "gripper", vacuum: ev.target.checked }));
 $("show-jacobian").addEventListener("change", draw);

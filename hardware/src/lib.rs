@@ -7,4 +7,5 @@
 pub mod config;
 pub mod model;
 pub mod rig;
+pub mod seqlock;
 pub mod sim;

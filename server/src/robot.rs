@@ -4,7 +4,7 @@
 
 use crate::camera::{CameraShared, SimSide};
 use crate::capture::{CameraConfig, CaptureCamera};
-use crate::control::{rt, ControlLoop, LinkLimits, Setpoints, Shared, Source};
+use crate::control::{rt, ControlLoop, LinkLimits, Setpoints, Shared};
 use crate::record::Recorder;
 use crate::servo::service::{ServoContext, ServoShared};
 use anyhow::{bail, Context};
@@ -140,7 +140,7 @@ impl Robot {
         };
 
         if config.server.inflate_backbone_at_start {
-            shared.setpoints.store((Setpoints { backbone_pa: model.nominal_backbone_pa(), spam_pa: [0.0; 3] }, Source::Manual));
+            shared.setpoints.set(Setpoints { backbone_pa: model.nominal_backbone_pa(), spam_pa: [0.0; 3] });
         }
         let (recorder, inputs) = match recording {
             Some(r) => {

@@ -7,7 +7,7 @@ use softarm_hardware::rig::{Chamber, Clock, ValveCommand, VirtualClock};
 use softarm_hardware::sim::faults::{Fault, Valve};
 use softarm_hardware::sim::SimHandle;
 use softarm_server::control::supervisor::FaultCode;
-use softarm_server::control::{ControlLoop, Mode, ResetOutcome, Setpoints, Shared, Source};
+use softarm_server::control::{ControlLoop, Mode, ResetOutcome, Setpoints, Shared};
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
 
@@ -49,7 +49,7 @@ impl Rig {
     }
 
     fn set(&self, backbone: f64, spam: [f64; 3]) {
-        self.shared.setpoints.store((Setpoints { backbone_pa: backbone, spam_pa: spam }, Source::Manual));
+        self.shared.setpoints.set(Setpoints { backbone_pa: backbone, spam_pa: spam });
     }
 
     fn state(&self) -> softarm_server::control::ControlState {

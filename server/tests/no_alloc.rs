@@ -5,7 +5,7 @@
 use softarm_hardware::model::RobotModel;
 use softarm_hardware::rig::{Clock, VirtualClock};
 use softarm_hardware::sim::SimHandle;
-use softarm_server::control::{ControlLoop, Setpoints, Shared, Source};
+use softarm_server::control::{ControlLoop, Setpoints, Shared};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -52,7 +52,7 @@ fn a_control_cycle_does_not_allocate() {
     let max = [model.max_backbone_pa(), model.max_spam_pa(), model.max_spam_pa(), model.max_spam_pa()];
     let params = model.params_at(model.nominal_backbone_pa()).unwrap();
     let mut control = ControlLoop::new(sim, clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), params, max);
-    shared.setpoints.store((Setpoints { backbone_pa: 10_000.0, spam_pa: [8_000.0, 2_000.0, 0.0] }, Source::Manual));
+    shared.setpoints.set(Setpoints { backbone_pa: 10_000.0, spam_pa: [8_000.0, 2_000.0, 0.0] });
     let mut cycle = |n: usize| {
         for _ in 0..n {
             clock.advance(0.002);

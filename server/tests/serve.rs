@@ -282,7 +282,7 @@ fn the_servo_routes_settle_a_target_and_refuse_bad_ones() {
     assert_eq!(state["mode"], "manual");
 
     // Calibration around other pressures: bad bodies are refused, a good one answers J.
-    for (body, want, code) in [(r#"{"around_pa":[99999,0,0]}"#, 422, "out_of_range"), (r#"{"around":[0,0,0]}"#, 422, "invalid_body"), (r#"{"around_pa":"#, 400, "bad_json")] {
+    for (body, want, code) in [(r#"{"around_pa":[99999,0,0]}"#, 422, "out_of_range"), (r#"{"around":[0,0,0]}"#, 422, "invalid_body"), (r#"{"around":"now"}"#, 422, "invalid_body"), (r#"{"around":"current","around_pa":[0,0,0]}"#, 422, "invalid_body"), (r#"{"around_pa":"#, 400, "bad_json")] {
         let (status, text) = request(&addr, "POST", "/api/calibrate", Some("tok"), Some(body));
         assert_eq!(status, want, "{body}: {text}");
         assert!(text.contains(&format!("\"code\":\"{code}\"")), "{body}: {text}");

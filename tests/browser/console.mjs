@@ -1,6 +1,6 @@
 // Browser test of the console page, driven by playwright-core on Debian's Chromium:
 // the page shows frames, a click on the red target servos it to the centre (settled), a
-// second viewer sees the same state, Calibrate on the bent arm calibrates around its pose, and
+// second viewer sees the same state, Calibrate asks for the pose held now (the server's rule), and
 // Esc e-stops. Saves a screenshot.
 //   node tests/browser/console.mjs http://127.0.0.1:PORT TOKEN SCREENSHOT.png
 import { chromium } from "playwright-core";
@@ -71,13 +71,17 @@ try {
     page.click("#calibrate"),
   ]);
   const sent = request.postDataJSON();
-  if (!sent || !Array.isArray(sent.around_pa) || sent.around_pa.some((p, i) => Math.abs(p - held[i]) > 500)) fail(`Calibrate sent ${request.postData()} with the sPAMs at ${held}`);
+  if (!sent || sent.around !== "current") fail(`Calibrate sent ${request.postData()}, not {"around": "current"}`);
   await page.waitForFunction(() => window.softarm.state && window.softarm.state.servo.calibrating, null, { timeout: 10000 });
   await page.waitForFunction(() => {
     const s = window.softarm.state;
     return s && !s.servo.calibrating && s.servo.jacobian_px_per_pa;
   }, null, { timeout: 90000 });
   const recalibrated = await state();
+  // The server calibrated around the sPAMs the arm held.
+  const said = (await page.evaluate(() => window.softarm.events)).filter((e) => e.includes("calibrating the image Jacobian around")).pop() || "";
+  const around = (said.match(/\[([^\]]*)\]/) || [, ""])[1].split(",").map(Number);
+  if (around.length !== 3 || around.some((p, i) => Math.abs(p - Math.max(held[i], 1500)) > 500)) fail(`the server calibrated around "${said}" with the sPAMs at ${held}`);
   if (JSON.stringify(recalibrated.servo.jacobian_px_per_pa) === JSON.stringify(before.servo.jacobian_px_per_pa)) fail("Calibrate did not change the Jacobian");
 
   // Esc is the e-stop, and the banner says so.

@@ -4,7 +4,7 @@
 
 use crate::codec::{self, Block};
 use crate::map::{Channel, Parity, RigMap, Table, Transport};
-use crossbeam_utils::atomic::AtomicCell;
+use softarm_hardware::seqlock::SeqLock;
 use softarm_hardware::rig::{Chamber, Clock, Gripper, Pneumatics, PressureReading, RigError, ValveCommand};
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -58,8 +58,8 @@ pub struct LinkStatus {
 /// Shared between the I/O thread, the rig handle and the diagnostics.
 #[derive(Debug)]
 struct LinkShared {
-    snapshot: AtomicCell<Option<Snapshot>>,
-    outputs: AtomicCell<Outputs>,
+    snapshot: SeqLock<Option<Snapshot>>,
+    outputs: SeqLock<Outputs>,
     stop: AtomicBool,
     connected: AtomicBool,
     transactions: AtomicU64,
@@ -166,8 +166,8 @@ impl ModbusRig {
     pub fn start(map: RigMap, clock: Arc<dyn Clock>) -> Result<Self, LinkError> {
         map.validate().map_err(|e| LinkError { key: e.key, reason: e.reason })?;
         let shared = Arc::new(LinkShared {
-            snapshot: AtomicCell::new(None),
-            outputs: AtomicCell::new(Outputs::SAFE),
+            snapshot: SeqLock::new(None),
+            outputs: SeqLock::new(Outputs::SAFE),
             stop: AtomicBool::new(false),
             connected: AtomicBool::new(false),
             transactions: AtomicU64::new(0),

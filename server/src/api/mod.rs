@@ -9,7 +9,7 @@
 pub mod openapi;
 pub mod ws;
 
-use crate::control::{fault_list, ControlState, Mode, ResetOutcome, Setpoints, Shared, Source};
+use crate::control::{fault_list, ControlState, Mode, ResetOutcome, Setpoints, Shared};
 use crate::record::RecorderInputs;
 use axum::extract::rejection::JsonRejection;
 use axum::extract::{Request, State};
@@ -225,14 +225,14 @@ pub fn check_limit_setpoints(app: &AppState, backbone_pa: Option<f64>, spam_pa: 
 /// servo points the tip).
 pub fn apply_setpoints(app: &AppState, backbone_pa: Option<f64>, spam_pa: Option<[f64; 3]>) -> Setpoints {
     let sp = match spam_pa {
-        Some(spam) => app.servo.write_manual(&app.shared, |sp| {
+        Some(spam) => app.shared.setpoints.manual(|sp| {
             sp.spam_pa = spam;
             if let Some(b) = backbone_pa {
                 sp.backbone_pa = b;
             }
         }),
         None => match backbone_pa {
-            Some(b) => app.servo.write_backbone(&app.shared, b),
+            Some(b) => app.shared.setpoints.backbone(b),
             None => app.shared.setpoints.load().0,
         },
     };
@@ -248,11 +248,14 @@ async fn put_setpoints(State(app): State<AppState>, body: Result<Json<SetpointsB
     Ok(Json(json!({"backbone_pa": sp.backbone_pa, "spam_pa": sp.spam_pa})))
 }
 
-/// Latches the e-stop: the loop vents every chamber, and any servo run ends.
+/// Latches the e-stop: the loop vents every chamber, and any servo run ends. Said once, however
+/// many presses arrive before a reset.
 pub fn estop(app: &AppState) {
-    app.shared.estop.store(true, Ordering::Release);
-    app.servo.release(&app.shared);
-    app.event("WARN", "e-stop pressed: all chambers vented");
+    let newly = !app.shared.estop.load(Ordering::Acquire);
+    app.shared.estop();
+    if newly {
+        app.event("WARN", "e-stop pressed: all chambers vented");
+    }
 }
 
 pub fn set_vacuum(app: &AppState, vacuum: bool) {
@@ -260,10 +263,12 @@ pub fn set_vacuum(app: &AppState, vacuum: bool) {
     app.event("INFO", format!("gripper vacuum {}", if vacuum { "on" } else { "off" }));
 }
 
-/// Stops servoing; the pressures hold.
-pub fn clear_target(app: &AppState) -> Result<(), ApiError> {
-    app.servo.release(&app.shared);
-    app.servo.request(crate::servo::service::Request::Clear).map_err(|m| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", m))
+/// Stops servoing; the pressures hold. The run sees its claim lapse at its next frame.
+pub fn clear_target(app: &AppState) {
+    if app.shared.setpoints.release() {
+        app.event("INFO", "target cleared: holding the pressures");
+    }
+    app.servo.clear_status();
 }
 
 /// Waits (briefly) for the loop to show a state that satisfies `done`.
@@ -483,15 +488,20 @@ async fn post_target(
 
 #[utoipa::path(delete, path = "/api/target", tag = "servo", security(("bearer" = [])), responses((status = 200, description = "servo stopped; the pressures hold", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
 async fn delete_target(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
-    clear_target(&app)?;
+    clear_target(&app);
+    // Answer once the loop has taken the release, so a state read next says manual.
+    wait_for(&app, |s| s.mode != Mode::Servo).await;
     Ok(Json(json!({"servo": "idle"})))
 }
 
-/// Optional: the sPAM pressures to calibrate around (default zero, the paper's Eq. 19).
+/// Optional: where to calibrate. `around_pa`: these sPAM pressures; `around: "current"`: the
+/// pose held now (the server's rule: the sPAM setpoints in force, at least the servo's minimum).
 #[derive(Debug, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
-struct CalibrateBody {
+pub(crate) struct CalibrateBody {
     around_pa: Option<[f64; 3]>,
+    /// `"current"`, the only word.
+    around: Option<String>,
 }
 
 #[utoipa::path(post, path = "/api/calibrate", tag = "servo", security(("bearer" = [])), request_body(content = Option<CalibrateBody>, description = "optional; no body calibrates at the servo's rest pose (straight, every sPAM at servo.min_pressure_pa; the paper's zero pressure when that is 0)"), responses((status = 400, description = "bad JSON", body = ErrorBody), (status = 422, description = "unknown field or pressures out of range", body = ErrorBody), (status = 200, description = "{jacobian_px_per_pa: [[f,f,f],[f,f,f]]}", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "halted, or the calibration failed", body = ErrorBody)))]
@@ -499,28 +509,35 @@ async fn post_calibrate(State(app): State<AppState>, body: axum::body::Bytes) ->
     // No body: the calibration at the servo's rest pose (the paper's zero pressure when
     // servo.min_pressure_pa is 0). `{"around_pa": [f,f,f]}` calibrates around other sPAM
     // pressures, for servoing far from straight.
-    let around_pa = if body.iter().all(u8::is_ascii_whitespace) {
-        None
+    use crate::servo::service::Around;
+    let around = if body.iter().all(u8::is_ascii_whitespace) {
+        Around::Rest
     } else {
         let parsed: CalibrateBody = serde_json::from_slice(&body).map_err(|e| {
             let code = if e.is_syntax() || e.is_eof() { "bad_json" } else { "invalid_body" };
             let status = if code == "bad_json" { StatusCode::BAD_REQUEST } else { StatusCode::UNPROCESSABLE_ENTITY };
             ApiError::new(status, code, e.to_string())
         })?;
-        if let Some(around) = parsed.around_pa {
-            for (i, p) in around.iter().enumerate() {
-                // Room for the perturbation on top.
-                check_limit(&format!("around_pa[{i}]"), *p, app.max_spam_pa - app.servo_calibration_step_pa)?;
+        match (parsed.around_pa, parsed.around) {
+            (Some(_), Some(_)) => return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_body", "give around_pa or around, not both")),
+            (Some(pressures), None) => {
+                for (i, p) in pressures.iter().enumerate() {
+                    // Room for the perturbation on top.
+                    check_limit(&format!("around_pa[{i}]"), *p, app.max_spam_pa - app.servo_calibration_step_pa)?;
+                }
+                Around::Pressures(pressures)
             }
+            (None, Some(word)) if word == "current" => Around::Current,
+            (None, Some(word)) => return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_body", format!("around must be \"current\" (got {word:?})"))),
+            (None, None) => Around::Rest,
         }
-        parsed.around_pa
     };
     if matches!(app.shared.state.load().map(|s| s.mode), Some(Mode::Estop | Mode::Fault)) {
         return Err(ApiError::new(StatusCode::CONFLICT, "halted", "the robot is e-stopped or faulted: POST /api/reset first"));
     }
     // A calibration already running (the one at start): wait for its answer.
     let (tx, rx) = tokio::sync::oneshot::channel();
-    app.servo.request(crate::servo::service::Request::Calibrate { around_pa, reply: tx }).map_err(|m| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", m))?;
+    app.servo.request(crate::servo::service::Request::Calibrate { around, reply: tx }).map_err(|m| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", m))?;
     let answer = tokio::time::timeout(Duration::from_secs(180), rx)
         .await
         .map_err(|_| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "timeout", "calibration did not finish in 180 s"))?
@@ -642,7 +659,4 @@ pub async fn serve(options: ServeOptions, app: AppState) -> anyhow::Result<()> {
 
 use anyhow::Context as _;
 
-/// Setpoints for tests and scripts that drive the shared cells directly.
-pub fn set_manual(shared: &Shared, setpoints: Setpoints) {
-    shared.setpoints.store((setpoints, Source::Manual));
-}
+

@@ -167,7 +167,10 @@ pub fn handle_text(app: &AppState, text: &str) -> Option<Value> {
     };
     let result = match message {
         ClientMessage::Target { u, v } => super::set_target(app, u, v).map(|id| Some(json!({"type": "target", "target_id": id}))),
-        ClientMessage::ClearTarget {} => super::clear_target(app).map(|()| None),
+        ClientMessage::ClearTarget {} => {
+            super::clear_target(app);
+            Ok(None)
+        }
         ClientMessage::Setpoints { backbone_pa, spam_pa } => check_limit_setpoints(app, backbone_pa, spam_pa).map(|()| {
             super::apply_setpoints(app, backbone_pa, spam_pa);
             None

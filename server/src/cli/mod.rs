@@ -2,11 +2,10 @@
 //!
 //! Every mistake in the arguments ends with one human line on stderr and a non-zero exit.
 
-pub(crate) mod bench;
 mod calibrate;
-mod console;
+pub(crate) mod console;
 mod doctor;
-mod model;
+pub(crate) mod model;
 mod plot;
 mod reproduce;
 pub mod serve;
@@ -86,19 +85,19 @@ pub enum ModelCommand {
 #[derive(Debug, Subcommand)]
 pub enum BenchCommand {
     /// Time one forward-kinematics solve (compare with benches/compare_scipy.py).
-    Fk(bench::FkBenchArgs),
+    Fk(crate::lab::physics::FkBenchArgs),
     /// The control loop's wake-up lateness with the console loaded, against a bare loop.
-    Loop(bench::LoopBenchArgs),
+    Loop(crate::lab::timing::LoopBenchArgs),
     /// Pressure step responses of the tuned controllers (virtual clock).
-    Step(bench::StepBenchArgs),
+    Step(crate::lab::physics::StepBenchArgs),
     /// Feature trackers (template, KCF, CSRT) on the same rendered frames: time and accuracy.
-    Track(bench::TrackBenchArgs),
+    Track(crate::lab::servo_bench::TrackBenchArgs),
     /// The live servo thread's frame-to-setpoint latency, against its compute alone.
-    Servo(bench::ServoBenchArgs),
+    Servo(crate::lab::servo_bench::ServoBenchArgs),
     /// The console with N websocket viewers against none: CPU, frame latency, loop lateness.
-    Viewers(bench::ViewersBenchArgs),
+    Viewers(crate::lab::viewers::ViewersBenchArgs),
     /// Simulator: render time per frame, headless lockstep speed, sPAM fill and vent times.
-    Sim(bench::SimBenchArgs),
+    Sim(crate::lab::physics::SimBenchArgs),
     /// The Modbus link against pymodbus and the sim rig: transactions/s, round trip; loop lateness.
     Modbus(crate::lab::modbus::ModbusBenchArgs),
 }
@@ -126,13 +125,13 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Serve(args) => serve::run(&cli.config, args),
         Command::Model(command) => model::run(&cli.config, command),
-        Command::Bench(BenchCommand::Fk(args)) => bench::fk(&cli.config, &args),
-        Command::Bench(BenchCommand::Sim(args)) => bench::sim(&cli.config, &args),
-        Command::Bench(BenchCommand::Loop(args)) => bench::loop_bench(&cli.config, &args),
-        Command::Bench(BenchCommand::Step(args)) => bench::step(&cli.config, &args),
-        Command::Bench(BenchCommand::Track(args)) => bench::track(&cli.config, &args),
-        Command::Bench(BenchCommand::Servo(args)) => bench::servo(&cli.config, &args),
-        Command::Bench(BenchCommand::Viewers(args)) => bench::viewers(&cli.config, &args),
+        Command::Bench(BenchCommand::Fk(args)) => crate::lab::physics::fk(&cli.config, &args),
+        Command::Bench(BenchCommand::Sim(args)) => crate::lab::physics::sim(&cli.config, &args),
+        Command::Bench(BenchCommand::Loop(args)) => crate::lab::timing::loop_bench(&cli.config, &args),
+        Command::Bench(BenchCommand::Step(args)) => crate::lab::physics::step(&cli.config, &args),
+        Command::Bench(BenchCommand::Track(args)) => crate::lab::servo_bench::track(&cli.config, &args),
+        Command::Bench(BenchCommand::Servo(args)) => crate::lab::servo_bench::servo(&cli.config, &args),
+        Command::Bench(BenchCommand::Viewers(args)) => crate::lab::viewers::viewers(&cli.config, &args),
         Command::Bench(BenchCommand::Modbus(args)) => crate::lab::modbus::run(&cli.config, &args),
         Command::Sim(command) => sim::run(&cli.config, command),
         Command::Calibrate(command) => calibrate::run(command),

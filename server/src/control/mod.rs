@@ -1,16 +1,21 @@
 //! The 500 Hz control core: on its own OS thread, it reads the four pressures, lets the safety
 //! supervisor judge them, runs the pressure controllers and writes the valves.
 //!
-//! Everything crosses to the async side through lock-free cells (latest value wins) or a bounded
-//! queue that drops and counts; a cycle never allocates, logs, or takes a lock shared with async code.
+//! Everything crosses to the async side through sequence locks (latest value wins; a reader
+//! never blocks the loop, see `softarm_hardware::seqlock`) or a bounded queue that drops and
+//! counts; a cycle never allocates, logs, or takes a lock shared with async code. Every
+//! setpoint writer goes through the [`setpoints::SetpointArbiter`].
 
 pub mod pid;
 pub mod rt;
+pub mod setpoints;
 pub mod stats;
 pub mod supervisor;
 
 use crossbeam_queue::ArrayQueue;
 use crossbeam_utils::atomic::AtomicCell;
+pub use setpoints::{Claim, SetpointArbiter, Setpoints, Source};
+use softarm_hardware::seqlock::SeqLock;
 use pid::PressurePid;
 use serde::Deserialize;
 use softarm_hardware::model::ArmParams;
@@ -86,33 +91,12 @@ impl ControlConfig {
     }
 }
 
-/// Requested pressures, Pa (gauge).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Setpoints {
-    pub backbone_pa: f64,
-    pub spam_pa: [f64; 3],
-}
-
-impl Setpoints {
-    pub fn as_array(&self) -> [f64; 4] {
-        [self.backbone_pa, self.spam_pa[0], self.spam_pa[1], self.spam_pa[2]]
-    }
-}
-
 /// How old a remote DAQ's readings may get: older than `stale_after_s` the loop holds the
 /// chambers; older than `link_timeout_s` it raises `sensor_link` and vents.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LinkLimits {
     pub stale_after_s: f64,
     pub link_timeout_s: f64,
-}
-
-/// Who is setting the pressures.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Source {
-    #[default]
-    Manual,
-    Servo,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -187,14 +171,15 @@ pub enum ResetOutcome {
 /// What the control thread shares with everyone else.
 #[derive(Debug)]
 pub struct Shared {
-    pub setpoints: AtomicCell<(Setpoints, Source)>,
+    pub setpoints: SetpointArbiter,
     /// Bumped by the setpoint source to show it is alive.
     pub heartbeat: AtomicU64,
-    pub state: AtomicCell<Option<ControlState>>,
-    pub stats: AtomicCell<LoopStats>,
+    pub state: SeqLock<Option<ControlState>>,
+    pub stats: SeqLock<LoopStats>,
     pub estop: AtomicBool,
     pub reset_request: AtomicU64,
-    pub reset_answer: AtomicCell<(u64, ResetOutcome)>,
+    pub reset_answer: SeqLock<(u64, ResetOutcome)>,
+    /// A bool: lock-free.
     pub vacuum: AtomicCell<bool>,
     pub samples: ArrayQueue<Sample>,
     pub dropped_samples: AtomicU64,
@@ -206,13 +191,13 @@ pub struct Shared {
 impl Shared {
     pub fn new(queue: usize) -> Arc<Self> {
         Arc::new(Self {
-            setpoints: AtomicCell::new((Setpoints::default(), Source::Manual)),
+            setpoints: SetpointArbiter::default(),
             heartbeat: AtomicU64::new(0),
-            state: AtomicCell::new(None),
-            stats: AtomicCell::new(LoopStats::default()),
+            state: SeqLock::new(None),
+            stats: SeqLock::new(LoopStats::default()),
             estop: AtomicBool::new(false),
             reset_request: AtomicU64::new(0),
-            reset_answer: AtomicCell::new((0, ResetOutcome::Done)),
+            reset_answer: SeqLock::new((0, ResetOutcome::Done)),
             vacuum: AtomicCell::new(false),
             samples: ArrayQueue::new(queue.max(1)),
             dropped_samples: AtomicU64::new(0),
@@ -223,6 +208,13 @@ impl Shared {
 
     pub fn beat(&self) {
         self.heartbeat.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Latches the e-stop (the loop vents every chamber at its next cycle) and ends any claim
+    /// on the setpoints, so a servo run stops writing at once.
+    pub fn estop(&self) {
+        self.estop.store(true, Ordering::Release);
+        self.setpoints.release();
     }
 }
 

@@ -1,4 +1,36 @@
 //! The lab: benchmarks and experiments behind the CLI, never part of `serve`. Each bench prints
-//! its figures against a baseline measured in the same run, from one typed report.
+//! its figures against a baseline measured in the same run, from one typed report that
+//! `--json` prints as it is.
+//!
+//! - [`physics`]: `bench fk`, `bench sim`, `bench step` (the models, the simulator, the
+//!   pressure controllers; virtual clock where the figure allows);
+//! - [`timing`]: `bench loop` (the 500 Hz loop loaded, against a bare loop);
+//! - [`servo_bench`]: `bench track`, `bench servo` (trackers and the live servo thread);
+//! - [`viewers`]: `bench viewers` (websocket viewers against none);
+//! - [`modbus`]: `bench modbus` (the Modbus link against two peers).
 
 pub mod modbus;
+pub mod physics;
+pub mod servo_bench;
+pub mod timing;
+pub mod viewers;
+
+/// A bench's figures: serialisable for `--json`, and as text for a person.
+pub trait Report: serde::Serialize {
+    fn text(&self) -> String;
+}
+
+/// Prints `report` as pretty JSON or as its text.
+pub fn emit(report: &impl Report, json: bool) -> anyhow::Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(report)?);
+    } else {
+        println!("{}", report.text());
+    }
+    Ok(())
+}
+
+/// The `q` quantile of sorted samples (nearest rank).
+pub(crate) fn percentile(sorted: &[f64], q: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}

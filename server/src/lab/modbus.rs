@@ -2,7 +2,7 @@
 //! `tests/peers`) and the sim rig, and the control loop's lateness over the link against a bare
 //! loop measured in the same run.
 
-use crate::control::{rt, stats::Summary, ControlLoop, Setpoints, Shared, Source};
+use crate::control::{rt, stats::Summary, ControlLoop, Setpoints, Shared};
 use crate::simrig::SimDevice;
 use anyhow::Context;
 use serde::Serialize;
@@ -94,7 +94,7 @@ fn settle_times(config: &crate::config::Config, backend: crate::robot::Backend) 
     let mut out = Vec::new();
     for name in TARGETS {
         std::thread::sleep(Duration::from_millis(200));
-        robot.servo.write_manual(&robot.shared, |s| *s = rest);
+        robot.shared.setpoints.set(rest);
         std::thread::sleep(Duration::from_secs(4));
         let Some(frame) = robot.camera.latest_rgb() else {
             out.push(None);
@@ -119,7 +119,8 @@ fn settle_times(config: &crate::config::Config, backend: crate::robot::Backend) 
             }
             std::thread::sleep(Duration::from_millis(5));
         }
-        let _ = robot.servo.request(crate::servo::service::Request::Clear);
+        robot.shared.setpoints.release();
+        robot.servo.clear_status();
         out.push(settled);
     }
     beating.store(false, Ordering::Relaxed);
@@ -207,7 +208,7 @@ pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<(
 
     // The loop over the link (to the pymodbus plant), against the bare loop in the same run;
     // at the end the plant is frozen with SIGSTOP, and the loop must fault and keep its period.
-    let bare = crate::cli::bench::bare_loop(&config.control, args.seconds);
+    let bare = crate::lab::timing::bare_loop(&config.control, args.seconds);
     let rig_cfg = config.rig.as_ref().context("rig: missing")?;
     let rig = ModbusRig::start(with_address(&map, py_addr), clock.clone() as Arc<dyn Clock>).map_err(|e| anyhow::anyhow!("{e}"))?;
     let shared = Shared::new(config.control.sample_queue);
@@ -224,7 +225,7 @@ pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<(
     let mut k = 0;
     while t.elapsed().as_secs_f64() < args.seconds {
         let p = [[8_000.0, 0.0, 0.0], [0.0, 8_000.0, 2_000.0], [3_000.0, 0.0, 9_000.0]][k % 3];
-        shared.setpoints.store((Setpoints { backbone_pa: 10_000.0, spam_pa: p }, Source::Manual));
+        shared.setpoints.set(Setpoints { backbone_pa: 10_000.0, spam_pa: p });
         for _ in 0..10 {
             shared.beat();
             std::thread::sleep(Duration::from_millis(100));

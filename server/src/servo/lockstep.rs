@@ -66,8 +66,16 @@ impl LockstepRobot {
         }
     }
 
+    /// Sets the pressures through the arbiter, by hand or as the servo would.
     pub fn set(&self, backbone_pa: f64, spam_pa: [f64; 3], source: Source) {
-        self.shared.setpoints.store((Setpoints { backbone_pa, spam_pa }, source));
+        let arbiter = &self.shared.setpoints;
+        match source {
+            Source::Manual => arbiter.set(Setpoints { backbone_pa, spam_pa }),
+            Source::Servo => {
+                arbiter.backbone(backbone_pa);
+                arbiter.write_claimed(arbiter.claim(), spam_pa);
+            }
+        }
     }
 
     pub fn clock_now(&self) -> f64 {

@@ -3,18 +3,16 @@
 //! operator's. Requests (target, clear, calibrate) arrive through a queue; the status and the
 //! frame-to-setpoint latency are published for the API.
 //!
-//! Setpoint ownership: the API and the servo write the shared setpoint cell under one mutex that
-//! holds a generation number. A manual write (or an e-stop, or a clear) bumps the generation, and
-//! the servo writes only while the generation is the one it started with, so an operator's
-//! command can never be overwritten by a servo frame that was already in flight. The control
-//! thread never takes this mutex: it reads the lock-free cell.
+//! The servo writes the sPAM setpoints through the control side's arbiter
+//! ([`crate::control::SetpointArbiter`]): each run claims them, and a manual write, a clear or
+//! an e-stop ends the claim; the run notices at its next frame and ends without writing again.
 
 use super::calibrate::{calibrate_at, rest_pose, CalibrationRig};
 use super::session::{Robot, ServoSession};
 use super::{ImageJacobian, ServoConfig, ServoState};
 use crate::camera::CameraShared;
 use crate::control::stats::Histogram;
-use crate::control::{Setpoints, Shared, Source};
+use crate::control::{Claim, Shared};
 use crate::record::{RecorderInputs, ServoSample};
 use crate::vision::tracker::TrackerKind;
 use crossbeam_queue::ArrayQueue;
@@ -27,9 +25,20 @@ use std::time::{Duration, Instant};
 #[derive(Debug)]
 pub enum Request {
     Target { id: u64, u: f64, v: f64 },
-    Clear,
-    /// Calibrate around these sPAM pressures (zero: the paper's calibration).
-    Calibrate { around_pa: Option<[f64; 3]>, reply: tokio::sync::oneshot::Sender<Result<ImageJacobian, String>> },
+    Calibrate { around: Around, reply: tokio::sync::oneshot::Sender<Result<ImageJacobian, String>> },
+}
+
+/// Where to calibrate the image Jacobian.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Around {
+    /// The servo's rest pose: straight, every sPAM at `servo.min_pressure_pa` (the paper's
+    /// zero-pressure calibration when that is 0).
+    Rest,
+    /// These sPAM pressures, Pa.
+    Pressures([f64; 3]),
+    /// The pose held now: the sPAM setpoints in force, each at least the servo's minimum (so a
+    /// straight arm calibrates at the rest pose) and with room for the perturbation on top.
+    Current,
 }
 
 /// What the servo is doing, for the state object and the page's overlays.
@@ -71,8 +80,6 @@ impl Default for ServoStatus {
 /// What the servo thread shares with the API.
 #[derive(Debug)]
 pub struct ServoShared {
-    /// The setpoint writers' mutex, holding the current owner generation.
-    owner: Mutex<u64>,
     requests: ArrayQueue<Request>,
     status: Mutex<ServoStatus>,
     latency_us: Mutex<Histogram>,
@@ -87,7 +94,6 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 impl ServoShared {
     pub fn new() -> Arc<Self> {
         Arc::new(Self {
-            owner: Mutex::new(0),
             requests: ArrayQueue::new(32),
             status: Mutex::new(ServoStatus::default()),
             latency_us: Mutex::new(Histogram::default()),
@@ -116,52 +122,10 @@ impl ServoShared {
         self.requests.push(request).map_err(|_| "too many servo requests queued")
     }
 
-    /// A manual write: takes the setpoints back from the servo and applies `change`.
-    pub fn write_manual(&self, control: &Shared, change: impl FnOnce(&mut Setpoints)) -> Setpoints {
-        let mut owner = lock(&self.owner);
-        *owner += 1;
-        let (mut sp, _) = control.setpoints.load();
-        change(&mut sp);
-        control.setpoints.store((sp, Source::Manual));
-        sp
-    }
-
-    /// The backbone is the operator's even while servoing: change it without stopping the servo.
-    pub fn write_backbone(&self, control: &Shared, backbone_pa: f64) -> Setpoints {
-        let _owner = lock(&self.owner);
-        let (mut sp, source) = control.setpoints.load();
-        sp.backbone_pa = backbone_pa;
-        control.setpoints.store((sp, source));
-        sp
-    }
-
-    /// Stops any servo run (e-stop, clear): the pressures hold where they are.
-    pub fn release(&self, control: &Shared) {
-        self.write_manual(control, |_| {});
-    }
-
-    fn claim(&self) -> u64 {
-        let mut owner = lock(&self.owner);
-        *owner += 1;
-        *owner
-    }
-
-    /// Writes the sPAM setpoints if the servo run `generation` still owns them.
-    fn write_servo(&self, control: &Shared, generation: u64, spam_pa: [f64; 3]) -> bool {
-        let owner = lock(&self.owner);
-        if *owner != generation {
-            return false;
-        }
-        let (mut sp, _) = control.setpoints.load();
-        sp.spam_pa = spam_pa;
-        control.setpoints.store((sp, Source::Servo));
-        // The servo is the setpoint source now: its writes are its signs of life.
-        control.beat();
-        true
-    }
-
-    fn owns(&self, generation: u64) -> bool {
-        *lock(&self.owner) == generation
+    /// Ends the status of a run that a clear or an e-stop stopped (the run itself notices the
+    /// lapsed claim at its next frame), or of a lost target.
+    pub fn clear_status(&self) {
+        self.update(|s| *s = ServoStatus { target_id: s.target_id, jacobian_px_per_pa: s.jacobian_px_per_pa, ..ServoStatus::default() });
     }
 
     fn update(&self, change: impl FnOnce(&mut ServoStatus)) {
@@ -214,12 +178,42 @@ impl ServoContext {
     fn halted(&self) -> bool {
         self.control.state.load().is_some_and(|s| s.halted())
     }
+
+    /// Writes the sPAM setpoints while `claim` stands. The servo is the setpoint source then,
+    /// so its writes are also its signs of life to the loop's watchdog.
+    fn write(&self, claim: Claim, spam_pa: [f64; 3]) -> bool {
+        let written = self.control.setpoints.write_claimed(claim, spam_pa);
+        if written {
+            self.control.beat();
+        }
+        written
+    }
+
+    /// Hands the sPAM setpoints back to manual control, holding them, if `claim` still stands.
+    fn hand_back(&self, claim: Claim) {
+        if self.control.setpoints.holds(claim) {
+            self.control.setpoints.release();
+        }
+    }
+
+    /// What [`Around`] means now.
+    fn resolve(&self, around: Around) -> [f64; 3] {
+        match around {
+            Around::Rest => rest_pose(&self.cfg),
+            Around::Pressures(p) => p,
+            Around::Current => {
+                let held = self.control.setpoints.load().0.spam_pa;
+                let top = (self.max_spam_pa - self.cfg.calibration_step_pa).max(self.cfg.min_pressure_pa);
+                held.map(|p| p.clamp(self.cfg.min_pressure_pa, top))
+            }
+        }
+    }
 }
 
 /// An active servo run.
 struct Active {
     session: ServoSession,
-    generation: u64,
+    claim: Claim,
     id: u64,
 }
 
@@ -241,7 +235,7 @@ pub fn run(ctx: &ServoContext) {
         let Some((frame, published)) = ctx.camera.wait_frame(last_seq, Duration::from_millis(100)) else {
             // A camera that delivers nothing stops the servo: it would steer blind.
             if let (Some(run), Some((why, _))) = (&active, ctx.camera.fault()) {
-                ctx.servo.release(&ctx.control);
+                ctx.hand_back(run.claim);
                 ctx.servo.update(|s| *s = ServoStatus { state: ServoState::Lost, target_id: s.target_id, jacobian_px_per_pa: s.jacobian_px_per_pa, ..ServoStatus::default() });
                 ctx.event("WARN", format!("target {}: camera fault ({why}): servo stopped, holding the pressures", run.id));
                 active = None;
@@ -259,8 +253,8 @@ pub fn run(ctx: &ServoContext) {
                     };
                     match ServoSession::start(&ctx.cfg, ctx.kind, j, &frame, (u, v), ctx.measured_spam(), Robot { max_spam_pa: ctx.max_spam_pa, deadband_pa: ctx.deadband_pa, model: ctx.arm, principal_px: ctx.principal_px }) {
                         Ok(session) => {
-                            let generation = ctx.servo.claim();
-                            active = Some(Active { session, generation, id });
+                            let claim = ctx.control.setpoints.claim();
+                            active = Some(Active { session, claim, id });
                             let t = ctx.now_s();
                             ctx.servo.update(|s| {
                                 *s = ServoStatus { state: ServoState::Tracking, target_id: id, target_px: Some([u, v]), started_s: Some(t), jacobian_px_per_pa: Some(j.rows()), ..ServoStatus::default() };
@@ -273,16 +267,9 @@ pub fn run(ctx: &ServoContext) {
                         }
                     }
                 }
-                Request::Clear => {
-                    if active.take().is_some() {
-                        ctx.servo.release(&ctx.control);
-                        ctx.event("INFO", "target cleared: holding the pressures".into());
-                    }
-                    ctx.servo.update(|s| *s = ServoStatus { target_id: s.target_id, jacobian_px_per_pa: s.jacobian_px_per_pa, ..ServoStatus::default() });
-                }
-                Request::Calibrate { around_pa, reply } => {
+                Request::Calibrate { around, reply } => {
                     active = None;
-                    let result = run_calibration(ctx, &mut last_seq, around_pa.unwrap_or_else(|| rest_pose(&ctx.cfg))).map_err(|e| e.to_string());
+                    let result = run_calibration(ctx, &mut last_seq, ctx.resolve(around)).map_err(|e| e.to_string());
                     if let Ok(j) = result {
                         jacobian = Some(j);
                     }
@@ -300,15 +287,15 @@ pub fn run(ctx: &ServoContext) {
 
 /// One frame of an active run; false when the run has ended.
 fn step_active(ctx: &ServoContext, run: &mut Active, frame: &Frame, published: Instant) -> bool {
-    if ctx.halted() {
-        ctx.servo.release(&ctx.control);
-        ctx.servo.update(|s| *s = ServoStatus { target_id: s.target_id, jacobian_px_per_pa: s.jacobian_px_per_pa, ..ServoStatus::default() });
-        ctx.event("WARN", format!("target {}: servo stopped by the e-stop or a fault", run.id));
+    if !ctx.control.setpoints.holds(run.claim) {
+        // A manual command, a clear or the e-stop took the setpoints back (and said so).
+        ctx.servo.clear_status();
         return false;
     }
-    if !ctx.servo.owns(run.generation) {
-        // An operator's manual command took the setpoints back.
-        ctx.servo.update(|s| *s = ServoStatus { target_id: s.target_id, jacobian_px_per_pa: s.jacobian_px_per_pa, ..ServoStatus::default() });
+    if ctx.halted() {
+        ctx.hand_back(run.claim);
+        ctx.servo.clear_status();
+        ctx.event("WARN", format!("target {}: servo stopped by a fault", run.id));
         return false;
     }
     let out = match run.session.on_frame(&ctx.cfg, frame, ctx.measured_spam()) {
@@ -319,7 +306,7 @@ fn step_active(ctx: &ServoContext, run: &mut Active, frame: &Frame, published: I
         }
     };
     let state = out.step.state;
-    let still_owner = state == ServoState::Lost || ctx.servo.write_servo(&ctx.control, run.generation, out.step.pressures_pa);
+    let still_owner = state == ServoState::Lost || ctx.write(run.claim, out.step.pressures_pa);
     let latency_us = published.elapsed().as_secs_f64() * 1e6;
     lock(&ctx.servo.latency_us).record(latency_us);
     if !still_owner {
@@ -352,7 +339,7 @@ fn step_active(ctx: &ServoContext, run: &mut Active, frame: &Frame, published: I
     }
     if state == ServoState::Lost {
         // Hold: the last servo setpoints become the manual ones.
-        ctx.servo.release(&ctx.control);
+        ctx.hand_back(run.claim);
         ctx.event("WARN", format!("target {}: the feature is lost; holding the pressures", run.id));
         return false;
     }
@@ -387,7 +374,7 @@ fn run_calibration(ctx: &ServoContext, last_seq: &mut u64, around_pa: [f64; 3]) 
     }
     ctx.servo.update(|s| *s = ServoStatus { target_id: s.target_id, calibrating: true, ..ServoStatus::default() });
     ctx.event("INFO", format!("calibrating the image Jacobian around sPAM pressures {around_pa:.0?} Pa"));
-    let mut rig = LiveRig { ctx, generation: ctx.servo.claim(), last_seq: *last_seq, interrupted: None };
+    let mut rig = LiveRig { ctx, claim: ctx.control.setpoints.claim(), last_seq: *last_seq, interrupted: None };
     let result = calibrate_at(&mut rig, &ctx.cfg, around_pa);
     *last_seq = rig.last_seq;
     let result = match rig.interrupted {
@@ -395,7 +382,7 @@ fn run_calibration(ctx: &ServoContext, last_seq: &mut u64, around_pa: [f64; 3]) 
         None => result,
     };
     // Hand the sPAM setpoints (back where calibration started) to manual control.
-    ctx.servo.release(&ctx.control);
+    ctx.hand_back(rig.claim);
     let rows = result.as_ref().ok().map(|j| j.rows());
     ctx.servo.update(|s| *s = ServoStatus { target_id: s.target_id, jacobian_px_per_pa: rows, ..ServoStatus::default() });
     match &result {
@@ -408,7 +395,7 @@ fn run_calibration(ctx: &ServoContext, last_seq: &mut u64, around_pa: [f64; 3]) 
 /// The live robot, for calibration: real time, real frames, and an operator who may interrupt.
 struct LiveRig<'a> {
     ctx: &'a ServoContext,
-    generation: u64,
+    claim: Claim,
     last_seq: u64,
     interrupted: Option<&'static str>,
 }
@@ -422,7 +409,7 @@ impl LiveRig<'_> {
             self.interrupted = Some("the console is stopping");
         } else if self.ctx.halted() {
             self.interrupted = Some("e-stop or fault");
-        } else if !self.ctx.servo.owns(self.generation) {
+        } else if !self.ctx.control.setpoints.holds(self.claim) {
             self.interrupted = Some("a manual command took over");
         }
     }
@@ -431,7 +418,7 @@ impl LiveRig<'_> {
 impl CalibrationRig for LiveRig<'_> {
     fn set_spam_pa(&mut self, pressures: [f64; 3]) {
         self.check();
-        if self.interrupted.is_none() && !self.ctx.servo.write_servo(&self.ctx.control, self.generation, pressures) {
+        if self.interrupted.is_none() && !self.ctx.write(self.claim, pressures) {
             self.interrupted = Some("a manual command took over");
         }
     }

@@ -1,0 +1,234 @@
+//! `softarm bench track` and `bench servo`: the trackers on the same rendered frames, and the
+//! live servo thread's frame-to-setpoint latency against the same work back to back.
+
+use super::{percentile, Report};
+use crate::control::stats::Histogram;
+use clap::Args;
+use serde::Serialize;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Serialize)]
+pub struct TrackRow {
+    pub tracker: crate::vision::tracker::TrackerKind,
+    pub ms_p50: f64,
+    pub ms_p99: f64,
+    pub worst_error_px: f64,
+    pub lost_frames: usize,
+    pub frames: usize,
+    pub time_vs_template: f64,
+}
+
+/// One row per tracker, template matching (the baseline) first.
+#[derive(Debug, Serialize)]
+#[serde(transparent)]
+pub struct TrackReport(pub Vec<TrackRow>);
+
+impl Report for TrackReport {
+    fn text(&self) -> String {
+        self.0
+            .iter()
+            .map(|r| {
+                format!(
+                    "{:8} p50 {:.2} ms, p99 {:.2} ms ({:.1}x template), worst error {:.2} px, lost {} of {} frames",
+                    serde_json::to_value(r.tracker).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default(),
+                    r.ms_p50,
+                    r.ms_p99,
+                    r.time_vs_template,
+                    r.worst_error_px,
+                    r.lost_frames,
+                    r.frames
+                )
+            })
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+}
+
+#[derive(Debug, Serialize)]
+pub struct Quantiles {
+    pub p50: f64,
+    pub p99: f64,
+    pub max: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct BaselineMs {
+    pub p50: f64,
+    pub p99: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct ServoReport {
+    pub frames: u64,
+    pub targets: usize,
+    pub latency_ms: Quantiles,
+    pub baseline_compute_ms: BaselineMs,
+    pub p99_ratio_to_baseline: f64,
+    pub budget_ms: f64,
+    pub p99_fraction_of_budget: f64,
+    pub loop_lateness_us_p99: f64,
+}
+
+impl Report for ServoReport {
+    fn text(&self) -> String {
+        format!(
+            "servo frame-to-setpoint latency over {} frames ({} targets): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (budget 10 ms)\n\
+             baseline, the same work back to back on one thread: p50 {:.2} ms, p99 {:.2} ms; live p99 / baseline p99 = {:.2}",
+            self.frames, self.targets, self.latency_ms.p50, self.latency_ms.p99, self.latency_ms.max, self.baseline_compute_ms.p50, self.baseline_compute_ms.p99, self.p99_ratio_to_baseline
+        )
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct TrackBenchArgs {
+    /// Frames to track while the arm sweeps.
+    #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u32).range(5..=10_000))]
+    pub frames: u32,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `softarm bench track`: template matching, KCF and CSRT on the same rendered frames of a
+/// sweeping arm (lockstep), timed per frame and scored against the scene's true pixel.
+pub fn track(config_files: &[PathBuf], args: &TrackBenchArgs) -> anyhow::Result<()> {
+    use crate::control::Source;
+    use crate::servo::calibrate::CalibrationRig;
+    use crate::servo::lockstep::LockstepRobot;
+    use crate::vision::tracker::{FeatureTracker, TrackerKind};
+    let config = crate::config::load(config_files)?;
+    let mut robot = LockstepRobot::new(&config)?;
+    let nominal = robot.model.nominal_backbone_pa();
+    robot.set(nominal, [0.0; 3], Source::Manual);
+    robot.wait_s(6.0);
+    // Record the frames once, with the truth, so that every tracker sees the same images.
+    let mut frames = Vec::new();
+    let mut truth = Vec::new();
+    let start = robot.pixel_of("blue").ok_or_else(|| anyhow::anyhow!("the blue target is not in view"))?;
+    let first = robot.frame.clone();
+    for k in 0..args.frames {
+        let p = 120.0 * f64::from(k);
+        robot.set(nominal, [0.0, p, 0.5 * p], Source::Manual);
+        robot.next_frame();
+        let Some(t) = robot.pixel_of("blue") else { break };
+        frames.push(robot.frame.clone());
+        truth.push(t);
+    }
+    let mut rows = Vec::new();
+    for kind in [TrackerKind::Template, TrackerKind::Kcf, TrackerKind::Csrt] {
+        let mut tracker = FeatureTracker::start(kind, &first, start[0], start[1], 40)?;
+        let mut ms = Vec::new();
+        let mut worst: f64 = 0.0;
+        let mut lost = 0;
+        for (f, t) in frames.iter().zip(&truth) {
+            let s = Instant::now();
+            let track = tracker.update(f)?;
+            ms.push(s.elapsed().as_secs_f64() * 1e3);
+            match track {
+                Some(tr) => worst = worst.max((tr.center[0] - t[0]).hypot(tr.center[1] - t[1])),
+                None => lost += 1,
+            }
+        }
+        ms.sort_by(f64::total_cmp);
+        rows.push(TrackRow { tracker: kind, ms_p50: percentile(&ms, 0.5), ms_p99: percentile(&ms, 0.99), worst_error_px: worst, lost_frames: lost, frames: ms.len(), time_vs_template: f64::NAN });
+    }
+    let base = rows[0].ms_p50;
+    for r in &mut rows {
+        r.time_vs_template = r.ms_p50 / base;
+    }
+    super::emit(&TrackReport(rows), args.json)
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ServoBenchArgs {
+    /// Seconds of live servoing to measure.
+    #[arg(long, default_value_t = 20.0, value_parser = crate::cli::parse_finite)]
+    pub seconds: f64,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `softarm bench servo`: frame-to-setpoint latency of the live servo thread (the real control,
+/// camera and servo threads on the wall clock, servoing between targets), against the baseline
+/// of the same per-frame work (track and law step) run back to back on one thread, in the same run.
+pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<()> {
+    use crate::control::Source;
+    use crate::servo::calibrate::{calibrate, CalibrationRig};
+    use crate::servo::lockstep::LockstepRobot;
+    if !(1.0..=3600.0).contains(&args.seconds) {
+        anyhow::bail!("--seconds must lie within 1..=3600 (got {})", args.seconds);
+    }
+    let config = crate::config::load(config_files)?;
+
+    // J and the baseline, in lockstep.
+    let mut lock = LockstepRobot::new(&config)?;
+    lock.set(lock.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
+    lock.wait_s(7.0);
+    let j = calibrate(&mut lock, &config.servo)?;
+    let [u, v] = lock.pixel_of("red").ok_or_else(|| anyhow::anyhow!("the red target is not in view"))?;
+    let mut session = lock.session(j, u, v, config.servo.tracker)?;
+    let mut baseline = Histogram::default();
+    for _ in 0..120 {
+        lock.next_frame();
+        let t = Instant::now();
+        let out = session.on_frame(&config.servo, &lock.frame, lock.spam_pa())?;
+        baseline.record(t.elapsed().as_secs_f64() * 1e6);
+        lock.set(lock.model.nominal_backbone_pa(), out.step.pressures_pa, Source::Servo);
+    }
+
+    // Live: the real threads, switching targets whenever one settles or is lost.
+    let robot = crate::robot::Robot::start(&config, crate::robot::Backend::Sim, None, Some(j))?;
+    // The API's heartbeat, which feeds the loop's setpoint watchdog, is not running here.
+    let beating = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let heartbeat = {
+        let (shared, beating) = (robot.shared.clone(), beating.clone());
+        std::thread::spawn(move || {
+            while beating.load(std::sync::atomic::Ordering::Relaxed) {
+                shared.beat();
+                std::thread::sleep(Duration::from_millis(100));
+            }
+        })
+    };
+    std::thread::sleep(Duration::from_secs(6));
+    let end = Instant::now() + Duration::from_secs_f64(args.seconds);
+    let mut targets = 0;
+    let names = ["red", "blue", "yellow", "orange"];
+    while Instant::now() < end {
+        let objects = robot.camera.objects();
+        let name = names[targets % names.len()];
+        let Some(px) = objects.iter().find(|o| o.name == name).and_then(|o| o.pixel) else {
+            targets += 1;
+            continue;
+        };
+        let id = robot.servo.request_target(px[0], px[1]).map_err(|e| anyhow::anyhow!(e))?;
+        targets += 1;
+        let give_up = Instant::now() + Duration::from_secs(6);
+        while Instant::now() < give_up.min(end) {
+            let s = robot.servo.status();
+            if s.target_id == id && matches!(s.state, crate::servo::ServoState::Settled | crate::servo::ServoState::Lost) {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        // Stay settled for a moment: those frames count too.
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    let live = robot.servo.latency();
+    let loop_stats = robot.shared.stats.load();
+    beating.store(false, std::sync::atomic::Ordering::Relaxed);
+    let _ = heartbeat.join();
+    robot.stop()?;
+
+    let ms = |h: &Histogram, q: f64| h.quantile(q) * 1e-3;
+    let report = ServoReport {
+        frames: live.count(),
+        targets,
+        latency_ms: Quantiles { p50: ms(&live, 0.5), p99: ms(&live, 0.99), max: live.max() * 1e-3 },
+        baseline_compute_ms: BaselineMs { p50: ms(&baseline, 0.5), p99: ms(&baseline, 0.99) },
+        p99_ratio_to_baseline: ms(&live, 0.99) / ms(&baseline, 0.99).max(1e-9),
+        budget_ms: 10.0,
+        p99_fraction_of_budget: ms(&live, 0.99) / 10.0,
+        loop_lateness_us_p99: loop_stats.lateness_us.quantile(0.99),
+    };
+    super::emit(&report, args.json)
+}
