@@ -1,7 +1,7 @@
 //! Developer tool: small pressure steps on one sPAM in lockstep, printing setpoint and measured.
 use softarm_server::control::Source;
 use softarm_server::servo::calibrate::CalibrationRig;
-use softarm_server::servo::lockstep::LockstepRobot;
+use softarm_server::lab::lockstep::LockstepRobot;
 fn main() {
     let config = softarm_server::config::load(&[]).unwrap();
     let mut r = LockstepRobot::new(&config).unwrap();

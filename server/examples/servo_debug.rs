@@ -9,7 +9,7 @@
 //! close up, as the pick-and-place script does.
 use softarm_server::control::Source;
 use softarm_server::servo::calibrate::{calibrate, calibrate_at, CalibrationRig};
-use softarm_server::servo::lockstep::LockstepRobot;
+use softarm_server::lab::lockstep::LockstepRobot;
 use softarm_server::vision::tracker::TrackerKind;
 fn main() {
     let name = std::env::args().nth(1).unwrap_or_else(|| "red".into());

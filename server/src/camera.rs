@@ -1,25 +1,14 @@
 //! The camera thread: grabs each frame at camera rate from any [`Camera`] (the simulator's, or
 //! OpenCV capture), encodes it to JPEG once, and hands it to the recorder and to the API's
 //! latest-frame cell. A camera that stops delivering is a camera fault until it delivers again.
-//! With the simulator it also publishes the scene's objects and applies fault requests, so that
-//! async code never locks the simulated world.
+//! The backend may do its own work beside each grab (the simulator publishes its scene's objects
+//! and applies fault requests there, see `crate::simulated`).
 
 use crate::record::{EncodedFrame, RecorderInputs};
 use crate::vision::jpeg::JpegEncoder;
-use crossbeam_queue::ArrayQueue;
 use softarm_hardware::rig::{Camera, Frame};
-use softarm_hardware::sim::faults::Fault;
-use softarm_hardware::sim::scene::ObjectInfo;
-use softarm_hardware::sim::{SimCamera, SimHandle};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
-
-/// A request for the simulated world.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum SimRequest {
-    Inject(Fault),
-    Clear,
-}
 
 /// The newest encoded frame.
 #[derive(Debug, Clone)]
@@ -41,8 +30,6 @@ pub struct CameraShared {
     /// The newest raw frame and when it was published, for the servo and feature detection.
     latest_rgb: Mutex<Option<(Arc<Frame>, std::time::Instant)>>,
     new_frame: Condvar,
-    pub objects: Mutex<Vec<ObjectInfo>>,
-    pub sim_requests: ArrayQueue<SimRequest>,
     /// Why the camera delivers no frames, and since when (seconds since `started`).
     fault: Mutex<Option<(String, f64)>>,
     pub stop: AtomicBool,
@@ -67,8 +54,6 @@ impl CameraShared {
             latest: Mutex::new(None),
             latest_rgb: Mutex::new(None),
             new_frame: Condvar::new(),
-            objects: Mutex::new(Vec::new()),
-            sim_requests: ArrayQueue::new(64),
             fault: Mutex::new(None),
             stop: AtomicBool::new(false),
             video: tokio::sync::watch::Sender::new(None),
@@ -129,59 +114,21 @@ impl CameraShared {
             }
         }
     }
-
-    pub fn objects(&self) -> Vec<ObjectInfo> {
-        self.objects.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
-    }
 }
 
-/// A camera that also knows where the scene's objects are in its view: only the simulator's.
-pub trait SceneView {
-    /// The objects with their pixels as of the last frame, where the camera knows them.
-    fn objects(&self) -> Option<&[ObjectInfo]> {
-        None
-    }
-}
-
-impl SceneView for SimCamera {
-    fn objects(&self) -> Option<&[ObjectInfo]> {
-        Some(&self.objects)
-    }
-}
-
-impl SceneView for crate::capture::CaptureCamera {}
-
-/// The simulator's side of the camera thread: its world, for fault requests.
-#[derive(Debug, Clone)]
-pub struct SimSide {
-    pub handle: SimHandle,
-}
-
-/// Runs until `shared.stop`.
-pub fn run<C: Camera + SceneView>(mut camera: C, sim: Option<SimSide>, shared: &CameraShared, recorder: Option<RecorderInputs>) {
+/// Runs until `shared.stop`. `beside_grab` is the backend's own work after each grab (told
+/// whether a new frame came).
+pub fn run<C: Camera>(mut camera: C, mut beside_grab: impl FnMut(&C, bool), shared: &CameraShared, recorder: Option<RecorderInputs>) {
     let mut frame = Frame::default();
     let mut encoder = JpegEncoder::new(85);
     while !shared.stop.load(Ordering::Acquire) {
-        while let Some(request) = sim.as_ref().and_then(|_| shared.sim_requests.pop()) {
-            let Some(sim) = &sim else { break };
-            let mut world = sim.handle.lock();
-            match request {
-                SimRequest::Inject(f) => {
-                    if let Err(e) = world.inject(f) {
-                        tracing::warn!("fault not injected: {e}");
-                    }
-                }
-                SimRequest::Clear => world.clear_faults(),
-            }
-        }
-        match camera.grab(&mut frame) {
+        let grabbed = camera.grab(&mut frame);
+        beside_grab(&camera, matches!(grabbed, Ok(true)));
+        match grabbed {
             Ok(true) => {
                 let captured = std::time::Instant::now();
                 shared.frames.fetch_add(1, Ordering::Relaxed);
                 shared.set_fault(None);
-                if let Some(objects) = camera.objects() {
-                    *shared.objects.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = objects.to_vec();
-                }
                 shared.publish_rgb(Arc::new(frame.clone()));
                 match encoder.encode(&frame) {
                     Ok(jpeg) => {

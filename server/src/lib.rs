@@ -14,4 +14,5 @@ pub mod record;
 pub mod robot;
 pub mod servo;
 pub mod simrig;
+pub mod simulated;
 pub mod vision;

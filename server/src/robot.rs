@@ -2,7 +2,8 @@
 //! with an OpenCV camera), and starts the threads around it: the 500 Hz control loop, the
 //! camera, the servo, and the recorder. `serve` puts the API in front of it; benchmarks load it.
 
-use crate::camera::{CameraShared, SimSide};
+use crate::camera::CameraShared;
+use crate::simulated::Simulated;
 use crate::capture::{CameraConfig, CaptureCamera};
 use crate::control::{rt, ControlLoop, LinkLimits, Setpoints, Shared};
 use crate::record::Recorder;
@@ -77,8 +78,10 @@ pub struct Robot {
     pub inputs: Option<crate::record::RecorderInputs>,
     /// Events for websocket viewers (JSON text).
     pub events: tokio::sync::broadcast::Sender<String>,
-    /// The simulated world, with the sim backend (for `/api/sim/truth`).
+    /// The simulated world, with the sim backend.
     pub sim: Option<SimHandle>,
+    /// What the simulator's routes reach, with the sim backend.
+    pub simulated: Option<Arc<Simulated>>,
     /// The DAQ link's health, with the Modbus backend.
     pub link: Option<LinkMonitor>,
     recorder: Option<Recorder>,
@@ -106,8 +109,8 @@ fn spawn_control<R: Pneumatics + Gripper + Send + 'static>(control: ControlLoop<
         .context("cannot start the control thread")
 }
 
-fn spawn_camera<C: Camera + crate::camera::SceneView + Send + 'static>(camera: C, sim: Option<SimSide>, shared: Arc<CameraShared>, inputs: Option<crate::record::RecorderInputs>) -> anyhow::Result<std::thread::JoinHandle<()>> {
-    std::thread::Builder::new().name("camera".into()).spawn(move || crate::camera::run(camera, sim, &shared, inputs)).context("cannot start the camera thread")
+fn spawn_camera<C: Camera + Send + 'static>(camera: C, beside_grab: impl FnMut(&C, bool) + Send + 'static, shared: Arc<CameraShared>, inputs: Option<crate::record::RecorderInputs>) -> anyhow::Result<std::thread::JoinHandle<()>> {
+    std::thread::Builder::new().name("camera".into()).spawn(move || crate::camera::run(camera, beside_grab, &shared, inputs)).context("cannot start the camera thread")
 }
 
 impl Robot {
@@ -155,16 +158,17 @@ impl Robot {
         };
 
         let clock_dyn = clock.clone() as Arc<dyn Clock>;
-        let (control_thread, camera_thread, camera_shared, sim, link, principal_px) = match rig {
+        let (control_thread, camera_thread, camera_shared, sim, simulated, link, principal_px) = match rig {
             Rig::Sim(sim) => {
                 let control = ControlLoop::new(sim.clone(), clock_dyn, config.control.clone(), shared.clone(), params, max_pa);
                 let control_thread = spawn_control(control, priority, lock)?;
                 let camera = sim.camera();
                 let (width, height) = camera.size();
                 let camera_shared = CameraShared::new(width, height);
-                let side = SimSide { handle: sim.clone() };
-                let camera_thread = spawn_camera(camera, Some(side), camera_shared.clone(), inputs.clone())?;
-                (control_thread, camera_thread, camera_shared, Some(sim), None, None)
+                let simulated = Simulated::new(sim.clone());
+                let side = simulated.clone();
+                let camera_thread = spawn_camera(camera, move |camera, grabbed| side.beside_grab(camera, grabbed), camera_shared.clone(), inputs.clone())?;
+                (control_thread, camera_thread, camera_shared, Some(sim), Some(simulated), None, None)
             }
             Rig::Modbus(modbus, camera) => {
                 let rig_cfg = config.rig.as_ref().context("rig: missing")?;
@@ -174,8 +178,8 @@ impl Robot {
                 let (width, height) = camera.size();
                 let camera_shared = CameraShared::new(width, height);
                 let principal = rig_cfg.camera.principal_point_px();
-                let camera_thread = spawn_camera(camera, None, camera_shared.clone(), inputs.clone())?;
-                (control_thread, camera_thread, camera_shared, None, Some(link), Some(principal))
+                let camera_thread = spawn_camera(camera, |_, _| {}, camera_shared.clone(), inputs.clone())?;
+                (control_thread, camera_thread, camera_shared, None, None, Some(link), Some(principal))
             }
         };
 
@@ -196,7 +200,7 @@ impl Robot {
             arm: model.params_at(model.nominal_backbone_pa()).ok(),
             principal_px,
         })?;
-        Ok(Self { backend, model, shared, camera: camera_shared, servo, inputs, events, sim, link, recorder, control_thread, camera_thread, servo_thread })
+        Ok(Self { backend, model, shared, camera: camera_shared, servo, inputs, events, sim, simulated, link, recorder, control_thread, camera_thread, servo_thread })
     }
 
     /// Stops in order: the servo, the loop (it vents on its way out, and a real rig writes its

@@ -91,6 +91,7 @@ fn wait_for_state(addr: &str) -> serde_json::Value {
 fn the_first_routes_answer_with_auth_and_json_errors() {
     let dir = std::env::temp_dir().join(format!("softarm-routes-{}", std::process::id()));
     let (mut child, addr) = start(&dir);
+    let _guard = support::KillOnDrop(child.id());
     let state = wait_for_state(&addr);
     for key in ["time_s", "mode", "pressure_pa", "setpoint_pa", "tip_m", "servo", "gripper", "faults", "camera"] {
         assert!(state.get(key).is_some(), "state.{key}: {state}");
@@ -188,6 +189,7 @@ fn a_recording_stopped_with_sigint_verifies_and_holds_the_entity_paths() {
     let dir = std::env::temp_dir().join(format!("softarm-rrd-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let (mut child, addr) = start(&dir);
+    let _guard = support::KillOnDrop(child.id());
     wait_for_state(&addr);
     request(&addr, "PUT", "/api/setpoints", Some("tok"), Some(r#"{"backbone_pa":8000,"spam_pa":[6000,0,0]}"#));
     request(&addr, "POST", "/api/estop", Some("tok"), None);
@@ -238,6 +240,7 @@ fn the_servo_routes_settle_a_target_and_refuse_bad_ones() {
     let dir = std::env::temp_dir().join(format!("softarm-servo-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let (mut child, addr) = start(&dir);
+    let _guard = support::KillOnDrop(child.id());
     let state = wait_until(&addr, 120.0, |s| s["servo"]["jacobian_px_per_pa"].is_array() && s["servo"]["calibrating"] == false);
     let j = &state["servo"]["jacobian_px_per_pa"];
     assert!(j.is_array() && j[0].as_array().unwrap().len() == 3, "calibrated at start: {state}");

@@ -8,7 +8,7 @@ use softarm_hardware::sim::camera::Fisheye;
 use softarm_hardware::sim::scene::TipPose;
 use softarm_server::control::Source;
 use softarm_server::servo::calibrate::{calibrate, CalibrationRig};
-use softarm_server::servo::lockstep::LockstepRobot;
+use softarm_server::lab::lockstep::LockstepRobot;
 use softarm_server::servo::{ImageJacobian, ServoState};
 use softarm_server::vision::tracker::{FeatureTracker, TrackerKind};
 use std::sync::OnceLock;
@@ -86,7 +86,7 @@ fn tracking_on_rendered_frames_stays_within_a_few_pixels_of_the_scene() {
 }
 
 /// Servos `name` from straight and returns the run.
-fn settle_on(name: &str) -> (softarm_server::servo::lockstep::ServoRun, [f64; 2], [f64; 3]) {
+fn settle_on(name: &str) -> (softarm_server::lab::lockstep::ServoRun, [f64; 2], [f64; 3]) {
     let mut r = robot();
     let [u, v] = r.pixel_of(name).unwrap_or_else(|| panic!("{name} is not in view from straight"));
     let run = r.servo(jacobian(), u, v, TrackerKind::Template, 8.0, |_, _| {}).unwrap();

@@ -243,6 +243,17 @@ impl ArmParams {
     }
 }
 
+/// The tip frame's rotation in the robot frame for a constant-curvature arc with bending vector
+/// `w`: a rotation by theta about (-sin phi, cos phi, 0), which turns z toward the bend.
+pub fn robot_from_tip(bend: [f64; 2]) -> nalgebra::Matrix3<f64> {
+    let theta = bend[0].hypot(bend[1]);
+    if theta < 1e-12 {
+        return nalgebra::Matrix3::identity();
+    }
+    let axis = nalgebra::Vector3::new(-bend[1] / theta, bend[0] / theta, 0.0);
+    nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_unchecked(axis), theta).into_inner()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -5,23 +5,13 @@
 //! world +x when straight, with robot x (sPAM 1's side) pointing down and robot y along world y.
 
 use super::config::{SceneConfig, TargetConfig};
+pub use crate::model::kinematics::robot_from_tip;
 use crate::model::kinematics::tip_from_arc;
 use nalgebra::{Matrix3, Vector3};
 
 /// World from robot-base rotation: columns are the robot's axes in world coordinates.
 pub fn world_from_robot() -> Matrix3<f64> {
     Matrix3::new(0.0, 0.0, 1.0, 0.0, 1.0, 0.0, -1.0, 0.0, 0.0)
-}
-
-/// The tip frame's rotation in the robot frame for a constant-curvature arc with bending vector
-/// `w`: a rotation by theta about (-sin phi, cos phi, 0), which turns z toward the bend.
-pub fn robot_from_tip(bend: [f64; 2]) -> Matrix3<f64> {
-    let theta = bend[0].hypot(bend[1]);
-    if theta < 1e-12 {
-        return Matrix3::identity();
-    }
-    let axis = Vector3::new(-bend[1] / theta, bend[0] / theta, 0.0);
-    nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_unchecked(axis), theta).into_inner()
 }
 
 /// Tip camera axes in the tip frame: image x right = -tip y, image y down = tip x (down when

@@ -7,6 +7,8 @@
 //! other backend.
 
 pub mod openapi;
+pub mod servo;
+pub mod sim;
 pub mod ws;
 
 use crate::control::{fault_list, ControlState, Mode, ResetOutcome, Setpoints, Shared};
@@ -48,7 +50,7 @@ pub struct AppState {
     pub max_spam_pa: f64,
     pub camera: Arc<crate::camera::CameraShared>,
     /// The simulated world, with the sim backend: its routes exist only then.
-    pub sim: Option<softarm_hardware::sim::SimHandle>,
+    pub sim: Option<Arc<dyn sim::Simulator>>,
     /// The DAQ link, with the Modbus backend.
     pub link: Option<softarm_modbus::LinkMonitor>,
     pub servo: Arc<crate::servo::service::ServoShared>,
@@ -199,7 +201,7 @@ struct SetpointsBody {
     spam_pa: Option<[f64; 3]>,
 }
 
-fn check_limit(name: &str, value: f64, max: f64) -> Result<(), ApiError> {
+pub(crate) fn check_limit(name: &str, value: f64, max: f64) -> Result<(), ApiError> {
     if value.is_finite() && (0.0..=max).contains(&value) {
         Ok(())
     } else {
@@ -272,7 +274,7 @@ pub fn clear_target(app: &AppState) {
 }
 
 /// Waits (briefly) for the loop to show a state that satisfies `done`.
-async fn wait_for(app: &AppState, done: impl Fn(&ControlState) -> bool) -> Option<ControlState> {
+pub(crate) async fn wait_for(app: &AppState, done: impl Fn(&ControlState) -> bool) -> Option<ControlState> {
     for _ in 0..200 {
         if let Some(s) = app.shared.state.load().filter(|s| done(s)) {
             return Some(s);
@@ -345,50 +347,6 @@ async fn get_features(State(app): State<AppState>) -> Result<Json<Value>, ApiErr
     Ok(Json(serde_json::to_value(features).unwrap_or(Value::Null)))
 }
 
-/// The simulated world, or the 404 that every simulator route answers on another backend.
-fn require_sim(app: &AppState) -> Result<&softarm_hardware::sim::SimHandle, ApiError> {
-    app.sim.as_ref().ok_or_else(|| ApiError::new(StatusCode::NOT_FOUND, "not_simulated", "this route exists only with the simulator backend"))
-}
-
-#[utoipa::path(get, path = "/api/sim/objects", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "[{name, kind, position_m, pixel}]", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "not the simulator backend", body = ErrorBody)))]
-async fn get_sim_objects(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
-    require_sim(&app)?;
-    Ok(Json(serde_json::to_value(app.camera.objects()).unwrap_or(Value::Null)))
-}
-
-#[utoipa::path(get, path = "/api/sim/truth", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "{pressure_pa: {backbone, spam[3]}, supply_open, tip_m[3]}: what no sensor can lie about", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "not the simulator backend", body = ErrorBody)))]
-async fn get_sim_truth(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
-    let sim = require_sim(&app)?.clone();
-    // The world's lock is held for microseconds, but never on an async worker.
-    let truth = tokio::task::spawn_blocking(move || {
-        let w = sim.lock();
-        let p = w.true_pressures();
-        json!({"time_s": w.time_s, "pressure_pa": {"backbone": p[0], "spam": [p[1], p[2], p[3]]}, "supply_open": w.supply_open, "tip_m": w.true_tip_m()})
-    })
-    .await
-    .map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", e.to_string()))?;
-    Ok(Json(truth))
-}
-
-#[utoipa::path(post, path = "/api/sim/faults", tag = "simulator", security(("bearer" = [])), request_body(content = Value, description = "a fault: {\"kind\": \"valve_stuck\"|\"sensor_stuck\"|\"sensor_out_of_range\"|\"sensor_nan\"|\"leak\"|\"camera_freeze\", ...}"), responses((status = 200, description = "injected", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not a valid fault", body = ErrorBody)))]
-async fn post_sim_faults(State(app): State<AppState>, body: Result<Json<softarm_hardware::sim::faults::Fault>, JsonRejection>) -> Result<Json<Value>, ApiError> {
-    require_sim(&app)?;
-    let Json(fault) = body?;
-    fault.validate().map_err(|m| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_fault", m))?;
-    app.camera
-        .sim_requests
-        .push(crate::camera::SimRequest::Inject(fault))
-        .map_err(|_| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", "too many fault requests queued"))?;
-    Ok(Json(json!({"injected": fault})))
-}
-
-#[utoipa::path(delete, path = "/api/sim/faults", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "cleared", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
-async fn delete_sim_faults(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
-    require_sim(&app)?;
-    app.camera.sim_requests.push(crate::camera::SimRequest::Clear).map_err(|_| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", "too many fault requests queued"))?;
-    Ok(Json(json!({"cleared": true})))
-}
-
 fn video_latency_json(h: &crate::control::stats::Histogram) -> Value {
     let ms = |q: f64| if h.count() == 0 { Value::Null } else { json!(h.quantile(q) * 1e-3) };
     json!({"latency_ms": {"p50": ms(0.5), "p99": ms(0.99), "max": ms(1.0)}, "frames_sent": h.count()})
@@ -403,151 +361,6 @@ fn servo_latency_json(h: &crate::control::stats::Histogram) -> Value {
 }
 
 /// A pixel of the full frame: u right, v down.
-#[derive(Debug, Deserialize, utoipa::ToSchema)]
-#[serde(deny_unknown_fields)]
-struct TargetBody {
-    u: f64,
-    v: f64,
-}
-
-#[derive(Debug, Deserialize, utoipa::IntoParams)]
-#[into_params(parameter_in = Query)]
-#[serde(deny_unknown_fields)]
-struct TargetQuery {
-    /// Answer once the servo settles or loses the target, or after this many seconds (at most 120).
-    wait_s: Option<f64>,
-}
-
-/// The longest `wait_s` a request may ask for.
-const MAX_WAIT_S: f64 = 120.0;
-
-/// Checks a click: inside the frame, and a servo ready to take it.
-fn check_target(app: &AppState, u: f64, v: f64) -> Result<(), ApiError> {
-    let (w, h) = (f64::from(app.camera.width), f64::from(app.camera.height));
-    if !(u.is_finite() && v.is_finite() && (0.0..w).contains(&u) && (0.0..h).contains(&v)) {
-        return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "out_of_range", format!("(u, v) must lie inside the {w}x{h} image (got ({u}, {v}))")));
-    }
-    let mode = app.shared.state.load().map(|s| s.mode);
-    if matches!(mode, Some(Mode::Estop | Mode::Fault)) {
-        return Err(ApiError::new(StatusCode::CONFLICT, "halted", "the robot is e-stopped or faulted: POST /api/reset first"));
-    }
-    let status = app.servo.status();
-    if status.calibrating {
-        return Err(ApiError::new(StatusCode::CONFLICT, "calibrating", "the image Jacobian is being calibrated; try again in a few seconds"));
-    }
-    if status.jacobian_px_per_pa.is_none() {
-        return Err(ApiError::new(StatusCode::CONFLICT, "not_calibrated", "the image Jacobian is not calibrated: POST /api/calibrate first"));
-    }
-    Ok(())
-}
-
-/// Sets a target; the servo thread starts on the next frame.
-pub fn set_target(app: &AppState, u: f64, v: f64) -> Result<u64, ApiError> {
-    check_target(app, u, v)?;
-    let id = app.servo.request_target(u, v).map_err(|m| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", m))?;
-    Ok(id)
-}
-
-#[utoipa::path(post, path = "/api/target", tag = "servo", security(("bearer" = [])), params(TargetQuery), request_body = TargetBody, responses((status = 202, description = "{target_id}", body = Value), (status = 200, description = "with wait_s: {target_id, outcome: settled|lost|timeout, elapsed_s, error_px}", body = Value), (status = 400, description = "bad JSON or query", body = ErrorBody), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "halted, calibrating or not calibrated", body = ErrorBody), (status = 422, description = "outside the image, or a bad wait_s", body = ErrorBody)))]
-async fn post_target(
-    State(app): State<AppState>,
-    query: Result<axum::extract::Query<TargetQuery>, axum::extract::rejection::QueryRejection>,
-    body: Result<Json<TargetBody>, JsonRejection>,
-) -> Result<Response, ApiError> {
-    let axum::extract::Query(query) = query.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "bad_query", e.body_text()))?;
-    let Json(body) = body?;
-    if let Some(w) = query.wait_s {
-        if !(w.is_finite() && (0.0..=MAX_WAIT_S).contains(&w)) {
-            return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "out_of_range", format!("wait_s must lie within 0..={MAX_WAIT_S} s (got {w})")));
-        }
-    }
-    let id = set_target(&app, body.u, body.v)?;
-    let Some(wait_s) = query.wait_s else {
-        return Ok((StatusCode::ACCEPTED, Json(json!({"target_id": id}))).into_response());
-    };
-    let start = tokio::time::Instant::now();
-    let deadline = start + Duration::from_secs_f64(wait_s);
-    let outcome = loop {
-        let s = app.servo.status();
-        let mine = s.target_id == id;
-        if mine && s.state == crate::servo::ServoState::Settled {
-            break ("settled", s);
-        }
-        // Lost, refused, cleared, stopped by an e-stop or a manual command, or replaced by a newer target.
-        if (mine && matches!(s.state, crate::servo::ServoState::Lost | crate::servo::ServoState::Idle)) || s.target_id > id {
-            break ("lost", s);
-        }
-        if tokio::time::Instant::now() >= deadline {
-            break ("timeout", s);
-        }
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    };
-    let (outcome, s) = outcome;
-    Ok(Json(json!({"target_id": id, "outcome": outcome, "elapsed_s": start.elapsed().as_secs_f64(), "error_px": s.error_px})).into_response())
-}
-
-#[utoipa::path(delete, path = "/api/target", tag = "servo", security(("bearer" = [])), responses((status = 200, description = "servo stopped; the pressures hold", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
-async fn delete_target(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
-    clear_target(&app);
-    // Answer once the loop has taken the release, so a state read next says manual.
-    wait_for(&app, |s| s.mode != Mode::Servo).await;
-    Ok(Json(json!({"servo": "idle"})))
-}
-
-/// Optional: where to calibrate. `around_pa`: these sPAM pressures; `around: "current"`: the
-/// pose held now (the server's rule: the sPAM setpoints in force, at least the servo's minimum).
-#[derive(Debug, Deserialize, utoipa::ToSchema)]
-#[serde(deny_unknown_fields)]
-pub(crate) struct CalibrateBody {
-    around_pa: Option<[f64; 3]>,
-    /// `"current"`, the only word.
-    around: Option<String>,
-}
-
-#[utoipa::path(post, path = "/api/calibrate", tag = "servo", security(("bearer" = [])), request_body(content = Option<CalibrateBody>, description = "optional; no body calibrates at the servo's rest pose (straight, every sPAM at servo.min_pressure_pa; the paper's zero pressure when that is 0)"), responses((status = 400, description = "bad JSON", body = ErrorBody), (status = 422, description = "unknown field or pressures out of range", body = ErrorBody), (status = 200, description = "{jacobian_px_per_pa: [[f,f,f],[f,f,f]]}", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "halted, or the calibration failed", body = ErrorBody)))]
-async fn post_calibrate(State(app): State<AppState>, body: axum::body::Bytes) -> Result<Json<Value>, ApiError> {
-    // No body: the calibration at the servo's rest pose (the paper's zero pressure when
-    // servo.min_pressure_pa is 0). `{"around_pa": [f,f,f]}` calibrates around other sPAM
-    // pressures, for servoing far from straight.
-    use crate::servo::service::Around;
-    let around = if body.iter().all(u8::is_ascii_whitespace) {
-        Around::Rest
-    } else {
-        let parsed: CalibrateBody = serde_json::from_slice(&body).map_err(|e| {
-            let code = if e.is_syntax() || e.is_eof() { "bad_json" } else { "invalid_body" };
-            let status = if code == "bad_json" { StatusCode::BAD_REQUEST } else { StatusCode::UNPROCESSABLE_ENTITY };
-            ApiError::new(status, code, e.to_string())
-        })?;
-        match (parsed.around_pa, parsed.around) {
-            (Some(_), Some(_)) => return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_body", "give around_pa or around, not both")),
-            (Some(pressures), None) => {
-                for (i, p) in pressures.iter().enumerate() {
-                    // Room for the perturbation on top.
-                    check_limit(&format!("around_pa[{i}]"), *p, app.max_spam_pa - app.servo_calibration_step_pa)?;
-                }
-                Around::Pressures(pressures)
-            }
-            (None, Some(word)) if word == "current" => Around::Current,
-            (None, Some(word)) => return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_body", format!("around must be \"current\" (got {word:?})"))),
-            (None, None) => Around::Rest,
-        }
-    };
-    if matches!(app.shared.state.load().map(|s| s.mode), Some(Mode::Estop | Mode::Fault)) {
-        return Err(ApiError::new(StatusCode::CONFLICT, "halted", "the robot is e-stopped or faulted: POST /api/reset first"));
-    }
-    // A calibration already running (the one at start): wait for its answer.
-    let (tx, rx) = tokio::sync::oneshot::channel();
-    app.servo.request(crate::servo::service::Request::Calibrate { around, reply: tx }).map_err(|m| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", m))?;
-    let answer = tokio::time::timeout(Duration::from_secs(180), rx)
-        .await
-        .map_err(|_| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "timeout", "calibration did not finish in 180 s"))?
-        .map_err(|_| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "servo_stopped", "the servo thread stopped"))?;
-    match answer {
-        Ok(j) => Ok(Json(json!({"jacobian_px_per_pa": j.rows()}))),
-        Err(message) => Err(ApiError::new(StatusCode::CONFLICT, "calibration_failed", message)),
-    }
-}
-
 #[utoipa::path(get, path = "/api/diagnostics", tag = "robot", security(("bearer" = [])), responses((status = 200, description = "loop, camera, servo and client timing", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
 async fn get_diagnostics(State(app): State<AppState>) -> Json<Value> {
     let st = app.shared.stats.load();
@@ -589,12 +402,12 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         .route("/gripper", put(put_gripper))
         .route("/camera.jpg", get(get_camera_jpg))
         .route("/features", get(get_features))
-        .route("/target", post(post_target).delete(delete_target))
-        .route("/calibrate", post(post_calibrate))
+        .route("/target", post(servo::post_target).delete(servo::delete_target))
+        .route("/calibrate", post(servo::post_calibrate))
         .route("/openapi.json", get(openapi::get_openapi))
-        .route("/sim/objects", get(get_sim_objects))
-        .route("/sim/truth", get(get_sim_truth))
-        .route("/sim/faults", post(post_sim_faults).delete(delete_sim_faults))
+        .route("/sim/objects", get(sim::get_sim_objects))
+        .route("/sim/truth", get(sim::get_sim_truth))
+        .route("/sim/faults", post(sim::post_sim_faults).delete(sim::delete_sim_faults))
         .fallback(not_found)
         .route_layer(axum::middleware::from_fn_with_state(app.clone(), require_token));
     let api = Router::new()

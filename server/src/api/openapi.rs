@@ -1,6 +1,7 @@
 //! `GET /api/openapi.json`: the OpenAPI 3 description, generated from the handlers' annotations.
 
-use super::{CalibrateBody, ErrorBody, ErrorDetail, GripperBody, SetpointsBody, TargetBody};
+use super::servo::{CalibrateBody, TargetBody};
+use super::{ErrorBody, ErrorDetail, GripperBody, SetpointsBody};
 use axum::Json;
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::{Modify, OpenApi};
@@ -11,19 +12,19 @@ use utoipa::{Modify, OpenApi};
     paths(
         super::get_state,
         super::put_setpoints,
-        super::post_target,
-        super::delete_target,
-        super::post_calibrate,
+        super::servo::post_target,
+        super::servo::delete_target,
+        super::servo::post_calibrate,
         super::put_gripper,
         super::post_estop,
         super::post_reset,
         super::get_camera_jpg,
         super::get_features,
         super::get_diagnostics,
-        super::get_sim_objects,
-        super::get_sim_truth,
-        super::post_sim_faults,
-        super::delete_sim_faults,
+        super::sim::get_sim_objects,
+        super::sim::get_sim_truth,
+        super::sim::post_sim_faults,
+        super::sim::delete_sim_faults,
         health,
     ),
     components(schemas(SetpointsBody, TargetBody, GripperBody, CalibrateBody, ErrorBody, ErrorDetail)),

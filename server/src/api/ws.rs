@@ -166,7 +166,7 @@ pub fn handle_text(app: &AppState, text: &str) -> Option<Value> {
         Err(e) => return error(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_message", e.to_string())),
     };
     let result = match message {
-        ClientMessage::Target { u, v } => super::set_target(app, u, v).map(|id| Some(json!({"type": "target", "target_id": id}))),
+        ClientMessage::Target { u, v } => super::servo::set_target(app, u, v).map(|id| Some(json!({"type": "target", "target_id": id}))),
         ClientMessage::ClearTarget {} => {
             super::clear_target(app);
             Ok(None)

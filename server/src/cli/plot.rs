@@ -225,8 +225,8 @@ pub fn workspace(ws: &Workspace, backbone_pa: f64, soft: Option<&Workspace>, fil
 
 /// Fig. 11 (c)-(d): the servo's pixel error after a step, against the flow-limited optimum, and
 /// the commanded and measured sPAM pressures.
-pub fn fig11(exp: &crate::servo::experiment::StepExperiment, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
-    let norm = |t: &crate::servo::experiment::StepTrace| t.time_s.iter().zip(&t.error_px).map(|(t, e)| (*t, e[0].hypot(e[1]))).collect::<Vec<_>>();
+pub fn fig11(exp: &crate::lab::experiment::StepExperiment, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let norm = |t: &crate::lab::experiment::StepTrace| t.time_s.iter().zip(&t.error_px).map(|(t, e)| (*t, e[0].hypot(e[1]))).collect::<Vec<_>>();
     let step = exp.step_px();
     let mut files = render_chart(
         &Chart {

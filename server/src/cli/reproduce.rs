@@ -2,7 +2,7 @@
 //! where it needs the robot) and writes the plots and a `summary.json` of the headline numbers.
 
 use super::plot;
-use crate::servo::experiment::step_response;
+use crate::lab::experiment::step_response;
 use anyhow::{bail, Context};
 use opencv::prelude::*;
 use serde_json::json;
@@ -100,7 +100,7 @@ fn fig11_on(config: &crate::config::Config, target: &str, calibrate_at_pose: boo
     let offset = [40.0, 30.0];
     let exp = step_response(config, target, offset, 4.0, calibrate_at_pose)?;
     let step = exp.step_px();
-    let figures = |t: &crate::servo::experiment::StepTrace| json!({"rise_time_s": t.rise_s(step, 0.1), "settling_time_s": t.settle_s(step, 0.05)});
+    let figures = |t: &crate::lab::experiment::StepTrace| json!({"rise_time_s": t.rise_s(step, 0.1), "settling_time_s": t.settle_s(step, 0.05)});
     let (servo, optimum) = (figures(&exp.servo), figures(&exp.optimum));
     let ratio = |key: &str| match (servo[key].as_f64(), optimum[key].as_f64()) {
         (Some(a), Some(b)) if b > 0.0 => json!(a / b),

@@ -35,7 +35,7 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
         recorder: robot.inputs.clone(),
         token: options.token.clone().into(),
         backend,
-        sim: robot.sim.clone(),
+        sim: robot.simulated.clone().map(|s| s as std::sync::Arc<dyn crate::api::sim::Simulator>),
         link: robot.link.clone(),
         max_backbone_pa: robot.model.max_backbone_pa(),
         max_spam_pa: robot.model.max_spam_pa(),

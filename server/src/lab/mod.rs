@@ -9,6 +9,8 @@
 //! - [`viewers`]: `bench viewers` (websocket viewers against none);
 //! - [`modbus`]: `bench modbus` (the Modbus link against two peers).
 
+pub mod experiment;
+pub mod lockstep;
 pub mod modbus;
 pub mod physics;
 pub mod servo_bench;

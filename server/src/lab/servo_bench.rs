@@ -94,7 +94,7 @@ pub struct TrackBenchArgs {
 pub fn track(config_files: &[PathBuf], args: &TrackBenchArgs) -> anyhow::Result<()> {
     use crate::control::Source;
     use crate::servo::calibrate::CalibrationRig;
-    use crate::servo::lockstep::LockstepRobot;
+    use crate::lab::lockstep::LockstepRobot;
     use crate::vision::tracker::{FeatureTracker, TrackerKind};
     let config = crate::config::load(config_files)?;
     let mut robot = LockstepRobot::new(&config)?;
@@ -154,7 +154,7 @@ pub struct ServoBenchArgs {
 pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<()> {
     use crate::control::Source;
     use crate::servo::calibrate::{calibrate, CalibrationRig};
-    use crate::servo::lockstep::LockstepRobot;
+    use crate::lab::lockstep::LockstepRobot;
     if !(1.0..=3600.0).contains(&args.seconds) {
         anyhow::bail!("--seconds must lie within 1..=3600 (got {})", args.seconds);
     }
@@ -194,7 +194,7 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     let mut targets = 0;
     let names = ["red", "blue", "yellow", "orange"];
     while Instant::now() < end {
-        let objects = robot.camera.objects();
+        let objects = robot.simulated.as_ref().map(|s| s.object_list()).unwrap_or_default();
         let name = names[targets % names.len()];
         let Some(px) = objects.iter().find(|o| o.name == name).and_then(|o| o.pixel) else {
             targets += 1;

@@ -11,7 +11,7 @@ use anyhow::Context;
 use rerun::log::TimeColumn;
 use softarm_hardware::model::tip_from_arc;
 use softarm_hardware::rig::Chamber;
-use softarm_hardware::sim::scene::robot_from_tip;
+use softarm_hardware::model::kinematics::robot_from_tip;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError};

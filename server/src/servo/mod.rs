@@ -9,8 +9,6 @@
 use nalgebra::{Matrix2x3, Vector2, Vector3};
 
 pub mod calibrate;
-pub mod experiment;
-pub mod lockstep;
 pub mod schedule;
 pub mod service;
 pub mod session;

@@ -74,3 +74,16 @@ impl Drop for Console {
         let _ = self.child.wait();
     }
 }
+
+/// Kills the child with this pid when dropped, so that a failing test leaves no console running
+/// (a passing test has stopped it already, and then this does nothing).
+pub struct KillOnDrop(pub u32);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let alive = std::fs::read_to_string(format!("/proc/{}/cmdline", self.0)).is_ok_and(|c| c.contains("softarm"));
+        if alive {
+            let _ = Command::new("kill").args(["-KILL", &self.0.to_string()]).status();
+        }
+    }
+}

@@ -4,10 +4,10 @@
 //! servo's final pressures at once, from the same starting state (the lockstep run is
 //! deterministic, so both runs replay an identical prefix).
 
-use super::calibrate::{calibrate, calibrate_at, CalibrationRig as _};
+use crate::servo::calibrate::{calibrate, calibrate_at, CalibrationRig as _};
 use super::lockstep::LockstepRobot;
-use super::session::ServoSession;
-use super::{ImageJacobian, ServoState};
+use crate::servo::session::ServoSession;
+use crate::servo::{ImageJacobian, ServoState};
 use crate::config::Config;
 use crate::control::Source;
 

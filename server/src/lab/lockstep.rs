@@ -1,9 +1,9 @@
 //! The whole robot in lockstep on the virtual clock: the control loop, the simulator and its
 //! camera, cycle by cycle in one thread. Tests and `softarm bench servo` drive the servo on it.
 
-use super::calibrate::CalibrationRig;
-use super::session::{FrameOutcome, Robot, ServoSession};
-use super::{ImageJacobian, ServoState};
+use crate::servo::calibrate::CalibrationRig;
+use crate::servo::session::{FrameOutcome, Robot, ServoSession};
+use crate::servo::{ImageJacobian, ServoState};
 use crate::config::Config;
 use crate::control::{ControlLoop, Setpoints, Shared, Source};
 use crate::vision::tracker::TrackerKind;

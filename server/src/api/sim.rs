@@ -1,0 +1,72 @@
+//! The simulator's routes: `/api/sim/objects`, `/api/sim/truth`, `/api/sim/faults`. They reach
+//! the simulated world only through [`Simulator`] (implemented beside the simulator, in
+//! `crate::simulated`), so that the API names no simulator type; on any other backend they
+//! answer 404 `not_simulated`.
+
+use super::{ApiError, AppState, ErrorBody};
+use axum::extract::State;
+use axum::http::StatusCode;
+use axum::Json;
+use serde_json::Value;
+
+/// Why the simulated world refused a request.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("{0}")]
+    InvalidFault(String),
+    #[error("too many fault requests queued")]
+    Busy,
+}
+
+impl From<SimError> for ApiError {
+    fn from(e: SimError) -> Self {
+        match e {
+            SimError::InvalidFault(m) => ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_fault", m),
+            SimError::Busy => ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", e.to_string()),
+        }
+    }
+}
+
+/// What the simulator's routes may ask of the simulated world. Answers are JSON, in the
+/// contract's shapes.
+pub trait Simulator: Send + Sync + std::fmt::Debug {
+    /// The scene's objects as of the last frame: `[{name, kind, position_m, pixel}]`.
+    fn objects(&self) -> Value;
+    /// What no sensor can lie about: `{time_s, pressure_pa, supply_open, tip_m}`. Locks the
+    /// world for microseconds: call it off the async workers.
+    fn truth(&self) -> Value;
+    /// Queues a fault, given as its JSON; answers the fault as understood.
+    fn inject(&self, fault: Value) -> Result<Value, SimError>;
+    /// Queues the removal of every fault.
+    fn clear_faults(&self) -> Result<(), SimError>;
+}
+
+fn require_sim(app: &AppState) -> Result<std::sync::Arc<dyn Simulator>, ApiError> {
+    app.sim.clone().ok_or_else(|| ApiError::new(StatusCode::NOT_FOUND, "not_simulated", "this route exists only with the simulator backend"))
+}
+
+#[utoipa::path(get, path = "/api/sim/objects", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "[{name, kind, position_m, pixel}]", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "not the simulator backend", body = ErrorBody)))]
+pub(super) async fn get_sim_objects(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+    Ok(Json(require_sim(&app)?.objects()))
+}
+
+#[utoipa::path(get, path = "/api/sim/truth", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "{pressure_pa: {backbone, spam[3]}, supply_open, tip_m[3]}: what no sensor can lie about", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "not the simulator backend", body = ErrorBody)))]
+pub(super) async fn get_sim_truth(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+    let sim = require_sim(&app)?;
+    let truth = tokio::task::spawn_blocking(move || sim.truth()).await.map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", e.to_string()))?;
+    Ok(Json(truth))
+}
+
+#[utoipa::path(post, path = "/api/sim/faults", tag = "simulator", security(("bearer" = [])), request_body(content = Value, description = "a fault: {\"kind\": \"valve_stuck\"|\"sensor_stuck\"|\"sensor_out_of_range\"|\"sensor_nan\"|\"leak\"|\"camera_freeze\", ...}"), responses((status = 200, description = "injected", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not a valid fault", body = ErrorBody)))]
+pub(super) async fn post_sim_faults(State(app): State<AppState>, body: Result<Json<Value>, axum::extract::rejection::JsonRejection>) -> Result<Json<Value>, ApiError> {
+    let sim = require_sim(&app)?;
+    let Json(fault) = body?;
+    let injected = sim.inject(fault)?;
+    Ok(Json(serde_json::json!({"injected": injected})))
+}
+
+#[utoipa::path(delete, path = "/api/sim/faults", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "cleared", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
+pub(super) async fn delete_sim_faults(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+    require_sim(&app)?.clear_faults()?;
+    Ok(Json(serde_json::json!({"cleared": true})))
+}

@@ -1,0 +1,79 @@
+//! The simulator's side of the server: what only the simulated robot offers the console. The
+//! camera thread hands each frame's scene objects here and applies queued fault requests
+//! (through [`Simulated::beside_grab`], so async code never locks the world), and the API's
+//! simulator routes reach it through [`crate::api::sim::Simulator`]. With [`crate::robot`] and
+//! the lab, this is the only place in the server that names the simulator's types.
+
+use crate::api::sim::{SimError, Simulator};
+use crossbeam_queue::ArrayQueue;
+use serde_json::{json, Value};
+use softarm_hardware::sim::faults::Fault;
+use softarm_hardware::sim::scene::ObjectInfo;
+use softarm_hardware::sim::{SimCamera, SimHandle};
+use std::sync::{Arc, Mutex, PoisonError};
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Request {
+    Inject(Fault),
+    Clear,
+}
+
+#[derive(Debug)]
+pub struct Simulated {
+    handle: SimHandle,
+    objects: Mutex<Vec<ObjectInfo>>,
+    requests: ArrayQueue<Request>,
+}
+
+impl Simulated {
+    pub fn new(handle: SimHandle) -> Arc<Self> {
+        Arc::new(Self { handle, objects: Mutex::new(Vec::new()), requests: ArrayQueue::new(64) })
+    }
+
+    /// The camera thread's work beside each grab: queued fault requests, then the objects of a
+    /// new frame.
+    pub fn beside_grab(&self, camera: &SimCamera, grabbed: bool) {
+        while let Some(request) = self.requests.pop() {
+            let mut world = self.handle.lock();
+            match request {
+                Request::Inject(f) => {
+                    if let Err(e) = world.inject(f) {
+                        tracing::warn!("fault not injected: {e}");
+                    }
+                }
+                Request::Clear => world.clear_faults(),
+            }
+        }
+        if grabbed {
+            *self.objects.lock().unwrap_or_else(PoisonError::into_inner) = camera.objects.clone();
+        }
+    }
+
+    /// The scene's objects as of the last frame.
+    pub fn object_list(&self) -> Vec<ObjectInfo> {
+        self.objects.lock().unwrap_or_else(PoisonError::into_inner).clone()
+    }
+}
+
+impl Simulator for Simulated {
+    fn objects(&self) -> Value {
+        serde_json::to_value(self.object_list()).unwrap_or(Value::Null)
+    }
+
+    fn truth(&self) -> Value {
+        let w = self.handle.lock();
+        let p = w.true_pressures();
+        json!({"time_s": w.time_s, "pressure_pa": {"backbone": p[0], "spam": [p[1], p[2], p[3]]}, "supply_open": w.supply_open, "tip_m": w.true_tip_m()})
+    }
+
+    fn inject(&self, fault: Value) -> Result<Value, SimError> {
+        let fault: Fault = serde_json::from_value(fault).map_err(|e| SimError::InvalidFault(e.to_string()))?;
+        fault.validate().map_err(SimError::InvalidFault)?;
+        self.requests.push(Request::Inject(fault)).map_err(|_| SimError::Busy)?;
+        Ok(serde_json::to_value(fault).unwrap_or(Value::Null))
+    }
+
+    fn clear_faults(&self) -> Result<(), SimError> {
+        self.requests.push(Request::Clear).map_err(|_| SimError::Busy)
+    }
+}
