@@ -86,6 +86,13 @@ function onText(msg) {
   switch (msg.type) {
     case "hello":
       view.limits = msg.limits;
+      // The canvas is in camera pixels, whatever the camera's size; CSS scales it.
+      if (msg.camera && msg.camera.width > 0 && msg.camera.height > 0 && (canvas.width !== msg.camera.width || canvas.height !== msg.camera.height)) {
+        canvas.width = msg.camera.width;
+        canvas.height = msg.camera.height;
+        canvas.style.aspectRatio = `${msg.camera.width} / ${msg.camera.height}`;
+        draw();
+      }
       buildSliders();
       break;
     case "state":

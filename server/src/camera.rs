@@ -15,7 +15,7 @@ use std::sync::{Arc, Condvar, Mutex};
 pub struct LatestFrame {
     pub seq: u64,
     pub time_s: f64,
-    pub jpeg: Arc<Vec<u8>>,
+    pub jpeg: axum::body::Bytes,
 }
 
 /// What the camera thread shares with the API. The mutexes are shared with async code, never
@@ -132,12 +132,15 @@ pub fn run<C: Camera>(mut camera: C, mut beside_grab: impl FnMut(&C, bool), shar
                 shared.publish_rgb(Arc::new(frame.clone()));
                 match encoder.encode(&frame) {
                     Ok(jpeg) => {
-                        let jpeg = Arc::new(jpeg);
+                        // One copy: into the viewers' message (header + JPEG). The latest frame
+                        // is a slice of that message, and the recorder takes the encoder's buffer.
+                        let message = crate::api::ws::frame_message(frame.seq, frame.time_s, &jpeg);
+                        let latest = LatestFrame { seq: frame.seq, time_s: frame.time_s, jpeg: message.slice(crate::api::ws::FRAME_HEADER_BYTES..) };
+                        shared.video.send_replace(Some(VideoFrame { message, captured }));
+                        *shared.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(latest);
                         if let Some(r) = &recorder {
-                            r.frame(EncodedFrame { time_s: frame.time_s, jpeg: jpeg.to_vec() });
+                            r.frame(EncodedFrame { time_s: frame.time_s, jpeg });
                         }
-                        shared.video.send_replace(Some(VideoFrame { message: crate::api::ws::frame_message(frame.seq, frame.time_s, &jpeg), captured }));
-                        *shared.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(LatestFrame { seq: frame.seq, time_s: frame.time_s, jpeg });
                     }
                     Err(e) => tracing::warn!("JPEG encoding failed: {e}"),
                 }

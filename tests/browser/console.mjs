@@ -42,7 +42,8 @@ try {
   const red = objects.find((o) => o.name === "red");
   if (!red || !red.pixel) fail("the red target is not in view");
   const box = await page.locator("#view").boundingBox();
-  await page.mouse.click(box.x + (red.pixel[0] * box.width) / 640, box.y + (red.pixel[1] * box.height) / 480);
+  const [cw, ch] = await page.evaluate(() => [document.getElementById("view").width, document.getElementById("view").height]);
+  await page.mouse.click(box.x + (red.pixel[0] * box.width) / cw, box.y + (red.pixel[1] * box.height) / ch);
   await page.waitForFunction(() => window.softarm.state && window.softarm.state.servo.state === "settled", null, { timeout: 30000 });
   const settled = await state();
   const [eu, ev] = settled.servo.error_px;

@@ -331,7 +331,7 @@ async fn get_camera_jpg(State(app): State<AppState>) -> Result<Response, ApiErro
     let frame = app.camera.latest().ok_or_else(|| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "no_frame", "the camera has not delivered a frame yet"))?;
     Ok((
         [(header::CONTENT_TYPE, "image/jpeg".to_string()), (header::CACHE_CONTROL, "no-store".to_string()), (header::HeaderName::from_static("x-frame-seq"), frame.seq.to_string())],
-        frame.jpeg.to_vec(),
+        frame.jpeg,
     )
         .into_response())
 }

@@ -30,10 +30,13 @@ async fn send(socket: &mut WebSocket, message: Message) -> bool {
     matches!(tokio::time::timeout(SEND_TIMEOUT, socket.send(message)).await, Ok(Ok(())))
 }
 
+/// A video message's header: the frame's sequence number (u64) and time (f64), little-endian.
+pub const FRAME_HEADER_BYTES: usize = 16;
+
 /// A binary video message: bytes 0..8 the sequence number (u64 LE), 8..16 the capture time in
 /// seconds (f64 LE), then the JPEG.
 pub fn frame_message(seq: u64, time_s: f64, jpeg: &[u8]) -> Bytes {
-    let mut out = Vec::with_capacity(16 + jpeg.len());
+    let mut out = Vec::with_capacity(FRAME_HEADER_BYTES + jpeg.len());
     out.extend_from_slice(&seq.to_le_bytes());
     out.extend_from_slice(&time_s.to_le_bytes());
     out.extend_from_slice(jpeg);

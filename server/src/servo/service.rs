@@ -172,11 +172,21 @@ impl ServoContext {
     }
 
     fn measured_spam(&self) -> [f64; 3] {
-        self.control.state.load().map_or([0.0; 3], |s| [s.pressure_pa[1], s.pressure_pa[2], s.pressure_pa[3]].map(|p| if p.is_finite() { p.max(0.0) } else { 0.0 }))
+        self.view().spam_pa
     }
 
     fn halted(&self) -> bool {
-        self.control.state.load().is_some_and(|s| s.halted())
+        self.view().halted
+    }
+
+    /// What a frame needs of the loop, read once so that it all comes from one cycle.
+    fn view(&self) -> LoopView {
+        let state = self.control.state.load();
+        LoopView {
+            time_s: state.map_or(0.0, |s| s.time_s),
+            spam_pa: state.map_or([0.0; 3], |s| [s.pressure_pa[1], s.pressure_pa[2], s.pressure_pa[3]].map(|p| if p.is_finite() { p.max(0.0) } else { 0.0 })),
+            halted: state.is_some_and(|s| s.halted()),
+        }
     }
 
     /// Writes the sPAM setpoints while `claim` stands. The servo is the setpoint source then,
@@ -208,6 +218,15 @@ impl ServoContext {
             }
         }
     }
+}
+
+/// One control cycle's state, as the servo uses it.
+#[derive(Debug, Clone, Copy)]
+struct LoopView {
+    time_s: f64,
+    /// The measured sPAM pressures (NaN and negative readings as 0).
+    spam_pa: [f64; 3],
+    halted: bool,
 }
 
 /// An active servo run.
@@ -251,11 +270,12 @@ pub fn run(ctx: &ServoContext) {
                         ctx.event("WARN", "target refused: the image Jacobian is not calibrated".into());
                         continue;
                     };
-                    match ServoSession::start(&ctx.cfg, ctx.kind, j, &frame, (u, v), ctx.measured_spam(), Robot { max_spam_pa: ctx.max_spam_pa, deadband_pa: ctx.deadband_pa, model: ctx.arm, principal_px: ctx.principal_px }) {
+                    let view = ctx.view();
+                    match ServoSession::start(&ctx.cfg, ctx.kind, j, &frame, (u, v), view.spam_pa, Robot { max_spam_pa: ctx.max_spam_pa, deadband_pa: ctx.deadband_pa, model: ctx.arm, principal_px: ctx.principal_px }) {
                         Ok(session) => {
                             let claim = ctx.control.setpoints.claim();
                             active = Some(Active { session, claim, id });
-                            let t = ctx.now_s();
+                            let t = view.time_s;
                             ctx.servo.update(|s| {
                                 *s = ServoStatus { state: ServoState::Tracking, target_id: id, target_px: Some([u, v]), started_s: Some(t), jacobian_px_per_pa: Some(j.rows()), ..ServoStatus::default() };
                             });
@@ -292,13 +312,14 @@ fn step_active(ctx: &ServoContext, run: &mut Active, frame: &Frame, published: I
         ctx.servo.clear_status();
         return false;
     }
-    if ctx.halted() {
+    let view = ctx.view();
+    if view.halted {
         ctx.hand_back(run.claim);
         ctx.servo.clear_status();
         ctx.event("WARN", format!("target {}: servo stopped by a fault", run.id));
         return false;
     }
-    let out = match run.session.on_frame(&ctx.cfg, frame, ctx.measured_spam()) {
+    let out = match run.session.on_frame(&ctx.cfg, frame, view.spam_pa) {
         Ok(out) => out,
         Err(e) => {
             ctx.event("WARN", format!("target {}: tracking failed: {e}", run.id));
@@ -312,7 +333,7 @@ fn step_active(ctx: &ServoContext, run: &mut Active, frame: &Frame, published: I
     if !still_owner {
         return false;
     }
-    let t = ctx.now_s();
+    let t = view.time_s;
     let error = out.track.map(|_| out.step.error_px);
     let box_px = out.track.map(|tr| [tr.center[0] - 0.5 * tr.size, tr.center[1] - 0.5 * tr.size, tr.size, tr.size]);
     if out.step.broyden_update {

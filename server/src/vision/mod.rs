@@ -1,5 +1,7 @@
-//! Image work with OpenCV: JPEG encoding, colour features, and the feature trackers the servo uses.
+//! Image work with OpenCV: JPEG encoding, colour features, the feature trackers the servo uses,
+//! and whole-image shifts (phase correlation) for the calibration.
 
 pub mod features;
 pub mod jpeg;
+pub mod shift;
 pub mod tracker;
