@@ -301,10 +301,12 @@ fn bad_maps_dead_addresses_and_exception_answers_are_one_line_errors_or_faults()
     assert!(e.contains("rig.sensors") && e.contains("exception"), "{e}");
     drop(plant);
 
-    // A plant that starts answering DEVICE_FAILURE: a sensor_link fault that says so.
-    let plant = Plant::start(&dir, &["--port", &port.to_string(), "--fail-reads-after", "3"]);
+    // A plant that starts answering DEVICE_FAILURE: a sensor_link fault that says so. It fails
+    // 10 s after its own start, well after the console's start-up read (a cold first start of
+    // the console took over 3 s on a fresh clone, and then its start-up read failed instead).
+    let plant = Plant::start(&dir, &["--port", &port.to_string(), "--fail-reads-after", "10"]);
     let console = Console::start(&overlay(&dir, &tcp_rig(port)));
-    let s = console.wait(8.0, "a sensor_link fault", |s| has_fault(s, "sensor_link"));
+    let s = console.wait(20.0, "a sensor_link fault", |s| has_fault(s, "sensor_link"));
     let message = s["faults"].as_array().unwrap().iter().find(|f| f["code"] == "sensor_link").unwrap()["message"].to_string();
     assert!(message.contains("exception"), "{message}");
     drop(console);

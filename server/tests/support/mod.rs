@@ -11,6 +11,10 @@ pub const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
 /// Starts `softarm serve` on the simulator on a free loopback port, with `args` added and the
 /// API token `token`; returns the child and its address (`127.0.0.1:PORT`).
 pub fn spawn(args: &[&str], token: &str) -> (Child, String) {
+    // Its errors go to a file, so that a console that fails to start can say why.
+    static SPAWNED: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = SPAWNED.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let log = std::env::temp_dir().join(format!("softarm-test-serve-{}-{n}.log", std::process::id()));
     let mut child = Command::new(env!("CARGO_BIN_EXE_softarm"))
         .args(["serve", "--bind", "127.0.0.1:0"])
         .args(args)
@@ -18,7 +22,7 @@ pub fn spawn(args: &[&str], token: &str) -> (Child, String) {
         .env("SOFTARM_TOKEN", token)
         .env("RUST_LOG", "warn")
         .stdout(Stdio::piped())
-        .stderr(Stdio::null())
+        .stderr(std::fs::File::create(&log).map_or_else(|_| Stdio::null(), Stdio::from))
         .spawn()
         .unwrap();
     let mut stdout = BufReader::new(child.stdout.take().unwrap());
@@ -31,7 +35,11 @@ pub fn spawn(args: &[&str], token: &str) -> (Child, String) {
             break;
         }
     }
-    assert!(!addr.is_empty(), "softarm serve did not print its address");
+    if addr.is_empty() {
+        let _ = child.wait();
+        panic!("softarm serve did not print its address; it said: {}", std::fs::read_to_string(&log).unwrap_or_default().trim());
+    }
+    let _ = std::fs::remove_file(&log);
     // Keep reading, so that the server's last lines do not hit a closed pipe.
     std::thread::spawn(move || std::io::copy(&mut stdout, &mut std::io::sink()));
     (child, addr)
