@@ -48,7 +48,9 @@ try {
   const settled = await state();
   const [eu, ev] = settled.servo.error_px;
   if (Math.hypot(eu, ev) > 5) fail(`settled with an error of ${eu.toFixed(1)}, ${ev.toFixed(1)} px`);
-  if (!(await page.locator("#servo").textContent()).includes("settled")) fail("the servo pill does not say settled");
+  // The pill follows the state messages (20 Hz); the error may leave the settle band and come
+  // back between two of them, so wait for it rather than read it once.
+  await page.waitForFunction(() => document.getElementById("servo").textContent.includes("settled"), null, { timeout: 10000 }).catch(() => fail("the servo pill does not say settled"));
 
   // A second viewer sees the same target and state.
   const second = await browser.newPage();
