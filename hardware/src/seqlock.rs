@@ -74,15 +74,6 @@ impl<T: Copy> SeqLock<T> {
         unsafe { std::ptr::write_volatile(self.value.get(), value) };
         self.seq.store(seq.wrapping_add(2), Ordering::Release);
     }
-
-    /// Applies `change` to the latest value and stores the result. Only for a cell with one
-    /// writer, or writers serialised by a lock of their own: two concurrent updates may lose one.
-    pub fn update(&self, change: impl FnOnce(&mut T)) -> T {
-        let mut value = self.load();
-        change(&mut value);
-        self.store(value);
-        value
-    }
 }
 
 impl<T: Copy + Default> Default for SeqLock<T> {

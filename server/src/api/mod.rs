@@ -253,9 +253,7 @@ async fn put_setpoints(State(app): State<AppState>, body: Result<Json<SetpointsB
 /// Latches the e-stop: the loop vents every chamber, and any servo run ends. Said once, however
 /// many presses arrive before a reset.
 pub fn estop(app: &AppState) {
-    let newly = !app.shared.estop.load(Ordering::Acquire);
-    app.shared.estop();
-    if newly {
+    if app.shared.estop() {
         app.event("WARN", "e-stop pressed: all chambers vented");
     }
 }

@@ -211,10 +211,11 @@ impl Shared {
     }
 
     /// Latches the e-stop (the loop vents every chamber at its next cycle) and ends any claim
-    /// on the setpoints, so a servo run stops writing at once.
-    pub fn estop(&self) {
-        self.estop.store(true, Ordering::Release);
+    /// on the setpoints, so a servo run stops writing at once. True if this press latched it.
+    pub fn estop(&self) -> bool {
+        let newly = !self.estop.swap(true, Ordering::AcqRel);
         self.setpoints.release();
+        newly
     }
 }
 
