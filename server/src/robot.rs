@@ -121,7 +121,6 @@ impl Robot {
         let model = RobotModel::new(&config.robot)?;
         let params = model.params_at(model.nominal_backbone_pa())?;
         let clock = Arc::new(rt::MonotonicClock::new());
-        let max_pa = [model.max_backbone_pa(), model.max_spam_pa(), model.max_spam_pa(), model.max_spam_pa()];
         let shared = Shared::new(config.control.sample_queue);
         let (priority, lock) = (config.control.realtime_priority, config.control.lock_memory);
 
@@ -160,7 +159,7 @@ impl Robot {
         let clock_dyn = clock.clone() as Arc<dyn Clock>;
         let (control_thread, camera_thread, camera_shared, sim, simulated, link, principal_px) = match rig {
             Rig::Sim(sim) => {
-                let control = ControlLoop::new(sim.clone(), clock_dyn, config.control.clone(), shared.clone(), params, max_pa);
+                let control = ControlLoop::for_model(sim.clone(), clock_dyn, config.control.clone(), shared.clone(), &model)?;
                 let control_thread = spawn_control(control, priority, lock)?;
                 let camera = sim.camera();
                 let (width, height) = camera.size();
@@ -173,7 +172,7 @@ impl Robot {
             Rig::Modbus(modbus, camera) => {
                 let rig_cfg = config.rig.as_ref().context("rig: missing")?;
                 let link = modbus.monitor();
-                let control = ControlLoop::new(modbus, clock_dyn, config.control.clone(), shared.clone(), params, max_pa).with_link_limits(rig_cfg.link_limits());
+                let control = ControlLoop::for_model(modbus, clock_dyn, config.control.clone(), shared.clone(), &model)?.with_link_limits(rig_cfg.link_limits());
                 let control_thread = spawn_control(control, priority, lock)?;
                 let (width, height) = camera.size();
                 let camera_shared = CameraShared::new(width, height);

@@ -2,8 +2,8 @@
 //! within cycles, e-stop and reset, watchdog, and a stalled recorder.
 #![allow(clippy::unwrap_used)]
 
-use softarm_hardware::model::RobotModel;
-use softarm_hardware::rig::{Chamber, Clock, ValveCommand, VirtualClock};
+use softarm_server::lab::lockstep::LockstepRobot;
+use softarm_hardware::rig::{Chamber, ValveCommand, VirtualClock};
 use softarm_hardware::sim::faults::{Fault, Valve};
 use softarm_hardware::sim::SimHandle;
 use softarm_server::control::supervisor::FaultCode;
@@ -20,13 +20,7 @@ struct Rig {
 
 fn rig_with_queue(queue: usize) -> Rig {
     let config = softarm_server::config::load(&[]).unwrap();
-    let model = RobotModel::new(&config.robot).unwrap();
-    let clock = VirtualClock::new();
-    let sim = SimHandle::new(&model, &config.sim, clock.clone());
-    let shared = Shared::new(queue);
-    let max = [model.max_backbone_pa(), model.max_spam_pa(), model.max_spam_pa(), model.max_spam_pa()];
-    let params = model.params_at(model.nominal_backbone_pa()).unwrap();
-    let control = ControlLoop::new(sim.clone(), clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), params, max);
+    let LockstepRobot { control, sim, clock, shared, .. } = LockstepRobot::with_queue(&config, queue).unwrap();
     Rig { control, sim, clock, shared }
 }
 

@@ -106,17 +106,21 @@ fn console_args(rig: &Path) -> Vec<String> {
     ["--backend", "modbus", "--no-record", "--config", &format!("{ROOT}/config/hardware.toml"), "--config", rig.to_str().unwrap()].iter().map(|s| s.to_string()).collect()
 }
 
-struct Console {
-    child: Child,
-    addr: String,
+/// The console on the Modbus backend (a [`support::Console`], stopped on drop).
+struct Console(support::Console);
+
+impl std::ops::Deref for Console {
+    type Target = support::Console;
+    fn deref(&self) -> &support::Console {
+        &self.0
+    }
 }
 
 impl Console {
     fn start(rig: &Path) -> Self {
         let args = console_args(rig);
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
-        let (child, addr) = support::spawn(&args, TOKEN);
-        Self { child, addr }
+        Self(support::Console::with_args(&args, TOKEN))
     }
 
     fn get(&self, path: &str) -> Value {
@@ -147,13 +151,6 @@ impl Console {
             assert!(t.elapsed().as_secs_f64() < seconds, "{what} within {seconds} s: {s}");
             std::thread::sleep(Duration::from_millis(20));
         }
-    }
-}
-
-impl Drop for Console {
-    fn drop(&mut self) {
-        let _ = Command::new("kill").args(["-TERM", &self.child.id().to_string()]).stderr(Stdio::null()).status();
-        let _ = self.child.wait();
     }
 }
 
@@ -240,8 +237,7 @@ fn after_kill_9_the_next_start_closes_the_open_inlet_before_anything_else() {
             assert!(t.elapsed() < Duration::from_secs(20), "the inlet never opened: {}", plant.read().unwrap());
             std::thread::sleep(Duration::from_millis(10));
         }
-        console.child.kill().unwrap();
-        console.child.wait().unwrap();
+        console.0.stop("-KILL");
     }
     let killed = plant.read_fresh();
     std::thread::sleep(Duration::from_millis(300));

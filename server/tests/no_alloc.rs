@@ -2,13 +2,11 @@
 //! against the simulator, with the supervisor, the controllers and the state publishing.
 #![allow(clippy::unwrap_used, unsafe_code)]
 
-use softarm_hardware::model::RobotModel;
-use softarm_hardware::rig::{Clock, VirtualClock};
-use softarm_hardware::sim::SimHandle;
-use softarm_server::control::{ControlLoop, Setpoints, Shared};
+use softarm_hardware::rig::Clock;
+use softarm_server::control::Setpoints;
+use softarm_server::lab::lockstep::LockstepRobot;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::Arc;
 
 struct Counting;
 
@@ -45,13 +43,7 @@ static GLOBAL: Counting = Counting;
 #[test]
 fn a_control_cycle_does_not_allocate() {
     let config = softarm_server::config::load(&[]).unwrap();
-    let model = RobotModel::new(&config.robot).unwrap();
-    let clock = VirtualClock::new();
-    let sim = SimHandle::new(&model, &config.sim, clock.clone());
-    let shared = Shared::new(8192);
-    let max = [model.max_backbone_pa(), model.max_spam_pa(), model.max_spam_pa(), model.max_spam_pa()];
-    let params = model.params_at(model.nominal_backbone_pa()).unwrap();
-    let mut control = ControlLoop::new(sim, clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), params, max);
+    let LockstepRobot { mut control, clock, shared, .. } = LockstepRobot::with_queue(&config, 8192).unwrap();
     shared.setpoints.set(Setpoints { backbone_pa: 10_000.0, spam_pa: [8_000.0, 2_000.0, 0.0] });
     let mut cycle = |n: usize| {
         for _ in 0..n {

@@ -4,27 +4,15 @@
 
 mod support;
 
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
-use support::request;
+use std::process::Command;
+use support::{request, Console};
 
 #[test]
 fn serves_health_and_the_page_then_stops_on_sigterm() {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_softarm"))
-        .args(["serve", "--bind", "127.0.0.1:0", "--no-record"])
-        .env("RUST_LOG", "warn")
-        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-        .env("SOFTARM_TOKEN", "test-token")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut stdout = BufReader::new(child.stdout.take().unwrap());
-    let mut line = String::new();
-    stdout.read_line(&mut line).unwrap();
+    let mut console = Console::start("test-token");
     // "softarm console (sim backend): http://127.0.0.1:PORT/?token=test-token"
-    assert!(line.ends_with("?token=test-token\n"), "{line}");
-    let addr = line.split("http://").nth(1).and_then(|r| r.split('/').next()).unwrap().to_string();
+    assert!(console.url_line.ends_with("?token=test-token\n"), "{}", console.url_line);
+    let addr = console.addr.clone();
 
     let (status, body) = request(&addr, "GET", "/api/health", None, None);
     assert_eq!(status, 200);
@@ -65,15 +53,13 @@ fn serves_health_and_the_page_then_stops_on_sigterm() {
     assert_eq!(status, 404);
     assert!(body.contains("\"code\":\"not_found\""), "{body}");
 
-    let kill = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
-    assert!(kill.success());
-    let status = child.wait().unwrap();
+    let status = console.stop("-TERM");
     assert!(status.success(), "exit {status:?}");
 }
 
-/// Starts `softarm serve` recording into `dir`; returns the child and its address.
-fn start(dir: &std::path::Path) -> (std::process::Child, String) {
-    support::spawn(&["--record", dir.to_str().unwrap()], "tok")
+/// Starts `softarm serve` recording into `dir`.
+fn start(dir: &std::path::Path) -> Console {
+    Console::with_args(&["--record", dir.to_str().unwrap()], "tok")
 }
 
 fn wait_for_state(addr: &str) -> serde_json::Value {
@@ -90,8 +76,8 @@ fn wait_for_state(addr: &str) -> serde_json::Value {
 #[test]
 fn the_first_routes_answer_with_auth_and_json_errors() {
     let dir = std::env::temp_dir().join(format!("softarm-routes-{}", std::process::id()));
-    let (mut child, addr) = start(&dir);
-    let _guard = support::KillOnDrop(child.id());
+    let mut console = start(&dir);
+    let addr = console.addr.clone();
     let state = wait_for_state(&addr);
     for key in ["time_s", "mode", "pressure_pa", "setpoint_pa", "tip_m", "servo", "gripper", "faults", "camera"] {
         assert!(state.get(key).is_some(), "state.{key}: {state}");
@@ -177,8 +163,7 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
     let (status, body) = request(&addr, "POST", "/api/reset", Some("tok"), None);
     assert_eq!(status, 200, "{body}");
     assert_eq!(wait_for_state(&addr)["mode"], "manual");
-    Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
-    assert!(child.wait().unwrap().success());
+    assert!(console.stop("-TERM").success());
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -188,16 +173,15 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
 fn a_recording_stopped_with_sigint_verifies_and_holds_the_entity_paths() {
     let dir = std::env::temp_dir().join(format!("softarm-rrd-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let (mut child, addr) = start(&dir);
-    let _guard = support::KillOnDrop(child.id());
+    let mut console = start(&dir);
+    let addr = console.addr.clone();
     wait_for_state(&addr);
     request(&addr, "PUT", "/api/setpoints", Some("tok"), Some(r#"{"backbone_pa":8000,"spam_pa":[6000,0,0]}"#));
     request(&addr, "POST", "/api/estop", Some("tok"), None);
     request(&addr, "POST", "/api/reset", Some("tok"), None);
     // Let the loop, the camera and the recorder run for a moment of real time.
     std::thread::sleep(std::time::Duration::from_millis(1500));
-    Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
-    assert!(child.wait().unwrap().success());
+    assert!(console.stop("-INT").success());
     let files: Vec<_> = std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok().map(|e| e.path())).collect();
     assert_eq!(files.len(), 1, "{files:?}");
     let rerun = concat!(env!("CARGO_MANIFEST_DIR"), "/../.venv/bin/rerun");
@@ -239,8 +223,8 @@ fn wait_until(addr: &str, seconds: f64, done: impl Fn(&serde_json::Value) -> boo
 fn the_servo_routes_settle_a_target_and_refuse_bad_ones() {
     let dir = std::env::temp_dir().join(format!("softarm-servo-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let (mut child, addr) = start(&dir);
-    let _guard = support::KillOnDrop(child.id());
+    let mut console = start(&dir);
+    let addr = console.addr.clone();
     let state = wait_until(&addr, 120.0, |s| s["servo"]["jacobian_px_per_pa"].is_array() && s["servo"]["calibrating"] == false);
     let j = &state["servo"]["jacobian_px_per_pa"];
     assert!(j.is_array() && j[0].as_array().unwrap().len() == 3, "calibrated at start: {state}");
@@ -309,8 +293,7 @@ fn the_servo_routes_settle_a_target_and_refuse_bad_ones() {
     assert_eq!(request(&addr, "POST", "/api/calibrate", Some("tok"), None).0, 409);
     request(&addr, "POST", "/api/reset", Some("tok"), None);
 
-    Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
-    assert!(child.wait().unwrap().success());
+    assert!(console.stop("-INT").success());
     let files: Vec<_> = std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok().map(|e| e.path())).collect();
     let rerun = concat!(env!("CARGO_MANIFEST_DIR"), "/../.venv/bin/rerun");
     let verify = Command::new(rerun).args(["rrd", "verify"]).arg(&files[0]).env("RERUN_ANALYTICS", "false").output().unwrap();

@@ -4,13 +4,14 @@
 //! that stays open.
 #![allow(clippy::unwrap_used)]
 
+mod support;
+
 use futures_util::{SinkExt, StreamExt};
 use proptest::prelude::*;
 use softarm_server::api::ws::{frame_message, parse_frame_message, ClientMessage};
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use tokio_tungstenite::tungstenite::Message;
+use support::Console;
 
 proptest! {
     #[test]
@@ -56,45 +57,6 @@ fn commands_parse_and_unknown_ones_are_refused() {
     }
 }
 
-struct Server {
-    child: std::process::Child,
-    addr: String,
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = Command::new("kill").args(["-TERM", &self.child.id().to_string()]).status();
-        let _ = self.child.wait();
-    }
-}
-
-fn start() -> Server {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_softarm"))
-        .args(["serve", "--bind", "127.0.0.1:0", "--no-record"])
-        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
-        .env("SOFTARM_TOKEN", "ws-token")
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut stdout = BufReader::new(child.stdout.take().unwrap());
-    let mut line = String::new();
-    stdout.read_line(&mut line).unwrap();
-    let addr = line.split("http://").nth(1).and_then(|r| r.split('/').next()).unwrap().to_string();
-    Server { child, addr }
-}
-
-fn http_get(addr: &str, path: &str) -> (u16, String) {
-    use std::io::{Read as _, Write as _};
-    let mut stream = std::net::TcpStream::connect(addr).unwrap();
-    write!(stream, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer ws-token\r\nConnection: close\r\n\r\n").unwrap();
-    let mut raw = String::new();
-    stream.read_to_string(&mut raw).unwrap();
-    let status = raw.split_whitespace().nth(1).and_then(|s| s.parse().ok()).unwrap_or(0);
-    (status, raw.split_once("\r\n\r\n").map(|(_, b)| b.to_string()).unwrap_or_default())
-}
-
 fn status_of(err: tokio_tungstenite::tungstenite::Error) -> u16 {
     match err {
         tokio_tungstenite::tungstenite::Error::Http(r) => r.status().as_u16(),
@@ -104,7 +66,7 @@ fn status_of(err: tokio_tungstenite::tungstenite::Error) -> u16 {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_viewer_gets_frames_and_state_and_bad_commands_get_errors() {
-    let server = start();
+    let server = Console::start("ws-token");
     let url = format!("ws://{}/ws?token=ws-token", server.addr);
 
     // Refusals: no token, a wrong token, a foreign Origin.
@@ -205,7 +167,7 @@ async fn a_viewer_gets_frames_and_state_and_bad_commands_get_errors() {
     // The stalled viewers (this one, and `ws`, unread since) are dropped; the reading one stays.
     let addr = server.addr.clone();
     let clients = move || {
-        let (status, body) = http_get(&addr, "/api/diagnostics");
+        let (status, body) = support::request(&addr, "GET", "/api/diagnostics", Some("ws-token"), None);
         assert_eq!(status, 200);
         serde_json::from_str::<serde_json::Value>(body.trim()).unwrap()["clients"].as_u64().unwrap()
     };

@@ -3,11 +3,8 @@
 //! Every mistake in the arguments ends with one human line on stderr and a non-zero exit.
 
 mod calibrate;
-pub(crate) mod console;
 mod doctor;
 pub(crate) mod model;
-mod plot;
-mod reproduce;
 pub mod serve;
 pub mod sim;
 
@@ -41,7 +38,7 @@ pub enum Command {
     #[command(subcommand)]
     Calibrate(calibrate::CalibrateCommand),
     /// Regenerate one of the paper's figures (in the simulator where it needs the robot).
-    Reproduce(reproduce::ReproduceArgs),
+    Reproduce(crate::lab::reproduce::ReproduceArgs),
     /// Check the installation: config, web page, OpenCV, rerun, the Python verifier; with
     /// `--backend modbus`, the rig too.
     Doctor(doctor::DoctorArgs),
@@ -135,7 +132,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(BenchCommand::Modbus(args)) => crate::lab::modbus::run(&cli.config, &args),
         Command::Sim(command) => sim::run(&cli.config, command),
         Command::Calibrate(command) => calibrate::run(command),
-        Command::Reproduce(args) => reproduce::run(&cli.config, &args),
+        Command::Reproduce(args) => crate::lab::reproduce::run(&cli.config, &args),
         Command::Doctor(args) => doctor::run(&cli.config, &args),
     }
 }

@@ -123,7 +123,7 @@ fn spam(args: &SpamArgs) -> anyhow::Result<()> {
         value["tension_n"] = json!(geometry.tension(p, eps)?);
     }
     if let Some(dir) = &args.plot {
-        let written = super::plot::fig6(&geometry, args.pressure.unwrap_or(10_000.0), dir)?;
+        let written = crate::lab::plot::fig6(&geometry, args.pressure.unwrap_or(10_000.0), dir)?;
         value["plots"] = json!(written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>());
     }
     print(&value, args.json, || {
@@ -301,7 +301,7 @@ fn workspace_cmd(model: &RobotModel, args: &WorkspaceArgs) -> anyhow::Result<()>
     if let Some(file) = &args.plot {
         // The paper's light grey set: the same pressures with the backbone softened (Fig. 10).
         let soft = if backbone > 0.0 { Some(workspace(&model.params_at(0.0)?, args.samples as usize, max, args.seed)?) } else { None };
-        super::plot::workspace(&ws, backbone, soft.as_ref(), file)?;
+        crate::lab::plot::workspace(&ws, backbone, soft.as_ref(), file)?;
         value["plot"] = json!(file.display().to_string());
     }
     print(&value, args.json, || {

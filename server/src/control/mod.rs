@@ -18,7 +18,7 @@ pub use setpoints::{Claim, SetpointArbiter, Setpoints, Source};
 use softarm_hardware::seqlock::SeqLock;
 use pid::PressurePid;
 use serde::Deserialize;
-use softarm_hardware::model::ArmParams;
+use softarm_hardware::model::{ArmParams, ModelError, RobotModel};
 use softarm_hardware::rig::{Chamber, Clock, Gripper, Pneumatics, PressureReading, ValveCommand};
 use stats::Histogram;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -249,8 +249,16 @@ impl<R: Pneumatics + Gripper> std::fmt::Debug for ControlLoop<R> {
 }
 
 impl<R: Pneumatics + Gripper> ControlLoop<R> {
+    /// The loop for `model`'s robot, the one wiring every caller uses: the tip from the kinematic
+    /// parameters at the nominal backbone pressure, and each chamber's configured limit.
+    pub fn for_model(rig: R, clock: Arc<dyn Clock>, cfg: ControlConfig, shared: Arc<Shared>, model: &RobotModel) -> Result<Self, ModelError> {
+        let params = model.params_at(model.nominal_backbone_pa())?;
+        let max_pa = [model.max_backbone_pa(), model.max_spam_pa(), model.max_spam_pa(), model.max_spam_pa()];
+        Ok(Self::new(rig, clock, cfg, shared, params, max_pa))
+    }
+
     /// `max_pa` is each chamber's configured limit (backbone, sPAM 1-3); `model` gives the tip.
-    pub fn new(rig: R, clock: Arc<dyn Clock>, cfg: ControlConfig, shared: Arc<Shared>, model: ArmParams, max_pa: [f64; 4]) -> Self {
+    fn new(rig: R, clock: Arc<dyn Clock>, cfg: ControlConfig, shared: Arc<Shared>, model: ArmParams, max_pa: [f64; 4]) -> Self {
         Self {
             rig,
             clock,

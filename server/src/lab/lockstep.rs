@@ -35,13 +35,16 @@ pub struct ServoRun {
 
 impl LockstepRobot {
     pub fn new(config: &Config) -> anyhow::Result<Self> {
+        Self::with_queue(config, 64)
+    }
+
+    /// The robot with room for `queue` loop samples (nothing drains them but [`Self::cycle`]).
+    pub fn with_queue(config: &Config, queue: usize) -> anyhow::Result<Self> {
         let model = RobotModel::new(&config.robot)?;
         let clock = VirtualClock::new();
         let sim = SimHandle::new(&model, &config.sim, clock.clone());
-        let shared = Shared::new(64);
-        let max = [model.max_backbone_pa(), model.max_spam_pa(), model.max_spam_pa(), model.max_spam_pa()];
-        let params = model.params_at(model.nominal_backbone_pa())?;
-        let control = ControlLoop::new(sim.clone(), clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), params, max);
+        let shared = Shared::new(queue);
+        let control = ControlLoop::for_model(sim.clone(), clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), &model)?;
         let mut camera = sim.camera();
         let mut frame = Frame::default();
         camera.grab(&mut frame)?;

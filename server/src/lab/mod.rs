@@ -7,12 +7,19 @@
 //! - [`timing`]: `bench loop` (the 500 Hz loop loaded, against a bare loop);
 //! - [`servo_bench`]: `bench track`, `bench servo` (trackers and the live servo thread);
 //! - [`viewers`]: `bench viewers` (websocket viewers against none);
-//! - [`modbus`]: `bench modbus` (the Modbus link against two peers).
+//! - [`modbus`]: `bench modbus` (the Modbus link against two peers);
+//! - [`reproduce`]: `softarm reproduce` (the paper's figures), drawn by [`plot`], with the
+//!   Fig. 11 runs in [`experiment`];
+//! - [`lockstep`]: the whole simulated robot cycle by cycle on the virtual clock;
+//! - [`console`]: `softarm serve` as a child process, driven through its API.
 
+pub mod console;
 pub mod experiment;
 pub mod lockstep;
 pub mod modbus;
 pub mod physics;
+pub mod plot;
+pub mod reproduce;
 pub mod servo_bench;
 pub mod timing;
 pub mod viewers;

@@ -213,9 +213,7 @@ pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<(
     let rig = ModbusRig::start(with_address(&map, py_addr), clock.clone() as Arc<dyn Clock>).map_err(|e| anyhow::anyhow!("{e}"))?;
     let shared = Shared::new(config.control.sample_queue);
     shared.recording.store(false, Ordering::Relaxed);
-    let params = model.params_at(model.nominal_backbone_pa())?;
-    let max = [model.max_backbone_pa(), model.max_spam_pa(), model.max_spam_pa(), model.max_spam_pa()];
-    let control = ControlLoop::new(rig, clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), params, max).with_link_limits(rig_cfg.link_limits());
+    let control = ControlLoop::for_model(rig, clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), &model)?.with_link_limits(rig_cfg.link_limits());
     let priority = config.control.realtime_priority;
     let thread = std::thread::spawn(move || {
         rt::setup_current_thread(priority, false);

@@ -242,9 +242,7 @@ fn step_response(config: &crate::config::Config, model: &RobotModel, chamber: us
     let clock = VirtualClock::new();
     let sim = SimHandle::new(model, &config.sim, clock.clone());
     let shared = Shared::new(16);
-    let max = [model.max_backbone_pa(), model.max_spam_pa(), model.max_spam_pa(), model.max_spam_pa()];
-    let params = model.params_at(model.nominal_backbone_pa())?;
-    let mut control = ControlLoop::new(sim.clone(), clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), params, max);
+    let mut control = ControlLoop::for_model(sim.clone(), clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), model)?;
     let mut sp = [0.0; 4];
     sp[chamber] = target;
     shared.setpoints.set(Setpoints { backbone_pa: sp[0], spam_pa: [sp[1], sp[2], sp[3]] });

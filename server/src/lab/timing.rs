@@ -99,8 +99,7 @@ pub fn loop_bench(config_files: &[PathBuf], args: &LoopBenchArgs) -> anyhow::Res
     let dir = std::env::temp_dir().join(format!("softarm-bench-{}", std::process::id()));
     let params = model.params_at(model.nominal_backbone_pa())?;
     let (recorder, inputs) = crate::record::Recorder::start(&dir, None, shared.clone(), params.spam_offset_m, params.spam_angles_rad)?;
-    let max = [model.max_backbone_pa(), model.max_spam_pa(), model.max_spam_pa(), model.max_spam_pa()];
-    let control = ControlLoop::new(sim.clone(), clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), params, max);
+    let control = ControlLoop::for_model(sim.clone(), clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), &model)?;
     let cfg = config.control.clone();
     let loop_thread = std::thread::spawn(move || {
         rt::setup_current_thread(cfg.realtime_priority, false);

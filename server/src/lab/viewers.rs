@@ -3,7 +3,7 @@
 //! control loop's lateness. The per-run figures come from the console's own diagnostics.
 
 use super::Report;
-use crate::cli::console::{get_json, start_console};
+use super::console::{get_json, start_console};
 use serde::Serialize;
 use serde_json::{json, Value};
 use std::path::PathBuf;

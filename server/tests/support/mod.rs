@@ -8,41 +8,87 @@ use std::process::{Child, Command, Stdio};
 /// The repository root (the console's working directory: `web/`, `node_modules/`, `examples/`).
 pub const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
 
-/// Starts `softarm serve` on the simulator on a free loopback port, with `args` added and the
-/// API token `token`; returns the child and its address (`127.0.0.1:PORT`).
-pub fn spawn(args: &[&str], token: &str) -> (Child, String) {
-    // Its errors go to a file, so that a console that fails to start can say why.
-    static SPAWNED: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-    let n = SPAWNED.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let log = std::env::temp_dir().join(format!("softarm-test-serve-{}-{n}.log", std::process::id()));
-    let mut child = Command::new(env!("CARGO_BIN_EXE_softarm"))
-        .args(["serve", "--bind", "127.0.0.1:0"])
-        .args(args)
-        .current_dir(ROOT)
-        .env("SOFTARM_TOKEN", token)
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(std::fs::File::create(&log).map_or_else(|_| Stdio::null(), Stdio::from))
-        .spawn()
-        .unwrap();
-    let mut stdout = BufReader::new(child.stdout.take().unwrap());
-    let mut addr = String::new();
-    for _ in 0..3 {
-        let mut line = String::new();
-        stdout.read_line(&mut line).unwrap();
-        if let Some(rest) = line.split("http://").nth(1) {
-            addr = rest.split('/').next().unwrap().to_string();
-            break;
+/// `softarm serve` as a child process on a free loopback port: the one way the end-to-end tests
+/// start a console. Stopped on drop (SIGTERM, then SIGKILL if it has not exited within 10 s), so
+/// that a failing test leaves nothing running.
+pub struct Console {
+    pub child: Child,
+    /// `127.0.0.1:PORT`
+    pub addr: String,
+    /// `http://127.0.0.1:PORT`
+    pub url: String,
+    /// The line with the operator URL, as printed.
+    pub url_line: String,
+    exited: bool,
+}
+
+impl Console {
+    /// On the simulator, not recording, with the API token `token`.
+    pub fn start(token: &str) -> Self {
+        Self::with_args(&["--no-record"], token)
+    }
+
+    /// With `args` added to `serve --bind 127.0.0.1:0` (the backend, the config, recording).
+    pub fn with_args(args: &[&str], token: &str) -> Self {
+        // Its errors go to a file, so that a console that fails to start can say why.
+        static SPAWNED: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let n = SPAWNED.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let log = std::env::temp_dir().join(format!("softarm-test-serve-{}-{n}.log", std::process::id()));
+        let mut child = Command::new(env!("CARGO_BIN_EXE_softarm"))
+            .args(["serve", "--bind", "127.0.0.1:0"])
+            .args(args)
+            .current_dir(ROOT)
+            .env("SOFTARM_TOKEN", token)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::piped())
+            .stderr(std::fs::File::create(&log).map_or_else(|_| Stdio::null(), Stdio::from))
+            .spawn()
+            .unwrap();
+        let mut stdout = BufReader::new(child.stdout.take().unwrap());
+        let (mut addr, mut url_line) = (String::new(), String::new());
+        for _ in 0..3 {
+            let mut line = String::new();
+            stdout.read_line(&mut line).unwrap();
+            if let Some(rest) = line.split("http://").nth(1) {
+                addr = rest.split('/').next().unwrap().to_string();
+                url_line = line;
+                break;
+            }
         }
+        if addr.is_empty() {
+            let _ = child.wait();
+            panic!("softarm serve did not print its address; it said: {}", std::fs::read_to_string(&log).unwrap_or_default().trim());
+        }
+        let _ = std::fs::remove_file(&log);
+        // Keep reading, so that the server's last lines do not hit a closed pipe.
+        std::thread::spawn(move || std::io::copy(&mut stdout, &mut std::io::sink()));
+        Self { child, url: format!("http://{addr}"), addr, url_line, exited: false }
     }
-    if addr.is_empty() {
-        let _ = child.wait();
-        panic!("softarm serve did not print its address; it said: {}", std::fs::read_to_string(&log).unwrap_or_default().trim());
+
+    /// Sends `signal` (`-TERM`, `-INT`, `-KILL`, ...) and waits for the exit.
+    pub fn stop(&mut self, signal: &str) -> std::process::ExitStatus {
+        Command::new("kill").args([signal, &self.child.id().to_string()]).status().unwrap();
+        self.exited = true;
+        self.child.wait().unwrap()
     }
-    let _ = std::fs::remove_file(&log);
-    // Keep reading, so that the server's last lines do not hit a closed pipe.
-    std::thread::spawn(move || std::io::copy(&mut stdout, &mut std::io::sink()));
-    (child, addr)
+}
+
+impl Drop for Console {
+    fn drop(&mut self) {
+        if self.exited {
+            return;
+        }
+        let _ = Command::new("kill").args(["-TERM", &self.child.id().to_string()]).stderr(Stdio::null()).status();
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+        while std::time::Instant::now() < deadline {
+            if self.child.try_wait().ok().flatten().is_some() {
+                return;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
 }
 
 /// One HTTP/1.1 request; returns the status and the body (with the headers for a JPEG).
@@ -58,40 +104,4 @@ pub fn request(addr: &str, method: &str, path: &str, token: Option<&str>, body: 
     // Headers stay readable for checks; a binary body arrives lossily.
     let body = response.split_once("\r\n\r\n").map(|(h, b)| if h.contains("image/jpeg") { format!("{h}\r\n\r\n{b}") } else { b.to_string() }).unwrap_or_default();
     (status, body)
-}
-
-/// `softarm serve` on the simulator, not recording. Stops (SIGTERM) on drop.
-pub struct Console {
-    pub child: Child,
-    /// `127.0.0.1:PORT`
-    pub addr: String,
-    /// `http://127.0.0.1:PORT`
-    pub url: String,
-}
-
-impl Console {
-    pub fn start(token: &str) -> Self {
-        let (child, addr) = spawn(&["--no-record"], token);
-        Self { child, url: format!("http://{addr}"), addr }
-    }
-}
-
-impl Drop for Console {
-    fn drop(&mut self) {
-        let _ = Command::new("kill").args(["-TERM", &self.child.id().to_string()]).status();
-        let _ = self.child.wait();
-    }
-}
-
-/// Kills the child with this pid when dropped, so that a failing test leaves no console running
-/// (a passing test has stopped it already, and then this does nothing).
-pub struct KillOnDrop(pub u32);
-
-impl Drop for KillOnDrop {
-    fn drop(&mut self) {
-        let alive = std::fs::read_to_string(format!("/proc/{}/cmdline", self.0)).is_ok_and(|c| c.contains("softarm"));
-        if alive {
-            let _ = Command::new("kill").args(["-KILL", &self.0.to_string()]).status();
-        }
-    }
 }

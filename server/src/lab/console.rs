@@ -6,6 +6,7 @@ use serde_json::Value;
 use std::path::PathBuf;
 
 /// A running console; stopped (SIGTERM: vents, flushes) on drop.
+#[derive(Debug)]
 pub struct Child {
     pub child: std::process::Child,
     /// `127.0.0.1:PORT`

@@ -135,7 +135,7 @@ fn fig12(config_files: &[PathBuf], out: &Path) -> anyhow::Result<(serde_json::Va
         bail!("{} not found: run this from the repository root", script.display());
     }
     let token = "reproduce-fig12";
-    let console = super::console::start_console(config_files, token)?;
+    let console = crate::lab::console::start_console(config_files, token)?;
     let started = std::time::Instant::now();
     let status = std::process::Command::new("python3")
         .arg(script)
@@ -148,7 +148,7 @@ fn fig12(config_files: &[PathBuf], out: &Path) -> anyhow::Result<(serde_json::Va
         bail!("the pick and place failed ({status})");
     }
     let seconds = started.elapsed().as_secs_f64();
-    let objects = super::console::get_json(&console.addr, "/api/sim/objects", token)?;
+    let objects = crate::lab::console::get_json(&console.addr, "/api/sim/objects", token)?;
     let find = |kind: &str| objects.as_array().and_then(|a| a.iter().find(|o| o["kind"] == kind)).map(|o| o["position_m"].clone());
     let (Some(placed), Some(mat)) = (find("box"), find("marker")) else { bail!("the scene has no box or no place marker") };
     let xy = |v: &serde_json::Value, i: usize| v[i].as_f64().unwrap_or(f64::NAN);
