@@ -9,6 +9,7 @@
 pub mod openapi;
 pub mod servo;
 pub mod sim;
+pub mod watch;
 pub mod ws;
 
 use crate::control::{fault_list, ControlState, Mode, ResetOutcome, Setpoints, Shared};
@@ -54,6 +55,8 @@ pub struct AppState {
     /// The DAQ link, with the Modbus backend.
     pub link: Option<softarm_modbus::LinkMonitor>,
     pub servo: Arc<crate::servo::service::ServoShared>,
+    /// The loop's state and reset answers, to await (`serve` runs its pump).
+    pub loop_watch: watch::LoopWatch,
     /// Connected websocket viewers.
     pub clients: Arc<std::sync::atomic::AtomicUsize>,
     /// Events for the viewers, as finished JSON text.
@@ -117,6 +120,18 @@ impl From<JsonRejection> for ApiError {
             _ => "bad_request",
         };
         ApiError::new(r.status(), code, r.body_text())
+    }
+}
+
+impl From<crate::vision::OutsideImage> for ApiError {
+    fn from(e: crate::vision::OutsideImage) -> Self {
+        ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "out_of_range", e.to_string())
+    }
+}
+
+impl From<crate::servo::service::QueueFull> for ApiError {
+    fn from(e: crate::servo::service::QueueFull) -> Self {
+        ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", e.to_string())
     }
 }
 
@@ -272,14 +287,12 @@ pub fn clear_target(app: &AppState) {
 }
 
 /// Waits (briefly) for the loop to show a state that satisfies `done`.
+/// How long a handler waits for the loop to show what it asked for (100 cycles at 500 Hz).
+const LOOP_ANSWER: Duration = Duration::from_millis(200);
+
+/// The first state of the loop for which `done` holds, if the loop shows one soon.
 pub(crate) async fn wait_for(app: &AppState, done: impl Fn(&ControlState) -> bool) -> Option<ControlState> {
-    for _ in 0..200 {
-        if let Some(s) = app.shared.state.load().filter(|s| done(s)) {
-            return Some(s);
-        }
-        tokio::time::sleep(Duration::from_millis(2)).await;
-    }
-    None
+    app.loop_watch.state_where(LOOP_ANSWER, done).await
 }
 
 #[utoipa::path(post, path = "/api/estop", tag = "safety", security(("bearer" = [])), responses((status = 200, description = "latched: every chamber vented", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
@@ -292,23 +305,16 @@ async fn post_estop(State(app): State<AppState>) -> Result<Json<Value>, ApiError
 #[utoipa::path(post, path = "/api/reset", tag = "safety", security(("bearer" = [])), responses((status = 200, description = "latches released", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "a fault persists", body = ErrorBody)))]
 async fn post_reset(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
     let id = app.shared.reset_request.fetch_add(1, Ordering::AcqRel) + 1;
-    for _ in 0..500 {
-        let (answered, outcome) = app.shared.reset_answer.load();
-        if answered == id {
-            return match outcome {
-                ResetOutcome::Done => {
-                    // Manual control resumes from the pressures the arm has now.
-                    app.event("INFO", "reset: latches released");
-                    let s = wait_for(&app, |s| s.mode != Mode::Estop && s.mode != Mode::Fault).await;
-                    Ok(Json(json!({"mode": s.map_or(Mode::Manual, |s| s.mode)})))
-                }
-                ResetOutcome::Refused(code) => Err(ApiError::new(StatusCode::CONFLICT, "fault_persists", format!("cannot reset while {} persists: {}", code.code(), code.message()))),
-                ResetOutcome::Pending => continue,
-            };
+    match app.loop_watch.reset_answer(id, 5 * LOOP_ANSWER).await {
+        Some(ResetOutcome::Done) => {
+            // Manual control resumes from the pressures the arm has now.
+            app.event("INFO", "reset: latches released");
+            let s = wait_for(&app, |s| s.mode != Mode::Estop && s.mode != Mode::Fault).await;
+            Ok(Json(json!({"mode": s.map_or(Mode::Manual, |s| s.mode)})))
         }
-        tokio::time::sleep(Duration::from_millis(2)).await;
+        Some(ResetOutcome::Refused(code)) => Err(ApiError::new(StatusCode::CONFLICT, "fault_persists", format!("cannot reset while {} persists: {}", code.code(), code.message()))),
+        Some(ResetOutcome::Pending) | None => Err(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "loop_unresponsive", "the control loop did not answer the reset")),
     }
-    Err(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "loop_unresponsive", "the control loop did not answer the reset"))
 }
 
 #[derive(Debug, Deserialize, utoipa::ToSchema)]
@@ -449,6 +455,7 @@ pub async fn serve(options: ServeOptions, app: AppState) -> anyhow::Result<()> {
     if !local.ip().is_loopback() {
         tracing::warn!("listening on {local}, which is reachable from other machines: keep the token secret");
     }
+    let pump = tokio::spawn(app.loop_watch.clone().pump());
     let shared = app.shared.clone();
     let heartbeat = tokio::spawn(async move {
         let mut tick = tokio::time::interval(Duration::from_millis(100));
@@ -465,6 +472,7 @@ pub async fn serve(options: ServeOptions, app: AppState) -> anyhow::Result<()> {
     }
     let result = axum::serve(listener, router(&options, app)).with_graceful_shutdown(shutdown_signal()).await.context("server failed");
     heartbeat.abort();
+    pump.abort();
     result
 }
 

@@ -4,6 +4,7 @@
 
 use super::{check_limit, clear_target, wait_for, ApiError, AppState, ErrorBody};
 use crate::control::Mode;
+use crate::vision::ImagePoint;
 use axum::extract::rejection::JsonRejection;
 use axum::extract::State;
 use axum::http::StatusCode;
@@ -31,12 +32,9 @@ pub(crate) struct TargetQuery {
 /// The longest `wait_s` a request may ask for.
 const MAX_WAIT_S: f64 = 120.0;
 
-/// Checks a click: inside the frame, and a servo ready to take it.
-fn check_target(app: &AppState, u: f64, v: f64) -> Result<(), ApiError> {
-    let (w, h) = (f64::from(app.camera.width), f64::from(app.camera.height));
-    if !(u.is_finite() && v.is_finite() && (0.0..w).contains(&u) && (0.0..h).contains(&v)) {
-        return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "out_of_range", format!("(u, v) must lie inside the {w}x{h} image (got ({u}, {v}))")));
-    }
+/// Checks a click, once for its whole way: inside the frame, and a servo ready to take it.
+fn check_target(app: &AppState, u: f64, v: f64) -> Result<ImagePoint, ApiError> {
+    let at = ImagePoint::inside(u, v, app.camera.width, app.camera.height)?;
     let mode = app.shared.state.load().map(|s| s.mode);
     if matches!(mode, Some(Mode::Estop | Mode::Fault)) {
         return Err(ApiError::new(StatusCode::CONFLICT, "halted", "the robot is e-stopped or faulted: POST /api/reset first"));
@@ -48,13 +46,13 @@ fn check_target(app: &AppState, u: f64, v: f64) -> Result<(), ApiError> {
     if status.jacobian_px_per_pa.is_none() {
         return Err(ApiError::new(StatusCode::CONFLICT, "not_calibrated", "the image Jacobian is not calibrated: POST /api/calibrate first"));
     }
-    Ok(())
+    Ok(at)
 }
 
 /// Sets a target; the servo thread starts on the next frame.
 pub fn set_target(app: &AppState, u: f64, v: f64) -> Result<u64, ApiError> {
-    check_target(app, u, v)?;
-    let id = app.servo.request_target(u, v).map_err(|m| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", m))?;
+    let at = check_target(app, u, v)?;
+    let id = app.servo.request_target(at)?;
     Ok(id)
 }
 
@@ -77,20 +75,23 @@ pub(super) async fn post_target(
     };
     let start = tokio::time::Instant::now();
     let deadline = start + Duration::from_secs_f64(wait_s);
-    let outcome = loop {
-        let s = app.servo.status();
+    // The servo's status as it changes: settled, or lost (lost, refused, cleared, stopped by an
+    // e-stop or a manual command, or replaced by a newer target); else the deadline.
+    let verdict = |s: &crate::servo::service::ServoStatus| {
         let mine = s.target_id == id;
         if mine && s.state == crate::servo::ServoState::Settled {
-            break ("settled", s);
+            Some("settled")
+        } else if (mine && matches!(s.state, crate::servo::ServoState::Lost | crate::servo::ServoState::Idle)) || s.target_id > id {
+            Some("lost")
+        } else {
+            None
         }
-        // Lost, refused, cleared, stopped by an e-stop or a manual command, or replaced by a newer target.
-        if (mine && matches!(s.state, crate::servo::ServoState::Lost | crate::servo::ServoState::Idle)) || s.target_id > id {
-            break ("lost", s);
-        }
-        if tokio::time::Instant::now() >= deadline {
-            break ("timeout", s);
-        }
-        tokio::time::sleep(Duration::from_millis(10)).await;
+    };
+    let mut status = app.servo.watch_status();
+    let waited = tokio::time::timeout_at(deadline, status.wait_for(|s| verdict(s).is_some())).await;
+    let outcome = match waited {
+        Ok(Ok(s)) => (verdict(&s).unwrap_or("lost"), s.clone()),
+        _ => ("timeout", app.servo.status()),
     };
     let (outcome, s) = outcome;
     Ok(Json(json!({"target_id": id, "outcome": outcome, "elapsed_s": start.elapsed().as_secs_f64(), "error_px": s.error_px})).into_response())
@@ -147,7 +148,7 @@ pub(super) async fn post_calibrate(State(app): State<AppState>, body: axum::body
     }
     // A calibration already running (the one at start): wait for its answer.
     let (tx, rx) = tokio::sync::oneshot::channel();
-    app.servo.request(crate::servo::service::Request::Calibrate { around, reply: tx }).map_err(|m| ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", m))?;
+    app.servo.request(crate::servo::service::Request::Calibrate { around, reply: tx }).map_err(ApiError::from)?;
     let answer = tokio::time::timeout(Duration::from_secs(180), rx)
         .await
         .map_err(|_| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "timeout", "calibration did not finish in 180 s"))?

@@ -41,6 +41,7 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
         max_spam_pa: robot.model.max_spam_pa(),
         camera: robot.camera.clone(),
         servo: robot.servo.clone(),
+        loop_watch: crate::api::watch::LoopWatch::new(robot.shared.clone(), config.control.period_s()),
         clients: Arc::default(),
         events: robot.events.clone(),
         video_latency_us: Arc::default(),

@@ -7,6 +7,7 @@ use crate::servo::{ImageJacobian, ServoState};
 use crate::config::Config;
 use crate::control::{ControlLoop, Setpoints, Shared, Source};
 use crate::vision::tracker::TrackerKind;
+use crate::vision::ImagePoint;
 use softarm_hardware::model::RobotModel;
 use softarm_hardware::rig::{Camera, Clock, Frame, VirtualClock};
 use softarm_hardware::sim::{SimCamera, SimHandle};
@@ -103,7 +104,8 @@ impl LockstepRobot {
             model: self.model.params_at(self.shared.setpoints.load().0.backbone_pa).ok(),
             principal_px: None,
         };
-        ServoSession::start(&self.config.servo, kind, jacobian, &self.frame, (u, v), self.spam_pa(), robot)
+        let at = ImagePoint::inside(u, v, self.frame.width, self.frame.height)?;
+        ServoSession::start(&self.config.servo, kind, jacobian, &self.frame, at, self.spam_pa(), robot)
     }
 
     /// Runs `session` frame by frame until settled, lost or `timeout_s`; `on_step` sees each

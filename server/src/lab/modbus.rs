@@ -106,7 +106,7 @@ fn settle_times(config: &crate::config::Config, backend: crate::robot::Backend) 
             continue;
         };
         let started = Instant::now();
-        let id = robot.servo.request_target(f.u, f.v).map_err(|e| anyhow::anyhow!(e))?;
+        let id = robot.servo.request_target(crate::vision::ImagePoint::inside(f.u, f.v, frame.width, frame.height)?)?;
         let mut settled = None;
         while started.elapsed() < Duration::from_secs(8) {
             let s = robot.servo.status();

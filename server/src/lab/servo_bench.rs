@@ -200,7 +200,7 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
             targets += 1;
             continue;
         };
-        let id = robot.servo.request_target(px[0], px[1]).map_err(|e| anyhow::anyhow!(e))?;
+        let id = robot.servo.request_target(crate::vision::ImagePoint::inside(px[0], px[1], robot.camera.width, robot.camera.height)?)?;
         targets += 1;
         let give_up = Instant::now() + Duration::from_secs(6);
         while Instant::now() < give_up.min(end) {

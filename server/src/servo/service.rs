@@ -15,6 +15,7 @@ use crate::control::stats::Histogram;
 use crate::control::{Claim, Shared};
 use crate::record::{RecorderInputs, ServoSample};
 use crate::vision::tracker::TrackerKind;
+use crate::vision::ImagePoint;
 use crossbeam_queue::ArrayQueue;
 use softarm_hardware::rig::Frame;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -24,7 +25,7 @@ use std::time::{Duration, Instant};
 /// Something asked of the servo thread.
 #[derive(Debug)]
 pub enum Request {
-    Target { id: u64, u: f64, v: f64 },
+    Target { id: u64, at: ImagePoint },
     Calibrate { around: Around, reply: tokio::sync::oneshot::Sender<Result<ImageJacobian, String>> },
 }
 
@@ -77,11 +78,17 @@ impl Default for ServoStatus {
     }
 }
 
-/// What the servo thread shares with the API.
+/// The servo's request queue is full: the thread has not taken the last requests yet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("too many servo requests queued")]
+pub struct QueueFull;
+
+/// What the servo thread shares with the API: a request queue in, the status out as a watch
+/// channel (the thread is not the real-time loop, so it may take the channel's short lock).
 #[derive(Debug)]
 pub struct ServoShared {
     requests: ArrayQueue<Request>,
-    status: Mutex<ServoStatus>,
+    status: tokio::sync::watch::Sender<ServoStatus>,
     latency_us: Mutex<Histogram>,
     next_id: AtomicU64,
     pub stop: AtomicBool,
@@ -95,7 +102,7 @@ impl ServoShared {
     pub fn new() -> Arc<Self> {
         Arc::new(Self {
             requests: ArrayQueue::new(32),
-            status: Mutex::new(ServoStatus::default()),
+            status: tokio::sync::watch::Sender::new(ServoStatus::default()),
             latency_us: Mutex::new(Histogram::default()),
             next_id: AtomicU64::new(1),
             stop: AtomicBool::new(false),
@@ -103,7 +110,12 @@ impl ServoShared {
     }
 
     pub fn status(&self) -> ServoStatus {
-        lock(&self.status).clone()
+        self.status.borrow().clone()
+    }
+
+    /// The status as it changes, to await instead of polling.
+    pub fn watch_status(&self) -> tokio::sync::watch::Receiver<ServoStatus> {
+        self.status.subscribe()
     }
 
     /// Frame-to-setpoint latency so far, microseconds.
@@ -112,14 +124,14 @@ impl ServoShared {
     }
 
     /// Queues a target; returns its id.
-    pub fn request_target(&self, u: f64, v: f64) -> Result<u64, &'static str> {
+    pub fn request_target(&self, at: ImagePoint) -> Result<u64, QueueFull> {
         let id = self.next_id.fetch_add(1, Ordering::Relaxed);
-        self.requests.push(Request::Target { id, u, v }).map_err(|_| "too many servo requests queued")?;
+        self.requests.push(Request::Target { id, at }).map_err(|_| QueueFull)?;
         Ok(id)
     }
 
-    pub fn request(&self, request: Request) -> Result<(), &'static str> {
-        self.requests.push(request).map_err(|_| "too many servo requests queued")
+    pub fn request(&self, request: Request) -> Result<(), QueueFull> {
+        self.requests.push(request).map_err(|_| QueueFull)
     }
 
     /// Ends the status of a run that a clear or an e-stop stopped (the run itself notices the
@@ -129,7 +141,7 @@ impl ServoShared {
     }
 
     fn update(&self, change: impl FnOnce(&mut ServoStatus)) {
-        change(&mut lock(&self.status));
+        self.status.send_modify(change);
     }
 }
 
@@ -264,14 +276,15 @@ pub fn run(ctx: &ServoContext) {
         last_seq = frame.seq;
         while let Some(request) = ctx.servo.requests.pop() {
             match request {
-                Request::Target { id, u, v } => {
+                Request::Target { id, at } => {
+                    let (u, v) = (at.u(), at.v());
                     let Some(j) = jacobian else {
                         ctx.servo.update(|s| *s = ServoStatus { state: ServoState::Lost, target_id: id, ..s.clone() });
                         ctx.event("WARN", "target refused: the image Jacobian is not calibrated".into());
                         continue;
                     };
                     let view = ctx.view();
-                    match ServoSession::start(&ctx.cfg, ctx.kind, j, &frame, (u, v), view.spam_pa, Robot { max_spam_pa: ctx.max_spam_pa, deadband_pa: ctx.deadband_pa, model: ctx.arm, principal_px: ctx.principal_px }) {
+                    match ServoSession::start(&ctx.cfg, ctx.kind, j, &frame, at, view.spam_pa, Robot { max_spam_pa: ctx.max_spam_pa, deadband_pa: ctx.deadband_pa, model: ctx.arm, principal_px: ctx.principal_px }) {
                         Ok(session) => {
                             let claim = ctx.control.setpoints.claim();
                             active = Some(Active { session, claim, id });

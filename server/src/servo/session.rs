@@ -4,6 +4,7 @@
 
 use super::{ImageJacobian, LawStep, ServoConfig, ServoLaw, ServoState};
 use crate::vision::tracker::{FeatureTracker, Track, TrackerKind};
+use crate::vision::ImagePoint;
 use softarm_hardware::model::ArmParams;
 use softarm_hardware::rig::Frame;
 
@@ -44,11 +45,9 @@ pub struct Robot {
 
 impl ServoSession {
     /// Starts tracking the feature at (u, v) of `frame`, from the sPAM pressures the arm has now.
-    pub fn start(cfg: &ServoConfig, kind: TrackerKind, jacobian: ImageJacobian, frame: &Frame, (u, v): (f64, f64), spam_pa: [f64; 3], robot: Robot) -> anyhow::Result<Self> {
+    pub fn start(cfg: &ServoConfig, kind: TrackerKind, jacobian: ImageJacobian, frame: &Frame, at: ImagePoint, spam_pa: [f64; 3], robot: Robot) -> anyhow::Result<Self> {
         let (w, h) = (f64::from(frame.width), f64::from(frame.height));
-        if !(u.is_finite() && v.is_finite() && (0.0..w).contains(&u) && (0.0..h).contains(&v)) {
-            anyhow::bail!("pixel ({u}, {v}) is outside the {}x{} image", frame.width, frame.height);
-        }
+        let (u, v) = (at.u(), at.v());
         let size = box_size(frame, u, v, cfg.default_box_px);
         let tracker = FeatureTracker::start(kind, frame, u, v, size)?;
         let center = robot.principal_px.unwrap_or([0.5 * w, 0.5 * h]);

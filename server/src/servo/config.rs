@@ -1,0 +1,86 @@
+//! `[servo]`: the gains, limits and settling rules of the visual servo, and ViSP's adaptive gain.
+
+/// `[servo]` in the config.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServoConfig {
+    /// ViSP's adaptive gain: lambda(0), lambda(infinity), and the slope at 0 (per px).
+    pub gain_at_zero: f64,
+    pub gain_at_infinity: f64,
+    pub gain_slope: f64,
+    /// Largest change of one sPAM's setpoint per frame, Pa.
+    pub max_step_pa: f64,
+    /// How far a command may lead the pressure the chamber has reached, Pa (anti-windup).
+    pub lead_pa: f64,
+    /// The null-space shift keeps the smallest sPAM pressure here rather than at zero: a flat
+    /// film tube must first fill its volume before it pulls, which makes a servo from zero slow.
+    pub min_pressure_pa: f64,
+    /// Settled: the error stays below this fraction of the initial error...
+    pub settle_fraction: f64,
+    /// ... for this many frames; and at most this many pixels when the step was tiny.
+    pub settle_frames: u32,
+    pub settle_floor_px: f64,
+    /// Broyden's update rate (0 disables), and the smallest pressure change it learns from, Pa.
+    pub broyden_rate: f64,
+    pub broyden_min_step_pa: f64,
+    /// How much of each new pressure reading enters the filtered pressure the predictor uses (0-1].
+    pub pressure_filter: f64,
+    /// The servo's model of the arm's bending mechanics (second order): natural frequency (0
+    /// disables it) and damping ratio. The predictor counts only the pressure the arm has
+    /// expressed in the image so far, which lags the measured pressure by these dynamics.
+    pub body_frequency_hz: f64,
+    pub body_damping: f64,
+    /// Calibration: the pressure each sPAM is perturbed by, and the wait for the arm to settle.
+    pub calibration_step_pa: f64,
+    pub calibration_settle_s: f64,
+    /// Calibrate J once the backbone is up at start; else the first target waits for
+    /// `POST /api/calibrate`.
+    pub calibrate_at_start: bool,
+    /// The tracker: "template" (matching in a window, the default), "kcf" or "csrt".
+    pub tracker: crate::vision::tracker::TrackerKind,
+    /// The tracker's box when no blob is found under the click, pixels.
+    pub default_box_px: i32,
+    /// Schedule J with the pressures by the paper's model (see [`schedule`]); false: the
+    /// calibrated J everywhere, corrected by Broyden only.
+    pub model_jacobian: bool,
+    /// The image speed (px/s) at which the motion gate halves the gain (see
+    /// `ServoLaw::motion_gate`); 0 disables it.
+    pub motion_gate_px_s: f64,
+}
+
+impl ServoConfig {
+    pub fn validate(&self) -> Result<(), softarm_hardware::config::ConfigError> {
+        use softarm_hardware::config::ConfigError;
+        for (k, v) in [
+            ("gain_at_zero", self.gain_at_zero),
+            ("gain_at_infinity", self.gain_at_infinity),
+            ("max_step_pa", self.max_step_pa),
+            ("lead_pa", self.lead_pa),
+            ("settle_fraction", self.settle_fraction),
+            ("settle_floor_px", self.settle_floor_px),
+            ("calibration_step_pa", self.calibration_step_pa),
+            ("calibration_settle_s", self.calibration_settle_s),
+            ("pressure_filter", self.pressure_filter),
+            ("body_damping", self.body_damping),
+        ] {
+            softarm_hardware::config::positive(&format!("servo.{k}"), v)?;
+        }
+        softarm_hardware::config::non_negative("servo.min_pressure_pa", self.min_pressure_pa)?;
+        softarm_hardware::config::non_negative("servo.body_frequency_hz", self.body_frequency_hz)?;
+        softarm_hardware::config::non_negative("servo.motion_gate_px_s", self.motion_gate_px_s)?;
+        if !(self.gain_slope.is_finite() && self.gain_slope * (self.gain_at_zero - self.gain_at_infinity) >= 0.0) || !(0.0..=1.0).contains(&self.broyden_rate) || self.pressure_filter > 1.0 || self.settle_frames == 0 || !(16..=256).contains(&self.default_box_px) {
+            return Err(ConfigError::new("servo", "gain_slope of the sign of gain_at_zero - gain_at_infinity, broyden_rate in [0, 1], settle_frames > 0, default_box_px in 16..=256"));
+        }
+        Ok(())
+    }
+
+    /// ViSP's adaptive gain lambda(x) = (l0 - linf) exp(-l0' x / (l0 - linf)) + linf. The slope
+    /// l0' has the sign of l0 - linf, so that lambda moves monotonically from l0 to linf.
+    pub fn gain(&self, error_px: f64) -> f64 {
+        let span = self.gain_at_zero - self.gain_at_infinity;
+        if span.abs() < 1e-12 {
+            return self.gain_at_zero;
+        }
+        span * (-self.gain_slope * error_px / span).exp() + self.gain_at_infinity
+    }
+}

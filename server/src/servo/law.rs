@@ -1,0 +1,452 @@
+//! The control law delta p = -lambda(|e|) J+ e, frame by frame: the least-pressure shift, the
+//! guarded Broyden update, rest detection for re-anchoring, and the settle and lost verdicts.
+
+use super::jacobian::pseudo_inverse;
+use super::{schedule, ImageJacobian, ServoConfig};
+use nalgebra::{Matrix2x3, Vector2, Vector3};
+
+/// How far (relative Frobenius norm) Broyden may take J from the calibrated one.
+pub const MAX_BROYDEN_DRIFT: f64 = 0.5;
+
+/// Each reversal of the image error beyond the settling band scales the gain by this...
+pub const OVERSHOOT_GAIN_FACTOR: f64 = 0.7;
+/// ...down to this fraction of the configured gain.
+pub const MIN_GAIN_SCALE: f64 = 0.2;
+
+/// At rest: over this many frames the feature stays within [`REST_PX`] of its mean, and the
+/// chambers are within the deadband plus [`REST_PRESSURE_PA`] of the command.
+pub const REST_FRAMES: usize = 6;
+pub const REST_PX: f64 = 0.4;
+pub const REST_PRESSURE_PA: f64 = 250.0;
+
+/// The servo's verdict on the current frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ServoState {
+    Idle,
+    Tracking,
+    Settled,
+    Lost,
+}
+
+/// One control-law step's output.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LawStep {
+    pub pressures_pa: [f64; 3],
+    pub error_px: [f64; 2],
+    pub state: ServoState,
+    /// Set when the Jacobian was corrected this step.
+    pub broyden_update: bool,
+}
+
+/// The control law's memory between frames.
+#[derive(Debug, Clone)]
+pub struct ServoLaw {
+    /// The J the last step used.
+    pub jacobian: ImageJacobian,
+    /// The calibrated J, which the schedule starts from.
+    calibrated: ImageJacobian,
+    /// J at other pressures, from the paper's model; None: the calibrated J everywhere.
+    schedule: Option<schedule::JacobianSchedule>,
+    /// What Broyden has learned on top, bounded relative to the calibrated J.
+    correction: Matrix2x3<f64>,
+    pub desired_px: [f64; 2],
+    pressures: Vector3<f64>,
+    initial_error: Option<f64>,
+    settled_frames: u32,
+    /// The feature and the measured pressures over the last [`REST_FRAMES`] frames.
+    recent: std::collections::VecDeque<(Vector2<f64>, Vector3<f64>)>,
+    /// Where the arm last was at rest: feature and pressures, averaged over the rest frames.
+    rest_anchor: Option<(Vector2<f64>, Vector3<f64>)>,
+    max_pa: f64,
+    pub broyden_updates: u32,
+    /// The measured sPAM pressures, low-pass filtered against sensor noise.
+    filtered_pa: Option<Vector3<f64>>,
+    /// The body model's state: the pressure expressed in the image, and its rate.
+    body: Option<(Vector3<f64>, Vector3<f64>)>,
+    frame_period_s: f64,
+    /// The pressure loop's deadband: a chamber may settle this far from its setpoint.
+    deadband_pa: f64,
+    /// Shrinks each time the error crosses the desired point: the loop overshot, so it is
+    /// faster than this pose allows (the image Jacobian and the arm's dynamics change from pose
+    /// to pose).
+    gain_scale: f64,
+    /// The error when the servo started or last crossed over.
+    last_error: Option<Vector2<f64>>,
+}
+
+impl ServoLaw {
+    /// Starts from the pressures the arm has now, driving features to `desired_px` (the centre).
+    pub fn new(jacobian: ImageJacobian, desired_px: [f64; 2], pressures_pa: [f64; 3], max_pa: f64) -> Self {
+        Self {
+            jacobian,
+            calibrated: jacobian,
+            schedule: None,
+            correction: Matrix2x3::zeros(),
+            desired_px,
+            pressures: Vector3::from(pressures_pa),
+            initial_error: None,
+            settled_frames: 0,
+            recent: std::collections::VecDeque::with_capacity(REST_FRAMES + 1),
+            rest_anchor: None,
+            max_pa,
+            broyden_updates: 0,
+            filtered_pa: None,
+            body: None,
+            frame_period_s: 1.0 / 30.0,
+            deadband_pa: 0.0,
+            gain_scale: 1.0,
+            last_error: None,
+        }
+    }
+
+    /// A new move to `desired_px` from where the arm is: the settling band, the settled count
+    /// and the overshoot back-off start afresh, as for a new target; J and the predictor's
+    /// state carry over.
+    pub fn retarget(&mut self, desired_px: [f64; 2]) {
+        self.desired_px = desired_px;
+        self.initial_error = None;
+        self.settled_frames = 0;
+        self.gain_scale = 1.0;
+        self.last_error = None;
+    }
+
+    /// Schedules J with the sPAM pressures by the paper's model at these parameters (see
+    /// [`schedule`]); without it the calibrated J is used everywhere.
+    #[must_use]
+    pub fn with_model(mut self, params: softarm_hardware::model::ArmParams) -> Self {
+        self.schedule = schedule::JacobianSchedule::new(params, self.calibrated);
+        self
+    }
+
+    /// Tells the predictor that the pressure loop stops within `deadband_pa` of a setpoint, so
+    /// that the last part of a gap is not counted on to close by itself.
+    #[must_use]
+    pub fn with_deadband(mut self, deadband_pa: f64) -> Self {
+        self.deadband_pa = deadband_pa.max(0.0);
+        self
+    }
+
+    /// One frame: the feature is at `feature_px` (None: lost, hold the pressures). `measured_pa`
+    /// are the sPAM pressures the arm has now; Broyden learns from those, not from commands the
+    /// valves have not yet delivered.
+    pub fn step(&mut self, cfg: &ServoConfig, feature_px: Option<[f64; 2]>, measured_pa: Option<[f64; 3]>) -> LawStep {
+        let Some(s) = feature_px else {
+            self.recent.clear();
+            self.last_error = None;
+            return LawStep { pressures_pa: self.pressures.into(), error_px: [f64::NAN; 2], state: ServoState::Lost, broyden_update: false };
+        };
+        let s = Vector2::from(s);
+        let e = s - Vector2::from(self.desired_px);
+        let norm = e.norm();
+        let e0 = *self.initial_error.get_or_insert(norm);
+
+        // J for this step: scheduled at the middle of the move under way, from the pressure
+        // the image shows now to the command, so that it is the secant of the gap the
+        // predictor counts on; plus what Broyden has learned.
+        let shown = self.body.map(|(x, _)| x).or(self.filtered_pa).unwrap_or(self.pressures);
+        let middle: [f64; 3] = (0.5 * (shown + self.pressures)).into();
+        let base = self.schedule.as_ref().map_or(self.calibrated, |s| s.at(middle));
+        let mut j = base.px_per_pa + self.correction;
+
+        // Guarded Broyden: learn from what the pressure change between two rests did to the
+        // feature. Secants taken while the arm moves are biased by its lag (the image answers
+        // the pressure a few frames late), and per-frame updates from them wound J up until
+        // the servo rang; between rests, the secant is the plant's.
+        let mut updated = false;
+        let now_p = measured_pa.map_or(self.pressures, Vector3::from);
+        // The first frame is taken as a rest: a servo starts from a still arm (a click on a
+        // still image). If it was not, the guards below bound the harm.
+        if self.rest_anchor.is_none() && self.recent.is_empty() && self.broyden_updates == 0 {
+            self.rest_anchor = Some((s, now_p));
+        }
+        self.recent.push_back((s, now_p));
+        if self.recent.len() > REST_FRAMES {
+            self.recent.pop_front();
+        }
+        if let Some((s1, p1)) = self.at_rest() {
+            match self.rest_anchor {
+                None => self.rest_anchor = Some((s1, p1)),
+                Some((s0, p0)) if cfg.broyden_rate > 0.0 && (p1 - p0).norm() >= cfg.broyden_min_step_pa => {
+                    self.rest_anchor = Some((s1, p1));
+                    let (ds, dp) = (s1 - s0, p1 - p0);
+                    // The J that secant belongs to: the one at the middle of the move.
+                    let secant_middle: [f64; 3] = (0.5 * (p0 + p1)).into();
+                    let j_move = self.schedule.as_ref().map_or(self.calibrated, |s| s.at(secant_middle)).px_per_pa + self.correction;
+                    let step = (ds - j_move * dp) * dp.transpose() / dp.norm_squared() * cfg.broyden_rate;
+                    // Guard: small corrections only, never a J that loses rank, and a bounded
+                    // total change from the calibrated (or scheduled) J.
+                    let candidate = j + step;
+                    let relative = step.norm() / j.norm().max(1e-12);
+                    let well_posed = (candidate * candidate.transpose()).determinant().abs() > 1e-3 * (j * j.transpose()).determinant().abs();
+                    let drift = (self.correction + step).norm() / self.calibrated.px_per_pa.norm().max(1e-12);
+                    if relative < 0.3 && well_posed && drift <= MAX_BROYDEN_DRIFT {
+                        self.correction += step;
+                        j = candidate;
+                        self.broyden_updates += 1;
+                        updated = true;
+                    }
+                }
+                Some(_) => {}
+            }
+        }
+        self.jacobian = ImageJacobian { px_per_pa: j, at_pa: middle };
+
+        let band = (cfg.settle_fraction * e0).max(cfg.settle_floor_px);
+        // Overshoot: the error has crossed to the other side of the desired point from where it
+        // was when last checked (the start, or the last crossing).
+        if norm > band {
+            match self.last_error {
+                Some(reference) if e.dot(&reference) < 0.0 => {
+                    self.gain_scale = (self.gain_scale * OVERSHOOT_GAIN_FACTOR).max(MIN_GAIN_SCALE);
+                    self.last_error = Some(e);
+                }
+                None => self.last_error = Some(e),
+                Some(_) => {}
+            }
+        }
+        let settled_now = norm <= band;
+        self.settled_frames = if settled_now { self.settled_frames + 1 } else { 0 };
+        let state = if self.settled_frames >= cfg.settle_frames { ServoState::Settled } else { ServoState::Tracking };
+
+        if let Some(pinv) = pseudo_inverse(&j) {
+            // Predict the error the commanded pressures will give once the valves have
+            // delivered them (a Smith predictor): the valves are the slowest part of the loop,
+            // and an integrator blind to them winds past the target and cycles.
+            let predicted = match measured_pa {
+                Some(m) => {
+                    let m = Vector3::from(m);
+                    let f = self.filtered_pa.map_or(m, |f| f + cfg.pressure_filter * (m - f));
+                    self.filtered_pa = Some(f);
+                    let stiffening = self.schedule.as_ref().map_or(1.0, |s| s.stiffening(middle));
+                    let f = self.express(cfg, f, stiffening);
+                    let gap = (self.pressures - f).map(|g| g.signum() * (g.abs() - self.deadband_pa).max(0.0));
+                    e + j * gap
+                }
+                None => e,
+            };
+            let mut dp = -cfg.gain(norm) * self.gain_scale * self.motion_gate(cfg) * pinv * predicted;
+            // Rate limit, shrinking the whole step to keep its direction.
+            let biggest = dp.abs().max();
+            if biggest > cfg.max_step_pa {
+                dp *= cfg.max_step_pa / biggest;
+            }
+            let mut p = self.pressures + dp;
+            // Anti-windup: the command may lead what a slow chamber has reached by at most
+            // `lead_pa`, so that it cannot run away while the valves catch up.
+            if let Some(m) = measured_pa {
+                for i in 0..3 {
+                    let reached = m[i].max(0.0);
+                    p[i] = p[i].clamp(reached - cfg.lead_pa, reached + cfg.lead_pa);
+                }
+            }
+            // The null space (equal pressures) keeps the smallest at min_pressure_pa.
+            let lowest = p.min();
+            p.add_scalar_mut(cfg.min_pressure_pa - lowest);
+            self.pressures = p.map(|v| v.clamp(0.0, self.max_pa));
+        }
+        LawStep { pressures_pa: self.pressures.into(), error_px: [e[0], e[1]], state, broyden_update: updated }
+    }
+}
+
+impl ServoLaw {
+    /// The motion gate, 1 / (1 + (v / v0)^2) for the image speed v (the fastest of the last
+    /// three frames) and v0 = `motion_gate_px_s`. While the arm swings, the body model's guess
+    /// of where it will stop is at its worst (friction makes the real arm's swing die faster
+    /// than the model's, and its creep slower), and acting on it pushed the wrong way or pulled
+    /// the command back; so the command mostly holds until the image slows down. The first
+    /// push, from rest, is not gated.
+    fn motion_gate(&self, cfg: &ServoConfig) -> f64 {
+        if cfg.motion_gate_px_s <= 0.0 {
+            return 1.0;
+        }
+        let per_frame = self.recent.iter().zip(self.recent.iter().skip(1)).rev().take(3).map(|(a, b)| (b.0 - a.0).norm()).fold(0.0, f64::max);
+        let speed = per_frame / self.frame_period_s;
+        1.0 / (1.0 + (speed / cfg.motion_gate_px_s).powi(2))
+    }
+
+    /// The feature's and the pressures' means over the last frames, when the arm is at rest
+    /// there (see [`REST_FRAMES`]).
+    fn at_rest(&self) -> Option<(Vector2<f64>, Vector3<f64>)> {
+        if self.recent.len() < REST_FRAMES {
+            return None;
+        }
+        let n = self.recent.len() as f64;
+        let s = self.recent.iter().map(|r| r.0).sum::<Vector2<f64>>() / n;
+        let p = self.recent.iter().map(|r| r.1).sum::<Vector3<f64>>() / n;
+        let still = self.recent.iter().all(|r| (r.0 - s).norm() <= REST_PX);
+        let there = (p - self.pressures).abs().max() <= self.deadband_pa + REST_PRESSURE_PA;
+        (still && there).then_some((s, p))
+    }
+
+    /// The time between frames, s (the session measures it from the frames' timestamps).
+    pub fn set_frame_period(&mut self, seconds: f64) {
+        if seconds.is_finite() && seconds > 0.0 && seconds < 1.0 {
+            self.frame_period_s = seconds;
+        }
+    }
+
+    /// Advances the body model by one frame toward the filtered pressure `f`, and returns the
+    /// pressure it says the image shows. `stiffening` scales the bending stiffness from the
+    /// straight arm's, where `body_frequency_hz` was measured.
+    fn express(&mut self, cfg: &ServoConfig, f: Vector3<f64>, stiffening: f64) -> Vector3<f64> {
+        if cfg.body_frequency_hz <= 0.0 {
+            return f;
+        }
+        let w = 2.0 * std::f64::consts::PI * cfg.body_frequency_hz * stiffening.max(1e-3).sqrt();
+        let (mut x, mut v) = self.body.unwrap_or((f, Vector3::zeros()));
+        const SUBSTEPS: u32 = 20;
+        let h = self.frame_period_s / f64::from(SUBSTEPS);
+        for _ in 0..SUBSTEPS {
+            let a = (f - x) * (w * w) - v * (2.0 * cfg.body_damping * w);
+            v += a * h;
+            x += v * h;
+        }
+        self.body = Some((x, v));
+        x
+    }
+
+    pub fn pressures_pa(&self) -> [f64; 3] {
+        self.pressures.into()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg() -> ServoConfig {
+        ServoConfig {
+            gain_at_zero: 0.6,
+            gain_at_infinity: 0.3,
+            gain_slope: 0.01,
+            max_step_pa: 2000.0,
+            lead_pa: 1e9,
+            min_pressure_pa: 0.0,
+            settle_fraction: 0.05,
+            settle_frames: 5,
+            settle_floor_px: 1.0,
+            broyden_rate: 0.3,
+            broyden_min_step_pa: 100.0,
+            pressure_filter: 0.5,
+            body_frequency_hz: 0.0,
+            body_damping: 0.7,
+            calibration_step_pa: 3000.0,
+            calibration_settle_s: 2.0,
+            default_box_px: 40,
+            calibrate_at_start: false,
+            tracker: crate::vision::tracker::TrackerKind::Template,
+            model_jacobian: false,
+            motion_gate_px_s: 0.0,
+        }
+    }
+
+    #[test]
+    fn converges_on_a_linear_plant_and_keeps_the_smallest_pressure_at_zero() {
+        // Three sPAMs at 120 degrees, 0.02 px/Pa.
+        let j = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
+        let mut law = ServoLaw::new(ImageJacobian { px_per_pa: j, at_pa: [0.0; 3] }, [320.0, 240.0], [0.0; 3], 25_000.0);
+        let start = Vector2::new(400.0, 180.0);
+        let mut state = ServoState::Tracking;
+        for _ in 0..60 {
+            let s = start + j * Vector3::from(law.pressures_pa());
+            state = law.step(&cfg(), Some([s[0], s[1]]), None).state;
+        }
+        let s = start + j * Vector3::from(law.pressures_pa());
+        assert!((s - Vector2::new(320.0, 240.0)).norm() < 1.0);
+        assert_eq!(state, ServoState::Settled);
+        assert!(law.pressures_pa().iter().any(|p| *p == 0.0) && law.pressures_pa().iter().all(|p| *p >= 0.0));
+        assert!(law.step(&cfg(), None, None).state == ServoState::Lost);
+    }
+
+    #[test]
+    fn broyden_corrects_a_wrong_jacobian() {
+        let truth = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
+        let wrong = truth * 1.6;
+        let mut law = ServoLaw::new(ImageJacobian { px_per_pa: wrong, at_pa: [0.0; 3] }, [320.0, 240.0], [0.0; 3], 25_000.0);
+        let start = Vector2::new(420.0, 300.0);
+        for _ in 0..80 {
+            let s = start + truth * Vector3::from(law.pressures_pa());
+            let p = law.pressures_pa();
+            law.step(&cfg(), Some([s[0], s[1]]), Some(p));
+        }
+        let s = start + truth * Vector3::from(law.pressures_pa());
+        assert!((s - Vector2::new(320.0, 240.0)).norm() < 1.0);
+        assert!(law.broyden_updates > 0);
+    }
+
+    #[test]
+    fn the_gain_backs_off_when_a_delay_makes_the_loop_overshoot() {
+        // Full gain on a plant whose image answers three frames late: z^4 - z^3 + 1 has roots
+        // outside the unit circle, so a fixed gain of 1 oscillates ever wider.
+        let c = ServoConfig { gain_at_zero: 1.0, gain_at_infinity: 1.0, max_step_pa: 1e9, broyden_rate: 0.0, ..cfg() };
+        let j = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
+        let mut law = ServoLaw::new(ImageJacobian { px_per_pa: j, at_pa: [5000.0; 3] }, [320.0, 240.0], [5000.0; 3], 25_000.0);
+        let start = Vector2::new(380.0, 200.0);
+        let mut applied = std::collections::VecDeque::from(vec![Vector3::from([5000.0; 3]); 3]);
+        let mut last = f64::INFINITY;
+        for _ in 0..400 {
+            let p = applied.pop_front().unwrap();
+            let s = start + j * p;
+            last = (s - Vector2::new(320.0, 240.0)).norm();
+            law.step(&c, Some([s[0], s[1]]), None);
+            applied.push_back(Vector3::from(law.pressures_pa()));
+        }
+        assert!(last < 0.5, "it converged: {last} px left");
+        assert!(law.gain_scale < 1.0 && law.gain_scale >= MIN_GAIN_SCALE);
+    }
+
+    #[test]
+    fn broyden_learns_the_plant_between_rests_even_when_the_image_lags() {
+        // The image answers three frames late. Secants between consecutive frames would see
+        // pressure change with no image motion; the secant between two rests is the plant's.
+        let c = ServoConfig { broyden_rate: 1.0, ..cfg() };
+        let truth = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
+        let start_pa = [2000.0; 3];
+        let mut law = ServoLaw::new(ImageJacobian { px_per_pa: truth * 1.6, at_pa: start_pa }, [320.0, 240.0], start_pa, 25_000.0);
+        let start = Vector2::new(380.0, 270.0);
+        let mut applied = std::collections::VecDeque::from(vec![Vector3::from(start_pa); 3]);
+        for _ in 0..150 {
+            let p = applied.pop_front().unwrap();
+            let s = start + truth * (p - Vector3::from(start_pa));
+            law.step(&c, Some([s[0], s[1]]), Some(p.into()));
+            applied.push_back(Vector3::from(law.pressures_pa()));
+        }
+        assert_eq!(law.broyden_updates, 1, "one update, at the rest after the move");
+        let moved = (Vector3::from(law.pressures_pa()) - Vector3::from(start_pa)).normalize();
+        let along = (law.jacobian.px_per_pa - truth) * moved;
+        assert!(along.norm() < 0.05 * (truth * moved).norm(), "J along the move is the plant's: off by {along}");
+    }
+
+    #[test]
+    fn the_motion_gate_holds_the_command_while_the_image_sweeps() {
+        // The feature sweeps towards the centre at 10 px a frame with the pressures fixed (the
+        // arm still swinging from an earlier push). Ungated, the law keeps pushing on the error;
+        // gated at 150 px/s (5 px a frame), the gain is 1 / (1 + 2^2) of that.
+        let j = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
+        let push = |gate: f64| {
+            let c = ServoConfig { motion_gate_px_s: gate, max_step_pa: 1e9, broyden_rate: 0.0, ..cfg() };
+            let mut law = ServoLaw::new(ImageJacobian { px_per_pa: j, at_pa: [3000.0; 3] }, [320.0, 240.0], [3000.0; 3], 25_000.0);
+            law.set_frame_period(1.0 / 30.0);
+            let mut moved = 0.0;
+            for k in 0..8 {
+                let before = Vector3::from(law.pressures_pa());
+                let u = 420.0 - 10.0 * f64::from(k);
+                law.step(&c, Some([u, 240.0]), Some([3000.0; 3]));
+                if k >= 3 {
+                    moved += (Vector3::from(law.pressures_pa()) - before).norm();
+                }
+            }
+            moved
+        };
+        let (free, gated) = (push(0.0), push(150.0));
+        assert!(gated < 0.3 * free, "gated the command moved {gated:.0} Pa, ungated {free:.0} Pa");
+    }
+
+    #[test]
+    fn adaptive_gain_falls_from_zero_to_infinity() {
+        let c = cfg();
+        assert!((c.gain(0.0) - 0.6).abs() < 1e-12);
+        assert!(c.gain(50.0) < c.gain(0.0) && c.gain(1e6) - 0.3 < 1e-9);
+    }
+}
