@@ -155,7 +155,7 @@ pub(super) async fn post_calibrate(State(app): State<AppState>, body: axum::body
         .map_err(|_| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "servo_stopped", "the servo thread stopped"))?;
     match answer {
         Ok(j) => Ok(Json(json!({"jacobian_px_per_pa": j.rows()}))),
-        Err(message) => Err(ApiError::new(StatusCode::CONFLICT, "calibration_failed", message)),
+        Err(e) => Err(ApiError::new(StatusCode::CONFLICT, "calibration_failed", e.to_string())),
     }
 }
 

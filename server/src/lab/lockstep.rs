@@ -105,7 +105,7 @@ impl LockstepRobot {
             principal_px: None,
         };
         let at = ImagePoint::inside(u, v, self.frame.width, self.frame.height)?;
-        ServoSession::start(&self.config.servo, kind, jacobian, &self.frame, at, self.spam_pa(), robot)
+        Ok(ServoSession::start(&self.config.servo, kind, jacobian, &self.frame, at, self.spam_pa(), robot)?)
     }
 
     /// Runs `session` frame by frame until settled, lost or `timeout_s`; `on_step` sees each
@@ -155,7 +155,7 @@ impl CalibrationRig for LockstepRobot {
         }
     }
 
-    fn frame(&mut self) -> anyhow::Result<Frame> {
+    fn frame(&mut self) -> Result<Frame, crate::servo::ServoError> {
         self.next_frame();
         Ok(self.frame.clone())
     }

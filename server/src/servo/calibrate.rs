@@ -8,7 +8,7 @@
 //! With `min_pressure_pa = 0` it is the paper's. The two differ by a factor of 1.4 in the
 //! simulator, because a little pressure already stiffens every sPAM.
 
-use super::{ImageJacobian, ServoConfig};
+use super::{ImageJacobian, ServoConfig, ServoError};
 use crate::vision::shift::image_shift;
 use nalgebra::Matrix2x3;
 use softarm_hardware::rig::Frame;
@@ -20,7 +20,7 @@ pub trait CalibrationRig {
     /// The measured sPAM pressures.
     fn measured_spam_pa(&mut self) -> [f64; 3];
     fn wait_s(&mut self, seconds: f64);
-    fn frame(&mut self) -> anyhow::Result<Frame>;
+    fn frame(&mut self) -> Result<Frame, ServoError>;
 }
 
 /// A chamber counts as there within this much of its setpoint.
@@ -58,7 +58,7 @@ pub fn rest_pose(cfg: &ServoConfig) -> [f64; 3] {
 /// while the arm moves) when there is a salient feature of moderate size within the central
 /// part of the image (the one nearest the centre) and it is still tracked at the end; else by
 /// whole-image phase correlation, which needs no target but can alias on periodic texture.
-fn feature_shift(rig: &mut impl CalibrationRig, rest: &Frame, target: [f64; 3], settle_s: f64) -> anyhow::Result<[f64; 2]> {
+fn feature_shift(rig: &mut impl CalibrationRig, rest: &Frame, target: [f64; 3], settle_s: f64) -> Result<[f64; 2], ServoError> {
     let (cx, cy) = (0.5 * f64::from(rest.width), 0.5 * f64::from(rest.height));
     let blobs = crate::vision::features::detect(rest, 30)?;
     let near = blobs.iter().filter(|b| (b.u - cx).hypot(b.v - cy) < 0.8 * cy && b.size_px < 0.5 * cy).min_by(|a, b| (a.u - cx).hypot(a.v - cy).total_cmp(&(b.u - cx).hypot(b.v - cy)));
@@ -91,12 +91,12 @@ fn feature_shift(rig: &mut impl CalibrationRig, rest: &Frame, target: [f64; 3], 
     if let (Some((_, a)), Some(b)) = (tracker, tracked) {
         return Ok([b[0] - a[0], b[1] - a[1]]);
     }
-    image_shift(rest, &last)
+    Ok(image_shift(rest, &last)?)
 }
 
 /// Runs the calibration around the servo's rest pose ([`rest_pose`]; the paper's zero pressure
 /// when `min_pressure_pa` is 0) and returns J (px/Pa). Leaves the sPAMs there.
-pub fn calibrate(rig: &mut impl CalibrationRig, cfg: &ServoConfig) -> anyhow::Result<ImageJacobian> {
+pub fn calibrate(rig: &mut impl CalibrationRig, cfg: &ServoConfig) -> Result<ImageJacobian, ServoError> {
     calibrate_at(rig, cfg, rest_pose(cfg))
 }
 
@@ -106,7 +106,7 @@ pub fn calibrate(rig: &mut impl CalibrationRig, cfg: &ServoConfig) -> anyhow::Re
 /// Each measurement starts from rest: the chambers back at `base_pa` and then
 /// `calibration_settle_s` for the arm. A move measured while the arm still swings back from the
 /// last one, or still travels to the base pose, gave columns off by a factor of 1.4 and more.
-pub fn calibrate_at(rig: &mut impl CalibrationRig, cfg: &ServoConfig, base_pa: [f64; 3]) -> anyhow::Result<ImageJacobian> {
+pub fn calibrate_at(rig: &mut impl CalibrationRig, cfg: &ServoConfig, base_pa: [f64; 3]) -> Result<ImageJacobian, ServoError> {
     let dp = cfg.calibration_step_pa;
     let mut j = Matrix2x3::zeros();
     for i in 0..3 {
@@ -125,7 +125,7 @@ pub fn calibrate_at(rig: &mut impl CalibrationRig, cfg: &ServoConfig, base_pa: [
     wait_reached(rig, base_pa);
     let jac = ImageJacobian { px_per_pa: j, at_pa: base_pa };
     if jac.pseudo_inverse().is_none() {
-        anyhow::bail!("calibration found a singular Jacobian {:?}: did the camera see the arm move?", jac.rows());
+        return Err(ServoError::Singular(jac.rows()));
     }
     Ok(jac)
 }

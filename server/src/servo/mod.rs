@@ -19,5 +19,21 @@ pub mod service;
 pub mod session;
 
 pub use config::ServoConfig;
+
+/// What can stop a servo run or a calibration. Handled once: the servo thread turns it into an
+/// event and its status; the API answers a failed calibration with it.
+#[derive(Debug, thiserror::Error)]
+pub enum ServoError {
+    #[error("image processing failed: {0}")]
+    Vision(#[from] opencv::Error),
+    #[error("no camera frame: {0}")]
+    Camera(String),
+    #[error("calibration interrupted: {0}")]
+    Interrupted(&'static str),
+    #[error("calibration found a singular Jacobian {0:?}: did the camera see the arm move?")]
+    Singular([[f64; 3]; 2]),
+    #[error("cannot calibrate during an e-stop or a fault")]
+    Halted,
+}
 pub use jacobian::ImageJacobian;
 pub use law::{LawStep, ServoLaw, ServoState};

@@ -9,7 +9,7 @@
 
 use super::calibrate::{calibrate_at, rest_pose, CalibrationRig};
 use super::session::{Robot, ServoSession};
-use super::{ImageJacobian, ServoConfig, ServoState};
+use super::{ImageJacobian, ServoConfig, ServoError, ServoState};
 use crate::camera::CameraShared;
 use crate::control::stats::Histogram;
 use crate::control::{Claim, Shared};
@@ -26,7 +26,7 @@ use std::time::{Duration, Instant};
 #[derive(Debug)]
 pub enum Request {
     Target { id: u64, at: ImagePoint },
-    Calibrate { around: Around, reply: tokio::sync::oneshot::Sender<Result<ImageJacobian, String>> },
+    Calibrate { around: Around, reply: tokio::sync::oneshot::Sender<Result<ImageJacobian, ServoError>> },
 }
 
 /// Where to calibrate the image Jacobian.
@@ -302,7 +302,7 @@ pub fn run(ctx: &ServoContext) {
                 }
                 Request::Calibrate { around, reply } => {
                     active = None;
-                    let result = run_calibration(ctx, &mut last_seq, ctx.resolve(around)).map_err(|e| e.to_string());
+                    let result = run_calibration(ctx, &mut last_seq, ctx.resolve(around));
                     if let Ok(j) = result {
                         jacobian = Some(j);
                     }
@@ -402,9 +402,9 @@ fn sleep_unless_stopped(ctx: &ServoContext, seconds: f64) {
     }
 }
 
-fn run_calibration(ctx: &ServoContext, last_seq: &mut u64, around_pa: [f64; 3]) -> anyhow::Result<ImageJacobian> {
+fn run_calibration(ctx: &ServoContext, last_seq: &mut u64, around_pa: [f64; 3]) -> Result<ImageJacobian, ServoError> {
     if ctx.halted() {
-        anyhow::bail!("cannot calibrate during an e-stop or a fault");
+        return Err(ServoError::Halted);
     }
     ctx.servo.update(|s| *s = ServoStatus { target_id: s.target_id, calibrating: true, ..ServoStatus::default() });
     ctx.event("INFO", format!("calibrating the image Jacobian around sPAM pressures {around_pa:.0?} Pa"));
@@ -412,7 +412,7 @@ fn run_calibration(ctx: &ServoContext, last_seq: &mut u64, around_pa: [f64; 3]) 
     let result = calibrate_at(&mut rig, &ctx.cfg, around_pa);
     *last_seq = rig.last_seq;
     let result = match rig.interrupted {
-        Some(why) => Err(anyhow::anyhow!("calibration interrupted: {why}")),
+        Some(why) => Err(ServoError::Interrupted(why)),
         None => result,
     };
     // Hand the sPAM setpoints (back where calibration started) to manual control.
@@ -472,12 +472,12 @@ impl CalibrationRig for LiveRig<'_> {
         }
     }
 
-    fn frame(&mut self) -> anyhow::Result<Frame> {
+    fn frame(&mut self) -> Result<Frame, ServoError> {
         self.check();
         if let Some(why) = self.interrupted {
-            anyhow::bail!("calibration interrupted: {why}");
+            return Err(ServoError::Interrupted(why));
         }
-        let (frame, _) = self.ctx.camera.wait_frame(self.last_seq, Duration::from_secs(2)).ok_or_else(|| anyhow::anyhow!("no camera frame for 2 s"))?;
+        let (frame, _) = self.ctx.camera.wait_frame(self.last_seq, Duration::from_secs(2)).ok_or_else(|| ServoError::Camera("none for 2 s".into()))?;
         self.last_seq = frame.seq;
         Ok((*frame).clone())
     }

@@ -2,7 +2,7 @@
 //! that drives it to the image centre. The lockstep harness and the live servo thread both feed
 //! it frames, so that tests exercise the same code the console runs.
 
-use super::{ImageJacobian, LawStep, ServoConfig, ServoLaw, ServoState};
+use super::{ImageJacobian, LawStep, ServoConfig, ServoError, ServoLaw, ServoState};
 use crate::vision::tracker::{FeatureTracker, Track, TrackerKind};
 use crate::vision::ImagePoint;
 use softarm_hardware::model::ArmParams;
@@ -45,7 +45,7 @@ pub struct Robot {
 
 impl ServoSession {
     /// Starts tracking the feature at (u, v) of `frame`, from the sPAM pressures the arm has now.
-    pub fn start(cfg: &ServoConfig, kind: TrackerKind, jacobian: ImageJacobian, frame: &Frame, at: ImagePoint, spam_pa: [f64; 3], robot: Robot) -> anyhow::Result<Self> {
+    pub fn start(cfg: &ServoConfig, kind: TrackerKind, jacobian: ImageJacobian, frame: &Frame, at: ImagePoint, spam_pa: [f64; 3], robot: Robot) -> Result<Self, ServoError> {
         let (w, h) = (f64::from(frame.width), f64::from(frame.height));
         let (u, v) = (at.u(), at.v());
         let size = box_size(frame, u, v, cfg.default_box_px);
@@ -79,7 +79,7 @@ impl ServoSession {
 
     /// Tracks the feature in `frame` and runs one law step. A feature missing for a frame or
     /// two holds the pressures; missing for [`LOST_AFTER_FRAMES`] it is lost.
-    pub fn on_frame(&mut self, cfg: &ServoConfig, frame: &Frame, measured_spam_pa: [f64; 3]) -> anyhow::Result<FrameOutcome> {
+    pub fn on_frame(&mut self, cfg: &ServoConfig, frame: &Frame, measured_spam_pa: [f64; 3]) -> Result<FrameOutcome, ServoError> {
         if let Some(t) = self.last_frame_s {
             self.law.set_frame_period(frame.time_s - t);
         }

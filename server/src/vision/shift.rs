@@ -7,7 +7,7 @@ use opencv::prelude::*;
 use softarm_hardware::rig::Frame;
 
 /// The central crop of a frame as float grey, for phase correlation.
-fn central(frame: &Frame, side: i32) -> anyhow::Result<Mat> {
+fn central(frame: &Frame, side: i32) -> opencv::Result<Mat> {
     let g = gray(&frame_to_mat(frame)?)?;
     let (w, h) = (frame.width as i32, frame.height as i32);
     let side = side.min(w).min(h);
@@ -18,7 +18,7 @@ fn central(frame: &Frame, side: i32) -> anyhow::Result<Mat> {
 }
 
 /// The image motion (px) from `a` to `b`.
-pub fn image_shift(a: &Frame, b: &Frame) -> anyhow::Result<[f64; 2]> {
+pub fn image_shift(a: &Frame, b: &Frame) -> opencv::Result<[f64; 2]> {
     let (fa, fb) = (central(a, 256)?, central(b, 256)?);
     let mut window = Mat::default();
     opencv::imgproc::create_hanning_window(&mut window, Size::new(fa.cols(), fa.rows()), opencv::core::CV_64F)?;
