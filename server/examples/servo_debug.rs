@@ -51,7 +51,7 @@ fn main() {
             (j, [b.u, b.v])
         }
     };
-    println!("J = {:?}, feature at ({u:.0}, {v:.0})", j.rows());
+    println!("J = {:?}, feature at ({u:.0}, {v:.0})", j.jacobian.rows());
     let mut n = 0;
     let run = r
         .servo(j, u, v, TrackerKind::Template, 20.0, |rb, s| {

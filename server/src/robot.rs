@@ -114,10 +114,10 @@ fn spawn_camera<C: Camera + Send + 'static>(camera: C, beside_grab: impl FnMut(&
 }
 
 impl Robot {
-    /// Starts the robot on `backend`. `jacobian` skips the calibration at start. With the
+    /// Starts the robot on `backend`. `calibration` skips the calibration at start. With the
     /// Modbus backend the rig is reached, and its outputs made safe, before anything else
     /// starts: an unreachable or refusing device is an error, and nothing is left running.
-    pub fn start(config: &crate::config::Config, backend: Backend, recording: Option<Recording<'_>>, jacobian: Option<crate::servo::ImageJacobian>) -> anyhow::Result<Self> {
+    pub fn start(config: &crate::config::Config, backend: Backend, recording: Option<Recording<'_>>, calibration: Option<crate::servo::calibrate::Calibration>) -> anyhow::Result<Self> {
         let model = RobotModel::new(&config.robot)?;
         let params = model.params_at(model.nominal_backbone_pa())?;
         let clock = Arc::new(rt::MonotonicClock::new());
@@ -194,8 +194,8 @@ impl Robot {
             deadband_pa: config.control.deadband_pa,
             recorder: inputs.clone(),
             events: Some(events.clone()),
-            calibrate_at_start: config.servo.calibrate_at_start && jacobian.is_none(),
-            jacobian,
+            calibrate_at_start: config.servo.calibrate_at_start && calibration.is_none(),
+            calibration,
             arm: model.params_at(model.nominal_backbone_pa()).ok(),
             principal_px,
         })?;

@@ -7,7 +7,7 @@ use nalgebra::Vector3;
 use softarm_hardware::sim::camera::Fisheye;
 use softarm_hardware::sim::scene::TipPose;
 use softarm_server::control::Source;
-use softarm_server::servo::calibrate::{calibrate, CalibrationRig};
+use softarm_server::servo::calibrate::{calibrate, Calibration, CalibrationRig};
 use softarm_server::lab::lockstep::LockstepRobot;
 use softarm_server::servo::{ImageJacobian, ServoState};
 use softarm_server::vision::tracker::{FeatureTracker, TrackerKind};
@@ -22,13 +22,17 @@ fn robot() -> LockstepRobot {
     r
 }
 
-fn jacobian() -> ImageJacobian {
-    static J: OnceLock<ImageJacobian> = OnceLock::new();
-    *J.get_or_init(|| {
+fn calibration() -> Calibration {
+    static C: OnceLock<Calibration> = OnceLock::new();
+    *C.get_or_init(|| {
         let mut r = robot();
         let cfg = r.config.servo.clone();
         calibrate(&mut r, &cfg).unwrap()
     })
+}
+
+fn jacobian() -> ImageJacobian {
+    calibration().jacobian
 }
 
 #[test]
@@ -58,7 +62,8 @@ fn calibration_recovers_the_models_jacobian() {
         let dot = model_col[0] * cal_col[0] + model_col[1] * cal_col[1];
         let (nm, nc) = (model_col[0].hypot(model_col[1]), cal_col[0].hypot(cal_col[1]));
         assert!(dot / (nm * nc) > 0.95, "sPAM {}: direction {cal_col:?} vs model {model_col:?}", i + 1);
-        assert!((0.5..2.0).contains(&(nc / nm)), "sPAM {}: magnitude {nc} vs model {nm}", i + 1);
+        // Tight enough to catch the 1.4x of a J measured while the arm still swings.
+        assert!((0.8..1.25).contains(&(nc / nm)), "sPAM {}: magnitude {nc} vs model {nm} ({:.2}x)", i + 1, nc / nm);
     }
 }
 
@@ -69,7 +74,7 @@ fn tracking_on_rendered_frames_stays_within_a_few_pixels_of_the_scene() {
         let [u, v] = r.pixel_of("blue").unwrap();
         let mut tracker = FeatureTracker::start(kind, &r.frame, u, v, 40).unwrap();
         // Sweep the arm while tracking.
-        let mut worst: f64 = 0.0;
+        let (mut worst, mut frames): (f64, u32) = (0.0, 0);
         for k in 0..60 {
             let p = 120.0 * f64::from(k);
             r.set(r.model.nominal_backbone_pa(), [0.0, p, 0.5 * p], Source::Manual);
@@ -77,7 +82,9 @@ fn tracking_on_rendered_frames_stays_within_a_few_pixels_of_the_scene() {
             let Some(truth) = r.pixel_of("blue") else { break };
             let track = tracker.update(&r.frame).unwrap().unwrap_or_else(|| panic!("{kind:?} lost the target at frame {k}"));
             worst = worst.max((track.center[0] - truth[0]).hypot(track.center[1] - truth[1]));
+            frames += 1;
         }
+        assert!(frames >= 50, "{kind:?}: only {frames} frames had the target in view");
         let limit = if kind == TrackerKind::Template { 3.0 } else { 6.0 };
         assert!(worst < limit, "{kind:?}: worst error {worst:.2} px");
         r.set(r.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
@@ -144,4 +151,35 @@ fn a_target_driven_out_of_view_is_lost_and_the_servo_holds() {
     let held = r.shared.setpoints.load().0.spam_pa;
     r.wait_s(1.0);
     assert_eq!(r.shared.setpoints.load().0.spam_pa, held, "the setpoints must hold once the target is lost");
+}
+
+/// The servo knows nothing of the simulator's body: it identifies it at each calibration. With
+/// the hidden bending frequency and damping changed by -40 % and +40 %, the identified values
+/// follow, and the servo still settles.
+#[test]
+fn the_identified_body_follows_a_hidden_change_and_the_servo_still_settles() {
+    let mut found = Vec::new();
+    for scale in [1.0, 0.6, 1.4] {
+        let mut config = softarm_server::config::load(&[]).unwrap();
+        config.sim.body.bending_frequency_hz *= scale;
+        config.sim.body.damping_ratio *= scale;
+        let mut r = LockstepRobot::new(&config).unwrap();
+        r.set(r.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
+        r.wait_s(7.0);
+        let cal = calibrate(&mut r, &config.servo).unwrap();
+        let body = cal.body.unwrap_or_else(|| panic!("x{scale}: no body identified"));
+        eprintln!("hidden body x{scale}: identified {body:?}");
+        let [u, v] = r.pixel_of("blue").unwrap();
+        let run = r.servo(cal, u, v, TrackerKind::Template, 8.0, |_, _| {}).unwrap();
+        assert_eq!(run.outcome, ServoState::Settled, "x{scale}: {run:?}");
+        assert!(run.frames >= 5, "x{scale}: {run:?}");
+        found.push((scale, body));
+    }
+    let base = found[0].1;
+    for (scale, body) in &found[1..] {
+        let f = body.frequency_hz / base.frequency_hz;
+        let z = body.damping / base.damping;
+        assert!((f / scale - 1.0).abs() < 0.15, "x{scale}: identified frequency moved {f:.2}x: {body:?} vs {base:?}");
+        assert!((z / scale - 1.0).abs() < 0.3, "x{scale}: identified damping moved {z:.2}x: {body:?} vs {base:?}");
+    }
 }

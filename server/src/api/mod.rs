@@ -195,6 +195,7 @@ fn servo_json(s: &crate::servo::service::ServoStatus) -> Value {
         "target_id": s.target_id,
         "box_px": s.box_px,
         "jacobian_px_per_pa": s.jacobian_px_per_pa,
+        "body": s.body,
         "calibrating": s.calibrating,
     })
 }

@@ -154,7 +154,7 @@ pub(super) async fn post_calibrate(State(app): State<AppState>, body: axum::body
         .map_err(|_| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "timeout", "calibration did not finish in 180 s"))?
         .map_err(|_| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "servo_stopped", "the servo thread stopped"))?;
     match answer {
-        Ok(j) => Ok(Json(json!({"jacobian_px_per_pa": j.rows()}))),
+        Ok(c) => Ok(Json(json!({"jacobian_px_per_pa": c.jacobian.rows(), "at_pa": c.jacobian.at_pa, "body": c.body}))),
         Err(e) => Err(ApiError::new(StatusCode::CONFLICT, "calibration_failed", e.to_string())),
     }
 }

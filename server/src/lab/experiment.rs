@@ -4,10 +4,10 @@
 //! servo's final pressures at once, from the same starting state (the lockstep run is
 //! deterministic, so both runs replay an identical prefix).
 
-use crate::servo::calibrate::{calibrate, calibrate_at, CalibrationRig as _};
+use crate::servo::calibrate::{calibrate, calibrate_at, Calibration, CalibrationRig as _};
 use super::lockstep::LockstepRobot;
 use crate::servo::session::ServoSession;
-use crate::servo::{ImageJacobian, ServoState};
+use crate::servo::ServoState;
 use crate::config::Config;
 use crate::control::Source;
 
@@ -63,7 +63,7 @@ impl StepExperiment {
 
 /// The shared prefix: inflate the backbone, calibrate J, servo `target` to the centre and hold;
 /// with `calibrate_at_pose`, then calibrate J around that pose and track the target afresh.
-fn prefix(config: &Config, target: &str, calibrate_at_pose: bool) -> anyhow::Result<(LockstepRobot, ImageJacobian, ServoSession)> {
+fn prefix(config: &Config, target: &str, calibrate_at_pose: bool) -> anyhow::Result<(LockstepRobot, Calibration, ServoSession)> {
     let mut r = LockstepRobot::new(config)?;
     r.set(r.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
     r.wait_s(7.0);
@@ -130,6 +130,6 @@ pub fn step_response(config: &Config, target: &str, offset_px: [f64; 2], window_
         optimum.command_pa.push(final_pa);
         optimum.measured_pa.push(r.spam_pa());
     }
-    Ok(StepExperiment { target: target.to_string(), offset_px, jacobian_px_per_pa: j.rows(), final_pa, servo, optimum })
+    Ok(StepExperiment { target: target.to_string(), offset_px, jacobian_px_per_pa: j.jacobian.rows(), final_pa, servo, optimum })
 }
 

@@ -1,9 +1,9 @@
 //! The whole robot in lockstep on the virtual clock: the control loop, the simulator and its
 //! camera, cycle by cycle in one thread. Tests and `softarm bench servo` drive the servo on it.
 
-use crate::servo::calibrate::CalibrationRig;
+use crate::servo::calibrate::{Calibration, CalibrationRig};
 use crate::servo::session::{FrameOutcome, Robot, ServoSession};
-use crate::servo::{ImageJacobian, ServoState};
+use crate::servo::ServoState;
 use crate::config::Config;
 use crate::control::{ControlLoop, Setpoints, Shared, Source};
 use crate::vision::tracker::TrackerKind;
@@ -97,7 +97,7 @@ impl LockstepRobot {
     }
 
     /// Starts a servo session on the feature at (u, v) of the current frame.
-    pub fn session(&self, jacobian: ImageJacobian, u: f64, v: f64, kind: TrackerKind) -> anyhow::Result<ServoSession> {
+    pub fn session(&self, calibration: impl Into<Calibration>, u: f64, v: f64, kind: TrackerKind) -> anyhow::Result<ServoSession> {
         let robot = Robot {
             max_spam_pa: self.model.max_spam_pa(),
             deadband_pa: self.config.control.deadband_pa,
@@ -105,7 +105,7 @@ impl LockstepRobot {
             principal_px: None,
         };
         let at = ImagePoint::inside(u, v, self.frame.width, self.frame.height)?;
-        Ok(ServoSession::start(&self.config.servo, kind, jacobian, &self.frame, at, self.spam_pa(), robot)?)
+        Ok(ServoSession::start(&self.config.servo, kind, calibration.into(), &self.frame, at, self.spam_pa(), robot)?)
     }
 
     /// Runs `session` frame by frame until settled, lost or `timeout_s`; `on_step` sees each
@@ -132,8 +132,8 @@ impl LockstepRobot {
 
     /// Servos the feature at (u, v) to the image centre until settled, lost or `timeout_s`
     /// (then the outcome is `Tracking`).
-    pub fn servo(&mut self, jacobian: ImageJacobian, u: f64, v: f64, kind: TrackerKind, timeout_s: f64, on_step: impl FnMut(&Self, &FrameOutcome)) -> anyhow::Result<ServoRun> {
-        let mut session = self.session(jacobian, u, v, kind)?;
+    pub fn servo(&mut self, calibration: impl Into<Calibration>, u: f64, v: f64, kind: TrackerKind, timeout_s: f64, on_step: impl FnMut(&Self, &FrameOutcome)) -> anyhow::Result<ServoRun> {
+        let mut session = self.session(calibration, u, v, kind)?;
         self.run_session(&mut session, timeout_s, on_step)
     }
 }
@@ -153,6 +153,10 @@ impl CalibrationRig for LockstepRobot {
         while self.clock.now_s() < end {
             self.cycle();
         }
+    }
+
+    fn now_s(&mut self) -> f64 {
+        self.clock.now_s()
     }
 
     fn frame(&mut self) -> Result<Frame, crate::servo::ServoError> {

@@ -25,11 +25,6 @@ pub struct ServoConfig {
     pub broyden_min_step_pa: f64,
     /// How much of each new pressure reading enters the filtered pressure the predictor uses (0-1].
     pub pressure_filter: f64,
-    /// The servo's model of the arm's bending mechanics (second order): natural frequency (0
-    /// disables it) and damping ratio. The predictor counts only the pressure the arm has
-    /// expressed in the image so far, which lags the measured pressure by these dynamics.
-    pub body_frequency_hz: f64,
-    pub body_damping: f64,
     /// Calibration: the pressure each sPAM is perturbed by, and the wait for the arm to settle.
     pub calibration_step_pa: f64,
     pub calibration_settle_s: f64,
@@ -61,12 +56,10 @@ impl ServoConfig {
             ("calibration_step_pa", self.calibration_step_pa),
             ("calibration_settle_s", self.calibration_settle_s),
             ("pressure_filter", self.pressure_filter),
-            ("body_damping", self.body_damping),
         ] {
             softarm_hardware::config::positive(&format!("servo.{k}"), v)?;
         }
         softarm_hardware::config::non_negative("servo.min_pressure_pa", self.min_pressure_pa)?;
-        softarm_hardware::config::non_negative("servo.body_frequency_hz", self.body_frequency_hz)?;
         softarm_hardware::config::non_negative("servo.motion_gate_px_s", self.motion_gate_px_s)?;
         if !(self.gain_slope.is_finite() && self.gain_slope * (self.gain_at_zero - self.gain_at_infinity) >= 0.0) || !(0.0..=1.0).contains(&self.broyden_rate) || self.pressure_filter > 1.0 || self.settle_frames == 0 || !(16..=256).contains(&self.default_box_px) {
             return Err(ConfigError::new("servo", "gain_slope of the sign of gain_at_zero - gain_at_infinity, broyden_rate in [0, 1], settle_frames > 0, default_box_px in 16..=256"));

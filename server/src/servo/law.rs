@@ -2,6 +2,7 @@
 //! guarded Broyden update, rest detection for re-anchoring, and the settle and lost verdicts.
 
 use super::jacobian::pseudo_inverse;
+use super::body::BodyModel;
 use super::{schedule, ImageJacobian, ServoConfig};
 use nalgebra::{Matrix2x3, Vector2, Vector3};
 
@@ -62,8 +63,13 @@ pub struct ServoLaw {
     pub broyden_updates: u32,
     /// The measured sPAM pressures, low-pass filtered against sensor noise.
     filtered_pa: Option<Vector3<f64>>,
+    /// The body as calibration identified it (None: the image shows the pressure at once),
+    /// and the model's stiffening at the pose where it was identified.
+    body_model: Option<(BodyModel, f64)>,
     /// The body model's state: the pressure expressed in the image, and its rate.
     body: Option<(Vector3<f64>, Vector3<f64>)>,
+    /// The filtered pressures of the last frames, newest last: the body's input `delay_s` ago.
+    delayed: std::collections::VecDeque<Vector3<f64>>,
     frame_period_s: f64,
     /// The pressure loop's deadband: a chamber may settle this far from its setpoint.
     deadband_pa: f64,
@@ -92,7 +98,9 @@ impl ServoLaw {
             max_pa,
             broyden_updates: 0,
             filtered_pa: None,
+            body_model: None,
             body: None,
+            delayed: std::collections::VecDeque::new(),
             frame_period_s: 1.0 / 30.0,
             deadband_pa: 0.0,
             gain_scale: 1.0,
@@ -116,6 +124,16 @@ impl ServoLaw {
     #[must_use]
     pub fn with_model(mut self, params: softarm_hardware::model::ArmParams) -> Self {
         self.schedule = schedule::JacobianSchedule::new(params, self.calibrated);
+        self
+    }
+
+    /// Gives the predictor the body calibration identified (see [`super::body`]). Call after
+    /// [`Self::with_model`]: the body's frequency is scaled from the calibration pose's
+    /// stiffness to the stiffness where the arm is.
+    #[must_use]
+    pub fn with_body(mut self, body: Option<BodyModel>) -> Self {
+        let at = self.schedule.as_ref().map_or(1.0, |s| s.stiffening(self.calibrated.at_pa));
+        self.body_model = body.map(|b| (b, at));
         self
     }
 
@@ -219,7 +237,7 @@ impl ServoLaw {
                     let f = self.filtered_pa.map_or(m, |f| f + cfg.pressure_filter * (m - f));
                     self.filtered_pa = Some(f);
                     let stiffening = self.schedule.as_ref().map_or(1.0, |s| s.stiffening(middle));
-                    let f = self.express(cfg, f, stiffening);
+                    let f = self.express(f, stiffening);
                     let gap = (self.pressures - f).map(|g| g.signum() * (g.abs() - self.deadband_pa).max(0.0));
                     e + j * gap
                 }
@@ -286,19 +304,29 @@ impl ServoLaw {
         }
     }
 
-    /// Advances the body model by one frame toward the filtered pressure `f`, and returns the
-    /// pressure it says the image shows. `stiffening` scales the bending stiffness from the
-    /// straight arm's, where `body_frequency_hz` was measured.
-    fn express(&mut self, cfg: &ServoConfig, f: Vector3<f64>, stiffening: f64) -> Vector3<f64> {
-        if cfg.body_frequency_hz <= 0.0 {
+    /// Advances the body model by one frame toward the filtered pressure `f` of `delay_s` ago,
+    /// and returns the pressure it says the image shows. `stiffening` is the model's bending
+    /// stiffness here, relative to the straight arm's.
+    fn express(&mut self, f: Vector3<f64>, stiffening: f64) -> Vector3<f64> {
+        let Some((model, identified_at)) = self.body_model else {
             return f;
+        };
+        // The input delay_s ago, between the two frames around it.
+        let back = model.delay_s / self.frame_period_s;
+        self.delayed.push_back(f);
+        while self.delayed.len() > back.ceil() as usize + 1 {
+            self.delayed.pop_front();
         }
-        let w = 2.0 * std::f64::consts::PI * cfg.body_frequency_hz * stiffening.max(1e-3).sqrt();
-        let (mut x, mut v) = self.body.unwrap_or((f, Vector3::zeros()));
+        let newest = self.delayed.len() - 1;
+        let (i, frac) = (back.floor() as usize, back.fract());
+        let at = |k: usize| self.delayed[newest.saturating_sub(k)];
+        let input = at(i) * (1.0 - frac) + at(i + 1) * frac;
+        let w = 2.0 * std::f64::consts::PI * model.frequency_hz * (stiffening.max(1e-3) / identified_at.max(1e-3)).sqrt();
+        let (mut x, mut v) = self.body.unwrap_or((input, Vector3::zeros()));
         const SUBSTEPS: u32 = 20;
         let h = self.frame_period_s / f64::from(SUBSTEPS);
         for _ in 0..SUBSTEPS {
-            let a = (f - x) * (w * w) - v * (2.0 * cfg.body_damping * w);
+            let a = (input - x) * (w * w) - v * (2.0 * model.damping * w);
             v += a * h;
             x += v * h;
         }
@@ -329,8 +357,6 @@ mod tests {
             broyden_rate: 0.3,
             broyden_min_step_pa: 100.0,
             pressure_filter: 0.5,
-            body_frequency_hz: 0.0,
-            body_damping: 0.7,
             calibration_step_pa: 3000.0,
             calibration_settle_s: 2.0,
             default_box_px: 40,

@@ -10,6 +10,7 @@
 //! (J at other pressures), [`law`] (one frame's step), [`calibrate`] (measuring J), [`session`]
 //! (a tracker and the law on one target), [`service`] (the servo's thread and its requests).
 
+pub mod body;
 pub mod calibrate;
 pub mod config;
 pub mod jacobian;

@@ -7,9 +7,10 @@
 //! ([`crate::control::SetpointArbiter`]): each run claims them, and a manual write, a clear or
 //! an e-stop ends the claim; the run notices at its next frame and ends without writing again.
 
-use super::calibrate::{calibrate_at, rest_pose, CalibrationRig};
+use super::body::BodyModel;
+use super::calibrate::{calibrate_at, rest_pose, Calibration, CalibrationRig};
 use super::session::{Robot, ServoSession};
-use super::{ImageJacobian, ServoConfig, ServoError, ServoState};
+use super::{ServoConfig, ServoError, ServoState};
 use crate::camera::CameraShared;
 use crate::control::stats::Histogram;
 use crate::control::{Claim, Shared};
@@ -26,7 +27,7 @@ use std::time::{Duration, Instant};
 #[derive(Debug)]
 pub enum Request {
     Target { id: u64, at: ImagePoint },
-    Calibrate { around: Around, reply: tokio::sync::oneshot::Sender<Result<ImageJacobian, ServoError>> },
+    Calibrate { around: Around, reply: tokio::sync::oneshot::Sender<Result<Calibration, ServoError>> },
 }
 
 /// Where to calibrate the image Jacobian.
@@ -54,6 +55,8 @@ pub struct ServoStatus {
     /// The track box: left, top, width, height, pixels.
     pub box_px: Option<[f64; 4]>,
     pub jacobian_px_per_pa: Option<[[f64; 3]; 2]>,
+    /// The body the last calibration identified.
+    pub body: Option<BodyModel>,
     pub calibrating: bool,
     /// Control-clock time the current target was set, and when it first settled.
     pub started_s: Option<f64>,
@@ -70,6 +73,7 @@ impl Default for ServoStatus {
             error_px: None,
             box_px: None,
             jacobian_px_per_pa: None,
+            body: None,
             calibrating: false,
             started_s: None,
             settled_s: None,
@@ -137,7 +141,7 @@ impl ServoShared {
     /// Ends the status of a run that a clear or an e-stop stopped (the run itself notices the
     /// lapsed claim at its next frame), or of a lost target.
     pub fn clear_status(&self) {
-        self.update(|s| *s = ServoStatus { target_id: s.target_id, jacobian_px_per_pa: s.jacobian_px_per_pa, ..ServoStatus::default() });
+        self.update(|s| *s = ServoStatus { target_id: s.target_id, jacobian_px_per_pa: s.jacobian_px_per_pa, body: s.body, ..ServoStatus::default() });
     }
 
     fn update(&self, change: impl FnOnce(&mut ServoStatus)) {
@@ -160,8 +164,8 @@ pub struct ServoContext {
     pub events: Option<tokio::sync::broadcast::Sender<String>>,
     /// Calibrate once the backbone is up, before the first target (the simulator's default).
     pub calibrate_at_start: bool,
-    /// A Jacobian known in advance (benchmarks), instead of a calibration.
-    pub jacobian: Option<ImageJacobian>,
+    /// A calibration made in advance (benchmarks), instead of one at start.
+    pub calibration: Option<Calibration>,
     /// The paper's model at the nominal backbone pressure, to schedule J with the pressures.
     pub arm: Option<softarm_hardware::model::ArmParams>,
     /// The camera's principal point, where the backend knows it.
@@ -251,15 +255,18 @@ struct Active {
 /// The servo thread's body: runs until `servo.stop`.
 pub fn run(ctx: &ServoContext) {
     let mut last_seq = 0;
-    let mut jacobian: Option<ImageJacobian> = ctx.jacobian;
+    let mut calibration: Option<Calibration> = ctx.calibration;
     let mut active: Option<Active> = None;
-    if let Some(j) = jacobian {
-        ctx.servo.update(|s| s.jacobian_px_per_pa = Some(j.rows()));
+    if let Some(c) = calibration {
+        ctx.servo.update(|s| {
+            s.jacobian_px_per_pa = Some(c.jacobian.rows());
+            s.body = c.body;
+        });
     }
     if ctx.calibrate_at_start {
         wait_for_backbone(ctx);
         if !ctx.servo.stop.load(Ordering::Acquire) {
-            jacobian = run_calibration(ctx, &mut last_seq, rest_pose(&ctx.cfg)).ok();
+            calibration = run_calibration(ctx, &mut last_seq, rest_pose(&ctx.cfg)).ok();
         }
     }
     while !ctx.servo.stop.load(Ordering::Acquire) {
@@ -267,7 +274,7 @@ pub fn run(ctx: &ServoContext) {
             // A camera that delivers nothing stops the servo: it would steer blind.
             if let (Some(run), Some((why, _))) = (&active, ctx.camera.fault()) {
                 ctx.hand_back(run.claim);
-                ctx.servo.update(|s| *s = ServoStatus { state: ServoState::Lost, target_id: s.target_id, jacobian_px_per_pa: s.jacobian_px_per_pa, ..ServoStatus::default() });
+                ctx.servo.update(|s| *s = ServoStatus { state: ServoState::Lost, target_id: s.target_id, jacobian_px_per_pa: s.jacobian_px_per_pa, body: s.body, ..ServoStatus::default() });
                 ctx.event("WARN", format!("target {}: camera fault ({why}): servo stopped, holding the pressures", run.id));
                 active = None;
             }
@@ -278,24 +285,24 @@ pub fn run(ctx: &ServoContext) {
             match request {
                 Request::Target { id, at } => {
                     let (u, v) = (at.u(), at.v());
-                    let Some(j) = jacobian else {
+                    let Some(cal) = calibration else {
                         ctx.servo.update(|s| *s = ServoStatus { state: ServoState::Lost, target_id: id, ..s.clone() });
                         ctx.event("WARN", "target refused: the image Jacobian is not calibrated".into());
                         continue;
                     };
                     let view = ctx.view();
-                    match ServoSession::start(&ctx.cfg, ctx.kind, j, &frame, at, view.spam_pa, Robot { max_spam_pa: ctx.max_spam_pa, deadband_pa: ctx.deadband_pa, model: ctx.arm, principal_px: ctx.principal_px }) {
+                    match ServoSession::start(&ctx.cfg, ctx.kind, cal, &frame, at, view.spam_pa, Robot { max_spam_pa: ctx.max_spam_pa, deadband_pa: ctx.deadband_pa, model: ctx.arm, principal_px: ctx.principal_px }) {
                         Ok(session) => {
                             let claim = ctx.control.setpoints.claim();
                             active = Some(Active { session, claim, id });
                             let t = view.time_s;
                             ctx.servo.update(|s| {
-                                *s = ServoStatus { state: ServoState::Tracking, target_id: id, target_px: Some([u, v]), started_s: Some(t), jacobian_px_per_pa: Some(j.rows()), ..ServoStatus::default() };
+                                *s = ServoStatus { state: ServoState::Tracking, target_id: id, target_px: Some([u, v]), started_s: Some(t), jacobian_px_per_pa: Some(cal.jacobian.rows()), body: cal.body, ..ServoStatus::default() };
                             });
                             ctx.event("INFO", format!("target {id}: servoing the feature at ({u:.1}, {v:.1}) px to the image centre"));
                         }
                         Err(e) => {
-                            ctx.servo.update(|s| *s = ServoStatus { state: ServoState::Lost, target_id: id, jacobian_px_per_pa: jacobian.map(|j| j.rows()), ..ServoStatus::default() });
+                            ctx.servo.update(|s| *s = ServoStatus { state: ServoState::Lost, target_id: id, jacobian_px_per_pa: Some(cal.jacobian.rows()), body: cal.body, ..ServoStatus::default() });
                             ctx.event("WARN", format!("target {id} refused: {e}"));
                         }
                     }
@@ -303,8 +310,8 @@ pub fn run(ctx: &ServoContext) {
                 Request::Calibrate { around, reply } => {
                     active = None;
                     let result = run_calibration(ctx, &mut last_seq, ctx.resolve(around));
-                    if let Ok(j) = result {
-                        jacobian = Some(j);
+                    if let Ok(c) = result {
+                        calibration = Some(c);
                     }
                     let _ = reply.send(result);
                 }
@@ -402,7 +409,7 @@ fn sleep_unless_stopped(ctx: &ServoContext, seconds: f64) {
     }
 }
 
-fn run_calibration(ctx: &ServoContext, last_seq: &mut u64, around_pa: [f64; 3]) -> Result<ImageJacobian, ServoError> {
+fn run_calibration(ctx: &ServoContext, last_seq: &mut u64, around_pa: [f64; 3]) -> Result<Calibration, ServoError> {
     if ctx.halted() {
         return Err(ServoError::Halted);
     }
@@ -417,10 +424,10 @@ fn run_calibration(ctx: &ServoContext, last_seq: &mut u64, around_pa: [f64; 3]) 
     };
     // Hand the sPAM setpoints (back where calibration started) to manual control.
     ctx.hand_back(rig.claim);
-    let rows = result.as_ref().ok().map(|j| j.rows());
-    ctx.servo.update(|s| *s = ServoStatus { target_id: s.target_id, jacobian_px_per_pa: rows, ..ServoStatus::default() });
+    let (rows, body) = result.as_ref().ok().map_or((None, None), |c| (Some(c.jacobian.rows()), c.body));
+    ctx.servo.update(|s| *s = ServoStatus { target_id: s.target_id, jacobian_px_per_pa: rows, body, ..ServoStatus::default() });
     match &result {
-        Ok(j) => ctx.event("INFO", format!("calibrated J = {:?} px/Pa", j.rows())),
+        Ok(c) => ctx.event("INFO", format!("calibrated J = {:?} px/Pa; {}", c.jacobian.rows(), describe(c.body))),
         Err(e) => ctx.event("WARN", format!("calibration failed: {e}")),
     }
     result
@@ -461,6 +468,10 @@ impl CalibrationRig for LiveRig<'_> {
         self.ctx.measured_spam()
     }
 
+    fn now_s(&mut self) -> f64 {
+        self.ctx.now_s()
+    }
+
     fn wait_s(&mut self, seconds: f64) {
         let end = Instant::now() + Duration::from_secs_f64(seconds.max(0.0));
         while Instant::now() < end {
@@ -480,6 +491,14 @@ impl CalibrationRig for LiveRig<'_> {
         let (frame, _) = self.ctx.camera.wait_frame(self.last_seq, Duration::from_secs(2)).ok_or_else(|| ServoError::Camera("none for 2 s".into()))?;
         self.last_seq = frame.seq;
         Ok((*frame).clone())
+    }
+}
+
+/// The identified body, in words for the event log.
+fn describe(body: Option<BodyModel>) -> String {
+    match body {
+        Some(b) => format!("body {:.2} Hz, damping {:.2}, delay {:.0} ms (fit rms {:.3})", b.frequency_hz, b.damping, 1e3 * b.delay_s, b.fit_rms),
+        None => "no body model identified (the predictor takes the image as current)".into(),
     }
 }
 

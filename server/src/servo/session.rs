@@ -2,6 +2,7 @@
 //! that drives it to the image centre. The lockstep harness and the live servo thread both feed
 //! it frames, so that tests exercise the same code the console runs.
 
+use super::calibrate::Calibration;
 use super::{ImageJacobian, LawStep, ServoConfig, ServoError, ServoLaw, ServoState};
 use crate::vision::tracker::{FeatureTracker, Track, TrackerKind};
 use crate::vision::ImagePoint;
@@ -45,16 +46,17 @@ pub struct Robot {
 
 impl ServoSession {
     /// Starts tracking the feature at (u, v) of `frame`, from the sPAM pressures the arm has now.
-    pub fn start(cfg: &ServoConfig, kind: TrackerKind, jacobian: ImageJacobian, frame: &Frame, at: ImagePoint, spam_pa: [f64; 3], robot: Robot) -> Result<Self, ServoError> {
+    pub fn start(cfg: &ServoConfig, kind: TrackerKind, calibration: Calibration, frame: &Frame, at: ImagePoint, spam_pa: [f64; 3], robot: Robot) -> Result<Self, ServoError> {
         let (w, h) = (f64::from(frame.width), f64::from(frame.height));
         let (u, v) = (at.u(), at.v());
         let size = box_size(frame, u, v, cfg.default_box_px);
         let tracker = FeatureTracker::start(kind, frame, u, v, size)?;
         let center = robot.principal_px.unwrap_or([0.5 * w, 0.5 * h]);
-        let mut law = ServoLaw::new(jacobian, center, spam_pa.map(|p| p.max(0.0)), robot.max_spam_pa).with_deadband(robot.deadband_pa);
+        let mut law = ServoLaw::new(calibration.jacobian, center, spam_pa.map(|p| p.max(0.0)), robot.max_spam_pa).with_deadband(robot.deadband_pa);
         if let Some(params) = robot.model.filter(|_| cfg.model_jacobian) {
             law = law.with_model(params);
         }
+        let law = law.with_body(calibration.body);
         Ok(Self { tracker, law, missed: 0, last_frame_s: None, last_track: None })
     }
 
