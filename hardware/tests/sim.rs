@@ -132,9 +132,12 @@ fn centroid(frame: &Frame, matches: impl Fn(u8, u8, u8) -> bool) -> (f64, f64, u
 
 #[test]
 fn a_target_appears_at_the_pixel_the_fisheye_model_predicts() {
-    let (sim, _clock) = new_sim();
+    let (sim, clock) = new_sim();
     let mut camera = sim.camera();
     let mut frame = Frame::default();
+    // The exposure that ends at 0 arrives after its transfer.
+    assert!(!camera.grab(&mut frame).unwrap());
+    clock.advance(0.02);
     assert!(camera.grab(&mut frame).unwrap());
     assert_eq!((frame.width, frame.height, frame.rgb.len()), (640, 480, 640 * 480 * 3));
     let lens = Fisheye::new(640, 480, 170f64.to_radians());
@@ -255,6 +258,8 @@ fn camera_freeze_and_dropout() {
     let (sim, clock) = new_sim();
     let mut camera = sim.camera();
     let mut frame = Frame::default();
+    assert!(!camera.grab(&mut frame).unwrap(), "the first frame is still in transfer");
+    clock.advance(0.02);
     assert!(camera.grab(&mut frame).unwrap());
     assert!(!camera.grab(&mut frame).unwrap(), "no new frame within the same 1/30 s tick");
     sim.lock().inject(Fault::CameraFreeze).unwrap();
@@ -268,6 +273,8 @@ fn camera_freeze_and_dropout() {
     assert_eq!((frame.seq, frame.rgb == image), (2, true), "frozen: new frame, same image");
     sim.lock().clear_faults();
     clock.advance(1.0 / 30.0);
+    assert!(!camera.grab(&mut frame).unwrap(), "exposed, and in transfer");
+    clock.advance(0.016);
     assert!(camera.grab(&mut frame).unwrap());
     assert!(frame.rgb != image, "the arm moved");
     sim.lock().inject(Fault::CameraDropout).unwrap();

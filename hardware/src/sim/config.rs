@@ -71,6 +71,25 @@ pub struct CameraConfig {
     pub fps: f64,
     /// Full field of view across the image width, rad (170 degrees for the paper's camera).
     pub fov_rad: f64,
+    /// From the end of a frame's exposure (one frame period long) to its delivery, s.
+    #[serde(default = "default_transfer_s")]
+    pub transfer_s: f64,
+    /// Blur each frame over its exposure: the scene at the exposure's start and end, averaged.
+    /// Off by default: two samples double a fast edge instead of smearing it, and a tracker
+    /// then locks onto one of the two copies (8 px off in a fast sweep).
+    #[serde(default)]
+    pub motion_blur: bool,
+    /// Sensor noise, standard deviation in grey levels (0-255) per channel.
+    #[serde(default = "default_noise_std")]
+    pub noise_std: f64,
+}
+
+fn default_transfer_s() -> f64 {
+    0.015
+}
+
+fn default_noise_std() -> f64 {
+    2.0
 }
 
 /// The room: world frame z up, robot base mounted on the wall x = 0 pointing along +x, with
@@ -194,6 +213,12 @@ impl SimConfig {
         positive("sim.camera.fps", c.fps)?;
         if !(c.fov_rad > 0.1 && c.fov_rad < std::f64::consts::TAU * 0.5 * 1.2) {
             return Err(ConfigError::new("sim.camera.fov_rad", "must lie in (0.1, 1.2 pi)"));
+        }
+        if !(c.transfer_s.is_finite() && (0.0..=1.0).contains(&c.transfer_s)) {
+            return Err(ConfigError::new("sim.camera.transfer_s", "must lie within 0..=1 s"));
+        }
+        if !(c.noise_std.is_finite() && (0.0..=64.0).contains(&c.noise_std)) {
+            return Err(ConfigError::new("sim.camera.noise_std", "must lie within 0..=64 grey levels"));
         }
         let s = &self.scene;
         let [x0, x1, y0, y1, h] = s.room_m;

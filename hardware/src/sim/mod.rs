@@ -8,6 +8,7 @@ pub mod body;
 pub mod camera;
 pub mod config;
 pub mod faults;
+pub mod pipeline;
 pub mod pneumatics;
 pub mod scene;
 
@@ -292,7 +293,8 @@ impl SimHandle {
 
     pub fn camera(&self) -> SimCamera {
         let c = self.lock().config.camera.clone();
-        SimCamera { sim: self.clone(), renderer: Renderer::new(Fisheye::new(c.width, c.height, c.fov_rad)), fps: c.fps, last_tick: None, seq: 0, last_frame_s: 0.0, objects: Vec::new() }
+        let pipeline = pipeline::Pipeline::new(&c);
+        SimCamera { sim: self.clone(), renderer: Renderer::new(Fisheye::new(c.width, c.height, c.fov_rad)), pipeline, rendered: Vec::new(), fps: c.fps, last_tick: None, seq: 0, last_frame_s: 0.0, objects: Vec::new() }
     }
 }
 
@@ -323,12 +325,15 @@ impl Gripper for SimHandle {
     }
 }
 
-/// The simulated tip camera: a new frame at each 1/fps tick of the clock, rendered from the
-/// body's pose at that moment.
+/// The simulated tip camera: an exposure ends at each 1/fps tick of the clock, rendered from
+/// the body's pose at that moment, and goes through the camera's [`pipeline::Pipeline`] (blur,
+/// noise, transfer) before `grab` delivers it.
 #[derive(Debug)]
 pub struct SimCamera {
     sim: SimHandle,
     pub renderer: Renderer,
+    pipeline: pipeline::Pipeline,
+    rendered: Vec<u8>,
     fps: f64,
     last_tick: Option<u64>,
     seq: u64,
@@ -351,33 +356,43 @@ impl Camera for SimCamera {
 
     fn grab(&mut self, frame: &mut Frame) -> Result<bool, RigError> {
         let now = self.sim.clock.now_s();
+        let (w, h) = self.size();
         // A hair of tolerance, so that advancing a clock by exactly 1/fps always makes a new tick.
         let tick = (now * self.fps + 1e-6).floor() as u64;
-        if self.last_tick == Some(tick) {
-            return Ok(false);
-        }
-        // Copy what the renderer needs and let go of the world before rendering.
-        let (scene, pose, time, frozen, dropped) = {
-            let w = self.sim.lock();
-            (w.scene.clone(), w.tip_pose(), w.time_s, w.faults.camera_frozen(), w.faults.camera_dropped())
-        };
-        if dropped {
-            if now - self.last_frame_s > CAMERA_TIMEOUT_S {
-                return Err(RigError::CameraTimeout { timeout_s: CAMERA_TIMEOUT_S });
+        if self.last_tick != Some(tick) {
+            // Copy what the renderer needs and let go of the world before rendering.
+            let (scene, pose, time, frozen, dropped) = {
+                let w = self.sim.lock();
+                (w.scene.clone(), w.tip_pose(), w.time_s, w.faults.camera_frozen(), w.faults.camera_dropped())
+            };
+            if dropped {
+                if now - self.last_frame_s > CAMERA_TIMEOUT_S {
+                    return Err(RigError::CameraTimeout { timeout_s: CAMERA_TIMEOUT_S });
+                }
+                return Ok(false);
             }
+            self.last_tick = Some(tick);
+            if frozen && frame.rgb.len() == (w * h * 3) as usize {
+                // A stuck camera sends its last image again, byte for byte.
+                self.seq += 1;
+                self.last_frame_s = now;
+                frame.seq = self.seq;
+                frame.time_s = time;
+                return Ok(true);
+            }
+            let lens = self.renderer.lens;
+            self.renderer.render(&scene, &pose, &mut self.rendered);
+            self.pipeline.expose(time, &self.rendered, objects_seen(&scene, &pose, &lens));
+        }
+        let Some(arrived) = self.pipeline.arrived(now) else {
             return Ok(false);
-        }
-        self.last_tick = Some(tick);
-        let lens = self.renderer.lens;
-        self.objects = objects_seen(&scene, &pose, &lens);
-        let (w, h) = self.size();
-        if !(frozen && frame.rgb.len() == (w * h * 3) as usize) {
-            self.renderer.render(&scene, &pose, &mut frame.rgb);
-        }
+        };
+        self.objects = arrived.objects;
         self.seq += 1;
         self.last_frame_s = now;
+        frame.rgb = arrived.rgb;
         frame.seq = self.seq;
-        frame.time_s = time;
+        frame.time_s = arrived.time_s;
         frame.width = w;
         frame.height = h;
         Ok(true)

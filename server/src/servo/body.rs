@@ -7,7 +7,9 @@
 //! image's progress along the step's final shift in that frame. The model says the image shows
 //! `x(t - delay)`, where `x'' = w^2 (u - x) - 2 zeta w x'`. The delay is everything between a
 //! pressure reading and the frame that shows its effect: exposure, transfer, and the time the
-//! frame waits for the servo.
+//! frame waits for the servo. It is measured, not fitted: each frame's arrival less its capture
+//! timestamp (a fitted delay trades off against the frequency, since a second-order body's
+//! first motion is slow too). Frequency and damping are fitted with the delay held.
 
 use serde::Serialize;
 
@@ -33,6 +35,8 @@ pub struct StepRecord {
     pub input: Vec<(f64, f64)>,
     /// (time s, the image's shift from the rest frame, px).
     pub shift_px: Vec<(f64, [f64; 2])>,
+    /// Per frame: its arrival less its capture timestamp, s.
+    pub latency_s: Vec<f64>,
 }
 
 /// A fit worse than this (rms, fraction of the step) is no model of the body.
@@ -42,7 +46,6 @@ const MIN_STEP_PX: f64 = 3.0;
 /// The search's bounds.
 const FREQUENCY_HZ: (f64, f64) = (0.2, 10.0);
 const DAMPING: (f64, f64) = (0.02, 2.0);
-const DELAY_S: (f64, f64) = (0.0, 0.3);
 /// The simulation's time step, s.
 const H: f64 = 0.001;
 
@@ -112,41 +115,40 @@ fn misfit(p: [f64; 3], steps: &[Normalised], scratch: &mut Vec<f64>) -> (f64, us
     (sum, n)
 }
 
-/// Fits the body to the recorded steps: a coarse grid over frequency, damping and delay, then a
-/// pattern search from its best point. None when fewer than two steps moved the image enough,
+/// Fits the body to the recorded steps, with the measured delay: a coarse grid over frequency
+/// and damping, then a pattern search from its best point. None when fewer than two steps moved the image enough,
 /// or when the best fit misses by more than [`MAX_FIT_RMS`].
 pub fn identify(steps: &[StepRecord]) -> Option<BodyModel> {
+    let mut latency: Vec<f64> = steps.iter().flat_map(|s| s.latency_s.iter().copied()).filter(|l| l.is_finite() && *l >= 0.0).collect();
+    latency.sort_by(f64::total_cmp);
+    let delay_s = latency.get(latency.len() / 2).copied().unwrap_or(0.0);
     let steps: Vec<Normalised> = steps.iter().filter_map(normalise).collect();
     if steps.len() < 2 {
         return None;
     }
     let mut scratch = Vec::new();
     let mut cost = |p: [f64; 3]| misfit(p, &steps, &mut scratch).0;
-    let mut best = ([1.0, 0.5, 0.0], f64::INFINITY);
-    for i in 0..16 {
-        let f = FREQUENCY_HZ.0 * (FREQUENCY_HZ.1 / FREQUENCY_HZ.0).powf(f64::from(i) / 15.0);
-        for j in 0..10 {
-            let zeta = DAMPING.0 * (DAMPING.1 / DAMPING.0).powf(f64::from(j) / 9.0);
-            for k in 0..7 {
-                let d = DELAY_S.0 + (DELAY_S.1 - DELAY_S.0) * f64::from(k) / 6.0;
-                let c = cost([f, zeta, d]);
-                if c < best.1 {
-                    best = ([f, zeta, d], c);
-                }
+    let mut best = ([1.0, 0.5, delay_s], f64::INFINITY);
+    for i in 0..24 {
+        let f = FREQUENCY_HZ.0 * (FREQUENCY_HZ.1 / FREQUENCY_HZ.0).powf(f64::from(i) / 23.0);
+        for j in 0..14 {
+            let zeta = DAMPING.0 * (DAMPING.1 / DAMPING.0).powf(f64::from(j) / 13.0);
+            let c = cost([f, zeta, delay_s]);
+            if c < best.1 {
+                best = ([f, zeta, delay_s], c);
             }
         }
     }
-    // Pattern search: relative steps in frequency and damping, absolute in delay.
-    let mut step = [0.15, 0.2, 0.02];
-    for _ in 0..60 {
+    // Pattern search in frequency and damping, by relative steps.
+    let mut step = 0.15;
+    while step > 1e-3 {
         let mut improved = false;
-        for axis in 0..3 {
+        for axis in 0..2 {
             for sign in [-1.0, 1.0] {
                 let mut p = best.0;
-                p[axis] = if axis == 2 { p[axis] + sign * step[axis] } else { p[axis] * (1.0 + sign * step[axis]) };
+                p[axis] *= 1.0 + sign * step;
                 p[0] = p[0].clamp(FREQUENCY_HZ.0, FREQUENCY_HZ.1);
                 p[1] = p[1].clamp(DAMPING.0, DAMPING.1);
-                p[2] = p[2].clamp(DELAY_S.0, DELAY_S.1);
                 let c = cost(p);
                 if c < best.1 {
                     best = (p, c);
@@ -155,10 +157,7 @@ pub fn identify(steps: &[StepRecord]) -> Option<BodyModel> {
             }
         }
         if !improved {
-            step = step.map(|s| s * 0.5);
-            if step[2] < 5e-4 {
-                break;
-            }
+            step *= 0.5;
         }
     }
     let (sum, frames) = misfit(best.0, &steps, &mut Vec::new());
@@ -197,6 +196,7 @@ mod tests {
             let seen = if tq - delay_s <= 0.0 { 0.0 } else { shown[0].1 };
             record.input.push((tq, fill(tq)));
             record.shift_px.push((tq, [direction[0] * seen + noise(), direction[1] * seen + noise()]));
+            record.latency_s.push(delay_s);
         }
         record
     }

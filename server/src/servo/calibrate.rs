@@ -113,6 +113,7 @@ fn feature_shift(rig: &mut impl CalibrationRig, rest: &Frame, base: [f64; 3], ta
             Some(s) => {
                 record.input.push((now, progress(measured)));
                 record.shift_px.push((now, s));
+                record.latency_s.push(now - last.time_s);
             }
             None => lost = true,
         }
