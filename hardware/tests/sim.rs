@@ -76,7 +76,7 @@ fn a_pressure_step_fills_at_the_flow_models_rate_and_vents_slower() {
 }
 
 #[test]
-fn at_rest_the_body_is_the_truth_models_equilibrium() {
+fn at_rest_the_body_sits_in_the_friction_band_of_the_truth_models_equilibrium() {
     let (mut sim, clock) = new_sim();
     let pressures = [12_000.0, 9_000.0, 2_000.0, 0.0];
     {
@@ -91,7 +91,13 @@ fn at_rest_the_body_is_the_truth_models_equilibrium() {
     let held = w.true_pressures();
     let eq = w.body.truth.equilibrium([held[1], held[2], held[3]], held[0], 0.0);
     let s = w.body.state;
-    assert!((s.bend[0] - eq.bend[0]).abs() < 1e-5 && (s.bend[1] - eq.bend[1]).abs() < 1e-5 && (s.length_m - eq.length_m).abs() < 1e-6, "{s:?} vs {eq:?}");
+    // At rest, but held off the frictionless equilibrium by the friction the motion left in
+    // the sPAMs (Dahl): within the friction band, not on the point.
+    assert!(s.bend_rate[0].abs() < 1e-4 && s.bend_rate[1].abs() < 1e-4 && s.length_rate.abs() < 1e-4, "at rest: {s:?}");
+    let off = (s.bend[0] - eq.bend[0]).hypot(s.bend[1] - eq.bend[1]);
+    let bend = eq.bend[0].hypot(eq.bend[1]);
+    assert!(off < 0.1 * bend && (s.length_m - eq.length_m).abs() < 1e-3, "{s:?} vs {eq:?}");
+    assert!(s.friction.iter().any(|z| z.abs() > 1e-3), "the friction the motion left: {s:?}");
     // The truth is not the paper's model echoed back: it differs by more than a few mm.
     let model = common::model().params_at(held[0]).unwrap().solve([held[1], held[2], held[3]]).unwrap();
     let tip = w.body.tip_m();
@@ -304,4 +310,38 @@ fn lockstep_runs_are_deterministic_for_a_seed() {
     };
     assert_eq!(trace(7), trace(7));
     assert_ne!(trace(7).0, trace(8).0);
+}
+
+/// Dahl friction (paper Fig. 8c): a quasi-static pressure loop on one sPAM traces a hysteresis
+/// loop in the bend, and the rest pose at one pressure depends on the way there.
+#[test]
+fn friction_remembers_the_path() {
+    use softarm_hardware::sim::body::{Body, TruthModel};
+    let model = common::model();
+    let backbone = model.nominal_backbone_pa();
+    let mut body = Body::new(TruthModel::new(&model, &common::default_sim().body));
+    let bend = |b: &Body| b.state.bend[0].hypot(b.state.bend[1]);
+    let hold = |body: &mut Body, from: f64, to: f64, seconds: f64| {
+        let steps = (seconds / 1e-3) as usize;
+        for k in 0..steps {
+            let p = from + (to - from) * (k + 1) as f64 / steps as f64;
+            body.step(1e-3, [backbone, p, 0.0, 0.0], 0.0);
+        }
+    };
+    hold(&mut body, 0.0, 0.0, 3.0);
+    // Slowly up to 8 kPa and on to 16, then slowly back: the bend at 8 kPa on each branch.
+    hold(&mut body, 0.0, 8_000.0, 10.0);
+    let up = bend(&body);
+    hold(&mut body, 8_000.0, 16_000.0, 10.0);
+    hold(&mut body, 16_000.0, 8_000.0, 10.0);
+    let down = bend(&body);
+    assert!(down > up * 1.02, "the loop opens: {up:.4} rad going up, {down:.4} rad coming down at 8 kPa");
+    // At rest there, after 3 s of holding: still apart.
+    hold(&mut body, 8_000.0, 8_000.0, 3.0);
+    let rest_from_above = bend(&body);
+    hold(&mut body, 8_000.0, 0.0, 10.0);
+    hold(&mut body, 0.0, 8_000.0, 10.0);
+    hold(&mut body, 8_000.0, 8_000.0, 3.0);
+    let rest_from_below = bend(&body);
+    assert!(rest_from_above > rest_from_below * 1.02, "rest at 8 kPa: {rest_from_above:.4} rad from above, {rest_from_below:.4} rad from below");
 }

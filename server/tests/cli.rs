@@ -215,3 +215,22 @@ fn sim_snapshot_writes_the_tip_view() {
     assert_eq!(u32::from_be_bytes(bytes[16..20].try_into().unwrap()), 640);
     assert_eq!(u32::from_be_bytes(bytes[20..24].try_into().unwrap()), 480);
 }
+
+/// `benches/compare_scipy.py`, the peer for `bench fk`: fsolve, given the analytic Jacobian,
+/// solves exactly the triples softarm solved, converges on every one, and lands on the same
+/// tips. (Its speed ratio is a benchmark's business; this checks only that the race is fair.)
+#[test]
+fn the_scipy_peer_solves_the_same_triples_and_agrees() {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let out = Command::new(format!("{root}/.venv/bin/python"))
+        .args(["benches/compare_scipy.py", "--softarm", env!("CARGO_BIN_EXE_softarm"), "--samples", "200"])
+        .current_dir(root)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    let report: Value = serde_json::from_str(&stdout[..=stdout.rfind('}').unwrap()]).unwrap();
+    assert_eq!(report["samples"], 200);
+    assert_eq!(report["fsolve_failures"], 0, "{report}");
+    assert!(report["max_tip_disagreement_m"].as_f64().unwrap() < 1e-6, "{report}");
+}

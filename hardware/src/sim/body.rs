@@ -64,13 +64,16 @@ pub struct TruthModel {
     pub spam_length_m: f64,
 }
 
-/// The body's state: bending vector, backbone length, and their rates.
+/// The body's state: bending vector, backbone length, their rates, and the friction each sPAM
+/// carries (Dahl's state, a fraction of its tension: it remembers the last direction of motion,
+/// so a rest pose depends on the path to it).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BodyState {
     pub bend: [f64; 2],
     pub length_m: f64,
     pub bend_rate: [f64; 2],
     pub length_rate: f64,
+    pub friction: [f64; 3],
 }
 
 impl TruthModel {
@@ -102,15 +105,13 @@ impl TruthModel {
         }
     }
 
-    /// The true tensions at a state, with hysteresis from the sPAMs' rates of change.
-    pub fn tensions(&self, params: &ArmParams, spam_pa: [f64; 3], bend: [f64; 2], length: f64, rates: Option<[f64; 3]>) -> [f64; 3] {
+    /// The true tensions at a state, with each sPAM's friction (a fraction of its tension).
+    pub fn tensions(&self, params: &ArmParams, spam_pa: [f64; 3], bend: [f64; 2], length: f64, friction: [f64; 3]) -> [f64; 3] {
         let lengths = params.spam_lengths(bend, length);
         std::array::from_fn(|i| {
             let eps = 1.0 - lengths[i] / self.spam_length_m;
             let base = spam_pa[i].max(0.0) * self.body.spam_stiffness_scale[i] * self.table.per_pa(eps);
-            // Friction opposes motion: more tension while being stretched, less while returning.
-            let friction = rates.map_or(0.0, |r| self.body.hysteresis * (r[i] / 0.005).tanh());
-            base * (1.0 + friction)
+            base * (1.0 + friction[i])
         })
     }
 
@@ -118,14 +119,7 @@ impl TruthModel {
     /// energy. `payload_kg` hangs at the tip; world "down" is the robot's +x (the wall mount).
     pub fn force(&self, params: &ArmParams, spam_pa: [f64; 3], payload_kg: f64, s: &BodyState) -> Vector3<f64> {
         let d = params.spam_offset_m;
-        let rates = {
-            let units: [[f64; 2]; 3] = std::array::from_fn(|i| {
-                let (sn, c) = params.spam_angles_rad[i].sin_cos();
-                [c, sn]
-            });
-            std::array::from_fn(|i| s.length_rate - d * (s.bend_rate[0] * units[i][0] + s.bend_rate[1] * units[i][1]))
-        };
-        let t = self.tensions(params, spam_pa, s.bend, s.length_m, Some(rates));
+        let t = self.tensions(params, spam_pa, s.bend, s.length_m, s.friction);
         let kappa = params.backbone_bending_stiffness_nm_per_rad;
         let mut f = Vector3::new(-kappa * s.bend[0], -kappa * s.bend[1], -params.backbone_axial_stiffness_n_per_m * (s.length_m - params.backbone_rest_length_m));
         for (i, ti) in t.iter().enumerate() {
@@ -163,9 +157,9 @@ impl TruthModel {
     /// on the force with a finite-difference Jacobian. Used to start the body at rest and in tests.
     pub fn equilibrium(&self, spam_pa: [f64; 3], backbone_pa: f64, payload_kg: f64) -> BodyState {
         let params = self.params(backbone_pa);
-        let mut s = BodyState { bend: [0.0; 2], length_m: params.backbone_rest_length_m, bend_rate: [0.0; 2], length_rate: 0.0 };
+        let mut s = BodyState { bend: [0.0; 2], length_m: params.backbone_rest_length_m, bend_rate: [0.0; 2], length_rate: 0.0, friction: [0.0; 3] };
         let f_at = |x: Vector3<f64>| {
-            let st = BodyState { bend: [x[0], x[1]], length_m: x[2], bend_rate: [0.0; 2], length_rate: 0.0 };
+            let st = BodyState { bend: [x[0], x[1]], length_m: x[2], bend_rate: [0.0; 2], length_rate: 0.0, friction: [0.0; 3] };
             self.force(&params, spam_pa, payload_kg, &st)
         };
         let mut x = Vector3::new(0.0, 0.0, s.length_m);
@@ -209,7 +203,7 @@ impl Body {
     pub fn new(truth: TruthModel) -> Self {
         let (inertia, damping) = truth.inertia_and_damping();
         let params = truth.params(0.0);
-        let state = BodyState { bend: [0.0; 2], length_m: params.backbone_rest_length_m, bend_rate: [0.0; 2], length_rate: 0.0 };
+        let state = BodyState { bend: [0.0; 2], length_m: params.backbone_rest_length_m, bend_rate: [0.0; 2], length_rate: 0.0, friction: [0.0; 3] };
         Self { truth, state, inertia, damping }
     }
 
@@ -224,6 +218,16 @@ impl Body {
         let v = v + a * dt;
         s.bend_rate = [v[0], v[1]];
         s.length_rate = v[2];
+        // Dahl friction: over each sPAM's length change dx, its friction moves toward
+        // +-hysteresis (the sign of dx: more tension while being stretched, less while
+        // returning) by |dx| / friction_length; at rest it stays where the motion left it.
+        let (h, lambda) = (self.truth.body.hysteresis, self.truth.body.friction_length_m.max(1e-6));
+        for i in 0..3 {
+            let (sn, c) = params.spam_angles_rad[i].sin_cos();
+            let dx = (v[2] - params.spam_offset_m * (v[0] * c + v[1] * sn)) * dt;
+            let z = &mut s.friction[i];
+            *z += (dx.abs() / lambda).min(1.0) * (h * dx.signum() - *z);
+        }
         s.bend[0] += v[0] * dt;
         s.bend[1] += v[1] * dt;
         // The backbone cannot fold into nothing.

@@ -55,6 +55,10 @@ pub struct BodyConfig {
     pub damping_ratio: f64,
     /// sPAM friction: tension rises this fraction while stretching and falls while returning (Fig. 8c).
     pub hysteresis: f64,
+    /// Dahl's friction length: how much sPAM length change takes the friction 63 % of the way
+    /// to its new direction's value, m.
+    #[serde(default = "default_friction_length_m")]
+    pub friction_length_m: f64,
     /// Mounting errors of the sPAMs' angles, rad.
     pub spam_angle_errors_rad: [f64; 3],
     /// Manufacturing spread of the sPAMs' stiffness, as factors.
@@ -82,6 +86,10 @@ pub struct CameraConfig {
     /// Sensor noise, standard deviation in grey levels (0-255) per channel.
     #[serde(default = "default_noise_std")]
     pub noise_std: f64,
+}
+
+fn default_friction_length_m() -> f64 {
+    0.001
 }
 
 fn default_transfer_s() -> f64 {
@@ -206,6 +214,7 @@ impl SimConfig {
             }
         }
         positive("sim.body.bending_stiffness_scale", b.bending_stiffness_scale)?;
+        positive("sim.body.friction_length_m", b.friction_length_m)?;
         let c = &self.camera;
         if !(16..=4096).contains(&c.width) || !(16..=4096).contains(&c.height) {
             return Err(ConfigError::new("sim.camera.width", "width and height must be within 16..=4096"));

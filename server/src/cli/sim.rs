@@ -4,7 +4,7 @@ use super::{parse_finite, parse_floats};
 use anyhow::{bail, Context};
 use clap::{Args, Subcommand};
 use softarm_hardware::model::RobotModel;
-use softarm_hardware::rig::{Camera, Frame, VirtualClock};
+use softarm_hardware::rig::{Camera, Clock, Frame, VirtualClock};
 use softarm_hardware::sim::camera::Fisheye;
 use softarm_hardware::sim::SimHandle;
 use std::path::{Path, PathBuf};
@@ -83,7 +83,8 @@ fn snapshot(config_files: &[PathBuf], args: &SnapshotArgs) -> anyhow::Result<()>
     if let Some(p) = args.pressures.iter().find(|p| !(0.0..=model.max_spam_pa()).contains(*p)) {
         bail!("sPAM pressures must lie within 0..={} Pa (got {p})", model.max_spam_pa());
     }
-    let sim = SimHandle::new(&model, &config.sim, VirtualClock::new());
+    let clock = VirtualClock::new();
+    let sim = SimHandle::new(&model, &config.sim, clock.clone());
     let [p1, p2, p3] = args.pressures;
     let (pose, reach) = {
         let mut world = sim.lock();
@@ -92,7 +93,13 @@ fn snapshot(config_files: &[PathBuf], args: &SnapshotArgs) -> anyhow::Result<()>
     };
     let mut camera = sim.camera();
     let mut frame = Frame::default();
-    camera.grab(&mut frame)?;
+    // The exposure at 0 arrives after the camera's transfer time.
+    while !camera.grab(&mut frame)? {
+        if clock.now_s() > 1.0 {
+            bail!("the simulated camera delivered no frame");
+        }
+        clock.advance(0.001);
+    }
     write_png(&args.out, frame.width, frame.height, &frame.rgb)?;
     let tip = pose.position_world;
     if args.json {

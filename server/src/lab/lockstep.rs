@@ -46,10 +46,11 @@ impl LockstepRobot {
         let sim = SimHandle::new(&model, &config.sim, clock.clone());
         let shared = Shared::new(queue);
         let control = ControlLoop::for_model(sim.clone(), clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), &model)?;
-        let mut camera = sim.camera();
-        let mut frame = Frame::default();
-        camera.grab(&mut frame)?;
-        Ok(Self { config: config.clone(), model, control, sim, clock, shared, camera, frame })
+        let camera = sim.camera();
+        let mut robot = Self { config: config.clone(), model, control, sim, clock, shared, camera, frame: Frame::default() };
+        // The first exposure arrives after its transfer.
+        robot.next_frame();
+        Ok(robot)
     }
 
     /// One control period; true when the camera delivered a new frame.

@@ -39,6 +39,9 @@ pub struct FkReport {
     pub min_us_per_solve: f64,
     pub mean_newton_iterations: f64,
     pub params: ArmParams,
+    /// The triples solved, and softarm's tips for them: a peer solves the same ones.
+    pub pressures_pa: Vec<[f64; 3]>,
+    pub tips_m: Vec<[f64; 3]>,
 }
 
 impl Report for FkReport {
@@ -71,6 +74,8 @@ pub fn fk(config_files: &[PathBuf], args: &FkBenchArgs) -> anyhow::Result<()> {
         min_us_per_solve: per_solve_us[0],
         mean_newton_iterations: iterations as f64 / f64::from(args.samples * args.repeats),
         params,
+        pressures_pa: ws.pressures_pa,
+        tips_m: ws.tips_m,
     };
     super::emit(&report, args.json)
 }

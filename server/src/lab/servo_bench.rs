@@ -68,14 +68,41 @@ pub struct ServoReport {
     pub budget_ms: f64,
     pub p99_fraction_of_budget: f64,
     pub loop_lateness_us_p99: f64,
+    pub settle_s: SettleTimes,
+}
+
+/// Time from a target's request to settled, s (None: lost or not within 6 s). From rest: the
+/// sPAMs back at the servo's rest pose for 3 s first; between: straight after the last target
+/// settled. The lockstep figures are the same targets from rest on the virtual clock.
+#[derive(Debug, Serialize)]
+pub struct SettleTimes {
+    pub live_from_rest: Vec<Option<f64>>,
+    pub live_between: Vec<Option<f64>>,
+    pub lockstep_from_rest: Vec<Option<f64>>,
+    pub median_live_from_rest: Option<f64>,
+    pub median_live_between: Option<f64>,
+    pub median_lockstep_from_rest: Option<f64>,
+}
+
+/// The median of the runs that settled; None if none did.
+fn median_settled(runs: &[Option<f64>]) -> Option<f64> {
+    let mut v: Vec<f64> = runs.iter().flatten().copied().collect();
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied()
 }
 
 impl Report for ServoReport {
     fn text(&self) -> String {
+        let s = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2} s"));
+        let settle = &self.settle_s;
         format!(
             "servo frame-to-setpoint latency over {} frames ({} targets): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (budget 10 ms)\n\
-             baseline, the same work back to back on one thread: p50 {:.2} ms, p99 {:.2} ms; live p99 / baseline p99 = {:.2}",
-            self.frames, self.targets, self.latency_ms.p50, self.latency_ms.p99, self.latency_ms.max, self.baseline_compute_ms.p50, self.baseline_compute_ms.p99, self.p99_ratio_to_baseline
+             baseline, the same work back to back on one thread: p50 {:.2} ms, p99 {:.2} ms; live p99 / baseline p99 = {:.2}\n\
+             settle, median: live from rest {} ({} of {} settled), live between targets {} ({} of {}), lockstep from rest {} ({} of {})",
+            self.frames, self.targets, self.latency_ms.p50, self.latency_ms.p99, self.latency_ms.max, self.baseline_compute_ms.p50, self.baseline_compute_ms.p99, self.p99_ratio_to_baseline,
+            s(settle.median_live_from_rest), settle.live_from_rest.iter().flatten().count(), settle.live_from_rest.len(),
+            s(settle.median_live_between), settle.live_between.iter().flatten().count(), settle.live_between.len(),
+            s(settle.median_lockstep_from_rest), settle.lockstep_from_rest.iter().flatten().count(), settle.lockstep_from_rest.len(),
         )
     }
 }
@@ -176,7 +203,20 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
         lock.set(lock.model.nominal_backbone_pa(), out.step.pressures_pa, Source::Servo);
     }
 
-    // Live: the real threads, switching targets whenever one settles or is lost.
+    // Each target from rest, in lockstep.
+    let names = ["red", "blue", "yellow", "orange"];
+    let rest = crate::servo::calibrate::rest_pose(&config.servo);
+    let mut lockstep_from_rest = Vec::new();
+    for name in names {
+        lock.set(lock.model.nominal_backbone_pa(), rest, Source::Manual);
+        lock.wait_s(3.0);
+        let Some([u, v]) = lock.pixel_of(name) else { continue };
+        let run = lock.servo(j, u, v, config.servo.tracker, 6.0, |_, _| {})?;
+        lockstep_from_rest.push((run.outcome == crate::servo::ServoState::Settled).then_some(run.elapsed_s));
+    }
+
+    // Live: the real threads; every other target starts from rest, the others straight after
+    // the last one settled.
     let robot = crate::robot::Robot::start(&config, crate::robot::Backend::Sim, None, Some(j))?;
     // The API's heartbeat, which feeds the loop's setpoint watchdog, is not running here.
     let beating = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
@@ -192,8 +232,13 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     std::thread::sleep(Duration::from_secs(6));
     let end = Instant::now() + Duration::from_secs_f64(args.seconds);
     let mut targets = 0;
-    let names = ["red", "blue", "yellow", "orange"];
+    let (mut live_from_rest, mut live_between) = (Vec::new(), Vec::new());
     while Instant::now() < end {
+        let from_rest = targets % 2 == 0;
+        if from_rest {
+            robot.shared.setpoints.set(crate::control::Setpoints { backbone_pa: robot.model.nominal_backbone_pa(), spam_pa: rest });
+            std::thread::sleep(Duration::from_secs(3));
+        }
         let objects = robot.simulated.as_ref().map(|s| s.object_list()).unwrap_or_default();
         let name = names[targets % names.len()];
         let Some(px) = objects.iter().find(|o| o.name == name).and_then(|o| o.pixel) else {
@@ -202,14 +247,21 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
         };
         let id = robot.servo.request_target(crate::vision::ImagePoint::inside(px[0], px[1], robot.camera.width, robot.camera.height)?)?;
         targets += 1;
-        let give_up = Instant::now() + Duration::from_secs(6);
-        while Instant::now() < give_up.min(end) {
+        let asked = Instant::now();
+        let give_up = asked + Duration::from_secs(6);
+        let mut settled = None;
+        while Instant::now() < give_up {
             let s = robot.servo.status();
-            if s.target_id == id && matches!(s.state, crate::servo::ServoState::Settled | crate::servo::ServoState::Lost) {
+            if s.target_id == id && s.state == crate::servo::ServoState::Settled {
+                settled = Some(asked.elapsed().as_secs_f64());
                 break;
             }
-            std::thread::sleep(Duration::from_millis(20));
+            if s.target_id == id && s.state == crate::servo::ServoState::Lost {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(5));
         }
+        if from_rest { live_from_rest.push(settled) } else { live_between.push(settled) }
         // Stay settled for a moment: those frames count too.
         std::thread::sleep(Duration::from_millis(500));
     }
@@ -229,6 +281,14 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
         budget_ms: 10.0,
         p99_fraction_of_budget: ms(&live, 0.99) / 10.0,
         loop_lateness_us_p99: loop_stats.lateness_us.quantile(0.99),
+        settle_s: SettleTimes {
+            median_live_from_rest: median_settled(&live_from_rest),
+            median_live_between: median_settled(&live_between),
+            median_lockstep_from_rest: median_settled(&lockstep_from_rest),
+            live_from_rest,
+            live_between,
+            lockstep_from_rest,
+        },
     };
     super::emit(&report, args.json)
 }
