@@ -196,12 +196,15 @@ fn a_silent_setpoint_source_holds_the_pressures() {
 #[test]
 fn a_stalled_recorder_costs_the_loop_no_cycles_and_drops_are_counted() {
     let mut r = rig_with_queue(100);
+    // The rig ran until its camera's first frame, draining as it went.
+    let before = r.state().cycles;
+    assert_eq!(r.shared.samples.len(), 0);
     r.set(5_000.0, [5_000.0, 0.0, 0.0]);
     // Nobody drains the queue.
     for _ in 0..1000 {
         r.cycle();
     }
-    assert_eq!(r.state().cycles, 1000);
+    assert_eq!(r.state().cycles, before + 1000);
     assert_eq!(r.shared.samples.len(), 100);
     assert_eq!(r.shared.dropped_samples.load(Ordering::Relaxed), 900);
     assert!(r.state().pressure_pa[1] > 1_000.0, "the loop kept controlling");

@@ -42,6 +42,8 @@ struct Plant {
 impl Plant {
     fn start(dir: &Path, args: &[&str]) -> Self {
         let state = dir.join("plant.json");
+        // A state file left by an earlier plant in this directory would pass for this one's.
+        let _ = std::fs::remove_file(&state);
         let child = Command::new(format!("{ROOT}/.venv/bin/python"))
             .arg(format!("{ROOT}/tests/peers/pneumatic_plant.py"))
             .args(["--state", state.to_str().unwrap()])
