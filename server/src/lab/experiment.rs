@@ -53,6 +53,9 @@ pub struct StepExperiment {
     pub final_pa: [f64; 3],
     pub servo: StepTrace,
     pub optimum: StepTrace,
+    /// The paper's law (constant J calibrated at zero pressure, fixed gain) from the same start;
+    /// it ends early if the law loses the target.
+    pub paper_law: StepTrace,
 }
 
 impl StepExperiment {
@@ -130,6 +133,31 @@ pub fn step_response(config: &Config, target: &str, offset_px: [f64; 2], window_
         optimum.command_pa.push(final_pa);
         optimum.measured_pa.push(r.spam_pa());
     }
-    Ok(StepExperiment { target: target.to_string(), offset_px, jacobian_px_per_pa: j.jacobian.rows(), final_pa, servo, optimum })
+    // The paper's law: J calibrated at zero pressure (where the paper calibrates), held.
+    let j0 = {
+        let mut r = LockstepRobot::new(config)?;
+        r.set(r.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
+        r.wait_s(7.0);
+        calibrate_at(&mut r, &config.servo, [0.0; 3])?.jacobian
+    };
+    let (mut r, _, _) = prefix(config, target, calibrate_at_pose)?;
+    let [u, v] = r.pixel_of(target).ok_or_else(|| anyhow::anyhow!("{target} left the view"))?;
+    let mut paper = r.paper_session(j0, u, v, config.servo.tracker)?;
+    paper.set_desired(desired);
+    let t0 = r.clock_now();
+    let mut paper_law = StepTrace::default();
+    while r.clock_now() - t0 < window_s {
+        r.next_frame();
+        let out = paper.on_frame(&cfg, &r.frame, r.spam_pa())?;
+        if out.step.state == ServoState::Lost {
+            break;
+        }
+        r.set(backbone, out.step.pressures_pa, Source::Servo);
+        paper_law.time_s.push(r.clock_now() - t0);
+        paper_law.error_px.push(out.track.map_or([f64::NAN; 2], |t| [t.center[0] - desired[0], t.center[1] - desired[1]]));
+        paper_law.command_pa.push(out.step.pressures_pa);
+        paper_law.measured_pa.push(r.spam_pa());
+    }
+    Ok(StepExperiment { target: target.to_string(), offset_px, jacobian_px_per_pa: j.jacobian.rows(), final_pa, servo, optimum, paper_law })
 }
 

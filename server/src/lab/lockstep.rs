@@ -109,6 +109,13 @@ impl LockstepRobot {
         Ok(ServoSession::start(&self.config.servo, kind, calibration.into(), &self.frame, at, self.spam_pa(), robot)?)
     }
 
+    /// The paper's law ([`crate::servo::law::ServoLaw::paper`]) on the feature at (u, v).
+    pub fn paper_session(&self, jacobian: crate::servo::ImageJacobian, u: f64, v: f64, kind: TrackerKind) -> anyhow::Result<ServoSession> {
+        let robot = Robot { max_spam_pa: self.model.max_spam_pa(), deadband_pa: self.config.control.deadband_pa, model: None, principal_px: None };
+        let at = ImagePoint::inside(u, v, self.frame.width, self.frame.height)?;
+        Ok(ServoSession::paper_law(&self.config.servo, kind, jacobian, &self.frame, at, self.spam_pa(), robot)?)
+    }
+
     /// Runs `session` frame by frame until settled, lost or `timeout_s`; `on_step` sees each
     /// frame's outcome. The backbone setpoint is left as it is.
     pub fn run_session(&mut self, session: &mut ServoSession, timeout_s: f64, mut on_step: impl FnMut(&Self, &FrameOutcome)) -> anyhow::Result<ServoRun> {

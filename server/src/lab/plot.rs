@@ -235,7 +235,8 @@ pub fn fig11(exp: &crate::lab::experiment::StepExperiment, dir: &Path) -> anyhow
             y_label: "|error| (px)".into(),
             series: vec![
                 Series { label: "visual servo".into(), points: norm(&exp.servo), color: PALETTE[0], dashed: false },
-                Series { label: "final pressures at once (optimum)".into(), points: norm(&exp.optimum), color: PALETTE[1], dashed: true },
+                Series { label: "final pressures at once (PI step)".into(), points: norm(&exp.optimum), color: PALETTE[1], dashed: true },
+                Series { label: "the paper's law (constant J, fixed gain)".into(), points: norm(&exp.paper_law), color: PALETTE[2], dashed: false },
                 Series { label: "5 % of the step".into(), points: vec![(0.0, 0.05 * step), (*exp.servo.time_s.last().unwrap_or(&1.0), 0.05 * step)], color: RGBColor(120, 120, 120), dashed: true },
             ],
         },

@@ -85,7 +85,7 @@ fn fig11(config: &crate::config::Config, target: &str, calibrate_at_pose: bool, 
                 std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n").with_context(|| format!("cannot write {}", path.display()))?;
                 files.extend(f);
                 files.push(path);
-                rows.push(json!({"target": t.name, "servo": summary["servo"], "optimum": summary["optimum"], "settling_ratio": summary["settling_ratio"], "rise_ratio": summary["rise_ratio"]}));
+                rows.push(json!({"target": t.name, "servo": summary["servo"], "optimum": summary["optimum"], "paper_law": summary["paper_law"], "settling_ratio": summary["settling_ratio"], "rise_ratio": summary["rise_ratio"]}));
             }
             Err(e) => rows.push(json!({"target": t.name, "error": format!("{e:#}")})),
         }
@@ -93,19 +93,28 @@ fn fig11(config: &crate::config::Config, target: &str, calibrate_at_pose: bool, 
     Ok((json!({"figure": "fig11", "targets": rows}), files))
 }
 
+/// How long each Fig. 11 run is observed after the step, s.
+const FIG11_WINDOW_S: f64 = 4.0;
+
 fn fig11_on(config: &crate::config::Config, target: &str, calibrate_at_pose: bool, dir: &Path) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
     if config.sim.scene.targets.iter().all(|t| t.name != target) {
         bail!("--target {target:?} is not a target of the scene");
     }
     let offset = [40.0, 30.0];
-    let exp = step_response(config, target, offset, 4.0, calibrate_at_pose)?;
+    let exp = step_response(config, target, offset, FIG11_WINDOW_S, calibrate_at_pose)?;
     let step = exp.step_px();
-    let figures = |t: &crate::lab::experiment::StepTrace| json!({"rise_time_s": t.rise_s(step, 0.1), "settling_time_s": t.settle_s(step, 0.05)});
-    let (servo, optimum) = (figures(&exp.servo), figures(&exp.optimum));
-    let ratio = |key: &str| match (servo[key].as_f64(), optimum[key].as_f64()) {
+    // The contract's keys. A run that ends early (the paper's law losing the target) has not
+    // settled, whatever its last frames say.
+    let figures = |t: &crate::lab::experiment::StepTrace| {
+        let whole = t.time_s.last().is_some_and(|&last| last >= FIG11_WINDOW_S - 0.1);
+        json!({"rise_s": t.rise_s(step, 0.1), "settle_s": if whole { t.settle_s(step, 0.05) } else { None }})
+    };
+    let (servo, optimum, paper_law) = (figures(&exp.servo), figures(&exp.optimum), figures(&exp.paper_law));
+    let ratio_to = |other: &serde_json::Value, key: &str| match (servo[key].as_f64(), other[key].as_f64()) {
         (Some(a), Some(b)) if b > 0.0 => json!(a / b),
         _ => serde_json::Value::Null,
     };
+    let ratio = |key: &str| ratio_to(&optimum, key);
     let summary = json!({
         "figure": "fig11",
         "target": exp.target,
@@ -115,14 +124,17 @@ fn fig11_on(config: &crate::config::Config, target: &str, calibrate_at_pose: boo
         "criterion": "rise: error below 10 % of the step; settling: below 5 % and staying there (the paper's)",
         "servo": servo,
         "optimum": optimum,
-        "settling_ratio": ratio("settling_time_s"),
-        "rise_ratio": ratio("rise_time_s"),
+        "paper_law": paper_law,
+        "settling_ratio": ratio("settle_s"),
+        "rise_ratio": ratio("rise_s"),
+        "settling_ratio_to_paper_law": ratio_to(&paper_law, "settle_s"),
+        "optimum_is": "the servo's final pressures commanded at once (one PI setpoint step), not yet the time-optimal input",
         "final_pressures_pa": exp.final_pa,
         "jacobian_px_per_pa": exp.jacobian_px_per_pa,
     });
     let files = plot::fig11(&exp, dir)?;
     let trace = dir.join("fig11_traces.json");
-    std::fs::write(&trace, serde_json::to_string(&json!({"servo": exp.servo, "optimum": exp.optimum}))?).with_context(|| format!("cannot write {}", trace.display()))?;
+    std::fs::write(&trace, serde_json::to_string(&json!({"servo": exp.servo, "optimum": exp.optimum, "paper_law": exp.paper_law}))?).with_context(|| format!("cannot write {}", trace.display()))?;
     Ok((summary, files.into_iter().chain(std::iter::once(trace)).collect()))
 }
 

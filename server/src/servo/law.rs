@@ -79,6 +79,8 @@ pub struct ServoLaw {
     gain_scale: f64,
     /// The error when the servo started or last crossed over.
     last_error: Option<Vector2<f64>>,
+    /// The paper's law and nothing more (see [`Self::paper`]).
+    paper: bool,
 }
 
 impl ServoLaw {
@@ -105,7 +107,15 @@ impl ServoLaw {
             deadband_pa: 0.0,
             gain_scale: 1.0,
             last_error: None,
+            paper: false,
         }
+    }
+
+    /// The paper's law, for a baseline: delta p = -lambda J+ e with the calibrated J held
+    /// constant and a fixed gain (`gain_at_infinity`); no schedule, no predictor, no Broyden,
+    /// no motion gate, no overshoot back-off, and the smallest pressure kept at zero.
+    pub fn paper(jacobian: ImageJacobian, desired_px: [f64; 2], pressures_pa: [f64; 3], max_pa: f64) -> Self {
+        Self { paper: true, ..Self::new(jacobian, desired_px, pressures_pa, max_pa) }
     }
 
     /// A new move to `desired_px` from where the arm is: the settling band, the settled count
@@ -227,7 +237,14 @@ impl ServoLaw {
         self.settled_frames = if settled_now { self.settled_frames + 1 } else { 0 };
         let state = if self.settled_frames >= cfg.settle_frames { ServoState::Settled } else { ServoState::Tracking };
 
-        if let Some(pinv) = pseudo_inverse(&j) {
+        if self.paper {
+            if let Some(pinv) = pseudo_inverse(&self.calibrated.px_per_pa) {
+                let mut p = self.pressures - cfg.gain_at_infinity * pinv * e;
+                let lowest = p.min();
+                p.add_scalar_mut(-lowest);
+                self.pressures = p.map(|v| v.clamp(0.0, self.max_pa));
+            }
+        } else if let Some(pinv) = pseudo_inverse(&j) {
             // Predict the error the commanded pressures will give once the valves have
             // delivered them (a Smith predictor): the valves are the slowest part of the loop,
             // and an integrator blind to them winds past the target and cycles.

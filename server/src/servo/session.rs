@@ -60,6 +60,16 @@ impl ServoSession {
         Ok(Self { tracker, law, missed: 0, last_frame_s: None, last_track: None })
     }
 
+    /// The same start with the paper's law ([`ServoLaw::paper`]), for a baseline.
+    pub fn paper_law(cfg: &ServoConfig, kind: TrackerKind, jacobian: ImageJacobian, frame: &Frame, at: ImagePoint, spam_pa: [f64; 3], robot: Robot) -> Result<Self, ServoError> {
+        let (w, h) = (f64::from(frame.width), f64::from(frame.height));
+        let size = box_size(frame, at.u(), at.v(), cfg.default_box_px);
+        let tracker = FeatureTracker::start(kind, frame, at.u(), at.v(), size)?;
+        let center = robot.principal_px.unwrap_or([0.5 * w, 0.5 * h]);
+        let law = ServoLaw::paper(jacobian, center, spam_pa.map(|p| p.max(0.0)), robot.max_spam_pa);
+        Ok(Self { tracker, law, missed: 0, last_frame_s: None, last_track: None })
+    }
+
     /// Moves the image point the feature is servoed to (the centre by default): a new move,
     /// as a new target would be.
     pub fn set_desired(&mut self, px: [f64; 2]) {
