@@ -56,6 +56,8 @@ pub struct StepExperiment {
     /// The paper's law (constant J calibrated at zero pressure, fixed gain) from the same start;
     /// it ends early if the law loses the target.
     pub paper_law: StepTrace,
+    /// The fixed gain that did best for the paper's law.
+    pub paper_law_gain: f64,
 }
 
 impl StepExperiment {
@@ -140,12 +142,40 @@ pub fn step_response(config: &Config, target: &str, offset_px: [f64; 2], window_
         r.wait_s(7.0);
         calibrate_at(&mut r, &config.servo, [0.0; 3])?.jacobian
     };
+    // Its fixed gain is the best of a few (the paper's own was tuned for its rig, not this
+    // one): the earliest to settle, else the one that ends nearest the desired point.
+    let mut paper_law: Option<(f64, StepTrace)> = None;
+    for gain in PAPER_GAINS {
+        let trace = paper_run(config, target, calibrate_at_pose, j0, gain, desired, window_s)?;
+        let score = |t: &StepTrace| {
+            let step = offset_px[0].hypot(offset_px[1]);
+            let whole = t.time_s.last().is_some_and(|&last| last >= window_s - 0.1);
+            let settle = if whole { t.settle_s(step, 0.05) } else { None };
+            let last = t.error_px.last().map_or(f64::INFINITY, |e| e[0].hypot(e[1]));
+            (settle.unwrap_or(f64::INFINITY), if whole && last.is_finite() { last } else { f64::INFINITY })
+        };
+        if paper_law.as_ref().is_none_or(|(_, best)| score(&trace) < score(best)) {
+            paper_law = Some((gain, trace));
+        }
+    }
+    let (paper_law_gain, paper_law) = paper_law.unwrap_or_default();
+    Ok(StepExperiment { target: target.to_string(), offset_px, jacobian_px_per_pa: j.jacobian.rows(), final_pa, servo, optimum, paper_law, paper_law_gain })
+}
+
+/// The fixed gains the paper's law is tried with.
+const PAPER_GAINS: [f64; 3] = [0.05, 0.1, 0.2];
+
+/// The paper's law with fixed gain `gain` from the same start as the servo's run.
+fn paper_run(config: &Config, target: &str, calibrate_at_pose: bool, j0: crate::servo::ImageJacobian, gain: f64, desired: [f64; 2], window_s: f64) -> anyhow::Result<StepTrace> {
+    let mut cfg = config.servo.clone();
+    cfg.gain_at_infinity = gain;
     let (mut r, _, _) = prefix(config, target, calibrate_at_pose)?;
+    let backbone = r.shared.setpoints.load().0.backbone_pa;
     let [u, v] = r.pixel_of(target).ok_or_else(|| anyhow::anyhow!("{target} left the view"))?;
-    let mut paper = r.paper_session(j0, u, v, config.servo.tracker)?;
+    let mut paper = r.paper_session(j0, u, v, cfg.tracker)?;
     paper.set_desired(desired);
     let t0 = r.clock_now();
-    let mut paper_law = StepTrace::default();
+    let mut trace = StepTrace::default();
     while r.clock_now() - t0 < window_s {
         r.next_frame();
         let out = paper.on_frame(&cfg, &r.frame, r.spam_pa())?;
@@ -153,11 +183,11 @@ pub fn step_response(config: &Config, target: &str, offset_px: [f64; 2], window_
             break;
         }
         r.set(backbone, out.step.pressures_pa, Source::Servo);
-        paper_law.time_s.push(r.clock_now() - t0);
-        paper_law.error_px.push(out.track.map_or([f64::NAN; 2], |t| [t.center[0] - desired[0], t.center[1] - desired[1]]));
-        paper_law.command_pa.push(out.step.pressures_pa);
-        paper_law.measured_pa.push(r.spam_pa());
+        trace.time_s.push(r.clock_now() - t0);
+        trace.error_px.push(out.track.map_or([f64::NAN; 2], |t| [t.center[0] - desired[0], t.center[1] - desired[1]]));
+        trace.command_pa.push(out.step.pressures_pa);
+        trace.measured_pa.push(r.spam_pa());
     }
-    Ok(StepExperiment { target: target.to_string(), offset_px, jacobian_px_per_pa: j.jacobian.rows(), final_pa, servo, optimum, paper_law })
+    Ok(trace)
 }
 

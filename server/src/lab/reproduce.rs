@@ -125,6 +125,7 @@ fn fig11_on(config: &crate::config::Config, target: &str, calibrate_at_pose: boo
         "servo": servo,
         "optimum": optimum,
         "paper_law": paper_law,
+        "paper_law_gain": exp.paper_law_gain,
         "settling_ratio": ratio("settle_s"),
         "rise_ratio": ratio("rise_s"),
         "settling_ratio_to_paper_law": ratio_to(&paper_law, "settle_s"),
