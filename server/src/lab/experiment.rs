@@ -102,20 +102,11 @@ pub fn step_response(config: &Config, target: &str, offset_px: [f64; 2], window_
     let (mut r, j, mut session) = prefix(config, target, calibrate_at_pose)?;
     session.set_desired(desired);
     let backbone = r.shared.setpoints.load().0.backbone_pa;
-    let t0 = r.clock_now();
-    let mut servo = StepTrace::default();
-    while r.clock_now() - t0 < window_s {
-        r.next_frame();
-        let out = session.on_frame(&cfg, &r.frame, r.spam_pa())?;
-        if out.step.state == ServoState::Lost {
-            anyhow::bail!("the servo lost {target} during the step");
-        }
-        r.set(backbone, out.step.pressures_pa, Source::Servo);
-        servo.time_s.push(r.clock_now() - t0);
-        servo.error_px.push(out.track.map_or([f64::NAN; 2], |t| [t.center[0] - desired[0], t.center[1] - desired[1]]));
-        servo.command_pa.push(out.step.pressures_pa);
-        servo.measured_pa.push(r.spam_pa());
+    let servo = run_step(&mut r, &mut session, &cfg, backbone, desired, window_s)?;
+    if servo.lost {
+        anyhow::bail!("the servo lost {target} during the step");
     }
+    let servo = servo.trace;
     // The final pressures: the servo's command, averaged over the last 1.5 s (sensor noise
     // and friction make single frames scatter).
     let tail: Vec<&[f64; 3]> = servo.command_pa.iter().rev().take(45).collect();
@@ -174,13 +165,26 @@ fn paper_run(config: &Config, target: &str, calibrate_at_pose: bool, j0: crate::
     let [u, v] = r.pixel_of(target).ok_or_else(|| anyhow::anyhow!("{target} left the view"))?;
     let mut paper = r.paper_session(j0, u, v, cfg.tracker)?;
     paper.set_desired(desired);
+    Ok(run_step(&mut r, &mut paper, &cfg, backbone, desired, window_s)?.trace)
+}
+
+/// A session's run after the step.
+struct StepRun {
+    trace: StepTrace,
+    /// It ended early: the session lost the target.
+    lost: bool,
+}
+
+/// Runs `session` frame by frame for `window_s`, applying its pressures, and logs each frame;
+/// stops early if it loses the target.
+fn run_step(r: &mut LockstepRobot, session: &mut ServoSession, cfg: &crate::servo::ServoConfig, backbone: f64, desired: [f64; 2], window_s: f64) -> anyhow::Result<StepRun> {
     let t0 = r.clock_now();
     let mut trace = StepTrace::default();
     while r.clock_now() - t0 < window_s {
         r.next_frame();
-        let out = paper.on_frame(&cfg, &r.frame, r.spam_pa())?;
+        let out = session.on_frame(cfg, &r.frame, r.spam_pa())?;
         if out.step.state == ServoState::Lost {
-            break;
+            return Ok(StepRun { trace, lost: true });
         }
         r.set(backbone, out.step.pressures_pa, Source::Servo);
         trace.time_s.push(r.clock_now() - t0);
@@ -188,6 +192,6 @@ fn paper_run(config: &Config, target: &str, calibrate_at_pose: bool, j0: crate::
         trace.command_pa.push(out.step.pressures_pa);
         trace.measured_pa.push(r.spam_pa());
     }
-    Ok(trace)
+    Ok(StepRun { trace, lost: false })
 }
 
