@@ -100,9 +100,48 @@ fn at_rest_the_body_sits_in_the_friction_band_of_the_truth_models_equilibrium() 
     assert!(s.friction.iter().any(|z| z.abs() > 1e-3), "the friction the motion left: {s:?}");
     // The truth is not the paper's model echoed back: it differs by more than a few mm.
     let model = common::model().params_at(held[0]).unwrap().solve([held[1], held[2], held[3]]).unwrap();
-    let tip = w.body.tip_m();
+    let tip = w.true_tip_m();
     let gap = ((tip[0] - model.tip_m[0]).powi(2) + (tip[1] - model.tip_m[1]).powi(2) + (tip[2] - model.tip_m[2]).powi(2)).sqrt();
     assert!(gap > 0.005 && gap < 0.15, "truth vs model tip gap {gap} m");
+}
+
+/// A cantilever under a small tip load: the truth's tip deflection is the Euler-Bernoulli
+/// beam's, P L^3 / (3 EI), which one constant-curvature arc (the paper's shape) cannot reach
+/// (it gives P L^3 / (4 EI)). Under its own weight the arm sags, and the sagging shape is no
+/// single arc: the arc with the tip's own direction misses the tip.
+#[test]
+fn gravity_sags_the_arm_out_of_constant_curvature() {
+    use softarm_hardware::model::kinematics::tip_from_arc;
+    use softarm_hardware::sim::body::{TruthModel, G};
+    let model = common::model();
+    let mut cfg = common::default_sim().body;
+    let backbone = model.nominal_backbone_pa();
+    // A weightless arm with a light tip: small deflections, where beam theory holds.
+    cfg.arm_mass_kg = 0.0;
+    cfg.tip_mass_kg = 0.002;
+    let truth = TruthModel::new(&model, &cfg);
+    let params = truth.params(backbone);
+    let rest = truth.equilibrium([0.0; 3], backbone, 0.0);
+    let tip = truth.shape(&params, &rest, 0.0).tip_m;
+    let l = rest.length_m;
+    let ei = params.backbone_bending_stiffness_nm_per_rad * l;
+    let beam = cfg.tip_mass_kg * G * l.powi(3) / (3.0 * ei);
+    let arc_only = softarm_hardware::model::kinematics::tip_from_arc(rest.bend, l)[0];
+    assert!((tip[0] / beam - 1.0).abs() < 0.05, "tip drop {} m vs beam theory {beam} m", tip[0]);
+    assert!(arc_only < 0.85 * beam, "one arc alone {arc_only} m vs {beam} m");
+    // The default arm under its own weight, straight sPAMs: down, and off any single arc.
+    let cfg = common::default_sim().body;
+    let truth = TruthModel::new(&model, &cfg);
+    let params = truth.params(backbone);
+    let rest = truth.equilibrium([0.0; 3], backbone, 0.0);
+    let shape = truth.shape(&params, &rest, 0.0);
+    assert!(shape.tip_m[0] > 0.01, "sags down: {:?}", shape.tip_m);
+    let axis = shape.robot_from_tip.column(2);
+    let theta = axis[2].clamp(-1.0, 1.0).acos();
+    let dir = axis[0].hypot(axis[1]).max(1e-12);
+    let arc = tip_from_arc([theta * axis[0] / dir, theta * axis[1] / dir], l);
+    let miss = (Vector3::from(arc) - shape.tip_m).norm();
+    assert!(miss > 0.002, "the arc with the tip's direction misses the tip by {miss} m");
 }
 
 #[test]
@@ -158,28 +197,44 @@ fn a_target_appears_at_the_pixel_the_fisheye_model_predicts() {
         assert!(n > 30, "{name}: {n} pixels");
         assert!((u - predicted[0]).abs() < 1.0 && (v - predicted[1]).abs() < 1.0, "{name}: seen ({u:.2}, {v:.2}), predicted {predicted:?}");
     }
-    // Straight ahead is the back wall at the base's height: the image centre.
-    let centre = lens.project_world(&sim.lock().tip_pose(), Vector3::new(2.0, 0.0, 1.0)).unwrap();
+    // Straight ahead along the tip's axis (the limp arm sags): the image centre.
+    let pose = sim.lock().tip_pose();
+    let centre = lens.project_world(&pose, pose.position_world + 2.0 * pose.axis_world()).unwrap();
     assert!((centre[0] - 320.0).abs() < 1e-9 && (centre[1] - 240.0).abs() < 1e-9);
 }
 
+/// Puts the arm at rest in a pose and the box's lid `gap` m under the vacuum cup. Returns the
+/// angle (deg) between the cup's axis and straight down.
+fn box_under_cup(sim: &SimHandle, pressures: [f64; 4], gap: f64) -> f64 {
+    let mut w = sim.lock();
+    w.set_static(pressures);
+    let pose = w.tip_pose();
+    let cup = pose.cup_world(w.scene.config.gripper_reach_m);
+    let b = &mut w.scene.boxes[0];
+    b.position = cup - Vector3::new(0.0, 0.0, b.size[2] + gap);
+    // Hold it up there (it would fall to the table below otherwise): a table of its own.
+    let mut stand = w.scene.tables[0];
+    let p = w.scene.boxes[0].position;
+    (stand.min, stand.max) = (Vector3::new(p[0] - 0.05, p[1] - 0.05, 0.0), Vector3::new(p[0] + 0.05, p[1] + 0.05, p[2]));
+    w.scene.tables = vec![stand];
+    (-pose.axis_world()[2]).acos().to_degrees()
+}
+
+/// Straight down at the lid (within 1 degree).
+const SQUARE: [f64; 4] = [5_000.0, 25_000.0, 1_500.0, 1_500.0];
+
 #[test]
-fn the_gripper_picks_up_and_releases_a_box() {
+fn the_cup_seals_when_square_and_close_and_the_vacuum_takes_time() {
     let (mut sim, clock) = new_sim();
-    let support;
-    {
-        let mut w = sim.lock();
-        w.set_static([10_000.0, 20_000.0, 0.0, 0.0]);
-        // Put the box right under the vacuum cup.
-        let cup = w.tip_pose().cup_world(w.scene.config.gripper_reach_m);
-        let b = &mut w.scene.boxes[0];
-        b.position = cup - Vector3::new(0.0, 0.0, b.size[2] + 0.005);
-        support = b.position[2];
-    }
+    let angle = box_under_cup(&sim, SQUARE, 0.002);
+    assert!(angle < 2.0, "{angle} deg");
+    let support = sim.lock().scene.boxes[0].position[2];
     sim.set_vacuum(true).unwrap();
-    run(&mut sim, &clock, 0.01, [ValveCommand::HOLD; 4]);
+    run(&mut sim, &clock, 0.1, [ValveCommand::HOLD; 4]);
+    assert_eq!(sim.holding(), Some(false), "the vacuum needs time to build");
+    run(&mut sim, &clock, 0.4, [ValveCommand::HOLD; 4]);
     assert_eq!(sim.holding(), Some(true));
-    assert!(sim.lock().events.iter().any(|e| e.message.contains("picked up box")));
+    assert!(sim.lock().events.iter().any(|e| e.message.contains("sealed on box")));
     // Raise the tip by venting sPAM 1: the box follows.
     run(&mut sim, &clock, 1.5, only(Chamber::Spam1, ValveCommand::VENT));
     let carried = sim.lock().scene.boxes[0].position;
@@ -193,19 +248,62 @@ fn the_gripper_picks_up_and_releases_a_box() {
 }
 
 #[test]
+fn the_cup_does_not_seal_askew_or_from_afar() {
+    // 34 degrees off the lid's normal, touching it.
+    let (mut sim, clock) = new_sim();
+    let angle = box_under_cup(&sim, [10_000.0, 15_000.0, 1_500.0, 1_500.0], 0.001);
+    assert!(angle > 25.0, "{angle} deg");
+    sim.set_vacuum(true).unwrap();
+    run(&mut sim, &clock, 1.0, [ValveCommand::HOLD; 4]);
+    assert_eq!(sim.holding(), Some(false), "askew at {angle:.0} deg");
+    // Square, but a centimetre short of the lid.
+    let (mut sim, clock) = new_sim();
+    box_under_cup(&sim, SQUARE, 0.01);
+    sim.set_vacuum(true).unwrap();
+    run(&mut sim, &clock, 1.0, [ValveCommand::HOLD; 4]);
+    assert_eq!(sim.holding(), Some(false), "1 cm short");
+}
+
+#[test]
+fn a_carried_box_and_the_cup_stop_at_solids() {
+    // Pick the box up square, then raise its stand 1 cm into it: the stand pushes the box and
+    // the arm up, to within the penalty contact's few mm.
+    let (mut sim, clock) = new_sim();
+    box_under_cup(&sim, SQUARE, 0.002);
+    sim.set_vacuum(true).unwrap();
+    run(&mut sim, &clock, 0.5, [ValveCommand::HOLD; 4]);
+    assert_eq!(sim.holding(), Some(true));
+    let top = {
+        let mut w = sim.lock();
+        let top = w.scene.boxes[0].position[2] + 0.01;
+        w.scene.tables[0].max[2] = top;
+        top
+    };
+    run(&mut sim, &clock, 1.0, [ValveCommand::HOLD; 4]);
+    let w = sim.lock();
+    let b = &w.scene.boxes[0];
+    assert!(b.carried_offset.is_some());
+    assert!(b.position[2] > top - 0.004, "the box is {:.1} mm into its stand", 1e3 * (top - b.position[2]));
+    drop(w);
+    // An empty cup 1 cm into a lid is pushed out onto it.
+    let (mut sim, clock) = new_sim();
+    box_under_cup(&sim, SQUARE, -0.01);
+    let lid = sim.lock().scene.boxes[0].top_center()[2];
+    run(&mut sim, &clock, 1.0, [ValveCommand::HOLD; 4]);
+    let w = sim.lock();
+    let cup = w.tip_pose().cup_world(w.scene.config.gripper_reach_m);
+    assert!(cup[2] > lid - 0.004, "the cup is {:.1} mm into the lid", 1e3 * (lid - cup[2]));
+}
+
+#[test]
 fn a_soft_backbone_buckles_and_drops_its_load() {
     let (mut sim, clock) = new_sim();
-    {
-        let mut w = sim.lock();
-        w.set_static([2_000.0, 15_000.0, 0.0, 0.0]);
-        let cup = w.tip_pose().cup_world(w.scene.config.gripper_reach_m);
-        let b = &mut w.scene.boxes[0];
-        b.position = cup - Vector3::new(0.0, 0.0, b.size[2]);
-        // 0.49 N against pi P R^3 / L = 0.21 N at 2 kPa.
-        assert!(w.buckling_load_n() < 0.05 * 9.81);
-    }
+    box_under_cup(&sim, SQUARE, 0.002);
     sim.set_vacuum(true).unwrap();
-    run(&mut sim, &clock, 0.05, [ValveCommand::HOLD; 4]);
+    run(&mut sim, &clock, 0.5, [ValveCommand::HOLD; 4]);
+    assert_eq!(sim.holding(), Some(true));
+    // Vent the backbone: below pi P R^3 / L = 0.49 N (about 4.5 kPa) it buckles.
+    run(&mut sim, &clock, 2.0, only(Chamber::Backbone, ValveCommand::VENT));
     assert_eq!(sim.holding(), Some(false));
     assert!(sim.lock().events.iter().any(|e| e.message.contains("buckled")));
 }
@@ -325,7 +423,7 @@ fn friction_remembers_the_path() {
         let steps = (seconds / 1e-3) as usize;
         for k in 0..steps {
             let p = from + (to - from) * (k + 1) as f64 / steps as f64;
-            body.step(1e-3, [backbone, p, 0.0, 0.0], 0.0);
+            body.step(1e-3, [backbone, p, 0.0, 0.0], 0.0, Vector3::zeros());
         }
     };
     hold(&mut body, 0.0, 0.0, 3.0);
@@ -345,3 +443,4 @@ fn friction_remembers_the_path() {
     let rest_from_below = bend(&body);
     assert!(rest_from_above > rest_from_below * 1.02, "rest at 8 kPa: {rest_from_above:.4} rad from above, {rest_from_below:.4} rad from below");
 }
+

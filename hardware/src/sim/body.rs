@@ -3,10 +3,11 @@
 //!
 //! Truth: sPAM tension from the full PPAM curve (not its linear fit), slack sPAMs, backbone
 //! stiffness and rest length that depend on backbone pressure, gravity of a carried payload,
-//! sPAM mounting and stiffness errors, and friction hysteresis (paper Fig. 8c).
+//! sPAM mounting and stiffness errors, friction hysteresis (paper Fig. 8c), and the arm's own
+//! weight, which makes the true shape sag out of constant curvature ([`TruthModel::shape`]).
 
 use super::config::BodyConfig;
-use crate::model::kinematics::tip_from_arc;
+use crate::model::kinematics::{robot_from_tip, tip_from_arc};
 use crate::model::{ArmParams, RobotModel};
 use nalgebra::{Matrix3, Vector3};
 
@@ -128,16 +129,79 @@ impl TruthModel {
             f[1] += d * ti * sn;
             f[2] -= ti;
         }
-        if payload_kg > 0.0 {
-            // Potential m g h with h = -tip_x: force = m g grad(tip_x).
-            let h = 1e-6;
-            let tip_x = |b: [f64; 2], l: f64| tip_from_arc(b, l)[0];
-            let (b, l) = (s.bend, s.length_m);
-            f[0] += payload_kg * G * (tip_x([b[0] + h, b[1]], l) - tip_x([b[0] - h, b[1]], l)) / (2.0 * h);
-            f[1] += payload_kg * G * (tip_x([b[0], b[1] + h], l) - tip_x([b[0], b[1] - h], l)) / (2.0 * h);
-            f[2] += payload_kg * G * (tip_x(b, l + h) - tip_x(b, l - h)) / (2.0 * h);
-        }
+        // Potential -g (sum of m x) over the weights (world down is robot +x): force = g grad.
+        let h = 1e-6;
+        let sag = |b: [f64; 2], l: f64| self.weight_moment_x(b, l, payload_kg);
+        let (b, l) = (s.bend, s.length_m);
+        f[0] += G * (sag([b[0] + h, b[1]], l) - sag([b[0] - h, b[1]], l)) / (2.0 * h);
+        f[1] += G * (sag([b[0], b[1] + h], l) - sag([b[0], b[1] - h], l)) / (2.0 * h);
+        f[2] += G * (sag(b, l + h) - sag(b, l - h)) / (2.0 * h);
         f
+    }
+
+    /// Sum of mass times robot-x (down) over the arm's weights on the constant-curvature arc
+    /// (bend, length): the arm's own mass at its segments' midpoints, the tip's and the payload
+    /// at the tip. The Galerkin projection of gravity onto the arc's coordinates.
+    fn weight_moment_x(&self, bend: [f64; 2], length_m: f64, payload_kg: f64) -> f64 {
+        let n = self.body.sag_segments.max(1);
+        let per = self.body.arm_mass_kg / n as f64;
+        let mut sum = (self.body.tip_mass_kg + payload_kg) * tip_from_arc(bend, length_m)[0];
+        if per > 0.0 {
+            for j in 0..n {
+                let f = (j as f64 + 0.5) / n as f64;
+                sum += per * tip_from_arc([bend[0] * f, bend[1] * f], length_m * f)[0];
+            }
+        }
+        sum
+    }
+
+    /// The true shape under gravity: the tip's position and frame in the robot's base frame.
+    ///
+    /// The body's coordinates (bend, length) are one constant-curvature arc, and they already
+    /// carry gravity's mean moment along the arc ([`Self::force`]). What remains is the moment's
+    /// variation: a cantilever's is largest at the root and nil at the tip. Each of the
+    /// `sag_segments` arcs adds the curvature (M(s) - mean M) / EI, with EI = kappa L (kappa the
+    /// whole arc's bending stiffness), so the arm droops out of constant curvature. The moments
+    /// are taken on the shape itself, twice refined.
+    pub fn shape(&self, params: &ArmParams, state: &BodyState, payload_kg: f64) -> TipShape {
+        let n = self.body.sag_segments.max(1);
+        let l = state.length_m;
+        let ei = params.backbone_bending_stiffness_nm_per_rad.max(1e-9) * l;
+        let seg_l = l / n as f64;
+        // Each segment's rotation vector in its own frame: the arc's share, then the sag's.
+        let base = Vector3::new(-state.bend[1], state.bend[0], 0.0) / n as f64;
+        let mut omega = vec![base; n];
+        let mut frames = integrate(&omega, seg_l);
+        let tip_load = self.body.tip_mass_kg + payload_kg;
+        let per = self.body.arm_mass_kg / n as f64;
+        if tip_load > 0.0 || per > 0.0 {
+            let down = Vector3::new(G, 0.0, 0.0);
+            for _ in 0..2 {
+                // Each segment's midpoint and the weights beyond it.
+                let tip = frames[n].0;
+                let moments: Vec<Vector3<f64>> = (0..n)
+                    .map(|i| {
+                        let mid = 0.5 * (frames[i].0 + frames[i + 1].0);
+                        let mut m = (tip - mid).cross(&(tip_load * down));
+                        for j in i..n {
+                            let at = 0.5 * (frames[j].0 + frames[j + 1].0);
+                            let share = if j == i { 0.5 } else { 1.0 };
+                            m += (at - mid).cross(&(share * per * down));
+                        }
+                        // In the segment's own frame, bending components only.
+                        let local = frames[i].1.transpose() * m;
+                        Vector3::new(local[0], local[1], 0.0)
+                    })
+                    .collect();
+                let mean = moments.iter().fold(Vector3::zeros(), |a, m| a + m) / n as f64;
+                for i in 0..n {
+                    omega[i] = base + (moments[i] - mean) * seg_l / ei;
+                }
+                frames = integrate(&omega, seg_l);
+            }
+        }
+        let (tip_m, robot_from_tip) = frames[n];
+        TipShape { tip_m, robot_from_tip }
     }
 
     /// The inertias (bending, bending, axial) that give the configured mode frequencies at the
@@ -190,6 +254,29 @@ impl TruthModel {
     }
 }
 
+/// The tip's position and frame in the robot's base frame, on the true (sagging) shape.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TipShape {
+    pub tip_m: Vector3<f64>,
+    pub robot_from_tip: Matrix3<f64>,
+}
+
+/// Chains arcs of one length, each given by its rotation vector in its own frame: the frame
+/// (position, rotation) at the base and at the end of every arc.
+fn integrate(omega: &[Vector3<f64>], seg_l: f64) -> Vec<(Vector3<f64>, Matrix3<f64>)> {
+    let mut out = Vec::with_capacity(omega.len() + 1);
+    let (mut p, mut r) = (Vector3::zeros(), Matrix3::identity());
+    out.push((p, r));
+    for w in omega {
+        // The rotation vector (-b1, b0, 0) is the arc's bend (b0, b1).
+        let bend = [w[1], -w[0]];
+        p += r * Vector3::from(tip_from_arc(bend, seg_l));
+        r *= robot_from_tip(bend);
+        out.push((p, r));
+    }
+    out
+}
+
 /// The body integrator: semi-implicit Euler on M q'' = F(q, q') - C q'.
 #[derive(Debug, Clone)]
 pub struct Body {
@@ -207,11 +294,12 @@ impl Body {
         Self { truth, state, inertia, damping }
     }
 
-    /// Advances by `dt` under the given gauge pressures (backbone, sPAM 1-3).
-    pub fn step(&mut self, dt: f64, pressures_pa: [f64; 4], payload_kg: f64) {
+    /// Advances by `dt` under the given gauge pressures (backbone, sPAM 1-3) and an external
+    /// generalised force on (bend x, bend y, length) (a contact's).
+    pub fn step(&mut self, dt: f64, pressures_pa: [f64; 4], payload_kg: f64, external: Vector3<f64>) {
         let params = self.truth.params(pressures_pa[0]);
         let spam = [pressures_pa[1], pressures_pa[2], pressures_pa[3]];
-        let f = self.truth.force(&params, spam, payload_kg, &self.state);
+        let f = self.truth.force(&params, spam, payload_kg, &self.state) + external;
         let s = &mut self.state;
         let v = Vector3::new(s.bend_rate[0], s.bend_rate[1], s.length_rate);
         let a = (f - self.damping.component_mul(&v)).component_div(&self.inertia);
@@ -234,7 +322,8 @@ impl Body {
         s.length_m = (s.length_m + v[2] * dt).max(0.2 * params.backbone_rest_length_m);
     }
 
-    pub fn tip_m(&self) -> [f64; 3] {
-        tip_from_arc(self.state.bend, self.state.length_m)
+    /// The tip on the true shape, under `payload_kg` and the body's own weight.
+    pub fn shape(&self, backbone_pa: f64, payload_kg: f64) -> TipShape {
+        self.truth.shape(&self.truth.params(backbone_pa), &self.state, payload_kg)
     }
 }

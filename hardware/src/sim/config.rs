@@ -65,6 +65,15 @@ pub struct BodyConfig {
     pub spam_stiffness_scale: [f64; 3],
     /// The true backbone bending stiffness against the configured law, as a factor.
     pub bending_stiffness_scale: f64,
+    /// The arm's own mass (film tubes, o-rings), spread along the backbone, kg.
+    #[serde(default = "default_arm_mass_kg")]
+    pub arm_mass_kg: f64,
+    /// What the tip carries always: the camera, the cup and its fitting, kg.
+    #[serde(default = "default_tip_mass_kg")]
+    pub tip_mass_kg: f64,
+    /// The truth body's shape under gravity: this many segments of constant curvature each.
+    #[serde(default = "default_sag_segments")]
+    pub sag_segments: usize,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -86,6 +95,34 @@ pub struct CameraConfig {
     /// Sensor noise, standard deviation in grey levels (0-255) per channel.
     #[serde(default = "default_noise_std")]
     pub noise_std: f64,
+}
+
+fn default_seal_distance_m() -> f64 {
+    0.004
+}
+
+fn default_seal_angle_rad() -> f64 {
+    15f64.to_radians()
+}
+
+fn default_vacuum_time_s() -> f64 {
+    0.3
+}
+
+fn default_contact_stiffness() -> f64 {
+    300.0
+}
+
+fn default_arm_mass_kg() -> f64 {
+    0.010
+}
+
+fn default_tip_mass_kg() -> f64 {
+    0.006
+}
+
+fn default_sag_segments() -> usize {
+    8
 }
 
 fn default_friction_length_m() -> f64 {
@@ -115,6 +152,19 @@ pub struct SceneConfig {
     /// looks along the same axis, so a feature at the image centre and this far away is where
     /// the cup seals.
     pub gripper_reach_m: f64,
+    /// The cup seals on a face it is within this distance of, m...
+    #[serde(default = "default_seal_distance_m")]
+    pub gripper_seal_distance_m: f64,
+    /// ... with its axis within this angle of the face's normal, rad.
+    #[serde(default = "default_seal_angle_rad")]
+    pub gripper_seal_angle_rad: f64,
+    /// Time constant of the vacuum's build-up in a sealed cup, s. The cup holds (its vacuum
+    /// switch closes) at half the full vacuum.
+    #[serde(default = "default_vacuum_time_s")]
+    pub gripper_vacuum_time_s: f64,
+    /// Stiffness of the contact between the cup, or a carried box, and a solid, N/m.
+    #[serde(default = "default_contact_stiffness")]
+    pub contact_stiffness_n_per_m: f64,
     #[serde(default)]
     pub tables: Vec<TableConfig>,
     #[serde(default)]
@@ -215,6 +265,11 @@ impl SimConfig {
         }
         positive("sim.body.bending_stiffness_scale", b.bending_stiffness_scale)?;
         positive("sim.body.friction_length_m", b.friction_length_m)?;
+        non_negative("sim.body.arm_mass_kg", b.arm_mass_kg)?;
+        non_negative("sim.body.tip_mass_kg", b.tip_mass_kg)?;
+        if !(1..=64).contains(&b.sag_segments) {
+            return Err(ConfigError::new("sim.body.sag_segments", "must be within 1..=64"));
+        }
         let c = &self.camera;
         if !(16..=4096).contains(&c.width) || !(16..=4096).contains(&c.height) {
             return Err(ConfigError::new("sim.camera.width", "width and height must be within 16..=4096"));
@@ -243,6 +298,16 @@ impl SimConfig {
         positive("sim.scene.floor_tile_m", s.floor_tile_m)?;
         if !(s.gripper_reach_m.is_finite() && (0.0..=0.2).contains(&s.gripper_reach_m)) {
             return Err(ConfigError::new("sim.scene.gripper_reach_m", "must lie within 0..=0.2 m"));
+        }
+        if !(s.gripper_seal_distance_m.is_finite() && (0.0..=0.05).contains(&s.gripper_seal_distance_m)) {
+            return Err(ConfigError::new("sim.scene.gripper_seal_distance_m", "must lie within 0..=0.05 m"));
+        }
+        if !(s.gripper_seal_angle_rad.is_finite() && (0.0..=1.5).contains(&s.gripper_seal_angle_rad)) {
+            return Err(ConfigError::new("sim.scene.gripper_seal_angle_rad", "must lie within 0..=1.5 rad"));
+        }
+        positive("sim.scene.gripper_vacuum_time_s", s.gripper_vacuum_time_s)?;
+        if !(s.contact_stiffness_n_per_m.is_finite() && (1.0..=5000.0).contains(&s.contact_stiffness_n_per_m)) {
+            return Err(ConfigError::new("sim.scene.contact_stiffness_n_per_m", "must lie within 1..=5000 N/m"));
         }
         for (i, b) in s.boxes.iter().enumerate() {
             positive(&format!("sim.scene.boxes[{i}].mass_kg"), b.mass_kg)?;

@@ -22,7 +22,10 @@ use pneumatics::{mpx5100_pascals, mpx5100_volts, ChamberSim, SENSOR_VALID_RANGE}
 use rand::SeedableRng;
 use rand::Rng;
 use rand_distr::StandardNormal;
-use scene::{ObjectInfo, Scene, TipPose};
+use scene::{GripEvent, ObjectInfo, Scene, TipPose};
+
+/// Damping of the penalty contact, N s/m: it takes the bounce out of a cup landing on a lid.
+const CONTACT_DAMPING_NS_PER_M: f64 = 2.0;
 use std::sync::{Arc, Mutex, MutexGuard};
 
 /// Something that happened in the simulated world, for the event log.
@@ -85,8 +88,10 @@ impl SimWorld {
         std::array::from_fn(|i| self.chambers[i].gauge_pa(&self.config.pneumatics))
     }
 
+    /// The tip on the body's true shape (sagging under its weight and what it carries).
     pub fn tip_pose(&self) -> TipPose {
-        TipPose::new(self.config.scene.base_position_m, self.body.state.bend, self.body.state.length_m)
+        let shape = self.body.shape(self.true_pressures()[0], self.scene.carried_mass_kg());
+        TipPose::from_robot(self.config.scene.base_position_m, shape.tip_m, shape.robot_from_tip)
     }
 
     /// The transverse buckling load of the inflated backbone, F = pi P R^3 / L (paper Section V).
@@ -105,12 +110,11 @@ impl SimWorld {
             c.step(dt, &self.config.pneumatics, self.supply_open);
         }
         let payload = self.scene.carried_mass_kg();
-        self.body.step(dt, self.true_pressures(), payload);
+        let contact = self.contact_generalised_force();
+        self.body.step(dt, self.true_pressures(), payload, contact);
         let pose = self.tip_pose();
-        if self.vacuum {
-            if let Some(name) = self.scene.try_grip(&pose) {
-                self.log(format!("gripper picked up {name}"));
-            }
+        if let Some(GripEvent::Picked(name)) = self.scene.step_gripper(dt, &pose, self.vacuum) {
+            self.log(format!("gripper sealed on {name} and holds it"));
         }
         let payload = self.scene.carried_mass_kg();
         if payload > 0.0 && payload * body::G > self.buckling_load_n() {
@@ -121,6 +125,31 @@ impl SimWorld {
         }
         self.scene.step(dt, &pose);
         self.time_s += dt;
+    }
+
+    /// The contact force on the cup (the scene's solids pressing back), as a generalised force
+    /// on the body's coordinates (bend x, bend y, length): J^T F with the cup's Jacobian on the
+    /// constant-curvature arc, and a little damping along the push.
+    fn contact_generalised_force(&self) -> nalgebra::Vector3<f64> {
+        let pose = self.tip_pose();
+        let force = self.scene.contact_force(&pose);
+        if force == nalgebra::Vector3::zeros() {
+            return force;
+        }
+        let (base, reach, s) = (self.config.scene.base_position_m, self.config.scene.gripper_reach_m, self.body.state);
+        let cup = |d: [f64; 3]| TipPose::new(base, [s.bend[0] + d[0], s.bend[1] + d[1]], s.length_m + d[2]).cup_world(reach);
+        let h = 1e-6;
+        let jac = nalgebra::Matrix3::from_fn(|r, c| {
+            let mut dp = [0.0; 3];
+            dp[c] = h;
+            let mut dm = [0.0; 3];
+            dm[c] = -h;
+            (cup(dp)[r] - cup(dm)[r]) / (2.0 * h)
+        });
+        let velocity = jac * nalgebra::Vector3::new(s.bend_rate[0], s.bend_rate[1], s.length_rate);
+        let n = force.normalize();
+        let damped = force - CONTACT_DAMPING_NS_PER_M * velocity.dot(&n) * n;
+        jac.transpose() * damped
     }
 
     /// Integrates up to time `t` in whole physics steps.
@@ -183,15 +212,7 @@ impl SimWorld {
 
     /// The tip in the robot's base frame, from the truth body (what a perfect tracker sees).
     pub fn true_tip_m(&self) -> [f64; 3] {
-        let [wx, wy] = self.body.state.bend;
-        let theta = wx.hypot(wy);
-        let l = self.body.state.length_m;
-        if theta < 1e-9 {
-            return [0.0, 0.0, l];
-        }
-        let (c, s) = (wx / theta, wy / theta);
-        let r = l / theta;
-        [r * (1.0 - theta.cos()) * c, r * (1.0 - theta.cos()) * s, r * theta.sin()]
+        self.body.shape(self.true_pressures()[0], self.scene.carried_mass_kg()).tip_m.into()
     }
 
     pub fn set_vacuum(&mut self, on: bool) {

@@ -29,11 +29,16 @@ pub struct TipPose {
 }
 
 impl TipPose {
+    /// On one constant-curvature arc (the paper's model of the shape).
     pub fn new(base_world: [f64; 3], bend: [f64; 2], length_m: f64) -> Self {
-        let tip = tip_from_arc(bend, length_m);
+        Self::from_robot(base_world, Vector3::from(tip_from_arc(bend, length_m)), robot_from_tip(bend))
+    }
+
+    /// From the tip's position and frame in the robot's base frame (any shape).
+    pub fn from_robot(base_world: [f64; 3], tip_m: Vector3<f64>, robot_from_tip: Matrix3<f64>) -> Self {
         let wr = world_from_robot();
-        let position_world = Vector3::from(base_world) + wr * Vector3::from(tip);
-        let world_from_tip = wr * robot_from_tip(bend);
+        let position_world = Vector3::from(base_world) + wr * tip_m;
+        let world_from_tip = wr * robot_from_tip;
         Self { position_world, world_from_tip, world_from_camera: world_from_tip * tip_from_camera() }
     }
 
@@ -91,6 +96,33 @@ pub struct Scene {
     pub config: SceneConfig,
     pub tables: Vec<Solid>,
     pub boxes: Vec<SceneBox>,
+    /// The vacuum in the cup, as a fraction of the full vacuum (0: atmosphere).
+    pub vacuum_level: f64,
+}
+
+/// What the gripper did in one step, for the event log.
+#[derive(Debug, Clone, PartialEq)]
+pub enum GripEvent {
+    Picked(String),
+}
+
+/// Where a point is pressed into a solid: the depth (m) and the outward normal of the face it
+/// is nearest to.
+fn penetration(s: &Solid, p: &Vector3<f64>) -> Option<(f64, Vector3<f64>)> {
+    if (0..3).any(|k| p[k] <= s.min[k] || p[k] >= s.max[k]) {
+        return None;
+    }
+    let mut best = (f64::INFINITY, Vector3::zeros());
+    for k in 0..3 {
+        for (depth, sign) in [(s.max[k] - p[k], 1.0), (p[k] - s.min[k], -1.0)] {
+            if depth < best.0 {
+                let mut n = Vector3::zeros();
+                n[k] = sign;
+                best = (depth, n);
+            }
+        }
+    }
+    Some(best)
 }
 
 /// An object as `GET /api/sim/objects` reports it.
@@ -101,9 +133,6 @@ pub struct ObjectInfo {
     pub position_m: [f64; 3],
     pub pixel: Option<[f64; 2]>,
 }
-
-/// How close (m) the vacuum cup must come to a box (its top, or the upper half of a side) to seal on it.
-pub const GRIP_DISTANCE_M: f64 = 0.015;
 
 impl Scene {
     pub fn new(config: &SceneConfig) -> Self {
@@ -120,7 +149,7 @@ impl Scene {
                 }
             })
             .collect();
-        let mut scene = Self { config: config.clone(), tables, boxes: Vec::new() };
+        let mut scene = Self { config: config.clone(), tables, boxes: Vec::new(), vacuum_level: 0.0 };
         scene.boxes = config
             .boxes
             .iter()
@@ -162,25 +191,91 @@ impl Scene {
         self.boxes.iter().any(|b| b.carried_offset.is_some())
     }
 
-    /// With the vacuum on and nothing held, seals onto a box the cup touches.
-    pub fn try_grip(&mut self, tip: &TipPose) -> Option<String> {
-        if self.holding() {
+    /// The box whose face the cup seals on: the cup within `gripper_seal_distance_m` of the
+    /// face (or pressed into it), over the face, and its axis within `gripper_seal_angle_rad`
+    /// of the face's normal. The bottom face sits on its support and cannot be reached.
+    pub fn seal_on(&self, tip: &TipPose) -> Option<usize> {
+        let c = &self.config;
+        let p = tip.cup_world(c.gripper_reach_m);
+        let axis = tip.axis_world();
+        let cos_max = c.gripper_seal_angle_rad.cos();
+        self.boxes.iter().position(|b| {
+            if b.carried_offset.is_some() {
+                return false;
+            }
+            let s = b.solid();
+            let centre = 0.5 * (s.min + s.max);
+            let half = 0.5 * (s.max - s.min);
+            // Top, then the four sides: outward normal along axis k with this sign.
+            [(2, 1.0), (0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0)].iter().any(|&(k, sign)| {
+                let out = sign * (p[k] - centre[k]) - half[k];
+                let over = (0..3).filter(|&j| j != k).all(|j| (p[j] - centre[j]).abs() <= half[j]);
+                let facing = -sign * axis[k] >= cos_max;
+                over && facing && out <= c.gripper_seal_distance_m && out >= -0.5 * half[k]
+            })
+        })
+    }
+
+    /// The vacuum builds in a sealed cup and leaks away from an open one; at half the full
+    /// vacuum the cup holds its box, which then moves with it.
+    pub fn step_gripper(&mut self, dt: f64, tip: &TipPose, vacuum_on: bool) -> Option<GripEvent> {
+        let sealed = if self.holding() { None } else { self.seal_on(tip) };
+        let tau = self.config.gripper_vacuum_time_s;
+        if vacuum_on && (sealed.is_some() || self.holding()) {
+            self.vacuum_level += (1.0 - self.vacuum_level) * (dt / tau).min(1.0);
+        } else {
+            // An open cup leaks its vacuum at once, on the scale of one step of the pump.
+            self.vacuum_level -= self.vacuum_level * (dt / (0.1 * tau)).min(1.0);
+        }
+        let i = sealed?;
+        if self.vacuum_level < 0.5 {
             return None;
         }
-        let p = tip.cup_world(self.config.gripper_reach_m);
-        let b = self.boxes.iter_mut().find(|b| {
-            // Distance from the cup to the box (zero inside it).
-            let s = b.solid();
-            let gap = Vector3::from_fn(|k, _| (s.min[k] - p[k]).max(p[k] - s.max[k]).max(0.0));
-            gap.norm() <= GRIP_DISTANCE_M && p[2] >= s.max[2] - 0.5 * b.size[2]
-        })?;
-        b.carried_offset = Some(b.position - p);
+        let cup = tip.cup_world(self.config.gripper_reach_m);
+        let b = &mut self.boxes[i];
+        b.carried_offset = Some(b.position - cup);
         b.fall_speed = 0.0;
-        Some(b.name.clone())
+        Some(GripEvent::Picked(b.name.clone()))
+    }
+
+    /// The force (world, N) the solids press back on the cup with: the cup itself pressed into
+    /// a table or a free box, and a carried box pressed into whatever is under it (the floor,
+    /// a table, another box). A penalty contact: `contact_stiffness_n_per_m` times the depth.
+    pub fn contact_force(&self, tip: &TipPose) -> Vector3<f64> {
+        let k = self.config.contact_stiffness_n_per_m;
+        let cup = tip.cup_world(self.config.gripper_reach_m);
+        let free: Vec<Solid> = self.tables.iter().copied().chain(self.boxes.iter().filter(|b| b.carried_offset.is_none()).map(SceneBox::solid)).collect();
+        let mut f = Vector3::zeros();
+        for s in &free {
+            if let Some((depth, n)) = penetration(s, &cup) {
+                f += k * depth * n;
+            }
+        }
+        if cup[2] < 0.0 {
+            f[2] += -k * cup[2];
+        }
+        for (b, offset) in self.boxes.iter().filter_map(|b| b.carried_offset.map(|o| (b, o))) {
+            // The carried box where the cup holds it, against the surfaces under its footprint.
+            let at = cup + offset;
+            let (lo, hi) = (at - Vector3::new(0.5 * b.size[0], 0.5 * b.size[1], 0.0), at + Vector3::new(0.5 * b.size[0], 0.5 * b.size[1], 0.0));
+            let mut support: f64 = 0.0;
+            for s in &free {
+                let overlaps = lo[0] < s.max[0] && hi[0] > s.min[0] && lo[1] < s.max[1] && hi[1] > s.min[1];
+                // A surface the box is on or in (not one far below its top).
+                if overlaps && s.max[2] < at[2] + b.size[2] {
+                    support = support.max(s.max[2]);
+                }
+            }
+            if at[2] < support {
+                f[2] += k * (support - at[2]);
+            }
+        }
+        f
     }
 
     /// Lets go of whatever is held; it then falls to the surface below. Returns its name.
     pub fn release(&mut self) -> Option<String> {
+        self.vacuum_level = 0.0;
         let b = self.boxes.iter_mut().find(|b| b.carried_offset.is_some())?;
         b.carried_offset = None;
         Some(b.name.clone())
