@@ -7,9 +7,12 @@ The arm hangs off a wall and bends down toward a table. The script
 2. servos the tip camera onto the place mat and remembers the pressures of that pose
    (once the box hangs from the cup it hides whatever lies under it, so the place pose is
    found first, while the camera can still see the mat);
-3. looks down again, finds the box, and servos onto it: centred in the image, the box is
-   where the vacuum cup is;
-4. turns the vacuum on and waits for the cup to seal;
+3. looks down again, finds the box, and servos onto it: centred in the image, the lid is on
+   the cup's axis. It then approaches: with the vacuum on and the lid held centred, it softens
+   the backbone step by step, so that the arm sags onto the lid, until the cup seals (the cup
+   seals only close to a face and nearly square to it). If it does not, it backs off and
+   tries again in finer steps;
+4. (the vacuum holds the box);
 5. raises the backbone pressure: the stiffer backbone bends less and lifts the box;
 6. swings to the place pose and releases the box a few centimetres above the mat (the
    stiffer backbone holds the load higher than the pose was found at; that lift is the margin
@@ -152,6 +155,55 @@ class Console:
         return False
 
 
+def seal(console, args, working_backbone, truth):
+    """Approach the box's lid until the cup seals on it; back off and retry if it does not.
+
+    Centred in the image, the lid lies on the cup's axis, but not necessarily within the
+    cup's reach or square to it. The approach keeps the lid centred (the servo holds it) while
+    the backbone softens: the arm sags toward the lid, steeper and lower, until the cup meets
+    it squarely enough to seal. The gripper's vacuum switch says when it holds.
+    """
+    for attempt in range(1, args.attempts + 1):
+        console.set_pressures(spam_pa=args.look_pa, backbone_pa=working_backbone)
+        console.wait_still()
+        console.servo_onto(args.box_color, args.wait_s, args.accept_px)
+        # Centre the lid once more, from close up, where the tracker sees it more squarely.
+        console.servo_onto(args.box_color, args.wait_s, args.accept_px)
+        if attempt == 1:
+            console.snapshot(args.snapshots, "a-contact")
+        lid = console.find(args.box_color)
+        console.call("POST", "/api/target", {"u": lid["u"], "v": lid["v"]})
+        console.set_vacuum(True)
+        backbone = working_backbone
+        # Each retry comes down in finer steps, with longer to seal at each.
+        step = args.approach_step_pa / attempt
+        dwell = args.approach_dwell_s * attempt
+        while True:
+            if console.wait_holding(True, dwell):
+                console.call("DELETE", "/api/target")
+                print(f"  attempt {attempt}: sealed at backbone {backbone:.0f} Pa")
+                return
+            if console.state()["gripper"]["holding"] is None:
+                # A rig without a vacuum sensor cannot say whether the cup sealed.
+                if backbone <= args.approach_backbone_pa:
+                    console.call("DELETE", "/api/target")
+                    print("  no vacuum sensor on this rig: trusting the approach")
+                    return
+            if backbone <= args.approach_backbone_pa:
+                break
+            backbone = max(args.approach_backbone_pa, backbone - step)
+            console.set_pressures(backbone_pa=backbone)
+        console.call("DELETE", "/api/target")
+        console.set_vacuum(False)
+        where = ""
+        if truth:
+            objects = console.objects()
+            box = next(o for o in objects.values() if o["kind"] == "box")
+            where = f" (cup at {fmt(objects['cup']['position_m'])}, lid at {fmt(box['position_m'])})"
+        print(f"  attempt {attempt}: no seal down to backbone {backbone:.0f} Pa{where}; backing off")
+    raise TaskFailed(f"the cup did not seal on the box in {args.attempts} attempts")
+
+
 def parse_triple(text):
     try:
         values = [float(v) for v in text.split(",")]
@@ -196,25 +248,8 @@ def pick_and_place(console, args):
     place_pa = console.servo_onto(args.place_color, args.wait_s, args.accept_px)
     print(f"  place pose: sPAMs at {fmt(place_pa, 0)} Pa")
 
-    print("3. look down again and servo onto the box")
-    console.set_pressures(spam_pa=args.look_pa)
-    console.wait_still()
-    console.servo_onto(args.box_color, args.wait_s, args.accept_px)
-    # Centre the lid once more, from close up, where the tracker sees it more squarely.
-    console.servo_onto(args.box_color, args.wait_s, args.accept_px)
-
-    print("4. vacuum on")
-    console.snapshot(args.snapshots, "a-contact")
-    console.set_vacuum(True)
-    if console.state()["gripper"]["holding"] is None and not truth:
-        # A rig without a vacuum sensor cannot say whether the cup sealed.
-        print("  no vacuum sensor on this rig: giving the cup 1 s to seal")
-        time.sleep(1.0)
-    elif not console.wait_holding(True, 2.0):
-        console.set_vacuum(False)
-        cup = console.objects().get("cup") if truth else None
-        where = f" (cup at {fmt(cup['position_m'])}, box top at {fmt(console.objects()[box['name']]['position_m'])})" if cup else ""
-        raise TaskFailed("the cup did not seal on the box" + where)
+    print("3. look down again, servo onto the box, approach it and seal")
+    seal(console, args, working_backbone, truth)
     lifted_from = console.objects()[box["name"]]["position_m"] if truth else None
 
     print(f"5. lift: backbone to {args.lift_pa:.0f} Pa")
@@ -287,6 +322,10 @@ def main():
     parser.add_argument("--look-pa", type=parse_triple, default=[12000.0, 1500.0, 1500.0], help="sPAM pressures P1,P2,P3 (Pa) that look down at the table")
     parser.add_argument("--backbone-pa", type=float, help="working backbone pressure, Pa (default: the current setpoint)")
     parser.add_argument("--lift-pa", type=float, default=20000.0, help="backbone pressure that lifts the box, Pa")
+    parser.add_argument("--approach-backbone-pa", type=float, default=5000.0, help="the softest backbone the approach goes down to, Pa")
+    parser.add_argument("--approach-step-pa", type=float, default=1000.0, help="how much the backbone softens per approach step, Pa")
+    parser.add_argument("--approach-dwell-s", type=float, default=1.0, help="how long each approach step waits for the seal, s")
+    parser.add_argument("--attempts", type=int, default=3, help="approaches before giving up")
     parser.add_argument("--box-color", default="red", help="the box's colour label in /api/features")
     parser.add_argument("--place-color", default="green", help="the place mat's colour label in /api/features")
     parser.add_argument("--place", default="place", help="the place marker's name in /api/sim/objects")

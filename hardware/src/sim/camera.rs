@@ -2,7 +2,8 @@
 //! and a software raycaster that renders the room from the tip's pose.
 //!
 //! Rays are precomputed per pixel in the camera frame; a frame rotates them into the world and
-//! intersects the room's box, the tables and the boxes, all axis-aligned.
+//! intersects the room's box, the tables and the boxes, all axis-aligned. Surfaces are lit by
+//! one lamp (`sim.scene.light_m`), so a flat face shades across its extent.
 
 use super::scene::{Scene, Solid, TipPose};
 use nalgebra::{Matrix3, Vector3};
@@ -68,7 +69,6 @@ pub struct Renderer {
     rays: Vec<[f32; 3]>,
 }
 
-const LIGHT: [f32; 3] = [-0.30, 0.20, 0.93];
 
 /// Face identifiers for shading and texturing: axis (0, 1, 2) and side.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -77,10 +77,15 @@ enum Hit {
     Solid { index: usize, axis: usize, positive: bool },
 }
 
-fn shade(color: [u8; 3], normal_axis: usize, positive: bool, t: f32) -> [u8; 3] {
-    let n = if positive { LIGHT[normal_axis] } else { -LIGHT[normal_axis] };
-    let light = 0.55 + 0.45 * n.max(0.0);
-    // A little atmospheric falloff gives distance a cue.
+/// Lambertian shading from the room's lamp (a point light with inverse-square-like falloff)
+/// over an ambient floor, and a little atmospheric falloff with the ray's length `t`, which
+/// gives distance a cue. `p` is the surface point, its normal along `normal_axis`.
+fn shade(color: [u8; 3], normal_axis: usize, positive: bool, p: [f32; 3], lamp: [f32; 3], t: f32) -> [u8; 3] {
+    let l = [lamp[0] - p[0], lamp[1] - p[1], lamp[2] - p[2]];
+    let r2 = l[0] * l[0] + l[1] * l[1] + l[2] * l[2];
+    let toward = if positive { l[normal_axis] } else { -l[normal_axis] };
+    let lambert = if r2 > 0.0 && r2.is_finite() { (toward / r2.sqrt()).max(0.0) } else { 0.0 };
+    let light = (0.45 + 0.7 * lambert / (1.0 + r2 / 6.25)).min(1.0);
     let fog = 1.0 / (1.0 + 0.04 * t);
     let k = light * (0.75 + 0.25 * fog);
     [(f32::from(color[0]) * k) as u8, (f32::from(color[1]) * k) as u8, (f32::from(color[2]) * k) as u8]
@@ -112,6 +117,7 @@ impl Renderer {
         let smin: Vec<[f32; 3]> = solids.iter().map(|s| [s.min[0] as f32, s.min[1] as f32, s.min[2] as f32]).collect();
         let smax: Vec<[f32; 3]> = solids.iter().map(|s| [s.max[0] as f32, s.max[1] as f32, s.max[2] as f32]).collect();
         let tile = cfg.floor_tile_m as f32;
+        let lamp = cfg.light_m.map(|v| v as f32);
         let paint = Paint::new(scene);
         for (i, ray) in self.rays.iter().enumerate() {
             let out = &mut rgb[3 * i..3 * i + 3];
@@ -186,7 +192,7 @@ impl Renderer {
             let (axis, positive) = match hit {
                 Hit::Room { axis, positive } | Hit::Solid { axis, positive, .. } => (axis, positive),
             };
-            out.copy_from_slice(&shade(color, axis, positive, t_best));
+            out.copy_from_slice(&shade(color, axis, positive, p, lamp, t_best));
         }
     }
 }

@@ -87,14 +87,17 @@ pub struct CameraConfig {
     /// From the end of a frame's exposure (one frame period long) to its delivery, s.
     #[serde(default = "default_transfer_s")]
     pub transfer_s: f64,
-    /// Blur each frame over its exposure: the scene at the exposure's start and end, averaged.
-    /// Off by default: two samples double a fast edge instead of smearing it, and a tracker
-    /// then locks onto one of the two copies (8 px off in a fast sweep).
-    #[serde(default)]
+    /// Blur each frame over its exposure (one frame period): the image smeared along its
+    /// motion, and the frame stamped at mid-exposure. Off: a frame shows its exposure's end.
+    #[serde(default = "default_motion_blur")]
     pub motion_blur: bool,
     /// Sensor noise, standard deviation in grey levels (0-255) per channel.
     #[serde(default = "default_noise_std")]
     pub noise_std: f64,
+}
+
+fn default_light_m() -> [f64; 3] {
+    [1.0, 0.0, 2.4]
 }
 
 fn default_seal_distance_m() -> f64 {
@@ -127,6 +130,10 @@ fn default_sag_segments() -> usize {
 
 fn default_friction_length_m() -> f64 {
     0.001
+}
+
+fn default_motion_blur() -> bool {
+    true
 }
 
 fn default_transfer_s() -> f64 {
@@ -162,6 +169,9 @@ pub struct SceneConfig {
     /// switch closes) at half the full vacuum.
     #[serde(default = "default_vacuum_time_s")]
     pub gripper_vacuum_time_s: f64,
+    /// The room's lamp, a point light, world m.
+    #[serde(default = "default_light_m")]
+    pub light_m: [f64; 3],
     /// Stiffness of the contact between the cup, or a carried box, and a solid, N/m.
     #[serde(default = "default_contact_stiffness")]
     pub contact_stiffness_n_per_m: f64,
@@ -296,6 +306,9 @@ impl SimConfig {
             return Err(ConfigError::new("sim.scene.base_position_m", "must lie inside the room"));
         }
         positive("sim.scene.floor_tile_m", s.floor_tile_m)?;
+        if !inside(s.light_m) {
+            return Err(ConfigError::new("sim.scene.light_m", "must lie inside the room"));
+        }
         if !(s.gripper_reach_m.is_finite() && (0.0..=0.2).contains(&s.gripper_reach_m)) {
             return Err(ConfigError::new("sim.scene.gripper_reach_m", "must lie within 0..=0.2 m"));
         }

@@ -36,7 +36,7 @@ pub struct SimEvent {
 }
 
 /// The whole simulated world. Shared by the rig handles behind one mutex, held for microseconds.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct SimWorld {
     pub config: SimConfig,
     pub chambers: [ChamberSim; 4],
@@ -86,6 +86,17 @@ impl SimWorld {
     /// True gauge pressures (backbone, sPAM 1-3), Pa.
     pub fn true_pressures(&self) -> [f64; 4] {
         std::array::from_fn(|i| self.chambers[i].gauge_pa(&self.config.pneumatics))
+    }
+
+    /// The tip as it was `dt` s ago, extrapolated back along the body's present rates (for
+    /// the camera's exposure, which began a frame period before it ends).
+    pub fn tip_pose_before(&self, dt: f64) -> TipPose {
+        let mut body = self.body.clone();
+        let s = &mut body.state;
+        s.bend = [s.bend[0] - dt * s.bend_rate[0], s.bend[1] - dt * s.bend_rate[1]];
+        s.length_m -= dt * s.length_rate;
+        let shape = body.shape(self.true_pressures()[0], self.scene.carried_mass_kg());
+        TipPose::from_robot(self.config.scene.base_position_m, shape.tip_m, shape.robot_from_tip)
     }
 
     /// The tip on the body's true shape (sagging under its weight and what it carries).
@@ -300,6 +311,13 @@ impl SimHandle {
         w
     }
 
+    /// A copy of the world as it is now, on its own clock: a what-if from the same state
+    /// (the lab's searches try many inputs from one start).
+    pub fn fork(&self, clock: Arc<dyn ClockDebug>) -> Self {
+        let world = self.lock().clone();
+        Self { world: Arc::new(Mutex::new(world)), clock }
+    }
+
     pub fn clock(&self) -> &Arc<dyn ClockDebug> {
         &self.clock
     }
@@ -382,9 +400,9 @@ impl Camera for SimCamera {
         let tick = (now * self.fps + 1e-6).floor() as u64;
         if self.last_tick != Some(tick) {
             // Copy what the renderer needs and let go of the world before rendering.
-            let (scene, pose, time, frozen, dropped) = {
+            let (scene, pose, start, time, frozen, dropped) = {
                 let w = self.sim.lock();
-                (w.scene.clone(), w.tip_pose(), w.time_s, w.faults.camera_frozen(), w.faults.camera_dropped())
+                (w.scene.clone(), w.tip_pose(), w.tip_pose_before(1.0 / self.fps), w.time_s, w.faults.camera_frozen(), w.faults.camera_dropped())
             };
             if dropped {
                 if now - self.last_frame_s > CAMERA_TIMEOUT_S {
@@ -403,7 +421,10 @@ impl Camera for SimCamera {
             }
             let lens = self.renderer.lens;
             self.renderer.render(&scene, &pose, &mut self.rendered);
-            self.pipeline.expose(time, &self.rendered, objects_seen(&scene, &pose, &lens));
+            // The image's motion over the exposure: where the point now at the centre was.
+            let ahead = pose.position_world + 10.0 * pose.axis_world();
+            let motion = lens.project_world(&start, ahead).map_or([0.0; 2], |p| [lens.cx - p[0], lens.cy - p[1]]);
+            self.pipeline.expose(time, &self.rendered, objects_seen(&scene, &pose, &lens), motion, w);
         }
         let Some(arrived) = self.pipeline.arrived(now) else {
             return Ok(false);

@@ -1,6 +1,6 @@
 //! What happens to a rendered image between the scene and the console, as in a real camera:
-//! the sensor integrates over one frame period (motion blur: the scene at the exposure's start
-//! and end, averaged), adds noise, and the frame arrives `transfer_s` after the exposure ends,
+//! the sensor integrates over one frame period (motion blur: the image smeared along its motion
+//! over the exposure), adds noise, and the frame arrives `transfer_s` after the exposure ends,
 //! stamped at mid-exposure.
 
 use super::config::CameraConfig;
@@ -26,37 +26,34 @@ pub struct Pipeline {
     transfer_s: f64,
     blur: bool,
     noise_std: f64,
-    /// The scene as rendered at the previous tick: the start of this exposure.
-    previous: Option<(Vec<u8>, Vec<ObjectInfo>)>,
     in_flight: VecDeque<InFlight>,
     rng: u64,
 }
 
 impl Pipeline {
     pub fn new(cfg: &CameraConfig) -> Self {
-        Self { period_s: 1.0 / cfg.fps, transfer_s: cfg.transfer_s, blur: cfg.motion_blur, noise_std: cfg.noise_std, previous: None, in_flight: VecDeque::new(), rng: 0x9E37_79B9_7F4A_7C15 }
+        Self { period_s: 1.0 / cfg.fps, transfer_s: cfg.transfer_s, blur: cfg.motion_blur, noise_std: cfg.noise_std, in_flight: VecDeque::new(), rng: 0x9E37_79B9_7F4A_7C15 }
     }
 
     /// The exposure that ends at `end_s`, whose last instant the renderer shows in `rendered`
-    /// with `objects` there; sent on its way.
-    pub fn expose(&mut self, end_s: f64, rendered: &[u8], objects: Vec<ObjectInfo>) {
+    /// with `objects` there, sent on its way. `motion_px` is how far the image moved over the
+    /// exposure (what was at p at its start is at p + motion_px at its end): with blur on, the
+    /// frame is the image averaged along that path, and it and its objects are stamped at
+    /// mid-exposure.
+    pub fn expose(&mut self, end_s: f64, rendered: &[u8], mut objects: Vec<ObjectInfo>, motion_px: [f64; 2], width: u32) {
         let mut rgb = rendered.to_vec();
-        let mut seen = objects.clone();
-        if let Some((start, start_objects)) = self.previous.as_ref().filter(|(p, _)| self.blur && p.len() == rendered.len()) {
-            for (out, a) in rgb.iter_mut().zip(start) {
-                *out = ((u16::from(*out) + u16::from(*a) + 1) / 2) as u8;
-            }
-            for (o, s) in seen.iter_mut().zip(start_objects) {
-                o.pixel = match (o.pixel, s.pixel) {
-                    (Some(a), Some(b)) => Some([0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])]),
-                    (a, _) => a,
-                };
+        if self.blur {
+            smear(rendered, &mut rgb, width as usize, motion_px);
+            for o in &mut objects {
+                if let Some(p) = o.pixel.as_mut() {
+                    p[0] -= 0.5 * motion_px[0];
+                    p[1] -= 0.5 * motion_px[1];
+                }
             }
         }
         self.add_noise(&mut rgb);
-        self.previous = Some((rendered.to_vec(), objects));
         let time_s = if self.blur { end_s - 0.5 * self.period_s } else { end_s };
-        self.in_flight.push_back(InFlight { ready_s: end_s + self.transfer_s, time_s, rgb, objects: seen });
+        self.in_flight.push_back(InFlight { ready_s: end_s + self.transfer_s, time_s, rgb, objects });
     }
 
     /// The next frame that has arrived by `now_s`, if any.
@@ -88,6 +85,41 @@ impl Pipeline {
     }
 }
 
+/// `out` = `image` averaged along `motion` back from each pixel: the exposure's start sees at
+/// p what its end sees at p + motion. Up to nine samples along the path, nearest pixel each,
+/// clamped at the borders.
+fn smear(image: &[u8], out: &mut [u8], width: usize, motion: [f64; 2]) {
+    let length = motion[0].hypot(motion[1]);
+    if width == 0 || length < 0.5 || !length.is_finite() {
+        return;
+    }
+    let height = image.len() / (3 * width);
+    let n = (length.ceil() as usize + 1).clamp(2, 9);
+    let offsets: Vec<(isize, isize)> = (0..n)
+        .map(|k| {
+            let f = k as f64 / (n - 1) as f64;
+            ((motion[0] * f).round() as isize, (motion[1] * f).round() as isize)
+        })
+        .collect();
+    let (w, h) = (width as isize, height as isize);
+    for y in 0..h {
+        for x in 0..w {
+            let mut sum = [0u32; 3];
+            for (dx, dy) in &offsets {
+                let (sx, sy) = ((x + dx).clamp(0, w - 1), (y + dy).clamp(0, h - 1));
+                let i = 3 * (sy * w + sx) as usize;
+                for c in 0..3 {
+                    sum[c] += u32::from(image[i + c]);
+                }
+            }
+            let o = 3 * (y * w + x) as usize;
+            for c in 0..3 {
+                out[o + c] = ((sum[c] + n as u32 / 2) / n as u32) as u8;
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -99,13 +131,24 @@ mod tests {
     #[test]
     fn a_frame_arrives_after_its_transfer_stamped_at_mid_exposure_and_blurred() {
         let mut p = Pipeline::new(&cfg(0.0));
-        p.expose(1.0, &[0; 48], Vec::new());
+        p.expose(1.0, &[0; 48], Vec::new(), [0.0; 2], 4);
         assert!(p.arrived(1.0).is_none());
         let first = p.arrived(1.015).unwrap();
         assert_eq!(first.time_s, 1.0 - 0.5 / 30.0);
-        p.expose(1.0 + 1.0 / 30.0, &[200; 48], Vec::new());
-        let second = p.arrived(1.1).unwrap();
-        assert!(second.rgb.iter().all(|&v| v == 100), "the exposure's start and end, averaged");
+        // One bright column, at x = 1 at the exposure's end, that moved 2 px left over it:
+        // smeared over where it has been (x = 3, 2, 1), its object at mid-exposure.
+        let mut image = vec![0u8; 48];
+        for y in 0..4 {
+            for c in 0..3 {
+                image[3 * (4 * y + 1) + c] = 210;
+            }
+        }
+        let objects = vec![ObjectInfo { name: "mark".into(), kind: "target", position_m: [0.0; 3], pixel: Some([1.5, 2.0]) }];
+        p.expose(1.1, &image, objects, [-2.0, 0.0], 4);
+        let second = p.arrived(1.2).unwrap();
+        let row: Vec<u8> = (0..4).map(|x| second.rgb[3 * (4 + x)]).collect();
+        assert_eq!(row, vec![0, 70, 70, 70], "spread along the path");
+        assert_eq!(second.objects[0].pixel, Some([2.5, 2.0]));
     }
 
     #[test]

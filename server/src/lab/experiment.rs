@@ -1,8 +1,8 @@
 //! The step-response experiment (paper Fig. 11c-d), in lockstep on the simulator: settle on a
 //! target, step the desired image point by a fixed offset, and log the pixel error and the
-//! pressures. The baseline is the flow-limited optimum: the same step made by commanding the
-//! servo's final pressures at once, from the same starting state (the lockstep run is
-//! deterministic, so both runs replay an identical prefix).
+//! pressures. The baselines start from the same state (a copy of the robot): the time-optimal
+//! open-loop input to the servo's final pressures ([`super::optimum`]), those pressures
+//! commanded at once (one pressure-loop step), and the paper's own law.
 
 use crate::servo::calibrate::{calibrate, calibrate_at, Calibration, CalibrationRig as _};
 use super::lockstep::LockstepRobot;
@@ -52,7 +52,11 @@ pub struct StepExperiment {
     pub jacobian_px_per_pa: [[f64; 3]; 2],
     pub final_pa: [f64; 3],
     pub servo: StepTrace,
+    /// The time-optimal open-loop input, found by search and replayed with the tracker.
     pub optimum: StepTrace,
+    pub optimum_search: super::optimum::Optimum,
+    /// The final pressures commanded at once (one pressure-loop setpoint step).
+    pub pi_step: StepTrace,
     /// The paper's law (constant J calibrated at zero pressure, fixed gain) from the same start;
     /// it ends early if the law loses the target.
     pub paper_law: StepTrace,
@@ -93,6 +97,10 @@ fn prefix(config: &Config, target: &str, calibrate_at_pose: bool) -> anyhow::Res
 
 /// Runs the experiment: a step of `offset_px` on `target`, observed for `window_s`, with the
 /// rest-pose J (scheduled by the model) or (`calibrate_at_pose`) one calibrated around the settled pose.
+///
+/// Every run starts from one state: the prefix's, copied ([`LockstepRobot::fork`]) before the
+/// servo moves. The servo runs on the original; the baselines on copies, each with a tracker
+/// started on the copy's first frame.
 pub fn step_response(config: &Config, target: &str, offset_px: [f64; 2], window_s: f64, calibrate_at_pose: bool) -> anyhow::Result<StepExperiment> {
     let center = [320.0, 240.0];
     let desired = [center[0] + offset_px[0], center[1] + offset_px[1]];
@@ -100,6 +108,7 @@ pub fn step_response(config: &Config, target: &str, offset_px: [f64; 2], window_
 
     // The servo: move the desired point and let the law bring the feature there.
     let (mut r, j, mut session) = prefix(config, target, calibrate_at_pose)?;
+    let start = r.fork()?;
     session.set_desired(desired);
     let backbone = r.shared.setpoints.load().0.backbone_pa;
     let servo = run_step(&mut r, &mut session, &cfg, backbone, desired, window_s)?;
@@ -112,20 +121,15 @@ pub fn step_response(config: &Config, target: &str, offset_px: [f64; 2], window_
     let tail: Vec<&[f64; 3]> = servo.command_pa.iter().rev().take(45).collect();
     let final_pa: [f64; 3] = std::array::from_fn(|i| tail.iter().map(|p| p[i]).sum::<f64>() / tail.len().max(1) as f64);
 
-    // The optimum: the same start, the final pressures commanded at once.
-    let (mut r, _, mut session) = prefix(config, target, calibrate_at_pose)?;
-    r.set(backbone, final_pa, Source::Manual);
-    let t0 = r.clock_now();
-    let mut optimum = StepTrace::default();
-    while r.clock_now() - t0 < window_s {
-        r.next_frame();
-        // The session only tracks here; its law's output is not applied.
-        let out = session.on_frame(&cfg, &r.frame, r.spam_pa())?;
-        optimum.time_s.push(r.clock_now() - t0);
-        optimum.error_px.push(out.track.map_or([f64::NAN; 2], |t| [t.center[0] - desired[0], t.center[1] - desired[1]]));
-        optimum.command_pa.push(final_pa);
-        optimum.measured_pa.push(r.spam_pa());
-    }
+    // The baselines: the final pressures at once (one pressure-loop step), and the
+    // time-optimal bang-bang input to them.
+    let step_px = offset_px[0].hypot(offset_px[1]);
+    let judge = super::optimum::Step { target, desired, step_px, backbone_pa: backbone, window_s };
+    let optimum = super::optimum::search(&start, &judge, final_pa)?;
+    let pi_step = open_loop(&start, j, target, &cfg, &judge, |_| final_pa)?;
+    let input = optimum.input;
+    let optimum_trace = open_loop(&start, j, target, &cfg, &judge, |t| input.setpoint(t))?;
+
     // The paper's law: J calibrated at zero pressure (where the paper calibrates), held.
     let j0 = {
         let mut r = LockstepRobot::new(config)?;
@@ -137,11 +141,10 @@ pub fn step_response(config: &Config, target: &str, offset_px: [f64; 2], window_
     // one): the earliest to settle, else the one that ends nearest the desired point.
     let mut paper_law: Option<(f64, StepTrace)> = None;
     for gain in PAPER_GAINS {
-        let trace = paper_run(config, target, calibrate_at_pose, j0, gain, desired, window_s)?;
+        let trace = paper_run(&start, target, j0, gain, desired, window_s)?;
         let score = |t: &StepTrace| {
-            let step = offset_px[0].hypot(offset_px[1]);
             let whole = t.time_s.last().is_some_and(|&last| last >= window_s - 0.1);
-            let settle = if whole { t.settle_s(step, 0.05) } else { None };
+            let settle = if whole { t.settle_s(step_px, 0.05) } else { None };
             let last = t.error_px.last().map_or(f64::INFINITY, |e| e[0].hypot(e[1]));
             (settle.unwrap_or(f64::INFINITY), if whole && last.is_finite() { last } else { f64::INFINITY })
         };
@@ -150,17 +153,48 @@ pub fn step_response(config: &Config, target: &str, offset_px: [f64; 2], window_
         }
     }
     let (paper_law_gain, paper_law) = paper_law.unwrap_or_default();
-    Ok(StepExperiment { target: target.to_string(), offset_px, jacobian_px_per_pa: j.jacobian.rows(), final_pa, servo, optimum, paper_law, paper_law_gain })
+    Ok(StepExperiment { target: target.to_string(), offset_px, jacobian_px_per_pa: j.jacobian.rows(), final_pa, servo, optimum: optimum_trace, optimum_search: optimum, pi_step, paper_law, paper_law_gain })
 }
 
 /// The fixed gains the paper's law is tried with.
 const PAPER_GAINS: [f64; 3] = [0.05, 0.1, 0.2];
 
-/// The paper's law with fixed gain `gain` from the same start as the servo's run.
-fn paper_run(config: &Config, target: &str, calibrate_at_pose: bool, j0: crate::servo::ImageJacobian, gain: f64, desired: [f64; 2], window_s: f64) -> anyhow::Result<StepTrace> {
-    let mut cfg = config.servo.clone();
+/// A copy of `start` with a tracker on the target of its first frame.
+fn tracked_fork(start: &LockstepRobot, j: Calibration, target: &str, kind: crate::vision::tracker::TrackerKind) -> anyhow::Result<(LockstepRobot, ServoSession)> {
+    let mut r = start.fork()?;
+    r.next_frame();
+    let [u, v] = r.pixel_of(target).ok_or_else(|| anyhow::anyhow!("{target} left the view"))?;
+    let session = r.session(j, u, v, kind)?;
+    Ok((r, session))
+}
+
+/// An open-loop input (sPAM setpoints against time since the step, applied every control
+/// period) from a copy of `start`, with the image error tracked frame by frame.
+fn open_loop(start: &LockstepRobot, j: Calibration, target: &str, cfg: &crate::servo::ServoConfig, step: &super::optimum::Step, input: impl Fn(f64) -> [f64; 3]) -> anyhow::Result<StepTrace> {
+    let (mut r, mut session) = tracked_fork(start, j, target, cfg.tracker)?;
+    let t0 = r.clock_now();
+    let mut trace = StepTrace::default();
+    while r.clock_now() - t0 < step.window_s {
+        let command = input(r.clock_now() - t0);
+        r.set(step.backbone_pa, command, Source::Manual);
+        if r.cycle() {
+            // The session only tracks here; its law's output is not applied.
+            let out = session.on_frame(cfg, &r.frame, r.spam_pa())?;
+            trace.time_s.push(r.clock_now() - t0);
+            trace.error_px.push(out.track.map_or([f64::NAN; 2], |t| [t.center[0] - step.desired[0], t.center[1] - step.desired[1]]));
+            trace.command_pa.push(command);
+            trace.measured_pa.push(r.spam_pa());
+        }
+    }
+    Ok(trace)
+}
+
+/// The paper's law with fixed gain `gain` from a copy of `start`.
+fn paper_run(start: &LockstepRobot, target: &str, j0: crate::servo::ImageJacobian, gain: f64, desired: [f64; 2], window_s: f64) -> anyhow::Result<StepTrace> {
+    let mut cfg = start.config.servo.clone();
     cfg.gain_at_infinity = gain;
-    let (mut r, _, _) = prefix(config, target, calibrate_at_pose)?;
+    let mut r = start.fork()?;
+    r.next_frame();
     let backbone = r.shared.setpoints.load().0.backbone_pa;
     let [u, v] = r.pixel_of(target).ok_or_else(|| anyhow::anyhow!("{target} left the view"))?;
     let mut paper = r.paper_session(j0, u, v, cfg.tracker)?;

@@ -55,11 +55,30 @@ impl LockstepRobot {
 
     /// One control period; true when the camera delivered a new frame.
     pub fn cycle(&mut self) -> bool {
+        self.cycle_blind();
+        matches!(self.camera.grab(&mut self.frame), Ok(true))
+    }
+
+    /// One control period without the camera (nothing is rendered).
+    pub fn cycle_blind(&mut self) {
         self.clock.advance(self.config.control.period_s());
         self.shared.beat();
         self.control.process();
         let _ = self.shared.samples.pop();
-        matches!(self.camera.grab(&mut self.frame), Ok(true))
+    }
+
+    /// A copy of this robot from its present state, on a clock of its own: the simulated
+    /// world as it is, the same setpoints, and a fresh control loop (its PI integrators start
+    /// empty, which at rest they nearly are). For what-if runs; its camera starts without a frame.
+    pub fn fork(&self) -> anyhow::Result<Self> {
+        let clock = VirtualClock::new();
+        clock.advance(self.clock.now_s());
+        let sim = self.sim.fork(clock.clone());
+        let shared = Shared::new(64);
+        shared.setpoints.set(self.shared.setpoints.load().0);
+        let control = ControlLoop::for_model(sim.clone(), clock.clone() as Arc<dyn Clock>, self.config.control.clone(), shared.clone(), &self.model)?;
+        let camera = sim.camera();
+        Ok(Self { config: self.config.clone(), model: self.model.clone(), control, sim, clock, shared, camera, frame: self.frame.clone() })
     }
 
     /// Runs until the next camera frame.

@@ -17,6 +17,7 @@ pub mod console;
 pub mod experiment;
 pub mod lockstep;
 pub mod modbus;
+pub mod optimum;
 pub mod physics;
 pub mod plot;
 pub mod reproduce;

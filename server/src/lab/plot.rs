@@ -223,7 +223,7 @@ pub fn workspace(ws: &Workspace, backbone_pa: f64, soft: Option<&Workspace>, fil
     .with_context(|| format!("drawing {}", file.display()))
 }
 
-/// Fig. 11 (c)-(d): the servo's pixel error after a step, against the flow-limited optimum, and
+/// Fig. 11 (c)-(d): the servo's pixel error after a step, against the time-optimal input, and
 /// the commanded and measured sPAM pressures.
 pub fn fig11(exp: &crate::lab::experiment::StepExperiment, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let norm = |t: &crate::lab::experiment::StepTrace| t.time_s.iter().zip(&t.error_px).map(|(t, e)| (*t, e[0].hypot(e[1]))).collect::<Vec<_>>();
@@ -235,7 +235,8 @@ pub fn fig11(exp: &crate::lab::experiment::StepExperiment, dir: &Path) -> anyhow
             y_label: "|error| (px)".into(),
             series: vec![
                 Series { label: "visual servo".into(), points: norm(&exp.servo), color: PALETTE[0], dashed: false },
-                Series { label: "final pressures at once (PI step)".into(), points: norm(&exp.optimum), color: PALETTE[1], dashed: true },
+                Series { label: "time-optimal open-loop input (bang-bang, searched)".into(), points: norm(&exp.optimum), color: PALETTE[1], dashed: false },
+                Series { label: "final pressures at once (PI step)".into(), points: norm(&exp.pi_step), color: PALETTE[3], dashed: true },
                 Series { label: "the paper's law (constant J, fixed gain)".into(), points: norm(&exp.paper_law), color: PALETTE[2], dashed: false },
                 Series { label: "5 % of the step".into(), points: vec![(0.0, 0.05 * step), (*exp.servo.time_s.last().unwrap_or(&1.0), 0.05 * step)], color: RGBColor(120, 120, 120), dashed: true },
             ],

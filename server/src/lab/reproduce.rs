@@ -68,7 +68,7 @@ pub fn run(config_files: &[PathBuf], args: &ReproduceArgs) -> anyhow::Result<()>
     Ok(())
 }
 
-/// The step-response experiment: the servo against the flow-limited optimum, on one target or
+/// The step-response experiment: the servo against the time-optimal input, on one target or
 /// on every target of the scene.
 fn fig11(config: &crate::config::Config, target: &str, calibrate_at_pose: bool, dir: &Path) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
     if target != "all" {
@@ -85,7 +85,7 @@ fn fig11(config: &crate::config::Config, target: &str, calibrate_at_pose: bool, 
                 std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n").with_context(|| format!("cannot write {}", path.display()))?;
                 files.extend(f);
                 files.push(path);
-                rows.push(json!({"target": t.name, "servo": summary["servo"], "optimum": summary["optimum"], "paper_law": summary["paper_law"], "settling_ratio": summary["settling_ratio"], "rise_ratio": summary["rise_ratio"]}));
+                rows.push(json!({"target": t.name, "servo": summary["servo"], "optimum": summary["optimum"], "pi_step": summary["pi_step"], "paper_law": summary["paper_law"], "settling_ratio": summary["settling_ratio"], "rise_ratio": summary["rise_ratio"]}));
             }
             Err(e) => rows.push(json!({"target": t.name, "error": format!("{e:#}")})),
         }
@@ -109,7 +109,7 @@ fn fig11_on(config: &crate::config::Config, target: &str, calibrate_at_pose: boo
         let whole = t.time_s.last().is_some_and(|&last| last >= FIG11_WINDOW_S - 0.1);
         json!({"rise_s": t.rise_s(step, 0.1), "settle_s": if whole { t.settle_s(step, 0.05) } else { None }})
     };
-    let (servo, optimum, paper_law) = (figures(&exp.servo), figures(&exp.optimum), figures(&exp.paper_law));
+    let (servo, optimum, pi_step, paper_law) = (figures(&exp.servo), figures(&exp.optimum), figures(&exp.pi_step), figures(&exp.paper_law));
     let ratio_to = |other: &serde_json::Value, key: &str| match (servo[key].as_f64(), other[key].as_f64()) {
         (Some(a), Some(b)) if b > 0.0 => json!(a / b),
         _ => serde_json::Value::Null,
@@ -124,18 +124,22 @@ fn fig11_on(config: &crate::config::Config, target: &str, calibrate_at_pose: boo
         "criterion": "rise: error below 10 % of the step; settling: below 5 % and staying there (the paper's)",
         "servo": servo,
         "optimum": optimum,
+        "pi_step": pi_step,
         "paper_law": paper_law,
         "paper_law_gain": exp.paper_law_gain,
         "settling_ratio": ratio("settle_s"),
         "rise_ratio": ratio("rise_s"),
+        "settling_ratio_to_pi_step": ratio_to(&pi_step, "settle_s"),
         "settling_ratio_to_paper_law": ratio_to(&paper_law, "settle_s"),
-        "optimum_is": "the servo's final pressures commanded at once (one PI setpoint step), not yet the time-optimal input",
+        "optimum_is": "the time-optimal open-loop input to the servo's final pressures: each sPAM's valve fully open, then switched to the pressure loop; switch times searched on copies of the same start",
+        "optimum_input": exp.optimum_search.input,
+        "optimum_search": {"rollouts": exp.optimum_search.rollouts, "settle_s_on_projection": exp.optimum_search.settle_s, "pi_step_settle_s_on_projection": exp.optimum_search.pi_step_settle_s},
         "final_pressures_pa": exp.final_pa,
         "jacobian_px_per_pa": exp.jacobian_px_per_pa,
     });
     let files = plot::fig11(&exp, dir)?;
     let trace = dir.join("fig11_traces.json");
-    std::fs::write(&trace, serde_json::to_string(&json!({"servo": exp.servo, "optimum": exp.optimum, "paper_law": exp.paper_law}))?).with_context(|| format!("cannot write {}", trace.display()))?;
+    std::fs::write(&trace, serde_json::to_string(&json!({"servo": exp.servo, "optimum": exp.optimum, "pi_step": exp.pi_step, "paper_law": exp.paper_law}))?).with_context(|| format!("cannot write {}", trace.display()))?;
     Ok((summary, files.into_iter().chain(std::iter::once(trace)).collect()))
 }
 
