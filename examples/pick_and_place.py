@@ -158,37 +158,43 @@ class Console:
 def seal(console, args, working_backbone, truth):
     """Approach the box's lid until the cup seals on it; back off and retry if it does not.
 
-    Centred in the image, the lid lies on the cup's axis, but not necessarily within the
-    cup's reach or square to it. The approach keeps the lid centred (the servo holds it) while
-    the backbone softens: the arm sags toward the lid, steeper and lower, until the cup meets
-    it squarely enough to seal. The gripper's vacuum switch says when it holds.
+    The cup seals only a few millimetres from a face and nearly square to it, and the arm is
+    too stiff at the working backbone pressure to bend that far down. So the approach softens
+    the backbone step by step while the servo holds the lid at the image centre (on the cup's
+    axis): the softer arm bends further and sags, and the cup comes down onto the lid, steeper
+    at each step. The gripper's vacuum switch says when the cup holds. A miss (no seal down
+    to the softest backbone, or the tracker losing the lid) backs off to the look pose and
+    tries again in finer, slower steps.
     """
     for attempt in range(1, args.attempts + 1):
         console.set_pressures(spam_pa=args.look_pa, backbone_pa=working_backbone)
         console.wait_still()
-        console.servo_onto(args.box_color, args.wait_s, args.accept_px)
-        # Centre the lid once more, from close up, where the tracker sees it more squarely.
-        console.servo_onto(args.box_color, args.wait_s, args.accept_px)
-        if attempt == 1:
-            console.snapshot(args.snapshots, "a-contact")
+        backbone = min(args.approach_from_pa, working_backbone)
+        console.set_pressures(backbone_pa=backbone)
+        console.wait_still()
         lid = console.find(args.box_color)
+        print(f"  attempt {attempt}: {args.box_color} lid at ({lid['u']:.0f}, {lid['v']:.0f}), {lid['size_px']:.0f} px; backbone {backbone:.0f} Pa")
         console.call("POST", "/api/target", {"u": lid["u"], "v": lid["v"]})
         console.set_vacuum(True)
-        backbone = working_backbone
-        # Each retry comes down in finer steps, with longer to seal at each.
         step = args.approach_step_pa / attempt
         dwell = args.approach_dwell_s * attempt
+        lost = False
         while True:
             if console.wait_holding(True, dwell):
                 console.call("DELETE", "/api/target")
+                console.snapshot(args.snapshots, "a-contact")
                 print(f"  attempt {attempt}: sealed at backbone {backbone:.0f} Pa")
                 return
-            if console.state()["gripper"]["holding"] is None:
+            s = console.state()
+            if s["gripper"]["holding"] is None and backbone <= args.approach_backbone_pa:
                 # A rig without a vacuum sensor cannot say whether the cup sealed.
-                if backbone <= args.approach_backbone_pa:
-                    console.call("DELETE", "/api/target")
-                    print("  no vacuum sensor on this rig: trusting the approach")
-                    return
+                console.call("DELETE", "/api/target")
+                console.snapshot(args.snapshots, "a-contact")
+                print("  no vacuum sensor on this rig: trusting the approach")
+                return
+            if s["servo"]["state"] == "lost":
+                lost = True
+                break
             if backbone <= args.approach_backbone_pa:
                 break
             backbone = max(args.approach_backbone_pa, backbone - step)
@@ -200,7 +206,8 @@ def seal(console, args, working_backbone, truth):
             objects = console.objects()
             box = next(o for o in objects.values() if o["kind"] == "box")
             where = f" (cup at {fmt(objects['cup']['position_m'])}, lid at {fmt(box['position_m'])})"
-        print(f"  attempt {attempt}: no seal down to backbone {backbone:.0f} Pa{where}; backing off")
+        why = "the tracker lost the lid" if lost else f"no seal down to backbone {backbone:.0f} Pa"
+        print(f"  attempt {attempt}: {why}{where}; backing off")
     raise TaskFailed(f"the cup did not seal on the box in {args.attempts} attempts")
 
 
@@ -319,11 +326,12 @@ def fmt(values, digits=3):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--url", default="http://127.0.0.1:8080", help="the console's address")
-    parser.add_argument("--look-pa", type=parse_triple, default=[12000.0, 1500.0, 1500.0], help="sPAM pressures P1,P2,P3 (Pa) that look down at the table")
+    parser.add_argument("--look-pa", type=parse_triple, default=[16000.0, 1500.0, 1500.0], help="sPAM pressures P1,P2,P3 (Pa) that look down at the table")
     parser.add_argument("--backbone-pa", type=float, help="working backbone pressure, Pa (default: the current setpoint)")
-    parser.add_argument("--lift-pa", type=float, default=20000.0, help="backbone pressure that lifts the box, Pa")
-    parser.add_argument("--approach-backbone-pa", type=float, default=5000.0, help="the softest backbone the approach goes down to, Pa")
-    parser.add_argument("--approach-step-pa", type=float, default=1000.0, help="how much the backbone softens per approach step, Pa")
+    parser.add_argument("--lift-pa", type=float, default=26000.0, help="backbone pressure that lifts the box, Pa")
+    parser.add_argument("--approach-from-pa", type=float, default=7000.0, help="the backbone pressure the approach starts from, Pa")
+    parser.add_argument("--approach-backbone-pa", type=float, default=5000.0, help="the softest backbone the approach goes down to, Pa (a 50 g load buckles it below about 4.6 kPa)")
+    parser.add_argument("--approach-step-pa", type=float, default=500.0, help="how much the backbone softens per approach step, Pa")
     parser.add_argument("--approach-dwell-s", type=float, default=1.0, help="how long each approach step waits for the seal, s")
     parser.add_argument("--attempts", type=int, default=3, help="approaches before giving up")
     parser.add_argument("--box-color", default="red", help="the box's colour label in /api/features")

@@ -82,6 +82,11 @@ pub struct SettleTimes {
     pub median_live_from_rest: Option<f64>,
     pub median_live_between: Option<f64>,
     pub median_lockstep_from_rest: Option<f64>,
+    /// Lockstep with the camera at the live run's frame rate: what the frame pacing costs.
+    pub lockstep_at_live_fps_from_rest: Vec<Option<f64>>,
+    pub median_lockstep_at_live_fps_from_rest: Option<f64>,
+    pub live_camera_fps: f64,
+    pub lockstep_camera_fps: f64,
 }
 
 /// The median of the runs that settled; None if none did.
@@ -98,11 +103,14 @@ impl Report for ServoReport {
         format!(
             "servo frame-to-setpoint latency over {} frames ({} targets): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (budget 10 ms)\n\
              baseline, the same work back to back on one thread: p50 {:.2} ms, p99 {:.2} ms; live p99 / baseline p99 = {:.2}\n\
-             settle, median: live from rest {} ({} of {} settled), live between targets {} ({} of {}), lockstep from rest {} ({} of {})",
+             settle, median: live from rest {} ({} of {} settled), live between targets {} ({} of {}), lockstep from rest {} ({} of {})\n\
+             frame pacing: the live camera made {:.1} fps against lockstep's {:.0}; lockstep from rest at {:.1} fps: {} ({} of {})",
             self.frames, self.targets, self.latency_ms.p50, self.latency_ms.p99, self.latency_ms.max, self.baseline_compute_ms.p50, self.baseline_compute_ms.p99, self.p99_ratio_to_baseline,
             s(settle.median_live_from_rest), settle.live_from_rest.iter().flatten().count(), settle.live_from_rest.len(),
             s(settle.median_live_between), settle.live_between.iter().flatten().count(), settle.live_between.len(),
             s(settle.median_lockstep_from_rest), settle.lockstep_from_rest.iter().flatten().count(), settle.lockstep_from_rest.len(),
+            settle.live_camera_fps, settle.lockstep_camera_fps, ((settle.live_camera_fps * 2.0).round() / 2.0).clamp(5.0, settle.lockstep_camera_fps),
+            s(settle.median_lockstep_at_live_fps_from_rest), settle.lockstep_at_live_fps_from_rest.iter().flatten().count(), settle.lockstep_at_live_fps_from_rest.len(),
         )
     }
 }
@@ -206,14 +214,18 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     // Each target from rest, in lockstep.
     let names = ["red", "blue", "yellow", "orange"];
     let rest = crate::servo::calibrate::rest_pose(&config.servo);
-    let mut lockstep_from_rest = Vec::new();
-    for name in names {
-        lock.set(lock.model.nominal_backbone_pa(), rest, Source::Manual);
-        lock.wait_s(3.0);
-        let Some([u, v]) = lock.pixel_of(name) else { continue };
-        let run = lock.servo(j, u, v, config.servo.tracker, 6.0, |_, _| {})?;
-        lockstep_from_rest.push((run.outcome == crate::servo::ServoState::Settled).then_some(run.elapsed_s));
-    }
+    let from_rest = |lock: &mut LockstepRobot| -> anyhow::Result<Vec<Option<f64>>> {
+        let mut out = Vec::new();
+        for name in names {
+            lock.set(lock.model.nominal_backbone_pa(), rest, Source::Manual);
+            lock.wait_s(3.0);
+            let Some([u, v]) = lock.pixel_of(name) else { continue };
+            let run = lock.servo(j, u, v, config.servo.tracker, 6.0, |_, _| {})?;
+            out.push((run.outcome == crate::servo::ServoState::Settled).then_some(run.elapsed_s));
+        }
+        Ok(out)
+    };
+    let lockstep_from_rest = from_rest(&mut lock)?;
 
     // Live: the real threads; every other target starts from rest, the others straight after
     // the last one settled.
@@ -267,9 +279,19 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     }
     let live = robot.servo.latency();
     let loop_stats = robot.shared.stats.load();
+    let live_fps = robot.camera.fps();
     beating.store(false, std::sync::atomic::Ordering::Relaxed);
     let _ = heartbeat.join();
     robot.stop()?;
+
+    // Where the live figure loses to lockstep: the same runs in lockstep with the camera at
+    // the frame rate the live renderer reached (the simulated camera renders in software).
+    let mut paced = config.clone();
+    paced.sim.camera.fps = ((live_fps * 2.0).round() / 2.0).clamp(5.0, config.sim.camera.fps);
+    let mut lock = LockstepRobot::new(&paced)?;
+    lock.set(lock.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
+    lock.wait_s(7.0);
+    let lockstep_at_live_fps_from_rest = from_rest(&mut lock)?;
 
     let ms = |h: &Histogram, q: f64| h.quantile(q) * 1e-3;
     let report = ServoReport {
@@ -285,6 +307,10 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
             median_live_from_rest: median_settled(&live_from_rest),
             median_live_between: median_settled(&live_between),
             median_lockstep_from_rest: median_settled(&lockstep_from_rest),
+            median_lockstep_at_live_fps_from_rest: median_settled(&lockstep_at_live_fps_from_rest),
+            live_camera_fps: live_fps,
+            lockstep_camera_fps: config.sim.camera.fps,
+            lockstep_at_live_fps_from_rest,
             live_from_rest,
             live_between,
             lockstep_from_rest,
