@@ -237,24 +237,28 @@ fn the_scipy_peer_solves_the_same_triples_and_agrees() {
 
 /// `reproduce fig11` is deterministic in lockstep, so its figures can hold thresholds. The
 /// servo settles; it settles before the paper's law does (or the paper's law never settles);
-/// and it does not rise faster than commanding the final pressures at once, which would mean
-/// the baseline was broken rather than beaten.
+/// and nothing beats the time-optimal input by more than noise (three frames): not the servo,
+/// which would mean the baseline was broken rather than beaten, and not the plain PI step,
+/// which is one of the inputs the search starts from.
 #[test]
 fn reproduce_fig11_settles_and_keeps_its_ratios() {
     let dir = scratch("fig11");
     let out = softarm(&["reproduce", "fig11", "--out", dir.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let summary: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
-    for key in ["servo", "optimum", "paper_law"] {
+    for key in ["servo", "optimum", "pi_step", "paper_law"] {
         for figure in ["rise_s", "settle_s"] {
             assert!(summary[key].get(figure).is_some(), "{key}.{figure}: {summary}");
         }
     }
-    let servo = summary["servo"]["settle_s"].as_f64().unwrap_or_else(|| panic!("the servo settles: {summary}"));
+    let settle = |key: &str| summary[key]["settle_s"].as_f64().unwrap_or_else(|| panic!("{key} settles: {summary}"));
+    let (servo, optimum, pi_step) = (settle("servo"), settle("optimum"), settle("pi_step"));
     if let Some(paper) = summary["paper_law"]["settle_s"].as_f64() {
         assert!(servo < paper, "the servo settles before the paper's law: {summary}");
     }
-    let rise = summary["rise_ratio"].as_f64().unwrap_or_else(|| panic!("both rise: {summary}"));
-    assert!(rise >= 0.8, "the servo rises {rise:.2}x as fast as the final pressures at once: {summary}");
+    let noise = 3.0 / 30.0;
+    assert!(servo >= optimum - noise, "the servo beats the optimum: {summary}");
+    assert!(pi_step >= optimum - noise, "the PI step beats the optimum: {summary}");
+    assert!(summary["optimum_search"]["rollouts"].as_u64().unwrap_or(0) >= 10, "the optimum was searched: {summary}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -257,6 +257,33 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
         Ok(Self::new(rig, clock, cfg, shared, params, max_pa))
     }
 
+    /// This loop's whole state (PI integrators, supervisor, last commands and readings) on
+    /// another rig, clock and shared block: a what-if copy for the lab, from the same instant.
+    pub fn fork_onto(&self, rig: R, clock: Arc<dyn Clock>, shared: Arc<Shared>) -> Self {
+        shared.state.store(self.shared.state.load());
+        shared.stats.store(self.shared.stats.load());
+        Self {
+            rig,
+            clock,
+            cfg: self.cfg.clone(),
+            shared,
+            model: self.model.clone(),
+            max_pa: self.max_pa,
+            pids: self.pids,
+            supervisor: self.supervisor.clone(),
+            last_commands: self.last_commands,
+            last_readings: self.last_readings,
+            stats: self.stats,
+            heartbeat_seen: 0,
+            heartbeat_at: self.heartbeat_at,
+            reset_seen: 0,
+            vacuum: self.vacuum,
+            supply_open: self.supply_open,
+            link: self.link,
+            last_time: self.last_time,
+        }
+    }
+
     /// `max_pa` is each chamber's configured limit (backbone, sPAM 1-3); `model` gives the tip.
     fn new(rig: R, clock: Arc<dyn Clock>, cfg: ControlConfig, shared: Arc<Shared>, model: ArmParams, max_pa: [f64; 4]) -> Self {
         Self {

@@ -68,15 +68,15 @@ impl LockstepRobot {
     }
 
     /// A copy of this robot from its present state, on a clock of its own: the simulated
-    /// world as it is, the same setpoints, and a fresh control loop (its PI integrators start
-    /// empty, which at rest they nearly are). For what-if runs; its camera starts without a frame.
+    /// world, the setpoints and the control loop's state as they are. For what-if runs; its
+    /// camera starts without a frame.
     pub fn fork(&self) -> anyhow::Result<Self> {
         let clock = VirtualClock::new();
         clock.advance(self.clock.now_s());
         let sim = self.sim.fork(clock.clone());
         let shared = Shared::new(64);
         shared.setpoints.set(self.shared.setpoints.load().0);
-        let control = ControlLoop::for_model(sim.clone(), clock.clone() as Arc<dyn Clock>, self.config.control.clone(), shared.clone(), &self.model)?;
+        let control = self.control.fork_onto(sim.clone(), clock.clone() as Arc<dyn Clock>, shared.clone());
         let camera = sim.camera();
         Ok(Self { config: self.config.clone(), model: self.model.clone(), control, sim, clock, shared, camera, frame: self.frame.clone() })
     }

@@ -121,7 +121,7 @@ fn fig11_on(config: &crate::config::Config, target: &str, calibrate_at_pose: boo
         "jacobian": if calibrate_at_pose { "calibrated around the settled pose" } else { "calibrated at the rest pose, scheduled by the model" },
         "step_px": step,
         "offset_px": exp.offset_px,
-        "criterion": "rise: error below 10 % of the step; settling: below 5 % and staying there (the paper's)",
+        "criterion": "rise: error below 10 % of the step; settling: below 5 % and staying there (the paper's); the open-loop runs (optimum, pi_step) measured against the pose they end at",
         "servo": servo,
         "optimum": optimum,
         "pi_step": pi_step,

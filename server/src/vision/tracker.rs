@@ -57,6 +57,9 @@ pub struct FeatureTracker {
     height: i32,
     /// Radius of the usable image circle around the centre, pixels.
     circle: f64,
+    /// Frames in a row without a match: the search window grows with each, so that a feature
+    /// that moved on while a fast swing blurred it is found again.
+    misses: i32,
 }
 
 impl std::fmt::Debug for FeatureTracker {
@@ -100,7 +103,7 @@ impl FeatureTracker {
             }
         };
         let circle = 0.5 * f64::from(w) * 0.97;
-        Ok(Self { kind, inner, last: [f64::from(rect.x) + 0.5 * f64::from(size), f64::from(rect.y) + 0.5 * f64::from(size)], size, width: w, height: h, circle })
+        Ok(Self { kind, inner, last: [f64::from(rect.x) + 0.5 * f64::from(size), f64::from(rect.y) + 0.5 * f64::from(size)], size, width: w, height: h, circle, misses: 0 })
     }
 
     /// Follows the feature into `frame`; None when it is lost.
@@ -110,7 +113,7 @@ impl FeatureTracker {
         let found = match &mut self.inner {
             Inner::Template { templ } => {
                 let g = gray(&rgb)?;
-                let margin = size.max(48);
+                let margin = size.max(48) * (1 + self.misses.min(4));
                 let region = clip(Rect::new(self.last[0].round() as i32 - size / 2 - margin, self.last[1].round() as i32 - size / 2 - margin, size + 2 * margin, size + 2 * margin), w, h);
                 if region.width <= size || region.height <= size {
                     return Ok(None);
@@ -155,13 +158,18 @@ impl FeatureTracker {
                 t.update(&rgb, &mut r)?.then(|| ([f64::from(r.x) + 0.5 * f64::from(r.width), f64::from(r.y) + 0.5 * f64::from(r.height)], 1.0))
             }
         };
-        let Some((center, score)) = found else { return Ok(None) };
+        let Some((center, score)) = found else {
+            self.misses += 1;
+            return Ok(None);
+        };
         // Off the lens's image circle, or at the frame's edge: gone.
         let off = (center[0] - 0.5 * f64::from(w)).hypot(center[1] - 0.5 * f64::from(h));
         let edge = 0.5 * f64::from(size);
         if off > self.circle || center[0] < edge || center[1] < edge || center[0] > f64::from(w) - edge || center[1] > f64::from(h) - edge {
+            self.misses += 1;
             return Ok(None);
         }
+        self.misses = 0;
         self.last = center;
         Ok(Some(Track { center, size: f64::from(size), score }))
     }
