@@ -96,7 +96,7 @@ fn tracking_on_rendered_frames_stays_within_a_few_pixels_of_the_scene() {
 fn settle_on(name: &str) -> (softarm_server::lab::lockstep::ServoRun, [f64; 2], [f64; 3]) {
     let mut r = robot();
     let [u, v] = r.pixel_of(name).unwrap_or_else(|| panic!("{name} is not in view from straight"));
-    let run = r.servo(jacobian(), u, v, TrackerKind::Template, 8.0, |_, _| {}).unwrap();
+    let run = r.servo(calibration(), u, v, TrackerKind::Template, 8.0, |_, _| {}).unwrap();
     // Where the scene says the target is now, and the pressures.
     let truth = r.pixel_of(name).unwrap();
     (run, truth, r.spam_pa())

@@ -164,40 +164,40 @@ impl TruthModel {
     /// whole arc's bending stiffness), so the arm droops out of constant curvature. The moments
     /// are taken on the shape itself, twice refined.
     pub fn shape(&self, params: &ArmParams, state: &BodyState, payload_kg: f64) -> TipShape {
-        let n = self.body.sag_segments.max(1);
+        // Fixed-size scratch: the physics step (and so the control loop's read) allocates nothing.
+        let n = self.body.sag_segments.clamp(1, MAX_SEGMENTS);
         let l = state.length_m;
         let ei = params.backbone_bending_stiffness_nm_per_rad.max(1e-9) * l;
         let seg_l = l / n as f64;
         // Each segment's rotation vector in its own frame: the arc's share, then the sag's.
         let base = Vector3::new(-state.bend[1], state.bend[0], 0.0) / n as f64;
-        let mut omega = vec![base; n];
-        let mut frames = integrate(&omega, seg_l);
+        let mut omega = [base; MAX_SEGMENTS];
+        let mut frames = [(Vector3::zeros(), Matrix3::identity()); MAX_SEGMENTS + 1];
+        integrate(&omega[..n], seg_l, &mut frames);
         let tip_load = self.body.tip_mass_kg + payload_kg;
         let per = self.body.arm_mass_kg / n as f64;
         if tip_load > 0.0 || per > 0.0 {
             let down = Vector3::new(G, 0.0, 0.0);
+            let mut moments = [Vector3::zeros(); MAX_SEGMENTS];
             for _ in 0..2 {
                 // Each segment's midpoint and the weights beyond it.
                 let tip = frames[n].0;
-                let moments: Vec<Vector3<f64>> = (0..n)
-                    .map(|i| {
-                        let mid = 0.5 * (frames[i].0 + frames[i + 1].0);
-                        let mut m = (tip - mid).cross(&(tip_load * down));
-                        for j in i..n {
-                            let at = 0.5 * (frames[j].0 + frames[j + 1].0);
-                            let share = if j == i { 0.5 } else { 1.0 };
-                            m += (at - mid).cross(&(share * per * down));
-                        }
-                        // In the segment's own frame, bending components only.
-                        let local = frames[i].1.transpose() * m;
-                        Vector3::new(local[0], local[1], 0.0)
-                    })
-                    .collect();
-                let mean = moments.iter().fold(Vector3::zeros(), |a, m| a + m) / n as f64;
+                for i in 0..n {
+                    let mid = 0.5 * (frames[i].0 + frames[i + 1].0);
+                    let mut m = (tip - mid).cross(&(tip_load * down));
+                    for j in i + 1..n {
+                        let at = 0.5 * (frames[j].0 + frames[j + 1].0);
+                        m += (at - mid).cross(&(per * down));
+                    }
+                    // In the segment's own frame, bending components only.
+                    let local = frames[i].1.transpose() * m;
+                    moments[i] = Vector3::new(local[0], local[1], 0.0);
+                }
+                let mean = moments[..n].iter().fold(Vector3::zeros(), |a, m| a + m) / n as f64;
                 for i in 0..n {
                     omega[i] = base + (moments[i] - mean) * seg_l / ei;
                 }
-                frames = integrate(&omega, seg_l);
+                integrate(&omega[..n], seg_l, &mut frames);
             }
         }
         let (tip_m, robot_from_tip) = frames[n];
@@ -261,20 +261,21 @@ pub struct TipShape {
     pub robot_from_tip: Matrix3<f64>,
 }
 
+/// The most segments [`TruthModel::shape`] uses (the config allows no more).
+pub const MAX_SEGMENTS: usize = 64;
+
 /// Chains arcs of one length, each given by its rotation vector in its own frame: the frame
-/// (position, rotation) at the base and at the end of every arc.
-fn integrate(omega: &[Vector3<f64>], seg_l: f64) -> Vec<(Vector3<f64>, Matrix3<f64>)> {
-    let mut out = Vec::with_capacity(omega.len() + 1);
+/// (position, rotation) at the base and at the end of every arc, into `out[..=omega.len()]`.
+fn integrate(omega: &[Vector3<f64>], seg_l: f64, out: &mut [(Vector3<f64>, Matrix3<f64>)]) {
     let (mut p, mut r) = (Vector3::zeros(), Matrix3::identity());
-    out.push((p, r));
-    for w in omega {
+    out[0] = (p, r);
+    for (k, w) in omega.iter().enumerate() {
         // The rotation vector (-b1, b0, 0) is the arc's bend (b0, b1).
         let bend = [w[1], -w[0]];
         p += r * Vector3::from(tip_from_arc(bend, seg_l));
         r *= robot_from_tip(bend);
-        out.push((p, r));
+        out[k + 1] = (p, r);
     }
-    out
 }
 
 /// The body integrator: semi-implicit Euler on M q'' = F(q, q') - C q'.

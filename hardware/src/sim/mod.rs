@@ -91,11 +91,11 @@ impl SimWorld {
     /// The tip as it was `dt` s ago, extrapolated back along the body's present rates (for
     /// the camera's exposure, which began a frame period before it ends).
     pub fn tip_pose_before(&self, dt: f64) -> TipPose {
-        let mut body = self.body.clone();
-        let s = &mut body.state;
+        let mut s = self.body.state;
         s.bend = [s.bend[0] - dt * s.bend_rate[0], s.bend[1] - dt * s.bend_rate[1]];
         s.length_m -= dt * s.length_rate;
-        let shape = body.shape(self.true_pressures()[0], self.scene.carried_mass_kg());
+        let truth = &self.body.truth;
+        let shape = truth.shape(&truth.params(self.true_pressures()[0]), &s, self.scene.carried_mass_kg());
         TipPose::from_robot(self.config.scene.base_position_m, shape.tip_m, shape.robot_from_tip)
     }
 

@@ -244,10 +244,11 @@ impl Scene {
     pub fn contact_force(&self, tip: &TipPose) -> Vector3<f64> {
         let k = self.config.contact_stiffness_n_per_m;
         let cup = tip.cup_world(self.config.gripper_reach_m);
-        let free: Vec<Solid> = self.tables.iter().copied().chain(self.boxes.iter().filter(|b| b.carried_offset.is_none()).map(SceneBox::solid)).collect();
+        // Allocation-free: this runs in every physics step.
+        let free = || self.tables.iter().copied().chain(self.boxes.iter().filter(|b| b.carried_offset.is_none()).map(SceneBox::solid));
         let mut f = Vector3::zeros();
-        for s in &free {
-            if let Some((depth, n)) = penetration(s, &cup) {
+        for s in free() {
+            if let Some((depth, n)) = penetration(&s, &cup) {
                 f += k * depth * n;
             }
         }
@@ -259,7 +260,7 @@ impl Scene {
             let at = cup + offset;
             let (lo, hi) = (at - Vector3::new(0.5 * b.size[0], 0.5 * b.size[1], 0.0), at + Vector3::new(0.5 * b.size[0], 0.5 * b.size[1], 0.0));
             let mut support: f64 = 0.0;
-            for s in &free {
+            for s in free() {
                 let overlaps = lo[0] < s.max[0] && hi[0] > s.min[0] && lo[1] < s.max[1] && hi[1] > s.min[1];
                 // A surface the box is on or in (not one far below its top).
                 if overlaps && s.max[2] < at[2] + b.size[2] {

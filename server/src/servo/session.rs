@@ -10,7 +10,7 @@ use softarm_hardware::model::ArmParams;
 use softarm_hardware::rig::Frame;
 
 /// Frames in a row without the feature before the servo gives up and holds.
-pub const LOST_AFTER_FRAMES: u32 = 3;
+pub const LOST_AFTER_FRAMES: u32 = 6;
 
 /// What one frame did.
 #[derive(Debug, Clone, Copy, PartialEq)]
