@@ -12,12 +12,11 @@ The arm hangs off a wall and bends down toward a table. The script
    the backbone step by step, so that the arm sags onto the lid, until the cup seals (the cup
    seals only close to a face and nearly square to it). If it does not, it backs off and
    tries again in finer steps;
-4. (the vacuum holds the box);
-5. raises the backbone pressure: the stiffer backbone bends less and lifts the box;
-6. swings to the place pose and releases the box a few centimetres above the mat (the
+4. raises the backbone pressure: the stiffer backbone bends less and lifts the box;
+5. swings to the place pose and releases the box a few centimetres above the mat (the
    stiffer backbone holds the load higher than the pose was found at; that lift is the margin
    that the box's weight would otherwise take away);
-7. checks that the box rests on the mat: from the simulator's ground truth where the backend
+6. checks that the box rests on the mat: from the simulator's ground truth where the backend
    offers it (`/api/sim/objects`), and otherwise from the camera, looking down again: the box's
    lid must lie on the mat in the image.
 
@@ -259,7 +258,7 @@ def pick_and_place(console, args):
     seal(console, args, working_backbone, truth)
     lifted_from = console.objects()[box["name"]]["position_m"] if truth else None
 
-    print(f"5. lift: backbone to {args.lift_pa:.0f} Pa")
+    print(f"4. lift: backbone to {args.lift_pa:.0f} Pa")
     console.set_pressures(backbone_pa=args.lift_pa)
     console.wait_still()
     console.snapshot(args.snapshots, "b-lifted")
@@ -269,7 +268,7 @@ def pick_and_place(console, args):
         if lifted[2] - lifted_from[2] < 0.01:
             raise TaskFailed("raising the backbone did not lift the box")
 
-    print("6. swing to the place pose and release")
+    print("5. swing to the place pose and release")
     console.set_pressures(spam_pa=place_pa)
     console.wait_still()
     if console.state()["gripper"]["holding"] is False:
@@ -280,7 +279,7 @@ def pick_and_place(console, args):
     time.sleep(1.0)  # let it fall and come to rest
     console.snapshot(args.snapshots, "c-released")
 
-    print("7. check where the box is, and look down again")
+    print("6. check where the box is, and look down again")
     console.set_pressures(spam_pa=args.look_pa, backbone_pa=working_backbone)
     if not truth:
         return judge_by_camera(console, args)
@@ -342,6 +341,8 @@ def main():
     parser.add_argument("--tolerance-m", type=float, default=0.04, help="how far from the mat's centre the box may land, m (the default mat is 12 cm wide)")
     parser.add_argument("--snapshots", metavar="DIR", help="save the tip camera's view at contact, lift and release (paper Fig. 12 a-c) as JPEGs here")
     args = parser.parse_args()
+    if args.attempts < 1:
+        parser.error("--attempts must be at least 1")
     token = os.environ.get("SOFTARM_TOKEN", "").strip()
     if not token:
         print("pick_and_place: set SOFTARM_TOKEN to the console's API token", file=sys.stderr)
