@@ -323,8 +323,5 @@ impl Body {
         s.length_m = (s.length_m + v[2] * dt).max(0.2 * params.backbone_rest_length_m);
     }
 
-    /// The tip on the true shape, under `payload_kg` and the body's own weight.
-    pub fn shape(&self, backbone_pa: f64, payload_kg: f64) -> TipShape {
-        self.truth.shape(&self.truth.params(backbone_pa), &self.state, payload_kg)
-    }
+
 }

@@ -94,14 +94,18 @@ impl SimWorld {
         let mut s = self.body.state;
         s.bend = [s.bend[0] - dt * s.bend_rate[0], s.bend[1] - dt * s.bend_rate[1]];
         s.length_m -= dt * s.length_rate;
-        let truth = &self.body.truth;
-        let shape = truth.shape(&truth.params(self.true_pressures()[0]), &s, self.scene.carried_mass_kg());
-        TipPose::from_robot(self.config.scene.base_position_m, shape.tip_m, shape.robot_from_tip)
+        self.pose_of(&s)
     }
 
     /// The tip on the body's true shape (sagging under its weight and what it carries).
     pub fn tip_pose(&self) -> TipPose {
-        let shape = self.body.shape(self.true_pressures()[0], self.scene.carried_mass_kg());
+        self.pose_of(&self.body.state)
+    }
+
+    /// The tip for a body state, on the true shape at the present pressures and load.
+    fn pose_of(&self, state: &body::BodyState) -> TipPose {
+        let truth = &self.body.truth;
+        let shape = truth.shape(&truth.params(self.true_pressures()[0]), state, self.scene.carried_mass_kg());
         TipPose::from_robot(self.config.scene.base_position_m, shape.tip_m, shape.robot_from_tip)
     }
 
@@ -223,7 +227,8 @@ impl SimWorld {
 
     /// The tip in the robot's base frame, from the truth body (what a perfect tracker sees).
     pub fn true_tip_m(&self) -> [f64; 3] {
-        self.body.shape(self.true_pressures()[0], self.scene.carried_mass_kg()).tip_m.into()
+        let truth = &self.body.truth;
+        truth.shape(&truth.params(self.true_pressures()[0]), &self.body.state, self.scene.carried_mass_kg()).tip_m.into()
     }
 
     pub fn set_vacuum(&mut self, on: bool) {

@@ -166,11 +166,17 @@ pub fn step_response(config: &Config, target: &str, offset_px: [f64; 2], window_
 /// The fixed gains the paper's law is tried with.
 const PAPER_GAINS: [f64; 3] = [0.05, 0.1, 0.2];
 
-/// A copy of `start` with a tracker on the target of its first frame.
-fn tracked_fork(start: &LockstepRobot, j: Calibration, target: &str, kind: crate::vision::tracker::TrackerKind) -> anyhow::Result<(LockstepRobot, ServoSession)> {
+/// A copy of `start` at its first frame, and the target's pixel there.
+fn fork_at_target(start: &LockstepRobot, target: &str) -> anyhow::Result<(LockstepRobot, [f64; 2])> {
     let mut r = start.fork()?;
     r.next_frame();
-    let [u, v] = r.pixel_of(target).ok_or_else(|| anyhow::anyhow!("{target} left the view"))?;
+    let px = r.pixel_of(target).ok_or_else(|| anyhow::anyhow!("{target} left the view"))?;
+    Ok((r, px))
+}
+
+/// A copy of `start` with a tracker on the target of its first frame.
+fn tracked_fork(start: &LockstepRobot, j: Calibration, target: &str, kind: crate::vision::tracker::TrackerKind) -> anyhow::Result<(LockstepRobot, ServoSession)> {
+    let (r, [u, v]) = fork_at_target(start, target)?;
     let session = r.session(j, u, v, kind)?;
     Ok((r, session))
 }
@@ -213,10 +219,8 @@ const OWN_END_FRAMES: usize = 15;
 fn paper_run(start: &LockstepRobot, target: &str, j0: crate::servo::ImageJacobian, gain: f64, desired: [f64; 2], window_s: f64) -> anyhow::Result<StepTrace> {
     let mut cfg = start.config.servo.clone();
     cfg.gain_at_infinity = gain;
-    let mut r = start.fork()?;
-    r.next_frame();
+    let (mut r, [u, v]) = fork_at_target(start, target)?;
     let backbone = r.shared.setpoints.load().0.backbone_pa;
-    let [u, v] = r.pixel_of(target).ok_or_else(|| anyhow::anyhow!("{target} left the view"))?;
     let mut paper = r.paper_session(j0, u, v, cfg.tracker)?;
     paper.set_desired(desired);
     Ok(run_step(&mut r, &mut paper, &cfg, backbone, desired, window_s)?.trace)
