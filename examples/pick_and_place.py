@@ -185,13 +185,18 @@ def seal(console, args, working_backbone, truth):
                 print(f"  attempt {attempt}: sealed at backbone {backbone:.0f} Pa")
                 return
             s = console.state()
-            if s["gripper"]["holding"] is None and backbone <= args.approach_backbone_pa:
-                # A rig without a vacuum sensor cannot say whether the cup sealed.
+            lost_now = s["servo"]["state"] == "lost"
+            if s["gripper"]["holding"] is None and (lost_now or backbone <= args.approach_backbone_pa):
+                # A rig without a vacuum sensor cannot say whether the cup sealed. The lid
+                # filling the view (the tracker loses it a few centimetres away) or the
+                # softest backbone is as close as the approach gets: trust it, and let the
+                # camera judge the result at the end.
                 console.call("DELETE", "/api/target")
                 console.snapshot(args.snapshots, "a-contact")
-                print("  no vacuum sensor on this rig: trusting the approach")
+                why = "the lid filled the view" if lost_now else f"backbone down to {backbone:.0f} Pa"
+                print(f"  no vacuum sensor on this rig: {why}, trusting the approach")
                 return
-            if s["servo"]["state"] == "lost":
+            if lost_now:
                 lost = True
                 break
             if backbone <= args.approach_backbone_pa:

@@ -353,10 +353,17 @@ impl Drop for Killed {
     }
 }
 
-/// `softarm sim rig` on free loopback ports; returns the child, the Modbus and camera addresses.
-fn sim_rig() -> (Killed, String, String) {
+/// The vacuum switch that config/hardware.toml leaves commented out, as `[rig.gripper]` TOML.
+const VACUUM_SENSOR: &str = "[rig.gripper]\nvacuum_sensor = { table = \"input\", address = 8, type = \"f32\", scale = 25.0, offset = -125.0 }\n";
+
+/// `softarm sim rig` on free loopback ports, with the map of config/hardware.toml and `extra`
+/// over it; returns the child, the Modbus and camera addresses.
+fn sim_rig(dir: &Path, extra: &str) -> (Killed, String, String) {
+    let extra_path = dir.join("sim-rig.toml");
+    std::fs::write(&extra_path, extra).unwrap();
     let mut child = Command::new(env!("CARGO_BIN_EXE_softarm"))
         .args(["sim", "rig", "--modbus", "127.0.0.1:0", "--camera-http", "127.0.0.1:0"])
+        .args(["--config", &format!("{ROOT}/config/hardware.toml"), "--config", extra_path.to_str().unwrap()])
         .current_dir(ROOT)
         .env("RUST_LOG", "warn")
         .stdout(Stdio::piped())
@@ -375,9 +382,11 @@ fn sim_rig() -> (Killed, String, String) {
 fn the_console_over_modbus_and_mjpeg_calibrates_and_servoes_against_the_sim_rig() {
     let _serial = serial();
     let dir = scratch("simrig");
-    let (rig_child, modbus, camera) = sim_rig();
+    // Both ends have the vacuum switch, so that the script knows when the cup seals (its
+    // approach without one trusts the closest it got, and the camera judges the result).
+    let (rig_child, modbus, camera) = sim_rig(&dir, VACUUM_SENSOR);
     // The sim rig is the default robot: its sPAMs take 25 kPa (hardware.toml keeps the real one to 20).
-    let rig = overlay(&dir, &format!("[server]\ninflate_backbone_at_start = true\n[servo]\ncalibrate_at_start = true\n[robot.spam]\nmax_pressure_pa = 25000.0\n[rig.modbus]\naddress = \"{modbus}\"\n[rig.camera]\nsource = \"{camera}\"\n"));
+    let rig = overlay(&dir, &format!("[server]\ninflate_backbone_at_start = true\n[servo]\ncalibrate_at_start = true\n[robot.spam]\nmax_pressure_pa = 25000.0\n[rig.modbus]\naddress = \"{modbus}\"\n[rig.camera]\nsource = \"{camera}\"\n{VACUUM_SENSOR}"));
     let console = Console::start(&rig);
     // Frames arrive over HTTP; the start-up calibration runs over Modbus.
     let s = console.wait(60.0, "the start-up calibration", |s| s["servo"]["jacobian_px_per_pa"].is_array() && s["servo"]["calibrating"] != true);
@@ -403,6 +412,7 @@ fn the_console_over_modbus_and_mjpeg_calibrates_and_servoes_against_the_sim_rig(
     let out = format!("{}{}", String::from_utf8_lossy(&run.stdout), String::from_utf8_lossy(&run.stderr));
     assert!(run.status.success(), "{out}");
     assert!(out.contains("the camera judges the result") && out.contains("in the image"), "{out}");
+    assert!(out.contains("sealed at backbone"), "the vacuum switch did not report the seal: {out}");
     let truth_url = camera.replace("/video.mjpg", "/objects");
     let host = truth_url.trim_start_matches("http://").split('/').next().unwrap().to_string();
     let (status, body) = request(&host, "GET", "/objects", None, None);
