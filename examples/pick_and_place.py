@@ -47,11 +47,16 @@ class Console:
         self.url = url.rstrip("/")
         self.token = token
         self.timeout_s = timeout_s
+        # The control lease while this script holds it: every request presents it, which
+        # also keeps it from lapsing.
+        self.lease = None
 
     def call(self, method, path, body=None, timeout_s=None):
         data = None if body is None else json.dumps(body).encode()
         request = urllib.request.Request(self.url + path, data=data, method=method)
         request.add_header("Authorization", "Bearer " + self.token)
+        if self.lease:
+            request.add_header("X-Softarm-Lease", self.lease)
         if data is not None:
             request.add_header("Content-Type", "application/json")
         try:
@@ -68,6 +73,17 @@ class Console:
 
     def state(self):
         return self.call("GET", "/api/state")
+
+    def take_control(self, client, force=False):
+        """Takes the control lease: other clients' commands are refused until it is given back."""
+        self.lease = self.call("POST", "/api/control", {"client": client, "force": force})["lease"]
+
+    def release_control(self):
+        if self.lease:
+            try:
+                self.call("DELETE", "/api/control")
+            finally:
+                self.lease = None
 
     def objects(self):
         return {o["name"]: o for o in self.call("GET", "/api/sim/objects")}
@@ -344,6 +360,7 @@ def main():
     parser.add_argument("--wait-s", type=float, default=20.0, help="how long one servo move may take, s")
     parser.add_argument("--accept-px", type=float, default=4.0, help="a move that runs out of time this close to the target still counts, px")
     parser.add_argument("--tolerance-m", type=float, default=0.04, help="how far from the mat's centre the box may land, m (the default mat is 12 cm wide)")
+    parser.add_argument("--force-control", action="store_true", help="take control even from another client that holds it")
     parser.add_argument("--snapshots", metavar="DIR", help="save the tip camera's view at contact, lift and release (paper Fig. 12 a-c) as JPEGs here")
     args = parser.parse_args()
     if args.attempts < 1:
@@ -358,6 +375,11 @@ def main():
     except (urllib.error.URLError, OSError, TaskFailed) as e:
         print(f"pick_and_place: cannot reach the console at {args.url}: {e}", file=sys.stderr)
         return 2
+    try:
+        console.take_control("pick_and_place.py", force=args.force_control)
+    except TaskFailed as e:
+        print(f"pick_and_place: cannot take control: {e} (--force-control takes it anyway)", file=sys.stderr)
+        return 1
     started = time.monotonic()
     try:
         where = pick_and_place(console, args)
@@ -371,6 +393,11 @@ def main():
     except (urllib.error.URLError, OSError) as e:
         print(f"pick_and_place: lost the console: {e}", file=sys.stderr)
         return 2
+    finally:
+        try:
+            console.release_control()
+        except (TaskFailed, urllib.error.URLError, OSError):
+            pass  # the lease lapses on its own
     print(f"done in {time.monotonic() - started:.1f} s: the box is on the place marker, {where}")
     return 0
 

@@ -26,14 +26,21 @@ const view = {
   ws: null,
   // The server's last events, oldest first (what the events line showed).
   events: [],
+  // "operator" or "viewer" (read-only), from the server's hello.
+  role: null,
+  // The control lease: its holder, whether it is this page, and the id for REST calls.
+  control: { holder: null, yours: false, lease: null },
 };
 window.softarm = view; // for the browser test and for curious operators
 
 // ---- REST -------------------------------------------------------------------------------
 async function api(method, path, body) {
+  const headers = { Authorization: `Bearer ${TOKEN}`, "Content-Type": "application/json" };
+  // While this page holds control, its REST calls present the lease.
+  if (view.control.yours && view.control.lease) headers["X-Softarm-Lease"] = view.control.lease;
   const res = await fetch(`/api${path}`, {
     method,
-    headers: { Authorization: `Bearer ${TOKEN}`, "Content-Type": "application/json" },
+    headers,
     body: body === undefined ? undefined : JSON.stringify(body),
   });
   const data = await res.json().catch(() => ({}));
@@ -93,7 +100,17 @@ function onText(msg) {
         canvas.style.aspectRatio = `${msg.camera.width} / ${msg.camera.height}`;
         draw();
       }
+      view.role = msg.role || "operator";
+      document.body.classList.toggle("read-only", view.role === "viewer");
       buildSliders();
+      renderControl();
+      break;
+    case "control":
+      view.control.holder = msg.holder;
+      view.control.yours = msg.yours;
+      if (!msg.yours) view.control.lease = null;
+      else if (msg.lease) view.control.lease = msg.lease;
+      renderControl();
       break;
     case "state":
       onState(msg);
@@ -297,6 +314,7 @@ function buildSliders() {
     host.append(row);
     sliders.push({ input, readout });
   });
+  renderControl();
 }
 
 function sendSetpoints(chamber, pa) {
@@ -365,8 +383,56 @@ function pushCharts(s) {
   errorChart.setData([series.t, ...series.e]);
 }
 
+// ---- control: who may command ------------------------------------------------------------
+// A viewer's page is read-only. An operator's page commands when nobody holds the lease or
+// it does; "Take control" takes the lease (asking before taking it from someone else).
+function renderControl() {
+  const pill = $("control");
+  const button = $("take-control");
+  const { holder, yours } = view.control;
+  if (view.role === "viewer") {
+    pill.textContent = holder ? `viewing · ${holder.client} has control` : "viewing (read-only)";
+    pill.className = "pill unknown";
+    button.hidden = true;
+    return;
+  }
+  button.hidden = false;
+  if (yours) {
+    pill.textContent = "you have control";
+    pill.className = "pill ok";
+    button.textContent = "Release control";
+  } else if (holder) {
+    pill.textContent = `${holder.client} has control`;
+    pill.className = "pill busy";
+    button.textContent = "Take control";
+  } else {
+    pill.textContent = "control: free";
+    pill.className = "pill unknown";
+    button.textContent = "Take control";
+  }
+  // Commands others would refuse: disabled while someone else holds control (e-stop never is).
+  const blocked = Boolean(holder) && !yours;
+  document.body.classList.toggle("controlled-elsewhere", blocked);
+  document.querySelectorAll("#sliders input, #vacuum, #clear, #calibrate, #reset").forEach((el) => (el.disabled = blocked));
+}
+
+$("take-control").addEventListener("click", () => {
+  const { holder, yours } = view.control;
+  if (yours) {
+    send({ type: "release_control" });
+    return;
+  }
+  const force = Boolean(holder);
+  if (force && !window.confirm(`${holder.client} has control. Take it from them?`)) return;
+  send({ type: "take_control", client: "console page", force });
+});
+
 // ---- operator input ---------------------------------------------------------------------
 canvas.addEventListener("click", (ev) => {
+  if (view.role === "viewer") {
+    say("read-only: this page has the viewer token", "error");
+    return;
+  }
   const rect = canvas.getBoundingClientRect();
   const u = ((ev.clientX - rect.left) * canvas.width) / rect.width;
   const v = ((ev.clientY - rect.top) * canvas.height) / rect.height;

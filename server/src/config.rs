@@ -37,9 +37,48 @@ pub struct ServerConfig {
     pub web_dir: PathBuf,
     /// Inflate the backbone to its nominal pressure when the console starts.
     pub inflate_backbone_at_start: bool,
+    /// The viewer token (else SOFTARM_VIEWER_TOKEN): it reads and watches, never commands.
+    #[serde(default)]
+    pub viewer_token: Option<String>,
+    /// The control lease lapses after this long without a command or renewal from its holder, s.
+    pub lease_timeout_s: f64,
+    /// Browser origins allowed on `/ws` besides the console's own, like "https://lab.example".
+    #[serde(default)]
+    pub allowed_origins: Vec<String>,
+    /// The largest request body, bytes: 413 beyond.
+    pub max_body_bytes: usize,
+    /// The largest websocket message from a client, bytes: the connection closes with 1009.
+    pub max_ws_message_bytes: usize,
+    /// Websocket viewers at once: 503 beyond.
+    pub max_viewers: usize,
+    /// A connection must send a request's headers within this long, s.
+    pub header_read_timeout_s: f64,
 }
 
 impl ServerConfig {
+    /// Checks the limits: each names its key.
+    pub fn validate(&self) -> Result<(), softarm_hardware::config::ConfigError> {
+        use softarm_hardware::config::ConfigError;
+        let positive = |key: &str, v: f64, max: f64| if v.is_finite() && v > 0.0 && v <= max { Ok(()) } else { Err(ConfigError::new(format!("server.{key}"), format!("must lie in (0, {max}] (got {v})"))) };
+        positive("lease_timeout_s", self.lease_timeout_s, 3600.0)?;
+        positive("header_read_timeout_s", self.header_read_timeout_s, 600.0)?;
+        for (key, v, min) in [("max_body_bytes", self.max_body_bytes, 1024), ("max_ws_message_bytes", self.max_ws_message_bytes, 1024), ("max_viewers", self.max_viewers, 1)] {
+            if v < min || v > 1 << 30 {
+                return Err(ConfigError::new(format!("server.{key}"), format!("must lie in {min}..={} (got {v})", 1 << 30)));
+            }
+        }
+        for (i, o) in self.allowed_origins.iter().enumerate() {
+            let ok = o.split_once("://").is_some_and(|(scheme, host)| matches!(scheme, "http" | "https") && !host.trim_end_matches('/').is_empty() && !host.trim_end_matches('/').contains('/'));
+            if !ok {
+                return Err(ConfigError::new(format!("server.allowed_origins[{i}]"), format!("must be an origin like \"https://lab.example:8080\" (got {o:?})")));
+            }
+        }
+        if self.viewer_token.as_deref().is_some_and(|v| v.trim().is_empty()) {
+            return Err(ConfigError::new("server.viewer_token", "must not be empty (leave it out for no viewer token)"));
+        }
+        Ok(())
+    }
+
     pub fn bind_addr(&self) -> Result<SocketAddr, ConfigLoadError> {
         self.bind.parse().map_err(|_| ConfigLoadError::Invalid {
             source_name: "config".into(),
@@ -151,6 +190,7 @@ fn load_layers(layers: Vec<(String, toml::Table)>) -> Result<Config, ConfigLoadE
         .and_then(|()| config.control.validate())
         .and_then(|()| config.servo.validate())
         .and_then(|()| config.rig.as_ref().map_or(Ok(()), crate::robot::RigConfig::validate))
+        .and_then(|()| config.server.validate())
         .map_err(|e| ConfigLoadError::Invalid { source_name: blame(&e.key), key: e.key.clone(), reason: e.reason })?;
     config.server.bind_addr().map_err(|e| match e {
         ConfigLoadError::Invalid { key, reason, .. } => ConfigLoadError::Invalid { source_name: blame(&key), key, reason },

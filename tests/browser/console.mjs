@@ -1,13 +1,14 @@
 // Browser test of the console page, driven by playwright-core on Debian's Chromium:
 // the page shows frames, a click on the red target servos it to the centre (settled), a
-// second viewer sees the same state, Calibrate asks for the pose held now (the server's rule), and
-// Esc e-stops. Saves a screenshot.
-//   node tests/browser/console.mjs http://127.0.0.1:PORT TOKEN SCREENSHOT.png
+// second viewer sees the same state, a page with the viewer token is read-only, "Take control"
+// takes the lease (the other pages show who holds it, and the page's REST calls carry it),
+// Calibrate asks for the pose held now (the server's rule), and Esc e-stops. Saves a screenshot.
+//   node tests/browser/console.mjs http://127.0.0.1:PORT TOKEN SCREENSHOT.png VIEWER_TOKEN
 import { chromium } from "playwright-core";
 
-const [url, token, shot] = process.argv.slice(2);
-if (!url || !token || !shot) {
-  console.error("usage: console.mjs URL TOKEN SCREENSHOT");
+const [url, token, shot, viewerToken] = process.argv.slice(2);
+if (!url || !token || !shot || !viewerToken) {
+  console.error("usage: console.mjs URL TOKEN SCREENSHOT VIEWER_TOKEN");
   process.exit(2);
 }
 const fail = (msg) => {
@@ -62,6 +63,39 @@ try {
     fail(`the second viewer sees mode ${other.mode}, faults ${JSON.stringify(other.faults)}, servo ${JSON.stringify(other.servo)}; the first saw mode ${settled.mode}, servo ${JSON.stringify(settled.servo)}; events: ${events.join(" | ")}`);
   }
 
+  // A page with the viewer token watches, read-only: no sliders, no Take control, and a
+  // click on the video sends nothing.
+  const viewer = await browser.newPage();
+  viewer.on("pageerror", (e) => errors.push(e.message));
+  await viewer.goto(`${url}/?token=${viewerToken}`);
+  await viewer.waitForFunction(() => window.softarm.role === "viewer" && window.softarm.frameSeq > 0, null, { timeout: 20000 });
+  if (await viewer.isVisible("#take-control")) fail("the viewer's page offers Take control");
+  if (await viewer.isVisible("#sliders input")) fail("the viewer's page shows the pressure sliders");
+  if (!(await viewer.isVisible("#estop"))) fail("the viewer's page has no e-stop");
+  const vbox = await viewer.locator("#view").boundingBox();
+  const sentByViewer = [];
+  await viewer.evaluate(() => {
+    const ws = window.softarm.ws;
+    const original = ws.send.bind(ws);
+    window.sentMessages = [];
+    ws.send = (m) => {
+      window.sentMessages.push(m);
+      original(m);
+    };
+  });
+  await viewer.mouse.click(vbox.x + vbox.width / 4, vbox.y + vbox.height / 4);
+  sentByViewer.push(...(await viewer.evaluate(() => window.sentMessages.filter((m) => !m.includes('"ping"')))));
+  if (sentByViewer.length) fail(`the viewer's click sent ${sentByViewer.join(", ")}`);
+  if (!(await viewer.textContent("#control")).includes("viewing")) fail(`the viewer's control pill says ${await viewer.textContent("#control")}`);
+
+  // Take control on the first page: the others show who holds it, and the second operator
+  // page's controls are disabled.
+  await page.click("#take-control");
+  await page.waitForFunction(() => window.softarm.control.yours && document.getElementById("control").textContent === "you have control", null, { timeout: 5000 });
+  await second.waitForFunction(() => document.getElementById("control").textContent.includes("console page has control"), null, { timeout: 5000 }).catch(() => fail("the second page does not show the holder"));
+  if (!(await second.isDisabled("#calibrate"))) fail("the second page may calibrate while the first holds control");
+  await viewer.waitForFunction(() => document.getElementById("control").textContent.includes("console page has control"), null, { timeout: 5000 }).catch(() => fail("the viewer's page does not show the holder"));
+
   await page.waitForTimeout(1500); // let the charts fill in
   await page.screenshot({ path: shot });
 
@@ -86,6 +120,11 @@ try {
   const around = (said.match(/\[([^\]]*)\]/) || [, ""])[1].split(",").map(Number);
   if (around.length !== 3 || around.some((p, i) => Math.abs(p - Math.max(held[i], 1500)) > 500)) fail(`the server calibrated around "${said}" with the sPAMs at ${held}`);
   if (JSON.stringify(recalibrated.servo.jacobian_px_per_pa) === JSON.stringify(before.servo.jacobian_px_per_pa)) fail("Calibrate did not change the Jacobian");
+  // That calibration went over REST while the page held control: it presented the lease.
+  if (!request.headers()["x-softarm-lease"]) fail("the page's REST call did not present its lease");
+  // Release control: the lease is free again for everyone.
+  await page.click("#take-control");
+  await second.waitForFunction(() => document.getElementById("control").textContent === "control: free", null, { timeout: 5000 }).catch(() => fail("releasing control did not reach the second page"));
 
   // Esc is the e-stop, and the banner says so.
   await page.keyboard.press("Escape");

@@ -6,6 +6,9 @@
 //! `{"error": {"code", "message"}}`. The simulator's routes answer 404 `not_simulated` on any
 //! other backend.
 
+pub mod access;
+pub mod control;
+pub mod edges;
 pub mod openapi;
 pub mod servo;
 pub mod sim;
@@ -15,9 +18,8 @@ pub mod ws;
 use crate::control::{fault_list, ControlState, Mode, ResetOutcome, Setpoints, Shared};
 use crate::record::RecorderInputs;
 use axum::extract::rejection::JsonRejection;
-use axum::extract::{Request, State};
+use axum::extract::State;
 use axum::http::{header, StatusCode};
-use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post, put};
 use axum::{Json, Router};
@@ -37,6 +39,8 @@ pub struct ServeOptions {
     pub token: String,
     pub web_dir: PathBuf,
     pub backend: &'static str,
+    /// The server's edges: body and message caps, viewers, origins, timeouts.
+    pub edges: edges::Edges,
 }
 
 /// Everything the handlers share.
@@ -44,7 +48,12 @@ pub struct ServeOptions {
 pub struct AppState {
     pub shared: Arc<Shared>,
     pub recorder: Option<RecorderInputs>,
-    pub token: Arc<str>,
+    /// The operator's and the viewer's tokens.
+    pub tokens: access::Tokens,
+    /// Who holds control.
+    pub lease: Arc<access::Lease>,
+    /// The caps a websocket checks (origins, message size, viewers).
+    pub edges: edges::Edges,
     pub backend: &'static str,
     /// Limits: backbone and sPAM maximum pressures, Pa.
     pub max_backbone_pa: f64,
@@ -117,6 +126,7 @@ impl From<JsonRejection> for ApiError {
             JsonRejection::JsonSyntaxError(_) => "bad_json",
             JsonRejection::MissingJsonContentType(_) => "not_json",
             JsonRejection::JsonDataError(_) => "invalid_body",
+            _ if r.status() == StatusCode::PAYLOAD_TOO_LARGE => "too_large",
             _ => "bad_request",
         };
         ApiError::new(r.status(), code, r.body_text())
@@ -137,19 +147,6 @@ impl From<crate::servo::service::QueueFull> for ApiError {
 
 async fn not_found(uri: axum::http::Uri) -> ApiError {
     ApiError::new(StatusCode::NOT_FOUND, "not_found", format!("no route {}", uri.path()))
-}
-
-async fn require_token(State(app): State<AppState>, request: Request, next: Next) -> Response {
-    let given = request.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer "));
-    if given.is_some_and(|t| constant_time_eq(t.as_bytes(), app.token.as_bytes())) {
-        next.run(request).await
-    } else {
-        ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", "missing or wrong bearer token").into_response()
-    }
-}
-
-fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 
 /// The contract's state object.
@@ -383,6 +380,7 @@ async fn get_diagnostics(State(app): State<AppState>) -> Json<Value> {
         "camera": {"fps": app.camera.fps()},
         "servo": servo_latency_json(&app.servo.latency()),
         "clients": app.clients.load(Ordering::Relaxed),
+        "recorder": app.recorder.as_ref().map(|r| r.diagnostics(app.shared.dropped_samples.load(Ordering::Relaxed))),
         "video": video_latency_json(&app.video_latency_us.lock().unwrap_or_else(std::sync::PoisonError::into_inner)),
         "rig": app.link.as_ref().map(|l| {
             let s = l.status();
@@ -413,8 +411,9 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         .route("/sim/objects", get(sim::get_sim_objects))
         .route("/sim/truth", get(sim::get_sim_truth))
         .route("/sim/faults", post(sim::post_sim_faults).delete(sim::delete_sim_faults))
+        .route("/control", get(control::get_control).post(control::post_control).delete(control::delete_control))
         .fallback(not_found)
-        .route_layer(axum::middleware::from_fn_with_state(app.clone(), require_token));
+        .route_layer(axum::middleware::from_fn_with_state(app.clone(), access::authorize));
     let api = Router::new()
         .route("/health", get(move || async move { Json(json!({"status": "ok", "backend": backend, "version": env!("CARGO_PKG_VERSION")})) }))
         .merge(protected)
@@ -426,7 +425,9 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         .fallback_service(ServeDir::new(&options.web_dir))
         .layer(tower_http::compression::CompressionLayer::new())
         .layer(tower_http::timeout::TimeoutLayer::with_status_code(StatusCode::REQUEST_TIMEOUT, REQUEST_TIMEOUT))
-        .layer(tower_http::trace::TraceLayer::new_for_http())
+        .layer(axum::middleware::from_fn_with_state(options.edges.max_body_bytes, edges::limit_body))
+        .layer(axum::extract::DefaultBodyLimit::max(options.edges.max_body_bytes))
+        .layer(tower_http::trace::TraceLayer::new_for_http().make_span_with(edges::redacted_span))
 }
 
 /// Resolves on SIGINT or SIGTERM.
@@ -457,6 +458,19 @@ pub async fn serve(options: ServeOptions, app: AppState) -> anyhow::Result<()> {
         tracing::warn!("listening on {local}, which is reachable from other machines: keep the token secret");
     }
     let pump = tokio::spawn(app.loop_watch.clone().pump());
+    // A silent lease holder lapses even when nobody asks, so that every page hears of it.
+    let sweeper = {
+        let app = app.clone();
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(Duration::from_millis(250));
+            loop {
+                tick.tick().await;
+                if let Some(change) = app.lease.sweep() {
+                    app.event("INFO", change);
+                }
+            }
+        })
+    };
     let shared = app.shared.clone();
     let heartbeat = tokio::spawn(async move {
         let mut tick = tokio::time::interval(Duration::from_millis(100));
@@ -468,13 +482,19 @@ pub async fn serve(options: ServeOptions, app: AppState) -> anyhow::Result<()> {
     {
         use std::io::Write as _;
         let mut out = std::io::stdout();
+        // The one line that holds the operator token: the URL to open.
         let _ = writeln!(out, "softarm console ({} backend): http://{local}/?token={}", options.backend, options.token);
+        if app.tokens.viewer.is_some() {
+            let _ = writeln!(out, "viewers: http://{local}/?token=<the viewer token> (read-only)");
+        }
         let _ = out.flush();
     }
-    let result = axum::serve(listener, router(&options, app)).with_graceful_shutdown(shutdown_signal()).await.context("server failed");
+    let header_timeout = options.edges.header_read_timeout;
+    edges::serve_http(listener, router(&options, app), header_timeout, shutdown_signal()).await;
     heartbeat.abort();
     pump.abort();
-    result
+    sweeper.abort();
+    Ok(())
 }
 
 use anyhow::Context as _;

@@ -1,5 +1,6 @@
 //! `GET /api/openapi.json`: the OpenAPI 3 description, generated from the handlers' annotations.
 
+use super::control::TakeBody;
 use super::servo::{CalibrateBody, TargetBody};
 use super::{ErrorBody, ErrorDetail, GripperBody, SetpointsBody};
 use axum::Json;
@@ -8,7 +9,7 @@ use utoipa::{Modify, OpenApi};
 
 #[derive(OpenApi)]
 #[openapi(
-    info(title = "softarm console API", description = "The operator console of the sPAM soft continuum robot. SI units: metres, pascals (gauge), seconds, radians. Every route but /api/health needs `Authorization: Bearer TOKEN`; the websocket /ws takes `?token=`."),
+    info(title = "softarm console API", description = "The operator console of the sPAM soft continuum robot. SI units: metres, pascals (gauge), seconds, radians. Every route but /api/health needs `Authorization: Bearer TOKEN`; the websocket /ws takes `?token=`. A viewer token only reads (403 on commands); while a client holds the control lease (POST /api/control), others' commands get 409 control_held."),
     paths(
         super::get_state,
         super::put_setpoints,
@@ -25,9 +26,12 @@ use utoipa::{Modify, OpenApi};
         super::sim::get_sim_truth,
         super::sim::post_sim_faults,
         super::sim::delete_sim_faults,
+        super::control::get_control,
+        super::control::post_control,
+        super::control::delete_control,
         health,
     ),
-    components(schemas(SetpointsBody, TargetBody, GripperBody, CalibrateBody, ErrorBody, ErrorDetail)),
+    components(schemas(SetpointsBody, TargetBody, GripperBody, CalibrateBody, TakeBody, ErrorBody, ErrorDetail)),
     modifiers(&BearerAuth)
 )]
 #[derive(Debug)]

@@ -7,15 +7,17 @@
 //! queueing them, and never slows the others. A viewer that stops answering pings, or stops
 //! reading so that a send cannot complete, is dropped.
 
+use super::access::{self, holder_json, Access, HolderInfo, Owner, Presenter, Role};
+use super::edges::{origin_allowed, ViewerSlot};
 use super::{check_limit_setpoints, state_json, ApiError, AppState};
 use axum::body::Bytes;
-use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::ws::{close_code, CloseFrame, Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Query, State};
-use axum::http::{header, HeaderMap, StatusCode};
+use axum::http::{HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use serde_json::{json, Value};
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 /// How often the state goes out, and how long a viewer may stay silent to pings.
@@ -60,8 +62,23 @@ pub enum ClientMessage {
     Setpoints { backbone_pa: Option<f64>, spam_pa: Option<[f64; 3]> },
     Gripper { vacuum: bool },
     Estop {},
+    /// Take the control lease for this connection (or renew it).
+    TakeControl { client: String, #[serde(default)] force: bool },
+    ReleaseControl {},
     /// The page measures its round trip with these; the answer is `{"type":"pong","id"}`.
     Ping { id: u64 },
+}
+
+impl ClientMessage {
+    /// What the message needs: reading, e-stop, the operator token, or a command's lease.
+    fn access(&self) -> Access {
+        match self {
+            Self::Ping { .. } => Access::Read,
+            Self::Estop {} => Access::Estop,
+            Self::TakeControl { .. } | Self::ReleaseControl {} => Access::Operator,
+            Self::Target { .. } | Self::ClearTarget {} | Self::Setpoints { .. } | Self::Gripper { .. } => Access::Command,
+        }
+    }
 }
 
 #[derive(Debug, Deserialize)]
@@ -69,41 +86,69 @@ pub struct WsQuery {
     token: Option<String>,
 }
 
-/// A browser's Origin must name the host it connected to; clients that send none (scripts) pass.
-fn origin_allowed(headers: &HeaderMap) -> bool {
-    let Some(origin) = headers.get(header::ORIGIN) else { return true };
-    let (Ok(origin), Some(Ok(host))) = (origin.to_str(), headers.get(header::HOST).map(|h| h.to_str())) else { return false };
-    origin.split_once("://").is_some_and(|(_, rest)| rest.trim_end_matches('/') == host)
+/// One websocket connection: its number (the lease's owner when it holds control) and role.
+#[derive(Debug, Clone, Copy)]
+pub struct Connection {
+    pub id: u64,
+    pub role: Role,
 }
 
+static NEXT_CONNECTION: AtomicU64 = AtomicU64::new(1);
+
 pub async fn upgrade(State(app): State<AppState>, Query(query): Query<WsQuery>, headers: HeaderMap, ws: WebSocketUpgrade) -> Response {
-    let bearer = headers.get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer ")).map(str::to_string);
-    let given = query.token.or(bearer);
-    if !given.is_some_and(|t| super::constant_time_eq(t.as_bytes(), app.token.as_bytes())) {
+    let given = query.token.or_else(|| super::access::bearer(&headers).map(str::to_string));
+    let Some(role) = app.tokens.role(given.as_deref()) else {
         return ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", "missing or wrong token (use /ws?token=...)").into_response();
+    };
+    if !origin_allowed(&headers, &app.edges.allowed_origins) {
+        return ApiError::new(StatusCode::FORBIDDEN, "bad_origin", "the Origin header does not match the host (server.allowed_origins adds others)").into_response();
     }
-    if !origin_allowed(&headers) {
-        return ApiError::new(StatusCode::FORBIDDEN, "bad_origin", "the Origin header does not match the host").into_response();
+    let Some(slot) = ViewerSlot::take(&app.clients, app.edges.max_viewers) else {
+        return ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "too_many_viewers", format!("{} viewers are connected, the most server.max_viewers allows", app.edges.max_viewers)).into_response();
+    };
+    let connection = Connection { id: NEXT_CONNECTION.fetch_add(1, Ordering::Relaxed), role };
+    // Messages up to 4x the cap are read and refused with 1009 here; larger ones fail in the
+    // websocket layer without being buffered whole.
+    let hard = app.edges.max_ws_message_bytes.saturating_mul(4).max(1024);
+    ws.max_message_size(hard).max_frame_size(hard).on_upgrade(move |socket| viewer(socket, app, connection, slot))
+}
+
+/// The `control` message: the holder, and whether it is this connection.
+fn control_message(holder: Option<&HolderInfo>, connection: Connection, lease: Option<&str>) -> Value {
+    let yours = holder.is_some_and(|h| h.owner == Owner::Socket(connection.id));
+    let mut m = json!({"type": "control", "holder": holder_json(holder), "yours": yours});
+    if let (true, Some(lease)) = (yours, lease) {
+        // For the page's REST calls (reset, calibrate) in X-Softarm-Lease.
+        m["lease"] = json!(lease);
     }
-    ws.on_upgrade(move |socket| viewer(socket, app))
+    m
+}
+
+/// The close frame for a message over the cap.
+fn too_big(max: usize) -> Message {
+    Message::Close(Some(CloseFrame { code: close_code::SIZE, reason: format!("messages are limited to {max} bytes (server.max_ws_message_bytes)").into() }))
 }
 
 /// Runs one viewer's connection until it closes, fails or stops answering.
-async fn viewer(mut socket: WebSocket, app: AppState) {
-    app.clients.fetch_add(1, Ordering::Relaxed);
+async fn viewer(mut socket: WebSocket, app: AppState, connection: Connection, slot: ViewerSlot) {
     let mut frames = app.camera.subscribe();
     let mut events = app.events.subscribe();
+    let mut control = app.lease.subscribe();
     let mut state_tick = tokio::time::interval(STATE_PERIOD);
     state_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut ping_tick = tokio::time::interval(PING_PERIOD);
     let mut last_pong = tokio::time::Instant::now();
+    let max_message = app.edges.max_ws_message_bytes;
     let hello = json!({
         "type": "hello",
         "limits": {"backbone_pa": app.max_backbone_pa, "spam_pa": app.max_spam_pa},
         "camera": {"width": app.camera.width, "height": app.camera.height},
         "backend": app.backend,
+        "role": match connection.role { Role::Operator => "operator", Role::Viewer => "viewer" },
     });
     let mut alive = send(&mut socket, Message::Text(hello.to_string().into())).await;
+    let first = control_message(control.borrow_and_update().as_ref(), connection, None);
+    alive = alive && send(&mut socket, Message::Text(first.to_string().into())).await;
     while alive {
         tokio::select! {
             changed = frames.changed() => {
@@ -117,6 +162,13 @@ async fn viewer(mut socket: WebSocket, app: AppState) {
                         app.video_latency_us.lock().unwrap_or_else(std::sync::PoisonError::into_inner).record(frame.captured.elapsed().as_secs_f64() * 1e6);
                     }
                 }
+            }
+            changed = control.changed() => {
+                if changed.is_err() {
+                    break;
+                }
+                let m = control_message(control.borrow_and_update().as_ref(), connection, None);
+                alive = send(&mut socket, Message::Text(m.to_string().into())).await;
             }
             _ = state_tick.tick() => {
                 if let Some(s) = app.shared.state.load() {
@@ -141,32 +193,55 @@ async fn viewer(mut socket: WebSocket, app: AppState) {
             }
             incoming = socket.recv() => {
                 match incoming {
+                    Some(Ok(Message::Text(text))) if text.len() > max_message => {
+                        let _ = send(&mut socket, too_big(max_message)).await;
+                        break;
+                    }
                     Some(Ok(Message::Text(text))) => {
-                        if let Some(answer) = handle_text(&app, text.as_str()) {
+                        if let Some(answer) = handle_text(&app, connection, text.as_str()) {
                             alive = send(&mut socket, Message::Text(answer.to_string().into())).await;
                         }
                     }
-                    Some(Ok(Message::Pong(_))) => last_pong = tokio::time::Instant::now(),
+                    Some(Ok(Message::Pong(_))) => {
+                        last_pong = tokio::time::Instant::now();
+                        app.lease.socket_alive(connection.id);
+                    }
+                    Some(Ok(Message::Binary(b))) if b.len() > max_message => {
+                        let _ = send(&mut socket, too_big(max_message)).await;
+                        break;
+                    }
                     Some(Ok(Message::Binary(_))) => {
                         let answer = json!({"type": "error", "code": "binary_not_accepted", "message": "commands are JSON text messages"});
                         alive = send(&mut socket, Message::Text(answer.to_string().into())).await;
                     }
                     Some(Ok(Message::Ping(_))) => {}
+                    Some(Err(e)) if e.to_string().contains("too long") || e.to_string().contains("limit") => {
+                        let _ = send(&mut socket, too_big(max_message)).await;
+                        break;
+                    }
                     Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break,
                 }
             }
         }
     }
-    app.clients.fetch_sub(1, Ordering::Relaxed);
+    if let Some(change) = app.lease.socket_closed(connection.id) {
+        app.event("INFO", change);
+    }
+    drop(slot);
 }
 
 /// Carries out one text command; the answer, if any, goes back to this viewer only.
-pub fn handle_text(app: &AppState, text: &str) -> Option<Value> {
+pub fn handle_text(app: &AppState, connection: Connection, text: &str) -> Option<Value> {
     let error = |e: ApiError| Some(json!({"type": "error", "code": e.code, "message": e.message}));
     let message: ClientMessage = match serde_json::from_str(text) {
         Ok(m) => m,
         Err(e) if e.is_syntax() || e.is_eof() => return error(ApiError::new(StatusCode::BAD_REQUEST, "bad_json", e.to_string())),
         Err(e) => return error(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_message", e.to_string())),
+    };
+    let by = Presenter { lease: None, socket: Some(connection.id) };
+    let _in_flight = match access::check(app, connection.role, message.access(), by) {
+        Ok(guard) => guard,
+        Err(e) => return error(e),
     };
     let result = match message {
         ClientMessage::Target { u, v } => super::servo::set_target(app, u, v).map(|id| Some(json!({"type": "target", "target_id": id}))),
@@ -186,6 +261,20 @@ pub fn handle_text(app: &AppState, text: &str) -> Option<Value> {
             super::estop(app);
             Ok(None)
         }
+        ClientMessage::TakeControl { client, force } => super::control::check_client(&client)
+            .and_then(|client| app.lease.take(client, force, by, Owner::Socket(connection.id), super::control::now_s(app)).map_err(ApiError::from))
+            .map(|(lease, change)| {
+                if let Some(change) = change {
+                    app.event("INFO", change);
+                }
+                Some(control_message(app.lease.holder().0.as_ref(), connection, Some(&lease)))
+            }),
+        ClientMessage::ReleaseControl {} => app.lease.release(by).map_err(ApiError::from).map(|change| {
+            if let Some(change) = change {
+                app.event("INFO", change);
+            }
+            Some(control_message(app.lease.holder().0.as_ref(), connection, None))
+        }),
         ClientMessage::Ping { id } => Ok(Some(json!({"type": "pong", "id": id}))),
     };
     match result {
@@ -193,4 +282,3 @@ pub fn handle_text(app: &AppState, text: &str) -> Option<Value> {
         Err(e) => error(e),
     }
 }
-

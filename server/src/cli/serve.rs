@@ -20,8 +20,19 @@ fn token(configured: Option<&str>) -> String {
     })
 }
 
+/// The viewer token: SOFTARM_VIEWER_TOKEN, else `server.viewer_token`, else none (no viewers
+/// without the operator's token).
+fn viewer_token(configured: Option<&str>) -> Option<String> {
+    std::env::var("SOFTARM_VIEWER_TOKEN").ok().filter(|t| !t.trim().is_empty()).or_else(|| configured.map(str::to_string))
+}
+
 pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
     let config = crate::config::load(config_files)?;
+    let operator = token(config.server.token.as_deref());
+    let viewer = viewer_token(config.server.viewer_token.as_deref());
+    if viewer.as_deref() == Some(operator.as_str()) {
+        anyhow::bail!("the viewer token must differ from the operator token (SOFTARM_VIEWER_TOKEN or server.viewer_token)");
+    }
     let addr = match args.bind {
         Some(addr) => addr,
         None => config.server.bind_addr()?,
@@ -29,11 +40,14 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
     let recording = (!args.no_record).then(|| Recording { dir: args.record.clone().unwrap_or_else(|| PathBuf::from("recordings")), viewer: args.viewer.as_deref() });
     let robot = Robot::start(&config, args.backend, recording, None)?;
     let backend = robot.backend.name();
-    let options = ServeOptions { addr, token: token(config.server.token.as_deref()), web_dir: config.server.web_dir.clone(), backend };
+    let edges = crate::api::edges::Edges::from_config(&config.server);
+    let options = ServeOptions { addr, token: operator.clone(), web_dir: config.server.web_dir.clone(), backend, edges: edges.clone() };
     let app = AppState {
         shared: robot.shared.clone(),
         recorder: robot.inputs.clone(),
-        token: options.token.clone().into(),
+        tokens: crate::api::access::Tokens { operator: operator.into(), viewer: viewer.map(Into::into) },
+        lease: Arc::new(crate::api::access::Lease::new(config.server.lease_timeout_s)),
+        edges,
         backend,
         sim: robot.simulated.clone().map(|s| s as std::sync::Arc<dyn crate::api::sim::Simulator>),
         link: robot.link.clone(),

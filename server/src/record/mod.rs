@@ -48,9 +48,26 @@ pub struct RecorderInputs {
     events: SyncSender<Event>,
     servo: SyncSender<ServoSample>,
     pub dropped: Arc<std::sync::atomic::AtomicU64>,
+    /// Loop samples written so far.
+    pub samples: Arc<std::sync::atomic::AtomicU64>,
+    /// The file being written.
+    pub path: Arc<Path>,
 }
 
 impl RecorderInputs {
+    /// The contract's `recorder.{samples, dropped, bytes}`: samples written, samples and
+    /// messages dropped (the loop's full queue and the recorder's full channels), and the
+    /// file's size on disk.
+    pub fn diagnostics(&self, loop_dropped: u64) -> serde_json::Value {
+        let bytes = std::fs::metadata(&self.path).map_or(0, |m| m.len());
+        serde_json::json!({
+            "samples": self.samples.load(Ordering::Relaxed),
+            "dropped": loop_dropped + self.dropped.load(Ordering::Relaxed),
+            "bytes": bytes,
+            "path": self.path.display().to_string(),
+        })
+    }
+
     pub fn frame(&self, frame: EncodedFrame) {
         if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = self.frames.try_send(frame) {
             self.dropped.fetch_add(1, Ordering::Relaxed);
@@ -107,7 +124,11 @@ impl Recorder {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create the recording directory {}", dir.display()))?;
         let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis()).unwrap_or(0);
         let path = dir.join(format!("softarm-{stamp}.rrd"));
-        let file = rerun::RecordingStreamBuilder::new("softarm").save(&path).with_context(|| format!("cannot write {}", path.display()))?;
+        // The file's footer (which `rerun rrd verify` wants) is a manifest of every chunk, kept in
+        // memory for the whole run: about 1 kB a chunk. So chunks are few and large: the loop's
+        // samples go out every FLUSH_PERIOD, and the batcher merges the rest as often.
+        let batching = rerun::log::ChunkBatcherConfig { flush_tick: FLUSH_PERIOD, ..rerun::log::ChunkBatcherConfig::DEFAULT };
+        let file = rerun::RecordingStreamBuilder::new("softarm").batcher_config(batching).save(&path).with_context(|| format!("cannot write {}", path.display()))?;
         let mut rec = Sinks(vec![file]);
         match viewer {
             None => {}
@@ -122,11 +143,13 @@ impl Recorder {
         let (servo_tx, servo_rx) = std::sync::mpsc::sync_channel(256);
         let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
         let stop_thread = stop.clone();
+        let samples: Arc<std::sync::atomic::AtomicU64> = Arc::default();
+        let samples_thread = samples.clone();
         let thread = std::thread::Builder::new()
             .name("recorder".into())
-            .spawn(move || record_loop(rec, &shared, Inputs { frames: frames_rx, events: events_rx, servo: servo_rx }, &stop_thread, spam_offset_m, spam_angles))
+            .spawn(move || record_loop(rec, &shared, Inputs { frames: frames_rx, events: events_rx, servo: servo_rx, samples: samples_thread }, &stop_thread, spam_offset_m, spam_angles))
             .context("cannot start the recorder thread")?;
-        let inputs = RecorderInputs { frames: frames_tx, events: events_tx, servo: servo_tx, dropped: Arc::default() };
+        let inputs = RecorderInputs { frames: frames_tx, events: events_tx, servo: servo_tx, dropped: Arc::default(), samples, path: path.clone().into() };
         Ok((Self { thread: Some(thread), stop, path }, inputs))
     }
 
@@ -187,7 +210,12 @@ struct Inputs {
     frames: Receiver<EncodedFrame>,
     events: Receiver<Event>,
     servo: Receiver<ServoSample>,
+    samples: Arc<std::sync::atomic::AtomicU64>,
 }
+
+/// How often the file is flushed to disk: a kill -9 loses at most this much (plus the loop's
+/// 50 ms drain).
+pub const FLUSH_PERIOD: Duration = Duration::from_millis(500);
 
 fn record_loop(
     rec: Sinks,
@@ -201,12 +229,14 @@ fn record_loop(
     let mut known_faults: Vec<&'static str> = Vec::new();
     let mut times = Vec::new();
     let mut columns: Vec<Vec<f64>> = vec![Vec::new(); 16];
+    let mut last_flush = std::time::Instant::now();
     loop {
         let stopping = stop.load(Ordering::Acquire);
-        // Samples at full rate, as columns.
+        // Samples at full rate, as columns, every FLUSH_PERIOD (and at the end).
+        let columns_due = stopping || last_flush.elapsed() >= FLUSH_PERIOD;
         times.clear();
         columns.iter_mut().for_each(Vec::clear);
-        while let Some(s) = shared.samples.pop() {
+        while let Some(s) = if columns_due { shared.samples.pop() } else { None } {
             times.push(s.time_s);
             for i in 0..4 {
                 columns[i].push(s.measured_pa[i]);
@@ -226,6 +256,7 @@ fn record_loop(
                 };
                 rec.send_columns(&path, &times, values)?;
             }
+            inputs.samples.fetch_add(times.len() as u64, Ordering::Relaxed);
         }
         // Shape and tip at 20 Hz, faults as events.
         if let Some(state) = shared.state.load() {
@@ -267,6 +298,10 @@ fn record_loop(
         }
         if stopping {
             break;
+        }
+        if last_flush.elapsed() >= FLUSH_PERIOD {
+            rec.flush()?;
+            last_flush = std::time::Instant::now();
         }
         std::thread::sleep(Duration::from_millis(50));
     }

@@ -19,6 +19,10 @@ pub struct Console {
     pub url: String,
     /// The line with the operator URL, as printed.
     pub url_line: String,
+    /// Everything it printed to stdout so far.
+    pub stdout: std::sync::Arc<std::sync::Mutex<String>>,
+    /// Where its stderr goes (removed on drop).
+    pub log: std::path::PathBuf,
     exited: bool,
 }
 
@@ -30,6 +34,11 @@ impl Console {
 
     /// With `args` added to `serve --bind 127.0.0.1:0` (the backend, the config, recording).
     pub fn with_args(args: &[&str], token: &str) -> Self {
+        Self::with_env(args, token, &[])
+    }
+
+    /// As [`Console::with_args`], with more environment variables (`RUST_LOG` among them).
+    pub fn with_env(args: &[&str], token: &str, env: &[(&str, &str)]) -> Self {
         // Its errors go to a file, so that a console that fails to start can say why.
         static SPAWNED: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
         let n = SPAWNED.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -40,6 +49,7 @@ impl Console {
             .current_dir(ROOT)
             .env("SOFTARM_TOKEN", token)
             .env("RUST_LOG", "warn")
+            .envs(env.iter().copied())
             .stdout(Stdio::piped())
             .stderr(std::fs::File::create(&log).map_or_else(|_| Stdio::null(), Stdio::from))
             .spawn()
@@ -59,10 +69,17 @@ impl Console {
             let _ = child.wait();
             panic!("softarm serve did not print its address; it said: {}", std::fs::read_to_string(&log).unwrap_or_default().trim());
         }
-        let _ = std::fs::remove_file(&log);
         // Keep reading, so that the server's last lines do not hit a closed pipe.
-        std::thread::spawn(move || std::io::copy(&mut stdout, &mut std::io::sink()));
-        Self { child, url: format!("http://{addr}"), addr, url_line, exited: false }
+        let printed = std::sync::Arc::new(std::sync::Mutex::new(url_line.clone()));
+        let sink = printed.clone();
+        std::thread::spawn(move || {
+            for line in stdout.lines().map_while(Result::ok) {
+                let mut all = sink.lock().unwrap();
+                all.push_str(&line);
+                all.push('\n');
+            }
+        });
+        Self { child, url: format!("http://{addr}"), addr, url_line, stdout: printed, log, exited: false }
     }
 
     /// Sends `signal` (`-TERM`, `-INT`, `-KILL`, ...) and waits for the exit.
@@ -75,6 +92,7 @@ impl Console {
 
 impl Drop for Console {
     fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.log);
         if self.exited {
             return;
         }
@@ -93,8 +111,17 @@ impl Drop for Console {
 
 /// One HTTP/1.1 request; returns the status and the body (with the headers for a JPEG).
 pub fn request(addr: &str, method: &str, path: &str, token: Option<&str>, body: Option<&str>) -> (u16, String) {
+    request_with(addr, method, path, token, &[], body)
+}
+
+/// As [`request`], with extra header lines (`"Name: value"`).
+pub fn request_with(addr: &str, method: &str, path: &str, token: Option<&str>, headers: &[&str], body: Option<&str>) -> (u16, String) {
     let mut stream = TcpStream::connect(addr).unwrap();
-    let auth = token.map(|t| format!("Authorization: Bearer {t}\r\n")).unwrap_or_default();
+    let mut auth = token.map(|t| format!("Authorization: Bearer {t}\r\n")).unwrap_or_default();
+    for h in headers {
+        auth.push_str(h);
+        auth.push_str("\r\n");
+    }
     let body = body.unwrap_or("");
     write!(stream, "{method} {path} HTTP/1.1\r\nHost: {addr}\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}", body.len()).unwrap();
     let mut raw = Vec::new();

@@ -1,0 +1,71 @@
+//! `/api/control`: who holds the control lease, taking it and giving it back (see
+//! [`super::access`] for the rules).
+
+use super::access::{holder_json, Owner, Presenter, LEASE_HEADER};
+use super::{ApiError, AppState, ErrorBody};
+use axum::extract::rejection::JsonRejection;
+use axum::extract::State;
+use axum::http::{HeaderMap, StatusCode};
+use axum::Json;
+use serde::Deserialize;
+use serde_json::{json, Value};
+
+/// The longest client name, in characters.
+const MAX_CLIENT_CHARS: usize = 64;
+
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct TakeBody {
+    /// Who takes control, for the others and the events log (1 to 64 characters).
+    #[schema(min_length = 1, max_length = 64)]
+    client: String,
+    /// Take it even from another holder.
+    #[serde(default)]
+    force: bool,
+}
+
+fn lease_of(headers: &HeaderMap) -> Option<&str> {
+    headers.get(LEASE_HEADER).and_then(|v| v.to_str().ok())
+}
+
+/// The control clock now, s (the loop's; 0 before its first cycle).
+pub(crate) fn now_s(app: &AppState) -> f64 {
+    app.shared.state.load().map_or(0.0, |s| s.time_s)
+}
+
+/// Checks a client's name: printable, 1 to 64 characters.
+pub(crate) fn check_client(client: &str) -> Result<&str, ApiError> {
+    let client = client.trim();
+    if client.is_empty() || client.chars().count() > MAX_CLIENT_CHARS || client.chars().any(char::is_control) {
+        return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_body", format!("client must be 1 to {MAX_CLIENT_CHARS} printable characters")));
+    }
+    Ok(client)
+}
+
+#[utoipa::path(get, path = "/api/control", tag = "control", security(("bearer" = [])), responses((status = 200, description = "{holder: null | {client, since_s}}", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
+pub(super) async fn get_control(State(app): State<AppState>) -> Json<Value> {
+    let (holder, lapsed) = app.lease.holder();
+    if let Some(change) = lapsed {
+        app.event("INFO", change);
+    }
+    Json(json!({"holder": holder_json(holder.as_ref())}))
+}
+
+#[utoipa::path(post, path = "/api/control", tag = "control", security(("bearer" = [])), request_body = TakeBody, params(("X-Softarm-Lease" = Option<String>, Header, description = "the holder's lease id: renews it")), responses((status = 200, description = "{lease}: the lease id to present in X-Softarm-Lease", body = Value), (status = 400, description = "bad JSON", body = ErrorBody), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 403, description = "a viewer token", body = ErrorBody), (status = 409, description = "control_held: another client holds it", body = ErrorBody), (status = 413, description = "body too large", body = ErrorBody), (status = 415, description = "not JSON", body = ErrorBody), (status = 422, description = "a bad client name or an unknown field", body = ErrorBody)))]
+pub(super) async fn post_control(State(app): State<AppState>, headers: HeaderMap, body: Result<Json<TakeBody>, JsonRejection>) -> Result<Json<Value>, ApiError> {
+    let Json(body) = body?;
+    let client = check_client(&body.client)?;
+    let (lease, change) = app.lease.take(client, body.force, Presenter { lease: lease_of(&headers), socket: None }, Owner::Rest, now_s(&app))?;
+    if let Some(change) = change {
+        app.event("INFO", change);
+    }
+    Ok(Json(json!({"lease": lease})))
+}
+
+#[utoipa::path(delete, path = "/api/control", tag = "control", security(("bearer" = [])), params(("X-Softarm-Lease" = Option<String>, Header, description = "the holder's lease id")), responses((status = 200, description = "{holder: null}: released, or nobody held it", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 403, description = "a viewer token", body = ErrorBody), (status = 409, description = "control_held: another client holds it", body = ErrorBody)))]
+pub(super) async fn delete_control(State(app): State<AppState>, headers: HeaderMap) -> Result<Json<Value>, ApiError> {
+    if let Some(change) = app.lease.release(Presenter { lease: lease_of(&headers), socket: None })? {
+        app.event("INFO", change);
+    }
+    Ok(Json(json!({"holder": null})))
+}
