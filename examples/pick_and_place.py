@@ -377,6 +377,7 @@ def main():
         return 2
     try:
         console.take_control("pick_and_place.py", force=args.force_control)
+        print("control: taken as pick_and_place.py (other clients' commands are refused until it is given back)")
     except TaskFailed as e:
         print(f"pick_and_place: cannot take control: {e} (--force-control takes it anyway)", file=sys.stderr)
         return 1

@@ -62,7 +62,17 @@ fn the_example_moves_the_box_onto_the_place_mat() {
     assert_eq!(no_token.status.code(), Some(2), "{}", text(&no_token));
     let wrong_token = script(&console.url, Some("wrong"), &[]);
     assert_eq!(wrong_token.status.code(), Some(2), "{}", text(&wrong_token));
-    let no_such_box = script(&console.url, Some("pick-token"), &["--box-color", "magenta"]);
+    // The script held the control lease for its run and gave it back.
+    assert!(text(&run).contains("control: taken as pick_and_place.py"), "{}", text(&run));
+    assert!(get(&console, "/api/control")["holder"].is_null());
+    // While someone else holds control, the script does not start, unless told to take it.
+    let (status, body) = request(&console.addr, "POST", "/api/control", Some("pick-token"), Some(r#"{"client": "the operator's page"}"#));
+    assert_eq!(status, 200, "{body}");
+    let refused = script(&console.url, Some("pick-token"), &[]);
+    assert_eq!(refused.status.code(), Some(1), "{}", text(&refused));
+    assert!(text(&refused).contains("cannot take control") && text(&refused).contains("the operator's page"), "{}", text(&refused));
+    let no_such_box = script(&console.url, Some("pick-token"), &["--box-color", "magenta", "--force-control"]);
     assert_eq!(no_such_box.status.code(), Some(1), "{}", text(&no_such_box));
     assert!(text(&no_such_box).contains("no magenta feature in view"), "{}", text(&no_such_box));
+    assert!(get(&console, "/api/control")["holder"].is_null(), "a failed run gives control back too");
 }
