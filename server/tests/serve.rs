@@ -7,9 +7,33 @@ mod support;
 use std::process::Command;
 use support::{request, Console};
 
+/// `rerun` from the venv (rerun-sdk, the same minor version as the crate).
+const RERUN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../.venv/bin/rerun");
+
+/// `rerun rrd verify FILE`: Ok or the verifier's words.
+fn verify(file: &std::path::Path) -> Result<(), String> {
+    assert!(std::path::Path::new(RERUN).exists(), "the verifier is missing: run scripts/setup.sh");
+    let out = Command::new(RERUN).args(["rrd", "verify"]).arg(file).env("RERUN_ANALYTICS", "false").output().unwrap();
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr)))
+    }
+}
+
+/// The one recording in `dir`.
+fn only_recording(dir: &std::path::Path) -> std::path::PathBuf {
+    let files: Vec<_> = std::fs::read_dir(dir).unwrap().filter_map(|e| e.ok().map(|e| e.path())).collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    files[0].clone()
+}
+
 #[test]
 fn serves_health_and_the_page_then_stops_on_sigterm() {
-    let mut console = Console::start("test-token");
+    // Recording, so that the SIGTERM's file can be checked too.
+    let dir = std::env::temp_dir().join(format!("softarm-sigterm-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut console = Console::with_args(&["--record", dir.to_str().unwrap()], "test-token");
     // "softarm console (sim backend): http://127.0.0.1:PORT/?token=test-token"
     assert!(console.url_line.ends_with("?token=test-token\n"), "{}", console.url_line);
     let addr = console.addr.clone();
@@ -33,6 +57,7 @@ fn serves_health_and_the_page_then_stops_on_sigterm() {
         ("/api/health", "get"), ("/api/state", "get"), ("/api/setpoints", "put"), ("/api/target", "post"), ("/api/target", "delete"),
         ("/api/calibrate", "post"), ("/api/gripper", "put"), ("/api/estop", "post"), ("/api/reset", "post"), ("/api/camera.jpg", "get"),
         ("/api/features", "get"), ("/api/diagnostics", "get"), ("/api/sim/objects", "get"), ("/api/sim/faults", "post"), ("/api/sim/faults", "delete"),
+        ("/api/sim/truth", "get"), ("/api/control", "get"), ("/api/control", "post"), ("/api/control", "delete"),
     ] {
         assert!(doc["paths"][path][method].is_object(), "{method} {path} missing from the OpenAPI description");
     }
@@ -42,6 +67,7 @@ fn serves_health_and_the_page_then_stops_on_sigterm() {
         ("/api/state", "GET"), ("/api/setpoints", "PUT"), ("/api/target", "POST"), ("/api/target", "DELETE"), ("/api/calibrate", "POST"),
         ("/api/gripper", "PUT"), ("/api/estop", "POST"), ("/api/reset", "POST"), ("/api/camera.jpg", "GET"), ("/api/features", "GET"),
         ("/api/diagnostics", "GET"), ("/api/openapi.json", "GET"), ("/api/sim/objects", "GET"), ("/api/sim/faults", "POST"), ("/api/sim/faults", "DELETE"),
+        ("/api/control", "GET"), ("/api/control", "POST"), ("/api/control", "DELETE"),
     ] {
         for token in [None, Some("wrong")] {
             let (status, text) = request(&addr, method, path, token, Some("{}"));
@@ -53,8 +79,55 @@ fn serves_health_and_the_page_then_stops_on_sigterm() {
     assert_eq!(status, 404);
     assert!(body.contains("\"code\":\"not_found\""), "{body}");
 
+    // The recorder reports what it wrote.
+    let (_, body) = request(&addr, "GET", "/api/diagnostics", Some("test-token"), None);
+    let d: serde_json::Value = serde_json::from_str(body.trim()).unwrap();
+    for key in ["samples", "dropped", "bytes"] {
+        assert!(d["recorder"][key].is_u64(), "recorder.{key}: {d}");
+    }
+
     let status = console.stop("-TERM");
     assert!(status.success(), "exit {status:?}");
+    // SIGTERM leaves a complete recording.
+    verify(&only_recording(&dir)).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Rows of `entity`'s chunks in a recording, from `rerun rrd print -v` (which reads a file
+/// cut short by a crash up to where it ends).
+fn rows_of(file: &std::path::Path, entity: &str) -> u64 {
+    let out = Command::new(RERUN).args(["rrd", "print", "-v"]).arg(file).env("RERUN_ANALYTICS", "false").output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    text.lines()
+        .filter(|l| l.contains(&format!(" - {entity} - ")))
+        .filter_map(|l| l.split(" with ").nth(1)?.split(' ').next()?.parse::<u64>().ok())
+        .sum()
+}
+
+/// kill -9 mid-run: the file left behind reads back, and holds the loop's samples up to at
+/// most 1 s before the kill (the recorder flushes every 0.5 s). (That the next start is
+/// vented is the Modbus test's: the rig is what outlives the console.)
+#[test]
+fn after_kill_9_the_recording_holds_all_but_the_last_second() {
+    let dir = std::env::temp_dir().join(format!("softarm-kill9-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut console = start(&dir);
+    let addr = console.addr.clone();
+    wait_for_state(&addr);
+    request(&addr, "PUT", "/api/setpoints", Some("tok"), Some(r#"{"spam_pa":[8000,0,0]}"#));
+    std::thread::sleep(std::time::Duration::from_millis(3000));
+    // The loop's cycle count just before the kill: every one of them was queued for the file.
+    let (_, body) = request(&addr, "GET", "/api/diagnostics", Some("tok"), None);
+    let d: serde_json::Value = serde_json::from_str(body.trim()).unwrap();
+    let cycles = d["loop"]["cycles"].as_u64().unwrap();
+    let rate = d["loop"]["rate_hz"].as_f64().unwrap();
+    let _ = console.stop("-KILL");
+    let file = only_recording(&dir);
+    let rows = rows_of(&file, "/pressure/measured/backbone");
+    let lost_s = cycles.saturating_sub(rows) as f64 / rate;
+    assert!(lost_s <= 1.0, "the file holds {rows} of {cycles} samples: {lost_s:.2} s lost");
+
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Starts `softarm serve` recording into `dir`.
@@ -182,13 +255,9 @@ fn a_recording_stopped_with_sigint_verifies_and_holds_the_entity_paths() {
     // Let the loop, the camera and the recorder run for a moment of real time.
     std::thread::sleep(std::time::Duration::from_millis(1500));
     assert!(console.stop("-INT").success());
-    let files: Vec<_> = std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok().map(|e| e.path())).collect();
-    assert_eq!(files.len(), 1, "{files:?}");
-    let rerun = concat!(env!("CARGO_MANIFEST_DIR"), "/../.venv/bin/rerun");
-    assert!(std::path::Path::new(rerun).exists(), "the verifier is missing: run scripts/setup.sh");
-    let verify = Command::new(rerun).args(["rrd", "verify"]).arg(&files[0]).env("RERUN_ANALYTICS", "false").output().unwrap();
-    assert!(verify.status.success(), "rrd verify: {}{}", String::from_utf8_lossy(&verify.stdout), String::from_utf8_lossy(&verify.stderr));
-    let print = Command::new(rerun).args(["rrd", "print", "-v"]).arg(&files[0]).env("RERUN_ANALYTICS", "false").output().unwrap();
+    let file = only_recording(&dir);
+    verify(&file).unwrap();
+    let print = Command::new(RERUN).args(["rrd", "print", "-v"]).arg(&file).env("RERUN_ANALYTICS", "false").output().unwrap();
     let text = String::from_utf8_lossy(&print.stdout);
     let mut paths = vec!["/robot/backbone".to_string(), "/robot/tip".to_string(), "/camera/image".to_string(), "/events".to_string()];
     for c in ["backbone", "spam1", "spam2", "spam3"] {
