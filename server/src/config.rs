@@ -53,6 +53,10 @@ pub struct ServerConfig {
     pub max_viewers: usize,
     /// A connection must send a request's headers within this long, s.
     pub header_read_timeout_s: f64,
+    /// The recordings directory keeps at most this much; the oldest files go first, GB.
+    pub recordings_keep_gb: f64,
+    /// Below this much free disk space the recording stops (the robot runs on), MB.
+    pub recordings_min_free_mb: f64,
 }
 
 impl ServerConfig {
@@ -62,6 +66,10 @@ impl ServerConfig {
         let positive = |key: &str, v: f64, max: f64| if v.is_finite() && v > 0.0 && v <= max { Ok(()) } else { Err(ConfigError::new(format!("server.{key}"), format!("must lie in (0, {max}] (got {v})"))) };
         positive("lease_timeout_s", self.lease_timeout_s, 3600.0)?;
         positive("header_read_timeout_s", self.header_read_timeout_s, 600.0)?;
+        positive("recordings_keep_gb", self.recordings_keep_gb, 1e6)?;
+        if !(self.recordings_min_free_mb.is_finite() && self.recordings_min_free_mb >= 0.0) {
+            return Err(ConfigError::new("server.recordings_min_free_mb", format!("must be a size in MB, 0 or more (got {})", self.recordings_min_free_mb)));
+        }
         for (key, v, min) in [("max_body_bytes", self.max_body_bytes, 1024), ("max_ws_message_bytes", self.max_ws_message_bytes, 1024), ("max_viewers", self.max_viewers, 1)] {
             if v < min || v > 1 << 30 {
                 return Err(ConfigError::new(format!("server.{key}"), format!("must lie in {min}..={} (got {v})", 1 << 30)));

@@ -374,3 +374,54 @@ fn the_servo_routes_settle_a_target_and_refuse_bad_ones() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Old recordings are pruned to `server.recordings_keep_gb`, oldest first; a disk with less
+/// than `server.recordings_min_free_mb` free stops the recording (an event, a fault entry for
+/// the banner) and never the loop, and the file it leaves is complete.
+#[test]
+fn a_full_disk_stops_the_recording_not_the_loop_and_old_recordings_are_pruned() {
+    let dir = std::env::temp_dir().join(format!("softarm-disk-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    // Three old recordings of 400 kB, oldest first.
+    let old: Vec<_> = (0..3).map(|i| dir.join(format!("softarm-old-{i}.rrd"))).collect();
+    for (i, path) in old.iter().enumerate() {
+        std::fs::write(path, vec![0u8; 400_000]).unwrap();
+        let age = std::time::SystemTime::now() - std::time::Duration::from_secs(3600 * (3 - i as u64));
+        std::fs::File::options().write(true).open(path).unwrap().set_modified(age).unwrap();
+    }
+    // Keep 1 MB; "full" below a petabyte free, which this disk is.
+    let config = dir.join("disk.toml");
+    std::fs::write(&config, "[server]\nrecordings_keep_gb = 0.001\nrecordings_min_free_mb = 1e9\n").unwrap();
+    let record = dir.join("recordings");
+    std::fs::create_dir_all(&record).unwrap();
+    for path in &old {
+        std::fs::rename(path, record.join(path.file_name().unwrap())).unwrap();
+    }
+    let mut console = Console::with_args(&["--record", record.to_str().unwrap(), "--config", config.to_str().unwrap()], "tok");
+    let addr = console.addr.clone();
+    wait_for_state(&addr);
+    let names: Vec<String> = std::fs::read_dir(&record).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().to_string()).collect();
+    assert!(!names.contains(&"softarm-old-0.rrd".to_string()), "the oldest is pruned: {names:?}");
+    assert!(names.contains(&"softarm-old-1.rrd".to_string()) && names.contains(&"softarm-old-2.rrd".to_string()), "the newer ones stay: {names:?}");
+
+    let s = wait_until(&addr, 20.0, |s| s["faults"].as_array().is_some_and(|f| f.iter().any(|f| f["code"] == "recorder")));
+    let fault = s["faults"].as_array().unwrap().iter().find(|f| f["code"] == "recorder").unwrap().clone();
+    assert!(fault["message"].as_str().unwrap().contains("recording stopped"), "{fault}");
+    assert_ne!(s["mode"], "fault", "the robot runs on: {s}");
+    let cycles = |addr: &str| {
+        let (_, body) = request(addr, "GET", "/api/diagnostics", Some("tok"), None);
+        let d: serde_json::Value = serde_json::from_str(body.trim()).unwrap();
+        (d["loop"]["cycles"].as_u64().unwrap(), d["recorder"]["stopped"].clone())
+    };
+    let (before, stopped) = cycles(&addr);
+    assert!(stopped.as_str().is_some_and(|w| w.contains("recordings_min_free_mb")), "{stopped}");
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    assert!(cycles(&addr).0 > before, "the loop runs on");
+    let (status, _) = request(&addr, "PUT", "/api/setpoints", Some("tok"), Some(r#"{"spam_pa":[3000,0,0]}"#));
+    assert_eq!(status, 200, "and takes commands");
+    assert!(console.stop("-TERM").success());
+    let file = std::fs::read_dir(&record).unwrap().map(|e| e.unwrap().path()).find(|p| !p.to_string_lossy().contains("softarm-old")).unwrap();
+    verify(&file).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+}

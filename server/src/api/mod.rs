@@ -176,6 +176,9 @@ fn faults_json(s: &ControlState, app: &AppState) -> Vec<Value> {
             json!({"code": f.code.code(), "message": message, "since_s": f.since_s})
         })
         .collect();
+    if let Some((why, since)) = app.recorder.as_ref().and_then(RecorderInputs::stopped) {
+        faults.push(json!({"code": "recorder", "message": why, "since_s": since}));
+    }
     if let Some((why, since)) = app.camera.fault() {
         // The camera's clock starts with the console, as the loop's does.
         faults.push(json!({"code": "camera", "message": format!("the camera delivers no frames: {why}"), "since_s": since}));
@@ -458,15 +461,22 @@ pub async fn serve(options: ServeOptions, app: AppState) -> anyhow::Result<()> {
         tracing::warn!("listening on {local}, which is reachable from other machines: keep the token secret");
     }
     let pump = tokio::spawn(app.loop_watch.clone().pump());
-    // A silent lease holder lapses even when nobody asks, so that every page hears of it.
+    // A silent lease holder lapses even when nobody asks, so that every page hears of it; a
+    // recording that stopped early is announced.
     let sweeper = {
         let app = app.clone();
         tokio::spawn(async move {
             let mut tick = tokio::time::interval(Duration::from_millis(250));
+            let mut recorder_stopped = false;
             loop {
                 tick.tick().await;
                 if let Some(change) = app.lease.sweep() {
                     app.event("INFO", change);
+                }
+                // Said once to every page (the recorder thread has ended).
+                if let Some((why, _)) = app.recorder.as_ref().and_then(RecorderInputs::stopped).filter(|_| !recorder_stopped) {
+                    recorder_stopped = true;
+                    let _ = app.events.send(json!({"type": "event", "level": "ERROR", "message": why}).to_string());
                 }
             }
         })

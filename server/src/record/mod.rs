@@ -52,9 +52,17 @@ pub struct RecorderInputs {
     pub samples: Arc<std::sync::atomic::AtomicU64>,
     /// The file being written.
     pub path: Arc<Path>,
+    /// Why the recording stopped before the run did (a full disk), and when (the control
+    /// clock, s), once it has.
+    pub stopped: Arc<std::sync::Mutex<Option<(String, f64)>>>,
 }
 
 impl RecorderInputs {
+    /// Why the recording stopped early, if it did.
+    pub fn stopped(&self) -> Option<(String, f64)> {
+        self.stopped.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
+    }
+
     /// The contract's `recorder.{samples, dropped, bytes}`: samples written, samples and
     /// messages dropped (the loop's full queue and the recorder's full channels), and the
     /// file's size on disk.
@@ -65,6 +73,7 @@ impl RecorderInputs {
             "dropped": loop_dropped + self.dropped.load(Ordering::Relaxed),
             "bytes": bytes,
             "path": self.path.display().to_string(),
+            "stopped": self.stopped().map(|(why, _)| why),
         })
     }
 
@@ -120,10 +129,13 @@ impl Recorder {
     /// Starts recording into a new file under `dir`, and also to a viewer when asked:
     /// `viewer` is "spawn" (start one from PATH) or a gRPC URL such as
     /// `rerun+http://127.0.0.1:9876/proxy` ("connect" means that default).
-    pub fn start(dir: &Path, viewer: Option<&str>, shared: Arc<Shared>, spam_offset_m: f64, spam_angles: [f64; 3]) -> anyhow::Result<(Self, RecorderInputs)> {
+    pub fn start(dir: &Path, viewer: Option<&str>, shared: Arc<Shared>, spam_offset_m: f64, spam_angles: [f64; 3], retention: Retention) -> anyhow::Result<(Self, RecorderInputs)> {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create the recording directory {}", dir.display()))?;
         let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis()).unwrap_or(0);
         let path = dir.join(format!("softarm-{stamp}.rrd"));
+        for (old, bytes) in prune(dir, retention.keep_bytes, &path) {
+            tracing::info!("removed the old recording {} ({:.1} MB): server.recordings_keep_gb", old.display(), bytes as f64 / 1e6);
+        }
         // The file's footer (which `rerun rrd verify` wants) is a manifest of every chunk, kept in
         // memory for the whole run: about 1 kB a chunk. So chunks are few and large: the loop's
         // samples go out every FLUSH_PERIOD, and the batcher merges the rest as often.
@@ -144,12 +156,13 @@ impl Recorder {
         let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
         let stop_thread = stop.clone();
         let samples: Arc<std::sync::atomic::AtomicU64> = Arc::default();
-        let samples_thread = samples.clone();
+        let stopped: Arc<std::sync::Mutex<Option<(String, f64)>>> = Arc::default();
+        let inputs_thread = Inputs { frames: frames_rx, events: events_rx, servo: servo_rx, samples: samples.clone(), stopped: stopped.clone(), dir: dir.to_path_buf(), path: path.clone(), retention };
         let thread = std::thread::Builder::new()
             .name("recorder".into())
-            .spawn(move || record_loop(rec, &shared, Inputs { frames: frames_rx, events: events_rx, servo: servo_rx, samples: samples_thread }, &stop_thread, spam_offset_m, spam_angles))
+            .spawn(move || record_loop(rec, &shared, inputs_thread, &stop_thread, spam_offset_m, spam_angles))
             .context("cannot start the recorder thread")?;
-        let inputs = RecorderInputs { frames: frames_tx, events: events_tx, servo: servo_tx, dropped: Arc::default(), samples, path: path.clone().into() };
+        let inputs = RecorderInputs { frames: frames_tx, events: events_tx, servo: servo_tx, dropped: Arc::default(), samples, path: path.clone().into(), stopped };
         Ok((Self { thread: Some(thread), stop, path }, inputs))
     }
 
@@ -211,7 +224,57 @@ struct Inputs {
     events: Receiver<Event>,
     servo: Receiver<ServoSample>,
     samples: Arc<std::sync::atomic::AtomicU64>,
+    stopped: Arc<std::sync::Mutex<Option<(String, f64)>>>,
+    dir: PathBuf,
+    path: PathBuf,
+    retention: Retention,
 }
+
+/// How much recording the disk keeps: `server.recordings_keep_gb` and
+/// `server.recordings_min_free_mb`.
+#[derive(Debug, Clone, Copy)]
+pub struct Retention {
+    /// The recordings directory's `.rrd` files, at most; the oldest go first (never the one
+    /// being written).
+    pub keep_bytes: u64,
+    /// Below this much free space the recording stops (the loop runs on).
+    pub min_free_bytes: u64,
+}
+
+/// How often the recorder checks the free space and prunes old recordings.
+const DISK_CHECK: Duration = Duration::from_secs(1);
+const PRUNE_EVERY: Duration = Duration::from_secs(60);
+
+/// Removes the oldest `.rrd` files of `dir` (by modification time) until they total at most
+/// `keep_bytes`, never `current`. Returns what it removed, with the sizes.
+pub fn prune(dir: &Path, keep_bytes: u64, current: &Path) -> Vec<(PathBuf, u64)> {
+    let Ok(entries) = std::fs::read_dir(dir) else { return Vec::new() };
+    let mut files: Vec<(std::time::SystemTime, PathBuf, u64)> = entries
+        .filter_map(Result::ok)
+        .filter(|e| e.path().extension().is_some_and(|x| x == "rrd"))
+        .filter_map(|e| {
+            let m = e.metadata().ok()?;
+            Some((m.modified().ok()?, e.path(), m.len()))
+        })
+        .collect();
+    files.sort();
+    let mut total: u64 = files.iter().map(|f| f.2).sum::<u64>() + std::fs::metadata(current).map_or(0, |m| m.len()) * u64::from(!files.iter().any(|f| f.1 == current));
+    let mut removed = Vec::new();
+    for (_, path, bytes) in files {
+        if total <= keep_bytes {
+            break;
+        }
+        if path == current {
+            continue;
+        }
+        if std::fs::remove_file(&path).is_ok() {
+            total = total.saturating_sub(bytes);
+            removed.push((path, bytes));
+        }
+    }
+    removed
+}
+
 
 /// How often the file is flushed to disk: a kill -9 loses at most this much (plus the loop's
 /// 50 ms drain).
@@ -230,6 +293,7 @@ fn record_loop(
     let mut times = Vec::new();
     let mut columns: Vec<Vec<f64>> = vec![Vec::new(); 16];
     let mut last_flush = std::time::Instant::now();
+    let (mut last_disk_check, mut last_prune) = (std::time::Instant::now(), std::time::Instant::now());
     loop {
         let stopping = stop.load(Ordering::Acquire);
         // Samples at full rate, as columns, every FLUSH_PERIOD (and at the end).
@@ -302,6 +366,26 @@ fn record_loop(
         if last_flush.elapsed() >= FLUSH_PERIOD {
             rec.flush()?;
             last_flush = std::time::Instant::now();
+        }
+        if last_disk_check.elapsed() >= DISK_CHECK {
+            last_disk_check = std::time::Instant::now();
+            if last_prune.elapsed() >= PRUNE_EVERY {
+                last_prune = last_disk_check;
+                for (old, bytes) in prune(&inputs.dir, inputs.retention.keep_bytes, &inputs.path) {
+                    tracing::info!("removed the old recording {} ({:.1} MB): server.recordings_keep_gb", old.display(), bytes as f64 / 1e6);
+                }
+            }
+            let free = crate::control::rt::free_bytes(&inputs.dir);
+            if let Some(free) = free.filter(|f| *f < inputs.retention.min_free_bytes) {
+                // Stop before the disk is full: the file ends with the reason, complete.
+                let why = format!("recording stopped: the disk holds only {:.0} MB free (server.recordings_min_free_mb is {:.0}); the robot runs on", free as f64 / 1e6, inputs.retention.min_free_bytes as f64 / 1e6);
+                let now = shared.state.load().map_or(0.0, |s| s.time_s);
+                rec.set_time(now);
+                rec.log("events", &rerun::TextLog::new(why.clone()).with_level(rerun::TextLogLevel::ERROR))?;
+                shared.recording.store(false, Ordering::Relaxed);
+                *inputs.stopped.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some((why, now));
+                break;
+            }
         }
         std::thread::sleep(Duration::from_millis(50));
     }
