@@ -69,7 +69,7 @@ fn regulates_pressures_to_their_setpoints() {
     r.set(10_000.0, [8_000.0, 3_000.0, 0.0]);
     r.run(8.0);
     let s = r.state();
-    assert_eq!(s.mode, Mode::Manual);
+    assert_eq!(s.mode, Mode::Manual, "{:?} {:?}", softarm_server::control::fault_list(&s).collect::<Vec<_>>(), s.pressure_pa);
     for (i, target) in [10_000.0, 8_000.0, 3_000.0].iter().enumerate() {
         assert!((s.pressure_pa[i] - target).abs() < 400.0, "chamber {i}: {} vs {target}", s.pressure_pa[i]);
     }
@@ -106,6 +106,41 @@ fn a_stuck_open_inlet_is_vented_within_two_cycles_and_latched() {
     r.run(0.5);
     assert_eq!(r.state().valves[1], ValveCommand::VENT);
     assert!(r.has(FaultCode::Overpressure(Chamber::Spam1)));
+}
+
+#[test]
+fn a_failed_supply_is_a_fault_within_3_s_that_closes_the_supply_and_holds() {
+    let mut r = rig();
+    r.set(10_000.0, [6_000.0, 2_000.0, 2_000.0]);
+    r.run(3.0);
+    // Large steps everywhere, with a healthy supply: no false alarm.
+    for spam in [[25_000.0, 0.0, 0.0], [0.0, 25_000.0, 25_000.0], [12_000.0, 3_000.0, 8_000.0]] {
+        r.set(20_000.0, spam);
+        r.run(3.0);
+        assert!(!softarm_server::control::fault_list(&r.state()).any(|f| matches!(f.code, FaultCode::Supply(_))), "a false supply fault at {spam:?}");
+    }
+    r.set(10_000.0, [6_000.0, 2_000.0, 2_000.0]);
+    r.run(3.0);
+    // The compressor trips; the operator then asks sPAM 1 for more.
+    r.sim.lock().inject(Fault::SupplyFail).unwrap();
+    r.set(10_000.0, [14_000.0, 2_000.0, 2_000.0]);
+    let injected = r.state().time_s;
+    let mut seen = None;
+    for _ in 0..(5.0 * 500.0) as usize {
+        r.cycle();
+        if seen.is_none() && softarm_server::control::fault_list(&r.state()).any(|f| matches!(f.code, FaultCode::Supply(_))) {
+            seen = Some(r.state().time_s - injected);
+        }
+    }
+    let seen = seen.expect("the failed supply was never detected");
+    assert!(seen <= 3.0, "detected after {seen:.2} s");
+    assert_eq!(r.state().mode, Mode::Fault);
+    // The supply valve is closed and every chamber holds what it has (nothing is vented, so a
+    // held load stays up).
+    assert!(!r.sim.lock().supply_open, "the supply valve is still open");
+    assert!(r.state().valves.iter().all(|v| *v == ValveCommand::HOLD), "{:?}", r.state().valves);
+    let backbone = r.state().pressure_pa[0];
+    assert!(backbone > 8_000.0, "the backbone was vented, or emptied before the fault (after {seen:.2} s): {backbone:.0} Pa");
 }
 
 #[test]

@@ -31,6 +31,9 @@ pub enum Fault {
     CameraFreeze,
     /// No frames arrive at all.
     CameraDropout,
+    /// The compressed-air supply fails (a compressor trips, a hose comes off): the line behind
+    /// the supply valve falls to atmosphere, so an open inlet lets its chamber out.
+    SupplyFail,
 }
 
 impl Fault {
@@ -66,6 +69,10 @@ impl ActiveFaults {
 
     pub fn camera_dropped(&self) -> bool {
         self.list.contains(&Fault::CameraDropout)
+    }
+
+    pub fn supply_failed(&self) -> bool {
+        self.list.contains(&Fault::SupplyFail)
     }
 }
 

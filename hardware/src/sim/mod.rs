@@ -121,8 +121,10 @@ impl SimWorld {
 
     /// One physics step.
     fn step(&mut self, dt: f64) {
+        let line = if self.faults.supply_failed() { 0.0 } else { self.config.pneumatics.supply_pressure_pa };
+        let supply = self.supply_open.then_some(line);
         for c in &mut self.chambers {
-            c.step(dt, &self.config.pneumatics, self.supply_open);
+            c.step(dt, &self.config.pneumatics, supply);
         }
         let payload = self.scene.carried_mass_kg();
         let contact = self.contact_generalised_force();

@@ -90,17 +90,19 @@ impl ChamberSim {
         (cfg.dead_volume_m3 + self.volume_full_m3 * fill, self.volume_full_m3 * d_fill)
     }
 
-    /// Advances the chamber by `dt` s. With the master supply valve closed, the inlet opens
-    /// onto a sealed line: nothing flows through it either way.
-    pub fn step(&mut self, dt: f64, cfg: &PneumaticsConfig, supply_open: bool) {
+    /// Advances the chamber by `dt` s. `supply_gauge_pa` is the line behind the inlets: None
+    /// with the master supply valve closed (the inlet opens onto a sealed line: nothing flows
+    /// through it either way), else its pressure (the regulated supply, or atmosphere when the
+    /// supply has failed: then an open inlet lets the chamber out backwards).
+    pub fn step(&mut self, dt: f64, cfg: &PneumaticsConfig, supply_gauge_pa: Option<f64>) {
         let lag = (dt / cfg.valve_time_constant_s).min(1.0);
         let cmd = self.commanded.clamped();
         self.inlet += lag * (self.inlet_stuck.unwrap_or(cmd.inlet) - self.inlet);
         self.exhaust += lag * (self.exhaust_stuck.unwrap_or(cmd.exhaust) - self.exhaust);
-        let supply = cfg.atmosphere_pa + cfg.supply_pressure_pa;
+        let supply = cfg.atmosphere_pa + supply_gauge_pa.unwrap_or(cfg.supply_pressure_pa);
         let (c, b, t) = (cfg.valve_sonic_conductance, cfg.valve_critical_ratio, cfg.temperature_k);
         let p = self.pressure_abs;
-        let q_in = if supply_open { iso6358_mass_flow(c * self.inlet, b, supply, p, t) - iso6358_mass_flow(c * self.inlet, b, p, supply, t) } else { 0.0 };
+        let q_in = if supply_gauge_pa.is_some() { iso6358_mass_flow(c * self.inlet, b, supply, p, t) - iso6358_mass_flow(c * self.inlet, b, p, supply, t) } else { 0.0 };
         let q_out = iso6358_mass_flow(c * self.exhaust + self.leak_conductance, b, p, cfg.atmosphere_pa, t)
             - iso6358_mass_flow(c * self.exhaust + self.leak_conductance, b, cfg.atmosphere_pa, p, t);
         // Isothermal ideal gas in a pressure-dependent volume:

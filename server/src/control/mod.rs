@@ -53,6 +53,13 @@ pub struct ControlConfig {
     pub watchdog_s: f64,
     /// Overruns in a row that are a fault.
     pub overrun_fault_after: u32,
+    /// A chamber whose inlet has been open this long, well below its setpoint, must have
+    /// risen by `fill_min_rise_pa`; else the supply has failed (a `supply` fault), s.
+    pub fill_check_s: f64,
+    pub fill_min_rise_pa: f64,
+    /// The check starts above this pressure: below it a film tube is still unfolding, and its
+    /// pressure rises slowly whatever the supply, Pa.
+    pub fill_check_from_pa: f64,
     /// Capacity of the queue of samples to the recorder.
     pub sample_queue: usize,
 }
@@ -80,6 +87,9 @@ impl ControlConfig {
         positive("pressure_margin_pa", self.pressure_margin_pa)?;
         positive("max_rate_pa_per_s", self.max_rate_pa_per_s)?;
         positive("watchdog_s", self.watchdog_s)?;
+        positive("fill_check_s", self.fill_check_s)?;
+        positive("fill_min_rise_pa", self.fill_min_rise_pa)?;
+        softarm_hardware::config::non_negative("control.fill_check_from_pa", self.fill_check_from_pa)?;
         if self.stuck_cycles == 0 || self.overrun_fault_after == 0 || self.sample_queue == 0 {
             return Err(ConfigError::new("control", "stuck_cycles, overrun_fault_after and sample_queue must be > 0"));
         }
@@ -366,7 +376,7 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
             let lost = self.link.is_some_and(|l| age > l.link_timeout_s);
             self.supervisor.check_stale(now, lost)
         } else {
-            self.supervisor.check(&self.cfg, now, readings.as_ref(), &self.last_commands, fresh, dt)
+            self.supervisor.check(&self.cfg, now, readings.as_ref(), &self.last_commands, &targets, fresh, dt)
         };
         let mut commands = [ValveCommand::VENT; 4];
         for chamber in Chamber::ALL {

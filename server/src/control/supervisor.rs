@@ -20,6 +20,8 @@ pub enum FaultCode {
     SensorLink,
     SetpointStale,
     Overruns,
+    /// A chamber cannot rise with its inlet open: the supply has failed.
+    Supply(Chamber),
 }
 
 impl FaultCode {
@@ -33,6 +35,7 @@ impl FaultCode {
             FaultCode::SensorLink => "sensor_link",
             FaultCode::SetpointStale => "setpoint_stale",
             FaultCode::Overruns => "overruns",
+            FaultCode::Supply(_) => "supply",
         }
     }
 
@@ -46,6 +49,7 @@ impl FaultCode {
             FaultCode::SensorLink => "no fresh reading from the DAQ: the link is lost, all chambers vented".into(),
             FaultCode::SetpointStale => "no fresh setpoints from the console: holding pressures".into(),
             FaultCode::Overruns => "the control loop overran repeatedly: all chambers vented".into(),
+            FaultCode::Supply(c) => format!("{} cannot rise with its inlet open: the air supply has failed (or that inlet is stuck closed): supply valve closed, pressures held", c.name()),
         }
     }
 
@@ -62,8 +66,8 @@ pub struct ActiveFault {
     pub since_s: f64,
 }
 
-/// Room for every fault that can be active at once: 4 per chamber plus the global ones.
-pub const MAX_FAULTS: usize = 4 * 4 + 4;
+/// Room for every fault that can be active at once: 5 per chamber plus the global ones.
+pub const MAX_FAULTS: usize = 5 * 4 + 4;
 
 /// What a chamber does this cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -80,6 +84,13 @@ pub struct Supervisor {
     last: [Option<f64>; 4],
     same_count: [u32; 4],
     pub consecutive_overruns: u32,
+    /// Per chamber: since when its inlet has been open well below its setpoint, and the
+    /// pressure then (the supply check).
+    filling: [Option<(f64, f64)>; 4],
+    /// Per chamber: the pressure, smoothed over 20 ms, and its highest value while the inlet
+    /// has been open (an open inlet never lets a chamber fall while the supply is there).
+    smooth_pa: [Option<f64>; 4],
+    peak_with_inlet_open: [Option<f64>; 4],
     /// Whether the newest readings are fresh (always, for a rig in the same process).
     pub link_fresh: bool,
     max_pa: [f64; 4],
@@ -87,7 +98,7 @@ pub struct Supervisor {
 
 impl Supervisor {
     pub fn new(max_pa: [f64; 4]) -> Self {
-        Self { estop: false, faults: [None; MAX_FAULTS], last: [None; 4], same_count: [0; 4], consecutive_overruns: 0, link_fresh: true, max_pa }
+        Self { estop: false, faults: [None; MAX_FAULTS], last: [None; 4], same_count: [0; 4], consecutive_overruns: 0, filling: [None; 4], smooth_pa: [None; 4], peak_with_inlet_open: [None; 4], link_fresh: true, max_pa }
     }
 
     pub fn faults(&self) -> impl Iterator<Item = &ActiveFault> {
@@ -125,6 +136,7 @@ impl Supervisor {
         now: f64,
         readings: Option<&[PressureReading; 4]>,
         last_commands: &[ValveCommand; 4],
+        targets: &[f64; 4],
         setpoints_fresh: bool,
         dt: f64,
     ) -> [Action; 4] {
@@ -162,6 +174,7 @@ impl Supervisor {
                 }
             }
             self.last[i] = Some(r.pressure_pa);
+            self.check_fill(cfg, chamber, now, r.pressure_pa, last_commands[i], targets[i], dt);
         }
         if setpoints_fresh {
             self.clear(FaultCode::SetpointStale);
@@ -180,13 +193,48 @@ impl Supervisor {
                 FaultCode::Overpressure(c) | FaultCode::SensorInvalid(c) | FaultCode::SensorStuck(c) | FaultCode::SensorRate(c) => c == chamber,
                 _ => false,
             });
+            let no_supply = self.faults().any(|f| matches!(f.code, FaultCode::Supply(_)));
             if own {
                 actions[chamber.index()] = Action::Vent;
-            } else if self.has_fault(FaultCode::SetpointStale) {
+            } else if self.has_fault(FaultCode::SetpointStale) || no_supply {
+                // Without air, venting would only drop what the arm holds: keep what is there.
                 actions[chamber.index()] = Action::Hold;
             }
         }
         actions
+    }
+
+    /// The supply checks, both on the pressure smoothed over 20 ms:
+    /// - a chamber that falls by `fill_min_rise_pa` while its inlet is open (and its exhaust
+    ///   closed) is emptying backwards into a line with no air: at once;
+    /// - an inlet open (half or more) while the chamber is well below its setpoint must fill
+    ///   it: one that has not risen by `fill_min_rise_pa` in `fill_check_s` means no air.
+    #[allow(clippy::too_many_arguments)]
+    fn check_fill(&mut self, cfg: &ControlConfig, chamber: Chamber, now: f64, raw: f64, command: ValveCommand, target: f64, dt: f64) {
+        /// Well below the setpoint: the PI's inlet is then open for the error, not for noise.
+        const BELOW_PA: f64 = 1500.0;
+        const SMOOTH_S: f64 = 0.02;
+        let i = chamber.index();
+        let alpha = (dt.max(cfg.period_s()) / SMOOTH_S).min(1.0);
+        let pressure = self.smooth_pa[i].map_or(raw, |s| s + alpha * (raw - s));
+        self.smooth_pa[i] = Some(pressure);
+        let inlet_open = command.inlet >= 0.3 && command.exhaust < 0.1 && pressure >= cfg.fill_check_from_pa;
+        self.peak_with_inlet_open[i] = inlet_open.then(|| self.peak_with_inlet_open[i].map_or(pressure, |p| p.max(pressure)));
+        if self.peak_with_inlet_open[i].is_some_and(|peak| peak - pressure > cfg.fill_min_rise_pa) {
+            self.raise(FaultCode::Supply(chamber), now);
+        }
+        let demanding = command.inlet >= 0.5 && command.exhaust < 0.1 && target - pressure > BELOW_PA && pressure >= cfg.fill_check_from_pa;
+        self.filling[i] = match self.filling[i] {
+            _ if !demanding => None,
+            None => Some((now, pressure)),
+            Some((since, from)) if now - since >= cfg.fill_check_s => {
+                if pressure - from < cfg.fill_min_rise_pa {
+                    self.raise(FaultCode::Supply(chamber), now);
+                }
+                Some((now, pressure))
+            }
+            window => window,
+        };
     }
 
     /// A cycle whose readings are stale: nothing new to judge. Holds every chamber, or vents
@@ -221,7 +269,7 @@ impl Supervisor {
             FaultCode::SensorStuck(c) => self.same_count[c.index()] > 0,
             FaultCode::SensorLink => !self.link_fresh,
             FaultCode::SensorRate(_) | FaultCode::RigError | FaultCode::Overruns => false,
-            FaultCode::SetpointStale => false,
+            FaultCode::SetpointStale | FaultCode::Supply(_) => false,
         }
     }
 
@@ -235,6 +283,8 @@ impl Supervisor {
         self.estop = false;
         self.consecutive_overruns = 0;
         self.same_count = [0; 4];
+        self.filling = [None; 4];
+        self.peak_with_inlet_open = [None; 4];
         Ok(())
     }
 }
@@ -252,12 +302,13 @@ mod tests {
         let cfg = crate::config::load(&[]).unwrap().control;
         let hold = [ValveCommand::HOLD; 4];
         let mut s = Supervisor::new([30_000.0; 4]);
-        s.check(&cfg, 0.0, Some(&readings(5_000.0, 0.0)), &hold, true, cfg.period_s());
+        let t = [5_000.0; 4];
+        s.check(&cfg, 0.0, Some(&readings(5_000.0, 0.0)), &hold, &t, true, cfg.period_s());
         // Two reads 2 us apart after a late cycle: 100 Pa of sensor noise is 5e7 Pa/s over 2 us.
-        s.check(&cfg, 2e-6, Some(&readings(5_100.0, 2e-6)), &hold, true, 2e-6);
+        s.check(&cfg, 2e-6, Some(&readings(5_100.0, 2e-6)), &hold, &t, true, 2e-6);
         assert!(!s.has_fault(FaultCode::SensorRate(Chamber::Backbone)));
         // 15 kPa in one period is no valve's doing.
-        s.check(&cfg, 0.002, Some(&readings(20_100.0, 0.002)), &hold, true, cfg.period_s());
+        s.check(&cfg, 0.002, Some(&readings(20_100.0, 0.002)), &hold, &t, true, cfg.period_s());
         assert!(s.has_fault(FaultCode::SensorRate(Chamber::Backbone)));
     }
 }
