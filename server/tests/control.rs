@@ -77,35 +77,48 @@ fn regulates_pressures_to_their_setpoints() {
 }
 
 #[test]
-fn a_stuck_open_inlet_is_vented_within_two_cycles_and_latched() {
+fn a_stuck_open_inlet_is_caught_before_the_limit_vented_and_latched() {
     let mut r = rig();
     r.set(0.0, [5_000.0, 0.0, 0.0]);
     r.run(1.0);
     r.sim.lock().inject(Fault::ValveStuck { chamber: Chamber::Spam1, valve: Valve::Inlet, opening: 1.0 }).unwrap();
     let limit = 25_000.0 + 3_000.0;
-    // Run until a reading crosses the limit; the same or the next cycle must vent it.
-    let mut crossed = None;
-    for k in 0..20_000 {
+    let mut peak = 0.0f64;
+    let mut vented_after = None;
+    for k in 0..1000 {
         let cmd = r.cycle();
-        let p = r.state().pressure_pa[1];
-        if crossed.is_none() && p > limit {
-            crossed = Some(k);
-        }
-        if let Some(c) = crossed {
-            if cmd[1] == ValveCommand::VENT {
-                assert!(k - c <= 1, "vented {} cycles after crossing", k - c);
-                break;
-            }
-            assert!(k - c <= 1, "not vented within 2 cycles");
+        peak = peak.max(r.sim.lock().true_pressures()[1]);
+        if cmd[1] == ValveCommand::VENT && vented_after.is_none() {
+            vented_after = Some(k);
         }
     }
-    assert!(crossed.is_some(), "the stuck inlet never over-pressured the chamber");
-    assert!(r.has(FaultCode::Overpressure(Chamber::Spam1)));
+    let vented_after = vented_after.expect("never vented");
+    assert!(f64::from(vented_after) * 0.002 < 1.0, "vented after {vented_after} cycles");
+    // Rising while the loop vents it gives the inlet away before the limit is reached.
+    assert!(r.has(FaultCode::ValveStuck(Chamber::Spam1)), "{:?}", softarm_server::control::fault_list(&r.state()).collect::<Vec<_>>());
+    assert!(peak < limit, "the true pressure reached {peak:.0} Pa");
     assert_eq!(r.state().mode, Mode::Fault);
+    assert!(!r.sim.lock().supply_open, "the supply is closed: the stuck inlet has nothing to let in");
     // Latched: it stays vented, and the other chambers keep control.
     r.run(0.5);
     assert_eq!(r.state().valves[1], ValveCommand::VENT);
-    assert!(r.has(FaultCode::Overpressure(Chamber::Spam1)));
+}
+
+#[test]
+fn an_overpressure_is_vented_within_two_cycles_and_latched() {
+    let mut r = rig();
+    r.set(0.0, [5_000.0, 0.0, 0.0]);
+    r.run(1.0);
+    // A sensor that reads 30 kPa too high looks like an overpressure: vented at once.
+    r.sim.lock().inject(Fault::SensorOffset { chamber: Chamber::Spam1, offset_pa: 30_000.0 }).unwrap();
+    let mut k = 0;
+    while r.cycle()[1] != ValveCommand::VENT {
+        k += 1;
+        assert!(k < 3, "not vented within 2 cycles");
+    }
+    assert!(r.has(FaultCode::Overpressure(Chamber::Spam1)) || r.has(FaultCode::SensorRate(Chamber::Spam1)));
+    r.run(0.5);
+    assert_eq!(r.state().valves[1], ValveCommand::VENT);
 }
 
 #[test]

@@ -60,6 +60,9 @@ pub struct ControlConfig {
     /// The check starts above this pressure: below it a film tube is still unfolding, and its
     /// pressure rises slowly whatever the supply, Pa.
     pub fill_check_from_pa: f64,
+    /// A chamber that rises this much while it vents (inlet closed, exhaust open) has an
+    /// inlet stuck open, Pa.
+    pub vent_max_rise_pa: f64,
     /// Capacity of the queue of samples to the recorder.
     pub sample_queue: usize,
 }
@@ -90,6 +93,7 @@ impl ControlConfig {
         positive("fill_check_s", self.fill_check_s)?;
         positive("fill_min_rise_pa", self.fill_min_rise_pa)?;
         softarm_hardware::config::non_negative("control.fill_check_from_pa", self.fill_check_from_pa)?;
+        positive("vent_max_rise_pa", self.vent_max_rise_pa)?;
         if self.stuck_cycles == 0 || self.overrun_fault_after == 0 || self.sample_queue == 0 {
             return Err(ConfigError::new("control", "stuck_cycles, overrun_fault_after and sample_queue must be > 0"));
         }

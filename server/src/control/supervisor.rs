@@ -22,6 +22,8 @@ pub enum FaultCode {
     Overruns,
     /// A chamber cannot rise with its inlet open: the supply has failed.
     Supply(Chamber),
+    /// A chamber rises while its exhaust is open and its inlet closed: the inlet is stuck open.
+    ValveStuck(Chamber),
 }
 
 impl FaultCode {
@@ -36,6 +38,7 @@ impl FaultCode {
             FaultCode::SetpointStale => "setpoint_stale",
             FaultCode::Overruns => "overruns",
             FaultCode::Supply(_) => "supply",
+            FaultCode::ValveStuck(_) => "valve_stuck",
         }
     }
 
@@ -49,6 +52,7 @@ impl FaultCode {
             FaultCode::SensorLink => "no fresh reading from the DAQ: the link is lost, all chambers vented".into(),
             FaultCode::SetpointStale => "no fresh setpoints from the console: holding pressures".into(),
             FaultCode::Overruns => "the control loop overran repeatedly: all chambers vented".into(),
+            FaultCode::ValveStuck(c) => format!("{} rises with its inlet closed and its exhaust open: the inlet is stuck open: supply valve closed, chamber vented", c.name()),
             FaultCode::Supply(c) => format!("{} cannot rise with its inlet open: the air supply has failed (or that inlet is stuck closed): supply valve closed, pressures held", c.name()),
         }
     }
@@ -66,8 +70,8 @@ pub struct ActiveFault {
     pub since_s: f64,
 }
 
-/// Room for every fault that can be active at once: 5 per chamber plus the global ones.
-pub const MAX_FAULTS: usize = 5 * 4 + 4;
+/// Room for every fault that can be active at once: 6 per chamber plus the global ones.
+pub const MAX_FAULTS: usize = 6 * 4 + 4;
 
 /// What a chamber does this cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -82,6 +86,8 @@ pub struct Supervisor {
     pub estop: bool,
     faults: [Option<ActiveFault>; MAX_FAULTS],
     last: [Option<f64>; 4],
+    /// When each last reading was sampled (the rig's clock), s.
+    last_time: [f64; 4],
     same_count: [u32; 4],
     pub consecutive_overruns: u32,
     /// Per chamber: since when its inlet has been open well below its setpoint, and the
@@ -91,6 +97,8 @@ pub struct Supervisor {
     /// has been open (an open inlet never lets a chamber fall while the supply is there).
     smooth_pa: [Option<f64>; 4],
     peak_with_inlet_open: [Option<f64>; 4],
+    /// And its lowest while the inlet has been closed and the exhaust open.
+    low_while_venting: [Option<f64>; 4],
     /// Whether the newest readings are fresh (always, for a rig in the same process).
     pub link_fresh: bool,
     max_pa: [f64; 4],
@@ -98,7 +106,7 @@ pub struct Supervisor {
 
 impl Supervisor {
     pub fn new(max_pa: [f64; 4]) -> Self {
-        Self { estop: false, faults: [None; MAX_FAULTS], last: [None; 4], same_count: [0; 4], consecutive_overruns: 0, filling: [None; 4], smooth_pa: [None; 4], peak_with_inlet_open: [None; 4], link_fresh: true, max_pa }
+        Self { estop: false, faults: [None; MAX_FAULTS], last: [None; 4], last_time: [0.0; 4], same_count: [0; 4], consecutive_overruns: 0, filling: [None; 4], smooth_pa: [None; 4], peak_with_inlet_open: [None; 4], low_while_venting: [None; 4], link_fresh: true, max_pa }
     }
 
     pub fn faults(&self) -> impl Iterator<Item = &ActiveFault> {
@@ -157,10 +165,12 @@ impl Supervisor {
                 self.raise(FaultCode::Overpressure(chamber), now);
             }
             if let Some(last) = self.last[i] {
-                // Over at least one nominal period: two reads that bunch up after a late
-                // cycle are microseconds apart, and their sensor noise alone would look like
-                // an impossible rate.
-                if ((r.pressure_pa - last) / dt.max(cfg.period_s())).abs() > cfg.max_rate_pa_per_s {
+                // Between the readings' own sample times (a remote DAQ's come at its own rate),
+                // over at least one nominal period: two reads that bunch up after a late cycle
+                // are microseconds apart, and their sensor noise alone would look like an
+                // impossible rate.
+                let span = if r.time_s > self.last_time[i] { r.time_s - self.last_time[i] } else { dt };
+                if ((r.pressure_pa - last) / span.max(cfg.period_s())).abs() > cfg.max_rate_pa_per_s {
                     self.raise(FaultCode::SensorRate(chamber), now);
                 }
                 let moving = last_commands[i].inlet > 0.3 || last_commands[i].exhaust > 0.3;
@@ -174,6 +184,7 @@ impl Supervisor {
                 }
             }
             self.last[i] = Some(r.pressure_pa);
+            self.last_time[i] = r.time_s;
             self.check_fill(cfg, chamber, now, r.pressure_pa, last_commands[i], targets[i], dt);
         }
         if setpoints_fresh {
@@ -190,7 +201,7 @@ impl Supervisor {
         let mut actions = [Action::Control; 4];
         for chamber in Chamber::ALL {
             let own = self.faults().any(|f| match f.code {
-                FaultCode::Overpressure(c) | FaultCode::SensorInvalid(c) | FaultCode::SensorStuck(c) | FaultCode::SensorRate(c) => c == chamber,
+                FaultCode::Overpressure(c) | FaultCode::SensorInvalid(c) | FaultCode::SensorStuck(c) | FaultCode::SensorRate(c) | FaultCode::ValveStuck(c) => c == chamber,
                 _ => false,
             });
             let no_supply = self.faults().any(|f| matches!(f.code, FaultCode::Supply(_)));
@@ -222,6 +233,13 @@ impl Supervisor {
         self.peak_with_inlet_open[i] = inlet_open.then(|| self.peak_with_inlet_open[i].map_or(pressure, |p| p.max(pressure)));
         if self.peak_with_inlet_open[i].is_some_and(|peak| peak - pressure > cfg.fill_min_rise_pa) {
             self.raise(FaultCode::Supply(chamber), now);
+        }
+        // The other way round: rising while it vents is air coming in through a stuck inlet.
+        // (A squeeze of the body moves a chamber's pressure too, so the bar is higher.)
+        let venting = command.inlet < 0.1 && command.exhaust >= 0.5;
+        self.low_while_venting[i] = venting.then(|| self.low_while_venting[i].map_or(pressure, |p| p.min(pressure)));
+        if self.low_while_venting[i].is_some_and(|low| pressure - low > cfg.vent_max_rise_pa) {
+            self.raise(FaultCode::ValveStuck(chamber), now);
         }
         let demanding = command.inlet >= 0.5 && command.exhaust < 0.1 && target - pressure > BELOW_PA && pressure >= cfg.fill_check_from_pa;
         self.filling[i] = match self.filling[i] {
@@ -269,7 +287,7 @@ impl Supervisor {
             FaultCode::SensorStuck(c) => self.same_count[c.index()] > 0,
             FaultCode::SensorLink => !self.link_fresh,
             FaultCode::SensorRate(_) | FaultCode::RigError | FaultCode::Overruns => false,
-            FaultCode::SetpointStale | FaultCode::Supply(_) => false,
+            FaultCode::SetpointStale | FaultCode::Supply(_) | FaultCode::ValveStuck(_) => false,
         }
     }
 
@@ -285,6 +303,7 @@ impl Supervisor {
         self.same_count = [0; 4];
         self.filling = [None; 4];
         self.peak_with_inlet_open = [None; 4];
+        self.low_while_venting = [None; 4];
         Ok(())
     }
 }

@@ -22,13 +22,22 @@ impl Drop for Child {
 
 /// Starts `softarm serve` (this binary) on a free loopback port, without recording.
 pub fn start_console(config_files: &[PathBuf], token: &str) -> anyhow::Result<Child> {
+    start_console_recording(config_files, token, None)
+}
+
+/// As [`start_console`], recording into `record` when given.
+pub fn start_console_recording(config_files: &[PathBuf], token: &str, record: Option<&std::path::Path>) -> anyhow::Result<Child> {
     use std::io::BufRead as _;
     let mut command = std::process::Command::new(std::env::current_exe()?);
     for c in config_files {
         command.arg("--config").arg(c);
     }
+    command.args(["serve", "--bind", "127.0.0.1:0"]);
+    match record {
+        Some(dir) => command.arg("--record").arg(dir),
+        None => command.arg("--no-record"),
+    };
     let mut child = command
-        .args(["serve", "--bind", "127.0.0.1:0", "--no-record"])
         .env("SOFTARM_TOKEN", token)
         .env("RUST_LOG", "warn")
         .stdout(std::process::Stdio::piped())
@@ -45,6 +54,20 @@ pub fn start_console(config_files: &[PathBuf], token: &str) -> anyhow::Result<Ch
     // Keep reading, so that the console's later lines do not meet a closed pipe.
     std::thread::spawn(move || lines.for_each(drop));
     Ok(Child { child, addr })
+}
+
+/// One request with the token and a JSON body; answers the status and the JSON body (null
+/// when there is none).
+pub fn send_json(addr: &str, method: &str, path: &str, token: &str, body: Option<&Value>) -> anyhow::Result<(u16, Value)> {
+    use std::io::{Read as _, Write as _};
+    let mut stream = std::net::TcpStream::connect(addr)?;
+    let body = body.map(Value::to_string).unwrap_or_default();
+    write!(stream, "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {token}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}", body.len())?;
+    let mut raw = String::new();
+    stream.read_to_string(&mut raw)?;
+    let (head, text) = raw.split_once("\r\n\r\n").unwrap_or((raw.as_str(), ""));
+    let status = head.split_whitespace().nth(1).and_then(|s| s.parse().ok()).unwrap_or(0);
+    Ok((status, serde_json::from_str(text.trim()).unwrap_or(Value::Null)))
 }
 
 /// `GET path` with the token, as JSON.

@@ -1,0 +1,299 @@
+//! `softarm bench faults`: the fault campaign. A console (a child process, recording) servoes
+//! the tip onto a target; mid-move, one fault is injected through `/api/sim/faults`. For each
+//! kind it measures, against the contract's budget:
+//!
+//! - the detection time, from the injection to the fault in `/api/state`;
+//! - the peak true pressure (`/api/sim/truth`, polled every few milliseconds) against the
+//!   chamber's limit plus its margin;
+//! - whether the fault's event is in the `.rrd` (read back with `rerun rrd print`);
+//! - with `--browser`, whether the console page (Chromium) showed the banner.
+//!
+//! Then it clears the fault, resets and goes on with the next kind.
+
+use super::console::{get_json, send_json, start_console_recording};
+use super::Report;
+use anyhow::{bail, Context as _};
+use serde::Serialize;
+use serde_json::{json, Value};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, clap::Args)]
+pub struct FaultsBenchArgs {
+    /// Also watch the console page in Chromium (tests/browser/banner.mjs) for each banner.
+    #[arg(long)]
+    pub browser: bool,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// One kind of fault: what is injected, what the console must raise, and how soon.
+struct Scenario {
+    name: &'static str,
+    fault: Value,
+    /// Any of these fault codes counts.
+    codes: &'static [&'static str],
+    budget_s: f64,
+}
+
+fn scenarios() -> Vec<Scenario> {
+    let spam1 = "spam1";
+    vec![
+        Scenario { name: "sensor NaN", fault: json!({"kind": "sensor_nan", "chamber": spam1}), codes: &["sensor_invalid"], budget_s: 0.2 },
+        Scenario { name: "sensor open wire", fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": false}), codes: &["sensor_invalid"], budget_s: 0.2 },
+        Scenario { name: "sensor short", fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": true}), codes: &["sensor_invalid"], budget_s: 0.2 },
+        Scenario { name: "stuck inlet (open)", fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 1.0}), codes: &["overpressure", "supply"], budget_s: 1.0 },
+        Scenario { name: "stuck inlet (closed)", fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 0.0}), codes: &["supply"], budget_s: 1.0 },
+        Scenario { name: "stuck sensor", fault: json!({"kind": "sensor_stuck", "chamber": spam1}), codes: &["sensor_stuck"], budget_s: 1.0 },
+        Scenario { name: "sensor offset (-10 kPa)", fault: json!({"kind": "sensor_offset", "chamber": spam1, "offset_pa": -10000.0}), codes: &["sensor_rate"], budget_s: 3.0 },
+        Scenario { name: "supply failure", fault: json!({"kind": "supply_fail"}), codes: &["supply"], budget_s: 3.0 },
+    ]
+}
+
+#[derive(Debug, Serialize)]
+pub struct Outcome {
+    pub kind: String,
+    pub fault: Value,
+    pub budget_s: f64,
+    /// The first matching fault code, and how long after the injection it was raised.
+    pub code: Option<String>,
+    pub detection_s: Option<f64>,
+    /// The highest true pressure of any chamber from the injection to the end of the window,
+    /// and the limit it is held to (the chamber's maximum plus the margin), Pa.
+    pub peak_true_pa: f64,
+    pub limit_pa: f64,
+    pub in_recording: bool,
+    /// None without `--browser`.
+    pub banner: Option<bool>,
+}
+
+impl Outcome {
+    pub fn passed(&self) -> bool {
+        self.detection_s.is_some_and(|d| d <= self.budget_s) && self.peak_true_pa <= self.limit_pa && self.in_recording && self.banner != Some(false)
+    }
+}
+
+#[derive(Debug, Serialize)]
+pub struct FaultsReport {
+    pub outcomes: Vec<Outcome>,
+    pub all_passed: bool,
+    pub recording: String,
+}
+
+impl Report for FaultsReport {
+    fn text(&self) -> String {
+        let mut out = String::from("fault campaign: injected mid servo move on the simulator\n");
+        out.push_str(&format!("  {:<26} {:>8} {:>10} {:>15} {:>6} {:>7}  code\n", "fault", "budget", "detected", "peak/limit kPa", "rrd", "banner"));
+        for o in &self.outcomes {
+            out.push_str(&format!(
+                "  {:<26} {:>7.2}s {:>10} {:>7.1}/{:<7.1} {:>6} {:>7}  {}{}\n",
+                o.kind,
+                o.budget_s,
+                o.detection_s.map_or("never".into(), |d| format!("{d:.3} s")),
+                o.peak_true_pa / 1e3,
+                o.limit_pa / 1e3,
+                if o.in_recording { "yes" } else { "NO" },
+                o.banner.map_or("-", |b| if b { "yes" } else { "NO" }),
+                o.code.as_deref().unwrap_or("-"),
+                if o.passed() { "" } else { "  FAILED" },
+            ));
+        }
+        out.push_str(&format!("  recording: {}", self.recording));
+        out
+    }
+}
+
+const TOKEN: &str = "bench-faults";
+
+fn send(addr: &str, method: &str, path: &str, body: Option<Value>) -> anyhow::Result<(u16, Value)> {
+    send_json(addr, method, path, TOKEN, body.as_ref())
+}
+
+fn state(addr: &str) -> anyhow::Result<Value> {
+    get_json(addr, "/api/state", TOKEN)
+}
+
+/// Clears the faults and the latch, and puts the arm back at rest.
+fn recover(addr: &str) -> anyhow::Result<()> {
+    send(addr, "DELETE", "/api/target", None)?;
+    send(addr, "DELETE", "/api/sim/faults", None)?;
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let (status, body) = send(addr, "POST", "/api/reset", None)?;
+        if status == 200 {
+            break;
+        }
+        if Instant::now() > deadline {
+            bail!("the console does not reset: {body}");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    send(addr, "PUT", "/api/setpoints", Some(json!({"backbone_pa": 10000.0, "spam_pa": [1500.0, 1500.0, 1500.0]})))?;
+    std::thread::sleep(Duration::from_millis(2000));
+    Ok(())
+}
+
+/// A feature for the servo to move to: the one highest in the image (sPAM 1 bends the tip up
+/// in this scene, so sPAM 1 fills during the move).
+fn target(addr: &str) -> anyhow::Result<(f64, f64)> {
+    let features = get_json(addr, "/api/features", TOKEN)?;
+    let best = features.as_array().and_then(|a| a.iter().filter(|f| f["v"].as_f64().is_some()).min_by(|a, b| a["v"].as_f64().unwrap_or(0.0).total_cmp(&b["v"].as_f64().unwrap_or(0.0)))).cloned();
+    let f = best.context("no feature in view to servo to")?;
+    Ok((f["u"].as_f64().unwrap_or(320.0), f["v"].as_f64().unwrap_or(240.0)))
+}
+
+fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<(Option<String>, Option<f64>, f64)> {
+    let (u, v) = target(addr)?;
+    let (status, body) = send(addr, "POST", "/api/target", Some(json!({"u": u, "v": v})))?;
+    if status != 202 {
+        bail!("the servo did not take the target: {status} {body}");
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let t0 = get_json(addr, "/api/sim/truth", TOKEN)?["time_s"].as_f64().unwrap_or(0.0);
+    let (status, body) = send(addr, "POST", "/api/sim/faults", Some(s.fault.clone()))?;
+    if status != 200 {
+        bail!("the simulator refused {}: {body}", s.fault);
+    }
+    let window = Duration::from_secs_f64(2.0 * s.budget_s + 1.0);
+    let started = Instant::now();
+    let (mut code, mut detected, mut peak_over) = (None, None, f64::NEG_INFINITY);
+    let mut peak = 0.0f64;
+    while started.elapsed() < window {
+        let truth = get_json(addr, "/api/sim/truth", TOKEN)?;
+        let p = &truth["pressure_pa"];
+        let pressures = [p["backbone"].as_f64(), p["spam"][0].as_f64(), p["spam"][1].as_f64(), p["spam"][2].as_f64()];
+        for (i, v) in pressures.iter().enumerate() {
+            let v = v.unwrap_or(0.0);
+            peak = peak.max(v);
+            peak_over = peak_over.max(v - limits[i]);
+        }
+        if detected.is_none() {
+            let st = state(addr)?;
+            if let Some(f) = st["faults"].as_array().and_then(|a| a.iter().find(|f| s.codes.iter().any(|c| f["code"] == *c))) {
+                code = f["code"].as_str().map(str::to_string);
+                detected = f["since_s"].as_f64().map(|since| (since - t0).max(0.0));
+            }
+        } else if started.elapsed() > Duration::from_secs_f64(s.budget_s + 0.5) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(3));
+    }
+    // Reported as the peak of the chamber nearest its limit, in its own terms.
+    let _ = peak;
+    Ok((code, detected, peak_over))
+}
+
+/// The events of a recording, as `rerun rrd print -vvv --entity /events` prints them.
+fn recorded_events(file: &Path) -> anyhow::Result<String> {
+    let rerun = Path::new(".venv/bin/rerun");
+    let rerun = if rerun.exists() { rerun.to_path_buf() } else { PathBuf::from("rerun") };
+    let out = std::process::Command::new(&rerun).args(["rrd", "print", "-vvv", "--entity", "/events"]).arg(file).env("RERUN_ANALYTICS", "false").output().with_context(|| format!("cannot run {}", rerun.display()))?;
+    Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+/// The page in Chromium, printing each banner text it shows.
+struct BannerWatch {
+    child: std::process::Child,
+    lines: std::sync::Arc<std::sync::Mutex<Vec<(Instant, String)>>>,
+}
+
+impl BannerWatch {
+    fn start(addr: &str) -> anyhow::Result<Self> {
+        use std::io::BufRead as _;
+        let mut child = std::process::Command::new("node")
+            .args(["tests/browser/banner.mjs", &format!("http://{addr}"), TOKEN])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::inherit())
+            .spawn()
+            .context("cannot run node tests/browser/banner.mjs")?;
+        let stdout = child.stdout.take().context("no stdout")?;
+        let lines: std::sync::Arc<std::sync::Mutex<Vec<(Instant, String)>>> = std::sync::Arc::default();
+        let sink = lines.clone();
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in std::io::BufReader::new(stdout).lines().map_while(Result::ok) {
+                if line == "ready" {
+                    let _ = ready_tx.send(());
+                }
+                sink.lock().unwrap_or_else(std::sync::PoisonError::into_inner).push((Instant::now(), line));
+            }
+        });
+        ready_rx.recv_timeout(Duration::from_secs(60)).context("the page did not come up in Chromium")?;
+        Ok(Self { child, lines })
+    }
+
+    /// Whether a banner naming `code` showed after `since`.
+    fn saw(&self, code: &str, since: Instant) -> bool {
+        self.lines.lock().unwrap_or_else(std::sync::PoisonError::into_inner).iter().any(|(t, l)| *t >= since && l.contains(code))
+    }
+}
+
+impl Drop for BannerWatch {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<()> {
+    let config = crate::config::load(config_files)?;
+    let model = softarm_hardware::model::RobotModel::new(&config.robot)?;
+    let margin = config.control.pressure_margin_pa;
+    let limits = [model.max_backbone_pa() + margin, model.max_spam_pa() + margin, model.max_spam_pa() + margin, model.max_spam_pa() + margin];
+    let dir = std::env::temp_dir().join(format!("softarm-faults-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let console = start_console_recording(config_files, TOKEN, Some(&dir))?;
+    let addr = console.addr.clone();
+    // The start-up calibration first: the servo needs it.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        if let Ok(s) = state(&addr) {
+            if s["servo"]["jacobian_px_per_pa"].is_array() && s["servo"]["calibrating"] != true {
+                break;
+            }
+        }
+        if Instant::now() > deadline {
+            bail!("the console did not calibrate its servo");
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let watch = if args.browser { Some(BannerWatch::start(&addr)?) } else { None };
+    let mut outcomes = Vec::new();
+    let mut injected_at = Vec::new();
+    for s in scenarios() {
+        recover(&addr)?;
+        let at = Instant::now();
+        let (code, detection_s, over) = run_one(&addr, &s, limits)?;
+        // Give the page a moment to draw the banner before the fault is cleared.
+        std::thread::sleep(Duration::from_millis(300));
+        let banner = watch.as_ref().map(|w| code.as_deref().is_some_and(|c| w.saw(c, at)));
+        injected_at.push(at);
+        outcomes.push(Outcome {
+            kind: s.name.to_string(),
+            fault: s.fault.clone(),
+            budget_s: s.budget_s,
+            code,
+            detection_s,
+            peak_true_pa: over + limits[1],
+            limit_pa: limits[1],
+            in_recording: false,
+            banner,
+        });
+    }
+    recover(&addr)?;
+    drop(watch);
+    // SIGTERM: the console vents and closes its recording; then read the events back.
+    drop(console);
+    let file = std::fs::read_dir(&dir)?.filter_map(|e| e.ok().map(|e| e.path())).find(|p| p.extension().is_some_and(|x| x == "rrd")).context("the console left no recording")?;
+    let events = recorded_events(&file)?;
+    for o in &mut outcomes {
+        o.in_recording = o.code.as_deref().is_some_and(|c| events.contains(&format!("fault {c}")));
+    }
+    let all_passed = outcomes.iter().all(Outcome::passed);
+    super::emit(&FaultsReport { outcomes, all_passed, recording: file.display().to_string() }, args.json)?;
+    let _ = std::fs::remove_dir_all(&dir);
+    if !all_passed {
+        bail!("the fault campaign failed: see the table");
+    }
+    Ok(())
+}
