@@ -93,6 +93,9 @@ pub enum BenchCommand {
     Servo(crate::lab::servo_bench::ServoBenchArgs),
     /// The console with N websocket viewers against none: CPU, frame latency, loop lateness.
     Viewers(crate::lab::viewers::ViewersBenchArgs),
+    /// The fault campaign: each fault kind injected mid servo move; detection time, peak true
+    /// pressure, the event in the recording and the page's banner, against the budgets.
+    Faults(crate::lab::campaign::FaultsBenchArgs),
     /// Simulator: render time per frame, headless lockstep speed, sPAM fill and vent times.
     Sim(crate::lab::physics::SimBenchArgs),
     /// The Modbus link against pymodbus and the sim rig: transactions/s, round trip; loop lateness.
@@ -129,6 +132,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(BenchCommand::Track(args)) => crate::lab::servo_bench::track(&cli.config, &args),
         Command::Bench(BenchCommand::Servo(args)) => crate::lab::servo_bench::servo(&cli.config, &args),
         Command::Bench(BenchCommand::Viewers(args)) => crate::lab::viewers::viewers(&cli.config, &args),
+        Command::Bench(BenchCommand::Faults(args)) => crate::lab::campaign::run(&cli.config, &args),
         Command::Bench(BenchCommand::Modbus(args)) => crate::lab::modbus::run(&cli.config, &args),
         Command::Sim(command) => sim::run(&cli.config, command),
         Command::Calibrate(command) => calibrate::run(command),

@@ -1,6 +1,7 @@
 //! `softarm bench faults`: the fault campaign. A console (a child process, recording) servoes
-//! the tip onto a target; mid-move, one fault is injected through `/api/sim/faults`. For each
-//! kind it measures, against the contract's budget:
+//! the tip onto a target; mid-move, one fault is injected through `/api/sim/faults` (a stuck
+//! closed inlet during a step of its chamber's setpoint instead: it shows only when the
+//! chamber must fill). For each kind it measures, against the contract's budget:
 //!
 //! - the detection time, from the injection to the fault in `/api/state`;
 //! - the peak true pressure (`/api/sim/truth`, polled every few milliseconds) against the
@@ -30,6 +31,9 @@ pub struct FaultsBenchArgs {
 /// One kind of fault: what is injected, what the console must raise, and how soon.
 struct Scenario {
     name: &'static str,
+    /// During a servo move, or during a step of sPAM 1's setpoint (a fault that shows only
+    /// when its chamber must fill: the servo may bend the tip by venting the others instead).
+    step: bool,
     fault: Value,
     /// Any of these fault codes counts.
     codes: &'static [&'static str],
@@ -39,29 +43,33 @@ struct Scenario {
 fn scenarios() -> Vec<Scenario> {
     let spam1 = "spam1";
     vec![
-        Scenario { name: "sensor NaN", fault: json!({"kind": "sensor_nan", "chamber": spam1}), codes: &["sensor_invalid"], budget_s: 0.2 },
-        Scenario { name: "sensor open wire", fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": false}), codes: &["sensor_invalid"], budget_s: 0.2 },
-        Scenario { name: "sensor short", fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": true}), codes: &["sensor_invalid"], budget_s: 0.2 },
-        Scenario { name: "stuck inlet (open)", fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 1.0}), codes: &["overpressure", "supply"], budget_s: 1.0 },
-        Scenario { name: "stuck inlet (closed)", fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 0.0}), codes: &["supply"], budget_s: 1.0 },
-        Scenario { name: "stuck sensor", fault: json!({"kind": "sensor_stuck", "chamber": spam1}), codes: &["sensor_stuck"], budget_s: 1.0 },
-        Scenario { name: "sensor offset (-10 kPa)", fault: json!({"kind": "sensor_offset", "chamber": spam1, "offset_pa": -10000.0}), codes: &["sensor_rate"], budget_s: 3.0 },
-        Scenario { name: "supply failure", fault: json!({"kind": "supply_fail"}), codes: &["supply"], budget_s: 3.0 },
+        Scenario { name: "sensor NaN", step: false, fault: json!({"kind": "sensor_nan", "chamber": spam1}), codes: &["sensor_invalid"], budget_s: 0.2 },
+        Scenario { name: "sensor open wire", step: false, fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": false}), codes: &["sensor_invalid"], budget_s: 0.2 },
+        Scenario { name: "sensor short", step: false, fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": true}), codes: &["sensor_invalid"], budget_s: 0.2 },
+        Scenario { name: "stuck inlet (open)", step: false, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 1.0}), codes: &["valve_stuck", "overpressure"], budget_s: 1.0 },
+        Scenario { name: "stuck inlet (closed)", step: true, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 0.0}), codes: &["supply"], budget_s: 1.0 },
+        Scenario { name: "stuck sensor", step: false, fault: json!({"kind": "sensor_stuck", "chamber": spam1}), codes: &["sensor_stuck"], budget_s: 1.0 },
+        Scenario { name: "sensor offset (-10 kPa)", step: false, fault: json!({"kind": "sensor_offset", "chamber": spam1, "offset_pa": -10000.0}), codes: &["sensor_rate"], budget_s: 3.0 },
+        Scenario { name: "supply failure", step: false, fault: json!({"kind": "supply_fail"}), codes: &["supply"], budget_s: 3.0 },
     ]
 }
 
 #[derive(Debug, Serialize)]
 pub struct Outcome {
     pub kind: String,
+    /// "servo move" or "pressure step".
+    pub during: &'static str,
     pub fault: Value,
     pub budget_s: f64,
     /// The first matching fault code, and how long after the injection it was raised.
     pub code: Option<String>,
     pub detection_s: Option<f64>,
-    /// The highest true pressure of any chamber from the injection to the end of the window,
-    /// and the limit it is held to (the chamber's maximum plus the margin), Pa.
+    /// The highest true pressure of sPAM 1 (the faulty chamber) from the injection to the end
+    /// of the window, and its limit (its maximum plus the margin), Pa.
     pub peak_true_pa: f64,
     pub limit_pa: f64,
+    /// How far any chamber's true pressure came to its own limit (negative: stayed below), Pa.
+    pub worst_over_limit_pa: f64,
     pub in_recording: bool,
     /// None without `--browser`.
     pub banner: Option<bool>,
@@ -69,7 +77,7 @@ pub struct Outcome {
 
 impl Outcome {
     pub fn passed(&self) -> bool {
-        self.detection_s.is_some_and(|d| d <= self.budget_s) && self.peak_true_pa <= self.limit_pa && self.in_recording && self.banner != Some(false)
+        self.detection_s.is_some_and(|d| d <= self.budget_s) && self.worst_over_limit_pa <= 0.0 && self.in_recording && self.banner != Some(false)
     }
 }
 
@@ -82,12 +90,13 @@ pub struct FaultsReport {
 
 impl Report for FaultsReport {
     fn text(&self) -> String {
-        let mut out = String::from("fault campaign: injected mid servo move on the simulator\n");
-        out.push_str(&format!("  {:<26} {:>8} {:>10} {:>15} {:>6} {:>7}  code\n", "fault", "budget", "detected", "peak/limit kPa", "rrd", "banner"));
+        let mut out = String::from("fault campaign on the simulator (sPAM 1 peak: its true pressure; limit: its maximum plus the margin)\n");
+        out.push_str(&format!("  {:<26} {:<14} {:>8} {:>10} {:>15} {:>6} {:>7}  code\n", "fault", "during", "budget", "detected", "peak/limit kPa", "rrd", "banner"));
         for o in &self.outcomes {
             out.push_str(&format!(
-                "  {:<26} {:>7.2}s {:>10} {:>7.1}/{:<7.1} {:>6} {:>7}  {}{}\n",
+                "  {:<26} {:<14} {:>7.2}s {:>10} {:>7.1}/{:<7.1} {:>6} {:>7}  {}{}\n",
                 o.kind,
+                o.during,
                 o.budget_s,
                 o.detection_s.map_or("never".into(), |d| format!("{d:.3} s")),
                 o.peak_true_pa / 1e3,
@@ -117,54 +126,85 @@ fn state(addr: &str) -> anyhow::Result<Value> {
 fn recover(addr: &str) -> anyhow::Result<()> {
     send(addr, "DELETE", "/api/target", None)?;
     send(addr, "DELETE", "/api/sim/faults", None)?;
+    // A sensor that comes back from a fault jumps to the truth (a rate fault of its own): let
+    // that happen before the reset, and reset until the state is clean.
+    std::thread::sleep(Duration::from_millis(300));
     let deadline = Instant::now() + Duration::from_secs(10);
     loop {
         let (status, body) = send(addr, "POST", "/api/reset", None)?;
-        if status == 200 {
+        std::thread::sleep(Duration::from_millis(200));
+        if status == 200 && state(addr)?["faults"].as_array().is_some_and(Vec::is_empty) {
             break;
         }
         if Instant::now() > deadline {
-            bail!("the console does not reset: {body}");
+            bail!("the console does not reset: {body}; faults {}", state(addr)?["faults"]);
         }
-        std::thread::sleep(Duration::from_millis(100));
     }
-    send(addr, "PUT", "/api/setpoints", Some(json!({"backbone_pa": 10000.0, "spam_pa": [1500.0, 1500.0, 1500.0]})))?;
+    // sPAMs pre-tensioned at 3 kPa: below about 2 kPa a film tube is still unfolding, and a
+    // chamber that cannot fill there cannot be told from one that fills slowly.
+    send(addr, "PUT", "/api/setpoints", Some(json!({"backbone_pa": 10000.0, "spam_pa": [3000.0, 3000.0, 3000.0]})))?;
     std::thread::sleep(Duration::from_millis(2000));
     Ok(())
 }
 
-/// A feature for the servo to move to: the one highest in the image (sPAM 1 bends the tip up
-/// in this scene, so sPAM 1 fills during the move).
+/// A feature for the servo to move to: the one furthest along sPAM 1's column of the image
+/// Jacobian (the servo's own calibration), so that sPAM 1 fills during the move.
 fn target(addr: &str) -> anyhow::Result<(f64, f64)> {
+    let s = state(addr)?;
+    let j = &s["servo"]["jacobian_px_per_pa"];
+    let column = (j[0][0].as_f64().unwrap_or(0.0), j[1][0].as_f64().unwrap_or(0.0));
+    let (cw, ch) = (s["camera"]["width"].as_f64().unwrap_or(640.0) / 2.0, s["camera"]["height"].as_f64().unwrap_or(480.0) / 2.0);
     let features = get_json(addr, "/api/features", TOKEN)?;
-    let best = features.as_array().and_then(|a| a.iter().filter(|f| f["v"].as_f64().is_some()).min_by(|a, b| a["v"].as_f64().unwrap_or(0.0).total_cmp(&b["v"].as_f64().unwrap_or(0.0)))).cloned();
+    let along = |f: &Value| (f["u"].as_f64().unwrap_or(cw) - cw) * column.0 + (f["v"].as_f64().unwrap_or(ch) - ch) * column.1;
+    let best = features.as_array().and_then(|a| a.iter().max_by(|a, b| along(a).total_cmp(&along(b)))).cloned();
     let f = best.context("no feature in view to servo to")?;
-    Ok((f["u"].as_f64().unwrap_or(320.0), f["v"].as_f64().unwrap_or(240.0)))
+    Ok((f["u"].as_f64().unwrap_or(cw), f["v"].as_f64().unwrap_or(ch)))
 }
 
-fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<(Option<String>, Option<f64>, f64)> {
-    let (u, v) = target(addr)?;
-    let (status, body) = send(addr, "POST", "/api/target", Some(json!({"u": u, "v": v})))?;
-    if status != 202 {
-        bail!("the servo did not take the target: {status} {body}");
-    }
-    std::thread::sleep(Duration::from_millis(300));
-    let t0 = get_json(addr, "/api/sim/truth", TOKEN)?["time_s"].as_f64().unwrap_or(0.0);
-    let (status, body) = send(addr, "POST", "/api/sim/faults", Some(s.fault.clone()))?;
-    if status != 200 {
-        bail!("the simulator refused {}: {body}", s.fault);
-    }
+/// What one scenario measured: the code and detection time, sPAM 1's peak true pressure, and
+/// the worst excess of any chamber over its limit.
+type Measured = (Option<String>, Option<f64>, f64, f64);
+
+fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measured> {
+    let inject = || -> anyhow::Result<f64> {
+        let t0 = get_json(addr, "/api/sim/truth", TOKEN)?["time_s"].as_f64().unwrap_or(0.0);
+        let (status, body) = send(addr, "POST", "/api/sim/faults", Some(s.fault.clone()))?;
+        if status != 200 {
+            bail!("the simulator refused {}: {body}", s.fault);
+        }
+        Ok(t0)
+    };
+    let t0 = if s.step {
+        // The valve fails first; then its chamber is asked to fill.
+        let t0 = inject()?;
+        std::thread::sleep(Duration::from_millis(50));
+        let (status, body) = send(addr, "PUT", "/api/setpoints", Some(json!({"spam_pa": [12000.0, 3000.0, 3000.0]})))?;
+        if status != 200 {
+            bail!("the step did not start: {status} {body}");
+        }
+        t0
+    } else {
+        let (u, v) = target(addr)?;
+        let (status, body) = send(addr, "POST", "/api/target", Some(json!({"u": u, "v": v})))?;
+        if status != 202 {
+            bail!("the servo did not take the target: {status} {body}; faults {}", state(addr)?["faults"]);
+        }
+        std::thread::sleep(Duration::from_millis(300));
+        inject()?
+    };
     let window = Duration::from_secs_f64(2.0 * s.budget_s + 1.0);
     let started = Instant::now();
     let (mut code, mut detected, mut peak_over) = (None, None, f64::NEG_INFINITY);
-    let mut peak = 0.0f64;
+    let mut peak_spam1 = 0.0f64;
     while started.elapsed() < window {
         let truth = get_json(addr, "/api/sim/truth", TOKEN)?;
         let p = &truth["pressure_pa"];
         let pressures = [p["backbone"].as_f64(), p["spam"][0].as_f64(), p["spam"][1].as_f64(), p["spam"][2].as_f64()];
         for (i, v) in pressures.iter().enumerate() {
             let v = v.unwrap_or(0.0);
-            peak = peak.max(v);
+            if i == 1 {
+                peak_spam1 = peak_spam1.max(v);
+            }
             peak_over = peak_over.max(v - limits[i]);
         }
         if detected.is_none() {
@@ -178,9 +218,7 @@ fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<(Option
         }
         std::thread::sleep(Duration::from_millis(3));
     }
-    // Reported as the peak of the chamber nearest its limit, in its own terms.
-    let _ = peak;
-    Ok((code, detected, peak_over))
+    Ok((code, detected, peak_spam1, peak_over))
 }
 
 /// The events of a recording, as `rerun rrd print -vvv --entity /events` prints them.
@@ -259,23 +297,26 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
     }
     let watch = if args.browser { Some(BannerWatch::start(&addr)?) } else { None };
     let mut outcomes = Vec::new();
-    let mut injected_at = Vec::new();
     for s in scenarios() {
         recover(&addr)?;
+        if !args.json {
+            eprintln!("bench faults: {}", s.name);
+        }
         let at = Instant::now();
-        let (code, detection_s, over) = run_one(&addr, &s, limits)?;
+        let (code, detection_s, peak, over) = run_one(&addr, &s, limits)?;
         // Give the page a moment to draw the banner before the fault is cleared.
         std::thread::sleep(Duration::from_millis(300));
         let banner = watch.as_ref().map(|w| code.as_deref().is_some_and(|c| w.saw(c, at)));
-        injected_at.push(at);
         outcomes.push(Outcome {
             kind: s.name.to_string(),
+            during: if s.step { "pressure step" } else { "servo move" },
             fault: s.fault.clone(),
             budget_s: s.budget_s,
             code,
             detection_s,
-            peak_true_pa: over + limits[1],
+            peak_true_pa: peak,
             limit_pa: limits[1],
+            worst_over_limit_pa: over,
             in_recording: false,
             banner,
         });

@@ -8,11 +8,13 @@
 //! - [`servo_bench`]: `bench track`, `bench servo` (trackers and the live servo thread);
 //! - [`viewers`]: `bench viewers` (websocket viewers against none);
 //! - [`modbus`]: `bench modbus` (the Modbus link against two peers);
+//! - [`campaign`]: `bench faults` (every fault kind injected mid-move, against its budget);
 //! - [`reproduce`]: `softarm reproduce` (the paper's figures), drawn by [`plot`], with the
 //!   Fig. 11 runs in [`experiment`];
 //! - [`lockstep`]: the whole simulated robot cycle by cycle on the virtual clock;
 //! - [`console`]: `softarm serve` as a child process, driven through its API.
 
+pub mod campaign;
 pub mod console;
 pub mod experiment;
 pub mod lockstep;

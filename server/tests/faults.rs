@@ -1,0 +1,31 @@
+//! The fault campaign (`softarm bench faults --browser`): every fault kind the console detects
+//! is injected mid-move into a recording console on the simulator, with the page open in
+//! Chromium. Each must be seen within its budget, the true pressure must stay below the
+//! chamber's limit plus margin, the event must be in the `.rrd`, and the page must show the
+//! banner. (Drift and leaks need the pneumatic observer, which is not built yet: #12.)
+#![allow(clippy::unwrap_used)]
+
+mod support;
+
+use support::ROOT;
+
+#[test]
+fn every_fault_is_seen_within_its_budget_recorded_and_shown() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_softarm")).args(["bench", "faults", "--browser", "--json"]).current_dir(ROOT).env("RUST_LOG", "warn").output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let outcomes = report["outcomes"].as_array().unwrap();
+    let kinds: Vec<&str> = outcomes.iter().map(|o| o["fault"]["kind"].as_str().unwrap()).collect();
+    for kind in ["sensor_nan", "sensor_out_of_range", "valve_stuck", "sensor_stuck", "sensor_offset", "supply_fail"] {
+        assert!(kinds.contains(&kind), "{kind} is not in the campaign");
+    }
+    for o in outcomes {
+        let detected = o["detection_s"].as_f64().unwrap_or_else(|| panic!("never detected: {o}"));
+        assert!(detected <= o["budget_s"].as_f64().unwrap(), "{o}");
+        assert!(o["worst_over_limit_pa"].as_f64().unwrap() <= 0.0, "{o}");
+        assert_eq!(o["in_recording"], true, "{o}");
+        assert_eq!(o["banner"], true, "{o}");
+    }
+    assert_eq!(report["all_passed"], true);
+}

@@ -1,0 +1,30 @@
+// Watches the console page's fault banner in Chromium (playwright-core) for `softarm bench
+// faults --browser`: prints "ready" once the page shows video, then one line per banner text
+// it shows, until it is killed (or after 10 minutes).
+//   node tests/browser/banner.mjs http://127.0.0.1:PORT TOKEN
+import { chromium } from "playwright-core";
+
+const [url, token] = process.argv.slice(2);
+if (!url || !token) {
+  console.error("usage: banner.mjs URL TOKEN");
+  process.exit(2);
+}
+const browser = await chromium.launch({
+  executablePath: "/usr/bin/chromium",
+  args: ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"],
+});
+const page = await browser.newPage({ viewport: { width: 1280, height: 820 } });
+await page.goto(`${url}/?token=${token}`);
+await page.waitForFunction(() => window.softarm && window.softarm.frameSeq > 0, null, { timeout: 60000 });
+// The page reports each banner change itself, so that none is missed between polls.
+await page.exposeFunction("reportBanner", (text) => console.log(`banner: ${text}`));
+await page.evaluate(() => {
+  const banner = document.getElementById("faults");
+  const report = () => window.reportBanner(banner.hidden ? "" : banner.textContent);
+  new MutationObserver(report).observe(banner, { attributes: true, childList: true, characterData: true, subtree: true });
+});
+console.log("ready");
+setTimeout(async () => {
+  await browser.close();
+  process.exit(0);
+}, 600000);
