@@ -80,8 +80,9 @@ fn a_camera_that_stops_delivering_is_a_fault_and_stops_the_servo() {
     let (status, body) = request(&c.addr, "POST", "/api/sim/faults", Some("truth-token"), Some(r#"{"kind": "camera_dropout"}"#));
     assert_eq!(status, 200, "{body}");
     wait("a camera fault", &|s| s["faults"].as_array().unwrap().iter().any(|f| f["code"] == "camera"));
-    let s = wait("the servo stopped", &|s| s["servo"]["state"] == "lost");
-    assert_ne!(s["mode"], "servo", "{s}");
+    // The servo says lost at once; the loop's mode follows when the servo gives its claim up.
+    let s = wait("the servo stopped", &|s| s["servo"]["state"] == "lost" && s["mode"] != "servo");
+    assert_eq!(s["mode"], "manual", "{s}");
     // The camera comes back: the fault clears.
     let (status, _) = request(&c.addr, "DELETE", "/api/sim/faults", Some("truth-token"), None);
     assert_eq!(status, 200);

@@ -96,6 +96,9 @@ pub enum BenchCommand {
     /// The fault campaign: each fault kind injected mid servo move; detection time, peak true
     /// pressure, the event in the recording and the page's banner, against the budgets.
     Faults(crate::lab::campaign::FaultsBenchArgs),
+    /// Long mixed use (viewers, a pick and place, servo moves, faults): RSS growth, overruns,
+    /// recorder drops, viewer frame rates, and the recording verified.
+    Soak(crate::lab::soak::SoakBenchArgs),
     /// Simulator: render time per frame, headless lockstep speed, sPAM fill and vent times.
     Sim(crate::lab::physics::SimBenchArgs),
     /// The Modbus link against pymodbus and the sim rig: transactions/s, round trip; loop lateness.
@@ -133,6 +136,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(BenchCommand::Servo(args)) => crate::lab::servo_bench::servo(&cli.config, &args),
         Command::Bench(BenchCommand::Viewers(args)) => crate::lab::viewers::viewers(&cli.config, &args),
         Command::Bench(BenchCommand::Faults(args)) => crate::lab::campaign::run(&cli.config, &args),
+        Command::Bench(BenchCommand::Soak(args)) => crate::lab::soak::run(&cli.config, &args),
         Command::Bench(BenchCommand::Modbus(args)) => crate::lab::modbus::run(&cli.config, &args),
         Command::Sim(command) => sim::run(&cli.config, command),
         Command::Calibrate(command) => calibrate::run(command),

@@ -122,29 +122,64 @@ fn state(addr: &str) -> anyhow::Result<Value> {
     get_json(addr, "/api/state", TOKEN)
 }
 
-/// Clears the faults and the latch, and puts the arm back at rest.
-fn recover(addr: &str) -> anyhow::Result<()> {
-    send(addr, "DELETE", "/api/target", None)?;
-    send(addr, "DELETE", "/api/sim/faults", None)?;
+/// Clears the target, the faults and the latch, and puts the arm back at rest.
+pub(crate) fn recover(addr: &str, token: &str) -> anyhow::Result<()> {
+    let send = |method: &str, path: &str, body: Option<Value>| send_json(addr, method, path, token, body.as_ref());
+    let faults = || -> anyhow::Result<Value> { Ok(get_json(addr, "/api/state", token)?["faults"].clone()) };
+    send("DELETE", "/api/target", None)?;
+    send("DELETE", "/api/sim/faults", None)?;
     // A sensor that comes back from a fault jumps to the truth (a rate fault of its own): let
     // that happen before the reset, and reset until the state is clean.
     std::thread::sleep(Duration::from_millis(300));
     let deadline = Instant::now() + Duration::from_secs(10);
     loop {
-        let (status, body) = send(addr, "POST", "/api/reset", None)?;
+        let (status, body) = send("POST", "/api/reset", None)?;
         std::thread::sleep(Duration::from_millis(200));
-        if status == 200 && state(addr)?["faults"].as_array().is_some_and(Vec::is_empty) {
+        if status == 200 && faults()?.as_array().is_some_and(Vec::is_empty) {
             break;
         }
         if Instant::now() > deadline {
-            bail!("the console does not reset: {body}; faults {}", state(addr)?["faults"]);
+            bail!("the console does not reset: {body}; faults {}", faults()?);
         }
     }
     // sPAMs pre-tensioned at 3 kPa: below about 2 kPa a film tube is still unfolding, and a
     // chamber that cannot fill there cannot be told from one that fills slowly.
-    send(addr, "PUT", "/api/setpoints", Some(json!({"backbone_pa": 10000.0, "spam_pa": [3000.0, 3000.0, 3000.0]})))?;
+    send("PUT", "/api/setpoints", Some(json!({"backbone_pa": 10000.0, "spam_pa": [3000.0, 3000.0, 3000.0]})))?;
     std::thread::sleep(Duration::from_millis(2000));
     Ok(())
+}
+
+/// Waits for the console's start-up calibration: the servo needs it.
+pub(crate) fn wait_calibrated(addr: &str, token: &str) -> anyhow::Result<()> {
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        if let Ok(s) = get_json(addr, "/api/state", token) {
+            if s["servo"]["jacobian_px_per_pa"].is_array() && s["servo"]["calibrating"] != true {
+                return Ok(());
+            }
+        }
+        if Instant::now() > deadline {
+            bail!("the console did not calibrate its servo");
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+/// `rerun` from the venv when there is one, else from PATH.
+fn rerun_cli() -> PathBuf {
+    let venv = Path::new(".venv/bin/rerun");
+    if venv.exists() {
+        venv.to_path_buf()
+    } else {
+        PathBuf::from("rerun")
+    }
+}
+
+/// Whether `rerun rrd verify` passes on a recording.
+pub(crate) fn rrd_verifies(file: &Path) -> anyhow::Result<bool> {
+    let rerun = rerun_cli();
+    let out = std::process::Command::new(&rerun).args(["rrd", "verify"]).arg(file).env("RERUN_ANALYTICS", "false").output().with_context(|| format!("cannot run {}", rerun.display()))?;
+    Ok(out.status.success())
 }
 
 /// A feature for the servo to move to: the one furthest along sPAM 1's column of the image
@@ -223,8 +258,7 @@ fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measure
 
 /// The events of a recording, as `rerun rrd print -vvv --entity /events` prints them.
 fn recorded_events(file: &Path) -> anyhow::Result<String> {
-    let rerun = Path::new(".venv/bin/rerun");
-    let rerun = if rerun.exists() { rerun.to_path_buf() } else { PathBuf::from("rerun") };
+    let rerun = rerun_cli();
     let out = std::process::Command::new(&rerun).args(["rrd", "print", "-vvv", "--entity", "/events"]).arg(file).env("RERUN_ANALYTICS", "false").output().with_context(|| format!("cannot run {}", rerun.display()))?;
     Ok(String::from_utf8_lossy(&out.stdout).into_owned())
 }
@@ -282,23 +316,11 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
     let _ = std::fs::remove_dir_all(&dir);
     let console = start_console_recording(config_files, TOKEN, Some(&dir))?;
     let addr = console.addr.clone();
-    // The start-up calibration first: the servo needs it.
-    let deadline = Instant::now() + Duration::from_secs(120);
-    loop {
-        if let Ok(s) = state(&addr) {
-            if s["servo"]["jacobian_px_per_pa"].is_array() && s["servo"]["calibrating"] != true {
-                break;
-            }
-        }
-        if Instant::now() > deadline {
-            bail!("the console did not calibrate its servo");
-        }
-        std::thread::sleep(Duration::from_millis(200));
-    }
+    wait_calibrated(&addr, TOKEN)?;
     let watch = if args.browser { Some(BannerWatch::start(&addr)?) } else { None };
     let mut outcomes = Vec::new();
     for s in scenarios() {
-        recover(&addr)?;
+        recover(&addr, TOKEN)?;
         if !args.json {
             eprintln!("bench faults: {}", s.name);
         }
@@ -321,7 +343,7 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
             banner,
         });
     }
-    recover(&addr)?;
+    recover(&addr, TOKEN)?;
     drop(watch);
     // SIGTERM: the console vents and closes its recording; then read the events back.
     drop(console);

@@ -9,6 +9,7 @@
 //! - [`viewers`]: `bench viewers` (websocket viewers against none);
 //! - [`modbus`]: `bench modbus` (the Modbus link against two peers);
 //! - [`campaign`]: `bench faults` (every fault kind injected mid-move, against its budget);
+//! - [`soak`]: `bench soak` (long mixed use: memory, overruns, drops, frame rates, the file);
 //! - [`reproduce`]: `softarm reproduce` (the paper's figures), drawn by [`plot`], with the
 //!   Fig. 11 runs in [`experiment`];
 //! - [`lockstep`]: the whole simulated robot cycle by cycle on the virtual clock;
@@ -24,6 +25,7 @@ pub mod physics;
 pub mod plot;
 pub mod reproduce;
 pub mod servo_bench;
+pub mod soak;
 pub mod timing;
 pub mod viewers;
 
