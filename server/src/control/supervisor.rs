@@ -99,6 +99,9 @@ pub struct Supervisor {
     peak_with_inlet_open: [Option<f64>; 4],
     /// And its lowest while the inlet has been closed and the exhaust open.
     low_while_venting: [Option<f64>; 4],
+    /// Since when each sensor has read valid values (the checks wait out a start-up's or a
+    /// recovered sensor's first readings).
+    valid_since: [Option<f64>; 4],
     /// Whether the newest readings are fresh (always, for a rig in the same process).
     pub link_fresh: bool,
     max_pa: [f64; 4],
@@ -106,7 +109,7 @@ pub struct Supervisor {
 
 impl Supervisor {
     pub fn new(max_pa: [f64; 4]) -> Self {
-        Self { estop: false, faults: [None; MAX_FAULTS], last: [None; 4], last_time: [0.0; 4], same_count: [0; 4], consecutive_overruns: 0, filling: [None; 4], smooth_pa: [None; 4], peak_with_inlet_open: [None; 4], low_while_venting: [None; 4], link_fresh: true, max_pa }
+        Self { estop: false, faults: [None; MAX_FAULTS], last: [None; 4], last_time: [0.0; 4], same_count: [0; 4], consecutive_overruns: 0, filling: [None; 4], smooth_pa: [None; 4], peak_with_inlet_open: [None; 4], low_while_venting: [None; 4], valid_since: [None; 4], link_fresh: true, max_pa }
     }
 
     pub fn faults(&self) -> impl Iterator<Item = &ActiveFault> {
@@ -159,6 +162,7 @@ impl Supervisor {
             if !r.valid || !r.pressure_pa.is_finite() {
                 self.raise(FaultCode::SensorInvalid(chamber), now);
                 self.last[i] = None;
+                self.valid_since[i] = None;
                 continue;
             }
             if r.pressure_pa > self.max_pa[i] + cfg.pressure_margin_pa {
@@ -226,6 +230,15 @@ impl Supervisor {
         const BELOW_PA: f64 = 1500.0;
         const SMOOTH_S: f64 = 0.02;
         let i = chamber.index();
+        let since = *self.valid_since[i].get_or_insert(now);
+        if now - since < cfg.fill_check_s {
+            // A DAQ's first readings can jump (registers before their first conversion).
+            self.smooth_pa[i] = Some(raw);
+            self.filling[i] = None;
+            self.peak_with_inlet_open[i] = None;
+            self.low_while_venting[i] = None;
+            return;
+        }
         let alpha = (dt.max(cfg.period_s()) / SMOOTH_S).min(1.0);
         let pressure = self.smooth_pa[i].map_or(raw, |s| s + alpha * (raw - s));
         self.smooth_pa[i] = Some(pressure);
@@ -262,8 +275,10 @@ impl Supervisor {
         if link_lost {
             self.raise(FaultCode::SensorLink, now);
         }
-        // The next fresh reading may be far from the last one judged: not a sensor's jump.
+        // The next fresh reading may be far from the last one judged: not a sensor's jump, nor
+        // a chamber's.
         self.last = [None; 4];
+        self.valid_since = [None; 4];
         if self.estop || self.faults().any(|f| f.code.global()) {
             [Action::Vent; 4]
         } else {
