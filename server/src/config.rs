@@ -175,9 +175,24 @@ fn load_layers(layers: Vec<(String, toml::Table)>) -> Result<Config, ConfigLoadE
     for (_, layer) in &layers {
         merge(&mut merged, layer.clone());
     }
-    // The file to blame for a key is the last one that sets it.
-    let blame = |key: &str| -> String {
-        layers.iter().rev().find(|(_, t)| defines(t, key)).map_or_else(|| "config".to_string(), |(n, _)| n.clone())
+    // The file to blame for a key is the last one that sets it; for a check across keys (one
+    // must not exceed another, named in the reason), the last one that sets either.
+    let blame_any = |keys: &[&str]| -> String {
+        layers.iter().rev().find(|(_, t)| keys.iter().any(|k| defines(t, k))).map_or_else(|| "config".to_string(), |(n, _)| n.clone())
+    };
+    let blame = |key: &str| blame_any(&[key]);
+    let blame_check = |key: &str, reason: &str| -> String {
+        // Keys the reason names: dotted in full, or a bare name beside the key's own.
+        let table = key.rsplit_once('.').map_or("", |(t, _)| t);
+        let mut keys = vec![key.to_string()];
+        for word in reason.split(|c: char| !(c.is_ascii_alphanumeric() || c == '_' || c == '.' || c == '[' || c == ']')) {
+            if word.contains('.') && word.starts_with(|c: char| c.is_ascii_lowercase()) {
+                keys.push(word.to_string());
+            } else if word.contains('_') {
+                keys.push(format!("{table}.{word}"));
+            }
+        }
+        blame_any(&keys.iter().map(String::as_str).collect::<Vec<_>>())
     };
     let config: Config = serde_path_to_error::deserialize(toml::Value::Table(merged)).map_err(|e| {
         let key = e.path().to_string();
@@ -199,7 +214,7 @@ fn load_layers(layers: Vec<(String, toml::Table)>) -> Result<Config, ConfigLoadE
         .and_then(|()| config.servo.validate())
         .and_then(|()| config.rig.as_ref().map_or(Ok(()), crate::robot::RigConfig::validate))
         .and_then(|()| config.server.validate())
-        .map_err(|e| ConfigLoadError::Invalid { source_name: blame(&e.key), key: e.key.clone(), reason: e.reason })?;
+        .map_err(|e| ConfigLoadError::Invalid { source_name: blame_check(&e.key, &e.reason), key: e.key.clone(), reason: e.reason })?;
     config.server.bind_addr().map_err(|e| match e {
         ConfigLoadError::Invalid { key, reason, .. } => ConfigLoadError::Invalid { source_name: blame(&key), key, reason },
         other => other,
@@ -286,5 +301,90 @@ mod tests {
 
         let missing = load(&[dir.join("absent.toml")]).unwrap_err().to_string();
         assert!(missing.contains("absent.toml"), "{missing}");
+    }
+
+    /// Every leaf key of a table, dotted.
+    fn leaves(table: &toml::Table, prefix: &str, out: &mut Vec<String>) {
+        for (k, v) in table {
+            let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+            match v {
+                toml::Value::Table(t) => leaves(t, &key, out),
+                _ => out.push(key),
+            }
+        }
+    }
+
+    /// An overlay setting dotted `key` to `value`.
+    fn overlay(key: &str, value: toml::Value) -> toml::Table {
+        let mut parts: Vec<&str> = key.split('.').collect();
+        let last = parts.pop().unwrap_or_default();
+        let mut table = toml::Table::new();
+        table.insert(last.to_string(), value);
+        for part in parts.into_iter().rev() {
+            let mut outer = toml::Table::new();
+            outer.insert(part.to_string(), toml::Value::Table(table));
+            table = outer;
+        }
+        table
+    }
+
+    fn hostile_value() -> impl proptest::strategy::Strategy<Value = toml::Value> {
+        use proptest::prelude::*;
+        prop_oneof![
+            any::<i64>().prop_map(toml::Value::Integer),
+            any::<f64>().prop_map(toml::Value::Float),
+            prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(-f64::INFINITY), Just(0.0), Just(-1.0), Just(1e300), Just(-1e-300)].prop_map(toml::Value::Float),
+            any::<bool>().prop_map(toml::Value::Boolean),
+            ".{0,20}".prop_map(toml::Value::String),
+            proptest::collection::vec(any::<f64>().prop_map(toml::Value::Float), 0..5).prop_map(toml::Value::Array),
+            Just(toml::Value::Table(toml::Table::new())),
+        ]
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::test_runner::Config { cases: 512, ..Default::default() })]
+
+        /// Fuzzing the loader: any key of the config, given any value, either loads or is
+        /// refused with an error that names that key (or its table) and the file. It never panics.
+        #[test]
+        fn any_value_for_any_key_loads_or_names_the_key(pick in proptest::prelude::any::<proptest::sample::Index>(), value in hostile_value(), profile in proptest::prelude::any::<bool>()) {
+            let mut base = vec![("built-in config/default.toml".to_string(), parse(DEFAULT_TOML, "config/default.toml").unwrap())];
+            if profile {
+                base.push(("built-in config/hardware.toml".to_string(), parse(HARDWARE_TOML, "config/hardware.toml").unwrap()));
+            }
+            let mut keys = Vec::new();
+            for (_, t) in &base {
+                leaves(t, "", &mut keys);
+            }
+            let key = pick.get(&keys).clone();
+            let mut layers = base;
+            layers.push(("fuzz.toml".to_string(), overlay(&key, value.clone())));
+            match load_layers(layers) {
+                Ok(_) => {}
+                Err(ConfigLoadError::Invalid { source_name, key: named, reason }) => {
+                    let table = key.rsplit_once('.').map_or("", |(t, _)| t);
+                    let related = named.starts_with(&key) || key.starts_with(named.trim_end_matches(|c: char| c == '.')) || named.starts_with(table);
+                    proptest::prop_assert!(related, "{key} = {value:?}: the error names {named}: {reason}");
+                    proptest::prop_assert_eq!(source_name, "fuzz.toml", "{} = {:?}: blamed on another file ({})", key, value, reason);
+                    proptest::prop_assert!(!reason.contains('\n'));
+                }
+                Err(other) => proptest::prop_assert!(false, "{key} = {value:?}: {other}"),
+            }
+        }
+
+        /// Any text as a config file: it parses, or fails with a one-line error that names the
+        /// file and a line.
+        #[test]
+        fn any_text_parses_or_fails_on_one_line(text in r#"(\PC|\n|=|\[|\]|"|\.){0,200}"#) {
+            match parse(&text, "fuzz.toml") {
+                Ok(table) => {
+                    let _ = load_layers(vec![("built-in".into(), parse(DEFAULT_TOML, "config/default.toml").unwrap()), ("fuzz.toml".into(), table)]);
+                }
+                Err(e) => {
+                    let line = e.to_string();
+                    proptest::prop_assert!(line.starts_with("fuzz.toml:") && !line.contains('\n'), "{line}");
+                }
+            }
+        }
     }
 }

@@ -194,3 +194,110 @@ async fn a_viewer_gets_frames_and_state_and_bad_commands_get_errors() {
     drop((ws, stalled));
     drop(server);
 }
+
+/// A hostile or broken client's messages: valid commands with their fields renamed, dropped,
+/// retyped or set to extreme numbers, truncated JSON, arbitrary text and binary frames.
+fn hostile_message() -> impl Strategy<Value = Message> {
+    let weird = prop_oneof![
+        Just(serde_json::json!(null)),
+        Just(serde_json::json!(1e308)),
+        Just(serde_json::json!(-1e308)),
+        Just(serde_json::json!(u64::MAX)),
+        Just(serde_json::json!(-1)),
+        any::<f64>().prop_map(|v| serde_json::json!(v)),
+        any::<bool>().prop_map(|v| serde_json::json!(v)),
+        ".{0,40}".prop_map(|s| serde_json::json!(s)),
+        proptest::collection::vec(-1e9f64..1e9, 0..6).prop_map(|v| serde_json::json!(v)),
+        Just(serde_json::json!({"type": "setpoints", "nested": {"deeper": [1, 2, 3]}})),
+    ];
+    let templates = vec![
+        serde_json::json!({"type": "target", "u": 320.0, "v": 240.0}),
+        serde_json::json!({"type": "clear_target"}),
+        serde_json::json!({"type": "setpoints", "backbone_pa": 9000.0, "spam_pa": [1000.0, 1000.0, 1000.0]}),
+        serde_json::json!({"type": "gripper", "vacuum": false}),
+        serde_json::json!({"type": "take_control", "client": "fuzz", "force": false}),
+        serde_json::json!({"type": "release_control"}),
+        serde_json::json!({"type": "ping", "id": 1}),
+    ];
+    let mutated = (proptest::sample::select(templates), proptest::collection::vec((0usize..6, ".{0,12}", weird), 1..4), 0usize..400).prop_map(|(mut m, edits, cut)| {
+        for (what, name, value) in edits {
+            let obj = m.as_object_mut().unwrap();
+            let keys: Vec<String> = obj.keys().cloned().collect();
+            let key = keys[name.len() % keys.len()].clone();
+            match what {
+                0 => _ = obj.insert(key, value),
+                1 => _ = obj.remove(&key),
+                2 => _ = obj.insert(name, value),
+                3 => _ = obj.insert("type".into(), serde_json::json!(name)),
+                _ => _ = obj.insert(key, value),
+            }
+        }
+        let text = m.to_string();
+        // Now and then, cut short (a broken client's half-sent message).
+        if cut < text.len() && cut % 5 == 0 { text.chars().take(cut).collect() } else { text }
+    });
+    prop_oneof![
+        6 => mutated.prop_map(|t: String| Message::Text(t.into())),
+        1 => ".{0,300}".prop_map(|t| Message::Text(t.into())),
+        1 => proptest::collection::vec(any::<u8>(), 0..300).prop_map(|b| Message::Binary(b.into())),
+    ]
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_fuzzed_session_is_answered_and_leaves_the_server_and_its_loop_running() {
+    use proptest::strategy::ValueTree as _;
+    let server = Console::start("fuzz-token");
+    let url = format!("ws://{}/ws?token=fuzz-token", server.addr);
+    let (mut ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
+    let hello: serde_json::Value = serde_json::from_str(ws.next().await.unwrap().unwrap().to_text().unwrap()).unwrap();
+    assert_eq!(hello["type"], "hello");
+    let addr = server.addr.clone();
+    let diagnostics = move || {
+        let (status, body) = support::request(&addr, "GET", "/api/diagnostics", Some("fuzz-token"), None);
+        assert_eq!(status, 200, "{body}");
+        serde_json::from_str::<serde_json::Value>(body.trim()).unwrap()
+    };
+    let before = tokio::task::spawn_blocking(diagnostics.clone()).await.unwrap();
+
+    let mut runner = proptest::test_runner::TestRunner::deterministic();
+    let strategy = hostile_message();
+    let mut sent = 0;
+    for i in 0..400u64 {
+        let message = strategy.new_tree(&mut runner).unwrap().current();
+        ws.send(message).await.unwrap();
+        sent += 1;
+        // A ping after each message: every answer before its pong belongs to that message.
+        ws.send(Message::Text(serde_json::json!({"type": "ping", "id": 1_000_000 + i}).to_string().into())).await.unwrap();
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+        loop {
+            assert!(std::time::Instant::now() < deadline, "no pong after message {i}");
+            match ws.next().await.expect("the server closed the connection").expect("the connection failed") {
+                Message::Text(text) => {
+                    let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_else(|e| panic!("not JSON from the server: {e}: {text}"));
+                    if v["type"] == "error" {
+                        let code = v["code"].as_str().unwrap_or_default();
+                        assert!(!code.is_empty() && code.chars().all(|c| c.is_ascii_lowercase() || c == '_'), "an error without a code: {v}");
+                        assert!(v["message"].as_str().is_some_and(|m| !m.is_empty()), "an error without a message: {v}");
+                    }
+                    if v["type"] == "pong" && v["id"] == 1_000_000 + i {
+                        break;
+                    }
+                }
+                Message::Close(frame) => panic!("the server closed the connection after message {i}: {frame:?}"),
+                _ => {}
+            }
+        }
+    }
+    assert_eq!(sent, 400);
+    // The server still serves, and its loop ran on throughout, at its rate (the contract's
+    // 500 Hz, with the margin of 2 a real-time bound gets).
+    let after = tokio::task::spawn_blocking(diagnostics).await.unwrap();
+    assert!(after["loop"]["cycles"].as_u64().unwrap() > before["loop"]["cycles"].as_u64().unwrap());
+    let rate = after["loop"]["rate_hz"].as_f64().unwrap();
+    assert!(rate > 250.0, "the loop ran at {rate} Hz");
+    let (status, body) = support::request(&server.addr, "GET", "/api/state", Some("fuzz-token"), None);
+    assert_eq!(status, 200);
+    let state: serde_json::Value = serde_json::from_str(body.trim()).unwrap();
+    assert!(state["faults"].as_array().unwrap().is_empty(), "faults after the fuzzing: {}", state["faults"]);
+    drop(server);
+}

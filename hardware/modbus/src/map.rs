@@ -416,8 +416,11 @@ impl RigMap {
             let (inlet, exhaust) = self.valves.pair(c);
             for (v, side) in [(inlet, "inlet"), (exhaust, "exhaust")] {
                 let key = format!("rig.valves.{}_{side}", c.name());
-                if !(v.min_v.is_finite() && v.max_v.is_finite() && v.min_v != v.max_v) {
-                    return Err(ConfigError::new(format!("{key}.max_v"), "min_v and max_v must be finite and differ"));
+                if !v.min_v.is_finite() {
+                    return Err(ConfigError::new(format!("{key}.min_v"), "must be finite"));
+                }
+                if !(v.max_v.is_finite() && v.min_v != v.max_v) {
+                    return Err(ConfigError::new(format!("{key}.max_v"), format!("must be finite and differ from {key}.min_v")));
                 }
                 if v.table.is_bits() {
                     return Err(ConfigError::new(format!("{key}.table"), "a proportional valve needs a holding register, not a bit"));

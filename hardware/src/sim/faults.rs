@@ -21,6 +21,9 @@ pub enum Fault {
     SensorStuck { chamber: Chamber },
     /// The sensor reads `offset_pa` too high (negative: too low).
     SensorOffset { chamber: Chamber, offset_pa: f64 },
+    /// The sensor's zero drifts: it reads ever more too high, by `rate_pa_per_s` (negative: ever
+    /// lower), from the moment of injection.
+    SensorDrift { chamber: Chamber, rate_pa_per_s: f64 },
     /// The sensor's output sits at a rail: an open wire (`high` false) or a short to supply.
     SensorOutOfRange { chamber: Chamber, high: bool },
     /// The driver hands back NaN, as a broken conversion would.
@@ -42,6 +45,7 @@ impl Fault {
         match *self {
             Fault::ValveStuck { opening, .. } if !(0.0..=1.0).contains(&opening) => Err(format!("opening must lie in [0, 1] (got {opening})")),
             Fault::SensorOffset { offset_pa, .. } if !offset_pa.is_finite() => Err("offset_pa must be finite".into()),
+            Fault::SensorDrift { rate_pa_per_s, .. } if !(rate_pa_per_s.is_finite() && rate_pa_per_s.abs() <= 1e5) => Err(format!("rate_pa_per_s must lie in [-1e5, 1e5] (got {rate_pa_per_s})")),
             Fault::Leak { fraction, .. } if !(fraction > 0.0 && fraction <= 10.0) => Err(format!("fraction must lie in (0, 10] (got {fraction})")),
             _ => Ok(()),
         }
@@ -58,7 +62,7 @@ impl ActiveFaults {
     pub fn sensor(&self, chamber: Chamber) -> impl Iterator<Item = &Fault> {
         self.list.iter().filter(move |f| {
             matches!(f,
-                Fault::SensorStuck { chamber: c } | Fault::SensorOffset { chamber: c, .. } |
+                Fault::SensorStuck { chamber: c } | Fault::SensorOffset { chamber: c, .. } | Fault::SensorDrift { chamber: c, .. } |
                 Fault::SensorOutOfRange { chamber: c, .. } | Fault::SensorNan { chamber: c } if *c == chamber)
         })
     }

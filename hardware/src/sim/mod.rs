@@ -51,6 +51,8 @@ pub struct SimWorld {
     pub time_s: f64,
     /// Readings a stuck sensor keeps returning.
     stuck: [Option<f64>; 4],
+    /// When each sensor's drift began (a `SensorDrift` fault), s.
+    drift_since: [f64; 4],
     last_reading: [f64; 4],
     rng: rand::rngs::StdRng,
     /// Sensor noise, V (1 sigma).
@@ -75,6 +77,7 @@ impl SimWorld {
             faults: ActiveFaults::default(),
             time_s: 0.0,
             stuck: [None; 4],
+            drift_since: [0.0; 4],
             last_reading: [0.0; 4],
             rng: rand::rngs::StdRng::seed_from_u64(config.seed),
             noise_v: sigma_v.max(0.0),
@@ -195,6 +198,7 @@ impl SimWorld {
                     Fault::SensorOutOfRange { high, .. } => volts = if high { p.sensor_supply_v } else { 0.0 },
                     Fault::SensorNan { .. } => nan = true,
                     Fault::SensorOffset { offset_pa, .. } => offset += offset_pa,
+                    Fault::SensorDrift { rate_pa_per_s, .. } => offset += rate_pa_per_s * (self.time_s - self.drift_since[i]),
                     _ => {}
                 }
             }
@@ -253,6 +257,7 @@ impl SimWorld {
                 }
             }
             Fault::SensorStuck { chamber } => self.stuck[chamber.index()] = Some(self.last_reading[chamber.index()]),
+            Fault::SensorDrift { chamber, .. } => self.drift_since[chamber.index()] = self.time_s,
             Fault::Leak { chamber, fraction } => {
                 self.chambers[chamber.index()].leak_conductance = fraction * self.config.pneumatics.valve_sonic_conductance;
             }

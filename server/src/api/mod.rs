@@ -365,6 +365,15 @@ fn servo_latency_json(h: &crate::control::stats::Histogram) -> Value {
     }
 }
 
+/// The pneumatic observer's model of each chamber (null halves: still learning).
+fn observer_json(models: &[crate::control::observer::ChamberModel; 4]) -> Value {
+    let mut out = serde_json::Map::new();
+    for (c, m) in softarm_hardware::rig::Chamber::ALL.iter().zip(models) {
+        out.insert(c.name().to_string(), json!(m));
+    }
+    Value::Object(out)
+}
+
 /// A pixel of the full frame: u right, v down.
 #[utoipa::path(get, path = "/api/diagnostics", tag = "robot", security(("bearer" = [])), responses((status = 200, description = "loop, camera, servo and client timing", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
 async fn get_diagnostics(State(app): State<AppState>) -> Json<Value> {
@@ -385,6 +394,7 @@ async fn get_diagnostics(State(app): State<AppState>) -> Json<Value> {
         "clients": app.clients.load(Ordering::Relaxed),
         "recorder": app.recorder.as_ref().map(|r| r.diagnostics(app.shared.dropped_samples.load(Ordering::Relaxed))),
         "video": video_latency_json(&app.video_latency_us.lock().unwrap_or_else(std::sync::PoisonError::into_inner)),
+        "observer": observer_json(&app.shared.observer.load()),
         "rig": app.link.as_ref().map(|l| {
             let s = l.status();
             json!({"connected": s.connected, "io_hz": s.io_hz, "round_trip_ms": {"p50": s.round_trip_ms_p50, "p99": s.round_trip_ms_p99}, "transactions": s.transactions, "errors": s.errors, "last_error": s.last_error})

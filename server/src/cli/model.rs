@@ -318,3 +318,79 @@ fn workspace_cmd(model: &RobotModel, args: &WorkspaceArgs) -> anyhow::Result<()>
         )
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn with_file<T>(text: &str, f: impl FnOnce(&Path) -> T) -> T {
+        static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let path = std::env::temp_dir().join(format!("softarm-csv-{}-{n}.csv", std::process::id()));
+        std::fs::write(&path, text).unwrap();
+        let out = f(&path);
+        let _ = std::fs::remove_file(&path);
+        out
+    }
+
+    /// A cell: a number, an extreme or broken one, or junk.
+    fn cell() -> impl Strategy<Value = String> {
+        prop_oneof![
+            (-1e5f64..1e5).prop_map(|v| v.to_string()),
+            Just("NaN".to_string()),
+            Just("inf".to_string()),
+            Just("-0".to_string()),
+            Just("1e999".to_string()),
+            Just(String::new()),
+            Just("\"12\"".to_string()),
+            "[ -~]{0,8}",
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(proptest::test_runner::Config { cases: 256, ..Default::default() })]
+
+        /// Fuzzing the identification CSV reader: shuffled or missing columns, ragged rows, junk
+        /// cells. It reads the file or refuses it with one line naming the file; whatever it
+        /// reads is finite, with pressures >= 0.
+        #[test]
+        fn any_csv_reads_or_is_refused_on_one_line(
+            header in proptest::sample::subsequence(vec!["p1", "p2", "p3", "x", "y", "z", "backbone", "extra"], 0..=8).prop_shuffle(),
+            rows in proptest::collection::vec(proptest::collection::vec(cell(), 0..10), 0..8),
+        ) {
+            let mut text = header.join(",");
+            text.push('\n');
+            for row in &rows {
+                text.push_str(&row.join(","));
+                text.push('\n');
+            }
+            with_file(&text, |path| {
+                match read_samples(path) {
+                    Ok((samples, backbone)) => {
+                        for s in &samples {
+                            prop_assert!(s.pressures_pa.iter().chain(&s.tip_m).all(|v| v.is_finite()));
+                            prop_assert!(s.pressures_pa.iter().all(|p| *p >= 0.0));
+                        }
+                        prop_assert!(backbone.is_none_or(f64::is_finite));
+                    }
+                    Err(e) => {
+                        let line = format!("{e:#}");
+                        prop_assert!(line.contains(&path.display().to_string()), "{line}");
+                        prop_assert!(!line.contains('\n'), "{line}");
+                    }
+                }
+                Ok(())
+            })?;
+        }
+
+        /// And any bytes at all.
+        #[test]
+        fn any_bytes_never_panic_the_reader(bytes in proptest::collection::vec(any::<u8>(), 0..400)) {
+            let path = std::env::temp_dir().join(format!("softarm-csv-bytes-{}.csv", std::process::id()));
+            std::fs::write(&path, &bytes).unwrap();
+            let _ = read_samples(&path);
+            let _ = std::fs::remove_file(&path);
+        }
+    }
+}

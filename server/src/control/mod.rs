@@ -6,6 +6,7 @@
 //! counts; a cycle never allocates, logs, or takes a lock shared with async code. Every
 //! setpoint writer goes through the [`setpoints::SetpointArbiter`].
 
+pub mod observer;
 pub mod pid;
 pub mod rt;
 pub mod setpoints;
@@ -63,6 +64,20 @@ pub struct ControlConfig {
     /// A chamber that rises this much while it vents (inlet closed, exhaust open) has an
     /// inlet stuck open, Pa.
     pub vent_max_rise_pa: f64,
+    /// The pneumatic observer (see [`observer`]): its flow model is fitted above this pressure;
+    /// between `observer_floor_pa` and it, a film tube unfolds, and a correction per pressure
+    /// bin is learned; below the floor nothing is judged, Pa.
+    pub observer_from_pa: f64,
+    pub observer_floor_pa: f64,
+    /// Its residual's forgetting time, s.
+    pub observer_window_s: f64,
+    /// A residual past this plus `observer_tolerance_rel` of the predicted change is a fault.
+    pub observer_tolerance_pa: f64,
+    pub observer_tolerance_rel: f64,
+    /// A valve's half of the model is frozen once it has been open this long (full-opening
+    /// seconds) over this span of pressure.
+    pub observer_learn_s: f64,
+    pub observer_learn_span_pa: f64,
     /// Capacity of the queue of samples to the recorder.
     pub sample_queue: usize,
 }
@@ -94,6 +109,18 @@ impl ControlConfig {
         positive("fill_min_rise_pa", self.fill_min_rise_pa)?;
         softarm_hardware::config::non_negative("control.fill_check_from_pa", self.fill_check_from_pa)?;
         positive("vent_max_rise_pa", self.vent_max_rise_pa)?;
+        positive("observer_from_pa", self.observer_from_pa)?;
+        softarm_hardware::config::non_negative("control.observer_floor_pa", self.observer_floor_pa)?;
+        if self.observer_floor_pa >= self.observer_from_pa {
+            return Err(ConfigError::new("control.observer_floor_pa", "must be below control.observer_from_pa"));
+        }
+        positive("observer_window_s", self.observer_window_s)?;
+        positive("observer_tolerance_pa", self.observer_tolerance_pa)?;
+        if !(self.observer_tolerance_rel.is_finite() && (0.0..1.0).contains(&self.observer_tolerance_rel)) {
+            return Err(ConfigError::new("control.observer_tolerance_rel", "must lie in [0, 1)"));
+        }
+        positive("observer_learn_s", self.observer_learn_s)?;
+        positive("observer_learn_span_pa", self.observer_learn_span_pa)?;
         if self.stuck_cycles == 0 || self.overrun_fault_after == 0 || self.sample_queue == 0 {
             return Err(ConfigError::new("control", "stuck_cycles, overrun_fault_after and sample_queue must be > 0"));
         }
@@ -190,6 +217,8 @@ pub struct Shared {
     pub heartbeat: AtomicU64,
     pub state: SeqLock<Option<ControlState>>,
     pub stats: SeqLock<LoopStats>,
+    /// The pneumatic observer's models and residuals, published with the stats.
+    pub observer: SeqLock<[observer::ChamberModel; 4]>,
     pub estop: AtomicBool,
     pub reset_request: AtomicU64,
     pub reset_answer: SeqLock<(u64, ResetOutcome)>,
@@ -209,6 +238,7 @@ impl Shared {
             heartbeat: AtomicU64::new(0),
             state: SeqLock::new(None),
             stats: SeqLock::new(LoopStats::default()),
+            observer: SeqLock::new([observer::ChamberModel::default(); 4]),
             estop: AtomicBool::new(false),
             reset_request: AtomicU64::new(0),
             reset_answer: SeqLock::new((0, ResetOutcome::Done)),
@@ -472,6 +502,7 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
         self.stats.last_s = now;
         if self.stats.cycles % 25 == 0 {
             self.shared.stats.store(self.stats);
+            self.shared.observer.store(self.supervisor.observer_models(&self.cfg));
         }
     }
 

@@ -5,6 +5,7 @@
 //! setpoint source holds; overruns in a row latch a fault. Only `reset` releases latches, and
 //! only once no fault condition remains.
 
+use super::observer::{ChamberModel, ChamberObserver, Verdict};
 use super::ControlConfig;
 use softarm_hardware::rig::{Chamber, PressureReading, ValveCommand};
 
@@ -24,6 +25,11 @@ pub enum FaultCode {
     Supply(Chamber),
     /// A chamber rises while its exhaust is open and its inlet closed: the inlet is stuck open.
     ValveStuck(Chamber),
+    /// The pneumatic observer: less air than the valves explain (a leak, or a sensor drifting low).
+    Leak(Chamber),
+    /// More air than the valves explain (an exhaust stuck closed or blocked, an inlet leaking
+    /// by, or a sensor drifting high).
+    ExhaustBlocked(Chamber),
 }
 
 impl FaultCode {
@@ -39,6 +45,8 @@ impl FaultCode {
             FaultCode::Overruns => "overruns",
             FaultCode::Supply(_) => "supply",
             FaultCode::ValveStuck(_) => "valve_stuck",
+            FaultCode::Leak(_) => "leak",
+            FaultCode::ExhaustBlocked(_) => "exhaust_blocked",
         }
     }
 
@@ -54,6 +62,8 @@ impl FaultCode {
             FaultCode::Overruns => "the control loop overran repeatedly: all chambers vented".into(),
             FaultCode::ValveStuck(c) => format!("{} rises with its inlet closed and its exhaust open: the inlet is stuck open: supply valve closed, chamber vented", c.name()),
             FaultCode::Supply(c) => format!("{} cannot rise with its inlet open: the air supply has failed (or that inlet is stuck closed): supply valve closed, pressures held", c.name()),
+            FaultCode::Leak(c) => format!("{} loses air its valves do not let out: a leak, or its sensor drifting low: chamber vented", c.name()),
+            FaultCode::ExhaustBlocked(c) => format!("{} keeps air its valves should let out: its exhaust stuck closed or blocked, an inlet leaking by, or its sensor drifting high: supply valve closed, pressures held", c.name()),
         }
     }
 
@@ -70,8 +80,8 @@ pub struct ActiveFault {
     pub since_s: f64,
 }
 
-/// Room for every fault that can be active at once: 6 per chamber plus the global ones.
-pub const MAX_FAULTS: usize = 6 * 4 + 4;
+/// Room for every fault that can be active at once: 8 per chamber plus the global ones.
+pub const MAX_FAULTS: usize = 8 * 4 + 4;
 
 /// What a chamber does this cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -105,11 +115,13 @@ pub struct Supervisor {
     /// Whether the newest readings are fresh (always, for a rig in the same process).
     pub link_fresh: bool,
     max_pa: [f64; 4],
+    /// Each chamber's flow model and residual.
+    observers: [ChamberObserver; 4],
 }
 
 impl Supervisor {
     pub fn new(max_pa: [f64; 4]) -> Self {
-        Self { estop: false, faults: [None; MAX_FAULTS], last: [None; 4], last_time: [0.0; 4], same_count: [0; 4], consecutive_overruns: 0, filling: [None; 4], smooth_pa: [None; 4], peak_with_inlet_open: [None; 4], low_while_venting: [None; 4], valid_since: [None; 4], link_fresh: true, max_pa }
+        Self { estop: false, faults: [None; MAX_FAULTS], last: [None; 4], last_time: [0.0; 4], same_count: [0; 4], consecutive_overruns: 0, filling: [None; 4], smooth_pa: [None; 4], peak_with_inlet_open: [None; 4], low_while_venting: [None; 4], valid_since: [None; 4], link_fresh: true, max_pa, observers: [ChamberObserver::default(); 4] }
     }
 
     pub fn faults(&self) -> impl Iterator<Item = &ActiveFault> {
@@ -159,12 +171,15 @@ impl Supervisor {
         for chamber in Chamber::ALL {
             let i = chamber.index();
             let r = readings[i];
+            self.observers[i].command(last_commands[i], dt);
             if !r.valid || !r.pressure_pa.is_finite() {
                 self.raise(FaultCode::SensorInvalid(chamber), now);
                 self.last[i] = None;
                 self.valid_since[i] = None;
+                self.observers[i].restart();
                 continue;
             }
+            let new_reading = self.last[i].is_none() || r.time_s != self.last_time[i];
             if r.pressure_pa > self.max_pa[i] + cfg.pressure_margin_pa {
                 self.raise(FaultCode::Overpressure(chamber), now);
             }
@@ -190,6 +205,20 @@ impl Supervisor {
             self.last[i] = Some(r.pressure_pa);
             self.last_time[i] = r.time_s;
             self.check_fill(cfg, chamber, now, r.pressure_pa, last_commands[i], targets[i], dt);
+            if new_reading {
+                // Judged only while everything runs normally, past a sensor's first readings.
+                let settled = self.valid_since[i].is_some_and(|since| now - since >= cfg.fill_check_s);
+                let clean = settled && self.supply_allowed();
+                match self.observers[i].observe(cfg, r.pressure_pa, clean) {
+                    Verdict::Consistent => {}
+                    Verdict::Low => {
+                        self.raise(FaultCode::Leak(chamber), now);
+                    }
+                    Verdict::High => {
+                        self.raise(FaultCode::ExhaustBlocked(chamber), now);
+                    }
+                }
+            }
         }
         if setpoints_fresh {
             self.clear(FaultCode::SetpointStale);
@@ -205,14 +234,15 @@ impl Supervisor {
         let mut actions = [Action::Control; 4];
         for chamber in Chamber::ALL {
             let own = self.faults().any(|f| match f.code {
-                FaultCode::Overpressure(c) | FaultCode::SensorInvalid(c) | FaultCode::SensorStuck(c) | FaultCode::SensorRate(c) | FaultCode::ValveStuck(c) => c == chamber,
+                FaultCode::Overpressure(c) | FaultCode::SensorInvalid(c) | FaultCode::SensorStuck(c) | FaultCode::SensorRate(c) | FaultCode::ValveStuck(c) | FaultCode::Leak(c) => c == chamber,
                 _ => false,
             });
-            let no_supply = self.faults().any(|f| matches!(f.code, FaultCode::Supply(_)));
+            // Without air, venting would only drop what the arm holds; and a chamber that cannot
+            // vent is kept where it is by closing the supply.
+            let no_supply = self.faults().any(|f| matches!(f.code, FaultCode::Supply(_) | FaultCode::ExhaustBlocked(_)));
             if own {
                 actions[chamber.index()] = Action::Vent;
             } else if self.has_fault(FaultCode::SetpointStale) || no_supply {
-                // Without air, venting would only drop what the arm holds: keep what is there.
                 actions[chamber.index()] = Action::Hold;
             }
         }
@@ -279,6 +309,9 @@ impl Supervisor {
         // a chamber's.
         self.last = [None; 4];
         self.valid_since = [None; 4];
+        for o in &mut self.observers {
+            o.restart();
+        }
         if self.estop || self.faults().any(|f| f.code.global()) {
             [Action::Vent; 4]
         } else {
@@ -302,7 +335,7 @@ impl Supervisor {
             FaultCode::SensorStuck(c) => self.same_count[c.index()] > 0,
             FaultCode::SensorLink => !self.link_fresh,
             FaultCode::SensorRate(_) | FaultCode::RigError | FaultCode::Overruns => false,
-            FaultCode::SetpointStale | FaultCode::Supply(_) | FaultCode::ValveStuck(_) => false,
+            FaultCode::SetpointStale | FaultCode::Supply(_) | FaultCode::ValveStuck(_) | FaultCode::Leak(_) | FaultCode::ExhaustBlocked(_) => false,
         }
     }
 
@@ -319,7 +352,15 @@ impl Supervisor {
         self.filling = [None; 4];
         self.peak_with_inlet_open = [None; 4];
         self.low_while_venting = [None; 4];
+        for o in &mut self.observers {
+            o.restart();
+        }
         Ok(())
+    }
+
+    /// Each chamber's flow model and residual, for the diagnostics.
+    pub fn observer_models(&self, cfg: &ControlConfig) -> [ChamberModel; 4] {
+        std::array::from_fn(|i| self.observers[i].model(cfg))
     }
 }
 

@@ -28,12 +28,31 @@ pub struct FaultsBenchArgs {
     pub json: bool,
 }
 
+/// When a fault is injected: during a servo move, or during a step of sPAM 1's setpoint, for a
+/// valve that shows its fault only when its chamber must fill (or empty): the servo may bend
+/// the tip by moving the other chambers instead.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum During {
+    ServoMove,
+    StepUp,
+    StepDown,
+}
+
+impl During {
+    fn name(self) -> &'static str {
+        match self {
+            During::ServoMove => "servo move",
+            During::StepUp => "pressure step up",
+            During::StepDown => "pressure step down",
+        }
+    }
+}
+
 /// One kind of fault: what is injected, what the console must raise, and how soon.
 struct Scenario {
     name: &'static str,
-    /// During a servo move, or during a step of sPAM 1's setpoint (a fault that shows only
-    /// when its chamber must fill: the servo may bend the tip by venting the others instead).
-    step: bool,
+    /// When the fault is injected.
+    during: During,
     fault: Value,
     /// Any of these fault codes counts.
     codes: &'static [&'static str],
@@ -43,14 +62,20 @@ struct Scenario {
 fn scenarios() -> Vec<Scenario> {
     let spam1 = "spam1";
     vec![
-        Scenario { name: "sensor NaN", step: false, fault: json!({"kind": "sensor_nan", "chamber": spam1}), codes: &["sensor_invalid"], budget_s: 0.2 },
-        Scenario { name: "sensor open wire", step: false, fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": false}), codes: &["sensor_invalid"], budget_s: 0.2 },
-        Scenario { name: "sensor short", step: false, fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": true}), codes: &["sensor_invalid"], budget_s: 0.2 },
-        Scenario { name: "stuck inlet (open)", step: false, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 1.0}), codes: &["valve_stuck", "overpressure"], budget_s: 1.0 },
-        Scenario { name: "stuck inlet (closed)", step: true, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 0.0}), codes: &["supply"], budget_s: 1.0 },
-        Scenario { name: "stuck sensor", step: false, fault: json!({"kind": "sensor_stuck", "chamber": spam1}), codes: &["sensor_stuck"], budget_s: 1.0 },
-        Scenario { name: "sensor offset (-10 kPa)", step: false, fault: json!({"kind": "sensor_offset", "chamber": spam1, "offset_pa": -10000.0}), codes: &["sensor_rate"], budget_s: 3.0 },
-        Scenario { name: "supply failure", step: false, fault: json!({"kind": "supply_fail"}), codes: &["supply"], budget_s: 3.0 },
+        Scenario { name: "sensor NaN", during: During::ServoMove, fault: json!({"kind": "sensor_nan", "chamber": spam1}), codes: &["sensor_invalid"], budget_s: 0.2 },
+        Scenario { name: "sensor open wire", during: During::ServoMove, fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": false}), codes: &["sensor_invalid"], budget_s: 0.2 },
+        Scenario { name: "sensor short", during: During::ServoMove, fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": true}), codes: &["sensor_invalid"], budget_s: 0.2 },
+        Scenario { name: "stuck inlet (open)", during: During::ServoMove, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 1.0}), codes: &["valve_stuck", "exhaust_blocked", "overpressure"], budget_s: 1.0 },
+        Scenario { name: "stuck inlet (closed)", during: During::StepUp, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 0.0}), codes: &["supply"], budget_s: 1.0 },
+        Scenario { name: "stuck sensor", during: During::ServoMove, fault: json!({"kind": "sensor_stuck", "chamber": spam1}), codes: &["sensor_stuck"], budget_s: 1.0 },
+        Scenario { name: "sensor offset (-10 kPa)", during: During::ServoMove, fault: json!({"kind": "sensor_offset", "chamber": spam1, "offset_pa": -10000.0}), codes: &["sensor_rate"], budget_s: 3.0 },
+        Scenario { name: "supply failure", during: During::ServoMove, fault: json!({"kind": "supply_fail"}), codes: &["supply"], budget_s: 3.0 },
+        // The pneumatic observer's.
+        Scenario { name: "stuck exhaust (closed)", during: During::StepDown, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "exhaust", "opening": 0.0}), codes: &["exhaust_blocked"], budget_s: 1.0 },
+        // The backbone: the one chamber held pressurised throughout a move.
+        Scenario { name: "backbone leak (20 % of a valve)", during: During::ServoMove, fault: json!({"kind": "leak", "chamber": "backbone", "fraction": 0.2}), codes: &["leak"], budget_s: 5.0 },
+        Scenario { name: "sensor drift (-2 kPa/s)", during: During::ServoMove, fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": -2000.0}), codes: &["leak"], budget_s: 3.0 },
+        Scenario { name: "sensor drift (+2 kPa/s)", during: During::ServoMove, fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": 2000.0}), codes: &["exhaust_blocked"], budget_s: 3.0 },
     ]
 }
 
@@ -165,6 +190,33 @@ pub(crate) fn wait_calibrated(addr: &str, token: &str) -> anyhow::Result<()> {
     }
 }
 
+/// Fills and vents sPAM 1 and the backbone until the pneumatic observer has a model of each
+/// (for sPAM 1, down into its unfolding range): the console learns each chamber's flow from its
+/// fills and vents, as an operator's first moves would give it.
+fn exercise_until_observed(addr: &str) -> anyhow::Result<()> {
+    let learned = || -> anyhow::Result<bool> {
+        let o = get_json(addr, "/api/diagnostics", TOKEN)?["observer"].clone();
+        let modelled = |c: &str| !o[c]["fill"].is_null() && !o[c]["vent"].is_null();
+        // The bins from 1.25 kPa up (of 1 to 4 kPa, in twelve): the servo holds an sPAM at
+        // 1.5 kPa and more.
+        let unfolding = o["spam1"]["unfolding"].as_array().is_some_and(|b| b.iter().skip(1).all(|r| !r.is_null()));
+        Ok(modelled("spam1") && modelled("backbone") && unfolding)
+    };
+    for _ in 0..6 {
+        if learned()? {
+            return Ok(());
+        }
+        for (backbone_pa, spam1_pa) in [(10000.0, 14000.0), (5000.0, 800.0), (10000.0, 14000.0), (10000.0, 3000.0)] {
+            send(addr, "PUT", "/api/setpoints", Some(json!({"backbone_pa": backbone_pa, "spam_pa": [spam1_pa, 3000.0, 3000.0]})))?;
+            std::thread::sleep(Duration::from_millis(1500));
+        }
+    }
+    if learned()? {
+        return Ok(());
+    }
+    bail!("the pneumatic observer learned no model: {}", get_json(addr, "/api/diagnostics", TOKEN)?["observer"])
+}
+
 /// `rerun` from the venv when there is one, else from PATH.
 fn rerun_cli() -> PathBuf {
     let venv = Path::new(".venv/bin/rerun");
@@ -209,14 +261,22 @@ fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measure
         }
         Ok(t0)
     };
-    let t0 = if s.step {
-        // The valve fails first; then its chamber is asked to fill.
-        let t0 = inject()?;
-        std::thread::sleep(Duration::from_millis(50));
-        let (status, body) = send(addr, "PUT", "/api/setpoints", Some(json!({"spam_pa": [12000.0, 3000.0, 3000.0]})))?;
+    let step = |spam1_pa: f64| -> anyhow::Result<()> {
+        let (status, body) = send(addr, "PUT", "/api/setpoints", Some(json!({"spam_pa": [spam1_pa, 3000.0, 3000.0]})))?;
         if status != 200 {
             bail!("the step did not start: {status} {body}");
         }
+        Ok(())
+    };
+    let t0 = if s.during != During::ServoMove {
+        if s.during == During::StepDown {
+            step(12000.0)?;
+            std::thread::sleep(Duration::from_millis(1500));
+        }
+        // The valve fails first; then its chamber is asked to fill (or to empty).
+        let t0 = inject()?;
+        std::thread::sleep(Duration::from_millis(50));
+        step(if s.during == During::StepUp { 12000.0 } else { 3000.0 })?;
         t0
     } else {
         let (u, v) = target(addr)?;
@@ -317,6 +377,7 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
     let console = start_console_recording(config_files, TOKEN, Some(&dir))?;
     let addr = console.addr.clone();
     wait_calibrated(&addr, TOKEN)?;
+    exercise_until_observed(&addr)?;
     let watch = if args.browser { Some(BannerWatch::start(&addr)?) } else { None };
     let mut outcomes = Vec::new();
     for s in scenarios() {
@@ -331,7 +392,7 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
         let banner = watch.as_ref().map(|w| code.as_deref().is_some_and(|c| w.saw(c, at)));
         outcomes.push(Outcome {
             kind: s.name.to_string(),
-            during: if s.step { "pressure step" } else { "servo move" },
+            during: s.during.name(),
             fault: s.fault.clone(),
             budget_s: s.budget_s,
             code,

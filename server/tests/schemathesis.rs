@@ -1,0 +1,40 @@
+//! schemathesis (PyPI, from the venv that scripts/setup.sh makes) against a running console on
+//! the simulator, with all of its checks and a bounded budget: the OpenAPI must tell the truth
+//! (every status code documented, limits as schema maxima), no request may get a 5xx, and the
+//! 500 Hz loop must run on through it.
+#![allow(clippy::unwrap_used)]
+
+mod support;
+
+use support::{Console, ROOT};
+
+#[test]
+fn schemathesis_finds_nothing_and_the_loop_runs_on() {
+    let server = Console::start("st-token");
+    let diagnostics = || {
+        let (status, body) = support::request(&server.addr, "GET", "/api/diagnostics", Some("st-token"), None);
+        assert_eq!(status, 200, "{body}");
+        serde_json::from_str::<serde_json::Value>(body.trim()).unwrap()
+    };
+    let before = diagnostics();
+    let report = std::env::temp_dir().join(format!("softarm-schemathesis-{}", std::process::id()));
+    let out = std::process::Command::new(format!("{ROOT}/.venv/bin/schemathesis"))
+        .args(["run", &format!("http://{}/api/openapi.json", server.addr), "--checks", "all", "--header", "Authorization: Bearer st-token"])
+        // Bounded: a fixed number of examples per operation, one worker, and a time budget.
+        .args(["--max-examples", "40", "--workers", "1", "--max-time", "240", "--request-timeout", "30", "--seed", "1", "--no-color"])
+        .arg("--report-dir")
+        .arg(&report)
+        .current_dir(ROOT)
+        .env("SCHEMATHESIS_TELEMETRY", "false")
+        .output()
+        .expect("cannot run .venv/bin/schemathesis: run scripts/setup.sh");
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "schemathesis failed:\n{text}");
+    assert!(!text.contains("Server error"), "{text}");
+    // The loop ran on throughout, at its rate (the contract's 500 Hz, with a margin of 2).
+    let after = diagnostics();
+    assert!(after["loop"]["cycles"].as_u64().unwrap() > before["loop"]["cycles"].as_u64().unwrap());
+    let rate = after["loop"]["rate_hz"].as_f64().unwrap();
+    assert!(rate > 250.0, "the loop ran at {rate} Hz");
+    let _ = std::fs::remove_dir_all(&report);
+}
