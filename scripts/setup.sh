@@ -15,6 +15,7 @@ APT_PACKAGES=(
 command -v npm >/dev/null || APT_PACKAGES+=(nodejs npm)
 RERUN_SDK_VERSION=0.36.3
 PYMODBUS_VERSION=3.16.1
+SCHEMATHESIS_VERSION=4.32.5
 
 say() { echo "setup: $*"; }
 
@@ -36,11 +37,12 @@ if ! command -v cargo >/dev/null; then
 fi
 
 # Python tools: rerun-sdk to verify recordings (and the viewer), scipy for the model benchmark,
-# pymodbus (and pyserial, for RTU) as the independent Modbus peer of the hardware tests.
-if ! .venv/bin/python -c "import rerun, scipy, serial, pymodbus, sys; sys.exit(0 if rerun.__version__ == '$RERUN_SDK_VERSION' and pymodbus.__version__ == '$PYMODBUS_VERSION' else 1)" 2>/dev/null; then
-  say "creating .venv with rerun-sdk==$RERUN_SDK_VERSION and pymodbus==$PYMODBUS_VERSION"
+# pymodbus (and pyserial, for RTU) as the independent Modbus peer of the hardware tests, and
+# schemathesis to fuzz the REST API against its OpenAPI.
+if ! .venv/bin/python -c "import rerun, scipy, serial, pymodbus, schemathesis, sys; from importlib.metadata import version; sys.exit(0 if rerun.__version__ == '$RERUN_SDK_VERSION' and pymodbus.__version__ == '$PYMODBUS_VERSION' and version('schemathesis') == '$SCHEMATHESIS_VERSION' else 1)" 2>/dev/null; then
+  say "creating .venv with rerun-sdk==$RERUN_SDK_VERSION, pymodbus==$PYMODBUS_VERSION and schemathesis==$SCHEMATHESIS_VERSION"
   python3 -m venv .venv
-  .venv/bin/pip install --quiet --disable-pip-version-check "rerun-sdk==$RERUN_SDK_VERSION" numpy scipy "pymodbus==$PYMODBUS_VERSION" pyserial
+  .venv/bin/pip install --quiet --disable-pip-version-check "rerun-sdk==$RERUN_SDK_VERSION" numpy scipy "pymodbus==$PYMODBUS_VERSION" pyserial "schemathesis==$SCHEMATHESIS_VERSION"
 fi
 
 # Browser-side libraries for web/ and the browser tests.

@@ -366,7 +366,7 @@ fn camera_freeze_and_dropout() {
     clock.advance(0.02);
     assert!(camera.grab(&mut frame).unwrap());
     assert!(!camera.grab(&mut frame).unwrap(), "no new frame within the same 1/30 s tick");
-    sim.lock().inject(Fault::CameraFreeze).unwrap();
+    sim.lock().inject(Fault::CameraFreeze {}).unwrap();
     let image = frame.rgb.clone();
     {
         let mut w = sim.lock();
@@ -381,7 +381,7 @@ fn camera_freeze_and_dropout() {
     clock.advance(0.016);
     assert!(camera.grab(&mut frame).unwrap());
     assert!(frame.rgb != image, "the arm moved");
-    sim.lock().inject(Fault::CameraDropout).unwrap();
+    sim.lock().inject(Fault::CameraDropout {}).unwrap();
     clock.advance(1.0 / 30.0);
     assert!(!camera.grab(&mut frame).unwrap());
     clock.advance(1.0);

@@ -135,7 +135,7 @@ fn a_failed_supply_is_a_fault_within_3_s_that_closes_the_supply_and_holds() {
     r.set(10_000.0, [6_000.0, 2_000.0, 2_000.0]);
     r.run(3.0);
     // The compressor trips; the operator then asks sPAM 1 for more.
-    r.sim.lock().inject(Fault::SupplyFail).unwrap();
+    r.sim.lock().inject(Fault::SupplyFail {}).unwrap();
     r.set(10_000.0, [14_000.0, 2_000.0, 2_000.0]);
     let injected = r.state().time_s;
     let mut seen = None;

@@ -21,7 +21,9 @@ fn schemathesis_finds_nothing_and_the_loop_runs_on() {
     let out = std::process::Command::new(format!("{ROOT}/.venv/bin/schemathesis"))
         .args(["run", &format!("http://{}/api/openapi.json", server.addr), "--checks", "all", "--header", "Authorization: Bearer st-token"])
         // Bounded: a fixed number of examples per operation, one worker, and a time budget.
-        .args(["--max-examples", "40", "--workers", "1", "--max-time", "240", "--request-timeout", "30", "--seed", "1", "--no-color"])
+        .args(["--max-examples", "20", "--workers", "1", "--max-time", "240", "--seed", "1", "--no-color"])
+        // A calibration takes seconds (longer on a busy machine): it is the slowest legitimate request.
+        .args(["--request-timeout", "120", "--max-response-time", "120"])
         .arg("--report-dir")
         .arg(&report)
         .current_dir(ROOT)

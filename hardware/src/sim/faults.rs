@@ -30,13 +30,14 @@ pub enum Fault {
     SensorNan { chamber: Chamber },
     /// A hole to atmosphere with this fraction of one valve's full conductance.
     Leak { chamber: Chamber, fraction: f64 },
-    /// Frames keep arriving, with new timestamps, but the image never changes.
-    CameraFreeze,
+    /// Frames keep arriving, with new timestamps, but the image never changes. (The bodiless
+    /// kinds are empty struct variants, so that serde refuses unknown fields on them too.)
+    CameraFreeze {},
     /// No frames arrive at all.
-    CameraDropout,
+    CameraDropout {},
     /// The compressed-air supply fails (a compressor trips, a hose comes off): the line behind
     /// the supply valve falls to atmosphere, so an open inlet lets its chamber out.
-    SupplyFail,
+    SupplyFail {},
 }
 
 impl Fault {
@@ -44,7 +45,7 @@ impl Fault {
     pub fn validate(&self) -> Result<(), String> {
         match *self {
             Fault::ValveStuck { opening, .. } if !(0.0..=1.0).contains(&opening) => Err(format!("opening must lie in [0, 1] (got {opening})")),
-            Fault::SensorOffset { offset_pa, .. } if !offset_pa.is_finite() => Err("offset_pa must be finite".into()),
+            Fault::SensorOffset { offset_pa, .. } if !(offset_pa.is_finite() && offset_pa.abs() <= 1e6) => Err(format!("offset_pa must lie in [-1e6, 1e6] (got {offset_pa})")),
             Fault::SensorDrift { rate_pa_per_s, .. } if !(rate_pa_per_s.is_finite() && rate_pa_per_s.abs() <= 1e5) => Err(format!("rate_pa_per_s must lie in [-1e5, 1e5] (got {rate_pa_per_s})")),
             Fault::Leak { fraction, .. } if !(fraction > 0.0 && fraction <= 10.0) => Err(format!("fraction must lie in (0, 10] (got {fraction})")),
             _ => Ok(()),
@@ -68,15 +69,15 @@ impl ActiveFaults {
     }
 
     pub fn camera_frozen(&self) -> bool {
-        self.list.contains(&Fault::CameraFreeze)
+        self.list.contains(&Fault::CameraFreeze {})
     }
 
     pub fn camera_dropped(&self) -> bool {
-        self.list.contains(&Fault::CameraDropout)
+        self.list.contains(&Fault::CameraDropout {})
     }
 
     pub fn supply_failed(&self) -> bool {
-        self.list.contains(&Fault::SupplyFail)
+        self.list.contains(&Fault::SupplyFail {})
     }
 }
 
@@ -91,6 +92,7 @@ mod tests {
         assert_eq!(text, r#"{"kind":"valve_stuck","chamber":"spam2","valve":"inlet","opening":1.0}"#);
         assert_eq!(serde_json::from_str::<Fault>(&text).unwrap(), f);
         assert!(serde_json::from_str::<Fault>(r#"{"kind":"camera_freeze"}"#).is_ok());
+        assert!(serde_json::from_str::<Fault>(r#"{"kind":"supply_fail","chamber":"spam1"}"#).is_err());
         assert!(serde_json::from_str::<Fault>(r#"{"kind":"leak","chamber":"spam9","fraction":0.1}"#).is_err());
         assert!(Fault::Leak { chamber: Chamber::Backbone, fraction: -1.0 }.validate().is_err());
     }

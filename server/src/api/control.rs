@@ -35,8 +35,11 @@ pub(crate) fn now_s(app: &AppState) -> f64 {
 
 /// Checks a client's name: printable, 1 to 64 characters.
 pub(crate) fn check_client(client: &str) -> Result<&str, ApiError> {
+    if client.chars().count() > MAX_CLIENT_CHARS {
+        return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_body", format!("client must be 1 to {MAX_CLIENT_CHARS} printable characters")));
+    }
     let client = client.trim();
-    if client.is_empty() || client.chars().count() > MAX_CLIENT_CHARS || client.chars().any(char::is_control) {
+    if client.is_empty() || client.chars().any(char::is_control) {
         return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_body", format!("client must be 1 to {MAX_CLIENT_CHARS} printable characters")));
     }
     Ok(client)

@@ -55,7 +55,18 @@ pub async fn limit_body(State(max): State<usize>, request: Request, next: Next) 
     if declared.is_some_and(|n| n > max as u64) {
         return too_large(max);
     }
-    next.run(request).await
+    // Every body of this API is a JSON object; serde would take an array for a struct's fields
+    // in order, which the OpenAPI does not allow.
+    let json = request.headers().get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).is_some_and(|t| t.starts_with("application/json"));
+    if !json {
+        return next.run(request).await;
+    }
+    let (parts, body) = request.into_parts();
+    let Ok(bytes) = axum::body::to_bytes(body, max).await else { return too_large(max) };
+    if bytes.iter().find(|b| !b.is_ascii_whitespace()).is_some_and(|b| *b != b'{') && !bytes.trim_ascii().eq_ignore_ascii_case(b"null") {
+        return super::ApiError::new(axum::http::StatusCode::UNPROCESSABLE_ENTITY, "invalid_body", "the body must be a JSON object").into_response();
+    }
+    next.run(Request::from_parts(parts, axum::body::Body::from(bytes))).await
 }
 
 /// A browser's Origin must name the host it connected to, or be allowed by the config; clients

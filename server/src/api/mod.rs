@@ -145,6 +145,10 @@ impl From<crate::servo::service::QueueFull> for ApiError {
     }
 }
 
+async fn method_not_allowed(method: axum::http::Method, uri: axum::http::Uri) -> ApiError {
+    ApiError::new(StatusCode::METHOD_NOT_ALLOWED, "method_not_allowed", format!("{} has no {method}", uri.path()))
+}
+
 async fn not_found(uri: axum::http::Uri) -> ApiError {
     ApiError::new(StatusCode::NOT_FOUND, "not_found", format!("no route {}", uri.path()))
 }
@@ -409,24 +413,27 @@ const REQUEST_TIMEOUT: Duration = Duration::from_secs(200);
 pub fn router(options: &ServeOptions, app: AppState) -> Router {
     let backend = options.backend;
     let app_for_ws = app.clone();
+    // Each method's handler is guarded (token, role, lease); a method a route does not have is
+    // a 405 before any of that, as the OpenAPI's "unsupported method" promises.
+    let auth = || axum::middleware::from_fn_with_state(app.clone(), access::authorize);
     let protected = Router::new()
-        .route("/state", get(get_state))
-        .route("/setpoints", put(put_setpoints))
-        .route("/diagnostics", get(get_diagnostics))
-        .route("/estop", post(post_estop))
-        .route("/reset", post(post_reset))
-        .route("/gripper", put(put_gripper))
-        .route("/camera.jpg", get(get_camera_jpg))
-        .route("/features", get(get_features))
-        .route("/target", post(servo::post_target).delete(servo::delete_target))
-        .route("/calibrate", post(servo::post_calibrate))
-        .route("/openapi.json", get(openapi::get_openapi))
-        .route("/sim/objects", get(sim::get_sim_objects))
-        .route("/sim/truth", get(sim::get_sim_truth))
-        .route("/sim/faults", post(sim::post_sim_faults).delete(sim::delete_sim_faults))
-        .route("/control", get(control::get_control).post(control::post_control).delete(control::delete_control))
+        .route("/state", get(get_state).route_layer(auth()))
+        .route("/setpoints", put(put_setpoints).route_layer(auth()))
+        .route("/diagnostics", get(get_diagnostics).route_layer(auth()))
+        .route("/estop", post(post_estop).route_layer(auth()))
+        .route("/reset", post(post_reset).route_layer(auth()))
+        .route("/gripper", put(put_gripper).route_layer(auth()))
+        .route("/camera.jpg", get(get_camera_jpg).route_layer(auth()))
+        .route("/features", get(get_features).route_layer(auth()))
+        .route("/target", post(servo::post_target).delete(servo::delete_target).route_layer(auth()))
+        .route("/calibrate", post(servo::post_calibrate).route_layer(auth()))
+        .route("/openapi.json", get(openapi::get_openapi).route_layer(auth()))
+        .route("/sim/objects", get(sim::get_sim_objects).route_layer(auth()))
+        .route("/sim/truth", get(sim::get_sim_truth).route_layer(auth()))
+        .route("/sim/faults", post(sim::post_sim_faults).delete(sim::delete_sim_faults).route_layer(auth()))
+        .route("/control", get(control::get_control).post(control::post_control).delete(control::delete_control).route_layer(auth()))
         .fallback(not_found)
-        .route_layer(axum::middleware::from_fn_with_state(app.clone(), access::authorize));
+        .method_not_allowed_fallback(method_not_allowed);
     let api = Router::new()
         .route("/health", get(move || async move { Json(json!({"status": "ok", "backend": backend, "version": env!("CARGO_PKG_VERSION")})) }))
         .merge(protected)

@@ -3,7 +3,10 @@
 use super::control::TakeBody;
 use super::servo::{CalibrateBody, TargetBody};
 use super::{ErrorBody, ErrorDetail, GripperBody, SetpointsBody};
+use super::AppState;
+use axum::extract::State;
 use axum::Json;
+use serde_json::{json, Value};
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::{Modify, OpenApi};
 
@@ -52,6 +55,124 @@ impl Modify for BearerAuth {
 #[allow(dead_code)]
 fn health() {}
 
-pub async fn get_openapi() -> Json<utoipa::openapi::OpenApi> {
-    Json(ApiDoc::openapi())
+/// The robot's limits, as the routes check them: the schema states them as maxima.
+#[derive(Debug, Clone, Copy)]
+pub struct Limits {
+    pub backbone_pa: f64,
+    pub spam_pa: f64,
+    /// The highest sPAM pressure a calibration may be centred on (room for its steps).
+    pub calibrate_around_pa: f64,
+    pub width_px: u32,
+    pub height_px: u32,
+}
+
+pub async fn get_openapi(State(app): State<AppState>) -> Json<Value> {
+    let limits = Limits {
+        backbone_pa: app.max_backbone_pa,
+        spam_pa: app.max_spam_pa,
+        calibrate_around_pa: app.max_spam_pa - app.servo_calibration_step_pa,
+        width_px: app.camera.width,
+        height_px: app.camera.height,
+    };
+    Json(document(&limits))
+}
+
+/// The OpenAPI document: the handlers' annotations, with what every route shares (its error
+/// statuses) and the robot's limits filled in, so that what the schema allows the routes accept.
+pub fn document(limits: &Limits) -> Value {
+    let mut doc = serde_json::to_value(ApiDoc::openapi()).unwrap_or(Value::Null);
+    if let Some(paths) = doc.get_mut("paths").and_then(Value::as_object_mut) {
+        for (path, item) in paths.iter_mut() {
+            let Some(item) = item.as_object_mut() else { continue };
+            for (method, op) in item.iter_mut() {
+                if let Some(op) = op.as_object_mut() {
+                    standard_responses(path, method, op);
+                }
+            }
+        }
+    }
+    let number = |min: f64, max: f64| json!({"type": "number", "minimum": min, "maximum": max});
+    let pressures = |max: f64| json!({"type": ["array", "null"], "items": number(0.0, max), "minItems": 3, "maxItems": 3});
+    let schemas = "/components/schemas";
+    set(&mut doc, &format!("{schemas}/SetpointsBody/properties/backbone_pa"), json!({"type": ["number", "null"], "minimum": 0.0, "maximum": limits.backbone_pa}));
+    set(&mut doc, &format!("{schemas}/SetpointsBody/properties/spam_pa"), pressures(limits.spam_pa));
+    set(&mut doc, &format!("{schemas}/CalibrateBody/properties/around_pa"), pressures(limits.calibrate_around_pa));
+    set(&mut doc, &format!("{schemas}/CalibrateBody/properties/around"), json!({"type": ["string", "null"], "enum": ["current", null]}));
+    // One or the other, not both.
+    if let Some(body) = doc.pointer_mut(&format!("{schemas}/CalibrateBody")).and_then(Value::as_object_mut) {
+        body.insert("not".into(), json!({"properties": {"around_pa": {"type": "array"}, "around": {"type": "string"}}, "required": ["around_pa", "around"]}));
+    }
+    // A pixel of the frame: 0 <= u < width, 0 <= v < height.
+    set(&mut doc, &format!("{schemas}/TargetBody/properties/u"), json!({"type": "number", "minimum": 0.0, "exclusiveMaximum": f64::from(limits.width_px)}));
+    set(&mut doc, &format!("{schemas}/TargetBody/properties/v"), json!({"type": "number", "minimum": 0.0, "exclusiveMaximum": f64::from(limits.height_px)}));
+    // Printable, and not blank once trimmed.
+    set(&mut doc, &format!("{schemas}/TakeBody/properties/client"), json!({"type": "string", "minLength": 1, "maxLength": 64, "pattern": "^[^\\x00-\\x1f\\x7f-\\x9f]*[^\\s\\x00-\\x1f\\x7f-\\x9f][^\\x00-\\x1f\\x7f-\\x9f]*$"}));
+    if let Some(params) = doc.pointer_mut("/paths/~1api~1target/post/parameters").and_then(Value::as_array_mut) {
+        for p in params.iter_mut().filter(|p| p["name"] == "wait_s") {
+            p["schema"] = json!({"type": ["number", "null"], "minimum": 0.0, "maximum": super::servo::MAX_WAIT_S});
+        }
+    }
+    set(&mut doc, "/paths/~1api~1sim~1faults/post/requestBody/content/application~1json/schema", fault_schema());
+    doc
+}
+
+/// Replaces the value at a JSON pointer, when it is there.
+fn set(doc: &mut Value, pointer: &str, value: Value) {
+    if let Some(slot) = doc.pointer_mut(pointer) {
+        *slot = value;
+    }
+}
+
+/// The statuses every route of a kind can answer, added where its annotation leaves them out.
+fn standard_responses(path: &str, method: &str, op: &mut serde_json::Map<String, Value>) {
+    let protected = op.contains_key("security");
+    let has_body = op.contains_key("requestBody");
+    // E-stop is never refused; a read never meets the lease.
+    let command = protected && method != "get" && path != "/api/estop";
+    let leased = command && !path.starts_with("/api/sim/") && path != "/api/control";
+    let mut add = |status: &str, description: &str| {
+        let responses = op.entry("responses").or_insert_with(|| json!({}));
+        if let Some(r) = responses.as_object_mut() {
+            r.entry(status.to_string()).or_insert_with(|| json!({"description": description, "content": {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorBody"}}}}));
+        }
+    };
+    if protected {
+        add("401", "no or a wrong token");
+    }
+    if command {
+        add("403", "a viewer token: it may only read and watch");
+    }
+    if leased {
+        add("409", "control_held (another client holds the control lease), or halted");
+    }
+    if has_body {
+        add("400", "bad JSON");
+        add("413", "the body is over server.max_body_bytes");
+        add("415", "the body is not application/json");
+        add("422", "a field out of range, missing, unknown or of the wrong type");
+    }
+}
+
+/// The fault a simulator can inject (`softarm_hardware::sim::faults::Fault`), as a schema.
+fn fault_schema() -> Value {
+    let chambers = json!({"type": "string", "enum": ["backbone", "spam1", "spam2", "spam3"]});
+    let kind = |name: &str, props: Value, required: &[&str]| {
+        let mut properties = props.as_object().cloned().unwrap_or_default();
+        properties.insert("kind".into(), json!({"type": "string", "enum": [name]}));
+        let mut req: Vec<&str> = vec!["kind"];
+        req.extend_from_slice(required);
+        json!({"type": "object", "properties": properties, "required": req, "additionalProperties": false})
+    };
+    json!({"oneOf": [
+        kind("valve_stuck", json!({"chamber": chambers, "valve": {"type": "string", "enum": ["inlet", "exhaust"]}, "opening": {"type": "number", "minimum": 0.0, "maximum": 1.0}}), &["chamber", "valve", "opening"]),
+        kind("sensor_stuck", json!({"chamber": chambers}), &["chamber"]),
+        kind("sensor_offset", json!({"chamber": chambers, "offset_pa": {"type": "number", "minimum": -1e6, "maximum": 1e6}}), &["chamber", "offset_pa"]),
+        kind("sensor_drift", json!({"chamber": chambers, "rate_pa_per_s": {"type": "number", "minimum": -1e5, "maximum": 1e5}}), &["chamber", "rate_pa_per_s"]),
+        kind("sensor_out_of_range", json!({"chamber": chambers, "high": {"type": "boolean"}}), &["chamber", "high"]),
+        kind("sensor_nan", json!({"chamber": chambers}), &["chamber"]),
+        kind("leak", json!({"chamber": chambers, "fraction": {"type": "number", "exclusiveMinimum": 0.0, "maximum": 10.0}}), &["chamber", "fraction"]),
+        kind("camera_freeze", json!({}), &[]),
+        kind("camera_dropout", json!({}), &[]),
+        kind("supply_fail", json!({}), &[]),
+    ]})
 }

@@ -30,7 +30,7 @@ pub(crate) struct TargetQuery {
 }
 
 /// The longest `wait_s` a request may ask for.
-const MAX_WAIT_S: f64 = 120.0;
+pub(crate) const MAX_WAIT_S: f64 = 120.0;
 
 /// Checks a click, once for its whole way: inside the frame, and a servo ready to take it.
 fn check_target(app: &AppState, u: f64, v: f64) -> Result<ImagePoint, ApiError> {
@@ -121,7 +121,7 @@ pub(super) async fn post_calibrate(State(app): State<AppState>, body: axum::body
     // servo.min_pressure_pa is 0). `{"around_pa": [f,f,f]}` calibrates around other sPAM
     // pressures, for servoing far from straight.
     use crate::servo::service::Around;
-    let around = if body.iter().all(u8::is_ascii_whitespace) {
+    let around = if body.iter().all(u8::is_ascii_whitespace) || body.trim_ascii() == b"null" {
         Around::Rest
     } else {
         let parsed: CalibrateBody = serde_json::from_slice(&body).map_err(|e| {
