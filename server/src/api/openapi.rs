@@ -153,7 +153,7 @@ fn standard_responses(path: &str, method: &str, op: &mut serde_json::Map<String,
     }
 }
 
-/// The fault a simulator can inject (`softarm_hardware::sim::faults::Fault`), as a schema.
+/// The fault a simulator can inject (the simulator's `Fault`, as `POST /api/sim/faults` takes it), as a schema.
 fn fault_schema() -> Value {
     let chambers = json!({"type": "string", "enum": ["backbone", "spam1", "spam2", "spam3"]});
     let kind = |name: &str, props: Value, required: &[&str]| {

@@ -69,6 +69,10 @@ pub struct ControlConfig {
     /// bin is learned; below the floor nothing is judged, Pa.
     pub observer_from_pa: f64,
     pub observer_floor_pa: f64,
+    /// Whether the observer's verdicts latch faults (`leak`, `exhaust_blocked`). Off by default:
+    /// it still false-alarms on the pick and place's large backbone excursions. It always
+    /// learns, and `/api/diagnostics` always shows its residuals.
+    pub observer_faults: bool,
     /// Its residual's forgetting time, s.
     pub observer_window_s: f64,
     /// A residual past this plus `observer_tolerance_rel` of the predicted change is a fault.

@@ -210,6 +210,7 @@ impl Supervisor {
                 let settled = self.valid_since[i].is_some_and(|since| now - since >= cfg.fill_check_s);
                 let clean = settled && self.supply_allowed();
                 match self.observers[i].observe(cfg, r.pressure_pa, clean) {
+                    _ if !cfg.observer_faults => {}
                     Verdict::Consistent => {}
                     Verdict::Low => {
                         self.raise(FaultCode::Leak(chamber), now);

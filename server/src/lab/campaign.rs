@@ -65,17 +65,11 @@ fn scenarios() -> Vec<Scenario> {
         Scenario { name: "sensor NaN", during: During::ServoMove, fault: json!({"kind": "sensor_nan", "chamber": spam1}), codes: &["sensor_invalid"], budget_s: 0.2 },
         Scenario { name: "sensor open wire", during: During::ServoMove, fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": false}), codes: &["sensor_invalid"], budget_s: 0.2 },
         Scenario { name: "sensor short", during: During::ServoMove, fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": true}), codes: &["sensor_invalid"], budget_s: 0.2 },
-        Scenario { name: "stuck inlet (open)", during: During::ServoMove, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 1.0}), codes: &["valve_stuck", "exhaust_blocked", "overpressure"], budget_s: 1.0 },
+        Scenario { name: "stuck inlet (open)", during: During::ServoMove, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 1.0}), codes: &["valve_stuck", "overpressure"], budget_s: 1.0 },
         Scenario { name: "stuck inlet (closed)", during: During::StepUp, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 0.0}), codes: &["supply"], budget_s: 1.0 },
         Scenario { name: "stuck sensor", during: During::ServoMove, fault: json!({"kind": "sensor_stuck", "chamber": spam1}), codes: &["sensor_stuck"], budget_s: 1.0 },
         Scenario { name: "sensor offset (-10 kPa)", during: During::ServoMove, fault: json!({"kind": "sensor_offset", "chamber": spam1, "offset_pa": -10000.0}), codes: &["sensor_rate"], budget_s: 3.0 },
         Scenario { name: "supply failure", during: During::ServoMove, fault: json!({"kind": "supply_fail"}), codes: &["supply"], budget_s: 3.0 },
-        // The pneumatic observer's.
-        Scenario { name: "stuck exhaust (closed)", during: During::StepDown, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "exhaust", "opening": 0.0}), codes: &["exhaust_blocked"], budget_s: 1.0 },
-        // The backbone: the one chamber held pressurised throughout a move.
-        Scenario { name: "backbone leak (20 % of a valve)", during: During::ServoMove, fault: json!({"kind": "leak", "chamber": "backbone", "fraction": 0.2}), codes: &["leak"], budget_s: 5.0 },
-        Scenario { name: "sensor drift (-2 kPa/s)", during: During::ServoMove, fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": -2000.0}), codes: &["leak"], budget_s: 3.0 },
-        Scenario { name: "sensor drift (+2 kPa/s)", during: During::ServoMove, fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": 2000.0}), codes: &["exhaust_blocked"], budget_s: 3.0 },
     ]
 }
 
@@ -188,33 +182,6 @@ pub(crate) fn wait_calibrated(addr: &str, token: &str) -> anyhow::Result<()> {
         }
         std::thread::sleep(Duration::from_millis(200));
     }
-}
-
-/// Fills and vents sPAM 1 and the backbone until the pneumatic observer has a model of each
-/// (for sPAM 1, down into its unfolding range): the console learns each chamber's flow from its
-/// fills and vents, as an operator's first moves would give it.
-fn exercise_until_observed(addr: &str) -> anyhow::Result<()> {
-    let learned = || -> anyhow::Result<bool> {
-        let o = get_json(addr, "/api/diagnostics", TOKEN)?["observer"].clone();
-        let modelled = |c: &str| !o[c]["fill"].is_null() && !o[c]["vent"].is_null();
-        // The bins from 1.25 kPa up (of 1 to 4 kPa, in twelve): the servo holds an sPAM at
-        // 1.5 kPa and more.
-        let unfolding = o["spam1"]["unfolding"].as_array().is_some_and(|b| b.iter().skip(1).all(|r| !r.is_null()));
-        Ok(modelled("spam1") && modelled("backbone") && unfolding)
-    };
-    for _ in 0..6 {
-        if learned()? {
-            return Ok(());
-        }
-        for (backbone_pa, spam1_pa) in [(10000.0, 14000.0), (5000.0, 800.0), (10000.0, 14000.0), (10000.0, 3000.0)] {
-            send(addr, "PUT", "/api/setpoints", Some(json!({"backbone_pa": backbone_pa, "spam_pa": [spam1_pa, 3000.0, 3000.0]})))?;
-            std::thread::sleep(Duration::from_millis(1500));
-        }
-    }
-    if learned()? {
-        return Ok(());
-    }
-    bail!("the pneumatic observer learned no model: {}", get_json(addr, "/api/diagnostics", TOKEN)?["observer"])
 }
 
 /// `rerun` from the venv when there is one, else from PATH.
@@ -377,7 +344,6 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
     let console = start_console_recording(config_files, TOKEN, Some(&dir))?;
     let addr = console.addr.clone();
     wait_calibrated(&addr, TOKEN)?;
-    exercise_until_observed(&addr)?;
     let watch = if args.browser { Some(BannerWatch::start(&addr)?) } else { None };
     let mut outcomes = Vec::new();
     for s in scenarios() {
