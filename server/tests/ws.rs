@@ -223,6 +223,10 @@ fn hostile_message() -> impl Strategy<Value = Message> {
         for (what, name, value) in edits {
             let obj = m.as_object_mut().unwrap();
             let keys: Vec<String> = obj.keys().cloned().collect();
+            if keys.is_empty() {
+                obj.insert(name, value);
+                continue;
+            }
             let key = keys[name.len() % keys.len()].clone();
             match what {
                 0 => _ = obj.insert(key, value),
