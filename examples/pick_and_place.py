@@ -18,7 +18,7 @@ The arm hangs off a wall and bends down toward a table. The script
    that the box's weight would otherwise take away);
 6. checks that the box rests on the mat: from the simulator's ground truth where the backend
    offers it (`/api/sim/objects`), and otherwise from the camera, looking down again: the box's
-   lid must lie on the mat in the image.
+   lid must lie within the mat as step 1 saw it from the same pose.
 
 Usage: SOFTARM_TOKEN=... examples/pick_and_place.py [--url http://127.0.0.1:8080]
 
@@ -266,8 +266,9 @@ def pick_and_place(console, args):
     print("1. look down at the table, find the box and the mat, and calibrate there")
     console.set_pressures(spam_pa=args.look_pa, backbone_pa=working_backbone)
     console.wait_still()
+    seen = {}
     for label in (args.box_color, args.place_color):
-        f = console.find(label)
+        f = seen[label] = console.find(label)
         print(f"  {label} feature at ({f['u']:.0f}, {f['v']:.0f}), {f['size_px']:.0f} px")
     console.call("POST", "/api/calibrate", {"around_pa": args.look_pa}, timeout_s=120)
 
@@ -303,7 +304,7 @@ def pick_and_place(console, args):
     print("6. check where the box is, and look down again")
     console.set_pressures(spam_pa=args.look_pa, backbone_pa=working_backbone)
     if not truth:
-        return judge_by_camera(console, args)
+        return judge_by_camera(console, args, seen[args.place_color])
     placed = console.objects()[box["name"]]["position_m"]
     target = mat["position_m"]
     off = math.hypot(placed[0] - target[0], placed[1] - target[1])
@@ -316,18 +317,22 @@ def pick_and_place(console, args):
     return f"{100 * off:.1f} cm from its centre"
 
 
-def judge_by_camera(console, args):
-    """From the look pose: the box's lid must lie within the mat in the image."""
+def judge_by_camera(console, args, mat):
+    """Back at the look pose: the box's lid must lie within the mat as step 1 saw it there.
+
+    Once the box is on it, the mat's visible green is what the box leaves uncovered, and its
+    centroid is pushed away from the box: a biased measure of where the mat is. The mat seen
+    whole from the same pose before the pick is not (the view repeats to a few pixels).
+    """
     console.wait_still()
+    console.snapshot(args.snapshots, "d-checked")
     lid = console.find(args.box_color)
-    features = [f for f in console.call("GET", "/api/features") if f["label"] == args.place_color]
-    if not features:
-        raise TaskFailed(f"no {args.place_color} mat in view after the release")
-    # The lid covers the mat's middle: the nearest green region is the mat around it.
-    mat = min(features, key=lambda f: math.hypot(f["u"] - lid["u"], f["v"] - lid["v"]))
+    greens = [f for f in console.call("GET", "/api/features") if f["label"] == args.place_color]
+    if not any(math.hypot(f["u"] - lid["u"], f["v"] - lid["v"]) < mat["size_px"] for f in greens):
+        raise TaskFailed(f"no {args.place_color} mat around the lid after the release (greens: {greens})")
     off_px = math.hypot(lid["u"] - mat["u"], lid["v"] - mat["v"])
-    allowed = max(0.5 * mat["size_px"], 12.0)
-    print(f"  in the image the lid is {off_px:.0f} px from the mat's centre (the mat is {mat['size_px']:.0f} px across)")
+    allowed = 0.5 * mat["size_px"]
+    print(f"  in the image the lid is {off_px:.0f} px from where the mat's centre was (the mat is {mat['size_px']:.0f} px across)")
     if off_px > allowed:
         raise TaskFailed(f"the box's lid is not on the mat in the image ({off_px:.0f} px off, at most {allowed:.0f})")
     return f"{off_px:.0f} px from its centre in the image"
@@ -361,7 +366,7 @@ def main():
     parser.add_argument("--accept-px", type=float, default=4.0, help="a move that runs out of time this close to the target still counts, px")
     parser.add_argument("--tolerance-m", type=float, default=0.04, help="how far from the mat's centre the box may land, m (the default mat is 12 cm wide)")
     parser.add_argument("--force-control", action="store_true", help="take control even from another client that holds it")
-    parser.add_argument("--snapshots", metavar="DIR", help="save the tip camera's view at contact, lift and release (paper Fig. 12 a-c) as JPEGs here")
+    parser.add_argument("--snapshots", metavar="DIR", help="save the tip camera's view at contact, lift and release (paper Fig. 12 a-c), and at the final check, as JPEGs here")
     args = parser.parse_args()
     if args.attempts < 1:
         parser.error("--attempts must be at least 1")
