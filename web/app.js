@@ -279,6 +279,10 @@ function onState(s) {
   $("tip").textContent = s.tip_m.every(Number.isFinite) ? s.tip_m.map((v) => (100 * v).toFixed(1)).join(", ") : "—";
   $("holding").textContent = s.gripper.holding === null ? "" : s.gripper.holding ? "holding an object" : "empty";
   if (document.activeElement !== $("vacuum")) $("vacuum").checked = s.gripper.vacuum;
+  const g = s.gripper;
+  const payload = $("payload");
+  payload.textContent = `payload limit ${(1000 * g.payload_limit_kg).toFixed(0)} g` + (g.overloaded ? ` · the load (${(1000 * g.load_kg).toFixed(0)} g) is over it` : "");
+  payload.className = g.overloaded ? "warn" : "muted";
   updateSliders(s);
   pushCharts(s);
   const times = view.frameTimes;
@@ -413,7 +417,7 @@ function renderControl() {
   // Commands others would refuse: disabled while someone else holds control (e-stop never is).
   const blocked = Boolean(holder) && !yours;
   document.body.classList.toggle("controlled-elsewhere", blocked);
-  document.querySelectorAll("#sliders input, #vacuum, #clear, #calibrate, #reset").forEach((el) => (el.disabled = blocked));
+  document.querySelectorAll("#sliders input, #vacuum, #load, #clear, #calibrate, #reset").forEach((el) => (el.disabled = blocked));
 }
 
 $("take-control").addEventListener("click", () => {
@@ -459,7 +463,15 @@ $("calibrate").addEventListener("click", () => {
   say("calibrating the image Jacobian around the pose held now…");
   api("POST", "/calibrate", { around: "current" }).then((r) => say(`calibrated: J = ${JSON.stringify(r.jacobian_px_per_pa.map((row) => row.map((v) => v.toFixed(4))))} px/Pa`)).catch((e) => say(e.message, "error"));
 });
-$("vacuum").addEventListener("change", (ev) => send({ type: "gripper", vacuum: ev.target.checked }));
+// The load, when the operator says what it weighs, goes with the vacuum (grams on the page).
+function gripperMessage(vacuum) {
+  const grams = parseFloat($("load").value);
+  return Number.isFinite(grams) && grams >= 0 ? { type: "gripper", vacuum, load_kg: grams / 1000 } : { type: "gripper", vacuum };
+}
+$("vacuum").addEventListener("change", (ev) => send(gripperMessage(ev.target.checked)));
+$("load").addEventListener("change", () => {
+  if ($("vacuum").checked) send(gripperMessage(true));
+});
 $("show-jacobian").addEventListener("change", draw);
 
 buildSliders();

@@ -181,6 +181,19 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
     // Gripper, camera frame, and the simulator's routes.
     assert_eq!(request(&addr, "PUT", "/api/gripper", Some("tok"), Some(r#"{"vacuum":true}"#)).0, 200);
     assert_eq!(request(&addr, "PUT", "/api/gripper", Some("tok"), Some(r#"{"vacuum":"yes"}"#)).0, 422);
+    // A declared load: kept while the vacuum is on, refused out of range (changing nothing),
+    // forgotten when the vacuum goes off. The limit follows the measured backbone.
+    assert_eq!(request(&addr, "PUT", "/api/gripper", Some("tok"), Some(r#"{"vacuum":true,"load_kg":0.05}"#)).0, 200);
+    for bad in [r#"{"vacuum":true,"load_kg":-1}"#, r#"{"vacuum":false,"load_kg":11}"#, r#"{"vacuum":true,"load_kg":"heavy"}"#] {
+        assert_eq!(request(&addr, "PUT", "/api/gripper", Some("tok"), Some(bad)).0, 422, "{bad}");
+    }
+    let g = wait_for_state(&addr)["gripper"].clone();
+    assert_eq!((g["vacuum"].as_bool(), g["load_kg"].as_f64()), (Some(true), Some(0.05)), "{g}");
+    let backbone = wait_for_state(&addr)["pressure_pa"]["backbone"].as_f64().unwrap();
+    let limit = g["payload_limit_kg"].as_f64().unwrap();
+    assert!((limit - 0.1054 * backbone / 10_000.0).abs() < 0.01, "limit {limit} kg at {backbone} Pa");
+    assert_eq!(request(&addr, "PUT", "/api/gripper", Some("tok"), Some(r#"{"vacuum":false}"#)).0, 200);
+    assert!(wait_for_state(&addr)["gripper"]["load_kg"].is_null());
     let mut jpeg = (0, String::new());
     for _ in 0..200 {
         jpeg = request(&addr, "GET", "/api/camera.jpg", Some("tok"), None);

@@ -2,7 +2,8 @@
 // the page shows frames, a click on the red target servos it to the centre (settled), a
 // second viewer sees the same state, a page with the viewer token is read-only, "Take control"
 // takes the lease (the other pages show who holds it, and the page's REST calls carry it),
-// Calibrate asks for the pose held now (the server's rule), and Esc e-stops. Saves a screenshot.
+// Calibrate asks for the pose held now (the server's rule), the payload limit shows by the
+// gripper and a typed load goes with the vacuum, and Esc e-stops. Saves a screenshot.
 //   node tests/browser/console.mjs http://127.0.0.1:PORT TOKEN SCREENSHOT.png VIEWER_TOKEN
 import { chromium } from "playwright-core";
 
@@ -125,6 +126,16 @@ try {
   // Release control: the lease is free again for everyone.
   await page.click("#take-control");
   await second.waitForFunction(() => document.getElementById("control").textContent === "control: free", null, { timeout: 5000 }).catch(() => fail("releasing control did not reach the second page"));
+
+  // The payload limit shows by the gripper, and a load typed in goes with the vacuum command.
+  const limit = (await state()).gripper.payload_limit_kg;
+  const shown = parseFloat(((await page.textContent("#payload")).match(/payload limit (\d+) g/) || [, "NaN"])[1]);
+  if (!(Math.abs(shown - 1000 * limit) <= 1 && limit > 0.09 && limit < 0.12)) fail(`the page shows "${await page.textContent("#payload")}" for a limit of ${limit} kg`);
+  await page.fill("#load", "250");
+  await page.check("#vacuum");
+  await page.waitForFunction(() => window.softarm.state && window.softarm.state.gripper.vacuum && window.softarm.state.gripper.load_kg === 0.25, null, { timeout: 5000 }).catch(() => fail("the declared load did not reach the console"));
+  await page.uncheck("#vacuum");
+  await page.waitForFunction(() => window.softarm.state && !window.softarm.state.gripper.vacuum && window.softarm.state.gripper.load_kg === null, null, { timeout: 5000 }).catch(() => fail("releasing the vacuum did not forget the load"));
 
   // Esc is the e-stop, and the banner says so.
   await page.keyboard.press("Escape");

@@ -40,6 +40,9 @@ pub struct Workspace {
     pub max_bend_rad: f64,
 }
 
+/// Standard gravity, m/s^2.
+pub const STANDARD_GRAVITY: f64 = 9.80665;
+
 impl RobotModel {
     pub fn new(config: &RobotConfig) -> Result<Self, ModelError> {
         let s = &config.spam;
@@ -63,6 +66,14 @@ impl RobotModel {
 
     pub fn max_spam_pa(&self) -> f64 {
         self.config.spam.max_pressure_pa
+    }
+
+    /// The heaviest load the tip may carry at backbone pressure `backbone_pa` (clamped at 0), kg:
+    /// the inflated beam's transverse buckling load F = pi P R^3 / L (paper Section V), with R the
+    /// backbone's radius and L the robot's length, over g.
+    pub fn payload_limit_kg(&self, backbone_pa: f64) -> f64 {
+        let r = 0.5 * self.config.backbone.diameter_m;
+        std::f64::consts::PI * backbone_pa.max(0.0) * r.powi(3) / (self.config.length_m * STANDARD_GRAVITY)
     }
 
     /// The kinematic parameters effective at backbone pressure `backbone_pa`.

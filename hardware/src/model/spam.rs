@@ -254,9 +254,49 @@ pub fn slender_limit_eps_max() -> f64 {
     2.0 * (1.0 - super::elliptic::ellip_ecomplete(0.5) / ellip_k(0.5))
 }
 
+/// The pouch motor's zero-tension contraction in the model of Niiyama et al. (the paper's [10]):
+/// each sheet of the deflated length l0 inflates into a half circle, so l = 2 l0 / pi.
+pub fn pouch_eps_max() -> f64 {
+    1.0 - 2.0 / PI
+}
+
+/// The pouch motor's contraction measured mid-width, with its side seams (paper Fig. 8b, 9):
+/// softarm's own model, not the paper's.
+///
+/// The model of [10] assumes an infinitely wide pouch. A real one of width D is sealed along its
+/// sides too, and across the width its two sheets (each D wide) can at most inflate into a half
+/// circle: the pouch is at most 2D/pi thick. Along the length, sheets of arc length l0 bowing
+/// through a half-angle theta are (l0/theta)(1 - cos theta) thick, so for D < l0 the side seams
+/// stop the bowing at (1 - cos theta)/theta = (2/pi)(D/l0) and the contraction is
+/// 1 - sin(theta)/theta. It reaches the model's constant 1 - 2/pi at D = l0, which is where the
+/// paper measured the pouch to approach its maximum.
+pub fn pouch_sealed_eps_max(width_over_length: f64) -> Result<f64, SpamError> {
+    if !(width_over_length.is_finite() && width_over_length > 0.0) {
+        return Err(SpamError::BadLength { name: "pouch width / length", value: width_over_length });
+    }
+    if width_over_length >= 1.0 {
+        return Ok(pouch_eps_max());
+    }
+    let bound = 2.0 / PI * width_over_length;
+    // (1 - cos t) / t rises monotonically from 0 to 2/pi over (0, pi/2].
+    let theta = brent(|t| (1.0 - t.cos()) / t - bound, 1e-9, FRAC_PI_2, XTOL).ok_or(SpamError::NoShape { aspect: width_over_length, eps: f64::NAN })?;
+    Ok(1.0 - theta.sin() / theta)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_sealed_pouch_reaches_the_models_constant_at_a_square_and_contracts_less_when_narrow() {
+        assert!((pouch_eps_max() - 0.3634).abs() < 1e-4);
+        assert!((pouch_sealed_eps_max(1.0).unwrap() - pouch_eps_max()).abs() < 1e-12);
+        assert!((pouch_sealed_eps_max(0.999).unwrap() - pouch_eps_max()).abs() < 2e-3, "continuous at the square");
+        let narrow: Vec<f64> = [0.2, 0.4, 0.6, 0.8].iter().map(|&r| pouch_sealed_eps_max(r).unwrap()).collect();
+        assert!(narrow.windows(2).all(|w| w[0] < w[1]), "{narrow:?}");
+        assert!(narrow[0] < 0.05 && narrow[3] < pouch_eps_max(), "{narrow:?}");
+        assert!(pouch_sealed_eps_max(0.0).is_err() && pouch_sealed_eps_max(f64::NAN).is_err());
+    }
 
     fn paper_robot() -> SpamGeometry {
         SpamGeometry::new(0.038, 0.00223, 0.035).unwrap_or_else(|e| panic!("{e}"))

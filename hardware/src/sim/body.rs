@@ -314,8 +314,7 @@ impl Body {
         for i in 0..3 {
             let (sn, c) = params.spam_angles_rad[i].sin_cos();
             let dx = (v[2] - params.spam_offset_m * (v[0] * c + v[1] * sn)) * dt;
-            let z = &mut s.friction[i];
-            *z += (dx.abs() / lambda).min(1.0) * (h * dx.signum() - *z);
+            s.friction[i] = dahl(s.friction[i], dx, h, lambda);
         }
         s.bend[0] += v[0] * dt;
         s.bend[1] += v[1] * dt;
@@ -324,4 +323,33 @@ impl Body {
     }
 
 
+}
+
+/// One step of Dahl friction over a length change `dx`: the friction (a fraction of the tension)
+/// moves toward `+-hysteresis` (the sign of `dx`) by `|dx| / friction_length_m` of the way.
+pub fn dahl(friction: f64, dx: f64, hysteresis: f64, friction_length_m: f64) -> f64 {
+    friction + (dx.abs() / friction_length_m.max(1e-6)).min(1.0) * (hysteresis * dx.signum() - friction)
+}
+
+/// Paper Fig. 8(c) on the bench, with the simulated robot's friction: one sPAM of geometry `g`
+/// at `pressure_pa`, held at one end and stretched from its zero-tension length by a linear
+/// actuator in `steps` increments up to `max_stretch_m`, then returned the same way. Answers
+/// (stretch, measured tension, stretching) at each increment: Eq. (4)'s tension with the body's
+/// Dahl friction, more while stretching and less on the way back.
+pub fn stretch_test(body: &BodyConfig, g: &crate::model::SpamGeometry, pressure_pa: f64, max_stretch_m: f64, steps: usize) -> Result<Vec<(f64, f64, bool)>, crate::model::SpamError> {
+    let eps_max = g.analyse()?.eps_max;
+    let steps = steps.max(2);
+    let mut friction = 0.0;
+    let mut out = Vec::with_capacity(2 * steps + 1);
+    let mut last = 0.0;
+    let out_and_back = (0..=steps).map(|k| (k, true)).chain((0..steps).rev().map(|k| (k, false)));
+    for (k, stretching) in out_and_back {
+        let x = max_stretch_m * k as f64 / steps as f64;
+        friction = dahl(friction, x - last, body.hysteresis, body.friction_length_m);
+        last = x;
+        let eps = eps_max - x / g.spacing_m;
+        let tension = if eps >= eps_max { 0.0 } else { g.tension(pressure_pa, eps)? };
+        out.push((x, tension * (1.0 + friction), stretching));
+    }
+    Ok(out)
 }

@@ -11,6 +11,7 @@ pub mod faults;
 pub mod pipeline;
 pub mod pneumatics;
 pub mod scene;
+pub mod tracker;
 
 use crate::model::RobotModel;
 use crate::rig::{Camera, Chamber, Clock, Frame, Gripper, Pneumatics, PressureReading, RigError, ValveCommand};

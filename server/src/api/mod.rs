@@ -10,6 +10,7 @@ pub mod access;
 pub mod control;
 pub mod edges;
 pub mod openapi;
+pub mod payload;
 pub mod servo;
 pub mod sim;
 pub mod watch;
@@ -74,6 +75,8 @@ pub struct AppState {
     pub video_latency_us: Arc<std::sync::Mutex<crate::control::stats::Histogram>>,
     /// The calibration's perturbation, Pa: `around_pa` must leave room for it.
     pub servo_calibration_step_pa: f64,
+    /// The payload limit and the declared load.
+    pub payload: Arc<payload::Payload>,
 }
 
 impl AppState {
@@ -162,10 +165,17 @@ pub fn state_json(s: &ControlState, app: &AppState) -> Value {
         "setpoint_pa": {"backbone": s.setpoint_pa[0], "spam": [s.setpoint_pa[1], s.setpoint_pa[2], s.setpoint_pa[3]]},
         "tip_m": s.tip_m,
         "servo": servo_json(&app.servo.status()),
-        "gripper": {"vacuum": s.vacuum, "holding": s.holding},
+        "gripper": gripper_json(s, app),
         "faults": faults_json(s, app),
         "camera": {"width": app.camera.width, "height": app.camera.height, "fps": app.camera.fps()},
     })
+}
+
+/// The state's `gripper`: the vacuum, the switch's answer, the payload limit at the measured
+/// backbone pressure, the declared load and whether it exceeds the limit.
+fn gripper_json(s: &ControlState, app: &AppState) -> Value {
+    let p = app.payload.view(s.pressure_pa[0], payload::gripping(s));
+    json!({"vacuum": s.vacuum, "holding": s.holding, "payload_limit_kg": p.limit_kg, "load_kg": p.load_kg, "overloaded": p.overloaded})
 }
 
 /// The loop's latched faults, then the camera's and the link's, each `{code, message, since_s}`.
@@ -278,9 +288,26 @@ pub fn estop(app: &AppState) {
     }
 }
 
+/// Turns the vacuum on or off; off also forgets the declared load.
 pub fn set_vacuum(app: &AppState, vacuum: bool) {
+    if !vacuum {
+        app.payload.declare(None);
+    }
     app.shared.vacuum.store(vacuum);
     app.event("INFO", format!("gripper vacuum {}", if vacuum { "on" } else { "off" }));
+}
+
+/// The gripper command of REST and the websocket: the vacuum, and what the load weighs when
+/// the client knows (checked first: a bad load changes nothing).
+pub fn set_gripper(app: &AppState, vacuum: bool, load_kg: Option<f64>) -> Result<(), ApiError> {
+    if let Some(m) = load_kg.filter(|m| !(m.is_finite() && (0.0..=payload::MAX_DECLARED_KG).contains(m))) {
+        return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "out_of_range", format!("load_kg must be between 0 and {} kg (got {m})", payload::MAX_DECLARED_KG)));
+    }
+    set_vacuum(app, vacuum);
+    if vacuum && load_kg.is_some() {
+        app.payload.declare(load_kg);
+    }
+    Ok(())
 }
 
 /// Stops servoing; the pressures hold. The run sees its claim lapse at its next frame.
@@ -326,13 +353,17 @@ async fn post_reset(State(app): State<AppState>) -> Result<Json<Value>, ApiError
 #[serde(deny_unknown_fields)]
 struct GripperBody {
     vacuum: bool,
+    /// What the gripped load weighs, kg, when known: the console warns when it exceeds the
+    /// payload limit. Forgotten when the vacuum goes off.
+    #[schema(minimum = 0.0, maximum = 10.0)]
+    load_kg: Option<f64>,
 }
 
-#[utoipa::path(put, path = "/api/gripper", tag = "robot", security(("bearer" = [])), request_body = GripperBody, responses((status = 200, description = "the vacuum command", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not a boolean", body = ErrorBody)))]
+#[utoipa::path(put, path = "/api/gripper", tag = "robot", security(("bearer" = [])), request_body = GripperBody, responses((status = 200, description = "the vacuum command", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not a boolean, or a load out of range", body = ErrorBody)))]
 async fn put_gripper(State(app): State<AppState>, body: Result<Json<GripperBody>, JsonRejection>) -> Result<Json<Value>, ApiError> {
     let Json(body) = body?;
-    set_vacuum(&app, body.vacuum);
-    Ok(Json(json!({"vacuum": body.vacuum})))
+    set_gripper(&app, body.vacuum, body.load_kg)?;
+    Ok(Json(json!({"vacuum": body.vacuum, "load_kg": body.load_kg})))
 }
 
 #[utoipa::path(get, path = "/api/camera.jpg", tag = "camera", security(("bearer" = [])), responses((status = 200, description = "the newest frame", content_type = "image/jpeg"), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 503, description = "no frame yet", body = ErrorBody)))]
@@ -490,6 +521,7 @@ pub async fn serve(options: ServeOptions, app: AppState) -> anyhow::Result<()> {
                 if let Some(change) = app.lease.sweep() {
                     app.event("INFO", change);
                 }
+                payload::check(&app);
                 // Said once to every page (the recorder thread has ended).
                 if let Some((why, _)) = app.recorder.as_ref().and_then(RecorderInputs::stopped).filter(|_| !recorder_stopped) {
                     recorder_stopped = true;

@@ -60,7 +60,11 @@ pub enum ClientMessage {
     Target { u: f64, v: f64 },
     ClearTarget {},
     Setpoints { backbone_pa: Option<f64>, spam_pa: Option<[f64; 3]> },
-    Gripper { vacuum: bool },
+    Gripper {
+        vacuum: bool,
+        #[serde(default)]
+        load_kg: Option<f64>,
+    },
     Estop {},
     /// Take the control lease for this connection (or renew it).
     TakeControl { client: String, #[serde(default)] force: bool },
@@ -253,10 +257,7 @@ pub fn handle_text(app: &AppState, connection: Connection, text: &str) -> Option
             super::apply_setpoints(app, backbone_pa, spam_pa);
             None
         }),
-        ClientMessage::Gripper { vacuum } => {
-            super::set_vacuum(app, vacuum);
-            Ok(None)
-        }
+        ClientMessage::Gripper { vacuum, load_kg } => super::set_gripper(app, vacuum, load_kg).map(|()| None),
         ClientMessage::Estop {} => {
             super::estop(app);
             Ok(None)

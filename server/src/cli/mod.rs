@@ -4,6 +4,7 @@
 
 mod calibrate;
 mod doctor;
+pub mod progress;
 pub(crate) mod model;
 pub mod serve;
 pub mod sim;

@@ -18,6 +18,8 @@
 pub mod campaign;
 pub mod console;
 pub mod experiment;
+pub mod fig10;
+pub mod fig8;
 pub mod lockstep;
 pub mod modbus;
 pub mod optimum;

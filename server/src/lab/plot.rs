@@ -8,22 +8,22 @@ use softarm_hardware::model::spam::{ppam_zero_tension, slender_limit_eps_max, SP
 use softarm_hardware::model::{SpamGeometry, Workspace};
 use std::path::{Path, PathBuf};
 
-const PALETTE: [RGBColor; 4] = [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189)];
+pub(super) const PALETTE: [RGBColor; 4] = [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189)];
 
 /// One line on a chart.
-struct Series {
-    label: String,
-    points: Vec<(f64, f64)>,
-    color: RGBColor,
-    dashed: bool,
+pub(super) struct Series {
+    pub label: String,
+    pub points: Vec<(f64, f64)>,
+    pub color: RGBColor,
+    pub dashed: bool,
 }
 
 /// A line chart in data units.
-struct Chart {
-    title: String,
-    x_label: String,
-    y_label: String,
-    series: Vec<Series>,
+pub(super) struct Chart {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub series: Vec<Series>,
 }
 
 impl Chart {
@@ -79,7 +79,7 @@ impl Chart {
 }
 
 /// Renders a chart to DIR/STEM.png and DIR/STEM.svg.
-fn render_chart(chart: &Chart, dir: &Path, stem: &str) -> anyhow::Result<Vec<PathBuf>> {
+pub(super) fn render_chart(chart: &Chart, dir: &Path, stem: &str) -> anyhow::Result<Vec<PathBuf>> {
     let png = dir.join(format!("{stem}.png"));
     let svg = dir.join(format!("{stem}.svg"));
     chart.draw(&BitMapBackend::new(&png, (800, 560)).into_drawing_area()).with_context(|| format!("drawing {}", png.display()))?;
@@ -87,7 +87,7 @@ fn render_chart(chart: &Chart, dir: &Path, stem: &str) -> anyhow::Result<Vec<Pat
     Ok(vec![png, svg])
 }
 
-fn dotted_vertical(x: f64, y: (f64, f64), color: RGBColor) -> Series {
+pub(super) fn dotted_vertical(x: f64, y: (f64, f64), color: RGBColor) -> Series {
     Series { label: String::new(), points: vec![(x, y.0), (x, y.1)], color, dashed: true }
 }
 

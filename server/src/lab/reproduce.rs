@@ -6,7 +6,7 @@ use crate::lab::experiment::step_response;
 use anyhow::{bail, Context};
 use opencv::prelude::*;
 use serde_json::json;
-use softarm_hardware::model::{workspace, RobotModel, SpamGeometry};
+use softarm_hardware::model::{RobotModel, SpamGeometry};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -17,6 +17,23 @@ pub enum Figure {
     Fig10,
     Fig11,
     Fig12,
+    /// Every figure in turn, each in DIR/figN, with a final table.
+    All,
+}
+
+impl Figure {
+    const EACH: [Figure; 5] = [Figure::Fig6, Figure::Fig8, Figure::Fig10, Figure::Fig11, Figure::Fig12];
+
+    fn name(self) -> &'static str {
+        match self {
+            Figure::Fig6 => "fig6",
+            Figure::Fig8 => "fig8",
+            Figure::Fig10 => "fig10",
+            Figure::Fig11 => "fig11",
+            Figure::Fig12 => "fig12",
+            Figure::All => "all",
+        }
+    }
 }
 
 #[derive(Debug, clap::Args)]
@@ -34,38 +51,101 @@ pub struct ReproduceArgs {
     /// `POST /api/calibrate {"around_pa"}` does), instead of keeping the rest-pose J.
     #[arg(long)]
     pub calibrate_at_pose: bool,
+    /// Reduced sample counts (fewer spacings and tracked poses), for the test suite.
+    #[arg(long)]
+    pub quick: bool,
 }
 
 pub fn run(config_files: &[PathBuf], args: &ReproduceArgs) -> anyhow::Result<()> {
     let config = crate::config::load(config_files)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let figures: Vec<Figure> = if args.figure == Figure::All { Figure::EACH.to_vec() } else { vec![args.figure] };
+    let bar = crate::cli::progress::bar(figures.len() as u64, "figures");
+    let mut results = Vec::new();
+    for &figure in &figures {
+        let dir = if args.figure == Figure::All { args.out.join(figure.name()) } else { args.out.clone() };
+        bar.set_message(figure.name());
+        let result = std::fs::create_dir_all(&dir)
+            .with_context(|| format!("cannot create {}", dir.display()))
+            .and_then(|()| one(&config, config_files, figure, args, &dir))
+            .and_then(|(summary, mut files)| {
+                let path = dir.join("summary.json");
+                std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n").with_context(|| format!("cannot write {}", path.display()))?;
+                files.push(path);
+                Ok((summary, files))
+            });
+        bar.inc(1);
+        results.push((figure, result));
+    }
+    bar.finish_and_clear();
+    let mut out = std::io::stdout();
+    if args.figure != Figure::All {
+        let (_, result) = results.pop().context("no figure ran")?;
+        let (summary, files) = result?;
+        writeln!(out, "{}", serde_json::to_string_pretty(&summary)?)?;
+        for f in &files {
+            writeln!(out, "wrote {}", f.display())?;
+        }
+        return Ok(());
+    }
+    // `all`: one table, and every summary in DIR/summary.json.
+    let mut all = serde_json::Map::new();
+    let mut failed = Vec::new();
+    writeln!(out, "{:<6}  {}", "figure", "headline (ours against the paper's)")?;
+    for (figure, result) in &results {
+        match result {
+            Ok((summary, _)) => {
+                writeln!(out, "{:<6}  {}", figure.name(), headline(*figure, summary))?;
+                all.insert(figure.name().into(), summary.clone());
+            }
+            Err(e) => {
+                writeln!(out, "{:<6}  FAILED: {e:#}", figure.name())?;
+                all.insert(figure.name().into(), json!({"error": format!("{e:#}")}));
+                failed.push(figure.name());
+            }
+        }
+    }
+    let path = args.out.join("summary.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&serde_json::Value::Object(all))? + "\n").with_context(|| format!("cannot write {}", path.display()))?;
+    writeln!(out, "wrote {} and one directory per figure", path.display())?;
+    if !failed.is_empty() {
+        bail!("{} did not reproduce", failed.join(", "));
+    }
+    Ok(())
+}
+
+/// One figure's experiment: its summary and the files it wrote.
+fn one(config: &crate::config::Config, config_files: &[PathBuf], figure: Figure, args: &ReproduceArgs, dir: &Path) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
     let model = RobotModel::new(&config.robot)?;
-    let (summary, files) = match args.figure {
+    match figure {
         Figure::Fig6 => {
             let s = &config.robot.spam;
             let g = SpamGeometry::new(s.flat_width_m, s.oring_radius_m(), s.oring_spacing_m)?;
-            let files = plot::fig6(&g, 10_000.0, &args.out)?;
-            (json!({"figure": "fig6", "spam": g.analyse()?}), files)
+            let files = plot::fig6(&g, 10_000.0, dir)?;
+            Ok((json!({"figure": "fig6", "spacing_m": s.oring_spacing_m, "spam": g.analyse()?}), files))
         }
-        Figure::Fig10 => {
-            let backbone = model.nominal_backbone_pa();
-            let ws = workspace(&model.params_at(backbone)?, 2000, model.max_spam_pa(), 1)?;
-            let file = args.out.join("fig10_workspace.png");
-            plot::workspace(&ws, backbone, None, &file)?;
-            (json!({"figure": "fig10", "samples": 2000, "tip_min_m": ws.tip_min_m, "tip_max_m": ws.tip_max_m, "max_bend_rad": ws.max_bend_rad}), vec![file])
-        }
-        Figure::Fig11 => fig11(&config, &args.target, args.calibrate_at_pose, &args.out)?,
-        Figure::Fig12 => fig12(config_files, &args.out)?,
-        Figure::Fig8 => bail!("fig8 is not reproduced yet (fig6, fig10, fig11 and fig12 are)"),
-    };
-    let path = args.out.join("summary.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n").with_context(|| format!("cannot write {}", path.display()))?;
-    let mut out = std::io::stdout();
-    writeln!(out, "{}", serde_json::to_string_pretty(&summary)?)?;
-    for f in files.iter().chain(std::iter::once(&path)) {
-        writeln!(out, "wrote {}", f.display())?;
+        Figure::Fig8 => super::fig8::fig8(config, args.quick, dir),
+        Figure::Fig10 => super::fig10::fig10(config, args.quick, dir),
+        Figure::Fig11 => fig11(config, &args.target, args.calibrate_at_pose, dir),
+        Figure::Fig12 => fig12(config_files, &model, dir),
+        Figure::All => bail!("`all` is not one figure"),
     }
-    Ok(())
+}
+
+/// The line of the final table for one figure.
+fn headline(figure: Figure, s: &serde_json::Value) -> String {
+    let f = |v: &serde_json::Value| v.as_f64().map_or("-".to_string(), |x| format!("{x:.3}"));
+    match figure {
+        Figure::Fig6 => format!("the robot's sPAM: eps_max {} at its {} m spacing (optimal {} m, {} there)", f(&s["spam"]["eps_max"]), f(&s["spacing_m"]), f(&s["spam"]["optimal_spacing_m"]), f(&s["spam"]["optimal_eps_max"])),
+        Figure::Fig8 => format!("peak contraction {} (paper 0.45 predicted, 0.40 measured); pouch {} (paper 0.36, 0.34 measured); knee at l0/W {} or 2 l0/W {} (paper ~1.5)", f(&s["predicted_eps_max"]), f(&s["pouch_eps_max"]), f(&s["knee_l0_over_w"]), f(&s["knee_2l0_over_w"])),
+        Figure::Fig10 => match s.get("mean_error_m") {
+            Some(mean) => format!("identified: mean error {} m, max {} m over {} tracked poses (paper: mean 0.055 m)", f(mean), f(&s["max_error_m"]), s["samples"]),
+            None => format!("workspace of {} samples", s["samples"]),
+        },
+        Figure::Fig11 => format!("settling: servo {} s, time-optimal {} s, paper's law {} s (paper: under 2 s)", f(&s["servo"]["settle_s"]), f(&s["optimum"]["settle_s"]), f(&s["paper_law"]["settle_s"])),
+        Figure::Fig12 => format!("placed {}: {} m off the mat's centre in {} s; payload limit {} kg at the nominal backbone (paper: about 0.2 kg)", s["placed"], f(&s["error_m"]), f(&s["duration_s"]), f(&s["payload_limit_kg_at_nominal"])),
+        Figure::All => String::new(),
+    }
 }
 
 /// The step-response experiment: the servo against the time-optimal input, on one target or
@@ -92,6 +172,10 @@ fn fig11(config: &crate::config::Config, target: &str, calibrate_at_pose: bool, 
     }
     Ok((json!({"figure": "fig11", "targets": rows}), files))
 }
+
+/// How far from the mat's centre the box may end and count as placed (the pick and place
+/// script's own default tolerance), m.
+const PLACE_TOLERANCE_M: f64 = 0.04;
 
 /// How long each Fig. 11 run is observed after the step, s.
 const FIG11_WINDOW_S: f64 = 4.0;
@@ -146,7 +230,7 @@ fn fig11_on(config: &crate::config::Config, target: &str, calibrate_at_pose: boo
 /// Fig. 12, pick and place: runs `examples/pick_and_place.py` (REST only, as a user would)
 /// against a console on the simulator, saving the tip camera's view at contact, lift and
 /// release, and checks where the box ended from `/api/sim/objects`.
-fn fig12(config_files: &[PathBuf], out: &Path) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
+fn fig12(config_files: &[PathBuf], model: &RobotModel, out: &Path) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
     let script = Path::new("examples/pick_and_place.py");
     if !script.exists() {
         bail!("{} not found: run this from the repository root", script.display());
@@ -172,7 +256,25 @@ fn fig12(config_files: &[PathBuf], out: &Path) -> anyhow::Result<(serde_json::Va
     let off = (xy(&placed, 0) - xy(&mat, 0)).hypot(xy(&placed, 1) - xy(&mat, 1));
     let mut files: Vec<PathBuf> = ["a-contact", "b-lifted", "c-released"].iter().map(|n| out.join(format!("{n}.jpg"))).collect();
     files.push(side_by_side(&files, &out.join("fig12.jpg"))?);
-    Ok((json!({"figure": "fig12", "seconds": seconds, "box_top_m": placed, "place_m": mat, "off_center_m": off}), files))
+    // The payload limit against the backbone pressure (paper Section V: "about 200 g").
+    let payload: Vec<_> = (0..=6).map(|i| 5_000.0 * f64::from(i)).filter(|p| *p <= model.max_backbone_pa()).map(|p| json!({"backbone_pa": p, "payload_limit_kg": model.payload_limit_kg(p)})).collect();
+    let paper_kg = 0.2;
+    let matches_paper_pa = paper_kg / model.payload_limit_kg(1.0);
+    Ok((
+        json!({
+            "figure": "fig12",
+            "placed": off <= PLACE_TOLERANCE_M,
+            "error_m": off,
+            "duration_s": seconds,
+            "box_top_m": placed,
+            "place_m": mat,
+            "payload_limit": payload,
+            "payload_limit_kg_at_nominal": model.payload_limit_kg(model.nominal_backbone_pa()),
+            "paper_payload_kg": paper_kg,
+            "backbone_pa_for_paper_payload": matches_paper_pa,
+        }),
+        files,
+    ))
 }
 
 /// The images side by side, in one JPEG (OpenCV).
