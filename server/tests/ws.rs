@@ -45,7 +45,8 @@ fn commands_parse_and_unknown_ones_are_refused() {
     let ok = [
         (r#"{"type":"clear_target"}"#, ClientMessage::ClearTarget {}),
         (r#"{"type":"estop"}"#, ClientMessage::Estop {}),
-        (r#"{"type":"gripper","vacuum":true}"#, ClientMessage::Gripper { vacuum: true }),
+        (r#"{"type":"gripper","vacuum":true}"#, ClientMessage::Gripper { vacuum: true, load_kg: None }),
+        (r#"{"type":"gripper","vacuum":true,"load_kg":0.1}"#, ClientMessage::Gripper { vacuum: true, load_kg: Some(0.1) }),
         (r#"{"type":"setpoints","backbone_pa":9000}"#, ClientMessage::Setpoints { backbone_pa: Some(9000.0), spam_pa: None }),
         (r#"{"type":"ping","id":7}"#, ClientMessage::Ping { id: 7 }),
     ];
