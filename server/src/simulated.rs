@@ -66,6 +66,12 @@ impl Simulator for Simulated {
         json!({"time_s": w.time_s, "pressure_pa": {"backbone": p[0], "spam": [p[1], p[2], p[3]]}, "supply_open": w.supply_open, "tip_m": w.true_tip_m()})
     }
 
+    fn tracker(&self) -> (f64, [f64; 3]) {
+        let mut w = self.handle.lock();
+        let position = w.read_tracker();
+        (w.time_s, position)
+    }
+
     fn inject(&self, fault: Value) -> Result<Value, SimError> {
         let fault: Fault = serde_json::from_value(fault).map_err(|e| SimError::InvalidFault(e.to_string()))?;
         fault.validate().map_err(SimError::InvalidFault)?;

@@ -60,6 +60,8 @@ pub struct SimWorld {
     noise_v: f64,
     pub events: Vec<SimEvent>,
     buckling_radius_m: f64,
+    /// The EM tracker near the tip (Fig. 10), seeded from the world's seed.
+    tracker: tracker::EmTracker,
 }
 
 impl SimWorld {
@@ -84,6 +86,7 @@ impl SimWorld {
             noise_v: sigma_v.max(0.0),
             events: Vec::new(),
             buckling_radius_m: 0.5 * model.config.backbone.diameter_m,
+            tracker: tracker::EmTracker::new(config.seed.wrapping_add(10)),
         }
     }
 
@@ -230,6 +233,12 @@ impl SimWorld {
             self.log(format!("supply valve {}", if open { "opened" } else { "closed" }));
         }
         self.supply_open = open;
+    }
+
+    /// A reading of the EM tracker near the tip: the true tip plus the sensor's noise.
+    pub fn read_tracker(&mut self) -> [f64; 3] {
+        let truth = self.true_tip_m();
+        self.tracker.read(truth)
     }
 
     /// The tip in the robot's base frame, from the truth body (what a perfect tracker sees).

@@ -12,6 +12,7 @@ pub mod edges;
 pub mod openapi;
 pub mod payload;
 pub mod servo;
+pub mod tracker;
 pub mod sim;
 pub mod watch;
 pub mod ws;
@@ -461,6 +462,8 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         .route("/openapi.json", get(openapi::get_openapi).route_layer(auth()))
         .route("/sim/objects", get(sim::get_sim_objects).route_layer(auth()))
         .route("/sim/truth", get(sim::get_sim_truth).route_layer(auth()))
+        .route("/sim/tracker", get(sim::get_sim_tracker).route_layer(auth()))
+        .route("/tracker", post(tracker::post_tracker).route_layer(auth()))
         .route("/sim/faults", post(sim::post_sim_faults).delete(sim::delete_sim_faults).route_layer(auth()))
         .route("/control", get(control::get_control).post(control::post_control).delete(control::delete_control).route_layer(auth()))
         .fallback(not_found)
@@ -530,6 +533,21 @@ pub async fn serve(options: ServeOptions, app: AppState) -> anyhow::Result<()> {
             }
         })
     };
+    // The simulator's EM tracker is always on the tip: recorded at 20 Hz, as a lab's would be.
+    let tracking = app.sim.clone().filter(|_| app.recorder.is_some()).map(|sim| {
+        let app = app.clone();
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(Duration::from_millis(50));
+            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+            loop {
+                tick.tick().await;
+                let sim = sim.clone();
+                if let Ok((_, position)) = tokio::task::spawn_blocking(move || sim.tracker()).await {
+                    tracker::record(&app, position);
+                }
+            }
+        })
+    });
     let shared = app.shared.clone();
     let heartbeat = tokio::spawn(async move {
         let mut tick = tokio::time::interval(Duration::from_millis(100));
@@ -552,6 +570,9 @@ pub async fn serve(options: ServeOptions, app: AppState) -> anyhow::Result<()> {
     edges::serve_http(listener, router(&options, app), header_timeout, shutdown_signal()).await;
     heartbeat.abort();
     pump.abort();
+    if let Some(t) = tracking {
+        t.abort();
+    }
     sweeper.abort();
     Ok(())
 }

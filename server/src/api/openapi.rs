@@ -2,6 +2,7 @@
 
 use super::control::TakeBody;
 use super::servo::{CalibrateBody, TargetBody};
+use super::tracker::TrackerBody;
 use super::{ErrorBody, ErrorDetail, GripperBody, SetpointsBody};
 use super::AppState;
 use axum::extract::State;
@@ -27,6 +28,8 @@ use utoipa::{Modify, OpenApi};
         super::get_diagnostics,
         super::sim::get_sim_objects,
         super::sim::get_sim_truth,
+        super::sim::get_sim_tracker,
+        super::tracker::post_tracker,
         super::sim::post_sim_faults,
         super::sim::delete_sim_faults,
         super::control::get_control,
@@ -34,7 +37,7 @@ use utoipa::{Modify, OpenApi};
         super::control::delete_control,
         health,
     ),
-    components(schemas(SetpointsBody, TargetBody, GripperBody, CalibrateBody, TakeBody, ErrorBody, ErrorDetail)),
+    components(schemas(SetpointsBody, TargetBody, GripperBody, TrackerBody, CalibrateBody, TakeBody, ErrorBody, ErrorDetail)),
     modifiers(&BearerAuth)
 )]
 #[derive(Debug)]
@@ -102,6 +105,9 @@ pub fn document(limits: &Limits) -> Value {
     if let Some(body) = doc.pointer_mut(&format!("{schemas}/CalibrateBody")).and_then(Value::as_object_mut) {
         body.insert("not".into(), json!({"properties": {"around_pa": {"type": "array"}, "around": {"type": "string"}}, "required": ["around_pa", "around"]}));
     }
+    set(&mut doc, &format!("{schemas}/GripperBody/properties/load_kg"), json!({"type": ["number", "null"], "minimum": 0.0, "maximum": super::payload::MAX_DECLARED_KG}));
+    let reach = super::tracker::MAX_REACH_M;
+    set(&mut doc, &format!("{schemas}/TrackerBody/properties/position_m"), json!({"type": "array", "items": number(-reach, reach), "minItems": 3, "maxItems": 3}));
     // A pixel of the frame: 0 <= u < width, 0 <= v < height.
     set(&mut doc, &format!("{schemas}/TargetBody/properties/u"), json!({"type": "number", "minimum": 0.0, "exclusiveMaximum": f64::from(limits.width_px)}));
     set(&mut doc, &format!("{schemas}/TargetBody/properties/v"), json!({"type": "number", "minimum": 0.0, "exclusiveMaximum": f64::from(limits.height_px)}));

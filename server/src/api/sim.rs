@@ -1,4 +1,4 @@
-//! The simulator's routes: `/api/sim/objects`, `/api/sim/truth`, `/api/sim/faults`. They reach
+//! The simulator's routes: `/api/sim/objects`, `/api/sim/truth`, `/api/sim/tracker`, `/api/sim/faults`. They reach
 //! the simulated world only through [`Simulator`] (implemented beside the simulator, in
 //! `crate::simulated`), so that the API names no simulator type; on any other backend they
 //! answer 404 `not_simulated`.
@@ -35,6 +35,9 @@ pub trait Simulator: Send + Sync + std::fmt::Debug {
     /// What no sensor can lie about: `{time_s, pressure_pa, supply_open, tip_m}`. Locks the
     /// world for microseconds: call it off the async workers.
     fn truth(&self) -> Value;
+    /// A reading of the simulated EM tracker near the tip: (simulator time s, position in the
+    /// robot frame m), noisy like a real one. Locks the world: call it off the async workers.
+    fn tracker(&self) -> (f64, [f64; 3]);
     /// Queues a fault, given as its JSON; answers the fault as understood.
     fn inject(&self, fault: Value) -> Result<Value, SimError>;
     /// Queues the removal of every fault.
@@ -55,6 +58,15 @@ pub(super) async fn get_sim_truth(State(app): State<AppState>) -> Result<Json<Va
     let sim = require_sim(&app)?;
     let truth = tokio::task::spawn_blocking(move || sim.truth()).await.map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", e.to_string()))?;
     Ok(Json(truth))
+}
+
+#[utoipa::path(get, path = "/api/sim/tracker", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "{time_s, position_m[3]}: the simulated EM tracker near the tip (1.4 mm RMS), recorded as tracker/tip", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "not the simulator backend", body = ErrorBody)))]
+pub(super) async fn get_sim_tracker(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+    let sim = require_sim(&app)?;
+    let (_, position_m) = tokio::task::spawn_blocking(move || sim.tracker()).await.map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", e.to_string()))?;
+    // On the control clock, as everything else in the recording.
+    let time_s = super::tracker::record(&app, position_m);
+    Ok(Json(serde_json::json!({"time_s": time_s, "position_m": position_m})))
 }
 
 #[utoipa::path(post, path = "/api/sim/faults", tag = "simulator", security(("bearer" = [])), request_body(content = Value, description = "a fault: {\"kind\": \"valve_stuck\"|\"sensor_stuck\"|\"sensor_out_of_range\"|\"sensor_nan\"|\"leak\"|\"camera_freeze\", ...}"), responses((status = 200, description = "injected", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not a valid fault", body = ErrorBody)))]

@@ -61,10 +61,15 @@ pub struct IkArgs {
 }
 
 #[derive(Debug, Args)]
+#[command(group(clap::ArgGroup::new("source").required(true).args(["data", "from_recording"])))]
 pub struct IdentifyArgs {
     /// CSV with header p1,p2,p3,x,y,z and an optional backbone column (Pa and m).
     #[arg(long, value_name = "FILE.csv")]
-    pub data: PathBuf,
+    pub data: Option<PathBuf>,
+    /// A console recording with a tracker on the tip (`tracker/tip`): one sample per rest of
+    /// the arm, at the backbone pressure most of the rests share.
+    #[arg(long, value_name = "FILE.rrd")]
+    pub from_recording: Option<PathBuf>,
     #[arg(long)]
     pub json: bool,
 }
@@ -256,8 +261,37 @@ fn read_samples(path: &Path) -> anyhow::Result<(Vec<Sample>, Option<f64>)> {
     Ok((samples, backbone))
 }
 
+/// The rests of a recording as samples, at the backbone pressure most of them share (within
+/// 1 kPa of their median): (samples, that backbone pressure, how many rests there were).
+fn recorded_samples(path: &Path) -> anyhow::Result<(Vec<Sample>, f64, usize)> {
+    let session = crate::record::read::read_session(path)?;
+    if session.tracker.is_empty() {
+        bail!("{} has no tracker/tip: record a session with a tracker on the tip (POST /api/tracker, or the simulator's)", path.display());
+    }
+    let rests = crate::record::read::rest_samples(&session, &crate::record::read::Rest::default());
+    if rests.is_empty() {
+        bail!("{} has {} tracker readings but no rest of the arm (pressures and tip still for 1 s)", path.display(), session.tracker.len());
+    }
+    let mut backbones: Vec<f64> = rests.iter().map(|r| r.1).collect();
+    backbones.sort_by(f64::total_cmp);
+    let median = backbones[backbones.len() / 2];
+    let samples = rests.iter().filter(|r| (r.1 - median).abs() <= 1000.0).map(|r| r.0).collect();
+    Ok((samples, median, rests.len()))
+}
+
 fn identify_cmd(model: &RobotModel, args: &IdentifyArgs) -> anyhow::Result<()> {
-    let (samples, backbone) = read_samples(&args.data)?;
+    let (samples, backbone, source) = match (&args.data, &args.from_recording) {
+        (Some(csv), _) => {
+            let (samples, backbone) = read_samples(csv)?;
+            (samples, backbone, json!({"csv": csv.display().to_string()}))
+        }
+        (None, Some(rrd)) => {
+            let (samples, backbone, rests) = recorded_samples(rrd)?;
+            let source = json!({"recording": rrd.display().to_string(), "rests": rests, "at_other_backbone_pressures": rests - samples.len()});
+            (samples, Some(backbone), source)
+        }
+        (None, None) => bail!("give --data FILE.csv or --from-recording FILE.rrd"),
+    };
     let backbone = backbone.unwrap_or(model.nominal_backbone_pa());
     let start = model.params_at(backbone)?;
     let fit = identify(&samples, &start)?;
@@ -268,6 +302,7 @@ fn identify_cmd(model: &RobotModel, args: &IdentifyArgs) -> anyhow::Result<()> {
         "max_error_m": fit.max_error_m,
         "samples": fit.samples,
         "iterations": fit.iterations,
+        "source": source,
         "fixed": ["spam_offset_m", "backbone_bending_stiffness_nm_per_rad"],
     });
     print(&value, args.json, || {

@@ -3,8 +3,10 @@
 //!
 //! Entity paths (the contract's, README "The control core"): `pressure/{measured,setpoint}/{backbone,spam1,spam2,spam3}`,
 //! `valve/{chamber}/{inlet,exhaust}`, `robot/backbone`, `robot/tip`, `camera/image`,
-//! `camera/track`, `servo/error_px`, `events`,
+//! `camera/track`, `servo/error_px`, `tracker/tip`, `events`,
 //! all on the `time` timeline (the control clock, s).
+
+pub mod read;
 
 use crate::control::{fault_list, ControlState, Shared};
 use anyhow::Context;
@@ -41,12 +43,20 @@ pub struct ServoSample {
     pub box_px: Option<[f64; 4]>,
 }
 
+/// A tip position from a tracker (robot frame, m), at a time on the control clock.
+#[derive(Debug, Clone, Copy)]
+pub struct TrackerSample {
+    pub time_s: f64,
+    pub position_m: [f64; 3],
+}
+
 /// The senders the rest of the console uses. Full channels drop and count, never block.
 #[derive(Debug, Clone)]
 pub struct RecorderInputs {
     frames: SyncSender<EncodedFrame>,
     events: SyncSender<Event>,
     servo: SyncSender<ServoSample>,
+    tracker: SyncSender<TrackerSample>,
     pub dropped: Arc<std::sync::atomic::AtomicU64>,
     /// Loop samples written so far.
     pub samples: Arc<std::sync::atomic::AtomicU64>,
@@ -85,6 +95,12 @@ impl RecorderInputs {
 
     pub fn servo(&self, sample: ServoSample) {
         if self.servo.try_send(sample).is_err() {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    pub fn tracker(&self, sample: TrackerSample) {
+        if self.tracker.try_send(sample).is_err() {
             self.dropped.fetch_add(1, Ordering::Relaxed);
         }
     }
@@ -153,16 +169,17 @@ impl Recorder {
         let (frames_tx, frames_rx) = std::sync::mpsc::sync_channel(8);
         let (events_tx, events_rx) = std::sync::mpsc::sync_channel(1024);
         let (servo_tx, servo_rx) = std::sync::mpsc::sync_channel(256);
+        let (tracker_tx, tracker_rx) = std::sync::mpsc::sync_channel(256);
         let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
         let stop_thread = stop.clone();
         let samples: Arc<std::sync::atomic::AtomicU64> = Arc::default();
         let stopped: Arc<std::sync::Mutex<Option<(String, f64)>>> = Arc::default();
-        let inputs_thread = Inputs { frames: frames_rx, events: events_rx, servo: servo_rx, samples: samples.clone(), stopped: stopped.clone(), dir: dir.to_path_buf(), path: path.clone(), retention };
+        let inputs_thread = Inputs { frames: frames_rx, events: events_rx, servo: servo_rx, tracker: tracker_rx, samples: samples.clone(), stopped: stopped.clone(), dir: dir.to_path_buf(), path: path.clone(), retention };
         let thread = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || record_loop(rec, &shared, inputs_thread, &stop_thread, spam_offset_m, spam_angles))
             .context("cannot start the recorder thread")?;
-        let inputs = RecorderInputs { frames: frames_tx, events: events_tx, servo: servo_tx, dropped: Arc::default(), samples, path: path.clone().into(), stopped };
+        let inputs = RecorderInputs { frames: frames_tx, events: events_tx, servo: servo_tx, tracker: tracker_tx, dropped: Arc::default(), samples, path: path.clone().into(), stopped };
         Ok((Self { thread: Some(thread), stop, path }, inputs))
     }
 
@@ -223,6 +240,7 @@ struct Inputs {
     frames: Receiver<EncodedFrame>,
     events: Receiver<Event>,
     servo: Receiver<ServoSample>,
+    tracker: Receiver<TrackerSample>,
     samples: Arc<std::sync::atomic::AtomicU64>,
     stopped: Arc<std::sync::Mutex<Option<(String, f64)>>>,
     dir: PathBuf,
@@ -355,6 +373,10 @@ fn record_loop(
                 }
                 _ => rec.log("camera/track", &rerun::Clear::flat())?,
             }
+        }
+        while let Ok(t) = inputs.tracker.try_recv() {
+            rec.set_time(t.time_s);
+            rec.log("tracker/tip", &rerun::Points3D::new([t.position_m.map(|v| v as f32)]))?;
         }
         while let Ok(e) = inputs.events.try_recv() {
             rec.set_time(e.time_s);
