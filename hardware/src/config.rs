@@ -79,6 +79,13 @@ pub struct SpamConfig {
     /// plus the inflated sPAM radius, W / pi: the two tubes touch.
     #[serde(default)]
     pub offset_m: Option<f64>,
+    /// k_i, each sPAM's spring constant, N/(m Pa), when identified (`softarm model identify
+    /// --write-config`). Defaults to the linear fit of Eq. (4) for the geometry above.
+    #[serde(default)]
+    pub stiffness_n_per_m_pa: Option<[f64; 3]>,
+    /// l_i_eq, each sPAM's rest length, m, when identified. Defaults to the geometry's.
+    #[serde(default)]
+    pub rest_length_m: Option<[f64; 3]>,
 }
 
 impl SpamConfig {
@@ -136,6 +143,11 @@ impl RobotConfig {
         positive("robot.spam.max_pressure_pa", s.max_pressure_pa)?;
         if let Some(d) = s.offset_m {
             positive("robot.spam.offset_m", d)?;
+        }
+        for (name, values) in [("stiffness_n_per_m_pa", s.stiffness_n_per_m_pa), ("rest_length_m", s.rest_length_m)] {
+            for (i, v) in values.iter().flatten().enumerate() {
+                positive(&format!("robot.spam.{name}[{i}]"), *v)?;
+            }
         }
         let d_tube = 2.0 * s.flat_width_m / std::f64::consts::PI;
         if s.oring_outer_diameter_m >= d_tube {

@@ -122,12 +122,24 @@ fn identify_fits_a_csv() {
         text.push_str(&format!("{},{},{},{},{},{},10000\n", p[0], p[1], p[2], t[0], t[1], t[2]));
     }
     std::fs::write(&csv, text).unwrap();
-    let v = json(&["model", "identify", "--data", csv.to_str().unwrap(), "--json"]);
+    let written = dir.join("identified.toml");
+    let v = json(&["model", "identify", "--data", csv.to_str().unwrap(), "--json", "--write-config", written.to_str().unwrap()]);
     assert_eq!(v["samples"], 30);
     assert!(f(&v["mean_error_m"]) < 1e-4, "{v}");
     let k: Vec<f64> = v["params"]["spam_stiffness_n_per_m_pa"].as_array().unwrap().iter().map(f).collect();
     assert!((k[1] / k[0] - 1.3).abs() < 0.01, "{k:?}");
     assert!(v["max_error_m"].is_number());
+    // The written overlay is the fit: with it, fk predicts the stiffer robot's tips.
+    let tip = |extra: &[&str], p: &str| -> Vec<f64> {
+        let mut args = vec!["model", "fk", "--pressures", p, "--json"];
+        args.extend_from_slice(extra);
+        json(&args)["tip_m"].as_array().unwrap().iter().map(f).collect()
+    };
+    let truth = tip(&[], "0,13000,0");
+    let before = tip(&[], "0,10000,0");
+    let after = tip(&["--config", written.to_str().unwrap()], "0,10000,0");
+    let gap = |a: &[f64], b: &[f64]| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt();
+    assert!(gap(&after, &truth) < 1e-3 && gap(&before, &truth) > 5e-3, "before {before:?}, after {after:?}, truth {truth:?}");
 }
 
 /// Each bad input: non-zero exit, nothing on stdout, exactly one line on stderr.

@@ -86,8 +86,8 @@ impl RobotModel {
         Ok(ArmParams {
             spam_offset_m: self.spam_offset_m(),
             spam_angles_rad: self.config.spam.angles_rad,
-            spam_stiffness_n_per_m_pa: [self.spam_stiffness_n_per_m_pa; 3],
-            spam_rest_length_m: [self.spam_rest_length_m; 3],
+            spam_stiffness_n_per_m_pa: self.config.spam.stiffness_n_per_m_pa.unwrap_or([self.spam_stiffness_n_per_m_pa; 3]),
+            spam_rest_length_m: self.config.spam.rest_length_m.unwrap_or([self.spam_rest_length_m; 3]),
             backbone_axial_stiffness_n_per_m: b.axial_stiffness.at(backbone_pa),
             backbone_rest_length_m: b.rest_length.at(backbone_pa),
             backbone_bending_stiffness_nm_per_rad: b.bending_stiffness.at(backbone_pa),

@@ -70,6 +70,9 @@ pub struct IdentifyArgs {
     /// the arm, at the backbone pressure most of the rests share.
     #[arg(long, value_name = "FILE.rrd")]
     pub from_recording: Option<PathBuf>,
+    /// Also write the fit as an overlay config (pass it to any command with --config).
+    #[arg(long, value_name = "FILE.toml")]
+    pub write_config: Option<PathBuf>,
     #[arg(long)]
     pub json: bool,
 }
@@ -261,6 +264,32 @@ fn read_samples(path: &Path) -> anyhow::Result<(Vec<Sample>, Option<f64>)> {
     Ok((samples, backbone))
 }
 
+/// The fit as an overlay config: the sPAMs' angles, spring constants and rest lengths, and the
+/// backbone's axial stiffness and rest length. The backbone's laws keep their dependence on
+/// pressure: the stiffness is scaled and the rest length shifted so that each takes its fitted
+/// value at the pressure the samples share. (Its bending stiffness is the scale the fit is
+/// relative to, so it stays.)
+fn overlay_config(model: &RobotModel, fit: &softarm_hardware::model::Identified, backbone_pa: f64, source: &Value) -> String {
+    let b = &model.config.backbone;
+    let p = &fit.params;
+    let scale = p.backbone_axial_stiffness_n_per_m / b.axial_stiffness.at(backbone_pa);
+    let shift = p.backbone_rest_length_m - b.rest_length.at(backbone_pa);
+    let list = |v: [f64; 3]| format!("[{:e}, {:e}, {:e}]", v[0], v[1], v[2]);
+    format!(
+        "# Identified by softarm model identify from {source}\n# {} samples at backbone {backbone_pa:.0} Pa: mean tip error {:.4} m, max {:.4} m.\n\n[robot.spam]\nangles_rad = {}\nstiffness_n_per_m_pa = {}\nrest_length_m = {}\n\n[robot.backbone]\naxial_stiffness = {{ at_zero = {:e}, per_pa = {:e} }}\nrest_length = {{ at_zero = {:e}, per_pa = {:e} }}\n",
+        fit.samples,
+        fit.mean_error_m,
+        fit.max_error_m,
+        list(p.spam_angles_rad),
+        list(p.spam_stiffness_n_per_m_pa),
+        list(p.spam_rest_length_m),
+        b.axial_stiffness.at_zero * scale,
+        b.axial_stiffness.per_pa * scale,
+        b.rest_length.at_zero + shift,
+        b.rest_length.per_pa,
+    )
+}
+
 /// The rests of a recording as samples, at the backbone pressure most of them share (within
 /// 1 kPa of their median): (samples, that backbone pressure, how many rests there were).
 fn recorded_samples(path: &Path) -> anyhow::Result<(Vec<Sample>, f64, usize)> {
@@ -295,6 +324,10 @@ fn identify_cmd(model: &RobotModel, args: &IdentifyArgs) -> anyhow::Result<()> {
     let backbone = backbone.unwrap_or(model.nominal_backbone_pa());
     let start = model.params_at(backbone)?;
     let fit = identify(&samples, &start)?;
+    if let Some(path) = &args.write_config {
+        let text = overlay_config(model, &fit, backbone, &source);
+        std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
+    }
     let value = json!({
         "params": params_json(&fit.params),
         "backbone_pa": backbone,
