@@ -34,7 +34,10 @@ pub struct ServerConfig {
     pub bind: String,
     #[serde(default)]
     pub token: Option<String>,
-    pub web_dir: PathBuf,
+    /// Serve the page from this directory instead of the copy embedded in the binary (for
+    /// working on the page without rebuilding).
+    #[serde(default)]
+    pub web_dir: Option<PathBuf>,
     /// Inflate the backbone to its nominal pressure when the console starts.
     pub inflate_backbone_at_start: bool,
     /// The viewer token (else SOFTARM_VIEWER_TOKEN): it reads and watches, never commands.

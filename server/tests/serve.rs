@@ -253,6 +253,31 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Started anywhere, the console serves its page and the page's libraries from the binary, and
+/// its log, written to a file, carries no colour codes.
+#[test]
+fn the_page_is_served_from_anywhere_and_a_piped_log_is_plain() {
+    let elsewhere = std::env::temp_dir().join(format!("softarm-elsewhere-{}", std::process::id()));
+    std::fs::create_dir_all(&elsewhere).unwrap();
+    let console = support::Console::spawn(&["--no-record"], "tok", &[("RUST_LOG", "info")], &elsewhere);
+    let addr = console.addr.clone();
+    let (status, page) = request(&addr, "GET", "/", None, None);
+    assert_eq!(status, 200, "{page}");
+    assert!(page.contains("softarm") && page.contains("app.js"), "{page}");
+    // (The browser test runs the embedded page, its types included.)
+    for (path, inside) in [("/app.js", "WebSocket"), ("/style.css", "body {"), ("/vendor/uPlot.iife.min.js", "uPlot")] {
+        let (status, text) = request(&addr, "GET", path, None, None);
+        assert_eq!(status, 200, "{path}");
+        assert!(text.contains(inside), "{path}: {}", &text[..text.len().min(300)]);
+    }
+    assert_eq!(request(&addr, "GET", "/nothing.js", None, None).0, 404);
+    wait_for_state(&addr);
+    let log = std::fs::read_to_string(&console.log).unwrap();
+    assert!(!log.is_empty() && !log.contains('\u{1b}'), "colour codes in a piped log: {log:?}");
+    drop(console);
+    let _ = std::fs::remove_dir_all(&elsewhere);
+}
+
 /// The recording of a run stopped with SIGINT is complete: `rerun rrd verify` from rerun-sdk
 /// passes, and every entity path the control core writes is in it.
 #[test]

@@ -13,6 +13,7 @@ pub mod openapi;
 pub mod payload;
 pub mod servo;
 pub mod tracker;
+pub mod web;
 pub mod sim;
 pub mod watch;
 pub mod ws;
@@ -39,7 +40,8 @@ use tower_http::services::ServeDir;
 pub struct ServeOptions {
     pub addr: SocketAddr,
     pub token: String,
-    pub web_dir: PathBuf,
+    /// Serve the page from this directory instead of the embedded copy.
+    pub web_dir: Option<PathBuf>,
     pub backend: &'static str,
     /// The server's edges: body and message caps, viewers, origins, timeouts.
     pub edges: edges::Edges,
@@ -473,10 +475,12 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         .merge(protected)
         .with_state(app);
     let ws = Router::new().route("/ws", get(ws::upgrade)).with_state(app_for_ws);
-    Router::new()
-        .nest("/api", api)
-        .merge(ws)
-        .fallback_service(ServeDir::new(&options.web_dir))
+    let router = Router::new().nest("/api", api).merge(ws);
+    let router = match &options.web_dir {
+        Some(dir) => router.fallback_service(ServeDir::new(dir)),
+        None => router.fallback(web::embedded),
+    };
+    router
         .layer(tower_http::compression::CompressionLayer::new())
         .layer(tower_http::timeout::TimeoutLayer::with_status_code(StatusCode::REQUEST_TIMEOUT, REQUEST_TIMEOUT))
         .layer(axum::middleware::from_fn_with_state(options.edges.max_body_bytes, edges::limit_body))

@@ -47,10 +47,19 @@ pub fn run(config_files: &[PathBuf], args: &DoctorArgs) -> anyhow::Result<()> {
         );
     }
     if let Ok(c) = &config {
-        let index = c.server.web_dir.join("index.html");
-        check("web page", if index.is_file() { Ok(index.display().to_string()) } else { Err(format!("{} is missing (run from the repository root)", index.display())) }, &mut failures);
-        let uplot = c.server.web_dir.join("vendor/uPlot.iife.min.js");
-        check("charts (uPlot)", if uplot.is_file() { Ok(uplot.display().to_string()) } else { Err(format!("{} is missing: run scripts/setup.sh (it copies it from node_modules)", uplot.display())) }, &mut failures);
+        match &c.server.web_dir {
+            Some(dir) => {
+                let index = dir.join("index.html");
+                check("web page", if index.is_file() { Ok(index.display().to_string()) } else { Err(format!("{} is missing (server.web_dir)", index.display())) }, &mut failures);
+                let uplot = dir.join("vendor/uPlot.iife.min.js");
+                check("charts (uPlot)", if uplot.is_file() { Ok(uplot.display().to_string()) } else { Err(format!("{} is missing: run scripts/setup.sh (it copies it from node_modules)", uplot.display())) }, &mut failures);
+            }
+            None => {
+                let embedded = |p: &str| crate::api::web::file(p).map(<[u8]>::len);
+                check("web page", embedded("index.html").map(|n| format!("embedded in the binary ({n} bytes)")).ok_or_else(|| "not embedded".to_string()), &mut failures);
+                check("charts (uPlot)", embedded("vendor/uPlot.iife.min.js").map(|n| format!("embedded ({n} bytes)")).ok_or_else(|| "web/vendor was empty when this binary was built: run scripts/setup.sh, then rebuild".to_string()), &mut failures);
+            }
+        }
     }
     check("OpenCV", opencv::core::get_version_string().map_err(|e| e.to_string()), &mut failures);
     let rerun_ok = rerun::RecordingStreamBuilder::new("softarm-doctor")

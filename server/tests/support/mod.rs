@@ -3,6 +3,7 @@
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 
 /// The repository root (the console's working directory: `web/`, `node_modules/`, `examples/`).
@@ -39,6 +40,11 @@ impl Console {
 
     /// As [`Console::with_args`], with more environment variables (`RUST_LOG` among them).
     pub fn with_env(args: &[&str], token: &str, env: &[(&str, &str)]) -> Self {
+        Self::spawn(args, token, env, Path::new(ROOT))
+    }
+
+    /// As [`Console::with_env`], started in `dir` rather than the repository's root.
+    pub fn spawn(args: &[&str], token: &str, env: &[(&str, &str)], dir: &Path) -> Self {
         // Its errors go to a file, so that a console that fails to start can say why.
         static SPAWNED: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
         let n = SPAWNED.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -46,7 +52,7 @@ impl Console {
         let mut child = Command::new(env!("CARGO_BIN_EXE_softarm"))
             .args(["serve", "--bind", "127.0.0.1:0"])
             .args(args)
-            .current_dir(ROOT)
+            .current_dir(dir)
             .env("SOFTARM_TOKEN", token)
             .env("RUST_LOG", "warn")
             .envs(env.iter().copied())
