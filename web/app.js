@@ -417,7 +417,7 @@ function renderControl() {
   // Commands others would refuse: disabled while someone else holds control (e-stop never is).
   const blocked = Boolean(holder) && !yours;
   document.body.classList.toggle("controlled-elsewhere", blocked);
-  document.querySelectorAll("#sliders input, #vacuum, #load, #clear, #calibrate, #reset").forEach((el) => (el.disabled = blocked));
+  document.querySelectorAll("#sliders input, #vacuum, #load, #goto input, #goto button, #pose-go, #clear, #calibrate, #reset").forEach((el) => (el.disabled = blocked));
 }
 
 $("take-control").addEventListener("click", () => {
@@ -463,6 +463,40 @@ $("calibrate").addEventListener("click", () => {
   say("calibrating the image Jacobian around the pose held now…");
   api("POST", "/calibrate", { around: "current" }).then((r) => say(`calibrated: J = ${JSON.stringify(r.jacobian_px_per_pa.map((row) => row.map((v) => v.toFixed(4))))} px/Pa`)).catch((e) => say(e.message, "error"));
 });
+// Go to a tip position (cm on the page, m on the wire) through the model's IK.
+$("goto").addEventListener("submit", (ev) => {
+  ev.preventDefault();
+  const tip = ["goto-x", "goto-y", "goto-z"].map((id) => parseFloat($(id).value) / 100);
+  if (!tip.every(Number.isFinite)) return say("go to: give x, y and z in cm", "error");
+  api("POST", "/goto", { tip_m: tip })
+    .then((r) => say(`go to (${tip.map((v) => (100 * v).toFixed(1)).join(", ")}) cm: backbone ${(r.backbone_pa / 1000).toFixed(1)} kPa, sPAMs ${r.spam_pa.map((p) => (p / 1000).toFixed(1)).join(", ")} kPa`))
+    .catch((e) => say(`go to: ${e.message}`, "error"));
+});
+// Named poses: the list from the server, saved from the setpoints held now, gone back to.
+async function refreshPoses(select) {
+  const list = $("pose-list");
+  const poses = await api("GET", "/poses").catch(() => []);
+  list.replaceChildren(...poses.map((p) => new Option(`${p.name} (${(p.backbone_pa / 1000).toFixed(1)} | ${p.spam_pa.map((v) => (v / 1000).toFixed(1)).join(", ")} kPa)`, p.name)));
+  if (select) list.value = select;
+}
+$("pose-save").addEventListener("submit", (ev) => {
+  ev.preventDefault();
+  const name = $("pose-name").value.trim();
+  api("PUT", `/poses/${encodeURIComponent(name)}`, {})
+    .then((p) => (say(`pose "${p.name}" saved`), refreshPoses(p.name)))
+    .catch((e) => say(`save pose: ${e.message}`, "error"));
+});
+$("pose-go").addEventListener("click", () => {
+  const name = $("pose-list").value;
+  if (!name) return say("no pose selected", "error");
+  api("POST", `/poses/${encodeURIComponent(name)}/apply`).then(() => say(`went to pose "${name}"`)).catch((e) => say(`go to pose: ${e.message}`, "error"));
+});
+$("pose-delete").addEventListener("click", () => {
+  const name = $("pose-list").value;
+  if (!name) return say("no pose selected", "error");
+  api("DELETE", `/poses/${encodeURIComponent(name)}`).then(() => (say(`pose "${name}" removed`), refreshPoses())).catch((e) => say(`delete pose: ${e.message}`, "error"));
+});
+refreshPoses();
 // The load, when the operator says what it weighs, goes with the vacuum (grams on the page).
 function gripperMessage(vacuum) {
   const grams = parseFloat($("load").value);

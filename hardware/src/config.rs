@@ -153,7 +153,7 @@ impl RobotConfig {
         if s.oring_outer_diameter_m >= d_tube {
             return Err(ConfigError::new(
                 "robot.spam.oring_outer_diameter_m",
-                format!("must be smaller than the inflated tube diameter 2W/pi = {d_tube:.4} m"),
+                format!("must be smaller than the inflated tube diameter 2 flat_width_m / pi = {d_tube:.4} m"),
             ));
         }
         if s.oring_spacing_m > self.length_m {

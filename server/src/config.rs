@@ -32,6 +32,10 @@ pub struct Config {
 #[serde(deny_unknown_fields)]
 pub struct ServerConfig {
     pub bind: String,
+    /// Where the console keeps what outlives a run (the named poses): by default
+    /// `$XDG_DATA_HOME/softarm`, else `~/.local/share/softarm`.
+    #[serde(default)]
+    pub data_dir: Option<PathBuf>,
     #[serde(default)]
     pub token: Option<String>,
     /// Serve the page from this directory instead of the copy embedded in the binary (for
@@ -155,6 +159,15 @@ fn defines(table: &toml::Table, key: &str) -> bool {
 
 /// The documented real-rig profile, compiled in (the sim rig's register map by default).
 pub const HARDWARE_TOML: &str = include_str!("../../config/hardware.toml");
+
+/// `server.data_dir`, or the user's data directory.
+pub fn data_dir(server: &ServerConfig) -> PathBuf {
+    if let Some(dir) = &server.data_dir {
+        return dir.clone();
+    }
+    let base = std::env::var_os("XDG_DATA_HOME").filter(|v| !v.is_empty()).map(PathBuf::from).or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".local/share")));
+    base.unwrap_or_else(|| PathBuf::from(".")).join("softarm")
+}
 
 /// The built-in default with the built-in `config/hardware.toml` over it.
 pub fn hardware_profile() -> Result<Config, ConfigLoadError> {

@@ -12,11 +12,14 @@ use support::{Console, ROOT};
 fn the_page_shows_video_and_a_click_servos_the_target() {
     assert!(std::path::Path::new(&format!("{ROOT}/node_modules/playwright-core")).exists(), "playwright-core is missing: run scripts/setup.sh");
     assert!(std::path::Path::new("/usr/bin/chromium").exists(), "chromium is missing: run scripts/setup.sh");
-    let console = Console::with_env(&["--no-record"], "browser-token", &[("SOFTARM_VIEWER_TOKEN", "browser-viewer-token")]);
+    // Its named poses go to a scratch data directory, not the user's.
+    let data = std::env::temp_dir().join(format!("softarm-browser-data-{}", std::process::id()));
+    let console = Console::with_env(&["--no-record"], "browser-token", &[("SOFTARM_VIEWER_TOKEN", "browser-viewer-token"), ("XDG_DATA_HOME", data.to_str().unwrap())]);
     std::fs::create_dir_all(format!("{ROOT}/out")).unwrap();
     let shot = format!("{ROOT}/out/console.png");
     let run = Command::new("node").arg("tests/browser/console.mjs").args([&console.url, "browser-token", &shot, "browser-viewer-token"]).current_dir(ROOT).output().unwrap();
     drop(console);
     assert!(run.status.success(), "{}{}", String::from_utf8_lossy(&run.stdout), String::from_utf8_lossy(&run.stderr));
     assert!(std::fs::metadata(&shot).unwrap().len() > 10_000, "the screenshot is empty");
+    let _ = std::fs::remove_dir_all(&data);
 }

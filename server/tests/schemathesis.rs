@@ -10,7 +10,9 @@ use support::{Console, ROOT};
 
 #[test]
 fn schemathesis_finds_nothing_and_the_loop_runs_on() {
-    let server = Console::start("st-token");
+    // The poses it saves go to a scratch data directory, not the user's.
+    let data = std::env::temp_dir().join(format!("softarm-schemathesis-data-{}", std::process::id()));
+    let server = Console::with_env(&["--no-record"], "st-token", &[("XDG_DATA_HOME", data.to_str().unwrap())]);
     let diagnostics = || {
         let (status, body) = support::request(&server.addr, "GET", "/api/diagnostics", Some("st-token"), None);
         assert_eq!(status, 200, "{body}");
@@ -39,4 +41,5 @@ fn schemathesis_finds_nothing_and_the_loop_runs_on() {
     let rate = after["loop"]["rate_hz"].as_f64().unwrap();
     assert!(rate > 250.0, "the loop ran at {rate} Hz");
     let _ = std::fs::remove_dir_all(&report);
+    let _ = std::fs::remove_dir_all(&data);
 }

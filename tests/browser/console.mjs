@@ -3,7 +3,8 @@
 // second viewer sees the same state, a page with the viewer token is read-only, "Take control"
 // takes the lease (the other pages show who holds it, and the page's REST calls carry it),
 // Calibrate asks for the pose held now (the server's rule), the payload limit shows by the
-// gripper and a typed load goes with the vacuum, and Esc e-stops. Saves a screenshot.
+// gripper and a typed load goes with the vacuum, Go to moves the tip through the IK, a named pose is saved, gone back to and
+// deleted, and Esc e-stops. Saves a screenshot.
 //   node tests/browser/console.mjs http://127.0.0.1:PORT TOKEN SCREENSHOT.png VIEWER_TOKEN
 import { chromium } from "playwright-core";
 
@@ -136,6 +137,49 @@ try {
   await page.waitForFunction(() => window.softarm.state && window.softarm.state.gripper.vacuum && window.softarm.state.gripper.load_kg === 0.25, null, { timeout: 5000 }).catch(() => fail("the declared load did not reach the console"));
   await page.uncheck("#vacuum");
   await page.waitForFunction(() => window.softarm.state && !window.softarm.state.gripper.vacuum && window.softarm.state.gripper.load_kg === null, null, { timeout: 5000 }).catch(() => fail("releasing the vacuum did not forget the load"));
+
+  // Go to a tip position through the IK: the setpoints become the answer's, and the model's
+  // tip reaches the target; an unreachable one is said on the page and changes nothing.
+  await page.fill("#goto-x", "12");
+  await page.fill("#goto-y", "6");
+  await page.fill("#goto-z", "37.5");
+  const [gotoResponse] = await Promise.all([page.waitForResponse((r) => r.url().endsWith("/api/goto"), { timeout: 10000 }), page.click("#goto-go")]);
+  const went = await gotoResponse.json();
+  if (gotoResponse.status() !== 200) fail(`goto answered ${gotoResponse.status()}: ${JSON.stringify(went)}`);
+  await page.waitForFunction((want) => {
+    const s = window.softarm.state;
+    return s && want.every((p, i) => Math.abs(s.setpoint_pa.spam[i] - p) < 1);
+  }, went.spam_pa, { timeout: 5000 }).catch(() => fail("the goto's pressures did not become the setpoints"));
+  await page.waitForFunction(() => {
+    const t = window.softarm.state.tip_m;
+    return Math.hypot(t[0] - 0.12, t[1] - 0.06, t[2] - 0.375) < 0.01;
+  }, null, { timeout: 15000 }).catch(async () => fail(`the model's tip went to ${JSON.stringify((await state()).tip_m)}, not (0.12, 0.06, 0.375)`));
+  const heldAfterGoto = (await state()).setpoint_pa.spam;
+  await page.fill("#goto-x", "40");
+  await page.fill("#goto-z", "5");
+  await page.click("#goto-go");
+  await page.waitForFunction(() => document.getElementById("events").textContent.includes("unreachable"), null, { timeout: 5000 }).catch(async () => fail(`an unreachable goto said "${await page.textContent("#events")}"`));
+  if (JSON.stringify((await state()).setpoint_pa.spam) !== JSON.stringify(heldAfterGoto)) fail("an unreachable goto changed the setpoints");
+
+  // Save the pose held now under a name, move away, and go back to it from the list.
+  const poseHeld = (await state()).setpoint_pa;
+  await page.fill("#pose-name", "browser_pose");
+  await page.click("#pose-save button");
+  await page.waitForFunction(() => [...document.querySelectorAll("#pose-list option")].some((o) => o.value === "browser_pose"), null, { timeout: 5000 }).catch(() => fail("the saved pose is not in the list"));
+  await page.fill("#goto-x", "-12.9");
+  await page.fill("#goto-y", "-6.9");
+  await page.fill("#goto-z", "36.7");
+  const [away] = await Promise.all([page.waitForResponse((r) => r.url().endsWith("/api/goto"), { timeout: 10000 }), page.click("#goto-go")]);
+  if (away.status() !== 200) fail(`the second goto answered ${away.status()}: ${await away.text()}`);
+  await page.waitForFunction((h) => JSON.stringify(window.softarm.state.setpoint_pa.spam) !== JSON.stringify(h.spam), poseHeld, { timeout: 5000 }).catch(async () => fail(`the second goto did not move the setpoints from ${JSON.stringify(poseHeld)}: ${await away.text()}`));
+  await page.selectOption("#pose-list", "browser_pose");
+  await page.click("#pose-go");
+  await page.waitForFunction((h) => {
+    const sp = window.softarm.state.setpoint_pa;
+    return Math.abs(sp.backbone - h.backbone) < 1 && sp.spam.every((p, i) => Math.abs(p - h.spam[i]) < 1);
+  }, poseHeld, { timeout: 5000 }).catch(async () => fail(`going to the pose set ${JSON.stringify((await state()).setpoint_pa)}, not ${JSON.stringify(poseHeld)}`));
+  await page.click("#pose-delete");
+  await page.waitForFunction(() => ![...document.querySelectorAll("#pose-list option")].some((o) => o.value === "browser_pose"), null, { timeout: 5000 }).catch(() => fail("the deleted pose is still listed"));
 
   // Esc is the e-stop, and the banner says so.
   await page.keyboard.press("Escape");

@@ -307,7 +307,7 @@ pub fn access(method: &Method, path: &str) -> Access {
         Access::Estop
     } else if method == Method::GET || method == Method::HEAD {
         Access::Read
-    } else if path.starts_with("/sim/") || path == "/control" || path == "/tracker" {
+    } else if path.starts_with("/sim/") || path == "/control" || path == "/tracker" || (path.starts_with("/poses/") && !path.ends_with("/apply")) {
         Access::Operator
     } else {
         Access::Command
@@ -408,6 +408,9 @@ mod tests {
         assert_eq!(access(&Method::POST, "/api/estop"), Access::Estop);
         assert_eq!(access(&Method::POST, "/api/sim/faults"), Access::Operator);
         assert_eq!(access(&Method::POST, "/api/tracker"), Access::Operator);
+        assert_eq!(access(&Method::PUT, "/api/poses/look"), Access::Operator);
+        assert_eq!(access(&Method::POST, "/api/poses/look/apply"), Access::Command);
+        assert_eq!(access(&Method::POST, "/api/goto"), Access::Command);
         assert_eq!(access(&Method::POST, "/control"), Access::Operator);
         for (m, p) in [(Method::PUT, "/setpoints"), (Method::POST, "/target"), (Method::DELETE, "/target"), (Method::POST, "/calibrate"), (Method::PUT, "/gripper"), (Method::POST, "/reset")] {
             assert_eq!(access(&m, p), Access::Command, "{m} {p}");

@@ -9,8 +9,10 @@
 pub mod access;
 pub mod control;
 pub mod edges;
+pub mod goto;
 pub mod openapi;
 pub mod payload;
+pub mod poses;
 pub mod servo;
 pub mod tracker;
 pub mod web;
@@ -80,6 +82,10 @@ pub struct AppState {
     pub servo_calibration_step_pa: f64,
     /// The payload limit and the declared load.
     pub payload: Arc<payload::Payload>,
+    /// The paper's model, for `POST /api/goto`.
+    pub model: Arc<softarm_hardware::model::RobotModel>,
+    /// The named poses, kept in `server.data_dir`.
+    pub poses: Arc<poses::Poses>,
 }
 
 impl AppState {
@@ -466,6 +472,10 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         .route("/sim/truth", get(sim::get_sim_truth).route_layer(auth()))
         .route("/sim/tracker", get(sim::get_sim_tracker).route_layer(auth()))
         .route("/tracker", post(tracker::post_tracker).route_layer(auth()))
+        .route("/goto", post(goto::post_goto).route_layer(auth()))
+        .route("/poses", get(poses::list_poses).route_layer(auth()))
+        .route("/poses/{name}", get(poses::get_pose).put(poses::put_pose).delete(poses::delete_pose).route_layer(auth()))
+        .route("/poses/{name}/apply", post(poses::apply_pose).route_layer(auth()))
         .route("/sim/faults", post(sim::post_sim_faults).delete(sim::delete_sim_faults).route_layer(auth()))
         .route("/control", get(control::get_control).post(control::post_control).delete(control::delete_control).route_layer(auth()))
         .fallback(not_found)

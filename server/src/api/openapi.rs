@@ -2,6 +2,8 @@
 
 use super::control::TakeBody;
 use super::servo::{CalibrateBody, TargetBody};
+use super::goto::GotoBody;
+use super::poses::SavePoseBody;
 use super::tracker::TrackerBody;
 use super::{ErrorBody, ErrorDetail, GripperBody, SetpointsBody};
 use super::AppState;
@@ -30,6 +32,12 @@ use utoipa::{Modify, OpenApi};
         super::sim::get_sim_truth,
         super::sim::get_sim_tracker,
         super::tracker::post_tracker,
+        super::goto::post_goto,
+        super::poses::list_poses,
+        super::poses::get_pose,
+        super::poses::put_pose,
+        super::poses::delete_pose,
+        super::poses::apply_pose,
         super::sim::post_sim_faults,
         super::sim::delete_sim_faults,
         super::control::get_control,
@@ -37,7 +45,7 @@ use utoipa::{Modify, OpenApi};
         super::control::delete_control,
         health,
     ),
-    components(schemas(SetpointsBody, TargetBody, GripperBody, TrackerBody, CalibrateBody, TakeBody, ErrorBody, ErrorDetail)),
+    components(schemas(SetpointsBody, TargetBody, GripperBody, TrackerBody, GotoBody, SavePoseBody, CalibrateBody, TakeBody, ErrorBody, ErrorDetail)),
     modifiers(&BearerAuth)
 )]
 #[derive(Debug)]
@@ -108,6 +116,15 @@ pub fn document(limits: &Limits) -> Value {
     set(&mut doc, &format!("{schemas}/GripperBody/properties/load_kg"), json!({"type": ["number", "null"], "minimum": 0.0, "maximum": super::payload::MAX_DECLARED_KG}));
     let reach = super::tracker::MAX_REACH_M;
     set(&mut doc, &format!("{schemas}/TrackerBody/properties/position_m"), json!({"type": "array", "items": number(-reach, reach), "minItems": 3, "maxItems": 3}));
+    // One of a tip and a bend.
+    let tip = super::goto::MAX_TIP_M;
+    set(&mut doc, &format!("{schemas}/GotoBody"), json!({
+        "type": "object",
+        "oneOf": [
+            {"properties": {"tip_m": {"type": "array", "items": number(-tip, tip), "minItems": 3, "maxItems": 3}}, "required": ["tip_m"], "additionalProperties": false},
+            {"properties": {"bend_rad": {"type": "array", "prefixItems": [number(0.0, std::f64::consts::PI), number(-10.0, 10.0)], "items": false, "minItems": 2, "maxItems": 2}}, "required": ["bend_rad"], "additionalProperties": false},
+        ],
+    }));
     // A pixel of the frame: 0 <= u < width, 0 <= v < height.
     set(&mut doc, &format!("{schemas}/TargetBody/properties/u"), json!({"type": "number", "minimum": 0.0, "exclusiveMaximum": f64::from(limits.width_px)}));
     set(&mut doc, &format!("{schemas}/TargetBody/properties/v"), json!({"type": "number", "minimum": 0.0, "exclusiveMaximum": f64::from(limits.height_px)}));
@@ -119,6 +136,15 @@ pub fn document(limits: &Limits) -> Value {
         }
     }
     set(&mut doc, "/paths/~1api~1sim~1faults/post/requestBody/content/application~1json/schema", fault_schema());
+    // A pose's name: what `check_name` accepts.
+    for path in ["/api/poses/{name}", "/api/poses/{name}/apply"] {
+        let Some(item) = doc.pointer_mut(&format!("/paths/{}", path.replace('/', "~1"))).and_then(Value::as_object_mut) else { continue };
+        for op in item.values_mut() {
+            for p in op.get_mut("parameters").and_then(Value::as_array_mut).into_iter().flatten().filter(|p| p["name"] == "name") {
+                p["schema"] = json!({"type": "string", "pattern": "^[A-Za-z0-9_-][A-Za-z0-9_.-]{0,63}$"});
+            }
+        }
+    }
     doc
 }
 
@@ -135,7 +161,7 @@ fn standard_responses(path: &str, method: &str, op: &mut serde_json::Map<String,
     let has_body = op.contains_key("requestBody");
     // E-stop is never refused; a read never meets the lease.
     let command = protected && method != "get" && path != "/api/estop";
-    let leased = command && !path.starts_with("/api/sim/") && path != "/api/control";
+    let leased = command && axum::http::Method::from_bytes(method.to_ascii_uppercase().as_bytes()).is_ok_and(|m| super::access::access(&m, path) == super::access::Access::Command);
     let mut add = |status: &str, description: &str| {
         let responses = op.entry("responses").or_insert_with(|| json!({}));
         if let Some(r) = responses.as_object_mut() {

@@ -61,6 +61,8 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
         video_latency_us: Arc::default(),
         servo_calibration_step_pa: config.servo.calibration_step_pa,
         payload: Arc::new(crate::api::payload::Payload::new(&robot.model)),
+        model: Arc::new(robot.model.clone()),
+        poses: Arc::new(crate::api::poses::Poses::load(&crate::config::data_dir(&config.server))),
     };
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("cannot start the async runtime")?;
     let served = runtime.block_on(crate::api::serve(options, app));

@@ -1,0 +1,168 @@
+//! Named poses: the setpoints saved under a name ("look_at_table"), listed, read, removed and
+//! gone back to. They live in `poses.json` under `server.data_dir` (default
+//! `~/.local/share/softarm`), rewritten whole on every change (a temporary file renamed over
+//! the old one), so that they survive a restart and a crash mid-write. Saving and removing need
+//! the operator token; going to one is a command, so it takes the lease.
+
+use super::{ApiError, AppState, ErrorBody};
+use axum::extract::rejection::JsonRejection;
+use axum::extract::{Path, State};
+use axum::http::StatusCode;
+use axum::Json;
+use serde::{Deserialize, Serialize};
+use serde_json::{json, Value};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::Mutex;
+
+/// The most poses a console keeps.
+pub const MAX_POSES: usize = 256;
+
+/// One saved pose: the four setpoints.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pose {
+    pub backbone_pa: f64,
+    pub spam_pa: [f64; 3],
+}
+
+/// The poses and the file they live in.
+#[derive(Debug)]
+pub struct Poses {
+    file: PathBuf,
+    poses: Mutex<BTreeMap<String, Pose>>,
+}
+
+impl Poses {
+    /// Loads `poses.json` from `dir` (none yet is an empty set). A file that does not parse is
+    /// kept aside as `poses.json.bad`, never overwritten, and the console starts with none.
+    pub fn load(dir: &std::path::Path) -> Self {
+        let file = dir.join("poses.json");
+        let poses = match std::fs::read_to_string(&file) {
+            Ok(text) => serde_json::from_str(&text).unwrap_or_else(|e| {
+                let aside = file.with_extension("json.bad");
+                tracing::warn!("{} does not parse ({e}): kept as {} and starting with no poses", file.display(), aside.display());
+                let _ = std::fs::rename(&file, &aside);
+                BTreeMap::new()
+            }),
+            Err(_) => BTreeMap::new(),
+        };
+        Self { file, poses: Mutex::new(poses) }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, BTreeMap<String, Pose>> {
+        self.poses.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    pub fn get(&self, name: &str) -> Option<Pose> {
+        self.lock().get(name).copied()
+    }
+
+    /// Writes every pose: to a temporary file, then renamed over the old one.
+    fn save(&self, poses: &BTreeMap<String, Pose>) -> Result<(), ApiError> {
+        let fail = |e: std::io::Error| ApiError::new(StatusCode::INSUFFICIENT_STORAGE, "not_saved", format!("cannot write {}: {e}", self.file.display()));
+        if let Some(dir) = self.file.parent() {
+            std::fs::create_dir_all(dir).map_err(fail)?;
+        }
+        let tmp = self.file.with_extension("json.tmp");
+        let text = serde_json::to_string_pretty(poses).unwrap_or_default() + "\n";
+        std::fs::write(&tmp, text).map_err(fail)?;
+        std::fs::rename(&tmp, &self.file).map_err(fail)
+    }
+
+    /// Saves or replaces `name`; on a failed write nothing changes.
+    pub fn put(&self, name: &str, pose: Pose) -> Result<(), ApiError> {
+        let mut poses = self.lock();
+        if !poses.contains_key(name) && poses.len() >= MAX_POSES {
+            return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "too_many", format!("at most {MAX_POSES} poses: remove one first")));
+        }
+        let mut next = poses.clone();
+        next.insert(name.to_string(), pose);
+        self.save(&next)?;
+        *poses = next;
+        Ok(())
+    }
+
+    /// Removes `name`: whether it was there.
+    pub fn remove(&self, name: &str) -> Result<bool, ApiError> {
+        let mut poses = self.lock();
+        if !poses.contains_key(name) {
+            return Ok(false);
+        }
+        let mut next = poses.clone();
+        next.remove(name);
+        self.save(&next)?;
+        *poses = next;
+        Ok(true)
+    }
+
+    pub fn list(&self) -> Vec<Value> {
+        self.lock().iter().map(|(name, p)| pose_json(name, p)).collect()
+    }
+}
+
+fn pose_json(name: &str, p: &Pose) -> Value {
+    json!({"name": name, "backbone_pa": p.backbone_pa, "spam_pa": p.spam_pa})
+}
+
+/// A name: 1 to 64 letters, digits, `_`, `-` or `.`, not starting with a dot.
+fn check_name(name: &str) -> Result<&str, ApiError> {
+    let ok = (1..=64).contains(&name.len()) && !name.starts_with('.') && name.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'));
+    if ok {
+        Ok(name)
+    } else {
+        Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_name", format!("a pose's name is 1 to 64 letters, digits, '_', '-' or '.' (got {name:?})")))
+    }
+}
+
+fn no_pose(name: &str) -> ApiError {
+    ApiError::new(StatusCode::NOT_FOUND, "no_pose", format!("no pose named {name:?}"))
+}
+
+/// The body of `PUT /api/poses/{name}`: empty (the pose is the setpoints held now).
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SavePoseBody {}
+
+#[utoipa::path(get, path = "/api/poses", tag = "poses", security(("bearer" = [])), responses((status = 200, description = "[{name, backbone_pa, spam_pa}]", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
+pub async fn list_poses(State(app): State<AppState>) -> Json<Value> {
+    Json(Value::Array(app.poses.list()))
+}
+
+#[utoipa::path(get, path = "/api/poses/{name}", tag = "poses", security(("bearer" = [])), params(("name" = String, Path, description = "the pose's name")), responses((status = 200, description = "{name, backbone_pa, spam_pa}", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "no such pose", body = ErrorBody), (status = 422, description = "not a valid name", body = ErrorBody)))]
+pub async fn get_pose(State(app): State<AppState>, Path(name): Path<String>) -> Result<Json<Value>, ApiError> {
+    let name = check_name(&name)?;
+    app.poses.get(name).map(|p| Json(pose_json(name, &p))).ok_or_else(|| no_pose(name))
+}
+
+#[utoipa::path(put, path = "/api/poses/{name}", tag = "poses", security(("bearer" = [])), params(("name" = String, Path, description = "the pose's name")), request_body = SavePoseBody, responses((status = 200, description = "saved: {name, backbone_pa, spam_pa}, the setpoints held now", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not a valid name, or too many poses", body = ErrorBody), (status = 507, description = "the file could not be written", body = ErrorBody)))]
+pub async fn put_pose(State(app): State<AppState>, Path(name): Path<String>, body: Result<Json<SavePoseBody>, JsonRejection>) -> Result<Json<Value>, ApiError> {
+    let Json(SavePoseBody {}) = body?;
+    let name = check_name(&name)?;
+    let sp = app.shared.setpoints.load().0;
+    let pose = Pose { backbone_pa: sp.backbone_pa, spam_pa: sp.spam_pa };
+    app.poses.put(name, pose)?;
+    app.event("INFO", format!("pose {name:?} saved: backbone {:.0} Pa, sPAMs {:.0?} Pa", pose.backbone_pa, pose.spam_pa));
+    Ok(Json(pose_json(name, &pose)))
+}
+
+#[utoipa::path(delete, path = "/api/poses/{name}", tag = "poses", security(("bearer" = [])), params(("name" = String, Path, description = "the pose's name")), responses((status = 200, description = "removed", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "no such pose", body = ErrorBody), (status = 422, description = "not a valid name", body = ErrorBody)))]
+pub async fn delete_pose(State(app): State<AppState>, Path(name): Path<String>) -> Result<Json<Value>, ApiError> {
+    let name = check_name(&name)?;
+    if !app.poses.remove(name)? {
+        return Err(no_pose(name));
+    }
+    app.event("INFO", format!("pose {name:?} removed"));
+    Ok(Json(json!({"removed": name})))
+}
+
+#[utoipa::path(post, path = "/api/poses/{name}/apply", tag = "poses", security(("bearer" = [])), params(("name" = String, Path, description = "the pose's name")), responses((status = 200, description = "{backbone_pa, spam_pa}: the setpoints set", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "no such pose", body = ErrorBody), (status = 422, description = "not a valid name, or a pose beyond the limits configured now", body = ErrorBody)))]
+pub async fn apply_pose(State(app): State<AppState>, Path(name): Path<String>) -> Result<Json<Value>, ApiError> {
+    let name = check_name(&name)?;
+    let pose = app.poses.get(name).ok_or_else(|| no_pose(name))?;
+    // Saved under other limits, perhaps: checked as any setpoint is.
+    super::check_limit_setpoints(&app, Some(pose.backbone_pa), Some(pose.spam_pa))?;
+    let sp = super::apply_setpoints(&app, Some(pose.backbone_pa), Some(pose.spam_pa));
+    app.event("INFO", format!("went to pose {name:?}"));
+    Ok(Json(json!({"name": name, "backbone_pa": sp.backbone_pa, "spam_pa": sp.spam_pa})))
+}
