@@ -286,6 +286,11 @@ fn reproduce_all_quick_writes_every_figure_and_keeps_their_figures() {
     let (mean, before, unseen) = (fig10["mean_error_m"].as_f64().unwrap(), fig10["before_identification"]["mean_error_m"].as_f64().unwrap(), fig10["unseen_poses"]["mean_error_m"].as_f64().unwrap());
     assert!(mean < 0.5 * before, "identification halves the error at least: {fig10}");
     assert!(fig10["max_error_m"].as_f64().unwrap() >= mean && unseen < 0.03, "{fig10}");
+    // The tracked poses refit from their CSV to the same figure.
+    let csv = dir.join("fig10").join("fig10_tracked.csv");
+    let refit = json(&["model", "identify", "--data", csv.to_str().unwrap(), "--json"]);
+    assert_eq!(refit["samples"], 20);
+    assert!((f(&refit["mean_error_m"]) - mean).abs() < 1e-3, "{refit} against {fig10}");
 
     let summary = read("fig11");
     for key in ["servo", "optimum", "pi_step", "paper_law"] {

@@ -88,6 +88,14 @@ pub fn fig10(config: &crate::config::Config, quick: bool, dir: &Path) -> anyhow:
     let ws_soft = workspace(&robot.model.params_at(0.0)?, count, robot.model.max_spam_pa(), 1)?;
     let file = dir.join("fig10_workspace.png");
     plot::workspace(&ws, backbone, Some(&ws_soft), &file)?;
+    // The tracked poses, in the identification CSV (`softarm model identify --data` refits them).
+    let csv = dir.join("fig10_tracked.csv");
+    let mut text = String::from("p1,p2,p3,x,y,z,backbone\n");
+    for s in &fit_set.samples {
+        let (p, t) = (s.pressures_pa, s.tip_m);
+        text.push_str(&format!("{},{},{},{},{},{},{backbone}\n", p[0], p[1], p[2], t[0], t[1], t[2]));
+    }
+    std::fs::write(&csv, text).map_err(|e| anyhow::anyhow!("cannot write {}: {e}", csv.display()))?;
 
     let summary = json!({
         "figure": "fig10",
@@ -110,5 +118,5 @@ pub fn fig10(config: &crate::config::Config, quick: bool, dir: &Path) -> anyhow:
         },
         "workspace": {"model": "configured", "tip_min_m": ws.tip_min_m, "tip_max_m": ws.tip_max_m, "max_bend_rad": ws.max_bend_rad},
     });
-    Ok((summary, vec![file]))
+    Ok((summary, vec![file, csv]))
 }
