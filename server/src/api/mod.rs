@@ -61,9 +61,6 @@ pub struct AppState {
     /// The caps a websocket checks (origins, message size, viewers).
     pub edges: edges::Edges,
     pub backend: &'static str,
-    /// Limits: backbone and sPAM maximum pressures, Pa.
-    pub max_backbone_pa: f64,
-    pub max_spam_pa: f64,
     pub camera: Arc<crate::camera::CameraShared>,
     /// The simulated world, with the sim backend: its routes exist only then.
     pub sim: Option<Arc<dyn sim::Simulator>>,
@@ -82,7 +79,7 @@ pub struct AppState {
     pub servo_calibration_step_pa: f64,
     /// The payload limit and the declared load.
     pub payload: Arc<payload::Payload>,
-    /// The paper's model, for `POST /api/goto`.
+    /// The paper's model: the pressure limits, and the IK of `POST /api/goto`.
     pub model: Arc<softarm_hardware::model::RobotModel>,
     /// The named poses, kept in `server.data_dir`.
     pub poses: Arc<poses::Poses>,
@@ -251,11 +248,11 @@ pub(crate) fn check_limit(name: &str, value: f64, max: f64) -> Result<(), ApiErr
 /// Checks manual setpoints against the configured limits.
 pub fn check_limit_setpoints(app: &AppState, backbone_pa: Option<f64>, spam_pa: Option<[f64; 3]>) -> Result<(), ApiError> {
     if let Some(b) = backbone_pa {
-        check_limit("backbone_pa", b, app.max_backbone_pa)?;
+        check_limit("backbone_pa", b, app.model.max_backbone_pa())?;
     }
     if let Some(s) = spam_pa {
         for (i, p) in s.iter().enumerate() {
-            check_limit(&format!("spam_pa[{i}]"), *p, app.max_spam_pa)?;
+            check_limit(&format!("spam_pa[{i}]"), *p, app.model.max_spam_pa())?;
         }
     }
     Ok(())

@@ -79,9 +79,9 @@ pub struct Limits {
 
 pub async fn get_openapi(State(app): State<AppState>) -> Json<Value> {
     let limits = Limits {
-        backbone_pa: app.max_backbone_pa,
-        spam_pa: app.max_spam_pa,
-        calibrate_around_pa: app.max_spam_pa - app.servo_calibration_step_pa,
+        backbone_pa: app.model.max_backbone_pa(),
+        spam_pa: app.model.max_spam_pa(),
+        calibrate_around_pa: app.model.max_spam_pa() - app.servo_calibration_step_pa,
         width_px: app.camera.width,
         height_px: app.camera.height,
     };

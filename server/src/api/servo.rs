@@ -134,7 +134,7 @@ pub(super) async fn post_calibrate(State(app): State<AppState>, body: axum::body
             (Some(pressures), None) => {
                 for (i, p) in pressures.iter().enumerate() {
                     // Room for the perturbation on top.
-                    check_limit(&format!("around_pa[{i}]"), *p, app.max_spam_pa - app.servo_calibration_step_pa)?;
+                    check_limit(&format!("around_pa[{i}]"), *p, app.model.max_spam_pa() - app.servo_calibration_step_pa)?;
                 }
                 Around::Pressures(pressures)
             }

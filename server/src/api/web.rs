@@ -11,17 +11,24 @@ static WEB: Dir<'static> = include_dir!("$CARGO_MANIFEST_DIR/../web");
 
 /// An embedded file by its path in `web/` ("" is the page).
 pub fn file(path: &str) -> Option<&'static [u8]> {
+    WEB.get_file(web_path(path)).map(include_dir::File::contents)
+}
+
+/// A request's path as a path in `web/`: "/" is the page.
+fn web_path(path: &str) -> &str {
     let path = path.trim_start_matches('/');
-    let path = if path.is_empty() { "index.html" } else { path };
-    WEB.get_file(path).map(include_dir::File::contents)
+    if path.is_empty() {
+        "index.html"
+    } else {
+        path
+    }
 }
 
 /// Serves the embedded page and its files; anything else is a 404.
 pub async fn embedded(uri: Uri) -> Response {
     match file(uri.path()) {
         Some(bytes) => {
-            let name = if uri.path().trim_start_matches('/').is_empty() { "index.html" } else { uri.path() };
-            let mime = mime_guess::from_path(name).first_or_octet_stream();
+            let mime = mime_guess::from_path(web_path(uri.path())).first_or_octet_stream();
             ([(header::CONTENT_TYPE, mime.as_ref().to_string()), (header::CACHE_CONTROL, "no-cache".to_string())], bytes).into_response()
         }
         None => (StatusCode::NOT_FOUND, "not found").into_response(),

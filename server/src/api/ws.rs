@@ -145,7 +145,7 @@ async fn viewer(mut socket: WebSocket, app: AppState, connection: Connection, sl
     let max_message = app.edges.max_ws_message_bytes;
     let hello = json!({
         "type": "hello",
-        "limits": {"backbone_pa": app.max_backbone_pa, "spam_pa": app.max_spam_pa},
+        "limits": {"backbone_pa": app.model.max_backbone_pa(), "spam_pa": app.model.max_spam_pa()},
         "camera": {"width": app.camera.width, "height": app.camera.height},
         "backend": app.backend,
         "role": match connection.role { Role::Operator => "operator", Role::Viewer => "viewer" },

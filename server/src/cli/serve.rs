@@ -51,8 +51,6 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
         backend,
         sim: robot.simulated.clone().map(|s| s as std::sync::Arc<dyn crate::api::sim::Simulator>),
         link: robot.link.clone(),
-        max_backbone_pa: robot.model.max_backbone_pa(),
-        max_spam_pa: robot.model.max_spam_pa(),
         camera: robot.camera.clone(),
         servo: robot.servo.clone(),
         loop_watch: crate::api::watch::LoopWatch::new(robot.shared.clone(), config.control.period_s()),

@@ -49,11 +49,11 @@ fn track(robot: &mut LockstepRobot, n: usize, seed: u64, bar: &indicatif::Progre
 }
 
 /// The model's tip errors against `tips` at the samples' pressures: (mean, max), m.
-fn errors(params: &ArmParams, samples: &[Sample], tips: impl Fn(usize) -> [f64; 3]) -> (f64, f64) {
+fn errors(params: &ArmParams, samples: &[Sample], tips: &[[f64; 3]]) -> (f64, f64) {
     let e: Vec<f64> = samples
         .iter()
-        .enumerate()
-        .map(|(i, s)| params.solve(s.pressures_pa).map_or(f64::INFINITY, |q| (0..3).map(|k| (q.tip_m[k] - tips(i)[k]).powi(2)).sum::<f64>().sqrt()))
+        .zip(tips)
+        .map(|(s, tip)| params.solve(s.pressures_pa).map_or(f64::INFINITY, |q| (0..3).map(|k| (q.tip_m[k] - tip[k]).powi(2)).sum::<f64>().sqrt()))
         .collect();
     (e.iter().sum::<f64>() / e.len().max(1) as f64, e.iter().copied().fold(0.0, f64::max))
 }
@@ -69,17 +69,10 @@ pub fn fig10(config: &crate::config::Config, quick: bool, dir: &Path) -> anyhow:
     let backbone = robot.model.nominal_backbone_pa();
     let start = robot.model.params_at(backbone)?;
     let fit = identify(&fit_set.samples, &start)?;
-    let tracked = |set: &Tracked| {
-        let samples = set.samples.clone();
-        move |i: usize| samples[i].tip_m
-    };
-    let truth = |set: &Tracked| {
-        let t = set.truth_m.clone();
-        move |i: usize| t[i]
-    };
-    let nominal = errors(&start, &fit_set.samples, tracked(&fit_set));
-    let unseen = errors(&fit.params, &test_set.samples, tracked(&test_set));
-    let unseen_truth = errors(&fit.params, &test_set.samples, truth(&test_set));
+    let tracked = |set: &Tracked| set.samples.iter().map(|s| s.tip_m).collect::<Vec<_>>();
+    let nominal = errors(&start, &fit_set.samples, &tracked(&fit_set));
+    let unseen = errors(&fit.params, &test_set.samples, &tracked(&test_set));
+    let unseen_truth = errors(&fit.params, &test_set.samples, &test_set.truth_m);
 
     // The workspace at two backbone pressures, the paper's dark and light sets, from the
     // configured model (the fit above holds at the nominal backbone only).

@@ -83,7 +83,8 @@ pub fn fig8(config: &crate::config::Config, quick: bool, dir: &Path) -> anyhow::
     // The loop's area (work lost to friction per cycle) and the return's share at mid-stretch.
     let area: f64 = out.windows(2).map(|w| 0.5 * (w[0].1 + w[1].1) * (w[1].0 - w[0].0)).sum::<f64>()
         - back.windows(2).map(|w| 0.5 * (w[0].1 + w[1].1) * (w[0].0 - w[1].0)).sum::<f64>();
-    let mid = |v: &[(f64, f64)]| v.iter().min_by(|a, b| (a.0 - max_stretch * 5e2).abs().total_cmp(&(b.0 - max_stretch * 5e2).abs())).map_or(f64::NAN, |p| p.1);
+    let mid_mm = 0.5 * max_stretch * 1e3;
+    let mid = |v: &[(f64, f64)]| v.iter().min_by(|a, b| (a.0 - mid_mm).abs().total_cmp(&(b.0 - mid_mm).abs())).map_or(f64::NAN, |p| p.1);
     let return_ratio = mid(&back) / mid(&out);
     let series = vec![
         Series { label: "Eq. (4), no friction".into(), points: model, color: BLACK, dashed: true },
