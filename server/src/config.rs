@@ -19,6 +19,8 @@ pub struct Config {
     pub server: ServerConfig,
     pub control: crate::control::ControlConfig,
     pub servo: crate::servo::ServoConfig,
+    /// `[console]`: the page's own settings (the jog speed).
+    pub console: crate::api::settings::ConsoleConfig,
     pub robot: RobotConfig,
     /// The simulated robot; only the sim backend uses it.
     pub sim: SimConfig,
@@ -176,13 +178,35 @@ pub fn hardware_profile() -> Result<Config, ConfigLoadError> {
 
 /// Loads the built-in default, layered with `files` in order.
 pub fn load(files: &[PathBuf]) -> Result<Config, ConfigLoadError> {
+    load_with_table(files).map(|(config, _)| config)
+}
+
+/// [`load`], and the merged TOML it came from (the base the live settings patch).
+pub fn load_with_table(files: &[PathBuf]) -> Result<(Config, toml::Table), ConfigLoadError> {
     let mut layers = vec![("built-in config/default.toml".to_string(), parse(DEFAULT_TOML, "config/default.toml")?)];
     for path in files {
         let name = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|e| ConfigLoadError::Read { path: name.clone(), reason: e.to_string() })?;
         layers.push((name.clone(), parse(&text, &name)?));
     }
-    load_layers(layers)
+    let mut merged = toml::Table::new();
+    for (_, layer) in &layers {
+        merge(&mut merged, layer.clone());
+    }
+    Ok((load_layers(layers)?, merged))
+}
+
+/// A whole merged config, checked as a file would be (the live settings' candidate); errors
+/// are blamed on `name`.
+pub fn from_table(name: &str, table: toml::Table) -> Result<Config, ConfigLoadError> {
+    load_layers(vec![(name.to_string(), table)])
+}
+
+/// `top` merged over `base`, tables key by key.
+pub fn merged(base: &toml::Table, top: toml::Table) -> toml::Table {
+    let mut out = base.clone();
+    merge(&mut out, top);
+    out
 }
 
 /// Merges named TOML layers (later win) and checks the result.
@@ -228,6 +252,7 @@ fn load_layers(layers: Vec<(String, toml::Table)>) -> Result<Config, ConfigLoadE
         .and_then(|()| config.sim.validate())
         .and_then(|()| config.control.validate())
         .and_then(|()| config.servo.validate())
+        .and_then(|()| config.console.validate())
         .and_then(|()| config.rig.as_ref().map_or(Ok(()), crate::robot::RigConfig::validate))
         .and_then(|()| config.server.validate())
         .map_err(|e| ConfigLoadError::Invalid { source_name: blame_check(&e.key, &e.reason), key: e.key.clone(), reason: e.reason })?;

@@ -132,3 +132,86 @@ fn named_poses_are_saved_applied_and_survive_a_restart() {
     drop(console);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The pixel of the simulated scene's object `name`.
+fn pixel(addr: &str, name: &str) -> [f64; 2] {
+    let objects = call(addr, "GET", "/api/sim/objects", None).1;
+    let o = objects.as_array().unwrap().iter().find(|o| o["name"] == name).unwrap_or_else(|| panic!("{objects}"));
+    [o["pixel"][0].as_f64().unwrap(), o["pixel"][1].as_f64().unwrap()]
+}
+
+#[test]
+fn jog_steers_the_view_at_the_live_speed_and_holds_when_released() {
+    let dir = std::env::temp_dir().join(format!("softarm-jog-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let data = dir.join("data");
+    let data_s = data.to_str().unwrap();
+    let console = Console::with_env(&["--no-record"], "tok", &[("SOFTARM_VIEWER_TOKEN", "view"), ("XDG_DATA_HOME", data_s)]);
+    let addr = console.addr.clone();
+    ready(&addr);
+
+    // Live settings: the jog speed and a gain change at once; bad ones are refused by name.
+    let (status, settings) = call(&addr, "GET", "/api/settings", None);
+    assert_eq!((status, settings["servo"]["gain_at_zero"].as_f64()), (200, Some(1.0)), "{settings}");
+    let (status, settings) = call(&addr, "PATCH", "/api/settings", Some(r#"{"console": {"jog_px_s": 60}, "servo": {"gain_at_zero": 0.9}}"#));
+    assert_eq!((status, settings["console"]["jog_px_s"].as_f64()), (200, Some(60.0)), "{settings}");
+    for (body, code, named) in [
+        (r#"{"servo": {"gain_at_zer": 1}}"#, "invalid_setting", "servo.gain_at_zer"),
+        (r#"{"servo": {"max_step_pa": -5}}"#, "invalid_setting", "servo.max_step_pa"),
+        (r#"{"robot": {"backbone": {"max_pressure_pa": 50000}}}"#, "not_live", "robot"),
+        (r#"{"control": {"pressure_margin_pa": 1}}"#, "not_live", "control"),
+    ] {
+        let (status, answer) = call(&addr, "PATCH", "/api/settings", Some(body));
+        assert_eq!((status, answer["error"]["code"].as_str()), (422, Some(code)), "{body}: {answer}");
+        assert!(answer["error"]["message"].as_str().unwrap().contains(named), "{answer}");
+    }
+    assert_eq!(call(&addr, "GET", "/api/settings", None).1, settings, "a refused patch changes nothing");
+    assert_eq!(request(&addr, "PATCH", "/api/settings", Some("view"), Some(r#"{"servo": {"gain_at_zero": 0.5}}"#)).0, 403);
+    let (status, saved) = call(&addr, "POST", "/api/settings/save", None);
+    assert_eq!(status, 200, "{saved}");
+    let text = std::fs::read_to_string(saved["path"].as_str().unwrap()).unwrap();
+    assert!(text.contains("jog_px_s = 60") && text.contains("gain_at_zero = 0.9") && !text.contains("lead_pa"), "{text}");
+
+    // Jog right for 1.5 s, renewing the command as a held key does: the scene slides left.
+    for (body, code) in [(r#"{"direction": [2, 0]}"#, 422), (r#"{"direction": [1, 0], "for_s": 5}"#, 422), (r#"{"direction": [1]}"#, 422)] {
+        assert_eq!(call(&addr, "POST", "/api/jog", Some(body)).0, code, "{body}");
+    }
+    assert_eq!(request(&addr, "POST", "/api/jog", Some("view"), Some(r#"{"direction": [1, 0]}"#)).0, 403);
+    // The object nearest the image's centre, to watch.
+    let objects = call(&addr, "GET", "/api/sim/objects", None).1;
+    let seen = objects.as_array().unwrap().iter().filter(|o| o["pixel"].is_array() && o["kind"] != "gripper").min_by(|a, b| {
+        let off = |o: &&Value| (o["pixel"][0].as_f64().unwrap() - 320.0).hypot(o["pixel"][1].as_f64().unwrap() - 240.0);
+        off(a).total_cmp(&off(b))
+    });
+    let name = seen.unwrap_or_else(|| panic!("nothing in view: {objects}"))["name"].as_str().unwrap().to_string();
+    let before = pixel(&addr, &name);
+    let start = std::time::Instant::now();
+    let mut jogging_seen = false;
+    while start.elapsed() < std::time::Duration::from_millis(1500) {
+        let (status, answer) = call(&addr, "POST", "/api/jog", Some(r#"{"direction": [1, 0]}"#));
+        assert_eq!((status, answer["velocity_px_s"][0].as_f64()), (202, Some(60.0)), "{answer}");
+        jogging_seen |= state(&addr)["servo"]["jogging"] == true;
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    assert!(jogging_seen, "the state says the jog is on");
+    // Released: the setpoints stop changing at once, and the pose holds.
+    assert_eq!(call(&addr, "POST", "/api/jog", Some(r#"{"direction": [0, 0]}"#)).0, 202);
+    let held = setpoints_once(&addr, |_| true);
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let held = if state(&addr)["servo"]["jogging"] == true { setpoints_once(&addr, |_| true) } else { held };
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    assert_eq!(state(&addr)["setpoint_pa"], held, "released: the setpoints hold");
+    assert_eq!(state(&addr)["servo"]["jogging"], false);
+    let after = pixel(&addr, &name);
+    let moved = [after[0] - before[0], after[1] - before[1]];
+    eprintln!("jog: {name} moved {moved:.1?} px for 90 px asked");
+    // 1.5 s at 60 px/s: 90 px through the calibrated J, open loop on a body that is not linear.
+    assert!(moved[0] < -40.0 && moved[0] > -160.0 && moved[1].abs() < 0.6 * moved[0].abs(), "{name} moved {moved:?} px for a jog to the right");
+
+    // The e-stop ends a jog and refuses new ones until reset.
+    assert_eq!(call(&addr, "POST", "/api/estop", None).0, 200);
+    let (status, answer) = call(&addr, "POST", "/api/jog", Some(r#"{"direction": [0, 1]}"#));
+    assert_eq!((status, answer["error"]["code"].as_str()), (409, Some("halted")), "{answer}");
+    drop(console);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -10,6 +10,7 @@ pub mod access;
 pub mod control;
 pub mod edges;
 pub mod goto;
+pub mod settings;
 pub mod openapi;
 pub mod payload;
 pub mod poses;
@@ -75,8 +76,8 @@ pub struct AppState {
     pub events: tokio::sync::broadcast::Sender<String>,
     /// Per frame and viewer: capture to sent, microseconds.
     pub video_latency_us: Arc<std::sync::Mutex<crate::control::stats::Histogram>>,
-    /// The calibration's perturbation, Pa: `around_pa` must leave room for it.
-    pub servo_calibration_step_pa: f64,
+    /// The live settings (`[servo]` and `[console]`).
+    pub settings: Arc<settings::Settings>,
     /// The payload limit and the declared load.
     pub payload: Arc<payload::Payload>,
     /// The paper's model: the pressure limits, and the IK of `POST /api/goto`.
@@ -217,6 +218,7 @@ fn servo_json(s: &crate::servo::service::ServoStatus) -> Value {
         "jacobian_px_per_pa": s.jacobian_px_per_pa,
         "body": s.body,
         "calibrating": s.calibrating,
+        "jogging": s.jogging,
     })
 }
 
@@ -289,6 +291,7 @@ async fn put_setpoints(State(app): State<AppState>, body: Result<Json<SetpointsB
 /// Latches the e-stop: the loop vents every chamber, and any servo run ends. Said once, however
 /// many presses arrive before a reset.
 pub fn estop(app: &AppState) {
+    app.servo.stop_jog();
     if app.shared.estop() {
         app.event("WARN", "e-stop pressed: all chambers vented");
     }
@@ -318,6 +321,7 @@ pub fn set_gripper(app: &AppState, vacuum: bool, load_kg: Option<f64>) -> Result
 
 /// Stops servoing; the pressures hold. The run sees its claim lapse at its next frame.
 pub fn clear_target(app: &AppState) {
+    app.servo.stop_jog();
     if app.shared.setpoints.release() {
         app.event("INFO", "target cleared: holding the pressures");
     }
@@ -470,6 +474,9 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         .route("/sim/tracker", get(sim::get_sim_tracker).route_layer(auth()))
         .route("/tracker", post(tracker::post_tracker).route_layer(auth()))
         .route("/goto", post(goto::post_goto).route_layer(auth()))
+        .route("/jog", post(servo::post_jog).route_layer(auth()))
+        .route("/settings", get(settings::get_settings).patch(settings::patch_settings).route_layer(auth()))
+        .route("/settings/save", post(settings::save_settings).route_layer(auth()))
         .route("/poses", get(poses::list_poses).route_layer(auth()))
         .route("/poses/{name}", get(poses::get_pose).put(poses::put_pose).delete(poses::delete_pose).route_layer(auth()))
         .route("/poses/{name}/apply", post(poses::apply_pose).route_layer(auth()))

@@ -1,7 +1,7 @@
 //! `GET /api/openapi.json`: the OpenAPI 3 description, generated from the handlers' annotations.
 
 use super::control::TakeBody;
-use super::servo::{CalibrateBody, TargetBody};
+use super::servo::{CalibrateBody, JogBody, TargetBody};
 use super::goto::GotoBody;
 use super::poses::SavePoseBody;
 use super::tracker::TrackerBody;
@@ -33,6 +33,10 @@ use utoipa::{Modify, OpenApi};
         super::sim::get_sim_tracker,
         super::tracker::post_tracker,
         super::goto::post_goto,
+        super::servo::post_jog,
+        super::settings::get_settings,
+        super::settings::patch_settings,
+        super::settings::save_settings,
         super::poses::list_poses,
         super::poses::get_pose,
         super::poses::put_pose,
@@ -45,7 +49,7 @@ use utoipa::{Modify, OpenApi};
         super::control::delete_control,
         health,
     ),
-    components(schemas(SetpointsBody, TargetBody, GripperBody, TrackerBody, GotoBody, SavePoseBody, CalibrateBody, TakeBody, ErrorBody, ErrorDetail)),
+    components(schemas(SetpointsBody, TargetBody, JogBody, GripperBody, TrackerBody, GotoBody, SavePoseBody, CalibrateBody, TakeBody, ErrorBody, ErrorDetail)),
     modifiers(&BearerAuth)
 )]
 #[derive(Debug)]
@@ -81,7 +85,7 @@ pub async fn get_openapi(State(app): State<AppState>) -> Json<Value> {
     let limits = Limits {
         backbone_pa: app.model.max_backbone_pa(),
         spam_pa: app.model.max_spam_pa(),
-        calibrate_around_pa: app.model.max_spam_pa() - app.servo_calibration_step_pa,
+        calibrate_around_pa: app.model.max_spam_pa() - app.settings.servo().calibration_step_pa,
         width_px: app.camera.width,
         height_px: app.camera.height,
     };

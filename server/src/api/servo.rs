@@ -35,6 +35,12 @@ pub(crate) const MAX_WAIT_S: f64 = 120.0;
 /// Checks a click, once for its whole way: inside the frame, and a servo ready to take it.
 fn check_target(app: &AppState, u: f64, v: f64) -> Result<ImagePoint, ApiError> {
     let at = ImagePoint::inside(u, v, app.camera.width, app.camera.height)?;
+    check_ready(app)?;
+    Ok(at)
+}
+
+/// Not halted, not calibrating, and calibrated: what a target and a jog need.
+fn check_ready(app: &AppState) -> Result<(), ApiError> {
     let mode = app.shared.state.load().map(|s| s.mode);
     if matches!(mode, Some(Mode::Estop | Mode::Fault)) {
         return Err(ApiError::new(StatusCode::CONFLICT, "halted", "the robot is e-stopped or faulted: POST /api/reset first"));
@@ -46,7 +52,7 @@ fn check_target(app: &AppState, u: f64, v: f64) -> Result<ImagePoint, ApiError> 
     if status.jacobian_px_per_pa.is_none() {
         return Err(ApiError::new(StatusCode::CONFLICT, "not_calibrated", "the image Jacobian is not calibrated: POST /api/calibrate first"));
     }
-    Ok(at)
+    Ok(())
 }
 
 /// Sets a target; the servo thread starts on the next frame.
@@ -134,7 +140,7 @@ pub(super) async fn post_calibrate(State(app): State<AppState>, body: axum::body
             (Some(pressures), None) => {
                 for (i, p) in pressures.iter().enumerate() {
                     // Room for the perturbation on top.
-                    check_limit(&format!("around_pa[{i}]"), *p, app.model.max_spam_pa() - app.servo_calibration_step_pa)?;
+                    check_limit(&format!("around_pa[{i}]"), *p, app.model.max_spam_pa() - app.settings.servo().calibration_step_pa)?;
                 }
                 Around::Pressures(pressures)
             }
@@ -159,3 +165,46 @@ pub(super) async fn post_calibrate(State(app): State<AppState>, body: axum::body
     }
 }
 
+
+/// A jog: where the view should go, each component in [-1, 1] (right and down are positive),
+/// scaled by `console.jog_px_s`; it holds for `for_s` (default 0.3 s, at most 1 s), so a client
+/// sends it again while a key is held. `[0, 0]` stops at once; the pose holds.
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct JogBody {
+    direction: [f64; 2],
+    for_s: Option<f64>,
+}
+
+/// How long a jog command holds when it does not say, s.
+pub const DEFAULT_JOG_FOR_S: f64 = 0.3;
+
+/// Starts, renews or (with a zero direction) stops a jog; answers what it set.
+pub fn jog(app: &AppState, direction: [f64; 2], for_s: Option<f64>) -> Result<Value, ApiError> {
+    use crate::servo::jog::{JogCommand, MAX_FOR_S};
+    if direction.iter().any(|d| !(d.is_finite() && d.abs() <= 1.0)) {
+        return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "out_of_range", format!("direction must be [x, y], each within [-1, 1] (got {direction:?})")));
+    }
+    let for_s = for_s.unwrap_or(DEFAULT_JOG_FOR_S);
+    if !(for_s.is_finite() && for_s > 0.0 && for_s <= MAX_FOR_S) {
+        return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "out_of_range", format!("for_s must lie in (0, {MAX_FOR_S}] s (got {for_s})")));
+    }
+    if direction == [0.0, 0.0] {
+        app.servo.stop_jog();
+        return Ok(json!({"velocity_px_s": [0.0, 0.0], "for_s": 0.0}));
+    }
+    check_ready(app)?;
+    // A diagonal is no faster than a straight jog.
+    let norm = direction[0].hypot(direction[1]).max(1.0);
+    let speed = app.settings.console().jog_px_s;
+    let velocity = direction.map(|d| d / norm * speed);
+    app.servo.jog(JogCommand { velocity_px_s: velocity, until: std::time::Instant::now() + Duration::from_secs_f64(for_s) });
+    Ok(json!({"velocity_px_s": velocity, "for_s": for_s}))
+}
+
+#[utoipa::path(post, path = "/api/jog", tag = "servo", security(("bearer" = [])), request_body = JogBody, responses((status = 202, description = "{velocity_px_s, for_s}: the jog set (a zero direction stops it: the pose holds)", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "halted, calibrating or not calibrated", body = ErrorBody), (status = 422, description = "a direction component outside [-1, 1], or a bad for_s", body = ErrorBody)))]
+pub(super) async fn post_jog(State(app): State<AppState>, body: Result<Json<JogBody>, JsonRejection>) -> Result<Response, ApiError> {
+    let Json(body) = body?;
+    let set = jog(&app, body.direction, body.for_s)?;
+    Ok((StatusCode::ACCEPTED, Json(set)).into_response())
+}

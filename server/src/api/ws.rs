@@ -59,6 +59,8 @@ pub fn parse_frame_message(bytes: &[u8]) -> Option<(u64, f64, &[u8])> {
 pub enum ClientMessage {
     Target { u: f64, v: f64 },
     ClearTarget {},
+    /// A jog, as `POST /api/jog`.
+    Jog { direction: [f64; 2], #[serde(default)] for_s: Option<f64> },
     Setpoints { backbone_pa: Option<f64>, spam_pa: Option<[f64; 3]> },
     Gripper {
         vacuum: bool,
@@ -80,7 +82,7 @@ impl ClientMessage {
             Self::Ping { .. } => Access::Read,
             Self::Estop {} => Access::Estop,
             Self::TakeControl { .. } | Self::ReleaseControl {} => Access::Operator,
-            Self::Target { .. } | Self::ClearTarget {} | Self::Setpoints { .. } | Self::Gripper { .. } => Access::Command,
+            Self::Target { .. } | Self::ClearTarget {} | Self::Jog { .. } | Self::Setpoints { .. } | Self::Gripper { .. } => Access::Command,
         }
     }
 }
@@ -249,6 +251,7 @@ pub fn handle_text(app: &AppState, connection: Connection, text: &str) -> Option
     };
     let result = match message {
         ClientMessage::Target { u, v } => super::servo::set_target(app, u, v).map(|id| Some(json!({"type": "target", "target_id": id}))),
+        ClientMessage::Jog { direction, for_s } => super::servo::jog(app, direction, for_s).map(|_| None),
         ClientMessage::ClearTarget {} => {
             super::clear_target(app);
             Ok(None)

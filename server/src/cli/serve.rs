@@ -27,7 +27,7 @@ fn viewer_token(configured: Option<&str>) -> Option<String> {
 }
 
 pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
-    let config = crate::config::load(config_files)?;
+    let (config, table) = crate::config::load_with_table(config_files)?;
     let operator = token(config.server.token.as_deref());
     let viewer = viewer_token(config.server.viewer_token.as_deref());
     if viewer.as_deref() == Some(operator.as_str()) {
@@ -57,7 +57,7 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
         clients: Arc::default(),
         events: robot.events.clone(),
         video_latency_us: Arc::default(),
-        servo_calibration_step_pa: config.servo.calibration_step_pa,
+        settings: Arc::new(crate::api::settings::Settings::new(&config, table, &crate::config::data_dir(&config.server))),
         payload: Arc::new(crate::api::payload::Payload::new(&robot.model)),
         model: Arc::new(robot.model.clone()),
         poses: Arc::new(crate::api::poses::Poses::load(&crate::config::data_dir(&config.server))),

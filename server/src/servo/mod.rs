@@ -14,6 +14,7 @@ pub mod body;
 pub mod calibrate;
 pub mod config;
 pub mod jacobian;
+pub mod jog;
 pub mod law;
 pub mod schedule;
 pub mod service;

@@ -9,6 +9,7 @@
 
 use super::body::BodyModel;
 use super::calibrate::{calibrate_at, rest_pose, Calibration, CalibrationRig};
+use super::jog::{JogCommand, JogRun};
 use super::session::{Robot, ServoSession};
 use super::{ServoConfig, ServoError, ServoState};
 use crate::camera::CameraShared;
@@ -62,6 +63,8 @@ pub struct ServoStatus {
     pub started_s: Option<f64>,
     pub settled_s: Option<f64>,
     pub broyden_updates: u32,
+    /// A jog is steering the view (see [`super::jog`]).
+    pub jogging: bool,
 }
 
 impl Default for ServoStatus {
@@ -78,6 +81,7 @@ impl Default for ServoStatus {
             started_s: None,
             settled_s: None,
             broyden_updates: 0,
+            jogging: false,
         }
     }
 }
@@ -95,6 +99,10 @@ pub struct ServoShared {
     status: tokio::sync::watch::Sender<ServoStatus>,
     latency_us: Mutex<Histogram>,
     next_id: AtomicU64,
+    /// The newest jog command; the thread reads it each frame.
+    jog: Mutex<Option<JogCommand>>,
+    /// A new `[servo]` from the live settings, for the thread to take at its next frame.
+    config: Mutex<Option<ServoConfig>>,
     pub stop: AtomicBool,
 }
 
@@ -109,6 +117,8 @@ impl ServoShared {
             status: tokio::sync::watch::Sender::new(ServoStatus::default()),
             latency_us: Mutex::new(Histogram::default()),
             next_id: AtomicU64::new(1),
+            jog: Mutex::new(None),
+            config: Mutex::new(None),
             stop: AtomicBool::new(false),
         })
     }
@@ -136,6 +146,22 @@ impl ServoShared {
 
     pub fn request(&self, request: Request) -> Result<(), QueueFull> {
         self.requests.push(request).map_err(|_| QueueFull)
+    }
+
+    /// Jogs (or, with a zero velocity, stops jogging) from the next frame on.
+    pub fn jog(&self, command: JogCommand) {
+        *lock(&self.jog) = Some(command);
+    }
+
+    /// Ends any jog at the next frame (a clear, an e-stop, a target).
+    pub fn stop_jog(&self) {
+        *lock(&self.jog) = None;
+    }
+
+    /// The servo's settings from the next frame on: a run under way takes the gains and limits
+    /// at once; the tracker choice applies from the next target.
+    pub fn set_config(&self, cfg: ServoConfig) {
+        *lock(&self.config) = Some(cfg);
     }
 
     /// Ends the status of a run that a clear or an e-stop stopped (the run itself notices the
@@ -254,6 +280,8 @@ struct Active {
 
 /// The servo thread's body: runs until `servo.stop`.
 pub fn run(ctx: &ServoContext) {
+    let mut ctx = ctx.clone();
+    let mut jog: Option<JogRun> = None;
     let mut last_seq = 0;
     let mut calibration: Option<Calibration> = ctx.calibration;
     let mut active: Option<Active> = None;
@@ -264,12 +292,17 @@ pub fn run(ctx: &ServoContext) {
         });
     }
     if ctx.calibrate_at_start {
-        wait_for_backbone(ctx);
+        wait_for_backbone(&ctx);
         if !ctx.servo.stop.load(Ordering::Acquire) {
-            calibration = run_calibration(ctx, &mut last_seq, rest_pose(&ctx.cfg)).ok();
+            calibration = run_calibration(&ctx, &mut last_seq, rest_pose(&ctx.cfg)).ok();
         }
     }
     while !ctx.servo.stop.load(Ordering::Acquire) {
+        if let Some(cfg) = lock(&ctx.servo.config).take() {
+            ctx.kind = cfg.tracker;
+            ctx.cfg = cfg;
+        }
+        let ctx = &ctx;
         let Some((frame, published)) = ctx.camera.wait_frame(last_seq, Duration::from_millis(100)) else {
             // A camera that delivers nothing stops the servo: it would steer blind.
             if let (Some(run), Some((why, _))) = (&active, ctx.camera.fault()) {
@@ -284,6 +317,8 @@ pub fn run(ctx: &ServoContext) {
         while let Some(request) = ctx.servo.requests.pop() {
             match request {
                 Request::Target { id, at } => {
+                    // A target ends a jog: the jog's run goes at the check below.
+                    ctx.servo.stop_jog();
                     let (u, v) = (at.u(), at.v());
                     let Some(cal) = calibration else {
                         ctx.servo.update(|s| *s = ServoStatus { state: ServoState::Lost, target_id: id, ..s.clone() });
@@ -317,12 +352,60 @@ pub fn run(ctx: &ServoContext) {
                 }
             }
         }
+        jog = step_jog(ctx, jog, &mut active, calibration, &frame);
         if let Some(run) = &mut active {
             if !step_active(ctx, run, &frame, published) {
                 active = None;
             }
         }
     }
+}
+
+/// One frame of jogging: starts, steps or ends the jog by the newest command; answers the run
+/// that goes on.
+fn step_jog(ctx: &ServoContext, run: Option<JogRun>, active: &mut Option<Active>, calibration: Option<Calibration>, frame: &Frame) -> Option<JogRun> {
+    let command = (*lock(&ctx.servo.jog)).filter(|c| c.active(Instant::now()));
+    let end = |run: Option<JogRun>, why: Option<String>| {
+        if let Some(r) = run {
+            ctx.hand_back(r.claim);
+            ctx.servo.update(|s| s.jogging = false);
+            ctx.event("INFO", why.unwrap_or_else(|| "jog: released; holding the pose".into()));
+        }
+        None
+    };
+    let Some(command) = command else {
+        return end(run, None);
+    };
+    if ctx.halted() {
+        ctx.servo.stop_jog();
+        return end(run, Some("jog: stopped by the e-stop or a fault".into()));
+    }
+    let mut run = match run {
+        Some(r) => r,
+        None => {
+            let Some(cal) = calibration else {
+                ctx.servo.stop_jog();
+                ctx.event("WARN", "jog refused: the image Jacobian is not calibrated".into());
+                return None;
+            };
+            if let Some(a) = active.take() {
+                ctx.event("INFO", format!("target {}: the jog takes over", a.id));
+            }
+            let claim = ctx.control.setpoints.claim();
+            let held = ctx.control.setpoints.load().0.spam_pa;
+            ctx.servo.update(|s| *s = ServoStatus { target_id: s.target_id, jacobian_px_per_pa: s.jacobian_px_per_pa, body: s.body, jogging: true, ..ServoStatus::default() });
+            ctx.event("INFO", "jog: steering the view".into());
+            JogRun::new(claim, held, cal.jacobian, ctx.arm, ctx.max_spam_pa)
+        }
+    };
+    let pressures = run.step(&ctx.cfg, command.velocity_px_s, frame.time_s);
+    if !ctx.write(run.claim, pressures) {
+        // A manual command, a calibration or the e-stop took the setpoints.
+        ctx.servo.stop_jog();
+        ctx.servo.update(|s| s.jogging = false);
+        return None;
+    }
+    Some(run)
 }
 
 /// One frame of an active run; false when the run has ended.
