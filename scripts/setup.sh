@@ -50,7 +50,7 @@ if [ -f package-lock.json ] && { [ ! -d node_modules ] || [ package-lock.json -n
   say "installing npm packages"
   npm ci --silent --no-audit --no-fund
 fi
-# The page loads uPlot from web/vendor (copied from the npm package, not committed).
+# The page loads uPlot and three.js from web/vendor (copied from the npm packages, not committed).
 mkdir -p web/vendor
-cp -u node_modules/uplot/dist/uPlot.iife.min.js node_modules/uplot/dist/uPlot.min.css web/vendor/
+cp -u node_modules/uplot/dist/uPlot.iife.min.js node_modules/uplot/dist/uPlot.min.css node_modules/three/build/three.module.min.js web/vendor/
 say "ok"

@@ -273,8 +273,8 @@ function onState(s) {
   } else faults.hidden = true;
   const servo = s.servo;
   const st = $("servo");
-  st.textContent = servo.calibrating ? "calibrating…" : `servo ${servo.state}`;
-  st.className = `pill ${servo.state === "settled" ? "ok" : servo.state === "lost" ? "down" : servo.state === "tracking" || servo.calibrating ? "busy" : "unknown"}`;
+  st.textContent = servo.calibrating ? "calibrating…" : servo.jogging ? "jogging" : `servo ${servo.state}`;
+  st.className = `pill ${servo.state === "settled" ? "ok" : servo.state === "lost" ? "down" : servo.state === "tracking" || servo.calibrating || servo.jogging ? "busy" : "unknown"}`;
   $("error").textContent = servo.error_px ? `error ${servo.error_px[0].toFixed(1)}, ${servo.error_px[1].toFixed(1)} px` : "";
   $("tip").textContent = s.tip_m.every(Number.isFinite) ? s.tip_m.map((v) => (100 * v).toFixed(1)).join(", ") : "—";
   $("holding").textContent = s.gripper.holding === null ? "" : s.gripper.holding ? "holding an object" : "empty";
@@ -417,7 +417,7 @@ function renderControl() {
   // Commands others would refuse: disabled while someone else holds control (e-stop never is).
   const blocked = Boolean(holder) && !yours;
   document.body.classList.toggle("controlled-elsewhere", blocked);
-  document.querySelectorAll("#sliders input, #vacuum, #load, #goto input, #goto button, #pose-go, #clear, #calibrate, #reset").forEach((el) => (el.disabled = blocked));
+  document.querySelectorAll("#sliders input, #vacuum, #load, #goto input, #goto button, #pose-go, #clear, #calibrate, #reset, #settings-apply").forEach((el) => (el.disabled = blocked));
 }
 
 $("take-control").addEventListener("click", () => {

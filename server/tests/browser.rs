@@ -23,3 +23,18 @@ fn the_page_shows_video_and_a_click_servos_the_target() {
     assert!(std::fs::metadata(&shot).unwrap().len() > 10_000, "the screenshot is empty");
     let _ = std::fs::remove_dir_all(&data);
 }
+
+#[test]
+fn the_pages_controls_jog_tune_and_diagnose_in_a_real_browser() {
+    let data = std::env::temp_dir().join(format!("softarm-browser-controls-{}", std::process::id()));
+    let record = data.join("recordings");
+    let console = Console::with_env(&["--record", record.to_str().unwrap()], "controls-token", &[("XDG_DATA_HOME", data.to_str().unwrap())]);
+    std::fs::create_dir_all(format!("{ROOT}/out")).unwrap();
+    let shot = format!("{ROOT}/out/controls.png");
+    let run = Command::new("node").arg("tests/browser/controls.mjs").args([&console.url, "controls-token", &shot]).current_dir(ROOT).output().unwrap();
+    drop(console);
+    assert!(run.status.success(), "{}{}", String::from_utf8_lossy(&run.stdout), String::from_utf8_lossy(&run.stderr));
+    println!("{}", String::from_utf8_lossy(&run.stdout));
+    assert!(std::fs::metadata(&shot).unwrap().len() > 10_000, "the screenshot is empty");
+    let _ = std::fs::remove_dir_all(&data);
+}

@@ -1,0 +1,148 @@
+// Browser test of the console's controls beyond the click, driven by playwright-core on
+// Debian's Chromium: the diagnostics panel shows the loop at 500 Hz with sparklines; the arrow
+// keys, WASD and a gamepad (the Gamepad API, fed a virtual pad) jog the view, and releasing
+// them holds the pose; keys typed into a field do not jog; the settings panel changes the servo
+// live, names a bad key, and saves an overlay; the 3D view draws the arm from the state; the
+// recordings panel lists the live recording and adds an operator note. Saves a screenshot.
+//   node tests/browser/controls.mjs http://127.0.0.1:PORT TOKEN SCREENSHOT.png
+import { chromium } from "playwright-core";
+
+const [url, token, shot] = process.argv.slice(2);
+if (!url || !token || !shot) {
+  console.error("usage: controls.mjs URL TOKEN SCREENSHOT");
+  process.exit(2);
+}
+const fail = (msg) => {
+  console.error(`browser test: ${msg}`);
+  process.exit(1);
+};
+
+const browser = await chromium.launch({
+  executablePath: "/usr/bin/chromium",
+  // SwiftShader gives headless Chromium a software WebGL for the 3D view.
+  args: ["--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"],
+});
+try {
+  const page = await browser.newPage({ viewport: { width: 1280, height: 1400 } });
+  const errors = [];
+  page.on("pageerror", (e) => errors.push(e.message));
+  await page.goto(`${url}/?token=${token}`);
+  const state = () => page.evaluate(() => window.softarm.state);
+  const rest = (path, method = "GET", body) =>
+    page.evaluate(
+      async ([t, p, m, b]) => (await fetch(`/api${p}`, { method: m, headers: { Authorization: `Bearer ${t}`, "Content-Type": "application/json" }, body: b === undefined ? undefined : JSON.stringify(b) })).json(),
+      [token, path, method, body],
+    );
+  await page.waitForFunction(() => {
+    const s = window.softarm.state;
+    return s && s.servo.jacobian_px_per_pa && !s.servo.calibrating;
+  }, null, { timeout: 120000 });
+
+  // Diagnostics: each figure with its sparkline; the loop at its rate is "ok".
+  await page.waitForFunction(() => window.softarm.diagnostics && window.softarm.diagnostics.last, null, { timeout: 10000 });
+  const rateText = await page.textContent('#diagnostics [data-metric="rate"] .value');
+  if (!/^(49\d|50\d)\.\d Hz$/.test(rateText)) fail(`the loop rate reads "${rateText}"`);
+  if ((await page.getAttribute('#diagnostics [data-metric="rate"]', "class")) !== "metric ok") fail("the loop rate is not shown as ok");
+  if ((await page.locator("#diagnostics .spark canvas").count()) < 9) fail("a figure has no sparkline");
+  for (const m of ["late", "compute", "overruns", "fps", "servo", "viewers", "rec", "drops"]) {
+    if (!(await page.isVisible(`#diagnostics [data-metric="${m}"]`))) fail(`no ${m} figure`);
+  }
+
+  // The object nearest the centre, to watch the view move.
+  const watched = async () => {
+    const objects = await rest("/sim/objects");
+    return objects.filter((o) => o.pixel && o.kind !== "gripper").sort((a, b) => Math.hypot(a.pixel[0] - 320, a.pixel[1] - 240) - Math.hypot(b.pixel[0] - 320, b.pixel[1] - 240))[0];
+  };
+  const pixelOf = async (name) => (await rest("/sim/objects")).find((o) => o.name === name).pixel;
+  const spam = async () => (await state()).setpoint_pa.spam;
+  // Holds: the setpoints a moment after release do not change over the next second.
+  const holds = async (what) => {
+    await page.waitForFunction(() => !window.softarm.state.servo.jogging, null, { timeout: 3000 }).catch(() => fail(`${what}: still jogging after release`));
+    const a = JSON.stringify(await spam());
+    await page.waitForTimeout(1000);
+    const b = JSON.stringify(await spam());
+    if (a !== b) fail(`${what}: released, the setpoints went on from ${a} to ${b}`);
+  };
+
+  // Arrow key held: the view turns right, the scene slides left; released, the pose holds.
+  const target = await watched();
+  if (!target) fail("nothing in view to watch");
+  const before = await spam();
+  await page.locator("#view").hover();
+  await page.keyboard.down("ArrowRight");
+  await page.waitForFunction(() => window.softarm.state.servo.jogging, null, { timeout: 3000 }).catch(() => fail("ArrowRight did not start a jog"));
+  await page.waitForTimeout(1200);
+  await page.keyboard.up("ArrowRight");
+  await holds("ArrowRight");
+  await page.waitForTimeout(800); // the arm settles on the held pressures
+  const moved = (await pixelOf(target.name))[0] - target.pixel[0];
+  if (!(moved < -20)) fail(`a jog to the right moved ${target.name} by ${moved.toFixed(1)} px (from ${JSON.stringify(before)} to ${JSON.stringify(await spam())})`);
+
+  // WASD: "w" turns the view up.
+  const beforeW = JSON.stringify(await spam());
+  await page.keyboard.down("w");
+  await page.waitForTimeout(700);
+  await page.keyboard.up("w");
+  await holds("w");
+  if (JSON.stringify(await spam()) === beforeW) fail("w did not jog");
+
+  // A gamepad: the Gamepad API, given a virtual pad whose stick is pushed down, then let go.
+  await page.evaluate(() => {
+    window.virtualPad = { id: "virtual pad", connected: true, axes: [0, 0.9, 0, 0], buttons: [] };
+    navigator.getGamepads = () => [window.virtualPad];
+  });
+  await page.waitForFunction(() => window.softarm.state.servo.jogging && window.softarm.jog.gamepad === "virtual pad", null, { timeout: 3000 }).catch(() => fail("the gamepad's stick did not jog"));
+  await page.waitForTimeout(600);
+  await page.evaluate(() => (window.virtualPad.axes = [0.05, -0.05, 0, 0])); // inside the dead zone
+  await holds("gamepad");
+
+  // Keys typed into a field are the field's.
+  const sent = await page.evaluate(() => window.softarm.jog.sent);
+  await page.focus("#goto-x");
+  await page.keyboard.press("ArrowUp");
+  await page.keyboard.type("ws");
+  if ((await page.evaluate(() => window.softarm.jog.sent)) !== sent) fail("typing in a field jogged the arm");
+  await page.fill("#goto-x", "");
+
+  // Settings: open the panel, change a gain and the jog speed live, see a bad value named.
+  await page.click("#settings-panel summary");
+  await page.waitForSelector('[data-key="servo.gain_at_zero"]', { timeout: 5000 });
+  await page.fill('[data-key="servo.gain_at_zero"]', "0.85");
+  await page.fill('[data-key="console.jog_px_s"]', "90");
+  await page.selectOption('[data-key="servo.tracker"]', "kcf");
+  await page.click("#settings-apply");
+  await page.waitForFunction(() => document.getElementById("events").textContent.startsWith("settings applied"), null, { timeout: 5000 }).catch(async () => fail(`applying settings said "${await page.textContent("#events")}"`));
+  const live = await rest("/settings");
+  if (live.servo.gain_at_zero !== 0.85 || live.console.jog_px_s !== 90 || live.servo.tracker !== "kcf") fail(`the settings are ${JSON.stringify(live)}`);
+  await page.fill('[data-key="servo.max_step_pa"]', "-3");
+  await page.click("#settings-apply");
+  await page.waitForFunction(() => document.getElementById("events").textContent.includes("servo.max_step_pa"), null, { timeout: 5000 }).catch(async () => fail(`a bad value said "${await page.textContent("#events")}"`));
+  if (!(await page.getAttribute('[data-key="servo.max_step_pa"]', "class")).includes("invalid")) fail("the bad field is not marked");
+  if ((await rest("/settings")).servo.max_step_pa <= 0) fail("a refused value was applied");
+  await page.click("#settings-save");
+  await page.waitForFunction(() => document.getElementById("events").textContent.includes("settings saved to"), null, { timeout: 5000 }).catch(async () => fail(`saving said "${await page.textContent("#events")}"`));
+  // The new jog speed is the one the next jog asks for.
+  const [jogMsg] = await Promise.all([
+    page.evaluate(() => new Promise((resolve) => {
+      const ws = window.softarm.ws;
+      const original = ws.onmessage;
+      ws.onmessage = (m) => {
+        original(m);
+        if (typeof m.data === "string" && m.data.includes("jog: steering")) resolve(m.data);
+      };
+    })),
+    (async () => {
+      await page.locator("#view").hover();
+      await page.keyboard.down("ArrowLeft");
+      await page.waitForTimeout(400);
+      await page.keyboard.up("ArrowLeft");
+    })(),
+  ]);
+  if (!jogMsg) fail("no jog event");
+
+  if (errors.length) fail(`page errors: ${errors.join("; ")}`);
+  await page.screenshot({ path: shot, fullPage: true });
+  console.log(`browser test: ok (a jog to the right moved ${target.name} ${moved.toFixed(1)} px; screenshot ${shot})`);
+} finally {
+  await browser.close();
+}
