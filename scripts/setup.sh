@@ -52,5 +52,5 @@ if [ -f package-lock.json ] && { [ ! -d node_modules ] || [ package-lock.json -n
 fi
 # The page loads uPlot and three.js from web/vendor (copied from the npm packages, not committed).
 mkdir -p web/vendor
-cp -u node_modules/uplot/dist/uPlot.iife.min.js node_modules/uplot/dist/uPlot.min.css node_modules/three/build/three.module.min.js web/vendor/
+cp -u node_modules/uplot/dist/uPlot.iife.min.js node_modules/uplot/dist/uPlot.min.css node_modules/three/build/three.module.min.js node_modules/three/examples/jsm/controls/OrbitControls.js web/vendor/
 say "ok"

@@ -93,6 +93,7 @@ function onText(msg) {
   switch (msg.type) {
     case "hello":
       view.limits = msg.limits;
+      view.arm = msg.arm;
       // The canvas is in camera pixels, whatever the camera's size; CSS scales it.
       if (msg.camera && msg.camera.width > 0 && msg.camera.height > 0 && (canvas.width !== msg.camera.width || canvas.height !== msg.camera.height)) {
         canvas.width = msg.camera.width;
@@ -288,6 +289,8 @@ function onState(s) {
   const times = view.frameTimes;
   if (times.length > 1) $("fps").textContent = `${((1000 * (times.length - 1)) / (times[times.length - 1] - times[0])).toFixed(0)} fps`;
   if (!view.decoding) draw();
+  // Other views of the state (the 3D arm).
+  (view.onState || []).forEach((f) => f(s));
 }
 
 // ---- manual pressures -------------------------------------------------------------------

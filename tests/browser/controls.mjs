@@ -111,7 +111,7 @@ try {
   await page.fill('[data-key="console.jog_px_s"]', "90");
   await page.selectOption('[data-key="servo.tracker"]', "kcf");
   await page.click("#settings-apply");
-  await page.waitForFunction(() => document.getElementById("events").textContent.startsWith("settings applied"), null, { timeout: 5000 }).catch(async () => fail(`applying settings said "${await page.textContent("#events")}"`));
+  await page.waitForFunction(() => document.getElementById("events").textContent.startsWith("settings applied") || window.softarm.events.some((e) => e.includes("settings: console.jog_px_s = 90")), null, { timeout: 5000 }).catch(async () => fail(`applying settings said "${await page.textContent("#events")}"`));
   const live = await rest("/settings");
   if (live.servo.gain_at_zero !== 0.85 || live.console.jog_px_s !== 90 || live.servo.tracker !== "kcf") fail(`the settings are ${JSON.stringify(live)}`);
   await page.fill('[data-key="servo.max_step_pa"]', "-3");
@@ -139,6 +139,49 @@ try {
     })(),
   ]);
   if (!jogMsg) fail("no jog event");
+
+  // The 3D view: drawn with WebGL, updated from the state, its tip where the model's is.
+  await page.waitForFunction(() => window.softarm.arm3d && window.softarm.arm3d.updates > 5, null, { timeout: 5000 }).catch(async () => fail(`the 3D view did not update: ${JSON.stringify(await page.evaluate(() => window.softarm.arm3d))}`));
+  const [drawnTip, modelTip] = await page.evaluate(() => [window.softarm.arm3d.tip, window.softarm.arm3d.modelTip]);
+  if (Math.hypot(...drawnTip.map((v, i) => v - modelTip[i])) > 0.003) fail(`the 3D tip ${JSON.stringify(drawnTip)} is not the model's ${JSON.stringify(modelTip)}`);
+  const colours = await page.evaluate(() => {
+    const c = document.querySelector("#arm3d canvas");
+    const probe = document.createElement("canvas");
+    probe.width = 64;
+    probe.height = 32;
+    const g = probe.getContext("2d");
+    g.drawImage(c, 0, 0, 64, 32);
+    const d = g.getImageData(0, 0, 64, 32).data;
+    const seen = new Set();
+    for (let i = 0; i < d.length; i += 4) seen.add(`${d[i] >> 4},${d[i + 1] >> 4},${d[i + 2] >> 4}`);
+    return seen.size;
+  });
+  if (colours < 6) fail(`the 3D view is blank (${colours} colours)`);
+
+  // Recordings: the live file listed; a note goes into it; it downloads through a link; and it
+  // opens in rerun's web viewer, served by the console, which fetches it.
+  await page.click("#recordings-panel summary");
+  await page.waitForSelector("#recordings-list .recording .pill.busy", { timeout: 5000 }).catch(() => fail("the live recording is not listed"));
+  const liveName = await page.getAttribute("#recordings-list .recording", "data-name");
+  await page.fill("#note", "browser note: checked the jog");
+  await page.click("#note-add");
+  await page.waitForFunction(() => window.softarm.events.some((e) => e.includes("operator note: browser note: checked the jog")), null, { timeout: 5000 }).catch(async () => fail(`the note said "${await page.textContent("#events")}"`));
+  const [download] = await Promise.all([page.waitForEvent("download", { timeout: 10000 }), page.click(`.recording[data-name="${liveName}"] .download`)]);
+  const saved = `${shot}.rrd`;
+  await download.saveAs(saved);
+  const { readFileSync, unlinkSync } = await import("node:fs");
+  const head = readFileSync(saved).subarray(0, 4).toString();
+  unlinkSync(saved);
+  if (head !== "RRF2") fail(`the download starts with ${JSON.stringify(head)}, not a rerun file`);
+  const [popup] = await Promise.all([page.context().waitForEvent("page", { timeout: 10000 }), page.click(`.recording[data-name="${liveName}"] .open`)]);
+  const fetched = await popup.waitForResponse((r) => r.url().includes("/files/") && r.url().endsWith(liveName), { timeout: 60000 }).catch(() => null);
+  if (!fetched || fetched.status() !== 200) fail(`the web viewer did not fetch the recording (${fetched && fetched.status()})`);
+  await popup.waitForTimeout(3000); // the viewer loads its 41 MB wasm and the file
+  // A picture of the viewer when the software renderer gives one in time (it may not: the
+  // check above is that the viewer was served and fetched the file).
+  const viewerShot = await popup.screenshot({ path: shot.replace(/\.png$/, "-viewer.png"), timeout: 20000 }).then(() => "saved", (e) => `not taken: ${e.message.split("\n")[0]}`);
+  console.log(`web viewer screenshot: ${viewerShot}`);
+  await popup.close();
 
   if (errors.length) fail(`page errors: ${errors.join("; ")}`);
   await page.screenshot({ path: shot, fullPage: true });

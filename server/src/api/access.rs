@@ -305,8 +305,10 @@ pub fn access(method: &Method, path: &str) -> Access {
     let path = path.strip_prefix("/api").unwrap_or(path);
     if path == "/estop" {
         Access::Estop
-    } else if method == Method::GET || method == Method::HEAD {
+    } else if method == Method::GET || method == Method::HEAD || (path.starts_with("/recordings/") && path.ends_with("/link")) {
         Access::Read
+    } else if path == "/recordings/marker" {
+        Access::Operator
     } else if path.starts_with("/sim/") || path == "/control" || path == "/tracker" || (path.starts_with("/poses/") && !path.ends_with("/apply")) {
         Access::Operator
     } else {

@@ -10,6 +10,7 @@ pub mod access;
 pub mod control;
 pub mod edges;
 pub mod goto;
+pub mod recordings;
 pub mod settings;
 pub mod openapi;
 pub mod payload;
@@ -78,6 +79,8 @@ pub struct AppState {
     pub video_latency_us: Arc<std::sync::Mutex<crate::control::stats::Histogram>>,
     /// The live settings (`[servo]` and `[console]`).
     pub settings: Arc<settings::Settings>,
+    /// The recordings directory and its viewer links.
+    pub recordings: Arc<recordings::Recordings>,
     /// The payload limit and the declared load.
     pub payload: Arc<payload::Payload>,
     /// The paper's model: the pressure limits, and the IK of `POST /api/goto`.
@@ -171,6 +174,8 @@ pub fn state_json(s: &ControlState, app: &AppState) -> Value {
         "pressure_pa": {"backbone": s.pressure_pa[0], "spam": [s.pressure_pa[1], s.pressure_pa[2], s.pressure_pa[3]]},
         "setpoint_pa": {"backbone": s.setpoint_pa[0], "spam": [s.setpoint_pa[1], s.setpoint_pa[2], s.setpoint_pa[3]]},
         "tip_m": s.tip_m,
+        // The model's arc (Eq. 8's bend vector and the arc length), for the page's 3D view.
+        "arm": {"bend_rad": s.bend, "length_m": s.length_m},
         "servo": servo_json(&app.servo.status()),
         "gripper": gripper_json(s, app),
         "faults": faults_json(s, app),
@@ -477,6 +482,10 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         .route("/jog", post(servo::post_jog).route_layer(auth()))
         .route("/settings", get(settings::get_settings).patch(settings::patch_settings).route_layer(auth()))
         .route("/settings/save", post(settings::save_settings).route_layer(auth()))
+        .route("/recordings", get(recordings::list_recordings).route_layer(auth()))
+        .route("/recordings/marker", post(recordings::post_marker).route_layer(auth()))
+        .route("/recordings/{name}", get(recordings::get_recording).route_layer(auth()))
+        .route("/recordings/{name}/link", post(recordings::link_recording).route_layer(auth()))
         .route("/poses", get(poses::list_poses).route_layer(auth()))
         .route("/poses/{name}", get(poses::get_pose).put(poses::put_pose).delete(poses::delete_pose).route_layer(auth()))
         .route("/poses/{name}/apply", post(poses::apply_pose).route_layer(auth()))
@@ -488,14 +497,24 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         .route("/health", get(move || async move { Json(json!({"status": "ok", "backend": backend, "version": env!("CARGO_PKG_VERSION")})) }))
         .merge(protected)
         .with_state(app);
-    let ws = Router::new().route("/ws", get(ws::upgrade)).with_state(app_for_ws);
+    let ws = Router::new()
+        .route("/ws", get(ws::upgrade))
+        .route("/files/{ticket}/{name}", get(recordings::get_linked))
+        .route("/viewer", get(recordings::get_viewer))
+        .route("/viewer/", get(recordings::get_viewer))
+        .route("/viewer/{*file}", get(recordings::get_viewer))
+        .with_state(app_for_ws);
     let router = Router::new().nest("/api", api).merge(ws);
     let router = match &options.web_dir {
         Some(dir) => router.fallback_service(ServeDir::new(dir)),
         None => router.fallback(web::embedded),
     };
     router
-        .layer(tower_http::compression::CompressionLayer::new())
+        // Not the viewer's wasm or the recordings: big, and compressed already or costly to.
+        .layer(tower_http::compression::CompressionLayer::new().compress_when({
+            use tower_http::compression::predicate::{NotForContentType, Predicate};
+            tower_http::compression::DefaultPredicate::new().and(NotForContentType::const_new("application/wasm")).and(NotForContentType::const_new("application/octet-stream"))
+        }))
         .layer(tower_http::timeout::TimeoutLayer::with_status_code(StatusCode::REQUEST_TIMEOUT, REQUEST_TIMEOUT))
         .layer(axum::middleware::from_fn_with_state(options.edges.max_body_bytes, edges::limit_body))
         .layer(axum::extract::DefaultBodyLimit::max(options.edges.max_body_bytes))

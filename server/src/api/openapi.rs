@@ -5,6 +5,7 @@ use super::servo::{CalibrateBody, JogBody, TargetBody};
 use super::goto::GotoBody;
 use super::poses::SavePoseBody;
 use super::tracker::TrackerBody;
+use super::recordings::MarkerBody;
 use super::{ErrorBody, ErrorDetail, GripperBody, SetpointsBody};
 use super::AppState;
 use axum::extract::State;
@@ -37,6 +38,10 @@ use utoipa::{Modify, OpenApi};
         super::settings::get_settings,
         super::settings::patch_settings,
         super::settings::save_settings,
+        super::recordings::list_recordings,
+        super::recordings::get_recording,
+        super::recordings::link_recording,
+        super::recordings::post_marker,
         super::poses::list_poses,
         super::poses::get_pose,
         super::poses::put_pose,
@@ -49,7 +54,7 @@ use utoipa::{Modify, OpenApi};
         super::control::delete_control,
         health,
     ),
-    components(schemas(SetpointsBody, TargetBody, JogBody, GripperBody, TrackerBody, GotoBody, SavePoseBody, CalibrateBody, TakeBody, ErrorBody, ErrorDetail)),
+    components(schemas(SetpointsBody, TargetBody, JogBody, MarkerBody, GripperBody, TrackerBody, GotoBody, SavePoseBody, CalibrateBody, TakeBody, ErrorBody, ErrorDetail)),
     modifiers(&BearerAuth)
 )]
 #[derive(Debug)]
@@ -133,6 +138,13 @@ pub fn document(limits: &Limits) -> Value {
     set(&mut doc, &format!("{schemas}/TargetBody/properties/u"), json!({"type": "number", "minimum": 0.0, "exclusiveMaximum": f64::from(limits.width_px)}));
     set(&mut doc, &format!("{schemas}/TargetBody/properties/v"), json!({"type": "number", "minimum": 0.0, "exclusiveMaximum": f64::from(limits.height_px)}));
     // Printable, and not blank once trimmed.
+    // A jog: each component of the direction in [-1, 1], held for at most MAX_FOR_S.
+    set(&mut doc, &format!("{schemas}/JogBody/properties/direction"), json!({"type": "array", "items": number(-1.0, 1.0), "minItems": 2, "maxItems": 2}));
+    set(&mut doc, &format!("{schemas}/JogBody/properties/for_s"), json!({"type": ["number", "null"], "exclusiveMinimum": 0.0, "maximum": crate::servo::jog::MAX_FOR_S}));
+    // A note: printable, not blank, at most MAX_NOTE_CHARS.
+    set(&mut doc, &format!("{schemas}/MarkerBody/properties/text"), json!({"type": "string", "minLength": 1, "maxLength": super::recordings::MAX_NOTE_CHARS, "pattern": "^[^\\x00-\\x1f\\x7f-\\x9f]*[^\\s\\x00-\\x1f\\x7f-\\x9f][^\\x00-\\x1f\\x7f-\\x9f]*$"}));
+    // A settings patch: the live tables (their keys' own rules are the config's, answered 422 by name).
+    set(&mut doc, "/paths/~1api~1settings/patch/requestBody/content/application~1json/schema", json!({"type": "object", "properties": {"servo": {"type": "object"}, "console": {"type": "object", "properties": {"jog_px_s": {"type": "number", "exclusiveMinimum": 0.0, "maximum": super::settings::MAX_JOG_PX_S}}, "additionalProperties": false}}, "additionalProperties": false}));
     set(&mut doc, &format!("{schemas}/TakeBody/properties/client"), json!({"type": "string", "minLength": 1, "maxLength": 64, "pattern": "^[^\\x00-\\x1f\\x7f-\\x9f]*[^\\s\\x00-\\x1f\\x7f-\\x9f][^\\x00-\\x1f\\x7f-\\x9f]*$"}));
     if let Some(params) = doc.pointer_mut("/paths/~1api~1target/post/parameters").and_then(Value::as_array_mut) {
         for p in params.iter_mut().filter(|p| p["name"] == "wait_s") {

@@ -149,6 +149,13 @@ async fn viewer(mut socket: WebSocket, app: AppState, connection: Connection, sl
         "type": "hello",
         "limits": {"backbone_pa": app.model.max_backbone_pa(), "spam_pa": app.model.max_spam_pa()},
         "camera": {"width": app.camera.width, "height": app.camera.height},
+        // The arm's geometry, for the 3D view: the sPAMs' offset and angles, the tubes' diameters.
+        "arm": {
+            "spam_offset_m": app.model.spam_offset_m(),
+            "spam_angles_rad": app.model.config.spam.angles_rad,
+            "backbone_diameter_m": app.model.config.backbone.diameter_m,
+            "spam_diameter_m": 2.0 * app.model.config.spam.flat_width_m / std::f64::consts::PI,
+        },
         "backend": app.backend,
         "role": match connection.role { Role::Operator => "operator", Role::Viewer => "viewer" },
     });

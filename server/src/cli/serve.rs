@@ -37,7 +37,8 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
         Some(addr) => addr,
         None => config.server.bind_addr()?,
     };
-    let recording = (!args.no_record).then(|| Recording { dir: args.record.clone().unwrap_or_else(|| PathBuf::from("recordings")), viewer: args.viewer.as_deref() });
+    let recordings_dir = args.record.clone().unwrap_or_else(|| PathBuf::from("recordings"));
+    let recording = (!args.no_record).then(|| Recording { dir: recordings_dir.clone(), viewer: args.viewer.as_deref() });
     let robot = Robot::start(&config, args.backend, recording, None)?;
     let backend = robot.backend.name();
     let edges = crate::api::edges::Edges::from_config(&config.server);
@@ -60,6 +61,7 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
         settings: Arc::new(crate::api::settings::Settings::new(&config, table, &crate::config::data_dir(&config.server))),
         payload: Arc::new(crate::api::payload::Payload::new(&robot.model)),
         model: Arc::new(robot.model.clone()),
+        recordings: Arc::new(crate::api::recordings::Recordings::new(recordings_dir)),
         poses: Arc::new(crate::api::poses::Poses::load(&crate::config::data_dir(&config.server))),
     };
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("cannot start the async runtime")?;

@@ -6,6 +6,7 @@
 //! `camera/track`, `servo/error_px`, `tracker/tip`, `events`,
 //! all on the `time` timeline (the control clock, s).
 
+pub mod blueprint;
 pub mod read;
 
 use crate::control::{fault_list, ControlState, Shared};
@@ -156,14 +157,16 @@ impl Recorder {
         // memory for the whole run: about 1 kB a chunk. So chunks are few and large: the loop's
         // samples go out every FLUSH_PERIOD, and the batcher merges the rest as often.
         let batching = rerun::log::ChunkBatcherConfig { flush_tick: FLUSH_PERIOD, ..rerun::log::ChunkBatcherConfig::DEFAULT };
-        let file = rerun::RecordingStreamBuilder::new("softarm").batcher_config(batching).save(&path).with_context(|| format!("cannot write {}", path.display()))?;
+        // Each stream carries the layout, so that the file opens laid out.
+        let builder = || rerun::RecordingStreamBuilder::new("softarm").with_blueprint(blueprint::layout());
+        let file = builder().batcher_config(batching).save(&path).with_context(|| format!("cannot write {}", path.display()))?;
         let mut rec = Sinks(vec![file]);
         match viewer {
             None => {}
-            Some("spawn") => rec.0.push(rerun::RecordingStreamBuilder::new("softarm").spawn().context("cannot spawn a rerun viewer (is `rerun` on PATH? it is in .venv/bin)")?),
+            Some("spawn") => rec.0.push(builder().spawn().context("cannot spawn a rerun viewer (is `rerun` on PATH? it is in .venv/bin)")?),
             Some(url) => {
                 let url = if url == "connect" { rerun::DEFAULT_CONNECT_URL.to_string() } else { url.to_string() };
-                rec.0.push(rerun::RecordingStreamBuilder::new("softarm").connect_grpc_opts(url.clone()).with_context(|| format!("cannot connect to a rerun viewer at {url}"))?);
+                rec.0.push(builder().connect_grpc_opts(url.clone()).with_context(|| format!("cannot connect to a rerun viewer at {url}"))?);
             }
         }
         let (frames_tx, frames_rx) = std::sync::mpsc::sync_channel(8);
