@@ -24,13 +24,32 @@ pub struct DoctorArgs {
     pub write_offsets: Option<PathBuf>,
 }
 
+/// The doctor's spinner: its message is the check under way; the checks' lines print above it.
+fn spinner() -> &'static indicatif::ProgressBar {
+    static SPINNER: std::sync::OnceLock<indicatif::ProgressBar> = std::sync::OnceLock::new();
+    SPINNER.get_or_init(|| {
+        let s = indicatif::ProgressBar::new_spinner();
+        s.set_style(indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] doctor: {pos} checks, {msg}").unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()));
+        s.enable_steady_tick(std::time::Duration::from_millis(200));
+        s
+    })
+}
+
 fn check(name: &str, result: Result<String, String>, failures: &mut usize) {
-    match result {
-        Ok(detail) => println!("ok    {name}: {detail}"),
+    let line = match result {
+        Ok(detail) => format!("ok    {name}: {detail}"),
         Err(reason) => {
             *failures += 1;
-            println!("FAIL  {name}: {reason}");
+            format!("FAIL  {name}: {reason}")
         }
+    };
+    let s = spinner();
+    s.inc(1);
+    s.set_message(format!("after {name}"));
+    if s.is_hidden() {
+        println!("{line}");
+    } else {
+        s.suspend(|| println!("{line}"));
     }
 }
 
@@ -86,6 +105,7 @@ pub fn run(config_files: &[PathBuf], args: &DoctorArgs) -> anyhow::Result<()> {
             Err(_) => check("rig", Err("the config does not load".into()), &mut failures),
         }
     }
+    spinner().finish_and_clear();
     if failures > 0 {
         bail!("{failures} check(s) failed");
     }

@@ -309,6 +309,7 @@ fn recorded_samples(path: &Path) -> anyhow::Result<(Vec<Sample>, f64, usize)> {
 }
 
 fn identify_cmd(model: &RobotModel, args: &IdentifyArgs) -> anyhow::Result<()> {
+    let mut stages = super::progress::Stages::new(&["reading the samples", "fitting the model", "writing"], "model identify");
     let (samples, backbone, source) = match (&args.data, &args.from_recording) {
         (Some(csv), _) => {
             let (samples, backbone) = read_samples(csv)?;
@@ -323,11 +324,14 @@ fn identify_cmd(model: &RobotModel, args: &IdentifyArgs) -> anyhow::Result<()> {
     };
     let backbone = backbone.unwrap_or(model.nominal_backbone_pa());
     let start = model.params_at(backbone)?;
+    stages.next();
     let fit = identify(&samples, &start)?;
+    stages.next();
     if let Some(path) = &args.write_config {
         let text = overlay_config(model, &fit, backbone, &source);
         std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
     }
+    stages.finish();
     let value = json!({
         "params": params_json(&fit.params),
         "backbone_pa": backbone,

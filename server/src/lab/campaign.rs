@@ -346,11 +346,12 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
     wait_calibrated(&addr, TOKEN)?;
     let watch = if args.browser { Some(BannerWatch::start(&addr)?) } else { None };
     let mut outcomes = Vec::new();
-    for s in scenarios() {
+    let all = scenarios();
+    let bar = crate::cli::progress::bar(all.len() as u64, "bench faults");
+    for s in all {
         recover(&addr, TOKEN)?;
-        if !args.json {
-            eprintln!("bench faults: {}", s.name);
-        }
+        bar.set_message(s.name);
+        bar.inc(1);
         let at = Instant::now();
         let (code, detection_s, peak, over) = run_one(&addr, &s, limits)?;
         // Give the page a moment to draw the banner before the fault is cleared.
@@ -370,6 +371,7 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
             banner,
         });
     }
+    bar.finish_and_clear();
     recover(&addr, TOKEN)?;
     drop(watch);
     // SIGTERM: the console vents and closes its recording; then read the events back.

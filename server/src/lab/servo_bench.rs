@@ -199,6 +199,7 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     let mut lock = LockstepRobot::new(&config)?;
     lock.set(lock.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
     lock.wait_s(7.0);
+    let mut stages = crate::cli::progress::Stages::new(&["calibrating in lockstep", "servo from rest, lockstep", "servo, live threads", "servo at the live frame rate, lockstep"], "bench servo");
     let j = calibrate(&mut lock, &config.servo)?;
     let [u, v] = lock.pixel_of("red").ok_or_else(|| anyhow::anyhow!("the red target is not in view"))?;
     let mut session = lock.session(j, u, v, config.servo.tracker)?;
@@ -225,7 +226,9 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
         }
         Ok(out)
     };
+    stages.next();
     let lockstep_from_rest = from_rest(&mut lock)?;
+    stages.next();
 
     // Live: the real threads; every other target starts from rest, the others straight after
     // the last one settled.
@@ -291,7 +294,9 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     let mut lock = LockstepRobot::new(&paced)?;
     lock.set(lock.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
     lock.wait_s(7.0);
+    stages.next();
     let lockstep_at_live_fps_from_rest = from_rest(&mut lock)?;
+    stages.finish();
 
     let ms = |h: &Histogram, q: f64| h.quantile(q) * 1e-3;
     let report = ServoReport {

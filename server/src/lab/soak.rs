@@ -163,7 +163,10 @@ pub fn run(config_files: &[PathBuf], args: &SoakBenchArgs) -> anyhow::Result<()>
     // Then servo moves between features, with a fault every third move.
     let (mut moves, mut settled, mut injected, mut detected) = (0u32, 0u32, 0u32, 0u32);
     let mut last_rss = Instant::now();
+    let bar = crate::cli::progress::timed(args.minutes * 60.0, "bench soak");
     while Instant::now() < deadline {
+        bar.set_position(started.elapsed().as_secs());
+        bar.set_message(format!("{moves} moves, {settled} settled, {injected} faults"));
         super::campaign::recover(&addr, TOKEN)?;
         let features = get_json(&addr, "/api/features", TOKEN)?;
         let list = features.as_array().cloned().unwrap_or_default();
@@ -192,6 +195,7 @@ pub fn run(config_files: &[PathBuf], args: &SoakBenchArgs) -> anyhow::Result<()>
             last_rss = Instant::now();
         }
     }
+    bar.finish_and_clear();
     super::campaign::recover(&addr, TOKEN)?;
     sample_rss(&mut rss);
     let diagnostics = get_json(&addr, "/api/diagnostics", TOKEN)?;
