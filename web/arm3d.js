@@ -3,11 +3,15 @@
 // paper's constant-curvature arc (Eq. 8's bend vector w and the arc length l, as the console
 // computes them): the tip at (w_x, w_y) l sinc^2(|w|/2) / 2 laterally and l sinc|w| up, its frame
 // turned by |w| about (-w_y, w_x, 0). Drag to orbit, scroll to zoom.
+//
+// It redraws only when the arm's shape has changed, and no more often than four times what a
+// draw costs: with software WebGL (no GPU) a draw can take tens of milliseconds, and a page
+// that spent its time drawing would fall behind the state it shows.
 import * as THREE from "three";
 import { OrbitControls } from "./vendor/OrbitControls.js";
 
 const host = document.getElementById("arm3d");
-const info = { renderer: null, updates: 0, tip: null };
+const info = { renderer: null, updates: 0, tip: null, drawMs: 0 };
 window.softarm.arm3d = info;
 const SPAM_COLORS = [0xe4572e, 0x29b6f6, 0xf3c623];
 const POINTS = 24;
@@ -72,14 +76,19 @@ function start() {
 
 let view3d = null;
 let lastDraw = 0;
+let lastShape = "";
 
 function update(state, arm) {
   if (!view3d || !state.arm || !arm) return;
   const now = performance.now();
-  if (now - lastDraw < 45) return; // 20 Hz
-  lastDraw = now;
+  if (document.hidden || now - lastDraw < Math.max(50, 4 * info.drawMs)) return; // 20 Hz at most
   const { bend_rad: bend, length_m: length } = state.arm;
   if (!bend.every(Number.isFinite) || !Number.isFinite(length)) return;
+  // A tenth of a milliradian and of a millimetre: below what the drawing shows.
+  const shape = [...bend, length].map((v) => Math.round(v * 1e4)).join(",");
+  if (shape === lastShape) return;
+  lastShape = shape;
+  lastDraw = now;
   const frames = Array.from({ length: POINTS + 1 }, (_, k) => along(bend, length, k / POINTS));
   const lines = [frames.map((f) => f.p)];
   arm.spam_angles_rad.forEach((a) => {
@@ -90,7 +99,7 @@ function update(state, arm) {
     const radius = 0.5 * (i === 0 ? arm.backbone_diameter_m : arm.spam_diameter_m);
     const mesh = view3d.tubes[i];
     mesh.geometry.dispose();
-    mesh.geometry = new THREE.TubeGeometry(new THREE.CatmullRomCurve3(points), POINTS, radius, 16, false);
+    mesh.geometry = new THREE.TubeGeometry(new THREE.CatmullRomCurve3(points), POINTS, radius, 10, false);
   });
   const tip = frames[POINTS];
   view3d.tipFrame.position.copy(tip.p);
@@ -99,6 +108,7 @@ function update(state, arm) {
   info.modelTip = state.tip_m; // the console's tip for the state drawn
   info.updates += 1;
   view3d.render();
+  info.drawMs = performance.now() - now;
 }
 
 view3d = start();

@@ -8,8 +8,13 @@ mod support;
 use std::process::Command;
 use support::{Console, ROOT};
 
+/// One browser test at a time: two consoles and two Chromiums on a two-core machine starve
+/// each other's servo past the scripts' timeouts.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 #[test]
 fn the_page_shows_video_and_a_click_servos_the_target() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     assert!(std::path::Path::new(&format!("{ROOT}/node_modules/playwright-core")).exists(), "playwright-core is missing: run scripts/setup.sh");
     assert!(std::path::Path::new("/usr/bin/chromium").exists(), "chromium is missing: run scripts/setup.sh");
     // Its named poses go to a scratch data directory, not the user's.
@@ -26,6 +31,7 @@ fn the_page_shows_video_and_a_click_servos_the_target() {
 
 #[test]
 fn the_pages_controls_jog_tune_and_diagnose_in_a_real_browser() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let data = std::env::temp_dir().join(format!("softarm-browser-controls-{}", std::process::id()));
     let record = data.join("recordings");
     let console = Console::with_env(&["--record", record.to_str().unwrap()], "controls-token", &[("XDG_DATA_HOME", data.to_str().unwrap())]);

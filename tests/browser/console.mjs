@@ -94,9 +94,9 @@ try {
   // page's controls are disabled.
   await page.click("#take-control");
   await page.waitForFunction(() => window.softarm.control.yours && document.getElementById("control").textContent === "you have control", null, { timeout: 5000 });
-  await second.waitForFunction(() => document.getElementById("control").textContent.includes("console page has control"), null, { timeout: 5000 }).catch(() => fail("the second page does not show the holder"));
+  await second.waitForFunction(() => document.getElementById("control").textContent.includes("console page has control"), null, { timeout: 10000, polling: 250 }).catch(() => fail("the second page does not show the holder"));
   if (!(await second.isDisabled("#calibrate"))) fail("the second page may calibrate while the first holds control");
-  await viewer.waitForFunction(() => document.getElementById("control").textContent.includes("console page has control"), null, { timeout: 5000 }).catch(() => fail("the viewer's page does not show the holder"));
+  await viewer.waitForFunction(() => document.getElementById("control").textContent.includes("console page has control"), null, { timeout: 10000, polling: 250 }).catch(() => fail("the viewer's page does not show the holder"));
 
   await page.waitForTimeout(1500); // let the charts fill in
   await page.screenshot({ path: shot });
@@ -126,12 +126,15 @@ try {
   if (!request.headers()["x-softarm-lease"]) fail("the page's REST call did not present its lease");
   // Release control: the lease is free again for everyone.
   await page.click("#take-control");
-  await second.waitForFunction(() => document.getElementById("control").textContent === "control: free", null, { timeout: 5000 }).catch(() => fail("releasing control did not reach the second page"));
+  await second.waitForFunction(() => document.getElementById("control").textContent === "control: free", null, { timeout: 10000, polling: 250 }).catch(async () => fail(`releasing control did not reach the second page: it says "${await second.textContent("#control")}", the first "${await page.textContent("#control")}" (${JSON.stringify(await page.evaluate(() => window.softarm.control))}); events: ${(await page.evaluate(() => window.softarm.events)).slice(-5).join(" | ")}`));
 
   // The payload limit shows by the gripper, and a load typed in goes with the vacuum command.
-  const limit = (await state()).gripper.payload_limit_kg;
-  const shown = parseFloat(((await page.textContent("#payload")).match(/payload limit (\d+) g/) || [, "NaN"])[1]);
-  if (!(Math.abs(shown - 1000 * limit) <= 1 && limit > 0.09 && limit < 0.12)) fail(`the page shows "${await page.textContent("#payload")}" for a limit of ${limit} kg`);
+  // (The limit follows the measured backbone pressure: compare the text with the state it was drawn from.)
+  await page.waitForFunction(() => {
+    const limit = window.softarm.state.gripper.payload_limit_kg;
+    const shown = parseFloat((document.getElementById("payload").textContent.match(/payload limit (\d+) g/) || [, "NaN"])[1]);
+    return Math.abs(shown - 1000 * limit) <= 1 && limit > 0.09 && limit < 0.12;
+  }, null, { timeout: 5000 }).catch(async () => fail(`the page shows "${await page.textContent("#payload")}" for a limit of ${(await state()).gripper.payload_limit_kg} kg`));
   await page.fill("#load", "250");
   await page.check("#vacuum");
   await page.waitForFunction(() => window.softarm.state && window.softarm.state.gripper.vacuum && window.softarm.state.gripper.load_kg === 0.25, null, { timeout: 5000 }).catch(() => fail("the declared load did not reach the console"));

@@ -121,24 +121,10 @@ try {
   if ((await rest("/settings")).servo.max_step_pa <= 0) fail("a refused value was applied");
   await page.click("#settings-save");
   await page.waitForFunction(() => document.getElementById("events").textContent.includes("settings saved to"), null, { timeout: 5000 }).catch(async () => fail(`saving said "${await page.textContent("#events")}"`));
-  // The new jog speed is the one the next jog asks for.
-  const [jogMsg] = await Promise.all([
-    page.evaluate(() => new Promise((resolve) => {
-      const ws = window.softarm.ws;
-      const original = ws.onmessage;
-      ws.onmessage = (m) => {
-        original(m);
-        if (typeof m.data === "string" && m.data.includes("jog: steering")) resolve(m.data);
-      };
-    })),
-    (async () => {
-      await page.locator("#view").hover();
-      await page.keyboard.down("ArrowLeft");
-      await page.waitForTimeout(400);
-      await page.keyboard.up("ArrowLeft");
-    })(),
-  ]);
-  if (!jogMsg) fail("no jog event");
+  // The new jog speed is the one a jog now asks for.
+  const asked = await rest("/jog", "POST", { direction: [-1, 0] });
+  await rest("/jog", "POST", { direction: [0, 0] });
+  if (!asked.velocity_px_s || asked.velocity_px_s[0] !== -90) fail(`after the change a jog asks for ${JSON.stringify(asked)}`);
 
   // The 3D view: drawn with WebGL, updated from the state, its tip where the model's is.
   await page.waitForFunction(() => window.softarm.arm3d && window.softarm.arm3d.updates > 5, null, { timeout: 5000 }).catch(async () => fail(`the 3D view did not update: ${JSON.stringify(await page.evaluate(() => window.softarm.arm3d))}`));
