@@ -6,22 +6,15 @@
 // gripper and a typed load goes with the vacuum, Go to moves the tip through the IK, a named pose is saved, gone back to and
 // deleted, and Esc e-stops. Saves a screenshot.
 //   node tests/browser/console.mjs http://127.0.0.1:PORT TOKEN SCREENSHOT.png VIEWER_TOKEN
-import { chromium } from "playwright-core";
+import { fail, launch } from "./chromium.mjs";
 
 const [url, token, shot, viewerToken] = process.argv.slice(2);
 if (!url || !token || !shot || !viewerToken) {
   console.error("usage: console.mjs URL TOKEN SCREENSHOT VIEWER_TOKEN");
   process.exit(2);
 }
-const fail = (msg) => {
-  console.error(`browser test: ${msg}`);
-  process.exit(1);
-};
 
-const browser = await chromium.launch({
-  executablePath: "/usr/bin/chromium",
-  args: ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"],
-});
+const browser = await launch();
 try {
   const page = await browser.newPage({ viewport: { width: 1280, height: 820 } });
   const errors = [];

@@ -5,23 +5,16 @@
 // live, names a bad key, and saves an overlay; the 3D view draws the arm from the state; the
 // recordings panel lists the live recording and adds an operator note. Saves a screenshot.
 //   node tests/browser/controls.mjs http://127.0.0.1:PORT TOKEN SCREENSHOT.png
-import { chromium } from "playwright-core";
+import { fail, launch } from "./chromium.mjs";
 
 const [url, token, shot] = process.argv.slice(2);
 if (!url || !token || !shot) {
   console.error("usage: controls.mjs URL TOKEN SCREENSHOT");
   process.exit(2);
 }
-const fail = (msg) => {
-  console.error(`browser test: ${msg}`);
-  process.exit(1);
-};
 
-const browser = await chromium.launch({
-  executablePath: "/usr/bin/chromium",
-  // SwiftShader gives headless Chromium a software WebGL for the 3D view.
-  args: ["--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"],
-});
+// SwiftShader gives headless Chromium a software WebGL for the 3D view.
+const browser = await launch(["--use-angle=swiftshader", "--enable-unsafe-swiftshader"]);
 try {
   const page = await browser.newPage({ viewport: { width: 1280, height: 1400 } });
   const errors = [];

@@ -174,12 +174,12 @@ pub async fn patch_settings(State(app): State<AppState>, body: Result<Json<Value
     let Json(patch) = body?;
     let keys = app.settings.patch(&patch)?;
     app.servo.set_config(app.settings.servo());
+    let view = app.settings.view();
     if !keys.is_empty() {
-        let view = app.settings.view();
         let said: Vec<String> = keys.iter().map(|k| format!("{k} = {}", k.split_once('.').map_or(&Value::Null, |(t, key)| &view[t][key]))).collect();
         app.event("INFO", format!("settings: {}", said.join(", ")));
     }
-    Ok(Json(app.settings.view()))
+    Ok(Json(view))
 }
 
 #[utoipa::path(post, path = "/api/settings/save", tag = "settings", security(("bearer" = [])), responses((status = 200, description = "{path, overlay}: the settings changed since start, written as an overlay config for `softarm serve --config PATH`", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 503, description = "the file could not be written", body = ErrorBody)))]

@@ -5,8 +5,13 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 /// A bar of `len` steps of `what`, with the current step's name as its message.
 pub fn bar(len: u64, what: &str) -> ProgressBar {
+    ticking(len, what)
+}
+
+/// A bar of `len` counted as `counted` ("figures", "s bench soak"), ticking on its own.
+fn ticking(len: u64, counted: &str) -> ProgressBar {
     let bar = ProgressBar::new(len);
-    let style = ProgressStyle::with_template(&format!("{{spinner}} [{{elapsed_precise}}] {{bar:30}} {{pos}}/{{len}} {what}: {{msg}}"))
+    let style = ProgressStyle::with_template(&format!("{{spinner}} [{{elapsed_precise}}] {{bar:30}} {{pos}}/{{len}} {counted}: {{msg}}"))
         .unwrap_or_else(|_| ProgressStyle::default_bar())
         .progress_chars("=> ");
     bar.set_style(style);
@@ -54,11 +59,5 @@ impl Stages {
 
 /// A bar over a run of `seconds`, to be set with [`ProgressBar::set_position`] in whole seconds.
 pub fn timed(seconds: f64, what: &str) -> ProgressBar {
-    let bar = ProgressBar::new(seconds.ceil().max(1.0) as u64);
-    let style = ProgressStyle::with_template(&format!("{{spinner}} [{{elapsed_precise}}] {{bar:30}} {{pos}}/{{len}} s {what}: {{msg}}"))
-        .unwrap_or_else(|_| ProgressStyle::default_bar())
-        .progress_chars("=> ");
-    bar.set_style(style);
-    bar.enable_steady_tick(std::time::Duration::from_millis(200));
-    bar
+    ticking(seconds.ceil().max(1.0) as u64, &format!("s {what}"))
 }
