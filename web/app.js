@@ -156,6 +156,8 @@ function onFrame(buffer) {
     })
     .catch(() => {})
     .finally(() => {
+      // Shown (or undecodable): the server may send another (its video window, see api/ws.rs).
+      send({ type: "frame_ack", seq });
       view.decoding = false;
       const next = view.pending;
       view.pending = null;

@@ -6,12 +6,14 @@
 //
 // It redraws only when the arm's shape has changed, and no more often than four times what a
 // draw costs: with software WebGL (no GPU) a draw can take tens of milliseconds, and a page
-// that spent its time drawing would fall behind the state it shows.
+// that spent its time drawing would fall behind the state it shows. On a software renderer
+// (SwiftShader, llvmpipe) it also draws without antialiasing, at one pixel per CSS pixel, and
+// at 5 Hz at most; the view says so.
 import * as THREE from "three";
 import { OrbitControls } from "./vendor/OrbitControls.js";
 
 const host = document.getElementById("arm3d");
-const info = { renderer: null, updates: 0, tip: null, drawMs: 0 };
+const info = { renderer: null, software: false, updates: 0, tip: null, drawMs: 0 };
 window.softarm.arm3d = info;
 const SPAM_COLORS = [0xe4572e, 0x29b6f6, 0xf3c623];
 const POINTS = 24;
@@ -29,20 +31,39 @@ function along(bend, length, s) {
   return { p, q };
 }
 
+// The WebGL renderer's name, from a throwaway context; null without WebGL.
+function rendererName() {
+  const gl = document.createElement("canvas").getContext("webgl2") || document.createElement("canvas").getContext("webgl");
+  if (!gl) return null;
+  const debug = gl.getExtension("WEBGL_debug_renderer_info");
+  const name = String(gl.getParameter(debug ? debug.UNMASKED_RENDERER_WEBGL : gl.RENDERER));
+  const lose = gl.getExtension("WEBGL_lose_context");
+  if (lose) lose.loseContext();
+  return name;
+}
+
 function start() {
+  const name = rendererName();
+  info.software = name !== null && /swiftshader|llvmpipe|softpipe|software/i.test(name);
   let renderer;
   try {
-    renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+    renderer = new THREE.WebGLRenderer({ antialias: !info.software, preserveDrawingBuffer: true });
   } catch (e) {
     host.textContent = "The 3D view needs WebGL, which this browser does not offer.";
     return null;
   }
-  info.renderer = "webgl";
+  info.renderer = name;
   const width = host.clientWidth || 640;
   const height = 300;
   renderer.setSize(width, height);
-  renderer.setPixelRatio(window.devicePixelRatio || 1);
+  renderer.setPixelRatio(info.software ? 1 : window.devicePixelRatio || 1);
   host.append(renderer.domElement);
+  if (info.software) {
+    const note = document.createElement("div");
+    note.className = "note";
+    note.textContent = "software rendering (no GPU): the 3D view redraws at 5 Hz";
+    host.append(note);
+  }
   const scene = new THREE.Scene();
   scene.background = new THREE.Color(0x101318);
   THREE.Object3D.DEFAULT_UP.set(0, 0, 1);
@@ -81,7 +102,8 @@ let lastShape = "";
 function update(state, arm) {
   if (!view3d || !state.arm || !arm) return;
   const now = performance.now();
-  if (document.hidden || now - lastDraw < Math.max(50, 4 * info.drawMs)) return; // 20 Hz at most
+  const period = info.software ? 200 : 50; // 5 or 20 Hz at most
+  if (document.hidden || now - lastDraw < Math.max(period, 4 * info.drawMs)) return;
   const { bend_rad: bend, length_m: length } = state.arm;
   if (!bend.every(Number.isFinite) || !Number.isFinite(length)) return;
   // A tenth of a milliradian and of a millimetre: below what the drawing shows.

@@ -129,7 +129,8 @@ pub fn run<C: Camera>(mut camera: C, mut beside_grab: impl FnMut(&C, bool), shar
                 let captured = std::time::Instant::now();
                 shared.frames.fetch_add(1, Ordering::Relaxed);
                 shared.set_fault(None);
-                shared.publish_rgb(Arc::new(frame.clone()));
+                let image = Arc::new(frame.clone());
+                shared.publish_rgb(image.clone());
                 match encoder.encode(&frame) {
                     Ok(jpeg) => {
                         // One copy: into the viewers' message (header + JPEG). The latest frame
@@ -139,7 +140,7 @@ pub fn run<C: Camera>(mut camera: C, mut beside_grab: impl FnMut(&C, bool), shar
                         shared.video.send_replace(Some(VideoFrame { message, captured }));
                         *shared.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(latest);
                         if let Some(r) = &recorder {
-                            r.frame(EncodedFrame { time_s: frame.time_s, jpeg });
+                            r.frame(EncodedFrame { time_s: frame.time_s, jpeg, image });
                         }
                     }
                     Err(e) => tracing::warn!("JPEG encoding failed: {e}"),

@@ -66,6 +66,11 @@ pub struct ServerConfig {
     pub recordings_keep_gb: f64,
     /// Below this much free disk space the recording stops (the robot runs on), MB.
     pub recordings_min_free_mb: f64,
+    /// How the camera is recorded: "h264" (a video stream and a still a second) or "jpeg"
+    /// (every frame a JPEG, about twenty times the size).
+    pub recording_video: crate::record::video::VideoCodec,
+    /// The recorded H.264 stream's rate, kbit/s.
+    pub recording_video_kbps: u32,
 }
 
 impl ServerConfig {
@@ -78,6 +83,9 @@ impl ServerConfig {
         positive("recordings_keep_gb", self.recordings_keep_gb, 1e6)?;
         if !(self.recordings_min_free_mb.is_finite() && self.recordings_min_free_mb >= 0.0) {
             return Err(ConfigError::new("server.recordings_min_free_mb", format!("must be a size in MB, 0 or more (got {})", self.recordings_min_free_mb)));
+        }
+        if !(50..=50_000).contains(&self.recording_video_kbps) {
+            return Err(ConfigError::new("server.recording_video_kbps", format!("must lie in 50..=50000 kbit/s (got {})", self.recording_video_kbps)));
         }
         for (key, v, min) in [("max_body_bytes", self.max_body_bytes, 1024), ("max_ws_message_bytes", self.max_ws_message_bytes, 1024), ("max_viewers", self.max_viewers, 1)] {
             if v < min || v > 1 << 30 {

@@ -315,3 +315,34 @@ fn reproduce_all_quick_writes_every_figure_and_keeps_their_figures() {
     assert!((at_20 - 0.211).abs() < 0.002, "{fig12}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `softarm bench video`: the H.264 recording is several times smaller than the JPEG one,
+/// every frame comes back out of the file through FFmpeg at a quality near the JPEGs', the
+/// keyframes are where the viewer needs them to seek, and rerun verifies both files. (Here, not
+/// beside the real-time recording tests of `serve.rs`: it keeps a core busy.)
+#[test]
+fn the_recorded_video_is_h264_that_ffmpeg_decodes_whole() {
+    let dir = std::env::temp_dir().join(format!("softarm-video-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = Command::new(env!("CARGO_BIN_EXE_softarm")).args(["bench", "video", "--seconds", "4.5", "--json", "--keep"]).arg(&dir).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let frames = r["frames"].as_u64().unwrap();
+    assert!(frames >= 120, "{r}");
+    // Every frame is a sample, but those the rate control skipped (a few at most).
+    let (samples, skipped) = (r["samples_in_file"].as_u64().unwrap(), r["h264"]["skipped"].as_u64().unwrap());
+    assert_eq!(samples + skipped, frames, "{r}");
+    assert!(skipped * 10 <= frames, "{skipped} of {frames} frames skipped: {r}");
+    assert_eq!(r["frames_decoded"].as_u64(), Some(samples), "FFmpeg decodes every sample: {r}");
+    // A keyframe (IDR) every 2 s at least: at 0, 2 and 4 s.
+    assert!(r["keyframes_in_file"].as_u64().unwrap() >= 3, "{r}");
+    assert!(r["size_ratio"].as_f64().unwrap() >= 5.0, "{r}");
+    let (jpeg, h264) = (r["jpeg"]["psnr_db"].as_f64().unwrap(), r["h264"]["psnr_db"].as_f64().unwrap());
+    assert!(h264 >= 30.0 && h264 >= jpeg - 8.0, "PSNR {h264:.1} dB against the JPEGs' {jpeg:.1}: {r}");
+    for codec in ["jpeg", "h264"] {
+        let file = r[codec]["file"].as_str().unwrap();
+        let verify = Command::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../.venv/bin/rerun")).args(["rrd", "verify", file]).env("RERUN_ANALYTICS", "false").output().unwrap();
+        assert!(verify.status.success(), "rrd verify {file}: {}", String::from_utf8_lossy(&verify.stderr));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -297,7 +297,7 @@ fn a_recording_stopped_with_sigint_verifies_and_holds_the_entity_paths() {
     verify(&file).unwrap();
     let print = Command::new(RERUN).args(["rrd", "print", "-v"]).arg(&file).env("RERUN_ANALYTICS", "false").output().unwrap();
     let text = String::from_utf8_lossy(&print.stdout);
-    let mut paths = vec!["/robot/backbone".to_string(), "/robot/tip".to_string(), "/camera/image".to_string(), "/events".to_string()];
+    let mut paths = vec!["/robot/backbone".to_string(), "/robot/tip".to_string(), "/camera/video".to_string(), "/camera/image".to_string(), "/events".to_string()];
     for c in ["backbone", "spam1", "spam2", "spam3"] {
         paths.push(format!("/pressure/measured/{c}"));
         paths.push(format!("/pressure/setpoint/{c}"));
@@ -308,6 +308,10 @@ fn a_recording_stopped_with_sigint_verifies_and_holds_the_entity_paths() {
         assert!(text.contains(&p), "{p} missing from the recording");
     }
     assert!(text.contains("time"), "the time timeline");
+    // The camera is an H.264 stream that opens with a keyframe, a sample per frame.
+    let video = softarm_server::record::read::read_video(&file).unwrap();
+    assert!(video.len() >= 5, "{} H.264 samples in 1.5 s", video.len());
+    assert!(video[0].keyframe && video[0].bytes.starts_with(&[0, 0, 0, 1]), "the stream opens with an Annex B keyframe");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

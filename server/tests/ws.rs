@@ -8,7 +8,7 @@ mod support;
 
 use futures_util::{SinkExt, StreamExt};
 use proptest::prelude::*;
-use softarm_server::api::ws::{frame_message, parse_frame_message, ClientMessage};
+use softarm_server::api::ws::{frame_message, parse_frame_message, ClientMessage, VIDEO_WINDOW};
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use tokio_tungstenite::tungstenite::Message;
 use support::Console;
@@ -49,6 +49,7 @@ fn commands_parse_and_unknown_ones_are_refused() {
         (r#"{"type":"gripper","vacuum":true,"load_kg":0.1}"#, ClientMessage::Gripper { vacuum: true, load_kg: Some(0.1) }),
         (r#"{"type":"setpoints","backbone_pa":9000}"#, ClientMessage::Setpoints { backbone_pa: Some(9000.0), spam_pa: None }),
         (r#"{"type":"ping","id":7}"#, ClientMessage::Ping { id: 7 }),
+        (r#"{"type":"frame_ack","seq":12}"#, ClientMessage::FrameAck { seq: 12 }),
     ];
     for (text, want) in ok {
         assert_eq!(serde_json::from_str::<ClientMessage>(text).unwrap(), want, "{text}");
@@ -193,6 +194,53 @@ async fn a_viewer_gets_frames_and_state_and_bad_commands_get_errors() {
     }
     assert_eq!(remaining, 1, "stalled viewers are dropped, the reading one stays");
     drop((ws, stalled));
+    drop(server);
+}
+
+/// Reads one websocket's messages for `for_s`: the frames' sequence numbers and the states.
+async fn read_for(ws: &mut tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>, for_s: f64) -> (Vec<u64>, usize) {
+    let (mut seqs, mut states) = (Vec::new(), 0);
+    let until = tokio::time::Instant::now() + std::time::Duration::from_secs_f64(for_s);
+    while let Ok(Some(message)) = tokio::time::timeout_at(until, ws.next()).await {
+        match message.unwrap() {
+            Message::Binary(bytes) => seqs.push(parse_frame_message(&bytes).unwrap().0),
+            Message::Text(text) if text.contains(r#""type":"state""#) => states += 1,
+            _ => {}
+        }
+    }
+    (seqs, states)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_viewer_that_acknowledges_frames_has_at_most_the_window_in_flight() {
+    let server = Console::start("ack-token");
+    let url = format!("ws://{}/ws?token=ack-token", server.addr);
+    let (mut ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
+    let ack = |seq: u64| Message::Text(format!(r#"{{"type":"frame_ack","seq":{seq}}}"#).into());
+
+    // Until it acknowledges, it gets every frame it reads.
+    let (seen, _) = read_for(&mut ws, 2.0).await;
+    assert!(seen.len() >= 10, "{} frames in 2 s before any acknowledgement", seen.len());
+
+    // It acknowledges the newest and then stops: the frames in flight when the acknowledgement
+    // crossed them, and the window, and no more. The state keeps coming at 20 Hz all the while.
+    ws.send(ack(*seen.last().unwrap())).await.unwrap();
+    let (held, states) = read_for(&mut ws, 2.0).await;
+    assert!(held.len() <= VIDEO_WINDOW + 2, "{} frames in 2 s after the viewer stopped acknowledging", held.len());
+    assert!(states >= 20, "{states} states in 2 s beside a closed video window: 20 Hz is 40");
+
+    // Acknowledging what arrived opens the window again, with the newest frame first.
+    ws.send(ack(held.last().copied().unwrap_or(*seen.last().unwrap()))).await.unwrap();
+    let mut resumed = Vec::new();
+    for _ in 0..5 {
+        let (seqs, _) = read_for(&mut ws, 0.5).await;
+        if let Some(&last) = seqs.last() {
+            ws.send(ack(last)).await.unwrap();
+        }
+        resumed.extend(seqs);
+    }
+    assert!(resumed.len() >= 5, "{} frames in 2.5 s from a viewer acknowledging each", resumed.len());
+    assert!(resumed.windows(2).all(|w| w[0] < w[1]), "frames in order: {resumed:?}");
     drop(server);
 }
 

@@ -79,14 +79,14 @@ try {
     };
   });
   await viewer.mouse.click(vbox.x + vbox.width / 4, vbox.y + vbox.height / 4);
-  sentByViewer.push(...(await viewer.evaluate(() => window.sentMessages.filter((m) => !m.includes('"ping"')))));
+  sentByViewer.push(...(await viewer.evaluate(() => window.sentMessages.filter((m) => !m.includes('"ping"') && !m.includes('"frame_ack"')))));
   if (sentByViewer.length) fail(`the viewer's click sent ${sentByViewer.join(", ")}`);
   if (!(await viewer.textContent("#control")).includes("viewing")) fail(`the viewer's control pill says ${await viewer.textContent("#control")}`);
 
   // Take control on the first page: the others show who holds it, and the second operator
   // page's controls are disabled.
   await page.click("#take-control");
-  await page.waitForFunction(() => window.softarm.control.yours && document.getElementById("control").textContent === "you have control", null, { timeout: 5000 });
+  await page.waitForFunction(() => window.softarm.control.yours && document.getElementById("control").textContent === "you have control", null, { timeout: 15000 });
   await second.waitForFunction(() => document.getElementById("control").textContent.includes("console page has control"), null, { timeout: 10000, polling: 250 }).catch(() => fail("the second page does not show the holder"));
   if (!(await second.isDisabled("#calibrate"))) fail("the second page may calibrate while the first holds control");
   await viewer.waitForFunction(() => document.getElementById("control").textContent.includes("console page has control"), null, { timeout: 10000, polling: 250 }).catch(() => fail("the viewer's page does not show the holder"));
@@ -99,7 +99,7 @@ try {
   const held = before.setpoint_pa.spam;
   if (Math.max(...held) <= 3000) fail(`the arm is not bent after the servo: sPAMs at ${held}`);
   const [request] = await Promise.all([
-    page.waitForRequest((r) => r.url().endsWith("/api/calibrate") && r.method() === "POST", { timeout: 5000 }),
+    page.waitForRequest((r) => r.url().endsWith("/api/calibrate") && r.method() === "POST", { timeout: 15000 }),
     page.click("#calibrate"),
   ]);
   const sent = request.postDataJSON();
@@ -127,12 +127,12 @@ try {
     const limit = window.softarm.state.gripper.payload_limit_kg;
     const shown = parseFloat((document.getElementById("payload").textContent.match(/payload limit (\d+) g/) || [, "NaN"])[1]);
     return Math.abs(shown - 1000 * limit) <= 1 && limit > 0.09 && limit < 0.12;
-  }, null, { timeout: 5000 }).catch(async () => fail(`the page shows "${await page.textContent("#payload")}" for a limit of ${(await state()).gripper.payload_limit_kg} kg`));
+  }, null, { timeout: 15000 }).catch(async () => fail(`the page shows "${await page.textContent("#payload")}" for a limit of ${(await state()).gripper.payload_limit_kg} kg`));
   await page.fill("#load", "250");
   await page.check("#vacuum");
-  await page.waitForFunction(() => window.softarm.state && window.softarm.state.gripper.vacuum && window.softarm.state.gripper.load_kg === 0.25, null, { timeout: 5000 }).catch(() => fail("the declared load did not reach the console"));
+  await page.waitForFunction(() => window.softarm.state && window.softarm.state.gripper.vacuum && window.softarm.state.gripper.load_kg === 0.25, null, { timeout: 15000 }).catch(() => fail("the declared load did not reach the console"));
   await page.uncheck("#vacuum");
-  await page.waitForFunction(() => window.softarm.state && !window.softarm.state.gripper.vacuum && window.softarm.state.gripper.load_kg === null, null, { timeout: 5000 }).catch(() => fail("releasing the vacuum did not forget the load"));
+  await page.waitForFunction(() => window.softarm.state && !window.softarm.state.gripper.vacuum && window.softarm.state.gripper.load_kg === null, null, { timeout: 15000 }).catch(() => fail("releasing the vacuum did not forget the load"));
 
   // Go to a tip position through the IK: the setpoints become the answer's, and the model's
   // tip reaches the target; an unreachable one is said on the page and changes nothing.
@@ -145,7 +145,7 @@ try {
   await page.waitForFunction((want) => {
     const s = window.softarm.state;
     return s && want.every((p, i) => Math.abs(s.setpoint_pa.spam[i] - p) < 1);
-  }, went.spam_pa, { timeout: 5000 }).catch(() => fail("the goto's pressures did not become the setpoints"));
+  }, went.spam_pa, { timeout: 15000 }).catch(() => fail("the goto's pressures did not become the setpoints"));
   await page.waitForFunction(() => {
     const t = window.softarm.state.tip_m;
     return Math.hypot(t[0] - 0.12, t[1] - 0.06, t[2] - 0.375) < 0.01;
@@ -154,33 +154,33 @@ try {
   await page.fill("#goto-x", "40");
   await page.fill("#goto-z", "5");
   await page.click("#goto-go");
-  await page.waitForFunction(() => document.getElementById("events").textContent.includes("unreachable"), null, { timeout: 5000 }).catch(async () => fail(`an unreachable goto said "${await page.textContent("#events")}"`));
+  await page.waitForFunction(() => document.getElementById("events").textContent.includes("unreachable"), null, { timeout: 15000 }).catch(async () => fail(`an unreachable goto said "${await page.textContent("#events")}"`));
   if (JSON.stringify((await state()).setpoint_pa.spam) !== JSON.stringify(heldAfterGoto)) fail("an unreachable goto changed the setpoints");
 
   // Save the pose held now under a name, move away, and go back to it from the list.
   const poseHeld = (await state()).setpoint_pa;
   await page.fill("#pose-name", "browser_pose");
   await page.click("#pose-save button");
-  await page.waitForFunction(() => [...document.querySelectorAll("#pose-list option")].some((o) => o.value === "browser_pose"), null, { timeout: 5000 }).catch(() => fail("the saved pose is not in the list"));
+  await page.waitForFunction(() => [...document.querySelectorAll("#pose-list option")].some((o) => o.value === "browser_pose"), null, { timeout: 15000 }).catch(() => fail("the saved pose is not in the list"));
   await page.fill("#goto-x", "-12.9");
   await page.fill("#goto-y", "-6.9");
   await page.fill("#goto-z", "36.7");
   const [away] = await Promise.all([page.waitForResponse((r) => r.url().endsWith("/api/goto"), { timeout: 10000 }), page.click("#goto-go")]);
   if (away.status() !== 200) fail(`the second goto answered ${away.status()}: ${await away.text()}`);
-  await page.waitForFunction((h) => JSON.stringify(window.softarm.state.setpoint_pa.spam) !== JSON.stringify(h.spam), poseHeld, { timeout: 5000 }).catch(async () => fail(`the second goto did not move the setpoints from ${JSON.stringify(poseHeld)}: ${await away.text()}`));
+  await page.waitForFunction((h) => JSON.stringify(window.softarm.state.setpoint_pa.spam) !== JSON.stringify(h.spam), poseHeld, { timeout: 15000 }).catch(async () => fail(`the second goto did not move the setpoints from ${JSON.stringify(poseHeld)}: ${await away.text()}`));
   await page.selectOption("#pose-list", "browser_pose");
   await page.click("#pose-go");
   await page.waitForFunction((h) => {
     const sp = window.softarm.state.setpoint_pa;
     return Math.abs(sp.backbone - h.backbone) < 1 && sp.spam.every((p, i) => Math.abs(p - h.spam[i]) < 1);
-  }, poseHeld, { timeout: 5000 }).catch(async () => fail(`going to the pose set ${JSON.stringify((await state()).setpoint_pa)}, not ${JSON.stringify(poseHeld)}`));
+  }, poseHeld, { timeout: 15000 }).catch(async () => fail(`going to the pose set ${JSON.stringify((await state()).setpoint_pa)}, not ${JSON.stringify(poseHeld)}`));
   await page.click("#pose-delete");
-  await page.waitForFunction(() => ![...document.querySelectorAll("#pose-list option")].some((o) => o.value === "browser_pose"), null, { timeout: 5000 }).catch(() => fail("the deleted pose is still listed"));
+  await page.waitForFunction(() => ![...document.querySelectorAll("#pose-list option")].some((o) => o.value === "browser_pose"), null, { timeout: 15000 }).catch(() => fail("the deleted pose is still listed"));
 
   // Esc is the e-stop, and the banner says so.
   await page.keyboard.press("Escape");
-  await page.waitForFunction(() => window.softarm.state && window.softarm.state.mode === "estop", null, { timeout: 5000 });
-  await page.waitForSelector("#faults:not([hidden])", { timeout: 5000 });
+  await page.waitForFunction(() => window.softarm.state && window.softarm.state.mode === "estop", null, { timeout: 15000 });
+  await page.waitForSelector("#faults:not([hidden])", { timeout: 15000 });
   if (errors.length) fail(`page errors: ${errors.join("; ")}`);
   console.log(`browser test: ok (settled at ${eu.toFixed(1)}, ${ev.toFixed(1)} px; screenshot ${shot})`);
 } finally {

@@ -122,6 +122,10 @@ try {
   // The 3D view: drawn with WebGL, updated from the state, its tip where the model's is.
   await page.waitForFunction(() => window.softarm.arm3d && window.softarm.arm3d.updates > 5, null, { timeout: 5000 }).catch(async () => fail(`the 3D view did not update: ${JSON.stringify(await page.evaluate(() => window.softarm.arm3d))}`));
   const [drawnTip, modelTip] = await page.evaluate(() => [window.softarm.arm3d.tip, window.softarm.arm3d.modelTip]);
+  // Without a GPU (Chromium's SwiftShader here) the view draws at 5 Hz, and says so.
+  const { renderer, software } = await page.evaluate(() => window.softarm.arm3d);
+  if (software !== /swiftshader|llvmpipe|softpipe|software/i.test(renderer)) fail(`the renderer "${renderer}" was taken for ${software ? "software" : "a GPU"}`);
+  if (software && !(await page.isVisible("#arm3d .note"))) fail(`software WebGL ("${renderer}") is not said on the 3D view`);
   if (Math.hypot(...drawnTip.map((v, i) => v - modelTip[i])) > 0.003) fail(`the 3D tip ${JSON.stringify(drawnTip)} is not the model's ${JSON.stringify(modelTip)}`);
   const colours = await page.evaluate(() => {
     const c = document.querySelector("#arm3d canvas");

@@ -6,6 +6,13 @@
 //! sends whatever is newest when it is ready, so a slow viewer skips frames instead of
 //! queueing them, and never slows the others. A viewer that stops answering pings, or stops
 //! reading so that a send cannot complete, is dropped.
+//!
+//! "Newest when it is ready" alone still lets the socket's buffers fill: a page whose main
+//! thread is busy (software WebGL, a slow laptop) reads late, the kernel holds seconds of
+//! video, and the state and command answers queue behind it. A viewer that acknowledges the
+//! frames it has shown (`{"type":"frame_ack","seq"}`, as the page does) therefore has at most
+//! [`VIDEO_WINDOW`] frames unacknowledged; the others are skipped. A viewer that never
+//! acknowledges is sent frames as fast as it reads them, as before.
 
 use super::access::{self, holder_json, Access, HolderInfo, Owner, Presenter, Role};
 use super::edges::{origin_allowed, ViewerSlot};
@@ -26,6 +33,42 @@ const PING_PERIOD: Duration = Duration::from_secs(5);
 const PONG_TIMEOUT: Duration = Duration::from_secs(15);
 /// A send that has not completed in this long means a viewer that stopped reading: drop it.
 const SEND_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// The frames an acknowledging viewer may have unacknowledged.
+pub const VIDEO_WINDOW: usize = 2;
+
+/// Which frames are in flight to one viewer, and whether one waits for the window to open.
+#[derive(Debug, Default)]
+struct VideoWindow {
+    /// The sequence numbers sent and not yet acknowledged, oldest first.
+    in_flight: std::collections::VecDeque<u64>,
+    /// Whether the viewer acknowledges frames: until its first `frame_ack`, it is not limited.
+    acknowledges: bool,
+    /// A newer frame arrived while the window was closed.
+    held: bool,
+}
+
+impl VideoWindow {
+    fn open(&self) -> bool {
+        !self.acknowledges || self.in_flight.len() < VIDEO_WINDOW
+    }
+
+    fn sent(&mut self, seq: u64) {
+        self.in_flight.push_back(seq);
+        // Unlimited viewers keep only the recent ones, for when they start acknowledging.
+        while self.in_flight.len() > 8 * VIDEO_WINDOW {
+            self.in_flight.pop_front();
+        }
+    }
+
+    /// The viewer has shown `seq`: it and every frame before it are no longer in flight.
+    fn ack(&mut self, seq: u64) {
+        self.acknowledges = true;
+        while self.in_flight.front().is_some_and(|&s| s <= seq) {
+            self.in_flight.pop_front();
+        }
+    }
+}
 
 /// Sends one message; false when the viewer is gone or has stopped reading.
 async fn send(socket: &mut WebSocket, message: Message) -> bool {
@@ -73,13 +116,15 @@ pub enum ClientMessage {
     ReleaseControl {},
     /// The page measures its round trip with these; the answer is `{"type":"pong","id"}`.
     Ping { id: u64 },
+    /// The viewer has shown this frame (see the module's note on video flow control).
+    FrameAck { seq: u64 },
 }
 
 impl ClientMessage {
     /// What the message needs: reading, e-stop, the operator token, or a command's lease.
     fn access(&self) -> Access {
         match self {
-            Self::Ping { .. } => Access::Read,
+            Self::Ping { .. } | Self::FrameAck { .. } => Access::Read,
             Self::Estop {} => Access::Estop,
             Self::TakeControl { .. } | Self::ReleaseControl {} => Access::Operator,
             Self::Target { .. } | Self::ClearTarget {} | Self::Jog { .. } | Self::Setpoints { .. } | Self::Gripper { .. } => Access::Command,
@@ -145,6 +190,7 @@ async fn viewer(mut socket: WebSocket, app: AppState, connection: Connection, sl
     let mut ping_tick = tokio::time::interval(PING_PERIOD);
     let mut last_pong = tokio::time::Instant::now();
     let max_message = app.edges.max_ws_message_bytes;
+    let mut window = VideoWindow::default();
     let hello = json!({
         "type": "hello",
         "limits": {"backbone_pa": app.model.max_backbone_pa(), "spam_pa": app.model.max_spam_pa()},
@@ -169,11 +215,10 @@ async fn viewer(mut socket: WebSocket, app: AppState, connection: Connection, sl
                     break;
                 }
                 let frame = frames.borrow_and_update().clone();
-                if let Some(frame) = frame {
-                    alive = send(&mut socket, Message::Binary(frame.message)).await;
-                    if alive {
-                        app.video_latency_us.lock().unwrap_or_else(std::sync::PoisonError::into_inner).record(frame.captured.elapsed().as_secs_f64() * 1e6);
-                    }
+                if !window.open() {
+                    window.held = true;
+                } else if let Some(frame) = frame {
+                    alive = send_frame(&mut socket, &app, &mut window, frame).await;
                 }
             }
             changed = control.changed() => {
@@ -210,11 +255,21 @@ async fn viewer(mut socket: WebSocket, app: AppState, connection: Connection, sl
                         let _ = send(&mut socket, too_big(max_message)).await;
                         break;
                     }
-                    Some(Ok(Message::Text(text))) => {
-                        if let Some(answer) = handle_text(&app, connection, text.as_str()) {
-                            alive = send(&mut socket, Message::Text(answer.to_string().into())).await;
+                    Some(Ok(Message::Text(text))) => match parse(text.as_str()) {
+                        Ok(ClientMessage::FrameAck { seq }) => {
+                            window.ack(seq);
+                            let newest = frames.borrow_and_update().clone();
+                            if let (true, true, Some(frame)) = (window.held, window.open(), newest) {
+                                window.held = false;
+                                alive = send_frame(&mut socket, &app, &mut window, frame).await;
+                            }
                         }
-                    }
+                        parsed => {
+                            if let Some(answer) = parsed.map_or_else(Some, |m| handle_message(&app, connection, m)) {
+                                alive = send(&mut socket, Message::Text(answer.to_string().into())).await;
+                            }
+                        }
+                    },
                     Some(Ok(Message::Pong(_))) => {
                         last_pong = tokio::time::Instant::now();
                         app.lease.socket_alive(connection.id);
@@ -243,14 +298,38 @@ async fn viewer(mut socket: WebSocket, app: AppState, connection: Connection, sl
     drop(slot);
 }
 
+/// Sends one video frame and counts it in flight; false when the viewer is gone.
+async fn send_frame(socket: &mut WebSocket, app: &AppState, window: &mut VideoWindow, frame: crate::camera::VideoFrame) -> bool {
+    let seq = parse_frame_message(&frame.message).map_or(0, |(seq, _, _)| seq);
+    let alive = send(socket, Message::Binary(frame.message)).await;
+    if alive {
+        window.sent(seq);
+        app.video_latency_us.lock().unwrap_or_else(std::sync::PoisonError::into_inner).record(frame.captured.elapsed().as_secs_f64() * 1e6);
+    }
+    alive
+}
+
+/// The `error` message for a refused command.
+fn error_message(e: &ApiError) -> Value {
+    json!({"type": "error", "code": e.code, "message": e.message})
+}
+
+/// Reads one text message as a command; the `error` message when it is not one.
+fn parse(text: &str) -> Result<ClientMessage, Value> {
+    serde_json::from_str(text).map_err(|e| {
+        let (status, code) = if e.is_syntax() || e.is_eof() { (StatusCode::BAD_REQUEST, "bad_json") } else { (StatusCode::UNPROCESSABLE_ENTITY, "invalid_message") };
+        error_message(&ApiError::new(status, code, e.to_string()))
+    })
+}
+
 /// Carries out one text command; the answer, if any, goes back to this viewer only.
 pub fn handle_text(app: &AppState, connection: Connection, text: &str) -> Option<Value> {
-    let error = |e: ApiError| Some(json!({"type": "error", "code": e.code, "message": e.message}));
-    let message: ClientMessage = match serde_json::from_str(text) {
-        Ok(m) => m,
-        Err(e) if e.is_syntax() || e.is_eof() => return error(ApiError::new(StatusCode::BAD_REQUEST, "bad_json", e.to_string())),
-        Err(e) => return error(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_message", e.to_string())),
-    };
+    parse(text).map_or_else(Some, |m| handle_message(app, connection, m))
+}
+
+/// Carries out one command.
+fn handle_message(app: &AppState, connection: Connection, message: ClientMessage) -> Option<Value> {
+    let error = |e: ApiError| Some(error_message(&e));
     let by = Presenter { lease: None, socket: Some(connection.id) };
     let _in_flight = match access::check(app, connection.role, message.access(), by) {
         Ok(guard) => guard,
@@ -287,6 +366,8 @@ pub fn handle_text(app: &AppState, connection: Connection, text: &str) -> Option
             Some(control_message(app.lease.holder().0.as_ref(), connection, None))
         }),
         ClientMessage::Ping { id } => Ok(Some(json!({"type": "pong", "id": id}))),
+        // Acknowledgements are the connection's own business (its video window).
+        ClientMessage::FrameAck { .. } => Ok(None),
     };
     match result {
         Ok(answer) => answer,

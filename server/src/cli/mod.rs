@@ -104,6 +104,9 @@ pub enum BenchCommand {
     Sim(crate::lab::physics::SimBenchArgs),
     /// The Modbus link against pymodbus and the sim rig: transactions/s, round trip; loop lateness.
     Modbus(crate::lab::modbus::ModbusBenchArgs),
+    /// The camera in a recording: JPEG frames against the H.264 stream (MB/min, ms/frame,
+    /// PSNR), the stream read back from its file and decoded by FFmpeg.
+    Video(crate::lab::video::VideoBenchArgs),
 }
 
 /// Parses a comma-separated list of exactly N finite numbers.
@@ -139,6 +142,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(BenchCommand::Faults(args)) => crate::lab::campaign::run(&cli.config, &args),
         Command::Bench(BenchCommand::Soak(args)) => crate::lab::soak::run(&cli.config, &args),
         Command::Bench(BenchCommand::Modbus(args)) => crate::lab::modbus::run(&cli.config, &args),
+        Command::Bench(BenchCommand::Video(args)) => crate::lab::video::run(&cli.config, &args),
         Command::Sim(command) => sim::run(&cli.config, command),
         Command::Calibrate(command) => calibrate::run(command),
         Command::Reproduce(args) => crate::lab::reproduce::run(&cli.config, &args),

@@ -10,6 +10,7 @@
 //! - [`modbus`]: `bench modbus` (the Modbus link against two peers);
 //! - [`campaign`]: `bench faults` (every fault kind injected mid-move, against its budget);
 //! - [`soak`]: `bench soak` (long mixed use: memory, overruns, drops, frame rates, the file);
+//! - [`video`]: `bench video` (the camera in a recording: JPEG frames against H.264);
 //! - [`reproduce`]: `softarm reproduce` (the paper's figures), drawn by [`plot`], with the
 //!   Fig. 11 runs in [`experiment`];
 //! - [`lockstep`]: the whole simulated robot cycle by cycle on the virtual clock;
@@ -29,6 +30,7 @@ pub mod reproduce;
 pub mod servo_bench;
 pub mod soak;
 pub mod timing;
+pub mod video;
 pub mod viewers;
 
 /// A bench's figures: serialisable for `--json`, and as text for a person.

@@ -98,7 +98,7 @@ pub fn loop_bench(config_files: &[PathBuf], args: &LoopBenchArgs) -> anyhow::Res
     let shared = Shared::new(config.control.sample_queue);
     let dir = std::env::temp_dir().join(format!("softarm-bench-{}", std::process::id()));
     let params = model.params_at(model.nominal_backbone_pa())?;
-    let (recorder, inputs) = crate::record::Recorder::start(&dir, None, shared.clone(), params.spam_offset_m, params.spam_angles_rad, crate::record::Retention { keep_bytes: u64::MAX, min_free_bytes: 0 })?;
+    let (recorder, inputs) = crate::record::Recorder::start(&dir, None, shared.clone(), params.spam_offset_m, params.spam_angles_rad, crate::record::Retention { keep_bytes: u64::MAX, min_free_bytes: 0 }, crate::record::video::VideoSettings { codec: config.server.recording_video, kbps: config.server.recording_video_kbps })?;
     let control = ControlLoop::for_model(sim.clone(), clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), &model)?;
     let cfg = config.control.clone();
     let loop_thread = std::thread::spawn(move || {
@@ -116,7 +116,7 @@ pub fn loop_bench(config_files: &[PathBuf], args: &LoopBenchArgs) -> anyhow::Res
                 if let Ok(true) = camera.grab(&mut frame) {
                     frames += 1;
                     if let Ok(bytes) = jpeg.encode(&frame) {
-                        inputs.frame(crate::record::EncodedFrame { time_s: frame.time_s, jpeg: bytes });
+                        inputs.frame(crate::record::EncodedFrame { time_s: frame.time_s, jpeg: bytes, image: Arc::new(frame.clone()) });
                     }
                 }
                 std::thread::sleep(std::time::Duration::from_millis(3));

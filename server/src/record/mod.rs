@@ -2,12 +2,13 @@
 //! camera's frames and the console's events, writing one `.rrd` per run.
 //!
 //! Entity paths (the contract's, README "The control core"): `pressure/{measured,setpoint}/{backbone,spam1,spam2,spam3}`,
-//! `valve/{chamber}/{inlet,exhaust}`, `robot/backbone`, `robot/tip`, `camera/image`,
-//! `camera/track`, `servo/error_px`, `tracker/tip`, `events`,
+//! `valve/{chamber}/{inlet,exhaust}`, `robot/backbone`, `robot/tip`, `camera/video` (H.264,
+//! see [`video`]), `camera/image` (JPEG stills), `camera/track`, `servo/error_px`, `tracker/tip`, `events`,
 //! all on the `time` timeline (the control clock, s).
 
 pub mod blueprint;
 pub mod read;
+pub mod video;
 
 use crate::control::{fault_list, ControlState, Shared};
 use anyhow::Context;
@@ -21,11 +22,13 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::time::Duration;
 
-/// An encoded camera frame.
+/// A camera frame for the recording: the JPEG the viewers got, and the image it was made from
+/// (for the H.264 stream; shared, not copied).
 #[derive(Debug, Clone)]
 pub struct EncodedFrame {
     pub time_s: f64,
     pub jpeg: Vec<u8>,
+    pub image: Arc<softarm_hardware::rig::Frame>,
 }
 
 /// A line for the `events` log.
@@ -146,7 +149,7 @@ impl Recorder {
     /// Starts recording into a new file under `dir`, and also to a viewer when asked:
     /// `viewer` is "spawn" (start one from PATH) or a gRPC URL such as
     /// `rerun+http://127.0.0.1:9876/proxy` ("connect" means that default).
-    pub fn start(dir: &Path, viewer: Option<&str>, shared: Arc<Shared>, spam_offset_m: f64, spam_angles: [f64; 3], retention: Retention) -> anyhow::Result<(Self, RecorderInputs)> {
+    pub fn start(dir: &Path, viewer: Option<&str>, shared: Arc<Shared>, spam_offset_m: f64, spam_angles: [f64; 3], retention: Retention, video: video::VideoSettings) -> anyhow::Result<(Self, RecorderInputs)> {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create the recording directory {}", dir.display()))?;
         let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis()).unwrap_or(0);
         let path = dir.join(format!("softarm-{stamp}.rrd"));
@@ -158,7 +161,7 @@ impl Recorder {
         // samples go out every FLUSH_PERIOD, and the batcher merges the rest as often.
         let batching = rerun::log::ChunkBatcherConfig { flush_tick: FLUSH_PERIOD, ..rerun::log::ChunkBatcherConfig::DEFAULT };
         // Each stream carries the layout, so that the file opens laid out.
-        let builder = || rerun::RecordingStreamBuilder::new("softarm").with_blueprint(blueprint::layout());
+        let builder = || rerun::RecordingStreamBuilder::new("softarm").with_blueprint(blueprint::layout(video.codec));
         let file = builder().batcher_config(batching).save(&path).with_context(|| format!("cannot write {}", path.display()))?;
         let mut rec = Sinks(vec![file]);
         match viewer {
@@ -180,7 +183,7 @@ impl Recorder {
         let inputs_thread = Inputs { frames: frames_rx, events: events_rx, servo: servo_rx, tracker: tracker_rx, samples: samples.clone(), stopped: stopped.clone(), dir: dir.to_path_buf(), path: path.clone(), retention };
         let thread = std::thread::Builder::new()
             .name("recorder".into())
-            .spawn(move || record_loop(rec, &shared, inputs_thread, &stop_thread, spam_offset_m, spam_angles))
+            .spawn(move || record_loop(rec, &shared, inputs_thread, &stop_thread, spam_offset_m, spam_angles, video::VideoLog::new(video)))
             .context("cannot start the recorder thread")?;
         let inputs = RecorderInputs { frames: frames_tx, events: events_tx, servo: servo_tx, tracker: tracker_tx, dropped: Arc::default(), samples, path: path.clone().into(), stopped };
         Ok((Self { thread: Some(thread), stop, path }, inputs))
@@ -308,6 +311,7 @@ fn record_loop(
     stop: &std::sync::atomic::AtomicBool,
     offset: f64,
     angles: [f64; 3],
+    mut video: video::VideoLog,
 ) -> anyhow::Result<()> {
     let mut last_shape = f64::NEG_INFINITY;
     let mut known_faults: Vec<&'static str> = Vec::new();
@@ -364,8 +368,7 @@ fn record_loop(
             known_faults = codes;
         }
         while let Ok(frame) = inputs.frames.try_recv() {
-            rec.set_time(frame.time_s);
-            rec.log("camera/image", &rerun::EncodedImage::from_file_contents(frame.jpeg).with_media_type(rerun::MediaType::jpeg()))?;
+            video.log(&rec.0, &frame)?;
         }
         while let Ok(s) = inputs.servo.try_recv() {
             rec.set_time(s.time_s);

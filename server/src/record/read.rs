@@ -23,16 +23,48 @@ pub struct Session {
     pub tracker: Vec<(f64, [f64; 3])>,
 }
 
-/// Reads the pressures and the tracked tip out of an `.rrd` file.
-pub fn read_session(path: &Path) -> anyhow::Result<Session> {
+/// The chunk stores of an `.rrd` file.
+fn open(path: &Path) -> anyhow::Result<Vec<ChunkStore>> {
     use anyhow::Context as _;
     let mut file = std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
-    let stores = ChunkStore::from_rrd_reader(&ChunkStoreConfig::DEFAULT, &mut file).with_context(|| format!("{} is not a rerun recording", path.display()))?;
+    Ok(ChunkStore::from_rrd_reader(&ChunkStoreConfig::DEFAULT, &mut file).with_context(|| format!("{} is not a rerun recording", path.display()))?.into_values().collect())
+}
+
+/// One sample of the recorded H.264 stream.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VideoSample {
+    pub time_s: f64,
+    /// Annex B: the frame's NAL units, with SPS and PPS before a keyframe.
+    pub bytes: Vec<u8>,
+    pub keyframe: bool,
+}
+
+/// The samples of `camera/video`, in time order (the recording's H.264 stream, whole).
+pub fn read_video(path: &Path) -> anyhow::Result<Vec<VideoSample>> {
+    let time = TimelineName::from_static_str("time");
+    let sample = rerun::VideoStream::descriptor_sample().component;
+    let keyframe = rerun::VideoStream::descriptor_is_keyframe().component;
+    let mut out = Vec::new();
+    for store in &open(path)? {
+        for chunk in store.iter_physical_chunks().filter(|c| c.entity_path().to_string().trim_start_matches('/') == "camera/video") {
+            let times = chunk.iter_component_indices(time, sample).map(|(t, _)| t.as_i64() as f64 * 1e-9);
+            let bytes = chunk.iter_slices::<&[u8]>(sample);
+            let keys = chunk.iter_slices::<bool>(keyframe).map(|k| !k.is_empty() && k.value(0)).chain(std::iter::repeat(false));
+            out.extend(times.zip(bytes).zip(keys).filter_map(|((t, b), k)| b.first().map(|b| VideoSample { time_s: t, bytes: b.to_vec(), keyframe: k })));
+        }
+    }
+    out.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+    Ok(out)
+}
+
+/// Reads the pressures and the tracked tip out of an `.rrd` file.
+pub fn read_session(path: &Path) -> anyhow::Result<Session> {
+    let stores = open(path)?;
     let time = TimelineName::from_static_str("time");
     let scalars = rerun::Scalars::descriptor_scalars().component;
     let positions = rerun::Points3D::descriptor_positions().component;
     let mut session = Session::default();
-    for store in stores.values() {
+    for store in &stores {
         for chunk in store.iter_physical_chunks() {
             let entity = chunk.entity_path().to_string();
             let entity = entity.trim_start_matches('/');
