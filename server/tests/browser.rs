@@ -1,6 +1,7 @@
-//! The console page in a real browser: `tests/browser/console.mjs` drives Debian's Chromium
-//! with playwright-core against `softarm serve` (see that script for what it checks). The
-//! screenshot lands in `out/console.png`.
+//! The console page in a real browser: `tests/browser/console.mjs` and `controls.mjs` drive
+//! Debian's Chromium with playwright-core against `softarm serve` (see those scripts for what
+//! they check), and `h264.mjs` plays the session's recorded video with WebCodecs. The
+//! screenshots land in `out/`.
 #![allow(clippy::unwrap_used)]
 
 mod support;
@@ -38,9 +39,24 @@ fn the_pages_controls_jog_tune_and_diagnose_in_a_real_browser() {
     std::fs::create_dir_all(format!("{ROOT}/out")).unwrap();
     let shot = format!("{ROOT}/out/controls.png");
     let run = Command::new("node").arg("tests/browser/controls.mjs").args([&console.url, "controls-token", &shot]).current_dir(ROOT).output().unwrap();
+    let (_, state) = support::request(&console.addr, "GET", "/api/state", Some("controls-token"), None);
     drop(console);
     assert!(run.status.success(), "{}{}", String::from_utf8_lossy(&run.stdout), String::from_utf8_lossy(&run.stderr));
     println!("{}", String::from_utf8_lossy(&run.stdout));
     assert!(std::fs::metadata(&shot).unwrap().len() > 10_000, "the screenshot is empty");
+
+    // The session's recording plays in the browser: its H.264 stream, read back out of the
+    // file, decodes with WebCodecs (what rerun's web viewer plays a VideoStream with).
+    let file = std::fs::read_dir(&record).unwrap().filter_map(|e| e.ok().map(|e| e.path())).find(|p| p.extension().is_some_and(|x| x == "rrd")).unwrap();
+    let samples = softarm_server::record::read::read_video(&file).unwrap();
+    assert!(samples.len() > 30, "{} H.264 samples in the session's recording", samples.len());
+    let json: Vec<serde_json::Value> = samples.iter().map(|s| serde_json::json!({"time_s": s.time_s, "keyframe": s.keyframe, "bytes": s.bytes})).collect();
+    let samples_file = data.join("samples.json");
+    std::fs::write(&samples_file, serde_json::to_vec(&json).unwrap()).unwrap();
+    let camera = &serde_json::from_str::<serde_json::Value>(state.trim()).unwrap()["camera"];
+    let (w, h) = (camera["width"].to_string(), camera["height"].to_string());
+    let play = Command::new("node").arg("tests/browser/h264.mjs").arg(&samples_file).args([&w, &h]).current_dir(ROOT).output().unwrap();
+    assert!(play.status.success(), "{}{}", String::from_utf8_lossy(&play.stdout), String::from_utf8_lossy(&play.stderr));
+    println!("{}", String::from_utf8_lossy(&play.stdout));
     let _ = std::fs::remove_dir_all(&data);
 }
