@@ -148,7 +148,8 @@ impl Robot {
             Some(r) => {
                 let retention = crate::record::Retention { keep_bytes: (config.server.recordings_keep_gb * 1e9) as u64, min_free_bytes: (config.server.recordings_min_free_mb * 1e6) as u64 };
                 let video = crate::record::video::VideoSettings { codec: config.server.recording_video, kbps: config.server.recording_video_kbps };
-                let (rec, inputs) = Recorder::start(&r.dir, r.viewer, shared.clone(), params.spam_offset_m, params.spam_angles_rad, retention, video)?;
+                let options = crate::record::RecordOptions { retention, video, sync: true };
+                let (rec, inputs) = Recorder::start(&r.dir, r.viewer, shared.clone(), params.spam_offset_m, params.spam_angles_rad, options)?;
                 let _ = writeln!(std::io::stdout(), "recording to {}", rec.path.display());
                 (Some(rec), Some(inputs))
             }

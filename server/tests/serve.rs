@@ -82,9 +82,11 @@ fn serves_health_and_the_page_then_stops_on_sigterm() {
     // The recorder reports what it wrote.
     let (_, body) = request(&addr, "GET", "/api/diagnostics", Some("test-token"), None);
     let d: serde_json::Value = serde_json::from_str(body.trim()).unwrap();
-    for key in ["samples", "dropped", "bytes"] {
+    for key in ["samples", "dropped", "bytes", "flushes"] {
         assert!(d["recorder"][key].is_u64(), "recorder.{key}: {d}");
     }
+    // And what its flushes to disk take, us.
+    assert!(d["recorder"]["flush_us"]["p99"].is_f64(), "recorder.flush_us: {d}");
 
     let status = console.stop("-TERM");
     assert!(status.success(), "exit {status:?}");

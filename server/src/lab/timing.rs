@@ -28,20 +28,40 @@ pub struct LoadedLoop {
     pub dropped_samples: u64,
 }
 
+/// What flushing the recording to disk on a cadence costs: the same loaded run without it.
+#[derive(Debug, Serialize)]
+pub struct FlushCost {
+    /// The recorder's `flush_blocking` every `FLUSH_PERIOD`: its duration, us.
+    pub flush_us: Summary,
+    pub flushes: u64,
+    /// The recorder thread's share of the run spent flushing.
+    pub flush_share: f64,
+    /// The loaded loop without the cadence (the batcher writes as it likes; nothing waits).
+    pub unflushed: LoadedLoop,
+    /// Loop lateness p99, flushing over not flushing.
+    pub p99_lateness_ratio: f64,
+    /// Recording bytes per minute, each way.
+    pub mb_per_min: f64,
+    pub unflushed_mb_per_min: f64,
+}
+
 #[derive(Debug, Serialize)]
 pub struct LoopReport {
     pub seconds: f64,
     pub bare: BareLoop,
     pub softarm: LoadedLoop,
     pub p99_lateness_ratio: f64,
+    pub flush: FlushCost,
 }
 
 impl Report for LoopReport {
     fn text(&self) -> String {
         let (b0, b1, l, c) = (self.bare.before, self.bare.after, self.softarm.lateness_us, self.softarm.compute_us);
+        let f = &self.flush;
         format!(
-            "bare loop lateness p50/p99/max: {:.1}/{:.1}/{:.1} us then {:.1}/{:.1}/{:.1} us\nsoftarm loop lateness p50/p99/max: {:.1}/{:.1}/{:.1} us; compute p99 {:.1} us; {} overruns in {} cycles; {} frames rendered\np99 lateness ratio softarm/bare: {:.2}",
-            b0.p50, b0.p99, b0.max, b1.p50, b1.p99, b1.max, l.p50, l.p99, l.max, c.p99, self.softarm.overruns, self.softarm.cycles, self.softarm.camera_frames, self.p99_lateness_ratio
+            "bare loop lateness p50/p99/max: {:.1}/{:.1}/{:.1} us then {:.1}/{:.1}/{:.1} us\nsoftarm loop lateness p50/p99/max: {:.1}/{:.1}/{:.1} us; compute p99 {:.1} us; {} overruns in {} cycles; {} frames rendered\np99 lateness ratio softarm/bare: {:.2}\nthe recorder's flush every 0.5 s: p50/p99/max {:.2}/{:.2}/{:.2} ms over {} flushes, {:.2}% of its time; the loop's lateness p99 {:.1} us against {:.1} us without the flushes (ratio {:.2}); {:.1} MB/min against {:.1}",
+            b0.p50, b0.p99, b0.max, b1.p50, b1.p99, b1.max, l.p50, l.p99, l.max, c.p99, self.softarm.overruns, self.softarm.cycles, self.softarm.camera_frames, self.p99_lateness_ratio,
+            f.flush_us.p50 / 1e3, f.flush_us.p99 / 1e3, f.flush_us.max / 1e3, f.flushes, 100.0 * f.flush_share, l.p99, f.unflushed.lateness_us.p99, f.p99_lateness_ratio, f.mb_per_min, f.unflushed_mb_per_min
         )
     }
 }
@@ -79,27 +99,32 @@ pub(crate) fn bare_loop(cfg: &crate::control::ControlConfig, seconds: f64) -> cr
     handle.join().unwrap_or_default()
 }
 
-/// `softarm bench loop`: the real control loop against the simulator with camera rendering,
-/// JPEG encoding and recording running, against a bare loop measured in the same run.
-pub fn loop_bench(config_files: &[PathBuf], args: &LoopBenchArgs) -> anyhow::Result<()> {
+/// One loaded run: the real control loop against the simulator, the camera rendering, JPEG
+/// encoding and the recorder (flushing to disk every `FLUSH_PERIOD` when `sync`).
+struct Loaded {
+    run: LoadedLoop,
+    lateness: crate::control::stats::Histogram,
+    flush: crate::record::FlushStats,
+    bytes: u64,
+}
+
+fn loaded_run(config: &crate::config::Config, model: &softarm_hardware::model::RobotModel, seconds: f64, sync: bool) -> anyhow::Result<Loaded> {
     use crate::control::{rt, ControlLoop, Setpoints, Shared};
     use softarm_hardware::rig::Camera;
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::Arc;
-    if !(args.seconds >= 1.0 && args.seconds <= 3600.0) {
-        anyhow::bail!("--seconds must lie in [1, 3600] (got {})", args.seconds);
-    }
-    let config = crate::config::load(config_files)?;
-    let model = softarm_hardware::model::RobotModel::new(&config.robot)?;
-    let first = bare_loop(&config.control, args.seconds / 2.0);
-
     let clock = Arc::new(rt::MonotonicClock::new());
-    let sim = softarm_hardware::sim::SimHandle::new(&model, &config.sim, clock.clone());
+    let sim = softarm_hardware::sim::SimHandle::new(model, &config.sim, clock.clone());
     let shared = Shared::new(config.control.sample_queue);
-    let dir = std::env::temp_dir().join(format!("softarm-bench-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("softarm-bench-{}-{sync}", std::process::id()));
     let params = model.params_at(model.nominal_backbone_pa())?;
-    let (recorder, inputs) = crate::record::Recorder::start(&dir, None, shared.clone(), params.spam_offset_m, params.spam_angles_rad, crate::record::Retention { keep_bytes: u64::MAX, min_free_bytes: 0 }, crate::record::video::VideoSettings { codec: config.server.recording_video, kbps: config.server.recording_video_kbps })?;
-    let control = ControlLoop::for_model(sim.clone(), clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), &model)?;
+    let options = crate::record::RecordOptions {
+        retention: crate::record::Retention { keep_bytes: u64::MAX, min_free_bytes: 0 },
+        video: crate::record::video::VideoSettings { codec: config.server.recording_video, kbps: config.server.recording_video_kbps },
+        sync,
+    };
+    let (recorder, inputs) = crate::record::Recorder::start(&dir, None, shared.clone(), params.spam_offset_m, params.spam_angles_rad, options)?;
+    let control = ControlLoop::for_model(sim.clone(), clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), model)?;
     let cfg = config.control.clone();
     let loop_thread = std::thread::spawn(move || {
         rt::setup_current_thread(cfg.realtime_priority, false);
@@ -127,7 +152,7 @@ pub fn loop_bench(config_files: &[PathBuf], args: &LoopBenchArgs) -> anyhow::Res
     // Keep the arm moving: a new sPAM setpoint every second.
     let start = Instant::now();
     let mut k = 0u32;
-    while start.elapsed().as_secs_f64() < args.seconds {
+    while start.elapsed().as_secs_f64() < seconds {
         let p = [[8_000.0, 0.0, 0.0], [0.0, 8_000.0, 2_000.0], [3_000.0, 0.0, 9_000.0]][(k % 3) as usize];
         shared.setpoints.set(Setpoints { backbone_pa: 10_000.0, spam_pa: p });
         for _ in 0..10 {
@@ -140,27 +165,55 @@ pub fn loop_bench(config_files: &[PathBuf], args: &LoopBenchArgs) -> anyhow::Res
     let _ = loop_thread.join();
     stop.store(true, Ordering::Release);
     let frames = camera.join().unwrap_or(0);
+    let flush = inputs.flush_times();
+    let path = recorder.path.clone();
     recorder.finish()?;
+    let bytes = std::fs::metadata(&path).map_or(0, |m| m.len());
     let _ = std::fs::remove_dir_all(&dir);
     let loaded = shared.stats.load();
+    let run = LoadedLoop {
+        lateness_us: loaded.lateness_us.summary(),
+        compute_us: loaded.compute_us.summary(),
+        overruns: loaded.overruns,
+        cycles: loaded.cycles,
+        camera_frames: frames,
+        dropped_samples: shared.dropped_samples.load(Ordering::Relaxed),
+    };
+    Ok(Loaded { run, lateness: loaded.lateness_us, flush, bytes })
+}
+
+/// `softarm bench loop`: the real control loop against the simulator with camera rendering,
+/// JPEG and H.264 encoding and recording running, against a bare loop measured in the same run;
+/// and the same loaded run without the recorder's flush to disk, for what that costs.
+pub fn loop_bench(config_files: &[PathBuf], args: &LoopBenchArgs) -> anyhow::Result<()> {
+    if !(args.seconds >= 1.0 && args.seconds <= 3600.0) {
+        anyhow::bail!("--seconds must lie in [1, 3600] (got {})", args.seconds);
+    }
+    let config = crate::config::load(config_files)?;
+    let model = softarm_hardware::model::RobotModel::new(&config.robot)?;
+    let first = bare_loop(&config.control, args.seconds / 2.0);
+    let flushed = loaded_run(&config, &model, args.seconds, true)?;
+    let unflushed = loaded_run(&config, &model, args.seconds, false)?;
     let second = bare_loop(&config.control, args.seconds / 2.0);
     let b = (first.summary(), second.summary());
     let mut bare = first;
     bare.merge(&second);
-    let ratio = loaded.lateness_us.quantile(0.99) / bare.quantile(0.99).max(1.0);
+    let p99 = |h: &crate::control::stats::Histogram| h.quantile(0.99).max(1.0);
+    let per_min = |bytes: u64| bytes as f64 / 1e6 / args.seconds * 60.0;
     let report = LoopReport {
         seconds: args.seconds,
         bare: BareLoop { lateness_us: bare.summary(), before: b.0, after: b.1 },
-        softarm: LoadedLoop {
-            lateness_us: loaded.lateness_us.summary(),
-            compute_us: loaded.compute_us.summary(),
-            overruns: loaded.overruns,
-            cycles: loaded.cycles,
-            camera_frames: frames,
-            dropped_samples: shared.dropped_samples.load(Ordering::Relaxed),
+        p99_lateness_ratio: p99(&flushed.lateness) / p99(&bare),
+        flush: FlushCost {
+            flush_us: flushed.flush.durations_us.summary(),
+            flushes: flushed.flush.durations_us.count(),
+            flush_share: flushed.flush.total_us / 1e6 / args.seconds,
+            p99_lateness_ratio: p99(&flushed.lateness) / p99(&unflushed.lateness),
+            mb_per_min: per_min(flushed.bytes),
+            unflushed_mb_per_min: per_min(unflushed.bytes),
+            unflushed: unflushed.run,
         },
-        p99_lateness_ratio: ratio,
+        softarm: flushed.run,
     };
     super::emit(&report, args.json)
 }
-

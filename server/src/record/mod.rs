@@ -1,5 +1,6 @@
-//! The rerun recorder: its own thread, fed by the control loop's bounded sample queue, the
-//! camera's frames and the console's events, writing one `.rrd` per run.
+//! The rerun recorder: its own thread, fed by the control loop's bounded sample queue and the
+//! console's events, and a second one for the camera's frames (encoding video takes time the
+//! samples' cadence cannot give), writing one `.rrd` per run.
 //!
 //! Entity paths (the contract's, README "The control core"): `pressure/{measured,setpoint}/{backbone,spam1,spam2,spam3}`,
 //! `valve/{chamber}/{inlet,exhaust}`, `robot/backbone`, `robot/tip`, `camera/video` (H.264,
@@ -69,12 +70,36 @@ pub struct RecorderInputs {
     /// Why the recording stopped before the run did (a full disk), and when (the control
     /// clock, s), once it has.
     pub stopped: Arc<std::sync::Mutex<Option<(String, f64)>>>,
+    /// The flushes to disk so far.
+    flushes: Arc<std::sync::Mutex<FlushStats>>,
+}
+
+/// The recorder's flushes to disk (one every [`FLUSH_PERIOD`]): how long each took, and all.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct FlushStats {
+    pub durations_us: crate::control::stats::Histogram,
+    pub total_us: f64,
+}
+
+/// What the recorder writes and how: the disk it may use, the video, and whether it flushes
+/// to disk every [`FLUSH_PERIOD`] (so that a kill loses at most that much; `bench loop` runs
+/// without, to measure what the flushes cost).
+#[derive(Debug, Clone, Copy)]
+pub struct RecordOptions {
+    pub retention: Retention,
+    pub video: video::VideoSettings,
+    pub sync: bool,
 }
 
 impl RecorderInputs {
     /// Why the recording stopped early, if it did.
     pub fn stopped(&self) -> Option<(String, f64)> {
         self.stopped.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
+    }
+
+    /// The flushes to disk so far.
+    pub fn flush_times(&self) -> FlushStats {
+        *self.flushes.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
     /// The contract's `recorder.{samples, dropped, bytes}`: samples written, samples and
@@ -88,6 +113,8 @@ impl RecorderInputs {
             "bytes": bytes,
             "path": self.path.display().to_string(),
             "stopped": self.stopped().map(|(why, _)| why),
+            "flushes": self.flush_times().durations_us.count(),
+            "flush_us": self.flush_times().durations_us.summary(),
         })
     }
 
@@ -116,11 +143,12 @@ impl RecorderInputs {
     }
 }
 
-/// The recording thread's handle: stop it to flush and close the file.
+/// The recording threads' handle (the camera's, then the rest's): stop it to flush and close
+/// the file.
 #[derive(Debug)]
 pub struct Recorder {
-    thread: Option<std::thread::JoinHandle<anyhow::Result<()>>>,
-    stop: Arc<std::sync::atomic::AtomicBool>,
+    threads: [Option<std::thread::JoinHandle<anyhow::Result<()>>>; 2],
+    stops: [Arc<std::sync::atomic::AtomicBool>; 2],
     pub path: PathBuf,
 }
 
@@ -149,7 +177,8 @@ impl Recorder {
     /// Starts recording into a new file under `dir`, and also to a viewer when asked:
     /// `viewer` is "spawn" (start one from PATH) or a gRPC URL such as
     /// `rerun+http://127.0.0.1:9876/proxy` ("connect" means that default).
-    pub fn start(dir: &Path, viewer: Option<&str>, shared: Arc<Shared>, spam_offset_m: f64, spam_angles: [f64; 3], retention: Retention, video: video::VideoSettings) -> anyhow::Result<(Self, RecorderInputs)> {
+    pub fn start(dir: &Path, viewer: Option<&str>, shared: Arc<Shared>, spam_offset_m: f64, spam_angles: [f64; 3], options: RecordOptions) -> anyhow::Result<(Self, RecorderInputs)> {
+        let RecordOptions { retention, video, sync } = options;
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create the recording directory {}", dir.display()))?;
         let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis()).unwrap_or(0);
         let path = dir.join(format!("softarm-{stamp}.rrd"));
@@ -180,36 +209,56 @@ impl Recorder {
         let stop_thread = stop.clone();
         let samples: Arc<std::sync::atomic::AtomicU64> = Arc::default();
         let stopped: Arc<std::sync::Mutex<Option<(String, f64)>>> = Arc::default();
-        let inputs_thread = Inputs { frames: frames_rx, events: events_rx, servo: servo_rx, tracker: tracker_rx, samples: samples.clone(), stopped: stopped.clone(), dir: dir.to_path_buf(), path: path.clone(), retention };
+        let flushes: Arc<std::sync::Mutex<FlushStats>> = Arc::default();
+        let inputs_thread = Inputs { events: events_rx, servo: servo_rx, tracker: tracker_rx, samples: samples.clone(), stopped: stopped.clone(), dir: dir.to_path_buf(), path: path.clone(), retention, sync, flushes: flushes.clone() };
+        // The camera has a thread of its own: however long encoding takes, the loop's samples
+        // and the flushes keep their cadence (a slow encoder drops frames, counted).
+        let stop_video = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let video_thread = {
+            let (rec, shared, stop) = (rec.clone(), shared.clone(), stop_video.clone());
+            std::thread::Builder::new()
+                .name("recorder-video".into())
+                .spawn(move || video::run(&rec.0, &shared, &frames_rx, &stop, video::VideoLog::new(video)))
+                .context("cannot start the recorder's video thread")?
+        };
         let thread = std::thread::Builder::new()
             .name("recorder".into())
-            .spawn(move || record_loop(rec, &shared, inputs_thread, &stop_thread, spam_offset_m, spam_angles, video::VideoLog::new(video)))
+            .spawn(move || record_loop(rec, &shared, inputs_thread, &stop_thread, spam_offset_m, spam_angles))
             .context("cannot start the recorder thread")?;
-        let inputs = RecorderInputs { frames: frames_tx, events: events_tx, servo: servo_tx, tracker: tracker_tx, dropped: Arc::default(), samples, path: path.clone().into(), stopped };
-        Ok((Self { thread: Some(thread), stop, path }, inputs))
+        let inputs = RecorderInputs { frames: frames_tx, events: events_tx, servo: servo_tx, tracker: tracker_tx, dropped: Arc::default(), samples, path: path.clone().into(), stopped, flushes };
+        Ok((Self { threads: [Some(video_thread), Some(thread)], stops: [stop_video, stop], path }, inputs))
+    }
+
+    /// Stops the video thread and then the recorder (which drains what is queued, flushes and
+    /// closes the file, with the last frames in it).
+    fn stop_threads(&mut self) -> anyhow::Result<()> {
+        let mut result = Ok(());
+        for (thread, stop) in self.threads.iter_mut().zip(&self.stops) {
+            stop.store(true, Ordering::Release);
+            let ended = match thread.take().map(std::thread::JoinHandle::join) {
+                Some(Ok(r)) => r,
+                Some(Err(_)) => Err(anyhow::anyhow!("a recorder thread panicked")),
+                None => Ok(()),
+            };
+            result = result.and(ended);
+        }
+        result
     }
 
     /// Drains what is queued, flushes and closes the file.
     pub fn finish(mut self) -> anyhow::Result<()> {
-        self.stop.store(true, Ordering::Release);
-        match self.thread.take().map(std::thread::JoinHandle::join) {
-            Some(Ok(result)) => result,
-            Some(Err(_)) => anyhow::bail!("the recorder thread panicked"),
-            None => Ok(()),
-        }
+        self.stop_threads()
     }
 }
 
 impl Drop for Recorder {
     fn drop(&mut self) {
-        self.stop.store(true, Ordering::Release);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+        let _ = self.stop_threads();
     }
 }
 
 /// The file and, optionally, a live viewer: every call goes to each.
+#[derive(Clone)]
 struct Sinks(Vec<rerun::RecordingStream>);
 
 impl Sinks {
@@ -243,7 +292,6 @@ impl Sinks {
 
 /// The recorder thread's receiving ends.
 struct Inputs {
-    frames: Receiver<EncodedFrame>,
     events: Receiver<Event>,
     servo: Receiver<ServoSample>,
     tracker: Receiver<TrackerSample>,
@@ -252,6 +300,8 @@ struct Inputs {
     dir: PathBuf,
     path: PathBuf,
     retention: Retention,
+    sync: bool,
+    flushes: Arc<std::sync::Mutex<FlushStats>>,
 }
 
 /// How much recording the disk keeps: `server.recordings_keep_gb` and
@@ -311,7 +361,6 @@ fn record_loop(
     stop: &std::sync::atomic::AtomicBool,
     offset: f64,
     angles: [f64; 3],
-    mut video: video::VideoLog,
 ) -> anyhow::Result<()> {
     let mut last_shape = f64::NEG_INFINITY;
     let mut known_faults: Vec<&'static str> = Vec::new();
@@ -367,9 +416,6 @@ fn record_loop(
             }
             known_faults = codes;
         }
-        while let Ok(frame) = inputs.frames.try_recv() {
-            video.log(&rec.0, &frame)?;
-        }
         while let Ok(s) = inputs.servo.try_recv() {
             rec.set_time(s.time_s);
             match (s.error_px, s.box_px) {
@@ -392,7 +438,14 @@ fn record_loop(
             break;
         }
         if last_flush.elapsed() >= FLUSH_PERIOD {
-            rec.flush()?;
+            if inputs.sync {
+                let began = std::time::Instant::now();
+                rec.flush()?;
+                let us = began.elapsed().as_secs_f64() * 1e6;
+                let mut f = inputs.flushes.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+                f.durations_us.record(us);
+                f.total_us += us;
+            }
             last_flush = std::time::Instant::now();
         }
         if last_disk_check.elapsed() >= DISK_CHECK {

@@ -156,3 +156,27 @@ impl VideoLog {
         Ok((encoder.encode(image)?, started))
     }
 }
+
+/// The recorder's video thread: logs each frame from `frames` until `stop`, then what is
+/// queued. Frames that come while the recording is stopped (a full disk) are dropped.
+pub(super) fn run(rec: &[rerun::RecordingStream], shared: &crate::control::Shared, frames: &std::sync::mpsc::Receiver<super::EncodedFrame>, stop: &std::sync::atomic::AtomicBool, mut log: VideoLog) -> anyhow::Result<()> {
+    use std::sync::atomic::Ordering;
+    use std::sync::mpsc::RecvTimeoutError;
+    let recording = || shared.recording.load(Ordering::Relaxed);
+    loop {
+        match frames.recv_timeout(std::time::Duration::from_millis(100)) {
+            Ok(frame) if recording() => log.log(rec, &frame)?,
+            Ok(_) | Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => return Ok(()),
+        }
+        if stop.load(Ordering::Acquire) {
+            while let Ok(frame) = frames.try_recv() {
+                if recording() {
+                    log.log(rec, &frame)?;
+                }
+            }
+            return Ok(());
+        }
+    }
+}
+
