@@ -21,6 +21,9 @@ try {
   page.on("pageerror", (e) => errors.push(e.message));
   await page.goto(`${url}/?token=${token}`);
   const state = () => page.evaluate(() => window.softarm.state);
+  // What a page was doing, for a failure message: its websocket's round trip, its control
+  // pill and lease, and what its 3D view costs.
+  const lag = async (p) => JSON.stringify(await p.evaluate(() => ({ rtt_ms: window.softarm.rttMs, pill: document.getElementById("control").textContent, control: window.softarm.control, arm3d: window.softarm.arm3d && { renderer: window.softarm.arm3d.renderer, draw_ms: window.softarm.arm3d.drawMs } })));
 
   // Frames arrive and keep arriving.
   await page.waitForFunction(() => window.softarm.frameSeq > 0, null, { timeout: 20000 });
@@ -86,7 +89,7 @@ try {
   // Take control on the first page: the others show who holds it, and the second operator
   // page's controls are disabled.
   await page.click("#take-control");
-  await page.waitForFunction(() => window.softarm.control.yours && document.getElementById("control").textContent === "you have control", null, { timeout: 15000 });
+  await page.waitForFunction(() => window.softarm.control.yours && document.getElementById("control").textContent === "you have control", null, { timeout: 15000 }).catch(async () => fail(`Take control did not reach the page: ${await lag(page)}`));
   await second.waitForFunction(() => document.getElementById("control").textContent.includes("console page has control"), null, { timeout: 10000, polling: 250 }).catch(() => fail("the second page does not show the holder"));
   if (!(await second.isDisabled("#calibrate"))) fail("the second page may calibrate while the first holds control");
   await viewer.waitForFunction(() => document.getElementById("control").textContent.includes("console page has control"), null, { timeout: 10000, polling: 250 }).catch(() => fail("the viewer's page does not show the holder"));
