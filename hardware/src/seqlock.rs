@@ -100,33 +100,40 @@ mod tests {
 
     #[test]
     fn readers_never_see_a_torn_value() {
+        use std::sync::atomic::AtomicU64;
         let cell = Arc::new(SeqLock::new(Words([0; 16])));
         let done = Arc::new(AtomicBool::new(false));
+        // Each reader's reads so far: the writer goes on until both have read while it wrote
+        // (on a busy machine a reader may not run at all during a fixed number of stores).
+        let counts: Arc<[AtomicU64; 2]> = Arc::new([AtomicU64::new(0), AtomicU64::new(0)]);
         let readers: Vec<_> = (0..2)
-            .map(|_| {
-                let (cell, done) = (cell.clone(), done.clone());
+            .map(|k| {
+                let (cell, done, counts) = (cell.clone(), done.clone(), counts.clone());
                 std::thread::spawn(move || {
-                    let mut reads = 0u64;
                     let mut last = 0;
                     while !done.load(Ordering::Relaxed) {
                         let Words(w) = cell.load();
                         assert!(w.iter().all(|x| *x == w[0]), "torn read: {w:?}");
                         assert!(w[0] >= last, "went back in time: {} after {last}", w[0]);
                         last = w[0];
-                        reads += 1;
+                        counts[k].fetch_add(1, Ordering::Relaxed);
                     }
-                    reads
                 })
             })
             .collect();
-        for i in 1..=200_000u64 {
+        let read_enough = || counts.iter().all(|c| c.load(Ordering::Relaxed) >= 1_000);
+        let mut i = 0u64;
+        // At least 200 000 stores; at most 100 million (seconds), should a reader never run.
+        while (i < 200_000 || !read_enough()) && i < 100_000_000 {
+            i += 1;
             cell.store(Words([i; 16]));
         }
         done.store(true, Ordering::Relaxed);
         for r in readers {
-            assert!(r.join().unwrap() > 0);
+            r.join().unwrap();
         }
-        assert_eq!(cell.load().0, [200_000; 16]);
+        assert!(read_enough(), "the readers read {:?} times while the writer stored {i} values", counts.iter().map(|c| c.load(Ordering::Relaxed)).collect::<Vec<_>>());
+        assert_eq!(cell.load().0, [i; 16]);
     }
 
     #[test]
