@@ -160,11 +160,14 @@ pub fn run(config_files: &[PathBuf], args: &SoakBenchArgs) -> anyhow::Result<()>
         .status()
         .is_ok_and(|s| s.success());
     sample_rss(&mut rss);
-    // Then servo moves between features, with a fault every third move.
+    // Then servo moves between features, with a fault after the first and every third move
+    // after it; at least one move and one fault, however long the pick and place took.
     let (mut moves, mut settled, mut injected, mut detected) = (0u32, 0u32, 0u32, 0u32);
     let mut last_rss = Instant::now();
     let bar = crate::cli::progress::timed(args.minutes * 60.0, "bench soak");
-    while Instant::now() < deadline {
+    let mut rounds = 0u32;
+    while rounds == 0 || Instant::now() < deadline {
+        rounds += 1;
         bar.set_position(started.elapsed().as_secs());
         bar.set_message(format!("{moves} moves, {settled} settled, {injected} faults"));
         super::campaign::recover(&addr, TOKEN)?;
@@ -177,7 +180,7 @@ pub fn run(config_files: &[PathBuf], args: &SoakBenchArgs) -> anyhow::Result<()>
                 settled += 1;
             }
         }
-        if moves % 3 == 0 {
+        if moves % 3 == 1 {
             let fault: Value = serde_json::from_str(FAULTS[(injected as usize) % FAULTS.len()])?;
             send_json(&addr, "POST", "/api/sim/faults", TOKEN, Some(&fault))?;
             injected += 1;
