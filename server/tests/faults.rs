@@ -2,8 +2,8 @@
 //! is injected mid-move into a recording console on the simulator, with the page open in
 //! Chromium. Each must be seen within its budget, the true pressure must stay below the
 //! chamber's limit plus margin, the event must be in the `.rrd`, and the page must show the
-//! banner. (Leaks, drifting sensors and a blocked exhaust are the pneumatic observer's, whose
-//! faults are off by default, `control.observer_faults`: not yet in the campaign.)
+//! banner. Leaks, drifting sensors and a blocked exhaust are the pneumatic observer's (whose
+//! faults the campaign turns on: they are off by default).
 #![allow(clippy::unwrap_used)]
 
 mod support;
@@ -17,13 +17,18 @@ fn every_fault_is_seen_within_its_budget_recorded_and_shown() {
     assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
     let report: serde_json::Value = serde_json::from_str(&text).unwrap();
     let outcomes = report["outcomes"].as_array().unwrap();
+    let codes: Vec<&str> = outcomes.iter().filter_map(|o| o["code"].as_str()).collect();
+    for code in ["leak", "exhaust_blocked", "supply", "valve_stuck"] {
+        assert!(codes.contains(&code), "{code} is never raised");
+    }
     let kinds: Vec<&str> = outcomes.iter().map(|o| o["fault"]["kind"].as_str().unwrap()).collect();
-    for kind in ["sensor_nan", "sensor_out_of_range", "valve_stuck", "sensor_stuck", "sensor_offset", "supply_fail"] {
+    for kind in ["sensor_nan", "sensor_out_of_range", "valve_stuck", "sensor_stuck", "sensor_offset", "supply_fail", "leak", "sensor_drift"] {
         assert!(kinds.contains(&kind), "{kind} is not in the campaign");
     }
     for o in outcomes {
         let detected = o["detection_s"].as_f64().unwrap_or_else(|| panic!("never detected: {o}"));
         assert!(detected <= o["budget_s"].as_f64().unwrap(), "{o}");
+        assert!(detected >= -0.05, "raised before it was injected, a false alarm: {o}");
         assert!(o["worst_over_limit_pa"].as_f64().unwrap() <= 0.0, "{o}");
         assert_eq!(o["in_recording"], true, "{o}");
         assert_eq!(o["banner"], true, "{o}");

@@ -417,11 +417,22 @@ fn servo_latency_json(h: &crate::control::stats::Histogram) -> Value {
     }
 }
 
-/// The pneumatic observer's model of each chamber (null halves: still learning).
+/// The pneumatic observer's model of each chamber: its fill and vent curves as `[pressure Pa,
+/// rate at full opening Pa/s]` over the bins it has learned, and its residual now.
 fn observer_json(models: &[crate::control::observer::ChamberModel; 4]) -> Value {
+    let curve = |centres: &[f64], rates: &[Option<f64>]| -> Vec<[f64; 2]> { centres.iter().zip(rates).filter_map(|(p, r)| r.map(|r| [*p, r])).collect() };
     let mut out = serde_json::Map::new();
     for (c, m) in softarm_hardware::rig::Chamber::ALL.iter().zip(models) {
-        out.insert(c.name().to_string(), json!(m));
+        out.insert(
+            c.name().to_string(),
+            json!({
+                "fill": curve(&m.centre_pa, &m.fill),
+                "vent": curve(&m.centre_pa, &m.vent),
+                "residual_pa": m.residual_pa,
+                "tolerance_pa": m.tolerance_pa,
+                "judged": m.judged,
+            }),
+        );
     }
     Value::Object(out)
 }

@@ -64,24 +64,24 @@ pub struct ControlConfig {
     /// A chamber that rises this much while it vents (inlet closed, exhaust open) has an
     /// inlet stuck open, Pa.
     pub vent_max_rise_pa: f64,
-    /// The pneumatic observer (see [`observer`]): its flow model is fitted above this pressure;
-    /// between `observer_floor_pa` and it, a film tube unfolds, and a correction per pressure
-    /// bin is learned; below the floor nothing is judged, Pa.
-    pub observer_from_pa: f64,
+    /// The pneumatic observer (see [`observer`]): its curves start at this pressure (below it
+    /// a film tube is still unfolding, and nothing is judged), Pa.
     pub observer_floor_pa: f64,
     /// Whether the observer's verdicts latch faults (`leak`, `exhaust_blocked`). Off by default:
-    /// it still false-alarms on the pick and place's large backbone excursions. It always
-    /// learns, and `/api/diagnostics` always shows its residuals.
+    /// it still false-alarms at times near the bottom of an sPAM's range. It always learns, and
+    /// `/api/diagnostics` always shows its residuals.
     pub observer_faults: bool,
     /// Its residual's forgetting time, s.
     pub observer_window_s: f64,
     /// A residual past this plus `observer_tolerance_rel` of the predicted change is a fault.
     pub observer_tolerance_pa: f64,
     pub observer_tolerance_rel: f64,
-    /// A valve's half of the model is frozen once it has been open this long (full-opening
-    /// seconds) over this span of pressure.
-    pub observer_learn_s: f64,
-    pub observer_learn_span_pa: f64,
+    /// A bin of a valve's curve is used once that valve has moved the chamber this much in
+    /// it, Pa.
+    pub observer_learn_pa: f64,
+    /// The longest a command takes to show in the reading (the valve, the sensor, the link), s
+    /// (at most 0.25: the observer keeps its last 128 estimates).
+    pub observer_lag_s: f64,
     /// Capacity of the queue of samples to the recorder.
     pub sample_queue: usize,
 }
@@ -113,18 +113,17 @@ impl ControlConfig {
         positive("fill_min_rise_pa", self.fill_min_rise_pa)?;
         softarm_hardware::config::non_negative("control.fill_check_from_pa", self.fill_check_from_pa)?;
         positive("vent_max_rise_pa", self.vent_max_rise_pa)?;
-        positive("observer_from_pa", self.observer_from_pa)?;
         softarm_hardware::config::non_negative("control.observer_floor_pa", self.observer_floor_pa)?;
-        if self.observer_floor_pa >= self.observer_from_pa {
-            return Err(ConfigError::new("control.observer_floor_pa", "must be below control.observer_from_pa"));
-        }
         positive("observer_window_s", self.observer_window_s)?;
         positive("observer_tolerance_pa", self.observer_tolerance_pa)?;
         if !(self.observer_tolerance_rel.is_finite() && (0.0..1.0).contains(&self.observer_tolerance_rel)) {
             return Err(ConfigError::new("control.observer_tolerance_rel", "must lie in [0, 1)"));
         }
-        positive("observer_learn_s", self.observer_learn_s)?;
-        positive("observer_learn_span_pa", self.observer_learn_span_pa)?;
+        positive("observer_learn_pa", self.observer_learn_pa)?;
+        softarm_hardware::config::non_negative("control.observer_lag_s", self.observer_lag_s)?;
+        if self.observer_lag_s > 0.25 {
+            return Err(ConfigError::new("control.observer_lag_s", "must be at most 0.25"));
+        }
         if self.stuck_cycles == 0 || self.overrun_fault_after == 0 || self.sample_queue == 0 {
             return Err(ConfigError::new("control", "stuck_cycles, overrun_fault_after and sample_queue must be > 0"));
         }

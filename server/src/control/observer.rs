@@ -1,43 +1,44 @@
 //! The pneumatic observer: from the valve commands, a flow model predicts how each chamber's
 //! pressure should change, and the supervisor holds the sensors to it.
 //!
-//! **The model is identified, never configured.** Above `observer_from_pa`, where a film tube
-//! has unfolded and its volume hardly changes, a chamber obeys
+//! **The model is identified, never configured, and not extrapolated.** A chamber's
+//! pressure changes, through a valve whose conductance scales with its opening `u`, as
 //!
 //! ```text
-//! dp/dt = u_in (a0 + a1 p) - u_out (b0 sqrt(p) + b1 p)        (p in units of 10 kPa)
+//! dp/dt = u_in F(p) - u_out V(p)
 //! ```
 //!
-//! ISO 6358 flow through a valve whose conductance scales with its opening `u`, into a fixed
-//! volume: at these pressures the inflow from the supply falls about linearly with `p`, and the
-//! outflow to atmosphere grows about as a square root blending into a line. The supply
-//! pressure, the valve's conductance and the chamber's volume fold into `a` and `b`: from
-//! pressures alone, a conductance and a volume are not separately identifiable (only their
-//! ratio is), so the observer does not pretend to tell them apart.
+//! where `F` (the fill rate at full opening) and `V` (the vent rate) fold in the supply
+//! pressure, the valves' conductances and the chamber's volume, and how that volume grows with
+//! pressure (a film tube unfolds below a few kPa, and fills ever more slowly as it nears the
+//! supply). From pressures alone a conductance and a volume cannot be told apart, so the
+//! observer does not pretend to: it learns `F` and `V` themselves, as tables over bins of
+//! pressure, from the chamber's own fills and vents. The bins run from `observer_floor_pa` up
+//! to past the chamber's limit, narrow at the bottom (where a film tube unfolds and the rates
+//! change fast) and wider above (square-root spacing).
 //!
-//! `a` and `b` are fitted by least squares to the chamber's own fill and vent curves, from the
-//! first fills and vents after start: a chunk of about 20 ms with only the inlet open is a
-//! point of the fill curve, one with only the exhaust open a point of the vent curve. Once each
-//! valve has been open for `observer_learn_s` (in full-opening seconds) over
-//! `observer_learn_span_pa` of pressure, the model is used. The fit goes on refining itself
-//! from every chunk in which the chamber agrees with it. `/api/diagnostics` shows each
-//! chamber's model and its residual.
+//! A stretch of readings with only the inlet open (or only the exhaust), for longer than
+//! `observer_lag_s` (a valve that just opened has not yet shown in the reading), within one
+//! bin, is a point of that bin's curve: its change over the opening's `u dt`, fitted through
+//! the origin by least squares. A bin's rate is used once
+//! its valve has moved the chamber by `observer_learn_pa` there; between learned bins it is
+//! interpolated, and beyond them it is not guessed (but for one bin): where the observer has
+//! not seen a valve move the chamber, it does not judge. The tables go on refining from every
+//! stretch in which the chamber agrees with them. `/api/diagnostics` shows each chamber's
+//! curves and residual.
 //!
 //! **Detection.** The observer keeps its own estimate of each chamber's pressure: the model
-//! carries it forward from the valve commands, and it is pulled toward the reading with the time
-//! constant `observer_window_s`. The residual is the reading less the estimate. Past
-//! `observer_tolerance_pa` plus `observer_tolerance_rel` of the recent predicted change it is a
-//! fault:
+//! carries it forward from the valve commands, and it is pulled toward the reading with the
+//! time constant `observer_window_s`; it starts only from a quiet chamber (both valves nearly
+//! closed for `observer_lag_s`: mid-move, a reading lags the commands in flight). The
+//! residual is the reading less the estimate, taken
+//! against the estimate anywhere in the last `observer_lag_s` (a valve, a sensor and a link
+//! take that long to show a command in the reading). Past `observer_tolerance_pa` plus
+//! `observer_tolerance_rel` of the recent predicted change it is a fault:
 //! - below the prediction (`leak`): the chamber loses air its valves do not let out, a leak or a
 //!   sensor drifting low (the loop would inflate the chamber past what it reads);
 //! - above it (`exhaust_blocked`): it keeps air its valves should let out, an exhaust stuck
 //!   closed or blocked, an inlet leaking by, or a sensor drifting high.
-//!
-//! Between `observer_floor_pa` and `observer_from_pa` a film tube is still unfolding, and the
-//! same flow raises it more slowly: there the observer learns, per bin of pressure, the ratio of
-//! the measured change to the model's, and judges a bin once it knows it. (A sensor that drifts
-//! low while the loop holds a chamber there would otherwise go unseen while the true pressure
-//! climbs.) Below the floor nothing is judged.
 //!
 //! While the inlet is open wide, a reading below the estimate is left to the supply check
 //! (`supply`), which tells a failed supply from a leak.
@@ -45,78 +46,63 @@
 use super::ControlConfig;
 use softarm_hardware::rig::ValveCommand;
 
-/// Pressures in the model are in units of this, Pa (it keeps the normal equations conditioned).
-const P_UNIT: f64 = 10_000.0;
-/// A chunk of the fill or vent curve spans about this long, s.
+/// Bins of pressure per chamber (serde serialises arrays up to 32 long).
+pub const BINS: usize = 32;
+/// The bins reach this far past the chamber's limit (the overpressure check trips before).
+const TOP_OVER_LIMIT: f64 = 1.25;
+/// A stretch of a curve spans at most this long, s.
 const CHUNK_S: f64 = 0.02;
 /// Openings below this count as closed.
 const CLOSED: f64 = 1e-3;
 /// Above this inlet opening a cycle is the supply check's, not the observer's.
 const WIDE_OPEN: f64 = 0.3;
+/// Openings below this count as quiet (a regulator's trickle while it holds, or while it makes
+/// up for a leak): a reading then lags its commands by little.
+const QUIET: f64 = 0.3;
+/// A bin's rate needs at least this many stretches.
+const MIN_CHUNKS: u32 = 4;
+/// A bin with no rate of its own is interpolated between learned bins at most this far apart.
+const MAX_GAP: usize = 4;
+/// The estimates kept for the lag window (one per reading: 256 ms at 500 Hz).
+const HISTORY: usize = 128;
 
-/// A least-squares fit of `y = theta . x` for two parameters, from its normal equations.
+/// A valve's rate in one bin: the chamber's change over the opening's `u dt`, fitted through
+/// the origin by least squares.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-struct Fit {
-    xx: [f64; 3],
-    xy: [f64; 2],
-    /// Full-opening seconds of data, and the pressures it spans, Pa.
-    excitation_s: f64,
-    p_min: f64,
-    p_max: f64,
-    /// The fitted parameters, once the data suffices.
-    theta: Option<[f64; 2]>,
+struct Rate {
+    uu: f64,
+    du: f64,
+    /// How far this valve has moved the chamber in this bin, Pa.
+    moved_pa: f64,
+    chunks: u32,
 }
 
-impl Fit {
-    fn add(&mut self, x: [f64; 2], y: f64, opening_s: f64, p: f64) {
-        self.xx[0] += x[0] * x[0];
-        self.xx[1] += x[0] * x[1];
-        self.xx[2] += x[1] * x[1];
-        self.xy[0] += x[0] * y;
-        self.xy[1] += x[1] * y;
-        if self.excitation_s == 0.0 {
-            (self.p_min, self.p_max) = (p, p);
-        }
-        self.excitation_s += opening_s;
-        self.p_min = self.p_min.min(p);
-        self.p_max = self.p_max.max(p);
+impl Rate {
+    fn add(&mut self, u_s: f64, change: f64) {
+        self.uu += u_s * u_s;
+        self.du += u_s * change;
+        self.moved_pa += change.abs();
+        self.chunks += 1;
     }
 
-    /// Solves once the valve has been open long enough over a wide enough range.
-    fn solve(&mut self, cfg: &ControlConfig) {
-        if self.excitation_s < cfg.observer_learn_s || self.p_max - self.p_min < cfg.observer_learn_span_pa {
-            return;
-        }
-        let [a, b, c] = self.xx;
-        let det = a * c - b * b;
-        if !(det > 1e-12 * (a * c).max(f64::MIN_POSITIVE)) {
-            return;
-        }
-        let theta = [(c * self.xy[0] - b * self.xy[1]) / det, (a * self.xy[1] - b * self.xy[0]) / det];
-        if theta.iter().all(|t| t.is_finite()) {
-            self.theta = Some(theta);
-        }
-    }
-
-    /// Whether `p` lies where the fit has seen data (with a margin of one learning span).
-    fn covers(&self, p: f64, cfg: &ControlConfig) -> bool {
-        self.theta.is_some() && p >= self.p_min - cfg.observer_learn_span_pa && p <= self.p_max + cfg.observer_learn_span_pa
+    /// The rate at full opening, Pa/s, once known.
+    fn rate(&self, cfg: &ControlConfig) -> Option<f64> {
+        (self.moved_pa >= cfg.observer_learn_pa && self.chunks >= MIN_CHUNKS && self.uu > 0.0).then(|| (self.du / self.uu).max(0.0))
     }
 }
 
-/// The fill curve's regressors at pressure `p` (Pa) per unit of opening: rate = theta . x.
-fn fill_x(p: f64) -> [f64; 2] {
-    [1.0, p / P_UNIT]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Bin {
+    fill: Rate,
+    /// The rate of fall.
+    vent: Rate,
 }
 
-/// The vent curve's (the rate of fall).
-fn vent_x(p: f64) -> [f64; 2] {
-    let q = (p / P_UNIT).max(0.0);
-    [q.sqrt(), q]
-}
-
-fn dot(a: [f64; 2], b: [f64; 2]) -> f64 {
-    a[0] * b[0] + a[1] * b[1]
+/// Which valve a stretch of readings had open.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Valve {
+    Inlet,
+    Exhaust,
 }
 
 /// The commands since the last reading: how long, and the inlet's and the exhaust's `u dt`, s.
@@ -127,34 +113,60 @@ struct Flows {
     exhaust_s: f64,
 }
 
-/// A chunk of one chamber's curve being gathered.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+impl Flows {
+    /// The one valve open, if only one is.
+    fn only(&self) -> Option<Valve> {
+        let (inlet, exhaust) = (self.inlet_s > CLOSED * self.span_s, self.exhaust_s > CLOSED * self.span_s);
+        match (inlet, exhaust) {
+            (true, false) if self.exhaust_s == 0.0 => Some(Valve::Inlet),
+            (false, true) if self.inlet_s == 0.0 => Some(Valve::Exhaust),
+            _ => None,
+        }
+    }
+}
+
+/// A stretch of one curve being gathered.
+#[derive(Debug, Clone, Copy, PartialEq)]
 struct Chunk {
+    valve: Valve,
+    bin: usize,
     start_pa: f64,
+    end_pa: f64,
+    u_s: f64,
     span_s: f64,
-    /// Sums over the chunk of `u dt` times each regressor, for the inlet and for the exhaust.
-    fill: [f64; 2],
-    vent: [f64; 2],
-    inlet_s: f64,
-    exhaust_s: f64,
+}
+
+/// The bins' edges: square-root spacing from the floor to the top.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Bins {
+    floor_pa: f64,
+    top_pa: f64,
+}
+
+impl Bins {
+    fn index(&self, p: f64) -> Option<usize> {
+        let span = self.top_pa - self.floor_pa;
+        (p >= self.floor_pa && p < self.top_pa && span > 0.0).then(|| ((BINS as f64 * ((p - self.floor_pa) / span).sqrt()) as usize).min(BINS - 1))
+    }
+
+    fn centre(&self, k: usize) -> f64 {
+        self.floor_pa + (self.top_pa - self.floor_pa) * ((k as f64 + 0.5) / BINS as f64).powi(2)
+    }
 }
 
 /// What the observer knows of one chamber, for the diagnostics.
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct ChamberModel {
-    /// Fill rate at full opening, `a0 + a1 p` (p in 10 kPa), Pa/s; None while still learning.
-    pub fill: Option<[f64; 2]>,
-    /// Vent rate at full opening, `b0 sqrt(p) + b1 p`, Pa/s.
-    pub vent: Option<[f64; 2]>,
-    /// Full-opening seconds of fill and vent data gathered so far.
-    pub fill_data_s: f64,
-    pub vent_data_s: f64,
-    /// In the unfolding range (`observer_floor_pa` to `observer_from_pa`, in equal bins): the
-    /// measured change over the model's, filling and venting, where both are learned.
-    pub unfolding: [Option<[f64; 2]>; LOW_BINS],
+    /// Each bin's centre, Pa, and its fill and vent rates at full opening, Pa/s (None: not
+    /// learned there).
+    pub centre_pa: [f64; BINS],
+    pub fill: [Option<f64>; BINS],
+    pub vent: [Option<f64>; BINS],
     /// The residual now (the reading less the estimate) and the tolerance it is held to, Pa.
     pub residual_pa: f64,
     pub tolerance_pa: f64,
+    /// Whether the chamber is judged now (its pressure is where the model knows it).
+    pub judged: bool,
 }
 
 /// A verdict of the observer on one chamber.
@@ -167,76 +179,81 @@ pub enum Verdict {
     High,
 }
 
-/// Bins of the unfolding range, `observer_floor_pa` to `observer_from_pa`.
-pub const LOW_BINS: usize = 12;
-/// A bin's correction is used once this much predicted change has been compared in it, Pa.
-const LOW_MIN_PA: f64 = 1500.0;
-
-/// Below `observer_from_pa` a film tube is still unfolding: its volume grows with pressure, so
-/// the same flow raises it more slowly. Per bin of pressure, the ratio of the measured change to
-/// the model's is fitted (least squares, through the origin), for the fill and the vent apart
-/// (the two halves of the model do not extrapolate alike).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-struct LowBin {
-    fill: Ratio,
-    vent: Ratio,
-}
-
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-struct Ratio {
-    pp: f64,
-    dp: f64,
-    compared_pa: f64,
-}
-
-impl Ratio {
-    fn add(&mut self, predicted: f64, change: f64) {
-        self.pp += predicted * predicted;
-        self.dp += change * predicted;
-        self.compared_pa += predicted.abs();
-    }
-
-    fn ratio(&self) -> Option<f64> {
-        (self.compared_pa >= LOW_MIN_PA && self.pp > 0.0).then(|| (self.dp / self.pp).clamp(0.02, 2.0))
-    }
-}
-
-fn low_bin(cfg: &ControlConfig, p: f64) -> Option<usize> {
-    let width = (cfg.observer_from_pa - cfg.observer_floor_pa) / LOW_BINS as f64;
-    (p >= cfg.observer_floor_pa && p < cfg.observer_from_pa && width > 0.0).then(|| (((p - cfg.observer_floor_pa) / width) as usize).min(LOW_BINS - 1))
-}
-
 /// One chamber's observer.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ChamberObserver {
-    fill: Fit,
-    vent: Fit,
-    low: [LowBin; LOW_BINS],
+    /// The chamber's pressure limit, Pa: the bins reach past it.
+    limit_pa: f64,
+    bins: [Bin; BINS],
     chunk: Option<Chunk>,
+    /// Which valve alone has been open, and for how long (a stretch is learned only once the
+    /// lag of its start has passed).
+    steady: Option<(Valve, f64)>,
     /// The last pressure judged, and the commands' `u dt` since (a remote DAQ's readings come
     /// at their own rate: the prediction covers the span between two of them).
     last_pa: Option<f64>,
     pending_s: f64,
     pending_in_s: f64,
     pending_out_s: f64,
-    /// The observer's estimate of the pressure, Pa.
+    /// The observer's estimate of the pressure, Pa, and its recent values with the span each
+    /// covered (newest at `history_at`).
     estimate: Option<f64>,
+    history: [(f64, f64); HISTORY],
+    history_len: usize,
+    history_at: usize,
     residual_pa: f64,
     magnitude_pa: f64,
+    judged: bool,
+    /// How long both valves have been (nearly) closed: an estimate starts only from a quiet
+    /// chamber, whose reading has caught up with its commands.
+    quiet_s: f64,
 }
 
 impl ChamberObserver {
+    pub fn new(limit_pa: f64) -> Self {
+        Self {
+            limit_pa,
+            bins: [Bin::default(); BINS],
+            chunk: None,
+            steady: None,
+            last_pa: None,
+            pending_s: 0.0,
+            pending_in_s: 0.0,
+            pending_out_s: 0.0,
+            estimate: None,
+            history: [(0.0, 0.0); HISTORY],
+            history_len: 0,
+            history_at: 0,
+            residual_pa: 0.0,
+            magnitude_pa: 0.0,
+            judged: false,
+            quiet_s: 0.0,
+        }
+    }
+
+    fn layout(&self, cfg: &ControlConfig) -> Bins {
+        Bins { floor_pa: cfg.observer_floor_pa, top_pa: (self.limit_pa * TOP_OVER_LIMIT).max(cfg.observer_floor_pa) }
+    }
+
     /// Forgets the last reading and the running residual (after a gap, a fault or a reset);
     /// the identified model stays.
     pub fn restart(&mut self) {
         self.chunk = None;
+        self.steady = None;
         self.last_pa = None;
         self.pending_s = 0.0;
         self.pending_in_s = 0.0;
         self.pending_out_s = 0.0;
+        self.quiet_s = 0.0;
+        self.forget_estimate();
+    }
+
+    fn forget_estimate(&mut self) {
         self.estimate = None;
+        self.history_len = 0;
         self.residual_pa = 0.0;
         self.magnitude_pa = 0.0;
+        self.judged = false;
     }
 
     /// Notes the command that applies from now for `dt` s (the loop's own period).
@@ -260,95 +277,116 @@ impl ChamberObserver {
             self.last_pa = Some(p);
             return Verdict::Consistent;
         }
-        // Learning goes on past the first fit (more of the curves, a wider range), but only
-        // from a chamber that agrees with what is known of it.
+        // Learning goes on (more of the curves, a wider range), but only from a chamber that
+        // agrees with what is known of it.
         if self.residual_pa.abs() < 0.5 * self.tolerance(cfg) {
             self.learn(cfg, last, p, flows);
         } else {
             self.chunk = None;
+            self.steady = None;
         }
         self.judge(cfg, last, p, flows)
     }
 
     fn learn(&mut self, cfg: &ControlConfig, last: f64, p: f64, flows: Flows) {
-        let mid = 0.5 * (last + p);
-        let chunk = self.chunk.get_or_insert(Chunk { start_pa: last, ..Chunk::default() });
-        let (fx, vx) = (fill_x(mid), vent_x(mid));
-        for k in 0..2 {
-            chunk.fill[k] += flows.inlet_s * fx[k];
-            chunk.vent[k] += flows.exhaust_s * vx[k];
+        let bins = self.layout(cfg);
+        let valve = flows.only();
+        self.steady = match (valve, self.steady) {
+            (Some(v), Some((s, for_s))) if v == s => Some((v, for_s + flows.span_s)),
+            (Some(v), _) => Some((v, flows.span_s)),
+            (None, _) => None,
+        };
+        let bin = bins.index(last);
+        let settled = self.steady.is_some_and(|(_, for_s)| for_s > cfg.observer_lag_s);
+        if self.chunk.is_some_and(|c| Some(c.valve) != valve || Some(c.bin) != bin) || !settled {
+            self.close_chunk(cfg);
         }
-        chunk.inlet_s += flows.inlet_s;
-        chunk.exhaust_s += flows.exhaust_s;
+        let (Some(valve), Some(bin), true) = (valve, bin, settled) else { return };
+        let chunk = self.chunk.get_or_insert(Chunk { valve, bin, start_pa: last, end_pa: last, u_s: 0.0, span_s: 0.0 });
+        chunk.u_s += if valve == Valve::Inlet { flows.inlet_s } else { flows.exhaust_s };
         chunk.span_s += flows.span_s;
-        if chunk.span_s < CHUNK_S {
+        chunk.end_pa = p;
+        if chunk.span_s >= CHUNK_S || bins.index(p) != Some(bin) {
+            self.close_chunk(cfg);
+        }
+    }
+
+    /// Adds the stretch being gathered to its bin's curve.
+    fn close_chunk(&mut self, cfg: &ControlConfig) {
+        let Some(c) = self.chunk.take() else { return };
+        let Some(k) = self.layout(cfg).index(0.5 * (c.start_pa + c.end_pa)) else { return };
+        if c.u_s <= 0.0 {
             return;
         }
-        let done = *chunk;
-        self.chunk = None;
-        let change = p - done.start_pa;
-        let width = done.span_s;
-        if let Some(k) = low_bin(cfg, 0.5 * (done.start_pa + p)) {
-            // In the unfolding range: how the measured change compares with the model's.
-            let bin = &mut self.low[k];
-            match (self.fill.theta, self.vent.theta) {
-                (Some(f), Some(_)) if done.inlet_s > CLOSED * width && done.exhaust_s == 0.0 => bin.fill.add(dot(f, done.fill), change),
-                (Some(_), Some(v)) if done.exhaust_s > CLOSED * width && done.inlet_s == 0.0 => bin.vent.add(-dot(v, done.vent), change),
-                _ => {}
-            }
-            return;
+        let change = c.end_pa - c.start_pa;
+        match c.valve {
+            Valve::Inlet => self.bins[k].fill.add(c.u_s, change),
+            Valve::Exhaust => self.bins[k].vent.add(c.u_s, -change),
         }
-        if done.start_pa < cfg.observer_from_pa || p < cfg.observer_from_pa {
-            return;
-        }
-        if done.inlet_s > CLOSED * width && done.exhaust_s == 0.0 {
-            self.fill.add(done.fill, change, done.inlet_s, mid);
-            self.fill.solve(cfg);
-        } else if done.exhaust_s > CLOSED * width && done.inlet_s == 0.0 {
-            self.vent.add(done.vent, -change, done.exhaust_s, mid);
-            self.vent.solve(cfg);
+    }
+
+    /// A valve's rate at full opening at pressure `p`, Pa/s: its bin's, or interpolated
+    /// between the nearest learned bins on either side; None where nothing is known.
+    fn rate_at(&self, cfg: &ControlConfig, p: f64, valve: Valve) -> Option<f64> {
+        let bins = self.layout(cfg);
+        let k = bins.index(p)?;
+        let rate = |j: usize| {
+            let b = &self.bins[j];
+            if valve == Valve::Inlet { b.fill.rate(cfg) } else { b.vent.rate(cfg) }
+        };
+        let learned = |j: usize| rate(j).map(|r| (bins.centre(j), r));
+        // Bins before `split` have their centres at or below `p`.
+        let split = if p >= bins.centre(k) { k + 1 } else { k };
+        let below = (split.saturating_sub(MAX_GAP)..split).rev().find_map(learned);
+        let above = (split..(split + MAX_GAP).min(BINS)).find_map(learned);
+        match (below, above) {
+            (Some((x0, r0)), Some((x1, r1))) => Some(lerp(x0, r0, x1, r1, p)),
+            // On the edge of what is known: within a bin of its own, or in the next one.
+            (Some((x, r)), None) | (None, Some((x, r))) if bins.index(x).is_some_and(|j| j.abs_diff(k) <= 1) => Some(r),
+            _ => None,
         }
     }
 
     /// The observer proper: its own estimate of the pressure follows the model from the valve
-    /// commands (through the unfolding range too, where the same air raises the chamber less),
-    /// pulled toward the reading with the time constant `observer_window_s`. The residual is the
-    /// reading less the estimate: a sensor that drifts while the loop holds it shows as the
-    /// estimate climbing away from it.
+    /// commands, pulled toward the reading with the time constant `observer_window_s`. The
+    /// residual is the reading less the estimate, within the lag window: a sensor that drifts
+    /// while the loop holds it shows as the estimate climbing away from it.
     fn judge(&mut self, cfg: &ControlConfig, last: f64, p: f64, flows: Flows) -> Verdict {
         let Flows { span_s: span, inlet_s: u_in_s, exhaust_s: u_out_s } = flows;
         let estimate = self.estimate.unwrap_or(last);
         let inlet = u_in_s > CLOSED * span;
         let exhaust = u_out_s > CLOSED * span;
-        let learned = self.fill.theta.is_some() && self.vent.theta.is_some();
-        // The unfolding range's corrections, for the valves that are open.
-        let scale = match low_bin(cfg, estimate) {
-            None if estimate >= cfg.observer_from_pa => Some((1.0, 1.0)),
-            None => None,
-            Some(k) => {
-                let (f, v) = (self.low[k].fill.ratio(), self.low[k].vent.ratio());
-                (!inlet || f.is_some()).then_some(()).and((!exhaust || v.is_some()).then_some((f.unwrap_or(1.0), v.unwrap_or(1.0))))
-            }
-        };
-        // Above the unfolding range, the fit covers what its data spans; within it, each bin's
-        // correction is what covers it.
-        let above = estimate >= cfg.observer_from_pa;
-        let known = learned && (!above || ((!inlet || self.fill.covers(estimate, cfg)) && (!exhaust || self.vent.covers(estimate, cfg))));
-        let Some(scale) = scale.filter(|_| known) else {
+        self.quiet_s = if u_in_s.max(u_out_s) <= QUIET * span { self.quiet_s + span } else { 0.0 };
+        if self.estimate.is_none() && self.quiet_s < cfg.observer_lag_s {
+            // Mid-move the reading lags the commands in flight: an estimate started from it
+            // would run behind the chamber.
+            return Verdict::Consistent;
+        }
+        let fill = if inlet { self.rate_at(cfg, estimate, Valve::Inlet) } else { Some(0.0) };
+        let vent = if exhaust { self.rate_at(cfg, estimate, Valve::Exhaust) } else { Some(0.0) };
+        // With both valves closed the chamber should hold, but only where the model knows the
+        // chamber (elsewhere a film tube may still be settling).
+        let known_here = inlet || exhaust || self.rate_at(cfg, estimate, Valve::Inlet).is_some() || self.rate_at(cfg, estimate, Valve::Exhaust).is_some();
+        let (Some(fill), Some(vent), true) = (fill, vent, known_here) else {
             // Where the model knows nothing, the estimate starts again from the reading.
-            self.estimate = Some(p);
-            self.residual_pa = 0.0;
-            self.magnitude_pa = 0.0;
+            self.forget_estimate();
             return Verdict::Consistent;
         };
-        let fill = self.fill.theta.map_or(0.0, |t| dot(t, fill_x(estimate)).max(0.0)) * u_in_s * scale.0;
-        let vent = self.vent.theta.map_or(0.0, |t| dot(t, vent_x(estimate)).max(0.0)) * u_out_s * scale.1;
-        let predicted = fill - vent;
+        let predicted = fill * u_in_s - vent * u_out_s;
         let gain = (span / cfg.observer_window_s).min(1.0);
-        let moved = estimate + predicted;
-        self.residual_pa = p - moved;
-        self.estimate = Some(moved + gain * self.residual_pa);
+        let mut moved = estimate + predicted;
+        if u_in_s > WIDE_OPEN * span && p > moved {
+            // Filling wide open, a chamber that rises faster than its curve says takes the
+            // supply's air well: no sign of a leak or a blocked exhaust. The estimate follows.
+            moved = p;
+        }
+        self.push_history(moved, span);
+        // Against the estimate anywhere within the lag: the one nearest the reading.
+        let (lo, hi) = self.history_range(cfg.observer_lag_s);
+        self.residual_pa = if p < lo { p - lo } else if p > hi { p - hi } else { 0.0 };
+        self.estimate = Some(moved + gain * (p - moved));
         self.magnitude_pa = self.magnitude_pa * (1.0 - gain) + predicted.abs();
+        self.judged = true;
         let tolerance = self.tolerance(cfg);
         if self.residual_pa < -tolerance && u_in_s <= WIDE_OPEN * span {
             // (With the inlet open wide, a chamber that does not rise is the supply check's.)
@@ -360,65 +398,108 @@ impl ChamberObserver {
         }
     }
 
+    fn push_history(&mut self, estimate: f64, span: f64) {
+        self.history_at = (self.history_at + 1) % HISTORY;
+        self.history[self.history_at] = (estimate, span);
+        self.history_len = (self.history_len + 1).min(HISTORY);
+    }
+
+    /// The lowest and the highest estimate over the last `lag_s` (and at least the newest).
+    fn history_range(&self, lag_s: f64) -> (f64, f64) {
+        let (mut lo, mut hi, mut covered) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
+        for n in 0..self.history_len {
+            let (e, span) = self.history[(self.history_at + HISTORY - n) % HISTORY];
+            lo = lo.min(e);
+            hi = hi.max(e);
+            covered += span;
+            if covered >= lag_s {
+                break;
+            }
+        }
+        (lo, hi)
+    }
+
     fn tolerance(&self, cfg: &ControlConfig) -> f64 {
         cfg.observer_tolerance_pa + cfg.observer_tolerance_rel * self.magnitude_pa
     }
 
     pub fn model(&self, cfg: &ControlConfig) -> ChamberModel {
+        let bins = self.layout(cfg);
         ChamberModel {
-            fill: self.fill.theta,
-            vent: self.vent.theta,
-            fill_data_s: self.fill.excitation_s,
-            vent_data_s: self.vent.excitation_s,
-            unfolding: self.low.map(|b| b.fill.ratio().zip(b.vent.ratio()).map(|(f, v)| [f, v])),
+            centre_pa: std::array::from_fn(|k| bins.centre(k)),
+            fill: self.bins.map(|b| b.fill.rate(cfg)),
+            vent: self.bins.map(|b| b.vent.rate(cfg)),
             residual_pa: self.residual_pa,
             tolerance_pa: self.tolerance(cfg),
+            judged: self.judged,
         }
     }
+}
+
+fn lerp(x0: f64, y0: f64, x1: f64, y1: f64, x: f64) -> f64 {
+    if x1 == x0 {
+        return y0;
+    }
+    y0 + (y1 - y0) * ((x - x0) / (x1 - x0)).clamp(0.0, 1.0)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// A chamber of a made-up robot (not the simulator's): ISO-6358-like flow from a 50 kPa
-    /// supply, and to atmosphere, into a fixed volume. `leak` is a hole's rate at 10 kPa, Pa/s.
-    fn plant(p: f64, c: ValveCommand, leak: f64) -> f64 {
-        let (atm, supply) = (101_325.0, 151_325.0);
+    /// The made-up limit of the test chamber, Pa.
+    const LIMIT_PA: f64 = 28_000.0;
+
+    /// A chamber of a made-up robot (not the simulator's): ISO-6358-like flow from a 60 kPa
+    /// supply, and to atmosphere, into a film tube that unfolds below about 2 kPa. Returns
+    /// dp/dt, Pa/s, for the valves' actual openings. `leak` is a hole's rate at 10 kPa, Pa/s.
+    fn plant(p: f64, inlet: f64, exhaust: f64, leak: f64) -> f64 {
+        let (atm, supply) = (101_325.0, 161_325.0);
         let psi = |r: f64| if r <= 0.4 { 1.0 } else { (1.0 - ((r - 0.4) / 0.6).powi(2)).max(0.0).sqrt() };
         let abs = p + atm;
-        let inflow = 0.5 * supply * psi(abs / supply) * c.inlet;
-        let outflow = 0.5 * abs * psi(atm / abs) * c.exhaust;
-        inflow - outflow - leak * (p / 10_000.0).max(0.0).sqrt()
+        let inflow = 0.6 * supply * psi(abs / supply) * inlet;
+        let outflow = 0.6 * abs * psi(atm / abs) * exhaust;
+        let x = p.max(0.0) / 500.0;
+        let capacity = 0.05 + (1.0 - (-x).exp()) + abs * (-x).exp() / 500.0;
+        (inflow - outflow) / capacity - leak * (p / 10_000.0).max(0.0).sqrt()
     }
 
+    /// The loop around the plant: a valve that lags its command by 6 ms, a sensor whose
+    /// reading arrives 6 ms late, noise, and a PI regulating the reading.
     struct Run {
         cfg: ControlConfig,
         obs: ChamberObserver,
         p: f64,
+        opening: (f64, f64),
+        delayed: [f64; 3],
         integral: f64,
         t: f64,
         last: ValveCommand,
+        noise: u64,
     }
 
     impl Run {
         fn new() -> Self {
-            Self { cfg: crate::config::load(&[]).unwrap().control, obs: ChamberObserver::default(), p: 0.0, integral: 0.0, t: 0.0, last: ValveCommand::HOLD }
+            let cfg = crate::config::load(&[]).unwrap().control;
+            Self { cfg, obs: ChamberObserver::new(LIMIT_PA), p: 0.0, opening: (0.0, 0.0), delayed: [0.0; 3], integral: 0.0, t: 0.0, last: ValveCommand::HOLD, noise: 0x2545_f491_4f6c_dd1d }
         }
 
-        /// `seconds` of a PI regulating to `target`, with a hole and a sensor error that grows
-        /// at `drift` Pa/s. Returns the first verdict other than consistent, and when.
-        fn regulate(&mut self, target: f64, seconds: f64, leak: f64, drift: f64) -> Option<(Verdict, f64)> {
+        fn noise(&mut self) -> f64 {
+            self.noise ^= self.noise << 13;
+            self.noise ^= self.noise >> 7;
+            self.noise ^= self.noise << 17;
+            (self.noise % 1000) as f64 / 1000.0 * 120.0 - 60.0
+        }
+
+        /// `seconds` of the PI regulating to `target`, with a hole, a sensor error that grows
+        /// at `drift` Pa/s, and an exhaust that stays shut if `blocked`. Returns the first
+        /// verdict other than consistent, and when.
+        fn regulate(&mut self, target: f64, seconds: f64, leak: f64, drift: f64, blocked: bool) -> Option<(Verdict, f64)> {
             let dt = self.cfg.period_s();
             let start = self.t;
-            let mut noise = 0x2545_f491_4f6c_dd1d_u64;
             for _ in 0..(seconds / dt) as usize {
-                noise ^= noise << 13;
-                noise ^= noise >> 7;
-                noise ^= noise << 17;
-                let n = (noise % 1000) as f64 / 1000.0 * 120.0 - 60.0;
-                // As the loop does: read (the outcome of the last command), judge, command.
-                let measured = self.p + n + drift * (self.t - start);
+                // As the loop does: read (the outcome of the last commands), judge, command.
+                let measured = self.delayed[0] + self.noise() + drift * (self.t - start);
                 self.obs.command(self.last, dt);
                 let verdict = self.obs.observe(&self.cfg, measured, true);
                 if verdict != Verdict::Consistent {
@@ -428,36 +509,60 @@ mod tests {
                 self.integral = (self.integral + error * dt).clamp(-1000.0, 1000.0);
                 let u = 1.2e-3 * error + 1e-3 * self.integral;
                 let c = if error.abs() < 60.0 { ValveCommand::HOLD } else if u > 0.0 { ValveCommand { inlet: u.min(1.0), exhaust: 0.0 } } else { ValveCommand { inlet: 0.0, exhaust: (-u).min(1.0) } };
-                self.p = (self.p + plant(self.p, c, leak) * dt).max(0.0);
+                let lag = dt / 0.006;
+                self.opening.0 += lag * (c.inlet - self.opening.0);
+                self.opening.1 += lag * (if blocked { 0.0 } else { c.exhaust } - self.opening.1);
+                self.p = (self.p + plant(self.p, self.opening.0, self.opening.1, leak) * dt).max(0.0);
+                self.delayed.rotate_left(1);
+                self.delayed[2] = self.p;
                 self.t += dt;
                 self.last = c;
             }
             None
         }
 
-        /// Steps between pressures the way an operator's session does, healthy.
+        /// Steps between pressures the way an operator's session does, healthy: through the
+        /// unfolding range, and up to 20 kPa.
         fn exercise(&mut self) {
-            for target in [12_000.0, 5_000.0, 20_000.0, 8_000.0, 25_000.0, 6_000.0, 15_000.0] {
-                assert_eq!(self.regulate(target, 1.5, 0.0, 0.0), None, "a false alarm stepping to {target} Pa: {:?}", self.obs.model(&self.cfg));
+            for _ in 0..3 {
+                for target in [12_000.0, 3_000.0, 20_000.0, 1_500.0, 8_000.0, 2_000.0, 15_000.0, 5_000.0] {
+                    assert_eq!(self.regulate(target, 1.5, 0.0, 0.0, false), None, "a false alarm stepping to {target} Pa: {:?}", self.obs.model(&self.cfg));
+                }
             }
         }
     }
 
     #[test]
-    fn the_flow_model_is_learned_from_fills_and_vents_and_raises_no_false_alarm() {
+    fn the_curves_are_learned_from_fills_and_vents_and_raise_no_false_alarm() {
         let mut run = Run::new();
-        assert_eq!(run.obs.model(&run.cfg).fill, None);
+        assert!(run.obs.model(&run.cfg).fill.iter().all(Option::is_none));
         run.exercise();
-        let m = run.obs.model(&run.cfg);
-        let (fill, vent) = (m.fill.unwrap(), m.vent.unwrap());
-        // The made-up chamber at 15 kPa: the true fill and vent rates at full opening.
-        let truth_fill = plant(15_000.0, ValveCommand { inlet: 1.0, exhaust: 0.0 }, 0.0);
-        let truth_vent = -plant(15_000.0, ValveCommand { inlet: 0.0, exhaust: 1.0 }, 0.0);
-        let (f, v) = (dot(fill, fill_x(15_000.0)), dot(vent, vent_x(15_000.0)));
-        assert!((f / truth_fill - 1.0).abs() < 0.1, "fill {f} against {truth_fill}");
-        assert!((v / truth_vent - 1.0).abs() < 0.1, "vent {v} against {truth_vent}");
+        let (cfg, obs) = (run.cfg.clone(), run.obs);
+        // The made-up chamber at 15 kPa, and at 2.5 kPa in its unfolding range: the true fill
+        // and vent rates at full opening.
+        for p in [15_000.0, 2_500.0] {
+            let (f, v) = (obs.rate_at(&cfg, p, Valve::Inlet).unwrap(), obs.rate_at(&cfg, p, Valve::Exhaust).unwrap());
+            let (truth_f, truth_v) = (plant(p, 1.0, 0.0, 0.0), -plant(p, 0.0, 1.0, 0.0));
+            assert!((f / truth_f - 1.0).abs() < 0.15, "fill at {p} Pa: {f} against {truth_f}");
+            assert!((v / truth_v - 1.0).abs() < 0.15, "vent at {p} Pa: {v} against {truth_v}");
+        }
         // And on, healthy, for longer than the window.
         run.exercise();
+    }
+
+    #[test]
+    fn the_curves_are_not_extrapolated() {
+        let mut run = Run::new();
+        run.exercise();
+        // Never above 20 kPa so far: at 26 kPa the supply fills the chamber far more slowly
+        // than a line through the lower bins would say. Not judged there until learned there,
+        // then judged without a false alarm.
+        assert_eq!(run.obs.rate_at(&run.cfg, 26_000.0, Valve::Inlet), None);
+        for _ in 0..4 {
+            assert_eq!(run.regulate(26_000.0, 2.0, 0.0, 0.0, false), None);
+            assert_eq!(run.regulate(6_000.0, 2.0, 0.0, 0.0, false), None);
+        }
+        assert!(run.obs.rate_at(&run.cfg, 25_000.0, Valve::Inlet).is_some(), "{:?}", run.obs.model(&run.cfg));
     }
 
     #[test]
@@ -465,47 +570,40 @@ mod tests {
         // A hole letting out 1.5 kPa/s at 10 kPa, while the loop holds 12 kPa.
         let mut run = Run::new();
         run.exercise();
-        let (verdict, after) = run.regulate(12_000.0, 5.0, 1500.0, 0.0).expect("the leak is not seen");
+        let (verdict, after) = run.regulate(12_000.0, 5.0, 1500.0, 0.0, false).expect("the leak is not seen");
         assert_eq!(verdict, Verdict::Low);
         assert!(after < 5.0, "seen only after {after} s (a leak's budget is 5 s)");
 
         // A sensor reading ever lower, 2 kPa/s: the loop inflates the chamber.
         let mut run = Run::new();
         run.exercise();
+        assert_eq!(run.regulate(15_000.0, 1.5, 0.0, 0.0, false), None);
         let before = run.p;
-        let (verdict, after) = run.regulate(15_000.0, 5.0, 0.0, -2000.0).expect("the drift is not seen");
+        let (verdict, after) = run.regulate(15_000.0, 5.0, 0.0, -2000.0, false).expect("the drift is not seen");
         assert_eq!(verdict, Verdict::Low);
-        assert!(after < 3.0 && run.p - before < 8000.0, "the true pressure rose {} Pa before it was seen after {after} s", run.p - before);
+        assert!(after < 3.0 && run.p - before < 5000.0, "the true pressure rose {} Pa before it was seen after {after} s", run.p - before);
 
         // And one reading higher: the loop vents.
         let mut run = Run::new();
         run.exercise();
-        let (verdict, _) = run.regulate(15_000.0, 5.0, 0.0, 2000.0).expect("the drift up is not seen");
+        let (verdict, _) = run.regulate(15_000.0, 5.0, 0.0, 2000.0, false).expect("the drift up is not seen");
         assert_eq!(verdict, Verdict::High);
 
-        // An exhaust that stays shut while the loop asks it to let 10 kPa out.
+        // An exhaust that stays shut while the loop asks for 8 kPa less.
         let mut run = Run::new();
         run.exercise();
-        let cfg = run.cfg.clone();
-        let p = run.p;
-        let mut verdict = Verdict::Consistent;
-        for k in 0..250 {
-            run.obs.command(ValveCommand::VENT, cfg.period_s());
-            verdict = run.obs.observe(&cfg, p + f64::from(k % 3) * 20.0, true);
-            if verdict != Verdict::Consistent {
-                assert!(k < 500, "seen only after {k} cycles (its budget is 1 s)");
-                break;
-            }
-        }
+        assert_eq!(run.regulate(15_000.0, 1.5, 0.0, 0.0, false), None);
+        let (verdict, after) = run.regulate(7_000.0, 2.0, 0.0, 0.0, true).expect("the blocked exhaust is not seen");
         assert_eq!(verdict, Verdict::High);
+        assert!(after < 1.0, "seen only after {after} s (its budget is 1 s)");
     }
 
     #[test]
-    fn nothing_is_judged_where_the_unfolding_is_not_yet_learned() {
+    fn nothing_is_judged_below_the_floor() {
         let mut run = Run::new();
         run.exercise();
-        // Below observer_from_pa a film tube is still unfolding: no verdict there until the
-        // observer has compared its model with the chamber there.
-        assert_eq!(run.regulate(2_000.0, 5.0, 3000.0, 0.0), None);
+        // Below observer_floor_pa a film tube is still flat: nothing to compare.
+        assert_eq!(run.regulate(800.0, 5.0, 3000.0, 0.0, false), None);
+        assert!(!run.obs.model(&run.cfg).judged);
     }
 }

@@ -121,7 +121,7 @@ pub struct Supervisor {
 
 impl Supervisor {
     pub fn new(max_pa: [f64; 4]) -> Self {
-        Self { estop: false, faults: [None; MAX_FAULTS], last: [None; 4], last_time: [0.0; 4], same_count: [0; 4], consecutive_overruns: 0, filling: [None; 4], smooth_pa: [None; 4], peak_with_inlet_open: [None; 4], low_while_venting: [None; 4], valid_since: [None; 4], link_fresh: true, max_pa, observers: [ChamberObserver::default(); 4] }
+        Self { estop: false, faults: [None; MAX_FAULTS], last: [None; 4], last_time: [0.0; 4], same_count: [0; 4], consecutive_overruns: 0, filling: [None; 4], smooth_pa: [None; 4], peak_with_inlet_open: [None; 4], low_while_venting: [None; 4], valid_since: [None; 4], link_fresh: true, max_pa, observers: max_pa.map(ChamberObserver::new) }
     }
 
     pub fn faults(&self) -> impl Iterator<Item = &ActiveFault> {

@@ -65,13 +65,25 @@ fn scenarios() -> Vec<Scenario> {
         Scenario { name: "sensor NaN", during: During::ServoMove, fault: json!({"kind": "sensor_nan", "chamber": spam1}), codes: &["sensor_invalid"], budget_s: 0.2 },
         Scenario { name: "sensor open wire", during: During::ServoMove, fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": false}), codes: &["sensor_invalid"], budget_s: 0.2 },
         Scenario { name: "sensor short", during: During::ServoMove, fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": true}), codes: &["sensor_invalid"], budget_s: 0.2 },
-        Scenario { name: "stuck inlet (open)", during: During::ServoMove, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 1.0}), codes: &["valve_stuck", "overpressure"], budget_s: 1.0 },
+        Scenario { name: "stuck inlet (open)", during: During::ServoMove, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 1.0}), codes: &["valve_stuck", "exhaust_blocked", "overpressure"], budget_s: 1.0 },
         Scenario { name: "stuck inlet (closed)", during: During::StepUp, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 0.0}), codes: &["supply"], budget_s: 1.0 },
         Scenario { name: "stuck sensor", during: During::ServoMove, fault: json!({"kind": "sensor_stuck", "chamber": spam1}), codes: &["sensor_stuck"], budget_s: 1.0 },
         Scenario { name: "sensor offset (-10 kPa)", during: During::ServoMove, fault: json!({"kind": "sensor_offset", "chamber": spam1, "offset_pa": -10000.0}), codes: &["sensor_rate"], budget_s: 3.0 },
         Scenario { name: "supply failure", during: During::ServoMove, fault: json!({"kind": "supply_fail"}), codes: &["supply"], budget_s: 3.0 },
+        // The pneumatic observer's.
+        Scenario { name: "stuck exhaust (closed)", during: During::StepDown, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "exhaust", "opening": 0.0}), codes: &["exhaust_blocked"], budget_s: 1.0 },
+        // The backbone: the one chamber held pressurised throughout a move.
+        Scenario { name: "backbone leak (20 % of a valve)", during: During::ServoMove, fault: json!({"kind": "leak", "chamber": "backbone", "fraction": 0.2}), codes: &["leak"], budget_s: 5.0 },
+        Scenario { name: "sensor drift (-2 kPa/s)", during: During::ServoMove, fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": -2000.0}), codes: &["leak"], budget_s: 3.0 },
+        // A sensor drifting high makes the loop vent a chamber that seems to rise meanwhile:
+        // from pressures alone, that is also what an inlet stuck open looks like.
+        Scenario { name: "sensor drift (+2 kPa/s)", during: During::ServoMove, fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": 2000.0}), codes: &["exhaust_blocked", "valve_stuck"], budget_s: 3.0 },
     ]
 }
+
+/// A fault raised more than this before its injection was not its detection but a false alarm
+/// (the simulator's and the loop's clocks are read a moment apart), s.
+const EARLY_S: f64 = 0.05;
 
 #[derive(Debug, Serialize)]
 pub struct Outcome {
@@ -96,7 +108,7 @@ pub struct Outcome {
 
 impl Outcome {
     pub fn passed(&self) -> bool {
-        self.detection_s.is_some_and(|d| d <= self.budget_s) && self.worst_over_limit_pa <= 0.0 && self.in_recording && self.banner != Some(false)
+        self.detection_s.is_some_and(|d| d <= self.budget_s && d >= -EARLY_S) && self.worst_over_limit_pa <= 0.0 && self.in_recording && self.banner != Some(false)
     }
 }
 
@@ -182,6 +194,39 @@ pub(crate) fn wait_calibrated(addr: &str, token: &str) -> anyhow::Result<()> {
         }
         std::thread::sleep(Duration::from_millis(200));
     }
+}
+
+/// Fills and vents sPAM 1 and the backbone until the pneumatic observer knows each over the
+/// pressures the campaign uses: the console learns each chamber's curves from its own fills
+/// and vents, as an operator's first moves would give it.
+fn exercise_until_observed(addr: &str) -> anyhow::Result<()> {
+    let learned = || -> anyhow::Result<bool> {
+        let o = get_json(addr, "/api/diagnostics", TOKEN)?["observer"].clone();
+        // The highest and the lowest pressure each curve knows.
+        let spans = |c: &str, curve: &str| -> Option<(f64, f64)> {
+            let points = o[c][curve].as_array()?;
+            let ps = points.iter().filter_map(|p| p[0].as_f64());
+            ps.clone().reduce(f64::min).zip(ps.reduce(f64::max))
+        };
+        let covers = |c: &str, curve: &str, lo: f64, hi: f64| spans(c, curve).is_some_and(|(a, b)| a <= lo && b >= hi);
+        // sPAM 1 from where the servo holds it to the steps'; the backbone filling at its 10 kPa
+        // (a leak) and venting from there: up to the bin below it, as it may be judged one bin
+        // beyond what it knows (by the bins' centres).
+        Ok(covers("spam1", "fill", 3000.0, 11000.0) && covers("spam1", "vent", 3000.0, 11000.0) && covers("backbone", "fill", 9000.0, 9000.0) && covers("backbone", "vent", 9000.0, 9000.0))
+    };
+    for _ in 0..8 {
+        if learned()? {
+            return Ok(());
+        }
+        for (backbone_pa, spam1_pa) in [(10000.0, 14000.0), (6000.0, 1500.0), (10000.0, 12000.0), (8000.0, 3000.0), (10000.0, 8000.0), (10000.0, 3000.0)] {
+            send(addr, "PUT", "/api/setpoints", Some(json!({"backbone_pa": backbone_pa, "spam_pa": [spam1_pa, 3000.0, 3000.0]})))?;
+            std::thread::sleep(Duration::from_millis(1500));
+        }
+    }
+    if learned()? {
+        return Ok(());
+    }
+    bail!("the pneumatic observer did not learn the chambers: {}", get_json(addr, "/api/diagnostics", TOKEN)?["observer"])
 }
 
 /// `rerun` from the venv when there is one, else from PATH.
@@ -273,7 +318,8 @@ fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measure
             let st = state(addr)?;
             if let Some(f) = st["faults"].as_array().and_then(|a| a.iter().find(|f| s.codes.iter().any(|c| f["code"] == *c))) {
                 code = f["code"].as_str().map(str::to_string);
-                detected = f["since_s"].as_f64().map(|since| (since - t0).max(0.0));
+                // (Negative: raised before the fault was injected, a false alarm.)
+                detected = f["since_s"].as_f64().map(|since| since - t0);
             }
         } else if started.elapsed() > Duration::from_secs_f64(s.budget_s + 0.5) {
             break;
@@ -341,9 +387,16 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
     let limits = [model.max_backbone_pa() + margin, model.max_spam_pa() + margin, model.max_spam_pa() + margin, model.max_spam_pa() + margin];
     let dir = std::env::temp_dir().join(format!("softarm-faults-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let console = start_console_recording(config_files, TOKEN, Some(&dir))?;
+    // The pneumatic observer's faults are off by default (they still false-alarm at times):
+    // the campaign turns them on, and changes nothing else.
+    std::fs::create_dir_all(&dir)?;
+    let observer_on = dir.join("observer-faults.toml");
+    std::fs::write(&observer_on, "[control]\nobserver_faults = true\n")?;
+    let files: Vec<PathBuf> = config_files.iter().cloned().chain([observer_on]).collect();
+    let console = start_console_recording(&files, TOKEN, Some(&dir))?;
     let addr = console.addr.clone();
     wait_calibrated(&addr, TOKEN)?;
+    exercise_until_observed(&addr)?;
     let watch = if args.browser { Some(BannerWatch::start(&addr)?) } else { None };
     let mut outcomes = Vec::new();
     let all = scenarios();

@@ -101,7 +101,8 @@ fn render(config: &crate::config::Config, seconds: f64) -> anyhow::Result<Vec<Fr
 
 /// An RGB frame as an OpenCV BGR image.
 fn bgr(frame: &Frame) -> anyhow::Result<Mat> {
-    let flat: Vec<u8> = frame.rgb.chunks_exact(3).flat_map(|p| [p[2], p[1], p[0]]).collect();
+    let mut flat = Vec::new();
+    crate::vision::jpeg::rgb_to_bgr(&frame.rgb, &mut flat);
     Ok(Mat::from_slice(&flat)?.reshape(3, frame.height as i32)?.try_clone()?)
 }
 
@@ -181,12 +182,14 @@ fn measure(config: &crate::config::Config, args: &VideoBenchArgs, dir: &Path) ->
     if !capture.is_opened()? {
         anyhow::bail!("FFmpeg cannot open the H.264 stream {}", raw.display());
     }
-    // Each decoded frame against the rendered frame of its sample's time.
+    // Each decoded frame against the rendered frame of its sample's time (both in time order:
+    // one pass over the frames, skipping those the encoder skipped).
     let mut psnr = Vec::new();
     let mut decoded = Mat::default();
+    let mut frames_left = rendered.iter();
     while capture.read(&mut decoded)? && !decoded.empty() {
         let Some(sample) = samples.get(psnr.len()) else { break };
-        let Some(r) = rendered.iter().find(|f| (f.time_s - sample.time_s).abs() < 1e-6) else { anyhow::bail!("a sample at {} s, when no frame was rendered", sample.time_s) };
+        let Some(r) = frames_left.find(|f| (f.time_s - sample.time_s).abs() < 1e-6) else { anyhow::bail!("a sample at {} s, when no frame was rendered", sample.time_s) };
         psnr.push(opencv::core::psnr(&bgr(r)?, &decoded, 255.0)?);
     }
     h264.psnr_db = psnr.iter().sum::<f64>() / psnr.len().max(1) as f64;

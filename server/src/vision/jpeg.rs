@@ -4,6 +4,12 @@ use opencv::core::{Mat, Vector};
 use opencv::prelude::*;
 use softarm_hardware::rig::Frame;
 
+/// OpenCV wants BGR: `out` becomes `rgb` with each pixel's red and blue swapped.
+pub fn rgb_to_bgr(rgb: &[u8], out: &mut Vec<u8>) {
+    out.clear();
+    out.extend(rgb.chunks_exact(3).flat_map(|p| [p[2], p[1], p[0]]));
+}
+
 /// Reuses its buffers from frame to frame.
 #[derive(Debug, Default)]
 pub struct JpegEncoder {
@@ -24,9 +30,7 @@ impl JpegEncoder {
         if frame.rgb.len() != expected || expected == 0 {
             return Err(opencv::Error::new(opencv::core::StsBadSize, format!("frame has {} bytes, expected {expected}", frame.rgb.len())));
         }
-        // OpenCV wants BGR.
-        self.bgr.clear();
-        self.bgr.extend(frame.rgb.chunks_exact(3).flat_map(|p| [p[2], p[1], p[0]]));
+        rgb_to_bgr(&frame.rgb, &mut self.bgr);
         let flat = Mat::from_slice(&self.bgr)?;
         let image = flat.reshape(3, frame.height as i32)?;
         opencv::imgcodecs::imencode(".jpg", &image, &mut self.out, &self.params)?;
