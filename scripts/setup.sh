@@ -6,6 +6,7 @@ cd "$(dirname "$0")/.."
 
 APT_PACKAGES=(
   libopencv-dev clang libclang-dev pkg-config   # the opencv crate generates its bindings with clang
+  g++                                           # openh264 builds its bundled C++ encoder (the recording's H.264)
   libfontconfig1-dev libfreetype-dev fonts-dejavu-core   # plotters' text rendering
   python3-venv                                  # the venv holding rerun-sdk (the .rrd verifier)
   chromium                                      # browser tests (playwright-core drives it)
