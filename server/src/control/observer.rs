@@ -211,24 +211,7 @@ pub struct ChamberObserver {
 
 impl ChamberObserver {
     pub fn new(limit_pa: f64) -> Self {
-        Self {
-            limit_pa,
-            bins: [Bin::default(); BINS],
-            chunk: None,
-            steady: None,
-            last_pa: None,
-            pending_s: 0.0,
-            pending_in_s: 0.0,
-            pending_out_s: 0.0,
-            estimate: None,
-            history: [(0.0, 0.0); HISTORY],
-            history_len: 0,
-            history_at: 0,
-            residual_pa: 0.0,
-            magnitude_pa: 0.0,
-            judged: false,
-            quiet_s: 0.0,
-        }
+        Self { limit_pa, bins: [Bin::default(); BINS], chunk: None, steady: None, last_pa: None, pending_s: 0.0, pending_in_s: 0.0, pending_out_s: 0.0, estimate: None, history: [(0.0, 0.0); HISTORY], history_len: 0, history_at: 0, residual_pa: 0.0, magnitude_pa: 0.0, judged: false, quiet_s: 0.0 }
     }
 
     fn layout(&self, cfg: &ControlConfig) -> Bins {
