@@ -203,7 +203,6 @@ pub struct ChamberObserver {
     history_at: usize,
     residual_pa: f64,
     magnitude_pa: f64,
-    judged: bool,
     /// How long both valves have been (nearly) closed: an estimate starts only from a quiet
     /// chamber, whose reading has caught up with its commands.
     quiet_s: f64,
@@ -211,7 +210,7 @@ pub struct ChamberObserver {
 
 impl ChamberObserver {
     pub fn new(limit_pa: f64) -> Self {
-        Self { limit_pa, bins: [Bin::default(); BINS], chunk: None, steady: None, last_pa: None, pending_s: 0.0, pending_in_s: 0.0, pending_out_s: 0.0, estimate: None, history: [(0.0, 0.0); HISTORY], history_len: 0, history_at: 0, residual_pa: 0.0, magnitude_pa: 0.0, judged: false, quiet_s: 0.0 }
+        Self { limit_pa, bins: [Bin::default(); BINS], chunk: None, steady: None, last_pa: None, pending_s: 0.0, pending_in_s: 0.0, pending_out_s: 0.0, estimate: None, history: [(0.0, 0.0); HISTORY], history_len: 0, history_at: 0, residual_pa: 0.0, magnitude_pa: 0.0, quiet_s: 0.0 }
     }
 
     fn layout(&self, cfg: &ControlConfig) -> Bins {
@@ -236,7 +235,6 @@ impl ChamberObserver {
         self.history_len = 0;
         self.residual_pa = 0.0;
         self.magnitude_pa = 0.0;
-        self.judged = false;
     }
 
     /// Notes the command that applies from now for `dt` s (the loop's own period).
@@ -369,7 +367,6 @@ impl ChamberObserver {
         self.residual_pa = if p < lo { p - lo } else if p > hi { p - hi } else { 0.0 };
         self.estimate = Some(moved + gain * (p - moved));
         self.magnitude_pa = self.magnitude_pa * (1.0 - gain) + predicted.abs();
-        self.judged = true;
         let tolerance = self.tolerance(cfg);
         if self.residual_pa < -tolerance && u_in_s <= WIDE_OPEN * span {
             // (With the inlet open wide, a chamber that does not rise is the supply check's.)
@@ -414,7 +411,8 @@ impl ChamberObserver {
             vent: self.bins.map(|b| b.vent.rate(cfg)),
             residual_pa: self.residual_pa,
             tolerance_pa: self.tolerance(cfg),
-            judged: self.judged,
+            // An estimate exists exactly while the chamber is judged.
+            judged: self.estimate.is_some(),
         }
     }
 }
