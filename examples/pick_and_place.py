@@ -170,6 +170,21 @@ class Console:
         return False
 
 
+MAX_REACQUIRE = 2
+"""How many times one approach finds the lid again after the tracker lost it."""
+
+
+def reacquire(console, label):
+    """The lid in the newest frame when the tracker has lost it, or None when it is out of view
+    or fills it (too close to track: the approach is over)."""
+    try:
+        lid = console.find(label)
+    except TaskFailed:
+        return None
+    view = console.state()["camera"]
+    return lid if lid["size_px"] < 0.4 * min(view["width"], view["height"]) else None
+
+
 def seal(console, args, working_backbone, truth):
     """Approach the box's lid until the cup seals on it; back off and retry if it does not.
 
@@ -177,8 +192,9 @@ def seal(console, args, working_backbone, truth):
     too stiff at the working backbone pressure to bend that far down. So the approach softens
     the backbone step by step while the servo holds the lid at the image centre (on the cup's
     axis): the softer arm bends further and sags, and the cup comes down onto the lid, steeper
-    at each step. The gripper's vacuum switch says when the cup holds. A miss (no seal down
-    to the softest backbone, or the tracker losing the lid) backs off to the look pose and
+    at each step. The gripper's vacuum switch says when the cup holds. A lid the tracker loses
+    while it is still in view is found again in the newest frame (twice at most). A miss (no
+    seal down to the softest backbone, or the lid lost for good) backs off to the look pose and
     tries again in finer, slower steps.
     """
     for attempt in range(1, args.attempts + 1):
@@ -194,6 +210,7 @@ def seal(console, args, working_backbone, truth):
         step = args.approach_step_pa / attempt
         dwell = args.approach_dwell_s * attempt
         lost = False
+        reacquired = 0
         while True:
             if console.wait_holding(True, dwell):
                 console.call("DELETE", "/api/target")
@@ -213,8 +230,16 @@ def seal(console, args, working_backbone, truth):
                 print(f"  no vacuum sensor on this rig: {why}, trusting the approach")
                 return
             if lost_now:
-                lost = True
-                break
+                # A fast swing can blur the lid out of the tracker's hold while it is still in
+                # view: find it again, and carry on from the same backbone.
+                lid = reacquire(console, args.box_color) if reacquired < MAX_REACQUIRE else None
+                if lid is None:
+                    lost = True
+                    break
+                reacquired += 1
+                print(f"  attempt {attempt}: the tracker lost the lid; found it again at ({lid['u']:.0f}, {lid['v']:.0f})")
+                console.call("POST", "/api/target", {"u": lid["u"], "v": lid["v"]})
+                continue
             if backbone <= args.approach_backbone_pa:
                 break
             backbone = max(args.approach_backbone_pa, backbone - step)

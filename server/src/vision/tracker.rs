@@ -71,6 +71,50 @@ impl std::fmt::Debug for FeatureTracker {
 /// The score below which a template match counts as lost.
 pub const MIN_SCORE: f64 = 0.55;
 
+/// Above this score the template follows the feature's appearance; below it, the tracker also
+/// tries the template a [`SCALE_STEP`] larger and smaller.
+const ADAPT_SCORE: f64 = 0.8;
+
+/// How much the template grows or shrinks in one frame at most.
+const SCALE_STEP: f64 = 1.08;
+
+/// The best match of a template in a window around where the feature was.
+struct Match {
+    /// The template's top-left corner in the frame, pixels.
+    corner: Point,
+    /// The feature's centre, sub-pixel.
+    center: [f64; 2],
+    score: f64,
+}
+
+/// Normalised cross-correlation of `templ` in a window around `last`, which grows with each
+/// frame missed in a row (a feature that moved on while a fast swing blurred it is found
+/// again). None when the window does not fit the frame.
+fn match_near(g: &Mat, templ: &Mat, last: [f64; 2], misses: i32) -> opencv::Result<Option<Match>> {
+    let (w, h, size) = (g.cols(), g.rows(), templ.cols());
+    let margin = size.max(48) * (1 + misses.min(4));
+    let region = clip(Rect::new(last[0].round() as i32 - size / 2 - margin, last[1].round() as i32 - size / 2 - margin, size + 2 * margin, size + 2 * margin), w, h);
+    if region.width <= size || region.height <= size {
+        return Ok(None);
+    }
+    let window = Mat::roi(g, region)?;
+    let mut result = Mat::default();
+    opencv::imgproc::match_template(&window, templ, &mut result, opencv::imgproc::TM_CCOEFF_NORMED, &opencv::core::no_array())?;
+    let (mut best, mut at) = (0.0, Point::default());
+    opencv::core::min_max_loc(&result, None, Some(&mut best), None, Some(&mut at), &opencv::core::no_array())?;
+    // Sub-pixel peak by a parabola through the neighbours.
+    let value = |x: i32, y: i32| result.at_2d::<f32>(y, x).map(|v| f64::from(*v)).unwrap_or(0.0);
+    let sub = |m: f64, c: f64, p: f64| {
+        let d = m - 2.0 * c + p;
+        if d.abs() > 1e-9 { (0.5 * (m - p) / d).clamp(-0.5, 0.5) } else { 0.0 }
+    };
+    let dx = if at.x > 0 && at.x + 1 < result.cols() { sub(value(at.x - 1, at.y), best, value(at.x + 1, at.y)) } else { 0.0 };
+    let dy = if at.y > 0 && at.y + 1 < result.rows() { sub(value(at.x, at.y - 1), best, value(at.x, at.y + 1)) } else { 0.0 };
+    let corner = Point::new(region.x + at.x, region.y + at.y);
+    let center = [f64::from(corner.x) + dx + 0.5 * f64::from(size), f64::from(corner.y) + dy + 0.5 * f64::from(size)];
+    Ok(Some(Match { corner, center, score: best }))
+}
+
 fn clip(r: Rect, w: i32, h: i32) -> Rect {
     let x0 = r.x.clamp(0, w);
     let y0 = r.y.clamp(0, h);
@@ -109,44 +153,54 @@ impl FeatureTracker {
     /// Follows the feature into `frame`; None when it is lost.
     pub fn update(&mut self, frame: &Frame) -> opencv::Result<Option<Track>> {
         let rgb = frame_to_mat(frame)?;
-        let (w, h, size) = (self.width, self.height, self.size);
+        let (w, h) = (self.width, self.height);
         let found = match &mut self.inner {
             Inner::Template { templ } => {
                 let g = gray(&rgb)?;
-                let margin = size.max(48) * (1 + self.misses.min(4));
-                let region = clip(Rect::new(self.last[0].round() as i32 - size / 2 - margin, self.last[1].round() as i32 - size / 2 - margin, size + 2 * margin, size + 2 * margin), w, h);
-                if region.width <= size || region.height <= size {
-                    return Ok(None);
-                }
-                let window = Mat::roi(&g, region)?;
-                let mut result = Mat::default();
-                opencv::imgproc::match_template(&window, templ, &mut result, opencv::imgproc::TM_CCOEFF_NORMED, &opencv::core::no_array())?;
-                let (mut best, mut at) = (0.0, Point::default());
-                opencv::core::min_max_loc(&result, None, Some(&mut best), None, Some(&mut at), &opencv::core::no_array())?;
-                // Sub-pixel peak by a parabola through the neighbours.
-                let value = |x: i32, y: i32| result.at_2d::<f32>(y, x).map(|v| f64::from(*v)).unwrap_or(0.0);
-                let sub = |m: f64, c: f64, p: f64| {
-                    let d = m - 2.0 * c + p;
-                    if d.abs() > 1e-9 { (0.5 * (m - p) / d).clamp(-0.5, 0.5) } else { 0.0 }
-                };
-                let dx = if at.x > 0 && at.x + 1 < result.cols() { sub(value(at.x - 1, at.y), best, value(at.x + 1, at.y)) } else { 0.0 };
-                let dy = if at.y > 0 && at.y + 1 < result.rows() { sub(value(at.x, at.y - 1), best, value(at.x, at.y + 1)) } else { 0.0 };
-                if best < MIN_SCORE {
-                    None
-                } else {
-                    let cx = f64::from(region.x + at.x) + dx + 0.5 * f64::from(size);
-                    let cy = f64::from(region.y + at.y) + dy + 0.5 * f64::from(size);
-                    // Follow slow changes of appearance (the fisheye stretches features off axis).
-                    if best > 0.8 {
-                        let patch_rect = clip(Rect::new(region.x + at.x, region.y + at.y, size, size), w, h);
-                        if patch_rect.width == size && patch_rect.height == size {
-                            let patch = Mat::roi(&g, patch_rect)?;
-                            let mut blended = Mat::default();
-                            opencv::core::add_weighted(&*templ, 0.9, &patch, 0.1, 0.0, &mut blended, -1)?;
-                            *templ = blended;
+                let mut best = match_near(&g, templ, self.last, self.misses)?;
+                // A feature the arm approaches grows in the view, and one it backs away from
+                // shrinks: when the match weakens, try the template a step larger and smaller,
+                // and keep the size that matches best. Only while the feature is held: a
+                // template resized while it is searched for, in a growing window, finds
+                // something else sooner than the feature.
+                if self.misses == 0 && best.as_ref().is_none_or(|m| m.score < ADAPT_SCORE) {
+                    let mut resized: Option<(Mat, i32)> = None;
+                    for factor in [SCALE_STEP, 1.0 / SCALE_STEP] {
+                        let side = (f64::from(self.size) * factor).round() as i32;
+                        if !(16..=w.min(h) / 2).contains(&side) {
+                            continue;
+                        }
+                        let mut scaled = Mat::default();
+                        let interpolation = if factor < 1.0 { opencv::imgproc::INTER_AREA } else { opencv::imgproc::INTER_LINEAR };
+                        opencv::imgproc::resize(&*templ, &mut scaled, opencv::core::Size::new(side, side), 0.0, 0.0, interpolation)?;
+                        if let Some(m) = match_near(&g, &scaled, self.last, self.misses)? {
+                            if best.as_ref().is_none_or(|b| m.score > b.score) {
+                                best = Some(m);
+                                resized = Some((scaled, side));
+                            }
                         }
                     }
-                    Some(([cx, cy], best))
+                    if let Some((scaled, side)) = resized {
+                        *templ = scaled;
+                        self.size = side;
+                    }
+                }
+                match best.filter(|m| m.score >= MIN_SCORE) {
+                    None => None,
+                    Some(m) => {
+                        // Follow slow changes of appearance (the fisheye stretches features off axis).
+                        if m.score > ADAPT_SCORE {
+                            let size = self.size;
+                            let patch_rect = clip(Rect::new(m.corner.x, m.corner.y, size, size), w, h);
+                            if patch_rect.width == size && patch_rect.height == size {
+                                let patch = Mat::roi(&g, patch_rect)?;
+                                let mut blended = Mat::default();
+                                opencv::core::add_weighted(&*templ, 0.9, &patch, 0.1, 0.0, &mut blended, -1)?;
+                                *templ = blended;
+                            }
+                        }
+                        Some((m.center, m.score))
+                    }
                 }
             }
             Inner::Kcf(t) => {
@@ -163,6 +217,7 @@ impl FeatureTracker {
             return Ok(None);
         };
         // Off the lens's image circle, or at the frame's edge: gone.
+        let size = self.size;
         let off = (center[0] - 0.5 * f64::from(w)).hypot(center[1] - 0.5 * f64::from(h));
         let edge = 0.5 * f64::from(size);
         if off > self.circle || center[0] < edge || center[1] < edge || center[0] > f64::from(w) - edge || center[1] > f64::from(h) - edge {
@@ -175,3 +230,45 @@ impl FeatureTracker {
     }
 }
 
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A uniform red square of side `side` centred at (cx, cy) on a textured brown table, like
+    /// the box's lid in the simulator's scene.
+    fn lid(seq: u64, cx: f64, cy: f64, side: f64) -> Frame {
+        let (w, h) = (640_u32, 480_u32);
+        let mut rgb = Vec::with_capacity((w * h * 3) as usize);
+        let mut noise = 0x2545_F491_u32;
+        for y in 0..h {
+            for x in 0..w {
+                noise ^= noise << 13;
+                noise ^= noise >> 17;
+                noise ^= noise << 5;
+                let grain = (noise % 21) as u8;
+                let inside = (f64::from(x) - cx).abs() < 0.5 * side && (f64::from(y) - cy).abs() < 0.5 * side;
+                rgb.extend_from_slice(&if inside { [180, 30, 30] } else { [100 + grain, 80 + grain, 60 + grain] });
+            }
+        }
+        Frame { seq, time_s: seq as f64 / 30.0, width: w, height: h, rgb }
+    }
+
+    #[test]
+    fn the_template_follows_a_feature_that_grows_as_the_arm_approaches_it() {
+        // The lid grows 6 % a frame, from 70 px to over twice that, while it drifts to the centre.
+        let mut side = 70.0;
+        let (mut cx, mut cy) = (270.0, 370.0);
+        let mut tracker = FeatureTracker::start(TrackerKind::Template, &lid(0, cx, cy, side), cx, cy, 96).unwrap();
+        for seq in 1..16 {
+            side *= 1.06;
+            cx += 3.0;
+            cy -= 8.0;
+            let track = tracker.update(&lid(seq, cx, cy, side)).unwrap();
+            let track = track.unwrap_or_else(|| panic!("lost at frame {seq}, the lid {side:.0} px wide"));
+            let error = (track.center[0] - cx).hypot(track.center[1] - cy);
+            assert!(error < 0.1 * side, "frame {seq}: {error:.1} px off the lid's centre ({track:?})");
+        }
+        assert!(tracker.size > 140, "the box grew with the lid: {} px", tracker.size);
+    }
+}
