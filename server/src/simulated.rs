@@ -16,6 +16,7 @@ use std::sync::{Arc, Mutex, PoisonError};
 enum Request {
     Inject(Fault),
     Clear,
+    ResetScene,
 }
 
 #[derive(Debug)]
@@ -42,6 +43,7 @@ impl Simulated {
                     }
                 }
                 Request::Clear => world.clear_faults(),
+                Request::ResetScene => world.reset_scene(),
             }
         }
         if grabbed {
@@ -81,5 +83,9 @@ impl Simulator for Simulated {
 
     fn clear_faults(&self) -> Result<(), SimError> {
         self.requests.push(Request::Clear).map_err(|_| SimError::Busy)
+    }
+
+    fn reset_scene(&self) -> Result<(), SimError> {
+        self.requests.push(Request::ResetScene).map_err(|_| SimError::Busy)
     }
 }

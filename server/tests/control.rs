@@ -186,6 +186,31 @@ fn a_nan_or_stuck_sensor_puts_its_chamber_in_the_safe_state() {
     assert!(r.has(FaultCode::SensorStuck(Chamber::Spam3)));
 }
 
+/// A sensor that sticks while its chamber fills (the backbone lifting a box) reads like a
+/// supply without air, save that its readings are bit-identical: it is named a stuck sensor,
+/// and caught as soon as the supply check would have been.
+#[test]
+fn a_sensor_stuck_while_its_chamber_fills_is_a_stuck_sensor_not_a_supply_failure() {
+    let mut r = rig();
+    r.set(6_000.0, [3_000.0, 3_000.0, 3_000.0]);
+    r.run(8.0);
+    assert!((r.state().pressure_pa[0] - 6_000.0).abs() < 500.0, "the backbone did not come up: {:?}", r.state().pressure_pa);
+    r.sim.lock().inject(Fault::SensorStuck { chamber: Chamber::Backbone }).unwrap();
+    r.set(26_000.0, [3_000.0, 3_000.0, 3_000.0]);
+    let mut seen = None;
+    for k in 0..500 {
+        r.cycle();
+        if r.has(FaultCode::SensorStuck(Chamber::Backbone)) {
+            seen = Some(k);
+            break;
+        }
+    }
+    let k = seen.expect("the stuck sensor was never named");
+    assert!(k < 200, "named after {k} cycles: no later than the supply check (fill_check_s, 150 cycles) and its smoothing");
+    assert!(!softarm_server::control::fault_list(&r.state()).any(|f| matches!(f.code, FaultCode::Supply(_))), "taken for a supply failure: {:?}", softarm_server::control::fault_list(&r.state()).collect::<Vec<_>>());
+    assert!(r.sim.lock().true_pressures()[0] < 20_000.0, "the backbone kept filling blind");
+}
+
 #[test]
 fn estop_vents_everything_and_reset_refuses_while_a_fault_persists() {
     let mut r = rig();

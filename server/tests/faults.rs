@@ -1,9 +1,11 @@
 //! The fault campaign (`softarm bench faults --browser`): every fault kind the console detects
-//! is injected mid-move into a recording console on the simulator, with the page open in
-//! Chromium. Each must be seen within its budget, the true pressure must stay below the
-//! chamber's limit plus margin, the event must be in the `.rrd`, and the page must show the
-//! banner. Leaks, drifting sensors and a blocked exhaust are the pneumatic observer's (whose
-//! faults the campaign turns on: they are off by default).
+//! is injected mid-move into a recording console on the simulator, and again into the backbone
+//! during a pick and place (`examples/pick_and_place.py`, as the cup takes hold of the box),
+//! with the page open in Chromium. Each must be seen within its budget, the true pressure must
+//! stay below the chamber's limit plus margin, the event must be in the `.rrd`, and the page
+//! must show the banner. Leaks, drifting sensors and a blocked exhaust are the pneumatic
+//! observer's (whose faults the servo-move phase turns on: they are off by default, and the
+//! pick-and-place phase runs the console as it ships).
 #![allow(clippy::unwrap_used)]
 
 mod support;
@@ -24,6 +26,10 @@ fn every_fault_is_seen_within_its_budget_recorded_and_shown() {
     let kinds: Vec<&str> = outcomes.iter().map(|o| o["fault"]["kind"].as_str().unwrap()).collect();
     for kind in ["sensor_nan", "sensor_out_of_range", "valve_stuck", "sensor_stuck", "sensor_offset", "supply_fail", "leak", "sensor_drift"] {
         assert!(kinds.contains(&kind), "{kind} is not in the campaign");
+    }
+    let in_pick: Vec<&str> = outcomes.iter().filter(|o| o["during"].as_str().unwrap().starts_with("pick and place")).map(|o| o["fault"]["kind"].as_str().unwrap()).collect();
+    for kind in ["sensor_nan", "sensor_out_of_range", "valve_stuck", "sensor_stuck", "sensor_offset", "supply_fail"] {
+        assert!(in_pick.contains(&kind), "{kind} is not injected during a pick and place");
     }
     for o in outcomes {
         let detected = o["detection_s"].as_f64().unwrap_or_else(|| panic!("never detected: {o}"));

@@ -278,6 +278,13 @@ impl SimWorld {
         Ok(())
     }
 
+    /// Puts the scene's objects back where the configuration places them (a box the cup holds
+    /// is back on its table, and the cup lets go of it), so that a task can be run again.
+    pub fn reset_scene(&mut self) {
+        self.scene = Scene::new(&self.config.scene);
+        self.log("scene reset".into());
+    }
+
     pub fn clear_faults(&mut self) {
         for c in &mut self.chambers {
             c.inlet_stuck = None;

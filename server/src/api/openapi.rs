@@ -49,6 +49,7 @@ use utoipa::{Modify, OpenApi};
         super::poses::apply_pose,
         super::sim::post_sim_faults,
         super::sim::delete_sim_faults,
+        super::sim::post_sim_scene_reset,
         super::control::get_control,
         super::control::post_control,
         super::control::delete_control,

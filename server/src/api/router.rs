@@ -39,6 +39,7 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         .route("/poses/{name}", get(poses::get_pose).put(poses::put_pose).delete(poses::delete_pose).route_layer(auth()))
         .route("/poses/{name}/apply", post(poses::apply_pose).route_layer(auth()))
         .route("/sim/faults", post(sim::post_sim_faults).delete(sim::delete_sim_faults).route_layer(auth()))
+        .route("/sim/scene/reset", post(sim::post_sim_scene_reset).route_layer(auth()))
         .route("/control", get(control::get_control).post(control::post_control).delete(control::delete_control).route_layer(auth()))
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed);

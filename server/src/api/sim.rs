@@ -1,4 +1,5 @@
-//! The simulator's routes: `/api/sim/objects`, `/api/sim/truth`, `/api/sim/tracker`, `/api/sim/faults`. They reach
+//! The simulator's routes: `/api/sim/objects`, `/api/sim/truth`, `/api/sim/tracker`, `/api/sim/faults`,
+//! `/api/sim/scene/reset`. They reach
 //! the simulated world only through [`Simulator`] (implemented beside the simulator, in
 //! `crate::simulated`), so that the API names no simulator type; on any other backend they
 //! answer 404 `not_simulated`.
@@ -42,6 +43,8 @@ pub trait Simulator: Send + Sync + std::fmt::Debug {
     fn inject(&self, fault: Value) -> Result<Value, SimError>;
     /// Queues the removal of every fault.
     fn clear_faults(&self) -> Result<(), SimError>;
+    /// Queues putting the scene's objects back where they started.
+    fn reset_scene(&self) -> Result<(), SimError>;
 }
 
 fn require_sim(app: &AppState) -> Result<std::sync::Arc<dyn Simulator>, ApiError> {
@@ -81,4 +84,10 @@ pub(super) async fn post_sim_faults(State(app): State<AppState>, body: Result<Js
 pub(super) async fn delete_sim_faults(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
     require_sim(&app)?.clear_faults()?;
     Ok(Json(serde_json::json!({"cleared": true})))
+}
+
+#[utoipa::path(post, path = "/api/sim/scene/reset", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "the scene's objects are back where they started (the next frame shows them)", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 403, description = "a viewer's token", body = ErrorBody), (status = 404, description = "not the simulator backend", body = ErrorBody), (status = 429, description = "too many requests queued", body = ErrorBody)))]
+pub(super) async fn post_sim_scene_reset(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+    require_sim(&app)?.reset_scene()?;
+    Ok(Json(serde_json::json!({"reset": true})))
 }

@@ -291,7 +291,11 @@ impl Supervisor {
             None => Some((now, pressure)),
             Some((since, from)) if now - since >= cfg.fill_check_s => {
                 if pressure - from < cfg.fill_min_rise_pa {
-                    self.raise(FaultCode::Supply(chamber), now);
+                    // Bit-identical readings all through the window are not a supply without
+                    // air (a real sensor's noise still shows) but a sensor stuck while its
+                    // chamber fills: named so now, not `stuck_cycles` later.
+                    let identical_s = f64::from(self.same_count[i]) * cfg.period_s();
+                    self.raise(if identical_s >= 0.9 * cfg.fill_check_s { FaultCode::SensorStuck(chamber) } else { FaultCode::Supply(chamber) }, now);
                 }
                 Some((now, pressure))
             }

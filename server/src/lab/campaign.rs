@@ -1,15 +1,19 @@
 //! `softarm bench faults`: the fault campaign. A console (a child process, recording) servoes
 //! the tip onto a target; mid-move, one fault is injected through `/api/sim/faults` (a stuck
 //! closed inlet during a step of its chamber's setpoint instead: it shows only when the
-//! chamber must fill). For each kind it measures, against the contract's budget:
+//! chamber must fill). The pneumatic observer's faults are on for this phase. Then each kind
+//! again during a pick and place (`examples/pick_and_place.py`, run as a user runs it) on a
+//! second console, as it ships: on the backbone, as the cup takes hold of the box and the
+//! backbone lifts it. For each kind it measures, against the contract's budget:
 //!
 //! - the detection time, from the injection to the fault in `/api/state`;
-//! - the peak true pressure (`/api/sim/truth`, polled every few milliseconds) against the
-//!   chamber's limit plus its margin;
+//! - the faulty chamber's peak true pressure (`/api/sim/truth`, polled every few
+//!   milliseconds), and every chamber's against its limit plus its margin;
 //! - whether the fault's event is in the `.rrd` (read back with `rerun rrd print`);
 //! - with `--browser`, whether the console page (Chromium) showed the banner.
 //!
-//! Then it clears the fault, resets and goes on with the next kind.
+//! Then it clears the fault, resets (and puts the box back on its table) and goes on with the
+//! next kind.
 
 use super::console::{get_json, send_json, start_console_recording};
 use super::Report;
@@ -36,6 +40,11 @@ enum During {
     ServoMove,
     StepUp,
     StepDown,
+    /// As the cup takes hold of the box in a pick and place, before the lift.
+    Carry,
+    /// In a pick and place, once the backbone holds the box up: an inlet stuck open during the
+    /// lift is a fill like any other until the chamber passes its setpoint.
+    Lifted,
 }
 
 impl During {
@@ -44,7 +53,13 @@ impl During {
             During::ServoMove => "servo move",
             During::StepUp => "pressure step up",
             During::StepDown => "pressure step down",
+            During::Carry => "pick and place",
+            During::Lifted => "pick and place (lifted)",
         }
+    }
+
+    fn in_pick_and_place(self) -> bool {
+        matches!(self, During::Carry | During::Lifted)
     }
 }
 
@@ -53,6 +68,8 @@ struct Scenario {
     name: &'static str,
     /// When the fault is injected.
     during: During,
+    /// The faulty chamber: 0 the backbone, 1 to 3 the sPAMs.
+    chamber: usize,
     fault: Value,
     /// Any of these fault codes counts.
     codes: &'static [&'static str],
@@ -62,22 +79,42 @@ struct Scenario {
 fn scenarios() -> Vec<Scenario> {
     let spam1 = "spam1";
     vec![
-        Scenario { name: "sensor NaN", during: During::ServoMove, fault: json!({"kind": "sensor_nan", "chamber": spam1}), codes: &["sensor_invalid"], budget_s: 0.2 },
-        Scenario { name: "sensor open wire", during: During::ServoMove, fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": false}), codes: &["sensor_invalid"], budget_s: 0.2 },
-        Scenario { name: "sensor short", during: During::ServoMove, fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": true}), codes: &["sensor_invalid"], budget_s: 0.2 },
-        Scenario { name: "stuck inlet (open)", during: During::ServoMove, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 1.0}), codes: &["valve_stuck", "exhaust_blocked", "overpressure"], budget_s: 1.0 },
-        Scenario { name: "stuck inlet (closed)", during: During::StepUp, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 0.0}), codes: &["supply"], budget_s: 1.0 },
-        Scenario { name: "stuck sensor", during: During::ServoMove, fault: json!({"kind": "sensor_stuck", "chamber": spam1}), codes: &["sensor_stuck"], budget_s: 1.0 },
-        Scenario { name: "sensor offset (-10 kPa)", during: During::ServoMove, fault: json!({"kind": "sensor_offset", "chamber": spam1, "offset_pa": -10000.0}), codes: &["sensor_rate"], budget_s: 3.0 },
-        Scenario { name: "supply failure", during: During::ServoMove, fault: json!({"kind": "supply_fail"}), codes: &["supply"], budget_s: 3.0 },
+        Scenario { name: "sensor NaN", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_nan", "chamber": spam1}), codes: &["sensor_invalid"], budget_s: 0.2 },
+        Scenario { name: "sensor open wire", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": false}), codes: &["sensor_invalid"], budget_s: 0.2 },
+        Scenario { name: "sensor short", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": true}), codes: &["sensor_invalid"], budget_s: 0.2 },
+        Scenario { name: "stuck inlet (open)", during: During::ServoMove, chamber: 1, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 1.0}), codes: &["valve_stuck", "exhaust_blocked", "overpressure"], budget_s: 1.0 },
+        Scenario { name: "stuck inlet (closed)", during: During::StepUp, chamber: 1, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 0.0}), codes: &["supply"], budget_s: 1.0 },
+        Scenario { name: "stuck sensor", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_stuck", "chamber": spam1}), codes: &["sensor_stuck"], budget_s: 1.0 },
+        Scenario { name: "sensor offset (-10 kPa)", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_offset", "chamber": spam1, "offset_pa": -10000.0}), codes: &["sensor_rate"], budget_s: 3.0 },
+        Scenario { name: "supply failure", during: During::ServoMove, chamber: 1, fault: json!({"kind": "supply_fail"}), codes: &["supply"], budget_s: 3.0 },
         // The pneumatic observer's.
-        Scenario { name: "stuck exhaust (closed)", during: During::StepDown, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "exhaust", "opening": 0.0}), codes: &["exhaust_blocked"], budget_s: 1.0 },
+        Scenario { name: "stuck exhaust (closed)", during: During::StepDown, chamber: 1, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "exhaust", "opening": 0.0}), codes: &["exhaust_blocked"], budget_s: 1.0 },
         // The backbone: the one chamber held pressurised throughout a move.
-        Scenario { name: "backbone leak (20 % of a valve)", during: During::ServoMove, fault: json!({"kind": "leak", "chamber": "backbone", "fraction": 0.2}), codes: &["leak"], budget_s: 5.0 },
-        Scenario { name: "sensor drift (-2 kPa/s)", during: During::ServoMove, fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": -2000.0}), codes: &["leak"], budget_s: 3.0 },
+        Scenario { name: "backbone leak (20 % of a valve)", during: During::ServoMove, chamber: 0, fault: json!({"kind": "leak", "chamber": "backbone", "fraction": 0.2}), codes: &["leak"], budget_s: 5.0 },
+        Scenario { name: "sensor drift (-2 kPa/s)", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": -2000.0}), codes: &["leak"], budget_s: 3.0 },
         // A sensor drifting high makes the loop vent a chamber that seems to rise meanwhile:
         // from pressures alone, that is also what an inlet stuck open looks like.
-        Scenario { name: "sensor drift (+2 kPa/s)", during: During::ServoMove, fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": 2000.0}), codes: &["exhaust_blocked", "valve_stuck"], budget_s: 3.0 },
+        Scenario { name: "sensor drift (+2 kPa/s)", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": 2000.0}), codes: &["exhaust_blocked", "valve_stuck"], budget_s: 3.0 },
+    ]
+}
+
+/// Each kind again, in a pick and place: on the backbone, which lifts and carries the box, as
+/// the cup takes hold of it. Not here: a stuck closed exhaust cannot show (the backbone does
+/// not vent while it carries the box), and a leak is the pneumatic observer's, whose faults
+/// are off in the console as it ships (they false-alarm in a pick and place).
+fn carry_scenarios() -> Vec<Scenario> {
+    let carry = |name, fault: Value, codes, budget_s| Scenario { name, during: During::Carry, chamber: 0, fault, codes, budget_s };
+    let bb = "backbone";
+    vec![
+        carry("sensor NaN", json!({"kind": "sensor_nan", "chamber": bb}), &["sensor_invalid"], 0.2),
+        carry("sensor open wire", json!({"kind": "sensor_out_of_range", "chamber": bb, "high": false}), &["sensor_invalid"], 0.2),
+        carry("sensor short", json!({"kind": "sensor_out_of_range", "chamber": bb, "high": true}), &["sensor_invalid"], 0.2),
+        Scenario { during: During::Lifted, ..carry("stuck inlet (open)", json!({"kind": "valve_stuck", "chamber": bb, "valve": "inlet", "opening": 1.0}), &["valve_stuck", "exhaust_blocked", "overpressure"], 1.0) },
+        carry("stuck inlet (closed)", json!({"kind": "valve_stuck", "chamber": bb, "valve": "inlet", "opening": 0.0}), &["supply"], 1.0),
+        carry("stuck sensor", json!({"kind": "sensor_stuck", "chamber": bb}), &["sensor_stuck"], 1.0),
+        // At the approach's 6 kPa, a 10 kPa offset reads below zero: out of range, or the jump.
+        carry("sensor offset (-10 kPa)", json!({"kind": "sensor_offset", "chamber": bb, "offset_pa": -10000.0}), &["sensor_rate", "sensor_invalid"], 3.0),
+        carry("supply failure", json!({"kind": "supply_fail"}), &["supply"], 3.0),
     ]
 }
 
@@ -88,15 +125,15 @@ const EARLY_S: f64 = 0.05;
 #[derive(Debug, Serialize)]
 pub struct Outcome {
     pub kind: String,
-    /// "servo move" or "pressure step".
+    /// "servo move", "pressure step up" or "down", or "pick and place".
     pub during: &'static str,
     pub fault: Value,
     pub budget_s: f64,
     /// The first matching fault code, and how long after the injection it was raised.
     pub code: Option<String>,
     pub detection_s: Option<f64>,
-    /// The highest true pressure of sPAM 1 (the faulty chamber) from the injection to the end
-    /// of the window, and its limit (its maximum plus the margin), Pa.
+    /// The highest true pressure of the faulty chamber from the injection to the end of the
+    /// window, and its limit (its maximum plus the margin), Pa.
     pub peak_true_pa: f64,
     pub limit_pa: f64,
     /// How far any chamber's true pressure came to its own limit (negative: stayed below), Pa.
@@ -116,16 +153,17 @@ impl Outcome {
 pub struct FaultsReport {
     pub outcomes: Vec<Outcome>,
     pub all_passed: bool,
-    pub recording: String,
+    /// The servo-move phase's, and the pick-and-place phase's.
+    pub recordings: Vec<String>,
 }
 
 impl Report for FaultsReport {
     fn text(&self) -> String {
-        let mut out = String::from("fault campaign on the simulator (sPAM 1 peak: its true pressure; limit: its maximum plus the margin)\n");
-        out.push_str(&format!("  {:<26} {:<14} {:>8} {:>10} {:>15} {:>6} {:>7}  code\n", "fault", "during", "budget", "detected", "peak/limit kPa", "rrd", "banner"));
+        let mut out = String::from("fault campaign on the simulator (peak: the faulty chamber's true pressure; limit: its maximum plus the margin)\n");
+        out.push_str(&format!("  {:<32} {:<24} {:>8} {:>10} {:>15} {:>6} {:>7}  code\n", "fault", "during", "budget", "detected", "peak/limit kPa", "rrd", "banner"));
         for o in &self.outcomes {
             out.push_str(&format!(
-                "  {:<26} {:<14} {:>7.2}s {:>10} {:>7.1}/{:<7.1} {:>6} {:>7}  {}{}\n",
+                "  {:<32} {:<24} {:>7.2}s {:>10} {:>7.1}/{:<7.1} {:>6} {:>7}  {}{}\n",
                 o.kind,
                 o.during,
                 o.budget_s,
@@ -138,7 +176,7 @@ impl Report for FaultsReport {
                 if o.passed() { "" } else { "  FAILED" },
             ));
         }
-        out.push_str(&format!("  recording: {}", self.recording));
+        out.push_str(&format!("  recordings: {}", self.recordings.join(", ")));
         out
     }
 }
@@ -260,19 +298,22 @@ fn target(addr: &str) -> anyhow::Result<(f64, f64)> {
     Ok((f["u"].as_f64().unwrap_or(cw), f["v"].as_f64().unwrap_or(ch)))
 }
 
-/// What one scenario measured: the code and detection time, sPAM 1's peak true pressure, and
-/// the worst excess of any chamber over its limit.
+/// What one scenario measured: the code and detection time, the faulty chamber's peak true
+/// pressure, and the worst excess of any chamber over its limit.
 type Measured = (Option<String>, Option<f64>, f64, f64);
 
+/// Injects the scenario's fault; answers the simulator's time just before.
+fn inject(addr: &str, s: &Scenario) -> anyhow::Result<f64> {
+    let t0 = get_json(addr, "/api/sim/truth", TOKEN)?["time_s"].as_f64().unwrap_or(0.0);
+    let (status, body) = send(addr, "POST", "/api/sim/faults", Some(s.fault.clone()))?;
+    if status != 200 {
+        bail!("the simulator refused {}: {body}", s.fault);
+    }
+    Ok(t0)
+}
+
 fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measured> {
-    let inject = || -> anyhow::Result<f64> {
-        let t0 = get_json(addr, "/api/sim/truth", TOKEN)?["time_s"].as_f64().unwrap_or(0.0);
-        let (status, body) = send(addr, "POST", "/api/sim/faults", Some(s.fault.clone()))?;
-        if status != 200 {
-            bail!("the simulator refused {}: {body}", s.fault);
-        }
-        Ok(t0)
-    };
+    let inject = || inject(addr, s);
     let step = |spam1_pa: f64| -> anyhow::Result<()> {
         let (status, body) = send(addr, "PUT", "/api/setpoints", Some(json!({"spam_pa": [spam1_pa, 3000.0, 3000.0]})))?;
         if status != 200 {
@@ -280,7 +321,9 @@ fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measure
         }
         Ok(())
     };
-    let t0 = if s.during != During::ServoMove {
+    let t0 = if s.during.in_pick_and_place() {
+        bail!("a pick-and-place scenario runs in run_carry");
+    } else if s.during != During::ServoMove {
         if s.during == During::StepDown {
             step(12000.0)?;
             std::thread::sleep(Duration::from_millis(1500));
@@ -299,18 +342,24 @@ fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measure
         std::thread::sleep(Duration::from_millis(300));
         inject()?
     };
+    watch(addr, s, t0, limits)
+}
+
+/// From an injection at simulator time `t0`: polls the truth and the state for twice the
+/// budget (plus a second), or until half a second past the budget once the fault is seen.
+fn watch(addr: &str, s: &Scenario, t0: f64, limits: [f64; 4]) -> anyhow::Result<Measured> {
     let window = Duration::from_secs_f64(2.0 * s.budget_s + 1.0);
     let started = Instant::now();
     let (mut code, mut detected, mut peak_over) = (None, None, f64::NEG_INFINITY);
-    let mut peak_spam1 = 0.0f64;
+    let mut peak = 0.0f64;
     while started.elapsed() < window {
         let truth = get_json(addr, "/api/sim/truth", TOKEN)?;
         let p = &truth["pressure_pa"];
         let pressures = [p["backbone"].as_f64(), p["spam"][0].as_f64(), p["spam"][1].as_f64(), p["spam"][2].as_f64()];
         for (i, v) in pressures.iter().enumerate() {
             let v = v.unwrap_or(0.0);
-            if i == 1 {
-                peak_spam1 = peak_spam1.max(v);
+            if i == s.chamber {
+                peak = peak.max(v);
             }
             peak_over = peak_over.max(v - limits[i]);
         }
@@ -326,7 +375,60 @@ fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measure
         }
         std::thread::sleep(Duration::from_millis(3));
     }
-    Ok((code, detected, peak_spam1, peak_over))
+    Ok((code, detected, peak, peak_over))
+}
+
+/// A scenario in a pick and place: puts the box back on its table, runs
+/// `examples/pick_and_place.py` against the console, injects the fault as the cup takes hold
+/// of the box (the gripper's vacuum switch says so in the state), or once the backbone has
+/// lifted it ([`During::Lifted`]), and stops the script
+/// (SIGINT: it gives the control lease back) once the window is over.
+fn run_carry(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measured> {
+    send(addr, "PUT", "/api/gripper", Some(json!({"vacuum": false})))?;
+    send(addr, "POST", "/api/sim/scene/reset", None)?;
+    std::thread::sleep(Duration::from_millis(500));
+    let log = std::env::temp_dir().join(format!("softarm-faults-pick-{}.log", std::process::id()));
+    let out = std::fs::File::create(&log)?;
+    let mut script = std::process::Command::new("python3")
+        .args(["examples/pick_and_place.py", "--url", &format!("http://{addr}")])
+        .env("SOFTARM_TOKEN", TOKEN)
+        .stdout(out.try_clone()?)
+        .stderr(out)
+        .spawn()
+        .context("cannot run python3 examples/pick_and_place.py")?;
+    let said = || std::fs::read_to_string(&log).unwrap_or_default();
+    let deadline = Instant::now() + Duration::from_secs(150);
+    let measured = loop {
+        let st = state(addr)?;
+        let lifted = || {
+            let (setpoint, reading) = (st["setpoint_pa"]["backbone"].as_f64().unwrap_or(0.0), st["pressure_pa"]["backbone"].as_f64().unwrap_or(0.0));
+            setpoint >= 20000.0 && (reading - setpoint).abs() < 1000.0
+        };
+        if st["gripper"]["holding"] == true && (s.during == During::Carry || lifted()) {
+            let t0 = inject(addr, s)?;
+            break watch(addr, s, t0, limits);
+        }
+        if let Some(status) = script.try_wait()? {
+            break Err(anyhow::anyhow!("the pick and place ended ({status}) before the cup held the box:\n{}", said()));
+        }
+        if Instant::now() > deadline {
+            break Err(anyhow::anyhow!("the cup did not hold the box in 150 s:\n{}", said()));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    // SIGINT: the script's `finally` gives the lease back.
+    let _ = std::process::Command::new("kill").args(["-INT", &script.id().to_string()]).status();
+    let stop_by = Instant::now() + Duration::from_secs(10);
+    while script.try_wait()?.is_none() {
+        if Instant::now() > stop_by {
+            let _ = script.kill();
+            let _ = script.wait();
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let _ = std::fs::remove_file(&log);
+    measured
 }
 
 /// The events of a recording, as `rerun rrd print -vvv --entity /events` prints them.
@@ -380,33 +482,25 @@ impl Drop for BannerWatch {
     }
 }
 
-pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<()> {
-    let config = crate::config::load(config_files)?;
-    let model = softarm_hardware::model::RobotModel::new(&config.robot)?;
-    let margin = config.control.pressure_margin_pa;
-    let limits = [model.max_backbone_pa() + margin, model.max_spam_pa() + margin, model.max_spam_pa() + margin, model.max_spam_pa() + margin];
-    let dir = std::env::temp_dir().join(format!("softarm-faults-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    // The pneumatic observer's faults are off by default (they still false-alarm at times):
-    // the campaign turns them on, and changes nothing else.
-    std::fs::create_dir_all(&dir)?;
-    let observer_on = dir.join("observer-faults.toml");
-    std::fs::write(&observer_on, "[control]\nobserver_faults = true\n")?;
-    let files: Vec<PathBuf> = config_files.iter().cloned().chain([observer_on]).collect();
-    let console = start_console_recording(&files, TOKEN, Some(&dir))?;
+/// One console, recording into `dir`, through `scenarios`: the outcomes, each checked against
+/// the recording the console leaves when it stops.
+fn run_phase(files: &[PathBuf], dir: &Path, scenarios: Vec<Scenario>, args: &FaultsBenchArgs, limits: [f64; 4]) -> anyhow::Result<(Vec<Outcome>, PathBuf)> {
+    std::fs::create_dir_all(dir)?;
+    let console = start_console_recording(files, TOKEN, Some(dir))?;
     let addr = console.addr.clone();
     wait_calibrated(&addr, TOKEN)?;
-    exercise_until_observed(&addr)?;
+    if scenarios.iter().any(|s| !s.during.in_pick_and_place()) {
+        exercise_until_observed(&addr)?;
+    }
     let watch = if args.browser { Some(BannerWatch::start(&addr)?) } else { None };
     let mut outcomes = Vec::new();
-    let all = scenarios();
-    let bar = crate::cli::progress::bar(all.len() as u64, "bench faults");
-    for s in all {
+    let bar = crate::cli::progress::bar(scenarios.len() as u64, "bench faults");
+    for s in scenarios {
         recover(&addr, TOKEN)?;
-        bar.set_message(s.name);
+        bar.set_message(format!("{} ({})", s.name, s.during.name()));
         bar.inc(1);
         let at = Instant::now();
-        let (code, detection_s, peak, over) = run_one(&addr, &s, limits)?;
+        let (code, detection_s, peak, over) = if s.during.in_pick_and_place() { run_carry(&addr, &s, limits)? } else { run_one(&addr, &s, limits)? };
         // Give the page a moment to draw the banner before the fault is cleared.
         std::thread::sleep(Duration::from_millis(300));
         let banner = watch.as_ref().map(|w| code.as_deref().is_some_and(|c| w.saw(c, at)));
@@ -418,7 +512,7 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
             code,
             detection_s,
             peak_true_pa: peak,
-            limit_pa: limits[1],
+            limit_pa: limits[s.chamber],
             worst_over_limit_pa: over,
             in_recording: false,
             banner,
@@ -429,13 +523,33 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
     drop(watch);
     // SIGTERM: the console vents and closes its recording; then read the events back.
     drop(console);
-    let file = std::fs::read_dir(&dir)?.filter_map(|e| e.ok().map(|e| e.path())).find(|p| p.extension().is_some_and(|x| x == "rrd")).context("the console left no recording")?;
+    let file = std::fs::read_dir(dir)?.filter_map(|e| e.ok().map(|e| e.path())).find(|p| p.extension().is_some_and(|x| x == "rrd")).context("the console left no recording")?;
     let events = recorded_events(&file)?;
     for o in &mut outcomes {
         o.in_recording = o.code.as_deref().is_some_and(|c| events.contains(&format!("fault {c}")));
     }
+    Ok((outcomes, file))
+}
+
+pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<()> {
+    let config = crate::config::load(config_files)?;
+    let model = softarm_hardware::model::RobotModel::new(&config.robot)?;
+    let margin = config.control.pressure_margin_pa;
+    let limits = [model.max_backbone_pa() + margin, model.max_spam_pa() + margin, model.max_spam_pa() + margin, model.max_spam_pa() + margin];
+    let dir = std::env::temp_dir().join(format!("softarm-faults-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    // The pneumatic observer's faults are off by default (they still false-alarm at times, in
+    // a pick and place above all): the servo-move phase turns them on, and changes nothing
+    // else; the pick-and-place phase runs the console as it ships.
+    std::fs::create_dir_all(&dir)?;
+    let observer_on = dir.join("observer-faults.toml");
+    std::fs::write(&observer_on, "[control]\nobserver_faults = true\n")?;
+    let files: Vec<PathBuf> = config_files.iter().cloned().chain([observer_on]).collect();
+    let (mut outcomes, moves) = run_phase(&files, &dir.join("moves"), scenarios(), args, limits)?;
+    let (carried, carry) = run_phase(config_files, &dir.join("pick"), carry_scenarios(), args, limits)?;
+    outcomes.extend(carried);
     let all_passed = outcomes.iter().all(Outcome::passed);
-    super::emit(&FaultsReport { outcomes, all_passed, recording: file.display().to_string() }, args.json)?;
+    super::emit(&FaultsReport { outcomes, all_passed, recordings: vec![moves.display().to_string(), carry.display().to_string()] }, args.json)?;
     let _ = std::fs::remove_dir_all(&dir);
     if !all_passed {
         bail!("the fault campaign failed: see the table");
