@@ -389,9 +389,7 @@ fn run_carry(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measu
     std::thread::sleep(Duration::from_millis(500));
     let log = std::env::temp_dir().join(format!("softarm-faults-pick-{}.log", std::process::id()));
     let out = std::fs::File::create(&log)?;
-    let mut script = std::process::Command::new("python3")
-        .args(["examples/pick_and_place.py", "--url", &format!("http://{addr}")])
-        .env("SOFTARM_TOKEN", TOKEN)
+    let mut script = super::console::pick_and_place_script(addr, TOKEN)
         .stdout(out.try_clone()?)
         .stderr(out)
         .spawn()

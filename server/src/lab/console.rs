@@ -20,6 +20,15 @@ impl Drop for Child {
     }
 }
 
+/// `examples/pick_and_place.py` against the console at `addr` (`127.0.0.1:PORT`), run as a
+/// user runs it: REST only, with the operator token in `SOFTARM_TOKEN`. Run from the
+/// repository root.
+pub fn pick_and_place_script(addr: &str, token: &str) -> std::process::Command {
+    let mut command = std::process::Command::new("python3");
+    command.args(["examples/pick_and_place.py", "--url", &format!("http://{addr}")]).env("SOFTARM_TOKEN", token);
+    command
+}
+
 /// Starts `softarm serve` (this binary) on a free loopback port, without recording.
 pub fn start_console(config_files: &[PathBuf], token: &str) -> anyhow::Result<Child> {
     start_console_recording(config_files, token, None)

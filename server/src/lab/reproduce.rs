@@ -238,11 +238,9 @@ fn fig12(config_files: &[PathBuf], model: &RobotModel, out: &Path) -> anyhow::Re
     let token = "reproduce-fig12";
     let console = crate::lab::console::start_console(config_files, token)?;
     let started = std::time::Instant::now();
-    let status = std::process::Command::new("python3")
-        .arg(script)
-        .args(["--url", &format!("http://{}", console.addr), "--snapshots"])
+    let status = crate::lab::console::pick_and_place_script(&console.addr, token)
+        .arg("--snapshots")
         .arg(out)
-        .env("SOFTARM_TOKEN", token)
         .status()
         .context("cannot run python3")?;
     if !status.success() {

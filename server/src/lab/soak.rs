@@ -153,9 +153,7 @@ pub fn run(config_files: &[PathBuf], args: &SoakBenchArgs) -> anyhow::Result<()>
         }
     };
     // A pick and place, as a user's script would run it.
-    let pick_and_place_ok = std::process::Command::new("python3")
-        .args(["examples/pick_and_place.py", "--url", &format!("http://{addr}")])
-        .env("SOFTARM_TOKEN", TOKEN)
+    let pick_and_place_ok = super::console::pick_and_place_script(&addr, TOKEN)
         .stdout(std::process::Stdio::null())
         .status()
         .is_ok_and(|s| s.success());
