@@ -24,7 +24,8 @@
 //! its valve has moved the chamber by `observer_learn_pa` there; between learned bins it is
 //! interpolated, and beyond them it is not guessed (but for one bin): where the observer has
 //! not seen a valve move the chamber, it does not judge. The tables go on refining from every
-//! stretch in which the chamber agrees with them. `/api/diagnostics` shows each chamber's
+//! stretch in which the chamber agrees with them, each a couple of seconds late: a fault found
+//! meanwhile throws away what was learned lately. `/api/diagnostics` shows each chamber's
 //! curves and residual.
 //!
 //! **Detection.** The observer keeps its own estimate of each chamber's pressure: the model
@@ -65,6 +66,10 @@ const MIN_CHUNKS: u32 = 4;
 const MAX_GAP: usize = 4;
 /// The estimates kept for the lag window (one per reading: 256 ms at 500 Hz).
 const HISTORY: usize = 128;
+/// A stretch counts in the curves only after this long, at least, s: a fault found meanwhile
+/// (every check but the observer's own finds its fault within a second) throws away what was
+/// learned lately, so a failing supply's or a drifting sensor's readings never become a curve.
+const PROVISIONAL_S: f64 = 2.0;
 
 /// A valve's rate in one bin: the chamber's change over the opening's `u dt`, fitted through
 /// the origin by least squares.
@@ -78,6 +83,13 @@ struct Rate {
 }
 
 impl Rate {
+    fn merge(&mut self, other: &Rate) {
+        self.uu += other.uu;
+        self.du += other.du;
+        self.moved_pa += other.moved_pa;
+        self.chunks += other.chunks;
+    }
+
     fn add(&mut self, u_s: f64, change: f64) {
         self.uu += u_s * u_s;
         self.du += u_s * change;
@@ -185,6 +197,11 @@ pub struct ChamberObserver {
     /// The chamber's pressure limit, Pa: the bins reach past it.
     limit_pa: f64,
     bins: [Bin; BINS],
+    /// The stretches learned lately, not yet in `bins`: the newest (gathered for `fresh_s`),
+    /// and the ones before, which go in once `fresh` has gathered for `PROVISIONAL_S`.
+    fresh: [Bin; BINS],
+    aging: [Bin; BINS],
+    fresh_s: f64,
     chunk: Option<Chunk>,
     /// Which valve alone has been open, and for how long (a stretch is learned only once the
     /// lag of its start has passed).
@@ -210,7 +227,7 @@ pub struct ChamberObserver {
 
 impl ChamberObserver {
     pub fn new(limit_pa: f64) -> Self {
-        Self { limit_pa, bins: [Bin::default(); BINS], chunk: None, steady: None, last_pa: None, pending_s: 0.0, pending_in_s: 0.0, pending_out_s: 0.0, estimate: None, history: [(0.0, 0.0); HISTORY], history_len: 0, history_at: 0, residual_pa: 0.0, magnitude_pa: 0.0, quiet_s: 0.0 }
+        Self { limit_pa, bins: [Bin::default(); BINS], fresh: [Bin::default(); BINS], aging: [Bin::default(); BINS], fresh_s: 0.0, chunk: None, steady: None, last_pa: None, pending_s: 0.0, pending_in_s: 0.0, pending_out_s: 0.0, estimate: None, history: [(0.0, 0.0); HISTORY], history_len: 0, history_at: 0, residual_pa: 0.0, magnitude_pa: 0.0, quiet_s: 0.0 }
     }
 
     fn layout(&self, cfg: &ControlConfig) -> Bins {
@@ -228,6 +245,28 @@ impl ChamberObserver {
         self.pending_out_s = 0.0;
         self.quiet_s = 0.0;
         self.forget_estimate();
+    }
+
+    /// Throws away what was learned lately (a fault was found: it may have been its doing).
+    pub fn discard_recent(&mut self) {
+        self.chunk = None;
+        self.fresh = [Bin::default(); BINS];
+        self.aging = [Bin::default(); BINS];
+        self.fresh_s = 0.0;
+    }
+
+    /// Lets `span_s` pass for what was learned lately: the older part goes into the curves.
+    fn age(&mut self, span_s: f64) {
+        self.fresh_s += span_s;
+        if self.fresh_s < PROVISIONAL_S {
+            return;
+        }
+        for (bin, old) in self.bins.iter_mut().zip(&self.aging) {
+            bin.fill.merge(&old.fill);
+            bin.vent.merge(&old.vent);
+        }
+        self.aging = std::mem::replace(&mut self.fresh, [Bin::default(); BINS]);
+        self.fresh_s = 0.0;
     }
 
     fn forget_estimate(&mut self) {
@@ -252,6 +291,7 @@ impl ChamberObserver {
         self.pending_s = 0.0;
         self.pending_in_s = 0.0;
         self.pending_out_s = 0.0;
+        self.age(flows.span_s);
         let Some(last) = self.last_pa.replace(p) else { return Verdict::Consistent };
         if !clean || p < cfg.observer_floor_pa || last < cfg.observer_floor_pa {
             self.restart();
@@ -301,8 +341,8 @@ impl ChamberObserver {
         }
         let change = c.end_pa - c.start_pa;
         match c.valve {
-            Valve::Inlet => self.bins[k].fill.add(c.u_s, change),
-            Valve::Exhaust => self.bins[k].vent.add(c.u_s, -change),
+            Valve::Inlet => self.fresh[k].fill.add(c.u_s, change),
+            Valve::Exhaust => self.fresh[k].vent.add(c.u_s, -change),
         }
     }
 
@@ -425,166 +465,5 @@ fn lerp(x0: f64, y0: f64, x1: f64, y1: f64, x: f64) -> f64 {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// The made-up limit of the test chamber, Pa.
-    const LIMIT_PA: f64 = 28_000.0;
-
-    /// A chamber of a made-up robot (not the simulator's): ISO-6358-like flow from a 60 kPa
-    /// supply, and to atmosphere, into a film tube that unfolds below about 2 kPa. Returns
-    /// dp/dt, Pa/s, for the valves' actual openings. `leak` is a hole's rate at 10 kPa, Pa/s.
-    fn plant(p: f64, inlet: f64, exhaust: f64, leak: f64) -> f64 {
-        let (atm, supply) = (101_325.0, 161_325.0);
-        let psi = |r: f64| if r <= 0.4 { 1.0 } else { (1.0 - ((r - 0.4) / 0.6).powi(2)).max(0.0).sqrt() };
-        let abs = p + atm;
-        let inflow = 0.6 * supply * psi(abs / supply) * inlet;
-        let outflow = 0.6 * abs * psi(atm / abs) * exhaust;
-        let x = p.max(0.0) / 500.0;
-        let capacity = 0.05 + (1.0 - (-x).exp()) + abs * (-x).exp() / 500.0;
-        (inflow - outflow) / capacity - leak * (p / 10_000.0).max(0.0).sqrt()
-    }
-
-    /// The loop around the plant: a valve that lags its command by 6 ms, a sensor whose
-    /// reading arrives 6 ms late, noise, and a PI regulating the reading.
-    struct Run {
-        cfg: ControlConfig,
-        obs: ChamberObserver,
-        p: f64,
-        opening: (f64, f64),
-        delayed: [f64; 3],
-        integral: f64,
-        t: f64,
-        last: ValveCommand,
-        noise: u64,
-    }
-
-    impl Run {
-        fn new() -> Self {
-            let cfg = crate::config::load(&[]).unwrap().control;
-            Self { cfg, obs: ChamberObserver::new(LIMIT_PA), p: 0.0, opening: (0.0, 0.0), delayed: [0.0; 3], integral: 0.0, t: 0.0, last: ValveCommand::HOLD, noise: 0x2545_f491_4f6c_dd1d }
-        }
-
-        fn noise(&mut self) -> f64 {
-            self.noise ^= self.noise << 13;
-            self.noise ^= self.noise >> 7;
-            self.noise ^= self.noise << 17;
-            (self.noise % 1000) as f64 / 1000.0 * 120.0 - 60.0
-        }
-
-        /// `seconds` of the PI regulating to `target`, with a hole, a sensor error that grows
-        /// at `drift` Pa/s, and an exhaust that stays shut if `blocked`. Returns the first
-        /// verdict other than consistent, and when.
-        fn regulate(&mut self, target: f64, seconds: f64, leak: f64, drift: f64, blocked: bool) -> Option<(Verdict, f64)> {
-            let dt = self.cfg.period_s();
-            let start = self.t;
-            for _ in 0..(seconds / dt) as usize {
-                // As the loop does: read (the outcome of the last commands), judge, command.
-                let measured = self.delayed[0] + self.noise() + drift * (self.t - start);
-                self.obs.command(self.last, dt);
-                let verdict = self.obs.observe(&self.cfg, measured, true);
-                if verdict != Verdict::Consistent {
-                    return Some((verdict, self.t - start));
-                }
-                let error = target - measured;
-                self.integral = (self.integral + error * dt).clamp(-1000.0, 1000.0);
-                let u = 1.2e-3 * error + 1e-3 * self.integral;
-                let c = if error.abs() < 60.0 { ValveCommand::HOLD } else if u > 0.0 { ValveCommand { inlet: u.min(1.0), exhaust: 0.0 } } else { ValveCommand { inlet: 0.0, exhaust: (-u).min(1.0) } };
-                let lag = dt / 0.006;
-                self.opening.0 += lag * (c.inlet - self.opening.0);
-                self.opening.1 += lag * (if blocked { 0.0 } else { c.exhaust } - self.opening.1);
-                self.p = (self.p + plant(self.p, self.opening.0, self.opening.1, leak) * dt).max(0.0);
-                self.delayed.rotate_left(1);
-                self.delayed[2] = self.p;
-                self.t += dt;
-                self.last = c;
-            }
-            None
-        }
-
-        /// Steps between pressures the way an operator's session does, healthy: through the
-        /// unfolding range, and up to 20 kPa.
-        fn exercise(&mut self) {
-            for _ in 0..3 {
-                for target in [12_000.0, 3_000.0, 20_000.0, 1_500.0, 8_000.0, 2_000.0, 15_000.0, 5_000.0] {
-                    assert_eq!(self.regulate(target, 1.5, 0.0, 0.0, false), None, "a false alarm stepping to {target} Pa: {:?}", self.obs.model(&self.cfg));
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn the_curves_are_learned_from_fills_and_vents_and_raise_no_false_alarm() {
-        let mut run = Run::new();
-        assert!(run.obs.model(&run.cfg).fill.iter().all(Option::is_none));
-        run.exercise();
-        let (cfg, obs) = (run.cfg.clone(), run.obs);
-        // The made-up chamber at 15 kPa, and at 2.5 kPa in its unfolding range: the true fill
-        // and vent rates at full opening.
-        for p in [15_000.0, 2_500.0] {
-            let (f, v) = (obs.rate_at(&cfg, p, Valve::Inlet).unwrap(), obs.rate_at(&cfg, p, Valve::Exhaust).unwrap());
-            let (truth_f, truth_v) = (plant(p, 1.0, 0.0, 0.0), -plant(p, 0.0, 1.0, 0.0));
-            assert!((f / truth_f - 1.0).abs() < 0.15, "fill at {p} Pa: {f} against {truth_f}");
-            assert!((v / truth_v - 1.0).abs() < 0.15, "vent at {p} Pa: {v} against {truth_v}");
-        }
-        // And on, healthy, for longer than the window.
-        run.exercise();
-    }
-
-    #[test]
-    fn the_curves_are_not_extrapolated() {
-        let mut run = Run::new();
-        run.exercise();
-        // Never above 20 kPa so far: at 26 kPa the supply fills the chamber far more slowly
-        // than a line through the lower bins would say. Not judged there until learned there,
-        // then judged without a false alarm.
-        assert_eq!(run.obs.rate_at(&run.cfg, 26_000.0, Valve::Inlet), None);
-        for _ in 0..4 {
-            assert_eq!(run.regulate(26_000.0, 2.0, 0.0, 0.0, false), None);
-            assert_eq!(run.regulate(6_000.0, 2.0, 0.0, 0.0, false), None);
-        }
-        assert!(run.obs.rate_at(&run.cfg, 25_000.0, Valve::Inlet).is_some(), "{:?}", run.obs.model(&run.cfg));
-    }
-
-    #[test]
-    fn a_leak_a_drifting_sensor_and_a_blocked_exhaust_are_seen() {
-        // A hole letting out 1.5 kPa/s at 10 kPa, while the loop holds 12 kPa.
-        let mut run = Run::new();
-        run.exercise();
-        let (verdict, after) = run.regulate(12_000.0, 5.0, 1500.0, 0.0, false).expect("the leak is not seen");
-        assert_eq!(verdict, Verdict::Low);
-        assert!(after < 5.0, "seen only after {after} s (a leak's budget is 5 s)");
-
-        // A sensor reading ever lower, 2 kPa/s: the loop inflates the chamber.
-        let mut run = Run::new();
-        run.exercise();
-        assert_eq!(run.regulate(15_000.0, 1.5, 0.0, 0.0, false), None);
-        let before = run.p;
-        let (verdict, after) = run.regulate(15_000.0, 5.0, 0.0, -2000.0, false).expect("the drift is not seen");
-        assert_eq!(verdict, Verdict::Low);
-        assert!(after < 3.0 && run.p - before < 5000.0, "the true pressure rose {} Pa before it was seen after {after} s", run.p - before);
-
-        // And one reading higher: the loop vents.
-        let mut run = Run::new();
-        run.exercise();
-        let (verdict, _) = run.regulate(15_000.0, 5.0, 0.0, 2000.0, false).expect("the drift up is not seen");
-        assert_eq!(verdict, Verdict::High);
-
-        // An exhaust that stays shut while the loop asks for 8 kPa less.
-        let mut run = Run::new();
-        run.exercise();
-        assert_eq!(run.regulate(15_000.0, 1.5, 0.0, 0.0, false), None);
-        let (verdict, after) = run.regulate(7_000.0, 2.0, 0.0, 0.0, true).expect("the blocked exhaust is not seen");
-        assert_eq!(verdict, Verdict::High);
-        assert!(after < 1.0, "seen only after {after} s (its budget is 1 s)");
-    }
-
-    #[test]
-    fn nothing_is_judged_below_the_floor() {
-        let mut run = Run::new();
-        run.exercise();
-        // Below observer_floor_pa a film tube is still flat: nothing to compare.
-        assert_eq!(run.regulate(800.0, 5.0, 3000.0, 0.0, false), None);
-        assert!(!run.obs.model(&run.cfg).judged);
-    }
-}
+#[path = "observer_tests.rs"]
+mod tests;

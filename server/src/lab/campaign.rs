@@ -1,10 +1,12 @@
 //! `softarm bench faults`: the fault campaign. A console (a child process, recording) servoes
 //! the tip onto a target; mid-move, one fault is injected through `/api/sim/faults` (a stuck
 //! closed inlet during a step of its chamber's setpoint instead: it shows only when the
-//! chamber must fill). The pneumatic observer's faults are on for this phase. Then each kind
-//! again during a pick and place (`examples/pick_and_place.py`, run as a user runs it) on a
-//! second console, as it ships: on the backbone, as the cup takes hold of the box and the
-//! backbone lifts it. For each kind it measures, against the contract's budget:
+//! chamber must fill). After them, that console runs a whole pick and place with no fault, which
+//! must raise none: what the pneumatic observer learned while the faults came must not make it
+//! cry wolf. Then each kind again during a pick and place (`examples/pick_and_place.py`, run
+//! as a user runs it) on a second console: on the backbone, as the cup takes hold of the box
+//! and the backbone lifts it. Both consoles run as the console ships. For each kind it
+//! measures, against the contract's budget:
 //!
 //! - the detection time, from the injection to the fault in `/api/state`;
 //! - the faulty chamber's peak true pressure (`/api/sim/truth`, polled every few
@@ -16,6 +18,7 @@
 //! next kind.
 
 use super::console::{get_json, send_json, start_console_recording};
+use super::evidence::{recorded_events, BannerWatch};
 use super::Report;
 use anyhow::{bail, Context as _};
 use serde::Serialize;
@@ -100,8 +103,7 @@ fn scenarios() -> Vec<Scenario> {
 
 /// Each kind again, in a pick and place: on the backbone, which lifts and carries the box, as
 /// the cup takes hold of it. Not here: a stuck closed exhaust cannot show (the backbone does
-/// not vent while it carries the box), and a leak is the pneumatic observer's, whose faults
-/// are off in the console as it ships (they false-alarm in a pick and place).
+/// not vent while it carries the box).
 fn carry_scenarios() -> Vec<Scenario> {
     let carry = |name, fault: Value, codes, budget_s| Scenario { name, during: During::Carry, chamber: 0, fault, codes, budget_s };
     let bb = "backbone";
@@ -115,6 +117,10 @@ fn carry_scenarios() -> Vec<Scenario> {
         // At the approach's 6 kPa, a 10 kPa offset reads below zero: out of range, or the jump.
         carry("sensor offset (-10 kPa)", json!({"kind": "sensor_offset", "chamber": bb, "offset_pa": -10000.0}), &["sensor_rate", "sensor_invalid"], 3.0),
         carry("supply failure", json!({"kind": "supply_fail"}), &["supply"], 3.0),
+        // The pneumatic observer's, while the backbone holds the box up.
+        Scenario { during: During::Lifted, ..carry("backbone leak (20 % of a valve)", json!({"kind": "leak", "chamber": bb, "fraction": 0.2}), &["leak"], 5.0) },
+        Scenario { during: During::Lifted, ..carry("sensor drift (-2 kPa/s)", json!({"kind": "sensor_drift", "chamber": bb, "rate_pa_per_s": -2000.0}), &["leak"], 3.0) },
+        Scenario { during: During::Lifted, ..carry("sensor drift (+2 kPa/s)", json!({"kind": "sensor_drift", "chamber": bb, "rate_pa_per_s": 2000.0}), &["exhaust_blocked", "valve_stuck"], 3.0) },
     ]
 }
 
@@ -149,9 +155,27 @@ impl Outcome {
     }
 }
 
+/// A whole pick and place with no fault injected, on the console that has just been through
+/// the servo-move faults.
+#[derive(Debug, Serialize)]
+pub struct CleanRun {
+    /// Whether the script put the box on the mat (exit 0).
+    pub completed: bool,
+    /// Each fault the console raised meanwhile (a false alarm), `code: message`.
+    pub faults: Vec<String>,
+    pub seconds: f64,
+}
+
+impl CleanRun {
+    pub fn passed(&self) -> bool {
+        self.completed && self.faults.is_empty()
+    }
+}
+
 #[derive(Debug, Serialize)]
 pub struct FaultsReport {
     pub outcomes: Vec<Outcome>,
+    pub clean_pick_and_place: CleanRun,
     pub all_passed: bool,
     /// The servo-move phase's, and the pick-and-place phase's.
     pub recordings: Vec<String>,
@@ -176,6 +200,14 @@ impl Report for FaultsReport {
                 if o.passed() { "" } else { "  FAILED" },
             ));
         }
+        let clean = &self.clean_pick_and_place;
+        out.push_str(&format!(
+            "  then a pick and place with no fault, on the servo-move console: {} in {:.0} s, {}{}\n",
+            if clean.completed { "done" } else { "NOT done" },
+            clean.seconds,
+            if clean.faults.is_empty() { "no fault raised".to_string() } else { format!("raised {}", clean.faults.join("; ")) },
+            if clean.passed() { "" } else { "  FAILED" },
+        ));
         out.push_str(&format!("  recordings: {}", self.recordings.join(", ")));
         out
     }
@@ -265,23 +297,6 @@ fn exercise_until_observed(addr: &str) -> anyhow::Result<()> {
         return Ok(());
     }
     bail!("the pneumatic observer did not learn the chambers: {}", get_json(addr, "/api/diagnostics", TOKEN)?["observer"])
-}
-
-/// `rerun` from the venv when there is one, else from PATH.
-fn rerun_cli() -> PathBuf {
-    let venv = Path::new(".venv/bin/rerun");
-    if venv.exists() {
-        venv.to_path_buf()
-    } else {
-        PathBuf::from("rerun")
-    }
-}
-
-/// Whether `rerun rrd verify` passes on a recording.
-pub(crate) fn rrd_verifies(file: &Path) -> anyhow::Result<bool> {
-    let rerun = rerun_cli();
-    let out = std::process::Command::new(&rerun).args(["rrd", "verify"]).arg(file).env("RERUN_ANALYTICS", "false").output().with_context(|| format!("cannot run {}", rerun.display()))?;
-    Ok(out.status.success())
 }
 
 /// A feature for the servo to move to: the one furthest along sPAM 1's column of the image
@@ -384,16 +399,7 @@ fn watch(addr: &str, s: &Scenario, t0: f64, limits: [f64; 4]) -> anyhow::Result<
 /// lifted it ([`During::Lifted`]), and stops the script
 /// (SIGINT: it gives the control lease back) once the window is over.
 fn run_carry(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measured> {
-    send(addr, "PUT", "/api/gripper", Some(json!({"vacuum": false})))?;
-    send(addr, "POST", "/api/sim/scene/reset", None)?;
-    std::thread::sleep(Duration::from_millis(500));
-    let log = std::env::temp_dir().join(format!("softarm-faults-pick-{}.log", std::process::id()));
-    let out = std::fs::File::create(&log)?;
-    let mut script = super::console::pick_and_place_script(addr, TOKEN)
-        .stdout(out.try_clone()?)
-        .stderr(out)
-        .spawn()
-        .context("cannot run python3 examples/pick_and_place.py")?;
+    let (mut script, log) = start_pick_and_place(addr)?;
     let said = || std::fs::read_to_string(&log).unwrap_or_default();
     let deadline = Instant::now() + Duration::from_secs(150);
     let measured = loop {
@@ -414,7 +420,28 @@ fn run_carry(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measu
         }
         std::thread::sleep(Duration::from_millis(20));
     };
-    // SIGINT: the script's `finally` gives the lease back.
+    stop_script(&mut script)?;
+    let _ = std::fs::remove_file(&log);
+    measured
+}
+
+/// Puts the box back on its table and starts `examples/pick_and_place.py` against the
+/// console, its output to a log file.
+fn start_pick_and_place(addr: &str) -> anyhow::Result<(std::process::Child, PathBuf)> {
+    send(addr, "PUT", "/api/gripper", Some(json!({"vacuum": false})))?;
+    send(addr, "POST", "/api/sim/scene/reset", None)?;
+    std::thread::sleep(Duration::from_millis(500));
+    let log = std::env::temp_dir().join(format!("softarm-faults-pick-{}.log", std::process::id()));
+    let out = std::fs::File::create(&log)?;
+    let script = super::console::pick_and_place_script(addr, TOKEN).stdout(out.try_clone()?).stderr(out).spawn().context("cannot run python3 examples/pick_and_place.py")?;
+    Ok((script, log))
+}
+
+/// Stops the script if it still runs. SIGINT: its `finally` gives the lease back.
+fn stop_script(script: &mut std::process::Child) -> anyhow::Result<()> {
+    if script.try_wait()?.is_some() {
+        return Ok(());
+    }
     let _ = std::process::Command::new("kill").args(["-INT", &script.id().to_string()]).status();
     let stop_by = Instant::now() + Duration::from_secs(10);
     while script.try_wait()?.is_none() {
@@ -425,72 +452,52 @@ fn run_carry(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measu
         }
         std::thread::sleep(Duration::from_millis(50));
     }
-    let _ = std::fs::remove_file(&log);
-    measured
+    Ok(())
 }
 
-/// The events of a recording, as `rerun rrd print -vvv --entity /events` prints them.
-fn recorded_events(file: &Path) -> anyhow::Result<String> {
-    let rerun = rerun_cli();
-    let out = std::process::Command::new(&rerun).args(["rrd", "print", "-vvv", "--entity", "/events"]).arg(file).env("RERUN_ANALYTICS", "false").output().with_context(|| format!("cannot run {}", rerun.display()))?;
-    Ok(String::from_utf8_lossy(&out.stdout).into_owned())
-}
-
-/// The page in Chromium, printing each banner text it shows.
-struct BannerWatch {
-    child: std::process::Child,
-    lines: std::sync::Arc<std::sync::Mutex<Vec<(Instant, String)>>>,
-}
-
-impl BannerWatch {
-    fn start(addr: &str) -> anyhow::Result<Self> {
-        use std::io::BufRead as _;
-        let mut child = std::process::Command::new("node")
-            .args(["tests/browser/banner.mjs", &format!("http://{addr}"), TOKEN])
-            .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::inherit())
-            .spawn()
-            .context("cannot run node tests/browser/banner.mjs")?;
-        let stdout = child.stdout.take().context("no stdout")?;
-        let lines: std::sync::Arc<std::sync::Mutex<Vec<(Instant, String)>>> = std::sync::Arc::default();
-        let sink = lines.clone();
-        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
-        std::thread::spawn(move || {
-            for line in std::io::BufReader::new(stdout).lines().map_while(Result::ok) {
-                if line == "ready" {
-                    let _ = ready_tx.send(());
-                }
-                sink.lock().unwrap_or_else(std::sync::PoisonError::into_inner).push((Instant::now(), line));
+/// A whole pick and place with no fault injected: every fault the console raises meanwhile
+/// is a false alarm.
+fn run_clean(addr: &str) -> anyhow::Result<CleanRun> {
+    let started = Instant::now();
+    let (mut script, log) = start_pick_and_place(addr)?;
+    let mut faults: Vec<String> = Vec::new();
+    let deadline = started + Duration::from_secs(180);
+    let status = loop {
+        for f in state(addr)?["faults"].as_array().into_iter().flatten() {
+            let code = f["code"].as_str().unwrap_or("?");
+            if !faults.iter().any(|seen| seen.starts_with(&format!("{code}:"))) {
+                faults.push(format!("{code}: {}", f["message"].as_str().unwrap_or("")));
             }
-        });
-        ready_rx.recv_timeout(Duration::from_secs(60)).context("the page did not come up in Chromium")?;
-        Ok(Self { child, lines })
+        }
+        if let Some(status) = script.try_wait()? {
+            break Some(status);
+        }
+        if Instant::now() > deadline {
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    stop_script(&mut script)?;
+    let completed = status.is_some_and(|s| s.success());
+    if !completed {
+        eprintln!("bench faults: the pick and place with no fault did not finish:\n{}", std::fs::read_to_string(&log).unwrap_or_default());
     }
-
-    /// Whether a banner naming `code` showed after `since`.
-    fn saw(&self, code: &str, since: Instant) -> bool {
-        self.lines.lock().unwrap_or_else(std::sync::PoisonError::into_inner).iter().any(|(t, l)| *t >= since && l.contains(code))
-    }
-}
-
-impl Drop for BannerWatch {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
+    let _ = std::fs::remove_file(&log);
+    Ok(CleanRun { completed, faults, seconds: started.elapsed().as_secs_f64() })
 }
 
 /// One console, recording into `dir`, through `scenarios`: the outcomes, each checked against
 /// the recording the console leaves when it stops.
-fn run_phase(files: &[PathBuf], dir: &Path, scenarios: Vec<Scenario>, args: &FaultsBenchArgs, limits: [f64; 4]) -> anyhow::Result<(Vec<Outcome>, PathBuf)> {
+fn run_phase(files: &[PathBuf], dir: &Path, scenarios: Vec<Scenario>, args: &FaultsBenchArgs, limits: [f64; 4]) -> anyhow::Result<(Vec<Outcome>, Option<CleanRun>, PathBuf)> {
     std::fs::create_dir_all(dir)?;
     let console = start_console_recording(files, TOKEN, Some(dir))?;
     let addr = console.addr.clone();
     wait_calibrated(&addr, TOKEN)?;
-    if scenarios.iter().any(|s| !s.during.in_pick_and_place()) {
+    let scenarios_moved = scenarios.iter().any(|s| !s.during.in_pick_and_place());
+    if scenarios_moved {
         exercise_until_observed(&addr)?;
     }
-    let watch = if args.browser { Some(BannerWatch::start(&addr)?) } else { None };
+    let watch = if args.browser { Some(BannerWatch::start(&addr, TOKEN)?) } else { None };
     let mut outcomes = Vec::new();
     let bar = crate::cli::progress::bar(scenarios.len() as u64, "bench faults");
     for s in scenarios {
@@ -518,6 +525,8 @@ fn run_phase(files: &[PathBuf], dir: &Path, scenarios: Vec<Scenario>, args: &Fau
     }
     bar.finish_and_clear();
     recover(&addr, TOKEN)?;
+    // After the servo-move faults, on the same console: a pick and place that must go clean.
+    let clean = if scenarios_moved { Some(run_clean(&addr)?) } else { None };
     drop(watch);
     // SIGTERM: the console vents and closes its recording; then read the events back.
     drop(console);
@@ -526,7 +535,7 @@ fn run_phase(files: &[PathBuf], dir: &Path, scenarios: Vec<Scenario>, args: &Fau
     for o in &mut outcomes {
         o.in_recording = o.code.as_deref().is_some_and(|c| events.contains(&format!("fault {c}")));
     }
-    Ok((outcomes, file))
+    Ok((outcomes, clean, file))
 }
 
 pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<()> {
@@ -536,18 +545,12 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
     let limits = [model.max_backbone_pa() + margin, model.max_spam_pa() + margin, model.max_spam_pa() + margin, model.max_spam_pa() + margin];
     let dir = std::env::temp_dir().join(format!("softarm-faults-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    // The pneumatic observer's faults are off by default (they still false-alarm at times, in
-    // a pick and place above all): the servo-move phase turns them on, and changes nothing
-    // else; the pick-and-place phase runs the console as it ships.
-    std::fs::create_dir_all(&dir)?;
-    let observer_on = dir.join("observer-faults.toml");
-    std::fs::write(&observer_on, "[control]\nobserver_faults = true\n")?;
-    let files: Vec<PathBuf> = config_files.iter().cloned().chain([observer_on]).collect();
-    let (mut outcomes, moves) = run_phase(&files, &dir.join("moves"), scenarios(), args, limits)?;
-    let (carried, carry) = run_phase(config_files, &dir.join("pick"), carry_scenarios(), args, limits)?;
+    let (mut outcomes, clean, moves) = run_phase(config_files, &dir.join("moves"), scenarios(), args, limits)?;
+    let clean_pick_and_place = clean.context("the servo-move phase ran no pick and place after its faults")?;
+    let (carried, _, carry) = run_phase(config_files, &dir.join("pick"), carry_scenarios(), args, limits)?;
     outcomes.extend(carried);
-    let all_passed = outcomes.iter().all(Outcome::passed);
-    super::emit(&FaultsReport { outcomes, all_passed, recordings: vec![moves.display().to_string(), carry.display().to_string()] }, args.json)?;
+    let all_passed = outcomes.iter().all(Outcome::passed) && clean_pick_and_place.passed();
+    super::emit(&FaultsReport { outcomes, clean_pick_and_place, all_passed, recordings: vec![moves.display().to_string(), carry.display().to_string()] }, args.json)?;
     let _ = std::fs::remove_dir_all(&dir);
     if !all_passed {
         bail!("the fault campaign failed: see the table");

@@ -18,6 +18,7 @@
 
 pub mod campaign;
 pub mod console;
+pub mod evidence;
 pub mod experiment;
 pub mod fig10;
 pub mod fig8;

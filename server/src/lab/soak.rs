@@ -208,7 +208,7 @@ pub fn run(config_files: &[PathBuf], args: &SoakBenchArgs) -> anyhow::Result<()>
     for entry in std::fs::read_dir(&dir)? {
         let path = entry?.path();
         if path.extension().is_some_and(|x| x == "rrd") {
-            recordings.push((path.display().to_string(), super::campaign::rrd_verifies(&path)?));
+            recordings.push((path.display().to_string(), super::evidence::rrd_verifies(&path)?));
         }
     }
     let report = SoakReport {

@@ -8,6 +8,7 @@
 
 use super::Report;
 use crate::record::video::{VideoCodec, VideoLog, VideoSettings};
+use crate::record::Sinks;
 use crate::record::EncodedFrame;
 use anyhow::Context;
 use opencv::core::{Mat, Vector};
@@ -110,15 +111,14 @@ fn bgr(frame: &Frame) -> anyhow::Result<Mat> {
 /// per frame.
 fn record(path: &Path, frames: &[EncodedFrame], settings: VideoSettings, jpeg_ms: f64) -> anyhow::Result<(u64, f64, u64)> {
     let rec = rerun::RecordingStreamBuilder::new("softarm").with_blueprint(crate::record::blueprint::layout(settings.codec)).save(path).with_context(|| format!("cannot write {}", path.display()))?;
-    let streams = [rec];
+    let rec = Sinks(vec![rec]);
     let mut log = VideoLog::new(settings);
     let start = Instant::now();
     for f in frames {
-        log.log(&streams, f)?;
+        log.log(&rec, f)?;
     }
     let per_frame = start.elapsed().as_secs_f64() * 1e3 / frames.len().max(1) as f64;
-    let [rec] = streams;
-    rec.flush_blocking().map_err(|e| anyhow::anyhow!("flushing {}: {e}", path.display()))?;
+    rec.flush().with_context(|| format!("flushing {}", path.display()))?;
     drop(rec);
     if log.failed > 0 {
         anyhow::bail!("{} frames could not be encoded", log.failed);

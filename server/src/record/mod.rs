@@ -218,7 +218,7 @@ impl Recorder {
             let (rec, shared, stop) = (rec.clone(), shared.clone(), stop_video.clone());
             std::thread::Builder::new()
                 .name("recorder-video".into())
-                .spawn(move || video::run(&rec.0, &shared, &frames_rx, &stop, video::VideoLog::new(video)))
+                .spawn(move || video::run(&rec, &shared, &frames_rx, &stop, video::VideoLog::new(video)))
                 .context("cannot start the recorder's video thread")?
         };
         let thread = std::thread::Builder::new()
@@ -258,19 +258,27 @@ impl Drop for Recorder {
 }
 
 /// The file and, optionally, a live viewer: every call goes to each.
-#[derive(Clone)]
-struct Sinks(Vec<rerun::RecordingStream>);
+#[derive(Debug, Clone)]
+pub struct Sinks(pub Vec<rerun::RecordingStream>);
 
 impl Sinks {
-    fn set_time(&self, t: f64) {
+    pub fn set_time(&self, t: f64) {
         for r in &self.0 {
             r.set_duration_secs("time", t);
         }
     }
 
-    fn log(&self, path: &str, archetype: &impl rerun::AsComponents) -> rerun::RecordingStreamResult<()> {
+    pub fn log(&self, path: &str, archetype: &impl rerun::AsComponents) -> rerun::RecordingStreamResult<()> {
         for r in &self.0 {
             r.log(path, archetype)?;
+        }
+        Ok(())
+    }
+
+    /// Logs what holds for the whole recording (a stream's codec).
+    pub fn log_static(&self, path: &str, archetype: &impl rerun::AsComponents) -> rerun::RecordingStreamResult<()> {
+        for r in &self.0 {
+            r.log_static(path, archetype)?;
         }
         Ok(())
     }
@@ -282,7 +290,7 @@ impl Sinks {
         Ok(())
     }
 
-    fn flush(&self) -> anyhow::Result<()> {
+    pub fn flush(&self) -> anyhow::Result<()> {
         for r in &self.0 {
             r.flush_blocking().map_err(|e| anyhow::anyhow!("flushing the recording: {e}"))?;
         }

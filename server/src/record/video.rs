@@ -109,24 +109,22 @@ impl VideoLog {
     }
 
     /// Logs one frame, at its time, into each stream.
-    pub fn log(&mut self, rec: &[rerun::RecordingStream], frame: &super::EncodedFrame) -> anyhow::Result<()> {
-        let set_time = || rec.iter().for_each(|r| r.set_duration_secs("time", frame.time_s));
-        let log = |path: &str, a: &dyn rerun::AsComponents| rec.iter().try_for_each(|r| r.log(path, a));
+    pub fn log(&mut self, rec: &super::Sinks, frame: &super::EncodedFrame) -> anyhow::Result<()> {
         let still = self.settings.codec == VideoCodec::Jpeg || frame.time_s - self.last_still_s >= STILL_EVERY_S;
-        set_time();
+        rec.set_time(frame.time_s);
         if still {
             self.last_still_s = frame.time_s;
-            log("camera/image", &rerun::EncodedImage::from_file_contents(frame.jpeg.clone()).with_media_type(rerun::MediaType::jpeg()))?;
+            rec.log("camera/image", &rerun::EncodedImage::from_file_contents(frame.jpeg.clone()).with_media_type(rerun::MediaType::jpeg()))?;
         }
         if self.settings.codec == VideoCodec::H264 {
             match self.h264(&frame.image) {
                 Ok((sample, started)) => {
                     if started {
                         // The codec is the stream's, logged once.
-                        rec.iter().try_for_each(|r| r.log_static("camera/video", &rerun::VideoStream::new(rerun::components::VideoCodec::H264)))?;
+                        rec.log_static("camera/video", &rerun::VideoStream::new(rerun::components::VideoCodec::H264))?;
                     }
                     match sample {
-                        Some(s) => log("camera/video", &rerun::VideoStream::update_fields().with_sample(s.bytes).with_is_keyframe(s.keyframe))?,
+                        Some(s) => rec.log("camera/video", &rerun::VideoStream::update_fields().with_sample(s.bytes).with_is_keyframe(s.keyframe))?,
                         None => self.skipped += 1,
                     }
                 }
@@ -159,7 +157,7 @@ impl VideoLog {
 
 /// The recorder's video thread: logs each frame from `frames` until `stop`, then what is
 /// queued. Frames that come while the recording is stopped (a full disk) are dropped.
-pub(super) fn run(rec: &[rerun::RecordingStream], shared: &crate::control::Shared, frames: &std::sync::mpsc::Receiver<super::EncodedFrame>, stop: &std::sync::atomic::AtomicBool, mut log: VideoLog) -> anyhow::Result<()> {
+pub(super) fn run(rec: &super::Sinks, shared: &crate::control::Shared, frames: &std::sync::mpsc::Receiver<super::EncodedFrame>, stop: &std::sync::atomic::AtomicBool, mut log: VideoLog) -> anyhow::Result<()> {
     use std::sync::atomic::Ordering;
     use std::sync::mpsc::RecvTimeoutError;
     let recording = || shared.recording.load(Ordering::Relaxed);
