@@ -58,8 +58,11 @@ const CLOSED: f64 = 1e-3;
 /// Above this inlet opening a cycle is the supply check's, not the observer's.
 const WIDE_OPEN: f64 = 0.3;
 /// Openings below this count as quiet (a regulator's trickle while it holds, or while it makes
-/// up for a leak): a reading then lags its commands by little.
+/// up for a leak): a reading then lags its commands by little, and the curves do not learn
+/// from it.
 const QUIET: f64 = 0.3;
+/// An opening that stays within this fraction of where it was counts as steady.
+const STEADY_REL: f64 = 0.25;
 /// A bin's rate needs at least this many stretches.
 const MIN_CHUNKS: u32 = 4;
 /// A bin with no rate of its own is interpolated between learned bins at most this far apart.
@@ -203,9 +206,11 @@ pub struct ChamberObserver {
     aging: [Bin; BINS],
     fresh_s: f64,
     chunk: Option<Chunk>,
-    /// Which valve alone has been open, and for how long (a stretch is learned only once the
-    /// lag of its start has passed).
-    steady: Option<(Valve, f64)>,
+    /// Which valve alone has been open, at about what opening, and for how long (a stretch is
+    /// learned only once the lag of the opening's last change has passed: a valve lags its
+    /// command, so as the regulator closes it at the end of a move the air still flowing would
+    /// be taken for a stronger valve).
+    steady: Option<(Valve, f64, f64)>,
     /// The last pressure judged, and the commands' `u dt` since (a remote DAQ's readings come
     /// at their own rate: the prediction covers the span between two of them).
     last_pa: Option<f64>,
@@ -312,13 +317,14 @@ impl ChamberObserver {
     fn learn(&mut self, cfg: &ControlConfig, last: f64, p: f64, flows: Flows) {
         let bins = self.layout(cfg);
         let valve = flows.only();
+        let opening = |v: Valve| if v == Valve::Inlet { flows.inlet_s } else { flows.exhaust_s } / flows.span_s;
         self.steady = match (valve, self.steady) {
-            (Some(v), Some((s, for_s))) if v == s => Some((v, for_s + flows.span_s)),
-            (Some(v), _) => Some((v, flows.span_s)),
+            (Some(v), Some((s, u, for_s))) if v == s && (opening(v) - u).abs() <= STEADY_REL * u => Some((v, u, for_s + flows.span_s)),
+            (Some(v), _) => Some((v, opening(v), flows.span_s)),
             (None, _) => None,
         };
         let bin = bins.index(last);
-        let settled = self.steady.is_some_and(|(_, for_s)| for_s > cfg.observer_lag_s);
+        let settled = self.steady.is_some_and(|(_, _, for_s)| for_s > cfg.observer_lag_s);
         if self.chunk.is_some_and(|c| Some(c.valve) != valve || Some(c.bin) != bin) || !settled {
             self.close_chunk(cfg);
         }
@@ -336,7 +342,10 @@ impl ChamberObserver {
     fn close_chunk(&mut self, cfg: &ControlConfig) {
         let Some(c) = self.chunk.take() else { return };
         let Some(k) = self.layout(cfg).index(0.5 * (c.start_pa + c.end_pa)) else { return };
-        if c.u_s <= 0.0 {
+        // A regulator's trickle is not learned from: it opens the valve because a reading came
+        // out low (or high), and the next reading's return to the mean would be taken for the
+        // valve's doing (at a 5 % opening, a bias as large as the rate itself).
+        if c.u_s < QUIET * c.span_s {
             return;
         }
         let change = c.end_pa - c.start_pa;

@@ -282,7 +282,10 @@ impl Supervisor {
         self.smooth_pa[i] = Some(pressure);
         let inlet_open = command.inlet >= 0.3 && command.exhaust < 0.1 && pressure >= cfg.fill_check_from_pa;
         self.peak_with_inlet_open[i] = inlet_open.then(|| self.peak_with_inlet_open[i].map_or(pressure, |p| p.max(pressure)));
-        if self.peak_with_inlet_open[i].is_some_and(|peak| peak - pressure > cfg.fill_min_rise_pa) {
+        // With the supply closed by the console (another fault), no chamber can fill: that is
+        // not the supply failing.
+        let supply_open = self.supply_allowed();
+        if supply_open && self.peak_with_inlet_open[i].is_some_and(|peak| peak - pressure > cfg.fill_min_rise_pa) {
             self.raise(FaultCode::Supply(chamber), now);
         }
         // The other way round: rising while it vents is air coming in through a stuck inlet.
@@ -297,7 +300,7 @@ impl Supervisor {
             _ if !demanding => None,
             None => Some((now, pressure)),
             Some((since, from)) if now - since >= cfg.fill_check_s => {
-                if pressure - from < cfg.fill_min_rise_pa {
+                if supply_open && pressure - from < cfg.fill_min_rise_pa {
                     // Bit-identical readings all through the window are not a supply without
                     // air (a real sensor's noise still shows) but a sensor stuck while its
                     // chamber fills: named so now, not `stuck_cycles` later.

@@ -413,7 +413,7 @@ fn run_carry(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measu
             break watch(addr, s, t0, limits);
         }
         if let Some(status) = script.try_wait()? {
-            break Err(anyhow::anyhow!("the pick and place ended ({status}) before the cup held the box:\n{}", said()));
+            break Err(anyhow::anyhow!("the pick and place ended ({status}) before the cup held the box (faults {}):\n{}", state(addr)?["faults"], said()));
         }
         if Instant::now() > deadline {
             break Err(anyhow::anyhow!("the cup did not hold the box in 150 s:\n{}", said()));
