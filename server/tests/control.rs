@@ -212,6 +212,21 @@ fn a_sensor_stuck_while_its_chamber_fills_is_a_stuck_sensor_not_a_supply_failure
 }
 
 #[test]
+fn a_supply_the_console_closed_for_another_fault_is_not_a_supply_failure() {
+    let mut r = rig();
+    r.set(6_000.0, [3_000.0, 3_000.0, 3_000.0]);
+    r.run(8.0);
+    // A dead sensor on sPAM 1: its chamber vents and the supply closes. The backbone, asked to
+    // fill meanwhile, cannot: that is the console's doing, not the supply's.
+    r.sim.lock().inject(Fault::SensorNan { chamber: Chamber::Spam1 }).unwrap();
+    r.run(0.2);
+    assert!(r.has(FaultCode::SensorInvalid(Chamber::Spam1)));
+    r.set(26_000.0, [3_000.0, 3_000.0, 3_000.0]);
+    r.run(3.0);
+    assert!(!softarm_server::control::fault_list(&r.state()).any(|f| matches!(f.code, FaultCode::Supply(_))), "taken for a supply failure: {:?}", softarm_server::control::fault_list(&r.state()).collect::<Vec<_>>());
+}
+
+#[test]
 fn estop_vents_everything_and_reset_refuses_while_a_fault_persists() {
     let mut r = rig();
     r.set(10_000.0, [6_000.0, 6_000.0, 0.0]);
