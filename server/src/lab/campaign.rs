@@ -463,7 +463,7 @@ fn run_clean(addr: &str) -> anyhow::Result<CleanRun> {
     let status = loop {
         for f in state(addr)?["faults"].as_array().into_iter().flatten() {
             let code = f["code"].as_str().unwrap_or("?");
-            if !faults.iter().any(|seen| seen.starts_with(&format!("{code}:"))) {
+            if !faults.iter().any(|seen| seen.split(':').next() == Some(code)) {
                 faults.push(format!("{code}: {}", f["message"].as_str().unwrap_or("")));
             }
         }
