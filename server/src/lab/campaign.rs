@@ -34,6 +34,10 @@ pub struct FaultsBenchArgs {
     pub browser: bool,
     #[arg(long)]
     pub json: bool,
+    /// Run only the faults whose kind or phase contains this (e.g. "drift", "lifted"); a
+    /// partial run skips the clean pick and place.
+    #[arg(long)]
+    pub only: Option<String>,
 }
 
 /// When a fault is injected: during a servo move, or during a step of sPAM 1's setpoint, for a
@@ -173,7 +177,8 @@ impl CleanRun {
 #[derive(Debug, Serialize)]
 pub struct FaultsReport {
     pub outcomes: Vec<Outcome>,
-    pub clean_pick_and_place: CleanRun,
+    /// None in a partial run (`--only`).
+    pub clean_pick_and_place: Option<CleanRun>,
     pub all_passed: bool,
     /// The servo-move phase's, and the pick-and-place phase's.
     pub recordings: Vec<String>,
@@ -198,14 +203,15 @@ impl Report for FaultsReport {
                 if o.passed() { "" } else { "  FAILED" },
             ));
         }
-        let clean = &self.clean_pick_and_place;
-        out.push_str(&format!(
-            "  then a pick and place with no fault, on the servo-move console: {} in {:.0} s, {}{}\n",
-            if clean.completed { "done" } else { "NOT done" },
-            clean.seconds,
-            if clean.faults.is_empty() { "no fault raised".to_string() } else { format!("raised {}", clean.faults.join("; ")) },
-            if clean.passed() { "" } else { "  (false alarms: measured, not yet held to none)" },
-        ));
+        if let Some(clean) = &self.clean_pick_and_place {
+            out.push_str(&format!(
+                "  then a pick and place with no fault, on the servo-move console: {} in {:.0} s, {}{}\n",
+                if clean.completed { "done" } else { "NOT done" },
+                clean.seconds,
+                if clean.faults.is_empty() { "no fault raised".to_string() } else { format!("raised {}", clean.faults.join("; ")) },
+                if clean.passed() { "" } else { "  (false alarms: measured, not yet held to none)" },
+            ));
+        }
         out.push_str(&format!("  recordings: {}", self.recordings.join(", ")));
         out
     }
@@ -486,7 +492,7 @@ fn run_clean(addr: &str) -> anyhow::Result<CleanRun> {
 
 /// One console, recording into `dir`, through `scenarios`: the outcomes, each checked against
 /// the recording the console leaves when it stops.
-fn run_phase(files: &[PathBuf], dir: &Path, scenarios: Vec<Scenario>, args: &FaultsBenchArgs, limits: [f64; 4]) -> anyhow::Result<(Vec<Outcome>, Option<CleanRun>, PathBuf)> {
+fn run_phase(files: &[PathBuf], dir: &Path, scenarios: Vec<Scenario>, args: &FaultsBenchArgs, limits: [f64; 4], then_clean: bool) -> anyhow::Result<(Vec<Outcome>, Option<CleanRun>, PathBuf)> {
     std::fs::create_dir_all(dir)?;
     let console = start_console_recording(files, TOKEN, Some(dir))?;
     let addr = console.addr.clone();
@@ -524,7 +530,7 @@ fn run_phase(files: &[PathBuf], dir: &Path, scenarios: Vec<Scenario>, args: &Fau
     bar.finish_and_clear();
     recover(&addr, TOKEN)?;
     // After the servo-move faults, on the same console: a pick and place that must go clean.
-    let clean = if scenarios_moved { Some(run_clean(&addr)?) } else { None };
+    let clean = if then_clean { Some(run_clean(&addr)?) } else { None };
     drop(watch);
     // SIGTERM: the console vents and closes its recording; then read the events back.
     drop(console);
@@ -543,6 +549,15 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
     let limits = [model.max_backbone_pa() + margin, model.max_spam_pa() + margin, model.max_spam_pa() + margin, model.max_spam_pa() + margin];
     let dir = std::env::temp_dir().join(format!("softarm-faults-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
+    let chosen = |all: Vec<Scenario>| -> Vec<Scenario> {
+        let only = args.only.as_deref().map(str::to_lowercase);
+        all.into_iter().filter(|s| only.as_deref().is_none_or(|o| s.name.to_lowercase().contains(o) || s.during.name().contains(o))).collect()
+    };
+    let (moves, carries) = (chosen(scenarios()), chosen(carry_scenarios()));
+    if moves.is_empty() && carries.is_empty() {
+        bail!("--only {:?} matches no fault kind or phase", args.only.as_deref().unwrap_or(""));
+    }
+    let (mut outcomes, mut clean_pick_and_place, mut recordings) = (Vec::new(), None, Vec::new());
     // The pneumatic observer's faults are off by default (they still false-alarm at times, in
     // a pick and place above all): the servo-move phase turns them on, and changes nothing
     // else; the pick-and-place phase runs the console as it ships.
@@ -550,13 +565,20 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
     let observer_on = dir.join("observer-faults.toml");
     std::fs::write(&observer_on, "[control]\nobserver_faults = true\n")?;
     let files: Vec<PathBuf> = config_files.iter().cloned().chain([observer_on]).collect();
-    let (mut outcomes, clean, moves) = run_phase(&files, &dir.join("moves"), scenarios(), args, limits)?;
-    let clean_pick_and_place = clean.context("the servo-move phase ran no pick and place after its faults")?;
-    let (carried, _, carry) = run_phase(config_files, &dir.join("pick"), carry_scenarios(), args, limits)?;
-    outcomes.extend(carried);
+    if !moves.is_empty() {
+        let (moved, clean, file) = run_phase(&files, &dir.join("moves"), moves, args, limits, args.only.is_none())?;
+        outcomes.extend(moved);
+        clean_pick_and_place = clean;
+        recordings.push(file.display().to_string());
+    }
+    if !carries.is_empty() {
+        let (carried, _, file) = run_phase(config_files, &dir.join("pick"), carries, args, limits, false)?;
+        outcomes.extend(carried);
+        recordings.push(file.display().to_string());
+    }
     // (The clean pick and place is measured, not held: see the module's note.)
     let all_passed = outcomes.iter().all(Outcome::passed);
-    super::emit(&FaultsReport { outcomes, clean_pick_and_place, all_passed, recordings: vec![moves.display().to_string(), carry.display().to_string()] }, args.json)?;
+    super::emit(&FaultsReport { outcomes, clean_pick_and_place, all_passed, recordings }, args.json)?;
     let _ = std::fs::remove_dir_all(&dir);
     if !all_passed {
         bail!("the fault campaign failed: see the table");
