@@ -194,11 +194,15 @@ fn jog_steers_the_view_at_the_live_speed_and_holds_when_released() {
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
     assert!(jogging_seen, "the state says the jog is on");
-    // Released: the setpoints stop changing at once, and the pose holds.
+    // Released: the jog ends on the next frame (a step already in flight may still land), and
+    // from then on the setpoints, and the pose, hold.
     assert_eq!(call(&addr, "POST", "/api/jog", Some(r#"{"direction": [0, 0]}"#)).0, 202);
+    let released_by = std::time::Instant::now() + std::time::Duration::from_secs(2);
+    while state(&addr)["servo"]["jogging"] == true {
+        assert!(std::time::Instant::now() < released_by, "the jog did not end within 2 s of its release");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
     let held = setpoints_once(&addr, |_| true);
-    std::thread::sleep(std::time::Duration::from_millis(300));
-    let held = if state(&addr)["servo"]["jogging"] == true { setpoints_once(&addr, |_| true) } else { held };
     std::thread::sleep(std::time::Duration::from_millis(1500));
     assert_eq!(state(&addr)["setpoint_pa"], held, "released: the setpoints hold");
     assert_eq!(state(&addr)["servo"]["jogging"], false);
