@@ -17,38 +17,32 @@
 //! to past the chamber's limit, narrow at the bottom (where a film tube unfolds and the rates
 //! change fast) and wider above (square-root spacing).
 //!
-//! A stretch of readings with only the inlet open (or only the exhaust), at an opening of at
-//! least 0.3 that has held within a quarter of itself for longer than `observer_lag_s` (a valve
-//! lags its command, and a reading lags the valve), within one bin, is a point of that bin's
-//! curve: its change over the opening's `u dt`, fitted through the origin by least squares. A
-//! regulator's trickle is not learned from: it opens a valve because a noisy reading came out
-//! low, and the next reading's return to the mean would be taken for the valve's doing. A
-//! bin's rate is used once its valve has moved the chamber by `observer_learn_pa` there;
-//! between learned bins it is interpolated, and beyond them it is not guessed (but for one
-//! bin). The tables go on refining from every stretch in which the chamber agrees with them,
-//! each a couple of seconds late: a fault found meanwhile throws away what was learned lately
-//! (a failing supply would teach a bin a chamber that does not fill). `/api/diagnostics` shows
-//! each chamber's curves and residual.
+//! A stretch of readings with only the inlet open (or only the exhaust), for longer than
+//! `observer_lag_s` (a valve that just opened has not yet shown in the reading), within one
+//! bin, is a point of that bin's curve: its change over the opening's `u dt`, fitted through
+//! the origin by least squares. A bin's rate is used once
+//! its valve has moved the chamber by `observer_learn_pa` there; between learned bins it is
+//! interpolated, and beyond them it is not guessed (but for one bin): where the observer has
+//! not seen a valve move the chamber, it does not judge. The tables go on refining from every
+//! stretch in which the chamber agrees with them, each a couple of seconds late: a fault found
+//! meanwhile throws away what was learned lately. `/api/diagnostics` shows each chamber's
+//! curves and residual.
 //!
-//! **Detection.** The observer keeps two bounds on each chamber's pressure, the least air it
-//! can hold and the most: the model carries them forward from the valve commands, and each is
-//! pulled toward the reading with the time constant `observer_window_s`. Where a valve's curve
-//! is known the two are one estimate; where it is not, each bound assumes only what physics
-//! guarantees (an inlet adds air, an exhaust lets it out). They start only from a quiet chamber
-//! (both valves nearly closed for `observer_lag_s`: mid-move, a reading lags the commands in
-//! flight). The residual is how far the reading strays outside them, taken against each bound
-//! anywhere in the last `observer_lag_s` (a valve, a sensor and a link take that long to show a
-//! command in the reading). Past `observer_tolerance_pa` plus `observer_tolerance_rel` of the
-//! recent predicted change it is a fault:
-//! - below the least (`leak`): the chamber loses air its valves do not let out, a leak or a
+//! **Detection.** The observer keeps its own estimate of each chamber's pressure: the model
+//! carries it forward from the valve commands, and it is pulled toward the reading with the
+//! time constant `observer_window_s`; it starts only from a quiet chamber (both valves nearly
+//! closed for `observer_lag_s`: mid-move, a reading lags the commands in flight). The
+//! residual is the reading less the estimate, taken
+//! against the estimate anywhere in the last `observer_lag_s` (a valve, a sensor and a link
+//! take that long to show a command in the reading). Past `observer_tolerance_pa` plus
+//! `observer_tolerance_rel` of the recent predicted change it is a fault:
+//! - below the prediction (`leak`): the chamber loses air its valves do not let out, a leak or a
 //!   sensor drifting low (the loop would inflate the chamber past what it reads);
-//! - above the most (`exhaust_blocked`): it keeps air its valves should let out, an exhaust
-//!   stuck closed or blocked, an inlet leaking by, or a sensor drifting high.
+//! - above it (`exhaust_blocked`): it keeps air its valves should let out, an exhaust stuck
+//!   closed or blocked, an inlet leaking by, or a sensor drifting high.
 //!
-//! Below `observer_floor_pa` a film tube is still flat and nothing is judged, but for a reading
-//! that falls there while a bound says the chamber holds more. While the inlet is open wide, a
-//! reading below the bounds is left to the supply check (`supply`), which tells a failed supply
-//! from a leak.
+//! While the inlet is open wide, a reading below the estimate is left to the supply check
+//! (`supply`), which tells a failed supply from a leak.
 
 use super::ControlConfig;
 use softarm_hardware::rig::ValveCommand;
@@ -73,12 +67,6 @@ const STEADY_REL: f64 = 0.25;
 const MIN_CHUNKS: u32 = 4;
 /// A bin with no rate of its own is interpolated between learned bins at most this far apart.
 const MAX_GAP: usize = 4;
-/// The time constant of the smoothed reading the bounds take their rates at, s.
-const SMOOTH_S: f64 = 0.02;
-/// Above what is known of a vent's curve, the bound on the least air takes this many times the
-/// rate below (a vent grows with pressure, above a few kPa slowly: by less than half over a
-/// chamber's range).
-const BEYOND: f64 = 2.0;
 /// The estimates kept for the lag window (one per reading: 256 ms at 500 Hz).
 const HISTORY: usize = 128;
 /// A stretch counts in the curves only after this long, at least, s: a fault found meanwhile
@@ -125,14 +113,6 @@ struct Bin {
     vent: Rate,
 }
 
-/// A side: of a pressure (the bins below it, or above), or of the chamber's pressure (the
-/// bound on the least air it holds, or the most).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Side {
-    Below,
-    Above,
-}
-
 /// Which valve a stretch of readings had open.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Valve {
@@ -164,6 +144,7 @@ impl Flows {
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Chunk {
     valve: Valve,
+    bin: usize,
     start_pa: f64,
     end_pa: f64,
     u_s: f64,
@@ -236,14 +217,14 @@ pub struct ChamberObserver {
     pending_s: f64,
     pending_in_s: f64,
     pending_out_s: f64,
-    /// The observer's two bounds on the pressure: the least the chamber can hold, and the
-    /// most (where both valves' curves are known here, they are one estimate).
-    low: Track,
-    high: Track,
+    /// The observer's estimate of the pressure, Pa, and its recent values with the span each
+    /// covered (newest at `history_at`).
+    estimate: Option<f64>,
+    history: [(f64, f64); HISTORY],
+    history_len: usize,
+    history_at: usize,
     residual_pa: f64,
     magnitude_pa: f64,
-    /// The reading smoothed over `SMOOTH_S`, Pa.
-    smooth_pa: f64,
     /// How long both valves have been (nearly) closed: an estimate starts only from a quiet
     /// chamber, whose reading has caught up with its commands.
     quiet_s: f64,
@@ -251,7 +232,7 @@ pub struct ChamberObserver {
 
 impl ChamberObserver {
     pub fn new(limit_pa: f64) -> Self {
-        Self { limit_pa, bins: [Bin::default(); BINS], fresh: [Bin::default(); BINS], aging: [Bin::default(); BINS], fresh_s: 0.0, chunk: None, steady: None, last_pa: None, pending_s: 0.0, pending_in_s: 0.0, pending_out_s: 0.0, low: Track::EMPTY, high: Track::EMPTY, residual_pa: 0.0, magnitude_pa: 0.0, smooth_pa: 0.0, quiet_s: 0.0 }
+        Self { limit_pa, bins: [Bin::default(); BINS], fresh: [Bin::default(); BINS], aging: [Bin::default(); BINS], fresh_s: 0.0, chunk: None, steady: None, last_pa: None, pending_s: 0.0, pending_in_s: 0.0, pending_out_s: 0.0, estimate: None, history: [(0.0, 0.0); HISTORY], history_len: 0, history_at: 0, residual_pa: 0.0, magnitude_pa: 0.0, quiet_s: 0.0 }
     }
 
     fn layout(&self, cfg: &ControlConfig) -> Bins {
@@ -294,8 +275,8 @@ impl ChamberObserver {
     }
 
     fn forget_estimate(&mut self) {
-        self.low.forget();
-        self.high.forget();
+        self.estimate = None;
+        self.history_len = 0;
         self.residual_pa = 0.0;
         self.magnitude_pa = 0.0;
     }
@@ -316,18 +297,8 @@ impl ChamberObserver {
         self.pending_in_s = 0.0;
         self.pending_out_s = 0.0;
         self.age(flows.span_s);
-        let Some(last) = self.last_pa.replace(p) else {
-            self.smooth_pa = p;
-            return Verdict::Consistent;
-        };
-        self.smooth_pa += (p - self.smooth_pa) * (flows.span_s / SMOOTH_S).min(1.0);
-        // Below the floor a film tube is still flat, and its reading is not judged; but a reading
-        // that falls there while a bound says the chamber holds more (a sensor drifting low, a
-        // leak) is.
-        let floor = cfg.observer_floor_pa;
-        let above = |t: &Track| t.estimate.is_some_and(|e| e >= floor);
-        let tracked = above(&self.low) || above(&self.high);
-        if !clean || ((p < floor || last < floor) && !tracked) {
+        let Some(last) = self.last_pa.replace(p) else { return Verdict::Consistent };
+        if !clean || p < cfg.observer_floor_pa || last < cfg.observer_floor_pa {
             self.restart();
             self.last_pa = Some(p);
             return Verdict::Consistent;
@@ -352,20 +323,17 @@ impl ChamberObserver {
             (Some(v), _) => Some((v, opening(v), flows.span_s)),
             (None, _) => None,
         };
+        let bin = bins.index(last);
         let settled = self.steady.is_some_and(|(_, _, for_s)| for_s > cfg.observer_lag_s);
-        if self.chunk.is_some_and(|c| Some(c.valve) != valve) || !settled {
+        if self.chunk.is_some_and(|c| Some(c.valve) != valve || Some(c.bin) != bin) || !settled {
             self.close_chunk(cfg);
         }
-        let (Some(valve), Some(_), true) = (valve, bins.index(last), settled) else { return };
-        // A stretch ends on time, never on where a reading falls: one that ended as a noisy
-        // reading left its bin would be chosen by the noise (a slow vent near the floor, where
-        // the bins are narrow, was learned up to twenty times too fast that way). It counts in
-        // the bin of its middle.
-        let chunk = self.chunk.get_or_insert(Chunk { valve, start_pa: last, end_pa: last, u_s: 0.0, span_s: 0.0 });
+        let (Some(valve), Some(bin), true) = (valve, bin, settled) else { return };
+        let chunk = self.chunk.get_or_insert(Chunk { valve, bin, start_pa: last, end_pa: last, u_s: 0.0, span_s: 0.0 });
         chunk.u_s += if valve == Valve::Inlet { flows.inlet_s } else { flows.exhaust_s };
         chunk.span_s += flows.span_s;
         chunk.end_pa = p;
-        if chunk.span_s >= CHUNK_S {
+        if chunk.span_s >= CHUNK_S || bins.index(p) != Some(bin) {
             self.close_chunk(cfg);
         }
     }
@@ -387,115 +355,69 @@ impl ChamberObserver {
         }
     }
 
-    /// A valve's rate at full opening at pressure `p`, Pa/s, for the bound on the side `bound`
-    /// (the least air the chamber holds, or the most): interpolated between the learned bins
-    /// around `p`; beyond what is known, only a rate that errs toward the bound's own side.
-    /// A vent is ever faster with pressure, so a learned bin above `p` (however far) bounds its
-    /// rate from above, and one below from below; so does a fill up to a few kPa, while a film
-    /// tube unfolds (above that it slows by a few per cent over the chamber's range, within the
-    /// tolerance). Where nothing bounds it, a fill adds air and a vent lets it out: 0 for the
-    /// least air's fill and the most air's vent; None (the bound cannot go on) for the others.
-    fn bound_rate(&self, cfg: &ControlConfig, p: f64, valve: Valve, bound: Side) -> Option<f64> {
+    /// A valve's rate at full opening at pressure `p`, Pa/s: its bin's, or interpolated
+    /// between the nearest learned bins on either side; None where nothing is known.
+    fn rate_at(&self, cfg: &ControlConfig, p: f64, valve: Valve) -> Option<f64> {
         let bins = self.layout(cfg);
-        let Some(k) = bins.index(p) else {
-            // Outside the bins: only the rates that need nothing known.
-            return ((valve == Valve::Inlet) == (bound == Side::Below)).then_some(0.0);
-        };
+        let k = bins.index(p)?;
         let rate = |j: usize| {
             let b = &self.bins[j];
             if valve == Valve::Inlet { b.fill.rate(cfg) } else { b.vent.rate(cfg) }
         };
         let learned = |j: usize| rate(j).map(|r| (bins.centre(j), r));
+        // Bins before `split` have their centres at or below `p`.
         let split = if p >= bins.centre(k) { k + 1 } else { k };
-        let below = (0..split).rev().find_map(|j| learned(j).map(|l| (j, l)));
-        let above = (split..BINS).find_map(|j| learned(j).map(|l| (j, l)));
-        let near = |j: usize| j.abs_diff(k) <= MAX_GAP;
-        match (below, above, valve, bound) {
-            (Some((j0, (x0, r0))), Some((j1, (x1, r1))), _, _) if near(j0) && near(j1) => Some(lerp(x0, r0, x1, r1, p)),
-            // The fill for the least air: a learned bin below; else nothing.
-            (Some((_, (_, r))), _, Valve::Inlet, Side::Below) => Some(r),
-            (None, _, Valve::Inlet, Side::Below) => Some(0.0),
-            // The fill for the most air: the learned bin next to it (above a few kPa a fill
-            // slows with pressure, so no farther bin bounds it from above).
-            (_, Some((j, (_, r))), Valve::Inlet, Side::Above) if j <= k + 1 => Some(r),
-            (Some((j, (_, r))), _, Valve::Inlet, Side::Above) if j + 1 >= k => Some(r),
-            (_, _, Valve::Inlet, Side::Above) => None,
-            // The vent for the least air: a learned bin above; above what is known, twice the
-            // rate below.
-            (_, Some((_, (_, r))), Valve::Exhaust, Side::Below) => Some(r),
-            (Some((_, (_, r))), None, Valve::Exhaust, Side::Below) => Some(BEYOND * r),
-            (None, None, Valve::Exhaust, Side::Below) => None,
-            // The vent for the most air: a learned bin below; else nothing.
-            (Some((_, (_, r))), _, Valve::Exhaust, Side::Above) => Some(r),
-            (None, _, Valve::Exhaust, Side::Above) => Some(0.0),
+        let below = (split.saturating_sub(MAX_GAP)..split).rev().find_map(learned);
+        let above = (split..(split + MAX_GAP).min(BINS)).find_map(learned);
+        match (below, above) {
+            (Some((x0, r0)), Some((x1, r1))) => Some(lerp(x0, r0, x1, r1, p)),
+            // On the edge of what is known: within a bin of its own, or in the next one.
+            (Some((x, r)), None) | (None, Some((x, r))) if bins.index(x).is_some_and(|j| j.abs_diff(k) <= 1) => Some(r),
+            _ => None,
         }
     }
 
-    /// The observer proper: its two bounds on the pressure follow the model from the valve
-    /// commands, each pulled toward the reading with the time constant `observer_window_s`.
-    /// The residual is how far the reading strays outside them, within the lag window: a
-    /// sensor that drifts while the loop holds it shows as a bound climbing away from it.
-    ///
-    /// Where a valve's curve is not known, a bound assumes only what physics guarantees: an
-    /// inlet adds air (the least the chamber holds does not rise with it) and an exhaust lets
-    /// it out (the most does not fall). So a chamber that loses air with its inlet open, or
-    /// with both valves closed, is judged even where its curves are still unlearned.
+    /// The observer proper: its own estimate of the pressure follows the model from the valve
+    /// commands, pulled toward the reading with the time constant `observer_window_s`. The
+    /// residual is the reading less the estimate, within the lag window: a sensor that drifts
+    /// while the loop holds it shows as the estimate climbing away from it.
     fn judge(&mut self, cfg: &ControlConfig, last: f64, p: f64, flows: Flows) -> Verdict {
         let Flows { span_s: span, inlet_s: u_in_s, exhaust_s: u_out_s } = flows;
-        let (inlet, exhaust) = (u_in_s > CLOSED * span, u_out_s > CLOSED * span);
+        let estimate = self.estimate.unwrap_or(last);
+        let inlet = u_in_s > CLOSED * span;
+        let exhaust = u_out_s > CLOSED * span;
         self.quiet_s = if u_in_s.max(u_out_s) <= QUIET * span { self.quiet_s + span } else { 0.0 };
-        // Mid-move the reading lags the commands in flight: a bound started from it would run
-        // behind the chamber, so a bound starts only from a quiet chamber.
-        let quiet = self.quiet_s >= cfg.observer_lag_s && last >= cfg.observer_floor_pa;
-        // Each bound takes its rates where they err toward its own side. Up to a few kPa a film
-        // tube fills and vents ever faster with pressure, steeply (fivefold within 2 kPa), so
-        // the least air takes the fill at the lower of its estimate and the reading, and the
-        // vent at the higher; the most, the other way. (A bound running ahead of the reading,
-        // as it does by the lag, would otherwise take ever faster rates, and run further ahead.)
-        let fill = |p: f64, bound: Side| if inlet { self.bound_rate(cfg, p, Valve::Inlet, bound) } else { Some(0.0) };
-        let vent = |p: f64, bound: Side| if exhaust { self.bound_rate(cfg, p, Valve::Exhaust, bound) } else { Some(0.0) };
-        // The reading, smoothed: with the noise in it, a bound at a hold would take the slower
-        // rates half the time, and sink.
-        // And the least air takes them no further than half the tolerance from it: sunk below
-        // the reading, it would take ever slower fills in turn, and sink further.
-        let (smooth, near) = (self.smooth_pa, cfg.observer_tolerance_pa / 2.0);
-        let low = self.low.estimate.or(quiet.then_some(last)).and_then(|e| Some((e, fill(e.min(smooth).max(smooth - near), Side::Below)? * u_in_s - vent(e.max(smooth).min(smooth + near), Side::Below)? * u_out_s)));
-        let high = self.high.estimate.or(quiet.then_some(last)).and_then(|e| Some((e, fill(e.max(smooth), Side::Above)? * u_in_s - vent(e.min(smooth), Side::Above)? * u_out_s)));
-        let gain = (span / cfg.observer_window_s).min(1.0);
-        // Filling wide open, a chamber that rises faster than its curve says takes the supply's
-        // air well: no sign of a leak or a blocked exhaust. The bounds follow it up.
-        let wide = u_in_s > WIDE_OPEN * span;
-        // The change the model predicts, the larger bound's.
-        let mut predicted: f64 = 0.0;
-        // (The bound below follows it to within half the tolerance: snapped to each reading, it
-        // would take up the sensor's noise, a little more at every reading.)
-        // The bound above follows it to where the air in flight will take the reading: the
-        // reading lags the commands by up to `observer_lag_s`.
-        let follow = cfg.observer_tolerance_pa / 2.0;
-        for (track, step, is_low) in [(&mut self.low, low, true), (&mut self.high, high, false)] {
-            match step {
-                Some((e, change)) => {
-                    let up_to = if is_low { p - follow } else { p + change.max(0.0) * cfg.observer_lag_s / span };
-                    track.step(e + change, wide.then_some(up_to), p, gain, span);
-                    if change.abs() > predicted.abs() {
-                        predicted = change;
-                    }
-                }
-                // Where the model knows nothing, the bound starts again from a quiet chamber.
-                None => track.forget(),
-            }
-        }
-        if self.low.estimate.is_none() && self.high.estimate.is_none() {
-            self.residual_pa = 0.0;
-            self.magnitude_pa = 0.0;
+        if self.estimate.is_none() && self.quiet_s < cfg.observer_lag_s {
+            // Mid-move the reading lags the commands in flight: an estimate started from it
+            // would run behind the chamber.
             return Verdict::Consistent;
         }
-        // Against each bound anywhere within the lag: the one nearest the reading.
-        let (lo, hi) = (self.low.range(cfg.observer_lag_s).0, self.high.range(cfg.observer_lag_s).1);
+        let fill = if inlet { self.rate_at(cfg, estimate, Valve::Inlet) } else { Some(0.0) };
+        let vent = if exhaust { self.rate_at(cfg, estimate, Valve::Exhaust) } else { Some(0.0) };
+        // With both valves closed the chamber should hold, but only where the model knows the
+        // chamber (elsewhere a film tube may still be settling).
+        let known_here = inlet || exhaust || self.rate_at(cfg, estimate, Valve::Inlet).is_some() || self.rate_at(cfg, estimate, Valve::Exhaust).is_some();
+        let (Some(fill), Some(vent), true) = (fill, vent, known_here) else {
+            // Where the model knows nothing, the estimate starts again from the reading.
+            self.forget_estimate();
+            return Verdict::Consistent;
+        };
+        let predicted = fill * u_in_s - vent * u_out_s;
+        let gain = (span / cfg.observer_window_s).min(1.0);
+        let mut moved = estimate + predicted;
+        if u_in_s > WIDE_OPEN * span && p > moved {
+            // Filling wide open, a chamber that rises faster than its curve says takes the
+            // supply's air well: no sign of a leak or a blocked exhaust. The estimate follows.
+            moved = p;
+        }
+        self.push_history(moved, span);
+        // Against the estimate anywhere within the lag: the one nearest the reading.
+        let (lo, hi) = self.history_range(cfg.observer_lag_s);
         self.residual_pa = if p < lo { p - lo } else if p > hi { p - hi } else { 0.0 };
-        self.magnitude_pa = self.magnitude_pa * (1.0 - gain) + predicted;
+        self.estimate = Some(moved + gain * (p - moved));
+        self.magnitude_pa = self.magnitude_pa * (1.0 - gain) + predicted.abs();
         let tolerance = self.tolerance(cfg);
-        if self.residual_pa < -tolerance && !wide {
+        if self.residual_pa < -tolerance && u_in_s <= WIDE_OPEN * span {
             // (With the inlet open wide, a chamber that does not rise is the supply check's.)
             Verdict::Low
         } else if self.residual_pa > tolerance {
@@ -505,8 +427,29 @@ impl ChamberObserver {
         }
     }
 
+    fn push_history(&mut self, estimate: f64, span: f64) {
+        self.history_at = (self.history_at + 1) % HISTORY;
+        self.history[self.history_at] = (estimate, span);
+        self.history_len = (self.history_len + 1).min(HISTORY);
+    }
+
+    /// The lowest and the highest estimate over the last `lag_s` (and at least the newest).
+    fn history_range(&self, lag_s: f64) -> (f64, f64) {
+        let (mut lo, mut hi, mut covered) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
+        for n in 0..self.history_len {
+            let (e, span) = self.history[(self.history_at + HISTORY - n) % HISTORY];
+            lo = lo.min(e);
+            hi = hi.max(e);
+            covered += span;
+            if covered >= lag_s {
+                break;
+            }
+        }
+        (lo, hi)
+    }
+
     fn tolerance(&self, cfg: &ControlConfig) -> f64 {
-        cfg.observer_tolerance_pa + cfg.observer_tolerance_rel * self.magnitude_pa.abs()
+        cfg.observer_tolerance_pa + cfg.observer_tolerance_rel * self.magnitude_pa
     }
 
     pub fn model(&self, cfg: &ControlConfig) -> ChamberModel {
@@ -517,54 +460,9 @@ impl ChamberObserver {
             vent: self.bins.map(|b| b.vent.rate(cfg)),
             residual_pa: self.residual_pa,
             tolerance_pa: self.tolerance(cfg),
-            // A bound exists exactly while the chamber is judged.
-            judged: self.low.estimate.is_some() || self.high.estimate.is_some(),
+            // An estimate exists exactly while the chamber is judged.
+            judged: self.estimate.is_some(),
         }
-    }
-}
-
-/// One bound on a chamber's pressure: an estimate the model carries forward, and its recent
-/// values with the span each covered (newest at `at`).
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Track {
-    estimate: Option<f64>,
-    history: [(f64, f64); HISTORY],
-    len: usize,
-    at: usize,
-}
-
-impl Track {
-    const EMPTY: Track = Track { estimate: None, history: [(0.0, 0.0); HISTORY], len: 0, at: 0 };
-
-    fn forget(&mut self) {
-        self.estimate = None;
-        self.len = 0;
-    }
-
-    /// The model moved the estimate to `moved` over `span` s, and it goes at least `up_to`
-    /// (a chamber filling faster than its curve); the reading is `p`.
-    fn step(&mut self, moved: f64, up_to: Option<f64>, p: f64, gain: f64, span: f64) {
-        let moved = up_to.map_or(moved, |up_to| moved.max(up_to));
-        self.at = (self.at + 1) % HISTORY;
-        self.history[self.at] = (moved, span);
-        self.len = (self.len + 1).min(HISTORY);
-        self.estimate = Some(moved + gain * (p - moved));
-    }
-
-    /// The lowest and the highest estimate over the last `lag_s` (and at least the newest);
-    /// with none, the whole line.
-    fn range(&self, lag_s: f64) -> (f64, f64) {
-        let (mut lo, mut hi, mut covered) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
-        for n in 0..self.len {
-            let (e, span) = self.history[(self.at + HISTORY - n) % HISTORY];
-            lo = lo.min(e);
-            hi = hi.max(e);
-            covered += span;
-            if covered >= lag_s {
-                break;
-            }
-        }
-        if self.len == 0 { (f64::NEG_INFINITY, f64::INFINITY) } else { (lo, hi) }
     }
 }
 
