@@ -24,8 +24,7 @@
 //! its valve has moved the chamber by `observer_learn_pa` there; between learned bins it is
 //! interpolated, and beyond them it is not guessed (but for one bin): where the observer has
 //! not seen a valve move the chamber, it does not judge. The tables go on refining from every
-//! stretch in which the chamber agrees with them, each a couple of seconds late: a fault found
-//! meanwhile throws away what was learned lately. `/api/diagnostics` shows each chamber's
+//! stretch in which the chamber agrees with them. `/api/diagnostics` shows each chamber's
 //! curves and residual.
 //!
 //! **Detection.** The observer keeps its own estimate of each chamber's pressure: the model
@@ -58,21 +57,14 @@ const CLOSED: f64 = 1e-3;
 /// Above this inlet opening a cycle is the supply check's, not the observer's.
 const WIDE_OPEN: f64 = 0.3;
 /// Openings below this count as quiet (a regulator's trickle while it holds, or while it makes
-/// up for a leak): a reading then lags its commands by little, and the curves do not learn
-/// from it.
+/// up for a leak): a reading then lags its commands by little.
 const QUIET: f64 = 0.3;
-/// An opening that stays within this fraction of where it was counts as steady.
-const STEADY_REL: f64 = 0.25;
 /// A bin's rate needs at least this many stretches.
 const MIN_CHUNKS: u32 = 4;
 /// A bin with no rate of its own is interpolated between learned bins at most this far apart.
 const MAX_GAP: usize = 4;
 /// The estimates kept for the lag window (one per reading: 256 ms at 500 Hz).
 const HISTORY: usize = 128;
-/// A stretch counts in the curves only after this long, at least, s: a fault found meanwhile
-/// (every check but the observer's own finds its fault within a second) throws away what was
-/// learned lately, so a failing supply's or a drifting sensor's readings never become a curve.
-const PROVISIONAL_S: f64 = 2.0;
 
 /// A valve's rate in one bin: the chamber's change over the opening's `u dt`, fitted through
 /// the origin by least squares.
@@ -86,13 +78,6 @@ struct Rate {
 }
 
 impl Rate {
-    fn merge(&mut self, other: &Rate) {
-        self.uu += other.uu;
-        self.du += other.du;
-        self.moved_pa += other.moved_pa;
-        self.chunks += other.chunks;
-    }
-
     fn add(&mut self, u_s: f64, change: f64) {
         self.uu += u_s * u_s;
         self.du += u_s * change;
@@ -200,17 +185,10 @@ pub struct ChamberObserver {
     /// The chamber's pressure limit, Pa: the bins reach past it.
     limit_pa: f64,
     bins: [Bin; BINS],
-    /// The stretches learned lately, not yet in `bins`: the newest (gathered for `fresh_s`),
-    /// and the ones before, which go in once `fresh` has gathered for `PROVISIONAL_S`.
-    fresh: [Bin; BINS],
-    aging: [Bin; BINS],
-    fresh_s: f64,
     chunk: Option<Chunk>,
-    /// Which valve alone has been open, at about what opening, and for how long (a stretch is
-    /// learned only once the lag of the opening's last change has passed: a valve lags its
-    /// command, so as the regulator closes it at the end of a move the air still flowing would
-    /// be taken for a stronger valve).
-    steady: Option<(Valve, f64, f64)>,
+    /// Which valve alone has been open, and for how long (a stretch is learned only once the
+    /// lag of its start has passed).
+    steady: Option<(Valve, f64)>,
     /// The last pressure judged, and the commands' `u dt` since (a remote DAQ's readings come
     /// at their own rate: the prediction covers the span between two of them).
     last_pa: Option<f64>,
@@ -232,7 +210,7 @@ pub struct ChamberObserver {
 
 impl ChamberObserver {
     pub fn new(limit_pa: f64) -> Self {
-        Self { limit_pa, bins: [Bin::default(); BINS], fresh: [Bin::default(); BINS], aging: [Bin::default(); BINS], fresh_s: 0.0, chunk: None, steady: None, last_pa: None, pending_s: 0.0, pending_in_s: 0.0, pending_out_s: 0.0, estimate: None, history: [(0.0, 0.0); HISTORY], history_len: 0, history_at: 0, residual_pa: 0.0, magnitude_pa: 0.0, quiet_s: 0.0 }
+        Self { limit_pa, bins: [Bin::default(); BINS], chunk: None, steady: None, last_pa: None, pending_s: 0.0, pending_in_s: 0.0, pending_out_s: 0.0, estimate: None, history: [(0.0, 0.0); HISTORY], history_len: 0, history_at: 0, residual_pa: 0.0, magnitude_pa: 0.0, quiet_s: 0.0 }
     }
 
     fn layout(&self, cfg: &ControlConfig) -> Bins {
@@ -250,28 +228,6 @@ impl ChamberObserver {
         self.pending_out_s = 0.0;
         self.quiet_s = 0.0;
         self.forget_estimate();
-    }
-
-    /// Throws away what was learned lately (a fault was found: it may have been its doing).
-    pub fn discard_recent(&mut self) {
-        self.chunk = None;
-        self.fresh = [Bin::default(); BINS];
-        self.aging = [Bin::default(); BINS];
-        self.fresh_s = 0.0;
-    }
-
-    /// Lets `span_s` pass for what was learned lately: the older part goes into the curves.
-    fn age(&mut self, span_s: f64) {
-        self.fresh_s += span_s;
-        if self.fresh_s < PROVISIONAL_S {
-            return;
-        }
-        for (bin, old) in self.bins.iter_mut().zip(&self.aging) {
-            bin.fill.merge(&old.fill);
-            bin.vent.merge(&old.vent);
-        }
-        self.aging = std::mem::replace(&mut self.fresh, [Bin::default(); BINS]);
-        self.fresh_s = 0.0;
     }
 
     fn forget_estimate(&mut self) {
@@ -296,7 +252,6 @@ impl ChamberObserver {
         self.pending_s = 0.0;
         self.pending_in_s = 0.0;
         self.pending_out_s = 0.0;
-        self.age(flows.span_s);
         let Some(last) = self.last_pa.replace(p) else { return Verdict::Consistent };
         if !clean || p < cfg.observer_floor_pa || last < cfg.observer_floor_pa {
             self.restart();
@@ -317,14 +272,13 @@ impl ChamberObserver {
     fn learn(&mut self, cfg: &ControlConfig, last: f64, p: f64, flows: Flows) {
         let bins = self.layout(cfg);
         let valve = flows.only();
-        let opening = |v: Valve| if v == Valve::Inlet { flows.inlet_s } else { flows.exhaust_s } / flows.span_s;
         self.steady = match (valve, self.steady) {
-            (Some(v), Some((s, u, for_s))) if v == s && (opening(v) - u).abs() <= STEADY_REL * u => Some((v, u, for_s + flows.span_s)),
-            (Some(v), _) => Some((v, opening(v), flows.span_s)),
+            (Some(v), Some((s, for_s))) if v == s => Some((v, for_s + flows.span_s)),
+            (Some(v), _) => Some((v, flows.span_s)),
             (None, _) => None,
         };
         let bin = bins.index(last);
-        let settled = self.steady.is_some_and(|(_, _, for_s)| for_s > cfg.observer_lag_s);
+        let settled = self.steady.is_some_and(|(_, for_s)| for_s > cfg.observer_lag_s);
         if self.chunk.is_some_and(|c| Some(c.valve) != valve || Some(c.bin) != bin) || !settled {
             self.close_chunk(cfg);
         }
@@ -342,16 +296,13 @@ impl ChamberObserver {
     fn close_chunk(&mut self, cfg: &ControlConfig) {
         let Some(c) = self.chunk.take() else { return };
         let Some(k) = self.layout(cfg).index(0.5 * (c.start_pa + c.end_pa)) else { return };
-        // A regulator's trickle is not learned from: it opens the valve because a reading came
-        // out low (or high), and the next reading's return to the mean would be taken for the
-        // valve's doing (at a 5 % opening, a bias as large as the rate itself).
-        if c.u_s < QUIET * c.span_s {
+        if c.u_s <= 0.0 {
             return;
         }
         let change = c.end_pa - c.start_pa;
         match c.valve {
-            Valve::Inlet => self.fresh[k].fill.add(c.u_s, change),
-            Valve::Exhaust => self.fresh[k].vent.add(c.u_s, -change),
+            Valve::Inlet => self.bins[k].fill.add(c.u_s, change),
+            Valve::Exhaust => self.bins[k].vent.add(c.u_s, -change),
         }
     }
 

@@ -27,8 +27,6 @@ struct Run {
     p: f64,
     opening: (f64, f64),
     delayed: [f64; 3],
-    /// Whether the supply gives air (false: an inlet lets nothing in).
-    supply: bool,
     integral: f64,
     t: f64,
     last: ValveCommand,
@@ -38,7 +36,7 @@ struct Run {
 impl Run {
     fn new() -> Self {
         let cfg = crate::config::load(&[]).unwrap().control;
-        Self { cfg, obs: ChamberObserver::new(LIMIT_PA), p: 0.0, opening: (0.0, 0.0), delayed: [0.0; 3], supply: true, integral: 0.0, t: 0.0, last: ValveCommand::HOLD, noise: 0x2545_f491_4f6c_dd1d }
+        Self { cfg, obs: ChamberObserver::new(LIMIT_PA), p: 0.0, opening: (0.0, 0.0), delayed: [0.0; 3], integral: 0.0, t: 0.0, last: ValveCommand::HOLD, noise: 0x2545_f491_4f6c_dd1d }
     }
 
     fn noise(&mut self) -> f64 {
@@ -67,7 +65,7 @@ impl Run {
             let u = 1.2e-3 * error + 1e-3 * self.integral;
             let c = if error.abs() < 60.0 { ValveCommand::HOLD } else if u > 0.0 { ValveCommand { inlet: u.min(1.0), exhaust: 0.0 } } else { ValveCommand { inlet: 0.0, exhaust: (-u).min(1.0) } };
             let lag = dt / 0.006;
-            self.opening.0 += lag * (if self.supply { c.inlet } else { 0.0 } - self.opening.0);
+            self.opening.0 += lag * (c.inlet - self.opening.0);
             self.opening.1 += lag * (if blocked { 0.0 } else { c.exhaust } - self.opening.1);
             self.p = (self.p + plant(self.p, self.opening.0, self.opening.1, leak) * dt).max(0.0);
             self.delayed.rotate_left(1);
@@ -162,31 +160,4 @@ fn nothing_is_judged_below_the_floor() {
     // Below observer_floor_pa a film tube is still flat: nothing to compare.
     assert_eq!(run.regulate(800.0, 5.0, 3000.0, 0.0, false), None);
     assert!(!run.obs.model(&run.cfg).judged);
-}
-
-#[test]
-fn what_the_observer_learned_as_a_fault_began_is_thrown_away_when_it_is_found() {
-    // The supply fails as the loop fills the chamber from 2.9 kPa: the inlet opens and nothing
-    // comes, until the supply check finds it (half a second). Then it is mended, and the
-    // chamber is held at 8 kPa for longer than a stretch waits before it counts.
-    let fill_after = |discard: bool| {
-        let mut run = Run::new();
-        run.exercise();
-        assert_eq!(run.regulate(2_900.0, 2.0, 0.0, 0.0, false), None);
-        run.supply = false;
-        assert_eq!(run.regulate(4_000.0, 0.5, 0.0, 0.0, false), None);
-        if discard {
-            // As the supervisor does when it raises the fault.
-            run.obs.discard_recent();
-        }
-        run.obs.restart();
-        run.supply = true;
-        assert_eq!(run.regulate(8_000.0, 3.0 * PROVISIONAL_S, 0.0, 0.0, false), None);
-        run.obs.rate_at(&run.cfg, 2_900.0, Valve::Inlet).unwrap_or(0.0)
-    };
-    let truth = plant(2_900.0, 1.0, 0.0, 0.0);
-    let (kept, learned) = (fill_after(true), fill_after(false));
-    assert!((kept / truth - 1.0).abs() < 0.2, "fill at 2.9 kPa after the fault was thrown away: {kept} against {truth}");
-    // Kept, the failed supply's stretches would have taught the bin a chamber that hardly fills.
-    assert!(learned < 0.8 * kept, "the failed supply's stretches did not change the curve ({learned} against {kept}): the test shows nothing");
 }
