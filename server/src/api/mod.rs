@@ -430,6 +430,7 @@ fn observer_json(models: &[crate::control::observer::ChamberModel; 4]) -> Value 
                 "vent": curve(&m.centre_pa, &m.vent),
                 "residual_pa": m.residual_pa,
                 "tolerance_pa": m.tolerance_pa,
+                "ratio": m.ratio,
                 "judged": m.judged,
             }),
         );

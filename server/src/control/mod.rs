@@ -366,6 +366,11 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
     }
 
     /// One control cycle at the clock's current time. Returns the valve commands written.
+    /// What the pneumatic observer knows of each chamber now.
+    pub fn observer_models(&self) -> [observer::ChamberModel; 4] {
+        self.supervisor.observer_models(&self.cfg)
+    }
+
     pub fn process(&mut self) -> [ValveCommand; 4] {
         let now = self.clock.now_s();
         let dt = self.last_time.map_or(self.cfg.period_s(), |t| (now - t).max(1e-6));

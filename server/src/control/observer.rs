@@ -17,34 +17,50 @@
 //! to past the chamber's limit, narrow at the bottom (where a film tube unfolds and the rates
 //! change fast) and wider above (square-root spacing).
 //!
-//! A stretch of readings with only the inlet open (or only the exhaust), for longer than
-//! `observer_lag_s` (a valve that just opened has not yet shown in the reading), within one
-//! bin, is a point of that bin's curve: its change over the opening's `u dt`, fitted through
-//! the origin by least squares. A bin's rate is used once
-//! its valve has moved the chamber by `observer_learn_pa` there; between learned bins it is
-//! interpolated, and beyond them it is not guessed (but for one bin): where the observer has
-//! not seen a valve move the chamber, it does not judge. The tables go on refining from every
-//! stretch in which the chamber agrees with them. `/api/diagnostics` shows each chamber's
-//! curves and residual.
+//! A stretch of readings with only the inlet open (or only the exhaust), at an opening of at
+//! least 0.3 that has held within a quarter of itself for longer than `observer_lag_s` (a valve
+//! lags its command, and a reading lags the valve), within one bin, is a point of that bin's
+//! curve: its change over the opening's `u dt`, fitted through the origin by least squares. A
+//! regulator's trickle is not learned from: it opens a valve because a noisy reading came out
+//! low, and the next reading's return to the mean would be taken for the valve's doing. A
+//! bin's rate is used once its valve has moved the chamber by `observer_learn_pa` there;
+//! between learned bins it is interpolated, and beyond them it is not guessed (but for one
+//! bin). The tables go on refining from every stretch in which the chamber agrees with them,
+//! each a couple of seconds late: a fault found meanwhile throws away what was learned lately
+//! (a failing supply would teach a bin a chamber that does not fill). `/api/diagnostics` shows
+//! each chamber's curves and residual.
 //!
-//! **Detection.** The observer keeps its own estimate of each chamber's pressure: the model
-//! carries it forward from the valve commands, and it is pulled toward the reading with the
-//! time constant `observer_window_s`; it starts only from a quiet chamber (both valves nearly
-//! closed for `observer_lag_s`: mid-move, a reading lags the commands in flight). The
-//! residual is the reading less the estimate, taken
-//! against the estimate anywhere in the last `observer_lag_s` (a valve, a sensor and a link
-//! take that long to show a command in the reading). Past `observer_tolerance_pa` plus
-//! `observer_tolerance_rel` of the recent predicted change it is a fault:
-//! - below the prediction (`leak`): the chamber loses air its valves do not let out, a leak or a
+//! **Detection** (`observer_balance.rs`) is an air balance: over sliding windows from a quarter
+//! of a second to `observer_window_s`, the change in the reading against the change the valve
+//! commands explain over the same span (taken `observer_lag_s` earlier: a valve, a sensor and a
+//! link take that long to show a command). The commands are counted twice, as the least air the
+//! chamber can have gained and as the most, each from rates that err toward its own side:
+//! the least takes half the learned fill and twice the learned vent, the most three times the
+//! fill and a quarter of the vent (in the steep unfolding range, what is learned from a lagging
+//! valve and a noisy sensor may be off by nearly that much). Where a rate is not known, only
+//! what physics guarantees (an inlet adds air, an exhaust lets it out); where not even that
+//! bounds a side, no window across it is judged on that side. A reading past
+//! `observer_tolerance_pa`, plus `observer_tolerance_rel` of the air the valves moved in the
+//! window, is a fault:
+//! - below the least (`leak`): the chamber loses air its valves do not let out, a leak or a
 //!   sensor drifting low (the loop would inflate the chamber past what it reads);
-//! - above it (`exhaust_blocked`): it keeps air its valves should let out, an exhaust stuck
-//!   closed or blocked, an inlet leaking by, or a sensor drifting high.
+//! - above the most (`exhaust_blocked`): it keeps air its valves should let out, an exhaust
+//!   stuck closed or blocked, an inlet leaking by, or a sensor drifting high.
 //!
-//! While the inlet is open wide, a reading below the estimate is left to the supply check
-//! (`supply`), which tells a failed supply from a leak.
+//! Because each side leans away from a fault, the model's errors (within those factors) can
+//! only hide a fault, never make one: a healthy chamber's reading lies between the two. At a
+//! hold, where the valves move little air, half of what a leak costs the loop is enough.
+//!
+//! Below `observer_floor_pa` a film tube is still flat and nothing is judged. While the inlet is
+//! open wide, and for `fill_check_s` after, a reading below the least is left to the supply
+//! check (`supply`), which tells a failed supply from a leak.
 
 use super::ControlConfig;
+use balance::{Balance, Judgement, Step};
 use softarm_hardware::rig::ValveCommand;
+
+#[path = "observer_balance.rs"]
+mod balance;
 
 /// Bins of pressure per chamber (serde serialises arrays up to 32 long).
 pub const BINS: usize = 32;
@@ -54,17 +70,38 @@ const TOP_OVER_LIMIT: f64 = 1.25;
 const CHUNK_S: f64 = 0.02;
 /// Openings below this count as closed.
 const CLOSED: f64 = 1e-3;
-/// Above this inlet opening a cycle is the supply check's, not the observer's.
-const WIDE_OPEN: f64 = 0.3;
+/// Above this inlet opening, smoothed over `WIDE_S`, a chamber that does not rise is the supply
+/// check's before it is the observer's (a regulator's inlet at a hold flickers up to a third
+/// open on the sensor's noise alone: the supply check's fill is the inlet held open).
+const WIDE_OPEN: f64 = 0.5;
+const WIDE_S: f64 = 0.05;
 /// Openings below this count as quiet (a regulator's trickle while it holds, or while it makes
-/// up for a leak): a reading then lags its commands by little.
+/// up for a leak): a reading then lags its commands by little, and the curves do not learn
+/// from it.
 const QUIET: f64 = 0.3;
+/// An opening that stays within this fraction of where it was counts as steady.
+const STEADY_REL: f64 = 0.25;
 /// A bin's rate needs at least this many stretches.
 const MIN_CHUNKS: u32 = 4;
 /// A bin with no rate of its own is interpolated between learned bins at most this far apart.
 const MAX_GAP: usize = 4;
-/// The estimates kept for the lag window (one per reading: 256 ms at 500 Hz).
-const HISTORY: usize = 128;
+/// The time constant of the smoothed reading, s: the balance takes its rates there, and its
+/// change over each window.
+const SMOOTH_S: f64 = 0.02;
+/// Above what is known of a vent's curve, the bound on the least air takes this many times the
+/// rate below (a vent grows with pressure, above a few kPa slowly: by less than half over a
+/// chamber's range).
+const BEYOND: f64 = 2.0;
+/// How each side of the balance leans on the learned rates: the least air takes this much of
+/// the fill, and of the vent; the most, these.
+const FILL_LEAST: f64 = 0.5;
+const VENT_LEAST: f64 = 2.0;
+const FILL_MOST: f64 = 3.0;
+const VENT_MOST: f64 = 0.25;
+/// A stretch counts in the curves only after this long, at least, s: a fault found meanwhile
+/// (every check but the observer's own finds its fault within a second) throws away what was
+/// learned lately, so a failing supply's or a drifting sensor's readings never become a curve.
+const PROVISIONAL_S: f64 = 2.0;
 
 /// A valve's rate in one bin: the chamber's change over the opening's `u dt`, fitted through
 /// the origin by least squares.
@@ -78,6 +115,13 @@ struct Rate {
 }
 
 impl Rate {
+    fn merge(&mut self, other: &Rate) {
+        self.uu += other.uu;
+        self.du += other.du;
+        self.moved_pa += other.moved_pa;
+        self.chunks += other.chunks;
+    }
+
     fn add(&mut self, u_s: f64, change: f64) {
         self.uu += u_s * u_s;
         self.du += u_s * change;
@@ -129,7 +173,6 @@ impl Flows {
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Chunk {
     valve: Valve,
-    bin: usize,
     start_pa: f64,
     end_pa: f64,
     u_s: f64,
@@ -162,9 +205,14 @@ pub struct ChamberModel {
     pub centre_pa: [f64; BINS],
     pub fill: [Option<f64>; BINS],
     pub vent: [Option<f64>; BINS],
-    /// The residual now (the reading less the estimate) and the tolerance it is held to, Pa.
+    /// The residual now (how far the reading strays outside what the valves explain, over the
+    /// window where it strays furthest: negative below, positive above, 0 within) and the
+    /// tolerance it is held to there, Pa.
     pub residual_pa: f64,
     pub tolerance_pa: f64,
+    /// How near the reading comes to its tolerance, on its worse side (1: at it; 0 or less:
+    /// within what the valves explain).
+    pub ratio: f64,
     /// Whether the chamber is judged now (its pressure is where the model knows it).
     pub judged: bool,
 }
@@ -185,32 +233,39 @@ pub struct ChamberObserver {
     /// The chamber's pressure limit, Pa: the bins reach past it.
     limit_pa: f64,
     bins: [Bin; BINS],
+    /// The stretches learned lately, not yet in `bins`: the newest (gathered for `fresh_s`),
+    /// and the ones before, which go in once `fresh` has gathered for `PROVISIONAL_S`.
+    fresh: [Bin; BINS],
+    aging: [Bin; BINS],
+    fresh_s: f64,
     chunk: Option<Chunk>,
-    /// Which valve alone has been open, and for how long (a stretch is learned only once the
-    /// lag of its start has passed).
-    steady: Option<(Valve, f64)>,
+    /// Which valve alone has been open, at about what opening, and for how long (a stretch is
+    /// learned only once the lag of the opening's last change has passed: a valve lags its
+    /// command, so as the regulator closes it at the end of a move the air still flowing would
+    /// be taken for a stronger valve).
+    steady: Option<(Valve, f64, f64)>,
     /// The last pressure judged, and the commands' `u dt` since (a remote DAQ's readings come
     /// at their own rate: the prediction covers the span between two of them).
     last_pa: Option<f64>,
     pending_s: f64,
     pending_in_s: f64,
     pending_out_s: f64,
-    /// The observer's estimate of the pressure, Pa, and its recent values with the span each
-    /// covered (newest at `history_at`).
-    estimate: Option<f64>,
-    history: [(f64, f64); HISTORY],
-    history_len: usize,
-    history_at: usize,
-    residual_pa: f64,
-    magnitude_pa: f64,
-    /// How long both valves have been (nearly) closed: an estimate starts only from a quiet
-    /// chamber, whose reading has caught up with its commands.
-    quiet_s: f64,
+    /// The air balance over the recent windows, and how the chamber stood in it last.
+    balance: Balance,
+    judgement: Judgement,
+    /// The reading smoothed over `SMOOTH_S`, Pa.
+    smooth_pa: f64,
+    /// The inlet's opening smoothed over `WIDE_S`, and how long since it was last open wide, s:
+    /// a chamber that then does not rise is the supply check's first.
+    inlet_smooth: f64,
+    wide_ago_s: f64,
+    /// How long the reading has been below the floor, s.
+    below_s: f64,
 }
 
 impl ChamberObserver {
     pub fn new(limit_pa: f64) -> Self {
-        Self { limit_pa, bins: [Bin::default(); BINS], chunk: None, steady: None, last_pa: None, pending_s: 0.0, pending_in_s: 0.0, pending_out_s: 0.0, estimate: None, history: [(0.0, 0.0); HISTORY], history_len: 0, history_at: 0, residual_pa: 0.0, magnitude_pa: 0.0, quiet_s: 0.0 }
+        Self { limit_pa, bins: [Bin::default(); BINS], fresh: [Bin::default(); BINS], aging: [Bin::default(); BINS], fresh_s: 0.0, chunk: None, steady: None, last_pa: None, pending_s: 0.0, pending_in_s: 0.0, pending_out_s: 0.0, balance: Balance::EMPTY, judgement: Judgement::default(), smooth_pa: 0.0, inlet_smooth: 0.0, wide_ago_s: 0.0, below_s: 0.0 }
     }
 
     fn layout(&self, cfg: &ControlConfig) -> Bins {
@@ -226,15 +281,31 @@ impl ChamberObserver {
         self.pending_s = 0.0;
         self.pending_in_s = 0.0;
         self.pending_out_s = 0.0;
-        self.quiet_s = 0.0;
-        self.forget_estimate();
+        self.wide_ago_s = 0.0;
+        self.balance.clear();
+        self.judgement = Judgement::default();
     }
 
-    fn forget_estimate(&mut self) {
-        self.estimate = None;
-        self.history_len = 0;
-        self.residual_pa = 0.0;
-        self.magnitude_pa = 0.0;
+    /// Throws away what was learned lately (a fault was found: it may have been its doing).
+    pub fn discard_recent(&mut self) {
+        self.chunk = None;
+        self.fresh = [Bin::default(); BINS];
+        self.aging = [Bin::default(); BINS];
+        self.fresh_s = 0.0;
+    }
+
+    /// Lets `span_s` pass for what was learned lately: the older part goes into the curves.
+    fn age(&mut self, span_s: f64) {
+        self.fresh_s += span_s;
+        if self.fresh_s < PROVISIONAL_S {
+            return;
+        }
+        for (bin, old) in self.bins.iter_mut().zip(&self.aging) {
+            bin.fill.merge(&old.fill);
+            bin.vent.merge(&old.vent);
+        }
+        self.aging = std::mem::replace(&mut self.fresh, [Bin::default(); BINS]);
+        self.fresh_s = 0.0;
     }
 
     /// Notes the command that applies from now for `dt` s (the loop's own period).
@@ -252,42 +323,58 @@ impl ChamberObserver {
         self.pending_s = 0.0;
         self.pending_in_s = 0.0;
         self.pending_out_s = 0.0;
-        let Some(last) = self.last_pa.replace(p) else { return Verdict::Consistent };
-        if !clean || p < cfg.observer_floor_pa || last < cfg.observer_floor_pa {
+        self.age(flows.span_s);
+        let Some(last) = self.last_pa.replace(p) else {
+            self.smooth_pa = p;
+            return Verdict::Consistent;
+        };
+        self.smooth_pa += (p - self.smooth_pa) * (flows.span_s / SMOOTH_S).min(1.0);
+        // Below the floor a film tube is still flat: the balance does not start there. But one
+        // started above goes on for a window's length below it (each side's rates still bound
+        // what the valves do: an inlet adds at least nothing, an exhaust lets out no more than
+        // it does higher up), so that a sensor drifting low past the floor is still seen.
+        let floor = cfg.observer_floor_pa;
+        let below = p < floor || last < floor;
+        self.below_s = if below { self.below_s + flows.span_s } else { 0.0 };
+        if !clean || (below && (self.balance.is_empty() || self.below_s > cfg.observer_window_s)) {
             self.restart();
             self.last_pa = Some(p);
             return Verdict::Consistent;
         }
         // Learning goes on (more of the curves, a wider range), but only from a chamber that
         // agrees with what is known of it.
-        if self.residual_pa.abs() < 0.5 * self.tolerance(cfg) {
+        if self.judgement.ratio < 0.5 {
             self.learn(cfg, last, p, flows);
         } else {
             self.chunk = None;
             self.steady = None;
         }
-        self.judge(cfg, last, p, flows)
+        self.judge(cfg, flows)
     }
 
     fn learn(&mut self, cfg: &ControlConfig, last: f64, p: f64, flows: Flows) {
         let bins = self.layout(cfg);
         let valve = flows.only();
+        let opening = |v: Valve| if v == Valve::Inlet { flows.inlet_s } else { flows.exhaust_s } / flows.span_s;
         self.steady = match (valve, self.steady) {
-            (Some(v), Some((s, for_s))) if v == s => Some((v, for_s + flows.span_s)),
-            (Some(v), _) => Some((v, flows.span_s)),
+            (Some(v), Some((s, u, for_s))) if v == s && (opening(v) - u).abs() <= STEADY_REL * u => Some((v, u, for_s + flows.span_s)),
+            (Some(v), _) => Some((v, opening(v), flows.span_s)),
             (None, _) => None,
         };
-        let bin = bins.index(last);
-        let settled = self.steady.is_some_and(|(_, for_s)| for_s > cfg.observer_lag_s);
-        if self.chunk.is_some_and(|c| Some(c.valve) != valve || Some(c.bin) != bin) || !settled {
+        let settled = self.steady.is_some_and(|(_, _, for_s)| for_s > cfg.observer_lag_s);
+        if self.chunk.is_some_and(|c| Some(c.valve) != valve) || !settled {
             self.close_chunk(cfg);
         }
-        let (Some(valve), Some(bin), true) = (valve, bin, settled) else { return };
-        let chunk = self.chunk.get_or_insert(Chunk { valve, bin, start_pa: last, end_pa: last, u_s: 0.0, span_s: 0.0 });
+        let (Some(valve), Some(_), true) = (valve, bins.index(last), settled) else { return };
+        // A stretch ends on time, never on where a reading falls: one that ended as a noisy
+        // reading left its bin would be chosen by the noise (a slow vent near the floor, where
+        // the bins are narrow, was learned up to twenty times too fast that way). It counts in
+        // the bin of its middle.
+        let chunk = self.chunk.get_or_insert(Chunk { valve, start_pa: last, end_pa: last, u_s: 0.0, span_s: 0.0 });
         chunk.u_s += if valve == Valve::Inlet { flows.inlet_s } else { flows.exhaust_s };
         chunk.span_s += flows.span_s;
         chunk.end_pa = p;
-        if chunk.span_s >= CHUNK_S || bins.index(p) != Some(bin) {
+        if chunk.span_s >= CHUNK_S {
             self.close_chunk(cfg);
         }
     }
@@ -296,111 +383,91 @@ impl ChamberObserver {
     fn close_chunk(&mut self, cfg: &ControlConfig) {
         let Some(c) = self.chunk.take() else { return };
         let Some(k) = self.layout(cfg).index(0.5 * (c.start_pa + c.end_pa)) else { return };
-        if c.u_s <= 0.0 {
+        // A regulator's trickle is not learned from: it opens the valve because a reading came
+        // out low (or high), and the next reading's return to the mean would be taken for the
+        // valve's doing (at a 5 % opening, a bias as large as the rate itself).
+        if c.u_s < QUIET * c.span_s {
             return;
         }
         let change = c.end_pa - c.start_pa;
         match c.valve {
-            Valve::Inlet => self.bins[k].fill.add(c.u_s, change),
-            Valve::Exhaust => self.bins[k].vent.add(c.u_s, -change),
+            Valve::Inlet => self.fresh[k].fill.add(c.u_s, change),
+            Valve::Exhaust => self.fresh[k].vent.add(c.u_s, -change),
         }
     }
 
-    /// A valve's rate at full opening at pressure `p`, Pa/s: its bin's, or interpolated
-    /// between the nearest learned bins on either side; None where nothing is known.
-    fn rate_at(&self, cfg: &ControlConfig, p: f64, valve: Valve) -> Option<f64> {
+    /// What is known of a valve's rate at full opening around pressure `p`: interpolated
+    /// between the learned bins on either side (if both are near), and the nearest learned bin
+    /// below and above (however far), with their indices.
+    fn known(&self, cfg: &ControlConfig, p: f64, valve: Valve) -> Option<Known> {
         let bins = self.layout(cfg);
         let k = bins.index(p)?;
         let rate = |j: usize| {
             let b = &self.bins[j];
             if valve == Valve::Inlet { b.fill.rate(cfg) } else { b.vent.rate(cfg) }
         };
-        let learned = |j: usize| rate(j).map(|r| (bins.centre(j), r));
-        // Bins before `split` have their centres at or below `p`.
         let split = if p >= bins.centre(k) { k + 1 } else { k };
-        let below = (split.saturating_sub(MAX_GAP)..split).rev().find_map(learned);
-        let above = (split..(split + MAX_GAP).min(BINS)).find_map(learned);
-        match (below, above) {
-            (Some((x0, r0)), Some((x1, r1))) => Some(lerp(x0, r0, x1, r1, p)),
-            // On the edge of what is known: within a bin of its own, or in the next one.
-            (Some((x, r)), None) | (None, Some((x, r))) if bins.index(x).is_some_and(|j| j.abs_diff(k) <= 1) => Some(r),
+        let below = (0..split).rev().find_map(|j| rate(j).map(|r| (j, bins.centre(j), r)));
+        let above = (split..BINS).find_map(|j| rate(j).map(|r| (j, bins.centre(j), r)));
+        let near = |j: usize| j.abs_diff(k) <= MAX_GAP;
+        let between = match (below, above) {
+            (Some((j0, x0, r0)), Some((j1, x1, r1))) if near(j0) && near(j1) => Some(lerp(x0, r0, x1, r1, p)),
             _ => None,
+        };
+        Some(Known { k, between, below: below.map(|(j, _, r)| (j, r)), above: above.map(|(j, _, r)| (j, r)) })
+    }
+
+    /// The rates each side of the balance takes at pressure `p`, erring toward its own side.
+    /// A vent is ever faster with pressure, so a learned bin above `p` (however far) bounds its
+    /// rate from above, and one below from below; so does a fill up to a few kPa, while a film
+    /// tube unfolds (above that it slows, but by less than a fifth over a chamber's range).
+    /// Where nothing bounds a rate, a fill adds air and a vent lets it out: 0 for the least
+    /// air's fill and the most air's vent, and None (not bounded) for the others. On top, each
+    /// side leans by a factor (`FILL_LEAST` and the others): what is learned in the steep
+    /// unfolding range, from a lagging valve and a noisy sensor, may be off by that much.
+    fn rates(&self, cfg: &ControlConfig, p: f64) -> Rates {
+        let (Some(fill), Some(vent)) = (self.known(cfg, p, Valve::Inlet), self.known(cfg, p, Valve::Exhaust)) else {
+            return Rates { fill_least: 0.0, fill_most: None, vent_least: None, vent_most: 0.0, fill: 0.0, vent: 0.0 };
+        };
+        let r = |x: Option<(usize, f64)>| x.map(|(_, r)| r);
+        let k = fill.k;
+        // A fill's most: the learned bin next to `p` (no farther bin bounds it from above).
+        let next = fill.above.filter(|&(j, _)| j <= k + 1).or(fill.below.filter(|&(j, _)| j + 1 >= k));
+        Rates {
+            fill_least: FILL_LEAST * fill.between.or(r(fill.below)).unwrap_or(0.0),
+            fill_most: fill.between.or(r(next)).map(|f| FILL_MOST * f),
+            vent_least: vent.between.or(r(vent.above)).or(r(vent.below).map(|v| BEYOND * v)).map(|v| VENT_LEAST * v),
+            vent_most: VENT_MOST * vent.between.or(r(vent.below)).unwrap_or(0.0),
+            fill: fill.between.or(r(fill.below)).or(r(fill.above)).unwrap_or(0.0),
+            vent: vent.between.or(r(vent.below)).or(r(vent.above)).unwrap_or(0.0),
         }
     }
 
-    /// The observer proper: its own estimate of the pressure follows the model from the valve
-    /// commands, pulled toward the reading with the time constant `observer_window_s`. The
-    /// residual is the reading less the estimate, within the lag window: a sensor that drifts
-    /// while the loop holds it shows as the estimate climbing away from it.
-    fn judge(&mut self, cfg: &ControlConfig, last: f64, p: f64, flows: Flows) -> Verdict {
+    /// The observer proper: the air balance of the valve commands since the last reading,
+    /// judged over its windows at the end of each block.
+    fn judge(&mut self, cfg: &ControlConfig, flows: Flows) -> Verdict {
         let Flows { span_s: span, inlet_s: u_in_s, exhaust_s: u_out_s } = flows;
-        let estimate = self.estimate.unwrap_or(last);
-        let inlet = u_in_s > CLOSED * span;
-        let exhaust = u_out_s > CLOSED * span;
-        self.quiet_s = if u_in_s.max(u_out_s) <= QUIET * span { self.quiet_s + span } else { 0.0 };
-        if self.estimate.is_none() && self.quiet_s < cfg.observer_lag_s {
-            // Mid-move the reading lags the commands in flight: an estimate started from it
-            // would run behind the chamber.
-            return Verdict::Consistent;
-        }
-        let fill = if inlet { self.rate_at(cfg, estimate, Valve::Inlet) } else { Some(0.0) };
-        let vent = if exhaust { self.rate_at(cfg, estimate, Valve::Exhaust) } else { Some(0.0) };
-        // With both valves closed the chamber should hold, but only where the model knows the
-        // chamber (elsewhere a film tube may still be settling).
-        let known_here = inlet || exhaust || self.rate_at(cfg, estimate, Valve::Inlet).is_some() || self.rate_at(cfg, estimate, Valve::Exhaust).is_some();
-        let (Some(fill), Some(vent), true) = (fill, vent, known_here) else {
-            // Where the model knows nothing, the estimate starts again from the reading.
-            self.forget_estimate();
-            return Verdict::Consistent;
+        let (inlet, exhaust) = (u_in_s > CLOSED * span, u_out_s > CLOSED * span);
+        self.inlet_smooth += (u_in_s / span - self.inlet_smooth) * (span / WIDE_S).min(1.0);
+        self.wide_ago_s = if self.inlet_smooth > WIDE_OPEN { 0.0 } else { self.wide_ago_s + span };
+        let r = self.rates(cfg, self.smooth_pa);
+        let step = Step {
+            least_pa: if exhaust { r.vent_least.map(|v| (r.fill_least * u_in_s, v * u_out_s)) } else { Some((r.fill_least * u_in_s, 0.0)) },
+            most_pa: if inlet { r.fill_most.map(|f| (f * u_in_s, r.vent_most * u_out_s)) } else { Some((0.0, r.vent_most * u_out_s)) },
+            gross_pa: r.fill * u_in_s + r.vent * u_out_s,
         };
-        let predicted = fill * u_in_s - vent * u_out_s;
-        let gain = (span / cfg.observer_window_s).min(1.0);
-        let mut moved = estimate + predicted;
-        if u_in_s > WIDE_OPEN * span && p > moved {
-            // Filling wide open, a chamber that rises faster than its curve says takes the
-            // supply's air well: no sign of a leak or a blocked exhaust. The estimate follows.
-            moved = p;
-        }
-        self.push_history(moved, span);
-        // Against the estimate anywhere within the lag: the one nearest the reading.
-        let (lo, hi) = self.history_range(cfg.observer_lag_s);
-        self.residual_pa = if p < lo { p - lo } else if p > hi { p - hi } else { 0.0 };
-        self.estimate = Some(moved + gain * (p - moved));
-        self.magnitude_pa = self.magnitude_pa * (1.0 - gain) + predicted.abs();
-        let tolerance = self.tolerance(cfg);
-        if self.residual_pa < -tolerance && u_in_s <= WIDE_OPEN * span {
-            // (With the inlet open wide, a chamber that does not rise is the supply check's.)
+        let lag = lag_blocks(cfg);
+        let Some(j) = self.balance.add(cfg, step, span, self.smooth_pa, lag) else { return Verdict::Consistent };
+        self.judgement = j;
+        // A chamber that does not rise while its inlet is open wide, or was just now, is the
+        // supply check's first: it tells a failed supply from a leak.
+        if j.low && self.wide_ago_s >= cfg.fill_check_s {
             Verdict::Low
-        } else if self.residual_pa > tolerance {
+        } else if j.high {
             Verdict::High
         } else {
             Verdict::Consistent
         }
-    }
-
-    fn push_history(&mut self, estimate: f64, span: f64) {
-        self.history_at = (self.history_at + 1) % HISTORY;
-        self.history[self.history_at] = (estimate, span);
-        self.history_len = (self.history_len + 1).min(HISTORY);
-    }
-
-    /// The lowest and the highest estimate over the last `lag_s` (and at least the newest).
-    fn history_range(&self, lag_s: f64) -> (f64, f64) {
-        let (mut lo, mut hi, mut covered) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
-        for n in 0..self.history_len {
-            let (e, span) = self.history[(self.history_at + HISTORY - n) % HISTORY];
-            lo = lo.min(e);
-            hi = hi.max(e);
-            covered += span;
-            if covered >= lag_s {
-                break;
-            }
-        }
-        (lo, hi)
-    }
-
-    fn tolerance(&self, cfg: &ControlConfig) -> f64 {
-        cfg.observer_tolerance_pa + cfg.observer_tolerance_rel * self.magnitude_pa
     }
 
     pub fn model(&self, cfg: &ControlConfig) -> ChamberModel {
@@ -409,12 +476,37 @@ impl ChamberObserver {
             centre_pa: std::array::from_fn(|k| bins.centre(k)),
             fill: self.bins.map(|b| b.fill.rate(cfg)),
             vent: self.bins.map(|b| b.vent.rate(cfg)),
-            residual_pa: self.residual_pa,
-            tolerance_pa: self.tolerance(cfg),
-            // An estimate exists exactly while the chamber is judged.
-            judged: self.estimate.is_some(),
+            residual_pa: if self.judgement.ratio > 0.0 { self.judgement.residual_pa } else { 0.0 },
+            ratio: self.judgement.ratio,
+            tolerance_pa: self.judgement.tolerance_pa,
+            judged: self.balance.judging(lag_blocks(cfg)),
         }
     }
+}
+
+/// What is known of one valve's rate around a pressure, in bin `k`.
+struct Known {
+    k: usize,
+    between: Option<f64>,
+    below: Option<(usize, f64)>,
+    above: Option<(usize, f64)>,
+}
+
+/// The rates, at full opening, Pa/s, that the balance takes at one pressure: each side's,
+/// and the best known (0: unknown).
+struct Rates {
+    fill_least: f64,
+    fill_most: Option<f64>,
+    vent_least: Option<f64>,
+    vent_most: f64,
+    fill: f64,
+    vent: f64,
+}
+
+/// How many of the balance's blocks a command takes, at most, to show in the smoothed reading
+/// (the smoothing lags a ramp by its time constant, and takes as long again to settle a step).
+fn lag_blocks(cfg: &ControlConfig) -> usize {
+    Balance::lag_blocks(cfg.observer_lag_s + 2.0 * SMOOTH_S)
 }
 
 fn lerp(x0: f64, y0: f64, x1: f64, y1: f64, x: f64) -> f64 {

@@ -2,6 +2,30 @@
 
 use super::*;
 
+impl ChamberObserver {
+    /// A valve's rate at full opening at pressure `p`, Pa/s: its bin's, or interpolated
+    /// between the nearest learned bins on either side; None where nothing is known.
+    fn rate_at(&self, cfg: &ControlConfig, p: f64, valve: Valve) -> Option<f64> {
+        let bins = self.layout(cfg);
+        let k = bins.index(p)?;
+        let rate = |j: usize| {
+            let b = &self.bins[j];
+            if valve == Valve::Inlet { b.fill.rate(cfg) } else { b.vent.rate(cfg) }
+        };
+        let learned = |j: usize| rate(j).map(|r| (bins.centre(j), r));
+        // Bins before `split` have their centres at or below `p`.
+        let split = if p >= bins.centre(k) { k + 1 } else { k };
+        let below = (split.saturating_sub(MAX_GAP)..split).rev().find_map(learned);
+        let above = (split..(split + MAX_GAP).min(BINS)).find_map(learned);
+        match (below, above) {
+            (Some((x0, r0)), Some((x1, r1))) => Some(lerp(x0, r0, x1, r1, p)),
+            // On the edge of what is known: within a bin of its own, or in the next one.
+            (Some((x, r)), None) | (None, Some((x, r))) if bins.index(x).is_some_and(|j| j.abs_diff(k) <= 1) => Some(r),
+            _ => None,
+        }
+    }
+}
+
 /// The made-up limit of the test chamber, Pa.
 const LIMIT_PA: f64 = 28_000.0;
 
@@ -27,6 +51,10 @@ struct Run {
     p: f64,
     opening: (f64, f64),
     delayed: [f64; 3],
+    /// A sensor error on top of the drift, Pa.
+    offset: f64,
+    /// Whether the supply gives air (false: an inlet lets nothing in).
+    supply: bool,
     integral: f64,
     t: f64,
     last: ValveCommand,
@@ -36,7 +64,7 @@ struct Run {
 impl Run {
     fn new() -> Self {
         let cfg = crate::config::load(&[]).unwrap().control;
-        Self { cfg, obs: ChamberObserver::new(LIMIT_PA), p: 0.0, opening: (0.0, 0.0), delayed: [0.0; 3], integral: 0.0, t: 0.0, last: ValveCommand::HOLD, noise: 0x2545_f491_4f6c_dd1d }
+        Self { cfg, obs: ChamberObserver::new(LIMIT_PA), p: 0.0, opening: (0.0, 0.0), delayed: [0.0; 3], offset: 0.0, supply: true, integral: 0.0, t: 0.0, last: ValveCommand::HOLD, noise: 0x2545_f491_4f6c_dd1d }
     }
 
     fn noise(&mut self) -> f64 {
@@ -54,7 +82,7 @@ impl Run {
         let start = self.t;
         for _ in 0..(seconds / dt) as usize {
             // As the loop does: read (the outcome of the last commands), judge, command.
-            let measured = self.delayed[0] + self.noise() + drift * (self.t - start);
+            let measured = self.delayed[0] + self.noise() + self.offset + drift * (self.t - start);
             self.obs.command(self.last, dt);
             let verdict = self.obs.observe(&self.cfg, measured, true);
             if verdict != Verdict::Consistent {
@@ -65,7 +93,7 @@ impl Run {
             let u = 1.2e-3 * error + 1e-3 * self.integral;
             let c = if error.abs() < 60.0 { ValveCommand::HOLD } else if u > 0.0 { ValveCommand { inlet: u.min(1.0), exhaust: 0.0 } } else { ValveCommand { inlet: 0.0, exhaust: (-u).min(1.0) } };
             let lag = dt / 0.006;
-            self.opening.0 += lag * (c.inlet - self.opening.0);
+            self.opening.0 += lag * (if self.supply { c.inlet } else { 0.0 } - self.opening.0);
             self.opening.1 += lag * (if blocked { 0.0 } else { c.exhaust } - self.opening.1);
             self.p = (self.p + plant(self.p, self.opening.0, self.opening.1, leak) * dt).max(0.0);
             self.delayed.rotate_left(1);
@@ -161,3 +189,50 @@ fn nothing_is_judged_below_the_floor() {
     assert_eq!(run.regulate(800.0, 5.0, 3000.0, 0.0, false), None);
     assert!(!run.obs.model(&run.cfg).judged);
 }
+
+#[test]
+fn what_the_observer_learned_as_a_fault_began_is_thrown_away_when_it_is_found() {
+    // A stretch counts in the curves only a couple of seconds after it was learned: a fault
+    // found meanwhile may have been its doing (a failing supply, where the observer knows nothing
+    // yet, would teach a bin a chamber that does not fill), and throws it away.
+    let counted = |discard: bool| {
+        let mut run = Run::new();
+        // (From flat, the made-up tube takes most of a second to unfold.)
+        assert_eq!(run.regulate(12_000.0, 1.5, 0.0, 0.0, false), None);
+        let gathered: u32 = run.obs.fresh.iter().chain(&run.obs.aging).map(|b| b.fill.chunks).sum();
+        assert!(gathered > 0, "the first fill taught nothing: the test shows nothing");
+        assert!(run.obs.bins.iter().all(|b| b.fill.chunks == 0), "a stretch counted at once");
+        if discard {
+            // As the supervisor does when it raises a fault.
+            run.obs.discard_recent();
+        }
+        // Held (a regulator's trickle teaches nothing) for longer than a stretch waits.
+        assert_eq!(run.regulate(12_000.0, 3.0 * PROVISIONAL_S, 0.0, 0.0, false), None);
+        (gathered, run.obs.bins.iter().map(|b| b.fill.chunks).sum::<u32>())
+    };
+    let ((gathered, kept), (_, thrown)) = (counted(false), counted(true));
+    assert_eq!(kept, gathered, "what the first fill taught did not count in the end");
+    assert_eq!(thrown, 0, "what was thrown away counted");
+}
+
+#[test]
+fn a_sensor_drifting_low_while_its_chamber_holds_is_seen_past_the_floor() {
+    // As under the servo: the tip holds still, so the chamber's true pressure holds, and the
+    // setpoint follows the drifting reading down. From 1.8 kPa, 2 kPa/s takes the reading below
+    // the floor (1 kPa) in 0.4 s, before it has strayed far enough to be a fault.
+    let mut run = Run::new();
+    run.exercise();
+    assert_eq!(run.regulate(1_800.0, 2.0, 0.0, 0.0, false), None);
+    let (start, held) = (run.t, run.p);
+    let seen = (0..150).find_map(|_| {
+        run.offset = -2000.0 * (run.t - start);
+        run.regulate(held + run.offset, 0.02, 0.0, 0.0, false)
+    });
+    let (verdict, _) = seen.expect("the drift is not seen");
+    assert_eq!(verdict, Verdict::Low);
+    let after = run.t - start;
+    assert!(after < 3.0, "seen only after {after} s (its budget is 3 s)");
+    assert!(held + run.offset < run.cfg.observer_floor_pa, "seen before the reading left the floor ({} Pa): the test shows nothing", held + run.offset);
+    assert!((run.p - held).abs() < 500.0, "the chamber did not hold: {} Pa against {held}", run.p);
+}
+

@@ -140,6 +140,13 @@ impl Supervisor {
         if let Some(slot) = self.faults.iter_mut().find(|f| f.is_none()) {
             *slot = Some(ActiveFault { code, since_s: now });
         }
+        if code != FaultCode::SetpointStale {
+            // What the observers learned in the moments before was perhaps the fault's doing
+            // (a failing supply fills no chamber): it does not go into their curves.
+            for o in &mut self.observers {
+                o.discard_recent();
+            }
+        }
         true
     }
 

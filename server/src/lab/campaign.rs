@@ -123,6 +123,10 @@ fn carry_scenarios() -> Vec<Scenario> {
         // At the approach's 6 kPa, a 10 kPa offset reads below zero: out of range, or the jump.
         carry("sensor offset (-10 kPa)", json!({"kind": "sensor_offset", "chamber": bb, "offset_pa": -10000.0}), &["sensor_rate", "sensor_invalid"], 3.0),
         carry("supply failure", json!({"kind": "supply_fail"}), &["supply"], 3.0),
+        // The pneumatic observer's, while the backbone holds the box up.
+        Scenario { during: During::Lifted, ..carry("backbone leak (20 % of a valve)", json!({"kind": "leak", "chamber": bb, "fraction": 0.2}), &["leak"], 5.0) },
+        Scenario { during: During::Lifted, ..carry("sensor drift (-2 kPa/s)", json!({"kind": "sensor_drift", "chamber": bb, "rate_pa_per_s": -2000.0}), &["leak"], 3.0) },
+        Scenario { during: During::Lifted, ..carry("sensor drift (+2 kPa/s)", json!({"kind": "sensor_drift", "chamber": bb, "rate_pa_per_s": 2000.0}), &["exhaust_blocked", "valve_stuck"], 3.0) },
     ]
 }
 
@@ -209,7 +213,7 @@ impl Report for FaultsReport {
                 if clean.completed { "done" } else { "NOT done" },
                 clean.seconds,
                 if clean.faults.is_empty() { "no fault raised".to_string() } else { format!("raised {}", clean.faults.join("; ")) },
-                if clean.passed() { "" } else { "  (false alarms: measured, not yet held to none)" },
+                if clean.passed() { "" } else { "  FAILED" },
             ));
         }
         out.push_str(&format!("  recordings: {}", self.recordings.join(", ")));
@@ -558,15 +562,9 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
         bail!("--only {:?} matches no fault kind or phase", args.only.as_deref().unwrap_or(""));
     }
     let (mut outcomes, mut clean_pick_and_place, mut recordings) = (Vec::new(), None, Vec::new());
-    // The pneumatic observer's faults are off by default (they still false-alarm at times, in
-    // a pick and place above all): the servo-move phase turns them on, and changes nothing
-    // else; the pick-and-place phase runs the console as it ships.
-    std::fs::create_dir_all(&dir)?;
-    let observer_on = dir.join("observer-faults.toml");
-    std::fs::write(&observer_on, "[control]\nobserver_faults = true\n")?;
-    let files: Vec<PathBuf> = config_files.iter().cloned().chain([observer_on]).collect();
+    // Both phases run the console as it ships.
     if !moves.is_empty() {
-        let (moved, clean, file) = run_phase(&files, &dir.join("moves"), moves, args, limits, args.only.is_none())?;
+        let (moved, clean, file) = run_phase(config_files, &dir.join("moves"), moves, args, limits, args.only.is_none())?;
         outcomes.extend(moved);
         clean_pick_and_place = clean;
         recordings.push(file.display().to_string());
@@ -576,8 +574,7 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
         outcomes.extend(carried);
         recordings.push(file.display().to_string());
     }
-    // (The clean pick and place is measured, not held: see the module's note.)
-    let all_passed = outcomes.iter().all(Outcome::passed);
+    let all_passed = outcomes.iter().all(Outcome::passed) && clean_pick_and_place.as_ref().is_none_or(CleanRun::passed);
     super::emit(&FaultsReport { outcomes, clean_pick_and_place, all_passed, recordings }, args.json)?;
     let _ = std::fs::remove_dir_all(&dir);
     if !all_passed {

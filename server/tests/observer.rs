@@ -1,0 +1,132 @@
+//! The pneumatic observer against the simulator, on the virtual clock: the control loop, the
+//! supervisor and the simulated robot in lockstep, its faults on (as the console ships). Random
+//! steps and ramps of every chamber must raise no false alarm, and a leak or a drifting sensor
+//! must be seen within its budget once the observer has learned the chambers.
+#![allow(clippy::unwrap_used)]
+
+use softarm_hardware::rig::Chamber;
+use softarm_hardware::sim::faults::Fault;
+use softarm_server::control::{fault_list, Setpoints};
+use softarm_server::lab::lockstep::LockstepRobot;
+use std::sync::atomic::Ordering;
+
+fn robot() -> LockstepRobot {
+    let config = softarm_server::config::load(&[]).unwrap();
+    assert!(config.control.observer_faults, "the observer's faults are on as the console ships");
+    LockstepRobot::with_queue(&config, 1 << 20).unwrap()
+}
+
+/// One 2 ms cycle, with the async side's heartbeat.
+fn step(r: &mut LockstepRobot) {
+    r.clock.advance(0.002);
+    r.shared.beat();
+    r.control.process();
+}
+
+fn faults(r: &LockstepRobot) -> Vec<String> {
+    fault_list(&r.shared.state.load().unwrap()).map(|f| format!("{:?}", f.code)).collect()
+}
+
+/// Resets until no fault remains (at most a few seconds).
+fn recover(r: &mut LockstepRobot) {
+    r.sim.lock().clear_faults();
+    for _ in 0..20 {
+        r.shared.reset_request.fetch_add(1, Ordering::AcqRel);
+        for _ in 0..100 {
+            step(r);
+        }
+        if faults(r).is_empty() {
+            return;
+        }
+    }
+    panic!("the console does not recover: {:?}", faults(r));
+}
+
+/// Holds `setpoints` for `seconds`; the first fault raised meanwhile, and when.
+fn hold(r: &mut LockstepRobot, setpoints: Setpoints, seconds: f64) -> Option<(f64, Vec<String>)> {
+    r.shared.setpoints.set(setpoints);
+    for k in 0..(seconds * 500.0) as usize {
+        step(r);
+        let f = faults(r);
+        if !f.is_empty() {
+            return Some((k as f64 * 0.002, f));
+        }
+    }
+    None
+}
+
+#[test]
+fn random_moves_of_every_chamber_raise_no_false_alarm() {
+    // sPAMs from the floor of the unfolding range to 16 kPa, the backbone up to the lift's
+    // 26 kPa; steps and ramps (as the servo moves), held 0.5-3.4 s.
+    let spams = [1500.0, 1500.0, 2000.0, 3000.0, 5000.0, 8000.0, 12000.0, 16000.0];
+    let backbones = [5000.0, 6000.0, 7000.0, 10000.0, 10000.0, 26000.0];
+    for seed in [1u64, 2, 3] {
+        let mut r = robot();
+        let mut state = seed;
+        let mut pick = move |n: usize| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state % n as u64) as usize
+        };
+        let mut t = 0.0;
+        while t < 240.0 {
+            let to = Setpoints { backbone_pa: backbones[pick(backbones.len())], spam_pa: std::array::from_fn(|_| spams[pick(spams.len())]) };
+            let hold_s = 0.5 + pick(30) as f64 / 10.0;
+            let ramp = pick(3) == 0;
+            let from = r.shared.setpoints.load().0;
+            let steps = (hold_s * 500.0) as usize;
+            for k in 0..steps {
+                if k % 5 == 0 {
+                    let f = if ramp { k as f64 / steps as f64 } else { 1.0 };
+                    r.shared.setpoints.set(Setpoints { backbone_pa: from.backbone_pa + f * (to.backbone_pa - from.backbone_pa), spam_pa: std::array::from_fn(|i| from.spam_pa[i] + f * (to.spam_pa[i] - from.spam_pa[i])) });
+                }
+                step(&mut r);
+                let f = faults(&r);
+                assert!(f.is_empty(), "seed {seed}, {t:.1} s: a false alarm {f:?} moving to {to:?} (ramp {ramp}); the observer: {:?}", r.control.observer_models());
+            }
+            t += hold_s;
+        }
+    }
+}
+
+#[test]
+fn a_leak_and_a_drifting_sensor_are_seen_within_their_budgets() {
+    let mut r = robot();
+    // The first moves of a session: the observer learns the chambers' curves from them.
+    for _ in 0..3 {
+        for (backbone_pa, spam1_pa) in [(10000.0, 14000.0), (6000.0, 1500.0), (10000.0, 12000.0), (8000.0, 3000.0), (10000.0, 8000.0), (10000.0, 3000.0), (26000.0, 3000.0), (6000.0, 3000.0), (26000.0, 3000.0), (10000.0, 3000.0)] {
+            assert_eq!(hold(&mut r, Setpoints { backbone_pa, spam_pa: [spam1_pa, 3000.0, 3000.0] }, 1.5), None, "a false alarm while learning");
+        }
+    }
+    let limit = r.model.max_backbone_pa() + r.config.control.pressure_margin_pa;
+    let bb = Chamber::Backbone;
+    let cases = [
+        ("a leak of 20 % of a valve, at 10 kPa", 10000.0, Fault::Leak { chamber: bb, fraction: 0.2 }, "Leak(Backbone)", 5.0),
+        ("the same leak with the box lifted (26 kPa)", 26000.0, Fault::Leak { chamber: bb, fraction: 0.2 }, "Leak(Backbone)", 5.0),
+        ("a sensor drifting -2 kPa/s at 26 kPa", 26000.0, Fault::SensorDrift { chamber: bb, rate_pa_per_s: -2000.0 }, "Leak(Backbone)", 3.0),
+        ("a sensor drifting +2 kPa/s at 26 kPa", 26000.0, Fault::SensorDrift { chamber: bb, rate_pa_per_s: 2000.0 }, "ExhaustBlocked(Backbone)", 3.0),
+    ];
+    for (name, backbone_pa, fault, code, budget_s) in cases {
+        recover(&mut r);
+        assert_eq!(hold(&mut r, Setpoints { backbone_pa, spam_pa: [3000.0; 3] }, 4.0), None, "{name}: a false alarm before the fault");
+        r.sim.lock().inject(fault).unwrap();
+        let mut peak: f64 = 0.0;
+        let mut seen = None;
+        for k in 0..(2.0 * budget_s * 500.0) as usize {
+            step(&mut r);
+            peak = peak.max(r.sim.lock().true_pressures()[0]);
+            let f = faults(&r);
+            if !f.is_empty() {
+                seen = Some((k as f64 * 0.002, f));
+                break;
+            }
+        }
+        let (after, raised) = seen.unwrap_or_else(|| panic!("{name}: not seen in {} s; the observer: {:?}", 2.0 * budget_s, r.control.observer_models()[0]));
+        eprintln!("{name}: {raised:?} after {after:.3} s, peak {peak:.0} Pa");
+        assert_eq!(raised, [code], "{name}");
+        assert!(after <= budget_s, "{name}: seen only after {after:.3} s (budget {budget_s} s)");
+        assert!(peak <= limit, "{name}: the true pressure reached {peak:.0} Pa, past the limit plus margin ({limit:.0} Pa)");
+    }
+}
