@@ -4,10 +4,8 @@
 //! with the page open in Chromium. Each must be seen within its budget, the true pressure must
 //! stay below the chamber's limit plus margin, the event must be in the `.rrd`, and the page
 //! must show the banner. Leaks, drifting sensors and a blocked exhaust are the pneumatic
-//! observer's (whose faults the servo-move phase turns on: they are off by default, and the
-//! pick-and-place phase runs the console as it ships). After the servo-move faults, a whole
-//! pick and place on the same console is run, and the false alarms it raised (if any) are
-//! reported, not yet held to none.
+//! observer's. Both phases run the console as it ships. After the servo-move faults, a whole
+//! pick and place on the same console must run to its end and raise nothing: no false alarm.
 #![allow(clippy::unwrap_used)]
 
 mod support;
@@ -30,11 +28,12 @@ fn every_fault_is_seen_within_its_budget_recorded_and_shown() {
         assert!(kinds.contains(&kind), "{kind} is not in the campaign");
     }
     let in_pick: Vec<&str> = outcomes.iter().filter(|o| o["during"].as_str().unwrap().starts_with("pick and place")).map(|o| o["fault"]["kind"].as_str().unwrap()).collect();
-    for kind in ["sensor_nan", "sensor_out_of_range", "valve_stuck", "sensor_stuck", "sensor_offset", "supply_fail"] {
+    for kind in ["sensor_nan", "sensor_out_of_range", "valve_stuck", "sensor_stuck", "sensor_offset", "supply_fail", "leak", "sensor_drift"] {
         assert!(in_pick.contains(&kind), "{kind} is not injected during a pick and place");
     }
     let clean = &report["clean_pick_and_place"];
-    assert!(clean["faults"].is_array() && clean["seconds"].as_f64().is_some(), "no account of the pick and place after the faults: {clean}");
+    assert_eq!(clean["completed"], true, "the pick and place after the faults did not finish: {clean}");
+    assert_eq!(clean["faults"], serde_json::json!([]), "the pick and place after the faults raised a false alarm: {clean}");
     for o in outcomes {
         let detected = o["detection_s"].as_f64().unwrap_or_else(|| panic!("never detected: {o}"));
         assert!(detected <= o["budget_s"].as_f64().unwrap(), "{o}");

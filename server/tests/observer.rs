@@ -1,7 +1,8 @@
 //! The pneumatic observer against the simulator, on the virtual clock: the control loop, the
 //! supervisor and the simulated robot in lockstep, its faults on (as the console ships). Random
 //! steps and ramps of every chamber must raise no false alarm, and a leak or a drifting sensor
-//! must be seen within its budget once the observer has learned the chambers.
+//! must be seen within its budget once the observer has learned the chambers, and the session
+//! must go on without a false alarm after them.
 #![allow(clippy::unwrap_used)]
 
 use softarm_hardware::rig::Chamber;
@@ -71,6 +72,7 @@ fn random_moves_of_every_chamber_raise_no_false_alarm() {
             (state % n as u64) as usize
         };
         let mut t = 0.0;
+        let mut worst = [0.0f64; 4];
         while t < 240.0 {
             let to = Setpoints { backbone_pa: backbones[pick(backbones.len())], spam_pa: std::array::from_fn(|_| spams[pick(spams.len())]) };
             let hold_s = 0.5 + pick(30) as f64 / 10.0;
@@ -83,11 +85,16 @@ fn random_moves_of_every_chamber_raise_no_false_alarm() {
                     r.shared.setpoints.set(Setpoints { backbone_pa: from.backbone_pa + f * (to.backbone_pa - from.backbone_pa), spam_pa: std::array::from_fn(|i| from.spam_pa[i] + f * (to.spam_pa[i] - from.spam_pa[i])) });
                 }
                 step(&mut r);
+                for (w, m) in worst.iter_mut().zip(r.control.observer_models()) {
+                    *w = w.max(m.ratio);
+                }
                 let f = faults(&r);
                 assert!(f.is_empty(), "seed {seed}, {t:.1} s: a false alarm {f:?} moving to {to:?} (ramp {ramp}); the observer: {:?}", r.control.observer_models());
             }
             t += hold_s;
         }
+        // How near each chamber's reading came to its tolerance (1: a fault), for the README.
+        eprintln!("seed {seed}: the nearest to the tolerance, per chamber: {worst:.2?}");
     }
 }
 
@@ -100,33 +107,42 @@ fn a_leak_and_a_drifting_sensor_are_seen_within_their_budgets() {
             assert_eq!(hold(&mut r, Setpoints { backbone_pa, spam_pa: [spam1_pa, 3000.0, 3000.0] }, 1.5), None, "a false alarm while learning");
         }
     }
-    let limit = r.model.max_backbone_pa() + r.config.control.pressure_margin_pa;
-    let bb = Chamber::Backbone;
+    let margin = r.config.control.pressure_margin_pa;
+    let (bb, s1) = (Chamber::Backbone, Chamber::Spam1);
     let cases = [
-        ("a leak of 20 % of a valve, at 10 kPa", 10000.0, Fault::Leak { chamber: bb, fraction: 0.2 }, "Leak(Backbone)", 5.0),
-        ("the same leak with the box lifted (26 kPa)", 26000.0, Fault::Leak { chamber: bb, fraction: 0.2 }, "Leak(Backbone)", 5.0),
-        ("a sensor drifting -2 kPa/s at 26 kPa", 26000.0, Fault::SensorDrift { chamber: bb, rate_pa_per_s: -2000.0 }, "Leak(Backbone)", 3.0),
-        ("a sensor drifting +2 kPa/s at 26 kPa", 26000.0, Fault::SensorDrift { chamber: bb, rate_pa_per_s: 2000.0 }, "ExhaustBlocked(Backbone)", 3.0),
+        ("a leak of 20 % of a valve, at 10 kPa", bb, 10000.0, Fault::Leak { chamber: bb, fraction: 0.2 }, "Leak(Backbone)", 5.0),
+        ("the same leak with the box lifted (26 kPa)", bb, 26000.0, Fault::Leak { chamber: bb, fraction: 0.2 }, "Leak(Backbone)", 5.0),
+        ("a sensor drifting -2 kPa/s at 26 kPa", bb, 26000.0, Fault::SensorDrift { chamber: bb, rate_pa_per_s: -2000.0 }, "Leak(Backbone)", 3.0),
+        ("a sensor drifting +2 kPa/s at 26 kPa", bb, 26000.0, Fault::SensorDrift { chamber: bb, rate_pa_per_s: 2000.0 }, "ExhaustBlocked(Backbone)", 3.0),
+        // sPAM 1 held at 2 kPa, in its film's unfolding range, where the servo keeps it.
+        ("sPAM 1's sensor drifting -2 kPa/s at 2 kPa", s1, 10000.0, Fault::SensorDrift { chamber: s1, rate_pa_per_s: -2000.0 }, "Leak(Spam1)", 3.0),
     ];
-    for (name, backbone_pa, fault, code, budget_s) in cases {
+    for (name, chamber, backbone_pa, fault, code, budget_s) in cases {
+        let limit = if chamber == bb { r.model.max_backbone_pa() } else { r.model.max_spam_pa() } + margin;
         recover(&mut r);
-        assert_eq!(hold(&mut r, Setpoints { backbone_pa, spam_pa: [3000.0; 3] }, 4.0), None, "{name}: a false alarm before the fault");
+        let spam1_pa = if chamber == bb { 3000.0 } else { 2000.0 };
+        assert_eq!(hold(&mut r, Setpoints { backbone_pa, spam_pa: [spam1_pa, 3000.0, 3000.0] }, 4.0), None, "{name}: a false alarm before the fault");
         r.sim.lock().inject(fault).unwrap();
         let mut peak: f64 = 0.0;
         let mut seen = None;
         for k in 0..(2.0 * budget_s * 500.0) as usize {
             step(&mut r);
-            peak = peak.max(r.sim.lock().true_pressures()[0]);
+            peak = peak.max(r.sim.lock().true_pressures()[chamber.index()]);
             let f = faults(&r);
             if !f.is_empty() {
                 seen = Some((k as f64 * 0.002, f));
                 break;
             }
         }
-        let (after, raised) = seen.unwrap_or_else(|| panic!("{name}: not seen in {} s; the observer: {:?}", 2.0 * budget_s, r.control.observer_models()[0]));
+        let (after, raised) = seen.unwrap_or_else(|| panic!("{name}: not seen in {} s; the observer: {:?}", 2.0 * budget_s, r.control.observer_models()[chamber.index()]));
         eprintln!("{name}: {raised:?} after {after:.3} s, peak {peak:.0} Pa");
         assert_eq!(raised, [code], "{name}");
         assert!(after <= budget_s, "{name}: seen only after {after:.3} s (budget {budget_s} s)");
         assert!(peak <= limit, "{name}: the true pressure reached {peak:.0} Pa, past the limit plus margin ({limit:.0} Pa)");
+    }
+    // The session goes on after the faults, lifts and all: no false alarm.
+    recover(&mut r);
+    for (backbone_pa, spam1_pa) in [(6000.0, 3000.0), (26000.0, 3000.0), (26000.0, 6000.0), (6000.0, 2000.0), (26000.0, 2000.0), (10000.0, 3000.0)] {
+        assert_eq!(hold(&mut r, Setpoints { backbone_pa, spam_pa: [spam1_pa, 3000.0, 3000.0] }, 2.0), None, "a false alarm after the faults");
     }
 }

@@ -78,19 +78,23 @@ const WIDE_S: f64 = 0.05;
 /// Openings below this count as quiet (a regulator's trickle while it holds, or while it makes
 /// up for a leak): a reading then lags its commands by little, and the curves do not learn
 /// from it.
-const QUIET: f64 = 0.3;
+const QUIET: f64 = 0.1;
 /// An opening that stays within this fraction of where it was counts as steady.
 const STEADY_REL: f64 = 0.25;
 /// A bin's rate needs at least this many stretches.
-const MIN_CHUNKS: u32 = 4;
+const MIN_CHUNKS: u32 = 3;
+/// A bin's rate is used once its valve has moved the chamber `observer_learn_pa` there, or
+/// this many times the bin's width if less (the bins at the bottom are narrow: a fill crosses
+/// one in a stretch or two).
+const LEARN_WIDTHS: f64 = 2.0;
 /// A bin with no rate of its own is interpolated between learned bins at most this far apart.
 const MAX_GAP: usize = 4;
 /// The time constant of the smoothed reading, s: the balance takes its rates there, and its
 /// change over each window.
 const SMOOTH_S: f64 = 0.02;
-/// Above what is known of a vent's curve, the bound on the least air takes this many times the
-/// rate below (a vent grows with pressure, above a few kPa slowly: by less than half over a
-/// chamber's range).
+/// Just above what is known of a vent's curve (within `MAX_GAP` bins), the least air takes this
+/// many times the rate below (a vent grows with pressure, above a few kPa slowly: by less than
+/// half over a chamber's range; from the unfolding range, tenfold: farther up it is not bounded).
 const BEYOND: f64 = 2.0;
 /// How each side of the balance leans on the learned rates: the least air takes this much of
 /// the fill, and of the vent; the most, these.
@@ -129,9 +133,9 @@ impl Rate {
         self.chunks += 1;
     }
 
-    /// The rate at full opening, Pa/s, once known.
-    fn rate(&self, cfg: &ControlConfig) -> Option<f64> {
-        (self.moved_pa >= cfg.observer_learn_pa && self.chunks >= MIN_CHUNKS && self.uu > 0.0).then(|| (self.du / self.uu).max(0.0))
+    /// The rate at full opening, Pa/s, once the valve has moved the chamber `need_pa`.
+    fn rate(&self, need_pa: f64) -> Option<f64> {
+        (self.moved_pa >= need_pa && self.chunks >= MIN_CHUNKS && self.uu > 0.0).then(|| (self.du / self.uu).max(0.0))
     }
 }
 
@@ -173,10 +177,38 @@ impl Flows {
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Chunk {
     valve: Valve,
-    start_pa: f64,
-    end_pa: f64,
     u_s: f64,
     span_s: f64,
+    /// The readings' line through time: how many, and the sums of `t`, `t^2`, `p` and `t p`.
+    n: f64,
+    t: f64,
+    tt: f64,
+    p: f64,
+    tp: f64,
+}
+
+impl Chunk {
+    fn new(valve: Valve, first_pa: f64) -> Self {
+        let mut c = Chunk { valve, u_s: 0.0, span_s: 0.0, n: 0.0, t: 0.0, tt: 0.0, p: 0.0, tp: 0.0 };
+        c.point(first_pa);
+        c
+    }
+
+    fn point(&mut self, p: f64) {
+        let t = self.span_s;
+        self.n += 1.0;
+        self.t += t;
+        self.tt += t * t;
+        self.p += p;
+        self.tp += t * p;
+    }
+
+    /// The line's mean pressure and its slope, Pa/s (None: too few readings). Under a sensor's
+    /// noise the two are independent: the bin a stretch counts in does not choose its rate.
+    fn line(&self) -> Option<(f64, f64)> {
+        let d = self.n * self.tt - self.t * self.t;
+        (self.n >= 3.0 && d > 0.0).then(|| (self.p / self.n, (self.n * self.tp - self.t * self.p) / d))
+    }
 }
 
 /// The bins' edges: square-root spacing from the floor to the top.
@@ -194,6 +226,11 @@ impl Bins {
 
     fn centre(&self, k: usize) -> f64 {
         self.floor_pa + (self.top_pa - self.floor_pa) * ((k as f64 + 0.5) / BINS as f64).powi(2)
+    }
+
+    fn width(&self, k: usize) -> f64 {
+        let edge = |k: usize| (self.top_pa - self.floor_pa) * (k as f64 / BINS as f64).powi(2);
+        edge(k + 1) - edge(k)
     }
 }
 
@@ -357,7 +394,10 @@ impl ChamberObserver {
         let valve = flows.only();
         let opening = |v: Valve| if v == Valve::Inlet { flows.inlet_s } else { flows.exhaust_s } / flows.span_s;
         self.steady = match (valve, self.steady) {
-            (Some(v), Some((s, u, for_s))) if v == s && (opening(v) - u).abs() <= STEADY_REL * u => Some((v, u, for_s + flows.span_s)),
+            // Steady: within a quarter of where the opening was about a lag ago (a valve closing
+            // slowly, as a regulator nears its setpoint, lags its command by little; one
+            // snapping shut, by all its air in flight).
+            (Some(v), Some((s, u, for_s))) if v == s && (opening(v) - u).abs() <= STEADY_REL * u => Some((v, u + (opening(v) - u) * (flows.span_s / cfg.observer_lag_s).min(1.0), for_s + flows.span_s)),
             (Some(v), _) => Some((v, opening(v), flows.span_s)),
             (None, _) => None,
         };
@@ -366,14 +406,14 @@ impl ChamberObserver {
             self.close_chunk(cfg);
         }
         let (Some(valve), Some(_), true) = (valve, bins.index(last), settled) else { return };
-        // A stretch ends on time, never on where a reading falls: one that ended as a noisy
-        // reading left its bin would be chosen by the noise (a slow vent near the floor, where
-        // the bins are narrow, was learned up to twenty times too fast that way). It counts in
-        // the bin of its middle.
-        let chunk = self.chunk.get_or_insert(Chunk { valve, start_pa: last, end_pa: last, u_s: 0.0, span_s: 0.0 });
+        // A stretch ends on time, never on where a reading falls, and its rate is the slope of a
+        // line through its readings, and its bin that of their mean: a stretch counted by where
+        // its noisy end readings fell would be chosen by the noise (a slow vent near the floor,
+        // where the bins are narrow, was learned up to forty times too fast that way).
+        let chunk = self.chunk.get_or_insert(Chunk::new(valve, last));
         chunk.u_s += if valve == Valve::Inlet { flows.inlet_s } else { flows.exhaust_s };
         chunk.span_s += flows.span_s;
-        chunk.end_pa = p;
+        chunk.point(p);
         if chunk.span_s >= CHUNK_S {
             self.close_chunk(cfg);
         }
@@ -382,18 +422,26 @@ impl ChamberObserver {
     /// Adds the stretch being gathered to its bin's curve.
     fn close_chunk(&mut self, cfg: &ControlConfig) {
         let Some(c) = self.chunk.take() else { return };
-        let Some(k) = self.layout(cfg).index(0.5 * (c.start_pa + c.end_pa)) else { return };
+        let Some((mean, slope)) = c.line() else { return };
+        let Some(k) = self.layout(cfg).index(mean) else { return };
         // A regulator's trickle is not learned from: it opens the valve because a reading came
         // out low (or high), and the next reading's return to the mean would be taken for the
         // valve's doing (at a 5 % opening, a bias as large as the rate itself).
         if c.u_s < QUIET * c.span_s {
             return;
         }
-        let change = c.end_pa - c.start_pa;
+        let change = slope * c.span_s;
         match c.valve {
             Valve::Inlet => self.fresh[k].fill.add(c.u_s, change),
             Valve::Exhaust => self.fresh[k].vent.add(c.u_s, -change),
         }
+    }
+
+    /// A valve's rate at full opening in bin `k`, Pa/s, once learned.
+    fn bin_rate(&self, cfg: &ControlConfig, k: usize, valve: Valve) -> Option<f64> {
+        let need = cfg.observer_learn_pa.min(LEARN_WIDTHS * self.layout(cfg).width(k));
+        let b = &self.bins[k];
+        if valve == Valve::Inlet { b.fill.rate(need) } else { b.vent.rate(need) }
     }
 
     /// What is known of a valve's rate at full opening around pressure `p`: interpolated
@@ -402,10 +450,7 @@ impl ChamberObserver {
     fn known(&self, cfg: &ControlConfig, p: f64, valve: Valve) -> Option<Known> {
         let bins = self.layout(cfg);
         let k = bins.index(p)?;
-        let rate = |j: usize| {
-            let b = &self.bins[j];
-            if valve == Valve::Inlet { b.fill.rate(cfg) } else { b.vent.rate(cfg) }
-        };
+        let rate = |j: usize| self.bin_rate(cfg, j, valve);
         let split = if p >= bins.centre(k) { k + 1 } else { k };
         let below = (0..split).rev().find_map(|j| rate(j).map(|r| (j, bins.centre(j), r)));
         let above = (split..BINS).find_map(|j| rate(j).map(|r| (j, bins.centre(j), r)));
@@ -436,7 +481,7 @@ impl ChamberObserver {
         Rates {
             fill_least: FILL_LEAST * fill.between.or(r(fill.below)).unwrap_or(0.0),
             fill_most: fill.between.or(r(next)).map(|f| FILL_MOST * f),
-            vent_least: vent.between.or(r(vent.above)).or(r(vent.below).map(|v| BEYOND * v)).map(|v| VENT_LEAST * v),
+            vent_least: vent.between.or(r(vent.above)).or(r(vent.below.filter(|&(j, _)| j + MAX_GAP >= k)).map(|v| BEYOND * v)).map(|v| VENT_LEAST * v),
             vent_most: VENT_MOST * vent.between.or(r(vent.below)).unwrap_or(0.0),
             fill: fill.between.or(r(fill.below)).or(r(fill.above)).unwrap_or(0.0),
             vent: vent.between.or(r(vent.below)).or(r(vent.above)).unwrap_or(0.0),
@@ -451,8 +496,14 @@ impl ChamberObserver {
         self.inlet_smooth += (u_in_s / span - self.inlet_smooth) * (span / WIDE_S).min(1.0);
         self.wide_ago_s = if self.inlet_smooth > WIDE_OPEN { 0.0 } else { self.wide_ago_s + span };
         let r = self.rates(cfg, self.smooth_pa);
+        // The least air the chamber holds may stand above its reading (a sensor drifting low,
+        // while the loop fills the chamber): it fills at least as fast as there. (Up to a few
+        // kPa a film tube fills ever faster with pressure; above, it slows by less than the
+        // least's margin.) So a drift low near the bottom, where a reading's own fill is slow,
+        // is seen by what the chamber must hold by now.
+        let fill_least = if self.judgement.unread_pa > 0.0 { self.rates(cfg, self.smooth_pa + self.judgement.unread_pa).fill_least.max(r.fill_least) } else { r.fill_least };
         let step = Step {
-            least_pa: if exhaust { r.vent_least.map(|v| (r.fill_least * u_in_s, v * u_out_s)) } else { Some((r.fill_least * u_in_s, 0.0)) },
+            least_pa: if exhaust { r.vent_least.map(|v| (fill_least * u_in_s, v * u_out_s)) } else { Some((fill_least * u_in_s, 0.0)) },
             most_pa: if inlet { r.fill_most.map(|f| (f * u_in_s, r.vent_most * u_out_s)) } else { Some((0.0, r.vent_most * u_out_s)) },
             gross_pa: r.fill * u_in_s + r.vent * u_out_s,
         };
@@ -474,8 +525,8 @@ impl ChamberObserver {
         let bins = self.layout(cfg);
         ChamberModel {
             centre_pa: std::array::from_fn(|k| bins.centre(k)),
-            fill: self.bins.map(|b| b.fill.rate(cfg)),
-            vent: self.bins.map(|b| b.vent.rate(cfg)),
+            fill: std::array::from_fn(|k| self.bin_rate(cfg, k, Valve::Inlet)),
+            vent: std::array::from_fn(|k| self.bin_rate(cfg, k, Valve::Exhaust)),
             residual_pa: if self.judgement.ratio > 0.0 { self.judgement.residual_pa } else { 0.0 },
             ratio: self.judgement.ratio,
             tolerance_pa: self.judgement.tolerance_pa,

@@ -56,6 +56,9 @@ pub struct Judgement {
     pub tolerance_pa: f64,
     /// How far past its tolerance (1: at it) the reading strays, on its worse side.
     pub ratio: f64,
+    /// How far the least stands above the reading, in the window where it stands furthest
+    /// (0: nowhere above), Pa: the chamber holds at least that much more than it reads.
+    pub unread_pa: f64,
     /// Whether some window has the reading below the least, or above the most, past the
     /// tolerance.
     pub low: bool,
@@ -144,6 +147,7 @@ impl Balance {
             let most = (now.most_in_pa - early.most_in_pa) - (late.most_out_pa - then.most_out_pa);
             // How far the reading is below the least, and above the most (negative: within).
             let below = (now.unbounded_least == early.unbounded_least).then(|| least - measured);
+            worst.unread_pa = worst.unread_pa.max(below.unwrap_or(0.0));
             let above = (now.unbounded_most == early.unbounded_most).then(|| measured - most);
             for (excess, sign) in [(below, -1.0), (above, 1.0)] {
                 let Some(excess) = excess else { continue };

@@ -8,10 +8,7 @@ impl ChamberObserver {
     fn rate_at(&self, cfg: &ControlConfig, p: f64, valve: Valve) -> Option<f64> {
         let bins = self.layout(cfg);
         let k = bins.index(p)?;
-        let rate = |j: usize| {
-            let b = &self.bins[j];
-            if valve == Valve::Inlet { b.fill.rate(cfg) } else { b.vent.rate(cfg) }
-        };
+        let rate = |j: usize| self.bin_rate(cfg, j, valve);
         let learned = |j: usize| rate(j).map(|r| (bins.centre(j), r));
         // Bins before `split` have their centres at or below `p`.
         let split = if p >= bins.centre(k) { k + 1 } else { k };

@@ -1,13 +1,13 @@
 //! `softarm bench faults`: the fault campaign. A console (a child process, recording) servoes
 //! the tip onto a target; mid-move, one fault is injected through `/api/sim/faults` (a stuck
 //! closed inlet during a step of its chamber's setpoint instead: it shows only when the
-//! chamber must fill). The pneumatic observer's faults are on for this phase. After the faults,
-//! that console runs a whole pick and place with no fault, and the report says what it raised
-//! (what the observer learned while the faults came may make it cry wolf: it is measured, not
-//! yet held to none, as the observer's faults are off as the console ships). Then each kind
-//! again during a pick and place (`examples/pick_and_place.py`, run as a user runs it) on a
-//! second console, as it ships: on the backbone, as the cup takes hold of the box and the
-//! backbone lifts it. For each kind it measures, against the contract's budget:
+//! chamber must fill). After the faults, that console runs a whole pick and place with no fault,
+//! which must finish and raise nothing (what the observer learned while the faults came must
+//! not make it cry wolf). Then each kind again during a pick and place
+//! (`examples/pick_and_place.py`, run as a user runs it) on a second console: on the backbone,
+//! as the cup takes hold of the box and the backbone lifts it (the pneumatic observer's, once
+//! it holds the box up). Both consoles run as the console ships. For each kind it measures,
+//! against the contract's budget:
 //!
 //! - the detection time, from the injection to the fault in `/api/state`;
 //! - the faulty chamber's peak true pressure (`/api/sim/truth`, polled every few
@@ -108,8 +108,7 @@ fn scenarios() -> Vec<Scenario> {
 
 /// Each kind again, in a pick and place: on the backbone, which lifts and carries the box, as
 /// the cup takes hold of it. Not here: a stuck closed exhaust cannot show (the backbone does
-/// not vent while it carries the box), and a leak and a drifting sensor are the pneumatic
-/// observer's, whose faults are off in the console as it ships.
+/// not vent while it carries the box).
 fn carry_scenarios() -> Vec<Scenario> {
     let carry = |name, fault: Value, codes, budget_s| Scenario { name, during: During::Carry, chamber: 0, fault, codes, budget_s };
     let bb = "backbone";
@@ -162,7 +161,7 @@ impl Outcome {
 }
 
 /// A whole pick and place with no fault injected, on the console that has just been through
-/// the servo-move faults (the observer's faults on).
+/// the servo-move faults: it must finish and raise nothing.
 #[derive(Debug, Serialize)]
 pub struct CleanRun {
     /// Whether the script put the box on the mat (exit 0).
@@ -287,10 +286,10 @@ fn exercise_until_observed(addr: &str) -> anyhow::Result<()> {
             ps.clone().reduce(f64::min).zip(ps.reduce(f64::max))
         };
         let covers = |c: &str, curve: &str, lo: f64, hi: f64| spans(c, curve).is_some_and(|(a, b)| a <= lo && b >= hi);
-        // sPAM 1 from where the servo holds it to the steps'; the backbone filling at its 10 kPa
+        // sPAM 1 from where the servo holds it (2 kPa) to the steps'; the backbone filling at its 10 kPa
         // (a leak) and venting from there: up to the bin below it, as it may be judged one bin
         // beyond what it knows (by the bins' centres).
-        Ok(covers("spam1", "fill", 3000.0, 11000.0) && covers("spam1", "vent", 3000.0, 11000.0) && covers("backbone", "fill", 9000.0, 9000.0) && covers("backbone", "vent", 9000.0, 9000.0))
+        Ok(covers("spam1", "fill", 2000.0, 11000.0) && covers("spam1", "vent", 2300.0, 11000.0) && covers("backbone", "fill", 9000.0, 9000.0) && covers("backbone", "vent", 9000.0, 9000.0))
     };
     for _ in 0..8 {
         if learned()? {
