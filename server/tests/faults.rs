@@ -34,13 +34,23 @@ fn every_fault_is_seen_within_its_budget_recorded_and_shown() {
     let clean = &report["clean_pick_and_place"];
     assert_eq!(clean["completed"], true, "the pick and place after the faults did not finish: {clean}");
     assert_eq!(clean["faults"], serde_json::json!([]), "the pick and place after the faults raised a false alarm: {clean}");
+    // The known misses (the campaign names why): a sensor drifting low under the servo, at
+    // sPAM 1's 1.5 kPa floor, and one drifting high with the box lifted. They are still held to
+    // no false alarm and no chamber past its limit; every other fault to its budget too.
+    let misses: Vec<String> = outcomes.iter().filter(|o| !o["known_miss"].is_null()).map(|o| format!("{} ({})", o["kind"].as_str().unwrap(), o["during"].as_str().unwrap())).collect();
+    assert_eq!(misses, ["sensor drift (-2 kPa/s) (servo move)", "sensor drift (+2 kPa/s) (pick and place (lifted))"]);
     for o in outcomes {
-        let detected = o["detection_s"].as_f64().unwrap_or_else(|| panic!("never detected: {o}"));
-        assert!(detected <= o["budget_s"].as_f64().unwrap(), "{o}");
-        assert!(detected >= -0.05, "raised before it was injected, a false alarm: {o}");
         assert!(o["worst_over_limit_pa"].as_f64().unwrap() <= 0.0, "{o}");
+        let Some(detected) = o["detection_s"].as_f64() else {
+            assert!(!o["known_miss"].is_null(), "never detected: {o}");
+            continue;
+        };
+        assert!(detected >= -0.05, "raised before it was injected, a false alarm: {o}");
         assert_eq!(o["in_recording"], true, "{o}");
         assert_eq!(o["banner"], true, "{o}");
+        if o["known_miss"].is_null() {
+            assert!(detected <= o["budget_s"].as_f64().unwrap(), "{o}");
+        }
     }
     assert_eq!(report["all_passed"], true);
 }

@@ -103,7 +103,7 @@ fn a_leak_and_a_drifting_sensor_are_seen_within_their_budgets() {
     let mut r = robot();
     // The first moves of a session: the observer learns the chambers' curves from them.
     for _ in 0..3 {
-        for (backbone_pa, spam1_pa) in [(10000.0, 14000.0), (6000.0, 1500.0), (10000.0, 12000.0), (8000.0, 3000.0), (10000.0, 8000.0), (10000.0, 3000.0), (26000.0, 3000.0), (6000.0, 3000.0), (26000.0, 3000.0), (10000.0, 3000.0)] {
+        for (backbone_pa, spam1_pa) in [(10000.0, 14000.0), (6000.0, 1000.0), (10000.0, 12000.0), (8000.0, 3000.0), (10000.0, 8000.0), (10000.0, 3000.0), (26000.0, 3000.0), (6000.0, 3000.0), (26000.0, 3000.0), (10000.0, 3000.0)] {
             assert_eq!(hold(&mut r, Setpoints { backbone_pa, spam_pa: [spam1_pa, 3000.0, 3000.0] }, 1.5), None, "a false alarm while learning");
         }
     }
@@ -114,13 +114,13 @@ fn a_leak_and_a_drifting_sensor_are_seen_within_their_budgets() {
         ("the same leak with the box lifted (26 kPa)", bb, 26000.0, Fault::Leak { chamber: bb, fraction: 0.2 }, "Leak(Backbone)", 5.0),
         ("a sensor drifting -2 kPa/s at 26 kPa", bb, 26000.0, Fault::SensorDrift { chamber: bb, rate_pa_per_s: -2000.0 }, "Leak(Backbone)", 3.0),
         ("a sensor drifting +2 kPa/s at 26 kPa", bb, 26000.0, Fault::SensorDrift { chamber: bb, rate_pa_per_s: 2000.0 }, "ExhaustBlocked(Backbone)", 3.0),
-        // sPAM 1 held at 2 kPa, in its film's unfolding range, where the servo keeps it.
-        ("sPAM 1's sensor drifting -2 kPa/s at 2 kPa", s1, 10000.0, Fault::SensorDrift { chamber: s1, rate_pa_per_s: -2000.0 }, "Leak(Spam1)", 3.0),
+        // sPAM 1 held at 1.5 kPa, in its film's unfolding range, where the servo keeps it.
+        ("sPAM 1's sensor drifting -2 kPa/s at 1.5 kPa", s1, 10000.0, Fault::SensorDrift { chamber: s1, rate_pa_per_s: -2000.0 }, "Leak(Spam1)", 3.0),
     ];
     for (name, chamber, backbone_pa, fault, code, budget_s) in cases {
         let limit = if chamber == bb { r.model.max_backbone_pa() } else { r.model.max_spam_pa() } + margin;
         recover(&mut r);
-        let spam1_pa = if chamber == bb { 3000.0 } else { 2000.0 };
+        let spam1_pa = if chamber == bb { 3000.0 } else { 1500.0 };
         assert_eq!(hold(&mut r, Setpoints { backbone_pa, spam_pa: [spam1_pa, 3000.0, 3000.0] }, 4.0), None, "{name}: a false alarm before the fault");
         r.sim.lock().inject(fault).unwrap();
         let mut peak: f64 = 0.0;

@@ -92,10 +92,14 @@ const MAX_GAP: usize = 4;
 /// The time constant of the smoothed reading, s: the balance takes its rates there, and its
 /// change over each window.
 const SMOOTH_S: f64 = 0.02;
-/// Just above what is known of a vent's curve (within `MAX_GAP` bins), the least air takes this
-/// many times the rate below (a vent grows with pressure, above a few kPa slowly: by less than
-/// half over a chamber's range; from the unfolding range, tenfold: farther up it is not bounded).
+/// Above what is known of a vent's curve, the least air takes this many times the rate below:
+/// just above it (within `MAX_GAP` bins), or anywhere above once the rate below is from a film
+/// tube unfolded (past `RIGID_OVER_UNFOLDING` times `fill_check_from_pa`, where the supply
+/// check takes a tube to be unfolded). A vent grows with pressure, from an unfolded tube
+/// slowly (as the root of the pressure: by less than twice over a chamber's range), from the
+/// unfolding range tenfold.
 const BEYOND: f64 = 2.0;
+const RIGID_OVER_UNFOLDING: f64 = 2.0;
 /// How each side of the balance leans on the learned rates: the least air takes this much of
 /// the fill, and of the vent; the most, these.
 const FILL_LEAST: f64 = 0.5;
@@ -479,13 +483,24 @@ impl ChamberObserver {
         // A fill's most: the learned bin next to `p` (no farther bin bounds it from above).
         let next = fill.above.filter(|&(j, _)| j <= k + 1).or(fill.below.filter(|&(j, _)| j + 1 >= k));
         Rates {
-            fill_least: FILL_LEAST * fill.between.or(r(fill.below)).unwrap_or(0.0),
+            fill_least: FILL_LEAST * fill.between.or(r(fill.below)).or(self.below_first(cfg, p, fill.above)).unwrap_or(0.0),
             fill_most: fill.between.or(r(next)).map(|f| FILL_MOST * f),
-            vent_least: vent.between.or(r(vent.above)).or(r(vent.below.filter(|&(j, _)| j + MAX_GAP >= k)).map(|v| BEYOND * v)).map(|v| VENT_LEAST * v),
+            vent_least: vent.between.or(r(vent.above)).or(r(vent.below.filter(|&(j, _)| j + MAX_GAP >= k || self.layout(cfg).centre(j) >= RIGID_OVER_UNFOLDING * cfg.fill_check_from_pa)).map(|v| BEYOND * v)).map(|v| VENT_LEAST * v),
             vent_most: VENT_MOST * vent.between.or(r(vent.below)).unwrap_or(0.0),
             fill: fill.between.or(r(fill.below)).or(r(fill.above)).unwrap_or(0.0),
             vent: vent.between.or(r(vent.below)).or(r(vent.above)).unwrap_or(0.0),
         }
+    }
+
+    /// A fill's rate below the lowest bin learned (`above`, within `MAX_GAP` bins), for the
+    /// least air: the rate there, scaled down as the square of the way from the floor (where a
+    /// film tube is flat) to it. A film tube's fill rises ever faster as it unfolds.
+    fn below_first(&self, cfg: &ControlConfig, p: f64, above: Option<(usize, f64)>) -> Option<f64> {
+        let bins = self.layout(cfg);
+        let (j, r) = above?;
+        let k = bins.index(p)?;
+        let (floor, x) = (cfg.observer_floor_pa, bins.centre(j));
+        (j <= k + MAX_GAP && x > floor).then(|| r * ((p - floor) / (x - floor)).clamp(0.0, 1.0).powi(2))
     }
 
     /// The observer proper: the air balance of the valve commands since the last reading,
