@@ -146,9 +146,9 @@ impl Balance {
             let least = (late.least_in_pa - then.least_in_pa) - (now.least_out_pa - early.least_out_pa);
             let most = (now.most_in_pa - early.most_in_pa) - (late.most_out_pa - then.most_out_pa);
             // How far the reading is below the least, and above the most (negative: within).
-            let below = (now.unbounded_least == early.unbounded_least).then(|| least - measured);
+            let below = (now.unbounded_least == early.unbounded_least).then_some(least - measured);
             worst.unread_pa = worst.unread_pa.max(below.unwrap_or(0.0));
-            let above = (now.unbounded_most == early.unbounded_most).then(|| measured - most);
+            let above = (now.unbounded_most == early.unbounded_most).then_some(measured - most);
             for (excess, sign) in [(below, -1.0), (above, 1.0)] {
                 let Some(excess) = excess else { continue };
                 let ratio = excess / tolerance;

@@ -21,6 +21,7 @@
 use super::console::{get_json, send_json, start_console_recording};
 use super::evidence::{recorded_events, BannerWatch};
 use super::Report;
+use scenarios::{carry_scenarios, scenarios, During, Scenario};
 use anyhow::{bail, Context as _};
 use serde::Serialize;
 use serde_json::{json, Value};
@@ -38,103 +39,6 @@ pub struct FaultsBenchArgs {
     /// partial run skips the clean pick and place.
     #[arg(long)]
     pub only: Option<String>,
-}
-
-/// When a fault is injected: during a servo move, or during a step of sPAM 1's setpoint, for a
-/// valve that shows its fault only when its chamber must fill (or empty): the servo may bend
-/// the tip by moving the other chambers instead.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum During {
-    ServoMove,
-    StepUp,
-    StepDown,
-    /// As the cup takes hold of the box in a pick and place, before the lift.
-    Carry,
-    /// In a pick and place, once the backbone holds the box up: an inlet stuck open during the
-    /// lift is a fill like any other until the chamber passes its setpoint.
-    Lifted,
-}
-
-impl During {
-    fn name(self) -> &'static str {
-        match self {
-            During::ServoMove => "servo move",
-            During::StepUp => "pressure step up",
-            During::StepDown => "pressure step down",
-            During::Carry => "pick and place",
-            During::Lifted => "pick and place (lifted)",
-        }
-    }
-
-    fn in_pick_and_place(self) -> bool {
-        matches!(self, During::Carry | During::Lifted)
-    }
-}
-
-/// One kind of fault: what is injected, what the console must raise, and how soon.
-struct Scenario {
-    name: &'static str,
-    /// When the fault is injected.
-    during: During,
-    /// The faulty chamber: 0 the backbone, 1 to 3 the sPAMs.
-    chamber: usize,
-    fault: Value,
-    /// Any of these fault codes counts.
-    codes: &'static [&'static str],
-    budget_s: f64,
-    /// Why the console does not yet see this one within its budget, if it does not: the
-    /// outcome is reported as it is, and still held to no false alarm and no chamber past its
-    /// limit, but not to the budget.
-    known_miss: Option<&'static str>,
-}
-
-/// The known misses: what the console does not yet see within the budget.
-const DRIFT_AT_THE_FLOOR: &str = "the pneumatic observer takes a chamber's rates where its sensor reads; the servo holds sPAM 1 at its 1.5 kPa floor, where a film tube fills a tenth as fast as at the pressure a drifting sensor hides, so the inlet's trickle explains too little air to be a fault";
-const DRIFT_HIGH_LIFTED: &str = "the loop vents the backbone at a trickle while a sensor drifting high holds its reading; the pneumatic observer's most-air side takes a quarter of the learned vent, and the inlet's own trickle at 26 kPa, where its fill is hardly learned yet, leaves it unbounded at times: seen in 2.4-6.4 s over three runs";
-
-fn scenarios() -> Vec<Scenario> {
-    let spam1 = "spam1";
-    vec![
-        Scenario { name: "sensor NaN", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_nan", "chamber": spam1}), codes: &["sensor_invalid"], budget_s: 0.2, known_miss: None },
-        Scenario { name: "sensor open wire", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": false}), codes: &["sensor_invalid"], budget_s: 0.2, known_miss: None },
-        Scenario { name: "sensor short", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": true}), codes: &["sensor_invalid"], budget_s: 0.2, known_miss: None },
-        Scenario { name: "stuck inlet (open)", during: During::ServoMove, chamber: 1, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 1.0}), codes: &["valve_stuck", "exhaust_blocked", "overpressure"], budget_s: 1.0, known_miss: None },
-        Scenario { name: "stuck inlet (closed)", during: During::StepUp, chamber: 1, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 0.0}), codes: &["supply"], budget_s: 1.0, known_miss: None },
-        Scenario { name: "stuck sensor", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_stuck", "chamber": spam1}), codes: &["sensor_stuck"], budget_s: 1.0, known_miss: None },
-        Scenario { name: "sensor offset (-10 kPa)", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_offset", "chamber": spam1, "offset_pa": -10000.0}), codes: &["sensor_rate"], budget_s: 3.0, known_miss: None },
-        Scenario { name: "supply failure", during: During::ServoMove, chamber: 1, fault: json!({"kind": "supply_fail"}), codes: &["supply"], budget_s: 3.0, known_miss: None },
-        // The pneumatic observer's.
-        Scenario { name: "stuck exhaust (closed)", during: During::StepDown, chamber: 1, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "exhaust", "opening": 0.0}), codes: &["exhaust_blocked"], budget_s: 1.0, known_miss: None },
-        // The backbone: the one chamber held pressurised throughout a move.
-        Scenario { name: "backbone leak (20 % of a valve)", during: During::ServoMove, chamber: 0, fault: json!({"kind": "leak", "chamber": "backbone", "fraction": 0.2}), codes: &["leak"], budget_s: 5.0, known_miss: None },
-        Scenario { name: "sensor drift (-2 kPa/s)", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": -2000.0}), codes: &["leak"], budget_s: 3.0, known_miss: Some(DRIFT_AT_THE_FLOOR) },
-        // A sensor drifting high makes the loop vent a chamber that seems to rise meanwhile:
-        // from pressures alone, that is also what an inlet stuck open looks like.
-        Scenario { name: "sensor drift (+2 kPa/s)", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": 2000.0}), codes: &["exhaust_blocked", "valve_stuck"], budget_s: 3.0, known_miss: None },
-    ]
-}
-
-/// Each kind again, in a pick and place: on the backbone, which lifts and carries the box, as
-/// the cup takes hold of it. Not here: a stuck closed exhaust cannot show (the backbone does
-/// not vent while it carries the box).
-fn carry_scenarios() -> Vec<Scenario> {
-    let carry = |name, fault: Value, codes, budget_s| Scenario { name, during: During::Carry, chamber: 0, fault, codes, budget_s, known_miss: None };
-    let bb = "backbone";
-    vec![
-        carry("sensor NaN", json!({"kind": "sensor_nan", "chamber": bb}), &["sensor_invalid"], 0.2),
-        carry("sensor open wire", json!({"kind": "sensor_out_of_range", "chamber": bb, "high": false}), &["sensor_invalid"], 0.2),
-        carry("sensor short", json!({"kind": "sensor_out_of_range", "chamber": bb, "high": true}), &["sensor_invalid"], 0.2),
-        Scenario { during: During::Lifted, ..carry("stuck inlet (open)", json!({"kind": "valve_stuck", "chamber": bb, "valve": "inlet", "opening": 1.0}), &["valve_stuck", "exhaust_blocked", "overpressure"], 1.0) },
-        carry("stuck inlet (closed)", json!({"kind": "valve_stuck", "chamber": bb, "valve": "inlet", "opening": 0.0}), &["supply"], 1.0),
-        carry("stuck sensor", json!({"kind": "sensor_stuck", "chamber": bb}), &["sensor_stuck"], 1.0),
-        // At the approach's 6 kPa, a 10 kPa offset reads below zero: out of range, or the jump.
-        carry("sensor offset (-10 kPa)", json!({"kind": "sensor_offset", "chamber": bb, "offset_pa": -10000.0}), &["sensor_rate", "sensor_invalid"], 3.0),
-        carry("supply failure", json!({"kind": "supply_fail"}), &["supply"], 3.0),
-        // The pneumatic observer's, while the backbone holds the box up.
-        Scenario { during: During::Lifted, ..carry("backbone leak (20 % of a valve)", json!({"kind": "leak", "chamber": bb, "fraction": 0.2}), &["leak"], 5.0) },
-        Scenario { during: During::Lifted, ..carry("sensor drift (-2 kPa/s)", json!({"kind": "sensor_drift", "chamber": bb, "rate_pa_per_s": -2000.0}), &["leak"], 3.0) },
-        Scenario { during: During::Lifted, known_miss: Some(DRIFT_HIGH_LIFTED), ..carry("sensor drift (+2 kPa/s)", json!({"kind": "sensor_drift", "chamber": bb, "rate_pa_per_s": 2000.0}), &["exhaust_blocked", "valve_stuck"], 3.0) },
-    ]
 }
 
 /// A fault raised more than this before its injection was not its detection but a false alarm
@@ -242,6 +146,9 @@ impl Report for FaultsReport {
 }
 
 const TOKEN: &str = "bench-faults";
+
+#[path = "campaign_scenarios.rs"]
+mod scenarios;
 
 fn send(addr: &str, method: &str, path: &str, body: Option<Value>) -> anyhow::Result<(u16, Value)> {
     send_json(addr, method, path, TOKEN, body.as_ref())
