@@ -145,7 +145,7 @@ fn a_failed_supply_is_a_fault_within_3_s_that_closes_the_supply_and_holds() {
             seen = Some(r.state().time_s - injected);
         }
     }
-    let seen = seen.expect("the failed supply was never detected");
+    let seen = seen.unwrap_or_else(|| panic!("the failed supply was never detected; faults: {:?}", softarm_server::control::fault_list(&r.state()).map(|f| format!("{:?} at {:.2} s", f.code, f.since_s)).collect::<Vec<_>>()));
     assert!(seen <= 3.0, "detected after {seen:.2} s");
     assert_eq!(r.state().mode, Mode::Fault);
     // The supply valve is closed and every chamber holds what it has (nothing is vented, so a

@@ -92,12 +92,12 @@ const MAX_GAP: usize = 4;
 /// The time constant of the smoothed reading, s: the balance takes its rates there, and its
 /// change over each window.
 const SMOOTH_S: f64 = 0.02;
-/// Above what is known of a vent's curve, the least air takes this many times the rate below:
-/// just above it (within `MAX_GAP` bins), or anywhere above once the rate below is from a film
-/// tube unfolded (past `RIGID_OVER_UNFOLDING` times `fill_check_from_pa`, where the supply
-/// check takes a tube to be unfolded). A vent grows with pressure, from an unfolded tube
-/// slowly (as the root of the pressure: by less than twice over a chamber's range), from the
-/// unfolding range tenfold.
+/// Above what is known of a vent's curve, the least air takes this many times the rate below,
+/// once that rate is from a film tube unfolded (past `RIGID_OVER_UNFOLDING` times
+/// `fill_check_from_pa`, where the supply check takes a tube to be unfolded). A vent grows with
+/// pressure, from an unfolded tube slowly (as the root of the pressure: by less than twice over
+/// a chamber's range), in the unfolding range fourfold within a kPa: there, nothing below
+/// bounds it.
 const BEYOND: f64 = 2.0;
 const RIGID_OVER_UNFOLDING: f64 = 2.0;
 /// How each side of the balance leans on the learned rates: the least air takes this much of
@@ -138,8 +138,11 @@ impl Rate {
     }
 
     /// The rate at full opening, Pa/s, once the valve has moved the chamber `need_pa`.
+    /// A valve that, all told, moved the chamber the wrong way (another chamber's move pressed on
+    /// it meanwhile) has taught nothing.
     fn rate(&self, need_pa: f64) -> Option<f64> {
-        (self.moved_pa >= need_pa && self.chunks >= MIN_CHUNKS && self.uu > 0.0).then(|| (self.du / self.uu).max(0.0))
+        let r = self.du / self.uu;
+        (self.moved_pa >= need_pa && self.chunks >= MIN_CHUNKS && self.uu > 0.0 && r > 0.0).then_some(r)
     }
 }
 
@@ -485,7 +488,7 @@ impl ChamberObserver {
         Rates {
             fill_least: FILL_LEAST * fill.between.or(r(fill.below)).or(self.below_first(cfg, p, fill.above)).unwrap_or(0.0),
             fill_most: fill.between.or(r(next)).map(|f| FILL_MOST * f),
-            vent_least: vent.between.or(r(vent.above)).or(r(vent.below.filter(|&(j, _)| j + MAX_GAP >= k || self.layout(cfg).centre(j) >= RIGID_OVER_UNFOLDING * cfg.fill_check_from_pa)).map(|v| BEYOND * v)).map(|v| VENT_LEAST * v),
+            vent_least: vent.between.or(r(vent.above)).or(r(vent.below.filter(|&(j, _)| self.layout(cfg).centre(j) >= RIGID_OVER_UNFOLDING * cfg.fill_check_from_pa)).map(|v| BEYOND * v)).map(|v| VENT_LEAST * v),
             vent_most: VENT_MOST * vent.between.or(r(vent.below)).unwrap_or(0.0),
             fill: fill.between.or(r(fill.below)).or(r(fill.above)).unwrap_or(0.0),
             vent: vent.between.or(r(vent.below)).or(r(vent.above)).unwrap_or(0.0),
