@@ -48,6 +48,10 @@ struct Mark {
     reading_pa: f64,
 }
 
+impl Mark {
+    const ZERO: Mark = Mark { least_in_pa: 0.0, least_out_pa: 0.0, most_in_pa: 0.0, most_out_pa: 0.0, gross_pa: 0.0, unbounded_least: 0, unbounded_most: 0, reading_pa: 0.0 };
+}
+
 /// How the chamber stands against its valves, over the window where it strays furthest.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Judgement {
@@ -75,7 +79,7 @@ pub struct Balance {
 }
 
 impl Balance {
-    pub const EMPTY: Balance = Balance { totals: Mark { least_in_pa: 0.0, least_out_pa: 0.0, most_in_pa: 0.0, most_out_pa: 0.0, gross_pa: 0.0, unbounded_least: 0, unbounded_most: 0, reading_pa: 0.0 }, block_s: 0.0, marks: [Mark { least_in_pa: 0.0, least_out_pa: 0.0, most_in_pa: 0.0, most_out_pa: 0.0, gross_pa: 0.0, unbounded_least: 0, unbounded_most: 0, reading_pa: 0.0 }; BLOCKS], len: 0, at: 0 };
+    pub const EMPTY: Balance = Balance { totals: Mark::ZERO, block_s: 0.0, marks: [Mark::ZERO; BLOCKS], len: 0, at: 0 };
 
     /// Starts again (after a gap, a fault, or a pressure the observer does not judge).
     pub fn clear(&mut self) {
