@@ -37,7 +37,10 @@
 //! chamber can have gained and as the most, each from rates that err toward its own side:
 //! the least takes half the learned fill and twice the learned vent, the most three times the
 //! fill and a quarter of the vent (in the steep unfolding range, what is learned from a lagging
-//! valve and a noisy sensor may be off by nearly that much). Where a rate is not known, only
+//! valve and a noisy sensor may be off by nearly that much). Past the unfolding range a tube is
+//! all but rigid and its curves are learned closer: there the most takes one and a half times
+//! the fill and half the vent, so that a sensor drifting high while the loop vents the chamber
+//! at a trickle is seen in about a second. Where a rate is not known, only
 //! what physics guarantees (an inlet adds air, an exhaust lets it out); where not even that
 //! bounds a side, no window across it is judged on that side. A reading past
 //! `observer_tolerance_pa`, plus `observer_tolerance_rel` of the air the valves moved in the
@@ -101,11 +104,16 @@ const SMOOTH_S: f64 = 0.02;
 const BEYOND: f64 = 2.0;
 const RIGID_OVER_UNFOLDING: f64 = 2.0;
 /// How each side of the balance leans on the learned rates: the least air takes this much of
-/// the fill, and of the vent; the most, these.
+/// the fill, and of the vent; the most, these; and past the unfolding range (from
+/// `RIGID_OVER_UNFOLDING` times `fill_check_from_pa`), where the curves are learned closer, the
+/// most these. (The least keeps its margins there: its misses are at the bottom, and a false
+/// leak vents the robot.)
 const FILL_LEAST: f64 = 0.5;
 const VENT_LEAST: f64 = 2.0;
 const FILL_MOST: f64 = 3.0;
 const VENT_MOST: f64 = 0.25;
+const FILL_MOST_RIGID: f64 = 1.5;
+const VENT_MOST_RIGID: f64 = 0.5;
 /// A stretch counts in the curves only after this long, at least, s: a fault found meanwhile
 /// (every check but the observer's own finds its fault within a second) throws away what was
 /// learned lately, so a failing supply's or a drifting sensor's readings never become a curve.
@@ -472,7 +480,8 @@ impl ChamberObserver {
     /// The rates each side of the balance takes at pressure `p`, erring toward its own side.
     /// A vent is ever faster with pressure, so a learned bin above `p` (however far) bounds its
     /// rate from above, and one below from below; so does a fill up to a few kPa, while a film
-    /// tube unfolds (above that it slows, but by less than a fifth over a chamber's range).
+    /// tube unfolds (above that it slows, but by less than a fifth over a chamber's range: there
+    /// a learned bin below, however far, bounds it from above).
     /// Where nothing bounds a rate, a fill adds air and a vent lets it out: 0 for the least
     /// air's fill and the most air's vent, and None (not bounded) for the others. On top, each
     /// side leans by a factor (`FILL_LEAST` and the others): what is learned in the steep
@@ -484,12 +493,16 @@ impl ChamberObserver {
         let r = |x: Option<(usize, f64)>| x.map(|(_, r)| r);
         let k = fill.k;
         // A fill's most: the learned bin next to `p` (no farther bin bounds it from above).
-        let next = fill.above.filter(|&(j, _)| j <= k + 1).or(fill.below.filter(|&(j, _)| j + 1 >= k));
+        // Past the unfolding range a tube is all but rigid, and its fill slows as it nears the
+        // supply: a learned bin below there (however far) bounds it from above too.
+        let unfolded = |x: Option<(usize, f64)>| x.filter(|&(j, _)| self.layout(cfg).centre(j) >= RIGID_OVER_UNFOLDING * cfg.fill_check_from_pa);
+        let (fill_most, vent_most) = if p >= RIGID_OVER_UNFOLDING * cfg.fill_check_from_pa { (FILL_MOST_RIGID, VENT_MOST_RIGID) } else { (FILL_MOST, VENT_MOST) };
+        let next = fill.above.filter(|&(j, _)| j <= k + 1).or(fill.below.filter(|&(j, _)| j + 1 >= k)).or(unfolded(fill.below));
         Rates {
             fill_least: FILL_LEAST * fill.between.or(r(fill.below)).or(self.below_first(cfg, p, fill.above)).unwrap_or(0.0),
-            fill_most: fill.between.or(r(next)).map(|f| FILL_MOST * f),
-            vent_least: vent.between.or(r(vent.above)).or(r(vent.below.filter(|&(j, _)| self.layout(cfg).centre(j) >= RIGID_OVER_UNFOLDING * cfg.fill_check_from_pa)).map(|v| BEYOND * v)).map(|v| VENT_LEAST * v),
-            vent_most: VENT_MOST * vent.between.or(r(vent.below)).unwrap_or(0.0),
+            fill_most: fill.between.or(r(next)).map(|f| fill_most * f),
+            vent_least: vent.between.or(r(vent.above)).or(r(unfolded(vent.below)).map(|v| BEYOND * v)).map(|v| VENT_LEAST * v),
+            vent_most: vent_most * vent.between.or(r(vent.below)).unwrap_or(0.0),
             fill: fill.between.or(r(fill.below)).or(r(fill.above)).unwrap_or(0.0),
             vent: vent.between.or(r(vent.below)).or(r(vent.above)).unwrap_or(0.0),
         }

@@ -53,7 +53,6 @@ pub(super) struct Scenario {
 
 /// The known misses: what the console does not yet see within the budget.
 const DRIFT_AT_THE_FLOOR: &str = "the pneumatic observer takes a chamber's rates where its sensor reads; the servo holds sPAM 1 at its 1.5 kPa floor, where a film tube fills a tenth as fast as at the pressure a drifting sensor hides, so the inlet's trickle explains too little air to be a fault";
-const DRIFT_HIGH_LIFTED: &str = "the loop vents the backbone at a trickle while a sensor drifting high holds its reading; the pneumatic observer's most-air side takes a quarter of the learned vent, and the inlet's own trickle at 26 kPa, where its fill is hardly learned yet, leaves it unbounded at times: seen in 2.4-6.4 s over five runs";
 
 pub(super) fn scenarios() -> Vec<Scenario> {
     let spam1 = "spam1";
@@ -96,7 +95,7 @@ pub(super) fn carry_scenarios() -> Vec<Scenario> {
         // The pneumatic observer's, while the backbone holds the box up.
         Scenario { during: During::Lifted, ..carry("backbone leak (20 % of a valve)", json!({"kind": "leak", "chamber": bb, "fraction": 0.2}), &["leak"], 5.0) },
         Scenario { during: During::Lifted, ..carry("sensor drift (-2 kPa/s)", json!({"kind": "sensor_drift", "chamber": bb, "rate_pa_per_s": -2000.0}), &["leak"], 3.0) },
-        Scenario { during: During::Lifted, known_miss: Some(DRIFT_HIGH_LIFTED), ..carry("sensor drift (+2 kPa/s)", json!({"kind": "sensor_drift", "chamber": bb, "rate_pa_per_s": 2000.0}), &["exhaust_blocked", "valve_stuck"], 3.0) },
+        Scenario { during: During::Lifted, ..carry("sensor drift (+2 kPa/s)", json!({"kind": "sensor_drift", "chamber": bb, "rate_pa_per_s": 2000.0}), &["exhaust_blocked", "valve_stuck"], 3.0) },
     ]
 }
 
