@@ -31,6 +31,8 @@ fn every_fault_is_seen_within_its_budget_recorded_and_shown() {
     for kind in ["sensor_nan", "sensor_out_of_range", "valve_stuck", "sensor_stuck", "sensor_offset", "supply_fail", "leak", "sensor_drift"] {
         assert!(in_pick.contains(&kind), "{kind} is not injected during a pick and place");
     }
+    // The one time the backbone vents in a pick and place, as it is let down from the lift.
+    assert!(outcomes.iter().any(|o| o["during"] == "pick and place (set-down)" && o["fault"]["valve"] == "exhaust"), "an exhaust stuck closed is not injected during a pick and place");
     let clean = &report["clean_pick_and_place"];
     assert_eq!(clean["completed"], true, "the pick and place after the faults did not finish: {clean}");
     assert_eq!(clean["faults"], serde_json::json!([]), "the pick and place after the faults raised a false alarm: {clean}");

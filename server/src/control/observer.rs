@@ -104,10 +104,8 @@ const SMOOTH_S: f64 = 0.02;
 const BEYOND: f64 = 2.0;
 const RIGID_OVER_UNFOLDING: f64 = 2.0;
 /// How each side of the balance leans on the learned rates: the least air takes this much of
-/// the fill, and of the vent; the most, these; and past the unfolding range (from
-/// `RIGID_OVER_UNFOLDING` times `fill_check_from_pa`), where the curves are learned closer, the
-/// most these. (The least keeps its margins there: its misses are at the bottom, and a false
-/// leak vents the robot.)
+/// the fill, and of the vent; the most, these, and these past the unfolding range (the least
+/// keeps its margins there: its misses are at the bottom, and a false leak vents the robot).
 const FILL_LEAST: f64 = 0.5;
 const VENT_LEAST: f64 = 2.0;
 const FILL_MOST: f64 = 3.0;
@@ -493,8 +491,7 @@ impl ChamberObserver {
         let r = |x: Option<(usize, f64)>| x.map(|(_, r)| r);
         let k = fill.k;
         // A fill's most: the learned bin next to `p` (no farther bin bounds it from above).
-        // Past the unfolding range a tube is all but rigid, and its fill slows as it nears the
-        // supply: a learned bin below there (however far) bounds it from above too.
+        // Past the unfolding range a fill slows toward the supply: a bin below bounds it too.
         let unfolded = |x: Option<(usize, f64)>| x.filter(|&(j, _)| self.layout(cfg).centre(j) >= RIGID_OVER_UNFOLDING * cfg.fill_check_from_pa);
         let (fill_most, vent_most) = if p >= RIGID_OVER_UNFOLDING * cfg.fill_check_from_pa { (FILL_MOST_RIGID, VENT_MOST_RIGID) } else { (FILL_MOST, VENT_MOST) };
         let next = fill.above.filter(|&(j, _)| j <= k + 1).or(fill.below.filter(|&(j, _)| j + 1 >= k)).or(unfolded(fill.below));

@@ -146,6 +146,9 @@ impl Report for FaultsReport {
 }
 
 const TOKEN: &str = "bench-faults";
+/// A backbone setpoint this high is the pick and place's lift (`examples/pick_and_place.py`
+/// lifts at 26 kPa, and works at 10).
+const LIFT_PA: f64 = 20000.0;
 
 #[path = "campaign_scenarios.rs"]
 mod scenarios;
@@ -344,28 +347,35 @@ fn watch(addr: &str, s: &Scenario, t0: f64, limits: [f64; 4]) -> anyhow::Result<
 
 /// A scenario in a pick and place: puts the box back on its table, runs
 /// `examples/pick_and_place.py` against the console, injects the fault as the cup takes hold
-/// of the box (the gripper's vacuum switch says so in the state), or once the backbone has
-/// lifted it ([`During::Lifted`]), and stops the script
-/// (SIGINT: it gives the control lease back) once the window is over.
+/// of the box (the gripper's vacuum switch says so in the state), once the backbone has
+/// lifted it ([`During::Lifted`]), or as the backbone is let down from the lift once the box is
+/// let go ([`During::SetDown`]), and stops the script (SIGINT: it gives the control lease back)
+/// once the window is over.
 fn run_carry(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measured> {
     let (mut script, log) = start_pick_and_place(addr)?;
     let said = || std::fs::read_to_string(&log).unwrap_or_default();
     let deadline = Instant::now() + Duration::from_secs(150);
+    let mut was_lifted = false;
     let measured = loop {
         let st = state(addr)?;
-        let lifted = || {
-            let (setpoint, reading) = (st["setpoint_pa"]["backbone"].as_f64().unwrap_or(0.0), st["pressure_pa"]["backbone"].as_f64().unwrap_or(0.0));
-            setpoint >= 20000.0 && (reading - setpoint).abs() < 1000.0
+        let (setpoint, reading) = (st["setpoint_pa"]["backbone"].as_f64().unwrap_or(0.0), st["pressure_pa"]["backbone"].as_f64().unwrap_or(0.0));
+        let holding = st["gripper"]["holding"] == true;
+        let lifted = setpoint >= LIFT_PA && (reading - setpoint).abs() < 1000.0;
+        was_lifted |= lifted;
+        let now = match s.during {
+            During::Carry => holding,
+            During::Lifted => holding && lifted,
+            _ => was_lifted && !holding && setpoint < LIFT_PA,
         };
-        if st["gripper"]["holding"] == true && (s.during == During::Carry || lifted()) {
+        if now {
             let t0 = inject(addr, s)?;
             break watch(addr, s, t0, limits);
         }
         if let Some(status) = script.try_wait()? {
-            break Err(anyhow::anyhow!("the pick and place ended ({status}) before the cup held the box (faults {}):\n{}", state(addr)?["faults"], said()));
+            break Err(anyhow::anyhow!("the pick and place ended ({status}) before the moment to inject (faults {}):\n{}", state(addr)?["faults"], said()));
         }
         if Instant::now() > deadline {
-            break Err(anyhow::anyhow!("the cup did not hold the box in 150 s:\n{}", said()));
+            break Err(anyhow::anyhow!("the moment to inject did not come in 150 s:\n{}", said()));
         }
         std::thread::sleep(Duration::from_millis(20));
     };

@@ -16,6 +16,9 @@ pub(super) enum During {
     /// In a pick and place, once the backbone holds the box up: an inlet stuck open during the
     /// lift is a fill like any other until the chamber passes its setpoint.
     Lifted,
+    /// In a pick and place, once the box is let go, as the backbone is let down from the lift:
+    /// the one time in a pick and place that it vents.
+    SetDown,
 }
 
 impl During {
@@ -26,11 +29,12 @@ impl During {
             During::StepDown => "pressure step down",
             During::Carry => "pick and place",
             During::Lifted => "pick and place (lifted)",
+            During::SetDown => "pick and place (set-down)",
         }
     }
 
     pub(super) fn in_pick_and_place(self) -> bool {
-        matches!(self, During::Carry | During::Lifted)
+        matches!(self, During::Carry | During::Lifted | During::SetDown)
     }
 }
 
@@ -77,8 +81,8 @@ pub(super) fn scenarios() -> Vec<Scenario> {
 }
 
 /// Each kind again, in a pick and place: on the backbone, which lifts and carries the box, as
-/// the cup takes hold of it. Not here: a stuck closed exhaust cannot show (the backbone does
-/// not vent while it carries the box).
+/// the cup takes hold of it; an exhaust stuck closed as the backbone is let down from the lift
+/// (it does not vent while it carries the box).
 pub(super) fn carry_scenarios() -> Vec<Scenario> {
     let carry = |name, fault: Value, codes, budget_s| Scenario { name, during: During::Carry, chamber: 0, fault, codes, budget_s, known_miss: None };
     let bb = "backbone";
@@ -88,6 +92,7 @@ pub(super) fn carry_scenarios() -> Vec<Scenario> {
         carry("sensor short", json!({"kind": "sensor_out_of_range", "chamber": bb, "high": true}), &["sensor_invalid"], 0.2),
         Scenario { during: During::Lifted, ..carry("stuck inlet (open)", json!({"kind": "valve_stuck", "chamber": bb, "valve": "inlet", "opening": 1.0}), &["valve_stuck", "exhaust_blocked", "overpressure"], 1.0) },
         carry("stuck inlet (closed)", json!({"kind": "valve_stuck", "chamber": bb, "valve": "inlet", "opening": 0.0}), &["supply"], 1.0),
+        Scenario { during: During::SetDown, ..carry("stuck exhaust (closed)", json!({"kind": "valve_stuck", "chamber": bb, "valve": "exhaust", "opening": 0.0}), &["exhaust_blocked"], 1.0) },
         carry("stuck sensor", json!({"kind": "sensor_stuck", "chamber": bb}), &["sensor_stuck"], 1.0),
         // At the approach's 6 kPa, a 10 kPa offset reads below zero: out of range, or the jump.
         carry("sensor offset (-10 kPa)", json!({"kind": "sensor_offset", "chamber": bb, "offset_pa": -10000.0}), &["sensor_rate", "sensor_invalid"], 3.0),
