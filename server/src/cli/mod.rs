@@ -84,7 +84,7 @@ pub enum ModelCommand {
 pub enum BenchCommand {
     /// Time one forward-kinematics solve (compare with benches/compare_scipy.py).
     Fk(crate::lab::physics::FkBenchArgs),
-    /// The control loop's wake-up lateness with the console loaded, against a bare loop.
+    /// The control loop's wake-up lateness with the console loaded, against a bare loop; the observer's cost, against the regulator's.
     Loop(crate::lab::timing::LoopBenchArgs),
     /// Pressure step responses of the tuned controllers (virtual clock).
     Step(crate::lab::physics::StepBenchArgs),

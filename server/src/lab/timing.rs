@@ -1,6 +1,7 @@
 //! `softarm bench loop`: the real 500 Hz control loop with the simulator's camera rendering,
 //! JPEG encoding and recording running beside it, against a bare loop (one that only sleeps to
-//! its deadlines, set up exactly as the control thread is) measured in the same run.
+//! its deadlines, set up exactly as the control thread is) measured in the same run; and what the
+//! pneumatic observer costs a cycle, against the regulator it watches.
 
 use super::Report;
 use crate::control::stats::Summary;
@@ -45,6 +46,20 @@ pub struct FlushCost {
     pub unflushed_mb_per_min: f64,
 }
 
+/// What the pneumatic observer costs the loop: one chamber's cycle (its regulator, and the
+/// observer's command and reading) against its regulator alone, on the same two minutes of
+/// steps, each the fastest of three runs.
+#[derive(Debug, Serialize)]
+pub struct ObserverCost {
+    pub regulator_ns: f64,
+    pub with_observer_ns: f64,
+    /// The observer's own time per chamber and reading, ns, and over the regulator's.
+    pub observer_ns: f64,
+    pub observer_over_regulator: f64,
+    /// The four chambers' observers, as a share of the loop's period.
+    pub share_of_period: f64,
+}
+
 #[derive(Debug, Serialize)]
 pub struct LoopReport {
     pub seconds: f64,
@@ -52,16 +67,17 @@ pub struct LoopReport {
     pub softarm: LoadedLoop,
     pub p99_lateness_ratio: f64,
     pub flush: FlushCost,
+    pub observer: ObserverCost,
 }
 
 impl Report for LoopReport {
     fn text(&self) -> String {
         let (b0, b1, l, c) = (self.bare.before, self.bare.after, self.softarm.lateness_us, self.softarm.compute_us);
-        let f = &self.flush;
+        let (f, o) = (&self.flush, &self.observer);
         format!(
-            "bare loop lateness p50/p99/max: {:.1}/{:.1}/{:.1} us then {:.1}/{:.1}/{:.1} us\nsoftarm loop lateness p50/p99/max: {:.1}/{:.1}/{:.1} us; compute p99 {:.1} us; {} overruns in {} cycles; {} frames rendered\np99 lateness ratio softarm/bare: {:.2}\nthe recorder's flush every 0.5 s: p50/p99/max {:.2}/{:.2}/{:.2} ms over {} flushes, {:.2}% of its time; the loop's lateness p99 {:.1} us against {:.1} us without the flushes (ratio {:.2}); {:.1} MB/min against {:.1}",
+            "bare loop lateness p50/p99/max: {:.1}/{:.1}/{:.1} us then {:.1}/{:.1}/{:.1} us\nsoftarm loop lateness p50/p99/max: {:.1}/{:.1}/{:.1} us; compute p99 {:.1} us; {} overruns in {} cycles; {} frames rendered\np99 lateness ratio softarm/bare: {:.2}\nthe recorder's flush every 0.5 s: p50/p99/max {:.2}/{:.2}/{:.2} ms over {} flushes, {:.2}% of its time; the loop's lateness p99 {:.1} us against {:.1} us without the flushes (ratio {:.2}); {:.1} MB/min against {:.1}\nthe pneumatic observer: {:.0} ns a chamber and reading, against its regulator's {:.0} ns (ratio {:.2}); the four chambers' {:.3}% of the loop's period",
             b0.p50, b0.p99, b0.max, b1.p50, b1.p99, b1.max, l.p50, l.p99, l.max, c.p99, self.softarm.overruns, self.softarm.cycles, self.softarm.camera_frames, self.p99_lateness_ratio,
-            f.flush_us.p50 / 1e3, f.flush_us.p99 / 1e3, f.flush_us.max / 1e3, f.flushes, 100.0 * f.flush_share, l.p99, f.unflushed.lateness_us.p99, f.p99_lateness_ratio, f.mb_per_min, f.unflushed_mb_per_min
+            f.flush_us.p50 / 1e3, f.flush_us.p99 / 1e3, f.flush_us.max / 1e3, f.flushes, 100.0 * f.flush_share, l.p99, f.unflushed.lateness_us.p99, f.p99_lateness_ratio, f.mb_per_min, f.unflushed_mb_per_min, o.observer_ns, o.regulator_ns, o.observer_over_regulator, 100.0 * o.share_of_period
         )
     }
 }
@@ -182,6 +198,35 @@ fn loaded_run(config: &crate::config::Config, model: &softarm_hardware::model::R
     Ok(Loaded { run, lateness: loaded.lateness_us, flush, bytes })
 }
 
+/// The observer's cost: a regulator steps a chamber between 3 and 20 kPa (its fill slowing
+/// toward a 50 kPa supply, its vent growing with pressure), with and without the observer
+/// following it, so that the observer learns its curves and judges its windows as in use.
+fn observer_cost(cfg: &crate::control::ControlConfig) -> ObserverCost {
+    use crate::control::{observer::ChamberObserver, pid::PressurePid};
+    use std::hint::black_box;
+    const CYCLES: usize = 500 * 120;
+    let dt = cfg.period_s();
+    let run = |observe: bool| {
+        let (mut pid, mut observer, mut p) = (PressurePid::default(), ChamberObserver::new(28000.0), 0.0f64);
+        let start = Instant::now();
+        for k in 0..CYCLES {
+            let target = [3000.0, 12000.0, 6000.0, 20000.0][(k / 1000) % 4];
+            let c = pid.update(cfg, target, p, dt);
+            p += dt * (c.inlet * 60000.0 * (1.0 - p / 50000.0).max(0.0).sqrt() - c.exhaust * 190.0 * p.max(0.0).sqrt());
+            if observe {
+                observer.command(c, dt);
+                black_box(observer.observe(cfg, black_box(p), true));
+            }
+        }
+        black_box(p);
+        start.elapsed().as_secs_f64() * 1e9 / CYCLES as f64
+    };
+    let fastest = |observe: bool| (0..3).map(|_| run(observe)).fold(f64::INFINITY, f64::min);
+    let (regulator_ns, with_observer_ns) = (fastest(false), fastest(true));
+    let observer_ns = (with_observer_ns - regulator_ns).max(0.0);
+    ObserverCost { regulator_ns, with_observer_ns, observer_ns, observer_over_regulator: observer_ns / regulator_ns, share_of_period: 4.0 * observer_ns * 1e-9 / dt }
+}
+
 /// `softarm bench loop`: the real control loop against the simulator with camera rendering,
 /// JPEG and H.264 encoding and recording running, against a bare loop measured in the same run;
 /// and the same loaded run without the recorder's flush to disk, for what that costs.
@@ -214,6 +259,7 @@ pub fn loop_bench(config_files: &[PathBuf], args: &LoopBenchArgs) -> anyhow::Res
             unflushed: unflushed.run,
         },
         softarm: flushed.run,
+        observer: observer_cost(&config.control),
     };
     super::emit(&report, args.json)
 }
