@@ -190,14 +190,7 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
         assert_eq!(request(&addr, "PUT", "/api/gripper", Some("tok"), Some(bad)).0, 422, "{bad}");
     }
     // The loop takes the command on its next cycle, and the state shows it on its next publish.
-    let mut g = wait_for_state(&addr)["gripper"].clone();
-    for _ in 0..300 {
-        if g["vacuum"] == true {
-            break;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(10));
-        g = wait_for_state(&addr)["gripper"].clone();
-    }
+    let g = wait_until(&addr, 3.0, |s| s["gripper"]["vacuum"] == true)["gripper"].clone();
     assert_eq!((g["vacuum"].as_bool(), g["load_kg"].as_f64()), (Some(true), Some(0.05)), "{g}");
     let backbone = wait_for_state(&addr)["pressure_pa"]["backbone"].as_f64().unwrap();
     let limit = g["payload_limit_kg"].as_f64().unwrap();

@@ -37,10 +37,9 @@
 //! chamber can have gained and as the most, each from rates that err toward its own side:
 //! the least takes half the learned fill and twice the learned vent, the most three times the
 //! fill and a quarter of the vent (in the steep unfolding range, what is learned from a lagging
-//! valve and a noisy sensor may be off by nearly that much). Past the unfolding range a tube is
-//! all but rigid and its curves are learned closer: there the most takes one and a half times
-//! the fill and half the vent, so that a sensor drifting high while the loop vents the chamber
-//! at a trickle is seen in about a second. Where a rate is not known, only
+//! valve and a noisy sensor may be off by nearly that much). Past the unfolding range, where the
+//! curves are learned closer, the most takes one and a half times the fill and half the vent
+//! (a sensor drifting high while the loop vents at a trickle is seen in about a second). Where a rate is not known, only
 //! what physics guarantees (an inlet adds air, an exhaust lets it out); where not even that
 //! bounds a side, no window across it is judged on that side. A reading past
 //! `observer_tolerance_pa`, plus `observer_tolerance_rel` of the air the valves moved in the
@@ -492,8 +491,9 @@ impl ChamberObserver {
         let k = fill.k;
         // A fill's most: the learned bin next to `p` (no farther bin bounds it from above).
         // Past the unfolding range a fill slows toward the supply: a bin below bounds it too.
-        let unfolded = |x: Option<(usize, f64)>| x.filter(|&(j, _)| self.layout(cfg).centre(j) >= RIGID_OVER_UNFOLDING * cfg.fill_check_from_pa);
-        let (fill_most, vent_most) = if p >= RIGID_OVER_UNFOLDING * cfg.fill_check_from_pa { (FILL_MOST_RIGID, VENT_MOST_RIGID) } else { (FILL_MOST, VENT_MOST) };
+        let (bins, unfolded_pa) = (self.layout(cfg), RIGID_OVER_UNFOLDING * cfg.fill_check_from_pa);
+        let unfolded = |x: Option<(usize, f64)>| x.filter(|&(j, _)| bins.centre(j) >= unfolded_pa);
+        let (fill_most, vent_most) = if p >= unfolded_pa { (FILL_MOST_RIGID, VENT_MOST_RIGID) } else { (FILL_MOST, VENT_MOST) };
         let next = fill.above.filter(|&(j, _)| j <= k + 1).or(fill.below.filter(|&(j, _)| j + 1 >= k)).or(unfolded(fill.below));
         Rates {
             fill_least: FILL_LEAST * fill.between.or(r(fill.below)).or(self.below_first(cfg, p, fill.above)).unwrap_or(0.0),

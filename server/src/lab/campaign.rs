@@ -365,7 +365,8 @@ fn run_carry(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measu
         let now = match s.during {
             During::Carry => holding,
             During::Lifted => holding && lifted,
-            _ => was_lifted && !holding && setpoint < LIFT_PA,
+            During::SetDown => was_lifted && !holding && setpoint < LIFT_PA,
+            During::ServoMove | During::StepUp | During::StepDown => break Err(anyhow::anyhow!("a servo-move scenario runs in run_one")),
         };
         if now {
             let t0 = inject(addr, s)?;
