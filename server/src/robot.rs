@@ -5,6 +5,7 @@
 use crate::camera::CameraShared;
 use crate::simulated::Simulated;
 use crate::capture::{CameraConfig, CaptureCamera};
+use crate::control::identify::ObserverCurves;
 use crate::control::{rt, ControlLoop, LinkLimits, Setpoints, Shared};
 use crate::record::Recorder;
 use crate::servo::service::{ServoContext, ServoShared};
@@ -97,6 +98,14 @@ pub struct Recording<'a> {
     pub viewer: Option<&'a str>,
 }
 
+/// The loop, its observer started from `curves` if there are any.
+fn with_curves<R: Pneumatics + Gripper>(curves: Option<&ObserverCurves>, mut control: ControlLoop<R>) -> anyhow::Result<ControlLoop<R>> {
+    if let Some(c) = curves {
+        control.start_observer_from(c).map_err(|e| anyhow::anyhow!("control.observer_curves: {e}"))?;
+    }
+    Ok(control)
+}
+
 /// Runs the control loop on its own OS thread, with real-time scheduling where permitted.
 fn spawn_control<R: Pneumatics + Gripper + Send + 'static>(control: ControlLoop<R>, priority: i32, lock: bool) -> anyhow::Result<std::thread::JoinHandle<()>> {
     std::thread::Builder::new()
@@ -123,6 +132,11 @@ impl Robot {
         let clock = Arc::new(rt::MonotonicClock::new());
         let shared = Shared::new(config.control.sample_queue);
         let (priority, lock) = (config.control.realtime_priority, config.control.lock_memory);
+        // The observer's identified curves, checked before the rig is touched.
+        let curves = match &config.control.observer_curves {
+            Some(path) => Some(ObserverCurves::read(path).and_then(|c| c.observers(&config.control, model.max_pa()).map(|_| c)).map_err(|e| anyhow::anyhow!("control.observer_curves: {e}"))?),
+            None => None,
+        };
 
         // The rig first: with real hardware, its safe outputs come before anything else.
         enum Rig {
@@ -162,7 +176,7 @@ impl Robot {
         let clock_dyn = clock.clone() as Arc<dyn Clock>;
         let (control_thread, camera_thread, camera_shared, sim, simulated, link, principal_px) = match rig {
             Rig::Sim(sim) => {
-                let control = ControlLoop::for_model(sim.clone(), clock_dyn, config.control.clone(), shared.clone(), &model)?;
+                let control = with_curves(curves.as_ref(), ControlLoop::for_model(sim.clone(), clock_dyn, config.control.clone(), shared.clone(), &model)?)?;
                 let control_thread = spawn_control(control, priority, lock)?;
                 let camera = sim.camera();
                 let (width, height) = camera.size();
@@ -175,7 +189,7 @@ impl Robot {
             Rig::Modbus(modbus, camera) => {
                 let rig_cfg = config.rig.as_ref().context("rig: missing")?;
                 let link = modbus.monitor();
-                let control = ControlLoop::for_model(modbus, clock_dyn, config.control.clone(), shared.clone(), &model)?.with_link_limits(rig_cfg.link_limits());
+                let control = with_curves(curves.as_ref(), ControlLoop::for_model(modbus, clock_dyn, config.control.clone(), shared.clone(), &model)?)?.with_link_limits(rig_cfg.link_limits());
                 let control_thread = spawn_control(control, priority, lock)?;
                 let (width, height) = camera.size();
                 let camera_shared = CameraShared::new(width, height);

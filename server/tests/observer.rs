@@ -7,6 +7,7 @@
 
 use softarm_hardware::rig::Chamber;
 use softarm_hardware::sim::faults::Fault;
+use softarm_server::control::identify::{self, ObserverCurves};
 use softarm_server::control::{fault_list, Setpoints};
 use softarm_server::lab::lockstep::LockstepRobot;
 use std::sync::atomic::Ordering;
@@ -62,8 +63,14 @@ fn random_moves_of_every_chamber_raise_no_false_alarm() {
     // 26 kPa; steps and ramps (as the servo moves), held 0.5-3.4 s.
     let spams = [1500.0, 1500.0, 2000.0, 3000.0, 5000.0, 8000.0, 12000.0, 16000.0];
     let backbones = [5000.0, 6000.0, 7000.0, 10000.0, 10000.0, 26000.0];
-    for seed in [1u64, 2, 3] {
+    // Learned in use from nothing (three seeds), and started from an identification run's
+    // curves (two).
+    let curves = identified();
+    for (seed, start) in [(1u64, None), (2, None), (3, None), (1, Some(&curves)), (2, Some(&curves))] {
         let mut r = robot();
+        if let Some(c) = start {
+            r.control.start_observer_from(c).unwrap();
+        }
         let mut state = seed;
         let mut pick = move |n: usize| {
             state ^= state << 13;
@@ -89,12 +96,12 @@ fn random_moves_of_every_chamber_raise_no_false_alarm() {
                     *w = w.max(m.ratio);
                 }
                 let f = faults(&r);
-                assert!(f.is_empty(), "seed {seed}, {t:.1} s: a false alarm {f:?} moving to {to:?} (ramp {ramp}); the observer: {:?}", r.control.observer_models());
+                assert!(f.is_empty(), "seed {seed} (identified: {}), {t:.1} s: a false alarm {f:?} moving to {to:?} (ramp {ramp}); the observer: {:?}", start.is_some(), r.control.observer_models());
             }
             t += hold_s;
         }
         // How near each chamber's reading came to its tolerance (1: a fault), for the README.
-        eprintln!("seed {seed}: the nearest to the tolerance, per chamber: {worst:.2?}");
+        eprintln!("seed {seed}{}: the nearest to the tolerance, per chamber: {worst:.2?}", if start.is_some() { ", identified" } else { "" });
     }
 }
 
@@ -107,29 +114,48 @@ fn a_leak_and_a_drifting_sensor_are_seen_within_their_budgets() {
             assert_eq!(hold(&mut r, Setpoints { backbone_pa, spam_pa: [spam1_pa, 3000.0, 3000.0] }, 1.5), None, "a false alarm while learning");
         }
     }
+    let s1 = Chamber::Spam1;
+    let mut cases = fault_cases();
+    // sPAM 1 held at 2 kPa, in its film's unfolding range (the servo keeps it at 1.5 kPa: a
+    // known miss there, see the fault campaign, unless the observer starts identified).
+    cases.push(("sPAM 1's sensor drifting -2 kPa/s at 2 kPa", s1, 10000.0, 2000.0, Fault::SensorDrift { chamber: s1, rate_pa_per_s: -2000.0 }, "Leak(Spam1)", 3.0));
+    see_each(&mut r, &cases);
+    // The session goes on after the faults, lifts and all: no false alarm.
+    recover(&mut r);
+    for (backbone_pa, spam1_pa) in [(6000.0, 3000.0), (26000.0, 3000.0), (26000.0, 6000.0), (6000.0, 2000.0), (26000.0, 2000.0), (10000.0, 3000.0)] {
+        assert_eq!(hold(&mut r, Setpoints { backbone_pa, spam_pa: [spam1_pa, 3000.0, 3000.0] }, 2.0), None, "a false alarm after the faults");
+    }
+}
+
+/// A fault case: its name, the chamber, the backbone's and sPAM 1's setpoints, the fault, the
+/// code it must raise and its budget, s.
+type Case = (&'static str, Chamber, f64, f64, Fault, &'static str, f64);
+
+fn fault_cases() -> Vec<Case> {
+    let bb = Chamber::Backbone;
+    vec![
+        ("a leak of 20 % of a valve, at 10 kPa", bb, 10000.0, 3000.0, Fault::Leak { chamber: bb, fraction: 0.2 }, "Leak(Backbone)", 5.0),
+        ("the same leak with the box lifted (26 kPa)", bb, 26000.0, 3000.0, Fault::Leak { chamber: bb, fraction: 0.2 }, "Leak(Backbone)", 5.0),
+        ("a sensor drifting -2 kPa/s at 26 kPa", bb, 26000.0, 3000.0, Fault::SensorDrift { chamber: bb, rate_pa_per_s: -2000.0 }, "Leak(Backbone)", 3.0),
+        ("a sensor drifting +2 kPa/s at 26 kPa", bb, 26000.0, 3000.0, Fault::SensorDrift { chamber: bb, rate_pa_per_s: 2000.0 }, "ExhaustBlocked(Backbone)", 3.0),
+    ]
+}
+
+/// Each case in turn, from a recovered console held 4 s at its setpoints: seen within its
+/// budget, as its code, the true pressure within the limit plus margin.
+fn see_each(r: &mut LockstepRobot, cases: &[Case]) {
     let margin = r.config.control.pressure_margin_pa;
-    let (bb, s1) = (Chamber::Backbone, Chamber::Spam1);
-    let cases = [
-        ("a leak of 20 % of a valve, at 10 kPa", bb, 10000.0, Fault::Leak { chamber: bb, fraction: 0.2 }, "Leak(Backbone)", 5.0),
-        ("the same leak with the box lifted (26 kPa)", bb, 26000.0, Fault::Leak { chamber: bb, fraction: 0.2 }, "Leak(Backbone)", 5.0),
-        ("a sensor drifting -2 kPa/s at 26 kPa", bb, 26000.0, Fault::SensorDrift { chamber: bb, rate_pa_per_s: -2000.0 }, "Leak(Backbone)", 3.0),
-        ("a sensor drifting +2 kPa/s at 26 kPa", bb, 26000.0, Fault::SensorDrift { chamber: bb, rate_pa_per_s: 2000.0 }, "ExhaustBlocked(Backbone)", 3.0),
-        // sPAM 1 held at 2 kPa, in its film's unfolding range (the servo keeps it at 1.5 kPa: a
-        // known miss there, see the fault campaign).
-        ("sPAM 1's sensor drifting -2 kPa/s at 2 kPa", s1, 10000.0, Fault::SensorDrift { chamber: s1, rate_pa_per_s: -2000.0 }, "Leak(Spam1)", 3.0),
-    ];
-    for (name, chamber, backbone_pa, fault, code, budget_s) in cases {
-        let limit = if chamber == bb { r.model.max_backbone_pa() } else { r.model.max_spam_pa() } + margin;
-        recover(&mut r);
-        let spam1_pa = if chamber == bb { 3000.0 } else { 2000.0 };
-        assert_eq!(hold(&mut r, Setpoints { backbone_pa, spam_pa: [spam1_pa, 3000.0, 3000.0] }, 4.0), None, "{name}: a false alarm before the fault");
+    for &(name, chamber, backbone_pa, spam1_pa, fault, code, budget_s) in cases {
+        let limit = r.model.max_pa()[chamber.index()] + margin;
+        recover(r);
+        assert_eq!(hold(r, Setpoints { backbone_pa, spam_pa: [spam1_pa, 3000.0, 3000.0] }, 4.0), None, "{name}: a false alarm before the fault");
         r.sim.lock().inject(fault).unwrap();
         let mut peak: f64 = 0.0;
         let mut seen = None;
         for k in 0..(2.0 * budget_s * 500.0) as usize {
-            step(&mut r);
+            step(r);
             peak = peak.max(r.sim.lock().true_pressures()[chamber.index()]);
-            let f = faults(&r);
+            let f = faults(r);
             if !f.is_empty() {
                 seen = Some((k as f64 * 0.002, f));
                 break;
@@ -141,9 +167,33 @@ fn a_leak_and_a_drifting_sensor_are_seen_within_their_budgets() {
         assert!(after <= budget_s, "{name}: seen only after {after:.3} s (budget {budget_s} s)");
         assert!(peak <= limit, "{name}: the true pressure reached {peak:.0} Pa, past the limit plus margin ({limit:.0} Pa)");
     }
-    // The session goes on after the faults, lifts and all: no false alarm.
-    recover(&mut r);
-    for (backbone_pa, spam1_pa) in [(6000.0, 3000.0), (26000.0, 3000.0), (26000.0, 6000.0), (6000.0, 2000.0), (26000.0, 2000.0), (10000.0, 3000.0)] {
-        assert_eq!(hold(&mut r, Setpoints { backbone_pa, spam_pa: [spam1_pa, 3000.0, 3000.0] }, 2.0), None, "a false alarm after the faults");
+}
+
+/// The curves an identification run learns of the simulated robot (as `softarm doctor
+/// --identify-observer` does on a rig), on a virtual clock of its own.
+fn identified() -> ObserverCurves {
+    let config = softarm_server::config::load(&[]).unwrap();
+    let model = softarm_hardware::model::RobotModel::new(&config.robot).unwrap();
+    let clock = softarm_hardware::rig::VirtualClock::new();
+    let mut sim = softarm_hardware::sim::SimHandle::new(&model, &config.sim, clock.clone());
+    let id = identify::run(&mut sim, clock.as_ref(), &config.control, model.max_pa(), &mut |_| {}).unwrap();
+    for run in id.runs {
+        assert!(run.fill_bins >= 20 && run.vent_bins >= 20, "{run:?}");
     }
+    id.curves
+}
+
+#[test]
+fn started_from_identified_curves_the_first_faults_are_seen_within_their_budgets() {
+    // No learning moves: the session's first holds are the cases' own.
+    let mut r = robot();
+    r.control.start_observer_from(&identified()).unwrap();
+    let s1 = Chamber::Spam1;
+    let mut cases = fault_cases();
+    // At the servo's rest, sPAM 1 at 1.5 kPa: the fault campaign's known miss when the observer
+    // learns in use, where it has never seen the chamber move.
+    for spam1_pa in [2000.0, 1500.0] {
+        cases.push(("sPAM 1's sensor drifting -2 kPa/s", s1, 10000.0, spam1_pa, Fault::SensorDrift { chamber: s1, rate_pa_per_s: -2000.0 }, "Leak(Spam1)", 3.0));
+    }
+    see_each(&mut r, &cases);
 }

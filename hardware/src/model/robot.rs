@@ -68,6 +68,11 @@ impl RobotModel {
         self.config.spam.max_pressure_pa
     }
 
+    /// Each chamber's limit, in `Chamber` order (backbone, sPAM 1-3), Pa.
+    pub fn max_pa(&self) -> [f64; 4] {
+        [self.max_backbone_pa(), self.max_spam_pa(), self.max_spam_pa(), self.max_spam_pa()]
+    }
+
     /// The heaviest load the tip may carry at backbone pressure `backbone_pa` (clamped at 0), kg:
     /// the inflated beam's transverse buckling load F = pi P R^3 / L (paper Section V), with R the
     /// backbone's radius and L the robot's length, over g.

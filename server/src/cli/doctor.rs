@@ -1,6 +1,7 @@
 //! `softarm doctor`: checks that each piece the console needs is installed and works.
 
 use crate::capture::CaptureCamera;
+use crate::control::identify;
 use crate::robot::Backend;
 use anyhow::bail;
 use clap::Args;
@@ -22,6 +23,12 @@ pub struct DoctorArgs {
     /// Zero the sensors: write each sensor's offset at rest to this overlay config.
     #[arg(long, value_name = "FILE.toml")]
     pub write_offsets: Option<PathBuf>,
+    /// Identify the pneumatic observer's curves: fill each chamber in turn to 85 % of its limit
+    /// and vent it, at four openings (about two minutes, announced first), and write them to
+    /// this file, for `control.observer_curves`. With `--backend sim`, of the simulated robot,
+    /// on a virtual clock.
+    #[arg(long, value_name = "FILE.json")]
+    pub identify_observer: Option<PathBuf>,
 }
 
 /// The doctor's spinner: its message is the check under way; the checks' lines print above it.
@@ -99,11 +106,20 @@ pub fn run(config_files: &[PathBuf], args: &DoctorArgs) -> anyhow::Result<()> {
         if browser.is_dir() && Path::new("/usr/bin/chromium").is_file() { Ok("playwright-core and /usr/bin/chromium".into()) } else { Err("playwright-core or /usr/bin/chromium missing: run scripts/setup.sh".into()) },
         &mut failures,
     );
-    if args.backend == Backend::Modbus {
-        match &config {
-            Ok(c) => rig_checks(c, args, &mut failures),
-            Err(_) => check("rig", Err("the config does not load".into()), &mut failures),
+    match (&config, args.backend) {
+        (Ok(c), Backend::Modbus) => rig_checks(c, args, &mut failures),
+        (Err(_), Backend::Modbus) => check("rig", Err("the config does not load".into()), &mut failures),
+        (Ok(c), Backend::Sim) => {
+            if let Some(path) = &args.identify_observer {
+                let result = softarm_hardware::model::RobotModel::new(&c.robot).map_err(|e| e.to_string()).and_then(|model| {
+                    let clock = softarm_hardware::rig::VirtualClock::new();
+                    let mut sim = softarm_hardware::sim::SimHandle::new(&model, &c.sim, clock.clone());
+                    identify_observer(path, &mut sim, clock.as_ref(), c)
+                });
+                check("observer curves (simulated robot)", result, &mut failures);
+            }
         }
+        (Err(_), Backend::Sim) => {}
     }
     spinner().finish_and_clear();
     if failures > 0 {
@@ -213,6 +229,14 @@ fn rig_checks(config: &crate::config::Config, args: &DoctorArgs, failures: &mut 
     let _ = rig.set_supply(false);
     let _ = rig.vent_all();
 
+    if let Some(path) = &args.identify_observer {
+        println!("doctor: filling each chamber in turn to {:.0} % of its limit and venting it, at {} openings, for the observer's curves (at most {:.0} s)", identify::TOP_OF_LIMIT * 100.0, identify::OPENINGS.len(), identify::longest_s());
+        if !args.yes {
+            std::thread::sleep(Duration::from_secs(3));
+        }
+        check("observer curves", identify_observer(path, &mut rig, clock.as_ref(), config), failures);
+    }
+
     let camera = CaptureCamera::start(rig_cfg.camera.clone(), clock.clone());
     let result = camera.map_err(|e| e.to_string()).and_then(|mut cam| {
         let (mut frame, mut frames) = (Frame::default(), 0u32);
@@ -235,6 +259,16 @@ fn rig_checks(config: &crate::config::Config, args: &DoctorArgs, failures: &mut 
     if let (Some(path), Some(_)) = (&args.write_offsets, rest) {
         check("sensor offsets", write_offsets(path, rig_cfg, offsets).map(|()| format!("written to {}", path.display())), failures);
     }
+}
+
+/// Runs the observer's identification on `rig` and writes its curves to `path`; what it learned.
+fn identify_observer(path: &Path, rig: &mut dyn Pneumatics, clock: &dyn Clock, config: &crate::config::Config) -> Result<String, String> {
+    let limits = softarm_hardware::model::RobotModel::new(&config.robot).map_err(|e| e.to_string())?.max_pa();
+    let id = identify::run(rig, clock, &config.control, limits, &mut |c| spinner().set_message(format!("identifying {}", c.name())))?;
+    let json = serde_json::to_string_pretty(&id.curves).map_err(|e| e.to_string())?;
+    std::fs::write(path, json + "\n").map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    let each: Vec<String> = id.runs.iter().map(|r| format!("{} to {:.1} kPa in {:.0} s, {}+{} bins", r.chamber.name(), r.top_pa / 1e3, r.took_s, r.fill_bins, r.vent_bins)).collect();
+    Ok(format!("written to {} ({}; fill+vent bins of {})", path.display(), each.join(", "), crate::control::observer::BINS))
 }
 
 /// An overlay that zeroes each sensor: its channel with the offset (volts) that cancels the

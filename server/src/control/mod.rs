@@ -6,6 +6,7 @@
 //! counts; a cycle never allocates, logs, or takes a lock shared with async code. Every
 //! setpoint writer goes through the [`setpoints::SetpointArbiter`].
 
+pub mod identify;
 pub mod observer;
 pub mod pid;
 pub mod rt;
@@ -82,6 +83,10 @@ pub struct ControlConfig {
     /// The longest a command takes to show in the reading (the valve, the sensor, the link), s
     /// (at most 0.25: the observer keeps its last 128 estimates).
     pub observer_lag_s: f64,
+    /// The observer starts from the curves in this file, written by `softarm doctor --backend
+    /// modbus --identify-observer FILE` (none: it learns them in use, from nothing).
+    #[serde(default)]
+    pub observer_curves: Option<std::path::PathBuf>,
     /// Capacity of the queue of samples to the recorder.
     pub sample_queue: usize,
 }
@@ -300,8 +305,7 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
     /// parameters at the nominal backbone pressure, and each chamber's configured limit.
     pub fn for_model(rig: R, clock: Arc<dyn Clock>, cfg: ControlConfig, shared: Arc<Shared>, model: &RobotModel) -> Result<Self, ModelError> {
         let params = model.params_at(model.nominal_backbone_pa())?;
-        let max_pa = [model.max_backbone_pa(), model.max_spam_pa(), model.max_spam_pa(), model.max_spam_pa()];
-        Ok(Self::new(rig, clock, cfg, shared, params, max_pa))
+        Ok(Self::new(rig, clock, cfg, shared, params, model.max_pa()))
     }
 
     /// This loop's whole state (PI integrators, supervisor, last commands and readings) on
@@ -353,6 +357,12 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
             link: None,
             last_time: None,
         }
+    }
+
+    /// The observer starts from an identification run's curves (`control.observer_curves`).
+    pub fn start_observer_from(&mut self, curves: &identify::ObserverCurves) -> Result<(), String> {
+        self.supervisor.start_observers(curves.observers(&self.cfg, self.max_pa)?);
+        Ok(())
     }
 
     /// A rig whose readings arrive over a link judges their age (see [`LinkLimits`]).

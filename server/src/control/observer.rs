@@ -27,8 +27,8 @@
 //! between learned bins it is interpolated, and beyond them it is not guessed (but for one
 //! bin). The tables go on refining from every stretch in which the chamber agrees with them,
 //! each a couple of seconds late: a fault found meanwhile throws away what was learned lately
-//! (a failing supply would teach a bin a chamber that does not fill). `/api/diagnostics` shows
-//! each chamber's curves and residual.
+//! (a failing supply would teach a bin a chamber that does not fill). They may start from an
+//! identification run's ([`curves`]). `/api/diagnostics` shows each chamber's curves and residual.
 //!
 //! **Detection** (`observer_balance.rs`) is an air balance: over sliding windows from a quarter
 //! of a second to `observer_window_s`, the change in the reading against the change the valve
@@ -61,8 +61,8 @@ use super::ControlConfig;
 use balance::{Balance, Judgement, Step};
 use softarm_hardware::rig::ValveCommand;
 
-#[path = "observer_balance.rs"]
-mod balance;
+#[path = "observer_balance.rs"] mod balance;
+#[path = "observer_curves.rs"] pub mod curves;
 
 /// Bins of pressure per chamber (serde serialises arrays up to 32 long).
 pub const BINS: usize = 32;

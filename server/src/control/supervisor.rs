@@ -373,6 +373,11 @@ impl Supervisor {
         Ok(())
     }
 
+    /// The observers start from these (identified) curves.
+    pub fn start_observers(&mut self, observers: [ChamberObserver; 4]) {
+        self.observers = observers;
+    }
+
     /// Each chamber's flow model and residual, for the diagnostics.
     pub fn observer_models(&self, cfg: &ControlConfig) -> [ChamberModel; 4] {
         std::array::from_fn(|i| self.observers[i].model(cfg))

@@ -1,0 +1,230 @@
+//! The observer's identification run: each chamber in turn filled and vented through its range,
+//! open loop, at a few openings, while an observer learns its fill and vent curves from the
+//! readings exactly as the loop's observer learns them in use. `softarm doctor --backend modbus
+//! --identify-observer FILE` runs it on the rig and writes the curves; `serve` starts from them
+//! (`control.observer_curves`). Nothing of the robot is assumed: a chamber that does not fill or
+//! vent ends the run with the reason.
+//!
+//! In use, a bin of a curve counts once its valve has moved the chamber by twice the bin's width
+//! there (or `observer_learn_pa`): one pass teaches nothing. The run makes `OPENINGS.len()`
+//! passes each way, the last ones slow, so that the narrow bins at the bottom see several
+//! stretches.
+
+use super::observer::curves::Curves;
+use super::observer::ChamberObserver;
+use super::ControlConfig;
+use serde::{Deserialize, Serialize};
+use softarm_hardware::rig::{Chamber, Clock, Pneumatics, ValveCommand};
+
+/// The valve openings of the passes, one fill and one vent each.
+pub const OPENINGS: [f64; 4] = [1.0, 0.6, 0.35, 0.2];
+/// A fill stops at this fraction of the chamber's limit.
+pub const TOP_OF_LIMIT: f64 = 0.85;
+/// A vent stops at this fraction of the observer's floor.
+const BOTTOM_OF_FLOOR: f64 = 0.9;
+/// A pass ends once it has moved its chamber less than `fill_min_rise_pa` in this long, s, and
+/// after this long in any case.
+const STALL_S: f64 = 1.0;
+const PASS_TIMEOUT_S: f64 = 30.0;
+/// The run's period, s (the loop's).
+const PERIOD_S: f64 = 0.002;
+/// How long the chambers rest, vented, before the run and between chambers, s.
+const REST_S: f64 = 1.0;
+
+/// The file `doctor --identify-observer` writes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObserverCurves {
+    /// Always [`FORMAT`].
+    pub format: String,
+    pub backbone: Curves,
+    pub spam1: Curves,
+    pub spam2: Curves,
+    pub spam3: Curves,
+}
+
+pub const FORMAT: &str = "softarm observer curves 1";
+
+impl ObserverCurves {
+    pub fn chambers(&self) -> [&Curves; 4] {
+        [&self.backbone, &self.spam1, &self.spam2, &self.spam3]
+    }
+
+    /// Reads and checks a file written by an identification run.
+    pub fn read(path: &std::path::Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+        let curves: Self = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        if curves.format != FORMAT {
+            return Err(format!("{}: format is {:?}, not {FORMAT:?}", path.display(), curves.format));
+        }
+        Ok(curves)
+    }
+
+    /// The observers that start from these curves, for chambers of these limits.
+    pub fn observers(&self, cfg: &ControlConfig, limits_pa: [f64; 4]) -> Result<[ChamberObserver; 4], String> {
+        let mut out = limits_pa.map(ChamberObserver::new);
+        for (c, (o, curves)) in Chamber::ALL.iter().zip(out.iter_mut().zip(self.chambers())) {
+            *o = ChamberObserver::with_curves(limits_pa[c.index()], cfg, curves).map_err(|e| format!("{}: {e}", c.name()))?;
+        }
+        Ok(out)
+    }
+}
+
+/// What the run did with one chamber.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ChamberRun {
+    pub chamber: Chamber,
+    /// The highest reading reached, Pa, and how long the chamber's passes took, s.
+    pub top_pa: f64,
+    pub took_s: f64,
+    /// Bins of the fill and of the vent curve now in use.
+    pub fill_bins: usize,
+    pub vent_bins: usize,
+}
+
+/// The run's result: the curves, and what it did with each chamber.
+#[derive(Debug, Clone)]
+pub struct Identification {
+    pub curves: ObserverCurves,
+    pub runs: [ChamberRun; 4],
+}
+
+/// How long the run takes at most, s (for the announcement).
+pub fn longest_s() -> f64 {
+    REST_S + 4.0 * (REST_S + 2.0 * OPENINGS.len() as f64 * PASS_TIMEOUT_S)
+}
+
+/// One open-loop run on `rig`: its chambers vented but the one under way, whose valves open by
+/// turns. `progress` is told each chamber as it starts. The rig is left vented, the supply shut.
+pub fn run(rig: &mut dyn Pneumatics, clock: &dyn Clock, cfg: &ControlConfig, limits_pa: [f64; 4], progress: &mut dyn FnMut(Chamber)) -> Result<Identification, String> {
+    let at_s = clock.now_s();
+    let mut run = Run { rig, clock, cfg, limits_pa, observers: limits_pa.map(ChamberObserver::new), last_time: [f64::NEG_INFINITY; 4], commands: [ValveCommand::VENT; 4], at_s };
+    let result = run.all(progress);
+    let _ = run.rig.vent_all();
+    let _ = run.rig.set_supply(false);
+    let runs = result?;
+    for o in &mut run.observers {
+        o.settle();
+    }
+    let [backbone, spam1, spam2, spam3] = run.observers.map(|o| o.curves(cfg));
+    let runs = std::array::from_fn(|i| {
+        let (fill_bins, vent_bins) = run.observers[i].learned_bins(cfg);
+        ChamberRun { fill_bins, vent_bins, ..runs[i] }
+    });
+    Ok(Identification { curves: ObserverCurves { format: FORMAT.into(), backbone, spam1, spam2, spam3 }, runs })
+}
+
+struct Run<'a> {
+    rig: &'a mut dyn Pneumatics,
+    clock: &'a dyn Clock,
+    cfg: &'a ControlConfig,
+    limits_pa: [f64; 4],
+    observers: [ChamberObserver; 4],
+    last_time: [f64; 4],
+    commands: [ValveCommand; 4],
+    /// When the last cycle began, s.
+    at_s: f64,
+}
+
+/// Where a pass ends: a fill at a pressure, a vent at one.
+#[derive(Debug, Clone, Copy)]
+enum Until {
+    Above(f64),
+    Below(f64),
+}
+
+impl Run<'_> {
+    fn all(&mut self, progress: &mut dyn FnMut(Chamber)) -> Result<[ChamberRun; 4], String> {
+        self.rig.set_supply(true).map_err(|e| format!("supply: {e}"))?;
+        self.rest(REST_S)?;
+        let mut runs = Vec::with_capacity(4);
+        for c in Chamber::ALL {
+            progress(c);
+            let started = self.clock.now_s();
+            let (top, bottom) = (TOP_OF_LIMIT * self.limits_pa[c.index()], BOTTOM_OF_FLOOR * self.cfg.observer_floor_pa);
+            let mut top_pa: f64 = 0.0;
+            for u in OPENINGS {
+                top_pa = top_pa.max(self.pass(c, ValveCommand { inlet: u, exhaust: 0.0 }, Until::Above(top))?);
+                self.pass(c, ValveCommand { inlet: 0.0, exhaust: u }, Until::Below(bottom))?;
+            }
+            runs.push(ChamberRun { chamber: c, top_pa, took_s: self.clock.now_s() - started, fill_bins: 0, vent_bins: 0 });
+            self.rest(REST_S)?;
+        }
+        runs.try_into().map_err(|_| "a chamber was left out".to_string())
+    }
+
+    /// Every chamber vented for `seconds`.
+    fn rest(&mut self, seconds: f64) -> Result<(), String> {
+        let end = self.clock.now_s() + seconds;
+        while self.clock.now_s() < end {
+            self.cycle(None)?;
+        }
+        Ok(())
+    }
+
+    /// Holds `command` on chamber `c` until `until`, or until it stalls (a fill nearing the
+    /// supply, a vent nearing the atmosphere: it moved less than `fill_min_rise_pa` in the last
+    /// `STALL_S`, the film tube unfolded), for at most `PASS_TIMEOUT_S`; the reading at the end (the highest, for a fill).
+    fn pass(&mut self, c: Chamber, command: ValveCommand, until: Until) -> Result<f64, String> {
+        let start = self.clock.now_s();
+        let min_move = self.cfg.fill_min_rise_pa;
+        let (mut first, mut mark) = (None, None);
+        loop {
+            let p = self.cycle(Some((c, command)))?;
+            let now = self.clock.now_s();
+            let from = *first.get_or_insert(p);
+            let (mark_s, mark_pa) = *mark.get_or_insert((now, p));
+            // (A film tube below `fill_check_from_pa` is still unfolding: it fills slowly at first.)
+            let unfolding = matches!(until, Until::Above(_)) && p < self.cfg.fill_check_from_pa;
+            let stalled = now - mark_s >= STALL_S && (p - mark_pa).abs() < min_move && !unfolding;
+            if now - mark_s >= STALL_S {
+                mark = Some((now, p));
+            }
+            let (reached, moved, what) = match until {
+                Until::Above(top) => (p >= top, p - from, "the inlet"),
+                Until::Below(bottom) => (p <= bottom, from - p, "the exhaust"),
+            };
+            if reached {
+                return Ok(p);
+            }
+            if stalled || now - start >= PASS_TIMEOUT_S {
+                if moved < min_move {
+                    let u = command.inlet.max(command.exhaust);
+                    return Err(format!("{}: {what} {:.0} % open for {:.1} s moved it only {moved:.0} Pa (supply, valve driver or wiring)", c.name(), u * 100.0, now - start));
+                }
+                // Slower than it might be, but it moved: the curves cover what it reached.
+                return Ok(p);
+            }
+        }
+    }
+
+    /// One period: the readings judged and learned from, the commands written (`active`'s on
+    /// its chamber, every other vented); the active chamber's reading.
+    fn cycle(&mut self, active: Option<(Chamber, ValveCommand)>) -> Result<f64, String> {
+        let now = self.clock.now_s();
+        let dt = (now - self.at_s).max(0.0);
+        self.at_s = now;
+        let readings = self.rig.read_pressures().map_err(|e| format!("reading the sensors: {e}"))?;
+        for c in Chamber::ALL {
+            let (i, r) = (c.index(), readings[c.index()]);
+            if !r.valid || !r.pressure_pa.is_finite() {
+                return Err(format!("{}: the sensor reads no valid pressure", c.name()));
+            }
+            if r.pressure_pa > self.limits_pa[i] {
+                return Err(format!("{}: {:.0} Pa, past its limit of {:.0} Pa", c.name(), r.pressure_pa, self.limits_pa[i]));
+            }
+            self.observers[i].command(self.commands[i], dt);
+            if r.time_s != self.last_time[i] {
+                self.last_time[i] = r.time_s;
+                self.observers[i].observe(self.cfg, r.pressure_pa, true);
+            }
+        }
+        self.commands = [ValveCommand::VENT; 4];
+        if let Some((c, command)) = active {
+            self.commands[c.index()] = command;
+        }
+        self.rig.write_valves(&self.commands).map_err(|e| format!("writing the valves: {e}"))?;
+        self.clock.sleep_until(now + PERIOD_S);
+        Ok(active.map_or(0.0, |(c, _)| readings[c.index()].pressure_pa))
+    }
+}

@@ -1,0 +1,98 @@
+//! The observer's curves as data: what an identification run (`softarm doctor --backend modbus
+//! --identify-observer FILE`, see [`crate::control::identify`]) learned of each chamber, written
+//! to a file and loaded at start (`control.observer_curves`), so that the observer judges the
+//! first move of a session as it would judge the hundredth. It goes on learning in use.
+//!
+//! A bin is kept as the least-squares sums behind its rate (not the rate alone): what is learned
+//! in use adds to them, weighted as it would have been had the run been part of the session.
+
+use super::{Bin, Bins, ChamberObserver, Rate, BINS};
+use crate::control::ControlConfig;
+use serde::{Deserialize, Serialize};
+
+/// One valve's curve in one bin: `sum (u dt)^2`, `sum (u dt) dp`, how far the valve moved the
+/// chamber there (Pa) and from how many stretches.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RateSums {
+    pub uu: f64,
+    pub du: f64,
+    pub moved_pa: f64,
+    pub chunks: u32,
+}
+
+/// One chamber's curves, and the layout they were learned on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Curves {
+    /// `control.observer_floor_pa` and the chamber's limit when they were learned, Pa: the bins
+    /// span from the one to past the other, so curves learned on another layout do not fit.
+    pub floor_pa: f64,
+    pub limit_pa: f64,
+    /// Each bin's fill and vent, `BINS` of each, from the floor up.
+    pub fill: Vec<RateSums>,
+    pub vent: Vec<RateSums>,
+}
+
+impl From<Rate> for RateSums {
+    fn from(r: Rate) -> Self {
+        Self { uu: r.uu, du: r.du, moved_pa: r.moved_pa, chunks: r.chunks }
+    }
+}
+
+impl RateSums {
+    fn rate(&self) -> Result<Rate, String> {
+        if !(self.uu.is_finite() && self.du.is_finite() && self.moved_pa.is_finite() && self.uu >= 0.0 && self.moved_pa >= 0.0) {
+            return Err(format!("a bin's sums must be finite, with uu and moved_pa >= 0 (found {self:?})"));
+        }
+        Ok(Rate { uu: self.uu, du: self.du, moved_pa: self.moved_pa, chunks: self.chunks })
+    }
+}
+
+impl ChamberObserver {
+    /// Puts what was learned lately into the curves at once (at the end of an identification
+    /// run, where no fault can have been its doing).
+    pub fn settle(&mut self) {
+        self.chunk = None;
+        for ((bin, aging), fresh) in self.bins.iter_mut().zip(&self.aging).zip(&self.fresh) {
+            for other in [aging, fresh] {
+                bin.fill.merge(&other.fill);
+                bin.vent.merge(&other.vent);
+            }
+        }
+        self.aging = [Bin::default(); BINS];
+        self.fresh = [Bin::default(); BINS];
+        self.fresh_s = 0.0;
+    }
+
+    /// The curves learned so far (what is still provisional is left out).
+    pub fn curves(&self, cfg: &ControlConfig) -> Curves {
+        let Bins { floor_pa, .. } = self.layout(cfg);
+        Curves { floor_pa, limit_pa: self.limit_pa, fill: self.bins.iter().map(|b| b.fill.into()).collect(), vent: self.bins.iter().map(|b| b.vent.into()).collect() }
+    }
+
+    /// An observer that starts from `curves`, if they were learned on this layout.
+    pub fn with_curves(limit_pa: f64, cfg: &ControlConfig, curves: &Curves) -> Result<Self, String> {
+        let same = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0);
+        if !same(curves.floor_pa, cfg.observer_floor_pa) {
+            return Err(format!("learned with observer_floor_pa {} Pa; the config has {} Pa: identify again", curves.floor_pa, cfg.observer_floor_pa));
+        }
+        if !same(curves.limit_pa, limit_pa) {
+            return Err(format!("learned for a limit of {} Pa; the config has {} Pa: identify again", curves.limit_pa, limit_pa));
+        }
+        if curves.fill.len() != BINS || curves.vent.len() != BINS {
+            return Err(format!("fill and vent must have {BINS} bins each (found {} and {})", curves.fill.len(), curves.vent.len()));
+        }
+        let mut o = Self::new(limit_pa);
+        for (bin, (fill, vent)) in o.bins.iter_mut().zip(curves.fill.iter().zip(&curves.vent)) {
+            *bin = Bin { fill: fill.rate()?, vent: vent.rate()? };
+        }
+        Ok(o)
+    }
+
+    /// How many bins of each curve are in use (their rate is learned): fill, vent.
+    pub fn learned_bins(&self, cfg: &ControlConfig) -> (usize, usize) {
+        let m = self.model(cfg);
+        (m.fill.iter().flatten().count(), m.vent.iter().flatten().count())
+    }
+}
