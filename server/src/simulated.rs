@@ -89,3 +89,14 @@ impl Simulator for Simulated {
         self.requests.push(Request::ResetScene).map_err(|_| SimError::Busy)
     }
 }
+
+/// The pneumatic observer's identification run (see [`crate::control::identify`]) on a simulated
+/// robot of `config`'s, as `softarm doctor --identify-observer` runs it on a rig: on a virtual
+/// clock of its own (two minutes of the robot's time in about a second). The observer sees the
+/// robot's readings only.
+pub fn identify_observer(config: &crate::config::Config) -> Result<crate::control::identify::Identification, String> {
+    let model = softarm_hardware::model::RobotModel::new(&config.robot).map_err(|e| e.to_string())?;
+    let clock = softarm_hardware::rig::VirtualClock::new();
+    let mut sim = SimHandle::new(&model, &config.sim, clock.clone());
+    crate::control::identify::run(&mut sim, clock.as_ref(), &config.control, model.max_pa(), &mut |_| {})
+}

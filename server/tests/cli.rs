@@ -1,6 +1,8 @@
 //! The `softarm` command line end to end: the contract's JSON keys, plots, and one-line errors.
 #![allow(clippy::unwrap_used)]
 
+mod support;
+
 use serde_json::Value;
 use std::path::PathBuf;
 use std::process::{Command, Output};
@@ -345,4 +347,70 @@ fn the_recorded_video_is_h264_that_ffmpeg_decodes_whole() {
         assert!(verify.status.success(), "rrd verify {file}: {}", String::from_utf8_lossy(&verify.stderr));
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn doctor_identifies_the_observer_and_serve_starts_from_its_curves_or_names_what_is_wrong() {
+    let dir = scratch("curves");
+    let curves = dir.join("curves.json");
+    let out = softarm(&["doctor", "--identify-observer", curves.to_str().unwrap()]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.lines().any(|l| l.starts_with("ok    observer curves (simulated robot): written to")), "{stdout}");
+    let text = std::fs::read_to_string(&curves).unwrap();
+    let v: Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["format"], "softarm observer curves 1");
+    for c in ["backbone", "spam1", "spam2", "spam3"] {
+        assert_eq!(v[c]["fill"].as_array().unwrap().len(), 32, "{c}");
+        assert_eq!(v[c]["vent"].as_array().unwrap().len(), 32, "{c}");
+    }
+    let overlay = |name: &str, body: &str| {
+        let path = dir.join(name);
+        std::fs::write(&path, body).unwrap();
+        path.to_str().unwrap().to_string()
+    };
+
+    // The console starts from them: the diagnostics show the curves before anything has moved
+    // far enough to teach a bin.
+    let good = overlay("good.toml", &format!("[control]\nobserver_curves = \"{}\"\n", curves.display()));
+    let console = support::Console::with_args(&["--no-record", "--config", &good], "curves-token");
+    // (The loop publishes what the observer knows with its statistics, once a second.)
+    let diagnostics = || {
+        let (status, body) = support::request(&console.addr, "GET", "/api/diagnostics", Some("curves-token"), None);
+        assert_eq!(status, 200, "{body}");
+        serde_json::from_str::<Value>(&body).unwrap()
+    };
+    let t = std::time::Instant::now();
+    let mut d = diagnostics();
+    while d["observer"]["spam3"]["fill"].as_array().is_none_or(Vec::is_empty) && t.elapsed().as_secs() < 10 {
+        std::thread::sleep(std::time::Duration::from_millis(200));
+        d = diagnostics();
+    }
+    for c in ["backbone", "spam1", "spam2", "spam3"] {
+        let learned = |k: &str| d["observer"][c][k].as_array().unwrap().iter().filter(|r| !r.is_null()).count();
+        assert!(learned("fill") >= 20 && learned("vent") >= 20, "{c}: {}", d["observer"][c]);
+    }
+    drop(console);
+
+    // A file that is missing, of another kind, learned on another layout, or with a bin that
+    // cannot be: one line naming the key, a non-zero exit, nothing started.
+    let other = dir.join("other.json");
+    std::fs::write(&other, "{\"format\": \"something else\"}").unwrap();
+    let mut broken: Value = v.clone();
+    broken["spam2"]["vent"][5]["uu"] = Value::from(-1.0);
+    let broken_path = dir.join("broken.json");
+    std::fs::write(&broken_path, broken.to_string()).unwrap();
+    let cases = [
+        overlay("missing.toml", "[control]\nobserver_curves = \"/nonexistent/curves.json\"\n"),
+        overlay("other.toml", &format!("[control]\nobserver_curves = \"{}\"\n", other.display())),
+        overlay("floor.toml", &format!("[control]\nobserver_floor_pa = 1200.0\nobserver_curves = \"{}\"\n", curves.display())),
+        overlay("limit.toml", &format!("[robot.spam]\nmax_pressure_pa = 20000.0\n[control]\nobserver_curves = \"{}\"\n", curves.display())),
+        overlay("broken.toml", &format!("[control]\nobserver_curves = \"{}\"\n", broken_path.display())),
+    ];
+    for config in &cases {
+        let out = Command::new(env!("CARGO_BIN_EXE_softarm")).args(["--config", config, "serve", "--no-record", "--bind", "127.0.0.1:0"]).env("RUST_LOG", "off").output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{config}: started");
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{config}: not one line: {stderr}");
+        assert!(stderr.starts_with("softarm: control.observer_curves: "), "{config}: {stderr}");
+    }
 }

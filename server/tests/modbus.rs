@@ -460,10 +460,22 @@ fn doctor_checks_the_rig_zeroes_the_sensors_and_fails_fast_against_a_dead_addres
     let video = test_video(&dir);
     let rig = overlay(&dir, &format!("[rig.modbus]\naddress = \"127.0.0.1:{port}\"\n[rig.camera]\nsource = \"{}\"\n", video.display()));
     let offsets = dir.join("offsets.toml");
-    let (ok, out) = doctor(&rig, &["--write-offsets", offsets.to_str().unwrap()]);
+    let curves = dir.join("curves.json");
+    let (ok, out) = doctor(&rig, &["--write-offsets", offsets.to_str().unwrap(), "--identify-observer", curves.to_str().unwrap()]);
     assert!(ok, "{out}");
-    for name in ["link", "sensor backbone", "sensor spam3", "valves backbone", "valves spam1", "valves spam2", "valves spam3", "camera", "sensor offsets"] {
+    for name in ["link", "sensor backbone", "sensor spam3", "valves backbone", "valves spam1", "valves spam2", "valves spam3", "observer curves", "camera", "sensor offsets"] {
         assert!(out.lines().any(|l| l.starts_with(&format!("ok    {name}:"))), "{name}: {out}");
+    }
+    // The identification ran over Modbus against the plant: every chamber's curves are learned
+    // (the plant's first-order fill and vent, not the simulator's). Its fill is five times the
+    // simulator's: a 20 ms stretch crosses several bins, and the bins between are interpolated.
+    eprintln!("{}", out.lines().find(|l| l.starts_with("ok    observer curves")).unwrap_or_default());
+    let identified = softarm_server::control::identify::ObserverCurves::read(&curves).unwrap();
+    let config = softarm_server::config::load(&[format!("{ROOT}/config/hardware.toml").into(), rig.clone()]).unwrap();
+    let model = softarm_hardware::model::RobotModel::new(&config.robot).unwrap();
+    for (c, o) in softarm_hardware::rig::Chamber::ALL.iter().zip(identified.observers(&config.control, model.max_pa()).unwrap()) {
+        let (fill, vent) = o.learned_bins(&config.control);
+        assert!(fill >= 10 && vent >= 20, "{}: {fill} fill and {vent} vent bins learned\n{out}", c.name());
     }
     // The offsets file is an overlay the console loads.
     let text = std::fs::read_to_string(&offsets).unwrap();

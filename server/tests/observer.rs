@@ -7,7 +7,7 @@
 
 use softarm_hardware::rig::Chamber;
 use softarm_hardware::sim::faults::Fault;
-use softarm_server::control::identify::{self, ObserverCurves};
+use softarm_server::control::identify::ObserverCurves;
 use softarm_server::control::{fault_list, Setpoints};
 use softarm_server::lab::lockstep::LockstepRobot;
 use std::sync::atomic::Ordering;
@@ -172,11 +172,7 @@ fn see_each(r: &mut LockstepRobot, cases: &[Case]) {
 /// The curves an identification run learns of the simulated robot (as `softarm doctor
 /// --identify-observer` does on a rig), on a virtual clock of its own.
 fn identified() -> ObserverCurves {
-    let config = softarm_server::config::load(&[]).unwrap();
-    let model = softarm_hardware::model::RobotModel::new(&config.robot).unwrap();
-    let clock = softarm_hardware::rig::VirtualClock::new();
-    let mut sim = softarm_hardware::sim::SimHandle::new(&model, &config.sim, clock.clone());
-    let id = identify::run(&mut sim, clock.as_ref(), &config.control, model.max_pa(), &mut |_| {}).unwrap();
+    let id = softarm_server::simulated::identify_observer(&softarm_server::config::load(&[]).unwrap()).unwrap();
     for run in id.runs {
         assert!(run.fill_bins >= 20 && run.vent_bins >= 20, "{run:?}");
     }

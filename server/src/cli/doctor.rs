@@ -111,12 +111,7 @@ pub fn run(config_files: &[PathBuf], args: &DoctorArgs) -> anyhow::Result<()> {
         (Err(_), Backend::Modbus) => check("rig", Err("the config does not load".into()), &mut failures),
         (Ok(c), Backend::Sim) => {
             if let Some(path) = &args.identify_observer {
-                let result = softarm_hardware::model::RobotModel::new(&c.robot).map_err(|e| e.to_string()).and_then(|model| {
-                    let clock = softarm_hardware::rig::VirtualClock::new();
-                    let mut sim = softarm_hardware::sim::SimHandle::new(&model, &c.sim, clock.clone());
-                    identify_observer(path, &mut sim, clock.as_ref(), c)
-                });
-                check("observer curves (simulated robot)", result, &mut failures);
+                check("observer curves (simulated robot)", crate::simulated::identify_observer(c).and_then(|id| write_curves(path, &id)), &mut failures);
             }
         }
         (Err(_), Backend::Sim) => {}
@@ -265,8 +260,12 @@ fn rig_checks(config: &crate::config::Config, args: &DoctorArgs, failures: &mut 
 fn identify_observer(path: &Path, rig: &mut dyn Pneumatics, clock: &dyn Clock, config: &crate::config::Config) -> Result<String, String> {
     let limits = softarm_hardware::model::RobotModel::new(&config.robot).map_err(|e| e.to_string())?.max_pa();
     let id = identify::run(rig, clock, &config.control, limits, &mut |c| spinner().set_message(format!("identifying {}", c.name())))?;
-    let json = serde_json::to_string_pretty(&id.curves).map_err(|e| e.to_string())?;
-    std::fs::write(path, json + "\n").map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    write_curves(path, &id)
+}
+
+/// Writes an identification's curves to `path`; what it learned.
+fn write_curves(path: &Path, id: &identify::Identification) -> Result<String, String> {
+    id.curves.write(path)?;
     let each: Vec<String> = id.runs.iter().map(|r| format!("{} to {:.1} kPa in {:.0} s, {}+{} bins", r.chamber.name(), r.top_pa / 1e3, r.took_s, r.fill_bins, r.vent_bins)).collect();
     Ok(format!("written to {} ({}; fill+vent bins of {})", path.display(), each.join(", "), crate::control::observer::BINS))
 }

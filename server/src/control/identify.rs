@@ -8,7 +8,7 @@
 //! In use, a bin of a curve counts once its valve has moved the chamber by twice the bin's width
 //! there (or `observer_learn_pa`): one pass teaches nothing. The run makes `OPENINGS.len()`
 //! passes each way, the last ones slow, so that the narrow bins at the bottom see several
-//! stretches.
+//! stretches, and more while the curves have gaps and the passes fill them.
 
 use super::observer::curves::Curves;
 use super::observer::ChamberObserver;
@@ -18,6 +18,12 @@ use softarm_hardware::rig::{Chamber, Clock, Pneumatics, ValveCommand};
 
 /// The valve openings of the passes, one fill and one vent each.
 pub const OPENINGS: [f64; 4] = [1.0, 0.6, 0.35, 0.2];
+/// Then, until each curve is learned in `COVERED` of the bins the passes crossed, more passes
+/// at these openings in turn, for as long as each teaches a bin more (a chamber that fills fast
+/// crosses a bin in less than a stretch: these are slow, just above what the observer counts as
+/// a trickle, and they vary, so that the stretches fall across the bins differently each time).
+const EXTRA_OPENINGS: [f64; 6] = [0.12, 0.15, 0.13, 0.17, 0.14, 0.16];
+const COVERED: f64 = 0.8;
 /// A fill stops at this fraction of the chamber's limit.
 pub const TOP_OF_LIMIT: f64 = 0.85;
 /// A vent stops at this fraction of the observer's floor.
@@ -60,6 +66,12 @@ impl ObserverCurves {
         Ok(curves)
     }
 
+    /// Writes them to `path` (JSON, as `read` reads them).
+    pub fn write(&self, path: &std::path::Path) -> Result<(), String> {
+        let json = serde_json::to_string_pretty(self).map_err(|e| e.to_string())?;
+        std::fs::write(path, json + "\n").map_err(|e| format!("cannot write {}: {e}", path.display()))
+    }
+
     /// The observers that start from these curves, for chambers of these limits.
     pub fn observers(&self, cfg: &ControlConfig, limits_pa: [f64; 4]) -> Result<[ChamberObserver; 4], String> {
         let mut out = limits_pa.map(ChamberObserver::new);
@@ -91,7 +103,7 @@ pub struct Identification {
 
 /// How long the run takes at most, s (for the announcement).
 pub fn longest_s() -> f64 {
-    REST_S + 4.0 * (REST_S + 2.0 * OPENINGS.len() as f64 * PASS_TIMEOUT_S)
+    REST_S + 4.0 * (REST_S + 2.0 * (OPENINGS.len() + EXTRA_OPENINGS.len()) as f64 * PASS_TIMEOUT_S)
 }
 
 /// One open-loop run on `rig`: its chambers vented but the one under way, whose valves open by
@@ -143,14 +155,31 @@ impl Run<'_> {
             let started = self.clock.now_s();
             let (top, bottom) = (TOP_OF_LIMIT * self.limits_pa[c.index()], BOTTOM_OF_FLOOR * self.cfg.observer_floor_pa);
             let mut top_pa: f64 = 0.0;
-            for u in OPENINGS {
+            let mut learned = 0;
+            for (k, u) in OPENINGS.into_iter().chain(EXTRA_OPENINGS).enumerate() {
                 top_pa = top_pa.max(self.pass(c, ValveCommand { inlet: u, exhaust: 0.0 }, Until::Above(top))?);
                 self.pass(c, ValveCommand { inlet: 0.0, exhaust: u }, Until::Below(bottom))?;
+                // The fewer of the two curves' bins learned, against the bins the passes crossed.
+                let (now, crossed) = (self.learned(c), self.observers[c.index()].bins_to(self.cfg, top_pa));
+                let enough = now as f64 >= COVERED * crossed as f64;
+                if k + 1 >= OPENINGS.len() && (enough || (k >= OPENINGS.len() && now <= learned)) {
+                    break;
+                }
+                learned = now;
             }
             runs.push(ChamberRun { chamber: c, top_pa, took_s: self.clock.now_s() - started, fill_bins: 0, vent_bins: 0 });
             self.rest(REST_S)?;
         }
         runs.try_into().map_err(|_| "a chamber was left out".to_string())
+    }
+
+    /// How many bins of the less learned of chamber `c`'s two curves are learned, counting what
+    /// is still provisional.
+    fn learned(&self, c: Chamber) -> usize {
+        let mut probe = self.observers[c.index()];
+        probe.settle();
+        let (fill, vent) = probe.learned_bins(self.cfg);
+        fill.min(vent)
     }
 
     /// Every chamber vented for `seconds`.

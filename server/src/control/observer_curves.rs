@@ -90,6 +90,11 @@ impl ChamberObserver {
         Ok(o)
     }
 
+    /// How many bins lie from the floor up to the one holding `p`.
+    pub fn bins_to(&self, cfg: &ControlConfig, p: f64) -> usize {
+        self.layout(cfg).index(p).map_or(if p < cfg.observer_floor_pa { 0 } else { BINS }, |k| k + 1)
+    }
+
     /// How many bins of each curve are in use (their rate is learned): fill, vent.
     pub fn learned_bins(&self, cfg: &ControlConfig) -> (usize, usize) {
         let m = self.model(cfg);

@@ -39,6 +39,10 @@ pub struct FaultsBenchArgs {
     /// partial run skips the clean pick and place.
     #[arg(long)]
     pub only: Option<String>,
+    /// Start the consoles' observers from nothing, to learn the chambers in use (by default
+    /// they start from curves identified first, as `softarm doctor --identify-observer` does).
+    #[arg(long)]
+    pub unidentified: bool,
 }
 
 /// A fault raised more than this before its injection was not its detection but a false alarm
@@ -523,7 +527,19 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
         bail!("--only {:?} matches no fault kind or phase", args.only.as_deref().unwrap_or(""));
     }
     let (mut outcomes, mut clean_pick_and_place, mut recordings) = (Vec::new(), None, Vec::new());
-    // Both phases run the console as it ships.
+    // Both phases run the console as it ships, set up as an operator sets it up: the observer's
+    // curves identified first (of a simulated robot of the same config: it sees its readings
+    // only), unless told otherwise.
+    let mut files = config_files.to_vec();
+    if !args.unidentified {
+        std::fs::create_dir_all(&dir)?;
+        let curves = dir.join("observer-curves.json");
+        crate::simulated::identify_observer(&config).and_then(|id| id.curves.write(&curves)).map_err(|e| anyhow::anyhow!("identifying the observer: {e}"))?;
+        let overlay = dir.join("observer.toml");
+        std::fs::write(&overlay, format!("[control]\nobserver_curves = {}\n", toml::Value::String(curves.display().to_string())))?;
+        files.push(overlay);
+    }
+    let config_files = files.as_slice();
     if !moves.is_empty() {
         let (moved, clean, file) = run_phase(config_files, &dir.join("moves"), moves, args, limits, args.only.is_none())?;
         outcomes.extend(moved);
