@@ -302,10 +302,15 @@ fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measure
     watch(addr, s, t0, limits)
 }
 
+/// A known miss is watched this long, s: to say how late it is seen, if it is, and that no
+/// chamber passes its limit meanwhile.
+const KNOWN_MISS_WATCH_S: f64 = 15.0;
+
 /// From an injection at simulator time `t0`: polls the truth and the state for twice the
-/// budget (plus a second), or until half a second past the budget once the fault is seen.
+/// budget (plus a second; a known miss for `KNOWN_MISS_WATCH_S`), or until half a second past
+/// the budget once the fault is seen.
 fn watch(addr: &str, s: &Scenario, t0: f64, limits: [f64; 4]) -> anyhow::Result<Measured> {
-    let window = Duration::from_secs_f64(2.0 * s.budget_s + 1.0);
+    let window = Duration::from_secs_f64(if s.known_miss.is_some() { KNOWN_MISS_WATCH_S } else { 2.0 * s.budget_s + 1.0 });
     let started = Instant::now();
     let (mut code, mut detected, mut peak_over) = (None, None, f64::NEG_INFINITY);
     let mut peak = 0.0f64;

@@ -56,7 +56,7 @@ pub(super) struct Scenario {
 }
 
 /// The known misses: what the console does not yet see within the budget.
-const DRIFT_AT_THE_FLOOR: &str = "the pneumatic observer takes a chamber's rates where its sensor reads; the servo holds sPAM 1 at its 1.5 kPa floor, where a film tube fills a tenth as fast as at the pressure a drifting sensor hides, so the inlet's trickle explains too little air to be a fault";
+const DRIFT_AT_THE_FLOOR: &str = "the pneumatic observer takes a chamber's rates where its sensor reads; the servo holds sPAM 1 at its 1.5 kPa floor, where a film tube fills a tenth as fast as at the pressure a drifting sensor hides, so the inlet's trickle explains too little air to be a fault within the budget (it is watched longer, to say how late it is seen)";
 
 pub(super) fn scenarios() -> Vec<Scenario> {
     let spam1 = "spam1";
