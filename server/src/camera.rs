@@ -1,12 +1,15 @@
 //! The camera thread: grabs each frame at camera rate from any [`Camera`] (the simulator's, or
 //! OpenCV capture), encodes it to JPEG once, and hands it to the recorder and to the API's
-//! latest-frame cell. A camera that stops delivering is a camera fault until it delivers again.
+//! latest-frame cell. A camera that stops delivering is a camera fault until it delivers again;
+//! so is one that sends the same image, byte for byte, `FROZEN_FRAMES` times in a row (a real
+//! sensor's noise never repeats: a stuck driver or stream resends its last frame), and its
+//! frames are not passed on meanwhile (the servo would steer by a picture that no longer moves).
 //! The backend may do its own work beside each grab (the simulator publishes its scene's objects
 //! and applies fault requests there, see `crate::simulated`).
 
 use crate::record::{EncodedFrame, RecorderInputs};
 use crate::vision::jpeg::JpegEncoder;
-use softarm_hardware::rig::{Camera, Frame};
+use softarm_hardware::rig::{Camera, Clock, Frame};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 
@@ -30,8 +33,10 @@ pub struct CameraShared {
     /// The newest raw frame and when it was published, for the servo and feature detection.
     latest_rgb: Mutex<Option<(Arc<Frame>, std::time::Instant)>>,
     new_frame: Condvar,
-    /// Why the camera delivers no frames, and since when (seconds since `started`).
+    /// Why the camera delivers no frames, and since when (on the control loop's clock).
     fault: Mutex<Option<(String, f64)>>,
+    /// The control loop's clock at `started`, s.
+    clock_at_start_s: f64,
     pub stop: AtomicBool,
     /// The newest frame as a finished websocket message, for every viewer.
     video: tokio::sync::watch::Sender<Option<VideoFrame>>,
@@ -45,7 +50,8 @@ pub struct VideoFrame {
 }
 
 impl CameraShared {
-    pub fn new(width: u32, height: u32) -> Arc<Self> {
+    /// `clock` is the control loop's: a fault's time is on it.
+    pub fn new(width: u32, height: u32, clock: &dyn Clock) -> Arc<Self> {
         Arc::new(Self {
             width,
             height,
@@ -55,6 +61,7 @@ impl CameraShared {
             latest_rgb: Mutex::new(None),
             new_frame: Condvar::new(),
             fault: Mutex::new(None),
+            clock_at_start_s: clock.now_s(),
             stop: AtomicBool::new(false),
             video: tokio::sync::watch::Sender::new(None),
         })
@@ -104,12 +111,30 @@ impl CameraShared {
         self.fault.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
     }
 
-    fn set_fault(&self, message: Option<String>) {
+    /// Now on the control loop's clock, s.
+    fn now_s(&self) -> f64 {
+        self.clock_at_start_s + self.started.elapsed().as_secs_f64()
+    }
+
+    /// Sets or clears the camera fault; a new one goes to the recording's events.
+    fn set_fault(&self, message: Option<String>, recorder: Option<&RecorderInputs>) {
         let mut f = self.fault.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         match message {
-            None => *f = None,
+            None => {
+                if f.take().is_some() {
+                    if let Some(r) = recorder {
+                        r.event(self.now_s(), "INFO", "camera: frames again");
+                    }
+                }
+            }
             Some(m) => {
-                let since = f.as_ref().map_or_else(|| self.started.elapsed().as_secs_f64(), |(_, s)| *s);
+                if f.is_none() {
+                    tracing::warn!("camera: {m}");
+                    if let Some(r) = recorder {
+                        r.event(self.now_s(), "WARN", format!("fault camera: {m}"));
+                    }
+                }
+                let since = f.as_ref().map_or_else(|| self.now_s(), |(_, s)| *s);
                 *f = Some((m, since));
             }
         }
@@ -121,14 +146,23 @@ impl CameraShared {
 pub fn run<C: Camera>(mut camera: C, mut beside_grab: impl FnMut(&C, bool), shared: &CameraShared, recorder: Option<RecorderInputs>) {
     let mut frame = Frame::default();
     let mut encoder = JpegEncoder::new(85);
+    let (mut last_digest, mut repeats) = (None, 0u32);
     while !shared.stop.load(Ordering::Acquire) {
         let grabbed = camera.grab(&mut frame);
         beside_grab(&camera, matches!(grabbed, Ok(true)));
         match grabbed {
             Ok(true) => {
+                let d = digest(&frame.rgb);
+                repeats = if last_digest == Some(d) { repeats + 1 } else { 0 };
+                last_digest = Some(d);
+                if repeats + 1 >= FROZEN_FRAMES {
+                    shared.set_fault(Some(format!("frozen: {FROZEN_FRAMES} frames in a row identical, byte for byte")), recorder.as_ref());
+                    std::thread::sleep(std::time::Duration::from_millis(3));
+                    continue;
+                }
                 let captured = std::time::Instant::now();
                 shared.frames.fetch_add(1, Ordering::Relaxed);
-                shared.set_fault(None);
+                shared.set_fault(None, recorder.as_ref());
                 let image = Arc::new(frame.clone());
                 shared.publish_rgb(image.clone());
                 match encoder.encode(&frame) {
@@ -147,13 +181,28 @@ pub fn run<C: Camera>(mut camera: C, mut beside_grab: impl FnMut(&C, bool), shar
                 }
             }
             Ok(false) => {}
-            Err(e) => {
-                if shared.fault().is_none() {
-                    tracing::warn!("camera: {e}");
-                }
-                shared.set_fault(Some(e.to_string()));
-            }
+            Err(e) => shared.set_fault(Some(e.to_string()), recorder.as_ref()),
         }
         std::thread::sleep(std::time::Duration::from_millis(3));
     }
+}
+
+/// A camera that sends the same image this many times in a row is frozen (half a second at
+/// 30 fps).
+pub const FROZEN_FRAMES: u32 = 15;
+
+/// A fast digest of an image (FNV-1a over 8-byte words): two frames of a live sensor differ.
+fn digest(rgb: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let words = rgb.chunks_exact(8);
+    let rest = words.remainder();
+    for w in words {
+        let mut b = [0u8; 8];
+        b.copy_from_slice(w);
+        h = (h ^ u64::from_le_bytes(b)).wrapping_mul(0x0100_0000_01b3);
+    }
+    for &b in rest {
+        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+    }
+    h
 }

@@ -180,7 +180,7 @@ impl Robot {
                 let control_thread = spawn_control(control, priority, lock)?;
                 let camera = sim.camera();
                 let (width, height) = camera.size();
-                let camera_shared = CameraShared::new(width, height);
+                let camera_shared = CameraShared::new(width, height, clock.as_ref());
                 let simulated = Simulated::new(sim.clone());
                 let side = simulated.clone();
                 let camera_thread = spawn_camera(camera, move |camera, grabbed| side.beside_grab(camera, grabbed), camera_shared.clone(), inputs.clone())?;
@@ -192,7 +192,7 @@ impl Robot {
                 let control = with_curves(curves.as_ref(), ControlLoop::for_model(modbus, clock_dyn, config.control.clone(), shared.clone(), &model)?)?.with_link_limits(rig_cfg.link_limits());
                 let control_thread = spawn_control(control, priority, lock)?;
                 let (width, height) = camera.size();
-                let camera_shared = CameraShared::new(width, height);
+                let camera_shared = CameraShared::new(width, height, clock.as_ref());
                 let principal = rig_cfg.camera.principal_point_px();
                 let camera_thread = spawn_camera(camera, |_, _| {}, camera_shared.clone(), inputs.clone())?;
                 (control_thread, camera_thread, camera_shared, None, None, Some(link), Some(principal))

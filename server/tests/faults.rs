@@ -20,15 +20,15 @@ fn every_fault_is_seen_within_its_budget_recorded_and_shown() {
     let report: serde_json::Value = serde_json::from_str(&text).unwrap();
     let outcomes = report["outcomes"].as_array().unwrap();
     let codes: Vec<&str> = outcomes.iter().filter_map(|o| o["code"].as_str()).collect();
-    for code in ["leak", "exhaust_blocked", "supply", "valve_stuck"] {
+    for code in ["leak", "exhaust_blocked", "supply", "valve_stuck", "camera"] {
         assert!(codes.contains(&code), "{code} is never raised");
     }
     let kinds: Vec<&str> = outcomes.iter().map(|o| o["fault"]["kind"].as_str().unwrap()).collect();
-    for kind in ["sensor_nan", "sensor_out_of_range", "valve_stuck", "sensor_stuck", "sensor_offset", "supply_fail", "leak", "sensor_drift"] {
+    for kind in ["sensor_nan", "sensor_out_of_range", "valve_stuck", "sensor_stuck", "sensor_offset", "supply_fail", "leak", "sensor_drift", "camera_freeze", "camera_dropout"] {
         assert!(kinds.contains(&kind), "{kind} is not in the campaign");
     }
     let in_pick: Vec<&str> = outcomes.iter().filter(|o| o["during"].as_str().unwrap().starts_with("pick and place")).map(|o| o["fault"]["kind"].as_str().unwrap()).collect();
-    for kind in ["sensor_nan", "sensor_out_of_range", "valve_stuck", "sensor_stuck", "sensor_offset", "supply_fail", "leak", "sensor_drift"] {
+    for kind in ["sensor_nan", "sensor_out_of_range", "valve_stuck", "sensor_stuck", "sensor_offset", "supply_fail", "leak", "sensor_drift", "camera_freeze", "camera_dropout"] {
         assert!(in_pick.contains(&kind), "{kind} is not injected during a pick and place");
     }
     // The one time the backbone vents in a pick and place, as it is let down from the lift.

@@ -69,6 +69,10 @@ pub(super) fn scenarios() -> Vec<Scenario> {
         Scenario { name: "stuck sensor", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_stuck", "chamber": spam1}), codes: &["sensor_stuck"], budget_s: 1.0, known_miss: None },
         Scenario { name: "sensor offset (-10 kPa)", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_offset", "chamber": spam1, "offset_pa": -10000.0}), codes: &["sensor_rate"], budget_s: 3.0, known_miss: None },
         Scenario { name: "supply failure", during: During::ServoMove, chamber: 1, fault: json!({"kind": "supply_fail"}), codes: &["supply"], budget_s: 3.0, known_miss: None },
+        // The camera's: the servo stops and the pressures hold (no budget in the contract: a
+        // second, twice the half second either takes to show).
+        Scenario { name: "camera frozen", during: During::ServoMove, chamber: 1, fault: json!({"kind": "camera_freeze"}), codes: &["camera"], budget_s: 1.0, known_miss: None },
+        Scenario { name: "camera dropout", during: During::ServoMove, chamber: 1, fault: json!({"kind": "camera_dropout"}), codes: &["camera"], budget_s: 1.0, known_miss: None },
         // The pneumatic observer's.
         Scenario { name: "stuck exhaust (closed)", during: During::StepDown, chamber: 1, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "exhaust", "opening": 0.0}), codes: &["exhaust_blocked"], budget_s: 1.0, known_miss: None },
         // The backbone: the one chamber held pressurised throughout a move.
@@ -97,6 +101,8 @@ pub(super) fn carry_scenarios() -> Vec<Scenario> {
         // At the approach's 6 kPa, a 10 kPa offset reads below zero: out of range, or the jump.
         carry("sensor offset (-10 kPa)", json!({"kind": "sensor_offset", "chamber": bb, "offset_pa": -10000.0}), &["sensor_rate", "sensor_invalid"], 3.0),
         carry("supply failure", json!({"kind": "supply_fail"}), &["supply"], 3.0),
+        carry("camera frozen", json!({"kind": "camera_freeze"}), &["camera"], 1.0),
+        carry("camera dropout", json!({"kind": "camera_dropout"}), &["camera"], 1.0),
         // The pneumatic observer's, while the backbone holds the box up.
         Scenario { during: During::Lifted, ..carry("backbone leak (20 % of a valve)", json!({"kind": "leak", "chamber": bb, "fraction": 0.2}), &["leak"], 5.0) },
         Scenario { during: During::Lifted, ..carry("sensor drift (-2 kPa/s)", json!({"kind": "sensor_drift", "chamber": bb, "rate_pa_per_s": -2000.0}), &["leak"], 3.0) },
