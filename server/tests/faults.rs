@@ -36,11 +36,11 @@ fn every_fault_is_seen_within_its_budget_recorded_and_shown() {
     let clean = &report["clean_pick_and_place"];
     assert_eq!(clean["completed"], true, "the pick and place after the faults did not finish: {clean}");
     assert_eq!(clean["faults"], serde_json::json!([]), "the pick and place after the faults raised a false alarm: {clean}");
-    // The known miss (the campaign names why): a sensor drifting low under the servo, at sPAM 1's
-    // 1.5 kPa floor. It is still held to no false alarm and no chamber past its limit; every
+    // The known miss (the campaign names why): a sensor drifting low as the servo lets sPAM 1
+    // down to its 1.5 kPa floor. It is still held to no false alarm and no chamber past its limit; every
     // other fault to its budget too.
     let misses: Vec<String> = outcomes.iter().filter(|o| !o["known_miss"].is_null()).map(|o| format!("{} ({})", o["kind"].as_str().unwrap(), o["during"].as_str().unwrap())).collect();
-    assert_eq!(misses, ["sensor drift (-2 kPa/s) (servo move)"]);
+    assert_eq!(misses, ["sensor drift (-2 kPa/s) (servo move (sPAM 1 let down))"]);
     for o in outcomes {
         assert!(o["worst_over_limit_pa"].as_f64().unwrap() <= 0.0, "{o}");
         let Some(detected) = o["detection_s"].as_f64() else {

@@ -241,15 +241,18 @@ fn exercise_until_observed(addr: &str) -> anyhow::Result<()> {
     bail!("the pneumatic observer did not learn the chambers: {}", get_json(addr, "/api/diagnostics", TOKEN)?["observer"])
 }
 
-/// A feature for the servo to move to: the one furthest along sPAM 1's column of the image
-/// Jacobian (the servo's own calibration), so that sPAM 1 fills during the move.
-fn target(addr: &str) -> anyhow::Result<(f64, f64)> {
+/// A feature for the servo to move to: the one furthest against sPAM 1's column of the image
+/// Jacobian (the servo's own calibration), so that sPAM 1 fills during the move (the servo
+/// moves the feature to the centre: a feature along the column is reached by letting sPAM 1
+/// down); with `fill` false, the one furthest along it.
+fn target(addr: &str, fill: bool) -> anyhow::Result<(f64, f64)> {
     let s = state(addr)?;
     let j = &s["servo"]["jacobian_px_per_pa"];
     let column = (j[0][0].as_f64().unwrap_or(0.0), j[1][0].as_f64().unwrap_or(0.0));
     let (cw, ch) = (s["camera"]["width"].as_f64().unwrap_or(640.0) / 2.0, s["camera"]["height"].as_f64().unwrap_or(480.0) / 2.0);
     let features = get_json(addr, "/api/features", TOKEN)?;
-    let along = |f: &Value| (f["u"].as_f64().unwrap_or(cw) - cw) * column.0 + (f["v"].as_f64().unwrap_or(ch) - ch) * column.1;
+    let sign = if fill { -1.0 } else { 1.0 };
+    let along = |f: &Value| sign * ((f["u"].as_f64().unwrap_or(cw) - cw) * column.0 + (f["v"].as_f64().unwrap_or(ch) - ch) * column.1);
     let best = features.as_array().and_then(|a| a.iter().max_by(|a, b| along(a).total_cmp(&along(b)))).cloned();
     let f = best.context("no feature in view to servo to")?;
     Ok((f["u"].as_f64().unwrap_or(cw), f["v"].as_f64().unwrap_or(ch)))
@@ -280,7 +283,7 @@ fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measure
     };
     let t0 = if s.during.in_pick_and_place() {
         bail!("a pick-and-place scenario runs in run_carry");
-    } else if s.during != During::ServoMove {
+    } else if !matches!(s.during, During::ServoMove | During::ServoLetDown) {
         if s.during == During::StepDown {
             step(12000.0)?;
             std::thread::sleep(Duration::from_millis(1500));
@@ -291,7 +294,7 @@ fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measure
         step(if s.during == During::StepUp { 12000.0 } else { 3000.0 })?;
         t0
     } else {
-        let (u, v) = target(addr)?;
+        let (u, v) = target(addr, s.during == During::ServoMove)?;
         let (status, body) = send(addr, "POST", "/api/target", Some(json!({"u": u, "v": v})))?;
         if status != 202 {
             bail!("the servo did not take the target: {status} {body}; faults {}; the observer {}", state(addr)?["faults"], get_json(addr, "/api/diagnostics", TOKEN)?["observer"]);
@@ -375,7 +378,7 @@ fn run_carry(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measu
             During::Carry => holding,
             During::Lifted => holding && lifted,
             During::SetDown => was_lifted && !holding && setpoint < LIFT_PA,
-            During::ServoMove | During::StepUp | During::StepDown => break Err(anyhow::anyhow!("a servo-move scenario runs in run_one")),
+            During::ServoMove | During::ServoLetDown | During::StepUp | During::StepDown => break Err(anyhow::anyhow!("a servo-move scenario runs in run_one")),
         };
         if now {
             let t0 = inject(addr, s)?;

@@ -8,7 +8,11 @@ use serde_json::{json, Value};
 /// the tip by moving the other chambers instead.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum During {
+    /// During a servo move to a target that sPAM 1 fills to reach.
     ServoMove,
+    /// During a servo move to a target that the servo reaches by letting sPAM 1 down to its
+    /// floor (`servo.min_pressure_pa`).
+    ServoLetDown,
     StepUp,
     StepDown,
     /// As the cup takes hold of the box in a pick and place, before the lift.
@@ -25,6 +29,7 @@ impl During {
     pub(super) fn name(self) -> &'static str {
         match self {
             During::ServoMove => "servo move",
+            During::ServoLetDown => "servo move (sPAM 1 let down)",
             During::StepUp => "pressure step up",
             During::StepDown => "pressure step down",
             During::Carry => "pick and place",
@@ -77,7 +82,8 @@ pub(super) fn scenarios() -> Vec<Scenario> {
         Scenario { name: "stuck exhaust (closed)", during: During::StepDown, chamber: 1, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "exhaust", "opening": 0.0}), codes: &["exhaust_blocked"], budget_s: 1.0, known_miss: None },
         // The backbone: the one chamber held pressurised throughout a move.
         Scenario { name: "backbone leak (20 % of a valve)", during: During::ServoMove, chamber: 0, fault: json!({"kind": "leak", "chamber": "backbone", "fraction": 0.2}), codes: &["leak"], budget_s: 5.0, known_miss: None },
-        Scenario { name: "sensor drift (-2 kPa/s)", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": -2000.0}), codes: &["leak"], budget_s: 3.0, known_miss: Some(DRIFT_AT_THE_FLOOR) },
+        Scenario { name: "sensor drift (-2 kPa/s)", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": -2000.0}), codes: &["leak"], budget_s: 3.0, known_miss: None },
+        Scenario { name: "sensor drift (-2 kPa/s)", during: During::ServoLetDown, chamber: 1, fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": -2000.0}), codes: &["leak"], budget_s: 3.0, known_miss: Some(DRIFT_AT_THE_FLOOR) },
         // A sensor drifting high makes the loop vent a chamber that seems to rise meanwhile:
         // from pressures alone, that is also what an inlet stuck open looks like.
         Scenario { name: "sensor drift (+2 kPa/s)", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": 2000.0}), codes: &["exhaust_blocked", "valve_stuck"], budget_s: 3.0, known_miss: None },
