@@ -283,7 +283,7 @@ fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measure
     };
     let t0 = if s.during.in_pick_and_place() {
         bail!("a pick-and-place scenario runs in run_carry");
-    } else if !matches!(s.during, During::ServoMove | During::ServoLetDown) {
+    } else if !matches!(s.during, During::ServoMove | During::ServoLetDown | During::ServoStart) {
         if s.during == During::StepDown {
             step(12000.0)?;
             std::thread::sleep(Duration::from_millis(1500));
@@ -294,13 +294,19 @@ fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measure
         step(if s.during == During::StepUp { 12000.0 } else { 3000.0 })?;
         t0
     } else {
-        let (u, v) = target(addr, s.during == During::ServoMove)?;
+        let (u, v) = target(addr, s.during != During::ServoLetDown)?;
+        let before = if s.during == During::ServoStart { Some(inject()?) } else { None };
         let (status, body) = send(addr, "POST", "/api/target", Some(json!({"u": u, "v": v})))?;
         if status != 202 {
             bail!("the servo did not take the target: {status} {body}; faults {}; the observer {}", state(addr)?["faults"], get_json(addr, "/api/diagnostics", TOKEN)?["observer"]);
         }
-        std::thread::sleep(Duration::from_millis(300));
-        inject()?
+        match before {
+            Some(t0) => t0,
+            None => {
+                std::thread::sleep(Duration::from_millis(300));
+                inject()?
+            }
+        }
     };
     watch(addr, s, t0, limits)
 }
@@ -378,7 +384,7 @@ fn run_carry(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measu
             During::Carry => holding,
             During::Lifted => holding && lifted,
             During::SetDown => was_lifted && !holding && setpoint < LIFT_PA,
-            During::ServoMove | During::ServoLetDown | During::StepUp | During::StepDown => break Err(anyhow::anyhow!("a servo-move scenario runs in run_one")),
+            During::ServoMove | During::ServoLetDown | During::ServoStart | During::StepUp | During::StepDown => break Err(anyhow::anyhow!("a servo-move scenario runs in run_one")),
         };
         if now {
             let t0 = inject(addr, s)?;

@@ -13,6 +13,9 @@ pub(super) enum During {
     /// During a servo move to a target that the servo reaches by letting sPAM 1 down to its
     /// floor (`servo.min_pressure_pa`).
     ServoLetDown,
+    /// Just before a servo move that sPAM 1 fills to reach: a failed supply shows only when a
+    /// chamber must fill, and a move may be all but done 0.3 s in.
+    ServoStart,
     StepUp,
     StepDown,
     /// As the cup takes hold of the box in a pick and place, before the lift.
@@ -30,6 +33,7 @@ impl During {
         match self {
             During::ServoMove => "servo move",
             During::ServoLetDown => "servo move (sPAM 1 let down)",
+            During::ServoStart => "servo move (from its start)",
             During::StepUp => "pressure step up",
             During::StepDown => "pressure step down",
             During::Carry => "pick and place",
@@ -73,7 +77,7 @@ pub(super) fn scenarios() -> Vec<Scenario> {
         Scenario { name: "stuck inlet (closed)", during: During::StepUp, chamber: 1, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 0.0}), codes: &["supply"], budget_s: 1.0, known_miss: None },
         Scenario { name: "stuck sensor", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_stuck", "chamber": spam1}), codes: &["sensor_stuck"], budget_s: 1.0, known_miss: None },
         Scenario { name: "sensor offset (-10 kPa)", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_offset", "chamber": spam1, "offset_pa": -10000.0}), codes: &["sensor_rate"], budget_s: 3.0, known_miss: None },
-        Scenario { name: "supply failure", during: During::ServoMove, chamber: 1, fault: json!({"kind": "supply_fail"}), codes: &["supply"], budget_s: 3.0, known_miss: None },
+        Scenario { name: "supply failure", during: During::ServoStart, chamber: 1, fault: json!({"kind": "supply_fail"}), codes: &["supply"], budget_s: 3.0, known_miss: None },
         // The camera's: the servo stops and the pressures hold (no budget in the contract: a
         // second, twice the half second either takes to show).
         Scenario { name: "camera frozen", during: During::ServoMove, chamber: 1, fault: json!({"kind": "camera_freeze"}), codes: &["camera"], budget_s: 1.0, known_miss: None },
