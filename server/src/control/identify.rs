@@ -32,8 +32,6 @@ const BOTTOM_OF_FLOOR: f64 = 0.9;
 /// after this long in any case.
 const STALL_S: f64 = 1.0;
 const PASS_TIMEOUT_S: f64 = 30.0;
-/// The run's period, s (the loop's).
-const PERIOD_S: f64 = 0.002;
 /// How long the chambers rest, vented, before the run and between chambers, s.
 const REST_S: f64 = 1.0;
 
@@ -253,7 +251,8 @@ impl Run<'_> {
             self.commands[c.index()] = command;
         }
         self.rig.write_valves(&self.commands).map_err(|e| format!("writing the valves: {e}"))?;
-        self.clock.sleep_until(now + PERIOD_S);
+        // At the loop's own period: the observer's lags and windows are the loop's.
+        self.clock.sleep_until(now + self.cfg.period_s());
         Ok(active.map_or(0.0, |(c, _)| readings[c.index()].pressure_pa))
     }
 }
