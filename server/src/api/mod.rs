@@ -9,6 +9,8 @@
 pub mod access;
 pub mod control;
 pub mod edges;
+mod error;
+pub use error::{ApiError, ErrorBody, ErrorDetail};
 pub mod goto;
 pub mod recordings;
 mod router;
@@ -18,6 +20,8 @@ pub mod openapi;
 pub mod payload;
 pub mod poses;
 pub mod servo;
+mod serve;
+pub use serve::{serve, shutdown_signal};
 pub mod tracker;
 pub mod web;
 pub mod sim;
@@ -99,64 +103,6 @@ impl AppState {
             r.event(self.shared.state.load().map_or(0.0, |s| s.time_s), level, message.clone());
         }
         let _ = self.events.send(json!({"type": "event", "level": level, "message": message}).to_string());
-    }
-}
-
-/// The error body, for the OpenAPI description.
-#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
-pub struct ErrorBody {
-    pub error: ErrorDetail,
-}
-
-#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
-pub struct ErrorDetail {
-    /// snake_case, stable: scripts may match on it.
-    pub code: String,
-    pub message: String,
-}
-
-/// A client mistake, answered as `{"error": {"code", "message"}}`.
-#[derive(Debug, Clone)]
-pub struct ApiError {
-    pub status: StatusCode,
-    pub code: &'static str,
-    pub message: String,
-}
-
-impl ApiError {
-    pub fn new(status: StatusCode, code: &'static str, message: impl Into<String>) -> Self {
-        Self { status, code, message: message.into() }
-    }
-}
-
-impl IntoResponse for ApiError {
-    fn into_response(self) -> Response {
-        (self.status, Json(json!({"error": {"code": self.code, "message": self.message}}))).into_response()
-    }
-}
-
-impl From<JsonRejection> for ApiError {
-    fn from(r: JsonRejection) -> Self {
-        let code = match &r {
-            JsonRejection::JsonSyntaxError(_) => "bad_json",
-            JsonRejection::MissingJsonContentType(_) => "not_json",
-            JsonRejection::JsonDataError(_) => "invalid_body",
-            _ if r.status() == StatusCode::PAYLOAD_TOO_LARGE => "too_large",
-            _ => "bad_request",
-        };
-        ApiError::new(r.status(), code, r.body_text())
-    }
-}
-
-impl From<crate::vision::OutsideImage> for ApiError {
-    fn from(e: crate::vision::OutsideImage) -> Self {
-        ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "out_of_range", e.to_string())
-    }
-}
-
-impl From<crate::servo::service::QueueFull> for ApiError {
-    fn from(e: crate::servo::service::QueueFull) -> Self {
-        ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", e.to_string())
     }
 }
 
@@ -468,101 +414,3 @@ async fn get_diagnostics(State(app): State<AppState>) -> Json<Value> {
 
 /// Longer than the longest legitimate request (calibration, a target's `wait_s`).
 const REQUEST_TIMEOUT: Duration = Duration::from_secs(200);
-
-
-/// Resolves on SIGINT or SIGTERM.
-pub async fn shutdown_signal() {
-    let ctrl_c = async {
-        let _ = tokio::signal::ctrl_c().await;
-    };
-    #[cfg(unix)]
-    let terminate = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(_) => std::future::pending::<()>().await,
-        }
-    };
-    #[cfg(not(unix))]
-    let terminate = std::future::pending::<()>();
-    tokio::select! { () = ctrl_c => {}, () = terminate => {} }
-}
-
-/// Binds, prints the URL to open and serves until SIGINT or SIGTERM. The heartbeat task keeps
-/// the loop's setpoint watchdog fed while the async side is alive.
-pub async fn serve(options: ServeOptions, app: AppState) -> anyhow::Result<()> {
-    let listener = tokio::net::TcpListener::bind(options.addr).await.with_context(|| format!("cannot listen on {}", options.addr))?;
-    let local = listener.local_addr().context("no local address")?;
-    if !local.ip().is_loopback() {
-        tracing::warn!("listening on {local}, which is reachable from other machines: keep the token secret");
-    }
-    let pump = tokio::spawn(app.loop_watch.clone().pump());
-    // A silent lease holder lapses even when nobody asks, so that every page hears of it; a
-    // recording that stopped early is announced.
-    let sweeper = {
-        let app = app.clone();
-        tokio::spawn(async move {
-            let mut tick = tokio::time::interval(Duration::from_millis(250));
-            let mut recorder_stopped = false;
-            loop {
-                tick.tick().await;
-                if let Some(change) = app.lease.sweep() {
-                    app.event("INFO", change);
-                }
-                payload::check(&app);
-                // Said once to every page (the recorder thread has ended).
-                if let Some((why, _)) = app.recorder.as_ref().and_then(RecorderInputs::stopped).filter(|_| !recorder_stopped) {
-                    recorder_stopped = true;
-                    let _ = app.events.send(json!({"type": "event", "level": "ERROR", "message": why}).to_string());
-                }
-            }
-        })
-    };
-    // The simulator's EM tracker is always on the tip: recorded at 20 Hz, as a lab's would be.
-    let tracking = app.sim.clone().filter(|_| app.recorder.is_some()).map(|sim| {
-        let app = app.clone();
-        tokio::spawn(async move {
-            let mut tick = tokio::time::interval(Duration::from_millis(50));
-            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-            loop {
-                tick.tick().await;
-                let sim = sim.clone();
-                if let Ok((_, position)) = tokio::task::spawn_blocking(move || sim.tracker()).await {
-                    tracker::record(&app, position);
-                }
-            }
-        })
-    });
-    let shared = app.shared.clone();
-    let heartbeat = tokio::spawn(async move {
-        let mut tick = tokio::time::interval(Duration::from_millis(100));
-        loop {
-            tick.tick().await;
-            shared.beat();
-        }
-    });
-    {
-        use std::io::Write as _;
-        let mut out = std::io::stdout();
-        // The one line that holds the operator token: the URL to open.
-        let _ = writeln!(out, "softarm console ({} backend): http://{local}/?token={}", options.backend, options.token);
-        if app.tokens.viewer.is_some() {
-            let _ = writeln!(out, "viewers: http://{local}/?token=<the viewer token> (read-only)");
-        }
-        let _ = out.flush();
-    }
-    let header_timeout = options.edges.header_read_timeout;
-    edges::serve_http(listener, router(&options, app), header_timeout, shutdown_signal()).await;
-    heartbeat.abort();
-    pump.abort();
-    if let Some(t) = tracking {
-        t.abort();
-    }
-    sweeper.abort();
-    Ok(())
-}
-
-use anyhow::Context as _;
-
-

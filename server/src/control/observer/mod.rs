@@ -30,7 +30,7 @@
 //! (a failing supply would teach a bin a chamber that does not fill). They may start from an
 //! identification run's ([`curves`]). `/api/diagnostics` shows each chamber's curves and residual.
 //!
-//! **Detection** (`observer_balance.rs`) is an air balance: over sliding windows from a quarter
+//! **Detection** (`balance.rs`) is an air balance: over sliding windows from a quarter
 //! of a second to `observer_window_s`, the change in the reading against the change the valve
 //! commands explain over the same span (taken `observer_lag_s` earlier: a valve, a sensor and a
 //! link take that long to show a command). The commands are counted twice, as the least air the
@@ -61,8 +61,9 @@ use super::ControlConfig;
 use balance::{Balance, Judgement, Step};
 use softarm_hardware::rig::ValveCommand;
 
-#[path = "observer_balance.rs"] mod balance;
-#[path = "observer_curves.rs"] pub mod curves;
+mod balance;
+pub mod curves;
+mod rates;
 
 /// Bins of pressure per chamber (serde serialises arrays up to 32 long).
 pub const BINS: usize = 32;
@@ -449,73 +450,6 @@ impl ChamberObserver {
         }
     }
 
-    /// A valve's rate at full opening in bin `k`, Pa/s, once learned.
-    fn bin_rate(&self, cfg: &ControlConfig, k: usize, valve: Valve) -> Option<f64> {
-        let need = cfg.observer_learn_pa.min(LEARN_WIDTHS * self.layout(cfg).width(k));
-        let b = &self.bins[k];
-        if valve == Valve::Inlet { b.fill.rate(need) } else { b.vent.rate(need) }
-    }
-
-    /// What is known of a valve's rate at full opening around pressure `p`: interpolated
-    /// between the learned bins on either side (if both are near), and the nearest learned bin
-    /// below and above (however far), with their indices.
-    fn known(&self, cfg: &ControlConfig, p: f64, valve: Valve) -> Option<Known> {
-        let bins = self.layout(cfg);
-        let k = bins.index(p)?;
-        let rate = |j: usize| self.bin_rate(cfg, j, valve);
-        let split = if p >= bins.centre(k) { k + 1 } else { k };
-        let below = (0..split).rev().find_map(|j| rate(j).map(|r| (j, bins.centre(j), r)));
-        let above = (split..BINS).find_map(|j| rate(j).map(|r| (j, bins.centre(j), r)));
-        let near = |j: usize| j.abs_diff(k) <= MAX_GAP;
-        let between = match (below, above) {
-            (Some((j0, x0, r0)), Some((j1, x1, r1))) if near(j0) && near(j1) => Some(lerp(x0, r0, x1, r1, p)),
-            _ => None,
-        };
-        Some(Known { k, between, below: below.map(|(j, _, r)| (j, r)), above: above.map(|(j, _, r)| (j, r)) })
-    }
-
-    /// The rates each side of the balance takes at pressure `p`, erring toward its own side.
-    /// A vent is ever faster with pressure, so a learned bin above `p` (however far) bounds its
-    /// rate from above, and one below from below; so does a fill up to a few kPa, while a film
-    /// tube unfolds (above that it slows, but by less than a fifth over a chamber's range: there
-    /// a learned bin below, however far, bounds it from above).
-    /// Where nothing bounds a rate, a fill adds air and a vent lets it out: 0 for the least
-    /// air's fill and the most air's vent, and None (not bounded) for the others. On top, each
-    /// side leans by a factor (`FILL_LEAST` and the others): what is learned in the steep
-    /// unfolding range, from a lagging valve and a noisy sensor, may be off by that much.
-    fn rates(&self, cfg: &ControlConfig, p: f64) -> Rates {
-        let (Some(fill), Some(vent)) = (self.known(cfg, p, Valve::Inlet), self.known(cfg, p, Valve::Exhaust)) else {
-            return Rates { fill_least: 0.0, fill_most: None, vent_least: None, vent_most: 0.0, fill: 0.0, vent: 0.0 };
-        };
-        let r = |x: Option<(usize, f64)>| x.map(|(_, r)| r);
-        let k = fill.k;
-        // A fill's most: the learned bin next to `p` (no farther bin bounds it from above).
-        // Past the unfolding range a fill slows toward the supply: a bin below bounds it too.
-        let (bins, unfolded_pa) = (self.layout(cfg), RIGID_OVER_UNFOLDING * cfg.fill_check_from_pa);
-        let unfolded = |x: Option<(usize, f64)>| x.filter(|&(j, _)| bins.centre(j) >= unfolded_pa);
-        let (fill_most, vent_most) = if p >= unfolded_pa { (FILL_MOST_RIGID, VENT_MOST_RIGID) } else { (FILL_MOST, VENT_MOST) };
-        let next = fill.above.filter(|&(j, _)| j <= k + 1).or(fill.below.filter(|&(j, _)| j + 1 >= k)).or(unfolded(fill.below));
-        Rates {
-            fill_least: FILL_LEAST * fill.between.or(r(fill.below)).or(self.below_first(cfg, p, fill.above)).unwrap_or(0.0),
-            fill_most: fill.between.or(r(next)).map(|f| fill_most * f),
-            vent_least: vent.between.or(r(vent.above)).or(r(unfolded(vent.below)).map(|v| BEYOND * v)).map(|v| VENT_LEAST * v),
-            vent_most: vent_most * vent.between.or(r(vent.below)).unwrap_or(0.0),
-            fill: fill.between.or(r(fill.below)).or(r(fill.above)).unwrap_or(0.0),
-            vent: vent.between.or(r(vent.below)).or(r(vent.above)).unwrap_or(0.0),
-        }
-    }
-
-    /// A fill's rate below the lowest bin learned (`above`, within `MAX_GAP` bins), for the
-    /// least air: the rate there, scaled down as the square of the way from the floor (where a
-    /// film tube is flat) to it. A film tube's fill rises ever faster as it unfolds.
-    fn below_first(&self, cfg: &ControlConfig, p: f64, above: Option<(usize, f64)>) -> Option<f64> {
-        let bins = self.layout(cfg);
-        let (j, r) = above?;
-        let k = bins.index(p)?;
-        let (floor, x) = (cfg.observer_floor_pa, bins.centre(j));
-        (j <= k + MAX_GAP && x > floor).then(|| r * ((p - floor) / (x - floor)).clamp(0.0, 1.0).powi(2))
-    }
-
     /// The observer proper: the air balance of the valve commands since the last reading,
     /// judged over its windows at the end of each block.
     fn judge(&mut self, cfg: &ControlConfig, flows: Flows) -> Verdict {
@@ -563,25 +497,6 @@ impl ChamberObserver {
     }
 }
 
-/// What is known of one valve's rate around a pressure, in bin `k`.
-struct Known {
-    k: usize,
-    between: Option<f64>,
-    below: Option<(usize, f64)>,
-    above: Option<(usize, f64)>,
-}
-
-/// The rates, at full opening, Pa/s, that the balance takes at one pressure: each side's,
-/// and the best known (0: unknown).
-struct Rates {
-    fill_least: f64,
-    fill_most: Option<f64>,
-    vent_least: Option<f64>,
-    vent_most: f64,
-    fill: f64,
-    vent: f64,
-}
-
 /// How many of the balance's blocks a command takes, at most, to show in the smoothed reading
 /// (the smoothing lags a ramp by its time constant, and takes as long again to settle a step).
 fn lag_blocks(cfg: &ControlConfig) -> usize {
@@ -596,5 +511,4 @@ fn lerp(x0: f64, y0: f64, x1: f64, y1: f64, x: f64) -> f64 {
 }
 
 #[cfg(test)]
-#[path = "observer_tests.rs"]
 mod tests;
