@@ -17,7 +17,9 @@ use softarm_hardware::model::{identify, Sample};
 fn fk(c: &mut Criterion) {
     let params = common::nominal_params();
     let mut rng = rand::rngs::StdRng::seed_from_u64(1);
-    let triples: Vec<[f64; 3]> = (0..256).map(|_| std::array::from_fn(|_| rng.random_range(0.0..25_000.0))).collect();
+    let triples: Vec<[f64; 3]> = (0..256)
+        .map(|_| std::array::from_fn(|_| rng.random_range(0.0..25_000.0)))
+        .collect();
     let mut i = 0;
     c.bench_function("fk solve (random pressures)", |b| {
         b.iter(|| {
@@ -25,7 +27,9 @@ fn fk(c: &mut Criterion) {
             black_box(params.solve(black_box(triples[i])).unwrap())
         })
     });
-    c.bench_function("fk solve (straight)", |b| b.iter(|| black_box(params.solve(black_box([0.0; 3])).unwrap())));
+    c.bench_function("fk solve (straight)", |b| {
+        b.iter(|| black_box(params.solve(black_box([0.0; 3])).unwrap()))
+    });
 }
 
 fn identification(c: &mut Criterion) {
@@ -38,12 +42,17 @@ fn identification(c: &mut Criterion) {
     let data: Vec<Sample> = (0..50)
         .map(|_| {
             let p: [f64; 3] = std::array::from_fn(|_| rng.random_range(0.0..20_000.0));
-            Sample { pressures_pa: p, tip_m: truth.solve(p).unwrap().tip_m }
+            Sample {
+                pressures_pa: p,
+                tip_m: truth.solve(p).unwrap().tip_m,
+            }
         })
         .collect();
     let mut group = c.benchmark_group("identify");
     group.sample_size(20);
-    group.bench_function("50 samples", |b| b.iter(|| black_box(identify(black_box(&data), &start).unwrap())));
+    group.bench_function("50 samples", |b| {
+        b.iter(|| black_box(identify(black_box(&data), &start).unwrap()))
+    });
     group.finish();
 }
 

@@ -40,7 +40,13 @@ fn lockstep(c: &mut Criterion) {
                 clock.advance(0.002);
                 black_box(sim.read_pressures().unwrap());
                 let u = if i < 250 { 1.0 } else { 0.0 };
-                sim.write_valves(&[ValveCommand { inlet: u, exhaust: 1.0 - u }; 4]).unwrap();
+                sim.write_valves(
+                    &[ValveCommand {
+                        inlet: u,
+                        exhaust: 1.0 - u,
+                    }; 4],
+                )
+                .unwrap();
             }
         })
     });

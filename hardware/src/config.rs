@@ -15,7 +15,10 @@ pub struct ConfigError {
 
 impl ConfigError {
     pub fn new(key: impl Into<String>, reason: impl Into<String>) -> Self {
-        Self { key: key.into(), reason: reason.into() }
+        Self {
+            key: key.into(),
+            reason: reason.into(),
+        }
     }
 }
 
@@ -99,7 +102,10 @@ pub fn positive(key: &str, value: f64) -> Result<(), ConfigError> {
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
-        Err(ConfigError::new(key, format!("must be a positive finite number (got {value})")))
+        Err(ConfigError::new(
+            key,
+            format!("must be a positive finite number (got {value})"),
+        ))
     }
 }
 
@@ -108,7 +114,10 @@ pub fn non_negative(key: &str, value: f64) -> Result<(), ConfigError> {
     if value.is_finite() && value >= 0.0 {
         Ok(())
     } else {
-        Err(ConfigError::new(key, format!("must be a finite number >= 0 (got {value})")))
+        Err(ConfigError::new(
+            key,
+            format!("must be a finite number >= 0 (got {value})"),
+        ))
     }
 }
 
@@ -121,19 +130,32 @@ impl RobotConfig {
         positive("robot.backbone.max_pressure_pa", b.max_pressure_pa)?;
         non_negative("robot.backbone.nominal_pressure_pa", b.nominal_pressure_pa)?;
         if b.nominal_pressure_pa > b.max_pressure_pa {
-            return Err(ConfigError::new("robot.backbone.nominal_pressure_pa", "must not exceed robot.backbone.max_pressure_pa"));
+            return Err(ConfigError::new(
+                "robot.backbone.nominal_pressure_pa",
+                "must not exceed robot.backbone.max_pressure_pa",
+            ));
         }
-        for (name, law) in [("bending_stiffness", b.bending_stiffness), ("axial_stiffness", b.axial_stiffness), ("rest_length", b.rest_length)] {
+        for (name, law) in [
+            ("bending_stiffness", b.bending_stiffness),
+            ("axial_stiffness", b.axial_stiffness),
+            ("rest_length", b.rest_length),
+        ] {
             positive(&format!("robot.backbone.{name}.at_zero"), law.at_zero)?;
             let key = format!("robot.backbone.{name}.per_pa");
             if !law.per_pa.is_finite() || law.at(b.max_pressure_pa) <= 0.0 {
-                return Err(ConfigError::new(key, "must be finite and keep the value positive up to max_pressure_pa"));
+                return Err(ConfigError::new(
+                    key,
+                    "must be finite and keep the value positive up to max_pressure_pa",
+                ));
             }
         }
         let s = &self.spam;
         for (i, a) in s.angles_rad.iter().enumerate() {
             if !a.is_finite() {
-                return Err(ConfigError::new(format!("robot.spam.angles_rad[{i}]"), "must be finite"));
+                return Err(ConfigError::new(
+                    format!("robot.spam.angles_rad[{i}]"),
+                    "must be finite",
+                ));
             }
         }
         positive("robot.spam.flat_width_m", s.flat_width_m)?;
@@ -144,7 +166,10 @@ impl RobotConfig {
         if let Some(d) = s.offset_m {
             positive("robot.spam.offset_m", d)?;
         }
-        for (name, values) in [("stiffness_n_per_m_pa", s.stiffness_n_per_m_pa), ("rest_length_m", s.rest_length_m)] {
+        for (name, values) in [
+            ("stiffness_n_per_m_pa", s.stiffness_n_per_m_pa),
+            ("rest_length_m", s.rest_length_m),
+        ] {
             for (i, v) in values.iter().flatten().enumerate() {
                 positive(&format!("robot.spam.{name}[{i}]"), *v)?;
             }
@@ -157,7 +182,10 @@ impl RobotConfig {
             ));
         }
         if s.oring_spacing_m > self.length_m {
-            return Err(ConfigError::new("robot.spam.oring_spacing_m", "must not exceed robot.length_m"));
+            return Err(ConfigError::new(
+                "robot.spam.oring_spacing_m",
+                "must not exceed robot.length_m",
+            ));
         }
         Ok(())
     }

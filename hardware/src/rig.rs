@@ -55,14 +55,23 @@ pub struct ValveCommand {
 
 impl ValveCommand {
     /// Inlet shut, exhaust fully open: the safe state of a chamber.
-    pub const VENT: ValveCommand = ValveCommand { inlet: 0.0, exhaust: 1.0 };
+    pub const VENT: ValveCommand = ValveCommand {
+        inlet: 0.0,
+        exhaust: 1.0,
+    };
     /// Both shut: the chamber holds its air.
-    pub const HOLD: ValveCommand = ValveCommand { inlet: 0.0, exhaust: 0.0 };
+    pub const HOLD: ValveCommand = ValveCommand {
+        inlet: 0.0,
+        exhaust: 0.0,
+    };
 
     /// The command with both openings clamped to [0, 1] (NaN counts as shut).
     pub fn clamped(self) -> ValveCommand {
         let c = |v: f64| if v.is_nan() { 0.0 } else { v.clamp(0.0, 1.0) };
-        ValveCommand { inlet: c(self.inlet), exhaust: c(self.exhaust) }
+        ValveCommand {
+            inlet: c(self.inlet),
+            exhaust: c(self.exhaust),
+        }
     }
 }
 
@@ -141,7 +150,9 @@ pub struct RealClock {
 
 impl RealClock {
     pub fn new() -> Self {
-        Self { start: std::time::Instant::now() }
+        Self {
+            start: std::time::Instant::now(),
+        }
     }
 }
 
@@ -214,7 +225,10 @@ pub mod doubles {
 
     impl ScriptedPneumatics {
         pub fn new() -> Self {
-            Self { valid: [true; 4], ..Self::default() }
+            Self {
+                valid: [true; 4],
+                ..Self::default()
+            }
         }
 
         pub fn last_command(&self) -> Option<[ValveCommand; 4]> {
@@ -227,7 +241,11 @@ pub mod doubles {
             if self.disconnected {
                 return Err(RigError::Disconnected("scripted".into()));
             }
-            Ok(std::array::from_fn(|i| PressureReading { pressure_pa: self.readings[i], time_s: self.time_s, valid: self.valid[i] }))
+            Ok(std::array::from_fn(|i| PressureReading {
+                pressure_pa: self.readings[i],
+                time_s: self.time_s,
+                valid: self.valid[i],
+            }))
         }
 
         fn write_valves(&mut self, commands: &[ValveCommand; 4]) -> Result<(), RigError> {
@@ -266,8 +284,18 @@ mod tests {
         let mut p = ScriptedPneumatics::new();
         p.vent_all().unwrap();
         assert_eq!(p.last_command(), Some([ValveCommand::VENT; 4]));
-        let c = ValveCommand { inlet: f64::NAN, exhaust: 3.0 }.clamped();
-        assert_eq!(c, ValveCommand { inlet: 0.0, exhaust: 1.0 });
+        let c = ValveCommand {
+            inlet: f64::NAN,
+            exhaust: 3.0,
+        }
+        .clamped();
+        assert_eq!(
+            c,
+            ValveCommand {
+                inlet: 0.0,
+                exhaust: 1.0
+            }
+        );
         assert_eq!(Chamber::from_index(2).map(Chamber::name), Some("spam2"));
     }
 }

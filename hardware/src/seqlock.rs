@@ -32,7 +32,10 @@ unsafe impl<T: Copy + Send> Sync for SeqLock<T> {}
 
 impl<T: Copy> SeqLock<T> {
     pub const fn new(value: T) -> Self {
-        Self { seq: AtomicUsize::new(0), value: UnsafeCell::new(value) }
+        Self {
+            seq: AtomicUsize::new(0),
+            value: UnsafeCell::new(value),
+        }
     }
 
     /// The latest value stored.
@@ -59,7 +62,10 @@ impl<T: Copy> SeqLock<T> {
         let mut seq = self.seq.load(Ordering::Relaxed);
         loop {
             if seq & 1 == 0 {
-                match self.seq.compare_exchange_weak(seq, seq.wrapping_add(1), Ordering::Acquire, Ordering::Relaxed) {
+                match self
+                    .seq
+                    .compare_exchange_weak(seq, seq.wrapping_add(1), Ordering::Acquire, Ordering::Relaxed)
+                {
                     Ok(_) => break,
                     Err(now) => seq = now,
                 }
@@ -132,7 +138,11 @@ mod tests {
         for r in readers {
             r.join().unwrap();
         }
-        assert!(read_enough(), "the readers read {:?} times while the writer stored {i} values", counts.iter().map(|c| c.load(Ordering::Relaxed)).collect::<Vec<_>>());
+        assert!(
+            read_enough(),
+            "the readers read {:?} times while the writer stored {i} values",
+            counts.iter().map(|c| c.load(Ordering::Relaxed)).collect::<Vec<_>>()
+        );
         assert_eq!(cell.load().0, [i; 16]);
     }
 

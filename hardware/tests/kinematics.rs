@@ -119,7 +119,14 @@ fn straight_configuration_has_no_singularity() {
 #[test]
 fn lower_backbone_pressure_gives_a_larger_workspace() {
     let m = common::model();
-    let bend = |pb: f64| m.params_at(pb).unwrap().solve([20_000.0, 0.0, 0.0]).unwrap().arc().theta_rad;
+    let bend = |pb: f64| {
+        m.params_at(pb)
+            .unwrap()
+            .solve([20_000.0, 0.0, 0.0])
+            .unwrap()
+            .arc()
+            .theta_rad
+    };
     assert!(bend(0.0) > bend(10_000.0) && bend(10_000.0) > bend(30_000.0));
     let wide = softarm_hardware::model::workspace(&m.params_at(0.0).unwrap(), 300, 25_000.0, 3).unwrap();
     let narrow = softarm_hardware::model::workspace(&m.params_at(30_000.0).unwrap(), 300, 25_000.0, 3).unwrap();

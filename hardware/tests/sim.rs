@@ -13,7 +13,10 @@ use std::sync::Arc;
 
 fn new_sim() -> (SimHandle, Arc<VirtualClock>) {
     let clock = VirtualClock::new();
-    (SimHandle::new(&common::model(), &common::default_sim(), clock.clone()), clock)
+    (
+        SimHandle::new(&common::model(), &common::default_sim(), clock.clone()),
+        clock,
+    )
 }
 
 /// Runs `seconds` of a 500 Hz loop that sends the same valve commands every cycle.
@@ -31,10 +34,20 @@ fn only(chamber: Chamber, c: ValveCommand) -> [ValveCommand; 4] {
     cmd
 }
 
-const FILL: ValveCommand = ValveCommand { inlet: 1.0, exhaust: 0.0 };
+const FILL: ValveCommand = ValveCommand {
+    inlet: 1.0,
+    exhaust: 0.0,
+};
 
 /// Time until the true gauge pressure of `chamber` crosses `target` under a fixed command.
-fn time_to(sim: &mut SimHandle, clock: &VirtualClock, chamber: Chamber, cmd: ValveCommand, target: f64, rising: bool) -> f64 {
+fn time_to(
+    sim: &mut SimHandle,
+    clock: &VirtualClock,
+    chamber: Chamber,
+    cmd: ValveCommand,
+    target: f64,
+    rising: bool,
+) -> f64 {
     let start = clock.now_s();
     for _ in 0..50_000 {
         run(sim, clock, 0.002, only(chamber, cmd));
@@ -63,12 +76,21 @@ fn a_pressure_step_fills_at_the_flow_models_rate_and_vents_slower() {
     let rate = (sim2.lock().true_pressures()[1] - p0) / (clock2.now_s() - t0);
     let cfg = common::default_sim().pneumatics;
     let p_abs = cfg.atmosphere_pa + p0;
-    let q = iso6358_mass_flow(cfg.valve_sonic_conductance, cfg.valve_critical_ratio, cfg.atmosphere_pa + cfg.supply_pressure_pa, p_abs, cfg.temperature_k);
+    let q = iso6358_mass_flow(
+        cfg.valve_sonic_conductance,
+        cfg.valve_critical_ratio,
+        cfg.atmosphere_pa + cfg.supply_pressure_pa,
+        p_abs,
+        cfg.temperature_k,
+    );
     let x = p0 / cfg.inflation_pressure_pa;
     let v = cfg.dead_volume_m3 + cfg.chamber_volume_m3[1] * (1.0 - (-x).exp());
     let dv = cfg.chamber_volume_m3[1] * (-x).exp() / cfg.inflation_pressure_pa;
     let expected = 287.05 * cfg.temperature_k * q / (v + p_abs * dv);
-    assert!((rate / expected - 1.0).abs() < 0.05, "rate {rate} Pa/s, flow model {expected} Pa/s");
+    assert!(
+        (rate / expected - 1.0).abs() < 0.05,
+        "rate {rate} Pa/s, flow model {expected} Pa/s"
+    );
     // Vent from 10 kPa to 0.5 kPa takes longer than filling from 0 to 9.5 kPa.
     let vent = time_to(&mut sim, &clock, Chamber::Spam1, ValveCommand::VENT, 500.0, false);
     assert!(fill > 0.05 && fill < 3.0, "fill {fill} s");
@@ -93,15 +115,30 @@ fn at_rest_the_body_sits_in_the_friction_band_of_the_truth_models_equilibrium() 
     let s = w.body.state;
     // At rest, but held off the frictionless equilibrium by the friction the motion left in
     // the sPAMs (Dahl): within the friction band, not on the point.
-    assert!(s.bend_rate[0].abs() < 1e-4 && s.bend_rate[1].abs() < 1e-4 && s.length_rate.abs() < 1e-4, "at rest: {s:?}");
+    assert!(
+        s.bend_rate[0].abs() < 1e-4 && s.bend_rate[1].abs() < 1e-4 && s.length_rate.abs() < 1e-4,
+        "at rest: {s:?}"
+    );
     let off = (s.bend[0] - eq.bend[0]).hypot(s.bend[1] - eq.bend[1]);
     let bend = eq.bend[0].hypot(eq.bend[1]);
-    assert!(off < 0.1 * bend && (s.length_m - eq.length_m).abs() < 1e-3, "{s:?} vs {eq:?}");
-    assert!(s.friction.iter().any(|z| z.abs() > 1e-3), "the friction the motion left: {s:?}");
+    assert!(
+        off < 0.1 * bend && (s.length_m - eq.length_m).abs() < 1e-3,
+        "{s:?} vs {eq:?}"
+    );
+    assert!(
+        s.friction.iter().any(|z| z.abs() > 1e-3),
+        "the friction the motion left: {s:?}"
+    );
     // The truth is not the paper's model echoed back: it differs by more than a few mm.
-    let model = common::model().params_at(held[0]).unwrap().solve([held[1], held[2], held[3]]).unwrap();
+    let model = common::model()
+        .params_at(held[0])
+        .unwrap()
+        .solve([held[1], held[2], held[3]])
+        .unwrap();
     let tip = w.true_tip_m();
-    let gap = ((tip[0] - model.tip_m[0]).powi(2) + (tip[1] - model.tip_m[1]).powi(2) + (tip[2] - model.tip_m[2]).powi(2)).sqrt();
+    let gap =
+        ((tip[0] - model.tip_m[0]).powi(2) + (tip[1] - model.tip_m[1]).powi(2) + (tip[2] - model.tip_m[2]).powi(2))
+            .sqrt();
     assert!(gap > 0.005 && gap < 0.15, "truth vs model tip gap {gap} m");
 }
 
@@ -127,7 +164,11 @@ fn gravity_sags_the_arm_out_of_constant_curvature() {
     let ei = params.backbone_bending_stiffness_nm_per_rad * l;
     let beam = cfg.tip_mass_kg * G * l.powi(3) / (3.0 * ei);
     let arc_only = softarm_hardware::model::kinematics::tip_from_arc(rest.bend, l)[0];
-    assert!((tip[0] / beam - 1.0).abs() < 0.05, "tip drop {} m vs beam theory {beam} m", tip[0]);
+    assert!(
+        (tip[0] / beam - 1.0).abs() < 0.05,
+        "tip drop {} m vs beam theory {beam} m",
+        tip[0]
+    );
     assert!(arc_only < 0.85 * beam, "one arc alone {arc_only} m vs {beam} m");
     // The default arm under its own weight, straight sPAMs: down, and off any single arc.
     let cfg = common::default_sim().body;
@@ -141,7 +182,10 @@ fn gravity_sags_the_arm_out_of_constant_curvature() {
     let dir = axis[0].hypot(axis[1]).max(1e-12);
     let arc = tip_from_arc([theta * axis[0] / dir, theta * axis[1] / dir], l);
     let miss = (Vector3::from(arc) - shape.tip_m).norm();
-    assert!(miss > 0.002, "the arc with the tip's direction misses the tip by {miss} m");
+    assert!(
+        miss > 0.002,
+        "the arc with the tip's direction misses the tip by {miss} m"
+    );
 }
 
 #[test]
@@ -159,7 +203,10 @@ fn a_step_overshoots_and_settles() {
         peak = peak.max(sim.lock().body.state.bend[0]);
     }
     let final_bend = sim.lock().body.state.bend[0];
-    assert!(peak > final_bend * 1.02, "a second-order body overshoots: peak {peak}, final {final_bend}");
+    assert!(
+        peak > final_bend * 1.02,
+        "a second-order body overshoots: peak {peak}, final {final_bend}"
+    );
 }
 
 /// Pixels of a colour, as (mean u, mean v, count).
@@ -188,18 +235,26 @@ fn a_target_appears_at_the_pixel_the_fisheye_model_predicts() {
     let lens = Fisheye::new(640, 480, 170f64.to_radians());
     let objects = sim.objects(&lens);
     for (name, is_colour) in [
-        ("red", Box::new(|r: u8, g: u8, b: u8| r > 120 && g < 40 && b < 40) as Box<dyn Fn(u8, u8, u8) -> bool>),
+        (
+            "red",
+            Box::new(|r: u8, g: u8, b: u8| r > 120 && g < 40 && b < 40) as Box<dyn Fn(u8, u8, u8) -> bool>,
+        ),
         ("blue", Box::new(|r: u8, g: u8, b: u8| b > 120 && r < 40 && g < 70)),
         ("yellow", Box::new(|r: u8, g: u8, b: u8| r > 130 && g > 110 && b < 30)),
     ] {
         let predicted = objects.iter().find(|o| o.name == name).and_then(|o| o.pixel).unwrap();
         let (u, v, n) = centroid(&frame, is_colour);
         assert!(n > 30, "{name}: {n} pixels");
-        assert!((u - predicted[0]).abs() < 1.0 && (v - predicted[1]).abs() < 1.0, "{name}: seen ({u:.2}, {v:.2}), predicted {predicted:?}");
+        assert!(
+            (u - predicted[0]).abs() < 1.0 && (v - predicted[1]).abs() < 1.0,
+            "{name}: seen ({u:.2}, {v:.2}), predicted {predicted:?}"
+        );
     }
     // Straight ahead along the tip's axis (the limp arm sags): the image centre.
     let pose = sim.lock().tip_pose();
-    let centre = lens.project_world(&pose, pose.position_world + 2.0 * pose.axis_world()).unwrap();
+    let centre = lens
+        .project_world(&pose, pose.position_world + 2.0 * pose.axis_world())
+        .unwrap();
     assert!((centre[0] - 320.0).abs() < 1e-9 && (centre[1] - 240.0).abs() < 1e-9);
 }
 
@@ -215,7 +270,10 @@ fn box_under_cup(sim: &SimHandle, pressures: [f64; 4], gap: f64) -> f64 {
     // Hold it up there (it would fall to the table below otherwise): a table of its own.
     let mut stand = w.scene.tables[0];
     let p = w.scene.boxes[0].position;
-    (stand.min, stand.max) = (Vector3::new(p[0] - 0.05, p[1] - 0.05, 0.0), Vector3::new(p[0] + 0.05, p[1] + 0.05, p[2]));
+    (stand.min, stand.max) = (
+        Vector3::new(p[0] - 0.05, p[1] - 0.05, 0.0),
+        Vector3::new(p[0] + 0.05, p[1] + 0.05, p[2]),
+    );
     w.scene.tables = vec![stand];
     (-pose.axis_world()[2]).acos().to_degrees()
 }
@@ -244,7 +302,11 @@ fn the_cup_seals_when_square_and_close_and_the_vacuum_takes_time() {
     let w = sim.lock();
     assert_eq!(w.scene.holding(), false);
     let b = &w.scene.boxes[0];
-    assert!((b.position[2] - w.scene.support_height(0)).abs() < 1e-9 && b.fall_speed == 0.0, "it fell onto what is below: {:?}", b.position);
+    assert!(
+        (b.position[2] - w.scene.support_height(0)).abs() < 1e-9 && b.fall_speed == 0.0,
+        "it fell onto what is below: {:?}",
+        b.position
+    );
 }
 
 #[test]
@@ -283,7 +345,11 @@ fn a_carried_box_and_the_cup_stop_at_solids() {
     let w = sim.lock();
     let b = &w.scene.boxes[0];
     assert!(b.carried_offset.is_some());
-    assert!(b.position[2] > top - 0.004, "the box is {:.1} mm into its stand", 1e3 * (top - b.position[2]));
+    assert!(
+        b.position[2] > top - 0.004,
+        "the box is {:.1} mm into its stand",
+        1e3 * (top - b.position[2])
+    );
     drop(w);
     // An empty cup 1 cm into a lid is pushed out onto it.
     let (mut sim, clock) = new_sim();
@@ -292,7 +358,11 @@ fn a_carried_box_and_the_cup_stop_at_solids() {
     run(&mut sim, &clock, 1.0, [ValveCommand::HOLD; 4]);
     let w = sim.lock();
     let cup = w.tip_pose().cup_world(w.scene.config.gripper_reach_m);
-    assert!(cup[2] > lid - 0.004, "the cup is {:.1} mm into the lid", 1e3 * (lid - cup[2]));
+    assert!(
+        cup[2] > lid - 0.004,
+        "the cup is {:.1} mm into the lid",
+        1e3 * (lid - cup[2])
+    );
 }
 
 #[test]
@@ -312,14 +382,26 @@ fn a_soft_backbone_buckles_and_drops_its_load() {
 fn faults_show_at_the_trait_boundary() {
     // A stuck-open inlet fills a chamber that is told to hold.
     let (mut sim, clock) = new_sim();
-    sim.lock().inject(Fault::ValveStuck { chamber: Chamber::Spam2, valve: Valve::Inlet, opening: 1.0 }).unwrap();
+    sim.lock()
+        .inject(Fault::ValveStuck {
+            chamber: Chamber::Spam2,
+            valve: Valve::Inlet,
+            opening: 1.0,
+        })
+        .unwrap();
     run(&mut sim, &clock, 2.5, [ValveCommand::HOLD; 4]);
     let r = sim.read_pressures().unwrap()[2].pressure_pa;
     assert!(r > 5_000.0, "{r} {:?}", sim.lock().chambers[2]);
     // A stuck-closed exhaust cannot vent.
     let (mut sim, clock) = new_sim();
     run(&mut sim, &clock, 2.0, only(Chamber::Spam1, FILL));
-    sim.lock().inject(Fault::ValveStuck { chamber: Chamber::Spam1, valve: Valve::Exhaust, opening: 0.0 }).unwrap();
+    sim.lock()
+        .inject(Fault::ValveStuck {
+            chamber: Chamber::Spam1,
+            valve: Valve::Exhaust,
+            opening: 0.0,
+        })
+        .unwrap();
     // (The inlet's spool takes a few ms to shut.)
     run(&mut sim, &clock, 0.1, [ValveCommand::VENT; 4]);
     let before = sim.lock().true_pressures()[1];
@@ -330,28 +412,56 @@ fn faults_show_at_the_trait_boundary() {
     let (mut sim, clock) = new_sim();
     run(&mut sim, &clock, 4.0, only(Chamber::Backbone, FILL));
     let held = sim.read_pressures().unwrap()[0].pressure_pa;
-    sim.lock().inject(Fault::SensorStuck { chamber: Chamber::Backbone }).unwrap();
+    sim.lock()
+        .inject(Fault::SensorStuck {
+            chamber: Chamber::Backbone,
+        })
+        .unwrap();
     run(&mut sim, &clock, 0.5, only(Chamber::Backbone, FILL));
     let r = sim.read_pressures().unwrap();
     assert_eq!(r[0].pressure_pa, held);
     assert!(sim.lock().true_pressures()[0] > held + 1_000.0);
-    sim.lock().inject(Fault::SensorOffset { chamber: Chamber::Spam3, offset_pa: 5_000.0 }).unwrap();
+    sim.lock()
+        .inject(Fault::SensorOffset {
+            chamber: Chamber::Spam3,
+            offset_pa: 5_000.0,
+        })
+        .unwrap();
     assert!((sim.read_pressures().unwrap()[3].pressure_pa - 5_000.0).abs() < 300.0);
-    sim.lock().inject(Fault::SensorOutOfRange { chamber: Chamber::Spam1, high: true }).unwrap();
+    sim.lock()
+        .inject(Fault::SensorOutOfRange {
+            chamber: Chamber::Spam1,
+            high: true,
+        })
+        .unwrap();
     assert!(!sim.read_pressures().unwrap()[1].valid);
-    sim.lock().inject(Fault::SensorNan { chamber: Chamber::Spam2 }).unwrap();
+    sim.lock()
+        .inject(Fault::SensorNan {
+            chamber: Chamber::Spam2,
+        })
+        .unwrap();
     assert!(sim.read_pressures().unwrap()[2].pressure_pa.is_nan());
     sim.lock().clear_faults();
     let r = sim.read_pressures().unwrap();
     assert!(r.iter().all(|x| x.valid && x.pressure_pa.is_finite()));
     // An open-wire sensor reads 0 V: invalid too.
-    sim.lock().inject(Fault::SensorOutOfRange { chamber: Chamber::Spam1, high: false }).unwrap();
+    sim.lock()
+        .inject(Fault::SensorOutOfRange {
+            chamber: Chamber::Spam1,
+            high: false,
+        })
+        .unwrap();
     assert!(!sim.read_pressures().unwrap()[1].valid);
 
     // A leak empties a chamber whose valves are shut.
     let (mut sim, clock) = new_sim();
     run(&mut sim, &clock, 2.0, only(Chamber::Spam3, FILL));
-    sim.lock().inject(Fault::Leak { chamber: Chamber::Spam3, fraction: 0.2 }).unwrap();
+    sim.lock()
+        .inject(Fault::Leak {
+            chamber: Chamber::Spam3,
+            fraction: 0.2,
+        })
+        .unwrap();
     let before = sim.lock().true_pressures()[3];
     run(&mut sim, &clock, 1.0, [ValveCommand::HOLD; 4]);
     assert!(sim.lock().true_pressures()[3] < 0.8 * before);
@@ -362,10 +472,16 @@ fn camera_freeze_and_dropout() {
     let (sim, clock) = new_sim();
     let mut camera = sim.camera();
     let mut frame = Frame::default();
-    assert!(!camera.grab(&mut frame).unwrap(), "the first frame is still in transfer");
+    assert!(
+        !camera.grab(&mut frame).unwrap(),
+        "the first frame is still in transfer"
+    );
     clock.advance(0.02);
     assert!(camera.grab(&mut frame).unwrap());
-    assert!(!camera.grab(&mut frame).unwrap(), "no new frame within the same 1/30 s tick");
+    assert!(
+        !camera.grab(&mut frame).unwrap(),
+        "no new frame within the same 1/30 s tick"
+    );
     sim.lock().inject(Fault::CameraFreeze {}).unwrap();
     let image = frame.rgb.clone();
     {
@@ -374,7 +490,11 @@ fn camera_freeze_and_dropout() {
     }
     clock.advance(1.0 / 30.0);
     assert!(camera.grab(&mut frame).unwrap());
-    assert_eq!((frame.seq, frame.rgb == image), (2, true), "frozen: new frame, same image");
+    assert_eq!(
+        (frame.seq, frame.rgb == image),
+        (2, true),
+        "frozen: new frame, same image"
+    );
     sim.lock().clear_faults();
     clock.advance(1.0 / 30.0);
     assert!(!camera.grab(&mut frame).unwrap(), "exposed, and in transfer");
@@ -401,7 +521,13 @@ fn lockstep_runs_are_deterministic_for_a_seed() {
             let r = sim.read_pressures().unwrap();
             out.push(r.map(|x| x.pressure_pa));
             let u = if i < 500 { 1.0 } else { 0.0 };
-            sim.write_valves(&[ValveCommand { inlet: u, exhaust: 1.0 - u }; 4]).unwrap();
+            sim.write_valves(
+                &[ValveCommand {
+                    inlet: u,
+                    exhaust: 1.0 - u,
+                }; 4],
+            )
+            .unwrap();
         }
         let state = sim.lock().body.state;
         (out, state)
@@ -433,7 +559,10 @@ fn friction_remembers_the_path() {
     hold(&mut body, 8_000.0, 16_000.0, 10.0);
     hold(&mut body, 16_000.0, 8_000.0, 10.0);
     let down = bend(&body);
-    assert!(down > up * 1.02, "the loop opens: {up:.4} rad going up, {down:.4} rad coming down at 8 kPa");
+    assert!(
+        down > up * 1.02,
+        "the loop opens: {up:.4} rad going up, {down:.4} rad coming down at 8 kPa"
+    );
     // At rest there, after 3 s of holding: still apart.
     hold(&mut body, 8_000.0, 8_000.0, 3.0);
     let rest_from_above = bend(&body);
@@ -441,6 +570,8 @@ fn friction_remembers_the_path() {
     hold(&mut body, 0.0, 8_000.0, 10.0);
     hold(&mut body, 8_000.0, 8_000.0, 3.0);
     let rest_from_below = bend(&body);
-    assert!(rest_from_above > rest_from_below * 1.02, "rest at 8 kPa: {rest_from_above:.4} rad from above, {rest_from_below:.4} rad from below");
+    assert!(
+        rest_from_above > rest_from_below * 1.02,
+        "rest at 8 kPa: {rest_from_above:.4} rad from above, {rest_from_below:.4} rad from below"
+    );
 }
-

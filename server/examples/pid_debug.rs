@@ -1,7 +1,7 @@
 //! Developer tool: small pressure steps on one sPAM in lockstep, printing setpoint and measured.
 use softarm_server::control::Source;
-use softarm_server::servo::calibrate::CalibrationRig;
 use softarm_server::lab::lockstep::LockstepRobot;
+use softarm_server::servo::calibrate::CalibrationRig;
 fn main() {
     let config = softarm_server::config::load(&[]).unwrap();
     let mut r = LockstepRobot::new(&config).unwrap();
@@ -12,7 +12,12 @@ fn main() {
         for _ in 0..6 {
             r.wait_s(0.1);
             let s = r.shared.state.load().unwrap();
-            println!("target {target} meas {:.0} valve {:?} true {:.0}", s.pressure_pa[3], s.valves[3], r.sim.lock().true_pressures()[3]);
+            println!(
+                "target {target} meas {:.0} valve {:?} true {:.0}",
+                s.pressure_pa[3],
+                s.valves[3],
+                r.sim.lock().true_pressures()[3]
+            );
         }
     }
 }

@@ -78,25 +78,40 @@ impl CameraShared {
     }
 
     pub fn latest(&self) -> Option<LatestFrame> {
-        self.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
+        self.latest
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .clone()
     }
 
     pub fn latest_rgb(&self) -> Option<Arc<Frame>> {
-        self.latest_rgb.lock().unwrap_or_else(std::sync::PoisonError::into_inner).as_ref().map(|(f, _)| f.clone())
+        self.latest_rgb
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .as_ref()
+            .map(|(f, _)| f.clone())
     }
 
     /// Publishes a raw frame and wakes whoever waits for one.
     pub fn publish_rgb(&self, frame: Arc<Frame>) {
-        *self.latest_rgb.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some((frame, std::time::Instant::now()));
+        *self
+            .latest_rgb
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner) = Some((frame, std::time::Instant::now()));
         self.new_frame.notify_all();
     }
 
     /// Waits up to `timeout` for a frame newer than `after_seq`; returns it and when it was published.
     pub fn wait_frame(&self, after_seq: u64, timeout: std::time::Duration) -> Option<(Arc<Frame>, std::time::Instant)> {
-        let guard = self.latest_rgb.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let guard = self
+            .latest_rgb
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         let (guard, _) = self
             .new_frame
-            .wait_timeout_while(guard, timeout, |latest| latest.as_ref().is_none_or(|(f, _)| f.seq <= after_seq))
+            .wait_timeout_while(guard, timeout, |latest| {
+                latest.as_ref().is_none_or(|(f, _)| f.seq <= after_seq)
+            })
             .unwrap_or_else(std::sync::PoisonError::into_inner);
         guard.as_ref().filter(|(f, _)| f.seq > after_seq).cloned()
     }
@@ -108,7 +123,10 @@ impl CameraShared {
 
     /// The camera fault, if the camera delivers nothing: (message, since_s).
     pub fn fault(&self) -> Option<(String, f64)> {
-        self.fault.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
+        self.fault
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .clone()
     }
 
     /// Now on the control loop's clock, s.
@@ -143,7 +161,12 @@ impl CameraShared {
 
 /// Runs until `shared.stop`. `beside_grab` is the backend's own work after each grab (told
 /// whether a new frame came).
-pub fn run<C: Camera>(mut camera: C, mut beside_grab: impl FnMut(&C, bool), shared: &CameraShared, recorder: Option<RecorderInputs>) {
+pub fn run<C: Camera>(
+    mut camera: C,
+    mut beside_grab: impl FnMut(&C, bool),
+    shared: &CameraShared,
+    recorder: Option<RecorderInputs>,
+) {
     let mut frame = Frame::default();
     let mut encoder = JpegEncoder::new(85);
     let (mut last_digest, mut repeats) = (None, 0u32);
@@ -156,7 +179,12 @@ pub fn run<C: Camera>(mut camera: C, mut beside_grab: impl FnMut(&C, bool), shar
                 repeats = if last_digest == Some(d) { repeats + 1 } else { 0 };
                 last_digest = Some(d);
                 if repeats + 1 >= FROZEN_FRAMES {
-                    shared.set_fault(Some(format!("frozen: {FROZEN_FRAMES} frames in a row identical, byte for byte")), recorder.as_ref());
+                    shared.set_fault(
+                        Some(format!(
+                            "frozen: {FROZEN_FRAMES} frames in a row identical, byte for byte"
+                        )),
+                        recorder.as_ref(),
+                    );
                     std::thread::sleep(std::time::Duration::from_millis(3));
                     continue;
                 }
@@ -170,11 +198,19 @@ pub fn run<C: Camera>(mut camera: C, mut beside_grab: impl FnMut(&C, bool), shar
                         // One copy: into the viewers' message (header + JPEG). The latest frame
                         // is a slice of that message, and the recorder takes the encoder's buffer.
                         let message = crate::api::ws::frame_message(frame.seq, frame.time_s, &jpeg);
-                        let latest = LatestFrame { seq: frame.seq, time_s: frame.time_s, jpeg: message.slice(crate::api::ws::FRAME_HEADER_BYTES..) };
+                        let latest = LatestFrame {
+                            seq: frame.seq,
+                            time_s: frame.time_s,
+                            jpeg: message.slice(crate::api::ws::FRAME_HEADER_BYTES..),
+                        };
                         shared.video.send_replace(Some(VideoFrame { message, captured }));
                         *shared.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(latest);
                         if let Some(r) = &recorder {
-                            r.frame(EncodedFrame { time_s: frame.time_s, jpeg, image });
+                            r.frame(EncodedFrame {
+                                time_s: frame.time_s,
+                                jpeg,
+                                image,
+                            });
                         }
                     }
                     Err(e) => tracing::warn!("JPEG encoding failed: {e}"),

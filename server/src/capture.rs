@@ -62,10 +62,16 @@ pub struct CameraConfig {
 impl CameraConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         if self.source.trim().is_empty() {
-            return Err(ConfigError::new("rig.camera.source", "must name a device index, a device path, a file or a URL"));
+            return Err(ConfigError::new(
+                "rig.camera.source",
+                "must name a device index, a device path, a file or a URL",
+            ));
         }
         if !(16..=8192).contains(&self.width) || !(16..=8192).contains(&self.height) {
-            return Err(ConfigError::new("rig.camera.width", "width and height must lie within 16..=8192"));
+            return Err(ConfigError::new(
+                "rig.camera.width",
+                "width and height must lie within 16..=8192",
+            ));
         }
         if !(self.fps.is_finite() && self.fps > 0.0 && self.fps <= 240.0) {
             return Err(ConfigError::new("rig.camera.fps", "must lie within (0, 240]"));
@@ -75,7 +81,10 @@ impl CameraConfig {
         }
         if let Some(f) = &self.fisheye {
             if !(f.fx > 0.0 && f.fy > 0.0 && f.fx.is_finite() && f.fy.is_finite()) {
-                return Err(ConfigError::new("rig.camera.fisheye.fx", "focal lengths must be positive"));
+                return Err(ConfigError::new(
+                    "rig.camera.fisheye.fx",
+                    "focal lengths must be positive",
+                ));
             }
             if !(f.cx.is_finite() && f.cy.is_finite() && f.k.iter().all(|k| k.is_finite())) {
                 return Err(ConfigError::new("rig.camera.fisheye.cx", "must be finite"));
@@ -87,7 +96,10 @@ impl CameraConfig {
     /// Where the lens's axis meets the image: the principal point, or the centre without
     /// intrinsics. The servo points the tip there.
     pub fn principal_point_px(&self) -> [f64; 2] {
-        self.fisheye.map_or([0.5 * f64::from(self.width), 0.5 * f64::from(self.height)], |f| [f.cx, f.cy])
+        self.fisheye
+            .map_or([0.5 * f64::from(self.width), 0.5 * f64::from(self.height)], |f| {
+                [f.cx, f.cy]
+            })
     }
 }
 
@@ -113,12 +125,23 @@ impl CaptureCamera {
     /// Starts capturing; the source need not be there yet (it is opened until it is).
     pub fn start(cfg: CameraConfig, clock: Arc<dyn Clock>) -> anyhow::Result<Self> {
         cfg.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
-        let shared = Arc::new(CaptureShared { newest: Mutex::new(None), stop: AtomicBool::new(false), problem: Mutex::new(None) });
+        let shared = Arc::new(CaptureShared {
+            newest: Mutex::new(None),
+            stop: AtomicBool::new(false),
+            problem: Mutex::new(None),
+        });
         let thread = {
             let (cfg, shared, clock) = (cfg.clone(), shared.clone(), clock.clone());
-            std::thread::Builder::new().name("capture".into()).spawn(move || capture_thread(&cfg, &shared, clock.as_ref()))?
+            std::thread::Builder::new()
+                .name("capture".into())
+                .spawn(move || capture_thread(&cfg, &shared, clock.as_ref()))?
         };
-        Ok(Self { cfg, shared, thread: Some(thread), last_frame: Instant::now() })
+        Ok(Self {
+            cfg,
+            shared,
+            thread: Some(thread),
+            last_frame: Instant::now(),
+        })
     }
 
     pub fn config(&self) -> &CameraConfig {
@@ -145,7 +168,11 @@ impl Camera for CaptureCamera {
     }
 
     fn grab(&mut self, frame: &mut Frame) -> Result<bool, RigError> {
-        let newest = self.shared.newest.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let newest = self
+            .shared
+            .newest
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         if let Some(f) = newest.as_ref().filter(|f| f.seq > frame.seq) {
             frame.seq = f.seq;
             frame.time_s = f.time_s;
@@ -158,10 +185,17 @@ impl Camera for CaptureCamera {
         }
         drop(newest);
         if self.last_frame.elapsed().as_secs_f64() > self.cfg.timeout_s {
-            let why = self.shared.problem.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone();
+            let why = self
+                .shared
+                .problem
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .clone();
             return Err(match why {
                 Some(w) => RigError::Other(format!("camera {}: {w}", self.cfg.source)),
-                None => RigError::CameraTimeout { timeout_s: self.cfg.timeout_s },
+                None => RigError::CameraTimeout {
+                    timeout_s: self.cfg.timeout_s,
+                },
             });
         }
         Ok(false)
@@ -190,11 +224,18 @@ fn kind_of(source: &str) -> SourceKind {
 
 fn open(cfg: &CameraConfig, kind: SourceKind) -> opencv::Result<videoio::VideoCapture> {
     // Bounded opens and reads, so that a camera that goes quiet is noticed and reopened.
-    let timeouts = Vector::<i32>::from_iter([videoio::CAP_PROP_OPEN_TIMEOUT_MSEC, 3000, videoio::CAP_PROP_READ_TIMEOUT_MSEC, 2000]);
+    let timeouts = Vector::<i32>::from_iter([
+        videoio::CAP_PROP_OPEN_TIMEOUT_MSEC,
+        3000,
+        videoio::CAP_PROP_READ_TIMEOUT_MSEC,
+        2000,
+    ]);
     let mut cap = match kind {
         SourceKind::Device(i) => videoio::VideoCapture::new(i, videoio::CAP_ANY)?,
         SourceKind::File => videoio::VideoCapture::from_file(&cfg.source, videoio::CAP_ANY)?,
-        SourceKind::Stream if cfg.source.contains("://") => videoio::VideoCapture::from_file_with_params(&cfg.source, videoio::CAP_FFMPEG, &timeouts)?,
+        SourceKind::Stream if cfg.source.contains("://") => {
+            videoio::VideoCapture::from_file_with_params(&cfg.source, videoio::CAP_FFMPEG, &timeouts)?
+        }
         SourceKind::Stream => videoio::VideoCapture::from_file(&cfg.source, videoio::CAP_ANY)?,
     };
     if matches!(kind, SourceKind::Device(_)) || cfg.source.starts_with("/dev/") {
@@ -209,13 +250,24 @@ fn open(cfg: &CameraConfig, kind: SourceKind) -> opencv::Result<videoio::VideoCa
 fn to_rgb(bgr: &Mat, cfg: &CameraConfig, out: &mut Vec<u8>) -> opencv::Result<()> {
     let mut sized = Mat::default();
     let src = if bgr.cols() != cfg.width as i32 || bgr.rows() != cfg.height as i32 {
-        imgproc::resize(bgr, &mut sized, Size::new(cfg.width as i32, cfg.height as i32), 0.0, 0.0, imgproc::INTER_AREA)?;
+        imgproc::resize(
+            bgr,
+            &mut sized,
+            Size::new(cfg.width as i32, cfg.height as i32),
+            0.0,
+            0.0,
+            imgproc::INTER_AREA,
+        )?;
         &sized
     } else {
         bgr
     };
     let mut rgb = Mat::default();
-    let code = if src.channels() == 1 { imgproc::COLOR_GRAY2RGB } else { imgproc::COLOR_BGR2RGB };
+    let code = if src.channels() == 1 {
+        imgproc::COLOR_GRAY2RGB
+    } else {
+        imgproc::COLOR_BGR2RGB
+    };
     imgproc::cvt_color(src, &mut rgb, code, 0)?;
     out.clear();
     out.extend_from_slice(rgb.data_bytes()?);
@@ -268,8 +320,18 @@ fn capture_thread(cfg: &CameraConfig, shared: &CaptureShared, clock: &dyn Clock)
                 continue;
             }
             seq += 1;
-            let frame = Frame { seq, time_s: clock.now_s(), width: cfg.width, height: cfg.height, rgb: std::mem::take(&mut rgb) };
-            let old = shared.newest.lock().unwrap_or_else(std::sync::PoisonError::into_inner).replace(frame);
+            let frame = Frame {
+                seq,
+                time_s: clock.now_s(),
+                width: cfg.width,
+                height: cfg.height,
+                rgb: std::mem::take(&mut rgb),
+            };
+            let old = shared
+                .newest
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .replace(frame);
             rgb = old.map(|f| f.rgb).unwrap_or_default();
             problem(None);
             if kind == SourceKind::File {

@@ -77,29 +77,61 @@ impl ServerConfig {
     /// Checks the limits: each names its key.
     pub fn validate(&self) -> Result<(), softarm_hardware::config::ConfigError> {
         use softarm_hardware::config::ConfigError;
-        let positive = |key: &str, v: f64, max: f64| if v.is_finite() && v > 0.0 && v <= max { Ok(()) } else { Err(ConfigError::new(format!("server.{key}"), format!("must lie in (0, {max}] (got {v})"))) };
+        let positive = |key: &str, v: f64, max: f64| {
+            if v.is_finite() && v > 0.0 && v <= max {
+                Ok(())
+            } else {
+                Err(ConfigError::new(
+                    format!("server.{key}"),
+                    format!("must lie in (0, {max}] (got {v})"),
+                ))
+            }
+        };
         positive("lease_timeout_s", self.lease_timeout_s, 3600.0)?;
         positive("header_read_timeout_s", self.header_read_timeout_s, 600.0)?;
         positive("recordings_keep_gb", self.recordings_keep_gb, 1e6)?;
         if !(self.recordings_min_free_mb.is_finite() && self.recordings_min_free_mb >= 0.0) {
-            return Err(ConfigError::new("server.recordings_min_free_mb", format!("must be a size in MB, 0 or more (got {})", self.recordings_min_free_mb)));
+            return Err(ConfigError::new(
+                "server.recordings_min_free_mb",
+                format!("must be a size in MB, 0 or more (got {})", self.recordings_min_free_mb),
+            ));
         }
         if !(50..=50_000).contains(&self.recording_video_kbps) {
-            return Err(ConfigError::new("server.recording_video_kbps", format!("must lie in 50..=50000 kbit/s (got {})", self.recording_video_kbps)));
+            return Err(ConfigError::new(
+                "server.recording_video_kbps",
+                format!("must lie in 50..=50000 kbit/s (got {})", self.recording_video_kbps),
+            ));
         }
-        for (key, v, min) in [("max_body_bytes", self.max_body_bytes, 1024), ("max_ws_message_bytes", self.max_ws_message_bytes, 1024), ("max_viewers", self.max_viewers, 1)] {
+        for (key, v, min) in [
+            ("max_body_bytes", self.max_body_bytes, 1024),
+            ("max_ws_message_bytes", self.max_ws_message_bytes, 1024),
+            ("max_viewers", self.max_viewers, 1),
+        ] {
             if v < min || v > 1 << 30 {
-                return Err(ConfigError::new(format!("server.{key}"), format!("must lie in {min}..={} (got {v})", 1 << 30)));
+                return Err(ConfigError::new(
+                    format!("server.{key}"),
+                    format!("must lie in {min}..={} (got {v})", 1 << 30),
+                ));
             }
         }
         for (i, o) in self.allowed_origins.iter().enumerate() {
-            let ok = o.split_once("://").is_some_and(|(scheme, host)| matches!(scheme, "http" | "https") && !host.trim_end_matches('/').is_empty() && !host.trim_end_matches('/').contains('/'));
+            let ok = o.split_once("://").is_some_and(|(scheme, host)| {
+                matches!(scheme, "http" | "https")
+                    && !host.trim_end_matches('/').is_empty()
+                    && !host.trim_end_matches('/').contains('/')
+            });
             if !ok {
-                return Err(ConfigError::new(format!("server.allowed_origins[{i}]"), format!("must be an origin like \"https://lab.example:8080\" (got {o:?})")));
+                return Err(ConfigError::new(
+                    format!("server.allowed_origins[{i}]"),
+                    format!("must be an origin like \"https://lab.example:8080\" (got {o:?})"),
+                ));
             }
         }
         if self.viewer_token.as_deref().is_some_and(|v| v.trim().is_empty()) {
-            return Err(ConfigError::new("server.viewer_token", "must not be empty (leave it out for no viewer token)"));
+            return Err(ConfigError::new(
+                "server.viewer_token",
+                "must not be empty (leave it out for no viewer token)",
+            ));
         }
         Ok(())
     }
@@ -121,14 +153,24 @@ pub enum ConfigLoadError {
     #[error("{path}:{line}: {reason}")]
     Syntax { path: String, line: usize, reason: String },
     #[error("{source_name}: {key}: {reason}")]
-    Invalid { source_name: String, key: String, reason: String },
+    Invalid {
+        source_name: String,
+        key: String,
+        reason: String,
+    },
 }
 
 /// Parses one TOML document, with a one-line error giving its line number.
 fn parse(text: &str, name: &str) -> Result<toml::Table, ConfigLoadError> {
     text.parse::<toml::Table>().map_err(|e| {
-        let line = e.span().map_or(0, |s| text[..s.start.min(text.len())].lines().count().max(1));
-        ConfigLoadError::Syntax { path: name.into(), line, reason: e.message().replace('\n', " ") }
+        let line = e
+            .span()
+            .map_or(0, |s| text[..s.start.min(text.len())].lines().count().max(1));
+        ConfigLoadError::Syntax {
+            path: name.into(),
+            line,
+            reason: e.message().replace('\n', " "),
+        }
     })
 }
 
@@ -175,13 +217,25 @@ pub fn data_dir(server: &ServerConfig) -> PathBuf {
     if let Some(dir) = &server.data_dir {
         return dir.clone();
     }
-    let base = std::env::var_os("XDG_DATA_HOME").filter(|v| !v.is_empty()).map(PathBuf::from).or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".local/share")));
+    let base = std::env::var_os("XDG_DATA_HOME")
+        .filter(|v| !v.is_empty())
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".local/share")));
     base.unwrap_or_else(|| PathBuf::from(".")).join("softarm")
 }
 
 /// The built-in default with the built-in `config/hardware.toml` over it.
 pub fn hardware_profile() -> Result<Config, ConfigLoadError> {
-    load_layers(vec![("built-in config/default.toml".into(), parse(DEFAULT_TOML, "config/default.toml")?), ("built-in config/hardware.toml".into(), parse(HARDWARE_TOML, "config/hardware.toml")?)])
+    load_layers(vec![
+        (
+            "built-in config/default.toml".into(),
+            parse(DEFAULT_TOML, "config/default.toml")?,
+        ),
+        (
+            "built-in config/hardware.toml".into(),
+            parse(HARDWARE_TOML, "config/hardware.toml")?,
+        ),
+    ])
 }
 
 /// Loads the built-in default, layered with `files` in order.
@@ -191,10 +245,16 @@ pub fn load(files: &[PathBuf]) -> Result<Config, ConfigLoadError> {
 
 /// [`load`], and the merged TOML it came from (the base the live settings patch).
 pub fn load_with_table(files: &[PathBuf]) -> Result<(Config, toml::Table), ConfigLoadError> {
-    let mut layers = vec![("built-in config/default.toml".to_string(), parse(DEFAULT_TOML, "config/default.toml")?)];
+    let mut layers = vec![(
+        "built-in config/default.toml".to_string(),
+        parse(DEFAULT_TOML, "config/default.toml")?,
+    )];
     for path in files {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigLoadError::Read { path: name.clone(), reason: e.to_string() })?;
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigLoadError::Read {
+            path: name.clone(),
+            reason: e.to_string(),
+        })?;
         layers.push((name.clone(), parse(&text, &name)?));
     }
     let mut merged = toml::Table::new();
@@ -226,14 +286,19 @@ fn load_layers(layers: Vec<(String, toml::Table)>) -> Result<Config, ConfigLoadE
     // The file to blame for a key is the last one that sets it; for a check across keys (one
     // must not exceed another, named in the reason), the last one that sets either.
     let blame_any = |keys: &[&str]| -> String {
-        layers.iter().rev().find(|(_, t)| keys.iter().any(|k| defines(t, k))).map_or_else(|| "config".to_string(), |(n, _)| n.clone())
+        layers
+            .iter()
+            .rev()
+            .find(|(_, t)| keys.iter().any(|k| defines(t, k)))
+            .map_or_else(|| "config".to_string(), |(n, _)| n.clone())
     };
     let blame = |key: &str| blame_any(&[key]);
     let blame_check = |key: &str, reason: &str| -> String {
         // Keys the reason names: dotted in full, or a bare name beside the key's own.
         let table = key.rsplit_once('.').map_or("", |(t, _)| t);
         let mut keys = vec![key.to_string()];
-        for word in reason.split(|c: char| !(c.is_ascii_alphanumeric() || c == '_' || c == '.' || c == '[' || c == ']')) {
+        for word in reason.split(|c: char| !(c.is_ascii_alphanumeric() || c == '_' || c == '.' || c == '[' || c == ']'))
+        {
             if word.contains('.') && word.starts_with(|c: char| c.is_ascii_lowercase()) {
                 keys.push(word.to_string());
             } else if word.contains('_') {
@@ -246,13 +311,20 @@ fn load_layers(layers: Vec<(String, toml::Table)>) -> Result<Config, ConfigLoadE
         let key = e.path().to_string();
         let reason = e.inner().to_string().replace('\n', " ").trim().to_string();
         // The path of an unknown field may or may not end with the field's own name.
-        let unknown = reason.strip_prefix("unknown field `").and_then(|r| r.split('`').next()).map(str::to_string);
+        let unknown = reason
+            .strip_prefix("unknown field `")
+            .and_then(|r| r.split('`').next())
+            .map(str::to_string);
         let full = match &unknown {
             Some(field) if key == "." || key.is_empty() => field.clone(),
             Some(field) if !key.ends_with(field.as_str()) => format!("{key}.{field}"),
             _ => key.clone(),
         };
-        ConfigLoadError::Invalid { source_name: blame(&full), key: full, reason }
+        ConfigLoadError::Invalid {
+            source_name: blame(&full),
+            key: full,
+            reason,
+        }
     })?;
     config
         .robot
@@ -263,9 +335,17 @@ fn load_layers(layers: Vec<(String, toml::Table)>) -> Result<Config, ConfigLoadE
         .and_then(|()| config.console.validate())
         .and_then(|()| config.rig.as_ref().map_or(Ok(()), crate::robot::RigConfig::validate))
         .and_then(|()| config.server.validate())
-        .map_err(|e| ConfigLoadError::Invalid { source_name: blame_check(&e.key, &e.reason), key: e.key.clone(), reason: e.reason })?;
+        .map_err(|e| ConfigLoadError::Invalid {
+            source_name: blame_check(&e.key, &e.reason),
+            key: e.key.clone(),
+            reason: e.reason,
+        })?;
     config.server.bind_addr().map_err(|e| match e {
-        ConfigLoadError::Invalid { key, reason, .. } => ConfigLoadError::Invalid { source_name: blame(&key), key, reason },
+        ConfigLoadError::Invalid { key, reason, .. } => ConfigLoadError::Invalid {
+            source_name: blame(&key),
+            key,
+            reason,
+        },
         other => other,
     })?;
     Ok(config)
@@ -325,16 +405,25 @@ mod tests {
         let dir = scratch("layers");
         let a = write(&dir, "a.toml", "[robot.spam]\nmax_pressure_pa = 1000.0\n");
         let b = write(&dir, "b.toml", "[robot.spam]\nmax_pressure_pa = 2000.0\n");
-        assert_eq!(load(&[a.clone(), b.clone()]).unwrap().robot.spam.max_pressure_pa, 2000.0);
+        assert_eq!(
+            load(&[a.clone(), b.clone()]).unwrap().robot.spam.max_pressure_pa,
+            2000.0
+        );
         assert_eq!(load(&[b, a.clone()]).unwrap().robot.spam.max_pressure_pa, 1000.0);
 
         let unknown = write(&dir, "unknown.toml", "[robot.spam]\nmax_presure_pa = 1.0\n");
         let e = load(&[a.clone(), unknown]).unwrap_err().to_string();
-        assert!(e.contains("unknown.toml") && e.contains("robot.spam.max_presure_pa"), "{e}");
+        assert!(
+            e.contains("unknown.toml") && e.contains("robot.spam.max_presure_pa"),
+            "{e}"
+        );
 
         let range = write(&dir, "range.toml", "[robot.backbone]\nmax_pressure_pa = -5.0\n");
         let e = load(&[range]).unwrap_err().to_string();
-        assert!(e.contains("range.toml") && e.contains("robot.backbone.max_pressure_pa"), "{e}");
+        assert!(
+            e.contains("range.toml") && e.contains("robot.backbone.max_pressure_pa"),
+            "{e}"
+        );
 
         let wrong_type = write(&dir, "type.toml", "[robot]\nlength_m = \"long\"\n");
         let e = load(&[wrong_type]).unwrap_err().to_string();
@@ -355,7 +444,11 @@ mod tests {
     /// Every leaf key of a table, dotted.
     fn leaves(table: &toml::Table, prefix: &str, out: &mut Vec<String>) {
         for (k, v) in table {
-            let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+            let key = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
             match v {
                 toml::Value::Table(t) => leaves(t, &key, out),
                 _ => out.push(key),
@@ -382,7 +475,16 @@ mod tests {
         prop_oneof![
             any::<i64>().prop_map(toml::Value::Integer),
             any::<f64>().prop_map(toml::Value::Float),
-            prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(-f64::INFINITY), Just(0.0), Just(-1.0), Just(1e300), Just(-1e-300)].prop_map(toml::Value::Float),
+            prop_oneof![
+                Just(f64::NAN),
+                Just(f64::INFINITY),
+                Just(-f64::INFINITY),
+                Just(0.0),
+                Just(-1.0),
+                Just(1e300),
+                Just(-1e-300)
+            ]
+            .prop_map(toml::Value::Float),
             any::<bool>().prop_map(toml::Value::Boolean),
             ".{0,20}".prop_map(toml::Value::String),
             proptest::collection::vec(any::<f64>().prop_map(toml::Value::Float), 0..5).prop_map(toml::Value::Array),

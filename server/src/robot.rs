@@ -3,12 +3,12 @@
 //! camera, the servo, and the recorder. `serve` puts the API in front of it; benchmarks load it.
 
 use crate::camera::CameraShared;
-use crate::simulated::Simulated;
 use crate::capture::{CameraConfig, CaptureCamera};
 use crate::control::identify::ObserverCurves;
 use crate::control::{rt, ControlLoop, LinkLimits, Setpoints, Shared};
 use crate::record::Recorder;
 use crate::servo::service::{ServoContext, ServoShared};
+use crate::simulated::Simulated;
 use anyhow::{bail, Context};
 use serde::Deserialize;
 use softarm_hardware::model::RobotModel;
@@ -55,7 +55,13 @@ pub struct RigConfig {
 
 impl RigConfig {
     pub fn map(&self) -> RigMap {
-        RigMap { link: self.modbus.clone(), sensors: self.sensors.clone(), valves: self.valves.clone(), supply: self.supply, gripper: self.gripper }
+        RigMap {
+            link: self.modbus.clone(),
+            sensors: self.sensors.clone(),
+            valves: self.valves.clone(),
+            supply: self.supply,
+            gripper: self.gripper,
+        }
     }
 
     pub fn validate(&self) -> Result<(), softarm_hardware::config::ConfigError> {
@@ -64,7 +70,10 @@ impl RigConfig {
     }
 
     pub fn link_limits(&self) -> LinkLimits {
-        LinkLimits { stale_after_s: self.modbus.stale_after_s, link_timeout_s: self.modbus.link_timeout_s }
+        LinkLimits {
+            stale_after_s: self.modbus.stale_after_s,
+            link_timeout_s: self.modbus.link_timeout_s,
+        }
     }
 }
 
@@ -99,15 +108,24 @@ pub struct Recording<'a> {
 }
 
 /// The loop, its observer started from `curves` if there are any.
-fn with_curves<R: Pneumatics + Gripper>(curves: Option<&ObserverCurves>, mut control: ControlLoop<R>) -> anyhow::Result<ControlLoop<R>> {
+fn with_curves<R: Pneumatics + Gripper>(
+    curves: Option<&ObserverCurves>,
+    mut control: ControlLoop<R>,
+) -> anyhow::Result<ControlLoop<R>> {
     if let Some(c) = curves {
-        control.start_observer_from(c).map_err(|e| anyhow::anyhow!("control.observer_curves: {e}"))?;
+        control
+            .start_observer_from(c)
+            .map_err(|e| anyhow::anyhow!("control.observer_curves: {e}"))?;
     }
     Ok(control)
 }
 
 /// Runs the control loop on its own OS thread, with real-time scheduling where permitted.
-fn spawn_control<R: Pneumatics + Gripper + Send + 'static>(control: ControlLoop<R>, priority: i32, lock: bool) -> anyhow::Result<std::thread::JoinHandle<()>> {
+fn spawn_control<R: Pneumatics + Gripper + Send + 'static>(
+    control: ControlLoop<R>,
+    priority: i32,
+    lock: bool,
+) -> anyhow::Result<std::thread::JoinHandle<()>> {
     std::thread::Builder::new()
         .name("control".into())
         .spawn(move || {
@@ -118,15 +136,28 @@ fn spawn_control<R: Pneumatics + Gripper + Send + 'static>(control: ControlLoop<
         .context("cannot start the control thread")
 }
 
-fn spawn_camera<C: Camera + Send + 'static>(camera: C, beside_grab: impl FnMut(&C, bool) + Send + 'static, shared: Arc<CameraShared>, inputs: Option<crate::record::RecorderInputs>) -> anyhow::Result<std::thread::JoinHandle<()>> {
-    std::thread::Builder::new().name("camera".into()).spawn(move || crate::camera::run(camera, beside_grab, &shared, inputs)).context("cannot start the camera thread")
+fn spawn_camera<C: Camera + Send + 'static>(
+    camera: C,
+    beside_grab: impl FnMut(&C, bool) + Send + 'static,
+    shared: Arc<CameraShared>,
+    inputs: Option<crate::record::RecorderInputs>,
+) -> anyhow::Result<std::thread::JoinHandle<()>> {
+    std::thread::Builder::new()
+        .name("camera".into())
+        .spawn(move || crate::camera::run(camera, beside_grab, &shared, inputs))
+        .context("cannot start the camera thread")
 }
 
 impl Robot {
     /// Starts the robot on `backend`. `calibration` skips the calibration at start. With the
     /// Modbus backend the rig is reached, and its outputs made safe, before anything else
     /// starts: an unreachable or refusing device is an error, and nothing is left running.
-    pub fn start(config: &crate::config::Config, backend: Backend, recording: Option<Recording<'_>>, calibration: Option<crate::servo::calibrate::Calibration>) -> anyhow::Result<Self> {
+    pub fn start(
+        config: &crate::config::Config,
+        backend: Backend,
+        recording: Option<Recording<'_>>,
+        calibration: Option<crate::servo::calibrate::Calibration>,
+    ) -> anyhow::Result<Self> {
         let model = RobotModel::new(&config.robot)?;
         let params = model.params_at(model.nominal_backbone_pa())?;
         let clock = Arc::new(rt::MonotonicClock::new());
@@ -134,7 +165,11 @@ impl Robot {
         let (priority, lock) = (config.control.realtime_priority, config.control.lock_memory);
         // The observer's identified curves, checked before the rig is touched.
         let curves = match &config.control.observer_curves {
-            Some(path) => Some(ObserverCurves::read(path).and_then(|c| c.observers(&config.control, model.max_pa()).map(|_| c)).map_err(|e| anyhow::anyhow!("control.observer_curves: {e}"))?),
+            Some(path) => Some(
+                ObserverCurves::read(path)
+                    .and_then(|c| c.observers(&config.control, model.max_pa()).map(|_| c))
+                    .map_err(|e| anyhow::anyhow!("control.observer_curves: {e}"))?,
+            ),
             None => None,
         };
 
@@ -156,14 +191,34 @@ impl Robot {
         };
 
         if config.server.inflate_backbone_at_start {
-            shared.setpoints.set(Setpoints { backbone_pa: model.nominal_backbone_pa(), spam_pa: [0.0; 3] });
+            shared.setpoints.set(Setpoints {
+                backbone_pa: model.nominal_backbone_pa(),
+                spam_pa: [0.0; 3],
+            });
         }
         let (recorder, inputs) = match recording {
             Some(r) => {
-                let retention = crate::record::Retention { keep_bytes: (config.server.recordings_keep_gb * 1e9) as u64, min_free_bytes: (config.server.recordings_min_free_mb * 1e6) as u64 };
-                let video = crate::record::video::VideoSettings { codec: config.server.recording_video, kbps: config.server.recording_video_kbps };
-                let options = crate::record::RecordOptions { retention, video, sync: true };
-                let (rec, inputs) = Recorder::start(&r.dir, r.viewer, shared.clone(), params.spam_offset_m, params.spam_angles_rad, options)?;
+                let retention = crate::record::Retention {
+                    keep_bytes: (config.server.recordings_keep_gb * 1e9) as u64,
+                    min_free_bytes: (config.server.recordings_min_free_mb * 1e6) as u64,
+                };
+                let video = crate::record::video::VideoSettings {
+                    codec: config.server.recording_video,
+                    kbps: config.server.recording_video_kbps,
+                };
+                let options = crate::record::RecordOptions {
+                    retention,
+                    video,
+                    sync: true,
+                };
+                let (rec, inputs) = Recorder::start(
+                    &r.dir,
+                    r.viewer,
+                    shared.clone(),
+                    params.spam_offset_m,
+                    params.spam_angles_rad,
+                    options,
+                )?;
                 let _ = writeln!(std::io::stdout(), "recording to {}", rec.path.display());
                 (Some(rec), Some(inputs))
             }
@@ -176,26 +231,54 @@ impl Robot {
         let clock_dyn = clock.clone() as Arc<dyn Clock>;
         let (control_thread, camera_thread, camera_shared, sim, simulated, link, principal_px) = match rig {
             Rig::Sim(sim) => {
-                let control = with_curves(curves.as_ref(), ControlLoop::for_model(sim.clone(), clock_dyn, config.control.clone(), shared.clone(), &model)?)?;
+                let control = with_curves(
+                    curves.as_ref(),
+                    ControlLoop::for_model(sim.clone(), clock_dyn, config.control.clone(), shared.clone(), &model)?,
+                )?;
                 let control_thread = spawn_control(control, priority, lock)?;
                 let camera = sim.camera();
                 let (width, height) = camera.size();
                 let camera_shared = CameraShared::new(width, height, clock.as_ref());
                 let simulated = Simulated::new(sim.clone());
                 let side = simulated.clone();
-                let camera_thread = spawn_camera(camera, move |camera, grabbed| side.beside_grab(camera, grabbed), camera_shared.clone(), inputs.clone())?;
-                (control_thread, camera_thread, camera_shared, Some(sim), Some(simulated), None, None)
+                let camera_thread = spawn_camera(
+                    camera,
+                    move |camera, grabbed| side.beside_grab(camera, grabbed),
+                    camera_shared.clone(),
+                    inputs.clone(),
+                )?;
+                (
+                    control_thread,
+                    camera_thread,
+                    camera_shared,
+                    Some(sim),
+                    Some(simulated),
+                    None,
+                    None,
+                )
             }
             Rig::Modbus(modbus, camera) => {
                 let rig_cfg = config.rig.as_ref().context("rig: missing")?;
                 let link = modbus.monitor();
-                let control = with_curves(curves.as_ref(), ControlLoop::for_model(modbus, clock_dyn, config.control.clone(), shared.clone(), &model)?)?.with_link_limits(rig_cfg.link_limits());
+                let control = with_curves(
+                    curves.as_ref(),
+                    ControlLoop::for_model(modbus, clock_dyn, config.control.clone(), shared.clone(), &model)?,
+                )?
+                .with_link_limits(rig_cfg.link_limits());
                 let control_thread = spawn_control(control, priority, lock)?;
                 let (width, height) = camera.size();
                 let camera_shared = CameraShared::new(width, height, clock.as_ref());
                 let principal = rig_cfg.camera.principal_point_px();
                 let camera_thread = spawn_camera(camera, |_, _| {}, camera_shared.clone(), inputs.clone())?;
-                (control_thread, camera_thread, camera_shared, None, None, Some(link), Some(principal))
+                (
+                    control_thread,
+                    camera_thread,
+                    camera_shared,
+                    None,
+                    None,
+                    Some(link),
+                    Some(principal),
+                )
             }
         };
 
@@ -216,7 +299,22 @@ impl Robot {
             arm: model.params_at(model.nominal_backbone_pa()).ok(),
             principal_px,
         })?;
-        Ok(Self { backend, model, shared, camera: camera_shared, servo, inputs, events, sim, simulated, link, recorder, control_thread, camera_thread, servo_thread })
+        Ok(Self {
+            backend,
+            model,
+            shared,
+            camera: camera_shared,
+            servo,
+            inputs,
+            events,
+            sim,
+            simulated,
+            link,
+            recorder,
+            control_thread,
+            camera_thread,
+            servo_thread,
+        })
     }
 
     /// Stops in order: the servo, the loop (it vents on its way out, and a real rig writes its

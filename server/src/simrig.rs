@@ -56,7 +56,12 @@ impl SimDevice {
                 stored.insert((c.channel.table, c.channel.address + a), 0);
             }
         }
-        let device = Self { sim, map, channels, stored: Mutex::new(stored) };
+        let device = Self {
+            sim,
+            map,
+            channels,
+            stored: Mutex::new(stored),
+        };
         device.apply();
         device
     }
@@ -65,7 +70,10 @@ impl SimDevice {
         if c.output {
             return Role::Output;
         }
-        match Chamber::ALL.iter().find(|ch| c.key == format!("rig.sensors.{}", ch.name())) {
+        match Chamber::ALL
+            .iter()
+            .find(|ch| c.key == format!("rig.sensors.{}", ch.name()))
+        {
             Some(ch) => Role::Sensor(*ch),
             None => Role::VacuumSensor,
         }
@@ -83,7 +91,10 @@ impl SimDevice {
         }
         let order = self.map.link.word_order;
         let mut live: HashMap<u16, u16> = HashMap::new();
-        let wants_inputs = self.channels.iter().any(|c| !c.output && c.channel.table == table && overlaps(&c.channel, start, count));
+        let wants_inputs = self
+            .channels
+            .iter()
+            .any(|c| !c.output && c.channel.table == table && overlaps(&c.channel, start, count));
         if wants_inputs {
             let (readings, holding) = {
                 let mut w = self.sim.lock();
@@ -115,7 +126,14 @@ impl SimDevice {
             }
         }
         let stored = self.stored();
-        (start..=start + (count - 1)).map(|a| live.get(&a).or_else(|| stored.get(&(table, a))).copied().ok_or(ExceptionCode::IllegalDataAddress)).collect()
+        (start..=start + (count - 1))
+            .map(|a| {
+                live.get(&a)
+                    .or_else(|| stored.get(&(table, a)))
+                    .copied()
+                    .ok_or(ExceptionCode::IllegalDataAddress)
+            })
+            .collect()
     }
 
     /// Writes words (or bits, as 0/1) from `start`; only outputs and configuration registers
@@ -123,7 +141,10 @@ impl SimDevice {
     pub fn write(&self, table: Table, start: u16, words: &[u16]) -> Result<(), ExceptionCode> {
         {
             let mut stored = self.stored();
-            if words.is_empty() || (0..words.len()).any(|i| u16::try_from(usize::from(start) + i).map_or(true, |a| !stored.contains_key(&(table, a)))) {
+            if words.is_empty()
+                || (0..words.len())
+                    .any(|i| u16::try_from(usize::from(start) + i).map_or(true, |a| !stored.contains_key(&(table, a))))
+            {
                 return Err(ExceptionCode::IllegalDataAddress);
             }
             for (i, w) in words.iter().enumerate() {
@@ -135,7 +156,9 @@ impl SimDevice {
     }
 
     fn output_value(&self, c: &Channel, stored: &HashMap<(Table, u16), u16>) -> f64 {
-        let words: Vec<u16> = (0..c.width()).map(|i| stored.get(&(c.table, c.address + i)).copied().unwrap_or(0)).collect();
+        let words: Vec<u16> = (0..c.width())
+            .map(|i| stored.get(&(c.table, c.address + i)).copied().unwrap_or(0))
+            .collect();
         codec::decode(c, &words, self.map.link.word_order)
     }
 
@@ -144,7 +167,10 @@ impl SimDevice {
         let stored = self.stored().clone();
         let valves: [ValveCommand; 4] = std::array::from_fn(|i| {
             let (inlet, exhaust) = self.map.valves.pair(Chamber::ALL[i]);
-            ValveCommand { inlet: inlet.opening(self.output_value(&inlet.channel(), &stored)), exhaust: exhaust.opening(self.output_value(&exhaust.channel(), &stored)) }
+            ValveCommand {
+                inlet: inlet.opening(self.output_value(&inlet.channel(), &stored)),
+                exhaust: exhaust.opening(self.output_value(&exhaust.channel(), &stored)),
+            }
         });
         let supply = self.map.supply.map(|s| self.output_value(&s.valve, &stored) >= 0.5);
         let vacuum = self.map.gripper.map(|g| self.output_value(&g.vacuum, &stored) >= 0.5);
@@ -182,13 +208,22 @@ impl tokio_modbus::server::Service for Service {
             Request::ReadInputRegisters(a, n) => d.read(Table::Input, a, n).map(Response::ReadInputRegisters),
             Request::ReadHoldingRegisters(a, n) => d.read(Table::Holding, a, n).map(Response::ReadHoldingRegisters),
             Request::ReadCoils(a, n) => d.read(Table::Coil, a, n).map(|v| Response::ReadCoils(bits(v))),
-            Request::ReadDiscreteInputs(a, n) => d.read(Table::Discrete, a, n).map(|v| Response::ReadDiscreteInputs(bits(v))),
-            Request::WriteSingleRegister(a, w) => d.write(Table::Holding, a, &[w]).map(|()| Response::WriteSingleRegister(a, w)),
-            Request::WriteMultipleRegisters(a, words) => d.write(Table::Holding, a, &words).map(|()| Response::WriteMultipleRegisters(a, words.len() as u16)),
-            Request::WriteSingleCoil(a, on) => d.write(Table::Coil, a, &[u16::from(on)]).map(|()| Response::WriteSingleCoil(a, on)),
+            Request::ReadDiscreteInputs(a, n) => d
+                .read(Table::Discrete, a, n)
+                .map(|v| Response::ReadDiscreteInputs(bits(v))),
+            Request::WriteSingleRegister(a, w) => d
+                .write(Table::Holding, a, &[w])
+                .map(|()| Response::WriteSingleRegister(a, w)),
+            Request::WriteMultipleRegisters(a, words) => d
+                .write(Table::Holding, a, &words)
+                .map(|()| Response::WriteMultipleRegisters(a, words.len() as u16)),
+            Request::WriteSingleCoil(a, on) => d
+                .write(Table::Coil, a, &[u16::from(on)])
+                .map(|()| Response::WriteSingleCoil(a, on)),
             Request::WriteMultipleCoils(a, coils) => {
                 let words: Vec<u16> = coils.iter().map(|b| u16::from(*b)).collect();
-                d.write(Table::Coil, a, &words).map(|()| Response::WriteMultipleCoils(a, coils.len() as u16))
+                d.write(Table::Coil, a, &words)
+                    .map(|()| Response::WriteMultipleCoils(a, coils.len() as u16))
             }
             _ => Err(ExceptionCode::IllegalFunction),
         };
@@ -205,7 +240,10 @@ pub async fn serve_modbus(listener: tokio::net::TcpListener, device: Arc<SimDevi
         async move { accept_tcp_connection(stream, addr, new_service) }
     };
     let on_error = |e| tracing::warn!("sim rig modbus: {e}");
-    server.serve(&on_connected, on_error).await.context("the Modbus server failed")?;
+    server
+        .serve(&on_connected, on_error)
+        .await
+        .context("the Modbus server failed")?;
     Ok(())
 }
 
@@ -224,7 +262,9 @@ struct Http {
 }
 
 async fn objects(axum::extract::State(http): axum::extract::State<Http>) -> axum::Json<serde_json::Value> {
-    let objects = tokio::task::spawn_blocking(move || http.sim.objects(&http.lens)).await.unwrap_or_default();
+    let objects = tokio::task::spawn_blocking(move || http.sim.objects(&http.lens))
+        .await
+        .unwrap_or_default();
     axum::Json(serde_json::to_value(objects).unwrap_or_default())
 }
 
@@ -232,12 +272,25 @@ async fn video(axum::extract::State(Http { latest, .. }): axum::extract::State<H
     let stream = futures_util::stream::unfold(latest, |mut rx| async move {
         rx.changed().await.ok()?;
         let jpeg = rx.borrow_and_update().clone()?;
-        let mut part = format!("--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {}\r\n\r\n", jpeg.len()).into_bytes();
+        let mut part = format!(
+            "--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {}\r\n\r\n",
+            jpeg.len()
+        )
+        .into_bytes();
         part.extend_from_slice(&jpeg);
         part.extend_from_slice(b"\r\n");
         Some((Ok::<_, std::convert::Infallible>(Bytes::from(part)), rx))
     });
-    ([(axum::http::header::CONTENT_TYPE, format!("multipart/x-mixed-replace; boundary={BOUNDARY}")), (axum::http::header::CACHE_CONTROL, "no-cache".to_string())], Body::from_stream(stream))
+    (
+        [
+            (
+                axum::http::header::CONTENT_TYPE,
+                format!("multipart/x-mixed-replace; boundary={BOUNDARY}"),
+            ),
+            (axum::http::header::CACHE_CONTROL, "no-cache".to_string()),
+        ],
+        Body::from_stream(stream),
+    )
 }
 
 /// Renders the tip camera at its rate and publishes each frame's JPEG until `stop`.
@@ -270,26 +323,46 @@ pub struct SimRig {
 impl SimRig {
     /// Listens on `modbus` and `camera_http` (port 0: any free port).
     pub fn start(config: &crate::config::Config, modbus: SocketAddr, camera_http: SocketAddr) -> anyhow::Result<Self> {
-        let rig = config.rig.as_ref().context("rig: the sim rig needs a [rig] register map")?;
+        let rig = config
+            .rig
+            .as_ref()
+            .context("rig: the sim rig needs a [rig] register map")?;
         let map = rig.map();
         map.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
         let model = RobotModel::new(&config.robot)?;
         let clock = Arc::new(crate::control::rt::MonotonicClock::new());
         let sim = SimHandle::new(&model, &config.sim, clock);
         let device = Arc::new(SimDevice::new(sim.clone(), map));
-        let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("cannot start the async runtime")?;
-        let modbus_listener = runtime.block_on(tokio::net::TcpListener::bind(modbus)).with_context(|| format!("--modbus {modbus}: cannot listen"))?;
-        let http_listener = runtime.block_on(tokio::net::TcpListener::bind(camera_http)).with_context(|| format!("--camera-http {camera_http}: cannot listen"))?;
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()
+            .context("cannot start the async runtime")?;
+        let modbus_listener = runtime
+            .block_on(tokio::net::TcpListener::bind(modbus))
+            .with_context(|| format!("--modbus {modbus}: cannot listen"))?;
+        let http_listener = runtime
+            .block_on(tokio::net::TcpListener::bind(camera_http))
+            .with_context(|| format!("--camera-http {camera_http}: cannot listen"))?;
         let (m, h) = (modbus_listener.local_addr()?, http_listener.local_addr()?);
         let stop = Arc::new(AtomicBool::new(false));
         let (tx, rx) = tokio::sync::watch::channel(None);
         let camera = {
             let (sim, stop) = (sim.clone(), stop.clone());
-            std::thread::Builder::new().name("sim-camera".into()).spawn(move || camera_thread(sim, tx, stop))?
+            std::thread::Builder::new()
+                .name("sim-camera".into())
+                .spawn(move || camera_thread(sim, tx, stop))?
         };
         let c = &config.sim.camera;
-        let http = Http { latest: rx, sim, lens: softarm_hardware::sim::camera::Fisheye::new(c.width, c.height, c.fov_rad) };
-        let app = axum::Router::new().route("/video.mjpg", axum::routing::get(video)).route("/objects", axum::routing::get(objects)).with_state(http);
+        let http = Http {
+            latest: rx,
+            sim,
+            lens: softarm_hardware::sim::camera::Fisheye::new(c.width, c.height, c.fov_rad),
+        };
+        let app = axum::Router::new()
+            .route("/video.mjpg", axum::routing::get(video))
+            .route("/objects", axum::routing::get(objects))
+            .with_state(http);
         runtime.spawn(async move {
             if let Err(e) = serve_modbus(modbus_listener, device).await {
                 tracing::error!("sim rig: {e}");
@@ -300,7 +373,13 @@ impl SimRig {
                 tracing::error!("sim rig camera: {e}");
             }
         });
-        Ok(Self { modbus: m, camera_url: format!("http://{h}/video.mjpg"), runtime: Some(runtime), stop, camera: Some(camera) })
+        Ok(Self {
+            modbus: m,
+            camera_url: format!("http://{h}/video.mjpg"),
+            runtime: Some(runtime),
+            stop,
+            camera: Some(camera),
+        })
     }
 }
 
@@ -320,7 +399,11 @@ impl Drop for SimRig {
 pub fn run(config: &crate::config::Config, modbus: SocketAddr, camera_http: SocketAddr) -> anyhow::Result<()> {
     let rig = SimRig::start(config, modbus, camera_http)?;
     let mut out = std::io::stdout();
-    let _ = writeln!(out, "softarm sim rig: modbus tcp {}, camera {}", rig.modbus, rig.camera_url);
+    let _ = writeln!(
+        out,
+        "softarm sim rig: modbus tcp {}, camera {}",
+        rig.modbus, rig.camera_url
+    );
     let _ = out.flush();
     let signals = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     signals.block_on(crate::api::shutdown_signal());

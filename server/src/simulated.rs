@@ -28,7 +28,11 @@ pub struct Simulated {
 
 impl Simulated {
     pub fn new(handle: SimHandle) -> Arc<Self> {
-        Arc::new(Self { handle, objects: Mutex::new(Vec::new()), requests: ArrayQueue::new(64) })
+        Arc::new(Self {
+            handle,
+            objects: Mutex::new(Vec::new()),
+            requests: ArrayQueue::new(64),
+        })
     }
 
     /// The camera thread's work beside each grab: queued fault requests, then the objects of a

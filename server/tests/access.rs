@@ -25,7 +25,14 @@ fn start(dir_name: &str, extra: &str) -> Console {
     std::fs::create_dir_all(&dir).unwrap();
     let config = dir.join("access.toml");
     std::fs::write(&config, format!("[server]\nlease_timeout_s = 1.0\nmax_body_bytes = 4096\nmax_ws_message_bytes = 2048\nmax_viewers = 4\nheader_read_timeout_s = 1.0\nallowed_origins = [\"http://lab.example\"]\n{extra}")).unwrap();
-    Console::with_env(&["--no-record", "--config", config.to_str().unwrap()], OPERATOR, &[("SOFTARM_VIEWER_TOKEN", VIEWER), ("RUST_LOG", "debug,hyper=info,hyper_util=info,rerun=warn,re_=warn")])
+    Console::with_env(
+        &["--no-record", "--config", config.to_str().unwrap()],
+        OPERATOR,
+        &[
+            ("SOFTARM_VIEWER_TOKEN", VIEWER),
+            ("RUST_LOG", "debug,hyper=info,hyper_util=info,rerun=warn,re_=warn"),
+        ],
+    )
 }
 
 fn call(c: &Console, method: &str, path: &str, token: &str, lease: Option<&str>, body: Option<Value>) -> (u16, Value) {
@@ -53,7 +60,9 @@ fn wait_state(c: &Console, done: impl Fn(&Value) -> bool) -> Value {
 }
 
 async fn connect(c: &Console, token: &str) -> Ws {
-    let (ws, _) = tokio_tungstenite::connect_async(format!("ws://{}/ws?token={token}", c.addr)).await.unwrap();
+    let (ws, _) = tokio_tungstenite::connect_async(format!("ws://{}/ws?token={token}", c.addr))
+        .await
+        .unwrap();
     ws
 }
 
@@ -64,7 +73,11 @@ static EVENTS: std::sync::Mutex<String> = std::sync::Mutex::new(String::new());
 async fn next_of(ws: &mut Ws, kind: &str) -> Value {
     let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
     loop {
-        let m = tokio::time::timeout_at(deadline, ws.next()).await.unwrap_or_else(|_| panic!("no {kind} message")).unwrap().unwrap();
+        let m = tokio::time::timeout_at(deadline, ws.next())
+            .await
+            .unwrap_or_else(|_| panic!("no {kind} message"))
+            .unwrap()
+            .unwrap();
         if let Message::Text(t) = m {
             let v: Value = serde_json::from_str(&t).unwrap();
             if v["type"] == "event" {
@@ -91,29 +104,88 @@ async fn roles_and_the_control_lease() {
     // The viewer reads and watches, and may e-stop; it may not command or take control.
     assert_eq!(call(&c, "GET", "/api/state", VIEWER, None, None).0, 200);
     assert_eq!(call(&c, "GET", "/api/diagnostics", VIEWER, None, None).0, 200);
-    let (status, body) = call(&c, "PUT", "/api/setpoints", VIEWER, None, Some(json!({"spam_pa": [1000, 0, 0]})));
+    let (status, body) = call(
+        &c,
+        "PUT",
+        "/api/setpoints",
+        VIEWER,
+        None,
+        Some(json!({"spam_pa": [1000, 0, 0]})),
+    );
     assert_eq!((status, code(&body)), (403, "forbidden"), "{body}");
-    let (status, body) = call(&c, "POST", "/api/control", VIEWER, None, Some(json!({"client": "viewer"})));
+    let (status, body) = call(
+        &c,
+        "POST",
+        "/api/control",
+        VIEWER,
+        None,
+        Some(json!({"client": "viewer"})),
+    );
     assert_eq!((status, code(&body)), (403, "forbidden"), "{body}");
     assert_eq!(call(&c, "GET", "/api/state", "not-a-token", None, None).0, 401);
 
     // A script takes the lease: others' commands get 409, its own pass, and so does anyone's e-stop.
-    let (status, body) = call(&c, "POST", "/api/control", OPERATOR, None, Some(json!({"client": "script-a"})));
+    let (status, body) = call(
+        &c,
+        "POST",
+        "/api/control",
+        OPERATOR,
+        None,
+        Some(json!({"client": "script-a"})),
+    );
     assert_eq!(status, 200, "{body}");
     let lease_a = body["lease"].as_str().unwrap().to_string();
     let (_, holder) = call(&c, "GET", "/api/control", VIEWER, None, None);
     assert_eq!(holder["holder"]["client"], "script-a", "{holder}");
-    let (status, body) = call(&c, "PUT", "/api/setpoints", OPERATOR, None, Some(json!({"spam_pa": [2000, 0, 0]})));
+    let (status, body) = call(
+        &c,
+        "PUT",
+        "/api/setpoints",
+        OPERATOR,
+        None,
+        Some(json!({"spam_pa": [2000, 0, 0]})),
+    );
     assert_eq!((status, code(&body)), (409, "control_held"), "{body}");
-    assert!(body["error"]["message"].as_str().unwrap().contains("script-a"), "{body}");
-    let (status, body) = call(&c, "PUT", "/api/setpoints", OPERATOR, Some("a-forged-lease"), Some(json!({"spam_pa": [2000, 0, 0]})));
+    assert!(
+        body["error"]["message"].as_str().unwrap().contains("script-a"),
+        "{body}"
+    );
+    let (status, body) = call(
+        &c,
+        "PUT",
+        "/api/setpoints",
+        OPERATOR,
+        Some("a-forged-lease"),
+        Some(json!({"spam_pa": [2000, 0, 0]})),
+    );
     assert_eq!(status, 409, "{body}");
-    let (status, body) = call(&c, "PUT", "/api/setpoints", OPERATOR, Some(&lease_a), Some(json!({"spam_pa": [2000, 0, 0]})));
+    let (status, body) = call(
+        &c,
+        "PUT",
+        "/api/setpoints",
+        OPERATOR,
+        Some(&lease_a),
+        Some(json!({"spam_pa": [2000, 0, 0]})),
+    );
     assert_eq!(status, 200, "{body}");
     // Renewing answers the same id; another taker is refused without force.
-    let (_, renewed) = call(&c, "POST", "/api/control", OPERATOR, Some(&lease_a), Some(json!({"client": "script-a"})));
+    let (_, renewed) = call(
+        &c,
+        "POST",
+        "/api/control",
+        OPERATOR,
+        Some(&lease_a),
+        Some(json!({"client": "script-a"})),
+    );
     assert_eq!(renewed["lease"], lease_a.as_str());
-    let (status, body) = call(&c, "POST", "/api/control", OPERATOR, None, Some(json!({"client": "script-b"})));
+    let (status, body) = call(
+        &c,
+        "POST",
+        "/api/control",
+        OPERATOR,
+        None,
+        Some(json!({"client": "script-b"})),
+    );
     assert_eq!((status, code(&body)), (409, "control_held"), "{body}");
     // Fault injection ignores the lease; the role is still checked.
     assert_eq!(call(&c, "DELETE", "/api/sim/faults", OPERATOR, None, None).0, 200);
@@ -123,7 +195,11 @@ async fn roles_and_the_control_lease() {
     assert_eq!(status, 200, "{body}");
     wait_state(&c, |s| s["mode"] == "estop");
     let (status, body) = call(&c, "POST", "/api/reset", OPERATOR, None, None);
-    assert_eq!((status, code(&body)), (409, "control_held"), "reset is a command: {body}");
+    assert_eq!(
+        (status, code(&body)),
+        (409, "control_held"),
+        "reset is a command: {body}"
+    );
     let (status, body) = call(&c, "POST", "/api/reset", OPERATOR, Some(&lease_a), None);
     assert_eq!(status, 200, "{body}");
 
@@ -141,31 +217,82 @@ async fn roles_and_the_control_lease() {
     assert_eq!(next_of(&mut page, "error").await["code"], "forbidden");
 
     // Forcing takes it over; script-a's lease is then worthless.
-    let (status, body) = call(&c, "POST", "/api/control", OPERATOR, None, Some(json!({"client": "script-b", "force": true})));
+    let (status, body) = call(
+        &c,
+        "POST",
+        "/api/control",
+        OPERATOR,
+        None,
+        Some(json!({"client": "script-b", "force": true})),
+    );
     assert_eq!(status, 200, "{body}");
     let lease_b = body["lease"].as_str().unwrap().to_string();
     assert_eq!(next_of(&mut page, "control").await["holder"]["client"], "script-b");
-    assert_eq!(call(&c, "PUT", "/api/gripper", OPERATOR, Some(&lease_a), Some(json!({"vacuum": false}))).0, 409);
-    assert_eq!(call(&c, "DELETE", "/api/control", OPERATOR, Some(&lease_a), None).0, 409, "only the holder releases");
+    assert_eq!(
+        call(
+            &c,
+            "PUT",
+            "/api/gripper",
+            OPERATOR,
+            Some(&lease_a),
+            Some(json!({"vacuum": false}))
+        )
+        .0,
+        409
+    );
+    assert_eq!(
+        call(&c, "DELETE", "/api/control", OPERATOR, Some(&lease_a), None).0,
+        409,
+        "only the holder releases"
+    );
     let (status, _) = call(&c, "DELETE", "/api/control", OPERATOR, Some(&lease_b), None);
     assert_eq!(status, 200);
     assert!(next_of(&mut page, "control").await["holder"].is_null());
     // With no holder, every operator command passes, as before.
-    assert_eq!(call(&c, "PUT", "/api/gripper", OPERATOR, None, Some(json!({"vacuum": false}))).0, 200);
+    assert_eq!(
+        call(
+            &c,
+            "PUT",
+            "/api/gripper",
+            OPERATOR,
+            None,
+            Some(json!({"vacuum": false}))
+        )
+        .0,
+        200
+    );
 
     // An operator page takes control over its websocket: its commands pass, REST's do not.
     let mut operator = connect(&c, OPERATOR).await;
     assert_eq!(next_of(&mut operator, "hello").await["role"], "operator");
     say(&mut operator, json!({"type": "take_control", "client": "console page"})).await;
     let mine = next_of(&mut operator, "control").await;
-    let mine = if mine["yours"] == true { mine } else { next_of(&mut operator, "control").await };
+    let mine = if mine["yours"] == true {
+        mine
+    } else {
+        next_of(&mut operator, "control").await
+    };
     assert_eq!(mine["yours"], true, "{mine}");
     let page_lease = mine["lease"].as_str().unwrap().to_string();
     assert_eq!(next_of(&mut page, "control").await["holder"]["client"], "console page");
     say(&mut operator, json!({"type": "gripper", "vacuum": false})).await;
-    assert_eq!(call(&c, "PUT", "/api/gripper", OPERATOR, None, Some(json!({"vacuum": true}))).0, 409);
+    assert_eq!(
+        call(&c, "PUT", "/api/gripper", OPERATOR, None, Some(json!({"vacuum": true}))).0,
+        409
+    );
     // The page's REST calls present the lease it was given.
-    assert_eq!(call(&c, "PUT", "/api/gripper", OPERATOR, Some(&page_lease), Some(json!({"vacuum": false}))).0, 200);
+    assert_eq!(
+        call(
+            &c,
+            "PUT",
+            "/api/gripper",
+            OPERATOR,
+            Some(&page_lease),
+            Some(json!({"vacuum": false}))
+        )
+        .0,
+        200
+    );
     // A page that keeps talking (the page pings once a second) keeps control past the timeout
     // (1 s here) ...
     for id in 0..5 {
@@ -173,24 +300,59 @@ async fn roles_and_the_control_lease() {
         say(&mut operator, json!({"type": "ping", "id": id})).await;
         let _ = next_of(&mut operator, "pong").await;
     }
-    assert_eq!(call(&c, "GET", "/api/control", OPERATOR, None, None).1["holder"]["client"], "console page");
+    assert_eq!(
+        call(&c, "GET", "/api/control", OPERATOR, None, None).1["holder"]["client"],
+        "console page"
+    );
     // ... and loses it when its websocket closes.
     drop(operator);
     assert!(next_of(&mut page, "control").await["holder"].is_null());
 
     // A REST holder that goes silent lapses after lease_timeout_s (1 s), and everyone hears.
-    let (_, body) = call(&c, "POST", "/api/control", OPERATOR, None, Some(json!({"client": "script-c"})));
+    let (_, body) = call(
+        &c,
+        "POST",
+        "/api/control",
+        OPERATOR,
+        None,
+        Some(json!({"client": "script-c"})),
+    );
     let lease_c = body["lease"].as_str().unwrap().to_string();
     assert_eq!(next_of(&mut page, "control").await["holder"]["client"], "script-c");
     let lapsed = next_of(&mut page, "control").await;
     assert!(lapsed["holder"].is_null(), "{lapsed}");
-    assert_eq!(call(&c, "PUT", "/api/gripper", OPERATOR, Some(&lease_c), Some(json!({"vacuum": false}))).0, 200, "no holder: accepted");
+    assert_eq!(
+        call(
+            &c,
+            "PUT",
+            "/api/gripper",
+            OPERATOR,
+            Some(&lease_c),
+            Some(json!({"vacuum": false}))
+        )
+        .0,
+        200,
+        "no holder: accepted"
+    );
 
     // Every take and release was logged with the client's name.
-    let _ = call(&c, "PUT", "/api/gripper", OPERATOR, None, Some(json!({"vacuum": false})));
+    let _ = call(
+        &c,
+        "PUT",
+        "/api/gripper",
+        OPERATOR,
+        None,
+        Some(json!({"vacuum": false})),
+    );
     let _ = next_of(&mut page, "event").await;
     let events = EVENTS.lock().unwrap().clone();
-    for line in ["script-b took control from script-a (forced)", "script-b released control", "console page took control", "console page's connection closed", "script-c's lease lapsed"] {
+    for line in [
+        "script-b took control from script-a (forced)",
+        "script-b released control",
+        "console page took control",
+        "console page's connection closed",
+        "script-c's lease lapsed",
+    ] {
         assert!(events.contains(line), "no {line:?} in the events:\n{events}");
     }
 }
@@ -218,11 +380,18 @@ async fn the_edges_refuse_hostile_input_with_clear_errors() {
     assert!(raw.starts_with("HTTP/1.1 413"), "{raw}");
     assert!(raw.contains("too_large"), "{raw}");
     // Nothing changed.
-    assert_eq!(call(&c, "GET", "/api/state", OPERATOR, None, None).1["setpoint_pa"]["spam"], json!([0.0, 0.0, 0.0]));
+    assert_eq!(
+        call(&c, "GET", "/api/state", OPERATOR, None, None).1["setpoint_pa"]["spam"],
+        json!([0.0, 0.0, 0.0])
+    );
 
     // Origins: the console's own and the configured one pass; a foreign one is refused.
     let url = format!("ws://{}/ws?token={OPERATOR}", c.addr);
-    for (origin, ok) in [("http://lab.example", true), (format!("http://{}", c.addr).as_str(), true), ("http://evil.example", false)] {
+    for (origin, ok) in [
+        ("http://lab.example", true),
+        (format!("http://{}", c.addr).as_str(), true),
+        ("http://evil.example", false),
+    ] {
         let mut r = url.as_str().into_client_request().unwrap();
         r.headers_mut().insert("Origin", origin.parse().unwrap());
         assert_eq!(tokio_tungstenite::connect_async(r).await.is_ok(), ok, "{origin}");
@@ -234,7 +403,10 @@ async fn the_edges_refuse_hostile_input_with_clear_errors() {
     ws.send(Message::Text(huge.into())).await.unwrap();
     let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
     let close = loop {
-        match tokio::time::timeout_at(deadline, ws.next()).await.expect("no close frame") {
+        match tokio::time::timeout_at(deadline, ws.next())
+            .await
+            .expect("no close frame")
+        {
             Some(Ok(Message::Close(frame))) => break frame,
             Some(Ok(_)) => {}
             other => panic!("expected a close frame, got {other:?}"),
@@ -252,7 +424,10 @@ async fn the_edges_refuse_hostile_input_with_clear_errors() {
     for _ in 0..4 {
         viewers.push(connect(&c, VIEWER).await);
     }
-    match tokio_tungstenite::connect_async(format!("ws://{}/ws?token={VIEWER}", c.addr)).await.unwrap_err() {
+    match tokio_tungstenite::connect_async(format!("ws://{}/ws?token={VIEWER}", c.addr))
+        .await
+        .unwrap_err()
+    {
         tokio_tungstenite::tungstenite::Error::Http(r) => {
             assert_eq!(r.status().as_u16(), 503);
             let body: Value = serde_json::from_slice(r.body().as_deref().unwrap_or_default()).unwrap();
@@ -262,7 +437,10 @@ async fn the_edges_refuse_hostile_input_with_clear_errors() {
     }
     drop(viewers.pop());
     let deadline = Instant::now() + Duration::from_secs(5);
-    while tokio_tungstenite::connect_async(format!("ws://{}/ws?token={VIEWER}", c.addr)).await.is_err() {
+    while tokio_tungstenite::connect_async(format!("ws://{}/ws?token={VIEWER}", c.addr))
+        .await
+        .is_err()
+    {
         assert!(Instant::now() < deadline, "a place did not free up");
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
@@ -270,7 +448,11 @@ async fn the_edges_refuse_hostile_input_with_clear_errors() {
 
     // A client that opens a connection and sends half a header is cut off (timeout 1 s here),
     // while the loop runs on.
-    let cycles = |c: &Console| call(c, "GET", "/api/diagnostics", OPERATOR, None, None).1["loop"]["cycles"].as_u64().unwrap();
+    let cycles = |c: &Console| {
+        call(c, "GET", "/api/diagnostics", OPERATOR, None, None).1["loop"]["cycles"]
+            .as_u64()
+            .unwrap()
+    };
     let before = cycles(&c);
     let mut slow = std::net::TcpStream::connect(&c.addr).unwrap();
     slow.set_read_timeout(Some(Duration::from_secs(8))).unwrap();
@@ -278,20 +460,33 @@ async fn the_edges_refuse_hostile_input_with_clear_errors() {
     let started = Instant::now();
     let mut buf = [0u8; 256];
     let n = slow.read(&mut buf).unwrap_or(0);
-    assert!(started.elapsed() < Duration::from_secs(8), "the slow client was not cut off");
+    assert!(
+        started.elapsed() < Duration::from_secs(8),
+        "the slow client was not cut off"
+    );
     let _ = n;
     assert!(cycles(&c) > before, "the loop runs");
 
     // No line the console printed or logged holds a token, but the one operator URL.
     let _ = request(&c.addr, "GET", &format!("/ws?token={OPERATOR}"), None, None);
-    let _ = request(&c.addr, "GET", &format!("/api/state?token={VIEWER}"), Some(OPERATOR), None);
+    let _ = request(
+        &c.addr,
+        "GET",
+        &format!("/api/state?token={VIEWER}"),
+        Some(OPERATOR),
+        None,
+    );
     std::thread::sleep(Duration::from_millis(300));
     let printed = c.stdout.lock().unwrap().clone();
     assert_eq!(printed.matches(OPERATOR).count(), 1, "{printed}");
     assert!(c.url_line.contains(&format!("?token={OPERATOR}")));
     assert!(!printed.contains(VIEWER), "{printed}");
     let log = std::fs::read_to_string(&c.log).unwrap();
-    assert!(log.contains("token=REDACTED"), "the debug log traces requests: {}", &log[..log.len().min(2000)]);
+    assert!(
+        log.contains("token=REDACTED"),
+        "the debug log traces requests: {}",
+        &log[..log.len().min(2000)]
+    );
     assert!(!log.contains(OPERATOR) && !log.contains(VIEWER), "a token in the log");
     let _ = ROOT;
 }
@@ -304,19 +499,40 @@ fn bad_server_limits_name_their_key() {
         ("[server]\nmax_body_bytes = 10\n", "server.max_body_bytes"),
         ("[server]\nmax_viewers = 0\n", "server.max_viewers"),
         ("[server]\nlease_timeout_s = -1.0\n", "server.lease_timeout_s"),
-        ("[server]\nallowed_origins = [\"evil.example\"]\n", "server.allowed_origins[0]"),
-        ("[server]\nheader_read_timeout_s = nan\n", "server.header_read_timeout_s"),
+        (
+            "[server]\nallowed_origins = [\"evil.example\"]\n",
+            "server.allowed_origins[0]",
+        ),
+        (
+            "[server]\nheader_read_timeout_s = nan\n",
+            "server.header_read_timeout_s",
+        ),
     ] {
         let path = dir.join("bad.toml");
         std::fs::write(&path, toml).unwrap();
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_softarm")).args(["serve", "--no-record", "--bind", "127.0.0.1:0", "--config", path.to_str().unwrap()]).output().unwrap();
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_softarm"))
+            .args([
+                "serve",
+                "--no-record",
+                "--bind",
+                "127.0.0.1:0",
+                "--config",
+                path.to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
         assert!(!out.status.success());
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(key), "{toml}: {err}");
         assert_eq!(err.trim().lines().count(), 1, "{err}");
     }
     // The viewer token must not be the operator's.
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_softarm")).args(["serve", "--no-record", "--bind", "127.0.0.1:0"]).env("SOFTARM_TOKEN", "same").env("SOFTARM_VIEWER_TOKEN", "same").output().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_softarm"))
+        .args(["serve", "--no-record", "--bind", "127.0.0.1:0"])
+        .env("SOFTARM_TOKEN", "same")
+        .env("SOFTARM_VIEWER_TOKEN", "same")
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("viewer token must differ"));
 }

@@ -21,7 +21,9 @@ fn files(dir: &Path, ext: &str, out: &mut Vec<PathBuf>) {
 /// The text of the map's section for a crate's source root: from its `### \`root\`` heading
 /// to the next heading.
 fn section<'a>(map: &'a str, root: &str) -> &'a str {
-    let start = map.find(&format!("### `{root}`")).unwrap_or_else(|| panic!("docs/architecture.md has no section for {root}"));
+    let start = map
+        .find(&format!("### `{root}`"))
+        .unwrap_or_else(|| panic!("docs/architecture.md has no section for {root}"));
     let rest = &map[start + 4..];
     &rest[..rest.find("\n#").unwrap_or(rest.len())]
 }
@@ -35,7 +37,11 @@ fn the_map_names_every_module() {
         let mut sources = Vec::new();
         files(&Path::new(ROOT).join(root), "rs", &mut sources);
         for file in sources {
-            let rel = file.strip_prefix(Path::new(ROOT).join(root)).unwrap().to_string_lossy().replace('\\', "/");
+            let rel = file
+                .strip_prefix(Path::new(ROOT).join(root))
+                .unwrap()
+                .to_string_lossy()
+                .replace('\\', "/");
             // A directory's mod.rs is named by the directory.
             let name = rel.strip_suffix("mod.rs").map_or(rel.clone(), str::to_owned);
             if !text.contains(&name) {
@@ -49,13 +55,26 @@ fn the_map_names_every_module() {
 #[test]
 fn no_source_file_passes_600_lines() {
     let mut sources = Vec::new();
-    for (dir, ext) in [("hardware", "rs"), ("server/src", "rs"), ("server/tests", "rs"), ("web", "js"), ("tests", "mjs"), ("tests", "py"), ("examples", "py")] {
+    for (dir, ext) in [
+        ("hardware", "rs"),
+        ("server/src", "rs"),
+        ("server/tests", "rs"),
+        ("web", "js"),
+        ("tests", "mjs"),
+        ("tests", "py"),
+        ("examples", "py"),
+    ] {
         files(&Path::new(ROOT).join(dir), ext, &mut sources);
     }
     let long: Vec<_> = sources
         .iter()
         .filter(|f| !f.components().any(|c| c.as_os_str() == "vendor"))
-        .map(|f| (f.strip_prefix(ROOT).unwrap().display().to_string(), std::fs::read_to_string(f).unwrap().lines().count()))
+        .map(|f| {
+            (
+                f.strip_prefix(ROOT).unwrap().display().to_string(),
+                std::fs::read_to_string(f).unwrap().lines().count(),
+            )
+        })
         .filter(|(_, n)| *n > 600)
         .collect();
     assert!(long.is_empty(), "over 600 lines: {long:?}");
@@ -65,18 +84,36 @@ fn no_source_file_passes_600_lines() {
 fn only_the_simulators_side_names_simulator_types() {
     // The simulator's side (simulated.rs, simrig.rs), the composition root, the lab and the CLI
     // may; config.rs parses [sim] for the composition root and hands it on unread.
-    let allowed = ["server/src/simulated.rs", "server/src/simrig.rs", "server/src/robot.rs", "server/src/config.rs", "server/src/lab/", "server/src/cli/"];
+    let allowed = [
+        "server/src/simulated.rs",
+        "server/src/simrig.rs",
+        "server/src/robot.rs",
+        "server/src/config.rs",
+        "server/src/lab/",
+        "server/src/cli/",
+    ];
     let mut sources = Vec::new();
     files(&Path::new(ROOT).join("server/src"), "rs", &mut sources);
     files(&Path::new(ROOT).join("hardware/modbus/src"), "rs", &mut sources);
     let mut offenders = Vec::new();
     for file in sources {
-        let rel = file.strip_prefix(ROOT).unwrap().to_string_lossy().trim_start_matches('/').to_string();
+        let rel = file
+            .strip_prefix(ROOT)
+            .unwrap()
+            .to_string_lossy()
+            .trim_start_matches('/')
+            .to_string();
         if allowed.iter().any(|a| rel.starts_with(a)) {
             continue;
         }
         let text = std::fs::read_to_string(&file).unwrap();
-        for needle in ["softarm_hardware::sim", "SimHandle", "SimCamera", "SimWorld", "SimConfig"] {
+        for needle in [
+            "softarm_hardware::sim",
+            "SimHandle",
+            "SimCamera",
+            "SimWorld",
+            "SimConfig",
+        ] {
             if text.contains(needle) {
                 offenders.push(format!("{rel} names {needle}"));
             }

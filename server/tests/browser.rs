@@ -16,17 +16,43 @@ static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 #[test]
 fn the_page_shows_video_and_a_click_servos_the_target() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-    assert!(std::path::Path::new(&format!("{ROOT}/node_modules/playwright-core")).exists(), "playwright-core is missing: run scripts/setup.sh");
-    assert!(std::path::Path::new("/usr/bin/chromium").exists(), "chromium is missing: run scripts/setup.sh");
+    assert!(
+        std::path::Path::new(&format!("{ROOT}/node_modules/playwright-core")).exists(),
+        "playwright-core is missing: run scripts/setup.sh"
+    );
+    assert!(
+        std::path::Path::new("/usr/bin/chromium").exists(),
+        "chromium is missing: run scripts/setup.sh"
+    );
     // Its named poses go to a scratch data directory, not the user's.
     let data = std::env::temp_dir().join(format!("softarm-browser-data-{}", std::process::id()));
-    let console = Console::with_env(&["--no-record"], "browser-token", &[("SOFTARM_VIEWER_TOKEN", "browser-viewer-token"), ("XDG_DATA_HOME", data.to_str().unwrap())]);
+    let console = Console::with_env(
+        &["--no-record"],
+        "browser-token",
+        &[
+            ("SOFTARM_VIEWER_TOKEN", "browser-viewer-token"),
+            ("XDG_DATA_HOME", data.to_str().unwrap()),
+        ],
+    );
     std::fs::create_dir_all(format!("{ROOT}/out")).unwrap();
     let shot = format!("{ROOT}/out/console.png");
-    let run = Command::new("node").arg("tests/browser/console.mjs").args([&console.url, "browser-token", &shot, "browser-viewer-token"]).current_dir(ROOT).output().unwrap();
+    let run = Command::new("node")
+        .arg("tests/browser/console.mjs")
+        .args([&console.url, "browser-token", &shot, "browser-viewer-token"])
+        .current_dir(ROOT)
+        .output()
+        .unwrap();
     drop(console);
-    assert!(run.status.success(), "{}{}", String::from_utf8_lossy(&run.stdout), String::from_utf8_lossy(&run.stderr));
-    assert!(std::fs::metadata(&shot).unwrap().len() > 10_000, "the screenshot is empty");
+    assert!(
+        run.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&run.stdout),
+        String::from_utf8_lossy(&run.stderr)
+    );
+    assert!(
+        std::fs::metadata(&shot).unwrap().len() > 10_000,
+        "the screenshot is empty"
+    );
     let _ = std::fs::remove_dir_all(&data);
 }
 
@@ -35,28 +61,67 @@ fn the_pages_controls_jog_tune_and_diagnose_in_a_real_browser() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let data = std::env::temp_dir().join(format!("softarm-browser-controls-{}", std::process::id()));
     let record = data.join("recordings");
-    let console = Console::with_env(&["--record", record.to_str().unwrap()], "controls-token", &[("XDG_DATA_HOME", data.to_str().unwrap())]);
+    let console = Console::with_env(
+        &["--record", record.to_str().unwrap()],
+        "controls-token",
+        &[("XDG_DATA_HOME", data.to_str().unwrap())],
+    );
     std::fs::create_dir_all(format!("{ROOT}/out")).unwrap();
     let shot = format!("{ROOT}/out/controls.png");
-    let run = Command::new("node").arg("tests/browser/controls.mjs").args([&console.url, "controls-token", &shot]).current_dir(ROOT).output().unwrap();
+    let run = Command::new("node")
+        .arg("tests/browser/controls.mjs")
+        .args([&console.url, "controls-token", &shot])
+        .current_dir(ROOT)
+        .output()
+        .unwrap();
     let (_, state) = support::request(&console.addr, "GET", "/api/state", Some("controls-token"), None);
     drop(console);
-    assert!(run.status.success(), "{}{}", String::from_utf8_lossy(&run.stdout), String::from_utf8_lossy(&run.stderr));
+    assert!(
+        run.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&run.stdout),
+        String::from_utf8_lossy(&run.stderr)
+    );
     println!("{}", String::from_utf8_lossy(&run.stdout));
-    assert!(std::fs::metadata(&shot).unwrap().len() > 10_000, "the screenshot is empty");
+    assert!(
+        std::fs::metadata(&shot).unwrap().len() > 10_000,
+        "the screenshot is empty"
+    );
 
     // The session's recording plays in the browser: its H.264 stream, read back out of the
     // file, decodes with WebCodecs (what rerun's web viewer plays a VideoStream with).
-    let file = std::fs::read_dir(&record).unwrap().filter_map(|e| e.ok().map(|e| e.path())).find(|p| p.extension().is_some_and(|x| x == "rrd")).unwrap();
+    let file = std::fs::read_dir(&record)
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .find(|p| p.extension().is_some_and(|x| x == "rrd"))
+        .unwrap();
     let samples = softarm_server::record::read::read_video(&file).unwrap();
-    assert!(samples.len() > 30, "{} H.264 samples in the session's recording", samples.len());
-    let json: Vec<serde_json::Value> = samples.iter().map(|s| serde_json::json!({"time_s": s.time_s, "keyframe": s.keyframe, "bytes": s.bytes})).collect();
+    assert!(
+        samples.len() > 30,
+        "{} H.264 samples in the session's recording",
+        samples.len()
+    );
+    let json: Vec<serde_json::Value> = samples
+        .iter()
+        .map(|s| serde_json::json!({"time_s": s.time_s, "keyframe": s.keyframe, "bytes": s.bytes}))
+        .collect();
     let samples_file = data.join("samples.json");
     std::fs::write(&samples_file, serde_json::to_vec(&json).unwrap()).unwrap();
     let camera = &serde_json::from_str::<serde_json::Value>(state.trim()).unwrap()["camera"];
     let (w, h) = (camera["width"].to_string(), camera["height"].to_string());
-    let play = Command::new("node").arg("tests/browser/h264.mjs").arg(&samples_file).args([&w, &h]).current_dir(ROOT).output().unwrap();
-    assert!(play.status.success(), "{}{}", String::from_utf8_lossy(&play.stdout), String::from_utf8_lossy(&play.stderr));
+    let play = Command::new("node")
+        .arg("tests/browser/h264.mjs")
+        .arg(&samples_file)
+        .args([&w, &h])
+        .current_dir(ROOT)
+        .output()
+        .unwrap();
+    assert!(
+        play.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&play.stdout),
+        String::from_utf8_lossy(&play.stderr)
+    );
     println!("{}", String::from_utf8_lossy(&play.stdout));
     let _ = std::fs::remove_dir_all(&data);
 }

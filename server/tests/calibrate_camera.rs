@@ -40,9 +40,16 @@ fn view(board: &Mat, r: [f64; 3], t: [f64; 3]) -> Mat {
     // Board pixel (x, y) is the point ((x - PX) m, (y - PX) m, 0) with m metres per pixel,
     // so that the first inner corner is the origin.
     let m = SQUARE_M / f64::from(PX);
-    let cols = [[g(0, 0) * m, g(1, 0) * m, g(2, 0) * m], [g(0, 1) * m, g(1, 1) * m, g(2, 1) * m]];
+    let cols = [
+        [g(0, 0) * m, g(1, 0) * m, g(2, 0) * m],
+        [g(0, 1) * m, g(1, 1) * m, g(2, 1) * m],
+    ];
     let off = f64::from(2 * PX);
-    let tt = [t[0] - off * (cols[0][0] + cols[1][0]), t[1] - off * (cols[0][1] + cols[1][1]), t[2] - off * (cols[0][2] + cols[1][2])];
+    let tt = [
+        t[0] - off * (cols[0][0] + cols[1][0]),
+        t[1] - off * (cols[0][1] + cols[1][1]),
+        t[2] - off * (cols[0][2] + cols[1][2]),
+    ];
     let k = [[F, 0.0, CX], [0.0, F, CY], [0.0, 0.0, 1.0]];
     let mut h = Mat::new_rows_cols_with_default(3, 3, CV_64F, Scalar::all(0.0)).unwrap();
     for row in 0..3 {
@@ -51,7 +58,16 @@ fn view(board: &Mat, r: [f64; 3], t: [f64; 3]) -> Mat {
         }
     }
     let mut out = Mat::default();
-    imgproc::warp_perspective(board, &mut out, &h, Size::new(640, 480), imgproc::INTER_LINEAR, opencv::core::BORDER_CONSTANT, Scalar::all(128.0)).unwrap();
+    imgproc::warp_perspective(
+        board,
+        &mut out,
+        &h,
+        Size::new(640, 480),
+        imgproc::INTER_LINEAR,
+        opencv::core::BORDER_CONSTANT,
+        Scalar::all(128.0),
+    )
+    .unwrap();
     out
 }
 
@@ -76,7 +92,19 @@ fn fisheye_intrinsics_come_out_of_checkerboard_views_and_bad_input_is_refused() 
     }
     let overlay = dir.join("camera.toml");
     let out = Command::new(env!("CARGO_BIN_EXE_softarm"))
-        .args(["calibrate", "camera", "--images", dir.to_str().unwrap(), "--board", "9x6", "--square-m", "0.02", "--json", "--write", overlay.to_str().unwrap()])
+        .args([
+            "calibrate",
+            "camera",
+            "--images",
+            dir.to_str().unwrap(),
+            "--board",
+            "9x6",
+            "--square-m",
+            "0.02",
+            "--json",
+            "--write",
+            overlay.to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -86,19 +114,58 @@ fn fisheye_intrinsics_come_out_of_checkerboard_views_and_bad_input_is_refused() 
     assert_eq!(r["views_used"], 8, "{r}");
     assert!(r["rms_px"].as_f64().unwrap() < 0.5, "{r}");
     // A pinhole seen through the equidistant model: the same focal length at the centre.
-    assert!((get("fx") - F).abs() / F < 0.05 && (get("fy") - F).abs() / F < 0.05, "{r}");
+    assert!(
+        (get("fx") - F).abs() / F < 0.05 && (get("fy") - F).abs() / F < 0.05,
+        "{r}"
+    );
     assert!((get("cx") - CX).abs() < 5.0 && (get("cy") - CY).abs() < 5.0, "{r}");
     let text = std::fs::read_to_string(&overlay).unwrap();
-    assert!(text.contains("[rig.camera]") && text.contains("fisheye = { fx = "), "{text}");
+    assert!(
+        text.contains("[rig.camera]") && text.contains("fisheye = { fx = "),
+        "{text}"
+    );
 
     // Too few views, a bad board, a missing directory: one line, non-zero.
     for args in [
-        vec!["calibrate", "camera", "--images", "/nonexistent", "--board", "9x6", "--square-m", "0.02"],
-        vec!["calibrate", "camera", "--images", dir.to_str().unwrap(), "--board", "9by6", "--square-m", "0.02"],
-        vec!["calibrate", "camera", "--images", dir.to_str().unwrap(), "--board", "7x5", "--square-m", "0.02"],
+        vec![
+            "calibrate",
+            "camera",
+            "--images",
+            "/nonexistent",
+            "--board",
+            "9x6",
+            "--square-m",
+            "0.02",
+        ],
+        vec![
+            "calibrate",
+            "camera",
+            "--images",
+            dir.to_str().unwrap(),
+            "--board",
+            "9by6",
+            "--square-m",
+            "0.02",
+        ],
+        vec![
+            "calibrate",
+            "camera",
+            "--images",
+            dir.to_str().unwrap(),
+            "--board",
+            "7x5",
+            "--square-m",
+            "0.02",
+        ],
     ] {
-        let out = Command::new(env!("CARGO_BIN_EXE_softarm")).args(&args).output().unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_softarm"))
+            .args(&args)
+            .output()
+            .unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
-        assert!(!out.status.success() && err.trim().lines().count() <= 3, "{args:?}: {err}");
+        assert!(
+            !out.status.success() && err.trim().lines().count() <= 3,
+            "{args:?}: {err}"
+        );
     }
 }

@@ -17,12 +17,28 @@ use std::time::{Duration, Instant};
 fn picture(i: i32) -> Mat {
     let mut m = Mat::new_rows_cols_with_default(240, 320, CV_8UC3, Scalar::new(200.0, 60.0, 20.0, 0.0)).unwrap();
     let x = 20 + (i * 7) % 250;
-    imgproc::rectangle_points(&mut m, Point::new(x, 100), Point::new(x + 40, 140), Scalar::all(255.0), -1, imgproc::LINE_8, 0).unwrap();
+    imgproc::rectangle_points(
+        &mut m,
+        Point::new(x, 100),
+        Point::new(x + 40, 140),
+        Scalar::all(255.0),
+        -1,
+        imgproc::LINE_8,
+        0,
+    )
+    .unwrap();
     m
 }
 
 fn config(source: String) -> CameraConfig {
-    CameraConfig { source, width: 640, height: 480, fps: 30.0, fisheye: None, timeout_s: 0.5 }
+    CameraConfig {
+        source,
+        width: 640,
+        height: 480,
+        fps: 30.0,
+        fisheye: None,
+        timeout_s: 0.5,
+    }
 }
 
 /// Grabs for `seconds`; returns the frames that arrived and the last error, if any.
@@ -47,7 +63,8 @@ fn a_video_file_plays_at_its_rate_at_the_configured_size_and_loops() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("tip.avi");
     let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
-    let mut writer = videoio::VideoWriter::new(path.to_str().unwrap(), fourcc, 30.0, Size::new(320, 240), true).unwrap();
+    let mut writer =
+        videoio::VideoWriter::new(path.to_str().unwrap(), fourcc, 30.0, Size::new(320, 240), true).unwrap();
     assert!(writer.is_opened().unwrap());
     for i in 0..15 {
         writer.write(&picture(i)).unwrap();
@@ -96,8 +113,16 @@ fn mjpeg_server(up: Arc<AtomicBool>) -> u16 {
                 let mut i = 0;
                 while up.load(Ordering::Acquire) {
                     let jpeg = &jpegs[i % jpegs.len()];
-                    let head = format!("--frame\r\nContent-Type: image/jpeg\r\nContent-Length: {}\r\n\r\n", jpeg.len());
-                    if stream.write_all(head.as_bytes()).and_then(|()| stream.write_all(jpeg)).and_then(|()| stream.write_all(b"\r\n")).is_err() {
+                    let head = format!(
+                        "--frame\r\nContent-Type: image/jpeg\r\nContent-Length: {}\r\n\r\n",
+                        jpeg.len()
+                    );
+                    if stream
+                        .write_all(head.as_bytes())
+                        .and_then(|()| stream.write_all(jpeg))
+                        .and_then(|()| stream.write_all(b"\r\n"))
+                        .is_err()
+                    {
                         return;
                     }
                     i += 1;
@@ -114,7 +139,11 @@ fn mjpeg_server(up: Arc<AtomicBool>) -> u16 {
 fn an_mjpeg_stream_that_drops_is_a_camera_error_and_capture_reconnects_on_its_own() {
     let up = Arc::new(AtomicBool::new(true));
     let port = mjpeg_server(up.clone());
-    let mut camera = CaptureCamera::start(config(format!("http://127.0.0.1:{port}/video.mjpg")), Arc::new(RealClock::new())).unwrap();
+    let mut camera = CaptureCamera::start(
+        config(format!("http://127.0.0.1:{port}/video.mjpg")),
+        Arc::new(RealClock::new()),
+    )
+    .unwrap();
     let (frames, _) = grab_for(&mut camera, 3.0);
     assert!(frames.len() >= 20, "{} frames from the stream", frames.len());
 
@@ -133,7 +162,11 @@ fn an_mjpeg_stream_that_drops_is_a_camera_error_and_capture_reconnects_on_its_ow
         std::thread::sleep(Duration::from_millis(10));
     }
     let (again, error) = grab_for(&mut camera, 1.0);
-    assert!(again.len() >= 10 && error.is_none(), "{} frames, {error:?}", again.len());
+    assert!(
+        again.len() >= 10 && error.is_none(),
+        "{} frames, {error:?}",
+        again.len()
+    );
     // Stop the stream and the capture thread before the process exits.
     up.store(false, Ordering::Release);
     drop(camera);

@@ -14,7 +14,12 @@ use support::ROOT;
 
 #[test]
 fn every_fault_is_seen_within_its_budget_recorded_and_shown() {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_softarm")).args(["bench", "faults", "--browser", "--json"]).current_dir(ROOT).env("RUST_LOG", "warn").output().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_softarm"))
+        .args(["bench", "faults", "--browser", "--json"])
+        .current_dir(ROOT)
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
     let report: serde_json::Value = serde_json::from_str(&text).unwrap();
@@ -24,22 +29,67 @@ fn every_fault_is_seen_within_its_budget_recorded_and_shown() {
         assert!(codes.contains(&code), "{code} is never raised");
     }
     let kinds: Vec<&str> = outcomes.iter().map(|o| o["fault"]["kind"].as_str().unwrap()).collect();
-    for kind in ["sensor_nan", "sensor_out_of_range", "valve_stuck", "sensor_stuck", "sensor_offset", "supply_fail", "leak", "sensor_drift", "camera_freeze", "camera_dropout"] {
+    for kind in [
+        "sensor_nan",
+        "sensor_out_of_range",
+        "valve_stuck",
+        "sensor_stuck",
+        "sensor_offset",
+        "supply_fail",
+        "leak",
+        "sensor_drift",
+        "camera_freeze",
+        "camera_dropout",
+    ] {
         assert!(kinds.contains(&kind), "{kind} is not in the campaign");
     }
-    let in_pick: Vec<&str> = outcomes.iter().filter(|o| o["during"].as_str().unwrap().starts_with("pick and place")).map(|o| o["fault"]["kind"].as_str().unwrap()).collect();
-    for kind in ["sensor_nan", "sensor_out_of_range", "valve_stuck", "sensor_stuck", "sensor_offset", "supply_fail", "leak", "sensor_drift", "camera_freeze", "camera_dropout"] {
-        assert!(in_pick.contains(&kind), "{kind} is not injected during a pick and place");
+    let in_pick: Vec<&str> = outcomes
+        .iter()
+        .filter(|o| o["during"].as_str().unwrap().starts_with("pick and place"))
+        .map(|o| o["fault"]["kind"].as_str().unwrap())
+        .collect();
+    for kind in [
+        "sensor_nan",
+        "sensor_out_of_range",
+        "valve_stuck",
+        "sensor_stuck",
+        "sensor_offset",
+        "supply_fail",
+        "leak",
+        "sensor_drift",
+        "camera_freeze",
+        "camera_dropout",
+    ] {
+        assert!(
+            in_pick.contains(&kind),
+            "{kind} is not injected during a pick and place"
+        );
     }
     // The one time the backbone vents in a pick and place, as it is let down from the lift.
-    assert!(outcomes.iter().any(|o| o["during"] == "pick and place (set-down)" && o["fault"]["valve"] == "exhaust"), "an exhaust stuck closed is not injected during a pick and place");
+    assert!(
+        outcomes
+            .iter()
+            .any(|o| o["during"] == "pick and place (set-down)" && o["fault"]["valve"] == "exhaust"),
+        "an exhaust stuck closed is not injected during a pick and place"
+    );
     let clean = &report["clean_pick_and_place"];
-    assert_eq!(clean["completed"], true, "the pick and place after the faults did not finish: {clean}");
-    assert_eq!(clean["faults"], serde_json::json!([]), "the pick and place after the faults raised a false alarm: {clean}");
+    assert_eq!(
+        clean["completed"], true,
+        "the pick and place after the faults did not finish: {clean}"
+    );
+    assert_eq!(
+        clean["faults"],
+        serde_json::json!([]),
+        "the pick and place after the faults raised a false alarm: {clean}"
+    );
     // The known miss (the campaign names why): a sensor drifting low as the servo lets sPAM 1
     // down to its 1.5 kPa floor. It is still held to no false alarm and no chamber past its limit; every
     // other fault to its budget too.
-    let misses: Vec<String> = outcomes.iter().filter(|o| !o["known_miss"].is_null()).map(|o| format!("{} ({})", o["kind"].as_str().unwrap(), o["during"].as_str().unwrap())).collect();
+    let misses: Vec<String> = outcomes
+        .iter()
+        .filter(|o| !o["known_miss"].is_null())
+        .map(|o| format!("{} ({})", o["kind"].as_str().unwrap(), o["during"].as_str().unwrap()))
+        .collect();
     assert_eq!(misses, ["sensor drift (-2 kPa/s) (servo move (sPAM 1 let down))"]);
     for o in outcomes {
         assert!(o["worst_over_limit_pa"].as_f64().unwrap() <= 0.0, "{o}");

@@ -43,8 +43,16 @@ static GLOBAL: Counting = Counting;
 #[test]
 fn a_control_cycle_does_not_allocate() {
     let config = softarm_server::config::load(&[]).unwrap();
-    let LockstepRobot { mut control, clock, shared, .. } = LockstepRobot::with_queue(&config, 8192).unwrap();
-    shared.setpoints.set(Setpoints { backbone_pa: 10_000.0, spam_pa: [8_000.0, 2_000.0, 0.0] });
+    let LockstepRobot {
+        mut control,
+        clock,
+        shared,
+        ..
+    } = LockstepRobot::with_queue(&config, 8192).unwrap();
+    shared.setpoints.set(Setpoints {
+        backbone_pa: 10_000.0,
+        spam_pa: [8_000.0, 2_000.0, 0.0],
+    });
     let mut cycle = |n: usize| {
         for _ in 0..n {
             clock.advance(0.002);
@@ -62,5 +70,9 @@ fn a_control_cycle_does_not_allocate() {
     drop(probe);
     cycle(2000);
     COUNTING.store(false, Ordering::SeqCst);
-    assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 0, "allocations in 2000 control cycles");
+    assert_eq!(
+        ALLOCATIONS.load(Ordering::SeqCst),
+        0,
+        "allocations in 2000 control cycles"
+    );
 }

@@ -14,7 +14,10 @@ use std::sync::atomic::Ordering;
 
 fn robot() -> LockstepRobot {
     let config = softarm_server::config::load(&[]).unwrap();
-    assert!(config.control.observer_faults, "the observer's faults are on as the console ships");
+    assert!(
+        config.control.observer_faults,
+        "the observer's faults are on as the console ships"
+    );
     LockstepRobot::with_queue(&config, 1 << 20).unwrap()
 }
 
@@ -26,7 +29,9 @@ fn step(r: &mut LockstepRobot) {
 }
 
 fn faults(r: &LockstepRobot) -> Vec<String> {
-    fault_list(&r.shared.state.load().unwrap()).map(|f| format!("{:?}", f.code)).collect()
+    fault_list(&r.shared.state.load().unwrap())
+        .map(|f| format!("{:?}", f.code))
+        .collect()
 }
 
 /// Resets until no fault remains (at most a few seconds).
@@ -66,7 +71,13 @@ fn random_moves_of_every_chamber_raise_no_false_alarm() {
     // Learned in use from nothing (three seeds), and started from an identification run's
     // curves (two).
     let curves = identified();
-    for (seed, start) in [(1u64, None), (2, None), (3, None), (1, Some(&curves)), (2, Some(&curves))] {
+    for (seed, start) in [
+        (1u64, None),
+        (2, None),
+        (3, None),
+        (1, Some(&curves)),
+        (2, Some(&curves)),
+    ] {
         let mut r = robot();
         if let Some(c) = start {
             r.control.start_observer_from(c).unwrap();
@@ -81,7 +92,10 @@ fn random_moves_of_every_chamber_raise_no_false_alarm() {
         let mut t = 0.0;
         let mut worst = [0.0f64; 4];
         while t < 240.0 {
-            let to = Setpoints { backbone_pa: backbones[pick(backbones.len())], spam_pa: std::array::from_fn(|_| spams[pick(spams.len())]) };
+            let to = Setpoints {
+                backbone_pa: backbones[pick(backbones.len())],
+                spam_pa: std::array::from_fn(|_| spams[pick(spams.len())]),
+            };
             let hold_s = 0.5 + pick(30) as f64 / 10.0;
             let ramp = pick(3) == 0;
             let from = r.shared.setpoints.load().0;
@@ -89,7 +103,10 @@ fn random_moves_of_every_chamber_raise_no_false_alarm() {
             for k in 0..steps {
                 if k % 5 == 0 {
                     let f = if ramp { k as f64 / steps as f64 } else { 1.0 };
-                    r.shared.setpoints.set(Setpoints { backbone_pa: from.backbone_pa + f * (to.backbone_pa - from.backbone_pa), spam_pa: std::array::from_fn(|i| from.spam_pa[i] + f * (to.spam_pa[i] - from.spam_pa[i])) });
+                    r.shared.setpoints.set(Setpoints {
+                        backbone_pa: from.backbone_pa + f * (to.backbone_pa - from.backbone_pa),
+                        spam_pa: std::array::from_fn(|i| from.spam_pa[i] + f * (to.spam_pa[i] - from.spam_pa[i])),
+                    });
                 }
                 step(&mut r);
                 for (w, m) in worst.iter_mut().zip(r.control.observer_models()) {
@@ -101,7 +118,10 @@ fn random_moves_of_every_chamber_raise_no_false_alarm() {
             t += hold_s;
         }
         // How near each chamber's reading came to its tolerance (1: a fault), for the README.
-        eprintln!("seed {seed}{}: the nearest to the tolerance, per chamber: {worst:.2?}", if start.is_some() { ", identified" } else { "" });
+        eprintln!(
+            "seed {seed}{}: the nearest to the tolerance, per chamber: {worst:.2?}",
+            if start.is_some() { ", identified" } else { "" }
+        );
     }
 }
 
@@ -110,20 +130,71 @@ fn a_leak_and_a_drifting_sensor_are_seen_within_their_budgets() {
     let mut r = robot();
     // The first moves of a session: the observer learns the chambers' curves from them.
     for _ in 0..3 {
-        for (backbone_pa, spam1_pa) in [(10000.0, 14000.0), (6000.0, 1000.0), (10000.0, 12000.0), (8000.0, 3000.0), (10000.0, 8000.0), (10000.0, 3000.0), (26000.0, 3000.0), (6000.0, 3000.0), (26000.0, 3000.0), (10000.0, 3000.0)] {
-            assert_eq!(hold(&mut r, Setpoints { backbone_pa, spam_pa: [spam1_pa, 3000.0, 3000.0] }, 1.5), None, "a false alarm while learning");
+        for (backbone_pa, spam1_pa) in [
+            (10000.0, 14000.0),
+            (6000.0, 1000.0),
+            (10000.0, 12000.0),
+            (8000.0, 3000.0),
+            (10000.0, 8000.0),
+            (10000.0, 3000.0),
+            (26000.0, 3000.0),
+            (6000.0, 3000.0),
+            (26000.0, 3000.0),
+            (10000.0, 3000.0),
+        ] {
+            assert_eq!(
+                hold(
+                    &mut r,
+                    Setpoints {
+                        backbone_pa,
+                        spam_pa: [spam1_pa, 3000.0, 3000.0]
+                    },
+                    1.5
+                ),
+                None,
+                "a false alarm while learning"
+            );
         }
     }
     let s1 = Chamber::Spam1;
     let mut cases = fault_cases();
     // sPAM 1 held at 2 kPa, in its film's unfolding range (the servo keeps it at 1.5 kPa: a
     // known miss there, see the fault campaign, unless the observer starts identified).
-    cases.push(("sPAM 1's sensor drifting -2 kPa/s at 2 kPa", s1, 10000.0, 2000.0, Fault::SensorDrift { chamber: s1, rate_pa_per_s: -2000.0 }, "Leak(Spam1)", 3.0));
+    cases.push((
+        "sPAM 1's sensor drifting -2 kPa/s at 2 kPa",
+        s1,
+        10000.0,
+        2000.0,
+        Fault::SensorDrift {
+            chamber: s1,
+            rate_pa_per_s: -2000.0,
+        },
+        "Leak(Spam1)",
+        3.0,
+    ));
     see_each(&mut r, &cases);
     // The session goes on after the faults, lifts and all: no false alarm.
     recover(&mut r);
-    for (backbone_pa, spam1_pa) in [(6000.0, 3000.0), (26000.0, 3000.0), (26000.0, 6000.0), (6000.0, 2000.0), (26000.0, 2000.0), (10000.0, 3000.0)] {
-        assert_eq!(hold(&mut r, Setpoints { backbone_pa, spam_pa: [spam1_pa, 3000.0, 3000.0] }, 2.0), None, "a false alarm after the faults");
+    for (backbone_pa, spam1_pa) in [
+        (6000.0, 3000.0),
+        (26000.0, 3000.0),
+        (26000.0, 6000.0),
+        (6000.0, 2000.0),
+        (26000.0, 2000.0),
+        (10000.0, 3000.0),
+    ] {
+        assert_eq!(
+            hold(
+                &mut r,
+                Setpoints {
+                    backbone_pa,
+                    spam_pa: [spam1_pa, 3000.0, 3000.0]
+                },
+                2.0
+            ),
+            None,
+            "a false alarm after the faults"
+        );
     }
 }
 
@@ -134,10 +205,54 @@ type Case = (&'static str, Chamber, f64, f64, Fault, &'static str, f64);
 fn fault_cases() -> Vec<Case> {
     let bb = Chamber::Backbone;
     vec![
-        ("a leak of 20 % of a valve, at 10 kPa", bb, 10000.0, 3000.0, Fault::Leak { chamber: bb, fraction: 0.2 }, "Leak(Backbone)", 5.0),
-        ("the same leak with the box lifted (26 kPa)", bb, 26000.0, 3000.0, Fault::Leak { chamber: bb, fraction: 0.2 }, "Leak(Backbone)", 5.0),
-        ("a sensor drifting -2 kPa/s at 26 kPa", bb, 26000.0, 3000.0, Fault::SensorDrift { chamber: bb, rate_pa_per_s: -2000.0 }, "Leak(Backbone)", 3.0),
-        ("a sensor drifting +2 kPa/s at 26 kPa", bb, 26000.0, 3000.0, Fault::SensorDrift { chamber: bb, rate_pa_per_s: 2000.0 }, "ExhaustBlocked(Backbone)", 3.0),
+        (
+            "a leak of 20 % of a valve, at 10 kPa",
+            bb,
+            10000.0,
+            3000.0,
+            Fault::Leak {
+                chamber: bb,
+                fraction: 0.2,
+            },
+            "Leak(Backbone)",
+            5.0,
+        ),
+        (
+            "the same leak with the box lifted (26 kPa)",
+            bb,
+            26000.0,
+            3000.0,
+            Fault::Leak {
+                chamber: bb,
+                fraction: 0.2,
+            },
+            "Leak(Backbone)",
+            5.0,
+        ),
+        (
+            "a sensor drifting -2 kPa/s at 26 kPa",
+            bb,
+            26000.0,
+            3000.0,
+            Fault::SensorDrift {
+                chamber: bb,
+                rate_pa_per_s: -2000.0,
+            },
+            "Leak(Backbone)",
+            3.0,
+        ),
+        (
+            "a sensor drifting +2 kPa/s at 26 kPa",
+            bb,
+            26000.0,
+            3000.0,
+            Fault::SensorDrift {
+                chamber: bb,
+                rate_pa_per_s: 2000.0,
+            },
+            "ExhaustBlocked(Backbone)",
+            3.0,
+        ),
     ]
 }
 
@@ -148,7 +263,18 @@ fn see_each(r: &mut LockstepRobot, cases: &[Case]) {
     for &(name, chamber, backbone_pa, spam1_pa, fault, code, budget_s) in cases {
         let limit = r.model.max_pa()[chamber.index()] + margin;
         recover(r);
-        assert_eq!(hold(r, Setpoints { backbone_pa, spam_pa: [spam1_pa, 3000.0, 3000.0] }, 4.0), None, "{name}: a false alarm before the fault");
+        assert_eq!(
+            hold(
+                r,
+                Setpoints {
+                    backbone_pa,
+                    spam_pa: [spam1_pa, 3000.0, 3000.0]
+                },
+                4.0
+            ),
+            None,
+            "{name}: a false alarm before the fault"
+        );
         r.sim.lock().inject(fault).unwrap();
         let mut peak: f64 = 0.0;
         let mut seen = None;
@@ -161,11 +287,23 @@ fn see_each(r: &mut LockstepRobot, cases: &[Case]) {
                 break;
             }
         }
-        let (after, raised) = seen.unwrap_or_else(|| panic!("{name}: not seen in {} s; the observer: {:?}", 2.0 * budget_s, r.control.observer_models()[chamber.index()]));
+        let (after, raised) = seen.unwrap_or_else(|| {
+            panic!(
+                "{name}: not seen in {} s; the observer: {:?}",
+                2.0 * budget_s,
+                r.control.observer_models()[chamber.index()]
+            )
+        });
         eprintln!("{name}: {raised:?} after {after:.3} s, peak {peak:.0} Pa");
         assert_eq!(raised, [code], "{name}");
-        assert!(after <= budget_s, "{name}: seen only after {after:.3} s (budget {budget_s} s)");
-        assert!(peak <= limit, "{name}: the true pressure reached {peak:.0} Pa, past the limit plus margin ({limit:.0} Pa)");
+        assert!(
+            after <= budget_s,
+            "{name}: seen only after {after:.3} s (budget {budget_s} s)"
+        );
+        assert!(
+            peak <= limit,
+            "{name}: the true pressure reached {peak:.0} Pa, past the limit plus margin ({limit:.0} Pa)"
+        );
     }
 }
 
@@ -189,7 +327,18 @@ fn started_from_identified_curves_the_first_faults_are_seen_within_their_budgets
     // At the servo's rest, sPAM 1 at 1.5 kPa: the fault campaign's known miss when the observer
     // learns in use, where it has never seen the chamber move.
     for spam1_pa in [2000.0, 1500.0] {
-        cases.push(("sPAM 1's sensor drifting -2 kPa/s", s1, 10000.0, spam1_pa, Fault::SensorDrift { chamber: s1, rate_pa_per_s: -2000.0 }, "Leak(Spam1)", 3.0));
+        cases.push((
+            "sPAM 1's sensor drifting -2 kPa/s",
+            s1,
+            10000.0,
+            spam1_pa,
+            Fault::SensorDrift {
+                chamber: s1,
+                rate_pa_per_s: -2000.0,
+            },
+            "Leak(Spam1)",
+            3.0,
+        ));
     }
     see_each(&mut r, &cases);
 }

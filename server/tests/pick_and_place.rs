@@ -11,7 +11,11 @@ use support::{request, Console, ROOT};
 
 fn script(url: &str, token: Option<&str>, extra: &[&str]) -> Output {
     let mut cmd = Command::new("python3");
-    cmd.arg("examples/pick_and_place.py").args(["--url", url]).args(extra).current_dir(ROOT).env_remove("SOFTARM_TOKEN");
+    cmd.arg("examples/pick_and_place.py")
+        .args(["--url", url])
+        .args(extra)
+        .current_dir(ROOT)
+        .env_remove("SOFTARM_TOKEN");
     if let Some(t) = token {
         cmd.env("SOFTARM_TOKEN", t);
     }
@@ -19,7 +23,11 @@ fn script(url: &str, token: Option<&str>, extra: &[&str]) -> Output {
 }
 
 fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
 }
 
 fn get(c: &Console, path: &str) -> serde_json::Value {
@@ -46,7 +54,10 @@ fn the_example_moves_the_box_onto_the_place_mat() {
         before = objects(&console);
     }
     let (box0, mat) = (position(&before, "box"), position(&before, "place"));
-    assert!((box0[0] - mat[0]).hypot(box0[1] - mat[1]) > 0.1, "the box starts away from the mat");
+    assert!(
+        (box0[0] - mat[0]).hypot(box0[1] - mat[1]) > 0.1,
+        "the box starts away from the mat"
+    );
 
     let run = script(&console.url, Some("pick-token"), &[]);
     assert!(run.status.success(), "the script failed:\n{}", text(&run));
@@ -54,8 +65,15 @@ fn the_example_moves_the_box_onto_the_place_mat() {
     let placed = position(&after, "box");
     let state = get(&console, "/api/state");
     assert_eq!(state["gripper"]["holding"], false);
-    assert!((placed[0] - mat[0]).hypot(placed[1] - mat[1]) < 0.04, "the box is on the mat: {placed:?} against {mat:?}\n{}", text(&run));
-    assert!((placed[2] - box0[2]).abs() < 0.005, "and rests on the table top: {placed:?}");
+    assert!(
+        (placed[0] - mat[0]).hypot(placed[1] - mat[1]) < 0.04,
+        "the box is on the mat: {placed:?} against {mat:?}\n{}",
+        text(&run)
+    );
+    assert!(
+        (placed[2] - box0[2]).abs() < 0.005,
+        "and rests on the table top: {placed:?}"
+    );
 
     // Failures are non-zero exits with a one-line reason.
     let no_token = script(&console.url, None, &[]);
@@ -63,16 +81,41 @@ fn the_example_moves_the_box_onto_the_place_mat() {
     let wrong_token = script(&console.url, Some("wrong"), &[]);
     assert_eq!(wrong_token.status.code(), Some(2), "{}", text(&wrong_token));
     // The script held the control lease for its run and gave it back.
-    assert!(text(&run).contains("control: taken as pick_and_place.py"), "{}", text(&run));
+    assert!(
+        text(&run).contains("control: taken as pick_and_place.py"),
+        "{}",
+        text(&run)
+    );
     assert!(get(&console, "/api/control")["holder"].is_null());
     // While someone else holds control, the script does not start, unless told to take it.
-    let (status, body) = request(&console.addr, "POST", "/api/control", Some("pick-token"), Some(r#"{"client": "the operator's page"}"#));
+    let (status, body) = request(
+        &console.addr,
+        "POST",
+        "/api/control",
+        Some("pick-token"),
+        Some(r#"{"client": "the operator's page"}"#),
+    );
     assert_eq!(status, 200, "{body}");
     let refused = script(&console.url, Some("pick-token"), &[]);
     assert_eq!(refused.status.code(), Some(1), "{}", text(&refused));
-    assert!(text(&refused).contains("cannot take control") && text(&refused).contains("the operator's page"), "{}", text(&refused));
-    let no_such_box = script(&console.url, Some("pick-token"), &["--box-color", "magenta", "--force-control"]);
+    assert!(
+        text(&refused).contains("cannot take control") && text(&refused).contains("the operator's page"),
+        "{}",
+        text(&refused)
+    );
+    let no_such_box = script(
+        &console.url,
+        Some("pick-token"),
+        &["--box-color", "magenta", "--force-control"],
+    );
     assert_eq!(no_such_box.status.code(), Some(1), "{}", text(&no_such_box));
-    assert!(text(&no_such_box).contains("no magenta feature in view"), "{}", text(&no_such_box));
-    assert!(get(&console, "/api/control")["holder"].is_null(), "a failed run gives control back too");
+    assert!(
+        text(&no_such_box).contains("no magenta feature in view"),
+        "{}",
+        text(&no_such_box)
+    );
+    assert!(
+        get(&console, "/api/control")["holder"].is_null(),
+        "a failed run gives control back too"
+    );
 }

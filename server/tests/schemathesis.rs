@@ -12,7 +12,11 @@ use support::{Console, ROOT};
 fn schemathesis_finds_nothing_and_the_loop_runs_on() {
     // The poses it saves go to a scratch data directory, not the user's.
     let data = std::env::temp_dir().join(format!("softarm-schemathesis-data-{}", std::process::id()));
-    let server = Console::with_env(&["--no-record"], "st-token", &[("XDG_DATA_HOME", data.to_str().unwrap())]);
+    let server = Console::with_env(
+        &["--no-record"],
+        "st-token",
+        &[("XDG_DATA_HOME", data.to_str().unwrap())],
+    );
     let diagnostics = || {
         let (status, body) = support::request(&server.addr, "GET", "/api/diagnostics", Some("st-token"), None);
         assert_eq!(status, 200, "{body}");
@@ -21,9 +25,26 @@ fn schemathesis_finds_nothing_and_the_loop_runs_on() {
     let before = diagnostics();
     let report = std::env::temp_dir().join(format!("softarm-schemathesis-{}", std::process::id()));
     let out = std::process::Command::new(format!("{ROOT}/.venv/bin/schemathesis"))
-        .args(["run", &format!("http://{}/api/openapi.json", server.addr), "--checks", "all", "--header", "Authorization: Bearer st-token"])
+        .args([
+            "run",
+            &format!("http://{}/api/openapi.json", server.addr),
+            "--checks",
+            "all",
+            "--header",
+            "Authorization: Bearer st-token",
+        ])
         // Bounded: a fixed number of examples per operation, one worker, and a time budget.
-        .args(["--max-examples", "20", "--workers", "1", "--max-time", "240", "--seed", "1", "--no-color"])
+        .args([
+            "--max-examples",
+            "20",
+            "--workers",
+            "1",
+            "--max-time",
+            "240",
+            "--seed",
+            "1",
+            "--no-color",
+        ])
         // A calibration takes seconds (longer on a busy machine): it is the slowest legitimate request.
         .args(["--request-timeout", "120", "--max-response-time", "120"])
         .arg("--report-dir")
@@ -32,7 +53,11 @@ fn schemathesis_finds_nothing_and_the_loop_runs_on() {
         .env("SCHEMATHESIS_TELEMETRY", "false")
         .output()
         .expect("cannot run .venv/bin/schemathesis: run scripts/setup.sh");
-    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(out.status.success(), "schemathesis failed:\n{text}");
     assert!(!text.contains("Server error"), "{text}");
     // The loop ran on throughout, at its rate (the contract's 500 Hz, with a margin of 2).

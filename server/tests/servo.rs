@@ -7,8 +7,8 @@ use nalgebra::Vector3;
 use softarm_hardware::sim::camera::Fisheye;
 use softarm_hardware::sim::scene::TipPose;
 use softarm_server::control::Source;
-use softarm_server::servo::calibrate::{calibrate, Calibration, CalibrationRig};
 use softarm_server::lab::lockstep::LockstepRobot;
+use softarm_server::servo::calibrate::{calibrate, Calibration, CalibrationRig};
 use softarm_server::servo::{ImageJacobian, ServoState};
 use softarm_server::vision::tracker::{FeatureTracker, TrackerKind};
 use std::sync::OnceLock;
@@ -61,9 +61,18 @@ fn calibration_recovers_the_models_jacobian() {
         let cal_col = [j.px_per_pa[(0, i)], j.px_per_pa[(1, i)]];
         let dot = model_col[0] * cal_col[0] + model_col[1] * cal_col[1];
         let (nm, nc) = (model_col[0].hypot(model_col[1]), cal_col[0].hypot(cal_col[1]));
-        assert!(dot / (nm * nc) > 0.95, "sPAM {}: direction {cal_col:?} vs model {model_col:?}", i + 1);
+        assert!(
+            dot / (nm * nc) > 0.95,
+            "sPAM {}: direction {cal_col:?} vs model {model_col:?}",
+            i + 1
+        );
         // Tight enough to catch the 1.4x of a J measured while the arm still swings.
-        assert!((0.8..1.25).contains(&(nc / nm)), "sPAM {}: magnitude {nc} vs model {nm} ({:.2}x)", i + 1, nc / nm);
+        assert!(
+            (0.8..1.25).contains(&(nc / nm)),
+            "sPAM {}: magnitude {nc} vs model {nm} ({:.2}x)",
+            i + 1,
+            nc / nm
+        );
     }
 }
 
@@ -80,7 +89,10 @@ fn tracking_on_rendered_frames_stays_within_a_few_pixels_of_the_scene() {
             r.set(r.model.nominal_backbone_pa(), [0.0, p, 0.5 * p], Source::Manual);
             r.next_frame();
             let Some(truth) = r.pixel_of("blue") else { break };
-            let track = tracker.update(&r.frame).unwrap().unwrap_or_else(|| panic!("{kind:?} lost the target at frame {k}"));
+            let track = tracker
+                .update(&r.frame)
+                .unwrap()
+                .unwrap_or_else(|| panic!("{kind:?} lost the target at frame {k}"));
             worst = worst.max((track.center[0] - truth[0]).hypot(track.center[1] - truth[1]));
             frames += 1;
         }
@@ -95,8 +107,12 @@ fn tracking_on_rendered_frames_stays_within_a_few_pixels_of_the_scene() {
 /// Servos `name` from straight and returns the run.
 fn settle_on(name: &str) -> (softarm_server::lab::lockstep::ServoRun, [f64; 2], [f64; 3]) {
     let mut r = robot();
-    let [u, v] = r.pixel_of(name).unwrap_or_else(|| panic!("{name} is not in view from straight"));
-    let run = r.servo(calibration(), u, v, TrackerKind::Template, 8.0, |_, _| {}).unwrap();
+    let [u, v] = r
+        .pixel_of(name)
+        .unwrap_or_else(|| panic!("{name} is not in view from straight"));
+    let run = r
+        .servo(calibration(), u, v, TrackerKind::Template, 8.0, |_, _| {})
+        .unwrap();
     // Where the scene says the target is now, and the pressures.
     let truth = r.pixel_of(name).unwrap();
     (run, truth, r.spam_pa())
@@ -117,9 +133,15 @@ fn a_target_in_each_quadrant_settles_at_the_centre() {
         let (run, truth, p) = settle_on(name);
         assert_eq!(run.outcome, ServoState::Settled, "{name}: {run:?}");
         let off = (truth[0] - 320.0).hypot(truth[1] - 240.0);
-        assert!(off < 6.0, "{name}: the scene puts the target {off:.1} px from the centre");
+        assert!(
+            off < 6.0,
+            "{name}: the scene puts the target {off:.1} px from the centre"
+        );
         // The least-pressure solution: one sPAM near the floor.
-        assert!(p.iter().copied().fold(f64::INFINITY, f64::min) < 2500.0, "{name}: pressures {p:?}");
+        assert!(
+            p.iter().copied().fold(f64::INFINITY, f64::min) < 2500.0,
+            "{name}: pressures {p:?}"
+        );
     }
 }
 
@@ -129,13 +151,20 @@ fn a_target_sixty_degrees_off_axis_settles() {
     let [u, v] = r.pixel_of("green").unwrap();
     let lens = Fisheye::new(640, 480, r.config.sim.camera.fov_rad);
     let angle = lens.ray(u, v).unwrap().z.acos();
-    assert!((angle.to_degrees() - 60.0).abs() < 8.0, "green is {:.1} degrees off axis", angle.to_degrees());
+    assert!(
+        (angle.to_degrees() - 60.0).abs() < 8.0,
+        "green is {:.1} degrees off axis",
+        angle.to_degrees()
+    );
     let (run, truth, _) = settle_on("green");
     assert_eq!(run.outcome, ServoState::Settled, "{run:?}");
     // Settled is the paper's criterion, 5 % of the initial error; allow the tracker's 3 px.
     let step = (u - 320.0).hypot(v - 240.0);
     let off = (truth[0] - 320.0).hypot(truth[1] - 240.0);
-    assert!(off < 0.05 * step + 3.0, "green ends {off:.1} px from the centre after a {step:.0} px step");
+    assert!(
+        off < 0.05 * step + 3.0,
+        "green ends {off:.1} px from the centre after a {step:.0} px step"
+    );
 }
 
 #[test]
@@ -150,7 +179,11 @@ fn a_target_driven_out_of_view_is_lost_and_the_servo_holds() {
     assert_eq!(run.outcome, ServoState::Lost, "{run:?}");
     let held = r.shared.setpoints.load().0.spam_pa;
     r.wait_s(1.0);
-    assert_eq!(r.shared.setpoints.load().0.spam_pa, held, "the setpoints must hold once the target is lost");
+    assert_eq!(
+        r.shared.setpoints.load().0.spam_pa,
+        held,
+        "the setpoints must hold once the target is lost"
+    );
 }
 
 /// The servo knows nothing of the simulator's body: it identifies it at each calibration. With
@@ -179,7 +212,13 @@ fn the_identified_body_follows_a_hidden_change_and_the_servo_still_settles() {
     for (scale, body) in &found[1..] {
         let f = body.frequency_hz / base.frequency_hz;
         let z = body.damping / base.damping;
-        assert!((f / scale - 1.0).abs() < 0.15, "x{scale}: identified frequency moved {f:.2}x: {body:?} vs {base:?}");
-        assert!((z / scale - 1.0).abs() < 0.3, "x{scale}: identified damping moved {z:.2}x: {body:?} vs {base:?}");
+        assert!(
+            (f / scale - 1.0).abs() < 0.15,
+            "x{scale}: identified frequency moved {f:.2}x: {body:?} vs {base:?}"
+        );
+        assert!(
+            (z / scale - 1.0).abs() < 0.3,
+            "x{scale}: identified damping moved {z:.2}x: {body:?} vs {base:?}"
+        );
     }
 }

@@ -20,7 +20,10 @@ fn wait_supply(c: &Console, open: bool) -> serde_json::Value {
         if v["supply_open"] == open {
             return v;
         }
-        assert!(t.elapsed() < Duration::from_secs(5), "supply_open never became {open}: {v}");
+        assert!(
+            t.elapsed() < Duration::from_secs(5),
+            "supply_open never became {open}: {v}"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
 }
@@ -31,7 +34,10 @@ fn the_truth_shows_the_supply_the_estop_closes_and_a_reset_reopens() {
     let v = wait_supply(&c, true);
     assert_eq!(v["pressure_pa"]["spam"].as_array().unwrap().len(), 3, "{v}");
     let tip = v["tip_m"].as_array().unwrap();
-    assert!(tip[2].as_f64().unwrap() > 0.3, "the straight arm's tip is about 0.41 m up: {v}");
+    assert!(
+        tip[2].as_f64().unwrap() > 0.3,
+        "the straight arm's tip is about 0.41 m up: {v}"
+    );
     let (status, _) = request(&c.addr, "POST", "/api/estop", Some("truth-token"), Some("{}"));
     assert_eq!(status, 200);
     wait_supply(&c, false);
@@ -69,22 +75,50 @@ fn a_camera_that_stops_delivering_is_a_fault_and_stops_the_servo() {
             std::thread::sleep(Duration::from_millis(50));
         }
     };
-    wait("the start-up calibration", &|s| s["servo"]["jacobian_px_per_pa"].is_array() && s["servo"]["calibrating"] != true);
+    wait("the start-up calibration", &|s| {
+        s["servo"]["jacobian_px_per_pa"].is_array() && s["servo"]["calibrating"] != true
+    });
     let (_, body) = request(&c.addr, "GET", "/api/features", Some("truth-token"), None);
     let features: serde_json::Value = serde_json::from_str(body.trim()).unwrap();
-    let f = features.as_array().unwrap().iter().find(|f| f["label"] == "red").unwrap().clone();
-    let (status, body) = request(&c.addr, "POST", "/api/target", Some("truth-token"), Some(&format!(r#"{{"u": {}, "v": {}}}"#, f["u"], f["v"])));
+    let f = features
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f["label"] == "red")
+        .unwrap()
+        .clone();
+    let (status, body) = request(
+        &c.addr,
+        "POST",
+        "/api/target",
+        Some("truth-token"),
+        Some(&format!(r#"{{"u": {}, "v": {}}}"#, f["u"], f["v"])),
+    );
     assert_eq!(status, 202, "{body}");
     // The servo takes a request with its next frame: wait until it servoes.
-    wait("the servo tracking", &|s| s["servo"]["state"] == "tracking" || s["servo"]["state"] == "settled");
-    let (status, body) = request(&c.addr, "POST", "/api/sim/faults", Some("truth-token"), Some(r#"{"kind": "camera_dropout"}"#));
+    wait("the servo tracking", &|s| {
+        s["servo"]["state"] == "tracking" || s["servo"]["state"] == "settled"
+    });
+    let (status, body) = request(
+        &c.addr,
+        "POST",
+        "/api/sim/faults",
+        Some("truth-token"),
+        Some(r#"{"kind": "camera_dropout"}"#),
+    );
     assert_eq!(status, 200, "{body}");
-    wait("a camera fault", &|s| s["faults"].as_array().unwrap().iter().any(|f| f["code"] == "camera"));
+    wait("a camera fault", &|s| {
+        s["faults"].as_array().unwrap().iter().any(|f| f["code"] == "camera")
+    });
     // The servo says lost at once; the loop's mode follows when the servo gives its claim up.
-    let s = wait("the servo stopped", &|s| s["servo"]["state"] == "lost" && s["mode"] != "servo");
+    let s = wait("the servo stopped", &|s| {
+        s["servo"]["state"] == "lost" && s["mode"] != "servo"
+    });
     assert_eq!(s["mode"], "manual", "{s}");
     // The camera comes back: the fault clears.
     let (status, _) = request(&c.addr, "DELETE", "/api/sim/faults", Some("truth-token"), None);
     assert_eq!(status, 200);
-    wait("the camera fault cleared", &|s| !s["faults"].as_array().unwrap().iter().any(|f| f["code"] == "camera"));
+    wait("the camera fault cleared", &|s| {
+        !s["faults"].as_array().unwrap().iter().any(|f| f["code"] == "camera")
+    });
 }

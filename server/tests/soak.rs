@@ -10,7 +10,12 @@ use support::ROOT;
 
 #[test]
 fn a_short_soak_keeps_every_promise() {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_softarm")).args(["bench", "soak", "--minutes", "1", "--viewers", "2", "--json"]).current_dir(ROOT).env("RUST_LOG", "warn").output().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_softarm"))
+        .args(["bench", "soak", "--minutes", "1", "--viewers", "2", "--json"])
+        .current_dir(ROOT)
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
     let r: serde_json::Value = serde_json::from_str(&text).unwrap();

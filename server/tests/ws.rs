@@ -9,9 +9,9 @@ mod support;
 use futures_util::{SinkExt, StreamExt};
 use proptest::prelude::*;
 use softarm_server::api::ws::{frame_message, parse_frame_message, ClientMessage, VIDEO_WINDOW};
+use support::Console;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use tokio_tungstenite::tungstenite::Message;
-use support::Console;
 
 proptest! {
     #[test]
@@ -45,16 +45,40 @@ fn commands_parse_and_unknown_ones_are_refused() {
     let ok = [
         (r#"{"type":"clear_target"}"#, ClientMessage::ClearTarget {}),
         (r#"{"type":"estop"}"#, ClientMessage::Estop {}),
-        (r#"{"type":"gripper","vacuum":true}"#, ClientMessage::Gripper { vacuum: true, load_kg: None }),
-        (r#"{"type":"gripper","vacuum":true,"load_kg":0.1}"#, ClientMessage::Gripper { vacuum: true, load_kg: Some(0.1) }),
-        (r#"{"type":"setpoints","backbone_pa":9000}"#, ClientMessage::Setpoints { backbone_pa: Some(9000.0), spam_pa: None }),
+        (
+            r#"{"type":"gripper","vacuum":true}"#,
+            ClientMessage::Gripper {
+                vacuum: true,
+                load_kg: None,
+            },
+        ),
+        (
+            r#"{"type":"gripper","vacuum":true,"load_kg":0.1}"#,
+            ClientMessage::Gripper {
+                vacuum: true,
+                load_kg: Some(0.1),
+            },
+        ),
+        (
+            r#"{"type":"setpoints","backbone_pa":9000}"#,
+            ClientMessage::Setpoints {
+                backbone_pa: Some(9000.0),
+                spam_pa: None,
+            },
+        ),
         (r#"{"type":"ping","id":7}"#, ClientMessage::Ping { id: 7 }),
         (r#"{"type":"frame_ack","seq":12}"#, ClientMessage::FrameAck { seq: 12 }),
     ];
     for (text, want) in ok {
         assert_eq!(serde_json::from_str::<ClientMessage>(text).unwrap(), want, "{text}");
     }
-    for bad in [r#"{"type":"fly"}"#, r#"{"type":"target","u":1}"#, r#"{"type":"estop","now":true}"#, r#"{"u":1,"v":2}"#, "[]"] {
+    for bad in [
+        r#"{"type":"fly"}"#,
+        r#"{"type":"target","u":1}"#,
+        r#"{"type":"estop","now":true}"#,
+        r#"{"u":1,"v":2}"#,
+        "[]",
+    ] {
         assert!(serde_json::from_str::<ClientMessage>(bad).is_err(), "{bad}");
     }
 }
@@ -72,15 +96,26 @@ async fn a_viewer_gets_frames_and_state_and_bad_commands_get_errors() {
     let url = format!("ws://{}/ws?token=ws-token", server.addr);
 
     // Refusals: no token, a wrong token, a foreign Origin.
-    let no_token = tokio_tungstenite::connect_async(format!("ws://{}/ws", server.addr)).await.unwrap_err();
+    let no_token = tokio_tungstenite::connect_async(format!("ws://{}/ws", server.addr))
+        .await
+        .unwrap_err();
     assert_eq!(status_of(no_token), 401);
-    let wrong = tokio_tungstenite::connect_async(format!("ws://{}/ws?token=nope", server.addr)).await.unwrap_err();
+    let wrong = tokio_tungstenite::connect_async(format!("ws://{}/ws?token=nope", server.addr))
+        .await
+        .unwrap_err();
     assert_eq!(status_of(wrong), 401);
     let mut request = url.as_str().into_client_request().unwrap();
-    request.headers_mut().insert("Origin", "http://evil.example".parse().unwrap());
-    assert_eq!(status_of(tokio_tungstenite::connect_async(request).await.unwrap_err()), 403);
+    request
+        .headers_mut()
+        .insert("Origin", "http://evil.example".parse().unwrap());
+    assert_eq!(
+        status_of(tokio_tungstenite::connect_async(request).await.unwrap_err()),
+        403
+    );
     let mut request = url.as_str().into_client_request().unwrap();
-    request.headers_mut().insert("Origin", format!("http://{}", server.addr).parse().unwrap());
+    request
+        .headers_mut()
+        .insert("Origin", format!("http://{}", server.addr).parse().unwrap());
     let (same_origin, _) = tokio_tungstenite::connect_async(request).await.unwrap();
     drop(same_origin);
 
@@ -109,7 +144,16 @@ async fn a_viewer_gets_frames_and_state_and_bad_commands_get_errors() {
                 if v["type"] == "state" {
                     states += 1;
                     state_times.push(v["time_s"].as_f64().unwrap());
-                    for key in ["mode", "pressure_pa", "setpoint_pa", "tip_m", "servo", "gripper", "faults", "camera"] {
+                    for key in [
+                        "mode",
+                        "pressure_pa",
+                        "setpoint_pa",
+                        "tip_m",
+                        "servo",
+                        "gripper",
+                        "faults",
+                        "camera",
+                    ] {
                         assert!(v.get(key).is_some(), "state.{key}");
                     }
                 }
@@ -120,15 +164,22 @@ async fn a_viewer_gets_frames_and_state_and_bad_commands_get_errors() {
     // The camera's rate is the machine's (the simulator renders at about 18 frames/s here, less
     // when the machine is busy): every frame it made reaches a lone reading viewer.
     let made = last_seq + 1 - first_seq.unwrap_or(last_seq + 1);
-    assert!(frames >= 5 && frames as f64 >= 0.9 * made as f64, "{frames} of the camera's {made} frames in 2 s");
+    assert!(
+        frames >= 5 && frames as f64 >= 0.9 * made as f64,
+        "{frames} of the camera's {made} frames in 2 s"
+    );
     // The contract's 20 Hz, with the margin of 2 that a real-time bound gets.
     assert!(states >= 20, "{states} states in 2 s: 20 Hz is 40");
 
     // A bad command is answered, and the connection stays open for a good one.
     ws.send(Message::Text(r#"{"type":"fly"}"#.into())).await.unwrap();
-    ws.send(Message::Text(r#"{"type":"setpoints","spam_pa":[99999,0,0]}"#.into())).await.unwrap();
+    ws.send(Message::Text(r#"{"type":"setpoints","spam_pa":[99999,0,0]}"#.into()))
+        .await
+        .unwrap();
     ws.send(Message::Text("not json".into())).await.unwrap();
-    ws.send(Message::Text(r#"{"type":"ping","id":42}"#.into())).await.unwrap();
+    ws.send(Message::Text(r#"{"type":"ping","id":42}"#.into()))
+        .await
+        .unwrap();
     let mut codes = Vec::new();
     let mut pong = false;
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
@@ -146,7 +197,9 @@ async fn a_viewer_gets_frames_and_state_and_bad_commands_get_errors() {
 
     // A command through the socket reaches the robot, and another viewer sees it.
     let (mut other, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
-    ws.send(Message::Text(r#"{"type":"setpoints","backbone_pa":8000}"#.into())).await.unwrap();
+    ws.send(Message::Text(r#"{"type":"setpoints","backbone_pa":8000}"#.into()))
+        .await
+        .unwrap();
     let mut seen = false;
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
     while std::time::Instant::now() < deadline && !seen {
@@ -169,14 +222,20 @@ async fn a_viewer_gets_frames_and_state_and_bad_commands_get_errors() {
     }
     let made = seqs.last().unwrap() - seqs.first().unwrap() + 1;
     assert!(seqs.len() >= 20, "{} frames in 3 s beside a stalled viewer", seqs.len());
-    assert!(seqs.len() as f64 >= 0.9 * made as f64, "{} of the camera's {made} frames reached the reading viewer beside a stalled one", seqs.len());
+    assert!(
+        seqs.len() as f64 >= 0.9 * made as f64,
+        "{} of the camera's {made} frames reached the reading viewer beside a stalled one",
+        seqs.len()
+    );
 
     // The stalled viewers (this one, and `ws`, unread since) are dropped; the reading one stays.
     let addr = server.addr.clone();
     let clients = move || {
         let (status, body) = support::request(&addr, "GET", "/api/diagnostics", Some("ws-token"), None);
         assert_eq!(status, 200);
-        serde_json::from_str::<serde_json::Value>(body.trim()).unwrap()["clients"].as_u64().unwrap()
+        serde_json::from_str::<serde_json::Value>(body.trim()).unwrap()["clients"]
+            .as_u64()
+            .unwrap()
     };
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
     let mut last_check = std::time::Instant::now();
@@ -198,7 +257,10 @@ async fn a_viewer_gets_frames_and_state_and_bad_commands_get_errors() {
 }
 
 /// Reads one websocket's messages for `for_s`: the frames' sequence numbers and the states.
-async fn read_for(ws: &mut tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>, for_s: f64) -> (Vec<u64>, usize) {
+async fn read_for(
+    ws: &mut tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>,
+    for_s: f64,
+) -> (Vec<u64>, usize) {
     let (mut seqs, mut states) = (Vec::new(), 0);
     let until = tokio::time::Instant::now() + std::time::Duration::from_secs_f64(for_s);
     while let Ok(Some(message)) = tokio::time::timeout_at(until, ws.next()).await {
@@ -220,17 +282,30 @@ async fn a_viewer_that_acknowledges_frames_has_at_most_the_window_in_flight() {
 
     // Until it acknowledges, it gets every frame it reads.
     let (seen, _) = read_for(&mut ws, 2.0).await;
-    assert!(seen.len() >= 10, "{} frames in 2 s before any acknowledgement", seen.len());
+    assert!(
+        seen.len() >= 10,
+        "{} frames in 2 s before any acknowledgement",
+        seen.len()
+    );
 
     // It acknowledges the newest and then stops: the frames in flight when the acknowledgement
     // crossed them, and the window, and no more. The state keeps coming at 20 Hz all the while.
     ws.send(ack(*seen.last().unwrap())).await.unwrap();
     let (held, states) = read_for(&mut ws, 2.0).await;
-    assert!(held.len() <= VIDEO_WINDOW + 2, "{} frames in 2 s after the viewer stopped acknowledging", held.len());
-    assert!(states >= 20, "{states} states in 2 s beside a closed video window: 20 Hz is 40");
+    assert!(
+        held.len() <= VIDEO_WINDOW + 2,
+        "{} frames in 2 s after the viewer stopped acknowledging",
+        held.len()
+    );
+    assert!(
+        states >= 20,
+        "{states} states in 2 s beside a closed video window: 20 Hz is 40"
+    );
 
     // Acknowledging what arrived opens the window again, with the newest frame first.
-    ws.send(ack(held.last().copied().unwrap_or(*seen.last().unwrap()))).await.unwrap();
+    ws.send(ack(held.last().copied().unwrap_or(*seen.last().unwrap())))
+        .await
+        .unwrap();
     let mut resumed = Vec::new();
     for _ in 0..5 {
         let (seqs, _) = read_for(&mut ws, 0.5).await;
@@ -239,7 +314,11 @@ async fn a_viewer_that_acknowledges_frames_has_at_most_the_window_in_flight() {
         }
         resumed.extend(seqs);
     }
-    assert!(resumed.len() >= 5, "{} frames in 2.5 s from a viewer acknowledging each", resumed.len());
+    assert!(
+        resumed.len() >= 5,
+        "{} frames in 2.5 s from a viewer acknowledging each",
+        resumed.len()
+    );
     assert!(resumed.windows(2).all(|w| w[0] < w[1]), "frames in order: {resumed:?}");
     drop(server);
 }
@@ -268,27 +347,36 @@ fn hostile_message() -> impl Strategy<Value = Message> {
         serde_json::json!({"type": "release_control"}),
         serde_json::json!({"type": "ping", "id": 1}),
     ];
-    let mutated = (proptest::sample::select(templates), proptest::collection::vec((0usize..6, ".{0,12}", weird), 1..4), 0usize..400).prop_map(|(mut m, edits, cut)| {
-        for (what, name, value) in edits {
-            let obj = m.as_object_mut().unwrap();
-            let keys: Vec<String> = obj.keys().cloned().collect();
-            if keys.is_empty() {
-                obj.insert(name, value);
-                continue;
+    let mutated = (
+        proptest::sample::select(templates),
+        proptest::collection::vec((0usize..6, ".{0,12}", weird), 1..4),
+        0usize..400,
+    )
+        .prop_map(|(mut m, edits, cut)| {
+            for (what, name, value) in edits {
+                let obj = m.as_object_mut().unwrap();
+                let keys: Vec<String> = obj.keys().cloned().collect();
+                if keys.is_empty() {
+                    obj.insert(name, value);
+                    continue;
+                }
+                let key = keys[name.len() % keys.len()].clone();
+                match what {
+                    0 => _ = obj.insert(key, value),
+                    1 => _ = obj.remove(&key),
+                    2 => _ = obj.insert(name, value),
+                    3 => _ = obj.insert("type".into(), serde_json::json!(name)),
+                    _ => _ = obj.insert(key, value),
+                }
             }
-            let key = keys[name.len() % keys.len()].clone();
-            match what {
-                0 => _ = obj.insert(key, value),
-                1 => _ = obj.remove(&key),
-                2 => _ = obj.insert(name, value),
-                3 => _ = obj.insert("type".into(), serde_json::json!(name)),
-                _ => _ = obj.insert(key, value),
+            let text = m.to_string();
+            // Now and then, cut short (a broken client's half-sent message).
+            if cut < text.len() && cut % 5 == 0 {
+                text.chars().take(cut).collect()
+            } else {
+                text
             }
-        }
-        let text = m.to_string();
-        // Now and then, cut short (a broken client's half-sent message).
-        if cut < text.len() && cut % 5 == 0 { text.chars().take(cut).collect() } else { text }
-    });
+        });
     prop_oneof![
         6 => mutated.prop_map(|t: String| Message::Text(t.into())),
         1 => ".{0,300}".prop_map(|t| Message::Text(t.into())),
@@ -320,17 +408,35 @@ async fn a_fuzzed_session_is_answered_and_leaves_the_server_and_its_loop_running
         ws.send(message).await.unwrap();
         sent += 1;
         // A ping after each message: every answer before its pong belongs to that message.
-        ws.send(Message::Text(serde_json::json!({"type": "ping", "id": 1_000_000 + i}).to_string().into())).await.unwrap();
+        ws.send(Message::Text(
+            serde_json::json!({"type": "ping", "id": 1_000_000 + i})
+                .to_string()
+                .into(),
+        ))
+        .await
+        .unwrap();
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
         loop {
             assert!(std::time::Instant::now() < deadline, "no pong after message {i}");
-            match ws.next().await.expect("the server closed the connection").expect("the connection failed") {
+            match ws
+                .next()
+                .await
+                .expect("the server closed the connection")
+                .expect("the connection failed")
+            {
                 Message::Text(text) => {
-                    let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_else(|e| panic!("not JSON from the server: {e}: {text}"));
+                    let v: serde_json::Value =
+                        serde_json::from_str(&text).unwrap_or_else(|e| panic!("not JSON from the server: {e}: {text}"));
                     if v["type"] == "error" {
                         let code = v["code"].as_str().unwrap_or_default();
-                        assert!(!code.is_empty() && code.chars().all(|c| c.is_ascii_lowercase() || c == '_'), "an error without a code: {v}");
-                        assert!(v["message"].as_str().is_some_and(|m| !m.is_empty()), "an error without a message: {v}");
+                        assert!(
+                            !code.is_empty() && code.chars().all(|c| c.is_ascii_lowercase() || c == '_'),
+                            "an error without a code: {v}"
+                        );
+                        assert!(
+                            v["message"].as_str().is_some_and(|m| !m.is_empty()),
+                            "an error without a message: {v}"
+                        );
                     }
                     if v["type"] == "pong" && v["id"] == 1_000_000 + i {
                         break;
@@ -351,6 +457,10 @@ async fn a_fuzzed_session_is_answered_and_leaves_the_server_and_its_loop_running
     let (status, body) = support::request(&server.addr, "GET", "/api/state", Some("fuzz-token"), None);
     assert_eq!(status, 200);
     let state: serde_json::Value = serde_json::from_str(body.trim()).unwrap();
-    assert!(state["faults"].as_array().unwrap().is_empty(), "faults after the fuzzing: {}", state["faults"]);
+    assert!(
+        state["faults"].as_array().unwrap().is_empty(),
+        "faults after the fuzzing: {}",
+        state["faults"]
+    );
     drop(server);
 }

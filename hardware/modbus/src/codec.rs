@@ -67,11 +67,20 @@ pub fn plan(channels: &[Channel]) -> Vec<Block> {
     for i in order {
         let c = &channels[i];
         match blocks.last_mut() {
-            Some(b) if b.table == c.table && u32::from(b.start) + u32::from(b.count) == u32::from(c.address) && u32::from(b.count + c.width()) <= MAX_BLOCK => {
+            Some(b)
+                if b.table == c.table
+                    && u32::from(b.start) + u32::from(b.count) == u32::from(c.address)
+                    && u32::from(b.count + c.width()) <= MAX_BLOCK =>
+            {
                 b.count += c.width();
                 b.members.push(i);
             }
-            _ => blocks.push(Block { table: c.table, start: c.address, count: c.width(), members: vec![i] }),
+            _ => blocks.push(Block {
+                table: c.table,
+                start: c.address,
+                count: c.width(),
+                members: vec![i],
+            }),
         }
     }
     blocks
@@ -82,7 +91,13 @@ mod tests {
     use super::*;
 
     fn ch(table: Table, address: u16, kind: Option<RegisterType>) -> Channel {
-        Channel { table, address, kind, scale: 1.0, offset: 0.0 }
+        Channel {
+            table,
+            address,
+            kind,
+            scale: 1.0,
+            offset: 0.0,
+        }
     }
 
     #[test]
@@ -100,7 +115,10 @@ mod tests {
         let i = ch(Table::Input, 0, Some(RegisterType::I16));
         assert_eq!(decode(&i, &[0xFFFF], WordOrder::Big), -1.0);
         // A 16-bit DAC at 10 V full scale: 1 count = 10/65535 V.
-        let dac = Channel { scale: 10.0 / 65535.0, ..ch(Table::Holding, 0, Some(RegisterType::U16)) };
+        let dac = Channel {
+            scale: 10.0 / 65535.0,
+            ..ch(Table::Holding, 0, Some(RegisterType::U16))
+        };
         assert_eq!(encode(&dac, 5.0, WordOrder::Big), vec![32768]);
         assert_eq!(encode(&dac, 20.0, WordOrder::Big), vec![65535]);
         let coil = ch(Table::Coil, 3, None);
@@ -111,10 +129,20 @@ mod tests {
     #[test]
     fn adjacent_channels_share_a_request_and_gaps_split_it() {
         let f = Some(RegisterType::F32);
-        let channels = [ch(Table::Input, 4, f), ch(Table::Input, 0, f), ch(Table::Input, 2, f), ch(Table::Input, 10, f), ch(Table::Coil, 0, None), ch(Table::Coil, 1, None)];
+        let channels = [
+            ch(Table::Input, 4, f),
+            ch(Table::Input, 0, f),
+            ch(Table::Input, 2, f),
+            ch(Table::Input, 10, f),
+            ch(Table::Coil, 0, None),
+            ch(Table::Coil, 1, None),
+        ];
         let blocks = plan(&channels);
         assert_eq!(blocks.len(), 3, "{blocks:?}");
-        assert_eq!((blocks[0].start, blocks[0].count, blocks[0].members.clone()), (0, 6, vec![1, 2, 0]));
+        assert_eq!(
+            (blocks[0].start, blocks[0].count, blocks[0].members.clone()),
+            (0, 6, vec![1, 2, 0])
+        );
         assert_eq!((blocks[1].start, blocks[1].count), (10, 2));
         assert_eq!((blocks[2].table, blocks[2].count), (Table::Coil, 2));
     }

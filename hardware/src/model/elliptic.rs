@@ -52,9 +52,7 @@ pub fn carlson_rd(x: f64, y: f64, z: f64) -> f64 {
             let ec = ea - eb;
             let ed = ea - 6.0 * eb;
             let ee = ed + ec + ec;
-            let series = 1.0
-                + ed * (-c1 + c5 * ed - c6 * dz * ee)
-                + dz * (c2 * ee + dz * (-c3 * ec + dz * c4 * ea));
+            let series = 1.0 + ed * (-c1 + c5 * ed - c6 * dz * ee) + dz * (c2 * ee + dz * (-c3 * ec + dz * c4 * ea));
             return 3.0 * sum + factor * series / (mean * mean.sqrt());
         }
     }
@@ -177,8 +175,14 @@ mod tests {
                 let f_ref = quad(|t| 1.0 / (1.0 - m * t.sin().powi(2)).sqrt(), 0.0, phi);
                 let e_ref = quad(|t| (1.0 - m * t.sin().powi(2)).sqrt(), 0.0, phi);
                 let (f, e) = (ellip_f(phi, m), ellip_e(phi, m));
-                assert!((f - f_ref).abs() < 1e-12 * f_ref.max(1.0), "F({phi}|{m}) {f} vs {f_ref}");
-                assert!((e - e_ref).abs() < 1e-12 * e_ref.max(1.0), "E({phi}|{m}) {e} vs {e_ref}");
+                assert!(
+                    (f - f_ref).abs() < 1e-12 * f_ref.max(1.0),
+                    "F({phi}|{m}) {f} vs {f_ref}"
+                );
+                assert!(
+                    (e - e_ref).abs() < 1e-12 * e_ref.max(1.0),
+                    "E({phi}|{m}) {e} vs {e_ref}"
+                );
             }
         }
     }

@@ -43,7 +43,19 @@ fn pack(p: &ArmParams) -> [f64; UNKNOWNS] {
     let [a1, a2, a3] = p.spam_angles_rad;
     let [k1, k2, k3] = p.spam_stiffness_n_per_m_pa.map(f64::ln);
     let [r1, r2, r3] = p.spam_rest_length_m;
-    [a1, a2, a3, k1, k2, k3, r1, r2, r3, p.backbone_axial_stiffness_n_per_m.ln(), p.backbone_rest_length_m]
+    [
+        a1,
+        a2,
+        a3,
+        k1,
+        k2,
+        k3,
+        r1,
+        r2,
+        r3,
+        p.backbone_axial_stiffness_n_per_m.ln(),
+        p.backbone_rest_length_m,
+    ]
 }
 
 fn unpack(x: &[f64], fixed: &ArmParams) -> ArmParams {
@@ -68,14 +80,23 @@ fn tip_error(params: &ArmParams, s: &Sample) -> Option<[f64; 3]> {
 pub fn identify(samples: &[Sample], start: &ArmParams) -> Result<Identified, IdentifyError> {
     let needed = UNKNOWNS.div_ceil(3) + 1;
     if samples.len() < needed {
-        return Err(IdentifyError::TooFewSamples { needed, got: samples.len() });
+        return Err(IdentifyError::TooFewSamples {
+            needed,
+            got: samples.len(),
+        });
     }
     for (index, s) in samples.iter().enumerate() {
         if s.pressures_pa.iter().any(|p| !(p.is_finite() && *p >= 0.0)) {
-            return Err(IdentifyError::BadSample { index, reason: "pressures must be finite and >= 0".into() });
+            return Err(IdentifyError::BadSample {
+                index,
+                reason: "pressures must be finite and >= 0".into(),
+            });
         }
         if s.tip_m.iter().any(|v| !v.is_finite()) {
-            return Err(IdentifyError::BadSample { index, reason: "tip coordinates must be finite".into() });
+            return Err(IdentifyError::BadSample {
+                index,
+                reason: "tip coordinates must be finite".into(),
+            });
         }
     }
     start.validate().map_err(|e| IdentifyError::BadStart(e.to_string()))?;
@@ -100,7 +121,11 @@ pub fn identify(samples: &[Sample], start: &ArmParams) -> Result<Identified, Ide
     let fit = minimize(residual, &pack(start), 3 * samples.len(), &opts)
         .ok_or_else(|| IdentifyError::BadStart("fk fails at the starting parameters".into()))?;
     let params = unpack(&fit.x, start);
-    let errors: Vec<f64> = fit.residuals.chunks(3).map(|c| (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt()).collect();
+    let errors: Vec<f64> = fit
+        .residuals
+        .chunks(3)
+        .map(|c| (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt())
+        .collect();
     Ok(Identified {
         params,
         mean_error_m: errors.iter().sum::<f64>() / errors.len() as f64,

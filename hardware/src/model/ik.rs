@@ -47,7 +47,10 @@ pub fn pressures_for_bend(params: &ArmParams, bend: [f64; 2]) -> Result<[f64; 3]
         return Ok([0.0; 3]);
     }
     let d = params.spam_offset_m;
-    let moment = [params.backbone_bending_stiffness_nm_per_rad * bend[0] / d, params.backbone_bending_stiffness_nm_per_rad * bend[1] / d];
+    let moment = [
+        params.backbone_bending_stiffness_nm_per_rad * bend[0] / d,
+        params.backbone_bending_stiffness_nm_per_rad * bend[1] / d,
+    ];
     let unit = |i: usize| {
         let (s, c) = params.spam_angles_rad[i].sin_cos();
         [c, s]
@@ -98,7 +101,14 @@ impl RobotModel {
         let equilibrium = params.solve(p)?;
         let residual_m = distance(equilibrium.tip_m, target);
         let within = p.iter().all(|&v| v <= self.max_spam_pa() * (1.0 + 1e-9));
-        Ok(IkSolution { pressures_pa: p, backbone_pa, params, equilibrium, residual_m, reachable: within && residual_m < 1e-4 })
+        Ok(IkSolution {
+            pressures_pa: p,
+            backbone_pa,
+            params,
+            equilibrium,
+            residual_m,
+            reachable: within && residual_m < 1e-4,
+        })
     }
 
     /// Pressures for the bend (theta, phi) at backbone pressure `backbone_pa`.
@@ -130,19 +140,36 @@ impl RobotModel {
                 // The length depends only weakly on the backbone pressure and may have close roots: a fine grid.
                 const STEPS: u32 = 300;
                 let grid: Vec<f64> = (0..=STEPS).map(|i| max * f64::from(i) / f64::from(STEPS)).collect();
-                let errors: Vec<Option<f64>> = grid.iter().map(|&pb| length_at(pb).ok().map(|(_, l)| l - length)).collect();
+                let errors: Vec<Option<f64>> = grid
+                    .iter()
+                    .map(|&pb| length_at(pb).ok().map(|(_, l)| l - length))
+                    .collect();
                 // The length need not be monotone in the backbone pressure: solve every bracket
                 // and keep the least-pressure root within the sPAM limit.
                 let roots: Vec<f64> = (0..STEPS as usize)
                     .filter(|&i| matches!((errors[i], errors[i + 1]), (Some(a), Some(b)) if a * b <= 0.0))
-                    .filter_map(|i| super::roots::brent(|pb| length_at(pb).map_or(f64::NAN, |(_, l)| l - length), grid[i], grid[i + 1], 1e-6))
+                    .filter_map(|i| {
+                        super::roots::brent(
+                            |pb| length_at(pb).map_or(f64::NAN, |(_, l)| l - length),
+                            grid[i],
+                            grid[i + 1],
+                            1e-6,
+                        )
+                    })
                     .collect();
-                let cost = |pb: &f64| length_at(*pb).map_or(f64::INFINITY, |(p, _)| p.iter().copied().fold(0.0, f64::max));
-                let within = roots.iter().copied().filter(|pb| cost(pb) <= self.max_spam_pa()).min_by(|a, b| cost(a).total_cmp(&cost(b)));
+                let cost =
+                    |pb: &f64| length_at(*pb).map_or(f64::INFINITY, |(p, _)| p.iter().copied().fold(0.0, f64::max));
+                let within = roots
+                    .iter()
+                    .copied()
+                    .filter(|pb| cost(pb) <= self.max_spam_pa())
+                    .min_by(|a, b| cost(a).total_cmp(&cost(b)));
                 match within.or_else(|| roots.first().copied()) {
                     Some(pb) => pb,
                     None => {
-                        let best = (0..=STEPS as usize).filter_map(|i| errors[i].map(|e| (i, e.abs()))).min_by(|a, b| a.1.total_cmp(&b.1));
+                        let best = (0..=STEPS as usize)
+                            .filter_map(|i| errors[i].map(|e| (i, e.abs())))
+                            .min_by(|a, b| a.1.total_cmp(&b.1));
                         best.map_or(self.nominal_backbone_pa(), |(i, _)| grid[i])
                     }
                 }
@@ -155,7 +182,11 @@ impl RobotModel {
         }
         // Not exactly reachable: least squares on the tip over the active sPAMs (and the
         // backbone when it is free), within the pressure limits.
-        let active: Vec<usize> = if start.iter().any(|&p| p > 0.0) { (0..3).filter(|&i| start[i] > 0.0).collect() } else { vec![0, 1, 2] };
+        let active: Vec<usize> = if start.iter().any(|&p| p > 0.0) {
+            (0..3).filter(|&i| start[i] > 0.0).collect()
+        } else {
+            vec![0, 1, 2]
+        };
         let free_backbone = backbone_pa.is_none();
         let mut x0: Vec<f64> = active.iter().map(|&i| start[i]).collect();
         let (mut lower, mut upper) = (vec![0.0; active.len()], vec![self.max_spam_pa(); active.len()]);
@@ -172,7 +203,13 @@ impl RobotModel {
             (p, if free_backbone { x[active.len()] } else { backbone })
         };
         let n = x0.len();
-        let opts = LmOptions { max_iterations: 100, lower, upper, step: vec![1.0; n], ftol: 1e-14 };
+        let opts = LmOptions {
+            max_iterations: 100,
+            lower,
+            upper,
+            step: vec![1.0; n],
+            ftol: 1e-14,
+        };
         let residual = |x: &[f64], r: &mut [f64]| {
             let (p, pb) = unpack(x);
             match self.params_at(pb).ok().and_then(|params| params.solve(p).ok()) {
@@ -185,10 +222,20 @@ impl RobotModel {
                 None => false,
             }
         };
-        let x0_clamped: Vec<f64> = x0.iter().zip(opts.lower.iter().zip(&opts.upper)).map(|(v, (lo, hi))| v.clamp(*lo, *hi)).collect();
-        let fitted = minimize(residual, &x0_clamped, 3, &opts).map(|r| r.x).unwrap_or(x0_clamped);
+        let x0_clamped: Vec<f64> = x0
+            .iter()
+            .zip(opts.lower.iter().zip(&opts.upper))
+            .map(|(v, (lo, hi))| v.clamp(*lo, *hi))
+            .collect();
+        let fitted = minimize(residual, &x0_clamped, 3, &opts)
+            .map(|r| r.x)
+            .unwrap_or(x0_clamped);
         let (p, pb) = unpack(&fitted);
         let refined = self.solution(p, pb, tip)?;
-        Ok(if refined.residual_m < first.residual_m || !first.reachable { refined } else { first })
+        Ok(if refined.residual_m < first.residual_m || !first.reachable {
+            refined
+        } else {
+            first
+        })
     }
 }

@@ -65,7 +65,11 @@ impl Equilibrium {
         let theta = wx.hypot(wy);
         // phi is undefined when straight; report 0 there.
         let phi = if theta > 0.0 { wy.atan2(wx) } else { 0.0 };
-        Arc { theta_rad: theta, phi_rad: phi, length_m: self.length_m }
+        Arc {
+            theta_rad: theta,
+            phi_rad: phi,
+            length_m: self.length_m,
+        }
     }
 }
 
@@ -99,7 +103,11 @@ pub fn arc_from_tip(tip: [f64; 3]) -> Option<([f64; 2], f64)> {
     let theta = 2.0 * rho.atan2(z);
     let chord = rho.hypot(z);
     let length = chord / sinc(0.5 * theta);
-    let bend = if rho > 0.0 { [theta * tip[0] / rho, theta * tip[1] / rho] } else { [0.0, 0.0] };
+    let bend = if rho > 0.0 {
+        [theta * tip[0] / rho, theta * tip[1] / rho]
+    } else {
+        [0.0, 0.0]
+    };
     Some((bend, length))
 }
 
@@ -113,12 +121,21 @@ impl ArmParams {
     pub fn validate(&self) -> Result<(), KinematicsError> {
         let positive = [
             ("spam_offset_m", self.spam_offset_m),
-            ("backbone_axial_stiffness_n_per_m", self.backbone_axial_stiffness_n_per_m),
+            (
+                "backbone_axial_stiffness_n_per_m",
+                self.backbone_axial_stiffness_n_per_m,
+            ),
             ("backbone_rest_length_m", self.backbone_rest_length_m),
-            ("backbone_bending_stiffness_nm_per_rad", self.backbone_bending_stiffness_nm_per_rad),
+            (
+                "backbone_bending_stiffness_nm_per_rad",
+                self.backbone_bending_stiffness_nm_per_rad,
+            ),
         ];
         let per_spam = (0..3).flat_map(|i| {
-            [("spam_stiffness_n_per_m_pa", self.spam_stiffness_n_per_m_pa[i]), ("spam_rest_length_m", self.spam_rest_length_m[i])]
+            [
+                ("spam_stiffness_n_per_m_pa", self.spam_stiffness_n_per_m_pa[i]),
+                ("spam_rest_length_m", self.spam_rest_length_m[i]),
+            ]
         });
         for (name, value) in positive.into_iter().chain(per_spam) {
             if !(value.is_finite() && value > 0.0) {
@@ -127,7 +144,10 @@ impl ArmParams {
         }
         for value in self.spam_angles_rad {
             if !value.is_finite() {
-                return Err(KinematicsError::BadParameter { name: "spam_angles_rad", value });
+                return Err(KinematicsError::BadParameter {
+                    name: "spam_angles_rad",
+                    value,
+                });
             }
         }
         Ok(())
@@ -144,7 +164,9 @@ impl ArmParams {
     /// T_i = p_i k_i max(0, l_i - l_i_eq).
     pub fn tensions(&self, pressures_pa: [f64; 3], spam_lengths_m: [f64; 3]) -> [f64; 3] {
         std::array::from_fn(|i| {
-            pressures_pa[i] * self.spam_stiffness_n_per_m_pa[i] * (spam_lengths_m[i] - self.spam_rest_length_m[i]).max(0.0)
+            pressures_pa[i]
+                * self.spam_stiffness_n_per_m_pa[i]
+                * (spam_lengths_m[i] - self.spam_rest_length_m[i]).max(0.0)
         })
     }
 
@@ -152,7 +174,11 @@ impl ArmParams {
         let bend = [x[0], x[1]];
         let lengths = self.spam_lengths(bend, x[2]);
         let spams: f64 = (0..3)
-            .map(|i| 0.5 * p[i] * self.spam_stiffness_n_per_m_pa[i] * (lengths[i] - self.spam_rest_length_m[i]).max(0.0).powi(2))
+            .map(|i| {
+                0.5 * p[i]
+                    * self.spam_stiffness_n_per_m_pa[i]
+                    * (lengths[i] - self.spam_rest_length_m[i]).max(0.0).powi(2)
+            })
             .sum();
         0.5 * self.backbone_bending_stiffness_nm_per_rad * (x[0] * x[0] + x[1] * x[1])
             + 0.5 * self.backbone_axial_stiffness_n_per_m * (x[2] - self.backbone_rest_length_m).powi(2)
@@ -164,7 +190,11 @@ impl ArmParams {
         let tension = self.tensions(p, self.spam_lengths(bend, length_m));
         let kappa = self.backbone_bending_stiffness_nm_per_rad;
         let d = self.spam_offset_m;
-        let mut r = [kappa * bend[0], kappa * bend[1], self.backbone_axial_stiffness_n_per_m * (length_m - self.backbone_rest_length_m)];
+        let mut r = [
+            kappa * bend[0],
+            kappa * bend[1],
+            self.backbone_axial_stiffness_n_per_m * (length_m - self.backbone_rest_length_m),
+        ];
         for (i, t) in tension.iter().enumerate() {
             let u = self.unit(i);
             r[0] -= d * t * u[0];
@@ -200,7 +230,10 @@ impl ArmParams {
                     hessian += p[i] * self.spam_stiffness_n_per_m_pa[i] * g * g.transpose();
                 }
             }
-            let step = hessian.cholesky().ok_or(KinematicsError::NotConverged(iteration))?.solve(&(-gradient));
+            let step = hessian
+                .cholesky()
+                .ok_or(KinematicsError::NotConverged(iteration))?
+                .solve(&(-gradient));
             // Armijo backtracking keeps every step downhill; a full step is exact once the set
             // of taut sPAMs stops changing.
             let e0 = self.energy(p, x);
@@ -219,7 +252,9 @@ impl ArmParams {
             if alpha == 1.0 {
                 let taut_before = lengths.iter().zip(self.spam_rest_length_m).map(|(l, r)| *l > r);
                 let after = self.spam_lengths([x[0], x[1]], x[2]);
-                let same_set = taut_before.zip(after.iter().zip(self.spam_rest_length_m)).all(|(b, (l, r))| b == (*l > r));
+                let same_set = taut_before
+                    .zip(after.iter().zip(self.spam_rest_length_m))
+                    .all(|(b, (l, r))| b == (*l > r));
                 if same_set {
                     // A Newton step on an unchanged quadratic piece lands on its minimum.
                     return Ok(self.equilibrium(p, x, iteration));
@@ -261,7 +296,11 @@ mod tests {
     pub(crate) fn params() -> ArmParams {
         ArmParams {
             spam_offset_m: 0.036,
-            spam_angles_rad: [0.0, 2.0 * std::f64::consts::FRAC_PI_3, 4.0 * std::f64::consts::FRAC_PI_3],
+            spam_angles_rad: [
+                0.0,
+                2.0 * std::f64::consts::FRAC_PI_3,
+                4.0 * std::f64::consts::FRAC_PI_3,
+            ],
             spam_stiffness_n_per_m_pa: [2e-3; 3],
             spam_rest_length_m: [0.27; 3],
             backbone_axial_stiffness_n_per_m: 2000.0,
@@ -282,7 +321,10 @@ mod tests {
         for bend in [[0.0, 0.0], [1e-9, 0.0], [0.3, -0.2], [1.5, 2.0]] {
             let tip = tip_from_arc(bend, 0.4);
             let (b, l) = arc_from_tip(tip).unwrap_or(([f64::NAN; 2], f64::NAN));
-            assert!((b[0] - bend[0]).abs() < 1e-9 && (b[1] - bend[1]).abs() < 1e-9 && (l - 0.4).abs() < 1e-12, "{bend:?}");
+            assert!(
+                (b[0] - bend[0]).abs() < 1e-9 && (b[1] - bend[1]).abs() < 1e-9 && (l - 0.4).abs() < 1e-12,
+                "{bend:?}"
+            );
         }
         // A quarter circle of radius r ends at (r, 0, r).
         let r = 0.4 / std::f64::consts::FRAC_PI_2;
@@ -292,7 +334,13 @@ mod tests {
 
     #[test]
     fn bad_pressure_is_rejected() {
-        assert!(matches!(params().solve([f64::NAN, 0.0, 0.0]), Err(KinematicsError::BadPressure { spam: 1, .. })));
-        assert!(matches!(params().solve([0.0, -1.0, 0.0]), Err(KinematicsError::BadPressure { spam: 2, .. })));
+        assert!(matches!(
+            params().solve([f64::NAN, 0.0, 0.0]),
+            Err(KinematicsError::BadPressure { spam: 1, .. })
+        ));
+        assert!(matches!(
+            params().solve([0.0, -1.0, 0.0]),
+            Err(KinematicsError::BadPressure { spam: 2, .. })
+        ));
     }
 }

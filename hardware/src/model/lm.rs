@@ -20,7 +20,13 @@ pub struct LmOptions {
 
 impl LmOptions {
     pub fn unbounded(n: usize, step: f64) -> Self {
-        Self { max_iterations: 100, lower: vec![f64::NEG_INFINITY; n], upper: vec![f64::INFINITY; n], step: vec![step; n], ftol: 1e-12 }
+        Self {
+            max_iterations: 100,
+            lower: vec![f64::NEG_INFINITY; n],
+            upper: vec![f64::INFINITY; n],
+            step: vec![step; n],
+            ftol: 1e-12,
+        }
     }
 }
 
@@ -42,7 +48,12 @@ fn project(x: &mut [f64], opts: &LmOptions) {
 
 /// Minimises 1/2 |r(x)|^2, where `residual(x, r)` fills `r` (length `m`) and returns false if it
 /// cannot be evaluated at x (that point then counts as infinitely bad).
-pub fn minimize(mut residual: impl FnMut(&[f64], &mut [f64]) -> bool, x0: &[f64], m: usize, opts: &LmOptions) -> Option<LmResult> {
+pub fn minimize(
+    mut residual: impl FnMut(&[f64], &mut [f64]) -> bool,
+    x0: &[f64],
+    m: usize,
+    opts: &LmOptions,
+) -> Option<LmResult> {
     let n = x0.len();
     let mut x = x0.to_vec();
     project(&mut x, opts);
@@ -106,7 +117,12 @@ pub fn minimize(mut residual: impl FnMut(&[f64], &mut [f64]) -> bool, x0: &[f64]
             break;
         }
     }
-    Some(LmResult { x, cost, residuals: r, iterations })
+    Some(LmResult {
+        x,
+        cost,
+        residuals: r,
+        iterations,
+    })
 }
 
 #[cfg(test)]
@@ -123,7 +139,11 @@ mod tests {
         let mut opts = LmOptions::unbounded(2, 1e-7);
         opts.max_iterations = 500;
         let res = minimize(f, &[-1.2, 1.0], 2, &opts).unwrap_or_else(|| panic!("no result"));
-        assert!((res.x[0] - 1.0).abs() < 1e-6 && (res.x[1] - 1.0).abs() < 1e-6, "{:?}", res.x);
+        assert!(
+            (res.x[0] - 1.0).abs() < 1e-6 && (res.x[1] - 1.0).abs() < 1e-6,
+            "{:?}",
+            res.x
+        );
         opts.upper = vec![0.5, 10.0];
         let res = minimize(f, &[-1.2, 1.0], 2, &opts).unwrap_or_else(|| panic!("no result"));
         assert!(res.x[0] <= 0.5 && (res.x[0] - 0.5).abs() < 1e-6, "{:?}", res.x);

@@ -48,12 +48,20 @@ impl RobotModel {
         let s = &config.spam;
         let spam = SpamGeometry::new(s.flat_width_m, s.oring_radius_m(), s.oring_spacing_m)?;
         let (k, rest) = spam.spring_fit()?.for_spam(s.oring_spacing_m, config.length_m);
-        Ok(Self { config: config.clone(), spam, spam_stiffness_n_per_m_pa: k, spam_rest_length_m: rest })
+        Ok(Self {
+            config: config.clone(),
+            spam,
+            spam_stiffness_n_per_m_pa: k,
+            spam_rest_length_m: rest,
+        })
     }
 
     /// d: the configured offset, or backbone radius plus inflated sPAM radius.
     pub fn spam_offset_m(&self) -> f64 {
-        self.config.spam.offset_m.unwrap_or(0.5 * self.config.backbone.diameter_m + 0.5 * self.spam.d_tube())
+        self.config
+            .spam
+            .offset_m
+            .unwrap_or(0.5 * self.config.backbone.diameter_m + 0.5 * self.spam.d_tube())
     }
 
     pub fn nominal_backbone_pa(&self) -> f64 {
@@ -70,7 +78,12 @@ impl RobotModel {
 
     /// Each chamber's limit, in `Chamber` order (backbone, sPAM 1-3), Pa.
     pub fn max_pa(&self) -> [f64; 4] {
-        [self.max_backbone_pa(), self.max_spam_pa(), self.max_spam_pa(), self.max_spam_pa()]
+        [
+            self.max_backbone_pa(),
+            self.max_spam_pa(),
+            self.max_spam_pa(),
+            self.max_spam_pa(),
+        ]
     }
 
     /// The heaviest load the tip may carry at backbone pressure `backbone_pa` (clamped at 0), kg:
@@ -85,13 +98,20 @@ impl RobotModel {
     pub fn params_at(&self, backbone_pa: f64) -> Result<ArmParams, ModelError> {
         let max = self.max_backbone_pa();
         if !(backbone_pa.is_finite() && (0.0..=max).contains(&backbone_pa)) {
-            return Err(ModelError::BackbonePressure { value: backbone_pa, max });
+            return Err(ModelError::BackbonePressure {
+                value: backbone_pa,
+                max,
+            });
         }
         let b = &self.config.backbone;
         Ok(ArmParams {
             spam_offset_m: self.spam_offset_m(),
             spam_angles_rad: self.config.spam.angles_rad,
-            spam_stiffness_n_per_m_pa: self.config.spam.stiffness_n_per_m_pa.unwrap_or([self.spam_stiffness_n_per_m_pa; 3]),
+            spam_stiffness_n_per_m_pa: self
+                .config
+                .spam
+                .stiffness_n_per_m_pa
+                .unwrap_or([self.spam_stiffness_n_per_m_pa; 3]),
             spam_rest_length_m: self.config.spam.rest_length_m.unwrap_or([self.spam_rest_length_m; 3]),
             backbone_axial_stiffness_n_per_m: b.axial_stiffness.at(backbone_pa),
             backbone_rest_length_m: b.rest_length.at(backbone_pa),

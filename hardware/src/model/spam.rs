@@ -68,7 +68,11 @@ fn eps_for(m: f64, phi: f64) -> f64 {
 pub fn ppam_zero_tension(aspect: f64) -> Result<PpamShape, SpamError> {
     let m = 0.5;
     let phi_r = phi_for(aspect, m).ok_or(SpamError::NoShape { aspect, eps: f64::NAN })?;
-    Ok(PpamShape { eps: eps_for(m, phi_r), m, phi_r })
+    Ok(PpamShape {
+        eps: eps_for(m, phi_r),
+        m,
+        phi_r,
+    })
 }
 
 /// The PPAM shape at contraction `eps` (0 < eps <= zero-tension contraction), from Eq. (3).
@@ -76,7 +80,11 @@ pub fn ppam_shape(aspect: f64, eps: f64) -> Result<PpamShape, SpamError> {
     let no_shape = SpamError::NoShape { aspect, eps };
     let max = ppam_zero_tension(aspect)?;
     if !(eps > 0.0 && eps <= max.eps) {
-        return if (eps - max.eps).abs() < 1e-15 { Ok(max) } else { Err(no_shape) };
+        return if (eps - max.eps).abs() < 1e-15 {
+            Ok(max)
+        } else {
+            Err(no_shape)
+        };
     }
     // eps grows monotonically with m from 0 (m -> 0, a straight membrane) to eps_max (m = 1/2).
     let residual = |m: f64| phi_for(aspect, m).map_or(f64::NAN, |phi| eps_for(m, phi) - eps);
@@ -137,14 +145,25 @@ impl SegmentSpring {
 impl SpamGeometry {
     /// Checks the geometry: positive finite lengths, and o-rings narrower than the tube.
     pub fn new(width_m: f64, oring_radius_m: f64, spacing_m: f64) -> Result<Self, SpamError> {
-        for (name, value) in [("width", width_m), ("o-ring radius", oring_radius_m), ("spacing", spacing_m)] {
+        for (name, value) in [
+            ("width", width_m),
+            ("o-ring radius", oring_radius_m),
+            ("spacing", spacing_m),
+        ] {
             if !(value.is_finite() && value > 0.0) {
                 return Err(SpamError::BadLength { name, value });
             }
         }
-        let geometry = Self { width_m, oring_radius_m, spacing_m };
+        let geometry = Self {
+            width_m,
+            oring_radius_m,
+            spacing_m,
+        };
         if 2.0 * oring_radius_m >= geometry.d_tube() {
-            return Err(SpamError::RingTooWide { ring_m: 2.0 * oring_radius_m, tube_m: geometry.d_tube() });
+            return Err(SpamError::RingTooWide {
+                ring_m: 2.0 * oring_radius_m,
+                tube_m: geometry.d_tube(),
+            });
         }
         Ok(geometry)
     }
@@ -161,7 +180,14 @@ impl SpamGeometry {
         let phi_r = (2.0 * self.oring_radius_m / self.d_tube()).acos();
         let m = 0.5;
         let aspect = ellip_f(phi_r, m) / (m.sqrt() * phi_r.cos());
-        (aspect * self.oring_radius_m, PpamShape { eps: eps_for(m, phi_r), m, phi_r })
+        (
+            aspect * self.oring_radius_m,
+            PpamShape {
+                eps: eps_for(m, phi_r),
+                m,
+                phi_r,
+            },
+        )
     }
 
     /// The length of each segment that contracts.
@@ -175,7 +201,11 @@ impl SpamGeometry {
         let bulge = ppam.bulge_diameter(r);
         let (optimal_spacing, optimal) = self.optimal();
         let ppam_valid = bulge <= self.d_tube();
-        let eps_max = if ppam_valid { ppam.eps } else { optimal.eps * optimal_spacing / self.spacing_m };
+        let eps_max = if ppam_valid {
+            ppam.eps
+        } else {
+            optimal.eps * optimal_spacing / self.spacing_m
+        };
         Ok(SpamAnalysis {
             d_tube_m: self.d_tube(),
             ppam_eps_max: ppam.eps,
@@ -220,7 +250,11 @@ impl SpamGeometry {
         (0..n)
             .map(|i| {
                 let eps = eps_max * (0.02 + 0.98 * i as f64 / (n - 1) as f64);
-                let tension = if i + 1 == n { 0.0 } else { self.tension(pressure_pa, eps)? };
+                let tension = if i + 1 == n {
+                    0.0
+                } else {
+                    self.tension(pressure_pa, eps)?
+                };
                 Ok((eps, tension))
             })
             .collect()
@@ -245,7 +279,11 @@ impl SpamGeometry {
         let mean = points.iter().map(|p| p.1).sum::<f64>() / points.len() as f64;
         let ss_tot: f64 = points.iter().map(|p| (p.1 - mean).powi(2)).sum();
         let ss_res: f64 = points.iter().map(|p| (p.1 - k * p.0).powi(2)).sum();
-        Ok(SegmentSpring { stiffness_n_per_m_pa: k, rest_length_m: l0 * (1.0 - eps_max), r_squared: 1.0 - ss_res / ss_tot })
+        Ok(SegmentSpring {
+            stiffness_n_per_m_pa: k,
+            rest_length_m: l0 * (1.0 - eps_max),
+            r_squared: 1.0 - ss_res / ss_tot,
+        })
     }
 }
 
@@ -272,14 +310,20 @@ pub fn pouch_eps_max() -> f64 {
 /// paper measured the pouch to approach its maximum.
 pub fn pouch_sealed_eps_max(width_over_length: f64) -> Result<f64, SpamError> {
     if !(width_over_length.is_finite() && width_over_length > 0.0) {
-        return Err(SpamError::BadLength { name: "pouch width / length", value: width_over_length });
+        return Err(SpamError::BadLength {
+            name: "pouch width / length",
+            value: width_over_length,
+        });
     }
     if width_over_length >= 1.0 {
         return Ok(pouch_eps_max());
     }
     let bound = 2.0 / PI * width_over_length;
     // (1 - cos t) / t rises monotonically from 0 to 2/pi over (0, pi/2].
-    let theta = brent(|t| (1.0 - t.cos()) / t - bound, 1e-9, FRAC_PI_2, XTOL).ok_or(SpamError::NoShape { aspect: width_over_length, eps: f64::NAN })?;
+    let theta = brent(|t| (1.0 - t.cos()) / t - bound, 1e-9, FRAC_PI_2, XTOL).ok_or(SpamError::NoShape {
+        aspect: width_over_length,
+        eps: f64::NAN,
+    })?;
     Ok(1.0 - theta.sin() / theta)
 }
 
@@ -291,8 +335,14 @@ mod tests {
     fn the_sealed_pouch_reaches_the_models_constant_at_a_square_and_contracts_less_when_narrow() {
         assert!((pouch_eps_max() - 0.3634).abs() < 1e-4);
         assert!((pouch_sealed_eps_max(1.0).unwrap() - pouch_eps_max()).abs() < 1e-12);
-        assert!((pouch_sealed_eps_max(0.999).unwrap() - pouch_eps_max()).abs() < 2e-3, "continuous at the square");
-        let narrow: Vec<f64> = [0.2, 0.4, 0.6, 0.8].iter().map(|&r| pouch_sealed_eps_max(r).unwrap()).collect();
+        assert!(
+            (pouch_sealed_eps_max(0.999).unwrap() - pouch_eps_max()).abs() < 2e-3,
+            "continuous at the square"
+        );
+        let narrow: Vec<f64> = [0.2, 0.4, 0.6, 0.8]
+            .iter()
+            .map(|&r| pouch_sealed_eps_max(r).unwrap())
+            .collect();
         assert!(narrow.windows(2).all(|w| w[0] < w[1]), "{narrow:?}");
         assert!(narrow[0] < 0.05 && narrow[3] < pouch_eps_max(), "{narrow:?}");
         assert!(pouch_sealed_eps_max(0.0).is_err() && pouch_sealed_eps_max(f64::NAN).is_err());
@@ -346,12 +396,17 @@ mod tests {
         let mut best = (0.0, 0.0);
         for i in 1..400 {
             let l0 = 0.0002 * f64::from(i);
-            let eps = SpamGeometry::new(0.0444, 0.0025, l0).and_then(|g| g.analyse()).map_or(0.0, |a| a.eps_max);
+            let eps = SpamGeometry::new(0.0444, 0.0025, l0)
+                .and_then(|g| g.analyse())
+                .map_or(0.0, |a| a.eps_max);
             if eps > best.1 {
                 best = (l0, eps);
             }
         }
-        assert!((best.1 - optimal.eps).abs() < 2e-3 && (best.0 - spacing).abs() < 5e-4, "{best:?}");
+        assert!(
+            (best.1 - optimal.eps).abs() < 2e-3 && (best.0 - spacing).abs() < 5e-4,
+            "{best:?}"
+        );
         // Eq. (3) as written puts the optimum at l0 / W of about 0.72 (the paper's text says 1.5).
         assert!((spacing / 0.0444 - 0.72).abs() < 0.02, "l0/W = {}", spacing / 0.0444);
     }
@@ -363,7 +418,9 @@ mod tests {
         assert!(!a.ppam_valid, "the paper's 3.5 cm spacing is over-long by Eq. (3)");
         assert!(a.bulge_diameter_m > a.d_tube_m);
         assert!((a.eps_max - a.optimal_eps_max * a.optimal_spacing_m / 0.035).abs() < 1e-15);
-        let short = SpamGeometry::new(0.038, 0.00223, 0.02).and_then(|g| g.analyse()).unwrap_or_else(|e| panic!("{e}"));
+        let short = SpamGeometry::new(0.038, 0.00223, 0.02)
+            .and_then(|g| g.analyse())
+            .unwrap_or_else(|e| panic!("{e}"));
         assert!(short.ppam_valid && short.eps_max == short.ppam_eps_max);
     }
 
@@ -384,9 +441,18 @@ mod tests {
 
     #[test]
     fn bad_geometry_is_rejected() {
-        assert!(matches!(SpamGeometry::new(-1.0, 0.001, 0.03), Err(SpamError::BadLength { .. })));
-        assert!(matches!(SpamGeometry::new(0.038, f64::NAN, 0.03), Err(SpamError::BadLength { .. })));
-        assert!(matches!(SpamGeometry::new(0.01, 0.005, 0.03), Err(SpamError::RingTooWide { .. })));
+        assert!(matches!(
+            SpamGeometry::new(-1.0, 0.001, 0.03),
+            Err(SpamError::BadLength { .. })
+        ));
+        assert!(matches!(
+            SpamGeometry::new(0.038, f64::NAN, 0.03),
+            Err(SpamError::BadLength { .. })
+        ));
+        assert!(matches!(
+            SpamGeometry::new(0.01, 0.005, 0.03),
+            Err(SpamError::RingTooWide { .. })
+        ));
         let g = paper_robot();
         assert!(matches!(g.tension(1.0, 0.0), Err(SpamError::BadContraction(_))));
         assert!(matches!(g.tension(-1.0, 0.1), Err(SpamError::BadPressure(_))));

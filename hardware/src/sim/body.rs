@@ -79,7 +79,12 @@ pub struct BodyState {
 
 impl TruthModel {
     pub fn new(model: &RobotModel, body: &BodyConfig) -> Self {
-        Self { model: model.clone(), table: TensionTable::new(model), body: body.clone(), spam_length_m: model.config.length_m }
+        Self {
+            model: model.clone(),
+            table: TensionTable::new(model),
+            body: body.clone(),
+            spam_length_m: model.config.length_m,
+        }
     }
 
     /// The true parameters at a backbone pressure: the configured laws with the sim's errors.
@@ -107,7 +112,14 @@ impl TruthModel {
     }
 
     /// The true tensions at a state, with each sPAM's friction (a fraction of its tension).
-    pub fn tensions(&self, params: &ArmParams, spam_pa: [f64; 3], bend: [f64; 2], length: f64, friction: [f64; 3]) -> [f64; 3] {
+    pub fn tensions(
+        &self,
+        params: &ArmParams,
+        spam_pa: [f64; 3],
+        bend: [f64; 2],
+        length: f64,
+        friction: [f64; 3],
+    ) -> [f64; 3] {
         let lengths = params.spam_lengths(bend, length);
         std::array::from_fn(|i| {
             let eps = 1.0 - lengths[i] / self.spam_length_m;
@@ -122,7 +134,11 @@ impl TruthModel {
         let d = params.spam_offset_m;
         let t = self.tensions(params, spam_pa, s.bend, s.length_m, s.friction);
         let kappa = params.backbone_bending_stiffness_nm_per_rad;
-        let mut f = Vector3::new(-kappa * s.bend[0], -kappa * s.bend[1], -params.backbone_axial_stiffness_n_per_m * (s.length_m - params.backbone_rest_length_m));
+        let mut f = Vector3::new(
+            -kappa * s.bend[0],
+            -kappa * s.bend[1],
+            -params.backbone_axial_stiffness_n_per_m * (s.length_m - params.backbone_rest_length_m),
+        );
         for (i, ti) in t.iter().enumerate() {
             let (sn, c) = params.spam_angles_rad[i].sin_cos();
             f[0] += d * ti * c;
@@ -210,10 +226,17 @@ impl TruthModel {
         let p = self.params(self.model.nominal_backbone_pa());
         let wb = std::f64::consts::TAU * self.body.bending_frequency_hz;
         let wa = std::f64::consts::TAU * self.body.axial_frequency_hz;
-        let (kb, ka) = (p.backbone_bending_stiffness_nm_per_rad, p.backbone_axial_stiffness_n_per_m);
+        let (kb, ka) = (
+            p.backbone_bending_stiffness_nm_per_rad,
+            p.backbone_axial_stiffness_n_per_m,
+        );
         let m = Vector3::new(kb / (wb * wb), kb / (wb * wb), ka / (wa * wa));
         let z = self.body.damping_ratio;
-        let c = Vector3::new(2.0 * z * (kb * m[0]).sqrt(), 2.0 * z * (kb * m[1]).sqrt(), 2.0 * z * (ka * m[2]).sqrt());
+        let c = Vector3::new(
+            2.0 * z * (kb * m[0]).sqrt(),
+            2.0 * z * (kb * m[1]).sqrt(),
+            2.0 * z * (ka * m[2]).sqrt(),
+        );
         (m, c)
     }
 
@@ -221,9 +244,21 @@ impl TruthModel {
     /// on the force with a finite-difference Jacobian. Used to start the body at rest and in tests.
     pub fn equilibrium(&self, spam_pa: [f64; 3], backbone_pa: f64, payload_kg: f64) -> BodyState {
         let params = self.params(backbone_pa);
-        let mut s = BodyState { bend: [0.0; 2], length_m: params.backbone_rest_length_m, bend_rate: [0.0; 2], length_rate: 0.0, friction: [0.0; 3] };
+        let mut s = BodyState {
+            bend: [0.0; 2],
+            length_m: params.backbone_rest_length_m,
+            bend_rate: [0.0; 2],
+            length_rate: 0.0,
+            friction: [0.0; 3],
+        };
         let f_at = |x: Vector3<f64>| {
-            let st = BodyState { bend: [x[0], x[1]], length_m: x[2], bend_rate: [0.0; 2], length_rate: 0.0, friction: [0.0; 3] };
+            let st = BodyState {
+                bend: [x[0], x[1]],
+                length_m: x[2],
+                bend_rate: [0.0; 2],
+                length_rate: 0.0,
+                friction: [0.0; 3],
+            };
             self.force(&params, spam_pa, payload_kg, &st)
         };
         let mut x = Vector3::new(0.0, 0.0, s.length_m);
@@ -291,8 +326,19 @@ impl Body {
     pub fn new(truth: TruthModel) -> Self {
         let (inertia, damping) = truth.inertia_and_damping();
         let params = truth.params(0.0);
-        let state = BodyState { bend: [0.0; 2], length_m: params.backbone_rest_length_m, bend_rate: [0.0; 2], length_rate: 0.0, friction: [0.0; 3] };
-        Self { truth, state, inertia, damping }
+        let state = BodyState {
+            bend: [0.0; 2],
+            length_m: params.backbone_rest_length_m,
+            bend_rate: [0.0; 2],
+            length_rate: 0.0,
+            friction: [0.0; 3],
+        };
+        Self {
+            truth,
+            state,
+            inertia,
+            damping,
+        }
     }
 
     /// Advances by `dt` under the given gauge pressures (backbone, sPAM 1-3) and an external
@@ -321,8 +367,6 @@ impl Body {
         // The backbone cannot fold into nothing.
         s.length_m = (s.length_m + v[2] * dt).max(0.2 * params.backbone_rest_length_m);
     }
-
-
 }
 
 /// One step of Dahl friction over a length change `dx`: the friction (a fraction of the tension)
@@ -336,19 +380,31 @@ pub fn dahl(friction: f64, dx: f64, hysteresis: f64, friction_length_m: f64) -> 
 /// actuator in `steps` increments up to `max_stretch_m`, then returned the same way. Answers
 /// (stretch, measured tension, stretching) at each increment: Eq. (4)'s tension with the body's
 /// Dahl friction, more while stretching and less on the way back.
-pub fn stretch_test(body: &BodyConfig, g: &crate::model::SpamGeometry, pressure_pa: f64, max_stretch_m: f64, steps: usize) -> Result<Vec<(f64, f64, bool)>, crate::model::SpamError> {
+pub fn stretch_test(
+    body: &BodyConfig,
+    g: &crate::model::SpamGeometry,
+    pressure_pa: f64,
+    max_stretch_m: f64,
+    steps: usize,
+) -> Result<Vec<(f64, f64, bool)>, crate::model::SpamError> {
     let eps_max = g.analyse()?.eps_max;
     let steps = steps.max(2);
     let mut friction = 0.0;
     let mut out = Vec::with_capacity(2 * steps + 1);
     let mut last = 0.0;
-    let out_and_back = (0..=steps).map(|k| (k, true)).chain((0..steps).rev().map(|k| (k, false)));
+    let out_and_back = (0..=steps)
+        .map(|k| (k, true))
+        .chain((0..steps).rev().map(|k| (k, false)));
     for (k, stretching) in out_and_back {
         let x = max_stretch_m * k as f64 / steps as f64;
         friction = dahl(friction, x - last, body.hysteresis, body.friction_length_m);
         last = x;
         let eps = eps_max - x / g.spacing_m;
-        let tension = if eps >= eps_max { 0.0 } else { g.tension(pressure_pa, eps)? };
+        let tension = if eps >= eps_max {
+            0.0
+        } else {
+            g.tension(pressure_pa, eps)?
+        };
         out.push((x, tension * (1.0 + friction), stretching));
     }
     Ok(out)

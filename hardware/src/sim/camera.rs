@@ -25,7 +25,14 @@ impl Fisheye {
     /// A lens whose `fov` (rad) spans the image width.
     pub fn new(width: u32, height: u32, fov: f64) -> Self {
         let theta_max = 0.5 * fov;
-        Self { width, height, cx: 0.5 * f64::from(width), cy: 0.5 * f64::from(height), f: 0.5 * f64::from(width) / theta_max, theta_max }
+        Self {
+            width,
+            height,
+            cx: 0.5 * f64::from(width),
+            cy: 0.5 * f64::from(height),
+            f: 0.5 * f64::from(width) / theta_max,
+            theta_max,
+        }
     }
 
     /// The pixel of a point in the camera frame (z forward), if the lens sees it.
@@ -36,7 +43,11 @@ impl Fisheye {
             return None;
         }
         let r = self.f * theta;
-        let (u, v) = if rho > 0.0 { (self.cx + r * p[0] / rho, self.cy + r * p[1] / rho) } else { (self.cx, self.cy) };
+        let (u, v) = if rho > 0.0 {
+            (self.cx + r * p[0] / rho, self.cy + r * p[1] / rho)
+        } else {
+            (self.cx, self.cy)
+        };
         (u >= 0.0 && v >= 0.0 && u < f64::from(self.width) && v < f64::from(self.height)).then_some([u, v])
     }
 
@@ -69,7 +80,6 @@ pub struct Renderer {
     rays: Vec<[f32; 3]>,
 }
 
-
 /// Face identifiers for shading and texturing: axis (0, 1, 2) and side.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Hit {
@@ -84,11 +94,19 @@ fn shade(color: [u8; 3], normal_axis: usize, positive: bool, p: [f32; 3], lamp: 
     let l = [lamp[0] - p[0], lamp[1] - p[1], lamp[2] - p[2]];
     let r2 = l[0] * l[0] + l[1] * l[1] + l[2] * l[2];
     let toward = if positive { l[normal_axis] } else { -l[normal_axis] };
-    let lambert = if r2 > 0.0 && r2.is_finite() { (toward / r2.sqrt()).max(0.0) } else { 0.0 };
+    let lambert = if r2 > 0.0 && r2.is_finite() {
+        (toward / r2.sqrt()).max(0.0)
+    } else {
+        0.0
+    };
     let light = (0.45 + 0.7 * lambert / (1.0 + r2 / 6.25)).min(1.0);
     let fog = 1.0 / (1.0 + 0.04 * t);
     let k = light * (0.75 + 0.25 * fog);
-    [(f32::from(color[0]) * k) as u8, (f32::from(color[1]) * k) as u8, (f32::from(color[2]) * k) as u8]
+    [
+        (f32::from(color[0]) * k) as u8,
+        (f32::from(color[1]) * k) as u8,
+        (f32::from(color[2]) * k) as u8,
+    ]
 }
 
 impl Renderer {
@@ -113,9 +131,20 @@ impl Renderer {
         let [x0, x1, y0, y1, h] = cfg.room_m.map(|v| v as f32);
         let lo = [x0, y0, 0.0];
         let hi = [x1, y1, h];
-        let solids: Vec<Solid> = scene.tables.iter().copied().chain(scene.boxes.iter().map(|b| b.solid())).collect();
-        let smin: Vec<[f32; 3]> = solids.iter().map(|s| [s.min[0] as f32, s.min[1] as f32, s.min[2] as f32]).collect();
-        let smax: Vec<[f32; 3]> = solids.iter().map(|s| [s.max[0] as f32, s.max[1] as f32, s.max[2] as f32]).collect();
+        let solids: Vec<Solid> = scene
+            .tables
+            .iter()
+            .copied()
+            .chain(scene.boxes.iter().map(|b| b.solid()))
+            .collect();
+        let smin: Vec<[f32; 3]> = solids
+            .iter()
+            .map(|s| [s.min[0] as f32, s.min[1] as f32, s.min[2] as f32])
+            .collect();
+        let smax: Vec<[f32; 3]> = solids
+            .iter()
+            .map(|s| [s.max[0] as f32, s.max[1] as f32, s.max[2] as f32])
+            .collect();
         let tile = cfg.floor_tile_m as f32;
         let lamp = cfg.light_m.map(|v| v as f32);
         let paint = Paint::new(scene);
@@ -133,13 +162,23 @@ impl Renderer {
             let inv = [1.0 / d[0], 1.0 / d[1], 1.0 / d[2]];
             // Leave the room through exactly one face.
             let mut t_best = f32::INFINITY;
-            let mut hit = Hit::Room { axis: 2, positive: false };
+            let mut hit = Hit::Room {
+                axis: 2,
+                positive: false,
+            };
             for a in 0..3 {
-                let (t, positive) = if d[a] > 0.0 { ((hi[a] - o[a]) * inv[a], true) } else { ((lo[a] - o[a]) * inv[a], false) };
+                let (t, positive) = if d[a] > 0.0 {
+                    ((hi[a] - o[a]) * inv[a], true)
+                } else {
+                    ((lo[a] - o[a]) * inv[a], false)
+                };
                 if t < t_best {
                     t_best = t;
                     // The face's inward normal points against the ray.
-                    hit = Hit::Room { axis: a, positive: !positive };
+                    hit = Hit::Room {
+                        axis: a,
+                        positive: !positive,
+                    };
                 }
             }
             for (k, (mn, mx)) in smin.iter().zip(&smax).enumerate() {
@@ -163,20 +202,34 @@ impl Renderer {
                 }
                 if ok && t_near > 0.0 && t_near < t_best {
                     t_best = t_near;
-                    hit = Hit::Solid { index: k, axis, positive: d[axis] < 0.0 };
+                    hit = Hit::Solid {
+                        index: k,
+                        axis,
+                        positive: d[axis] < 0.0,
+                    };
                 }
             }
             let p = [o[0] + t_best * d[0], o[1] + t_best * d[1], o[2] + t_best * d[2]];
             let color = match hit {
-                Hit::Room { axis: 2, positive: true } => {
+                Hit::Room {
+                    axis: 2,
+                    positive: true,
+                } => {
                     // Floor: a checkerboard, with place markers painted on it.
                     paint.marker(p).unwrap_or_else(|| {
                         // In float: a grazing ray can land at a huge or non-finite point.
                         let parity = ((p[0] / tile).floor() + (p[1] / tile).floor()).rem_euclid(2.0);
-                        if parity < 0.5 { [150, 150, 145] } else { [95, 95, 100] }
+                        if parity < 0.5 {
+                            [150, 150, 145]
+                        } else {
+                            [95, 95, 100]
+                        }
                     })
                 }
-                Hit::Room { axis: 2, positive: false } => [210, 210, 215],
+                Hit::Room {
+                    axis: 2,
+                    positive: false,
+                } => [210, 210, 215],
                 Hit::Room { axis, .. } => paint.wall(axis, p),
                 Hit::Solid { index, axis, positive } => {
                     let on_top = axis == 2 && positive;
@@ -209,11 +262,21 @@ impl Paint {
     fn new(scene: &Scene) -> Self {
         let f = |p: [f64; 3]| [p[0] as f32, p[1] as f32, p[2] as f32];
         Self {
-            targets: scene.config.targets.iter().map(|t| {
-                let r = t.radius_m as f32;
-                (f(t.position_m), r * r, 1.5625 * r * r, t.color)
-            }).collect(),
-            markers: scene.config.markers.iter().map(|m| (f(m.position_m), 0.5 * m.size_m as f32, m.color)).collect(),
+            targets: scene
+                .config
+                .targets
+                .iter()
+                .map(|t| {
+                    let r = t.radius_m as f32;
+                    (f(t.position_m), r * r, 1.5625 * r * r, t.color)
+                })
+                .collect(),
+            markers: scene
+                .config
+                .markers
+                .iter()
+                .map(|m| (f(m.position_m), 0.5 * m.size_m as f32, m.color))
+                .collect(),
         }
     }
 
@@ -225,7 +288,11 @@ impl Paint {
             if (p[2] - c[2]).abs() >= 0.01 || dx >= *half || dy >= *half {
                 return None;
             }
-            Some(if dx < 0.25 * half && dy < 0.25 * half { [240, 240, 240] } else { *color })
+            Some(if dx < 0.25 * half && dy < 0.25 * half {
+                [240, 240, 240]
+            } else {
+                *color
+            })
         })
     }
 

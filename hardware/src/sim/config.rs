@@ -236,7 +236,10 @@ impl SimConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         positive("sim.physics_step_s", self.physics_step_s)?;
         if self.physics_step_s > 0.002 {
-            return Err(ConfigError::new("sim.physics_step_s", "must be at most 0.002 s for the physics to stay stable"));
+            return Err(ConfigError::new(
+                "sim.physics_step_s",
+                "must be at most 0.002 s for the physics to stay stable",
+            ));
         }
         let p = &self.pneumatics;
         positive("sim.pneumatics.supply_pressure_pa", p.supply_pressure_pa)?;
@@ -244,7 +247,10 @@ impl SimConfig {
         positive("sim.pneumatics.temperature_k", p.temperature_k)?;
         positive("sim.pneumatics.valve_sonic_conductance", p.valve_sonic_conductance)?;
         if !(p.valve_critical_ratio > 0.0 && p.valve_critical_ratio < 1.0) {
-            return Err(ConfigError::new("sim.pneumatics.valve_critical_ratio", "must lie in (0, 1)"));
+            return Err(ConfigError::new(
+                "sim.pneumatics.valve_critical_ratio",
+                "must lie in (0, 1)",
+            ));
         }
         positive("sim.pneumatics.valve_time_constant_s", p.valve_time_constant_s)?;
         for (i, v) in p.chamber_volume_m3.iter().enumerate() {
@@ -270,7 +276,10 @@ impl SimConfig {
         }
         for (i, a) in b.spam_angle_errors_rad.iter().enumerate() {
             if !(a.is_finite() && a.abs() < 0.5) {
-                return Err(ConfigError::new(format!("sim.body.spam_angle_errors_rad[{i}]"), "must be finite and under 0.5 rad"));
+                return Err(ConfigError::new(
+                    format!("sim.body.spam_angle_errors_rad[{i}]"),
+                    "must be finite and under 0.5 rad",
+                ));
             }
         }
         positive("sim.body.bending_stiffness_scale", b.bending_stiffness_scale)?;
@@ -282,7 +291,10 @@ impl SimConfig {
         }
         let c = &self.camera;
         if !(16..=4096).contains(&c.width) || !(16..=4096).contains(&c.height) {
-            return Err(ConfigError::new("sim.camera.width", "width and height must be within 16..=4096"));
+            return Err(ConfigError::new(
+                "sim.camera.width",
+                "width and height must be within 16..=4096",
+            ));
         }
         positive("sim.camera.fps", c.fps)?;
         if !(c.fov_rad > 0.1 && c.fov_rad < std::f64::consts::TAU * 0.5 * 1.2) {
@@ -292,68 +304,121 @@ impl SimConfig {
             return Err(ConfigError::new("sim.camera.transfer_s", "must lie within 0..=1 s"));
         }
         if !(c.noise_std.is_finite() && (0.0..=64.0).contains(&c.noise_std)) {
-            return Err(ConfigError::new("sim.camera.noise_std", "must lie within 0..=64 grey levels"));
+            return Err(ConfigError::new(
+                "sim.camera.noise_std",
+                "must lie within 0..=64 grey levels",
+            ));
         }
         let s = &self.scene;
         let [x0, x1, y0, y1, h] = s.room_m;
         if !(x0 < x1 && y0 < y1 && h > 0.0) {
-            return Err(ConfigError::new("sim.scene.room_m", "must be [x_min, x_max, y_min, y_max, height] with min < max"));
+            return Err(ConfigError::new(
+                "sim.scene.room_m",
+                "must be [x_min, x_max, y_min, y_max, height] with min < max",
+            ));
         }
         let inside = |p: [f64; 3]| p[0] > x0 && p[0] < x1 && p[1] > y0 && p[1] < y1 && p[2] > 0.0 && p[2] < h;
         let b = s.base_position_m;
         let on_or_inside = b[0] >= x0 && b[0] <= x1 && b[1] >= y0 && b[1] <= y1 && b[2] >= 0.0 && b[2] <= h;
         if !on_or_inside {
-            return Err(ConfigError::new("sim.scene.base_position_m", "must lie inside the room"));
+            return Err(ConfigError::new(
+                "sim.scene.base_position_m",
+                "must lie inside the room",
+            ));
         }
         positive("sim.scene.floor_tile_m", s.floor_tile_m)?;
         if !inside(s.light_m) {
             return Err(ConfigError::new("sim.scene.light_m", "must lie inside the room"));
         }
         if !(s.gripper_reach_m.is_finite() && (0.0..=0.2).contains(&s.gripper_reach_m)) {
-            return Err(ConfigError::new("sim.scene.gripper_reach_m", "must lie within 0..=0.2 m"));
+            return Err(ConfigError::new(
+                "sim.scene.gripper_reach_m",
+                "must lie within 0..=0.2 m",
+            ));
         }
         if !(s.gripper_seal_distance_m.is_finite() && (0.0..=0.05).contains(&s.gripper_seal_distance_m)) {
-            return Err(ConfigError::new("sim.scene.gripper_seal_distance_m", "must lie within 0..=0.05 m"));
+            return Err(ConfigError::new(
+                "sim.scene.gripper_seal_distance_m",
+                "must lie within 0..=0.05 m",
+            ));
         }
         if !(s.gripper_seal_angle_rad.is_finite() && (0.0..=1.5).contains(&s.gripper_seal_angle_rad)) {
-            return Err(ConfigError::new("sim.scene.gripper_seal_angle_rad", "must lie within 0..=1.5 rad"));
+            return Err(ConfigError::new(
+                "sim.scene.gripper_seal_angle_rad",
+                "must lie within 0..=1.5 rad",
+            ));
         }
         positive("sim.scene.gripper_vacuum_time_s", s.gripper_vacuum_time_s)?;
         if !(s.contact_stiffness_n_per_m.is_finite() && (1.0..=5000.0).contains(&s.contact_stiffness_n_per_m)) {
-            return Err(ConfigError::new("sim.scene.contact_stiffness_n_per_m", "must lie within 1..=5000 N/m"));
+            return Err(ConfigError::new(
+                "sim.scene.contact_stiffness_n_per_m",
+                "must lie within 1..=5000 N/m",
+            ));
         }
         for (i, b) in s.boxes.iter().enumerate() {
             positive(&format!("sim.scene.boxes[{i}].mass_kg"), b.mass_kg)?;
             if b.size_m.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
-                return Err(ConfigError::new(format!("sim.scene.boxes[{i}].size_m"), "must be positive"));
+                return Err(ConfigError::new(
+                    format!("sim.scene.boxes[{i}].size_m"),
+                    "must be positive",
+                ));
             }
             if !inside(b.position_m) {
-                return Err(ConfigError::new(format!("sim.scene.boxes[{i}].position_m"), "must lie inside the room"));
+                return Err(ConfigError::new(
+                    format!("sim.scene.boxes[{i}].position_m"),
+                    "must lie inside the room",
+                ));
             }
         }
         for (i, t) in s.tables.iter().enumerate() {
             if t.size_m.iter().any(|v| !(v.is_finite() && *v > 0.0)) || !inside(t.top_center_m) {
-                return Err(ConfigError::new(format!("sim.scene.tables[{i}]"), "needs a positive size and a top inside the room"));
+                return Err(ConfigError::new(
+                    format!("sim.scene.tables[{i}]"),
+                    "needs a positive size and a top inside the room",
+                ));
             }
         }
         for (i, t) in s.targets.iter().enumerate() {
             positive(&format!("sim.scene.targets[{i}].radius_m"), t.radius_m)?;
             let p = t.position_m;
-            let on_wall = [(p[0] - x0).abs(), (p[0] - x1).abs(), (p[1] - y0).abs(), (p[1] - y1).abs()].iter().any(|d| *d < 1e-6);
+            let on_wall = [
+                (p[0] - x0).abs(),
+                (p[0] - x1).abs(),
+                (p[1] - y0).abs(),
+                (p[1] - y1).abs(),
+            ]
+            .iter()
+            .any(|d| *d < 1e-6);
             if !on_wall {
-                return Err(ConfigError::new(format!("sim.scene.targets[{i}].position_m"), "must lie on a wall (x or y at the room's bound)"));
+                return Err(ConfigError::new(
+                    format!("sim.scene.targets[{i}].position_m"),
+                    "must lie on a wall (x or y at the room's bound)",
+                ));
             }
         }
         for (i, m) in s.markers.iter().enumerate() {
             positive(&format!("sim.scene.markers[{i}].size_m"), m.size_m)?;
         }
-        let mut names: Vec<&str> = s.boxes.iter().map(|b| b.name.as_str()).chain(s.targets.iter().map(|t| t.name.as_str())).chain(s.markers.iter().map(|m| m.name.as_str())).chain(s.tables.iter().map(|t| t.name.as_str())).collect();
+        let mut names: Vec<&str> = s
+            .boxes
+            .iter()
+            .map(|b| b.name.as_str())
+            .chain(s.targets.iter().map(|t| t.name.as_str()))
+            .chain(s.markers.iter().map(|m| m.name.as_str()))
+            .chain(s.tables.iter().map(|t| t.name.as_str()))
+            .collect();
         if let Some(n) = names.iter().find(|n| **n == "cup") {
-            return Err(ConfigError::new("sim.scene", format!("object name {n:?} is the gripper's")));
+            return Err(ConfigError::new(
+                "sim.scene",
+                format!("object name {n:?} is the gripper's"),
+            ));
         }
         names.sort_unstable();
         if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
-            return Err(ConfigError::new("sim.scene", format!("object name {:?} is used twice", w[0])));
+            return Err(ConfigError::new(
+                "sim.scene",
+                format!("object name {:?} is used twice", w[0]),
+            ));
         }
         Ok(())
     }

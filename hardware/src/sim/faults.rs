@@ -16,7 +16,11 @@ pub enum Valve {
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Fault {
     /// The valve stays at `opening` (1 = stuck open, 0 = stuck closed) whatever it is told.
-    ValveStuck { chamber: Chamber, valve: Valve, opening: f64 },
+    ValveStuck {
+        chamber: Chamber,
+        valve: Valve,
+        opening: f64,
+    },
     /// The sensor keeps reporting the value it had when the fault began.
     SensorStuck { chamber: Chamber },
     /// The sensor reads `offset_pa` too high (negative: too low).
@@ -44,10 +48,18 @@ impl Fault {
     /// Checks the fault's numbers.
     pub fn validate(&self) -> Result<(), String> {
         match *self {
-            Fault::ValveStuck { opening, .. } if !(0.0..=1.0).contains(&opening) => Err(format!("opening must lie in [0, 1] (got {opening})")),
-            Fault::SensorOffset { offset_pa, .. } if !(offset_pa.is_finite() && offset_pa.abs() <= 1e6) => Err(format!("offset_pa must lie in [-1e6, 1e6] (got {offset_pa})")),
-            Fault::SensorDrift { rate_pa_per_s, .. } if !(rate_pa_per_s.is_finite() && rate_pa_per_s.abs() <= 1e5) => Err(format!("rate_pa_per_s must lie in [-1e5, 1e5] (got {rate_pa_per_s})")),
-            Fault::Leak { fraction, .. } if !(fraction > 0.0 && fraction <= 10.0) => Err(format!("fraction must lie in (0, 10] (got {fraction})")),
+            Fault::ValveStuck { opening, .. } if !(0.0..=1.0).contains(&opening) => {
+                Err(format!("opening must lie in [0, 1] (got {opening})"))
+            }
+            Fault::SensorOffset { offset_pa, .. } if !(offset_pa.is_finite() && offset_pa.abs() <= 1e6) => {
+                Err(format!("offset_pa must lie in [-1e6, 1e6] (got {offset_pa})"))
+            }
+            Fault::SensorDrift { rate_pa_per_s, .. } if !(rate_pa_per_s.is_finite() && rate_pa_per_s.abs() <= 1e5) => {
+                Err(format!("rate_pa_per_s must lie in [-1e5, 1e5] (got {rate_pa_per_s})"))
+            }
+            Fault::Leak { fraction, .. } if !(fraction > 0.0 && fraction <= 10.0) => {
+                Err(format!("fraction must lie in (0, 10] (got {fraction})"))
+            }
             _ => Ok(()),
         }
     }
@@ -87,13 +99,25 @@ mod tests {
 
     #[test]
     fn faults_round_trip_as_tagged_json() {
-        let f = Fault::ValveStuck { chamber: Chamber::Spam2, valve: Valve::Inlet, opening: 1.0 };
+        let f = Fault::ValveStuck {
+            chamber: Chamber::Spam2,
+            valve: Valve::Inlet,
+            opening: 1.0,
+        };
         let text = serde_json::to_string(&f).unwrap();
-        assert_eq!(text, r#"{"kind":"valve_stuck","chamber":"spam2","valve":"inlet","opening":1.0}"#);
+        assert_eq!(
+            text,
+            r#"{"kind":"valve_stuck","chamber":"spam2","valve":"inlet","opening":1.0}"#
+        );
         assert_eq!(serde_json::from_str::<Fault>(&text).unwrap(), f);
         assert!(serde_json::from_str::<Fault>(r#"{"kind":"camera_freeze"}"#).is_ok());
         assert!(serde_json::from_str::<Fault>(r#"{"kind":"supply_fail","chamber":"spam1"}"#).is_err());
         assert!(serde_json::from_str::<Fault>(r#"{"kind":"leak","chamber":"spam9","fraction":0.1}"#).is_err());
-        assert!(Fault::Leak { chamber: Chamber::Backbone, fraction: -1.0 }.validate().is_err());
+        assert!(Fault::Leak {
+            chamber: Chamber::Backbone,
+            fraction: -1.0
+        }
+        .validate()
+        .is_err());
     }
 }

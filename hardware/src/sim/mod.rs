@@ -20,8 +20,8 @@ use camera::{Fisheye, Renderer};
 use config::SimConfig;
 use faults::{ActiveFaults, Fault, Valve};
 use pneumatics::{mpx5100_pascals, mpx5100_volts, ChamberSim, SENSOR_VALID_RANGE};
-use rand::SeedableRng;
 use rand::Rng;
+use rand::SeedableRng;
 use rand_distr::StandardNormal;
 use scene::{GripEvent, ObjectInfo, Scene, TipPose};
 
@@ -112,7 +112,11 @@ impl SimWorld {
     /// The tip for a body state, on the true shape at the present pressures and load.
     fn pose_of(&self, state: &body::BodyState) -> TipPose {
         let truth = &self.body.truth;
-        let shape = truth.shape(&truth.params(self.true_pressures()[0]), state, self.scene.carried_mass_kg());
+        let shape = truth.shape(
+            &truth.params(self.true_pressures()[0]),
+            state,
+            self.scene.carried_mass_kg(),
+        );
         TipPose::from_robot(self.config.scene.base_position_m, shape.tip_m, shape.robot_from_tip)
     }
 
@@ -123,12 +127,19 @@ impl SimWorld {
     }
 
     fn log(&mut self, message: String) {
-        self.events.push(SimEvent { time_s: self.time_s, message });
+        self.events.push(SimEvent {
+            time_s: self.time_s,
+            message,
+        });
     }
 
     /// One physics step.
     fn step(&mut self, dt: f64) {
-        let line = if self.faults.supply_failed() { 0.0 } else { self.config.pneumatics.supply_pressure_pa };
+        let line = if self.faults.supply_failed() {
+            0.0
+        } else {
+            self.config.pneumatics.supply_pressure_pa
+        };
         let supply = self.supply_open.then_some(line);
         for c in &mut self.chambers {
             c.step(dt, &self.config.pneumatics, supply);
@@ -144,7 +155,10 @@ impl SimWorld {
         if payload > 0.0 && payload * body::G > self.buckling_load_n() {
             if let Some(name) = self.scene.release() {
                 let load = self.buckling_load_n();
-                self.log(format!("backbone buckled under {name} ({:.2} N > {load:.2} N): load dropped", payload * body::G));
+                self.log(format!(
+                    "backbone buckled under {name} ({:.2} N > {load:.2} N): load dropped",
+                    payload * body::G
+                ));
             }
         }
         self.scene.step(dt, &pose);
@@ -160,8 +174,13 @@ impl SimWorld {
         if force == nalgebra::Vector3::zeros() {
             return force;
         }
-        let (base, reach, s) = (self.config.scene.base_position_m, self.config.scene.gripper_reach_m, self.body.state);
-        let cup = |d: [f64; 3]| TipPose::new(base, [s.bend[0] + d[0], s.bend[1] + d[1]], s.length_m + d[2]).cup_world(reach);
+        let (base, reach, s) = (
+            self.config.scene.base_position_m,
+            self.config.scene.gripper_reach_m,
+            self.body.state,
+        );
+        let cup =
+            |d: [f64; 3]| TipPose::new(base, [s.bend[0] + d[0], s.bend[1] + d[1]], s.length_m + d[2]).cup_world(reach);
         let h = 1e-6;
         let jac = nalgebra::Matrix3::from_fn(|r, c| {
             let mut dp = [0.0; 3];
@@ -202,7 +221,9 @@ impl SimWorld {
                     Fault::SensorOutOfRange { high, .. } => volts = if high { p.sensor_supply_v } else { 0.0 },
                     Fault::SensorNan { .. } => nan = true,
                     Fault::SensorOffset { offset_pa, .. } => offset += offset_pa,
-                    Fault::SensorDrift { rate_pa_per_s, .. } => offset += rate_pa_per_s * (self.time_s - self.drift_since[i]),
+                    Fault::SensorDrift { rate_pa_per_s, .. } => {
+                        offset += rate_pa_per_s * (self.time_s - self.drift_since[i])
+                    }
                     _ => {}
                 }
             }
@@ -218,7 +239,11 @@ impl SimWorld {
                 pa = f64::NAN;
             }
             self.last_reading[i] = pa;
-            PressureReading { pressure_pa: pa, time_s: self.time_s, valid }
+            PressureReading {
+                pressure_pa: pa,
+                time_s: self.time_s,
+                valid,
+            }
         })
     }
 
@@ -244,7 +269,14 @@ impl SimWorld {
     /// The tip in the robot's base frame, from the truth body (what a perfect tracker sees).
     pub fn true_tip_m(&self) -> [f64; 3] {
         let truth = &self.body.truth;
-        truth.shape(&truth.params(self.true_pressures()[0]), &self.body.state, self.scene.carried_mass_kg()).tip_m.into()
+        truth
+            .shape(
+                &truth.params(self.true_pressures()[0]),
+                &self.body.state,
+                self.scene.carried_mass_kg(),
+            )
+            .tip_m
+            .into()
     }
 
     pub fn set_vacuum(&mut self, on: bool) {
@@ -259,7 +291,11 @@ impl SimWorld {
     pub fn inject(&mut self, fault: Fault) -> Result<(), String> {
         fault.validate()?;
         match fault {
-            Fault::ValveStuck { chamber, valve, opening } => {
+            Fault::ValveStuck {
+                chamber,
+                valve,
+                opening,
+            } => {
                 let c = &mut self.chambers[chamber.index()];
                 match valve {
                     Valve::Inlet => c.inlet_stuck = Some(opening),
@@ -269,7 +305,8 @@ impl SimWorld {
             Fault::SensorStuck { chamber } => self.stuck[chamber.index()] = Some(self.last_reading[chamber.index()]),
             Fault::SensorDrift { chamber, .. } => self.drift_since[chamber.index()] = self.time_s,
             Fault::Leak { chamber, fraction } => {
-                self.chambers[chamber.index()].leak_conductance = fraction * self.config.pneumatics.valve_sonic_conductance;
+                self.chambers[chamber.index()].leak_conductance =
+                    fraction * self.config.pneumatics.valve_sonic_conductance;
             }
             _ => {}
         }
@@ -304,7 +341,10 @@ impl SimWorld {
             c.pressure_abs = atm + p.max(0.0);
         }
         let spam = [pressures_pa[1], pressures_pa[2], pressures_pa[3]];
-        self.body.state = self.body.truth.equilibrium(spam, pressures_pa[0], self.scene.carried_mass_kg());
+        self.body.state = self
+            .body
+            .truth
+            .equilibrium(spam, pressures_pa[0], self.scene.carried_mass_kg());
     }
 }
 
@@ -312,7 +352,12 @@ impl SimWorld {
 fn objects_seen(scene: &Scene, pose: &TipPose, lens: &Fisheye) -> Vec<ObjectInfo> {
     let mut objects = scene.objects(|p| lens.project_world(pose, p));
     let cup = pose.cup_world(scene.config.gripper_reach_m);
-    objects.push(ObjectInfo { name: "cup".into(), kind: "gripper", position_m: [cup[0], cup[1], cup[2]], pixel: lens.project_world(pose, cup) });
+    objects.push(ObjectInfo {
+        name: "cup".into(),
+        kind: "gripper",
+        position_m: [cup[0], cup[1], cup[2]],
+        pixel: lens.project_world(pose, cup),
+    });
     objects
 }
 
@@ -329,7 +374,10 @@ impl<T: Clock + std::fmt::Debug> ClockDebug for T {}
 
 impl SimHandle {
     pub fn new(model: &RobotModel, config: &SimConfig, clock: Arc<dyn ClockDebug>) -> Self {
-        Self { world: Arc::new(Mutex::new(SimWorld::new(model, config))), clock }
+        Self {
+            world: Arc::new(Mutex::new(SimWorld::new(model, config))),
+            clock,
+        }
     }
 
     /// The world, brought up to the clock's time. A poisoned lock (a panic elsewhere) still
@@ -344,7 +392,10 @@ impl SimHandle {
     /// (the lab's searches try many inputs from one start).
     pub fn fork(&self, clock: Arc<dyn ClockDebug>) -> Self {
         let world = self.lock().clone();
-        Self { world: Arc::new(Mutex::new(world)), clock }
+        Self {
+            world: Arc::new(Mutex::new(world)),
+            clock,
+        }
     }
 
     pub fn clock(&self) -> &Arc<dyn ClockDebug> {
@@ -362,7 +413,17 @@ impl SimHandle {
     pub fn camera(&self) -> SimCamera {
         let c = self.lock().config.camera.clone();
         let pipeline = pipeline::Pipeline::new(&c);
-        SimCamera { sim: self.clone(), renderer: Renderer::new(Fisheye::new(c.width, c.height, c.fov_rad)), pipeline, rendered: Vec::new(), fps: c.fps, last_tick: None, seq: 0, last_frame_s: 0.0, objects: Vec::new() }
+        SimCamera {
+            sim: self.clone(),
+            renderer: Renderer::new(Fisheye::new(c.width, c.height, c.fov_rad)),
+            pipeline,
+            rendered: Vec::new(),
+            fps: c.fps,
+            last_tick: None,
+            seq: 0,
+            last_frame_s: 0.0,
+            objects: Vec::new(),
+        }
     }
 }
 
@@ -431,11 +492,20 @@ impl Camera for SimCamera {
             // Copy what the renderer needs and let go of the world before rendering.
             let (scene, pose, start, time, frozen, dropped) = {
                 let w = self.sim.lock();
-                (w.scene.clone(), w.tip_pose(), w.tip_pose_before(1.0 / self.fps), w.time_s, w.faults.camera_frozen(), w.faults.camera_dropped())
+                (
+                    w.scene.clone(),
+                    w.tip_pose(),
+                    w.tip_pose_before(1.0 / self.fps),
+                    w.time_s,
+                    w.faults.camera_frozen(),
+                    w.faults.camera_dropped(),
+                )
             };
             if dropped {
                 if now - self.last_frame_s > CAMERA_TIMEOUT_S {
-                    return Err(RigError::CameraTimeout { timeout_s: CAMERA_TIMEOUT_S });
+                    return Err(RigError::CameraTimeout {
+                        timeout_s: CAMERA_TIMEOUT_S,
+                    });
                 }
                 return Ok(false);
             }
@@ -452,8 +522,11 @@ impl Camera for SimCamera {
             self.renderer.render(&scene, &pose, &mut self.rendered);
             // The image's motion over the exposure: where the point now at the centre was.
             let ahead = pose.position_world + 10.0 * pose.axis_world();
-            let motion = lens.project_world(&start, ahead).map_or([0.0; 2], |p| [lens.cx - p[0], lens.cy - p[1]]);
-            self.pipeline.expose(time, &self.rendered, objects_seen(&scene, &pose, &lens), motion, w);
+            let motion = lens
+                .project_world(&start, ahead)
+                .map_or([0.0; 2], |p| [lens.cx - p[0], lens.cy - p[1]]);
+            self.pipeline
+                .expose(time, &self.rendered, objects_seen(&scene, &pose, &lens), motion, w);
         }
         let Some(arrived) = self.pipeline.arrived(now) else {
             return Ok(false);

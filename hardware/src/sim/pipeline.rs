@@ -32,7 +32,14 @@ pub struct Pipeline {
 
 impl Pipeline {
     pub fn new(cfg: &CameraConfig) -> Self {
-        Self { period_s: 1.0 / cfg.fps, transfer_s: cfg.transfer_s, blur: cfg.motion_blur, noise_std: cfg.noise_std, in_flight: VecDeque::new(), rng: 0x9E37_79B9_7F4A_7C15 }
+        Self {
+            period_s: 1.0 / cfg.fps,
+            transfer_s: cfg.transfer_s,
+            blur: cfg.motion_blur,
+            noise_std: cfg.noise_std,
+            in_flight: VecDeque::new(),
+            rng: 0x9E37_79B9_7F4A_7C15,
+        }
     }
 
     /// The exposure that ends at `end_s`, whose last instant the renderer shows in `rendered`
@@ -40,7 +47,14 @@ impl Pipeline {
     /// exposure (what was at p at its start is at p + motion_px at its end): with blur on, the
     /// frame is the image averaged along that path, and it and its objects are stamped at
     /// mid-exposure.
-    pub fn expose(&mut self, end_s: f64, rendered: &[u8], mut objects: Vec<ObjectInfo>, motion_px: [f64; 2], width: u32) {
+    pub fn expose(
+        &mut self,
+        end_s: f64,
+        rendered: &[u8],
+        mut objects: Vec<ObjectInfo>,
+        motion_px: [f64; 2],
+        width: u32,
+    ) {
         let mut rgb = rendered.to_vec();
         if self.blur {
             smear(rendered, &mut rgb, width as usize, motion_px);
@@ -53,7 +67,12 @@ impl Pipeline {
         }
         self.add_noise(&mut rgb);
         let time_s = if self.blur { end_s - 0.5 * self.period_s } else { end_s };
-        self.in_flight.push_back(InFlight { ready_s: end_s + self.transfer_s, time_s, rgb, objects });
+        self.in_flight.push_back(InFlight {
+            ready_s: end_s + self.transfer_s,
+            time_s,
+            rgb,
+            objects,
+        });
     }
 
     /// The next frame that has arrived by `now_s`, if any.
@@ -125,7 +144,15 @@ mod tests {
     use super::*;
 
     fn cfg(noise_std: f64) -> CameraConfig {
-        CameraConfig { width: 4, height: 4, fps: 30.0, fov_rad: 2.0, transfer_s: 0.015, motion_blur: true, noise_std }
+        CameraConfig {
+            width: 4,
+            height: 4,
+            fps: 30.0,
+            fov_rad: 2.0,
+            transfer_s: 0.015,
+            motion_blur: true,
+            noise_std,
+        }
     }
 
     #[test]
@@ -143,7 +170,12 @@ mod tests {
                 image[3 * (4 * y + 1) + c] = 210;
             }
         }
-        let objects = vec![ObjectInfo { name: "mark".into(), kind: "target", position_m: [0.0; 3], pixel: Some([1.5, 2.0]) }];
+        let objects = vec![ObjectInfo {
+            name: "mark".into(),
+            kind: "target",
+            position_m: [0.0; 3],
+            pixel: Some([1.5, 2.0]),
+        }];
         p.expose(1.1, &image, objects, [-2.0, 0.0], 4);
         let second = p.arrived(1.2).unwrap();
         let row: Vec<u8> = (0..4).map(|x| second.rgb[3 * (4 + x)]).collect();

@@ -30,7 +30,11 @@ pub fn iso6358_mass_flow(c: f64, b: f64, p_up: f64, p_down: f64, temperature_k: 
         }
     };
     let r = p_down / p_up;
-    let psi = if r > LAMINAR_RATIO { subsonic(LAMINAR_RATIO) * (1.0 - r) / (1.0 - LAMINAR_RATIO) } else { subsonic(r) };
+    let psi = if r > LAMINAR_RATIO {
+        subsonic(LAMINAR_RATIO) * (1.0 - r) / (1.0 - LAMINAR_RATIO)
+    } else {
+        subsonic(r)
+    };
     c * RHO0 * p_up * (T0 / temperature_k).sqrt() * psi
 }
 
@@ -86,8 +90,15 @@ impl ChamberSim {
     fn volume(&self, gauge: f64, cfg: &PneumaticsConfig) -> (f64, f64) {
         let x = gauge.max(0.0) / cfg.inflation_pressure_pa;
         let fill = 1.0 - (-x).exp();
-        let d_fill = if gauge > 0.0 { (-x).exp() / cfg.inflation_pressure_pa } else { 0.0 };
-        (cfg.dead_volume_m3 + self.volume_full_m3 * fill, self.volume_full_m3 * d_fill)
+        let d_fill = if gauge > 0.0 {
+            (-x).exp() / cfg.inflation_pressure_pa
+        } else {
+            0.0
+        };
+        (
+            cfg.dead_volume_m3 + self.volume_full_m3 * fill,
+            self.volume_full_m3 * d_fill,
+        )
     }
 
     /// Advances the chamber by `dt` s. `supply_gauge_pa` is the line behind the inlets: None
@@ -102,7 +113,11 @@ impl ChamberSim {
         let supply = cfg.atmosphere_pa + supply_gauge_pa.unwrap_or(cfg.supply_pressure_pa);
         let (c, b, t) = (cfg.valve_sonic_conductance, cfg.valve_critical_ratio, cfg.temperature_k);
         let p = self.pressure_abs;
-        let q_in = if supply_gauge_pa.is_some() { iso6358_mass_flow(c * self.inlet, b, supply, p, t) - iso6358_mass_flow(c * self.inlet, b, p, supply, t) } else { 0.0 };
+        let q_in = if supply_gauge_pa.is_some() {
+            iso6358_mass_flow(c * self.inlet, b, supply, p, t) - iso6358_mass_flow(c * self.inlet, b, p, supply, t)
+        } else {
+            0.0
+        };
         let q_out = iso6358_mass_flow(c * self.exhaust + self.leak_conductance, b, p, cfg.atmosphere_pa, t)
             - iso6358_mass_flow(c * self.exhaust + self.leak_conductance, b, cfg.atmosphere_pa, p, t);
         // Isothermal ideal gas in a pressure-dependent volume:

@@ -31,7 +31,11 @@ pub struct TipPose {
 impl TipPose {
     /// On one constant-curvature arc (the paper's model of the shape).
     pub fn new(base_world: [f64; 3], bend: [f64; 2], length_m: f64) -> Self {
-        Self::from_robot(base_world, Vector3::from(tip_from_arc(bend, length_m)), robot_from_tip(bend))
+        Self::from_robot(
+            base_world,
+            Vector3::from(tip_from_arc(bend, length_m)),
+            robot_from_tip(bend),
+        )
     }
 
     /// From the tip's position and frame in the robot's base frame (any shape).
@@ -39,7 +43,11 @@ impl TipPose {
         let wr = world_from_robot();
         let position_world = Vector3::from(base_world) + wr * tip_m;
         let world_from_tip = wr * robot_from_tip;
-        Self { position_world, world_from_tip, world_from_camera: world_from_tip * tip_from_camera() }
+        Self {
+            position_world,
+            world_from_tip,
+            world_from_camera: world_from_tip * tip_from_camera(),
+        }
     }
 
     /// The tip's axis (where the camera looks), a unit vector in the world.
@@ -82,7 +90,12 @@ pub struct SceneBox {
 impl SceneBox {
     pub fn solid(&self) -> Solid {
         let half = Vector3::new(0.5 * self.size[0], 0.5 * self.size[1], 0.0);
-        Solid { min: self.position - half, max: self.position + half + Vector3::new(0.0, 0.0, self.size[2]), color: self.side_color, top_color: self.color }
+        Solid {
+            min: self.position - half,
+            max: self.position + half + Vector3::new(0.0, 0.0, self.size[2]),
+            color: self.side_color,
+            top_color: self.color,
+        }
     }
 
     pub fn top_center(&self) -> Vector3<f64> {
@@ -149,7 +162,12 @@ impl Scene {
                 }
             })
             .collect();
-        let mut scene = Self { config: config.clone(), tables, boxes: Vec::new(), vacuum_level: 0.0 };
+        let mut scene = Self {
+            config: config.clone(),
+            tables,
+            boxes: Vec::new(),
+            vacuum_level: 0.0,
+        };
         scene.boxes = config
             .boxes
             .iter()
@@ -177,14 +195,26 @@ impl Scene {
     pub fn support_height(&self, i: usize) -> f64 {
         let b = &self.boxes[i];
         let (x, y, z) = (b.position[0], b.position[1], b.position[2] + b.size[2]);
-        let under = |s: &Solid| x >= s.min[0] && x <= s.max[0] && y >= s.min[1] && y <= s.max[1] && s.max[2] <= z + 1e-9;
+        let under =
+            |s: &Solid| x >= s.min[0] && x <= s.max[0] && y >= s.min[1] && y <= s.max[1] && s.max[2] <= z + 1e-9;
         let tables = self.tables.iter().filter(|s| under(s)).map(|s| s.max[2]);
-        let boxes = self.boxes.iter().enumerate().filter(|(j, o)| *j != i && o.carried_offset.is_none()).map(|(_, o)| o.solid()).filter(|s| under(s)).map(|s| s.max[2]);
+        let boxes = self
+            .boxes
+            .iter()
+            .enumerate()
+            .filter(|(j, o)| *j != i && o.carried_offset.is_none())
+            .map(|(_, o)| o.solid())
+            .filter(|s| under(s))
+            .map(|s| s.max[2]);
         tables.chain(boxes).fold(0.0, f64::max)
     }
 
     pub fn carried_mass_kg(&self) -> f64 {
-        self.boxes.iter().filter(|b| b.carried_offset.is_some()).map(|b| b.mass_kg).sum()
+        self.boxes
+            .iter()
+            .filter(|b| b.carried_offset.is_some())
+            .map(|b| b.mass_kg)
+            .sum()
     }
 
     pub fn holding(&self) -> bool {
@@ -207,12 +237,14 @@ impl Scene {
             let centre = 0.5 * (s.min + s.max);
             let half = 0.5 * (s.max - s.min);
             // Top, then the four sides: outward normal along axis k with this sign.
-            [(2, 1.0), (0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0)].iter().any(|&(k, sign)| {
-                let out = sign * (p[k] - centre[k]) - half[k];
-                let over = (0..3).filter(|&j| j != k).all(|j| (p[j] - centre[j]).abs() <= half[j]);
-                let facing = -sign * axis[k] >= cos_max;
-                over && facing && out <= c.gripper_seal_distance_m && out >= -0.5 * half[k]
-            })
+            [(2, 1.0), (0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0)]
+                .iter()
+                .any(|&(k, sign)| {
+                    let out = sign * (p[k] - centre[k]) - half[k];
+                    let over = (0..3).filter(|&j| j != k).all(|j| (p[j] - centre[j]).abs() <= half[j]);
+                    let facing = -sign * axis[k] >= cos_max;
+                    over && facing && out <= c.gripper_seal_distance_m && out >= -0.5 * half[k]
+                })
         })
     }
 
@@ -245,7 +277,14 @@ impl Scene {
         let k = self.config.contact_stiffness_n_per_m;
         let cup = tip.cup_world(self.config.gripper_reach_m);
         // Allocation-free: this runs in every physics step.
-        let free = || self.tables.iter().copied().chain(self.boxes.iter().filter(|b| b.carried_offset.is_none()).map(SceneBox::solid));
+        let free = || {
+            self.tables.iter().copied().chain(
+                self.boxes
+                    .iter()
+                    .filter(|b| b.carried_offset.is_none())
+                    .map(SceneBox::solid),
+            )
+        };
         let mut f = Vector3::zeros();
         for s in free() {
             if let Some((depth, n)) = penetration(&s, &cup) {
@@ -258,7 +297,10 @@ impl Scene {
         for (b, offset) in self.boxes.iter().filter_map(|b| b.carried_offset.map(|o| (b, o))) {
             // The carried box where the cup holds it, against the surfaces under its footprint.
             let at = cup + offset;
-            let (lo, hi) = (at - Vector3::new(0.5 * b.size[0], 0.5 * b.size[1], 0.0), at + Vector3::new(0.5 * b.size[0], 0.5 * b.size[1], 0.0));
+            let (lo, hi) = (
+                at - Vector3::new(0.5 * b.size[0], 0.5 * b.size[1], 0.0),
+                at + Vector3::new(0.5 * b.size[0], 0.5 * b.size[1], 0.0),
+            );
             let mut support: f64 = 0.0;
             for s in free() {
                 let overlaps = lo[0] < s.max[0] && hi[0] > s.min[0] && lo[1] < s.max[1] && hi[1] > s.min[1];
@@ -304,7 +346,12 @@ impl Scene {
 
     /// Every named object, with its pixel in the camera (if it is in view).
     pub fn objects(&self, project: impl Fn(Vector3<f64>) -> Option<[f64; 2]>) -> Vec<ObjectInfo> {
-        let info = |name: &str, kind: &'static str, p: Vector3<f64>| ObjectInfo { name: name.to_string(), kind, position_m: [p[0], p[1], p[2]], pixel: project(p) };
+        let info = |name: &str, kind: &'static str, p: Vector3<f64>| ObjectInfo {
+            name: name.to_string(),
+            kind,
+            position_m: [p[0], p[1], p[2]],
+            pixel: project(p),
+        };
         let mut out = Vec::new();
         for b in &self.boxes {
             out.push(info(&b.name, "box", b.top_center()));

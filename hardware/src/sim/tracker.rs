@@ -16,7 +16,9 @@ pub struct EmTracker {
 
 impl EmTracker {
     pub fn new(seed: u64) -> Self {
-        Self { rng: rand::rngs::StdRng::seed_from_u64(seed) }
+        Self {
+            rng: rand::rngs::StdRng::seed_from_u64(seed),
+        }
     }
 
     /// A reading of the true position `truth_m` (robot frame, m).

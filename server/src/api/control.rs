@@ -36,11 +36,19 @@ pub(crate) fn now_s(app: &AppState) -> f64 {
 /// Checks a client's name: printable, 1 to 64 characters.
 pub(crate) fn check_client(client: &str) -> Result<&str, ApiError> {
     if client.chars().count() > MAX_CLIENT_CHARS {
-        return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_body", format!("client must be 1 to {MAX_CLIENT_CHARS} printable characters")));
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_body",
+            format!("client must be 1 to {MAX_CLIENT_CHARS} printable characters"),
+        ));
     }
     let client = client.trim();
     if client.is_empty() || client.chars().any(char::is_control) {
-        return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_body", format!("client must be 1 to {MAX_CLIENT_CHARS} printable characters")));
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_body",
+            format!("client must be 1 to {MAX_CLIENT_CHARS} printable characters"),
+        ));
     }
     Ok(client)
 }
@@ -55,10 +63,23 @@ pub(super) async fn get_control(State(app): State<AppState>) -> Json<Value> {
 }
 
 #[utoipa::path(post, path = "/api/control", tag = "control", security(("bearer" = [])), request_body = TakeBody, params(("X-Softarm-Lease" = Option<String>, Header, description = "the holder's lease id: renews it")), responses((status = 200, description = "{lease}: the lease id to present in X-Softarm-Lease", body = Value), (status = 400, description = "bad JSON", body = ErrorBody), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 403, description = "a viewer token", body = ErrorBody), (status = 409, description = "control_held: another client holds it", body = ErrorBody), (status = 413, description = "body too large", body = ErrorBody), (status = 415, description = "not JSON", body = ErrorBody), (status = 422, description = "a bad client name or an unknown field", body = ErrorBody)))]
-pub(super) async fn post_control(State(app): State<AppState>, headers: HeaderMap, body: Result<Json<TakeBody>, JsonRejection>) -> Result<Json<Value>, ApiError> {
+pub(super) async fn post_control(
+    State(app): State<AppState>,
+    headers: HeaderMap,
+    body: Result<Json<TakeBody>, JsonRejection>,
+) -> Result<Json<Value>, ApiError> {
     let Json(body) = body?;
     let client = check_client(&body.client)?;
-    let (lease, change) = app.lease.take(client, body.force, Presenter { lease: lease_of(&headers), socket: None }, Owner::Rest, now_s(&app))?;
+    let (lease, change) = app.lease.take(
+        client,
+        body.force,
+        Presenter {
+            lease: lease_of(&headers),
+            socket: None,
+        },
+        Owner::Rest,
+        now_s(&app),
+    )?;
     if let Some(change) = change {
         app.event("INFO", change);
     }
@@ -67,7 +88,10 @@ pub(super) async fn post_control(State(app): State<AppState>, headers: HeaderMap
 
 #[utoipa::path(delete, path = "/api/control", tag = "control", security(("bearer" = [])), params(("X-Softarm-Lease" = Option<String>, Header, description = "the holder's lease id")), responses((status = 200, description = "{holder: null}: released, or nobody held it", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 403, description = "a viewer token", body = ErrorBody), (status = 409, description = "control_held: another client holds it", body = ErrorBody)))]
 pub(super) async fn delete_control(State(app): State<AppState>, headers: HeaderMap) -> Result<Json<Value>, ApiError> {
-    if let Some(change) = app.lease.release(Presenter { lease: lease_of(&headers), socket: None })? {
+    if let Some(change) = app.lease.release(Presenter {
+        lease: lease_of(&headers),
+        socket: None,
+    })? {
         app.event("INFO", change);
     }
     Ok(Json(json!({"holder": null})))

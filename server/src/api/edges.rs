@@ -35,7 +35,11 @@ pub struct Edges {
 impl Edges {
     pub fn from_config(c: &crate::config::ServerConfig) -> Self {
         Self {
-            allowed_origins: c.allowed_origins.iter().map(|o| o.trim_end_matches('/').to_string()).collect(),
+            allowed_origins: c
+                .allowed_origins
+                .iter()
+                .map(|o| o.trim_end_matches('/').to_string())
+                .collect(),
             max_body_bytes: c.max_body_bytes,
             max_ws_message_bytes: c.max_ws_message_bytes,
             max_viewers: c.max_viewers,
@@ -45,40 +49,70 @@ impl Edges {
 }
 
 fn too_large(max: usize) -> Response {
-    ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "too_large", format!("the request body exceeds {max} bytes (server.max_body_bytes)")).into_response()
+    ApiError::new(
+        StatusCode::PAYLOAD_TOO_LARGE,
+        "too_large",
+        format!("the request body exceeds {max} bytes (server.max_body_bytes)"),
+    )
+    .into_response()
 }
 
 /// Refuses a declared body over the cap before reading it. (A streamed one is cut off by
 /// `DefaultBodyLimit` as the handler reads it, and answered 413 `too_large` too.)
 pub async fn limit_body(State(max): State<usize>, request: Request, next: Next) -> Response {
-    let declared = request.headers().get(header::CONTENT_LENGTH).and_then(|v| v.to_str().ok()).and_then(|v| v.trim().parse::<u64>().ok());
+    let declared = request
+        .headers()
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.trim().parse::<u64>().ok());
     if declared.is_some_and(|n| n > max as u64) {
         return too_large(max);
     }
     // Every body of this API is a JSON object; serde would take an array for a struct's fields
     // in order, which the OpenAPI does not allow.
-    let json = request.headers().get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).is_some_and(|t| t.starts_with("application/json"));
+    let json = request
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|t| t.starts_with("application/json"));
     if !json {
         return next.run(request).await;
     }
     let (parts, body) = request.into_parts();
-    let Ok(bytes) = axum::body::to_bytes(body, max).await else { return too_large(max) };
-    if bytes.iter().find(|b| !b.is_ascii_whitespace()).is_some_and(|b| *b != b'{') && !bytes.trim_ascii().eq_ignore_ascii_case(b"null") {
-        return super::ApiError::new(axum::http::StatusCode::UNPROCESSABLE_ENTITY, "invalid_body", "the body must be a JSON object").into_response();
+    let Ok(bytes) = axum::body::to_bytes(body, max).await else {
+        return too_large(max);
+    };
+    if bytes
+        .iter()
+        .find(|b| !b.is_ascii_whitespace())
+        .is_some_and(|b| *b != b'{')
+        && !bytes.trim_ascii().eq_ignore_ascii_case(b"null")
+    {
+        return super::ApiError::new(
+            axum::http::StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_body",
+            "the body must be a JSON object",
+        )
+        .into_response();
     }
-    next.run(Request::from_parts(parts, axum::body::Body::from(bytes))).await
+    next.run(Request::from_parts(parts, axum::body::Body::from(bytes)))
+        .await
 }
 
 /// A browser's Origin must name the host it connected to, or be allowed by the config; clients
 /// that send none (scripts) pass.
 pub fn origin_allowed(headers: &HeaderMap, allowed: &[String]) -> bool {
-    let Some(origin) = headers.get(header::ORIGIN) else { return true };
+    let Some(origin) = headers.get(header::ORIGIN) else {
+        return true;
+    };
     let Ok(origin) = origin.to_str() else { return false };
     let origin = origin.trim_end_matches('/');
     if allowed.iter().any(|a| a == origin) {
         return true;
     }
-    let Some(Ok(host)) = headers.get(header::HOST).map(|h| h.to_str()) else { return false };
+    let Some(Ok(host)) = headers.get(header::HOST).map(|h| h.to_str()) else {
+        return false;
+    };
     origin.split_once("://").is_some_and(|(_, rest)| rest == host)
 }
 
@@ -89,7 +123,10 @@ pub struct ViewerSlot(Arc<AtomicUsize>);
 impl ViewerSlot {
     /// A place, if fewer than `max` are taken.
     pub fn take(count: &Arc<AtomicUsize>, max: usize) -> Option<Self> {
-        count.fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| (n < max).then_some(n + 1)).ok().map(|_| Self(count.clone()))
+        count
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| (n < max).then_some(n + 1))
+            .ok()
+            .map(|_| Self(count.clone()))
     }
 }
 
@@ -127,7 +164,12 @@ pub fn redacted_span(request: &axum::http::Request<axum::body::Body>) -> tracing
 /// Serves `router` on `listener` over HTTP/1.1 until `shutdown` resolves, as `axum::serve` does,
 /// plus a header-read timeout: a connection that has not sent a request's headers within
 /// `header_read_timeout` is closed. Upgraded connections (websockets) are not affected.
-pub async fn serve_http(listener: tokio::net::TcpListener, router: axum::Router, header_read_timeout: Duration, shutdown: impl std::future::Future<Output = ()>) {
+pub async fn serve_http(
+    listener: tokio::net::TcpListener,
+    router: axum::Router,
+    header_read_timeout: Duration,
+    shutdown: impl std::future::Future<Output = ()>,
+) {
     use hyper_util::rt::{TokioIo, TokioTimer};
     let (closing, _) = tokio::sync::watch::channel(());
     let open = Arc::new(());
@@ -151,7 +193,9 @@ pub async fn serve_http(listener: tokio::net::TcpListener, router: axum::Router,
         let open = open.clone();
         tokio::spawn(async move {
             let mut builder = hyper::server::conn::http1::Builder::new();
-            builder.timer(TokioTimer::new()).header_read_timeout(header_read_timeout);
+            builder
+                .timer(TokioTimer::new())
+                .header_read_timeout(header_read_timeout);
             let conn = builder.serve_connection(TokioIo::new(stream), service).with_upgrades();
             tokio::pin!(conn);
             tokio::select! {
@@ -180,7 +224,10 @@ mod tests {
     #[test]
     fn tokens_are_redacted_from_uris() {
         assert_eq!(redact("/ws?token=abc123"), "/ws?token=REDACTED");
-        assert_eq!(redact("http://h/?x=1&token=abc&y=2"), "http://h/?x=1&token=REDACTED&y=2");
+        assert_eq!(
+            redact("http://h/?x=1&token=abc&y=2"),
+            "http://h/?x=1&token=REDACTED&y=2"
+        );
         assert_eq!(redact("/api/state"), "/api/state");
         assert_eq!(redact("/a?mytoken=keep"), "/a?mytoken=keep");
     }

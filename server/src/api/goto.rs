@@ -34,23 +34,40 @@ fn solve(model: &RobotModel, body: &GotoBody, backbone_pa: f64) -> Result<IkSolu
     let solution = match (body.tip_m, body.bend_rad) {
         (Some(tip), None) => {
             if tip.iter().any(|v| !(v.is_finite() && v.abs() <= MAX_TIP_M)) {
-                return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "out_of_range", format!("tip_m must be three finite coordinates within {MAX_TIP_M} m of the base (got {tip:?})")));
+                return Err(ApiError::new(
+                    StatusCode::UNPROCESSABLE_ENTITY,
+                    "out_of_range",
+                    format!("tip_m must be three finite coordinates within {MAX_TIP_M} m of the base (got {tip:?})"),
+                ));
             }
             model.ik_tip(tip, None)
         }
         (None, Some([theta, phi])) => {
             if !(theta.is_finite() && phi.is_finite() && (0.0..=std::f64::consts::PI).contains(&theta)) {
-                return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "out_of_range", format!("bend_rad must be [theta, phi] with theta in [0, pi] (got [{theta}, {phi}])")));
+                return Err(ApiError::new(
+                    StatusCode::UNPROCESSABLE_ENTITY,
+                    "out_of_range",
+                    format!("bend_rad must be [theta, phi] with theta in [0, pi] (got [{theta}, {phi}])"),
+                ));
             }
             model.ik_bend(theta, phi, backbone_pa)
         }
-        _ => return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_body", "give exactly one of tip_m and bend_rad")),
+        _ => {
+            return Err(ApiError::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "invalid_body",
+                "give exactly one of tip_m and bend_rad",
+            ))
+        }
     }
     .map_err(|e| unreachable(e.to_string()))?;
     if !solution.reachable {
         let over = solution.pressures_pa.iter().copied().fold(0.0, f64::max);
         return Err(unreachable(if over > model.max_spam_pa() {
-            format!("it needs an sPAM at {over:.0} Pa, over the {:.0} Pa limit", model.max_spam_pa())
+            format!(
+                "it needs an sPAM at {over:.0} Pa, over the {:.0} Pa limit",
+                model.max_spam_pa()
+            )
         } else {
             format!("the model's closest tip is {:.1} mm from it", solution.residual_m * 1e3)
         }));
@@ -59,11 +76,18 @@ fn solve(model: &RobotModel, body: &GotoBody, backbone_pa: f64) -> Result<IkSolu
 }
 
 #[utoipa::path(post, path = "/api/goto", tag = "robot", security(("bearer" = [])), request_body = GotoBody, responses((status = 200, description = "{backbone_pa, spam_pa, tip_m}: the setpoints set and the model's tip there", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not one valid target, or one the model cannot reach within the limits (unreachable)", body = ErrorBody)))]
-pub async fn post_goto(State(app): State<AppState>, body: Result<Json<GotoBody>, JsonRejection>) -> Result<Json<Value>, ApiError> {
+pub async fn post_goto(
+    State(app): State<AppState>,
+    body: Result<Json<GotoBody>, JsonRejection>,
+) -> Result<Json<Value>, ApiError> {
     let Json(body) = body?;
     let model: Arc<RobotModel> = app.model.clone();
     let backbone = app.shared.setpoints.load().0.backbone_pa;
-    let solution = tokio::task::spawn_blocking(move || solve(&model, &body, backbone)).await.map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", e.to_string()))??;
+    let solution = tokio::task::spawn_blocking(move || solve(&model, &body, backbone))
+        .await
+        .map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", e.to_string()))??;
     let sp = super::apply_setpoints(&app, Some(solution.backbone_pa), Some(solution.pressures_pa));
-    Ok(Json(json!({"backbone_pa": sp.backbone_pa, "spam_pa": sp.spam_pa, "tip_m": solution.equilibrium.tip_m})))
+    Ok(Json(
+        json!({"backbone_pa": sp.backbone_pa, "spam_pa": sp.spam_pa, "tip_m": solution.equilibrium.tip_m}),
+    ))
 }

@@ -15,17 +15,17 @@ pub mod goto;
 pub mod recordings;
 mod router;
 pub use router::router;
-pub mod settings;
 pub mod openapi;
 pub mod payload;
 pub mod poses;
-pub mod servo;
 mod serve;
+pub mod servo;
+pub mod settings;
 pub use serve::{serve, shutdown_signal};
-pub mod tracker;
-pub mod web;
 pub mod sim;
+pub mod tracker;
 pub mod watch;
+pub mod web;
 pub mod ws;
 
 use crate::control::{fault_list, ControlState, Mode, ResetOutcome, Setpoints, Shared};
@@ -100,14 +100,24 @@ impl AppState {
     pub fn event(&self, level: &'static str, message: impl Into<String>) {
         let message = message.into();
         if let Some(r) = &self.recorder {
-            r.event(self.shared.state.load().map_or(0.0, |s| s.time_s), level, message.clone());
+            r.event(
+                self.shared.state.load().map_or(0.0, |s| s.time_s),
+                level,
+                message.clone(),
+            );
         }
-        let _ = self.events.send(json!({"type": "event", "level": level, "message": message}).to_string());
+        let _ = self
+            .events
+            .send(json!({"type": "event", "level": level, "message": message}).to_string());
     }
 }
 
 async fn method_not_allowed(method: axum::http::Method, uri: axum::http::Uri) -> ApiError {
-    ApiError::new(StatusCode::METHOD_NOT_ALLOWED, "method_not_allowed", format!("{} has no {method}", uri.path()))
+    ApiError::new(
+        StatusCode::METHOD_NOT_ALLOWED,
+        "method_not_allowed",
+        format!("{} has no {method}", uri.path()),
+    )
 }
 
 async fn not_found(uri: axum::http::Uri) -> ApiError {
@@ -144,7 +154,10 @@ fn faults_json(s: &ControlState, app: &AppState) -> Vec<Value> {
         .map(|f| {
             let mut message = f.code.message();
             // The link's own account, only when the link is what failed.
-            if let (crate::control::supervisor::FaultCode::SensorLink, Some(why)) = (f.code, app.link.as_ref().and_then(softarm_modbus::LinkMonitor::last_error)) {
+            if let (crate::control::supervisor::FaultCode::SensorLink, Some(why)) = (
+                f.code,
+                app.link.as_ref().and_then(softarm_modbus::LinkMonitor::last_error),
+            ) {
                 message = format!("{message} (last error: {why})");
             }
             json!({"code": f.code.code(), "message": message, "since_s": f.since_s})
@@ -155,7 +168,9 @@ fn faults_json(s: &ControlState, app: &AppState) -> Vec<Value> {
     }
     if let Some((why, since)) = app.camera.fault() {
         // The camera's clock starts with the console, as the loop's does.
-        faults.push(json!({"code": "camera", "message": format!("the camera delivers no frames: {why}"), "since_s": since}));
+        faults.push(
+            json!({"code": "camera", "message": format!("the camera delivers no frames: {why}"), "since_s": since}),
+        );
     }
     faults
 }
@@ -176,7 +191,13 @@ fn servo_json(s: &crate::servo::service::ServoStatus) -> Value {
 }
 
 fn current(app: &AppState) -> Result<ControlState, ApiError> {
-    app.shared.state.load().ok_or_else(|| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "starting", "the control loop has not run yet"))
+    app.shared.state.load().ok_or_else(|| {
+        ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "starting",
+            "the control loop has not run yet",
+        )
+    })
 }
 
 #[utoipa::path(get, path = "/api/state", tag = "robot", security(("bearer" = [])), responses((status = 200, description = "the state object (CONTRACT.md)", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 503, description = "the loop has not run yet", body = ErrorBody)))]
@@ -196,12 +217,20 @@ pub(crate) fn check_limit(name: &str, value: f64, max: f64) -> Result<(), ApiErr
     if value.is_finite() && (0.0..=max).contains(&value) {
         Ok(())
     } else {
-        Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "out_of_range", format!("{name} must lie within 0..={max} Pa (got {value})")))
+        Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "out_of_range",
+            format!("{name} must lie within 0..={max} Pa (got {value})"),
+        ))
     }
 }
 
 /// Checks manual setpoints against the configured limits.
-pub fn check_limit_setpoints(app: &AppState, backbone_pa: Option<f64>, spam_pa: Option<[f64; 3]>) -> Result<(), ApiError> {
+pub fn check_limit_setpoints(
+    app: &AppState,
+    backbone_pa: Option<f64>,
+    spam_pa: Option<[f64; 3]>,
+) -> Result<(), ApiError> {
     if let Some(b) = backbone_pa {
         check_limit("backbone_pa", b, app.model.max_backbone_pa())?;
     }
@@ -229,12 +258,21 @@ pub fn apply_setpoints(app: &AppState, backbone_pa: Option<f64>, spam_pa: Option
             None => app.shared.setpoints.load().0,
         },
     };
-    app.event("INFO", format!("setpoints: backbone {:.0} Pa, sPAMs {:.0?} Pa", sp.backbone_pa, sp.spam_pa));
+    app.event(
+        "INFO",
+        format!(
+            "setpoints: backbone {:.0} Pa, sPAMs {:.0?} Pa",
+            sp.backbone_pa, sp.spam_pa
+        ),
+    );
     sp
 }
 
 #[utoipa::path(put, path = "/api/setpoints", tag = "robot", security(("bearer" = [])), request_body = SetpointsBody, responses((status = 200, description = "the setpoints now in force", body = Value), (status = 400, description = "bad JSON", body = ErrorBody), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "out of range or an unknown field", body = ErrorBody)))]
-async fn put_setpoints(State(app): State<AppState>, body: Result<Json<SetpointsBody>, JsonRejection>) -> Result<Json<Value>, ApiError> {
+async fn put_setpoints(
+    State(app): State<AppState>,
+    body: Result<Json<SetpointsBody>, JsonRejection>,
+) -> Result<Json<Value>, ApiError> {
     let Json(body) = body?;
     check_limit_setpoints(&app, body.backbone_pa, body.spam_pa)?;
     let sp = apply_setpoints(&app, body.backbone_pa, body.spam_pa);
@@ -263,7 +301,14 @@ pub fn set_vacuum(app: &AppState, vacuum: bool) {
 /// the client knows (checked first: a bad load changes nothing).
 pub fn set_gripper(app: &AppState, vacuum: bool, load_kg: Option<f64>) -> Result<(), ApiError> {
     if let Some(m) = load_kg.filter(|m| !(m.is_finite() && (0.0..=payload::MAX_DECLARED_KG).contains(m))) {
-        return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "out_of_range", format!("load_kg must be between 0 and {} kg (got {m})", payload::MAX_DECLARED_KG)));
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "out_of_range",
+            format!(
+                "load_kg must be between 0 and {} kg (got {m})",
+                payload::MAX_DECLARED_KG
+            ),
+        ));
     }
     set_vacuum(app, vacuum);
     if vacuum && load_kg.is_some() {
@@ -307,8 +352,16 @@ async fn post_reset(State(app): State<AppState>) -> Result<Json<Value>, ApiError
             let s = wait_for(&app, |s| s.mode != Mode::Estop && s.mode != Mode::Fault).await;
             Ok(Json(json!({"mode": s.map_or(Mode::Manual, |s| s.mode)})))
         }
-        Some(ResetOutcome::Refused(code)) => Err(ApiError::new(StatusCode::CONFLICT, "fault_persists", format!("cannot reset while {} persists: {}", code.code(), code.message()))),
-        Some(ResetOutcome::Pending) | None => Err(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "loop_unresponsive", "the control loop did not answer the reset")),
+        Some(ResetOutcome::Refused(code)) => Err(ApiError::new(
+            StatusCode::CONFLICT,
+            "fault_persists",
+            format!("cannot reset while {} persists: {}", code.code(), code.message()),
+        )),
+        Some(ResetOutcome::Pending) | None => Err(ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "loop_unresponsive",
+            "the control loop did not answer the reset",
+        )),
     }
 }
 
@@ -323,7 +376,10 @@ struct GripperBody {
 }
 
 #[utoipa::path(put, path = "/api/gripper", tag = "robot", security(("bearer" = [])), request_body = GripperBody, responses((status = 200, description = "the vacuum command", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not a boolean, or a load out of range", body = ErrorBody)))]
-async fn put_gripper(State(app): State<AppState>, body: Result<Json<GripperBody>, JsonRejection>) -> Result<Json<Value>, ApiError> {
+async fn put_gripper(
+    State(app): State<AppState>,
+    body: Result<Json<GripperBody>, JsonRejection>,
+) -> Result<Json<Value>, ApiError> {
     let Json(body) = body?;
     set_gripper(&app, body.vacuum, body.load_kg)?;
     Ok(Json(json!({"vacuum": body.vacuum, "load_kg": body.load_kg})))
@@ -331,9 +387,19 @@ async fn put_gripper(State(app): State<AppState>, body: Result<Json<GripperBody>
 
 #[utoipa::path(get, path = "/api/camera.jpg", tag = "camera", security(("bearer" = [])), responses((status = 200, description = "the newest frame", content_type = "image/jpeg"), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 503, description = "no frame yet", body = ErrorBody)))]
 async fn get_camera_jpg(State(app): State<AppState>) -> Result<Response, ApiError> {
-    let frame = app.camera.latest().ok_or_else(|| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "no_frame", "the camera has not delivered a frame yet"))?;
+    let frame = app.camera.latest().ok_or_else(|| {
+        ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "no_frame",
+            "the camera has not delivered a frame yet",
+        )
+    })?;
     Ok((
-        [(header::CONTENT_TYPE, "image/jpeg".to_string()), (header::CACHE_CONTROL, "no-store".to_string()), (header::HeaderName::from_static("x-frame-seq"), frame.seq.to_string())],
+        [
+            (header::CONTENT_TYPE, "image/jpeg".to_string()),
+            (header::CACHE_CONTROL, "no-store".to_string()),
+            (header::HeaderName::from_static("x-frame-seq"), frame.seq.to_string()),
+        ],
         frame.jpeg,
     )
         .into_response())
@@ -341,7 +407,13 @@ async fn get_camera_jpg(State(app): State<AppState>) -> Result<Response, ApiErro
 
 #[utoipa::path(get, path = "/api/features", tag = "camera", security(("bearer" = [])), responses((status = 200, description = "salient features: [{u, v, size_px, label}]", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
 async fn get_features(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
-    let frame = app.camera.latest_rgb().ok_or_else(|| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "no_frame", "the camera has not delivered a frame yet"))?;
+    let frame = app.camera.latest_rgb().ok_or_else(|| {
+        ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "no_frame",
+            "the camera has not delivered a frame yet",
+        )
+    })?;
     // OpenCV work off the async threads.
     let features = tokio::task::spawn_blocking(move || crate::vision::features::detect(&frame, 30))
         .await
@@ -351,7 +423,13 @@ async fn get_features(State(app): State<AppState>) -> Result<Json<Value>, ApiErr
 }
 
 fn video_latency_json(h: &crate::control::stats::Histogram) -> Value {
-    let ms = |q: f64| if h.count() == 0 { Value::Null } else { json!(h.quantile(q) * 1e-3) };
+    let ms = |q: f64| {
+        if h.count() == 0 {
+            Value::Null
+        } else {
+            json!(h.quantile(q) * 1e-3)
+        }
+    };
     json!({"latency_ms": {"p50": ms(0.5), "p99": ms(0.99), "max": ms(1.0)}, "frames_sent": h.count()})
 }
 
@@ -366,7 +444,13 @@ fn servo_latency_json(h: &crate::control::stats::Histogram) -> Value {
 /// The pneumatic observer's model of each chamber: its fill and vent curves as `[pressure Pa,
 /// rate at full opening Pa/s]` over the bins it has learned, and its residual now.
 fn observer_json(models: &[crate::control::observer::ChamberModel; 4]) -> Value {
-    let curve = |centres: &[f64], rates: &[Option<f64>]| -> Vec<[f64; 2]> { centres.iter().zip(rates).filter_map(|(p, r)| r.map(|r| [*p, r])).collect() };
+    let curve = |centres: &[f64], rates: &[Option<f64>]| -> Vec<[f64; 2]> {
+        centres
+            .iter()
+            .zip(rates)
+            .filter_map(|(p, r)| r.map(|r| [*p, r]))
+            .collect()
+    };
     let mut out = serde_json::Map::new();
     for (c, m) in softarm_hardware::rig::Chamber::ALL.iter().zip(models) {
         out.insert(
@@ -389,7 +473,11 @@ fn observer_json(models: &[crate::control::observer::ChamberModel; 4]) -> Value 
 async fn get_diagnostics(State(app): State<AppState>) -> Json<Value> {
     let st = app.shared.stats.load();
     let span = st.last_s - st.started_s;
-    let rate = if span > 0.0 && st.cycles > 1 { (st.cycles - 1) as f64 / span } else { 0.0 };
+    let rate = if span > 0.0 && st.cycles > 1 {
+        (st.cycles - 1) as f64 / span
+    } else {
+        0.0
+    };
     Json(json!({
         "loop": {
             "rate_hz": rate,

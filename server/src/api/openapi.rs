@@ -1,13 +1,13 @@
 //! `GET /api/openapi.json`: the OpenAPI 3 description, generated from the handlers' annotations.
 
 use super::control::TakeBody;
-use super::servo::{CalibrateBody, JogBody, TargetBody};
 use super::goto::GotoBody;
 use super::poses::SavePoseBody;
-use super::tracker::TrackerBody;
 use super::recordings::MarkerBody;
-use super::{ErrorBody, ErrorDetail, GripperBody, SetpointsBody};
+use super::servo::{CalibrateBody, JogBody, TargetBody};
+use super::tracker::TrackerBody;
 use super::AppState;
+use super::{ErrorBody, ErrorDetail, GripperBody, SetpointsBody};
 use axum::extract::State;
 use axum::Json;
 use serde_json::{json, Value};
@@ -67,7 +67,10 @@ struct BearerAuth;
 impl Modify for BearerAuth {
     fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
         let components = openapi.components.get_or_insert_with(Default::default);
-        components.add_security_scheme("bearer", SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build()));
+        components.add_security_scheme(
+            "bearer",
+            SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build()),
+        );
     }
 }
 
@@ -113,51 +116,129 @@ pub fn document(limits: &Limits) -> Value {
         }
     }
     let number = |min: f64, max: f64| json!({"type": "number", "minimum": min, "maximum": max});
-    let pressures = |max: f64| json!({"type": ["array", "null"], "items": number(0.0, max), "minItems": 3, "maxItems": 3});
+    let pressures =
+        |max: f64| json!({"type": ["array", "null"], "items": number(0.0, max), "minItems": 3, "maxItems": 3});
     let schemas = "/components/schemas";
-    set(&mut doc, &format!("{schemas}/SetpointsBody/properties/backbone_pa"), json!({"type": ["number", "null"], "minimum": 0.0, "maximum": limits.backbone_pa}));
-    set(&mut doc, &format!("{schemas}/SetpointsBody/properties/spam_pa"), pressures(limits.spam_pa));
-    set(&mut doc, &format!("{schemas}/CalibrateBody/properties/around_pa"), pressures(limits.calibrate_around_pa));
-    set(&mut doc, &format!("{schemas}/CalibrateBody/properties/around"), json!({"type": ["string", "null"], "enum": ["current", null]}));
+    set(
+        &mut doc,
+        &format!("{schemas}/SetpointsBody/properties/backbone_pa"),
+        json!({"type": ["number", "null"], "minimum": 0.0, "maximum": limits.backbone_pa}),
+    );
+    set(
+        &mut doc,
+        &format!("{schemas}/SetpointsBody/properties/spam_pa"),
+        pressures(limits.spam_pa),
+    );
+    set(
+        &mut doc,
+        &format!("{schemas}/CalibrateBody/properties/around_pa"),
+        pressures(limits.calibrate_around_pa),
+    );
+    set(
+        &mut doc,
+        &format!("{schemas}/CalibrateBody/properties/around"),
+        json!({"type": ["string", "null"], "enum": ["current", null]}),
+    );
     // One or the other, not both.
-    if let Some(body) = doc.pointer_mut(&format!("{schemas}/CalibrateBody")).and_then(Value::as_object_mut) {
+    if let Some(body) = doc
+        .pointer_mut(&format!("{schemas}/CalibrateBody"))
+        .and_then(Value::as_object_mut)
+    {
         body.insert("not".into(), json!({"properties": {"around_pa": {"type": "array"}, "around": {"type": "string"}}, "required": ["around_pa", "around"]}));
     }
-    set(&mut doc, &format!("{schemas}/GripperBody/properties/load_kg"), json!({"type": ["number", "null"], "minimum": 0.0, "maximum": super::payload::MAX_DECLARED_KG}));
+    set(
+        &mut doc,
+        &format!("{schemas}/GripperBody/properties/load_kg"),
+        json!({"type": ["number", "null"], "minimum": 0.0, "maximum": super::payload::MAX_DECLARED_KG}),
+    );
     let reach = super::tracker::MAX_REACH_M;
-    set(&mut doc, &format!("{schemas}/TrackerBody/properties/position_m"), json!({"type": "array", "items": number(-reach, reach), "minItems": 3, "maxItems": 3}));
+    set(
+        &mut doc,
+        &format!("{schemas}/TrackerBody/properties/position_m"),
+        json!({"type": "array", "items": number(-reach, reach), "minItems": 3, "maxItems": 3}),
+    );
     // One of a tip and a bend.
     let tip = super::goto::MAX_TIP_M;
-    set(&mut doc, &format!("{schemas}/GotoBody"), json!({
-        "type": "object",
-        "oneOf": [
-            {"properties": {"tip_m": {"type": "array", "items": number(-tip, tip), "minItems": 3, "maxItems": 3}}, "required": ["tip_m"], "additionalProperties": false},
-            {"properties": {"bend_rad": {"type": "array", "prefixItems": [number(0.0, std::f64::consts::PI), number(-10.0, 10.0)], "items": false, "minItems": 2, "maxItems": 2}}, "required": ["bend_rad"], "additionalProperties": false},
-        ],
-    }));
+    set(
+        &mut doc,
+        &format!("{schemas}/GotoBody"),
+        json!({
+            "type": "object",
+            "oneOf": [
+                {"properties": {"tip_m": {"type": "array", "items": number(-tip, tip), "minItems": 3, "maxItems": 3}}, "required": ["tip_m"], "additionalProperties": false},
+                {"properties": {"bend_rad": {"type": "array", "prefixItems": [number(0.0, std::f64::consts::PI), number(-10.0, 10.0)], "items": false, "minItems": 2, "maxItems": 2}}, "required": ["bend_rad"], "additionalProperties": false},
+            ],
+        }),
+    );
     // A pixel of the frame: 0 <= u < width, 0 <= v < height.
-    set(&mut doc, &format!("{schemas}/TargetBody/properties/u"), json!({"type": "number", "minimum": 0.0, "exclusiveMaximum": f64::from(limits.width_px)}));
-    set(&mut doc, &format!("{schemas}/TargetBody/properties/v"), json!({"type": "number", "minimum": 0.0, "exclusiveMaximum": f64::from(limits.height_px)}));
+    set(
+        &mut doc,
+        &format!("{schemas}/TargetBody/properties/u"),
+        json!({"type": "number", "minimum": 0.0, "exclusiveMaximum": f64::from(limits.width_px)}),
+    );
+    set(
+        &mut doc,
+        &format!("{schemas}/TargetBody/properties/v"),
+        json!({"type": "number", "minimum": 0.0, "exclusiveMaximum": f64::from(limits.height_px)}),
+    );
     // Printable, and not blank once trimmed.
     // A jog: each component of the direction in [-1, 1], held for at most MAX_FOR_S.
-    set(&mut doc, &format!("{schemas}/JogBody/properties/direction"), json!({"type": "array", "items": number(-1.0, 1.0), "minItems": 2, "maxItems": 2}));
-    set(&mut doc, &format!("{schemas}/JogBody/properties/for_s"), json!({"type": ["number", "null"], "exclusiveMinimum": 0.0, "maximum": crate::servo::jog::MAX_FOR_S}));
+    set(
+        &mut doc,
+        &format!("{schemas}/JogBody/properties/direction"),
+        json!({"type": "array", "items": number(-1.0, 1.0), "minItems": 2, "maxItems": 2}),
+    );
+    set(
+        &mut doc,
+        &format!("{schemas}/JogBody/properties/for_s"),
+        json!({"type": ["number", "null"], "exclusiveMinimum": 0.0, "maximum": crate::servo::jog::MAX_FOR_S}),
+    );
     // A note: printable, not blank, at most MAX_NOTE_CHARS.
-    set(&mut doc, &format!("{schemas}/MarkerBody/properties/text"), json!({"type": "string", "minLength": 1, "maxLength": super::recordings::MAX_NOTE_CHARS, "pattern": "^[^\\x00-\\x1f\\x7f-\\x9f]*[^\\s\\x00-\\x1f\\x7f-\\x9f][^\\x00-\\x1f\\x7f-\\x9f]*$"}));
+    set(
+        &mut doc,
+        &format!("{schemas}/MarkerBody/properties/text"),
+        json!({"type": "string", "minLength": 1, "maxLength": super::recordings::MAX_NOTE_CHARS, "pattern": "^[^\\x00-\\x1f\\x7f-\\x9f]*[^\\s\\x00-\\x1f\\x7f-\\x9f][^\\x00-\\x1f\\x7f-\\x9f]*$"}),
+    );
     // A settings patch: the live tables (their keys' own rules are the config's, answered 422 by name).
-    set(&mut doc, "/paths/~1api~1settings/patch/requestBody/content/application~1json/schema", json!({"type": "object", "properties": {"servo": {"type": "object"}, "console": {"type": "object", "properties": {"jog_px_s": {"type": "number", "exclusiveMinimum": 0.0, "maximum": super::settings::MAX_JOG_PX_S}}, "additionalProperties": false}}, "additionalProperties": false}));
-    set(&mut doc, &format!("{schemas}/TakeBody/properties/client"), json!({"type": "string", "minLength": 1, "maxLength": 64, "pattern": "^[^\\x00-\\x1f\\x7f-\\x9f]*[^\\s\\x00-\\x1f\\x7f-\\x9f][^\\x00-\\x1f\\x7f-\\x9f]*$"}));
-    if let Some(params) = doc.pointer_mut("/paths/~1api~1target/post/parameters").and_then(Value::as_array_mut) {
+    set(
+        &mut doc,
+        "/paths/~1api~1settings/patch/requestBody/content/application~1json/schema",
+        json!({"type": "object", "properties": {"servo": {"type": "object"}, "console": {"type": "object", "properties": {"jog_px_s": {"type": "number", "exclusiveMinimum": 0.0, "maximum": super::settings::MAX_JOG_PX_S}}, "additionalProperties": false}}, "additionalProperties": false}),
+    );
+    set(
+        &mut doc,
+        &format!("{schemas}/TakeBody/properties/client"),
+        json!({"type": "string", "minLength": 1, "maxLength": 64, "pattern": "^[^\\x00-\\x1f\\x7f-\\x9f]*[^\\s\\x00-\\x1f\\x7f-\\x9f][^\\x00-\\x1f\\x7f-\\x9f]*$"}),
+    );
+    if let Some(params) = doc
+        .pointer_mut("/paths/~1api~1target/post/parameters")
+        .and_then(Value::as_array_mut)
+    {
         for p in params.iter_mut().filter(|p| p["name"] == "wait_s") {
             p["schema"] = json!({"type": ["number", "null"], "minimum": 0.0, "maximum": super::servo::MAX_WAIT_S});
         }
     }
-    set(&mut doc, "/paths/~1api~1sim~1faults/post/requestBody/content/application~1json/schema", fault_schema());
+    set(
+        &mut doc,
+        "/paths/~1api~1sim~1faults/post/requestBody/content/application~1json/schema",
+        fault_schema(),
+    );
     // A pose's name: what `check_name` accepts.
     for path in ["/api/poses/{name}", "/api/poses/{name}/apply"] {
-        let Some(item) = doc.pointer_mut(&format!("/paths/{}", path.replace('/', "~1"))).and_then(Value::as_object_mut) else { continue };
+        let Some(item) = doc
+            .pointer_mut(&format!("/paths/{}", path.replace('/', "~1")))
+            .and_then(Value::as_object_mut)
+        else {
+            continue;
+        };
         for op in item.values_mut() {
-            for p in op.get_mut("parameters").and_then(Value::as_array_mut).into_iter().flatten().filter(|p| p["name"] == "name") {
+            for p in op
+                .get_mut("parameters")
+                .and_then(Value::as_array_mut)
+                .into_iter()
+                .flatten()
+                .filter(|p| p["name"] == "name")
+            {
                 p["schema"] = json!({"type": "string", "pattern": "^[A-Za-z0-9_-][A-Za-z0-9_.-]{0,63}$"});
             }
         }
@@ -178,7 +259,9 @@ fn standard_responses(path: &str, method: &str, op: &mut serde_json::Map<String,
     let has_body = op.contains_key("requestBody");
     // E-stop is never refused; a read never meets the lease.
     let command = protected && method != "get" && path != "/api/estop";
-    let leased = command && axum::http::Method::from_bytes(method.to_ascii_uppercase().as_bytes()).is_ok_and(|m| super::access::access(&m, path) == super::access::Access::Command);
+    let leased = command
+        && axum::http::Method::from_bytes(method.to_ascii_uppercase().as_bytes())
+            .is_ok_and(|m| super::access::access(&m, path) == super::access::Access::Command);
     let mut add = |status: &str, description: &str| {
         let responses = op.entry("responses").or_insert_with(|| json!({}));
         if let Some(r) = responses.as_object_mut() {
@@ -192,7 +275,10 @@ fn standard_responses(path: &str, method: &str, op: &mut serde_json::Map<String,
         add("403", "a viewer token: it may only read and watch");
     }
     if leased {
-        add("409", "control_held (another client holds the control lease), or halted");
+        add(
+            "409",
+            "control_held (another client holds the control lease), or halted",
+        );
     }
     if has_body {
         add("400", "bad JSON");

@@ -32,7 +32,11 @@ pub struct PayloadView {
 
 impl Payload {
     pub fn new(model: &softarm_hardware::model::RobotModel) -> Self {
-        Self { per_pa_kg: model.payload_limit_kg(1.0), load_kg: Mutex::new(None), over: AtomicBool::new(false) }
+        Self {
+            per_pa_kg: model.payload_limit_kg(1.0),
+            load_kg: Mutex::new(None),
+            over: AtomicBool::new(false),
+        }
     }
 
     pub fn declare(&self, load_kg: Option<f64>) {
@@ -44,7 +48,11 @@ impl Payload {
     pub fn view(&self, backbone_pa: f64, gripping: bool) -> PayloadView {
         let limit_kg = self.per_pa_kg * backbone_pa.max(0.0);
         let load_kg = *self.load_kg.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        PayloadView { limit_kg, load_kg, overloaded: gripping && load_kg.is_some_and(|m| m > limit_kg) }
+        PayloadView {
+            limit_kg,
+            load_kg,
+            overloaded: gripping && load_kg.is_some_and(|m| m > limit_kg),
+        }
     }
 }
 
@@ -64,7 +72,10 @@ pub fn check(app: &AppState) {
         let load = v.load_kg.unwrap_or(0.0);
         app.event("WARN", format!("the load ({:.0} g) exceeds the payload limit ({:.0} g at backbone {:.1} kPa): the backbone may buckle; raise the backbone or set the load down", load * 1e3, v.limit_kg * 1e3, s.pressure_pa[0] / 1e3));
     } else if was && !v.overloaded && gripping(&s) {
-        app.event("INFO", format!("the load is within the payload limit again ({:.0} g)", v.limit_kg * 1e3));
+        app.event(
+            "INFO",
+            format!("the load is within the payload limit again ({:.0} g)", v.limit_kg * 1e3),
+        );
     }
 }
 

@@ -41,13 +41,20 @@ impl Poses {
         let poses = match std::fs::read_to_string(&file) {
             Ok(text) => serde_json::from_str(&text).unwrap_or_else(|e| {
                 let aside = file.with_extension("json.bad");
-                tracing::warn!("{} does not parse ({e}): kept as {} and starting with no poses", file.display(), aside.display());
+                tracing::warn!(
+                    "{} does not parse ({e}): kept as {} and starting with no poses",
+                    file.display(),
+                    aside.display()
+                );
                 let _ = std::fs::rename(&file, &aside);
                 BTreeMap::new()
             }),
             Err(_) => BTreeMap::new(),
         };
-        Self { file, poses: Mutex::new(poses) }
+        Self {
+            file,
+            poses: Mutex::new(poses),
+        }
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, BTreeMap<String, Pose>> {
@@ -60,7 +67,13 @@ impl Poses {
 
     /// Writes every pose: to a temporary file, then renamed over the old one.
     fn save(&self, poses: &BTreeMap<String, Pose>) -> Result<(), ApiError> {
-        let fail = |e: std::io::Error| ApiError::new(StatusCode::INSUFFICIENT_STORAGE, "not_saved", format!("cannot write {}: {e}", self.file.display()));
+        let fail = |e: std::io::Error| {
+            ApiError::new(
+                StatusCode::INSUFFICIENT_STORAGE,
+                "not_saved",
+                format!("cannot write {}: {e}", self.file.display()),
+            )
+        };
         if let Some(dir) = self.file.parent() {
             std::fs::create_dir_all(dir).map_err(fail)?;
         }
@@ -74,7 +87,11 @@ impl Poses {
     pub fn put(&self, name: &str, pose: Pose) -> Result<(), ApiError> {
         let mut poses = self.lock();
         if !poses.contains_key(name) && poses.len() >= MAX_POSES {
-            return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "too_many", format!("at most {MAX_POSES} poses: remove one first")));
+            return Err(ApiError::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "too_many",
+                format!("at most {MAX_POSES} poses: remove one first"),
+            ));
         }
         let mut next = poses.clone();
         next.insert(name.to_string(), pose);
@@ -107,11 +124,19 @@ fn pose_json(name: &str, p: &Pose) -> Value {
 
 /// A name: 1 to 64 letters, digits, `_`, `-` or `.`, not starting with a dot.
 fn check_name(name: &str) -> Result<&str, ApiError> {
-    let ok = (1..=64).contains(&name.len()) && !name.starts_with('.') && name.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'));
+    let ok = (1..=64).contains(&name.len())
+        && !name.starts_with('.')
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'));
     if ok {
         Ok(name)
     } else {
-        Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_name", format!("a pose's name is 1 to 64 letters, digits, '_', '-' or '.' (got {name:?})")))
+        Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_name",
+            format!("a pose's name is 1 to 64 letters, digits, '_', '-' or '.' (got {name:?})"),
+        ))
     }
 }
 
@@ -132,17 +157,33 @@ pub async fn list_poses(State(app): State<AppState>) -> Json<Value> {
 #[utoipa::path(get, path = "/api/poses/{name}", tag = "poses", security(("bearer" = [])), params(("name" = String, Path, description = "the pose's name")), responses((status = 200, description = "{name, backbone_pa, spam_pa}", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "no such pose", body = ErrorBody), (status = 422, description = "not a valid name", body = ErrorBody)))]
 pub async fn get_pose(State(app): State<AppState>, Path(name): Path<String>) -> Result<Json<Value>, ApiError> {
     let name = check_name(&name)?;
-    app.poses.get(name).map(|p| Json(pose_json(name, &p))).ok_or_else(|| no_pose(name))
+    app.poses
+        .get(name)
+        .map(|p| Json(pose_json(name, &p)))
+        .ok_or_else(|| no_pose(name))
 }
 
 #[utoipa::path(put, path = "/api/poses/{name}", tag = "poses", security(("bearer" = [])), params(("name" = String, Path, description = "the pose's name")), request_body = SavePoseBody, responses((status = 200, description = "saved: {name, backbone_pa, spam_pa}, the setpoints held now", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not a valid name, or too many poses", body = ErrorBody), (status = 507, description = "the file could not be written", body = ErrorBody)))]
-pub async fn put_pose(State(app): State<AppState>, Path(name): Path<String>, body: Result<Json<SavePoseBody>, JsonRejection>) -> Result<Json<Value>, ApiError> {
+pub async fn put_pose(
+    State(app): State<AppState>,
+    Path(name): Path<String>,
+    body: Result<Json<SavePoseBody>, JsonRejection>,
+) -> Result<Json<Value>, ApiError> {
     let Json(SavePoseBody {}) = body?;
     let name = check_name(&name)?;
     let sp = app.shared.setpoints.load().0;
-    let pose = Pose { backbone_pa: sp.backbone_pa, spam_pa: sp.spam_pa };
+    let pose = Pose {
+        backbone_pa: sp.backbone_pa,
+        spam_pa: sp.spam_pa,
+    };
     app.poses.put(name, pose)?;
-    app.event("INFO", format!("pose {name:?} saved: backbone {:.0} Pa, sPAMs {:.0?} Pa", pose.backbone_pa, pose.spam_pa));
+    app.event(
+        "INFO",
+        format!(
+            "pose {name:?} saved: backbone {:.0} Pa, sPAMs {:.0?} Pa",
+            pose.backbone_pa, pose.spam_pa
+        ),
+    );
     Ok(Json(pose_json(name, &pose)))
 }
 
@@ -164,5 +205,7 @@ pub async fn apply_pose(State(app): State<AppState>, Path(name): Path<String>) -
     super::check_limit_setpoints(&app, Some(pose.backbone_pa), Some(pose.spam_pa))?;
     let sp = super::apply_setpoints(&app, Some(pose.backbone_pa), Some(pose.spam_pa));
     app.event("INFO", format!("went to pose {name:?}"));
-    Ok(Json(json!({"name": name, "backbone_pa": sp.backbone_pa, "spam_pa": sp.spam_pa})))
+    Ok(Json(
+        json!({"name": name, "backbone_pa": sp.backbone_pa, "spam_pa": sp.spam_pa}),
+    ))
 }

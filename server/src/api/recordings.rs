@@ -37,7 +37,10 @@ pub struct Recordings {
 
 impl Recordings {
     pub fn new(dir: PathBuf) -> Self {
-        Self { dir, links: Mutex::new(HashMap::new()) }
+        Self {
+            dir,
+            links: Mutex::new(HashMap::new()),
+        }
     }
 
     fn links(&self) -> MutexGuard<'_, HashMap<String, (String, Instant)>> {
@@ -53,7 +56,13 @@ impl Recordings {
         let now = Instant::now();
         links.retain(|_, (_, until)| *until > now);
         while links.len() >= MAX_LINKS {
-            let Some(oldest) = links.iter().min_by_key(|(_, (_, until))| *until).map(|(k, _)| k.clone()) else { break };
+            let Some(oldest) = links
+                .iter()
+                .min_by_key(|(_, (_, until))| *until)
+                .map(|(k, _)| k.clone())
+            else {
+                break;
+            };
             links.remove(&oldest);
         }
         links.insert(ticket.clone(), (name.to_string(), now + LINK_TTL));
@@ -62,12 +71,16 @@ impl Recordings {
 
     /// Whether `ticket` opens `name` now.
     fn admits(&self, ticket: &str, name: &str) -> bool {
-        self.links().get(ticket).is_some_and(|(n, until)| n == name && *until > Instant::now())
+        self.links()
+            .get(ticket)
+            .is_some_and(|(n, until)| n == name && *until > Instant::now())
     }
 
     /// The files, by name: `{name, bytes, duration_s, live}`.
     pub fn list(&self, live: Option<&Path>) -> Vec<Value> {
-        let Ok(entries) = std::fs::read_dir(&self.dir) else { return Vec::new() };
+        let Ok(entries) = std::fs::read_dir(&self.dir) else {
+            return Vec::new();
+        };
         let now = SystemTime::now();
         let mut out: Vec<(String, Value)> = entries
             .filter_map(Result::ok)
@@ -78,8 +91,13 @@ impl Recordings {
                 let is_live = live.is_some_and(|p| p.file_name().and_then(|n| n.to_str()) == Some(name.as_str()));
                 // Started at the name's stamp (ms since the epoch); ended at its last write, or now.
                 let end = if is_live { now } else { meta.modified().ok()? };
-                let duration = started(&name).and_then(|s| end.duration_since(s).ok()).map(|d| d.as_secs_f64());
-                Some((name.clone(), json!({"name": name, "bytes": meta.len(), "duration_s": duration, "live": is_live})))
+                let duration = started(&name)
+                    .and_then(|s| end.duration_since(s).ok())
+                    .map(|d| d.as_secs_f64());
+                Some((
+                    name.clone(),
+                    json!({"name": name, "bytes": meta.len(), "duration_s": duration, "live": is_live}),
+                ))
             })
             .collect();
         out.sort_by(|a, b| a.0.cmp(&b.0));
@@ -90,7 +108,11 @@ impl Recordings {
         check_name(name)?;
         let path = self.dir.join(name);
         if !path.is_file() {
-            return Err(ApiError::new(StatusCode::NOT_FOUND, "not_found", format!("no recording {name:?}")));
+            return Err(ApiError::new(
+                StatusCode::NOT_FOUND,
+                "not_found",
+                format!("no recording {name:?}"),
+            ));
         }
         Ok(path)
     }
@@ -105,11 +127,20 @@ fn started(name: &str) -> Option<SystemTime> {
 /// A recording's name: a plain `.rrd` file name, no path.
 pub fn check_name(name: &str) -> Result<(), ApiError> {
     let stem = name.strip_suffix(".rrd").unwrap_or("");
-    let ok = !stem.is_empty() && stem.len() <= 128 && !stem.starts_with('.') && stem.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-'));
+    let ok = !stem.is_empty()
+        && stem.len() <= 128
+        && !stem.starts_with('.')
+        && stem
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-'));
     if ok {
         Ok(())
     } else {
-        Err(ApiError::new(StatusCode::NOT_FOUND, "not_found", format!("{name:?} is not a recording's name (softarm-....rrd)")))
+        Err(ApiError::new(
+            StatusCode::NOT_FOUND,
+            "not_found",
+            format!("{name:?} is not a recording's name (softarm-....rrd)"),
+        ))
     }
 }
 
@@ -117,17 +148,24 @@ pub fn check_name(name: &str) -> Result<(), ApiError> {
 pub async fn list_recordings(State(app): State<AppState>) -> Json<Value> {
     let live = app.recorder.as_ref().map(|r| r.path.clone());
     let recordings = app.recordings.clone();
-    let list = tokio::task::spawn_blocking(move || recordings.list(live.as_deref())).await.unwrap_or_default();
+    let list = tokio::task::spawn_blocking(move || recordings.list(live.as_deref()))
+        .await
+        .unwrap_or_default();
     Json(Value::Array(list))
 }
 
 /// Streams a recording's bytes (the live one up to what is written so far).
 async fn stream(path: &Path, name: &str) -> Result<Response, ApiError> {
-    let file = tokio::fs::File::open(path).await.map_err(|e| ApiError::new(StatusCode::NOT_FOUND, "not_found", format!("cannot open {name}: {e}")))?;
+    let file = tokio::fs::File::open(path)
+        .await
+        .map_err(|e| ApiError::new(StatusCode::NOT_FOUND, "not_found", format!("cannot open {name}: {e}")))?;
     let length = file.metadata().await.map(|m| m.len()).ok();
     let body = axum::body::Body::from_stream(tokio_util::io::ReaderStream::new(file));
     let mut response = (
-        [(header::CONTENT_TYPE, "application/octet-stream".to_string()), (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{name}\""))],
+        [
+            (header::CONTENT_TYPE, "application/octet-stream".to_string()),
+            (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{name}\"")),
+        ],
         body,
     )
         .into_response();
@@ -144,16 +182,28 @@ pub async fn get_recording(State(app): State<AppState>, UrlPath(name): UrlPath<S
 }
 
 #[utoipa::path(post, path = "/api/recordings/{name}/link", tag = "recordings", security(("bearer" = [])), params(("name" = String, Path, description = "a file name from GET /api/recordings")), responses((status = 200, description = "{url, expires_s}: /files/{ticket}/{name}, which the web viewer at /viewer/?url=... fetches without a token", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "no such recording", body = ErrorBody)))]
-pub async fn link_recording(State(app): State<AppState>, UrlPath(name): UrlPath<String>) -> Result<Json<Value>, ApiError> {
+pub async fn link_recording(
+    State(app): State<AppState>,
+    UrlPath(name): UrlPath<String>,
+) -> Result<Json<Value>, ApiError> {
     app.recordings.path(&name)?;
     let ticket = app.recordings.link(&name);
-    Ok(Json(json!({"url": format!("/files/{ticket}/{name}"), "expires_s": LINK_TTL.as_secs()})))
+    Ok(Json(
+        json!({"url": format!("/files/{ticket}/{name}"), "expires_s": LINK_TTL.as_secs()}),
+    ))
 }
 
 /// `GET /files/{ticket}/{name}`: a recording through a viewer link.
-pub async fn get_linked(State(app): State<AppState>, UrlPath((ticket, name)): UrlPath<(String, String)>) -> Result<Response, ApiError> {
+pub async fn get_linked(
+    State(app): State<AppState>,
+    UrlPath((ticket, name)): UrlPath<(String, String)>,
+) -> Result<Response, ApiError> {
     if !app.recordings.admits(&ticket, &name) {
-        return Err(ApiError::new(StatusCode::NOT_FOUND, "not_found", "no such link, or it has expired: ask POST /api/recordings/{name}/link again"));
+        return Err(ApiError::new(
+            StatusCode::NOT_FOUND,
+            "not_found",
+            "no such link, or it has expired: ask POST /api/recordings/{name}/link again",
+        ));
     }
     let path = app.recordings.path(&name)?;
     stream(&path, &name).await
@@ -167,17 +217,37 @@ pub struct MarkerBody {
 }
 
 #[utoipa::path(post, path = "/api/recordings/marker", tag = "recordings", security(("bearer" = [])), request_body = MarkerBody, responses((status = 200, description = "{time_s, recording}: the note is in the live recording's events (and sent to every page)", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "nothing is being recorded (--no-record)", body = ErrorBody), (status = 422, description = "an empty or too long note", body = ErrorBody)))]
-pub async fn post_marker(State(app): State<AppState>, body: Result<Json<MarkerBody>, JsonRejection>) -> Result<Json<Value>, ApiError> {
+pub async fn post_marker(
+    State(app): State<AppState>,
+    body: Result<Json<MarkerBody>, JsonRejection>,
+) -> Result<Json<Value>, ApiError> {
     let Json(body) = body?;
-    let text: String = body.text.chars().map(|c| if c.is_control() { ' ' } else { c }).collect();
+    let text: String = body
+        .text
+        .chars()
+        .map(|c| if c.is_control() { ' ' } else { c })
+        .collect();
     let text = text.trim();
     if text.is_empty() || text.chars().count() > MAX_NOTE_CHARS {
-        return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_note", format!("a note is 1 to {MAX_NOTE_CHARS} printable characters")));
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_note",
+            format!("a note is 1 to {MAX_NOTE_CHARS} printable characters"),
+        ));
     }
     let Some(recorder) = &app.recorder else {
-        return Err(ApiError::new(StatusCode::CONFLICT, "not_recording", "the console is not recording (started with --no-record)"));
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            "not_recording",
+            "the console is not recording (started with --no-record)",
+        ));
     };
-    let recording = recorder.path.file_name().and_then(|n| n.to_str()).unwrap_or("").to_string();
+    let recording = recorder
+        .path
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or("")
+        .to_string();
     app.event("NOTE", format!("operator note: {text}"));
     let time_s = app.shared.state.load().map_or(0.0, |s| s.time_s);
     Ok(Json(json!({"time_s": time_s, "recording": recording})))
@@ -186,7 +256,12 @@ pub async fn post_marker(State(app): State<AppState>, body: Result<Json<MarkerBo
 /// rerun's web viewer, as the `re_web_viewer_server` crate ships it.
 fn viewer() -> Option<&'static re_web_viewer_server::WebViewerData> {
     static DATA: OnceLock<Option<re_web_viewer_server::WebViewerData>> = OnceLock::new();
-    DATA.get_or_init(|| re_web_viewer_server::WebViewerData::load(None).map_err(|e| tracing::warn!("the web viewer is not available: {e}")).ok()).as_ref()
+    DATA.get_or_init(|| {
+        re_web_viewer_server::WebViewerData::load(None)
+            .map_err(|e| tracing::warn!("the web viewer is not available: {e}"))
+            .ok()
+    })
+    .as_ref()
 }
 
 /// `GET /viewer/...`: the web viewer's files.
@@ -219,7 +294,16 @@ mod tests {
         for good in ["softarm-1797471436151.rrd", "run_2.rrd"] {
             assert!(check_name(good).is_ok(), "{good}");
         }
-        for bad in ["../etc/passwd", "a/b.rrd", ".rrd", ".hidden.rrd", "x.txt", "softarm", "%2e%2e.rrd", "a b.rrd"] {
+        for bad in [
+            "../etc/passwd",
+            "a/b.rrd",
+            ".rrd",
+            ".hidden.rrd",
+            "x.txt",
+            "softarm",
+            "%2e%2e.rrd",
+            "a b.rrd",
+        ] {
             assert!(check_name(bad).is_err(), "{bad}");
         }
         let r = Recordings::new(std::env::temp_dir());
@@ -227,6 +311,9 @@ mod tests {
         assert!(r.admits(&ticket, "a.rrd"));
         assert!(!r.admits(&ticket, "b.rrd"));
         assert!(!r.admits("0000", "a.rrd"));
-        assert_eq!(started("softarm-1000.rrd"), UNIX_EPOCH.checked_add(Duration::from_secs(1)));
+        assert_eq!(
+            started("softarm-1000.rrd"),
+            UNIX_EPOCH.checked_add(Duration::from_secs(1))
+        );
     }
 }

@@ -20,7 +20,12 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         .route("/gripper", put(put_gripper).route_layer(auth()))
         .route("/camera.jpg", get(get_camera_jpg).route_layer(auth()))
         .route("/features", get(get_features).route_layer(auth()))
-        .route("/target", post(servo::post_target).delete(servo::delete_target).route_layer(auth()))
+        .route(
+            "/target",
+            post(servo::post_target)
+                .delete(servo::delete_target)
+                .route_layer(auth()),
+        )
         .route("/calibrate", post(servo::post_calibrate).route_layer(auth()))
         .route("/openapi.json", get(openapi::get_openapi).route_layer(auth()))
         .route("/sim/objects", get(sim::get_sim_objects).route_layer(auth()))
@@ -29,22 +34,52 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         .route("/tracker", post(tracker::post_tracker).route_layer(auth()))
         .route("/goto", post(goto::post_goto).route_layer(auth()))
         .route("/jog", post(servo::post_jog).route_layer(auth()))
-        .route("/settings", get(settings::get_settings).patch(settings::patch_settings).route_layer(auth()))
+        .route(
+            "/settings",
+            get(settings::get_settings)
+                .patch(settings::patch_settings)
+                .route_layer(auth()),
+        )
         .route("/settings/save", post(settings::save_settings).route_layer(auth()))
         .route("/recordings", get(recordings::list_recordings).route_layer(auth()))
         .route("/recordings/marker", post(recordings::post_marker).route_layer(auth()))
         .route("/recordings/{name}", get(recordings::get_recording).route_layer(auth()))
-        .route("/recordings/{name}/link", post(recordings::link_recording).route_layer(auth()))
+        .route(
+            "/recordings/{name}/link",
+            post(recordings::link_recording).route_layer(auth()),
+        )
         .route("/poses", get(poses::list_poses).route_layer(auth()))
-        .route("/poses/{name}", get(poses::get_pose).put(poses::put_pose).delete(poses::delete_pose).route_layer(auth()))
+        .route(
+            "/poses/{name}",
+            get(poses::get_pose)
+                .put(poses::put_pose)
+                .delete(poses::delete_pose)
+                .route_layer(auth()),
+        )
         .route("/poses/{name}/apply", post(poses::apply_pose).route_layer(auth()))
-        .route("/sim/faults", post(sim::post_sim_faults).delete(sim::delete_sim_faults).route_layer(auth()))
+        .route(
+            "/sim/faults",
+            post(sim::post_sim_faults)
+                .delete(sim::delete_sim_faults)
+                .route_layer(auth()),
+        )
         .route("/sim/scene/reset", post(sim::post_sim_scene_reset).route_layer(auth()))
-        .route("/control", get(control::get_control).post(control::post_control).delete(control::delete_control).route_layer(auth()))
+        .route(
+            "/control",
+            get(control::get_control)
+                .post(control::post_control)
+                .delete(control::delete_control)
+                .route_layer(auth()),
+        )
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed);
     let api = Router::new()
-        .route("/health", get(move || async move { Json(json!({"status": "ok", "backend": backend, "version": env!("CARGO_PKG_VERSION")})) }))
+        .route(
+            "/health",
+            get(move || async move {
+                Json(json!({"status": "ok", "backend": backend, "version": env!("CARGO_PKG_VERSION")}))
+            }),
+        )
         .merge(protected)
         .with_state(app);
     let ws = Router::new()
@@ -63,10 +98,18 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         // Not the viewer's wasm or the recordings: big, and compressed already or costly to.
         .layer(tower_http::compression::CompressionLayer::new().compress_when({
             use tower_http::compression::predicate::{NotForContentType, Predicate};
-            tower_http::compression::DefaultPredicate::new().and(NotForContentType::const_new("application/wasm")).and(NotForContentType::const_new("application/octet-stream"))
+            tower_http::compression::DefaultPredicate::new()
+                .and(NotForContentType::const_new("application/wasm"))
+                .and(NotForContentType::const_new("application/octet-stream"))
         }))
-        .layer(tower_http::timeout::TimeoutLayer::with_status_code(StatusCode::REQUEST_TIMEOUT, REQUEST_TIMEOUT))
-        .layer(axum::middleware::from_fn_with_state(options.edges.max_body_bytes, edges::limit_body))
+        .layer(tower_http::timeout::TimeoutLayer::with_status_code(
+            StatusCode::REQUEST_TIMEOUT,
+            REQUEST_TIMEOUT,
+        ))
+        .layer(axum::middleware::from_fn_with_state(
+            options.edges.max_body_bytes,
+            edges::limit_body,
+        ))
         .layer(axum::extract::DefaultBodyLimit::max(options.edges.max_body_bytes))
         .layer(tower_http::trace::TraceLayer::new_for_http().make_span_with(edges::redacted_span))
 }

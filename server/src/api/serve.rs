@@ -3,8 +3,6 @@
 
 use super::*;
 
-
-
 /// Resolves on SIGINT or SIGTERM.
 pub async fn shutdown_signal() {
     let ctrl_c = async {
@@ -27,7 +25,9 @@ pub async fn shutdown_signal() {
 /// Binds, prints the URL to open and serves until SIGINT or SIGTERM. The heartbeat task keeps
 /// the loop's setpoint watchdog fed while the async side is alive.
 pub async fn serve(options: ServeOptions, app: AppState) -> anyhow::Result<()> {
-    let listener = tokio::net::TcpListener::bind(options.addr).await.with_context(|| format!("cannot listen on {}", options.addr))?;
+    let listener = tokio::net::TcpListener::bind(options.addr)
+        .await
+        .with_context(|| format!("cannot listen on {}", options.addr))?;
     let local = listener.local_addr().context("no local address")?;
     if !local.ip().is_loopback() {
         tracing::warn!("listening on {local}, which is reachable from other machines: keep the token secret");
@@ -47,9 +47,16 @@ pub async fn serve(options: ServeOptions, app: AppState) -> anyhow::Result<()> {
                 }
                 payload::check(&app);
                 // Said once to every page (the recorder thread has ended).
-                if let Some((why, _)) = app.recorder.as_ref().and_then(RecorderInputs::stopped).filter(|_| !recorder_stopped) {
+                if let Some((why, _)) = app
+                    .recorder
+                    .as_ref()
+                    .and_then(RecorderInputs::stopped)
+                    .filter(|_| !recorder_stopped)
+                {
                     recorder_stopped = true;
-                    let _ = app.events.send(json!({"type": "event", "level": "ERROR", "message": why}).to_string());
+                    let _ = app
+                        .events
+                        .send(json!({"type": "event", "level": "ERROR", "message": why}).to_string());
                 }
             }
         })
@@ -81,7 +88,11 @@ pub async fn serve(options: ServeOptions, app: AppState) -> anyhow::Result<()> {
         use std::io::Write as _;
         let mut out = std::io::stdout();
         // The one line that holds the operator token: the URL to open.
-        let _ = writeln!(out, "softarm console ({} backend): http://{local}/?token={}", options.backend, options.token);
+        let _ = writeln!(
+            out,
+            "softarm console ({} backend): http://{local}/?token={}",
+            options.backend, options.token
+        );
         if app.tokens.viewer.is_some() {
             let _ = writeln!(out, "viewers: http://{local}/?token=<the viewer token> (read-only)");
         }

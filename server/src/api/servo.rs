@@ -43,14 +43,26 @@ fn check_target(app: &AppState, u: f64, v: f64) -> Result<ImagePoint, ApiError> 
 fn check_ready(app: &AppState) -> Result<(), ApiError> {
     let mode = app.shared.state.load().map(|s| s.mode);
     if matches!(mode, Some(Mode::Estop | Mode::Fault)) {
-        return Err(ApiError::new(StatusCode::CONFLICT, "halted", "the robot is e-stopped or faulted: POST /api/reset first"));
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            "halted",
+            "the robot is e-stopped or faulted: POST /api/reset first",
+        ));
     }
     let status = app.servo.status();
     if status.calibrating {
-        return Err(ApiError::new(StatusCode::CONFLICT, "calibrating", "the image Jacobian is being calibrated; try again in a few seconds"));
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            "calibrating",
+            "the image Jacobian is being calibrated; try again in a few seconds",
+        ));
     }
     if status.jacobian_px_per_pa.is_none() {
-        return Err(ApiError::new(StatusCode::CONFLICT, "not_calibrated", "the image Jacobian is not calibrated: POST /api/calibrate first"));
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            "not_calibrated",
+            "the image Jacobian is not calibrated: POST /api/calibrate first",
+        ));
     }
     Ok(())
 }
@@ -68,11 +80,16 @@ pub(super) async fn post_target(
     query: Result<axum::extract::Query<TargetQuery>, axum::extract::rejection::QueryRejection>,
     body: Result<Json<TargetBody>, JsonRejection>,
 ) -> Result<Response, ApiError> {
-    let axum::extract::Query(query) = query.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "bad_query", e.body_text()))?;
+    let axum::extract::Query(query) =
+        query.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "bad_query", e.body_text()))?;
     let Json(body) = body?;
     if let Some(w) = query.wait_s {
         if !(w.is_finite() && (0.0..=MAX_WAIT_S).contains(&w)) {
-            return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "out_of_range", format!("wait_s must lie within 0..={MAX_WAIT_S} s (got {w})")));
+            return Err(ApiError::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "out_of_range",
+                format!("wait_s must lie within 0..={MAX_WAIT_S} s (got {w})"),
+            ));
         }
     }
     let id = set_target(&app, body.u, body.v)?;
@@ -87,7 +104,9 @@ pub(super) async fn post_target(
         let mine = s.target_id == id;
         if mine && s.state == crate::servo::ServoState::Settled {
             Some("settled")
-        } else if (mine && matches!(s.state, crate::servo::ServoState::Lost | crate::servo::ServoState::Idle)) || s.target_id > id {
+        } else if (mine && matches!(s.state, crate::servo::ServoState::Lost | crate::servo::ServoState::Idle))
+            || s.target_id > id
+        {
             Some("lost")
         } else {
             None
@@ -122,7 +141,10 @@ pub(crate) struct CalibrateBody {
 }
 
 #[utoipa::path(post, path = "/api/calibrate", tag = "servo", security(("bearer" = [])), request_body(content = Option<CalibrateBody>, description = "optional; no body calibrates at the servo's rest pose (straight, every sPAM at servo.min_pressure_pa; the paper's zero pressure when that is 0)"), responses((status = 400, description = "bad JSON", body = ErrorBody), (status = 422, description = "unknown field or pressures out of range", body = ErrorBody), (status = 200, description = "{jacobian_px_per_pa: [[f,f,f],[f,f,f]]}", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "halted, or the calibration failed", body = ErrorBody)))]
-pub(super) async fn post_calibrate(State(app): State<AppState>, body: axum::body::Bytes) -> Result<Json<Value>, ApiError> {
+pub(super) async fn post_calibrate(
+    State(app): State<AppState>,
+    body: axum::body::Bytes,
+) -> Result<Json<Value>, ApiError> {
     // No body: the calibration at the servo's rest pose (the paper's zero pressure when
     // servo.min_pressure_pa is 0). `{"around_pa": [f,f,f]}` calibrates around other sPAM
     // pressures, for servoing far from straight.
@@ -131,40 +153,83 @@ pub(super) async fn post_calibrate(State(app): State<AppState>, body: axum::body
         Around::Rest
     } else {
         let parsed: CalibrateBody = serde_json::from_slice(&body).map_err(|e| {
-            let code = if e.is_syntax() || e.is_eof() { "bad_json" } else { "invalid_body" };
-            let status = if code == "bad_json" { StatusCode::BAD_REQUEST } else { StatusCode::UNPROCESSABLE_ENTITY };
+            let code = if e.is_syntax() || e.is_eof() {
+                "bad_json"
+            } else {
+                "invalid_body"
+            };
+            let status = if code == "bad_json" {
+                StatusCode::BAD_REQUEST
+            } else {
+                StatusCode::UNPROCESSABLE_ENTITY
+            };
             ApiError::new(status, code, e.to_string())
         })?;
         match (parsed.around_pa, parsed.around) {
-            (Some(_), Some(_)) => return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_body", "give around_pa or around, not both")),
+            (Some(_), Some(_)) => {
+                return Err(ApiError::new(
+                    StatusCode::UNPROCESSABLE_ENTITY,
+                    "invalid_body",
+                    "give around_pa or around, not both",
+                ))
+            }
             (Some(pressures), None) => {
                 for (i, p) in pressures.iter().enumerate() {
                     // Room for the perturbation on top.
-                    check_limit(&format!("around_pa[{i}]"), *p, app.model.max_spam_pa() - app.settings.servo().calibration_step_pa)?;
+                    check_limit(
+                        &format!("around_pa[{i}]"),
+                        *p,
+                        app.model.max_spam_pa() - app.settings.servo().calibration_step_pa,
+                    )?;
                 }
                 Around::Pressures(pressures)
             }
             (None, Some(word)) if word == "current" => Around::Current,
-            (None, Some(word)) => return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_body", format!("around must be \"current\" (got {word:?})"))),
+            (None, Some(word)) => {
+                return Err(ApiError::new(
+                    StatusCode::UNPROCESSABLE_ENTITY,
+                    "invalid_body",
+                    format!("around must be \"current\" (got {word:?})"),
+                ))
+            }
             (None, None) => Around::Rest,
         }
     };
     if matches!(app.shared.state.load().map(|s| s.mode), Some(Mode::Estop | Mode::Fault)) {
-        return Err(ApiError::new(StatusCode::CONFLICT, "halted", "the robot is e-stopped or faulted: POST /api/reset first"));
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            "halted",
+            "the robot is e-stopped or faulted: POST /api/reset first",
+        ));
     }
     // A calibration already running (the one at start): wait for its answer.
     let (tx, rx) = tokio::sync::oneshot::channel();
-    app.servo.request(crate::servo::service::Request::Calibrate { around, reply: tx }).map_err(ApiError::from)?;
+    app.servo
+        .request(crate::servo::service::Request::Calibrate { around, reply: tx })
+        .map_err(ApiError::from)?;
     let answer = tokio::time::timeout(Duration::from_secs(180), rx)
         .await
-        .map_err(|_| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "timeout", "calibration did not finish in 180 s"))?
-        .map_err(|_| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "servo_stopped", "the servo thread stopped"))?;
+        .map_err(|_| {
+            ApiError::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                "timeout",
+                "calibration did not finish in 180 s",
+            )
+        })?
+        .map_err(|_| {
+            ApiError::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                "servo_stopped",
+                "the servo thread stopped",
+            )
+        })?;
     match answer {
-        Ok(c) => Ok(Json(json!({"jacobian_px_per_pa": c.jacobian.rows(), "at_pa": c.jacobian.at_pa, "body": c.body}))),
+        Ok(c) => Ok(Json(
+            json!({"jacobian_px_per_pa": c.jacobian.rows(), "at_pa": c.jacobian.at_pa, "body": c.body}),
+        )),
         Err(e) => Err(ApiError::new(StatusCode::CONFLICT, "calibration_failed", e.to_string())),
     }
 }
-
 
 /// A jog: where the view should go, each component in [-1, 1] (right and down are positive),
 /// scaled by `console.jog_px_s`; it holds for `for_s` (default 0.3 s, at most 1 s), so a client
@@ -183,11 +248,19 @@ pub const DEFAULT_JOG_FOR_S: f64 = 0.3;
 pub fn jog(app: &AppState, direction: [f64; 2], for_s: Option<f64>) -> Result<Value, ApiError> {
     use crate::servo::jog::{JogCommand, MAX_FOR_S};
     if direction.iter().any(|d| !(d.is_finite() && d.abs() <= 1.0)) {
-        return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "out_of_range", format!("direction must be [x, y], each within [-1, 1] (got {direction:?})")));
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "out_of_range",
+            format!("direction must be [x, y], each within [-1, 1] (got {direction:?})"),
+        ));
     }
     let for_s = for_s.unwrap_or(DEFAULT_JOG_FOR_S);
     if !(for_s.is_finite() && for_s > 0.0 && for_s <= MAX_FOR_S) {
-        return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "out_of_range", format!("for_s must lie in (0, {MAX_FOR_S}] s (got {for_s})")));
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "out_of_range",
+            format!("for_s must lie in (0, {MAX_FOR_S}] s (got {for_s})"),
+        ));
     }
     if direction == [0.0, 0.0] {
         app.servo.stop_jog();
@@ -198,12 +271,18 @@ pub fn jog(app: &AppState, direction: [f64; 2], for_s: Option<f64>) -> Result<Va
     let norm = direction[0].hypot(direction[1]).max(1.0);
     let speed = app.settings.console().jog_px_s;
     let velocity = direction.map(|d| d / norm * speed);
-    app.servo.jog(JogCommand { velocity_px_s: velocity, until: std::time::Instant::now() + Duration::from_secs_f64(for_s) });
+    app.servo.jog(JogCommand {
+        velocity_px_s: velocity,
+        until: std::time::Instant::now() + Duration::from_secs_f64(for_s),
+    });
     Ok(json!({"velocity_px_s": velocity, "for_s": for_s}))
 }
 
 #[utoipa::path(post, path = "/api/jog", tag = "servo", security(("bearer" = [])), request_body = JogBody, responses((status = 202, description = "{velocity_px_s, for_s}: the jog set (a zero direction stops it: the pose holds)", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "halted, calibrating or not calibrated", body = ErrorBody), (status = 422, description = "a direction component outside [-1, 1], or a bad for_s", body = ErrorBody)))]
-pub(super) async fn post_jog(State(app): State<AppState>, body: Result<Json<JogBody>, JsonRejection>) -> Result<Response, ApiError> {
+pub(super) async fn post_jog(
+    State(app): State<AppState>,
+    body: Result<Json<JogBody>, JsonRejection>,
+) -> Result<Response, ApiError> {
     let Json(body) = body?;
     let set = jog(&app, body.direction, body.for_s)?;
     Ok((StatusCode::ACCEPTED, Json(set)).into_response())

@@ -34,7 +34,10 @@ pub const MAX_JOG_PX_S: f64 = 1000.0;
 impl ConsoleConfig {
     pub fn validate(&self) -> Result<(), softarm_hardware::config::ConfigError> {
         if !(self.jog_px_s.is_finite() && self.jog_px_s > 0.0 && self.jog_px_s <= MAX_JOG_PX_S) {
-            return Err(softarm_hardware::config::ConfigError::new("console.jog_px_s", format!("must lie in (0, {MAX_JOG_PX_S}] px/s (got {})", self.jog_px_s)));
+            return Err(softarm_hardware::config::ConfigError::new(
+                "console.jog_px_s",
+                format!("must lie in (0, {MAX_JOG_PX_S}] px/s (got {})", self.jog_px_s),
+            ));
         }
         Ok(())
     }
@@ -64,8 +67,16 @@ struct Inner {
 impl Settings {
     /// From the config the console started with and the TOML it was merged from.
     pub fn new(config: &crate::config::Config, table: toml::Table, data_dir: &Path) -> Self {
-        let inner = Inner { start: table.clone(), current: table, servo: config.servo.clone(), console: config.console.clone() };
-        Self { inner: Mutex::new(inner), path: data_dir.join("settings.toml") }
+        let inner = Inner {
+            start: table.clone(),
+            current: table,
+            servo: config.servo.clone(),
+            console: config.console.clone(),
+        };
+        Self {
+            inner: Mutex::new(inner),
+            path: data_dir.join("settings.toml"),
+        }
     }
 
     fn lock(&self) -> MutexGuard<'_, Inner> {
@@ -85,7 +96,14 @@ impl Settings {
         let inner = self.lock();
         let mut out = serde_json::Map::new();
         for table in LIVE_TABLES {
-            out.insert(table.into(), inner.current.get(table).and_then(|v| serde_json::to_value(v).ok()).unwrap_or(json!({})));
+            out.insert(
+                table.into(),
+                inner
+                    .current
+                    .get(table)
+                    .and_then(|v| serde_json::to_value(v).ok())
+                    .unwrap_or(json!({})),
+            );
         }
         Value::Object(out)
     }
@@ -93,9 +111,13 @@ impl Settings {
     /// Applies a patch: every key it sets must be live, and the whole config must still load.
     /// Answers the keys it set, dotted.
     pub fn patch(&self, patch: &Value) -> Result<Vec<String>, ApiError> {
-        let invalid = |code: &'static str, message: String| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, code, message);
+        let invalid =
+            |code: &'static str, message: String| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, code, message);
         let Some(object) = patch.as_object() else {
-            return Err(invalid("invalid_settings", "a patch is an object of the config's tables, like {\"servo\": {\"gain_at_zero\": 0.9}}".into()));
+            return Err(invalid(
+                "invalid_settings",
+                "a patch is an object of the config's tables, like {\"servo\": {\"gain_at_zero\": 0.9}}".into(),
+            ));
         };
         let mut keys = Vec::new();
         for (table, value) in object {
@@ -107,24 +129,38 @@ impl Settings {
                 });
             }
             let Some(entries) = value.as_object() else {
-                return Err(invalid("invalid_settings", format!("{table}: must be a table of settings")));
+                return Err(invalid(
+                    "invalid_settings",
+                    format!("{table}: must be a table of settings"),
+                ));
             };
             for (key, v) in entries {
                 let dotted = format!("{table}.{key}");
                 if START_ONLY.contains(&dotted.as_str()) {
-                    return Err(invalid("not_live", format!("{dotted}: only matters at start; set it in a --config file")));
+                    return Err(invalid(
+                        "not_live",
+                        format!("{dotted}: only matters at start; set it in a --config file"),
+                    ));
                 }
                 if v.is_null() || v.is_object() {
-                    return Err(invalid("invalid_setting", format!("{dotted}: must be a value (got {v})")));
+                    return Err(invalid(
+                        "invalid_setting",
+                        format!("{dotted}: must be a value (got {v})"),
+                    ));
                 }
                 keys.push(dotted);
             }
         }
-        let top: toml::Table = toml::Value::try_from(patch).ok().and_then(|v| v.as_table().cloned()).ok_or_else(|| invalid("invalid_settings", "the patch has a value TOML cannot hold".into()))?;
+        let top: toml::Table = toml::Value::try_from(patch)
+            .ok()
+            .and_then(|v| v.as_table().cloned())
+            .ok_or_else(|| invalid("invalid_settings", "the patch has a value TOML cannot hold".into()))?;
         let mut inner = self.lock();
         let candidate = crate::config::merged(&inner.current, top);
         let config = crate::config::from_table("settings", candidate.clone()).map_err(|e| match e {
-            crate::config::ConfigLoadError::Invalid { key, reason, .. } => invalid("invalid_setting", format!("{key}: {reason}")),
+            crate::config::ConfigLoadError::Invalid { key, reason, .. } => {
+                invalid("invalid_setting", format!("{key}: {reason}"))
+            }
             other => invalid("invalid_setting", other.to_string()),
         })?;
         inner.current = candidate;
@@ -138,8 +174,17 @@ impl Settings {
         let inner = self.lock();
         let mut out = toml::Table::new();
         for table in LIVE_TABLES {
-            let (Some(now), start) = (inner.current.get(table).and_then(toml::Value::as_table), inner.start.get(table).and_then(toml::Value::as_table)) else { continue };
-            let changed: toml::Table = now.iter().filter(|(k, v)| start.and_then(|s| s.get(*k)) != Some(*v)).map(|(k, v)| (k.clone(), v.clone())).collect();
+            let (Some(now), start) = (
+                inner.current.get(table).and_then(toml::Value::as_table),
+                inner.start.get(table).and_then(toml::Value::as_table),
+            ) else {
+                continue;
+            };
+            let changed: toml::Table = now
+                .iter()
+                .filter(|(k, v)| start.and_then(|s| s.get(*k)) != Some(*v))
+                .map(|(k, v)| (k.clone(), v.clone()))
+                .collect();
             if !changed.is_empty() {
                 out.insert(table.into(), toml::Value::Table(changed));
             }
@@ -150,7 +195,11 @@ impl Settings {
     /// Writes [`Self::overlay`] to `settings.toml` (through a rename); answers the path.
     pub fn save(&self) -> std::io::Result<(PathBuf, toml::Table)> {
         let overlay = self.overlay();
-        let text = format!("# softarm live settings, saved from the console: use with `softarm serve --config {}`\n{}", self.path.display(), toml::to_string(&overlay).map_err(std::io::Error::other)?);
+        let text = format!(
+            "# softarm live settings, saved from the console: use with `softarm serve --config {}`\n{}",
+            self.path.display(),
+            toml::to_string(&overlay).map_err(std::io::Error::other)?
+        );
         if let Some(dir) = self.path.parent() {
             std::fs::create_dir_all(dir)?;
         }
@@ -170,13 +219,24 @@ pub async fn get_settings(State(app): State<AppState>) -> Json<Value> {
 }
 
 #[utoipa::path(patch, path = "/api/settings", tag = "settings", security(("bearer" = [])), request_body(content = Value, description = "the config's own tables, e.g. {\"servo\": {\"gain_at_zero\": 0.9}}. Only [servo] (but calibrate_at_start) and [console] are live; pressure limits, margins and the control loop are not (422 not_live)"), responses((status = 200, description = "the settings now in force, as GET answers", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "a bad value or an unknown key (invalid_setting, unknown_key, naming it), or a key that is not live (not_live)", body = ErrorBody)))]
-pub async fn patch_settings(State(app): State<AppState>, body: Result<Json<Value>, JsonRejection>) -> Result<Json<Value>, ApiError> {
+pub async fn patch_settings(
+    State(app): State<AppState>,
+    body: Result<Json<Value>, JsonRejection>,
+) -> Result<Json<Value>, ApiError> {
     let Json(patch) = body?;
     let keys = app.settings.patch(&patch)?;
     app.servo.set_config(app.settings.servo());
     let view = app.settings.view();
     if !keys.is_empty() {
-        let said: Vec<String> = keys.iter().map(|k| format!("{k} = {}", k.split_once('.').map_or(&Value::Null, |(t, key)| &view[t][key]))).collect();
+        let said: Vec<String> = keys
+            .iter()
+            .map(|k| {
+                format!(
+                    "{k} = {}",
+                    k.split_once('.').map_or(&Value::Null, |(t, key)| &view[t][key])
+                )
+            })
+            .collect();
         app.event("INFO", format!("settings: {}", said.join(", ")));
     }
     Ok(Json(view))
@@ -188,9 +248,17 @@ pub async fn save_settings(State(app): State<AppState>) -> Result<Json<Value>, A
     let (path, overlay) = tokio::task::spawn_blocking(move || settings.save())
         .await
         .map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", e.to_string()))?
-        .map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "save_failed", format!("cannot write the settings: {e}")))?;
+        .map_err(|e| {
+            ApiError::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                "save_failed",
+                format!("cannot write the settings: {e}"),
+            )
+        })?;
     app.event("INFO", format!("settings saved to {}", path.display()));
-    Ok(Json(json!({"path": path, "overlay": serde_json::to_value(&overlay).unwrap_or(Value::Null)})))
+    Ok(Json(
+        json!({"path": path, "overlay": serde_json::to_value(&overlay).unwrap_or(Value::Null)}),
+    ))
 }
 
 #[cfg(test)]
@@ -199,13 +267,21 @@ mod tests {
 
     fn settings() -> Settings {
         let (config, table) = crate::config::load_with_table(&[]).unwrap();
-        Settings::new(&config, table, &std::env::temp_dir().join(format!("softarm-settings-{}", std::process::id())))
+        Settings::new(
+            &config,
+            table,
+            &std::env::temp_dir().join(format!("softarm-settings-{}", std::process::id())),
+        )
     }
 
     #[test]
     fn a_patch_applies_live_keys_and_refuses_the_rest_by_name() {
         let s = settings();
-        assert_eq!(s.patch(&json!({"servo": {"gain_at_zero": 0.9}, "console": {"jog_px_s": 50}})).unwrap(), vec!["console.jog_px_s", "servo.gain_at_zero"]);
+        assert_eq!(
+            s.patch(&json!({"servo": {"gain_at_zero": 0.9}, "console": {"jog_px_s": 50}}))
+                .unwrap(),
+            vec!["console.jog_px_s", "servo.gain_at_zero"]
+        );
         assert_eq!(s.servo().gain_at_zero, 0.9);
         assert_eq!(s.console().jog_px_s, 50.0);
         assert_eq!(s.view()["servo"]["gain_at_zero"], json!(0.9));
@@ -215,7 +291,10 @@ mod tests {
             (json!({"servo": {"tracker": "magic"}}), "servo.tracker"),
             (json!({"robot": {"spam": {"max_pressure_pa": 1.0}}}), "robot"),
             (json!({"control": {"pressure_margin_pa": 1.0}}), "control"),
-            (json!({"servo": {"calibrate_at_start": false}}), "servo.calibrate_at_start"),
+            (
+                json!({"servo": {"calibrate_at_start": false}}),
+                "servo.calibrate_at_start",
+            ),
             (json!({"nonsense": {}}), "nonsense"),
             (json!({"console": {"jog_px_s": null}}), "console.jog_px_s"),
         ] {
@@ -228,14 +307,21 @@ mod tests {
         assert!(s.servo().max_step_pa > 0.0);
         let overlay = s.overlay();
         assert_eq!(overlay["servo"]["gain_at_zero"].as_float(), Some(0.9));
-        assert_eq!(overlay["console"]["jog_px_s"].as_integer().map(|v| v as f64).or(overlay["console"]["jog_px_s"].as_float()), Some(50.0));
+        assert_eq!(
+            overlay["console"]["jog_px_s"]
+                .as_integer()
+                .map(|v| v as f64)
+                .or(overlay["console"]["jog_px_s"].as_float()),
+            Some(50.0)
+        );
         assert_eq!(overlay["servo"].as_table().map(toml::Table::len), Some(1), "{overlay}");
     }
 
     #[test]
     fn saved_settings_load_as_a_config_overlay() {
         let s = settings();
-        s.patch(&json!({"servo": {"lead_pa": 2500.0, "tracker": "kcf"}})).unwrap();
+        s.patch(&json!({"servo": {"lead_pa": 2500.0, "tracker": "kcf"}}))
+            .unwrap();
         let (path, _) = s.save().unwrap();
         let config = crate::config::load(&[path]).unwrap();
         assert_eq!(config.servo.lead_pa, 2500.0);

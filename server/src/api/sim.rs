@@ -48,7 +48,13 @@ pub trait Simulator: Send + Sync + std::fmt::Debug {
 }
 
 fn require_sim(app: &AppState) -> Result<std::sync::Arc<dyn Simulator>, ApiError> {
-    app.sim.clone().ok_or_else(|| ApiError::new(StatusCode::NOT_FOUND, "not_simulated", "this route exists only with the simulator backend"))
+    app.sim.clone().ok_or_else(|| {
+        ApiError::new(
+            StatusCode::NOT_FOUND,
+            "not_simulated",
+            "this route exists only with the simulator backend",
+        )
+    })
 }
 
 #[utoipa::path(get, path = "/api/sim/objects", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "[{name, kind, position_m, pixel}]", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "not the simulator backend", body = ErrorBody)))]
@@ -59,21 +65,28 @@ pub(super) async fn get_sim_objects(State(app): State<AppState>) -> Result<Json<
 #[utoipa::path(get, path = "/api/sim/truth", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "{pressure_pa: {backbone, spam[3]}, supply_open, tip_m[3]}: what no sensor can lie about", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "not the simulator backend", body = ErrorBody)))]
 pub(super) async fn get_sim_truth(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
     let sim = require_sim(&app)?;
-    let truth = tokio::task::spawn_blocking(move || sim.truth()).await.map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", e.to_string()))?;
+    let truth = tokio::task::spawn_blocking(move || sim.truth())
+        .await
+        .map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", e.to_string()))?;
     Ok(Json(truth))
 }
 
 #[utoipa::path(get, path = "/api/sim/tracker", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "{time_s, position_m[3]}: the simulated EM tracker near the tip (1.4 mm RMS), recorded as tracker/tip", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "not the simulator backend", body = ErrorBody)))]
 pub(super) async fn get_sim_tracker(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
     let sim = require_sim(&app)?;
-    let (_, position_m) = tokio::task::spawn_blocking(move || sim.tracker()).await.map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", e.to_string()))?;
+    let (_, position_m) = tokio::task::spawn_blocking(move || sim.tracker())
+        .await
+        .map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", e.to_string()))?;
     // On the control clock, as everything else in the recording.
     let time_s = super::tracker::record(&app, position_m);
     Ok(Json(serde_json::json!({"time_s": time_s, "position_m": position_m})))
 }
 
 #[utoipa::path(post, path = "/api/sim/faults", tag = "simulator", security(("bearer" = [])), request_body(content = Value, description = "a fault: {\"kind\": \"valve_stuck\"|\"sensor_stuck\"|\"sensor_out_of_range\"|\"sensor_nan\"|\"leak\"|\"camera_freeze\", ...}"), responses((status = 200, description = "injected", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not a valid fault", body = ErrorBody)))]
-pub(super) async fn post_sim_faults(State(app): State<AppState>, body: Result<Json<Value>, axum::extract::rejection::JsonRejection>) -> Result<Json<Value>, ApiError> {
+pub(super) async fn post_sim_faults(
+    State(app): State<AppState>,
+    body: Result<Json<Value>, axum::extract::rejection::JsonRejection>,
+) -> Result<Json<Value>, ApiError> {
     let sim = require_sim(&app)?;
     let Json(fault) = body?;
     let injected = sim.inject(fault)?;

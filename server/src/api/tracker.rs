@@ -31,10 +31,21 @@ pub fn record(app: &AppState, position_m: [f64; 3]) -> f64 {
 }
 
 #[utoipa::path(post, path = "/api/tracker", tag = "robot", security(("bearer" = [])), request_body = TrackerBody, responses((status = 200, description = "{time_s, position_m}: recorded as tracker/tip", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not three finite coordinates within reach", body = ErrorBody)))]
-pub async fn post_tracker(State(app): State<AppState>, body: Result<Json<TrackerBody>, JsonRejection>) -> Result<Json<Value>, ApiError> {
+pub async fn post_tracker(
+    State(app): State<AppState>,
+    body: Result<Json<TrackerBody>, JsonRejection>,
+) -> Result<Json<Value>, ApiError> {
     let Json(body) = body?;
-    if let Some(v) = body.position_m.iter().find(|v| !(v.is_finite() && v.abs() <= MAX_REACH_M)) {
-        return Err(ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "out_of_range", format!("position_m must be three finite coordinates within {MAX_REACH_M} m of the base (got {v})")));
+    if let Some(v) = body
+        .position_m
+        .iter()
+        .find(|v| !(v.is_finite() && v.abs() <= MAX_REACH_M))
+    {
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "out_of_range",
+            format!("position_m must be three finite coordinates within {MAX_REACH_M} m of the base (got {v})"),
+        ));
     }
     let time_s = record(&app, body.position_m);
     Ok(Json(json!({"time_s": time_s, "position_m": body.position_m})))

@@ -32,8 +32,15 @@ pub struct LoopWatch {
 impl LoopWatch {
     /// For the loop that publishes into `shared` every `period_s`.
     pub fn new(shared: Arc<Shared>, period_s: f64) -> Self {
-        let first = LoopNews { state: shared.state.load(), reset: shared.reset_answer.load() };
-        Self { news: Arc::new(watch::channel(first).0), shared, period: Duration::from_secs_f64(period_s.max(1e-4)) }
+        let first = LoopNews {
+            state: shared.state.load(),
+            reset: shared.reset_answer.load(),
+        };
+        Self {
+            news: Arc::new(watch::channel(first).0),
+            shared,
+            period: Duration::from_secs_f64(period_s.max(1e-4)),
+        }
     }
 
     /// Copies the loop's news into the channel, each loop period, for as long as it runs.
@@ -42,7 +49,10 @@ impl LoopWatch {
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         loop {
             tick.tick().await;
-            let news = LoopNews { state: self.shared.state.load(), reset: self.shared.reset_answer.load() };
+            let news = LoopNews {
+                state: self.shared.state.load(),
+                reset: self.shared.reset_answer.load(),
+            };
             self.news.send_if_modified(|old| {
                 let fresh = old.state.map(|s| s.cycles) != news.state.map(|s| s.cycles) || old.reset != news.reset;
                 if fresh {
@@ -65,7 +75,11 @@ impl LoopWatch {
     /// The loop's answer to reset request `id`, or None after `timeout`.
     pub async fn reset_answer(&self, id: u64, timeout: Duration) -> Option<ResetOutcome> {
         let mut rx = self.news.subscribe();
-        let found = tokio::time::timeout(timeout, rx.wait_for(|n| n.reset.0 >= id && n.reset.1 != ResetOutcome::Pending)).await;
+        let found = tokio::time::timeout(
+            timeout,
+            rx.wait_for(|n| n.reset.0 >= id && n.reset.1 != ResetOutcome::Pending),
+        )
+        .await;
         let outcome = found.ok()?.ok()?.reset.1;
         Some(outcome)
     }

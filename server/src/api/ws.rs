@@ -72,7 +72,10 @@ impl VideoWindow {
 
 /// Sends one message; false when the viewer is gone or has stopped reading.
 async fn send(socket: &mut WebSocket, message: Message) -> bool {
-    matches!(tokio::time::timeout(SEND_TIMEOUT, socket.send(message)).await, Ok(Ok(())))
+    matches!(
+        tokio::time::timeout(SEND_TIMEOUT, socket.send(message)).await,
+        Ok(Ok(()))
+    )
 }
 
 /// A video message's header: the frame's sequence number (u64) and time (f64), little-endian.
@@ -100,11 +103,21 @@ pub fn parse_frame_message(bytes: &[u8]) -> Option<(u64, f64, &[u8])> {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ClientMessage {
-    Target { u: f64, v: f64 },
+    Target {
+        u: f64,
+        v: f64,
+    },
     ClearTarget {},
     /// A jog, as `POST /api/jog`.
-    Jog { direction: [f64; 2], #[serde(default)] for_s: Option<f64> },
-    Setpoints { backbone_pa: Option<f64>, spam_pa: Option<[f64; 3]> },
+    Jog {
+        direction: [f64; 2],
+        #[serde(default)]
+        for_s: Option<f64>,
+    },
+    Setpoints {
+        backbone_pa: Option<f64>,
+        spam_pa: Option<[f64; 3]>,
+    },
     Gripper {
         vacuum: bool,
         #[serde(default)]
@@ -112,12 +125,20 @@ pub enum ClientMessage {
     },
     Estop {},
     /// Take the control lease for this connection (or renew it).
-    TakeControl { client: String, #[serde(default)] force: bool },
+    TakeControl {
+        client: String,
+        #[serde(default)]
+        force: bool,
+    },
     ReleaseControl {},
     /// The page measures its round trip with these; the answer is `{"type":"pong","id"}`.
-    Ping { id: u64 },
+    Ping {
+        id: u64,
+    },
     /// The viewer has shown this frame (see the module's note on video flow control).
-    FrameAck { seq: u64 },
+    FrameAck {
+        seq: u64,
+    },
 }
 
 impl ClientMessage {
@@ -127,7 +148,11 @@ impl ClientMessage {
             Self::Ping { .. } | Self::FrameAck { .. } => Access::Read,
             Self::Estop {} => Access::Estop,
             Self::TakeControl { .. } | Self::ReleaseControl {} => Access::Operator,
-            Self::Target { .. } | Self::ClearTarget {} | Self::Jog { .. } | Self::Setpoints { .. } | Self::Gripper { .. } => Access::Command,
+            Self::Target { .. }
+            | Self::ClearTarget {}
+            | Self::Jog { .. }
+            | Self::Setpoints { .. }
+            | Self::Gripper { .. } => Access::Command,
         }
     }
 }
@@ -146,22 +171,52 @@ pub struct Connection {
 
 static NEXT_CONNECTION: AtomicU64 = AtomicU64::new(1);
 
-pub async fn upgrade(State(app): State<AppState>, Query(query): Query<WsQuery>, headers: HeaderMap, ws: WebSocketUpgrade) -> Response {
-    let given = query.token.or_else(|| super::access::bearer(&headers).map(str::to_string));
+pub async fn upgrade(
+    State(app): State<AppState>,
+    Query(query): Query<WsQuery>,
+    headers: HeaderMap,
+    ws: WebSocketUpgrade,
+) -> Response {
+    let given = query
+        .token
+        .or_else(|| super::access::bearer(&headers).map(str::to_string));
     let Some(role) = app.tokens.role(given.as_deref()) else {
-        return ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", "missing or wrong token (use /ws?token=...)").into_response();
+        return ApiError::new(
+            StatusCode::UNAUTHORIZED,
+            "unauthorized",
+            "missing or wrong token (use /ws?token=...)",
+        )
+        .into_response();
     };
     if !origin_allowed(&headers, &app.edges.allowed_origins) {
-        return ApiError::new(StatusCode::FORBIDDEN, "bad_origin", "the Origin header does not match the host (server.allowed_origins adds others)").into_response();
+        return ApiError::new(
+            StatusCode::FORBIDDEN,
+            "bad_origin",
+            "the Origin header does not match the host (server.allowed_origins adds others)",
+        )
+        .into_response();
     }
     let Some(slot) = ViewerSlot::take(&app.clients, app.edges.max_viewers) else {
-        return ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "too_many_viewers", format!("{} viewers are connected, the most server.max_viewers allows", app.edges.max_viewers)).into_response();
+        return ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "too_many_viewers",
+            format!(
+                "{} viewers are connected, the most server.max_viewers allows",
+                app.edges.max_viewers
+            ),
+        )
+        .into_response();
     };
-    let connection = Connection { id: NEXT_CONNECTION.fetch_add(1, Ordering::Relaxed), role };
+    let connection = Connection {
+        id: NEXT_CONNECTION.fetch_add(1, Ordering::Relaxed),
+        role,
+    };
     // Messages up to 4x the cap are read and refused with 1009 here; larger ones fail in the
     // websocket layer without being buffered whole.
     let hard = app.edges.max_ws_message_bytes.saturating_mul(4).max(1024);
-    ws.max_message_size(hard).max_frame_size(hard).on_upgrade(move |socket| viewer(socket, app, connection, slot))
+    ws.max_message_size(hard)
+        .max_frame_size(hard)
+        .on_upgrade(move |socket| viewer(socket, app, connection, slot))
 }
 
 /// The `control` message: the holder, and whether it is this connection.
@@ -177,7 +232,10 @@ fn control_message(holder: Option<&HolderInfo>, connection: Connection, lease: O
 
 /// The close frame for a message over the cap.
 fn too_big(max: usize) -> Message {
-    Message::Close(Some(CloseFrame { code: close_code::SIZE, reason: format!("messages are limited to {max} bytes (server.max_ws_message_bytes)").into() }))
+    Message::Close(Some(CloseFrame {
+        code: close_code::SIZE,
+        reason: format!("messages are limited to {max} bytes (server.max_ws_message_bytes)").into(),
+    }))
 }
 
 /// Runs one viewer's connection until it closes, fails or stops answering.
@@ -299,12 +357,20 @@ async fn viewer(mut socket: WebSocket, app: AppState, connection: Connection, sl
 }
 
 /// Sends one video frame and counts it in flight; false when the viewer is gone.
-async fn send_frame(socket: &mut WebSocket, app: &AppState, window: &mut VideoWindow, frame: crate::camera::VideoFrame) -> bool {
+async fn send_frame(
+    socket: &mut WebSocket,
+    app: &AppState,
+    window: &mut VideoWindow,
+    frame: crate::camera::VideoFrame,
+) -> bool {
     let seq = parse_frame_message(&frame.message).map_or(0, |(seq, _, _)| seq);
     let alive = send(socket, Message::Binary(frame.message)).await;
     if alive {
         window.sent(seq);
-        app.video_latency_us.lock().unwrap_or_else(std::sync::PoisonError::into_inner).record(frame.captured.elapsed().as_secs_f64() * 1e6);
+        app.video_latency_us
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .record(frame.captured.elapsed().as_secs_f64() * 1e6);
     }
     alive
 }
@@ -317,7 +383,11 @@ fn error_message(e: &ApiError) -> Value {
 /// Reads one text message as a command; the `error` message when it is not one.
 fn parse(text: &str) -> Result<ClientMessage, Value> {
     serde_json::from_str(text).map_err(|e| {
-        let (status, code) = if e.is_syntax() || e.is_eof() { (StatusCode::BAD_REQUEST, "bad_json") } else { (StatusCode::UNPROCESSABLE_ENTITY, "invalid_message") };
+        let (status, code) = if e.is_syntax() || e.is_eof() {
+            (StatusCode::BAD_REQUEST, "bad_json")
+        } else {
+            (StatusCode::UNPROCESSABLE_ENTITY, "invalid_message")
+        };
         error_message(&ApiError::new(status, code, e.to_string()))
     })
 }
@@ -330,29 +400,46 @@ pub fn handle_text(app: &AppState, connection: Connection, text: &str) -> Option
 /// Carries out one command.
 fn handle_message(app: &AppState, connection: Connection, message: ClientMessage) -> Option<Value> {
     let error = |e: ApiError| Some(error_message(&e));
-    let by = Presenter { lease: None, socket: Some(connection.id) };
+    let by = Presenter {
+        lease: None,
+        socket: Some(connection.id),
+    };
     let _in_flight = match access::check(app, connection.role, message.access(), by) {
         Ok(guard) => guard,
         Err(e) => return error(e),
     };
     let result = match message {
-        ClientMessage::Target { u, v } => super::servo::set_target(app, u, v).map(|id| Some(json!({"type": "target", "target_id": id}))),
+        ClientMessage::Target { u, v } => {
+            super::servo::set_target(app, u, v).map(|id| Some(json!({"type": "target", "target_id": id})))
+        }
         ClientMessage::Jog { direction, for_s } => super::servo::jog(app, direction, for_s).map(|_| None),
         ClientMessage::ClearTarget {} => {
             super::clear_target(app);
             Ok(None)
         }
-        ClientMessage::Setpoints { backbone_pa, spam_pa } => check_limit_setpoints(app, backbone_pa, spam_pa).map(|()| {
-            super::apply_setpoints(app, backbone_pa, spam_pa);
-            None
-        }),
+        ClientMessage::Setpoints { backbone_pa, spam_pa } => {
+            check_limit_setpoints(app, backbone_pa, spam_pa).map(|()| {
+                super::apply_setpoints(app, backbone_pa, spam_pa);
+                None
+            })
+        }
         ClientMessage::Gripper { vacuum, load_kg } => super::set_gripper(app, vacuum, load_kg).map(|()| None),
         ClientMessage::Estop {} => {
             super::estop(app);
             Ok(None)
         }
         ClientMessage::TakeControl { client, force } => super::control::check_client(&client)
-            .and_then(|client| app.lease.take(client, force, by, Owner::Socket(connection.id), super::control::now_s(app)).map_err(ApiError::from))
+            .and_then(|client| {
+                app.lease
+                    .take(
+                        client,
+                        force,
+                        by,
+                        Owner::Socket(connection.id),
+                        super::control::now_s(app),
+                    )
+                    .map_err(ApiError::from)
+            })
             .map(|(lease, change)| {
                 if let Some(change) = change {
                     app.event("INFO", change);

@@ -34,8 +34,16 @@ pub struct CameraArgs {
 }
 
 fn parse_board(text: &str) -> Result<(i32, i32), String> {
-    let (c, r) = text.split_once(['x', 'X']).ok_or_else(|| format!("{text:?} is not COLSxROWS, like 9x6"))?;
-    let parse = |s: &str| s.trim().parse::<i32>().ok().filter(|n| (2..=100).contains(n)).ok_or_else(|| format!("{s:?} is not a corner count in 2..=100"));
+    let (c, r) = text
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("{text:?} is not COLSxROWS, like 9x6"))?;
+    let parse = |s: &str| {
+        s.trim()
+            .parse::<i32>()
+            .ok()
+            .filter(|n| (2..=100).contains(n))
+            .ok_or_else(|| format!("{s:?} is not a corner count in 2..=100"))
+    };
     Ok((parse(c)?, parse(r)?))
 }
 
@@ -60,7 +68,11 @@ fn image_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
         .with_context(|| format!("--images {}: cannot read the directory", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().and_then(|x| x.to_str()).is_some_and(|x| matches!(x.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg")))
+        .filter(|p| {
+            p.extension()
+                .and_then(|x| x.to_str())
+                .is_some_and(|x| matches!(x.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg"))
+        })
         .collect();
     files.sort();
     Ok(files)
@@ -72,14 +84,26 @@ fn camera(args: &CameraArgs) -> anyhow::Result<()> {
     }
     let files = image_files(&args.images)?;
     if files.len() < 5 {
-        bail!("--images {}: {} views; calibration needs at least 5 of the board at different angles", args.images.display(), files.len());
+        bail!(
+            "--images {}: {} views; calibration needs at least 5 of the board at different angles",
+            args.images.display(),
+            files.len()
+        );
     }
     let (cols, rows) = args.board;
     let pattern = Size::new(cols, rows);
-    let board: Vector<Point3f> = (0..rows).flat_map(|r| (0..cols).map(move |c| Point3f::new(c as f32 * args.square_m as f32, r as f32 * args.square_m as f32, 0.0))).collect();
+    let board: Vector<Point3f> = (0..rows)
+        .flat_map(|r| {
+            (0..cols).map(move |c| Point3f::new(c as f32 * args.square_m as f32, r as f32 * args.square_m as f32, 0.0))
+        })
+        .collect();
     let (mut object_points, mut image_points) = (Vector::<Vector<Point3f>>::new(), Vector::<Vector<Point2f>>::new());
     let (mut rejected, mut size) = (Vec::new(), None::<Size>);
-    let criteria = TermCriteria::new(TermCriteria_Type::COUNT as i32 + TermCriteria_Type::EPS as i32, 30, 1e-3)?;
+    let criteria = TermCriteria::new(
+        TermCriteria_Type::COUNT as i32 + TermCriteria_Type::EPS as i32,
+        30,
+        1e-3,
+    )?;
     for f in &files {
         let gray = imgcodecs::imread(f, imgcodecs::IMREAD_GRAYSCALE)?;
         if gray.empty() {
@@ -88,12 +112,22 @@ fn camera(args: &CameraArgs) -> anyhow::Result<()> {
         }
         let s = gray.size()?;
         if size.is_some_and(|z| z != s) {
-            rejected.push(format!("{}: {}x{}, unlike the first view", f.display(), s.width, s.height));
+            rejected.push(format!(
+                "{}: {}x{}, unlike the first view",
+                f.display(),
+                s.width,
+                s.height
+            ));
             continue;
         }
         size = Some(s);
         let mut corners = Vector::<Point2f>::new();
-        let found = calib3d::find_chessboard_corners(&gray, pattern, &mut corners, calib3d::CALIB_CB_ADAPTIVE_THRESH + calib3d::CALIB_CB_NORMALIZE_IMAGE)?;
+        let found = calib3d::find_chessboard_corners(
+            &gray,
+            pattern,
+            &mut corners,
+            calib3d::CALIB_CB_ADAPTIVE_THRESH + calib3d::CALIB_CB_NORMALIZE_IMAGE,
+        )?;
         if !found {
             rejected.push(format!("{}: no {cols}x{rows} board found", f.display()));
             continue;
@@ -102,20 +136,49 @@ fn camera(args: &CameraArgs) -> anyhow::Result<()> {
         object_points.push(board.clone());
         image_points.push(corners);
     }
-    let Some(size) = size else { bail!("--images {}: no readable image", args.images.display()) };
+    let Some(size) = size else {
+        bail!("--images {}: no readable image", args.images.display())
+    };
     if object_points.len() < 5 {
-        bail!("the board was found in only {} views (need 5): {}", object_points.len(), rejected.join("; "));
+        bail!(
+            "the board was found in only {} views (need 5): {}",
+            object_points.len(),
+            rejected.join("; ")
+        );
     }
     let mut k = Mat::default();
     let mut d = Mat::default();
     let (mut rvecs, mut tvecs) = (Vector::<Mat>::new(), Vector::<Mat>::new());
-    let flags = calib3d::Fisheye_CALIB_RECOMPUTE_EXTRINSIC + calib3d::Fisheye_CALIB_FIX_SKEW + calib3d::Fisheye_CALIB_CHECK_COND;
-    let criteria = TermCriteria::new(TermCriteria_Type::COUNT as i32 + TermCriteria_Type::EPS as i32, 100, 1e-9)?;
-    let rms = calib3d::calibrate(&object_points, &image_points, size, &mut k, &mut d, &mut rvecs, &mut tvecs, flags, criteria).context("cv::fisheye::calibrate failed (views too alike, or the board too small in the image)")?;
+    let flags = calib3d::Fisheye_CALIB_RECOMPUTE_EXTRINSIC
+        + calib3d::Fisheye_CALIB_FIX_SKEW
+        + calib3d::Fisheye_CALIB_CHECK_COND;
+    let criteria = TermCriteria::new(
+        TermCriteria_Type::COUNT as i32 + TermCriteria_Type::EPS as i32,
+        100,
+        1e-9,
+    )?;
+    let rms = calib3d::calibrate(
+        &object_points,
+        &image_points,
+        size,
+        &mut k,
+        &mut d,
+        &mut rvecs,
+        &mut tvecs,
+        flags,
+        criteria,
+    )
+    .context("cv::fisheye::calibrate failed (views too alike, or the board too small in the image)")?;
     let at = |m: &Mat, r: i32, c: i32| -> anyhow::Result<f64> { Ok(*m.at_2d::<f64>(r, c)?) };
     let dist: Vec<f64> = (0..4).map(|i| d.at::<f64>(i).map(|v| *v)).collect::<Result<_, _>>()?;
     let result = CameraCalibration {
-        fisheye: FisheyeIntrinsics { fx: at(&k, 0, 0)?, fy: at(&k, 1, 1)?, cx: at(&k, 0, 2)?, cy: at(&k, 1, 2)?, k: [dist[0], dist[1], dist[2], dist[3]] },
+        fisheye: FisheyeIntrinsics {
+            fx: at(&k, 0, 0)?,
+            fy: at(&k, 1, 1)?,
+            cx: at(&k, 0, 2)?,
+            cy: at(&k, 1, 2)?,
+            k: [dist[0], dist[1], dist[2], dist[3]],
+        },
         rms_px: rms,
         views_used: object_points.len(),
         views_rejected: rejected,

@@ -36,7 +36,10 @@ fn spinner() -> &'static indicatif::ProgressBar {
     static SPINNER: std::sync::OnceLock<indicatif::ProgressBar> = std::sync::OnceLock::new();
     SPINNER.get_or_init(|| {
         let s = indicatif::ProgressBar::new_spinner();
-        s.set_style(indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] doctor: {pos} checks, {msg}").unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()));
+        s.set_style(
+            indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] doctor: {pos} checks, {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
+        );
         s.enable_steady_tick(std::time::Duration::from_millis(200));
         s
     })
@@ -63,12 +66,29 @@ fn check(name: &str, result: Result<String, String>, failures: &mut usize) {
 pub fn run(config_files: &[PathBuf], args: &DoctorArgs) -> anyhow::Result<()> {
     let mut failures = 0;
     let config = crate::config::load(config_files);
-    check("config", config.as_ref().map(|_| "loads and validates".to_string()).map_err(|e| e.to_string()), &mut failures);
-    let model = config.as_ref().ok().map(|c| softarm_hardware::model::RobotModel::new(&c.robot));
+    check(
+        "config",
+        config
+            .as_ref()
+            .map(|_| "loads and validates".to_string())
+            .map_err(|e| e.to_string()),
+        &mut failures,
+    );
+    let model = config
+        .as_ref()
+        .ok()
+        .map(|c| softarm_hardware::model::RobotModel::new(&c.robot));
     if let Some(model) = model {
         check(
             "models",
-            model.map(|m| format!("sPAM k = {:.3e} N/(m Pa), rest length {:.3} m", m.spam_stiffness_n_per_m_pa, m.spam_rest_length_m)).map_err(|e| e.to_string()),
+            model
+                .map(|m| {
+                    format!(
+                        "sPAM k = {:.3e} N/(m Pa), rest length {:.3} m",
+                        m.spam_stiffness_n_per_m_pa, m.spam_rest_length_m
+                    )
+                })
+                .map_err(|e| e.to_string()),
             &mut failures,
         );
     }
@@ -76,34 +96,83 @@ pub fn run(config_files: &[PathBuf], args: &DoctorArgs) -> anyhow::Result<()> {
         match &c.server.web_dir {
             Some(dir) => {
                 let index = dir.join("index.html");
-                check("web page", if index.is_file() { Ok(index.display().to_string()) } else { Err(format!("{} is missing (server.web_dir)", index.display())) }, &mut failures);
+                check(
+                    "web page",
+                    if index.is_file() {
+                        Ok(index.display().to_string())
+                    } else {
+                        Err(format!("{} is missing (server.web_dir)", index.display()))
+                    },
+                    &mut failures,
+                );
                 let uplot = dir.join("vendor/uPlot.iife.min.js");
-                check("charts (uPlot)", if uplot.is_file() { Ok(uplot.display().to_string()) } else { Err(format!("{} is missing: run scripts/setup.sh (it copies it from node_modules)", uplot.display())) }, &mut failures);
+                check(
+                    "charts (uPlot)",
+                    if uplot.is_file() {
+                        Ok(uplot.display().to_string())
+                    } else {
+                        Err(format!(
+                            "{} is missing: run scripts/setup.sh (it copies it from node_modules)",
+                            uplot.display()
+                        ))
+                    },
+                    &mut failures,
+                );
             }
             None => {
                 let embedded = |p: &str| crate::api::web::file(p).map(<[u8]>::len);
-                check("web page", embedded("index.html").map(|n| format!("embedded in the binary ({n} bytes)")).ok_or_else(|| "not embedded".to_string()), &mut failures);
-                check("charts (uPlot)", embedded("vendor/uPlot.iife.min.js").map(|n| format!("embedded ({n} bytes)")).ok_or_else(|| "web/vendor was empty when this binary was built: run scripts/setup.sh, then rebuild".to_string()), &mut failures);
+                check(
+                    "web page",
+                    embedded("index.html")
+                        .map(|n| format!("embedded in the binary ({n} bytes)"))
+                        .ok_or_else(|| "not embedded".to_string()),
+                    &mut failures,
+                );
+                check(
+                    "charts (uPlot)",
+                    embedded("vendor/uPlot.iife.min.js")
+                        .map(|n| format!("embedded ({n} bytes)"))
+                        .ok_or_else(|| {
+                            "web/vendor was empty when this binary was built: run scripts/setup.sh, then rebuild"
+                                .to_string()
+                        }),
+                    &mut failures,
+                );
             }
         }
     }
-    check("OpenCV", opencv::core::get_version_string().map_err(|e| e.to_string()), &mut failures);
+    check(
+        "OpenCV",
+        opencv::core::get_version_string().map_err(|e| e.to_string()),
+        &mut failures,
+    );
     let rerun_ok = rerun::RecordingStreamBuilder::new("softarm-doctor")
         .memory()
         .map_err(|e| e.to_string())
-        .and_then(|(rec, _storage)| rec.log("doctor", &rerun::TextLog::new("doctor check")).map_err(|e| e.to_string()))
+        .and_then(|(rec, _storage)| {
+            rec.log("doctor", &rerun::TextLog::new("doctor check"))
+                .map_err(|e| e.to_string())
+        })
         .map(|()| "SDK logs to a memory sink".to_string());
     check("rerun SDK", rerun_ok, &mut failures);
     let verifier = Path::new(".venv/bin/rerun");
     check(
         "rerun verifier",
-        if verifier.is_file() { Ok(verifier.display().to_string()) } else { Err("no .venv/bin/rerun: run scripts/setup.sh".into()) },
+        if verifier.is_file() {
+            Ok(verifier.display().to_string())
+        } else {
+            Err("no .venv/bin/rerun: run scripts/setup.sh".into())
+        },
         &mut failures,
     );
     let browser = Path::new("node_modules/playwright-core");
     check(
         "browser tests",
-        if browser.is_dir() && Path::new("/usr/bin/chromium").is_file() { Ok("playwright-core and /usr/bin/chromium".into()) } else { Err("playwright-core or /usr/bin/chromium missing: run scripts/setup.sh".into()) },
+        if browser.is_dir() && Path::new("/usr/bin/chromium").is_file() {
+            Ok("playwright-core and /usr/bin/chromium".into())
+        } else {
+            Err("playwright-core or /usr/bin/chromium missing: run scripts/setup.sh".into())
+        },
         &mut failures,
     );
     match (&config, args.backend) {
@@ -111,7 +180,11 @@ pub fn run(config_files: &[PathBuf], args: &DoctorArgs) -> anyhow::Result<()> {
         (Err(_), Backend::Modbus) => check("rig", Err("the config does not load".into()), &mut failures),
         (Ok(c), Backend::Sim) => {
             if let Some(path) = &args.identify_observer {
-                check("observer curves (simulated robot)", crate::simulated::identify_observer(c).and_then(|id| write_curves(path, &id)), &mut failures);
+                check(
+                    "observer curves (simulated robot)",
+                    crate::simulated::identify_observer(c).and_then(|id| write_curves(path, &id)),
+                    &mut failures,
+                );
             }
         }
         (Err(_), Backend::Sim) => {}
@@ -145,7 +218,11 @@ fn fresh(rig: &mut ModbusRig, clock: &dyn Clock) -> Option<[f64; 4]> {
 /// The rig: link, sensors at rest, each valve, the camera. Each check is bounded in time.
 fn rig_checks(config: &crate::config::Config, args: &DoctorArgs, failures: &mut usize) {
     let Some(rig_cfg) = &config.rig else {
-        check("rig", Err("--backend modbus needs a [rig] table (see config/hardware.toml)".into()), failures);
+        check(
+            "rig",
+            Err("--backend modbus needs a [rig] table (see config/hardware.toml)".into()),
+            failures,
+        );
         return;
     };
     let clock = Arc::new(RealClock::new());
@@ -159,7 +236,16 @@ fn rig_checks(config: &crate::config::Config, args: &DoctorArgs, failures: &mut 
     };
     std::thread::sleep(Duration::from_millis(300));
     let status = rig.monitor().status();
-    check("link", Ok(format!("answers; safe outputs written in {:.0} ms; {:.0} I/O cycles/s, round trip p50 {:.2} ms", started.elapsed().as_secs_f64() * 1e3 - 300.0, status.io_hz, status.round_trip_ms_p50)), failures);
+    check(
+        "link",
+        Ok(format!(
+            "answers; safe outputs written in {:.0} ms; {:.0} I/O cycles/s, round trip p50 {:.2} ms",
+            started.elapsed().as_secs_f64() * 1e3 - 300.0,
+            status.io_hz,
+            status.round_trip_ms_p50
+        )),
+        failures,
+    );
 
     // At rest, every chamber vented: each sensor should read about zero.
     let rest = fresh(&mut rig, clock.as_ref());
@@ -171,12 +257,18 @@ fn rig_checks(config: &crate::config::Config, args: &DoctorArgs, failures: &mut 
                 offsets[c.index()] = p[c.index()];
                 Ok(format!("{:.0} Pa at rest", p[c.index()]))
             }
-            Some(p) => Err(format!("{:.0} Pa at rest, vented: more than 2 kPa off (wiring, supply_v, or a chamber that cannot vent)", p[c.index()])),
+            Some(p) => Err(format!(
+                "{:.0} Pa at rest, vented: more than 2 kPa off (wiring, supply_v, or a chamber that cannot vent)",
+                p[c.index()]
+            )),
         };
         check(&format!("sensor {}", c.name()), result, failures);
     }
 
-    println!("doctor: stepping each chamber in turn by at most {:.0} kPa for at most {STEP_TIME_S} s", STEP_LIMIT_PA / 1e3);
+    println!(
+        "doctor: stepping each chamber in turn by at most {:.0} kPa for at most {STEP_TIME_S} s",
+        STEP_LIMIT_PA / 1e3
+    );
     if !args.yes {
         std::thread::sleep(Duration::from_secs(3));
     }
@@ -184,7 +276,10 @@ fn rig_checks(config: &crate::config::Config, args: &DoctorArgs, failures: &mut 
     for c in Chamber::ALL {
         let mut commands = [ValveCommand::VENT; 4];
         let base = fresh(&mut rig, clock.as_ref()).map_or(f64::NAN, |p| p[c.index()]);
-        commands[c.index()] = ValveCommand { inlet: 0.5, exhaust: 0.0 };
+        commands[c.index()] = ValveCommand {
+            inlet: 0.5,
+            exhaust: 0.0,
+        };
         let _ = rig.write_valves(&commands);
         let t = Instant::now();
         let mut rise = 0.0;
@@ -213,11 +308,18 @@ fn rig_checks(config: &crate::config::Config, args: &DoctorArgs, failures: &mut 
         let result = if !base.is_finite() {
             Err("no reading".into())
         } else if rise < 1000.0 {
-            Err(format!("inlet half open for {took:.2} s raised it only {rise:.0} Pa (supply, valve driver or wiring)"))
+            Err(format!(
+                "inlet half open for {took:.2} s raised it only {rise:.0} Pa (supply, valve driver or wiring)"
+            ))
         } else if fell < 0.5 * rise {
-            Err(format!("filled {rise:.0} Pa in {took:.2} s but the exhaust let out only {fell:.0} Pa in {STEP_TIME_S} s"))
+            Err(format!(
+                "filled {rise:.0} Pa in {took:.2} s but the exhaust let out only {fell:.0} Pa in {STEP_TIME_S} s"
+            ))
         } else {
-            Ok(format!("inlet: +{rise:.0} Pa in {took:.2} s; exhaust: -{fell:.0} Pa in {:.2} s", vent_t.elapsed().as_secs_f64()))
+            Ok(format!(
+                "inlet: +{rise:.0} Pa in {took:.2} s; exhaust: -{fell:.0} Pa in {:.2} s",
+                vent_t.elapsed().as_secs_f64()
+            ))
         };
         check(&format!("valves {}", c.name()), result, failures);
     }
@@ -229,7 +331,11 @@ fn rig_checks(config: &crate::config::Config, args: &DoctorArgs, failures: &mut 
         if !args.yes {
             std::thread::sleep(Duration::from_secs(3));
         }
-        check("observer curves", identify_observer(path, &mut rig, clock.as_ref(), config), failures);
+        check(
+            "observer curves",
+            identify_observer(path, &mut rig, clock.as_ref(), config),
+            failures,
+        );
     }
 
     let camera = CaptureCamera::start(rig_cfg.camera.clone(), clock.clone());
@@ -244,42 +350,91 @@ fn rig_checks(config: &crate::config::Config, args: &DoctorArgs, failures: &mut 
         }
         let fps = f64::from(frames) / 2.0;
         if fps >= 0.5 * cam.fps() {
-            Ok(format!("{fps:.1} fps from {} ({}x{})", rig_cfg.camera.source, frame.width, frame.height))
+            Ok(format!(
+                "{fps:.1} fps from {} ({}x{})",
+                rig_cfg.camera.source, frame.width, frame.height
+            ))
         } else {
-            Err(format!("{fps:.1} fps from {} in 2 s (configured {})", rig_cfg.camera.source, cam.fps()))
+            Err(format!(
+                "{fps:.1} fps from {} in 2 s (configured {})",
+                rig_cfg.camera.source,
+                cam.fps()
+            ))
         }
     });
     check("camera", result, failures);
 
     if let (Some(path), Some(_)) = (&args.write_offsets, rest) {
-        check("sensor offsets", write_offsets(path, rig_cfg, offsets).map(|()| format!("written to {}", path.display())), failures);
+        check(
+            "sensor offsets",
+            write_offsets(path, rig_cfg, offsets).map(|()| format!("written to {}", path.display())),
+            failures,
+        );
     }
 }
 
 /// Runs the observer's identification on `rig` and writes its curves to `path`; what it learned.
-fn identify_observer(path: &Path, rig: &mut dyn Pneumatics, clock: &dyn Clock, config: &crate::config::Config) -> Result<String, String> {
-    let limits = softarm_hardware::model::RobotModel::new(&config.robot).map_err(|e| e.to_string())?.max_pa();
-    let id = identify::run(rig, clock, &config.control, limits, &mut |c| spinner().set_message(format!("identifying {}", c.name())))?;
+fn identify_observer(
+    path: &Path,
+    rig: &mut dyn Pneumatics,
+    clock: &dyn Clock,
+    config: &crate::config::Config,
+) -> Result<String, String> {
+    let limits = softarm_hardware::model::RobotModel::new(&config.robot)
+        .map_err(|e| e.to_string())?
+        .max_pa();
+    let id = identify::run(rig, clock, &config.control, limits, &mut |c| {
+        spinner().set_message(format!("identifying {}", c.name()))
+    })?;
     write_curves(path, &id)
 }
 
 /// Writes an identification's curves to `path`; what it learned.
 fn write_curves(path: &Path, id: &identify::Identification) -> Result<String, String> {
     id.curves.write(path)?;
-    let each: Vec<String> = id.runs.iter().map(|r| format!("{} to {:.1} kPa in {:.0} s, {}+{} bins", r.chamber.name(), r.top_pa / 1e3, r.took_s, r.fill_bins, r.vent_bins)).collect();
-    Ok(format!("written to {} ({}; fill+vent bins of {})", path.display(), each.join(", "), crate::control::observer::BINS))
+    let each: Vec<String> = id
+        .runs
+        .iter()
+        .map(|r| {
+            format!(
+                "{} to {:.1} kPa in {:.0} s, {}+{} bins",
+                r.chamber.name(),
+                r.top_pa / 1e3,
+                r.took_s,
+                r.fill_bins,
+                r.vent_bins
+            )
+        })
+        .collect();
+    Ok(format!(
+        "written to {} ({}; fill+vent bins of {})",
+        path.display(),
+        each.join(", "),
+        crate::control::observer::BINS
+    ))
 }
 
 /// An overlay that zeroes each sensor: its channel with the offset (volts) that cancels the
 /// reading at rest.
 fn write_offsets(path: &Path, rig: &crate::robot::RigConfig, at_rest_pa: [f64; 4]) -> Result<(), String> {
-    let mut text = String::from("# Sensor zero offsets measured at rest by `softarm doctor --backend modbus --write-offsets`.\n[rig.sensors]\n");
+    let mut text = String::from(
+        "# Sensor zero offsets measured at rest by `softarm doctor --backend modbus --write-offsets`.\n[rig.sensors]\n",
+    );
     for c in Chamber::ALL {
         let ch = rig.sensors.channel(c);
         // V = Vs (0.009 P_kPa + 0.04): a reading of P at rest is Vs 0.009 P/1000 volts too many.
         let offset = ch.offset - rig.sensors.supply_v * 0.009 * at_rest_pa[c.index()] * 1e-3;
-        let kind = ch.kind.map(|k| format!(", type = \"{}\"", format!("{k:?}").to_lowercase())).unwrap_or_default();
-        text.push_str(&format!("{} = {{ table = \"{}\", address = {}{kind}, scale = {}, offset = {offset:.6} }}\n", c.name(), ch.table.name(), ch.address, ch.scale));
+        let kind = ch
+            .kind
+            .map(|k| format!(", type = \"{}\"", format!("{k:?}").to_lowercase()))
+            .unwrap_or_default();
+        text.push_str(&format!(
+            "{} = {{ table = \"{}\", address = {}{kind}, scale = {}, offset = {offset:.6} }}\n",
+            c.name(),
+            ch.table.name(),
+            ch.address,
+            ch.scale
+        ));
     }
     std::fs::write(path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))
 }

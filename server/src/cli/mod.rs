@@ -4,8 +4,8 @@
 
 mod calibrate;
 mod doctor;
-pub mod progress;
 pub(crate) mod model;
+pub mod progress;
 pub mod serve;
 pub mod sim;
 
@@ -13,7 +13,11 @@ use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
 #[derive(Debug, Parser)]
-#[command(name = "softarm", version, about = "Operator console for the sPAM soft continuum robot")]
+#[command(
+    name = "softarm",
+    version,
+    about = "Operator console for the sPAM soft continuum robot"
+)]
 pub struct Cli {
     /// A TOML config file layered over the built-in config/default.toml (repeatable; later files win).
     #[arg(long, global = true, value_name = "FILE")]
@@ -113,9 +117,15 @@ pub enum BenchCommand {
 pub fn parse_floats<const N: usize>(text: &str) -> Result<[f64; N], String> {
     let values: Vec<f64> = text
         .split(',')
-        .map(|s| s.trim().parse::<f64>().map_err(|_| format!("{:?} is not a number", s.trim())))
+        .map(|s| {
+            s.trim()
+                .parse::<f64>()
+                .map_err(|_| format!("{:?} is not a number", s.trim()))
+        })
         .collect::<Result<_, _>>()?;
-    let array: [f64; N] = values.try_into().map_err(|v: Vec<f64>| format!("expected {N} comma-separated numbers, got {}", v.len()))?;
+    let array: [f64; N] = values
+        .try_into()
+        .map_err(|v: Vec<f64>| format!("expected {N} comma-separated numbers, got {}", v.len()))?;
     if let Some(bad) = array.iter().find(|v| !v.is_finite()) {
         return Err(format!("{bad} is not a finite number"));
     }

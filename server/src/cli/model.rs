@@ -5,7 +5,9 @@ use super::{parse_finite, parse_floats, ModelCommand};
 use anyhow::{bail, Context};
 use clap::{ArgGroup, Args};
 use serde_json::{json, Value};
-use softarm_hardware::model::{identify, workspace, ArmParams, Equilibrium, IkSolution, RobotModel, Sample, SpamGeometry};
+use softarm_hardware::model::{
+    identify, workspace, ArmParams, Equilibrium, IkSolution, RobotModel, Sample, SpamGeometry,
+};
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, Args)]
@@ -142,7 +144,11 @@ fn spam(args: &SpamArgs) -> anyhow::Result<()> {
             analysis.d_tube_m * 1e3,
             analysis.ppam_eps_max,
             analysis.bulge_diameter_m * 1e3,
-            if analysis.ppam_valid { "fits the tube" } else { "wider than the tube: part of each segment is inactive" },
+            if analysis.ppam_valid {
+                "fits the tube"
+            } else {
+                "wider than the tube: part of each segment is inactive"
+            },
             analysis.optimal_spacing_m * 1e3,
             analysis.optimal_eps_max,
             analysis.eps_max,
@@ -207,7 +213,9 @@ fn fk(model: &RobotModel, args: &FkArgs) -> anyhow::Result<()> {
 fn ik(model: &RobotModel, args: &IkArgs) -> anyhow::Result<()> {
     let solution: IkSolution = match (args.tip, args.bend) {
         (Some(tip), _) => model.ik_tip(tip, args.backbone)?,
-        (None, Some([theta, phi])) => model.ik_bend(theta, phi, args.backbone.unwrap_or(model.nominal_backbone_pa()))?,
+        (None, Some([theta, phi])) => {
+            model.ik_bend(theta, phi, args.backbone.unwrap_or(model.nominal_backbone_pa()))?
+        }
         (None, None) => bail!("give --tip X,Y,Z or --bend THETA,PHI"),
     };
     let mut value = fk_json(&solution.params, &solution.equilibrium, solution.backbone_pa);
@@ -220,7 +228,11 @@ fn ik(model: &RobotModel, args: &IkArgs) -> anyhow::Result<()> {
             solution.pressures_pa,
             solution.backbone_pa,
             solution.residual_m,
-            if solution.reachable { "" } else { " (not reachable within the limits: closest point)" },
+            if solution.reachable {
+                ""
+            } else {
+                " (not reachable within the limits: closest point)"
+            },
             fk_human(&solution.equilibrium)
         )
     })
@@ -228,12 +240,23 @@ fn ik(model: &RobotModel, args: &IkArgs) -> anyhow::Result<()> {
 
 /// Reads the identification CSV: header p1,p2,p3,x,y,z and optionally backbone, in any order.
 fn read_samples(path: &Path) -> anyhow::Result<(Vec<Sample>, Option<f64>)> {
-    let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_path(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let headers = reader.headers().with_context(|| format!("{}: no header", path.display()))?.clone();
+    let mut reader = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .from_path(path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let headers = reader
+        .headers()
+        .with_context(|| format!("{}: no header", path.display()))?
+        .clone();
     let column = |name: &str| headers.iter().position(|h| h.eq_ignore_ascii_case(name));
     let mut index = [0usize; 6];
     for (slot, name) in ["p1", "p2", "p3", "x", "y", "z"].iter().enumerate() {
-        index[slot] = column(name).with_context(|| format!("{}: the header has no column {name:?} (it needs p1,p2,p3,x,y,z)", path.display()))?;
+        index[slot] = column(name).with_context(|| {
+            format!(
+                "{}: the header has no column {name:?} (it needs p1,p2,p3,x,y,z)",
+                path.display()
+            )
+        })?;
     }
     let backbone_col = column("backbone");
     let mut samples = Vec::new();
@@ -243,7 +266,10 @@ fn read_samples(path: &Path) -> anyhow::Result<(Vec<Sample>, Option<f64>)> {
         let record = record.with_context(|| format!("{}:{line}: malformed row", path.display()))?;
         let get = |i: usize| -> anyhow::Result<f64> {
             let text = record.get(i).unwrap_or("");
-            text.parse::<f64>().ok().filter(|v| v.is_finite()).with_context(|| format!("{}:{line}: {text:?} is not a finite number", path.display()))
+            text.parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .with_context(|| format!("{}:{line}: {text:?} is not a finite number", path.display()))
         };
         let v: Vec<f64> = index.iter().map(|&i| get(i)).collect::<anyhow::Result<_>>()?;
         if v[..3].iter().any(|p| *p < 0.0) {
@@ -254,12 +280,18 @@ fn read_samples(path: &Path) -> anyhow::Result<(Vec<Sample>, Option<f64>)> {
             match backbone {
                 None => backbone = Some(pb),
                 Some(first) if (pb - first).abs() > 1.0 => {
-                    bail!("{}:{line}: every sample must share one backbone pressure (got {pb} and {first} Pa)", path.display())
+                    bail!(
+                        "{}:{line}: every sample must share one backbone pressure (got {pb} and {first} Pa)",
+                        path.display()
+                    )
                 }
                 Some(_) => {}
             }
         }
-        samples.push(Sample { pressures_pa: [v[0], v[1], v[2]], tip_m: [v[3], v[4], v[5]] });
+        samples.push(Sample {
+            pressures_pa: [v[0], v[1], v[2]],
+            tip_m: [v[3], v[4], v[5]],
+        });
     }
     Ok((samples, backbone))
 }
@@ -269,7 +301,12 @@ fn read_samples(path: &Path) -> anyhow::Result<(Vec<Sample>, Option<f64>)> {
 /// pressure: the stiffness is scaled and the rest length shifted so that each takes its fitted
 /// value at the pressure the samples share. (Its bending stiffness is the scale the fit is
 /// relative to, so it stays.)
-fn overlay_config(model: &RobotModel, fit: &softarm_hardware::model::Identified, backbone_pa: f64, source: &Value) -> String {
+fn overlay_config(
+    model: &RobotModel,
+    fit: &softarm_hardware::model::Identified,
+    backbone_pa: f64,
+    source: &Value,
+) -> String {
     let b = &model.config.backbone;
     let p = &fit.params;
     let scale = p.backbone_axial_stiffness_n_per_m / b.axial_stiffness.at(backbone_pa);
@@ -295,21 +332,35 @@ fn overlay_config(model: &RobotModel, fit: &softarm_hardware::model::Identified,
 fn recorded_samples(path: &Path) -> anyhow::Result<(Vec<Sample>, f64, usize)> {
     let session = crate::record::read::read_session(path)?;
     if session.tracker.is_empty() {
-        bail!("{} has no tracker/tip: record a session with a tracker on the tip (POST /api/tracker, or the simulator's)", path.display());
+        bail!(
+            "{} has no tracker/tip: record a session with a tracker on the tip (POST /api/tracker, or the simulator's)",
+            path.display()
+        );
     }
     let rests = crate::record::read::rest_samples(&session, &crate::record::read::Rest::default());
     if rests.is_empty() {
-        bail!("{} has {} tracker readings but no rest of the arm (pressures and tip still for 1 s)", path.display(), session.tracker.len());
+        bail!(
+            "{} has {} tracker readings but no rest of the arm (pressures and tip still for 1 s)",
+            path.display(),
+            session.tracker.len()
+        );
     }
     let mut backbones: Vec<f64> = rests.iter().map(|r| r.1).collect();
     backbones.sort_by(f64::total_cmp);
     let median = backbones[backbones.len() / 2];
-    let samples = rests.iter().filter(|r| (r.1 - median).abs() <= 1000.0).map(|r| r.0).collect();
+    let samples = rests
+        .iter()
+        .filter(|r| (r.1 - median).abs() <= 1000.0)
+        .map(|r| r.0)
+        .collect();
     Ok((samples, median, rests.len()))
 }
 
 fn identify_cmd(model: &RobotModel, args: &IdentifyArgs) -> anyhow::Result<()> {
-    let mut stages = super::progress::Stages::new(&["reading the samples", "fitting the model", "writing"], "model identify");
+    let mut stages = super::progress::Stages::new(
+        &["reading the samples", "fitting the model", "writing"],
+        "model identify",
+    );
     let (samples, backbone, source) = match (&args.data, &args.from_recording) {
         (Some(csv), _) => {
             let (samples, backbone) = read_samples(csv)?;
@@ -372,7 +423,16 @@ fn workspace_cmd(model: &RobotModel, args: &WorkspaceArgs) -> anyhow::Result<()>
     });
     if let Some(file) = &args.plot {
         // The paper's light grey set: the same pressures with the backbone softened (Fig. 10).
-        let soft = if backbone > 0.0 { Some(workspace(&model.params_at(0.0)?, args.samples as usize, max, args.seed)?) } else { None };
+        let soft = if backbone > 0.0 {
+            Some(workspace(
+                &model.params_at(0.0)?,
+                args.samples as usize,
+                max,
+                args.seed,
+            )?)
+        } else {
+            None
+        };
         crate::lab::plot::workspace(&ws, backbone, soft.as_ref(), file)?;
         value["plot"] = json!(file.display().to_string());
     }

@@ -78,10 +78,20 @@ fn snapshot(config_files: &[PathBuf], args: &SnapshotArgs) -> anyhow::Result<()>
     let model = RobotModel::new(&config.robot)?;
     let backbone = args.backbone.unwrap_or(model.nominal_backbone_pa());
     if !(0.0..=model.max_backbone_pa()).contains(&backbone) {
-        bail!("--backbone must lie within 0..={} Pa (got {backbone})", model.max_backbone_pa());
+        bail!(
+            "--backbone must lie within 0..={} Pa (got {backbone})",
+            model.max_backbone_pa()
+        );
     }
-    if let Some(p) = args.pressures.iter().find(|p| !(0.0..=model.max_spam_pa()).contains(*p)) {
-        bail!("sPAM pressures must lie within 0..={} Pa (got {p})", model.max_spam_pa());
+    if let Some(p) = args
+        .pressures
+        .iter()
+        .find(|p| !(0.0..=model.max_spam_pa()).contains(*p))
+    {
+        bail!(
+            "sPAM pressures must lie within 0..={} Pa (got {p})",
+            model.max_spam_pa()
+        );
     }
     let clock = VirtualClock::new();
     let sim = SimHandle::new(&model, &config.sim, clock.clone());
@@ -115,7 +125,15 @@ fn snapshot(config_files: &[PathBuf], args: &SnapshotArgs) -> anyhow::Result<()>
         });
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
-        println!("wrote {} ({}x{}); tip at ({:.3}, {:.3}, {:.3}) m in the room", args.out.display(), frame.width, frame.height, tip[0], tip[1], tip[2]);
+        println!(
+            "wrote {} ({}x{}); tip at ({:.3}, {:.3}, {:.3}) m in the room",
+            args.out.display(),
+            frame.width,
+            frame.height,
+            tip[0],
+            tip[1],
+            tip[2]
+        );
     }
     Ok(())
 }

@@ -76,13 +76,20 @@ impl ControlConfig {
             return Err(ConfigError::new("control.rate_hz", "must be at most 5000"));
         }
         if !(self.spin_us.is_finite() && self.spin_us >= 0.0 && self.spin_us < 1e6 / self.rate_hz) {
-            return Err(ConfigError::new("control.spin_us", "must be >= 0 and shorter than one period"));
+            return Err(ConfigError::new(
+                "control.spin_us",
+                "must be >= 0 and shorter than one period",
+            ));
         }
         if !(1..=99).contains(&self.realtime_priority) {
             return Err(ConfigError::new("control.realtime_priority", "must lie within 1..=99"));
         }
         positive("kp_per_pa", self.kp_per_pa)?;
-        for (k, v) in [("ki_per_pa_s", self.ki_per_pa_s), ("kd_per_pa_per_s", self.kd_per_pa_per_s), ("deadband_pa", self.deadband_pa)] {
+        for (k, v) in [
+            ("ki_per_pa_s", self.ki_per_pa_s),
+            ("kd_per_pa_per_s", self.kd_per_pa_per_s),
+            ("deadband_pa", self.deadband_pa),
+        ] {
             softarm_hardware::config::non_negative(&format!("control.{k}"), v)?;
         }
         positive("integral_limit_pa_s", self.integral_limit_pa_s)?;
@@ -106,7 +113,10 @@ impl ControlConfig {
             return Err(ConfigError::new("control.observer_lag_s", "must be at most 0.25"));
         }
         if self.stuck_cycles == 0 || self.overrun_fault_after == 0 || self.sample_queue == 0 {
-            return Err(ConfigError::new("control", "stuck_cycles, overrun_fault_after and sample_queue must be > 0"));
+            return Err(ConfigError::new(
+                "control",
+                "stuck_cycles, overrun_fault_after and sample_queue must be > 0",
+            ));
         }
         Ok(())
     }

@@ -59,7 +59,11 @@ impl ObserverCurves {
         let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
         let curves: Self = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
         if curves.format != FORMAT {
-            return Err(format!("{}: format is {:?}, not {FORMAT:?}", path.display(), curves.format));
+            return Err(format!(
+                "{}: format is {:?}, not {FORMAT:?}",
+                path.display(),
+                curves.format
+            ));
         }
         Ok(curves)
     }
@@ -74,7 +78,8 @@ impl ObserverCurves {
     pub fn observers(&self, cfg: &ControlConfig, limits_pa: [f64; 4]) -> Result<[ChamberObserver; 4], String> {
         let mut out = limits_pa.map(ChamberObserver::new);
         for (c, (o, curves)) in Chamber::ALL.iter().zip(out.iter_mut().zip(self.chambers())) {
-            *o = ChamberObserver::with_curves(limits_pa[c.index()], cfg, curves).map_err(|e| format!("{}: {e}", c.name()))?;
+            *o = ChamberObserver::with_curves(limits_pa[c.index()], cfg, curves)
+                .map_err(|e| format!("{}: {e}", c.name()))?;
         }
         Ok(out)
     }
@@ -106,9 +111,24 @@ pub fn longest_s() -> f64 {
 
 /// One open-loop run on `rig`: its chambers vented but the one under way, whose valves open by
 /// turns. `progress` is told each chamber as it starts. The rig is left vented, the supply shut.
-pub fn run(rig: &mut dyn Pneumatics, clock: &dyn Clock, cfg: &ControlConfig, limits_pa: [f64; 4], progress: &mut dyn FnMut(Chamber)) -> Result<Identification, String> {
+pub fn run(
+    rig: &mut dyn Pneumatics,
+    clock: &dyn Clock,
+    cfg: &ControlConfig,
+    limits_pa: [f64; 4],
+    progress: &mut dyn FnMut(Chamber),
+) -> Result<Identification, String> {
     let at_s = clock.now_s();
-    let mut run = Run { rig, clock, cfg, limits_pa, observers: limits_pa.map(ChamberObserver::new), last_time: [f64::NEG_INFINITY; 4], commands: [ValveCommand::VENT; 4], at_s };
+    let mut run = Run {
+        rig,
+        clock,
+        cfg,
+        limits_pa,
+        observers: limits_pa.map(ChamberObserver::new),
+        last_time: [f64::NEG_INFINITY; 4],
+        commands: [ValveCommand::VENT; 4],
+        at_s,
+    };
     let result = run.all(progress);
     let _ = run.rig.vent_all();
     let _ = run.rig.set_supply(false);
@@ -119,9 +139,22 @@ pub fn run(rig: &mut dyn Pneumatics, clock: &dyn Clock, cfg: &ControlConfig, lim
     let [backbone, spam1, spam2, spam3] = run.observers.map(|o| o.curves(cfg));
     let runs = std::array::from_fn(|i| {
         let (fill_bins, vent_bins) = run.observers[i].learned_bins(cfg);
-        ChamberRun { fill_bins, vent_bins, ..runs[i] }
+        ChamberRun {
+            fill_bins,
+            vent_bins,
+            ..runs[i]
+        }
     });
-    Ok(Identification { curves: ObserverCurves { format: FORMAT.into(), backbone, spam1, spam2, spam3 }, runs })
+    Ok(Identification {
+        curves: ObserverCurves {
+            format: FORMAT.into(),
+            backbone,
+            spam1,
+            spam2,
+            spam3,
+        },
+        runs,
+    })
 }
 
 struct Run<'a> {
@@ -151,7 +184,10 @@ impl Run<'_> {
         for c in Chamber::ALL {
             progress(c);
             let started = self.clock.now_s();
-            let (top, bottom) = (TOP_OF_LIMIT * self.limits_pa[c.index()], BOTTOM_OF_FLOOR * self.cfg.observer_floor_pa);
+            let (top, bottom) = (
+                TOP_OF_LIMIT * self.limits_pa[c.index()],
+                BOTTOM_OF_FLOOR * self.cfg.observer_floor_pa,
+            );
             let mut top_pa: f64 = 0.0;
             let mut learned = 0;
             for (k, u) in OPENINGS.into_iter().chain(EXTRA_OPENINGS).enumerate() {
@@ -165,7 +201,13 @@ impl Run<'_> {
                 }
                 learned = now;
             }
-            runs.push(ChamberRun { chamber: c, top_pa, took_s: self.clock.now_s() - started, fill_bins: 0, vent_bins: 0 });
+            runs.push(ChamberRun {
+                chamber: c,
+                top_pa,
+                took_s: self.clock.now_s() - started,
+                fill_bins: 0,
+                vent_bins: 0,
+            });
             self.rest(REST_S)?;
         }
         runs.try_into().map_err(|_| "a chamber was left out".to_string())
@@ -231,14 +273,22 @@ impl Run<'_> {
         let now = self.clock.now_s();
         let dt = (now - self.at_s).max(0.0);
         self.at_s = now;
-        let readings = self.rig.read_pressures().map_err(|e| format!("reading the sensors: {e}"))?;
+        let readings = self
+            .rig
+            .read_pressures()
+            .map_err(|e| format!("reading the sensors: {e}"))?;
         for c in Chamber::ALL {
             let (i, r) = (c.index(), readings[c.index()]);
             if !r.valid || !r.pressure_pa.is_finite() {
                 return Err(format!("{}: the sensor reads no valid pressure", c.name()));
             }
             if r.pressure_pa > self.limits_pa[i] {
-                return Err(format!("{}: {:.0} Pa, past its limit of {:.0} Pa", c.name(), r.pressure_pa, self.limits_pa[i]));
+                return Err(format!(
+                    "{}: {:.0} Pa, past its limit of {:.0} Pa",
+                    c.name(),
+                    r.pressure_pa,
+                    self.limits_pa[i]
+                ));
             }
             self.observers[i].command(self.commands[i], dt);
             if r.time_s != self.last_time[i] {
@@ -250,7 +300,9 @@ impl Run<'_> {
         if let Some((c, command)) = active {
             self.commands[c.index()] = command;
         }
-        self.rig.write_valves(&self.commands).map_err(|e| format!("writing the valves: {e}"))?;
+        self.rig
+            .write_valves(&self.commands)
+            .map_err(|e| format!("writing the valves: {e}"))?;
         // At the loop's own period: the observer's lags and windows are the loop's.
         self.clock.sleep_until(now + self.cfg.period_s());
         Ok(active.map_or(0.0, |(c, _)| readings[c.index()].pressure_pa))

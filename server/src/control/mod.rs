@@ -18,11 +18,11 @@ pub mod supervisor;
 pub use config::ControlConfig;
 use crossbeam_queue::ArrayQueue;
 use crossbeam_utils::atomic::AtomicCell;
-pub use setpoints::{Claim, SetpointArbiter, Setpoints, Source};
-use softarm_hardware::seqlock::SeqLock;
 use pid::PressurePid;
+pub use setpoints::{Claim, SetpointArbiter, Setpoints, Source};
 use softarm_hardware::model::{ArmParams, ModelError, RobotModel};
 use softarm_hardware::rig::{Chamber, Clock, Gripper, Pneumatics, PressureReading, ValveCommand};
+use softarm_hardware::seqlock::SeqLock;
 use stats::Histogram;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -184,14 +184,23 @@ pub struct ControlLoop<R: Pneumatics + Gripper> {
 
 impl<R: Pneumatics + Gripper> std::fmt::Debug for ControlLoop<R> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ControlLoop").field("cfg", &self.cfg).field("cycles", &self.stats.cycles).finish_non_exhaustive()
+        f.debug_struct("ControlLoop")
+            .field("cfg", &self.cfg)
+            .field("cycles", &self.stats.cycles)
+            .finish_non_exhaustive()
     }
 }
 
 impl<R: Pneumatics + Gripper> ControlLoop<R> {
     /// The loop for `model`'s robot, the one wiring every caller uses: the tip from the kinematic
     /// parameters at the nominal backbone pressure, and each chamber's configured limit.
-    pub fn for_model(rig: R, clock: Arc<dyn Clock>, cfg: ControlConfig, shared: Arc<Shared>, model: &RobotModel) -> Result<Self, ModelError> {
+    pub fn for_model(
+        rig: R,
+        clock: Arc<dyn Clock>,
+        cfg: ControlConfig,
+        shared: Arc<Shared>,
+        model: &RobotModel,
+    ) -> Result<Self, ModelError> {
         let params = model.params_at(model.nominal_backbone_pa())?;
         Ok(Self::new(rig, clock, cfg, shared, params, model.max_pa()))
     }
@@ -224,7 +233,14 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
     }
 
     /// `max_pa` is each chamber's configured limit (backbone, sPAM 1-3); `model` gives the tip.
-    fn new(rig: R, clock: Arc<dyn Clock>, cfg: ControlConfig, shared: Arc<Shared>, model: ArmParams, max_pa: [f64; 4]) -> Self {
+    fn new(
+        rig: R,
+        clock: Arc<dyn Clock>,
+        cfg: ControlConfig,
+        shared: Arc<Shared>,
+        model: ArmParams,
+        max_pa: [f64; 4],
+    ) -> Self {
         Self {
             rig,
             clock,
@@ -249,7 +265,8 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
 
     /// The observer starts from an identification run's curves (`control.observer_curves`).
     pub fn start_observer_from(&mut self, curves: &identify::ObserverCurves) -> Result<(), String> {
-        self.supervisor.start_observers(curves.observers(&self.cfg, self.max_pa)?);
+        self.supervisor
+            .start_observers(curves.observers(&self.cfg, self.max_pa)?);
         Ok(())
     }
 
@@ -316,7 +333,15 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
             let lost = self.link.is_some_and(|l| age > l.link_timeout_s);
             self.supervisor.check_stale(now, lost)
         } else {
-            self.supervisor.check(&self.cfg, now, readings.as_ref(), &self.last_commands, &targets, fresh, dt)
+            self.supervisor.check(
+                &self.cfg,
+                now,
+                readings.as_ref(),
+                &self.last_commands,
+                &targets,
+                fresh,
+                dt,
+            )
         };
         let mut commands = [ValveCommand::VENT; 4];
         for chamber in Chamber::ALL {
@@ -385,7 +410,12 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
             holding: self.rig.holding(),
             cycles: self.stats.cycles,
         }));
-        let sample = Sample { time_s: now, measured_pa: measured, setpoint_pa: targets, valves: commands };
+        let sample = Sample {
+            time_s: now,
+            measured_pa: measured,
+            setpoint_pa: targets,
+            valves: commands,
+        };
         if self.shared.recording.load(Ordering::Relaxed) && self.shared.samples.push(sample).is_err() {
             self.shared.dropped_samples.fetch_add(1, Ordering::Relaxed);
         }

@@ -19,7 +19,11 @@ impl PressurePid {
     /// fault), so that control resumes without a kick.
     pub fn reset(&mut self, measured_pa: f64) {
         self.integral = 0.0;
-        self.setpoint_pa = if measured_pa.is_finite() { measured_pa.max(0.0) } else { 0.0 };
+        self.setpoint_pa = if measured_pa.is_finite() {
+            measured_pa.max(0.0)
+        } else {
+            0.0
+        };
         self.last_measured = None;
         self.filtered_rate = 0.0;
     }
@@ -33,10 +37,12 @@ impl PressurePid {
         let rate = self.last_measured.map_or(0.0, |last| (measured_pa - last) / dt);
         self.last_measured = Some(measured_pa);
         self.filtered_rate += 0.1 * (rate - self.filtered_rate);
-        let unsaturated = cfg.kp_per_pa * error + cfg.ki_per_pa_s * self.integral - cfg.kd_per_pa_per_s * self.filtered_rate;
+        let unsaturated =
+            cfg.kp_per_pa * error + cfg.ki_per_pa_s * self.integral - cfg.kd_per_pa_per_s * self.filtered_rate;
         let u = unsaturated.clamp(-1.0, 1.0);
         // Integrate only while the output is not pushing further into saturation.
-        if (u - unsaturated).abs() < 1e-12 || (unsaturated > 1.0 && error < 0.0) || (unsaturated < -1.0 && error > 0.0) {
+        if (u - unsaturated).abs() < 1e-12 || (unsaturated > 1.0 && error < 0.0) || (unsaturated < -1.0 && error > 0.0)
+        {
             self.integral = (self.integral + error * dt).clamp(-cfg.integral_limit_pa_s, cfg.integral_limit_pa_s);
         }
         if error.abs() < cfg.deadband_pa && u.abs() < 0.05 {
@@ -49,7 +55,10 @@ impl PressurePid {
         if u >= 0.0 {
             ValveCommand { inlet: u, exhaust: 0.0 }
         } else {
-            ValveCommand { inlet: 0.0, exhaust: -u }
+            ValveCommand {
+                inlet: 0.0,
+                exhaust: -u,
+            }
         }
     }
 }

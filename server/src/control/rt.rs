@@ -43,10 +43,20 @@ impl Clock for MonotonicClock {
 
     fn sleep_until(&self, deadline_s: f64) {
         let total_ns = self.start.tv_nsec as i128 + (deadline_s.max(0.0) * 1e9) as i128;
-        let target = libc::timespec { tv_sec: self.start.tv_sec + (total_ns / 1_000_000_000) as libc::time_t, tv_nsec: (total_ns % 1_000_000_000) as libc::c_long };
+        let target = libc::timespec {
+            tv_sec: self.start.tv_sec + (total_ns / 1_000_000_000) as libc::time_t,
+            tv_nsec: (total_ns % 1_000_000_000) as libc::c_long,
+        };
         loop {
             // SAFETY: target is a valid timespec; a null remain pointer is allowed with TIMER_ABSTIME.
-            let rc = unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &target, std::ptr::null_mut()) };
+            let rc = unsafe {
+                libc::clock_nanosleep(
+                    libc::CLOCK_MONOTONIC,
+                    libc::TIMER_ABSTIME,
+                    &target,
+                    std::ptr::null_mut(),
+                )
+            };
             if rc != libc::EINTR {
                 return;
             }
@@ -65,7 +75,12 @@ pub struct RtReport {
 impl RtReport {
     pub fn describe(&self) -> String {
         let yes_no = |b: bool| if b { "yes" } else { "no (not permitted)" };
-        format!("control thread: SCHED_FIFO {}, mlockall {}, timer slack 1 ns {}", yes_no(self.sched_fifo), yes_no(self.mlockall), yes_no(self.timer_slack))
+        format!(
+            "control thread: SCHED_FIFO {}, mlockall {}, timer slack 1 ns {}",
+            yes_no(self.sched_fifo),
+            yes_no(self.mlockall),
+            yes_no(self.timer_slack)
+        )
     }
 }
 
@@ -73,12 +88,18 @@ impl RtReport {
 pub fn setup_current_thread(priority: i32, lock_memory: bool) -> RtReport {
     // SAFETY: PR_SET_TIMERSLACK takes an unsigned long by value and affects only this thread.
     let timer_slack = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) } == 0;
-    let param = libc::sched_param { sched_priority: priority };
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
     // SAFETY: param is a valid sched_param; pid 0 means the calling thread.
     let sched_fifo = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0;
     // SAFETY: mlockall takes flags by value.
     let mlockall = lock_memory && unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0;
-    RtReport { timer_slack, sched_fifo, mlockall }
+    RtReport {
+        timer_slack,
+        sched_fifo,
+        mlockall,
+    }
 }
 
 #[cfg(test)]

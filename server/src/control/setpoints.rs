@@ -124,11 +124,32 @@ mod tests {
         assert_eq!(arbiter.load().1, Source::Servo);
         arbiter.backbone(9000.0);
         assert!(arbiter.holds(claim));
-        assert_eq!(arbiter.load(), (Setpoints { backbone_pa: 9000.0, spam_pa: [1000.0, 0.0, 0.0] }, Source::Servo));
+        assert_eq!(
+            arbiter.load(),
+            (
+                Setpoints {
+                    backbone_pa: 9000.0,
+                    spam_pa: [1000.0, 0.0, 0.0]
+                },
+                Source::Servo
+            )
+        );
         arbiter.manual(|sp| sp.spam_pa[1] = 2000.0);
         assert!(!arbiter.holds(claim));
-        assert!(!arbiter.write_claimed(claim, [5000.0; 3]), "a lapsed claim writes nothing");
-        assert_eq!(arbiter.load(), (Setpoints { backbone_pa: 9000.0, spam_pa: [1000.0, 2000.0, 0.0] }, Source::Manual));
+        assert!(
+            !arbiter.write_claimed(claim, [5000.0; 3]),
+            "a lapsed claim writes nothing"
+        );
+        assert_eq!(
+            arbiter.load(),
+            (
+                Setpoints {
+                    backbone_pa: 9000.0,
+                    spam_pa: [1000.0, 2000.0, 0.0]
+                },
+                Source::Manual
+            )
+        );
     }
 
     #[test]
@@ -138,8 +159,20 @@ mod tests {
         let claim = arbiter.claim();
         arbiter.write_claimed(claim, [3000.0, 0.0, 0.0]);
         assert!(arbiter.release());
-        assert_eq!(arbiter.load(), (Setpoints { backbone_pa: 0.0, spam_pa: [3000.0, 0.0, 0.0] }, Source::Manual));
+        assert_eq!(
+            arbiter.load(),
+            (
+                Setpoints {
+                    backbone_pa: 0.0,
+                    spam_pa: [3000.0, 0.0, 0.0]
+                },
+                Source::Manual
+            )
+        );
         let newer = arbiter.claim();
-        assert!(!arbiter.holds(claim) && arbiter.holds(newer), "a new claim ends the old one");
+        assert!(
+            !arbiter.holds(claim) && arbiter.holds(newer),
+            "a new claim ends the old one"
+        );
     }
 }

@@ -12,7 +12,11 @@ pub struct Histogram {
 
 impl Default for Histogram {
     fn default() -> Self {
-        Self { counts: [0; BINS], total: 0, max_us: 0.0 }
+        Self {
+            counts: [0; BINS],
+            total: 0,
+            max_us: 0.0,
+        }
     }
 }
 
@@ -76,7 +80,11 @@ impl Histogram {
 
     /// {p50, p99, max} as the diagnostics route shows it.
     pub fn summary(&self) -> Summary {
-        Summary { p50: self.quantile(0.5), p99: self.quantile(0.99), max: self.max_us }
+        Summary {
+            p50: self.quantile(0.5),
+            p99: self.quantile(0.99),
+            max: self.max_us,
+        }
     }
 }
 

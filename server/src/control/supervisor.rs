@@ -121,7 +121,22 @@ pub struct Supervisor {
 
 impl Supervisor {
     pub fn new(max_pa: [f64; 4]) -> Self {
-        Self { estop: false, faults: [None; MAX_FAULTS], last: [None; 4], last_time: [0.0; 4], same_count: [0; 4], consecutive_overruns: 0, filling: [None; 4], smooth_pa: [None; 4], peak_with_inlet_open: [None; 4], low_while_venting: [None; 4], valid_since: [None; 4], link_fresh: true, max_pa, observers: max_pa.map(ChamberObserver::new) }
+        Self {
+            estop: false,
+            faults: [None; MAX_FAULTS],
+            last: [None; 4],
+            last_time: [0.0; 4],
+            same_count: [0; 4],
+            consecutive_overruns: 0,
+            filling: [None; 4],
+            smooth_pa: [None; 4],
+            peak_with_inlet_open: [None; 4],
+            low_while_venting: [None; 4],
+            valid_since: [None; 4],
+            link_fresh: true,
+            max_pa,
+            observers: max_pa.map(ChamberObserver::new),
+        }
     }
 
     pub fn faults(&self) -> impl Iterator<Item = &ActiveFault> {
@@ -195,7 +210,11 @@ impl Supervisor {
                 // over at least one nominal period: two reads that bunch up after a late cycle
                 // are microseconds apart, and their sensor noise alone would look like an
                 // impossible rate.
-                let span = if r.time_s > self.last_time[i] { r.time_s - self.last_time[i] } else { dt };
+                let span = if r.time_s > self.last_time[i] {
+                    r.time_s - self.last_time[i]
+                } else {
+                    dt
+                };
                 if ((r.pressure_pa - last) / span.max(cfg.period_s())).abs() > cfg.max_rate_pa_per_s {
                     self.raise(FaultCode::SensorRate(chamber), now);
                 }
@@ -242,12 +261,19 @@ impl Supervisor {
         let mut actions = [Action::Control; 4];
         for chamber in Chamber::ALL {
             let own = self.faults().any(|f| match f.code {
-                FaultCode::Overpressure(c) | FaultCode::SensorInvalid(c) | FaultCode::SensorStuck(c) | FaultCode::SensorRate(c) | FaultCode::ValveStuck(c) | FaultCode::Leak(c) => c == chamber,
+                FaultCode::Overpressure(c)
+                | FaultCode::SensorInvalid(c)
+                | FaultCode::SensorStuck(c)
+                | FaultCode::SensorRate(c)
+                | FaultCode::ValveStuck(c)
+                | FaultCode::Leak(c) => c == chamber,
                 _ => false,
             });
             // Without air, venting would only drop what the arm holds; and a chamber that cannot
             // vent is kept where it is by closing the supply.
-            let no_supply = self.faults().any(|f| matches!(f.code, FaultCode::Supply(_) | FaultCode::ExhaustBlocked(_)));
+            let no_supply = self
+                .faults()
+                .any(|f| matches!(f.code, FaultCode::Supply(_) | FaultCode::ExhaustBlocked(_)));
             if own {
                 actions[chamber.index()] = Action::Vent;
             } else if self.has_fault(FaultCode::SetpointStale) || no_supply {
@@ -263,7 +289,16 @@ impl Supervisor {
     /// - an inlet open (half or more) while the chamber is well below its setpoint must fill
     ///   it: one that has not risen by `fill_min_rise_pa` in `fill_check_s` means no air.
     #[allow(clippy::too_many_arguments)]
-    fn check_fill(&mut self, cfg: &ControlConfig, chamber: Chamber, now: f64, raw: f64, command: ValveCommand, target: f64, dt: f64) {
+    fn check_fill(
+        &mut self,
+        cfg: &ControlConfig,
+        chamber: Chamber,
+        now: f64,
+        raw: f64,
+        command: ValveCommand,
+        target: f64,
+        dt: f64,
+    ) {
         /// Well below the setpoint: the PI's inlet is then open for the error, not for noise.
         const BELOW_PA: f64 = 1500.0;
         const SMOOTH_S: f64 = 0.02;
@@ -281,7 +316,8 @@ impl Supervisor {
         let pressure = self.smooth_pa[i].map_or(raw, |s| s + alpha * (raw - s));
         self.smooth_pa[i] = Some(pressure);
         let inlet_open = command.inlet >= 0.3 && command.exhaust < 0.1 && pressure >= cfg.fill_check_from_pa;
-        self.peak_with_inlet_open[i] = inlet_open.then(|| self.peak_with_inlet_open[i].map_or(pressure, |p| p.max(pressure)));
+        self.peak_with_inlet_open[i] =
+            inlet_open.then(|| self.peak_with_inlet_open[i].map_or(pressure, |p| p.max(pressure)));
         // With the supply closed by the console (another fault), no chamber can fill: that is
         // not the supply failing.
         let supply_open = self.supply_allowed();
@@ -295,7 +331,10 @@ impl Supervisor {
         if self.low_while_venting[i].is_some_and(|low| pressure - low > cfg.vent_max_rise_pa) {
             self.raise(FaultCode::ValveStuck(chamber), now);
         }
-        let demanding = command.inlet >= 0.5 && command.exhaust < 0.1 && target - pressure > BELOW_PA && pressure >= cfg.fill_check_from_pa;
+        let demanding = command.inlet >= 0.5
+            && command.exhaust < 0.1
+            && target - pressure > BELOW_PA
+            && pressure >= cfg.fill_check_from_pa;
         self.filling[i] = match self.filling[i] {
             _ if !demanding => None,
             None => Some((now, pressure)),
@@ -305,7 +344,14 @@ impl Supervisor {
                     // air (a real sensor's noise still shows) but a sensor stuck while its
                     // chamber fills: named so now, not `stuck_cycles` later.
                     let identical_s = f64::from(self.same_count[i]) * cfg.period_s();
-                    self.raise(if identical_s >= 0.9 * cfg.fill_check_s { FaultCode::SensorStuck(chamber) } else { FaultCode::Supply(chamber) }, now);
+                    self.raise(
+                        if identical_s >= 0.9 * cfg.fill_check_s {
+                            FaultCode::SensorStuck(chamber)
+                        } else {
+                            FaultCode::Supply(chamber)
+                        },
+                        now,
+                    );
                 }
                 Some((now, pressure))
             }
@@ -350,7 +396,11 @@ impl Supervisor {
             FaultCode::SensorStuck(c) => self.same_count[c.index()] > 0,
             FaultCode::SensorLink => !self.link_fresh,
             FaultCode::SensorRate(_) | FaultCode::RigError | FaultCode::Overruns => false,
-            FaultCode::SetpointStale | FaultCode::Supply(_) | FaultCode::ValveStuck(_) | FaultCode::Leak(_) | FaultCode::ExhaustBlocked(_) => false,
+            FaultCode::SetpointStale
+            | FaultCode::Supply(_)
+            | FaultCode::ValveStuck(_)
+            | FaultCode::Leak(_)
+            | FaultCode::ExhaustBlocked(_) => false,
         }
     }
 
@@ -389,7 +439,11 @@ mod tests {
     use super::*;
 
     fn readings(p: f64, t: f64) -> [PressureReading; 4] {
-        [PressureReading { pressure_pa: p, time_s: t, valid: true }; 4]
+        [PressureReading {
+            pressure_pa: p,
+            time_s: t,
+            valid: true,
+        }; 4]
     }
 
     #[test]
@@ -398,12 +452,28 @@ mod tests {
         let hold = [ValveCommand::HOLD; 4];
         let mut s = Supervisor::new([30_000.0; 4]);
         let t = [5_000.0; 4];
-        s.check(&cfg, 0.0, Some(&readings(5_000.0, 0.0)), &hold, &t, true, cfg.period_s());
+        s.check(
+            &cfg,
+            0.0,
+            Some(&readings(5_000.0, 0.0)),
+            &hold,
+            &t,
+            true,
+            cfg.period_s(),
+        );
         // Two reads 2 us apart after a late cycle: 100 Pa of sensor noise is 5e7 Pa/s over 2 us.
         s.check(&cfg, 2e-6, Some(&readings(5_100.0, 2e-6)), &hold, &t, true, 2e-6);
         assert!(!s.has_fault(FaultCode::SensorRate(Chamber::Backbone)));
         // 15 kPa in one period is no valve's doing.
-        s.check(&cfg, 0.002, Some(&readings(20_100.0, 0.002)), &hold, &t, true, cfg.period_s());
+        s.check(
+            &cfg,
+            0.002,
+            Some(&readings(20_100.0, 0.002)),
+            &hold,
+            &t,
+            true,
+            cfg.period_s(),
+        );
         assert!(s.has_fault(FaultCode::SensorRate(Chamber::Backbone)));
     }
 }

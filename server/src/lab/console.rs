@@ -15,7 +15,9 @@ pub struct Child {
 
 impl Drop for Child {
     fn drop(&mut self) {
-        let _ = std::process::Command::new("kill").args(["-TERM", &self.child.id().to_string()]).status();
+        let _ = std::process::Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status();
         let _ = self.child.wait();
     }
 }
@@ -25,7 +27,9 @@ impl Drop for Child {
 /// repository root.
 pub fn pick_and_place_script(addr: &str, token: &str) -> std::process::Command {
     let mut command = std::process::Command::new("python3");
-    command.args(["examples/pick_and_place.py", "--url", &format!("http://{addr}")]).env("SOFTARM_TOKEN", token);
+    command
+        .args(["examples/pick_and_place.py", "--url", &format!("http://{addr}")])
+        .env("SOFTARM_TOKEN", token);
     command
 }
 
@@ -35,7 +39,11 @@ pub fn start_console(config_files: &[PathBuf], token: &str) -> anyhow::Result<Ch
 }
 
 /// As [`start_console`], recording into `record` when given.
-pub fn start_console_recording(config_files: &[PathBuf], token: &str, record: Option<&std::path::Path>) -> anyhow::Result<Child> {
+pub fn start_console_recording(
+    config_files: &[PathBuf],
+    token: &str,
+    record: Option<&std::path::Path>,
+) -> anyhow::Result<Child> {
     use std::io::BufRead as _;
     let mut command = std::process::Command::new(std::env::current_exe()?);
     for c in config_files {
@@ -55,7 +63,9 @@ pub fn start_console_recording(config_files: &[PathBuf], token: &str, record: Op
     let stdout = child.stdout.take().ok_or_else(|| anyhow::anyhow!("no stdout"))?;
     let mut lines = std::io::BufReader::new(stdout).lines();
     let addr = loop {
-        let line = lines.next().ok_or_else(|| anyhow::anyhow!("the console exited before printing its URL"))??;
+        let line = lines
+            .next()
+            .ok_or_else(|| anyhow::anyhow!("the console exited before printing its URL"))??;
         if let Some(rest) = line.split("http://").nth(1) {
             break rest.split('/').next().unwrap_or_default().to_string();
         }
@@ -67,7 +77,13 @@ pub fn start_console_recording(config_files: &[PathBuf], token: &str, record: Op
 
 /// One request with the token and a JSON body; answers the status and the JSON body (null
 /// when there is none).
-pub fn send_json(addr: &str, method: &str, path: &str, token: &str, body: Option<&Value>) -> anyhow::Result<(u16, Value)> {
+pub fn send_json(
+    addr: &str,
+    method: &str,
+    path: &str,
+    token: &str,
+    body: Option<&Value>,
+) -> anyhow::Result<(u16, Value)> {
     use std::io::{Read as _, Write as _};
     let mut stream = std::net::TcpStream::connect(addr)?;
     let body = body.map(Value::to_string).unwrap_or_default();
@@ -83,7 +99,10 @@ pub fn send_json(addr: &str, method: &str, path: &str, token: &str, body: Option
 pub fn get_json(addr: &str, path: &str, token: &str) -> anyhow::Result<Value> {
     use std::io::{Read as _, Write as _};
     let mut stream = std::net::TcpStream::connect(addr)?;
-    write!(stream, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {token}\r\nConnection: close\r\n\r\n")?;
+    write!(
+        stream,
+        "GET {path} HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {token}\r\nConnection: close\r\n\r\n"
+    )?;
     let mut raw = String::new();
     stream.read_to_string(&mut raw)?;
     let (head, body) = raw.split_once("\r\n\r\n").unwrap_or((raw.as_str(), ""));

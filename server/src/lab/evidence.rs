@@ -18,14 +18,24 @@ fn rerun_cli() -> PathBuf {
 /// Whether `rerun rrd verify` passes on a recording.
 pub(crate) fn rrd_verifies(file: &Path) -> anyhow::Result<bool> {
     let rerun = rerun_cli();
-    let out = std::process::Command::new(&rerun).args(["rrd", "verify"]).arg(file).env("RERUN_ANALYTICS", "false").output().with_context(|| format!("cannot run {}", rerun.display()))?;
+    let out = std::process::Command::new(&rerun)
+        .args(["rrd", "verify"])
+        .arg(file)
+        .env("RERUN_ANALYTICS", "false")
+        .output()
+        .with_context(|| format!("cannot run {}", rerun.display()))?;
     Ok(out.status.success())
 }
 
 /// The events of a recording, as `rerun rrd print -vvv --entity /events` prints them.
 pub(crate) fn recorded_events(file: &Path) -> anyhow::Result<String> {
     let rerun = rerun_cli();
-    let out = std::process::Command::new(&rerun).args(["rrd", "print", "-vvv", "--entity", "/events"]).arg(file).env("RERUN_ANALYTICS", "false").output().with_context(|| format!("cannot run {}", rerun.display()))?;
+    let out = std::process::Command::new(&rerun)
+        .args(["rrd", "print", "-vvv", "--entity", "/events"])
+        .arg(file)
+        .env("RERUN_ANALYTICS", "false")
+        .output()
+        .with_context(|| format!("cannot run {}", rerun.display()))?;
     Ok(String::from_utf8_lossy(&out.stdout).into_owned())
 }
 
@@ -53,16 +63,24 @@ impl BannerWatch {
                 if line == "ready" {
                     let _ = ready_tx.send(());
                 }
-                sink.lock().unwrap_or_else(std::sync::PoisonError::into_inner).push((Instant::now(), line));
+                sink.lock()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner)
+                    .push((Instant::now(), line));
             }
         });
-        ready_rx.recv_timeout(Duration::from_secs(60)).context("the page did not come up in Chromium")?;
+        ready_rx
+            .recv_timeout(Duration::from_secs(60))
+            .context("the page did not come up in Chromium")?;
         Ok(Self { child, lines })
     }
 
     /// Whether a banner naming `code` showed after `since`.
     pub(crate) fn saw(&self, code: &str, since: Instant) -> bool {
-        self.lines.lock().unwrap_or_else(std::sync::PoisonError::into_inner).iter().any(|(t, l)| *t >= since && l.contains(code))
+        self.lines
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .iter()
+            .any(|(t, l)| *t >= since && l.contains(code))
     }
 }
 

@@ -4,12 +4,12 @@
 //! open-loop input to the servo's final pressures ([`super::optimum`]), those pressures
 //! commanded at once (one pressure-loop step), and the paper's own law.
 
-use crate::servo::calibrate::{calibrate, calibrate_at, Calibration, CalibrationRig as _};
 use super::lockstep::LockstepRobot;
-use crate::servo::session::ServoSession;
-use crate::servo::ServoState;
 use crate::config::Config;
 use crate::control::Source;
+use crate::servo::calibrate::{calibrate, calibrate_at, Calibration, CalibrationRig as _};
+use crate::servo::session::ServoSession;
+use crate::servo::ServoState;
 
 /// One run after the step, frame by frame (time from the step, s).
 #[derive(Debug, Clone, Default, serde::Serialize)]
@@ -22,7 +22,10 @@ pub struct StepTrace {
 
 impl StepTrace {
     fn norms(&self) -> impl Iterator<Item = (f64, f64)> + '_ {
-        self.time_s.iter().zip(&self.error_px).map(|(t, e)| (*t, e[0].hypot(e[1])))
+        self.time_s
+            .iter()
+            .zip(&self.error_px)
+            .map(|(t, e)| (*t, e[0].hypot(e[1])))
     }
 
     /// The first time the error falls to `fraction` of `step_px`.
@@ -72,12 +75,18 @@ impl StepExperiment {
 
 /// The shared prefix: inflate the backbone, calibrate J, servo `target` to the centre and hold;
 /// with `calibrate_at_pose`, then calibrate J around that pose and track the target afresh.
-fn prefix(config: &Config, target: &str, calibrate_at_pose: bool) -> anyhow::Result<(LockstepRobot, Calibration, ServoSession)> {
+fn prefix(
+    config: &Config,
+    target: &str,
+    calibrate_at_pose: bool,
+) -> anyhow::Result<(LockstepRobot, Calibration, ServoSession)> {
     let mut r = LockstepRobot::new(config)?;
     r.set(r.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
     r.wait_s(7.0);
     let j = calibrate(&mut r, &config.servo)?;
-    let [u, v] = r.pixel_of(target).ok_or_else(|| anyhow::anyhow!("{target} is not in view from straight"))?;
+    let [u, v] = r
+        .pixel_of(target)
+        .ok_or_else(|| anyhow::anyhow!("{target} is not in view from straight"))?;
     let mut session = r.session(j, u, v, config.servo.tracker)?;
     let run = r.run_session(&mut session, 10.0, |_, _| {})?;
     if run.outcome != ServoState::Settled {
@@ -89,7 +98,9 @@ fn prefix(config: &Config, target: &str, calibrate_at_pose: bool) -> anyhow::Res
         return Ok((r, j, session));
     }
     let local = calibrate_at(&mut r, &config.servo, session.pressures_pa())?;
-    let [u, v] = r.pixel_of(target).ok_or_else(|| anyhow::anyhow!("{target} left the view while calibrating"))?;
+    let [u, v] = r
+        .pixel_of(target)
+        .ok_or_else(|| anyhow::anyhow!("{target} left the view while calibrating"))?;
     let mut session = r.session(local, u, v, config.servo.tracker)?;
     r.run_session(&mut session, 2.0, |_, _| {})?;
     Ok((r, local, session))
@@ -101,7 +112,13 @@ fn prefix(config: &Config, target: &str, calibrate_at_pose: bool) -> anyhow::Res
 /// Every run starts from one state: the prefix's, copied ([`LockstepRobot::fork`]) before the
 /// servo moves. The servo runs on the original; the baselines on copies, each with a tracker
 /// started on the copy's first frame.
-pub fn step_response(config: &Config, target: &str, offset_px: [f64; 2], window_s: f64, calibrate_at_pose: bool) -> anyhow::Result<StepExperiment> {
+pub fn step_response(
+    config: &Config,
+    target: &str,
+    offset_px: [f64; 2],
+    window_s: f64,
+    calibrate_at_pose: bool,
+) -> anyhow::Result<StepExperiment> {
     let center = [320.0, 240.0];
     let desired = [center[0] + offset_px[0], center[1] + offset_px[1]];
     let cfg = config.servo.clone();
@@ -124,7 +141,13 @@ pub fn step_response(config: &Config, target: &str, offset_px: [f64; 2], window_
     // The baselines: the final pressures at once (one pressure-loop step), and the
     // time-optimal bang-bang input to them.
     let step_px = offset_px[0].hypot(offset_px[1]);
-    let judge = super::optimum::Step { target, desired, step_px, backbone_pa: backbone, window_s };
+    let judge = super::optimum::Step {
+        target,
+        desired,
+        step_px,
+        backbone_pa: backbone,
+        window_s,
+    };
     let mut optimum = super::optimum::search(&start, &judge, final_pa)?;
     let pi_step = open_loop(&start, j, target, &cfg, &judge, |_| final_pa)?;
     let input = optimum.input;
@@ -153,14 +176,28 @@ pub fn step_response(config: &Config, target: &str, offset_px: [f64; 2], window_
             let whole = t.time_s.last().is_some_and(|&last| last >= window_s - 0.1);
             let settle = if whole { t.settle_s(step_px, 0.05) } else { None };
             let last = t.error_px.last().map_or(f64::INFINITY, |e| e[0].hypot(e[1]));
-            (settle.unwrap_or(f64::INFINITY), if whole && last.is_finite() { last } else { f64::INFINITY })
+            (
+                settle.unwrap_or(f64::INFINITY),
+                if whole && last.is_finite() { last } else { f64::INFINITY },
+            )
         };
         if paper_law.as_ref().is_none_or(|(_, best)| score(&trace) < score(best)) {
             paper_law = Some((gain, trace));
         }
     }
     let (paper_law_gain, paper_law) = paper_law.unwrap_or_default();
-    Ok(StepExperiment { target: target.to_string(), offset_px, jacobian_px_per_pa: j.jacobian.rows(), final_pa, servo, optimum: optimum_trace, optimum_search: optimum, pi_step, paper_law, paper_law_gain })
+    Ok(StepExperiment {
+        target: target.to_string(),
+        offset_px,
+        jacobian_px_per_pa: j.jacobian.rows(),
+        final_pa,
+        servo,
+        optimum: optimum_trace,
+        optimum_search: optimum,
+        pi_step,
+        paper_law,
+        paper_law_gain,
+    })
 }
 
 /// The fixed gains the paper's law is tried with.
@@ -170,12 +207,19 @@ const PAPER_GAINS: [f64; 3] = [0.05, 0.1, 0.2];
 fn fork_at_target(start: &LockstepRobot, target: &str) -> anyhow::Result<(LockstepRobot, [f64; 2])> {
     let mut r = start.fork()?;
     r.next_frame();
-    let px = r.pixel_of(target).ok_or_else(|| anyhow::anyhow!("{target} left the view"))?;
+    let px = r
+        .pixel_of(target)
+        .ok_or_else(|| anyhow::anyhow!("{target} left the view"))?;
     Ok((r, px))
 }
 
 /// A copy of `start` with a tracker on the target of its first frame.
-fn tracked_fork(start: &LockstepRobot, j: Calibration, target: &str, kind: crate::vision::tracker::TrackerKind) -> anyhow::Result<(LockstepRobot, ServoSession)> {
+fn tracked_fork(
+    start: &LockstepRobot,
+    j: Calibration,
+    target: &str,
+    kind: crate::vision::tracker::TrackerKind,
+) -> anyhow::Result<(LockstepRobot, ServoSession)> {
     let (r, [u, v]) = fork_at_target(start, target)?;
     let session = r.session(j, u, v, kind)?;
     Ok((r, session))
@@ -183,7 +227,14 @@ fn tracked_fork(start: &LockstepRobot, j: Calibration, target: &str, kind: crate
 
 /// An open-loop input (sPAM setpoints against time since the step, applied every control
 /// period) from a copy of `start`, with the image error tracked frame by frame.
-fn open_loop(start: &LockstepRobot, j: Calibration, target: &str, cfg: &crate::servo::ServoConfig, step: &super::optimum::Step, input: impl Fn(f64) -> [f64; 3]) -> anyhow::Result<StepTrace> {
+fn open_loop(
+    start: &LockstepRobot,
+    j: Calibration,
+    target: &str,
+    cfg: &crate::servo::ServoConfig,
+    step: &super::optimum::Step,
+    input: impl Fn(f64) -> [f64; 3],
+) -> anyhow::Result<StepTrace> {
     let (mut r, mut session) = tracked_fork(start, j, target, cfg.tracker)?;
     let t0 = r.clock_now();
     let mut trace = StepTrace::default();
@@ -194,17 +245,29 @@ fn open_loop(start: &LockstepRobot, j: Calibration, target: &str, cfg: &crate::s
             // The session only tracks here; its law's output is not applied.
             let out = session.on_frame(cfg, &r.frame, r.spam_pa())?;
             trace.time_s.push(r.clock_now() - t0);
-            trace.error_px.push(out.track.map_or([f64::NAN; 2], |t| [t.center[0] - step.desired[0], t.center[1] - step.desired[1]]));
+            trace.error_px.push(out.track.map_or([f64::NAN; 2], |t| {
+                [t.center[0] - step.desired[0], t.center[1] - step.desired[1]]
+            }));
             trace.command_pa.push(command);
             trace.measured_pa.push(r.spam_pa());
         }
     }
     // Judged against where it ends: an open-loop input reaches its own pressures' pose, which
     // friction and the pressure loop's deadband leave a pixel or two from the servo's.
-    let tail: Vec<[f64; 2]> = trace.error_px.iter().rev().take(OWN_END_FRAMES).filter(|e| e[0].is_finite()).copied().collect();
+    let tail: Vec<[f64; 2]> = trace
+        .error_px
+        .iter()
+        .rev()
+        .take(OWN_END_FRAMES)
+        .filter(|e| e[0].is_finite())
+        .copied()
+        .collect();
     if !tail.is_empty() {
         let n = tail.len() as f64;
-        let end = [tail.iter().map(|e| e[0]).sum::<f64>() / n, tail.iter().map(|e| e[1]).sum::<f64>() / n];
+        let end = [
+            tail.iter().map(|e| e[0]).sum::<f64>() / n,
+            tail.iter().map(|e| e[1]).sum::<f64>() / n,
+        ];
         for e in &mut trace.error_px {
             *e = [e[0] - end[0], e[1] - end[1]];
         }
@@ -216,7 +279,14 @@ fn open_loop(start: &LockstepRobot, j: Calibration, target: &str, cfg: &crate::s
 const OWN_END_FRAMES: usize = 15;
 
 /// The paper's law with fixed gain `gain` from a copy of `start`.
-fn paper_run(start: &LockstepRobot, target: &str, j0: crate::servo::ImageJacobian, gain: f64, desired: [f64; 2], window_s: f64) -> anyhow::Result<StepTrace> {
+fn paper_run(
+    start: &LockstepRobot,
+    target: &str,
+    j0: crate::servo::ImageJacobian,
+    gain: f64,
+    desired: [f64; 2],
+    window_s: f64,
+) -> anyhow::Result<StepTrace> {
     let mut cfg = start.config.servo.clone();
     cfg.gain_at_infinity = gain;
     let (mut r, [u, v]) = fork_at_target(start, target)?;
@@ -235,7 +305,14 @@ struct StepRun {
 
 /// Runs `session` frame by frame for `window_s`, applying its pressures, and logs each frame;
 /// stops early if it loses the target.
-fn run_step(r: &mut LockstepRobot, session: &mut ServoSession, cfg: &crate::servo::ServoConfig, backbone: f64, desired: [f64; 2], window_s: f64) -> anyhow::Result<StepRun> {
+fn run_step(
+    r: &mut LockstepRobot,
+    session: &mut ServoSession,
+    cfg: &crate::servo::ServoConfig,
+    backbone: f64,
+    desired: [f64; 2],
+    window_s: f64,
+) -> anyhow::Result<StepRun> {
     let t0 = r.clock_now();
     let mut trace = StepTrace::default();
     while r.clock_now() - t0 < window_s {
@@ -246,10 +323,12 @@ fn run_step(r: &mut LockstepRobot, session: &mut ServoSession, cfg: &crate::serv
         }
         r.set(backbone, out.step.pressures_pa, Source::Servo);
         trace.time_s.push(r.clock_now() - t0);
-        trace.error_px.push(out.track.map_or([f64::NAN; 2], |t| [t.center[0] - desired[0], t.center[1] - desired[1]]));
+        trace.error_px.push(
+            out.track
+                .map_or([f64::NAN; 2], |t| [t.center[0] - desired[0], t.center[1] - desired[1]]),
+        );
         trace.command_pa.push(out.step.pressures_pa);
         trace.measured_pa.push(r.spam_pa());
     }
     Ok(StepRun { trace, lost: false })
 }
-

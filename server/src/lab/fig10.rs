@@ -33,7 +33,10 @@ fn track(robot: &mut LockstepRobot, n: usize, seed: u64, bar: &indicatif::Progre
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let mut tracker = EmTracker::new(seed);
     let cycles = (SETTLE_S / robot.config.control.period_s()).ceil() as usize;
-    let mut out = Tracked { samples: Vec::with_capacity(n), truth_m: Vec::with_capacity(n) };
+    let mut out = Tracked {
+        samples: Vec::with_capacity(n),
+        truth_m: Vec::with_capacity(n),
+    };
     for _ in 0..n {
         let p: [f64; 3] = std::array::from_fn(|_| rng.random_range(0.0..=max));
         robot.set(backbone, p, Source::Manual);
@@ -41,7 +44,10 @@ fn track(robot: &mut LockstepRobot, n: usize, seed: u64, bar: &indicatif::Progre
             robot.cycle_blind();
         }
         let truth = robot.sim.lock().true_tip_m();
-        out.samples.push(Sample { pressures_pa: robot.spam_pa(), tip_m: tracker.read(truth) });
+        out.samples.push(Sample {
+            pressures_pa: robot.spam_pa(),
+            tip_m: tracker.read(truth),
+        });
         out.truth_m.push(truth);
         bar.inc(1);
     }
@@ -53,12 +59,23 @@ fn errors(params: &ArmParams, samples: &[Sample], tips: &[[f64; 3]]) -> (f64, f6
     let e: Vec<f64> = samples
         .iter()
         .zip(tips)
-        .map(|(s, tip)| params.solve(s.pressures_pa).map_or(f64::INFINITY, |q| (0..3).map(|k| (q.tip_m[k] - tip[k]).powi(2)).sum::<f64>().sqrt()))
+        .map(|(s, tip)| {
+            params.solve(s.pressures_pa).map_or(f64::INFINITY, |q| {
+                (0..3).map(|k| (q.tip_m[k] - tip[k]).powi(2)).sum::<f64>().sqrt()
+            })
+        })
         .collect();
-    (e.iter().sum::<f64>() / e.len().max(1) as f64, e.iter().copied().fold(0.0, f64::max))
+    (
+        e.iter().sum::<f64>() / e.len().max(1) as f64,
+        e.iter().copied().fold(0.0, f64::max),
+    )
 }
 
-pub fn fig10(config: &crate::config::Config, quick: bool, dir: &Path) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
+pub fn fig10(
+    config: &crate::config::Config,
+    quick: bool,
+    dir: &Path,
+) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
     let (n, held_out) = if quick { (20, 10) } else { (50, 25) };
     let mut robot = LockstepRobot::new(config)?;
     let bar = crate::cli::progress::bar((n + held_out) as u64, "tracked poses");
@@ -86,7 +103,10 @@ pub fn fig10(config: &crate::config::Config, quick: bool, dir: &Path) -> anyhow:
     let mut text = String::from("p1,p2,p3,x,y,z,backbone\n");
     for s in &fit_set.samples {
         let (p, t) = (s.pressures_pa, s.tip_m);
-        text.push_str(&format!("{},{},{},{},{},{},{backbone}\n", p[0], p[1], p[2], t[0], t[1], t[2]));
+        text.push_str(&format!(
+            "{},{},{},{},{},{},{backbone}\n",
+            p[0], p[1], p[2], t[0], t[1], t[2]
+        ));
     }
     std::fs::write(&csv, text).map_err(|e| anyhow::anyhow!("cannot write {}: {e}", csv.display()))?;
 

@@ -1,11 +1,11 @@
 //! The whole robot in lockstep on the virtual clock: the control loop, the simulator and its
 //! camera, cycle by cycle in one thread. Tests and `softarm bench servo` drive the servo on it.
 
+use crate::config::Config;
+use crate::control::{ControlLoop, Setpoints, Shared, Source};
 use crate::servo::calibrate::{Calibration, CalibrationRig};
 use crate::servo::session::{FrameOutcome, Robot, ServoSession};
 use crate::servo::ServoState;
-use crate::config::Config;
-use crate::control::{ControlLoop, Setpoints, Shared, Source};
 use crate::vision::tracker::TrackerKind;
 use crate::vision::ImagePoint;
 use softarm_hardware::model::RobotModel;
@@ -45,9 +45,24 @@ impl LockstepRobot {
         let clock = VirtualClock::new();
         let sim = SimHandle::new(&model, &config.sim, clock.clone());
         let shared = Shared::new(queue);
-        let control = ControlLoop::for_model(sim.clone(), clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), &model)?;
+        let control = ControlLoop::for_model(
+            sim.clone(),
+            clock.clone() as Arc<dyn Clock>,
+            config.control.clone(),
+            shared.clone(),
+            &model,
+        )?;
         let camera = sim.camera();
-        let mut robot = Self { config: config.clone(), model, control, sim, clock, shared, camera, frame: Frame::default() };
+        let mut robot = Self {
+            config: config.clone(),
+            model,
+            control,
+            sim,
+            clock,
+            shared,
+            camera,
+            frame: Frame::default(),
+        };
         // The first exposure arrives after its transfer.
         robot.next_frame();
         Ok(robot)
@@ -76,9 +91,20 @@ impl LockstepRobot {
         let sim = self.sim.fork(clock.clone());
         let shared = Shared::new(64);
         shared.setpoints.set(self.shared.setpoints.load().0);
-        let control = self.control.fork_onto(sim.clone(), clock.clone() as Arc<dyn Clock>, shared.clone());
+        let control = self
+            .control
+            .fork_onto(sim.clone(), clock.clone() as Arc<dyn Clock>, shared.clone());
         let camera = sim.camera();
-        Ok(Self { config: self.config.clone(), model: self.model.clone(), control, sim, clock, shared, camera, frame: self.frame.clone() })
+        Ok(Self {
+            config: self.config.clone(),
+            model: self.model.clone(),
+            control,
+            sim,
+            clock,
+            shared,
+            camera,
+            frame: self.frame.clone(),
+        })
     }
 
     /// Runs until the next camera frame.
@@ -108,16 +134,29 @@ impl LockstepRobot {
 
     /// The measured sPAM pressures.
     pub fn spam_pa(&self) -> [f64; 3] {
-        self.shared.state.load().map_or([0.0; 3], |s| [s.pressure_pa[1], s.pressure_pa[2], s.pressure_pa[3]])
+        self.shared
+            .state
+            .load()
+            .map_or([0.0; 3], |s| [s.pressure_pa[1], s.pressure_pa[2], s.pressure_pa[3]])
     }
 
     /// Where the simulator says an object is in the current frame.
     pub fn pixel_of(&self, name: &str) -> Option<[f64; 2]> {
-        self.camera.objects.iter().find(|o| o.name == name).and_then(|o| o.pixel)
+        self.camera
+            .objects
+            .iter()
+            .find(|o| o.name == name)
+            .and_then(|o| o.pixel)
     }
 
     /// Starts a servo session on the feature at (u, v) of the current frame.
-    pub fn session(&self, calibration: impl Into<Calibration>, u: f64, v: f64, kind: TrackerKind) -> anyhow::Result<ServoSession> {
+    pub fn session(
+        &self,
+        calibration: impl Into<Calibration>,
+        u: f64,
+        v: f64,
+        kind: TrackerKind,
+    ) -> anyhow::Result<ServoSession> {
         let robot = Robot {
             max_spam_pa: self.model.max_spam_pa(),
             deadband_pa: self.config.control.deadband_pa,
@@ -125,19 +164,51 @@ impl LockstepRobot {
             principal_px: None,
         };
         let at = ImagePoint::inside(u, v, self.frame.width, self.frame.height)?;
-        Ok(ServoSession::start(&self.config.servo, kind, calibration.into(), &self.frame, at, self.spam_pa(), robot)?)
+        Ok(ServoSession::start(
+            &self.config.servo,
+            kind,
+            calibration.into(),
+            &self.frame,
+            at,
+            self.spam_pa(),
+            robot,
+        )?)
     }
 
     /// The paper's law ([`crate::servo::law::ServoLaw::paper`]) on the feature at (u, v).
-    pub fn paper_session(&self, jacobian: crate::servo::ImageJacobian, u: f64, v: f64, kind: TrackerKind) -> anyhow::Result<ServoSession> {
-        let robot = Robot { max_spam_pa: self.model.max_spam_pa(), deadband_pa: self.config.control.deadband_pa, model: None, principal_px: None };
+    pub fn paper_session(
+        &self,
+        jacobian: crate::servo::ImageJacobian,
+        u: f64,
+        v: f64,
+        kind: TrackerKind,
+    ) -> anyhow::Result<ServoSession> {
+        let robot = Robot {
+            max_spam_pa: self.model.max_spam_pa(),
+            deadband_pa: self.config.control.deadband_pa,
+            model: None,
+            principal_px: None,
+        };
         let at = ImagePoint::inside(u, v, self.frame.width, self.frame.height)?;
-        Ok(ServoSession::paper_law(&self.config.servo, kind, jacobian, &self.frame, at, self.spam_pa(), robot)?)
+        Ok(ServoSession::paper_law(
+            &self.config.servo,
+            kind,
+            jacobian,
+            &self.frame,
+            at,
+            self.spam_pa(),
+            robot,
+        )?)
     }
 
     /// Runs `session` frame by frame until settled, lost or `timeout_s`; `on_step` sees each
     /// frame's outcome. The backbone setpoint is left as it is.
-    pub fn run_session(&mut self, session: &mut ServoSession, timeout_s: f64, mut on_step: impl FnMut(&Self, &FrameOutcome)) -> anyhow::Result<ServoRun> {
+    pub fn run_session(
+        &mut self,
+        session: &mut ServoSession,
+        timeout_s: f64,
+        mut on_step: impl FnMut(&Self, &FrameOutcome),
+    ) -> anyhow::Result<ServoRun> {
         let cfg = self.config.servo.clone();
         let backbone = self.shared.setpoints.load().0.backbone_pa;
         let start = self.clock.now_s();
@@ -152,14 +223,27 @@ impl LockstepRobot {
             on_step(self, &out);
             let elapsed = self.clock.now_s() - start;
             if out.step.state == ServoState::Settled || out.step.state == ServoState::Lost || elapsed >= timeout_s {
-                return Ok(ServoRun { outcome: out.step.state, elapsed_s: elapsed, error_px: out.step.error_px, frames });
+                return Ok(ServoRun {
+                    outcome: out.step.state,
+                    elapsed_s: elapsed,
+                    error_px: out.step.error_px,
+                    frames,
+                });
             }
         }
     }
 
     /// Servos the feature at (u, v) to the image centre until settled, lost or `timeout_s`
     /// (then the outcome is `Tracking`).
-    pub fn servo(&mut self, calibration: impl Into<Calibration>, u: f64, v: f64, kind: TrackerKind, timeout_s: f64, on_step: impl FnMut(&Self, &FrameOutcome)) -> anyhow::Result<ServoRun> {
+    pub fn servo(
+        &mut self,
+        calibration: impl Into<Calibration>,
+        u: f64,
+        v: f64,
+        kind: TrackerKind,
+        timeout_s: f64,
+        on_step: impl FnMut(&Self, &FrameOutcome),
+    ) -> anyhow::Result<ServoRun> {
         let mut session = self.session(calibration, u, v, kind)?;
         self.run_session(&mut session, timeout_s, on_step)
     }

@@ -87,10 +87,17 @@ fn settle_times(config: &crate::config::Config, backend: crate::robot::Backend) 
     };
     let t = Instant::now();
     while robot.servo.status().jacobian_px_per_pa.is_none() || robot.servo.status().calibrating {
-        anyhow::ensure!(t.elapsed() < Duration::from_secs(90), "{}: the start-up calibration did not finish", backend.name());
+        anyhow::ensure!(
+            t.elapsed() < Duration::from_secs(90),
+            "{}: the start-up calibration did not finish",
+            backend.name()
+        );
         std::thread::sleep(Duration::from_millis(50));
     }
-    let rest = Setpoints { backbone_pa: robot.model.nominal_backbone_pa(), spam_pa: [cfg.servo.min_pressure_pa; 3] };
+    let rest = Setpoints {
+        backbone_pa: robot.model.nominal_backbone_pa(),
+        spam_pa: [cfg.servo.min_pressure_pa; 3],
+    };
     let mut out = Vec::new();
     for name in TARGETS {
         std::thread::sleep(Duration::from_millis(200));
@@ -100,13 +107,17 @@ fn settle_times(config: &crate::config::Config, backend: crate::robot::Backend) 
             out.push(None);
             continue;
         };
-        let found = crate::vision::features::detect(&frame, 30)?.into_iter().find(|f| f.label == name);
+        let found = crate::vision::features::detect(&frame, 30)?
+            .into_iter()
+            .find(|f| f.label == name);
         let Some(f) = found else {
             out.push(None);
             continue;
         };
         let started = Instant::now();
-        let id = robot.servo.request_target(crate::vision::ImagePoint::inside(f.u, f.v, frame.width, frame.height)?)?;
+        let id = robot
+            .servo
+            .request_target(crate::vision::ImagePoint::inside(f.u, f.v, frame.width, frame.height)?)?;
         let mut settled = None;
         while started.elapsed() < Duration::from_secs(8) {
             let s = robot.servo.status();
@@ -137,7 +148,8 @@ fn with_address(map: &RigMap, addr: std::net::SocketAddr) -> RigMap {
 
 /// The link alone against one peer for `seconds`.
 fn measure(peer: &'static str, map: RigMap, seconds: f64) -> anyhow::Result<PeerFigures> {
-    let rig = ModbusRig::start(map, Arc::new(softarm_hardware::rig::RealClock::new())).map_err(|e| anyhow::anyhow!("{peer}: {e}"))?;
+    let rig = ModbusRig::start(map, Arc::new(softarm_hardware::rig::RealClock::new()))
+        .map_err(|e| anyhow::anyhow!("{peer}: {e}"))?;
     let monitor = rig.monitor();
     std::thread::sleep(Duration::from_millis(300));
     let before: LinkStatus = monitor.status();
@@ -177,14 +189,21 @@ fn start_pymodbus() -> anyhow::Result<(Pymodbus, std::net::SocketAddr)> {
     let addr: std::net::SocketAddr = ([127, 0, 0, 1], port).into();
     let t = Instant::now();
     while std::net::TcpStream::connect(addr).is_err() {
-        anyhow::ensure!(t.elapsed() < Duration::from_secs(20), "the pymodbus plant did not start");
+        anyhow::ensure!(
+            t.elapsed() < Duration::from_secs(20),
+            "the pymodbus plant did not start"
+        );
         std::thread::sleep(Duration::from_millis(50));
     }
     Ok((Pymodbus(child), addr))
 }
 
 pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<()> {
-    anyhow::ensure!((1.0..=600.0).contains(&args.seconds), "--seconds must lie in [1, 600] (got {})", args.seconds);
+    anyhow::ensure!(
+        (1.0..=600.0).contains(&args.seconds),
+        "--seconds must lie in [1, 600] (got {})",
+        args.seconds
+    );
     let mut config = crate::config::load(config_files)?;
     if config.rig.is_none() {
         config.rig = crate::config::hardware_profile()?.rig;
@@ -196,7 +215,10 @@ pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<(
     let clock = Arc::new(rt::MonotonicClock::new());
     let sim = SimHandle::new(&model, &config.sim, clock.clone());
     let device = Arc::new(SimDevice::new(sim, map.clone()));
-    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()?;
     let listener = runtime.block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))?;
     let sim_addr = listener.local_addr()?;
     runtime.spawn(crate::simrig::serve_modbus(listener, device));
@@ -210,10 +232,18 @@ pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<(
     // at the end the plant is frozen with SIGSTOP, and the loop must fault and keep its period.
     let bare = crate::lab::timing::bare_loop(&config.control, args.seconds);
     let rig_cfg = config.rig.as_ref().context("rig: missing")?;
-    let rig = ModbusRig::start(with_address(&map, py_addr), clock.clone() as Arc<dyn Clock>).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let rig = ModbusRig::start(with_address(&map, py_addr), clock.clone() as Arc<dyn Clock>)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     let shared = Shared::new(config.control.sample_queue);
     shared.recording.store(false, Ordering::Relaxed);
-    let control = ControlLoop::for_model(rig, clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), &model)?.with_link_limits(rig_cfg.link_limits());
+    let control = ControlLoop::for_model(
+        rig,
+        clock.clone() as Arc<dyn Clock>,
+        config.control.clone(),
+        shared.clone(),
+        &model,
+    )?
+    .with_link_limits(rig_cfg.link_limits());
     let priority = config.control.realtime_priority;
     let thread = std::thread::spawn(move || {
         rt::setup_current_thread(priority, false);
@@ -223,7 +253,10 @@ pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<(
     let mut k = 0;
     while t.elapsed().as_secs_f64() < args.seconds {
         let p = [[8_000.0, 0.0, 0.0], [0.0, 8_000.0, 2_000.0], [3_000.0, 0.0, 9_000.0]][k % 3];
-        shared.setpoints.set(Setpoints { backbone_pa: 10_000.0, spam_pa: p });
+        shared.setpoints.set(Setpoints {
+            backbone_pa: 10_000.0,
+            spam_pa: p,
+        });
         for _ in 0..10 {
             shared.beat();
             std::thread::sleep(Duration::from_millis(100));
@@ -231,24 +264,32 @@ pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<(
         k += 1;
     }
     let before_stop = shared.stats.load();
-    std::process::Command::new("kill").args(["-STOP", &plant.0.id().to_string()]).status()?;
+    std::process::Command::new("kill")
+        .args(["-STOP", &plant.0.id().to_string()])
+        .status()?;
     let frozen = Instant::now();
     let mut fault_after_s = None;
     while frozen.elapsed() < Duration::from_secs(2) {
         shared.beat();
-        let faulted = shared.state.load().is_some_and(|s| crate::control::fault_list(&s).any(|f| f.code == crate::control::supervisor::FaultCode::SensorLink));
+        let faulted = shared.state.load().is_some_and(|s| {
+            crate::control::fault_list(&s).any(|f| f.code == crate::control::supervisor::FaultCode::SensorLink)
+        });
         if faulted && fault_after_s.is_none() {
             fault_after_s = Some(frozen.elapsed().as_secs_f64());
         }
         std::thread::sleep(Duration::from_millis(1));
     }
     let during = shared.stats.load();
-    std::process::Command::new("kill").args(["-CONT", &plant.0.id().to_string()]).status()?;
+    std::process::Command::new("kill")
+        .args(["-CONT", &plant.0.id().to_string()])
+        .status()?;
     shared.stop.store(true, Ordering::Release);
     let _ = thread.join();
     drop(plant);
     let loaded = shared.stats.load();
-    let span = |a: &crate::control::LoopStats, b: &crate::control::LoopStats| (b.cycles - a.cycles) as f64 / (b.last_s - a.last_s).max(1e-9);
+    let span = |a: &crate::control::LoopStats, b: &crate::control::LoopStats| {
+        (b.cycles - a.cycles) as f64 / (b.last_s - a.last_s).max(1e-9)
+    };
     let rate_while_lost_hz = span(&before_stop, &during);
     let mut servo = Vec::new();
     if args.servo {
@@ -261,7 +302,15 @@ pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<(
         }
         let modbus = settle_times(&over, crate::robot::Backend::Modbus)?;
         drop(rig);
-        servo = TARGETS.iter().zip(in_process.into_iter().zip(modbus)).map(|(t, (a, b))| SettleFigures { target: t, in_process_s: a, modbus_mjpeg_s: b }).collect();
+        servo = TARGETS
+            .iter()
+            .zip(in_process.into_iter().zip(modbus))
+            .map(|(t, (a, b))| SettleFigures {
+                target: t,
+                in_process_s: a,
+                modbus_mjpeg_s: b,
+            })
+            .collect();
     }
     let report = ModbusReport {
         seconds: args.seconds,
@@ -278,18 +327,29 @@ pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<(
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        println!("Modbus TCP on loopback, the register map of config/hardware.toml, {} s each:", args.seconds);
+        println!(
+            "Modbus TCP on loopback, the register map of config/hardware.toml, {} s each:",
+            args.seconds
+        );
         println!("(a cycle reads the four sensors and writes the eight valves: 3 transactions)");
-        println!("{:<10} {:>10} {:>14} {:>12} {:>12} {:>7}", "peer", "cycles/s", "transactions/s", "rt p50 ms", "rt p99 ms", "errors");
+        println!(
+            "{:<10} {:>10} {:>14} {:>12} {:>12} {:>7}",
+            "peer", "cycles/s", "transactions/s", "rt p50 ms", "rt p99 ms", "errors"
+        );
         for p in &report.peers {
-            println!("{:<10} {:>10.0} {:>14.0} {:>12.3} {:>12.3} {:>7}", p.peer, p.cycles_per_s, p.transactions_per_s, p.round_trip_ms_p50, p.round_trip_ms_p99, p.errors);
+            println!(
+                "{:<10} {:>10.0} {:>14.0} {:>12.3} {:>12.3} {:>7}",
+                p.peer, p.cycles_per_s, p.transactions_per_s, p.round_trip_ms_p50, p.round_trip_ms_p99, p.errors
+            );
         }
         let (b, m) = (report.bare_loop_lateness_us, report.modbus_loop_lateness_us);
         println!("loop lateness p50/p99/max: bare {:.1}/{:.1}/{:.1} us, on the Modbus backend {:.1}/{:.1}/{:.1} us ({} cycles, {} overruns)", b.p50, b.p99, b.max, m.p50, m.p99, m.max, report.modbus_loop_cycles, report.modbus_loop_overruns);
         println!("p99 lateness ratio modbus/bare: {:.2}", report.p99_lateness_ratio);
         println!(
             "pymodbus frozen with SIGSTOP: sensor_link after {} (contract 0.5 s); the loop ran at {:.1} Hz meanwhile",
-            report.sensor_link_fault_after_s.map_or("never".to_string(), |s| format!("{:.3} s", s)),
+            report
+                .sensor_link_fault_after_s
+                .map_or("never".to_string(), |s| format!("{:.3} s", s)),
             report.loop_rate_while_link_lost_hz
         );
         let show = |v: Option<f64>| v.map_or("none".to_string(), |s| format!("{s:.2} s"));
@@ -298,7 +358,12 @@ pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<(
                 (Some(a), Some(b)) => format!("{:.2}", b / a),
                 _ => "-".into(),
             };
-            println!("servo settle on {:<6}: in process {:>7}, over Modbus + MJPEG {:>7}, ratio {ratio}", f.target, show(f.in_process_s), show(f.modbus_mjpeg_s));
+            println!(
+                "servo settle on {:<6}: in process {:>7}, over Modbus + MJPEG {:>7}, ratio {ratio}",
+                f.target,
+                show(f.in_process_s),
+                show(f.modbus_mjpeg_s)
+            );
         }
     }
     Ok(())

@@ -27,7 +27,13 @@ pub struct BangBang {
 impl BangBang {
     /// The sPAM setpoints `t` s after the step.
     pub fn setpoint(&self, t: f64) -> [f64; 3] {
-        std::array::from_fn(|i| if t < self.switch_s[i] { self.toward_pa[i] } else { self.final_pa[i] })
+        std::array::from_fn(|i| {
+            if t < self.switch_s[i] {
+                self.toward_pa[i]
+            } else {
+                self.final_pa[i]
+            }
+        })
     }
 }
 
@@ -74,14 +80,37 @@ pub fn search(start: &LockstepRobot, step: &Step, final_pa: [f64; 3]) -> anyhow:
     let max = start.model.max_spam_pa();
     // A chamber that barely moves is left to the loop.
     let moves: [bool; 3] = std::array::from_fn(|i| (final_pa[i] - now[i]).abs() > 300.0);
-    let toward: [f64; 3] = std::array::from_fn(|i| if !moves[i] { final_pa[i] } else if final_pa[i] > now[i] { max } else { 0.0 });
+    let toward: [f64; 3] = std::array::from_fn(|i| {
+        if !moves[i] {
+            final_pa[i]
+        } else if final_pa[i] > now[i] {
+            max
+        } else {
+            0.0
+        }
+    });
     let fill = fill_times(start, step, toward, final_pa)?;
-    let plain = BangBang { toward_pa: toward, switch_s: [0.0; 3], final_pa };
+    let plain = BangBang {
+        toward_pa: toward,
+        switch_s: [0.0; 3],
+        final_pa,
+    };
     let end = rollout(start, &lens, step, step.desired, &plain)?.end_px;
     let mut rollouts = 1;
     let mut score = |switch_s: [f64; 3]| -> anyhow::Result<Score> {
         rollouts += 1;
-        Ok(rollout(start, &lens, step, end, &BangBang { toward_pa: toward, switch_s, final_pa })?.score)
+        Ok(rollout(
+            start,
+            &lens,
+            step,
+            end,
+            &BangBang {
+                toward_pa: toward,
+                switch_s,
+                final_pa,
+            },
+        )?
+        .score)
     };
     let pi_step = score([0.0; 3])?;
     let mut best = (fill, score(fill)?);
@@ -104,7 +133,16 @@ pub fn search(start: &LockstepRobot, step: &Step, final_pa: [f64; 3]) -> anyhow:
         }
     }
     let finite = |s: f64| s.is_finite().then_some(s);
-    Ok(Optimum { input: BangBang { toward_pa: toward, switch_s: best.0, final_pa }, settle_s: finite(best.1 .0), pi_step_settle_s: finite(pi_step.0), rollouts })
+    Ok(Optimum {
+        input: BangBang {
+            toward_pa: toward,
+            switch_s: best.0,
+            final_pa,
+        },
+        settle_s: finite(best.1 .0),
+        pi_step_settle_s: finite(pi_step.0),
+        rollouts,
+    })
 }
 
 /// When each moving chamber, its valve held fully open, reaches its final pressure.
@@ -132,7 +170,13 @@ fn fill_times(start: &LockstepRobot, step: &Step, toward: [f64; 3], final_pa: [f
 
 /// One what-if: the input from a copy of `start`, scored on the simulator's projection of
 /// the target, every control period.
-fn rollout(start: &LockstepRobot, lens: &Fisheye, step: &Step, desired: [f64; 2], input: &BangBang) -> anyhow::Result<Rollout> {
+fn rollout(
+    start: &LockstepRobot,
+    lens: &Fisheye,
+    step: &Step,
+    desired: [f64; 2],
+    input: &BangBang,
+) -> anyhow::Result<Rollout> {
     let mut r = start.fork()?;
     let t0 = r.clock_now();
     let mut trace = StepTrace::default();
@@ -145,15 +189,24 @@ fn rollout(start: &LockstepRobot, lens: &Fisheye, step: &Step, desired: [f64; 2]
         let seen = r.sim.objects(lens);
         let Some([u, v]) = seen.iter().find(|o| o.name == step.target).and_then(|o| o.pixel) else {
             // Out of view: as bad as a run gets.
-            return Ok(Rollout { score: (f64::INFINITY, f64::INFINITY), end_px: [f64::NAN; 2] });
+            return Ok(Rollout {
+                score: (f64::INFINITY, f64::INFINITY),
+                end_px: [f64::NAN; 2],
+            });
         };
         let e = [u - desired[0], v - desired[1]];
         integral += e[0].hypot(e[1]) * dt;
         trace.time_s.push(r.clock_now() - t0);
         trace.error_px.push(e);
     }
-    let end_px = trace.error_px.last().map_or([f64::NAN; 2], |e| [e[0] + desired[0], e[1] + desired[1]]);
-    Ok(Rollout { score: (trace.settle_s(step.step_px, 0.05).unwrap_or(f64::INFINITY), integral), end_px })
+    let end_px = trace
+        .error_px
+        .last()
+        .map_or([f64::NAN; 2], |e| [e[0] + desired[0], e[1] + desired[1]]);
+    Ok(Rollout {
+        score: (trace.settle_s(step.step_px, 0.05).unwrap_or(f64::INFINITY), integral),
+        end_px,
+    })
 }
 
 #[cfg(test)]
@@ -162,7 +215,11 @@ mod tests {
 
     #[test]
     fn the_input_switches_each_chamber_at_its_own_time() {
-        let b = BangBang { toward_pa: [25_000.0, 0.0, 5_000.0], switch_s: [0.1, 0.2, 0.0], final_pa: [9_000.0, 2_000.0, 5_000.0] };
+        let b = BangBang {
+            toward_pa: [25_000.0, 0.0, 5_000.0],
+            switch_s: [0.1, 0.2, 0.0],
+            final_pa: [9_000.0, 2_000.0, 5_000.0],
+        };
         assert_eq!(b.setpoint(0.05), [25_000.0, 0.0, 5_000.0]);
         assert_eq!(b.setpoint(0.15), [9_000.0, 0.0, 5_000.0]);
         assert_eq!(b.setpoint(0.25), [9_000.0, 2_000.0, 5_000.0]);

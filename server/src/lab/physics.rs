@@ -46,7 +46,10 @@ pub struct FkReport {
 
 impl Report for FkReport {
     fn text(&self) -> String {
-        format!("fk: median {:.3} us per solve over {} repeats of {} random triples", self.median_us_per_solve, self.repeats, self.samples)
+        format!(
+            "fk: median {:.3} us per solve over {} repeats of {} random triples",
+            self.median_us_per_solve, self.repeats, self.samples
+        )
     }
 }
 
@@ -150,7 +153,8 @@ pub fn sim(config_files: &[PathBuf], args: &SimBenchArgs) -> anyhow::Result<()> 
     // Rendering, one core, from a bent pose that sees the table, the box and the walls.
     let clock = VirtualClock::new();
     let sim = SimHandle::new(&model, &config.sim, clock.clone());
-    sim.lock().set_static([model.nominal_backbone_pa(), 9_000.0, 3_000.0, 0.0]);
+    sim.lock()
+        .set_static([model.nominal_backbone_pa(), 9_000.0, 3_000.0, 0.0]);
     let mut camera = sim.camera();
     let mut frame = Frame::default();
     let mut render_ms = Vec::with_capacity(args.frames as usize);
@@ -171,17 +175,35 @@ pub fn sim(config_files: &[PathBuf], args: &SimBenchArgs) -> anyhow::Result<()> 
         clock.advance(0.002);
         std::hint::black_box(sim.read_pressures()?);
         let u = if (i / 1000) % 2 == 0 { 1.0 } else { 0.0 };
-        sim.write_valves(&[ValveCommand { inlet: u, exhaust: 1.0 - u }; 4])?;
+        sim.write_valves(
+            &[ValveCommand {
+                inlet: u,
+                exhaust: 1.0 - u,
+            }; 4],
+        )?;
     }
     let wall = start.elapsed().as_secs_f64();
 
     // Fill and vent, 0 to 10 kPa, on sPAM 1 (virtual time, so exact and repeatable).
     let clock2 = VirtualClock::new();
     let mut sim2 = SimHandle::new(&model, &config.sim, clock2.clone());
-    let fill = step_time(&mut sim2, &clock2, 1, ValveCommand { inlet: 1.0, exhaust: 0.0 }, 10_000.0);
+    let fill = step_time(
+        &mut sim2,
+        &clock2,
+        1,
+        ValveCommand {
+            inlet: 1.0,
+            exhaust: 0.0,
+        },
+        10_000.0,
+    );
     let vent = step_time(&mut sim2, &clock2, 1, ValveCommand::VENT, 500.0);
     let report = SimReport {
-        render_ms: RenderMs { p50: percentile(&render_ms, 0.5), p99: percentile(&render_ms, 0.99), max: render_ms[render_ms.len() - 1] },
+        render_ms: RenderMs {
+            p50: percentile(&render_ms, 0.5),
+            p99: percentile(&render_ms, 0.99),
+            max: render_ms[render_ms.len() - 1],
+        },
         render_budget_ratio: percentile(&render_ms, 0.5) / 10.0,
         frames: args.frames,
         width: frame.width,
@@ -243,14 +265,28 @@ impl Report for StepReport {
 
 /// Rise time (10 % to 90 %) and overshoot of one chamber's closed-loop step, on the virtual clock,
 /// and the flow-limited optimum: the same chamber with its inlet held fully open.
-fn step_response(config: &crate::config::Config, model: &RobotModel, chamber: usize, target: f64) -> anyhow::Result<StepResponse> {
+fn step_response(
+    config: &crate::config::Config,
+    model: &RobotModel,
+    chamber: usize,
+    target: f64,
+) -> anyhow::Result<StepResponse> {
     let clock = VirtualClock::new();
     let sim = SimHandle::new(model, &config.sim, clock.clone());
     let shared = Shared::new(16);
-    let mut control = ControlLoop::for_model(sim.clone(), clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), model)?;
+    let mut control = ControlLoop::for_model(
+        sim.clone(),
+        clock.clone() as Arc<dyn Clock>,
+        config.control.clone(),
+        shared.clone(),
+        model,
+    )?;
     let mut sp = [0.0; 4];
     sp[chamber] = target;
-    shared.setpoints.set(Setpoints { backbone_pa: sp[0], spam_pa: [sp[1], sp[2], sp[3]] });
+    shared.setpoints.set(Setpoints {
+        backbone_pa: sp[0],
+        spam_pa: [sp[1], sp[2], sp[3]],
+    });
     let (mut t10, mut t90, mut peak, mut settled) = (None, None, 0.0f64, None);
     let steps = 5000;
     let mut trace = Vec::with_capacity(steps);
@@ -279,7 +315,16 @@ fn step_response(config: &crate::config::Config, model: &RobotModel, chamber: us
     }
     let clock2 = VirtualClock::new();
     let mut open = SimHandle::new(model, &config.sim, clock2.clone());
-    let optimum = step_time(&mut open, &clock2, chamber, ValveCommand { inlet: 1.0, exhaust: 0.0 }, 0.9 * target);
+    let optimum = step_time(
+        &mut open,
+        &clock2,
+        chamber,
+        ValveCommand {
+            inlet: 1.0,
+            exhaust: 0.0,
+        },
+        0.9 * target,
+    );
     Ok(StepResponse {
         chamber: Chamber::ALL[chamber].name(),
         target_pa: target,
@@ -299,6 +344,9 @@ fn step_response(config: &crate::config::Config, model: &RobotModel, chamber: us
 pub fn step(config_files: &[PathBuf], args: &StepBenchArgs) -> anyhow::Result<()> {
     let config = crate::config::load(config_files)?;
     let model = RobotModel::new(&config.robot)?;
-    let report = StepReport { spam: step_response(&config, &model, 1, 10_000.0)?, backbone: step_response(&config, &model, 0, 20_000.0)? };
+    let report = StepReport {
+        spam: step_response(&config, &model, 1, 10_000.0)?,
+        backbone: step_response(&config, &model, 0, 20_000.0)?,
+    };
     super::emit(&report, args.json)
 }

@@ -8,7 +8,12 @@ use softarm_hardware::model::spam::{ppam_zero_tension, slender_limit_eps_max, SP
 use softarm_hardware::model::{SpamGeometry, Workspace};
 use std::path::{Path, PathBuf};
 
-pub(super) const PALETTE: [RGBColor; 4] = [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189)];
+pub(super) const PALETTE: [RGBColor; 4] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+];
 
 /// One line on a chart.
 pub(super) struct Series {
@@ -53,17 +58,28 @@ impl Chart {
             .y_label_area_size(60)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(|e| anyhow!("{e}"))?;
-        chart.configure_mesh().x_desc(&self.x_label).y_desc(&self.y_label).draw().map_err(|e| anyhow!("{e}"))?;
+        chart
+            .configure_mesh()
+            .x_desc(&self.x_label)
+            .y_desc(&self.y_label)
+            .draw()
+            .map_err(|e| anyhow!("{e}"))?;
         for s in &self.series {
             let style = ShapeStyle::from(&s.color).stroke_width(2);
             let annotation = if s.dashed {
-                chart.draw_series(DashedLineSeries::new(s.points.iter().copied(), 6, 4, style)).map_err(|e| anyhow!("{e}"))?
+                chart
+                    .draw_series(DashedLineSeries::new(s.points.iter().copied(), 6, 4, style))
+                    .map_err(|e| anyhow!("{e}"))?
             } else {
-                chart.draw_series(LineSeries::new(s.points.iter().copied(), style)).map_err(|e| anyhow!("{e}"))?
+                chart
+                    .draw_series(LineSeries::new(s.points.iter().copied(), style))
+                    .map_err(|e| anyhow!("{e}"))?
             };
             if !s.label.is_empty() {
                 let color = s.color;
-                annotation.label(&s.label).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+                annotation
+                    .label(&s.label)
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
             }
         }
         chart
@@ -82,18 +98,31 @@ impl Chart {
 pub(super) fn render_chart(chart: &Chart, dir: &Path, stem: &str) -> anyhow::Result<Vec<PathBuf>> {
     let png = dir.join(format!("{stem}.png"));
     let svg = dir.join(format!("{stem}.svg"));
-    chart.draw(&BitMapBackend::new(&png, (800, 560)).into_drawing_area()).with_context(|| format!("drawing {}", png.display()))?;
-    chart.draw(&SVGBackend::new(&svg, (800, 560)).into_drawing_area()).with_context(|| format!("drawing {}", svg.display()))?;
+    chart
+        .draw(&BitMapBackend::new(&png, (800, 560)).into_drawing_area())
+        .with_context(|| format!("drawing {}", png.display()))?;
+    chart
+        .draw(&SVGBackend::new(&svg, (800, 560)).into_drawing_area())
+        .with_context(|| format!("drawing {}", svg.display()))?;
     Ok(vec![png, svg])
 }
 
 pub(super) fn dotted_vertical(x: f64, y: (f64, f64), color: RGBColor) -> Series {
-    Series { label: String::new(), points: vec![(x, y.0), (x, y.1)], color, dashed: true }
+    Series {
+        label: String::new(),
+        points: vec![(x, y.0), (x, y.1)],
+        color,
+        dashed: true,
+    }
 }
 
 /// The o-ring radii Fig. 6 (b) and (c) compare: half, the given and double the given radius.
 fn radii(g: &SpamGeometry) -> Vec<f64> {
-    [0.5, 1.0, 2.0].iter().map(|f| f * g.oring_radius_m).filter(|r| 2.0 * r < g.d_tube()).collect()
+    [0.5, 1.0, 2.0]
+        .iter()
+        .map(|f| f * g.oring_radius_m)
+        .filter(|r| 2.0 * r < g.d_tube())
+        .collect()
 }
 
 /// Writes Fig. 6 (a)-(d) for `g` into `dir`, the tension curve (d) at `pressure_pa`.
@@ -103,15 +132,28 @@ pub fn fig6(g: &SpamGeometry, pressure_pa: f64, dir: &Path) -> anyhow::Result<Ve
 
     // (a) PPAM zero-tension contraction against slenderness l0/R.
     let aspect: Vec<f64> = (1..=200).map(|i| 0.5 * f64::from(i)).collect();
-    let curve = aspect.iter().filter_map(|&a| ppam_zero_tension(a).ok().map(|s| (a, s.eps))).collect();
+    let curve = aspect
+        .iter()
+        .filter_map(|&a| ppam_zero_tension(a).ok().map(|s| (a, s.eps)))
+        .collect();
     let limit = slender_limit_eps_max();
     let a = Chart {
         title: "(a) PPAM zero-tension contraction".into(),
         x_label: "aspect ratio l0 / R".into(),
         y_label: "eps_max".into(),
         series: vec![
-            Series { label: "PPAM model".into(), points: curve, color: PALETTE[0], dashed: false },
-            Series { label: format!("slender limit {limit:.4}"), points: vec![(0.5, limit), (100.0, limit)], color: BLACK, dashed: true },
+            Series {
+                label: "PPAM model".into(),
+                points: curve,
+                color: PALETTE[0],
+                dashed: false,
+            },
+            Series {
+                label: format!("slender limit {limit:.4}"),
+                points: vec![(0.5, limit), (100.0, limit)],
+                color: BLACK,
+                dashed: true,
+            },
         ],
     };
     written.extend(render_chart(&a, dir, "fig6a")?);
@@ -123,14 +165,33 @@ pub fn fig6(g: &SpamGeometry, pressure_pa: f64, dir: &Path) -> anyhow::Result<Ve
     for (i, &r) in radii(g).iter().enumerate() {
         let pts = spacings
             .iter()
-            .filter_map(|&l0| ppam_zero_tension(l0 / r).ok().map(|s| (l0 * 1e3, s.bulge_diameter(r) * 1e3)))
+            .filter_map(|&l0| {
+                ppam_zero_tension(l0 / r)
+                    .ok()
+                    .map(|s| (l0 * 1e3, s.bulge_diameter(r) * 1e3))
+            })
             .filter(|p| p.1 < 3.0 * g.d_tube() * 1e3)
             .collect();
-        series.push(Series { label: format!("R = {:.2} mm", r * 1e3), points: pts, color: PALETTE[i], dashed: false });
+        series.push(Series {
+            label: format!("R = {:.2} mm", r * 1e3),
+            points: pts,
+            color: PALETTE[i],
+            dashed: false,
+        });
     }
     let tube = g.d_tube() * 1e3;
-    series.push(Series { label: format!("D_tube = {tube:.1} mm"), points: vec![(0.0, tube), (max_l0 * 1e3, tube)], color: BLACK, dashed: true });
-    let b = Chart { title: "(b) bulge diameter at zero tension".into(), x_label: "o-ring spacing l0 (mm)".into(), y_label: "D_bulge (mm)".into(), series };
+    series.push(Series {
+        label: format!("D_tube = {tube:.1} mm"),
+        points: vec![(0.0, tube), (max_l0 * 1e3, tube)],
+        color: BLACK,
+        dashed: true,
+    });
+    let b = Chart {
+        title: "(b) bulge diameter at zero tension".into(),
+        x_label: "o-ring spacing l0 (mm)".into(),
+        y_label: "D_bulge (mm)".into(),
+        series,
+    };
     written.extend(render_chart(&b, dir, "fig6b")?);
 
     // (c) the sPAM's own contraction, with the optimal spacing of each radius dotted.
@@ -138,47 +199,110 @@ pub fn fig6(g: &SpamGeometry, pressure_pa: f64, dir: &Path) -> anyhow::Result<Ve
     for (i, &r) in radii(g).iter().enumerate() {
         let pts: Vec<(f64, f64)> = spacings
             .iter()
-            .filter_map(|&l0| SpamGeometry::new(g.width_m, r, l0).and_then(|s| s.analyse()).ok().map(|a| (l0 * 1e3, a.eps_max)))
+            .filter_map(|&l0| {
+                SpamGeometry::new(g.width_m, r, l0)
+                    .and_then(|s| s.analyse())
+                    .ok()
+                    .map(|a| (l0 * 1e3, a.eps_max))
+            })
             .collect();
-        let Ok(geometry) = SpamGeometry::new(g.width_m, r, g.spacing_m) else { continue };
-        series.push(Series { label: format!("R = {:.2} mm", r * 1e3), points: pts, color: PALETTE[i], dashed: false });
-        series.push(dotted_vertical(geometry.optimal().0 * 1e3, (0.0, geometry.optimal().1.eps), PALETTE[i]));
+        let Ok(geometry) = SpamGeometry::new(g.width_m, r, g.spacing_m) else {
+            continue;
+        };
+        series.push(Series {
+            label: format!("R = {:.2} mm", r * 1e3),
+            points: pts,
+            color: PALETTE[i],
+            dashed: false,
+        });
+        series.push(dotted_vertical(
+            geometry.optimal().0 * 1e3,
+            (0.0, geometry.optimal().1.eps),
+            PALETTE[i],
+        ));
     }
-    let c = Chart { title: "(c) sPAM zero-tension contraction".into(), x_label: "o-ring spacing l0 (mm)".into(), y_label: "eps_max".into(), series };
+    let c = Chart {
+        title: "(c) sPAM zero-tension contraction".into(),
+        x_label: "o-ring spacing l0 (mm)".into(),
+        y_label: "eps_max".into(),
+        series,
+    };
     written.extend(render_chart(&c, dir, "fig6c")?);
 
     // (d) tension against contraction, normalised by pi p R^2, with the linear spring fit.
     let norm = std::f64::consts::PI * pressure_pa * g.oring_radius_m.powi(2);
-    let curve: Vec<(f64, f64)> = g.tension_curve(pressure_pa, 120)?.into_iter().map(|(e, t)| (e, t / norm)).collect();
+    let curve: Vec<(f64, f64)> = g
+        .tension_curve(pressure_pa, 120)?
+        .into_iter()
+        .map(|(e, t)| (e, t / norm))
+        .collect();
     let spring = g.spring_fit()?;
     let eps_max = g.analyse()?.eps_max;
     let slope = spring.stiffness_n_per_m_pa * pressure_pa * g.spacing_m / norm;
-    let fit = vec![(SPRING_FIT_FROM * eps_max * 0.5, slope * eps_max * (1.0 - SPRING_FIT_FROM * 0.5)), (eps_max, 0.0)];
+    let fit = vec![
+        (
+            SPRING_FIT_FROM * eps_max * 0.5,
+            slope * eps_max * (1.0 - SPRING_FIT_FROM * 0.5),
+        ),
+        (eps_max, 0.0),
+    ];
     let d = Chart {
         title: format!("(d) tension at {:.1} kPa", pressure_pa / 1e3),
         x_label: "contraction eps".into(),
         y_label: "F / (pi p R^2)".into(),
         series: vec![
-            Series { label: "PPAM model (Eq. 4)".into(), points: curve, color: PALETTE[0], dashed: false },
-            Series { label: format!("linear fit (r^2 {:.3})", spring.r_squared), points: fit, color: PALETTE[1], dashed: true },
+            Series {
+                label: "PPAM model (Eq. 4)".into(),
+                points: curve,
+                color: PALETTE[0],
+                dashed: false,
+            },
+            Series {
+                label: format!("linear fit (r^2 {:.3})", spring.r_squared),
+                points: fit,
+                color: PALETTE[1],
+                dashed: true,
+            },
         ],
     };
     written.extend(render_chart(&d, dir, "fig6d")?);
     Ok(written)
 }
 
-fn draw_workspace<DB: DrawingBackend>(area: DrawingArea<DB, Shift>, ws: &Workspace, backbone_pa: f64, soft: Option<&Workspace>) -> anyhow::Result<()>
+fn draw_workspace<DB: DrawingBackend>(
+    area: DrawingArea<DB, Shift>,
+    ws: &Workspace,
+    backbone_pa: f64,
+    soft: Option<&Workspace>,
+) -> anyhow::Result<()>
 where
     DB::ErrorType: 'static,
 {
     area.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let area = area.titled(&format!("Reachable tip positions (backbone {:.1} kPa)", backbone_pa / 1e3), ("sans-serif", 22)).map_err(|e| anyhow!("{e}"))?;
+    let area = area
+        .titled(
+            &format!("Reachable tip positions (backbone {:.1} kPa)", backbone_pa / 1e3),
+            ("sans-serif", 22),
+        )
+        .map_err(|e| anyhow!("{e}"))?;
     let panels = area.split_evenly((1, 2));
-    let all: Vec<[f64; 3]> = ws.tips_m.iter().chain(soft.iter().flat_map(|s| s.tips_m.iter())).copied().collect();
+    let all: Vec<[f64; 3]> = ws
+        .tips_m
+        .iter()
+        .chain(soft.iter().flat_map(|s| s.tips_m.iter()))
+        .copied()
+        .collect();
     let extent = all.iter().flat_map(|t| t.iter()).fold(0.05_f64, |m, v| m.max(v.abs())) * 1.05;
-    let views: [(&str, usize, usize, (f64, f64)); 2] = [("top view", 0, 1, (-extent, extent)), ("side view", 0, 2, (-extent, extent))];
+    let views: [(&str, usize, usize, (f64, f64)); 2] = [
+        ("top view", 0, 1, (-extent, extent)),
+        ("side view", 0, 2, (-extent, extent)),
+    ];
     for (panel, (name, xi, yi, range)) in panels.iter().zip(views) {
-        let y_range = if yi == 2 { (all.iter().map(|t| t[2]).fold(0.0_f64, f64::min) - 0.02, extent) } else { range };
+        let y_range = if yi == 2 {
+            (all.iter().map(|t| t[2]).fold(0.0_f64, f64::min) - 0.02, extent)
+        } else {
+            range
+        };
         let mut chart = ChartBuilder::on(panel)
             .caption(name, ("sans-serif", 18))
             .margin(10)
@@ -187,11 +311,20 @@ where
             .build_cartesian_2d(range.0..range.1, y_range.0..y_range.1)
             .map_err(|e| anyhow!("{e}"))?;
         let axis = ["x (m)", "y (m)", "z (m)"];
-        chart.configure_mesh().x_desc(axis[xi]).y_desc(axis[yi]).draw().map_err(|e| anyhow!("{e}"))?;
+        chart
+            .configure_mesh()
+            .x_desc(axis[xi])
+            .y_desc(axis[yi])
+            .draw()
+            .map_err(|e| anyhow!("{e}"))?;
         if let Some(soft) = soft {
             let light = RGBColor(200, 200, 200);
             chart
-                .draw_series(soft.tips_m.iter().map(|t| Circle::new((t[xi], t[yi]), 2, light.filled())))
+                .draw_series(
+                    soft.tips_m
+                        .iter()
+                        .map(|t| Circle::new((t[xi], t[yi]), 2, light.filled())),
+                )
                 .map_err(|e| anyhow!("{e}"))?
                 .label("backbone 0 kPa (softer)")
                 .legend(move |(x, y)| Circle::new((x, y), 4, light.filled()));
@@ -202,7 +335,12 @@ where
             .map_err(|e| anyhow!("{e}"))?
             .label(format!("backbone {:.1} kPa", backbone_pa / 1e3))
             .legend(move |(x, y)| Circle::new((x, y), 4, dark.filled()));
-        chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| anyhow!("{e}"))?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| anyhow!("{e}"))?;
     }
     area.present().map_err(|e| anyhow!("{e}"))?;
     Ok(())
@@ -218,7 +356,12 @@ pub fn workspace(ws: &Workspace, backbone_pa: f64, soft: Option<&Workspace>, fil
     if svg {
         draw_workspace(SVGBackend::new(file, size).into_drawing_area(), ws, backbone_pa, soft)
     } else {
-        draw_workspace(BitMapBackend::new(file, size).into_drawing_area(), ws, backbone_pa, soft)
+        draw_workspace(
+            BitMapBackend::new(file, size).into_drawing_area(),
+            ws,
+            backbone_pa,
+            soft,
+        )
     }
     .with_context(|| format!("drawing {}", file.display()))
 }
@@ -226,7 +369,13 @@ pub fn workspace(ws: &Workspace, backbone_pa: f64, soft: Option<&Workspace>, fil
 /// Fig. 11 (c)-(d): the servo's pixel error after a step, against the time-optimal input, and
 /// the commanded and measured sPAM pressures.
 pub fn fig11(exp: &crate::lab::experiment::StepExperiment, dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
-    let norm = |t: &crate::lab::experiment::StepTrace| t.time_s.iter().zip(&t.error_px).map(|(t, e)| (*t, e[0].hypot(e[1]))).collect::<Vec<_>>();
+    let norm = |t: &crate::lab::experiment::StepTrace| {
+        t.time_s
+            .iter()
+            .zip(&t.error_px)
+            .map(|(t, e)| (*t, e[0].hypot(e[1])))
+            .collect::<Vec<_>>()
+    };
     let step = exp.step_px();
     let mut files = render_chart(
         &Chart {
@@ -234,11 +383,39 @@ pub fn fig11(exp: &crate::lab::experiment::StepExperiment, dir: &Path) -> anyhow
             x_label: "time after the step (s)".into(),
             y_label: "|error| (px)".into(),
             series: vec![
-                Series { label: "visual servo".into(), points: norm(&exp.servo), color: PALETTE[0], dashed: false },
-                Series { label: "time-optimal open-loop input (bang-bang, searched)".into(), points: norm(&exp.optimum), color: PALETTE[1], dashed: false },
-                Series { label: "final pressures at once (PI step)".into(), points: norm(&exp.pi_step), color: PALETTE[3], dashed: true },
-                Series { label: "the paper's law (constant J, fixed gain)".into(), points: norm(&exp.paper_law), color: PALETTE[2], dashed: false },
-                Series { label: "5 % of the step".into(), points: vec![(0.0, 0.05 * step), (*exp.servo.time_s.last().unwrap_or(&1.0), 0.05 * step)], color: RGBColor(120, 120, 120), dashed: true },
+                Series {
+                    label: "visual servo".into(),
+                    points: norm(&exp.servo),
+                    color: PALETTE[0],
+                    dashed: false,
+                },
+                Series {
+                    label: "time-optimal open-loop input (bang-bang, searched)".into(),
+                    points: norm(&exp.optimum),
+                    color: PALETTE[1],
+                    dashed: false,
+                },
+                Series {
+                    label: "final pressures at once (PI step)".into(),
+                    points: norm(&exp.pi_step),
+                    color: PALETTE[3],
+                    dashed: true,
+                },
+                Series {
+                    label: "the paper's law (constant J, fixed gain)".into(),
+                    points: norm(&exp.paper_law),
+                    color: PALETTE[2],
+                    dashed: false,
+                },
+                Series {
+                    label: "5 % of the step".into(),
+                    points: vec![
+                        (0.0, 0.05 * step),
+                        (*exp.servo.time_s.last().unwrap_or(&1.0), 0.05 * step),
+                    ],
+                    color: RGBColor(120, 120, 120),
+                    dashed: true,
+                },
             ],
         },
         dir,
@@ -247,9 +424,36 @@ pub fn fig11(exp: &crate::lab::experiment::StepExperiment, dir: &Path) -> anyhow
     let mut series = Vec::new();
     for i in 0..3 {
         let t = &exp.servo.time_s;
-        series.push(Series { label: format!("sPAM {} command", i + 1), points: t.iter().zip(&exp.servo.command_pa).map(|(t, p)| (*t, p[i] * 1e-3)).collect(), color: PALETTE[i + 1], dashed: true });
-        series.push(Series { label: format!("sPAM {} measured", i + 1), points: t.iter().zip(&exp.servo.measured_pa).map(|(t, p)| (*t, p[i] * 1e-3)).collect(), color: PALETTE[i + 1], dashed: false });
+        series.push(Series {
+            label: format!("sPAM {} command", i + 1),
+            points: t
+                .iter()
+                .zip(&exp.servo.command_pa)
+                .map(|(t, p)| (*t, p[i] * 1e-3))
+                .collect(),
+            color: PALETTE[i + 1],
+            dashed: true,
+        });
+        series.push(Series {
+            label: format!("sPAM {} measured", i + 1),
+            points: t
+                .iter()
+                .zip(&exp.servo.measured_pa)
+                .map(|(t, p)| (*t, p[i] * 1e-3))
+                .collect(),
+            color: PALETTE[i + 1],
+            dashed: false,
+        });
     }
-    files.extend(render_chart(&Chart { title: "Step: sPAM pressures under the servo".into(), x_label: "time after the step (s)".into(), y_label: "pressure (kPa)".into(), series }, dir, "fig11d_pressures")?);
+    files.extend(render_chart(
+        &Chart {
+            title: "Step: sPAM pressures under the servo".into(),
+            x_label: "time after the step (s)".into(),
+            y_label: "pressure (kPa)".into(),
+            series,
+        },
+        dir,
+        "fig11d_pressures",
+    )?);
     Ok(files)
 }

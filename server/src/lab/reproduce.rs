@@ -59,18 +59,27 @@ pub struct ReproduceArgs {
 pub fn run(config_files: &[PathBuf], args: &ReproduceArgs) -> anyhow::Result<()> {
     let config = crate::config::load(config_files)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
-    let figures: Vec<Figure> = if args.figure == Figure::All { Figure::EACH.to_vec() } else { vec![args.figure] };
+    let figures: Vec<Figure> = if args.figure == Figure::All {
+        Figure::EACH.to_vec()
+    } else {
+        vec![args.figure]
+    };
     let bar = crate::cli::progress::bar(figures.len() as u64, "figures");
     let mut results = Vec::new();
     for &figure in &figures {
-        let dir = if args.figure == Figure::All { args.out.join(figure.name()) } else { args.out.clone() };
+        let dir = if args.figure == Figure::All {
+            args.out.join(figure.name())
+        } else {
+            args.out.clone()
+        };
         bar.set_message(figure.name());
         let result = std::fs::create_dir_all(&dir)
             .with_context(|| format!("cannot create {}", dir.display()))
             .and_then(|()| one(&config, config_files, figure, args, &dir))
             .and_then(|(summary, mut files)| {
                 let path = dir.join("summary.json");
-                std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n").with_context(|| format!("cannot write {}", path.display()))?;
+                std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
+                    .with_context(|| format!("cannot write {}", path.display()))?;
                 files.push(path);
                 Ok((summary, files))
             });
@@ -106,7 +115,11 @@ pub fn run(config_files: &[PathBuf], args: &ReproduceArgs) -> anyhow::Result<()>
         }
     }
     let path = args.out.join("summary.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&serde_json::Value::Object(all))? + "\n").with_context(|| format!("cannot write {}", path.display()))?;
+    std::fs::write(
+        &path,
+        serde_json::to_string_pretty(&serde_json::Value::Object(all))? + "\n",
+    )
+    .with_context(|| format!("cannot write {}", path.display()))?;
     writeln!(out, "wrote {} and one directory per figure", path.display())?;
     if !failed.is_empty() {
         bail!("{} did not reproduce", failed.join(", "));
@@ -115,14 +128,23 @@ pub fn run(config_files: &[PathBuf], args: &ReproduceArgs) -> anyhow::Result<()>
 }
 
 /// One figure's experiment: its summary and the files it wrote.
-fn one(config: &crate::config::Config, config_files: &[PathBuf], figure: Figure, args: &ReproduceArgs, dir: &Path) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
+fn one(
+    config: &crate::config::Config,
+    config_files: &[PathBuf],
+    figure: Figure,
+    args: &ReproduceArgs,
+    dir: &Path,
+) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
     let model = RobotModel::new(&config.robot)?;
     match figure {
         Figure::Fig6 => {
             let s = &config.robot.spam;
             let g = SpamGeometry::new(s.flat_width_m, s.oring_radius_m(), s.oring_spacing_m)?;
             let files = plot::fig6(&g, 10_000.0, dir)?;
-            Ok((json!({"figure": "fig6", "spacing_m": s.oring_spacing_m, "spam": g.analyse()?}), files))
+            Ok((
+                json!({"figure": "fig6", "spacing_m": s.oring_spacing_m, "spam": g.analyse()?}),
+                files,
+            ))
         }
         Figure::Fig8 => super::fig8::fig8(config, args.quick, dir),
         Figure::Fig10 => super::fig10::fig10(config, args.quick, dir),
@@ -150,7 +172,12 @@ fn headline(figure: Figure, s: &serde_json::Value) -> String {
 
 /// The step-response experiment: the servo against the time-optimal input, on one target or
 /// on every target of the scene.
-fn fig11(config: &crate::config::Config, target: &str, calibrate_at_pose: bool, dir: &Path) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
+fn fig11(
+    config: &crate::config::Config,
+    target: &str,
+    calibrate_at_pose: bool,
+    dir: &Path,
+) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
     if target != "all" {
         return fig11_on(config, target, calibrate_at_pose, dir);
     }
@@ -162,7 +189,8 @@ fn fig11(config: &crate::config::Config, target: &str, calibrate_at_pose: bool, 
         match fig11_on(config, &t.name, calibrate_at_pose, &sub) {
             Ok((summary, f)) => {
                 let path = sub.join("summary.json");
-                std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n").with_context(|| format!("cannot write {}", path.display()))?;
+                std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
+                    .with_context(|| format!("cannot write {}", path.display()))?;
                 files.extend(f);
                 files.push(path);
                 rows.push(json!({"target": t.name, "servo": summary["servo"], "optimum": summary["optimum"], "pi_step": summary["pi_step"], "paper_law": summary["paper_law"], "settling_ratio": summary["settling_ratio"], "rise_ratio": summary["rise_ratio"]}));
@@ -180,7 +208,12 @@ const PLACE_TOLERANCE_M: f64 = 0.04;
 /// How long each Fig. 11 run is observed after the step, s.
 const FIG11_WINDOW_S: f64 = 4.0;
 
-fn fig11_on(config: &crate::config::Config, target: &str, calibrate_at_pose: bool, dir: &Path) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
+fn fig11_on(
+    config: &crate::config::Config,
+    target: &str,
+    calibrate_at_pose: bool,
+    dir: &Path,
+) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
     if config.sim.scene.targets.iter().all(|t| t.name != target) {
         bail!("--target {target:?} is not a target of the scene");
     }
@@ -193,7 +226,12 @@ fn fig11_on(config: &crate::config::Config, target: &str, calibrate_at_pose: boo
         let whole = t.time_s.last().is_some_and(|&last| last >= FIG11_WINDOW_S - 0.1);
         json!({"rise_s": t.rise_s(step, 0.1), "settle_s": if whole { t.settle_s(step, 0.05) } else { None }})
     };
-    let (servo, optimum, pi_step, paper_law) = (figures(&exp.servo), figures(&exp.optimum), figures(&exp.pi_step), figures(&exp.paper_law));
+    let (servo, optimum, pi_step, paper_law) = (
+        figures(&exp.servo),
+        figures(&exp.optimum),
+        figures(&exp.pi_step),
+        figures(&exp.paper_law),
+    );
     let ratio_to = |other: &serde_json::Value, key: &str| match (servo[key].as_f64(), other[key].as_f64()) {
         (Some(a), Some(b)) if b > 0.0 => json!(a / b),
         _ => serde_json::Value::Null,
@@ -223,14 +261,24 @@ fn fig11_on(config: &crate::config::Config, target: &str, calibrate_at_pose: boo
     });
     let files = plot::fig11(&exp, dir)?;
     let trace = dir.join("fig11_traces.json");
-    std::fs::write(&trace, serde_json::to_string(&json!({"servo": exp.servo, "optimum": exp.optimum, "pi_step": exp.pi_step, "paper_law": exp.paper_law}))?).with_context(|| format!("cannot write {}", trace.display()))?;
+    std::fs::write(
+        &trace,
+        serde_json::to_string(
+            &json!({"servo": exp.servo, "optimum": exp.optimum, "pi_step": exp.pi_step, "paper_law": exp.paper_law}),
+        )?,
+    )
+    .with_context(|| format!("cannot write {}", trace.display()))?;
     Ok((summary, files.into_iter().chain(std::iter::once(trace)).collect()))
 }
 
 /// Fig. 12, pick and place: runs `examples/pick_and_place.py` (REST only, as a user would)
 /// against a console on the simulator, saving the tip camera's view at contact, lift and
 /// release, and checks where the box ended from `/api/sim/objects`.
-fn fig12(config_files: &[PathBuf], model: &RobotModel, out: &Path) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
+fn fig12(
+    config_files: &[PathBuf],
+    model: &RobotModel,
+    out: &Path,
+) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
     let script = Path::new("examples/pick_and_place.py");
     if !script.exists() {
         bail!("{} not found: run this from the repository root", script.display());
@@ -248,14 +296,28 @@ fn fig12(config_files: &[PathBuf], model: &RobotModel, out: &Path) -> anyhow::Re
     }
     let seconds = started.elapsed().as_secs_f64();
     let objects = crate::lab::console::get_json(&console.addr, "/api/sim/objects", token)?;
-    let find = |kind: &str| objects.as_array().and_then(|a| a.iter().find(|o| o["kind"] == kind)).map(|o| o["position_m"].clone());
-    let (Some(placed), Some(mat)) = (find("box"), find("marker")) else { bail!("the scene has no box or no place marker") };
+    let find = |kind: &str| {
+        objects
+            .as_array()
+            .and_then(|a| a.iter().find(|o| o["kind"] == kind))
+            .map(|o| o["position_m"].clone())
+    };
+    let (Some(placed), Some(mat)) = (find("box"), find("marker")) else {
+        bail!("the scene has no box or no place marker")
+    };
     let xy = |v: &serde_json::Value, i: usize| v[i].as_f64().unwrap_or(f64::NAN);
     let off = (xy(&placed, 0) - xy(&mat, 0)).hypot(xy(&placed, 1) - xy(&mat, 1));
-    let mut files: Vec<PathBuf> = ["a-contact", "b-lifted", "c-released"].iter().map(|n| out.join(format!("{n}.jpg"))).collect();
+    let mut files: Vec<PathBuf> = ["a-contact", "b-lifted", "c-released"]
+        .iter()
+        .map(|n| out.join(format!("{n}.jpg")))
+        .collect();
     files.push(side_by_side(&files, &out.join("fig12.jpg"))?);
     // The payload limit against the backbone pressure (paper Section V: "about 200 g").
-    let payload: Vec<_> = (0..=6).map(|i| 5_000.0 * f64::from(i)).filter(|p| *p <= model.max_backbone_pa()).map(|p| json!({"backbone_pa": p, "payload_limit_kg": model.payload_limit_kg(p)})).collect();
+    let payload: Vec<_> = (0..=6)
+        .map(|i| 5_000.0 * f64::from(i))
+        .filter(|p| *p <= model.max_backbone_pa())
+        .map(|p| json!({"backbone_pa": p, "payload_limit_kg": model.payload_limit_kg(p)}))
+        .collect();
     let paper_kg = 0.2;
     let matches_paper_pa = paper_kg / model.payload_limit_kg(1.0);
     Ok((

@@ -31,7 +31,10 @@ impl Report for TrackReport {
             .map(|r| {
                 format!(
                     "{:8} p50 {:.2} ms, p99 {:.2} ms ({:.1}x template), worst error {:.2} px, lost {} of {} frames",
-                    serde_json::to_value(r.tracker).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default(),
+                    serde_json::to_value(r.tracker)
+                        .ok()
+                        .and_then(|v| v.as_str().map(str::to_owned))
+                        .unwrap_or_default(),
                     r.ms_p50,
                     r.ms_p99,
                     r.time_vs_template,
@@ -128,8 +131,8 @@ pub struct TrackBenchArgs {
 /// sweeping arm (lockstep), timed per frame and scored against the scene's true pixel.
 pub fn track(config_files: &[PathBuf], args: &TrackBenchArgs) -> anyhow::Result<()> {
     use crate::control::Source;
-    use crate::servo::calibrate::CalibrationRig;
     use crate::lab::lockstep::LockstepRobot;
+    use crate::servo::calibrate::CalibrationRig;
     use crate::vision::tracker::{FeatureTracker, TrackerKind};
     let config = crate::config::load(config_files)?;
     let mut robot = LockstepRobot::new(&config)?;
@@ -139,7 +142,9 @@ pub fn track(config_files: &[PathBuf], args: &TrackBenchArgs) -> anyhow::Result<
     // Record the frames once, with the truth, so that every tracker sees the same images.
     let mut frames = Vec::new();
     let mut truth = Vec::new();
-    let start = robot.pixel_of("blue").ok_or_else(|| anyhow::anyhow!("the blue target is not in view"))?;
+    let start = robot
+        .pixel_of("blue")
+        .ok_or_else(|| anyhow::anyhow!("the blue target is not in view"))?;
     let first = robot.frame.clone();
     for k in 0..args.frames {
         let p = 120.0 * f64::from(k);
@@ -165,7 +170,15 @@ pub fn track(config_files: &[PathBuf], args: &TrackBenchArgs) -> anyhow::Result<
             }
         }
         ms.sort_by(f64::total_cmp);
-        rows.push(TrackRow { tracker: kind, ms_p50: percentile(&ms, 0.5), ms_p99: percentile(&ms, 0.99), worst_error_px: worst, lost_frames: lost, frames: ms.len(), time_vs_template: f64::NAN });
+        rows.push(TrackRow {
+            tracker: kind,
+            ms_p50: percentile(&ms, 0.5),
+            ms_p99: percentile(&ms, 0.99),
+            worst_error_px: worst,
+            lost_frames: lost,
+            frames: ms.len(),
+            time_vs_template: f64::NAN,
+        });
     }
     let base = rows[0].ms_p50;
     for r in &mut rows {
@@ -188,8 +201,8 @@ pub struct ServoBenchArgs {
 /// of the same per-frame work (track and law step) run back to back on one thread, in the same run.
 pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<()> {
     use crate::control::Source;
-    use crate::servo::calibrate::{calibrate, CalibrationRig};
     use crate::lab::lockstep::LockstepRobot;
+    use crate::servo::calibrate::{calibrate, CalibrationRig};
     if !(1.0..=3600.0).contains(&args.seconds) {
         anyhow::bail!("--seconds must lie within 1..=3600 (got {})", args.seconds);
     }
@@ -199,9 +212,19 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     let mut lock = LockstepRobot::new(&config)?;
     lock.set(lock.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
     lock.wait_s(7.0);
-    let mut stages = crate::cli::progress::Stages::new(&["calibrating in lockstep", "servo from rest, lockstep", "servo, live threads", "servo at the live frame rate, lockstep"], "bench servo");
+    let mut stages = crate::cli::progress::Stages::new(
+        &[
+            "calibrating in lockstep",
+            "servo from rest, lockstep",
+            "servo, live threads",
+            "servo at the live frame rate, lockstep",
+        ],
+        "bench servo",
+    );
     let j = calibrate(&mut lock, &config.servo)?;
-    let [u, v] = lock.pixel_of("red").ok_or_else(|| anyhow::anyhow!("the red target is not in view"))?;
+    let [u, v] = lock
+        .pixel_of("red")
+        .ok_or_else(|| anyhow::anyhow!("the red target is not in view"))?;
     let mut session = lock.session(j, u, v, config.servo.tracker)?;
     let mut baseline = Histogram::default();
     for _ in 0..120 {
@@ -251,7 +274,10 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     while Instant::now() < end {
         let from_rest = targets % 2 == 0;
         if from_rest {
-            robot.shared.setpoints.set(crate::control::Setpoints { backbone_pa: robot.model.nominal_backbone_pa(), spam_pa: rest });
+            robot.shared.setpoints.set(crate::control::Setpoints {
+                backbone_pa: robot.model.nominal_backbone_pa(),
+                spam_pa: rest,
+            });
             std::thread::sleep(Duration::from_secs(3));
         }
         let objects = robot.simulated.as_ref().map(|s| s.object_list()).unwrap_or_default();
@@ -260,7 +286,12 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
             targets += 1;
             continue;
         };
-        let id = robot.servo.request_target(crate::vision::ImagePoint::inside(px[0], px[1], robot.camera.width, robot.camera.height)?)?;
+        let id = robot.servo.request_target(crate::vision::ImagePoint::inside(
+            px[0],
+            px[1],
+            robot.camera.width,
+            robot.camera.height,
+        )?)?;
         targets += 1;
         let asked = Instant::now();
         let give_up = asked + Duration::from_secs(6);
@@ -276,7 +307,11 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
             }
             std::thread::sleep(Duration::from_millis(5));
         }
-        if from_rest { live_from_rest.push(settled) } else { live_between.push(settled) }
+        if from_rest {
+            live_from_rest.push(settled)
+        } else {
+            live_between.push(settled)
+        }
         // Stay settled for a moment: those frames count too.
         std::thread::sleep(Duration::from_millis(500));
     }
@@ -302,8 +337,15 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     let report = ServoReport {
         frames: live.count(),
         targets,
-        latency_ms: Quantiles { p50: ms(&live, 0.5), p99: ms(&live, 0.99), max: live.max() * 1e-3 },
-        baseline_compute_ms: BaselineMs { p50: ms(&baseline, 0.5), p99: ms(&baseline, 0.99) },
+        latency_ms: Quantiles {
+            p50: ms(&live, 0.5),
+            p99: ms(&live, 0.99),
+            max: live.max() * 1e-3,
+        },
+        baseline_compute_ms: BaselineMs {
+            p50: ms(&baseline, 0.5),
+            p99: ms(&baseline, 0.99),
+        },
         p99_ratio_to_baseline: ms(&live, 0.99) / ms(&baseline, 0.99).max(1e-9),
         budget_ms: 10.0,
         p99_fraction_of_budget: ms(&live, 0.99) / 10.0,

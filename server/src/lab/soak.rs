@@ -77,7 +77,12 @@ const TOKEN: &str = "bench-soak";
 
 fn rss_mb(pid: u32) -> anyhow::Result<f64> {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status"))?;
-    let kb: f64 = status.lines().find_map(|l| l.strip_prefix("VmRSS:")).and_then(|v| v.split_whitespace().next()).and_then(|v| v.parse().ok()).context("no VmRSS")?;
+    let kb: f64 = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .context("no VmRSS")?;
     Ok(kb / 1024.0)
 }
 
@@ -87,7 +92,10 @@ fn slope(points: &[(f64, f64)]) -> f64 {
     if points.len() < 2 {
         return 0.0;
     }
-    let (mx, my) = (points.iter().map(|p| p.0).sum::<f64>() / n, points.iter().map(|p| p.1).sum::<f64>() / n);
+    let (mx, my) = (
+        points.iter().map(|p| p.0).sum::<f64>() / n,
+        points.iter().map(|p| p.1).sum::<f64>() / n,
+    );
     let sxx: f64 = points.iter().map(|p| (p.0 - mx).powi(2)).sum();
     let sxy: f64 = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
     if sxx > 0.0 {
@@ -98,7 +106,11 @@ fn slope(points: &[(f64, f64)]) -> f64 {
 }
 
 /// Faults the soak cycles through, each detected within a second.
-const FAULTS: [&str; 3] = [r#"{"kind": "sensor_nan", "chamber": "spam2"}"#, r#"{"kind": "supply_fail"}"#, r#"{"kind": "valve_stuck", "chamber": "spam3", "valve": "inlet", "opening": 1.0}"#];
+const FAULTS: [&str; 3] = [
+    r#"{"kind": "sensor_nan", "chamber": "spam2"}"#,
+    r#"{"kind": "supply_fail"}"#,
+    r#"{"kind": "valve_stuck", "chamber": "spam3", "valve": "inlet", "opening": 1.0}"#,
+];
 
 pub fn run(config_files: &[PathBuf], args: &SoakBenchArgs) -> anyhow::Result<()> {
     if !(0.25..=600.0).contains(&args.minutes) {
@@ -119,7 +131,10 @@ pub fn run(config_files: &[PathBuf], args: &SoakBenchArgs) -> anyhow::Result<()>
     let viewers = args.viewers;
     let viewer_thread = std::thread::spawn(move || -> anyhow::Result<Vec<f64>> {
         use futures_util::StreamExt as _;
-        let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()?;
         runtime.block_on(async move {
             let mut tasks = Vec::new();
             for _ in 0..viewers {
@@ -129,7 +144,9 @@ pub fn run(config_files: &[PathBuf], args: &SoakBenchArgs) -> anyhow::Result<()>
                     let start = Instant::now();
                     let mut frames = 0u64;
                     while Instant::now() < deadline {
-                        let Ok(Some(message)) = tokio::time::timeout(Duration::from_secs(5), ws.next()).await else { break };
+                        let Ok(Some(message)) = tokio::time::timeout(Duration::from_secs(5), ws.next()).await else {
+                            break;
+                        };
                         if matches!(message?, tokio_tungstenite::tungstenite::Message::Binary(_)) {
                             frames += 1;
                         }
@@ -172,7 +189,13 @@ pub fn run(config_files: &[PathBuf], args: &SoakBenchArgs) -> anyhow::Result<()>
         let features = get_json(&addr, "/api/features", TOKEN)?;
         let list = features.as_array().cloned().unwrap_or_default();
         if let Some(f) = list.get(moves as usize % list.len().max(1)) {
-            let (status, answer) = send_json(&addr, "POST", "/api/target?wait_s=10", TOKEN, Some(&json!({"u": f["u"], "v": f["v"]})))?;
+            let (status, answer) = send_json(
+                &addr,
+                "POST",
+                "/api/target?wait_s=10",
+                TOKEN,
+                Some(&json!({"u": f["u"], "v": f["v"]})),
+            )?;
             moves += 1;
             if status == 200 && answer["outcome"] == "settled" {
                 settled += 1;
@@ -200,10 +223,16 @@ pub fn run(config_files: &[PathBuf], args: &SoakBenchArgs) -> anyhow::Result<()>
     super::campaign::recover(&addr, TOKEN)?;
     sample_rss(&mut rss);
     let diagnostics = get_json(&addr, "/api/diagnostics", TOKEN)?;
-    let fps = viewer_thread.join().map_err(|_| anyhow::anyhow!("the viewer thread panicked"))??;
+    let fps = viewer_thread
+        .join()
+        .map_err(|_| anyhow::anyhow!("the viewer thread panicked"))??;
     drop(console);
     let after_first_minute: Vec<(f64, f64)> = rss.iter().copied().filter(|p| p.0 >= 1.0).collect();
-    let growth = slope(if after_first_minute.len() >= 3 { &after_first_minute } else { &rss });
+    let growth = slope(if after_first_minute.len() >= 3 {
+        &after_first_minute
+    } else {
+        &rss
+    });
     let mut recordings = Vec::new();
     for entry in std::fs::read_dir(&dir)? {
         let path = entry?.path();

@@ -72,7 +72,12 @@ pub struct LoopReport {
 
 impl Report for LoopReport {
     fn text(&self) -> String {
-        let (b0, b1, l, c) = (self.bare.before, self.bare.after, self.softarm.lateness_us, self.softarm.compute_us);
+        let (b0, b1, l, c) = (
+            self.bare.before,
+            self.bare.after,
+            self.softarm.lateness_us,
+            self.softarm.compute_us,
+        );
         let (f, o) = (&self.flush, &self.observer);
         format!(
             "bare loop lateness p50/p99/max: {:.1}/{:.1}/{:.1} us then {:.1}/{:.1}/{:.1} us\nsoftarm loop lateness p50/p99/max: {:.1}/{:.1}/{:.1} us; compute p99 {:.1} us; {} overruns in {} cycles; {} frames rendered\np99 lateness ratio softarm/bare: {:.2}\nthe recorder's flush every 0.5 s: p50/p99/max {:.2}/{:.2}/{:.2} ms over {} flushes, {:.2}% of its time; the loop's lateness p99 {:.1} us against {:.1} us without the flushes (ratio {:.2}); {:.1} MB/min against {:.1}\nthe pneumatic observer: {:.0} ns a chamber and reading, against its regulator's {:.0} ns (ratio {:.2}); the four chambers' {:.3}% of the loop's period",
@@ -124,7 +129,12 @@ struct Loaded {
     bytes: u64,
 }
 
-fn loaded_run(config: &crate::config::Config, model: &softarm_hardware::model::RobotModel, seconds: f64, sync: bool) -> anyhow::Result<Loaded> {
+fn loaded_run(
+    config: &crate::config::Config,
+    model: &softarm_hardware::model::RobotModel,
+    seconds: f64,
+    sync: bool,
+) -> anyhow::Result<Loaded> {
     use crate::control::{rt, ControlLoop, Setpoints, Shared};
     use softarm_hardware::rig::Camera;
     use std::sync::atomic::{AtomicBool, Ordering};
@@ -135,12 +145,31 @@ fn loaded_run(config: &crate::config::Config, model: &softarm_hardware::model::R
     let dir = std::env::temp_dir().join(format!("softarm-bench-{}-{sync}", std::process::id()));
     let params = model.params_at(model.nominal_backbone_pa())?;
     let options = crate::record::RecordOptions {
-        retention: crate::record::Retention { keep_bytes: u64::MAX, min_free_bytes: 0 },
-        video: crate::record::video::VideoSettings { codec: config.server.recording_video, kbps: config.server.recording_video_kbps },
+        retention: crate::record::Retention {
+            keep_bytes: u64::MAX,
+            min_free_bytes: 0,
+        },
+        video: crate::record::video::VideoSettings {
+            codec: config.server.recording_video,
+            kbps: config.server.recording_video_kbps,
+        },
         sync,
     };
-    let (recorder, inputs) = crate::record::Recorder::start(&dir, None, shared.clone(), params.spam_offset_m, params.spam_angles_rad, options)?;
-    let control = ControlLoop::for_model(sim.clone(), clock.clone() as Arc<dyn Clock>, config.control.clone(), shared.clone(), model)?;
+    let (recorder, inputs) = crate::record::Recorder::start(
+        &dir,
+        None,
+        shared.clone(),
+        params.spam_offset_m,
+        params.spam_angles_rad,
+        options,
+    )?;
+    let control = ControlLoop::for_model(
+        sim.clone(),
+        clock.clone() as Arc<dyn Clock>,
+        config.control.clone(),
+        shared.clone(),
+        model,
+    )?;
     let cfg = config.control.clone();
     let loop_thread = std::thread::spawn(move || {
         rt::setup_current_thread(cfg.realtime_priority, false);
@@ -157,7 +186,11 @@ fn loaded_run(config: &crate::config::Config, model: &softarm_hardware::model::R
                 if let Ok(true) = camera.grab(&mut frame) {
                     frames += 1;
                     if let Ok(bytes) = jpeg.encode(&frame) {
-                        inputs.frame(crate::record::EncodedFrame { time_s: frame.time_s, jpeg: bytes, image: Arc::new(frame.clone()) });
+                        inputs.frame(crate::record::EncodedFrame {
+                            time_s: frame.time_s,
+                            jpeg: bytes,
+                            image: Arc::new(frame.clone()),
+                        });
                     }
                 }
                 std::thread::sleep(std::time::Duration::from_millis(3));
@@ -170,7 +203,10 @@ fn loaded_run(config: &crate::config::Config, model: &softarm_hardware::model::R
     let mut k = 0u32;
     while start.elapsed().as_secs_f64() < seconds {
         let p = [[8_000.0, 0.0, 0.0], [0.0, 8_000.0, 2_000.0], [3_000.0, 0.0, 9_000.0]][(k % 3) as usize];
-        shared.setpoints.set(Setpoints { backbone_pa: 10_000.0, spam_pa: p });
+        shared.setpoints.set(Setpoints {
+            backbone_pa: 10_000.0,
+            spam_pa: p,
+        });
         for _ in 0..10 {
             shared.beat();
             std::thread::sleep(std::time::Duration::from_millis(100));
@@ -195,7 +231,12 @@ fn loaded_run(config: &crate::config::Config, model: &softarm_hardware::model::R
         camera_frames: frames,
         dropped_samples: shared.dropped_samples.load(Ordering::Relaxed),
     };
-    Ok(Loaded { run, lateness: loaded.lateness_us, flush, bytes })
+    Ok(Loaded {
+        run,
+        lateness: loaded.lateness_us,
+        flush,
+        bytes,
+    })
 }
 
 /// The observer's cost: a regulator steps a chamber between 3 and 20 kPa (its fill slowing
@@ -224,7 +265,13 @@ fn observer_cost(cfg: &crate::control::ControlConfig) -> ObserverCost {
     let fastest = |observe: bool| (0..3).map(|_| run(observe)).fold(f64::INFINITY, f64::min);
     let (regulator_ns, with_observer_ns) = (fastest(false), fastest(true));
     let observer_ns = (with_observer_ns - regulator_ns).max(0.0);
-    ObserverCost { regulator_ns, with_observer_ns, observer_ns, observer_over_regulator: observer_ns / regulator_ns, share_of_period: 4.0 * observer_ns * 1e-9 / dt }
+    ObserverCost {
+        regulator_ns,
+        with_observer_ns,
+        observer_ns,
+        observer_over_regulator: observer_ns / regulator_ns,
+        share_of_period: 4.0 * observer_ns * 1e-9 / dt,
+    }
 }
 
 /// `softarm bench loop`: the real control loop against the simulator with camera rendering,
@@ -247,7 +294,11 @@ pub fn loop_bench(config_files: &[PathBuf], args: &LoopBenchArgs) -> anyhow::Res
     let per_min = |bytes: u64| bytes as f64 / 1e6 / args.seconds * 60.0;
     let report = LoopReport {
         seconds: args.seconds,
-        bare: BareLoop { lateness_us: bare.summary(), before: b.0, after: b.1 },
+        bare: BareLoop {
+            lateness_us: bare.summary(),
+            before: b.0,
+            after: b.1,
+        },
         p99_lateness_ratio: p99(&flushed.lateness) / p99(&bare),
         flush: FlushCost {
             flush_us: flushed.flush.durations_us.summary(),

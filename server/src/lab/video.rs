@@ -8,8 +8,8 @@
 
 use super::Report;
 use crate::record::video::{VideoCodec, VideoLog, VideoSettings};
-use crate::record::Sinks;
 use crate::record::EncodedFrame;
+use crate::record::Sinks;
 use anyhow::Context;
 use opencv::core::{Mat, Vector};
 use opencv::prelude::*;
@@ -63,7 +63,16 @@ pub struct VideoReport {
 
 impl Report for VideoReport {
     fn text(&self) -> String {
-        let row = |r: &VideoRow| format!("{:>5}: {:7.1} MB/min, {:5.2} ms/frame, PSNR {:.1} dB, {} frames skipped", format!("{:?}", r.codec).to_lowercase(), r.mb_per_min, r.ms_per_frame, r.psnr_db, r.skipped);
+        let row = |r: &VideoRow| {
+            format!(
+                "{:>5}: {:7.1} MB/min, {:5.2} ms/frame, PSNR {:.1} dB, {} frames skipped",
+                format!("{:?}", r.codec).to_lowercase(),
+                r.mb_per_min,
+                r.ms_per_frame,
+                r.psnr_db,
+                r.skipped
+            )
+        };
         format!(
             "{} frames, {:.1} s of video\n{}\n{} ({} kbit/s)\nthe JPEG recording is {:.1}x the H.264 one; FFmpeg decoded {} of the {} samples in the file ({} keyframes)",
             self.frames,
@@ -88,7 +97,12 @@ fn render(config: &crate::config::Config, seconds: f64) -> anyhow::Result<Vec<Fr
     let nominal = robot.model.nominal_backbone_pa();
     robot.set(nominal, [0.0; 3], Source::Manual);
     robot.wait_s(3.0);
-    let poses = [[9_000.0, 0.0, 0.0], [0.0, 9_000.0, 3_000.0], [2_000.0, 0.0, 10_000.0], [0.0, 0.0, 0.0]];
+    let poses = [
+        [9_000.0, 0.0, 0.0],
+        [0.0, 9_000.0, 3_000.0],
+        [2_000.0, 0.0, 10_000.0],
+        [0.0, 0.0, 0.0],
+    ];
     let start = robot.clock_now();
     let mut frames = Vec::new();
     while robot.clock_now() - start < seconds {
@@ -109,8 +123,16 @@ fn bgr(frame: &Frame) -> anyhow::Result<Mat> {
 
 /// Writes one recording of `frames` (with their JPEGs) the `codec` way; its size and the time
 /// per frame.
-fn record(path: &Path, frames: &[EncodedFrame], settings: VideoSettings, jpeg_ms: f64) -> anyhow::Result<(u64, f64, u64)> {
-    let rec = rerun::RecordingStreamBuilder::new("softarm").with_blueprint(crate::record::blueprint::layout(settings.codec)).save(path).with_context(|| format!("cannot write {}", path.display()))?;
+fn record(
+    path: &Path,
+    frames: &[EncodedFrame],
+    settings: VideoSettings,
+    jpeg_ms: f64,
+) -> anyhow::Result<(u64, f64, u64)> {
+    let rec = rerun::RecordingStreamBuilder::new("softarm")
+        .with_blueprint(crate::record::blueprint::layout(settings.codec))
+        .save(path)
+        .with_context(|| format!("cannot write {}", path.display()))?;
     let rec = Sinks(vec![rec]);
     let mut log = VideoLog::new(settings);
     let start = Instant::now();
@@ -126,7 +148,9 @@ fn record(path: &Path, frames: &[EncodedFrame], settings: VideoSettings, jpeg_ms
     // The JPEG way pays for the JPEGs; the H.264 way makes one a second, paid for here.
     let jpeg_share = match settings.codec {
         VideoCodec::Jpeg => jpeg_ms,
-        VideoCodec::H264 => jpeg_ms / (crate::record::video::STILL_EVERY_S * f64::from(crate::record::video::FRAME_RATE_HZ)),
+        VideoCodec::H264 => {
+            jpeg_ms / (crate::record::video::STILL_EVERY_S * f64::from(crate::record::video::FRAME_RATE_HZ))
+        }
     };
     Ok((std::fs::metadata(path)?.len(), per_frame + jpeg_share, log.skipped))
 }
@@ -149,18 +173,37 @@ pub fn run(config_files: &[PathBuf], args: &VideoBenchArgs) -> anyhow::Result<()
 
 fn measure(config: &crate::config::Config, args: &VideoBenchArgs, dir: &Path) -> anyhow::Result<VideoReport> {
     let rendered = render(config, args.seconds)?;
-    let (Some(first), Some(last)) = (rendered.first(), rendered.last()) else { anyhow::bail!("the camera delivered no frames") };
+    let (Some(first), Some(last)) = (rendered.first(), rendered.last()) else {
+        anyhow::bail!("the camera delivered no frames")
+    };
     let video_s = last.time_s - first.time_s + 1.0 / f64::from(crate::record::video::FRAME_RATE_HZ);
     let mut encoder = crate::vision::jpeg::JpegEncoder::new(85);
     let start = Instant::now();
-    let frames: Vec<EncodedFrame> = rendered.iter().map(|f| Ok(EncodedFrame { time_s: f.time_s, jpeg: encoder.encode(f)?, image: Arc::new(f.clone()) })).collect::<anyhow::Result<_>>()?;
+    let frames: Vec<EncodedFrame> = rendered
+        .iter()
+        .map(|f| {
+            Ok(EncodedFrame {
+                time_s: f.time_s,
+                jpeg: encoder.encode(f)?,
+                image: Arc::new(f.clone()),
+            })
+        })
+        .collect::<anyhow::Result<_>>()?;
     let jpeg_ms = start.elapsed().as_secs_f64() * 1e3 / frames.len() as f64;
     let kbps = config.server.recording_video_kbps;
     let mut rows = Vec::new();
     for codec in [VideoCodec::Jpeg, VideoCodec::H264] {
         let path = dir.join(format!("softarm-bench-{}.rrd", format!("{codec:?}").to_lowercase()));
         let (bytes, ms, skipped) = record(&path, &frames, VideoSettings { codec, kbps }, jpeg_ms)?;
-        rows.push(VideoRow { codec, bytes, mb_per_min: bytes as f64 / 1e6 / video_s * 60.0, ms_per_frame: ms, psnr_db: f64::NAN, skipped, file: args.keep.as_ref().map(|_| path) });
+        rows.push(VideoRow {
+            codec,
+            bytes,
+            mb_per_min: bytes as f64 / 1e6 / video_s * 60.0,
+            ms_per_frame: ms,
+            psnr_db: f64::NAN,
+            skipped,
+            file: args.keep.as_ref().map(|_| path),
+        });
     }
     let [mut jpeg, mut h264]: [VideoRow; 2] = rows.try_into().map_err(|_| anyhow::anyhow!("two rows"))?;
 
@@ -177,7 +220,13 @@ fn measure(config: &crate::config::Config, args: &VideoBenchArgs, dir: &Path) ->
     let samples = crate::record::read::read_video(&h264_file)?;
     let keyframes = samples.iter().filter(|s| s.keyframe).count();
     let raw = dir.join("camera.h264");
-    std::fs::write(&raw, samples.iter().flat_map(|s| s.bytes.iter().copied()).collect::<Vec<u8>>())?;
+    std::fs::write(
+        &raw,
+        samples
+            .iter()
+            .flat_map(|s| s.bytes.iter().copied())
+            .collect::<Vec<u8>>(),
+    )?;
     let mut capture = opencv::videoio::VideoCapture::from_file(&raw, opencv::videoio::CAP_FFMPEG)?;
     if !capture.is_opened()? {
         anyhow::bail!("FFmpeg cannot open the H.264 stream {}", raw.display());
@@ -189,7 +238,9 @@ fn measure(config: &crate::config::Config, args: &VideoBenchArgs, dir: &Path) ->
     let mut frames_left = rendered.iter();
     while capture.read(&mut decoded)? && !decoded.empty() {
         let Some(sample) = samples.get(psnr.len()) else { break };
-        let Some(r) = frames_left.find(|f| (f.time_s - sample.time_s).abs() < 1e-6) else { anyhow::bail!("a sample at {} s, when no frame was rendered", sample.time_s) };
+        let Some(r) = frames_left.find(|f| (f.time_s - sample.time_s).abs() < 1e-6) else {
+            anyhow::bail!("a sample at {} s, when no frame was rendered", sample.time_s)
+        };
         psnr.push(opencv::core::psnr(&bgr(r)?, &decoded, 255.0)?);
     }
     h264.psnr_db = psnr.iter().sum::<f64>() / psnr.len().max(1) as f64;

@@ -2,8 +2,8 @@
 //! same console with none, in one run: its CPU, the capture-to-sent latency per frame, and the
 //! control loop's lateness. The per-run figures come from the console's own diagnostics.
 
-use super::Report;
 use super::console::{get_json, start_console};
+use super::Report;
 use serde::Serialize;
 use serde_json::{json, Value};
 use std::path::PathBuf;
@@ -73,9 +73,13 @@ pub struct ViewersBenchArgs {
 fn cpu_seconds(pid: u32) -> anyhow::Result<f64> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat"))?;
     // Fields after the command name (which may hold spaces) start at field 3.
-    let rest = stat.rsplit_once(')').map(|(_, r)| r).ok_or_else(|| anyhow::anyhow!("odd /proc stat"))?;
+    let rest = stat
+        .rsplit_once(')')
+        .map(|(_, r)| r)
+        .ok_or_else(|| anyhow::anyhow!("odd /proc stat"))?;
     let fields: Vec<&str> = rest.split_whitespace().collect();
-    let ticks: f64 = fields.get(11).and_then(|u| u.parse().ok()).unwrap_or(0.0) + fields.get(12).and_then(|s| s.parse().ok()).unwrap_or(0.0);
+    let ticks: f64 = fields.get(11).and_then(|u| u.parse().ok()).unwrap_or(0.0)
+        + fields.get(12).and_then(|s| s.parse().ok()).unwrap_or(0.0);
     let hz = crate::control::rt::clock_ticks_per_second();
     Ok(ticks / hz)
 }
@@ -102,7 +106,10 @@ fn viewer_run(config_files: &[PathBuf], viewers: u32, seconds: f64) -> anyhow::R
         let diag = diagnostics(&console.addr, token)?;
         return Ok(json!({"viewers": 0, "cpu_cores": cpu, "diagnostics": diag}));
     }
-    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()?;
     let url = format!("ws://{}/ws?token={token}", console.addr);
     let counts = runtime.block_on(async {
         let mut tasks = Vec::new();
@@ -113,8 +120,12 @@ fn viewer_run(config_files: &[PathBuf], viewers: u32, seconds: f64) -> anyhow::R
                 let start = tokio::time::Instant::now();
                 let mut frames = 0u64;
                 while start.elapsed() < warmup + measure {
-                    let Ok(Some(message)) = tokio::time::timeout(Duration::from_secs(2), ws.next()).await else { break };
-                    if matches!(message?, tokio_tungstenite::tungstenite::Message::Binary(_)) && start.elapsed() >= warmup {
+                    let Ok(Some(message)) = tokio::time::timeout(Duration::from_secs(2), ws.next()).await else {
+                        break;
+                    };
+                    if matches!(message?, tokio_tungstenite::tungstenite::Message::Binary(_))
+                        && start.elapsed() >= warmup
+                    {
                         frames += 1;
                     }
                 }
@@ -154,7 +165,11 @@ pub fn viewers(config_files: &[PathBuf], args: &ViewersBenchArgs) -> anyhow::Res
     let report = ViewersReport {
         viewers: args.viewers,
         seconds: args.seconds,
-        idle: IdleRun { cpu_cores: cores(&idle), loop_lateness_us: idle["diagnostics"]["loop"]["lateness_us"].clone(), overruns: idle["diagnostics"]["loop"]["overruns"].clone() },
+        idle: IdleRun {
+            cpu_cores: cores(&idle),
+            loop_lateness_us: idle["diagnostics"]["loop"]["lateness_us"].clone(),
+            overruns: idle["diagnostics"]["loop"]["overruns"].clone(),
+        },
         loaded: LoadedRun {
             cpu_cores: cores(&loaded),
             min_viewer_fps: loaded["min_viewer_fps"].as_f64().unwrap_or(f64::NAN),

@@ -11,8 +11,21 @@ pub fn layout(codec: super::video::VideoCodec) -> Blueprint {
         super::video::VideoCodec::H264 => vec!["/camera/video", "/camera/track"],
         super::video::VideoCodec::Jpeg => vec!["/camera/**"],
     };
-    let video = Vertical::new([Spatial2DView::new("tip camera").with_origin("/camera").with_contents(camera).into(), TextLogView::new("events").with_origin("/events").into()]).with_row_shares([3.0, 1.0]);
-    let plots = Vertical::new([TimeSeriesView::new("pressure (Pa)").with_origin("/pressure").into(), TimeSeriesView::new("servo error (px)").with_origin("/servo").into()]);
-    let arm = Spatial3DView::new("arm").with_origin("/").with_contents(["/robot/**", "/tracker/**"]);
-    Blueprint::new(Horizontal::new([video.into(), plots.into(), arm.into()]).with_column_shares([1.2, 1.0, 1.0])).with_auto_views(false)
+    let video = Vertical::new([
+        Spatial2DView::new("tip camera")
+            .with_origin("/camera")
+            .with_contents(camera)
+            .into(),
+        TextLogView::new("events").with_origin("/events").into(),
+    ])
+    .with_row_shares([3.0, 1.0]);
+    let plots = Vertical::new([
+        TimeSeriesView::new("pressure (Pa)").with_origin("/pressure").into(),
+        TimeSeriesView::new("servo error (px)").with_origin("/servo").into(),
+    ]);
+    let arm = Spatial3DView::new("arm")
+        .with_origin("/")
+        .with_contents(["/robot/**", "/tracker/**"]);
+    Blueprint::new(Horizontal::new([video.into(), plots.into(), arm.into()]).with_column_shares([1.2, 1.0, 1.0]))
+        .with_auto_views(false)
 }

@@ -14,9 +14,9 @@ pub mod video;
 use crate::control::{fault_list, ControlState, Shared};
 use anyhow::Context;
 use rerun::log::TimeColumn;
+use softarm_hardware::model::kinematics::robot_from_tip;
 use softarm_hardware::model::tip_from_arc;
 use softarm_hardware::rig::Chamber;
-use softarm_hardware::model::kinematics::robot_from_tip;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
@@ -94,7 +94,10 @@ pub struct RecordOptions {
 impl RecorderInputs {
     /// Why the recording stopped early, if it did.
     pub fn stopped(&self) -> Option<(String, f64)> {
-        self.stopped.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
+        self.stopped
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .clone()
     }
 
     /// The flushes to disk so far.
@@ -137,7 +140,15 @@ impl RecorderInputs {
     }
 
     pub fn event(&self, time_s: f64, level: &'static str, message: impl Into<String>) {
-        if self.events.try_send(Event { time_s, level, message: message.into() }).is_err() {
+        if self
+            .events
+            .try_send(Event {
+                time_s,
+                level,
+                message: message.into(),
+            })
+            .is_err()
+        {
             self.dropped.fetch_add(1, Ordering::Relaxed);
         }
     }
@@ -177,28 +188,61 @@ impl Recorder {
     /// Starts recording into a new file under `dir`, and also to a viewer when asked:
     /// `viewer` is "spawn" (start one from PATH) or a gRPC URL such as
     /// `rerun+http://127.0.0.1:9876/proxy` ("connect" means that default).
-    pub fn start(dir: &Path, viewer: Option<&str>, shared: Arc<Shared>, spam_offset_m: f64, spam_angles: [f64; 3], options: RecordOptions) -> anyhow::Result<(Self, RecorderInputs)> {
+    pub fn start(
+        dir: &Path,
+        viewer: Option<&str>,
+        shared: Arc<Shared>,
+        spam_offset_m: f64,
+        spam_angles: [f64; 3],
+        options: RecordOptions,
+    ) -> anyhow::Result<(Self, RecorderInputs)> {
         let RecordOptions { retention, video, sync } = options;
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create the recording directory {}", dir.display()))?;
-        let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis()).unwrap_or(0);
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create the recording directory {}", dir.display()))?;
+        let stamp = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_millis())
+            .unwrap_or(0);
         let path = dir.join(format!("softarm-{stamp}.rrd"));
         for (old, bytes) in prune(dir, retention.keep_bytes, &path) {
-            tracing::info!("removed the old recording {} ({:.1} MB): server.recordings_keep_gb", old.display(), bytes as f64 / 1e6);
+            tracing::info!(
+                "removed the old recording {} ({:.1} MB): server.recordings_keep_gb",
+                old.display(),
+                bytes as f64 / 1e6
+            );
         }
         // The file's footer (which `rerun rrd verify` wants) is a manifest of every chunk, kept in
         // memory for the whole run: about 1 kB a chunk. So chunks are few and large: the loop's
         // samples go out every FLUSH_PERIOD, and the batcher merges the rest as often.
-        let batching = rerun::log::ChunkBatcherConfig { flush_tick: FLUSH_PERIOD, ..rerun::log::ChunkBatcherConfig::DEFAULT };
+        let batching = rerun::log::ChunkBatcherConfig {
+            flush_tick: FLUSH_PERIOD,
+            ..rerun::log::ChunkBatcherConfig::DEFAULT
+        };
         // Each stream carries the layout, so that the file opens laid out.
         let builder = || rerun::RecordingStreamBuilder::new("softarm").with_blueprint(blueprint::layout(video.codec));
-        let file = builder().batcher_config(batching).save(&path).with_context(|| format!("cannot write {}", path.display()))?;
+        let file = builder()
+            .batcher_config(batching)
+            .save(&path)
+            .with_context(|| format!("cannot write {}", path.display()))?;
         let mut rec = Sinks(vec![file]);
         match viewer {
             None => {}
-            Some("spawn") => rec.0.push(builder().spawn().context("cannot spawn a rerun viewer (is `rerun` on PATH? it is in .venv/bin)")?),
+            Some("spawn") => rec.0.push(
+                builder()
+                    .spawn()
+                    .context("cannot spawn a rerun viewer (is `rerun` on PATH? it is in .venv/bin)")?,
+            ),
             Some(url) => {
-                let url = if url == "connect" { rerun::DEFAULT_CONNECT_URL.to_string() } else { url.to_string() };
-                rec.0.push(builder().connect_grpc_opts(url.clone()).with_context(|| format!("cannot connect to a rerun viewer at {url}"))?);
+                let url = if url == "connect" {
+                    rerun::DEFAULT_CONNECT_URL.to_string()
+                } else {
+                    url.to_string()
+                };
+                rec.0.push(
+                    builder()
+                        .connect_grpc_opts(url.clone())
+                        .with_context(|| format!("cannot connect to a rerun viewer at {url}"))?,
+                );
             }
         }
         let (frames_tx, frames_rx) = std::sync::mpsc::sync_channel(8);
@@ -210,7 +254,18 @@ impl Recorder {
         let samples: Arc<std::sync::atomic::AtomicU64> = Arc::default();
         let stopped: Arc<std::sync::Mutex<Option<(String, f64)>>> = Arc::default();
         let flushes: Arc<std::sync::Mutex<FlushStats>> = Arc::default();
-        let inputs_thread = Inputs { events: events_rx, servo: servo_rx, tracker: tracker_rx, samples: samples.clone(), stopped: stopped.clone(), dir: dir.to_path_buf(), path: path.clone(), retention, sync, flushes: flushes.clone() };
+        let inputs_thread = Inputs {
+            events: events_rx,
+            servo: servo_rx,
+            tracker: tracker_rx,
+            samples: samples.clone(),
+            stopped: stopped.clone(),
+            dir: dir.to_path_buf(),
+            path: path.clone(),
+            retention,
+            sync,
+            flushes: flushes.clone(),
+        };
         // The camera has a thread of its own: however long encoding takes, the loop's samples
         // and the flushes keep their cadence (a slow encoder drops frames, counted).
         let stop_video = Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -225,8 +280,25 @@ impl Recorder {
             .name("recorder".into())
             .spawn(move || record_loop(rec, &shared, inputs_thread, &stop_thread, spam_offset_m, spam_angles))
             .context("cannot start the recorder thread")?;
-        let inputs = RecorderInputs { frames: frames_tx, events: events_tx, servo: servo_tx, tracker: tracker_tx, dropped: Arc::default(), samples, path: path.clone().into(), stopped, flushes };
-        Ok((Self { threads: [Some(video_thread), Some(thread)], stops: [stop_video, stop], path }, inputs))
+        let inputs = RecorderInputs {
+            frames: frames_tx,
+            events: events_tx,
+            servo: servo_tx,
+            tracker: tracker_tx,
+            dropped: Arc::default(),
+            samples,
+            path: path.clone().into(),
+            stopped,
+            flushes,
+        };
+        Ok((
+            Self {
+                threads: [Some(video_thread), Some(thread)],
+                stops: [stop_video, stop],
+                path,
+            },
+            inputs,
+        ))
     }
 
     /// Stops the video thread and then the recorder (which drains what is queued, flushes and
@@ -285,14 +357,19 @@ impl Sinks {
 
     fn send_columns(&self, path: &str, times: &[f64], values: &[f64]) -> anyhow::Result<()> {
         for r in &self.0 {
-            r.send_columns(path, [TimeColumn::new_duration_secs("time", times.iter().copied())], rerun::Scalars::new(values.iter().copied()).columns_of_unit_batches()?)?;
+            r.send_columns(
+                path,
+                [TimeColumn::new_duration_secs("time", times.iter().copied())],
+                rerun::Scalars::new(values.iter().copied()).columns_of_unit_batches()?,
+            )?;
         }
         Ok(())
     }
 
     pub fn flush(&self) -> anyhow::Result<()> {
         for r in &self.0 {
-            r.flush_blocking().map_err(|e| anyhow::anyhow!("flushing the recording: {e}"))?;
+            r.flush_blocking()
+                .map_err(|e| anyhow::anyhow!("flushing the recording: {e}"))?;
         }
         Ok(())
     }
@@ -330,7 +407,9 @@ const PRUNE_EVERY: Duration = Duration::from_secs(60);
 /// Removes the oldest `.rrd` files of `dir` (by modification time) until they total at most
 /// `keep_bytes`, never `current`. Returns what it removed, with the sizes.
 pub fn prune(dir: &Path, keep_bytes: u64, current: &Path) -> Vec<(PathBuf, u64)> {
-    let Ok(entries) = std::fs::read_dir(dir) else { return Vec::new() };
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
     let mut files: Vec<(std::time::SystemTime, PathBuf, u64)> = entries
         .filter_map(Result::ok)
         .filter(|e| e.path().extension().is_some_and(|x| x == "rrd"))
@@ -340,7 +419,8 @@ pub fn prune(dir: &Path, keep_bytes: u64, current: &Path) -> Vec<(PathBuf, u64)>
         })
         .collect();
     files.sort();
-    let mut total: u64 = files.iter().map(|f| f.2).sum::<u64>() + std::fs::metadata(current).map_or(0, |m| m.len()) * u64::from(!files.iter().any(|f| f.1 == current));
+    let mut total: u64 = files.iter().map(|f| f.2).sum::<u64>()
+        + std::fs::metadata(current).map_or(0, |m| m.len()) * u64::from(!files.iter().any(|f| f.1 == current));
     let mut removed = Vec::new();
     for (_, path, bytes) in files {
         if total <= keep_bytes {
@@ -356,7 +436,6 @@ pub fn prune(dir: &Path, keep_bytes: u64, current: &Path) -> Vec<(PathBuf, u64)>
     }
     removed
 }
-
 
 /// How often the file is flushed to disk: a kill -9 loses at most this much (plus the loop's
 /// 50 ms drain).
@@ -409,17 +488,31 @@ fn record_loop(
             if state.time_s - last_shape >= 0.05 && state.length_m.is_finite() {
                 last_shape = state.time_s;
                 rec.set_time(state.time_s);
-                rec.log("robot/backbone", &rerun::LineStrips3D::new(shape(&state, offset, angles)))?;
+                rec.log(
+                    "robot/backbone",
+                    &rerun::LineStrips3D::new(shape(&state, offset, angles)),
+                )?;
                 let r = robot_from_tip(state.bend).cast::<f32>();
-                let mat: [[f32; 3]; 3] = [[r[(0, 0)], r[(1, 0)], r[(2, 0)]], [r[(0, 1)], r[(1, 1)], r[(2, 1)]], [r[(0, 2)], r[(1, 2)], r[(2, 2)]]];
+                let mat: [[f32; 3]; 3] = [
+                    [r[(0, 0)], r[(1, 0)], r[(2, 0)]],
+                    [r[(0, 1)], r[(1, 1)], r[(2, 1)]],
+                    [r[(0, 2)], r[(1, 2)], r[(2, 2)]],
+                ];
                 let tip = state.tip_m.map(|v| v as f32);
-                rec.log("robot/tip", &rerun::Transform3D::from_translation_mat3x3(tip, rerun::datatypes::Mat3x3::from(mat)))?;
+                rec.log(
+                    "robot/tip",
+                    &rerun::Transform3D::from_translation_mat3x3(tip, rerun::datatypes::Mat3x3::from(mat)),
+                )?;
             }
             let codes: Vec<&'static str> = fault_list(&state).map(|f| f.code.code()).collect();
             for f in fault_list(&state) {
                 if !known_faults.contains(&f.code.code()) {
                     rec.set_time(f.since_s);
-                    rec.log("events", &rerun::TextLog::new(format!("fault {}: {}", f.code.code(), f.code.message())).with_level(rerun::TextLogLevel::WARN))?;
+                    rec.log(
+                        "events",
+                        &rerun::TextLog::new(format!("fault {}: {}", f.code.code(), f.code.message()))
+                            .with_level(rerun::TextLogLevel::WARN),
+                    )?;
                 }
             }
             known_faults = codes;
@@ -429,7 +522,13 @@ fn record_loop(
             match (s.error_px, s.box_px) {
                 (Some(e), Some(b)) => {
                     rec.log("servo/error_px", &rerun::Scalars::new(e))?;
-                    rec.log("camera/track", &rerun::Boxes2D::from_mins_and_sizes([(b[0] as f32, b[1] as f32)], [(b[2] as f32, b[3] as f32)]))?;
+                    rec.log(
+                        "camera/track",
+                        &rerun::Boxes2D::from_mins_and_sizes(
+                            [(b[0] as f32, b[1] as f32)],
+                            [(b[2] as f32, b[3] as f32)],
+                        ),
+                    )?;
                 }
                 _ => rec.log("camera/track", &rerun::Clear::flat())?,
             }
@@ -461,7 +560,11 @@ fn record_loop(
             if last_prune.elapsed() >= PRUNE_EVERY {
                 last_prune = last_disk_check;
                 for (old, bytes) in prune(&inputs.dir, inputs.retention.keep_bytes, &inputs.path) {
-                    tracing::info!("removed the old recording {} ({:.1} MB): server.recordings_keep_gb", old.display(), bytes as f64 / 1e6);
+                    tracing::info!(
+                        "removed the old recording {} ({:.1} MB): server.recordings_keep_gb",
+                        old.display(),
+                        bytes as f64 / 1e6
+                    );
                 }
             }
             let free = crate::control::rt::free_bytes(&inputs.dir);
@@ -470,7 +573,10 @@ fn record_loop(
                 let why = format!("recording stopped: the disk holds only {:.0} MB free (server.recordings_min_free_mb is {:.0}); the robot runs on", free as f64 / 1e6, inputs.retention.min_free_bytes as f64 / 1e6);
                 let now = shared.state.load().map_or(0.0, |s| s.time_s);
                 rec.set_time(now);
-                rec.log("events", &rerun::TextLog::new(why.clone()).with_level(rerun::TextLogLevel::ERROR))?;
+                rec.log(
+                    "events",
+                    &rerun::TextLog::new(why.clone()).with_level(rerun::TextLogLevel::ERROR),
+                )?;
                 shared.recording.store(false, Ordering::Relaxed);
                 *inputs.stopped.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some((why, now));
                 break;
@@ -480,7 +586,11 @@ fn record_loop(
     }
     let dropped = shared.dropped_samples.load(Ordering::Relaxed);
     if dropped > 0 {
-        rec.log("events", &rerun::TextLog::new(format!("{dropped} loop samples were dropped (recorder too slow)")).with_level(rerun::TextLogLevel::WARN))?;
+        rec.log(
+            "events",
+            &rerun::TextLog::new(format!("{dropped} loop samples were dropped (recorder too slow)"))
+                .with_level(rerun::TextLogLevel::WARN),
+        )?;
     }
     rec.flush()
 }

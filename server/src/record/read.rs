@@ -5,13 +5,18 @@
 //! session with a tracker on the tip (`POST /api/tracker` from its script, or the simulator's
 //! tracker), holds the arm at a set of poses, and identifies its robot from the file.
 
-use rerun::TimelineName;
 use rerun::external::re_chunk_store::{ChunkStore, ChunkStoreConfig};
+use rerun::TimelineName;
 use softarm_hardware::model::Sample;
 use std::path::Path;
 
 /// The entity paths read, as the recorder writes them.
-const PRESSURES: [&str; 4] = ["pressure/measured/backbone", "pressure/measured/spam1", "pressure/measured/spam2", "pressure/measured/spam3"];
+const PRESSURES: [&str; 4] = [
+    "pressure/measured/backbone",
+    "pressure/measured/spam1",
+    "pressure/measured/spam2",
+    "pressure/measured/spam3",
+];
 const TRACKER: &str = "tracker/tip";
 
 /// What a recording holds for identification, each series in time order (s).
@@ -27,7 +32,10 @@ pub struct Session {
 fn open(path: &Path) -> anyhow::Result<Vec<ChunkStore>> {
     use anyhow::Context as _;
     let mut file = std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
-    Ok(ChunkStore::from_rrd_reader(&ChunkStoreConfig::DEFAULT, &mut file).with_context(|| format!("{} is not a rerun recording", path.display()))?.into_values().collect())
+    Ok(ChunkStore::from_rrd_reader(&ChunkStoreConfig::DEFAULT, &mut file)
+        .with_context(|| format!("{} is not a rerun recording", path.display()))?
+        .into_values()
+        .collect())
 }
 
 /// One sample of the recorded H.264 stream.
@@ -46,11 +54,25 @@ pub fn read_video(path: &Path) -> anyhow::Result<Vec<VideoSample>> {
     let keyframe = rerun::VideoStream::descriptor_is_keyframe().component;
     let mut out = Vec::new();
     for store in &open(path)? {
-        for chunk in store.iter_physical_chunks().filter(|c| c.entity_path().to_string().trim_start_matches('/') == "camera/video") {
-            let times = chunk.iter_component_indices(time, sample).map(|(t, _)| t.as_i64() as f64 * 1e-9);
+        for chunk in store
+            .iter_physical_chunks()
+            .filter(|c| c.entity_path().to_string().trim_start_matches('/') == "camera/video")
+        {
+            let times = chunk
+                .iter_component_indices(time, sample)
+                .map(|(t, _)| t.as_i64() as f64 * 1e-9);
             let bytes = chunk.iter_slices::<&[u8]>(sample);
-            let keys = chunk.iter_slices::<bool>(keyframe).map(|k| !k.is_empty() && k.value(0)).chain(std::iter::repeat(false));
-            out.extend(times.zip(bytes).zip(keys).filter_map(|((t, b), k)| b.first().map(|b| VideoSample { time_s: t, bytes: b.to_vec(), keyframe: k })));
+            let keys = chunk
+                .iter_slices::<bool>(keyframe)
+                .map(|k| !k.is_empty() && k.value(0))
+                .chain(std::iter::repeat(false));
+            out.extend(times.zip(bytes).zip(keys).filter_map(|((t, b), k)| {
+                b.first().map(|b| VideoSample {
+                    time_s: t,
+                    bytes: b.to_vec(),
+                    keyframe: k,
+                })
+            }));
         }
     }
     out.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
@@ -69,13 +91,21 @@ pub fn read_session(path: &Path) -> anyhow::Result<Session> {
             let entity = chunk.entity_path().to_string();
             let entity = entity.trim_start_matches('/');
             if let Some(i) = PRESSURES.iter().position(|p| *p == entity) {
-                let times = chunk.iter_component_indices(time, scalars).map(|(t, _)| t.as_i64() as f64 * 1e-9);
+                let times = chunk
+                    .iter_component_indices(time, scalars)
+                    .map(|(t, _)| t.as_i64() as f64 * 1e-9);
                 let values = chunk.iter_slices::<f64>(scalars);
                 session.pressure[i].extend(times.zip(values).filter_map(|(t, v)| v.first().map(|v| (t, *v))));
             } else if entity == TRACKER {
-                let times = chunk.iter_component_indices(time, positions).map(|(t, _)| t.as_i64() as f64 * 1e-9);
+                let times = chunk
+                    .iter_component_indices(time, positions)
+                    .map(|(t, _)| t.as_i64() as f64 * 1e-9);
                 let values = chunk.iter_slices::<[f32; 3]>(positions);
-                session.tracker.extend(times.zip(values).filter_map(|(t, v)| v.first().map(|p| (t, p.map(f64::from)))));
+                session.tracker.extend(
+                    times
+                        .zip(values)
+                        .filter_map(|(t, v)| v.first().map(|p| (t, p.map(f64::from)))),
+                );
             }
         }
     }
@@ -100,7 +130,12 @@ pub struct Rest {
 
 impl Default for Rest {
     fn default() -> Self {
-        Self { window_s: 1.0, pressure_band_pa: 1000.0, tip_band_m: 0.006, min_readings: 5 }
+        Self {
+            window_s: 1.0,
+            pressure_band_pa: 1000.0,
+            tip_band_m: 0.006,
+            min_readings: 5,
+        }
     }
 }
 
@@ -114,7 +149,9 @@ pub fn rest_samples(session: &Session, rest: &Rest) -> Vec<(Sample, f64)> {
         if part.len() < 2 {
             return None;
         }
-        let (lo, hi) = part.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.1), hi.max(p.1)));
+        let (lo, hi) = part.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+            (lo.min(p.1), hi.max(p.1))
+        });
         Some((lo, hi, part.iter().map(|p| p.1).sum::<f64>() / part.len() as f64))
     };
     let still = |i: usize| -> Option<[f64; 4]> {
@@ -130,7 +167,10 @@ pub fn rest_samples(session: &Session, rest: &Rest) -> Vec<(Sample, f64)> {
         let from = session.tracker.partition_point(|p| p.0 < t - rest.window_s);
         let recent = &session.tracker[from..=i];
         let mean = mean_point(recent.iter().map(|r| r.1));
-        recent.iter().all(|r| distance(r.1, mean) <= rest.tip_band_m).then_some(means)
+        recent
+            .iter()
+            .all(|r| distance(r.1, mean) <= rest.tip_band_m)
+            .then_some(means)
     };
     let mut out = Vec::new();
     let mut run: Vec<([f64; 4], [f64; 3])> = Vec::new();
@@ -140,14 +180,26 @@ pub fn rest_samples(session: &Session, rest: &Rest) -> Vec<(Sample, f64)> {
             let p: [f64; 4] = std::array::from_fn(|k| run.iter().map(|r| r.0[k]).sum::<f64>() / n);
             let tip = mean_point(run.iter().map(|r| r.1));
             // A vented chamber reads noise around zero gauge; its mean may fall a little below.
-            out.push((Sample { pressures_pa: [p[1], p[2], p[3]].map(|v| v.max(0.0)), tip_m: tip }, p[0]));
+            out.push((
+                Sample {
+                    pressures_pa: [p[1], p[2], p[3]].map(|v| v.max(0.0)),
+                    tip_m: tip,
+                },
+                p[0],
+            ));
         }
         run.clear();
     };
     for i in 0..session.tracker.len() {
         match still(i) {
             // A rest ends where the pressures move off it.
-            Some(p) if run.last().is_none_or(|r| (0..4).all(|k| (r.0[k] - p[k]).abs() <= rest.pressure_band_pa)) => run.push((p, session.tracker[i].1)),
+            Some(p)
+                if run
+                    .last()
+                    .is_none_or(|r| (0..4).all(|k| (r.0[k] - p[k]).abs() <= rest.pressure_band_pa)) =>
+            {
+                run.push((p, session.tracker[i].1))
+            }
             Some(p) => {
                 close(&mut run);
                 run.push((p, session.tracker[i].1));
@@ -181,7 +233,18 @@ mod tests {
     /// Two rests of 2 s with a move between them, pressures at 500 Hz and the tracker at 20 Hz.
     fn session() -> Session {
         let mut s = Session::default();
-        let pose = |t: f64| if t < 2.0 { ([10_000.0, 5000.0, 0.0, 0.0], [0.05, 0.0, 0.4]) } else if t < 2.5 { ([10_000.0, 5000.0 + 10_000.0 * (t - 2.0), 0.0, 0.0], [0.05 + (t - 2.0) * 0.1, 0.0, 0.4]) } else { ([10_000.0, 10_000.0, 3000.0, 0.0], [0.1, 0.02, 0.38]) };
+        let pose = |t: f64| {
+            if t < 2.0 {
+                ([10_000.0, 5000.0, 0.0, 0.0], [0.05, 0.0, 0.4])
+            } else if t < 2.5 {
+                (
+                    [10_000.0, 5000.0 + 10_000.0 * (t - 2.0), 0.0, 0.0],
+                    [0.05 + (t - 2.0) * 0.1, 0.0, 0.4],
+                )
+            } else {
+                ([10_000.0, 10_000.0, 3000.0, 0.0], [0.1, 0.02, 0.38])
+            }
+        };
         for k in 0..2500 {
             let t = k as f64 * 0.002;
             for c in 0..4 {
@@ -203,9 +266,15 @@ mod tests {
         assert_eq!(samples.len(), 2, "{samples:?}");
         let (first, backbone) = samples[0];
         assert!((backbone - 10_000.0).abs() < 1.0);
-        assert!((first.pressures_pa[0] - 5000.0).abs() < 5.0 && (first.tip_m[0] - 0.05).abs() < 1e-3, "{first:?}");
+        assert!(
+            (first.pressures_pa[0] - 5000.0).abs() < 5.0 && (first.tip_m[0] - 0.05).abs() < 1e-3,
+            "{first:?}"
+        );
         let (second, _) = samples[1];
-        assert!((second.pressures_pa[1] - 3000.0).abs() < 5.0 && (second.tip_m[1] - 0.02).abs() < 1e-3, "{second:?}");
+        assert!(
+            (second.pressures_pa[1] - 3000.0).abs() < 5.0 && (second.tip_m[1] - 0.02).abs() < 1e-3,
+            "{second:?}"
+        );
     }
 
     #[test]

@@ -7,7 +7,9 @@
 //! `camera/image`, as before: about twenty times the size (`softarm bench video`).
 
 use anyhow::Context;
-use openh264::encoder::{BitRate, Encoder, EncoderConfig, FrameRate, FrameType, IntraFramePeriod, RateControlMode, UsageType};
+use openh264::encoder::{
+    BitRate, Encoder, EncoderConfig, FrameRate, FrameType, IntraFramePeriod, RateControlMode, UsageType,
+};
 use openh264::formats::{RgbSliceU8, YUVBuffer};
 use openh264::OpenH264API;
 use serde::Deserialize;
@@ -53,7 +55,9 @@ pub struct H264Encoder {
 
 impl std::fmt::Debug for H264Encoder {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("H264Encoder").field("size", &self.size).finish_non_exhaustive()
+        f.debug_struct("H264Encoder")
+            .field("size", &self.size)
+            .finish_non_exhaustive()
     }
 }
 
@@ -67,26 +71,47 @@ impl H264Encoder {
             // The rate holds only if the encoder may skip a frame when the budget is spent (the
             // viewer then shows the one before).
             .skip_frames(true)
-            .intra_frame_period(IntraFramePeriod::from_num_frames((KEYFRAME_EVERY_S * f64::from(FRAME_RATE_HZ)) as u32))
+            .intra_frame_period(IntraFramePeriod::from_num_frames(
+                (KEYFRAME_EVERY_S * f64::from(FRAME_RATE_HZ)) as u32,
+            ))
             .num_threads(1);
-        let encoder = Encoder::with_api_config(OpenH264API::from_source(), config).context("cannot start the H.264 encoder (OpenH264)")?;
+        let encoder = Encoder::with_api_config(OpenH264API::from_source(), config)
+            .context("cannot start the H.264 encoder (OpenH264)")?;
         Ok(Self { encoder, size })
     }
 
     /// Encodes one frame (RGB, the encoder's size; even width and height); None when the rate
     /// control skips it.
     pub fn encode(&mut self, frame: &Frame) -> anyhow::Result<Option<H264Sample>> {
-        if frame.width % 2 == 1 || frame.height % 2 == 1 || frame.rgb.len() != 3 * frame.width as usize * frame.height as usize {
-            anyhow::bail!("H.264 needs RGB frames of even width and height (got {}x{}, {} bytes)", frame.width, frame.height, frame.rgb.len());
+        if frame.width % 2 == 1
+            || frame.height % 2 == 1
+            || frame.rgb.len() != 3 * frame.width as usize * frame.height as usize
+        {
+            anyhow::bail!(
+                "H.264 needs RGB frames of even width and height (got {}x{}, {} bytes)",
+                frame.width,
+                frame.height,
+                frame.rgb.len()
+            );
         }
         if (frame.width, frame.height) != self.size {
-            anyhow::bail!("a {}x{} frame for a {}x{} H.264 stream", frame.width, frame.height, self.size.0, self.size.1);
+            anyhow::bail!(
+                "a {}x{} frame for a {}x{} H.264 stream",
+                frame.width,
+                frame.height,
+                self.size.0,
+                self.size.1
+            );
         }
-        let yuv = YUVBuffer::from_rgb8_source(RgbSliceU8::new(&frame.rgb, (frame.width as usize, frame.height as usize)));
+        let yuv = YUVBuffer::from_rgb8_source(RgbSliceU8::new(
+            &frame.rgb,
+            (frame.width as usize, frame.height as usize),
+        ));
         let stream = self.encoder.encode(&yuv).context("H.264 encoding failed")?;
         let keyframe = matches!(stream.frame_type(), FrameType::IDR);
         let bytes = stream.to_vec();
-        Ok((!matches!(stream.frame_type(), FrameType::Skip) && !bytes.is_empty()).then_some(H264Sample { bytes, keyframe }))
+        Ok((!matches!(stream.frame_type(), FrameType::Skip) && !bytes.is_empty())
+            .then_some(H264Sample { bytes, keyframe }))
     }
 }
 
@@ -105,7 +130,13 @@ pub struct VideoLog {
 
 impl VideoLog {
     pub fn new(settings: VideoSettings) -> Self {
-        Self { settings, encoder: None, last_still_s: f64::NEG_INFINITY, failed: 0, skipped: 0 }
+        Self {
+            settings,
+            encoder: None,
+            last_still_s: f64::NEG_INFINITY,
+            failed: 0,
+            skipped: 0,
+        }
     }
 
     /// Logs one frame, at its time, into each stream.
@@ -114,17 +145,28 @@ impl VideoLog {
         rec.set_time(frame.time_s);
         if still {
             self.last_still_s = frame.time_s;
-            rec.log("camera/image", &rerun::EncodedImage::from_file_contents(frame.jpeg.clone()).with_media_type(rerun::MediaType::jpeg()))?;
+            rec.log(
+                "camera/image",
+                &rerun::EncodedImage::from_file_contents(frame.jpeg.clone()).with_media_type(rerun::MediaType::jpeg()),
+            )?;
         }
         if self.settings.codec == VideoCodec::H264 {
             match self.h264(&frame.image) {
                 Ok((sample, started)) => {
                     if started {
                         // The codec is the stream's, logged once.
-                        rec.log_static("camera/video", &rerun::VideoStream::new(rerun::components::VideoCodec::H264))?;
+                        rec.log_static(
+                            "camera/video",
+                            &rerun::VideoStream::new(rerun::components::VideoCodec::H264),
+                        )?;
                     }
                     match sample {
-                        Some(s) => rec.log("camera/video", &rerun::VideoStream::update_fields().with_sample(s.bytes).with_is_keyframe(s.keyframe))?,
+                        Some(s) => rec.log(
+                            "camera/video",
+                            &rerun::VideoStream::update_fields()
+                                .with_sample(s.bytes)
+                                .with_is_keyframe(s.keyframe),
+                        )?,
                         None => self.skipped += 1,
                     }
                 }
@@ -157,7 +199,13 @@ impl VideoLog {
 
 /// The recorder's video thread: logs each frame from `frames` until `stop`, then what is
 /// queued. Frames that come while the recording is stopped (a full disk) are dropped.
-pub(super) fn run(rec: &super::Sinks, shared: &crate::control::Shared, frames: &std::sync::mpsc::Receiver<super::EncodedFrame>, stop: &std::sync::atomic::AtomicBool, mut log: VideoLog) -> anyhow::Result<()> {
+pub(super) fn run(
+    rec: &super::Sinks,
+    shared: &crate::control::Shared,
+    frames: &std::sync::mpsc::Receiver<super::EncodedFrame>,
+    stop: &std::sync::atomic::AtomicBool,
+    mut log: VideoLog,
+) -> anyhow::Result<()> {
     use std::sync::atomic::Ordering;
     use std::sync::mpsc::RecvTimeoutError;
     let recording = || shared.recording.load(Ordering::Relaxed);
@@ -177,4 +225,3 @@ pub(super) fn run(rec: &super::Sinks, shared: &crate::control::Shared, frames: &
         }
     }
 }
-

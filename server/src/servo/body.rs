@@ -63,13 +63,23 @@ fn normalise(step: &StepRecord) -> Option<Normalised> {
     }
     // The final shift: the mean of the last three frames.
     let tail = &step.shift_px[n - 3..];
-    let f = [tail.iter().map(|s| s.1[0]).sum::<f64>() / 3.0, tail.iter().map(|s| s.1[1]).sum::<f64>() / 3.0];
+    let f = [
+        tail.iter().map(|s| s.1[0]).sum::<f64>() / 3.0,
+        tail.iter().map(|s| s.1[1]).sum::<f64>() / 3.0,
+    ];
     let f2 = f[0] * f[0] + f[1] * f[1];
     if f2.sqrt() < MIN_STEP_PX {
         return None;
     }
-    let output = step.shift_px.iter().map(|(t, s)| (*t, (s[0] * f[0] + s[1] * f[1]) / f2)).collect();
-    Some(Normalised { input: step.input.clone(), output })
+    let output = step
+        .shift_px
+        .iter()
+        .map(|(t, s)| (*t, (s[0] * f[0] + s[1] * f[1]) / f2))
+        .collect();
+    Some(Normalised {
+        input: step.input.clone(),
+        output,
+    })
 }
 
 /// The input at `t`, linear between samples and held beyond them.
@@ -119,7 +129,11 @@ fn misfit(p: [f64; 3], steps: &[Normalised], scratch: &mut Vec<f64>) -> (f64, us
 /// and damping, then a pattern search from its best point. None when fewer than two steps moved the image enough,
 /// or when the best fit misses by more than [`MAX_FIT_RMS`].
 pub fn identify(steps: &[StepRecord]) -> Option<BodyModel> {
-    let mut latency: Vec<f64> = steps.iter().flat_map(|s| s.latency_s.iter().copied()).filter(|l| l.is_finite() && *l >= 0.0).collect();
+    let mut latency: Vec<f64> = steps
+        .iter()
+        .flat_map(|s| s.latency_s.iter().copied())
+        .filter(|l| l.is_finite() && *l >= 0.0)
+        .collect();
     latency.sort_by(f64::total_cmp);
     let delay_s = latency.get(latency.len() / 2).copied().unwrap_or(0.0);
     let steps: Vec<Normalised> = steps.iter().filter_map(normalise).collect();
@@ -162,7 +176,13 @@ pub fn identify(steps: &[StepRecord]) -> Option<BodyModel> {
     }
     let (sum, frames) = misfit(best.0, &steps, &mut Vec::new());
     let fit_rms = (sum / frames.max(1) as f64).sqrt();
-    (fit_rms <= MAX_FIT_RMS).then_some(BodyModel { frequency_hz: best.0[0], damping: best.0[1], delay_s: best.0[2], fit_rms, frames })
+    (fit_rms <= MAX_FIT_RMS).then_some(BodyModel {
+        frequency_hz: best.0[0],
+        damping: best.0[1],
+        delay_s: best.0[2],
+        fit_rms,
+        frames,
+    })
 }
 
 #[cfg(test)]
@@ -176,7 +196,9 @@ mod tests {
         let fill = |t: f64| (t / 0.3).clamp(0.0, 1.0);
         let mut state = seed;
         let mut noise = move || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((state >> 33) as f64 / f64::from(1u32 << 31) - 0.5) * 0.4
         };
         let (mut x, mut v, mut t) = (0.0, 0.0, 0.0);
@@ -195,7 +217,9 @@ mod tests {
             }
             let seen = if tq - delay_s <= 0.0 { 0.0 } else { shown[0].1 };
             record.input.push((tq, fill(tq)));
-            record.shift_px.push((tq, [direction[0] * seen + noise(), direction[1] * seen + noise()]));
+            record
+                .shift_px
+                .push((tq, [direction[0] * seen + noise(), direction[1] * seen + noise()]));
             record.latency_s.push(delay_s);
         }
         record
@@ -204,7 +228,11 @@ mod tests {
     #[test]
     fn recovers_a_known_body_and_its_delay() {
         for (f, zeta, delay) in [(1.6, 0.35, 0.05), (1.0, 0.6, 0.0), (2.4, 0.2, 0.1)] {
-            let steps = [recorded(f, zeta, delay, [30.0, -10.0], 1), recorded(f, zeta, delay, [-5.0, 25.0], 2), recorded(f, zeta, delay, [-20.0, -15.0], 3)];
+            let steps = [
+                recorded(f, zeta, delay, [30.0, -10.0], 1),
+                recorded(f, zeta, delay, [-5.0, 25.0], 2),
+                recorded(f, zeta, delay, [-20.0, -15.0], 3),
+            ];
             let body = identify(&steps).unwrap();
             assert!((body.frequency_hz / f - 1.0).abs() < 0.1, "{f} Hz: {body:?}");
             assert!((body.damping - zeta).abs() < 0.1, "damping {zeta}: {body:?}");
@@ -215,7 +243,10 @@ mod tests {
 
     #[test]
     fn steps_that_barely_move_the_image_identify_nothing() {
-        let steps = [recorded(1.6, 0.35, 0.05, [1.0, 0.5], 1), recorded(1.6, 0.35, 0.05, [0.5, 1.0], 2)];
+        let steps = [
+            recorded(1.6, 0.35, 0.05, [1.0, 0.5], 1),
+            recorded(1.6, 0.35, 0.05, [0.5, 1.0], 2),
+        ];
         assert_eq!(identify(&steps), None);
     }
 }

@@ -75,20 +75,37 @@ pub fn rest_pose(cfg: &ServoConfig) -> [f64; 3] {
 /// while the arm moves) when there is a salient feature of moderate size within the central
 /// part of the image (the one nearest the centre) and it is still tracked at the end; else by
 /// whole-image phase correlation, which needs no target but can alias on periodic texture.
-fn feature_shift(rig: &mut impl CalibrationRig, rest: &Frame, base: [f64; 3], target: [f64; 3], settle_s: f64) -> Result<([f64; 2], StepRecord), ServoError> {
+fn feature_shift(
+    rig: &mut impl CalibrationRig,
+    rest: &Frame,
+    base: [f64; 3],
+    target: [f64; 3],
+    settle_s: f64,
+) -> Result<([f64; 2], StepRecord), ServoError> {
     let (cx, cy) = (0.5 * f64::from(rest.width), 0.5 * f64::from(rest.height));
     let blobs = crate::vision::features::detect(rest, 30)?;
-    let near = blobs.iter().filter(|b| (b.u - cx).hypot(b.v - cy) < 0.8 * cy && b.size_px < 0.5 * cy).min_by(|a, b| (a.u - cx).hypot(a.v - cy).total_cmp(&(b.u - cx).hypot(b.v - cy)));
+    let near = blobs
+        .iter()
+        .filter(|b| (b.u - cx).hypot(b.v - cy) < 0.8 * cy && b.size_px < 0.5 * cy)
+        .min_by(|a, b| (a.u - cx).hypot(a.v - cy).total_cmp(&(b.u - cx).hypot(b.v - cy)));
     let mut tracker = match near {
         Some(b) => {
             let size = ((b.size_px * 1.8) as i32).clamp(24, 96);
-            let mut t = crate::vision::tracker::FeatureTracker::start(crate::vision::tracker::TrackerKind::Template, rest, b.u, b.v, size)?;
+            let mut t = crate::vision::tracker::FeatureTracker::start(
+                crate::vision::tracker::TrackerKind::Template,
+                rest,
+                b.u,
+                b.v,
+                size,
+            )?;
             t.update(rest)?.map(|start| (t, start.center))
         }
         None => None,
     };
     // The chamber that steps, and its progress through the step, for the body's record.
-    let chamber = (0..3).max_by(|&a, &b| (target[a] - base[a]).abs().total_cmp(&(target[b] - base[b]).abs())).unwrap_or(0);
+    let chamber = (0..3)
+        .max_by(|&a, &b| (target[a] - base[a]).abs().total_cmp(&(target[b] - base[b]).abs()))
+        .unwrap_or(0);
     let progress = |m: [f64; 3]| (m[chamber] - base[chamber]) / (target[chamber] - base[chamber]);
     let mut record = StepRecord::default();
     let started = rig.now_s();
@@ -117,7 +134,13 @@ fn feature_shift(rig: &mut impl CalibrationRig, rest: &Frame, base: [f64; 3], ta
             }
             None => lost = true,
         }
-        if reached_at.is_none() && (waited >= REACH_TIMEOUT_S || measured.iter().zip(target).all(|(m, t)| (m - t).abs() <= REACHED_TOLERANCE_PA)) {
+        if reached_at.is_none()
+            && (waited >= REACH_TIMEOUT_S
+                || measured
+                    .iter()
+                    .zip(target)
+                    .all(|(m, t)| (m - t).abs() <= REACHED_TOLERANCE_PA))
+        {
             reached_at = Some(waited);
         }
         if reached_at.is_some_and(|r| waited - r >= settle_s) {
@@ -148,7 +171,11 @@ pub fn calibrate(rig: &mut impl CalibrationRig, cfg: &ServoConfig) -> Result<Cal
 /// Each measurement starts from rest: the chambers back at `base_pa` and then
 /// `calibration_settle_s` for the arm. A move measured while the arm still swings back from the
 /// last one, or still travels to the base pose, gave columns off by a factor of 1.4 and more.
-pub fn calibrate_at(rig: &mut impl CalibrationRig, cfg: &ServoConfig, base_pa: [f64; 3]) -> Result<Calibration, ServoError> {
+pub fn calibrate_at(
+    rig: &mut impl CalibrationRig,
+    cfg: &ServoConfig,
+    base_pa: [f64; 3],
+) -> Result<Calibration, ServoError> {
     let dp = cfg.calibration_step_pa;
     let mut j = Matrix2x3::zeros();
     let mut records = Vec::with_capacity(3);
@@ -167,9 +194,15 @@ pub fn calibrate_at(rig: &mut impl CalibrationRig, cfg: &ServoConfig, base_pa: [
     }
     rig.set_spam_pa(base_pa);
     wait_reached(rig, base_pa);
-    let jac = ImageJacobian { px_per_pa: j, at_pa: base_pa };
+    let jac = ImageJacobian {
+        px_per_pa: j,
+        at_pa: base_pa,
+    };
     if jac.pseudo_inverse().is_none() {
         return Err(ServoError::Singular(jac.rows()));
     }
-    Ok(Calibration { jacobian: jac, body: identify(&records) })
+    Ok(Calibration {
+        jacobian: jac,
+        body: identify(&records),
+    })
 }

@@ -61,7 +61,12 @@ impl ServoConfig {
         }
         softarm_hardware::config::non_negative("servo.min_pressure_pa", self.min_pressure_pa)?;
         softarm_hardware::config::non_negative("servo.motion_gate_px_s", self.motion_gate_px_s)?;
-        if !(self.gain_slope.is_finite() && self.gain_slope * (self.gain_at_zero - self.gain_at_infinity) >= 0.0) || !(0.0..=1.0).contains(&self.broyden_rate) || self.pressure_filter > 1.0 || self.settle_frames == 0 || !(16..=256).contains(&self.default_box_px) {
+        if !(self.gain_slope.is_finite() && self.gain_slope * (self.gain_at_zero - self.gain_at_infinity) >= 0.0)
+            || !(0.0..=1.0).contains(&self.broyden_rate)
+            || self.pressure_filter > 1.0
+            || self.settle_frames == 0
+            || !(16..=256).contains(&self.default_box_px)
+        {
             return Err(ConfigError::new("servo", "gain_slope of the sign of gain_at_zero - gain_at_infinity, broyden_rate in [0, 1], settle_frames > 0, default_box_px in 16..=256"));
         }
         Ok(())

@@ -52,16 +52,35 @@ pub struct JogRun {
 
 impl JogRun {
     /// Starts from the sPAM setpoints held now.
-    pub fn new(claim: Claim, held_pa: [f64; 3], calibrated: ImageJacobian, arm: Option<softarm_hardware::model::ArmParams>, max_pa: f64) -> Self {
+    pub fn new(
+        claim: Claim,
+        held_pa: [f64; 3],
+        calibrated: ImageJacobian,
+        arm: Option<softarm_hardware::model::ArmParams>,
+        max_pa: f64,
+    ) -> Self {
         let schedule = arm.and_then(|a| JacobianSchedule::new(a, calibrated));
-        Self { claim, pressures: Vector3::from(held_pa), last_time_s: None, calibrated, schedule, max_pa }
+        Self {
+            claim,
+            pressures: Vector3::from(held_pa),
+            last_time_s: None,
+            calibrated,
+            schedule,
+            max_pa,
+        }
     }
 
     /// One frame at control-clock time `time_s`: the new sPAM setpoints.
     pub fn step(&mut self, cfg: &ServoConfig, velocity_px_s: [f64; 2], time_s: f64) -> [f64; 3] {
-        let dt = self.last_time_s.map_or(1.0 / 30.0, |t| (time_s - t).clamp(0.0, MAX_DT_S));
+        let dt = self
+            .last_time_s
+            .map_or(1.0 / 30.0, |t| (time_s - t).clamp(0.0, MAX_DT_S));
         self.last_time_s = Some(time_s);
-        let j = self.schedule.as_ref().map_or(self.calibrated, |s| s.at(self.pressures.into())).px_per_pa;
+        let j = self
+            .schedule
+            .as_ref()
+            .map_or(self.calibrated, |s| s.at(self.pressures.into()))
+            .px_per_pa;
         let Some(pinv) = pseudo_inverse(&j) else {
             return self.pressures.into();
         };
@@ -94,7 +113,10 @@ mod tests {
     fn a_jog_moves_the_feature_against_the_view_at_the_commanded_speed() {
         // A linear plant: feature = J p.
         let j = Matrix2x3::new(0.004, -0.002, -0.002, 0.0, 0.0035, -0.0035);
-        let jac = ImageJacobian { px_per_pa: j, at_pa: [1500.0; 3] };
+        let jac = ImageJacobian {
+            px_per_pa: j,
+            at_pa: [1500.0; 3],
+        };
         let claim = crate::control::SetpointArbiter::default().claim();
         let mut run = JogRun::new(claim, [1500.0; 3], jac, None, 25_000.0);
         let cfg = cfg();
@@ -113,8 +135,20 @@ mod tests {
     fn a_lapsed_or_zero_command_is_not_active() {
         let now = Instant::now();
         let later = now + std::time::Duration::from_millis(200);
-        assert!(JogCommand { velocity_px_s: [1.0, 0.0], until: later }.active(now));
-        assert!(!JogCommand { velocity_px_s: [1.0, 0.0], until: now }.active(later));
-        assert!(!JogCommand { velocity_px_s: [0.0, 0.0], until: later }.active(now));
+        assert!(JogCommand {
+            velocity_px_s: [1.0, 0.0],
+            until: later
+        }
+        .active(now));
+        assert!(!JogCommand {
+            velocity_px_s: [1.0, 0.0],
+            until: now
+        }
+        .active(later));
+        assert!(!JogCommand {
+            velocity_px_s: [0.0, 0.0],
+            until: later
+        }
+        .active(now));
     }
 }

@@ -1,8 +1,8 @@
 //! The control law delta p = -lambda(|e|) J+ e, frame by frame: the least-pressure shift, the
 //! guarded Broyden update, rest detection for re-anchoring, and the settle and lost verdicts.
 
-use super::jacobian::pseudo_inverse;
 use super::body::BodyModel;
+use super::jacobian::pseudo_inverse;
 use super::{schedule, ImageJacobian, ServoConfig};
 use nalgebra::{Matrix2x3, Vector2, Vector3};
 
@@ -115,7 +115,10 @@ impl ServoLaw {
     /// constant and a fixed gain (`gain_at_infinity`); no schedule, no predictor, no Broyden,
     /// no motion gate, no overshoot back-off, and the smallest pressure kept at zero.
     pub fn paper(jacobian: ImageJacobian, desired_px: [f64; 2], pressures_pa: [f64; 3], max_pa: f64) -> Self {
-        Self { paper: true, ..Self::new(jacobian, desired_px, pressures_pa, max_pa) }
+        Self {
+            paper: true,
+            ..Self::new(jacobian, desired_px, pressures_pa, max_pa)
+        }
     }
 
     /// A new move to `desired_px` from where the arm is: the settling band, the settled count
@@ -142,7 +145,10 @@ impl ServoLaw {
     /// stiffness to the stiffness where the arm is.
     #[must_use]
     pub fn with_body(mut self, body: Option<BodyModel>) -> Self {
-        let at = self.schedule.as_ref().map_or(1.0, |s| s.stiffening(self.calibrated.at_pa));
+        let at = self
+            .schedule
+            .as_ref()
+            .map_or(1.0, |s| s.stiffening(self.calibrated.at_pa));
         self.body_model = body.map(|b| (b, at));
         self
     }
@@ -162,7 +168,12 @@ impl ServoLaw {
         let Some(s) = feature_px else {
             self.recent.clear();
             self.last_error = None;
-            return LawStep { pressures_pa: self.pressures.into(), error_px: [f64::NAN; 2], state: ServoState::Lost, broyden_update: false };
+            return LawStep {
+                pressures_pa: self.pressures.into(),
+                error_px: [f64::NAN; 2],
+                state: ServoState::Lost,
+                broyden_update: false,
+            };
         };
         let s = Vector2::from(s);
         let e = s - Vector2::from(self.desired_px);
@@ -200,13 +211,19 @@ impl ServoLaw {
                     let (ds, dp) = (s1 - s0, p1 - p0);
                     // The J that secant belongs to: the one at the middle of the move.
                     let secant_middle: [f64; 3] = (0.5 * (p0 + p1)).into();
-                    let j_move = self.schedule.as_ref().map_or(self.calibrated, |s| s.at(secant_middle)).px_per_pa + self.correction;
+                    let j_move = self
+                        .schedule
+                        .as_ref()
+                        .map_or(self.calibrated, |s| s.at(secant_middle))
+                        .px_per_pa
+                        + self.correction;
                     let step = (ds - j_move * dp) * dp.transpose() / dp.norm_squared() * cfg.broyden_rate;
                     // Guard: small corrections only, never a J that loses rank, and a bounded
                     // total change from the calibrated (or scheduled) J.
                     let candidate = j + step;
                     let relative = step.norm() / j.norm().max(1e-12);
-                    let well_posed = (candidate * candidate.transpose()).determinant().abs() > 1e-3 * (j * j.transpose()).determinant().abs();
+                    let well_posed = (candidate * candidate.transpose()).determinant().abs()
+                        > 1e-3 * (j * j.transpose()).determinant().abs();
                     let drift = (self.correction + step).norm() / self.calibrated.px_per_pa.norm().max(1e-12);
                     if relative < 0.3 && well_posed && drift <= MAX_BROYDEN_DRIFT {
                         self.correction += step;
@@ -218,7 +235,10 @@ impl ServoLaw {
                 Some(_) => {}
             }
         }
-        self.jacobian = ImageJacobian { px_per_pa: j, at_pa: middle };
+        self.jacobian = ImageJacobian {
+            px_per_pa: j,
+            at_pa: middle,
+        };
 
         let band = (cfg.settle_fraction * e0).max(cfg.settle_floor_px);
         // Overshoot: the error has crossed to the other side of the desired point from where it
@@ -235,7 +255,11 @@ impl ServoLaw {
         }
         let settled_now = norm <= band;
         self.settled_frames = if settled_now { self.settled_frames + 1 } else { 0 };
-        let state = if self.settled_frames >= cfg.settle_frames { ServoState::Settled } else { ServoState::Tracking };
+        let state = if self.settled_frames >= cfg.settle_frames {
+            ServoState::Settled
+        } else {
+            ServoState::Tracking
+        };
 
         if self.paper {
             if let Some(pinv) = pseudo_inverse(&self.calibrated.px_per_pa) {
@@ -280,7 +304,12 @@ impl ServoLaw {
             p.add_scalar_mut(cfg.min_pressure_pa - lowest);
             self.pressures = p.map(|v| v.clamp(0.0, self.max_pa));
         }
-        LawStep { pressures_pa: self.pressures.into(), error_px: [e[0], e[1]], state, broyden_update: updated }
+        LawStep {
+            pressures_pa: self.pressures.into(),
+            error_px: [e[0], e[1]],
+            state,
+            broyden_update: updated,
+        }
     }
 }
 
@@ -295,7 +324,14 @@ impl ServoLaw {
         if cfg.motion_gate_px_s <= 0.0 {
             return 1.0;
         }
-        let per_frame = self.recent.iter().zip(self.recent.iter().skip(1)).rev().take(3).map(|(a, b)| (b.0 - a.0).norm()).fold(0.0, f64::max);
+        let per_frame = self
+            .recent
+            .iter()
+            .zip(self.recent.iter().skip(1))
+            .rev()
+            .take(3)
+            .map(|(a, b)| (b.0 - a.0).norm())
+            .fold(0.0, f64::max);
         let speed = per_frame / self.frame_period_s;
         1.0 / (1.0 + (speed / cfg.motion_gate_px_s).powi(2))
     }
@@ -338,7 +374,8 @@ impl ServoLaw {
         let (i, frac) = (back.floor() as usize, back.fract());
         let at = |k: usize| self.delayed[newest.saturating_sub(k)];
         let input = at(i) * (1.0 - frac) + at(i + 1) * frac;
-        let w = 2.0 * std::f64::consts::PI * model.frequency_hz * (stiffening.max(1e-3) / identified_at.max(1e-3)).sqrt();
+        let w =
+            2.0 * std::f64::consts::PI * model.frequency_hz * (stiffening.max(1e-3) / identified_at.max(1e-3)).sqrt();
         let (mut x, mut v) = self.body.unwrap_or((input, Vector3::zeros()));
         const SUBSTEPS: u32 = 20;
         let h = self.frame_period_s / f64::from(SUBSTEPS);
@@ -388,7 +425,15 @@ mod tests {
     fn converges_on_a_linear_plant_and_keeps_the_smallest_pressure_at_zero() {
         // Three sPAMs at 120 degrees, 0.02 px/Pa.
         let j = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
-        let mut law = ServoLaw::new(ImageJacobian { px_per_pa: j, at_pa: [0.0; 3] }, [320.0, 240.0], [0.0; 3], 25_000.0);
+        let mut law = ServoLaw::new(
+            ImageJacobian {
+                px_per_pa: j,
+                at_pa: [0.0; 3],
+            },
+            [320.0, 240.0],
+            [0.0; 3],
+            25_000.0,
+        );
         let start = Vector2::new(400.0, 180.0);
         let mut state = ServoState::Tracking;
         for _ in 0..60 {
@@ -406,7 +451,15 @@ mod tests {
     fn broyden_corrects_a_wrong_jacobian() {
         let truth = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
         let wrong = truth * 1.6;
-        let mut law = ServoLaw::new(ImageJacobian { px_per_pa: wrong, at_pa: [0.0; 3] }, [320.0, 240.0], [0.0; 3], 25_000.0);
+        let mut law = ServoLaw::new(
+            ImageJacobian {
+                px_per_pa: wrong,
+                at_pa: [0.0; 3],
+            },
+            [320.0, 240.0],
+            [0.0; 3],
+            25_000.0,
+        );
         let start = Vector2::new(420.0, 300.0);
         for _ in 0..80 {
             let s = start + truth * Vector3::from(law.pressures_pa());
@@ -422,9 +475,23 @@ mod tests {
     fn the_gain_backs_off_when_a_delay_makes_the_loop_overshoot() {
         // Full gain on a plant whose image answers three frames late: z^4 - z^3 + 1 has roots
         // outside the unit circle, so a fixed gain of 1 oscillates ever wider.
-        let c = ServoConfig { gain_at_zero: 1.0, gain_at_infinity: 1.0, max_step_pa: 1e9, broyden_rate: 0.0, ..cfg() };
+        let c = ServoConfig {
+            gain_at_zero: 1.0,
+            gain_at_infinity: 1.0,
+            max_step_pa: 1e9,
+            broyden_rate: 0.0,
+            ..cfg()
+        };
         let j = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
-        let mut law = ServoLaw::new(ImageJacobian { px_per_pa: j, at_pa: [5000.0; 3] }, [320.0, 240.0], [5000.0; 3], 25_000.0);
+        let mut law = ServoLaw::new(
+            ImageJacobian {
+                px_per_pa: j,
+                at_pa: [5000.0; 3],
+            },
+            [320.0, 240.0],
+            [5000.0; 3],
+            25_000.0,
+        );
         let start = Vector2::new(380.0, 200.0);
         let mut applied = std::collections::VecDeque::from(vec![Vector3::from([5000.0; 3]); 3]);
         let mut last = f64::INFINITY;
@@ -443,10 +510,21 @@ mod tests {
     fn broyden_learns_the_plant_between_rests_even_when_the_image_lags() {
         // The image answers three frames late. Secants between consecutive frames would see
         // pressure change with no image motion; the secant between two rests is the plant's.
-        let c = ServoConfig { broyden_rate: 1.0, ..cfg() };
+        let c = ServoConfig {
+            broyden_rate: 1.0,
+            ..cfg()
+        };
         let truth = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
         let start_pa = [2000.0; 3];
-        let mut law = ServoLaw::new(ImageJacobian { px_per_pa: truth * 1.6, at_pa: start_pa }, [320.0, 240.0], start_pa, 25_000.0);
+        let mut law = ServoLaw::new(
+            ImageJacobian {
+                px_per_pa: truth * 1.6,
+                at_pa: start_pa,
+            },
+            [320.0, 240.0],
+            start_pa,
+            25_000.0,
+        );
         let start = Vector2::new(380.0, 270.0);
         let mut applied = std::collections::VecDeque::from(vec![Vector3::from(start_pa); 3]);
         for _ in 0..150 {
@@ -458,7 +536,10 @@ mod tests {
         assert_eq!(law.broyden_updates, 1, "one update, at the rest after the move");
         let moved = (Vector3::from(law.pressures_pa()) - Vector3::from(start_pa)).normalize();
         let along = (law.jacobian.px_per_pa - truth) * moved;
-        assert!(along.norm() < 0.05 * (truth * moved).norm(), "J along the move is the plant's: off by {along}");
+        assert!(
+            along.norm() < 0.05 * (truth * moved).norm(),
+            "J along the move is the plant's: off by {along}"
+        );
     }
 
     #[test]
@@ -468,8 +549,21 @@ mod tests {
         // gated at 150 px/s (5 px a frame), the gain is 1 / (1 + 2^2) of that.
         let j = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
         let push = |gate: f64| {
-            let c = ServoConfig { motion_gate_px_s: gate, max_step_pa: 1e9, broyden_rate: 0.0, ..cfg() };
-            let mut law = ServoLaw::new(ImageJacobian { px_per_pa: j, at_pa: [3000.0; 3] }, [320.0, 240.0], [3000.0; 3], 25_000.0);
+            let c = ServoConfig {
+                motion_gate_px_s: gate,
+                max_step_pa: 1e9,
+                broyden_rate: 0.0,
+                ..cfg()
+            };
+            let mut law = ServoLaw::new(
+                ImageJacobian {
+                    px_per_pa: j,
+                    at_pa: [3000.0; 3],
+                },
+                [320.0, 240.0],
+                [3000.0; 3],
+                25_000.0,
+            );
             law.set_frame_period(1.0 / 30.0);
             let mut moved = 0.0;
             for k in 0..8 {
@@ -483,7 +577,10 @@ mod tests {
             moved
         };
         let (free, gated) = (push(0.0), push(150.0));
-        assert!(gated < 0.3 * free, "gated the command moved {gated:.0} Pa, ungated {free:.0} Pa");
+        assert!(
+            gated < 0.3 * free,
+            "gated the command moved {gated:.0} Pa, ungated {free:.0} Pa"
+        );
     }
 
     #[test]

@@ -50,7 +50,12 @@ impl JacobianSchedule {
         let g = bend_jacobian(&params, calibrated.at_pa)?;
         let g_pinv = g.transpose() * (g * g.transpose()).try_inverse()?;
         let camera = calibrated.px_per_pa * g_pinv;
-        camera.iter().all(|v| v.is_finite()).then_some(Self { params, calibrated, camera, bend_at_calibration: g })
+        camera.iter().all(|v| v.is_finite()).then_some(Self {
+            params,
+            calibrated,
+            camera,
+            bend_at_calibration: g,
+        })
     }
 
     /// How much stiffer in bending the model says the arm is at `p` than with no sPAM pressure:
@@ -59,7 +64,9 @@ impl JacobianSchedule {
     pub fn stiffening(&self, p: [f64; 3]) -> f64 {
         let kappa = self.params.backbone_bending_stiffness_nm_per_rad;
         let d2 = self.params.spam_offset_m * self.params.spam_offset_m;
-        let tension: f64 = (0..3).map(|i| p[i].max(0.0) * self.params.spam_stiffness_n_per_m_pa[i] * d2).sum();
+        let tension: f64 = (0..3)
+            .map(|i| p[i].max(0.0) * self.params.spam_stiffness_n_per_m_pa[i] * d2)
+            .sum();
         if kappa > 0.0 {
             (kappa + 0.5 * tension) / kappa
         } else {
@@ -71,7 +78,10 @@ impl JacobianSchedule {
     pub fn at(&self, p: [f64; 3]) -> ImageJacobian {
         let p = p.map(|v| if v.is_finite() { v.max(0.0) } else { 0.0 });
         match bend_jacobian(&self.params, p) {
-            Some(g) => ImageJacobian { px_per_pa: self.calibrated.px_per_pa + self.camera * (g - self.bend_at_calibration), at_pa: p },
+            Some(g) => ImageJacobian {
+                px_per_pa: self.calibrated.px_per_pa + self.camera * (g - self.bend_at_calibration),
+                at_pa: p,
+            },
             None => self.calibrated,
         }
     }
@@ -84,7 +94,9 @@ mod tests {
 
     fn params() -> ArmParams {
         let config = crate::config::load(&[]).expect("the built-in config loads");
-        RobotModel::new(&config.robot).and_then(|m| m.params_at(m.nominal_backbone_pa())).expect("the model builds")
+        RobotModel::new(&config.robot)
+            .and_then(|m| m.params_at(m.nominal_backbone_pa()))
+            .expect("the model builds")
     }
 
     #[test]
@@ -94,11 +106,22 @@ mod tests {
         let camera = Matrix2::new(150.0, -20.0, 15.0, 140.0);
         let truth = |p: [f64; 3]| camera * bend_jacobian(&params, p).expect("solves");
         let at = [1500.0; 3];
-        let schedule = JacobianSchedule::new(params, ImageJacobian { px_per_pa: truth(at), at_pa: at }).expect("well posed");
+        let schedule = JacobianSchedule::new(
+            params,
+            ImageJacobian {
+                px_per_pa: truth(at),
+                at_pa: at,
+            },
+        )
+        .expect("well posed");
         assert!((schedule.at(at).px_per_pa - truth(at)).norm() < 1e-12);
         let bent = [1500.0, 9000.0, 2500.0];
         let scheduled = schedule.at(bent).px_per_pa;
-        assert!((scheduled - truth(bent)).norm() < 1e-9 * truth(bent).norm(), "{scheduled} against {}", truth(bent));
+        assert!(
+            (scheduled - truth(bent)).norm() < 1e-9 * truth(bent).norm(),
+            "{scheduled} against {}",
+            truth(bent)
+        );
         // And the model does change J there: pulling stiffens the arm.
         assert!(truth(bent).column(1).norm() < 0.9 * truth(at).column(1).norm());
     }

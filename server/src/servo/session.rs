@@ -46,28 +46,62 @@ pub struct Robot {
 
 impl ServoSession {
     /// Starts tracking the feature at (u, v) of `frame`, from the sPAM pressures the arm has now.
-    pub fn start(cfg: &ServoConfig, kind: TrackerKind, calibration: Calibration, frame: &Frame, at: ImagePoint, spam_pa: [f64; 3], robot: Robot) -> Result<Self, ServoError> {
+    pub fn start(
+        cfg: &ServoConfig,
+        kind: TrackerKind,
+        calibration: Calibration,
+        frame: &Frame,
+        at: ImagePoint,
+        spam_pa: [f64; 3],
+        robot: Robot,
+    ) -> Result<Self, ServoError> {
         let (w, h) = (f64::from(frame.width), f64::from(frame.height));
         let (u, v) = (at.u(), at.v());
         let size = box_size(frame, u, v, cfg.default_box_px);
         let tracker = FeatureTracker::start(kind, frame, u, v, size)?;
         let center = robot.principal_px.unwrap_or([0.5 * w, 0.5 * h]);
-        let mut law = ServoLaw::new(calibration.jacobian, center, spam_pa.map(|p| p.max(0.0)), robot.max_spam_pa).with_deadband(robot.deadband_pa);
+        let mut law = ServoLaw::new(
+            calibration.jacobian,
+            center,
+            spam_pa.map(|p| p.max(0.0)),
+            robot.max_spam_pa,
+        )
+        .with_deadband(robot.deadband_pa);
         if let Some(params) = robot.model.filter(|_| cfg.model_jacobian) {
             law = law.with_model(params);
         }
         let law = law.with_body(calibration.body);
-        Ok(Self { tracker, law, missed: 0, last_frame_s: None, last_track: None })
+        Ok(Self {
+            tracker,
+            law,
+            missed: 0,
+            last_frame_s: None,
+            last_track: None,
+        })
     }
 
     /// The same start with the paper's law ([`ServoLaw::paper`]), for a baseline.
-    pub fn paper_law(cfg: &ServoConfig, kind: TrackerKind, jacobian: ImageJacobian, frame: &Frame, at: ImagePoint, spam_pa: [f64; 3], robot: Robot) -> Result<Self, ServoError> {
+    pub fn paper_law(
+        cfg: &ServoConfig,
+        kind: TrackerKind,
+        jacobian: ImageJacobian,
+        frame: &Frame,
+        at: ImagePoint,
+        spam_pa: [f64; 3],
+        robot: Robot,
+    ) -> Result<Self, ServoError> {
         let (w, h) = (f64::from(frame.width), f64::from(frame.height));
         let size = box_size(frame, at.u(), at.v(), cfg.default_box_px);
         let tracker = FeatureTracker::start(kind, frame, at.u(), at.v(), size)?;
         let center = robot.principal_px.unwrap_or([0.5 * w, 0.5 * h]);
         let law = ServoLaw::paper(jacobian, center, spam_pa.map(|p| p.max(0.0)), robot.max_spam_pa);
-        Ok(Self { tracker, law, missed: 0, last_frame_s: None, last_track: None })
+        Ok(Self {
+            tracker,
+            law,
+            missed: 0,
+            last_frame_s: None,
+            last_track: None,
+        })
     }
 
     /// Moves the image point the feature is servoed to (the centre by default): a new move,
@@ -91,7 +125,12 @@ impl ServoSession {
 
     /// Tracks the feature in `frame` and runs one law step. A feature missing for a frame or
     /// two holds the pressures; missing for [`LOST_AFTER_FRAMES`] it is lost.
-    pub fn on_frame(&mut self, cfg: &ServoConfig, frame: &Frame, measured_spam_pa: [f64; 3]) -> Result<FrameOutcome, ServoError> {
+    pub fn on_frame(
+        &mut self,
+        cfg: &ServoConfig,
+        frame: &Frame,
+        measured_spam_pa: [f64; 3],
+    ) -> Result<FrameOutcome, ServoError> {
         if let Some(t) = self.last_frame_s {
             self.law.set_frame_period(frame.time_s - t);
         }

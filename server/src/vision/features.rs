@@ -44,7 +44,12 @@ pub fn detect(frame: &Frame, min_area: i32) -> opencv::Result<Vec<Feature>> {
         let mut mask = Mat::default();
         for (k, (lo, hi)) in ranges.iter().enumerate() {
             let mut part = Mat::default();
-            opencv::core::in_range(&hsv, &Scalar::new(*lo, MIN_SATURATION, MIN_VALUE, 0.0), &Scalar::new(*hi, 255.0, 255.0, 0.0), &mut part)?;
+            opencv::core::in_range(
+                &hsv,
+                &Scalar::new(*lo, MIN_SATURATION, MIN_VALUE, 0.0),
+                &Scalar::new(*hi, 255.0, 255.0, 0.0),
+                &mut part,
+            )?;
             if k == 0 {
                 mask = part;
             } else {
@@ -56,15 +61,33 @@ pub fn detect(frame: &Frame, min_area: i32) -> opencv::Result<Vec<Feature>> {
         if opencv::core::count_non_zero(&mask)? < min_area {
             continue;
         }
-        let n = opencv::imgproc::connected_components_with_stats(&mask, &mut labels, &mut stats, &mut centroids, 8, opencv::core::CV_32S)?;
+        let n = opencv::imgproc::connected_components_with_stats(
+            &mask,
+            &mut labels,
+            &mut stats,
+            &mut centroids,
+            8,
+            opencv::core::CV_32S,
+        )?;
         for i in 1..n {
             let area = *stats.at_2d::<i32>(i, opencv::imgproc::CC_STAT_AREA)?;
             if area < min_area {
                 continue;
             }
-            let (w, h) = (*stats.at_2d::<i32>(i, opencv::imgproc::CC_STAT_WIDTH)?, *stats.at_2d::<i32>(i, opencv::imgproc::CC_STAT_HEIGHT)?);
+            let (w, h) = (
+                *stats.at_2d::<i32>(i, opencv::imgproc::CC_STAT_WIDTH)?,
+                *stats.at_2d::<i32>(i, opencv::imgproc::CC_STAT_HEIGHT)?,
+            );
             let (cu, cv) = (*centroids.at_2d::<f64>(i, 0)?, *centroids.at_2d::<f64>(i, 1)?);
-            out.push((area, Feature { u: cu + 0.5, v: cv + 0.5, size_px: f64::from(w.max(h)), label: label.to_string() }));
+            out.push((
+                area,
+                Feature {
+                    u: cu + 0.5,
+                    v: cv + 0.5,
+                    size_px: f64::from(w.max(h)),
+                    label: label.to_string(),
+                },
+            ));
         }
     }
     out.sort_by(|a, b| b.0.cmp(&a.0));

@@ -27,7 +27,10 @@ pub struct OutsideImage {
 
 impl ImagePoint {
     pub fn inside(u: f64, v: f64, width: u32, height: u32) -> Result<Self, OutsideImage> {
-        let inside = u.is_finite() && v.is_finite() && (0.0..f64::from(width)).contains(&u) && (0.0..f64::from(height)).contains(&v);
+        let inside = u.is_finite()
+            && v.is_finite()
+            && (0.0..f64::from(width)).contains(&u)
+            && (0.0..f64::from(height)).contains(&v);
         if inside {
             Ok(Self { u, v })
         } else {

@@ -64,7 +64,11 @@ pub struct FeatureTracker {
 
 impl std::fmt::Debug for FeatureTracker {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("FeatureTracker").field("kind", &self.kind).field("last", &self.last).field("size", &self.size).finish_non_exhaustive()
+        f.debug_struct("FeatureTracker")
+            .field("kind", &self.kind)
+            .field("last", &self.last)
+            .field("size", &self.size)
+            .finish_non_exhaustive()
     }
 }
 
@@ -93,26 +97,67 @@ struct Match {
 fn match_near(g: &Mat, templ: &Mat, last: [f64; 2], misses: i32) -> opencv::Result<Option<Match>> {
     let (w, h, size) = (g.cols(), g.rows(), templ.cols());
     let margin = size.max(48) * (1 + misses.min(4));
-    let region = clip(Rect::new(last[0].round() as i32 - size / 2 - margin, last[1].round() as i32 - size / 2 - margin, size + 2 * margin, size + 2 * margin), w, h);
+    let region = clip(
+        Rect::new(
+            last[0].round() as i32 - size / 2 - margin,
+            last[1].round() as i32 - size / 2 - margin,
+            size + 2 * margin,
+            size + 2 * margin,
+        ),
+        w,
+        h,
+    );
     if region.width <= size || region.height <= size {
         return Ok(None);
     }
     let window = Mat::roi(g, region)?;
     let mut result = Mat::default();
-    opencv::imgproc::match_template(&window, templ, &mut result, opencv::imgproc::TM_CCOEFF_NORMED, &opencv::core::no_array())?;
+    opencv::imgproc::match_template(
+        &window,
+        templ,
+        &mut result,
+        opencv::imgproc::TM_CCOEFF_NORMED,
+        &opencv::core::no_array(),
+    )?;
     let (mut best, mut at) = (0.0, Point::default());
-    opencv::core::min_max_loc(&result, None, Some(&mut best), None, Some(&mut at), &opencv::core::no_array())?;
+    opencv::core::min_max_loc(
+        &result,
+        None,
+        Some(&mut best),
+        None,
+        Some(&mut at),
+        &opencv::core::no_array(),
+    )?;
     // Sub-pixel peak by a parabola through the neighbours.
     let value = |x: i32, y: i32| result.at_2d::<f32>(y, x).map(|v| f64::from(*v)).unwrap_or(0.0);
     let sub = |m: f64, c: f64, p: f64| {
         let d = m - 2.0 * c + p;
-        if d.abs() > 1e-9 { (0.5 * (m - p) / d).clamp(-0.5, 0.5) } else { 0.0 }
+        if d.abs() > 1e-9 {
+            (0.5 * (m - p) / d).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        }
     };
-    let dx = if at.x > 0 && at.x + 1 < result.cols() { sub(value(at.x - 1, at.y), best, value(at.x + 1, at.y)) } else { 0.0 };
-    let dy = if at.y > 0 && at.y + 1 < result.rows() { sub(value(at.x, at.y - 1), best, value(at.x, at.y + 1)) } else { 0.0 };
+    let dx = if at.x > 0 && at.x + 1 < result.cols() {
+        sub(value(at.x - 1, at.y), best, value(at.x + 1, at.y))
+    } else {
+        0.0
+    };
+    let dy = if at.y > 0 && at.y + 1 < result.rows() {
+        sub(value(at.x, at.y - 1), best, value(at.x, at.y + 1))
+    } else {
+        0.0
+    };
     let corner = Point::new(region.x + at.x, region.y + at.y);
-    let center = [f64::from(corner.x) + dx + 0.5 * f64::from(size), f64::from(corner.y) + dy + 0.5 * f64::from(size)];
-    Ok(Some(Match { corner, center, score: best }))
+    let center = [
+        f64::from(corner.x) + dx + 0.5 * f64::from(size),
+        f64::from(corner.y) + dy + 0.5 * f64::from(size),
+    ];
+    Ok(Some(Match {
+        corner,
+        center,
+        score: best,
+    }))
 }
 
 fn clip(r: Rect, w: i32, h: i32) -> Rect {
@@ -128,13 +173,22 @@ impl FeatureTracker {
     pub fn start(kind: TrackerKind, frame: &Frame, u: f64, v: f64, size: i32) -> opencv::Result<Self> {
         let (w, h) = (frame.width as i32, frame.height as i32);
         let size = size.clamp(16, (w.min(h) / 2).max(16));
-        let rect = clip(Rect::new(u.round() as i32 - size / 2, v.round() as i32 - size / 2, size, size), w, h);
+        let rect = clip(
+            Rect::new(u.round() as i32 - size / 2, v.round() as i32 - size / 2, size, size),
+            w,
+            h,
+        );
         if rect.width < size || rect.height < size {
-            return Err(opencv::Error::new(opencv::core::StsOutOfRange, format!("({u:.0}, {v:.0}) is too close to the image edge to track")));
+            return Err(opencv::Error::new(
+                opencv::core::StsOutOfRange,
+                format!("({u:.0}, {v:.0}) is too close to the image edge to track"),
+            ));
         }
         let rgb = frame_to_mat(frame)?;
         let inner = match kind {
-            TrackerKind::Template => Inner::Template { templ: Mat::roi(&gray(&rgb)?, rect)?.try_clone()? },
+            TrackerKind::Template => Inner::Template {
+                templ: Mat::roi(&gray(&rgb)?, rect)?.try_clone()?,
+            },
             TrackerKind::Kcf => {
                 let mut t = opencv::tracking::TrackerKCF::create(opencv::tracking::TrackerKCF_Params::default()?)?;
                 t.init(&rgb, rect)?;
@@ -147,7 +201,19 @@ impl FeatureTracker {
             }
         };
         let circle = 0.5 * f64::from(w) * 0.97;
-        Ok(Self { kind, inner, last: [f64::from(rect.x) + 0.5 * f64::from(size), f64::from(rect.y) + 0.5 * f64::from(size)], size, width: w, height: h, circle, misses: 0 })
+        Ok(Self {
+            kind,
+            inner,
+            last: [
+                f64::from(rect.x) + 0.5 * f64::from(size),
+                f64::from(rect.y) + 0.5 * f64::from(size),
+            ],
+            size,
+            width: w,
+            height: h,
+            circle,
+            misses: 0,
+        })
     }
 
     /// Follows the feature into `frame`; None when it is lost.
@@ -171,8 +237,19 @@ impl FeatureTracker {
                             continue;
                         }
                         let mut scaled = Mat::default();
-                        let interpolation = if factor < 1.0 { opencv::imgproc::INTER_AREA } else { opencv::imgproc::INTER_LINEAR };
-                        opencv::imgproc::resize(&*templ, &mut scaled, opencv::core::Size::new(side, side), 0.0, 0.0, interpolation)?;
+                        let interpolation = if factor < 1.0 {
+                            opencv::imgproc::INTER_AREA
+                        } else {
+                            opencv::imgproc::INTER_LINEAR
+                        };
+                        opencv::imgproc::resize(
+                            &*templ,
+                            &mut scaled,
+                            opencv::core::Size::new(side, side),
+                            0.0,
+                            0.0,
+                            interpolation,
+                        )?;
                         if let Some(m) = match_near(&g, &scaled, self.last, self.misses)? {
                             if best.as_ref().is_none_or(|b| m.score > b.score) {
                                 best = Some(m);
@@ -205,11 +282,27 @@ impl FeatureTracker {
             }
             Inner::Kcf(t) => {
                 let mut r = Rect::default();
-                t.update(&rgb, &mut r)?.then(|| ([f64::from(r.x) + 0.5 * f64::from(r.width), f64::from(r.y) + 0.5 * f64::from(r.height)], 1.0))
+                t.update(&rgb, &mut r)?.then(|| {
+                    (
+                        [
+                            f64::from(r.x) + 0.5 * f64::from(r.width),
+                            f64::from(r.y) + 0.5 * f64::from(r.height),
+                        ],
+                        1.0,
+                    )
+                })
             }
             Inner::Csrt(t) => {
                 let mut r = Rect::default();
-                t.update(&rgb, &mut r)?.then(|| ([f64::from(r.x) + 0.5 * f64::from(r.width), f64::from(r.y) + 0.5 * f64::from(r.height)], 1.0))
+                t.update(&rgb, &mut r)?.then(|| {
+                    (
+                        [
+                            f64::from(r.x) + 0.5 * f64::from(r.width),
+                            f64::from(r.y) + 0.5 * f64::from(r.height),
+                        ],
+                        1.0,
+                    )
+                })
             }
         };
         let Some((center, score)) = found else {
@@ -220,16 +313,24 @@ impl FeatureTracker {
         let size = self.size;
         let off = (center[0] - 0.5 * f64::from(w)).hypot(center[1] - 0.5 * f64::from(h));
         let edge = 0.5 * f64::from(size);
-        if off > self.circle || center[0] < edge || center[1] < edge || center[0] > f64::from(w) - edge || center[1] > f64::from(h) - edge {
+        if off > self.circle
+            || center[0] < edge
+            || center[1] < edge
+            || center[0] > f64::from(w) - edge
+            || center[1] > f64::from(h) - edge
+        {
             self.misses += 1;
             return Ok(None);
         }
         self.misses = 0;
         self.last = center;
-        Ok(Some(Track { center, size: f64::from(size), score }))
+        Ok(Some(Track {
+            center,
+            size: f64::from(size),
+            score,
+        }))
     }
 }
-
 
 #[cfg(test)]
 mod tests {
@@ -248,10 +349,20 @@ mod tests {
                 noise ^= noise << 5;
                 let grain = (noise % 21) as u8;
                 let inside = (f64::from(x) - cx).abs() < 0.5 * side && (f64::from(y) - cy).abs() < 0.5 * side;
-                rgb.extend_from_slice(&if inside { [180, 30, 30] } else { [100 + grain, 80 + grain, 60 + grain] });
+                rgb.extend_from_slice(&if inside {
+                    [180, 30, 30]
+                } else {
+                    [100 + grain, 80 + grain, 60 + grain]
+                });
             }
         }
-        Frame { seq, time_s: seq as f64 / 30.0, width: w, height: h, rgb }
+        Frame {
+            seq,
+            time_s: seq as f64 / 30.0,
+            width: w,
+            height: h,
+            rgb,
+        }
     }
 
     #[test]
@@ -267,7 +378,10 @@ mod tests {
             let track = tracker.update(&lid(seq, cx, cy, side)).unwrap();
             let track = track.unwrap_or_else(|| panic!("lost at frame {seq}, the lid {side:.0} px wide"));
             let error = (track.center[0] - cx).hypot(track.center[1] - cy);
-            assert!(error < 0.1 * side, "frame {seq}: {error:.1} px off the lid's centre ({track:?})");
+            assert!(
+                error < 0.1 * side,
+                "frame {seq}: {error:.1} px off the lid's centre ({track:?})"
+            );
         }
         assert!(tracker.size > 140, "the box grew with the lid: {} px", tracker.size);
     }

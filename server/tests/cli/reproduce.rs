@@ -9,7 +9,13 @@ use super::*;
 fn the_scipy_peer_solves_the_same_triples_and_agrees() {
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
     let out = Command::new(format!("{root}/.venv/bin/python"))
-        .args(["benches/compare_scipy.py", "--softarm", env!("CARGO_BIN_EXE_softarm"), "--samples", "200"])
+        .args([
+            "benches/compare_scipy.py",
+            "--softarm",
+            env!("CARGO_BIN_EXE_softarm"),
+            "--samples",
+            "200",
+        ])
         .current_dir(root)
         .output()
         .unwrap();
@@ -38,33 +44,68 @@ fn reproduce_all_quick_writes_every_figure_and_keeps_their_figures() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
     for figure in ["fig6", "fig8", "fig10", "fig11", "fig12"] {
-        assert!(stdout.lines().any(|l| l.starts_with(figure) && !l.contains("FAILED")), "{figure} in the table: {stdout}");
+        assert!(
+            stdout.lines().any(|l| l.starts_with(figure) && !l.contains("FAILED")),
+            "{figure} in the table: {stdout}"
+        );
     }
-    let read = |figure: &str| -> Value { serde_json::from_str(&std::fs::read_to_string(dir.join(figure).join("summary.json")).unwrap()).unwrap() };
+    let read = |figure: &str| -> Value {
+        serde_json::from_str(&std::fs::read_to_string(dir.join(figure).join("summary.json")).unwrap()).unwrap()
+    };
     let all: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(all["fig8"], read("fig8"));
 
     let fig8 = read("fig8");
-    assert!((fig8["predicted_eps_max"].as_f64().unwrap() - 0.4734).abs() < 1e-3, "{fig8}");
-    assert!((fig8["pouch_eps_max"].as_f64().unwrap() - (1.0 - 2.0 / std::f64::consts::PI)).abs() < 1e-9, "{fig8}");
-    assert!((fig8["knee_2l0_over_w"].as_f64().unwrap() - 1.444).abs() < 0.01, "{fig8}");
+    assert!(
+        (fig8["predicted_eps_max"].as_f64().unwrap() - 0.4734).abs() < 1e-3,
+        "{fig8}"
+    );
+    assert!(
+        (fig8["pouch_eps_max"].as_f64().unwrap() - (1.0 - 2.0 / std::f64::consts::PI)).abs() < 1e-9,
+        "{fig8}"
+    );
+    assert!(
+        (fig8["knee_2l0_over_w"].as_f64().unwrap() - 1.444).abs() < 0.01,
+        "{fig8}"
+    );
     let back = fig8["force"]["return_over_stretch_at_mid"].as_f64().unwrap();
-    assert!(back > 0.7 && back < 0.99 && fig8["force"]["loop_work_mj"].as_f64().unwrap() > 0.0, "{fig8}");
-    for png in ["fig8a_l0_over_w.png", "fig8a_2l0_over_w.png", "fig8b_pouch.png", "fig8c_force.png"] {
-        assert!(std::fs::metadata(dir.join("fig8").join(png)).unwrap().len() > 1000, "{png}");
+    assert!(
+        back > 0.7 && back < 0.99 && fig8["force"]["loop_work_mj"].as_f64().unwrap() > 0.0,
+        "{fig8}"
+    );
+    for png in [
+        "fig8a_l0_over_w.png",
+        "fig8a_2l0_over_w.png",
+        "fig8b_pouch.png",
+        "fig8c_force.png",
+    ] {
+        assert!(
+            std::fs::metadata(dir.join("fig8").join(png)).unwrap().len() > 1000,
+            "{png}"
+        );
     }
 
     let fig10 = read("fig10");
     assert_eq!(fig10["samples"], 20, "{fig10}");
     assert_eq!(fig10["paper_mean_error_m"], 0.055);
-    let (mean, before, unseen) = (fig10["mean_error_m"].as_f64().unwrap(), fig10["before_identification"]["mean_error_m"].as_f64().unwrap(), fig10["unseen_poses"]["mean_error_m"].as_f64().unwrap());
+    let (mean, before, unseen) = (
+        fig10["mean_error_m"].as_f64().unwrap(),
+        fig10["before_identification"]["mean_error_m"].as_f64().unwrap(),
+        fig10["unseen_poses"]["mean_error_m"].as_f64().unwrap(),
+    );
     assert!(mean < 0.5 * before, "identification halves the error at least: {fig10}");
-    assert!(fig10["max_error_m"].as_f64().unwrap() >= mean && unseen < 0.03, "{fig10}");
+    assert!(
+        fig10["max_error_m"].as_f64().unwrap() >= mean && unseen < 0.03,
+        "{fig10}"
+    );
     // The tracked poses refit from their CSV to the same figure.
     let csv = dir.join("fig10").join("fig10_tracked.csv");
     let refit = json(&["model", "identify", "--data", csv.to_str().unwrap(), "--json"]);
     assert_eq!(refit["samples"], 20);
-    assert!((f(&refit["mean_error_m"]) - mean).abs() < 1e-3, "{refit} against {fig10}");
+    assert!(
+        (f(&refit["mean_error_m"]) - mean).abs() < 1e-3,
+        "{refit} against {fig10}"
+    );
 
     let summary = read("fig11");
     for key in ["servo", "optimum", "pi_step", "paper_law"] {
@@ -72,7 +113,11 @@ fn reproduce_all_quick_writes_every_figure_and_keeps_their_figures() {
             assert!(summary[key].get(figure).is_some(), "{key}.{figure}: {summary}");
         }
     }
-    let settle = |key: &str| summary[key]["settle_s"].as_f64().unwrap_or_else(|| panic!("{key} settles: {summary}"));
+    let settle = |key: &str| {
+        summary[key]["settle_s"]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{key} settles: {summary}"))
+    };
     let (servo, optimum, pi_step) = (settle("servo"), settle("optimum"), settle("pi_step"));
     if let Some(paper) = summary["paper_law"]["settle_s"].as_f64() {
         assert!(servo < paper, "the servo settles before the paper's law: {summary}");
@@ -80,12 +125,25 @@ fn reproduce_all_quick_writes_every_figure_and_keeps_their_figures() {
     let noise = 3.0 / 30.0;
     assert!(servo >= optimum - noise, "the servo beats the optimum: {summary}");
     assert!(pi_step >= optimum - noise, "the PI step beats the optimum: {summary}");
-    assert!(summary["optimum_search"]["rollouts"].as_u64().unwrap_or(0) >= 10, "the optimum was searched: {summary}");
+    assert!(
+        summary["optimum_search"]["rollouts"].as_u64().unwrap_or(0) >= 10,
+        "the optimum was searched: {summary}"
+    );
 
     let fig12 = read("fig12");
     assert_eq!(fig12["placed"], true, "{fig12}");
-    assert!(fig12["error_m"].as_f64().unwrap() < 0.04 && fig12["duration_s"].as_f64().unwrap() > 0.0, "{fig12}");
-    let at_20 = fig12["payload_limit"].as_array().unwrap().iter().find(|r| r["backbone_pa"] == 20_000.0).unwrap()["payload_limit_kg"].as_f64().unwrap();
+    assert!(
+        fig12["error_m"].as_f64().unwrap() < 0.04 && fig12["duration_s"].as_f64().unwrap() > 0.0,
+        "{fig12}"
+    );
+    let at_20 = fig12["payload_limit"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["backbone_pa"] == 20_000.0)
+        .unwrap()["payload_limit_kg"]
+        .as_f64()
+        .unwrap();
     assert!((at_20 - 0.211).abs() < 0.002, "{fig12}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -31,7 +31,11 @@ fn scratch(name: &str) -> PathBuf {
 }
 
 fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
 
 /// The pymodbus plant; killed on drop.
@@ -74,25 +78,39 @@ impl Plant {
 
     /// The plant's account, written after now (a loaded machine can delay its writes).
     fn read_fresh(&self) -> Value {
-        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64();
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_secs_f64();
         let t = Instant::now();
         loop {
-            if let Some(v) = self.read().filter(|v| v["written_unix_s"].as_f64().unwrap_or(0.0) > now) {
+            if let Some(v) = self
+                .read()
+                .filter(|v| v["written_unix_s"].as_f64().unwrap_or(0.0) > now)
+            {
                 return v;
             }
-            assert!(t.elapsed() < Duration::from_secs(10), "the plant wrote no state for 10 s");
+            assert!(
+                t.elapsed() < Duration::from_secs(10),
+                "the plant wrote no state for 10 s"
+            );
             std::thread::sleep(Duration::from_millis(5));
         }
     }
 
     fn signal(&self, sig: &str) {
-        Command::new("kill").args([sig, &self.child.id().to_string()]).status().unwrap();
+        Command::new("kill")
+            .args([sig, &self.child.id().to_string()])
+            .status()
+            .unwrap();
     }
 }
 
 impl Drop for Plant {
     fn drop(&mut self) {
-        let _ = Command::new("kill").args(["-CONT", &self.child.id().to_string()]).status();
+        let _ = Command::new("kill")
+            .args(["-CONT", &self.child.id().to_string()])
+            .status();
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
@@ -106,7 +124,18 @@ fn overlay(dir: &Path, rig: &str) -> PathBuf {
 }
 
 fn console_args(rig: &Path) -> Vec<String> {
-    ["--backend", "modbus", "--no-record", "--config", &format!("{ROOT}/config/hardware.toml"), "--config", rig.to_str().unwrap()].iter().map(|s| s.to_string()).collect()
+    [
+        "--backend",
+        "modbus",
+        "--no-record",
+        "--config",
+        &format!("{ROOT}/config/hardware.toml"),
+        "--config",
+        rig.to_str().unwrap(),
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect()
 }
 
 /// The console on the Modbus backend (a [`support::Console`], stopped on drop).
@@ -158,7 +187,9 @@ impl Console {
 }
 
 fn has_fault(state: &Value, code: &str) -> bool {
-    state["faults"].as_array().is_some_and(|f| f.iter().any(|f| f["code"] == code))
+    state["faults"]
+        .as_array()
+        .is_some_and(|f| f.iter().any(|f| f["code"] == code))
 }
 
 fn tcp_rig(port: u16) -> String {
@@ -184,10 +215,15 @@ fn regulates_through_the_wire_and_a_frozen_peer_is_a_fault_within_half_a_second(
     // Regulation to a setpoint through the wire: the plant's own pressure gets there.
     let (status, body) = console.send("PUT", "/api/setpoints", r#"{"spam_pa": [8000, 0, 0]}"#);
     assert_eq!(status, 200, "{body}");
-    console.wait(10.0, "sPAM 1 at 8 kPa", |s| (s["pressure_pa"]["spam"][0].as_f64().unwrap_or(0.0) - 8000.0).abs() < 400.0);
+    console.wait(10.0, "sPAM 1 at 8 kPa", |s| {
+        (s["pressure_pa"]["spam"][0].as_f64().unwrap_or(0.0) - 8000.0).abs() < 400.0
+    });
     std::thread::sleep(Duration::from_millis(500));
     let p = plant.read_fresh();
-    assert!((p["pressure_kpa"][1].as_f64().unwrap() - 8.0).abs() < 0.6, "the plant's sPAM 1: {p}");
+    assert!(
+        (p["pressure_kpa"][1].as_f64().unwrap() - 8.0).abs() < 0.6,
+        "the plant's sPAM 1: {p}"
+    );
     assert_eq!(p["supply"], 1, "the supply opens once the loop regulates: {p}");
     let d = console.get("/api/diagnostics");
     assert!(d["rig"]["io_hz"].as_f64().unwrap() > 20.0, "{d}");
@@ -215,10 +251,15 @@ fn regulates_through_the_wire_and_a_frozen_peer_is_a_fault_within_half_a_second(
         if status == 200 {
             break;
         }
-        assert!(t.elapsed() < Duration::from_secs(5), "reset after the link came back: {status} {body}");
+        assert!(
+            t.elapsed() < Duration::from_secs(5),
+            "reset after the link came back: {status} {body}"
+        );
         std::thread::sleep(Duration::from_millis(100));
     }
-    console.wait(3.0, "no fault but the camera's", |s| !has_fault(s, "sensor_link") && s["mode"] != "fault");
+    console.wait(3.0, "no fault but the camera's", |s| {
+        !has_fault(s, "sensor_link") && s["mode"] != "fault"
+    });
 }
 
 #[test]
@@ -237,7 +278,11 @@ fn after_kill_9_the_next_start_closes_the_open_inlet_before_anything_else() {
         assert_eq!(status, 200, "{body}");
         let t = Instant::now();
         while inlet(&plant.read().unwrap()) < 1.0 {
-            assert!(t.elapsed() < Duration::from_secs(20), "the inlet never opened: {}", plant.read().unwrap());
+            assert!(
+                t.elapsed() < Duration::from_secs(20),
+                "the inlet never opened: {}",
+                plant.read().unwrap()
+            );
             std::thread::sleep(Duration::from_millis(10));
         }
         console.0.stop("-KILL");
@@ -245,14 +290,24 @@ fn after_kill_9_the_next_start_closes_the_open_inlet_before_anything_else() {
     let killed = plant.read_fresh();
     std::thread::sleep(Duration::from_millis(300));
     let p = plant.read_fresh();
-    assert!(inlet(&p) > 1.0, "a DAQ keeps its last outputs when its master dies: {p}");
-    assert_eq!(p["valve_v"], killed["valve_v"], "nothing changed the outputs after the kill");
+    assert!(
+        inlet(&p) > 1.0,
+        "a DAQ keeps its last outputs when its master dies: {p}"
+    );
+    assert_eq!(
+        p["valve_v"], killed["valve_v"],
+        "nothing changed the outputs after the kill"
+    );
 
     // The next start: the URL is printed only after the safe outputs are written.
     let console = Console::start(&rig);
     let p = plant.read_fresh();
     assert_eq!(inlet(&p), 0.0, "{p}");
-    assert_eq!(p["valve_v"]["30002"].as_f64().unwrap(), 10.0, "the exhaust is open: {p}");
+    assert_eq!(
+        p["valve_v"]["30002"].as_f64().unwrap(),
+        10.0,
+        "the exhaust is open: {p}"
+    );
     // The T7's watchdog registers were written (u32 1 at 61600, 61604, 61620).
     assert_eq!(p["watchdog"], serde_json::json!([0, 1, 0, 1, 0, 1]), "{p}");
     drop(console);
@@ -290,13 +345,19 @@ fn bad_maps_dead_addresses_and_exception_answers_are_one_line_errors_or_faults()
     let e = run("[rig.supply]\nvalve = { table = \"registers\", address = 1 }\n");
     assert!(e.contains("rig.supply.valve"), "{e}");
     let e = run("[rig.gripper]\nvacuum = { table = \"holding\", address = 1001 }\n");
-    assert!(e.contains("rig.gripper.vacuum.address") && e.contains("overlaps"), "{e}");
+    assert!(
+        e.contains("rig.gripper.vacuum.address") && e.contains("overlaps"),
+        "{e}"
+    );
     let e = run("[rig.sensorz]\nsupply_v = 5.0\n");
     assert!(e.contains("rig.sensorz"), "{e}");
 
     // The plant answers an exception for an address it does not have: a start-up error.
     let (plant, port) = Plant::tcp(&dir);
-    let e = run(&format!("{}[rig.sensors]\nspam3 = {{ table = \"input\", address = 100, type = \"f32\" }}\n", tcp_rig(port)));
+    let e = run(&format!(
+        "{}[rig.sensors]\nspam3 = {{ table = \"input\", address = 100, type = \"f32\" }}\n",
+        tcp_rig(port)
+    ));
     assert!(e.contains("rig.sensors") && e.contains("exception"), "{e}");
     drop(plant);
 
@@ -306,7 +367,13 @@ fn bad_maps_dead_addresses_and_exception_answers_are_one_line_errors_or_faults()
     let plant = Plant::start(&dir, &["--port", &port.to_string(), "--fail-reads-after", "10"]);
     let console = Console::start(&overlay(&dir, &tcp_rig(port)));
     let s = console.wait(20.0, "a sensor_link fault", |s| has_fault(s, "sensor_link"));
-    let message = s["faults"].as_array().unwrap().iter().find(|f| f["code"] == "sensor_link").unwrap()["message"].to_string();
+    let message = s["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f["code"] == "sensor_link")
+        .unwrap()["message"]
+        .to_string();
     assert!(message.contains("exception"), "{message}");
     drop(console);
     drop(plant);
@@ -318,7 +385,10 @@ fn regulates_over_rtu_on_a_pseudo_terminal_pair() {
     let dir = scratch("rtu");
     let (a, b) = (dir.join("plant-tty"), dir.join("console-tty"));
     let socat = Command::new("socat")
-        .args([format!("pty,raw,echo=0,link={}", a.display()), format!("pty,raw,echo=0,link={}", b.display())])
+        .args([
+            format!("pty,raw,echo=0,link={}", a.display()),
+            format!("pty,raw,echo=0,link={}", b.display()),
+        ])
         .stderr(Stdio::null())
         .spawn()
         .expect("socat: run scripts/setup.sh");
@@ -336,7 +406,9 @@ fn regulates_over_rtu_on_a_pseudo_terminal_pair() {
     let console = Console::start(&overlay(&dir, &rig));
     let (status, body) = console.send("PUT", "/api/setpoints", r#"{"spam_pa": [6000, 0, 0]}"#);
     assert_eq!(status, 200, "{body}");
-    console.wait(15.0, "sPAM 1 at 6 kPa over RTU", |s| (s["pressure_pa"]["spam"][0].as_f64().unwrap_or(0.0) - 6000.0).abs() < 500.0);
+    console.wait(15.0, "sPAM 1 at 6 kPa over RTU", |s| {
+        (s["pressure_pa"]["spam"][0].as_f64().unwrap_or(0.0) - 6000.0).abs() < 500.0
+    });
     let d = console.get("/api/diagnostics");
     assert!(d["rig"]["io_hz"].as_f64().unwrap() > 5.0, "{d}");
     drop(console);
@@ -356,7 +428,16 @@ impl Drop for Killed {
 
 fn doctor(rig: &Path, extra: &[&str]) -> (bool, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_softarm"))
-        .args(["doctor", "--backend", "modbus", "--yes", "--config", &format!("{ROOT}/config/hardware.toml"), "--config", rig.to_str().unwrap()])
+        .args([
+            "doctor",
+            "--backend",
+            "modbus",
+            "--yes",
+            "--config",
+            &format!("{ROOT}/config/hardware.toml"),
+            "--config",
+            rig.to_str().unwrap(),
+        ])
         .args(extra)
         .current_dir(ROOT)
         .env("RUST_LOG", "off")
@@ -372,30 +453,78 @@ fn doctor_checks_the_rig_zeroes_the_sensors_and_fails_fast_against_a_dead_addres
     let dir = scratch("doctor");
     let (plant, port) = Plant::tcp(&dir);
     let video = test_video(&dir);
-    let rig = overlay(&dir, &format!("[rig.modbus]\naddress = \"127.0.0.1:{port}\"\n[rig.camera]\nsource = \"{}\"\n", video.display()));
+    let rig = overlay(
+        &dir,
+        &format!(
+            "[rig.modbus]\naddress = \"127.0.0.1:{port}\"\n[rig.camera]\nsource = \"{}\"\n",
+            video.display()
+        ),
+    );
     let offsets = dir.join("offsets.toml");
     let curves = dir.join("curves.json");
-    let (ok, out) = doctor(&rig, &["--write-offsets", offsets.to_str().unwrap(), "--identify-observer", curves.to_str().unwrap()]);
+    let (ok, out) = doctor(
+        &rig,
+        &[
+            "--write-offsets",
+            offsets.to_str().unwrap(),
+            "--identify-observer",
+            curves.to_str().unwrap(),
+        ],
+    );
     assert!(ok, "{out}");
-    for name in ["link", "sensor backbone", "sensor spam3", "valves backbone", "valves spam1", "valves spam2", "valves spam3", "observer curves", "camera", "sensor offsets"] {
-        assert!(out.lines().any(|l| l.starts_with(&format!("ok    {name}:"))), "{name}: {out}");
+    for name in [
+        "link",
+        "sensor backbone",
+        "sensor spam3",
+        "valves backbone",
+        "valves spam1",
+        "valves spam2",
+        "valves spam3",
+        "observer curves",
+        "camera",
+        "sensor offsets",
+    ] {
+        assert!(
+            out.lines().any(|l| l.starts_with(&format!("ok    {name}:"))),
+            "{name}: {out}"
+        );
     }
     // The identification ran over Modbus against the plant: every chamber's curves are learned
     // (the plant's first-order fill and vent, not the simulator's). Its fill is five times the
     // simulator's: a 20 ms stretch crosses several bins, and the bins between are interpolated.
-    eprintln!("{}", out.lines().find(|l| l.starts_with("ok    observer curves")).unwrap_or_default());
+    eprintln!(
+        "{}",
+        out.lines()
+            .find(|l| l.starts_with("ok    observer curves"))
+            .unwrap_or_default()
+    );
     let identified = softarm_server::control::identify::ObserverCurves::read(&curves).unwrap();
     let config = softarm_server::config::load(&[format!("{ROOT}/config/hardware.toml").into(), rig.clone()]).unwrap();
     let model = softarm_hardware::model::RobotModel::new(&config.robot).unwrap();
-    for (c, o) in softarm_hardware::rig::Chamber::ALL.iter().zip(identified.observers(&config.control, model.max_pa()).unwrap()) {
+    for (c, o) in softarm_hardware::rig::Chamber::ALL
+        .iter()
+        .zip(identified.observers(&config.control, model.max_pa()).unwrap())
+    {
         let (fill, vent) = o.learned_bins(&config.control);
-        assert!(fill >= 10 && vent >= 20, "{}: {fill} fill and {vent} vent bins learned\n{out}", c.name());
+        assert!(
+            fill >= 10 && vent >= 20,
+            "{}: {fill} fill and {vent} vent bins learned\n{out}",
+            c.name()
+        );
     }
     // The offsets file is an overlay the console loads.
     let text = std::fs::read_to_string(&offsets).unwrap();
     assert!(text.contains("[rig.sensors]") && text.contains("offset ="), "{text}");
     let check = Command::new(env!("CARGO_BIN_EXE_softarm"))
-        .args(["doctor", "--config", &format!("{ROOT}/config/hardware.toml"), "--config", rig.to_str().unwrap(), "--config", offsets.to_str().unwrap()])
+        .args([
+            "doctor",
+            "--config",
+            &format!("{ROOT}/config/hardware.toml"),
+            "--config",
+            rig.to_str().unwrap(),
+            "--config",
+            offsets.to_str().unwrap(),
+        ])
         .current_dir(ROOT)
         .output()
         .unwrap();
@@ -417,9 +546,22 @@ fn test_video(dir: &Path) -> PathBuf {
     use opencv::prelude::*;
     let path = dir.join("camera.avi");
     let fourcc = opencv::videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
-    let mut w = opencv::videoio::VideoWriter::new(path.to_str().unwrap(), fourcc, 30.0, opencv::core::Size::new(320, 240), true).unwrap();
+    let mut w = opencv::videoio::VideoWriter::new(
+        path.to_str().unwrap(),
+        fourcc,
+        30.0,
+        opencv::core::Size::new(320, 240),
+        true,
+    )
+    .unwrap();
     for i in 0..10 {
-        let m = opencv::core::Mat::new_rows_cols_with_default(240, 320, opencv::core::CV_8UC3, opencv::core::Scalar::all(f64::from(i * 20))).unwrap();
+        let m = opencv::core::Mat::new_rows_cols_with_default(
+            240,
+            320,
+            opencv::core::CV_8UC3,
+            opencv::core::Scalar::all(f64::from(i * 20)),
+        )
+        .unwrap();
         w.write(&m).unwrap();
     }
     w.release().unwrap();

@@ -12,7 +12,12 @@ fn sim_rig(dir: &Path, extra: &str) -> (Killed, String, String) {
     std::fs::write(&extra_path, extra).unwrap();
     let mut child = Command::new(env!("CARGO_BIN_EXE_softarm"))
         .args(["sim", "rig", "--modbus", "127.0.0.1:0", "--camera-http", "127.0.0.1:0"])
-        .args(["--config", &format!("{ROOT}/config/hardware.toml"), "--config", extra_path.to_str().unwrap()])
+        .args([
+            "--config",
+            &format!("{ROOT}/config/hardware.toml"),
+            "--config",
+            extra_path.to_str().unwrap(),
+        ])
         .current_dir(ROOT)
         .env("RUST_LOG", "warn")
         .stdout(Stdio::piped())
@@ -20,9 +25,16 @@ fn sim_rig(dir: &Path, extra: &str) -> (Killed, String, String) {
         .spawn()
         .unwrap();
     let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
     // "softarm sim rig: modbus tcp 127.0.0.1:P, camera http://127.0.0.1:Q/video.mjpg"
-    let modbus = line.split("modbus tcp ").nth(1).and_then(|r| r.split(',').next()).unwrap_or_else(|| panic!("{line}")).to_string();
+    let modbus = line
+        .split("modbus tcp ")
+        .nth(1)
+        .and_then(|r| r.split(',').next())
+        .unwrap_or_else(|| panic!("{line}"))
+        .to_string();
     let camera = line.split("camera ").nth(1).unwrap().trim().to_string();
     (Killed(child), modbus, camera)
 }
@@ -38,10 +50,19 @@ fn the_console_over_modbus_and_mjpeg_calibrates_and_servoes_against_the_sim_rig(
     let rig = overlay(&dir, &format!("[server]\ninflate_backbone_at_start = true\n[servo]\ncalibrate_at_start = true\n[robot.spam]\nmax_pressure_pa = 25000.0\n[rig.modbus]\naddress = \"{modbus}\"\n[rig.camera]\nsource = \"{camera}\"\n{VACUUM_SENSOR}"));
     let console = Console::start(&rig);
     // Frames arrive over HTTP; the start-up calibration runs over Modbus.
-    let s = console.wait(60.0, "the start-up calibration", |s| s["servo"]["jacobian_px_per_pa"].is_array() && s["servo"]["calibrating"] != true);
+    let s = console.wait(60.0, "the start-up calibration", |s| {
+        s["servo"]["jacobian_px_per_pa"].is_array() && s["servo"]["calibrating"] != true
+    });
     assert!(!has_fault(&s, "camera"), "{s}");
     let features = console.get("/api/features");
-    let feature = features.as_array().unwrap().iter().find(|f| f["label"] == "red").or_else(|| features.as_array().unwrap().first()).unwrap_or_else(|| panic!("no features: {features}")).clone();
+    let feature = features
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f["label"] == "red")
+        .or_else(|| features.as_array().unwrap().first())
+        .unwrap_or_else(|| panic!("no features: {features}"))
+        .clone();
     let (u, v) = (feature["u"].as_f64().unwrap(), feature["v"].as_f64().unwrap());
     let (status, answer) = console.send("POST", "/api/target?wait_s=20", &format!(r#"{{"u": {u}, "v": {v}}}"#));
     assert_eq!(status, 200, "{answer}");
@@ -54,20 +75,40 @@ fn the_console_over_modbus_and_mjpeg_calibrates_and_servoes_against_the_sim_rig(
     // Pick and place on a backend without /api/sim/objects: the script judges from the camera,
     // and the sim rig's own ground truth agrees.
     let run = Command::new(format!("{ROOT}/.venv/bin/python"))
-        .args([format!("{ROOT}/examples/pick_and_place.py"), "--url".into(), format!("http://{}", console.addr)])
+        .args([
+            format!("{ROOT}/examples/pick_and_place.py"),
+            "--url".into(),
+            format!("http://{}", console.addr),
+        ])
         .env("SOFTARM_TOKEN", TOKEN)
         .output()
         .unwrap();
-    let out = format!("{}{}", String::from_utf8_lossy(&run.stdout), String::from_utf8_lossy(&run.stderr));
+    let out = format!(
+        "{}{}",
+        String::from_utf8_lossy(&run.stdout),
+        String::from_utf8_lossy(&run.stderr)
+    );
     assert!(run.status.success(), "{out}");
-    assert!(out.contains("the camera judges the result") && out.contains("in the image"), "{out}");
-    assert!(out.contains("sealed at backbone"), "the vacuum switch did not report the seal: {out}");
+    assert!(
+        out.contains("the camera judges the result") && out.contains("in the image"),
+        "{out}"
+    );
+    assert!(
+        out.contains("sealed at backbone"),
+        "the vacuum switch did not report the seal: {out}"
+    );
     let truth_url = camera.replace("/video.mjpg", "/objects");
-    let host = truth_url.trim_start_matches("http://").split('/').next().unwrap().to_string();
+    let host = truth_url
+        .trim_start_matches("http://")
+        .split('/')
+        .next()
+        .unwrap()
+        .to_string();
     let (status, body) = request(&host, "GET", "/objects", None, None);
     assert_eq!(status, 200);
     let objects: Value = serde_json::from_str(body.trim()).unwrap();
-    let find = |kind: &str| objects.as_array().unwrap().iter().find(|o| o["kind"] == kind).unwrap()["position_m"].clone();
+    let find =
+        |kind: &str| objects.as_array().unwrap().iter().find(|o| o["kind"] == kind).unwrap()["position_m"].clone();
     let (b, m) = (find("box"), find("marker"));
     let off = (b[0].as_f64().unwrap() - m[0].as_f64().unwrap()).hypot(b[1].as_f64().unwrap() - m[1].as_f64().unwrap());
     assert!(off < 0.04, "the box is {off:.3} m from the mat: {objects}\n{out}");

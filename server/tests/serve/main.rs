@@ -13,18 +13,33 @@ const RERUN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../.venv/bin/rerun");
 
 /// `rerun rrd verify FILE`: Ok or the verifier's words.
 fn verify(file: &std::path::Path) -> Result<(), String> {
-    assert!(std::path::Path::new(RERUN).exists(), "the verifier is missing: run scripts/setup.sh");
-    let out = Command::new(RERUN).args(["rrd", "verify"]).arg(file).env("RERUN_ANALYTICS", "false").output().unwrap();
+    assert!(
+        std::path::Path::new(RERUN).exists(),
+        "the verifier is missing: run scripts/setup.sh"
+    );
+    let out = Command::new(RERUN)
+        .args(["rrd", "verify"])
+        .arg(file)
+        .env("RERUN_ANALYTICS", "false")
+        .output()
+        .unwrap();
     if out.status.success() {
         Ok(())
     } else {
-        Err(format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr)))
+        Err(format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        ))
     }
 }
 
 /// The one recording in `dir`.
 fn only_recording(dir: &std::path::Path) -> std::path::PathBuf {
-    let files: Vec<_> = std::fs::read_dir(dir).unwrap().filter_map(|e| e.ok().map(|e| e.path())).collect();
+    let files: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
     assert_eq!(files.len(), 1, "{files:?}");
     files[0].clone()
 }
@@ -36,7 +51,11 @@ fn serves_health_and_the_page_then_stops_on_sigterm() {
     let _ = std::fs::remove_dir_all(&dir);
     let mut console = Console::with_args(&["--record", dir.to_str().unwrap()], "test-token");
     // "softarm console (sim backend): http://127.0.0.1:PORT/?token=test-token"
-    assert!(console.url_line.ends_with("?token=test-token\n"), "{}", console.url_line);
+    assert!(
+        console.url_line.ends_with("?token=test-token\n"),
+        "{}",
+        console.url_line
+    );
     let addr = console.addr.clone();
 
     let (status, body) = request(&addr, "GET", "/api/health", None, None);
@@ -55,20 +74,52 @@ fn serves_health_and_the_page_then_stops_on_sigterm() {
     let doc: serde_json::Value = serde_json::from_str(body.trim()).unwrap();
     assert!(doc["openapi"].as_str().unwrap().starts_with("3."), "{}", doc["openapi"]);
     for (path, method) in [
-        ("/api/health", "get"), ("/api/state", "get"), ("/api/setpoints", "put"), ("/api/target", "post"), ("/api/target", "delete"),
-        ("/api/calibrate", "post"), ("/api/gripper", "put"), ("/api/estop", "post"), ("/api/reset", "post"), ("/api/camera.jpg", "get"),
-        ("/api/features", "get"), ("/api/diagnostics", "get"), ("/api/sim/objects", "get"), ("/api/sim/faults", "post"), ("/api/sim/faults", "delete"),
-        ("/api/sim/truth", "get"), ("/api/control", "get"), ("/api/control", "post"), ("/api/control", "delete"),
+        ("/api/health", "get"),
+        ("/api/state", "get"),
+        ("/api/setpoints", "put"),
+        ("/api/target", "post"),
+        ("/api/target", "delete"),
+        ("/api/calibrate", "post"),
+        ("/api/gripper", "put"),
+        ("/api/estop", "post"),
+        ("/api/reset", "post"),
+        ("/api/camera.jpg", "get"),
+        ("/api/features", "get"),
+        ("/api/diagnostics", "get"),
+        ("/api/sim/objects", "get"),
+        ("/api/sim/faults", "post"),
+        ("/api/sim/faults", "delete"),
+        ("/api/sim/truth", "get"),
+        ("/api/control", "get"),
+        ("/api/control", "post"),
+        ("/api/control", "delete"),
     ] {
-        assert!(doc["paths"][path][method].is_object(), "{method} {path} missing from the OpenAPI description");
+        assert!(
+            doc["paths"][path][method].is_object(),
+            "{method} {path} missing from the OpenAPI description"
+        );
     }
     assert!(doc["components"]["securitySchemes"]["bearer"].is_object());
     // Every protected route refuses a request without the token, and one with a wrong token.
     for (path, method) in [
-        ("/api/state", "GET"), ("/api/setpoints", "PUT"), ("/api/target", "POST"), ("/api/target", "DELETE"), ("/api/calibrate", "POST"),
-        ("/api/gripper", "PUT"), ("/api/estop", "POST"), ("/api/reset", "POST"), ("/api/camera.jpg", "GET"), ("/api/features", "GET"),
-        ("/api/diagnostics", "GET"), ("/api/openapi.json", "GET"), ("/api/sim/objects", "GET"), ("/api/sim/faults", "POST"), ("/api/sim/faults", "DELETE"),
-        ("/api/control", "GET"), ("/api/control", "POST"), ("/api/control", "DELETE"),
+        ("/api/state", "GET"),
+        ("/api/setpoints", "PUT"),
+        ("/api/target", "POST"),
+        ("/api/target", "DELETE"),
+        ("/api/calibrate", "POST"),
+        ("/api/gripper", "PUT"),
+        ("/api/estop", "POST"),
+        ("/api/reset", "POST"),
+        ("/api/camera.jpg", "GET"),
+        ("/api/features", "GET"),
+        ("/api/diagnostics", "GET"),
+        ("/api/openapi.json", "GET"),
+        ("/api/sim/objects", "GET"),
+        ("/api/sim/faults", "POST"),
+        ("/api/sim/faults", "DELETE"),
+        ("/api/control", "GET"),
+        ("/api/control", "POST"),
+        ("/api/control", "DELETE"),
     ] {
         for token in [None, Some("wrong")] {
             let (status, text) = request(&addr, method, path, token, Some("{}"));
@@ -99,7 +150,12 @@ fn serves_health_and_the_page_then_stops_on_sigterm() {
 /// Rows of `entity`'s chunks in a recording, from `rerun rrd print -v` (which reads a file
 /// cut short by a crash up to where it ends).
 fn rows_of(file: &std::path::Path, entity: &str) -> u64 {
-    let out = Command::new(RERUN).args(["rrd", "print", "-v"]).arg(file).env("RERUN_ANALYTICS", "false").output().unwrap();
+    let out = Command::new(RERUN)
+        .args(["rrd", "print", "-v"])
+        .arg(file)
+        .env("RERUN_ANALYTICS", "false")
+        .output()
+        .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
     text.lines()
         .filter(|l| l.contains(&format!(" - {entity} - ")))
@@ -117,7 +173,13 @@ fn after_kill_9_the_recording_holds_all_but_the_last_second() {
     let mut console = start(&dir);
     let addr = console.addr.clone();
     wait_for_state(&addr);
-    request(&addr, "PUT", "/api/setpoints", Some("tok"), Some(r#"{"spam_pa":[8000,0,0]}"#));
+    request(
+        &addr,
+        "PUT",
+        "/api/setpoints",
+        Some("tok"),
+        Some(r#"{"spam_pa":[8000,0,0]}"#),
+    );
     std::thread::sleep(std::time::Duration::from_millis(3000));
     // The loop's cycle count just before the kill: every one of them was queued for the file.
     let (_, body) = request(&addr, "GET", "/api/diagnostics", Some("tok"), None);
@@ -128,7 +190,10 @@ fn after_kill_9_the_recording_holds_all_but_the_last_second() {
     let file = only_recording(&dir);
     let rows = rows_of(&file, "/pressure/measured/backbone");
     let lost_s = cycles.saturating_sub(rows) as f64 / rate;
-    assert!(lost_s <= 1.0, "the file holds {rows} of {cycles} samples: {lost_s:.2} s lost");
+    assert!(
+        lost_s <= 1.0,
+        "the file holds {rows} of {cycles} samples: {lost_s:.2} s lost"
+    );
 
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -155,16 +220,34 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
     let mut console = start(&dir);
     let addr = console.addr.clone();
     let state = wait_for_state(&addr);
-    for key in ["time_s", "mode", "pressure_pa", "setpoint_pa", "tip_m", "servo", "gripper", "faults", "camera"] {
+    for key in [
+        "time_s",
+        "mode",
+        "pressure_pa",
+        "setpoint_pa",
+        "tip_m",
+        "servo",
+        "gripper",
+        "faults",
+        "camera",
+    ] {
         assert!(state.get(key).is_some(), "state.{key}: {state}");
     }
     assert_eq!(state["pressure_pa"]["spam"].as_array().unwrap().len(), 3);
     // Auth: none, wrong, right.
     assert_eq!(request(&addr, "GET", "/api/state", None, None).0, 401);
     assert_eq!(request(&addr, "GET", "/api/state", Some("nope"), None).0, 401);
-    assert!(request(&addr, "GET", "/api/diagnostics", None, None).1.contains("unauthorized"));
+    assert!(request(&addr, "GET", "/api/diagnostics", None, None)
+        .1
+        .contains("unauthorized"));
     // Setpoints: good, out of range, unknown field, bad JSON, wrong shape.
-    let (status, _) = request(&addr, "PUT", "/api/setpoints", Some("tok"), Some(r#"{"spam_pa":[4000,0,0]}"#));
+    let (status, _) = request(
+        &addr,
+        "PUT",
+        "/api/setpoints",
+        Some("tok"),
+        Some(r#"{"spam_pa":[4000,0,0]}"#),
+    );
     assert_eq!(status, 200);
     for (body, want, code) in [
         (r#"{"spam_pa":[40000,0,0]}"#, 422, "out_of_range"),
@@ -177,26 +260,61 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
         assert_eq!(status, want, "{body}: {text}");
         assert!(text.contains(&format!("\"code\":\"{code}\"")), "{body}: {text}");
     }
-    let diag: serde_json::Value = serde_json::from_str(request(&addr, "GET", "/api/diagnostics", Some("tok"), None).1.trim()).unwrap();
+    let diag: serde_json::Value =
+        serde_json::from_str(request(&addr, "GET", "/api/diagnostics", Some("tok"), None).1.trim()).unwrap();
     for key in ["rate_hz", "lateness_us", "compute_us", "overruns", "cycles"] {
         assert!(diag["loop"].get(key).is_some(), "loop.{key}: {diag}");
     }
     // Gripper, camera frame, and the simulator's routes.
-    assert_eq!(request(&addr, "PUT", "/api/gripper", Some("tok"), Some(r#"{"vacuum":true}"#)).0, 200);
-    assert_eq!(request(&addr, "PUT", "/api/gripper", Some("tok"), Some(r#"{"vacuum":"yes"}"#)).0, 422);
+    assert_eq!(
+        request(&addr, "PUT", "/api/gripper", Some("tok"), Some(r#"{"vacuum":true}"#)).0,
+        200
+    );
+    assert_eq!(
+        request(&addr, "PUT", "/api/gripper", Some("tok"), Some(r#"{"vacuum":"yes"}"#)).0,
+        422
+    );
     // A declared load: kept while the vacuum is on, refused out of range (changing nothing),
     // forgotten when the vacuum goes off. The limit follows the measured backbone.
-    assert_eq!(request(&addr, "PUT", "/api/gripper", Some("tok"), Some(r#"{"vacuum":true,"load_kg":0.05}"#)).0, 200);
-    for bad in [r#"{"vacuum":true,"load_kg":-1}"#, r#"{"vacuum":false,"load_kg":11}"#, r#"{"vacuum":true,"load_kg":"heavy"}"#] {
-        assert_eq!(request(&addr, "PUT", "/api/gripper", Some("tok"), Some(bad)).0, 422, "{bad}");
+    assert_eq!(
+        request(
+            &addr,
+            "PUT",
+            "/api/gripper",
+            Some("tok"),
+            Some(r#"{"vacuum":true,"load_kg":0.05}"#)
+        )
+        .0,
+        200
+    );
+    for bad in [
+        r#"{"vacuum":true,"load_kg":-1}"#,
+        r#"{"vacuum":false,"load_kg":11}"#,
+        r#"{"vacuum":true,"load_kg":"heavy"}"#,
+    ] {
+        assert_eq!(
+            request(&addr, "PUT", "/api/gripper", Some("tok"), Some(bad)).0,
+            422,
+            "{bad}"
+        );
     }
     // The loop takes the command on its next cycle, and the state shows it on its next publish.
     let g = wait_until(&addr, 3.0, |s| s["gripper"]["vacuum"] == true)["gripper"].clone();
-    assert_eq!((g["vacuum"].as_bool(), g["load_kg"].as_f64()), (Some(true), Some(0.05)), "{g}");
+    assert_eq!(
+        (g["vacuum"].as_bool(), g["load_kg"].as_f64()),
+        (Some(true), Some(0.05)),
+        "{g}"
+    );
     let backbone = wait_for_state(&addr)["pressure_pa"]["backbone"].as_f64().unwrap();
     let limit = g["payload_limit_kg"].as_f64().unwrap();
-    assert!((limit - 0.1054 * backbone / 10_000.0).abs() < 0.01, "limit {limit} kg at {backbone} Pa");
-    assert_eq!(request(&addr, "PUT", "/api/gripper", Some("tok"), Some(r#"{"vacuum":false}"#)).0, 200);
+    assert!(
+        (limit - 0.1054 * backbone / 10_000.0).abs() < 0.01,
+        "limit {limit} kg at {backbone} Pa"
+    );
+    assert_eq!(
+        request(&addr, "PUT", "/api/gripper", Some("tok"), Some(r#"{"vacuum":false}"#)).0,
+        200
+    );
     assert!(wait_for_state(&addr)["gripper"]["load_kg"].is_null());
     let mut jpeg = (0, String::new());
     for _ in 0..200 {
@@ -209,32 +327,78 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
     assert_eq!(jpeg.0, 200);
     assert!(jpeg.1.contains("image/jpeg"), "content type");
     // Features: the coloured targets in view.
-    let features: serde_json::Value = serde_json::from_str(request(&addr, "GET", "/api/features", Some("tok"), None).1.trim()).unwrap();
-    let labels: Vec<&str> = features.as_array().unwrap().iter().filter_map(|f| f["label"].as_str()).collect();
+    let features: serde_json::Value =
+        serde_json::from_str(request(&addr, "GET", "/api/features", Some("tok"), None).1.trim()).unwrap();
+    let labels: Vec<&str> = features
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|f| f["label"].as_str())
+        .collect();
     for colour in ["red", "blue", "yellow", "orange", "green"] {
         assert!(labels.contains(&colour), "{colour} missing from {features}");
     }
     for key in ["u", "v", "size_px", "label"] {
         assert!(features[0].get(key).is_some(), "{key}");
     }
-    let objects: serde_json::Value = serde_json::from_str(request(&addr, "GET", "/api/sim/objects", Some("tok"), None).1.trim()).unwrap();
-    let names: Vec<&str> = objects.as_array().unwrap().iter().filter_map(|o| o["name"].as_str()).collect();
-    assert!(names.contains(&"box") && names.contains(&"red") && names.contains(&"place"), "{objects}");
+    let objects: serde_json::Value =
+        serde_json::from_str(request(&addr, "GET", "/api/sim/objects", Some("tok"), None).1.trim()).unwrap();
+    let names: Vec<&str> = objects
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|o| o["name"].as_str())
+        .collect();
+    assert!(
+        names.contains(&"box") && names.contains(&"red") && names.contains(&"place"),
+        "{objects}"
+    );
     let red = objects.as_array().unwrap().iter().find(|o| o["name"] == "red").unwrap();
     assert!(red["pixel"].is_array(), "the red target is in view at start: {red}");
-    let (status, text) = request(&addr, "POST", "/api/sim/faults", Some("tok"), Some(r#"{"kind":"sensor_nan","chamber":"spam3"}"#));
+    let (status, text) = request(
+        &addr,
+        "POST",
+        "/api/sim/faults",
+        Some("tok"),
+        Some(r#"{"kind":"sensor_nan","chamber":"spam3"}"#),
+    );
     assert_eq!(status, 200, "{text}");
     let mut seen = false;
     for _ in 0..200 {
-        if wait_for_state(&addr)["faults"].as_array().unwrap().iter().any(|f| f["code"] == "sensor_invalid") {
+        if wait_for_state(&addr)["faults"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|f| f["code"] == "sensor_invalid")
+        {
             seen = true;
             break;
         }
         std::thread::sleep(std::time::Duration::from_millis(10));
     }
     assert!(seen, "the injected fault reached the supervisor");
-    assert_eq!(request(&addr, "POST", "/api/sim/faults", Some("tok"), Some(r#"{"kind":"gremlins"}"#)).0, 422);
-    assert_eq!(request(&addr, "POST", "/api/sim/faults", Some("tok"), Some(r#"{"kind":"leak","chamber":"spam1","fraction":-2}"#)).0, 422);
+    assert_eq!(
+        request(
+            &addr,
+            "POST",
+            "/api/sim/faults",
+            Some("tok"),
+            Some(r#"{"kind":"gremlins"}"#)
+        )
+        .0,
+        422
+    );
+    assert_eq!(
+        request(
+            &addr,
+            "POST",
+            "/api/sim/faults",
+            Some("tok"),
+            Some(r#"{"kind":"leak","chamber":"spam1","fraction":-2}"#)
+        )
+        .0,
+        422
+    );
     assert_eq!(request(&addr, "DELETE", "/api/sim/faults", Some("tok"), None).0, 200);
     // While the fault's latch remains, reset works once the sensor is healthy again.
     let mut reset = 0;
@@ -269,7 +433,11 @@ fn the_page_is_served_from_anywhere_and_a_piped_log_is_plain() {
     assert_eq!(status, 200, "{page}");
     assert!(page.contains("softarm") && page.contains("app.js"), "{page}");
     // (The browser test runs the embedded page, its types included.)
-    for (path, inside) in [("/app.js", "WebSocket"), ("/style.css", "body {"), ("/vendor/uPlot.iife.min.js", "uPlot")] {
+    for (path, inside) in [
+        ("/app.js", "WebSocket"),
+        ("/style.css", "body {"),
+        ("/vendor/uPlot.iife.min.js", "uPlot"),
+    ] {
         let (status, text) = request(&addr, "GET", path, None, None);
         assert_eq!(status, 200, "{path}");
         assert!(text.contains(inside), "{path}: {}", &text[..text.len().min(300)]);
@@ -277,7 +445,10 @@ fn the_page_is_served_from_anywhere_and_a_piped_log_is_plain() {
     assert_eq!(request(&addr, "GET", "/nothing.js", None, None).0, 404);
     wait_for_state(&addr);
     let log = std::fs::read_to_string(&console.log).unwrap();
-    assert!(!log.is_empty() && !log.contains('\u{1b}'), "colour codes in a piped log: {log:?}");
+    assert!(
+        !log.is_empty() && !log.contains('\u{1b}'),
+        "colour codes in a piped log: {log:?}"
+    );
     drop(console);
     let _ = std::fs::remove_dir_all(&elsewhere);
 }
@@ -291,7 +462,13 @@ fn a_recording_stopped_with_sigint_verifies_and_holds_the_entity_paths() {
     let mut console = start(&dir);
     let addr = console.addr.clone();
     wait_for_state(&addr);
-    request(&addr, "PUT", "/api/setpoints", Some("tok"), Some(r#"{"backbone_pa":8000,"spam_pa":[6000,0,0]}"#));
+    request(
+        &addr,
+        "PUT",
+        "/api/setpoints",
+        Some("tok"),
+        Some(r#"{"backbone_pa":8000,"spam_pa":[6000,0,0]}"#),
+    );
     request(&addr, "POST", "/api/estop", Some("tok"), None);
     request(&addr, "POST", "/api/reset", Some("tok"), None);
     // Let the loop, the camera and the recorder run for a moment of real time.
@@ -299,9 +476,20 @@ fn a_recording_stopped_with_sigint_verifies_and_holds_the_entity_paths() {
     assert!(console.stop("-INT").success());
     let file = only_recording(&dir);
     verify(&file).unwrap();
-    let print = Command::new(RERUN).args(["rrd", "print", "-v"]).arg(&file).env("RERUN_ANALYTICS", "false").output().unwrap();
+    let print = Command::new(RERUN)
+        .args(["rrd", "print", "-v"])
+        .arg(&file)
+        .env("RERUN_ANALYTICS", "false")
+        .output()
+        .unwrap();
     let text = String::from_utf8_lossy(&print.stdout);
-    let mut paths = vec!["/robot/backbone".to_string(), "/robot/tip".to_string(), "/camera/video".to_string(), "/camera/image".to_string(), "/events".to_string()];
+    let mut paths = vec![
+        "/robot/backbone".to_string(),
+        "/robot/tip".to_string(),
+        "/camera/video".to_string(),
+        "/camera/image".to_string(),
+        "/events".to_string(),
+    ];
     for c in ["backbone", "spam1", "spam2", "spam3"] {
         paths.push(format!("/pressure/measured/{c}"));
         paths.push(format!("/pressure/setpoint/{c}"));
@@ -315,7 +503,10 @@ fn a_recording_stopped_with_sigint_verifies_and_holds_the_entity_paths() {
     // The camera is an H.264 stream that opens with a keyframe, a sample per frame.
     let video = softarm_server::record::read::read_video(&file).unwrap();
     assert!(video.len() >= 5, "{} H.264 samples in 1.5 s", video.len());
-    assert!(video[0].keyframe && video[0].bytes.starts_with(&[0, 0, 0, 1]), "the stream opens with an Annex B keyframe");
+    assert!(
+        video[0].keyframe && video[0].bytes.starts_with(&[0, 0, 0, 1]),
+        "the stream opens with an Annex B keyframe"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

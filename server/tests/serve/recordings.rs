@@ -15,26 +15,65 @@ fn a_full_disk_stops_the_recording_not_the_loop_and_old_recordings_are_pruned() 
     for (i, path) in old.iter().enumerate() {
         std::fs::write(path, vec![0u8; 400_000]).unwrap();
         let age = std::time::SystemTime::now() - std::time::Duration::from_secs(3600 * (3 - i as u64));
-        std::fs::File::options().write(true).open(path).unwrap().set_modified(age).unwrap();
+        std::fs::File::options()
+            .write(true)
+            .open(path)
+            .unwrap()
+            .set_modified(age)
+            .unwrap();
     }
     // Keep 1 MB; "full" below a petabyte free, which this disk is.
     let config = dir.join("disk.toml");
-    std::fs::write(&config, "[server]\nrecordings_keep_gb = 0.001\nrecordings_min_free_mb = 1e9\n").unwrap();
+    std::fs::write(
+        &config,
+        "[server]\nrecordings_keep_gb = 0.001\nrecordings_min_free_mb = 1e9\n",
+    )
+    .unwrap();
     let record = dir.join("recordings");
     std::fs::create_dir_all(&record).unwrap();
     for path in &old {
         std::fs::rename(path, record.join(path.file_name().unwrap())).unwrap();
     }
-    let mut console = Console::with_args(&["--record", record.to_str().unwrap(), "--config", config.to_str().unwrap()], "tok");
+    let mut console = Console::with_args(
+        &[
+            "--record",
+            record.to_str().unwrap(),
+            "--config",
+            config.to_str().unwrap(),
+        ],
+        "tok",
+    );
     let addr = console.addr.clone();
     wait_for_state(&addr);
-    let names: Vec<String> = std::fs::read_dir(&record).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().to_string()).collect();
-    assert!(!names.contains(&"softarm-old-0.rrd".to_string()), "the oldest is pruned: {names:?}");
-    assert!(names.contains(&"softarm-old-1.rrd".to_string()) && names.contains(&"softarm-old-2.rrd".to_string()), "the newer ones stay: {names:?}");
+    let names: Vec<String> = std::fs::read_dir(&record)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    assert!(
+        !names.contains(&"softarm-old-0.rrd".to_string()),
+        "the oldest is pruned: {names:?}"
+    );
+    assert!(
+        names.contains(&"softarm-old-1.rrd".to_string()) && names.contains(&"softarm-old-2.rrd".to_string()),
+        "the newer ones stay: {names:?}"
+    );
 
-    let s = wait_until(&addr, 20.0, |s| s["faults"].as_array().is_some_and(|f| f.iter().any(|f| f["code"] == "recorder")));
-    let fault = s["faults"].as_array().unwrap().iter().find(|f| f["code"] == "recorder").unwrap().clone();
-    assert!(fault["message"].as_str().unwrap().contains("recording stopped"), "{fault}");
+    let s = wait_until(&addr, 20.0, |s| {
+        s["faults"]
+            .as_array()
+            .is_some_and(|f| f.iter().any(|f| f["code"] == "recorder"))
+    });
+    let fault = s["faults"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f["code"] == "recorder")
+        .unwrap()
+        .clone();
+    assert!(
+        fault["message"].as_str().unwrap().contains("recording stopped"),
+        "{fault}"
+    );
     assert_ne!(s["mode"], "fault", "the robot runs on: {s}");
     let cycles = |addr: &str| {
         let (_, body) = request(addr, "GET", "/api/diagnostics", Some("tok"), None);
@@ -42,13 +81,26 @@ fn a_full_disk_stops_the_recording_not_the_loop_and_old_recordings_are_pruned() 
         (d["loop"]["cycles"].as_u64().unwrap(), d["recorder"]["stopped"].clone())
     };
     let (before, stopped) = cycles(&addr);
-    assert!(stopped.as_str().is_some_and(|w| w.contains("recordings_min_free_mb")), "{stopped}");
+    assert!(
+        stopped.as_str().is_some_and(|w| w.contains("recordings_min_free_mb")),
+        "{stopped}"
+    );
     std::thread::sleep(std::time::Duration::from_millis(500));
     assert!(cycles(&addr).0 > before, "the loop runs on");
-    let (status, _) = request(&addr, "PUT", "/api/setpoints", Some("tok"), Some(r#"{"spam_pa":[3000,0,0]}"#));
+    let (status, _) = request(
+        &addr,
+        "PUT",
+        "/api/setpoints",
+        Some("tok"),
+        Some(r#"{"spam_pa":[3000,0,0]}"#),
+    );
     assert_eq!(status, 200, "and takes commands");
     assert!(console.stop("-TERM").success());
-    let file = std::fs::read_dir(&record).unwrap().map(|e| e.unwrap().path()).find(|p| !p.to_string_lossy().contains("softarm-old")).unwrap();
+    let file = std::fs::read_dir(&record)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| !p.to_string_lossy().contains("softarm-old"))
+        .unwrap();
     verify(&file).unwrap();
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -68,27 +120,73 @@ fn recordings_are_listed_downloaded_annotated_and_carry_their_layout() {
     let list: serde_json::Value = serde_json::from_str(body.trim()).unwrap();
     assert_eq!(status, 200, "{body}");
     let live = &list[0];
-    assert_eq!((list.as_array().unwrap().len(), live["live"].as_bool()), (1, Some(true)), "{list}");
-    assert!(live["bytes"].as_u64().unwrap() > 0 && live["duration_s"].as_f64().unwrap() >= 1.0, "{list}");
+    assert_eq!(
+        (list.as_array().unwrap().len(), live["live"].as_bool()),
+        (1, Some(true)),
+        "{list}"
+    );
+    assert!(
+        live["bytes"].as_u64().unwrap() > 0 && live["duration_s"].as_f64().unwrap() >= 1.0,
+        "{list}"
+    );
     let name = live["name"].as_str().unwrap().to_string();
 
-    assert_eq!(request(&addr, "POST", "/api/recordings/marker", Some("tok"), Some(r#"{"text": "lid seated on the mat"}"#)).0, 200);
+    assert_eq!(
+        request(
+            &addr,
+            "POST",
+            "/api/recordings/marker",
+            Some("tok"),
+            Some(r#"{"text": "lid seated on the mat"}"#)
+        )
+        .0,
+        200
+    );
     for bad in [r#"{"text": "   "}"#, r#"{"text": ""}"#, r#"{"note": "x"}"#] {
-        assert_eq!(request(&addr, "POST", "/api/recordings/marker", Some("tok"), Some(bad)).0, 422, "{bad}");
+        assert_eq!(
+            request(&addr, "POST", "/api/recordings/marker", Some("tok"), Some(bad)).0,
+            422,
+            "{bad}"
+        );
     }
-    assert_eq!(request(&addr, "GET", "/api/recordings/nothing.rrd", Some("tok"), None).0, 404);
-    assert_eq!(request(&addr, "GET", "/api/recordings/..%2Fsecret.rrd", Some("tok"), None).0, 404);
-    assert_eq!(request(&addr, "GET", &format!("/api/recordings/{name}"), None, None).0, 401);
+    assert_eq!(
+        request(&addr, "GET", "/api/recordings/nothing.rrd", Some("tok"), None).0,
+        404
+    );
+    assert_eq!(
+        request(&addr, "GET", "/api/recordings/..%2Fsecret.rrd", Some("tok"), None).0,
+        404
+    );
+    assert_eq!(
+        request(&addr, "GET", &format!("/api/recordings/{name}"), None, None).0,
+        401
+    );
     let (status, bytes) = request(&addr, "GET", &format!("/api/recordings/{name}"), Some("tok"), None);
-    assert!(status == 200 && bytes.starts_with("RRF2") && bytes.len() > 1000, "{status}: {} bytes", bytes.len());
+    assert!(
+        status == 200 && bytes.starts_with("RRF2") && bytes.len() > 1000,
+        "{status}: {} bytes",
+        bytes.len()
+    );
 
     // A viewer link opens that one file, without the token.
-    let (status, body) = request(&addr, "POST", &format!("/api/recordings/{name}/link"), Some("tok"), None);
+    let (status, body) = request(
+        &addr,
+        "POST",
+        &format!("/api/recordings/{name}/link"),
+        Some("tok"),
+        None,
+    );
     assert_eq!(status, 200, "{body}");
-    let url = serde_json::from_str::<serde_json::Value>(body.trim()).unwrap()["url"].as_str().unwrap().to_string();
+    let url = serde_json::from_str::<serde_json::Value>(body.trim()).unwrap()["url"]
+        .as_str()
+        .unwrap()
+        .to_string();
     let (status, bytes) = request(&addr, "GET", &url, None, None);
     assert!(status == 200 && bytes.starts_with("RRF2"), "{status}");
-    assert_eq!(request(&addr, "GET", &url.replace(&name, "other.rrd"), None, None).0, 404);
+    assert_eq!(
+        request(&addr, "GET", &url.replace(&name, "other.rrd"), None, None).0,
+        404
+    );
     assert_eq!(request(&addr, "GET", &format!("/files/00ff/{name}"), None, None).0, 404);
     let (status, page) = request(&addr, "GET", "/viewer/", None, None);
     assert!(status == 200 && page.contains("re_viewer"), "{status}");
@@ -98,10 +196,27 @@ fn recordings_are_listed_downloaded_annotated_and_carry_their_layout() {
     assert!(console.stop("-INT").success());
     let file = dir.join(&name);
     verify(&file).unwrap();
-    let events = Command::new(RERUN).args(["rrd", "print", "-vvv", "--entity", "/events"]).arg(&file).env("RERUN_ANALYTICS", "false").output().unwrap();
-    assert!(String::from_utf8_lossy(&events.stdout).contains("operator note: lid seated on the mat"), "the note is not in /events");
-    let all = Command::new(RERUN).args(["rrd", "print", "-v"]).arg(&file).env("RERUN_ANALYTICS", "false").output().unwrap();
+    let events = Command::new(RERUN)
+        .args(["rrd", "print", "-vvv", "--entity", "/events"])
+        .arg(&file)
+        .env("RERUN_ANALYTICS", "false")
+        .output()
+        .unwrap();
+    assert!(
+        String::from_utf8_lossy(&events.stdout).contains("operator note: lid seated on the mat"),
+        "the note is not in /events"
+    );
+    let all = Command::new(RERUN)
+        .args(["rrd", "print", "-v"])
+        .arg(&file)
+        .env("RERUN_ANALYTICS", "false")
+        .output()
+        .unwrap();
     let all = String::from_utf8_lossy(&all.stdout);
-    assert!(all.to_lowercase().contains("blueprint"), "no blueprint store in the file: {}", &all[..all.len().min(2000)]);
+    assert!(
+        all.to_lowercase().contains("blueprint"),
+        "no blueprint store in the file: {}",
+        &all[..all.len().min(2000)]
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

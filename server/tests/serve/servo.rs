@@ -11,9 +11,14 @@ fn the_servo_routes_settle_a_target_and_refuse_bad_ones() {
     let _ = std::fs::remove_dir_all(&dir);
     let mut console = start(&dir);
     let addr = console.addr.clone();
-    let state = wait_until(&addr, 120.0, |s| s["servo"]["jacobian_px_per_pa"].is_array() && s["servo"]["calibrating"] == false);
+    let state = wait_until(&addr, 120.0, |s| {
+        s["servo"]["jacobian_px_per_pa"].is_array() && s["servo"]["calibrating"] == false
+    });
     let j = &state["servo"]["jacobian_px_per_pa"];
-    assert!(j.is_array() && j[0].as_array().unwrap().len() == 3, "calibrated at start: {state}");
+    assert!(
+        j.is_array() && j[0].as_array().unwrap().len() == 3,
+        "calibrated at start: {state}"
+    );
 
     for (path, body, want, code) in [
         ("/api/target", r#"{"u":320}"#, 422, "invalid_body"),
@@ -28,10 +33,14 @@ fn the_servo_routes_settle_a_target_and_refuse_bad_ones() {
         assert_eq!(status, want, "{path} {body}: {text}");
         assert!(text.contains(&format!("\"code\":\"{code}\"")), "{path} {body}: {text}");
     }
-    assert_eq!(request(&addr, "POST", "/api/target", None, Some(r#"{"u":320,"v":240}"#)).0, 401);
+    assert_eq!(
+        request(&addr, "POST", "/api/target", None, Some(r#"{"u":320,"v":240}"#)).0,
+        401
+    );
 
     // Servo onto the red target where the scene says it is.
-    let objects: serde_json::Value = serde_json::from_str(request(&addr, "GET", "/api/sim/objects", Some("tok"), None).1.trim()).unwrap();
+    let objects: serde_json::Value =
+        serde_json::from_str(request(&addr, "GET", "/api/sim/objects", Some("tok"), None).1.trim()).unwrap();
     let red = objects.as_array().unwrap().iter().find(|o| o["name"] == "red").unwrap()["pixel"].clone();
     let body = format!(r#"{{"u":{},"v":{}}}"#, red[0], red[1]);
     let (status, text) = request(&addr, "POST", "/api/target?wait_s=30", Some("tok"), Some(&body));
@@ -43,8 +52,12 @@ fn the_servo_routes_settle_a_target_and_refuse_bad_ones() {
     assert!(e[0].as_f64().unwrap().hypot(e[1].as_f64().unwrap()) < 5.0, "{answer}");
     let state = wait_for_state(&addr);
     assert_eq!(state["mode"], "servo", "{state}");
-    assert!(["settled", "tracking"].contains(&state["servo"]["state"].as_str().unwrap()), "{state}");
-    let diag: serde_json::Value = serde_json::from_str(request(&addr, "GET", "/api/diagnostics", Some("tok"), None).1.trim()).unwrap();
+    assert!(
+        ["settled", "tracking"].contains(&state["servo"]["state"].as_str().unwrap()),
+        "{state}"
+    );
+    let diag: serde_json::Value =
+        serde_json::from_str(request(&addr, "GET", "/api/diagnostics", Some("tok"), None).1.trim()).unwrap();
     assert!(diag["servo"]["latency_ms"]["p99"].as_f64().is_some(), "{diag}");
 
     // DELETE: the servo stops and the pressures hold.
@@ -55,17 +68,32 @@ fn the_servo_routes_settle_a_target_and_refuse_bad_ones() {
     assert_eq!(state["mode"], "manual");
 
     // Calibration around other pressures: bad bodies are refused, a good one answers J.
-    for (body, want, code) in [(r#"{"around_pa":[99999,0,0]}"#, 422, "out_of_range"), (r#"{"around":[0,0,0]}"#, 422, "invalid_body"), (r#"{"around":"now"}"#, 422, "invalid_body"), (r#"{"around":"current","around_pa":[0,0,0]}"#, 422, "invalid_body"), (r#"{"around_pa":"#, 400, "bad_json")] {
+    for (body, want, code) in [
+        (r#"{"around_pa":[99999,0,0]}"#, 422, "out_of_range"),
+        (r#"{"around":[0,0,0]}"#, 422, "invalid_body"),
+        (r#"{"around":"now"}"#, 422, "invalid_body"),
+        (r#"{"around":"current","around_pa":[0,0,0]}"#, 422, "invalid_body"),
+        (r#"{"around_pa":"#, 400, "bad_json"),
+    ] {
         let (status, text) = request(&addr, "POST", "/api/calibrate", Some("tok"), Some(body));
         assert_eq!(status, want, "{body}: {text}");
         assert!(text.contains(&format!("\"code\":\"{code}\"")), "{body}: {text}");
     }
-    let (status, text) = request(&addr, "POST", "/api/calibrate", Some("tok"), Some(r#"{"around_pa":[4000,0,0]}"#));
+    let (status, text) = request(
+        &addr,
+        "POST",
+        "/api/calibrate",
+        Some("tok"),
+        Some(r#"{"around_pa":[4000,0,0]}"#),
+    );
     assert_eq!(status, 200, "{text}");
     let around: serde_json::Value = serde_json::from_str(text.trim()).unwrap();
     assert_eq!(around["jacobian_px_per_pa"].as_array().unwrap().len(), 2, "{around}");
     let state = wait_for_state(&addr);
-    assert_eq!(state["setpoint_pa"]["spam"][0], 4000.0, "calibration leaves the sPAMs where it started: {state}");
+    assert_eq!(
+        state["setpoint_pa"]["spam"][0], 4000.0,
+        "calibration leaves the sPAMs where it started: {state}"
+    );
 
     // A 202 without wait_s, then an e-stop: the run ends, and new targets are refused until reset.
     let (status, text) = request(&addr, "POST", "/api/target", Some("tok"), Some(&body));
@@ -73,18 +101,39 @@ fn the_servo_routes_settle_a_target_and_refuse_bad_ones() {
     assert!(text.contains("target_id"), "{text}");
     request(&addr, "POST", "/api/estop", Some("tok"), None);
     let state = wait_until(&addr, 5.0, |s| s["servo"]["state"] == "idle" && s["mode"] == "estop");
-    assert_eq!((state["servo"]["state"].as_str(), state["mode"].as_str()), (Some("idle"), Some("estop")), "{state}");
+    assert_eq!(
+        (state["servo"]["state"].as_str(), state["mode"].as_str()),
+        (Some("idle"), Some("estop")),
+        "{state}"
+    );
     let (status, text) = request(&addr, "POST", "/api/target", Some("tok"), Some(&body));
     assert_eq!(status, 409, "{text}");
     assert_eq!(request(&addr, "POST", "/api/calibrate", Some("tok"), None).0, 409);
     request(&addr, "POST", "/api/reset", Some("tok"), None);
 
     assert!(console.stop("-INT").success());
-    let files: Vec<_> = std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok().map(|e| e.path())).collect();
+    let files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
     let rerun = concat!(env!("CARGO_MANIFEST_DIR"), "/../.venv/bin/rerun");
-    let verify = Command::new(rerun).args(["rrd", "verify"]).arg(&files[0]).env("RERUN_ANALYTICS", "false").output().unwrap();
-    assert!(verify.status.success(), "rrd verify: {}", String::from_utf8_lossy(&verify.stderr));
-    let print = Command::new(rerun).args(["rrd", "print", "-v"]).arg(&files[0]).env("RERUN_ANALYTICS", "false").output().unwrap();
+    let verify = Command::new(rerun)
+        .args(["rrd", "verify"])
+        .arg(&files[0])
+        .env("RERUN_ANALYTICS", "false")
+        .output()
+        .unwrap();
+    assert!(
+        verify.status.success(),
+        "rrd verify: {}",
+        String::from_utf8_lossy(&verify.stderr)
+    );
+    let print = Command::new(rerun)
+        .args(["rrd", "print", "-v"])
+        .arg(&files[0])
+        .env("RERUN_ANALYTICS", "false")
+        .output()
+        .unwrap();
     let text = String::from_utf8_lossy(&print.stdout);
     for p in ["/camera/track", "/servo/error_px"] {
         assert!(text.contains(p), "{p} missing from the recording");

@@ -73,7 +73,10 @@ impl Console {
         }
         if addr.is_empty() {
             let _ = child.wait();
-            panic!("softarm serve did not print its address; it said: {}", std::fs::read_to_string(&log).unwrap_or_default().trim());
+            panic!(
+                "softarm serve did not print its address; it said: {}",
+                std::fs::read_to_string(&log).unwrap_or_default().trim()
+            );
         }
         // Keep reading, so that the server's last lines do not hit a closed pipe.
         let printed = std::sync::Arc::new(std::sync::Mutex::new(url_line.clone()));
@@ -85,12 +88,23 @@ impl Console {
                 all.push('\n');
             }
         });
-        Self { child, url: format!("http://{addr}"), addr, url_line, stdout: printed, log, exited: false }
+        Self {
+            child,
+            url: format!("http://{addr}"),
+            addr,
+            url_line,
+            stdout: printed,
+            log,
+            exited: false,
+        }
     }
 
     /// Sends `signal` (`-TERM`, `-INT`, `-KILL`, ...) and waits for the exit.
     pub fn stop(&mut self, signal: &str) -> std::process::ExitStatus {
-        Command::new("kill").args([signal, &self.child.id().to_string()]).status().unwrap();
+        Command::new("kill")
+            .args([signal, &self.child.id().to_string()])
+            .status()
+            .unwrap();
         self.exited = true;
         self.child.wait().unwrap()
     }
@@ -102,7 +116,10 @@ impl Drop for Console {
         if self.exited {
             return;
         }
-        let _ = Command::new("kill").args(["-TERM", &self.child.id().to_string()]).stderr(Stdio::null()).status();
+        let _ = Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .stderr(Stdio::null())
+            .status();
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
         while std::time::Instant::now() < deadline {
             if self.child.try_wait().ok().flatten().is_some() {
@@ -121,9 +138,18 @@ pub fn request(addr: &str, method: &str, path: &str, token: Option<&str>, body: 
 }
 
 /// As [`request`], with extra header lines (`"Name: value"`).
-pub fn request_with(addr: &str, method: &str, path: &str, token: Option<&str>, headers: &[&str], body: Option<&str>) -> (u16, String) {
+pub fn request_with(
+    addr: &str,
+    method: &str,
+    path: &str,
+    token: Option<&str>,
+    headers: &[&str],
+    body: Option<&str>,
+) -> (u16, String) {
     let mut stream = TcpStream::connect(addr).unwrap();
-    let mut auth = token.map(|t| format!("Authorization: Bearer {t}\r\n")).unwrap_or_default();
+    let mut auth = token
+        .map(|t| format!("Authorization: Bearer {t}\r\n"))
+        .unwrap_or_default();
     for h in headers {
         auth.push_str(h);
         auth.push_str("\r\n");
@@ -133,8 +159,21 @@ pub fn request_with(addr: &str, method: &str, path: &str, token: Option<&str>, h
     let mut raw = Vec::new();
     stream.read_to_end(&mut raw).unwrap();
     let response = String::from_utf8_lossy(&raw);
-    let status = response.split_whitespace().nth(1).and_then(|s| s.parse().ok()).unwrap_or(0);
+    let status = response
+        .split_whitespace()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
     // Headers stay readable for checks; a binary body arrives lossily.
-    let body = response.split_once("\r\n\r\n").map(|(h, b)| if h.contains("image/jpeg") { format!("{h}\r\n\r\n{b}") } else { b.to_string() }).unwrap_or_default();
+    let body = response
+        .split_once("\r\n\r\n")
+        .map(|(h, b)| {
+            if h.contains("image/jpeg") {
+                format!("{h}\r\n\r\n{b}")
+            } else {
+                b.to_string()
+            }
+        })
+        .unwrap_or_default();
     (status, body)
 }

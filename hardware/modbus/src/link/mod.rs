@@ -4,8 +4,8 @@
 
 use crate::codec::{self, Block};
 use crate::map::{Channel, Parity, RigMap, Table, Transport};
-use softarm_hardware::seqlock::SeqLock;
 use softarm_hardware::rig::{Chamber, Clock, Gripper, Pneumatics, PressureReading, RigError, ValveCommand};
+use softarm_hardware::seqlock::SeqLock;
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -42,7 +42,11 @@ pub struct Outputs {
 
 impl Outputs {
     /// Inlets closed, exhausts open, the supply closed, the vacuum off.
-    pub const SAFE: Outputs = Outputs { valves: [ValveCommand::VENT; 4], supply_open: false, vacuum: false };
+    pub const SAFE: Outputs = Outputs {
+        valves: [ValveCommand::VENT; 4],
+        supply_open: false,
+        vacuum: false,
+    };
 }
 
 /// The link's health and speed, for diagnostics and `softarm bench modbus`.
@@ -83,7 +87,10 @@ const TIMING_WINDOW: usize = 2048;
 impl LinkShared {
     fn error(&self, message: String) {
         self.errors.fetch_add(1, Ordering::Relaxed);
-        let mut last = self.last_error.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let mut last = self
+            .last_error
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         if last.as_deref() != Some(message.as_str()) {
             tracing::warn!("modbus: {message}");
         }
@@ -111,10 +118,18 @@ impl LinkShared {
         let t = self.timing.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         let mut rt: Vec<f64> = t.round_trips_ms.iter().copied().collect();
         rt.sort_by(f64::total_cmp);
-        let pct = |q: f64| if rt.is_empty() { 0.0 } else { rt[((rt.len() - 1) as f64 * q).round() as usize] };
+        let pct = |q: f64| {
+            if rt.is_empty() {
+                0.0
+            } else {
+                rt[((rt.len() - 1) as f64 * q).round() as usize]
+            }
+        };
         // The rate over the recent cycles, and zero once they stop coming.
         let io_hz = match (t.cycle_ends.front(), t.cycle_ends.back()) {
-            (Some(a), Some(b)) if t.cycle_ends.len() > 1 && b.elapsed() < Duration::from_millis(500) => (t.cycle_ends.len() - 1) as f64 / b.duration_since(*a).as_secs_f64().max(1e-9),
+            (Some(a), Some(b)) if t.cycle_ends.len() > 1 && b.elapsed() < Duration::from_millis(500) => {
+                (t.cycle_ends.len() - 1) as f64 / b.duration_since(*a).as_secs_f64().max(1e-9)
+            }
             _ => 0.0,
         };
         LinkStatus {
@@ -124,7 +139,11 @@ impl LinkShared {
             round_trip_ms_p99: pct(0.99),
             transactions: self.transactions.load(Ordering::Relaxed),
             errors: self.errors.load(Ordering::Relaxed),
-            last_error: self.last_error.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone(),
+            last_error: self
+                .last_error
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .clone(),
         }
     }
 }
@@ -149,7 +168,11 @@ impl LinkMonitor {
 
     /// The last error alone, cheaply.
     pub fn last_error(&self) -> Option<String> {
-        self.0.last_error.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
+        self.0
+            .last_error
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .clone()
     }
 }
 
@@ -167,7 +190,10 @@ impl ModbusRig {
     /// the I/O thread then polls on its own. Fails (with the key named) when the device cannot
     /// be reached or refuses the safe outputs: the rig is never half started.
     pub fn start(map: RigMap, clock: Arc<dyn Clock>) -> Result<Self, LinkError> {
-        map.validate().map_err(|e| LinkError { key: e.key, reason: e.reason })?;
+        map.validate().map_err(|e| LinkError {
+            key: e.key,
+            reason: e.reason,
+        })?;
         let shared = Arc::new(LinkShared {
             snapshot: SeqLock::new(None),
             outputs: SeqLock::new(Outputs::SAFE),
@@ -185,17 +211,27 @@ impl ModbusRig {
             std::thread::Builder::new()
                 .name("modbus-io".into())
                 .spawn(move || io_thread(map, clock, shared, ready_tx))
-                .map_err(|e| LinkError { key: "rig.modbus".into(), reason: format!("cannot start the I/O thread: {e}") })?
+                .map_err(|e| LinkError {
+                    key: "rig.modbus".into(),
+                    reason: format!("cannot start the I/O thread: {e}"),
+                })?
         };
         match ready_rx.recv() {
-            Ok(Ok(())) => Ok(Self { shared, thread: Some(thread), holding_below_kpa }),
+            Ok(Ok(())) => Ok(Self {
+                shared,
+                thread: Some(thread),
+                holding_below_kpa,
+            }),
             Ok(Err(e)) => {
                 let _ = thread.join();
                 Err(e)
             }
             Err(_) => {
                 let _ = thread.join();
-                Err(LinkError { key: "rig.modbus".into(), reason: "the I/O thread died while starting".into() })
+                Err(LinkError {
+                    key: "rig.modbus".into(),
+                    reason: "the I/O thread died while starting".into(),
+                })
             }
         }
     }
@@ -255,7 +291,11 @@ impl Gripper for ModbusRig {
 
     fn holding(&self) -> Option<bool> {
         let threshold = self.holding_below_kpa;
-        self.shared.snapshot.load().and_then(|s| s.vacuum_kpa).map(|kpa| kpa <= threshold)
+        self.shared
+            .snapshot
+            .load()
+            .and_then(|s| s.vacuum_kpa)
+            .map(|kpa| kpa <= threshold)
     }
 }
 
@@ -285,7 +325,13 @@ impl Plan {
                 [i.channel(), e.channel()]
             })
             .collect();
-        Self { input_blocks: codec::plan(&inputs), valve_blocks: codec::plan(&valves), inputs, timeout: Duration::from_millis(map.link.timeout_ms), map }
+        Self {
+            input_blocks: codec::plan(&inputs),
+            valve_blocks: codec::plan(&valves),
+            inputs,
+            timeout: Duration::from_millis(map.link.timeout_ms),
+            map,
+        }
     }
 
     /// The raw words of every valve channel for these outputs.
@@ -296,7 +342,10 @@ impl Plan {
             .flat_map(|c| {
                 let (i, e) = self.map.valves.pair(*c);
                 let cmd = outputs.valves[c.index()];
-                [codec::encode(&i.channel(), i.volts(cmd.inlet), order), codec::encode(&e.channel(), e.volts(cmd.exhaust), order)]
+                [
+                    codec::encode(&i.channel(), i.volts(cmd.inlet), order),
+                    codec::encode(&e.channel(), e.volts(cmd.exhaust), order),
+                ]
             })
             .collect()
     }
@@ -312,7 +361,13 @@ struct Written {
 
 /// Writes every output, in one transaction per block of adjacent valve registers; the binary
 /// outputs when they change (and every half second, in case the device lost them).
-async fn write_outputs(ctx: &mut Context, plan: &Plan, outputs: &Outputs, written: &mut Written, shared: &LinkShared) -> Result<(), TxError> {
+async fn write_outputs(
+    ctx: &mut Context,
+    plan: &Plan,
+    outputs: &Outputs,
+    written: &mut Written,
+    shared: &LinkShared,
+) -> Result<(), TxError> {
     let words = plan.valve_words(outputs);
     for block in &plan.valve_blocks {
         let data: Vec<u16> = block.members.iter().flat_map(|&m| words[m].iter().copied()).collect();
@@ -341,7 +396,12 @@ async fn write_outputs(ctx: &mut Context, plan: &Plan, outputs: &Outputs, writte
 }
 
 /// Reads every sensor; returns the snapshot, stamped on the loop's clock.
-async fn read_inputs(ctx: &mut Context, plan: &Plan, clock: &dyn Clock, shared: &LinkShared) -> Result<Snapshot, TxError> {
+async fn read_inputs(
+    ctx: &mut Context,
+    plan: &Plan,
+    clock: &dyn Clock,
+    shared: &LinkShared,
+) -> Result<Snapshot, TxError> {
     let order = plan.map.link.word_order;
     let mut values = vec![f64::NAN; plan.inputs.len()];
     for block in &plan.input_blocks {
@@ -360,9 +420,16 @@ async fn read_inputs(ctx: &mut Context, plan: &Plan, clock: &dyn Clock, shared: 
         let volts = values[i];
         let fraction = volts / supply_v;
         let valid = volts.is_finite() && (SENSOR_VALID_FRACTION.0..=SENSOR_VALID_FRACTION.1).contains(&fraction);
-        PressureReading { pressure_pa: mpx5100_pascals(volts, supply_v), time_s, valid }
+        PressureReading {
+            pressure_pa: mpx5100_pascals(volts, supply_v),
+            time_s,
+            valid,
+        }
     });
-    Ok(Snapshot { pressures, vacuum_kpa: values.get(4).copied() })
+    Ok(Snapshot {
+        pressures,
+        vacuum_kpa: values.get(4).copied(),
+    })
 }
 
 async fn configure(ctx: &mut Context, plan: &Plan, shared: &LinkShared) -> Result<(), TxError> {
@@ -376,11 +443,19 @@ async fn configure(ctx: &mut Context, plan: &Plan, shared: &LinkShared) -> Resul
     Ok(())
 }
 
-fn io_thread(map: RigMap, clock: Arc<dyn Clock>, shared: Arc<LinkShared>, ready: std::sync::mpsc::Sender<Result<(), LinkError>>) {
+fn io_thread(
+    map: RigMap,
+    clock: Arc<dyn Clock>,
+    shared: Arc<LinkShared>,
+    ready: std::sync::mpsc::Sender<Result<(), LinkError>>,
+) {
     let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
         Ok(r) => r,
         Err(e) => {
-            let _ = ready.send(Err(LinkError { key: "rig.modbus".into(), reason: format!("cannot start the I/O runtime: {e}") }));
+            let _ = ready.send(Err(LinkError {
+                key: "rig.modbus".into(),
+                reason: format!("cannot start the I/O runtime: {e}"),
+            }));
             return;
         }
     };
@@ -394,23 +469,37 @@ fn io_thread(map: RigMap, clock: Arc<dyn Clock>, shared: Arc<LinkShared>, ready:
         let mut ctx = match connect(&plan.map).await {
             Ok(c) => c,
             Err(reason) => {
-                let _ = ready.send(Err(LinkError { key: key.into(), reason }));
+                let _ = ready.send(Err(LinkError {
+                    key: key.into(),
+                    reason,
+                }));
                 return;
             }
         };
         let mut written = Written::default();
         if let Err(TxError::Link(e) | TxError::Exception(e)) = configure(&mut ctx, &plan, &shared).await {
-            let _ = ready.send(Err(LinkError { key: "rig.modbus.watchdog".into(), reason: e }));
+            let _ = ready.send(Err(LinkError {
+                key: "rig.modbus.watchdog".into(),
+                reason: e,
+            }));
             return;
         }
-        if let Err(TxError::Link(e) | TxError::Exception(e)) = write_outputs(&mut ctx, &plan, &Outputs::SAFE, &mut written, &shared).await {
-            let _ = ready.send(Err(LinkError { key: "rig.valves".into(), reason: format!("cannot write the safe outputs: {e}") }));
+        if let Err(TxError::Link(e) | TxError::Exception(e)) =
+            write_outputs(&mut ctx, &plan, &Outputs::SAFE, &mut written, &shared).await
+        {
+            let _ = ready.send(Err(LinkError {
+                key: "rig.valves".into(),
+                reason: format!("cannot write the safe outputs: {e}"),
+            }));
             return;
         }
         match read_inputs(&mut ctx, &plan, clock.as_ref(), &shared).await {
             Ok(s) => shared.snapshot.store(Some(s)),
             Err(TxError::Link(e) | TxError::Exception(e)) => {
-                let _ = ready.send(Err(LinkError { key: "rig.sensors".into(), reason: format!("cannot read the sensors: {e}") }));
+                let _ = ready.send(Err(LinkError {
+                    key: "rig.sensors".into(),
+                    reason: format!("cannot read the sensors: {e}"),
+                }));
                 let _ = write_outputs(&mut ctx, &plan, &Outputs::SAFE, &mut written, &shared).await;
                 return;
             }

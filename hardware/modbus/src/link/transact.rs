@@ -18,13 +18,21 @@ pub(super) async fn connect(map: &RigMap) -> Result<Context, String> {
     match l.transport {
         Transport::Tcp => {
             let address = l.address.clone().unwrap_or_default();
-            let addrs: Vec<std::net::SocketAddr> = tokio::net::lookup_host(address.as_str()).await.map_err(|e| format!("cannot resolve {address}: {e}"))?.collect();
-            let addr = *addrs.first().ok_or_else(|| format!("{address} resolves to no address"))?;
+            let addrs: Vec<std::net::SocketAddr> = tokio::net::lookup_host(address.as_str())
+                .await
+                .map_err(|e| format!("cannot resolve {address}: {e}"))?
+                .collect();
+            let addr = *addrs
+                .first()
+                .ok_or_else(|| format!("{address} resolves to no address"))?;
             let connect_timeout = Duration::from_millis((l.timeout_ms * 10).clamp(200, 2000));
             match tokio::time::timeout(connect_timeout, tokio_modbus::client::tcp::connect_slave(addr, slave)).await {
                 Ok(Ok(ctx)) => Ok(ctx),
                 Ok(Err(e)) => Err(format!("cannot connect to {address}: {e}")),
-                Err(_) => Err(format!("cannot connect to {address}: no answer in {} ms", connect_timeout.as_millis())),
+                Err(_) => Err(format!(
+                    "cannot connect to {address}: no answer in {} ms",
+                    connect_timeout.as_millis()
+                )),
             }
         }
         Transport::Rtu => {
@@ -34,35 +42,73 @@ pub(super) async fn connect(map: &RigMap) -> Result<Context, String> {
                 Parity::Even => tokio_serial::Parity::Even,
                 Parity::Odd => tokio_serial::Parity::Odd,
             };
-            let stop_bits = if l.stop_bits == 2 { tokio_serial::StopBits::Two } else { tokio_serial::StopBits::One };
-            let builder = tokio_serial::new(device.to_string_lossy(), l.baud).parity(parity).stop_bits(stop_bits).timeout(Duration::from_millis(l.timeout_ms));
-            let port = tokio_serial::SerialStream::open(&builder).map_err(|e| format!("cannot open {}: {e}", device.display()))?;
+            let stop_bits = if l.stop_bits == 2 {
+                tokio_serial::StopBits::Two
+            } else {
+                tokio_serial::StopBits::One
+            };
+            let builder = tokio_serial::new(device.to_string_lossy(), l.baud)
+                .parity(parity)
+                .stop_bits(stop_bits)
+                .timeout(Duration::from_millis(l.timeout_ms));
+            let port = tokio_serial::SerialStream::open(&builder)
+                .map_err(|e| format!("cannot open {}: {e}", device.display()))?;
             Ok(tokio_modbus::client::rtu::attach_slave(port, slave))
         }
     }
 }
 
 /// One transaction with its timeout and round-trip time.
-pub(super) async fn read(ctx: &mut Context, block: &Block, plan: &Plan, shared: &LinkShared) -> Result<Vec<u16>, TxError> {
+pub(super) async fn read(
+    ctx: &mut Context,
+    block: &Block,
+    plan: &Plan,
+    shared: &LinkShared,
+) -> Result<Vec<u16>, TxError> {
     let started = Instant::now();
     let answer = tokio::time::timeout(plan.timeout, async {
         match block.table {
             Table::Input => ctx.read_input_registers(block.start, block.count).await,
             Table::Holding => ctx.read_holding_registers(block.start, block.count).await,
-            Table::Coil => ctx.read_coils(block.start, block.count).await.map(|r| r.map(|bits| bits.iter().map(|b| u16::from(*b)).collect())),
-            Table::Discrete => ctx.read_discrete_inputs(block.start, block.count).await.map(|r| r.map(|bits| bits.iter().map(|b| u16::from(*b)).collect())),
+            Table::Coil => ctx
+                .read_coils(block.start, block.count)
+                .await
+                .map(|r| r.map(|bits| bits.iter().map(|b| u16::from(*b)).collect())),
+            Table::Discrete => ctx
+                .read_discrete_inputs(block.start, block.count)
+                .await
+                .map(|r| r.map(|bits| bits.iter().map(|b| u16::from(*b)).collect())),
         }
     })
     .await;
-    let what = || format!("read of {} {}..{}", block.table.name(), block.start, u32::from(block.start) + u32::from(block.count) - 1);
+    let what = || {
+        format!(
+            "read of {} {}..{}",
+            block.table.name(),
+            block.start,
+            u32::from(block.start) + u32::from(block.count) - 1
+        )
+    };
     let words = settle(answer, what, plan, started, shared)?;
     if words.len() < usize::from(block.count) {
-        return Err(TxError::Exception(format!("{}: the device answered {} values for {}", what(), words.len(), block.count)));
+        return Err(TxError::Exception(format!(
+            "{}: the device answered {} values for {}",
+            what(),
+            words.len(),
+            block.count
+        )));
     }
     Ok(words)
 }
 
-pub(super) async fn write(ctx: &mut Context, table: Table, start: u16, words: &[u16], plan: &Plan, shared: &LinkShared) -> Result<(), TxError> {
+pub(super) async fn write(
+    ctx: &mut Context,
+    table: Table,
+    start: u16,
+    words: &[u16],
+    plan: &Plan,
+    shared: &LinkShared,
+) -> Result<(), TxError> {
     let started = Instant::now();
     let answer = tokio::time::timeout(plan.timeout, async {
         match (table, words.len()) {
@@ -75,19 +121,39 @@ pub(super) async fn write(ctx: &mut Context, table: Table, start: u16, words: &[
         }
     })
     .await;
-    let what = || format!("write of {} {}..{}", table.name(), start, usize::from(start) + words.len().max(1) - 1);
+    let what = || {
+        format!(
+            "write of {} {}..{}",
+            table.name(),
+            start,
+            usize::from(start) + words.len().max(1) - 1
+        )
+    };
     settle(answer, what, plan, started, shared)
 }
 
 pub(super) type Answer<T> = Result<Result<Result<T, ExceptionCode>, tokio_modbus::Error>, tokio::time::error::Elapsed>;
 
-pub(super) fn settle<T>(answer: Answer<T>, what: impl Fn() -> String, plan: &Plan, started: Instant, shared: &LinkShared) -> Result<T, TxError> {
+pub(super) fn settle<T>(
+    answer: Answer<T>,
+    what: impl Fn() -> String,
+    plan: &Plan,
+    started: Instant,
+    shared: &LinkShared,
+) -> Result<T, TxError> {
     match answer {
-        Err(_) => Err(TxError::Link(format!("{}: no answer within {} ms", what(), plan.timeout.as_millis()))),
+        Err(_) => Err(TxError::Link(format!(
+            "{}: no answer within {} ms",
+            what(),
+            plan.timeout.as_millis()
+        ))),
         Ok(Err(e)) => Err(TxError::Link(format!("{}: {e}", what()))),
         Ok(Ok(Err(code))) => {
             shared.round_trip(started.elapsed().as_secs_f64() * 1e3);
-            Err(TxError::Exception(format!("{}: the device answered exception {code:?}", what())))
+            Err(TxError::Exception(format!(
+                "{}: the device answered exception {code:?}",
+                what()
+            )))
         }
         Ok(Ok(Ok(v))) => {
             shared.round_trip(started.elapsed().as_secs_f64() * 1e3);

@@ -123,10 +123,16 @@ impl Channel {
 
     fn validate(&self, key: &str) -> Result<(), ConfigError> {
         if self.table.is_bits() && self.kind.is_some() {
-            return Err(ConfigError::new(format!("{key}.type"), format!("a {} holds one bit; type applies to registers only", self.table.name())));
+            return Err(ConfigError::new(
+                format!("{key}.type"),
+                format!("a {} holds one bit; type applies to registers only", self.table.name()),
+            ));
         }
         if u32::from(self.address) + u32::from(self.width()) > 65536 {
-            return Err(ConfigError::new(format!("{key}.address"), "runs past the last Modbus address, 65535"));
+            return Err(ConfigError::new(
+                format!("{key}.address"),
+                "runs past the last Modbus address, 65535",
+            ));
         }
         if !(self.scale.is_finite() && self.scale != 0.0) {
             return Err(ConfigError::new(format!("{key}.scale"), "must be finite and non-zero"));
@@ -157,12 +163,22 @@ pub struct ValveChannel {
 
 impl ValveChannel {
     pub fn channel(&self) -> Channel {
-        Channel { table: self.table, address: self.address, kind: self.kind, scale: self.scale, offset: self.offset }
+        Channel {
+            table: self.table,
+            address: self.address,
+            kind: self.kind,
+            scale: self.scale,
+            offset: self.offset,
+        }
     }
 
     /// Volts for an opening in [0, 1].
     pub fn volts(&self, opening: f64) -> f64 {
-        let u = if opening.is_finite() { opening.clamp(0.0, 1.0) } else { 0.0 };
+        let u = if opening.is_finite() {
+            opening.clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         self.min_v + u * (self.max_v - self.min_v)
     }
 
@@ -254,7 +270,13 @@ pub struct RegisterWrite {
 
 impl RegisterWrite {
     pub fn channel(&self) -> Channel {
-        Channel { table: self.table, address: self.address, kind: self.kind, scale: 1.0, offset: 0.0 }
+        Channel {
+            table: self.table,
+            address: self.address,
+            kind: self.kind,
+            scale: 1.0,
+            offset: 0.0,
+        }
     }
 }
 
@@ -343,20 +365,44 @@ impl RigMap {
     pub fn channels(&self) -> Vec<NamedChannel> {
         let mut out = Vec::new();
         for c in Chamber::ALL {
-            out.push(NamedChannel { key: format!("rig.sensors.{}", c.name()), channel: *self.sensors.channel(c), output: false });
+            out.push(NamedChannel {
+                key: format!("rig.sensors.{}", c.name()),
+                channel: *self.sensors.channel(c),
+                output: false,
+            });
         }
         for c in Chamber::ALL {
             let (inlet, exhaust) = self.valves.pair(c);
-            out.push(NamedChannel { key: format!("rig.valves.{}_inlet", c.name()), channel: inlet.channel(), output: true });
-            out.push(NamedChannel { key: format!("rig.valves.{}_exhaust", c.name()), channel: exhaust.channel(), output: true });
+            out.push(NamedChannel {
+                key: format!("rig.valves.{}_inlet", c.name()),
+                channel: inlet.channel(),
+                output: true,
+            });
+            out.push(NamedChannel {
+                key: format!("rig.valves.{}_exhaust", c.name()),
+                channel: exhaust.channel(),
+                output: true,
+            });
         }
         if let Some(s) = &self.supply {
-            out.push(NamedChannel { key: "rig.supply.valve".into(), channel: s.valve, output: true });
+            out.push(NamedChannel {
+                key: "rig.supply.valve".into(),
+                channel: s.valve,
+                output: true,
+            });
         }
         if let Some(g) = &self.gripper {
-            out.push(NamedChannel { key: "rig.gripper.vacuum".into(), channel: g.vacuum, output: true });
+            out.push(NamedChannel {
+                key: "rig.gripper.vacuum".into(),
+                channel: g.vacuum,
+                output: true,
+            });
             if let Some(v) = g.vacuum_sensor {
-                out.push(NamedChannel { key: "rig.gripper.vacuum_sensor".into(), channel: v, output: false });
+                out.push(NamedChannel {
+                    key: "rig.gripper.vacuum_sensor".into(),
+                    channel: v,
+                    output: false,
+                });
             }
         }
         out
@@ -399,7 +445,13 @@ spam3_exhaust = {{ table = "holding", address = 1014, type = "f32", min_v = 0.0,
             gripper: Option<GripperMap>,
         }
         let t: T = toml::from_str(&text).map_err(|e| ConfigError::new("toml", e.to_string()))?;
-        let m = RigMap { link: t.modbus, sensors: t.sensors, valves: t.valves, supply: t.supply, gripper: t.gripper };
+        let m = RigMap {
+            link: t.modbus,
+            sensors: t.sensors,
+            valves: t.valves,
+            supply: t.supply,
+            gripper: t.gripper,
+        };
         m.validate()?;
         Ok(m)
     }
@@ -416,7 +468,10 @@ spam3_exhaust = {{ table = "holding", address = 1014, type = "f32", min_v = 0.0,
         assert_eq!(e.key, "rig.supply.valve.table", "{e}");
         let e = map("[supply]\nvalve = { table = \"register\", address = 3 }").unwrap_err();
         assert!(e.reason.contains("unknown variant"), "{e}");
-        let e = map("[gripper]\nvacuum = { table = \"coil\", address = 0 }\nvacuum_sensor = { table = \"coil\", address = 9 }").unwrap_err();
+        let e = map(
+            "[gripper]\nvacuum = { table = \"coil\", address = 0 }\nvacuum_sensor = { table = \"coil\", address = 9 }",
+        )
+        .unwrap_err();
         assert_eq!(e.key, "rig.gripper.vacuum_sensor.table", "{e}");
     }
 }

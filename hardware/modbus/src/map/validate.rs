@@ -11,15 +11,28 @@ impl RigMap {
         match l.transport {
             Transport::Tcp => {
                 let Some(a) = l.address.as_deref() else {
-                    return Err(ConfigError::new("rig.modbus.address", "tcp needs address = \"HOST:PORT\""));
+                    return Err(ConfigError::new(
+                        "rig.modbus.address",
+                        "tcp needs address = \"HOST:PORT\"",
+                    ));
                 };
-                if a.rsplit_once(':').and_then(|(h, p)| (!h.is_empty()).then_some(p)).and_then(|p| p.parse::<u16>().ok()).is_none() {
-                    return Err(ConfigError::new("rig.modbus.address", format!("must be HOST:PORT, like 192.168.1.50:502 (got {a:?})")));
+                if a.rsplit_once(':')
+                    .and_then(|(h, p)| (!h.is_empty()).then_some(p))
+                    .and_then(|p| p.parse::<u16>().ok())
+                    .is_none()
+                {
+                    return Err(ConfigError::new(
+                        "rig.modbus.address",
+                        format!("must be HOST:PORT, like 192.168.1.50:502 (got {a:?})"),
+                    ));
                 }
             }
             Transport::Rtu => {
                 if l.device.is_none() {
-                    return Err(ConfigError::new("rig.modbus.device", "rtu needs device = \"/dev/ttyUSB0\" (the serial port)"));
+                    return Err(ConfigError::new(
+                        "rig.modbus.device",
+                        "rtu needs device = \"/dev/ttyUSB0\" (the serial port)",
+                    ));
                 }
                 if l.baud == 0 {
                     return Err(ConfigError::new("rig.modbus.baud", "must be > 0"));
@@ -39,7 +52,10 @@ impl RigMap {
             return Err(ConfigError::new("rig.modbus.stale_after_s", "must be > 0"));
         }
         if !(l.link_timeout_s.is_finite() && l.link_timeout_s > l.stale_after_s) {
-            return Err(ConfigError::new("rig.modbus.link_timeout_s", "must be longer than stale_after_s"));
+            return Err(ConfigError::new(
+                "rig.modbus.link_timeout_s",
+                "must be longer than stale_after_s",
+            ));
         }
         if !(self.sensors.supply_v.is_finite() && self.sensors.supply_v > 0.0) {
             return Err(ConfigError::new("rig.sensors.supply_v", "must be > 0"));
@@ -49,7 +65,10 @@ impl RigMap {
                 let key = format!("rig.modbus.watchdog.writes[{i}]");
                 write.channel().validate(&key)?;
                 if !write.table.writable() {
-                    return Err(ConfigError::new(format!("{key}.table"), format!("the {} table is read-only", write.table.name())));
+                    return Err(ConfigError::new(
+                        format!("{key}.table"),
+                        format!("the {} table is read-only", write.table.name()),
+                    ));
                 }
                 if !write.value.is_finite() {
                     return Err(ConfigError::new(format!("{key}.value"), "must be finite"));
@@ -64,10 +83,16 @@ impl RigMap {
                     return Err(ConfigError::new(format!("{key}.min_v"), "must be finite"));
                 }
                 if !(v.max_v.is_finite() && v.min_v != v.max_v) {
-                    return Err(ConfigError::new(format!("{key}.max_v"), format!("must be finite and differ from {key}.min_v")));
+                    return Err(ConfigError::new(
+                        format!("{key}.max_v"),
+                        format!("must be finite and differ from {key}.min_v"),
+                    ));
                 }
                 if v.table.is_bits() {
-                    return Err(ConfigError::new(format!("{key}.table"), "a proportional valve needs a holding register, not a bit"));
+                    return Err(ConfigError::new(
+                        format!("{key}.table"),
+                        "a proportional valve needs a holding register, not a bit",
+                    ));
                 }
             }
         }
@@ -80,21 +105,39 @@ impl RigMap {
         for nc in &channels {
             nc.channel.validate(&nc.key)?;
             if nc.output && !nc.channel.table.writable() {
-                return Err(ConfigError::new(format!("{}.table", nc.key), format!("an output cannot be in the read-only {} table", nc.channel.table.name())));
+                return Err(ConfigError::new(
+                    format!("{}.table", nc.key),
+                    format!("an output cannot be in the read-only {} table", nc.channel.table.name()),
+                ));
             }
         }
-        for sensor in channels.iter().filter(|c| c.key.starts_with("rig.sensors") || c.key.ends_with("vacuum_sensor")) {
+        for sensor in channels
+            .iter()
+            .filter(|c| c.key.starts_with("rig.sensors") || c.key.ends_with("vacuum_sensor"))
+        {
             if sensor.channel.table.is_bits() {
-                return Err(ConfigError::new(format!("{}.table", sensor.key), "an analog input needs a register table (input or holding)"));
+                return Err(ConfigError::new(
+                    format!("{}.table", sensor.key),
+                    "an analog input needs a register table (input or holding)",
+                ));
             }
         }
         for (i, a) in channels.iter().enumerate() {
             for b in &channels[i + 1..] {
                 if a.channel.table == b.channel.table {
-                    let (a0, a1) = (u32::from(a.channel.address), u32::from(a.channel.address) + u32::from(a.channel.width()));
-                    let (b0, b1) = (u32::from(b.channel.address), u32::from(b.channel.address) + u32::from(b.channel.width()));
+                    let (a0, a1) = (
+                        u32::from(a.channel.address),
+                        u32::from(a.channel.address) + u32::from(a.channel.width()),
+                    );
+                    let (b0, b1) = (
+                        u32::from(b.channel.address),
+                        u32::from(b.channel.address) + u32::from(b.channel.width()),
+                    );
                     if a0 < b1 && b0 < a1 {
-                        return Err(ConfigError::new(format!("{}.address", b.key), format!("overlaps {} ({} {}..{})", a.key, a.channel.table.name(), a0, a1 - 1)));
+                        return Err(ConfigError::new(
+                            format!("{}.address", b.key),
+                            format!("overlaps {} ({} {}..{})", a.key, a.channel.table.name(), a0, a1 - 1),
+                        ));
                     }
                 }
             }

@@ -32,7 +32,9 @@ impl Holder {
     fn is(&self, p: Presenter<'_>) -> bool {
         match self.owner {
             Owner::Socket(conn) if p.socket == Some(conn) => true,
-            _ => p.lease.is_some_and(|l| constant_time_eq(l.as_bytes(), self.id.as_bytes())),
+            _ => p
+                .lease
+                .is_some_and(|l| constant_time_eq(l.as_bytes(), self.id.as_bytes())),
         }
     }
 }
@@ -56,7 +58,14 @@ pub struct Held(pub HolderInfo);
 
 impl From<Held> for ApiError {
     fn from(Held(h): Held) -> Self {
-        ApiError::new(StatusCode::CONFLICT, "control_held", format!("{} holds control (since {:.1} s); take it with force, or wait for it to be released", h.client, h.since_s))
+        ApiError::new(
+            StatusCode::CONFLICT,
+            "control_held",
+            format!(
+                "{} holds control (since {:.1} s); take it with force, or wait for it to be released",
+                h.client, h.since_s
+            ),
+        )
     }
 }
 
@@ -74,7 +83,11 @@ pub struct Lease {
 
 impl Lease {
     pub fn new(timeout_s: f64) -> Self {
-        Self { holder: Mutex::new(None), timeout: Duration::from_secs_f64(timeout_s), changes: tokio::sync::watch::channel(None).0 }
+        Self {
+            holder: Mutex::new(None),
+            timeout: Duration::from_secs_f64(timeout_s),
+            changes: tokio::sync::watch::channel(None).0,
+        }
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, Option<Holder>> {
@@ -86,7 +99,11 @@ impl Lease {
     }
 
     fn publish(&self, holder: Option<&Holder>) {
-        let info = holder.map(|h| HolderInfo { client: h.client.clone(), since_s: h.since_s, owner: h.owner });
+        let info = holder.map(|h| HolderInfo {
+            client: h.client.clone(),
+            since_s: h.since_s,
+            owner: h.owner,
+        });
         self.changes.send_if_modified(|now| {
             let changed = *now != info;
             *now = info;
@@ -96,11 +113,17 @@ impl Lease {
 
     /// Drops a holder that has been silent for longer than the timeout; says who lapsed.
     fn lapse(&self, slot: &mut Option<Holder>, now: Instant) -> Option<Change> {
-        let lapsed = slot.as_ref().is_some_and(|h| h.in_flight == 0 && now.duration_since(h.last_seen) > self.timeout);
+        let lapsed = slot
+            .as_ref()
+            .is_some_and(|h| h.in_flight == 0 && now.duration_since(h.last_seen) > self.timeout);
         if lapsed {
             let h = slot.take()?;
             self.publish(None);
-            return Some(format!("control: {}'s lease lapsed after {:.0} s without a command", h.client, self.timeout.as_secs_f64()));
+            return Some(format!(
+                "control: {}'s lease lapsed after {:.0} s without a command",
+                h.client,
+                self.timeout.as_secs_f64()
+            ));
         }
         None
     }
@@ -109,12 +132,26 @@ impl Lease {
     pub fn holder(&self) -> (Option<HolderInfo>, Option<Change>) {
         let mut slot = self.lock();
         let change = self.lapse(&mut slot, Instant::now());
-        (slot.as_ref().map(|h| HolderInfo { client: h.client.clone(), since_s: h.since_s, owner: h.owner }), change)
+        (
+            slot.as_ref().map(|h| HolderInfo {
+                client: h.client.clone(),
+                since_s: h.since_s,
+                owner: h.owner,
+            }),
+            change,
+        )
     }
 
     /// Takes the lease for `client`, or renews it for its holder. Another holder refuses,
     /// unless `force`. Answers the lease id and the change to log.
-    pub fn take(&self, client: &str, force: bool, by: Presenter<'_>, owner: Owner, now_s: f64) -> Result<(String, Option<Change>), Held> {
+    pub fn take(
+        &self,
+        client: &str,
+        force: bool,
+        by: Presenter<'_>,
+        owner: Owner,
+        now_s: f64,
+    ) -> Result<(String, Option<Change>), Held> {
         let mut slot = self.lock();
         let lapsed = self.lapse(&mut slot, Instant::now());
         if let Some(h) = slot.as_mut() {
@@ -123,12 +160,23 @@ impl Lease {
                 return Ok((h.id.clone(), lapsed));
             }
             if !force {
-                return Err(Held(HolderInfo { client: h.client.clone(), since_s: h.since_s, owner: h.owner }));
+                return Err(Held(HolderInfo {
+                    client: h.client.clone(),
+                    since_s: h.since_s,
+                    owner: h.owner,
+                }));
             }
         }
         let previous = slot.take();
         let id = new_lease_id();
-        let holder = Holder { id: id.clone(), client: client.to_string(), owner, since_s: now_s, last_seen: Instant::now(), in_flight: 0 };
+        let holder = Holder {
+            id: id.clone(),
+            client: client.to_string(),
+            owner,
+            since_s: now_s,
+            last_seen: Instant::now(),
+            in_flight: 0,
+        };
         self.publish(Some(&holder));
         *slot = Some(holder);
         let message = match previous {
@@ -151,7 +199,11 @@ impl Lease {
                 self.publish(None);
                 Ok(Some(format!("control: {client} released control")))
             }
-            Some(h) => Err(Held(HolderInfo { client: h.client.clone(), since_s: h.since_s, owner: h.owner })),
+            Some(h) => Err(Held(HolderInfo {
+                client: h.client.clone(),
+                since_s: h.since_s,
+                owner: h.owner,
+            })),
         }
     }
 
@@ -183,9 +235,16 @@ impl Lease {
             Some(h) if h.is(by) => {
                 h.last_seen = Instant::now();
                 h.in_flight += 1;
-                Ok(Some(InFlight { lease: self, id: h.id.clone() }))
+                Ok(Some(InFlight {
+                    lease: self,
+                    id: h.id.clone(),
+                }))
             }
-            Some(h) => Err(Held(HolderInfo { client: h.client.clone(), since_s: h.since_s, owner: h.owner })),
+            Some(h) => Err(Held(HolderInfo {
+                client: h.client.clone(),
+                since_s: h.since_s,
+                owner: h.owner,
+            })),
         };
         (result, lapsed)
     }

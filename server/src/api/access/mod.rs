@@ -47,7 +47,10 @@ impl Tokens {
         let given = given?;
         // Both comparisons always run, so the time does not say which token was close.
         let operator = constant_time_eq(given.as_bytes(), self.operator.as_bytes());
-        let viewer = self.viewer.as_ref().is_some_and(|v| constant_time_eq(given.as_bytes(), v.as_bytes()));
+        let viewer = self
+            .viewer
+            .as_ref()
+            .is_some_and(|v| constant_time_eq(given.as_bytes(), v.as_bytes()));
         if operator {
             Some(Role::Operator)
         } else if viewer {
@@ -81,11 +84,18 @@ pub fn access(method: &Method, path: &str) -> Access {
     let path = path.strip_prefix("/api").unwrap_or(path);
     if path == "/estop" {
         Access::Estop
-    } else if method == Method::GET || method == Method::HEAD || (path.starts_with("/recordings/") && path.ends_with("/link")) {
+    } else if method == Method::GET
+        || method == Method::HEAD
+        || (path.starts_with("/recordings/") && path.ends_with("/link"))
+    {
         Access::Read
     } else if path == "/recordings/marker" {
         Access::Operator
-    } else if path.starts_with("/sim/") || path == "/control" || path == "/tracker" || (path.starts_with("/poses/") && !path.ends_with("/apply")) {
+    } else if path.starts_with("/sim/")
+        || path == "/control"
+        || path == "/tracker"
+        || (path.starts_with("/poses/") && !path.ends_with("/apply"))
+    {
         Access::Operator
     } else {
         Access::Command
@@ -93,13 +103,22 @@ pub fn access(method: &Method, path: &str) -> Access {
 }
 
 /// Checks a command against the role and the lease. The role first (403), then the lease (409).
-pub fn check<'a>(app: &'a AppState, role: Role, needs: Access, by: Presenter<'_>) -> Result<Option<InFlight<'a>>, ApiError> {
+pub fn check<'a>(
+    app: &'a AppState,
+    role: Role,
+    needs: Access,
+    by: Presenter<'_>,
+) -> Result<Option<InFlight<'a>>, ApiError> {
     match needs {
         Access::Read | Access::Estop => {
             app.lease.touch(by);
             Ok(None)
         }
-        Access::Operator | Access::Command if role == Role::Viewer => Err(ApiError::new(StatusCode::FORBIDDEN, "forbidden", "a viewer token may only read and watch; commands need the operator token")),
+        Access::Operator | Access::Command if role == Role::Viewer => Err(ApiError::new(
+            StatusCode::FORBIDDEN,
+            "forbidden",
+            "a viewer token may only read and watch; commands need the operator token",
+        )),
         Access::Operator => Ok(None),
         Access::Command => {
             let (result, lapsed) = app.lease.admit(by);
@@ -113,18 +132,38 @@ pub fn check<'a>(app: &'a AppState, role: Role, needs: Access, by: Presenter<'_>
 
 /// The bearer token of a request, if any.
 pub fn bearer(headers: &HeaderMap) -> Option<&str> {
-    headers.get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer "))
+    headers
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "))
 }
 
 /// The middleware on every route but health: a valid token (401), then the role and the lease.
 /// The role goes into the request's extensions for the handlers that need it.
 pub async fn authorize(State(app): State<AppState>, mut request: Request, next: Next) -> Response {
     let Some(role) = app.tokens.role(bearer(request.headers())) else {
-        return ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", "missing or wrong bearer token").into_response();
+        return ApiError::new(
+            StatusCode::UNAUTHORIZED,
+            "unauthorized",
+            "missing or wrong bearer token",
+        )
+        .into_response();
     };
     let needs = access(request.method(), request.uri().path());
-    let lease = request.headers().get(LEASE_HEADER).and_then(|v| v.to_str().ok()).map(str::to_string);
-    let guard = match check(&app, role, needs, Presenter { lease: lease.as_deref(), socket: None }) {
+    let lease = request
+        .headers()
+        .get(LEASE_HEADER)
+        .and_then(|v| v.to_str().ok())
+        .map(str::to_string);
+    let guard = match check(
+        &app,
+        role,
+        needs,
+        Presenter {
+            lease: lease.as_deref(),
+            socket: None,
+        },
+    ) {
         Ok(guard) => guard,
         Err(e) => return e.into_response(),
     };
@@ -138,7 +177,10 @@ pub async fn authorize(State(app): State<AppState>, mut request: Request, next: 
 mod tests {
     use super::*;
 
-    const REST: Presenter<'static> = Presenter { lease: None, socket: None };
+    const REST: Presenter<'static> = Presenter {
+        lease: None,
+        socket: None,
+    };
 
     #[test]
     fn one_holder_at_a_time_and_force_takes_it_over() {
@@ -146,28 +188,101 @@ mod tests {
         let (id, change) = lease.take("script", false, REST, Owner::Rest, 1.0).unwrap();
         assert!(change.unwrap().contains("script took control"));
         // The holder renews and keeps its id; anyone else is refused, unless forcing.
-        assert_eq!(lease.take("script", false, Presenter { lease: Some(&id), socket: None }, Owner::Rest, 2.0).unwrap().0, id);
-        let held = lease.take("page", false, Presenter { lease: None, socket: Some(7) }, Owner::Socket(7), 2.0).unwrap_err();
+        assert_eq!(
+            lease
+                .take(
+                    "script",
+                    false,
+                    Presenter {
+                        lease: Some(&id),
+                        socket: None
+                    },
+                    Owner::Rest,
+                    2.0
+                )
+                .unwrap()
+                .0,
+            id
+        );
+        let held = lease
+            .take(
+                "page",
+                false,
+                Presenter {
+                    lease: None,
+                    socket: Some(7),
+                },
+                Owner::Socket(7),
+                2.0,
+            )
+            .unwrap_err();
         assert_eq!(held.0.client, "script");
         assert!(lease.admit(REST).0.is_err());
-        assert!(lease.admit(Presenter { lease: Some("not-the-id"), socket: None }).0.is_err());
-        assert!(lease.admit(Presenter { lease: Some(&id), socket: None }).0.unwrap().is_some());
-        let (_, change) = lease.take("page", true, Presenter { lease: None, socket: Some(7) }, Owner::Socket(7), 3.0).unwrap();
+        assert!(lease
+            .admit(Presenter {
+                lease: Some("not-the-id"),
+                socket: None
+            })
+            .0
+            .is_err());
+        assert!(lease
+            .admit(Presenter {
+                lease: Some(&id),
+                socket: None
+            })
+            .0
+            .unwrap()
+            .is_some());
+        let (_, change) = lease
+            .take(
+                "page",
+                true,
+                Presenter {
+                    lease: None,
+                    socket: Some(7),
+                },
+                Owner::Socket(7),
+                3.0,
+            )
+            .unwrap();
         assert!(change.unwrap().contains("from script (forced)"));
         // The socket is the holder now, without presenting an id; the old id is worthless.
-        assert!(lease.admit(Presenter { lease: None, socket: Some(7) }).0.is_ok_and(|g| g.is_some()));
-        assert!(lease.admit(Presenter { lease: Some(&id), socket: None }).0.is_err());
-        assert!(lease.release(Presenter { lease: Some(&id), socket: None }).is_err());
+        assert!(lease
+            .admit(Presenter {
+                lease: None,
+                socket: Some(7)
+            })
+            .0
+            .is_ok_and(|g| g.is_some()));
+        assert!(lease
+            .admit(Presenter {
+                lease: Some(&id),
+                socket: None
+            })
+            .0
+            .is_err());
+        assert!(lease
+            .release(Presenter {
+                lease: Some(&id),
+                socket: None
+            })
+            .is_err());
         assert!(lease.socket_closed(7).is_some());
         assert!(lease.holder().0.is_none());
-        assert!(lease.admit(REST).0.unwrap().is_none(), "with no holder, every command passes");
+        assert!(
+            lease.admit(REST).0.unwrap().is_none(),
+            "with no holder, every command passes"
+        );
     }
 
     #[test]
     fn a_silent_holder_lapses_but_not_while_a_command_is_in_flight() {
         let lease = Lease::new(0.05);
         let (id, _) = lease.take("script", false, REST, Owner::Rest, 0.0).unwrap();
-        let by = Presenter { lease: Some(&id), socket: None };
+        let by = Presenter {
+            lease: Some(&id),
+            socket: None,
+        };
         let (guard, _) = lease.admit(by);
         let guard = guard.unwrap();
         std::thread::sleep(Duration::from_millis(120));
@@ -177,7 +292,10 @@ mod tests {
         std::thread::sleep(Duration::from_millis(120));
         assert!(lease.sweep().unwrap().contains("lapsed"));
         assert!(lease.holder().0.is_none());
-        assert!(lease.release(by).unwrap().is_none(), "releasing a lapsed lease is not an error");
+        assert!(
+            lease.release(by).unwrap().is_none(),
+            "releasing a lapsed lease is not an error"
+        );
     }
 
     #[test]
@@ -190,19 +308,32 @@ mod tests {
         assert_eq!(access(&Method::POST, "/api/poses/look/apply"), Access::Command);
         assert_eq!(access(&Method::POST, "/api/goto"), Access::Command);
         assert_eq!(access(&Method::POST, "/control"), Access::Operator);
-        for (m, p) in [(Method::PUT, "/setpoints"), (Method::POST, "/target"), (Method::DELETE, "/target"), (Method::POST, "/calibrate"), (Method::PUT, "/gripper"), (Method::POST, "/reset")] {
+        for (m, p) in [
+            (Method::PUT, "/setpoints"),
+            (Method::POST, "/target"),
+            (Method::DELETE, "/target"),
+            (Method::POST, "/calibrate"),
+            (Method::PUT, "/gripper"),
+            (Method::POST, "/reset"),
+        ] {
             assert_eq!(access(&m, p), Access::Command, "{m} {p}");
         }
     }
 
     #[test]
     fn tokens_give_roles() {
-        let t = Tokens { operator: "op-token".into(), viewer: Some("view-token".into()) };
+        let t = Tokens {
+            operator: "op-token".into(),
+            viewer: Some("view-token".into()),
+        };
         assert_eq!(t.role(Some("op-token")), Some(Role::Operator));
         assert_eq!(t.role(Some("view-token")), Some(Role::Viewer));
         assert_eq!(t.role(Some("op-toke")), None);
         assert_eq!(t.role(None), None);
-        let no_viewer = Tokens { operator: "op-token".into(), viewer: None };
+        let no_viewer = Tokens {
+            operator: "op-token".into(),
+            viewer: None,
+        };
         assert_eq!(no_viewer.role(Some("view-token")), None);
     }
 }

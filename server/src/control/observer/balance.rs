@@ -49,7 +49,16 @@ struct Mark {
 }
 
 impl Mark {
-    const ZERO: Mark = Mark { least_in_pa: 0.0, least_out_pa: 0.0, most_in_pa: 0.0, most_out_pa: 0.0, gross_pa: 0.0, unbounded_least: 0, unbounded_most: 0, reading_pa: 0.0 };
+    const ZERO: Mark = Mark {
+        least_in_pa: 0.0,
+        least_out_pa: 0.0,
+        most_in_pa: 0.0,
+        most_out_pa: 0.0,
+        gross_pa: 0.0,
+        unbounded_least: 0,
+        unbounded_most: 0,
+        reading_pa: 0.0,
+    };
 }
 
 /// How the chamber stands against its valves, over the window where it strays furthest.
@@ -79,7 +88,13 @@ pub struct Balance {
 }
 
 impl Balance {
-    pub const EMPTY: Balance = Balance { totals: Mark::ZERO, block_s: 0.0, marks: [Mark::ZERO; BLOCKS], len: 0, at: 0 };
+    pub const EMPTY: Balance = Balance {
+        totals: Mark::ZERO,
+        block_s: 0.0,
+        marks: [Mark::ZERO; BLOCKS],
+        len: 0,
+        at: 0,
+    };
 
     /// Starts again (after a gap, a fault, or a pressure the observer does not judge).
     pub fn clear(&mut self) {
@@ -103,7 +118,14 @@ impl Balance {
 
     /// Adds a reading's step, over `span_s`, and the smoothed reading after it. At the end of a
     /// block, returns the judgement.
-    pub fn add(&mut self, cfg: &ControlConfig, step: Step, span_s: f64, reading_pa: f64, lag: usize) -> Option<Judgement> {
+    pub fn add(
+        &mut self,
+        cfg: &ControlConfig,
+        step: Step,
+        span_s: f64,
+        reading_pa: f64,
+        lag: usize,
+    ) -> Option<Judgement> {
         let t = &mut self.totals;
         match step.least_pa {
             Some((i, o)) => (t.least_in_pa, t.least_out_pa) = (t.least_in_pa + i, t.least_out_pa + o),
@@ -134,7 +156,10 @@ impl Balance {
     fn judge(&self, cfg: &ControlConfig, lag: usize) -> Judgement {
         let mut worst = Judgement::default();
         let mut first = true;
-        for w in WINDOWS_S.into_iter().filter(|&w| w <= cfg.observer_window_s.max(WINDOWS_S[0])) {
+        for w in WINDOWS_S
+            .into_iter()
+            .filter(|&w| w <= cfg.observer_window_s.max(WINDOWS_S[0]))
+        {
             let m = blocks(w);
             if self.len <= m + lag || m <= lag {
                 break;

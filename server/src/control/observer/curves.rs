@@ -36,16 +36,33 @@ pub struct Curves {
 
 impl From<Rate> for RateSums {
     fn from(r: Rate) -> Self {
-        Self { uu: r.uu, du: r.du, moved_pa: r.moved_pa, chunks: r.chunks }
+        Self {
+            uu: r.uu,
+            du: r.du,
+            moved_pa: r.moved_pa,
+            chunks: r.chunks,
+        }
     }
 }
 
 impl RateSums {
     fn rate(&self) -> Result<Rate, String> {
-        if !(self.uu.is_finite() && self.du.is_finite() && self.moved_pa.is_finite() && self.uu >= 0.0 && self.moved_pa >= 0.0) {
-            return Err(format!("a bin's sums must be finite, with uu and moved_pa >= 0 (found {self:?})"));
+        if !(self.uu.is_finite()
+            && self.du.is_finite()
+            && self.moved_pa.is_finite()
+            && self.uu >= 0.0
+            && self.moved_pa >= 0.0)
+        {
+            return Err(format!(
+                "a bin's sums must be finite, with uu and moved_pa >= 0 (found {self:?})"
+            ));
         }
-        Ok(Rate { uu: self.uu, du: self.du, moved_pa: self.moved_pa, chunks: self.chunks })
+        Ok(Rate {
+            uu: self.uu,
+            du: self.du,
+            moved_pa: self.moved_pa,
+            chunks: self.chunks,
+        })
     }
 }
 
@@ -68,31 +85,51 @@ impl ChamberObserver {
     /// The curves learned so far (what is still provisional is left out).
     pub fn curves(&self, cfg: &ControlConfig) -> Curves {
         let Bins { floor_pa, .. } = self.layout(cfg);
-        Curves { floor_pa, limit_pa: self.limit_pa, fill: self.bins.iter().map(|b| b.fill.into()).collect(), vent: self.bins.iter().map(|b| b.vent.into()).collect() }
+        Curves {
+            floor_pa,
+            limit_pa: self.limit_pa,
+            fill: self.bins.iter().map(|b| b.fill.into()).collect(),
+            vent: self.bins.iter().map(|b| b.vent.into()).collect(),
+        }
     }
 
     /// An observer that starts from `curves`, if they were learned on this layout.
     pub fn with_curves(limit_pa: f64, cfg: &ControlConfig, curves: &Curves) -> Result<Self, String> {
         let same = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0);
         if !same(curves.floor_pa, cfg.observer_floor_pa) {
-            return Err(format!("learned with observer_floor_pa {} Pa; the config has {} Pa: identify again", curves.floor_pa, cfg.observer_floor_pa));
+            return Err(format!(
+                "learned with observer_floor_pa {} Pa; the config has {} Pa: identify again",
+                curves.floor_pa, cfg.observer_floor_pa
+            ));
         }
         if !same(curves.limit_pa, limit_pa) {
-            return Err(format!("learned for a limit of {} Pa; the config has {} Pa: identify again", curves.limit_pa, limit_pa));
+            return Err(format!(
+                "learned for a limit of {} Pa; the config has {} Pa: identify again",
+                curves.limit_pa, limit_pa
+            ));
         }
         if curves.fill.len() != BINS || curves.vent.len() != BINS {
-            return Err(format!("fill and vent must have {BINS} bins each (found {} and {})", curves.fill.len(), curves.vent.len()));
+            return Err(format!(
+                "fill and vent must have {BINS} bins each (found {} and {})",
+                curves.fill.len(),
+                curves.vent.len()
+            ));
         }
         let mut o = Self::new(limit_pa);
         for (bin, (fill, vent)) in o.bins.iter_mut().zip(curves.fill.iter().zip(&curves.vent)) {
-            *bin = Bin { fill: fill.rate()?, vent: vent.rate()? };
+            *bin = Bin {
+                fill: fill.rate()?,
+                vent: vent.rate()?,
+            };
         }
         Ok(o)
     }
 
     /// How many bins lie from the floor up to the one holding `p`.
     pub fn bins_to(&self, cfg: &ControlConfig, p: f64) -> usize {
-        self.layout(cfg).index(p).map_or(if p < cfg.observer_floor_pa { 0 } else { BINS }, |k| k + 1)
+        self.layout(cfg)
+            .index(p)
+            .map_or(if p < cfg.observer_floor_pa { 0 } else { BINS }, |k| k + 1)
     }
 
     /// How many bins of each curve are in use (their rate is learned): fill, vent.

@@ -177,7 +177,10 @@ struct Flows {
 impl Flows {
     /// The one valve open, if only one is.
     fn only(&self) -> Option<Valve> {
-        let (inlet, exhaust) = (self.inlet_s > CLOSED * self.span_s, self.exhaust_s > CLOSED * self.span_s);
+        let (inlet, exhaust) = (
+            self.inlet_s > CLOSED * self.span_s,
+            self.exhaust_s > CLOSED * self.span_s,
+        );
         match (inlet, exhaust) {
             (true, false) if self.exhaust_s == 0.0 => Some(Valve::Inlet),
             (false, true) if self.inlet_s == 0.0 => Some(Valve::Exhaust),
@@ -202,7 +205,16 @@ struct Chunk {
 
 impl Chunk {
     fn new(valve: Valve, first_pa: f64) -> Self {
-        let mut c = Chunk { valve, u_s: 0.0, span_s: 0.0, n: 0.0, t: 0.0, tt: 0.0, p: 0.0, tp: 0.0 };
+        let mut c = Chunk {
+            valve,
+            u_s: 0.0,
+            span_s: 0.0,
+            n: 0.0,
+            t: 0.0,
+            tt: 0.0,
+            p: 0.0,
+            tp: 0.0,
+        };
         c.point(first_pa);
         c
     }
@@ -234,7 +246,8 @@ struct Bins {
 impl Bins {
     fn index(&self, p: f64) -> Option<usize> {
         let span = self.top_pa - self.floor_pa;
-        (p >= self.floor_pa && p < self.top_pa && span > 0.0).then(|| ((BINS as f64 * ((p - self.floor_pa) / span).sqrt()) as usize).min(BINS - 1))
+        (p >= self.floor_pa && p < self.top_pa && span > 0.0)
+            .then(|| ((BINS as f64 * ((p - self.floor_pa) / span).sqrt()) as usize).min(BINS - 1))
     }
 
     fn centre(&self, k: usize) -> f64 {
@@ -315,11 +328,32 @@ pub struct ChamberObserver {
 
 impl ChamberObserver {
     pub fn new(limit_pa: f64) -> Self {
-        Self { limit_pa, bins: [Bin::default(); BINS], fresh: [Bin::default(); BINS], aging: [Bin::default(); BINS], fresh_s: 0.0, chunk: None, steady: None, last_pa: None, pending_s: 0.0, pending_in_s: 0.0, pending_out_s: 0.0, balance: Balance::EMPTY, judgement: Judgement::default(), smooth_pa: 0.0, inlet_smooth: 0.0, wide_ago_s: 0.0, below_s: 0.0 }
+        Self {
+            limit_pa,
+            bins: [Bin::default(); BINS],
+            fresh: [Bin::default(); BINS],
+            aging: [Bin::default(); BINS],
+            fresh_s: 0.0,
+            chunk: None,
+            steady: None,
+            last_pa: None,
+            pending_s: 0.0,
+            pending_in_s: 0.0,
+            pending_out_s: 0.0,
+            balance: Balance::EMPTY,
+            judgement: Judgement::default(),
+            smooth_pa: 0.0,
+            inlet_smooth: 0.0,
+            wide_ago_s: 0.0,
+            below_s: 0.0,
+        }
     }
 
     fn layout(&self, cfg: &ControlConfig) -> Bins {
-        Bins { floor_pa: cfg.observer_floor_pa, top_pa: (self.limit_pa * TOP_OVER_LIMIT).max(cfg.observer_floor_pa) }
+        Bins {
+            floor_pa: cfg.observer_floor_pa,
+            top_pa: (self.limit_pa * TOP_OVER_LIMIT).max(cfg.observer_floor_pa),
+        }
     }
 
     /// Forgets the last reading and the running residual (after a gap, a fault or a reset);
@@ -369,7 +403,11 @@ impl ChamberObserver {
     /// A new reading `p` (Pa). `clean` says whether the chamber runs normally: regulated or
     /// held, no fault, the supply open, the reading fresh. Returns the verdict.
     pub fn observe(&mut self, cfg: &ControlConfig, p: f64, clean: bool) -> Verdict {
-        let flows = Flows { span_s: self.pending_s.max(f64::MIN_POSITIVE), inlet_s: self.pending_in_s, exhaust_s: self.pending_out_s };
+        let flows = Flows {
+            span_s: self.pending_s.max(f64::MIN_POSITIVE),
+            inlet_s: self.pending_in_s,
+            exhaust_s: self.pending_out_s,
+        };
         self.pending_s = 0.0;
         self.pending_in_s = 0.0;
         self.pending_out_s = 0.0;
@@ -410,7 +448,11 @@ impl ChamberObserver {
             // Steady: within a quarter of where the opening was about a lag ago (a valve closing
             // slowly, as a regulator nears its setpoint, lags its command by little; one
             // snapping shut, by all its air in flight).
-            (Some(v), Some((s, u, for_s))) if v == s && (opening(v) - u).abs() <= STEADY_REL * u => Some((v, u + (opening(v) - u) * (flows.span_s / cfg.observer_lag_s).min(1.0), for_s + flows.span_s)),
+            (Some(v), Some((s, u, for_s))) if v == s && (opening(v) - u).abs() <= STEADY_REL * u => Some((
+                v,
+                u + (opening(v) - u) * (flows.span_s / cfg.observer_lag_s).min(1.0),
+                for_s + flows.span_s,
+            )),
             (Some(v), _) => Some((v, opening(v), flows.span_s)),
             (None, _) => None,
         };
@@ -418,13 +460,19 @@ impl ChamberObserver {
         if self.chunk.is_some_and(|c| Some(c.valve) != valve) || !settled {
             self.close_chunk(cfg);
         }
-        let (Some(valve), Some(_), true) = (valve, bins.index(last), settled) else { return };
+        let (Some(valve), Some(_), true) = (valve, bins.index(last), settled) else {
+            return;
+        };
         // A stretch ends on time, never on where a reading falls, and its rate is the slope of a
         // line through its readings, and its bin that of their mean: a stretch counted by where
         // its noisy end readings fell would be chosen by the noise (a slow vent near the floor,
         // where the bins are narrow, was learned up to forty times too fast that way).
         let chunk = self.chunk.get_or_insert(Chunk::new(valve, last));
-        chunk.u_s += if valve == Valve::Inlet { flows.inlet_s } else { flows.exhaust_s };
+        chunk.u_s += if valve == Valve::Inlet {
+            flows.inlet_s
+        } else {
+            flows.exhaust_s
+        };
         chunk.span_s += flows.span_s;
         chunk.point(p);
         if chunk.span_s >= CHUNK_S {
@@ -453,24 +501,48 @@ impl ChamberObserver {
     /// The observer proper: the air balance of the valve commands since the last reading,
     /// judged over its windows at the end of each block.
     fn judge(&mut self, cfg: &ControlConfig, flows: Flows) -> Verdict {
-        let Flows { span_s: span, inlet_s: u_in_s, exhaust_s: u_out_s } = flows;
+        let Flows {
+            span_s: span,
+            inlet_s: u_in_s,
+            exhaust_s: u_out_s,
+        } = flows;
         let (inlet, exhaust) = (u_in_s > CLOSED * span, u_out_s > CLOSED * span);
         self.inlet_smooth += (u_in_s / span - self.inlet_smooth) * (span / WIDE_S).min(1.0);
-        self.wide_ago_s = if self.inlet_smooth > WIDE_OPEN { 0.0 } else { self.wide_ago_s + span };
+        self.wide_ago_s = if self.inlet_smooth > WIDE_OPEN {
+            0.0
+        } else {
+            self.wide_ago_s + span
+        };
         let r = self.rates(cfg, self.smooth_pa);
         // The least air the chamber holds may stand above its reading (a sensor drifting low,
         // while the loop fills the chamber): it fills at least as fast as there. (Up to a few
         // kPa a film tube fills ever faster with pressure; above, it slows by less than the
         // least's margin.) So a drift low near the bottom, where a reading's own fill is slow,
         // is seen by what the chamber must hold by now.
-        let fill_least = if self.judgement.unread_pa > 0.0 { self.rates(cfg, self.smooth_pa + self.judgement.unread_pa).fill_least.max(r.fill_least) } else { r.fill_least };
+        let fill_least = if self.judgement.unread_pa > 0.0 {
+            self.rates(cfg, self.smooth_pa + self.judgement.unread_pa)
+                .fill_least
+                .max(r.fill_least)
+        } else {
+            r.fill_least
+        };
         let step = Step {
-            least_pa: if exhaust { r.vent_least.map(|v| (fill_least * u_in_s, v * u_out_s)) } else { Some((fill_least * u_in_s, 0.0)) },
-            most_pa: if inlet { r.fill_most.map(|f| (f * u_in_s, r.vent_most * u_out_s)) } else { Some((0.0, r.vent_most * u_out_s)) },
+            least_pa: if exhaust {
+                r.vent_least.map(|v| (fill_least * u_in_s, v * u_out_s))
+            } else {
+                Some((fill_least * u_in_s, 0.0))
+            },
+            most_pa: if inlet {
+                r.fill_most.map(|f| (f * u_in_s, r.vent_most * u_out_s))
+            } else {
+                Some((0.0, r.vent_most * u_out_s))
+            },
             gross_pa: r.fill * u_in_s + r.vent * u_out_s,
         };
         let lag = lag_blocks(cfg);
-        let Some(j) = self.balance.add(cfg, step, span, self.smooth_pa, lag) else { return Verdict::Consistent };
+        let Some(j) = self.balance.add(cfg, step, span, self.smooth_pa, lag) else {
+            return Verdict::Consistent;
+        };
         self.judgement = j;
         // A chamber that does not rise while its inlet is open wide, or was just now, is the
         // supply check's first: it tells a failed supply from a leak.
@@ -489,7 +561,11 @@ impl ChamberObserver {
             centre_pa: std::array::from_fn(|k| bins.centre(k)),
             fill: std::array::from_fn(|k| self.bin_rate(cfg, k, Valve::Inlet)),
             vent: std::array::from_fn(|k| self.bin_rate(cfg, k, Valve::Exhaust)),
-            residual_pa: if self.judgement.ratio > 0.0 { self.judgement.residual_pa } else { 0.0 },
+            residual_pa: if self.judgement.ratio > 0.0 {
+                self.judgement.residual_pa
+            } else {
+                0.0
+            },
             ratio: self.judgement.ratio,
             tolerance_pa: self.judgement.tolerance_pa,
             judged: self.balance.judging(lag_blocks(cfg)),

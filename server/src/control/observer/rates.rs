@@ -8,7 +8,11 @@ impl ChamberObserver {
     pub(super) fn bin_rate(&self, cfg: &ControlConfig, k: usize, valve: Valve) -> Option<f64> {
         let need = cfg.observer_learn_pa.min(LEARN_WIDTHS * self.layout(cfg).width(k));
         let b = &self.bins[k];
-        if valve == Valve::Inlet { b.fill.rate(need) } else { b.vent.rate(need) }
+        if valve == Valve::Inlet {
+            b.fill.rate(need)
+        } else {
+            b.vent.rate(need)
+        }
     }
 
     /// What is known of a valve's rate at full opening around pressure `p`: interpolated
@@ -26,7 +30,12 @@ impl ChamberObserver {
             (Some((j0, x0, r0)), Some((j1, x1, r1))) if near(j0) && near(j1) => Some(lerp(x0, r0, x1, r1, p)),
             _ => None,
         };
-        Some(Known { k, between, below: below.map(|(j, _, r)| (j, r)), above: above.map(|(j, _, r)| (j, r)) })
+        Some(Known {
+            k,
+            between,
+            below: below.map(|(j, _, r)| (j, r)),
+            above: above.map(|(j, _, r)| (j, r)),
+        })
     }
 
     /// The rates each side of the balance takes at pressure `p`, erring toward its own side.
@@ -40,7 +49,14 @@ impl ChamberObserver {
     /// unfolding range, from a lagging valve and a noisy sensor, may be off by that much.
     pub(super) fn rates(&self, cfg: &ControlConfig, p: f64) -> Rates {
         let (Some(fill), Some(vent)) = (self.known(cfg, p, Valve::Inlet), self.known(cfg, p, Valve::Exhaust)) else {
-            return Rates { fill_least: 0.0, fill_most: None, vent_least: None, vent_most: 0.0, fill: 0.0, vent: 0.0 };
+            return Rates {
+                fill_least: 0.0,
+                fill_most: None,
+                vent_least: None,
+                vent_most: 0.0,
+                fill: 0.0,
+                vent: 0.0,
+            };
         };
         let r = |x: Option<(usize, f64)>| x.map(|(_, r)| r);
         let k = fill.k;
@@ -48,12 +64,29 @@ impl ChamberObserver {
         // Past the unfolding range a fill slows toward the supply: a bin below bounds it too.
         let (bins, unfolded_pa) = (self.layout(cfg), RIGID_OVER_UNFOLDING * cfg.fill_check_from_pa);
         let unfolded = |x: Option<(usize, f64)>| x.filter(|&(j, _)| bins.centre(j) >= unfolded_pa);
-        let (fill_most, vent_most) = if p >= unfolded_pa { (FILL_MOST_RIGID, VENT_MOST_RIGID) } else { (FILL_MOST, VENT_MOST) };
-        let next = fill.above.filter(|&(j, _)| j <= k + 1).or(fill.below.filter(|&(j, _)| j + 1 >= k)).or(unfolded(fill.below));
+        let (fill_most, vent_most) = if p >= unfolded_pa {
+            (FILL_MOST_RIGID, VENT_MOST_RIGID)
+        } else {
+            (FILL_MOST, VENT_MOST)
+        };
+        let next = fill
+            .above
+            .filter(|&(j, _)| j <= k + 1)
+            .or(fill.below.filter(|&(j, _)| j + 1 >= k))
+            .or(unfolded(fill.below));
         Rates {
-            fill_least: FILL_LEAST * fill.between.or(r(fill.below)).or(self.below_first(cfg, p, fill.above)).unwrap_or(0.0),
+            fill_least: FILL_LEAST
+                * fill
+                    .between
+                    .or(r(fill.below))
+                    .or(self.below_first(cfg, p, fill.above))
+                    .unwrap_or(0.0),
             fill_most: fill.between.or(r(next)).map(|f| fill_most * f),
-            vent_least: vent.between.or(r(vent.above)).or(r(unfolded(vent.below)).map(|v| BEYOND * v)).map(|v| VENT_LEAST * v),
+            vent_least: vent
+                .between
+                .or(r(vent.above))
+                .or(r(unfolded(vent.below)).map(|v| BEYOND * v))
+                .map(|v| VENT_LEAST * v),
             vent_most: vent_most * vent.between.or(r(vent.below)).unwrap_or(0.0),
             fill: fill.between.or(r(fill.below)).or(r(fill.above)).unwrap_or(0.0),
             vent: vent.between.or(r(vent.below)).or(r(vent.above)).unwrap_or(0.0),

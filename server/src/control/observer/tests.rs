@@ -31,7 +31,13 @@ const LIMIT_PA: f64 = 28_000.0;
 /// dp/dt, Pa/s, for the valves' actual openings. `leak` is a hole's rate at 10 kPa, Pa/s.
 fn plant(p: f64, inlet: f64, exhaust: f64, leak: f64) -> f64 {
     let (atm, supply) = (101_325.0, 161_325.0);
-    let psi = |r: f64| if r <= 0.4 { 1.0 } else { (1.0 - ((r - 0.4) / 0.6).powi(2)).max(0.0).sqrt() };
+    let psi = |r: f64| {
+        if r <= 0.4 {
+            1.0
+        } else {
+            (1.0 - ((r - 0.4) / 0.6).powi(2)).max(0.0).sqrt()
+        }
+    };
     let abs = p + atm;
     let inflow = 0.6 * supply * psi(abs / supply) * inlet;
     let outflow = 0.6 * abs * psi(atm / abs) * exhaust;
@@ -61,7 +67,19 @@ struct Run {
 impl Run {
     fn new() -> Self {
         let cfg = crate::config::load(&[]).unwrap().control;
-        Self { cfg, obs: ChamberObserver::new(LIMIT_PA), p: 0.0, opening: (0.0, 0.0), delayed: [0.0; 3], offset: 0.0, supply: true, integral: 0.0, t: 0.0, last: ValveCommand::HOLD, noise: 0x2545_f491_4f6c_dd1d }
+        Self {
+            cfg,
+            obs: ChamberObserver::new(LIMIT_PA),
+            p: 0.0,
+            opening: (0.0, 0.0),
+            delayed: [0.0; 3],
+            offset: 0.0,
+            supply: true,
+            integral: 0.0,
+            t: 0.0,
+            last: ValveCommand::HOLD,
+            noise: 0x2545_f491_4f6c_dd1d,
+        }
     }
 
     fn noise(&mut self) -> f64 {
@@ -88,7 +106,19 @@ impl Run {
             let error = target - measured;
             self.integral = (self.integral + error * dt).clamp(-1000.0, 1000.0);
             let u = 1.2e-3 * error + 1e-3 * self.integral;
-            let c = if error.abs() < 60.0 { ValveCommand::HOLD } else if u > 0.0 { ValveCommand { inlet: u.min(1.0), exhaust: 0.0 } } else { ValveCommand { inlet: 0.0, exhaust: (-u).min(1.0) } };
+            let c = if error.abs() < 60.0 {
+                ValveCommand::HOLD
+            } else if u > 0.0 {
+                ValveCommand {
+                    inlet: u.min(1.0),
+                    exhaust: 0.0,
+                }
+            } else {
+                ValveCommand {
+                    inlet: 0.0,
+                    exhaust: (-u).min(1.0),
+                }
+            };
             let lag = dt / 0.006;
             self.opening.0 += lag * (if self.supply { c.inlet } else { 0.0 } - self.opening.0);
             self.opening.1 += lag * (if blocked { 0.0 } else { c.exhaust } - self.opening.1);
@@ -105,8 +135,15 @@ impl Run {
     /// unfolding range, and up to 20 kPa.
     fn exercise(&mut self) {
         for _ in 0..3 {
-            for target in [12_000.0, 3_000.0, 20_000.0, 1_500.0, 8_000.0, 2_000.0, 15_000.0, 5_000.0] {
-                assert_eq!(self.regulate(target, 1.5, 0.0, 0.0, false), None, "a false alarm stepping to {target} Pa: {:?}", self.obs.model(&self.cfg));
+            for target in [
+                12_000.0, 3_000.0, 20_000.0, 1_500.0, 8_000.0, 2_000.0, 15_000.0, 5_000.0,
+            ] {
+                assert_eq!(
+                    self.regulate(target, 1.5, 0.0, 0.0, false),
+                    None,
+                    "a false alarm stepping to {target} Pa: {:?}",
+                    self.obs.model(&self.cfg)
+                );
             }
         }
     }
@@ -121,10 +158,19 @@ fn the_curves_are_learned_from_fills_and_vents_and_raise_no_false_alarm() {
     // The made-up chamber at 15 kPa, and at 2.5 kPa in its unfolding range: the true fill
     // and vent rates at full opening.
     for p in [15_000.0, 2_500.0] {
-        let (f, v) = (obs.rate_at(&cfg, p, Valve::Inlet).unwrap(), obs.rate_at(&cfg, p, Valve::Exhaust).unwrap());
+        let (f, v) = (
+            obs.rate_at(&cfg, p, Valve::Inlet).unwrap(),
+            obs.rate_at(&cfg, p, Valve::Exhaust).unwrap(),
+        );
         let (truth_f, truth_v) = (plant(p, 1.0, 0.0, 0.0), -plant(p, 0.0, 1.0, 0.0));
-        assert!((f / truth_f - 1.0).abs() < 0.15, "fill at {p} Pa: {f} against {truth_f}");
-        assert!((v / truth_v - 1.0).abs() < 0.15, "vent at {p} Pa: {v} against {truth_v}");
+        assert!(
+            (f / truth_f - 1.0).abs() < 0.15,
+            "fill at {p} Pa: {f} against {truth_f}"
+        );
+        assert!(
+            (v / truth_v - 1.0).abs() < 0.15,
+            "vent at {p} Pa: {v} against {truth_v}"
+        );
     }
     // And on, healthy, for longer than the window.
     run.exercise();
@@ -142,7 +188,11 @@ fn the_curves_are_not_extrapolated() {
         assert_eq!(run.regulate(26_000.0, 2.0, 0.0, 0.0, false), None);
         assert_eq!(run.regulate(6_000.0, 2.0, 0.0, 0.0, false), None);
     }
-    assert!(run.obs.rate_at(&run.cfg, 25_000.0, Valve::Inlet).is_some(), "{:?}", run.obs.model(&run.cfg));
+    assert!(
+        run.obs.rate_at(&run.cfg, 25_000.0, Valve::Inlet).is_some(),
+        "{:?}",
+        run.obs.model(&run.cfg)
+    );
 }
 
 #[test]
@@ -150,7 +200,9 @@ fn a_leak_a_drifting_sensor_and_a_blocked_exhaust_are_seen() {
     // A hole letting out 1.5 kPa/s at 10 kPa, while the loop holds 12 kPa.
     let mut run = Run::new();
     run.exercise();
-    let (verdict, after) = run.regulate(12_000.0, 5.0, 1500.0, 0.0, false).expect("the leak is not seen");
+    let (verdict, after) = run
+        .regulate(12_000.0, 5.0, 1500.0, 0.0, false)
+        .expect("the leak is not seen");
     assert_eq!(verdict, Verdict::Low);
     assert!(after < 5.0, "seen only after {after} s (a leak's budget is 5 s)");
 
@@ -159,21 +211,31 @@ fn a_leak_a_drifting_sensor_and_a_blocked_exhaust_are_seen() {
     run.exercise();
     assert_eq!(run.regulate(15_000.0, 1.5, 0.0, 0.0, false), None);
     let before = run.p;
-    let (verdict, after) = run.regulate(15_000.0, 5.0, 0.0, -2000.0, false).expect("the drift is not seen");
+    let (verdict, after) = run
+        .regulate(15_000.0, 5.0, 0.0, -2000.0, false)
+        .expect("the drift is not seen");
     assert_eq!(verdict, Verdict::Low);
-    assert!(after < 3.0 && run.p - before < 5000.0, "the true pressure rose {} Pa before it was seen after {after} s", run.p - before);
+    assert!(
+        after < 3.0 && run.p - before < 5000.0,
+        "the true pressure rose {} Pa before it was seen after {after} s",
+        run.p - before
+    );
 
     // And one reading higher: the loop vents.
     let mut run = Run::new();
     run.exercise();
-    let (verdict, _) = run.regulate(15_000.0, 5.0, 0.0, 2000.0, false).expect("the drift up is not seen");
+    let (verdict, _) = run
+        .regulate(15_000.0, 5.0, 0.0, 2000.0, false)
+        .expect("the drift up is not seen");
     assert_eq!(verdict, Verdict::High);
 
     // An exhaust that stays shut while the loop asks for 8 kPa less.
     let mut run = Run::new();
     run.exercise();
     assert_eq!(run.regulate(15_000.0, 1.5, 0.0, 0.0, false), None);
-    let (verdict, after) = run.regulate(7_000.0, 2.0, 0.0, 0.0, true).expect("the blocked exhaust is not seen");
+    let (verdict, after) = run
+        .regulate(7_000.0, 2.0, 0.0, 0.0, true)
+        .expect("the blocked exhaust is not seen");
     assert_eq!(verdict, Verdict::High);
     assert!(after < 1.0, "seen only after {after} s (its budget is 1 s)");
 }
@@ -198,7 +260,10 @@ fn what_the_observer_learned_as_a_fault_began_is_thrown_away_when_it_is_found() 
         assert_eq!(run.regulate(12_000.0, 1.5, 0.0, 0.0, false), None);
         let gathered: u32 = run.obs.fresh.iter().chain(&run.obs.aging).map(|b| b.fill.chunks).sum();
         assert!(gathered > 0, "the first fill taught nothing: the test shows nothing");
-        assert!(run.obs.bins.iter().all(|b| b.fill.chunks == 0), "a stretch counted at once");
+        assert!(
+            run.obs.bins.iter().all(|b| b.fill.chunks == 0),
+            "a stretch counted at once"
+        );
         if discard {
             // As the supervisor does when it raises a fault.
             run.obs.discard_recent();
@@ -229,7 +294,14 @@ fn a_sensor_drifting_low_while_its_chamber_holds_is_seen_past_the_floor() {
     assert_eq!(verdict, Verdict::Low);
     let after = run.t - start;
     assert!(after < 3.0, "seen only after {after} s (its budget is 3 s)");
-    assert!(held + run.offset < run.cfg.observer_floor_pa, "seen before the reading left the floor ({} Pa): the test shows nothing", held + run.offset);
-    assert!((run.p - held).abs() < 500.0, "the chamber did not hold: {} Pa against {held}", run.p);
+    assert!(
+        held + run.offset < run.cfg.observer_floor_pa,
+        "seen before the reading left the floor ({} Pa): the test shows nothing",
+        held + run.offset
+    );
+    assert!(
+        (run.p - held).abs() < 500.0,
+        "the chamber did not hold: {} Pa against {held}",
+        run.p
+    );
 }
-

@@ -21,13 +21,13 @@
 use super::console::{get_json, send_json, start_console_recording};
 use super::evidence::{recorded_events, BannerWatch};
 use super::Report;
-use scenarios::{carry_scenarios, scenarios, During, Scenario};
-use trial::{run_carry, run_one};
 use anyhow::{bail, Context as _};
+use scenarios::{carry_scenarios, scenarios, During, Scenario};
 use serde::Serialize;
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
+use trial::{run_carry, run_one};
 
 #[derive(Debug, clap::Args)]
 pub struct FaultsBenchArgs {
@@ -114,7 +114,10 @@ pub struct FaultsReport {
 impl Report for FaultsReport {
     fn text(&self) -> String {
         let mut out = String::from("fault campaign on the simulator (peak: the faulty chamber's true pressure; limit: its maximum plus the margin)\n");
-        out.push_str(&format!("  {:<32} {:<24} {:>8} {:>10} {:>15} {:>6} {:>7}  code\n", "fault", "during", "budget", "detected", "peak/limit kPa", "rrd", "banner"));
+        out.push_str(&format!(
+            "  {:<32} {:<24} {:>8} {:>10} {:>15} {:>6} {:>7}  code\n",
+            "fault", "during", "budget", "detected", "peak/limit kPa", "rrd", "banner"
+        ));
         for o in &self.outcomes {
             out.push_str(&format!(
                 "  {:<32} {:<24} {:>7.2}s {:>10} {:>7.1}/{:<7.1} {:>6} {:>7}  {}{}\n",
@@ -141,7 +144,11 @@ impl Report for FaultsReport {
                 "  then a pick and place with no fault, on the servo-move console: {} in {:.0} s, {}{}\n",
                 if clean.completed { "done" } else { "NOT done" },
                 clean.seconds,
-                if clean.faults.is_empty() { "no fault raised".to_string() } else { format!("raised {}", clean.faults.join("; ")) },
+                if clean.faults.is_empty() {
+                    "no fault raised".to_string()
+                } else {
+                    format!("raised {}", clean.faults.join("; "))
+                },
                 if clean.passed() { "" } else { "  FAILED" },
             ));
         }
@@ -188,7 +195,11 @@ pub(crate) fn recover(addr: &str, token: &str) -> anyhow::Result<()> {
     }
     // sPAMs pre-tensioned at 3 kPa: below about 2 kPa a film tube is still unfolding, and a
     // chamber that cannot fill there cannot be told from one that fills slowly.
-    send("PUT", "/api/setpoints", Some(json!({"backbone_pa": 10000.0, "spam_pa": [3000.0, 3000.0, 3000.0]})))?;
+    send(
+        "PUT",
+        "/api/setpoints",
+        Some(json!({"backbone_pa": 10000.0, "spam_pa": [3000.0, 3000.0, 3000.0]})),
+    )?;
     std::thread::sleep(Duration::from_millis(2000));
     Ok(())
 }
@@ -225,21 +236,39 @@ fn exercise_until_observed(addr: &str) -> anyhow::Result<()> {
         // sPAM 1 from where the servo holds it (its 1.5 kPa floor) to the steps'; the backbone filling at its 10 kPa
         // (a leak) and venting from there: up to the bin below it, as it may be judged one bin
         // beyond what it knows (by the bins' centres).
-        Ok(covers("spam1", "fill", 1600.0, 11000.0) && covers("spam1", "vent", 1900.0, 11000.0) && covers("backbone", "fill", 9000.0, 9000.0) && covers("backbone", "vent", 9000.0, 9000.0))
+        Ok(covers("spam1", "fill", 1600.0, 11000.0)
+            && covers("spam1", "vent", 1900.0, 11000.0)
+            && covers("backbone", "fill", 9000.0, 9000.0)
+            && covers("backbone", "vent", 9000.0, 9000.0))
     };
     for _ in 0..8 {
         if learned()? {
             return Ok(());
         }
-        for (backbone_pa, spam1_pa) in [(10000.0, 14000.0), (6000.0, 1000.0), (10000.0, 12000.0), (8000.0, 3000.0), (10000.0, 8000.0), (10000.0, 3000.0)] {
-            send(addr, "PUT", "/api/setpoints", Some(json!({"backbone_pa": backbone_pa, "spam_pa": [spam1_pa, 3000.0, 3000.0]})))?;
+        for (backbone_pa, spam1_pa) in [
+            (10000.0, 14000.0),
+            (6000.0, 1000.0),
+            (10000.0, 12000.0),
+            (8000.0, 3000.0),
+            (10000.0, 8000.0),
+            (10000.0, 3000.0),
+        ] {
+            send(
+                addr,
+                "PUT",
+                "/api/setpoints",
+                Some(json!({"backbone_pa": backbone_pa, "spam_pa": [spam1_pa, 3000.0, 3000.0]})),
+            )?;
             std::thread::sleep(Duration::from_millis(1500));
         }
     }
     if learned()? {
         return Ok(());
     }
-    bail!("the pneumatic observer did not learn the chambers: {}", get_json(addr, "/api/diagnostics", TOKEN)?["observer"])
+    bail!(
+        "the pneumatic observer did not learn the chambers: {}",
+        get_json(addr, "/api/diagnostics", TOKEN)?["observer"]
+    )
 }
 
 /// A feature for the servo to move to: the one furthest against sPAM 1's column of the image
@@ -250,11 +279,19 @@ fn target(addr: &str, fill: bool) -> anyhow::Result<(f64, f64)> {
     let s = state(addr)?;
     let j = &s["servo"]["jacobian_px_per_pa"];
     let column = (j[0][0].as_f64().unwrap_or(0.0), j[1][0].as_f64().unwrap_or(0.0));
-    let (cw, ch) = (s["camera"]["width"].as_f64().unwrap_or(640.0) / 2.0, s["camera"]["height"].as_f64().unwrap_or(480.0) / 2.0);
+    let (cw, ch) = (
+        s["camera"]["width"].as_f64().unwrap_or(640.0) / 2.0,
+        s["camera"]["height"].as_f64().unwrap_or(480.0) / 2.0,
+    );
     let features = get_json(addr, "/api/features", TOKEN)?;
     let sign = if fill { -1.0 } else { 1.0 };
-    let along = |f: &Value| sign * ((f["u"].as_f64().unwrap_or(cw) - cw) * column.0 + (f["v"].as_f64().unwrap_or(ch) - ch) * column.1);
-    let best = features.as_array().and_then(|a| a.iter().max_by(|a, b| along(a).total_cmp(&along(b)))).cloned();
+    let along = |f: &Value| {
+        sign * ((f["u"].as_f64().unwrap_or(cw) - cw) * column.0 + (f["v"].as_f64().unwrap_or(ch) - ch) * column.1)
+    };
+    let best = features
+        .as_array()
+        .and_then(|a| a.iter().max_by(|a, b| along(a).total_cmp(&along(b))))
+        .cloned();
     let f = best.context("no feature in view to servo to")?;
     Ok((f["u"].as_f64().unwrap_or(cw), f["v"].as_f64().unwrap_or(ch)))
 }
@@ -267,7 +304,11 @@ fn start_pick_and_place(addr: &str) -> anyhow::Result<(std::process::Child, Path
     std::thread::sleep(Duration::from_millis(500));
     let log = std::env::temp_dir().join(format!("softarm-faults-pick-{}.log", std::process::id()));
     let out = std::fs::File::create(&log)?;
-    let script = super::console::pick_and_place_script(addr, TOKEN).stdout(out.try_clone()?).stderr(out).spawn().context("cannot run python3 examples/pick_and_place.py")?;
+    let script = super::console::pick_and_place_script(addr, TOKEN)
+        .stdout(out.try_clone()?)
+        .stderr(out)
+        .spawn()
+        .context("cannot run python3 examples/pick_and_place.py")?;
     Ok((script, log))
 }
 
@@ -276,7 +317,9 @@ fn stop_script(script: &mut std::process::Child) -> anyhow::Result<()> {
     if script.try_wait()?.is_some() {
         return Ok(());
     }
-    let _ = std::process::Command::new("kill").args(["-INT", &script.id().to_string()]).status();
+    let _ = std::process::Command::new("kill")
+        .args(["-INT", &script.id().to_string()])
+        .status();
     let stop_by = Instant::now() + Duration::from_secs(10);
     while script.try_wait()?.is_none() {
         if Instant::now() > stop_by {
@@ -314,15 +357,29 @@ fn run_clean(addr: &str) -> anyhow::Result<CleanRun> {
     stop_script(&mut script)?;
     let completed = status.is_some_and(|s| s.success());
     if !completed {
-        eprintln!("bench faults: the pick and place with no fault did not finish:\n{}", std::fs::read_to_string(&log).unwrap_or_default());
+        eprintln!(
+            "bench faults: the pick and place with no fault did not finish:\n{}",
+            std::fs::read_to_string(&log).unwrap_or_default()
+        );
     }
     let _ = std::fs::remove_file(&log);
-    Ok(CleanRun { completed, faults, seconds: started.elapsed().as_secs_f64() })
+    Ok(CleanRun {
+        completed,
+        faults,
+        seconds: started.elapsed().as_secs_f64(),
+    })
 }
 
 /// One console, recording into `dir`, through `scenarios`: the outcomes, each checked against
 /// the recording the console leaves when it stops.
-fn run_phase(files: &[PathBuf], dir: &Path, scenarios: Vec<Scenario>, args: &FaultsBenchArgs, limits: [f64; 4], then_clean: bool) -> anyhow::Result<(Vec<Outcome>, Option<CleanRun>, PathBuf)> {
+fn run_phase(
+    files: &[PathBuf],
+    dir: &Path,
+    scenarios: Vec<Scenario>,
+    args: &FaultsBenchArgs,
+    limits: [f64; 4],
+    then_clean: bool,
+) -> anyhow::Result<(Vec<Outcome>, Option<CleanRun>, PathBuf)> {
     std::fs::create_dir_all(dir)?;
     let console = start_console_recording(files, TOKEN, Some(dir))?;
     let addr = console.addr.clone();
@@ -336,10 +393,22 @@ fn run_phase(files: &[PathBuf], dir: &Path, scenarios: Vec<Scenario>, args: &Fau
         // nothing.
         let first = run_clean(&addr)?;
         if !first.passed() {
-            bail!("the first pick and place, with no fault, {}: {}", if first.completed { "raised a false alarm" } else { "did not finish" }, first.faults.join("; "));
+            bail!(
+                "the first pick and place, with no fault, {}: {}",
+                if first.completed {
+                    "raised a false alarm"
+                } else {
+                    "did not finish"
+                },
+                first.faults.join("; ")
+            );
         }
     }
-    let watch = if args.browser { Some(BannerWatch::start(&addr, TOKEN)?) } else { None };
+    let watch = if args.browser {
+        Some(BannerWatch::start(&addr, TOKEN)?)
+    } else {
+        None
+    };
     let mut outcomes = Vec::new();
     let bar = crate::cli::progress::bar(scenarios.len() as u64, "bench faults");
     for s in scenarios {
@@ -347,7 +416,11 @@ fn run_phase(files: &[PathBuf], dir: &Path, scenarios: Vec<Scenario>, args: &Fau
         bar.set_message(format!("{} ({})", s.name, s.during.name()));
         bar.inc(1);
         let at = Instant::now();
-        let (code, detection_s, peak, over) = if s.during.in_pick_and_place() { run_carry(&addr, &s, limits)? } else { run_one(&addr, &s, limits)? };
+        let (code, detection_s, peak, over) = if s.during.in_pick_and_place() {
+            run_carry(&addr, &s, limits)?
+        } else {
+            run_one(&addr, &s, limits)?
+        };
         // Give the page a moment to draw the banner before the fault is cleared.
         std::thread::sleep(Duration::from_millis(300));
         let banner = watch.as_ref().map(|w| code.as_deref().is_some_and(|c| w.saw(c, at)));
@@ -373,10 +446,16 @@ fn run_phase(files: &[PathBuf], dir: &Path, scenarios: Vec<Scenario>, args: &Fau
     drop(watch);
     // SIGTERM: the console vents and closes its recording; then read the events back.
     drop(console);
-    let file = std::fs::read_dir(dir)?.filter_map(|e| e.ok().map(|e| e.path())).find(|p| p.extension().is_some_and(|x| x == "rrd")).context("the console left no recording")?;
+    let file = std::fs::read_dir(dir)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .find(|p| p.extension().is_some_and(|x| x == "rrd"))
+        .context("the console left no recording")?;
     let events = recorded_events(&file)?;
     for o in &mut outcomes {
-        o.in_recording = o.code.as_deref().is_some_and(|c| events.contains(&format!("fault {c}")));
+        o.in_recording = o
+            .code
+            .as_deref()
+            .is_some_and(|c| events.contains(&format!("fault {c}")));
     }
     Ok((outcomes, clean, file))
 }
@@ -385,16 +464,29 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
     let config = crate::config::load(config_files)?;
     let model = softarm_hardware::model::RobotModel::new(&config.robot)?;
     let margin = config.control.pressure_margin_pa;
-    let limits = [model.max_backbone_pa() + margin, model.max_spam_pa() + margin, model.max_spam_pa() + margin, model.max_spam_pa() + margin];
+    let limits = [
+        model.max_backbone_pa() + margin,
+        model.max_spam_pa() + margin,
+        model.max_spam_pa() + margin,
+        model.max_spam_pa() + margin,
+    ];
     let dir = std::env::temp_dir().join(format!("softarm-faults-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let chosen = |all: Vec<Scenario>| -> Vec<Scenario> {
         let only = args.only.as_deref().map(str::to_lowercase);
-        all.into_iter().filter(|s| only.as_deref().is_none_or(|o| s.name.to_lowercase().contains(o) || s.during.name().contains(o))).collect()
+        all.into_iter()
+            .filter(|s| {
+                only.as_deref()
+                    .is_none_or(|o| s.name.to_lowercase().contains(o) || s.during.name().contains(o))
+            })
+            .collect()
     };
     let (moves, carries) = (chosen(scenarios()), chosen(carry_scenarios()));
     if moves.is_empty() && carries.is_empty() {
-        bail!("--only {:?} matches no fault kind or phase", args.only.as_deref().unwrap_or(""));
+        bail!(
+            "--only {:?} matches no fault kind or phase",
+            args.only.as_deref().unwrap_or("")
+        );
     }
     let (mut outcomes, mut clean_pick_and_place, mut recordings) = (Vec::new(), None, Vec::new());
     // Both phases run the console as it ships, set up as an operator sets it up: the observer's
@@ -404,14 +496,29 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
     if !args.unidentified {
         std::fs::create_dir_all(&dir)?;
         let curves = dir.join("observer-curves.json");
-        crate::simulated::identify_observer(&config).and_then(|id| id.curves.write(&curves)).map_err(|e| anyhow::anyhow!("identifying the observer: {e}"))?;
+        crate::simulated::identify_observer(&config)
+            .and_then(|id| id.curves.write(&curves))
+            .map_err(|e| anyhow::anyhow!("identifying the observer: {e}"))?;
         let overlay = dir.join("observer.toml");
-        std::fs::write(&overlay, format!("[control]\nobserver_curves = {}\n", toml::Value::String(curves.display().to_string())))?;
+        std::fs::write(
+            &overlay,
+            format!(
+                "[control]\nobserver_curves = {}\n",
+                toml::Value::String(curves.display().to_string())
+            ),
+        )?;
         files.push(overlay);
     }
     let config_files = files.as_slice();
     if !moves.is_empty() {
-        let (moved, clean, file) = run_phase(config_files, &dir.join("moves"), moves, args, limits, args.only.is_none())?;
+        let (moved, clean, file) = run_phase(
+            config_files,
+            &dir.join("moves"),
+            moves,
+            args,
+            limits,
+            args.only.is_none(),
+        )?;
         outcomes.extend(moved);
         clean_pick_and_place = clean;
         recordings.push(file.display().to_string());
@@ -422,7 +529,15 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
         recordings.push(file.display().to_string());
     }
     let all_passed = outcomes.iter().all(Outcome::passed) && clean_pick_and_place.as_ref().is_none_or(CleanRun::passed);
-    super::emit(&FaultsReport { outcomes, clean_pick_and_place, all_passed, recordings }, args.json)?;
+    super::emit(
+        &FaultsReport {
+            outcomes,
+            clean_pick_and_place,
+            all_passed,
+            recordings,
+        },
+        args.json,
+    )?;
     let _ = std::fs::remove_dir_all(&dir);
     if !all_passed {
         bail!("the fault campaign failed: see the table");

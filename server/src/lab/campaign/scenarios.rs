@@ -70,27 +70,147 @@ const DRIFT_AT_THE_FLOOR: &str = "the pneumatic observer takes a chamber's rates
 pub(super) fn scenarios() -> Vec<Scenario> {
     let spam1 = "spam1";
     vec![
-        Scenario { name: "sensor NaN", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_nan", "chamber": spam1}), codes: &["sensor_invalid"], budget_s: 0.2, known_miss: None },
-        Scenario { name: "sensor open wire", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": false}), codes: &["sensor_invalid"], budget_s: 0.2, known_miss: None },
-        Scenario { name: "sensor short", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": true}), codes: &["sensor_invalid"], budget_s: 0.2, known_miss: None },
-        Scenario { name: "stuck inlet (open)", during: During::ServoMove, chamber: 1, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 1.0}), codes: &["valve_stuck", "exhaust_blocked", "overpressure"], budget_s: 1.0, known_miss: None },
-        Scenario { name: "stuck inlet (closed)", during: During::StepUp, chamber: 1, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 0.0}), codes: &["supply"], budget_s: 1.0, known_miss: None },
-        Scenario { name: "stuck sensor", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_stuck", "chamber": spam1}), codes: &["sensor_stuck"], budget_s: 1.0, known_miss: None },
-        Scenario { name: "sensor offset (-10 kPa)", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_offset", "chamber": spam1, "offset_pa": -10000.0}), codes: &["sensor_rate"], budget_s: 3.0, known_miss: None },
-        Scenario { name: "supply failure", during: During::ServoStart, chamber: 1, fault: json!({"kind": "supply_fail"}), codes: &["supply"], budget_s: 3.0, known_miss: None },
+        Scenario {
+            name: "sensor NaN",
+            during: During::ServoMove,
+            chamber: 1,
+            fault: json!({"kind": "sensor_nan", "chamber": spam1}),
+            codes: &["sensor_invalid"],
+            budget_s: 0.2,
+            known_miss: None,
+        },
+        Scenario {
+            name: "sensor open wire",
+            during: During::ServoMove,
+            chamber: 1,
+            fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": false}),
+            codes: &["sensor_invalid"],
+            budget_s: 0.2,
+            known_miss: None,
+        },
+        Scenario {
+            name: "sensor short",
+            during: During::ServoMove,
+            chamber: 1,
+            fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": true}),
+            codes: &["sensor_invalid"],
+            budget_s: 0.2,
+            known_miss: None,
+        },
+        Scenario {
+            name: "stuck inlet (open)",
+            during: During::ServoMove,
+            chamber: 1,
+            fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 1.0}),
+            codes: &["valve_stuck", "exhaust_blocked", "overpressure"],
+            budget_s: 1.0,
+            known_miss: None,
+        },
+        Scenario {
+            name: "stuck inlet (closed)",
+            during: During::StepUp,
+            chamber: 1,
+            fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 0.0}),
+            codes: &["supply"],
+            budget_s: 1.0,
+            known_miss: None,
+        },
+        Scenario {
+            name: "stuck sensor",
+            during: During::ServoMove,
+            chamber: 1,
+            fault: json!({"kind": "sensor_stuck", "chamber": spam1}),
+            codes: &["sensor_stuck"],
+            budget_s: 1.0,
+            known_miss: None,
+        },
+        Scenario {
+            name: "sensor offset (-10 kPa)",
+            during: During::ServoMove,
+            chamber: 1,
+            fault: json!({"kind": "sensor_offset", "chamber": spam1, "offset_pa": -10000.0}),
+            codes: &["sensor_rate"],
+            budget_s: 3.0,
+            known_miss: None,
+        },
+        Scenario {
+            name: "supply failure",
+            during: During::ServoStart,
+            chamber: 1,
+            fault: json!({"kind": "supply_fail"}),
+            codes: &["supply"],
+            budget_s: 3.0,
+            known_miss: None,
+        },
         // The camera's: the servo stops and the pressures hold (no budget in the contract: a
         // second, twice the half second either takes to show).
-        Scenario { name: "camera frozen", during: During::ServoMove, chamber: 1, fault: json!({"kind": "camera_freeze"}), codes: &["camera"], budget_s: 1.0, known_miss: None },
-        Scenario { name: "camera dropout", during: During::ServoMove, chamber: 1, fault: json!({"kind": "camera_dropout"}), codes: &["camera"], budget_s: 1.0, known_miss: None },
+        Scenario {
+            name: "camera frozen",
+            during: During::ServoMove,
+            chamber: 1,
+            fault: json!({"kind": "camera_freeze"}),
+            codes: &["camera"],
+            budget_s: 1.0,
+            known_miss: None,
+        },
+        Scenario {
+            name: "camera dropout",
+            during: During::ServoMove,
+            chamber: 1,
+            fault: json!({"kind": "camera_dropout"}),
+            codes: &["camera"],
+            budget_s: 1.0,
+            known_miss: None,
+        },
         // The pneumatic observer's.
-        Scenario { name: "stuck exhaust (closed)", during: During::StepDown, chamber: 1, fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "exhaust", "opening": 0.0}), codes: &["exhaust_blocked"], budget_s: 1.0, known_miss: None },
+        Scenario {
+            name: "stuck exhaust (closed)",
+            during: During::StepDown,
+            chamber: 1,
+            fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "exhaust", "opening": 0.0}),
+            codes: &["exhaust_blocked"],
+            budget_s: 1.0,
+            known_miss: None,
+        },
         // The backbone: the one chamber held pressurised throughout a move.
-        Scenario { name: "backbone leak (20 % of a valve)", during: During::ServoMove, chamber: 0, fault: json!({"kind": "leak", "chamber": "backbone", "fraction": 0.2}), codes: &["leak"], budget_s: 5.0, known_miss: None },
-        Scenario { name: "sensor drift (-2 kPa/s)", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": -2000.0}), codes: &["leak"], budget_s: 3.0, known_miss: None },
-        Scenario { name: "sensor drift (-2 kPa/s)", during: During::ServoLetDown, chamber: 1, fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": -2000.0}), codes: &["leak"], budget_s: 3.0, known_miss: Some(DRIFT_AT_THE_FLOOR) },
+        Scenario {
+            name: "backbone leak (20 % of a valve)",
+            during: During::ServoMove,
+            chamber: 0,
+            fault: json!({"kind": "leak", "chamber": "backbone", "fraction": 0.2}),
+            codes: &["leak"],
+            budget_s: 5.0,
+            known_miss: None,
+        },
+        Scenario {
+            name: "sensor drift (-2 kPa/s)",
+            during: During::ServoMove,
+            chamber: 1,
+            fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": -2000.0}),
+            codes: &["leak"],
+            budget_s: 3.0,
+            known_miss: None,
+        },
+        Scenario {
+            name: "sensor drift (-2 kPa/s)",
+            during: During::ServoLetDown,
+            chamber: 1,
+            fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": -2000.0}),
+            codes: &["leak"],
+            budget_s: 3.0,
+            known_miss: Some(DRIFT_AT_THE_FLOOR),
+        },
         // A sensor drifting high makes the loop vent a chamber that seems to rise meanwhile:
         // from pressures alone, that is also what an inlet stuck open looks like.
-        Scenario { name: "sensor drift (+2 kPa/s)", during: During::ServoMove, chamber: 1, fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": 2000.0}), codes: &["exhaust_blocked", "valve_stuck"], budget_s: 3.0, known_miss: None },
+        Scenario {
+            name: "sensor drift (+2 kPa/s)",
+            during: During::ServoMove,
+            chamber: 1,
+            fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": 2000.0}),
+            codes: &["exhaust_blocked", "valve_stuck"],
+            budget_s: 3.0,
+            known_miss: None,
+        },
     ]
 }
 
@@ -98,25 +218,102 @@ pub(super) fn scenarios() -> Vec<Scenario> {
 /// the cup takes hold of it; an exhaust stuck closed as the backbone is let down from the lift
 /// (it does not vent while it carries the box).
 pub(super) fn carry_scenarios() -> Vec<Scenario> {
-    let carry = |name, fault: Value, codes, budget_s| Scenario { name, during: During::Carry, chamber: 0, fault, codes, budget_s, known_miss: None };
+    let carry = |name, fault: Value, codes, budget_s| Scenario {
+        name,
+        during: During::Carry,
+        chamber: 0,
+        fault,
+        codes,
+        budget_s,
+        known_miss: None,
+    };
     let bb = "backbone";
     vec![
-        carry("sensor NaN", json!({"kind": "sensor_nan", "chamber": bb}), &["sensor_invalid"], 0.2),
-        carry("sensor open wire", json!({"kind": "sensor_out_of_range", "chamber": bb, "high": false}), &["sensor_invalid"], 0.2),
-        carry("sensor short", json!({"kind": "sensor_out_of_range", "chamber": bb, "high": true}), &["sensor_invalid"], 0.2),
-        Scenario { during: During::Lifted, ..carry("stuck inlet (open)", json!({"kind": "valve_stuck", "chamber": bb, "valve": "inlet", "opening": 1.0}), &["valve_stuck", "exhaust_blocked", "overpressure"], 1.0) },
-        carry("stuck inlet (closed)", json!({"kind": "valve_stuck", "chamber": bb, "valve": "inlet", "opening": 0.0}), &["supply"], 1.0),
-        Scenario { during: During::SetDown, ..carry("stuck exhaust (closed)", json!({"kind": "valve_stuck", "chamber": bb, "valve": "exhaust", "opening": 0.0}), &["exhaust_blocked"], 1.0) },
-        carry("stuck sensor", json!({"kind": "sensor_stuck", "chamber": bb}), &["sensor_stuck"], 1.0),
+        carry(
+            "sensor NaN",
+            json!({"kind": "sensor_nan", "chamber": bb}),
+            &["sensor_invalid"],
+            0.2,
+        ),
+        carry(
+            "sensor open wire",
+            json!({"kind": "sensor_out_of_range", "chamber": bb, "high": false}),
+            &["sensor_invalid"],
+            0.2,
+        ),
+        carry(
+            "sensor short",
+            json!({"kind": "sensor_out_of_range", "chamber": bb, "high": true}),
+            &["sensor_invalid"],
+            0.2,
+        ),
+        Scenario {
+            during: During::Lifted,
+            ..carry(
+                "stuck inlet (open)",
+                json!({"kind": "valve_stuck", "chamber": bb, "valve": "inlet", "opening": 1.0}),
+                &["valve_stuck", "exhaust_blocked", "overpressure"],
+                1.0,
+            )
+        },
+        carry(
+            "stuck inlet (closed)",
+            json!({"kind": "valve_stuck", "chamber": bb, "valve": "inlet", "opening": 0.0}),
+            &["supply"],
+            1.0,
+        ),
+        Scenario {
+            during: During::SetDown,
+            ..carry(
+                "stuck exhaust (closed)",
+                json!({"kind": "valve_stuck", "chamber": bb, "valve": "exhaust", "opening": 0.0}),
+                &["exhaust_blocked"],
+                1.0,
+            )
+        },
+        carry(
+            "stuck sensor",
+            json!({"kind": "sensor_stuck", "chamber": bb}),
+            &["sensor_stuck"],
+            1.0,
+        ),
         // At the approach's 6 kPa, a 10 kPa offset reads below zero: out of range, or the jump.
-        carry("sensor offset (-10 kPa)", json!({"kind": "sensor_offset", "chamber": bb, "offset_pa": -10000.0}), &["sensor_rate", "sensor_invalid"], 3.0),
+        carry(
+            "sensor offset (-10 kPa)",
+            json!({"kind": "sensor_offset", "chamber": bb, "offset_pa": -10000.0}),
+            &["sensor_rate", "sensor_invalid"],
+            3.0,
+        ),
         carry("supply failure", json!({"kind": "supply_fail"}), &["supply"], 3.0),
         carry("camera frozen", json!({"kind": "camera_freeze"}), &["camera"], 1.0),
         carry("camera dropout", json!({"kind": "camera_dropout"}), &["camera"], 1.0),
         // The pneumatic observer's, while the backbone holds the box up.
-        Scenario { during: During::Lifted, ..carry("backbone leak (20 % of a valve)", json!({"kind": "leak", "chamber": bb, "fraction": 0.2}), &["leak"], 5.0) },
-        Scenario { during: During::Lifted, ..carry("sensor drift (-2 kPa/s)", json!({"kind": "sensor_drift", "chamber": bb, "rate_pa_per_s": -2000.0}), &["leak"], 3.0) },
-        Scenario { during: During::Lifted, ..carry("sensor drift (+2 kPa/s)", json!({"kind": "sensor_drift", "chamber": bb, "rate_pa_per_s": 2000.0}), &["exhaust_blocked", "valve_stuck"], 3.0) },
+        Scenario {
+            during: During::Lifted,
+            ..carry(
+                "backbone leak (20 % of a valve)",
+                json!({"kind": "leak", "chamber": bb, "fraction": 0.2}),
+                &["leak"],
+                5.0,
+            )
+        },
+        Scenario {
+            during: During::Lifted,
+            ..carry(
+                "sensor drift (-2 kPa/s)",
+                json!({"kind": "sensor_drift", "chamber": bb, "rate_pa_per_s": -2000.0}),
+                &["leak"],
+                3.0,
+            )
+        },
+        Scenario {
+            during: During::Lifted,
+            ..carry(
+                "sensor drift (+2 kPa/s)",
+                json!({"kind": "sensor_drift", "chamber": bb, "rate_pa_per_s": 2000.0}),
+                &["exhaust_blocked", "valve_stuck"],
+                3.0,
+            )
+        },
     ]
 }
-

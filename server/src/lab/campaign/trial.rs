@@ -9,7 +9,9 @@ pub(super) type Measured = (Option<String>, Option<f64>, f64, f64);
 
 /// Injects the scenario's fault; answers the simulator's time just before.
 fn inject(addr: &str, s: &Scenario) -> anyhow::Result<f64> {
-    let t0 = get_json(addr, "/api/sim/truth", TOKEN)?["time_s"].as_f64().unwrap_or(0.0);
+    let t0 = get_json(addr, "/api/sim/truth", TOKEN)?["time_s"]
+        .as_f64()
+        .unwrap_or(0.0);
     let (status, body) = send(addr, "POST", "/api/sim/faults", Some(s.fault.clone()))?;
     if status != 200 {
         bail!("the simulator refused {}: {body}", s.fault);
@@ -20,7 +22,12 @@ fn inject(addr: &str, s: &Scenario) -> anyhow::Result<f64> {
 pub(super) fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measured> {
     let inject = || inject(addr, s);
     let step = |spam1_pa: f64| -> anyhow::Result<()> {
-        let (status, body) = send(addr, "PUT", "/api/setpoints", Some(json!({"spam_pa": [spam1_pa, 3000.0, 3000.0]})))?;
+        let (status, body) = send(
+            addr,
+            "PUT",
+            "/api/setpoints",
+            Some(json!({"spam_pa": [spam1_pa, 3000.0, 3000.0]})),
+        )?;
         if status != 200 {
             bail!("the step did not start: {status} {body}");
         }
@@ -40,10 +47,18 @@ pub(super) fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Res
         t0
     } else {
         let (u, v) = target(addr, s.during != During::ServoLetDown)?;
-        let before = if s.during == During::ServoStart { Some(inject()?) } else { None };
+        let before = if s.during == During::ServoStart {
+            Some(inject()?)
+        } else {
+            None
+        };
         let (status, body) = send(addr, "POST", "/api/target", Some(json!({"u": u, "v": v})))?;
         if status != 202 {
-            bail!("the servo did not take the target: {status} {body}; faults {}; the observer {}", state(addr)?["faults"], get_json(addr, "/api/diagnostics", TOKEN)?["observer"]);
+            bail!(
+                "the servo did not take the target: {status} {body}; faults {}; the observer {}",
+                state(addr)?["faults"],
+                get_json(addr, "/api/diagnostics", TOKEN)?["observer"]
+            );
         }
         match before {
             Some(t0) => t0,
@@ -64,7 +79,11 @@ const KNOWN_MISS_WATCH_S: f64 = 15.0;
 /// budget (plus a second; a known miss for `KNOWN_MISS_WATCH_S`), or until half a second past
 /// the budget once the fault is seen.
 fn watch(addr: &str, s: &Scenario, t0: f64, limits: [f64; 4]) -> anyhow::Result<Measured> {
-    let window = Duration::from_secs_f64(if s.known_miss.is_some() { KNOWN_MISS_WATCH_S } else { 2.0 * s.budget_s + 1.0 });
+    let window = Duration::from_secs_f64(if s.known_miss.is_some() {
+        KNOWN_MISS_WATCH_S
+    } else {
+        2.0 * s.budget_s + 1.0
+    });
     let started = Instant::now();
     let (mut code, mut detected, mut peak_over) = (None, None, f64::NEG_INFINITY);
     let mut peak = 0.0f64;
@@ -76,12 +95,32 @@ fn watch(addr: &str, s: &Scenario, t0: f64, limits: [f64; 4]) -> anyhow::Result<
             next_look += Duration::from_millis(250);
             let o = &get_json(addr, "/api/diagnostics", TOKEN)?["observer"][names[s.chamber]];
             let (st, truth) = (state(addr)?, get_json(addr, "/api/sim/truth", TOKEN)?);
-            let at = |v: &Value| if s.chamber == 0 { v["backbone"].as_f64() } else { v["spam"][s.chamber - 1].as_f64() }.unwrap_or(f64::NAN);
-            observed.push(format!("{:.2} s: reads {:.0} Pa (truly {:.0}), setpoint {:.0}, ratio {:.2}, judged {}", started.elapsed().as_secs_f64(), at(&st["pressure_pa"]), at(&truth["pressure_pa"]), at(&st["setpoint_pa"]), o["ratio"].as_f64().unwrap_or(f64::NAN), o["judged"]));
+            let at = |v: &Value| {
+                if s.chamber == 0 {
+                    v["backbone"].as_f64()
+                } else {
+                    v["spam"][s.chamber - 1].as_f64()
+                }
+                .unwrap_or(f64::NAN)
+            };
+            observed.push(format!(
+                "{:.2} s: reads {:.0} Pa (truly {:.0}), setpoint {:.0}, ratio {:.2}, judged {}",
+                started.elapsed().as_secs_f64(),
+                at(&st["pressure_pa"]),
+                at(&truth["pressure_pa"]),
+                at(&st["setpoint_pa"]),
+                o["ratio"].as_f64().unwrap_or(f64::NAN),
+                o["judged"]
+            ));
         }
         let truth = get_json(addr, "/api/sim/truth", TOKEN)?;
         let p = &truth["pressure_pa"];
-        let pressures = [p["backbone"].as_f64(), p["spam"][0].as_f64(), p["spam"][1].as_f64(), p["spam"][2].as_f64()];
+        let pressures = [
+            p["backbone"].as_f64(),
+            p["spam"][0].as_f64(),
+            p["spam"][1].as_f64(),
+            p["spam"][2].as_f64(),
+        ];
         for (i, v) in pressures.iter().enumerate() {
             let v = v.unwrap_or(0.0);
             if i == s.chamber {
@@ -91,7 +130,10 @@ fn watch(addr: &str, s: &Scenario, t0: f64, limits: [f64; 4]) -> anyhow::Result<
         }
         if detected.is_none() {
             let st = state(addr)?;
-            if let Some(f) = st["faults"].as_array().and_then(|a| a.iter().find(|f| s.codes.iter().any(|c| f["code"] == *c))) {
+            if let Some(f) = st["faults"]
+                .as_array()
+                .and_then(|a| a.iter().find(|f| s.codes.iter().any(|c| f["code"] == *c)))
+            {
                 code = f["code"].as_str().map(str::to_string);
                 // (Negative: raised before the fault was injected, a false alarm.)
                 detected = f["since_s"].as_f64().map(|since| since - t0);
@@ -103,7 +145,13 @@ fn watch(addr: &str, s: &Scenario, t0: f64, limits: [f64; 4]) -> anyhow::Result<
     }
     if detected.is_none() {
         let o = &get_json(addr, "/api/diagnostics", TOKEN)?["observer"][names[s.chamber]];
-        eprintln!("bench faults: {} ({}) never seen; the observer on {}:\n  {}\n  its curves: {o}", s.name, s.during.name(), names[s.chamber], observed.join("\n  "));
+        eprintln!(
+            "bench faults: {} ({}) never seen; the observer on {}:\n  {}\n  its curves: {o}",
+            s.name,
+            s.during.name(),
+            names[s.chamber],
+            observed.join("\n  ")
+        );
     }
     Ok((code, detected, peak, peak_over))
 }
@@ -121,7 +169,10 @@ pub(super) fn run_carry(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::R
     let mut was_lifted = false;
     let measured = loop {
         let st = state(addr)?;
-        let (setpoint, reading) = (st["setpoint_pa"]["backbone"].as_f64().unwrap_or(0.0), st["pressure_pa"]["backbone"].as_f64().unwrap_or(0.0));
+        let (setpoint, reading) = (
+            st["setpoint_pa"]["backbone"].as_f64().unwrap_or(0.0),
+            st["pressure_pa"]["backbone"].as_f64().unwrap_or(0.0),
+        );
         let holding = st["gripper"]["holding"] == true;
         let lifted = setpoint >= LIFT_PA && (reading - setpoint).abs() < 1000.0;
         was_lifted |= lifted;
@@ -129,17 +180,26 @@ pub(super) fn run_carry(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::R
             During::Carry => holding,
             During::Lifted => holding && lifted,
             During::SetDown => was_lifted && !holding && setpoint < LIFT_PA,
-            During::ServoMove | During::ServoLetDown | During::ServoStart | During::StepUp | During::StepDown => break Err(anyhow::anyhow!("a servo-move scenario runs in run_one")),
+            During::ServoMove | During::ServoLetDown | During::ServoStart | During::StepUp | During::StepDown => {
+                break Err(anyhow::anyhow!("a servo-move scenario runs in run_one"))
+            }
         };
         if now {
             let t0 = inject(addr, s)?;
             break watch(addr, s, t0, limits);
         }
         if let Some(status) = script.try_wait()? {
-            break Err(anyhow::anyhow!("the pick and place ended ({status}) before the moment to inject (faults {}):\n{}", state(addr)?["faults"], said()));
+            break Err(anyhow::anyhow!(
+                "the pick and place ended ({status}) before the moment to inject (faults {}):\n{}",
+                state(addr)?["faults"],
+                said()
+            ));
         }
         if Instant::now() > deadline {
-            break Err(anyhow::anyhow!("the moment to inject did not come in 150 s:\n{}", said()));
+            break Err(anyhow::anyhow!(
+                "the moment to inject did not come in 150 s:\n{}",
+                said()
+            ));
         }
         std::thread::sleep(Duration::from_millis(20));
     };

@@ -25,13 +25,31 @@ fn sleep_unless_stopped(ctx: &ServoContext, seconds: f64) {
     }
 }
 
-pub(super) fn run_calibration(ctx: &ServoContext, last_seq: &mut u64, around_pa: [f64; 3]) -> Result<Calibration, ServoError> {
+pub(super) fn run_calibration(
+    ctx: &ServoContext,
+    last_seq: &mut u64,
+    around_pa: [f64; 3],
+) -> Result<Calibration, ServoError> {
     if ctx.halted() {
         return Err(ServoError::Halted);
     }
-    ctx.servo.update(|s| *s = ServoStatus { target_id: s.target_id, calibrating: true, ..ServoStatus::default() });
-    ctx.event("INFO", format!("calibrating the image Jacobian around sPAM pressures {around_pa:.0?} Pa"));
-    let mut rig = LiveRig { ctx, claim: ctx.control.setpoints.claim(), last_seq: *last_seq, interrupted: None };
+    ctx.servo.update(|s| {
+        *s = ServoStatus {
+            target_id: s.target_id,
+            calibrating: true,
+            ..ServoStatus::default()
+        }
+    });
+    ctx.event(
+        "INFO",
+        format!("calibrating the image Jacobian around sPAM pressures {around_pa:.0?} Pa"),
+    );
+    let mut rig = LiveRig {
+        ctx,
+        claim: ctx.control.setpoints.claim(),
+        last_seq: *last_seq,
+        interrupted: None,
+    };
     let result = calibrate_at(&mut rig, &ctx.cfg, around_pa);
     *last_seq = rig.last_seq;
     let result = match rig.interrupted {
@@ -40,10 +58,23 @@ pub(super) fn run_calibration(ctx: &ServoContext, last_seq: &mut u64, around_pa:
     };
     // Hand the sPAM setpoints (back where calibration started) to manual control.
     ctx.hand_back(rig.claim);
-    let (rows, body) = result.as_ref().ok().map_or((None, None), |c| (Some(c.jacobian.rows()), c.body));
-    ctx.servo.update(|s| *s = ServoStatus { target_id: s.target_id, jacobian_px_per_pa: rows, body, ..ServoStatus::default() });
+    let (rows, body) = result
+        .as_ref()
+        .ok()
+        .map_or((None, None), |c| (Some(c.jacobian.rows()), c.body));
+    ctx.servo.update(|s| {
+        *s = ServoStatus {
+            target_id: s.target_id,
+            jacobian_px_per_pa: rows,
+            body,
+            ..ServoStatus::default()
+        }
+    });
     match &result {
-        Ok(c) => ctx.event("INFO", format!("calibrated J = {:?} px/Pa; {}", c.jacobian.rows(), describe(c.body))),
+        Ok(c) => ctx.event(
+            "INFO",
+            format!("calibrated J = {:?} px/Pa; {}", c.jacobian.rows(), describe(c.body)),
+        ),
         Err(e) => ctx.event("WARN", format!("calibration failed: {e}")),
     }
     result
@@ -104,7 +135,11 @@ impl CalibrationRig for LiveRig<'_> {
         if let Some(why) = self.interrupted {
             return Err(ServoError::Interrupted(why));
         }
-        let (frame, _) = self.ctx.camera.wait_frame(self.last_seq, Duration::from_secs(2)).ok_or_else(|| ServoError::Camera("none for 2 s".into()))?;
+        let (frame, _) = self
+            .ctx
+            .camera
+            .wait_frame(self.last_seq, Duration::from_secs(2))
+            .ok_or_else(|| ServoError::Camera("none for 2 s".into()))?;
         self.last_seq = frame.seq;
         Ok((*frame).clone())
     }
@@ -113,7 +148,13 @@ impl CalibrationRig for LiveRig<'_> {
 /// The identified body, in words for the event log.
 fn describe(body: Option<BodyModel>) -> String {
     match body {
-        Some(b) => format!("body {:.2} Hz, damping {:.2}, delay {:.0} ms (fit rms {:.3})", b.frequency_hz, b.damping, 1e3 * b.delay_s, b.fit_rms),
+        Some(b) => format!(
+            "body {:.2} Hz, damping {:.2}, delay {:.0} ms (fit rms {:.3})",
+            b.frequency_hz,
+            b.damping,
+            1e3 * b.delay_s,
+            b.fit_rms
+        ),
         None => "no body model identified (the predictor takes the image as current)".into(),
     }
 }

@@ -30,8 +30,14 @@ use calibration::{run_calibration, wait_for_backbone};
 /// Something asked of the servo thread.
 #[derive(Debug)]
 pub enum Request {
-    Target { id: u64, at: ImagePoint },
-    Calibrate { around: Around, reply: tokio::sync::oneshot::Sender<Result<Calibration, ServoError>> },
+    Target {
+        id: u64,
+        at: ImagePoint,
+    },
+    Calibrate {
+        around: Around,
+        reply: tokio::sync::oneshot::Sender<Result<Calibration, ServoError>>,
+    },
 }
 
 /// Where to calibrate the image Jacobian.
@@ -170,7 +176,14 @@ impl ServoShared {
     /// Ends the status of a run that a clear or an e-stop stopped (the run itself notices the
     /// lapsed claim at its next frame), or of a lost target.
     pub fn clear_status(&self) {
-        self.update(|s| *s = ServoStatus { target_id: s.target_id, jacobian_px_per_pa: s.jacobian_px_per_pa, body: s.body, ..ServoStatus::default() });
+        self.update(|s| {
+            *s = ServoStatus {
+                target_id: s.target_id,
+                jacobian_px_per_pa: s.jacobian_px_per_pa,
+                body: s.body,
+                ..ServoStatus::default()
+            }
+        });
     }
 
     fn update(&self, change: impl FnOnce(&mut ServoStatus)) {
@@ -229,7 +242,10 @@ impl ServoContext {
         let state = self.control.state.load();
         LoopView {
             time_s: state.map_or(0.0, |s| s.time_s),
-            spam_pa: state.map_or([0.0; 3], |s| [s.pressure_pa[1], s.pressure_pa[2], s.pressure_pa[3]].map(|p| if p.is_finite() { p.max(0.0) } else { 0.0 })),
+            spam_pa: state.map_or([0.0; 3], |s| {
+                [s.pressure_pa[1], s.pressure_pa[2], s.pressure_pa[3]]
+                    .map(|p| if p.is_finite() { p.max(0.0) } else { 0.0 })
+            }),
             halted: state.is_some_and(|s| s.halted()),
         }
     }
@@ -310,8 +326,22 @@ pub fn run(ctx: &ServoContext) {
             // A camera that delivers nothing stops the servo: it would steer blind.
             if let (Some(run), Some((why, _))) = (&active, ctx.camera.fault()) {
                 ctx.hand_back(run.claim);
-                ctx.servo.update(|s| *s = ServoStatus { state: ServoState::Lost, target_id: s.target_id, jacobian_px_per_pa: s.jacobian_px_per_pa, body: s.body, ..ServoStatus::default() });
-                ctx.event("WARN", format!("target {}: camera fault ({why}): servo stopped, holding the pressures", run.id));
+                ctx.servo.update(|s| {
+                    *s = ServoStatus {
+                        state: ServoState::Lost,
+                        target_id: s.target_id,
+                        jacobian_px_per_pa: s.jacobian_px_per_pa,
+                        body: s.body,
+                        ..ServoStatus::default()
+                    }
+                });
+                ctx.event(
+                    "WARN",
+                    format!(
+                        "target {}: camera fault ({why}): servo stopped, holding the pressures",
+                        run.id
+                    ),
+                );
                 active = None;
             }
             continue;
@@ -324,23 +354,61 @@ pub fn run(ctx: &ServoContext) {
                     ctx.servo.stop_jog();
                     let (u, v) = (at.u(), at.v());
                     let Some(cal) = calibration else {
-                        ctx.servo.update(|s| *s = ServoStatus { state: ServoState::Lost, target_id: id, ..s.clone() });
+                        ctx.servo.update(|s| {
+                            *s = ServoStatus {
+                                state: ServoState::Lost,
+                                target_id: id,
+                                ..s.clone()
+                            }
+                        });
                         ctx.event("WARN", "target refused: the image Jacobian is not calibrated".into());
                         continue;
                     };
                     let view = ctx.view();
-                    match ServoSession::start(&ctx.cfg, ctx.kind, cal, &frame, at, view.spam_pa, Robot { max_spam_pa: ctx.max_spam_pa, deadband_pa: ctx.deadband_pa, model: ctx.arm, principal_px: ctx.principal_px }) {
+                    match ServoSession::start(
+                        &ctx.cfg,
+                        ctx.kind,
+                        cal,
+                        &frame,
+                        at,
+                        view.spam_pa,
+                        Robot {
+                            max_spam_pa: ctx.max_spam_pa,
+                            deadband_pa: ctx.deadband_pa,
+                            model: ctx.arm,
+                            principal_px: ctx.principal_px,
+                        },
+                    ) {
                         Ok(session) => {
                             let claim = ctx.control.setpoints.claim();
                             active = Some(Active { session, claim, id });
                             let t = view.time_s;
                             ctx.servo.update(|s| {
-                                *s = ServoStatus { state: ServoState::Tracking, target_id: id, target_px: Some([u, v]), started_s: Some(t), jacobian_px_per_pa: Some(cal.jacobian.rows()), body: cal.body, ..ServoStatus::default() };
+                                *s = ServoStatus {
+                                    state: ServoState::Tracking,
+                                    target_id: id,
+                                    target_px: Some([u, v]),
+                                    started_s: Some(t),
+                                    jacobian_px_per_pa: Some(cal.jacobian.rows()),
+                                    body: cal.body,
+                                    ..ServoStatus::default()
+                                };
                             });
-                            ctx.event("INFO", format!("target {id}: servoing the feature at ({u:.1}, {v:.1}) px to the image centre"));
+                            ctx.event(
+                                "INFO",
+                                format!("target {id}: servoing the feature at ({u:.1}, {v:.1}) px to the image centre"),
+                            );
                         }
                         Err(e) => {
-                            ctx.servo.update(|s| *s = ServoStatus { state: ServoState::Lost, target_id: id, jacobian_px_per_pa: Some(cal.jacobian.rows()), body: cal.body, ..ServoStatus::default() });
+                            ctx.servo.update(|s| {
+                                *s = ServoStatus {
+                                    state: ServoState::Lost,
+                                    target_id: id,
+                                    jacobian_px_per_pa: Some(cal.jacobian.rows()),
+                                    body: cal.body,
+                                    ..ServoStatus::default()
+                                }
+                            });
                             ctx.event("WARN", format!("target {id} refused: {e}"));
                         }
                     }
@@ -366,7 +434,13 @@ pub fn run(ctx: &ServoContext) {
 
 /// One frame of jogging: starts, steps or ends the jog by the newest command; answers the run
 /// that goes on.
-fn step_jog(ctx: &ServoContext, run: Option<JogRun>, active: &mut Option<Active>, calibration: Option<Calibration>, frame: &Frame) -> Option<JogRun> {
+fn step_jog(
+    ctx: &ServoContext,
+    run: Option<JogRun>,
+    active: &mut Option<Active>,
+    calibration: Option<Calibration>,
+    frame: &Frame,
+) -> Option<JogRun> {
     let command = (*lock(&ctx.servo.jog)).filter(|c| c.active(Instant::now()));
     let end = |run: Option<JogRun>, why: Option<String>| {
         if let Some(r) = run {
@@ -396,7 +470,15 @@ fn step_jog(ctx: &ServoContext, run: Option<JogRun>, active: &mut Option<Active>
             }
             let claim = ctx.control.setpoints.claim();
             let held = ctx.control.setpoints.load().0.spam_pa;
-            ctx.servo.update(|s| *s = ServoStatus { target_id: s.target_id, jacobian_px_per_pa: s.jacobian_px_per_pa, body: s.body, jogging: true, ..ServoStatus::default() });
+            ctx.servo.update(|s| {
+                *s = ServoStatus {
+                    target_id: s.target_id,
+                    jacobian_px_per_pa: s.jacobian_px_per_pa,
+                    body: s.body,
+                    jogging: true,
+                    ..ServoStatus::default()
+                }
+            });
             ctx.event("INFO", "jog: steering the view".into());
             JogRun::new(claim, held, cal.jacobian, ctx.arm, ctx.max_spam_pa)
         }
@@ -441,9 +523,19 @@ fn step_active(ctx: &ServoContext, run: &mut Active, frame: &Frame, published: I
     }
     let t = view.time_s;
     let error = out.track.map(|_| out.step.error_px);
-    let box_px = out.track.map(|tr| [tr.center[0] - 0.5 * tr.size, tr.center[1] - 0.5 * tr.size, tr.size, tr.size]);
+    let box_px = out.track.map(|tr| {
+        [
+            tr.center[0] - 0.5 * tr.size,
+            tr.center[1] - 0.5 * tr.size,
+            tr.size,
+            tr.size,
+        ]
+    });
     if out.step.broyden_update {
-        ctx.event("INFO", format!("Broyden update of J: {:?} px/Pa", run.session.jacobian().rows()));
+        ctx.event(
+            "INFO",
+            format!("Broyden update of J: {:?} px/Pa", run.session.jacobian().rows()),
+        );
     }
     let mut first_settle = false;
     ctx.servo.update(|s| {
@@ -459,15 +551,28 @@ fn step_active(ctx: &ServoContext, run: &mut Active, frame: &Frame, published: I
         }
     });
     if let Some(r) = &ctx.recorder {
-        r.servo(ServoSample { time_s: frame.time_s, error_px: error, box_px });
+        r.servo(ServoSample {
+            time_s: frame.time_s,
+            error_px: error,
+            box_px,
+        });
     }
     if first_settle {
-        ctx.event("INFO", format!("target {}: settled, error ({:.1}, {:.1}) px", run.id, out.step.error_px[0], out.step.error_px[1]));
+        ctx.event(
+            "INFO",
+            format!(
+                "target {}: settled, error ({:.1}, {:.1}) px",
+                run.id, out.step.error_px[0], out.step.error_px[1]
+            ),
+        );
     }
     if state == ServoState::Lost {
         // Hold: the last servo setpoints become the manual ones.
         ctx.hand_back(run.claim);
-        ctx.event("WARN", format!("target {}: the feature is lost; holding the pressures", run.id));
+        ctx.event(
+            "WARN",
+            format!("target {}: the feature is lost; holding the pressures", run.id),
+        );
         return false;
     }
     true
@@ -476,5 +581,8 @@ fn step_active(ctx: &ServoContext, run: &mut Active, frame: &Frame, published: I
 /// Starts the servo thread.
 pub fn spawn(ctx: ServoContext) -> anyhow::Result<std::thread::JoinHandle<()>> {
     use anyhow::Context as _;
-    std::thread::Builder::new().name("servo".into()).spawn(move || run(&ctx)).context("cannot start the servo thread")
+    std::thread::Builder::new()
+        .name("servo".into())
+        .spawn(move || run(&ctx))
+        .context("cannot start the servo thread")
 }
