@@ -238,9 +238,18 @@ impl Run<'_> {
         let start = self.clock.now_s();
         let min_move = self.cfg.fill_min_rise_pa;
         let (mut first, mut mark) = (None, None);
+        // The last reading that changed, and the rise it brought: a fill stops where two more
+        // such rises would take it past the top, so that a fast chamber read through a slow link
+        // (a reading repeats until the next arrives) is not carried past its limit meanwhile.
+        let (mut last, mut rise): (Option<f64>, f64) = (None, 0.0);
         loop {
             let p = self.cycle(Some((c, command)))?;
             let now = self.clock.now_s();
+            if let Some(q) = last.filter(|&q| q != p) {
+                rise = (p - q).max(0.0);
+            }
+            last = Some(p);
+            let ahead = 2.0 * rise;
             let from = *first.get_or_insert(p);
             let (mark_s, mark_pa) = *mark.get_or_insert((now, p));
             // (A film tube below `fill_check_from_pa` is still unfolding: it fills slowly at first.)
@@ -250,7 +259,7 @@ impl Run<'_> {
                 mark = Some((now, p));
             }
             let (reached, moved, what) = match until {
-                Until::Above(top) => (p >= top, p - from, "the inlet"),
+                Until::Above(top) => (p + ahead >= top, p - from, "the inlet"),
                 Until::Below(bottom) => (p <= bottom, from - p, "the exhaust"),
             };
             if reached {
