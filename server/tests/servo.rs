@@ -35,43 +35,60 @@ fn jacobian() -> ImageJacobian {
     calibration().jacobian
 }
 
+/// Calibration identifies the robot's image Jacobian: each column against the truth body's
+/// (the simulator's static equilibrium, with its gravity, sPAM errors and straps, which the
+/// paper's model has not), by finite differences over the same step, of the point 2 m out on
+/// the camera's axis at the rest pose. The model's Jacobian is printed beside it.
 #[test]
-fn calibration_recovers_the_models_jacobian() {
+fn calibration_recovers_the_robots_jacobian() {
     let j = jacobian();
-    // The model's Jacobian by finite differences: how the image centre's world point moves.
     let config = softarm_server::config::load(&[]).unwrap();
     let model = softarm_hardware::model::RobotModel::new(&config.robot).unwrap();
     let params = model.params_at(model.nominal_backbone_pa()).unwrap();
     let lens = Fisheye::new(640, 480, config.sim.camera.fov_rad);
     let base = config.sim.scene.base_position_m;
-    // Around the pose the calibration was made at (the servo's rest pose, straight).
+    let r = robot();
+    let backbone = model.nominal_backbone_pa();
+    let truth_pose = |p: [f64; 3]| {
+        let mut w = r.sim.lock();
+        w.set_static([backbone, p[0], p[1], p[2]]);
+        w.tip_pose()
+    };
+    let model_pose = |p: [f64; 3]| {
+        let e = params.solve(p).unwrap();
+        TipPose::new(base, e.bend, e.length_m)
+    };
     let rest = j.at_pa;
-    let straight = params.solve(rest).unwrap();
-    let pose0 = TipPose::new(base, straight.bend, straight.length_m);
-    let target = pose0.position_world + pose0.world_from_camera * Vector3::new(0.0, 0.0, 2.0 - pose0.position_world[0]);
     let dp = config.servo.calibration_step_pa;
-    let centre = lens.project_world(&pose0, target).unwrap();
-    for i in 0..3 {
+    let column = |pose: &dyn Fn([f64; 3]) -> TipPose, i: usize| {
+        let pose0 = pose(rest);
+        let target = pose0.position_world + pose0.world_from_camera * Vector3::new(0.0, 0.0, 2.0);
+        let centre = lens.project_world(&pose0, target).unwrap();
         let mut p = rest;
         p[i] += dp;
-        let e = params.solve(p).unwrap();
-        let pose = TipPose::new(base, e.bend, e.length_m);
-        let px = lens.project_world(&pose, target).unwrap();
-        let model_col = [(px[0] - centre[0]) / dp, (px[1] - centre[1]) / dp];
+        let px = lens.project_world(&pose(p), target).unwrap();
+        [(px[0] - centre[0]) / dp, (px[1] - centre[1]) / dp]
+    };
+    for i in 0..3 {
+        let (truth_col, model_col) = (column(&truth_pose, i), column(&model_pose, i));
         let cal_col = [j.px_per_pa[(0, i)], j.px_per_pa[(1, i)]];
-        let dot = model_col[0] * cal_col[0] + model_col[1] * cal_col[1];
-        let (nm, nc) = (model_col[0].hypot(model_col[1]), cal_col[0].hypot(cal_col[1]));
+        eprintln!(
+            "sPAM {}: calibrated {cal_col:.4?}, truth {truth_col:.4?}, model {model_col:.4?} px/Pa",
+            i + 1
+        );
+        let dot = truth_col[0] * cal_col[0] + truth_col[1] * cal_col[1];
+        let (nt, nc) = (truth_col[0].hypot(truth_col[1]), cal_col[0].hypot(cal_col[1]));
         assert!(
-            dot / (nm * nc) > 0.95,
-            "sPAM {}: direction {cal_col:?} vs model {model_col:?}",
+            dot / (nt * nc) > 0.95,
+            "sPAM {}: direction {cal_col:?} vs the truth's {truth_col:?}",
             i + 1
         );
         // Tight enough to catch the 1.4x of a J measured while the arm still swings.
         assert!(
-            (0.8..1.25).contains(&(nc / nm)),
-            "sPAM {}: magnitude {nc} vs model {nm} ({:.2}x)",
+            (0.8..1.25).contains(&(nc / nt)),
+            "sPAM {}: magnitude {nc} vs the truth's {nt} ({:.2}x)",
             i + 1,
-            nc / nm
+            nc / nt
         );
     }
 }

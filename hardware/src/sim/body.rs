@@ -1,7 +1,8 @@
 //! The simulated body: a constant-curvature arc driven by a "truth" model richer than the
 //! paper's, with second-order dynamics so that steps overshoot and settle.
 //!
-//! Truth: sPAM tension from the full PPAM curve (not its linear fit), slack sPAMs, backbone
+//! Truth: sPAM tension from the full PPAM curve (not its linear fit), slack sPAMs, sPAMs
+//! stretched past their flat length as straps (the film's own stiffness), backbone
 //! stiffness and rest length that depend on backbone pressure, gravity of a carried payload,
 //! sPAM mounting and stiffness errors, friction hysteresis (paper Fig. 8c), and the arm's own
 //! weight, which makes the true shape sag out of constant curvature ([`TruthModel::shape`]).
@@ -13,6 +14,10 @@ use nalgebra::{Matrix3, Vector3};
 
 /// Standard gravity, m/s^2.
 pub const G: f64 = 9.80665;
+
+/// The axial stiffness of a flat sPAM's film, N: it is a strap past its flat length (zero or
+/// negative contraction). PE film of 51 um, both layers of the 3.8 cm flat tube, E about 0.25 GPa.
+pub const STRAP_EA_N: f64 = 1000.0;
 
 /// The PPAM tension curve of one sPAM, tabulated for speed: tension per pascal against the
 /// whole sPAM's contraction.
@@ -123,8 +128,10 @@ impl TruthModel {
         let lengths = params.spam_lengths(bend, length);
         std::array::from_fn(|i| {
             let eps = 1.0 - lengths[i] / self.spam_length_m;
-            let base = spam_pa[i].max(0.0) * self.body.spam_stiffness_scale[i] * self.table.per_pa(eps);
-            base * (1.0 + friction[i])
+            let base = spam_pa[i].max(0.0) * self.body.spam_stiffness_scale[i] * self.table.per_pa(eps.max(0.0));
+            // Stretched past its flat length, the film itself carries the load, whatever the pressure.
+            let strap = STRAP_EA_N * (-eps).max(0.0);
+            (base + strap) * (1.0 + friction[i])
         })
     }
 
