@@ -47,10 +47,10 @@ pub(super) fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Res
         t0
     } else {
         let fill = s.during != During::ServoLetDown;
-        if fill {
+        if s.during == During::ServoStart {
             // sPAMs 2 and 3 at the servo's floor: a move that the servo could make by letting
             // them down (under the sPAM's tension under load, #31, that is most moves from the
-            // rest) is then one that sPAM 1 fills to make.
+            // rest) is then one that sPAM 1 fills to make, and a dead supply shows.
             let floor = get_json(addr, "/api/settings", TOKEN)?["servo"]["min_pressure_pa"]
                 .as_f64()
                 .context("GET /api/settings has no servo.min_pressure_pa")?;
