@@ -4,6 +4,7 @@
 #![allow(clippy::unwrap_used)]
 
 use nalgebra::Vector3;
+use softarm_hardware::rig::Camera;
 use softarm_hardware::sim::camera::Fisheye;
 use softarm_hardware::sim::scene::TipPose;
 use softarm_server::control::Source;
@@ -238,4 +239,75 @@ fn the_identified_body_follows_a_hidden_change_and_the_servo_still_settles() {
             "x{scale}: identified damping moved {z:.2}x: {body:?} vs {base:?}"
         );
     }
+}
+
+/// The fast renderer against the reference raycaster (the ground truth) where it matters: a
+/// servo move to blue, with a second camera on the same world rendering every frame by the
+/// reference, noise and all. The template tracker, run on each image stream from the same start, ends within
+/// half a pixel.
+#[test]
+fn the_tracker_on_the_reference_stream_of_a_servo_move_ends_where_it_does_on_the_fast_one() {
+    let mut r = robot();
+    // Two fresh cameras on the one world: the same exposures, the same noise.
+    r.camera = r.sim.camera();
+    let mut reference = r.sim.camera();
+    reference.reference = true;
+    let mut reference_frame = softarm_hardware::rig::Frame::default();
+    loop {
+        r.cycle_blind();
+        let fast = r.camera.grab(&mut r.frame).unwrap();
+        assert_eq!(fast, reference.grab(&mut reference_frame).unwrap());
+        if fast {
+            break;
+        }
+    }
+    let [u, v] = r.pixel_of("blue").unwrap();
+    let mut session = r.session(calibration(), u, v, TrackerKind::Template).unwrap();
+    let backbone = r.shared.setpoints.load().0.backbone_pa;
+    let cfg = r.config.servo.clone();
+    let mut trackers: Option<(FeatureTracker, FeatureTracker)> = None;
+    let (mut frames, mut last) = (0u32, ([0.0; 2], [0.0; 2]));
+    let mut state = ServoState::Tracking;
+    while r.clock_now() < 20.0 && state != ServoState::Settled {
+        r.cycle_blind();
+        let fast = r.camera.grab(&mut r.frame).unwrap();
+        let slow = reference.grab(&mut reference_frame).unwrap();
+        assert_eq!(fast, slow, "the two cameras deliver together");
+        if !fast {
+            continue;
+        }
+        assert_eq!(r.frame.time_s, reference_frame.time_s);
+        let (a, b) = trackers.get_or_insert_with(|| {
+            (
+                FeatureTracker::start(TrackerKind::Template, &r.frame, u, v, 40).unwrap(),
+                FeatureTracker::start(TrackerKind::Template, &reference_frame, u, v, 40).unwrap(),
+            )
+        });
+        let (ta, tb) = (a.update(&r.frame).unwrap(), b.update(&reference_frame).unwrap());
+        // A fast swing can blur the feature out of a match for a frame (then both miss it).
+        match (ta, tb) {
+            (Some(ta), Some(tb)) => last = (ta.center, tb.center),
+            (None, None) => {}
+            _ => panic!("one tracker lost blue at frame {frames}: fast {ta:?}, reference {tb:?}"),
+        }
+        frames += 1;
+        let out = session.on_frame(&cfg, &r.frame, r.spam_pa()).unwrap();
+        state = out.step.state;
+        if state != ServoState::Lost {
+            r.set(backbone, out.step.pressures_pa, Source::Servo);
+        }
+    }
+    assert_eq!(state, ServoState::Settled, "after {frames} frames");
+    assert!(frames >= 10, "{frames} frames");
+    let gap = (last.0[0] - last.1[0]).hypot(last.0[1] - last.1[1]);
+    eprintln!(
+        "{frames} frames: the trackers end {gap:.3} px apart ({:?} and {:?})",
+        last.0, last.1
+    );
+    assert!(
+        gap < 0.5,
+        "the trackers end {gap:.2} px apart: {:?} and {:?}",
+        last.0,
+        last.1
+    );
 }
