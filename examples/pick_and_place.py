@@ -130,6 +130,11 @@ class Console:
             raise TaskFailed(f"no {label} feature in view")
         return max(features, key=lambda f: f["size_px"])
 
+    def seen(self, label):
+        """The largest feature of that colour in the newest frame, or None."""
+        features = [f for f in self.call("GET", "/api/features") if f["label"] == label]
+        return max(features, key=lambda f: f["size_px"]) if features else None
+
     def servo_onto(self, label, wait_s, accept_px):
         f = self.find(label)
         print(f"  {label} feature at ({f['u']:.0f}, {f['v']:.0f}), {f['size_px']:.0f} px")
@@ -256,6 +261,45 @@ def seal(console, args, working_backbone, truth):
     raise TaskFailed(f"the cup did not seal on the box in {args.attempts} attempts")
 
 
+def find_look_pose(console, args, working_backbone):
+    """The pose that looks down at the table, found by the camera: sPAM 1 fills in steps from
+    the rest (the other two at the servo's floor), and the pose kept is the one that holds the
+    box and the mat nearest the image's centre (the farther of the two). A feature counts when
+    it is at least half the largest of its colour in the scan: that tells the table's box and
+    mat from the wall's targets of the same colours, two metres off. Nothing here is fixed in
+    pascals but the step: a stronger or weaker sPAM, or a table elsewhere, moves the pose."""
+    s = console.state()
+    floor = console.call("GET", "/api/settings")["servo"]["min_pressure_pa"]
+    centre = (s["camera"]["width"] / 2.0, s["camera"]["height"] / 2.0)
+    off = lambda f: math.hypot(f["u"] - centre[0], f["v"] - centre[1])
+    scan = []
+    p1 = floor
+    while p1 <= args.look_limit_pa:
+        pose = [p1, floor, floor]
+        console.set_pressures(spam_pa=pose, backbone_pa=working_backbone)
+        console.wait_still(still_s=args.look_still_s)
+        box, mat = console.seen(args.box_color), console.seen(args.place_color)
+        scan.append((pose, box, mat))
+        if len(scan) > 1 and (box is None or mat is None) and all(b and m for _, b, m in scan[-3:-1]):
+            break  # the table is leaving the view
+        p1 += args.look_step_pa
+    largest = lambda k: max((row[k]["size_px"] for row in scan if row[k]), default=0.0)
+    big_box, big_mat = largest(1), largest(2)
+    candidates = [
+        (max(off(box), off(mat)), pose)
+        for pose, box, mat in scan
+        if box and mat and box["size_px"] >= 0.5 * big_box and mat["size_px"] >= 0.5 * big_mat
+    ]
+    for k, label in ((1, args.box_color), (2, args.place_color)):
+        if not any(row[k] for row in scan):
+            raise TaskFailed(f"no {label} feature in view at any pose up to sPAM 1 at {args.look_limit_pa:.0f} Pa")
+    if not candidates:
+        raise TaskFailed(f"no pose up to sPAM 1 at {args.look_limit_pa:.0f} Pa sees both the {args.box_color} box and the {args.place_color} mat")
+    worst, pose = min(candidates)
+    print(f"  the table is in view with sPAM 1 at {pose[0]:.0f} Pa (box and mat within {worst:.0f} px of the centre)")
+    return pose
+
+
 def parse_triple(text):
     try:
         values = [float(v) for v in text.split(",")]
@@ -289,6 +333,8 @@ def pick_and_place(console, args):
         console.set_vacuum(False)
 
     print("1. look down at the table, find the box and the mat, and calibrate there")
+    if args.look_pa is None:
+        args.look_pa = find_look_pose(console, args, working_backbone)
     console.set_pressures(spam_pa=args.look_pa, backbone_pa=working_backbone)
     console.wait_still()
     seen = {}
@@ -376,7 +422,10 @@ def fmt(values, digits=3):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--url", default="http://127.0.0.1:8080", help="the console's address")
-    parser.add_argument("--look-pa", type=parse_triple, default=[16000.0, 1500.0, 1500.0], help="sPAM pressures P1,P2,P3 (Pa) that look down at the table")
+    parser.add_argument("--look-pa", type=parse_triple, help="sPAM pressures P1,P2,P3 (Pa) that look down at the table (default: found by the camera)")
+    parser.add_argument("--look-step-pa", type=float, default=1000.0, help="how far sPAM 1 fills per step while the camera looks for the table, Pa")
+    parser.add_argument("--look-limit-pa", type=float, default=25000.0, help="the most sPAM 1 fills while the camera looks for the table, Pa")
+    parser.add_argument("--look-still-s", type=float, default=0.8, help="how long each look step lets the arm ring down, s")
     parser.add_argument("--backbone-pa", type=float, help="working backbone pressure, Pa (default: the current setpoint)")
     parser.add_argument("--lift-pa", type=float, default=26000.0, help="backbone pressure that lifts the box, Pa")
     parser.add_argument("--approach-from-pa", type=float, default=7000.0, help="the backbone pressure the approach starts from, Pa")

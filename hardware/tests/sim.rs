@@ -4,35 +4,13 @@
 mod common;
 
 use nalgebra::Vector3;
-use softarm_hardware::rig::{Camera, Chamber, Clock, Frame, Gripper, Pneumatics, RigError, ValveCommand, VirtualClock};
+use softarm_hardware::rig::{Camera, Chamber, Clock, Frame, Pneumatics, RigError, ValveCommand, VirtualClock};
 use softarm_hardware::sim::camera::Fisheye;
 use softarm_hardware::sim::faults::{Fault, Valve};
 use softarm_hardware::sim::pneumatics::iso6358_mass_flow;
 use softarm_hardware::sim::SimHandle;
-use std::sync::Arc;
 
-fn new_sim() -> (SimHandle, Arc<VirtualClock>) {
-    let clock = VirtualClock::new();
-    (
-        SimHandle::new(&common::model(), &common::default_sim(), clock.clone()),
-        clock,
-    )
-}
-
-/// Runs `seconds` of a 500 Hz loop that sends the same valve commands every cycle.
-fn run(sim: &mut SimHandle, clock: &VirtualClock, seconds: f64, cmd: [ValveCommand; 4]) {
-    for _ in 0..(seconds * 500.0).round() as usize {
-        clock.advance(0.002);
-        sim.read_pressures().unwrap();
-        sim.write_valves(&cmd).unwrap();
-    }
-}
-
-fn only(chamber: Chamber, c: ValveCommand) -> [ValveCommand; 4] {
-    let mut cmd = [ValveCommand::HOLD; 4];
-    cmd[chamber.index()] = c;
-    cmd
-}
+use common::{new_sim, only, run};
 
 const FILL: ValveCommand = ValveCommand {
     inlet: 1.0,
@@ -256,126 +234,6 @@ fn a_target_appears_at_the_pixel_the_fisheye_model_predicts() {
         .project_world(&pose, pose.position_world + 2.0 * pose.axis_world())
         .unwrap();
     assert!((centre[0] - 320.0).abs() < 1e-9 && (centre[1] - 240.0).abs() < 1e-9);
-}
-
-/// Puts the arm at rest in a pose and the box's lid `gap` m under the vacuum cup. Returns the
-/// angle (deg) between the cup's axis and straight down.
-fn box_under_cup(sim: &SimHandle, pressures: [f64; 4], gap: f64) -> f64 {
-    let mut w = sim.lock();
-    w.set_static(pressures);
-    let pose = w.tip_pose();
-    let cup = pose.cup_world(w.scene.config.gripper_reach_m);
-    let b = &mut w.scene.boxes[0];
-    b.position = cup - Vector3::new(0.0, 0.0, b.size[2] + gap);
-    // Hold it up there (it would fall to the table below otherwise): a table of its own.
-    let mut stand = w.scene.tables[0];
-    let p = w.scene.boxes[0].position;
-    (stand.min, stand.max) = (
-        Vector3::new(p[0] - 0.05, p[1] - 0.05, 0.0),
-        Vector3::new(p[0] + 0.05, p[1] + 0.05, p[2]),
-    );
-    w.scene.tables = vec![stand];
-    (-pose.axis_world()[2]).acos().to_degrees()
-}
-
-/// Straight down at the lid (within 1 degree).
-const SQUARE: [f64; 4] = [5_000.0, 25_000.0, 1_500.0, 1_500.0];
-
-#[test]
-fn the_cup_seals_when_square_and_close_and_the_vacuum_takes_time() {
-    let (mut sim, clock) = new_sim();
-    let angle = box_under_cup(&sim, SQUARE, 0.002);
-    assert!(angle < 2.0, "{angle} deg");
-    let support = sim.lock().scene.boxes[0].position[2];
-    sim.set_vacuum(true).unwrap();
-    run(&mut sim, &clock, 0.1, [ValveCommand::HOLD; 4]);
-    assert_eq!(sim.holding(), Some(false), "the vacuum needs time to build");
-    run(&mut sim, &clock, 0.4, [ValveCommand::HOLD; 4]);
-    assert_eq!(sim.holding(), Some(true));
-    assert!(sim.lock().events.iter().any(|e| e.message.contains("sealed on box")));
-    // Raise the tip by venting sPAM 1: the box follows.
-    run(&mut sim, &clock, 1.5, only(Chamber::Spam1, ValveCommand::VENT));
-    let carried = sim.lock().scene.boxes[0].position;
-    assert!(carried[2] > support + 0.03, "the box rose with the tip: {carried:?}");
-    sim.set_vacuum(false).unwrap();
-    run(&mut sim, &clock, 1.0, [ValveCommand::HOLD; 4]);
-    let w = sim.lock();
-    assert_eq!(w.scene.holding(), false);
-    let b = &w.scene.boxes[0];
-    assert!(
-        (b.position[2] - w.scene.support_height(0)).abs() < 1e-9 && b.fall_speed == 0.0,
-        "it fell onto what is below: {:?}",
-        b.position
-    );
-}
-
-#[test]
-fn the_cup_does_not_seal_askew_or_from_afar() {
-    // 34 degrees off the lid's normal, touching it.
-    let (mut sim, clock) = new_sim();
-    let angle = box_under_cup(&sim, [10_000.0, 15_000.0, 1_500.0, 1_500.0], 0.001);
-    assert!(angle > 25.0, "{angle} deg");
-    sim.set_vacuum(true).unwrap();
-    run(&mut sim, &clock, 1.0, [ValveCommand::HOLD; 4]);
-    assert_eq!(sim.holding(), Some(false), "askew at {angle:.0} deg");
-    // Square, but a centimetre short of the lid.
-    let (mut sim, clock) = new_sim();
-    box_under_cup(&sim, SQUARE, 0.01);
-    sim.set_vacuum(true).unwrap();
-    run(&mut sim, &clock, 1.0, [ValveCommand::HOLD; 4]);
-    assert_eq!(sim.holding(), Some(false), "1 cm short");
-}
-
-#[test]
-fn a_carried_box_and_the_cup_stop_at_solids() {
-    // Pick the box up square, then raise its stand 1 cm into it: the stand pushes the box and
-    // the arm up, to within the penalty contact's few mm.
-    let (mut sim, clock) = new_sim();
-    box_under_cup(&sim, SQUARE, 0.002);
-    sim.set_vacuum(true).unwrap();
-    run(&mut sim, &clock, 0.5, [ValveCommand::HOLD; 4]);
-    assert_eq!(sim.holding(), Some(true));
-    let top = {
-        let mut w = sim.lock();
-        let top = w.scene.boxes[0].position[2] + 0.01;
-        w.scene.tables[0].max[2] = top;
-        top
-    };
-    run(&mut sim, &clock, 1.0, [ValveCommand::HOLD; 4]);
-    let w = sim.lock();
-    let b = &w.scene.boxes[0];
-    assert!(b.carried_offset.is_some());
-    assert!(
-        b.position[2] > top - 0.004,
-        "the box is {:.1} mm into its stand",
-        1e3 * (top - b.position[2])
-    );
-    drop(w);
-    // An empty cup 1 cm into a lid is pushed out onto it.
-    let (mut sim, clock) = new_sim();
-    box_under_cup(&sim, SQUARE, -0.01);
-    let lid = sim.lock().scene.boxes[0].top_center()[2];
-    run(&mut sim, &clock, 1.0, [ValveCommand::HOLD; 4]);
-    let w = sim.lock();
-    let cup = w.tip_pose().cup_world(w.scene.config.gripper_reach_m);
-    assert!(
-        cup[2] > lid - 0.004,
-        "the cup is {:.1} mm into the lid",
-        1e3 * (lid - cup[2])
-    );
-}
-
-#[test]
-fn a_soft_backbone_buckles_and_drops_its_load() {
-    let (mut sim, clock) = new_sim();
-    box_under_cup(&sim, SQUARE, 0.002);
-    sim.set_vacuum(true).unwrap();
-    run(&mut sim, &clock, 0.5, [ValveCommand::HOLD; 4]);
-    assert_eq!(sim.holding(), Some(true));
-    // Vent the backbone: below pi P R^3 / L = 0.49 N (about 4.5 kPa) it buckles.
-    run(&mut sim, &clock, 2.0, only(Chamber::Backbone, ValveCommand::VENT));
-    assert_eq!(sim.holding(), Some(false));
-    assert!(sim.lock().events.iter().any(|e| e.message.contains("buckled")));
 }
 
 #[test]

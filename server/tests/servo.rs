@@ -4,6 +4,7 @@
 #![allow(clippy::unwrap_used)]
 
 use nalgebra::Vector3;
+use softarm_hardware::rig::Camera;
 use softarm_hardware::sim::camera::Fisheye;
 use softarm_hardware::sim::scene::TipPose;
 use softarm_server::control::Source;
@@ -35,43 +36,60 @@ fn jacobian() -> ImageJacobian {
     calibration().jacobian
 }
 
+/// Calibration identifies the robot's image Jacobian: each column against the truth body's
+/// (the simulator's static equilibrium, with its gravity, sPAM errors and straps, which the
+/// paper's model has not), by finite differences over the same step, of the point 2 m out on
+/// the camera's axis at the rest pose. The model's Jacobian is printed beside it.
 #[test]
-fn calibration_recovers_the_models_jacobian() {
+fn calibration_recovers_the_robots_jacobian() {
     let j = jacobian();
-    // The model's Jacobian by finite differences: how the image centre's world point moves.
     let config = softarm_server::config::load(&[]).unwrap();
     let model = softarm_hardware::model::RobotModel::new(&config.robot).unwrap();
     let params = model.params_at(model.nominal_backbone_pa()).unwrap();
     let lens = Fisheye::new(640, 480, config.sim.camera.fov_rad);
     let base = config.sim.scene.base_position_m;
-    // Around the pose the calibration was made at (the servo's rest pose, straight).
+    let r = robot();
+    let backbone = model.nominal_backbone_pa();
+    let truth_pose = |p: [f64; 3]| {
+        let mut w = r.sim.lock();
+        w.set_static([backbone, p[0], p[1], p[2]]);
+        w.tip_pose()
+    };
+    let model_pose = |p: [f64; 3]| {
+        let e = params.solve(p).unwrap();
+        TipPose::new(base, e.bend, e.length_m)
+    };
     let rest = j.at_pa;
-    let straight = params.solve(rest).unwrap();
-    let pose0 = TipPose::new(base, straight.bend, straight.length_m);
-    let target = pose0.position_world + pose0.world_from_camera * Vector3::new(0.0, 0.0, 2.0 - pose0.position_world[0]);
     let dp = config.servo.calibration_step_pa;
-    let centre = lens.project_world(&pose0, target).unwrap();
-    for i in 0..3 {
+    let column = |pose: &dyn Fn([f64; 3]) -> TipPose, i: usize| {
+        let pose0 = pose(rest);
+        let target = pose0.position_world + pose0.world_from_camera * Vector3::new(0.0, 0.0, 2.0);
+        let centre = lens.project_world(&pose0, target).unwrap();
         let mut p = rest;
         p[i] += dp;
-        let e = params.solve(p).unwrap();
-        let pose = TipPose::new(base, e.bend, e.length_m);
-        let px = lens.project_world(&pose, target).unwrap();
-        let model_col = [(px[0] - centre[0]) / dp, (px[1] - centre[1]) / dp];
+        let px = lens.project_world(&pose(p), target).unwrap();
+        [(px[0] - centre[0]) / dp, (px[1] - centre[1]) / dp]
+    };
+    for i in 0..3 {
+        let (truth_col, model_col) = (column(&truth_pose, i), column(&model_pose, i));
         let cal_col = [j.px_per_pa[(0, i)], j.px_per_pa[(1, i)]];
-        let dot = model_col[0] * cal_col[0] + model_col[1] * cal_col[1];
-        let (nm, nc) = (model_col[0].hypot(model_col[1]), cal_col[0].hypot(cal_col[1]));
+        eprintln!(
+            "sPAM {}: calibrated {cal_col:.4?}, truth {truth_col:.4?}, model {model_col:.4?} px/Pa",
+            i + 1
+        );
+        let dot = truth_col[0] * cal_col[0] + truth_col[1] * cal_col[1];
+        let (nt, nc) = (truth_col[0].hypot(truth_col[1]), cal_col[0].hypot(cal_col[1]));
         assert!(
-            dot / (nm * nc) > 0.95,
-            "sPAM {}: direction {cal_col:?} vs model {model_col:?}",
+            dot / (nt * nc) > 0.95,
+            "sPAM {}: direction {cal_col:?} vs the truth's {truth_col:?}",
             i + 1
         );
         // Tight enough to catch the 1.4x of a J measured while the arm still swings.
         assert!(
-            (0.8..1.25).contains(&(nc / nm)),
-            "sPAM {}: magnitude {nc} vs model {nm} ({:.2}x)",
+            (0.8..1.25).contains(&(nc / nt)),
+            "sPAM {}: magnitude {nc} vs the truth's {nt} ({:.2}x)",
             i + 1,
-            nc / nm
+            nc / nt
         );
     }
 }
@@ -221,4 +239,75 @@ fn the_identified_body_follows_a_hidden_change_and_the_servo_still_settles() {
             "x{scale}: identified damping moved {z:.2}x: {body:?} vs {base:?}"
         );
     }
+}
+
+/// The fast renderer against the reference raycaster (the ground truth) where it matters: a
+/// servo move to blue, with a second camera on the same world rendering every frame by the
+/// reference, noise and all. The template tracker, run on each image stream from the same start, ends within
+/// half a pixel.
+#[test]
+fn the_tracker_on_the_reference_stream_of_a_servo_move_ends_where_it_does_on_the_fast_one() {
+    let mut r = robot();
+    // Two fresh cameras on the one world: the same exposures, the same noise.
+    r.camera = r.sim.camera();
+    let mut reference = r.sim.camera();
+    reference.reference = true;
+    let mut reference_frame = softarm_hardware::rig::Frame::default();
+    loop {
+        r.cycle_blind();
+        let fast = r.camera.grab(&mut r.frame).unwrap();
+        assert_eq!(fast, reference.grab(&mut reference_frame).unwrap());
+        if fast {
+            break;
+        }
+    }
+    let [u, v] = r.pixel_of("blue").unwrap();
+    let mut session = r.session(calibration(), u, v, TrackerKind::Template).unwrap();
+    let backbone = r.shared.setpoints.load().0.backbone_pa;
+    let cfg = r.config.servo.clone();
+    let mut trackers: Option<(FeatureTracker, FeatureTracker)> = None;
+    let (mut frames, mut last) = (0u32, ([0.0; 2], [0.0; 2]));
+    let mut state = ServoState::Tracking;
+    while r.clock_now() < 20.0 && state != ServoState::Settled {
+        r.cycle_blind();
+        let fast = r.camera.grab(&mut r.frame).unwrap();
+        let slow = reference.grab(&mut reference_frame).unwrap();
+        assert_eq!(fast, slow, "the two cameras deliver together");
+        if !fast {
+            continue;
+        }
+        assert_eq!(r.frame.time_s, reference_frame.time_s);
+        let (a, b) = trackers.get_or_insert_with(|| {
+            (
+                FeatureTracker::start(TrackerKind::Template, &r.frame, u, v, 40).unwrap(),
+                FeatureTracker::start(TrackerKind::Template, &reference_frame, u, v, 40).unwrap(),
+            )
+        });
+        let (ta, tb) = (a.update(&r.frame).unwrap(), b.update(&reference_frame).unwrap());
+        // A fast swing can blur the feature out of a match for a frame (then both miss it).
+        match (ta, tb) {
+            (Some(ta), Some(tb)) => last = (ta.center, tb.center),
+            (None, None) => {}
+            _ => panic!("one tracker lost blue at frame {frames}: fast {ta:?}, reference {tb:?}"),
+        }
+        frames += 1;
+        let out = session.on_frame(&cfg, &r.frame, r.spam_pa()).unwrap();
+        state = out.step.state;
+        if state != ServoState::Lost {
+            r.set(backbone, out.step.pressures_pa, Source::Servo);
+        }
+    }
+    assert_eq!(state, ServoState::Settled, "after {frames} frames");
+    assert!(frames >= 10, "{frames} frames");
+    let gap = (last.0[0] - last.1[0]).hypot(last.0[1] - last.1[1]);
+    eprintln!(
+        "{frames} frames: the trackers end {gap:.3} px apart ({:?} and {:?})",
+        last.0, last.1
+    );
+    assert!(
+        gap < 0.5,
+        "the trackers end {gap:.2} px apart: {:?} and {:?}",
+        last.0,
+        last.1
+    );
 }

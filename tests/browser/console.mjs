@@ -100,7 +100,9 @@ try {
   // With the arm bent by the servo, Calibrate calibrates around the pose it holds.
   const before = await state();
   const held = before.setpoint_pa.spam;
-  if (Math.max(...held) <= 3000) fail(`the arm is not bent after the servo: sPAMs at ${held}`);
+  // Bent, that is, told apart from the rest pose (sPAMs at the servo's 1.5 kPa floor) by twice
+  // the 500 Pa that the check below allows.
+  if (Math.max(...held) - 1500 <= 1000) fail(`the arm is not bent after the servo: sPAMs at ${held}`);
   const [request] = await Promise.all([
     page.waitForRequest((r) => r.url().endsWith("/api/calibrate") && r.method() === "POST", { timeout: 15000 }),
     page.click("#calibrate"),

@@ -1,7 +1,8 @@
 //! The sPAM actuator model, paper Section III-A, Eqs. (1)-(4), read as the contract reads them (README "The models from the command line").
 //!
-//! Each segment between two o-rings is a pleated PAM (Daerden); a segment too long for its tube
-//! has an active part of the optimal length and an inactive cylindrical rest (paper Fig. 5, 6c).
+//! Each segment between two o-rings is a pleated PAM (Daerden). A segment too long for its tube
+//! is one PPAM under load, while its bulge fits the tube; nearer zero tension the tube holds
+//! the bulge, and the segment is a shorter curved PPAM and a cylindrical rest (paper Fig. 5, 6c).
 
 use super::elliptic::{ellip_e, ellip_f, ellip_k};
 use super::roots::brent;
@@ -10,9 +11,10 @@ use std::f64::consts::{FRAC_PI_2, PI};
 /// Root-finding tolerance on the shape parameters (m, phi_R).
 const XTOL: f64 = 1e-15;
 
-/// The spring fit of Fig. 6(d) uses contractions from this fraction of eps_max up to eps_max:
-/// the curve is close to linear there and stiffens sharply only near full extension (eps -> 0).
-pub const SPRING_FIT_FROM: f64 = 0.3;
+/// The segment contractions the spring fit of Fig. 6(d) spans: where the arm's pulling sPAM
+/// works (a bend of up to about 2 rad contracts it by up to 0.2). Below 0.05 the film is nearly
+/// flat and the tension diverges; an sPAM stretched there is an antagonist, a strap.
+pub const SPRING_FIT_EPS: (f64, f64) = (0.05, 0.2);
 
 /// Why an sPAM computation has no answer.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -128,7 +130,7 @@ pub struct SpamAnalysis {
 pub struct SegmentSpring {
     /// k per segment, in N / (m Pa).
     pub stiffness_n_per_m_pa: f64,
-    /// The segment's zero-tension length l0 (1 - eps_max).
+    /// The segment's length at which the fitted line's tension is zero, l_eq.
     pub rest_length_m: f64,
     /// Coefficient of determination of the fit over its range.
     pub r_squared: f64,
@@ -218,27 +220,76 @@ impl SpamGeometry {
         })
     }
 
-    /// The zero-tension shape of the active part of a segment.
-    fn active_zero_tension(&self) -> Result<PpamShape, SpamError> {
-        ppam_zero_tension(self.active_length() / self.oring_radius_m)
+    /// The shape of a segment under load at contraction `eps`: the whole segment as one PPAM
+    /// while its bulge fits the tube, and beyond that a PPAM whose bulge the tube holds at
+    /// `d_tube` over a curved (active) length `l_a <= l0`, with a cylindrical rest. Answers the
+    /// shape and its active length. `None` at or beyond `eps_max`, where the sPAM is slack.
+    pub fn shape_under_load(&self, eps: f64) -> Result<Option<(PpamShape, f64)>, SpamError> {
+        if !(eps > 0.0 && eps < 1.0) {
+            return Err(SpamError::BadContraction(eps));
+        }
+        let (r, l0) = (self.oring_radius_m, self.spacing_m);
+        if eps >= self.analyse()?.eps_max {
+            return Ok(None);
+        }
+        let Some((phi_r, m_switch)) = self.constrained_switch() else {
+            // The whole segment's zero-tension bulge fits the tube: one PPAM at every load.
+            return Ok(Some((ppam_shape(l0 / r, eps)?, l0)));
+        };
+        if eps <= eps_for(m_switch, phi_r) {
+            return Ok(Some((ppam_shape(l0 / r, eps)?, l0)));
+        }
+        // The bulge is held at the tube: cos phi_R = 2R / d_tube (Eq. 2). The curved part of
+        // length l_a(m) contracts by eps_a(m) (Eq. 3), and together they take the segment's
+        // contraction: l_a(m) eps_a(m) = eps l0, monotone in m from the switch to m = 1/2.
+        let no_shape = SpamError::NoShape { aspect: l0 / r, eps };
+        let shortening = |m: f64| 2.0 * r * (ellip_f(phi_r, m) - ellip_e(phi_r, m)) / (m.sqrt() * phi_r.cos());
+        let m = brent(|m| shortening(m) - eps * l0, m_switch, 0.5, XTOL).ok_or(no_shape)?;
+        Ok(Some((
+            PpamShape {
+                eps: eps_for(m, phi_r),
+                m,
+                phi_r,
+            },
+            self.curved_length(phi_r, m),
+        )))
     }
 
-    /// Tension of the sPAM (N) at gauge pressure `p` and segment contraction `eps` (Eq. 4 on the
-    /// active part). Zero at or beyond eps_max, where the sPAM is slack.
+    /// The curved length of a PPAM whose o-ring angle is `phi_r`, at parameter `m` (Eq. 3).
+    fn curved_length(&self, phi_r: f64, m: f64) -> f64 {
+        self.oring_radius_m * ellip_f(phi_r, m) / (m.sqrt() * phi_r.cos())
+    }
+
+    /// Where an over-long segment's bulge first meets the tube under load: the tube's o-ring
+    /// angle, and the parameter `m` at which the curved length is the whole segment. `None`
+    /// when the segment is not over-long (its zero-tension bulge fits the tube).
+    fn constrained_switch(&self) -> Option<(f64, f64)> {
+        let (optimal_spacing, optimal) = self.optimal();
+        if self.spacing_m <= optimal_spacing {
+            return None;
+        }
+        let phi_r = optimal.phi_r;
+        // The curved length falls monotonically with m, to the optimal spacing at m = 1/2.
+        let m = brent(|m| self.curved_length(phi_r, m) - self.spacing_m, 1e-14, 0.5, XTOL)?;
+        Some((phi_r, m))
+    }
+
+    /// The segment contraction at which an over-long segment's bulge meets the tube (where the
+    /// tension switches to the constrained branch); `None` when it never does.
+    pub fn constrained_from(&self) -> Option<f64> {
+        self.constrained_switch().map(|(phi_r, m)| eps_for(m, phi_r))
+    }
+
+    /// Tension of the sPAM (N) at gauge pressure `p` and segment contraction `eps`: Eq. (4) at
+    /// the segment's shape under load ([`Self::shape_under_load`]). Zero at or beyond eps_max,
+    /// where the sPAM is slack.
     pub fn tension(&self, pressure_pa: f64, eps: f64) -> Result<f64, SpamError> {
         if !(pressure_pa.is_finite() && pressure_pa >= 0.0) {
             return Err(SpamError::BadPressure(pressure_pa));
         }
-        if !(eps > 0.0 && eps < 1.0) {
-            return Err(SpamError::BadContraction(eps));
-        }
-        let active = self.active_length();
-        // The inactive rest keeps its length, so the active part takes all the contraction.
-        let eps_active = eps * self.spacing_m / active;
-        if eps_active >= self.active_zero_tension()?.eps {
+        let Some((shape, _)) = self.shape_under_load(eps)? else {
             return Ok(0.0);
-        }
-        let shape = ppam_shape(active / self.oring_radius_m, eps_active)?;
+        };
         Ok(PI * pressure_pa * self.oring_radius_m.powi(2) * shape.normalized_tension())
     }
 
@@ -260,28 +311,34 @@ impl SpamGeometry {
             .collect()
     }
 
-    /// The linear spring through the zero-tension point that best fits the tension curve over
-    /// [SPRING_FIT_FROM, 1] x eps_max, least squares; this is how the paper gets k_i and l_i_eq.
+    /// The linear spring `T = p k (l - l_eq)` that best fits the tension curve over the
+    /// contractions the arm works at ([`SPRING_FIT_EPS`]), least squares in both `k` and `l_eq`;
+    /// this is how the paper gets k_i and l_i_eq (Fig. 6d), over the range where it is used.
     pub fn spring_fit(&self) -> Result<SegmentSpring, SpamError> {
         let eps_max = self.analyse()?.eps_max;
         let l0 = self.spacing_m;
-        let (mut sxy, mut sxx) = (0.0, 0.0);
-        let mut points = Vec::with_capacity(40);
-        for i in 0..40 {
-            let eps = eps_max * (SPRING_FIT_FROM + (1.0 - SPRING_FIT_FROM) * f64::from(i) / 40.0);
-            let stretch = l0 * (eps_max - eps);
-            let per_pa = self.tension(1.0, eps)?;
-            sxy += stretch * per_pa;
-            sxx += stretch * stretch;
-            points.push((stretch, per_pa));
+        // The fit range, clipped to below eps_max for a short segment that contracts less.
+        let (lo, hi) = (SPRING_FIT_EPS.0.min(0.5 * eps_max), SPRING_FIT_EPS.1.min(0.9 * eps_max));
+        let n = 40;
+        let mut points = Vec::with_capacity(n);
+        for i in 0..n {
+            let eps = lo + (hi - lo) * i as f64 / (n - 1) as f64;
+            points.push((l0 * (1.0 - eps), self.tension(1.0, eps)?));
         }
+        let count = n as f64;
+        let (mx, my) = (
+            points.iter().map(|p| p.0).sum::<f64>() / count,
+            points.iter().map(|p| p.1).sum::<f64>() / count,
+        );
+        let sxy: f64 = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+        let sxx: f64 = points.iter().map(|p| (p.0 - mx).powi(2)).sum();
         let k = sxy / sxx;
-        let mean = points.iter().map(|p| p.1).sum::<f64>() / points.len() as f64;
-        let ss_tot: f64 = points.iter().map(|p| (p.1 - mean).powi(2)).sum();
-        let ss_res: f64 = points.iter().map(|p| (p.1 - k * p.0).powi(2)).sum();
+        let rest = mx - my / k;
+        let ss_tot: f64 = points.iter().map(|p| (p.1 - my).powi(2)).sum();
+        let ss_res: f64 = points.iter().map(|p| (p.1 - k * (p.0 - rest)).powi(2)).sum();
         Ok(SegmentSpring {
             stiffness_n_per_m_pa: k,
-            rest_length_m: l0 * (1.0 - eps_max),
+            rest_length_m: rest,
             r_squared: 1.0 - ss_res / ss_tot,
         })
     }
@@ -437,6 +494,64 @@ mod tests {
         let fit = g.spring_fit().unwrap_or_else(|e| panic!("{e}"));
         assert!(fit.r_squared > 0.95, "r^2 = {}", fit.r_squared);
         assert!(fit.stiffness_n_per_m_pa > 0.0);
+    }
+
+    #[test]
+    fn the_robots_spam_under_load_matches_independent_values() {
+        // Independent values (a scipy membrane calculation that shares no code with softarm)
+        // for the robot's sPAM (W 3.8 cm, R 2.23 mm, l0 3.5 cm) at 10 kPa.
+        let g = paper_robot();
+        let t = |eps: f64| g.tension(10_000.0, eps).unwrap_or(f64::NAN);
+        assert!((t(0.08) - 8.79).abs() < 0.01, "{}", t(0.08));
+        let switch = g.constrained_from().unwrap_or(f64::NAN);
+        assert!((switch - 0.234).abs() < 5e-4, "{switch}");
+        assert!((t(switch) - 4.23).abs() < 0.01, "{}", t(switch));
+        assert!((t(0.30) - 1.43).abs() < 0.01, "{}", t(0.30));
+        assert!((g.analyse().map(|a| a.eps_max).unwrap_or(f64::NAN) - 0.366).abs() < 5e-4);
+        // The whole segment is one PPAM up to the switch, its bulge within the tube; beyond, the
+        // tube holds the bulge and the curved part shortens toward the optimal spacing.
+        for eps in [0.02, 0.1, 0.2, 0.23] {
+            let (shape, active) = g
+                .shape_under_load(eps)
+                .ok()
+                .flatten()
+                .unwrap_or_else(|| panic!("no shape at {eps}"));
+            assert!(
+                active == g.spacing_m && shape.bulge_diameter(g.oring_radius_m) <= g.d_tube() + 1e-12,
+                "{eps}"
+            );
+        }
+        for eps in [0.24, 0.3, 0.36] {
+            let (shape, active) = g
+                .shape_under_load(eps)
+                .ok()
+                .flatten()
+                .unwrap_or_else(|| panic!("no shape at {eps}"));
+            assert!(
+                (shape.bulge_diameter(g.oring_radius_m) - g.d_tube()).abs() < 1e-12,
+                "{eps}"
+            );
+            assert!(active < g.spacing_m && active > g.optimal().0, "{eps}: {active}");
+        }
+        // Continuous in tension at the switch.
+        assert!((t(switch - 1e-7) - t(switch + 1e-7)).abs() < 1e-3);
+        assert!(g.shape_under_load(0.0).is_err() && g.shape_under_load(-0.1).is_err());
+    }
+
+    #[test]
+    fn the_spring_fit_spans_the_arms_working_range() {
+        let g = paper_robot();
+        let fit = g.spring_fit().unwrap_or_else(|e| panic!("{e}"));
+        // Over contractions 0.05-0.2 the line T = p k (l - l_eq) fits the PPAM to r^2 0.98.
+        assert!(fit.r_squared > 0.97, "r^2 = {}", fit.r_squared);
+        let (k, _) = fit.for_spam(g.spacing_m, 0.42);
+        assert!((7.5e-3..9e-3).contains(&k), "k = {k}");
+        // The line passes near the curve inside its range.
+        for eps in [0.08, 0.15] {
+            let line = fit.stiffness_n_per_m_pa * (g.spacing_m * (1.0 - eps) - fit.rest_length_m);
+            let curve = g.tension(1.0, eps).unwrap_or(f64::NAN);
+            assert!((line / curve - 1.0).abs() < 0.12, "{eps}: {line} against {curve}");
+        }
     }
 
     #[test]

@@ -1,7 +1,8 @@
 //! The simulated body: a constant-curvature arc driven by a "truth" model richer than the
 //! paper's, with second-order dynamics so that steps overshoot and settle.
 //!
-//! Truth: sPAM tension from the full PPAM curve (not its linear fit), slack sPAMs, backbone
+//! Truth: sPAM tension from the full PPAM curve (not its linear fit), slack sPAMs, sPAMs
+//! stretched past their flat length as straps (the film's own stiffness), backbone
 //! stiffness and rest length that depend on backbone pressure, gravity of a carried payload,
 //! sPAM mounting and stiffness errors, friction hysteresis (paper Fig. 8c), and the arm's own
 //! weight, which makes the true shape sag out of constant curvature ([`TruthModel::shape`]).
@@ -13,6 +14,10 @@ use nalgebra::{Matrix3, Vector3};
 
 /// Standard gravity, m/s^2.
 pub const G: f64 = 9.80665;
+
+/// The axial stiffness of a flat sPAM's film, N: it is a strap past its flat length (zero or
+/// negative contraction). PE film of 51 um, both layers of the 3.8 cm flat tube, E about 0.25 GPa.
+pub const STRAP_EA_N: f64 = 1000.0;
 
 /// The PPAM tension curve of one sPAM, tabulated for speed: tension per pascal against the
 /// whole sPAM's contraction.
@@ -123,8 +128,10 @@ impl TruthModel {
         let lengths = params.spam_lengths(bend, length);
         std::array::from_fn(|i| {
             let eps = 1.0 - lengths[i] / self.spam_length_m;
-            let base = spam_pa[i].max(0.0) * self.body.spam_stiffness_scale[i] * self.table.per_pa(eps);
-            base * (1.0 + friction[i])
+            let base = spam_pa[i].max(0.0) * self.body.spam_stiffness_scale[i] * self.table.per_pa(eps.max(0.0));
+            // Stretched past its flat length, the film itself carries the load, whatever the pressure.
+            let strap = STRAP_EA_N * (-eps).max(0.0);
+            (base + strap) * (1.0 + friction[i])
         })
     }
 
@@ -146,18 +153,16 @@ impl TruthModel {
             f[2] -= ti;
         }
         // Potential -g (sum of m x) over the weights (world down is robot +x): force = g grad.
-        let h = 1e-6;
-        let sag = |b: [f64; 2], l: f64| self.weight_moment_x(b, l, payload_kg);
-        let (b, l) = (s.bend, s.length_m);
-        f[0] += G * (sag([b[0] + h, b[1]], l) - sag([b[0] - h, b[1]], l)) / (2.0 * h);
-        f[1] += G * (sag([b[0], b[1] + h], l) - sag([b[0], b[1] - h], l)) / (2.0 * h);
-        f[2] += G * (sag(b, l + h) - sag(b, l - h)) / (2.0 * h);
+        f += G * self.weight_moment_gradient(s.bend, s.length_m, payload_kg);
         f
     }
 
     /// Sum of mass times robot-x (down) over the arm's weights on the constant-curvature arc
     /// (bend, length): the arm's own mass at its segments' midpoints, the tip's and the payload
     /// at the tip. The Galerkin projection of gravity onto the arc's coordinates.
+    /// (The physics takes its gradient, [`Self::weight_moment_gradient`]; this is what that is
+    /// tested against.)
+    #[cfg(test)]
     fn weight_moment_x(&self, bend: [f64; 2], length_m: f64, payload_kg: f64) -> f64 {
         let n = self.body.sag_segments.max(1);
         let per = self.body.arm_mass_kg / n as f64;
@@ -169,6 +174,34 @@ impl TruthModel {
             }
         }
         sum
+    }
+
+    /// The gradient of [`Self::weight_moment_x`] over (bend x, bend y, length), analytically.
+    ///
+    /// A weight at the fraction `f` of the arc sits at `x = b0 L f^2 s(theta f)`, with
+    /// `s(u) = (1 - cos u) / u^2` (that is `tip_from_arc`'s `0.5 sinc^2(u / 2)`), so
+    /// `dx/dL = b0 f^2 s`, `dx/db0 = L f^2 (s + b0^2 f s' / theta)` and
+    /// `dx/db1 = L f^2 b0 b1 f s' / theta`, where `s'(u) = sin u / u^2 - 2 (1 - cos u) / u^3`.
+    fn weight_moment_gradient(&self, bend: [f64; 2], length_m: f64, payload_kg: f64) -> Vector3<f64> {
+        let theta = bend[0].hypot(bend[1]);
+        let n = self.body.sag_segments.max(1);
+        let per = self.body.arm_mass_kg / n as f64;
+        let mut g = Vector3::zeros();
+        let mut add = |mass: f64, f: f64| {
+            let u = theta * f;
+            let (s, ds_over_theta) = arc_drop(u, f);
+            let f2 = f * f;
+            g[0] += mass * length_m * f2 * (s + bend[0] * bend[0] * ds_over_theta);
+            g[1] += mass * length_m * f2 * bend[0] * bend[1] * ds_over_theta;
+            g[2] += mass * bend[0] * f2 * s;
+        };
+        add(self.body.tip_mass_kg + payload_kg, 1.0);
+        if per > 0.0 {
+            for j in 0..n {
+                add(per, (j as f64 + 0.5) / n as f64);
+            }
+        }
+        g
     }
 
     /// The true shape under gravity: the tip's position and frame in the robot's base frame.
@@ -296,8 +329,77 @@ pub struct TipShape {
     pub robot_from_tip: Matrix3<f64>,
 }
 
+/// How the true (sagging) shape's tip departs from the constant-curvature arc's: an offset in
+/// the base frame and a rotation in the arc tip's frame. It varies slowly with the arc, so the
+/// physics step recomputes it every [`SAG_PERIOD_S`] (or after a jump), not every step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sag {
+    offset_m: Vector3<f64>,
+    arc_tip_from_tip: Matrix3<f64>,
+    /// What it was computed at: sim time, bend, length, backbone pressure and payload.
+    at: (f64, [f64; 2], f64, f64, f64),
+}
+
+/// How often the physics step recomputes the sag, s of robot time.
+pub const SAG_PERIOD_S: f64 = 0.002;
+
+impl Sag {
+    /// The sag of `shape` against the arc of `state`, computed at `time_s`.
+    pub fn of(shape: &TipShape, state: &BodyState, time_s: f64, backbone_pa: f64, payload_kg: f64) -> Self {
+        let (arc_tip, arc_frame) = arc_pose(state);
+        Self {
+            offset_m: shape.tip_m - arc_tip,
+            arc_tip_from_tip: arc_frame.transpose() * shape.robot_from_tip,
+            at: (time_s, state.bend, state.length_m, backbone_pa, payload_kg),
+        }
+    }
+
+    /// Whether it still holds: younger than [`SAG_PERIOD_S`], at the same payload, and no
+    /// jump of the arc (a teleport) or of the backbone pressure since.
+    pub fn holds(&self, state: &BodyState, time_s: f64, backbone_pa: f64, payload_kg: f64) -> bool {
+        let (t, bend, length, backbone, payload) = self.at;
+        time_s - t < SAG_PERIOD_S - 1e-12
+            && time_s >= t
+            && payload == payload_kg
+            && (bend[0] - state.bend[0]).hypot(bend[1] - state.bend[1]) < 0.02
+            && (length - state.length_m).abs() < 0.002
+            && (backbone - backbone_pa).abs() < 500.0
+    }
+
+    /// The tip on the sagging shape for the arc of `state`.
+    pub fn apply(&self, state: &BodyState) -> TipShape {
+        let (arc_tip, arc_frame) = arc_pose(state);
+        TipShape {
+            tip_m: arc_tip + self.offset_m,
+            robot_from_tip: arc_frame * self.arc_tip_from_tip,
+        }
+    }
+}
+
+/// The constant-curvature arc's tip and frame.
+fn arc_pose(state: &BodyState) -> (Vector3<f64>, Matrix3<f64>) {
+    (
+        Vector3::from(tip_from_arc(state.bend, state.length_m)),
+        robot_from_tip(state.bend),
+    )
+}
+
 /// The most segments [`TruthModel::shape`] uses (the config allows no more).
 pub const MAX_SEGMENTS: usize = 64;
+
+/// `s(u) = (1 - cos u) / u^2` at `u = theta f`, and `f s'(u) / theta` (`s'` its derivative),
+/// the latter as `f^2 s'(u) / u` so that it stays finite on a straight arm. Series below 1e-3.
+fn arc_drop(u: f64, f: f64) -> (f64, f64) {
+    if u.abs() < 1e-3 {
+        let u2 = u * u;
+        // s = 1/2 - u^2/24 + u^4/720; s'(u) / u = -1/12 + u^2/180.
+        return (0.5 - u2 / 24.0 + u2 * u2 / 720.0, f * f * (-1.0 / 12.0 + u2 / 180.0));
+    }
+    let (sn, c) = u.sin_cos();
+    let s = (1.0 - c) / (u * u);
+    let ds = sn / (u * u) - 2.0 * (1.0 - c) / (u * u * u);
+    (s, f * f * ds / u)
+}
 
 /// Chains arcs of one length, each given by its rotation vector in its own frame: the frame
 /// (position, rotation) at the base and at the end of every arc, into `out[..=omega.len()]`.
@@ -408,4 +510,44 @@ pub fn stretch_test(
         out.push((x, tension * (1.0 + friction), stretching));
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn truth() -> TruthModel {
+        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/default.toml"))
+            .unwrap_or_else(|e| panic!("{e}"));
+        let table: toml::Table = text.parse().unwrap_or_else(|e| panic!("{e}"));
+        let robot: crate::config::RobotConfig = table["robot"].clone().try_into().unwrap_or_else(|e| panic!("{e}"));
+        let sim: super::super::config::SimConfig = table["sim"].clone().try_into().unwrap_or_else(|e| panic!("{e}"));
+        TruthModel::new(&RobotModel::new(&robot).unwrap_or_else(|e| panic!("{e}")), &sim.body)
+    }
+
+    #[test]
+    fn the_weights_gradient_is_the_weight_moments_derivative() {
+        let truth = truth();
+        let h = 1e-6;
+        for (bend, length) in [
+            ([0.0, 0.0], 0.4),
+            ([1e-4, -2e-4], 0.41),
+            ([0.3, 0.1], 0.39),
+            ([1.8, -0.4], 0.42),
+        ] {
+            for payload in [0.0, 0.05] {
+                let g = truth.weight_moment_gradient(bend, length, payload);
+                let m = |b: [f64; 2], l: f64| truth.weight_moment_x(b, l, payload);
+                let fd = Vector3::new(
+                    (m([bend[0] + h, bend[1]], length) - m([bend[0] - h, bend[1]], length)) / (2.0 * h),
+                    (m([bend[0], bend[1] + h], length) - m([bend[0], bend[1] - h], length)) / (2.0 * h),
+                    (m(bend, length + h) - m(bend, length - h)) / (2.0 * h),
+                );
+                assert!(
+                    (g - fd).norm() < 1e-8 * (1.0 + fd.norm()),
+                    "{bend:?} {length}: {g} against {fd}"
+                );
+            }
+        }
+    }
 }

@@ -51,6 +51,22 @@ impl Fisheye {
         (u >= 0.0 && v >= 0.0 && u < f64::from(self.width) && v < f64::from(self.height)).then_some([u, v])
     }
 
+    /// Where [`Self::project`] would put a point in the camera frame, inside the image or not,
+    /// if it has a direction (not straight behind the lens).
+    pub fn project_unbounded(&self, p: Vector3<f64>) -> Option<[f64; 2]> {
+        let rho = p[0].hypot(p[1]);
+        let theta = rho.atan2(p[2]);
+        if !theta.is_finite() || (rho == 0.0 && p[2] <= 0.0) {
+            return None;
+        }
+        let r = self.f * theta;
+        Some(if rho > 0.0 {
+            [self.cx + r * p[0] / rho, self.cy + r * p[1] / rho]
+        } else {
+            [self.cx, self.cy]
+        })
+    }
+
     /// The unit ray in the camera frame through pixel position (u, v), if inside the image circle.
     pub fn ray(&self, u: f64, v: f64) -> Option<Vector3<f64>> {
         let (x, y) = (u - self.cx, v - self.cy);
@@ -109,6 +125,9 @@ fn shade(color: [u8; 3], normal_axis: usize, positive: bool, p: [f32; 3], lamp: 
     ]
 }
 
+/// The side of a block of pixels that [`Renderer::render`] traces at its corners only.
+pub const BLOCK_PX: usize = 8;
+
 impl Renderer {
     pub fn new(lens: Fisheye) -> Self {
         let mut rays = Vec::with_capacity((lens.width * lens.height) as usize);
@@ -121,133 +140,291 @@ impl Renderer {
         Self { lens, rays }
     }
 
-    /// Renders `scene` from `pose` into `rgb` (resized to width * height * 3).
+    /// Renders `scene` from `pose` into `rgb` (resized to width * height * 3), fast: the
+    /// pixels are taken in blocks of [`BLOCK_PX`], and a block whose four corners see the same
+    /// face, with no corner of any solid (or of the room) seen inside it or next to it, sees
+    /// only that face. Its pixels then skip the search for what they see and intersect that
+    /// face's plane alone. Every other block is traced pixel by pixel, as
+    /// [`Self::render_reference`] does. The colour, the paint and the lighting of each pixel
+    /// are computed exactly as there, so the two differ only where a face's sliver crosses a
+    /// block between its corners without a corner of its own inside.
     pub fn render(&self, scene: &Scene, pose: &TipPose, rgb: &mut Vec<u8>) {
-        let n = self.rays.len();
-        rgb.resize(n * 3, 0);
-        let r: Matrix3<f32> = pose.world_from_camera.cast();
-        let o: Vector3<f32> = pose.position_world.cast();
-        let cfg = &scene.config;
-        let [x0, x1, y0, y1, h] = cfg.room_m.map(|v| v as f32);
-        let lo = [x0, y0, 0.0];
-        let hi = [x1, y1, h];
-        let solids: Vec<Solid> = scene
-            .tables
-            .iter()
-            .copied()
-            .chain(scene.boxes.iter().map(|b| b.solid()))
+        let (w, h) = (self.lens.width as usize, self.lens.height as usize);
+        rgb.resize(w * h * 3, 0);
+        let frame = FrameScene::new(scene, pose);
+        let (bw, bh) = (w.div_ceil(BLOCK_PX), h.div_ceil(BLOCK_PX));
+        // What each block corner sees; a corner past the image's last pixel is its last pixel.
+        let corner = |bx: usize, by: usize| {
+            let (x, y) = ((bx * BLOCK_PX).min(w - 1), (by * BLOCK_PX).min(h - 1));
+            let ray = &self.rays[y * w + x];
+            (!ray[0].is_nan()).then(|| frame.trace(frame.direction(ray)).0)
+        };
+        let grid: Vec<Option<Hit>> = (0..=bh)
+            .flat_map(|by| (0..=bw).map(move |bx| (bx, by)))
+            .map(|(bx, by)| corner(bx, by))
             .collect();
-        let smin: Vec<[f32; 3]> = solids
-            .iter()
-            .map(|s| [s.min[0] as f32, s.min[1] as f32, s.min[2] as f32])
-            .collect();
-        let smax: Vec<[f32; 3]> = solids
-            .iter()
-            .map(|s| [s.max[0] as f32, s.max[1] as f32, s.max[2] as f32])
-            .collect();
-        let tile = cfg.floor_tile_m as f32;
-        let lamp = cfg.light_m.map(|v| v as f32);
-        let paint = Paint::new(scene);
+        let mut traced = vec![false; bw * bh];
+        for v in frame.vertices() {
+            // Where the lens would put it, past the image and its circle too: a corner just
+            // outside the image can still poke a face into a block at its edge.
+            let Some([u, vv]) = self
+                .lens
+                .project_unbounded(pose.world_from_camera.transpose() * (v - pose.position_world))
+            else {
+                continue;
+            };
+            let block = |x: f64, n: usize| ((x / BLOCK_PX as f64).floor().max(0.0) as usize).min(n - 1);
+            let (bx, by) = (block(u, bw), block(vv, bh));
+            for y in by.saturating_sub(1)..(by + 2).min(bh) {
+                for x in bx.saturating_sub(1)..(bx + 2).min(bw) {
+                    traced[y * bw + x] = true;
+                }
+            }
+        }
+        for by in 0..bh {
+            for bx in 0..bw {
+                let at = |dx: usize, dy: usize| grid[(by + dy) * (bw + 1) + bx + dx];
+                let one = match (at(0, 0), at(1, 0), at(0, 1), at(1, 1)) {
+                    (Some(a), Some(b), Some(c), Some(d)) if a == b && a == c && a == d && !traced[by * bw + bx] => {
+                        Some(a)
+                    }
+                    _ => None,
+                };
+                for y in by * BLOCK_PX..((by + 1) * BLOCK_PX).min(h) {
+                    for x in bx * BLOCK_PX..((bx + 1) * BLOCK_PX).min(w) {
+                        let i = y * w + x;
+                        let ray = &self.rays[i];
+                        let out = &mut rgb[3 * i..3 * i + 3];
+                        if ray[0].is_nan() {
+                            out.copy_from_slice(&[0, 0, 0]);
+                            continue;
+                        }
+                        let d = frame.direction(ray);
+                        let (hit, t) = match one {
+                            Some(hit) => (hit, frame.distance_to(hit, d)),
+                            None => frame.trace(d),
+                        };
+                        out.copy_from_slice(&frame.pixel(hit, d, t));
+                    }
+                }
+            }
+        }
+    }
+
+    /// Renders `scene` from `pose` into `rgb`, every pixel traced against every surface: the
+    /// ground truth that [`Self::render`] is held to.
+    pub fn render_reference(&self, scene: &Scene, pose: &TipPose, rgb: &mut Vec<u8>) {
+        rgb.resize(self.rays.len() * 3, 0);
+        let frame = FrameScene::new(scene, pose);
         for (i, ray) in self.rays.iter().enumerate() {
             let out = &mut rgb[3 * i..3 * i + 3];
             if ray[0].is_nan() {
                 out.copy_from_slice(&[0, 0, 0]);
                 continue;
             }
-            let d = [
-                r[(0, 0)] * ray[0] + r[(0, 1)] * ray[1] + r[(0, 2)] * ray[2],
-                r[(1, 0)] * ray[0] + r[(1, 1)] * ray[1] + r[(1, 2)] * ray[2],
-                r[(2, 0)] * ray[0] + r[(2, 1)] * ray[1] + r[(2, 2)] * ray[2],
-            ];
-            let inv = [1.0 / d[0], 1.0 / d[1], 1.0 / d[2]];
-            // Leave the room through exactly one face.
-            let mut t_best = f32::INFINITY;
-            let mut hit = Hit::Room {
-                axis: 2,
-                positive: false,
-            };
-            for a in 0..3 {
-                let (t, positive) = if d[a] > 0.0 {
-                    ((hi[a] - o[a]) * inv[a], true)
-                } else {
-                    ((lo[a] - o[a]) * inv[a], false)
-                };
-                if t < t_best {
-                    t_best = t;
-                    // The face's inward normal points against the ray.
-                    hit = Hit::Room {
-                        axis: a,
-                        positive: !positive,
-                    };
-                }
-            }
-            for (k, (mn, mx)) in smin.iter().zip(&smax).enumerate() {
-                let mut t_near = 0.0f32;
-                let mut t_far = t_best;
-                let mut axis = 0;
-                let mut ok = true;
-                for a in 0..3 {
-                    let t1 = (mn[a] - o[a]) * inv[a];
-                    let t2 = (mx[a] - o[a]) * inv[a];
-                    let (ta, tb) = if t1 < t2 { (t1, t2) } else { (t2, t1) };
-                    if ta > t_near {
-                        t_near = ta;
-                        axis = a;
-                    }
-                    t_far = t_far.min(tb);
-                    if t_near > t_far {
-                        ok = false;
-                        break;
-                    }
-                }
-                if ok && t_near > 0.0 && t_near < t_best {
-                    t_best = t_near;
-                    hit = Hit::Solid {
-                        index: k,
-                        axis,
-                        positive: d[axis] < 0.0,
-                    };
-                }
-            }
-            let p = [o[0] + t_best * d[0], o[1] + t_best * d[1], o[2] + t_best * d[2]];
-            let color = match hit {
-                Hit::Room {
-                    axis: 2,
-                    positive: true,
-                } => {
-                    // Floor: a checkerboard, with place markers painted on it.
-                    paint.marker(p).unwrap_or_else(|| {
-                        // In float: a grazing ray can land at a huge or non-finite point.
-                        let parity = ((p[0] / tile).floor() + (p[1] / tile).floor()).rem_euclid(2.0);
-                        if parity < 0.5 {
-                            [150, 150, 145]
-                        } else {
-                            [95, 95, 100]
-                        }
-                    })
-                }
-                Hit::Room {
-                    axis: 2,
-                    positive: false,
-                } => [210, 210, 215],
-                Hit::Room { axis, .. } => paint.wall(axis, p),
-                Hit::Solid { index, axis, positive } => {
-                    let on_top = axis == 2 && positive;
-                    if on_top && index < scene.tables.len() {
-                        paint.marker(p).unwrap_or(solids[index].color)
-                    } else if on_top {
-                        solids[index].top_color
-                    } else {
-                        solids[index].color
-                    }
-                }
-            };
-            let (axis, positive) = match hit {
-                Hit::Room { axis, positive } | Hit::Solid { axis, positive, .. } => (axis, positive),
-            };
-            out.copy_from_slice(&shade(color, axis, positive, p, lamp, t_best));
+            let d = frame.direction(ray);
+            let (hit, t) = frame.trace(d);
+            out.copy_from_slice(&frame.pixel(hit, d, t));
         }
     }
+}
+
+/// One frame's scene as the rays meet it, in f32 and in the world frame.
+struct FrameScene<'a> {
+    scene: &'a Scene,
+    r: Matrix3<f32>,
+    o: Vector3<f32>,
+    lo: [f32; 3],
+    hi: [f32; 3],
+    solids: Vec<Solid>,
+    smin: Vec<[f32; 3]>,
+    smax: Vec<[f32; 3]>,
+    tile: f32,
+    lamp: [f32; 3],
+    paint: Paint,
+}
+
+impl<'a> FrameScene<'a> {
+    fn new(scene: &'a Scene, pose: &TipPose) -> Self {
+        let cfg = &scene.config;
+        let [x0, x1, y0, y1, h] = cfg.room_m.map(|v| v as f32);
+        let solids: Vec<Solid> = scene
+            .tables
+            .iter()
+            .copied()
+            .chain(scene.boxes.iter().map(|b| b.solid()))
+            .collect();
+        let f = |v: &Vector3<f64>| [v[0] as f32, v[1] as f32, v[2] as f32];
+        Self {
+            scene,
+            r: pose.world_from_camera.cast(),
+            o: pose.position_world.cast(),
+            lo: [x0, y0, 0.0],
+            hi: [x1, y1, h],
+            smin: solids.iter().map(|s| f(&s.min)).collect(),
+            smax: solids.iter().map(|s| f(&s.max)).collect(),
+            solids,
+            tile: cfg.floor_tile_m as f32,
+            lamp: cfg.light_m.map(|v| v as f32),
+            paint: Paint::new(scene),
+        }
+    }
+
+    /// The corners of the room and of every solid, m in the world.
+    fn vertices(&self) -> Vec<Vector3<f64>> {
+        let room = Solid {
+            min: Vector3::new(f64::from(self.lo[0]), f64::from(self.lo[1]), f64::from(self.lo[2])),
+            max: Vector3::new(f64::from(self.hi[0]), f64::from(self.hi[1]), f64::from(self.hi[2])),
+            color: [0; 3],
+            top_color: [0; 3],
+        };
+        std::iter::once(&room)
+            .chain(&self.solids)
+            .flat_map(|s| {
+                (0..8).map(move |k| {
+                    Vector3::new(
+                        if k & 1 == 0 { s.min[0] } else { s.max[0] },
+                        if k & 2 == 0 { s.min[1] } else { s.max[1] },
+                        if k & 4 == 0 { s.min[2] } else { s.max[2] },
+                    )
+                })
+            })
+            .collect()
+    }
+
+    /// The world direction of a camera-frame ray.
+    fn direction(&self, ray: &[f32; 3]) -> [f32; 3] {
+        let r = &self.r;
+        [
+            r[(0, 0)] * ray[0] + r[(0, 1)] * ray[1] + r[(0, 2)] * ray[2],
+            r[(1, 0)] * ray[0] + r[(1, 1)] * ray[1] + r[(1, 2)] * ray[2],
+            r[(2, 0)] * ray[0] + r[(2, 1)] * ray[1] + r[(2, 2)] * ray[2],
+        ]
+    }
+
+    /// What the ray along `d` sees first, and how far along it: the room's face it leaves
+    /// through, or the nearest solid in front of it.
+    fn trace(&self, d: [f32; 3]) -> (Hit, f32) {
+        let (o, lo, hi) = (&self.o, &self.lo, &self.hi);
+        let inv = [1.0 / d[0], 1.0 / d[1], 1.0 / d[2]];
+        // Leave the room through exactly one face.
+        let mut t_best = f32::INFINITY;
+        let mut hit = Hit::Room {
+            axis: 2,
+            positive: false,
+        };
+        for a in 0..3 {
+            let (t, positive) = if d[a] > 0.0 {
+                ((hi[a] - o[a]) * inv[a], true)
+            } else {
+                ((lo[a] - o[a]) * inv[a], false)
+            };
+            if t < t_best {
+                t_best = t;
+                // The face's inward normal points against the ray.
+                hit = Hit::Room {
+                    axis: a,
+                    positive: !positive,
+                };
+            }
+        }
+        for (k, (mn, mx)) in self.smin.iter().zip(&self.smax).enumerate() {
+            let mut t_near = 0.0f32;
+            let mut t_far = t_best;
+            let mut axis = 0;
+            let mut ok = true;
+            for a in 0..3 {
+                let t1 = (mn[a] - o[a]) * inv[a];
+                let t2 = (mx[a] - o[a]) * inv[a];
+                let (ta, tb) = if t1 < t2 { (t1, t2) } else { (t2, t1) };
+                if ta > t_near {
+                    t_near = ta;
+                    axis = a;
+                }
+                t_far = t_far.min(tb);
+                if t_near > t_far {
+                    ok = false;
+                    break;
+                }
+            }
+            if ok && t_near > 0.0 && t_near < t_best {
+                t_best = t_near;
+                hit = Hit::Solid {
+                    index: k,
+                    axis,
+                    positive: d[axis] < 0.0,
+                };
+            }
+        }
+        (hit, t_best)
+    }
+
+    /// How far along `d` the plane of `hit`'s face lies, computed as [`Self::trace`] does.
+    fn distance_to(&self, hit: Hit, d: [f32; 3]) -> f32 {
+        let (axis, plane) = match hit {
+            // A room face whose inward normal is positive is its low side.
+            Hit::Room { axis, positive } => (axis, if positive { self.lo[axis] } else { self.hi[axis] }),
+            // A solid's face that faces positive is its high side.
+            Hit::Solid { index, axis, positive } => (
+                axis,
+                if positive {
+                    self.smax[index][axis]
+                } else {
+                    self.smin[index][axis]
+                },
+            ),
+        };
+        (plane - self.o[axis]) * (1.0 / d[axis])
+    }
+
+    /// The shaded colour of `hit`, `t` along `d`.
+    fn pixel(&self, hit: Hit, d: [f32; 3], t: f32) -> [u8; 3] {
+        let o = &self.o;
+        let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
+        let (solids, paint) = (&self.solids, &self.paint);
+        let color = match hit {
+            Hit::Room {
+                axis: 2,
+                positive: true,
+            } => {
+                // Floor: a checkerboard, with place markers painted on it.
+                paint.marker(p).unwrap_or_else(|| {
+                    // A grazing ray can land at a huge or non-finite point: floor_cell saturates.
+                    let parity = floor_cell(p[0] / self.tile).wrapping_add(floor_cell(p[1] / self.tile)) & 1;
+                    if parity == 0 {
+                        [150, 150, 145]
+                    } else {
+                        [95, 95, 100]
+                    }
+                })
+            }
+            Hit::Room {
+                axis: 2,
+                positive: false,
+            } => [210, 210, 215],
+            Hit::Room { axis, .. } => paint.wall(axis, p),
+            Hit::Solid { index, axis, positive } => {
+                let on_top = axis == 2 && positive;
+                if on_top && index < self.scene.tables.len() {
+                    paint.marker(p).unwrap_or(solids[index].color)
+                } else if on_top {
+                    solids[index].top_color
+                } else {
+                    solids[index].color
+                }
+            }
+        };
+        let (axis, positive) = match hit {
+            Hit::Room { axis, positive } | Hit::Solid { axis, positive, .. } => (axis, positive),
+        };
+        shade(color, axis, positive, p, self.lamp, t)
+    }
+}
+
+/// The integer below `x` (saturating, NaN to 0), without a call to libm's `floorf`.
+fn floor_cell(x: f32) -> i32 {
+    let i = x as i32;
+    i.saturating_sub(i32::from((i as f32) > x))
 }
 
 /// The painted detail of a frame (targets, markers), converted once per frame.
@@ -312,15 +489,15 @@ impl Paint {
         }
         let along = if axis == 0 { p[1] } else { p[0] };
         let rows = p[2] / 0.15;
-        let row = rows.floor();
-        let offset = if row.rem_euclid(2.0) < 0.5 { 0.0 } else { 0.15 };
+        let row = floor_cell(rows);
+        let offset = if row & 1 == 0 { 0.0 } else { 0.15 };
         let cols = (along + offset) / 0.3;
-        let col = cols.floor();
-        if rows - row < 0.06 || cols - col < 0.03 {
+        let col = floor_cell(cols);
+        if rows - (row as f32) < 0.06 || cols - (col as f32) < 0.03 {
             return [120, 110, 100];
         }
         // Slight per-brick variation.
-        let v = (col * 31.0 + row * 17.0).rem_euclid(7.0) as u8 * 4;
+        let v = (i64::from(col) * 31 + i64::from(row) * 17).rem_euclid(7) as u8 * 4;
         [178 + v, 150 + v / 2, 120]
     }
 }

@@ -62,6 +62,8 @@ pub struct SimWorld {
     buckling_radius_m: f64,
     /// The EM tracker near the tip (Fig. 10), seeded from the world's seed.
     tracker: tracker::EmTracker,
+    /// The physics step's sag of the true shape, and when it was computed.
+    sag: Option<body::Sag>,
 }
 
 impl SimWorld {
@@ -87,6 +89,7 @@ impl SimWorld {
             events: Vec::new(),
             buckling_radius_m: 0.5 * model.config.backbone.diameter_m,
             tracker: tracker::EmTracker::new(config.seed.wrapping_add(10)),
+            sag: None,
         }
     }
 
@@ -120,6 +123,24 @@ impl SimWorld {
         TipPose::from_robot(self.config.scene.base_position_m, shape.tip_m, shape.robot_from_tip)
     }
 
+    /// The tip on the true shape, for the physics step: the sag is recomputed every
+    /// [`body::SAG_PERIOD_S`] of robot time (or after a jump), and moved with the arc between.
+    fn step_pose(&mut self) -> TipPose {
+        let (state, backbone, payload) = (self.body.state, self.true_pressures()[0], self.scene.carried_mass_kg());
+        let sag = match self.sag {
+            Some(sag) if sag.holds(&state, self.time_s, backbone, payload) => sag,
+            _ => {
+                let truth = &self.body.truth;
+                let shape = truth.shape(&truth.params(backbone), &state, payload);
+                let sag = body::Sag::of(&shape, &state, self.time_s, backbone, payload);
+                self.sag = Some(sag);
+                sag
+            }
+        };
+        let shape = sag.apply(&state);
+        TipPose::from_robot(self.config.scene.base_position_m, shape.tip_m, shape.robot_from_tip)
+    }
+
     /// The transverse buckling load of the inflated backbone, F = pi P R^3 / L (paper Section V).
     pub fn buckling_load_n(&self) -> f64 {
         let p = self.true_pressures()[0].max(0.0);
@@ -145,9 +166,10 @@ impl SimWorld {
             c.step(dt, &self.config.pneumatics, supply);
         }
         let payload = self.scene.carried_mass_kg();
-        let contact = self.contact_generalised_force();
+        let pose = self.step_pose();
+        let contact = self.contact_generalised_force(&pose);
         self.body.step(dt, self.true_pressures(), payload, contact);
-        let pose = self.tip_pose();
+        let pose = self.step_pose();
         if let Some(GripEvent::Picked(name)) = self.scene.step_gripper(dt, &pose, self.vacuum) {
             self.log(format!("gripper sealed on {name} and holds it"));
         }
@@ -168,9 +190,8 @@ impl SimWorld {
     /// The contact force on the cup (the scene's solids pressing back), as a generalised force
     /// on the body's coordinates (bend x, bend y, length): J^T F with the cup's Jacobian on the
     /// constant-curvature arc, and a little damping along the push.
-    fn contact_generalised_force(&self) -> nalgebra::Vector3<f64> {
-        let pose = self.tip_pose();
-        let force = self.scene.contact_force(&pose);
+    fn contact_generalised_force(&self, pose: &TipPose) -> nalgebra::Vector3<f64> {
+        let force = self.scene.contact_force(pose);
         if force == nalgebra::Vector3::zeros() {
             return force;
         }
@@ -418,6 +439,7 @@ impl SimHandle {
             renderer: Renderer::new(Fisheye::new(c.width, c.height, c.fov_rad)),
             pipeline,
             rendered: Vec::new(),
+            reference: false,
             fps: c.fps,
             last_tick: None,
             seq: 0,
@@ -463,6 +485,8 @@ pub struct SimCamera {
     pub renderer: Renderer,
     pipeline: pipeline::Pipeline,
     rendered: Vec<u8>,
+    /// Render with [`Renderer::render_reference`] (the ground truth, slow) instead.
+    pub reference: bool,
     fps: f64,
     last_tick: Option<u64>,
     seq: u64,
@@ -519,7 +543,11 @@ impl Camera for SimCamera {
                 return Ok(true);
             }
             let lens = self.renderer.lens;
-            self.renderer.render(&scene, &pose, &mut self.rendered);
+            if self.reference {
+                self.renderer.render_reference(&scene, &pose, &mut self.rendered);
+            } else {
+                self.renderer.render(&scene, &pose, &mut self.rendered);
+            }
             // The image's motion over the exposure: where the point now at the centre was.
             let ahead = pose.position_world + 10.0 * pose.axis_world();
             let motion = lens

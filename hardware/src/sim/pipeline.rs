@@ -89,16 +89,27 @@ impl Pipeline {
         if self.noise_std <= 0.0 {
             return;
         }
-        // Four uniform bytes summed have a standard deviation of 147.8 around 510.
-        let scale = (self.noise_std / 147.8) as f32;
+        // Four uniform bytes summed have a standard deviation of 147.8 around 510; each sum's
+        // rounded noise in grey levels, tabulated.
+        let scale = self.noise_std / 147.8;
+        let table: Vec<i16> = (0..=1020)
+            .map(|sum| ((f64::from(sum) - 510.0) * scale).round().clamp(-255.0, 255.0) as i16)
+            .collect();
         let mut x = self.rng;
-        for px in rgb.iter_mut() {
+        let add = |px: &mut u8, b: &[u8]| {
+            let sum = usize::from(b[0]) + usize::from(b[1]) + usize::from(b[2]) + usize::from(b[3]);
+            *px = (i16::from(*px) + table[sum]).clamp(0, 255) as u8;
+        };
+        // Two samples from each step of the generator.
+        for pair in rgb.chunks_mut(2) {
             x ^= x << 13;
             x ^= x >> 7;
             x ^= x << 17;
             let b = x.to_le_bytes();
-            let sum = i32::from(b[0]) + i32::from(b[1]) + i32::from(b[2]) + i32::from(b[3]) - 510;
-            *px = (f32::from(*px) + sum as f32 * scale).round().clamp(0.0, 255.0) as u8;
+            add(&mut pair[0], &b[..4]);
+            if let Some(second) = pair.get_mut(1) {
+                add(second, &b[4..]);
+            }
         }
         self.rng = x;
     }
@@ -106,7 +117,7 @@ impl Pipeline {
 
 /// `out` = `image` averaged along `motion` back from each pixel: the exposure's start sees at
 /// p what its end sees at p + motion. Up to nine samples along the path, nearest pixel each,
-/// clamped at the borders.
+/// clamped at the borders. Summed a row at a time, one sample offset after another.
 fn smear(image: &[u8], out: &mut [u8], width: usize, motion: [f64; 2]) {
     let length = motion[0].hypot(motion[1]);
     if width == 0 || length < 0.5 || !length.is_finite() {
@@ -121,20 +132,36 @@ fn smear(image: &[u8], out: &mut [u8], width: usize, motion: [f64; 2]) {
         })
         .collect();
     let (w, h) = (width as isize, height as isize);
+    let stride = 3 * width;
+    // (sum + n / 2) / n for sums up to 9 * 255, as a multiply and a shift: exact there, since
+    // the reciprocal's error moves a quotient by under 0.04 and its fraction is at most 8/9.
+    let (half, reciprocal) = (n as u32 / 2, 65_536u32.div_ceil(n as u32));
+    let mut sum = vec![0u32; stride];
     for y in 0..h {
-        for x in 0..w {
-            let mut sum = [0u32; 3];
-            for (dx, dy) in &offsets {
-                let (sx, sy) = ((x + dx).clamp(0, w - 1), (y + dy).clamp(0, h - 1));
-                let i = 3 * (sy * w + sx) as usize;
+        sum.fill(0);
+        for &(dx, dy) in &offsets {
+            let sy = (y + dy).clamp(0, h - 1) as usize;
+            let row = &image[sy * stride..(sy + 1) * stride];
+            // The pixels whose source x + dx lies in the image, and those clamped to an edge.
+            let (x0, x1) = ((-dx).clamp(0, w) as usize, (w - dx).clamp(0, w) as usize);
+            let edge = |x: usize| 3 * (x as isize + dx).clamp(0, w - 1) as usize;
+            for x in (0..x0).chain(x1.max(x0)..width) {
+                let s = edge(x);
                 for c in 0..3 {
-                    sum[c] += u32::from(image[i + c]);
+                    sum[3 * x + c] += u32::from(row[s + c]);
                 }
             }
-            let o = 3 * (y * w + x) as usize;
-            for c in 0..3 {
-                out[o + c] = ((sum[c] + n as u32 / 2) / n as u32) as u8;
+            if x1 > x0 {
+                let from = (3 * x0 as isize + 3 * dx) as usize;
+                let src = &row[from..from + 3 * (x1 - x0)];
+                for (acc, &v) in sum[3 * x0..3 * x1].iter_mut().zip(src) {
+                    *acc += u32::from(v);
+                }
             }
+        }
+        let dst = &mut out[y as usize * stride..(y as usize + 1) * stride];
+        for (o, &acc) in dst.iter_mut().zip(&sum) {
+            *o = ((acc + half) * reciprocal >> 16) as u8;
         }
     }
 }
@@ -181,6 +208,53 @@ mod tests {
         let row: Vec<u8> = (0..4).map(|x| second.rgb[3 * (4 + x)]).collect();
         assert_eq!(row, vec![0, 70, 70, 70], "spread along the path");
         assert_eq!(second.objects[0].pixel, Some([2.5, 2.0]));
+    }
+
+    /// The smear as first written, pixel by pixel: what the row-wise one must equal.
+    fn smear_by_pixel(image: &[u8], out: &mut [u8], width: usize, motion: [f64; 2]) {
+        let length = motion[0].hypot(motion[1]);
+        if length < 0.5 {
+            return;
+        }
+        let height = image.len() / (3 * width);
+        let n = (length.ceil() as usize + 1).clamp(2, 9);
+        let (w, h) = (width as isize, height as isize);
+        for y in 0..h {
+            for x in 0..w {
+                let mut sum = [0u32; 3];
+                for k in 0..n {
+                    let f = k as f64 / (n - 1) as f64;
+                    let (dx, dy) = ((motion[0] * f).round() as isize, (motion[1] * f).round() as isize);
+                    let (sx, sy) = ((x + dx).clamp(0, w - 1), (y + dy).clamp(0, h - 1));
+                    for c in 0..3 {
+                        sum[c] += u32::from(image[3 * (sy * w + sx) as usize + c]);
+                    }
+                }
+                for c in 0..3 {
+                    out[3 * (y * w + x) as usize + c] = ((sum[c] + n as u32 / 2) / n as u32) as u8;
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_row_wise_smear_is_the_pixel_by_pixel_one() {
+        let (w, h) = (37, 23);
+        let image: Vec<u8> = (0..w * h * 3).map(|i| ((i * 7919 + i / 5 * 31) % 256) as u8).collect();
+        for motion in [
+            [0.0, 0.0],
+            [0.6, 0.0],
+            [-2.0, 0.0],
+            [3.3, -1.2],
+            [-7.9, 6.4],
+            [40.0, 0.5],
+            [0.0, -30.0],
+        ] {
+            let (mut fast, mut slow) = (image.clone(), image.clone());
+            smear(&image, &mut fast, w, motion);
+            smear_by_pixel(&image, &mut slow, w, motion);
+            assert_eq!(fast, slow, "{motion:?}");
+        }
     }
 
     #[test]

@@ -140,18 +140,20 @@ fn spam(args: &SpamArgs) -> anyhow::Result<()> {
         let mut s = format!(
             "d_tube {:.2} mm; PPAM zero-tension contraction {:.4} with bulge {:.2} mm ({})\n\
              optimal spacing {:.2} mm (eps_max {:.4}); this sPAM's eps_max {:.4}\n\
-             spring fit per segment: k = {:.4e} N/(m Pa), rest length {:.2} mm (r^2 {:.4})",
+             spring fit per segment over contractions {}-{}: k = {:.4e} N/(m Pa), rest length {:.2} mm (r^2 {:.4})",
             analysis.d_tube_m * 1e3,
             analysis.ppam_eps_max,
             analysis.bulge_diameter_m * 1e3,
             if analysis.ppam_valid {
                 "fits the tube"
             } else {
-                "wider than the tube: part of each segment is inactive"
+                "wider than the tube: near zero tension the tube holds the bulge"
             },
             analysis.optimal_spacing_m * 1e3,
             analysis.optimal_eps_max,
             analysis.eps_max,
+            softarm_hardware::model::spam::SPRING_FIT_EPS.0,
+            softarm_hardware::model::spam::SPRING_FIT_EPS.1,
             spring.stiffness_n_per_m_pa,
             spring.rest_length_m * 1e3,
             spring.r_squared,

@@ -102,27 +102,114 @@ pub struct RenderMs {
     pub max: f64,
 }
 
+impl RenderMs {
+    fn of(mut ms: Vec<f64>) -> Self {
+        ms.sort_by(f64::total_cmp);
+        Self {
+            p50: percentile(&ms, 0.5),
+            p99: percentile(&ms, 0.99),
+            max: ms.last().copied().unwrap_or(f64::NAN),
+        }
+    }
+}
+
 #[derive(Debug, Serialize)]
 pub struct SimReport {
+    /// The camera's frame (render, blur, noise) over a recorded move, with the renderer the
+    /// simulator uses.
     pub render_ms: RenderMs,
-    /// Median render time over the 10 ms budget.
+    /// The same frames through the reference raycaster, the baseline.
+    pub reference_render_ms: RenderMs,
+    /// The reference's p99 over the renderer's.
+    pub render_speedup_p99: f64,
+    /// p99 over the 8 ms budget (#28).
     pub render_budget_ratio: f64,
     pub frames: u32,
     pub width: u32,
     pub height: u32,
+    /// Headless lockstep (physics only), simulated seconds per wall second.
     pub lockstep_speed_x_realtime: f64,
     pub lockstep_sim_s: f64,
+    /// Lockstep with the camera on (a frame every 1/fps), simulated seconds per wall second.
+    pub lockstep_camera_x_realtime: f64,
     pub spam_fill_0_to_10kpa_s: f64,
     pub spam_vent_10kpa_to_0_5kpa_s: f64,
 }
 
+/// The render budget of a frame, ms (#28: a 30 fps camera on one core, with room to spare).
+pub const RENDER_BUDGET_MS: f64 = 8.0;
+
 impl Report for SimReport {
     fn text(&self) -> String {
         format!(
-            "render {}x{}: p50 {:.2} ms, p99 {:.2} ms per frame (budget 10 ms); lockstep {:.0}x real time; sPAM fill 0->10 kPa {:.3} s, vent 10->0.5 kPa {:.3} s",
-            self.width, self.height, self.render_ms.p50, self.render_ms.p99, self.lockstep_speed_x_realtime, self.spam_fill_0_to_10kpa_s, self.spam_vent_10kpa_to_0_5kpa_s
+            "render {}x{} over a move: p50 {:.2} ms, p99 {:.2} ms per frame (budget {RENDER_BUDGET_MS} ms; reference raycaster p50 {:.2} ms, p99 {:.2} ms: {:.1}x); lockstep {:.0}x real time headless, {:.1}x with the camera; sPAM fill 0->10 kPa {:.3} s, vent 10->0.5 kPa {:.3} s",
+            self.width,
+            self.height,
+            self.render_ms.p50,
+            self.render_ms.p99,
+            self.reference_render_ms.p50,
+            self.reference_render_ms.p99,
+            self.render_speedup_p99,
+            self.lockstep_speed_x_realtime,
+            self.lockstep_camera_x_realtime,
+            self.spam_fill_0_to_10kpa_s,
+            self.spam_vent_10kpa_to_0_5kpa_s
         )
     }
+}
+
+/// The open-loop valve commands of the recorded move at `t_s`: every 1.5 s one sPAM fills at
+/// full opening for 0.3 s and the one before it vents, so the arm swings and rings down as
+/// under the servo, and the image moves at the speeds it makes.
+fn move_commands(t_s: f64) -> [ValveCommand; 4] {
+    let (phase, within) = ((t_s / 1.5).floor() as usize, t_s % 1.5);
+    let mut commands = [ValveCommand::HOLD; 4];
+    if within < 0.3 {
+        commands[1 + phase % 3] = ValveCommand {
+            inlet: 1.0,
+            exhaust: 0.0,
+        };
+        commands[1 + (phase + 2) % 3] = ValveCommand::VENT;
+    }
+    commands
+}
+
+/// Lockstep over the recorded move, with the camera grabbing every frame: each frame's time
+/// in the camera (ms), and the whole run's simulated seconds per wall second.
+fn camera_over_move(
+    model: &RobotModel,
+    sim_config: &softarm_hardware::sim::config::SimConfig,
+    frames: u32,
+    reference: bool,
+) -> anyhow::Result<(Vec<f64>, f64, u32, u32)> {
+    let clock = VirtualClock::new();
+    let mut sim = SimHandle::new(model, sim_config, clock.clone());
+    sim.lock().set_static([model.nominal_backbone_pa(), 0.0, 0.0, 0.0]);
+    let mut camera = sim.camera();
+    camera.reference = reference;
+    let mut frame = Frame::default();
+    let mut ms = Vec::with_capacity(frames as usize);
+    let fps = camera.fps();
+    let start = Instant::now();
+    let mut tick = 0u64;
+    while ms.len() < frames as usize {
+        clock.advance(0.002);
+        let now = clock.now_s();
+        sim.write_valves(&move_commands(now))?;
+        std::hint::black_box(sim.read_pressures()?);
+        let t = Instant::now();
+        camera.grab(&mut frame)?;
+        let took = t.elapsed().as_secs_f64() * 1e3;
+        // The grabs that exposed a new frame (the others only deliver one or wait).
+        let now_tick = (now * fps + 1e-6).floor() as u64;
+        if now_tick != tick {
+            tick = now_tick;
+            ms.push(took);
+        }
+    }
+    let speed = clock.now_s() / start.elapsed().as_secs_f64();
+    let (w, h) = camera.size();
+    Ok((ms, speed, w, h))
 }
 
 /// Time on the virtual clock for one chamber to cross `target` Pa under a fixed command.
@@ -150,21 +237,11 @@ pub fn sim(config_files: &[PathBuf], args: &SimBenchArgs) -> anyhow::Result<()> 
     let config = crate::config::load(config_files)?;
     let model = RobotModel::new(&config.robot)?;
 
-    // Rendering, one core, from a bent pose that sees the table, the box and the walls.
-    let clock = VirtualClock::new();
-    let sim = SimHandle::new(&model, &config.sim, clock.clone());
-    sim.lock()
-        .set_static([model.nominal_backbone_pa(), 9_000.0, 3_000.0, 0.0]);
-    let mut camera = sim.camera();
-    let mut frame = Frame::default();
-    let mut render_ms = Vec::with_capacity(args.frames as usize);
-    for _ in 0..args.frames {
-        clock.advance(1.0 / camera.fps());
-        let start = Instant::now();
-        camera.grab(&mut frame)?;
-        render_ms.push(start.elapsed().as_secs_f64() * 1e3);
-    }
-    render_ms.sort_by(f64::total_cmp);
+    // The camera over a recorded move, one core: the renderer, then the reference raycaster
+    // on the same frames (the same physics, so the same poses).
+    let (render_ms, camera_speed, width, height) = camera_over_move(&model, &config.sim, args.frames, false)?;
+    let (reference_ms, _, _, _) = camera_over_move(&model, &config.sim, args.frames, true)?;
+    let (render_ms, reference_render_ms) = (RenderMs::of(render_ms), RenderMs::of(reference_ms));
 
     // Headless lockstep: a 500 Hz loop that reads and writes, alternating fill and vent.
     let clock = VirtualClock::new();
@@ -199,15 +276,14 @@ pub fn sim(config_files: &[PathBuf], args: &SimBenchArgs) -> anyhow::Result<()> 
     );
     let vent = step_time(&mut sim2, &clock2, 1, ValveCommand::VENT, 500.0);
     let report = SimReport {
-        render_ms: RenderMs {
-            p50: percentile(&render_ms, 0.5),
-            p99: percentile(&render_ms, 0.99),
-            max: render_ms[render_ms.len() - 1],
-        },
-        render_budget_ratio: percentile(&render_ms, 0.5) / 10.0,
+        render_speedup_p99: reference_render_ms.p99 / render_ms.p99,
+        render_budget_ratio: render_ms.p99 / RENDER_BUDGET_MS,
+        render_ms,
+        reference_render_ms,
         frames: args.frames,
-        width: frame.width,
-        height: frame.height,
+        width,
+        height,
+        lockstep_camera_x_realtime: camera_speed,
         lockstep_speed_x_realtime: clock.now_s() / wall,
         lockstep_sim_s: args.seconds,
         spam_fill_0_to_10kpa_s: fill,

@@ -4,7 +4,7 @@
 use anyhow::{anyhow, Context};
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use softarm_hardware::model::spam::{ppam_zero_tension, slender_limit_eps_max, SPRING_FIT_FROM};
+use softarm_hardware::model::spam::{ppam_zero_tension, slender_limit_eps_max, SPRING_FIT_EPS};
 use softarm_hardware::model::{SpamGeometry, Workspace};
 use std::path::{Path, PathBuf};
 
@@ -237,15 +237,13 @@ pub fn fig6(g: &SpamGeometry, pressure_pa: f64, dir: &Path) -> anyhow::Result<Ve
         .map(|(e, t)| (e, t / norm))
         .collect();
     let spring = g.spring_fit()?;
-    let eps_max = g.analyse()?.eps_max;
-    let slope = spring.stiffness_n_per_m_pa * pressure_pa * g.spacing_m / norm;
-    let fit = vec![
-        (
-            SPRING_FIT_FROM * eps_max * 0.5,
-            slope * eps_max * (1.0 - SPRING_FIT_FROM * 0.5),
-        ),
-        (eps_max, 0.0),
-    ];
+    // The fitted line, over its range and on to its zero (l = l_eq).
+    let line = |eps: f64| {
+        spring.stiffness_n_per_m_pa * pressure_pa * (g.spacing_m * (1.0 - eps) - spring.rest_length_m) / norm
+    };
+    let eps_eq = 1.0 - spring.rest_length_m / g.spacing_m;
+    let from = 0.5 * SPRING_FIT_EPS.0;
+    let fit = vec![(from, line(from)), (eps_eq, 0.0)];
     let d = Chart {
         title: format!("(d) tension at {:.1} kPa", pressure_pa / 1e3),
         x_label: "contraction eps".into(),
@@ -258,7 +256,10 @@ pub fn fig6(g: &SpamGeometry, pressure_pa: f64, dir: &Path) -> anyhow::Result<Ve
                 dashed: false,
             },
             Series {
-                label: format!("linear fit (r^2 {:.3})", spring.r_squared),
+                label: format!(
+                    "linear fit over eps {}-{} (r^2 {:.3})",
+                    SPRING_FIT_EPS.0, SPRING_FIT_EPS.1, spring.r_squared
+                ),
                 points: fit,
                 color: PALETTE[1],
                 dashed: true,

@@ -288,9 +288,16 @@ fn target(addr: &str, fill: bool) -> anyhow::Result<(f64, f64)> {
     let along = |f: &Value| {
         sign * ((f["u"].as_f64().unwrap_or(cw) - cw) * column.0 + (f["v"].as_f64().unwrap_or(ch) - ch) * column.1)
     };
+    // Only a feature well inside the image circle: one at its rim (the table's mat comes into
+    // view at the bottom once sPAM 1 pulls) is lost at the first frame.
+    let inside = |f: &Value| (f["u"].as_f64().unwrap_or(cw) - cw).hypot(f["v"].as_f64().unwrap_or(ch) - ch) < 0.75 * ch;
     let best = features
         .as_array()
-        .and_then(|a| a.iter().max_by(|a, b| along(a).total_cmp(&along(b))))
+        .and_then(|a| {
+            a.iter()
+                .filter(|f| inside(f))
+                .max_by(|a, b| along(a).total_cmp(&along(b)))
+        })
         .cloned();
     let f = best.context("no feature in view to servo to")?;
     Ok((f["u"].as_f64().unwrap_or(cw), f["v"].as_f64().unwrap_or(ch)))

@@ -46,7 +46,26 @@ pub(super) fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Res
         step(if s.during == During::StepUp { 12000.0 } else { 3000.0 })?;
         t0
     } else {
-        let (u, v) = target(addr, s.during != During::ServoLetDown)?;
+        let fill = s.during != During::ServoLetDown;
+        if s.during == During::ServoStart {
+            // sPAMs 2 and 3 at the servo's floor: a move that the servo could make by letting
+            // them down (under the sPAM's tension under load, #31, that is most moves from the
+            // rest) is then one that sPAM 1 fills to make, and a dead supply shows.
+            let floor = get_json(addr, "/api/settings", TOKEN)?["servo"]["min_pressure_pa"]
+                .as_f64()
+                .context("GET /api/settings has no servo.min_pressure_pa")?;
+            let (status, body) = send(
+                addr,
+                "PUT",
+                "/api/setpoints",
+                Some(json!({"spam_pa": [3000.0, floor, floor]})),
+            )?;
+            if status != 200 {
+                bail!("the servo's floor was refused: {status} {body}");
+            }
+            std::thread::sleep(Duration::from_millis(1500));
+        }
+        let (u, v) = target(addr, fill)?;
         let before = if s.during == During::ServoStart {
             Some(inject()?)
         } else {
