@@ -1,6 +1,6 @@
 // Watches the console page's fault banner in Chromium (playwright-core) for `softarm bench
 // faults --browser`: prints "ready" once the page shows video, then one line per banner text
-// it shows, until it is killed (or after 10 minutes).
+// it shows, until it is killed or its stdin closes (at most an hour).
 //   node tests/browser/banner.mjs http://127.0.0.1:PORT TOKEN
 import { chromium } from "playwright-core";
 
@@ -24,7 +24,13 @@ await page.evaluate(() => {
   new MutationObserver(report).observe(banner, { attributes: true, childList: true, characterData: true, subtree: true });
 });
 console.log("ready");
-setTimeout(async () => {
+// Until the campaign is done with it: it kills this process, or its end of stdin closes. A
+// campaign with the pick and place phase runs 15-20 minutes, so no shorter timer; the hour is
+// only a bound for a parent that died without closing the pipe.
+const done = async () => {
   await browser.close();
   process.exit(0);
-}, 600000);
+};
+process.stdin.on("end", done);
+process.stdin.resume();
+setTimeout(done, 3600000);

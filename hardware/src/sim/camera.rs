@@ -103,10 +103,11 @@ enum Hit {
     Solid { index: usize, axis: usize, positive: bool },
 }
 
-/// Lambertian shading from the room's lamp (a point light with inverse-square-like falloff)
+/// Lambertian lighting from the room's lamp (a point light with inverse-square-like falloff)
 /// over an ambient floor, and a little atmospheric falloff with the ray's length `t`, which
-/// gives distance a cue. `p` is the surface point, its normal along `normal_axis`.
-fn shade(color: [u8; 3], normal_axis: usize, positive: bool, p: [f32; 3], lamp: [f32; 3], t: f32) -> [u8; 3] {
+/// gives distance a cue: the factor a surface colour is scaled by. `p` is the surface point,
+/// its normal along `normal_axis`.
+fn light(normal_axis: usize, positive: bool, p: [f32; 3], lamp: [f32; 3], t: f32) -> f32 {
     let l = [lamp[0] - p[0], lamp[1] - p[1], lamp[2] - p[2]];
     let r2 = l[0] * l[0] + l[1] * l[1] + l[2] * l[2];
     let toward = if positive { l[normal_axis] } else { -l[normal_axis] };
@@ -117,7 +118,11 @@ fn shade(color: [u8; 3], normal_axis: usize, positive: bool, p: [f32; 3], lamp: 
     };
     let light = (0.45 + 0.7 * lambert / (1.0 + r2 / 6.25)).min(1.0);
     let fog = 1.0 / (1.0 + 0.04 * t);
-    let k = light * (0.75 + 0.25 * fog);
+    light * (0.75 + 0.25 * fog)
+}
+
+/// A surface colour lit by the factor `k` of [`light`].
+fn lit(color: [u8; 3], k: f32) -> [u8; 3] {
     [
         (f32::from(color[0]) * k) as u8,
         (f32::from(color[1]) * k) as u8,
@@ -144,22 +149,30 @@ impl Renderer {
     /// pixels are taken in blocks of [`BLOCK_PX`], and a block whose four corners see the same
     /// face, with no corner of any solid (or of the room) seen inside it or next to it, sees
     /// only that face. Its pixels then skip the search for what they see and intersect that
-    /// face's plane alone. Every other block is traced pixel by pixel, as
-    /// [`Self::render_reference`] does. The colour, the paint and the lighting of each pixel
-    /// are computed exactly as there, so the two differ only where a face's sliver crosses a
-    /// block between its corners without a corner of its own inside.
+    /// face's plane alone, and the lamp's light, which varies smoothly over a face, is
+    /// interpolated from the block's corners instead of computed per pixel. Every other block
+    /// is traced and lit pixel by pixel, as [`Self::render_reference`] does. Each pixel's
+    /// colour and paint are exact, so the two differ only in the light between corners (well
+    /// under a grey level) and where a face's sliver crosses a block between its corners
+    /// without a corner of its own inside.
     pub fn render(&self, scene: &Scene, pose: &TipPose, rgb: &mut Vec<u8>) {
         let (w, h) = (self.lens.width as usize, self.lens.height as usize);
         rgb.resize(w * h * 3, 0);
         let frame = FrameScene::new(scene, pose);
         let (bw, bh) = (w.div_ceil(BLOCK_PX), h.div_ceil(BLOCK_PX));
-        // What each block corner sees; a corner past the image's last pixel is its last pixel.
+        // A block corner's pixel: past the image's last pixel, its last pixel.
+        let corner_px = |b: usize, n: usize| (b * BLOCK_PX).min(n - 1);
+        // What each block corner sees, and the light there.
         let corner = |bx: usize, by: usize| {
-            let (x, y) = ((bx * BLOCK_PX).min(w - 1), (by * BLOCK_PX).min(h - 1));
+            let (x, y) = (corner_px(bx, w), corner_px(by, h));
             let ray = &self.rays[y * w + x];
-            (!ray[0].is_nan()).then(|| frame.trace(frame.direction(ray)).0)
+            (!ray[0].is_nan()).then(|| {
+                let d = frame.direction(ray);
+                let (hit, t) = frame.trace(d);
+                (hit, frame.light(hit, frame.point(d, t), t))
+            })
         };
-        let grid: Vec<Option<Hit>> = (0..=bh)
+        let grid: Vec<Option<(Hit, f32)>> = (0..=bh)
             .flat_map(|by| (0..=bw).map(move |bx| (bx, by)))
             .map(|(bx, by)| corner(bx, by))
             .collect();
@@ -182,29 +195,67 @@ impl Renderer {
             }
         }
         for by in 0..bh {
+            let (y0, y1) = (by * BLOCK_PX, corner_px(by + 1, h));
             for bx in 0..bw {
+                let (x0, x1) = (bx * BLOCK_PX, corner_px(bx + 1, w));
                 let at = |dx: usize, dy: usize| grid[(by + dy) * (bw + 1) + bx + dx];
                 let one = match (at(0, 0), at(1, 0), at(0, 1), at(1, 1)) {
-                    (Some(a), Some(b), Some(c), Some(d)) if a == b && a == c && a == d && !traced[by * bw + bx] => {
-                        Some(a)
+                    (Some(a), Some(b), Some(c), Some(d))
+                        if a.0 == b.0 && a.0 == c.0 && a.0 == d.0 && !traced[by * bw + bx] =>
+                    {
+                        Some((a.0, [a.1, b.1, c.1, d.1]))
                     }
                     _ => None,
                 };
-                for y in by * BLOCK_PX..((by + 1) * BLOCK_PX).min(h) {
-                    for x in bx * BLOCK_PX..((bx + 1) * BLOCK_PX).min(w) {
-                        let i = y * w + x;
-                        let ray = &self.rays[i];
-                        let out = &mut rgb[3 * i..3 * i + 3];
-                        if ray[0].is_nan() {
-                            out.copy_from_slice(&[0, 0, 0]);
-                            continue;
+                let (xs, ys) = (x0..(x0 + BLOCK_PX).min(w), y0..(y0 + BLOCK_PX).min(h));
+                let Some((hit, [k00, k10, k01, k11])) = one else {
+                    for y in ys {
+                        for x in xs.clone() {
+                            let i = y * w + x;
+                            let ray = &self.rays[i];
+                            let color = if ray[0].is_nan() {
+                                [0, 0, 0]
+                            } else {
+                                let d = frame.direction(ray);
+                                let (hit, t) = frame.trace(d);
+                                frame.pixel(hit, d, t)
+                            };
+                            rgb[3 * i..3 * i + 3].copy_from_slice(&color);
                         }
-                        let d = frame.direction(ray);
-                        let (hit, t) = match one {
-                            Some(hit) => (hit, frame.distance_to(hit, d)),
-                            None => frame.trace(d),
-                        };
-                        out.copy_from_slice(&frame.pixel(hit, d, t));
+                    }
+                    continue;
+                };
+                // Where each pixel meets the face, and the box around those points: a box
+                // inside one tile or brick is one colour. (The corners see the face, so every
+                // pixel between them is inside the image circle.)
+                let mut points = [[0.0f32; 3]; BLOCK_PX * BLOCK_PX];
+                let (mut lo, mut hi, mut finite) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3], true);
+                for (n, (y, x)) in ys.clone().flat_map(|y| xs.clone().map(move |x| (y, x))).enumerate() {
+                    let d = frame.direction(&self.rays[y * w + x]);
+                    let p = frame.point(d, frame.distance_to(hit, d));
+                    for a in 0..3 {
+                        finite &= p[a].is_finite();
+                        lo[a] = lo[a].min(p[a]);
+                        hi[a] = hi[a].max(p[a]);
+                    }
+                    points[n] = p;
+                }
+                let uniform = if finite { frame.uniform_color(hit, lo, hi) } else { None };
+                // The light down the block's left and right edges, then across each row.
+                let (sx, sy) = (1.0 / (x1 - x0).max(1) as f32, 1.0 / (y1 - y0).max(1) as f32);
+                let mut n = 0;
+                for y in ys {
+                    let fy = (y - y0) as f32 * sy;
+                    let (left, right) = (k00 + (k01 - k00) * fy, k10 + (k11 - k10) * fy);
+                    let row = &mut rgb[3 * (y * w + xs.start)..3 * (y * w + xs.end)];
+                    for (out, x) in row.chunks_exact_mut(3).zip(xs.clone()) {
+                        let k = left + (right - left) * ((x - x0) as f32 * sx);
+                        let color = uniform.unwrap_or_else(|| frame.color(hit, points[n]));
+                        n += 1;
+                        let [r, g, b] = lit(color, k);
+                        out[0] = r;
+                        out[1] = g;
+                        out[2] = b;
                     }
                 }
             }
@@ -377,12 +428,30 @@ impl<'a> FrameScene<'a> {
         (plane - self.o[axis]) * (1.0 / d[axis])
     }
 
+    /// The point `t` along `d` from the camera.
+    fn point(&self, d: [f32; 3], t: f32) -> [f32; 3] {
+        let o = &self.o;
+        [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]]
+    }
+
     /// The shaded colour of `hit`, `t` along `d`.
     fn pixel(&self, hit: Hit, d: [f32; 3], t: f32) -> [u8; 3] {
-        let o = &self.o;
-        let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
+        let p = self.point(d, t);
+        lit(self.color(hit, p), self.light(hit, p, t))
+    }
+
+    /// The lamp's light on `hit` at `p`, `t` from the camera ([`light`]).
+    fn light(&self, hit: Hit, p: [f32; 3], t: f32) -> f32 {
+        let (axis, positive) = match hit {
+            Hit::Room { axis, positive } | Hit::Solid { axis, positive, .. } => (axis, positive),
+        };
+        light(axis, positive, p, self.lamp, t)
+    }
+
+    /// The surface colour of `hit` at `p`, unlit: its paint, pattern and markers.
+    fn color(&self, hit: Hit, p: [f32; 3]) -> [u8; 3] {
         let (solids, paint) = (&self.solids, &self.paint);
-        let color = match hit {
+        match hit {
             Hit::Room {
                 axis: 2,
                 positive: true,
@@ -402,7 +471,7 @@ impl<'a> FrameScene<'a> {
                 axis: 2,
                 positive: false,
             } => [210, 210, 215],
-            Hit::Room { axis, .. } => paint.wall(axis, p),
+            Hit::Room { axis, positive } => paint.wall(axis, positive, p),
             Hit::Solid { index, axis, positive } => {
                 let on_top = axis == 2 && positive;
                 if on_top && index < self.scene.tables.len() {
@@ -413,12 +482,56 @@ impl<'a> FrameScene<'a> {
                     solids[index].color
                 }
             }
-        };
-        let (axis, positive) = match hit {
-            Hit::Room { axis, positive } | Hit::Solid { axis, positive, .. } => (axis, positive),
-        };
-        shade(color, axis, positive, p, self.lamp, t)
+        }
     }
+
+    /// The one colour that [`Self::color`] gives every point of `hit`'s face within the box
+    /// `lo`..`hi`, if it is sure to be one: the box is inside one floor tile or one brick, off
+    /// every marker and target. `None` says only that it may not be.
+    fn uniform_color(&self, hit: Hit, lo: [f32; 3], hi: [f32; 3]) -> Option<[u8; 3]> {
+        let (solids, paint) = (&self.solids, &self.paint);
+        match hit {
+            Hit::Room {
+                axis: 2,
+                positive: true,
+            } => {
+                if paint.marker_may_touch(lo, hi) {
+                    return None;
+                }
+                // floor_cell and the division are monotonic: one cell at both ends is one
+                // cell between them.
+                let cell = |v: f32| floor_cell(v / self.tile);
+                if cell(lo[0]) != cell(hi[0]) || cell(lo[1]) != cell(hi[1]) {
+                    return None;
+                }
+                Some(self.color(hit, lo))
+            }
+            Hit::Room {
+                axis: 2,
+                positive: false,
+            } => Some([210, 210, 215]),
+            Hit::Room { axis, positive } => paint.wall_uniform(axis, positive, lo, hi),
+            Hit::Solid { index, axis, positive } => {
+                let on_top = axis == 2 && positive;
+                if on_top && index < self.scene.tables.len() {
+                    (!paint.marker_may_touch(lo, hi)).then_some(solids[index].color)
+                } else if on_top {
+                    Some(solids[index].top_color)
+                } else {
+                    Some(solids[index].color)
+                }
+            }
+        }
+    }
+}
+
+/// Whether the boxes `lo`..`hi` and `c - r`..`c + r` (each axis) may overlap, with a margin
+/// for the rounding of the exact tests.
+fn may_overlap(lo: [f32; 3], hi: [f32; 3], c: [f32; 3], r: [f32; 3]) -> bool {
+    (0..3).all(|a| {
+        let margin = 1e-4 + 1e-6 * c[a].abs();
+        lo[a] <= c[a] + r[a] + margin && hi[a] >= c[a] - r[a] - margin
+    })
 }
 
 /// The integer below `x` (saturating, NaN to 0), without a call to libm's `floorf`.
@@ -431,6 +544,9 @@ fn floor_cell(x: f32) -> i32 {
 struct Paint {
     /// Centre, squared radius, squared ring radius, colour.
     targets: Vec<([f32; 3], f32, f32, [u8; 3])>,
+    /// For each wall (x low, x high, y low, y high), the targets that can lie on it: a pixel on
+    /// a wall looks for its target among these alone.
+    on_wall: [Vec<usize>; 4],
     /// Centre, half size, colour.
     markers: Vec<([f32; 3], f32, [u8; 3])>,
 }
@@ -438,7 +554,17 @@ struct Paint {
 impl Paint {
     fn new(scene: &Scene) -> Self {
         let f = |p: [f64; 3]| [p[0] as f32, p[1] as f32, p[2] as f32];
+        let room = scene.config.room_m;
+        // Twice the tolerance that `wall` holds a target's plane to, so that none it would
+        // paint is left out.
+        let on_wall = std::array::from_fn(|k| {
+            let (axis, plane) = (k / 2, room[k]);
+            (0..scene.config.targets.len())
+                .filter(|&i| (scene.config.targets[i].position_m[axis] - plane).abs() < 2e-3)
+                .collect()
+        });
         Self {
+            on_wall,
             targets: scene
                 .config
                 .targets
@@ -473,10 +599,46 @@ impl Paint {
         })
     }
 
+    /// Whether a marker may show anywhere in the box `lo`..`hi` (see [`Self::marker`]).
+    fn marker_may_touch(&self, lo: [f32; 3], hi: [f32; 3]) -> bool {
+        self.markers
+            .iter()
+            .any(|(c, half, _)| may_overlap(lo, hi, *c, [*half, *half, 0.01]))
+    }
+
+    /// What [`Self::wall`] gives every point of the box `lo`..`hi` on that wall, if it is sure
+    /// to be one colour: inside one brick, clear of its mortar, and off every target's ring.
+    fn wall_uniform(&self, axis: usize, positive: bool, lo: [f32; 3], hi: [f32; 3]) -> Option<[u8; 3]> {
+        for &(c, _, ring2, _) in self.on_wall[2 * axis + usize::from(!positive)]
+            .iter()
+            .map(|&i| &self.targets[i])
+        {
+            if may_overlap(lo, hi, c, [ring2.sqrt(); 3]) {
+                return None;
+            }
+        }
+        let (along_lo, along_hi) = if axis == 0 { (lo[1], hi[1]) } else { (lo[0], hi[0]) };
+        // The brick's row and column are monotonic in height and along the wall, and the
+        // distance into the brick is least at the box's low end.
+        let (row, rows_lo) = Brick::row(lo[2]);
+        if Brick::row(hi[2]).0 != row {
+            return None;
+        }
+        let (col, cols_lo) = Brick::col(along_lo, row);
+        if Brick::col(along_hi, row).0 != col || Brick::mortar(row, rows_lo, col, cols_lo) {
+            return None;
+        }
+        Some(Brick::color(col, row))
+    }
+
     /// Walls: a brick-like pattern (texture for the tracker and phase correlation), with targets
     /// ringed in white.
-    fn wall(&self, axis: usize, p: [f32; 3]) -> [u8; 3] {
-        for (c, r2, ring2, color) in &self.targets {
+    /// The wall across `axis` (0 or 1), on its low side when its inward normal is `positive`.
+    fn wall(&self, axis: usize, positive: bool, p: [f32; 3]) -> [u8; 3] {
+        for (c, r2, ring2, color) in self.on_wall[2 * axis + usize::from(!positive)]
+            .iter()
+            .map(|&i| &self.targets[i])
+        {
             if (p[axis] - c[axis]).abs() < 1e-3 {
                 let d2 = (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2);
                 if d2 < *r2 {
@@ -488,16 +650,43 @@ impl Paint {
             }
         }
         let along = if axis == 0 { p[1] } else { p[0] };
-        let rows = p[2] / 0.15;
-        let row = floor_cell(rows);
-        let offset = if row & 1 == 0 { 0.0 } else { 0.15 };
-        let cols = (along + offset) / 0.3;
-        let col = floor_cell(cols);
-        if rows - (row as f32) < 0.06 || cols - (col as f32) < 0.03 {
+        let (row, rows) = Brick::row(p[2]);
+        let (col, cols) = Brick::col(along, row);
+        if Brick::mortar(row, rows, col, cols) {
             return [120, 110, 100];
         }
-        // Slight per-brick variation.
-        let v = (i64::from(col) * 31 + i64::from(row) * 17).rem_euclid(7) as u8 * 4;
+        Brick::color(col, row)
+    }
+}
+
+/// The walls' bricks: 0.15 m high and 0.3 m long, every other row offset by half a brick,
+/// with mortar between.
+struct Brick;
+
+impl Brick {
+    /// The row at height `z`, and the height in rows (multiplied by the reciprocal: no
+    /// division).
+    fn row(z: f32) -> (i32, f32) {
+        let rows = z * (1.0 / 0.15);
+        (floor_cell(rows), rows)
+    }
+
+    /// The column `along` the wall in `row`, and the distance in columns.
+    fn col(along: f32, row: i32) -> (i32, f32) {
+        let offset = if row & 1 == 0 { 0.0 } else { 0.15 };
+        let cols = (along + offset) * (1.0 / 0.3);
+        (floor_cell(cols), cols)
+    }
+
+    /// Whether a point so far into its brick is on the mortar.
+    fn mortar(row: i32, rows: f32, col: i32, cols: f32) -> bool {
+        rows - (row as f32) < 0.06 || cols - (col as f32) < 0.03
+    }
+
+    /// A brick's colour, with a slight variation from brick to brick (wrapping only for a
+    /// wall kilometres long).
+    fn color(col: i32, row: i32) -> [u8; 3] {
+        let v = col.wrapping_mul(31).wrapping_add(row.wrapping_mul(17)).rem_euclid(7) as u8 * 4;
         [178 + v, 150 + v / 2, 120]
     }
 }

@@ -27,8 +27,12 @@ pub struct Pipeline {
     blur: bool,
     noise_std: f64,
     in_flight: VecDeque<InFlight>,
-    rng: u64,
+    /// The noise's generators: independent xorshift32 streams, stepped together.
+    rng: [u32; NOISE_LANES],
 }
+
+/// How many channels the noise draws for at once (a width the compiler can vectorize).
+const NOISE_LANES: usize = 16;
 
 impl Pipeline {
     pub fn new(cfg: &CameraConfig) -> Self {
@@ -38,7 +42,8 @@ impl Pipeline {
             blur: cfg.motion_blur,
             noise_std: cfg.noise_std,
             in_flight: VecDeque::new(),
-            rng: 0x9E37_79B9_7F4A_7C15,
+            // Distinct, nonzero seeds: the golden ratio's multiples, odd.
+            rng: std::array::from_fn(|l| 0x9E37_79B9u32.wrapping_mul(2 * l as u32 + 1) | 1),
         }
     }
 
@@ -84,31 +89,33 @@ impl Pipeline {
         }
     }
 
-    /// Roughly Gaussian noise (the sum of four uniforms), `noise_std` grey levels.
+    /// Roughly Gaussian noise (the sum of four uniforms), `noise_std` grey levels: each
+    /// channel's is the four bytes of one 32-bit draw summed (a standard deviation of 147.8
+    /// around 510), scaled in 16.16 fixed point and rounded. The draws come from
+    /// [`NOISE_LANES`] streams at once, so that a channel costs a few vector instructions.
     fn add_noise(&mut self, rgb: &mut [u8]) {
         if self.noise_std <= 0.0 {
             return;
         }
-        // Four uniform bytes summed have a standard deviation of 147.8 around 510; each sum's
-        // rounded noise in grey levels, tabulated.
-        let scale = self.noise_std / 147.8;
-        let table: Vec<i16> = (0..=1020)
-            .map(|sum| ((f64::from(sum) - 510.0) * scale).round().clamp(-255.0, 255.0) as i16)
-            .collect();
+        // noise_std is at most 64 (the config's bound): 510 times this fits an i32.
+        let scale = (self.noise_std / 147.8 * 65_536.0).round() as i32;
         let mut x = self.rng;
-        let add = |px: &mut u8, b: &[u8]| {
-            let sum = usize::from(b[0]) + usize::from(b[1]) + usize::from(b[2]) + usize::from(b[3]);
-            *px = (i16::from(*px) + table[sum]).clamp(0, 255) as u8;
-        };
-        // Two samples from each step of the generator.
-        for pair in rgb.chunks_mut(2) {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            let b = x.to_le_bytes();
-            add(&mut pair[0], &b[..4]);
-            if let Some(second) = pair.get_mut(1) {
-                add(second, &b[4..]);
+        for chunk in rgb.chunks_mut(NOISE_LANES) {
+            let mut n = [0i32; NOISE_LANES];
+            // Wrapping arithmetic, which cannot wrap here: overflow checks (the test profile)
+            // would keep the loops from vectorizing.
+            for (v, n) in x.iter_mut().zip(&mut n) {
+                *v ^= *v << 13;
+                *v ^= *v >> 17;
+                *v ^= *v << 5;
+                let sum = (*v & 0xff)
+                    .wrapping_add(*v >> 8 & 0xff)
+                    .wrapping_add(*v >> 16 & 0xff)
+                    .wrapping_add(*v >> 24);
+                *n = (sum as i32).wrapping_sub(510).wrapping_mul(scale).wrapping_add(32_768) >> 16;
+            }
+            for (px, n) in chunk.iter_mut().zip(n) {
+                *px = i32::from(*px).wrapping_add(n).clamp(0, 255) as u8;
             }
         }
         self.rng = x;
@@ -136,7 +143,8 @@ fn smear(image: &[u8], out: &mut [u8], width: usize, motion: [f64; 2]) {
     // (sum + n / 2) / n for sums up to 9 * 255, as a multiply and a shift: exact there, since
     // the reciprocal's error moves a quotient by under 0.04 and its fraction is at most 8/9.
     let (half, reciprocal) = (n as u32 / 2, 65_536u32.div_ceil(n as u32));
-    let mut sum = vec![0u32; stride];
+    // Nine samples of 255 fit a u16: twice the lanes of a u32 per instruction.
+    let mut sum = vec![0u16; stride];
     for y in 0..h {
         sum.fill(0);
         for &(dx, dy) in &offsets {
@@ -148,20 +156,21 @@ fn smear(image: &[u8], out: &mut [u8], width: usize, motion: [f64; 2]) {
             for x in (0..x0).chain(x1.max(x0)..width) {
                 let s = edge(x);
                 for c in 0..3 {
-                    sum[3 * x + c] += u32::from(row[s + c]);
+                    sum[3 * x + c] = sum[3 * x + c].wrapping_add(u16::from(row[s + c]));
                 }
             }
             if x1 > x0 {
                 let from = (3 * x0 as isize + 3 * dx) as usize;
                 let src = &row[from..from + 3 * (x1 - x0)];
                 for (acc, &v) in sum[3 * x0..3 * x1].iter_mut().zip(src) {
-                    *acc += u32::from(v);
+                    // At most nine samples of 255: no wrap (and no overflow check in the loop).
+                    *acc = acc.wrapping_add(u16::from(v));
                 }
             }
         }
         let dst = &mut out[y as usize * stride..(y as usize + 1) * stride];
         for (o, &acc) in dst.iter_mut().zip(&sum) {
-            *o = ((acc + half) * reciprocal >> 16) as u8;
+            *o = (u32::from(acc).wrapping_add(half).wrapping_mul(reciprocal) >> 16) as u8;
         }
     }
 }

@@ -50,6 +50,7 @@ impl BannerWatch {
         use std::io::BufRead as _;
         let mut child = std::process::Command::new("node")
             .args(["tests/browser/banner.mjs", &format!("http://{addr}"), token])
+            .stdin(std::process::Stdio::piped())
             .stdout(std::process::Stdio::piped())
             .stderr(std::process::Stdio::inherit())
             .spawn()
@@ -72,6 +73,15 @@ impl BannerWatch {
             .recv_timeout(Duration::from_secs(60))
             .context("the page did not come up in Chromium")?;
         Ok(Self { child, lines })
+    }
+
+    /// An error if the page's watcher has exited: then no banner can show, and a missed banner
+    /// would blame the page.
+    pub(crate) fn check_alive(&mut self) -> anyhow::Result<()> {
+        match self.child.try_wait()? {
+            None => Ok(()),
+            Some(status) => anyhow::bail!("the page's watcher (node tests/browser/banner.mjs) exited early: {status}"),
+        }
     }
 
     /// Whether a banner naming `code` showed after `since`.

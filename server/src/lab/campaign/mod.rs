@@ -411,7 +411,7 @@ fn run_phase(
             );
         }
     }
-    let watch = if args.browser {
+    let mut watch = if args.browser {
         Some(BannerWatch::start(&addr, TOKEN)?)
     } else {
         None
@@ -431,6 +431,11 @@ fn run_phase(
         // Give the page a moment to draw the banner before the fault is cleared.
         std::thread::sleep(Duration::from_millis(300));
         let banner = watch.as_ref().map(|w| code.as_deref().is_some_and(|c| w.saw(c, at)));
+        if banner == Some(false) {
+            if let Some(w) = watch.as_mut() {
+                w.check_alive()?;
+            }
+        }
         outcomes.push(Outcome {
             kind: s.name.to_string(),
             during: s.during.name(),
