@@ -176,6 +176,8 @@ class Console:
 
 
 MAX_REACQUIRE = 2
+# How many times an approach puts the servo back on the lid when its tracker holds something else.
+MAX_RETARGET = 3
 """How many times one approach finds the lid again after the tracker lost it."""
 
 
@@ -188,6 +190,19 @@ def reacquire(console, label):
         return None
     view = console.state()["camera"]
     return lid if lid["size_px"] < 0.4 * min(view["width"], view["height"]) else None
+
+
+def tracker_left(console, label):
+    """The lid when the servo's tracker holds something else: the largest feature of the lid's
+    colour lies outside the tracker's box. None while the tracker is on it, or when either is
+    not in view (a blurred swing can drag a template tracker onto the table's edge, and the
+    servo then centres the edge, not the lid)."""
+    box = console.state()["servo"].get("box_px")
+    lid = reacquire(console, label)
+    if box is None or lid is None:
+        return None
+    x, y, w, h = box
+    return None if x <= lid["u"] <= x + w and y <= lid["v"] <= y + h else lid
 
 
 def seal(console, args, working_backbone, truth):
@@ -215,7 +230,7 @@ def seal(console, args, working_backbone, truth):
         step = args.approach_step_pa / attempt
         dwell = args.approach_dwell_s * attempt
         lost = False
-        reacquired = 0
+        reacquired = retargeted = 0
         while True:
             if console.wait_holding(True, dwell):
                 console.call("DELETE", "/api/target")
@@ -245,10 +260,18 @@ def seal(console, args, working_backbone, truth):
                 print(f"  attempt {attempt}: the tracker lost the lid; found it again at ({lid['u']:.0f}, {lid['v']:.0f})")
                 console.call("POST", "/api/target", {"u": lid["u"], "v": lid["v"]})
                 continue
+            moved_to = tracker_left(console, args.box_color) if retargeted < MAX_RETARGET else None
+            if moved_to is not None:
+                retargeted += 1
+                print(f"  attempt {attempt}: the tracker left the lid; back onto it at ({moved_to['u']:.0f}, {moved_to['v']:.0f})")
+                console.call("POST", "/api/target", {"u": moved_to["u"], "v": moved_to["v"]})
+                continue
             if backbone <= args.approach_backbone_pa:
                 break
             backbone = max(args.approach_backbone_pa, backbone - step)
             console.set_pressures(backbone_pa=backbone)
+        # Where the servo and the camera say the lid is, before the servo lets go.
+        tracked, lid = console.state()["servo"].get("box_px"), console.seen(args.box_color)
         console.call("DELETE", "/api/target")
         console.set_vacuum(False)
         where = ""
@@ -256,6 +279,8 @@ def seal(console, args, working_backbone, truth):
             objects = console.objects()
             box = next(o for o in objects.values() if o["kind"] == "box")
             where = f" (cup at {fmt(objects['cup']['position_m'])}, lid at {fmt(box['position_m'])})"
+        if tracked is not None and lid is not None:
+            where += f"; the tracker at ({tracked[0] + tracked[2] / 2:.0f}, {tracked[1] + tracked[3] / 2:.0f}), the lid at ({lid['u']:.0f}, {lid['v']:.0f})"
         why = "the tracker lost the lid" if lost else f"no seal down to backbone {backbone:.0f} Pa"
         print(f"  attempt {attempt}: {why}{where}; backing off")
     raise TaskFailed(f"the cup did not seal on the box in {args.attempts} attempts")

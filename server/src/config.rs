@@ -174,11 +174,14 @@ fn parse(text: &str, name: &str) -> Result<toml::Table, ConfigLoadError> {
     })
 }
 
-/// Recursively overrides `base` with `top`: tables merge, any other value replaces.
+/// Recursively overrides `base` with `top`: tables merge, any other value replaces. A Modbus
+/// channel entry (a table with a `table` key, as `{ table = "coil", address = 1 }`) replaces
+/// the entry below it whole: its keys belong together, and a coil over a register must not
+/// keep the register's `type`.
 fn merge(base: &mut toml::Table, top: toml::Table) {
     for (key, value) in top {
         match (base.get_mut(&key), value) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(t)) => merge(b, t),
+            (Some(toml::Value::Table(b)), toml::Value::Table(t)) if !t.contains_key("table") => merge(b, t),
             (_, v) => {
                 base.insert(key, v);
             }
@@ -439,6 +442,30 @@ mod tests {
 
         let missing = load(&[dir.join("absent.toml")]).unwrap_err().to_string();
         assert!(missing.contains("absent.toml"), "{missing}");
+    }
+
+    #[test]
+    fn a_channel_entry_in_an_overlay_replaces_the_one_below_whole() {
+        let overlay: toml::Table = "[rig.supply]\nvalve = { table = \"coil\", address = 1 }\n"
+            .parse()
+            .unwrap();
+        let config = load_layers(vec![
+            ("default".into(), parse(DEFAULT_TOML, "config/default.toml").unwrap()),
+            ("hardware".into(), parse(HARDWARE_TOML, "config/hardware.toml").unwrap()),
+            ("coil.toml".into(), overlay),
+        ])
+        .unwrap();
+        let rig = config.rig.as_ref().unwrap();
+        let valve = format!("{:?}", rig.supply.as_ref().unwrap());
+        assert!(valve.contains("Coil") && valve.contains("address: 1"), "{valve}");
+        // Any other key still merges: the valves below are all still there.
+        let merged = merged(
+            &parse(HARDWARE_TOML, "config/hardware.toml").unwrap(),
+            "[rig.valves.spam1_inlet]\nmax_v = 5.0\n".parse().unwrap(),
+        );
+        let inlet = &merged["rig"]["valves"]["spam1_inlet"];
+        assert_eq!(inlet["max_v"].as_float(), Some(5.0));
+        assert_eq!(inlet["address"].as_integer(), Some(30000));
     }
 
     /// Every leaf key of a table, dotted.

@@ -222,17 +222,14 @@ pub async fn post_marker(
     body: Result<Json<MarkerBody>, JsonRejection>,
 ) -> Result<Json<Value>, ApiError> {
     let Json(body) = body?;
-    let text: String = body
-        .text
-        .chars()
-        .map(|c| if c.is_control() { ' ' } else { c })
-        .collect();
-    let text = text.trim();
-    if text.is_empty() || text.chars().count() > MAX_NOTE_CHARS {
+    // As the schema's pattern says: no control character (C0, DEL or C1) anywhere, and one
+    // that is not a space.
+    let text = body.text.trim();
+    if text.is_empty() || text.chars().count() > MAX_NOTE_CHARS || body.text.chars().any(char::is_control) {
         return Err(ApiError::new(
             StatusCode::UNPROCESSABLE_ENTITY,
             "invalid_note",
-            format!("a note is 1 to {MAX_NOTE_CHARS} printable characters"),
+            format!("a note is 1 to {MAX_NOTE_CHARS} printable characters, with no control characters"),
         ));
     }
     let Some(recorder) = &app.recorder else {

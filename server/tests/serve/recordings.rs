@@ -142,7 +142,16 @@ fn recordings_are_listed_downloaded_annotated_and_carry_their_layout() {
         .0,
         200
     );
-    for bad in [r#"{"text": "   "}"#, r#"{"text": ""}"#, r#"{"note": "x"}"#] {
+    // Control characters are refused, as the schema's pattern says: C0, DEL and C1
+    // (schemathesis found "\u009b" accepted).
+    for bad in [
+        r#"{"text": "   "}"#,
+        r#"{"text": ""}"#,
+        r#"{"note": "x"}"#,
+        r#"{"text": "lid\u009b seated"}"#,
+        r#"{"text": "a\nb"}"#,
+        r#"{"text": "\u007f"}"#,
+    ] {
         assert_eq!(
             request(&addr, "POST", "/api/recordings/marker", Some("tok"), Some(bad)).0,
             422,

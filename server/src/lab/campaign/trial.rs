@@ -209,7 +209,9 @@ pub(super) fn run_carry(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::R
         }
         if let Some(status) = script.try_wait()? {
             break Err(anyhow::anyhow!(
-                "the pick and place ended ({status}) before the moment to inject (faults {}):\n{}",
+                "{} ({}): the pick and place ended ({status}) before the moment to inject (faults {}):\n{}",
+                s.name,
+                s.during.name(),
                 state(addr)?["faults"],
                 said()
             ));
