@@ -8,6 +8,7 @@ pub mod body;
 pub mod camera;
 pub mod config;
 pub mod faults;
+mod paint;
 pub mod pipeline;
 pub mod pneumatics;
 pub mod scene;
