@@ -449,40 +449,50 @@ impl<'a> FrameScene<'a> {
         light(axis, positive, p, self.lamp, t)
     }
 
-    /// The surface colour of `hit` at `p`, unlit: its paint, pattern and markers.
-    fn color(&self, hit: Hit, p: [f32; 3]) -> [u8; 3] {
-        let (solids, paint) = (&self.solids, &self.paint);
+    /// What kind of surface `hit` is, for its paint.
+    fn face(&self, hit: Hit) -> Face {
         match hit {
             Hit::Room {
                 axis: 2,
                 positive: true,
-            } => {
-                // Floor: a checkerboard, with place markers painted on it.
-                paint.marker(p).unwrap_or_else(|| {
-                    // A grazing ray can land at a huge or non-finite point: floor_cell saturates.
-                    let parity = floor_cell(p[0] / self.tile).wrapping_add(floor_cell(p[1] / self.tile)) & 1;
-                    if parity == 0 {
-                        [150, 150, 145]
-                    } else {
-                        [95, 95, 100]
-                    }
-                })
-            }
+            } => Face::Floor,
             Hit::Room {
                 axis: 2,
                 positive: false,
-            } => [210, 210, 215],
-            Hit::Room { axis, positive } => paint.wall(axis, positive, p),
-            Hit::Solid { index, axis, positive } => {
-                let on_top = axis == 2 && positive;
-                if on_top && index < self.scene.tables.len() {
-                    paint.marker(p).unwrap_or(solids[index].color)
-                } else if on_top {
-                    solids[index].top_color
+            } => Face::Ceiling,
+            Hit::Room { axis, positive } => Face::Wall { axis, positive },
+            Hit::Solid {
+                index,
+                axis: 2,
+                positive: true,
+            } if index < self.scene.tables.len() => Face::TableTop(index),
+            Hit::Solid {
+                index,
+                axis: 2,
+                positive: true,
+            } => Face::Plain(self.solids[index].top_color),
+            Hit::Solid { index, .. } => Face::Plain(self.solids[index].color),
+        }
+    }
+
+    /// The surface colour of `hit` at `p`, unlit: its paint, pattern and markers.
+    fn color(&self, hit: Hit, p: [f32; 3]) -> [u8; 3] {
+        let paint = &self.paint;
+        match self.face(hit) {
+            // Floor: a checkerboard, with place markers painted on it.
+            Face::Floor => paint.marker(p).unwrap_or_else(|| {
+                // A grazing ray can land at a huge or non-finite point: floor_cell saturates.
+                let parity = floor_cell(p[0] / self.tile).wrapping_add(floor_cell(p[1] / self.tile)) & 1;
+                if parity == 0 {
+                    [150, 150, 145]
                 } else {
-                    solids[index].color
+                    [95, 95, 100]
                 }
-            }
+            }),
+            Face::Ceiling => [210, 210, 215],
+            Face::Wall { axis, positive } => paint.wall(axis, positive, p),
+            Face::TableTop(index) => paint.marker(p).unwrap_or(self.solids[index].color),
+            Face::Plain(color) => color,
         }
     }
 
@@ -490,12 +500,9 @@ impl<'a> FrameScene<'a> {
     /// `lo`..`hi`, if it is sure to be one: the box is inside one floor tile or one brick, off
     /// every marker and target. `None` says only that it may not be.
     fn uniform_color(&self, hit: Hit, lo: [f32; 3], hi: [f32; 3]) -> Option<[u8; 3]> {
-        let (solids, paint) = (&self.solids, &self.paint);
-        match hit {
-            Hit::Room {
-                axis: 2,
-                positive: true,
-            } => {
+        let paint = &self.paint;
+        match self.face(hit) {
+            Face::Floor => {
                 if paint.marker_may_touch(lo, hi) {
                     return None;
                 }
@@ -507,23 +514,30 @@ impl<'a> FrameScene<'a> {
                 }
                 Some(self.color(hit, lo))
             }
-            Hit::Room {
-                axis: 2,
-                positive: false,
-            } => Some([210, 210, 215]),
-            Hit::Room { axis, positive } => paint.wall_uniform(axis, positive, lo, hi),
-            Hit::Solid { index, axis, positive } => {
-                let on_top = axis == 2 && positive;
-                if on_top && index < self.scene.tables.len() {
-                    (!paint.marker_may_touch(lo, hi)).then_some(solids[index].color)
-                } else if on_top {
-                    Some(solids[index].top_color)
-                } else {
-                    Some(solids[index].color)
-                }
-            }
+            Face::Ceiling => Some([210, 210, 215]),
+            Face::Wall { axis, positive } => paint.wall_uniform(axis, positive, lo, hi),
+            Face::TableTop(index) => (!paint.marker_may_touch(lo, hi)).then_some(self.solids[index].color),
+            Face::Plain(color) => Some(color),
         }
     }
+}
+
+/// A surface as its paint sees it.
+#[derive(Debug, Clone, Copy)]
+enum Face {
+    /// The room's floor: tiles and place markers.
+    Floor,
+    Ceiling,
+    /// A wall across `axis`, on its low side when its inward normal is `positive`: bricks
+    /// and targets.
+    Wall {
+        axis: usize,
+        positive: bool,
+    },
+    /// A table's top (the solid's index): its colour and place markers.
+    TableTop(usize),
+    /// One colour all over: a box's top, any solid's side.
+    Plain([u8; 3]),
 }
 
 #[cfg(test)]
