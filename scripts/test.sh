@@ -3,4 +3,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup.sh
+# Formatting before the build: it takes a second, and a diff fails the run before the long build.
+cargo fmt --all --check
 cargo test --workspace --locked
