@@ -311,3 +311,62 @@ fn the_tracker_on_the_reference_stream_of_a_servo_move_ends_where_it_does_on_the
         last.1
     );
 }
+
+/// At the pick and place's look pose (sPAM 1 at 13.5 kPa, the camera on the table) the
+/// calibration's tracked feature is the box's lid, beside the mat's edge. The template once
+/// jumped from one to the other mid-step (seed 9: sPAM 1's column came out 2.5x too long and 70
+/// degrees off); a step's shift is now the one most of its votes agree on (three tracked
+/// features, their blobs found again by colour, the whole image). Each column against the
+/// truth's, by finite differences of the point on the table at the image centre: each within
+/// 25 degrees, and (loosely) a length within 0.5-2x. sPAM 1's reads 0.58x the static
+/// truth's there: 1.5 s after a step at 13.5 kPa the arm has not come to its static
+/// equilibrium (the others read 0.98-1.05x).
+#[test]
+fn calibration_at_the_look_pose_is_not_fooled_by_a_look_alike() {
+    let look = [13500.0, 1500.0, 1500.0];
+    let mut config = softarm_server::config::load(&[]).unwrap();
+    config.sim.seed = 9;
+    let model = softarm_hardware::model::RobotModel::new(&config.robot).unwrap();
+    let backbone = model.nominal_backbone_pa();
+    let mut r = LockstepRobot::new(&config).unwrap();
+    r.set(backbone, [config.servo.min_pressure_pa; 3], Source::Manual);
+    r.wait_s(7.0);
+    r.set(backbone, look, Source::Manual);
+    r.wait_s(3.0);
+    let j = softarm_server::servo::calibrate::calibrate_at(&mut r, &config.servo, look)
+        .unwrap()
+        .jacobian;
+    let lens = Fisheye::new(640, 480, config.sim.camera.fov_rad);
+    let table_z = config.sim.scene.tables[0].top_center_m[2];
+    let pose = |p: [f64; 3]| {
+        let mut w = r.sim.lock();
+        w.set_static([backbone, p[0], p[1], p[2]]);
+        w.tip_pose()
+    };
+    let pose0 = pose(look);
+    let axis = pose0.world_from_camera * Vector3::new(0.0, 0.0, 1.0);
+    let on_table = pose0.position_world + axis * ((table_z - pose0.position_world[2]) / axis[2]);
+    let centre = lens.project_world(&pose0, on_table).unwrap();
+    let dp = config.servo.calibration_step_pa;
+    for i in 0..3 {
+        let mut p = look;
+        p[i] += dp;
+        let px = lens.project_world(&pose(p), on_table).unwrap();
+        let truth = [(px[0] - centre[0]) / dp, (px[1] - centre[1]) / dp];
+        let cal = [j.px_per_pa[(0, i)], j.px_per_pa[(1, i)]];
+        let (nt, nc) = (truth[0].hypot(truth[1]), cal[0].hypot(cal[1]));
+        let cos = (truth[0] * cal[0] + truth[1] * cal[1]) / (nt * nc);
+        eprintln!(
+            "sPAM {}: calibrated {cal:.4?}, truth {truth:.4?} px/Pa (cos {cos:.3}, {:.2}x)",
+            i + 1,
+            nc / nt
+        );
+        assert!(cos > 0.9, "sPAM {}: direction {cal:?} vs the truth's {truth:?}", i + 1);
+        assert!(
+            (0.5..2.0).contains(&(nc / nt)),
+            "sPAM {}: magnitude {nc} vs the truth's {nt} ({:.2}x)",
+            i + 1,
+            nc / nt
+        );
+    }
+}

@@ -70,11 +70,33 @@ pub fn rest_pose(cfg: &ServoConfig) -> [f64; 3] {
     [cfg.min_pressure_pa; 3]
 }
 
+/// How many salient features a calibration step tracks at once.
+pub const TRACKED_FEATURES: usize = 3;
+/// The largest feature a step tracks, as a fraction of the image's half height: the pick and
+/// place's mat (134 px from its look pose) is one, a wall filling the view is not.
+pub const MAX_FEATURE_FRACTION: f64 = 0.6;
+
+/// One feature followed through a calibration step: its tracker, where it started, where it is
+/// now (None once lost), and its shift over time for the body's record.
+struct Followed {
+    tracker: crate::vision::tracker::FeatureTracker,
+    start: [f64; 2],
+    now: Option<[f64; 2]>,
+    shift_px: Vec<(f64, [f64; 2])>,
+}
+
 /// How far the image moved from `rest` once the arm has come to rest at `target` (the
-/// chambers there, then `settle_s`). Measured by tracking (template matching, frame by frame
-/// while the arm moves) when there is a salient feature of moderate size within the central
-/// part of the image (the one nearest the centre) and it is still tracked at the end; else by
-/// whole-image phase correlation, which needs no target but can alias on periodic texture.
+/// chambers there, then `settle_s`).
+///
+/// Up to [`TRACKED_FEATURES`] salient features of moderate size within the central part of the
+/// image (those nearest the centre) are tracked frame by frame (template matching), and the
+/// whole image's shift (phase correlation, which needs no target) is taken at the end. Each
+/// is a vote. A template can jump to a look-alike mid-step, and phase correlation can alias on
+/// periodic texture or split between the table and the wall behind it (at the pick and place's
+/// look pose both happened: columns 2.5x too long and 70 degrees off, or with the wrong sign);
+/// so the answer is the shift most of the others agree with (see [`agrees`]): the mean of the
+/// tracked features that agree with it, else of the blobs found again by colour and size,
+/// else the whole image's.
 fn feature_shift(
     rig: &mut impl CalibrationRig,
     rest: &Frame,
@@ -83,25 +105,30 @@ fn feature_shift(
     settle_s: f64,
 ) -> Result<([f64; 2], StepRecord), ServoError> {
     let (cx, cy) = (0.5 * f64::from(rest.width), 0.5 * f64::from(rest.height));
-    let blobs = crate::vision::features::detect(rest, 30)?;
-    let near = blobs
-        .iter()
-        .filter(|b| (b.u - cx).hypot(b.v - cy) < 0.8 * cy && b.size_px < 0.5 * cy)
-        .min_by(|a, b| (a.u - cx).hypot(a.v - cy).total_cmp(&(b.u - cx).hypot(b.v - cy)));
-    let mut tracker = match near {
-        Some(b) => {
-            let size = ((b.size_px * 1.8) as i32).clamp(24, 96);
-            let mut t = crate::vision::tracker::FeatureTracker::start(
-                crate::vision::tracker::TrackerKind::Template,
-                rest,
-                b.u,
-                b.v,
-                size,
-            )?;
-            t.update(rest)?.map(|start| (t, start.center))
+    let mut blobs: Vec<_> = crate::vision::features::detect(rest, 30)?
+        .into_iter()
+        .filter(|b| (b.u - cx).hypot(b.v - cy) < 0.8 * cy && b.size_px < MAX_FEATURE_FRACTION * cy)
+        .collect();
+    blobs.sort_by(|a, b| (a.u - cx).hypot(a.v - cy).total_cmp(&(b.u - cx).hypot(b.v - cy)));
+    let mut followed = Vec::with_capacity(TRACKED_FEATURES);
+    for b in blobs.iter().take(TRACKED_FEATURES) {
+        let size = ((b.size_px * 1.8) as i32).clamp(24, 96);
+        let mut tracker = crate::vision::tracker::FeatureTracker::start(
+            crate::vision::tracker::TrackerKind::Template,
+            rest,
+            b.u,
+            b.v,
+            size,
+        )?;
+        if let Some(start) = tracker.update(rest)? {
+            followed.push(Followed {
+                tracker,
+                start: start.center,
+                now: Some(start.center),
+                shift_px: Vec::new(),
+            });
         }
-        None => None,
-    };
+    }
     // The chamber that steps, and its progress through the step, for the body's record.
     let chamber = (0..3)
         .max_by(|&a, &b| (target[a] - base[a]).abs().total_cmp(&(target[b] - base[b]).abs()))
@@ -110,29 +137,27 @@ fn feature_shift(
     let mut record = StepRecord::default();
     let started = rig.now_s();
     record.input.push((started, progress(rig.measured_spam_pa())));
-    record.shift_px.push((started, [0.0, 0.0]));
-    // Follow the feature until the chambers are there, then for `settle_s` more.
-    let (mut reached_at, mut lost) = (None::<f64>, false);
+    for f in &mut followed {
+        f.shift_px.push((started, [0.0, 0.0]));
+    }
+    // Follow the features until the chambers are there, then for `settle_s` more.
+    let mut reached_at = None::<f64>;
+    let mut whole_path = Vec::new();
     let mut last;
-    let mut tracked = tracker.as_ref().map(|(_, start)| *start);
     loop {
         last = rig.frame()?;
         let (now, measured) = (rig.now_s(), rig.measured_spam_pa());
         let waited = now - started;
-        let shift = match tracker.as_mut() {
-            Some((t, start)) => {
-                tracked = t.update(&last)?.map(|t| t.center);
-                tracked.map(|b| [b[0] - start[0], b[1] - start[1]])
+        record.input.push((now, progress(measured)));
+        record.latency_s.push(now - last.time_s);
+        for f in followed.iter_mut().filter(|f| f.now.is_some()) {
+            f.now = f.tracker.update(&last)?.map(|t| t.center);
+            if let Some(b) = f.now {
+                f.shift_px.push((now, [b[0] - f.start[0], b[1] - f.start[1]]));
             }
-            None => Some(image_shift(rest, &last)?),
-        };
-        match shift {
-            Some(s) => {
-                record.input.push((now, progress(measured)));
-                record.shift_px.push((now, s));
-                record.latency_s.push(now - last.time_s);
-            }
-            None => lost = true,
+        }
+        if followed.is_empty() {
+            whole_path.push((now, image_shift(rest, &last)?));
         }
         if reached_at.is_none()
             && (waited >= REACH_TIMEOUT_S
@@ -147,17 +172,94 @@ fn feature_shift(
             break;
         }
     }
-    if let (Some((_, a)), Some(b)) = (tracker, tracked) {
-        return Ok(([b[0] - a[0], b[1] - a[1]], record));
+    let whole = whole_path
+        .last()
+        .map_or_else(|| image_shift(rest, &last), |(_, s)| Ok(*s))?;
+    if followed.is_empty() {
+        // No feature: the whole image, frame by frame, is the record.
+        record.shift_px = whole_path;
+        return Ok((whole, record));
     }
-    // The feature was lost on the way: the whole image says how far it moved, and the record
-    // (with gaps) is no step response.
-    let shift = image_shift(rest, &last)?;
-    if lost {
+    let tracked: Vec<(usize, [f64; 2])> = followed
+        .iter()
+        .enumerate()
+        .filter_map(|(i, f)| f.now.map(|b| (i, [b[0] - f.start[0], b[1] - f.start[1]])))
+        .collect();
+    // The same blobs found again in the last frame by their colour and size: a template lost on
+    // the way (a fast swing) or jumped still has its blob to vote.
+    let found = crate::vision::features::detect(&last, 30)?;
+    let matched: Vec<[f64; 2]> = blobs
+        .iter()
+        .take(TRACKED_FEATURES)
+        .filter_map(|b| {
+            found
+                .iter()
+                .filter(|f| f.label == b.label && (0.6..1.6).contains(&(f.size_px / b.size_px.max(1.0))))
+                .min_by(|x, y| (x.u - b.u).hypot(x.v - b.v).total_cmp(&(y.u - b.u).hypot(y.v - b.v)))
+                .map(|f| [f.u - b.u, f.v - b.v])
+        })
+        .collect();
+    let votes: Vec<[f64; 2]> = tracked
+        .iter()
+        .map(|(_, s)| *s)
+        .chain([whole])
+        .chain(matched.iter().copied())
+        .collect();
+    let support = |s: [f64; 2]| votes.iter().filter(|o| agrees(s, **o)).count();
+    // The vote with the most support (itself included); on a tie, the first: the tracked
+    // features nearest the centre first, then the whole image, then the blobs.
+    let best = votes
+        .iter()
+        .copied()
+        .enumerate()
+        .max_by(|(i, a), (j, b)| support(*a).cmp(&support(*b)).then(j.cmp(i)))
+        .map_or(whole, |(_, s)| s);
+    let agreeing: Vec<&(usize, [f64; 2])> = tracked.iter().filter(|(_, s)| agrees(*s, best)).collect();
+    if votes.iter().any(|v| !agrees(*v, best)) {
+        tracing::warn!(
+            "calibration step of sPAM {}: the tracked features moved {:.1?} px, the whole image {whole:.1?} px, the blobs {matched:.1?} px; taken: those that agree with {best:.1?}",
+            chamber + 1,
+            tracked.iter().map(|(_, s)| *s).collect::<Vec<_>>()
+        );
+    }
+    let Some(&&(first, _)) = agreeing.first() else {
+        // No tracked feature stands: the blobs' (or the whole image's) shift, and no step
+        // response (no path was followed).
+        let blobs: Vec<&[f64; 2]> = matched.iter().filter(|m| agrees(**m, best)).collect();
+        let shift = if agrees(whole, best) || blobs.is_empty() {
+            best
+        } else {
+            let n = blobs.len() as f64;
+            blobs.iter().fold([0.0, 0.0], |m, s| [m[0] + s[0] / n, m[1] + s[1] / n])
+        };
+        return Ok((shift, StepRecord::default()));
+    };
+    let n = agreeing.len() as f64;
+    let mean = agreeing
+        .iter()
+        .fold([0.0, 0.0], |m, (_, s)| [m[0] + s[0] / n, m[1] + s[1] / n]);
+    let f = &followed[first];
+    if f.shift_px.len() == record.input.len() {
+        record.shift_px = f.shift_px.clone();
+    } else {
+        // Lost and found again on the way: no step response.
         record = StepRecord::default();
     }
-    Ok((shift, record))
+    Ok((mean, record))
 }
+
+/// A tracked shift agrees with the whole image's when they differ by at most
+/// [`AGREE_PX`] plus [`AGREE_FRACTION`] of the larger (parallax grows with the shift).
+fn agrees(feature: [f64; 2], whole: [f64; 2]) -> bool {
+    let gap = (feature[0] - whole[0]).hypot(feature[1] - whole[1]);
+    let size = feature[0].hypot(feature[1]).max(whole[0].hypot(whole[1]));
+    gap <= AGREE_PX + AGREE_FRACTION * size
+}
+
+/// See [`agrees`]: a few pixels for noise and the image shift's resolution...
+pub const AGREE_PX: f64 = 5.0;
+/// ...and a fraction of the shift for parallax (up to 15 % measured at the look pose).
+pub const AGREE_FRACTION: f64 = 0.25;
 
 /// Runs the calibration around the servo's rest pose ([`rest_pose`]; the paper's zero pressure
 /// when `min_pressure_pa` is 0) and returns J (px/Pa). Leaves the sPAMs there.

@@ -33,7 +33,7 @@ pub(super) fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Res
         }
         Ok(())
     };
-    let t0 = if s.during.in_pick_and_place() {
+    let (t0, told, floor) = if s.during.in_pick_and_place() {
         bail!("a pick-and-place scenario runs in run_carry");
     } else if !matches!(s.during, During::ServoMove | During::ServoLetDown | During::ServoStart) {
         if s.during == During::StepDown {
@@ -44,28 +44,31 @@ pub(super) fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Res
         let t0 = inject()?;
         std::thread::sleep(Duration::from_millis(50));
         step(if s.during == During::StepUp { 12000.0 } else { 3000.0 })?;
-        t0
+        (t0, "a step of sPAM 1's setpoint".to_string(), None)
     } else {
-        let fill = s.during != During::ServoLetDown;
-        if s.during == During::ServoStart {
-            // sPAMs 2 and 3 at the servo's floor: a move that the servo could make by letting
-            // them down (under the sPAM's tension under load, #31, that is most moves from the
-            // rest) is then one that sPAM 1 fills to make, and a dead supply shows.
+        let (u, v, told, floor) = if s.during == During::ServoStart {
+            // A dead supply shows only when a chamber must fill, and only above
+            // control.fill_check_from_pa (below it a film tube is still unfolding). The servo
+            // keeps its smallest sPAM at its floor and may make a move by letting the others
+            // down to it; so the floor is raised to the pre-tension every chamber has now, and
+            // the move is one the servo can make only by filling.
             let floor = get_json(addr, "/api/settings", TOKEN)?["servo"]["min_pressure_pa"]
                 .as_f64()
                 .context("GET /api/settings has no servo.min_pressure_pa")?;
-            let (status, body) = send(
-                addr,
-                "PUT",
-                "/api/setpoints",
-                Some(json!({"spam_pa": [3000.0, floor, floor]})),
-            )?;
-            if status != 200 {
-                bail!("the servo's floor was refused: {status} {body}");
+            set_floor(addr, PRE_TENSION_PA)?;
+            let (u, v, need, told) = fill_target(addr, PRE_TENSION_PA)?;
+            if need < MIN_FILL_PA {
+                set_floor(addr, floor)?;
+                bail!(
+                    "{}: no feature in view needs a fill of {MIN_FILL_PA} Pa: {told}",
+                    s.name
+                );
             }
-            std::thread::sleep(Duration::from_millis(1500));
-        }
-        let (u, v) = target(addr, fill)?;
+            (u, v, told, Some(floor))
+        } else {
+            let (u, v, told) = target(addr, s.during != During::ServoLetDown)?;
+            (u, v, told, None)
+        };
         let before = if s.during == During::ServoStart {
             Some(inject()?)
         } else {
@@ -79,15 +82,43 @@ pub(super) fn run_one(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Res
                 get_json(addr, "/api/diagnostics", TOKEN)?["observer"]
             );
         }
-        match before {
+        let t0 = match before {
             Some(t0) => t0,
             None => {
                 std::thread::sleep(Duration::from_millis(300));
                 inject()?
             }
-        }
+        };
+        (t0, told, floor)
     };
-    watch(addr, s, t0, limits)
+    let measured = watch(addr, s, t0, limits, &told);
+    if let Some(floor) = floor {
+        set_floor(addr, floor)?;
+    }
+    measured
+}
+
+/// The pressure every sPAM holds between scenarios (see `recover`), Pa.
+const PRE_TENSION_PA: f64 = 3000.0;
+
+/// The least fill, Pa, that a dead supply's move must ask of a chamber at first. With no air
+/// the feature does not move, and the servo's command keeps rising (up to `servo.lead_pa`
+/// past the reading), so a small fill is enough; this keeps the move well outside the
+/// settling band and the inlet's first opening past the fill check's 0.3.
+const MIN_FILL_PA: f64 = 500.0;
+
+/// Sets the servo's floor, `servo.min_pressure_pa`.
+fn set_floor(addr: &str, pa: f64) -> anyhow::Result<()> {
+    let (status, body) = send(
+        addr,
+        "PATCH",
+        "/api/settings",
+        Some(json!({"servo": {"min_pressure_pa": pa}})),
+    )?;
+    if status != 200 {
+        bail!("the servo's floor {pa} Pa was refused: {status} {body}");
+    }
+    Ok(())
 }
 
 /// A known miss is watched this long, s: to say how late it is seen, if it is, and that no
@@ -97,7 +128,7 @@ const KNOWN_MISS_WATCH_S: f64 = 15.0;
 /// From an injection at simulator time `t0`: polls the truth and the state for twice the
 /// budget (plus a second; a known miss for `KNOWN_MISS_WATCH_S`), or until half a second past
 /// the budget once the fault is seen.
-fn watch(addr: &str, s: &Scenario, t0: f64, limits: [f64; 4]) -> anyhow::Result<Measured> {
+fn watch(addr: &str, s: &Scenario, t0: f64, limits: [f64; 4], aim: &str) -> anyhow::Result<Measured> {
     let window = Duration::from_secs_f64(if s.known_miss.is_some() {
         KNOWN_MISS_WATCH_S
     } else {
@@ -165,7 +196,7 @@ fn watch(addr: &str, s: &Scenario, t0: f64, limits: [f64; 4]) -> anyhow::Result<
     if detected.is_none() {
         let o = &get_json(addr, "/api/diagnostics", TOKEN)?["observer"][names[s.chamber]];
         eprintln!(
-            "bench faults: {} ({}) never seen; the observer on {}:\n  {}\n  its curves: {o}",
+            "bench faults: {} ({}) never seen ({aim}); the observer on {}:\n  {}\n  its curves: {o}",
             s.name,
             s.during.name(),
             names[s.chamber],
@@ -205,7 +236,7 @@ pub(super) fn run_carry(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::R
         };
         if now {
             let t0 = inject(addr, s)?;
-            break watch(addr, s, t0, limits);
+            break watch(addr, s, t0, limits, "in a pick and place");
         }
         if let Some(status) = script.try_wait()? {
             break Err(anyhow::anyhow!(
