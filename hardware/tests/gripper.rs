@@ -100,7 +100,7 @@ fn the_cup_seals_when_square_and_close_and_the_vacuum_takes_time() {
     sim.set_vacuum(false).unwrap();
     run(&mut sim, &clock, 1.0, [ValveCommand::HOLD; 4]);
     let w = sim.lock();
-    assert_eq!(w.scene.holding(), false);
+    assert!(!w.scene.holding());
     let b = &w.scene.boxes[0];
     assert!(
         (b.position[2] - w.scene.support_height(0)).abs() < 1e-9 && b.fall_speed == 0.0,

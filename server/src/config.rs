@@ -541,7 +541,7 @@ mod tests {
                 Ok(_) => {}
                 Err(ConfigLoadError::Invalid { source_name, key: named, reason }) => {
                     let table = key.rsplit_once('.').map_or("", |(t, _)| t);
-                    let related = named.starts_with(&key) || key.starts_with(named.trim_end_matches(|c: char| c == '.')) || named.starts_with(table);
+                    let related = named.starts_with(&key) || key.starts_with(named.trim_end_matches('.')) || named.starts_with(table);
                     proptest::prop_assert!(related, "{key} = {value:?}: the error names {named}: {reason}");
                     proptest::prop_assert_eq!(source_name, "fuzz.toml", "{} = {:?}: blamed on another file ({})", key, value, reason);
                     proptest::prop_assert!(!reason.contains('\n'));

@@ -65,9 +65,12 @@ impl LoopWatch {
 
     /// The first published state for which `done` holds (the current one included), or None
     /// after `timeout`.
+    #[allow(clippy::let_and_return)] // see the binding at its end
     pub async fn state_where(&self, timeout: Duration, done: impl Fn(&ControlState) -> bool) -> Option<ControlState> {
         let mut rx = self.news.subscribe();
         let found = tokio::time::timeout(timeout, rx.wait_for(|n| n.state.as_ref().is_some_and(&done))).await;
+        // Bound, not returned at once: the borrow of `rx` in `found` must end before `rx` is
+        // dropped at the end of the block.
         let state = found.ok()?.ok()?.state;
         state
     }

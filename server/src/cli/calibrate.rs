@@ -170,7 +170,7 @@ fn camera(args: &CameraArgs) -> anyhow::Result<()> {
     )
     .context("cv::fisheye::calibrate failed (views too alike, or the board too small in the image)")?;
     let at = |m: &Mat, r: i32, c: i32| -> anyhow::Result<f64> { Ok(*m.at_2d::<f64>(r, c)?) };
-    let dist: Vec<f64> = (0..4).map(|i| d.at::<f64>(i).map(|v| *v)).collect::<Result<_, _>>()?;
+    let dist: Vec<f64> = (0..4).map(|i| d.at::<f64>(i).copied()).collect::<Result<_, _>>()?;
     let result = CameraCalibration {
         fisheye: FisheyeIntrinsics {
             fx: at(&k, 0, 0)?,

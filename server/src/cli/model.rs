@@ -409,6 +409,8 @@ fn identify_cmd(model: &RobotModel, args: &IdentifyArgs) -> anyhow::Result<()> {
 
 fn workspace_cmd(model: &RobotModel, args: &WorkspaceArgs) -> anyhow::Result<()> {
     let max = args.max_pressure.unwrap_or(model.max_spam_pa());
+    // Written so that NaN is refused too.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     if !(max > 0.0) {
         bail!("--max-pressure must be > 0 Pa (got {max})");
     }

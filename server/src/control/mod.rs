@@ -215,7 +215,7 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
             clock,
             cfg: self.cfg.clone(),
             shared,
-            model: self.model.clone(),
+            model: self.model,
             max_pa: self.max_pa,
             pids: self.pids,
             supervisor: self.supervisor.clone(),

@@ -102,21 +102,6 @@ pub fn setup_current_thread(priority: i32, lock_memory: bool) -> RtReport {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn sleeps_to_an_absolute_deadline() {
-        let clock = MonotonicClock::new();
-        let t0 = clock.now_s();
-        clock.sleep_until(t0 + 0.003);
-        assert!(clock.now_s() >= t0 + 0.003);
-        // A deadline in the past returns at once.
-        clock.sleep_until(0.0);
-    }
-}
-
 /// The kernel's clock tick rate, for CPU times read from /proc.
 pub fn clock_ticks_per_second() -> f64 {
     let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
@@ -137,5 +122,22 @@ pub fn free_bytes(dir: &std::path::Path) -> Option<u64> {
     if unsafe { libc::statvfs(c.as_ptr(), &mut stat) } != 0 {
         return None;
     }
+    // (u64 on this target; the conversion is for those where statvfs's fields are narrower.)
+    #[allow(clippy::useless_conversion)]
     Some(u64::from(stat.f_bavail).saturating_mul(u64::from(stat.f_frsize)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sleeps_to_an_absolute_deadline() {
+        let clock = MonotonicClock::new();
+        let t0 = clock.now_s();
+        clock.sleep_until(t0 + 0.003);
+        assert!(clock.now_s() >= t0 + 0.003);
+        // A deadline in the past returns at once.
+        clock.sleep_until(0.0);
+    }
 }

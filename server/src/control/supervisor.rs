@@ -175,6 +175,9 @@ impl Supervisor {
 
     /// Checks the readings; returns each chamber's action and raises faults. `commands` are
     /// last cycle's valve commands (a sensor that never changes while its valves move is stuck).
+    // The hot path's inputs of one cycle, each borrowed where it lives: a struct of them would
+    // only be built to be taken apart again.
+    #[allow(clippy::too_many_arguments)]
     pub fn check(
         &mut self,
         cfg: &ControlConfig,

@@ -100,7 +100,7 @@ pub fn run(config_files: &[PathBuf], args: &ReproduceArgs) -> anyhow::Result<()>
     // `all`: one table, and every summary in DIR/summary.json.
     let mut all = serde_json::Map::new();
     let mut failed = Vec::new();
-    writeln!(out, "{:<6}  {}", "figure", "headline (ours against the paper's)")?;
+    writeln!(out, "{:<6}  headline (ours against the paper's)", "figure")?;
     for (figure, result) in &results {
         match result {
             Ok((summary, _)) => {

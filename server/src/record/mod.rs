@@ -168,7 +168,7 @@ const CHAMBERS: [Chamber; 4] = Chamber::ALL;
 /// Points along the backbone arc and the three sPAM lines, robot frame.
 pub fn shape(state: &ControlState, offset_m: f64, angles: [f64; 3]) -> Vec<Vec<[f32; 3]>> {
     const N: usize = 24;
-    let mut strips = vec![Vec::with_capacity(N + 1); 4];
+    let mut strips: Vec<Vec<[f32; 3]>> = (0..4).map(|_| Vec::with_capacity(N + 1)).collect();
     for k in 0..=N {
         let s = k as f64 / N as f64;
         let bend = [state.bend[0] * s, state.bend[1] * s];

@@ -61,7 +61,10 @@ impl ServoConfig {
         }
         softarm_hardware::config::non_negative("servo.min_pressure_pa", self.min_pressure_pa)?;
         softarm_hardware::config::non_negative("servo.motion_gate_px_s", self.motion_gate_px_s)?;
-        if !(self.gain_slope.is_finite() && self.gain_slope * (self.gain_at_zero - self.gain_at_infinity) >= 0.0)
+        // (A NaN slope fails this, as it must.)
+        let slope_ok =
+            self.gain_slope.is_finite() && self.gain_slope * (self.gain_at_zero - self.gain_at_infinity) >= 0.0;
+        if !slope_ok
             || !(0.0..=1.0).contains(&self.broyden_rate)
             || self.pressure_filter > 1.0
             || self.settle_frames == 0

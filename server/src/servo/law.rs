@@ -443,7 +443,7 @@ mod tests {
         let s = start + j * Vector3::from(law.pressures_pa());
         assert!((s - Vector2::new(320.0, 240.0)).norm() < 1.0);
         assert_eq!(state, ServoState::Settled);
-        assert!(law.pressures_pa().iter().any(|p| *p == 0.0) && law.pressures_pa().iter().all(|p| *p >= 0.0));
+        assert!(law.pressures_pa().contains(&0.0) && law.pressures_pa().iter().all(|p| *p >= 0.0));
         assert!(law.step(&cfg(), None, None).state == ServoState::Lost);
     }
 

@@ -90,6 +90,6 @@ pub fn detect(frame: &Frame, min_area: i32) -> opencv::Result<Vec<Feature>> {
             ));
         }
     }
-    out.sort_by(|a, b| b.0.cmp(&a.0));
+    out.sort_by_key(|(area, _)| std::cmp::Reverse(*area));
     Ok(out.into_iter().map(|(_, f)| f).collect())
 }

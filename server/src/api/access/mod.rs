@@ -89,9 +89,8 @@ pub fn access(method: &Method, path: &str) -> Access {
         || (path.starts_with("/recordings/") && path.ends_with("/link"))
     {
         Access::Read
-    } else if path == "/recordings/marker" {
-        Access::Operator
-    } else if path.starts_with("/sim/")
+    } else if path == "/recordings/marker"
+        || path.starts_with("/sim/")
         || path == "/control"
         || path == "/tracker"
         || (path.starts_with("/poses/") && !path.ends_with("/apply"))
