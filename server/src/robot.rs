@@ -39,7 +39,7 @@ impl Backend {
     }
 }
 
-/// `[rig]`: the real robot's I/O. See `config/hardware.toml` and CONTRACT.md "Real hardware".
+/// `[rig]`: the real robot's I/O. See `config/hardware.toml` and docs/interface.md "Real hardware".
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RigConfig {

@@ -1,4 +1,4 @@
-//! Who may command, against a live console (CONTRACT.md "Control and roles"), and the server's
+//! Who may command, against a live console (docs/interface.md "Control and roles"), and the server's
 //! edges: the viewer token reads but never commands; one client holds the control lease and
 //! the others get 409 `control_held`; e-stop is never refused; the lease lapses, follows its
 //! websocket, and is announced to every page. Then the caps: bodies (413), websocket messages

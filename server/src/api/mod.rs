@@ -200,7 +200,7 @@ fn current(app: &AppState) -> Result<ControlState, ApiError> {
     })
 }
 
-#[utoipa::path(get, path = "/api/state", tag = "robot", security(("bearer" = [])), responses((status = 200, description = "the state object (CONTRACT.md)", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 503, description = "the loop has not run yet", body = ErrorBody)))]
+#[utoipa::path(get, path = "/api/state", tag = "robot", security(("bearer" = [])), responses((status = 200, description = "the state object (docs/interface.md)", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 503, description = "the loop has not run yet", body = ErrorBody)))]
 async fn get_state(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
     Ok(Json(state_json(&current(&app)?, &app)))
 }

@@ -1,4 +1,4 @@
-//! Who may command: the two roles and the control lease (CONTRACT.md "Control and roles").
+//! Who may command: the two roles and the control lease (docs/interface.md "Control and roles").
 //!
 //! - **Roles.** The operator token commands; the viewer token only reads. The role is checked
 //!   first (403 `forbidden`), then the lease (409 `control_held`).
