@@ -8,6 +8,7 @@
 
 mod config;
 pub mod identify;
+pub mod noise;
 pub mod observer;
 pub mod pid;
 pub mod rt;

@@ -5,6 +5,7 @@
 //! setpoint source holds; overruns in a row latch a fault. Only `reset` releases latches, and
 //! only once no fault condition remains.
 
+use super::noise::SensorRuns;
 use super::observer::{ChamberModel, ChamberObserver, Verdict};
 use super::ControlConfig;
 use softarm_hardware::rig::{Chamber, PressureReading, ValveCommand};
@@ -99,6 +100,8 @@ pub struct Supervisor {
     /// When each last reading was sampled (the rig's clock), s.
     last_time: [f64; 4],
     same_count: [u32; 4],
+    /// Each sensor's runs of identical fresh readings against its learned noise.
+    runs: [SensorRuns; 4],
     pub consecutive_overruns: u32,
     /// Per chamber: since when its inlet has been open well below its setpoint, and the
     /// pressure then (the supply check).
@@ -127,6 +130,7 @@ impl Supervisor {
             last: [None; 4],
             last_time: [0.0; 4],
             same_count: [0; 4],
+            runs: [SensorRuns::default(); 4],
             consecutive_overruns: 0,
             filling: [None; 4],
             smooth_pa: [None; 4],
@@ -202,6 +206,7 @@ impl Supervisor {
                 self.last[i] = None;
                 self.valid_since[i] = None;
                 self.observers[i].restart();
+                self.runs[i].restart();
                 continue;
             }
             let new_reading = self.last[i].is_none() || r.time_s != self.last_time[i];
@@ -228,6 +233,18 @@ impl Supervisor {
                     self.same_count[i] = 0;
                 }
                 if self.same_count[i] >= cfg.stuck_cycles {
+                    self.raise(FaultCode::SensorStuck(chamber), now);
+                }
+            }
+            if new_reading {
+                // A live sensor's noise changes its reading: learned where only noise can (the
+                // valves shut), a run of repeats longer than that noise makes is a stuck sensor,
+                // whatever the valves do. (A noise-free sensor repeats at rest, and is judged
+                // by `stuck_cycles` alone.)
+                let at_rest = last_commands[i].inlet < 0.1 && last_commands[i].exhaust < 0.1;
+                let learn = at_rest && !self.has_fault(FaultCode::SensorStuck(chamber));
+                let run = self.runs[i].observe(r.pressure_pa, learn);
+                if self.runs[i].stuck_after().is_some_and(|k| run >= k) {
                     self.raise(FaultCode::SensorStuck(chamber), now);
                 }
             }
@@ -396,7 +413,10 @@ impl Supervisor {
             FaultCode::Overpressure(c) => r[c.index()].pressure_pa > self.max_pa[c.index()] + cfg.pressure_margin_pa,
             FaultCode::SensorInvalid(c) => !r[c.index()].valid || !r[c.index()].pressure_pa.is_finite(),
             // A stuck sensor is proven healthy only by changing: it must have moved since.
-            FaultCode::SensorStuck(c) => self.same_count[c.index()] > 0,
+            FaultCode::SensorStuck(c) => {
+                let runs = &self.runs[c.index()];
+                self.same_count[c.index()] > 0 || runs.stuck_after().is_some_and(|k| runs.run() >= k / 2)
+            }
             FaultCode::SensorLink => !self.link_fresh,
             FaultCode::SensorRate(_) | FaultCode::RigError | FaultCode::Overruns => false,
             FaultCode::SetpointStale
@@ -417,6 +437,9 @@ impl Supervisor {
         self.estop = false;
         self.consecutive_overruns = 0;
         self.same_count = [0; 4];
+        for r in &mut self.runs {
+            r.restart();
+        }
         self.filling = [None; 4];
         self.peak_with_inlet_open = [None; 4];
         self.low_while_venting = [None; 4];
@@ -478,5 +501,46 @@ mod tests {
             cfg.period_s(),
         );
         assert!(s.has_fault(FaultCode::SensorRate(Chamber::Backbone)));
+    }
+
+    /// A noise-free sensor (the Modbus tests' plant reads its model's pressure exactly) repeats
+    /// itself at rest: its noise says nothing, so holding still after a move is no stuck sensor.
+    /// A noisy one that stops changing is stuck within a few dozen readings.
+    #[test]
+    fn a_stuck_sensor_is_told_by_its_noise_and_a_noise_free_one_at_rest_is_not_stuck() {
+        let cfg = crate::config::load(&[]).unwrap().control;
+        let (hold, fill) = (
+            [ValveCommand::HOLD; 4],
+            [ValveCommand {
+                inlet: 0.5,
+                exhaust: 0.0,
+            }; 4],
+        );
+        let t = [5_000.0; 4];
+        let dt = cfg.period_s();
+        let mut s = Supervisor::new([30_000.0; 4]);
+        let mut now = 0.0;
+        let mut p = 5_000.0;
+        let mut run = |s: &mut Supervisor, seconds: f64, commands: &[ValveCommand; 4], step_pa: f64, noise: bool| {
+            let mut x: u32 = 0x1234_5678;
+            for _ in 0..(seconds / dt) as usize {
+                now += dt;
+                p += step_pa;
+                x ^= x << 13;
+                x ^= x >> 17;
+                x ^= x << 5;
+                let n = if noise { 27.0 * (f64::from(x % 5) - 2.0) } else { 0.0 };
+                s.check(&cfg, now, Some(&readings(p + n, now)), commands, &t, true, dt);
+            }
+        };
+        run(&mut s, 3.0, &hold, 0.0, false);
+        run(&mut s, 3.0, &fill, 1.0, false);
+        run(&mut s, 10.0, &hold, 0.0, false);
+        assert!(!s.has_fault(FaultCode::SensorStuck(Chamber::Backbone)));
+        let mut noisy = Supervisor::new([30_000.0; 4]);
+        run(&mut noisy, 4.0, &hold, 0.0, true);
+        assert!(!noisy.has_fault(FaultCode::SensorStuck(Chamber::Backbone)));
+        run(&mut noisy, 0.1, &hold, 0.0, false);
+        assert!(noisy.has_fault(FaultCode::SensorStuck(Chamber::Backbone)));
     }
 }

@@ -67,8 +67,6 @@ pub(super) struct Scenario {
 /// The known misses: what the console does not yet see within the budget.
 const DRIFT_AT_THE_FLOOR: &str = "the pneumatic observer takes a chamber's rates where its sensor reads; the servo holds sPAM 1 at its 1.5 kPa floor, where a film tube fills a tenth as fast as at the pressure a drifting sensor hides, so the inlet's trickle explains too little air to be a fault within the budget (it is watched longer, to say how late it is seen)";
 
-const STUCK_IN_A_SMALL_MOVE: &str = "the stuck-sensor rule counts control.stuck_cycles (0.5 s) of identical readings while a valve opens past 0.3; under the sPAM's tension under load (#31) a servo move needs less pressure, its valves open less and for less time, and the count ends at about the budget (0.94-1.04 s measured in softarm bench faults --only 'servo move'); #29 replaces the rule with one from each sensor's measured noise";
-
 pub(super) fn scenarios() -> Vec<Scenario> {
     let spam1 = "spam1";
     vec![
@@ -124,7 +122,7 @@ pub(super) fn scenarios() -> Vec<Scenario> {
             fault: json!({"kind": "sensor_stuck", "chamber": spam1}),
             codes: &["sensor_stuck"],
             budget_s: 1.0,
-            known_miss: Some(STUCK_IN_A_SMALL_MOVE),
+            known_miss: None,
         },
         Scenario {
             name: "sensor offset (-10 kPa)",

@@ -1,0 +1,130 @@
+//! A stuck sensor told from a live one by its own noise: how often a reading repeats the one
+//! before, learned while the sensor works, says how long a run of repeats a live sensor makes.
+
+/// How many fresh readings the repeat rate is learned over (an exponential window): 10 s at
+/// 500 Hz.
+pub const WINDOW: f64 = 5000.0;
+/// Fresh readings at rest before the rate is trusted: 2 s at 500 Hz.
+pub const LEARN: u32 = 1000;
+/// The chance, for a live sensor, of a run as long as the one that is called stuck.
+pub const FALSE_ALARM: f64 = 1e-12;
+/// A sensor whose readings repeat more often than this (a quiet sensor on a coarse converter,
+/// or a DAQ that samples slower than the loop reads) is too quiet to judge by its noise.
+pub const MAX_REPEAT: f64 = 0.5;
+
+/// One sensor's runs of identical fresh readings, and how often a run goes on.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SensorRuns {
+    last: Option<f64>,
+    /// Identical fresh readings in a row, up to the newest.
+    run: u32,
+    /// Over the window: readings that followed a repeat, and those that repeated again.
+    followed_repeat: f64,
+    repeated_again: f64,
+    seen: u32,
+}
+
+impl SensorRuns {
+    /// A fresh reading. `learn`: the sensor is taken as live (not under a stuck fault), so the
+    /// reading teaches the repeat rate. Answers the run of identical readings up to it.
+    pub fn observe(&mut self, value: f64, learn: bool) -> u32 {
+        let repeat = self.last == Some(value);
+        if learn {
+            let keep = 1.0 - 1.0 / WINDOW;
+            if self.run > 0 {
+                self.followed_repeat = self.followed_repeat * keep + 1.0;
+                self.repeated_again = self.repeated_again * keep + f64::from(u8::from(repeat));
+            }
+            self.seen = self.seen.saturating_add(1);
+        }
+        self.run = if repeat { self.run.saturating_add(1) } else { 0 };
+        self.last = Some(value);
+        self.run
+    }
+
+    /// The run of repeats that a live sensor makes with a chance below [`FALSE_ALARM`]: a run
+    /// goes on with the learned chance p, so n repeats in a row have p^n. None until learned,
+    /// or for a sensor too quiet to judge so.
+    pub fn stuck_after(&self) -> Option<u32> {
+        if self.seen < LEARN {
+            return None;
+        }
+        // (Laplace's rule: a sensor that has not repeated twice yet is not taken as p = 0.)
+        let p = (self.repeated_again + 1.0) / (self.followed_repeat + 2.0);
+        if p > MAX_REPEAT {
+            return None;
+        }
+        Some((FALSE_ALARM.ln() / p.ln()).ceil() as u32)
+    }
+
+    /// The run so far.
+    pub fn run(&self) -> u32 {
+        self.run
+    }
+
+    /// Forgets the value (a sensor that read invalid or was reset starts its run again); the
+    /// learned rate is kept.
+    pub fn restart(&mut self) {
+        self.last = None;
+        self.run = 0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 12-bit reading of `pa` with Gaussian-ish noise of `sigma_codes` (the sum of 12 uniforms),
+    /// 27 Pa a code, from a fixed xorshift seed.
+    fn reader(sigma_codes: f64) -> impl FnMut(f64) -> f64 {
+        let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+        move |pa| {
+            let mut sum = 0.0;
+            for _ in 0..12 {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                sum += (x >> 11) as f64 / (1u64 << 53) as f64;
+            }
+            let code = (pa / 27.0 + (sum - 6.0) * sigma_codes).round();
+            code * 27.0
+        }
+    }
+
+    #[test]
+    fn a_noisy_sensor_that_stops_changing_is_stuck_within_a_few_dozen_readings() {
+        let mut read = reader(2.2);
+        let mut s = SensorRuns::default();
+        let mut longest = 0;
+        for _ in 0..20 * 500 {
+            longest = longest.max(s.observe(read(5000.0), true));
+        }
+        let k = s.stuck_after().unwrap();
+        assert!((8..=40).contains(&k), "{k}");
+        assert!(longest < k, "a live run of {longest} against {k}");
+        let value = read(5000.0);
+        let took = (1..1000).find(|_| s.observe(value, false) >= k).unwrap();
+        // (The first stuck reading repeats the one before it only by chance.)
+        assert!(took <= k as usize + 1, "stuck after {took} readings, k = {k}");
+    }
+
+    #[test]
+    fn a_sensor_too_quiet_for_its_converter_is_not_judged_by_its_noise() {
+        let mut read = reader(0.2);
+        let mut s = SensorRuns::default();
+        for _ in 0..20 * 500 {
+            s.observe(read(5000.0), true);
+        }
+        assert_eq!(s.stuck_after(), None);
+    }
+
+    #[test]
+    fn nothing_is_judged_before_the_rate_is_learned() {
+        let mut read = reader(2.2);
+        let mut s = SensorRuns::default();
+        for _ in 0..LEARN - 1 {
+            s.observe(read(5000.0), true);
+        }
+        assert_eq!(s.stuck_after(), None);
+    }
+}
