@@ -94,6 +94,9 @@ pub enum BenchCommand {
     Step(crate::lab::physics::StepBenchArgs),
     /// Feature trackers (template, KCF, CSRT) on the same rendered frames: time and accuracy.
     Track(crate::lab::servo_bench::TrackBenchArgs),
+    /// The image-Jacobian calibration at a pose over seeds: its votes against the single nearest
+    /// feature, the columns' spread and a servo move with each.
+    Calibrate(crate::lab::calibration::CalibrateBenchArgs),
     /// The live servo thread's frame-to-setpoint latency, against its compute alone.
     Servo(crate::lab::servo_bench::ServoBenchArgs),
     /// The console with N websocket viewers against none: CPU, frame latency, loop lateness.
@@ -147,6 +150,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(BenchCommand::Loop(args)) => crate::lab::timing::loop_bench(&cli.config, &args),
         Command::Bench(BenchCommand::Step(args)) => crate::lab::physics::step(&cli.config, &args),
         Command::Bench(BenchCommand::Track(args)) => crate::lab::servo_bench::track(&cli.config, &args),
+        Command::Bench(BenchCommand::Calibrate(args)) => crate::lab::calibration::run(&cli.config, &args),
         Command::Bench(BenchCommand::Servo(args)) => crate::lab::servo_bench::servo(&cli.config, &args),
         Command::Bench(BenchCommand::Viewers(args)) => crate::lab::viewers::viewers(&cli.config, &args),
         Command::Bench(BenchCommand::Faults(args)) => crate::lab::campaign::run(&cli.config, &args),

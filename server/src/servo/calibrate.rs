@@ -70,6 +70,19 @@ pub fn rest_pose(cfg: &ServoConfig) -> [f64; 3] {
     [cfg.min_pressure_pa; 3]
 }
 
+/// How a calibration step measures the image's shift.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ShiftMethod {
+    /// The shift most of its votes agree on: up to [`TRACKED_FEATURES`] tracked features, their
+    /// blobs found again by colour and size, and the whole image (see [`feature_shift`]).
+    #[default]
+    Votes,
+    /// The feature nearest the centre, tracked; the whole image's shift if it is lost. What
+    /// calibration did before the votes: `softarm bench calibrate`'s baseline.
+    NearestFeature,
+}
+
 /// How many salient features a calibration step tracks at once.
 pub const TRACKED_FEATURES: usize = 3;
 /// The largest feature a step tracks, as a fraction of the image's half height: the pick and
@@ -103,15 +116,20 @@ fn feature_shift(
     base: [f64; 3],
     target: [f64; 3],
     settle_s: f64,
+    method: ShiftMethod,
 ) -> Result<([f64; 2], StepRecord), ServoError> {
+    let tracked_features = match method {
+        ShiftMethod::Votes => TRACKED_FEATURES,
+        ShiftMethod::NearestFeature => 1,
+    };
     let (cx, cy) = (0.5 * f64::from(rest.width), 0.5 * f64::from(rest.height));
     let mut blobs: Vec<_> = crate::vision::features::detect(rest, 30)?
         .into_iter()
         .filter(|b| (b.u - cx).hypot(b.v - cy) < 0.8 * cy && b.size_px < MAX_FEATURE_FRACTION * cy)
         .collect();
     blobs.sort_by(|a, b| (a.u - cx).hypot(a.v - cy).total_cmp(&(b.u - cx).hypot(b.v - cy)));
-    let mut followed = Vec::with_capacity(TRACKED_FEATURES);
-    for b in blobs.iter().take(TRACKED_FEATURES) {
+    let mut followed = Vec::with_capacity(tracked_features);
+    for b in blobs.iter().take(tracked_features) {
         let size = ((b.size_px * 1.8) as i32).clamp(24, 96);
         let mut tracker = crate::vision::tracker::FeatureTracker::start(
             crate::vision::tracker::TrackerKind::Template,
@@ -185,6 +203,18 @@ fn feature_shift(
         .enumerate()
         .filter_map(|(i, f)| f.now.map(|b| (i, [b[0] - f.start[0], b[1] - f.start[1]])))
         .collect();
+    if method == ShiftMethod::NearestFeature {
+        return Ok(match (tracked.first(), followed.first()) {
+            (Some(&(_, shift)), Some(f)) => (
+                shift,
+                StepRecord {
+                    shift_px: f.shift_px.clone(),
+                    ..record
+                },
+            ),
+            _ => (whole, StepRecord::default()),
+        });
+    }
     // The same blobs found again in the last frame by their colour and size: a template lost on
     // the way (a fast swing) or jumped still has its blob to vote.
     let found = crate::vision::features::detect(&last, 30)?;
@@ -278,6 +308,16 @@ pub fn calibrate_at(
     cfg: &ServoConfig,
     base_pa: [f64; 3],
 ) -> Result<Calibration, ServoError> {
+    calibrate_with(rig, cfg, base_pa, ShiftMethod::Votes)
+}
+
+/// [`calibrate_at`] with each step's shift measured by `method`.
+pub fn calibrate_with(
+    rig: &mut impl CalibrationRig,
+    cfg: &ServoConfig,
+    base_pa: [f64; 3],
+    method: ShiftMethod,
+) -> Result<Calibration, ServoError> {
     let dp = cfg.calibration_step_pa;
     let mut j = Matrix2x3::zeros();
     let mut records = Vec::with_capacity(3);
@@ -289,7 +329,7 @@ pub fn calibrate_at(
         let mut p = base_pa;
         p[i] += dp;
         rig.set_spam_pa(p);
-        let (shift, record) = feature_shift(rig, &rest, base_pa, p, cfg.calibration_settle_s)?;
+        let (shift, record) = feature_shift(rig, &rest, base_pa, p, cfg.calibration_settle_s, method)?;
         records.push(record);
         j[(0, i)] = shift[0] / dp;
         j[(1, i)] = shift[1] / dp;

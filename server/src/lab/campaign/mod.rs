@@ -162,6 +162,7 @@ const TOKEN: &str = "bench-faults";
 /// lifts at 26 kPa, and works at 10).
 const LIFT_PA: f64 = 20000.0;
 
+mod aim;
 mod scenarios;
 mod trial;
 
@@ -269,92 +270,6 @@ fn exercise_until_observed(addr: &str) -> anyhow::Result<()> {
         "the pneumatic observer did not learn the chambers: {}",
         get_json(addr, "/api/diagnostics", TOKEN)?["observer"]
     )
-}
-
-/// A feature for the servo to move to: the one furthest against sPAM 1's column of the image
-/// Jacobian (the servo's own calibration), so that sPAM 1 fills during the move (the servo
-/// moves the feature to the centre: a feature along the column is reached by letting sPAM 1
-/// down); with `fill` false, the one furthest along it.
-fn target(addr: &str, fill: bool) -> anyhow::Result<(f64, f64, String)> {
-    let s = state(addr)?;
-    let j = &s["servo"]["jacobian_px_per_pa"];
-    let column = (j[0][0].as_f64().unwrap_or(0.0), j[1][0].as_f64().unwrap_or(0.0));
-    let (cw, ch) = (
-        s["camera"]["width"].as_f64().unwrap_or(640.0) / 2.0,
-        s["camera"]["height"].as_f64().unwrap_or(480.0) / 2.0,
-    );
-    let features = get_json(addr, "/api/features", TOKEN)?;
-    let sign = if fill { -1.0 } else { 1.0 };
-    let along = |f: &Value| {
-        sign * ((f["u"].as_f64().unwrap_or(cw) - cw) * column.0 + (f["v"].as_f64().unwrap_or(ch) - ch) * column.1)
-    };
-    // Only a feature well inside the image circle: one at its rim (the table's mat comes into
-    // view at the bottom once sPAM 1 pulls) is lost at the first frame.
-    let inside = |f: &Value| (f["u"].as_f64().unwrap_or(cw) - cw).hypot(f["v"].as_f64().unwrap_or(ch) - ch) < 0.75 * ch;
-    let best = features
-        .as_array()
-        .and_then(|a| {
-            a.iter()
-                .filter(|f| inside(f))
-                .max_by(|a, b| along(a).total_cmp(&along(b)))
-        })
-        .cloned();
-    let f = best.context("no feature in view to servo to")?;
-    let (u, v) = (f["u"].as_f64().unwrap_or(cw), f["v"].as_f64().unwrap_or(ch));
-    let told = format!(
-        "target ({u:.0}, {v:.0}) px, {:.0} px along sPAM 1's column ({:.2e}, {:.2e}) px/Pa of J {j}, at sPAMs {}",
-        along(&f) / column.0.hypot(column.1).max(1e-12),
-        column.0,
-        column.1,
-        s["pressure_pa"]["spam"]
-    );
-    Ok((u, v, told))
-}
-
-/// For a dead supply, from the servo's rest with every sPAM at its floor `floor_pa` (a rest
-/// the chambers' fill check sees, above `control.fill_check_from_pa`): the feature in view
-/// whose move needs the most air. From the floor every move fills: the servo's step
-/// J+ (centre - feature), its smallest pressure held at the floor, raises the rest. Answers the
-/// feature, the biggest fill that step asks of a chamber, Pa, and what it was told.
-fn fill_target(addr: &str, floor_pa: f64) -> anyhow::Result<(f64, f64, f64, String)> {
-    let s = state(addr)?;
-    let rows: Vec<Vec<f64>> =
-        serde_json::from_value(s["servo"]["jacobian_px_per_pa"].clone()).context("the state has no image Jacobian")?;
-    let j = nalgebra::Matrix2x3::from_fn(|r, c| rows.get(r).and_then(|row| row.get(c)).copied().unwrap_or(0.0));
-    let pinv = j
-        .pseudo_inverse(1e-12)
-        .map_err(|e| anyhow::anyhow!("the image Jacobian {rows:?} has no pseudo-inverse: {e}"))?;
-    let (cw, ch) = (
-        s["camera"]["width"].as_f64().unwrap_or(640.0) / 2.0,
-        s["camera"]["height"].as_f64().unwrap_or(480.0) / 2.0,
-    );
-    let fill = |f: &Value| {
-        let to_centre = nalgebra::Vector2::new(cw - f["u"].as_f64().unwrap_or(cw), ch - f["v"].as_f64().unwrap_or(ch));
-        let dp = pinv * to_centre;
-        // The servo keeps its smallest pressure at the floor: the others rise by the rest.
-        (dp.add_scalar(-dp.min())).max()
-    };
-    let inside = |f: &Value| (f["u"].as_f64().unwrap_or(cw) - cw).hypot(f["v"].as_f64().unwrap_or(ch) - ch) < 0.75 * ch;
-    let features = get_json(addr, "/api/features", TOKEN)?;
-    let best = features
-        .as_array()
-        .and_then(|a| {
-            a.iter()
-                .filter(|f| inside(f))
-                .max_by(|a, b| fill(a).total_cmp(&fill(b)))
-        })
-        .cloned()
-        .context("no feature in view to servo to")?;
-    let (u, v, need) = (
-        best["u"].as_f64().unwrap_or(cw),
-        best["v"].as_f64().unwrap_or(ch),
-        fill(&best),
-    );
-    let told = format!(
-        "target ({u:.0}, {v:.0}) px, which asks {need:.0} Pa more of a chamber from the floor {floor_pa:.0} Pa by J {rows:?} px/Pa, at sPAMs {}",
-        s["pressure_pa"]["spam"]
-    );
-    Ok((u, v, need, told))
 }
 
 /// Puts the box back on its table and starts `examples/pick_and_place.py` against the

@@ -1,6 +1,7 @@
 //! One scenario of the campaign against a running console: inject its fault at its moment,
 //! then watch the console (and the simulator's truth) for the verdict, its time and the peak.
 
+use super::aim::{fill_target, target};
 use super::*;
 
 /// What one scenario measured: the code and detection time, the faulty chamber's peak true
