@@ -8,6 +8,9 @@ pub const WINDOW: f64 = 5000.0;
 pub const LEARN: u32 = 1000;
 /// The chance, for a live sensor, of a run as long as the one that is called stuck.
 pub const FALSE_ALARM: f64 = 1e-12;
+/// A run must also last this long, s, by the readings' own stamps: a DAQ, or a rig's process,
+/// that stalls for a moment on a loaded machine is polled for its last values meanwhile.
+pub const MIN_RUN_S: f64 = 0.1;
 /// A sensor whose readings repeat more often than this (a quiet sensor on a coarse converter,
 /// or a DAQ that samples slower than the loop reads) is too quiet to judge by its noise.
 pub const MAX_REPEAT: f64 = 0.5;
@@ -16,18 +19,21 @@ pub const MAX_REPEAT: f64 = 0.5;
 #[derive(Debug, Clone, Copy, Default)]
 pub struct SensorRuns {
     last: Option<f64>,
-    /// Identical fresh readings in a row, up to the newest.
+    /// Identical fresh readings in a row, up to the newest, and the stamp of the first.
     run: u32,
+    run_since_s: f64,
     /// Over the window: readings that followed a repeat, and those that repeated again.
     followed_repeat: f64,
     repeated_again: f64,
     seen: u32,
+    /// The newest reading's stamp.
+    last_s: f64,
 }
 
 impl SensorRuns {
-    /// A fresh reading. `learn`: the sensor is taken as live (not under a stuck fault), so the
-    /// reading teaches the repeat rate. Answers the run of identical readings up to it.
-    pub fn observe(&mut self, value: f64, learn: bool) -> u32 {
+    /// A fresh reading, sampled at `time_s`. `learn`: the sensor is taken as live (its valves
+    /// shut, no stuck fault), so the reading teaches the repeat rate.
+    pub fn observe(&mut self, value: f64, time_s: f64, learn: bool) {
         let repeat = self.last == Some(value);
         if learn {
             let keep = 1.0 - 1.0 / WINDOW;
@@ -37,9 +43,21 @@ impl SensorRuns {
             }
             self.seen = self.seen.saturating_add(1);
         }
-        self.run = if repeat { self.run.saturating_add(1) } else { 0 };
+        if repeat {
+            self.run = self.run.saturating_add(1);
+        } else {
+            self.run = 0;
+            self.run_since_s = time_s;
+        }
         self.last = Some(value);
-        self.run
+        self.last_s = time_s;
+    }
+
+    /// Whether the run up to the newest reading is longer than a live sensor makes (see
+    /// [`Self::stuck_after`]) and has lasted [`MIN_RUN_S`].
+    pub fn stuck(&self) -> bool {
+        self.stuck_after()
+            .is_some_and(|k| self.run >= k && self.last_s - self.run_since_s >= MIN_RUN_S)
     }
 
     /// The run of repeats that a live sensor makes with a chance below [`FALSE_ALARM`]: a run
@@ -92,28 +110,38 @@ mod tests {
     }
 
     #[test]
-    fn a_noisy_sensor_that_stops_changing_is_stuck_within_a_few_dozen_readings() {
+    fn a_noisy_sensor_that_stops_changing_is_stuck_once_its_run_has_lasted_a_tenth_of_a_second() {
         let mut read = reader(2.2);
         let mut s = SensorRuns::default();
-        let mut longest = 0;
+        let (mut t, mut longest) = (0.0, 0);
         for _ in 0..20 * 500 {
-            longest = longest.max(s.observe(read(5000.0), true));
+            t += 0.002;
+            s.observe(read(5000.0), t, true);
+            longest = longest.max(s.run());
+            assert!(!s.stuck());
         }
         let k = s.stuck_after().unwrap();
         assert!((8..=40).contains(&k), "{k}");
         assert!(longest < k, "a live run of {longest} against {k}");
         let value = read(5000.0);
-        let took = (1..1000).find(|_| s.observe(value, false) >= k).unwrap();
-        // (The first stuck reading repeats the one before it only by chance.)
-        assert!(took <= k as usize + 1, "stuck after {took} readings, k = {k}");
+        let took = (1..1000)
+            .find(|_| {
+                t += 0.002;
+                s.observe(value, t, false);
+                s.stuck()
+            })
+            .unwrap();
+        // k readings come sooner at 500 Hz: it is MIN_RUN_S that calls it (the first stuck
+        // reading repeats the one before it only by chance).
+        assert!((50..=52).contains(&took), "stuck after {took} readings, k = {k}");
     }
 
     #[test]
     fn a_sensor_too_quiet_for_its_converter_is_not_judged_by_its_noise() {
         let mut read = reader(0.2);
         let mut s = SensorRuns::default();
-        for _ in 0..20 * 500 {
-            s.observe(read(5000.0), true);
+        for i in 0..20 * 500 {
+            s.observe(read(5000.0), f64::from(i) * 0.002, true);
         }
         assert_eq!(s.stuck_after(), None);
     }
@@ -122,8 +150,8 @@ mod tests {
     fn nothing_is_judged_before_the_rate_is_learned() {
         let mut read = reader(2.2);
         let mut s = SensorRuns::default();
-        for _ in 0..LEARN - 1 {
-            s.observe(read(5000.0), true);
+        for i in 0..LEARN - 1 {
+            s.observe(read(5000.0), f64::from(i) * 0.002, true);
         }
         assert_eq!(s.stuck_after(), None);
     }

@@ -243,8 +243,8 @@ impl Supervisor {
                 // by `stuck_cycles` alone.)
                 let at_rest = last_commands[i].inlet < 0.1 && last_commands[i].exhaust < 0.1;
                 let learn = at_rest && !self.has_fault(FaultCode::SensorStuck(chamber));
-                let run = self.runs[i].observe(r.pressure_pa, learn);
-                if self.runs[i].stuck_after().is_some_and(|k| run >= k) {
+                self.runs[i].observe(r.pressure_pa, r.time_s, learn);
+                if self.runs[i].stuck() {
                     self.raise(FaultCode::SensorStuck(chamber), now);
                 }
             }
@@ -540,7 +540,7 @@ mod tests {
         let mut noisy = Supervisor::new([30_000.0; 4]);
         run(&mut noisy, 4.0, &hold, 0.0, true);
         assert!(!noisy.has_fault(FaultCode::SensorStuck(Chamber::Backbone)));
-        run(&mut noisy, 0.1, &hold, 0.0, false);
+        run(&mut noisy, 0.12, &hold, 0.0, false);
         assert!(noisy.has_fault(FaultCode::SensorStuck(Chamber::Backbone)));
     }
 }
