@@ -82,22 +82,16 @@ fn every_fault_is_seen_within_its_budget_recorded_and_shown() {
         serde_json::json!([]),
         "the pick and place after the faults raised a false alarm: {clean}"
     );
-    // The known misses (the campaign names why): a sensor drifting low as the servo lets sPAM 1
-    // down to its 1.5 kPa floor, and a sensor stuck in a servo move, seen at about its budget
-    // (#29). They are still held to no false alarm and no chamber past its limit; every other
-    // fault to its budget too.
+    // The known miss (the campaign names why): a sensor drifting low as the servo lets sPAM 1
+    // down to its 1.5 kPa floor (#29). It is still held to no false alarm and no chamber past
+    // its limit; every other fault to its budget too. (A sensor stuck in a servo move was one
+    // until its rule became the sensor's own noise.)
     let misses: Vec<String> = outcomes
         .iter()
         .filter(|o| !o["known_miss"].is_null())
         .map(|o| format!("{} ({})", o["kind"].as_str().unwrap(), o["during"].as_str().unwrap()))
         .collect();
-    assert_eq!(
-        misses,
-        [
-            "stuck sensor (servo move)",
-            "sensor drift (-2 kPa/s) (servo move (sPAM 1 let down))"
-        ]
-    );
+    assert_eq!(misses, ["sensor drift (-2 kPa/s) (servo move (sPAM 1 let down))"]);
     for o in outcomes {
         assert!(o["worst_over_limit_pa"].as_f64().unwrap() <= 0.0, "{o}");
         let Some(detected) = o["detection_s"].as_f64() else {
