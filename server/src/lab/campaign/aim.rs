@@ -17,23 +17,11 @@ pub(super) fn target(addr: &str, fill: bool) -> anyhow::Result<(f64, f64, String
         s["camera"]["width"].as_f64().unwrap_or(640.0) / 2.0,
         s["camera"]["height"].as_f64().unwrap_or(480.0) / 2.0,
     );
-    let features = get_json(addr, "/api/features", TOKEN)?;
     let sign = if fill { -1.0 } else { 1.0 };
     let along = |f: &Value| {
         sign * ((f["u"].as_f64().unwrap_or(cw) - cw) * column.0 + (f["v"].as_f64().unwrap_or(ch) - ch) * column.1)
     };
-    // Only a feature well inside the image circle: one at its rim (the table's mat comes into
-    // view at the bottom once sPAM 1 pulls) is lost at the first frame.
-    let inside = |f: &Value| (f["u"].as_f64().unwrap_or(cw) - cw).hypot(f["v"].as_f64().unwrap_or(ch) - ch) < 0.75 * ch;
-    let best = features
-        .as_array()
-        .and_then(|a| {
-            a.iter()
-                .filter(|f| inside(f))
-                .max_by(|a, b| along(a).total_cmp(&along(b)))
-        })
-        .cloned();
-    let f = best.context("no feature in view to servo to")?;
+    let f = best_inside(addr, (cw, ch), along)?;
     let (u, v) = (f["u"].as_f64().unwrap_or(cw), f["v"].as_f64().unwrap_or(ch));
     let told = format!(
         "target ({u:.0}, {v:.0}) px, {:.0} px along sPAM 1's column ({:.2e}, {:.2e}) px/Pa of J {j}, at sPAMs {}",
@@ -68,17 +56,7 @@ pub(super) fn fill_target(addr: &str, floor_pa: f64) -> anyhow::Result<(f64, f64
         // The servo keeps its smallest pressure at the floor: the others rise by the rest.
         (dp.add_scalar(-dp.min())).max()
     };
-    let inside = |f: &Value| (f["u"].as_f64().unwrap_or(cw) - cw).hypot(f["v"].as_f64().unwrap_or(ch) - ch) < 0.75 * ch;
-    let features = get_json(addr, "/api/features", TOKEN)?;
-    let best = features
-        .as_array()
-        .and_then(|a| {
-            a.iter()
-                .filter(|f| inside(f))
-                .max_by(|a, b| fill(a).total_cmp(&fill(b)))
-        })
-        .cloned()
-        .context("no feature in view to servo to")?;
+    let best = best_inside(addr, (cw, ch), fill)?;
     let (u, v, need) = (
         best["u"].as_f64().unwrap_or(cw),
         best["v"].as_f64().unwrap_or(ch),
@@ -89,4 +67,20 @@ pub(super) fn fill_target(addr: &str, floor_pa: f64) -> anyhow::Result<(f64, f64
         s["pressure_pa"]["spam"]
     );
     Ok((u, v, need, told))
+}
+
+/// The feature of the newest frame, well inside the image circle, that scores highest. (One
+/// at the circle's rim, as the table's mat comes into view once sPAM 1 pulls, is lost at the
+/// first frame.) `centre`: the image's centre, px.
+fn best_inside(addr: &str, (cw, ch): (f64, f64), score: impl Fn(&Value) -> f64) -> anyhow::Result<Value> {
+    let inside = |f: &Value| (f["u"].as_f64().unwrap_or(cw) - cw).hypot(f["v"].as_f64().unwrap_or(ch) - ch) < 0.75 * ch;
+    get_json(addr, "/api/features", TOKEN)?
+        .as_array()
+        .and_then(|a| {
+            a.iter()
+                .filter(|f| inside(f))
+                .max_by(|a, b| score(a).total_cmp(&score(b)))
+        })
+        .cloned()
+        .context("no feature in view to servo to")
 }
