@@ -16,7 +16,8 @@
     { id: "compute", label: "compute p99", unit: "µs", get: (d) => d.loop.compute_us.p99, level: (v) => (v > 2000 ? "error" : v > 1000 ? "warn" : "ok"), digits: 0 },
     { id: "overruns", label: "overruns", unit: "", get: (d) => d.loop.overruns, level: rise("overruns"), digits: 0 },
     { id: "fps", label: "camera", unit: "fps", get: (d) => d.camera.fps, level: (v) => (v < 5 ? "error" : v < 10 ? "warn" : "ok"), digits: 1 },
-    { id: "servo", label: "servo latency p99", unit: "ms", get: (d) => d.servo.latency_ms.p99, level: (v) => (v > 100 ? "error" : v > 50 ? "warn" : "ok"), digits: 1 },
+    { id: "servo", label: "servo latency p99", unit: "ms", get: (d) => d.servo.latency_ms.p99, level: (v) => (v > 100 ? "error" : v > 50 ? "warn" : "ok"), digits: 1, title: "from the frame reaching the servo to the setpoint it writes" },
+    { id: "glass", label: "glass to valve p99", unit: "ms", get: (d) => d.servo.glass_to_valve_ms.p99, level: (v) => (v > 100 ? "error" : v > 50 ? "warn" : "ok"), digits: 1, title: (d) => `from the frame's capture stamp (${d.camera.stamp}) to the setpoint written because of it` },
     { id: "viewers", label: "viewers", unit: "", get: (d) => d.clients, level: () => "ok", digits: 0 },
     { id: "rec", label: "recorder", unit: "MB", get: (d) => (d.recorder ? d.recorder.bytes / 1e6 : null), level: () => "ok", digits: 1 },
     { id: "drops", label: "recorder drops", unit: "", get: (d) => (d.recorder ? d.recorder.dropped : null), level: rise("drops"), digits: 0 },
@@ -62,6 +63,7 @@
       diag.levels[m.id] = level;
       r.value.textContent = Number.isFinite(v) ? `${v.toFixed(m.digits)} ${m.unit}` : "—";
       r.row.className = `metric ${level}`;
+      if (m.title) r.row.title = typeof m.title === "function" ? m.title(d) : m.title;
       r.xs.push(t);
       r.ys.push(Number.isFinite(v) ? v : null);
       if (r.xs.length > HISTORY) {

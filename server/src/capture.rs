@@ -274,6 +274,16 @@ fn to_rgb(bgr: &Mat, cfg: &CameraConfig, out: &mut Vec<u8>) -> opencv::Result<()
     Ok(())
 }
 
+/// How long ago the driver stamped the frame just read, s: V4L2 stamps each buffer on
+/// `CLOCK_MONOTONIC` as the frame is captured, and OpenCV's V4L2 backend answers that stamp as
+/// `CAP_PROP_POS_MSEC`. None when the backend gives no such stamp (zero, or an age outside
+/// 0-0.5 s: a media position or another clock), and the frame is stamped when it was read.
+fn driver_stamp_age_s(cap: &videoio::VideoCapture) -> Option<f64> {
+    let stamp_s = cap.get(videoio::CAP_PROP_POS_MSEC).ok()? * 1e-3;
+    let age = crate::control::rt::monotonic_s() - stamp_s;
+    (stamp_s > 0.0 && (0.0..0.5).contains(&age)).then_some(age)
+}
+
 fn capture_thread(cfg: &CameraConfig, shared: &CaptureShared, clock: &dyn Clock) {
     let kind = kind_of(&cfg.source);
     let problem = |p: Option<String>| *shared.problem.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = p;
@@ -320,9 +330,14 @@ fn capture_thread(cfg: &CameraConfig, shared: &CaptureShared, clock: &dyn Clock)
                 continue;
             }
             seq += 1;
+            let read_s = clock.now_s();
+            let time_s = match kind {
+                SourceKind::Device(_) => read_s - driver_stamp_age_s(&cap).unwrap_or(0.0),
+                SourceKind::File | SourceKind::Stream => read_s,
+            };
             let frame = Frame {
                 seq,
-                time_s: clock.now_s(),
+                time_s,
                 width: cfg.width,
                 height: cfg.height,
                 rgb: std::mem::take(&mut rgb),

@@ -445,6 +445,16 @@ mod tests {
     }
 
     #[test]
+    fn a_law_that_does_not_exist_names_servo_law() {
+        let config = load_layers(vec![
+            ("default".into(), parse(DEFAULT_TOML, "config/default.toml").unwrap()),
+            ("law.toml".into(), "[servo]\nlaw = \"mpc\"\n".parse().unwrap()),
+        ]);
+        let e = config.unwrap_err().to_string();
+        assert!(e.contains("law.toml") && e.contains("servo.law"), "{e}");
+    }
+
+    #[test]
     fn a_channel_entry_in_an_overlay_replaces_the_one_below_whole() {
         let overlay: toml::Table = "[rig.supply]\nvalve = { table = \"coil\", address = 1 }\n"
             .parse()

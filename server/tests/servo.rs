@@ -370,3 +370,40 @@ fn calibration_at_the_look_pose_is_not_fooled_by_a_look_alike() {
         );
     }
 }
+
+/// `servo.law` picks the law a target runs: the paper's holds the smallest sPAM pressure at
+/// zero and J constant, where the default ("ibvs") keeps the smallest at `min_pressure_pa` and
+/// corrects J by Broyden.
+#[test]
+fn servo_law_paper_runs_the_papers_law() {
+    let mut config = softarm_server::config::load(&[]).unwrap();
+    assert_eq!(
+        config.servo.law,
+        softarm_server::servo::LawKind::Ibvs,
+        "the default law"
+    );
+    config.servo.law = softarm_server::servo::LawKind::Paper;
+    // Its fixed gain is gain_at_infinity: the default 0.8 belongs to the adaptive law and loses
+    // the feature in the paper's; 0.2 is the largest of fig11's choices.
+    config.servo.gain_at_infinity = 0.2;
+    let mut r = LockstepRobot::new(&config).unwrap();
+    r.set(r.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
+    r.wait_s(7.0);
+    let [u, v] = r.pixel_of("red").unwrap();
+    let cal = calibration();
+    let mut corrected = false;
+    let run = r
+        .servo(cal, u, v, TrackerKind::Template, 8.0, |_, out| {
+            corrected |= out.step.broyden_update
+        })
+        .unwrap();
+    // It gets there (settled or not: the paper's law may keep hunting within a few pixels).
+    assert!(run.error_px[0].hypot(run.error_px[1]) < 5.0, "{run:?}");
+    assert!(!corrected, "the paper's J is constant: no Broyden update");
+    let smallest = r.spam_pa().iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(
+        smallest < 0.5 * config.servo.min_pressure_pa,
+        "the paper's law keeps the smallest pressure at zero: {:?}",
+        r.spam_pa()
+    );
+}

@@ -37,9 +37,12 @@ try {
   if (!/^(49\d|50\d)\.\d Hz$/.test(rateText)) fail(`the loop rate reads "${rateText}"`);
   if ((await page.getAttribute('#diagnostics [data-metric="rate"]', "class")) !== "metric ok") fail("the loop rate is not shown as ok");
   if ((await page.locator("#diagnostics .spark canvas").count()) < 9) fail("a figure has no sparkline");
-  for (const m of ["late", "compute", "overruns", "fps", "servo", "viewers", "rec", "drops"]) {
+  for (const m of ["late", "compute", "overruns", "fps", "servo", "glass", "viewers", "rec", "drops"]) {
     if (!(await page.isVisible(`#diagnostics [data-metric="${m}"]`))) fail(`no ${m} figure`);
   }
+  // The page says what the glass-to-valve latency starts from: on the simulator, mid-exposure.
+  const glassTitle = await page.getAttribute('#diagnostics [data-metric="glass"]', "title");
+  if (!/mid-exposure/.test(glassTitle || "")) fail(`the glass-to-valve figure does not say its stamp: "${glassTitle}"`);
 
   // The object nearest the centre, to watch the view move.
   const watched = async () => {

@@ -433,12 +433,19 @@ fn video_latency_json(h: &crate::control::stats::Histogram) -> Value {
     json!({"latency_ms": {"p50": ms(0.5), "p99": ms(0.99), "max": ms(1.0)}, "frames_sent": h.count()})
 }
 
-fn servo_latency_json(h: &crate::control::stats::Histogram) -> Value {
-    if h.count() == 0 {
-        json!({"latency_ms": {"p50": null, "p99": null}, "frames": 0})
-    } else {
-        json!({"latency_ms": {"p50": h.quantile(0.5) * 1e-3, "p99": h.quantile(0.99) * 1e-3, "max": h.max() * 1e-3}, "frames": h.count()})
-    }
+/// Each of the servo's latencies as `{p50, p99, max}` in milliseconds (nulls before a frame).
+fn servo_latency_json(
+    frame_to_setpoint: &crate::control::stats::Histogram,
+    glass_to_valve: &crate::control::stats::Histogram,
+) -> Value {
+    let ms = |h: &crate::control::stats::Histogram| {
+        if h.count() == 0 {
+            json!({"p50": null, "p99": null, "max": null})
+        } else {
+            json!({"p50": h.quantile(0.5) * 1e-3, "p99": h.quantile(0.99) * 1e-3, "max": h.max() * 1e-3})
+        }
+    };
+    json!({"latency_ms": ms(frame_to_setpoint), "glass_to_valve_ms": ms(glass_to_valve), "frames": frame_to_setpoint.count()})
 }
 
 /// The pneumatic observer's model of each chamber: its fill and vent curves as `[pressure Pa,
@@ -487,8 +494,9 @@ async fn get_diagnostics(State(app): State<AppState>) -> Json<Value> {
             "cycles": st.cycles,
             "dropped_samples": app.shared.dropped_samples.load(Ordering::Relaxed),
         },
-        "camera": {"fps": app.camera.fps()},
-        "servo": servo_latency_json(&app.servo.latency()),
+        // What a frame's capture stamp is, which the glass-to-valve latency starts from.
+        "camera": {"fps": app.camera.fps(), "stamp": if app.sim.is_some() { "mid-exposure (the simulated camera)" } else { "the capture driver's (V4L2), else when the frame was read" }},
+        "servo": servo_latency_json(&app.servo.latency(), &app.servo.glass_to_valve()),
         "clients": app.clients.load(Ordering::Relaxed),
         "recorder": app.recorder.as_ref().map(|r| r.diagnostics(app.shared.dropped_samples.load(Ordering::Relaxed))),
         "video": video_latency_json(&app.video_latency_us.lock().unwrap_or_else(std::sync::PoisonError::into_inner)),

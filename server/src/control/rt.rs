@@ -23,6 +23,12 @@ fn now_timespec() -> libc::timespec {
     ts
 }
 
+/// CLOCK_MONOTONIC now, s since its own (boot-time) epoch: the clock V4L2 stamps buffers on.
+pub fn monotonic_s() -> f64 {
+    let ts = now_timespec();
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
 impl MonotonicClock {
     pub fn new() -> Self {
         Self { start: now_timespec() }

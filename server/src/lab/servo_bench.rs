@@ -66,6 +66,9 @@ pub struct ServoReport {
     pub frames: u64,
     pub targets: usize,
     pub latency_ms: Quantiles,
+    /// From each frame's capture stamp (mid-exposure on the simulator) to the setpoint written
+    /// because of it (`servo.glass_to_valve_ms`); the goal is a p99 under 50 ms.
+    pub glass_to_valve_ms: Quantiles,
     pub baseline_compute_ms: BaselineMs,
     pub p99_ratio_to_baseline: f64,
     pub budget_ms: f64,
@@ -105,10 +108,11 @@ impl Report for ServoReport {
         let settle = &self.settle_s;
         format!(
             "servo frame-to-setpoint latency over {} frames ({} targets): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (budget 10 ms)\n\
+             glass to valve (capture stamp, mid-exposure, to setpoint): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (goal: p99 under 50 ms)\n\
              baseline, the same work back to back on one thread: p50 {:.2} ms, p99 {:.2} ms; live p99 / baseline p99 = {:.2}\n\
              settle, median: live from rest {} ({} of {} settled), live between targets {} ({} of {}), lockstep from rest {} ({} of {})\n\
              frame pacing: the live camera made {:.1} fps against lockstep's {:.0}; lockstep from rest at {:.1} fps: {} ({} of {})",
-            self.frames, self.targets, self.latency_ms.p50, self.latency_ms.p99, self.latency_ms.max, self.baseline_compute_ms.p50, self.baseline_compute_ms.p99, self.p99_ratio_to_baseline,
+            self.frames, self.targets, self.latency_ms.p50, self.latency_ms.p99, self.latency_ms.max, self.glass_to_valve_ms.p50, self.glass_to_valve_ms.p99, self.glass_to_valve_ms.max, self.baseline_compute_ms.p50, self.baseline_compute_ms.p99, self.p99_ratio_to_baseline,
             s(settle.median_live_from_rest), settle.live_from_rest.iter().flatten().count(), settle.live_from_rest.len(),
             s(settle.median_live_between), settle.live_between.iter().flatten().count(), settle.live_between.len(),
             s(settle.median_lockstep_from_rest), settle.lockstep_from_rest.iter().flatten().count(), settle.lockstep_from_rest.len(),
@@ -316,6 +320,7 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
         std::thread::sleep(Duration::from_millis(500));
     }
     let live = robot.servo.latency();
+    let glass = robot.servo.glass_to_valve();
     let loop_stats = robot.shared.stats.load();
     let live_fps = robot.camera.fps();
     beating.store(false, std::sync::atomic::Ordering::Relaxed);
@@ -341,6 +346,11 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
             p50: ms(&live, 0.5),
             p99: ms(&live, 0.99),
             max: live.max() * 1e-3,
+        },
+        glass_to_valve_ms: Quantiles {
+            p50: ms(&glass, 0.5),
+            p99: ms(&glass, 0.99),
+            max: glass.max() * 1e-3,
         },
         baseline_compute_ms: BaselineMs {
             p50: ms(&baseline, 0.5),

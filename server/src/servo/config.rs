@@ -1,9 +1,23 @@
 //! `[servo]`: the gains, limits and settling rules of the visual servo, and ViSP's adaptive gain.
 
+/// Which control law steers the image error (`servo.law`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum LawKind {
+    /// The paper's: delta p = -lambda J+ e with the calibrated J held constant and a fixed gain
+    /// (`gain_at_infinity`), the smallest pressure at zero (fig11's `paper_law`).
+    Paper,
+    /// Image-based visual servoing with what the console identified: the J schedule, ViSP's
+    /// adaptive gain, the body's predictor, Broyden, the motion gate and the overshoot back-off.
+    Ibvs,
+}
+
 /// `[servo]` in the config.
 #[derive(Debug, Clone, PartialEq, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ServoConfig {
+    /// The control law: "paper" or "ibvs".
+    pub law: LawKind,
     /// ViSP's adaptive gain: lambda(0), lambda(infinity), and the slope at 0 (per px).
     pub gain_at_zero: f64,
     pub gain_at_infinity: f64,

@@ -399,6 +399,7 @@ mod tests {
 
     fn cfg() -> ServoConfig {
         ServoConfig {
+            law: super::super::LawKind::Ibvs,
             gain_at_zero: 0.6,
             gain_at_infinity: 0.3,
             gain_slope: 0.01,

@@ -20,7 +20,7 @@ pub mod schedule;
 pub mod service;
 pub mod session;
 
-pub use config::ServoConfig;
+pub use config::{LawKind, ServoConfig};
 
 /// What can stop a servo run or a calibration. Handled once: the servo thread turns it into an
 /// event and its status; the API answers a failed calibration with it.

@@ -3,7 +3,7 @@
 //! it frames, so that tests exercise the same code the console runs.
 
 use super::calibrate::Calibration;
-use super::{ImageJacobian, LawStep, ServoConfig, ServoError, ServoLaw, ServoState};
+use super::{ImageJacobian, LawKind, LawStep, ServoConfig, ServoError, ServoLaw, ServoState};
 use crate::vision::tracker::{FeatureTracker, Track, TrackerKind};
 use crate::vision::ImagePoint;
 use softarm_hardware::model::ArmParams;
@@ -45,6 +45,16 @@ pub struct Robot {
 }
 
 impl ServoSession {
+    fn running(tracker: FeatureTracker, law: ServoLaw) -> Self {
+        Self {
+            tracker,
+            law,
+            missed: 0,
+            last_frame_s: None,
+            last_track: None,
+        }
+    }
+
     /// Starts tracking the feature at (u, v) of `frame`, from the sPAM pressures the arm has now.
     pub fn start(
         cfg: &ServoConfig,
@@ -60,6 +70,15 @@ impl ServoSession {
         let size = box_size(frame, u, v, cfg.default_box_px);
         let tracker = FeatureTracker::start(kind, frame, u, v, size)?;
         let center = robot.principal_px.unwrap_or([0.5 * w, 0.5 * h]);
+        if cfg.law == LawKind::Paper {
+            let law = ServoLaw::paper(
+                calibration.jacobian,
+                center,
+                spam_pa.map(|p| p.max(0.0)),
+                robot.max_spam_pa,
+            );
+            return Ok(Self::running(tracker, law));
+        }
         let mut law = ServoLaw::new(
             calibration.jacobian,
             center,
@@ -71,13 +90,7 @@ impl ServoSession {
             law = law.with_model(params);
         }
         let law = law.with_body(calibration.body);
-        Ok(Self {
-            tracker,
-            law,
-            missed: 0,
-            last_frame_s: None,
-            last_track: None,
-        })
+        Ok(Self::running(tracker, law))
     }
 
     /// The same start with the paper's law ([`ServoLaw::paper`]), for a baseline.
@@ -95,13 +108,7 @@ impl ServoSession {
         let tracker = FeatureTracker::start(kind, frame, at.u(), at.v(), size)?;
         let center = robot.principal_px.unwrap_or([0.5 * w, 0.5 * h]);
         let law = ServoLaw::paper(jacobian, center, spam_pa.map(|p| p.max(0.0)), robot.max_spam_pa);
-        Ok(Self {
-            tracker,
-            law,
-            missed: 0,
-            last_frame_s: None,
-            last_track: None,
-        })
+        Ok(Self::running(tracker, law))
     }
 
     /// Moves the image point the feature is servoed to (the centre by default): a new move,

@@ -59,6 +59,15 @@ fn the_servo_routes_settle_a_target_and_refuse_bad_ones() {
     let diag: serde_json::Value =
         serde_json::from_str(request(&addr, "GET", "/api/diagnostics", Some("tok"), None).1.trim()).unwrap();
     assert!(diag["servo"]["latency_ms"]["p99"].as_f64().is_some(), "{diag}");
+    // From the capture stamp: the frame-to-setpoint time and everything before the servo had
+    // the frame (the exposure's second half, the render, the hand-over).
+    let glass = diag["servo"]["glass_to_valve_ms"]["p50"].as_f64().unwrap();
+    assert!(glass >= diag["servo"]["latency_ms"]["p50"].as_f64().unwrap(), "{diag}");
+    assert!(
+        diag["servo"]["glass_to_valve_ms"]["p99"].as_f64().unwrap() >= glass,
+        "{diag}"
+    );
+    assert_eq!(diag["camera"]["stamp"], "mid-exposure (the simulated camera)", "{diag}");
 
     // DELETE: the servo stops and the pressures hold.
     let (status, _) = request(&addr, "DELETE", "/api/target", Some("tok"), None);

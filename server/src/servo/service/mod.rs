@@ -107,6 +107,8 @@ pub struct ServoShared {
     requests: ArrayQueue<Request>,
     status: tokio::sync::watch::Sender<ServoStatus>,
     latency_us: Mutex<Histogram>,
+    /// From each frame's capture stamp to the setpoint written because of it, microseconds.
+    glass_to_valve_us: Mutex<Histogram>,
     next_id: AtomicU64,
     /// The newest jog command; the thread reads it each frame.
     jog: Mutex<Option<JogCommand>>,
@@ -125,6 +127,7 @@ impl ServoShared {
             requests: ArrayQueue::new(32),
             status: tokio::sync::watch::Sender::new(ServoStatus::default()),
             latency_us: Mutex::new(Histogram::default()),
+            glass_to_valve_us: Mutex::new(Histogram::default()),
             next_id: AtomicU64::new(1),
             jog: Mutex::new(None),
             config: Mutex::new(None),
@@ -144,6 +147,14 @@ impl ServoShared {
     /// Frame-to-setpoint latency so far, microseconds.
     pub fn latency(&self) -> Histogram {
         *lock(&self.latency_us)
+    }
+
+    /// Glass-to-valve latency so far, microseconds: from each frame's capture stamp (on the
+    /// simulator, mid-exposure; from a capture device, the driver's timestamp) to the setpoint
+    /// written because of it, both on the rig's clock. It holds `latency` and everything before
+    /// the frame reached the servo: exposure, transfer, encoding and the wait for the thread.
+    pub fn glass_to_valve(&self) -> Histogram {
+        *lock(&self.glass_to_valve_us)
     }
 
     /// Queues a target; returns its id.
@@ -518,6 +529,13 @@ fn step_active(ctx: &ServoContext, run: &mut Active, frame: &Frame, published: I
     let still_owner = state == ServoState::Lost || ctx.write(run.claim, out.step.pressures_pa);
     let latency_us = published.elapsed().as_secs_f64() * 1e6;
     lock(&ctx.servo.latency_us).record(latency_us);
+    if still_owner && state != ServoState::Lost {
+        // The rig's clock as the loop last published it (at most one cycle old).
+        let glass_us = (ctx.now_s() - frame.time_s) * 1e6;
+        if glass_us.is_finite() && glass_us >= 0.0 {
+            lock(&ctx.servo.glass_to_valve_us).record(glass_us);
+        }
+    }
     if !still_owner {
         return false;
     }
