@@ -2,10 +2,10 @@
 //! [`super::access`] for the rules).
 
 use super::access::{holder_json, Owner, Presenter, LEASE_HEADER};
-use super::{ApiError, AppState, ErrorBody};
+use super::{ApiError, AppState, ErrorBody, ErrorCode};
 use axum::extract::rejection::JsonRejection;
 use axum::extract::State;
-use axum::http::{HeaderMap, StatusCode};
+use axum::http::HeaderMap;
 use axum::Json;
 use serde::Deserialize;
 use serde_json::{json, Value};
@@ -37,16 +37,14 @@ pub(crate) fn now_s(app: &AppState) -> f64 {
 pub(crate) fn check_client(client: &str) -> Result<&str, ApiError> {
     if client.chars().count() > MAX_CLIENT_CHARS {
         return Err(ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "invalid_body",
+            ErrorCode::InvalidBody,
             format!("client must be 1 to {MAX_CLIENT_CHARS} printable characters"),
         ));
     }
     let client = client.trim();
     if client.is_empty() || client.chars().any(char::is_control) {
         return Err(ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "invalid_body",
+            ErrorCode::InvalidBody,
             format!("client must be 1 to {MAX_CLIENT_CHARS} printable characters"),
         ));
     }

@@ -13,9 +13,9 @@
 //!
 //! None of this runs on the control loop's thread.
 
-use super::ApiError;
+use super::{ApiError, ErrorCode};
 use axum::extract::{Request, State};
-use axum::http::{header, HeaderMap, StatusCode};
+use axum::http::{header, HeaderMap};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -50,8 +50,7 @@ impl Edges {
 
 fn too_large(max: usize) -> Response {
     ApiError::new(
-        StatusCode::PAYLOAD_TOO_LARGE,
-        "too_large",
+        ErrorCode::TooLarge,
         format!("the request body exceeds {max} bytes (server.max_body_bytes)"),
     )
     .into_response()
@@ -88,12 +87,7 @@ pub async fn limit_body(State(max): State<usize>, request: Request, next: Next) 
         .is_some_and(|b| *b != b'{')
         && !bytes.trim_ascii().eq_ignore_ascii_case(b"null")
     {
-        return super::ApiError::new(
-            axum::http::StatusCode::UNPROCESSABLE_ENTITY,
-            "invalid_body",
-            "the body must be a JSON object",
-        )
-        .into_response();
+        return super::ApiError::new(ErrorCode::InvalidBody, "the body must be a JSON object").into_response();
     }
     next.run(Request::from_parts(parts, axum::body::Body::from(bytes)))
         .await

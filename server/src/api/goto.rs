@@ -4,10 +4,9 @@
 //! answer is the pressures set; a target the model cannot reach within the limits is a 422 that
 //! says why, and changes nothing. Setting the sPAMs stops a servo run, as any setpoint does.
 
-use super::{ApiError, AppState, ErrorBody};
+use super::{ApiError, AppState, ErrorBody, ErrorCode};
 use axum::extract::rejection::JsonRejection;
 use axum::extract::State;
-use axum::http::StatusCode;
 use axum::Json;
 use serde::Deserialize;
 use serde_json::{json, Value};
@@ -26,7 +25,7 @@ pub struct GotoBody {
 }
 
 fn unreachable(why: impl Into<String>) -> ApiError {
-    ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "unreachable", why)
+    ApiError::new(ErrorCode::Unreachable, why)
 }
 
 /// Solves the target at the current backbone setpoint (a bend) or over the backbone's range (a tip).
@@ -35,8 +34,7 @@ fn solve(model: &RobotModel, body: &GotoBody, backbone_pa: f64) -> Result<IkSolu
         (Some(tip), None) => {
             if tip.iter().any(|v| !(v.is_finite() && v.abs() <= MAX_TIP_M)) {
                 return Err(ApiError::new(
-                    StatusCode::UNPROCESSABLE_ENTITY,
-                    "out_of_range",
+                    ErrorCode::OutOfRange,
                     format!("tip_m must be three finite coordinates within {MAX_TIP_M} m of the base (got {tip:?})"),
                 ));
             }
@@ -45,8 +43,7 @@ fn solve(model: &RobotModel, body: &GotoBody, backbone_pa: f64) -> Result<IkSolu
         (None, Some([theta, phi])) => {
             if !(theta.is_finite() && phi.is_finite() && (0.0..=std::f64::consts::PI).contains(&theta)) {
                 return Err(ApiError::new(
-                    StatusCode::UNPROCESSABLE_ENTITY,
-                    "out_of_range",
+                    ErrorCode::OutOfRange,
                     format!("bend_rad must be [theta, phi] with theta in [0, pi] (got [{theta}, {phi}])"),
                 ));
             }
@@ -54,8 +51,7 @@ fn solve(model: &RobotModel, body: &GotoBody, backbone_pa: f64) -> Result<IkSolu
         }
         _ => {
             return Err(ApiError::new(
-                StatusCode::UNPROCESSABLE_ENTITY,
-                "invalid_body",
+                ErrorCode::InvalidBody,
                 "give exactly one of tip_m and bend_rad",
             ))
         }
@@ -85,7 +81,7 @@ pub async fn post_goto(
     let backbone = app.shared.setpoints.load().0.backbone_pa;
     let solution = tokio::task::spawn_blocking(move || solve(&model, &body, backbone))
         .await
-        .map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", e.to_string()))??;
+        .map_err(ApiError::internal)??;
     let sp = super::apply_setpoints(&app, Some(solution.backbone_pa), Some(solution.pressures_pa));
     Ok(Json(
         json!({"backbone_pa": sp.backbone_pa, "spam_pa": sp.spam_pa, "tip_m": solution.equilibrium.tip_m}),

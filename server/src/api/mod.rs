@@ -10,7 +10,7 @@ pub mod access;
 pub mod control;
 pub mod edges;
 mod error;
-pub use error::{ApiError, ErrorBody, ErrorDetail};
+pub use error::{ApiError, ErrorBody, ErrorCode, ErrorDetail};
 pub mod goto;
 pub mod recordings;
 mod router;
@@ -113,15 +113,11 @@ impl AppState {
 }
 
 async fn method_not_allowed(method: axum::http::Method, uri: axum::http::Uri) -> ApiError {
-    ApiError::new(
-        StatusCode::METHOD_NOT_ALLOWED,
-        "method_not_allowed",
-        format!("{} has no {method}", uri.path()),
-    )
+    ApiError::new(ErrorCode::MethodNotAllowed, format!("{} has no {method}", uri.path()))
 }
 
 async fn not_found(uri: axum::http::Uri) -> ApiError {
-    ApiError::new(StatusCode::NOT_FOUND, "not_found", format!("no route {}", uri.path()))
+    ApiError::new(ErrorCode::NotFound, format!("no route {}", uri.path()))
 }
 
 /// The contract's state object.
@@ -191,13 +187,10 @@ fn servo_json(s: &crate::servo::service::ServoStatus) -> Value {
 }
 
 fn current(app: &AppState) -> Result<ControlState, ApiError> {
-    app.shared.state.load().ok_or_else(|| {
-        ApiError::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "starting",
-            "the control loop has not run yet",
-        )
-    })
+    app.shared
+        .state
+        .load()
+        .ok_or_else(|| ApiError::new(ErrorCode::Starting, "the control loop has not run yet"))
 }
 
 #[utoipa::path(get, path = "/api/state", tag = "robot", security(("bearer" = [])), responses((status = 200, description = "the state object (docs/interface.md)", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 503, description = "the loop has not run yet", body = ErrorBody)))]
@@ -218,8 +211,7 @@ pub(crate) fn check_limit(name: &str, value: f64, max: f64) -> Result<(), ApiErr
         Ok(())
     } else {
         Err(ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "out_of_range",
+            ErrorCode::OutOfRange,
             format!("{name} must lie within 0..={max} Pa (got {value})"),
         ))
     }
@@ -302,8 +294,7 @@ pub fn set_vacuum(app: &AppState, vacuum: bool) {
 pub fn set_gripper(app: &AppState, vacuum: bool, load_kg: Option<f64>) -> Result<(), ApiError> {
     if let Some(m) = load_kg.filter(|m| !(m.is_finite() && (0.0..=payload::MAX_DECLARED_KG).contains(m))) {
         return Err(ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "out_of_range",
+            ErrorCode::OutOfRange,
             format!(
                 "load_kg must be between 0 and {} kg (got {m})",
                 payload::MAX_DECLARED_KG
@@ -353,13 +344,11 @@ async fn post_reset(State(app): State<AppState>) -> Result<Json<Value>, ApiError
             Ok(Json(json!({"mode": s.map_or(Mode::Manual, |s| s.mode)})))
         }
         Some(ResetOutcome::Refused(code)) => Err(ApiError::new(
-            StatusCode::CONFLICT,
-            "fault_persists",
+            ErrorCode::FaultPersists,
             format!("cannot reset while {} persists: {}", code.code(), code.message()),
         )),
         Some(ResetOutcome::Pending) | None => Err(ApiError::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "loop_unresponsive",
+            ErrorCode::LoopUnresponsive,
             "the control loop did not answer the reset",
         )),
     }
@@ -387,13 +376,10 @@ async fn put_gripper(
 
 #[utoipa::path(get, path = "/api/camera.jpg", tag = "camera", security(("bearer" = [])), responses((status = 200, description = "the newest frame", content_type = "image/jpeg"), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 503, description = "no frame yet", body = ErrorBody)))]
 async fn get_camera_jpg(State(app): State<AppState>) -> Result<Response, ApiError> {
-    let frame = app.camera.latest().ok_or_else(|| {
-        ApiError::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "no_frame",
-            "the camera has not delivered a frame yet",
-        )
-    })?;
+    let frame = app
+        .camera
+        .latest()
+        .ok_or_else(|| ApiError::new(ErrorCode::NoFrame, "the camera has not delivered a frame yet"))?;
     Ok((
         [
             (header::CONTENT_TYPE, "image/jpeg".to_string()),
@@ -407,18 +393,15 @@ async fn get_camera_jpg(State(app): State<AppState>) -> Result<Response, ApiErro
 
 #[utoipa::path(get, path = "/api/features", tag = "camera", security(("bearer" = [])), responses((status = 200, description = "salient features: [{u, v, size_px, label}]", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
 async fn get_features(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
-    let frame = app.camera.latest_rgb().ok_or_else(|| {
-        ApiError::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "no_frame",
-            "the camera has not delivered a frame yet",
-        )
-    })?;
+    let frame = app
+        .camera
+        .latest_rgb()
+        .ok_or_else(|| ApiError::new(ErrorCode::NoFrame, "the camera has not delivered a frame yet"))?;
     // OpenCV work off the async threads.
     let features = tokio::task::spawn_blocking(move || crate::vision::features::detect(&frame, 30))
         .await
-        .map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", e.to_string()))?
-        .map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "vision_failed", e.to_string()))?;
+        .map_err(ApiError::internal)?
+        .map_err(|e| ApiError::new(ErrorCode::VisionFailed, e.to_string()))?;
     Ok(Json(serde_json::to_value(features).unwrap_or(Value::Null)))
 }
 

@@ -4,10 +4,9 @@
 //! the old one), so that they survive a restart and a crash mid-write. Saving and removing need
 //! the operator token; going to one is a command, so it takes the lease.
 
-use super::{ApiError, AppState, ErrorBody};
+use super::{ApiError, AppState, ErrorBody, ErrorCode};
 use axum::extract::rejection::JsonRejection;
 use axum::extract::{Path, State};
-use axum::http::StatusCode;
 use axum::Json;
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
@@ -69,8 +68,7 @@ impl Poses {
     fn save(&self, poses: &BTreeMap<String, Pose>) -> Result<(), ApiError> {
         let fail = |e: std::io::Error| {
             ApiError::new(
-                StatusCode::INSUFFICIENT_STORAGE,
-                "not_saved",
+                ErrorCode::NotSaved,
                 format!("cannot write {}: {e}", self.file.display()),
             )
         };
@@ -88,8 +86,7 @@ impl Poses {
         let mut poses = self.lock();
         if !poses.contains_key(name) && poses.len() >= MAX_POSES {
             return Err(ApiError::new(
-                StatusCode::UNPROCESSABLE_ENTITY,
-                "too_many",
+                ErrorCode::TooMany,
                 format!("at most {MAX_POSES} poses: remove one first"),
             ));
         }
@@ -133,15 +130,14 @@ fn check_name(name: &str) -> Result<&str, ApiError> {
         Ok(name)
     } else {
         Err(ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "invalid_name",
+            ErrorCode::InvalidName,
             format!("a pose's name is 1 to 64 letters, digits, '_', '-' or '.' (got {name:?})"),
         ))
     }
 }
 
 fn no_pose(name: &str) -> ApiError {
-    ApiError::new(StatusCode::NOT_FOUND, "no_pose", format!("no pose named {name:?}"))
+    ApiError::new(ErrorCode::NoPose, format!("no pose named {name:?}"))
 }
 
 /// The body of `PUT /api/poses/{name}`: empty (the pose is the setpoints held now).

@@ -8,10 +8,10 @@
 //! for [`LINK_TTL`]. The ticket is the credential; it never goes into the logs' spans (the trace
 //! layer logs only the route).
 
-use super::{ApiError, AppState, ErrorBody};
+use super::{ApiError, AppState, ErrorBody, ErrorCode};
 use axum::extract::rejection::JsonRejection;
 use axum::extract::{Path as UrlPath, State};
-use axum::http::{header, StatusCode};
+use axum::http::header;
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::Deserialize;
@@ -108,11 +108,7 @@ impl Recordings {
         check_name(name)?;
         let path = self.dir.join(name);
         if !path.is_file() {
-            return Err(ApiError::new(
-                StatusCode::NOT_FOUND,
-                "not_found",
-                format!("no recording {name:?}"),
-            ));
+            return Err(ApiError::new(ErrorCode::NotFound, format!("no recording {name:?}")));
         }
         Ok(path)
     }
@@ -137,8 +133,7 @@ pub fn check_name(name: &str) -> Result<(), ApiError> {
         Ok(())
     } else {
         Err(ApiError::new(
-            StatusCode::NOT_FOUND,
-            "not_found",
+            ErrorCode::NotFound,
             format!("{name:?} is not a recording's name (softarm-....rrd)"),
         ))
     }
@@ -158,7 +153,7 @@ pub async fn list_recordings(State(app): State<AppState>) -> Json<Value> {
 async fn stream(path: &Path, name: &str) -> Result<Response, ApiError> {
     let file = tokio::fs::File::open(path)
         .await
-        .map_err(|e| ApiError::new(StatusCode::NOT_FOUND, "not_found", format!("cannot open {name}: {e}")))?;
+        .map_err(|e| ApiError::new(ErrorCode::NotFound, format!("cannot open {name}: {e}")))?;
     let length = file.metadata().await.map(|m| m.len()).ok();
     let body = axum::body::Body::from_stream(tokio_util::io::ReaderStream::new(file));
     let mut response = (
@@ -200,8 +195,7 @@ pub async fn get_linked(
 ) -> Result<Response, ApiError> {
     if !app.recordings.admits(&ticket, &name) {
         return Err(ApiError::new(
-            StatusCode::NOT_FOUND,
-            "not_found",
+            ErrorCode::NotFound,
             "no such link, or it has expired: ask POST /api/recordings/{name}/link again",
         ));
     }
@@ -227,15 +221,13 @@ pub async fn post_marker(
     let text = body.text.trim();
     if text.is_empty() || text.chars().count() > MAX_NOTE_CHARS || body.text.chars().any(char::is_control) {
         return Err(ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "invalid_note",
+            ErrorCode::InvalidNote,
             format!("a note is 1 to {MAX_NOTE_CHARS} printable characters, with no control characters"),
         ));
     }
     let Some(recorder) = &app.recorder else {
         return Err(ApiError::new(
-            StatusCode::CONFLICT,
-            "not_recording",
+            ErrorCode::NotRecording,
             "the console is not recording (started with --no-record)",
         ));
     };
@@ -264,7 +256,7 @@ fn viewer() -> Option<&'static re_web_viewer_server::WebViewerData> {
 /// `GET /viewer/...`: the web viewer's files.
 pub async fn get_viewer(uri: axum::http::Uri) -> Response {
     let Some(data) = viewer() else {
-        return ApiError::new(StatusCode::NOT_FOUND, "no_viewer", "this build has no web viewer").into_response();
+        return ApiError::new(ErrorCode::NoViewer, "this build has no web viewer").into_response();
     };
     let file = uri.path().strip_prefix("/viewer").unwrap_or("");
     let (mime, bytes): (&str, &'static [u8]) = match file {
@@ -277,7 +269,7 @@ pub async fn get_viewer(uri: axum::http::Uri) -> Response {
         "/re_viewer_bg.wasm" => ("application/wasm", data.viewer_wasm()),
         "/signed-in" => ("text/html", data.signed_in_html()),
         "/signed-out" => ("text/html", data.signed_out_html()),
-        _ => return ApiError::new(StatusCode::NOT_FOUND, "not_found", "no such viewer file").into_response(),
+        _ => return ApiError::new(ErrorCode::NotFound, "no such viewer file").into_response(),
     };
     ([(header::CONTENT_TYPE, mime)], bytes).into_response()
 }

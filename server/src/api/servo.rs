@@ -2,7 +2,7 @@
 //! `POST /api/calibrate`. A target is checked here once (in the image, not halted, calibrated);
 //! the servo thread takes it with its next frame.
 
-use super::{check_limit, clear_target, wait_for, ApiError, AppState, ErrorBody};
+use super::{check_limit, clear_target, wait_for, ApiError, AppState, ErrorBody, ErrorCode};
 use crate::control::Mode;
 use crate::vision::ImagePoint;
 use axum::extract::rejection::JsonRejection;
@@ -44,23 +44,20 @@ fn check_ready(app: &AppState) -> Result<(), ApiError> {
     let mode = app.shared.state.load().map(|s| s.mode);
     if matches!(mode, Some(Mode::Estop | Mode::Fault)) {
         return Err(ApiError::new(
-            StatusCode::CONFLICT,
-            "halted",
+            ErrorCode::Halted,
             "the robot is e-stopped or faulted: POST /api/reset first",
         ));
     }
     let status = app.servo.status();
     if status.calibrating {
         return Err(ApiError::new(
-            StatusCode::CONFLICT,
-            "calibrating",
+            ErrorCode::Calibrating,
             "the image Jacobian is being calibrated; try again in a few seconds",
         ));
     }
     if status.jacobian_px_per_pa.is_none() {
         return Err(ApiError::new(
-            StatusCode::CONFLICT,
-            "not_calibrated",
+            ErrorCode::NotCalibrated,
             "the image Jacobian is not calibrated: POST /api/calibrate first",
         ));
     }
@@ -80,14 +77,12 @@ pub(super) async fn post_target(
     query: Result<axum::extract::Query<TargetQuery>, axum::extract::rejection::QueryRejection>,
     body: Result<Json<TargetBody>, JsonRejection>,
 ) -> Result<Response, ApiError> {
-    let axum::extract::Query(query) =
-        query.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "bad_query", e.body_text()))?;
+    let axum::extract::Query(query) = query.map_err(|e| ApiError::new(ErrorCode::BadQuery, e.body_text()))?;
     let Json(body) = body?;
     if let Some(w) = query.wait_s {
         if !(w.is_finite() && (0.0..=MAX_WAIT_S).contains(&w)) {
             return Err(ApiError::new(
-                StatusCode::UNPROCESSABLE_ENTITY,
-                "out_of_range",
+                ErrorCode::OutOfRange,
                 format!("wait_s must lie within 0..={MAX_WAIT_S} s (got {w})"),
             ));
         }
@@ -154,22 +149,16 @@ pub(super) async fn post_calibrate(
     } else {
         let parsed: CalibrateBody = serde_json::from_slice(&body).map_err(|e| {
             let code = if e.is_syntax() || e.is_eof() {
-                "bad_json"
+                ErrorCode::BadJson
             } else {
-                "invalid_body"
+                ErrorCode::InvalidBody
             };
-            let status = if code == "bad_json" {
-                StatusCode::BAD_REQUEST
-            } else {
-                StatusCode::UNPROCESSABLE_ENTITY
-            };
-            ApiError::new(status, code, e.to_string())
+            ApiError::new(code, e.to_string())
         })?;
         match (parsed.around_pa, parsed.around) {
             (Some(_), Some(_)) => {
                 return Err(ApiError::new(
-                    StatusCode::UNPROCESSABLE_ENTITY,
-                    "invalid_body",
+                    ErrorCode::InvalidBody,
                     "give around_pa or around, not both",
                 ))
             }
@@ -187,8 +176,7 @@ pub(super) async fn post_calibrate(
             (None, Some(word)) if word == "current" => Around::Current,
             (None, Some(word)) => {
                 return Err(ApiError::new(
-                    StatusCode::UNPROCESSABLE_ENTITY,
-                    "invalid_body",
+                    ErrorCode::InvalidBody,
                     format!("around must be \"current\" (got {word:?})"),
                 ))
             }
@@ -197,8 +185,7 @@ pub(super) async fn post_calibrate(
     };
     if matches!(app.shared.state.load().map(|s| s.mode), Some(Mode::Estop | Mode::Fault)) {
         return Err(ApiError::new(
-            StatusCode::CONFLICT,
-            "halted",
+            ErrorCode::Halted,
             "the robot is e-stopped or faulted: POST /api/reset first",
         ));
     }
@@ -209,25 +196,13 @@ pub(super) async fn post_calibrate(
         .map_err(ApiError::from)?;
     let answer = tokio::time::timeout(Duration::from_secs(180), rx)
         .await
-        .map_err(|_| {
-            ApiError::new(
-                StatusCode::SERVICE_UNAVAILABLE,
-                "timeout",
-                "calibration did not finish in 180 s",
-            )
-        })?
-        .map_err(|_| {
-            ApiError::new(
-                StatusCode::SERVICE_UNAVAILABLE,
-                "servo_stopped",
-                "the servo thread stopped",
-            )
-        })?;
+        .map_err(|_| ApiError::new(ErrorCode::Timeout, "calibration did not finish in 180 s"))?
+        .map_err(|_| ApiError::new(ErrorCode::ServoStopped, "the servo thread stopped"))?;
     match answer {
         Ok(c) => Ok(Json(
             json!({"jacobian_px_per_pa": c.jacobian.rows(), "at_pa": c.jacobian.at_pa, "body": c.body}),
         )),
-        Err(e) => Err(ApiError::new(StatusCode::CONFLICT, "calibration_failed", e.to_string())),
+        Err(e) => Err(ApiError::new(ErrorCode::CalibrationFailed, e.to_string())),
     }
 }
 
@@ -249,16 +224,14 @@ pub fn jog(app: &AppState, direction: [f64; 2], for_s: Option<f64>) -> Result<Va
     use crate::servo::jog::{JogCommand, MAX_FOR_S};
     if direction.iter().any(|d| !(d.is_finite() && d.abs() <= 1.0)) {
         return Err(ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "out_of_range",
+            ErrorCode::OutOfRange,
             format!("direction must be [x, y], each within [-1, 1] (got {direction:?})"),
         ));
     }
     let for_s = for_s.unwrap_or(DEFAULT_JOG_FOR_S);
     if !(for_s.is_finite() && for_s > 0.0 && for_s <= MAX_FOR_S) {
         return Err(ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "out_of_range",
+            ErrorCode::OutOfRange,
             format!("for_s must lie in (0, {MAX_FOR_S}] s (got {for_s})"),
         ));
     }

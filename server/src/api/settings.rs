@@ -11,10 +11,9 @@
 //! `POST /api/settings/save` writes the settings changed since start as an overlay config,
 //! `settings.toml` in `server.data_dir`, for `softarm serve --config` next time.
 
-use super::{ApiError, AppState, ErrorBody};
+use super::{ApiError, AppState, ErrorBody, ErrorCode};
 use axum::extract::rejection::JsonRejection;
 use axum::extract::State;
-use axum::http::StatusCode;
 use axum::Json;
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
@@ -111,11 +110,10 @@ impl Settings {
     /// Applies a patch: every key it sets must be live, and the whole config must still load.
     /// Answers the keys it set, dotted.
     pub fn patch(&self, patch: &Value) -> Result<Vec<String>, ApiError> {
-        let invalid =
-            |code: &'static str, message: String| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, code, message);
+        let invalid = |code: ErrorCode, message: String| ApiError::new(code, message);
         let Some(object) = patch.as_object() else {
             return Err(invalid(
-                "invalid_settings",
+                ErrorCode::InvalidSettings,
                 "a patch is an object of the config's tables, like {\"servo\": {\"gain_at_zero\": 0.9}}".into(),
             ));
         };
@@ -123,14 +121,14 @@ impl Settings {
         for (table, value) in object {
             if !LIVE_TABLES.contains(&table.as_str()) {
                 return Err(if KNOWN_TABLES.contains(&table.as_str()) {
-                    invalid("not_live", format!("{table}: not editable while the console runs (only {} are); set it in a --config file and restart", LIVE_TABLES.join(" and ")))
+                    invalid(ErrorCode::NotLive, format!("{table}: not editable while the console runs (only {} are); set it in a --config file and restart", LIVE_TABLES.join(" and ")))
                 } else {
-                    invalid("unknown_key", format!("{table}: no such table in the config"))
+                    invalid(ErrorCode::UnknownKey, format!("{table}: no such table in the config"))
                 });
             }
             let Some(entries) = value.as_object() else {
                 return Err(invalid(
-                    "invalid_settings",
+                    ErrorCode::InvalidSettings,
                     format!("{table}: must be a table of settings"),
                 ));
             };
@@ -138,13 +136,13 @@ impl Settings {
                 let dotted = format!("{table}.{key}");
                 if START_ONLY.contains(&dotted.as_str()) {
                     return Err(invalid(
-                        "not_live",
+                        ErrorCode::NotLive,
                         format!("{dotted}: only matters at start; set it in a --config file"),
                     ));
                 }
                 if v.is_null() || v.is_object() {
                     return Err(invalid(
-                        "invalid_setting",
+                        ErrorCode::InvalidSetting,
                         format!("{dotted}: must be a value (got {v})"),
                     ));
                 }
@@ -154,14 +152,19 @@ impl Settings {
         let top: toml::Table = toml::Value::try_from(patch)
             .ok()
             .and_then(|v| v.as_table().cloned())
-            .ok_or_else(|| invalid("invalid_settings", "the patch has a value TOML cannot hold".into()))?;
+            .ok_or_else(|| {
+                invalid(
+                    ErrorCode::InvalidSettings,
+                    "the patch has a value TOML cannot hold".into(),
+                )
+            })?;
         let mut inner = self.lock();
         let candidate = crate::config::merged(&inner.current, top);
         let config = crate::config::from_table("settings", candidate.clone()).map_err(|e| match e {
             crate::config::ConfigLoadError::Invalid { key, reason, .. } => {
-                invalid("invalid_setting", format!("{key}: {reason}"))
+                invalid(ErrorCode::InvalidSetting, format!("{key}: {reason}"))
             }
-            other => invalid("invalid_setting", other.to_string()),
+            other => invalid(ErrorCode::InvalidSetting, other.to_string()),
         })?;
         inner.current = candidate;
         inner.servo = config.servo;
@@ -247,14 +250,8 @@ pub async fn save_settings(State(app): State<AppState>) -> Result<Json<Value>, A
     let settings = app.settings.clone();
     let (path, overlay) = tokio::task::spawn_blocking(move || settings.save())
         .await
-        .map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", e.to_string()))?
-        .map_err(|e| {
-            ApiError::new(
-                StatusCode::SERVICE_UNAVAILABLE,
-                "save_failed",
-                format!("cannot write the settings: {e}"),
-            )
-        })?;
+        .map_err(ApiError::internal)?
+        .map_err(|e| ApiError::new(ErrorCode::SaveFailed, format!("cannot write the settings: {e}")))?;
     app.event("INFO", format!("settings saved to {}", path.display()));
     Ok(Json(
         json!({"path": path, "overlay": serde_json::to_value(&overlay).unwrap_or(Value::Null)}),
@@ -299,7 +296,7 @@ mod tests {
             (json!({"console": {"jog_px_s": null}}), "console.jog_px_s"),
         ] {
             let e = s.patch(&patch).unwrap_err();
-            assert_eq!(e.status, StatusCode::UNPROCESSABLE_ENTITY, "{patch}");
+            assert_eq!(e.status(), axum::http::StatusCode::UNPROCESSABLE_ENTITY, "{patch}");
             assert!(e.message.contains(named), "{patch}: {}", e.message);
         }
         // Nothing the refused patches held was applied.

@@ -4,9 +4,8 @@
 //! `crate::simulated`), so that the API names no simulator type; on any other backend they
 //! answer 404 `not_simulated`.
 
-use super::{ApiError, AppState, ErrorBody};
+use super::{ApiError, AppState, ErrorBody, ErrorCode};
 use axum::extract::State;
-use axum::http::StatusCode;
 use axum::Json;
 use serde_json::Value;
 
@@ -22,8 +21,8 @@ pub enum SimError {
 impl From<SimError> for ApiError {
     fn from(e: SimError) -> Self {
         match e {
-            SimError::InvalidFault(m) => ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_fault", m),
-            SimError::Busy => ApiError::new(StatusCode::TOO_MANY_REQUESTS, "busy", e.to_string()),
+            SimError::InvalidFault(m) => ApiError::new(ErrorCode::InvalidFault, m),
+            SimError::Busy => ApiError::new(ErrorCode::Busy, e.to_string()),
         }
     }
 }
@@ -50,8 +49,7 @@ pub trait Simulator: Send + Sync + std::fmt::Debug {
 fn require_sim(app: &AppState) -> Result<std::sync::Arc<dyn Simulator>, ApiError> {
     app.sim.clone().ok_or_else(|| {
         ApiError::new(
-            StatusCode::NOT_FOUND,
-            "not_simulated",
+            ErrorCode::NotSimulated,
             "this route exists only with the simulator backend",
         )
     })
@@ -67,7 +65,7 @@ pub(super) async fn get_sim_truth(State(app): State<AppState>) -> Result<Json<Va
     let sim = require_sim(&app)?;
     let truth = tokio::task::spawn_blocking(move || sim.truth())
         .await
-        .map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", e.to_string()))?;
+        .map_err(ApiError::internal)?;
     Ok(Json(truth))
 }
 
@@ -76,7 +74,7 @@ pub(super) async fn get_sim_tracker(State(app): State<AppState>) -> Result<Json<
     let sim = require_sim(&app)?;
     let (_, position_m) = tokio::task::spawn_blocking(move || sim.tracker())
         .await
-        .map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", e.to_string()))?;
+        .map_err(ApiError::internal)?;
     // On the control clock, as everything else in the recording.
     let time_s = super::tracker::record(&app, position_m);
     Ok(Json(serde_json::json!({"time_s": time_s, "position_m": position_m})))

@@ -3,10 +3,9 @@
 //! feeds it at each pose it holds; `softarm model identify --from-recording` fits the robot to
 //! the file afterwards. The simulator's own tracker (`GET /api/sim/tracker`) records the same way.
 
-use super::{ApiError, AppState, ErrorBody};
+use super::{ApiError, AppState, ErrorBody, ErrorCode};
 use axum::extract::rejection::JsonRejection;
 use axum::extract::State;
-use axum::http::StatusCode;
 use axum::Json;
 use serde::Deserialize;
 use serde_json::{json, Value};
@@ -42,8 +41,7 @@ pub async fn post_tracker(
         .find(|v| !(v.is_finite() && v.abs() <= MAX_REACH_M))
     {
         return Err(ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "out_of_range",
+            ErrorCode::OutOfRange,
             format!("position_m must be three finite coordinates within {MAX_REACH_M} m of the base (got {v})"),
         ));
     }

@@ -16,11 +16,11 @@
 
 use super::access::{self, holder_json, Access, HolderInfo, Owner, Presenter, Role};
 use super::edges::{origin_allowed, ViewerSlot};
-use super::{check_limit_setpoints, state_json, ApiError, AppState};
+use super::{check_limit_setpoints, state_json, ApiError, AppState, ErrorCode};
 use axum::body::Bytes;
 use axum::extract::ws::{close_code, CloseFrame, Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Query, State};
-use axum::http::{HeaderMap, StatusCode};
+use axum::http::HeaderMap;
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use serde_json::{json, Value};
@@ -181,25 +181,18 @@ pub async fn upgrade(
         .token
         .or_else(|| super::access::bearer(&headers).map(str::to_string));
     let Some(role) = app.tokens.role(given.as_deref()) else {
-        return ApiError::new(
-            StatusCode::UNAUTHORIZED,
-            "unauthorized",
-            "missing or wrong token (use /ws?token=...)",
-        )
-        .into_response();
+        return ApiError::new(ErrorCode::Unauthorized, "missing or wrong token (use /ws?token=...)").into_response();
     };
     if !origin_allowed(&headers, &app.edges.allowed_origins) {
         return ApiError::new(
-            StatusCode::FORBIDDEN,
-            "bad_origin",
+            ErrorCode::BadOrigin,
             "the Origin header does not match the host (server.allowed_origins adds others)",
         )
         .into_response();
     }
     let Some(slot) = ViewerSlot::take(&app.clients, app.edges.max_viewers) else {
         return ApiError::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "too_many_viewers",
+            ErrorCode::TooManyViewers,
             format!(
                 "{} viewers are connected, the most server.max_viewers allows",
                 app.edges.max_viewers
@@ -341,7 +334,7 @@ async fn viewer(mut socket: WebSocket, app: AppState, connection: Connection, sl
                         alive = send(&mut socket, Message::Text(answer.to_string().into())).await;
                     }
                     Some(Ok(Message::Ping(_))) => {}
-                    Some(Err(e)) if e.to_string().contains("too long") || e.to_string().contains("limit") => {
+                    Some(Err(e)) if is_message_too_long(&e) => {
                         let _ = send(&mut socket, too_big(max_message)).await;
                         break;
                     }
@@ -375,20 +368,30 @@ async fn send_frame(
     alive
 }
 
+/// Whether the websocket read failed on `server.max_ws_message_bytes`. axum's error is opaque
+/// (it boxes tungstenite's, of a version axum picks, so a downcast to ours would never match), so
+/// this reads its message: tungstenite's `CapacityError::MessageTooLong` says "Message too long",
+/// and a frame over the limit says "limit". `tests/access.rs` sends such a message and expects
+/// the close with 1009: it fails if the dependency's message changes.
+fn is_message_too_long(e: &axum::Error) -> bool {
+    let text = e.to_string();
+    text.contains("too long") || text.contains("limit")
+}
+
 /// The `error` message for a refused command.
 fn error_message(e: &ApiError) -> Value {
-    json!({"type": "error", "code": e.code, "message": e.message})
+    json!({"type": "error", "code": e.code.as_str(), "message": e.message})
 }
 
 /// Reads one text message as a command; the `error` message when it is not one.
 fn parse(text: &str) -> Result<ClientMessage, Value> {
     serde_json::from_str(text).map_err(|e| {
-        let (status, code) = if e.is_syntax() || e.is_eof() {
-            (StatusCode::BAD_REQUEST, "bad_json")
+        let code = if e.is_syntax() || e.is_eof() {
+            ErrorCode::BadJson
         } else {
-            (StatusCode::UNPROCESSABLE_ENTITY, "invalid_message")
+            ErrorCode::InvalidMessage
         };
-        error_message(&ApiError::new(status, code, e.to_string()))
+        error_message(&ApiError::new(code, e.to_string()))
     })
 }
 

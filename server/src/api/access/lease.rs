@@ -59,8 +59,7 @@ pub struct Held(pub HolderInfo);
 impl From<Held> for ApiError {
     fn from(Held(h): Held) -> Self {
         ApiError::new(
-            StatusCode::CONFLICT,
-            "control_held",
+            ErrorCode::ControlHeld,
             format!(
                 "{} holds control (since {:.1} s); take it with force, or wait for it to be released",
                 h.client, h.since_s

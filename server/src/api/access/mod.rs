@@ -12,9 +12,9 @@
 //! E-stop is never refused to a valid token. `/api/sim/faults` needs the operator token but
 //! ignores the lease, so that a test rig can inject faults while a script holds control.
 
-use super::{ApiError, AppState};
+use super::{ApiError, AppState, ErrorCode};
 use axum::extract::{Request, State};
-use axum::http::{header, HeaderMap, Method, StatusCode};
+use axum::http::{header, HeaderMap, Method};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use serde_json::{json, Value};
@@ -114,8 +114,7 @@ pub fn check<'a>(
             Ok(None)
         }
         Access::Operator | Access::Command if role == Role::Viewer => Err(ApiError::new(
-            StatusCode::FORBIDDEN,
-            "forbidden",
+            ErrorCode::Forbidden,
             "a viewer token may only read and watch; commands need the operator token",
         )),
         Access::Operator => Ok(None),
@@ -141,12 +140,7 @@ pub fn bearer(headers: &HeaderMap) -> Option<&str> {
 /// The role goes into the request's extensions for the handlers that need it.
 pub async fn authorize(State(app): State<AppState>, mut request: Request, next: Next) -> Response {
     let Some(role) = app.tokens.role(bearer(request.headers())) else {
-        return ApiError::new(
-            StatusCode::UNAUTHORIZED,
-            "unauthorized",
-            "missing or wrong bearer token",
-        )
-        .into_response();
+        return ApiError::new(ErrorCode::Unauthorized, "missing or wrong bearer token").into_response();
     };
     let needs = access(request.method(), request.uri().path());
     let lease = request
