@@ -75,11 +75,25 @@ pub struct ServoReport {
     pub p99_fraction_of_budget: f64,
     pub loop_lateness_us_p99: f64,
     pub settle_s: SettleTimes,
+    pub identified_delay: IdentifiedDelay,
 }
 
-/// Time from a target's request to settled, s (None: lost or not within 6 s). From rest: the
-/// sPAMs back at the servo's rest pose for 3 s first; between: straight after the last target
-/// settled. The lockstep figures are the same targets from rest on the virtual clock.
+/// The delay from a pressure reading to the frame that shows it, as calibration identifies it
+/// (`servo/body.rs`) in lockstep and on the live threads, calibrated at the same rest pose of the
+/// same robot. The goal: within one frame of each other.
+#[derive(Debug, Serialize)]
+pub struct IdentifiedDelay {
+    pub lockstep_s: Option<f64>,
+    pub live_s: Option<f64>,
+    pub frame_period_s: f64,
+    /// |live - lockstep| in frames.
+    pub difference_frames: Option<f64>,
+}
+
+/// Time from a target's request to settled (the servo's verdict, its 8-frame confirmation
+/// included), s (None: lost or not within 6 s). From rest: from a vented arm, the sPAM
+/// setpoints at 0 for 3 s first; between: straight after the last target settled. The lockstep
+/// figures are the same targets from a vented arm on the virtual clock.
 #[derive(Debug, Serialize)]
 pub struct SettleTimes {
     pub live_from_rest: Vec<Option<f64>>,
@@ -93,6 +107,12 @@ pub struct SettleTimes {
     pub median_lockstep_at_live_fps_from_rest: Option<f64>,
     pub live_camera_fps: f64,
     pub lockstep_camera_fps: f64,
+    /// The sPAMs' measured pressures at each live click from a vented arm, Pa.
+    pub live_from_rest_pressures_at_click_pa: Vec<[f64; 3]>,
+}
+
+fn ms_or_dash(s: Option<f64>) -> String {
+    s.map_or("-".to_string(), |s| format!("{:.1} ms", s * 1e3))
 }
 
 /// The median of the runs that settled; None if none did.
@@ -110,12 +130,14 @@ impl Report for ServoReport {
             "servo frame-to-setpoint latency over {} frames ({} targets): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (budget 10 ms)\n\
              glass to valve (capture stamp, mid-exposure, to setpoint): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (goal: p99 under 50 ms)\n\
              baseline, the same work back to back on one thread: p50 {:.2} ms, p99 {:.2} ms; live p99 / baseline p99 = {:.2}\n\
-             settle, median: live from rest {} ({} of {} settled), live between targets {} ({} of {}), lockstep from rest {} ({} of {})\n\
-             frame pacing: the live camera made {:.1} fps against lockstep's {:.0}; lockstep from rest at {:.1} fps: {} ({} of {})",
+             settle (to the servo's settled verdict), median: live from a vented arm {} ({} of {} settled), live between targets {} ({} of {}), lockstep from a vented arm {} ({} of {})\n\
+             identified delay (calibration at rest): lockstep {}, live {}: {} frames apart (goal: within one)\n\
+             frame pacing: the live camera made {:.1} fps against lockstep's {:.0}; lockstep from a vented arm at {:.1} fps: {} ({} of {})",
             self.frames, self.targets, self.latency_ms.p50, self.latency_ms.p99, self.latency_ms.max, self.glass_to_valve_ms.p50, self.glass_to_valve_ms.p99, self.glass_to_valve_ms.max, self.baseline_compute_ms.p50, self.baseline_compute_ms.p99, self.p99_ratio_to_baseline,
             s(settle.median_live_from_rest), settle.live_from_rest.iter().flatten().count(), settle.live_from_rest.len(),
             s(settle.median_live_between), settle.live_between.iter().flatten().count(), settle.live_between.len(),
             s(settle.median_lockstep_from_rest), settle.lockstep_from_rest.iter().flatten().count(), settle.lockstep_from_rest.len(),
+            ms_or_dash(self.identified_delay.lockstep_s), ms_or_dash(self.identified_delay.live_s), self.identified_delay.difference_frames.map_or("-".to_string(), |d| format!("{d:.2}")),
             settle.live_camera_fps, settle.lockstep_camera_fps, ((settle.live_camera_fps * 2.0).round() / 2.0).clamp(5.0, settle.lockstep_camera_fps),
             s(settle.median_lockstep_at_live_fps_from_rest), settle.lockstep_at_live_fps_from_rest.iter().flatten().count(), settle.lockstep_at_live_fps_from_rest.len(),
         )
@@ -226,6 +248,7 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
         "bench servo",
     );
     let j = calibrate(&mut lock, &config.servo)?;
+    let lockstep_delay_s = j.body.map(|b| b.delay_s);
     let [u, v] = lock
         .pixel_of("red")
         .ok_or_else(|| anyhow::anyhow!("the red target is not in view"))?;
@@ -239,13 +262,13 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
         lock.set(lock.model.nominal_backbone_pa(), out.step.pressures_pa, Source::Servo);
     }
 
-    // Each target from rest, in lockstep.
+    // Each target from a vented arm, in lockstep.
     let names = ["red", "blue", "yellow", "orange"];
-    let rest = crate::servo::calibrate::rest_pose(&config.servo);
+    let vented = [0.0; 3];
     let from_rest = |lock: &mut LockstepRobot| -> anyhow::Result<Vec<Option<f64>>> {
         let mut out = Vec::new();
         for name in names {
-            lock.set(lock.model.nominal_backbone_pa(), rest, Source::Manual);
+            lock.set(lock.model.nominal_backbone_pa(), vented, Source::Manual);
             lock.wait_s(3.0);
             let Some([u, v]) = lock.pixel_of(name) else { continue };
             let run = lock.servo(j, u, v, config.servo.tracker, 6.0, |_, _| {})?;
@@ -274,13 +297,13 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     std::thread::sleep(Duration::from_secs(6));
     let end = Instant::now() + Duration::from_secs_f64(args.seconds);
     let mut targets = 0;
-    let (mut live_from_rest, mut live_between) = (Vec::new(), Vec::new());
+    let (mut live_from_rest, mut live_between, mut at_click) = (Vec::new(), Vec::new(), Vec::new());
     while Instant::now() < end {
         let from_rest = targets % 2 == 0;
         if from_rest {
             robot.shared.setpoints.set(crate::control::Setpoints {
                 backbone_pa: robot.model.nominal_backbone_pa(),
-                spam_pa: rest,
+                spam_pa: vented,
             });
             std::thread::sleep(Duration::from_secs(3));
         }
@@ -298,6 +321,12 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
         )?)?;
         targets += 1;
         let asked = Instant::now();
+        if from_rest {
+            at_click.push(robot.shared.state.load().map_or([f64::NAN; 3], |st| {
+                let p = st.pressure_pa;
+                [p[1], p[2], p[3]]
+            }));
+        }
         let give_up = asked + Duration::from_secs(6);
         let mut settled = None;
         while Instant::now() < give_up {
@@ -320,6 +349,20 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
         std::thread::sleep(Duration::from_millis(500));
     }
     let live = robot.servo.latency();
+    // The live console's own calibration at the same rest pose, for its identified delay.
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    robot.servo.request(crate::servo::service::Request::Calibrate {
+        around: crate::servo::service::Around::Rest,
+        reply: tx,
+    })?;
+    let live_delay_s = match rx.blocking_recv() {
+        Ok(Ok(c)) => c.body.map(|b| b.delay_s),
+        Ok(Err(e)) => {
+            eprintln!("bench servo: the live calibration failed: {e}");
+            None
+        }
+        Err(_) => None,
+    };
     let glass = robot.servo.glass_to_valve();
     let loop_stats = robot.shared.stats.load();
     let live_fps = robot.camera.fps();
@@ -360,6 +403,14 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
         budget_ms: 10.0,
         p99_fraction_of_budget: ms(&live, 0.99) / 10.0,
         loop_lateness_us_p99: loop_stats.lateness_us.quantile(0.99),
+        identified_delay: IdentifiedDelay {
+            lockstep_s: lockstep_delay_s,
+            live_s: live_delay_s,
+            frame_period_s: 1.0 / config.sim.camera.fps,
+            difference_frames: lockstep_delay_s
+                .zip(live_delay_s)
+                .map(|(a, b)| (b - a).abs() * config.sim.camera.fps),
+        },
         settle_s: SettleTimes {
             median_live_from_rest: median_settled(&live_from_rest),
             median_live_between: median_settled(&live_between),
@@ -367,6 +418,7 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
             median_lockstep_at_live_fps_from_rest: median_settled(&lockstep_at_live_fps_from_rest),
             live_camera_fps: live_fps,
             lockstep_camera_fps: config.sim.camera.fps,
+            live_from_rest_pressures_at_click_pa: at_click,
             lockstep_at_live_fps_from_rest,
             live_from_rest,
             live_between,
