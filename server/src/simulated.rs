@@ -80,7 +80,7 @@ impl Simulator for Simulated {
 
     fn inject(&self, fault: Value) -> Result<Value, SimError> {
         let fault: Fault = serde_json::from_value(fault).map_err(|e| SimError::InvalidFault(e.to_string()))?;
-        fault.validate().map_err(SimError::InvalidFault)?;
+        fault.validate().map_err(|e| SimError::InvalidFault(e.to_string()))?;
         self.requests.push(Request::Inject(fault)).map_err(|_| SimError::Busy)?;
         Ok(serde_json::to_value(fault).unwrap_or(Value::Null))
     }
@@ -98,8 +98,10 @@ impl Simulator for Simulated {
 /// robot of `config`'s, as `softarm doctor --identify-observer` runs it on a rig: on a virtual
 /// clock of its own (two minutes of the robot's time in about a second). The observer sees the
 /// robot's readings only.
-pub fn identify_observer(config: &crate::config::Config) -> Result<crate::control::identify::Identification, String> {
-    let model = softarm_hardware::model::RobotModel::new(&config.robot).map_err(|e| e.to_string())?;
+pub fn identify_observer(
+    config: &crate::config::Config,
+) -> Result<crate::control::identify::Identification, crate::control::identify::IdentifyError> {
+    let model = softarm_hardware::model::RobotModel::new(&config.robot)?;
     let clock = softarm_hardware::rig::VirtualClock::new();
     let mut sim = SimHandle::new(&model, &config.sim, clock.clone());
     crate::control::identify::run(&mut sim, clock.as_ref(), &config.control, model.max_pa(), &mut |_| {})

@@ -44,21 +44,30 @@ pub enum Fault {
     SupplyFail {},
 }
 
+/// A fault's number outside the range the simulator accepts for it.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("{key} must lie in {range} (got {got})")]
+pub struct FaultOutOfRange {
+    /// The fault's field.
+    pub key: &'static str,
+    pub range: &'static str,
+    pub got: f64,
+}
+
 impl Fault {
     /// Checks the fault's numbers.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), FaultOutOfRange> {
+        let out = |key, range, got| Err(FaultOutOfRange { key, range, got });
         match *self {
-            Fault::ValveStuck { opening, .. } if !(0.0..=1.0).contains(&opening) => {
-                Err(format!("opening must lie in [0, 1] (got {opening})"))
-            }
+            Fault::ValveStuck { opening, .. } if !(0.0..=1.0).contains(&opening) => out("opening", "[0, 1]", opening),
             Fault::SensorOffset { offset_pa, .. } if !(offset_pa.is_finite() && offset_pa.abs() <= 1e6) => {
-                Err(format!("offset_pa must lie in [-1e6, 1e6] (got {offset_pa})"))
+                out("offset_pa", "[-1e6, 1e6]", offset_pa)
             }
             Fault::SensorDrift { rate_pa_per_s, .. } if !(rate_pa_per_s.is_finite() && rate_pa_per_s.abs() <= 1e5) => {
-                Err(format!("rate_pa_per_s must lie in [-1e5, 1e5] (got {rate_pa_per_s})"))
+                out("rate_pa_per_s", "[-1e5, 1e5]", rate_pa_per_s)
             }
             Fault::Leak { fraction, .. } if !(fraction > 0.0 && fraction <= 10.0) => {
-                Err(format!("fraction must lie in (0, 10] (got {fraction})"))
+                out("fraction", "(0, 10]", fraction)
             }
             _ => Ok(()),
         }

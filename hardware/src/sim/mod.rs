@@ -310,7 +310,7 @@ impl SimWorld {
         self.vacuum = on;
     }
 
-    pub fn inject(&mut self, fault: Fault) -> Result<(), String> {
+    pub fn inject(&mut self, fault: Fault) -> Result<(), faults::FaultOutOfRange> {
         fault.validate()?;
         match fault {
             Fault::ValveStuck {

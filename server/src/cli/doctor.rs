@@ -182,7 +182,9 @@ pub fn run(config_files: &[PathBuf], args: &DoctorArgs) -> anyhow::Result<()> {
             if let Some(path) = &args.identify_observer {
                 check(
                     "observer curves (simulated robot)",
-                    crate::simulated::identify_observer(c).and_then(|id| write_curves(path, &id)),
+                    crate::simulated::identify_observer(c)
+                        .map_err(|e| e.to_string())
+                        .and_then(|id| write_curves(path, &id)),
                     &mut failures,
                 );
             }
@@ -385,13 +387,14 @@ fn identify_observer(
         .max_pa();
     let id = identify::run(rig, clock, &config.control, limits, &mut |c| {
         spinner().set_message(format!("identifying {}", c.name()))
-    })?;
+    })
+    .map_err(|e| e.to_string())?;
     write_curves(path, &id)
 }
 
 /// Writes an identification's curves to `path`; what it learned.
 fn write_curves(path: &Path, id: &identify::Identification) -> Result<String, String> {
-    id.curves.write(path)?;
+    id.curves.write(path).map_err(|e| e.to_string())?;
     let each: Vec<String> = id
         .runs
         .iter()

@@ -14,7 +14,7 @@ use super::observer::curves::Curves;
 use super::observer::ChamberObserver;
 use super::ControlConfig;
 use serde::{Deserialize, Serialize};
-use softarm_hardware::rig::{Chamber, Clock, Pneumatics, ValveCommand};
+use softarm_hardware::rig::{Chamber, Clock, Pneumatics, RigError, ValveCommand};
 
 /// The valve openings of the passes, one fill and one vent each.
 pub const OPENINGS: [f64; 4] = [1.0, 0.6, 0.35, 0.2];
@@ -49,37 +49,86 @@ pub struct ObserverCurves {
 
 pub const FORMAT: &str = "softarm observer curves 1";
 
+/// Why a curves file or an identification run failed.
+#[derive(Debug, thiserror::Error)]
+pub enum IdentifyError {
+    #[error("cannot read {path}: {source}")]
+    Read { path: String, source: std::io::Error },
+    #[error("{path}: {source}")]
+    Parse { path: String, source: serde_json::Error },
+    #[error("{path}: format is {found:?}, not {FORMAT:?}")]
+    Format { path: String, found: String },
+    #[error("cannot write {path}: {source}")]
+    Write { path: String, source: std::io::Error },
+    #[error("cannot encode the curves: {0}")]
+    Encode(serde_json::Error),
+    /// A chamber's curves that no observer can start from.
+    #[error("{chamber}: {reason}")]
+    Curve { chamber: &'static str, reason: String },
+    /// The rig refused: `doing` says what the run asked of it.
+    #[error("{doing}: {source}")]
+    Rig { doing: &'static str, source: RigError },
+    #[error("{chamber}: {valve} {percent:.0} % open for {seconds:.1} s moved it only {moved_pa:.0} Pa (supply, valve driver or wiring)")]
+    DidNotMove {
+        chamber: &'static str,
+        valve: &'static str,
+        percent: f64,
+        seconds: f64,
+        moved_pa: f64,
+    },
+    #[error("{0}: the sensor reads no valid pressure")]
+    NoReading(&'static str),
+    #[error("{chamber}: {pressure_pa:.0} Pa, past its limit of {limit_pa:.0} Pa")]
+    PastLimit {
+        chamber: &'static str,
+        pressure_pa: f64,
+        limit_pa: f64,
+    },
+    #[error("a chamber was left out")]
+    LeftOut,
+    #[error("the robot's model: {0}")]
+    Model(#[from] softarm_hardware::model::ModelError),
+}
+
 impl ObserverCurves {
     pub fn chambers(&self) -> [&Curves; 4] {
         [&self.backbone, &self.spam1, &self.spam2, &self.spam3]
     }
 
     /// Reads and checks a file written by an identification run.
-    pub fn read(path: &std::path::Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-        let curves: Self = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    pub fn read(path: &std::path::Path) -> Result<Self, IdentifyError> {
+        let name = || path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| IdentifyError::Read { path: name(), source })?;
+        let curves: Self =
+            serde_json::from_str(&text).map_err(|source| IdentifyError::Parse { path: name(), source })?;
         if curves.format != FORMAT {
-            return Err(format!(
-                "{}: format is {:?}, not {FORMAT:?}",
-                path.display(),
-                curves.format
-            ));
+            return Err(IdentifyError::Format {
+                path: name(),
+                found: curves.format,
+            });
         }
         Ok(curves)
     }
 
     /// Writes them to `path` (JSON, as `read` reads them).
-    pub fn write(&self, path: &std::path::Path) -> Result<(), String> {
-        let json = serde_json::to_string_pretty(self).map_err(|e| e.to_string())?;
-        std::fs::write(path, json + "\n").map_err(|e| format!("cannot write {}: {e}", path.display()))
+    pub fn write(&self, path: &std::path::Path) -> Result<(), IdentifyError> {
+        let json = serde_json::to_string_pretty(self).map_err(IdentifyError::Encode)?;
+        std::fs::write(path, json + "\n").map_err(|source| IdentifyError::Write {
+            path: path.display().to_string(),
+            source,
+        })
     }
 
     /// The observers that start from these curves, for chambers of these limits.
-    pub fn observers(&self, cfg: &ControlConfig, limits_pa: [f64; 4]) -> Result<[ChamberObserver; 4], String> {
+    pub fn observers(&self, cfg: &ControlConfig, limits_pa: [f64; 4]) -> Result<[ChamberObserver; 4], IdentifyError> {
         let mut out = limits_pa.map(ChamberObserver::new);
         for (c, (o, curves)) in Chamber::ALL.iter().zip(out.iter_mut().zip(self.chambers())) {
-            *o = ChamberObserver::with_curves(limits_pa[c.index()], cfg, curves)
-                .map_err(|e| format!("{}: {e}", c.name()))?;
+            *o = ChamberObserver::with_curves(limits_pa[c.index()], cfg, curves).map_err(|reason| {
+                IdentifyError::Curve {
+                    chamber: c.name(),
+                    reason,
+                }
+            })?;
         }
         Ok(out)
     }
@@ -117,7 +166,7 @@ pub fn run(
     cfg: &ControlConfig,
     limits_pa: [f64; 4],
     progress: &mut dyn FnMut(Chamber),
-) -> Result<Identification, String> {
+) -> Result<Identification, IdentifyError> {
     let at_s = clock.now_s();
     let mut run = Run {
         rig,
@@ -177,8 +226,11 @@ enum Until {
 }
 
 impl Run<'_> {
-    fn all(&mut self, progress: &mut dyn FnMut(Chamber)) -> Result<[ChamberRun; 4], String> {
-        self.rig.set_supply(true).map_err(|e| format!("supply: {e}"))?;
+    fn all(&mut self, progress: &mut dyn FnMut(Chamber)) -> Result<[ChamberRun; 4], IdentifyError> {
+        self.rig.set_supply(true).map_err(|source| IdentifyError::Rig {
+            doing: "opening the supply",
+            source,
+        })?;
         self.rest(REST_S)?;
         let mut runs = Vec::with_capacity(4);
         for c in Chamber::ALL {
@@ -210,7 +262,7 @@ impl Run<'_> {
             });
             self.rest(REST_S)?;
         }
-        runs.try_into().map_err(|_| "a chamber was left out".to_string())
+        runs.try_into().map_err(|_| IdentifyError::LeftOut)
     }
 
     /// How many bins of the less learned of chamber `c`'s two curves are learned, counting what
@@ -223,7 +275,7 @@ impl Run<'_> {
     }
 
     /// Every chamber vented for `seconds`.
-    fn rest(&mut self, seconds: f64) -> Result<(), String> {
+    fn rest(&mut self, seconds: f64) -> Result<(), IdentifyError> {
         let end = self.clock.now_s() + seconds;
         while self.clock.now_s() < end {
             self.cycle(None)?;
@@ -234,7 +286,7 @@ impl Run<'_> {
     /// Holds `command` on chamber `c` until `until`, or until it stalls (a fill nearing the
     /// supply, a vent nearing the atmosphere: it moved less than `fill_min_rise_pa` in the last
     /// `STALL_S`, the film tube unfolded), for at most `PASS_TIMEOUT_S`; the reading at the end (the highest, for a fill).
-    fn pass(&mut self, c: Chamber, command: ValveCommand, until: Until) -> Result<f64, String> {
+    fn pass(&mut self, c: Chamber, command: ValveCommand, until: Until) -> Result<f64, IdentifyError> {
         let start = self.clock.now_s();
         let min_move = self.cfg.fill_min_rise_pa;
         let (mut first, mut mark) = (None, None);
@@ -268,7 +320,13 @@ impl Run<'_> {
             if stalled || now - start >= PASS_TIMEOUT_S {
                 if moved < min_move {
                     let u = command.inlet.max(command.exhaust);
-                    return Err(format!("{}: {what} {:.0} % open for {:.1} s moved it only {moved:.0} Pa (supply, valve driver or wiring)", c.name(), u * 100.0, now - start));
+                    return Err(IdentifyError::DidNotMove {
+                        chamber: c.name(),
+                        valve: what,
+                        percent: u * 100.0,
+                        seconds: now - start,
+                        moved_pa: moved,
+                    });
                 }
                 // Slower than it might be, but it moved: the curves cover what it reached.
                 return Ok(p);
@@ -278,26 +336,25 @@ impl Run<'_> {
 
     /// One period: the readings judged and learned from, the commands written (`active`'s on
     /// its chamber, every other vented); the active chamber's reading.
-    fn cycle(&mut self, active: Option<(Chamber, ValveCommand)>) -> Result<f64, String> {
+    fn cycle(&mut self, active: Option<(Chamber, ValveCommand)>) -> Result<f64, IdentifyError> {
         let now = self.clock.now_s();
         let dt = (now - self.at_s).max(0.0);
         self.at_s = now;
-        let readings = self
-            .rig
-            .read_pressures()
-            .map_err(|e| format!("reading the sensors: {e}"))?;
+        let readings = self.rig.read_pressures().map_err(|source| IdentifyError::Rig {
+            doing: "reading the sensors",
+            source,
+        })?;
         for c in Chamber::ALL {
             let (i, r) = (c.index(), readings[c.index()]);
             if !r.valid || !r.pressure_pa.is_finite() {
-                return Err(format!("{}: the sensor reads no valid pressure", c.name()));
+                return Err(IdentifyError::NoReading(c.name()));
             }
             if r.pressure_pa > self.limits_pa[i] {
-                return Err(format!(
-                    "{}: {:.0} Pa, past its limit of {:.0} Pa",
-                    c.name(),
-                    r.pressure_pa,
-                    self.limits_pa[i]
-                ));
+                return Err(IdentifyError::PastLimit {
+                    chamber: c.name(),
+                    pressure_pa: r.pressure_pa,
+                    limit_pa: self.limits_pa[i],
+                });
             }
             self.observers[i].command(self.commands[i], dt);
             if r.time_s != self.last_time[i] {
@@ -311,7 +368,10 @@ impl Run<'_> {
         }
         self.rig
             .write_valves(&self.commands)
-            .map_err(|e| format!("writing the valves: {e}"))?;
+            .map_err(|source| IdentifyError::Rig {
+                doing: "writing the valves",
+                source,
+            })?;
         // At the loop's own period: the observer's lags and windows are the loop's.
         self.clock.sleep_until(now + self.cfg.period_s());
         Ok(active.map_or(0.0, |(c, _)| readings[c.index()].pressure_pa))
