@@ -9,198 +9,23 @@
 
 use super::body::BodyModel;
 use super::calibrate::{calibrate_at, rest_pose, Calibration, CalibrationRig};
-use super::jog::{JogCommand, JogRun};
+use super::jog::JogRun;
 use super::session::{Robot, ServoSession};
 use super::{ServoConfig, ServoError, ServoState};
 use crate::camera::CameraShared;
-use crate::control::stats::Histogram;
 use crate::control::{Claim, Shared};
 use crate::record::{RecorderInputs, ServoSample};
 use crate::vision::tracker::TrackerKind;
-use crate::vision::ImagePoint;
-use crossbeam_queue::ArrayQueue;
 use softarm_hardware::rig::Frame;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 mod calibration;
+mod shared;
 use calibration::{run_calibration, wait_for_backbone};
-
-/// Something asked of the servo thread.
-#[derive(Debug)]
-pub enum Request {
-    Target {
-        id: u64,
-        at: ImagePoint,
-    },
-    Calibrate {
-        around: Around,
-        reply: tokio::sync::oneshot::Sender<Result<Calibration, ServoError>>,
-    },
-}
-
-/// Where to calibrate the image Jacobian.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Around {
-    /// The servo's rest pose: straight, every sPAM at `servo.min_pressure_pa` (the paper's
-    /// zero-pressure calibration when that is 0).
-    Rest,
-    /// These sPAM pressures, Pa.
-    Pressures([f64; 3]),
-    /// The pose held now: the sPAM setpoints in force, each at least the servo's minimum (so a
-    /// straight arm calibrates at the rest pose) and with room for the perturbation on top.
-    Current,
-}
-
-/// What the servo is doing, for the state object and the page's overlays.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct ServoStatus {
-    pub state: ServoState,
-    /// The target request this status is about (0: none yet).
-    pub target_id: u64,
-    /// The tracked feature's pixel, and its error from the image centre.
-    pub target_px: Option<[f64; 2]>,
-    pub error_px: Option<[f64; 2]>,
-    /// The track box: left, top, width, height, pixels.
-    pub box_px: Option<[f64; 4]>,
-    pub jacobian_px_per_pa: Option<[[f64; 3]; 2]>,
-    /// The body the last calibration identified.
-    pub body: Option<BodyModel>,
-    pub calibrating: bool,
-    /// Control-clock time the current target was set, and when it first settled.
-    pub started_s: Option<f64>,
-    pub settled_s: Option<f64>,
-    pub broyden_updates: u32,
-    /// A jog is steering the view (see [`super::jog`]).
-    pub jogging: bool,
-}
-
-impl Default for ServoStatus {
-    fn default() -> Self {
-        Self {
-            state: ServoState::Idle,
-            target_id: 0,
-            target_px: None,
-            error_px: None,
-            box_px: None,
-            jacobian_px_per_pa: None,
-            body: None,
-            calibrating: false,
-            started_s: None,
-            settled_s: None,
-            broyden_updates: 0,
-            jogging: false,
-        }
-    }
-}
-
-/// The servo's request queue is full: the thread has not taken the last requests yet.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
-#[error("too many servo requests queued")]
-pub struct QueueFull;
-
-/// What the servo thread shares with the API: a request queue in, the status out as a watch
-/// channel (the thread is not the real-time loop, so it may take the channel's short lock).
-#[derive(Debug)]
-pub struct ServoShared {
-    requests: ArrayQueue<Request>,
-    status: tokio::sync::watch::Sender<ServoStatus>,
-    latency_us: Mutex<Histogram>,
-    /// From each frame's capture stamp to the setpoint written because of it, microseconds.
-    glass_to_valve_us: Mutex<Histogram>,
-    next_id: AtomicU64,
-    /// The newest jog command; the thread reads it each frame.
-    jog: Mutex<Option<JogCommand>>,
-    /// A new `[servo]` from the live settings, for the thread to take at its next frame.
-    config: Mutex<Option<ServoConfig>>,
-    pub stop: AtomicBool,
-}
-
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(PoisonError::into_inner)
-}
-
-impl ServoShared {
-    pub fn new() -> Arc<Self> {
-        Arc::new(Self {
-            requests: ArrayQueue::new(32),
-            status: tokio::sync::watch::Sender::new(ServoStatus::default()),
-            latency_us: Mutex::new(Histogram::default()),
-            glass_to_valve_us: Mutex::new(Histogram::default()),
-            next_id: AtomicU64::new(1),
-            jog: Mutex::new(None),
-            config: Mutex::new(None),
-            stop: AtomicBool::new(false),
-        })
-    }
-
-    pub fn status(&self) -> ServoStatus {
-        self.status.borrow().clone()
-    }
-
-    /// The status as it changes, to await instead of polling.
-    pub fn watch_status(&self) -> tokio::sync::watch::Receiver<ServoStatus> {
-        self.status.subscribe()
-    }
-
-    /// Frame-to-setpoint latency so far, microseconds.
-    pub fn latency(&self) -> Histogram {
-        *lock(&self.latency_us)
-    }
-
-    /// Glass-to-valve latency so far, microseconds: from each frame's capture stamp (on the
-    /// simulator, mid-exposure; from a capture device, the driver's timestamp) to the setpoint
-    /// written because of it, both on the rig's clock. It holds `latency` and everything before
-    /// the frame reached the servo: exposure, transfer, encoding and the wait for the thread.
-    pub fn glass_to_valve(&self) -> Histogram {
-        *lock(&self.glass_to_valve_us)
-    }
-
-    /// Queues a target; returns its id.
-    pub fn request_target(&self, at: ImagePoint) -> Result<u64, QueueFull> {
-        let id = self.next_id.fetch_add(1, Ordering::Relaxed);
-        self.requests.push(Request::Target { id, at }).map_err(|_| QueueFull)?;
-        Ok(id)
-    }
-
-    pub fn request(&self, request: Request) -> Result<(), QueueFull> {
-        self.requests.push(request).map_err(|_| QueueFull)
-    }
-
-    /// Jogs (or, with a zero velocity, stops jogging) from the next frame on.
-    pub fn jog(&self, command: JogCommand) {
-        *lock(&self.jog) = Some(command);
-    }
-
-    /// Ends any jog at the next frame (a clear, an e-stop, a target).
-    pub fn stop_jog(&self) {
-        *lock(&self.jog) = None;
-    }
-
-    /// The servo's settings from the next frame on: a run under way takes the gains and limits
-    /// at once; the tracker choice applies from the next target.
-    pub fn set_config(&self, cfg: ServoConfig) {
-        *lock(&self.config) = Some(cfg);
-    }
-
-    /// Ends the status of a run that a clear or an e-stop stopped (the run itself notices the
-    /// lapsed claim at its next frame), or of a lost target.
-    pub fn clear_status(&self) {
-        self.update(|s| {
-            *s = ServoStatus {
-                target_id: s.target_id,
-                jacobian_px_per_pa: s.jacobian_px_per_pa,
-                body: s.body,
-                ..ServoStatus::default()
-            }
-        });
-    }
-
-    fn update(&self, change: impl FnOnce(&mut ServoStatus)) {
-        self.status.send_modify(change);
-    }
-}
+use shared::lock;
+pub use shared::{Around, QueueFull, Request, ServoShared, ServoStatus};
 
 /// Everything the servo thread needs.
 #[derive(Debug, Clone)]
