@@ -407,3 +407,34 @@ fn servo_law_paper_runs_the_papers_law() {
         r.spam_pa()
     );
 }
+
+/// `servo.law = "plan"` with the observer's curves identified: each look plans a hold from the
+/// valves' transit and the body's settling, and the red target settles from a vented arm.
+/// Without curves it says it falls back to "ibvs".
+#[test]
+fn the_planning_law_plans_with_the_identified_valves_and_settles() {
+    let mut config = softarm_server::config::load(&[]).unwrap();
+    config.servo.law = softarm_server::servo::LawKind::Plan;
+    let mut r = LockstepRobot::new(&config).unwrap();
+    r.set(r.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
+    r.wait_s(7.0);
+    let [u, v] = r.pixel_of("red").unwrap();
+    let blind = r.session(calibration(), u, v, TrackerKind::Template).unwrap();
+    assert!(
+        blind.fallback.is_some_and(|why| why.contains("ibvs")),
+        "{:?}",
+        blind.fallback
+    );
+    r.identify_observer().unwrap();
+    r.wait_s(3.0);
+    let [u, v] = r.pixel_of("red").unwrap();
+    let mut session = r.session(calibration(), u, v, TrackerKind::Template).unwrap();
+    assert_eq!(session.fallback, None);
+    let run = r.run_session(&mut session, 8.0, |_, _| {}).unwrap();
+    assert_eq!(run.outcome, ServoState::Settled, "{run:?}");
+    let plan = session.plan().expect("a plan was made");
+    assert!(
+        plan.transit_s > 0.0 && plan.settle_s > 0.0 && plan.hold_frames > 0,
+        "{plan:?}"
+    );
+}

@@ -53,6 +53,15 @@ impl LockstepRobot {
             &model,
         )?;
         let camera = sim.camera();
+        let mut control = control;
+        // The observer's identified curves, as the console starts from them.
+        if let Some(path) = &config.control.observer_curves {
+            let curves = crate::control::identify::ObserverCurves::read(path)
+                .map_err(|e| anyhow::anyhow!("control.observer_curves: {e}"))?;
+            control
+                .start_observer_from(&curves)
+                .map_err(|e| anyhow::anyhow!("control.observer_curves: {e}"))?;
+        }
         let mut robot = Self {
             config: config.clone(),
             model,
@@ -66,6 +75,14 @@ impl LockstepRobot {
         // The first exposure arrives after its transfer.
         robot.next_frame();
         Ok(robot)
+    }
+
+    /// Starts the pneumatic observer from curves identified on a simulated robot of the same
+    /// config, as `softarm doctor --identify-observer` does on a rig (it sees the readings only).
+    pub fn identify_observer(&mut self) -> anyhow::Result<()> {
+        let id = crate::simulated::identify_observer(&self.config)?;
+        self.control.start_observer_from(&id.curves)?;
+        Ok(())
     }
 
     /// One control period; true when the camera delivered a new frame.
@@ -162,6 +179,7 @@ impl LockstepRobot {
             deadband_pa: self.config.control.deadband_pa,
             model: self.model.params_at(self.shared.setpoints.load().0.backbone_pa).ok(),
             principal_px: None,
+            valves: crate::servo::session::Robot::valves_from(&self.control.observer_models()),
         };
         let at = ImagePoint::inside(u, v, self.frame.width, self.frame.height)?;
         Ok(ServoSession::start(
@@ -188,6 +206,7 @@ impl LockstepRobot {
             deadband_pa: self.config.control.deadband_pa,
             model: None,
             principal_px: None,
+            valves: crate::servo::session::Robot::valves_from(&self.control.observer_models()),
         };
         let at = ImagePoint::inside(u, v, self.frame.width, self.frame.height)?;
         Ok(ServoSession::paper_law(

@@ -76,6 +76,16 @@ pub struct ServoReport {
     pub loop_lateness_us_p99: f64,
     pub settle_s: SettleTimes,
     pub identified_delay: IdentifiedDelay,
+    /// Each law on the same targets from a vented arm, in lockstep (the observer's curves
+    /// identified first), side by side.
+    pub laws: Vec<LawFigures>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct LawFigures {
+    pub law: crate::servo::LawKind,
+    pub from_vented_s: Vec<Option<f64>>,
+    pub median_s: Option<f64>,
 }
 
 /// The delay from a pressure reading to the frame that shows it, as calibration identifies it
@@ -126,6 +136,19 @@ impl Report for ServoReport {
     fn text(&self) -> String {
         let s = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2} s"));
         let settle = &self.settle_s;
+        let laws: String = self
+            .laws
+            .iter()
+            .map(|l| {
+                format!(
+                    "\nlaw {:?} in lockstep from a vented arm (observer identified): median {} ({} of {} settled)",
+                    l.law,
+                    s(l.median_s),
+                    l.from_vented_s.iter().flatten().count(),
+                    l.from_vented_s.len()
+                )
+            })
+            .collect();
         format!(
             "servo frame-to-setpoint latency over {} frames ({} targets): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (budget 10 ms)\n\
              glass to valve (capture stamp, mid-exposure, to setpoint): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (goal: p99 under 50 ms)\n\
@@ -140,7 +163,7 @@ impl Report for ServoReport {
             ms_or_dash(self.identified_delay.lockstep_s), ms_or_dash(self.identified_delay.live_s), self.identified_delay.difference_frames.map_or("-".to_string(), |d| format!("{d:.2}")),
             settle.live_camera_fps, settle.lockstep_camera_fps, ((settle.live_camera_fps * 2.0).round() / 2.0).clamp(5.0, settle.lockstep_camera_fps),
             s(settle.median_lockstep_at_live_fps_from_rest), settle.lockstep_at_live_fps_from_rest.iter().flatten().count(), settle.lockstep_at_live_fps_from_rest.len(),
-        )
+        ) + &laws
     }
 }
 
@@ -242,6 +265,7 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
         &[
             "calibrating in lockstep",
             "servo from rest, lockstep",
+            "each law from a vented arm, lockstep",
             "servo, live threads",
             "servo at the live frame rate, lockstep",
         ],
@@ -278,6 +302,22 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     };
     stages.next();
     let lockstep_from_rest = from_rest(&mut lock)?;
+    // Each law on the same targets, the observer's curves identified first (the planning law
+    // plans with them).
+    let mut laws = Vec::new();
+    for law in [crate::servo::LawKind::Ibvs, crate::servo::LawKind::Plan] {
+        let mut each = LockstepRobot::new(&config)?;
+        each.config.servo.law = law;
+        each.identify_observer()?;
+        each.set(each.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
+        each.wait_s(7.0);
+        let runs = from_rest(&mut each)?;
+        laws.push(LawFigures {
+            law,
+            median_s: median_settled(&runs),
+            from_vented_s: runs,
+        });
+    }
     stages.next();
 
     // Live: the real threads; every other target starts from rest, the others straight after
@@ -403,6 +443,7 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
         budget_ms: 10.0,
         p99_fraction_of_budget: ms(&live, 0.99) / 10.0,
         loop_lateness_us_p99: loop_stats.lateness_us.quantile(0.99),
+        laws,
         identified_delay: IdentifiedDelay {
             lockstep_s: lockstep_delay_s,
             live_s: live_delay_s,

@@ -10,13 +10,16 @@ pub enum LawKind {
     /// Image-based visual servoing with what the console identified: the J schedule, ViSP's
     /// adaptive gain, the body's predictor, Broyden, the motion gate and the overshoot back-off.
     Ibvs,
+    /// Look, then move (`servo/plan.rs`): the J step at once, held for the valves' transit and
+    /// the body's settling as identified. Without a body model or valve curves: "ibvs".
+    Plan,
 }
 
 /// `[servo]` in the config.
 #[derive(Debug, Clone, PartialEq, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ServoConfig {
-    /// The control law: "paper" or "ibvs".
+    /// The control law: "paper", "ibvs" or "plan".
     pub law: LawKind,
     /// ViSP's adaptive gain: lambda(0), lambda(infinity), and the slope at 0 (per px).
     pub gain_at_zero: f64,

@@ -16,6 +16,7 @@ pub mod config;
 pub mod jacobian;
 pub mod jog;
 pub mod law;
+pub mod plan;
 pub mod schedule;
 pub mod service;
 pub mod session;

@@ -28,10 +28,12 @@ pub struct ServoSession {
     last_frame_s: Option<f64>,
     /// The newest good track.
     pub last_track: Option<Track>,
+    /// Why the configured law could not run, and "ibvs" runs instead.
+    pub fallback: Option<&'static str>,
 }
 
 /// What a session needs to know about the robot it drives.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct Robot {
     /// The sPAMs' pressure limit, Pa.
     pub max_spam_pa: f64,
@@ -42,11 +44,27 @@ pub struct Robot {
     /// Where the lens's axis meets the image (the principal point from the camera's
     /// intrinsics); the image centre when unknown. Features are servoed there.
     pub principal_px: Option<[f64; 2]>,
+    /// The sPAMs' valve curves as the pneumatic observer knows them, for `servo.law = "plan"`.
+    pub valves: Option<[super::plan::ValveCurves; 3]>,
+}
+
+impl Robot {
+    /// The sPAMs' curves from the observer's models (backbone first), when it knows both the
+    /// fill and the vent of each.
+    pub fn valves_from(models: &[crate::control::observer::ChamberModel; 4]) -> Option<[super::plan::ValveCurves; 3]> {
+        let curves: [super::plan::ValveCurves; 3] =
+            std::array::from_fn(|i| super::plan::ValveCurves::from_model(&models[i + 1]));
+        curves
+            .iter()
+            .all(|c| !c.fill.is_empty() && !c.vent.is_empty())
+            .then_some(curves)
+    }
 }
 
 impl ServoSession {
     fn running(tracker: FeatureTracker, law: ServoLaw) -> Self {
         Self {
+            fallback: None,
             tracker,
             law,
             missed: 0,
@@ -89,8 +107,18 @@ impl ServoSession {
         if let Some(params) = robot.model.filter(|_| cfg.model_jacobian) {
             law = law.with_model(params);
         }
-        let law = law.with_body(calibration.body);
-        Ok(Self::running(tracker, law))
+        let mut law = law.with_body(calibration.body);
+        let mut note = None;
+        if cfg.law == LawKind::Plan {
+            match (robot.valves, calibration.body) {
+                (Some(valves), Some(_)) => law = law.with_planner(valves),
+                (None, _) => note = Some("servo.law \"plan\" falls back to \"ibvs\": the observer knows no fill and vent curve of some sPAM (identify them: control.observer_curves)"),
+                (_, None) => note = Some("servo.law \"plan\" falls back to \"ibvs\": calibration identified no body model"),
+            }
+        }
+        let mut session = Self::running(tracker, law);
+        session.fallback = note;
+        Ok(session)
     }
 
     /// The same start with the paper's law ([`ServoLaw::paper`]), for a baseline.
@@ -119,6 +147,11 @@ impl ServoSession {
 
     pub fn jacobian(&self) -> ImageJacobian {
         self.law.jacobian
+    }
+
+    /// The planning law's last plan (None with another law, or before its first look).
+    pub fn plan(&self) -> Option<super::plan::Plan> {
+        self.law.planner.as_ref().and_then(|p| p.last)
     }
 
     /// The sPAM pressures the law last commanded.

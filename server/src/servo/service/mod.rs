@@ -213,9 +213,13 @@ pub fn run(ctx: &ServoContext) {
                             deadband_pa: ctx.deadband_pa,
                             model: ctx.arm,
                             principal_px: ctx.principal_px,
+                            valves: Robot::valves_from(&ctx.control.observer.load()),
                         },
                     ) {
                         Ok(session) => {
+                            if let Some(why) = session.fallback {
+                                ctx.event("WARN", format!("target {id}: {why}"));
+                            }
                             let claim = ctx.control.setpoints.claim();
                             active = Some(Active { session, claim, id });
                             let t = view.time_s;

@@ -1,0 +1,196 @@
+//! The law on linear plants, frame by frame.
+use super::*;
+
+fn cfg() -> ServoConfig {
+    ServoConfig {
+        law: super::super::LawKind::Ibvs,
+        gain_at_zero: 0.6,
+        gain_at_infinity: 0.3,
+        gain_slope: 0.01,
+        max_step_pa: 2000.0,
+        lead_pa: 1e9,
+        min_pressure_pa: 0.0,
+        settle_fraction: 0.05,
+        settle_frames: 5,
+        settle_floor_px: 1.0,
+        broyden_rate: 0.3,
+        broyden_min_step_pa: 100.0,
+        pressure_filter: 0.5,
+        calibration_step_pa: 3000.0,
+        calibration_settle_s: 2.0,
+        default_box_px: 40,
+        calibrate_at_start: false,
+        tracker: crate::vision::tracker::TrackerKind::Template,
+        model_jacobian: false,
+        motion_gate_px_s: 0.0,
+    }
+}
+
+#[test]
+fn converges_on_a_linear_plant_and_keeps_the_smallest_pressure_at_zero() {
+    // Three sPAMs at 120 degrees, 0.02 px/Pa.
+    let j = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
+    let mut law = ServoLaw::new(
+        ImageJacobian {
+            px_per_pa: j,
+            at_pa: [0.0; 3],
+        },
+        [320.0, 240.0],
+        [0.0; 3],
+        25_000.0,
+    );
+    let start = Vector2::new(400.0, 180.0);
+    let mut state = ServoState::Tracking;
+    for _ in 0..60 {
+        let s = start + j * Vector3::from(law.pressures_pa());
+        state = law.step(&cfg(), Some([s[0], s[1]]), None).state;
+    }
+    let s = start + j * Vector3::from(law.pressures_pa());
+    assert!((s - Vector2::new(320.0, 240.0)).norm() < 1.0);
+    assert_eq!(state, ServoState::Settled);
+    assert!(law.pressures_pa().contains(&0.0) && law.pressures_pa().iter().all(|p| *p >= 0.0));
+    assert!(law.step(&cfg(), None, None).state == ServoState::Lost);
+}
+
+#[test]
+fn broyden_corrects_a_wrong_jacobian() {
+    let truth = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
+    let wrong = truth * 1.6;
+    let mut law = ServoLaw::new(
+        ImageJacobian {
+            px_per_pa: wrong,
+            at_pa: [0.0; 3],
+        },
+        [320.0, 240.0],
+        [0.0; 3],
+        25_000.0,
+    );
+    let start = Vector2::new(420.0, 300.0);
+    for _ in 0..80 {
+        let s = start + truth * Vector3::from(law.pressures_pa());
+        let p = law.pressures_pa();
+        law.step(&cfg(), Some([s[0], s[1]]), Some(p));
+    }
+    let s = start + truth * Vector3::from(law.pressures_pa());
+    assert!((s - Vector2::new(320.0, 240.0)).norm() < 1.0);
+    assert!(law.broyden_updates > 0);
+}
+
+#[test]
+fn the_gain_backs_off_when_a_delay_makes_the_loop_overshoot() {
+    // Full gain on a plant whose image answers three frames late: z^4 - z^3 + 1 has roots
+    // outside the unit circle, so a fixed gain of 1 oscillates ever wider.
+    let c = ServoConfig {
+        gain_at_zero: 1.0,
+        gain_at_infinity: 1.0,
+        max_step_pa: 1e9,
+        broyden_rate: 0.0,
+        ..cfg()
+    };
+    let j = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
+    let mut law = ServoLaw::new(
+        ImageJacobian {
+            px_per_pa: j,
+            at_pa: [5000.0; 3],
+        },
+        [320.0, 240.0],
+        [5000.0; 3],
+        25_000.0,
+    );
+    let start = Vector2::new(380.0, 200.0);
+    let mut applied = std::collections::VecDeque::from(vec![Vector3::from([5000.0; 3]); 3]);
+    let mut last = f64::INFINITY;
+    for _ in 0..400 {
+        let p = applied.pop_front().unwrap();
+        let s = start + j * p;
+        last = (s - Vector2::new(320.0, 240.0)).norm();
+        law.step(&c, Some([s[0], s[1]]), None);
+        applied.push_back(Vector3::from(law.pressures_pa()));
+    }
+    assert!(last < 0.5, "it converged: {last} px left");
+    assert!(law.gain_scale < 1.0 && law.gain_scale >= MIN_GAIN_SCALE);
+}
+
+#[test]
+fn broyden_learns_the_plant_between_rests_even_when_the_image_lags() {
+    // The image answers three frames late. Secants between consecutive frames would see
+    // pressure change with no image motion; the secant between two rests is the plant's.
+    let c = ServoConfig {
+        broyden_rate: 1.0,
+        ..cfg()
+    };
+    let truth = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
+    let start_pa = [2000.0; 3];
+    let mut law = ServoLaw::new(
+        ImageJacobian {
+            px_per_pa: truth * 1.6,
+            at_pa: start_pa,
+        },
+        [320.0, 240.0],
+        start_pa,
+        25_000.0,
+    );
+    let start = Vector2::new(380.0, 270.0);
+    let mut applied = std::collections::VecDeque::from(vec![Vector3::from(start_pa); 3]);
+    for _ in 0..150 {
+        let p = applied.pop_front().unwrap();
+        let s = start + truth * (p - Vector3::from(start_pa));
+        law.step(&c, Some([s[0], s[1]]), Some(p.into()));
+        applied.push_back(Vector3::from(law.pressures_pa()));
+    }
+    assert_eq!(law.broyden_updates, 1, "one update, at the rest after the move");
+    let moved = (Vector3::from(law.pressures_pa()) - Vector3::from(start_pa)).normalize();
+    let along = (law.jacobian.px_per_pa - truth) * moved;
+    assert!(
+        along.norm() < 0.05 * (truth * moved).norm(),
+        "J along the move is the plant's: off by {along}"
+    );
+}
+
+#[test]
+fn the_motion_gate_holds_the_command_while_the_image_sweeps() {
+    // The feature sweeps towards the centre at 10 px a frame with the pressures fixed (the
+    // arm still swinging from an earlier push). Ungated, the law keeps pushing on the error;
+    // gated at 150 px/s (5 px a frame), the gain is 1 / (1 + 2^2) of that.
+    let j = Matrix2x3::new(0.02, -0.01, -0.01, 0.0, 0.0173, -0.0173);
+    let push = |gate: f64| {
+        let c = ServoConfig {
+            motion_gate_px_s: gate,
+            max_step_pa: 1e9,
+            broyden_rate: 0.0,
+            ..cfg()
+        };
+        let mut law = ServoLaw::new(
+            ImageJacobian {
+                px_per_pa: j,
+                at_pa: [3000.0; 3],
+            },
+            [320.0, 240.0],
+            [3000.0; 3],
+            25_000.0,
+        );
+        law.set_frame_period(1.0 / 30.0);
+        let mut moved = 0.0;
+        for k in 0..8 {
+            let before = Vector3::from(law.pressures_pa());
+            let u = 420.0 - 10.0 * f64::from(k);
+            law.step(&c, Some([u, 240.0]), Some([3000.0; 3]));
+            if k >= 3 {
+                moved += (Vector3::from(law.pressures_pa()) - before).norm();
+            }
+        }
+        moved
+    };
+    let (free, gated) = (push(0.0), push(150.0));
+    assert!(
+        gated < 0.3 * free,
+        "gated the command moved {gated:.0} Pa, ungated {free:.0} Pa"
+    );
+}
+
+#[test]
+fn adaptive_gain_falls_from_zero_to_infinity() {
+    let c = cfg();
+    assert!((c.gain(0.0) - 0.6).abs() < 1e-12);
+    assert!(c.gain(50.0) < c.gain(0.0) && c.gain(1e6) - 0.3 < 1e-9);
+}
