@@ -206,7 +206,8 @@ impl LockstepRobot {
             deadband_pa: self.config.control.deadband_pa,
             model: None,
             principal_px: None,
-            valves: crate::servo::session::Robot::valves_from(&self.control.observer_models()),
+            // The paper's law plans nothing.
+            valves: None,
         };
         let at = ImagePoint::inside(u, v, self.frame.width, self.frame.height)?;
         Ok(ServoSession::paper_law(

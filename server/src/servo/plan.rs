@@ -76,6 +76,17 @@ pub struct Plan {
     pub hold_frames: u32,
 }
 
+/// What a frame is to the planner.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlanFrame {
+    /// The target's move is to be planned now.
+    Plan,
+    /// A planned move is under way: the command holds.
+    Hold,
+    /// The move has run its plan: "ibvs" corrects what is left from the image.
+    Done,
+}
+
 /// The planner's memory between frames.
 #[derive(Debug, Clone)]
 pub struct Planner {
@@ -112,17 +123,15 @@ impl Planner {
         }
     }
 
-    /// What this frame is to the planner: `Some(true)`, the target's move is to be planned now;
-    /// `Some(false)`, a planned move is under way (the command holds); None, the move has run
-    /// its plan, and "ibvs" corrects what is left from the image.
-    pub fn frame(&mut self) -> Option<bool> {
+    /// What this frame is to the planner (see [`PlanFrame`]).
+    pub fn frame(&mut self) -> PlanFrame {
         if self.hold_frames > 0 {
             self.hold_frames -= 1;
-            Some(false)
-        } else if !self.moved {
-            Some(true)
+            PlanFrame::Hold
+        } else if self.moved {
+            PlanFrame::Done
         } else {
-            None
+            PlanFrame::Plan
         }
     }
 

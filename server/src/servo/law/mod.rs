@@ -3,6 +3,7 @@
 
 use super::body::BodyModel;
 use super::jacobian::pseudo_inverse;
+use super::plan::PlanFrame;
 use super::{schedule, ImageJacobian, ServoConfig};
 use nalgebra::{Matrix2x3, Vector2, Vector3};
 
@@ -275,26 +276,22 @@ impl ServoLaw {
             ServoState::Tracking
         };
 
+        // The planning law's frames: its move is planned at the target's first frame and held
+        // as long as its plan says; after it, the ibvs step below corrects what is left.
         let planned = match (self.planner.as_mut(), self.body_model) {
             (Some(planner), Some((model, identified_at))) => match planner.frame() {
-                None => false,
-                Some(hold) if !hold => true,
-                Some(_) => {
-                    // The planned move: the J step at once, held as long as its plan says.
-                    if norm > band {
-                        if let Some(pinv) = pseudo_inverse(&j) {
-                            let from = measured_pa.map_or(self.pressures, Vector3::from);
-                            let mut p = from - pinv * e;
-                            p.add_scalar_mut(cfg.min_pressure_pa - p.min());
-                            let p = p.map(|v| v.clamp(0.0, self.max_pa));
-                            let stiffening = self.schedule.as_ref().map_or(1.0, |s| s.stiffening(p.into()));
-                            let w = 2.0
-                                * std::f64::consts::PI
-                                * model.frequency_hz
-                                * (stiffening.max(1e-3) / identified_at.max(1e-3)).sqrt();
-                            if planner.plan(from, p, &model, w, self.frame_period_s).is_some() {
-                                self.pressures = p;
-                            }
+                PlanFrame::Done => false,
+                PlanFrame::Hold => true,
+                PlanFrame::Plan => {
+                    if let Some(pinv) = pseudo_inverse(&j).filter(|_| norm > band) {
+                        let from = measured_pa.map_or(self.pressures, Vector3::from);
+                        let mut p = from - pinv * e;
+                        p.add_scalar_mut(cfg.min_pressure_pa - p.min());
+                        let p = p.map(|v| v.clamp(0.0, self.max_pa));
+                        let stiffening = self.schedule.as_ref().map_or(1.0, |s| s.stiffening(p.into()));
+                        let w = body_rad_s(&model, identified_at, stiffening);
+                        if planner.plan(from, p, &model, w, self.frame_period_s).is_some() {
+                            self.pressures = p;
                         }
                     }
                     true
@@ -303,6 +300,7 @@ impl ServoLaw {
             _ => false,
         };
         if planned {
+            // The command holds: the planner set it.
         } else if self.paper {
             if let Some(pinv) = pseudo_inverse(&self.calibrated.px_per_pa) {
                 let mut p = self.pressures - cfg.gain_at_infinity * pinv * e;
@@ -416,8 +414,7 @@ impl ServoLaw {
         let (i, frac) = (back.floor() as usize, back.fract());
         let at = |k: usize| self.delayed[newest.saturating_sub(k)];
         let input = at(i) * (1.0 - frac) + at(i + 1) * frac;
-        let w =
-            2.0 * std::f64::consts::PI * model.frequency_hz * (stiffening.max(1e-3) / identified_at.max(1e-3)).sqrt();
+        let w = body_rad_s(&model, identified_at, stiffening);
         let (mut x, mut v) = self.body.unwrap_or((input, Vector3::zeros()));
         const SUBSTEPS: u32 = 20;
         let h = self.frame_period_s / f64::from(SUBSTEPS);
@@ -433,6 +430,13 @@ impl ServoLaw {
     pub fn pressures_pa(&self) -> [f64; 3] {
         self.pressures.into()
     }
+}
+
+/// The body's natural frequency where the model's bending stiffness is `stiffening` (relative to
+/// the straight arm's), rad/s: the identified one, scaled from the stiffness where calibration
+/// identified it.
+fn body_rad_s(model: &BodyModel, identified_at: f64, stiffening: f64) -> f64 {
+    2.0 * std::f64::consts::PI * model.frequency_hz * (stiffening.max(1e-3) / identified_at.max(1e-3)).sqrt()
 }
 
 #[cfg(test)]
