@@ -11,6 +11,9 @@ use serde::Deserialize;
 pub struct ConfigError {
     pub key: String,
     pub reason: String,
+    /// The other keys a check across keys involves (one must not exceed another): a layered
+    /// config blames the layer that set any of them last, not only `key`'s.
+    pub also: Vec<String>,
 }
 
 impl ConfigError {
@@ -18,7 +21,15 @@ impl ConfigError {
         Self {
             key: key.into(),
             reason: reason.into(),
+            also: Vec::new(),
         }
+    }
+
+    /// Names another key the failed check involves.
+    #[must_use]
+    pub fn and(mut self, key: impl Into<String>) -> Self {
+        self.also.push(key.into());
+        self
     }
 }
 
@@ -133,7 +144,8 @@ impl RobotConfig {
             return Err(ConfigError::new(
                 "robot.backbone.nominal_pressure_pa",
                 "must not exceed robot.backbone.max_pressure_pa",
-            ));
+            )
+            .and("robot.backbone.max_pressure_pa"));
         }
         for (name, law) in [
             ("bending_stiffness", b.bending_stiffness),
@@ -143,10 +155,11 @@ impl RobotConfig {
             positive(&format!("robot.backbone.{name}.at_zero"), law.at_zero)?;
             let key = format!("robot.backbone.{name}.per_pa");
             if !law.per_pa.is_finite() || law.at(b.max_pressure_pa) <= 0.0 {
-                return Err(ConfigError::new(
-                    key,
-                    "must be finite and keep the value positive up to max_pressure_pa",
-                ));
+                return Err(
+                    ConfigError::new(key, "must be finite and keep the value positive up to max_pressure_pa")
+                        .and(format!("robot.backbone.{name}.at_zero"))
+                        .and("robot.backbone.max_pressure_pa"),
+                );
             }
         }
         let s = &self.spam;
@@ -179,13 +192,13 @@ impl RobotConfig {
             return Err(ConfigError::new(
                 "robot.spam.oring_outer_diameter_m",
                 format!("must be smaller than the inflated tube diameter 2 flat_width_m / pi = {d_tube:.4} m"),
-            ));
+            )
+            .and("robot.spam.flat_width_m"));
         }
         if s.oring_spacing_m > self.length_m {
-            return Err(ConfigError::new(
-                "robot.spam.oring_spacing_m",
-                "must not exceed robot.length_m",
-            ));
+            return Err(
+                ConfigError::new("robot.spam.oring_spacing_m", "must not exceed robot.length_m").and("robot.length_m"),
+            );
         }
         Ok(())
     }

@@ -68,10 +68,10 @@ impl CameraConfig {
             ));
         }
         if !(16..=8192).contains(&self.width) || !(16..=8192).contains(&self.height) {
-            return Err(ConfigError::new(
-                "rig.camera.width",
-                "width and height must lie within 16..=8192",
-            ));
+            return Err(
+                ConfigError::new("rig.camera.width", "width and height must lie within 16..=8192")
+                    .and("rig.camera.height"),
+            );
         }
         if !(self.fps.is_finite() && self.fps > 0.0 && self.fps <= 240.0) {
             return Err(ConfigError::new("rig.camera.fps", "must lie within (0, 240]"));
@@ -81,10 +81,10 @@ impl CameraConfig {
         }
         if let Some(f) = &self.fisheye {
             if !(f.fx > 0.0 && f.fy > 0.0 && f.fx.is_finite() && f.fy.is_finite()) {
-                return Err(ConfigError::new(
-                    "rig.camera.fisheye.fx",
-                    "focal lengths must be positive",
-                ));
+                return Err(
+                    ConfigError::new("rig.camera.fisheye.fx", "focal lengths must be positive")
+                        .and("rig.camera.fisheye.fy"),
+                );
             }
             if !(f.cx.is_finite() && f.cy.is_finite() && f.k.iter().all(|k| k.is_finite())) {
                 return Err(ConfigError::new("rig.camera.fisheye.cx", "must be finite"));

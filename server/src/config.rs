@@ -287,7 +287,7 @@ fn load_layers(layers: Vec<(String, toml::Table)>) -> Result<Config, ConfigLoadE
         merge(&mut merged, layer.clone());
     }
     // The file to blame for a key is the last one that sets it; for a check across keys (one
-    // must not exceed another, named in the reason), the last one that sets either.
+    // must not exceed another), the last one that sets any of them.
     let blame_any = |keys: &[&str]| -> String {
         layers
             .iter()
@@ -296,19 +296,12 @@ fn load_layers(layers: Vec<(String, toml::Table)>) -> Result<Config, ConfigLoadE
             .map_or_else(|| "config".to_string(), |(n, _)| n.clone())
     };
     let blame = |key: &str| blame_any(&[key]);
-    let blame_check = |key: &str, reason: &str| -> String {
-        // Keys the reason names: dotted in full, or a bare name beside the key's own.
-        let table = key.rsplit_once('.').map_or("", |(t, _)| t);
-        let mut keys = vec![key.to_string()];
-        for word in reason.split(|c: char| !(c.is_ascii_alphanumeric() || c == '_' || c == '.' || c == '[' || c == ']'))
-        {
-            if word.contains('.') && word.starts_with(|c: char| c.is_ascii_lowercase()) {
-                keys.push(word.to_string());
-            } else if word.contains('_') {
-                keys.push(format!("{table}.{word}"));
-            }
-        }
-        blame_any(&keys.iter().map(String::as_str).collect::<Vec<_>>())
+    // A check across keys names the others it involves (`ConfigError::also`).
+    let blame_check = |e: &softarm_hardware::config::ConfigError| -> String {
+        let keys: Vec<&str> = std::iter::once(e.key.as_str())
+            .chain(e.also.iter().map(String::as_str))
+            .collect();
+        blame_any(&keys)
     };
     let config: Config = serde_path_to_error::deserialize(toml::Value::Table(merged)).map_err(|e| {
         let key = e.path().to_string();
@@ -339,7 +332,7 @@ fn load_layers(layers: Vec<(String, toml::Table)>) -> Result<Config, ConfigLoadE
         .and_then(|()| config.rig.as_ref().map_or(Ok(()), crate::robot::RigConfig::validate))
         .and_then(|()| config.server.validate())
         .map_err(|e| ConfigLoadError::Invalid {
-            source_name: blame_check(&e.key, &e.reason),
+            source_name: blame_check(&e),
             key: e.key.clone(),
             reason: e.reason,
         })?;
@@ -442,6 +435,24 @@ mod tests {
 
         let missing = load(&[dir.join("absent.toml")]).unwrap_err().to_string();
         assert!(missing.contains("absent.toml"), "{missing}");
+    }
+
+    /// A check across keys blames the layer that set the other key: here the limit, set below
+    /// the default's nominal pressure (the key the error names).
+    #[test]
+    fn a_check_across_keys_blames_the_layer_that_set_either() {
+        let config = load_layers(vec![
+            ("default".into(), parse(DEFAULT_TOML, "config/default.toml").unwrap()),
+            (
+                "limit.toml".into(),
+                "[robot.backbone]\nmax_pressure_pa = 1.0\n".parse().unwrap(),
+            ),
+        ]);
+        let e = config.unwrap_err().to_string();
+        assert!(
+            e.starts_with("limit.toml") && e.contains("robot.backbone.nominal_pressure_pa"),
+            "{e}"
+        );
     }
 
     #[test]

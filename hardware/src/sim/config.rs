@@ -291,10 +291,10 @@ impl SimConfig {
         }
         let c = &self.camera;
         if !(16..=4096).contains(&c.width) || !(16..=4096).contains(&c.height) {
-            return Err(ConfigError::new(
-                "sim.camera.width",
-                "width and height must be within 16..=4096",
-            ));
+            return Err(
+                ConfigError::new("sim.camera.width", "width and height must be within 16..=4096")
+                    .and("sim.camera.height"),
+            );
         }
         positive("sim.camera.fps", c.fps)?;
         if !(c.fov_rad > 0.1 && c.fov_rad < std::f64::consts::TAU * 0.5 * 1.2) {
@@ -321,14 +321,13 @@ impl SimConfig {
         let b = s.base_position_m;
         let on_or_inside = b[0] >= x0 && b[0] <= x1 && b[1] >= y0 && b[1] <= y1 && b[2] >= 0.0 && b[2] <= h;
         if !on_or_inside {
-            return Err(ConfigError::new(
-                "sim.scene.base_position_m",
-                "must lie inside the room",
-            ));
+            return Err(
+                ConfigError::new("sim.scene.base_position_m", "must lie inside the room").and("sim.scene.room_m"),
+            );
         }
         positive("sim.scene.floor_tile_m", s.floor_tile_m)?;
         if !inside(s.light_m) {
-            return Err(ConfigError::new("sim.scene.light_m", "must lie inside the room"));
+            return Err(ConfigError::new("sim.scene.light_m", "must lie inside the room").and("sim.scene.room_m"));
         }
         if !(s.gripper_reach_m.is_finite() && (0.0..=0.2).contains(&s.gripper_reach_m)) {
             return Err(ConfigError::new(
@@ -364,10 +363,10 @@ impl SimConfig {
                 ));
             }
             if !inside(b.position_m) {
-                return Err(ConfigError::new(
-                    format!("sim.scene.boxes[{i}].position_m"),
-                    "must lie inside the room",
-                ));
+                return Err(
+                    ConfigError::new(format!("sim.scene.boxes[{i}].position_m"), "must lie inside the room")
+                        .and("sim.scene.room_m"),
+                );
             }
         }
         for (i, t) in s.tables.iter().enumerate() {
@@ -375,7 +374,8 @@ impl SimConfig {
                 return Err(ConfigError::new(
                     format!("sim.scene.tables[{i}]"),
                     "needs a positive size and a top inside the room",
-                ));
+                )
+                .and("sim.scene.room_m"));
             }
         }
         for (i, t) in s.targets.iter().enumerate() {
@@ -393,7 +393,8 @@ impl SimConfig {
                 return Err(ConfigError::new(
                     format!("sim.scene.targets[{i}].position_m"),
                     "must lie on a wall (x or y at the room's bound)",
-                ));
+                )
+                .and("sim.scene.room_m"));
             }
         }
         for (i, m) in s.markers.iter().enumerate() {

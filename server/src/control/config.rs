@@ -76,10 +76,9 @@ impl ControlConfig {
             return Err(ConfigError::new("control.rate_hz", "must be at most 5000"));
         }
         if !(self.spin_us.is_finite() && self.spin_us >= 0.0 && self.spin_us < 1e6 / self.rate_hz) {
-            return Err(ConfigError::new(
-                "control.spin_us",
-                "must be >= 0 and shorter than one period",
-            ));
+            return Err(
+                ConfigError::new("control.spin_us", "must be >= 0 and shorter than one period").and("control.rate_hz"),
+            );
         }
         if !(1..=99).contains(&self.realtime_priority) {
             return Err(ConfigError::new("control.realtime_priority", "must lie within 1..=99"));

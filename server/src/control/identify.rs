@@ -64,7 +64,10 @@ pub enum IdentifyError {
     Encode(serde_json::Error),
     /// A chamber's curves that no observer can start from.
     #[error("{chamber}: {reason}")]
-    Curve { chamber: &'static str, reason: String },
+    Curve {
+        chamber: &'static str,
+        reason: crate::control::observer::curves::CurveError,
+    },
     /// The rig refused: `doing` says what the run asked of it.
     #[error("{doing}: {source}")]
     Rig { doing: &'static str, source: RigError },

@@ -52,10 +52,10 @@ impl RigMap {
             return Err(ConfigError::new("rig.modbus.stale_after_s", "must be > 0"));
         }
         if !(l.link_timeout_s.is_finite() && l.link_timeout_s > l.stale_after_s) {
-            return Err(ConfigError::new(
-                "rig.modbus.link_timeout_s",
-                "must be longer than stale_after_s",
-            ));
+            return Err(
+                ConfigError::new("rig.modbus.link_timeout_s", "must be longer than stale_after_s")
+                    .and("rig.modbus.stale_after_s"),
+            );
         }
         if !(self.sensors.supply_v.is_finite() && self.sensors.supply_v > 0.0) {
             return Err(ConfigError::new("rig.sensors.supply_v", "must be > 0"));
@@ -86,7 +86,8 @@ impl RigMap {
                     return Err(ConfigError::new(
                         format!("{key}.max_v"),
                         format!("must be finite and differ from {key}.min_v"),
-                    ));
+                    )
+                    .and(format!("{key}.min_v")));
                 }
                 if v.table.is_bits() {
                     return Err(ConfigError::new(
@@ -137,7 +138,8 @@ impl RigMap {
                         return Err(ConfigError::new(
                             format!("{}.address", b.key),
                             format!("overlaps {} ({} {}..{})", a.key, a.channel.table.name(), a0, a1 - 1),
-                        ));
+                        )
+                        .and(format!("{}.address", a.key)));
                     }
                 }
             }

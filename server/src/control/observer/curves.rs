@@ -34,6 +34,19 @@ pub struct Curves {
     pub vent: Vec<RateSums>,
 }
 
+/// Why curves cannot start an observer: learned on another layout, or not sums at all.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CurveError {
+    #[error("learned with observer_floor_pa {learned} Pa; the config has {config} Pa: identify again")]
+    Floor { learned: f64, config: f64 },
+    #[error("learned for a limit of {learned} Pa; the config has {config} Pa: identify again")]
+    Limit { learned: f64, config: f64 },
+    #[error("fill and vent must have {BINS} bins each (found {fill} and {vent})")]
+    Bins { fill: usize, vent: usize },
+    #[error("a bin's sums must be finite, with uu and moved_pa >= 0 (found {0:?})")]
+    Sums(RateSums),
+}
+
 impl From<Rate> for RateSums {
     fn from(r: Rate) -> Self {
         Self {
@@ -46,16 +59,14 @@ impl From<Rate> for RateSums {
 }
 
 impl RateSums {
-    fn rate(&self) -> Result<Rate, String> {
+    fn rate(&self) -> Result<Rate, CurveError> {
         if !(self.uu.is_finite()
             && self.du.is_finite()
             && self.moved_pa.is_finite()
             && self.uu >= 0.0
             && self.moved_pa >= 0.0)
         {
-            return Err(format!(
-                "a bin's sums must be finite, with uu and moved_pa >= 0 (found {self:?})"
-            ));
+            return Err(CurveError::Sums(*self));
         }
         Ok(Rate {
             uu: self.uu,
@@ -94,26 +105,25 @@ impl ChamberObserver {
     }
 
     /// An observer that starts from `curves`, if they were learned on this layout.
-    pub fn with_curves(limit_pa: f64, cfg: &ControlConfig, curves: &Curves) -> Result<Self, String> {
+    pub fn with_curves(limit_pa: f64, cfg: &ControlConfig, curves: &Curves) -> Result<Self, CurveError> {
         let same = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0);
         if !same(curves.floor_pa, cfg.observer_floor_pa) {
-            return Err(format!(
-                "learned with observer_floor_pa {} Pa; the config has {} Pa: identify again",
-                curves.floor_pa, cfg.observer_floor_pa
-            ));
+            return Err(CurveError::Floor {
+                learned: curves.floor_pa,
+                config: cfg.observer_floor_pa,
+            });
         }
         if !same(curves.limit_pa, limit_pa) {
-            return Err(format!(
-                "learned for a limit of {} Pa; the config has {} Pa: identify again",
-                curves.limit_pa, limit_pa
-            ));
+            return Err(CurveError::Limit {
+                learned: curves.limit_pa,
+                config: limit_pa,
+            });
         }
         if curves.fill.len() != BINS || curves.vent.len() != BINS {
-            return Err(format!(
-                "fill and vent must have {BINS} bins each (found {} and {})",
-                curves.fill.len(),
-                curves.vent.len()
-            ));
+            return Err(CurveError::Bins {
+                fill: curves.fill.len(),
+                vent: curves.vent.len(),
+            });
         }
         let mut o = Self::new(limit_pa);
         for (bin, (fill, vent)) in o.bins.iter_mut().zip(curves.fill.iter().zip(&curves.vent)) {
