@@ -438,3 +438,59 @@ fn the_planning_law_plans_with_the_identified_valves_and_settles() {
         "{plan:?}"
     );
 }
+
+/// #28's perturbed robots (`config/robots/`): each loads over the defaults and changes the
+/// simulator's side alone, so what the console knows of it, it must identify. It does: the
+/// softer body's calibration finds a lower bending frequency, and the slow valves' observer
+/// curves (which the planning law plans with) take longer over the same fill. On each, red
+/// settles from a vented arm under the planning law (in the band and staying, half a second
+/// past the verdict).
+#[test]
+fn each_perturbed_robot_is_identified_by_the_console_and_red_settles_on_it() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/robots");
+    let default = softarm_server::config::load(&[]).unwrap();
+    let mut found = std::collections::HashMap::new();
+    for name in ["default", "soft-damped", "slow-valves", "moved-targets"] {
+        let mut config = if name == "default" {
+            default.clone()
+        } else {
+            let config = softarm_server::config::load(&[dir.join(format!("{name}.toml"))]).unwrap();
+            assert_ne!(config.sim, default.sim, "{name} changes nothing");
+            assert_eq!(
+                (&config.robot, &config.control, &config.servo),
+                (&default.robot, &default.control, &default.servo),
+                "{name} changes more than the simulator's side"
+            );
+            config
+        };
+        config.servo.law = softarm_server::servo::LawKind::Plan;
+        let mut r = LockstepRobot::new(&config).unwrap();
+        r.set(r.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
+        r.wait_s(7.0);
+        let cal = calibrate(&mut r, &config.servo).unwrap();
+        let body = cal.body.unwrap_or_else(|| panic!("{name}: no body identified"));
+        r.identify_observer().unwrap();
+        // sPAM 1's identified fill from 1 to 6 kPa at full opening, the same span on every robot.
+        let fill_s = softarm_server::servo::plan::ValveCurves::from_model(&r.control.observer_models()[1])
+            .transit_s(1000.0, 6000.0)
+            .unwrap_or_else(|| panic!("{name}: no fill curve identified"));
+        r.set(r.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
+        r.wait_s(3.0);
+        let [u, v] = r.pixel_of("red").unwrap();
+        let mut session = r.session(cal, u, v, TrackerKind::Template).unwrap();
+        let run = r.run_session_and_hold(&mut session, 8.0, 0.5).unwrap();
+        assert_eq!(run.outcome, ServoState::Settled, "{name}: {run:?}");
+        let in_band = run
+            .in_band_s
+            .unwrap_or_else(|| panic!("{name}: out of the band at the hold's end: {run:?}"));
+        let plan = session.plan().unwrap_or_else(|| panic!("{name}: no plan"));
+        eprintln!(
+            "{name}: {body:?}, sPAM 1 fills 1-6 kPa in {fill_s:.3} s, {plan:?}, settled {in_band:.2} s, verdict {:.2} s",
+            run.elapsed_s
+        );
+        found.insert(name, (body.frequency_hz, fill_s));
+    }
+    let (f0, fill0) = found["default"];
+    assert!(found["soft-damped"].0 < 0.85 * f0, "{found:?}");
+    assert!(found["slow-valves"].1 > 1.4 * fill0, "{found:?}");
+}

@@ -147,6 +147,7 @@ pub fn step_response(
         step_px,
         backbone_pa: backbone,
         window_s,
+        jacobian: j.jacobian,
     };
     let mut optimum = super::optimum::search(&start, &judge, final_pa)?;
     let pi_step = open_loop(&start, j, target, &cfg, &judge, |_| final_pa)?;
@@ -157,7 +158,8 @@ pub fn step_response(
     let tracked = |t: &StepTrace| t.settle_s(step_px, 0.05).unwrap_or(f64::INFINITY);
     if tracked(&pi_step) < tracked(&optimum_trace) {
         optimum_trace = pi_step.clone();
-        optimum.input.switch_s = [0.0; 3];
+        optimum.input = super::optimum::BangBang::step(final_pa);
+        optimum.null_shift_pa = 0.0;
     }
 
     // The paper's law: J calibrated at zero pressure (where the paper calibrates), held.

@@ -29,7 +29,12 @@ pub struct LockstepRobot {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ServoRun {
     pub outcome: ServoState,
+    /// From the start to the outcome (for `Settled`, the verdict: its confirmation frames
+    /// included), s.
     pub elapsed_s: f64,
+    /// From the start to the frame the error entered the settling band and stayed until the
+    /// outcome (None: it was not in the band at the end), s.
+    pub in_band_s: Option<f64>,
     pub error_px: [f64; 2],
     pub frames: u32,
 }
@@ -233,6 +238,7 @@ impl LockstepRobot {
         let backbone = self.shared.setpoints.load().0.backbone_pa;
         let start = self.clock.now_s();
         let mut frames = 0;
+        let mut in_band_since = None;
         loop {
             self.next_frame();
             frames += 1;
@@ -242,15 +248,53 @@ impl LockstepRobot {
             }
             on_step(self, &out);
             let elapsed = self.clock.now_s() - start;
+            in_band_since = if out.step.in_band {
+                in_band_since.or(Some(elapsed))
+            } else {
+                None
+            };
             if out.step.state == ServoState::Settled || out.step.state == ServoState::Lost || elapsed >= timeout_s {
                 return Ok(ServoRun {
                     outcome: out.step.state,
                     elapsed_s: elapsed,
+                    in_band_s: in_band_since,
                     error_px: out.step.error_px,
                     frames,
                 });
             }
         }
+    }
+
+    /// [`Self::run_session`], then, once settled, `hold_s` more of the servo's frames: the
+    /// run's `in_band_s` is when the error entered the band and stayed there through the hold
+    /// too (None if it was out of the band at the hold's end).
+    pub fn run_session_and_hold(
+        &mut self,
+        session: &mut ServoSession,
+        timeout_s: f64,
+        hold_s: f64,
+    ) -> anyhow::Result<ServoRun> {
+        let mut run = self.run_session(session, timeout_s, |_, _| {})?;
+        if run.outcome != ServoState::Settled {
+            return Ok(run);
+        }
+        let cfg = self.config.servo.clone();
+        let backbone = self.shared.setpoints.load().0.backbone_pa;
+        let start = self.clock.now_s() - run.elapsed_s;
+        while self.clock.now_s() - start < run.elapsed_s + hold_s {
+            self.next_frame();
+            let out = session.on_frame(&cfg, &self.frame, self.spam_pa())?;
+            if out.step.state != ServoState::Lost {
+                self.set(backbone, out.step.pressures_pa, Source::Servo);
+            }
+            let t = self.clock.now_s() - start;
+            run.in_band_s = if out.step.in_band {
+                run.in_band_s.or(Some(t))
+            } else {
+                None
+            };
+        }
+        Ok(run)
     }
 
     /// Servos the feature at (u, v) to the image centre until settled, lost or `timeout_s`

@@ -253,9 +253,9 @@ fn fig11_on(
         "rise_ratio": ratio("rise_s"),
         "settling_ratio_to_pi_step": ratio_to(&pi_step, "settle_s"),
         "settling_ratio_to_paper_law": ratio_to(&paper_law, "settle_s"),
-        "optimum_is": "the time-optimal open-loop input to the servo's final pressures: each sPAM's valve fully open, then switched to the pressure loop; switch times searched on copies of the same start",
+        "optimum_is": "the time-optimal open-loop input: each sPAM's valve fully open, then a braking pulse fully open the other way, then the pressure loop at the final pressures, which are free along J's null space from the servo's; the null-space point, the switch times and the brakes searched on copies of the same start",
         "optimum_input": exp.optimum_search.input,
-        "optimum_search": {"rollouts": exp.optimum_search.rollouts, "settle_s_on_projection": exp.optimum_search.settle_s, "pi_step_settle_s_on_projection": exp.optimum_search.pi_step_settle_s},
+        "optimum_search": {"rollouts": exp.optimum_search.rollouts, "null_shift_pa": exp.optimum_search.null_shift_pa, "settle_s_on_projection": exp.optimum_search.settle_s, "pi_step_settle_s_on_projection": exp.optimum_search.pi_step_settle_s},
         "final_pressures_pa": exp.final_pa,
         "jacobian_px_per_pa": exp.jacobian_px_per_pa,
     });

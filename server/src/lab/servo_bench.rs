@@ -84,8 +84,7 @@ pub struct ServoReport {
 #[derive(Debug, Serialize)]
 pub struct LawFigures {
     pub law: crate::servo::LawKind,
-    pub from_vented_s: Vec<Option<f64>>,
-    pub median_s: Option<f64>,
+    pub from_vented: Settles,
 }
 
 /// The delay from a pressure reading to the frame that shows it, as calibration identifies it
@@ -100,21 +99,50 @@ pub struct IdentifiedDelay {
     pub difference_frames: Option<f64>,
 }
 
-/// Time from a target's request to settled (the servo's verdict, its 8-frame confirmation
-/// included), s (None: lost or not within 6 s). From rest: from a vented arm, the sPAM
-/// setpoints at 0 for 3 s first; between: straight after the last target settled. The lockstep
-/// figures are the same targets from a vented arm on the virtual clock.
+/// Each run of a set of moves, from the click, s (None: lost, or not settled within 6 s).
+/// Settled (#28's definition, the same live and in lockstep): the image error enters the
+/// paper's 5 % band and stays there, through the servo's verdict and half a second after it.
+/// The verdict (what the page shows as "settled") comes `servo.settle_frames` frames later;
+/// it is reported apart.
+#[derive(Debug, Default, Serialize)]
+pub struct Settles {
+    pub settled_s: Vec<Option<f64>>,
+    pub verdict_s: Vec<Option<f64>>,
+    pub median_settled_s: Option<f64>,
+    pub median_verdict_s: Option<f64>,
+}
+
+impl Settles {
+    fn push(&mut self, settled_s: Option<f64>, verdict_s: Option<f64>) {
+        self.settled_s.push(settled_s);
+        self.verdict_s.push(verdict_s);
+        self.median_settled_s = median_settled(&self.settled_s);
+        self.median_verdict_s = median_settled(&self.verdict_s);
+    }
+
+    /// "1.23 s (verdict 1.50 s), 3 of 4 settled".
+    fn text(&self) -> String {
+        let s = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2} s"));
+        format!(
+            "{} (verdict {}), {} of {} settled",
+            s(self.median_settled_s),
+            s(self.median_verdict_s),
+            self.settled_s.iter().flatten().count(),
+            self.settled_s.len()
+        )
+    }
+}
+
+/// The moves' settling: from a vented arm (the sPAM setpoints at 0 for 3 s first), and between
+/// targets (straight after the last one settled), live; from a vented arm in lockstep, on the
+/// virtual clock, at the camera's rate and at the live run's.
 #[derive(Debug, Serialize)]
 pub struct SettleTimes {
-    pub live_from_rest: Vec<Option<f64>>,
-    pub live_between: Vec<Option<f64>>,
-    pub lockstep_from_rest: Vec<Option<f64>>,
-    pub median_live_from_rest: Option<f64>,
-    pub median_live_between: Option<f64>,
-    pub median_lockstep_from_rest: Option<f64>,
+    pub live_from_rest: Settles,
+    pub live_between: Settles,
+    pub lockstep_from_rest: Settles,
     /// Lockstep with the camera at the live run's frame rate: what the frame pacing costs.
-    pub lockstep_at_live_fps_from_rest: Vec<Option<f64>>,
-    pub median_lockstep_at_live_fps_from_rest: Option<f64>,
+    pub lockstep_at_live_fps_from_rest: Settles,
     pub live_camera_fps: f64,
     pub lockstep_camera_fps: f64,
     /// The sPAMs' measured pressures at each live click from a vented arm, Pa.
@@ -132,20 +160,21 @@ fn median_settled(runs: &[Option<f64>]) -> Option<f64> {
     v.get(v.len() / 2).copied()
 }
 
+/// How long a settled move is watched after the verdict, s: an error that leaves the band
+/// meanwhile had not settled.
+const HOLD_AFTER_VERDICT_S: f64 = 0.5;
+
 impl Report for ServoReport {
     fn text(&self) -> String {
-        let s = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2} s"));
         let settle = &self.settle_s;
         let laws: String = self
             .laws
             .iter()
             .map(|l| {
                 format!(
-                    "\nlaw {:?} in lockstep from a vented arm (observer identified): median {} ({} of {} settled)",
+                    "\nlaw {:?} in lockstep from a vented arm (observer identified): median {}",
                     l.law,
-                    s(l.median_s),
-                    l.from_vented_s.iter().flatten().count(),
-                    l.from_vented_s.len()
+                    l.from_vented.text()
                 )
             })
             .collect();
@@ -153,16 +182,14 @@ impl Report for ServoReport {
             "servo frame-to-setpoint latency over {} frames ({} targets): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (budget 10 ms)\n\
              glass to valve (capture stamp, mid-exposure, to setpoint): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (goal: p99 under 50 ms)\n\
              baseline, the same work back to back on one thread: p50 {:.2} ms, p99 {:.2} ms; live p99 / baseline p99 = {:.2}\n\
-             settle (to the servo's settled verdict), median: live from a vented arm {} ({} of {} settled), live between targets {} ({} of {}), lockstep from a vented arm {} ({} of {})\n\
+             settled (in the 5 % band and staying), median: live from a vented arm {}; live between targets {}; lockstep from a vented arm {}\n\
              identified delay (calibration at rest): lockstep {}, live {}: {} frames apart (goal: within one)\n\
-             frame pacing: the live camera made {:.1} fps against lockstep's {:.0}; lockstep from a vented arm at {:.1} fps: {} ({} of {})",
+             frame pacing: the live camera made {:.1} fps against lockstep's {:.0}; lockstep from a vented arm at {:.1} fps: {}",
             self.frames, self.targets, self.latency_ms.p50, self.latency_ms.p99, self.latency_ms.max, self.glass_to_valve_ms.p50, self.glass_to_valve_ms.p99, self.glass_to_valve_ms.max, self.baseline_compute_ms.p50, self.baseline_compute_ms.p99, self.p99_ratio_to_baseline,
-            s(settle.median_live_from_rest), settle.live_from_rest.iter().flatten().count(), settle.live_from_rest.len(),
-            s(settle.median_live_between), settle.live_between.iter().flatten().count(), settle.live_between.len(),
-            s(settle.median_lockstep_from_rest), settle.lockstep_from_rest.iter().flatten().count(), settle.lockstep_from_rest.len(),
+            settle.live_from_rest.text(), settle.live_between.text(), settle.lockstep_from_rest.text(),
             ms_or_dash(self.identified_delay.lockstep_s), ms_or_dash(self.identified_delay.live_s), self.identified_delay.difference_frames.map_or("-".to_string(), |d| format!("{d:.2}")),
             settle.live_camera_fps, settle.lockstep_camera_fps, ((settle.live_camera_fps * 2.0).round() / 2.0).clamp(5.0, settle.lockstep_camera_fps),
-            s(settle.median_lockstep_at_live_fps_from_rest), settle.lockstep_at_live_fps_from_rest.iter().flatten().count(), settle.lockstep_at_live_fps_from_rest.len(),
+            settle.lockstep_at_live_fps_from_rest.text(),
         ) + &laws
     }
 }
@@ -289,14 +316,16 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     // Each target from a vented arm, in lockstep.
     let names = ["red", "blue", "yellow", "orange"];
     let vented = [0.0; 3];
-    let from_rest = |lock: &mut LockstepRobot| -> anyhow::Result<Vec<Option<f64>>> {
-        let mut out = Vec::new();
+    let from_rest = |lock: &mut LockstepRobot| -> anyhow::Result<Settles> {
+        let mut out = Settles::default();
         for name in names {
             lock.set(lock.model.nominal_backbone_pa(), vented, Source::Manual);
             lock.wait_s(3.0);
             let Some([u, v]) = lock.pixel_of(name) else { continue };
-            let run = lock.servo(j, u, v, config.servo.tracker, 6.0, |_, _| {})?;
-            out.push((run.outcome == crate::servo::ServoState::Settled).then_some(run.elapsed_s));
+            let mut session = lock.session(j, u, v, config.servo.tracker)?;
+            let run = lock.run_session_and_hold(&mut session, 6.0, HOLD_AFTER_VERDICT_S)?;
+            let verdict = (run.outcome == crate::servo::ServoState::Settled).then_some(run.elapsed_s);
+            out.push(verdict.and(run.in_band_s), verdict);
         }
         Ok(out)
     };
@@ -311,11 +340,9 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
         each.identify_observer()?;
         each.set(each.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
         each.wait_s(7.0);
-        let runs = from_rest(&mut each)?;
         laws.push(LawFigures {
             law,
-            median_s: median_settled(&runs),
-            from_vented_s: runs,
+            from_vented: from_rest(&mut each)?,
         });
     }
     stages.next();
@@ -337,7 +364,7 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     std::thread::sleep(Duration::from_secs(6));
     let end = Instant::now() + Duration::from_secs_f64(args.seconds);
     let mut targets = 0;
-    let (mut live_from_rest, mut live_between, mut at_click) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut live_from_rest, mut live_between, mut at_click) = (Settles::default(), Settles::default(), Vec::new());
     while Instant::now() < end {
         let from_rest = targets % 2 == 0;
         if from_rest {
@@ -367,26 +394,12 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
                 [p[1], p[2], p[3]]
             }));
         }
-        let give_up = asked + Duration::from_secs(6);
-        let mut settled = None;
-        while Instant::now() < give_up {
-            let s = robot.servo.status();
-            if s.target_id == id && s.state == crate::servo::ServoState::Settled {
-                settled = Some(asked.elapsed().as_secs_f64());
-                break;
-            }
-            if s.target_id == id && s.state == crate::servo::ServoState::Lost {
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
+        let (verdict, settled) = live_settle(&robot.servo, id, asked);
         if from_rest {
-            live_from_rest.push(settled)
+            live_from_rest.push(settled, verdict)
         } else {
-            live_between.push(settled)
+            live_between.push(settled, verdict)
         }
-        // Stay settled for a moment: those frames count too.
-        std::thread::sleep(Duration::from_millis(500));
     }
     let live = robot.servo.latency();
     // The live console's own calibration at the same rest pose, for its identified delay.
@@ -453,10 +466,6 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
                 .map(|(a, b)| (b - a).abs() * config.sim.camera.fps),
         },
         settle_s: SettleTimes {
-            median_live_from_rest: median_settled(&live_from_rest),
-            median_live_between: median_settled(&live_between),
-            median_lockstep_from_rest: median_settled(&lockstep_from_rest),
-            median_lockstep_at_live_fps_from_rest: median_settled(&lockstep_at_live_fps_from_rest),
             live_camera_fps: live_fps,
             lockstep_camera_fps: config.sim.camera.fps,
             live_from_rest_pressures_at_click_pa: at_click,
@@ -467,4 +476,45 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
         },
     };
     super::emit(&report, args.json)
+}
+
+/// One live move to target `id`, clicked at `asked`: the time to the servo's verdict, and to
+/// the moment the error entered the band and stayed (watched [`HOLD_AFTER_VERDICT_S`] past the
+/// verdict), from the click, s. The status's times are the loop's clock; the verdict's moment is
+/// the wall clock's, and the band's comes from it by their difference.
+fn live_settle(servo: &crate::servo::service::ServoShared, id: u64, asked: Instant) -> (Option<f64>, Option<f64>) {
+    let give_up = asked + Duration::from_secs(6);
+    let settled =
+        |s: &crate::servo::service::ServoStatus| s.target_id == id && s.state == crate::servo::ServoState::Settled;
+    let verdict = loop {
+        let s = servo.status();
+        if settled(&s) {
+            break Some((asked.elapsed().as_secs_f64(), s));
+        }
+        if Instant::now() >= give_up || (s.target_id == id && s.state == crate::servo::ServoState::Lost) {
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    let Some((verdict_s, at_verdict)) = verdict else {
+        return (None, None);
+    };
+    let Some(verdict_clock_s) = at_verdict.settled_s else {
+        return (Some(verdict_s), None);
+    };
+    // The band's start as the loop's clock saw it, through the hold.
+    let mut in_band = at_verdict.in_band_s;
+    let hold_until = Instant::now() + Duration::from_secs_f64(HOLD_AFTER_VERDICT_S);
+    while Instant::now() < hold_until {
+        let s = servo.status();
+        if s.target_id != id {
+            break;
+        }
+        in_band = match (in_band, s.in_band_s) {
+            (Some(a), Some(b)) if b <= a => Some(a),
+            (_, b) => b,
+        };
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    (Some(verdict_s), in_band.map(|t| verdict_s + (t - verdict_clock_s)))
 }

@@ -71,6 +71,8 @@ pub struct Outcome {
     pub banner: Option<bool>,
     /// Why this one is not held to its budget yet (see `known_miss` in the scenarios).
     pub known_miss: Option<&'static str>,
+    /// What the scenario took on the wall clock, its recovery before it included, s.
+    pub seconds: f64,
 }
 
 impl Outcome {
@@ -109,6 +111,8 @@ pub struct FaultsReport {
     pub all_passed: bool,
     /// The servo-move phase's, and the pick-and-place phase's.
     pub recordings: Vec<String>,
+    /// Each phase's wall time, its console's start and its recording's check included, s.
+    pub phase_seconds: Vec<(&'static str, f64)>,
 }
 
 impl Report for FaultsReport {
@@ -152,7 +156,16 @@ impl Report for FaultsReport {
                 if clean.passed() { "" } else { "  FAILED" },
             ));
         }
-        out.push_str(&format!("  recordings: {}", self.recordings.join(", ")));
+        let phases: Vec<String> = self
+            .phase_seconds
+            .iter()
+            .map(|(p, s)| format!("{p} {s:.0} s"))
+            .collect();
+        out.push_str(&format!(
+            "  recordings: {}\n  took: {}",
+            self.recordings.join(", "),
+            phases.join(", ")
+        ));
         out
     }
 }
@@ -388,6 +401,7 @@ fn run_phase(
     let mut outcomes = Vec::new();
     let bar = crate::cli::progress::bar(scenarios.len() as u64, "bench faults");
     for s in scenarios {
+        let began = Instant::now();
         recover(&addr, TOKEN)?;
         bar.set_message(format!("{} ({})", s.name, s.during.name()));
         bar.inc(1);
@@ -418,6 +432,7 @@ fn run_phase(
             in_recording: false,
             banner,
             known_miss: s.known_miss,
+            seconds: began.elapsed().as_secs_f64(),
         });
     }
     bar.finish_and_clear();
@@ -491,7 +506,9 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
         files.push(overlay);
     }
     let config_files = files.as_slice();
+    let mut phase_seconds = Vec::new();
     if !moves.is_empty() {
+        let began = Instant::now();
         let (moved, clean, file) = run_phase(
             config_files,
             &dir.join("moves"),
@@ -503,11 +520,14 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
         outcomes.extend(moved);
         clean_pick_and_place = clean;
         recordings.push(file.display().to_string());
+        phase_seconds.push(("servo moves", began.elapsed().as_secs_f64()));
     }
     if !carries.is_empty() {
+        let began = Instant::now();
         let (carried, _, file) = run_phase(config_files, &dir.join("pick"), carries, args, limits, false)?;
         outcomes.extend(carried);
         recordings.push(file.display().to_string());
+        phase_seconds.push(("pick and place", began.elapsed().as_secs_f64()));
     }
     let all_passed = outcomes.iter().all(Outcome::passed) && clean_pick_and_place.as_ref().is_none_or(CleanRun::passed);
     super::emit(
@@ -516,6 +536,7 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
             clean_pick_and_place,
             all_passed,
             recordings,
+            phase_seconds,
         },
         args.json,
     )?;

@@ -37,6 +37,9 @@ pub struct LawStep {
     pub pressures_pa: [f64; 3],
     pub error_px: [f64; 2],
     pub state: ServoState,
+    /// The image error is within the settling band this frame (the settled verdict needs
+    /// `servo.settle_frames` of these in a row).
+    pub in_band: bool,
     /// Set when the Jacobian was corrected this step.
     pub broyden_update: bool,
 }
@@ -187,6 +190,7 @@ impl ServoLaw {
                 pressures_pa: self.pressures.into(),
                 error_px: [f64::NAN; 2],
                 state: ServoState::Lost,
+                in_band: false,
                 broyden_update: false,
             };
         };
@@ -348,6 +352,7 @@ impl ServoLaw {
             pressures_pa: self.pressures.into(),
             error_px: [e[0], e[1]],
             state,
+            in_band: settled_now,
             broyden_update: updated,
         }
     }

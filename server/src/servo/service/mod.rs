@@ -392,6 +392,11 @@ fn step_active(ctx: &ServoContext, run: &mut Active, frame: &Frame, published: I
         s.box_px = box_px;
         s.jacobian_px_per_pa = Some(run.session.jacobian().rows());
         s.broyden_updates = run.session.broyden_updates();
+        s.in_band_s = if out.step.in_band {
+            s.in_band_s.or(Some(t))
+        } else {
+            None
+        };
         if state == ServoState::Settled && s.settled_s.is_none() {
             s.settled_s = Some(t);
             first_settle = true;

@@ -55,6 +55,10 @@ pub struct ServoStatus {
     /// Control-clock time the current target was set, and when it first settled.
     pub started_s: Option<f64>,
     pub settled_s: Option<f64>,
+    /// Control-clock time of the frame the error entered the settling band, while it stays
+    /// there (None outside it): "settled" is this moment, the verdict comes
+    /// `servo.settle_frames` later.
+    pub in_band_s: Option<f64>,
     pub broyden_updates: u32,
     /// A jog is steering the view (see [`super::jog`]).
     pub jogging: bool,
@@ -73,6 +77,7 @@ impl Default for ServoStatus {
             calibrating: false,
             started_s: None,
             settled_s: None,
+            in_band_s: None,
             broyden_updates: 0,
             jogging: false,
         }
