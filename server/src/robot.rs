@@ -86,8 +86,8 @@ pub struct Robot {
     pub camera: Arc<CameraShared>,
     pub servo: Arc<ServoShared>,
     pub inputs: Option<crate::record::RecorderInputs>,
-    /// Events for websocket viewers (JSON text).
-    pub events: tokio::sync::broadcast::Sender<String>,
+    /// The one event path: viewers, the recording and the log.
+    pub events: crate::events::Events,
     /// The simulated world, with the sim backend.
     pub sim: Option<SimHandle>,
     /// What the simulator's routes reach, with the sim backend.
@@ -283,7 +283,7 @@ impl Robot {
         };
 
         let servo = ServoShared::new();
-        let (events, _) = tokio::sync::broadcast::channel(64);
+        let events = crate::events::Events::new(tokio::sync::broadcast::channel(64).0, inputs.clone(), shared.clone());
         let servo_thread = crate::servo::service::spawn(ServoContext {
             servo: servo.clone(),
             control: shared.clone(),

@@ -3,6 +3,7 @@
 
 use super::access::{holder_json, Owner, Presenter, LEASE_HEADER};
 use super::{ApiError, AppState, ErrorBody, ErrorCode};
+use crate::events::Level;
 use axum::extract::rejection::JsonRejection;
 use axum::extract::State;
 use axum::http::HeaderMap;
@@ -55,7 +56,7 @@ pub(crate) fn check_client(client: &str) -> Result<&str, ApiError> {
 pub(super) async fn get_control(State(app): State<AppState>) -> Json<Value> {
     let (holder, lapsed) = app.lease.holder();
     if let Some(change) = lapsed {
-        app.event("INFO", change);
+        app.event(Level::Info, change);
     }
     Json(json!({"holder": holder_json(holder.as_ref())}))
 }
@@ -79,7 +80,7 @@ pub(super) async fn post_control(
         now_s(&app),
     )?;
     if let Some(change) = change {
-        app.event("INFO", change);
+        app.event(Level::Info, change);
     }
     Ok(Json(json!({"lease": lease})))
 }
@@ -90,7 +91,7 @@ pub(super) async fn delete_control(State(app): State<AppState>, headers: HeaderM
         lease: lease_of(&headers),
         socket: None,
     })? {
-        app.event("INFO", change);
+        app.event(Level::Info, change);
     }
     Ok(Json(json!({"holder": null})))
 }

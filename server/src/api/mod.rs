@@ -29,6 +29,7 @@ pub mod web;
 pub mod ws;
 
 use crate::control::{fault_list, ControlState, Mode, ResetOutcome, Setpoints, Shared};
+use crate::events::Level;
 use crate::record::RecorderInputs;
 use axum::extract::rejection::JsonRejection;
 use axum::extract::State;
@@ -80,7 +81,7 @@ pub struct AppState {
     /// Connected websocket viewers.
     pub clients: Arc<std::sync::atomic::AtomicUsize>,
     /// Events for the viewers, as finished JSON text.
-    pub events: tokio::sync::broadcast::Sender<String>,
+    pub events: crate::events::Events,
     /// Per frame and viewer: capture to sent, microseconds.
     pub video_latency_us: Arc<std::sync::Mutex<crate::control::stats::Histogram>>,
     /// The live settings (`[servo]` and `[console]`).
@@ -96,19 +97,9 @@ pub struct AppState {
 }
 
 impl AppState {
-    /// Logs an event to the recording and to every viewer.
-    pub fn event(&self, level: &'static str, message: impl Into<String>) {
-        let message = message.into();
-        if let Some(r) = &self.recorder {
-            r.event(
-                self.shared.state.load().map_or(0.0, |s| s.time_s),
-                level,
-                message.clone(),
-            );
-        }
-        let _ = self
-            .events
-            .send(json!({"type": "event", "level": level, "message": message}).to_string());
+    /// Tells every viewer, the recording and the log ([`crate::events::Events`]).
+    pub fn event(&self, level: crate::events::Level, message: impl Into<String>) {
+        self.events.send(level, message);
     }
 }
 
@@ -251,7 +242,7 @@ pub fn apply_setpoints(app: &AppState, backbone_pa: Option<f64>, spam_pa: Option
         },
     };
     app.event(
-        "INFO",
+        Level::Info,
         format!(
             "setpoints: backbone {:.0} Pa, sPAMs {:.0?} Pa",
             sp.backbone_pa, sp.spam_pa
@@ -276,7 +267,7 @@ async fn put_setpoints(
 pub fn estop(app: &AppState) {
     app.servo.stop_jog();
     if app.shared.estop() {
-        app.event("WARN", "e-stop pressed: all chambers vented");
+        app.event(Level::Warn, "e-stop pressed: all chambers vented");
     }
 }
 
@@ -286,7 +277,10 @@ pub fn set_vacuum(app: &AppState, vacuum: bool) {
         app.payload.declare(None);
     }
     app.shared.vacuum.store(vacuum);
-    app.event("INFO", format!("gripper vacuum {}", if vacuum { "on" } else { "off" }));
+    app.event(
+        Level::Info,
+        format!("gripper vacuum {}", if vacuum { "on" } else { "off" }),
+    );
 }
 
 /// The gripper command of REST and the websocket: the vacuum, and what the load weighs when
@@ -312,7 +306,7 @@ pub fn set_gripper(app: &AppState, vacuum: bool, load_kg: Option<f64>) -> Result
 pub fn clear_target(app: &AppState) {
     app.servo.stop_jog();
     if app.shared.setpoints.release() {
-        app.event("INFO", "target cleared: holding the pressures");
+        app.event(Level::Info, "target cleared: holding the pressures");
     }
     app.servo.clear_status();
 }
@@ -339,7 +333,7 @@ async fn post_reset(State(app): State<AppState>) -> Result<Json<Value>, ApiError
     match app.loop_watch.reset_answer(id, 5 * LOOP_ANSWER).await {
         Some(ResetOutcome::Done) => {
             // Manual control resumes from the pressures the arm has now.
-            app.event("INFO", "reset: latches released");
+            app.event(Level::Info, "reset: latches released");
             let s = wait_for(&app, |s| s.mode != Mode::Estop && s.mode != Mode::Fault).await;
             Ok(Json(json!({"mode": s.map_or(Mode::Manual, |s| s.mode)})))
         }

@@ -5,6 +5,7 @@
 //! and again only after it has been back within it. Nothing here reads the scene.
 
 use super::AppState;
+use crate::events::Level;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 
@@ -70,10 +71,10 @@ pub fn check(app: &AppState) {
     let was = app.payload.over.swap(v.overloaded, Ordering::AcqRel);
     if v.overloaded && !was {
         let load = v.load_kg.unwrap_or(0.0);
-        app.event("WARN", format!("the load ({:.0} g) exceeds the payload limit ({:.0} g at backbone {:.1} kPa): the backbone may buckle; raise the backbone or set the load down", load * 1e3, v.limit_kg * 1e3, s.pressure_pa[0] / 1e3));
+        app.event(Level::Warn, format!("the load ({:.0} g) exceeds the payload limit ({:.0} g at backbone {:.1} kPa): the backbone may buckle; raise the backbone or set the load down", load * 1e3, v.limit_kg * 1e3, s.pressure_pa[0] / 1e3));
     } else if was && !v.overloaded && gripping(&s) {
         app.event(
-            "INFO",
+            Level::Info,
             format!("the load is within the payload limit again ({:.0} g)", v.limit_kg * 1e3),
         );
     }

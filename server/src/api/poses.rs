@@ -5,6 +5,7 @@
 //! the operator token; going to one is a command, so it takes the lease.
 
 use super::{ApiError, AppState, ErrorBody, ErrorCode};
+use crate::events::Level;
 use axum::extract::rejection::JsonRejection;
 use axum::extract::{Path, State};
 use axum::Json;
@@ -174,7 +175,7 @@ pub async fn put_pose(
     };
     app.poses.put(name, pose)?;
     app.event(
-        "INFO",
+        Level::Info,
         format!(
             "pose {name:?} saved: backbone {:.0} Pa, sPAMs {:.0?} Pa",
             pose.backbone_pa, pose.spam_pa
@@ -189,7 +190,7 @@ pub async fn delete_pose(State(app): State<AppState>, Path(name): Path<String>) 
     if !app.poses.remove(name)? {
         return Err(no_pose(name));
     }
-    app.event("INFO", format!("pose {name:?} removed"));
+    app.event(Level::Info, format!("pose {name:?} removed"));
     Ok(Json(json!({"removed": name})))
 }
 
@@ -200,7 +201,7 @@ pub async fn apply_pose(State(app): State<AppState>, Path(name): Path<String>) -
     // Saved under other limits, perhaps: checked as any setpoint is.
     super::check_limit_setpoints(&app, Some(pose.backbone_pa), Some(pose.spam_pa))?;
     let sp = super::apply_setpoints(&app, Some(pose.backbone_pa), Some(pose.spam_pa));
-    app.event("INFO", format!("went to pose {name:?}"));
+    app.event(Level::Info, format!("went to pose {name:?}"));
     Ok(Json(
         json!({"name": name, "backbone_pa": sp.backbone_pa, "spam_pa": sp.spam_pa}),
     ))

@@ -9,6 +9,7 @@
 //! layer logs only the route).
 
 use super::{ApiError, AppState, ErrorBody, ErrorCode};
+use crate::events::Level;
 use axum::extract::rejection::JsonRejection;
 use axum::extract::{Path as UrlPath, State};
 use axum::http::header;
@@ -237,7 +238,7 @@ pub async fn post_marker(
         .and_then(|n| n.to_str())
         .unwrap_or("")
         .to_string();
-    app.event("NOTE", format!("operator note: {text}"));
+    app.event(Level::Note, format!("operator note: {text}"));
     let time_s = app.shared.state.load().map_or(0.0, |s| s.time_s);
     Ok(Json(json!({"time_s": time_s, "recording": recording})))
 }

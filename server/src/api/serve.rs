@@ -2,6 +2,7 @@
 //! state sweeper, and a shutdown on SIGINT or SIGTERM.
 
 use super::*;
+use crate::events::Level;
 
 /// Resolves on SIGINT or SIGTERM.
 pub async fn shutdown_signal() {
@@ -43,7 +44,7 @@ pub async fn serve(options: ServeOptions, app: AppState) -> anyhow::Result<()> {
             loop {
                 tick.tick().await;
                 if let Some(change) = app.lease.sweep() {
-                    app.event("INFO", change);
+                    app.event(Level::Info, change);
                 }
                 payload::check(&app);
                 // Said once to every page (the recorder thread has ended).
@@ -54,9 +55,7 @@ pub async fn serve(options: ServeOptions, app: AppState) -> anyhow::Result<()> {
                     .filter(|_| !recorder_stopped)
                 {
                     recorder_stopped = true;
-                    let _ = app
-                        .events
-                        .send(json!({"type": "event", "level": "ERROR", "message": why}).to_string());
+                    app.events.to_viewers(crate::events::Level::Error, &why);
                 }
             }
         })

@@ -12,6 +12,7 @@
 //! `settings.toml` in `server.data_dir`, for `softarm serve --config` next time.
 
 use super::{ApiError, AppState, ErrorBody, ErrorCode};
+use crate::events::Level;
 use axum::extract::rejection::JsonRejection;
 use axum::extract::State;
 use axum::Json;
@@ -240,7 +241,7 @@ pub async fn patch_settings(
                 )
             })
             .collect();
-        app.event("INFO", format!("settings: {}", said.join(", ")));
+        app.event(Level::Info, format!("settings: {}", said.join(", ")));
     }
     Ok(Json(view))
 }
@@ -252,7 +253,7 @@ pub async fn save_settings(State(app): State<AppState>) -> Result<Json<Value>, A
         .await
         .map_err(ApiError::internal)?
         .map_err(|e| ApiError::new(ErrorCode::SaveFailed, format!("cannot write the settings: {e}")))?;
-    app.event("INFO", format!("settings saved to {}", path.display()));
+    app.event(Level::Info, format!("settings saved to {}", path.display()));
     Ok(Json(
         json!({"path": path, "overlay": serde_json::to_value(&overlay).unwrap_or(Value::Null)}),
     ))

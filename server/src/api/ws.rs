@@ -17,6 +17,7 @@
 use super::access::{self, holder_json, Access, HolderInfo, Owner, Presenter, Role};
 use super::edges::{origin_allowed, ViewerSlot};
 use super::{check_limit_setpoints, state_json, ApiError, AppState, ErrorCode};
+use crate::events::Level;
 use axum::body::Bytes;
 use axum::extract::ws::{close_code, CloseFrame, Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Query, State};
@@ -344,7 +345,7 @@ async fn viewer(mut socket: WebSocket, app: AppState, connection: Connection, sl
         }
     }
     if let Some(change) = app.lease.socket_closed(connection.id) {
-        app.event("INFO", change);
+        app.event(Level::Info, change);
     }
     drop(slot);
 }
@@ -445,13 +446,13 @@ fn handle_message(app: &AppState, connection: Connection, message: ClientMessage
             })
             .map(|(lease, change)| {
                 if let Some(change) = change {
-                    app.event("INFO", change);
+                    app.event(Level::Info, change);
                 }
                 Some(control_message(app.lease.holder().0.as_ref(), connection, Some(&lease)))
             }),
         ClientMessage::ReleaseControl {} => app.lease.release(by).map_err(ApiError::from).map(|change| {
             if let Some(change) = change {
-                app.event("INFO", change);
+                app.event(Level::Info, change);
             }
             Some(control_message(app.lease.holder().0.as_ref(), connection, None))
         }),

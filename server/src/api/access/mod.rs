@@ -13,6 +13,7 @@
 //! ignores the lease, so that a test rig can inject faults while a script holds control.
 
 use super::{ApiError, AppState, ErrorCode};
+use crate::events::Level;
 use axum::extract::{Request, State};
 use axum::http::{header, HeaderMap, Method};
 use axum::middleware::Next;
@@ -121,7 +122,7 @@ pub fn check<'a>(
         Access::Command => {
             let (result, lapsed) = app.lease.admit(by);
             if let Some(change) = lapsed {
-                app.event("INFO", change);
+                app.event(Level::Info, change);
             }
             Ok(result?)
         }

@@ -2,6 +2,7 @@
 //! [`CalibrationRig`], waiting for the backbone first.
 
 use super::*;
+use crate::events::Level;
 
 /// Waits, at most 15 s, for the backbone to reach its setpoint, and then a settling time.
 pub(super) fn wait_for_backbone(ctx: &ServoContext) {
@@ -41,7 +42,7 @@ pub(super) fn run_calibration(
         }
     });
     ctx.event(
-        "INFO",
+        Level::Info,
         format!("calibrating the image Jacobian around sPAM pressures {around_pa:.0?} Pa"),
     );
     let mut rig = LiveRig {
@@ -72,10 +73,10 @@ pub(super) fn run_calibration(
     });
     match &result {
         Ok(c) => ctx.event(
-            "INFO",
+            Level::Info,
             format!("calibrated J = {:?} px/Pa; {}", c.jacobian.rows(), describe(c.body)),
         ),
-        Err(e) => ctx.event("WARN", format!("calibration failed: {e}")),
+        Err(e) => ctx.event(Level::Warn, format!("calibration failed: {e}")),
     }
     result
 }

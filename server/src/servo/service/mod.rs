@@ -14,6 +14,7 @@ use super::session::{Robot, ServoSession};
 use super::{ServoConfig, ServoError, ServoState};
 use crate::camera::CameraShared;
 use crate::control::{Claim, Shared};
+use crate::events::Level;
 use crate::record::{RecorderInputs, ServoSample};
 use crate::vision::tracker::TrackerKind;
 use softarm_hardware::rig::Frame;
@@ -39,7 +40,7 @@ pub struct ServoContext {
     pub deadband_pa: f64,
     pub recorder: Option<RecorderInputs>,
     /// Events for websocket viewers (JSON text).
-    pub events: Option<tokio::sync::broadcast::Sender<String>>,
+    pub events: Option<crate::events::Events>,
     /// Calibrate once the backbone is up, before the first target (the simulator's default).
     pub calibrate_at_start: bool,
     /// A calibration made in advance (benchmarks), instead of one at start.
@@ -55,13 +56,12 @@ impl ServoContext {
         self.control.state.load().map_or(0.0, |s| s.time_s)
     }
 
-    fn event(&self, level: &'static str, message: String) {
-        tracing::info!("servo: {message}");
-        if let Some(tx) = &self.events {
-            let _ = tx.send(serde_json::json!({"type": "event", "level": level, "message": message}).to_string());
-        }
-        if let Some(r) = &self.recorder {
-            r.event(self.now_s(), level, message);
+    /// Tells the operator, through the console's one event path (or the log alone, in a
+    /// lockstep run that has none).
+    fn event(&self, level: Level, message: String) {
+        match &self.events {
+            Some(events) => events.send(level, message),
+            None => tracing::info!("servo: {message}"),
         }
     }
 
@@ -172,7 +172,7 @@ pub fn run(ctx: &ServoContext) {
                     }
                 });
                 ctx.event(
-                    "WARN",
+                    Level::Warn,
                     format!(
                         "target {}: camera fault ({why}): servo stopped, holding the pressures",
                         run.id
@@ -197,7 +197,10 @@ pub fn run(ctx: &ServoContext) {
                                 ..s.clone()
                             }
                         });
-                        ctx.event("WARN", "target refused: the image Jacobian is not calibrated".into());
+                        ctx.event(
+                            Level::Warn,
+                            "target refused: the image Jacobian is not calibrated".into(),
+                        );
                         continue;
                     };
                     let view = ctx.view();
@@ -218,7 +221,7 @@ pub fn run(ctx: &ServoContext) {
                     ) {
                         Ok(session) => {
                             if let Some(why) = session.fallback {
-                                ctx.event("WARN", format!("target {id}: {why}"));
+                                ctx.event(Level::Warn, format!("target {id}: {why}"));
                             }
                             let claim = ctx.control.setpoints.claim();
                             active = Some(Active { session, claim, id });
@@ -235,7 +238,7 @@ pub fn run(ctx: &ServoContext) {
                                 };
                             });
                             ctx.event(
-                                "INFO",
+                                Level::Info,
                                 format!("target {id}: servoing the feature at ({u:.1}, {v:.1}) px to the image centre"),
                             );
                         }
@@ -249,7 +252,7 @@ pub fn run(ctx: &ServoContext) {
                                     ..ServoStatus::default()
                                 }
                             });
-                            ctx.event("WARN", format!("target {id} refused: {e}"));
+                            ctx.event(Level::Warn, format!("target {id} refused: {e}"));
                         }
                     }
                 }
@@ -286,7 +289,10 @@ fn step_jog(
         if let Some(r) = run {
             ctx.hand_back(r.claim);
             ctx.servo.update(|s| s.jogging = false);
-            ctx.event("INFO", why.unwrap_or_else(|| "jog: released; holding the pose".into()));
+            ctx.event(
+                Level::Info,
+                why.unwrap_or_else(|| "jog: released; holding the pose".into()),
+            );
         }
         None
     };
@@ -302,11 +308,11 @@ fn step_jog(
         None => {
             let Some(cal) = calibration else {
                 ctx.servo.stop_jog();
-                ctx.event("WARN", "jog refused: the image Jacobian is not calibrated".into());
+                ctx.event(Level::Warn, "jog refused: the image Jacobian is not calibrated".into());
                 return None;
             };
             if let Some(a) = active.take() {
-                ctx.event("INFO", format!("target {}: the jog takes over", a.id));
+                ctx.event(Level::Info, format!("target {}: the jog takes over", a.id));
             }
             let claim = ctx.control.setpoints.claim();
             let held = ctx.control.setpoints.load().0.spam_pa;
@@ -319,7 +325,7 @@ fn step_jog(
                     ..ServoStatus::default()
                 }
             });
-            ctx.event("INFO", "jog: steering the view".into());
+            ctx.event(Level::Info, "jog: steering the view".into());
             JogRun::new(claim, held, cal.jacobian, ctx.arm, ctx.max_spam_pa)
         }
     };
@@ -344,13 +350,13 @@ fn step_active(ctx: &ServoContext, run: &mut Active, frame: &Frame, published: I
     if view.halted {
         ctx.hand_back(run.claim);
         ctx.servo.clear_status();
-        ctx.event("WARN", format!("target {}: servo stopped by a fault", run.id));
+        ctx.event(Level::Warn, format!("target {}: servo stopped by a fault", run.id));
         return false;
     }
     let out = match run.session.on_frame(&ctx.cfg, frame, view.spam_pa) {
         Ok(out) => out,
         Err(e) => {
-            ctx.event("WARN", format!("target {}: tracking failed: {e}", run.id));
+            ctx.event(Level::Warn, format!("target {}: tracking failed: {e}", run.id));
             return true;
         }
     };
@@ -380,7 +386,7 @@ fn step_active(ctx: &ServoContext, run: &mut Active, frame: &Frame, published: I
     });
     if out.step.broyden_update {
         ctx.event(
-            "INFO",
+            Level::Info,
             format!("Broyden update of J: {:?} px/Pa", run.session.jacobian().rows()),
         );
     }
@@ -411,7 +417,7 @@ fn step_active(ctx: &ServoContext, run: &mut Active, frame: &Frame, published: I
     }
     if first_settle {
         ctx.event(
-            "INFO",
+            Level::Info,
             format!(
                 "target {}: settled, error ({:.1}, {:.1}) px",
                 run.id, out.step.error_px[0], out.step.error_px[1]
@@ -422,7 +428,7 @@ fn step_active(ctx: &ServoContext, run: &mut Active, frame: &Frame, published: I
         // Hold: the last servo setpoints become the manual ones.
         ctx.hand_back(run.claim);
         ctx.event(
-            "WARN",
+            Level::Warn,
             format!("target {}: the feature is lost; holding the pressures", run.id),
         );
         return false;
