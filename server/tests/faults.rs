@@ -1,7 +1,11 @@
-//! The fault campaign (`softarm bench faults --browser`): every fault kind the console detects
-//! is injected mid-move into a recording console on the simulator, and again into the backbone
-//! during a pick and place (`examples/pick_and_place.py`, as the cup takes hold of the box),
-//! with the page open in Chromium. Each must be seen within its budget, the true pressure must
+//! The fault campaign (`softarm bench faults --browser --quick`): every fault kind the console
+//! detects is injected mid-move into a recording console on the simulator, and again into the
+//! backbone during a pick and place (`examples/pick_and_place.py`, as the cup takes hold of the
+//! box) where the loaded backbone changes the verdict: the pneumatic observer's and the valves'
+//! kinds. The kinds told by the signal alone (sensor and camera: the same rule on every chamber)
+//! are injected in a pick and place only by the full run, `softarm bench faults --browser`
+//! (about 15 minutes: each such scenario is a whole approach to the box); here they are held to
+//! their budget in the servo moves. The page is open in Chromium. Each must be seen within its budget, the true pressure must
 //! stay below the chamber's limit plus margin, the event must be in the `.rrd`, and the page
 //! must show the banner. Leaks, drifting sensors and a blocked exhaust are the pneumatic
 //! observer's. Both phases run the console as it ships. After the servo-move faults, a whole
@@ -15,7 +19,7 @@ use support::ROOT;
 #[test]
 fn every_fault_is_seen_within_its_budget_recorded_and_shown() {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_softarm"))
-        .args(["bench", "faults", "--browser", "--json"])
+        .args(["bench", "faults", "--browser", "--quick", "--json"])
         .current_dir(ROOT)
         .env("RUST_LOG", "warn")
         .output()
@@ -48,21 +52,33 @@ fn every_fault_is_seen_within_its_budget_recorded_and_shown() {
         .filter(|o| o["during"].as_str().unwrap().starts_with("pick and place"))
         .map(|o| o["fault"]["kind"].as_str().unwrap())
         .collect();
-    for kind in [
-        "sensor_nan",
-        "sensor_out_of_range",
-        "valve_stuck",
-        "sensor_stuck",
-        "sensor_offset",
-        "supply_fail",
-        "leak",
-        "sensor_drift",
-        "camera_freeze",
-        "camera_dropout",
-    ] {
+    for kind in ["valve_stuck", "supply_fail", "leak", "sensor_drift"] {
         assert!(
             in_pick.contains(&kind),
             "{kind} is not injected during a pick and place"
+        );
+    }
+    // What --quick leaves to the full run: the faults told by the signal alone, each of them
+    // injected (and held to its budget below) in a servo move instead.
+    let left_out: Vec<&str> = report["left_out"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    assert_eq!(
+        left_out.len(),
+        7,
+        "the suite's run leaves out more or less than the signal's faults: {left_out:?}"
+    );
+    for name in &left_out {
+        let (kind, during) = name.rsplit_once(" (").unwrap();
+        assert!(during.starts_with("pick and place"), "{name}");
+        assert!(
+            outcomes
+                .iter()
+                .any(|o| o["kind"] == kind && o["during"].as_str().unwrap().starts_with("servo move")),
+            "{name} is left out of the pick and place, and not injected in a servo move either"
         );
     }
     // The one time the backbone vents in a pick and place, as it is let down from the lift.

@@ -153,11 +153,17 @@ fn ms_or_dash(s: Option<f64>) -> String {
     s.map_or("-".to_string(), |s| format!("{:.1} ms", s * 1e3))
 }
 
-/// The median of the runs that settled; None if none did.
+/// The median of the runs that settled (of an even count, the mean of the middle two); None if
+/// none did.
 fn median_settled(runs: &[Option<f64>]) -> Option<f64> {
     let mut v: Vec<f64> = runs.iter().flatten().copied().collect();
     v.sort_by(f64::total_cmp);
-    v.get(v.len() / 2).copied()
+    let n = v.len();
+    match n {
+        0 => None,
+        _ if n % 2 == 1 => Some(v[n / 2]),
+        _ => Some(0.5 * (v[n / 2 - 1] + v[n / 2])),
+    }
 }
 
 /// How long a settled move is watched after the verdict, s: an error that leaves the band
@@ -517,4 +523,14 @@ fn live_settle(servo: &crate::servo::service::ServoShared, id: u64, asked: Insta
         std::thread::sleep(Duration::from_millis(5));
     }
     (Some(verdict_s), in_band.map(|t| verdict_s + (t - verdict_clock_s)))
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn a_median_leaves_out_the_unsettled_runs_and_of_an_even_count_is_the_middle_twos_mean() {
+        assert_eq!(super::median_settled(&[Some(3.0), None, Some(1.0)]), Some(2.0));
+        assert_eq!(super::median_settled(&[Some(3.0), Some(1.0), Some(2.0)]), Some(2.0));
+        assert_eq!(super::median_settled(&[None, None]), None);
+    }
 }

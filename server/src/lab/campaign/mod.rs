@@ -40,6 +40,12 @@ pub struct FaultsBenchArgs {
     /// partial run skips the clean pick and place.
     #[arg(long)]
     pub only: Option<String>,
+    /// The suite's campaign: every kind in a servo move, and in a pick and place only those the
+    /// loaded backbone changes (the pneumatic observer's and the valves'). The faults told by
+    /// the signal alone (sensor and camera), the same rule on every chamber, are left to the
+    /// full run: each pick-and-place scenario costs a whole approach to the box (about 45 s).
+    #[arg(long)]
+    pub quick: bool,
     /// Start the consoles' observers from nothing, to learn the chambers in use (by default
     /// they start from curves identified first, as `softarm doctor --identify-observer` does).
     #[arg(long)]
@@ -113,6 +119,8 @@ pub struct FaultsReport {
     pub recordings: Vec<String>,
     /// Each phase's wall time, its console's start and its recording's check included, s.
     pub phase_seconds: Vec<(&'static str, f64)>,
+    /// With `--quick`: the pick-and-place scenarios left to the full run.
+    pub left_out: Vec<String>,
 }
 
 impl Report for FaultsReport {
@@ -166,6 +174,12 @@ impl Report for FaultsReport {
             self.recordings.join(", "),
             phases.join(", ")
         ));
+        if !self.left_out.is_empty() {
+            out.push_str(&format!(
+                "\n  left to the full run (--quick): {}",
+                self.left_out.join(", ")
+            ));
+        }
         out
     }
 }
@@ -477,7 +491,17 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
             })
             .collect()
     };
-    let (moves, carries) = (chosen(scenarios()), chosen(carry_scenarios()));
+    let (moves, mut carries) = (chosen(scenarios()), chosen(carry_scenarios()));
+    let mut left_out = Vec::new();
+    if args.quick {
+        carries.retain(|s| {
+            let keep = !s.told_by_the_signal();
+            if !keep {
+                left_out.push(format!("{} ({})", s.name, s.during.name()));
+            }
+            keep
+        });
+    }
     if moves.is_empty() && carries.is_empty() {
         bail!(
             "--only {:?} matches no fault kind or phase",
@@ -537,6 +561,7 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
             all_passed,
             recordings,
             phase_seconds,
+            left_out,
         },
         args.json,
     )?;

@@ -64,6 +64,18 @@ pub(super) struct Scenario {
     pub(super) known_miss: Option<&'static str>,
 }
 
+impl Scenario {
+    /// Whether the console tells this fault by the signal alone (a reading out of range, too
+    /// fast, without its noise; a camera without new frames): the same rule on every chamber
+    /// and in every move, unlike the pneumatic observer's and the valves', which judge the
+    /// chamber's air against its state.
+    pub(super) fn told_by_the_signal(&self) -> bool {
+        self.codes
+            .iter()
+            .all(|c| matches!(*c, "sensor_invalid" | "sensor_rate" | "sensor_stuck" | "camera"))
+    }
+}
+
 /// The known misses: what the console does not yet see within the budget.
 const DRIFT_AT_THE_FLOOR: &str = "the pneumatic observer takes a chamber's rates where its sensor reads; the servo holds sPAM 1 at its 1.5 kPa floor, where a film tube fills a tenth as fast as at the pressure a drifting sensor hides, so the inlet's trickle explains too little air to be a fault within the budget (it is watched longer, to say how late it is seen)";
 
