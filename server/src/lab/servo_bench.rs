@@ -79,6 +79,8 @@ pub struct ServoReport {
     /// Each law on the same targets from a vented arm, in lockstep (the observer's curves
     /// identified first), side by side.
     pub laws: Vec<LawFigures>,
+    /// Each lockstep move from a vented arm against its time-optimal input.
+    pub optima: Vec<OptimumRatio>,
 }
 
 #[derive(Debug, Serialize)]
@@ -166,6 +168,53 @@ fn median_settled(runs: &[Option<f64>]) -> Option<f64> {
     }
 }
 
+/// One lockstep move from a vented arm against its time-optimal input (`lab/optimum.rs`'s
+/// search, from a fork of the state at the click, to the servo's final pressures or a point
+/// along J's null space from them). The optimum is scored on the simulator's projection of the
+/// target (no camera delay, no tracker): a baseline a frame or two stronger than one replayed
+/// through the camera.
+#[derive(Debug, Serialize)]
+pub struct OptimumRatio {
+    pub target: &'static str,
+    pub settled_s: Option<f64>,
+    pub optimum_s: Option<f64>,
+    /// settled / optimum (#28's goal: at most 1.3).
+    pub ratio: Option<f64>,
+    pub rollouts: usize,
+}
+
+/// How long each what-if of the optimum's search is watched, s.
+const OPTIMUM_WINDOW_S: f64 = 4.0;
+
+impl OptimumRatio {
+    fn search(
+        start: &crate::lab::lockstep::LockstepRobot,
+        target: &'static str,
+        clicked_px: [f64; 2],
+        final_pa: [f64; 3],
+        jacobian: crate::servo::ImageJacobian,
+        settled_s: Option<f64>,
+    ) -> anyhow::Result<Self> {
+        let desired = [0.5 * f64::from(start.frame.width), 0.5 * f64::from(start.frame.height)];
+        let step = super::optimum::Step {
+            target,
+            desired,
+            step_px: (clicked_px[0] - desired[0]).hypot(clicked_px[1] - desired[1]),
+            backbone_pa: start.shared.setpoints.load().0.backbone_pa,
+            window_s: OPTIMUM_WINDOW_S,
+            jacobian,
+        };
+        let found = super::optimum::search(start, &step, final_pa)?;
+        Ok(Self {
+            target,
+            settled_s,
+            optimum_s: found.settle_s,
+            ratio: settled_s.zip(found.settle_s).map(|(a, b)| a / b.max(1e-9)),
+            rollouts: found.rollouts,
+        })
+    }
+}
+
 /// How long a settled move is watched after the verdict, s: an error that leaves the band
 /// meanwhile had not settled.
 const HOLD_AFTER_VERDICT_S: f64 = 0.5;
@@ -184,6 +233,20 @@ impl Report for ServoReport {
                 )
             })
             .collect();
+        let optima: String =
+            self.optima
+                .iter()
+                .map(|o| {
+                    let s = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2} s"));
+                    format!(
+                    "\n{} from a vented arm in lockstep: settled {}, its time-optimal input {} (on the projection): {}",
+                    o.target,
+                    s(o.settled_s),
+                    s(o.optimum_s),
+                    o.ratio.map_or("-".to_string(), |r| format!("{r:.2}x (goal: at most 1.3x)"))
+                )
+                })
+                .collect();
         format!(
             "servo frame-to-setpoint latency over {} frames ({} targets): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (budget 10 ms)\n\
              glass to valve (capture stamp, mid-exposure, to setpoint): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms (goal: p99 under 50 ms)\n\
@@ -196,7 +259,7 @@ impl Report for ServoReport {
             ms_or_dash(self.identified_delay.lockstep_s), ms_or_dash(self.identified_delay.live_s), self.identified_delay.difference_frames.map_or("-".to_string(), |d| format!("{d:.2}")),
             settle.live_camera_fps, settle.lockstep_camera_fps, ((settle.live_camera_fps * 2.0).round() / 2.0).clamp(5.0, settle.lockstep_camera_fps),
             settle.lockstep_at_live_fps_from_rest.text(),
-        ) + &laws
+        ) + &laws + &optima
     }
 }
 
@@ -322,21 +385,36 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     // Each target from a vented arm, in lockstep.
     let names = ["red", "blue", "yellow", "orange"];
     let vented = [0.0; 3];
-    let from_rest = |lock: &mut LockstepRobot| -> anyhow::Result<Settles> {
+    // With `optima`, each move's time-optimal input too, from a fork of the state at the click.
+    let from_rest = |lock: &mut LockstepRobot, mut optima: Option<&mut Vec<OptimumRatio>>| -> anyhow::Result<Settles> {
         let mut out = Settles::default();
         for name in names {
             lock.set(lock.model.nominal_backbone_pa(), vented, Source::Manual);
             lock.wait_s(3.0);
             let Some([u, v]) = lock.pixel_of(name) else { continue };
+            let start = optima.is_some().then(|| lock.fork()).transpose()?;
             let mut session = lock.session(j, u, v, config.servo.tracker)?;
             let run = lock.run_session_and_hold(&mut session, 6.0, HOLD_AFTER_VERDICT_S)?;
             let verdict = (run.outcome == crate::servo::ServoState::Settled).then_some(run.elapsed_s);
-            out.push(verdict.and(run.in_band_s), verdict);
+            let settled = verdict.and(run.in_band_s);
+            out.push(settled, verdict);
+            if let (Some(optima), Some(start)) = (optima.as_deref_mut(), start) {
+                let final_pa = lock.shared.setpoints.load().0.spam_pa;
+                optima.push(OptimumRatio::search(
+                    &start,
+                    name,
+                    [u, v],
+                    final_pa,
+                    j.jacobian,
+                    settled,
+                )?);
+            }
         }
         Ok(out)
     };
     stages.next();
-    let lockstep_from_rest = from_rest(&mut lock)?;
+    let mut optima = Vec::new();
+    let lockstep_from_rest = from_rest(&mut lock, Some(&mut optima))?;
     // Each law on the same targets, the observer's curves identified first (the planning law
     // plans with them).
     let mut laws = Vec::new();
@@ -348,7 +426,7 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
         each.wait_s(7.0);
         laws.push(LawFigures {
             law,
-            from_vented: from_rest(&mut each)?,
+            from_vented: from_rest(&mut each, None)?,
         });
     }
     stages.next();
@@ -437,7 +515,7 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     lock.set(lock.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
     lock.wait_s(7.0);
     stages.next();
-    let lockstep_at_live_fps_from_rest = from_rest(&mut lock)?;
+    let lockstep_at_live_fps_from_rest = from_rest(&mut lock, None)?;
     stages.finish();
 
     let ms = |h: &Histogram, q: f64| h.quantile(q) * 1e-3;
@@ -463,6 +541,7 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
         p99_fraction_of_budget: ms(&live, 0.99) / 10.0,
         loop_lateness_us_p99: loop_stats.lateness_us.quantile(0.99),
         laws,
+        optima,
         identified_delay: IdentifiedDelay {
             lockstep_s: lockstep_delay_s,
             live_s: live_delay_s,
