@@ -30,6 +30,7 @@ pub mod physics;
 pub mod plot;
 pub mod reproduce;
 pub mod servo_bench;
+pub mod settles;
 pub mod soak;
 pub mod timing;
 pub mod video;
