@@ -9,7 +9,7 @@ TDAC0-TDAC5 (holding 30000-30011), the supply on holding 2010, the vacuum on 201
 watchdog registers at 61600-61621. Addresses outside the map answer ILLEGAL_ADDRESS.
 
 It writes its state as JSON to --state every 20 ms: the outputs it holds (a DAQ keeps its last
-outputs when its master dies) and the chambers' pressures.
+outputs when its master dies), the chambers' pressures and the masters connected.
 
   pneumatic_plant.py --port 5020 --state plant.json [--rtu /dev/pts/N] [--fail-reads-after S]
 """
@@ -51,6 +51,8 @@ class Plant:
         self.fail_reads_after = fail_reads_after
         self.reads = 0
         self.writes = 0
+        # The Modbus TCP server, once it runs: its open connections are part of the state.
+        self.server = None
 
     def volts(self, address):
         if address not in self.hr or address + 1 not in self.hr:
@@ -98,6 +100,10 @@ class Plant:
             "watchdog": [self.hr.get(a, 0) for a in (61600, 61601, 61604, 61605, 61620, 61621)],
             "reads": self.reads,
             "writes": self.writes,
+            # Masters connected now (TCP; None over RTU). A master killed mid-request leaves
+            # its last request to be served after it is gone: a reader that must see the
+            # outputs settle waits for this to fall to 0, and for a state written after that.
+            "connections": None if self.server is None else len(self.server.active_connections),
         }
 
 
@@ -144,6 +150,7 @@ async def main():
         server = ModbusSerialServer(device(plant), port=args.rtu, baudrate=args.baud)
     else:
         server = ModbusTcpServer(device(plant), address=("127.0.0.1", args.port))
+        plant.server = server
     print(f"plant: serving on {'rtu ' + args.rtu if args.rtu else f'tcp 127.0.0.1:{args.port}'}", flush=True)
     await asyncio.gather(server.serve_forever(), physics(plant, args.state))
 

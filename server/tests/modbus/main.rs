@@ -16,7 +16,9 @@ use support::{request, ROOT};
 const TOKEN: &str = "modbus-token";
 
 /// These tests run one at a time: a Python peer starved of CPU by a neighbouring test would miss
-/// its deadlines, and the faults under test would no longer be the only ones.
+/// its deadlines, and the faults under test would no longer be the only ones. (This lock holds
+/// under `cargo test`; nextest runs each test in a process of its own, and its `modbus` test
+/// group in `.config/nextest.toml` keeps them one at a time there.)
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn serial() -> std::sync::MutexGuard<'static, ()> {
@@ -286,6 +288,17 @@ fn after_kill_9_the_next_start_closes_the_open_inlet_before_anything_else() {
             std::thread::sleep(Duration::from_millis(10));
         }
         console.0.stop("-KILL");
+    }
+    // The dead master's last request, sent before the kill, may still be on its way: the plant
+    // serves it once it has read it (later on a busy machine). Wait until the plant has closed
+    // that connection, so that nothing of the dead master's lands after the next start's.
+    let t = Instant::now();
+    while plant.read_fresh()["connections"] != 0 {
+        assert!(
+            t.elapsed() < Duration::from_secs(10),
+            "the plant still holds the killed console's connection: {}",
+            plant.read().unwrap()
+        );
     }
     let killed = plant.read_fresh();
     std::thread::sleep(Duration::from_millis(300));
