@@ -10,7 +10,8 @@ use std::process::Command;
 use support::{Console, ROOT};
 
 /// One browser test at a time: two consoles and two Chromiums on a two-core machine starve
-/// each other's servo past the scripts' timeouts.
+/// each other's servo past the scripts' timeouts. (This lock holds under `cargo test`; under
+/// nextest, a process per test, the `browser` test group in `.config/nextest.toml` does.)
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 #[test]

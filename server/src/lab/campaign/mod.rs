@@ -3,8 +3,9 @@
 //! closed inlet during a step of its chamber's setpoint instead: it shows only when the
 //! chamber must fill). After the faults, that console runs a whole pick and place with no fault,
 //! which must finish and raise nothing (what the observer learned while the faults came must
-//! not make it cry wolf). Then each kind again during a pick and place
-//! (`examples/pick_and_place.py`, run as a user runs it) on a second console: on the backbone,
+//! not make it cry wolf). Meanwhile, each kind again during a pick and place
+//! (`examples/pick_and_place.py`, run as a user runs it) on a second console, the two phases at
+//! once (each waits on its robot far more than it computes): on the backbone,
 //! as the cup takes hold of the box and the backbone lifts it (the pneumatic observer's, once
 //! it holds the box up). Both consoles run as the console ships. For each kind it measures,
 //! against the contract's budget:
@@ -27,7 +28,7 @@ use serde::Serialize;
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
-use trial::{run_carry, run_one};
+use trial::{run_carry, run_clean, run_one};
 
 #[derive(Debug, clap::Args)]
 pub struct FaultsBenchArgs {
@@ -46,10 +47,23 @@ pub struct FaultsBenchArgs {
     /// full run: each pick-and-place scenario costs a whole approach to the box (about 45 s).
     #[arg(long)]
     pub quick: bool,
+    /// Run one phase only, on its own console: the servo moves (then the clean pick and place
+    /// on that console), or the pick and place. The suite runs each as a test of its own.
+    #[arg(long, value_enum)]
+    pub phase: Option<PhaseName>,
     /// Start the consoles' observers from nothing, to learn the chambers in use (by default
     /// they start from curves identified first, as `softarm doctor --identify-observer` does).
     #[arg(long)]
     pub unidentified: bool,
+}
+
+/// The campaign's two phases, each on a console of its own.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PhaseName {
+    /// Every kind injected mid-move, then a pick and place with no fault.
+    Moves,
+    /// The kinds injected during a pick and place.
+    Pick,
 }
 
 /// A fault raised more than this before its injection was not its detection but a false alarm
@@ -117,7 +131,8 @@ pub struct FaultsReport {
     pub all_passed: bool,
     /// The servo-move phase's, and the pick-and-place phase's.
     pub recordings: Vec<String>,
-    /// Each phase's wall time, its console's start and its recording's check included, s.
+    /// Each phase's wall time, its console's start and its recording's check included, then
+    /// the whole campaign's (the phases run at once), s.
     pub phase_seconds: Vec<(&'static str, f64)>,
     /// With `--quick`: the pick-and-place scenarios left to the full run.
     pub left_out: Vec<String>,
@@ -299,79 +314,12 @@ fn exercise_until_observed(addr: &str) -> anyhow::Result<()> {
     )
 }
 
-/// Puts the box back on its table and starts `examples/pick_and_place.py` against the
-/// console, its output to a log file.
-fn start_pick_and_place(addr: &str) -> anyhow::Result<(std::process::Child, PathBuf)> {
-    send(addr, "PUT", "/api/gripper", Some(json!({"vacuum": false})))?;
-    send(addr, "POST", "/api/sim/scene/reset", None)?;
-    std::thread::sleep(Duration::from_millis(500));
-    let log = std::env::temp_dir().join(format!("softarm-faults-pick-{}.log", std::process::id()));
-    let out = std::fs::File::create(&log)?;
-    let script = super::console::pick_and_place_script(addr, TOKEN)
-        .stdout(out.try_clone()?)
-        .stderr(out)
-        .spawn()
-        .context("cannot run python3 examples/pick_and_place.py")?;
-    Ok((script, log))
-}
+/// What a phase gives: its outcomes, the clean pick and place it ran last (if asked to), and its
+/// recording.
+type Phase = (Vec<Outcome>, Option<CleanRun>, PathBuf);
 
-/// Stops the script if it still runs. SIGINT: its `finally` gives the lease back.
-fn stop_script(script: &mut std::process::Child) -> anyhow::Result<()> {
-    if script.try_wait()?.is_some() {
-        return Ok(());
-    }
-    let _ = std::process::Command::new("kill")
-        .args(["-INT", &script.id().to_string()])
-        .status();
-    let stop_by = Instant::now() + Duration::from_secs(10);
-    while script.try_wait()?.is_none() {
-        if Instant::now() > stop_by {
-            let _ = script.kill();
-            let _ = script.wait();
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    Ok(())
-}
-
-/// A whole pick and place with no fault injected: every fault the console raises meanwhile
-/// is a false alarm.
-fn run_clean(addr: &str) -> anyhow::Result<CleanRun> {
-    let started = Instant::now();
-    let (mut script, log) = start_pick_and_place(addr)?;
-    let mut faults: Vec<String> = Vec::new();
-    let deadline = started + Duration::from_secs(180);
-    let status = loop {
-        for f in state(addr)?["faults"].as_array().into_iter().flatten() {
-            let code = f["code"].as_str().unwrap_or("?");
-            if !faults.iter().any(|seen| seen.split(':').next() == Some(code)) {
-                faults.push(format!("{code}: {}", f["message"].as_str().unwrap_or("")));
-            }
-        }
-        if let Some(status) = script.try_wait()? {
-            break Some(status);
-        }
-        if Instant::now() > deadline {
-            break None;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    stop_script(&mut script)?;
-    let completed = status.is_some_and(|s| s.success());
-    if !completed {
-        eprintln!(
-            "bench faults: the pick and place with no fault did not finish:\n{}",
-            std::fs::read_to_string(&log).unwrap_or_default()
-        );
-    }
-    let _ = std::fs::remove_file(&log);
-    Ok(CleanRun {
-        completed,
-        faults,
-        seconds: started.elapsed().as_secs_f64(),
-    })
-}
+/// A phase run on its own thread: its name, what it gave, and its wall time in seconds.
+type TimedPhase = anyhow::Result<(&'static str, Phase, f64)>;
 
 /// One console, recording into `dir`, through `scenarios`: the outcomes, each checked against
 /// the recording the console leaves when it stops.
@@ -382,7 +330,8 @@ fn run_phase(
     args: &FaultsBenchArgs,
     limits: [f64; 4],
     then_clean: bool,
-) -> anyhow::Result<(Vec<Outcome>, Option<CleanRun>, PathBuf)> {
+    bars: &indicatif::MultiProgress,
+) -> anyhow::Result<Phase> {
     std::fs::create_dir_all(dir)?;
     let console = start_console_recording(files, TOKEN, Some(dir))?;
     let addr = console.addr.clone();
@@ -413,7 +362,7 @@ fn run_phase(
         None
     };
     let mut outcomes = Vec::new();
-    let bar = crate::cli::progress::bar(scenarios.len() as u64, "bench faults");
+    let bar = bars.add(crate::cli::progress::bar(scenarios.len() as u64, "bench faults"));
     for s in scenarios {
         let began = Instant::now();
         recover(&addr, TOKEN)?;
@@ -491,7 +440,10 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
             })
             .collect()
     };
+    let wanted = |p: PhaseName| args.phase.is_none_or(|only| only == p);
     let (moves, mut carries) = (chosen(scenarios()), chosen(carry_scenarios()));
+    let moves = if wanted(PhaseName::Moves) { moves } else { Vec::new() };
+    carries.retain(|_| wanted(PhaseName::Pick));
     let mut left_out = Vec::new();
     if args.quick {
         carries.retain(|s| {
@@ -504,11 +456,10 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
     }
     if moves.is_empty() && carries.is_empty() {
         bail!(
-            "--only {:?} matches no fault kind or phase",
+            "--only {:?} matches no fault kind in the phase chosen",
             args.only.as_deref().unwrap_or("")
         );
     }
-    let (mut outcomes, mut clean_pick_and_place, mut recordings) = (Vec::new(), None, Vec::new());
     // Both phases run the console as it ships, set up as an operator sets it up: the observer's
     // curves identified first (of a simulated robot of the same config: it sees its readings
     // only), unless told otherwise.
@@ -530,29 +481,41 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
         files.push(overlay);
     }
     let config_files = files.as_slice();
-    let mut phase_seconds = Vec::new();
-    if !moves.is_empty() {
-        let began = Instant::now();
-        let (moved, clean, file) = run_phase(
-            config_files,
-            &dir.join("moves"),
-            moves,
-            args,
-            limits,
-            args.only.is_none(),
-        )?;
-        outcomes.extend(moved);
-        clean_pick_and_place = clean;
+    // The two phases on two consoles at once: each waits on its robot in real time far more
+    // than it computes, and neither console sees the other's.
+    let bars = indicatif::MultiProgress::new();
+    let began = Instant::now();
+    let (bars, dir) = (&bars, &dir);
+    let (moved, carried) = std::thread::scope(|scope| {
+        let phase = |name: &'static str, sub: &'static str, scenarios: Vec<Scenario>, then_clean: bool| {
+            (!scenarios.is_empty()).then(|| {
+                scope.spawn(move || {
+                    let started = Instant::now();
+                    run_phase(config_files, &dir.join(sub), scenarios, args, limits, then_clean, bars)
+                        .map(|p| (name, p, started.elapsed().as_secs_f64()))
+                })
+            })
+        };
+        let moved = phase("servo moves", "moves", moves, args.only.is_none());
+        let carried = phase("pick and place", "pick", carries, false);
+        let join = |h: Option<std::thread::ScopedJoinHandle<'_, TimedPhase>>| {
+            h.map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(anyhow::anyhow!("a phase of the campaign panicked")))
+            })
+            .transpose()
+        };
+        (join(moved), join(carried))
+    });
+    let (mut outcomes, mut clean_pick_and_place, mut recordings, mut phase_seconds) =
+        (Vec::new(), None, Vec::new(), Vec::new());
+    for (name, (phase_outcomes, clean, file), seconds) in [moved?, carried?].into_iter().flatten() {
+        outcomes.extend(phase_outcomes);
+        clean_pick_and_place = clean_pick_and_place.or(clean);
         recordings.push(file.display().to_string());
-        phase_seconds.push(("servo moves", began.elapsed().as_secs_f64()));
+        phase_seconds.push((name, seconds));
     }
-    if !carries.is_empty() {
-        let began = Instant::now();
-        let (carried, _, file) = run_phase(config_files, &dir.join("pick"), carries, args, limits, false)?;
-        outcomes.extend(carried);
-        recordings.push(file.display().to_string());
-        phase_seconds.push(("pick and place", began.elapsed().as_secs_f64()));
-    }
+    phase_seconds.push(("in all, the phases at once", began.elapsed().as_secs_f64()));
     let all_passed = outcomes.iter().all(Outcome::passed) && clean_pick_and_place.as_ref().is_none_or(CleanRun::passed);
     super::emit(
         &FaultsReport {
@@ -565,7 +528,7 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
         },
         args.json,
     )?;
-    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(dir);
     if !all_passed {
         bail!("the fault campaign failed: see the table");
     }

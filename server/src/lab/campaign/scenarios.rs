@@ -329,3 +329,28 @@ pub(super) fn carry_scenarios() -> Vec<Scenario> {
         },
     ]
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `--quick` leaves the faults told by the signal alone out of the pick and place: each of
+    /// them must be injected in a servo move instead (the same rule on every chamber).
+    #[test]
+    fn each_fault_quick_leaves_out_of_the_pick_and_place_is_injected_in_a_servo_move() {
+        let moves = scenarios();
+        let left_out: Vec<Scenario> = carry_scenarios()
+            .into_iter()
+            .filter(Scenario::told_by_the_signal)
+            .collect();
+        assert_eq!(left_out.len(), 7, "the signal's faults in a pick and place changed");
+        for s in left_out {
+            assert!(
+                moves.iter().any(|m| m.name == s.name && !m.during.in_pick_and_place()),
+                "{} is left out of the quick pick and place, and not injected in a servo move",
+                s.name
+            );
+        }
+        assert!(carry_scenarios().iter().all(|s| s.during.in_pick_and_place()));
+    }
+}

@@ -260,3 +260,80 @@ pub(super) fn run_carry(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::R
     let _ = std::fs::remove_file(&log);
     measured
 }
+
+/// Puts the box back on its table and starts `examples/pick_and_place.py` against the
+/// console, its output to a log file.
+pub(super) fn start_pick_and_place(addr: &str) -> anyhow::Result<(std::process::Child, PathBuf)> {
+    send(addr, "PUT", "/api/gripper", Some(json!({"vacuum": false})))?;
+    send(addr, "POST", "/api/sim/scene/reset", None)?;
+    std::thread::sleep(Duration::from_millis(500));
+    // The phases run at once, each with its own scripts: one log per run.
+    static RUNS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let log = std::env::temp_dir().join(format!("softarm-faults-pick-{}-{n}.log", std::process::id()));
+    let out = std::fs::File::create(&log)?;
+    let script = crate::lab::console::pick_and_place_script(addr, TOKEN)
+        .stdout(out.try_clone()?)
+        .stderr(out)
+        .spawn()
+        .context("cannot run python3 examples/pick_and_place.py")?;
+    Ok((script, log))
+}
+
+/// Stops the script if it still runs. SIGINT: its `finally` gives the lease back.
+pub(super) fn stop_script(script: &mut std::process::Child) -> anyhow::Result<()> {
+    if script.try_wait()?.is_some() {
+        return Ok(());
+    }
+    let _ = std::process::Command::new("kill")
+        .args(["-INT", &script.id().to_string()])
+        .status();
+    let stop_by = Instant::now() + Duration::from_secs(10);
+    while script.try_wait()?.is_none() {
+        if Instant::now() > stop_by {
+            let _ = script.kill();
+            let _ = script.wait();
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Ok(())
+}
+
+/// A whole pick and place with no fault injected: every fault the console raises meanwhile
+/// is a false alarm.
+pub(super) fn run_clean(addr: &str) -> anyhow::Result<CleanRun> {
+    let started = Instant::now();
+    let (mut script, log) = start_pick_and_place(addr)?;
+    let mut faults: Vec<String> = Vec::new();
+    let deadline = started + Duration::from_secs(180);
+    let status = loop {
+        for f in state(addr)?["faults"].as_array().into_iter().flatten() {
+            let code = f["code"].as_str().unwrap_or("?");
+            if !faults.iter().any(|seen| seen.split(':').next() == Some(code)) {
+                faults.push(format!("{code}: {}", f["message"].as_str().unwrap_or("")));
+            }
+        }
+        if let Some(status) = script.try_wait()? {
+            break Some(status);
+        }
+        if Instant::now() > deadline {
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    stop_script(&mut script)?;
+    let completed = status.is_some_and(|s| s.success());
+    if !completed {
+        eprintln!(
+            "bench faults: the pick and place with no fault did not finish:\n{}",
+            std::fs::read_to_string(&log).unwrap_or_default()
+        );
+    }
+    let _ = std::fs::remove_file(&log);
+    Ok(CleanRun {
+        completed,
+        faults,
+        seconds: started.elapsed().as_secs_f64(),
+    })
+}
