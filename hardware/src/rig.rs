@@ -134,6 +134,22 @@ pub trait Camera {
     fn grab(&mut self, frame: &mut Frame) -> Result<bool, RigError>;
 }
 
+/// The longest wait anything in softarm takes, s (a year). A setting or an argument past it, or
+/// infinite, waits this long.
+pub const LONGEST_WAIT_S: f64 = 3.2e7;
+
+/// `seconds` as a [`std::time::Duration`], for any f64: `Duration::from_secs_f64` panics on a
+/// negative, NaN or huge value, and adding a huge one to an `Instant` panics too. NaN and
+/// negatives are no wait; anything past [`LONGEST_WAIT_S`] is that.
+pub fn wait(seconds: f64) -> std::time::Duration {
+    let s = if seconds.is_nan() {
+        0.0
+    } else {
+        seconds.clamp(0.0, LONGEST_WAIT_S)
+    };
+    std::time::Duration::from_secs_f64(s)
+}
+
 /// Time for the control loop: the wall clock, or a virtual one that tests advance.
 pub trait Clock: Send + Sync {
     /// Seconds since the clock's start.
@@ -170,7 +186,7 @@ impl Clock for RealClock {
     fn sleep_until(&self, deadline_s: f64) {
         let now = self.now_s();
         if deadline_s > now {
-            std::thread::sleep(std::time::Duration::from_secs_f64(deadline_s - now));
+            std::thread::sleep(wait(deadline_s - now));
         }
     }
 }
@@ -265,6 +281,30 @@ pub mod doubles {
 
 #[cfg(test)]
 mod tests {
+    use super::wait;
+
+    #[test]
+    fn a_wait_of_any_f64_is_a_duration_an_instant_can_take() {
+        for s in [
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::MAX,
+            1e308,
+            1e19,
+            -1.0,
+            -0.0,
+            5e-324,
+            0.25,
+        ] {
+            let d = wait(s);
+            assert!(d.as_secs_f64() <= super::LONGEST_WAIT_S, "{s}");
+            let _ = std::time::Instant::now() + d;
+        }
+        assert_eq!(wait(0.25), std::time::Duration::from_millis(250));
+        assert_eq!(wait(f64::NAN), std::time::Duration::ZERO);
+    }
+
     use super::doubles::ScriptedPneumatics;
     use super::*;
 

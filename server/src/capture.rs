@@ -290,7 +290,7 @@ fn capture_thread(cfg: &CameraConfig, shared: &CaptureShared, clock: &dyn Clock)
     let mut seq = 0u64;
     let mut bgr = Mat::default();
     let mut rgb = Vec::new();
-    let period = Duration::from_secs_f64(1.0 / cfg.fps);
+    let period = softarm_hardware::rig::wait(1.0 / cfg.fps);
     while !shared.stop.load(Ordering::Acquire) {
         let mut cap = match open(cfg, kind) {
             Ok(c) if c.is_opened().unwrap_or(false) => c,

@@ -265,6 +265,12 @@ fn jog_steers_the_view_at_the_live_speed_and_holds_when_released() {
             "invalid_setting",
             "servo.max_step_pa",
         ),
+        // A wait no arm needs (it once panicked the servo thread at the next calibration).
+        (
+            r#"{"servo": {"calibration_settle_s": 1e19}}"#,
+            "invalid_setting",
+            "servo.calibration_settle_s",
+        ),
         (
             r#"{"robot": {"backbone": {"max_pressure_pa": 50000}}}"#,
             "not_live",

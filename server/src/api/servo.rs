@@ -92,7 +92,7 @@ pub(super) async fn post_target(
         return Ok((StatusCode::ACCEPTED, Json(json!({"target_id": id}))).into_response());
     };
     let start = tokio::time::Instant::now();
-    let deadline = start + Duration::from_secs_f64(wait_s);
+    let deadline = start + softarm_hardware::rig::wait(wait_s);
     // The servo's status as it changes: settled, or lost (lost, refused, cleared, stopped by an
     // e-stop or a manual command, or replaced by a newer target); else the deadline.
     let verdict = |s: &crate::servo::service::ServoStatus| {
@@ -246,7 +246,7 @@ pub fn jog(app: &AppState, direction: [f64; 2], for_s: Option<f64>) -> Result<Va
     let velocity = direction.map(|d| d / norm * speed);
     app.servo.jog(JogCommand {
         velocity_px_s: velocity,
-        until: std::time::Instant::now() + Duration::from_secs_f64(for_s),
+        until: std::time::Instant::now() + softarm_hardware::rig::wait(for_s),
     });
     Ok(json!({"velocity_px_s": velocity, "for_s": for_s}))
 }

@@ -39,7 +39,7 @@ impl LoopWatch {
         Self {
             news: Arc::new(watch::channel(first).0),
             shared,
-            period: Duration::from_secs_f64(period_s.max(1e-4)),
+            period: softarm_hardware::rig::wait(period_s.max(1e-4)),
         }
     }
 

@@ -154,7 +154,7 @@ fn measure(peer: &'static str, map: RigMap, seconds: f64) -> anyhow::Result<Peer
     std::thread::sleep(Duration::from_millis(300));
     let before: LinkStatus = monitor.status();
     let t = Instant::now();
-    std::thread::sleep(Duration::from_secs_f64(seconds));
+    std::thread::sleep(softarm_hardware::rig::wait(seconds));
     let after = monitor.status();
     let elapsed = t.elapsed().as_secs_f64();
     drop(rig);

@@ -353,7 +353,7 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
         })
     };
     std::thread::sleep(Duration::from_secs(6));
-    let end = Instant::now() + Duration::from_secs_f64(args.seconds);
+    let end = Instant::now() + softarm_hardware::rig::wait(args.seconds);
     let mut targets = 0;
     let (mut live_from_rest, mut live_between, mut at_click) = (Settles::default(), Settles::default(), Vec::new());
     while Instant::now() < end {
@@ -496,7 +496,7 @@ fn live_settle(servo: &crate::servo::service::ServoShared, id: u64, asked: Insta
     };
     // The band's start as the loop's clock saw it, through the hold.
     let mut in_band = at_verdict.in_band_s;
-    let hold_until = Instant::now() + Duration::from_secs_f64(HOLD_AFTER_VERDICT_S);
+    let hold_until = Instant::now() + softarm_hardware::rig::wait(HOLD_AFTER_VERDICT_S);
     while Instant::now() < hold_until {
         let s = servo.status();
         if s.target_id != id {

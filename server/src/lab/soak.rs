@@ -123,7 +123,7 @@ pub fn run(config_files: &[PathBuf], args: &SoakBenchArgs) -> anyhow::Result<()>
     let addr = console.addr.clone();
     let pid = console.child.id();
     let started = Instant::now();
-    let deadline = started + Duration::from_secs_f64(args.minutes * 60.0);
+    let deadline = started + softarm_hardware::rig::wait(args.minutes * 60.0);
     super::campaign::wait_calibrated(&addr, TOKEN)?;
 
     // Viewers, on their own runtime thread, until the deadline.

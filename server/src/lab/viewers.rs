@@ -95,7 +95,7 @@ fn viewer_run(config_files: &[PathBuf], viewers: u32, seconds: f64) -> anyhow::R
     let token = "bench-viewers";
     let console = start_console(config_files, token)?;
     let warmup = Duration::from_secs(3);
-    let measure = Duration::from_secs_f64(seconds);
+    let measure = softarm_hardware::rig::wait(seconds);
     if viewers == 0 {
         // The idle console, over the same span.
         std::thread::sleep(warmup);

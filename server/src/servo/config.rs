@@ -60,34 +60,88 @@ pub struct ServoConfig {
     pub motion_gate_px_s: f64,
 }
 
+/// The longest wait for the arm to settle in a calibration step, s.
+pub const MAX_CALIBRATION_SETTLE_S: f64 = 30.0;
+
+/// `value` must be at most `max`, else the error names `key`.
+fn at_most(key: &str, value: f64, max: f64) -> Result<(), softarm_hardware::config::ConfigError> {
+    if value <= max {
+        Ok(())
+    } else {
+        Err(softarm_hardware::config::ConfigError::new(
+            key,
+            format!("must be at most {max} (got {value})"),
+        ))
+    }
+}
+
 impl ServoConfig {
     pub fn validate(&self) -> Result<(), softarm_hardware::config::ConfigError> {
         use softarm_hardware::config::ConfigError;
-        for (k, v) in [
-            ("gain_at_zero", self.gain_at_zero),
-            ("gain_at_infinity", self.gain_at_infinity),
-            ("max_step_pa", self.max_step_pa),
-            ("lead_pa", self.lead_pa),
-            ("settle_fraction", self.settle_fraction),
-            ("settle_floor_px", self.settle_floor_px),
-            ("calibration_step_pa", self.calibration_step_pa),
-            ("calibration_settle_s", self.calibration_settle_s),
-            ("pressure_filter", self.pressure_filter),
+        // Each bound is one a robot can live with: a live setting past it is refused (422, by
+        // name) as a config file's is, rather than reaching a wait, a step or a gain that no arm
+        // survives. Pressures to the sensors' full scale, 100 kPa.
+        const FULL_SCALE_PA: f64 = 100_000.0;
+        for (k, v, max) in [
+            ("gain_at_zero", self.gain_at_zero, 10.0),
+            ("gain_at_infinity", self.gain_at_infinity, 10.0),
+            ("max_step_pa", self.max_step_pa, FULL_SCALE_PA),
+            ("lead_pa", self.lead_pa, FULL_SCALE_PA),
+            ("settle_fraction", self.settle_fraction, 1.0),
+            ("settle_floor_px", self.settle_floor_px, 1000.0),
+            ("calibration_step_pa", self.calibration_step_pa, FULL_SCALE_PA),
+            (
+                "calibration_settle_s",
+                self.calibration_settle_s,
+                MAX_CALIBRATION_SETTLE_S,
+            ),
+            ("pressure_filter", self.pressure_filter, 1.0),
         ] {
-            softarm_hardware::config::positive(&format!("servo.{k}"), v)?;
+            let key = format!("servo.{k}");
+            softarm_hardware::config::positive(&key, v)?;
+            at_most(&key, v, max)?;
         }
-        softarm_hardware::config::non_negative("servo.min_pressure_pa", self.min_pressure_pa)?;
-        softarm_hardware::config::non_negative("servo.motion_gate_px_s", self.motion_gate_px_s)?;
+        for (k, v, max) in [
+            ("min_pressure_pa", self.min_pressure_pa, FULL_SCALE_PA),
+            ("broyden_min_step_pa", self.broyden_min_step_pa, FULL_SCALE_PA),
+            ("motion_gate_px_s", self.motion_gate_px_s, 100_000.0),
+        ] {
+            let key = format!("servo.{k}");
+            softarm_hardware::config::non_negative(&key, v)?;
+            at_most(&key, v, max)?;
+        }
+        at_most("servo.gain_slope", self.gain_slope.abs(), 10.0)?;
+        if self.settle_frames > 1000 {
+            return Err(ConfigError::new("servo.settle_frames", "must be at most 1000"));
+        }
         // (A NaN slope fails this, as it must.)
         let slope_ok =
             self.gain_slope.is_finite() && self.gain_slope * (self.gain_at_zero - self.gain_at_infinity) >= 0.0;
-        if !slope_ok
-            || !(0.0..=1.0).contains(&self.broyden_rate)
-            || self.pressure_filter > 1.0
-            || self.settle_frames == 0
-            || !(16..=256).contains(&self.default_box_px)
-        {
-            return Err(ConfigError::new("servo", "gain_slope of the sign of gain_at_zero - gain_at_infinity, broyden_rate in [0, 1], settle_frames > 0, default_box_px in 16..=256"));
+        if !slope_ok {
+            return Err(ConfigError::new(
+                "servo.gain_slope",
+                format!(
+                    "must be finite and of the sign of servo.gain_at_zero - servo.gain_at_infinity ({} - {})",
+                    self.gain_at_zero, self.gain_at_infinity
+                ),
+            )
+            .and("servo.gain_at_zero")
+            .and("servo.gain_at_infinity"));
+        }
+        if !(0.0..=1.0).contains(&self.broyden_rate) {
+            return Err(ConfigError::new(
+                "servo.broyden_rate",
+                format!("must lie in [0, 1] (got {})", self.broyden_rate),
+            ));
+        }
+        if self.settle_frames == 0 {
+            return Err(ConfigError::new("servo.settle_frames", "must be at least 1"));
+        }
+        if !(16..=256).contains(&self.default_box_px) {
+            return Err(ConfigError::new(
+                "servo.default_box_px",
+                format!("must lie in 16..=256 (got {})", self.default_box_px),
+            ));
         }
         Ok(())
     }

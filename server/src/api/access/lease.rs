@@ -84,7 +84,7 @@ impl Lease {
     pub fn new(timeout_s: f64) -> Self {
         Self {
             holder: Mutex::new(None),
-            timeout: Duration::from_secs_f64(timeout_s),
+            timeout: softarm_hardware::rig::wait(timeout_s),
             changes: tokio::sync::watch::channel(None).0,
         }
     }

@@ -130,7 +130,7 @@ const KNOWN_MISS_WATCH_S: f64 = 15.0;
 /// budget (plus a second; a known miss for `KNOWN_MISS_WATCH_S`), or until half a second past
 /// the budget once the fault is seen.
 fn watch(addr: &str, s: &Scenario, t0: f64, limits: [f64; 4], aim: &str) -> anyhow::Result<Measured> {
-    let window = Duration::from_secs_f64(if s.known_miss.is_some() {
+    let window = softarm_hardware::rig::wait(if s.known_miss.is_some() {
         KNOWN_MISS_WATCH_S
     } else {
         2.0 * s.budget_s + 1.0
@@ -189,7 +189,7 @@ fn watch(addr: &str, s: &Scenario, t0: f64, limits: [f64; 4], aim: &str) -> anyh
                 // (Negative: raised before the fault was injected, a false alarm.)
                 detected = f["since_s"].as_f64().map(|since| since - t0);
             }
-        } else if started.elapsed() > Duration::from_secs_f64(s.budget_s + 0.5) {
+        } else if started.elapsed() > softarm_hardware::rig::wait(s.budget_s + 0.5) {
             break;
         }
         std::thread::sleep(Duration::from_millis(3));

@@ -20,7 +20,7 @@ pub(super) fn wait_for_backbone(ctx: &ServoContext) {
 }
 
 fn sleep_unless_stopped(ctx: &ServoContext, seconds: f64) {
-    let end = Instant::now() + Duration::from_secs_f64(seconds.max(0.0));
+    let end = Instant::now() + softarm_hardware::rig::wait(seconds);
     while Instant::now() < end && !ctx.servo.stop.load(Ordering::Acquire) {
         std::thread::sleep(Duration::from_millis(10));
     }
@@ -121,7 +121,7 @@ impl CalibrationRig for LiveRig<'_> {
     }
 
     fn wait_s(&mut self, seconds: f64) {
-        let end = Instant::now() + Duration::from_secs_f64(seconds.max(0.0));
+        let end = Instant::now() + softarm_hardware::rig::wait(seconds);
         while Instant::now() < end {
             self.check();
             if self.interrupted.is_some() {
