@@ -62,6 +62,8 @@ pub struct ServerConfig {
     pub max_viewers: usize,
     /// A connection must send a request's headers within this long, s.
     pub header_read_timeout_s: f64,
+    /// A request's body must arrive within this long once its token is checked, s: 408 beyond.
+    pub body_read_timeout_s: f64,
     /// The recordings directory keeps at most this much; the oldest files go first, GB.
     pub recordings_keep_gb: f64,
     /// Below this much free disk space the recording stops (the robot runs on), MB.
@@ -89,6 +91,7 @@ impl ServerConfig {
         };
         positive("lease_timeout_s", self.lease_timeout_s, 3600.0)?;
         positive("header_read_timeout_s", self.header_read_timeout_s, 600.0)?;
+        positive("body_read_timeout_s", self.body_read_timeout_s, 600.0)?;
         positive("recordings_keep_gb", self.recordings_keep_gb, 1e6)?;
         if !(self.recordings_min_free_mb.is_finite() && self.recordings_min_free_mb >= 0.0) {
             return Err(ConfigError::new(

@@ -9,6 +9,7 @@ pub mod capture;
 pub mod cli;
 pub mod config;
 pub mod control;
+pub mod durable;
 pub mod events;
 pub mod lab;
 pub mod record;

@@ -24,7 +24,7 @@ fn start(dir_name: &str, extra: &str) -> Console {
     let dir = std::env::temp_dir().join(format!("softarm-access-{dir_name}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let config = dir.join("access.toml");
-    std::fs::write(&config, format!("[server]\nlease_timeout_s = 1.0\nmax_body_bytes = 4096\nmax_ws_message_bytes = 2048\nmax_viewers = 4\nheader_read_timeout_s = 1.0\nallowed_origins = [\"http://lab.example\"]\n{extra}")).unwrap();
+    std::fs::write(&config, format!("[server]\nlease_timeout_s = 1.0\nmax_body_bytes = 4096\nmax_ws_message_bytes = 2048\nmax_viewers = 4\nheader_read_timeout_s = 1.0\nbody_read_timeout_s = 1.0\nallowed_origins = [\"http://lab.example\"]\n{extra}")).unwrap();
     Console::with_env(
         &["--no-record", "--config", config.to_str().unwrap()],
         OPERATOR,
@@ -379,6 +379,21 @@ async fn the_edges_refuse_hostile_input_with_clear_errors() {
     let _ = s.read_to_string(&mut raw);
     assert!(raw.starts_with("HTTP/1.1 413"), "{raw}");
     assert!(raw.contains("too_large"), "{raw}");
+    // No body is read before its token is checked: a request without one is a 401 on its
+    // headers alone, while its declared body has not come (the client sends a little, then
+    // stalls). With the token, a body that stalls is a 408 once server.body_read_timeout_s (1 s
+    // here) has passed. (The read timeout only bounds a console that would wait for ever.)
+    for (auth, answer) in [
+        ("", "HTTP/1.1 401"),
+        (format!("Authorization: Bearer {OPERATOR}\r\n").as_str(), "HTTP/1.1 408"),
+    ] {
+        let mut s = std::net::TcpStream::connect(&c.addr).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
+        write!(s, "PUT /api/setpoints HTTP/1.1\r\nHost: {}\r\n{auth}Content-Type: application/json\r\nContent-Length: 1000\r\n\r\n{{\"spam_pa\"", c.addr).unwrap();
+        let mut head = [0u8; 12];
+        s.read_exact(&mut head).unwrap();
+        assert_eq!(String::from_utf8_lossy(&head), answer, "{auth:?}");
+    }
     // Nothing changed.
     assert_eq!(
         call(&c, "GET", "/api/state", OPERATOR, None, None).1["setpoint_pa"]["spam"],

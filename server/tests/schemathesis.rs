@@ -10,10 +10,13 @@ use support::{Console, ROOT};
 
 #[test]
 fn schemathesis_finds_nothing_and_the_loop_runs_on() {
-    // The poses it saves go to a scratch data directory, not the user's.
+    // The poses it saves go to a scratch data directory, not the user's. The console records
+    // there too: then GET /api/recordings lists a file, and its links lead schemathesis to the
+    // routes that take a recording's name (and a marker has a recording to go into).
     let data = std::env::temp_dir().join(format!("softarm-schemathesis-data-{}", std::process::id()));
+    let recordings = data.join("recordings");
     let server = Console::with_env(
-        &["--no-record"],
+        &["--record", recordings.to_str().unwrap()],
         "st-token",
         &[("XDG_DATA_HOME", data.to_str().unwrap())],
     );
@@ -60,6 +63,14 @@ fn schemathesis_finds_nothing_and_the_loop_runs_on() {
     );
     assert!(out.status.success(), "schemathesis failed:\n{text}");
     assert!(!text.contains("Server error"), "{text}");
+    // Each route that takes a recording's name was reached with a name the console listed (its
+    // links), not only with made-up names that get a 404.
+    for route in ["GET /api/recordings/{name}", "POST /api/recordings/{name}/link"] {
+        assert!(
+            !text.contains(&format!("- {route}\n")),
+            "schemathesis never reached {route} past a 404:\n{text}"
+        );
+    }
     // The loop ran on throughout, at its rate (the contract's 500 Hz, with a margin of 2).
     let after = diagnostics();
     assert!(after["loop"]["cycles"].as_u64().unwrap() > before["loop"]["cycles"].as_u64().unwrap());

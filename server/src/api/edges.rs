@@ -2,6 +2,10 @@
 //!
 //! - Request bodies are capped (`server.max_body_bytes`): 413 with the JSON error, whether the
 //!   client declares the length or streams it.
+//! - No body is read before its request's token is checked (a request without one is a 401 on
+//!   its headers alone), and a body must then arrive within `server.body_read_timeout_s`: 408
+//!   `body_timeout` beyond. So an unauthenticated client cannot make the console hold its
+//!   bodies, nor a slow one hold the control lease in flight.
 //! - Websocket messages are capped (`server.max_ws_message_bytes`): the connection closes with
 //!   1009 ("message too big").
 //! - Websocket viewers are capped (`server.max_viewers`): 503 JSON beyond.
@@ -30,6 +34,7 @@ pub struct Edges {
     pub max_ws_message_bytes: usize,
     pub max_viewers: usize,
     pub header_read_timeout: Duration,
+    pub body_read_timeout: Duration,
 }
 
 impl Edges {
@@ -43,7 +48,8 @@ impl Edges {
             max_body_bytes: c.max_body_bytes,
             max_ws_message_bytes: c.max_ws_message_bytes,
             max_viewers: c.max_viewers,
-            header_read_timeout: Duration::from_secs_f64(c.header_read_timeout_s),
+            header_read_timeout: softarm_hardware::rig::wait(c.header_read_timeout_s),
+            body_read_timeout: softarm_hardware::rig::wait(c.body_read_timeout_s),
         }
     }
 }
@@ -56,9 +62,9 @@ fn too_large(max: usize) -> Response {
     .into_response()
 }
 
-/// Refuses a declared body over the cap before reading it. (A streamed one is cut off by
-/// `DefaultBodyLimit` as the handler reads it, and answered 413 `too_large` too.)
-pub async fn limit_body(State(max): State<usize>, request: Request, next: Next) -> Response {
+/// Refuses a declared body over the cap, on the headers alone. (A streamed one is cut off by
+/// `DefaultBodyLimit` as it is read, and answered 413 `too_large` too.)
+pub async fn refuse_declared_too_large(State(max): State<usize>, request: Request, next: Next) -> Response {
     let declared = request
         .headers()
         .get(header::CONTENT_LENGTH)
@@ -67,30 +73,45 @@ pub async fn limit_body(State(max): State<usize>, request: Request, next: Next) 
     if declared.is_some_and(|n| n > max as u64) {
         return too_large(max);
     }
-    // Every body of this API is a JSON object; serde would take an array for a struct's fields
-    // in order, which the OpenAPI does not allow.
-    let json = request
-        .headers()
+    next.run(request).await
+}
+
+/// Reads the body, once the route's guard (`access::authorize`) has checked the token: within
+/// `server.body_read_timeout_s` (408 `body_timeout` beyond) and the cap (413). A JSON body must
+/// be an object: serde would take an array for a struct's fields in order, which the OpenAPI
+/// does not allow. Answers the request with its body read, or the refusal.
+pub async fn read_body(edges: &Edges, request: Request) -> Result<Request, Response> {
+    let max = edges.max_body_bytes;
+    let (parts, body) = request.into_parts();
+    let bytes = match tokio::time::timeout(edges.body_read_timeout, axum::body::to_bytes(body, max)).await {
+        Ok(Ok(bytes)) => bytes,
+        Ok(Err(_)) => return Err(too_large(max)),
+        Err(_) => {
+            return Err(super::ApiError::new(
+                ErrorCode::BodyTimeout,
+                format!(
+                    "the request body did not arrive within {:.0} s (server.body_read_timeout_s)",
+                    edges.body_read_timeout.as_secs_f64()
+                ),
+            )
+            .into_response())
+        }
+    };
+    let json = parts
+        .headers
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
         .is_some_and(|t| t.starts_with("application/json"));
-    if !json {
-        return next.run(request).await;
-    }
-    let (parts, body) = request.into_parts();
-    let Ok(bytes) = axum::body::to_bytes(body, max).await else {
-        return too_large(max);
-    };
-    if bytes
-        .iter()
-        .find(|b| !b.is_ascii_whitespace())
-        .is_some_and(|b| *b != b'{')
+    if json
+        && bytes
+            .iter()
+            .find(|b| !b.is_ascii_whitespace())
+            .is_some_and(|b| *b != b'{')
         && !bytes.trim_ascii().eq_ignore_ascii_case(b"null")
     {
-        return super::ApiError::new(ErrorCode::InvalidBody, "the body must be a JSON object").into_response();
+        return Err(super::ApiError::new(ErrorCode::InvalidBody, "the body must be a JSON object").into_response());
     }
-    next.run(Request::from_parts(parts, axum::body::Body::from(bytes)))
-        .await
+    Ok(Request::from_parts(parts, axum::body::Body::from(bytes)))
 }
 
 /// A browser's Origin must name the host it connected to, or be allowed by the config; clients

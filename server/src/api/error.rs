@@ -64,6 +64,7 @@ error_codes! {
     NotCalibrated = "not_calibrated" => CONFLICT,
     NotRecording = "not_recording" => CONFLICT,
     TooLarge = "too_large" => PAYLOAD_TOO_LARGE,
+    BodyTimeout = "body_timeout" => REQUEST_TIMEOUT,
     NotJson = "not_json" => UNSUPPORTED_MEDIA_TYPE,
     InvalidBody = "invalid_body" => UNPROCESSABLE_ENTITY,
     InvalidMessage = "invalid_message" => UNPROCESSABLE_ENTITY,

@@ -243,7 +243,36 @@ pub fn document(limits: &Limits) -> Value {
             }
         }
     }
+    recording_links(&mut doc);
     doc
+}
+
+/// Links from the list of recordings to the routes that take a listed name (the first file's),
+/// so that a client, and schemathesis's stateful phase, can follow a name the console gave.
+fn recording_links(doc: &mut Value) {
+    let id = |doc: &Value, route: &str, method: &str| {
+        doc.pointer(&format!("/paths/{}/{method}/operationId", route.replace('/', "~1")))
+            .cloned()
+    };
+    let (Some(get), Some(link)) = (
+        id(doc, "/api/recordings/{name}", "get"),
+        id(doc, "/api/recordings/{name}/link", "post"),
+    ) else {
+        return;
+    };
+    let name = json!({"name": "$response.body#/0/name"});
+    if let Some(ok) = doc
+        .pointer_mut("/paths/~1api~1recordings/get/responses/200")
+        .and_then(Value::as_object_mut)
+    {
+        ok.insert(
+            "links".into(),
+            json!({
+                "GetRecording": {"operationId": get, "parameters": name, "description": "the first recording listed, its bytes"},
+                "LinkRecording": {"operationId": link, "parameters": name, "description": "a viewer link to the first recording listed"},
+            }),
+        );
+    }
 }
 
 /// Replaces the value at a JSON pointer, when it is there.
@@ -282,6 +311,10 @@ fn standard_responses(path: &str, method: &str, op: &mut serde_json::Map<String,
     }
     if has_body {
         add("400", "bad JSON");
+        add(
+            "408",
+            "body_timeout: the body did not arrive within server.body_read_timeout_s",
+        );
         add("413", "the body is over server.max_body_bytes");
         add("415", "the body is not application/json");
         add("422", "a field out of range, missing, unknown or of the wrong type");

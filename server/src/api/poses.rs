@@ -35,12 +35,17 @@ pub struct Poses {
 
 impl Poses {
     /// Loads `poses.json` from `dir` (none yet is an empty set). A file that does not parse is
-    /// kept aside as `poses.json.bad`, never overwritten, and the console starts with none.
+    /// moved aside as `poses.json.unreadable-<unix time>`, never overwritten, and the console
+    /// starts with none.
     pub fn load(dir: &std::path::Path) -> Self {
         let file = dir.join("poses.json");
         let poses = match std::fs::read_to_string(&file) {
             Ok(text) => serde_json::from_str(&text).unwrap_or_else(|e| {
-                let aside = file.with_extension("json.bad");
+                // Its own name each time: an earlier unreadable file is never overwritten.
+                let stamp = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map_or(0, |d| d.as_secs());
+                let aside = file.with_extension(format!("json.unreadable-{stamp}"));
                 tracing::warn!(
                     "{} does not parse ({e}): kept as {} and starting with no poses",
                     file.display(),
@@ -65,7 +70,8 @@ impl Poses {
         self.lock().get(name).copied()
     }
 
-    /// Writes every pose: to a temporary file, then renamed over the old one.
+    /// Writes every pose ([`crate::durable::replace`]); the caller holds the poses' lock, so
+    /// that two saves never interleave.
     fn save(&self, poses: &BTreeMap<String, Pose>) -> Result<(), ApiError> {
         let fail = |e: std::io::Error| {
             ApiError::new(
@@ -73,13 +79,8 @@ impl Poses {
                 format!("cannot write {}: {e}", self.file.display()),
             )
         };
-        if let Some(dir) = self.file.parent() {
-            std::fs::create_dir_all(dir).map_err(fail)?;
-        }
-        let tmp = self.file.with_extension("json.tmp");
         let text = serde_json::to_string_pretty(poses).unwrap_or_default() + "\n";
-        std::fs::write(&tmp, text).map_err(fail)?;
-        std::fs::rename(&tmp, &self.file).map_err(fail)
+        crate::durable::replace(&self.file, text.as_bytes()).map_err(fail)
     }
 
     /// Saves or replaces `name`; on a failed write nothing changes.

@@ -1,6 +1,7 @@
 //! The console's routes: the REST API under `/api` (each method guarded by the token, the
 //! role and the lease), the websocket, the viewer links and rerun's web viewer, and the page;
-//! and the layers every request passes (compression, timeout, body caps, redacted tracing).
+//! and the layers every request passes (compression, timeout, body caps, redacted tracing). A
+//! route's guard checks the token before its body is read.
 
 use super::*;
 
@@ -10,6 +11,7 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
     let app_for_ws = app.clone();
     // Each method's handler is guarded (token, role, lease); a method a route does not have is
     // a 405 before any of that, as the OpenAPI's "unsupported method" promises.
+    // The token first, on the headers alone; only then is the body read (edges::read_body).
     let auth = || axum::middleware::from_fn_with_state(app.clone(), access::authorize);
     let protected = Router::new()
         .route("/state", get(get_state).route_layer(auth()))
@@ -108,7 +110,7 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         ))
         .layer(axum::middleware::from_fn_with_state(
             options.edges.max_body_bytes,
-            edges::limit_body,
+            edges::refuse_declared_too_large,
         ))
         .layer(axum::extract::DefaultBodyLimit::max(options.edges.max_body_bytes))
         .layer(tower_http::trace::TraceLayer::new_for_http().make_span_with(edges::redacted_span))

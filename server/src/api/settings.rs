@@ -54,6 +54,8 @@ pub struct Settings {
     inner: Mutex<Inner>,
     /// Where `save` writes.
     path: PathBuf,
+    /// Held by a save while it writes.
+    saving: Mutex<()>,
 }
 
 #[derive(Debug)]
@@ -76,6 +78,7 @@ impl Settings {
         Self {
             inner: Mutex::new(inner),
             path: data_dir.join("settings.toml"),
+            saving: Mutex::new(()),
         }
     }
 
@@ -196,20 +199,18 @@ impl Settings {
         out
     }
 
-    /// Writes [`Self::overlay`] to `settings.toml` (through a rename); answers the path.
+    /// Writes [`Self::overlay`] to `settings.toml` ([`crate::durable::replace`]); answers the
+    /// path.
     pub fn save(&self) -> std::io::Result<(PathBuf, toml::Table)> {
+        // One save at a time: two would share the temporary file.
+        let _one = self.saving.lock().unwrap_or_else(PoisonError::into_inner);
         let overlay = self.overlay();
         let text = format!(
             "# softarm live settings, saved from the console: use with `softarm serve --config {}`\n{}",
             self.path.display(),
             toml::to_string(&overlay).map_err(std::io::Error::other)?
         );
-        if let Some(dir) = self.path.parent() {
-            std::fs::create_dir_all(dir)?;
-        }
-        let tmp = self.path.with_extension("toml.tmp");
-        std::fs::write(&tmp, text)?;
-        std::fs::rename(&tmp, &self.path)?;
+        crate::durable::replace(&self.path, text.as_bytes())?;
         Ok((self.path.clone(), overlay))
     }
 }
@@ -313,6 +314,45 @@ mod tests {
             Some(50.0)
         );
         assert_eq!(overlay["servo"].as_table().map(toml::Table::len), Some(1), "{overlay}");
+    }
+
+    /// Every live number, patched to any f64 a client can send (JSON carries no NaN or
+    /// infinity; a config file can, and `positive` refuses them): refused by name, or applied
+    /// within the bounds a robot can live with. Nothing past them reaches a wait or a step.
+    #[test]
+    fn every_live_number_is_refused_by_name_or_applied_within_its_bounds() {
+        let s = settings();
+        let numbers: Vec<(String, String)> = ["servo", "console"]
+            .iter()
+            .flat_map(|table| {
+                let view = s.view();
+                view[*table]
+                    .as_object()
+                    .into_iter()
+                    .flatten()
+                    .filter(|(_, v)| v.is_number())
+                    .map(|(k, _)| (table.to_string(), k.clone()))
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        assert!(numbers.len() >= 15, "{numbers:?}");
+        for (table, key) in numbers {
+            for v in [1e308, -1e308, 1e19, -1.0, 0.0, -0.0, 5e-324, 1e-300, f64::MAX] {
+                // Each on a fresh console's settings: one value, not what earlier ones left.
+                let s = settings();
+                let patch = json!({ table.as_str(): { key.as_str(): v } });
+                match s.patch(&patch) {
+                    Err(e) => assert!(e.message.contains(&format!("{table}.{key}")), "{patch}: {}", e.message),
+                    Ok(_) => {
+                        let servo = s.servo();
+                        assert!(servo.calibration_settle_s <= crate::servo::config::MAX_CALIBRATION_SETTLE_S);
+                        assert!(servo.max_step_pa <= 100_000.0 && servo.lead_pa <= 100_000.0, "{patch}");
+                        assert!(servo.gain_at_zero <= 10.0 && servo.gain_at_infinity <= 10.0, "{patch}");
+                        assert!(s.console().jog_px_s.is_finite(), "{patch}");
+                    }
+                }
+            }
+        }
     }
 
     #[test]

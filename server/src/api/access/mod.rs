@@ -137,7 +137,8 @@ pub fn bearer(headers: &HeaderMap) -> Option<&str> {
         .and_then(|v| v.strip_prefix("Bearer "))
 }
 
-/// The middleware on every route but health: a valid token (401), then the role and the lease.
+/// The middleware on every route but health: a valid token (401), then the role and the lease,
+/// then the body ([`super::edges::read_body`]): none is read for a request refused on its headers.
 /// The role goes into the request's extensions for the handlers that need it.
 pub async fn authorize(State(app): State<AppState>, mut request: Request, next: Next) -> Response {
     let Some(role) = app.tokens.role(bearer(request.headers())) else {
@@ -162,6 +163,11 @@ pub async fn authorize(State(app): State<AppState>, mut request: Request, next: 
         Err(e) => return e.into_response(),
     };
     request.extensions_mut().insert(role);
+    // Only now, with the token checked, is the body read.
+    let request = match super::edges::read_body(&app.edges, request).await {
+        Ok(request) => request,
+        Err(refused) => return refused,
+    };
     let response = next.run(request).await;
     drop(guard);
     response

@@ -256,6 +256,11 @@ pub fn run(ctx: &ServoContext) {
                         }
                     }
                 }
+                // Its caller gave up (its connection closed, or its 180 s passed) while it
+                // queued: nobody waits for it, so it does not move the arm (#29).
+                Request::Calibrate { reply, .. } if reply.is_closed() => {
+                    ctx.event(Level::Note, "a calibration whose caller has gone is dropped".into());
+                }
                 Request::Calibrate { around, reply } => {
                     active = None;
                     let result = run_calibration(ctx, &mut last_seq, ctx.resolve(around));
