@@ -450,6 +450,21 @@ async fn the_edges_refuse_hostile_input_with_clear_errors() {
         }
         other => panic!("expected 503, got {other}"),
     }
+    // One place more is kept for the operator: the viewers who fill the rest cannot shut out
+    // the one who can stop the robot.
+    let operator = connect(&c, OPERATOR).await;
+    assert!(
+        tokio_tungstenite::connect_async(format!("ws://{}/ws?token={OPERATOR}", c.addr))
+            .await
+            .is_err(),
+        "a second operator socket past the kept place"
+    );
+    drop(operator);
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while call(&c, "GET", "/api/diagnostics", OPERATOR, None, None).1["clients"] != 4 {
+        assert!(Instant::now() < deadline, "the operator's place was not given back");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
     drop(viewers.pop());
     let deadline = Instant::now() + Duration::from_secs(5);
     while tokio_tungstenite::connect_async(format!("ws://{}/ws?token={VIEWER}", c.addr))

@@ -207,6 +207,29 @@ fn named_poses_are_saved_applied_and_survive_a_restart() {
     assert_eq!(call(&addr, "DELETE", "/api/poses/second", None).0, 200);
     assert_eq!(call(&addr, "GET", "/api/poses", None).1.as_array().unwrap().len(), 1);
     drop(console);
+
+    // A poses.json that does not parse is moved aside under its own name, never overwritten:
+    // the console starts with none, and a save then writes a new file beside it.
+    let poses = dir.join("data").join("poses.json");
+    std::fs::write(&poses, "{ torn").unwrap();
+    let console = Console::with_args(&args, "tok");
+    let addr = console.addr.clone();
+    ready(&addr);
+    assert_eq!(call(&addr, "GET", "/api/poses", None).1, serde_json::json!([]));
+    let aside: Vec<std::path::PathBuf> = std::fs::read_dir(dir.join("data"))
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("poses.json.unreadable-"))
+        })
+        .collect();
+    assert_eq!(aside.len(), 1, "{aside:?}");
+    assert_eq!(std::fs::read_to_string(&aside[0]).unwrap(), "{ torn");
+    assert_eq!(call(&addr, "PUT", "/api/poses/third", Some("{}")).0, 200);
+    assert_eq!(std::fs::read_to_string(&aside[0]).unwrap(), "{ torn");
+    drop(console);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

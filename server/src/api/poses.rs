@@ -31,14 +31,17 @@ pub struct Pose {
 pub struct Poses {
     file: PathBuf,
     poses: Mutex<BTreeMap<String, Pose>>,
+    /// Why nothing is saved: an unreadable file that could not be moved aside stays as it was.
+    kept: Option<String>,
 }
 
 impl Poses {
     /// Loads `poses.json` from `dir` (none yet is an empty set). A file that does not parse is
     /// moved aside as `poses.json.unreadable-<unix time>`, never overwritten, and the console
     /// starts with none.
-    pub fn load(dir: &std::path::Path) -> Self {
+    pub fn load(dir: &std::path::Path, events: &crate::events::Events) -> Self {
         let file = dir.join("poses.json");
+        let mut kept = None;
         let poses = match std::fs::read_to_string(&file) {
             Ok(text) => serde_json::from_str(&text).unwrap_or_else(|e| {
                 // Its own name each time: an earlier unreadable file is never overwritten.
@@ -46,12 +49,24 @@ impl Poses {
                     .duration_since(std::time::UNIX_EPOCH)
                     .map_or(0, |d| d.as_secs());
                 let aside = file.with_extension(format!("json.unreadable-{stamp}"));
-                tracing::warn!(
-                    "{} does not parse ({e}): kept as {} and starting with no poses",
-                    file.display(),
-                    aside.display()
+                let moved = std::fs::rename(&file, &aside);
+                events.send(
+                    crate::events::Level::Warn,
+                    match moved {
+                        Ok(()) => format!(
+                            "{} does not parse ({e}): moved aside as {}; starting with no poses",
+                            file.display(),
+                            aside.display()
+                        ),
+                        Err(m) => {
+                            kept = Some(format!("{} does not parse and cannot be moved aside ({m}): it is kept as it is, and no pose is saved until it is moved", file.display()));
+                            format!(
+                                "{} does not parse ({e}) and cannot be moved aside ({m}): starting with no poses, and saving none over it",
+                                file.display()
+                            )
+                        }
+                    },
                 );
-                let _ = std::fs::rename(&file, &aside);
                 BTreeMap::new()
             }),
             Err(_) => BTreeMap::new(),
@@ -59,6 +74,7 @@ impl Poses {
         Self {
             file,
             poses: Mutex::new(poses),
+            kept,
         }
     }
 
@@ -79,6 +95,9 @@ impl Poses {
                 format!("cannot write {}: {e}", self.file.display()),
             )
         };
+        if let Some(why) = &self.kept {
+            return Err(ApiError::new(ErrorCode::NotSaved, why.clone()));
+        }
         let text = serde_json::to_string_pretty(poses).unwrap_or_default() + "\n";
         crate::durable::replace(&self.file, text.as_bytes()).map_err(fail)
     }

@@ -191,8 +191,17 @@ pub(super) async fn post_calibrate(
     }
     // A calibration already running (the one at start): wait for its answer.
     let (tx, rx) = tokio::sync::oneshot::channel();
+    // Checked again when it starts: the lease must still be where it was now (the guard has
+    // checked this caller against it).
+    let lease = app.lease.subscribe();
+    let then = lease.borrow().clone();
+    let allowed = crate::servo::service::StillAllowed(Box::new(move || *lease.borrow() == then));
     app.servo
-        .request(crate::servo::service::Request::Calibrate { around, reply: tx })
+        .request(crate::servo::service::Request::Calibrate {
+            around,
+            reply: tx,
+            allowed,
+        })
         .map_err(ApiError::from)?;
     let answer = tokio::time::timeout(Duration::from_secs(180), rx)
         .await

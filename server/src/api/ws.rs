@@ -191,7 +191,13 @@ pub async fn upgrade(
         )
         .into_response();
     }
-    let Some(slot) = ViewerSlot::take(&app.clients, app.edges.max_viewers) else {
+    // Viewer tokens share server.max_viewers; one place more is kept for the operator, so that
+    // viewers who fill the rest never shut out the one who can stop the robot.
+    let places = match role {
+        Role::Viewer => app.edges.max_viewers,
+        Role::Operator => app.edges.max_viewers + 1,
+    };
+    let Some(slot) = ViewerSlot::take(&app.clients, places) else {
         return ApiError::new(
             ErrorCode::TooManyViewers,
             format!(

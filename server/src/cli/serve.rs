@@ -88,7 +88,10 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
         payload: Arc::new(crate::api::payload::Payload::new(&robot.model)),
         model: Arc::new(robot.model.clone()),
         recordings: Arc::new(crate::api::recordings::Recordings::new(recordings_dir)),
-        poses: Arc::new(crate::api::poses::Poses::load(&crate::config::data_dir(&config.server))),
+        poses: Arc::new(crate::api::poses::Poses::load(
+            &crate::config::data_dir(&config.server),
+            &robot.events,
+        )),
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -398,6 +398,7 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     robot.servo.request(crate::servo::service::Request::Calibrate {
         around: crate::servo::service::Around::Rest,
         reply: tx,
+        allowed: crate::servo::service::StillAllowed::always(),
     })?;
     let live_delay_s = match rx.blocking_recv() {
         Ok(Ok(c)) => c.body.map(|b| b.delay_s),

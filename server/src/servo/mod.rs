@@ -37,6 +37,8 @@ pub enum ServoError {
     Singular([[f64; 3]; 2]),
     #[error("cannot calibrate during an e-stop or a fault")]
     Halted,
+    #[error("calibration dropped: {0}")]
+    Dropped(&'static str),
 }
 pub use jacobian::ImageJacobian;
 pub use law::{LawStep, ServoLaw, ServoState};

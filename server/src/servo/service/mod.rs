@@ -26,7 +26,7 @@ mod calibration;
 mod shared;
 use calibration::{run_calibration, wait_for_backbone};
 use shared::lock;
-pub use shared::{Around, QueueFull, Request, ServoShared, ServoStatus};
+pub use shared::{Around, QueueFull, Request, ServoShared, ServoStatus, StillAllowed};
 
 /// Everything the servo thread needs.
 #[derive(Debug, Clone)]
@@ -261,7 +261,17 @@ pub fn run(ctx: &ServoContext) {
                 Request::Calibrate { reply, .. } if reply.is_closed() => {
                     ctx.event(Level::Note, "a calibration whose caller has gone is dropped".into());
                 }
-                Request::Calibrate { around, reply } => {
+                // The control lease changed hands while it queued: its caller no longer commands.
+                Request::Calibrate { reply, allowed, .. } if !(allowed.0)() => {
+                    ctx.event(
+                        Level::Note,
+                        "a calibration asked before the control lease changed hands is dropped".into(),
+                    );
+                    let _ = reply.send(Err(ServoError::Dropped(
+                        "the control lease changed hands while it queued",
+                    )));
+                }
+                Request::Calibrate { around, reply, .. } => {
                     active = None;
                     let result = run_calibration(ctx, &mut last_seq, ctx.resolve(around));
                     if let Ok(c) = result {

@@ -21,7 +21,26 @@ pub enum Request {
     Calibrate {
         around: Around,
         reply: tokio::sync::oneshot::Sender<Result<Calibration, ServoError>>,
+        /// Whether its caller may still have the arm moved for it, asked when it starts (it
+        /// may have queued behind another): the control lease still where it was when asked.
+        allowed: StillAllowed,
     },
+}
+
+/// A check made when a queued request starts, not only when it was asked.
+pub struct StillAllowed(pub Box<dyn Fn() -> bool + Send>);
+
+impl StillAllowed {
+    /// No check: a caller with no lease to lose (a benchmark's own console).
+    pub fn always() -> Self {
+        Self(Box::new(|| true))
+    }
+}
+
+impl std::fmt::Debug for StillAllowed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("StillAllowed(..)")
+    }
 }
 
 /// Where to calibrate the image Jacobian.
