@@ -443,6 +443,9 @@ async fn configure(ctx: &mut Context, plan: &Plan, shared: &LinkShared) -> Resul
     Ok(())
 }
 
+/// How many times the start tries the device before it fails for a late answer.
+const START_TRIES: usize = 5;
+
 fn io_thread(
     map: RigMap,
     clock: Arc<dyn Clock>,
@@ -465,45 +468,61 @@ fn io_thread(
             Transport::Tcp => "rig.modbus.address",
             Transport::Rtu => "rig.modbus.device",
         };
-        // Before anything else: the device's watchdog, then the safe outputs.
-        let mut ctx = match connect(&plan.map).await {
-            Ok(c) => c,
-            Err(reason) => {
-                let _ = ready.send(Err(LinkError {
-                    key: key.into(),
-                    reason,
-                }));
-                return;
+        // Before anything else: the device's watchdog, then the safe outputs, then a first
+        // reading. A device that answers one of them late (a busy host, a lost packet) is tried
+        // again on a fresh connection, up to START_TRIES times; one that cannot be reached, or
+        // refuses (an exception), fails the start at once.
+        let mut written;
+        let mut tries = 0;
+        let ctx = loop {
+            tries += 1;
+            let mut ctx = match connect(&plan.map).await {
+                Ok(c) => c,
+                Err(reason) => {
+                    let _ = ready.send(Err(LinkError {
+                        key: key.into(),
+                        reason,
+                    }));
+                    return;
+                }
+            };
+            written = Written::default();
+            let started = async {
+                configure(&mut ctx, &plan, &shared)
+                    .await
+                    .map_err(|e| ("rig.modbus.watchdog", String::new(), e))?;
+                write_outputs(&mut ctx, &plan, &Outputs::SAFE, &mut written, &shared)
+                    .await
+                    .map_err(|e| ("rig.valves", "cannot write the safe outputs: ".to_string(), e))?;
+                read_inputs(&mut ctx, &plan, clock.as_ref(), &shared)
+                    .await
+                    .map_err(|e| ("rig.sensors", "cannot read the sensors: ".to_string(), e))
             }
-        };
-        let mut written = Written::default();
-        if let Err(TxError::Link(e) | TxError::Exception(e)) = configure(&mut ctx, &plan, &shared).await {
-            let _ = ready.send(Err(LinkError {
-                key: "rig.modbus.watchdog".into(),
-                reason: e,
-            }));
-            return;
-        }
-        if let Err(TxError::Link(e) | TxError::Exception(e)) =
-            write_outputs(&mut ctx, &plan, &Outputs::SAFE, &mut written, &shared).await
-        {
-            let _ = ready.send(Err(LinkError {
-                key: "rig.valves".into(),
-                reason: format!("cannot write the safe outputs: {e}"),
-            }));
-            return;
-        }
-        match read_inputs(&mut ctx, &plan, clock.as_ref(), &shared).await {
-            Ok(s) => shared.snapshot.store(Some(s)),
-            Err(TxError::Link(e) | TxError::Exception(e)) => {
-                let _ = ready.send(Err(LinkError {
-                    key: "rig.sensors".into(),
-                    reason: format!("cannot read the sensors: {e}"),
-                }));
+            .await;
+            let (step, prefix, e) = match started {
+                Ok(s) => {
+                    shared.snapshot.store(Some(s));
+                    break ctx;
+                }
+                Err(failed) => failed,
+            };
+            let (late, reason) = match e {
+                TxError::Link(r) => (true, r),
+                TxError::Exception(r) => (false, r),
+            };
+            if late && tries < START_TRIES {
+                tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+                continue;
+            }
+            if step == "rig.sensors" {
                 let _ = write_outputs(&mut ctx, &plan, &Outputs::SAFE, &mut written, &shared).await;
-                return;
             }
-        }
+            let _ = ready.send(Err(LinkError {
+                key: step.into(),
+                reason: format!("{prefix}{reason}"),
+            }));
+            return;
+        };
         shared.connected.store(true, Ordering::Relaxed);
         let _ = ready.send(Ok(()));
         let mut link = Some(ctx);
