@@ -16,6 +16,8 @@ outputs when its master dies), the chambers' pressures and the masters connected
 
 import argparse
 import asyncio
+import collections
+import itertools
 import json
 import math
 import os
@@ -24,6 +26,7 @@ import time
 
 from pymodbus.constants import ExcCodes
 from pymodbus.server import ModbusSerialServer, ModbusTcpServer
+from pymodbus.server.requesthandler import ServerRequestHandler
 from pymodbus.simulator import DataType, SimData, SimDevice
 
 SUPPLY_KPA = 60.0
@@ -53,6 +56,15 @@ class Plant:
         self.writes = 0
         # The Modbus TCP server, once it runs: its open connections are part of the state.
         self.server = None
+        # The last writes, each with the connection that made it (for a test that must say who
+        # wrote what it finds), and the connection whose request is being served.
+        self.recent_writes = collections.deque(maxlen=24)
+        self.serving = None
+        # Per connection, in the order they came: its first writes, and how many of its writes
+        # opened an inlet.
+        self.first_writes = {}
+        self.inlet_openings = {}
+        self.opening_writes = []
 
     def volts(self, address):
         if address not in self.hr or address + 1 not in self.hr:
@@ -83,8 +95,20 @@ class Plant:
                         registers[a - start_address] = w
         elif set_values is not None and function_code in (6, 16):
             self.writes += 1
+            self.recent_writes.append(
+                [round(time.monotonic() - self.started, 4), self.serving, address, [int(w) for w in set_values]]
+            )
             for k, w in enumerate(set_values):
                 self.hr[address + k] = int(w)
+            first = self.first_writes.setdefault(self.serving, [])
+            if len(first) < 16:
+                first.append([address, [int(w) for w in set_values]])
+            opens = any(address <= inlet < address + len(set_values) and self.volts(inlet) > 0 for inlet, _, _ in VALVES)
+            self.inlet_openings[self.serving] = self.inlet_openings.get(self.serving, 0) + int(opens)
+            if opens and len(self.opening_writes) < 32:
+                self.opening_writes.append(
+                    [round(time.monotonic() - self.started, 4), self.serving, address, [int(w) for w in set_values]]
+                )
         return None
 
     def state(self):
@@ -104,6 +128,14 @@ class Plant:
             # its last request to be served after it is gone: a reader that must see the
             # outputs settle waits for this to fall to 0, and for a state written after that.
             "connections": None if self.server is None else len(self.server.active_connections),
+            # [time_s, connection, first address, words] of the last writes.
+            "recent_writes": list(self.recent_writes),
+            # {connection: [[first address, words], ...]}: each connection's first 16 writes.
+            "first_writes": self.first_writes,
+            # {connection: how many of its writes left an inlet open}.
+            "inlet_openings": self.inlet_openings,
+            # [time_s, connection, first address, words] of the first 32 writes that did.
+            "opening_writes": self.opening_writes,
         }
 
 
@@ -121,6 +153,21 @@ async def physics(plant, state_path):
             with open(tmp, "w") as f:
                 json.dump(plant.state(), f)
             os.replace(tmp, state_path)
+
+
+def serve_naming_the_connection(plant):
+    """Has the plant know which connection each request it serves came from."""
+    handle = ServerRequestHandler.handle_request
+    # pymodbus names a connection by id(), which a later connection can reuse: number them.
+    serials = itertools.count(1)
+
+    async def handle_request(self):
+        if not hasattr(self, "plant_serial"):
+            self.plant_serial = f"connection {next(serials)}"
+        plant.serving = self.plant_serial
+        await handle(self)
+
+    ServerRequestHandler.handle_request = handle_request
 
 
 def device(plant):
@@ -146,6 +193,7 @@ async def main():
     ap.add_argument("--fill-per-s", type=float, default=6.0, help="the inlet's conductance: dp/dt = this * u (supply - p), 1/s")
     args = ap.parse_args()
     plant = Plant(args.fail_reads_after, args.fill_per_s)
+    serve_naming_the_connection(plant)
     if args.rtu:
         server = ModbusSerialServer(device(plant), port=args.rtu, baudrate=args.baud)
     else:

@@ -347,9 +347,12 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
         let mut commands = [ValveCommand::VENT; 4];
         for chamber in Chamber::ALL {
             let i = chamber.index();
-            let measured = readings.map_or(f64::NAN, |r| r[i].pressure_pa);
+            let (measured, sampled_s) = readings.map_or((f64::NAN, now), |r| (r[i].pressure_pa, r[i].time_s));
             commands[i] = match actions[i] {
-                Action::Control => self.pids[i].update(&self.cfg, targets[i].clamp(0.0, self.max_pa[i]), measured, dt),
+                Action::Control => {
+                    let target = targets[i].clamp(0.0, self.max_pa[i]);
+                    self.pids[i].update(&self.cfg, target, measured, sampled_s, dt)
+                }
                 Action::Hold => {
                     self.pids[i].reset(measured);
                     ValveCommand::HOLD

@@ -252,7 +252,7 @@ fn observer_cost(cfg: &crate::control::ControlConfig) -> ObserverCost {
         let start = Instant::now();
         for k in 0..CYCLES {
             let target = [3000.0, 12000.0, 6000.0, 20000.0][(k / 1000) % 4];
-            let c = pid.update(cfg, target, p, dt);
+            let c = pid.update(cfg, target, p, k as f64 * dt, dt);
             p += dt * (c.inlet * 60000.0 * (1.0 - p / 50000.0).max(0.0).sqrt() - c.exhaust * 190.0 * p.max(0.0).sqrt());
             if observe {
                 observer.command(c, dt);

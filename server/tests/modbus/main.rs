@@ -312,17 +312,66 @@ fn after_kill_9_the_next_start_closes_the_open_inlet_before_anything_else() {
         "nothing changed the outputs after the kill"
     );
 
-    // The next start: the URL is printed only after the safe outputs are written.
+    // The next start: the URL is printed only after the safe outputs are written. Its loop
+    // takes over at once, so what the plant holds a moment later is the loop's; what the start
+    // must have done is in the order of its writes.
+    let before: Vec<String> = killed["first_writes"].as_object().unwrap().keys().cloned().collect();
     let console = Console::start(&rig);
+    std::thread::sleep(Duration::from_secs(1));
     let p = plant.read_fresh();
-    assert_eq!(inlet(&p), 0.0, "{p}");
-    assert_eq!(
-        p["valve_v"]["30002"].as_f64().unwrap(),
-        10.0,
-        "the exhaust is open: {p}"
+    let firsts = p["first_writes"].as_object().unwrap();
+    // Its connections: more than one if the start tried the plant again, or a starved plant
+    // answered late and the link was opened afresh.
+    let new: Vec<&String> = firsts.keys().filter(|c| !before.contains(c)).collect();
+    assert!(!new.is_empty(), "the new console wrote nothing: {p}");
+    let words = |c: &String| -> Vec<(u64, Vec<u64>)> {
+        firsts[c]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|w| {
+                let words = w[1].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+                (w[0].as_u64().unwrap(), words)
+            })
+            .collect()
+    };
+    // On each, the safe outputs before any other valve values: every inlet shut, every exhaust
+    // open (float32 words: 10 V on the TDACs, 5 V on DAC1).
+    let safe = |a: u64| -> Vec<u64> {
+        if a == 1000 {
+            vec![0, 0, 16544, 0]
+        } else {
+            vec![0, 0, 16672, 0, 0, 0, 16672, 0, 0, 0, 16672, 0]
+        }
+    };
+    for c in &new {
+        let writes = words(c);
+        for block in [1000, 30000] {
+            if let Some((_, first)) = writes.iter().find(|(a, _)| *a == block) {
+                assert_eq!(first, &safe(block), "{c}: the safe outputs first ({block}): {writes:?}");
+            }
+        }
+    }
+    // The start's own connection arms the T7's watchdog (u32 1 at 61600, 61604, 61620) before
+    // it writes any valve.
+    let started = new
+        .iter()
+        .map(|c| words(c))
+        .find(|w| w.iter().any(|(a, _)| *a == 61620))
+        .unwrap_or_else(|| panic!("the new console armed no watchdog: {p}"));
+    let first_valves = started.iter().position(|(a, _)| *a == 1000 || *a == 30000);
+    let armed = started.iter().position(|(a, w)| *a == 61620 && w == &[0, 1]);
+    assert!(
+        armed.is_some() && first_valves.is_none_or(|v| armed < Some(v)),
+        "the watchdog first: {started:?}"
     );
-    // The T7's watchdog registers were written (u32 1 at 61600, 61604, 61620).
     assert_eq!(p["watchdog"], serde_json::json!([0, 1, 0, 1, 0, 1]), "{p}");
+    // With every setpoint at zero, nothing the new console wrote opened an inlet (a derivative
+    // kick from a loop catching up once did, for a fifth of a second).
+    for c in new {
+        assert_eq!(p["inlet_openings"][c], 0, "the new console opened an inlet: {p}");
+    }
+    assert_eq!(inlet(&p), 0.0, "{p}");
     drop(console);
 }
 
@@ -502,9 +551,11 @@ fn doctor_checks_the_rig_zeroes_the_sensors_and_fails_fast_against_a_dead_addres
             "{name}: {out}"
         );
     }
-    // The identification ran over Modbus against the plant: every chamber's curves are learned
-    // (the plant's first-order fill and vent, not the simulator's). Its fill is five times the
-    // simulator's: a 20 ms stretch crosses several bins, and the bins between are interpolated.
+    // The identification ran over Modbus against the plant: every chamber's curves are learned,
+    // and they are the plant's (its first-order fill dp/dt = 6 u (60 kPa - p) and vent
+    // 6 u p at full opening, not the simulator's). What is checked is the rates, not how many
+    // bins they fill: a starved plant steps in coarse stretches that skip bins, but what it
+    // learns where it lands must still be the plant's.
     eprintln!(
         "{}",
         out.lines()
@@ -518,12 +569,31 @@ fn doctor_checks_the_rig_zeroes_the_sensors_and_fails_fast_against_a_dead_addres
         .iter()
         .zip(identified.observers(&config.control, model.max_pa()).unwrap())
     {
-        let (fill, vent) = o.learned_bins(&config.control);
-        assert!(
-            fill >= 10 && vent >= 20,
-            "{}: {fill} fill and {vent} vent bins learned\n{out}",
-            c.name()
-        );
+        let m = o.model(&config.control);
+        let against = |rates: &[Option<f64>], plant: &dyn Fn(f64) -> f64| -> Vec<(f64, f64)> {
+            rates
+                .iter()
+                .zip(&m.centre_pa)
+                .filter_map(|(r, &p)| r.map(|r| (p, r / plant(p))))
+                .collect()
+        };
+        for (curve, ratios) in [
+            ("fill", against(&m.fill, &|p| 6.0 * (60_000.0 - p))),
+            ("vent", against(&m.vent, &|p| 6.0 * p)),
+        ] {
+            let mut sorted: Vec<f64> = ratios.iter().map(|r| r.1).collect();
+            sorted.sort_by(f64::total_cmp);
+            let near = sorted.iter().filter(|r| (0.75..=1.25).contains(*r)).count();
+            let span = ratios.first().zip(ratios.last()).map_or(0.0, |(a, b)| b.0 - a.0);
+            assert!(
+                sorted.len() >= 6
+                    && span >= 8_000.0
+                    && (0.9..=1.1).contains(&sorted[sorted.len() / 2])
+                    && near * 5 >= sorted.len() * 4,
+                "{}: the {curve} learned is not the plant's (bin centre Pa, learned / plant): {ratios:.2?}\n{out}",
+                c.name()
+            );
+        }
     }
     // The offsets file is an overlay the console loads.
     let text = std::fs::read_to_string(&offsets).unwrap();

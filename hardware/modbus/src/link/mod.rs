@@ -404,6 +404,9 @@ async fn read_inputs(
 ) -> Result<Snapshot, TxError> {
     let order = plan.map.link.word_order;
     let mut values = vec![f64::NAN; plan.inputs.len()];
+    // Stamped halfway through the exchange: the device sampled somewhere between the request
+    // and its answer, and a late answer alone must not look like a later sample.
+    let asked_s = clock.now_s();
     for block in &plan.input_blocks {
         let words = read(ctx, block, plan, shared).await?;
         let mut at = 0usize;
@@ -414,7 +417,7 @@ async fn read_inputs(
             at += w;
         }
     }
-    let time_s = clock.now_s();
+    let time_s = 0.5 * (asked_s + clock.now_s());
     let supply_v = plan.map.sensors.supply_v;
     let pressures = std::array::from_fn(|i| {
         let volts = values[i];
