@@ -64,6 +64,9 @@ pub struct ServerConfig {
     pub header_read_timeout_s: f64,
     /// A request's body must arrive within this long once its token is checked, s: 408 beyond.
     pub body_read_timeout_s: f64,
+    /// Open connections that have not yet presented a valid token: past it, the oldest of them
+    /// is shed (never an authenticated one, so a flood cannot shut out the e-stop).
+    pub max_connections: usize,
     /// The recordings directory keeps at most this much; the oldest files go first, GB.
     pub recordings_keep_gb: f64,
     /// Below this much free disk space the recording stops (the robot runs on), MB.
@@ -109,6 +112,7 @@ impl ServerConfig {
             ("max_body_bytes", self.max_body_bytes, 1024),
             ("max_ws_message_bytes", self.max_ws_message_bytes, 1024),
             ("max_viewers", self.max_viewers, 1),
+            ("max_connections", self.max_connections, 16),
         ] {
             if v < min || v > 1 << 30 {
                 return Err(ConfigError::new(

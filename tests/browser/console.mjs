@@ -102,7 +102,7 @@ try {
   const held = before.setpoint_pa.spam;
   // Bent, that is, told apart from the rest pose (sPAMs at the servo's 1.5 kPa floor) by twice
   // the 500 Pa that the check below allows.
-  if (Math.max(...held) - 1500 <= 1000) fail(`the arm is not bent after the servo: sPAMs at ${held}`);
+  if (!(Math.max(...held) - 1500 > 1000)) fail(`the arm is not bent after the servo: sPAMs at ${JSON.stringify(held)} (mode ${before.mode}, servo ${JSON.stringify(before.servo)}); events: ${(await page.evaluate(() => window.softarm.events)).slice(-8).join(" | ")}`);
   const [request] = await Promise.all([
     page.waitForRequest((r) => r.url().endsWith("/api/calibrate") && r.method() === "POST", { timeout: 15000 }),
     page.click("#calibrate"),

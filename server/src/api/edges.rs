@@ -13,6 +13,9 @@
 //!   `server.allowed_origins`.
 //! - Headers must arrive within `server.header_read_timeout_s`, so that slow clients cannot
 //!   hold connections open without sending a request.
+//! - Connections that have not presented a valid token are capped (`server.max_connections`):
+//!   past it the oldest of them is shed ([`super::connections`]), so that the descriptors never
+//!   run out and an e-stop always connects.
 //! - Nothing logged holds a token: `?token=` is redacted from traced URIs.
 //!
 //! None of this runs on the control loop's thread.
@@ -35,6 +38,7 @@ pub struct Edges {
     pub max_viewers: usize,
     pub header_read_timeout: Duration,
     pub body_read_timeout: Duration,
+    pub max_connections: usize,
 }
 
 impl Edges {
@@ -50,6 +54,7 @@ impl Edges {
             max_viewers: c.max_viewers,
             header_read_timeout: softarm_hardware::rig::wait(c.header_read_timeout_s),
             body_read_timeout: softarm_hardware::rig::wait(c.body_read_timeout_s),
+            max_connections: c.max_connections,
         }
     }
 }
@@ -182,10 +187,12 @@ pub fn redacted_span(request: &axum::http::Request<axum::body::Body>) -> tracing
 pub async fn serve_http(
     listener: tokio::net::TcpListener,
     router: axum::Router,
-    header_read_timeout: Duration,
+    edges: &Edges,
     shutdown: impl std::future::Future<Output = ()>,
 ) {
     use hyper_util::rt::{TokioIo, TokioTimer};
+    let header_read_timeout = edges.header_read_timeout;
+    let connections = Arc::new(super::connections::Connections::new(edges.max_connections));
     let (closing, _) = tokio::sync::watch::channel(());
     let open = Arc::new(());
     tokio::pin!(shutdown);
@@ -203,9 +210,17 @@ pub async fn serve_http(
             () = &mut shutdown => break,
         };
         let _ = stream.set_nodelay(true);
-        let service = hyper_util::service::TowerToHyperService::new(router.clone());
+        // Each request carries its connection (the rate limits' key; a valid token marks it).
+        let connection = connections.open();
+        let tower = hyper_util::service::TowerToHyperService::new(router.clone());
+        let on_request = connection.clone();
+        let service = hyper::service::service_fn(move |mut request: hyper::Request<hyper::body::Incoming>| {
+            request.extensions_mut().insert(on_request.clone());
+            hyper::service::Service::call(&tower, request)
+        });
         let mut closing = closing.subscribe();
         let open = open.clone();
+        let connections = connections.clone();
         tokio::spawn(async move {
             let mut builder = hyper::server::conn::http1::Builder::new();
             builder
@@ -215,11 +230,14 @@ pub async fn serve_http(
             tokio::pin!(conn);
             tokio::select! {
                 _ = conn.as_mut() => {}
+                // Shed to make room: dropped at once, its socket closed.
+                () = connection.shed() => {}
                 _ = closing.changed() => {
                     conn.as_mut().graceful_shutdown();
                     let _ = conn.await;
                 }
             }
+            connections.close(connection.id);
             drop(open);
         });
     }

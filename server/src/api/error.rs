@@ -79,6 +79,7 @@ error_codes! {
     TooMany = "too_many" => UNPROCESSABLE_ENTITY,
     Unreachable = "unreachable" => UNPROCESSABLE_ENTITY,
     Busy = "busy" => TOO_MANY_REQUESTS,
+    RateLimited = "rate_limited" => TOO_MANY_REQUESTS,
     Internal = "internal" => INTERNAL_SERVER_ERROR,
     NotSaved = "not_saved" => INSUFFICIENT_STORAGE,
     LoopUnresponsive = "loop_unresponsive" => SERVICE_UNAVAILABLE,

@@ -71,7 +71,7 @@ fn solve(model: &RobotModel, body: &GotoBody, backbone_pa: f64) -> Result<IkSolu
     Ok(solution)
 }
 
-#[utoipa::path(post, path = "/api/goto", tag = "robot", security(("bearer" = [])), request_body = GotoBody, responses((status = 200, description = "{backbone_pa, spam_pa, tip_m}: the setpoints set and the model's tip there", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not one valid target, or one the model cannot reach within the limits (unreachable)", body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/goto", tag = "robot", security(("bearer" = [])), request_body = GotoBody, responses((status = 200, description = "{backbone_pa, spam_pa, tip_m}: the setpoints set and the model's tip there", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not one valid target, or one the model cannot reach within the limits (unreachable)", body = ErrorBody), (status = 429, description = "rate_limited: this route is limited per token and per connection (Retry-After says when to try again)", body = ErrorBody)))]
 pub async fn post_goto(
     State(app): State<AppState>,
     body: Result<Json<GotoBody>, JsonRejection>,

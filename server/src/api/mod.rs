@@ -7,6 +7,7 @@
 //! other backend.
 
 pub mod access;
+pub mod connections;
 pub mod control;
 pub mod edges;
 mod error;
@@ -94,6 +95,8 @@ pub struct AppState {
     pub model: Arc<softarm_hardware::model::RobotModel>,
     /// The named poses, kept in `server.data_dir`.
     pub poses: Arc<poses::Poses>,
+    /// The costly routes' rate limits, per token and per connection.
+    pub rate: Arc<access::rate::RateLimits>,
 }
 
 impl AppState {
@@ -368,7 +371,7 @@ async fn put_gripper(
     Ok(Json(json!({"vacuum": body.vacuum, "load_kg": body.load_kg})))
 }
 
-#[utoipa::path(get, path = "/api/camera.jpg", tag = "camera", security(("bearer" = [])), responses((status = 200, description = "the newest frame", content_type = "image/jpeg"), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 503, description = "no frame yet", body = ErrorBody)))]
+#[utoipa::path(get, path = "/api/camera.jpg", tag = "camera", security(("bearer" = [])), responses((status = 200, description = "the newest frame", content_type = "image/jpeg"), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 503, description = "no frame yet", body = ErrorBody), (status = 429, description = "rate_limited: this route is limited per token and per connection (Retry-After says when to try again)", body = ErrorBody)))]
 async fn get_camera_jpg(State(app): State<AppState>) -> Result<Response, ApiError> {
     let frame = app
         .camera
@@ -385,7 +388,7 @@ async fn get_camera_jpg(State(app): State<AppState>) -> Result<Response, ApiErro
         .into_response())
 }
 
-#[utoipa::path(get, path = "/api/features", tag = "camera", security(("bearer" = [])), responses((status = 200, description = "salient features: [{u, v, size_px, label}]", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
+#[utoipa::path(get, path = "/api/features", tag = "camera", security(("bearer" = [])), responses((status = 200, description = "salient features: [{u, v, size_px, label}]", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 429, description = "rate_limited: this route is limited per token and per connection (Retry-After says when to try again)", body = ErrorBody)))]
 async fn get_features(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
     let frame = app
         .camera

@@ -97,8 +97,8 @@ pub async fn serve(options: ServeOptions, app: AppState) -> anyhow::Result<()> {
         }
         let _ = out.flush();
     }
-    let header_timeout = options.edges.header_read_timeout;
-    edges::serve_http(listener, router(&options, app), header_timeout, shutdown_signal()).await;
+    let edges = options.edges.clone();
+    edges::serve_http(listener, router(&options, app), &edges, shutdown_signal()).await;
     heartbeat.abort();
     pump.abort();
     if let Some(t) = tracking {

@@ -176,6 +176,7 @@ pub async fn upgrade(
     State(app): State<AppState>,
     Query(query): Query<WsQuery>,
     headers: HeaderMap,
+    connection: Option<axum::Extension<std::sync::Arc<super::connections::Connection>>>,
     ws: WebSocketUpgrade,
 ) -> Response {
     let given = query
@@ -184,6 +185,9 @@ pub async fn upgrade(
     let Some(role) = app.tokens.role(given.as_deref()) else {
         return ApiError::new(ErrorCode::Unauthorized, "missing or wrong token (use /ws?token=...)").into_response();
     };
+    if let Some(axum::Extension(c)) = &connection {
+        c.authenticated();
+    }
     if !origin_allowed(&headers, &app.edges.allowed_origins) {
         return ApiError::new(
             ErrorCode::BadOrigin,

@@ -92,6 +92,7 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
             &crate::config::data_dir(&config.server),
             &robot.events,
         )),
+        rate: Arc::default(),
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

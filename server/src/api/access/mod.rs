@@ -23,13 +23,14 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 mod lease;
+pub mod rate;
 pub use lease::*;
 
 /// The header a REST client presents its lease in.
 pub const LEASE_HEADER: &str = "x-softarm-lease";
 
 /// What a valid token may do.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Role {
     Operator,
     Viewer,
@@ -144,6 +145,21 @@ pub async fn authorize(State(app): State<AppState>, mut request: Request, next: 
     let Some(role) = app.tokens.role(bearer(request.headers())) else {
         return ApiError::new(ErrorCode::Unauthorized, "missing or wrong bearer token").into_response();
     };
+    let connection = request
+        .extensions()
+        .get::<std::sync::Arc<super::connections::Connection>>()
+        .cloned();
+    if let Some(c) = &connection {
+        c.authenticated();
+    }
+    if let Some(route) = rate::Costly::of(request.method(), request.uri().path()) {
+        if let Err(wait) = app
+            .rate
+            .admit(route, role, connection.as_ref().map(|c| c.id), Instant::now())
+        {
+            return rate_limited(route, wait);
+        }
+    }
     let needs = access(request.method(), request.uri().path());
     let lease = request
         .headers()
@@ -170,6 +186,22 @@ pub async fn authorize(State(app): State<AppState>, mut request: Request, next: 
     };
     let response = next.run(request).await;
     drop(guard);
+    response
+}
+
+/// 429 `rate_limited`, with `Retry-After` in whole seconds (at least 1).
+fn rate_limited(route: rate::Costly, wait: Duration) -> Response {
+    let mut response = ApiError::new(
+        ErrorCode::RateLimited,
+        format!(
+            "{} is limited per token and per connection: try again in {:.1} s",
+            route.route(),
+            wait.as_secs_f64()
+        ),
+    )
+    .into_response();
+    let seconds = wait.as_secs_f64().ceil().max(1.0) as u64;
+    response.headers_mut().insert(header::RETRY_AFTER, seconds.into());
     response
 }
 

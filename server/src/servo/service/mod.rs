@@ -89,6 +89,15 @@ impl ServoContext {
     /// Writes the sPAM setpoints while `claim` stands. The servo is the setpoint source then,
     /// so its writes are also its signs of life to the loop's watchdog.
     fn write(&self, claim: Claim, spam_pa: [f64; 3]) -> bool {
+        if !spam_pa.iter().all(|p| p.is_finite()) {
+            // Never a setpoint the loop cannot regulate to: the arm holds what it had.
+            self.hand_back(claim);
+            self.event(
+                Level::Error,
+                format!("the servo computed sPAM setpoints {spam_pa:?}; it stops, and the arm holds"),
+            );
+            return false;
+        }
         let written = self.control.setpoints.write_claimed(claim, spam_pa);
         if written {
             self.control.beat();
@@ -376,6 +385,19 @@ fn step_active(ctx: &ServoContext, run: &mut Active, frame: &Frame, published: I
         }
     };
     let state = out.step.state;
+    if !out.step.pressures_pa.iter().all(|p| p.is_finite()) {
+        // Said with what the law had, so that the cause can be found; the arm holds.
+        ctx.hand_back(run.claim);
+        ctx.servo.clear_status();
+        ctx.event(
+            Level::Error,
+            format!(
+                "target {}: the law computed {:?} from the frame at {:.3} s (sPAMs at {:?} Pa, track {:?}); the servo stops, and the arm holds",
+                run.id, out.step, frame.time_s, view.spam_pa, out.track
+            ),
+        );
+        return false;
+    }
     let still_owner = state == ServoState::Lost || ctx.write(run.claim, out.step.pressures_pa);
     let latency_us = published.elapsed().as_secs_f64() * 1e6;
     lock(&ctx.servo.latency_us).record(latency_us);
