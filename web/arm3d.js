@@ -9,7 +9,7 @@
 // that spent its time drawing would fall behind the state it shows. On a software renderer
 // (SwiftShader, llvmpipe) it also draws without antialiasing, at one pixel per CSS pixel, and
 // at 5 Hz at most; the view says so.
-import * as THREE from "three";
+import * as THREE from "./vendor/three.module.min.js";
 import { OrbitControls } from "./vendor/OrbitControls.js";
 
 const host = document.getElementById("arm3d");

@@ -45,8 +45,30 @@ pub struct CameraShared {
 /// A frame ready for the viewers: the finished websocket message, and when it was captured.
 #[derive(Debug, Clone)]
 pub struct VideoFrame {
+    /// The frame's sequence number (the message's first 8 bytes).
+    pub seq: u64,
     pub message: axum::body::Bytes,
     pub captured: std::time::Instant,
+}
+
+/// A video message's header: the frame's sequence number (u64) and time (f64), little-endian.
+pub const FRAME_HEADER_BYTES: usize = 16;
+
+/// A binary video message: bytes 0..8 the sequence number (u64 LE), 8..16 the capture time in
+/// seconds (f64 LE), then the JPEG.
+pub fn frame_message(seq: u64, time_s: f64, jpeg: &[u8]) -> axum::body::Bytes {
+    let mut out = Vec::with_capacity(FRAME_HEADER_BYTES + jpeg.len());
+    out.extend_from_slice(&seq.to_le_bytes());
+    out.extend_from_slice(&time_s.to_le_bytes());
+    out.extend_from_slice(jpeg);
+    axum::body::Bytes::from(out)
+}
+
+/// Splits a video message into (seq, time_s, jpeg); None when it is too short.
+pub fn parse_frame_message(bytes: &[u8]) -> Option<(u64, f64, &[u8])> {
+    let seq = u64::from_le_bytes(bytes.get(0..8)?.try_into().ok()?);
+    let time = f64::from_le_bytes(bytes.get(8..16)?.try_into().ok()?);
+    Some((seq, time, &bytes[16..]))
 }
 
 impl CameraShared {
@@ -116,7 +138,7 @@ impl CameraShared {
         guard.as_ref().filter(|(f, _)| f.seq > after_seq).cloned()
     }
 
-    /// A receiver of the newest video message (see `api::ws::frame_message`).
+    /// A receiver of the newest video message (see [`frame_message`]).
     pub fn subscribe(&self) -> tokio::sync::watch::Receiver<Option<VideoFrame>> {
         self.video.subscribe()
     }
@@ -197,13 +219,17 @@ pub fn run<C: Camera>(
                     Ok(jpeg) => {
                         // One copy: into the viewers' message (header + JPEG). The latest frame
                         // is a slice of that message, and the recorder takes the encoder's buffer.
-                        let message = crate::api::ws::frame_message(frame.seq, frame.time_s, &jpeg);
+                        let message = frame_message(frame.seq, frame.time_s, &jpeg);
                         let latest = LatestFrame {
                             seq: frame.seq,
                             time_s: frame.time_s,
-                            jpeg: message.slice(crate::api::ws::FRAME_HEADER_BYTES..),
+                            jpeg: message.slice(FRAME_HEADER_BYTES..),
                         };
-                        shared.video.send_replace(Some(VideoFrame { message, captured }));
+                        shared.video.send_replace(Some(VideoFrame {
+                            seq: frame.seq,
+                            message,
+                            captured,
+                        }));
                         *shared.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(latest);
                         if let Some(r) = &recorder {
                             r.frame(EncodedFrame {

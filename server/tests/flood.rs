@@ -3,7 +3,8 @@
 //! contract's second while a separate process holds 1,200 stalled, unauthenticated connections
 //! (1,100 in their headers, 100 in a body never sent) against a console whose descriptors are
 //! capped at 1,024. Without `server.max_connections` that e-stop waited 7 s, for the header
-//! timeout to free a descriptor.
+//! timeout to free a descriptor. And the headers every answer carries against a hostile page:
+//! `nosniff`, and a Content-Security-Policy that forbids framing.
 #![allow(clippy::unwrap_used)]
 
 mod support;
@@ -237,4 +238,30 @@ fn an_estop_is_answered_within_a_second_under_1200_stalled_connections() {
     // And the console serves on.
     let (status, body) = request(&console.addr, "GET", "/api/state", Some(OPERATOR), None);
     assert_eq!(status, 200, "{body}");
+}
+
+#[test]
+fn every_answer_says_nosniff_and_a_policy_that_forbids_framing() {
+    let console = start();
+    for (path, token, policy) in [
+        ("/", None, "script-src 'self'"),
+        ("/app.js", None, "script-src 'self'"),
+        ("/api/health", None, "script-src 'self'"),
+        ("/api/state", Some(OPERATOR), "script-src 'self'"),
+        ("/api/state", None, "script-src 'self'"),
+        ("/viewer/", None, "frame-ancestors 'none'"),
+    ] {
+        let mut c = KeepAlive::new(&console.addr);
+        let (status, headers, _) = c.call("GET", path, token.unwrap_or("none"), "");
+        assert!(status != 0, "{path}");
+        assert!(headers.contains("x-content-type-options: nosniff"), "{path}: {headers}");
+        let csp = headers
+            .lines()
+            .find_map(|l| l.strip_prefix("content-security-policy:"))
+            .unwrap_or_else(|| panic!("{path}: no policy in {headers}"));
+        assert!(
+            csp.contains("frame-ancestors 'none'") && csp.contains(policy),
+            "{path}: {csp}"
+        );
+    }
 }

@@ -15,3 +15,12 @@ export const launch = (extra = []) =>
     executablePath: "/usr/bin/chromium",
     args: ["--headless", "--no-sandbox", "--disable-gpu", ...extra, "--disable-background-networking", "--disable-background-timer-throttling", "--disable-renderer-backgrounding", "--disable-backgrounding-occluded-windows", "--disable-component-update", "--disable-sync", "--no-first-run"],
   });
+
+/// Collects into `errors` what a page throws and every Content-Security-Policy violation it
+/// reports: the console's policy must allow all the page does.
+export const watch = (page, errors) => {
+  page.on("pageerror", (e) => errors.push(e.message));
+  page.on("console", (m) => {
+    if (m.text().includes("Content Security Policy")) errors.push(`CSP: ${m.text()}`);
+  });
+};

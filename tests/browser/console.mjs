@@ -6,7 +6,7 @@
 // gripper and a typed load goes with the vacuum, Go to moves the tip through the IK, a named pose is saved, gone back to and
 // deleted, and Esc e-stops. Saves a screenshot.
 //   node tests/browser/console.mjs http://127.0.0.1:PORT TOKEN SCREENSHOT.png VIEWER_TOKEN
-import { fail, launch } from "./chromium.mjs";
+import { fail, launch, watch } from "./chromium.mjs";
 
 const [url, token, shot, viewerToken] = process.argv.slice(2);
 if (!url || !token || !shot || !viewerToken) {
@@ -18,7 +18,7 @@ const browser = await launch();
 try {
   const page = await browser.newPage({ viewport: { width: 1280, height: 820 } });
   const errors = [];
-  page.on("pageerror", (e) => errors.push(e.message));
+  watch(page, errors);
   await page.goto(`${url}/?token=${token}`);
   const state = () => page.evaluate(() => window.softarm.state);
   // What a page was doing, for a failure message: its websocket's round trip, its control
@@ -53,6 +53,7 @@ try {
 
   // A second viewer sees the same target and state.
   const second = await browser.newPage();
+  watch(second, errors);
   await second.goto(`${url}/?token=${token}`);
   await second.waitForFunction(() => window.softarm.state && window.softarm.frameSeq > 0, null, { timeout: 20000 });
   const other = await second.evaluate(() => window.softarm.state);
@@ -64,7 +65,7 @@ try {
   // A page with the viewer token watches, read-only: no sliders, no Take control, and a
   // click on the video sends nothing.
   const viewer = await browser.newPage();
-  viewer.on("pageerror", (e) => errors.push(e.message));
+  watch(viewer, errors);
   await viewer.goto(`${url}/?token=${viewerToken}`);
   await viewer.waitForFunction(() => window.softarm.role === "viewer" && window.softarm.frameSeq > 0, null, { timeout: 20000 });
   if (await viewer.isVisible("#take-control")) fail("the viewer's page offers Take control");

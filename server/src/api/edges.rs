@@ -17,6 +17,8 @@
 //!   past it the oldest of them is shed ([`super::connections`]), so that the descriptors never
 //!   run out and an e-stop always connects.
 //! - Nothing logged holds a token: `?token=` is redacted from traced URIs.
+//! - Every answer says `X-Content-Type-Options: nosniff` and carries a Content-Security-Policy:
+//!   the page's own scripts only, never framed ([`security_headers`]).
 //!
 //! None of this runs on the control loop's thread.
 
@@ -179,6 +181,29 @@ pub fn redact(text: &str) -> String {
 /// The trace span of a request, with any token in its URI redacted.
 pub fn redacted_span(request: &axum::http::Request<axum::body::Body>) -> tracing::Span {
     tracing::debug_span!("request", method = %request.method(), uri = %redact(&request.uri().to_string()), version = ?request.version())
+}
+
+/// The page's Content-Security-Policy: its own scripts, styles and connections only (no inline
+/// script, no eval), JPEG frames drawn from blobs, never framed by another site.
+pub const PAGE_CSP: &str = "default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data: blob:; connect-src 'self'; object-src 'none'; base-uri 'none'; form-action 'self'; frame-ancestors 'none'";
+
+/// rerun's web viewer (`/viewer/`) runs its own inline loader and compiles WebAssembly: it is
+/// only kept from being framed.
+pub const VIEWER_CSP: &str = "frame-ancestors 'none'";
+
+/// `X-Content-Type-Options: nosniff` on every answer, and a Content-Security-Policy: the page's,
+/// or the recordings viewer's under `/viewer`.
+pub async fn security_headers(request: Request, next: Next) -> Response {
+    let viewer = request.uri().path().starts_with("/viewer");
+    let mut response = next.run(request).await;
+    let headers = response.headers_mut();
+    headers.insert(
+        header::X_CONTENT_TYPE_OPTIONS,
+        header::HeaderValue::from_static("nosniff"),
+    );
+    let csp = if viewer { VIEWER_CSP } else { PAGE_CSP };
+    headers.insert(header::CONTENT_SECURITY_POLICY, header::HeaderValue::from_static(csp));
+    response
 }
 
 /// Serves `router` on `listener` over HTTP/1.1 until `shutdown` resolves, as `axum::serve` does,

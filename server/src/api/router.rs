@@ -113,5 +113,6 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
             edges::refuse_declared_too_large,
         ))
         .layer(axum::extract::DefaultBodyLimit::max(options.edges.max_body_bytes))
+        .layer(axum::middleware::from_fn(edges::security_headers))
         .layer(tower_http::trace::TraceLayer::new_for_http().make_span_with(edges::redacted_span))
 }

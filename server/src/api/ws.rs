@@ -79,25 +79,8 @@ async fn send(socket: &mut WebSocket, message: Message) -> bool {
     )
 }
 
-/// A video message's header: the frame's sequence number (u64) and time (f64), little-endian.
-pub const FRAME_HEADER_BYTES: usize = 16;
-
-/// A binary video message: bytes 0..8 the sequence number (u64 LE), 8..16 the capture time in
-/// seconds (f64 LE), then the JPEG.
-pub fn frame_message(seq: u64, time_s: f64, jpeg: &[u8]) -> Bytes {
-    let mut out = Vec::with_capacity(FRAME_HEADER_BYTES + jpeg.len());
-    out.extend_from_slice(&seq.to_le_bytes());
-    out.extend_from_slice(&time_s.to_le_bytes());
-    out.extend_from_slice(jpeg);
-    Bytes::from(out)
-}
-
-/// Splits a video message into (seq, time_s, jpeg); None when it is too short.
-pub fn parse_frame_message(bytes: &[u8]) -> Option<(u64, f64, &[u8])> {
-    let seq = u64::from_le_bytes(bytes.get(0..8)?.try_into().ok()?);
-    let time = f64::from_le_bytes(bytes.get(8..16)?.try_into().ok()?);
-    Some((seq, time, &bytes[16..]))
-}
+// The video message's format is the camera's (it builds each message once, for every viewer).
+pub use crate::camera::{frame_message, parse_frame_message, FRAME_HEADER_BYTES};
 
 /// A command from a viewer. (The bodiless commands are empty struct variants so that serde
 /// refuses unknown fields on them too.)
@@ -367,7 +350,7 @@ async fn send_frame(
     window: &mut VideoWindow,
     frame: crate::camera::VideoFrame,
 ) -> bool {
-    let seq = parse_frame_message(&frame.message).map_or(0, |(seq, _, _)| seq);
+    let seq = frame.seq;
     let alive = send(socket, Message::Binary(frame.message)).await;
     if alive {
         window.sent(seq);
