@@ -54,4 +54,7 @@ fi
 # The page loads uPlot and three.js from web/vendor (copied from the npm packages, not committed).
 mkdir -p web/vendor
 cp -u node_modules/uplot/dist/uPlot.iife.min.js node_modules/uplot/dist/uPlot.min.css node_modules/three/build/three.module.min.js node_modules/three/examples/jsm/controls/OrbitControls.js web/vendor/
+# OrbitControls imports three.js by its bare name, which only an inline import map resolves; the
+# page's Content-Security-Policy allows no inline script, so it imports the file by path instead.
+sed -i "s#from 'three';#from './three.module.min.js';#" web/vendor/OrbitControls.js
 say "ok"

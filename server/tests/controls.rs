@@ -230,6 +230,38 @@ fn named_poses_are_saved_applied_and_survive_a_restart() {
     assert_eq!(call(&addr, "PUT", "/api/poses/third", Some("{}")).0, 200);
     assert_eq!(std::fs::read_to_string(&aside[0]).unwrap(), "{ torn");
     drop(console);
+    // doctor says so: the pose saved since, and the file moved aside.
+    let doctor = |args: &[&str]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_softarm"))
+            .arg("doctor")
+            .args(args)
+            .current_dir(support::ROOT)
+            .output()
+            .unwrap();
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let config_args = &args[1..];
+    let said = doctor(config_args);
+    let line = said
+        .lines()
+        .find(|l| l.contains(" poses:"))
+        .unwrap_or_else(|| panic!("{said}"));
+    let name = aside[0].file_name().unwrap().to_str().unwrap();
+    assert!(
+        line.starts_with("ok    poses: 1 saved") && line.contains(name),
+        "{line}"
+    );
+    // A torn poses.json fails the check, and names it.
+    std::fs::write(&poses, "{ torn again").unwrap();
+    let said = doctor(config_args);
+    let line = said
+        .lines()
+        .find(|l| l.contains(" poses:"))
+        .unwrap_or_else(|| panic!("{said}"));
+    assert!(
+        line.starts_with("FAIL  poses:") && line.contains("does not parse"),
+        "{line}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

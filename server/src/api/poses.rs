@@ -35,6 +35,43 @@ pub struct Poses {
     kept: Option<String>,
 }
 
+/// What `doctor` says of the poses in `dir`: how many are saved, and any file an earlier start
+/// moved aside as unreadable (its poses are lost to the console until someone repairs it). A
+/// `poses.json` that does not parse fails: the next start will move it aside.
+pub fn doctor_check(dir: &std::path::Path) -> Result<String, String> {
+    let file = dir.join("poses.json");
+    let saved = match std::fs::read_to_string(&file) {
+        Ok(text) => match serde_json::from_str::<BTreeMap<String, Pose>>(&text) {
+            Ok(p) => format!("{} saved in {}", p.len(), file.display()),
+            Err(e) => {
+                return Err(format!(
+                    "{} does not parse ({e}): the console's next start moves it aside and begins with no poses",
+                    file.display()
+                ))
+            }
+        },
+        Err(_) => format!("none saved yet ({} does not exist)", file.display()),
+    };
+    let mut aside: Vec<String> = std::fs::read_dir(dir)
+        .map(|entries| {
+            entries
+                .filter_map(|e| e.ok()?.file_name().into_string().ok())
+                .filter(|n| n.starts_with("poses.json.unreadable-"))
+                .collect()
+        })
+        .unwrap_or_default();
+    aside.sort();
+    Ok(if aside.is_empty() {
+        saved
+    } else {
+        format!(
+            "{saved}; {} unreadable file(s) moved aside by an earlier start, their poses not loaded: {} (repair and rename one to poses.json, or remove them)",
+            aside.len(),
+            aside.join(", ")
+        )
+    })
+}
+
 impl Poses {
     /// Loads `poses.json` from `dir` (none yet is an empty set). A file that does not parse is
     /// moved aside as `poses.json.unreadable-<unix time>`, never overwritten, and the console

@@ -141,6 +141,13 @@ pub fn run(config_files: &[PathBuf], args: &DoctorArgs) -> anyhow::Result<()> {
             }
         }
     }
+    if let Ok(c) = &config {
+        check(
+            "poses",
+            crate::api::poses::doctor_check(&crate::config::data_dir(&c.server)),
+            &mut failures,
+        );
+    }
     check(
         "OpenCV",
         opencv::core::get_version_string().map_err(|e| e.to_string()),
