@@ -35,11 +35,16 @@ pub struct Poses {
     kept: Option<String>,
 }
 
+/// The poses' file in `server.data_dir`, and the start of the name an unreadable one is moved
+/// aside under (the unix time follows).
+const FILE: &str = "poses.json";
+const UNREADABLE: &str = "poses.json.unreadable-";
+
 /// What `doctor` says of the poses in `dir`: how many are saved, and any file an earlier start
 /// moved aside as unreadable (its poses are lost to the console until someone repairs it). A
 /// `poses.json` that does not parse fails: the next start will move it aside.
 pub fn doctor_check(dir: &std::path::Path) -> Result<String, String> {
-    let file = dir.join("poses.json");
+    let file = dir.join(FILE);
     let saved = match std::fs::read_to_string(&file) {
         Ok(text) => match serde_json::from_str::<BTreeMap<String, Pose>>(&text) {
             Ok(p) => format!("{} saved in {}", p.len(), file.display()),
@@ -56,7 +61,7 @@ pub fn doctor_check(dir: &std::path::Path) -> Result<String, String> {
         .map(|entries| {
             entries
                 .filter_map(|e| e.ok()?.file_name().into_string().ok())
-                .filter(|n| n.starts_with("poses.json.unreadable-"))
+                .filter(|n| n.starts_with(UNREADABLE))
                 .collect()
         })
         .unwrap_or_default();
@@ -77,7 +82,7 @@ impl Poses {
     /// moved aside as `poses.json.unreadable-<unix time>`, never overwritten, and the console
     /// starts with none.
     pub fn load(dir: &std::path::Path, events: &crate::events::Events) -> Self {
-        let file = dir.join("poses.json");
+        let file = dir.join(FILE);
         let mut kept = None;
         let poses = match std::fs::read_to_string(&file) {
             Ok(text) => serde_json::from_str(&text).unwrap_or_else(|e| {
@@ -85,7 +90,7 @@ impl Poses {
                 let stamp = std::time::SystemTime::now()
                     .duration_since(std::time::UNIX_EPOCH)
                     .map_or(0, |d| d.as_secs());
-                let aside = file.with_extension(format!("json.unreadable-{stamp}"));
+                let aside = dir.join(format!("{UNREADABLE}{stamp}"));
                 let moved = std::fs::rename(&file, &aside);
                 events.send(
                     crate::events::Level::Warn,

@@ -74,6 +74,17 @@ enum Key {
     Connection(u64),
 }
 
+impl Key {
+    /// This key's limit on `route`.
+    fn limit(self, route: Costly) -> Limit {
+        let (per_token, per_connection) = route.limits();
+        match self {
+            Self::Token(_) => per_token,
+            Self::Connection(_) => per_connection,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Bucket {
     tokens: f64,
@@ -100,30 +111,29 @@ impl RateLimits {
     /// connection, from a test's router, has only the token's), or says how long until there is
     /// room in both. Nothing is taken from either when one is empty.
     pub fn admit(&self, route: Costly, role: Role, connection: Option<u64>, now: Instant) -> Result<(), Duration> {
-        let (per_token, per_connection) = route.limits();
         let mut buckets = self.buckets.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        let keys = [
-            Some((Key::Token(role), per_token)),
-            connection.map(|c| (Key::Connection(c), per_connection)),
-        ];
-        let mut wait = Duration::ZERO;
-        for (key, limit) in keys.iter().flatten() {
-            let room = buckets
-                .get(&(route, *key))
-                .map_or(limit.burst, |b| b.refilled(*limit, now));
-            if room < 1.0 {
-                wait = wait.max(Duration::from_secs_f64((1.0 - room) / limit.per_s));
-            }
-        }
-        if wait > Duration::ZERO {
+        // Each key with its limit and the room it has now.
+        let keys = [Some(Key::Token(role)), connection.map(Key::Connection)].map(|key| {
+            key.map(|key| {
+                let limit = key.limit(route);
+                let room = buckets
+                    .get(&(route, key))
+                    .map_or(limit.burst, |b| b.refilled(limit, now));
+                (key, limit, room)
+            })
+        });
+        let wait = keys
+            .iter()
+            .flatten()
+            .filter(|(_, _, room)| *room < 1.0)
+            .map(|(_, limit, room)| Duration::from_secs_f64((1.0 - room) / limit.per_s))
+            .max();
+        if let Some(wait) = wait {
             return Err(wait);
         }
-        for (key, limit) in keys.iter().flatten() {
-            let room = buckets
-                .get(&(route, *key))
-                .map_or(limit.burst, |b| b.refilled(*limit, now));
+        for (key, _, room) in keys.into_iter().flatten() {
             buckets.insert(
-                (route, *key),
+                (route, key),
                 Bucket {
                     tokens: room - 1.0,
                     at: now,
@@ -132,12 +142,7 @@ impl RateLimits {
         }
         if buckets.len() > SWEEP_AT {
             buckets.retain(|(route, key), b| {
-                let (per_token, per_connection) = route.limits();
-                let limit = if matches!(key, Key::Token(_)) {
-                    per_token
-                } else {
-                    per_connection
-                };
+                let limit = key.limit(*route);
                 b.refilled(limit, now) < limit.burst
             });
         }
