@@ -9,7 +9,6 @@ use axum::body::{Body, Bytes};
 use axum::response::IntoResponse;
 use softarm_hardware::model::RobotModel;
 use softarm_hardware::rig::{Camera, Chamber, Frame, ValveCommand};
-use softarm_hardware::sim::pneumatics::mpx5100_volts;
 use softarm_hardware::sim::SimHandle;
 use softarm_modbus::codec;
 use softarm_modbus::map::{Channel, NamedChannel, Table};
@@ -106,7 +105,7 @@ impl SimDevice {
                     Role::Sensor(ch) => {
                         let r = readings[ch.index()];
                         if r.pressure_pa.is_finite() {
-                            mpx5100_volts(r.pressure_pa, supply_v)
+                            softarm_hardware::sensor::volts(r.pressure_pa, supply_v)
                         } else {
                             f64::NAN
                         }

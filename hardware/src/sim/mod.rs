@@ -16,11 +16,12 @@ pub mod tracker;
 
 use crate::model::RobotModel;
 use crate::rig::{Camera, Chamber, Clock, Frame, Gripper, Pneumatics, PressureReading, RigError, ValveCommand};
+use crate::sensor;
 use body::{Body, TruthModel};
 use camera::{Fisheye, Renderer};
 use config::SimConfig;
 use faults::{ActiveFaults, Fault, Valve};
-use pneumatics::{mpx5100_pascals, mpx5100_volts, ChamberSim, SENSOR_VALID_RANGE};
+use pneumatics::ChamberSim;
 use rand::Rng;
 use rand::SeedableRng;
 use rand_distr::StandardNormal;
@@ -71,8 +72,8 @@ impl SimWorld {
     pub fn new(model: &RobotModel, config: &SimConfig) -> Self {
         let p = &config.pneumatics;
         let chambers = std::array::from_fn(|i| ChamberSim::new(p.chamber_volume_m3[i], p.atmosphere_pa));
-        // Noise in Pa maps to volts through the sensor's 0.009 Vs per kPa.
-        let sigma_v = p.sensor_noise_pa * 1e-3 * 0.009 * p.sensor_supply_v;
+        // Noise in Pa maps to volts through the sensor's gain.
+        let sigma_v = p.sensor_noise_pa * sensor::volts_per_pa(p.sensor_supply_v);
         Self {
             config: config.clone(),
             chambers,
@@ -235,7 +236,7 @@ impl SimWorld {
         std::array::from_fn(|i| {
             let chamber = Chamber::ALL[i];
             let z: f64 = self.rng.sample(StandardNormal);
-            let mut volts = mpx5100_volts(truth[i], p.sensor_supply_v) + self.noise_v * z;
+            let mut volts = sensor::volts(truth[i], p.sensor_supply_v) + self.noise_v * z;
             let mut nan = false;
             let mut offset = 0.0;
             for f in self.faults.sensor(chamber) {
@@ -251,9 +252,8 @@ impl SimWorld {
             }
             let code = (volts.clamp(0.0, p.adc_full_scale_v) / p.adc_full_scale_v * levels).round();
             let measured_v = code / levels * p.adc_full_scale_v;
-            let fraction = measured_v / p.sensor_supply_v;
-            let valid = (SENSOR_VALID_RANGE.0..=SENSOR_VALID_RANGE.1).contains(&fraction);
-            let mut pa = mpx5100_pascals(measured_v, p.sensor_supply_v) + offset;
+            let valid = sensor::valid(measured_v, p.sensor_supply_v);
+            let mut pa = sensor::pascals(measured_v, p.sensor_supply_v) + offset;
             if let Some(held) = self.stuck[i] {
                 pa = held;
             }

@@ -38,19 +38,6 @@ pub fn iso6358_mass_flow(c: f64, b: f64, p_up: f64, p_down: f64, temperature_k: 
     c * RHO0 * p_up * (T0 / temperature_k).sqrt() * psi
 }
 
-/// MPX5100DP: Vout = Vs (0.009 P[kPa] + 0.04).
-pub fn mpx5100_volts(gauge_pa: f64, supply_v: f64) -> f64 {
-    supply_v * (0.009 * gauge_pa * 1e-3 + 0.04)
-}
-
-/// The inverse transfer function, as the DAQ side applies it.
-pub fn mpx5100_pascals(volts: f64, supply_v: f64) -> f64 {
-    (volts / supply_v - 0.04) / 0.009 * 1e3
-}
-
-/// The sensor's output is trusted between these fractions of its supply (0.1 V .. 4.9 V at 5 V).
-pub const SENSOR_VALID_RANGE: (f64, f64) = (0.02, 0.98);
-
 /// One chamber: air mass, volume and the two valves feeding it.
 #[derive(Debug, Clone)]
 pub struct ChamberSim {
@@ -149,12 +136,5 @@ mod tests {
             assert!(q <= last + 1e-18);
             last = q;
         }
-    }
-
-    #[test]
-    fn sensor_transfer_round_trips() {
-        assert!((mpx5100_volts(0.0, 5.0) - 0.2).abs() < 1e-12);
-        assert!((mpx5100_volts(100e3, 5.0) - 4.7).abs() < 1e-12);
-        assert!((mpx5100_pascals(mpx5100_volts(12_345.0, 5.0), 5.0) - 12_345.0).abs() < 1e-9);
     }
 }

@@ -209,6 +209,41 @@ pub fn run(config_files: &[PathBuf], args: &DoctorArgs) -> anyhow::Result<()> {
 const STEP_LIMIT_PA: f64 = 5000.0;
 const STEP_TIME_S: f64 = 1.0;
 
+/// How long a chamber may take to fill to `control.fill_check_from_pa`, inlet open, s.
+const FILL_TIME_S: f64 = 30.0;
+
+/// Fills chamber `c` from wherever it is, its inlet open wide and the others vented, until it
+/// reads `to_pa`, then closes its valves (it holds there). Bounded by [`FILL_TIME_S`].
+fn fill_to(rig: &mut ModbusRig, c: Chamber, to_pa: f64) -> Result<f64, String> {
+    let mut commands = [ValveCommand::VENT; 4];
+    commands[c.index()] = ValveCommand {
+        inlet: 1.0,
+        exhaust: 0.0,
+    };
+    let t = Instant::now();
+    let mut reached = f64::NAN;
+    while t.elapsed().as_secs_f64() < FILL_TIME_S {
+        if let Ok(r) = rig.read_pressures() {
+            let r = r[c.index()];
+            if r.valid {
+                reached = r.pressure_pa;
+                if reached >= to_pa {
+                    commands[c.index()] = ValveCommand::HOLD;
+                    return rig
+                        .write_valves(&commands)
+                        .map(|()| t.elapsed().as_secs_f64())
+                        .map_err(|e| e.to_string());
+                }
+            }
+        }
+        rig.write_valves(&commands).map_err(|e| e.to_string())?;
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    Err(format!(
+        "inlet open for {FILL_TIME_S:.0} s filled it only to {reached:.0} Pa, short of control.fill_check_from_pa's {to_pa:.0} Pa (supply, valve driver or wiring)"
+    ))
+}
+
 /// The newest reading, after waiting a few I/O cycles for it to be fresh.
 fn fresh(rig: &mut ModbusRig, clock: &dyn Clock) -> Option<[f64; 4]> {
     let t = clock.now_s();
@@ -274,8 +309,13 @@ fn rig_checks(config: &crate::config::Config, args: &DoctorArgs, failures: &mut 
         check(&format!("sensor {}", c.name()), result, failures);
     }
 
+    // A vented film tube must unfold before its pressure rises (the paper's robot would fail a
+    // step from vented too): each chamber is first filled to where the supply check starts
+    // judging a fill, then stepped from there.
+    let unfolded_pa = config.control.fill_check_from_pa;
     println!(
-        "doctor: stepping each chamber in turn by at most {:.0} kPa for at most {STEP_TIME_S} s",
+        "doctor: filling each chamber in turn to {:.1} kPa (control.fill_check_from_pa: a vented film tube unfolds first; the backbone takes several seconds), then stepping it by at most {:.0} kPa for at most {STEP_TIME_S} s",
+        unfolded_pa / 1e3,
         STEP_LIMIT_PA / 1e3
     );
     if !args.yes {
@@ -284,6 +324,14 @@ fn rig_checks(config: &crate::config::Config, args: &DoctorArgs, failures: &mut 
     let _ = rig.set_supply(true);
     for c in Chamber::ALL {
         let mut commands = [ValveCommand::VENT; 4];
+        let unfolding_s = match fill_to(&mut rig, c, unfolded_pa) {
+            Ok(took) => took,
+            Err(e) => {
+                let _ = rig.write_valves(&[ValveCommand::VENT; 4]);
+                check(&format!("valves {}", c.name()), Err(e), failures);
+                continue;
+            }
+        };
         let base = fresh(&mut rig, clock.as_ref()).map_or(f64::NAN, |p| p[c.index()]);
         commands[c.index()] = ValveCommand {
             inlet: 0.5,
@@ -326,7 +374,8 @@ fn rig_checks(config: &crate::config::Config, args: &DoctorArgs, failures: &mut 
             ))
         } else {
             Ok(format!(
-                "inlet: +{rise:.0} Pa in {took:.2} s; exhaust: -{fell:.0} Pa in {:.2} s",
+                "filled to {:.1} kPa in {unfolding_s:.1} s; then inlet: +{rise:.0} Pa in {took:.2} s; exhaust: -{fell:.0} Pa in {:.2} s",
+                base / 1e3,
                 vent_t.elapsed().as_secs_f64()
             ))
         };
@@ -432,8 +481,8 @@ fn write_offsets(path: &Path, rig: &crate::robot::RigConfig, at_rest_pa: [f64; 4
     );
     for c in Chamber::ALL {
         let ch = rig.sensors.channel(c);
-        // V = Vs (0.009 P_kPa + 0.04): a reading of P at rest is Vs 0.009 P/1000 volts too many.
-        let offset = ch.offset - rig.sensors.supply_v * 0.009 * at_rest_pa[c.index()] * 1e-3;
+        // A reading of P at rest is P times the sensor's volts per pascal too many.
+        let offset = ch.offset - softarm_hardware::sensor::volts_per_pa(rig.sensors.supply_v) * at_rest_pa[c.index()];
         let kind = ch
             .kind
             .map(|k| format!(", type = \"{}\"", format!("{k:?}").to_lowercase()))

@@ -115,3 +115,42 @@ fn the_console_over_modbus_and_mjpeg_calibrates_and_servoes_against_the_sim_rig(
     drop(console);
     drop(rig_child);
 }
+
+/// `softarm doctor` against `softarm sim rig` with config/hardware.toml's map moved to loopback,
+/// as a new user tries it: every check passes. The valve checks fill each film tube to
+/// `control.fill_check_from_pa` first, since a vented film unfolds before its pressure rises
+/// (half-open inlets for 1 s from vented raised these chambers by 54-570 Pa).
+#[test]
+fn doctor_passes_every_check_against_the_sim_rig() {
+    let _serial = serial();
+    let dir = scratch("simrig-doctor");
+    let (rig_child, modbus, camera) = sim_rig(&dir, "");
+    let rig = overlay(
+        &dir,
+        &format!("[rig.modbus]\naddress = \"{modbus}\"\n[rig.camera]\nsource = \"{camera}\"\n"),
+    );
+    let (ok, out) = doctor(&rig, &[]);
+    assert!(ok, "{out}");
+    for c in ["backbone", "spam1", "spam2", "spam3"] {
+        let line = out
+            .lines()
+            .find(|l| l.starts_with(&format!("ok    valves {c}: filled to ")))
+            .unwrap_or_else(|| panic!("valves {c}: {out}"));
+        eprintln!("{line}");
+    }
+    for name in [
+        "link",
+        "sensor backbone",
+        "sensor spam1",
+        "sensor spam2",
+        "sensor spam3",
+        "camera",
+    ] {
+        assert!(
+            out.lines().any(|l| l.starts_with(&format!("ok    {name}:"))),
+            "{name}: {out}"
+        );
+    }
+    assert!(!out.lines().any(|l| l.starts_with("FAIL")), "{out}");
+    drop(rig_child);
+}

@@ -16,14 +16,6 @@ use tokio_modbus::prelude::*;
 mod transact;
 use transact::{connect, read, write, TxError};
 
-/// The MPX5100DP's transfer function, inverted: V = Vs (0.009 P_kPa + 0.04).
-pub fn mpx5100_pascals(volts: f64, supply_v: f64) -> f64 {
-    (volts / supply_v - 0.04) / 0.009 * 1e3
-}
-
-/// A sensor output outside these fractions of its supply is an open wire, a short or a rail.
-pub const SENSOR_VALID_FRACTION: (f64, f64) = (0.02, 0.98);
-
 /// The newest readings from the device.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Snapshot {
@@ -421,12 +413,10 @@ async fn read_inputs(
     let supply_v = plan.map.sensors.supply_v;
     let pressures = std::array::from_fn(|i| {
         let volts = values[i];
-        let fraction = volts / supply_v;
-        let valid = volts.is_finite() && (SENSOR_VALID_FRACTION.0..=SENSOR_VALID_FRACTION.1).contains(&fraction);
         PressureReading {
-            pressure_pa: mpx5100_pascals(volts, supply_v),
+            pressure_pa: softarm_hardware::sensor::pascals(volts, supply_v),
+            valid: softarm_hardware::sensor::valid(volts, supply_v),
             time_s,
-            valid,
         }
     });
     Ok(Snapshot {
