@@ -46,6 +46,18 @@
     rows[m.id] = { row, value, plot, xs: [], ys: [] };
   });
 
+  // Where the observer's fill and vent curves came from: what its leak and drift verdicts, and
+  // the "plan" law, start from.
+  const curves = Object.assign(document.createElement("div"), { id: "observer-curves", className: "muted" });
+  host.after(curves);
+  const describeCurves = (c) => {
+    if (!c) return "";
+    if (c.origin === "loaded") return `observer curves: loaded from ${c.path}`;
+    if (c.origin === "identified")
+      return `observer curves: identified at start on the simulator${c.cached ? " (kept from an earlier start)" : ""}, ${c.took_s.toFixed(1)} s`;
+    return `observer curves: missing, learned in use (${c.why})`;
+  };
+
   async function poll() {
     let d;
     try {
@@ -54,6 +66,8 @@
       return;
     }
     diag.last = d;
+    curves.textContent = describeCurves(d.observer_curves);
+    curves.dataset.origin = d.observer_curves ? d.observer_curves.origin : "";
     const t = performance.now() / 1000;
     METRICS.forEach((m) => {
       const r = rows[m.id];

@@ -4,7 +4,7 @@
 
 use crate::camera::CameraShared;
 use crate::capture::{CameraConfig, CaptureCamera};
-use crate::control::identify::ObserverCurves;
+use crate::control::identify::{CurvesOrigin, ObserverCurves};
 use crate::control::{rt, ControlLoop, LinkLimits, Setpoints, Shared};
 use crate::record::Recorder;
 use crate::servo::service::{ServoContext, ServoShared};
@@ -94,6 +94,8 @@ pub struct Robot {
     pub simulated: Option<Arc<Simulated>>,
     /// The DAQ link's health, with the Modbus backend.
     pub link: Option<LinkMonitor>,
+    /// Where the observer's curves came from at start.
+    pub curves: CurvesOrigin,
     recorder: Option<Recorder>,
     control_thread: std::thread::JoinHandle<()>,
     camera_thread: std::thread::JoinHandle<()>,
@@ -118,6 +120,51 @@ fn with_curves<R: Pneumatics + Gripper>(
             .map_err(|e| anyhow::anyhow!("control.observer_curves: {e}"))?;
     }
     Ok(control)
+}
+
+/// The curves the observer starts from: `control.observer_curves`, else on the sim backend
+/// those identified at start (`control.observer_identify_at_start`), else none. A file that
+/// cannot be used is an error naming the key; an identification that fails leaves none, and says
+/// why.
+fn observer_curves(
+    config: &crate::config::Config,
+    backend: Backend,
+    model: &RobotModel,
+) -> anyhow::Result<(Option<ObserverCurves>, CurvesOrigin)> {
+    if let Some(path) = &config.control.observer_curves {
+        let curves = ObserverCurves::read(path)
+            .and_then(|c| c.observers(&config.control, model.max_pa()).map(|_| c))
+            .map_err(|e| anyhow::anyhow!("control.observer_curves: {e}"))?;
+        let origin = CurvesOrigin::Loaded {
+            path: path.display().to_string(),
+        };
+        return Ok((Some(curves), origin));
+    }
+    let why = match backend {
+        Backend::Modbus => {
+            "no control.observer_curves (softarm doctor --backend modbus --identify-observer FILE writes them)"
+        }
+        Backend::Sim if !config.control.observer_identify_at_start => "control.observer_identify_at_start is off",
+        Backend::Sim => {
+            let dir = crate::config::data_dir(&config.server);
+            match crate::simulated::observer_curves_at_start(config, &dir) {
+                Ok((curves, origin)) => {
+                    tracing::info!("observer curves: {origin:?}");
+                    return Ok((Some(curves), origin));
+                }
+                Err(e) => {
+                    tracing::warn!("identifying the observer at start failed: {e}");
+                    return Ok((
+                        None,
+                        CurvesOrigin::Missing {
+                            why: format!("identifying them at start failed: {e}"),
+                        },
+                    ));
+                }
+            }
+        }
+    };
+    Ok((None, CurvesOrigin::Missing { why: why.to_string() }))
 }
 
 /// Runs the control loop on its own OS thread, with real-time scheduling where permitted.
@@ -164,14 +211,7 @@ impl Robot {
         let shared = Shared::new(config.control.sample_queue);
         let (priority, lock) = (config.control.realtime_priority, config.control.lock_memory);
         // The observer's identified curves, checked before the rig is touched.
-        let curves = match &config.control.observer_curves {
-            Some(path) => Some(
-                ObserverCurves::read(path)
-                    .and_then(|c| c.observers(&config.control, model.max_pa()).map(|_| c))
-                    .map_err(|e| anyhow::anyhow!("control.observer_curves: {e}"))?,
-            ),
-            None => None,
-        };
+        let (curves, curves_origin) = observer_curves(config, backend, &model)?;
 
         // The rig first: with real hardware, its safe outputs come before anything else.
         enum Rig {
@@ -310,6 +350,7 @@ impl Robot {
             sim,
             simulated,
             link,
+            curves: curves_origin,
             recorder,
             control_thread,
             camera_thread,

@@ -5,6 +5,7 @@
 //! the lab, this is the only place in the server that names the simulator's types.
 
 use crate::api::sim::{SimError, Simulator};
+use crate::control::identify::{CurvesOrigin, IdentifyError, ObserverCurves};
 use crossbeam_queue::ArrayQueue;
 use serde_json::{json, Value};
 use softarm_hardware::sim::faults::Fault;
@@ -105,4 +106,88 @@ pub fn identify_observer(
     let clock = softarm_hardware::rig::VirtualClock::new();
     let mut sim = SimHandle::new(&model, &config.sim, clock.clone());
     crate::control::identify::run(&mut sim, clock.as_ref(), &config.control, model.max_pa(), &mut |_| {})
+}
+
+/// The observer's curves for a start on the sim backend without `control.observer_curves`:
+/// [`identify_observer`] on a simulated robot of `config`'s, kept in `dir` by a hash of the
+/// config's `[robot]`, `[sim]` and `[control]` and of the build, and read back from there by the
+/// next start of the same config. A cache that cannot be read is identified again; one that
+/// cannot be written is only logged.
+pub fn observer_curves_at_start(
+    config: &crate::config::Config,
+    dir: &std::path::Path,
+) -> Result<(ObserverCurves, CurvesOrigin), IdentifyError> {
+    let began = std::time::Instant::now();
+    let path = dir
+        .join(CURVES_DIR)
+        .join(format!("sim-{:016x}.json", curves_key(config)));
+    let limits = softarm_hardware::model::RobotModel::new(&config.robot)?.max_pa();
+    let usable = |c: &ObserverCurves| c.observers(&config.control, limits).map(|_| ());
+    if let Ok(curves) = ObserverCurves::read(&path) {
+        match usable(&curves) {
+            Ok(()) => {
+                let origin = CurvesOrigin::Identified {
+                    path: path.display().to_string(),
+                    cached: true,
+                    took_s: began.elapsed().as_secs_f64(),
+                };
+                return Ok((curves, origin));
+            }
+            Err(e) => tracing::warn!("{}: {e}; identifying the observer again", path.display()),
+        }
+    }
+    let curves = identify_observer(config)?.curves;
+    usable(&curves)?;
+    let written = serde_json::to_vec_pretty(&curves)
+        .map_err(std::io::Error::other)
+        .and_then(|json| crate::durable::replace(&path, &json));
+    if let Err(e) = written {
+        tracing::warn!("cannot keep the identified observer curves in {}: {e}", path.display());
+    }
+    prune(&path.with_file_name(""), CURVES_KEPT);
+    let origin = CurvesOrigin::Identified {
+        path: path.display().to_string(),
+        cached: false,
+        took_s: began.elapsed().as_secs_f64(),
+    };
+    Ok((curves, origin))
+}
+
+/// Where in `server.data_dir` the identified curves are kept, and how many configs' worth.
+const CURVES_DIR: &str = "observer-curves";
+const CURVES_KEPT: usize = 16;
+
+/// FNV-1a over what the identification depends on: the robot, its simulation and the observer's
+/// settings as the config gives them (`Debug` prints every float exactly), the curves' format,
+/// and this build (an edit of the simulator changes what it identifies, not the config).
+fn curves_key(config: &crate::config::Config) -> u64 {
+    let build = std::env::current_exe()
+        .and_then(std::fs::metadata)
+        .map(|m| format!("{} {:?}", m.len(), m.modified().ok()))
+        .unwrap_or_default();
+    let text = format!(
+        "{}\n{build}\n{:?}\n{:?}\n{:?}\n{}",
+        env!("CARGO_PKG_VERSION"),
+        config.robot,
+        config.sim,
+        config.control,
+        crate::control::identify::FORMAT
+    );
+    text.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+/// Removes all but the `keep` newest `sim-*.json` files of `dir`.
+fn prune(dir: &std::path::Path, keep: usize) {
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    let mut files: Vec<_> = entries
+        .filter_map(Result::ok)
+        .filter(|e| e.file_name().to_string_lossy().starts_with("sim-"))
+        .filter_map(|e| Some((e.metadata().ok()?.modified().ok()?, e.path())))
+        .collect();
+    files.sort_by_key(|f| std::cmp::Reverse(f.0));
+    for (_, path) in files.into_iter().skip(keep) {
+        let _ = std::fs::remove_file(path);
+    }
 }

@@ -43,6 +43,9 @@ try {
   // The page says what the glass-to-valve latency starts from: on the simulator, mid-exposure.
   const glassTitle = await page.getAttribute('#diagnostics [data-metric="glass"]', "title");
   if (!/mid-exposure/.test(glassTitle || "")) fail(`the glass-to-valve figure does not say its stamp: "${glassTitle}"`);
+  // And where the observer's curves came from: identified at start on the simulator.
+  const curvesText = await page.textContent("#observer-curves");
+  if (!/^observer curves: identified at start on the simulator/.test(curvesText || "")) fail(`the page does not say where the observer's curves came from: "${curvesText}"`);
 
   // The object nearest the centre, to watch the view move.
   const watched = async () => {

@@ -76,6 +76,8 @@ pub struct AppState {
     pub sim: Option<Arc<dyn sim::Simulator>>,
     /// The DAQ link, with the Modbus backend.
     pub link: Option<softarm_modbus::LinkMonitor>,
+    /// Where the observer's curves came from at start.
+    pub curves: crate::control::identify::CurvesOrigin,
     pub servo: Arc<crate::servo::service::ServoShared>,
     /// The loop's state and reset answers, to await (`serve` runs its pump).
     pub loop_watch: watch::LoopWatch,
@@ -481,6 +483,7 @@ async fn get_diagnostics(State(app): State<AppState>) -> Json<Value> {
         "recorder": app.recorder.as_ref().map(|r| r.diagnostics(app.shared.dropped_samples.load(Ordering::Relaxed))),
         "video": video_latency_json(&app.video_latency_us.lock().unwrap_or_else(std::sync::PoisonError::into_inner)),
         "observer": observer_json(&app.shared.observer.load()),
+        "observer_curves": serde_json::to_value(&app.curves).unwrap_or(Value::Null),
         "rig": app.link.as_ref().map(|l| {
             let s = l.status();
             json!({"connected": s.connected, "io_hz": s.io_hz, "round_trip_ms": {"p50": s.round_trip_ms_p50, "p99": s.round_trip_ms_p99}, "transactions": s.transactions, "errors": s.errors, "last_error": s.last_error})

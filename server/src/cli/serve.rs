@@ -74,6 +74,7 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
             .clone()
             .map(|s| s as std::sync::Arc<dyn crate::api::sim::Simulator>),
         link: robot.link.clone(),
+        curves: robot.curves.clone(),
         camera: robot.camera.clone(),
         servo: robot.servo.clone(),
         loop_watch: crate::api::watch::LoopWatch::new(robot.shared.clone(), config.control.period_s()),

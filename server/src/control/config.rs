@@ -63,6 +63,10 @@ pub struct ControlConfig {
     /// modbus --identify-observer FILE` (none: it learns them in use, from nothing).
     #[serde(default)]
     pub observer_curves: Option<std::path::PathBuf>,
+    /// Without `observer_curves`, on the sim backend: identify the curves at start, as `doctor
+    /// --identify-observer` does on a rig (on a simulated robot of the config's, on a virtual
+    /// clock, cached in `server.data_dir` by the config's hash). Off: learn them in use.
+    pub observer_identify_at_start: bool,
     /// Capacity of the queue of samples to the recorder.
     pub sample_queue: usize,
 }

@@ -137,6 +137,27 @@ impl ObserverCurves {
     }
 }
 
+/// Where the observer's curves came from at this start, as `GET /api/diagnostics` (key
+/// `observer_curves`) and the page say it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "origin", rename_all = "snake_case")]
+pub enum CurvesOrigin {
+    /// Read from `control.observer_curves` (`doctor --identify-observer` wrote them on the rig).
+    Loaded { path: String },
+    /// Identified on the sim backend: this run on a simulated robot of the config's, on a
+    /// virtual clock (it sees the robot's readings only), or an earlier start's run of the same
+    /// config and build, read back from its cache in `server.data_dir`.
+    Identified {
+        path: String,
+        /// From the cache (`took_s` is then the time to read it).
+        cached: bool,
+        /// What it added to the start, s.
+        took_s: f64,
+    },
+    /// None: the observer learns the curves from the chambers' own moves, from nothing.
+    Missing { why: String },
+}
+
 /// What the run did with one chamber.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ChamberRun {

@@ -576,4 +576,5 @@ fn doctor_identifies_the_observer_and_serve_starts_from_its_curves_or_names_what
     }
 }
 
+mod curves;
 mod reproduce;

@@ -479,6 +479,12 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
             ),
         )?;
         files.push(overlay);
+    } else {
+        // Not even the sim backend's own identification at start: the observer learns in use.
+        std::fs::create_dir_all(&dir)?;
+        let overlay = dir.join("unidentified.toml");
+        std::fs::write(&overlay, "[control]\nobserver_identify_at_start = false\n")?;
+        files.push(overlay);
     }
     let config_files = files.as_slice();
     // The two phases on two consoles at once: each waits on its robot in real time far more
