@@ -89,17 +89,18 @@ impl Fisheye {
     }
 }
 
-/// Renders frames of a scene through a fisheye.
+/// Renders frames of a scene through a fisheye: [`Self::render_reference`] traces every pixel,
+/// the ground truth; [`Self::render`] (in `blocks.rs`) is the fast one held to it.
 #[derive(Debug, Clone)]
 pub struct Renderer {
     pub lens: Fisheye,
     /// Camera-frame ray per pixel; NaN marks pixels outside the image circle.
-    rays: Vec<[f32; 3]>,
+    pub(super) rays: Vec<[f32; 3]>,
 }
 
 /// Face identifiers for shading and texturing: axis (0, 1, 2) and side.
 #[derive(Debug, Clone, Copy, PartialEq)]
-enum Hit {
+pub(super) enum Hit {
     Room { axis: usize, positive: bool },
     Solid { index: usize, axis: usize, positive: bool },
 }
@@ -123,16 +124,13 @@ fn light(normal_axis: usize, positive: bool, p: [f32; 3], lamp: [f32; 3], t: f32
 }
 
 /// A surface colour lit by the factor `k` of [`light`].
-fn lit(color: [u8; 3], k: f32) -> [u8; 3] {
+pub(super) fn lit(color: [u8; 3], k: f32) -> [u8; 3] {
     [
         (f32::from(color[0]) * k) as u8,
         (f32::from(color[1]) * k) as u8,
         (f32::from(color[2]) * k) as u8,
     ]
 }
-
-/// The side of a block of pixels that [`Renderer::render`] traces at its corners only.
-pub const BLOCK_PX: usize = 8;
 
 impl Renderer {
     pub fn new(lens: Fisheye) -> Self {
@@ -144,123 +142,6 @@ impl Renderer {
             }
         }
         Self { lens, rays }
-    }
-
-    /// Renders `scene` from `pose` into `rgb` (resized to width * height * 3), fast: the
-    /// pixels are taken in blocks of [`BLOCK_PX`], and a block whose four corners see the same
-    /// face, with no corner of any solid (or of the room) seen inside it or next to it, sees
-    /// only that face. Its pixels then skip the search for what they see and intersect that
-    /// face's plane alone, and the lamp's light, which varies smoothly over a face, is
-    /// interpolated from the block's corners instead of computed per pixel. Every other block
-    /// is traced and lit pixel by pixel, as [`Self::render_reference`] does. Each pixel's
-    /// colour and paint are exact, so the two differ only in the light between corners (well
-    /// under a grey level) and where a face's sliver crosses a block between its corners
-    /// without a corner of its own inside.
-    pub fn render(&self, scene: &Scene, pose: &TipPose, rgb: &mut Vec<u8>) {
-        let (w, h) = (self.lens.width as usize, self.lens.height as usize);
-        rgb.resize(w * h * 3, 0);
-        let frame = FrameScene::new(scene, pose);
-        let (bw, bh) = (w.div_ceil(BLOCK_PX), h.div_ceil(BLOCK_PX));
-        // A block corner's pixel: past the image's last pixel, its last pixel.
-        let corner_px = |b: usize, n: usize| (b * BLOCK_PX).min(n - 1);
-        // What each block corner sees, and the light there.
-        let corner = |bx: usize, by: usize| {
-            let (x, y) = (corner_px(bx, w), corner_px(by, h));
-            let ray = &self.rays[y * w + x];
-            (!ray[0].is_nan()).then(|| {
-                let d = frame.direction(ray);
-                let (hit, t) = frame.trace(d);
-                (hit, frame.light(hit, frame.point(d, t), t))
-            })
-        };
-        let grid: Vec<Option<(Hit, f32)>> = (0..=bh)
-            .flat_map(|by| (0..=bw).map(move |bx| (bx, by)))
-            .map(|(bx, by)| corner(bx, by))
-            .collect();
-        let mut traced = vec![false; bw * bh];
-        for v in frame.vertices() {
-            // Where the lens would put it, past the image and its circle too: a corner just
-            // outside the image can still poke a face into a block at its edge.
-            let Some([u, vv]) = self
-                .lens
-                .project_unbounded(pose.world_from_camera.transpose() * (v - pose.position_world))
-            else {
-                continue;
-            };
-            let block = |x: f64, n: usize| ((x / BLOCK_PX as f64).floor().max(0.0) as usize).min(n - 1);
-            let (bx, by) = (block(u, bw), block(vv, bh));
-            for y in by.saturating_sub(1)..(by + 2).min(bh) {
-                for x in bx.saturating_sub(1)..(bx + 2).min(bw) {
-                    traced[y * bw + x] = true;
-                }
-            }
-        }
-        for by in 0..bh {
-            let (y0, y1) = (by * BLOCK_PX, corner_px(by + 1, h));
-            for bx in 0..bw {
-                let (x0, x1) = (bx * BLOCK_PX, corner_px(bx + 1, w));
-                let at = |dx: usize, dy: usize| grid[(by + dy) * (bw + 1) + bx + dx];
-                let one = match (at(0, 0), at(1, 0), at(0, 1), at(1, 1)) {
-                    (Some(a), Some(b), Some(c), Some(d))
-                        if a.0 == b.0 && a.0 == c.0 && a.0 == d.0 && !traced[by * bw + bx] =>
-                    {
-                        Some((a.0, [a.1, b.1, c.1, d.1]))
-                    }
-                    _ => None,
-                };
-                let (xs, ys) = (x0..(x0 + BLOCK_PX).min(w), y0..(y0 + BLOCK_PX).min(h));
-                let Some((hit, [k00, k10, k01, k11])) = one else {
-                    for y in ys {
-                        for x in xs.clone() {
-                            let i = y * w + x;
-                            let ray = &self.rays[i];
-                            let color = if ray[0].is_nan() {
-                                [0, 0, 0]
-                            } else {
-                                let d = frame.direction(ray);
-                                let (hit, t) = frame.trace(d);
-                                frame.pixel(hit, d, t)
-                            };
-                            rgb[3 * i..3 * i + 3].copy_from_slice(&color);
-                        }
-                    }
-                    continue;
-                };
-                // Where each pixel meets the face, and the box around those points: a box
-                // inside one tile or brick is one colour. (The corners see the face, so every
-                // pixel between them is inside the image circle.)
-                let mut points = [[0.0f32; 3]; BLOCK_PX * BLOCK_PX];
-                let (mut lo, mut hi, mut finite) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3], true);
-                for (n, (y, x)) in ys.clone().flat_map(|y| xs.clone().map(move |x| (y, x))).enumerate() {
-                    let d = frame.direction(&self.rays[y * w + x]);
-                    let p = frame.point(d, frame.distance_to(hit, d));
-                    for a in 0..3 {
-                        finite &= p[a].is_finite();
-                        lo[a] = lo[a].min(p[a]);
-                        hi[a] = hi[a].max(p[a]);
-                    }
-                    points[n] = p;
-                }
-                let uniform = if finite { frame.uniform_color(hit, lo, hi) } else { None };
-                // The light down the block's left and right edges, then across each row.
-                let (sx, sy) = (1.0 / (x1 - x0).max(1) as f32, 1.0 / (y1 - y0).max(1) as f32);
-                let mut n = 0;
-                for y in ys {
-                    let fy = (y - y0) as f32 * sy;
-                    let (left, right) = (k00 + (k01 - k00) * fy, k10 + (k11 - k10) * fy);
-                    let row = &mut rgb[3 * (y * w + xs.start)..3 * (y * w + xs.end)];
-                    for (out, x) in row.chunks_exact_mut(3).zip(xs.clone()) {
-                        let k = left + (right - left) * ((x - x0) as f32 * sx);
-                        let color = uniform.unwrap_or_else(|| frame.color(hit, points[n]));
-                        n += 1;
-                        let [r, g, b] = lit(color, k);
-                        out[0] = r;
-                        out[1] = g;
-                        out[2] = b;
-                    }
-                }
-            }
-        }
     }
 
     /// Renders `scene` from `pose` into `rgb`, every pixel traced against every surface: the
@@ -282,7 +163,7 @@ impl Renderer {
 }
 
 /// One frame's scene as the rays meet it, in f32 and in the world frame.
-struct FrameScene<'a> {
+pub(super) struct FrameScene<'a> {
     scene: &'a Scene,
     r: Matrix3<f32>,
     o: Vector3<f32>,
@@ -297,7 +178,7 @@ struct FrameScene<'a> {
 }
 
 impl<'a> FrameScene<'a> {
-    fn new(scene: &'a Scene, pose: &TipPose) -> Self {
+    pub(super) fn new(scene: &'a Scene, pose: &TipPose) -> Self {
         let cfg = &scene.config;
         let [x0, x1, y0, y1, h] = cfg.room_m.map(|v| v as f32);
         let solids: Vec<Solid> = scene
@@ -323,7 +204,7 @@ impl<'a> FrameScene<'a> {
     }
 
     /// The corners of the room and of every solid, m in the world.
-    fn vertices(&self) -> Vec<Vector3<f64>> {
+    pub(super) fn vertices(&self) -> Vec<Vector3<f64>> {
         let room = Solid {
             min: Vector3::new(f64::from(self.lo[0]), f64::from(self.lo[1]), f64::from(self.lo[2])),
             max: Vector3::new(f64::from(self.hi[0]), f64::from(self.hi[1]), f64::from(self.hi[2])),
@@ -345,7 +226,7 @@ impl<'a> FrameScene<'a> {
     }
 
     /// The world direction of a camera-frame ray.
-    fn direction(&self, ray: &[f32; 3]) -> [f32; 3] {
+    pub(super) fn direction(&self, ray: &[f32; 3]) -> [f32; 3] {
         let r = &self.r;
         [
             r[(0, 0)] * ray[0] + r[(0, 1)] * ray[1] + r[(0, 2)] * ray[2],
@@ -356,7 +237,7 @@ impl<'a> FrameScene<'a> {
 
     /// What the ray along `d` sees first, and how far along it: the room's face it leaves
     /// through, or the nearest solid in front of it.
-    fn trace(&self, d: [f32; 3]) -> (Hit, f32) {
+    pub(super) fn trace(&self, d: [f32; 3]) -> (Hit, f32) {
         let (o, lo, hi) = (&self.o, &self.lo, &self.hi);
         let inv = [1.0 / d[0], 1.0 / d[1], 1.0 / d[2]];
         // Leave the room through exactly one face.
@@ -412,7 +293,7 @@ impl<'a> FrameScene<'a> {
     }
 
     /// How far along `d` the plane of `hit`'s face lies, computed as [`Self::trace`] does.
-    fn distance_to(&self, hit: Hit, d: [f32; 3]) -> f32 {
+    pub(super) fn distance_to(&self, hit: Hit, d: [f32; 3]) -> f32 {
         let (axis, plane) = match hit {
             // A room face whose inward normal is positive is its low side.
             Hit::Room { axis, positive } => (axis, if positive { self.lo[axis] } else { self.hi[axis] }),
@@ -430,19 +311,19 @@ impl<'a> FrameScene<'a> {
     }
 
     /// The point `t` along `d` from the camera.
-    fn point(&self, d: [f32; 3], t: f32) -> [f32; 3] {
+    pub(super) fn point(&self, d: [f32; 3], t: f32) -> [f32; 3] {
         let o = &self.o;
         [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]]
     }
 
     /// The shaded colour of `hit`, `t` along `d`.
-    fn pixel(&self, hit: Hit, d: [f32; 3], t: f32) -> [u8; 3] {
+    pub(super) fn pixel(&self, hit: Hit, d: [f32; 3], t: f32) -> [u8; 3] {
         let p = self.point(d, t);
         lit(self.color(hit, p), self.light(hit, p, t))
     }
 
     /// The lamp's light on `hit` at `p`, `t` from the camera ([`light`]).
-    fn light(&self, hit: Hit, p: [f32; 3], t: f32) -> f32 {
+    pub(super) fn light(&self, hit: Hit, p: [f32; 3], t: f32) -> f32 {
         let (axis, positive) = match hit {
             Hit::Room { axis, positive } | Hit::Solid { axis, positive, .. } => (axis, positive),
         };
@@ -476,7 +357,7 @@ impl<'a> FrameScene<'a> {
     }
 
     /// The surface colour of `hit` at `p`, unlit: its paint, pattern and markers.
-    fn color(&self, hit: Hit, p: [f32; 3]) -> [u8; 3] {
+    pub(super) fn color(&self, hit: Hit, p: [f32; 3]) -> [u8; 3] {
         let paint = &self.paint;
         match self.face(hit) {
             // Floor: a checkerboard, with place markers painted on it.
@@ -499,7 +380,7 @@ impl<'a> FrameScene<'a> {
     /// The one colour that [`Self::color`] gives every point of `hit`'s face within the box
     /// `lo`..`hi`, if it is sure to be one: the box is inside one floor tile or one brick, off
     /// every marker and target. `None` says only that it may not be.
-    fn uniform_color(&self, hit: Hit, lo: [f32; 3], hi: [f32; 3]) -> Option<[u8; 3]> {
+    pub(super) fn uniform_color(&self, hit: Hit, lo: [f32; 3], hi: [f32; 3]) -> Option<[u8; 3]> {
         let paint = &self.paint;
         match self.face(hit) {
             Face::Floor => {

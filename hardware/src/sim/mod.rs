@@ -4,6 +4,7 @@
 //! Physics advances lazily to the clock's time, in fixed steps, whenever the rig is used: with a
 //! [`crate::rig::VirtualClock`] a run is deterministic for its seed and as fast as the CPU allows.
 
+pub mod blocks;
 pub mod body;
 pub mod camera;
 pub mod config;

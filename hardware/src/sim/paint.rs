@@ -24,6 +24,8 @@ pub(super) fn floor_cell(x: f32) -> i32 {
 pub(super) struct Paint {
     /// Centre, squared radius, squared ring radius, colour.
     targets: Vec<([f32; 3], f32, f32, [u8; 3])>,
+    /// Each target's box (its ring's, with [`may_overlap`]'s margin), low and high corners.
+    ring_boxes: Vec<([f32; 3], [f32; 3])>,
     /// For each wall (x low, x high, y low, y high), the targets that can lie on it: a pixel on
     /// a wall looks for its target among these alone.
     on_wall: [Vec<usize>; 4],
@@ -43,8 +45,22 @@ impl Paint {
                 .filter(|&i| (scene.config.targets[i].position_m[axis] - plane).abs() < 2e-3)
                 .collect()
         });
+        let ring_boxes = scene
+            .config
+            .targets
+            .iter()
+            .map(|t| {
+                let (c, r) = (f(t.position_m), 1.25 * t.radius_m as f32);
+                let margin = |a: usize| r + 1e-4 + 1e-6 * c[a].abs();
+                (
+                    std::array::from_fn(|a| c[a] - margin(a)),
+                    std::array::from_fn(|a| c[a] + margin(a)),
+                )
+            })
+            .collect();
         Self {
             on_wall,
+            ring_boxes,
             targets: scene
                 .config
                 .targets
@@ -89,11 +105,11 @@ impl Paint {
     /// What [`Self::wall`] gives every point of the box `lo`..`hi` on that wall, if it is sure
     /// to be one colour: inside one brick, clear of its mortar, and off every target's ring.
     pub(super) fn wall_uniform(&self, axis: usize, positive: bool, lo: [f32; 3], hi: [f32; 3]) -> Option<[u8; 3]> {
-        for &(c, _, ring2, _) in self.on_wall[2 * axis + usize::from(!positive)]
+        for (b_lo, b_hi) in self.on_wall[2 * axis + usize::from(!positive)]
             .iter()
-            .map(|&i| &self.targets[i])
+            .map(|&i| &self.ring_boxes[i])
         {
-            if may_overlap(lo, hi, c, [ring2.sqrt(); 3]) {
+            if (0..3).all(|a| lo[a] <= b_hi[a] && hi[a] >= b_lo[a]) {
                 return None;
             }
         }

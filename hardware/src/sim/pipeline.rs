@@ -25,25 +25,27 @@ pub struct Pipeline {
     period_s: f64,
     transfer_s: f64,
     blur: bool,
-    noise_std: f64,
     in_flight: VecDeque<InFlight>,
     /// The noise's generators: independent xorshift32 streams, stepped together.
     rng: [u32; NOISE_LANES],
+    /// The noise's draws ([`noise_table`]); empty without noise.
+    noise: Vec<i16>,
 }
 
-/// How many channels the noise draws for at once (a width the compiler can vectorize).
+/// How many streams draw the noise table.
 const NOISE_LANES: usize = 16;
 
 impl Pipeline {
     pub fn new(cfg: &CameraConfig) -> Self {
+        // Distinct, nonzero seeds: the golden ratio's multiples, odd.
+        let mut rng = std::array::from_fn(|l| 0x9E37_79B9u32.wrapping_mul(2 * l as u32 + 1) | 1);
         Self {
             period_s: 1.0 / cfg.fps,
             transfer_s: cfg.transfer_s,
             blur: cfg.motion_blur,
-            noise_std: cfg.noise_std,
+            noise: noise_table(cfg.noise_std, &mut rng),
             in_flight: VecDeque::new(),
-            // Distinct, nonzero seeds: the golden ratio's multiples, odd.
-            rng: std::array::from_fn(|l| 0x9E37_79B9u32.wrapping_mul(2 * l as u32 + 1) | 1),
+            rng,
         }
     }
 
@@ -89,37 +91,54 @@ impl Pipeline {
         }
     }
 
-    /// Roughly Gaussian noise (the sum of four uniforms), `noise_std` grey levels: each
-    /// channel's is the four bytes of one 32-bit draw summed (a standard deviation of 147.8
-    /// around 510), scaled in 16.16 fixed point and rounded. The draws come from
-    /// [`NOISE_LANES`] streams at once, so that a channel costs a few vector instructions.
+    /// Roughly Gaussian noise (the sum of four uniforms), `noise_std` grey levels, added to
+    /// every channel: runs of [`NOISE_RUN`] channels each take the next run of a table of
+    /// such draws ([`noise_table`]) from a point drawn anew for every run of every frame, so
+    /// that a channel costs a saturating add. (A pixel's noise is then a fresh draw of the
+    /// same spread in every frame; what it shares with its neighbours is their order in the
+    /// table, not their values.)
     fn add_noise(&mut self, rgb: &mut [u8]) {
-        if self.noise_std <= 0.0 {
+        if self.noise.is_empty() {
             return;
         }
-        // noise_std is at most 64 (the config's bound): 510 times this fits an i32.
-        let scale = (self.noise_std / 147.8 * 65_536.0).round() as i32;
-        let mut x = self.rng;
-        for chunk in rgb.chunks_mut(NOISE_LANES) {
-            let mut n = [0i32; NOISE_LANES];
-            // Wrapping arithmetic, which cannot wrap here: overflow checks (the test profile)
-            // would keep the loops from vectorizing.
-            for (v, n) in x.iter_mut().zip(&mut n) {
-                *v ^= *v << 13;
-                *v ^= *v >> 17;
-                *v ^= *v << 5;
-                let sum = (*v & 0xff)
-                    .wrapping_add(*v >> 8 & 0xff)
-                    .wrapping_add(*v >> 16 & 0xff)
-                    .wrapping_add(*v >> 24);
-                *n = (sum as i32).wrapping_sub(510).wrapping_mul(scale).wrapping_add(32_768) >> 16;
-            }
-            for (px, n) in chunk.iter_mut().zip(n) {
-                *px = i32::from(*px).wrapping_add(n).clamp(0, 255) as u8;
+        let starts = (self.noise.len() - NOISE_RUN) as u32;
+        for chunk in rgb.chunks_mut(NOISE_RUN) {
+            let x = &mut self.rng[0];
+            *x ^= *x << 13;
+            *x ^= *x >> 17;
+            *x ^= *x << 5;
+            let from = (*x % starts) as usize;
+            for (px, &n) in chunk.iter_mut().zip(&self.noise[from..from + NOISE_RUN]) {
+                *px = i16::from(*px).wrapping_add(n).clamp(0, 255) as u8;
             }
         }
-        self.rng = x;
     }
+}
+
+/// How many channels take one run of the noise table, and how long the table is.
+const NOISE_RUN: usize = 1024;
+const NOISE_TABLE: usize = 1 << 17;
+
+/// [`NOISE_TABLE`] draws of roughly Gaussian noise of `std` grey levels, rounded: each the four
+/// bytes of one 32-bit xorshift draw summed (a standard deviation of 147.8 around 510), scaled
+/// in 16.16 fixed point. Empty when `std` is not positive.
+fn noise_table(std: f64, rng: &mut [u32; NOISE_LANES]) -> Vec<i16> {
+    if std.is_nan() || std <= 0.0 {
+        return Vec::new();
+    }
+    // std is at most 64 (the config's bound): 510 times this fits an i32.
+    let scale = (std / 147.8 * 65_536.0).round() as i32;
+    let mut table = Vec::with_capacity(NOISE_TABLE);
+    while table.len() < NOISE_TABLE {
+        for v in rng.iter_mut() {
+            *v ^= *v << 13;
+            *v ^= *v >> 17;
+            *v ^= *v << 5;
+            let sum = (*v & 0xff) + (*v >> 8 & 0xff) + (*v >> 16 & 0xff) + (*v >> 24);
+            table.push((((sum as i32 - 510) * scale + 32_768) >> 16) as i16);
+        }
+    }
+    table
 }
 
 /// `out` = `image` averaged along `motion` back from each pixel: the exposure's start sees at
@@ -276,5 +295,22 @@ mod tests {
         let std = (rgb.iter().map(|&v| (f64::from(v) - mean).powi(2)).sum::<f64>() / n).sqrt();
         assert!((mean - 128.0).abs() < 0.2, "{mean}");
         assert!((std - 3.0).abs() < 0.3, "{std}");
+    }
+
+    #[test]
+    fn each_frame_draws_its_own_noise() {
+        let mut p = Pipeline::new(&cfg(3.0));
+        let (mut a, mut b) = (vec![128u8; 300_000], vec![128u8; 300_000]);
+        p.add_noise(&mut a);
+        p.add_noise(&mut b);
+        let d = |v: u8| f64::from(v) - 128.0;
+        let (ab, aa, bb) = a.iter().zip(&b).fold((0.0, 0.0, 0.0), |(ab, aa, bb), (&x, &y)| {
+            (ab + d(x) * d(y), aa + d(x) * d(x), bb + d(y) * d(y))
+        });
+        let correlation = ab / (aa * bb).sqrt();
+        assert!(correlation.abs() < 0.02, "{correlation}");
+        // Neighbours along the image are independent too.
+        let next = a.windows(2).map(|w| d(w[0]) * d(w[1])).sum::<f64>() / aa;
+        assert!(next.abs() < 0.02, "{next}");
     }
 }
