@@ -46,7 +46,7 @@ mod tests {
         assert_eq!(std::fs::read_to_string(&file).unwrap(), "{\"old\": 1}\n");
         // The write fails before the rename: the temporary file's name is taken by a directory
         // (as a full disk or a dead drive fails it at its create, write or fsync).
-        let tmp = dir.join(".poses.json.tmp");
+        let tmp = dir.join(format!(".poses.json.{}.tmp", std::process::id()));
         std::fs::create_dir_all(tmp.join("in the way")).unwrap();
         assert!(replace(&file, b"{\"new\": 2}\n").is_err());
         assert_eq!(std::fs::read_to_string(&file).unwrap(), "{\"old\": 1}\n");
