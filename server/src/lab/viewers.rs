@@ -2,7 +2,7 @@
 //! same console with none, in one run: its CPU, the capture-to-sent latency per frame, and the
 //! control loop's lateness. The per-run figures come from the console's own diagnostics.
 
-use super::console::{get_json, start_console};
+use super::console::{get_json, start_console_recording};
 use super::Report;
 use serde::Serialize;
 use serde_json::{json, Value};
@@ -12,6 +12,8 @@ use std::time::{Duration, Instant};
 #[derive(Debug, Serialize)]
 pub struct IdleRun {
     pub cpu_cores: f64,
+    /// The camera's rate (`state.camera.fps`), sampled once a second over the run.
+    pub camera_fps: FpsRange,
     /// As `/api/diagnostics` reports them.
     pub loop_lateness_us: Value,
     pub overruns: Value,
@@ -20,11 +22,32 @@ pub struct IdleRun {
 #[derive(Debug, Serialize)]
 pub struct LoadedRun {
     pub cpu_cores: f64,
+    pub camera_fps: FpsRange,
+    /// Whether the console recorded (`--record`).
+    pub recording: bool,
     pub min_viewer_fps: f64,
     pub video_latency_ms: Value,
     pub frames_sent: Value,
     pub loop_lateness_us: Value,
     pub overruns: Value,
+}
+
+/// The least and the median of a run's once-a-second samples of the camera's rate, fps.
+#[derive(Debug, Serialize, Clone, Copy)]
+pub struct FpsRange {
+    pub min: f64,
+    pub median: f64,
+}
+
+impl FpsRange {
+    fn of(mut samples: Vec<f64>) -> Self {
+        samples.retain(|f| f.is_finite());
+        samples.sort_by(f64::total_cmp);
+        Self {
+            min: samples.first().copied().unwrap_or(f64::NAN),
+            median: samples.get(samples.len() / 2).copied().unwrap_or(f64::NAN),
+        }
+    }
 }
 
 #[derive(Debug, Serialize)]
@@ -41,9 +64,14 @@ impl Report for ViewersReport {
     fn text(&self) -> String {
         let num = |v: &Value, k: &str| v[k].as_f64().unwrap_or(f64::NAN);
         format!(
-            "{} viewers for {} s against none:\n  server CPU {:.2} cores (idle {:.2}; {:.2}x)\n  capture-to-sent latency per frame p50 {:.2} ms, p99 {:.2} ms; slowest viewer {:.1} fps\n  loop lateness p99 {:.1} us (idle {:.1} us; {:.2}x)",
+            "{} viewers for {} s against none{}:\n  camera {:.1} fps at least, median {:.1} (idle: {:.1}, {:.1})\n  server CPU {:.2} cores (idle {:.2}; {:.2}x)\n  capture-to-sent latency per frame p50 {:.2} ms, p99 {:.2} ms; slowest viewer {:.1} fps\n  loop lateness p99 {:.1} us (idle {:.1} us; {:.2}x)",
             self.viewers,
             self.seconds,
+            if self.loaded.recording { ", recording" } else { "" },
+            self.loaded.camera_fps.min,
+            self.loaded.camera_fps.median,
+            self.idle.camera_fps.min,
+            self.idle.camera_fps.median,
             self.loaded.cpu_cores,
             self.idle.cpu_cores,
             self.cpu_ratio,
@@ -65,6 +93,10 @@ pub struct ViewersBenchArgs {
     /// Seconds each run is measured for (after a few seconds of warm-up).
     #[arg(long, default_value_t = 15.0, value_parser = crate::cli::parse_finite)]
     pub seconds: f64,
+    /// The loaded run records to rerun (into a scratch directory, removed after), as a
+    /// console does by default.
+    #[arg(long)]
+    pub record: bool,
     #[arg(long)]
     pub json: bool,
 }
@@ -90,12 +122,38 @@ fn diagnostics(addr: &str, token: &str) -> anyhow::Result<Value> {
 
 /// One measured run with `viewers` websocket viewers: the console's CPU, its diagnostics, and
 /// the slowest viewer's frame rate.
-fn viewer_run(config_files: &[PathBuf], viewers: u32, seconds: f64) -> anyhow::Result<Value> {
+fn viewer_run(
+    config_files: &[PathBuf],
+    viewers: u32,
+    seconds: f64,
+    record: Option<&std::path::Path>,
+) -> anyhow::Result<Value> {
     use futures_util::StreamExt as _;
     let token = "bench-viewers";
-    let console = start_console(config_files, token)?;
+    let console = start_console_recording(config_files, token, record)?;
     let warmup = Duration::from_secs(3);
     let measure = softarm_hardware::rig::wait(seconds);
+    // The camera's rate as the state says it, once a second over the measured span.
+    let sampler = {
+        let addr = console.addr.clone();
+        std::thread::spawn(move || {
+            std::thread::sleep(warmup);
+            let t0 = Instant::now();
+            let mut fps = Vec::new();
+            while t0.elapsed() < measure {
+                std::thread::sleep(Duration::from_secs(1));
+                if let Ok(state) = get_json(&addr, "/api/state", token) {
+                    fps.extend(state["camera"]["fps"].as_f64());
+                }
+            }
+            FpsRange::of(fps)
+        })
+    };
+    let camera_fps = |sampler: std::thread::JoinHandle<FpsRange>| {
+        sampler
+            .join()
+            .map_err(|_| anyhow::anyhow!("the camera's sampler panicked"))
+    };
     if viewers == 0 {
         // The idle console, over the same span.
         std::thread::sleep(warmup);
@@ -104,7 +162,8 @@ fn viewer_run(config_files: &[PathBuf], viewers: u32, seconds: f64) -> anyhow::R
         std::thread::sleep(measure);
         let cpu = (cpu_seconds(console.child.id())? - cpu0) / t0.elapsed().as_secs_f64();
         let diag = diagnostics(&console.addr, token)?;
-        return Ok(json!({"viewers": 0, "cpu_cores": cpu, "diagnostics": diag}));
+        let fps = camera_fps(sampler)?;
+        return Ok(json!({"viewers": 0, "cpu_cores": cpu, "camera_fps": fps, "diagnostics": diag}));
     }
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
@@ -148,7 +207,8 @@ fn viewer_run(config_files: &[PathBuf], viewers: u32, seconds: f64) -> anyhow::R
     };
     let diag = diagnostics(&console.addr, token)?;
     let min_fps = frames.iter().copied().min().unwrap_or(0) as f64 / seconds;
-    Ok(json!({"viewers": viewers, "cpu_cores": cpu, "min_viewer_fps": min_fps, "diagnostics": diag}))
+    let fps = camera_fps(sampler)?;
+    Ok(json!({"viewers": viewers, "cpu_cores": cpu, "min_viewer_fps": min_fps, "camera_fps": fps, "diagnostics": diag}))
 }
 
 /// `softarm bench viewers`: the console with N websocket viewers against the same console with
@@ -158,8 +218,20 @@ pub fn viewers(config_files: &[PathBuf], args: &ViewersBenchArgs) -> anyhow::Res
         anyhow::bail!("--seconds must lie within 2..=600 (got {})", args.seconds);
     }
     crate::config::load(config_files)?;
-    let idle = viewer_run(config_files, 0, args.seconds)?;
-    let loaded = viewer_run(config_files, args.viewers, args.seconds)?;
+    let idle = viewer_run(config_files, 0, args.seconds, None)?;
+    let scratch = std::env::temp_dir().join(format!("softarm-bench-viewers-{}", std::process::id()));
+    let loaded = viewer_run(
+        config_files,
+        args.viewers,
+        args.seconds,
+        args.record.then_some(scratch.as_path()),
+    );
+    let _ = std::fs::remove_dir_all(&scratch);
+    let loaded = loaded?;
+    let fps = |v: &Value| FpsRange {
+        min: v["camera_fps"]["min"].as_f64().unwrap_or(f64::NAN),
+        median: v["camera_fps"]["median"].as_f64().unwrap_or(f64::NAN),
+    };
     let late = |v: &Value, q: &str| v["diagnostics"]["loop"]["lateness_us"][q].as_f64().unwrap_or(f64::NAN);
     let cores = |v: &Value| v["cpu_cores"].as_f64().unwrap_or(f64::NAN);
     let report = ViewersReport {
@@ -167,11 +239,14 @@ pub fn viewers(config_files: &[PathBuf], args: &ViewersBenchArgs) -> anyhow::Res
         seconds: args.seconds,
         idle: IdleRun {
             cpu_cores: cores(&idle),
+            camera_fps: fps(&idle),
             loop_lateness_us: idle["diagnostics"]["loop"]["lateness_us"].clone(),
             overruns: idle["diagnostics"]["loop"]["overruns"].clone(),
         },
         loaded: LoadedRun {
             cpu_cores: cores(&loaded),
+            camera_fps: fps(&loaded),
+            recording: args.record,
             min_viewer_fps: loaded["min_viewer_fps"].as_f64().unwrap_or(f64::NAN),
             video_latency_ms: loaded["diagnostics"]["video"]["latency_ms"].clone(),
             frames_sent: loaded["diagnostics"]["video"]["frames_sent"].clone(),
