@@ -124,10 +124,13 @@ fn the_console_over_modbus_and_mjpeg_calibrates_and_servoes_against_the_sim_rig(
 fn doctor_passes_every_check_against_the_sim_rig() {
     let _serial = serial();
     let dir = scratch("simrig-doctor");
-    let (rig_child, modbus, camera) = sim_rig(&dir, "");
+    // The camera at 10 fps on both sides: doctor holds it to half its configured rate over 2 s
+    // of real time, and this test shares two cores with the rest of the suite (at 30 fps, beside
+    // two busy loops, the sim rig's render and encode made 13).
+    let (rig_child, modbus, camera) = sim_rig(&dir, "[sim.camera]\nfps = 10.0\n");
     let rig = overlay(
         &dir,
-        &format!("[rig.modbus]\naddress = \"{modbus}\"\n[rig.camera]\nsource = \"{camera}\"\n"),
+        &format!("[rig.modbus]\naddress = \"{modbus}\"\n[rig.camera]\nsource = \"{camera}\"\nfps = 10.0\n"),
     );
     let (ok, out) = doctor(&rig, &[]);
     assert!(ok, "{out}");
