@@ -377,6 +377,14 @@ impl Drop for Killed {
     }
 }
 
+/// Asserts that `doctor`'s output `out` has an `ok` line for the check `name`.
+fn assert_doctor_ok(out: &str, name: &str) {
+    assert!(
+        out.lines().any(|l| l.starts_with(&format!("ok    {name}:"))),
+        "{name}: {out}"
+    );
+}
+
 fn doctor(rig: &Path, extra: &[&str]) -> (bool, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_softarm"))
         .args([
@@ -435,10 +443,7 @@ fn doctor_checks_the_rig_zeroes_the_sensors_and_fails_fast_against_a_dead_addres
         "camera",
         "sensor offsets",
     ] {
-        assert!(
-            out.lines().any(|l| l.starts_with(&format!("ok    {name}:"))),
-            "{name}: {out}"
-        );
+        assert_doctor_ok(&out, name);
     }
     // The identification ran over Modbus against the plant: every chamber's curves are learned,
     // and they are the plant's (its first-order fill dp/dt = 6 u (60 kPa - p) and vent

@@ -149,10 +149,7 @@ fn doctor_passes_every_check_against_the_sim_rig() {
         "sensor spam3",
         "camera",
     ] {
-        assert!(
-            out.lines().any(|l| l.starts_with(&format!("ok    {name}:"))),
-            "{name}: {out}"
-        );
+        assert_doctor_ok(&out, name);
     }
     assert!(!out.lines().any(|l| l.starts_with("FAIL")), "{out}");
     drop(rig_child);
