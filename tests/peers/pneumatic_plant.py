@@ -34,6 +34,9 @@ SENSOR_SUPPLY_V = 5.0
 # (inlet address, exhaust address, inlet full-scale volts) per chamber: backbone, spam1..3.
 VALVES = [(1000, 1002, 5.0), (30000, 30002, 10.0), (30004, 30006, 10.0), (30008, 30010, 10.0)]
 SUPPLY_REG, VACUUM_REG = 2010, 2011
+# The longest step the physics takes, s (the loop asks for one every millisecond; a step is
+# exact whatever its length, so only a stall longer than this slows the plant's time).
+MAX_STEP_S = 0.05
 
 
 def f32_words(value):
@@ -77,10 +80,13 @@ class Plant:
         for i, (inlet, exhaust, full) in enumerate(VALVES):
             u_in = min(max(self.volts(inlet) / full, 0.0), 1.0)
             u_out = min(max(self.volts(exhaust) / full, 0.0), 1.0)
-            p = self.p_kpa[i]
-            fill = self.fill_per_s * u_in * (SUPPLY_KPA - p) if supply_open else 0.0
-            vent = 6.0 * u_out * p
-            self.p_kpa[i] = max(0.0, p + dt * (fill - vent))
+            # dp/dt = a (supply - p) - b p, solved exactly over the step: the pressure moves
+            # toward its equilibrium a supply / (a + b) and never past it, whatever the step.
+            a = self.fill_per_s * u_in if supply_open else 0.0
+            b = 6.0 * u_out
+            if a + b > 0.0:
+                p_eq = a * SUPPLY_KPA / (a + b)
+                self.p_kpa[i] = p_eq + (self.p_kpa[i] - p_eq) * math.exp(-(a + b) * dt)
 
     async def action(self, function_code, start_address, address, count, registers, set_values):
         if function_code == 4:
@@ -145,7 +151,10 @@ async def physics(plant, state_path):
     while True:
         await asyncio.sleep(0.001)
         now = time.monotonic()
-        plant.step(now - last)
+        # Past MAX_STEP_S, the plant's time stands still while its process is starved, as the
+        # console's view of it does (no reads are served then either): a step of a second with
+        # an inlet open would fill a chamber the console had no reading to stop.
+        plant.step(min(now - last, MAX_STEP_S))
         last = now
         if state_path and now - last_dump > 0.02:
             last_dump = now

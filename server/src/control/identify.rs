@@ -31,6 +31,9 @@ const BOTTOM_OF_FLOOR: f64 = 0.9;
 /// A pass ends once it has moved its chamber less than `fill_min_rise_pa` in this long, s, and
 /// after this long in any case.
 const STALL_S: f64 = 1.0;
+/// A fill stops where this long more at its last rate would reach the top, s: a reading comes
+/// this late, or the console stalls this long, and the chamber still stays under its limit.
+const LOOKAHEAD_S: f64 = 0.015;
 const PASS_TIMEOUT_S: f64 = 30.0;
 /// How long the chambers rest, vented, before the run and between chambers, s.
 const REST_S: f64 = 1.0;
@@ -81,7 +84,7 @@ pub enum IdentifyError {
     },
     #[error("{0}: the sensor reads no valid pressure")]
     NoReading(&'static str),
-    #[error("{chamber}: {pressure_pa:.0} Pa, past its limit of {limit_pa:.0} Pa")]
+    #[error("{chamber}: {pressure_pa:.0} Pa, past its limit plus margin ({limit_pa:.0} Pa)")]
     PastLimit {
         chamber: &'static str,
         pressure_pa: f64,
@@ -314,18 +317,25 @@ impl Run<'_> {
         let start = self.clock.now_s();
         let min_move = self.cfg.fill_min_rise_pa;
         let (mut first, mut mark) = (None, None);
-        // The last reading that changed, and the rise it brought: a fill stops where two more
-        // such rises would take it past the top, so that a fast chamber read through a slow link
-        // (a reading repeats until the next arrives) is not carried past its limit meanwhile.
-        let (mut last, mut rise): (Option<f64>, f64) = (None, 0.0);
+        // The last reading that changed (its pressure and sample time), the rise it brought and
+        // the rate of that rise: a fill stops where two more such rises, or `LOOKAHEAD_S` more
+        // at that rate, would take it past the top, so that a fast chamber read through a slow
+        // link (a reading repeats until the next arrives), or a reading that comes late, does
+        // not carry it past its limit meanwhile.
+        let (mut last, mut rise, mut rate): (Option<(f64, f64)>, f64, f64) = (None, 0.0, 0.0);
         loop {
-            let p = self.cycle(Some((c, command)))?;
+            let (p, sampled_s) = self.cycle(Some((c, command)))?;
             let now = self.clock.now_s();
-            if let Some(q) = last.filter(|&q| q != p) {
-                rise = (p - q).max(0.0);
+            match last {
+                Some((q, q_s)) if q != p => {
+                    rise = (p - q).max(0.0);
+                    rate = if sampled_s > q_s { rise / (sampled_s - q_s) } else { 0.0 };
+                    last = Some((p, sampled_s));
+                }
+                Some(_) => {}
+                None => last = Some((p, sampled_s)),
             }
-            last = Some(p);
-            let ahead = 2.0 * rise;
+            let ahead = (2.0 * rise).max(rate * LOOKAHEAD_S);
             let from = *first.get_or_insert(p);
             let (mark_s, mark_pa) = *mark.get_or_insert((now, p));
             // (A film tube below `fill_check_from_pa` is still unfolding: it fills slowly at first.)
@@ -359,8 +369,8 @@ impl Run<'_> {
     }
 
     /// One period: the readings judged and learned from, the commands written (`active`'s on
-    /// its chamber, every other vented); the active chamber's reading.
-    fn cycle(&mut self, active: Option<(Chamber, ValveCommand)>) -> Result<f64, IdentifyError> {
+    /// its chamber, every other vented); the active chamber's reading and its sample time, s.
+    fn cycle(&mut self, active: Option<(Chamber, ValveCommand)>) -> Result<(f64, f64), IdentifyError> {
         let now = self.clock.now_s();
         let dt = (now - self.at_s).max(0.0);
         self.at_s = now;
@@ -373,11 +383,13 @@ impl Run<'_> {
             if !r.valid || !r.pressure_pa.is_finite() {
                 return Err(IdentifyError::NoReading(c.name()));
             }
-            if r.pressure_pa > self.limits_pa[i] {
+            // Where the loop itself would vent: the chamber's limit plus the margin.
+            let limit_pa = self.limits_pa[i] + self.cfg.pressure_margin_pa;
+            if r.pressure_pa > limit_pa {
                 return Err(IdentifyError::PastLimit {
                     chamber: c.name(),
                     pressure_pa: r.pressure_pa,
-                    limit_pa: self.limits_pa[i],
+                    limit_pa,
                 });
             }
             self.observers[i].command(self.commands[i], dt);
@@ -398,6 +410,9 @@ impl Run<'_> {
             })?;
         // At the loop's own period: the observer's lags and windows are the loop's.
         self.clock.sleep_until(now + self.cfg.period_s());
-        Ok(active.map_or(0.0, |(c, _)| readings[c.index()].pressure_pa))
+        Ok(active.map_or((0.0, now), |(c, _)| {
+            let r = readings[c.index()];
+            (r.pressure_pa, r.time_s)
+        }))
     }
 }

@@ -55,6 +55,11 @@ pub struct TrackerSample {
     pub position_m: [f64; 3],
 }
 
+/// The camera's frames the recorder holds while its encoder is behind: a second of video at
+/// 30 fps (an encoder starved for a moment, beside a busy machine, catches up without a drop;
+/// one that is slower than the camera for longer drops frames, counted in `dropped`).
+const FRAME_QUEUE: usize = 30;
+
 /// The senders the rest of the console uses. Full channels drop and count, never block.
 #[derive(Debug, Clone)]
 pub struct RecorderInputs {
@@ -245,7 +250,7 @@ impl Recorder {
                 );
             }
         }
-        let (frames_tx, frames_rx) = std::sync::mpsc::sync_channel(8);
+        let (frames_tx, frames_rx) = std::sync::mpsc::sync_channel(FRAME_QUEUE);
         let (events_tx, events_rx) = std::sync::mpsc::sync_channel(1024);
         let (servo_tx, servo_rx) = std::sync::mpsc::sync_channel(256);
         let (tracker_tx, tracker_rx) = std::sync::mpsc::sync_channel(256);
