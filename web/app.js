@@ -3,9 +3,10 @@
 // (binary), state (text, 20 Hz) and commands; REST does reset and calibration.
 "use strict";
 
-const params = new URLSearchParams(location.search);
-if (params.get("token")) localStorage.setItem("softarm-token", params.get("token"));
-const TOKEN = params.get("token") || localStorage.getItem("softarm-token") || "";
+// The page authenticates with its session cookie (HttpOnly: this script never sees it). It gets
+// one from the login URL `serve` prints (`/#login=CODE`, once, within a minute) or from the
+// token typed into its login form; the token never goes in its address or its storage.
+localStorage.removeItem("softarm-token"); // what an older page kept
 
 const $ = (id) => document.getElementById(id);
 const canvas = $("view");
@@ -29,15 +30,17 @@ const view = {
   // "operator" or "viewer" (read-only), from the server's hello.
   role: null,
   // The control lease: its holder, whether it is this page, and the id for REST calls.
-  control: { holder: null, yours: false, lease: null },
+  control: { holder: null, yours: false, lease: null, timeoutS: null },
 };
 window.softarm = view; // for the browser test and for curious operators
 
 // ---- REST -------------------------------------------------------------------------------
 async function api(method, path, body) {
-  const headers = { Authorization: `Bearer ${TOKEN}`, "Content-Type": "application/json" };
-  // While this page holds control, its REST calls present the lease.
-  if (view.control.yours && view.control.lease) headers["X-Softarm-Lease"] = view.control.lease;
+  if (method !== "GET") lastUsedMs = performance.now(); // a command counts as use of the page
+  const headers = { "Content-Type": "application/json" };
+  // While this page holds control, its commands present the lease (its reads do not: a page
+  // that only polls is not in use, and must not keep control).
+  if (method !== "GET" && view.control.yours && view.control.lease) headers["X-Softarm-Lease"] = view.control.lease;
   const res = await fetch(`/api${path}`, {
     method,
     headers,
@@ -55,7 +58,12 @@ function say(message, level = "info") {
 }
 
 // ---- websocket --------------------------------------------------------------------------
-function send(msg) {
+// When the operator last used the page (an input event, or a command it sent), ms.
+let lastUsedMs = performance.now();
+
+// A command counts as use of the page; pings, acknowledgements and the lease's renewals do not.
+function send(msg, used = msg.type !== "ping" && msg.type !== "frame_ack") {
+  if (used) lastUsedMs = performance.now();
   if (view.ws && view.ws.readyState === WebSocket.OPEN) {
     view.ws.send(JSON.stringify(msg));
     return true;
@@ -65,11 +73,14 @@ function send(msg) {
 
 function connect() {
   const scheme = location.protocol === "https:" ? "wss" : "ws";
-  const ws = new WebSocket(`${scheme}://${location.host}/ws?token=${encodeURIComponent(TOKEN)}`);
+  const ws = new WebSocket(`${scheme}://${location.host}/ws`);
   ws.binaryType = "arraybuffer";
   view.ws = ws;
   ws.onopen = () => setConn("ok", "connected");
-  ws.onclose = () => {
+  ws.onclose = async () => {
+    if (view.ws !== ws) return; // logged out, or replaced
+    // A session that ended (a restart, a log out elsewhere) asks for a login; else retry.
+    if ((await session()) === null) return showLogin("the session ended: log in again");
     setConn("down", "disconnected: retrying");
     setTimeout(connect, 1000);
   };
@@ -111,6 +122,7 @@ function onText(msg) {
       view.control.yours = msg.yours;
       if (!msg.yours) view.control.lease = null;
       else if (msg.lease) view.control.lease = msg.lease;
+      view.control.timeoutS = msg.yours ? msg.lease_timeout_s : null;
       renderControl();
       break;
     case "state":
@@ -428,6 +440,8 @@ function renderControl() {
 $("take-control").addEventListener("click", () => {
   const { holder, yours } = view.control;
   if (yours) {
+    // No renewal may follow the release (one already sent arrives first, and only renews).
+    view.control.timeoutS = null;
     send({ type: "release_control" });
     return;
   }
@@ -516,4 +530,3 @@ $("show-jacobian").addEventListener("change", draw);
 buildSliders();
 makeCharts();
 draw();
-connect();

@@ -6,7 +6,8 @@ use std::path::Path;
 
 /// Replaces `path` with `bytes`: written to a temporary file beside it, fsynced, renamed over
 /// `path`, then the directory fsynced (so that the rename itself survives a power cut). On any
-/// error before the rename the old file is untouched and the temporary file is removed.
+/// error before the rename the old file is untouched and the temporary file is removed. The file
+/// is its owner's alone (mode 0600): these hold the operator's poses, settings and token.
 pub fn replace(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
@@ -19,7 +20,13 @@ pub fn replace(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     // The process's own temporary file: two consoles sharing a data directory never write one.
     let tmp = dir.join(format!(".{}.{}.tmp", name.to_string_lossy(), std::process::id()));
     let written = (|| {
-        let mut file = std::fs::File::create(&tmp)?;
+        use std::os::unix::fs::OpenOptionsExt as _;
+        let mut file = std::fs::OpenOptions::new()
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .mode(0o600)
+            .open(&tmp)?;
         file.write_all(bytes)?;
         file.sync_all()?;
         drop(file);

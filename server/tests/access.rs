@@ -16,7 +16,7 @@ use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use tokio_tungstenite::tungstenite::Message;
 
 const OPERATOR: &str = "operator-secret-1";
-const VIEWER: &str = "viewer-secret-2";
+const VIEWER: &str = "viewer-secret-2-01";
 
 type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
@@ -293,18 +293,43 @@ async fn roles_and_the_control_lease() {
         .0,
         200
     );
-    // A page that keeps talking (the page pings once a second) keeps control past the timeout
-    // (1 s here) ...
+    // A page that renews its lease (take_control with renew, as the page does while its
+    // operator uses it) keeps control past the timeout (1 s here), and is told the timeout ...
+    let renew = json!({"type": "take_control", "client": "console page", "renew": true});
     for id in 0..5 {
         tokio::time::sleep(Duration::from_millis(500)).await;
+        say(&mut operator, renew.clone()).await;
+        let renewed = next_of(&mut operator, "control").await;
+        assert_eq!(
+            (&renewed["yours"], &renewed["lease_timeout_s"]),
+            (&json!(true), &json!(1.0)),
+            "{renewed}"
+        );
         say(&mut operator, json!({"type": "ping", "id": id})).await;
         let _ = next_of(&mut operator, "pong").await;
     }
-    assert_eq!(
-        call(&c, "GET", "/api/control", OPERATOR, None, None).1["holder"]["client"],
-        "console page"
+    let holder = || call(&c, "GET", "/api/control", OPERATOR, None, None).1["holder"].clone();
+    assert_eq!(holder()["client"], "console page");
+    // ... one that only pings (and answers the server's pings) keeps its connection, not its
+    // lease: a page left open and unused lets it lapse ...
+    for id in 5..10 {
+        tokio::time::sleep(Duration::from_millis(400)).await;
+        say(&mut operator, json!({"type": "ping", "id": id})).await;
+        let _ = next_of(&mut operator, "pong").await;
+    }
+    assert!(holder().is_null(), "{}", holder());
+    assert!(
+        next_of(&mut page, "control").await["holder"].is_null(),
+        "the other pages hear of it"
     );
-    // ... and loses it when its websocket closes.
+    // A renewal takes no lease back: the page is told it is not its own.
+    say(&mut operator, renew.clone()).await;
+    let refused = next_of(&mut operator, "control").await;
+    assert!(refused["yours"] == false && refused["holder"].is_null(), "{refused}");
+    say(&mut operator, json!({"type": "take_control", "client": "console page"})).await;
+    assert_eq!(next_of(&mut operator, "control").await["yours"], true);
+    assert_eq!(next_of(&mut page, "control").await["holder"]["client"], "console page");
+    // ... and one loses it at once when its websocket closes.
     drop(operator);
     assert!(next_of(&mut page, "control").await["holder"].is_null());
 
@@ -497,7 +522,7 @@ async fn the_edges_refuse_hostile_input_with_clear_errors() {
     let _ = n;
     assert!(cycles(&c) > before, "the loop runs");
 
-    // No line the console printed or logged holds a token, but the one operator URL.
+    // No line the console printed or logged holds a token: the URL it prints has a login code.
     let _ = request(&c.addr, "GET", &format!("/ws?token={OPERATOR}"), None, None);
     let _ = request(
         &c.addr,
@@ -508,8 +533,8 @@ async fn the_edges_refuse_hostile_input_with_clear_errors() {
     );
     std::thread::sleep(Duration::from_millis(300));
     let printed = c.stdout.lock().unwrap().clone();
-    assert_eq!(printed.matches(OPERATOR).count(), 1, "{printed}");
-    assert!(c.url_line.contains(&format!("?token={OPERATOR}")));
+    assert!(!printed.contains(OPERATOR), "{printed}");
+    assert!(c.url_line.contains("/#login="), "{}", c.url_line);
     assert!(!printed.contains(VIEWER), "{printed}");
     let log = std::fs::read_to_string(&c.log).unwrap();
     assert!(
@@ -559,8 +584,8 @@ fn bad_server_limits_name_their_key() {
     // The viewer token must not be the operator's.
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_softarm"))
         .args(["serve", "--no-record", "--bind", "127.0.0.1:0"])
-        .env("SOFTARM_TOKEN", "same")
-        .env("SOFTARM_VIEWER_TOKEN", "same")
+        .env("SOFTARM_TOKEN", "same-0123456789a")
+        .env("SOFTARM_VIEWER_TOKEN", "same-0123456789a")
         .output()
         .unwrap();
     assert!(!out.status.success());

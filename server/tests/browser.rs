@@ -1,7 +1,7 @@
 //! The console page in a real browser: `tests/browser/console.mjs` and `controls.mjs` drive
 //! Debian's Chromium with playwright-core against `softarm serve` (see those scripts for what
-//! they check), and `h264.mjs` plays the session's recorded video with WebCodecs. The
-//! screenshots land in `out/`.
+//! they check), `h264.mjs` plays the session's recorded video with WebCodecs, and `lease.mjs`
+//! holds the control lease by using the page. The screenshots land in `out/`.
 #![allow(clippy::unwrap_used)]
 
 mod support;
@@ -29,7 +29,7 @@ fn the_page_shows_video_and_a_click_servos_the_target() {
     let data = std::env::temp_dir().join(format!("softarm-browser-data-{}", std::process::id()));
     let console = Console::with_env(
         &["--no-record"],
-        "browser-token",
+        "browser-token-01",
         &[
             ("SOFTARM_VIEWER_TOKEN", "browser-viewer-token"),
             ("XDG_DATA_HOME", data.to_str().unwrap()),
@@ -37,9 +37,16 @@ fn the_page_shows_video_and_a_click_servos_the_target() {
     );
     std::fs::create_dir_all(format!("{ROOT}/out")).unwrap();
     let shot = format!("{ROOT}/out/console.png");
+    // The one-time login URL the console printed.
+    let login = console
+        .url_line
+        .split_whitespace()
+        .find(|w| w.contains("#login="))
+        .unwrap()
+        .to_string();
     let run = Command::new("node")
         .arg("tests/browser/console.mjs")
-        .args([&console.url, "browser-token", &shot, "browser-viewer-token"])
+        .args([&console.url, "browser-token-01", &shot, "browser-viewer-token", &login])
         .current_dir(ROOT)
         .output()
         .unwrap();
@@ -64,18 +71,18 @@ fn the_pages_controls_jog_tune_and_diagnose_in_a_real_browser() {
     let record = data.join("recordings");
     let console = Console::with_env(
         &["--record", record.to_str().unwrap()],
-        "controls-token",
+        "controls-token-01",
         &[("XDG_DATA_HOME", data.to_str().unwrap())],
     );
     std::fs::create_dir_all(format!("{ROOT}/out")).unwrap();
     let shot = format!("{ROOT}/out/controls.png");
     let run = Command::new("node")
         .arg("tests/browser/controls.mjs")
-        .args([&console.url, "controls-token", &shot])
+        .args([&console.url, "controls-token-01", &shot])
         .current_dir(ROOT)
         .output()
         .unwrap();
-    let (_, state) = support::request(&console.addr, "GET", "/api/state", Some("controls-token"), None);
+    let (_, state) = support::request(&console.addr, "GET", "/api/state", Some("controls-token-01"), None);
     drop(console);
     assert!(
         run.status.success(),
@@ -124,5 +131,35 @@ fn the_pages_controls_jog_tune_and_diagnose_in_a_real_browser() {
         String::from_utf8_lossy(&play.stderr)
     );
     println!("{}", String::from_utf8_lossy(&play.stdout));
+    let _ = std::fs::remove_dir_all(&data);
+}
+
+/// The page renews the control lease while its operator uses it, and lets it lapse hidden or
+/// idle (`tests/browser/lease.mjs`), on a console with a 4 s lease.
+#[test]
+fn the_page_keeps_control_while_used_and_lets_it_lapse_hidden_or_idle() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let data = std::env::temp_dir().join(format!("softarm-browser-lease-{}", std::process::id()));
+    std::fs::create_dir_all(&data).unwrap();
+    let config = data.join("lease.toml");
+    std::fs::write(&config, "[server]\nlease_timeout_s = 4.0\n").unwrap();
+    let console = Console::with_env(
+        &["--no-record", "--config", config.to_str().unwrap()],
+        "lease-token-0123",
+        &[("XDG_DATA_HOME", data.to_str().unwrap())],
+    );
+    let run = Command::new("node")
+        .args(["tests/browser/lease.mjs", &console.url, "lease-token-0123", "4"])
+        .current_dir(ROOT)
+        .output()
+        .unwrap();
+    drop(console);
+    assert!(
+        run.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&run.stdout),
+        String::from_utf8_lossy(&run.stderr)
+    );
+    println!("{}", String::from_utf8_lossy(&run.stdout));
     let _ = std::fs::remove_dir_all(&data);
 }

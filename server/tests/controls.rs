@@ -9,7 +9,7 @@ use serde_json::Value;
 use support::{request, request_with, Console};
 
 fn call(addr: &str, method: &str, path: &str, body: Option<&str>) -> (u16, Value) {
-    let (status, text) = request(addr, method, path, Some("tok"), body);
+    let (status, text) = request(addr, method, path, Some("tok-0123456789ab"), body);
     (status, serde_json::from_str(text.trim()).unwrap_or(Value::Null))
 }
 
@@ -43,7 +43,11 @@ fn ready(addr: &str) {
 
 #[test]
 fn goto_sets_the_iks_pressures_and_refuses_what_it_cannot_reach() {
-    let console = Console::with_env(&["--no-record"], "tok", &[("SOFTARM_VIEWER_TOKEN", "view")]);
+    let console = Console::with_env(
+        &["--no-record"],
+        "tok-0123456789ab",
+        &[("SOFTARM_VIEWER_TOKEN", "view-0123456789a")],
+    );
     let addr = console.addr.clone();
     ready(&addr);
     // The model's tip at a bend, and that bend's pressures through goto.
@@ -100,7 +104,7 @@ fn goto_sets_the_iks_pressures_and_refuses_what_it_cannot_reach() {
             &addr,
             "POST",
             "/api/goto",
-            Some("view"),
+            Some("view-0123456789a"),
             Some(r#"{"bend_rad": [0.2, 0]}"#)
         )
         .0,
@@ -118,7 +122,7 @@ fn goto_sets_the_iks_pressures_and_refuses_what_it_cannot_reach() {
             &addr,
             "POST",
             "/api/goto",
-            Some("tok"),
+            Some("tok-0123456789ab"),
             &[&header],
             Some(r#"{"bend_rad": [0.2, 0]}"#)
         )
@@ -141,7 +145,7 @@ fn named_poses_are_saved_applied_and_survive_a_restart() {
     )
     .unwrap();
     let args = ["--no-record", "--config", config.to_str().unwrap()];
-    let console = Console::with_args(&args, "tok");
+    let console = Console::with_args(&args, "tok-0123456789ab");
     let addr = console.addr.clone();
     ready(&addr);
     assert_eq!(
@@ -194,7 +198,7 @@ fn named_poses_are_saved_applied_and_survive_a_restart() {
     drop(console);
 
     // A restart finds both; removing one leaves the other.
-    let console = Console::with_args(&args, "tok");
+    let console = Console::with_args(&args, "tok-0123456789ab");
     let addr = console.addr.clone();
     let names: Vec<String> = call(&addr, "GET", "/api/poses", None)
         .1
@@ -212,7 +216,7 @@ fn named_poses_are_saved_applied_and_survive_a_restart() {
     // the console starts with none, and a save then writes a new file beside it.
     let poses = dir.join("data").join("poses.json");
     std::fs::write(&poses, "{ torn").unwrap();
-    let console = Console::with_args(&args, "tok");
+    let console = Console::with_args(&args, "tok-0123456789ab");
     let addr = console.addr.clone();
     ready(&addr);
     assert_eq!(call(&addr, "GET", "/api/poses", None).1, serde_json::json!([]));
@@ -285,8 +289,8 @@ fn jog_steers_the_view_at_the_live_speed_and_holds_when_released() {
     let data_s = data.to_str().unwrap();
     let console = Console::with_env(
         &["--no-record"],
-        "tok",
-        &[("SOFTARM_VIEWER_TOKEN", "view"), ("XDG_DATA_HOME", data_s)],
+        "tok-0123456789ab",
+        &[("SOFTARM_VIEWER_TOKEN", "view-0123456789a"), ("XDG_DATA_HOME", data_s)],
     );
     let addr = console.addr.clone();
     ready(&addr);
@@ -351,7 +355,7 @@ fn jog_steers_the_view_at_the_live_speed_and_holds_when_released() {
             &addr,
             "PATCH",
             "/api/settings",
-            Some("view"),
+            Some("view-0123456789a"),
             Some(r#"{"servo": {"gain_at_zero": 0.5}}"#)
         )
         .0,
@@ -378,7 +382,7 @@ fn jog_steers_the_view_at_the_live_speed_and_holds_when_released() {
             &addr,
             "POST",
             "/api/jog",
-            Some("view"),
+            Some("view-0123456789a"),
             Some(r#"{"direction": [1, 0]}"#)
         )
         .0,

@@ -31,14 +31,14 @@ fn text(o: &Output) -> String {
 }
 
 fn get(c: &Console, path: &str) -> serde_json::Value {
-    let (status, body) = request(&c.addr, "GET", path, Some("pick-token"), None);
+    let (status, body) = request(&c.addr, "GET", path, Some("pick-token-01234"), None);
     assert_eq!(status, 200, "GET {path}: {body}");
     serde_json::from_str(&body).unwrap()
 }
 
 #[test]
 fn the_example_moves_the_box_onto_the_place_mat() {
-    let console = Console::start("pick-token");
+    let console = Console::start("pick-token-01234");
     let objects = |c: &Console| get(c, "/api/sim/objects");
     let position = |all: &serde_json::Value, name: &str| -> [f64; 3] {
         let o = all.as_array().unwrap().iter().find(|o| o["name"] == name).unwrap();
@@ -59,7 +59,7 @@ fn the_example_moves_the_box_onto_the_place_mat() {
         "the box starts away from the mat"
     );
 
-    let run = script(&console.url, Some("pick-token"), &[]);
+    let run = script(&console.url, Some("pick-token-01234"), &[]);
     assert!(run.status.success(), "the script failed:\n{}", text(&run));
     let after = objects(&console);
     let placed = position(&after, "box");
@@ -92,11 +92,11 @@ fn the_example_moves_the_box_onto_the_place_mat() {
         &console.addr,
         "POST",
         "/api/control",
-        Some("pick-token"),
+        Some("pick-token-01234"),
         Some(r#"{"client": "the operator's page"}"#),
     );
     assert_eq!(status, 200, "{body}");
-    let refused = script(&console.url, Some("pick-token"), &[]);
+    let refused = script(&console.url, Some("pick-token-01234"), &[]);
     assert_eq!(refused.status.code(), Some(1), "{}", text(&refused));
     assert!(
         text(&refused).contains("cannot take control") && text(&refused).contains("the operator's page"),
@@ -105,7 +105,7 @@ fn the_example_moves_the_box_onto_the_place_mat() {
     );
     let no_such_box = script(
         &console.url,
-        Some("pick-token"),
+        Some("pick-token-01234"),
         &["--box-color", "magenta", "--force-control"],
     );
     assert_eq!(no_such_box.status.code(), Some(1), "{}", text(&no_such_box));

@@ -17,11 +17,11 @@ fn schemathesis_finds_nothing_and_the_loop_runs_on() {
     let recordings = data.join("recordings");
     let server = Console::with_env(
         &["--record", recordings.to_str().unwrap()],
-        "st-token",
+        "st-token-0123456",
         &[("XDG_DATA_HOME", data.to_str().unwrap())],
     );
     let diagnostics = || {
-        let (status, body) = support::request(&server.addr, "GET", "/api/diagnostics", Some("st-token"), None);
+        let (status, body) = support::request(&server.addr, "GET", "/api/diagnostics", Some("st-token-0123456"), None);
         assert_eq!(status, 200, "{body}");
         serde_json::from_str::<serde_json::Value>(body.trim()).unwrap()
     };
@@ -34,7 +34,7 @@ fn schemathesis_finds_nothing_and_the_loop_runs_on() {
             "--checks",
             "all",
             "--header",
-            "Authorization: Bearer st-token",
+            "Authorization: Bearer st-token-0123456",
         ])
         // Bounded: a fixed number of examples per operation, one worker, and a time budget.
         .args([

@@ -11,7 +11,7 @@ use std::process::Command;
 use support::{request, Console};
 
 fn json(addr: &str, method: &str, path: &str, body: Option<&str>) -> (u16, Value) {
-    let (status, text) = request(addr, method, path, Some("tok"), body);
+    let (status, text) = request(addr, method, path, Some("tok-0123456789ab"), body);
     (status, serde_json::from_str(text.trim()).unwrap_or(Value::Null))
 }
 
@@ -19,7 +19,7 @@ fn json(addr: &str, method: &str, path: &str, body: Option<&str>) -> (u16, Value
 fn a_held_session_with_the_tracker_identifies_the_robot_from_its_recording() {
     let dir = std::env::temp_dir().join(format!("softarm-tracker-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let mut console = Console::with_args(&["--record", dir.to_str().unwrap()], "tok");
+    let mut console = Console::with_args(&["--record", dir.to_str().unwrap()], "tok-0123456789ab");
     let addr = console.addr.clone();
 
     // The simulator's tracker: near the model's tip, noisy, on the control clock.
@@ -48,7 +48,7 @@ fn a_held_session_with_the_tracker_identifies_the_robot_from_its_recording() {
         r#"{"position_m": [0, 0, 0.4], "x": 1}"#,
         r#"{"position_m": "here"}"#,
     ] {
-        let (status, body) = request(&addr, "POST", "/api/tracker", Some("tok"), Some(bad));
+        let (status, body) = request(&addr, "POST", "/api/tracker", Some("tok-0123456789ab"), Some(bad));
         assert_eq!(status, 422, "{bad}: {body}");
     }
 

@@ -92,8 +92,8 @@ fn status_of(err: tokio_tungstenite::tungstenite::Error) -> u16 {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_viewer_gets_frames_and_state_and_bad_commands_get_errors() {
-    let server = Console::start("ws-token");
-    let url = format!("ws://{}/ws?token=ws-token", server.addr);
+    let server = Console::start("ws-token-0123456");
+    let url = format!("ws://{}/ws?token=ws-token-0123456", server.addr);
 
     // Refusals: no token, a wrong token, a foreign Origin.
     let no_token = tokio_tungstenite::connect_async(format!("ws://{}/ws", server.addr))
@@ -231,7 +231,7 @@ async fn a_viewer_gets_frames_and_state_and_bad_commands_get_errors() {
     // The stalled viewers (this one, and `ws`, unread since) are dropped; the reading one stays.
     let addr = server.addr.clone();
     let clients = move || {
-        let (status, body) = support::request(&addr, "GET", "/api/diagnostics", Some("ws-token"), None);
+        let (status, body) = support::request(&addr, "GET", "/api/diagnostics", Some("ws-token-0123456"), None);
         assert_eq!(status, 200);
         serde_json::from_str::<serde_json::Value>(body.trim()).unwrap()["clients"]
             .as_u64()
@@ -275,8 +275,8 @@ async fn read_for(
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_viewer_that_acknowledges_frames_has_at_most_the_window_in_flight() {
-    let server = Console::start("ack-token");
-    let url = format!("ws://{}/ws?token=ack-token", server.addr);
+    let server = Console::start("ack-token-012345");
+    let url = format!("ws://{}/ws?token=ack-token-012345", server.addr);
     let (mut ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
     let ack = |seq: u64| Message::Text(format!(r#"{{"type":"frame_ack","seq":{seq}}}"#).into());
 
@@ -387,14 +387,14 @@ fn hostile_message() -> impl Strategy<Value = Message> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_fuzzed_session_is_answered_and_leaves_the_server_and_its_loop_running() {
     use proptest::strategy::ValueTree as _;
-    let server = Console::start("fuzz-token");
-    let url = format!("ws://{}/ws?token=fuzz-token", server.addr);
+    let server = Console::start("fuzz-token-01234");
+    let url = format!("ws://{}/ws?token=fuzz-token-01234", server.addr);
     let (mut ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
     let hello: serde_json::Value = serde_json::from_str(ws.next().await.unwrap().unwrap().to_text().unwrap()).unwrap();
     assert_eq!(hello["type"], "hello");
     let addr = server.addr.clone();
     let diagnostics = move || {
-        let (status, body) = support::request(&addr, "GET", "/api/diagnostics", Some("fuzz-token"), None);
+        let (status, body) = support::request(&addr, "GET", "/api/diagnostics", Some("fuzz-token-01234"), None);
         assert_eq!(status, 200, "{body}");
         serde_json::from_str::<serde_json::Value>(body.trim()).unwrap()
     };
@@ -454,7 +454,7 @@ async fn a_fuzzed_session_is_answered_and_leaves_the_server_and_its_loop_running
     assert!(after["loop"]["cycles"].as_u64().unwrap() > before["loop"]["cycles"].as_u64().unwrap());
     let rate = after["loop"]["rate_hz"].as_f64().unwrap();
     assert!(rate > 250.0, "the loop ran at {rate} Hz");
-    let (status, body) = support::request(&server.addr, "GET", "/api/state", Some("fuzz-token"), None);
+    let (status, body) = support::request(&server.addr, "GET", "/api/state", Some("fuzz-token-01234"), None);
     assert_eq!(status, 200);
     let state: serde_json::Value = serde_json::from_str(body.trim()).unwrap();
     assert!(

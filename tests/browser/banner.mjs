@@ -3,6 +3,7 @@
 // it shows, until it is killed or its stdin closes (at most an hour).
 //   node tests/browser/banner.mjs http://127.0.0.1:PORT TOKEN
 import { chromium } from "playwright-core";
+import { login } from "./chromium.mjs";
 
 const [url, token] = process.argv.slice(2);
 if (!url || !token) {
@@ -14,7 +15,7 @@ const browser = await chromium.launch({
   args: ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-background-timer-throttling", "--disable-renderer-backgrounding", "--disable-backgrounding-occluded-windows", "--disable-component-update", "--disable-sync", "--no-first-run"],
 });
 const page = await browser.newPage({ viewport: { width: 1280, height: 820 } });
-await page.goto(`${url}/?token=${token}`);
+await login(page, url, token);
 await page.waitForFunction(() => window.softarm && window.softarm.frameSeq > 0, null, { timeout: 60000 });
 // The page reports each banner change itself, so that none is missed between polls.
 await page.exposeFunction("reportBanner", (text) => console.log(`banner: ${text}`));

@@ -24,3 +24,14 @@ export const watch = (page, errors) => {
     if (m.text().includes("Content Security Policy")) errors.push(`CSP: ${m.text()}`);
   });
 };
+
+/// Logs `page` in at `url` as an operator who knows `token` does: the console's page at `/`
+/// shows its login form (no session yet), the token typed into it. Resolves once the form is
+/// gone (the page has its session cookie and connects).
+export const login = async (page, url, token) => {
+  await page.goto(`${url}/`);
+  await page.waitForSelector("#login", { state: "visible", timeout: 30000 });
+  await page.fill("#login-token", token);
+  await page.click("#login-go");
+  await page.waitForSelector("#login", { state: "hidden", timeout: 30000 }).catch(async () => fail(`the login form did not take the token: ${await page.textContent("#login-error")}`));
+};

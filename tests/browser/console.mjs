@@ -5,12 +5,14 @@
 // Calibrate asks for the pose held now (the server's rule), the payload limit shows by the
 // gripper and a typed load goes with the vacuum, Go to moves the tip through the IK, a named pose is saved, gone back to and
 // deleted, and Esc e-stops. Saves a screenshot.
-//   node tests/browser/console.mjs http://127.0.0.1:PORT TOKEN SCREENSHOT.png VIEWER_TOKEN
-import { fail, launch, watch } from "./chromium.mjs";
+// The page logs in with the one-time URL the console printed (spent once, gone from the
+// address), or with a typed token; the viewer logs out at the end.
+//   node tests/browser/console.mjs http://127.0.0.1:PORT TOKEN SCREENSHOT.png VIEWER_TOKEN LOGIN_URL
+import { fail, launch, login, watch } from "./chromium.mjs";
 
-const [url, token, shot, viewerToken] = process.argv.slice(2);
-if (!url || !token || !shot || !viewerToken) {
-  console.error("usage: console.mjs URL TOKEN SCREENSHOT VIEWER_TOKEN");
+const [url, token, shot, viewerToken, loginUrl] = process.argv.slice(2);
+if (!url || !token || !shot || !viewerToken || !loginUrl) {
+  console.error("usage: console.mjs URL TOKEN SCREENSHOT VIEWER_TOKEN LOGIN_URL");
   process.exit(2);
 }
 
@@ -19,7 +21,13 @@ try {
   const page = await browser.newPage({ viewport: { width: 1280, height: 820 } });
   const errors = [];
   watch(page, errors);
-  await page.goto(`${url}/?token=${token}`);
+  // The printed login URL: the page spends its code for a session and drops it from its
+  // address; neither the token nor the code is kept anywhere a script can read.
+  await page.goto(loginUrl);
+  await page.waitForFunction(() => window.softarm.role === "operator", null, { timeout: 30000 }).catch(async () => fail(`the login URL did not log the page in: ${await page.textContent("#login-error")}`));
+  if (page.url() !== `${url}/`) fail(`after the login the page's address is ${page.url()}`);
+  const kept = await page.evaluate(() => JSON.stringify({ ...localStorage }) + document.cookie);
+  if (kept.includes(token) || kept.includes(loginUrl.split("#login=")[1])) fail(`the page keeps its credentials where a script reads them: ${kept}`);
   const state = () => page.evaluate(() => window.softarm.state);
   // What a page was doing, for a failure message: its websocket's round trip, its control
   // pill and lease, and what its 3D view costs.
@@ -54,7 +62,11 @@ try {
   // A second viewer sees the same target and state.
   const second = await browser.newPage();
   watch(second, errors);
-  await second.goto(`${url}/?token=${token}`);
+  // The login URL again: its code is spent, so the page asks for the token instead.
+  await second.goto(loginUrl);
+  await second.waitForSelector("#login", { state: "visible", timeout: 30000 });
+  if (!(await second.textContent("#login-error")).includes("used")) fail(`a spent login code said "${await second.textContent("#login-error")}"`);
+  await login(second, url, token);
   await second.waitForFunction(() => window.softarm.state && window.softarm.frameSeq > 0, null, { timeout: 20000 });
   const other = await second.evaluate(() => window.softarm.state);
   if (other.servo.target_id !== settled.servo.target_id || other.mode !== settled.mode) {
@@ -66,7 +78,7 @@ try {
   // click on the video sends nothing.
   const viewer = await browser.newPage();
   watch(viewer, errors);
-  await viewer.goto(`${url}/?token=${viewerToken}`);
+  await login(viewer, url, viewerToken);
   await viewer.waitForFunction(() => window.softarm.role === "viewer" && window.softarm.frameSeq > 0, null, { timeout: 20000 });
   if (await viewer.isVisible("#take-control")) fail("the viewer's page offers Take control");
   if (await viewer.isVisible("#sliders input")) fail("the viewer's page shows the pressure sliders");
@@ -187,6 +199,11 @@ try {
   await page.keyboard.press("Escape");
   await page.waitForFunction(() => window.softarm.state && window.softarm.state.mode === "estop", null, { timeout: 15000 });
   await page.waitForSelector("#faults:not([hidden])", { timeout: 15000 });
+  // Log out (the viewer): the page asks for a login again, and its cookie opens nothing.
+  await viewer.click("#logout");
+  await viewer.waitForSelector("#login", { state: "visible", timeout: 15000 });
+  const after = await viewer.evaluate(async () => (await fetch("/api/session")).status);
+  if (after !== 401) fail(`after Log out the viewer's session answers ${after}`);
   if (errors.length) fail(`page errors: ${errors.join("; ")}`);
   console.log(`browser test: ok (settled at ${eu.toFixed(1)}, ${ev.toFixed(1)} px; screenshot ${shot})`);
 } finally {

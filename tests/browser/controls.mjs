@@ -5,7 +5,7 @@
 // live, names a bad key, and saves an overlay; the 3D view draws the arm from the state; the
 // recordings panel lists the live recording and adds an operator note. Saves a screenshot.
 //   node tests/browser/controls.mjs http://127.0.0.1:PORT TOKEN SCREENSHOT.png
-import { fail, launch, watch } from "./chromium.mjs";
+import { fail, launch, login, watch } from "./chromium.mjs";
 
 const [url, token, shot] = process.argv.slice(2);
 if (!url || !token || !shot) {
@@ -19,7 +19,7 @@ try {
   const page = await browser.newPage({ viewport: { width: 1280, height: 1400 } });
   const errors = [];
   watch(page, errors);
-  await page.goto(`${url}/?token=${token}`);
+  await login(page, url, token);
   const state = () => page.evaluate(() => window.softarm.state);
   const rest = (path, method = "GET", body) =>
     page.evaluate(

@@ -34,9 +34,6 @@ SENSOR_SUPPLY_V = 5.0
 # (inlet address, exhaust address, inlet full-scale volts) per chamber: backbone, spam1..3.
 VALVES = [(1000, 1002, 5.0), (30000, 30002, 10.0), (30004, 30006, 10.0), (30008, 30010, 10.0)]
 SUPPLY_REG, VACUUM_REG = 2010, 2011
-# The longest step the physics takes, s (the loop asks for one every millisecond; a step is
-# exact whatever its length, so only a stall longer than this slows the plant's time).
-MAX_STEP_S = 0.05
 
 
 def f32_words(value):
@@ -151,10 +148,9 @@ async def physics(plant, state_path):
     while True:
         await asyncio.sleep(0.001)
         now = time.monotonic()
-        # Past MAX_STEP_S, the plant's time stands still while its process is starved, as the
-        # console's view of it does (no reads are served then either): a step of a second with
-        # an inlet open would fill a chamber the console had no reading to stop.
-        plant.step(min(now - last, MAX_STEP_S))
+        # Exact over any step: a starved process that wakes late still lands where the chamber
+        # would be on the wall clock, as a real one is, neither short of it nor past it.
+        plant.step(now - last)
         last = now
         if state_path and now - last_dump > 0.02:
             last_dump = now

@@ -13,6 +13,7 @@ pub mod edges;
 mod error;
 pub use error::{ApiError, ErrorBody, ErrorCode, ErrorDetail};
 pub mod goto;
+pub mod login;
 pub mod recordings;
 mod router;
 pub use router::router;
@@ -51,7 +52,8 @@ use tower_http::services::ServeDir;
 #[derive(Debug, Clone)]
 pub struct ServeOptions {
     pub addr: SocketAddr,
-    pub token: String,
+    /// Where the operator token was written, when `serve` generated it.
+    pub token_file: Option<PathBuf>,
     /// Serve the page from this directory instead of the embedded copy.
     pub web_dir: Option<PathBuf>,
     pub backend: &'static str,
@@ -68,6 +70,8 @@ pub struct AppState {
     pub tokens: access::Tokens,
     /// Who holds control.
     pub lease: Arc<access::Lease>,
+    /// The page's login codes and sessions.
+    pub sessions: Arc<access::session::Sessions>,
     /// The caps a websocket checks (origins, message size, viewers).
     pub edges: edges::Edges,
     pub backend: &'static str,

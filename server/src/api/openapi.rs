@@ -2,6 +2,7 @@
 
 use super::control::TakeBody;
 use super::goto::GotoBody;
+use super::login::{CodeLogin, LoginBody, TokenLogin};
 use super::poses::SavePoseBody;
 use super::recordings::MarkerBody;
 use super::servo::{CalibrateBody, JogBody, TargetBody};
@@ -16,7 +17,7 @@ use utoipa::{Modify, OpenApi};
 
 #[derive(OpenApi)]
 #[openapi(
-    info(title = "softarm console API", description = "The operator console of the sPAM soft continuum robot. SI units: metres, pascals (gauge), seconds, radians. Every route but /api/health needs `Authorization: Bearer TOKEN`; the websocket /ws takes `?token=`. A viewer token only reads (403 on commands); while a client holds the control lease (POST /api/control), others' commands get 409 control_held."),
+    info(title = "softarm console API", description = "The operator console of the sPAM soft continuum robot. SI units: metres, pascals (gauge), seconds, radians. Every route but /api/health and /api/login needs `Authorization: Bearer TOKEN` (the page uses the session cookie POST /api/login sets instead); the websocket /ws takes `?token=` or the cookie. A viewer token only reads (403 on commands); while a client holds the control lease (POST /api/control), others' commands get 409 control_held."),
     paths(
         super::get_state,
         super::put_setpoints,
@@ -53,9 +54,12 @@ use utoipa::{Modify, OpenApi};
         super::control::get_control,
         super::control::post_control,
         super::control::delete_control,
+        super::login::post_login,
+        super::login::get_session,
+        super::login::post_logout,
         health,
     ),
-    components(schemas(SetpointsBody, TargetBody, JogBody, MarkerBody, GripperBody, TrackerBody, GotoBody, SavePoseBody, CalibrateBody, TakeBody, ErrorBody, ErrorDetail)),
+    components(schemas(SetpointsBody, TargetBody, JogBody, MarkerBody, GripperBody, TrackerBody, GotoBody, SavePoseBody, CalibrateBody, TakeBody, LoginBody, CodeLogin, TokenLogin, ErrorBody, ErrorDetail)),
     modifiers(&BearerAuth)
 )]
 #[derive(Debug)]

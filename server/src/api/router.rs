@@ -66,6 +66,8 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
                 .route_layer(auth()),
         )
         .route("/sim/scene/reset", post(sim::post_sim_scene_reset).route_layer(auth()))
+        .route("/session", get(login::get_session).route_layer(auth()))
+        .route("/logout", post(login::post_logout).route_layer(auth()))
         .route(
             "/control",
             get(control::get_control)
@@ -81,6 +83,12 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
             get(move || async move {
                 Json(json!({"status": "ok", "backend": backend, "version": env!("CARGO_PKG_VERSION")}))
             }),
+        )
+        // The login exchange needs no token (it is how the page gets its session); its body is
+        // read as the guarded routes' are, in time and capped.
+        .route(
+            "/login",
+            post(login::post_login).route_layer(axum::middleware::from_fn_with_state(app.clone(), login::body_in_time)),
         )
         .merge(protected)
         .with_state(app);

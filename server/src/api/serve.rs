@@ -86,14 +86,35 @@ pub async fn serve(options: ServeOptions, app: AppState) -> anyhow::Result<()> {
     {
         use std::io::Write as _;
         let mut out = std::io::stdout();
-        // The one line that holds the operator token: the URL to open.
+        // The URL to open: a login code, valid for a minute and once, never the token.
+        let code = app.sessions.login_code(access::Role::Operator);
         let _ = writeln!(
             out,
-            "softarm console ({} backend): http://{local}/?token={}",
-            options.backend, options.token
+            "softarm console ({} backend): http://{local}/#login={code}",
+            options.backend
         );
+        let _ = writeln!(
+            out,
+            "  (the link logs one browser in, within {} s; after that, type the token on the page)",
+            access::session::LOGIN_CODE_VALID.as_secs()
+        );
+        match &options.token_file {
+            Some(path) => {
+                let _ = writeln!(
+                    out,
+                    "  scripts: the API token is in {} (set SOFTARM_TOKEN to choose one)",
+                    path.display()
+                );
+            }
+            None => {
+                let _ = writeln!(out, "  scripts: the API token is SOFTARM_TOKEN's (or server.token's)");
+            }
+        }
         if app.tokens.viewer.is_some() {
-            let _ = writeln!(out, "viewers: http://{local}/?token=<the viewer token> (read-only)");
+            let _ = writeln!(
+                out,
+                "  viewers: http://{local}/ with the viewer token typed (read-only)"
+            );
         }
         let _ = out.flush();
     }

@@ -108,11 +108,15 @@ pub enum ClientMessage {
         load_kg: Option<f64>,
     },
     Estop {},
-    /// Take the control lease for this connection (or renew it).
+    /// Take the control lease for this connection (or renew it). With `renew`, only renew it:
+    /// a connection that no longer holds it (it lapsed, or was taken) is told so, and takes
+    /// nothing (the page's renewals, which must not take back a lease its operator left).
     TakeControl {
         client: String,
         #[serde(default)]
         force: bool,
+        #[serde(default)]
+        renew: bool,
     },
     ReleaseControl {},
     /// The page measures its round trip with these; the answer is `{"type":"pong","id"}`.
@@ -162,16 +166,31 @@ pub async fn upgrade(
     connection: Option<axum::Extension<std::sync::Arc<super::connections::Connection>>>,
     ws: WebSocketUpgrade,
 ) -> Response {
+    // A token (in the query or the header) when one is given; else the page's session cookie,
+    // which only the console's own page may use.
     let given = query
         .token
         .or_else(|| super::access::bearer(&headers).map(str::to_string));
-    let Some(role) = app.tokens.role(given.as_deref()) else {
-        return ApiError::new(ErrorCode::Unauthorized, "missing or wrong token (use /ws?token=...)").into_response();
+    let credentials = match given {
+        Some(token) => app.tokens.role(Some(&token)).map(|role| (role, false)),
+        None => app.sessions.role(&headers).map(|role| (role, true)),
+    };
+    let Some((role, by_cookie)) = credentials else {
+        return ApiError::new(
+            ErrorCode::Unauthorized,
+            "missing or wrong token (use /ws?token=..., or log in with the URL serve printed)",
+        )
+        .into_response();
     };
     if let Some(axum::Extension(c)) = &connection {
         c.authenticated();
     }
-    if !origin_allowed(&headers, &app.edges.allowed_origins) {
+    let origin_ok = if by_cookie {
+        super::access::session::same_origin(&headers, &app.edges.allowed_origins)
+    } else {
+        origin_allowed(&headers, &app.edges.allowed_origins)
+    };
+    if !origin_ok {
         return ApiError::new(
             ErrorCode::BadOrigin,
             "the Origin header does not match the host (server.allowed_origins adds others)",
@@ -206,10 +225,14 @@ pub async fn upgrade(
         .on_upgrade(move |socket| viewer(socket, app, connection, slot))
 }
 
-/// The `control` message: the holder, and whether it is this connection.
-fn control_message(holder: Option<&HolderInfo>, connection: Connection, lease: Option<&str>) -> Value {
+/// The `control` message: the holder, and whether it is this connection (then also how long
+/// the lease lasts without a renewal, for the page that renews it while it is used).
+fn control_message(app: &AppState, holder: Option<&HolderInfo>, connection: Connection, lease: Option<&str>) -> Value {
     let yours = holder.is_some_and(|h| h.owner == Owner::Socket(connection.id));
     let mut m = json!({"type": "control", "holder": holder_json(holder), "yours": yours});
+    if yours {
+        m["lease_timeout_s"] = json!(app.lease.timeout_s());
+    }
     if let (true, Some(lease)) = (yours, lease) {
         // For the page's REST calls (reset, calibrate) in X-Softarm-Lease.
         m["lease"] = json!(lease);
@@ -251,7 +274,7 @@ async fn viewer(mut socket: WebSocket, app: AppState, connection: Connection, sl
         "role": match connection.role { Role::Operator => "operator", Role::Viewer => "viewer" },
     });
     let mut alive = send(&mut socket, Message::Text(hello.to_string().into())).await;
-    let first = control_message(control.borrow_and_update().as_ref(), connection, None);
+    let first = control_message(&app, control.borrow_and_update().as_ref(), connection, None);
     alive = alive && send(&mut socket, Message::Text(first.to_string().into())).await;
     while alive {
         tokio::select! {
@@ -270,7 +293,7 @@ async fn viewer(mut socket: WebSocket, app: AppState, connection: Connection, sl
                 if changed.is_err() {
                     break;
                 }
-                let m = control_message(control.borrow_and_update().as_ref(), connection, None);
+                let m = control_message(&app, control.borrow_and_update().as_ref(), connection, None);
                 alive = send(&mut socket, Message::Text(m.to_string().into())).await;
             }
             _ = state_tick.tick() => {
@@ -315,10 +338,9 @@ async fn viewer(mut socket: WebSocket, app: AppState, connection: Connection, sl
                             }
                         }
                     },
-                    Some(Ok(Message::Pong(_))) => {
-                        last_pong = tokio::time::Instant::now();
-                        app.lease.socket_alive(connection.id);
-                    }
+                    // A pong keeps the connection, not the lease (a page left open in a hidden
+                    // tab answers them too).
+                    Some(Ok(Message::Pong(_))) => last_pong = tokio::time::Instant::now(),
                     Some(Ok(Message::Binary(b))) if b.len() > max_message => {
                         let _ = send(&mut socket, too_big(max_message)).await;
                         break;
@@ -401,7 +423,15 @@ fn handle_message(app: &AppState, connection: Connection, message: ClientMessage
         lease: None,
         socket: Some(connection.id),
     };
-    let _in_flight = match access::check(app, connection.role, message.access(), by) {
+    // A read (a ping, a frame's acknowledgement) keeps the connection, not the lease: only
+    // commands and `take_control` renew it.
+    let needs = message.access();
+    let checked_by = if needs == Access::Read {
+        Presenter::default()
+    } else {
+        by
+    };
+    let _in_flight = match access::check(app, connection.role, needs, checked_by) {
         Ok(guard) => guard,
         Err(e) => return error(e),
     };
@@ -425,7 +455,18 @@ fn handle_message(app: &AppState, connection: Connection, message: ClientMessage
             super::estop(app);
             Ok(None)
         }
-        ClientMessage::TakeControl { client, force } => super::control::check_client(&client)
+        ClientMessage::TakeControl { renew: true, .. } => {
+            if let Some(change) = app.lease.renew(by) {
+                app.event(Level::Info, change);
+            }
+            Ok(Some(control_message(
+                app,
+                app.lease.holder().0.as_ref(),
+                connection,
+                None,
+            )))
+        }
+        ClientMessage::TakeControl { client, force, .. } => super::control::check_client(&client)
             .and_then(|client| {
                 app.lease
                     .take(
@@ -441,13 +482,18 @@ fn handle_message(app: &AppState, connection: Connection, message: ClientMessage
                 if let Some(change) = change {
                     app.event(Level::Info, change);
                 }
-                Some(control_message(app.lease.holder().0.as_ref(), connection, Some(&lease)))
+                Some(control_message(
+                    app,
+                    app.lease.holder().0.as_ref(),
+                    connection,
+                    Some(&lease),
+                ))
             }),
         ClientMessage::ReleaseControl {} => app.lease.release(by).map_err(ApiError::from).map(|change| {
             if let Some(change) = change {
                 app.event(Level::Info, change);
             }
-            Some(control_message(app.lease.holder().0.as_ref(), connection, None))
+            Some(control_message(app, app.lease.holder().0.as_ref(), connection, None))
         }),
         ClientMessage::Ping { id } => Ok(Some(json!({"type": "pong", "id": id}))),
         // Acknowledgements are the connection's own business (its video window).

@@ -10,31 +10,51 @@ use std::io::Write as _;
 use std::path::PathBuf;
 use std::sync::Arc;
 
-/// The API token: SOFTARM_TOKEN, else `server.token`, else a fresh random one.
-fn token(configured: Option<&str>) -> String {
-    let from_env = std::env::var("SOFTARM_TOKEN").ok().filter(|t| !t.trim().is_empty());
-    from_env
-        .or_else(|| configured.filter(|t| !t.trim().is_empty()).map(str::to_string))
-        .unwrap_or_else(|| {
-            use rand::Rng;
-            let bytes: [u8; 16] = rand::rng().random();
-            bytes.iter().map(|b| format!("{b:02x}")).collect()
-        })
+/// The fewest characters a token (operator or viewer) may have.
+pub const MIN_TOKEN_CHARS: usize = 16;
+
+/// A token from the environment variable `var`, else from the config key `key`: None when
+/// neither gives one; an error naming where it came from when it is too short to guess at.
+fn chosen_token(var: &str, key: &str, configured: Option<&str>) -> anyhow::Result<Option<String>> {
+    let from_env = std::env::var(var).ok().filter(|t| !t.trim().is_empty());
+    let (token, from) = match (from_env, configured.filter(|t| !t.trim().is_empty())) {
+        (Some(t), _) => (t, var),
+        (None, Some(t)) => (t.to_string(), key),
+        (None, None) => return Ok(None),
+    };
+    let n = token.chars().count();
+    if n < MIN_TOKEN_CHARS {
+        anyhow::bail!("{from} has {n} characters; a token needs at least {MIN_TOKEN_CHARS}");
+    }
+    Ok(Some(token))
+}
+
+/// The API token: SOFTARM_TOKEN, else `server.token`, else a fresh random one, written for the
+/// user's scripts to `token` in `data_dir` (mode 0600: never printed). With the file's path when
+/// it was generated.
+fn token(configured: Option<&str>, data_dir: &std::path::Path) -> anyhow::Result<(String, Option<PathBuf>)> {
+    if let Some(token) = chosen_token("SOFTARM_TOKEN", "server.token", configured)? {
+        return Ok((token, None));
+    }
+    use rand::Rng;
+    let bytes: [u8; 16] = rand::rng().random();
+    let token: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
+    let path = data_dir.join("token");
+    crate::durable::replace(&path, format!("{token}\n").as_bytes())
+        .with_context(|| format!("cannot write the generated token to {}", path.display()))?;
+    Ok((token, Some(path)))
 }
 
 /// The viewer token: SOFTARM_VIEWER_TOKEN, else `server.viewer_token`, else none (no viewers
 /// without the operator's token).
-fn viewer_token(configured: Option<&str>) -> Option<String> {
-    std::env::var("SOFTARM_VIEWER_TOKEN")
-        .ok()
-        .filter(|t| !t.trim().is_empty())
-        .or_else(|| configured.map(str::to_string))
+fn viewer_token(configured: Option<&str>) -> anyhow::Result<Option<String>> {
+    chosen_token("SOFTARM_VIEWER_TOKEN", "server.viewer_token", configured)
 }
 
 pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
     let (config, table) = crate::config::load_with_table(config_files)?;
-    let operator = token(config.server.token.as_deref());
-    let viewer = viewer_token(config.server.viewer_token.as_deref());
+    let (operator, token_file) = token(config.server.token.as_deref(), &crate::config::data_dir(&config.server))?;
+    let viewer = viewer_token(config.server.viewer_token.as_deref())?;
     if viewer.as_deref() == Some(operator.as_str()) {
         anyhow::bail!(
             "the viewer token must differ from the operator token (SOFTARM_VIEWER_TOKEN or server.viewer_token)"
@@ -54,7 +74,7 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
     let edges = crate::api::edges::Edges::from_config(&config.server);
     let options = ServeOptions {
         addr,
-        token: operator.clone(),
+        token_file,
         web_dir: config.server.web_dir.clone(),
         backend,
         edges: edges.clone(),
@@ -67,6 +87,7 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
             viewer: viewer.map(Into::into),
         },
         lease: Arc::new(crate::api::access::Lease::new(config.server.lease_timeout_s)),
+        sessions: Arc::default(),
         edges,
         backend,
         sim: robot

@@ -283,7 +283,7 @@ fn fig12(
     if !script.exists() {
         bail!("{} not found: run this from the repository root", script.display());
     }
-    let token = "reproduce-fig12";
+    let token = "reproduce-fig12-01";
     let console = crate::lab::console::start_console(config_files, token)?;
     let started = std::time::Instant::now();
     let status = crate::lab::console::pick_and_place_script(&console.addr, token)

@@ -73,7 +73,7 @@ impl Report for SoakReport {
     }
 }
 
-const TOKEN: &str = "bench-soak";
+const TOKEN: &str = "bench-soak-01234";
 
 fn rss_mb(pid: u32) -> anyhow::Result<f64> {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status"))?;

@@ -129,7 +129,7 @@ fn viewer_run(
     record: Option<&std::path::Path>,
 ) -> anyhow::Result<Value> {
     use futures_util::StreamExt as _;
-    let token = "bench-viewers";
+    let token = "bench-viewers-01";
     let console = start_console_recording(config_files, token, record)?;
     let warmup = Duration::from_secs(3);
     let measure = softarm_hardware::rig::wait(seconds);

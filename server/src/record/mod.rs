@@ -55,9 +55,8 @@ pub struct TrackerSample {
     pub position_m: [f64; 3],
 }
 
-/// The camera's frames the recorder holds while its encoder is behind: a second of video at
-/// 30 fps (an encoder starved for a moment, beside a busy machine, catches up without a drop;
-/// one that is slower than the camera for longer drops frames, counted in `dropped`).
+/// The frames held while the encoder is behind: a second at 30 fps (one starved for a moment
+/// catches up; one slower than the camera for longer drops frames, counted in `dropped`).
 const FRAME_QUEUE: usize = 30;
 
 /// The senders the rest of the console uses. Full channels drop and count, never block.

@@ -10,9 +10,15 @@ fn curves_at_start(configs: &[&str]) -> (Value, usize) {
     for c in configs {
         args.extend(["--config", c]);
     }
-    let console = support::Console::with_args(&args, "curves-at-start");
+    let console = support::Console::with_args(&args, "curves-at-start-01");
     let diagnostics = || {
-        let (status, body) = support::request(&console.addr, "GET", "/api/diagnostics", Some("curves-at-start"), None);
+        let (status, body) = support::request(
+            &console.addr,
+            "GET",
+            "/api/diagnostics",
+            Some("curves-at-start-01"),
+            None,
+        );
         assert_eq!(status, 200, "{body}");
         serde_json::from_str::<Value>(&body).unwrap()
     };
@@ -31,7 +37,7 @@ fn curves_at_start(configs: &[&str]) -> (Value, usize) {
 
 #[test]
 fn the_sim_backend_identifies_the_observer_at_start_and_the_next_start_reads_it_back() {
-    let dir = scratch("curves-at-start");
+    let dir = scratch("curves-at-start-01");
     let data = dir.join("data");
     let overlay = |name: &str, body: String| {
         let path = dir.join(name);

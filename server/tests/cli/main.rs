@@ -494,10 +494,10 @@ fn doctor_identifies_the_observer_and_serve_starts_from_its_curves_or_names_what
         "good.toml",
         &format!("[control]\nobserver_curves = \"{}\"\n", curves.display()),
     );
-    let console = support::Console::with_args(&["--no-record", "--config", &good], "curves-token");
+    let console = support::Console::with_args(&["--no-record", "--config", &good], "curves-token-012");
     // (The loop publishes what the observer knows with its statistics, once a second.)
     let diagnostics = || {
-        let (status, body) = support::request(&console.addr, "GET", "/api/diagnostics", Some("curves-token"), None);
+        let (status, body) = support::request(&console.addr, "GET", "/api/diagnostics", Some("curves-token-012"), None);
         assert_eq!(status, 200, "{body}");
         serde_json::from_str::<Value>(&body).unwrap()
     };

@@ -13,7 +13,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 use support::{request, ROOT};
 
-const TOKEN: &str = "modbus-token";
+const TOKEN: &str = "modbus-token-012";
 
 /// These tests run one at a time: a Python peer starved of CPU by a neighbouring test would miss
 /// its deadlines, and the faults under test would no longer be the only ones. (This lock holds

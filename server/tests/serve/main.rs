@@ -49,10 +49,11 @@ fn serves_health_and_the_page_then_stops_on_sigterm() {
     // Recording, so that the SIGTERM's file can be checked too.
     let dir = std::env::temp_dir().join(format!("softarm-sigterm-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let mut console = Console::with_args(&["--record", dir.to_str().unwrap()], "test-token");
-    // "softarm console (sim backend): http://127.0.0.1:PORT/?token=test-token"
+    let mut console = Console::with_args(&["--record", dir.to_str().unwrap()], "test-token-01234");
+    // "softarm console (sim backend): http://127.0.0.1:PORT/#login=CODE": a one-time code,
+    // never the token.
     assert!(
-        console.url_line.ends_with("?token=test-token\n"),
+        console.url_line.contains("/#login=") && !console.url_line.contains("test-token"),
         "{}",
         console.url_line
     );
@@ -69,7 +70,7 @@ fn serves_health_and_the_page_then_stops_on_sigterm() {
     assert_eq!(status, 200);
     assert!(body.contains("softarm"));
     // The OpenAPI description covers every route of the contract.
-    let (status, body) = request(&addr, "GET", "/api/openapi.json", Some("test-token"), None);
+    let (status, body) = request(&addr, "GET", "/api/openapi.json", Some("test-token-01234"), None);
     assert_eq!(status, 200, "{body}");
     let doc: serde_json::Value = serde_json::from_str(body.trim()).unwrap();
     assert!(doc["openapi"].as_str().unwrap().starts_with("3."), "{}", doc["openapi"]);
@@ -127,12 +128,12 @@ fn serves_health_and_the_page_then_stops_on_sigterm() {
             assert!(text.contains("\"code\":\"unauthorized\""), "{method} {path}: {text}");
         }
     }
-    let (status, body) = request(&addr, "GET", "/api/nothing", Some("test-token"), None);
+    let (status, body) = request(&addr, "GET", "/api/nothing", Some("test-token-01234"), None);
     assert_eq!(status, 404);
     assert!(body.contains("\"code\":\"not_found\""), "{body}");
 
     // The recorder reports what it wrote.
-    let (_, body) = request(&addr, "GET", "/api/diagnostics", Some("test-token"), None);
+    let (_, body) = request(&addr, "GET", "/api/diagnostics", Some("test-token-01234"), None);
     let d: serde_json::Value = serde_json::from_str(body.trim()).unwrap();
     for key in ["samples", "dropped", "bytes", "flushes"] {
         assert!(d["recorder"][key].is_u64(), "recorder.{key}: {d}");
@@ -177,12 +178,12 @@ fn after_kill_9_the_recording_holds_all_but_the_last_second() {
         &addr,
         "PUT",
         "/api/setpoints",
-        Some("tok"),
+        Some("tok-0123456789ab"),
         Some(r#"{"spam_pa":[8000,0,0]}"#),
     );
     std::thread::sleep(std::time::Duration::from_millis(3000));
     // The loop's cycle count just before the kill: every one of them was queued for the file.
-    let (_, body) = request(&addr, "GET", "/api/diagnostics", Some("tok"), None);
+    let (_, body) = request(&addr, "GET", "/api/diagnostics", Some("tok-0123456789ab"), None);
     let d: serde_json::Value = serde_json::from_str(body.trim()).unwrap();
     let cycles = d["loop"]["cycles"].as_u64().unwrap();
     let rate = d["loop"]["rate_hz"].as_f64().unwrap();
@@ -200,12 +201,12 @@ fn after_kill_9_the_recording_holds_all_but_the_last_second() {
 
 /// Starts `softarm serve` recording into `dir`.
 fn start(dir: &std::path::Path) -> Console {
-    Console::with_args(&["--record", dir.to_str().unwrap()], "tok")
+    Console::with_args(&["--record", dir.to_str().unwrap()], "tok-0123456789ab")
 }
 
 fn wait_for_state(addr: &str) -> serde_json::Value {
     for _ in 0..500 {
-        let (status, body) = request(addr, "GET", "/api/state", Some("tok"), None);
+        let (status, body) = request(addr, "GET", "/api/state", Some("tok-0123456789ab"), None);
         if status == 200 {
             return serde_json::from_str(body.trim()).unwrap();
         }
@@ -245,7 +246,7 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
         &addr,
         "PUT",
         "/api/setpoints",
-        Some("tok"),
+        Some("tok-0123456789ab"),
         Some(r#"{"spam_pa":[4000,0,0]}"#),
     );
     assert_eq!(status, 200);
@@ -256,22 +257,40 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
         (r#"{"spam_pa":[1,2]}"#, 422, "invalid_body"),
         (r#"{"spam_pa":"#, 400, "bad_json"),
     ] {
-        let (status, text) = request(&addr, "PUT", "/api/setpoints", Some("tok"), Some(body));
+        let (status, text) = request(&addr, "PUT", "/api/setpoints", Some("tok-0123456789ab"), Some(body));
         assert_eq!(status, want, "{body}: {text}");
         assert!(text.contains(&format!("\"code\":\"{code}\"")), "{body}: {text}");
     }
-    let diag: serde_json::Value =
-        serde_json::from_str(request(&addr, "GET", "/api/diagnostics", Some("tok"), None).1.trim()).unwrap();
+    let diag: serde_json::Value = serde_json::from_str(
+        request(&addr, "GET", "/api/diagnostics", Some("tok-0123456789ab"), None)
+            .1
+            .trim(),
+    )
+    .unwrap();
     for key in ["rate_hz", "lateness_us", "compute_us", "overruns", "cycles"] {
         assert!(diag["loop"].get(key).is_some(), "loop.{key}: {diag}");
     }
     // Gripper, camera frame, and the simulator's routes.
     assert_eq!(
-        request(&addr, "PUT", "/api/gripper", Some("tok"), Some(r#"{"vacuum":true}"#)).0,
+        request(
+            &addr,
+            "PUT",
+            "/api/gripper",
+            Some("tok-0123456789ab"),
+            Some(r#"{"vacuum":true}"#)
+        )
+        .0,
         200
     );
     assert_eq!(
-        request(&addr, "PUT", "/api/gripper", Some("tok"), Some(r#"{"vacuum":"yes"}"#)).0,
+        request(
+            &addr,
+            "PUT",
+            "/api/gripper",
+            Some("tok-0123456789ab"),
+            Some(r#"{"vacuum":"yes"}"#)
+        )
+        .0,
         422
     );
     // A declared load: kept while the vacuum is on, refused out of range (changing nothing),
@@ -281,7 +300,7 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
             &addr,
             "PUT",
             "/api/gripper",
-            Some("tok"),
+            Some("tok-0123456789ab"),
             Some(r#"{"vacuum":true,"load_kg":0.05}"#)
         )
         .0,
@@ -293,7 +312,7 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
         r#"{"vacuum":true,"load_kg":"heavy"}"#,
     ] {
         assert_eq!(
-            request(&addr, "PUT", "/api/gripper", Some("tok"), Some(bad)).0,
+            request(&addr, "PUT", "/api/gripper", Some("tok-0123456789ab"), Some(bad)).0,
             422,
             "{bad}"
         );
@@ -312,13 +331,20 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
         "limit {limit} kg at {backbone} Pa"
     );
     assert_eq!(
-        request(&addr, "PUT", "/api/gripper", Some("tok"), Some(r#"{"vacuum":false}"#)).0,
+        request(
+            &addr,
+            "PUT",
+            "/api/gripper",
+            Some("tok-0123456789ab"),
+            Some(r#"{"vacuum":false}"#)
+        )
+        .0,
         200
     );
     assert!(wait_for_state(&addr)["gripper"]["load_kg"].is_null());
     let mut jpeg = (0, String::new());
     for _ in 0..200 {
-        jpeg = request(&addr, "GET", "/api/camera.jpg", Some("tok"), None);
+        jpeg = request(&addr, "GET", "/api/camera.jpg", Some("tok-0123456789ab"), None);
         if jpeg.0 == 200 {
             break;
         }
@@ -327,8 +353,12 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
     assert_eq!(jpeg.0, 200);
     assert!(jpeg.1.contains("image/jpeg"), "content type");
     // Features: the coloured targets in view.
-    let features: serde_json::Value =
-        serde_json::from_str(request(&addr, "GET", "/api/features", Some("tok"), None).1.trim()).unwrap();
+    let features: serde_json::Value = serde_json::from_str(
+        request(&addr, "GET", "/api/features", Some("tok-0123456789ab"), None)
+            .1
+            .trim(),
+    )
+    .unwrap();
     let labels: Vec<&str> = features
         .as_array()
         .unwrap()
@@ -341,8 +371,12 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
     for key in ["u", "v", "size_px", "label"] {
         assert!(features[0].get(key).is_some(), "{key}");
     }
-    let objects: serde_json::Value =
-        serde_json::from_str(request(&addr, "GET", "/api/sim/objects", Some("tok"), None).1.trim()).unwrap();
+    let objects: serde_json::Value = serde_json::from_str(
+        request(&addr, "GET", "/api/sim/objects", Some("tok-0123456789ab"), None)
+            .1
+            .trim(),
+    )
+    .unwrap();
     let names: Vec<&str> = objects
         .as_array()
         .unwrap()
@@ -359,7 +393,7 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
         &addr,
         "POST",
         "/api/sim/faults",
-        Some("tok"),
+        Some("tok-0123456789ab"),
         Some(r#"{"kind":"sensor_nan","chamber":"spam3"}"#),
     );
     assert_eq!(status, 200, "{text}");
@@ -382,7 +416,7 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
             &addr,
             "POST",
             "/api/sim/faults",
-            Some("tok"),
+            Some("tok-0123456789ab"),
             Some(r#"{"kind":"gremlins"}"#)
         )
         .0,
@@ -393,17 +427,20 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
             &addr,
             "POST",
             "/api/sim/faults",
-            Some("tok"),
+            Some("tok-0123456789ab"),
             Some(r#"{"kind":"leak","chamber":"spam1","fraction":-2}"#)
         )
         .0,
         422
     );
-    assert_eq!(request(&addr, "DELETE", "/api/sim/faults", Some("tok"), None).0, 200);
+    assert_eq!(
+        request(&addr, "DELETE", "/api/sim/faults", Some("tok-0123456789ab"), None).0,
+        200
+    );
     // While the fault's latch remains, reset works once the sensor is healthy again.
     let mut reset = 0;
     for _ in 0..100 {
-        reset = request(&addr, "POST", "/api/reset", Some("tok"), None).0;
+        reset = request(&addr, "POST", "/api/reset", Some("tok-0123456789ab"), None).0;
         if reset == 200 {
             break;
         }
@@ -411,10 +448,10 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
     }
     assert_eq!(reset, 200);
 
-    let (status, body) = request(&addr, "POST", "/api/estop", Some("tok"), None);
+    let (status, body) = request(&addr, "POST", "/api/estop", Some("tok-0123456789ab"), None);
     assert_eq!((status, body.contains("estop")), (200, true), "{body}");
     assert_eq!(wait_for_state(&addr)["mode"], "estop");
-    let (status, body) = request(&addr, "POST", "/api/reset", Some("tok"), None);
+    let (status, body) = request(&addr, "POST", "/api/reset", Some("tok-0123456789ab"), None);
     assert_eq!(status, 200, "{body}");
     assert_eq!(wait_for_state(&addr)["mode"], "manual");
     assert!(console.stop("-TERM").success());
@@ -427,7 +464,12 @@ fn the_first_routes_answer_with_auth_and_json_errors() {
 fn the_page_is_served_from_anywhere_and_a_piped_log_is_plain() {
     let elsewhere = std::env::temp_dir().join(format!("softarm-elsewhere-{}", std::process::id()));
     std::fs::create_dir_all(&elsewhere).unwrap();
-    let console = support::Console::spawn(&["--no-record"], "tok", &[("RUST_LOG", "info")], &elsewhere);
+    let console = support::Console::spawn(
+        &["--no-record"],
+        "tok-0123456789ab",
+        &[("RUST_LOG", "info")],
+        &elsewhere,
+    );
     let addr = console.addr.clone();
     let (status, page) = request(&addr, "GET", "/", None, None);
     assert_eq!(status, 200, "{page}");
@@ -466,11 +508,11 @@ fn a_recording_stopped_with_sigint_verifies_and_holds_the_entity_paths() {
         &addr,
         "PUT",
         "/api/setpoints",
-        Some("tok"),
+        Some("tok-0123456789ab"),
         Some(r#"{"backbone_pa":8000,"spam_pa":[6000,0,0]}"#),
     );
-    request(&addr, "POST", "/api/estop", Some("tok"), None);
-    request(&addr, "POST", "/api/reset", Some("tok"), None);
+    request(&addr, "POST", "/api/estop", Some("tok-0123456789ab"), None);
+    request(&addr, "POST", "/api/reset", Some("tok-0123456789ab"), None);
     // Let the loop, the camera and the recorder run for a moment of real time.
     std::thread::sleep(std::time::Duration::from_millis(1500));
     assert!(console.stop("-INT").success());

@@ -41,7 +41,7 @@ fn a_full_disk_stops_the_recording_not_the_loop_and_old_recordings_are_pruned() 
             "--config",
             config.to_str().unwrap(),
         ],
-        "tok",
+        "tok-0123456789ab",
     );
     let addr = console.addr.clone();
     wait_for_state(&addr);
@@ -76,7 +76,7 @@ fn a_full_disk_stops_the_recording_not_the_loop_and_old_recordings_are_pruned() 
     );
     assert_ne!(s["mode"], "fault", "the robot runs on: {s}");
     let cycles = |addr: &str| {
-        let (_, body) = request(addr, "GET", "/api/diagnostics", Some("tok"), None);
+        let (_, body) = request(addr, "GET", "/api/diagnostics", Some("tok-0123456789ab"), None);
         let d: serde_json::Value = serde_json::from_str(body.trim()).unwrap();
         (d["loop"]["cycles"].as_u64().unwrap(), d["recorder"]["stopped"].clone())
     };
@@ -91,7 +91,7 @@ fn a_full_disk_stops_the_recording_not_the_loop_and_old_recordings_are_pruned() 
         &addr,
         "PUT",
         "/api/setpoints",
-        Some("tok"),
+        Some("tok-0123456789ab"),
         Some(r#"{"spam_pa":[3000,0,0]}"#),
     );
     assert_eq!(status, 200, "and takes commands");
@@ -116,7 +116,7 @@ fn recordings_are_listed_downloaded_annotated_and_carry_their_layout() {
     let addr = console.addr.clone();
     wait_for_state(&addr);
     std::thread::sleep(std::time::Duration::from_millis(1500));
-    let (status, body) = request(&addr, "GET", "/api/recordings", Some("tok"), None);
+    let (status, body) = request(&addr, "GET", "/api/recordings", Some("tok-0123456789ab"), None);
     let list: serde_json::Value = serde_json::from_str(body.trim()).unwrap();
     assert_eq!(status, 200, "{body}");
     let live = &list[0];
@@ -136,7 +136,7 @@ fn recordings_are_listed_downloaded_annotated_and_carry_their_layout() {
             &addr,
             "POST",
             "/api/recordings/marker",
-            Some("tok"),
+            Some("tok-0123456789ab"),
             Some(r#"{"text": "lid seated on the mat"}"#)
         )
         .0,
@@ -153,24 +153,51 @@ fn recordings_are_listed_downloaded_annotated_and_carry_their_layout() {
         r#"{"text": "\u007f"}"#,
     ] {
         assert_eq!(
-            request(&addr, "POST", "/api/recordings/marker", Some("tok"), Some(bad)).0,
+            request(
+                &addr,
+                "POST",
+                "/api/recordings/marker",
+                Some("tok-0123456789ab"),
+                Some(bad)
+            )
+            .0,
             422,
             "{bad}"
         );
     }
     assert_eq!(
-        request(&addr, "GET", "/api/recordings/nothing.rrd", Some("tok"), None).0,
+        request(
+            &addr,
+            "GET",
+            "/api/recordings/nothing.rrd",
+            Some("tok-0123456789ab"),
+            None
+        )
+        .0,
         404
     );
     assert_eq!(
-        request(&addr, "GET", "/api/recordings/..%2Fsecret.rrd", Some("tok"), None).0,
+        request(
+            &addr,
+            "GET",
+            "/api/recordings/..%2Fsecret.rrd",
+            Some("tok-0123456789ab"),
+            None
+        )
+        .0,
         404
     );
     assert_eq!(
         request(&addr, "GET", &format!("/api/recordings/{name}"), None, None).0,
         401
     );
-    let (status, bytes) = request(&addr, "GET", &format!("/api/recordings/{name}"), Some("tok"), None);
+    let (status, bytes) = request(
+        &addr,
+        "GET",
+        &format!("/api/recordings/{name}"),
+        Some("tok-0123456789ab"),
+        None,
+    );
     assert!(
         status == 200 && bytes.starts_with("RRF2") && bytes.len() > 1000,
         "{status}: {} bytes",
@@ -182,7 +209,7 @@ fn recordings_are_listed_downloaded_annotated_and_carry_their_layout() {
         &addr,
         "POST",
         &format!("/api/recordings/{name}/link"),
-        Some("tok"),
+        Some("tok-0123456789ab"),
         None,
     );
     assert_eq!(status, 200, "{body}");

@@ -29,7 +29,7 @@ fn the_servo_routes_settle_a_target_and_refuse_bad_ones() {
         ("/api/target?wait_s=-1", r#"{"u":320,"v":240}"#, 422, "out_of_range"),
         ("/api/target?wait_s=soon", r#"{"u":320,"v":240}"#, 400, "bad_query"),
     ] {
-        let (status, text) = request(&addr, "POST", path, Some("tok"), Some(body));
+        let (status, text) = request(&addr, "POST", path, Some("tok-0123456789ab"), Some(body));
         assert_eq!(status, want, "{path} {body}: {text}");
         assert!(text.contains(&format!("\"code\":\"{code}\"")), "{path} {body}: {text}");
     }
@@ -39,11 +39,21 @@ fn the_servo_routes_settle_a_target_and_refuse_bad_ones() {
     );
 
     // Servo onto the red target where the scene says it is.
-    let objects: serde_json::Value =
-        serde_json::from_str(request(&addr, "GET", "/api/sim/objects", Some("tok"), None).1.trim()).unwrap();
+    let objects: serde_json::Value = serde_json::from_str(
+        request(&addr, "GET", "/api/sim/objects", Some("tok-0123456789ab"), None)
+            .1
+            .trim(),
+    )
+    .unwrap();
     let red = objects.as_array().unwrap().iter().find(|o| o["name"] == "red").unwrap()["pixel"].clone();
     let body = format!(r#"{{"u":{},"v":{}}}"#, red[0], red[1]);
-    let (status, text) = request(&addr, "POST", "/api/target?wait_s=30", Some("tok"), Some(&body));
+    let (status, text) = request(
+        &addr,
+        "POST",
+        "/api/target?wait_s=30",
+        Some("tok-0123456789ab"),
+        Some(&body),
+    );
     assert_eq!(status, 200, "{text}");
     let answer: serde_json::Value = serde_json::from_str(text.trim()).unwrap();
     assert_eq!(answer["outcome"], "settled", "{answer}");
@@ -56,8 +66,12 @@ fn the_servo_routes_settle_a_target_and_refuse_bad_ones() {
         ["settled", "tracking"].contains(&state["servo"]["state"].as_str().unwrap()),
         "{state}"
     );
-    let diag: serde_json::Value =
-        serde_json::from_str(request(&addr, "GET", "/api/diagnostics", Some("tok"), None).1.trim()).unwrap();
+    let diag: serde_json::Value = serde_json::from_str(
+        request(&addr, "GET", "/api/diagnostics", Some("tok-0123456789ab"), None)
+            .1
+            .trim(),
+    )
+    .unwrap();
     assert!(diag["servo"]["latency_ms"]["p99"].as_f64().is_some(), "{diag}");
     // From the capture stamp: the frame-to-setpoint time and everything before the servo had
     // the frame (the exposure's second half, the render, the hand-over).
@@ -70,7 +84,7 @@ fn the_servo_routes_settle_a_target_and_refuse_bad_ones() {
     assert_eq!(diag["camera"]["stamp"], "mid-exposure (the simulated camera)", "{diag}");
 
     // DELETE: the servo stops and the pressures hold.
-    let (status, _) = request(&addr, "DELETE", "/api/target", Some("tok"), None);
+    let (status, _) = request(&addr, "DELETE", "/api/target", Some("tok-0123456789ab"), None);
     assert_eq!(status, 200);
     let state = wait_until(&addr, 5.0, |s| s["servo"]["state"] == "idle");
     assert_eq!(state["servo"]["state"], "idle", "{state}");
@@ -84,7 +98,7 @@ fn the_servo_routes_settle_a_target_and_refuse_bad_ones() {
         (r#"{"around":"current","around_pa":[0,0,0]}"#, 422, "invalid_body"),
         (r#"{"around_pa":"#, 400, "bad_json"),
     ] {
-        let (status, text) = request(&addr, "POST", "/api/calibrate", Some("tok"), Some(body));
+        let (status, text) = request(&addr, "POST", "/api/calibrate", Some("tok-0123456789ab"), Some(body));
         assert_eq!(status, want, "{body}: {text}");
         assert!(text.contains(&format!("\"code\":\"{code}\"")), "{body}: {text}");
     }
@@ -92,7 +106,7 @@ fn the_servo_routes_settle_a_target_and_refuse_bad_ones() {
         &addr,
         "POST",
         "/api/calibrate",
-        Some("tok"),
+        Some("tok-0123456789ab"),
         Some(r#"{"around_pa":[4000,0,0]}"#),
     );
     assert_eq!(status, 200, "{text}");
@@ -105,20 +119,23 @@ fn the_servo_routes_settle_a_target_and_refuse_bad_ones() {
     );
 
     // A 202 without wait_s, then an e-stop: the run ends, and new targets are refused until reset.
-    let (status, text) = request(&addr, "POST", "/api/target", Some("tok"), Some(&body));
+    let (status, text) = request(&addr, "POST", "/api/target", Some("tok-0123456789ab"), Some(&body));
     assert_eq!(status, 202, "{text}");
     assert!(text.contains("target_id"), "{text}");
-    request(&addr, "POST", "/api/estop", Some("tok"), None);
+    request(&addr, "POST", "/api/estop", Some("tok-0123456789ab"), None);
     let state = wait_until(&addr, 5.0, |s| s["servo"]["state"] == "idle" && s["mode"] == "estop");
     assert_eq!(
         (state["servo"]["state"].as_str(), state["mode"].as_str()),
         (Some("idle"), Some("estop")),
         "{state}"
     );
-    let (status, text) = request(&addr, "POST", "/api/target", Some("tok"), Some(&body));
+    let (status, text) = request(&addr, "POST", "/api/target", Some("tok-0123456789ab"), Some(&body));
     assert_eq!(status, 409, "{text}");
-    assert_eq!(request(&addr, "POST", "/api/calibrate", Some("tok"), None).0, 409);
-    request(&addr, "POST", "/api/reset", Some("tok"), None);
+    assert_eq!(
+        request(&addr, "POST", "/api/calibrate", Some("tok-0123456789ab"), None).0,
+        409
+    );
+    request(&addr, "POST", "/api/reset", Some("tok-0123456789ab"), None);
 
     assert!(console.stop("-INT").success());
     let files: Vec<_> = std::fs::read_dir(&dir)

@@ -93,6 +93,11 @@ impl Lease {
         self.holder.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
+    /// `server.lease_timeout_s`: how long a silent holder keeps the lease, s.
+    pub fn timeout_s(&self) -> f64 {
+        self.timeout.as_secs_f64()
+    }
+
     pub fn subscribe(&self) -> tokio::sync::watch::Receiver<Option<HolderInfo>> {
         self.changes.subscribe()
     }
@@ -185,6 +190,17 @@ impl Lease {
         Ok((id, Some(lapsed.map_or(message.clone(), |l| format!("{l}; {message}")))))
     }
 
+    /// Renews the lease if `by` holds it, and takes nothing if not (it lapsed, or another took
+    /// it); the lapse to log, if one happened first.
+    pub fn renew(&self, by: Presenter<'_>) -> Option<Change> {
+        let mut slot = self.lock();
+        let lapsed = self.lapse(&mut slot, Instant::now());
+        if let Some(h) = slot.as_mut().filter(|h| h.is(by)) {
+            h.last_seen = Instant::now();
+        }
+        lapsed
+    }
+
     /// Gives the lease back: only its holder may. Answers the change to log, None when there
     /// was no holder (releasing nothing is not an error).
     pub fn release(&self, by: Presenter<'_>) -> Result<Option<Change>, Held> {
@@ -215,13 +231,6 @@ impl Lease {
             return Some(format!("control: {}'s connection closed; control released", h.client));
         }
         None
-    }
-
-    /// A websocket holder answered a ping: it is still there.
-    pub fn socket_alive(&self, conn: u64) {
-        if let Some(h) = self.lock().as_mut().filter(|h| h.owner == Owner::Socket(conn)) {
-            h.last_seen = Instant::now();
-        }
     }
 
     /// Lets a command through when nobody holds the lease or its presenter does (renewing it

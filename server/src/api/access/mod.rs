@@ -6,8 +6,11 @@
 //!   `X-Softarm-Lease`, or the websocket connection that took it. While it is held, every other
 //!   client's commands are refused; with no holder every operator command is accepted.
 //! - **Lapse.** The lease lapses after `server.lease_timeout_s` without a command or a renewal
-//!   from its holder. A request in flight (a `wait_s`, a calibration) keeps it alive, and so does
-//!   a websocket holder that answers its pings. It lapses at once when that websocket closes.
+//!   from its holder. A request in flight (a `wait_s`, a calibration) keeps it alive, and a REST
+//!   holder's reads do (a script polling the state between commands). A websocket's pings and
+//!   pongs keep its connection, not its lease: the page renews it (`take_control` again) while
+//!   its tab is visible and its operator has used it, so a hidden or idle page lapses. It lapses
+//!   at once when that websocket closes.
 //!
 //! E-stop is never refused to a valid token. `/api/sim/faults` needs the operator token but
 //! ignores the lease, so that a test rig can inject faults while a script holds control.
@@ -24,6 +27,7 @@ use std::time::{Duration, Instant};
 
 mod lease;
 pub mod rate;
+pub mod session;
 pub use lease::*;
 
 /// The header a REST client presents its lease in.
@@ -89,6 +93,7 @@ pub fn access(method: &Method, path: &str) -> Access {
     } else if method == Method::GET
         || method == Method::HEAD
         || (path.starts_with("/recordings/") && path.ends_with("/link"))
+        || path == "/logout"
     {
         Access::Read
     } else if path == "/recordings/marker"
@@ -130,6 +135,16 @@ pub fn check<'a>(
     }
 }
 
+/// The role a request's credentials give, and whether the session cookie gave it: the bearer
+/// token when the request has one (a wrong one is refused, whatever cookie comes with it), else
+/// the page's session.
+pub fn credentials(app: &AppState, headers: &HeaderMap) -> Option<(Role, bool)> {
+    match bearer(headers) {
+        Some(token) => app.tokens.role(Some(token)).map(|role| (role, false)),
+        None => app.sessions.role(headers).map(|role| (role, true)),
+    }
+}
+
 /// The bearer token of a request, if any.
 pub fn bearer(headers: &HeaderMap) -> Option<&str> {
     headers
@@ -142,9 +157,21 @@ pub fn bearer(headers: &HeaderMap) -> Option<&str> {
 /// then the body ([`super::edges::read_body`]): none is read for a request refused on its headers.
 /// The role goes into the request's extensions for the handlers that need it.
 pub async fn authorize(State(app): State<AppState>, mut request: Request, next: Next) -> Response {
-    let Some(role) = app.tokens.role(bearer(request.headers())) else {
-        return ApiError::new(ErrorCode::Unauthorized, "missing or wrong bearer token").into_response();
+    let Some((role, by_cookie)) = credentials(&app, request.headers()) else {
+        return ApiError::new(
+            ErrorCode::Unauthorized,
+            "missing or wrong bearer token (or no session: log in with the URL serve printed)",
+        )
+        .into_response();
     };
+    let reads = matches!(*request.method(), Method::GET | Method::HEAD);
+    if by_cookie && !reads && !session::same_origin(request.headers(), &app.edges.allowed_origins) {
+        return ApiError::new(
+            ErrorCode::BadOrigin,
+            "a command on the session cookie must come from the console's own page (its Origin, or Sec-Fetch-Site: same-origin)",
+        )
+        .into_response();
+    }
     let connection = request
         .extensions()
         .get::<std::sync::Arc<super::connections::Connection>>()

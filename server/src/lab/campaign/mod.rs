@@ -199,7 +199,7 @@ impl Report for FaultsReport {
     }
 }
 
-const TOKEN: &str = "bench-faults";
+const TOKEN: &str = "bench-faults-012";
 /// A backbone setpoint this high is the pick and place's lift (`examples/pick_and_place.py`
 /// lifts at 26 kPa, and works at 10).
 const LIFT_PA: f64 = 20000.0;
