@@ -14,6 +14,22 @@ use support::{Console, ROOT};
 /// nextest, a process per test, the `browser` test group in `.config/nextest.toml` does.)
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+/// Runs a browser script (`node` with `args`) from the repository's root.
+fn node(args: &[&str]) -> std::process::Output {
+    Command::new("node").args(args).current_dir(ROOT).output().unwrap()
+}
+
+/// Asserts that a browser script passed (with all it said, if not), and prints its output.
+fn passed(run: &std::process::Output) {
+    assert!(
+        run.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&run.stdout),
+        String::from_utf8_lossy(&run.stderr)
+    );
+    println!("{}", String::from_utf8_lossy(&run.stdout));
+}
+
 #[test]
 fn the_page_shows_video_and_a_click_servos_the_target() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
@@ -44,19 +60,16 @@ fn the_page_shows_video_and_a_click_servos_the_target() {
         .find(|w| w.contains("#login="))
         .unwrap()
         .to_string();
-    let run = Command::new("node")
-        .arg("tests/browser/console.mjs")
-        .args([&console.url, "browser-token-01", &shot, "browser-viewer-token", &login])
-        .current_dir(ROOT)
-        .output()
-        .unwrap();
+    let run = node(&[
+        "tests/browser/console.mjs",
+        &console.url,
+        "browser-token-01",
+        &shot,
+        "browser-viewer-token",
+        &login,
+    ]);
     drop(console);
-    assert!(
-        run.status.success(),
-        "{}{}",
-        String::from_utf8_lossy(&run.stdout),
-        String::from_utf8_lossy(&run.stderr)
-    );
+    passed(&run);
     assert!(
         std::fs::metadata(&shot).unwrap().len() > 10_000,
         "the screenshot is empty"
@@ -76,21 +89,10 @@ fn the_pages_controls_jog_tune_and_diagnose_in_a_real_browser() {
     );
     std::fs::create_dir_all(format!("{ROOT}/out")).unwrap();
     let shot = format!("{ROOT}/out/controls.png");
-    let run = Command::new("node")
-        .arg("tests/browser/controls.mjs")
-        .args([&console.url, "controls-token-01", &shot])
-        .current_dir(ROOT)
-        .output()
-        .unwrap();
+    let run = node(&["tests/browser/controls.mjs", &console.url, "controls-token-01", &shot]);
     let (_, state) = support::request(&console.addr, "GET", "/api/state", Some("controls-token-01"), None);
     drop(console);
-    assert!(
-        run.status.success(),
-        "{}{}",
-        String::from_utf8_lossy(&run.stdout),
-        String::from_utf8_lossy(&run.stderr)
-    );
-    println!("{}", String::from_utf8_lossy(&run.stdout));
+    passed(&run);
     assert!(
         std::fs::metadata(&shot).unwrap().len() > 10_000,
         "the screenshot is empty"
@@ -117,20 +119,12 @@ fn the_pages_controls_jog_tune_and_diagnose_in_a_real_browser() {
     std::fs::write(&samples_file, serde_json::to_vec(&json).unwrap()).unwrap();
     let camera = &serde_json::from_str::<serde_json::Value>(state.trim()).unwrap()["camera"];
     let (w, h) = (camera["width"].to_string(), camera["height"].to_string());
-    let play = Command::new("node")
-        .arg("tests/browser/h264.mjs")
-        .arg(&samples_file)
-        .args([&w, &h])
-        .current_dir(ROOT)
-        .output()
-        .unwrap();
-    assert!(
-        play.status.success(),
-        "{}{}",
-        String::from_utf8_lossy(&play.stdout),
-        String::from_utf8_lossy(&play.stderr)
-    );
-    println!("{}", String::from_utf8_lossy(&play.stdout));
+    passed(&node(&[
+        "tests/browser/h264.mjs",
+        samples_file.to_str().unwrap(),
+        &w,
+        &h,
+    ]));
     let _ = std::fs::remove_dir_all(&data);
 }
 
@@ -148,18 +142,8 @@ fn the_page_keeps_control_while_used_and_lets_it_lapse_hidden_or_idle() {
         "lease-token-0123",
         &[("XDG_DATA_HOME", data.to_str().unwrap())],
     );
-    let run = Command::new("node")
-        .args(["tests/browser/lease.mjs", &console.url, "lease-token-0123", "4"])
-        .current_dir(ROOT)
-        .output()
-        .unwrap();
+    let run = node(&["tests/browser/lease.mjs", &console.url, "lease-token-0123", "4"]);
     drop(console);
-    assert!(
-        run.status.success(),
-        "{}{}",
-        String::from_utf8_lossy(&run.stdout),
-        String::from_utf8_lossy(&run.stderr)
-    );
-    println!("{}", String::from_utf8_lossy(&run.stdout));
+    passed(&run);
     let _ = std::fs::remove_dir_all(&data);
 }

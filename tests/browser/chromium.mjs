@@ -7,6 +7,18 @@ export const fail = (msg) => {
   process.exit(1);
 };
 
+/// The script's arguments, as `usage` names them ("script.mjs URL TOKEN ..."); with one
+/// missing, the usage line and exit 2.
+export const args = (usage) => {
+  const wanted = usage.split(" ").length - 1;
+  const given = process.argv.slice(2);
+  if (given.length < wanted || given.slice(0, wanted).some((a) => !a)) {
+    console.error(`usage: ${usage}`);
+    process.exit(2);
+  }
+  return given;
+};
+
 /// Chromium with the flags every test needs, and `extra` ones. The page the test is not driving
 /// is not throttled as a background page: its timers and animation frames keep running, as the
 /// second operator's would on their own screen (playwright waits on animation frames to click).

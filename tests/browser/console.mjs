@@ -8,13 +8,9 @@
 // The page logs in with the one-time URL the console printed (spent once, gone from the
 // address), or with a typed token; the viewer logs out at the end.
 //   node tests/browser/console.mjs http://127.0.0.1:PORT TOKEN SCREENSHOT.png VIEWER_TOKEN LOGIN_URL
-import { fail, launch, login, watch } from "./chromium.mjs";
+import { args, fail, launch, login, watch } from "./chromium.mjs";
 
-const [url, token, shot, viewerToken, loginUrl] = process.argv.slice(2);
-if (!url || !token || !shot || !viewerToken || !loginUrl) {
-  console.error("usage: console.mjs URL TOKEN SCREENSHOT VIEWER_TOKEN LOGIN_URL");
-  process.exit(2);
-}
+const [url, token, shot, viewerToken, loginUrl] = args("console.mjs URL TOKEN SCREENSHOT VIEWER_TOKEN LOGIN_URL");
 
 const browser = await launch();
 try {

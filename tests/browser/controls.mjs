@@ -5,13 +5,9 @@
 // live, names a bad key, and saves an overlay; the 3D view draws the arm from the state; the
 // recordings panel lists the live recording and adds an operator note. Saves a screenshot.
 //   node tests/browser/controls.mjs http://127.0.0.1:PORT TOKEN SCREENSHOT.png
-import { fail, launch, login, watch } from "./chromium.mjs";
+import { args, fail, launch, login, watch } from "./chromium.mjs";
 
-const [url, token, shot] = process.argv.slice(2);
-if (!url || !token || !shot) {
-  console.error("usage: controls.mjs URL TOKEN SCREENSHOT");
-  process.exit(2);
-}
+const [url, token, shot] = args("controls.mjs URL TOKEN SCREENSHOT");
 
 // SwiftShader gives headless Chromium a software WebGL for the 3D view.
 const browser = await launch(["--use-angle=swiftshader", "--enable-unsafe-swiftshader"]);

@@ -3,14 +3,11 @@
 // keeps it for as long as its operator uses it, and lets it lapse when its tab is hidden or its
 // operator leaves it alone. The server's pings, which the page answers all along, renew nothing.
 //   node tests/browser/lease.mjs http://127.0.0.1:PORT TOKEN TIMEOUT_S
-import { fail, launch, login, watch } from "./chromium.mjs";
+import { args, fail, launch, login, watch } from "./chromium.mjs";
 
-const [url, token, timeoutArg] = process.argv.slice(2);
+const [url, token, timeoutArg] = args("lease.mjs URL TOKEN TIMEOUT_S");
 const timeoutS = Number(timeoutArg);
-if (!url || !token || !(timeoutS > 0)) {
-  console.error("usage: lease.mjs URL TOKEN TIMEOUT_S");
-  process.exit(2);
-}
+if (!(timeoutS > 0)) fail(`the lease's timeout must be a positive number of seconds, not ${timeoutArg}`);
 
 const browser = await launch();
 try {

@@ -34,8 +34,12 @@ const STALL_S: f64 = 1.0;
 /// A fill stops where this long more at its last rate would reach the top, s: a reading comes
 /// this late, or the console stalls this long, and the chamber still stays under its limit.
 const LOOKAHEAD_S: f64 = 0.015;
+/// A pass holds its chamber (valves shut) once no fresh reading has come for this long, s, and
+/// ends with no reading once none has for `NO_FRESH_READING_S`.
+const STALE_S: f64 = 0.2;
 /// How much of its peak the gap between fresh samples keeps from one sample to the next.
 const GAP_HOLD: f64 = 0.9;
+const NO_FRESH_READING_S: f64 = 5.0;
 const PASS_TIMEOUT_S: f64 = 30.0;
 /// How long the chambers rest, vented, before the run and between chambers, s.
 const REST_S: f64 = 1.0;
@@ -86,6 +90,8 @@ pub enum IdentifyError {
     },
     #[error("{0}: the sensor reads no valid pressure")]
     NoReading(&'static str),
+    #[error("{0}: no fresh reading for {NO_FRESH_READING_S:.0} s (the link or the DAQ stopped answering)")]
+    NoFreshReading(&'static str),
     #[error("{chamber}: {pressure_pa:.0} Pa, past its limit plus margin ({limit_pa:.0} Pa)")]
     PastLimit {
         chamber: &'static str,
@@ -320,20 +326,40 @@ impl Run<'_> {
         let min_move = self.cfg.fill_min_rise_pa;
         let (mut first, mut mark) = (None, None);
         // The last reading that changed (its pressure and sample time), the rise it brought and
-        // the rate of that rise; and the gap between fresh samples, held at its recent peak. A
-        // fill stops where two more such rises, or this much longer at that rate than the
-        // peak gap twice over (`LOOKAHEAD_S` at least), would take it past the top: a fast
-        // chamber read through a slow link (a reading repeats until the next arrives), or read
-        // late by a starved process, is not carried past its limit meanwhile.
+        // the rate of that rise: a fill stops where two more such rises, or `LOOKAHEAD_S` more
+        // at that rate, would take it past the top, so that a fast chamber read through a slow
+        // link (a reading repeats until the next arrives), or a reading that comes late, does
+        // not carry it past its limit meanwhile.
         let (mut last, mut rise, mut rate): (Option<(f64, f64)>, f64, f64) = (None, 0.0, 0.0);
-        let (mut sampled_before, mut gap_s) = (None::<f64>, 0.0_f64);
+        // When a fresh sample last came (the console's clock), and the time the pass has spent
+        // held for want of one: a link or a device that stops answering leaves the chamber
+        // held, valves shut, and the pass's clocks stopped, until its readings come back.
+        let (mut sample_seen, mut fresh_at, mut held_s, mut before) = (f64::NAN, start, 0.0, start);
+        // The gap between fresh samples, held at its recent peak: a fill also stops where twice
+        // that gap at its last rate would reach the top (a peer that answers late now and then
+        // will again).
+        let mut gap_s: f64 = 0.0;
         loop {
-            let (p, sampled_s) = self.cycle(Some((c, command)))?;
-            let now = self.clock.now_s();
-            if let Some(before) = sampled_before.filter(|&b| sampled_s > b) {
-                gap_s = (sampled_s - before).max(GAP_HOLD * gap_s);
+            let stale_s = self.clock.now_s() - fresh_at;
+            let held = stale_s > STALE_S;
+            let (p, sampled_s) = self.cycle(Some((c, if held { ValveCommand::HOLD } else { command })))?;
+            let wall = self.clock.now_s();
+            if sampled_s != sample_seen {
+                if sampled_s > sample_seen {
+                    gap_s = (sampled_s - sample_seen).max(GAP_HOLD * gap_s);
+                }
+                (sample_seen, fresh_at) = (sampled_s, wall);
             }
-            sampled_before = Some(sampled_s);
+            if held {
+                held_s += wall - before;
+                before = wall;
+                if stale_s > NO_FRESH_READING_S {
+                    return Err(IdentifyError::NoFreshReading(c.name()));
+                }
+                continue;
+            }
+            before = wall;
+            let now = wall - held_s;
             match last {
                 Some((q, q_s)) if q != p => {
                     rise = (p - q).max(0.0);
@@ -345,14 +371,12 @@ impl Run<'_> {
             }
             let ahead = (2.0 * rise).max(rate * LOOKAHEAD_S.max(2.0 * gap_s));
             let from = *first.get_or_insert(p);
-            // The stall window runs on the samples' own clock: readings that stop coming (a
-            // link or a device that stalls) are no evidence that the chamber stopped moving.
-            let (mark_s, mark_pa) = *mark.get_or_insert((sampled_s, p));
+            let (mark_s, mark_pa) = *mark.get_or_insert((now, p));
             // (A film tube below `fill_check_from_pa` is still unfolding: it fills slowly at first.)
             let unfolding = matches!(until, Until::Above(_)) && p < self.cfg.fill_check_from_pa;
-            let stalled = sampled_s - mark_s >= STALL_S && (p - mark_pa).abs() < min_move && !unfolding;
-            if sampled_s - mark_s >= STALL_S {
-                mark = Some((sampled_s, p));
+            let stalled = now - mark_s >= STALL_S && (p - mark_pa).abs() < min_move && !unfolding;
+            if now - mark_s >= STALL_S {
+                mark = Some((now, p));
             }
             let (reached, moved, what) = match until {
                 Until::Above(top) => (p + ahead >= top, p - from, "the inlet"),

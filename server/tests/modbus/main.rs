@@ -15,6 +15,14 @@ use support::{request, ROOT};
 
 const TOKEN: &str = "modbus-token-012";
 
+/// The link's deadlines for a run of `doctor`'s identification against the pymodbus plant: a
+/// Python peer starved beside a busy suite answers late, where the map's 20 ms per transaction
+/// (`config/hardware.toml`) would have the link drop and reconnect, shutting every valve each
+/// time, hundreds of times a minute (seen: "the inlet 13 % open for 10 s moved it only -340 Pa",
+/// 166 connections). What is tested there is the procedure; the deadlines have tests of their
+/// own (a frozen peer is a fault within half a second, below).
+const STARVED_PEER: &str = "timeout_ms = 250\nstale_after_s = 0.5\nlink_timeout_s = 2.0\n";
+
 /// These tests run one at a time: a Python peer starved of CPU by a neighbouring test would miss
 /// its deadlines, and the faults under test would no longer be the only ones. (This lock holds
 /// under `cargo test`; nextest runs each test in a process of its own, and its `modbus` test
@@ -56,7 +64,7 @@ impl Plant {
             .args(["--state", state.to_str().unwrap()])
             .args(args)
             .stdout(Stdio::null())
-            .stderr(Stdio::null())
+            .stderr(std::fs::File::create(dir.join("plant.err")).map_or_else(|_| Stdio::null(), Stdio::from))
             .spawn()
             .expect("the plant needs .venv with pymodbus: run scripts/setup.sh");
         let plant = Self { child, state };
@@ -71,6 +79,18 @@ impl Plant {
     fn tcp(dir: &Path) -> (Self, u16) {
         let port = free_port();
         (Self::start(dir, &["--port", &port.to_string()]), port)
+    }
+
+    /// What the plant last said of itself, and what it printed to stderr: for a failure's message.
+    fn account(&self) -> String {
+        let err = std::fs::read_to_string(self.state.with_file_name("plant.err")).unwrap_or_default();
+        let state = self.read().map(|mut v| {
+            for k in ["recent_writes", "first_writes", "opening_writes"] {
+                v[k] = Value::Null;
+            }
+            v.to_string()
+        });
+        format!("the plant's state: {}\nits stderr: {err}", state.unwrap_or_default())
     }
 
     /// The plant's own account of its outputs and pressures.
@@ -415,7 +435,7 @@ fn doctor_checks_the_rig_zeroes_the_sensors_and_fails_fast_against_a_dead_addres
     let rig = overlay(
         &dir,
         &format!(
-            "[rig.modbus]\naddress = \"127.0.0.1:{port}\"\n[rig.camera]\nsource = \"{}\"\n",
+            "[rig.modbus]\naddress = \"127.0.0.1:{port}\"\n{STARVED_PEER}[rig.camera]\nsource = \"{}\"\n",
             video.display()
         ),
     );
@@ -430,7 +450,7 @@ fn doctor_checks_the_rig_zeroes_the_sensors_and_fails_fast_against_a_dead_addres
             curves.to_str().unwrap(),
         ],
     );
-    assert!(ok, "{out}");
+    assert!(ok, "{out}\n{}", plant.account());
     for name in [
         "link",
         "sensor backbone",
