@@ -171,11 +171,7 @@ pub async fn upgrade(
     let given = query
         .token
         .or_else(|| super::access::bearer(&headers).map(str::to_string));
-    let credentials = match given {
-        Some(token) => app.tokens.role(Some(&token)).map(|role| (role, false)),
-        None => app.sessions.role(&headers).map(|role| (role, true)),
-    };
-    let Some((role, by_cookie)) = credentials else {
+    let Some((role, by_cookie)) = super::access::credentials(&app, given.as_deref(), &headers) else {
         return ApiError::new(
             ErrorCode::Unauthorized,
             "missing or wrong token (use /ws?token=..., or log in with the URL serve printed)",

@@ -135,11 +135,11 @@ pub fn check<'a>(
     }
 }
 
-/// The role a request's credentials give, and whether the session cookie gave it: the bearer
-/// token when the request has one (a wrong one is refused, whatever cookie comes with it), else
-/// the page's session.
-pub fn credentials(app: &AppState, headers: &HeaderMap) -> Option<(Role, bool)> {
-    match bearer(headers) {
+/// The role a request's credentials give, and whether the session cookie gave it: `token` (the
+/// bearer token, or the websocket's `?token=`) when the request has one (a wrong one is refused,
+/// whatever cookie comes with it), else the page's session.
+pub fn credentials(app: &AppState, token: Option<&str>, headers: &HeaderMap) -> Option<(Role, bool)> {
+    match token {
         Some(token) => app.tokens.role(Some(token)).map(|role| (role, false)),
         None => app.sessions.role(headers).map(|role| (role, true)),
     }
@@ -157,7 +157,7 @@ pub fn bearer(headers: &HeaderMap) -> Option<&str> {
 /// then the body ([`super::edges::read_body`]): none is read for a request refused on its headers.
 /// The role goes into the request's extensions for the handlers that need it.
 pub async fn authorize(State(app): State<AppState>, mut request: Request, next: Next) -> Response {
-    let Some((role, by_cookie)) = credentials(&app, request.headers()) else {
+    let Some((role, by_cookie)) = credentials(&app, bearer(request.headers()), request.headers()) else {
         return ApiError::new(
             ErrorCode::Unauthorized,
             "missing or wrong bearer token (or no session: log in with the URL serve printed)",
