@@ -6,6 +6,7 @@
 //! only once no fault condition remains.
 
 use super::noise::SensorRuns;
+use super::observer::delay::ReadingDelay;
 use super::observer::{ChamberModel, ChamberObserver, Verdict};
 use super::ControlConfig;
 use softarm_hardware::rig::{Chamber, PressureReading, ValveCommand};
@@ -118,8 +119,9 @@ pub struct Supervisor {
     /// Whether the newest readings are fresh (always, for a rig in the same process).
     pub link_fresh: bool,
     max_pa: [f64; 4],
-    /// Each chamber's flow model and residual.
+    /// Each chamber's flow model and residual, and how late the readings show the commands.
     observers: [ChamberObserver; 4],
+    delay: ReadingDelay,
 }
 
 impl Supervisor {
@@ -140,6 +142,7 @@ impl Supervisor {
             link_fresh: true,
             max_pa,
             observers: max_pa.map(ChamberObserver::new),
+            delay: ReadingDelay::default(),
         }
     }
 
@@ -210,6 +213,11 @@ impl Supervisor {
                 continue;
             }
             let new_reading = self.last[i].is_none() || r.time_s != self.last_time[i];
+            if new_reading && self.last[i].is_some() {
+                let gap = r.time_s - self.last_time[i];
+                self.delay
+                    .fresh(now, r.time_s, gap, cfg.period_s(), cfg.observer_window_s);
+            }
             if r.pressure_pa > self.max_pa[i] + cfg.pressure_margin_pa {
                 self.raise(FaultCode::Overpressure(chamber), now);
             }
@@ -255,7 +263,7 @@ impl Supervisor {
                 // Judged only while everything runs normally, past a sensor's first readings.
                 let settled = self.valid_since[i].is_some_and(|since| now - since >= cfg.fill_check_s);
                 let clean = settled && self.supply_allowed();
-                match self.observers[i].observe(cfg, r.pressure_pa, clean) {
+                match self.observers[i].observe(cfg, r.pressure_pa, clean, self.delay.held_s()) {
                     _ if !cfg.observer_faults => {}
                     Verdict::Consistent => {}
                     Verdict::Low => {

@@ -256,7 +256,7 @@ fn observer_cost(cfg: &crate::control::ControlConfig) -> ObserverCost {
             p += dt * (c.inlet * 60000.0 * (1.0 - p / 50000.0).max(0.0).sqrt() - c.exhaust * 190.0 * p.max(0.0).sqrt());
             if observe {
                 observer.command(c, dt);
-                black_box(observer.observe(cfg, black_box(p), true));
+                black_box(observer.observe(cfg, black_box(p), true, 0.0));
             }
         }
         black_box(p);

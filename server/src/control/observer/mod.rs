@@ -32,8 +32,8 @@
 //!
 //! **Detection** (`balance.rs`) is an air balance: over sliding windows from a quarter
 //! of a second to `observer_window_s`, the change in the reading against the change the valve
-//! commands explain over the same span (taken `observer_lag_s` earlier: a valve, a sensor and a
-//! link take that long to show a command). The commands are counted twice, as the least air the
+//! commands explain over the same span (taken `observer_lag_s` earlier, a valve's and a sensor's
+//! lag, and the link's delay, measured: [`delay`]). The commands are counted twice, as the least air the
 //! chamber can have gained and as the most, each from rates that err toward its own side:
 //! the least takes half the learned fill and twice the learned vent, the most three times the
 //! fill and a quarter of the vent (in the steep unfolding range, what is learned from a lagging
@@ -63,6 +63,7 @@ use softarm_hardware::rig::ValveCommand;
 
 mod balance;
 pub mod curves;
+pub mod delay;
 mod rates;
 
 /// Bins of pressure per chamber (serde serialises arrays up to 32 long).
@@ -92,8 +93,7 @@ const MIN_CHUNKS: u32 = 3;
 const LEARN_WIDTHS: f64 = 2.0;
 /// A bin with no rate of its own is interpolated between learned bins at most this far apart.
 const MAX_GAP: usize = 4;
-/// The time constant of the smoothed reading, s: the balance takes its rates there, and its
-/// change over each window.
+/// The smoothed reading's time constant, s: the balance takes its rates and changes from it.
 const SMOOTH_S: f64 = 0.02;
 /// Above what is known of a vent's curve, the least air takes this many times the rate below,
 /// once that rate is from a film tube unfolded (past `RIGID_OVER_UNFOLDING` times
@@ -324,6 +324,8 @@ pub struct ChamberObserver {
     wide_ago_s: f64,
     /// How long the reading has been below the floor, s.
     below_s: f64,
+    /// The link's delay past `observer_lag_s`, measured ([`delay`]), s.
+    link_s: f64,
 }
 
 impl ChamberObserver {
@@ -346,6 +348,7 @@ impl ChamberObserver {
             inlet_smooth: 0.0,
             wide_ago_s: 0.0,
             below_s: 0.0,
+            link_s: 0.0,
         }
     }
 
@@ -401,8 +404,10 @@ impl ChamberObserver {
     }
 
     /// A new reading `p` (Pa). `clean` says whether the chamber runs normally: regulated or
-    /// held, no fault, the supply open, the reading fresh. Returns the verdict.
-    pub fn observe(&mut self, cfg: &ControlConfig, p: f64, clean: bool) -> Verdict {
+    /// held, no fault, the supply open, the reading fresh; `link_s` is how much later than
+    /// `observer_lag_s` the readings show the commands now. Returns the verdict.
+    pub fn observe(&mut self, cfg: &ControlConfig, p: f64, clean: bool, link_s: f64) -> Verdict {
+        self.link_s = link_s;
         let flows = Flows {
             span_s: self.pending_s.max(f64::MIN_POSITIVE),
             inlet_s: self.pending_in_s,
@@ -450,13 +455,13 @@ impl ChamberObserver {
             // snapping shut, by all its air in flight).
             (Some(v), Some((s, u, for_s))) if v == s && (opening(v) - u).abs() <= STEADY_REL * u => Some((
                 v,
-                u + (opening(v) - u) * (flows.span_s / cfg.observer_lag_s).min(1.0),
+                u + (opening(v) - u) * (flows.span_s / self.lag_s(cfg)).min(1.0),
                 for_s + flows.span_s,
             )),
             (Some(v), _) => Some((v, opening(v), flows.span_s)),
             (None, _) => None,
         };
-        let settled = self.steady.is_some_and(|(_, _, for_s)| for_s > cfg.observer_lag_s);
+        let settled = self.steady.is_some_and(|(_, _, for_s)| for_s > self.lag_s(cfg));
         if self.chunk.is_some_and(|c| Some(c.valve) != valve) || !settled {
             self.close_chunk(cfg);
         }
@@ -539,8 +544,7 @@ impl ChamberObserver {
             },
             gross_pa: r.fill * u_in_s + r.vent * u_out_s,
         };
-        let lag = lag_blocks(cfg);
-        let Some(j) = self.balance.add(cfg, step, span, self.smooth_pa, lag) else {
+        let Some(j) = self.balance.add(cfg, step, span, self.smooth_pa, self.lag_blocks(cfg)) else {
             return Verdict::Consistent;
         };
         self.judgement = j;
@@ -553,6 +557,17 @@ impl ChamberObserver {
         } else {
             Verdict::Consistent
         }
+    }
+
+    /// The longest a command takes to show in the reading: the valve's and sensor's, and the link's.
+    fn lag_s(&self, cfg: &ControlConfig) -> f64 {
+        cfg.observer_lag_s + self.link_s
+    }
+
+    /// The balance's blocks a command takes, at most, to show in the smoothed reading (the
+    /// smoothing lags a ramp by its time constant, and takes as long again to settle a step).
+    fn lag_blocks(&self, cfg: &ControlConfig) -> usize {
+        Balance::lag_blocks(self.lag_s(cfg) + 2.0 * SMOOTH_S)
     }
 
     pub fn model(&self, cfg: &ControlConfig) -> ChamberModel {
@@ -568,15 +583,9 @@ impl ChamberObserver {
             },
             ratio: self.judgement.ratio,
             tolerance_pa: self.judgement.tolerance_pa,
-            judged: self.balance.judging(lag_blocks(cfg)),
+            judged: self.balance.judging(self.lag_blocks(cfg)),
         }
     }
-}
-
-/// How many of the balance's blocks a command takes, at most, to show in the smoothed reading
-/// (the smoothing lags a ramp by its time constant, and takes as long again to settle a step).
-fn lag_blocks(cfg: &ControlConfig) -> usize {
-    Balance::lag_blocks(cfg.observer_lag_s + 2.0 * SMOOTH_S)
 }
 
 fn lerp(x0: f64, y0: f64, x1: f64, y1: f64, x: f64) -> f64 {

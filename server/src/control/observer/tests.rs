@@ -53,7 +53,10 @@ struct Run {
     obs: ChamberObserver,
     p: f64,
     opening: (f64, f64),
-    delayed: [f64; 3],
+    /// The readings on their way: the oldest is read next.
+    delayed: std::collections::VecDeque<f64>,
+    /// What the supervisor would have measured of the link's delay, s.
+    link_s: f64,
     /// A sensor error on top of the drift, Pa.
     offset: f64,
     /// Whether the supply gives air (false: an inlet lets nothing in).
@@ -72,7 +75,8 @@ impl Run {
             obs: ChamberObserver::new(LIMIT_PA),
             p: 0.0,
             opening: (0.0, 0.0),
-            delayed: [0.0; 3],
+            delayed: [0.0; 3].into(),
+            link_s: 0.0,
             offset: 0.0,
             supply: true,
             integral: 0.0,
@@ -99,7 +103,7 @@ impl Run {
             // As the loop does: read (the outcome of the last commands), judge, command.
             let measured = self.delayed[0] + self.noise() + self.offset + drift * (self.t - start);
             self.obs.command(self.last, dt);
-            let verdict = self.obs.observe(&self.cfg, measured, true);
+            let verdict = self.obs.observe(&self.cfg, measured, true, self.link_s);
             if verdict != Verdict::Consistent {
                 return Some((verdict, self.t - start));
             }
@@ -123,8 +127,8 @@ impl Run {
             self.opening.0 += lag * (if self.supply { c.inlet } else { 0.0 } - self.opening.0);
             self.opening.1 += lag * (if blocked { 0.0 } else { c.exhaust } - self.opening.1);
             self.p = (self.p + plant(self.p, self.opening.0, self.opening.1, leak) * dt).max(0.0);
-            self.delayed.rotate_left(1);
-            self.delayed[2] = self.p;
+            self.delayed.pop_front();
+            self.delayed.push_back(self.p);
             self.t += dt;
             self.last = c;
         }
@@ -304,4 +308,27 @@ fn a_sensor_drifting_low_while_its_chamber_holds_is_seen_past_the_floor() {
         "the chamber did not hold: {} Pa against {held}",
         run.p
     );
+}
+
+#[test]
+fn a_link_that_delays_the_readings_raises_no_false_alarm_once_its_delay_is_measured() {
+    // A starved DAQ's readings arrive 250 ms late: the loop steps the chamber down, and the
+    // vent it commands shows that much later than a valve and a sensor alone would make it.
+    let step = |link_s: f64| {
+        let mut run = Run::new();
+        run.exercise();
+        assert_eq!(run.regulate(15_000.0, 1.5, 0.0, 0.0, false), None);
+        let late = (0.25 / run.cfg.period_s()) as usize;
+        let oldest = run.delayed[0];
+        for _ in 0..late {
+            run.delayed.push_front(oldest);
+        }
+        run.link_s = link_s;
+        [7_000.0, 14_000.0, 4_000.0].map(|target| run.regulate(target, 3.0, 0.0, 0.0, false))
+    };
+    assert!(
+        step(0.0).iter().any(|v| matches!(v, Some((Verdict::High, _)))),
+        "an unmeasured delay raised nothing: the test shows nothing"
+    );
+    assert_eq!(step(0.25 + 0.01), [None; 3], "a false alarm on a measured delay");
 }
