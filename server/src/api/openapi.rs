@@ -2,13 +2,14 @@
 
 use super::control::TakeBody;
 use super::goto::GotoBody;
+use super::handlers::{GripperBody, SetpointsBody};
 use super::login::{CodeLogin, LoginBody, TokenLogin};
 use super::poses::SavePoseBody;
 use super::recordings::MarkerBody;
 use super::servo::{CalibrateBody, JogBody, TargetBody};
 use super::tracker::TrackerBody;
 use super::AppState;
-use super::{ErrorBody, ErrorDetail, GripperBody, SetpointsBody};
+use super::{ErrorBody, ErrorDetail};
 use axum::extract::State;
 use axum::Json;
 use serde_json::{json, Value};
@@ -19,17 +20,17 @@ use utoipa::{Modify, OpenApi};
 #[openapi(
     info(title = "softarm console API", description = "The operator console of the sPAM soft continuum robot. SI units: metres, pascals (gauge), seconds, radians. Every route but /api/health and /api/login needs `Authorization: Bearer TOKEN` (the page uses the session cookie POST /api/login sets instead); the websocket /ws takes `?token=` or the cookie. A viewer token only reads (403 on commands); while a client holds the control lease (POST /api/control), others' commands get 409 control_held."),
     paths(
-        super::get_state,
-        super::put_setpoints,
+        super::state::get_state,
+        super::handlers::put_setpoints,
         super::servo::post_target,
         super::servo::delete_target,
         super::servo::post_calibrate,
-        super::put_gripper,
-        super::post_estop,
-        super::post_reset,
-        super::get_camera_jpg,
-        super::get_features,
-        super::get_diagnostics,
+        super::handlers::put_gripper,
+        super::handlers::post_estop,
+        super::handlers::post_reset,
+        super::handlers::get_camera_jpg,
+        super::handlers::get_features,
+        super::diagnostics::get_diagnostics,
         super::sim::get_sim_objects,
         super::sim::get_sim_truth,
         super::sim::get_sim_tracker,

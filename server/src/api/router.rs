@@ -3,6 +3,9 @@
 //! and the layers every request passes (compression, timeout, body caps, redacted tracing). A
 //! route's guard checks the token before its body is read.
 
+use super::diagnostics::get_diagnostics;
+use super::handlers::{get_camera_jpg, get_features, post_estop, post_reset, put_gripper, put_setpoints};
+use super::state::get_state;
 use super::*;
 
 /// The console's routes.
