@@ -263,7 +263,7 @@ impl Robot {
                 (Some(rec), Some(inputs))
             }
             None => {
-                shared.recording.store(false, Ordering::Relaxed);
+                shared.stop_recording();
                 (None, None)
             }
         };
@@ -363,7 +363,7 @@ impl Robot {
     pub fn stop(self) -> anyhow::Result<()> {
         self.servo.stop.store(true, Ordering::Release);
         let _ = self.servo_thread.join();
-        self.shared.stop.store(true, Ordering::Release);
+        self.shared.request_stop();
         let loop_ok = self.control_thread.join().is_ok();
         self.camera.stop.store(true, Ordering::Release);
         let _ = self.camera_thread.join();

@@ -8,7 +8,6 @@ use softarm_hardware::sim::SimHandle;
 use softarm_server::control::supervisor::FaultCode;
 use softarm_server::control::{ControlLoop, Mode, ResetOutcome, Setpoints, Shared};
 use softarm_server::lab::lockstep::LockstepRobot;
-use std::sync::atomic::Ordering;
 use std::sync::Arc;
 
 struct Rig {
@@ -69,9 +68,9 @@ impl Rig {
     }
 
     fn reset(&mut self) -> ResetOutcome {
-        let id = self.shared.reset_request.fetch_add(1, Ordering::AcqRel) + 1;
+        let id = self.shared.request_reset();
         self.cycle();
-        let (answered, outcome) = self.shared.reset_answer.load();
+        let (answered, outcome) = self.shared.reset_answer();
         assert_eq!(answered, id);
         outcome
     }
@@ -342,7 +341,7 @@ fn estop_vents_everything_and_reset_refuses_while_a_fault_persists() {
     let mut r = rig();
     r.set(10_000.0, [6_000.0, 6_000.0, 0.0]);
     r.run(2.0);
-    r.shared.estop.store(true, Ordering::Release);
+    r.shared.estop();
     let cmd = r.cycle();
     assert_eq!(cmd, [ValveCommand::VENT; 4]);
     assert_eq!(r.state().mode, Mode::Estop);
@@ -414,7 +413,7 @@ fn a_stalled_recorder_costs_the_loop_no_cycles_and_drops_are_counted() {
     }
     assert_eq!(r.state().cycles, before + 1000);
     assert_eq!(r.shared.samples.len(), 100);
-    assert_eq!(r.shared.dropped_samples.load(Ordering::Relaxed), 900);
+    assert_eq!(r.shared.dropped_samples(), 900);
     assert!(r.state().pressure_pa[1] > 1_000.0, "the loop kept controlling");
 }
 

@@ -10,7 +10,6 @@ use softarm_hardware::sim::faults::Fault;
 use softarm_server::control::identify::ObserverCurves;
 use softarm_server::control::{fault_list, Setpoints};
 use softarm_server::lab::lockstep::LockstepRobot;
-use std::sync::atomic::Ordering;
 
 fn robot() -> LockstepRobot {
     let config = softarm_server::config::load(&[]).unwrap();
@@ -38,7 +37,7 @@ fn faults(r: &LockstepRobot) -> Vec<String> {
 fn recover(r: &mut LockstepRobot) {
     r.sim.lock().clear_faults();
     for _ in 0..20 {
-        r.shared.reset_request.fetch_add(1, Ordering::AcqRel);
+        r.shared.request_reset();
         for _ in 0..100 {
             step(r);
         }

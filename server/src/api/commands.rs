@@ -74,7 +74,7 @@ pub fn set_vacuum(app: &AppState, vacuum: bool) {
     if !vacuum {
         app.payload.declare(None);
     }
-    app.shared.vacuum.store(vacuum);
+    app.shared.command_vacuum(vacuum);
     app.event(
         Level::Info,
         format!("gripper vacuum {}", if vacuum { "on" } else { "off" }),

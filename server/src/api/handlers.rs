@@ -12,7 +12,6 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::Deserialize;
 use serde_json::{json, Value};
-use std::sync::atomic::Ordering;
 
 /// Manual setpoints, Pa (gauge). Either or both.
 #[derive(Debug, Deserialize, utoipa::ToSchema)]
@@ -42,7 +41,7 @@ pub(super) async fn post_estop(State(app): State<AppState>) -> Result<Json<Value
 
 #[utoipa::path(post, path = "/api/reset", tag = "safety", security(("bearer" = [])), responses((status = 200, description = "latches released", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "a fault persists", body = ErrorBody)))]
 pub(super) async fn post_reset(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
-    let id = app.shared.reset_request.fetch_add(1, Ordering::AcqRel) + 1;
+    let id = app.shared.request_reset();
     match app.loop_watch.reset_answer(id, 5 * LOOP_ANSWER).await {
         Some(ResetOutcome::Done) => {
             // Manual control resumes from the pressures the arm has now.

@@ -34,7 +34,7 @@ impl LoopWatch {
     pub fn new(shared: Arc<Shared>, period_s: f64) -> Self {
         let first = LoopNews {
             state: shared.state.load(),
-            reset: shared.reset_answer.load(),
+            reset: shared.reset_answer(),
         };
         Self {
             news: Arc::new(watch::channel(first).0),
@@ -51,7 +51,7 @@ impl LoopWatch {
             tick.tick().await;
             let news = LoopNews {
                 state: self.shared.state.load(),
-                reset: self.shared.reset_answer.load(),
+                reset: self.shared.reset_answer(),
             };
             self.news.send_if_modified(|old| {
                 let fresh = old.state.map(|s| s.cycles) != news.state.map(|s| s.cycles) || old.reset != news.reset;

@@ -13,21 +13,18 @@ pub mod observer;
 pub mod pid;
 pub mod rt;
 pub mod setpoints;
+mod shared;
+pub use shared::{fault_list, ControlState, LoopStats, Mode, ResetOutcome, Sample, Shared};
 pub mod stats;
 pub mod supervisor;
 
 pub use config::ControlConfig;
-use crossbeam_queue::ArrayQueue;
-use crossbeam_utils::atomic::AtomicCell;
 use pid::PressurePid;
 pub use setpoints::{Claim, SetpointArbiter, Setpoints, Source};
 use softarm_hardware::model::{ArmParams, ModelError, RobotModel};
 use softarm_hardware::rig::{Chamber, Clock, Gripper, Pneumatics, PressureReading, ValveCommand};
-use softarm_hardware::seqlock::SeqLock;
-use stats::Histogram;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
-use supervisor::{Action, ActiveFault, FaultCode, Supervisor, MAX_FAULTS};
+use supervisor::{Action, Supervisor, MAX_FAULTS};
 
 /// How old a remote DAQ's readings may get: older than `stale_after_s` the loop holds the
 /// chambers; older than `link_timeout_s` it raises `sensor_link` and vents.
@@ -35,129 +32,6 @@ use supervisor::{Action, ActiveFault, FaultCode, Supervisor, MAX_FAULTS};
 pub struct LinkLimits {
     pub stale_after_s: f64,
     pub link_timeout_s: f64,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Mode {
-    Manual,
-    Servo,
-    Estop,
-    Fault,
-}
-
-/// The loop's state, published every cycle.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ControlState {
-    pub time_s: f64,
-    pub mode: Mode,
-    pub pressure_pa: [f64; 4],
-    pub valid: [bool; 4],
-    pub setpoint_pa: [f64; 4],
-    pub valves: [ValveCommand; 4],
-    pub faults: [Option<ActiveFault>; MAX_FAULTS],
-    /// The model's tip and shape at the measured pressures.
-    pub tip_m: [f64; 3],
-    pub bend: [f64; 2],
-    pub length_m: f64,
-    pub vacuum: bool,
-    pub holding: Option<bool>,
-    pub cycles: u64,
-}
-
-impl ControlState {
-    /// The e-stop, or a latched fault that vents. A stale setpoint source is neither: the loop
-    /// holds the pressures and resumes by itself once the source beats again, so a servo run
-    /// (whose writes are beats) rides through it.
-    pub fn halted(&self) -> bool {
-        match self.mode {
-            Mode::Estop => true,
-            Mode::Fault => self.faults.iter().flatten().any(|f| f.code != FaultCode::SetpointStale),
-            _ => false,
-        }
-    }
-}
-
-/// One cycle's record for the recorder.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Sample {
-    pub time_s: f64,
-    pub measured_pa: [f64; 4],
-    pub setpoint_pa: [f64; 4],
-    pub valves: [ValveCommand; 4],
-}
-
-/// Loop timing, published every few cycles.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct LoopStats {
-    pub lateness_us: Histogram,
-    pub compute_us: Histogram,
-    pub overruns: u64,
-    pub cycles: u64,
-    pub started_s: f64,
-    pub last_s: f64,
-}
-
-/// The answer to a reset request.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum ResetOutcome {
-    Pending,
-    Done,
-    Refused(FaultCode),
-}
-
-/// What the control thread shares with everyone else.
-#[derive(Debug)]
-pub struct Shared {
-    pub setpoints: SetpointArbiter,
-    /// Bumped by the setpoint source to show it is alive.
-    pub heartbeat: AtomicU64,
-    pub state: SeqLock<Option<ControlState>>,
-    pub stats: SeqLock<LoopStats>,
-    /// The pneumatic observer's models and residuals, published with the stats.
-    pub observer: SeqLock<[observer::ChamberModel; 4]>,
-    pub estop: AtomicBool,
-    pub reset_request: AtomicU64,
-    pub reset_answer: SeqLock<(u64, ResetOutcome)>,
-    /// A bool: lock-free.
-    pub vacuum: AtomicCell<bool>,
-    pub samples: ArrayQueue<Sample>,
-    pub dropped_samples: AtomicU64,
-    /// Whether a recorder drains `samples` (without one, the loop does not queue them).
-    pub recording: AtomicBool,
-    pub stop: AtomicBool,
-}
-
-impl Shared {
-    pub fn new(queue: usize) -> Arc<Self> {
-        Arc::new(Self {
-            setpoints: SetpointArbiter::default(),
-            heartbeat: AtomicU64::new(0),
-            state: SeqLock::new(None),
-            stats: SeqLock::new(LoopStats::default()),
-            observer: SeqLock::new([observer::ChamberModel::default(); 4]),
-            estop: AtomicBool::new(false),
-            reset_request: AtomicU64::new(0),
-            reset_answer: SeqLock::new((0, ResetOutcome::Done)),
-            vacuum: AtomicCell::new(false),
-            samples: ArrayQueue::new(queue.max(1)),
-            dropped_samples: AtomicU64::new(0),
-            recording: AtomicBool::new(true),
-            stop: AtomicBool::new(false),
-        })
-    }
-
-    pub fn beat(&self) {
-        self.heartbeat.fetch_add(1, Ordering::Relaxed);
-    }
-
-    /// Latches the e-stop (the loop vents every chamber at its next cycle) and ends any claim
-    /// on the setpoints, so a servo run stops writing at once. True if this press latched it.
-    pub fn estop(&self) -> bool {
-        let newly = !self.estop.swap(true, Ordering::AcqRel);
-        self.setpoints.release();
-        newly
-    }
 }
 
 /// The control loop. `process` is the hot path; `run` schedules it in real time.
@@ -297,10 +171,10 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
         }
 
         // Requests from the async side.
-        if self.shared.estop.swap(false, Ordering::AcqRel) {
+        if self.shared.take_estop() {
             self.supervisor.estop = true;
         }
-        let reset = self.shared.reset_request.load(Ordering::Acquire);
+        let reset = self.shared.reset_requested();
         if reset != self.reset_seen {
             self.reset_seen = reset;
             let outcome = match self.supervisor.reset(readings.as_ref(), &self.cfg) {
@@ -312,9 +186,9 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
                 }
                 Err(code) => ResetOutcome::Refused(code),
             };
-            self.shared.reset_answer.store((reset, outcome));
+            self.shared.answer_reset(reset, outcome);
         }
-        let beat = self.shared.heartbeat.load(Ordering::Relaxed);
+        let beat = self.shared.heartbeat();
         if beat != self.heartbeat_seen || self.stats.cycles == 0 {
             self.heartbeat_seen = beat;
             self.heartbeat_at = now;
@@ -372,7 +246,7 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
             self.supply_open = Some(supply);
         }
 
-        let vacuum = self.shared.vacuum.load();
+        let vacuum = self.shared.vacuum();
         if vacuum != self.vacuum && self.rig.set_vacuum(vacuum).is_ok() {
             self.vacuum = vacuum;
         }
@@ -420,9 +294,7 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
             setpoint_pa: targets,
             valves: commands,
         };
-        if self.shared.recording.load(Ordering::Relaxed) && self.shared.samples.push(sample).is_err() {
-            self.shared.dropped_samples.fetch_add(1, Ordering::Relaxed);
-        }
+        self.shared.record(sample);
         commands
     }
 
@@ -468,7 +340,7 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
         let period = self.cfg.period_s();
         let spin = self.cfg.spin_us * 1e-6;
         let mut deadline = self.clock.now_s() + period;
-        while !self.shared.stop.load(Ordering::Acquire) {
+        while !self.shared.stopping() {
             if spin > 0.0 {
                 self.clock.sleep_until(deadline - spin);
                 while self.clock.now_s() < deadline {
@@ -498,9 +370,4 @@ impl<R: Pneumatics + Gripper> Drop for ControlLoop<R> {
     fn drop(&mut self) {
         self.vent();
     }
-}
-
-/// Faults as the state object lists them.
-pub fn fault_list(state: &ControlState) -> impl Iterator<Item = &ActiveFault> {
-    state.faults.iter().flatten()
 }

@@ -235,7 +235,7 @@ pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<(
     let rig = ModbusRig::start(with_address(&map, py_addr), clock.clone() as Arc<dyn Clock>)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let shared = Shared::new(config.control.sample_queue);
-    shared.recording.store(false, Ordering::Relaxed);
+    shared.stop_recording();
     let control = ControlLoop::for_model(
         rig,
         clock.clone() as Arc<dyn Clock>,
@@ -283,7 +283,7 @@ pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<(
     std::process::Command::new("kill")
         .args(["-CONT", &plant.0.id().to_string()])
         .status()?;
-    shared.stop.store(true, Ordering::Release);
+    shared.request_stop();
     let _ = thread.join();
     drop(plant);
     let loaded = shared.stats.load();

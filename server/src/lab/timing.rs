@@ -213,7 +213,7 @@ fn loaded_run(
         }
         k += 1;
     }
-    shared.stop.store(true, Ordering::Release);
+    shared.request_stop();
     let _ = loop_thread.join();
     stop.store(true, Ordering::Release);
     let frames = camera.join().unwrap_or(0);
@@ -229,7 +229,7 @@ fn loaded_run(
         overruns: loaded.overruns,
         cycles: loaded.cycles,
         camera_frames: frames,
-        dropped_samples: shared.dropped_samples.load(Ordering::Relaxed),
+        dropped_samples: shared.dropped_samples(),
     };
     Ok(Loaded {
         run,

@@ -581,14 +581,14 @@ fn record_loop(
                     "events",
                     &rerun::TextLog::new(why.clone()).with_level(rerun::TextLogLevel::ERROR),
                 )?;
-                shared.recording.store(false, Ordering::Relaxed);
+                shared.stop_recording();
                 *inputs.stopped.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some((why, now));
                 break;
             }
         }
         std::thread::sleep(Duration::from_millis(50));
     }
-    let dropped = shared.dropped_samples.load(Ordering::Relaxed);
+    let dropped = shared.dropped_samples();
     if dropped > 0 {
         rec.log(
             "events",

@@ -208,7 +208,7 @@ pub(super) fn run(
 ) -> anyhow::Result<()> {
     use std::sync::atomic::Ordering;
     use std::sync::mpsc::RecvTimeoutError;
-    let recording = || shared.recording.load(Ordering::Relaxed);
+    let recording = || shared.recording();
     loop {
         match frames.recv_timeout(std::time::Duration::from_millis(100)) {
             Ok(frame) if recording() => log.log(rec, &frame)?,
