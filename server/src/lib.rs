@@ -4,6 +4,7 @@
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod api;
+pub mod args;
 pub mod camera;
 pub mod capture;
 pub mod cli;
@@ -12,6 +13,7 @@ pub mod control;
 pub mod durable;
 pub mod events;
 pub mod lab;
+pub mod progress;
 pub mod record;
 pub mod robot;
 pub mod servo;

@@ -5,7 +5,8 @@
 mod calibrate;
 mod doctor;
 pub(crate) mod model;
-pub mod progress;
+pub use crate::args::{parse_finite, parse_floats};
+pub use crate::progress;
 pub mod serve;
 pub mod sim;
 
@@ -114,30 +115,6 @@ pub enum BenchCommand {
     /// The camera in a recording: JPEG frames against the H.264 stream (MB/min, ms/frame,
     /// PSNR), the stream read back from its file and decoded by FFmpeg.
     Video(crate::lab::video::VideoBenchArgs),
-}
-
-/// Parses a comma-separated list of exactly N finite numbers.
-pub fn parse_floats<const N: usize>(text: &str) -> Result<[f64; N], String> {
-    let values: Vec<f64> = text
-        .split(',')
-        .map(|s| {
-            s.trim()
-                .parse::<f64>()
-                .map_err(|_| format!("{:?} is not a number", s.trim()))
-        })
-        .collect::<Result<_, _>>()?;
-    let array: [f64; N] = values
-        .try_into()
-        .map_err(|v: Vec<f64>| format!("expected {N} comma-separated numbers, got {}", v.len()))?;
-    if let Some(bad) = array.iter().find(|v| !v.is_finite()) {
-        return Err(format!("{bad} is not a finite number"));
-    }
-    Ok(array)
-}
-
-/// Parses one finite number.
-pub fn parse_finite(text: &str) -> Result<f64, String> {
-    parse_floats::<1>(text).map(|[v]| v)
 }
 
 /// Runs the parsed command.

@@ -108,7 +108,7 @@ pub fn run(config_files: &[PathBuf], command: ModelCommand) -> anyhow::Result<()
     }
 }
 
-pub fn load_model(config_files: &[PathBuf]) -> anyhow::Result<RobotModel> {
+fn load_model(config_files: &[PathBuf]) -> anyhow::Result<RobotModel> {
     let config = crate::config::load(config_files)?;
     Ok(RobotModel::new(&config.robot)?)
 }

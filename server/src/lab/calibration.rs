@@ -17,7 +17,7 @@ pub struct CalibrateBenchArgs {
     pub seeds: u64,
     /// The sPAM pressures to calibrate around, Pa (default: the pick and place's look pose on
     /// the default robot, the camera on the table).
-    #[arg(long, value_name = "P1,P2,P3", value_parser = crate::cli::parse_floats::<3>, default_value = "13500,1500,1500")]
+    #[arg(long, value_name = "P1,P2,P3", value_parser = crate::args::parse_floats::<3>, default_value = "13500,1500,1500")]
     pub around_pa: [f64; 3],
     /// The scene object to servo onto after each calibration (its pixel from the simulator).
     #[arg(long, default_value = "place")]
@@ -123,7 +123,7 @@ pub fn run(config_files: &[PathBuf], args: &CalibrateBenchArgs) -> anyhow::Resul
     let config = crate::config::load(config_files)?;
     let methods = [ShiftMethod::Votes, ShiftMethod::NearestFeature];
     let mut runs: Vec<Vec<SeedRun>> = methods.iter().map(|_| Vec::new()).collect();
-    let bar = crate::cli::progress::bar(args.seeds * methods.len() as u64, "bench calibrate");
+    let bar = crate::progress::bar(args.seeds * methods.len() as u64, "bench calibrate");
     for seed in 1..=args.seeds {
         // Every method from the same world: a fork of the robot at the pose.
         let robot = at_pose(&config, seed, args.around_pa)?;

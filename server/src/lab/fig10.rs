@@ -78,7 +78,7 @@ pub fn fig10(
 ) -> anyhow::Result<(serde_json::Value, Vec<PathBuf>)> {
     let (n, held_out) = if quick { (20, 10) } else { (50, 25) };
     let mut robot = LockstepRobot::new(config)?;
-    let bar = crate::cli::progress::bar((n + held_out) as u64, "tracked poses");
+    let bar = crate::progress::bar((n + held_out) as u64, "tracked poses");
     let fit_set = track(&mut robot, n, 10, &bar);
     let test_set = track(&mut robot, held_out, 11, &bar);
     bar.finish_and_clear();

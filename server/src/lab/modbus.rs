@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 #[derive(Debug, clap::Args)]
 pub struct ModbusBenchArgs {
     /// Seconds per measurement.
-    #[arg(long, default_value_t = 5.0, value_parser = crate::cli::parse_finite)]
+    #[arg(long, default_value_t = 5.0, value_parser = crate::args::parse_finite)]
     pub seconds: f64,
     #[arg(long)]
     pub json: bool,

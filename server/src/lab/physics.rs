@@ -54,7 +54,7 @@ impl Report for FkReport {
 }
 
 pub fn fk(config_files: &[PathBuf], args: &FkBenchArgs) -> anyhow::Result<()> {
-    let model = crate::cli::model::load_model(config_files)?;
+    let model = RobotModel::new(&crate::config::load(config_files)?.robot)?;
     let backbone = model.nominal_backbone_pa();
     let params = model.params_at(backbone)?;
     let ws = softarm_hardware::model::workspace(&params, args.samples as usize, model.max_spam_pa(), args.seed)?;
@@ -89,7 +89,7 @@ pub struct SimBenchArgs {
     #[arg(long, default_value_t = 120, value_parser = clap::value_parser!(u32).range(1..=100_000))]
     pub frames: u32,
     /// Simulated seconds of the headless lockstep run.
-    #[arg(long, default_value_t = 20.0, value_parser = crate::cli::parse_finite)]
+    #[arg(long, default_value_t = 20.0, value_parser = crate::args::parse_finite)]
     pub seconds: f64,
     #[arg(long)]
     pub json: bool,

@@ -64,7 +64,7 @@ pub fn run(config_files: &[PathBuf], args: &ReproduceArgs) -> anyhow::Result<()>
     } else {
         vec![args.figure]
     };
-    let bar = crate::cli::progress::bar(figures.len() as u64, "figures");
+    let bar = crate::progress::bar(figures.len() as u64, "figures");
     let mut results = Vec::new();
     for &figure in &figures {
         let dir = if args.figure == Figure::All {

@@ -242,7 +242,7 @@ pub fn track(config_files: &[PathBuf], args: &TrackBenchArgs) -> anyhow::Result<
 #[derive(Debug, clap::Args)]
 pub struct ServoBenchArgs {
     /// Seconds of live servoing to measure.
-    #[arg(long, default_value_t = 20.0, value_parser = crate::cli::parse_finite)]
+    #[arg(long, default_value_t = 20.0, value_parser = crate::args::parse_finite)]
     pub seconds: f64,
     #[arg(long)]
     pub json: bool,
@@ -264,7 +264,7 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     let mut lock = LockstepRobot::new(&config)?;
     lock.set(lock.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
     lock.wait_s(7.0);
-    let mut stages = crate::cli::progress::Stages::new(
+    let mut stages = crate::progress::Stages::new(
         &[
             "calibrating in lockstep",
             "servo from rest, lockstep",

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 #[derive(Debug, clap::Args)]
 pub struct SoakBenchArgs {
     /// How long the load runs, minutes.
-    #[arg(long, default_value_t = 30.0, value_parser = crate::cli::parse_finite)]
+    #[arg(long, default_value_t = 30.0, value_parser = crate::args::parse_finite)]
     pub minutes: f64,
     /// Websocket viewers for the whole run.
     #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=16))]
@@ -179,7 +179,7 @@ pub fn run(config_files: &[PathBuf], args: &SoakBenchArgs) -> anyhow::Result<()>
     // after it; at least one move and one fault, however long the pick and place took.
     let (mut moves, mut settled, mut injected, mut detected) = (0u32, 0u32, 0u32, 0u32);
     let mut last_rss = Instant::now();
-    let bar = crate::cli::progress::timed(args.minutes * 60.0, "bench soak");
+    let bar = crate::progress::timed(args.minutes * 60.0, "bench soak");
     let mut rounds = 0u32;
     while rounds == 0 || Instant::now() < deadline {
         rounds += 1;

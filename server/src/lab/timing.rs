@@ -91,7 +91,7 @@ impl Report for LoopReport {
 pub struct LoopBenchArgs {
     /// Seconds of the loaded control loop; the bare reference loop runs as long, in two halves
     /// before and after it.
-    #[arg(long, default_value_t = 10.0, value_parser = crate::cli::parse_finite)]
+    #[arg(long, default_value_t = 10.0, value_parser = crate::args::parse_finite)]
     pub seconds: f64,
     #[arg(long)]
     pub json: bool,

@@ -22,7 +22,7 @@ use std::time::Instant;
 #[derive(Debug, clap::Args)]
 pub struct VideoBenchArgs {
     /// Seconds of camera video (rendered on the virtual clock).
-    #[arg(long, default_value_t = 10.0, value_parser = crate::cli::parse_finite)]
+    #[arg(long, default_value_t = 10.0, value_parser = crate::args::parse_finite)]
     pub seconds: f64,
     /// Keep the two recordings and the raw H.264 stream in this directory.
     #[arg(long)]

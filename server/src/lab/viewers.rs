@@ -91,7 +91,7 @@ pub struct ViewersBenchArgs {
     #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u32).range(1..=64))]
     pub viewers: u32,
     /// Seconds each run is measured for (after a few seconds of warm-up).
-    #[arg(long, default_value_t = 15.0, value_parser = crate::cli::parse_finite)]
+    #[arg(long, default_value_t = 15.0, value_parser = crate::args::parse_finite)]
     pub seconds: f64,
     /// The loaded run records to rerun (into a scratch directory, removed after), as a
     /// console does by default.

@@ -362,7 +362,7 @@ fn run_phase(
         None
     };
     let mut outcomes = Vec::new();
-    let bar = bars.add(crate::cli::progress::bar(scenarios.len() as u64, "bench faults"));
+    let bar = bars.add(crate::progress::bar(scenarios.len() as u64, "bench faults"));
     for s in scenarios {
         let began = Instant::now();
         recover(&addr, TOKEN)?;
