@@ -34,13 +34,7 @@ pub(super) fn run_calibration(
     if ctx.halted() {
         return Err(ServoError::Halted);
     }
-    ctx.servo.update(|s| {
-        *s = ServoStatus {
-            target_id: s.target_id,
-            calibrating: true,
-            ..ServoStatus::default()
-        }
-    });
+    ctx.servo.update(|s| *s = s.calibrating());
     ctx.event(
         Level::Info,
         format!("calibrating the image Jacobian around sPAM pressures {around_pa:.0?} Pa"),
@@ -63,14 +57,7 @@ pub(super) fn run_calibration(
         .as_ref()
         .ok()
         .map_or((None, None), |c| (Some(c.jacobian.rows()), c.body));
-    ctx.servo.update(|s| {
-        *s = ServoStatus {
-            target_id: s.target_id,
-            jacobian_px_per_pa: rows,
-            body,
-            ..ServoStatus::default()
-        }
-    });
+    ctx.servo.update(|s| *s = s.calibrated(rows, body));
     match &result {
         Ok(c) => ctx.event(
             Level::Info,

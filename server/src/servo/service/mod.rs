@@ -171,15 +171,7 @@ pub fn run(ctx: &ServoContext) {
             // A camera that delivers nothing stops the servo: it would steer blind.
             if let (Some(run), Some((why, _))) = (&active, ctx.camera.fault()) {
                 ctx.hand_back(run.claim);
-                ctx.servo.update(|s| {
-                    *s = ServoStatus {
-                        state: ServoState::Lost,
-                        target_id: s.target_id,
-                        jacobian_px_per_pa: s.jacobian_px_per_pa,
-                        body: s.body,
-                        ..ServoStatus::default()
-                    }
-                });
+                ctx.servo.update(|s| *s = s.ended(ServoState::Lost));
                 ctx.event(
                     Level::Warn,
                     format!(
@@ -199,13 +191,7 @@ pub fn run(ctx: &ServoContext) {
                     ctx.servo.stop_jog();
                     let (u, v) = (at.u(), at.v());
                     let Some(cal) = calibration else {
-                        ctx.servo.update(|s| {
-                            *s = ServoStatus {
-                                state: ServoState::Lost,
-                                target_id: id,
-                                ..s.clone()
-                            }
-                        });
+                        ctx.servo.update(|s| *s = s.uncalibrated(id));
                         ctx.event(
                             Level::Warn,
                             "target refused: the image Jacobian is not calibrated".into(),
@@ -236,15 +222,7 @@ pub fn run(ctx: &ServoContext) {
                             active = Some(Active { session, claim, id });
                             let t = view.time_s;
                             ctx.servo.update(|s| {
-                                *s = ServoStatus {
-                                    state: ServoState::Tracking,
-                                    target_id: id,
-                                    target_px: Some([u, v]),
-                                    started_s: Some(t),
-                                    jacobian_px_per_pa: Some(cal.jacobian.rows()),
-                                    body: cal.body,
-                                    ..ServoStatus::default()
-                                };
+                                *s = ServoStatus::tracking(id, [u, v], t, cal.jacobian.rows(), cal.body);
                             });
                             ctx.event(
                                 Level::Info,
@@ -252,15 +230,8 @@ pub fn run(ctx: &ServoContext) {
                             );
                         }
                         Err(e) => {
-                            ctx.servo.update(|s| {
-                                *s = ServoStatus {
-                                    state: ServoState::Lost,
-                                    target_id: id,
-                                    jacobian_px_per_pa: Some(cal.jacobian.rows()),
-                                    body: cal.body,
-                                    ..ServoStatus::default()
-                                }
-                            });
+                            ctx.servo
+                                .update(|s| *s = ServoStatus::refused(id, cal.jacobian.rows(), cal.body));
                             ctx.event(Level::Warn, format!("target {id} refused: {e}"));
                         }
                     }
@@ -340,15 +311,7 @@ fn step_jog(
             }
             let claim = ctx.control.setpoints.claim();
             let held = ctx.control.setpoints.load().0.spam_pa;
-            ctx.servo.update(|s| {
-                *s = ServoStatus {
-                    target_id: s.target_id,
-                    jacobian_px_per_pa: s.jacobian_px_per_pa,
-                    body: s.body,
-                    jogging: true,
-                    ..ServoStatus::default()
-                }
-            });
+            ctx.servo.update(|s| *s = s.jogging());
             ctx.event(Level::Info, "jog: steering the view".into());
             JogRun::new(claim, held, cal.jacobian, ctx.arm, ctx.max_spam_pa)
         }

@@ -103,6 +103,87 @@ impl Default for ServoStatus {
     }
 }
 
+/// The status's transitions, each by name: what a change keeps of the status before it.
+impl ServoStatus {
+    /// A run ended (cleared, stopped, its camera failed): `state`, with the target's number and
+    /// the calibration kept.
+    pub fn ended(&self, state: ServoState) -> Self {
+        Self {
+            state,
+            target_id: self.target_id,
+            jacobian_px_per_pa: self.jacobian_px_per_pa,
+            body: self.body,
+            ..Self::default()
+        }
+    }
+
+    /// A jog steers the view: any run's status ends, the calibration stays.
+    pub fn jogging(&self) -> Self {
+        Self {
+            jogging: true,
+            ..self.ended(ServoState::Idle)
+        }
+    }
+
+    /// Target `id` refused for want of a calibration: the rest stays as it was.
+    pub fn uncalibrated(&self, id: u64) -> Self {
+        Self {
+            state: ServoState::Lost,
+            target_id: id,
+            ..self.clone()
+        }
+    }
+
+    /// Target `id` refused as its session started, with the calibration it would have used.
+    pub fn refused(id: u64, jacobian_px_per_pa: [[f64; 3]; 2], body: Option<BodyModel>) -> Self {
+        Self {
+            state: ServoState::Lost,
+            target_id: id,
+            jacobian_px_per_pa: Some(jacobian_px_per_pa),
+            body,
+            ..Self::default()
+        }
+    }
+
+    /// Target `id` tracked, from the feature at `target_px`, set at `started_s` (control clock).
+    pub fn tracking(
+        id: u64,
+        target_px: [f64; 2],
+        started_s: f64,
+        jacobian_px_per_pa: [[f64; 3]; 2],
+        body: Option<BodyModel>,
+    ) -> Self {
+        Self {
+            state: ServoState::Tracking,
+            target_id: id,
+            target_px: Some(target_px),
+            started_s: Some(started_s),
+            jacobian_px_per_pa: Some(jacobian_px_per_pa),
+            body,
+            ..Self::default()
+        }
+    }
+
+    /// A calibration starts: only the target's number stays.
+    pub fn calibrating(&self) -> Self {
+        Self {
+            target_id: self.target_id,
+            calibrating: true,
+            ..Self::default()
+        }
+    }
+
+    /// A calibration ended, with what it found (None: it failed, and nothing is calibrated).
+    pub fn calibrated(&self, jacobian_px_per_pa: Option<[[f64; 3]; 2]>, body: Option<BodyModel>) -> Self {
+        Self {
+            target_id: self.target_id,
+            jacobian_px_per_pa,
+            body,
+            ..Self::default()
+        }
+    }
+}
+
 /// The servo's request queue is full: the thread has not taken the last requests yet.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 #[error("too many servo requests queued")]
@@ -195,17 +276,76 @@ impl ServoShared {
     /// Ends the status of a run that a clear or an e-stop stopped (the run itself notices the
     /// lapsed claim at its next frame), or of a lost target.
     pub fn clear_status(&self) {
-        self.update(|s| {
-            *s = ServoStatus {
-                target_id: s.target_id,
-                jacobian_px_per_pa: s.jacobian_px_per_pa,
-                body: s.body,
-                ..ServoStatus::default()
-            }
-        });
+        self.update(|s| *s = s.ended(ServoState::Idle));
     }
 
     pub(super) fn update(&self, change: impl FnOnce(&mut ServoStatus)) {
         self.status.send_modify(change);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_transition_keeps_what_it_names_and_nothing_else() {
+        let j = [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]];
+        let running = ServoStatus {
+            state: ServoState::Settled,
+            target_id: 7,
+            target_px: Some([10.0, 20.0]),
+            error_px: Some([1.0, -1.0]),
+            box_px: Some([0.0, 0.0, 30.0, 30.0]),
+            jacobian_px_per_pa: Some(j),
+            started_s: Some(1.0),
+            settled_s: Some(2.0),
+            in_band_s: Some(1.9),
+            broyden_updates: 3,
+            ..ServoStatus::default()
+        };
+        let calibration = |s: &ServoStatus| (s.target_id, s.jacobian_px_per_pa, s.body);
+        let ended = running.ended(ServoState::Lost);
+        assert_eq!(
+            (ended.state, calibration(&ended)),
+            (ServoState::Lost, (7, Some(j), None))
+        );
+        assert_eq!(
+            ServoStatus {
+                state: ServoState::Lost,
+                ..ServoStatus::default()
+            },
+            ServoStatus {
+                target_id: 0,
+                jacobian_px_per_pa: None,
+                ..ended.clone()
+            },
+            "a run's status outlived its end"
+        );
+        let jog = running.jogging();
+        assert!(jog.jogging && jog.state == ServoState::Idle && jog.target_px.is_none());
+        assert_eq!(calibration(&jog), (7, Some(j), None));
+        let refused = running.uncalibrated(8);
+        assert_eq!((refused.state, refused.target_id), (ServoState::Lost, 8));
+        assert_eq!(
+            refused.error_px, running.error_px,
+            "an uncalibrated refusal keeps the rest"
+        );
+        let tracking = ServoStatus::tracking(9, [5.0, 6.0], 3.0, j, None);
+        assert_eq!(
+            (
+                tracking.state,
+                tracking.target_px,
+                tracking.started_s,
+                tracking.error_px
+            ),
+            (ServoState::Tracking, Some([5.0, 6.0]), Some(3.0), None)
+        );
+        let calibrating = running.calibrating();
+        assert!(calibrating.calibrating && calibrating.jacobian_px_per_pa.is_none());
+        assert_eq!(calibrating.target_id, 7);
+        let failed = calibrating.calibrated(None, None);
+        assert!(!failed.calibrating && failed.jacobian_px_per_pa.is_none() && failed.target_id == 7);
+        assert_eq!(ServoStatus::refused(10, j, None).jacobian_px_per_pa, Some(j));
     }
 }
