@@ -8,6 +8,7 @@ use crate::control::identify::{CurvesOrigin, ObserverCurves};
 use crate::control::{rt, ControlLoop, LinkLimits, Setpoints, Shared};
 use crate::record::Recorder;
 use crate::servo::service::{ServoContext, ServoShared};
+use crate::servo::session::ArmLimits;
 use crate::simulated::Simulated;
 use anyhow::{bail, Context};
 use serde::Deserialize;
@@ -330,14 +331,17 @@ impl Robot {
             camera: camera_shared.clone(),
             cfg: config.servo.clone(),
             kind: config.servo.tracker,
-            max_spam_pa: model.max_spam_pa(),
-            deadband_pa: config.control.deadband_pa,
+            arm: ArmLimits {
+                max_spam_pa: model.max_spam_pa(),
+                deadband_pa: config.control.deadband_pa,
+                // The paper's model at the nominal backbone pressure, to schedule J with the pressures.
+                model: model.params_at(model.nominal_backbone_pa()).ok(),
+                principal_px,
+            },
             recorder: inputs.clone(),
             events: Some(events.clone()),
             calibrate_at_start: config.servo.calibrate_at_start && calibration.is_none(),
             calibration,
-            arm: model.params_at(model.nominal_backbone_pa()).ok(),
-            principal_px,
         })?;
         Ok(Self {
             backend,

@@ -4,7 +4,7 @@
 use crate::config::Config;
 use crate::control::{ControlLoop, Setpoints, Shared, Source};
 use crate::servo::calibrate::{Calibration, CalibrationRig};
-use crate::servo::session::{FrameOutcome, Robot, ServoSession};
+use crate::servo::session::{ArmLimits, FrameOutcome, Robot, ServoSession};
 use crate::servo::ServoState;
 use crate::vision::tracker::TrackerKind;
 use crate::vision::ImagePoint;
@@ -180,10 +180,12 @@ impl LockstepRobot {
         kind: TrackerKind,
     ) -> anyhow::Result<ServoSession> {
         let robot = Robot {
-            max_spam_pa: self.model.max_spam_pa(),
-            deadband_pa: self.config.control.deadband_pa,
-            model: self.model.params_at(self.shared.setpoints.load().0.backbone_pa).ok(),
-            principal_px: None,
+            arm: ArmLimits {
+                max_spam_pa: self.model.max_spam_pa(),
+                deadband_pa: self.config.control.deadband_pa,
+                model: self.model.params_at(self.shared.setpoints.load().0.backbone_pa).ok(),
+                principal_px: None,
+            },
             valves: crate::servo::session::Robot::valves_from(&self.control.observer_models()),
         };
         let at = ImagePoint::inside(u, v, self.frame.width, self.frame.height)?;
@@ -207,10 +209,12 @@ impl LockstepRobot {
         kind: TrackerKind,
     ) -> anyhow::Result<ServoSession> {
         let robot = Robot {
-            max_spam_pa: self.model.max_spam_pa(),
-            deadband_pa: self.config.control.deadband_pa,
-            model: None,
-            principal_px: None,
+            arm: ArmLimits {
+                max_spam_pa: self.model.max_spam_pa(),
+                deadband_pa: self.config.control.deadband_pa,
+                model: None,
+                principal_px: None,
+            },
             // The paper's law plans nothing.
             valves: None,
         };

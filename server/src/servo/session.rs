@@ -32,9 +32,10 @@ pub struct ServoSession {
     pub fallback: Option<&'static str>,
 }
 
-/// What a session needs to know about the robot it drives.
-#[derive(Debug, Clone)]
-pub struct Robot {
+/// What the servo knows of the arm it drives, for a console's life: the one copy that its
+/// thread, its sessions and its jog share.
+#[derive(Debug, Clone, Copy)]
+pub struct ArmLimits {
     /// The sPAMs' pressure limit, Pa.
     pub max_spam_pa: f64,
     /// The pressure loop's deadband, Pa.
@@ -44,6 +45,12 @@ pub struct Robot {
     /// Where the lens's axis meets the image (the principal point from the camera's
     /// intrinsics); the image centre when unknown. Features are servoed there.
     pub principal_px: Option<[f64; 2]>,
+}
+
+/// What a session needs to know about the robot it drives.
+#[derive(Debug, Clone)]
+pub struct Robot {
+    pub arm: ArmLimits,
     /// The sPAMs' valve curves as the pneumatic observer knows them, for `servo.law = "plan"`.
     pub valves: Option<[super::plan::ValveCurves; 3]>,
 }
@@ -87,13 +94,13 @@ impl ServoSession {
         let (u, v) = (at.u(), at.v());
         let size = box_size(frame, u, v, cfg.default_box_px);
         let tracker = FeatureTracker::start(kind, frame, u, v, size)?;
-        let center = robot.principal_px.unwrap_or([0.5 * w, 0.5 * h]);
+        let center = robot.arm.principal_px.unwrap_or([0.5 * w, 0.5 * h]);
         if cfg.law == LawKind::Paper {
             let law = ServoLaw::paper(
                 calibration.jacobian,
                 center,
                 spam_pa.map(|p| p.max(0.0)),
-                robot.max_spam_pa,
+                robot.arm.max_spam_pa,
             );
             return Ok(Self::running(tracker, law));
         }
@@ -101,10 +108,10 @@ impl ServoSession {
             calibration.jacobian,
             center,
             spam_pa.map(|p| p.max(0.0)),
-            robot.max_spam_pa,
+            robot.arm.max_spam_pa,
         )
-        .with_deadband(robot.deadband_pa);
-        if let Some(params) = robot.model.filter(|_| cfg.model_jacobian) {
+        .with_deadband(robot.arm.deadband_pa);
+        if let Some(params) = robot.arm.model.filter(|_| cfg.model_jacobian) {
             law = law.with_model(params);
         }
         let mut law = law.with_body(calibration.body);
@@ -134,8 +141,8 @@ impl ServoSession {
         let (w, h) = (f64::from(frame.width), f64::from(frame.height));
         let size = box_size(frame, at.u(), at.v(), cfg.default_box_px);
         let tracker = FeatureTracker::start(kind, frame, at.u(), at.v(), size)?;
-        let center = robot.principal_px.unwrap_or([0.5 * w, 0.5 * h]);
-        let law = ServoLaw::paper(jacobian, center, spam_pa.map(|p| p.max(0.0)), robot.max_spam_pa);
+        let center = robot.arm.principal_px.unwrap_or([0.5 * w, 0.5 * h]);
+        let law = ServoLaw::paper(jacobian, center, spam_pa.map(|p| p.max(0.0)), robot.arm.max_spam_pa);
         Ok(Self::running(tracker, law))
     }
 

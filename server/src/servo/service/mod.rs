@@ -10,7 +10,7 @@
 use super::body::BodyModel;
 use super::calibrate::{calibrate_at, rest_pose, Calibration, CalibrationRig};
 use super::jog::JogRun;
-use super::session::{Robot, ServoSession};
+use super::session::{ArmLimits, Robot, ServoSession};
 use super::{ServoConfig, ServoError, ServoState};
 use crate::camera::CameraShared;
 use crate::control::{Claim, Shared};
@@ -36,8 +36,8 @@ pub struct ServoContext {
     pub camera: Arc<CameraShared>,
     pub cfg: ServoConfig,
     pub kind: TrackerKind,
-    pub max_spam_pa: f64,
-    pub deadband_pa: f64,
+    /// The arm's limits, its model and the camera's principal point.
+    pub arm: ArmLimits,
     pub recorder: Option<RecorderInputs>,
     /// Events for websocket viewers (JSON text).
     pub events: Option<crate::events::Events>,
@@ -45,10 +45,6 @@ pub struct ServoContext {
     pub calibrate_at_start: bool,
     /// A calibration made in advance (benchmarks), instead of one at start.
     pub calibration: Option<Calibration>,
-    /// The paper's model at the nominal backbone pressure, to schedule J with the pressures.
-    pub arm: Option<softarm_hardware::model::ArmParams>,
-    /// The camera's principal point, where the backend knows it.
-    pub principal_px: Option<[f64; 2]>,
 }
 
 impl ServoContext {
@@ -119,7 +115,7 @@ impl ServoContext {
             Around::Pressures(p) => p,
             Around::Current => {
                 let held = self.control.setpoints.load().0.spam_pa;
-                let top = (self.max_spam_pa - self.cfg.calibration_step_pa).max(self.cfg.min_pressure_pa);
+                let top = (self.arm.max_spam_pa - self.cfg.calibration_step_pa).max(self.cfg.min_pressure_pa);
                 held.map(|p| p.clamp(self.cfg.min_pressure_pa, top))
             }
         }
@@ -207,10 +203,7 @@ pub fn run(ctx: &ServoContext) {
                         at,
                         view.spam_pa,
                         Robot {
-                            max_spam_pa: ctx.max_spam_pa,
-                            deadband_pa: ctx.deadband_pa,
-                            model: ctx.arm,
-                            principal_px: ctx.principal_px,
+                            arm: ctx.arm,
                             valves: Robot::valves_from(&ctx.control.observer.load()),
                         },
                     ) {
@@ -313,7 +306,7 @@ fn step_jog(
             let held = ctx.control.setpoints.load().0.spam_pa;
             ctx.servo.update(|s| *s = s.jogging());
             ctx.event(Level::Info, "jog: steering the view".into());
-            JogRun::new(claim, held, cal.jacobian, ctx.arm, ctx.max_spam_pa)
+            JogRun::new(claim, held, cal.jacobian, ctx.arm.model, ctx.arm.max_spam_pa)
         }
     };
     let pressures = run.step(&ctx.cfg, command.velocity_px_s, frame.time_s);
