@@ -33,6 +33,17 @@ impl Chamber {
     }
 }
 
+/// The sPAMs' entries of a per-chamber array (the backbone's first, as [`Chamber::ALL`]).
+pub fn spams<T: Copy>(chambers: &[T; 4]) -> [T; 3] {
+    [chambers[1], chambers[2], chambers[3]]
+}
+
+/// The sPAMs' measured pressures as the models take them, Pa: a vacuum reads as none, and a
+/// reading that is not a number (a failed sensor) as none too.
+pub fn measured_spams(pressures_pa: &[f64; 4]) -> [f64; 3] {
+    spams(pressures_pa).map(|p| if p.is_finite() { p.max(0.0) } else { 0.0 })
+}
+
 /// One pressure sensor reading.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PressureReading {
@@ -281,7 +292,17 @@ pub mod doubles {
 
 #[cfg(test)]
 mod tests {
-    use super::wait;
+    use super::{measured_spams, spams, wait};
+
+    #[test]
+    fn the_spams_are_the_last_three_and_a_failed_or_negative_reading_is_none() {
+        assert_eq!(
+            spams(&["backbone", "spam1", "spam2", "spam3"]),
+            ["spam1", "spam2", "spam3"]
+        );
+        assert_eq!(measured_spams(&[9.0, -3.0, f64::NAN, 1500.0]), [0.0, 0.0, 1500.0]);
+        assert_eq!(measured_spams(&[0.0, f64::INFINITY, 2.0, 3.0]), [0.0, 2.0, 3.0]);
+    }
 
     #[test]
     fn a_wait_of_any_f64_is_a_duration_an_instant_can_take() {

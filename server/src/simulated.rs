@@ -70,7 +70,7 @@ impl Simulator for Simulated {
     fn truth(&self) -> Value {
         let w = self.handle.lock();
         let p = w.true_pressures();
-        json!({"time_s": w.time_s, "pressure_pa": {"backbone": p[0], "spam": [p[1], p[2], p[3]]}, "supply_open": w.supply_open, "tip_m": w.true_tip_m()})
+        json!({"time_s": w.time_s, "pressure_pa": {"backbone": p[0], "spam": softarm_hardware::rig::spams(&p)}, "supply_open": w.supply_open, "tip_m": w.true_tip_m()})
     }
 
     fn tracker(&self) -> (f64, [f64; 3]) {

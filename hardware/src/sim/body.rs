@@ -447,7 +447,7 @@ impl Body {
     /// generalised force on (bend x, bend y, length) (a contact's).
     pub fn step(&mut self, dt: f64, pressures_pa: [f64; 4], payload_kg: f64, external: Vector3<f64>) {
         let params = self.truth.params(pressures_pa[0]);
-        let spam = [pressures_pa[1], pressures_pa[2], pressures_pa[3]];
+        let spam = crate::rig::spams(&pressures_pa);
         let f = self.truth.force(&params, spam, payload_kg, &self.state) + external;
         let s = &mut self.state;
         let v = Vector3::new(s.bend_rate[0], s.bend_rate[1], s.length_rate);

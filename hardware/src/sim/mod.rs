@@ -363,7 +363,7 @@ impl SimWorld {
         for (c, p) in self.chambers.iter_mut().zip(pressures_pa) {
             c.pressure_abs = atm + p.max(0.0);
         }
-        let spam = [pressures_pa[1], pressures_pa[2], pressures_pa[3]];
+        let spam = crate::rig::spams(&pressures_pa);
         self.body.state = self
             .body
             .truth

@@ -13,8 +13,8 @@ pub fn state_json(s: &ControlState, app: &AppState) -> Value {
     json!({
         "time_s": s.time_s,
         "mode": s.mode,
-        "pressure_pa": {"backbone": s.pressure_pa[0], "spam": [s.pressure_pa[1], s.pressure_pa[2], s.pressure_pa[3]]},
-        "setpoint_pa": {"backbone": s.setpoint_pa[0], "spam": [s.setpoint_pa[1], s.setpoint_pa[2], s.setpoint_pa[3]]},
+        "pressure_pa": {"backbone": s.pressure_pa[0], "spam": softarm_hardware::rig::spams(&s.pressure_pa)},
+        "setpoint_pa": {"backbone": s.setpoint_pa[0], "spam": softarm_hardware::rig::spams(&s.setpoint_pa)},
         "tip_m": s.tip_m,
         // The model's arc (Eq. 8's bend vector and the arc length), for the page's 3D view.
         "arm": {"bend_rad": s.bend, "length_m": s.length_m},

@@ -254,7 +254,7 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
         let r = readings.or(self.last_readings);
         let measured: [f64; 4] = std::array::from_fn(|i| r.map_or(f64::NAN, |r| r[i].pressure_pa));
         let valid: [bool; 4] = std::array::from_fn(|i| r.is_some_and(|r| r[i].valid && r[i].pressure_pa.is_finite()));
-        let spam = [measured[1], measured[2], measured[3]].map(|p| if p.is_finite() { p.max(0.0) } else { 0.0 });
+        let spam = softarm_hardware::rig::measured_spams(&measured);
         let (tip_m, bend, length_m) = match self.model.solve(spam) {
             Ok(e) => (e.tip_m, e.bend, e.length_m),
             Err(_) => ([f64::NAN; 3], [f64::NAN; 2], f64::NAN),

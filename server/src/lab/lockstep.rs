@@ -159,7 +159,7 @@ impl LockstepRobot {
         self.shared
             .state
             .load()
-            .map_or([0.0; 3], |s| [s.pressure_pa[1], s.pressure_pa[2], s.pressure_pa[3]])
+            .map_or([0.0; 3], |s| softarm_hardware::rig::spams(&s.pressure_pa))
     }
 
     /// Where the simulator says an object is in the current frame.

@@ -361,7 +361,7 @@ fn step_response(
     sp[chamber] = target;
     shared.setpoints.set(Setpoints {
         backbone_pa: sp[0],
-        spam_pa: [sp[1], sp[2], sp[3]],
+        spam_pa: softarm_hardware::rig::spams(&sp),
     });
     let (mut t10, mut t90, mut peak, mut settled) = (None, None, 0.0f64, None);
     let steps = 5000;

@@ -382,7 +382,7 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
         if from_rest {
             at_click.push(robot.shared.state.load().map_or([f64::NAN; 3], |st| {
                 let p = st.pressure_pa;
-                [p[1], p[2], p[3]]
+                softarm_hardware::rig::spams(&p)
             }));
         }
         let (verdict, settled) = live_settle(&robot.servo, id, asked);

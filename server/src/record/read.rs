@@ -182,7 +182,7 @@ pub fn rest_samples(session: &Session, rest: &Rest) -> Vec<(Sample, f64)> {
             // A vented chamber reads noise around zero gauge; its mean may fall a little below.
             out.push((
                 Sample {
-                    pressures_pa: [p[1], p[2], p[3]].map(|v| v.max(0.0)),
+                    pressures_pa: softarm_hardware::rig::spams(&p).map(|v| v.max(0.0)),
                     tip_m: tip,
                 },
                 p[0],

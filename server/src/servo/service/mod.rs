@@ -74,10 +74,7 @@ impl ServoContext {
         let state = self.control.state.load();
         LoopView {
             time_s: state.map_or(0.0, |s| s.time_s),
-            spam_pa: state.map_or([0.0; 3], |s| {
-                [s.pressure_pa[1], s.pressure_pa[2], s.pressure_pa[3]]
-                    .map(|p| if p.is_finite() { p.max(0.0) } else { 0.0 })
-            }),
+            spam_pa: state.map_or([0.0; 3], |s| softarm_hardware::rig::measured_spams(&s.pressure_pa)),
             halted: state.is_some_and(|s| s.halted()),
         }
     }
