@@ -3,6 +3,7 @@
 //!
 //! Unknown keys, wrong types and out-of-range values are refused with the key named.
 
+use crate::rig_config::RigConfig;
 use serde::Deserialize;
 use softarm_hardware::config::RobotConfig;
 use softarm_hardware::sim::config::SimConfig;
@@ -26,7 +27,7 @@ pub struct Config {
     pub sim: SimConfig,
     /// The real robot's I/O; only the Modbus backend uses it.
     #[serde(default)]
-    pub rig: Option<crate::robot::RigConfig>,
+    pub rig: Option<RigConfig>,
 }
 
 /// `[server]`: where the console listens and what it serves.
@@ -336,7 +337,7 @@ fn load_layers(layers: Vec<(String, toml::Table)>) -> Result<Config, ConfigLoadE
         .and_then(|()| config.control.validate())
         .and_then(|()| config.servo.validate())
         .and_then(|()| config.console.validate())
-        .and_then(|()| config.rig.as_ref().map_or(Ok(()), crate::robot::RigConfig::validate))
+        .and_then(|()| config.rig.as_ref().map_or(Ok(()), RigConfig::validate))
         .and_then(|()| config.server.validate())
         .map_err(|e| ConfigLoadError::Invalid {
             source_name: blame_check(&e),

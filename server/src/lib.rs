@@ -15,6 +15,7 @@ pub mod events;
 pub mod lab;
 pub mod progress;
 pub mod record;
+pub mod rig_config;
 pub mod robot;
 pub mod servo;
 pub mod simrig;

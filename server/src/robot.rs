@@ -3,20 +3,18 @@
 //! camera, the servo, and the recorder. `serve` puts the API in front of it; benchmarks load it.
 
 use crate::camera::CameraShared;
-use crate::capture::{CameraConfig, CaptureCamera};
+use crate::capture::CaptureCamera;
 use crate::control::identify::{CurvesOrigin, ObserverCurves};
-use crate::control::{rt, ControlLoop, LinkLimits, Setpoints, Shared};
+use crate::control::{rt, ControlLoop, Setpoints, Shared};
 use crate::record::Recorder;
 use crate::servo::service::{ServoContext, ServoShared};
 use crate::servo::session::ArmLimits;
 use crate::simulated::Simulated;
 use anyhow::{bail, Context};
-use serde::Deserialize;
 use softarm_hardware::model::RobotModel;
 use softarm_hardware::rig::{Camera, Clock, Gripper, Pneumatics};
 use softarm_hardware::sim::SimHandle;
-use softarm_modbus::map::{GripperMap, LinkConfig, SensorMap, SupplyMap, ValveMap};
-use softarm_modbus::{LinkMonitor, ModbusRig, RigMap};
+use softarm_modbus::{LinkMonitor, ModbusRig};
 use std::io::Write as _;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
@@ -36,44 +34,6 @@ impl Backend {
         match self {
             Backend::Sim => "sim",
             Backend::Modbus => "modbus",
-        }
-    }
-}
-
-/// `[rig]`: the real robot's I/O. See `config/hardware.toml` and docs/interface.md "Real hardware".
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RigConfig {
-    pub modbus: LinkConfig,
-    pub sensors: SensorMap,
-    pub valves: ValveMap,
-    #[serde(default)]
-    pub supply: Option<SupplyMap>,
-    #[serde(default)]
-    pub gripper: Option<GripperMap>,
-    pub camera: CameraConfig,
-}
-
-impl RigConfig {
-    pub fn map(&self) -> RigMap {
-        RigMap {
-            link: self.modbus.clone(),
-            sensors: self.sensors.clone(),
-            valves: self.valves.clone(),
-            supply: self.supply,
-            gripper: self.gripper,
-        }
-    }
-
-    pub fn validate(&self) -> Result<(), softarm_hardware::config::ConfigError> {
-        self.map().validate()?;
-        self.camera.validate()
-    }
-
-    pub fn link_limits(&self) -> LinkLimits {
-        LinkLimits {
-            stale_after_s: self.modbus.stale_after_s,
-            link_timeout_s: self.modbus.link_timeout_s,
         }
     }
 }

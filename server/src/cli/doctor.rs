@@ -475,7 +475,7 @@ fn write_curves(path: &Path, id: &identify::Identification) -> Result<String, St
 
 /// An overlay that zeroes each sensor: its channel with the offset (volts) that cancels the
 /// reading at rest.
-fn write_offsets(path: &Path, rig: &crate::robot::RigConfig, at_rest_pa: [f64; 4]) -> Result<(), String> {
+fn write_offsets(path: &Path, rig: &crate::rig_config::RigConfig, at_rest_pa: [f64; 4]) -> Result<(), String> {
     let mut text = String::from(
         "# Sensor zero offsets measured at rest by `softarm doctor --backend modbus --write-offsets`.\n[rig.sensors]\n",
     );
