@@ -15,12 +15,12 @@ use support::{request, ROOT};
 
 const TOKEN: &str = "modbus-token-012";
 
-/// The link's deadlines for a run of `doctor`'s identification against the pymodbus plant: a
-/// Python peer starved beside a busy suite answers late, where the map's 20 ms per transaction
-/// (`config/hardware.toml`) would have the link drop and reconnect, shutting every valve each
-/// time, hundreds of times a minute (seen: "the inlet 13 % open for 10 s moved it only -340 Pa",
-/// 166 connections). What is tested there is the procedure; the deadlines have tests of their
-/// own (a frozen peer is a fault within half a second, below).
+/// The link's deadlines where a test against the pymodbus plant is not about them (`doctor`'s
+/// identification, an exception answer): a Python peer starved beside a busy suite answers
+/// late, where the map's 20 ms per transaction (`config/hardware.toml`) would have the link
+/// drop and reconnect, shutting every valve each time, hundreds of times a minute (seen: "the
+/// inlet 13 % open for 10 s moved it only -340 Pa", 166 connections). The deadlines have tests
+/// of their own (a frozen peer is a fault within half a second, below).
 const STARVED_PEER: &str = "timeout_ms = 250\nstale_after_s = 0.5\nlink_timeout_s = 2.0\n";
 
 /// These tests run one at a time: a Python peer starved of CPU by a neighbouring test would miss
@@ -335,8 +335,12 @@ fn bad_maps_dead_addresses_and_exception_answers_are_one_line_errors_or_faults()
     // A plant that starts answering DEVICE_FAILURE: a sensor_link fault that says so. It fails
     // 10 s after its own start, well after the console's start-up read (a cold first start of
     // the console took over 3 s on a fresh clone, and then its start-up read failed instead).
+    // The starved peer's deadlines: beside a loaded suite the Python plant once answered a
+    // write later than the map's 20 ms before it began to fail, and the link's own timeout
+    // was the sensor_link fault seen (the deadlines have their real-time test above).
     let plant = Plant::start(&dir, &["--port", &port.to_string(), "--fail-reads-after", "10"]);
-    let console = Console::start(&overlay(&dir, &tcp_rig(port)));
+    let starved = tcp_rig(port).replacen("[rig.camera]", &format!("{STARVED_PEER}[rig.camera]"), 1);
+    let console = Console::start(&overlay(&dir, &starved));
     let s = console.wait(20.0, "a sensor_link fault", |s| has_fault(s, "sensor_link"));
     let message = s["faults"]
         .as_array()
