@@ -11,7 +11,6 @@
 //! stretches, and more while the curves have gaps and the passes fill them.
 
 use super::observer::curves::Curves;
-use super::observer::delay::ReadingDelay;
 use super::observer::ChamberObserver;
 use super::ControlConfig;
 use serde::{Deserialize, Serialize};
@@ -211,7 +210,6 @@ pub fn run(
         limits_pa,
         observers: limits_pa.map(ChamberObserver::new),
         last_time: [f64::NEG_INFINITY; 4],
-        delay: ReadingDelay::default(),
         commands: [ValveCommand::VENT; 4],
         at_s,
     };
@@ -250,8 +248,6 @@ struct Run<'a> {
     limits_pa: [f64; 4],
     observers: [ChamberObserver; 4],
     last_time: [f64; 4],
-    /// How late the readings show the commands (the observers learn only past it).
-    delay: ReadingDelay,
     commands: [ValveCommand; 4],
     /// When the last cycle began, s.
     at_s: f64,
@@ -432,13 +428,10 @@ impl Run<'_> {
             }
             self.observers[i].command(self.commands[i], dt);
             if r.time_s != self.last_time[i] {
-                if self.last_time[i].is_finite() {
-                    let gap = r.time_s - self.last_time[i];
-                    self.delay
-                        .fresh(now, r.time_s, gap, self.cfg.period_s(), self.cfg.observer_window_s);
-                }
                 self.last_time[i] = r.time_s;
-                self.observers[i].observe(self.cfg, r.pressure_pa, true, self.delay.held_s());
+                // The lag as configured: a stall's measured delay, held for seconds, would leave a
+                // starved identification's short fills unlearned (its own stall rules hold it).
+                self.observers[i].observe(self.cfg, r.pressure_pa, true, 0.0);
             }
         }
         self.commands = [ValveCommand::VENT; 4];

@@ -113,6 +113,10 @@ pub struct Supervisor {
     peak_with_inlet_open: [Option<f64>; 4],
     /// And its lowest while the inlet has been closed and the exhaust open.
     low_while_venting: [Option<f64>; 4],
+    /// Since when each chamber's inlet has been open, and since when it has vented (a command
+    /// counts once the readings can show it: the link's delay, measured).
+    inlet_open_since: [Option<f64>; 4],
+    venting_since: [Option<f64>; 4],
     /// Since when each sensor has read valid values (the checks wait out a start-up's or a
     /// recovered sensor's first readings).
     valid_since: [Option<f64>; 4],
@@ -138,6 +142,8 @@ impl Supervisor {
             smooth_pa: [None; 4],
             peak_with_inlet_open: [None; 4],
             low_while_venting: [None; 4],
+            inlet_open_since: [None; 4],
+            venting_since: [None; 4],
             valid_since: [None; 4],
             link_fresh: true,
             max_pa,
@@ -338,12 +344,16 @@ impl Supervisor {
             self.filling[i] = None;
             self.peak_with_inlet_open[i] = None;
             self.low_while_venting[i] = None;
+            self.inlet_open_since[i] = None;
+            self.venting_since[i] = None;
             return;
         }
         let alpha = (dt.max(cfg.period_s()) / SMOOTH_S).min(1.0);
         let pressure = self.smooth_pa[i].map_or(raw, |s| s + alpha * (raw - s));
         self.smooth_pa[i] = Some(pressure);
+        let late = self.delay.held_s();
         let inlet_open = command.inlet >= 0.3 && command.exhaust < 0.1 && pressure >= cfg.fill_check_from_pa;
+        let inlet_open = held_s(&mut self.inlet_open_since[i], inlet_open, now).is_some_and(|h| h >= late);
         self.peak_with_inlet_open[i] =
             inlet_open.then(|| self.peak_with_inlet_open[i].map_or(pressure, |p| p.max(pressure)));
         // With the supply closed by the console (another fault), no chamber can fill: that is
@@ -355,6 +365,7 @@ impl Supervisor {
         // The other way round: rising while it vents is air coming in through a stuck inlet.
         // (A squeeze of the body moves a chamber's pressure too, so the bar is higher.)
         let venting = command.inlet < 0.1 && command.exhaust >= 0.5;
+        let venting = held_s(&mut self.venting_since[i], venting, now).is_some_and(|h| h >= late);
         self.low_while_venting[i] = venting.then(|| self.low_while_venting[i].map_or(pressure, |p| p.min(pressure)));
         if self.low_while_venting[i].is_some_and(|low| pressure - low > cfg.vent_max_rise_pa) {
             self.raise(FaultCode::ValveStuck(chamber), now);
@@ -466,6 +477,15 @@ impl Supervisor {
     pub fn observer_models(&self, cfg: &ControlConfig) -> [ChamberModel; 4] {
         std::array::from_fn(|i| self.observers[i].model(cfg))
     }
+}
+
+/// How long `on` has held, s, with `since` keeping when it began (None: not now).
+fn held_s(since: &mut Option<f64>, on: bool, now: f64) -> Option<f64> {
+    if !on {
+        *since = None;
+        return None;
+    }
+    Some(now - *since.get_or_insert(now))
 }
 
 #[cfg(test)]
