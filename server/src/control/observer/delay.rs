@@ -36,10 +36,9 @@ impl ReadingDelay {
             self.since_s = Some(now_s);
         }
         let age = (now_s - sample_s).max(0.0);
+        // (`max` and `min` pass over a NaN: a reading without a stamp adds no delay.)
         let delay = (age + 2.0 * (gap_s - period_s).max(0.0)).min(MOST_S);
-        if delay.is_finite() {
-            self.this_s = self.this_s.max(delay);
-        }
+        self.this_s = self.this_s.max(delay);
     }
 
     /// The delay the balance allows for now, s.
