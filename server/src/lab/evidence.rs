@@ -84,13 +84,23 @@ impl BannerWatch {
         }
     }
 
-    /// Whether a banner naming `code` showed after `since`.
-    pub(crate) fn saw(&self, code: &str, since: Instant) -> bool {
-        self.lines
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner)
-            .iter()
-            .any(|(t, l)| *t >= since && l.contains(code))
+    /// Whether a banner naming `code` showed after `since`, waiting up to `within` for it. The
+    /// fault stays raised until the caller recovers it, so the page has all that time to draw it;
+    /// a page starved by a loaded machine draws it late, not never.
+    pub(crate) fn saw(&self, code: &str, since: Instant, within: Duration) -> bool {
+        let until = Instant::now() + within;
+        loop {
+            let shown = self
+                .lines
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .iter()
+                .any(|(t, l)| *t >= since && l.contains(code));
+            if shown || Instant::now() >= until {
+                return shown;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
     }
 }
 

@@ -200,6 +200,9 @@ impl Report for FaultsReport {
 }
 
 const TOKEN: &str = "bench-faults-012";
+/// How long the page may take to show a raised fault's banner: far more than a page on an idle
+/// machine needs (tens of ms), so that only a banner that never shows is a miss.
+const BANNER_WITHIN: Duration = Duration::from_secs(5);
 /// A backbone setpoint this high is the pick and place's lift (`examples/pick_and_place.py`
 /// lifts at 26 kPa, and works at 10).
 const LIFT_PA: f64 = 20000.0;
@@ -374,9 +377,12 @@ fn run_phase(
         } else {
             run_one(&addr, &s, limits)?
         };
-        // Give the page a moment to draw the banner before the fault is cleared.
-        std::thread::sleep(Duration::from_millis(300));
-        let banner = watch.as_ref().map(|w| code.as_deref().is_some_and(|c| w.saw(c, at)));
+        // The fault stays raised until the next scenario's recovery: the page has until then to
+        // draw its banner. Beside a loaded suite, a starved Chromium once took longer than the
+        // fixed 300 ms this waited (CI, stop 38: the first scenario's banner "missed").
+        let banner = watch
+            .as_ref()
+            .map(|w| code.as_deref().is_some_and(|c| w.saw(c, at, BANNER_WITHIN)));
         if banner == Some(false) {
             if let Some(w) = watch.as_mut() {
                 w.check_alive()?;
