@@ -27,18 +27,24 @@ try {
   const state = () => page.evaluate(() => window.softarm.state);
   // What a page was doing, for a failure message: its websocket's round trip, its control
   // pill and lease, and what its 3D view costs.
+  // What the console was doing, for a failure message: its mode, faults and servo, and the
+  // page's last events (a servo that ended "lost" says so there).
+  const why = async (p = page) => JSON.stringify(await p.evaluate(() => {
+    const s = window.softarm.state;
+    return { frame_seq: window.softarm.frameSeq, mode: s && s.mode, faults: s && s.faults, servo: s && s.servo, events: (window.softarm.events || []).slice(-8) };
+  }));
   const lag = async (p) => JSON.stringify(await p.evaluate(() => ({ rtt_ms: window.softarm.rttMs, pill: document.getElementById("control").textContent, control: window.softarm.control, arm3d: window.softarm.arm3d && { renderer: window.softarm.arm3d.renderer, draw_ms: window.softarm.arm3d.drawMs } })));
 
   // Frames arrive and keep arriving.
-  await page.waitForFunction(() => window.softarm.frameSeq > 0, null, { timeout: 20000 });
+  await page.waitForFunction(() => window.softarm.frameSeq > 0, null, { timeout: 20000 }).catch(async () => fail(`no frame reached the page: ${await why()}`));
   const first = await page.evaluate(() => window.softarm.frameSeq);
-  await page.waitForFunction((s) => window.softarm.frameSeq > s + 10, first, { timeout: 20000 });
+  await page.waitForFunction((s) => window.softarm.frameSeq > s + 10, first, { timeout: 20000 }).catch(async () => fail(`frames stopped after ${first}: ${await why()}`));
 
   // The servo is ready once the start-up calibration is done.
   await page.waitForFunction(() => {
     const s = window.softarm.state;
     return s && s.servo.jacobian_px_per_pa && !s.servo.calibrating;
-  }, null, { timeout: 120000 });
+  }, null, { timeout: 120000 }).catch(async () => fail(`the start-up calibration did not end: ${await why()}`));
 
   // Click on the red target where the scene says it is.
   const objects = await page.evaluate(async (t) => (await fetch("/api/sim/objects", { headers: { Authorization: `Bearer ${t}` } })).json(), token);
@@ -47,7 +53,7 @@ try {
   const box = await page.locator("#view").boundingBox();
   const [cw, ch] = await page.evaluate(() => [document.getElementById("view").width, document.getElementById("view").height]);
   await page.mouse.click(box.x + (red.pixel[0] * box.width) / cw, box.y + (red.pixel[1] * box.height) / ch);
-  await page.waitForFunction(() => window.softarm.state && window.softarm.state.servo.state === "settled", null, { timeout: 30000 });
+  await page.waitForFunction(() => window.softarm.state && window.softarm.state.servo.state === "settled", null, { timeout: 30000 }).catch(async () => fail(`the click on red (${red.pixel}) did not settle in 30 s: ${await why()}`));
   const settled = await state();
   const [eu, ev] = settled.servo.error_px;
   if (Math.hypot(eu, ev) > 5) fail(`settled with an error of ${eu.toFixed(1)}, ${ev.toFixed(1)} px`);
@@ -60,10 +66,10 @@ try {
   watch(second, errors);
   // The login URL again: its code is spent, so the page asks for the token instead.
   await second.goto(loginUrl);
-  await second.waitForSelector("#login", { state: "visible", timeout: 30000 });
+  await second.waitForSelector("#login", { state: "visible", timeout: 30000 }).catch(async () => fail(`a spent login code did not bring up the login form: ${await why(second)}`));
   if (!(await second.textContent("#login-error")).includes("used")) fail(`a spent login code said "${await second.textContent("#login-error")}"`);
   await login(second, url, token);
-  await second.waitForFunction(() => window.softarm.state && window.softarm.frameSeq > 0, null, { timeout: 20000 });
+  await second.waitForFunction(() => window.softarm.state && window.softarm.frameSeq > 0, null, { timeout: 20000 }).catch(async () => fail(`the second viewer got no state or frame: ${await why(second)}`));
   const other = await second.evaluate(() => window.softarm.state);
   if (other.servo.target_id !== settled.servo.target_id || other.mode !== settled.mode) {
     const events = await page.evaluate(() => window.softarm.events);
@@ -75,7 +81,7 @@ try {
   const viewer = await browser.newPage();
   watch(viewer, errors);
   await login(viewer, url, viewerToken);
-  await viewer.waitForFunction(() => window.softarm.role === "viewer" && window.softarm.frameSeq > 0, null, { timeout: 20000 });
+  await viewer.waitForFunction(() => window.softarm.role === "viewer" && window.softarm.frameSeq > 0, null, { timeout: 20000 }).catch(async () => fail(`the viewer's page did not log in and show video: ${await why(viewer)}`));
   if (await viewer.isVisible("#take-control")) fail("the viewer's page offers Take control");
   if (await viewer.isVisible("#sliders input")) fail("the viewer's page shows the pressure sliders");
   if (!(await viewer.isVisible("#estop"))) fail("the viewer's page has no e-stop");
@@ -118,11 +124,11 @@ try {
   ]);
   const sent = request.postDataJSON();
   if (!sent || sent.around !== "current") fail(`Calibrate sent ${request.postData()}, not {"around": "current"}`);
-  await page.waitForFunction(() => window.softarm.state && window.softarm.state.servo.calibrating, null, { timeout: 10000 });
+  await page.waitForFunction(() => window.softarm.state && window.softarm.state.servo.calibrating, null, { timeout: 10000 }).catch(async () => fail(`Calibrate did not start a calibration: ${await why()}`));
   await page.waitForFunction(() => {
     const s = window.softarm.state;
     return s && !s.servo.calibrating && s.servo.jacobian_px_per_pa;
-  }, null, { timeout: 90000 });
+  }, null, { timeout: 90000 }).catch(async () => fail(`the calibration around the held pose did not end: ${await why()}`));
   const recalibrated = await state();
   // The server calibrated around the sPAMs the arm held.
   const said = (await page.evaluate(() => window.softarm.events)).filter((e) => e.includes("calibrating the image Jacobian around")).pop() || "";
@@ -193,11 +199,11 @@ try {
 
   // Esc is the e-stop, and the banner says so.
   await page.keyboard.press("Escape");
-  await page.waitForFunction(() => window.softarm.state && window.softarm.state.mode === "estop", null, { timeout: 15000 });
-  await page.waitForSelector("#faults:not([hidden])", { timeout: 15000 });
+  await page.waitForFunction(() => window.softarm.state && window.softarm.state.mode === "estop", null, { timeout: 15000 }).catch(async () => fail(`Esc did not e-stop: ${await why()}`));
+  await page.waitForSelector("#faults:not([hidden])", { timeout: 15000 }).catch(async () => fail(`the e-stop shows no banner: ${await why()}`));
   // Log out (the viewer): the page asks for a login again, and its cookie opens nothing.
   await viewer.click("#logout");
-  await viewer.waitForSelector("#login", { state: "visible", timeout: 15000 });
+  await viewer.waitForSelector("#login", { state: "visible", timeout: 15000 }).catch(async () => fail(`Log out did not bring back the login form: ${await why(viewer)}`));
   const after = await viewer.evaluate(async () => (await fetch("/api/session")).status);
   if (after !== 401) fail(`after Log out the viewer's session answers ${after}`);
   if (errors.length) fail(`page errors: ${errors.join("; ")}`);

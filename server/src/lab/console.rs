@@ -3,7 +3,9 @@
 //! its API, as a user would.
 
 use serde_json::Value;
+use std::collections::VecDeque;
 use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
 
 /// A running console; stopped (SIGTERM: vents, flushes) on drop.
 #[derive(Debug)]
@@ -11,6 +13,24 @@ pub struct Child {
     pub child: std::process::Child,
     /// `127.0.0.1:PORT`
     pub addr: String,
+    /// The last [`LOG_TAIL`] lines of its log (its events, from info up), for a failure message.
+    log: Arc<Mutex<VecDeque<String>>>,
+}
+
+/// How many of a console's last log lines [`Child::log_tail`] keeps.
+pub const LOG_TAIL: usize = 40;
+
+impl Child {
+    /// The console's last log lines, oldest first: what it said before something went wrong.
+    pub fn log_tail(&self) -> String {
+        let log = self.log.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        log.iter().map(String::as_str).collect::<Vec<_>>().join("\n")
+    }
+
+    /// `e`, with the console's last log lines after it.
+    pub fn explain(&self, e: anyhow::Error) -> anyhow::Error {
+        anyhow::anyhow!("{e:#}\nthe console's last {LOG_TAIL} log lines:\n{}", self.log_tail())
+    }
 }
 
 impl Drop for Child {
@@ -56,10 +76,25 @@ pub fn start_console_recording(
     };
     let mut child = command
         .env("SOFTARM_TOKEN", token)
-        .env("RUST_LOG", "warn")
+        // Its own events from info up (a target, its settling or loss, a calibration), the
+        // rest from warn: a few lines a move.
+        .env("RUST_LOG", "warn,softarm_server=info")
         .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
         .spawn()?;
+    let log = Arc::new(Mutex::new(VecDeque::with_capacity(LOG_TAIL)));
+    if let Some(stderr) = child.stderr.take() {
+        let log = Arc::clone(&log);
+        std::thread::spawn(move || {
+            for line in std::io::BufReader::new(stderr).lines().map_while(Result::ok) {
+                let mut log = log.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+                if log.len() == LOG_TAIL {
+                    log.pop_front();
+                }
+                log.push_back(line);
+            }
+        });
+    }
     let stdout = child.stdout.take().ok_or_else(|| anyhow::anyhow!("no stdout"))?;
     let mut lines = std::io::BufReader::new(stdout).lines();
     let addr = loop {
@@ -72,7 +107,7 @@ pub fn start_console_recording(
     };
     // Keep reading, so that the console's later lines do not meet a closed pipe.
     std::thread::spawn(move || lines.for_each(drop));
-    Ok(Child { child, addr })
+    Ok(Child { child, addr, log })
 }
 
 /// One request with the token and a JSON body; answers the status and the JSON body (null

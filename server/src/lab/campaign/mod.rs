@@ -338,77 +338,82 @@ fn run_phase(
     std::fs::create_dir_all(dir)?;
     let console = start_console_recording(files, TOKEN, Some(dir))?;
     let addr = console.addr.clone();
-    wait_calibrated(&addr, TOKEN)?;
-    let scenarios_moved = scenarios.iter().any(|s| !s.during.in_pick_and_place());
-    if scenarios_moved {
-        exercise_until_observed(&addr)?;
-    } else {
-        // The session's first pick and place, with no fault: the pneumatic observer learns the
-        // backbone's lift and set-down from it, as from an operator's first run. It must raise
-        // nothing.
-        let first = run_clean(&addr)?;
-        if !first.passed() {
-            bail!(
-                "the first pick and place, with no fault, {}: {}",
-                if first.completed {
-                    "raised a false alarm"
-                } else {
-                    "did not finish"
-                },
-                first.faults.join("; ")
-            );
-        }
-    }
-    let mut watch = if args.browser {
-        Some(BannerWatch::start(&addr, TOKEN)?)
-    } else {
-        None
-    };
-    let mut outcomes = Vec::new();
-    let bar = bars.add(crate::progress::bar(scenarios.len() as u64, "bench faults"));
-    for s in scenarios {
-        let began = Instant::now();
-        recover(&addr, TOKEN)?;
-        bar.set_message(format!("{} ({})", s.name, s.during.name()));
-        bar.inc(1);
-        let at = Instant::now();
-        let (code, detection_s, peak, over) = if s.during.in_pick_and_place() {
-            run_carry(&addr, &s, limits)?
+    // A failure says what the console said before it (a target refused or lost, a fault).
+    let scenarios_run = || -> anyhow::Result<_> {
+        wait_calibrated(&addr, TOKEN)?;
+        let scenarios_moved = scenarios.iter().any(|s| !s.during.in_pick_and_place());
+        if scenarios_moved {
+            exercise_until_observed(&addr)?;
         } else {
-            run_one(&addr, &s, limits)?
-        };
-        // The fault stays raised until the next scenario's recovery: the page has until then to
-        // draw its banner. Beside a loaded suite, a starved Chromium once took longer than the
-        // fixed 300 ms this waited (CI, stop 38: the first scenario's banner "missed").
-        let banner = watch
-            .as_ref()
-            .map(|w| code.as_deref().is_some_and(|c| w.saw(c, at, BANNER_WITHIN)));
-        if banner == Some(false) {
-            if let Some(w) = watch.as_mut() {
-                w.check_alive()?;
+            // The session's first pick and place, with no fault: the pneumatic observer learns the
+            // backbone's lift and set-down from it, as from an operator's first run. It must raise
+            // nothing.
+            let first = run_clean(&addr)?;
+            if !first.passed() {
+                bail!(
+                    "the first pick and place, with no fault, {}: {}",
+                    if first.completed {
+                        "raised a false alarm"
+                    } else {
+                        "did not finish"
+                    },
+                    first.faults.join("; ")
+                );
             }
         }
-        outcomes.push(Outcome {
-            kind: s.name.to_string(),
-            during: s.during.name(),
-            fault: s.fault.clone(),
-            budget_s: s.budget_s,
-            code,
-            detection_s,
-            peak_true_pa: peak,
-            limit_pa: limits[s.chamber],
-            worst_over_limit_pa: over,
-            in_recording: false,
-            banner,
-            known_miss: s.known_miss,
-            seconds: began.elapsed().as_secs_f64(),
-        });
-    }
-    bar.finish_and_clear();
-    recover(&addr, TOKEN)?;
-    // After the servo-move faults, on the same console: a pick and place that must go clean.
-    let clean = if then_clean { Some(run_clean(&addr)?) } else { None };
-    drop(watch);
+        let mut watch = if args.browser {
+            Some(BannerWatch::start(&addr, TOKEN)?)
+        } else {
+            None
+        };
+        let mut outcomes = Vec::new();
+        let bar = bars.add(crate::progress::bar(scenarios.len() as u64, "bench faults"));
+        for s in scenarios {
+            let began = Instant::now();
+            recover(&addr, TOKEN)?;
+            bar.set_message(format!("{} ({})", s.name, s.during.name()));
+            bar.inc(1);
+            let at = Instant::now();
+            let (code, detection_s, peak, over) = if s.during.in_pick_and_place() {
+                run_carry(&addr, &s, limits)?
+            } else {
+                run_one(&addr, &s, limits)?
+            };
+            // The fault stays raised until the next scenario's recovery: the page has until then to
+            // draw its banner. Beside a loaded suite, a starved Chromium once took longer than the
+            // fixed 300 ms this waited (CI, stop 38: the first scenario's banner "missed").
+            let banner = watch
+                .as_ref()
+                .map(|w| code.as_deref().is_some_and(|c| w.saw(c, at, BANNER_WITHIN)));
+            if banner == Some(false) {
+                if let Some(w) = watch.as_mut() {
+                    w.check_alive()?;
+                }
+            }
+            outcomes.push(Outcome {
+                kind: s.name.to_string(),
+                during: s.during.name(),
+                fault: s.fault.clone(),
+                budget_s: s.budget_s,
+                code,
+                detection_s,
+                peak_true_pa: peak,
+                limit_pa: limits[s.chamber],
+                worst_over_limit_pa: over,
+                in_recording: false,
+                banner,
+                known_miss: s.known_miss,
+                seconds: began.elapsed().as_secs_f64(),
+            });
+        }
+        bar.finish_and_clear();
+        recover(&addr, TOKEN)?;
+        // After the servo-move faults, on the same console: a pick and place that must go clean.
+        let clean = if then_clean { Some(run_clean(&addr)?) } else { None };
+        drop(watch);
+        Ok((outcomes, clean))
+    };
+    let (mut outcomes, clean) = scenarios_run().map_err(|e| console.explain(e))?;
     // SIGTERM: the console vents and closes its recording; then read the events back.
     drop(console);
     let file = std::fs::read_dir(dir)?

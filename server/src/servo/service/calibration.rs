@@ -46,6 +46,13 @@ pub(super) fn run_calibration(
         interrupted: None,
     };
     let result = calibrate_at(&mut rig, &ctx.cfg, around_pa);
+    if result.is_ok() {
+        // The chambers are back at the pose, and the arm still swings back from the last step.
+        // Say "calibrated" once it has settled there: a click read from a frame mid-swing landed
+        // beside its feature by the time the servo took it (tens of px when starved), and the
+        // tracker then followed the table, or nothing.
+        rig.wait_s(ctx.cfg.calibration_settle_s);
+    }
     *last_seq = rig.last_seq;
     let result = match rig.interrupted {
         Some(why) => Err(ServoError::Interrupted(why)),
