@@ -464,3 +464,69 @@ async fn a_fuzzed_session_is_answered_and_leaves_the_server_and_its_loop_running
     );
     drop(server);
 }
+
+/// Every message and response that #30's typed wire replaces keeps its keys and value types:
+/// `GET /api/state`, `GET /api/diagnostics`, an error body, and the websocket's `hello`,
+/// `control` (a viewer's and the holder's), `state`, `event`, `error` and `pong` messages, against
+/// `tests/golden/wire.json` (taken before the change; `SOFTARM_BLESS=1` writes it anew).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_wire_keeps_its_golden_shapes() {
+    use support::golden::{check, shape};
+    let token = "ws-golden-0123456";
+    let server = Console::start(token);
+    let get = |path: &str| {
+        let (status, body) = support::request(&server.addr, "GET", path, Some(token), None);
+        assert_eq!(status, 200, "GET {path}: {body}");
+        serde_json::from_str::<serde_json::Value>(&body).unwrap()
+    };
+    // The console prints its URL before its loop's first cycle: until then the state is 503.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    while support::request(&server.addr, "GET", "/api/state", Some(token), None).0 == 503 {
+        assert!(std::time::Instant::now() < deadline, "the loop did not run in 20 s");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let mut shapes = serde_json::Map::new();
+    shapes.insert("GET /api/state".into(), shape(&get("/api/state")));
+    shapes.insert("GET /api/diagnostics".into(), shape(&get("/api/diagnostics")));
+    let (status, body) = support::request(
+        &server.addr,
+        "PUT",
+        "/api/setpoints",
+        Some(token),
+        Some(r#"{"spam_pa":[99999,0,0]}"#),
+    );
+    assert_eq!(status, 422, "{body}");
+    shapes.insert("error body".into(), shape(&serde_json::from_str(&body).unwrap()));
+
+    let url = format!("ws://{}/ws?token={token}", server.addr);
+    let (mut ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
+    ws.send(Message::Text(r#"{"type":"take_control","client":"golden"}"#.into()))
+        .await
+        .unwrap();
+    ws.send(Message::Text(r#"{"type":"fly"}"#.into())).await.unwrap();
+    ws.send(Message::Text(r#"{"type":"ping","id":7}"#.into()))
+        .await
+        .unwrap();
+    // The first control message is a viewer's (nobody holds the lease); the one after the
+    // take_control, the holder's.
+    let wanted = ["hello", "control", "control (yours)", "state", "event", "error", "pong"];
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    while wanted.iter().any(|w| !shapes.contains_key(&format!("ws {w}"))) {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "in 20 s the websocket sent only {:?}",
+            shapes.keys().collect::<Vec<_>>()
+        );
+        let Some(Ok(Message::Text(text))) = ws.next().await else {
+            continue;
+        };
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let kind = match v["type"].as_str().unwrap() {
+            "control" if v["yours"] == true => "control (yours)".to_string(),
+            other => other.to_string(),
+        };
+        shapes.entry(format!("ws {kind}")).or_insert_with(|| shape(&v));
+    }
+    shapes.retain(|k, _| !k.starts_with("ws ") || wanted.iter().any(|w| *k == format!("ws {w}")));
+    check("wire.json", &serde_json::Value::Object(shapes));
+}

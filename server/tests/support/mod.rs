@@ -1,6 +1,8 @@
 //! Shared by the tests that drive `softarm serve` as a child process.
 #![allow(clippy::unwrap_used, dead_code)]
 
+pub mod golden;
+
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
 use std::path::Path;
