@@ -1,7 +1,8 @@
 //! `/api/control`: who holds the control lease, taking it and giving it back (see
 //! [`super::access`] for the rules).
 
-use super::access::{holder_json, Owner, Presenter, LEASE_HEADER};
+use super::access::{Owner, Presenter, LEASE_HEADER};
+use super::wire;
 use super::{ApiError, AppState, ErrorBody, ErrorCode};
 use crate::events::Level;
 use axum::extract::rejection::JsonRejection;
@@ -52,13 +53,15 @@ pub(crate) fn check_client(client: &str) -> Result<&str, ApiError> {
     Ok(client)
 }
 
-#[utoipa::path(get, path = "/api/control", tag = "control", security(("bearer" = [])), responses((status = 200, description = "{holder: null | {client, since_s}}", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
-pub(super) async fn get_control(State(app): State<AppState>) -> Json<Value> {
+#[utoipa::path(get, path = "/api/control", tag = "control", security(("bearer" = [])), responses((status = 200, description = "who holds the control lease", body = wire::LeaseHolder), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
+pub(super) async fn get_control(State(app): State<AppState>) -> Json<wire::LeaseHolder> {
     let (holder, lapsed) = app.lease.holder();
     if let Some(change) = lapsed {
         app.event(Level::Info, change);
     }
-    Json(json!({"holder": holder_json(holder.as_ref())}))
+    Json(wire::LeaseHolder {
+        holder: holder.as_ref().map(wire::Holder::from),
+    })
 }
 
 #[utoipa::path(post, path = "/api/control", tag = "control", security(("bearer" = [])), request_body = TakeBody, params(("X-Softarm-Lease" = Option<String>, Header, description = "the holder's lease id: renews it")), responses((status = 200, description = "{lease}: the lease id to present in X-Softarm-Lease", body = Value), (status = 400, description = "bad JSON", body = ErrorBody), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 403, description = "a viewer token", body = ErrorBody), (status = 409, description = "control_held: another client holds it", body = ErrorBody), (status = 413, description = "body too large", body = ErrorBody), (status = 415, description = "not JSON", body = ErrorBody), (status = 422, description = "a bad client name or an unknown field", body = ErrorBody)))]

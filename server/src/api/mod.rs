@@ -34,10 +34,11 @@ pub mod settings;
 pub use serve::{serve, shutdown_signal};
 pub mod sim;
 mod state;
-pub use state::state_json;
+pub use state::state;
 pub mod tracker;
 pub mod watch;
 pub mod web;
+pub mod wire;
 pub mod ws;
 
 use crate::record::RecorderInputs;

@@ -217,10 +217,11 @@ pub async fn post_marker(
     body: Result<Json<MarkerBody>, JsonRejection>,
 ) -> Result<Json<Value>, ApiError> {
     let Json(body) = body?;
-    // As the schema's pattern says: no control character (C0, DEL or C1) anywhere, and one
-    // that is not a space.
+    // As the schema says: at most MAX_NOTE_CHARS as sent (the schema's maxLength counts the
+    // spaces around the note too), no control character (C0, DEL or C1) anywhere, and one that
+    // is not a space.
     let text = body.text.trim();
-    if text.is_empty() || text.chars().count() > MAX_NOTE_CHARS || body.text.chars().any(char::is_control) {
+    if text.is_empty() || body.text.chars().count() > MAX_NOTE_CHARS || body.text.chars().any(char::is_control) {
         return Err(ApiError::new(
             ErrorCode::InvalidNote,
             format!("a note is 1 to {MAX_NOTE_CHARS} printable characters, with no control characters"),

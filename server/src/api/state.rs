@@ -1,40 +1,51 @@
 //! The contract's state object: what `GET /api/state` answers and the websocket's `state`
 //! message carries.
 
-use super::{payload, ApiError, AppState, ErrorBody, ErrorCode};
+use super::{payload, wire, ApiError, AppState, ErrorBody, ErrorCode};
 use crate::control::{fault_list, ControlState};
 use crate::record::RecorderInputs;
 use axum::extract::State;
 use axum::Json;
-use serde_json::{json, Value};
 
-/// The contract's state object.
-pub fn state_json(s: &ControlState, app: &AppState) -> Value {
-    json!({
-        "time_s": s.time_s,
-        "mode": s.mode,
-        "pressure_pa": {"backbone": s.pressure_pa[0], "spam": softarm_hardware::rig::spams(&s.pressure_pa)},
-        "setpoint_pa": {"backbone": s.setpoint_pa[0], "spam": softarm_hardware::rig::spams(&s.setpoint_pa)},
-        "tip_m": s.tip_m,
-        // The model's arc (Eq. 8's bend vector and the arc length), for the page's 3D view.
-        "arm": {"bend_rad": s.bend, "length_m": s.length_m},
-        "servo": servo_json(&app.servo.status()),
-        "gripper": gripper_json(s, app),
-        "faults": faults_json(s, app),
-        "camera": {"width": app.camera.width, "height": app.camera.height, "fps": app.camera.fps()},
-    })
+/// The contract's state object, from the loop's newest cycle and what the console keeps beside
+/// it.
+pub fn state(s: &ControlState, app: &AppState) -> wire::State {
+    wire::State {
+        time_s: s.time_s,
+        mode: s.mode,
+        pressure_pa: wire::Readings::from_loop(&s.pressure_pa),
+        setpoint_pa: wire::Chambers::from_loop(&s.setpoint_pa),
+        tip_m: s.tip_m,
+        arm: wire::ArmArc {
+            bend_rad: s.bend,
+            length_m: s.length_m,
+        },
+        servo: wire::Servo::from(&app.servo.status()),
+        gripper: gripper(s, app),
+        faults: faults(s, app),
+        camera: wire::Camera {
+            width: app.camera.width,
+            height: app.camera.height,
+            fps: app.camera.fps(),
+        },
+    }
 }
 
-/// The state's `gripper`: the vacuum, the switch's answer, the payload limit at the measured
-/// backbone pressure, the declared load and whether it exceeds the limit.
-fn gripper_json(s: &ControlState, app: &AppState) -> Value {
+/// The state's `gripper`: the payload limit at the measured backbone pressure.
+fn gripper(s: &ControlState, app: &AppState) -> wire::Gripper {
     let p = app.payload.view(s.pressure_pa[0], payload::gripping(s));
-    json!({"vacuum": s.vacuum, "holding": s.holding, "payload_limit_kg": p.limit_kg, "load_kg": p.load_kg, "overloaded": p.overloaded})
+    wire::Gripper {
+        vacuum: s.vacuum,
+        holding: s.holding,
+        payload_limit_kg: p.limit_kg,
+        load_kg: p.load_kg,
+        overloaded: p.overloaded,
+    }
 }
 
-/// The loop's latched faults, then the camera's and the link's, each `{code, message, since_s}`.
-fn faults_json(s: &ControlState, app: &AppState) -> Vec<Value> {
-    let mut faults: Vec<Value> = fault_list(s)
+/// The loop's latched faults, then the recorder's, the camera's and the link's.
+fn faults(s: &ControlState, app: &AppState) -> Vec<wire::Fault> {
+    let mut faults: Vec<wire::Fault> = fault_list(s)
         .map(|f| {
             let mut message = f.code.message();
             // The link's own account, only when the link is what failed.
@@ -44,34 +55,29 @@ fn faults_json(s: &ControlState, app: &AppState) -> Vec<Value> {
             ) {
                 message = format!("{message} (last error: {why})");
             }
-            json!({"code": f.code.code(), "message": message, "since_s": f.since_s})
+            wire::Fault {
+                code: f.code.code().to_string(),
+                message,
+                since_s: f.since_s,
+            }
         })
         .collect();
     if let Some((why, since)) = app.recorder.as_ref().and_then(RecorderInputs::stopped) {
-        faults.push(json!({"code": "recorder", "message": why, "since_s": since}));
+        faults.push(wire::Fault {
+            code: "recorder".into(),
+            message: why,
+            since_s: since,
+        });
     }
     if let Some((why, since)) = app.camera.fault() {
         // The camera's clock starts with the console, as the loop's does.
-        faults.push(
-            json!({"code": "camera", "message": format!("the camera delivers no frames: {why}"), "since_s": since}),
-        );
+        faults.push(wire::Fault {
+            code: "camera".into(),
+            message: format!("the camera delivers no frames: {why}"),
+            since_s: since,
+        });
     }
     faults
-}
-
-/// The state object's `servo` member, with the overlay extras the page uses.
-fn servo_json(s: &crate::servo::service::ServoStatus) -> Value {
-    json!({
-        "state": s.state,
-        "target_px": s.target_px,
-        "error_px": s.error_px,
-        "target_id": s.target_id,
-        "box_px": s.box_px,
-        "jacobian_px_per_pa": s.jacobian_px_per_pa,
-        "body": s.body,
-        "calibrating": s.calibrating,
-        "jogging": s.jogging,
-    })
 }
 
 fn current(app: &AppState) -> Result<ControlState, ApiError> {
@@ -81,7 +87,7 @@ fn current(app: &AppState) -> Result<ControlState, ApiError> {
         .ok_or_else(|| ApiError::new(ErrorCode::Starting, "the control loop has not run yet"))
 }
 
-#[utoipa::path(get, path = "/api/state", tag = "robot", security(("bearer" = [])), responses((status = 200, description = "the state object (docs/interface.md)", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 503, description = "the loop has not run yet", body = ErrorBody)))]
-pub(super) async fn get_state(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
-    Ok(Json(state_json(&current(&app)?, &app)))
+#[utoipa::path(get, path = "/api/state", tag = "robot", security(("bearer" = [])), responses((status = 200, description = "the state object (docs/interface.md)", body = wire::State), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 503, description = "the loop has not run yet", body = ErrorBody)))]
+pub(super) async fn get_state(State(app): State<AppState>) -> Result<Json<wire::State>, ApiError> {
+    Ok(Json(state(&current(&app)?, &app)))
 }

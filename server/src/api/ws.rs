@@ -14,9 +14,10 @@
 //! [`VIDEO_WINDOW`] frames unacknowledged; the others are skipped. A viewer that never
 //! acknowledges is sent frames as fast as it reads them, as before.
 
-use super::access::{self, holder_json, Access, HolderInfo, Owner, Presenter, Role};
+use super::access::{self, Access, HolderInfo, Owner, Presenter, Role};
 use super::edges::{origin_allowed, ViewerSlot};
-use super::{check_limit_setpoints, state_json, ApiError, AppState, ErrorCode};
+use super::wire::{self, ServerMessage};
+use super::{check_limit_setpoints, ApiError, AppState, ErrorCode};
 use crate::events::Level;
 use axum::body::Bytes;
 use axum::extract::ws::{close_code, CloseFrame, Message, WebSocket, WebSocketUpgrade};
@@ -24,7 +25,6 @@ use axum::extract::{Query, State};
 use axum::http::HeaderMap;
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
-use serde_json::{json, Value};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
@@ -223,17 +223,20 @@ pub async fn upgrade(
 
 /// The `control` message: the holder, and whether it is this connection (then also how long
 /// the lease lasts without a renewal, for the page that renews it while it is used).
-fn control_message(app: &AppState, holder: Option<&HolderInfo>, connection: Connection, lease: Option<&str>) -> Value {
+fn control_message(
+    app: &AppState,
+    holder: Option<&HolderInfo>,
+    connection: Connection,
+    lease: Option<&str>,
+) -> ServerMessage {
     let yours = holder.is_some_and(|h| h.owner == Owner::Socket(connection.id));
-    let mut m = json!({"type": "control", "holder": holder_json(holder), "yours": yours});
-    if yours {
-        m["lease_timeout_s"] = json!(app.lease.timeout_s());
-    }
-    if let (true, Some(lease)) = (yours, lease) {
+    ServerMessage::Control(wire::Control {
+        holder: holder.map(wire::Holder::from),
+        yours,
+        lease_timeout_s: yours.then(|| app.lease.timeout_s()),
         // For the page's REST calls (reset, calibrate) in X-Softarm-Lease.
-        m["lease"] = json!(lease);
-    }
-    m
+        lease: lease.filter(|_| yours).map(str::to_string),
+    })
 }
 
 /// The close frame for a message over the cap.
@@ -255,23 +258,31 @@ async fn viewer(mut socket: WebSocket, app: AppState, connection: Connection, sl
     let mut last_pong = tokio::time::Instant::now();
     let max_message = app.edges.max_ws_message_bytes;
     let mut window = VideoWindow::default();
-    let hello = json!({
-        "type": "hello",
-        "limits": {"backbone_pa": app.model.max_backbone_pa(), "spam_pa": app.model.max_spam_pa()},
-        "camera": {"width": app.camera.width, "height": app.camera.height},
-        // The arm's geometry, for the 3D view: the sPAMs' offset and angles, the tubes' diameters.
-        "arm": {
-            "spam_offset_m": app.model.spam_offset_m(),
-            "spam_angles_rad": app.model.config.spam.angles_rad,
-            "backbone_diameter_m": app.model.config.backbone.diameter_m,
-            "spam_diameter_m": 2.0 * app.model.config.spam.flat_width_m / std::f64::consts::PI,
+    let hello = ServerMessage::Hello(wire::Hello {
+        limits: wire::Limits {
+            backbone_pa: app.model.max_backbone_pa(),
+            spam_pa: app.model.max_spam_pa(),
         },
-        "backend": app.backend,
-        "role": match connection.role { Role::Operator => "operator", Role::Viewer => "viewer" },
+        camera: wire::CameraSize {
+            width: app.camera.width,
+            height: app.camera.height,
+        },
+        arm: wire::ArmGeometry {
+            spam_offset_m: app.model.spam_offset_m(),
+            spam_angles_rad: app.model.config.spam.angles_rad,
+            backbone_diameter_m: app.model.config.backbone.diameter_m,
+            spam_diameter_m: 2.0 * app.model.config.spam.flat_width_m / std::f64::consts::PI,
+        },
+        backend: app.backend.to_string(),
+        role: match connection.role {
+            Role::Operator => "operator",
+            Role::Viewer => "viewer",
+        }
+        .to_string(),
     });
-    let mut alive = send(&mut socket, Message::Text(hello.to_string().into())).await;
+    let mut alive = send(&mut socket, Message::Text(hello.text().into())).await;
     let first = control_message(&app, control.borrow_and_update().as_ref(), connection, None);
-    alive = alive && send(&mut socket, Message::Text(first.to_string().into())).await;
+    alive = alive && send(&mut socket, Message::Text(first.text().into())).await;
     while alive {
         tokio::select! {
             changed = frames.changed() => {
@@ -290,13 +301,12 @@ async fn viewer(mut socket: WebSocket, app: AppState, connection: Connection, sl
                     break;
                 }
                 let m = control_message(&app, control.borrow_and_update().as_ref(), connection, None);
-                alive = send(&mut socket, Message::Text(m.to_string().into())).await;
+                alive = send(&mut socket, Message::Text(m.text().into())).await;
             }
             _ = state_tick.tick() => {
                 if let Some(s) = app.shared.state.load() {
-                    let mut value = state_json(&s, &app);
-                    value["type"] = json!("state");
-                    alive = send(&mut socket, Message::Text(value.to_string().into())).await;
+                    let m = ServerMessage::State(Box::new(super::state(&s, &app)));
+                    alive = send(&mut socket, Message::Text(m.text().into())).await;
                 }
             }
             _ = ping_tick.tick() => {
@@ -330,7 +340,7 @@ async fn viewer(mut socket: WebSocket, app: AppState, connection: Connection, sl
                         }
                         parsed => {
                             if let Some(answer) = parsed.map_or_else(Some, |m| handle_message(&app, connection, m)) {
-                                alive = send(&mut socket, Message::Text(answer.to_string().into())).await;
+                                alive = send(&mut socket, Message::Text(answer.text().into())).await;
                             }
                         }
                     },
@@ -342,8 +352,11 @@ async fn viewer(mut socket: WebSocket, app: AppState, connection: Connection, sl
                         break;
                     }
                     Some(Ok(Message::Binary(_))) => {
-                        let answer = json!({"type": "error", "code": "binary_not_accepted", "message": "commands are JSON text messages"});
-                        alive = send(&mut socket, Message::Text(answer.to_string().into())).await;
+                        let answer = ServerMessage::Error {
+                            code: "binary_not_accepted",
+                            message: "commands are JSON text messages".into(),
+                        };
+                        alive = send(&mut socket, Message::Text(answer.text().into())).await;
                     }
                     Some(Ok(Message::Ping(_))) => {}
                     Some(Err(e)) if is_message_too_long(&e) => {
@@ -391,12 +404,15 @@ fn is_message_too_long(e: &axum::Error) -> bool {
 }
 
 /// The `error` message for a refused command.
-fn error_message(e: &ApiError) -> Value {
-    json!({"type": "error", "code": e.code.as_str(), "message": e.message})
+fn error_message(e: &ApiError) -> ServerMessage {
+    ServerMessage::Error {
+        code: e.code.as_str(),
+        message: e.message.clone(),
+    }
 }
 
 /// Reads one text message as a command; the `error` message when it is not one.
-fn parse(text: &str) -> Result<ClientMessage, Value> {
+fn parse(text: &str) -> Result<ClientMessage, ServerMessage> {
     serde_json::from_str(text).map_err(|e| {
         let code = if e.is_syntax() || e.is_eof() {
             ErrorCode::BadJson
@@ -408,12 +424,12 @@ fn parse(text: &str) -> Result<ClientMessage, Value> {
 }
 
 /// Carries out one text command; the answer, if any, goes back to this viewer only.
-pub fn handle_text(app: &AppState, connection: Connection, text: &str) -> Option<Value> {
+pub fn handle_text(app: &AppState, connection: Connection, text: &str) -> Option<ServerMessage> {
     parse(text).map_or_else(Some, |m| handle_message(app, connection, m))
 }
 
 /// Carries out one command.
-fn handle_message(app: &AppState, connection: Connection, message: ClientMessage) -> Option<Value> {
+fn handle_message(app: &AppState, connection: Connection, message: ClientMessage) -> Option<ServerMessage> {
     let error = |e: ApiError| Some(error_message(&e));
     let by = Presenter {
         lease: None,
@@ -433,7 +449,7 @@ fn handle_message(app: &AppState, connection: Connection, message: ClientMessage
     };
     let result = match message {
         ClientMessage::Target { u, v } => {
-            super::servo::set_target(app, u, v).map(|id| Some(json!({"type": "target", "target_id": id})))
+            super::servo::set_target(app, u, v).map(|id| Some(ServerMessage::Target { target_id: id }))
         }
         ClientMessage::Jog { direction, for_s } => super::servo::jog(app, direction, for_s).map(|_| None),
         ClientMessage::ClearTarget {} => {
@@ -491,7 +507,7 @@ fn handle_message(app: &AppState, connection: Connection, message: ClientMessage
             }
             Some(control_message(app, app.lease.holder().0.as_ref(), connection, None))
         }),
-        ClientMessage::Ping { id } => Ok(Some(json!({"type": "pong", "id": id}))),
+        ClientMessage::Ping { id } => Ok(Some(ServerMessage::Pong { id })),
         // Acknowledgements are the connection's own business (its video window).
         ClientMessage::FrameAck { .. } => Ok(None),
     };

@@ -14,7 +14,7 @@
 use serde::Serialize;
 
 /// The identified body.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct BodyModel {
     /// Natural frequency of the bending at the calibration pose, Hz.
     pub frequency_hz: f64,

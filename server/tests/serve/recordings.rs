@@ -143,8 +143,11 @@ fn recordings_are_listed_downloaded_annotated_and_carry_their_layout() {
         200
     );
     // Control characters are refused, as the schema's pattern says: C0, DEL and C1
-    // (schemathesis found "\u009b" accepted).
+    // (schemathesis found "\u009b" accepted). The schema's maxLength counts the note as sent,
+    // spaces around it included (schemathesis found 500 characters and a space accepted).
+    let padded = format!(r#"{{"text": "{}\u00a0"}}"#, "x".repeat(500));
     for bad in [
+        padded.as_str(),
         r#"{"text": "   "}"#,
         r#"{"text": ""}"#,
         r#"{"note": "x"}"#,

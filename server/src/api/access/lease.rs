@@ -39,11 +39,6 @@ impl Holder {
     }
 }
 
-/// The public account of the holder: `null` or `{client, since_s}`.
-pub fn holder_json(holder: Option<&HolderInfo>) -> Value {
-    holder.map_or(Value::Null, |h| json!({"client": h.client, "since_s": h.since_s}))
-}
-
 /// What every client may know about the holder.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HolderInfo {

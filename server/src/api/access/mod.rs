@@ -21,7 +21,6 @@ use axum::extract::{Request, State};
 use axum::http::{header, HeaderMap, Method};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
-use serde_json::{json, Value};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 

@@ -22,7 +22,7 @@ pub const REST_PX: f64 = 0.4;
 pub const REST_PRESSURE_PA: f64 = 250.0;
 
 /// The servo's verdict on the current frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum ServoState {
     Idle,

@@ -1,0 +1,242 @@
+//! The wire: the typed messages and responses that REST and the websocket share, each with its
+//! OpenAPI schema (`docs/interface.md` is their reference). A key the interface shows as `null`
+//! is an `Option` here and stays present as `null`; `server/tests/golden/wire.json` holds each
+//! message's keys and value types as they were before these types replaced the hand-built JSON.
+
+use crate::control::Mode;
+use crate::servo::body::BodyModel;
+use crate::servo::ServoState;
+use serde::Serialize;
+use utoipa::ToSchema;
+
+/// A message the console sends on the websocket (its video frames apart: they are binary), as
+/// `{"type": ..., ...}` with the variant's keys.
+#[derive(Debug, Clone, Serialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum ServerMessage {
+    /// The first message.
+    Hello(Hello),
+    /// At 20 Hz.
+    State(Box<State>),
+    /// On connecting, whenever the lease changes hands, and as the answer to a lease command.
+    Control(Control),
+    /// The answer to a `target` command: the new target's number.
+    Target { target_id: u64 },
+    /// The answer to a `ping`.
+    Pong { id: u64 },
+    /// A refused command; the connection stays open.
+    Error { code: &'static str, message: String },
+}
+
+impl ServerMessage {
+    /// The message's JSON text.
+    pub fn text(&self) -> String {
+        // Plain structs of numbers, strings and options always serialize.
+        serde_json::to_string(self).unwrap_or_default()
+    }
+}
+
+/// The state object: what `GET /api/state` answers and the websocket's `state` message
+/// carries (20 Hz).
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct State {
+    /// The loop's clock, s.
+    pub time_s: f64,
+    pub mode: Mode,
+    /// The measured chamber pressures, Pa: `null` for a reading that is not a number (a
+    /// sensor gone bad).
+    pub pressure_pa: Readings,
+    /// The loop's setpoints, Pa.
+    pub setpoint_pa: Chambers,
+    /// The model's tip position, m.
+    pub tip_m: [f64; 3],
+    /// The model's arc, for the page's 3D view.
+    pub arm: ArmArc,
+    pub servo: Servo,
+    pub gripper: Gripper,
+    /// The latched faults, then the recorder's, the camera's and the link's.
+    pub faults: Vec<Fault>,
+    pub camera: Camera,
+}
+
+/// Four chambers' values: the backbone's and the three sPAMs'.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct Chambers {
+    pub backbone: f64,
+    pub spam: [f64; 3],
+}
+
+impl Chambers {
+    /// From the loop's order: the backbone, then sPAMs 1-3.
+    pub fn from_loop(values: &[f64; 4]) -> Self {
+        Self {
+            backbone: values[0],
+            spam: softarm_hardware::rig::spams(values),
+        }
+    }
+}
+
+/// Four chambers' readings, as [`Chambers`]: `null` where a reading is not a number.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct Readings {
+    pub backbone: Option<f64>,
+    pub spam: [Option<f64>; 3],
+}
+
+impl Readings {
+    /// From the loop's order: the backbone, then sPAMs 1-3.
+    pub fn from_loop(values: &[f64; 4]) -> Self {
+        let reading = |p: f64| p.is_finite().then_some(p);
+        Self {
+            backbone: reading(values[0]),
+            spam: softarm_hardware::rig::spams(values).map(reading),
+        }
+    }
+}
+
+/// The model's arc: Eq. 8's bend vector and the arc length.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct ArmArc {
+    pub bend_rad: [f64; 2],
+    pub length_m: f64,
+}
+
+/// The servo's status, with the overlay extras the page draws.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Servo {
+    pub state: ServoState,
+    /// Where the tracked feature is in the image, px.
+    pub target_px: Option<[f64; 2]>,
+    /// The feature less the image centre, px.
+    pub error_px: Option<[f64; 2]>,
+    /// The newest target's number (0 before any).
+    pub target_id: u64,
+    /// The tracker's box: left, top, width, height, px.
+    pub box_px: Option<[f64; 4]>,
+    /// The calibrated image Jacobian, px/Pa (2 rows of 3).
+    pub jacobian_px_per_pa: Option<[[f64; 3]; 2]>,
+    /// The body the calibration identified.
+    pub body: Option<BodyModel>,
+    pub calibrating: bool,
+    pub jogging: bool,
+}
+
+impl From<&crate::servo::service::ServoStatus> for Servo {
+    fn from(s: &crate::servo::service::ServoStatus) -> Self {
+        Self {
+            state: s.state,
+            target_px: s.target_px,
+            error_px: s.error_px,
+            target_id: s.target_id,
+            box_px: s.box_px,
+            jacobian_px_per_pa: s.jacobian_px_per_pa,
+            body: s.body,
+            calibrating: s.calibrating,
+            jogging: s.jogging,
+        }
+    }
+}
+
+/// The gripper: the vacuum, the switch's answer, the payload limit at the measured backbone
+/// pressure, the declared load and whether it exceeds the limit.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct Gripper {
+    pub vacuum: bool,
+    /// The vacuum switch: `null` on a rig without one.
+    pub holding: Option<bool>,
+    pub payload_limit_kg: f64,
+    pub load_kg: Option<f64>,
+    pub overloaded: bool,
+}
+
+/// One raised fault.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Fault {
+    /// snake_case, stable: scripts may match on it.
+    pub code: String,
+    pub message: String,
+    /// When it was raised, on the loop's clock, s.
+    pub since_s: f64,
+}
+
+/// The camera's size and its measured rate.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct Camera {
+    pub width: u32,
+    pub height: u32,
+    pub fps: f64,
+}
+
+/// The websocket's first message: the limits, the camera, the arm's geometry, the backend and
+/// the connection's role.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Hello {
+    pub limits: Limits,
+    pub camera: CameraSize,
+    pub arm: ArmGeometry,
+    /// `sim`, `daq` or `rig`.
+    pub backend: String,
+    /// `operator` or `viewer`.
+    pub role: String,
+}
+
+/// The setpoints' upper limits, Pa.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct Limits {
+    pub backbone_pa: f64,
+    pub spam_pa: f64,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct CameraSize {
+    pub width: u32,
+    pub height: u32,
+}
+
+/// The arm's geometry, for the 3D view.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct ArmGeometry {
+    /// The sPAMs' axes from the backbone's, m.
+    pub spam_offset_m: f64,
+    pub spam_angles_rad: [f64; 3],
+    pub backbone_diameter_m: f64,
+    pub spam_diameter_m: f64,
+}
+
+/// Who holds the control lease: the websocket's `control` message, and `GET /api/control`'s
+/// `holder`.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Holder {
+    /// The name the holder gave.
+    pub client: String,
+    /// Since when, on the loop's clock, s.
+    pub since_s: f64,
+}
+
+impl From<&super::access::HolderInfo> for Holder {
+    fn from(h: &super::access::HolderInfo) -> Self {
+        Self {
+            client: h.client.clone(),
+            since_s: h.since_s,
+        }
+    }
+}
+
+/// `GET /api/control`'s answer: who holds the lease (`null` when it is free).
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct LeaseHolder {
+    pub holder: Option<Holder>,
+}
+
+/// The websocket's `control` message: the holder (`null` when the lease is free), whether it is
+/// this connection, and for the holder alone how long the lease lasts without a renewal and the
+/// lease to present in `X-Softarm-Lease`.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Control {
+    pub holder: Option<Holder>,
+    pub yours: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lease_timeout_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lease: Option<String>,
+}
