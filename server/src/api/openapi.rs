@@ -60,7 +60,7 @@ use utoipa::{Modify, OpenApi};
         super::login::post_logout,
         health,
     ),
-    components(schemas(SetpointsBody, TargetBody, JogBody, MarkerBody, GripperBody, TrackerBody, GotoBody, SavePoseBody, CalibrateBody, TakeBody, LoginBody, CodeLogin, TokenLogin, ErrorBody, ErrorDetail, super::wire::State, super::wire::LeaseHolder)),
+    components(schemas(SetpointsBody, TargetBody, JogBody, MarkerBody, GripperBody, TrackerBody, GotoBody, SavePoseBody, CalibrateBody, TakeBody, LoginBody, CodeLogin, TokenLogin, ErrorBody, ErrorDetail, super::wire::State, super::wire::LeaseHolder, super::wire::Diagnostics)),
     modifiers(&BearerAuth)
 )]
 #[derive(Debug)]

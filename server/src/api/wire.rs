@@ -240,3 +240,114 @@ pub struct Control {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub lease: Option<String>,
 }
+
+/// `GET /api/diagnostics`: the loop's, the camera's, the servo's and the video's timing, the
+/// clients, the recorder, the pneumatic observer and its curves, and the DAQ link.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Diagnostics {
+    #[serde(rename = "loop")]
+    pub control_loop: LoopTiming,
+    pub camera: CameraClock,
+    pub servo: ServoTiming,
+    /// Open websocket viewers.
+    pub clients: usize,
+    /// `null` when the console does not record (`--no-record`).
+    pub recorder: Option<RecorderStatus>,
+    pub video: VideoTiming,
+    /// Each chamber's observer model, by the chamber's name (`backbone`, `spam1`..`spam3`).
+    pub observer: std::collections::BTreeMap<String, ChamberObserver>,
+    /// Where the observer's fill and vent curves came from.
+    pub observer_curves: crate::control::identify::CurvesOrigin,
+    /// The DAQ link: `null` on a backend without one (the simulator).
+    pub rig: Option<RigLink>,
+}
+
+/// The recorder: samples written, samples and messages dropped (the loop's full queue and the
+/// recorder's full channels), the file's size on disk, and its flushes.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct RecorderStatus {
+    pub samples: u64,
+    pub dropped: u64,
+    pub bytes: u64,
+    pub path: String,
+    /// Why the recording stopped early, if it did.
+    pub stopped: Option<String>,
+    pub flushes: u64,
+    pub flush_us: crate::control::stats::Summary,
+}
+
+/// The 500 Hz loop's timing.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct LoopTiming {
+    /// Cycles per second, measured over the run.
+    pub rate_hz: f64,
+    pub lateness_us: crate::control::stats::Summary,
+    pub compute_us: crate::control::stats::Summary,
+    pub overruns: u64,
+    pub cycles: u64,
+    /// Samples the recorder's queue had no room for.
+    pub dropped_samples: u64,
+}
+
+/// The camera's measured rate, and what a frame's capture stamp is (the glass-to-valve latency
+/// starts from it).
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct CameraClock {
+    pub fps: f64,
+    pub stamp: String,
+}
+
+/// Quantiles of a latency, ms: `null` before the first sample.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct Quantiles {
+    pub p50: Option<f64>,
+    pub p99: Option<f64>,
+    pub max: Option<f64>,
+}
+
+/// The servo's latencies: from a frame's arrival, and from its capture stamp, to the setpoint
+/// written because of it.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct ServoTiming {
+    pub latency_ms: Quantiles,
+    pub glass_to_valve_ms: Quantiles,
+    pub frames: u64,
+}
+
+/// The video's latency, from capture to the websocket's send.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct VideoTiming {
+    pub latency_ms: Quantiles,
+    pub frames_sent: u64,
+}
+
+/// One chamber's pneumatic observer: its fill and vent curves as `[pressure Pa, rate at full
+/// opening Pa/s]` over the bins it has learned, and its residual now.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct ChamberObserver {
+    pub fill: Vec<[f64; 2]>,
+    pub vent: Vec<[f64; 2]>,
+    pub residual_pa: f64,
+    pub tolerance_pa: f64,
+    pub ratio: f64,
+    pub judged: bool,
+}
+
+/// The DAQ link's health and speed.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct RigLink {
+    pub connected: bool,
+    /// Complete poll cycles per second, recently.
+    pub io_hz: f64,
+    pub round_trip_ms: RoundTrip,
+    pub transactions: u64,
+    pub errors: u64,
+    pub last_error: Option<String>,
+}
+
+/// A Modbus transaction's round trip, ms.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct RoundTrip {
+    pub p50: f64,
+    pub p99: f64,
+}

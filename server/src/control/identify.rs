@@ -150,7 +150,7 @@ impl ObserverCurves {
 
 /// Where the observer's curves came from at this start, as `GET /api/diagnostics` (key
 /// `observer_curves`) and the page say it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 #[serde(tag = "origin", rename_all = "snake_case")]
 pub enum CurvesOrigin {
     /// Read from `control.observer_curves` (`doctor --identify-observer` wrote them on the rig).

@@ -109,22 +109,6 @@ impl RecorderInputs {
         *self.flushes.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
-    /// The contract's `recorder.{samples, dropped, bytes}`: samples written, samples and
-    /// messages dropped (the loop's full queue and the recorder's full channels), and the
-    /// file's size on disk.
-    pub fn diagnostics(&self, loop_dropped: u64) -> serde_json::Value {
-        let bytes = std::fs::metadata(&self.path).map_or(0, |m| m.len());
-        serde_json::json!({
-            "samples": self.samples.load(Ordering::Relaxed),
-            "dropped": loop_dropped + self.dropped.load(Ordering::Relaxed),
-            "bytes": bytes,
-            "path": self.path.display().to_string(),
-            "stopped": self.stopped().map(|(why, _)| why),
-            "flushes": self.flush_times().durations_us.count(),
-            "flush_us": self.flush_times().durations_us.summary(),
-        })
-    }
-
     pub fn frame(&self, frame: EncodedFrame) {
         if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = self.frames.try_send(frame) {
             self.dropped.fetch_add(1, Ordering::Relaxed);
