@@ -10,7 +10,6 @@ use axum::extract::State;
 use axum::http::HeaderMap;
 use axum::Json;
 use serde::Deserialize;
-use serde_json::{json, Value};
 
 /// The longest client name, in characters.
 const MAX_CLIENT_CHARS: usize = 64;
@@ -64,12 +63,12 @@ pub(super) async fn get_control(State(app): State<AppState>) -> Json<wire::Lease
     })
 }
 
-#[utoipa::path(post, path = "/api/control", tag = "control", security(("bearer" = [])), request_body = TakeBody, params(("X-Softarm-Lease" = Option<String>, Header, description = "the holder's lease id: renews it")), responses((status = 200, description = "{lease}: the lease id to present in X-Softarm-Lease", body = Value), (status = 400, description = "bad JSON", body = ErrorBody), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 403, description = "a viewer token", body = ErrorBody), (status = 409, description = "control_held: another client holds it", body = ErrorBody), (status = 413, description = "body too large", body = ErrorBody), (status = 415, description = "not JSON", body = ErrorBody), (status = 422, description = "a bad client name or an unknown field", body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/control", tag = "control", security(("bearer" = [])), request_body = TakeBody, params(("X-Softarm-Lease" = Option<String>, Header, description = "the holder's lease id: renews it")), responses((status = 200, description = "the lease id to present in X-Softarm-Lease", body = wire::LeaseGranted), (status = 400, description = "bad JSON", body = ErrorBody), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 403, description = "a viewer token", body = ErrorBody), (status = 409, description = "control_held: another client holds it", body = ErrorBody), (status = 413, description = "body too large", body = ErrorBody), (status = 415, description = "not JSON", body = ErrorBody), (status = 422, description = "a bad client name or an unknown field", body = ErrorBody)))]
 pub(super) async fn post_control(
     State(app): State<AppState>,
     headers: HeaderMap,
     body: Result<Json<TakeBody>, JsonRejection>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<wire::LeaseGranted>, ApiError> {
     let Json(body) = body?;
     let client = check_client(&body.client)?;
     let (lease, change) = app.lease.take(
@@ -85,16 +84,19 @@ pub(super) async fn post_control(
     if let Some(change) = change {
         app.event(Level::Info, change);
     }
-    Ok(Json(json!({"lease": lease})))
+    Ok(Json(wire::LeaseGranted { lease }))
 }
 
-#[utoipa::path(delete, path = "/api/control", tag = "control", security(("bearer" = [])), params(("X-Softarm-Lease" = Option<String>, Header, description = "the holder's lease id")), responses((status = 200, description = "{holder: null}: released, or nobody held it", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 403, description = "a viewer token", body = ErrorBody), (status = 409, description = "control_held: another client holds it", body = ErrorBody)))]
-pub(super) async fn delete_control(State(app): State<AppState>, headers: HeaderMap) -> Result<Json<Value>, ApiError> {
+#[utoipa::path(delete, path = "/api/control", tag = "control", security(("bearer" = [])), params(("X-Softarm-Lease" = Option<String>, Header, description = "the holder's lease id")), responses((status = 200, description = "released, or nobody held it: the holder is null", body = wire::LeaseHolder), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 403, description = "a viewer token", body = ErrorBody), (status = 409, description = "control_held: another client holds it", body = ErrorBody)))]
+pub(super) async fn delete_control(
+    State(app): State<AppState>,
+    headers: HeaderMap,
+) -> Result<Json<wire::LeaseHolder>, ApiError> {
     if let Some(change) = app.lease.release(Presenter {
         lease: lease_of(&headers),
         socket: None,
     })? {
         app.event(Level::Info, change);
     }
-    Ok(Json(json!({"holder": null})))
+    Ok(Json(wire::LeaseHolder { holder: None }))
 }

@@ -9,7 +9,6 @@ use axum::extract::rejection::JsonRejection;
 use axum::extract::State;
 use axum::Json;
 use serde::Deserialize;
-use serde_json::{json, Value};
 use softarm_hardware::model::{IkSolution, RobotModel};
 use std::sync::Arc;
 
@@ -71,11 +70,11 @@ fn solve(model: &RobotModel, body: &GotoBody, backbone_pa: f64) -> Result<IkSolu
     Ok(solution)
 }
 
-#[utoipa::path(post, path = "/api/goto", tag = "robot", security(("bearer" = [])), request_body = GotoBody, responses((status = 200, description = "{backbone_pa, spam_pa, tip_m}: the setpoints set and the model's tip there", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not one valid target, or one the model cannot reach within the limits (unreachable)", body = ErrorBody), (status = 429, description = "rate_limited: this route is limited per token and per connection (Retry-After says when to try again)", body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/goto", tag = "robot", security(("bearer" = [])), request_body = GotoBody, responses((status = 200, description = "the setpoints set and the model's tip there", body = super::wire::GotoAnswer), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not one valid target, or one the model cannot reach within the limits (unreachable)", body = ErrorBody), (status = 429, description = "rate_limited: this route is limited per token and per connection (Retry-After says when to try again)", body = ErrorBody)))]
 pub async fn post_goto(
     State(app): State<AppState>,
     body: Result<Json<GotoBody>, JsonRejection>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<super::wire::GotoAnswer>, ApiError> {
     let Json(body) = body?;
     let model: Arc<RobotModel> = app.model.clone();
     let backbone = app.shared.setpoints.load().0.backbone_pa;
@@ -83,7 +82,9 @@ pub async fn post_goto(
         .await
         .map_err(ApiError::internal)??;
     let sp = super::apply_setpoints(&app, Some(solution.backbone_pa), Some(solution.pressures_pa));
-    Ok(Json(
-        json!({"backbone_pa": sp.backbone_pa, "spam_pa": sp.spam_pa, "tip_m": solution.equilibrium.tip_m}),
-    ))
+    Ok(Json(super::wire::GotoAnswer {
+        backbone_pa: sp.backbone_pa,
+        spam_pa: sp.spam_pa,
+        tip_m: solution.equilibrium.tip_m,
+    }))
 }

@@ -2,6 +2,7 @@
 //! reset, the newest frame and its features.
 
 use super::commands::{apply_setpoints, check_limit_setpoints, estop, set_gripper, wait_for, LOOP_ANSWER};
+use super::wire;
 use super::{ApiError, AppState, ErrorBody, ErrorCode};
 use crate::control::{Mode, ResetOutcome};
 use crate::events::Level;
@@ -11,7 +12,6 @@ use axum::http::header;
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::Deserialize;
-use serde_json::{json, Value};
 
 /// Manual setpoints, Pa (gauge). Either or both.
 #[derive(Debug, Deserialize, utoipa::ToSchema)]
@@ -21,33 +21,37 @@ pub(super) struct SetpointsBody {
     spam_pa: Option<[f64; 3]>,
 }
 
-#[utoipa::path(put, path = "/api/setpoints", tag = "robot", security(("bearer" = [])), request_body = SetpointsBody, responses((status = 200, description = "the setpoints now in force", body = Value), (status = 400, description = "bad JSON", body = ErrorBody), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "out of range or an unknown field", body = ErrorBody)))]
+#[utoipa::path(put, path = "/api/setpoints", tag = "robot", security(("bearer" = [])), request_body = SetpointsBody, responses((status = 200, description = "the setpoints now in force", body = wire::Setpoints), (status = 400, description = "bad JSON", body = ErrorBody), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "out of range or an unknown field", body = ErrorBody)))]
 pub(super) async fn put_setpoints(
     State(app): State<AppState>,
     body: Result<Json<SetpointsBody>, JsonRejection>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<wire::Setpoints>, ApiError> {
     let Json(body) = body?;
     check_limit_setpoints(&app, body.backbone_pa, body.spam_pa)?;
     let sp = apply_setpoints(&app, body.backbone_pa, body.spam_pa);
-    Ok(Json(json!({"backbone_pa": sp.backbone_pa, "spam_pa": sp.spam_pa})))
+    Ok(Json(sp.into()))
 }
 
-#[utoipa::path(post, path = "/api/estop", tag = "safety", security(("bearer" = [])), responses((status = 200, description = "latched: every chamber vented", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
-pub(super) async fn post_estop(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+#[utoipa::path(post, path = "/api/estop", tag = "safety", security(("bearer" = [])), responses((status = 200, description = "latched: every chamber vented", body = wire::ModeNow), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
+pub(super) async fn post_estop(State(app): State<AppState>) -> Result<Json<wire::ModeNow>, ApiError> {
     estop(&app);
     let s = wait_for(&app, |s| s.mode == Mode::Estop).await;
-    Ok(Json(json!({"mode": s.map_or(Mode::Estop, |s| s.mode)})))
+    Ok(Json(wire::ModeNow {
+        mode: s.map_or(Mode::Estop, |s| s.mode),
+    }))
 }
 
-#[utoipa::path(post, path = "/api/reset", tag = "safety", security(("bearer" = [])), responses((status = 200, description = "latches released", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "a fault persists", body = ErrorBody)))]
-pub(super) async fn post_reset(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+#[utoipa::path(post, path = "/api/reset", tag = "safety", security(("bearer" = [])), responses((status = 200, description = "latches released", body = wire::ModeNow), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "a fault persists", body = ErrorBody)))]
+pub(super) async fn post_reset(State(app): State<AppState>) -> Result<Json<wire::ModeNow>, ApiError> {
     let id = app.shared.request_reset();
     match app.loop_watch.reset_answer(id, 5 * LOOP_ANSWER).await {
         Some(ResetOutcome::Done) => {
             // Manual control resumes from the pressures the arm has now.
             app.event(Level::Info, "reset: latches released");
             let s = wait_for(&app, |s| s.mode != Mode::Estop && s.mode != Mode::Fault).await;
-            Ok(Json(json!({"mode": s.map_or(Mode::Manual, |s| s.mode)})))
+            Ok(Json(wire::ModeNow {
+                mode: s.map_or(Mode::Manual, |s| s.mode),
+            }))
         }
         Some(ResetOutcome::Refused(code)) => Err(ApiError::new(
             ErrorCode::FaultPersists,
@@ -70,14 +74,17 @@ pub(super) struct GripperBody {
     load_kg: Option<f64>,
 }
 
-#[utoipa::path(put, path = "/api/gripper", tag = "robot", security(("bearer" = [])), request_body = GripperBody, responses((status = 200, description = "the vacuum command", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not a boolean, or a load out of range", body = ErrorBody)))]
+#[utoipa::path(put, path = "/api/gripper", tag = "robot", security(("bearer" = [])), request_body = GripperBody, responses((status = 200, description = "the vacuum command", body = wire::VacuumCommand), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not a boolean, or a load out of range", body = ErrorBody)))]
 pub(super) async fn put_gripper(
     State(app): State<AppState>,
     body: Result<Json<GripperBody>, JsonRejection>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<wire::VacuumCommand>, ApiError> {
     let Json(body) = body?;
     set_gripper(&app, body.vacuum, body.load_kg)?;
-    Ok(Json(json!({"vacuum": body.vacuum, "load_kg": body.load_kg})))
+    Ok(Json(wire::VacuumCommand {
+        vacuum: body.vacuum,
+        load_kg: body.load_kg,
+    }))
 }
 
 #[utoipa::path(get, path = "/api/camera.jpg", tag = "camera", security(("bearer" = [])), responses((status = 200, description = "the newest frame", content_type = "image/jpeg"), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 503, description = "no frame yet", body = ErrorBody), (status = 429, description = "rate_limited: this route is limited per token and per connection (Retry-After says when to try again)", body = ErrorBody)))]
@@ -97,8 +104,10 @@ pub(super) async fn get_camera_jpg(State(app): State<AppState>) -> Result<Respon
         .into_response())
 }
 
-#[utoipa::path(get, path = "/api/features", tag = "camera", security(("bearer" = [])), responses((status = 200, description = "salient features: [{u, v, size_px, label}]", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 429, description = "rate_limited: this route is limited per token and per connection (Retry-After says when to try again)", body = ErrorBody)))]
-pub(super) async fn get_features(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+#[utoipa::path(get, path = "/api/features", tag = "camera", security(("bearer" = [])), responses((status = 200, description = "salient features, in the newest frame", body = Vec<crate::vision::features::Feature>), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 429, description = "rate_limited: this route is limited per token and per connection (Retry-After says when to try again)", body = ErrorBody)))]
+pub(super) async fn get_features(
+    State(app): State<AppState>,
+) -> Result<Json<Vec<crate::vision::features::Feature>>, ApiError> {
     let frame = app
         .camera
         .latest_rgb()
@@ -108,5 +117,5 @@ pub(super) async fn get_features(State(app): State<AppState>) -> Result<Json<Val
         .await
         .map_err(ApiError::internal)?
         .map_err(|e| ApiError::new(ErrorCode::VisionFailed, e.to_string()))?;
-    Ok(Json(serde_json::to_value(features).unwrap_or(Value::Null)))
+    Ok(Json(features))
 }

@@ -4,13 +4,13 @@
 //! the old one), so that they survive a restart and a crash mid-write. Saving and removing need
 //! the operator token; going to one is a command, so it takes the lease.
 
+use super::wire::{NamedPose, PoseRemoved};
 use super::{ApiError, AppState, ErrorBody, ErrorCode};
 use crate::events::Level;
 use axum::extract::rejection::JsonRejection;
 use axum::extract::{Path, State};
 use axum::Json;
 use serde::{Deserialize, Serialize};
-use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Mutex;
@@ -173,13 +173,17 @@ impl Poses {
         Ok(true)
     }
 
-    pub fn list(&self) -> Vec<Value> {
-        self.lock().iter().map(|(name, p)| pose_json(name, p)).collect()
+    pub fn list(&self) -> Vec<NamedPose> {
+        self.lock().iter().map(|(name, p)| named(name, p)).collect()
     }
 }
 
-fn pose_json(name: &str, p: &Pose) -> Value {
-    json!({"name": name, "backbone_pa": p.backbone_pa, "spam_pa": p.spam_pa})
+fn named(name: &str, p: &Pose) -> NamedPose {
+    NamedPose {
+        name: name.to_string(),
+        backbone_pa: p.backbone_pa,
+        spam_pa: p.spam_pa,
+    }
 }
 
 /// A name: 1 to 64 letters, digits, `_`, `-` or `.`, not starting with a dot.
@@ -208,26 +212,26 @@ fn no_pose(name: &str) -> ApiError {
 #[serde(deny_unknown_fields)]
 pub struct SavePoseBody {}
 
-#[utoipa::path(get, path = "/api/poses", tag = "poses", security(("bearer" = [])), responses((status = 200, description = "[{name, backbone_pa, spam_pa}]", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
-pub async fn list_poses(State(app): State<AppState>) -> Json<Value> {
-    Json(Value::Array(app.poses.list()))
+#[utoipa::path(get, path = "/api/poses", tag = "poses", security(("bearer" = [])), responses((status = 200, description = "the saved poses, by name", body = Vec<NamedPose>), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
+pub async fn list_poses(State(app): State<AppState>) -> Json<Vec<NamedPose>> {
+    Json(app.poses.list())
 }
 
-#[utoipa::path(get, path = "/api/poses/{name}", tag = "poses", security(("bearer" = [])), params(("name" = String, Path, description = "the pose's name")), responses((status = 200, description = "{name, backbone_pa, spam_pa}", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "no such pose", body = ErrorBody), (status = 422, description = "not a valid name", body = ErrorBody)))]
-pub async fn get_pose(State(app): State<AppState>, Path(name): Path<String>) -> Result<Json<Value>, ApiError> {
+#[utoipa::path(get, path = "/api/poses/{name}", tag = "poses", security(("bearer" = [])), params(("name" = String, Path, description = "the pose's name")), responses((status = 200, description = "the pose", body = NamedPose), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "no such pose", body = ErrorBody), (status = 422, description = "not a valid name", body = ErrorBody)))]
+pub async fn get_pose(State(app): State<AppState>, Path(name): Path<String>) -> Result<Json<NamedPose>, ApiError> {
     let name = check_name(&name)?;
     app.poses
         .get(name)
-        .map(|p| Json(pose_json(name, &p)))
+        .map(|p| Json(named(name, &p)))
         .ok_or_else(|| no_pose(name))
 }
 
-#[utoipa::path(put, path = "/api/poses/{name}", tag = "poses", security(("bearer" = [])), params(("name" = String, Path, description = "the pose's name")), request_body = SavePoseBody, responses((status = 200, description = "saved: {name, backbone_pa, spam_pa}, the setpoints held now", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not a valid name, or too many poses", body = ErrorBody), (status = 507, description = "the file could not be written", body = ErrorBody)))]
+#[utoipa::path(put, path = "/api/poses/{name}", tag = "poses", security(("bearer" = [])), params(("name" = String, Path, description = "the pose's name")), request_body = SavePoseBody, responses((status = 200, description = "saved: the setpoints held now", body = NamedPose), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not a valid name, or too many poses", body = ErrorBody), (status = 507, description = "the file could not be written", body = ErrorBody)))]
 pub async fn put_pose(
     State(app): State<AppState>,
     Path(name): Path<String>,
     body: Result<Json<SavePoseBody>, JsonRejection>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<NamedPose>, ApiError> {
     let Json(SavePoseBody {}) = body?;
     let name = check_name(&name)?;
     let sp = app.shared.setpoints.load().0;
@@ -243,28 +247,32 @@ pub async fn put_pose(
             pose.backbone_pa, pose.spam_pa
         ),
     );
-    Ok(Json(pose_json(name, &pose)))
+    Ok(Json(named(name, &pose)))
 }
 
-#[utoipa::path(delete, path = "/api/poses/{name}", tag = "poses", security(("bearer" = [])), params(("name" = String, Path, description = "the pose's name")), responses((status = 200, description = "removed", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "no such pose", body = ErrorBody), (status = 422, description = "not a valid name", body = ErrorBody)))]
-pub async fn delete_pose(State(app): State<AppState>, Path(name): Path<String>) -> Result<Json<Value>, ApiError> {
+#[utoipa::path(delete, path = "/api/poses/{name}", tag = "poses", security(("bearer" = [])), params(("name" = String, Path, description = "the pose's name")), responses((status = 200, description = "removed", body = PoseRemoved), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "no such pose", body = ErrorBody), (status = 422, description = "not a valid name", body = ErrorBody)))]
+pub async fn delete_pose(State(app): State<AppState>, Path(name): Path<String>) -> Result<Json<PoseRemoved>, ApiError> {
     let name = check_name(&name)?;
     if !app.poses.remove(name)? {
         return Err(no_pose(name));
     }
     app.event(Level::Info, format!("pose {name:?} removed"));
-    Ok(Json(json!({"removed": name})))
+    Ok(Json(PoseRemoved {
+        removed: name.to_string(),
+    }))
 }
 
-#[utoipa::path(post, path = "/api/poses/{name}/apply", tag = "poses", security(("bearer" = [])), params(("name" = String, Path, description = "the pose's name")), responses((status = 200, description = "{backbone_pa, spam_pa}: the setpoints set", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "no such pose", body = ErrorBody), (status = 422, description = "not a valid name, or a pose beyond the limits configured now", body = ErrorBody)))]
-pub async fn apply_pose(State(app): State<AppState>, Path(name): Path<String>) -> Result<Json<Value>, ApiError> {
+#[utoipa::path(post, path = "/api/poses/{name}/apply", tag = "poses", security(("bearer" = [])), params(("name" = String, Path, description = "the pose's name")), responses((status = 200, description = "the pose's name and the setpoints set", body = NamedPose), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "no such pose", body = ErrorBody), (status = 422, description = "not a valid name, or a pose beyond the limits configured now", body = ErrorBody)))]
+pub async fn apply_pose(State(app): State<AppState>, Path(name): Path<String>) -> Result<Json<NamedPose>, ApiError> {
     let name = check_name(&name)?;
     let pose = app.poses.get(name).ok_or_else(|| no_pose(name))?;
     // Saved under other limits, perhaps: checked as any setpoint is.
     super::check_limit_setpoints(&app, Some(pose.backbone_pa), Some(pose.spam_pa))?;
     let sp = super::apply_setpoints(&app, Some(pose.backbone_pa), Some(pose.spam_pa));
     app.event(Level::Info, format!("went to pose {name:?}"));
-    Ok(Json(
-        json!({"name": name, "backbone_pa": sp.backbone_pa, "spam_pa": sp.spam_pa}),
-    ))
+    Ok(Json(NamedPose {
+        name: name.to_string(),
+        backbone_pa: sp.backbone_pa,
+        spam_pa: sp.spam_pa,
+    }))
 }

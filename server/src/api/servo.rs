@@ -2,6 +2,7 @@
 //! `POST /api/calibrate`. A target is checked here once (in the image, not halted, calibrated);
 //! the servo thread takes it with its next frame.
 
+use super::wire;
 use super::{check_limit, clear_target, wait_for, ApiError, AppState, ErrorBody, ErrorCode};
 use crate::control::Mode;
 use crate::vision::ImagePoint;
@@ -11,7 +12,6 @@ use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::Deserialize;
-use serde_json::{json, Value};
 use std::time::Duration;
 
 #[derive(Debug, Deserialize, utoipa::ToSchema)]
@@ -71,7 +71,7 @@ pub fn set_target(app: &AppState, u: f64, v: f64) -> Result<u64, ApiError> {
     Ok(id)
 }
 
-#[utoipa::path(post, path = "/api/target", tag = "servo", security(("bearer" = [])), params(TargetQuery), request_body = TargetBody, responses((status = 202, description = "{target_id}", body = Value), (status = 200, description = "with wait_s: {target_id, outcome: settled|lost|timeout, elapsed_s, error_px}", body = Value), (status = 400, description = "bad JSON or query", body = ErrorBody), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "halted, calibrating or not calibrated", body = ErrorBody), (status = 422, description = "outside the image, or a bad wait_s", body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/target", tag = "servo", security(("bearer" = [])), params(TargetQuery), request_body = TargetBody, responses((status = 202, description = "the new target's number", body = wire::TargetAccepted), (status = 200, description = "with wait_s: how the move ended (settled, lost or timeout), after how long, and the error then", body = wire::TargetOutcome), (status = 400, description = "bad JSON or query", body = ErrorBody), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "halted, calibrating or not calibrated", body = ErrorBody), (status = 422, description = "outside the image, or a bad wait_s", body = ErrorBody)))]
 pub(super) async fn post_target(
     State(app): State<AppState>,
     query: Result<axum::extract::Query<TargetQuery>, axum::extract::rejection::QueryRejection>,
@@ -89,7 +89,7 @@ pub(super) async fn post_target(
     }
     let id = set_target(&app, body.u, body.v)?;
     let Some(wait_s) = query.wait_s else {
-        return Ok((StatusCode::ACCEPTED, Json(json!({"target_id": id}))).into_response());
+        return Ok((StatusCode::ACCEPTED, Json(wire::TargetAccepted { target_id: id })).into_response());
     };
     let start = tokio::time::Instant::now();
     let deadline = start + softarm_hardware::rig::wait(wait_s);
@@ -98,11 +98,11 @@ pub(super) async fn post_target(
     let verdict = |s: &crate::servo::service::ServoStatus| {
         let mine = s.target_id == id;
         if mine && s.state == crate::servo::ServoState::Settled {
-            Some("settled")
+            Some(wire::Outcome::Settled)
         } else if (mine && matches!(s.state, crate::servo::ServoState::Lost | crate::servo::ServoState::Idle))
             || s.target_id > id
         {
-            Some("lost")
+            Some(wire::Outcome::Lost)
         } else {
             None
         }
@@ -110,19 +110,25 @@ pub(super) async fn post_target(
     let mut status = app.servo.watch_status();
     let waited = tokio::time::timeout_at(deadline, status.wait_for(|s| verdict(s).is_some())).await;
     let outcome = match waited {
-        Ok(Ok(s)) => (verdict(&s).unwrap_or("lost"), s.clone()),
-        _ => ("timeout", app.servo.status()),
+        Ok(Ok(s)) => (verdict(&s).unwrap_or(wire::Outcome::Lost), s.clone()),
+        _ => (wire::Outcome::Timeout, app.servo.status()),
     };
     let (outcome, s) = outcome;
-    Ok(Json(json!({"target_id": id, "outcome": outcome, "elapsed_s": start.elapsed().as_secs_f64(), "error_px": s.error_px})).into_response())
+    Ok(Json(wire::TargetOutcome {
+        target_id: id,
+        outcome,
+        elapsed_s: start.elapsed().as_secs_f64(),
+        error_px: s.error_px,
+    })
+    .into_response())
 }
 
-#[utoipa::path(delete, path = "/api/target", tag = "servo", security(("bearer" = [])), responses((status = 200, description = "servo stopped; the pressures hold", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
-pub(super) async fn delete_target(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+#[utoipa::path(delete, path = "/api/target", tag = "servo", security(("bearer" = [])), responses((status = 200, description = "servo stopped; the pressures hold", body = wire::ServoCleared), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
+pub(super) async fn delete_target(State(app): State<AppState>) -> Result<Json<wire::ServoCleared>, ApiError> {
     clear_target(&app);
     // Answer once the loop has taken the release, so a state read next says manual.
     wait_for(&app, |s| s.mode != Mode::Servo).await;
-    Ok(Json(json!({"servo": "idle"})))
+    Ok(Json(wire::ServoCleared { servo: "idle".into() }))
 }
 
 /// Optional: where to calibrate. `around_pa`: these sPAM pressures; `around: "current"`: the
@@ -135,11 +141,11 @@ pub(crate) struct CalibrateBody {
     around: Option<String>,
 }
 
-#[utoipa::path(post, path = "/api/calibrate", tag = "servo", security(("bearer" = [])), request_body(content = Option<CalibrateBody>, description = "optional; no body calibrates at the servo's rest pose (straight, every sPAM at servo.min_pressure_pa; the paper's zero pressure when that is 0)"), responses((status = 400, description = "bad JSON", body = ErrorBody), (status = 422, description = "unknown field or pressures out of range", body = ErrorBody), (status = 200, description = "{jacobian_px_per_pa: [[f,f,f],[f,f,f]]}", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "halted, or the calibration failed", body = ErrorBody), (status = 429, description = "rate_limited: this route is limited per token and per connection (Retry-After says when to try again)", body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/calibrate", tag = "servo", security(("bearer" = [])), request_body(content = Option<CalibrateBody>, description = "optional; no body calibrates at the servo's rest pose (straight, every sPAM at servo.min_pressure_pa; the paper's zero pressure when that is 0)"), responses((status = 400, description = "bad JSON", body = ErrorBody), (status = 422, description = "unknown field or pressures out of range", body = ErrorBody), (status = 200, description = "the image Jacobian, where it holds, and the body identified", body = wire::Calibrated), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "halted, or the calibration failed", body = ErrorBody), (status = 429, description = "rate_limited: this route is limited per token and per connection (Retry-After says when to try again)", body = ErrorBody)))]
 pub(super) async fn post_calibrate(
     State(app): State<AppState>,
     body: axum::body::Bytes,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<wire::Calibrated>, ApiError> {
     // No body: the calibration at the servo's rest pose (the paper's zero pressure when
     // servo.min_pressure_pa is 0). `{"around_pa": [f,f,f]}` calibrates around other sPAM
     // pressures, for servoing far from straight.
@@ -208,9 +214,11 @@ pub(super) async fn post_calibrate(
         .map_err(|_| ApiError::new(ErrorCode::Timeout, "calibration did not finish in 180 s"))?
         .map_err(|_| ApiError::new(ErrorCode::ServoStopped, "the servo thread stopped"))?;
     match answer {
-        Ok(c) => Ok(Json(
-            json!({"jacobian_px_per_pa": c.jacobian.rows(), "at_pa": c.jacobian.at_pa, "body": c.body}),
-        )),
+        Ok(c) => Ok(Json(wire::Calibrated {
+            jacobian_px_per_pa: c.jacobian.rows(),
+            at_pa: c.jacobian.at_pa,
+            body: c.body,
+        })),
         Err(e) => Err(ApiError::new(ErrorCode::CalibrationFailed, e.to_string())),
     }
 }
@@ -229,7 +237,7 @@ pub(crate) struct JogBody {
 pub const DEFAULT_JOG_FOR_S: f64 = 0.3;
 
 /// Starts, renews or (with a zero direction) stops a jog; answers what it set.
-pub fn jog(app: &AppState, direction: [f64; 2], for_s: Option<f64>) -> Result<Value, ApiError> {
+pub fn jog(app: &AppState, direction: [f64; 2], for_s: Option<f64>) -> Result<wire::Jogging, ApiError> {
     use crate::servo::jog::{JogCommand, MAX_FOR_S};
     if direction.iter().any(|d| !(d.is_finite() && d.abs() <= 1.0)) {
         return Err(ApiError::new(
@@ -246,7 +254,10 @@ pub fn jog(app: &AppState, direction: [f64; 2], for_s: Option<f64>) -> Result<Va
     }
     if direction == [0.0, 0.0] {
         app.servo.stop_jog();
-        return Ok(json!({"velocity_px_s": [0.0, 0.0], "for_s": 0.0}));
+        return Ok(wire::Jogging {
+            velocity_px_s: [0.0, 0.0],
+            for_s: 0.0,
+        });
     }
     check_ready(app)?;
     // A diagonal is no faster than a straight jog.
@@ -257,10 +268,13 @@ pub fn jog(app: &AppState, direction: [f64; 2], for_s: Option<f64>) -> Result<Va
         velocity_px_s: velocity,
         until: std::time::Instant::now() + softarm_hardware::rig::wait(for_s),
     });
-    Ok(json!({"velocity_px_s": velocity, "for_s": for_s}))
+    Ok(wire::Jogging {
+        velocity_px_s: velocity,
+        for_s,
+    })
 }
 
-#[utoipa::path(post, path = "/api/jog", tag = "servo", security(("bearer" = [])), request_body = JogBody, responses((status = 202, description = "{velocity_px_s, for_s}: the jog set (a zero direction stops it: the pose holds)", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "halted, calibrating or not calibrated", body = ErrorBody), (status = 422, description = "a direction component outside [-1, 1], or a bad for_s", body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/jog", tag = "servo", security(("bearer" = [])), request_body = JogBody, responses((status = 202, description = "the jog set (a zero direction stops it: the pose holds)", body = wire::Jogging), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "halted, calibrating or not calibrated", body = ErrorBody), (status = 422, description = "a direction component outside [-1, 1], or a bad for_s", body = ErrorBody)))]
 pub(super) async fn post_jog(
     State(app): State<AppState>,
     body: Result<Json<JogBody>, JsonRejection>,

@@ -351,3 +351,109 @@ pub struct RoundTrip {
     pub p50: f64,
     pub p99: f64,
 }
+
+/// The setpoints in force (`PUT /api/setpoints`), or those a pose or a goto set, Pa.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct Setpoints {
+    pub backbone_pa: f64,
+    pub spam_pa: [f64; 3],
+}
+
+impl From<crate::control::Setpoints> for Setpoints {
+    fn from(sp: crate::control::Setpoints) -> Self {
+        Self {
+            backbone_pa: sp.backbone_pa,
+            spam_pa: sp.spam_pa,
+        }
+    }
+}
+
+/// A named pose, or the setpoints going to it set (`/api/poses`).
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct NamedPose {
+    pub name: String,
+    pub backbone_pa: f64,
+    pub spam_pa: [f64; 3],
+}
+
+/// `DELETE /api/poses/{name}`: the pose removed.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct PoseRemoved {
+    pub removed: String,
+}
+
+/// `POST /api/goto`: the setpoints set and the model's tip there, m.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct GotoAnswer {
+    pub backbone_pa: f64,
+    pub spam_pa: [f64; 3],
+    pub tip_m: [f64; 3],
+}
+
+/// The loop's mode after an e-stop or a reset.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct ModeNow {
+    pub mode: Mode,
+}
+
+/// `PUT /api/gripper`: the vacuum command and the load declared with it, kg.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct VacuumCommand {
+    pub vacuum: bool,
+    pub load_kg: Option<f64>,
+}
+
+/// `POST /api/control`: the lease id to present in `X-Softarm-Lease`.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct LeaseGranted {
+    pub lease: String,
+}
+
+/// `POST /api/target` without `wait_s` (202): the new target's number.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct TargetAccepted {
+    pub target_id: u64,
+}
+
+/// How a target waited for with `wait_s` ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Outcome {
+    Settled,
+    /// Lost, refused, cleared, stopped by an e-stop or a manual command, or replaced.
+    Lost,
+    /// `wait_s` passed first.
+    Timeout,
+}
+
+/// `POST /api/target?wait_s=`: how the move ended, after how long, and the error then, px.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct TargetOutcome {
+    pub target_id: u64,
+    pub outcome: Outcome,
+    pub elapsed_s: f64,
+    pub error_px: Option<[f64; 2]>,
+}
+
+/// `DELETE /api/target`: the servo is idle; the pressures hold.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct ServoCleared {
+    /// `idle`.
+    pub servo: String,
+}
+
+/// `POST /api/calibrate`: the image Jacobian, px/Pa, the sPAM pressures it holds around, Pa,
+/// and the body identified from its steps.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct Calibrated {
+    pub jacobian_px_per_pa: [[f64; 3]; 2],
+    pub at_pa: [f64; 3],
+    pub body: Option<BodyModel>,
+}
+
+/// `POST /api/jog`: the view's velocity set, px/s, and for how long it holds, s (0 when stopped).
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct Jogging {
+    pub velocity_px_s: [f64; 2],
+    pub for_s: f64,
+}

@@ -7,7 +7,7 @@ use opencv::prelude::*;
 use softarm_hardware::rig::Frame;
 
 /// One feature a script can point at.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, utoipa::ToSchema)]
 pub struct Feature {
     pub u: f64,
     pub v: f64,
