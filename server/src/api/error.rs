@@ -121,11 +121,14 @@ impl ApiError {
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        (
-            self.status(),
-            Json(json!({"error": {"code": self.code.as_str(), "message": self.message}})),
-        )
-            .into_response()
+        let status = self.status();
+        let body = ErrorBody {
+            error: ErrorDetail {
+                code: self.code.as_str().into(),
+                message: self.message,
+            },
+        };
+        (status, Json(body)).into_response()
     }
 }
 

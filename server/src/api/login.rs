@@ -4,6 +4,7 @@
 
 use super::access::session::{self, set_cookie};
 use super::access::Role;
+use super::wire::{LoggedOut, Session};
 use super::{ApiError, AppState, ErrorBody, ErrorCode};
 use crate::events::Level;
 use axum::extract::rejection::JsonRejection;
@@ -13,7 +14,6 @@ use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::Deserialize;
-use serde_json::json;
 
 /// The longest code or token the exchange reads, in characters.
 const MAX_SECRET_CHARS: usize = 256;
@@ -58,7 +58,7 @@ pub(super) async fn body_in_time(State(app): State<AppState>, request: Request, 
     }
 }
 
-#[utoipa::path(post, path = "/api/login", tag = "control", request_body = LoginBody, responses((status = 200, description = "{role}: the session cookie is set (HttpOnly, SameSite=Strict)", body = serde_json::Value), (status = 400, description = "bad JSON", body = ErrorBody), (status = 401, description = "a wrong, used or expired code, or a wrong token", body = ErrorBody), (status = 403, description = "bad_origin: a page elsewhere", body = ErrorBody), (status = 413, description = "body too large", body = ErrorBody), (status = 415, description = "not JSON", body = ErrorBody), (status = 422, description = "neither or both of code and token, or an unknown field", body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/login", tag = "control", request_body = LoginBody, responses((status = 200, description = "the role: the session cookie is set (HttpOnly, SameSite=Strict)", body = Session), (status = 400, description = "bad JSON", body = ErrorBody), (status = 401, description = "a wrong, used or expired code, or a wrong token", body = ErrorBody), (status = 403, description = "bad_origin: a page elsewhere", body = ErrorBody), (status = 413, description = "body too large", body = ErrorBody), (status = 415, description = "not JSON", body = ErrorBody), (status = 422, description = "neither or both of code and token, or an unknown field", body = ErrorBody)))]
 pub(super) async fn post_login(
     State(app): State<AppState>,
     headers: HeaderMap,
@@ -111,18 +111,22 @@ pub(super) async fn post_login(
         format!("login: a {} session opened with {how}", role_name(role)),
     );
     let cookie = set_cookie(Some(&id), &headers);
-    Ok(([(header::SET_COOKIE, cookie)], Json(json!({"role": role_name(role)}))).into_response())
+    let session = Session {
+        role: role_name(role).into(),
+        cookie: None,
+    };
+    Ok(([(header::SET_COOKIE, cookie)], Json(session)).into_response())
 }
 
-#[utoipa::path(get, path = "/api/session", tag = "control", security(("bearer" = [])), responses((status = 200, description = "{role, cookie}: the role of the request's token or session, and whether a session cookie carried it", body = serde_json::Value), (status = 401, description = "no session and no token", body = ErrorBody)))]
-pub(super) async fn get_session(
-    headers: HeaderMap,
-    axum::Extension(role): axum::Extension<Role>,
-) -> Json<serde_json::Value> {
-    Json(json!({"role": role_name(role), "cookie": super::access::bearer(&headers).is_none()}))
+#[utoipa::path(get, path = "/api/session", tag = "control", security(("bearer" = [])), responses((status = 200, description = "the role of the request's token or session, and whether a session cookie carried it", body = Session), (status = 401, description = "no session and no token", body = ErrorBody)))]
+pub(super) async fn get_session(headers: HeaderMap, axum::Extension(role): axum::Extension<Role>) -> Json<Session> {
+    Json(Session {
+        role: role_name(role).into(),
+        cookie: Some(super::access::bearer(&headers).is_none()),
+    })
 }
 
-#[utoipa::path(post, path = "/api/logout", tag = "control", security(("bearer" = [])), responses((status = 200, description = "{logged_out}: the session ended (false: the request carried none); the cookie is cleared", body = serde_json::Value), (status = 401, description = "no session and no token", body = ErrorBody), (status = 403, description = "bad_origin: a cookie from a page elsewhere", body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/logout", tag = "control", security(("bearer" = [])), responses((status = 200, description = "whether the session ended (false: the request carried none); the cookie is cleared", body = LoggedOut), (status = 401, description = "no session and no token", body = ErrorBody), (status = 403, description = "bad_origin: a cookie from a page elsewhere", body = ErrorBody)))]
 pub(super) async fn post_logout(State(app): State<AppState>, headers: HeaderMap) -> Response {
     let ended = app.sessions.close(&headers);
     if ended {
@@ -130,7 +134,7 @@ pub(super) async fn post_logout(State(app): State<AppState>, headers: HeaderMap)
     }
     (
         [(header::SET_COOKIE, session::set_cookie(None, &headers))],
-        Json(json!({"logged_out": ended})),
+        Json(LoggedOut { logged_out: ended }),
     )
         .into_response()
 }

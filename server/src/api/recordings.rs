@@ -8,6 +8,7 @@
 //! for [`LINK_TTL`]. The ticket is the credential; it never goes into the logs' spans (the trace
 //! layer logs only the route).
 
+use super::wire::{Marked, Recording, RecordingLink};
 use super::{ApiError, AppState, ErrorBody, ErrorCode};
 use crate::events::Level;
 use axum::extract::rejection::JsonRejection;
@@ -16,7 +17,6 @@ use axum::http::header;
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::Deserialize;
-use serde_json::{json, Value};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, MutexGuard, OnceLock, PoisonError};
@@ -78,12 +78,12 @@ impl Recordings {
     }
 
     /// The files, by name: `{name, bytes, duration_s, live}`.
-    pub fn list(&self, live: Option<&Path>) -> Vec<Value> {
+    pub fn list(&self, live: Option<&Path>) -> Vec<Recording> {
         let Ok(entries) = std::fs::read_dir(&self.dir) else {
             return Vec::new();
         };
         let now = SystemTime::now();
-        let mut out: Vec<(String, Value)> = entries
+        let mut out: Vec<Recording> = entries
             .filter_map(Result::ok)
             .filter_map(|e| {
                 let name = e.file_name().to_str()?.to_string();
@@ -95,14 +95,16 @@ impl Recordings {
                 let duration = started(&name)
                     .and_then(|s| end.duration_since(s).ok())
                     .map(|d| d.as_secs_f64());
-                Some((
-                    name.clone(),
-                    json!({"name": name, "bytes": meta.len(), "duration_s": duration, "live": is_live}),
-                ))
+                Some(Recording {
+                    name,
+                    bytes: meta.len(),
+                    duration_s: duration,
+                    live: is_live,
+                })
             })
             .collect();
-        out.sort_by(|a, b| a.0.cmp(&b.0));
-        out.into_iter().map(|(_, v)| v).collect()
+        out.sort_by(|a, b| a.name.cmp(&b.name));
+        out
     }
 
     fn path(&self, name: &str) -> Result<PathBuf, ApiError> {
@@ -140,14 +142,14 @@ pub fn check_name(name: &str) -> Result<(), ApiError> {
     }
 }
 
-#[utoipa::path(get, path = "/api/recordings", tag = "recordings", security(("bearer" = [])), responses((status = 200, description = "[{name, bytes, duration_s, live}]: the .rrd files, the one being written (live) included; duration_s from the name's start stamp to the last write", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
-pub async fn list_recordings(State(app): State<AppState>) -> Json<Value> {
+#[utoipa::path(get, path = "/api/recordings", tag = "recordings", security(("bearer" = [])), responses((status = 200, description = "the .rrd files, the one being written (live) included; duration_s from the name's start stamp to the last write", body = Vec<Recording>), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
+pub async fn list_recordings(State(app): State<AppState>) -> Json<Vec<Recording>> {
     let live = app.recorder.as_ref().map(|r| r.path.clone());
     let recordings = app.recordings.clone();
     let list = tokio::task::spawn_blocking(move || recordings.list(live.as_deref()))
         .await
         .unwrap_or_default();
-    Json(Value::Array(list))
+    Json(list)
 }
 
 /// Streams a recording's bytes (the live one up to what is written so far).
@@ -177,16 +179,17 @@ pub async fn get_recording(State(app): State<AppState>, UrlPath(name): UrlPath<S
     stream(&path, &name).await
 }
 
-#[utoipa::path(post, path = "/api/recordings/{name}/link", tag = "recordings", security(("bearer" = [])), params(("name" = String, Path, description = "a file name from GET /api/recordings")), responses((status = 200, description = "{url, expires_s}: /files/{ticket}/{name}, which the web viewer at /viewer/?url=... fetches without a token", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "no such recording", body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/recordings/{name}/link", tag = "recordings", security(("bearer" = [])), params(("name" = String, Path, description = "a file name from GET /api/recordings")), responses((status = 200, description = "/files/{ticket}/{name}, which the web viewer at /viewer/?url=... fetches without a token, and for how long, s", body = RecordingLink), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "no such recording", body = ErrorBody)))]
 pub async fn link_recording(
     State(app): State<AppState>,
     UrlPath(name): UrlPath<String>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<RecordingLink>, ApiError> {
     app.recordings.path(&name)?;
     let ticket = app.recordings.link(&name);
-    Ok(Json(
-        json!({"url": format!("/files/{ticket}/{name}"), "expires_s": LINK_TTL.as_secs()}),
-    ))
+    Ok(Json(RecordingLink {
+        url: format!("/files/{ticket}/{name}"),
+        expires_s: LINK_TTL.as_secs(),
+    }))
 }
 
 /// `GET /files/{ticket}/{name}`: a recording through a viewer link.
@@ -211,11 +214,11 @@ pub struct MarkerBody {
     text: String,
 }
 
-#[utoipa::path(post, path = "/api/recordings/marker", tag = "recordings", security(("bearer" = [])), request_body = MarkerBody, responses((status = 200, description = "{time_s, recording}: the note is in the live recording's events (and sent to every page)", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "nothing is being recorded (--no-record)", body = ErrorBody), (status = 422, description = "an empty or too long note", body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/recordings/marker", tag = "recordings", security(("bearer" = [])), request_body = MarkerBody, responses((status = 200, description = "the note is in the live recording's events (and sent to every page)", body = Marked), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 409, description = "nothing is being recorded (--no-record)", body = ErrorBody), (status = 422, description = "an empty or too long note", body = ErrorBody)))]
 pub async fn post_marker(
     State(app): State<AppState>,
     body: Result<Json<MarkerBody>, JsonRejection>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<Marked>, ApiError> {
     let Json(body) = body?;
     // As the schema says: at most MAX_NOTE_CHARS as sent (the schema's maxLength counts the
     // spaces around the note too), no control character (C0, DEL or C1) anywhere, and one that
@@ -241,7 +244,7 @@ pub async fn post_marker(
         .to_string();
     app.event(Level::Note, format!("operator note: {text}"));
     let time_s = app.shared.state.load().map_or(0.0, |s| s.time_s);
-    Ok(Json(json!({"time_s": time_s, "recording": recording})))
+    Ok(Json(Marked { time_s, recording }))
 }
 
 /// rerun's web viewer, as the `re_web_viewer_server` crate ships it.

@@ -8,7 +8,6 @@ use axum::extract::rejection::JsonRejection;
 use axum::extract::State;
 use axum::Json;
 use serde::Deserialize;
-use serde_json::{json, Value};
 
 /// The farthest a tracked tip may be from the robot's base, m (the arm is 42 cm long).
 pub const MAX_REACH_M: f64 = 5.0;
@@ -29,11 +28,11 @@ pub fn record(app: &AppState, position_m: [f64; 3]) -> f64 {
     time_s
 }
 
-#[utoipa::path(post, path = "/api/tracker", tag = "robot", security(("bearer" = [])), request_body = TrackerBody, responses((status = 200, description = "{time_s, position_m}: recorded as tracker/tip", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not three finite coordinates within reach", body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/tracker", tag = "robot", security(("bearer" = [])), request_body = TrackerBody, responses((status = 200, description = "recorded as tracker/tip", body = super::wire::TrackerReading), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not three finite coordinates within reach", body = ErrorBody)))]
 pub async fn post_tracker(
     State(app): State<AppState>,
     body: Result<Json<TrackerBody>, JsonRejection>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<super::wire::TrackerReading>, ApiError> {
     let Json(body) = body?;
     if let Some(v) = body
         .position_m
@@ -46,5 +45,8 @@ pub async fn post_tracker(
         ));
     }
     let time_s = record(&app, body.position_m);
-    Ok(Json(json!({"time_s": time_s, "position_m": body.position_m})))
+    Ok(Json(super::wire::TrackerReading {
+        time_s,
+        position_m: body.position_m,
+    }))
 }

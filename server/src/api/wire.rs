@@ -457,3 +457,52 @@ pub struct Jogging {
     pub velocity_px_s: [f64; 2],
     pub for_s: f64,
 }
+
+/// A recording in `GET /api/recordings`: its size, how long it runs (from the name's start
+/// stamp to its last write; `null` for a name without a stamp), and whether it is being written.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Recording {
+    pub name: String,
+    pub bytes: u64,
+    pub duration_s: Option<f64>,
+    pub live: bool,
+}
+
+/// `POST /api/recordings/{name}/link`: a link the web viewer fetches without a token.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct RecordingLink {
+    /// `/files/{ticket}/{name}`.
+    pub url: String,
+    pub expires_s: u64,
+}
+
+/// `POST /api/recordings/marker`: when the note went into the live recording (the loop's
+/// clock, s), and the recording's name.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Marked {
+    pub time_s: f64,
+    pub recording: String,
+}
+
+/// `POST /api/tracker`: the reading, as recorded under `tracker/tip`.
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct TrackerReading {
+    pub time_s: f64,
+    pub position_m: [f64; 3],
+}
+
+/// `POST /api/login` (with the session cookie) and `GET /api/session`: the role, and for the
+/// session whether a cookie carried it (`false`: a bearer token).
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Session {
+    /// `operator` or `viewer`.
+    pub role: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cookie: Option<bool>,
+}
+
+/// `POST /api/logout`: whether a session ended (`false`: the request carried none).
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct LoggedOut {
+    pub logged_out: bool,
+}
