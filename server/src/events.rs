@@ -30,9 +30,24 @@ impl Level {
     }
 }
 
-/// The websocket's event message.
+/// The websocket's `event` message: `{"type": "event", level, message}`.
+#[derive(Debug, serde::Serialize)]
+struct EventMessage<'a> {
+    #[serde(rename = "type")]
+    kind: &'static str,
+    level: &'static str,
+    message: &'a str,
+}
+
+/// The websocket's event message, as text.
 pub fn event_message(level: Level, message: &str) -> String {
-    serde_json::json!({"type": "event", "level": level.as_str(), "message": message}).to_string()
+    let m = EventMessage {
+        kind: "event",
+        level: level.as_str(),
+        message,
+    };
+    // Two strings always serialize.
+    serde_json::to_string(&m).unwrap_or_default()
 }
 
 /// Where events go; clone it for each thread.

@@ -69,15 +69,17 @@ pub(super) async fn get_sim_truth(State(app): State<AppState>) -> Result<Json<Va
     Ok(Json(truth))
 }
 
-#[utoipa::path(get, path = "/api/sim/tracker", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "{time_s, position_m[3]}: the simulated EM tracker near the tip (1.4 mm RMS), recorded as tracker/tip", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "not the simulator backend", body = ErrorBody)))]
-pub(super) async fn get_sim_tracker(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+#[utoipa::path(get, path = "/api/sim/tracker", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "the simulated EM tracker near the tip (1.4 mm RMS), recorded as tracker/tip", body = super::wire::TrackerReading), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 404, description = "not the simulator backend", body = ErrorBody)))]
+pub(super) async fn get_sim_tracker(
+    State(app): State<AppState>,
+) -> Result<Json<super::wire::TrackerReading>, ApiError> {
     let sim = require_sim(&app)?;
     let (_, position_m) = tokio::task::spawn_blocking(move || sim.tracker())
         .await
         .map_err(ApiError::internal)?;
     // On the control clock, as everything else in the recording.
     let time_s = super::tracker::record(&app, position_m);
-    Ok(Json(serde_json::json!({"time_s": time_s, "position_m": position_m})))
+    Ok(Json(super::wire::TrackerReading { time_s, position_m }))
 }
 
 #[utoipa::path(post, path = "/api/sim/faults", tag = "simulator", security(("bearer" = [])), request_body(content = Value, description = "a fault: {\"kind\": \"valve_stuck\"|\"sensor_stuck\"|\"sensor_out_of_range\"|\"sensor_nan\"|\"leak\"|\"camera_freeze\", ...}"), responses((status = 200, description = "injected", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "not a valid fault", body = ErrorBody)))]
@@ -91,14 +93,16 @@ pub(super) async fn post_sim_faults(
     Ok(Json(serde_json::json!({"injected": injected})))
 }
 
-#[utoipa::path(delete, path = "/api/sim/faults", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "cleared", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
-pub(super) async fn delete_sim_faults(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+#[utoipa::path(delete, path = "/api/sim/faults", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "cleared", body = super::wire::SimCleared), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
+pub(super) async fn delete_sim_faults(State(app): State<AppState>) -> Result<Json<super::wire::SimCleared>, ApiError> {
     require_sim(&app)?.clear_faults()?;
-    Ok(Json(serde_json::json!({"cleared": true})))
+    Ok(Json(super::wire::SimCleared { cleared: true }))
 }
 
-#[utoipa::path(post, path = "/api/sim/scene/reset", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "the scene's objects are back where they started (the next frame shows them)", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 403, description = "a viewer's token", body = ErrorBody), (status = 404, description = "not the simulator backend", body = ErrorBody), (status = 429, description = "too many requests queued", body = ErrorBody)))]
-pub(super) async fn post_sim_scene_reset(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+#[utoipa::path(post, path = "/api/sim/scene/reset", tag = "simulator", security(("bearer" = [])), responses((status = 200, description = "the scene's objects are back where they started (the next frame shows them)", body = super::wire::SceneReset), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 403, description = "a viewer's token", body = ErrorBody), (status = 404, description = "not the simulator backend", body = ErrorBody), (status = 429, description = "too many requests queued", body = ErrorBody)))]
+pub(super) async fn post_sim_scene_reset(
+    State(app): State<AppState>,
+) -> Result<Json<super::wire::SceneReset>, ApiError> {
     require_sim(&app)?.reset_scene()?;
-    Ok(Json(serde_json::json!({"reset": true})))
+    Ok(Json(super::wire::SceneReset { reset: true }))
 }

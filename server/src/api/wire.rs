@@ -506,3 +506,15 @@ pub struct Session {
 pub struct LoggedOut {
     pub logged_out: bool,
 }
+
+/// `DELETE /api/sim/faults`: every injected fault cleared (always `true`).
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct SimCleared {
+    pub cleared: bool,
+}
+
+/// `POST /api/sim/scene/reset`: the scene's objects are back (always `true`).
+#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+pub struct SceneReset {
+    pub reset: bool,
+}

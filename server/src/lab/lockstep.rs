@@ -4,7 +4,7 @@
 use crate::config::Config;
 use crate::control::{ControlLoop, Setpoints, Shared, Source};
 use crate::servo::calibrate::{Calibration, CalibrationRig};
-use crate::servo::session::{ArmLimits, FrameOutcome, Robot, ServoSession};
+use crate::servo::session::{ArmLimits, FrameOutcome, KnownRobot, ServoSession};
 use crate::servo::ServoState;
 use crate::vision::tracker::TrackerKind;
 use crate::vision::ImagePoint;
@@ -179,14 +179,14 @@ impl LockstepRobot {
         v: f64,
         kind: TrackerKind,
     ) -> anyhow::Result<ServoSession> {
-        let robot = Robot {
+        let robot = KnownRobot {
             arm: ArmLimits {
                 max_spam_pa: self.model.max_spam_pa(),
                 deadband_pa: self.config.control.deadband_pa,
                 model: self.model.params_at(self.shared.setpoints.load().0.backbone_pa).ok(),
                 principal_px: None,
             },
-            valves: crate::servo::session::Robot::valves_from(&self.control.observer_models()),
+            valves: KnownRobot::valves_from(&self.control.observer_models()),
         };
         let at = ImagePoint::inside(u, v, self.frame.width, self.frame.height)?;
         Ok(ServoSession::start(
@@ -208,7 +208,7 @@ impl LockstepRobot {
         v: f64,
         kind: TrackerKind,
     ) -> anyhow::Result<ServoSession> {
-        let robot = Robot {
+        let robot = KnownRobot {
             arm: ArmLimits {
                 max_spam_pa: self.model.max_spam_pa(),
                 deadband_pa: self.config.control.deadband_pa,

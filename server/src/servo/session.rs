@@ -49,13 +49,13 @@ pub struct ArmLimits {
 
 /// What a session needs to know about the robot it drives.
 #[derive(Debug, Clone)]
-pub struct Robot {
+pub struct KnownRobot {
     pub arm: ArmLimits,
     /// The sPAMs' valve curves as the pneumatic observer knows them, for `servo.law = "plan"`.
     pub valves: Option<[super::plan::ValveCurves; 3]>,
 }
 
-impl Robot {
+impl KnownRobot {
     /// The sPAMs' curves from the observer's models (backbone first), when it knows both the
     /// fill and the vent of each.
     pub fn valves_from(models: &[crate::control::observer::ChamberModel; 4]) -> Option<[super::plan::ValveCurves; 3]> {
@@ -88,7 +88,7 @@ impl ServoSession {
         frame: &Frame,
         at: ImagePoint,
         spam_pa: [f64; 3],
-        robot: Robot,
+        robot: KnownRobot,
     ) -> Result<Self, ServoError> {
         let (w, h) = (f64::from(frame.width), f64::from(frame.height));
         let (u, v) = (at.u(), at.v());
@@ -136,7 +136,7 @@ impl ServoSession {
         frame: &Frame,
         at: ImagePoint,
         spam_pa: [f64; 3],
-        robot: Robot,
+        robot: KnownRobot,
     ) -> Result<Self, ServoError> {
         let (w, h) = (f64::from(frame.width), f64::from(frame.height));
         let size = box_size(frame, at.u(), at.v(), cfg.default_box_px);

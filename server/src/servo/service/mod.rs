@@ -10,7 +10,7 @@
 use super::body::BodyModel;
 use super::calibrate::{calibrate_at, rest_pose, Calibration, CalibrationRig};
 use super::jog::JogRun;
-use super::session::{ArmLimits, Robot, ServoSession};
+use super::session::{ArmLimits, KnownRobot, ServoSession};
 use super::{ServoConfig, ServoError, ServoState};
 use crate::camera::CameraShared;
 use crate::control::{Claim, Shared};
@@ -199,9 +199,9 @@ pub fn run(ctx: &ServoContext) {
                         &frame,
                         at,
                         view.spam_pa,
-                        Robot {
+                        KnownRobot {
                             arm: ctx.arm,
-                            valves: Robot::valves_from(&ctx.control.observer.load()),
+                            valves: KnownRobot::valves_from(&ctx.control.observer.load()),
                         },
                     ) {
                         Ok(session) => {
