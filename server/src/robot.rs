@@ -294,6 +294,7 @@ impl Robot {
             arm: ArmLimits {
                 max_spam_pa: model.max_spam_pa(),
                 deadband_pa: config.control.deadband_pa,
+                pressure_loop: crate::servo::plan::PressureLoop::of(&config.control),
                 // The paper's model at the nominal backbone pressure, to schedule J with the pressures.
                 model: model.params_at(model.nominal_backbone_pa()).ok(),
                 principal_px,

@@ -434,7 +434,7 @@ fn the_planning_law_plans_with_the_identified_valves_and_settles() {
     assert_eq!(run.outcome, ServoState::Settled, "{run:?}");
     let plan = session.plan().expect("a plan was made");
     assert!(
-        plan.transit_s > 0.0 && plan.settle_s > 0.0 && plan.hold_frames > 0,
+        plan.transit_s > 0.0 && plan.settle_s > 0.0 && plan.full_open_s.iter().any(|s| *s > 0.0),
         "{plan:?}"
     );
 }

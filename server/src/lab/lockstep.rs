@@ -179,15 +179,33 @@ impl LockstepRobot {
         v: f64,
         kind: TrackerKind,
     ) -> anyhow::Result<ServoSession> {
-        let robot = KnownRobot {
+        self.session_as(calibration, u, v, kind, self.known_robot())
+    }
+
+    /// What a console knows of this robot: its limits, its pressure loop, the paper's model at
+    /// the backbone's pressure, and the valves' curves as its observer has them.
+    pub fn known_robot(&self) -> KnownRobot {
+        KnownRobot {
             arm: ArmLimits {
                 max_spam_pa: self.model.max_spam_pa(),
                 deadband_pa: self.config.control.deadband_pa,
+                pressure_loop: crate::servo::plan::PressureLoop::of(&self.config.control),
                 model: self.model.params_at(self.shared.setpoints.load().0.backbone_pa).ok(),
                 principal_px: None,
             },
             valves: KnownRobot::valves_from(&self.control.observer_models()),
-        };
+        }
+    }
+
+    /// [`Self::session`] knowing `robot` of the robot (an ablation's nominal inputs).
+    pub fn session_as(
+        &self,
+        calibration: impl Into<Calibration>,
+        u: f64,
+        v: f64,
+        kind: TrackerKind,
+        robot: KnownRobot,
+    ) -> anyhow::Result<ServoSession> {
         let at = ImagePoint::inside(u, v, self.frame.width, self.frame.height)?;
         Ok(ServoSession::start(
             &self.config.servo,
@@ -212,6 +230,7 @@ impl LockstepRobot {
             arm: ArmLimits {
                 max_spam_pa: self.model.max_spam_pa(),
                 deadband_pa: self.config.control.deadband_pa,
+                pressure_loop: crate::servo::plan::PressureLoop::of(&self.config.control),
                 model: None,
                 principal_px: None,
             },

@@ -16,6 +16,7 @@
 //! - [`lockstep`]: the whole simulated robot cycle by cycle on the virtual clock;
 //! - [`console`]: `softarm serve` as a child process, driven through its API.
 
+pub mod ablate;
 pub mod calibration;
 pub mod campaign;
 pub mod console;

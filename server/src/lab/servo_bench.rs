@@ -124,7 +124,7 @@ fn ms_or_dash(s: Option<f64>) -> String {
 
 /// How long a settled move is watched after the verdict, s: an error that leaves the band
 /// meanwhile had not settled.
-const HOLD_AFTER_VERDICT_S: f64 = 0.5;
+pub(super) const HOLD_AFTER_VERDICT_S: f64 = 0.5;
 
 impl Report for ServoReport {
     fn text(&self) -> String {
@@ -246,6 +246,11 @@ pub struct ServoBenchArgs {
     pub seconds: f64,
     #[arg(long)]
     pub json: bool,
+    /// Only the ablation: the planning law's lockstep moves from a vented arm with each
+    /// identified input (valve curves, body model, delay, J schedule) replaced by a nominal one,
+    /// and each one's slow-down.
+    #[arg(long)]
+    pub ablate: bool,
 }
 
 /// `softarm bench servo`: frame-to-setpoint latency of the live servo thread (the real control,
@@ -259,6 +264,9 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
         anyhow::bail!("--seconds must lie within 1..=3600 (got {})", args.seconds);
     }
     let config = crate::config::load(config_files)?;
+    if args.ablate {
+        return super::ablate::run(&config, args.json);
+    }
 
     // J and the baseline, in lockstep.
     let mut lock = LockstepRobot::new(&config)?;

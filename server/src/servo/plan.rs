@@ -1,16 +1,30 @@
-//! The planning law (`servo.law = "plan"`): plan the move, then let the image correct it. At
-//! a target's first frame it takes the pressures that J says bring the feature to the desired
-//! point, commands them at once (the pressure loop fills and vents as fast as its valves
-//! allow), and plans how long the move takes from what the console identified: each chamber's
-//! transit through the valves' fill or vent curve (the pneumatic observer's, at full opening),
-//! then the body's settling into the paper's 5 % band (its frequency and damping from
-//! calibration) behind the image delay. It holds the command that long; then "ibvs" corrects
-//! what is left from the image (friction and J's error leave a few pixels that steps of a few
-//! hundred pascals, within the pressure loop's deadband, do not close). Nothing of it is tuned
-//! on the robot: a robot with slower valves gets a longer plan before the move starts.
+//! The planning law (`servo.law = "plan"`): plan the move with what the console identified, then
+//! let the image correct what is left. At a target's first frame it
+//! - chooses the pressures to go to: those that J (scheduled with the paper's model at the
+//!   middle of the move) says bring the feature to the desired point, at the level along J's
+//!   null space (about all three sPAMs together) that the identified robot reaches and settles
+//!   at soonest: each chamber's transit through its valve's fill or vent curve (the pneumatic
+//!   observer's, at full opening), then the body's settling into the paper's 5 % band at the
+//!   stiffness there (its frequency, damping and delay from calibration). Low in the range the
+//!   valves are slow (an sPAM vents at a few hundred Pa/s near 1.5 kPa, and at 20 kPa/s near
+//!   5 kPa), so a move that would vent a chamber down there may be faster raised;
+//! - plans each chamber's full-open phase from its curve before the move starts, and drives it:
+//!   each frame, a chamber whose planned transit from its measured pressure is longer than the
+//!   rest of the frame (and the valve's lag) gets a setpoint that saturates the pressure loop
+//!   toward its target; the others get the target itself. The pressure loop alone would take
+//!   the last kilopascal proportionally, its slowest part.
+//!
+//! When every chamber has switched, the command holds until the body model says the arm is at
+//! rest (what the command and the body's motion still have to move the image is within a pixel
+//! or a fifth of the error); then "ibvs" corrects from the image what is left (J's error,
+//! friction, the pressure loop's deadband), from the planned pressures and at their level. Its
+//! corrections made mid-swing, from a prediction at its worst, cost more than they gained
+//! (`softarm bench servo`, lockstep from a vented arm: handing over at the switch 1.67 s,
+//! holding to rest 1.47 s, planning two more corrections the same way 1.75 s; ibvs 1.67 s). A
+//! robot with slower valves gets a longer full-open phase, planned before the move.
 
 use super::body::BodyModel;
-use nalgebra::Vector3;
+use nalgebra::{Matrix2x3, Vector2, Vector3};
 
 /// One chamber's valve curves at full opening: bin centres, Pa, and the fill and vent rates
 /// there, Pa/s (the observer's model, bins it has not learned left out).
@@ -40,69 +54,114 @@ impl ValveCurves {
     /// s: the integral of dp / rate(p) along the curve (linear between bins, flat past the
     /// ends). None when the curve it needs is unknown.
     pub fn transit_s(&self, from_pa: f64, to_pa: f64) -> Option<f64> {
-        let curve = if to_pa >= from_pa { &self.fill } else { &self.vent };
-        if curve.is_empty() {
+        let fill = to_pa >= from_pa;
+        if (if fill { &self.fill } else { &self.vent }).is_empty() {
             return None;
         }
-        let rate = |p: f64| -> f64 {
-            match curve.iter().position(|&(c, _)| c >= p) {
-                None => curve[curve.len() - 1].1,
-                Some(0) => curve[0].1,
-                Some(i) => {
-                    let ((c0, r0), (c1, r1)) = (curve[i - 1], curve[i]);
-                    r0 + (r1 - r0) * (p - c0) / (c1 - c0).max(1e-9)
-                }
-            }
-        };
         const STEPS: usize = 40;
         let h = (to_pa - from_pa) / STEPS as f64;
         let t: f64 = (0..STEPS)
-            .map(|k| h.abs() / rate(from_pa + (k as f64 + 0.5) * h).max(1.0))
+            .map(|k| h.abs() / self.rate(from_pa + (k as f64 + 0.5) * h, fill).unwrap_or(1.0).max(1.0))
             .sum();
         Some(t)
     }
+
+    /// The rate at full opening at `p_pa`, Pa/s, filling or venting: linear between bins, flat
+    /// past the ends; None when that curve is unknown.
+    pub fn rate(&self, p_pa: f64, fill: bool) -> Option<f64> {
+        let curve = if fill { &self.fill } else { &self.vent };
+        let last = curve.last()?;
+        Some(match curve.iter().position(|&(c, _)| c >= p_pa) {
+            None => last.1,
+            Some(0) => curve[0].1,
+            Some(i) => {
+                let ((c0, r0), (c1, r1)) = (curve[i - 1], curve[i]);
+                r0 + (r1 - r0) * (p_pa - c0) / (c1 - c0).max(1e-9)
+            }
+        })
+    }
 }
 
-/// What the plan for one move came to, for the events and the tests.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// What the plan for one move came to, for the events, the page and the tests.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Plan {
+    /// The pressures the move goes to, Pa.
+    pub target_pa: [f64; 3],
+    /// Where along J's null space that is: the smallest target less `servo.min_pressure_pa`, Pa.
+    pub level_pa: f64,
+    /// Each chamber's planned full-open phase, from its valve's curve, s.
+    pub full_open_s: [f64; 3],
     /// The slowest chamber's transit through its valve, s.
     pub transit_s: f64,
     /// The body's settling into the band once the pressure is there, s.
     pub settle_s: f64,
     /// The image delay, s.
     pub delay_s: f64,
-    /// Frames the command is held.
-    pub hold_frames: u32,
 }
 
-/// What a frame is to the planner.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum PlanFrame {
-    /// The target's move is to be planned now.
-    Plan,
-    /// A planned move is under way: the command holds.
-    Hold,
-    /// The move has run its plan: "ibvs" corrects what is left from the image.
+impl Plan {
+    /// The settling time the plan predicts: transit, then the body's settling, behind the delay.
+    pub fn predicted_s(&self) -> f64 {
+        self.transit_s + self.settle_s + self.delay_s
+    }
+}
+
+/// Where a target's move stands.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Phase {
+    /// The next frame plans the move.
+    Look,
+    /// The planned move is under way: the chambers still in their full-open phase are driven.
+    Move { target: Vector3<f64>, frames: u32 },
+    /// Every chamber has switched: the command holds while the body comes to rest.
+    Settle { frames: u32 },
+    /// The move has run: "ibvs" corrects what is left from the image.
     Done,
+}
+
+/// What the planner knows of the pressure loop it drives through (the console's own
+/// `[control]`, not the robot's).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PressureLoop {
+    /// The loop's proportional gain, 1/Pa: a setpoint 1 / kp past the chamber opens its valve
+    /// fully.
+    pub kp_per_pa: f64,
+    /// The longest a valve command takes to show in the reading, s (`control.observer_lag_s`).
+    pub lag_s: f64,
+}
+
+impl PressureLoop {
+    /// The console's own pressure loop.
+    pub fn of(control: &crate::control::ControlConfig) -> Self {
+        Self {
+            kp_per_pa: control.kp_per_pa,
+            lag_s: control.observer_lag_s,
+        }
+    }
 }
 
 /// The planner's memory between frames.
 #[derive(Debug, Clone)]
 pub struct Planner {
     valves: [ValveCurves; 3],
-    /// Frames left to hold the current move.
-    hold_frames: u32,
-    /// Whether this target's move has been planned (then the image corrects what is left).
-    moved: bool,
+    pressure_loop: PressureLoop,
+    phase: Phase,
     /// The last plan made.
     pub last: Option<Plan>,
 }
 
 /// A move is planned to settle within this fraction of its step (the paper's band).
 const BAND: f64 = 0.05;
-/// A plan never holds longer than this, s (a look at least this often).
-const MAX_HOLD_S: f64 = 1.5;
+/// A planned move drives its chambers for at most this long, s.
+const MAX_MOVE_S: f64 = 1.5;
+/// The levels along J's null space tried, Pa above the lowest allowed.
+const LEVEL_STEP_PA: f64 = 250.0;
+const LEVEL_MAX_PA: f64 = 8000.0;
+/// A chamber moved less than this is left to the pressure loop, Pa.
+const MIN_DRIVE_PA: f64 = 150.0;
+/// After the move, the body is given at most this long to come to rest before "ibvs" takes
+/// over, s.
+const MAX_SETTLE_S: f64 = 1.0;
 
 /// How long a second-order body of this frequency (rad/s) and damping takes to stay within
 /// `BAND` of a step: the envelope of its slowest mode.
@@ -113,61 +172,157 @@ pub fn settle_s(w: f64, damping: f64) -> f64 {
     (scale / BAND).ln() / decay.max(1e-6)
 }
 
+/// What the planner needs of the law at the look: J and the body's frequency (rad/s) at given
+/// pressures, and the pressure limits.
+#[allow(missing_debug_implementations, reason = "closures")]
+pub struct Identified<'a> {
+    pub jacobian_at: &'a dyn Fn(Vector3<f64>) -> Matrix2x3<f64>,
+    pub frequency_at: &'a dyn Fn(Vector3<f64>) -> f64,
+    pub body: &'a BodyModel,
+    pub min_pa: f64,
+    pub max_pa: f64,
+}
+
 impl Planner {
-    pub fn new(valves: [ValveCurves; 3]) -> Self {
+    pub fn new(valves: [ValveCurves; 3], pressure_loop: PressureLoop) -> Self {
         Self {
             valves,
-            hold_frames: 0,
-            moved: false,
+            pressure_loop,
+            phase: Phase::Look,
             last: None,
         }
     }
 
-    /// What this frame is to the planner (see [`PlanFrame`]).
-    pub fn frame(&mut self) -> PlanFrame {
-        if self.hold_frames > 0 {
-            self.hold_frames -= 1;
-            PlanFrame::Hold
-        } else if self.moved {
-            PlanFrame::Done
-        } else {
-            PlanFrame::Plan
-        }
+    /// Whether this target's move is still to be planned.
+    pub fn looking(&self) -> bool {
+        self.phase == Phase::Look
     }
 
-    /// Plans the move from the measured pressures `from` to the command `to`: the slowest
-    /// chamber's transit, then the body's settling (`w` its frequency here, rad/s), behind the
-    /// delay. None when a chamber's curve is unknown: the law then steps as "ibvs" does.
-    pub fn plan(
-        &mut self,
-        from: Vector3<f64>,
-        to: Vector3<f64>,
-        body: &BodyModel,
-        w: f64,
-        frame_period_s: f64,
-    ) -> Option<Plan> {
-        let mut transit_s: f64 = 0.0;
-        for i in 0..3 {
-            transit_s = transit_s.max(self.valves[i].transit_s(from[i].max(0.0), to[i].max(0.0))?);
+    /// Whether this target's move has run (the image corrects what is left).
+    pub fn done(&self) -> bool {
+        self.phase == Phase::Done
+    }
+
+    /// Nothing to plan for this target (already in the band, or no J to plan with).
+    pub fn skip(&mut self) {
+        self.phase = Phase::Done;
+    }
+
+    /// Plans the move from the measured pressures `from` for the image error `e`, px, and
+    /// starts it. None when some chamber's curve is unknown or J cannot be inverted anywhere
+    /// along the null space within the limits: the law then steps as "ibvs" does.
+    pub fn plan(&mut self, from: Vector3<f64>, e: Vector2<f64>, id: &Identified) -> Option<Plan> {
+        if self.valves.iter().any(|v| v.fill.is_empty() || v.vent.is_empty()) {
+            return None;
         }
-        let settle_s = settle_s(w, body.damping);
-        let total = (transit_s + settle_s + body.delay_s).min(MAX_HOLD_S);
-        let plan = Plan {
-            transit_s,
-            settle_s,
-            delay_s: body.delay_s,
-            hold_frames: (total / frame_period_s.max(1e-3)).ceil() as u32,
+        let from = from.map(|p| p.max(0.0));
+        let mut best: Option<(f64, Plan)> = None;
+        let mut level = 0.0;
+        while level <= LEVEL_MAX_PA {
+            if let Some(plan) = self.at_level(from, e, id, level) {
+                let score = plan.predicted_s();
+                if best.as_ref().is_none_or(|(b, _)| score < *b) {
+                    best = Some((score, plan));
+                }
+            }
+            level += LEVEL_STEP_PA;
+        }
+        let (_, plan) = best?;
+        self.phase = Phase::Move {
+            target: Vector3::from(plan.target_pa),
+            frames: 0,
         };
-        self.hold_frames = plan.hold_frames;
-        self.moved = true;
         self.last = Some(plan);
         Some(plan)
     }
 
-    /// A new target: the next frame is a look.
+    /// The move to the pressures at `level_pa` along the null space: the target through J
+    /// scheduled at the middle of the move (three fixed-point passes), and its timing.
+    fn at_level(&self, from: Vector3<f64>, e: Vector2<f64>, id: &Identified, level_pa: f64) -> Option<Plan> {
+        let mut p = from;
+        for _ in 0..3 {
+            let j = (id.jacobian_at)(0.5 * (from + p));
+            let pinv = super::jacobian::pseudo_inverse(&j)?;
+            p = from - pinv * e;
+            p.add_scalar_mut(id.min_pa + level_pa - p.min());
+        }
+        if !p.iter().all(|v| v.is_finite()) || p.max() > id.max_pa {
+            return None;
+        }
+        let mut full_open_s = [0.0; 3];
+        for i in 0..3 {
+            if (p[i] - from[i]).abs() >= MIN_DRIVE_PA {
+                full_open_s[i] = self.valves[i].transit_s(from[i], p[i])?;
+            }
+        }
+        let transit_s = full_open_s.iter().copied().fold(0.0, f64::max);
+        Some(Plan {
+            target_pa: p.into(),
+            level_pa,
+            full_open_s,
+            transit_s,
+            settle_s: settle_s((id.frequency_at)(p), id.body.damping),
+            delay_s: id.body.delay_s,
+        })
+    }
+
+    /// This frame's setpoints for the move under way, from the measured pressures: a chamber
+    /// whose transit from where it is, by its curve, outlasts the rest of this frame and the
+    /// valve's lag is driven at full opening (a setpoint past it by 1 / kp and a frame's worth of
+    /// its rate); the others are set to the target. None once every chamber has switched (or the
+    /// move has run [`MAX_MOVE_S`]): the body then settles.
+    pub fn drive(&mut self, measured: Vector3<f64>, frame_period_s: f64, max_pa: f64) -> Option<Vector3<f64>> {
+        let Phase::Move { target, frames } = self.phase else {
+            return None;
+        };
+        let t = frame_period_s.max(1e-3);
+        let mut driving = false;
+        let mut out = target;
+        for i in 0..3 {
+            let (p, to) = (measured[i].max(0.0), target[i]);
+            let fill = to > p;
+            let left_s = self.valves[i].transit_s(p, to).unwrap_or(0.0);
+            if (to - p).abs() < MIN_DRIVE_PA || left_s <= 0.5 * t + self.pressure_loop.lag_s {
+                continue;
+            }
+            driving = true;
+            let rate = self.valves[i].rate(p, fill).unwrap_or(0.0);
+            let past = 1.25 / self.pressure_loop.kp_per_pa.max(1e-9) + rate * t;
+            out[i] = if fill { p + past } else { p - past }.clamp(0.0, max_pa);
+        }
+        let frames = frames + 1;
+        if !driving || f64::from(frames) * t > MAX_MOVE_S {
+            self.phase = Phase::Settle { frames: 0 };
+            return None;
+        }
+        self.phase = Phase::Move { target, frames };
+        Some(out)
+    }
+
+    /// A frame while the body settles after the move: whether the command still holds. Once
+    /// the body is at rest (by the body model), or after [`MAX_SETTLE_S`], the planner hands over
+    /// to "ibvs".
+    pub fn settling(&mut self, at_rest: bool, frame_period_s: f64) -> bool {
+        let Phase::Settle { frames } = self.phase else {
+            return false;
+        };
+        let frames = frames + 1;
+        if at_rest || f64::from(frames) * frame_period_s > MAX_SETTLE_S {
+            self.phase = Phase::Done;
+            return false;
+        }
+        self.phase = Phase::Settle { frames };
+        true
+    }
+
+    /// Whether the body is settling after a move.
+    pub fn settling_now(&self) -> bool {
+        matches!(self.phase, Phase::Settle { .. })
+    }
+
+    /// A new target: the next frame plans.
     pub fn restart(&mut self) {
-        self.hold_frames = 0;
-        self.moved = false;
+        self.phase = Phase::Look;
     }
 }
 
@@ -175,41 +330,116 @@ impl Planner {
 mod tests {
     use super::*;
 
+    /// A valve that fills at `rate` Pa/s at 1 kPa and half that at 10 kPa, and vents the other
+    /// way round: slow when low, as an sPAM's exhaust is.
     fn curves(rate: f64) -> ValveCurves {
         ValveCurves {
             fill: vec![(1000.0, rate), (10000.0, 0.5 * rate)],
-            vent: vec![(1000.0, 0.5 * rate), (10000.0, rate)],
+            vent: vec![(1000.0, 0.05 * rate), (10000.0, rate)],
         }
     }
 
-    #[test]
-    fn half_the_conductance_plans_a_longer_transit_before_the_move() {
-        let body = BodyModel {
+    const LOOP: PressureLoop = PressureLoop {
+        kp_per_pa: 1.2e-3,
+        lag_s: 0.03,
+    };
+
+    fn body() -> BodyModel {
+        BodyModel {
             frequency_hz: 2.4,
             damping: 0.6,
             delay_s: 0.033,
             fit_rms: 0.03,
             frames: 100,
+        }
+    }
+
+    /// J for three sPAMs 120 degrees apart, 0.03 px/Pa, the same everywhere.
+    fn jacobian(_: Vector3<f64>) -> Matrix2x3<f64> {
+        let k = 0.03;
+        let (c, s) = (0.5, 0.75f64.sqrt());
+        Matrix2x3::new(k, -k * c, -k * c, 0.0, k * s, -k * s)
+    }
+
+    fn plan_with(valves: [ValveCurves; 3], from: Vector3<f64>, e: Vector2<f64>) -> (Planner, Option<Plan>) {
+        let body = body();
+        let id = Identified {
+            jacobian_at: &jacobian,
+            frequency_at: &|_| 2.0 * std::f64::consts::PI * 2.4,
+            body: &body,
+            min_pa: 1500.0,
+            max_pa: 30000.0,
         };
-        let w = 2.0 * std::f64::consts::PI * body.frequency_hz;
-        let (from, to) = (
-            Vector3::new(1500.0, 1500.0, 1500.0),
-            Vector3::new(6000.0, 1500.0, 3000.0),
-        );
-        let fast = Planner::new([curves(20000.0), curves(20000.0), curves(20000.0)])
-            .plan(from, to, &body, w, 1.0 / 30.0)
-            .unwrap();
-        let slow = Planner::new([curves(10000.0), curves(10000.0), curves(10000.0)])
-            .plan(from, to, &body, w, 1.0 / 30.0)
-            .unwrap();
+        let mut planner = Planner::new(valves, LOOP);
+        let plan = planner.plan(from, e, &id);
+        (planner, plan)
+    }
+
+    /// Drives the planned move on a chamber model that follows its curve exactly at full
+    /// opening and jumps to a setpoint within reach: the frames each chamber is driven.
+    fn driven_frames(mut planner: Planner, valves: &[ValveCurves; 3], from: Vector3<f64>) -> [u32; 3] {
+        let t = 1.0 / 30.0;
+        let mut p = from;
+        let mut frames = [0; 3];
+        while let Some(cmd) = planner.drive(p, t, 30000.0) {
+            for i in 0..3 {
+                let fill = cmd[i] > p[i];
+                let step = valves[i].rate(p[i], fill).unwrap() * t;
+                let target = Vector3::from(planner.last.unwrap().target_pa)[i];
+                if (cmd[i] - target).abs() > 1.0 {
+                    frames[i] += 1;
+                }
+                p[i] = if fill {
+                    (p[i] + step).min(cmd[i])
+                } else {
+                    (p[i] - step).max(cmd[i])
+                };
+            }
+        }
+        assert!(planner.settling_now());
+        frames
+    }
+
+    #[test]
+    fn half_the_conductance_plans_a_longer_full_open_phase_before_the_move() {
+        let from = Vector3::new(1500.0, 1500.0, 1500.0);
+        let e = Vector2::new(-120.0, 0.0);
+        let (fast_valves, slow_valves) = ([0, 1, 2].map(|_| curves(20000.0)), [0, 1, 2].map(|_| curves(10000.0)));
+        let (fast, fast_plan) = plan_with(fast_valves.clone(), from, e);
+        let (slow, slow_plan) = plan_with(slow_valves.clone(), from, e);
+        let (fast_plan, slow_plan) = (fast_plan.unwrap(), slow_plan.unwrap());
+        // The same target (J is the same), reached in twice the time, planned before any frame
+        // of the move.
+        assert_eq!(fast_plan.target_pa, slow_plan.target_pa);
         assert!(
-            (slow.transit_s / fast.transit_s - 2.0).abs() < 1e-9,
-            "{fast:?} {slow:?}"
+            (slow_plan.transit_s / fast_plan.transit_s - 2.0).abs() < 1e-9,
+            "{fast_plan:?} {slow_plan:?}"
         );
-        assert!(slow.hold_frames > fast.hold_frames, "{fast:?} {slow:?}");
+        // sPAM 1 fills (e < 0 along u): it is driven longer on the slower valve.
+        let (fast_frames, slow_frames) = (
+            driven_frames(fast, &fast_valves, from),
+            driven_frames(slow, &slow_valves, from),
+        );
+        assert!(slow_frames[0] > fast_frames[0], "{fast_frames:?} {slow_frames:?}");
         // A chamber whose curve is unknown: no plan.
-        let mut blind = Planner::new([curves(1.0e4), ValveCurves::default(), curves(1.0e4)]);
-        assert!(blind.plan(from, to, &body, w, 1.0 / 30.0).is_none());
+        let (_, blind) = plan_with([curves(1.0e4), ValveCurves::default(), curves(1.0e4)], from, e);
+        assert!(blind.is_none());
+    }
+
+    /// A move that would vent two sPAMs down to 1.5 kPa, where their exhausts are slow, is
+    /// planned higher along the null space: the third fills instead.
+    #[test]
+    fn a_move_that_would_vent_where_the_exhaust_is_slow_is_planned_higher() {
+        let from = Vector3::new(4000.0, 4000.0, 4000.0);
+        // The feature wants sPAM 1 up relative to the others.
+        let (_, plan) = plan_with([0, 1, 2].map(|_| curves(20000.0)), from, Vector2::new(-60.0, 0.0));
+        let plan = plan.unwrap();
+        assert!(plan.level_pa > 0.0, "{plan:?}");
+        let lowest = plan.target_pa.iter().copied().fold(f64::INFINITY, f64::min);
+        assert!(lowest >= 3000.0, "{plan:?}");
+        // The image error the target leaves, through J: none.
+        let left = Vector2::new(-60.0, 0.0) + jacobian(from) * (Vector3::from(plan.target_pa) - from);
+        assert!(left.norm() < 1e-6, "{left:?}");
     }
 
     #[test]

@@ -40,6 +40,8 @@ pub struct ArmLimits {
     pub max_spam_pa: f64,
     /// The pressure loop's deadband, Pa.
     pub deadband_pa: f64,
+    /// The pressure loop's gain and lag, for the planning law to drive it with.
+    pub pressure_loop: super::plan::PressureLoop,
     /// The paper's model, to schedule J with the pressures (`servo.model_jacobian`).
     pub model: Option<ArmParams>,
     /// Where the lens's axis meets the image (the principal point from the camera's
@@ -118,7 +120,7 @@ impl ServoSession {
         let mut note = None;
         if cfg.law == LawKind::Plan {
             match (robot.valves, calibration.body) {
-                (Some(valves), Some(_)) => law = law.with_planner(valves),
+                (Some(valves), Some(_)) => law = law.with_planner(valves, robot.arm.pressure_loop),
                 (None, _) => note = Some("servo.law \"plan\" falls back to \"ibvs\": the observer knows no fill and vent curve of some sPAM (identify them: control.observer_curves)"),
                 (_, None) => note = Some("servo.law \"plan\" falls back to \"ibvs\": calibration identified no body model"),
             }

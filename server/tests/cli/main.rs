@@ -576,6 +576,7 @@ fn doctor_identifies_the_observer_and_serve_starts_from_its_curves_or_names_what
     }
 }
 
+mod ablate;
 mod curves;
 mod reproduce;
 mod viewers;

@@ -3,7 +3,6 @@
 
 use super::body::BodyModel;
 use super::jacobian::pseudo_inverse;
-use super::plan::PlanFrame;
 use super::{schedule, ImageJacobian, ServoConfig};
 use nalgebra::{Matrix2x3, Vector2, Vector3};
 
@@ -166,8 +165,12 @@ impl ServoLaw {
     /// The planning law (`servo.law = "plan"`, see [`super::plan`]) with these valve curves: it
     /// plans each move with them and the body [`Self::with_body`] gives.
     #[must_use]
-    pub fn with_planner(mut self, valves: [super::plan::ValveCurves; 3]) -> Self {
-        self.planner = Some(super::plan::Planner::new(valves));
+    pub fn with_planner(
+        mut self,
+        valves: [super::plan::ValveCurves; 3],
+        pressure_loop: super::plan::PressureLoop,
+    ) -> Self {
+        self.planner = Some(super::plan::Planner::new(valves, pressure_loop));
         self
     }
 
@@ -280,31 +283,22 @@ impl ServoLaw {
             ServoState::Tracking
         };
 
-        // The planning law's frames: its move is planned at the target's first frame and held
-        // as long as its plan says; after it, the ibvs step below corrects what is left.
-        let planned = match (self.planner.as_mut(), self.body_model) {
-            (Some(planner), Some((model, identified_at))) => match planner.frame() {
-                PlanFrame::Done => false,
-                PlanFrame::Hold => true,
-                PlanFrame::Plan => {
-                    if let Some(pinv) = pseudo_inverse(&j).filter(|_| norm > band) {
-                        let from = measured_pa.map_or(self.pressures, Vector3::from);
-                        let mut p = from - pinv * e;
-                        p.add_scalar_mut(cfg.min_pressure_pa - p.min());
-                        let p = p.map(|v| v.clamp(0.0, self.max_pa));
-                        let stiffening = self.schedule.as_ref().map_or(1.0, |s| s.stiffening(p.into()));
-                        let w = body_rad_s(&model, identified_at, stiffening);
-                        if planner.plan(from, p, &model, w, self.frame_period_s).is_some() {
-                            self.pressures = p;
-                        }
-                    }
-                    true
-                }
-            },
-            _ => false,
+        // The body model runs every frame the arm is measured, whichever law steps.
+        let expressed = match measured_pa {
+            Some(m) if !self.paper => {
+                let m = Vector3::from(m);
+                let f = self.filtered_pa.map_or(m, |f| f + cfg.pressure_filter * (m - f));
+                self.filtered_pa = Some(f);
+                let stiffening = self.schedule.as_ref().map_or(1.0, |s| s.stiffening(middle));
+                Some(self.express(f, stiffening))
+            }
+            _ => None,
         };
-        if planned {
-            // The command holds: the planner set it.
+        // The planning law's frames: its move is planned at the target's first frame and driven
+        // until every chamber has switched; then the ibvs step below corrects what is left.
+        let driven = self.plan_frame(cfg, e, norm > band, measured_pa);
+        if driven.is_some() {
+            // The planner drives the valves; the command the image corrects from is its target.
         } else if self.paper {
             if let Some(pinv) = pseudo_inverse(&self.calibrated.px_per_pa) {
                 let mut p = self.pressures - cfg.gain_at_infinity * pinv * e;
@@ -316,13 +310,8 @@ impl ServoLaw {
             // Predict the error the commanded pressures will give once the valves have
             // delivered them (a Smith predictor): the valves are the slowest part of the loop,
             // and an integrator blind to them winds past the target and cycles.
-            let predicted = match measured_pa {
-                Some(m) => {
-                    let m = Vector3::from(m);
-                    let f = self.filtered_pa.map_or(m, |f| f + cfg.pressure_filter * (m - f));
-                    self.filtered_pa = Some(f);
-                    let stiffening = self.schedule.as_ref().map_or(1.0, |s| s.stiffening(middle));
-                    let f = self.express(f, stiffening);
+            let predicted = match expressed {
+                Some(f) => {
                     let gap = (self.pressures - f).map(|g| g.signum() * (g.abs() - self.deadband_pa).max(0.0));
                     e + j * gap
                 }
@@ -343,13 +332,15 @@ impl ServoLaw {
                     p[i] = p[i].clamp(reached - cfg.lead_pa, reached + cfg.lead_pa);
                 }
             }
-            // The null space (equal pressures) keeps the smallest at min_pressure_pa.
+            // The null space (equal pressures) keeps the smallest at min_pressure_pa; under the
+            // planning law, at least there (it keeps the level its plan chose).
             let lowest = p.min();
-            p.add_scalar_mut(cfg.min_pressure_pa - lowest);
+            let lift = cfg.min_pressure_pa - lowest;
+            p.add_scalar_mut(if self.planner.is_some() { lift.max(0.0) } else { lift });
             self.pressures = p.map(|v| v.clamp(0.0, self.max_pa));
         }
         LawStep {
-            pressures_pa: self.pressures.into(),
+            pressures_pa: driven.unwrap_or(self.pressures).into(),
             error_px: [e[0], e[1]],
             state,
             in_band: settled_now,
@@ -359,6 +350,70 @@ impl ServoLaw {
 }
 
 impl ServoLaw {
+    /// The planning law's part of a frame (see [`super::plan`]): at a target's first frame,
+    /// plans its move with J's schedule, the body and the valves' curves; while the move runs,
+    /// the setpoints that drive it. None when the planner has nothing to drive this frame (no
+    /// planner, no body, no measurement, or the move has run): the ibvs step runs.
+    fn plan_frame(
+        &mut self,
+        cfg: &ServoConfig,
+        e: Vector2<f64>,
+        outside_band: bool,
+        measured_pa: Option<[f64; 3]>,
+    ) -> Option<Vector3<f64>> {
+        let (model, identified_at) = self.body_model?;
+        let measured = Vector3::from(measured_pa?);
+        let mut planner = self.planner.take()?;
+        if planner.settling_now() {
+            // At rest by the body model: what the command and the body's motion still have to
+            // move the image is within a pixel or a fifth of the error.
+            let j = self.jacobian.px_per_pa;
+            let w = body_rad_s(
+                &model,
+                identified_at,
+                self.schedule
+                    .as_ref()
+                    .map_or(1.0, |s| s.stiffening(self.pressures.into())),
+            );
+            let at_rest = self.body.is_some_and(|(x, v)| {
+                let gap = (self.pressures - x).map(|g| g.signum() * (g.abs() - self.deadband_pa).max(0.0));
+                (j * gap).norm() + (j * v).norm() / w.max(1e-3) <= (0.2 * e.norm()).max(1.0)
+            });
+            let holds = planner.settling(at_rest, self.frame_period_s);
+            self.planner = Some(planner);
+            return holds.then_some(self.pressures);
+        }
+        if planner.looking() {
+            if outside_band {
+                let (schedule, calibrated, correction) = (self.schedule.as_ref(), self.calibrated, self.correction);
+                let jacobian_at =
+                    |p: Vector3<f64>| schedule.map_or(calibrated, |s| s.at(p.into())).px_per_pa + correction;
+                let frequency_at = |p: Vector3<f64>| {
+                    body_rad_s(&model, identified_at, schedule.map_or(1.0, |s| s.stiffening(p.into())))
+                };
+                let id = super::plan::Identified {
+                    jacobian_at: &jacobian_at,
+                    frequency_at: &frequency_at,
+                    body: &model,
+                    min_pa: cfg.min_pressure_pa,
+                    max_pa: self.max_pa,
+                };
+                match planner.plan(measured, e, &id) {
+                    Some(plan) => self.pressures = Vector3::from(plan.target_pa),
+                    None => planner.skip(),
+                }
+            } else {
+                planner.skip();
+            }
+        }
+        let mut driven = planner.drive(measured, self.frame_period_s, self.max_pa);
+        if driven.is_none() && planner.settling_now() {
+            driven = Some(self.pressures);
+        }
+        self.planner = Some(planner);
+        driven
+    }
+
     /// The motion gate, 1 / (1 + (v / v0)^2) for the image speed v (the fastest of the last
     /// three frames) and v0 = `motion_gate_px_s`. While the arm swings, the body model's guess
     /// of where it will stop is at its worst (friction makes the real arm's swing die faster
