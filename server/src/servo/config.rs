@@ -10,8 +10,9 @@ pub enum LawKind {
     /// Image-based visual servoing with what the console identified: the J schedule, ViSP's
     /// adaptive gain, the body's predictor, Broyden, the motion gate and the overshoot back-off.
     Ibvs,
-    /// Look, then move (`servo/plan.rs`): the J step at once, held for the valves' transit and
-    /// the body's settling as identified. Without a body model or valve curves: "ibvs".
+    /// The move planned with what the console identified (`servo/plan.rs`): the level along J's
+    /// null space, each valve driven fully open for its planned transit, the hold to rest, then
+    /// "ibvs". Without a body model or valve curves: "ibvs".
     Plan,
 }
 

@@ -112,7 +112,12 @@ enum Phase {
     /// The next frame plans the move.
     Look,
     /// The planned move is under way: the chambers still in their full-open phase are driven.
-    Move { target: Vector3<f64>, frames: u32 },
+    Move {
+        target: Vector3<f64>,
+        frames: u32,
+        /// The last frame's setpoints (at the look, the measured pressures).
+        last: Vector3<f64>,
+    },
     /// Every chamber has switched: the command holds while the body comes to rest.
     Settle { frames: u32 },
     /// The move has run: "ibvs" corrects what is left from the image.
@@ -148,6 +153,17 @@ pub struct Planner {
     phase: Phase,
     /// The last plan made.
     pub last: Option<Plan>,
+    /// What the last look came to, for the events: its plan, or why there was none. Taken by
+    /// [`Self::take_news`].
+    news: Option<PlanNews>,
+}
+
+/// What a look came to, for the events.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PlanNews {
+    Planned(Plan),
+    /// No plan: the pressures held, and "ibvs" steps from them.
+    NoPlan(&'static str),
 }
 
 /// A move is planned to settle within this fraction of its step (the paper's band).
@@ -190,6 +206,7 @@ impl Planner {
             pressure_loop,
             phase: Phase::Look,
             last: None,
+            news: None,
         }
     }
 
@@ -213,6 +230,7 @@ impl Planner {
     /// along the null space within the limits: the law then steps as "ibvs" does.
     pub fn plan(&mut self, from: Vector3<f64>, e: Vector2<f64>, id: &Identified) -> Option<Plan> {
         if self.valves.iter().any(|v| v.fill.is_empty() || v.vent.is_empty()) {
+            self.news = Some(PlanNews::NoPlan("no plan: some sPAM's fill or vent curve is unknown"));
             return None;
         }
         let from = from.map(|p| p.max(0.0));
@@ -227,10 +245,17 @@ impl Planner {
             }
             level += LEVEL_STEP_PA;
         }
-        let (_, plan) = best?;
+        let Some((_, plan)) = best else {
+            self.news = Some(PlanNews::NoPlan(
+                "no plan: no level along J's null space within the sPAMs' limits takes the feature there (or J cannot be inverted)",
+            ));
+            return None;
+        };
+        self.news = Some(PlanNews::Planned(plan));
         self.phase = Phase::Move {
             target: Vector3::from(plan.target_pa),
             frames: 0,
+            last: from,
         };
         self.last = Some(plan);
         Some(plan)
@@ -269,10 +294,18 @@ impl Planner {
     /// This frame's setpoints for the move under way, from the measured pressures: a chamber
     /// whose transit from where it is, by its curve, outlasts the rest of this frame and the
     /// valve's lag is driven at full opening (a setpoint past it by 1 / kp and a frame's worth of
-    /// its rate); the others are set to the target. None once every chamber has switched (or the
+    /// its rate); the others are set to the target. Where the valve is fast (high in the range),
+    /// a driven setpoint moves at most `max_step_pa` a frame (`servo.max_step_pa`): the image then
+    /// moves no faster than the tracker follows. None once every chamber has switched (or the
     /// move has run [`MAX_MOVE_S`]): the body then settles.
-    pub fn drive(&mut self, measured: Vector3<f64>, frame_period_s: f64, max_pa: f64) -> Option<Vector3<f64>> {
-        let Phase::Move { target, frames } = self.phase else {
+    pub fn drive(
+        &mut self,
+        measured: Vector3<f64>,
+        frame_period_s: f64,
+        max_pa: f64,
+        max_step_pa: f64,
+    ) -> Option<Vector3<f64>> {
+        let Phase::Move { target, frames, last } = self.phase else {
             return None;
         };
         let t = frame_period_s.max(1e-3);
@@ -288,14 +321,29 @@ impl Planner {
             driving = true;
             let rate = self.valves[i].rate(p, fill).unwrap_or(0.0);
             let past = 1.25 / self.pressure_loop.kp_per_pa.max(1e-9) + rate * t;
-            out[i] = if fill { p + past } else { p - past }.clamp(0.0, max_pa);
+            let step = max_step_pa.max(1.0);
+            out[i] = if fill {
+                (p + past).min(last[i] + step).min(to.max(last[i]))
+            } else {
+                (p - past).max(last[i] - step).max(to.min(last[i]))
+            }
+            .clamp(0.0, max_pa);
+            // A ramp that has reached the target is the target.
+            let reached = if fill { out[i] >= to } else { out[i] <= to };
+            if reached {
+                out[i] = to;
+            }
         }
         let frames = frames + 1;
         if !driving || f64::from(frames) * t > MAX_MOVE_S {
             self.phase = Phase::Settle { frames: 0 };
             return None;
         }
-        self.phase = Phase::Move { target, frames };
+        self.phase = Phase::Move {
+            target,
+            frames,
+            last: out,
+        };
         Some(out)
     }
 
@@ -318,6 +366,11 @@ impl Planner {
     /// Whether the body is settling after a move.
     pub fn settling_now(&self) -> bool {
         matches!(self.phase, Phase::Settle { .. })
+    }
+
+    /// What the last look came to, once.
+    pub fn take_news(&mut self) -> Option<PlanNews> {
+        self.news.take()
     }
 
     /// A new target: the next frame plans.
@@ -381,7 +434,7 @@ mod tests {
         let t = 1.0 / 30.0;
         let mut p = from;
         let mut frames = [0; 3];
-        while let Some(cmd) = planner.drive(p, t, 30000.0) {
+        while let Some(cmd) = planner.drive(p, t, 30000.0, 1200.0) {
             for i in 0..3 {
                 let fill = cmd[i] > p[i];
                 let step = valves[i].rate(p[i], fill).unwrap() * t;
@@ -422,8 +475,12 @@ mod tests {
         );
         assert!(slow_frames[0] > fast_frames[0], "{fast_frames:?} {slow_frames:?}");
         // A chamber whose curve is unknown: no plan.
-        let (_, blind) = plan_with([curves(1.0e4), ValveCurves::default(), curves(1.0e4)], from, e);
+        let (mut blind_planner, blind) = plan_with([curves(1.0e4), ValveCurves::default(), curves(1.0e4)], from, e);
         assert!(blind.is_none());
+        assert!(
+            matches!(blind_planner.take_news(), Some(PlanNews::NoPlan(why)) if why.contains("curve")),
+            "the events say why"
+        );
     }
 
     /// A move that would vent two sPAMs down to 1.5 kPa, where their exhausts are slow, is

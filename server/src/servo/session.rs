@@ -163,6 +163,11 @@ impl ServoSession {
         self.law.planner.as_ref().and_then(|p| p.last)
     }
 
+    /// What the planning law's last look came to, once (its plan, or why it had none).
+    pub fn take_plan_news(&mut self) -> Option<super::plan::PlanNews> {
+        self.law.planner.as_mut().and_then(super::plan::Planner::take_news)
+    }
+
     /// The sPAM pressures the law last commanded.
     pub fn pressures_pa(&self) -> [f64; 3] {
         self.law.pressures_pa()

@@ -406,7 +406,7 @@ impl ServoLaw {
                 planner.skip();
             }
         }
-        let mut driven = planner.drive(measured, self.frame_period_s, self.max_pa);
+        let mut driven = planner.drive(measured, self.frame_period_s, self.max_pa, cfg.max_step_pa);
         if driven.is_none() && planner.settling_now() {
             driven = Some(self.pressures);
         }

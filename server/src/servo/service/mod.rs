@@ -337,6 +337,22 @@ fn step_active(ctx: &ServoContext, run: &mut Active, frame: &Frame, published: I
             return true;
         }
     };
+    match run.session.take_plan_news() {
+        Some(crate::servo::plan::PlanNews::Planned(plan)) => ctx.event(
+            Level::Info,
+            format!(
+                "target {}: planned the move to {:.0?} Pa, full open {:.2?} s, settling in {:.2} s by the plan",
+                run.id,
+                plan.target_pa,
+                plan.full_open_s,
+                plan.predicted_s()
+            ),
+        ),
+        Some(crate::servo::plan::PlanNews::NoPlan(why)) => {
+            ctx.event(Level::Warn, format!("target {}: {why}; ibvs steps instead", run.id))
+        }
+        None => {}
+    }
     let state = out.step.state;
     if !out.step.pressures_pa.iter().all(|p| p.is_finite()) {
         // Said with what the law had, so that the cause can be found; the arm holds.
