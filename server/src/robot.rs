@@ -4,7 +4,8 @@
 
 use crate::camera::CameraShared;
 use crate::capture::CaptureCamera;
-use crate::control::identify::{CurvesOrigin, ObserverCurves};
+use crate::control::identify::CurvesOrigin;
+use crate::control::observer::curves::ObserverCurves;
 use crate::control::{rt, ControlLoop, Setpoints, Shared};
 use crate::record::Recorder;
 use crate::servo::service::{ServoContext, ServoShared};

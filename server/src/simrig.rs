@@ -302,6 +302,12 @@ fn camera_thread(sim: SimHandle, tx: tokio::sync::watch::Sender<Option<Bytes>>, 
             if let Ok(jpeg) = encoder.encode(&frame) {
                 tx.send_replace(Some(Bytes::from(jpeg)));
             }
+            // What the simulated world did (a seal, a buckled backbone and its dropped load),
+            // on stderr: the sim rig has no events route, and nothing else drains them.
+            let events = std::mem::take(&mut sim.lock().events);
+            for e in events {
+                tracing::warn!("sim rig: at {:.3} s: {}", e.time_s, e.message);
+            }
         }
         std::thread::sleep(std::time::Duration::from_millis(3));
     }

@@ -5,7 +5,8 @@
 //! the lab, this is the only place in the server that names the simulator's types.
 
 use crate::api::sim::{SimError, Simulator};
-use crate::control::identify::{CurvesOrigin, IdentifyError, ObserverCurves};
+use crate::control::identify::{CurvesOrigin, IdentifyError};
+use crate::control::observer::curves::ObserverCurves;
 use crossbeam_queue::ArrayQueue;
 use serde_json::{json, Value};
 use softarm_hardware::sim::faults::Fault;
@@ -171,7 +172,7 @@ fn curves_key(config: &crate::config::Config) -> u64 {
         config.robot,
         config.sim,
         config.control,
-        crate::control::identify::FORMAT
+        crate::control::observer::curves::FORMAT
     );
     text.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
         (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)

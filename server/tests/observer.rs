@@ -7,7 +7,7 @@
 
 use softarm_hardware::rig::Chamber;
 use softarm_hardware::sim::faults::Fault;
-use softarm_server::control::identify::ObserverCurves;
+use softarm_server::control::observer::curves::ObserverCurves;
 use softarm_server::control::{fault_list, Setpoints};
 use softarm_server::lab::lockstep::LockstepRobot;
 

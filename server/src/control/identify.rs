@@ -10,10 +10,10 @@
 //! passes each way, the last ones slow, so that the narrow bins at the bottom see several
 //! stretches, and more while the curves have gaps and the passes fill them.
 
-use super::observer::curves::Curves;
+use super::observer::curves::{CurvesFileError, ObserverCurves, FORMAT};
 use super::observer::ChamberObserver;
 use super::ControlConfig;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use softarm_hardware::rig::{Chamber, Clock, Pneumatics, RigError, ValveCommand};
 
 /// The valve openings of the passes, one fill and one vent each.
@@ -44,39 +44,12 @@ const PASS_TIMEOUT_S: f64 = 30.0;
 /// How long the chambers rest, vented, before the run and between chambers, s.
 const REST_S: f64 = 1.0;
 
-/// The file `doctor --identify-observer` writes.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ObserverCurves {
-    /// Always [`FORMAT`].
-    pub format: String,
-    pub backbone: Curves,
-    pub spam1: Curves,
-    pub spam2: Curves,
-    pub spam3: Curves,
-}
-
-pub const FORMAT: &str = "softarm observer curves 1";
-
-/// Why a curves file or an identification run failed.
+/// Why an identification run failed, or the curves file it reads or writes.
 #[derive(Debug, thiserror::Error)]
 pub enum IdentifyError {
-    #[error("cannot read {path}: {source}")]
-    Read { path: String, source: std::io::Error },
-    #[error("{path}: {source}")]
-    Parse { path: String, source: serde_json::Error },
-    #[error("{path}: format is {found:?}, not {FORMAT:?}")]
-    Format { path: String, found: String },
-    #[error("cannot write {path}: {source}")]
-    Write { path: String, source: std::io::Error },
-    #[error("cannot encode the curves: {0}")]
-    Encode(serde_json::Error),
-    /// A chamber's curves that no observer can start from.
-    #[error("{chamber}: {reason}")]
-    Curve {
-        chamber: &'static str,
-        reason: crate::control::observer::curves::CurveError,
-    },
+    /// The curves file, or curves that no observer can start from.
+    #[error(transparent)]
+    File(#[from] CurvesFileError),
     /// The rig refused: `doing` says what the run asked of it.
     #[error("{doing}: {source}")]
     Rig { doing: &'static str, source: RigError },
@@ -102,50 +75,6 @@ pub enum IdentifyError {
     LeftOut,
     #[error("the robot's model: {0}")]
     Model(#[from] softarm_hardware::model::ModelError),
-}
-
-impl ObserverCurves {
-    pub fn chambers(&self) -> [&Curves; 4] {
-        [&self.backbone, &self.spam1, &self.spam2, &self.spam3]
-    }
-
-    /// Reads and checks a file written by an identification run.
-    pub fn read(path: &std::path::Path) -> Result<Self, IdentifyError> {
-        let name = || path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| IdentifyError::Read { path: name(), source })?;
-        let curves: Self =
-            serde_json::from_str(&text).map_err(|source| IdentifyError::Parse { path: name(), source })?;
-        if curves.format != FORMAT {
-            return Err(IdentifyError::Format {
-                path: name(),
-                found: curves.format,
-            });
-        }
-        Ok(curves)
-    }
-
-    /// Writes them to `path` (JSON, as `read` reads them).
-    pub fn write(&self, path: &std::path::Path) -> Result<(), IdentifyError> {
-        let json = serde_json::to_string_pretty(self).map_err(IdentifyError::Encode)?;
-        std::fs::write(path, json + "\n").map_err(|source| IdentifyError::Write {
-            path: path.display().to_string(),
-            source,
-        })
-    }
-
-    /// The observers that start from these curves, for chambers of these limits.
-    pub fn observers(&self, cfg: &ControlConfig, limits_pa: [f64; 4]) -> Result<[ChamberObserver; 4], IdentifyError> {
-        let mut out = limits_pa.map(ChamberObserver::new);
-        for (c, (o, curves)) in Chamber::ALL.iter().zip(out.iter_mut().zip(self.chambers())) {
-            *o = ChamberObserver::with_curves(limits_pa[c.index()], cfg, curves).map_err(|reason| {
-                IdentifyError::Curve {
-                    chamber: c.name(),
-                    reason,
-                }
-            })?;
-        }
-        Ok(out)
-    }
 }
 
 /// Where the observer's curves came from at this start, as `GET /api/diagnostics` (key

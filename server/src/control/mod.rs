@@ -139,7 +139,10 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
     }
 
     /// The observer starts from an identification run's curves (`control.observer_curves`).
-    pub fn start_observer_from(&mut self, curves: &identify::ObserverCurves) -> Result<(), identify::IdentifyError> {
+    pub fn start_observer_from(
+        &mut self,
+        curves: &observer::curves::ObserverCurves,
+    ) -> Result<(), identify::IdentifyError> {
         self.supervisor
             .start_observers(curves.observers(&self.cfg, self.max_pa)?);
         Ok(())

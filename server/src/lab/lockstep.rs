@@ -61,7 +61,7 @@ impl LockstepRobot {
         let mut control = control;
         // The observer's identified curves, as the console starts from them.
         if let Some(path) = &config.control.observer_curves {
-            let curves = crate::control::identify::ObserverCurves::read(path)
+            let curves = crate::control::observer::curves::ObserverCurves::read(path)
                 .map_err(|e| anyhow::anyhow!("control.observer_curves: {e}"))?;
             control
                 .start_observer_from(&curves)

@@ -480,7 +480,7 @@ fn doctor_checks_the_rig_zeroes_the_sensors_and_fails_fast_against_a_dead_addres
             .find(|l| l.starts_with("ok    observer curves"))
             .unwrap_or_default()
     );
-    let identified = softarm_server::control::identify::ObserverCurves::read(&curves).unwrap();
+    let identified = softarm_server::control::observer::curves::ObserverCurves::read(&curves).unwrap();
     let config = softarm_server::config::load(&[format!("{ROOT}/config/hardware.toml").into(), rig.clone()]).unwrap();
     let model = softarm_hardware::model::RobotModel::new(&config.robot).unwrap();
     for (c, o) in softarm_hardware::rig::Chamber::ALL

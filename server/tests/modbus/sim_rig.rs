@@ -21,7 +21,9 @@ fn sim_rig(dir: &Path, extra: &str) -> (Killed, String, String) {
         .current_dir(ROOT)
         .env("RUST_LOG", "warn")
         .stdout(Stdio::piped())
-        .stderr(Stdio::null())
+        // Its log (what the simulated world did: a seal, a buckled backbone), for a failure's
+        // message.
+        .stderr(std::fs::File::create(dir.join("sim-rig.log")).unwrap())
         .spawn()
         .unwrap();
     let mut line = String::new();
@@ -88,7 +90,11 @@ fn the_console_over_modbus_and_mjpeg_calibrates_and_servoes_against_the_sim_rig(
         String::from_utf8_lossy(&run.stdout),
         String::from_utf8_lossy(&run.stderr)
     );
-    assert!(run.status.success(), "{out}");
+    assert!(
+        run.status.success(),
+        "{out}\nthe sim rig's log:\n{}",
+        std::fs::read_to_string(dir.join("sim-rig.log")).unwrap_or_default()
+    );
     assert!(
         out.contains("the camera judges the result") && out.contains("in the image"),
         "{out}"

@@ -9,6 +9,84 @@
 use super::{Bin, Bins, ChamberObserver, Rate, BINS};
 use crate::control::ControlConfig;
 use serde::{Deserialize, Serialize};
+use softarm_hardware::rig::Chamber;
+
+/// The file `doctor --identify-observer` writes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObserverCurves {
+    /// Always [`FORMAT`].
+    pub format: String,
+    pub backbone: Curves,
+    pub spam1: Curves,
+    pub spam2: Curves,
+    pub spam3: Curves,
+}
+
+/// The curves file's `format`.
+pub const FORMAT: &str = "softarm observer curves 1";
+
+/// Why a curves file could not be read or written, or its curves cannot start an observer.
+#[derive(Debug, thiserror::Error)]
+pub enum CurvesFileError {
+    #[error("cannot read {path}: {source}")]
+    Read { path: String, source: std::io::Error },
+    #[error("{path}: {source}")]
+    Parse { path: String, source: serde_json::Error },
+    #[error("{path}: format is {found:?}, not {FORMAT:?}")]
+    Format { path: String, found: String },
+    #[error("cannot write {path}: {source}")]
+    Write { path: String, source: std::io::Error },
+    #[error("cannot encode the curves: {0}")]
+    Encode(serde_json::Error),
+    /// A chamber's curves that no observer can start from.
+    #[error("{chamber}: {reason}")]
+    Curve { chamber: &'static str, reason: CurveError },
+}
+
+impl ObserverCurves {
+    pub fn chambers(&self) -> [&Curves; 4] {
+        [&self.backbone, &self.spam1, &self.spam2, &self.spam3]
+    }
+
+    /// Reads and checks a file written by an identification run.
+    pub fn read(path: &std::path::Path) -> Result<Self, CurvesFileError> {
+        let name = || path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| CurvesFileError::Read { path: name(), source })?;
+        let curves: Self =
+            serde_json::from_str(&text).map_err(|source| CurvesFileError::Parse { path: name(), source })?;
+        if curves.format != FORMAT {
+            return Err(CurvesFileError::Format {
+                path: name(),
+                found: curves.format,
+            });
+        }
+        Ok(curves)
+    }
+
+    /// Writes them to `path` (JSON, as `read` reads them).
+    pub fn write(&self, path: &std::path::Path) -> Result<(), CurvesFileError> {
+        let json = serde_json::to_string_pretty(self).map_err(CurvesFileError::Encode)?;
+        std::fs::write(path, json + "\n").map_err(|source| CurvesFileError::Write {
+            path: path.display().to_string(),
+            source,
+        })
+    }
+
+    /// The observers that start from these curves, for chambers of these limits.
+    pub fn observers(&self, cfg: &ControlConfig, limits_pa: [f64; 4]) -> Result<[ChamberObserver; 4], CurvesFileError> {
+        let mut out = limits_pa.map(ChamberObserver::new);
+        for (c, (o, curves)) in Chamber::ALL.iter().zip(out.iter_mut().zip(self.chambers())) {
+            *o = ChamberObserver::with_curves(limits_pa[c.index()], cfg, curves).map_err(|reason| {
+                CurvesFileError::Curve {
+                    chamber: c.name(),
+                    reason,
+                }
+            })?;
+        }
+        Ok(out)
+    }
+}
 
 /// One valve's curve in one bin: `sum (u dt)^2`, `sum (u dt) dp`, how far the valve moved the
 /// chamber there (Pa) and from how many stretches.

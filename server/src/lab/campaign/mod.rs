@@ -479,7 +479,7 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
         std::fs::create_dir_all(&dir)?;
         let curves = dir.join("observer-curves.json");
         crate::simulated::identify_observer(&config)
-            .and_then(|id| id.curves.write(&curves))
+            .and_then(|id| Ok(id.curves.write(&curves)?))
             .map_err(|e| anyhow::anyhow!("identifying the observer: {e}"))?;
         let overlay = dir.join("observer.toml");
         std::fs::write(
