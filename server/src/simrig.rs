@@ -304,7 +304,7 @@ fn camera_thread(sim: SimHandle, tx: tokio::sync::watch::Sender<Option<Bytes>>, 
             }
             // What the simulated world did (a seal, a buckled backbone and its dropped load),
             // on stderr: the sim rig has no events route, and nothing else drains them.
-            let events = std::mem::take(&mut sim.lock().events);
+            let events = sim.lock().take_events();
             for e in events {
                 tracing::warn!("sim rig: at {:.3} s: {}", e.time_s, e.message);
             }

@@ -32,6 +32,9 @@ use scene::{GripEvent, ObjectInfo, Scene, TipPose};
 const CONTACT_DAMPING_NS_PER_M: f64 = 2.0;
 use std::sync::{Arc, Mutex, MutexGuard};
 
+/// The world keeps at most this many events that nobody has taken.
+pub const MAX_EVENTS: usize = 256;
+
 /// Something that happened in the simulated world, for the event log.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimEvent {
@@ -151,10 +154,18 @@ impl SimWorld {
     }
 
     fn log(&mut self, message: String) {
+        if self.events.len() >= MAX_EVENTS {
+            self.events.remove(0);
+        }
         self.events.push(SimEvent {
             time_s: self.time_s,
             message,
         });
+    }
+
+    /// What the world did since the last call (at most [`MAX_EVENTS`], the newest), oldest first.
+    pub fn take_events(&mut self) -> Vec<SimEvent> {
+        std::mem::take(&mut self.events)
     }
 
     /// One physics step.

@@ -17,7 +17,6 @@ use crate::control::Source;
 use crate::servo::calibrate::{calibrate, Calibration, CalibrationRig};
 use crate::servo::plan::ValveCurves;
 use crate::servo::session::KnownRobot;
-use crate::servo::ServoState;
 use serde::Serialize;
 
 /// The nominal valve: a flat rate, Pa/s.
@@ -144,14 +143,13 @@ fn ablated(lock: &LockstepRobot, identified: Calibration, replace: Replace) -> (
 /// The four wall targets from a vented arm, as `bench servo` runs them.
 fn from_vented(lock: &mut LockstepRobot, calibration: Calibration, robot: &KnownRobot) -> anyhow::Result<Settles> {
     let mut out = Settles::default();
-    for name in ["red", "blue", "yellow", "orange"] {
-        lock.set(lock.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
-        lock.wait_s(3.0);
-        let Some([u, v]) = lock.pixel_of(name) else { continue };
+    for name in super::settles::WALL_TARGETS {
+        let Some([u, v]) = super::settles::vent_and_find(lock, name) else {
+            continue;
+        };
         let mut session = lock.session_as(calibration, u, v, lock.config.servo.tracker, robot.clone())?;
-        let run = lock.run_session_and_hold(&mut session, 6.0, super::servo_bench::HOLD_AFTER_VERDICT_S)?;
-        let verdict = (run.outcome == ServoState::Settled).then_some(run.elapsed_s);
-        out.push(verdict.and(run.in_band_s), verdict);
+        let (settled, verdict) = super::settles::time_move(lock, &mut session)?;
+        out.push(settled, verdict);
     }
     Ok(out)
 }

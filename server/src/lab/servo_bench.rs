@@ -298,20 +298,18 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     }
 
     // Each target from a vented arm, in lockstep.
-    let names = ["red", "blue", "yellow", "orange"];
+    let names = super::settles::WALL_TARGETS;
     let vented = [0.0; 3];
     // With `optima`, each move's time-optimal input too, from a fork of the state at the click.
     let from_rest = |lock: &mut LockstepRobot, mut optima: Option<&mut Vec<OptimumRatio>>| -> anyhow::Result<Settles> {
         let mut out = Settles::default();
         for name in names {
-            lock.set(lock.model.nominal_backbone_pa(), vented, Source::Manual);
-            lock.wait_s(3.0);
-            let Some([u, v]) = lock.pixel_of(name) else { continue };
+            let Some([u, v]) = super::settles::vent_and_find(lock, name) else {
+                continue;
+            };
             let start = optima.is_some().then(|| lock.fork()).transpose()?;
             let mut session = lock.session(j, u, v, config.servo.tracker)?;
-            let run = lock.run_session_and_hold(&mut session, 6.0, HOLD_AFTER_VERDICT_S)?;
-            let verdict = (run.outcome == crate::servo::ServoState::Settled).then_some(run.elapsed_s);
-            let settled = verdict.and(run.in_band_s);
+            let (settled, verdict) = super::settles::time_move(lock, &mut session)?;
             out.push(settled, verdict);
             if let (Some(optima), Some(start)) = (optima.as_deref_mut(), start) {
                 let final_pa = lock.shared.setpoints.load().0.spam_pa;

@@ -1,7 +1,35 @@
 //! What `bench servo` reports of a set of moves: when each settled (#28's "in the 5 % band and
 //! staying") apart from the servo's verdict, and a lockstep move against its time-optimal input.
 
+use super::lockstep::LockstepRobot;
+use crate::servo::session::ServoSession;
 use serde::Serialize;
+
+/// The wall targets `bench servo` moves to.
+pub(super) const WALL_TARGETS: [&str; 4] = ["red", "blue", "yellow", "orange"];
+
+/// #28's "from a vented arm": the sPAM setpoints at 0 for 3 s. Then where `name` is in the
+/// image, to click (None: out of view).
+pub(super) fn vent_and_find(lock: &mut LockstepRobot, name: &str) -> Option<[f64; 2]> {
+    lock.set(
+        lock.model.nominal_backbone_pa(),
+        [0.0; 3],
+        crate::control::Source::Manual,
+    );
+    crate::servo::calibrate::CalibrationRig::wait_s(lock, 3.0);
+    lock.pixel_of(name)
+}
+
+/// Runs `session` to its verdict and [`super::servo_bench::HOLD_AFTER_VERDICT_S`] past it: when
+/// the move settled (in the band and staying) and its verdict, from the click, s.
+pub(super) fn time_move(
+    lock: &mut LockstepRobot,
+    session: &mut ServoSession,
+) -> anyhow::Result<(Option<f64>, Option<f64>)> {
+    let run = lock.run_session_and_hold(session, 6.0, super::servo_bench::HOLD_AFTER_VERDICT_S)?;
+    let verdict = (run.outcome == crate::servo::ServoState::Settled).then_some(run.elapsed_s);
+    Ok((verdict.and(run.in_band_s), verdict))
+}
 
 /// Each run of a set of moves, from the click, s (None: lost, or not settled within 6 s).
 /// Settled (#28's definition, the same live and in lockstep): the image error enters the

@@ -215,11 +215,6 @@ impl Planner {
         self.phase == Phase::Look
     }
 
-    /// Whether this target's move has run (the image corrects what is left).
-    pub fn done(&self) -> bool {
-        self.phase == Phase::Done
-    }
-
     /// Nothing to plan for this target (already in the band, or no J to plan with).
     pub fn skip(&mut self) {
         self.phase = Phase::Done;

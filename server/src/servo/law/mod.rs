@@ -311,10 +311,7 @@ impl ServoLaw {
             // delivered them (a Smith predictor): the valves are the slowest part of the loop,
             // and an integrator blind to them winds past the target and cycles.
             let predicted = match expressed {
-                Some(f) => {
-                    let gap = (self.pressures - f).map(|g| g.signum() * (g.abs() - self.deadband_pa).max(0.0));
-                    e + j * gap
-                }
+                Some(f) => e + j * self.beyond_deadband(self.pressures - f),
                 None => e,
             };
             let mut dp = -cfg.gain(norm) * self.gain_scale * self.motion_gate(cfg) * pinv * predicted;
@@ -376,8 +373,8 @@ impl ServoLaw {
                     .map_or(1.0, |s| s.stiffening(self.pressures.into())),
             );
             let at_rest = self.body.is_some_and(|(x, v)| {
-                let gap = (self.pressures - x).map(|g| g.signum() * (g.abs() - self.deadband_pa).max(0.0));
-                (j * gap).norm() + (j * v).norm() / w.max(1e-3) <= (0.2 * e.norm()).max(1.0)
+                (j * self.beyond_deadband(self.pressures - x)).norm() + (j * v).norm() / w.max(1e-3)
+                    <= (0.2 * e.norm()).max(1.0)
             });
             let holds = planner.settling(at_rest, self.frame_period_s);
             self.planner = Some(planner);
@@ -412,6 +409,12 @@ impl ServoLaw {
         }
         self.planner = Some(planner);
         driven
+    }
+
+    /// The part of a gap between command and pressure that the pressure loop closes: it stops
+    /// within its deadband of a setpoint.
+    fn beyond_deadband(&self, gap: Vector3<f64>) -> Vector3<f64> {
+        gap.map(|g| g.signum() * (g.abs() - self.deadband_pa).max(0.0))
     }
 
     /// The motion gate, 1 / (1 + (v / v0)^2) for the image speed v (the fastest of the last
