@@ -372,14 +372,14 @@ fn calibration_at_the_look_pose_is_not_fooled_by_a_look_alike() {
 }
 
 /// `servo.law` picks the law a target runs: the paper's holds the smallest sPAM pressure at
-/// zero and J constant, where the default ("ibvs") keeps the smallest at `min_pressure_pa` and
-/// corrects J by Broyden.
+/// zero and J constant, where "ibvs" (and the default, "plan", once its move has run) keeps the
+/// smallest at `min_pressure_pa` and corrects J by Broyden.
 #[test]
 fn servo_law_paper_runs_the_papers_law() {
     let mut config = softarm_server::config::load(&[]).unwrap();
     assert_eq!(
         config.servo.law,
-        softarm_server::servo::LawKind::Ibvs,
+        softarm_server::servo::LawKind::Plan,
         "the default law"
     );
     config.servo.law = softarm_server::servo::LawKind::Paper;

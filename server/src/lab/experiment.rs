@@ -81,6 +81,7 @@ fn prefix(
     calibrate_at_pose: bool,
 ) -> anyhow::Result<(LockstepRobot, Calibration, ServoSession)> {
     let mut r = LockstepRobot::new(config)?;
+    r.identify_observer_as_at_start()?;
     r.set(r.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
     r.wait_s(7.0);
     let j = calibrate(&mut r, &config.servo)?;

@@ -90,6 +90,17 @@ impl LockstepRobot {
         Ok(())
     }
 
+    /// [`Self::identify_observer`] where the sim backend would at start
+    /// (`control.observer_identify_at_start`, and no `control.observer_curves`): the console as
+    /// it ships, whose planning law plans with the curves.
+    pub fn identify_observer_as_at_start(&mut self) -> anyhow::Result<()> {
+        let control = &self.config.control;
+        if control.observer_identify_at_start && control.observer_curves.is_none() {
+            self.identify_observer()?;
+        }
+        Ok(())
+    }
+
     /// One control period; true when the camera delivered a new frame.
     pub fn cycle(&mut self) -> bool {
         self.cycle_blind();

@@ -268,8 +268,9 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
         return super::ablate::run(&config, args.json);
     }
 
-    // J and the baseline, in lockstep.
+    // J and the baseline, in lockstep, on the console as it ships.
     let mut lock = LockstepRobot::new(&config)?;
+    lock.identify_observer_as_at_start()?;
     lock.set(lock.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
     lock.wait_s(7.0);
     let mut stages = crate::progress::Stages::new(
@@ -426,6 +427,7 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
     let mut paced = config.clone();
     paced.sim.camera.fps = ((live_fps * 2.0).round() / 2.0).clamp(5.0, config.sim.camera.fps);
     let mut lock = LockstepRobot::new(&paced)?;
+    lock.identify_observer_as_at_start()?;
     lock.set(lock.model.nominal_backbone_pa(), [0.0; 3], Source::Manual);
     lock.wait_s(7.0);
     stages.next();

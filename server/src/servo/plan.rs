@@ -178,6 +178,18 @@ const MIN_DRIVE_PA: f64 = 150.0;
 /// After the move, the body is given at most this long to come to rest before "ibvs" takes
 /// over, s.
 const MAX_SETTLE_S: f64 = 1.0;
+/// The fastest the planned move may move the image by J, px a frame. Fully open from a vented
+/// arm, the first fast sPAM moved green's image out of the tracker's hold; at 10 px a frame the
+/// ablation's moves took 0.03 s longer (`bench servo --ablate`), and none was lost.
+const MAX_IMAGE_PX_PER_FRAME: f64 = 10.0;
+/// Once "ibvs" has settled the target (the servo's verdict), how fast the level a plan chose
+/// returns to the floor (`servo.min_pressure_pa`), Pa a frame. The level is a means to a fast
+/// move, and the rest of the console (a pick and place's approach, the jog) works from the
+/// floor: at a raised level the arm is shorter, and the cup did not reach the lid. Equal
+/// pressures barely move the image, and "ibvs" corrects what they do; returning from the
+/// handover instead, at 100 Pa a frame, doubled the median move between targets in `bench servo`
+/// (0.9 to 1.6 s), and 60 Pa a frame after the verdict left one of three unsettled.
+pub const LEVEL_RETURN_PA_PER_FRAME: f64 = 30.0;
 
 /// How long a second-order body of this frequency (rad/s) and damping takes to stay within
 /// `BAND` of a step: the envelope of its slowest mode.
@@ -213,6 +225,12 @@ impl Planner {
     /// Whether this target's move is still to be planned.
     pub fn looking(&self) -> bool {
         self.phase == Phase::Look
+    }
+
+    /// Whether "ibvs" has this target: the planned move has run and the body has come to rest
+    /// (or there was no move to plan).
+    pub fn handed_over(&self) -> bool {
+        self.phase == Phase::Done
     }
 
     /// Nothing to plan for this target (already in the band, or no J to plan with).
@@ -299,6 +317,7 @@ impl Planner {
         frame_period_s: f64,
         max_pa: f64,
         max_step_pa: f64,
+        jacobian: &Matrix2x3<f64>,
     ) -> Option<Vector3<f64>> {
         let Phase::Move { target, frames, last } = self.phase else {
             return None;
@@ -306,17 +325,23 @@ impl Planner {
         let t = frame_period_s.max(1e-3);
         let mut driving = false;
         let mut out = target;
+        let step = max_step_pa.max(1.0);
+        let opening = self.opening(measured, target, t, jacobian);
         for i in 0..3 {
             let (p, to) = (measured[i].max(0.0), target[i]);
             let fill = to > p;
             let left_s = self.valves[i].transit_s(p, to).unwrap_or(0.0);
             if (to - p).abs() < MIN_DRIVE_PA || left_s <= 0.5 * t + self.pressure_loop.lag_s {
+                // Near its target: the target, reached from the last setpoint by at most a step
+                // a frame (a jump there opens a fast valve fully, and the image outruns the
+                // tracker).
+                out[i] = to.clamp(last[i] - step, last[i] + step);
+                driving |= out[i] != to;
                 continue;
             }
             driving = true;
             let rate = self.valves[i].rate(p, fill).unwrap_or(0.0);
-            let past = 1.25 / self.pressure_loop.kp_per_pa.max(1e-9) + rate * t;
-            let step = max_step_pa.max(1.0);
+            let past = opening * (1.25 / self.pressure_loop.kp_per_pa.max(1e-9) + rate * t);
             out[i] = if fill {
                 (p + past).min(last[i] + step).min(to.max(last[i]))
             } else {
@@ -340,6 +365,27 @@ impl Planner {
             last: out,
         };
         Some(out)
+    }
+
+    /// How far the driven valves open this frame, 0-1: fully, unless the image would then move
+    /// faster than [`MAX_IMAGE_PX_PER_FRAME`] by J (the tracker loses a feature that jumps
+    /// further between frames). The loop's valve opening is about kp times its setpoint's lead,
+    /// so a lead scaled by this scales the flow.
+    fn opening(&self, measured: Vector3<f64>, target: Vector3<f64>, t: f64, jacobian: &Matrix2x3<f64>) -> f64 {
+        let per_frame = Vector3::from_fn(|i, _| {
+            let (p, to) = (measured[i].max(0.0), target[i]);
+            if (to - p).abs() < MIN_DRIVE_PA {
+                return 0.0;
+            }
+            let rate = self.valves[i].rate(p, to > p).unwrap_or(0.0);
+            (to - p).signum() * (rate * t).min((to - p).abs())
+        });
+        let px = (jacobian * per_frame).norm();
+        if px > MAX_IMAGE_PX_PER_FRAME {
+            MAX_IMAGE_PX_PER_FRAME / px
+        } else {
+            1.0
+        }
     }
 
     /// A frame while the body settles after the move: whether the command still holds. Once
@@ -429,7 +475,7 @@ mod tests {
         let t = 1.0 / 30.0;
         let mut p = from;
         let mut frames = [0; 3];
-        while let Some(cmd) = planner.drive(p, t, 30000.0, 1200.0) {
+        while let Some(cmd) = planner.drive(p, t, 30000.0, 1200.0, &jacobian(p)) {
             for i in 0..3 {
                 let fill = cmd[i] > p[i];
                 let step = valves[i].rate(p[i], fill).unwrap() * t;

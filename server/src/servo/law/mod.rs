@@ -56,6 +56,8 @@ pub struct ServoLaw {
     correction: Matrix2x3<f64>,
     pub desired_px: [f64; 2],
     pressures: Vector3<f64>,
+    /// The last step's setpoints: under the planning law's move, its drive, not the target.
+    commanded: Vector3<f64>,
     initial_error: Option<f64>,
     settled_frames: u32,
     /// The feature and the measured pressures over the last [`REST_FRAMES`] frames.
@@ -98,6 +100,7 @@ impl ServoLaw {
             correction: Matrix2x3::zeros(),
             desired_px,
             pressures: Vector3::from(pressures_pa),
+            commanded: Vector3::from(pressures_pa),
             initial_error: None,
             settled_frames: 0,
             recent: std::collections::VecDeque::with_capacity(REST_FRAMES + 1),
@@ -189,8 +192,10 @@ impl ServoLaw {
         let Some(s) = feature_px else {
             self.recent.clear();
             self.last_error = None;
+            // Hold what was commanded: the planned move's target at once would open the valves
+            // fully while the image is not watched.
             return LawStep {
-                pressures_pa: self.pressures.into(),
+                pressures_pa: self.commanded.into(),
                 error_px: [f64::NAN; 2],
                 state: ServoState::Lost,
                 in_band: false,
@@ -329,15 +334,23 @@ impl ServoLaw {
                     p[i] = p[i].clamp(reached - cfg.lead_pa, reached + cfg.lead_pa);
                 }
             }
-            // The null space (equal pressures) keeps the smallest at min_pressure_pa; under the
-            // planning law, at least there (it keeps the level its plan chose).
+            // The null space (equal pressures) keeps the smallest at min_pressure_pa. Under the
+            // planning law, at least there; the level its plan chose returns there at a bounded
+            // rate once "ibvs" has settled the target.
             let lowest = p.min();
             let lift = cfg.min_pressure_pa - lowest;
-            p.add_scalar_mut(if self.planner.is_some() { lift.max(0.0) } else { lift });
+            p.add_scalar_mut(match &self.planner {
+                None => lift,
+                Some(planner) if planner.handed_over() && state == ServoState::Settled => {
+                    lift.max(-super::plan::LEVEL_RETURN_PA_PER_FRAME)
+                }
+                Some(_) => lift.max(0.0),
+            });
             self.pressures = p.map(|v| v.clamp(0.0, self.max_pa));
         }
+        self.commanded = driven.unwrap_or(self.pressures);
         LawStep {
-            pressures_pa: driven.unwrap_or(self.pressures).into(),
+            pressures_pa: self.commanded.into(),
             error_px: [e[0], e[1]],
             state,
             in_band: settled_now,
@@ -403,7 +416,13 @@ impl ServoLaw {
                 planner.skip();
             }
         }
-        let mut driven = planner.drive(measured, self.frame_period_s, self.max_pa, cfg.max_step_pa);
+        let mut driven = planner.drive(
+            measured,
+            self.frame_period_s,
+            self.max_pa,
+            cfg.max_step_pa,
+            &self.jacobian.px_per_pa,
+        );
         if driven.is_none() && planner.settling_now() {
             driven = Some(self.pressures);
         }
