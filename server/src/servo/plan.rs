@@ -306,11 +306,12 @@ impl Planner {
 
     /// This frame's setpoints for the move under way, from the measured pressures: a chamber
     /// whose transit from where it is, by its curve, outlasts the rest of this frame and the
-    /// valve's lag is driven at full opening (a setpoint past it by 1 / kp and a frame's worth of
-    /// its rate); the others are set to the target. Where the valve is fast (high in the range),
-    /// a driven setpoint moves at most `max_step_pa` a frame (`servo.max_step_pa`): the image then
-    /// moves no faster than the tracker follows. None once every chamber has switched (or the
-    /// move has run [`MAX_MOVE_S`]): the body then settles.
+    /// valve's lag is driven open (a setpoint past it by 1 / kp and a frame's worth of its rate,
+    /// scaled by `opening` so that J moves the image at most `MAX_IMAGE_PX_PER_FRAME`);
+    /// the others go to the target. Either setpoint moves at most `max_step_pa` a frame
+    /// (`servo.max_step_pa`) from the last one, so that the image moves no faster than the
+    /// tracker follows. None once every chamber has reached its target (or the move has run
+    /// [`MAX_MOVE_S`]): the body then settles.
     pub fn drive(
         &mut self,
         measured: Vector3<f64>,
