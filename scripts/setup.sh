@@ -17,6 +17,7 @@ command -v npm >/dev/null || APT_PACKAGES+=(nodejs npm)
 RERUN_SDK_VERSION=0.36.3
 PYMODBUS_VERSION=3.16.1
 SCHEMATHESIS_VERSION=4.32.5
+PYELASTICA_VERSION=1.0.0
 
 say() { echo "setup: $*"; }
 
@@ -39,11 +40,12 @@ fi
 
 # Python tools: rerun-sdk to verify recordings (and the viewer), scipy for the model benchmark,
 # pymodbus (and pyserial, for RTU) as the independent Modbus peer of the hardware tests, and
-# schemathesis to fuzz the REST API against its OpenAPI.
-if ! .venv/bin/python -c "import rerun, scipy, serial, pymodbus, schemathesis, sys; from importlib.metadata import version; sys.exit(0 if rerun.__version__ == '$RERUN_SDK_VERSION' and pymodbus.__version__ == '$PYMODBUS_VERSION' and version('schemathesis') == '$SCHEMATHESIS_VERSION' else 1)" 2>/dev/null; then
-  say "creating .venv with rerun-sdk==$RERUN_SDK_VERSION, pymodbus==$PYMODBUS_VERSION and schemathesis==$SCHEMATHESIS_VERSION"
+# schemathesis to fuzz the REST API against its OpenAPI, and pyelastica (Cosserat rods) as the
+# independent peer of the simulator's rod.
+if ! .venv/bin/python -c "import rerun, scipy, serial, pymodbus, schemathesis, elastica, sys; from importlib.metadata import version; sys.exit(0 if rerun.__version__ == '$RERUN_SDK_VERSION' and pymodbus.__version__ == '$PYMODBUS_VERSION' and version('schemathesis') == '$SCHEMATHESIS_VERSION' and version('pyelastica') == '$PYELASTICA_VERSION' else 1)" 2>/dev/null; then
+  say "creating .venv with rerun-sdk==$RERUN_SDK_VERSION, pymodbus==$PYMODBUS_VERSION, schemathesis==$SCHEMATHESIS_VERSION and pyelastica==$PYELASTICA_VERSION"
   python3 -m venv .venv
-  .venv/bin/pip install --quiet --disable-pip-version-check "rerun-sdk==$RERUN_SDK_VERSION" numpy scipy "pymodbus==$PYMODBUS_VERSION" pyserial "schemathesis==$SCHEMATHESIS_VERSION"
+  .venv/bin/pip install --quiet --disable-pip-version-check "rerun-sdk==$RERUN_SDK_VERSION" numpy scipy "pymodbus==$PYMODBUS_VERSION" pyserial "schemathesis==$SCHEMATHESIS_VERSION" "pyelastica==$PYELASTICA_VERSION"
 fi
 
 # Browser-side libraries for web/ and the browser tests.

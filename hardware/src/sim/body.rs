@@ -126,13 +126,17 @@ impl TruthModel {
         friction: [f64; 3],
     ) -> [f64; 3] {
         let lengths = params.spam_lengths(bend, length);
-        std::array::from_fn(|i| {
-            let eps = 1.0 - lengths[i] / self.spam_length_m;
-            let base = spam_pa[i].max(0.0) * self.body.spam_stiffness_scale[i] * self.table.per_pa(eps.max(0.0));
-            // Stretched past its flat length, the film itself carries the load, whatever the pressure.
-            let strap = STRAP_EA_N * (-eps).max(0.0);
-            (base + strap) * (1.0 + friction[i])
-        })
+        std::array::from_fn(|i| self.tension(i, spam_pa[i], lengths[i], friction[i]))
+    }
+
+    /// sPAM `i`'s true tension at gauge pressure `pa` and length `length_m`, with its friction:
+    /// the membrane model's (scaled by the sim's stiffness error), and past its flat length the
+    /// film's own, whatever the pressure.
+    pub fn tension(&self, i: usize, pa: f64, length_m: f64, friction: f64) -> f64 {
+        let eps = 1.0 - length_m / self.spam_length_m;
+        let base = pa.max(0.0) * self.body.spam_stiffness_scale[i] * self.table.per_pa(eps.max(0.0));
+        let strap = STRAP_EA_N * (-eps).max(0.0);
+        (base + strap) * (1.0 + friction)
     }
 
     /// Generalised force on (w_x, w_y, l): minus the gradient of the elastic and gravitational
@@ -455,9 +459,9 @@ impl Body {
         let v = v + a * dt;
         s.bend_rate = [v[0], v[1]];
         s.length_rate = v[2];
-        // Dahl friction: over each sPAM's length change dx, its friction moves toward
-        // +-hysteresis (the sign of dx: more tension while being stretched, less while
-        // returning) by |dx| / friction_length; at rest it stays where the motion left it.
+        // Dahl friction: over each sPAM's length change dx, its friction moves toward its
+        // direction's value (none while being stretched, -hysteresis while returning) by
+        // |dx| / friction_length; at rest it stays where the motion left it.
         let (h, lambda) = (self.truth.body.hysteresis, self.truth.body.friction_length_m.max(1e-6));
         for i in 0..3 {
             let (sn, c) = params.spam_angles_rad[i].sin_cos();
@@ -472,16 +476,19 @@ impl Body {
 }
 
 /// One step of Dahl friction over a length change `dx`: the friction (a fraction of the tension)
-/// moves toward `+-hysteresis` (the sign of `dx`) by `|dx| / friction_length_m` of the way.
+/// moves by `|dx| / friction_length_m` of the way toward its direction's value. The paper's loop
+/// is asymmetric (Fig. 8c): the stretch follows Eq. (4), and the return runs below it. So the
+/// value is 0 while stretching (`dx > 0`) and `-hysteresis` while returning.
 pub fn dahl(friction: f64, dx: f64, hysteresis: f64, friction_length_m: f64) -> f64 {
-    friction + (dx.abs() / friction_length_m.max(1e-6)).min(1.0) * (hysteresis * dx.signum() - friction)
+    let toward = if dx > 0.0 { 0.0 } else { -hysteresis };
+    friction + (dx.abs() / friction_length_m.max(1e-6)).min(1.0) * (toward - friction)
 }
 
 /// Paper Fig. 8(c) on the bench, with the simulated robot's friction: one sPAM of geometry `g`
 /// at `pressure_pa`, held at one end and stretched from its zero-tension length by a linear
 /// actuator in `steps` increments up to `max_stretch_m`, then returned the same way. Answers
 /// (stretch, measured tension, stretching) at each increment: Eq. (4)'s tension with the body's
-/// Dahl friction, more while stretching and less on the way back.
+/// Dahl friction, none while stretching and less on the way back.
 pub fn stretch_test(
     body: &BodyConfig,
     g: &crate::model::SpamGeometry,

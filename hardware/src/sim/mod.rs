@@ -12,6 +12,7 @@ pub mod faults;
 mod paint;
 pub mod pipeline;
 pub mod pneumatics;
+pub mod rod;
 pub mod scene;
 pub mod tracker;
 

@@ -5,7 +5,9 @@ use anyhow::{bail, Context};
 use clap::{Args, Subcommand};
 use softarm_hardware::model::RobotModel;
 use softarm_hardware::rig::{Camera, Clock, Frame, VirtualClock};
+use softarm_hardware::sim::body::TruthModel;
 use softarm_hardware::sim::camera::Fisheye;
+use softarm_hardware::sim::rod::{Rod, RodLoad};
 use softarm_hardware::sim::SimHandle;
 use std::path::{Path, PathBuf};
 
@@ -16,6 +18,28 @@ pub enum SimCommand {
     /// The simulated robot as a device: a Modbus TCP server with the `[rig]` register map (that
     /// of config/hardware.toml unless --config gives one) and the tip camera as MJPEG over HTTP.
     Rig(RigArgs),
+    /// The true body's rest shape at these pressures and load, from the simulator's rod (#31):
+    /// for comparing with another solver.
+    Statics(StaticsArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct StaticsArgs {
+    /// sPAM gauge pressures P1,P2,P3 in Pa.
+    #[arg(long, value_name = "P1,P2,P3", allow_hyphen_values = true, value_parser = parse_floats::<3>)]
+    pub pressures: [f64; 3],
+    /// Backbone gauge pressure, Pa (default: nominal).
+    #[arg(long, value_name = "P", allow_hyphen_values = true, value_parser = parse_finite)]
+    pub backbone: Option<f64>,
+    /// A payload at the tip, kg, besides what the tip always carries.
+    #[arg(long, value_name = "M", default_value_t = 0.0, allow_hyphen_values = true, value_parser = parse_finite)]
+    pub load_kg: f64,
+    /// The rod's segments of constant curvature.
+    #[arg(long, value_name = "N", default_value_t = softarm_hardware::sim::rod::DEFAULT_SEGMENTS)]
+    pub segments: usize,
+    /// Print JSON rather than a line.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -49,6 +73,7 @@ pub struct SnapshotArgs {
 pub fn run(config_files: &[PathBuf], command: SimCommand) -> anyhow::Result<()> {
     match command {
         SimCommand::Snapshot(args) => snapshot(config_files, &args),
+        SimCommand::Statics(args) => statics(config_files, &args),
         SimCommand::Rig(args) => {
             let mut config = crate::config::load(config_files)?;
             if config.rig.is_none() {
@@ -70,6 +95,92 @@ pub fn write_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> anyhow::Re
     encoder.set_depth(png::BitDepth::Eight);
     let mut writer = encoder.write_header().context("png header")?;
     writer.write_image_data(rgb).context("png data")?;
+    Ok(())
+}
+
+fn statics(config_files: &[PathBuf], args: &StaticsArgs) -> anyhow::Result<()> {
+    let config = crate::config::load(config_files)?;
+    let model = RobotModel::new(&config.robot)?;
+    let backbone = args.backbone.unwrap_or(model.nominal_backbone_pa());
+    if !(0.0..=model.max_backbone_pa()).contains(&backbone) {
+        bail!(
+            "--backbone must lie within 0..={} Pa (got {backbone})",
+            model.max_backbone_pa()
+        );
+    }
+    if let Some(p) = args
+        .pressures
+        .iter()
+        .find(|p| !(0.0..=model.max_spam_pa()).contains(*p))
+    {
+        bail!(
+            "sPAM pressures must lie within 0..={} Pa (got {p})",
+            model.max_spam_pa()
+        );
+    }
+    if args.load_kg < 0.0 {
+        bail!("--load-kg must be at least 0 (got {})", args.load_kg);
+    }
+    if !(2..=256).contains(&args.segments) {
+        bail!("--segments must lie within 2..=256 (got {})", args.segments);
+    }
+    let truth = TruthModel::new(&model, &config.sim.body);
+    let rod = Rod::new(&truth, args.segments);
+    let load = RodLoad {
+        spam_pa: args.pressures,
+        backbone_pa: backbone,
+        payload_kg: args.load_kg,
+        friction: [0.0; 3],
+    };
+    let rest = rod.solve(&load, None);
+    let tip = rest.tip_m();
+    if args.json {
+        let v = |p: &nalgebra::Vector3<f64>| [p[0], p[1], p[2]];
+        let (film_ei, wall_ei) = rod.stiffness(backbone);
+        let (_, tip_frame) = rest.frames[rest.frames.len() - 1];
+        let out = serde_json::json!({
+            "frame": "robot base: z along the straight arm, x down (gravity along +x)",
+            "pressures_pa": args.pressures,
+            "backbone_pa": backbone,
+            "load_kg": args.load_kg,
+            "tip_m": v(&tip),
+            "tip_axis": v(&tip_frame.column(2).into_owned()),
+            "shape_m": rest.frames.iter().map(|(p, _)| v(p)).collect::<Vec<_>>(),
+            "tension_n": rest.tensions_n,
+            "spam_length_m": rest.spam_lengths_m,
+            "moment_nm": rest.moments_nm,
+            "curvature_per_m": rest.curvatures_per_m(),
+            "wrinkling_moment_nm": rest.wrinkling_nm,
+            "wrinkled": rest.wrinkled(),
+            "collapsed": rest.collapsed(),
+            "converged": rest.converged,
+            "rod": {
+                "segments": args.segments,
+                "rest_length_m": truth.params(backbone).backbone_rest_length_m,
+                "bending_stiffness_nm2": film_ei + wall_ei,
+                "film_bending_stiffness_nm2": film_ei,
+                "axial_stiffness_n": rod.axial_stiffness_n(backbone),
+                "radius_m": 0.5 * model.config.backbone.diameter_m,
+                "spam_offset_m": truth.params(backbone).spam_offset_m,
+                "spam_angles_rad": truth.params(backbone).spam_angles_rad,
+                "arm_mass_kg": truth.body.arm_mass_kg,
+                "tip_mass_kg": truth.body.tip_mass_kg,
+            },
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        let state = if rest.collapsed() {
+            "collapsed"
+        } else if rest.wrinkled() {
+            "wrinkled"
+        } else {
+            "taut"
+        };
+        println!(
+            "tip at ({:.4}, {:.4}, {:.4}) m (robot base, x down); tensions {:.2}, {:.2}, {:.2} N; {state}",
+            tip[0], tip[1], tip[2], rest.tensions_n[0], rest.tensions_n[1], rest.tensions_n[2]
+        );
+    }
     Ok(())
 }
 

@@ -171,6 +171,7 @@ pub fn fig8(
             .map_or(f64::NAN, |p| p.1)
     };
     let return_ratio = mid(&back) / mid(&out);
+    let stretch_over_model = mid(&out) / mid(&model);
     let series = vec![
         Series {
             label: "Eq. (4), no friction".into(),
@@ -228,6 +229,7 @@ pub fn fig8(
             "max_stretch_m": max_stretch,
             "max_tension_n": bench.iter().map(|p| p.1).fold(0.0, f64::max),
             "return_over_stretch_at_mid": return_ratio,
+            "stretch_over_model_at_mid": stretch_over_model,
             "loop_work_mj": area,
         },
     });
