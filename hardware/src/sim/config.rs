@@ -72,9 +72,30 @@ pub struct BodyConfig {
     /// What the tip carries always: the camera, the cup and its fitting, kg.
     #[serde(default = "default_tip_mass_kg")]
     pub tip_mass_kg: f64,
-    /// The truth body's shape under gravity: this many segments of constant curvature each.
+    /// The truth body's shape under gravity: this many segments of constant curvature each
+    /// (with `truth = "arc"`).
     #[serde(default = "default_sag_segments")]
     pub sag_segments: usize,
+    /// Where the body's rest shape comes from: "arc" (the arc's coordinates with gravity's sag)
+    /// or "rod" (the rod of `sim/rod`: tendons, gravity on the deformed shape, sections that
+    /// wrinkle; the arc's coordinates carry the dynamics toward it).
+    #[serde(default)]
+    pub truth: BodyTruth,
+    /// The rod's segments (with `truth = "rod"`).
+    #[serde(default = "default_rod_segments")]
+    pub rod_segments: usize,
+    /// How often the rod's rest shape is solved again, s of robot time (with `truth = "rod"`).
+    #[serde(default = "default_rod_period_s")]
+    pub rod_period_s: f64,
+}
+
+/// The truth body's rest shape: `sim.body.truth`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BodyTruth {
+    #[default]
+    Arc,
+    Rod,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -127,6 +148,14 @@ fn default_tip_mass_kg() -> f64 {
 
 fn default_sag_segments() -> usize {
     8
+}
+
+fn default_rod_segments() -> usize {
+    8
+}
+
+fn default_rod_period_s() -> f64 {
+    0.02
 }
 
 fn default_friction_length_m() -> f64 {
@@ -289,6 +318,12 @@ impl SimConfig {
         non_negative("sim.body.tip_mass_kg", b.tip_mass_kg)?;
         if !(1..=64).contains(&b.sag_segments) {
             return Err(ConfigError::new("sim.body.sag_segments", "must be within 1..=64"));
+        }
+        if !(2..=64).contains(&b.rod_segments) {
+            return Err(ConfigError::new("sim.body.rod_segments", "must be within 2..=64"));
+        }
+        if !(b.rod_period_s.is_finite() && b.rod_period_s > 0.0 && b.rod_period_s <= 0.1) {
+            return Err(ConfigError::new("sim.body.rod_period_s", "must lie in (0, 0.1] s"));
         }
         let c = &self.camera;
         if !(16..=4096).contains(&c.width) || !(16..=4096).contains(&c.height) {

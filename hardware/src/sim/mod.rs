@@ -71,6 +71,8 @@ pub struct SimWorld {
     tracker: tracker::EmTracker,
     /// The physics step's sag of the true shape, and when it was computed.
     sag: Option<body::Sag>,
+    /// With `sim.body.truth = "rod"`: the rod's rest shape, which the arc's dynamics follow.
+    rod: Option<rod::live::LiveRod>,
 }
 
 impl SimWorld {
@@ -97,6 +99,8 @@ impl SimWorld {
             buckling_radius_m: 0.5 * model.config.backbone.diameter_m,
             tracker: tracker::EmTracker::new(config.seed.wrapping_add(10)),
             sag: None,
+            rod: (config.body.truth == config::BodyTruth::Rod)
+                .then(|| rod::live::LiveRod::new(config.body.rod_segments, config.body.rod_period_s)),
         }
     }
 
@@ -121,19 +125,31 @@ impl SimWorld {
 
     /// The tip for a body state, on the true shape at the present pressures and load.
     fn pose_of(&self, state: &body::BodyState) -> TipPose {
+        let shape = self.true_shape(state);
+        TipPose::from_robot(self.config.scene.base_position_m, shape.tip_m, shape.robot_from_tip)
+    }
+
+    /// The true shape's tip for a body state: the rod's (moved with the arc since its solve), or
+    /// the arc sagging under its weight and load.
+    fn true_shape(&self, state: &body::BodyState) -> body::TipShape {
+        if let Some(shape) = self.rod.as_ref().and_then(|r| r.shape(state)) {
+            return shape;
+        }
         let truth = &self.body.truth;
-        let shape = truth.shape(
+        truth.shape(
             &truth.params(self.true_pressures()[0]),
             state,
             self.scene.carried_mass_kg(),
-        );
-        TipPose::from_robot(self.config.scene.base_position_m, shape.tip_m, shape.robot_from_tip)
+        )
     }
 
     /// The tip on the true shape, for the physics step: the sag is recomputed every
     /// [`body::SAG_PERIOD_S`] of robot time (or after a jump), and moved with the arc between.
     fn step_pose(&mut self) -> TipPose {
         let (state, backbone, payload) = (self.body.state, self.true_pressures()[0], self.scene.carried_mass_kg());
+        if let Some(shape) = self.rod.as_ref().and_then(|r| r.shape(&state)) {
+            return TipPose::from_robot(self.config.scene.base_position_m, shape.tip_m, shape.robot_from_tip);
+        }
         let sag = match self.sag {
             Some(sag) if sag.holds(&state, self.time_s, backbone, payload) => sag,
             _ => {
@@ -180,10 +196,20 @@ impl SimWorld {
         for c in &mut self.chambers {
             c.step(dt, &self.config.pneumatics, supply);
         }
-        let payload = self.scene.carried_mass_kg();
+        let (payload, pressures) = (self.scene.carried_mass_kg(), self.true_pressures());
+        if let Some(rod) = &mut self.rod {
+            rod.update(
+                &self.body.truth,
+                self.time_s,
+                pressures,
+                payload,
+                self.body.state.friction,
+            );
+        }
         let pose = self.step_pose();
+        let rest = self.rod.as_ref().map_or(nalgebra::Vector3::zeros(), |r| r.correction());
         let contact = self.contact_generalised_force(&pose);
-        self.body.step(dt, self.true_pressures(), payload, contact);
+        self.body.step(dt, pressures, payload, contact + rest);
         let pose = self.step_pose();
         if let Some(GripEvent::Picked(name)) = self.scene.step_gripper(dt, &pose, self.vacuum) {
             self.log(format!("gripper sealed on {name} and holds it"));
@@ -303,15 +329,7 @@ impl SimWorld {
 
     /// The tip in the robot's base frame, from the truth body (what a perfect tracker sees).
     pub fn true_tip_m(&self) -> [f64; 3] {
-        let truth = &self.body.truth;
-        truth
-            .shape(
-                &truth.params(self.true_pressures()[0]),
-                &self.body.state,
-                self.scene.carried_mass_kg(),
-            )
-            .tip_m
-            .into()
+        self.true_shape(&self.body.state).tip_m.into()
     }
 
     pub fn set_vacuum(&mut self, on: bool) {
@@ -376,24 +394,14 @@ impl SimWorld {
             c.pressure_abs = atm + p.max(0.0);
         }
         let spam = crate::rig::spams(&pressures_pa);
-        self.body.state = self
-            .body
-            .truth
-            .equilibrium(spam, pressures_pa[0], self.scene.carried_mass_kg());
+        let payload = self.scene.carried_mass_kg();
+        self.body.state = self.body.truth.equilibrium(spam, pressures_pa[0], payload);
+        if let Some(rod) = &mut self.rod {
+            rod.forget();
+            rod.update(&self.body.truth, self.time_s, pressures_pa, payload, [0.0; 3]);
+            self.body.state = rod.rest().unwrap_or(self.body.state);
+        }
     }
-}
-
-/// The scene's objects and the vacuum cup (kind "gripper"), with their pixels from `pose`.
-fn objects_seen(scene: &Scene, pose: &TipPose, lens: &Fisheye) -> Vec<ObjectInfo> {
-    let mut objects = scene.objects(|p| lens.project_world(pose, p));
-    let cup = pose.cup_world(scene.config.gripper_reach_m);
-    objects.push(ObjectInfo {
-        name: "cup".into(),
-        kind: "gripper",
-        position_m: [cup[0], cup[1], cup[2]],
-        pixel: lens.project_world(pose, cup),
-    });
-    objects
 }
 
 /// A handle on the shared world, cheap to clone: the rig side, the camera side and the API each hold one.
@@ -442,7 +450,7 @@ impl SimHandle {
     /// Every named object, and the vacuum cup (kind "gripper"), with their pixels in this view.
     pub fn objects(&self, lens: &Fisheye) -> Vec<ObjectInfo> {
         let w = self.lock();
-        objects_seen(&w.scene, &w.tip_pose(), lens)
+        scene::objects_seen(&w.scene, &w.tip_pose(), lens)
     }
 
     pub fn camera(&self) -> SimCamera {
@@ -567,8 +575,13 @@ impl Camera for SimCamera {
             let motion = lens
                 .project_world(&start, ahead)
                 .map_or([0.0; 2], |p| [lens.cx - p[0], lens.cy - p[1]]);
-            self.pipeline
-                .expose(time, &self.rendered, objects_seen(&scene, &pose, &lens), motion, w);
+            self.pipeline.expose(
+                time,
+                &self.rendered,
+                scene::objects_seen(&scene, &pose, &lens),
+                motion,
+                w,
+            );
         }
         let Some(arrived) = self.pipeline.arrived(now) else {
             return Ok(false);

@@ -373,3 +373,15 @@ impl Scene {
         self.config.targets.iter().find(|t| t.name == name)
     }
 }
+/// The scene's objects and the vacuum cup (kind "gripper"), with their pixels from `pose`.
+pub fn objects_seen(scene: &Scene, pose: &TipPose, lens: &super::camera::Fisheye) -> Vec<ObjectInfo> {
+    let mut objects = scene.objects(|p| lens.project_world(pose, p));
+    let cup = pose.cup_world(scene.config.gripper_reach_m);
+    objects.push(ObjectInfo {
+        name: "cup".into(),
+        kind: "gripper",
+        position_m: [cup[0], cup[1], cup[2]],
+        pixel: lens.project_world(pose, cup),
+    });
+    objects
+}

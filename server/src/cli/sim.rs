@@ -7,7 +7,7 @@ use softarm_hardware::model::RobotModel;
 use softarm_hardware::rig::{Camera, Clock, Frame, VirtualClock};
 use softarm_hardware::sim::body::TruthModel;
 use softarm_hardware::sim::camera::Fisheye;
-use softarm_hardware::sim::rod::{Rod, RodLoad};
+use softarm_hardware::sim::rod::{self, Rod, RodLoad};
 use softarm_hardware::sim::SimHandle;
 use std::path::{Path, PathBuf};
 
@@ -125,18 +125,19 @@ fn statics(config_files: &[PathBuf], args: &StaticsArgs) -> anyhow::Result<()> {
         bail!("--segments must lie within 2..=256 (got {})", args.segments);
     }
     let truth = TruthModel::new(&model, &config.sim.body);
-    let rod = Rod::new(&truth, args.segments);
+    let mut rod = Rod::new(args.segments);
     let load = RodLoad {
         spam_pa: args.pressures,
         backbone_pa: backbone,
         payload_kg: args.load_kg,
         friction: [0.0; 3],
     };
-    let rest = rod.solve(&load, None);
+    rod.solve(&truth, &load);
+    let rest = rod.statics(&truth, backbone);
     let tip = rest.tip_m();
     if args.json {
         let v = |p: &nalgebra::Vector3<f64>| [p[0], p[1], p[2]];
-        let (film_ei, wall_ei) = rod.stiffness(backbone);
+        let (film_ei, wall_ei) = rod::bending_stiffness(&truth, backbone);
         let (_, tip_frame) = rest.frames[rest.frames.len() - 1];
         let out = serde_json::json!({
             "frame": "robot base: z along the straight arm, x down (gravity along +x)",
@@ -159,7 +160,7 @@ fn statics(config_files: &[PathBuf], args: &StaticsArgs) -> anyhow::Result<()> {
                 "rest_length_m": truth.params(backbone).backbone_rest_length_m,
                 "bending_stiffness_nm2": film_ei + wall_ei,
                 "film_bending_stiffness_nm2": film_ei,
-                "axial_stiffness_n": rod.axial_stiffness_n(backbone),
+                "axial_stiffness_n": rod::axial_stiffness_n(&truth, backbone),
                 "radius_m": 0.5 * model.config.backbone.diameter_m,
                 "spam_offset_m": truth.params(backbone).spam_offset_m,
                 "spam_angles_rad": truth.params(backbone).spam_angles_rad,
