@@ -459,9 +459,9 @@ impl Body {
         let v = v + a * dt;
         s.bend_rate = [v[0], v[1]];
         s.length_rate = v[2];
-        // Dahl friction: over each sPAM's length change dx, its friction moves toward its
-        // direction's value (none while being stretched, -hysteresis while returning) by
-        // |dx| / friction_length; at rest it stays where the motion left it.
+        // Dahl friction: over each sPAM's length change dx, its friction moves toward
+        // +-hysteresis (the sign of dx: more tension while being stretched, less while
+        // returning) by |dx| / friction_length; at rest it stays where the motion left it.
         let (h, lambda) = (self.truth.body.hysteresis, self.truth.body.friction_length_m.max(1e-6));
         for i in 0..3 {
             let (sn, c) = params.spam_angles_rad[i].sin_cos();
@@ -476,19 +476,21 @@ impl Body {
 }
 
 /// One step of Dahl friction over a length change `dx`: the friction (a fraction of the tension)
-/// moves by `|dx| / friction_length_m` of the way toward its direction's value. The paper's loop
-/// is asymmetric (Fig. 8c): the stretch follows Eq. (4), and the return runs below it. So the
-/// value is 0 while stretching (`dx > 0`) and `-hysteresis` while returning.
+/// moves toward `+-hysteresis` (the sign of `dx`) by `|dx| / friction_length_m` of the way.
+///
+/// The paper's loop is asymmetric (Fig. 8c: the stretch on Eq. (4), the return below it); this
+/// one is not yet (#31). Tried: `0` stretching and `-h` returning halves the loop and its damping
+/// (a lightly damped arm rang for 8 s in `servo.rs`); `-2h` keeps the width but lowers the mean
+/// tension by `h`, and the paper's law and the slow-valves robot then missed their bands.
 pub fn dahl(friction: f64, dx: f64, hysteresis: f64, friction_length_m: f64) -> f64 {
-    let toward = if dx > 0.0 { 0.0 } else { -hysteresis };
-    friction + (dx.abs() / friction_length_m.max(1e-6)).min(1.0) * (toward - friction)
+    friction + (dx.abs() / friction_length_m.max(1e-6)).min(1.0) * (hysteresis * dx.signum() - friction)
 }
 
 /// Paper Fig. 8(c) on the bench, with the simulated robot's friction: one sPAM of geometry `g`
 /// at `pressure_pa`, held at one end and stretched from its zero-tension length by a linear
 /// actuator in `steps` increments up to `max_stretch_m`, then returned the same way. Answers
 /// (stretch, measured tension, stretching) at each increment: Eq. (4)'s tension with the body's
-/// Dahl friction, none while stretching and less on the way back.
+/// Dahl friction, more while stretching and less on the way back.
 pub fn stretch_test(
     body: &BodyConfig,
     g: &crate::model::SpamGeometry,

@@ -53,8 +53,7 @@ pub struct BodyConfig {
     /// Axial mode, Hz.
     pub axial_frequency_hz: f64,
     pub damping_ratio: f64,
-    /// sPAM friction (Fig. 8c): the tension follows the membrane model while the sPAM is stretched
-    /// and falls this fraction below it while it returns.
+    /// sPAM friction: tension rises this fraction while stretching and falls while returning (Fig. 8c).
     pub hysteresis: f64,
     /// Dahl's friction length: how much sPAM length change takes the friction 63 % of the way
     /// to its new direction's value, m.

@@ -68,15 +68,15 @@ fn reproduce_all_quick_writes_every_figure_and_keeps_their_figures() {
         (fig8["knee_2l0_over_w"].as_f64().unwrap() - 1.444).abs() < 0.01,
         "{fig8}"
     );
-    // The paper's asymmetric loop: the stretch on Eq. (4), the return below it by the configured
-    // sim.body.hysteresis (0.08): a parameter, not a result.
+    // The loop's size is the configured sim.body.hysteresis (0.08), a parameter, not a result:
+    // (1 - h) / (1 + h) at mid-stroke, and the stretch h above Eq. (4).
     let back = fig8["force"]["return_over_stretch_at_mid"].as_f64().unwrap();
     let stretch = fig8["force"]["stretch_over_model_at_mid"].as_f64().unwrap();
     assert!(
-        (back - 0.92).abs() < 0.005 && fig8["force"]["loop_work_mj"].as_f64().unwrap() > 0.0,
+        (back - 0.858).abs() < 0.005 && fig8["force"]["loop_work_mj"].as_f64().unwrap() > 0.0,
         "{fig8}"
     );
-    assert!((stretch - 1.0).abs() < 1e-9, "{fig8}");
+    assert!((stretch - 1.08).abs() < 0.005, "{fig8}");
     for png in [
         "fig8a_l0_over_w.png",
         "fig8a_2l0_over_w.png",
