@@ -42,13 +42,25 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn a_control_cycle_does_not_allocate() {
-    let config = softarm_server::config::load(&[]).unwrap();
+    let arc = softarm_server::config::load(&[]).unwrap();
+    // The rod truth solves inside the cycle's read, every sim.body.rod_period_s.
+    let rod =
+        softarm_server::config::load(&[format!("{}/../config/robots/rod.toml", env!("CARGO_MANIFEST_DIR")).into()])
+            .unwrap();
+    assert_eq!(rod.sim.body.truth, softarm_hardware::sim::config::BodyTruth::Rod);
+    // One test, not two: the counting allocator is the process's.
+    for config in [arc, rod] {
+        cycles_do_not_allocate(&config);
+    }
+}
+
+fn cycles_do_not_allocate(config: &softarm_server::config::Config) {
     let LockstepRobot {
         mut control,
         clock,
         shared,
         ..
-    } = LockstepRobot::with_queue(&config, 8192).unwrap();
+    } = LockstepRobot::with_queue(config, 8192).unwrap();
     shared.setpoints.set(Setpoints {
         backbone_pa: 10_000.0,
         spam_pa: [8_000.0, 2_000.0, 0.0],

@@ -98,26 +98,29 @@ pub fn write_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> anyhow::Re
     Ok(())
 }
 
-fn statics(config_files: &[PathBuf], args: &StaticsArgs) -> anyhow::Result<()> {
-    let config = crate::config::load(config_files)?;
-    let model = RobotModel::new(&config.robot)?;
-    let backbone = args.backbone.unwrap_or(model.nominal_backbone_pa());
+/// The backbone pressure (nominal unless given), after checking it and the sPAMs' against the
+/// robot's limits.
+fn checked_pressures(model: &RobotModel, backbone: Option<f64>, spam: &[f64; 3]) -> anyhow::Result<f64> {
+    let backbone = backbone.unwrap_or(model.nominal_backbone_pa());
     if !(0.0..=model.max_backbone_pa()).contains(&backbone) {
         bail!(
             "--backbone must lie within 0..={} Pa (got {backbone})",
             model.max_backbone_pa()
         );
     }
-    if let Some(p) = args
-        .pressures
-        .iter()
-        .find(|p| !(0.0..=model.max_spam_pa()).contains(*p))
-    {
+    if let Some(p) = spam.iter().find(|p| !(0.0..=model.max_spam_pa()).contains(*p)) {
         bail!(
             "sPAM pressures must lie within 0..={} Pa (got {p})",
             model.max_spam_pa()
         );
     }
+    Ok(backbone)
+}
+
+fn statics(config_files: &[PathBuf], args: &StaticsArgs) -> anyhow::Result<()> {
+    let config = crate::config::load(config_files)?;
+    let model = RobotModel::new(&config.robot)?;
+    let backbone = checked_pressures(&model, args.backbone, &args.pressures)?;
     if args.load_kg < 0.0 {
         bail!("--load-kg must be at least 0 (got {})", args.load_kg);
     }
@@ -188,23 +191,7 @@ fn statics(config_files: &[PathBuf], args: &StaticsArgs) -> anyhow::Result<()> {
 fn snapshot(config_files: &[PathBuf], args: &SnapshotArgs) -> anyhow::Result<()> {
     let config = crate::config::load(config_files)?;
     let model = RobotModel::new(&config.robot)?;
-    let backbone = args.backbone.unwrap_or(model.nominal_backbone_pa());
-    if !(0.0..=model.max_backbone_pa()).contains(&backbone) {
-        bail!(
-            "--backbone must lie within 0..={} Pa (got {backbone})",
-            model.max_backbone_pa()
-        );
-    }
-    if let Some(p) = args
-        .pressures
-        .iter()
-        .find(|p| !(0.0..=model.max_spam_pa()).contains(*p))
-    {
-        bail!(
-            "sPAM pressures must lie within 0..={} Pa (got {p})",
-            model.max_spam_pa()
-        );
-    }
+    let backbone = checked_pressures(&model, args.backbone, &args.pressures)?;
     let clock = VirtualClock::new();
     let sim = SimHandle::new(&model, &config.sim, clock.clone());
     let [p1, p2, p3] = args.pressures;
