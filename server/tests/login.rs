@@ -88,7 +88,16 @@ fn the_login_url_buys_one_session_and_a_cookie_command_needs_the_pages_origin() 
         answer.contains(r#""cookie":true"#) && answer.contains("operator"),
         "{answer}"
     );
-    assert_eq!(http(&addr, "GET", "/api/state", &[&with_cookie], "").0, 200);
+    // 503 until the loop's first cycle (on a busy machine, a second or more after the start).
+    let started = std::time::Instant::now();
+    let state = loop {
+        let status = http(&addr, "GET", "/api/state", &[&with_cookie], "").0;
+        if status != 503 || started.elapsed() > std::time::Duration::from_secs(30) {
+            break status;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    assert_eq!(state, 200);
     let gripper = r#"{"vacuum": false}"#;
     let (status, _, answer) = http(&addr, "PUT", "/api/gripper", &[&with_cookie], gripper);
     assert_eq!(
