@@ -141,6 +141,7 @@ fn statics(config_files: &[PathBuf], args: &StaticsArgs) -> anyhow::Result<()> {
     if args.json {
         let v = |p: &nalgebra::Vector3<f64>| [p[0], p[1], p[2]];
         let (film_ei, wall_ei) = rod::bending_stiffness(&truth, backbone);
+        let params = truth.params(backbone);
         let (_, tip_frame) = rest.frames[rest.frames.len() - 1];
         let out = serde_json::json!({
             "frame": "robot base: z along the straight arm, x down (gravity along +x)",
@@ -160,13 +161,13 @@ fn statics(config_files: &[PathBuf], args: &StaticsArgs) -> anyhow::Result<()> {
             "converged": rest.converged,
             "rod": {
                 "segments": args.segments,
-                "rest_length_m": truth.params(backbone).backbone_rest_length_m,
+                "rest_length_m": params.backbone_rest_length_m,
                 "bending_stiffness_nm2": film_ei + wall_ei,
                 "film_bending_stiffness_nm2": film_ei,
                 "axial_stiffness_n": rod::axial_stiffness_n(&truth, backbone),
                 "radius_m": 0.5 * model.config.backbone.diameter_m,
-                "spam_offset_m": truth.params(backbone).spam_offset_m,
-                "spam_angles_rad": truth.params(backbone).spam_angles_rad,
+                "spam_offset_m": params.spam_offset_m,
+                "spam_angles_rad": params.spam_angles_rad,
                 "arm_mass_kg": truth.body.arm_mass_kg,
                 "tip_mass_kg": truth.body.tip_mass_kg,
             },

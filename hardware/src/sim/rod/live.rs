@@ -122,9 +122,4 @@ impl LiveRod {
     pub fn shape(&self, state: &BodyState) -> Option<TipShape> {
         self.sag.map(|sag| sag.apply(state))
     }
-
-    /// The last solve's cost: Newton's iterations.
-    pub fn iterations(&self) -> usize {
-        self.rod.iterations
-    }
 }

@@ -28,6 +28,7 @@ pub mod live;
 
 use super::body::{TruthModel, G};
 use crate::model::kinematics::{robot_from_tip, tip_from_arc};
+use crate::model::ArmParams;
 pub use beam::{InflatedBeam, COLLAPSE_TAUT_HALF_ANGLE_RAD};
 use nalgebra::{Matrix3, Vector2, Vector3};
 use std::f64::consts::PI;
@@ -81,17 +82,23 @@ impl RodStatics {
     }
 
     pub fn wrinkled(&self) -> bool {
-        self.taut_half_angle_rad.iter().any(|&a| a < PI)
+        wrinkled(&self.taut_half_angle_rad)
     }
 
     /// A section past [`COLLAPSE_TAUT_HALF_ANGLE_RAD`], or no equilibrium found.
     pub fn collapsed(&self) -> bool {
-        !self.converged
-            || self
-                .taut_half_angle_rad
-                .iter()
-                .any(|&a| a < COLLAPSE_TAUT_HALF_ANGLE_RAD)
+        collapsed(self.converged, &self.taut_half_angle_rad)
     }
+}
+
+/// Whether a section of these taut half-angles has wrinkled.
+fn wrinkled(alphas: &[f64]) -> bool {
+    alphas.iter().any(|&a| a < PI)
+}
+
+/// Whether a section is past [`COLLAPSE_TAUT_HALF_ANGLE_RAD`], or no equilibrium was found.
+fn collapsed(converged: bool, alphas: &[f64]) -> bool {
+    !converged || alphas.iter().any(|&a| a < COLLAPSE_TAUT_HALF_ANGLE_RAD)
 }
 
 /// The film's and the pressurised wall's bending stiffness at a backbone pressure, N m^2: the
@@ -191,10 +198,6 @@ impl Rod {
         }
     }
 
-    pub fn segments(&self) -> usize {
-        self.segments
-    }
-
     /// The next solve starts from the constant-curvature truth's equilibrium, not the last answer.
     pub fn forget(&mut self) {
         self.warm = false;
@@ -215,7 +218,8 @@ impl Rod {
             self.x[2 * n] = s.length_m / truth.params(load.backbone_pa).backbone_rest_length_m - 1.0;
             self.have_lu = false;
         }
-        evaluate(truth, n, load, &self.x, &mut self.current);
+        let setting = Setting::new(truth, load);
+        evaluate(&setting, n, &self.x, &mut self.current);
         self.converged = false;
         self.iterations = 0;
         let mut fresh = false;
@@ -227,7 +231,7 @@ impl Rod {
             }
             self.iterations += 1;
             if !self.have_lu {
-                self.refresh_jacobian(truth, load);
+                self.refresh_jacobian(&setting);
                 fresh = true;
             }
             self.step
@@ -240,7 +244,7 @@ impl Rod {
                 for ((t, x), s) in self.trial_x.iter_mut().zip(&self.x).zip(&self.step) {
                     *t = x + alpha * s;
                 }
-                evaluate(truth, n, load, &self.trial_x, &mut self.trial);
+                evaluate(&setting, n, &self.trial_x, &mut self.trial);
                 let trial = self.trial.norm();
                 // A chord step (an old Jacobian) must halve the residual; a fresh one, lower it.
                 if trial < if fresh { norm } else { 0.5 * norm } {
@@ -268,13 +272,13 @@ impl Rod {
         self.converged
     }
 
-    fn refresh_jacobian(&mut self, truth: &TruthModel, load: &RodLoad) {
+    fn refresh_jacobian(&mut self, setting: &Setting) {
         let m = 2 * self.segments + 1;
         self.trial_x.copy_from_slice(&self.x);
         for j in 0..m {
             let h = 1e-7 * (1.0 + self.x[j].abs());
             self.trial_x[j] = self.x[j] + h;
-            evaluate(truth, self.segments, load, &self.trial_x, &mut self.trial);
+            evaluate(setting, self.segments, &self.trial_x, &mut self.trial);
             self.trial_x[j] = self.x[j];
             for i in 0..m {
                 self.lu[i * m + j] = (self.trial.residual[i] - self.current.residual[i]) / h;
@@ -294,15 +298,12 @@ impl Rod {
         self.x[2 * self.segments]
     }
 
-    pub fn tensions_n(&self) -> [f64; 3] {
-        self.current.tensions
-    }
-
     /// Whether a section has wrinkled, and whether one has collapsed (or no equilibrium was found).
     pub fn wrinkled_collapsed(&self) -> (bool, bool) {
-        let wrinkled = self.current.alphas.iter().any(|&a| a < PI);
-        let collapsed = !self.converged || self.current.alphas.iter().any(|&a| a < COLLAPSE_TAUT_HALF_ANGLE_RAD);
-        (wrinkled, collapsed)
+        (
+            wrinkled(&self.current.alphas),
+            collapsed(self.converged, &self.current.alphas),
+        )
     }
 
     /// The last solve's answer in full.
@@ -324,20 +325,48 @@ impl Rod {
     }
 }
 
+/// What a solve's evaluations share: the load and the rod's parameters at its backbone pressure.
+struct Setting<'a> {
+    truth: &'a TruthModel,
+    load: &'a RodLoad,
+    params: ArmParams,
+    /// Each sPAM's (sin, cos) of its angle.
+    angles: [(f64, f64); 3],
+    radius_m: f64,
+    film_ei: f64,
+    wall_ei: f64,
+    ea: f64,
+}
+
+impl<'a> Setting<'a> {
+    fn new(truth: &'a TruthModel, load: &'a RodLoad) -> Self {
+        let params = truth.params(load.backbone_pa);
+        let (film_ei, wall_ei) = bending_stiffness(truth, load.backbone_pa);
+        Self {
+            truth,
+            load,
+            angles: params.spam_angles_rad.map(f64::sin_cos),
+            radius_m: 0.5 * truth.model.config.backbone.diameter_m,
+            film_ei,
+            wall_ei,
+            ea: axial_stiffness_n(truth, load.backbone_pa),
+            params,
+        }
+    }
+}
+
 /// Each section's elastic moment less the moment of what lies beyond it, at the unknowns `x`
 /// (x0, y0, x1, y1, ..., strain), into `out`.
-fn evaluate(truth: &TruthModel, n: usize, load: &RodLoad, x: &[f64], out: &mut Evaluation) {
-    let params = truth.params(load.backbone_pa);
+fn evaluate(setting: &Setting, n: usize, x: &[f64], out: &mut Evaluation) {
+    let (truth, load, params, angles) = (setting.truth, setting.load, &setting.params, &setting.angles);
+    let (radius, film_ei, wall_ei, ea) = (setting.radius_m, setting.film_ei, setting.wall_ei, setting.ea);
     let d = params.spam_offset_m;
     let ds0 = params.backbone_rest_length_m / n as f64;
-    let radius = 0.5 * truth.model.config.backbone.diameter_m;
-    let (film_ei, wall_ei) = bending_stiffness(truth, load.backbone_pa);
-    let ea = axial_stiffness_n(truth, load.backbone_pa);
     // The backbone's axial strain is the last unknown: the sPAMs' lengths depend on it, and
     // their pull (a flat sPAM pulled straight is a stiff strap) sets it.
     let strain = x[2 * n];
     out.lengths = std::array::from_fn(|i| {
-        let (s, c) = params.spam_angles_rad[i].sin_cos();
+        let (s, c) = angles[i];
         let bend: f64 = (0..n).map(|k| x[2 * k] * s - x[2 * k + 1] * c).sum();
         ds0 * n as f64 * (1.0 + strain) + d * bend
     });
@@ -369,7 +398,7 @@ fn evaluate(truth: &TruthModel, n: usize, load: &RodLoad, x: &[f64], out: &mut E
     let mut moment_beyond = tip_mass * out.frames[n].0;
     let mut weights = 0.0;
     let tendon = out.tensions.iter().enumerate().fold(Vector2::zeros(), |acc, (i, t)| {
-        let (s, c) = params.spam_angles_rad[i].sin_cos();
+        let (s, c) = angles[i];
         acc + t * d * Vector2::new(-s, c)
     });
     for k in (0..n).rev() {
