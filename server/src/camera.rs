@@ -5,7 +5,7 @@
 //! sensor's noise never repeats: a stuck driver or stream resends its last frame), and its
 //! frames are not passed on meanwhile (the servo would steer by a picture that no longer moves).
 //! The backend may do its own work beside each grab (the simulator publishes its scene's objects
-//! and applies fault requests there, see `crate::simulated`).
+//! and applies fault requests there, see `crate::simulator`).
 
 use crate::record::{EncodedFrame, RecorderInputs};
 use crate::vision::jpeg::JpegEncoder;
@@ -24,7 +24,7 @@ pub struct LatestFrame {
 /// What the camera thread shares with the API. The mutexes are shared with async code, never
 /// with the control thread.
 #[derive(Debug)]
-pub struct CameraShared {
+pub struct CameraHandle {
     pub width: u32,
     pub height: u32,
     pub frames: AtomicU64,
@@ -71,7 +71,7 @@ pub fn parse_frame_message(bytes: &[u8]) -> Option<(u64, f64, &[u8])> {
     Some((seq, time, &bytes[16..]))
 }
 
-impl CameraShared {
+impl CameraHandle {
     /// `clock` is the control loop's: a fault's time is on it.
     pub fn new(width: u32, height: u32, clock: &dyn Clock) -> Arc<Self> {
         Arc::new(Self {
@@ -186,7 +186,7 @@ impl CameraShared {
 pub fn run<C: Camera>(
     mut camera: C,
     mut beside_grab: impl FnMut(&C, bool),
-    shared: &CameraShared,
+    shared: &CameraHandle,
     recorder: Option<RecorderInputs>,
 ) {
     let mut frame = Frame::default();

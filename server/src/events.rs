@@ -3,7 +3,7 @@
 //! stamped on the loop's clock) and to the log (`tracing`, at the event's own level). The API,
 //! the servo thread and the sweeper each hold a clone of one [`Events`].
 
-use crate::control::Shared;
+use crate::control::LoopHandle;
 use crate::record::RecorderInputs;
 use std::sync::Arc;
 use tokio::sync::broadcast;
@@ -56,11 +56,11 @@ pub struct Events {
     viewers: broadcast::Sender<String>,
     recorder: Option<RecorderInputs>,
     /// The loop's state, for the recording's time stamp.
-    shared: Arc<Shared>,
+    shared: Arc<LoopHandle>,
 }
 
 impl Events {
-    pub fn new(viewers: broadcast::Sender<String>, recorder: Option<RecorderInputs>, shared: Arc<Shared>) -> Self {
+    pub fn new(viewers: broadcast::Sender<String>, recorder: Option<RecorderInputs>, shared: Arc<LoopHandle>) -> Self {
         Self {
             viewers,
             recorder,

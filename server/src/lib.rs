@@ -18,6 +18,5 @@ pub mod record;
 pub mod rig_config;
 pub mod robot;
 pub mod servo;
-pub mod simrig;
-pub mod simulated;
+pub mod simulator;
 pub mod vision;

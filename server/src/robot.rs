@@ -2,15 +2,15 @@
 //! with an OpenCV camera), and starts the threads around it: the 500 Hz control loop, the
 //! camera, the servo, and the recorder. `serve` puts the API in front of it; benchmarks load it.
 
-use crate::camera::CameraShared;
+use crate::camera::CameraHandle;
 use crate::capture::CaptureCamera;
 use crate::control::identify::CurvesOrigin;
 use crate::control::observer::curves::ObserverCurves;
-use crate::control::{rt, ControlLoop, Setpoints, Shared};
+use crate::control::{rt, ControlLoop, LoopHandle, Setpoints};
 use crate::record::Recorder;
-use crate::servo::service::{ServoContext, ServoShared};
+use crate::servo::service::{ServoContext, ServoHandle};
 use crate::servo::session::ArmLimits;
-use crate::simulated::Simulated;
+use crate::simulator::Simulated;
 use anyhow::{bail, Context};
 use softarm_hardware::model::RobotModel;
 use softarm_hardware::rig::{Camera, Clock, Gripper, Pneumatics};
@@ -44,9 +44,9 @@ impl Backend {
 pub struct Robot {
     pub backend: Backend,
     pub model: RobotModel,
-    pub shared: Arc<Shared>,
-    pub camera: Arc<CameraShared>,
-    pub servo: Arc<ServoShared>,
+    pub shared: Arc<LoopHandle>,
+    pub camera: Arc<CameraHandle>,
+    pub servo: Arc<ServoHandle>,
     pub inputs: Option<crate::record::RecorderInputs>,
     /// The one event path: viewers, the recording and the log.
     pub events: crate::events::Events,
@@ -109,7 +109,7 @@ fn observer_curves(
         Backend::Sim if !config.control.observer_identify_at_start => "control.observer_identify_at_start is off",
         Backend::Sim => {
             let dir = crate::config::data_dir(&config.server);
-            match crate::simulated::observer_curves_at_start(config, &dir) {
+            match crate::simulator::observer_curves_at_start(config, &dir) {
                 Ok((curves, origin)) => {
                     tracing::info!("observer curves: {origin:?}");
                     return Ok((Some(curves), origin));
@@ -148,7 +148,7 @@ fn spawn_control<R: Pneumatics + Gripper + Send + 'static>(
 fn spawn_camera<C: Camera + Send + 'static>(
     camera: C,
     beside_grab: impl FnMut(&C, bool) + Send + 'static,
-    shared: Arc<CameraShared>,
+    shared: Arc<CameraHandle>,
     inputs: Option<crate::record::RecorderInputs>,
 ) -> anyhow::Result<std::thread::JoinHandle<()>> {
     std::thread::Builder::new()
@@ -170,7 +170,7 @@ impl Robot {
         let model = RobotModel::new(&config.robot)?;
         let params = model.params_at(model.nominal_backbone_pa())?;
         let clock = Arc::new(rt::MonotonicClock::new());
-        let shared = Shared::new(config.control.sample_queue);
+        let shared = LoopHandle::new(config.control.sample_queue);
         let (priority, lock) = (config.control.realtime_priority, config.control.lock_memory);
         // The observer's identified curves, checked before the rig is touched.
         let (curves, curves_origin) = observer_curves(config, backend, &model)?;
@@ -240,7 +240,7 @@ impl Robot {
                 let control_thread = spawn_control(control, priority, lock)?;
                 let camera = sim.camera();
                 let (width, height) = camera.size();
-                let camera_shared = CameraShared::new(width, height, clock.as_ref());
+                let camera_shared = CameraHandle::new(width, height, clock.as_ref());
                 let simulated = Simulated::new(sim.clone());
                 let side = simulated.clone();
                 let camera_thread = spawn_camera(
@@ -269,7 +269,7 @@ impl Robot {
                 .with_link_limits(rig_cfg.link_limits());
                 let control_thread = spawn_control(control, priority, lock)?;
                 let (width, height) = camera.size();
-                let camera_shared = CameraShared::new(width, height, clock.as_ref());
+                let camera_shared = CameraHandle::new(width, height, clock.as_ref());
                 let principal = rig_cfg.camera.principal_point_px();
                 let camera_thread = spawn_camera(camera, |_, _| {}, camera_shared.clone(), inputs.clone())?;
                 (
@@ -284,7 +284,7 @@ impl Robot {
             }
         };
 
-        let servo = ServoShared::new();
+        let servo = ServoHandle::new();
         let events = crate::events::Events::new(tokio::sync::broadcast::channel(64).0, inputs.clone(), shared.clone());
         let servo_thread = crate::servo::service::spawn(ServoContext {
             servo: servo.clone(),

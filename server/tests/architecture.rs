@@ -82,11 +82,10 @@ fn no_source_file_passes_600_lines() {
 
 #[test]
 fn only_the_simulators_side_names_simulator_types() {
-    // The simulator's side (simulated.rs, simrig.rs), the composition root, the lab and the CLI
+    // The simulator's side (simulator/: the server's side of it, and the simulator as a device), the composition root, the lab and the CLI
     // may; config.rs parses [sim] for the composition root and hands it on unread.
     let allowed = [
-        "server/src/simulated.rs",
-        "server/src/simrig.rs",
+        "server/src/simulator/",
         "server/src/robot.rs",
         "server/src/config.rs",
         "server/src/lab/",

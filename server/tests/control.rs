@@ -6,7 +6,7 @@ use softarm_hardware::rig::{Chamber, ValveCommand, VirtualClock};
 use softarm_hardware::sim::faults::{Fault, Valve};
 use softarm_hardware::sim::SimHandle;
 use softarm_server::control::supervisor::FaultCode;
-use softarm_server::control::{ControlLoop, Mode, ResetOutcome, Setpoints, Shared};
+use softarm_server::control::{ControlLoop, LoopHandle, Mode, ResetOutcome, Setpoints};
 use softarm_server::lab::lockstep::LockstepRobot;
 use std::sync::Arc;
 
@@ -14,7 +14,7 @@ struct Rig {
     control: ControlLoop<SimHandle>,
     sim: SimHandle,
     clock: Arc<VirtualClock>,
-    shared: Arc<Shared>,
+    shared: Arc<LoopHandle>,
 }
 
 fn rig_with_queue(queue: usize) -> Rig {

@@ -309,7 +309,7 @@ fn see_each(r: &mut LockstepRobot, cases: &[Case]) {
 /// The curves an identification run learns of the simulated robot (as `softarm doctor
 /// --identify-observer` does on a rig), on a virtual clock of its own.
 fn identified() -> ObserverCurves {
-    let id = softarm_server::simulated::identify_observer(&softarm_server::config::load(&[]).unwrap()).unwrap();
+    let id = softarm_server::simulator::identify_observer(&softarm_server::config::load(&[]).unwrap()).unwrap();
     for run in id.runs {
         assert!(run.fill_bins >= 20 && run.vent_bins >= 20, "{run:?}");
     }

@@ -2,7 +2,7 @@
 //! start ([`ServeOptions`]).
 
 use super::{access, edges, payload, poses, recordings, settings, sim, watch};
-use crate::control::Shared;
+use crate::control::LoopHandle;
 use crate::record::RecorderInputs;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -24,7 +24,7 @@ pub struct ServeOptions {
 /// Everything the handlers share.
 #[derive(Debug, Clone)]
 pub struct AppState {
-    pub shared: Arc<Shared>,
+    pub shared: Arc<LoopHandle>,
     pub recorder: Option<RecorderInputs>,
     /// The operator's and the viewer's tokens.
     pub tokens: access::Tokens,
@@ -35,14 +35,14 @@ pub struct AppState {
     /// The caps a websocket checks (origins, message size, viewers).
     pub edges: edges::Edges,
     pub backend: &'static str,
-    pub camera: Arc<crate::camera::CameraShared>,
+    pub camera: Arc<crate::camera::CameraHandle>,
     /// The simulated world, with the sim backend: its routes exist only then.
     pub sim: Option<Arc<dyn sim::Simulator>>,
     /// The DAQ link, with the Modbus backend.
     pub link: Option<softarm_modbus::LinkMonitor>,
     /// Where the observer's curves came from at start.
     pub curves: crate::control::identify::CurvesOrigin,
-    pub servo: Arc<crate::servo::service::ServoShared>,
+    pub servo: Arc<crate::servo::service::ServoHandle>,
     /// The loop's state and reset answers, to await (`serve` runs its pump).
     pub loop_watch: watch::LoopWatch,
     /// Connected websocket viewers.

@@ -1,7 +1,7 @@
 //! The simulator's routes: `/api/sim/objects`, `/api/sim/truth`, `/api/sim/tracker`, `/api/sim/faults`,
 //! `/api/sim/scene/reset`. They reach
 //! the simulated world only through [`Simulator`] (implemented beside the simulator, in
-//! `crate::simulated`), so that the API names no simulator type; on any other backend they
+//! `crate::simulator`), so that the API names no simulator type; on any other backend they
 //! answer 404 `not_simulated`.
 
 use super::{ApiError, AppState, ErrorBody, ErrorCode};

@@ -1,13 +1,13 @@
 //! Waiting for the robot without polling. The loop's state and its reset answers reach the
 //! async side as a tokio watch channel; the servo's status is one too (see
-//! [`crate::servo::service::ServoShared::watch_status`]).
+//! [`crate::servo::service::ServoHandle::watch_status`]).
 //!
 //! The loop never touches the channel (a watch takes a lock, and a cycle takes none shared with
 //! async code): one pump task copies the loop's seqlocks into it once per loop period, and only
 //! when a new cycle or a new reset answer has been published. Every handler that waits for the
 //! loop (e-stop, reset, `DELETE /api/target`) awaits a change of the channel, bounded in time.
 
-use crate::control::{ControlState, ResetOutcome, Shared};
+use crate::control::{ControlState, LoopHandle, ResetOutcome};
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::watch;
@@ -25,13 +25,13 @@ pub struct LoopNews {
 #[derive(Debug, Clone)]
 pub struct LoopWatch {
     news: Arc<watch::Sender<LoopNews>>,
-    shared: Arc<Shared>,
+    shared: Arc<LoopHandle>,
     period: Duration,
 }
 
 impl LoopWatch {
     /// For the loop that publishes into `shared` every `period_s`.
-    pub fn new(shared: Arc<Shared>, period_s: f64) -> Self {
+    pub fn new(shared: Arc<LoopHandle>, period_s: f64) -> Self {
         let first = LoopNews {
             state: shared.state.load(),
             reset: shared.reset_answer(),

@@ -189,7 +189,7 @@ pub fn run(config_files: &[PathBuf], args: &DoctorArgs) -> anyhow::Result<()> {
             if let Some(path) = &args.identify_observer {
                 check(
                     "observer curves (simulated robot)",
-                    crate::simulated::identify_observer(c)
+                    crate::simulator::identify_observer(c)
                         .map_err(|e| e.to_string())
                         .and_then(|id| write_curves(path, &id)),
                     &mut failures,

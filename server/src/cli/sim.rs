@@ -79,7 +79,7 @@ pub fn run(config_files: &[PathBuf], command: SimCommand) -> anyhow::Result<()> 
             if config.rig.is_none() {
                 config.rig = crate::config::hardware_profile()?.rig;
             }
-            crate::simrig::run(&config, args.modbus, args.camera_http)
+            crate::simulator::device::run(&config, args.modbus, args.camera_http)
         }
     }
 }

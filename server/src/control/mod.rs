@@ -14,7 +14,7 @@ pub mod pid;
 pub mod rt;
 pub mod setpoints;
 mod shared;
-pub use shared::{fault_list, ControlState, LoopStats, Mode, ResetOutcome, Sample, Shared};
+pub use shared::{fault_list, ControlState, LoopHandle, LoopStats, Mode, ResetOutcome, Sample};
 pub mod stats;
 pub mod supervisor;
 
@@ -39,7 +39,7 @@ pub struct ControlLoop<R: Pneumatics + Gripper> {
     rig: R,
     clock: Arc<dyn Clock>,
     cfg: ControlConfig,
-    shared: Arc<Shared>,
+    shared: Arc<LoopHandle>,
     model: ArmParams,
     max_pa: [f64; 4],
     pids: [PressurePid; 4],
@@ -73,7 +73,7 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
         rig: R,
         clock: Arc<dyn Clock>,
         cfg: ControlConfig,
-        shared: Arc<Shared>,
+        shared: Arc<LoopHandle>,
         model: &RobotModel,
     ) -> Result<Self, ModelError> {
         let params = model.params_at(model.nominal_backbone_pa())?;
@@ -82,7 +82,7 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
 
     /// This loop's whole state (PI integrators, supervisor, last commands and readings) on
     /// another rig, clock and shared block: a what-if copy for the lab, from the same instant.
-    pub fn fork_onto(&self, rig: R, clock: Arc<dyn Clock>, shared: Arc<Shared>) -> Self {
+    pub fn fork_onto(&self, rig: R, clock: Arc<dyn Clock>, shared: Arc<LoopHandle>) -> Self {
         shared.state.store(self.shared.state.load());
         shared.stats.store(self.shared.stats.load());
         Self {
@@ -112,7 +112,7 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
         rig: R,
         clock: Arc<dyn Clock>,
         cfg: ControlConfig,
-        shared: Arc<Shared>,
+        shared: Arc<LoopHandle>,
         model: ArmParams,
         max_pa: [f64; 4],
     ) -> Self {
@@ -154,7 +154,7 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
         self
     }
 
-    pub fn shared(&self) -> &Arc<Shared> {
+    pub fn shared(&self) -> &Arc<LoopHandle> {
         &self.shared
     }
 

@@ -84,7 +84,7 @@ pub enum ResetOutcome {
 
 /// What the control thread shares with everyone else.
 #[derive(Debug)]
-pub struct Shared {
+pub struct LoopHandle {
     pub setpoints: SetpointArbiter,
     /// Bumped by the setpoint source to show it is alive.
     heartbeat: AtomicU64,
@@ -104,7 +104,7 @@ pub struct Shared {
     stop: AtomicBool,
 }
 
-impl Shared {
+impl LoopHandle {
     pub fn new(queue: usize) -> Arc<Self> {
         Arc::new(Self {
             setpoints: SetpointArbiter::default(),

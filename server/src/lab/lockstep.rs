@@ -2,7 +2,7 @@
 //! camera, cycle by cycle in one thread. Tests and `softarm bench servo` drive the servo on it.
 
 use crate::config::Config;
-use crate::control::{ControlLoop, Setpoints, Shared, Source};
+use crate::control::{ControlLoop, LoopHandle, Setpoints, Source};
 use crate::servo::calibrate::{Calibration, CalibrationRig};
 use crate::servo::session::{ArmLimits, FrameOutcome, KnownRobot, ServoSession};
 use crate::servo::ServoState;
@@ -20,7 +20,7 @@ pub struct LockstepRobot {
     pub control: ControlLoop<SimHandle>,
     pub sim: SimHandle,
     pub clock: Arc<VirtualClock>,
-    pub shared: Arc<Shared>,
+    pub shared: Arc<LoopHandle>,
     pub camera: SimCamera,
     pub frame: Frame,
 }
@@ -49,7 +49,7 @@ impl LockstepRobot {
         let model = RobotModel::new(&config.robot)?;
         let clock = VirtualClock::new();
         let sim = SimHandle::new(&model, &config.sim, clock.clone());
-        let shared = Shared::new(queue);
+        let shared = LoopHandle::new(queue);
         let control = ControlLoop::for_model(
             sim.clone(),
             clock.clone() as Arc<dyn Clock>,
@@ -85,7 +85,7 @@ impl LockstepRobot {
     /// Starts the pneumatic observer from curves identified on a simulated robot of the same
     /// config, as `softarm doctor --identify-observer` does on a rig (it sees the readings only).
     pub fn identify_observer(&mut self) -> anyhow::Result<()> {
-        let id = crate::simulated::identify_observer(&self.config)?;
+        let id = crate::simulator::identify_observer(&self.config)?;
         self.control.start_observer_from(&id.curves)?;
         Ok(())
     }
@@ -122,7 +122,7 @@ impl LockstepRobot {
         let clock = VirtualClock::new();
         clock.advance(self.clock.now_s());
         let sim = self.sim.fork(clock.clone());
-        let shared = Shared::new(64);
+        let shared = LoopHandle::new(64);
         shared.setpoints.set(self.shared.setpoints.load().0);
         let control = self
             .control

@@ -2,8 +2,8 @@
 //! `tests/peers`) and the sim rig, and the control loop's lateness over the link against a bare
 //! loop measured in the same run.
 
-use crate::control::{rt, stats::Summary, ControlLoop, Setpoints, Shared};
-use crate::simrig::SimDevice;
+use crate::control::{rt, stats::Summary, ControlLoop, LoopHandle, Setpoints};
+use crate::simulator::device::SimDevice;
 use anyhow::Context;
 use serde::Serialize;
 use softarm_hardware::model::RobotModel;
@@ -221,7 +221,7 @@ pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<(
         .build()?;
     let listener = runtime.block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))?;
     let sim_addr = listener.local_addr()?;
-    runtime.spawn(crate::simrig::serve_modbus(listener, device));
+    runtime.spawn(crate::simulator::device::serve_modbus(listener, device));
 
     let mut peers = Vec::new();
     let (plant, py_addr) = start_pymodbus()?;
@@ -234,7 +234,7 @@ pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<(
     let rig_cfg = config.rig.as_ref().context("rig: missing")?;
     let rig = ModbusRig::start(with_address(&map, py_addr), clock.clone() as Arc<dyn Clock>)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let shared = Shared::new(config.control.sample_queue);
+    let shared = LoopHandle::new(config.control.sample_queue);
     shared.stop_recording();
     let control = ControlLoop::for_model(
         rig,
@@ -294,7 +294,7 @@ pub fn run(config_files: &[PathBuf], args: &ModbusBenchArgs) -> anyhow::Result<(
     let mut servo = Vec::new();
     if args.servo {
         let in_process = settle_times(&config, crate::robot::Backend::Sim)?;
-        let rig = crate::simrig::SimRig::start(&config, "127.0.0.1:0".parse()?, "127.0.0.1:0".parse()?)?;
+        let rig = crate::simulator::device::SimRig::start(&config, "127.0.0.1:0".parse()?, "127.0.0.1:0".parse()?)?;
         let mut over = config.clone();
         if let Some(r) = over.rig.as_mut() {
             r.modbus.address = Some(rig.modbus.to_string());

@@ -5,7 +5,7 @@
 //! times scipy's fsolve on the same equations.
 
 use super::{percentile, Report};
-use crate::control::{ControlLoop, Setpoints, Shared};
+use crate::control::{ControlLoop, LoopHandle, Setpoints};
 use clap::Args;
 use serde::Serialize;
 use softarm_hardware::model::{ArmParams, RobotModel};
@@ -349,7 +349,7 @@ fn step_response(
 ) -> anyhow::Result<StepResponse> {
     let clock = VirtualClock::new();
     let sim = SimHandle::new(model, &config.sim, clock.clone());
-    let shared = Shared::new(16);
+    let shared = LoopHandle::new(16);
     let mut control = ControlLoop::for_model(
         sim.clone(),
         clock.clone() as Arc<dyn Clock>,

@@ -483,7 +483,7 @@ pub fn servo(config_files: &[PathBuf], args: &ServoBenchArgs) -> anyhow::Result<
 /// the moment the error entered the band and stayed (watched [`HOLD_AFTER_VERDICT_S`] past the
 /// verdict), from the click, s. The status's times are the loop's clock; the verdict's moment is
 /// the wall clock's, and the band's comes from it by their difference.
-fn live_settle(servo: &crate::servo::service::ServoShared, id: u64, asked: Instant) -> (Option<f64>, Option<f64>) {
+fn live_settle(servo: &crate::servo::service::ServoHandle, id: u64, asked: Instant) -> (Option<f64>, Option<f64>) {
     let give_up = asked + Duration::from_secs(6);
     let settled =
         |s: &crate::servo::service::ServoStatus| s.target_id == id && s.state == crate::servo::ServoState::Settled;

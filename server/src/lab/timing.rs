@@ -135,13 +135,13 @@ fn loaded_run(
     seconds: f64,
     sync: bool,
 ) -> anyhow::Result<Loaded> {
-    use crate::control::{rt, ControlLoop, Setpoints, Shared};
+    use crate::control::{rt, ControlLoop, LoopHandle, Setpoints};
     use softarm_hardware::rig::Camera;
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::Arc;
     let clock = Arc::new(rt::MonotonicClock::new());
     let sim = softarm_hardware::sim::SimHandle::new(model, &config.sim, clock.clone());
-    let shared = Shared::new(config.control.sample_queue);
+    let shared = LoopHandle::new(config.control.sample_queue);
     let dir = std::env::temp_dir().join(format!("softarm-bench-{}-{sync}", std::process::id()));
     let params = model.params_at(model.nominal_backbone_pa())?;
     let options = crate::record::RecordOptions {

@@ -11,7 +11,7 @@ pub mod blueprint;
 pub mod read;
 pub mod video;
 
-use crate::control::{fault_list, ControlState, Shared};
+use crate::control::{fault_list, ControlState, LoopHandle};
 use anyhow::Context;
 use rerun::log::TimeColumn;
 use softarm_hardware::model::kinematics::robot_from_tip;
@@ -179,7 +179,7 @@ impl Recorder {
     pub fn start(
         dir: &Path,
         viewer: Option<&str>,
-        shared: Arc<Shared>,
+        shared: Arc<LoopHandle>,
         spam_offset_m: f64,
         spam_angles: [f64; 3],
         options: RecordOptions,
@@ -431,7 +431,7 @@ pub const FLUSH_PERIOD: Duration = Duration::from_millis(500);
 
 fn record_loop(
     rec: Sinks,
-    shared: &Shared,
+    shared: &LoopHandle,
     inputs: Inputs,
     stop: &std::sync::atomic::AtomicBool,
     offset: f64,

@@ -201,7 +201,7 @@ impl VideoLog {
 /// queued. Frames that come while the recording is stopped (a full disk) are dropped.
 pub(super) fn run(
     rec: &super::Sinks,
-    shared: &crate::control::Shared,
+    shared: &crate::control::LoopHandle,
     frames: &std::sync::mpsc::Receiver<super::EncodedFrame>,
     stop: &std::sync::atomic::AtomicBool,
     mut log: VideoLog,

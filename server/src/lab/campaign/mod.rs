@@ -478,7 +478,7 @@ pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<(
     if !args.unidentified {
         std::fs::create_dir_all(&dir)?;
         let curves = dir.join("observer-curves.json");
-        crate::simulated::identify_observer(&config)
+        crate::simulator::identify_observer(&config)
             .and_then(|id| Ok(id.curves.write(&curves)?))
             .map_err(|e| anyhow::anyhow!("identifying the observer: {e}"))?;
         let overlay = dir.join("observer.toml");

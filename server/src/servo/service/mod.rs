@@ -12,8 +12,8 @@ use super::calibrate::{calibrate_at, rest_pose, Calibration, CalibrationRig};
 use super::jog::JogRun;
 use super::session::{ArmLimits, KnownRobot, ServoSession};
 use super::{ServoConfig, ServoError, ServoState};
-use crate::camera::CameraShared;
-use crate::control::{Claim, Shared};
+use crate::camera::CameraHandle;
+use crate::control::{Claim, LoopHandle};
 use crate::events::Level;
 use crate::record::{RecorderInputs, ServoSample};
 use crate::vision::tracker::TrackerKind;
@@ -26,14 +26,14 @@ mod calibration;
 mod shared;
 use calibration::{run_calibration, wait_for_backbone};
 use shared::lock;
-pub use shared::{Around, QueueFull, Request, ServoShared, ServoStatus, StillAllowed};
+pub use shared::{Around, QueueFull, Request, ServoHandle, ServoStatus, StillAllowed};
 
 /// Everything the servo thread needs.
 #[derive(Debug, Clone)]
 pub struct ServoContext {
-    pub servo: Arc<ServoShared>,
-    pub control: Arc<Shared>,
-    pub camera: Arc<CameraShared>,
+    pub servo: Arc<ServoHandle>,
+    pub control: Arc<LoopHandle>,
+    pub camera: Arc<CameraHandle>,
     pub cfg: ServoConfig,
     pub kind: TrackerKind,
     /// The arm's limits, its model and the camera's principal point.

@@ -192,7 +192,7 @@ pub struct QueueFull;
 /// What the servo thread shares with the API: a request queue in, the status out as a watch
 /// channel (the thread is not the real-time loop, so it may take the channel's short lock).
 #[derive(Debug)]
-pub struct ServoShared {
+pub struct ServoHandle {
     pub(super) requests: ArrayQueue<Request>,
     status: tokio::sync::watch::Sender<ServoStatus>,
     pub(super) latency_us: Mutex<Histogram>,
@@ -210,7 +210,7 @@ pub(super) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     m.lock().unwrap_or_else(PoisonError::into_inner)
 }
 
-impl ServoShared {
+impl ServoHandle {
     pub fn new() -> Arc<Self> {
         Arc::new(Self {
             requests: ArrayQueue::new(32),

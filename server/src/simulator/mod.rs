@@ -3,6 +3,11 @@
 //! (through [`Simulated::beside_grab`], so async code never locks the world), and the API's
 //! simulator routes reach it through [`crate::api::sim::Simulator`]. With [`crate::robot`] and
 //! the lab, this is the only place in the server that names the simulator's types.
+//!
+//! [`device`] is the other way to reach it: the simulated robot as a Modbus device and an IP
+//! camera (`softarm sim rig`).
+
+pub mod device;
 
 use crate::api::sim::{SimError, Simulator};
 use crate::control::identify::{CurvesOrigin, IdentifyError};
