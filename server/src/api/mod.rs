@@ -47,7 +47,6 @@ use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post, put};
 use axum::{Json, Router};
-use serde_json::json;
 use std::time::Duration;
 use tower_http::services::ServeDir;
 

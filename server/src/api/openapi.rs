@@ -79,8 +79,8 @@ impl Modify for BearerAuth {
     }
 }
 
-/// Liveness, without a token: `{"status": "ok", "backend", "version"}`.
-#[utoipa::path(get, path = "/api/health", tag = "robot", responses((status = 200, description = "the console is up", body = serde_json::Value)))]
+/// Liveness, without a token.
+#[utoipa::path(get, path = "/api/health", tag = "robot", responses((status = 200, description = "the console is up", body = super::wire::Health)))]
 #[allow(dead_code)]
 fn health() {}
 

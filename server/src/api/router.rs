@@ -84,7 +84,11 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
         .route(
             "/health",
             get(move || async move {
-                Json(json!({"status": "ok", "backend": backend, "version": env!("CARGO_PKG_VERSION")}))
+                Json(super::wire::Health {
+                    status: "ok",
+                    backend,
+                    version: env!("CARGO_PKG_VERSION"),
+                })
             }),
         )
         // The login exchange needs no token (it is how the page gets its session); its body is

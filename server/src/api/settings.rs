@@ -11,12 +11,13 @@
 //! `POST /api/settings/save` writes the settings changed since start as an overlay config,
 //! `settings.toml` in `server.data_dir`, for `softarm serve --config` next time.
 
+use super::wire::{LiveSettings, SavedSettings};
 use super::{ApiError, AppState, ErrorBody, ErrorCode};
 use crate::events::Level;
 use axum::extract::rejection::JsonRejection;
 use axum::extract::State;
 use axum::Json;
-use serde_json::{json, Value};
+use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, MutexGuard, PoisonError};
 
@@ -43,7 +44,7 @@ impl ConsoleConfig {
     }
 }
 
-/// The tables a patch may change.
+/// The tables a patch may change (the fields of [`LiveSettings`]).
 pub const LIVE_TABLES: [&str; 2] = ["servo", "console"];
 /// Keys of those tables that only matter at start.
 pub const START_ONLY: [&str; 1] = ["servo.calibrate_at_start"];
@@ -94,21 +95,17 @@ impl Settings {
         self.lock().console.clone()
     }
 
-    /// The live tables as JSON: `{"servo": {...}, "console": {...}}`.
-    pub fn view(&self) -> Value {
+    /// The live tables in force.
+    pub fn view(&self) -> LiveSettings {
         let inner = self.lock();
-        let mut out = serde_json::Map::new();
-        for table in LIVE_TABLES {
-            out.insert(
-                table.into(),
-                inner
-                    .current
-                    .get(table)
-                    .and_then(|v| serde_json::to_value(v).ok())
-                    .unwrap_or(json!({})),
-            );
+        let table = |name: &str| match inner.current.get(name).map(serde_json::to_value) {
+            Some(Ok(Value::Object(keys))) => keys,
+            _ => serde_json::Map::new(),
+        };
+        LiveSettings {
+            servo: table("servo"),
+            console: table("console"),
         }
-        Value::Object(out)
     }
 
     /// Applies a patch: every key it sets must be live, and the whole config must still load.
@@ -218,16 +215,16 @@ impl Settings {
 /// The config's tables: any other is an unknown key.
 const KNOWN_TABLES: [&str; 7] = ["server", "control", "servo", "console", "robot", "sim", "rig"];
 
-#[utoipa::path(get, path = "/api/settings", tag = "settings", security(("bearer" = [])), responses((status = 200, description = "the live settings: {servo: {...}, console: {...}}, the config's own tables and keys", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
-pub async fn get_settings(State(app): State<AppState>) -> Json<Value> {
+#[utoipa::path(get, path = "/api/settings", tag = "settings", security(("bearer" = [])), responses((status = 200, description = "the live settings: the config's own tables and keys", body = LiveSettings), (status = 401, description = "no or a wrong token", body = ErrorBody)))]
+pub async fn get_settings(State(app): State<AppState>) -> Json<LiveSettings> {
     Json(app.settings.view())
 }
 
-#[utoipa::path(patch, path = "/api/settings", tag = "settings", security(("bearer" = [])), request_body(content = Value, description = "the config's own tables, e.g. {\"servo\": {\"gain_at_zero\": 0.9}}. Only [servo] (but calibrate_at_start) and [console] are live; pressure limits, margins and the control loop are not (422 not_live)"), responses((status = 200, description = "the settings now in force, as GET answers", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "a bad value or an unknown key (invalid_setting, unknown_key, naming it), or a key that is not live (not_live)", body = ErrorBody)))]
+#[utoipa::path(patch, path = "/api/settings", tag = "settings", security(("bearer" = [])), request_body(content = Value, description = "the config's own tables, e.g. {\"servo\": {\"gain_at_zero\": 0.9}}. Only [servo] (but calibrate_at_start) and [console] are live; pressure limits, margins and the control loop are not (422 not_live)"), responses((status = 200, description = "the settings now in force, as GET answers", body = LiveSettings), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 422, description = "a bad value or an unknown key (invalid_setting, unknown_key, naming it), or a key that is not live (not_live)", body = ErrorBody)))]
 pub async fn patch_settings(
     State(app): State<AppState>,
     body: Result<Json<Value>, JsonRejection>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<LiveSettings>, ApiError> {
     let Json(patch) = body?;
     let keys = app.settings.patch(&patch)?;
     app.servo.set_config(app.settings.servo());
@@ -235,34 +232,35 @@ pub async fn patch_settings(
     if !keys.is_empty() {
         let said: Vec<String> = keys
             .iter()
-            .map(|k| {
-                format!(
-                    "{k} = {}",
-                    k.split_once('.').map_or(&Value::Null, |(t, key)| &view[t][key])
-                )
-            })
+            .map(|k| format!("{k} = {}", view.key(k).unwrap_or(&Value::Null)))
             .collect();
         app.event(Level::Info, format!("settings: {}", said.join(", ")));
     }
     Ok(Json(view))
 }
 
-#[utoipa::path(post, path = "/api/settings/save", tag = "settings", security(("bearer" = [])), responses((status = 200, description = "{path, overlay}: the settings changed since start, written as an overlay config for `softarm serve --config PATH`", body = Value), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 503, description = "the file could not be written", body = ErrorBody)))]
-pub async fn save_settings(State(app): State<AppState>) -> Result<Json<Value>, ApiError> {
+#[utoipa::path(post, path = "/api/settings/save", tag = "settings", security(("bearer" = [])), responses((status = 200, description = "the settings changed since start, written as an overlay config for `softarm serve --config PATH`", body = SavedSettings), (status = 401, description = "no or a wrong token", body = ErrorBody), (status = 503, description = "the file could not be written", body = ErrorBody)))]
+pub async fn save_settings(State(app): State<AppState>) -> Result<Json<SavedSettings>, ApiError> {
     let settings = app.settings.clone();
     let (path, overlay) = tokio::task::spawn_blocking(move || settings.save())
         .await
         .map_err(ApiError::internal)?
         .map_err(|e| ApiError::new(ErrorCode::SaveFailed, format!("cannot write the settings: {e}")))?;
     app.event(Level::Info, format!("settings saved to {}", path.display()));
-    Ok(Json(
-        json!({"path": path, "overlay": serde_json::to_value(&overlay).unwrap_or(Value::Null)}),
-    ))
+    let overlay = match serde_json::to_value(&overlay) {
+        Ok(Value::Object(keys)) => keys,
+        _ => serde_json::Map::new(),
+    };
+    Ok(Json(SavedSettings {
+        path: path.display().to_string(),
+        overlay,
+    }))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use serde_json::json;
 
     fn settings() -> Settings {
         let (config, table) = crate::config::load_with_table(&[]).unwrap();
@@ -283,7 +281,7 @@ mod tests {
         );
         assert_eq!(s.servo().gain_at_zero, 0.9);
         assert_eq!(s.console().jog_px_s, 50.0);
-        assert_eq!(s.view()["servo"]["gain_at_zero"], json!(0.9));
+        assert_eq!(s.view().servo["gain_at_zero"], json!(0.9));
         for (patch, named) in [
             (json!({"servo": {"gain_at_zer": 1.0}}), "servo.gain_at_zer"),
             (json!({"servo": {"max_step_pa": -1.0}}), "servo.max_step_pa"),
@@ -325,7 +323,7 @@ mod tests {
         let numbers: Vec<(String, String)> = ["servo", "console"]
             .iter()
             .flat_map(|table| {
-                let view = s.view();
+                let view = serde_json::to_value(s.view()).unwrap();
                 view[*table]
                     .as_object()
                     .into_iter()

@@ -10,10 +10,11 @@
 pub mod device;
 
 use crate::api::sim::{SimError, Simulator};
+use crate::api::wire::{FaultInjected, SimObject, SimTruth, TruePressures};
 use crate::control::identify::{CurvesOrigin, IdentifyError};
 use crate::control::observer::curves::ObserverCurves;
 use crossbeam_queue::ArrayQueue;
-use serde_json::{json, Value};
+use serde_json::Value;
 use softarm_hardware::sim::faults::Fault;
 use softarm_hardware::sim::scene::ObjectInfo;
 use softarm_hardware::sim::{SimCamera, SimHandle};
@@ -69,14 +70,30 @@ impl Simulated {
 }
 
 impl Simulator for Simulated {
-    fn objects(&self) -> Value {
-        serde_json::to_value(self.object_list()).unwrap_or(Value::Null)
+    fn objects(&self) -> Vec<SimObject> {
+        self.object_list()
+            .into_iter()
+            .map(|o| SimObject {
+                name: o.name,
+                kind: o.kind.to_string(),
+                position_m: o.position_m,
+                pixel: o.pixel,
+            })
+            .collect()
     }
 
-    fn truth(&self) -> Value {
+    fn truth(&self) -> SimTruth {
         let w = self.handle.lock();
         let p = w.true_pressures();
-        json!({"time_s": w.time_s, "pressure_pa": {"backbone": p[0], "spam": softarm_hardware::rig::spams(&p)}, "supply_open": w.supply_open, "tip_m": w.true_tip_m()})
+        SimTruth {
+            time_s: w.time_s,
+            pressure_pa: TruePressures {
+                backbone: p[0],
+                spam: softarm_hardware::rig::spams(&p),
+            },
+            supply_open: w.supply_open,
+            tip_m: w.true_tip_m(),
+        }
     }
 
     fn tracker(&self) -> (f64, [f64; 3]) {
@@ -85,11 +102,15 @@ impl Simulator for Simulated {
         (w.time_s, position)
     }
 
-    fn inject(&self, fault: Value) -> Result<Value, SimError> {
+    fn inject(&self, fault: Value) -> Result<FaultInjected, SimError> {
         let fault: Fault = serde_json::from_value(fault).map_err(|e| SimError::InvalidFault(e.to_string()))?;
         fault.validate().map_err(|e| SimError::InvalidFault(e.to_string()))?;
         self.requests.push(Request::Inject(fault)).map_err(|_| SimError::Busy)?;
-        Ok(serde_json::to_value(fault).unwrap_or(Value::Null))
+        let injected = match serde_json::to_value(fault) {
+            Ok(Value::Object(fields)) => fields,
+            _ => serde_json::Map::new(),
+        };
+        Ok(FaultInjected { injected })
     }
 
     fn clear_faults(&self) -> Result<(), SimError> {

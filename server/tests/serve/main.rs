@@ -101,6 +101,22 @@ fn serves_health_and_the_page_then_stops_on_sigterm() {
         );
     }
     assert!(doc["components"]["securitySchemes"]["bearer"].is_object());
+    // No operation answers a bare JSON value: each success's JSON body names its type.
+    let mut untyped = Vec::new();
+    for (path, item) in doc["paths"].as_object().unwrap() {
+        for (method, op) in item.as_object().unwrap() {
+            for (status, response) in op["responses"].as_object().unwrap() {
+                let schema = &response["content"]["application/json"]["schema"];
+                let typed = ["$ref", "type", "items", "oneOf", "allOf"]
+                    .iter()
+                    .any(|k| !schema[k].is_null());
+                if status.starts_with('2') && !schema.is_null() && !typed {
+                    untyped.push(format!("{method} {path} {status}: {schema}"));
+                }
+            }
+        }
+    }
+    assert!(untyped.is_empty(), "untyped responses: {untyped:?}");
     // Every protected route refuses a request without the token, and one with a wrong token.
     for (path, method) in [
         ("/api/state", "GET"),

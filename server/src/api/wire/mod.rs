@@ -9,6 +9,11 @@ use crate::servo::ServoState;
 use serde::Serialize;
 use utoipa::ToSchema;
 
+mod settings;
+mod sim;
+pub use settings::{LiveSettings, SavedSettings};
+pub use sim::{FaultInjected, SceneReset, SimCleared, SimObject, SimTruth, TrackerReading, TruePressures};
+
 /// A message the console sends on the websocket (its video frames apart: they are binary), as
 /// `{"type": ..., ...}` with the variant's keys.
 #[derive(Debug, Clone, Serialize)]
@@ -484,13 +489,6 @@ pub struct Marked {
     pub recording: String,
 }
 
-/// `POST /api/tracker`: the reading, as recorded under `tracker/tip`.
-#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
-pub struct TrackerReading {
-    pub time_s: f64,
-    pub position_m: [f64; 3],
-}
-
 /// `POST /api/login` (with the session cookie) and `GET /api/session`: the role, and for the
 /// session whether a cookie carried it (`false`: a bearer token).
 #[derive(Debug, Clone, Serialize, ToSchema)]
@@ -507,14 +505,13 @@ pub struct LoggedOut {
     pub logged_out: bool,
 }
 
-/// `DELETE /api/sim/faults`: every injected fault cleared (always `true`).
-#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
-pub struct SimCleared {
-    pub cleared: bool,
-}
-
-/// `POST /api/sim/scene/reset`: the scene's objects are back (always `true`).
-#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
-pub struct SceneReset {
-    pub reset: bool,
+/// `GET /api/health`, without a token: the console is up.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Health {
+    /// Always `ok`.
+    pub status: &'static str,
+    /// `sim` or `modbus`.
+    pub backend: &'static str,
+    /// The server's version.
+    pub version: &'static str,
 }
