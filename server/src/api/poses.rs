@@ -40,20 +40,23 @@ pub struct Poses {
 const FILE: &str = "poses.json";
 const UNREADABLE: &str = "poses.json.unreadable-";
 
+/// A `poses.json` that does not parse.
+#[derive(Debug, thiserror::Error)]
+#[error("{} does not parse ({source}): the console's next start moves it aside and begins with no poses", file.display())]
+pub struct PosesUnreadable {
+    pub file: std::path::PathBuf,
+    pub source: serde_json::Error,
+}
+
 /// What `doctor` says of the poses in `dir`: how many are saved, and any file an earlier start
 /// moved aside as unreadable (its poses are lost to the console until someone repairs it). A
 /// `poses.json` that does not parse fails: the next start will move it aside.
-pub fn doctor_check(dir: &std::path::Path) -> Result<String, String> {
+pub fn doctor_check(dir: &std::path::Path) -> Result<String, PosesUnreadable> {
     let file = dir.join(FILE);
     let saved = match std::fs::read_to_string(&file) {
         Ok(text) => match serde_json::from_str::<BTreeMap<String, Pose>>(&text) {
             Ok(p) => format!("{} saved in {}", p.len(), file.display()),
-            Err(e) => {
-                return Err(format!(
-                    "{} does not parse ({e}): the console's next start moves it aside and begins with no poses",
-                    file.display()
-                ))
-            }
+            Err(source) => return Err(PosesUnreadable { file, source }),
         },
         Err(_) => format!("none saved yet ({} does not exist)", file.display()),
     };

@@ -144,7 +144,7 @@ pub fn run(config_files: &[PathBuf], args: &DoctorArgs) -> anyhow::Result<()> {
     if let Ok(c) = &config {
         check(
             "poses",
-            crate::api::poses::doctor_check(&crate::config::data_dir(&c.server)),
+            crate::api::poses::doctor_check(&crate::config::data_dir(&c.server)).map_err(|e| e.to_string()),
             &mut failures,
         );
     }

@@ -471,10 +471,10 @@ fn io_thread(
             tries += 1;
             let mut ctx = match connect(&plan.map).await {
                 Ok(c) => c,
-                Err(reason) => {
+                Err(e) => {
                     let _ = ready.send(Err(LinkError {
                         key: key.into(),
-                        reason,
+                        reason: e.to_string(),
                     }));
                     return;
                 }
@@ -530,7 +530,7 @@ fn io_thread(
                         written = Written::default();
                     }
                     Err(e) => {
-                        shared.error(e);
+                        shared.error(e.to_string());
                         tokio::time::sleep(Duration::from_millis(100)).await;
                     }
                 }

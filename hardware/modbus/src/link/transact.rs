@@ -12,7 +12,25 @@ pub(super) enum TxError {
     Exception(String),
 }
 
-pub(super) async fn connect(map: &RigMap) -> Result<Context, String> {
+/// Why the device could not be reached.
+#[derive(Debug, thiserror::Error)]
+pub(super) enum ConnectError {
+    #[error("cannot resolve {address}: {source}")]
+    Resolve { address: String, source: std::io::Error },
+    #[error("{address} resolves to no address")]
+    NoAddress { address: String },
+    #[error("cannot connect to {address}: {source}")]
+    Connect { address: String, source: std::io::Error },
+    #[error("cannot connect to {address}: no answer in {ms} ms")]
+    Timeout { address: String, ms: u128 },
+    #[error("cannot open {device}: {source}")]
+    Open {
+        device: String,
+        source: tokio_serial::Error,
+    },
+}
+
+pub(super) async fn connect(map: &RigMap) -> Result<Context, ConnectError> {
     let l = &map.link;
     let slave = Slave(l.unit_id);
     match l.transport {
@@ -20,19 +38,22 @@ pub(super) async fn connect(map: &RigMap) -> Result<Context, String> {
             let address = l.address.clone().unwrap_or_default();
             let addrs: Vec<std::net::SocketAddr> = tokio::net::lookup_host(address.as_str())
                 .await
-                .map_err(|e| format!("cannot resolve {address}: {e}"))?
+                .map_err(|source| ConnectError::Resolve {
+                    address: address.clone(),
+                    source,
+                })?
                 .collect();
-            let addr = *addrs
-                .first()
-                .ok_or_else(|| format!("{address} resolves to no address"))?;
+            let addr = *addrs.first().ok_or_else(|| ConnectError::NoAddress {
+                address: address.clone(),
+            })?;
             let connect_timeout = Duration::from_millis((l.timeout_ms * 10).clamp(200, 2000));
             match tokio::time::timeout(connect_timeout, tokio_modbus::client::tcp::connect_slave(addr, slave)).await {
                 Ok(Ok(ctx)) => Ok(ctx),
-                Ok(Err(e)) => Err(format!("cannot connect to {address}: {e}")),
-                Err(_) => Err(format!(
-                    "cannot connect to {address}: no answer in {} ms",
-                    connect_timeout.as_millis()
-                )),
+                Ok(Err(source)) => Err(ConnectError::Connect { address, source }),
+                Err(_) => Err(ConnectError::Timeout {
+                    address,
+                    ms: connect_timeout.as_millis(),
+                }),
             }
         }
         Transport::Rtu => {
@@ -51,8 +72,10 @@ pub(super) async fn connect(map: &RigMap) -> Result<Context, String> {
                 .parity(parity)
                 .stop_bits(stop_bits)
                 .timeout(Duration::from_millis(l.timeout_ms));
-            let port = tokio_serial::SerialStream::open(&builder)
-                .map_err(|e| format!("cannot open {}: {e}", device.display()))?;
+            let port = tokio_serial::SerialStream::open(&builder).map_err(|source| ConnectError::Open {
+                device: device.display().to_string(),
+                source,
+            })?;
             Ok(tokio_modbus::client::rtu::attach_slave(port, slave))
         }
     }
