@@ -120,3 +120,49 @@ fn only_the_simulators_side_names_simulator_types() {
     }
     assert!(offenders.is_empty(), "{offenders:?}");
 }
+
+fn committed_summary(figure: &str) -> serde_json::Value {
+    let path = format!("{ROOT}/docs/images/{figure}/summary.json");
+    serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap_or_else(|e| panic!("{path}: {e}"))
+}
+
+#[test]
+fn the_reproduction_page_cites_the_committed_summaries() {
+    // Each figure that docs/reproduction.md gives in bold, and where `softarm reproduce all --out
+    // docs/images` writes it: the page is held to the committed summaries, so it cannot drift
+    // from them. (figure, JSON pointer, scale, decimals, unit)
+    let cited: &[(&str, &str, f64, usize, &str)] = &[
+        ("fig8", "/predicted_eps_max", 1.0, 4, ""),
+        ("fig8", "/pouch_eps_max", 1.0, 4, ""),
+        ("fig8", "/knee_l0_over_w", 1.0, 3, ""),
+        ("fig8", "/knee_2l0_over_w", 1.0, 3, ""),
+        ("fig8", "/force/return_over_stretch_at_mid", 1.0, 3, ""),
+        ("fig8", "/force/stretch_over_model_at_mid", 1.0, 2, ""),
+        ("fig8", "/force/loop_work_mj", 1.0, 2, " mJ"),
+        ("fig10", "/mean_error_m", 100.0, 2, " cm"),
+        ("fig10", "/unseen_poses/mean_error_m", 100.0, 2, " cm"),
+        ("fig11", "/servo/settle_s", 1.0, 2, " s"),
+        ("fig12", "/payload_limit/2/payload_limit_kg", 1000.0, 0, " g"),
+        ("fig12", "/payload_limit/4/payload_limit_kg", 1000.0, 0, " g"),
+        ("fig12", "/backbone_pa_for_paper_payload", 1e-3, 1, " kPa"),
+        ("fig12", "/error_m", 100.0, 1, " cm"),
+    ];
+    let page = std::fs::read_to_string(format!("{ROOT}/docs/reproduction.md")).unwrap();
+    let mut missing = Vec::new();
+    for (figure, pointer, scale, decimals, unit) in cited {
+        let summary = committed_summary(figure);
+        let value = summary
+            .pointer(pointer)
+            .and_then(serde_json::Value::as_f64)
+            .unwrap_or_else(|| panic!("docs/images/{figure}/summary.json has no number at {pointer}"));
+        let shown = format!("**{:.*}{unit}**", decimals, value * scale);
+        if !page.contains(&shown) {
+            missing.push(format!("{figure}{pointer}: {shown}"));
+        }
+    }
+    assert!(missing.is_empty(), "docs/reproduction.md does not show: {missing:?}");
+    // The Fig. 12 rows agree with fig12's summary in plain text too (the duration).
+    let fig12 = committed_summary("fig12");
+    let duration = format!("in {:.0} s", fig12["duration_s"].as_f64().unwrap());
+    assert!(page.contains(&duration), "docs/reproduction.md does not say {duration}");
+}

@@ -54,6 +54,26 @@ fn reproduce_all_quick_writes_every_figure_and_keeps_their_figures() {
     };
     let all: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(all["fig8"], read("fig8"));
+    // The committed full runs (docs/images, which docs/reproduction.md cites) have the keys that
+    // the code writes today: a summary from older code would not.
+    for figure in ["fig8", "fig10", "fig11", "fig12"] {
+        let committed: Value = serde_json::from_str(
+            &std::fs::read_to_string(format!(
+                "{}/../docs/images/{figure}/summary.json",
+                env!("CARGO_MANIFEST_DIR")
+            ))
+            .unwrap(),
+        )
+        .unwrap();
+        let (mut now, mut then) = (std::collections::BTreeSet::new(), std::collections::BTreeSet::new());
+        key_paths(&read(figure), "", &mut now);
+        key_paths(&committed, "", &mut then);
+        assert_eq!(
+            then.symmetric_difference(&now).collect::<Vec<_>>(),
+            Vec::<&String>::new(),
+            "docs/images/{figure}/summary.json against the keys written now"
+        );
+    }
 
     let fig8 = read("fig8");
     assert!(
@@ -150,4 +170,23 @@ fn reproduce_all_quick_writes_every_figure_and_keeps_their_figures() {
         .unwrap();
     assert!((at_20 - 0.211).abs() < 0.002, "{fig12}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A path through a summary's keys, array elements merged, with the type at its end.
+fn key_paths(value: &serde_json::Value, at: &str, out: &mut std::collections::BTreeSet<String>) {
+    match value {
+        serde_json::Value::Object(map) => {
+            for (k, v) in map {
+                key_paths(v, &format!("{at}/{k}"), out);
+            }
+        }
+        serde_json::Value::Array(items) => {
+            for v in items {
+                key_paths(v, &format!("{at}/[]"), out);
+            }
+        }
+        _ => {
+            out.insert(at.to_string());
+        }
+    }
 }
