@@ -341,3 +341,29 @@ fn started_from_identified_curves_the_first_faults_are_seen_within_their_budgets
     }
     see_each(&mut r, &cases);
 }
+
+/// The randomised fault campaign (`softarm bench faults --random 50 --seed S`), from a seed
+/// derived from the commit under test: fixed for a commit, new for every commit, printed so that
+/// a failure can be replayed. Kinds, chambers, sizes, setpoints and moments are drawn; the loop,
+/// its supervisor and the observer (from curves identified first) run in lockstep.
+#[test]
+fn a_randomised_campaign_raises_no_false_alarm_and_sees_95_percent_in_budget() {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let head = std::process::Command::new("git")
+        .args(["-C", root, "rev-parse", "HEAD"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_default();
+    let seed = u64::from_str_radix(head.get(..16).unwrap_or("5eed"), 16).unwrap_or(0x5eed);
+    println!("commit {head:?}: replay with `softarm bench faults --random 50 --seed {seed}`");
+    let config = softarm_server::config::load(&[]).unwrap();
+    let report = softarm_server::lab::campaign::random::run_random(&config, 50, seed).unwrap();
+    use softarm_server::lab::Report as _;
+    println!("{}", report.text());
+    assert_eq!(report.false_alarms, 0, "seed {seed}");
+    assert!(report.seen_in_budget >= 0.95, "seed {seed}: {}", report.seen_in_budget);
+    // Every scenario ran its fault: a detection or a watch to its end.
+    assert_eq!(report.outcomes.len(), 50);
+}

@@ -25,7 +25,7 @@ pub const OPENINGS: [f64; 4] = [1.0, 0.6, 0.35, 0.2];
 const EXTRA_OPENINGS: [f64; 6] = [0.12, 0.15, 0.13, 0.17, 0.14, 0.16];
 const COVERED: f64 = 0.8;
 /// A fill stops at this fraction of the chamber's limit.
-pub const TOP_OF_LIMIT: f64 = 0.85;
+pub const TOP_OF_LIMIT: f64 = 1.0;
 /// A vent stops at this fraction of the observer's floor.
 const BOTTOM_OF_FLOOR: f64 = 0.9;
 /// A pass ends once it has moved its chamber less than `fill_min_rise_pa` in this long, s, and

@@ -104,10 +104,15 @@ const SMOOTH_S: f64 = 0.02;
 const BEYOND: f64 = 2.0;
 const RIGID_OVER_UNFOLDING: f64 = 2.0;
 /// How each side of the balance leans on the learned rates: the least air takes this much of
-/// the fill, and of the vent; the most, these, and these past the unfolding range (the least
-/// keeps its margins there: its misses are at the bottom, and a false leak vents the robot).
+/// the fill, and of the vent, and these past the unfolding range; the most, these, and these
+/// past the unfolding range. Past it the curves are learned closer, and the least must lean
+/// less: a regulator holding a chamber high flickers both valves, and a vent counted twice
+/// there hides a sensor drifting low while the loop fills the chamber past its limit (the
+/// randomised campaign found it at 23.6 kPa: seen 8 s late, 18 kPa over).
 const FILL_LEAST: f64 = 0.5;
 const VENT_LEAST: f64 = 2.0;
+const FILL_LEAST_RIGID: f64 = 2.0 / 3.0;
+const VENT_LEAST_RIGID: f64 = 1.5;
 const FILL_MOST: f64 = 3.0;
 const VENT_MOST: f64 = 0.25;
 const FILL_MOST_RIGID: f64 = 1.5;

@@ -64,10 +64,10 @@ impl ChamberObserver {
         // Past the unfolding range a fill slows toward the supply: a bin below bounds it too.
         let (bins, unfolded_pa) = (self.layout(cfg), RIGID_OVER_UNFOLDING * cfg.fill_check_from_pa);
         let unfolded = |x: Option<(usize, f64)>| x.filter(|&(j, _)| bins.centre(j) >= unfolded_pa);
-        let (fill_most, vent_most) = if p >= unfolded_pa {
-            (FILL_MOST_RIGID, VENT_MOST_RIGID)
+        let (fill_least, vent_least, fill_most, vent_most) = if p >= unfolded_pa {
+            (FILL_LEAST_RIGID, VENT_LEAST_RIGID, FILL_MOST_RIGID, VENT_MOST_RIGID)
         } else {
-            (FILL_MOST, VENT_MOST)
+            (FILL_LEAST, VENT_LEAST, FILL_MOST, VENT_MOST)
         };
         let next = fill
             .above
@@ -75,7 +75,7 @@ impl ChamberObserver {
             .or(fill.below.filter(|&(j, _)| j + 1 >= k))
             .or(unfolded(fill.below));
         Rates {
-            fill_least: FILL_LEAST
+            fill_least: fill_least
                 * fill
                     .between
                     .or(r(fill.below))
@@ -86,7 +86,7 @@ impl ChamberObserver {
                 .between
                 .or(r(vent.above))
                 .or(r(unfolded(vent.below)).map(|v| BEYOND * v))
-                .map(|v| VENT_LEAST * v),
+                .map(|v| vent_least * v),
             vent_most: vent_most * vent.between.or(r(vent.below)).unwrap_or(0.0),
             fill: fill.between.or(r(fill.below)).or(r(fill.above)).unwrap_or(0.0),
             vent: vent.between.or(r(vent.below)).or(r(vent.above)).unwrap_or(0.0),

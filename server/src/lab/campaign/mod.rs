@@ -55,6 +55,13 @@ pub struct FaultsBenchArgs {
     /// they start from curves identified first, as `softarm doctor --identify-observer` does).
     #[arg(long)]
     pub unidentified: bool,
+    /// Instead of the scripted campaign: N scenarios drawn at random (kind, chamber, size,
+    /// setpoints, moment), run in lockstep on the virtual clock (`lab/campaign/random.rs`).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=10_000))]
+    pub random: Option<u32>,
+    /// The random campaign's seed (default: drawn, and printed so that a run can be replayed).
+    #[arg(long, requires = "random")]
+    pub seed: Option<u64>,
 }
 
 /// The campaign's two phases, each on a console of its own.
@@ -208,6 +215,7 @@ const BANNER_WITHIN: Duration = Duration::from_secs(5);
 const LIFT_PA: f64 = 20000.0;
 
 mod aim;
+pub mod random;
 mod scenarios;
 mod trial;
 
@@ -432,6 +440,15 @@ fn run_phase(
 
 pub fn run(config_files: &[PathBuf], args: &FaultsBenchArgs) -> anyhow::Result<()> {
     let config = crate::config::load(config_files)?;
+    if let Some(n) = args.random {
+        let seed = args.seed.unwrap_or_else(rand::random);
+        let report = random::run_random(&config, n as usize, seed)?;
+        super::emit(&report, args.json)?;
+        if !report.passed() {
+            bail!("the randomised campaign (seed {seed}) failed its goals");
+        }
+        return Ok(());
+    }
     let model = softarm_hardware::model::RobotModel::new(&config.robot)?;
     let margin = config.control.pressure_margin_pa;
     let limits = [
