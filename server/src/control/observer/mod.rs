@@ -65,6 +65,8 @@ mod balance;
 pub mod curves;
 pub mod delay;
 mod rates;
+#[cfg(test)]
+use rates::lerp;
 
 /// Bins of pressure per chamber (serde serialises arrays up to 32 long).
 pub const BINS: usize = 32;
@@ -103,12 +105,10 @@ const SMOOTH_S: f64 = 0.02;
 /// bounds it.
 const BEYOND: f64 = 2.0;
 const RIGID_OVER_UNFOLDING: f64 = 2.0;
-/// How each side of the balance leans on the learned rates: the least air takes this much of
-/// the fill, and of the vent, and these past the unfolding range; the most, these, and these
-/// past the unfolding range. Past it the curves are learned closer, and the least must lean
-/// less: a regulator holding a chamber high flickers both valves, and a vent counted twice
-/// there hides a sensor drifting low while the loop fills the chamber past its limit (the
-/// randomised campaign found it at 23.6 kPa: seen 8 s late, 18 kPa over).
+/// How each side of the balance leans on the learned rates (the least air: fill, vent; the most:
+/// fill, vent), then past the unfolding range, where the curves are learned closer. There the
+/// least leans less: a regulator holding a chamber high flickers both valves, and a vent counted
+/// twice hid a sensor drifting low while the loop filled the chamber past its limit.
 const FILL_LEAST: f64 = 0.5;
 const VENT_LEAST: f64 = 2.0;
 const FILL_LEAST_RIGID: f64 = 2.0 / 3.0;
@@ -591,13 +591,6 @@ impl ChamberObserver {
             judged: self.balance.judging(self.lag_blocks(cfg)),
         }
     }
-}
-
-fn lerp(x0: f64, y0: f64, x1: f64, y1: f64, x: f64) -> f64 {
-    if x1 == x0 {
-        return y0;
-    }
-    y0 + (y1 - y0) * ((x - x0) / (x1 - x0)).clamp(0.0, 1.0)
 }
 
 #[cfg(test)]

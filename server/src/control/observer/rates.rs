@@ -123,3 +123,11 @@ pub(super) struct Rates {
     pub(super) fill: f64,
     pub(super) vent: f64,
 }
+
+/// The straight line through `(x0, y0)` and `(x1, y1)` at `x`, held at its ends.
+pub(super) fn lerp(x0: f64, y0: f64, x1: f64, y1: f64, x: f64) -> f64 {
+    if x1 == x0 {
+        return y0;
+    }
+    y0 + (y1 - y0) * ((x - x0) / (x1 - x0)).clamp(0.0, 1.0)
+}
