@@ -298,11 +298,13 @@ fn draw(seed: u64, index: usize, bounds: &Bounds) -> (usize, Fault, &'static str
             Needs::Any => {}
         }
     }
-    // The moment after the settle: over the move (a fill or a vent shows early in it), or at
-    // rest.
+    // The moment after the settle: over the move, or at rest. A fault that shows only while its
+    // chamber fills or vents comes just before the move (an sPAM fills 5 kPa in a tenth of a
+    // second: injected later, the move would be over), as the scripted campaign injects it
+    // during a step.
     let at_s = match (moving, kind.needs) {
         (true, Needs::Any) => rng.random_range(0.0..MOVE_S),
-        (true, _) => rng.random_range(0.0..0.2),
+        (true, _) => -rng.random_range(0.0..0.1),
         (false, _) => rng.random_range(0.5..5.0),
     };
     (
@@ -356,22 +358,30 @@ fn run_scenario(
         step(&mut robot, &mut worst);
     }
     let mut false_alarm = first_fault(&robot).map(|(c, _)| c.code().to_string());
-    let start = robot.clock_now();
-    if during == "move" {
-        set(&robot, after);
-    }
-    while robot.clock_now() < start + at_s {
+    // The move starts at `start`; the fault comes `at_s` after it (before it, if negative).
+    let start = robot.clock_now() + (-at_s).max(0.0);
+    let mut injected_s = None;
+    let mut moved = during != "move";
+    while injected_s.is_none() || !moved {
+        let now = robot.clock_now();
+        if !moved && now >= start {
+            set(&robot, after);
+            moved = true;
+        }
+        if injected_s.is_none() && now >= start + at_s {
+            if false_alarm.is_none() {
+                false_alarm = first_fault(&robot).map(|(c, _)| c.code().to_string());
+            }
+            robot
+                .sim
+                .lock()
+                .inject(fault)
+                .map_err(|e| anyhow::anyhow!("scenario {index}: {e}"))?;
+            injected_s = Some(now);
+        }
         step(&mut robot, &mut worst);
     }
-    if false_alarm.is_none() {
-        false_alarm = first_fault(&robot).map(|(c, _)| c.code().to_string());
-    }
-    let injected_s = robot.clock_now();
-    robot
-        .sim
-        .lock()
-        .inject(fault)
-        .map_err(|e| anyhow::anyhow!("scenario {index}: {e}"))?;
+    let injected_s = injected_s.unwrap_or(start);
     let watch_until = injected_s + (3.0 * kind.budget_s).max(WATCH_S);
     let mut seen: Option<(FaultCode, f64)> = None;
     while robot.clock_now() < watch_until {
