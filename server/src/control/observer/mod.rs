@@ -111,8 +111,8 @@ const RIGID_OVER_UNFOLDING: f64 = 2.0;
 /// twice hid a sensor drifting low while the loop filled the chamber past its limit.
 const FILL_LEAST: f64 = 0.5;
 const VENT_LEAST: f64 = 2.0;
-const FILL_LEAST_RIGID: f64 = 2.0 / 3.0;
-const VENT_LEAST_RIGID: f64 = 1.5;
+const FILL_LEAST_RIGID: f64 = 0.8;
+const VENT_LEAST_RIGID: f64 = 1.25;
 const FILL_MOST: f64 = 3.0;
 const VENT_MOST: f64 = 0.25;
 const FILL_MOST_RIGID: f64 = 1.5;
