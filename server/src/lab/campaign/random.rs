@@ -13,7 +13,7 @@
 
 use crate::config::Config;
 use crate::control::supervisor::FaultCode;
-use crate::control::{fault_list, Setpoints};
+use crate::control::{fault_list, Source};
 use crate::lab::lockstep::LockstepRobot;
 use crate::lab::Report;
 use rand::rngs::StdRng;
@@ -32,12 +32,14 @@ enum Needs {
     Vent,
 }
 
-/// A kind of fault, as the scripted table gives it: what counts as its name and how soon.
+/// A kind of fault, as the scripted table gives it: what counts as its name and how soon, and
+/// the fault in a chamber at a size `scale` times the table's (drawing any sign it needs).
 struct Kind {
     name: &'static str,
     codes: &'static [&'static str],
     budget_s: f64,
     needs: Needs,
+    fault: fn(Chamber, f64, &mut StdRng) -> Fault,
 }
 
 const KINDS: [Kind; 12] = [
@@ -46,72 +48,108 @@ const KINDS: [Kind; 12] = [
         codes: &["sensor_invalid"],
         budget_s: 0.2,
         needs: Needs::Any,
+        fault: |chamber, _, _| Fault::SensorNan { chamber },
     },
     Kind {
         name: "sensor open wire",
         codes: &["sensor_invalid"],
         budget_s: 0.2,
         needs: Needs::Any,
+        fault: |chamber, _, _| Fault::SensorOutOfRange { chamber, high: false },
     },
     Kind {
         name: "sensor short",
         codes: &["sensor_invalid"],
         budget_s: 0.2,
         needs: Needs::Any,
+        fault: |chamber, _, _| Fault::SensorOutOfRange { chamber, high: true },
     },
     Kind {
         name: "stuck inlet (open)",
         codes: &["valve_stuck", "exhaust_blocked", "overpressure"],
         budget_s: 1.0,
         needs: Needs::Any,
+        fault: |chamber, _, _| Fault::ValveStuck {
+            chamber,
+            valve: Valve::Inlet,
+            opening: 1.0,
+        },
     },
     Kind {
         name: "stuck inlet (closed)",
         codes: &["supply"],
         budget_s: 1.0,
         needs: Needs::Fill,
+        fault: |chamber, _, _| Fault::ValveStuck {
+            chamber,
+            valve: Valve::Inlet,
+            opening: 0.0,
+        },
     },
     Kind {
         name: "stuck exhaust (closed)",
         codes: &["exhaust_blocked"],
         budget_s: 1.0,
         needs: Needs::Vent,
+        fault: |chamber, _, _| Fault::ValveStuck {
+            chamber,
+            valve: Valve::Exhaust,
+            opening: 0.0,
+        },
     },
     Kind {
         name: "stuck sensor",
         codes: &["sensor_stuck"],
         budget_s: 1.0,
         needs: Needs::Any,
+        fault: |chamber, _, _| Fault::SensorStuck { chamber },
     },
     Kind {
         name: "sensor offset",
         codes: &["sensor_rate"],
         budget_s: 3.0,
         needs: Needs::Any,
+        fault: |chamber, scale, rng| Fault::SensorOffset {
+            chamber,
+            offset_pa: if rng.random_bool(0.5) { -10_000.0 } else { 10_000.0 } * scale,
+        },
     },
     Kind {
         name: "sensor drift down",
         codes: &["leak", "sensor_rate"],
         budget_s: 3.0,
         needs: Needs::Any,
+        fault: |chamber, scale, _| Fault::SensorDrift {
+            chamber,
+            rate_pa_per_s: -2000.0 * scale,
+        },
     },
     Kind {
         name: "sensor drift up",
         codes: &["exhaust_blocked", "valve_stuck", "sensor_rate"],
         budget_s: 3.0,
         needs: Needs::Any,
+        fault: |chamber, scale, _| Fault::SensorDrift {
+            chamber,
+            rate_pa_per_s: 2000.0 * scale,
+        },
     },
     Kind {
         name: "leak",
         codes: &["leak"],
         budget_s: 5.0,
         needs: Needs::Any,
+        fault: |chamber, scale, _| Fault::Leak {
+            chamber,
+            fraction: 0.2 * scale,
+        },
     },
     Kind {
         name: "supply failure",
         codes: &["supply"],
         budget_s: 3.0,
         needs: Needs::Fill,
+        fault: |_, _, _| Fault::SupplyFail {},
     },
 ];
 
@@ -234,52 +272,25 @@ struct Bounds {
     min: f64,
 }
 
+/// One scenario as drawn.
+struct Draw {
+    kind: &'static Kind,
+    fault: Fault,
+    /// A move from `before` to `after` (else a rest at `before`).
+    moving: bool,
+    before: [f64; 4],
+    after: [f64; 4],
+    /// The moment after the settle, s (before the move, if negative).
+    at_s: f64,
+}
+
 /// Scenario `index` of the campaign seeded `seed`: its own generator, so that one replays alone.
-fn draw(seed: u64, index: usize, bounds: &Bounds) -> (usize, Fault, &'static str, [f64; 4], [f64; 4], f64) {
+fn draw(seed: u64, index: usize, bounds: &Bounds) -> Draw {
     let mut rng = StdRng::seed_from_u64(seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-    let kind_index = rng.random_range(0..KINDS.len());
-    let kind = &KINDS[kind_index];
+    let kind = &KINDS[rng.random_range(0..KINDS.len())];
     let chamber_index = rng.random_range(0..4);
-    let chamber = Chamber::ALL[chamber_index];
     let scale = rng.random_range(1.0..2.0);
-    let fault = match kind.name {
-        "sensor NaN" => Fault::SensorNan { chamber },
-        "sensor open wire" => Fault::SensorOutOfRange { chamber, high: false },
-        "sensor short" => Fault::SensorOutOfRange { chamber, high: true },
-        "stuck inlet (open)" => Fault::ValveStuck {
-            chamber,
-            valve: Valve::Inlet,
-            opening: 1.0,
-        },
-        "stuck inlet (closed)" => Fault::ValveStuck {
-            chamber,
-            valve: Valve::Inlet,
-            opening: 0.0,
-        },
-        "stuck exhaust (closed)" => Fault::ValveStuck {
-            chamber,
-            valve: Valve::Exhaust,
-            opening: 0.0,
-        },
-        "stuck sensor" => Fault::SensorStuck { chamber },
-        "sensor offset" => Fault::SensorOffset {
-            chamber,
-            offset_pa: if rng.random_bool(0.5) { -10_000.0 } else { 10_000.0 } * scale,
-        },
-        "sensor drift down" => Fault::SensorDrift {
-            chamber,
-            rate_pa_per_s: -2000.0 * scale,
-        },
-        "sensor drift up" => Fault::SensorDrift {
-            chamber,
-            rate_pa_per_s: 2000.0 * scale,
-        },
-        "leak" => Fault::Leak {
-            chamber,
-            fraction: 0.2 * scale,
-        },
-        _ => Fault::SupplyFail {},
-    };
+    let fault = (kind.fault)(Chamber::ALL[chamber_index], scale, &mut rng);
     let mut before: [f64; 4] = std::array::from_fn(|i| rng.random_range(bounds.min..bounds.max[i]));
     let mut after = before;
     let moving = kind.needs != Needs::Any || rng.random_bool(0.5);
@@ -307,21 +318,14 @@ fn draw(seed: u64, index: usize, bounds: &Bounds) -> (usize, Fault, &'static str
         (true, _) => -rng.random_range(0.0..0.1),
         (false, _) => rng.random_range(0.5..5.0),
     };
-    (
-        kind_index,
+    Draw {
+        kind,
         fault,
-        if moving { "move" } else { "rest" },
+        moving,
         before,
         after,
         at_s,
-    )
-}
-
-fn set(robot: &LockstepRobot, p: [f64; 4]) {
-    robot.shared.setpoints.set(Setpoints {
-        backbone_pa: p[0],
-        spam_pa: [p[1], p[2], p[3]],
-    });
+    }
 }
 
 /// The first fault in the loop's state, as (code, since).
@@ -340,8 +344,15 @@ fn run_scenario(
     index: usize,
     bounds: &Bounds,
 ) -> anyhow::Result<RandomOutcome> {
-    let (kind_index, fault, during, before, after, at_s) = draw(seed, index, bounds);
-    let kind = &KINDS[kind_index];
+    let Draw {
+        kind,
+        fault,
+        moving,
+        before,
+        after,
+        at_s,
+    } = draw(seed, index, bounds);
+    let set = |robot: &LockstepRobot, p: [f64; 4]| robot.set(p[0], [p[1], p[2], p[3]], Source::Manual);
     let mut robot = LockstepRobot::new(config)?;
     robot.control.start_observer_from(curves)?;
     let mut worst = f64::NEG_INFINITY;
@@ -361,7 +372,7 @@ fn run_scenario(
     // The move starts at `start`; the fault comes `at_s` after it (before it, if negative).
     let start = robot.clock_now() + (-at_s).max(0.0);
     let mut injected_s = None;
-    let mut moved = during != "move";
+    let mut moved = !moving;
     while injected_s.is_none() || !moved {
         let now = robot.clock_now();
         if !moved && now >= start {
@@ -403,7 +414,7 @@ fn run_scenario(
         index,
         kind: kind.name,
         fault: serde_json::to_value(fault)?,
-        during,
+        during: if moving { "move" } else { "rest" },
         setpoints_before_pa: before,
         setpoints_after_pa: after,
         budget_s: kind.budget_s,
