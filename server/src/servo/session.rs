@@ -210,11 +210,25 @@ impl ServoSession {
     }
 }
 
-/// The tracker's box: a little larger than the colour blob under the click, or the default.
+/// The tracker's box: the colour blob under the click with a margin of what surrounds it, or
+/// the default. A box inside the blob holds a flat patch of one colour, which matches anywhere:
+/// a 96-pixel cap inside the pick and place's 105-pixel lid let the tracker slide onto the
+/// table in about one servo move in four. A large blob gets a margin of [`BOX_MARGIN_PX`] a side
+/// rather than 1.8 times its size (the match's cost grows with the box's area), and the box
+/// stays within half the frame's smaller side (the tracker's own bound) and within the frame
+/// around the click.
 pub fn box_size(frame: &Frame, u: f64, v: f64, default: i32) -> i32 {
+    let (w, h) = (f64::from(frame.width), f64::from(frame.height));
+    let largest = (0.5 * w.min(h)).min(2.0 * u.min(v).min(w - u).min(h - v)).floor() as i32;
     let blobs = crate::vision::features::detect(frame, 20).unwrap_or_default();
     blobs
         .iter()
         .find(|b| (b.u - u).hypot(b.v - v) < 0.75 * b.size_px + 4.0)
-        .map_or(default, |b| ((b.size_px * 1.8) as i32).clamp(24, 96))
+        .map_or(default, |b| {
+            let around = (b.size_px * 1.8).min((b.size_px + 2.0 * BOX_MARGIN_PX).max(96.0));
+            (around as i32).min(largest).max(24)
+        })
 }
+
+/// What a large blob's tracker box holds of its surroundings, px a side.
+const BOX_MARGIN_PX: f64 = 16.0;

@@ -341,7 +341,8 @@ mod tests {
     fn lid(seq: u64, cx: f64, cy: f64, side: f64) -> Frame {
         let (w, h) = (640_u32, 480_u32);
         let mut rgb = Vec::with_capacity((w * h * 3) as usize);
-        let mut noise = 0x2545_F491_u32;
+        // Fresh noise each frame, as a sensor makes it.
+        let mut noise = 0x2545_F491_u32 ^ (seq as u32).wrapping_mul(0x9E37_79B9);
         for y in 0..h {
             for x in 0..w {
                 noise ^= noise << 13;
@@ -350,7 +351,7 @@ mod tests {
                 let grain = (noise % 21) as u8;
                 let inside = (f64::from(x) - cx).abs() < 0.5 * side && (f64::from(y) - cy).abs() < 0.5 * side;
                 rgb.extend_from_slice(&if inside {
-                    [180, 30, 30]
+                    [180 + grain / 2, 30 + grain / 2, 30 + grain / 2]
                 } else {
                     [100 + grain, 80 + grain, 60 + grain]
                 });
@@ -384,5 +385,37 @@ mod tests {
             );
         }
         assert!(tracker.size > 140, "the box grew with the lid: {} px", tracker.size);
+    }
+
+    #[test]
+    fn a_lid_larger_than_the_old_box_is_tracked_by_its_edges() {
+        // The pick and place's lid at the look pose is 105 px wide. A box inside it holds a
+        // flat red patch and its noise, which match anywhere; the box the session gives holds
+        // its edges too, and follows it through a fast move.
+        let side = 105.0;
+        let (mut cx, mut cy) = (262.0, 222.0);
+        let first = lid(0, cx, cy, side);
+        let size = crate::servo::session::box_size(&first, cx, cy, 48);
+        assert!(
+            f64::from(size) >= side + 20.0 && size <= 240,
+            "a {side} px lid gets a {size} px box"
+        );
+        let mut tracker = FeatureTracker::start(TrackerKind::Template, &first, cx, cy, size).unwrap();
+        for seq in 1..20 {
+            cx += 6.0;
+            cy += 2.0;
+            let track = tracker.update(&lid(seq, cx, cy, side)).unwrap();
+            let track = track.unwrap_or_else(|| panic!("lost at frame {seq}"));
+            let error = (track.center[0] - cx).hypot(track.center[1] - cy);
+            assert!(
+                error < 3.0,
+                "frame {seq}: {error:.1} px off the lid's centre ({track:?})"
+            );
+        }
+        // Near the frame's edge the box shrinks to fit rather than refuse the click.
+        let at_edge = lid(0, 60.0, 240.0, side);
+        let size = crate::servo::session::box_size(&at_edge, 60.0, 240.0, 48);
+        assert!(size <= 120, "{size} px at 60 px from the edge");
+        assert!(FeatureTracker::start(TrackerKind::Template, &at_edge, 60.0, 240.0, size).is_ok());
     }
 }
