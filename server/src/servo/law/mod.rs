@@ -88,6 +88,9 @@ pub struct ServoLaw {
     paper: bool,
     /// The planning law's planner (see [`super::plan`]); it plans once the body is known.
     pub planner: Option<super::plan::Planner>,
+    /// Under the planning law, once the target has settled: the level along the null space
+    /// that "ibvs" holds, Pa above `servo.min_pressure_pa` (None before).
+    level_pa: Option<f64>,
 }
 
 impl ServoLaw {
@@ -117,6 +120,7 @@ impl ServoLaw {
             last_error: None,
             paper: false,
             planner: None,
+            level_pa: None,
         }
     }
 
@@ -142,6 +146,7 @@ impl ServoLaw {
         self.settled_frames = 0;
         self.gain_scale = 1.0;
         self.last_error = None;
+        self.level_pa = None;
     }
 
     /// Schedules J with the sPAM pressures by the paper's model at these parameters (see
@@ -320,6 +325,12 @@ impl ServoLaw {
                 None => e,
             };
             let mut dp = -cfg.gain(norm) * self.gain_scale * self.motion_gate(cfg) * pinv * predicted;
+            // Under the planning law the level along the null space is the plan's and the
+            // floor's (below), not the corrections': J's null space is not quite equal pressures,
+            // so J+ puts some of them in each step, and they piled up on the level.
+            if self.planner.as_ref().is_some_and(super::plan::Planner::handed_over) {
+                dp.add_scalar_mut(-dp.mean());
+            }
             // Rate limit, shrinking the whole step to keep its direction.
             let biggest = dp.abs().max();
             if biggest > cfg.max_step_pa {
@@ -335,16 +346,26 @@ impl ServoLaw {
                 }
             }
             // The null space (equal pressures) keeps the smallest at min_pressure_pa. Under the
-            // planning law, at least there; the level its plan chose returns there at a bounded
-            // rate once "ibvs" has settled the target.
+            // planning law, at least there until the target first settles; from then on the
+            // level is held both ways, and returns to the floor at a bounded rate while the
+            // target stays settled. J's null space is not quite equal pressures, so each
+            // correction has some of them in it, and a level that could only rise took them all:
+            // over a pick and place's approach (the servo holding the lid while the backbone
+            // softens) it rose 350-500 Pa, and the shorter arm held the cup 6 mm above the lid.
             let lowest = p.min();
             let lift = cfg.min_pressure_pa - lowest;
-            p.add_scalar_mut(match &self.planner {
-                None => lift,
-                Some(planner) if planner.handed_over() && state == ServoState::Settled => {
-                    lift.max(-super::plan::LEVEL_RETURN_PA_PER_FRAME)
+            if state == ServoState::Settled && self.level_pa.is_none() {
+                self.level_pa = Some((self.pressures.min() - cfg.min_pressure_pa).max(0.0));
+            }
+            p.add_scalar_mut(match (&self.planner, &mut self.level_pa) {
+                (None, _) => lift,
+                (Some(planner), Some(level)) if planner.handed_over() => {
+                    if state == ServoState::Settled {
+                        *level = (*level - super::plan::LEVEL_RETURN_PA_PER_FRAME).max(0.0);
+                    }
+                    lift + *level
                 }
-                Some(_) => lift.max(0.0),
+                (Some(_), _) => lift.max(0.0),
             });
             self.pressures = p.map(|v| v.clamp(0.0, self.max_pa));
         }

@@ -194,3 +194,65 @@ fn adaptive_gain_falls_from_zero_to_infinity() {
     assert!((c.gain(0.0) - 0.6).abs() < 1e-12);
     assert!(c.gain(50.0) < c.gain(0.0) && c.gain(1e6) - 0.3 < 1e-9);
 }
+
+#[test]
+fn under_the_planning_law_the_corrections_leave_the_level_alone() {
+    // A pick and place's approach: the servo holds a feature while the backbone softens step
+    // by step, so the image jumps the same way at each step, faster than the servo settles.
+    // This J's null space is not equal pressures (as the calibrated one's is not), so J+ puts
+    // some equal pressure in each correction; a level that only the floor and the settle may
+    // change took it all. The planning law has handed over (its curves are unknown here, so it
+    // planned nothing and "ibvs" has the target from the first frame): the corrections change
+    // no chamber's pressure on average while none is at the floor.
+    let j = Matrix2x3::new(0.02, -0.01, -0.004, 0.002, 0.0173, -0.0173);
+    let c = ServoConfig {
+        law: super::super::LawKind::Plan,
+        min_pressure_pa: 1500.0,
+        broyden_rate: 0.0,
+        ..cfg()
+    };
+    let start = [6000.0, 7000.0, 8000.0];
+    let body = BodyModel {
+        frequency_hz: 3.0,
+        damping: 0.7,
+        delay_s: 0.0,
+        fit_rms: 0.01,
+        frames: 100,
+    };
+    let loop_ = super::super::plan::PressureLoop {
+        kp_per_pa: 1e-3,
+        lag_s: 0.03,
+    };
+    let mut law = ServoLaw::new(
+        ImageJacobian {
+            px_per_pa: j,
+            at_pa: start,
+        },
+        [320.0, 240.0],
+        start,
+        25_000.0,
+    )
+    .with_body(Some(body))
+    .with_planner(Default::default(), loop_);
+    law.set_frame_period(1.0 / 30.0);
+    let origin = Vector2::new(320.0, 240.0) - j * Vector3::from(start);
+    let mut error = f64::INFINITY;
+    for k in 0..60 {
+        // 3 px every 3 frames: the servo follows it, out of its band.
+        let sag = Vector2::new(3.0, -1.2) * f64::from(k / 3);
+        let p = Vector3::from(law.pressures_pa());
+        let s = origin + sag + j * p;
+        let step = law.step(&c, Some([s[0], s[1]]), Some(p.into()));
+        assert_ne!(step.state, ServoState::Settled, "frame {k}");
+        error = step.error_px[0].hypot(step.error_px[1]);
+    }
+    assert!(law.planner.as_ref().is_some_and(|p| p.handed_over()));
+    let p = Vector3::from(law.pressures_pa());
+    assert!(p.min() > 1500.0, "a chamber reached the floor: {p:?}");
+    assert!(
+        (p.mean() - 7000.0).abs() < 5.0,
+        "the mean pressure moved {:.0} Pa over the sag ({p:?})",
+        p.mean() - 7000.0
+    );
+    assert!(error < 6.0, "the servo did not follow the sag: {error:.1} px");
+}
