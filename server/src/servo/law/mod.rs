@@ -519,13 +519,7 @@ impl ServoLaw {
         let input = at(i) * (1.0 - frac) + at(i + 1) * frac;
         let w = body_rad_s(&model, identified_at, stiffening);
         let (mut x, mut v) = self.body.unwrap_or((input, Vector3::zeros()));
-        const SUBSTEPS: u32 = 20;
-        let h = self.frame_period_s / f64::from(SUBSTEPS);
-        for _ in 0..SUBSTEPS {
-            let a = (input - x) * (w * w) - v * (2.0 * model.damping * w);
-            v += a * h;
-            x += v * h;
-        }
+        (x, v) = body_step(x, v, input, w, model.damping, self.frame_period_s);
         self.body = Some((x, v));
         x
     }
@@ -533,6 +527,30 @@ impl ServoLaw {
     pub fn pressures_pa(&self) -> [f64; 3] {
         self.pressures.into()
     }
+}
+
+/// The body model `x'' = w^2 (u - x) - 2 zeta w x'` advanced by `dt` s toward the input `u`, in
+/// substeps of backward Euler, which is stable at any step. The forward step that it replaces
+/// diverged for a stiff identified body between frames far apart: 9.8 Hz at damping 2 (a fit
+/// beside a loaded machine) and a frame 0.3 s after the last put its fast pole's step past 2, and
+/// within a few frames the setpoints were NaN (the servo stopped a pick and place, CI).
+fn body_step(
+    mut x: Vector3<f64>,
+    mut v: Vector3<f64>,
+    u: Vector3<f64>,
+    w: f64,
+    damping: f64,
+    dt: f64,
+) -> (Vector3<f64>, Vector3<f64>) {
+    const SUBSTEPS: u32 = 20;
+    let h = dt / f64::from(SUBSTEPS);
+    let (k, c) = (w * w, 2.0 * damping * w);
+    let den = 1.0 + c * h + k * h * h;
+    for _ in 0..SUBSTEPS {
+        v = (v + (u - x) * (k * h)) / den;
+        x += v * h;
+    }
+    (x, v)
 }
 
 /// The body's natural frequency where the model's bending stiffness is `stiffening` (relative to

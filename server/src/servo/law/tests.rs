@@ -256,3 +256,35 @@ fn under_the_planning_law_the_corrections_leave_the_level_alone() {
     );
     assert!(error < 6.0, "the servo did not follow the sag: {error:.1} px");
 }
+
+/// The body model stays finite and comes to its input for any body and any gap between frames:
+/// a stiff, overdamped fit (9.8 Hz, damping 2, as identified beside a loaded machine) and frames
+/// up to a second apart made the forward step it replaced diverge to NaN.
+#[test]
+fn the_body_model_is_stable_for_a_stiff_body_and_frames_far_apart() {
+    use nalgebra::Vector3;
+    let u = Vector3::new(11_000.0, 1600.0, 1500.0);
+    for (hz, damping) in [(9.8, 2.0), (10.0, 0.02), (0.2, 0.35), (1.6, 0.35)] {
+        for dt in [1.0 / 30.0, 0.1, 0.3, 0.99] {
+            let w = 2.0 * std::f64::consts::PI * hz;
+            let (mut x, mut v) = (Vector3::new(13_500.0, 1500.0, 1500.0), Vector3::zeros());
+            for _ in 0..2000 {
+                (x, v) = super::body_step(x, v, u, w, damping, dt);
+                assert!(
+                    x.iter().chain(v.iter()).all(|e| e.is_finite()),
+                    "{hz} Hz, {damping}, {dt} s: {x:?} {v:?}"
+                );
+            }
+            assert!((x - u).norm() < 1.0, "{hz} Hz, {damping}, {dt} s: {x:?}");
+        }
+    }
+    // At the camera's rate, a lightly damped body still swings past its input, as it should.
+    let w = 2.0 * std::f64::consts::PI * 1.6;
+    let (mut x, mut v) = (Vector3::zeros(), Vector3::zeros());
+    let mut most: f64 = 0.0;
+    for _ in 0..60 {
+        (x, v) = super::body_step(x, v, Vector3::new(1.0, 1.0, 1.0), w, 0.35, 1.0 / 30.0);
+        most = most.max(x[0]);
+    }
+    assert!(most > 1.2, "the swing peaked at {most}");
+}
