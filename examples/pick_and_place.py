@@ -322,6 +322,7 @@ def find_look_pose(console, args, working_backbone):
         raise TaskFailed(f"no pose up to sPAM 1 at {args.look_limit_pa:.0f} Pa sees both the {args.box_color} box and the {args.place_color} mat")
     worst, pose = min(candidates)
     print(f"  the table is in view with sPAM 1 at {pose[0]:.0f} Pa (box and mat within {worst:.0f} px of the centre)")
+    print(f"  look pose: --look-pa {','.join(f'{p:.0f}' for p in pose)} (pass it to skip this search next time)")
     return pose
 
 

@@ -122,6 +122,9 @@ pub struct CleanRun {
     /// Each fault the console raised meanwhile (a false alarm), `code: message`.
     pub faults: Vec<String>,
     pub seconds: f64,
+    /// The look pose the script found (`--look-pa`), for the runs after it.
+    #[serde(skip)]
+    pub look_pa: Option<String>,
 }
 
 impl CleanRun {
@@ -350,6 +353,9 @@ fn run_phase(
     let scenarios_run = || -> anyhow::Result<_> {
         wait_calibrated(&addr, TOKEN)?;
         let scenarios_moved = scenarios.iter().any(|s| !s.during.in_pick_and_place());
+        // The pick-and-place scenarios start from the look pose the first run found: each
+        // would search the table again for about 20 s, the same pose every time.
+        let mut look_pa = None;
         if scenarios_moved {
             exercise_until_observed(&addr)?;
         } else {
@@ -368,6 +374,7 @@ fn run_phase(
                     first.faults.join("; ")
                 );
             }
+            look_pa = first.look_pa;
         }
         let mut watch = if args.browser {
             Some(BannerWatch::start(&addr, TOKEN)?)
@@ -383,7 +390,7 @@ fn run_phase(
             bar.inc(1);
             let at = Instant::now();
             let (code, detection_s, peak, over) = if s.during.in_pick_and_place() {
-                run_carry(&addr, &s, limits)?
+                run_carry(&addr, &s, limits, look_pa.as_deref())?
             } else {
                 run_one(&addr, &s, limits)?
             };

@@ -212,9 +212,10 @@ fn watch(addr: &str, s: &Scenario, t0: f64, limits: [f64; 4], aim: &str) -> anyh
 /// of the box (the gripper's vacuum switch says so in the state), once the backbone has
 /// lifted it ([`During::Lifted`]), or as the backbone is let down from the lift once the box is
 /// let go ([`During::SetDown`]), and stops the script (SIGINT: it gives the control lease back)
-/// once the window is over.
-pub(super) fn run_carry(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::Result<Measured> {
-    let (mut script, log) = start_pick_and_place(addr)?;
+/// once the window is over. With `look_pa` (the first run's look pose, as the script printed it),
+/// the script skips its search for the table, as a user repeating the task would.
+pub(super) fn run_carry(addr: &str, s: &Scenario, limits: [f64; 4], look_pa: Option<&str>) -> anyhow::Result<Measured> {
+    let (mut script, log) = start_pick_and_place(addr, look_pa)?;
     let said = || std::fs::read_to_string(&log).unwrap_or_default();
     let deadline = Instant::now() + Duration::from_secs(150);
     let mut was_lifted = false;
@@ -262,8 +263,11 @@ pub(super) fn run_carry(addr: &str, s: &Scenario, limits: [f64; 4]) -> anyhow::R
 }
 
 /// Puts the box back on its table and starts `examples/pick_and_place.py` against the
-/// console, its output to a log file.
-pub(super) fn start_pick_and_place(addr: &str) -> anyhow::Result<(std::process::Child, PathBuf)> {
+/// console, its output to a log file; with `look_pa`, from that look pose (`--look-pa`).
+pub(super) fn start_pick_and_place(
+    addr: &str,
+    look_pa: Option<&str>,
+) -> anyhow::Result<(std::process::Child, PathBuf)> {
     send(addr, "PUT", "/api/gripper", Some(json!({"vacuum": false})))?;
     send(addr, "POST", "/api/sim/scene/reset", None)?;
     std::thread::sleep(Duration::from_millis(500));
@@ -272,7 +276,11 @@ pub(super) fn start_pick_and_place(addr: &str) -> anyhow::Result<(std::process::
     let n = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let log = std::env::temp_dir().join(format!("softarm-faults-pick-{}-{n}.log", std::process::id()));
     let out = std::fs::File::create(&log)?;
-    let script = crate::lab::console::pick_and_place_script(addr, TOKEN)
+    let mut script = crate::lab::console::pick_and_place_script(addr, TOKEN);
+    if let Some(pose) = look_pa {
+        script.args(["--look-pa", pose]);
+    }
+    let script = script
         .stdout(out.try_clone()?)
         .stderr(out)
         .spawn()
@@ -304,7 +312,7 @@ pub(super) fn stop_script(script: &mut std::process::Child) -> anyhow::Result<()
 /// is a false alarm.
 pub(super) fn run_clean(addr: &str) -> anyhow::Result<CleanRun> {
     let started = Instant::now();
-    let (mut script, log) = start_pick_and_place(addr)?;
+    let (mut script, log) = start_pick_and_place(addr, None)?;
     let mut faults: Vec<String> = Vec::new();
     let deadline = started + Duration::from_secs(180);
     let status = loop {
@@ -330,10 +338,32 @@ pub(super) fn run_clean(addr: &str) -> anyhow::Result<CleanRun> {
             std::fs::read_to_string(&log).unwrap_or_default()
         );
     }
+    let look_pa = look_pose_said(&std::fs::read_to_string(&log).unwrap_or_default());
     let _ = std::fs::remove_file(&log);
     Ok(CleanRun {
         completed,
         faults,
         seconds: started.elapsed().as_secs_f64(),
+        look_pa,
     })
+}
+
+/// The look pose the script found, as it printed it (`look pose: --look-pa P1,P2,P3`).
+fn look_pose_said(log: &str) -> Option<String> {
+    log.lines()
+        .find_map(|l| l.trim().strip_prefix("look pose: --look-pa "))
+        .and_then(|rest| rest.split_whitespace().next())
+        .map(str::to_string)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::look_pose_said;
+
+    #[test]
+    fn the_look_pose_is_read_from_what_the_script_printed() {
+        let log = "1. look down at the table\n  the table is in view with sPAM 1 at 13500 Pa (box and mat within 93 px of the centre)\n  look pose: --look-pa 13500,1500,1500 (pass it to skip this search next time)\n";
+        assert_eq!(look_pose_said(log).as_deref(), Some("13500,1500,1500"));
+        assert_eq!(look_pose_said("1. look down at the table\n"), None);
+    }
 }
