@@ -434,7 +434,7 @@ function renderControl() {
   // Commands others would refuse: disabled while someone else holds control (e-stop never is).
   const blocked = Boolean(holder) && !yours;
   document.body.classList.toggle("controlled-elsewhere", blocked);
-  document.querySelectorAll("#sliders input, #vacuum, #load, #goto input, #goto button, #pose-go, #clear, #calibrate, #reset, #settings-apply").forEach((el) => (el.disabled = blocked));
+  document.querySelectorAll("#sliders input, #vacuum, #load, #goto input, #goto button, #pose-go, #clear, #calibrate, #reset, #settings-apply, #identify-observer").forEach((el) => (el.disabled = blocked));
 }
 
 $("take-control").addEventListener("click", () => {

@@ -47,16 +47,33 @@
   });
 
   // Where the observer's fill and vent curves came from: what its leak and drift verdicts, and
-  // the "plan" law, start from.
+  // the "plan" law, start from. Missing (a rig started without control.observer_curves), the
+  // page offers to identify them now: doctor's procedure, on the console's own robot, announced
+  // first (it vents the arm and then fills every chamber to its limit in turn).
   const curves = Object.assign(document.createElement("div"), { id: "observer-curves", className: "muted" });
+  const curvesText = document.createElement("span");
+  const identify = Object.assign(document.createElement("button"), { id: "identify-observer", type: "button", textContent: "Identify now" });
+  curves.append(curvesText, " ", identify);
   host.after(curves);
   const describeCurves = (c) => {
     if (!c) return "";
     if (c.origin === "loaded") return `observer curves: loaded from ${c.path}`;
     if (c.origin === "identified")
       return `observer curves: identified at start on the simulator${c.cached ? " (kept from an earlier start)" : ""}, ${c.took_s.toFixed(1)} s`;
+    if (c.origin === "identified_now") return `observer curves: identified on this robot in ${c.took_s.toFixed(0)} s, written to ${c.path}`;
     return `observer curves: missing, learned in use (${c.why})`;
   };
+  identify.addEventListener("click", async () => {
+    const announce =
+      "Identify the observer's curves now?\n\nThe servo stops and the arm vents. Then each chamber in turn (the backbone, then sPAM 1 to 3) fills to its pressure limit and vents, open loop, at several valve openings: a few minutes, and the arm moves through its whole range. Keep its surroundings clear. The e-stop stops it.";
+    if (!window.confirm(announce)) return;
+    try {
+      const started = await api("POST", "/observer/identify");
+      say(started.message, "WARN");
+    } catch (e) {
+      say(e.message, "error");
+    }
+  });
 
   async function poll() {
     let d;
@@ -66,8 +83,12 @@
       return;
     }
     diag.last = d;
-    curves.textContent = describeCurves(d.observer_curves);
+    const running = d.observer_identifying;
+    curvesText.textContent = running ? `observer curves: identifying (${running})…` : describeCurves(d.observer_curves);
     curves.dataset.origin = d.observer_curves ? d.observer_curves.origin : "";
+    curves.dataset.identifying = running || "";
+    identify.textContent = d.observer_curves && d.observer_curves.origin === "missing" ? "Identify now" : "Identify again";
+    identify.hidden = Boolean(running);
     const t = performance.now() / 1000;
     METRICS.forEach((m) => {
       const r = rows[m.id];

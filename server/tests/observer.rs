@@ -5,7 +5,7 @@
 //! must go on without a false alarm after them.
 #![allow(clippy::unwrap_used)]
 
-use softarm_hardware::rig::Chamber;
+use softarm_hardware::rig::{Chamber, Clock as _};
 use softarm_hardware::sim::faults::Fault;
 use softarm_server::control::observer::curves::ObserverCurves;
 use softarm_server::control::{fault_list, Setpoints};
@@ -370,4 +370,109 @@ fn a_randomised_campaign_raises_no_false_alarm_and_sees_90_percent_in_budget() {
     assert!(report.seen_in_budget >= 0.90, "seed {seed}: {}", report.seen_in_budget);
     // Every scenario ran its fault: a detection or a watch to its end.
     assert_eq!(report.outcomes.len(), 50);
+}
+
+/// How many bins of each chamber's fill and vent curves the loop's observer knows now.
+fn learned(r: &LockstepRobot) -> Vec<(usize, usize)> {
+    r.control
+        .observer_models()
+        .iter()
+        .map(|m| (m.fill.iter().flatten().count(), m.vent.iter().flatten().count()))
+        .collect()
+}
+
+/// "Identify now" (`POST /api/observer/identify`), the loop's side, on the virtual clock: the
+/// loop hands its rig to the identification run between two cycles, publishes the state and
+/// the records of every cycle meanwhile, and takes the rig back vented with the observer on the
+/// curves it learned. Then the session goes on without a false alarm.
+#[test]
+fn an_identification_asked_for_runs_on_the_loops_rig_and_the_observer_takes_its_curves() {
+    let mut r = robot();
+    assert!(hold(
+        &mut r,
+        Setpoints {
+            backbone_pa: 10000.0,
+            spam_pa: [6000.0, 0.0, 0.0]
+        },
+        3.0
+    )
+    .is_none());
+    assert!(
+        learned(&r).iter().all(|&(f, v)| f + v < 10),
+        "it starts from nothing: {:?}",
+        learned(&r)
+    );
+    let cycles = r.shared.state.load().unwrap().cycles;
+    while r.shared.samples.pop().is_some() {}
+    let asked = r.shared.request_identify().unwrap();
+    assert!(r.shared.identify_running());
+    assert_eq!(r.shared.request_identify(), None, "one run at a time");
+    assert!(r.control.serve_identify_request());
+    assert!(!r.control.serve_identify_request(), "it answers each request once");
+    let (curves, took_s) = r.shared.take_identify_answer(asked).unwrap().unwrap();
+    assert!(!r.shared.identify_running());
+    assert!((30.0..600.0).contains(&took_s), "{took_s} s");
+    // The observer judges from the curves now, the ones the answer carries.
+    assert!(
+        learned(&r).iter().all(|&(f, v)| f >= 20 && v >= 20),
+        "{:?}",
+        learned(&r)
+    );
+    assert!(curves.observers(&r.config.control, r.model.max_pa()).is_ok());
+    // Every cycle of the run was published and recorded, at the loop's period.
+    let state = r.shared.state.load().unwrap();
+    let ran = (state.cycles - cycles) as f64;
+    assert!(
+        (0.9..1.1).contains(&(ran / (took_s * 500.0))),
+        "{ran} cycles in {took_s} s"
+    );
+    assert!(
+        r.shared.samples.len() as f64 >= 0.9 * ran,
+        "{} records of {ran} cycles",
+        r.shared.samples.len()
+    );
+    // Back vented, every setpoint at zero: what was set before is not what is wanted after.
+    assert_eq!(r.shared.setpoints.load().0, Setpoints::default());
+    assert!(state.pressure_pa.iter().all(|&p| p < 3000.0), "{:?}", state.pressure_pa);
+    // The checks start afresh: no false alarm from what they remembered of before the run.
+    assert!(hold(&mut r, Setpoints::default(), 2.0).is_none());
+    let after = hold(
+        &mut r,
+        Setpoints {
+            backbone_pa: 10000.0,
+            spam_pa: [12000.0, 4000.0, 0.0],
+        },
+        8.0,
+    );
+    assert!(after.is_none(), "{after:?}");
+}
+
+/// The e-stop stops an identification run at its next cycle: the chambers vent, the loop
+/// latches the e-stop, and the observer keeps what it had.
+#[test]
+fn the_estop_stops_an_identification_and_latches() {
+    let mut r = robot();
+    assert!(hold(
+        &mut r,
+        Setpoints {
+            backbone_pa: 10000.0,
+            spam_pa: [0.0; 3]
+        },
+        1.0
+    )
+    .is_none());
+    let before = learned(&r);
+    let asked = r.shared.request_identify().unwrap();
+    r.shared.estop();
+    let t0 = r.clock.now_s();
+    assert!(r.control.serve_identify_request());
+    let why = r.shared.take_identify_answer(asked).unwrap().unwrap_err();
+    assert!(why.contains("stopped"), "{why}");
+    assert!(r.clock.now_s() - t0 < 0.01, "it stopped at its first cycle");
+    assert_eq!(learned(&r), before);
+    step(&mut r);
+    let state = r.shared.state.load().unwrap();
+    assert_eq!(state.mode, softarm_server::control::Mode::Estop);
+    assert!(state.valves.iter().all(|v| v.inlet == 0.0), "{:?}", state.valves);
+    assert!(!r.shared.identify_running());
 }

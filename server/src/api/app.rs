@@ -40,8 +40,8 @@ pub struct AppState {
     pub sim: Option<Arc<dyn sim::Simulator>>,
     /// The DAQ link, with the Modbus backend.
     pub link: Option<softarm_modbus::LinkMonitor>,
-    /// Where the observer's curves came from at start.
-    pub curves: crate::control::identify::CurvesOrigin,
+    /// Where the observer's curves came from (at start, or an identification asked for since).
+    pub observer_curves: Arc<super::observer::ObserverCurvesState>,
     pub servo: Arc<crate::servo::service::ServoHandle>,
     /// The loop's state and reset answers, to await (`serve` runs its pump).
     pub loop_watch: watch::LoopWatch,

@@ -17,12 +17,14 @@ pub(crate) fn check_limit(name: &str, value: f64, max: f64) -> Result<(), ApiErr
     }
 }
 
-/// Checks manual setpoints against the configured limits.
+/// Checks manual setpoints against the configured limits, and that no identification run has
+/// the chambers.
 pub fn check_limit_setpoints(
     app: &AppState,
     backbone_pa: Option<f64>,
     spam_pa: Option<[f64; 3]>,
 ) -> Result<(), ApiError> {
+    super::observer::check_not_identifying(app)?;
     if let Some(b) = backbone_pa {
         check_limit("backbone_pa", b, app.model.max_backbone_pa())?;
     }

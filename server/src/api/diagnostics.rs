@@ -111,7 +111,13 @@ pub(super) async fn get_diagnostics(State(app): State<AppState>) -> Json<wire::D
             frames_sent: video.count(),
         },
         observer: observer(&app.shared.observer.load()),
-        observer_curves: app.curves.clone(),
+        observer_curves: app.observer_curves.origin(),
+        observer_identifying: app.shared.identify_running().then(|| {
+            app.shared
+                .identifying_chamber()
+                .map_or("between chambers", |c| c.name())
+                .to_string()
+        }),
         rig: app.link.as_ref().map(|l| {
             let s = l.status();
             wire::RigLink {

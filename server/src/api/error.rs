@@ -61,6 +61,7 @@ error_codes! {
     ControlHeld = "control_held" => CONFLICT,
     FaultPersists = "fault_persists" => CONFLICT,
     Halted = "halted" => CONFLICT,
+    Identifying = "identifying" => CONFLICT,
     NotCalibrated = "not_calibrated" => CONFLICT,
     NotRecording = "not_recording" => CONFLICT,
     TooLarge = "too_large" => PAYLOAD_TOO_LARGE,

@@ -76,6 +76,7 @@ pub async fn post_goto(
     body: Result<Json<GotoBody>, JsonRejection>,
 ) -> Result<Json<super::wire::GotoAnswer>, ApiError> {
     let Json(body) = body?;
+    super::observer::check_not_identifying(&app)?;
     let model: Arc<RobotModel> = app.model.clone();
     let backbone = app.shared.setpoints.load().0.backbone_pa;
     let solution = tokio::task::spawn_blocking(move || solve(&model, &body, backbone))

@@ -22,6 +22,7 @@ pub use error::{ApiError, ErrorBody, ErrorCode, ErrorDetail};
 pub mod goto;
 mod handlers;
 pub mod login;
+pub mod observer;
 pub mod recordings;
 mod router;
 pub use router::router;

@@ -25,6 +25,7 @@ use utoipa::{Modify, OpenApi};
         super::servo::post_target,
         super::servo::delete_target,
         super::servo::post_calibrate,
+        super::observer::post_identify,
         super::handlers::put_gripper,
         super::handlers::post_estop,
         super::handlers::post_reset,
@@ -311,7 +312,7 @@ fn standard_responses(path: &str, method: &str, op: &mut serde_json::Map<String,
     if leased {
         add(
             "409",
-            "control_held (another client holds the control lease), or halted",
+            "control_held (another client holds the control lease), halted, or identifying (the observer's identification run has the chambers)",
         );
     }
     if has_body {

@@ -32,6 +32,7 @@ pub fn router(options: &ServeOptions, app: AppState) -> Router {
                 .route_layer(auth()),
         )
         .route("/calibrate", post(servo::post_calibrate).route_layer(auth()))
+        .route("/observer/identify", post(observer::post_identify).route_layer(auth()))
         .route("/openapi.json", get(openapi::get_openapi).route_layer(auth()))
         .route("/sim/objects", get(sim::get_sim_objects).route_layer(auth()))
         .route("/sim/truth", get(sim::get_sim_truth).route_layer(auth()))

@@ -48,6 +48,7 @@ fn check_ready(app: &AppState) -> Result<(), ApiError> {
             "the robot is e-stopped or faulted: POST /api/reset first",
         ));
     }
+    super::observer::check_not_identifying(app)?;
     let status = app.servo.status();
     if status.calibrating {
         return Err(ApiError::new(
@@ -195,6 +196,7 @@ pub(super) async fn post_calibrate(
             "the robot is e-stopped or faulted: POST /api/reset first",
         ));
     }
+    super::observer::check_not_identifying(&app)?;
     // A calibration already running (the one at start): wait for its answer.
     let (tx, rx) = tokio::sync::oneshot::channel();
     // Checked again when it starts: the lease must still be where it was now (the guard has

@@ -259,6 +259,52 @@ fn fresh(rig: &mut ModbusRig, clock: &dyn Clock) -> Option<[f64; 4]> {
     None
 }
 
+/// How long the sensors' noise is sampled at rest, s.
+const NOISE_S: f64 = 2.0;
+
+/// Each sensor's noise from its fresh readings over [`NOISE_S`] at rest (a reading counts when
+/// its sample stamp is new: a link that repeats the last value is not the sensor repeating).
+fn at_rest_noise(rig: &mut ModbusRig) -> [crate::control::noise::Noise; 4] {
+    let mut readings: [Vec<f64>; 4] = Default::default();
+    let mut stamps = [f64::NAN; 4];
+    let end = Instant::now() + Duration::from_secs_f64(NOISE_S);
+    while Instant::now() < end {
+        if let Ok(r) = rig.read_pressures() {
+            for c in Chamber::ALL {
+                let r = r[c.index()];
+                if r.valid && r.time_s != stamps[c.index()] {
+                    stamps[c.index()] = r.time_s;
+                    readings[c.index()].push(r.pressure_pa);
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    readings.map(|r| crate::control::noise::Noise::measure(&r))
+}
+
+/// A sensor's noise, and the stuck rule it gives, in words.
+fn describe_noise(n: &crate::control::noise::Noise) -> String {
+    let spread = match n.codes() {
+        Some(codes) => format!(
+            "noise {:.0} Pa ({codes:.1} codes of {:.0} Pa)",
+            n.sigma_pa,
+            n.step_pa.unwrap_or(0.0)
+        ),
+        None => format!("noise {:.0} Pa (no reading changed)", n.sigma_pa),
+    };
+    match n.stuck_after {
+        Some(k) => format!(
+            "{spread}: a run of repeats goes on {:.0} % of the time, so {k} in a row mean frozen",
+            100.0 * n.repeat_rate
+        ),
+        None => format!(
+            "{spread}: under a code, so the repeat rule is off for it (runs go on {:.0} % of the time) and only the air balance catches it frozen",
+            100.0 * n.repeat_rate
+        ),
+    }
+}
+
 /// The rig: link, sensors at rest, each valve, the camera. Each check is bounded in time.
 fn rig_checks(config: &crate::config::Config, args: &DoctorArgs, failures: &mut usize) {
     let Some(rig_cfg) = &config.rig else {
@@ -291,15 +337,21 @@ fn rig_checks(config: &crate::config::Config, args: &DoctorArgs, failures: &mut 
         failures,
     );
 
-    // At rest, every chamber vented: each sensor should read about zero.
+    // At rest, every chamber vented: each sensor should read about zero, and its noise there
+    // says how long a run of repeats its stuck rule may allow.
     let rest = fresh(&mut rig, clock.as_ref());
+    let noise = rest.map(|_| at_rest_noise(&mut rig));
     let mut offsets = [0.0; 4];
     for c in Chamber::ALL {
         let result = match rest {
             None => Err("no fresh, valid reading in 300 ms".to_string()),
             Some(p) if p[c.index()].abs() <= 2000.0 => {
                 offsets[c.index()] = p[c.index()];
-                Ok(format!("{:.0} Pa at rest", p[c.index()]))
+                let noise = noise
+                    .as_ref()
+                    .map(|n| describe_noise(&n[c.index()]))
+                    .unwrap_or_default();
+                Ok(format!("{:.0} Pa at rest; {noise}", p[c.index()]))
             }
             Some(p) => Err(format!(
                 "{:.0} Pa at rest, vented: more than 2 kPa off (wiring, supply_v, or a chamber that cannot vent)",
@@ -422,10 +474,11 @@ fn rig_checks(config: &crate::config::Config, args: &DoctorArgs, failures: &mut 
     });
     check("camera", result, failures);
 
-    if let (Some(path), Some(_)) = (&args.write_offsets, rest) {
+    if let (Some(path), Some(noise)) = (&args.write_offsets, noise) {
         check(
             "sensor offsets",
-            write_offsets(path, rig_cfg, offsets).map(|()| format!("written to {}", path.display())),
+            write_offsets(path, rig_cfg, offsets, noise.map(|n| n.repeat_rate))
+                .map(|()| format!("written to {}, with each sensor's repeat rate at rest", path.display())),
             failures,
         );
     }
@@ -475,9 +528,15 @@ fn write_curves(path: &Path, id: &identify::Identification) -> Result<String, St
 
 /// An overlay that zeroes each sensor: its channel with the offset (volts) that cancels the
 /// reading at rest.
-fn write_offsets(path: &Path, rig: &crate::rig_config::RigConfig, at_rest_pa: [f64; 4]) -> Result<(), String> {
-    let mut text = String::from(
-        "# Sensor zero offsets measured at rest by `softarm doctor --backend modbus --write-offsets`.\n[rig.sensors]\n",
+fn write_offsets(
+    path: &Path,
+    rig: &crate::rig_config::RigConfig,
+    at_rest_pa: [f64; 4],
+    repeat_rate: [f64; 4],
+) -> Result<(), String> {
+    let mut text = format!(
+        "# Sensor zero offsets measured at rest by `softarm doctor --backend modbus --write-offsets`,\n# and how often each sensor's fresh reading repeated there (its stuck rule starts from it).\n[control]\nsensor_repeat_rate = [{}]\n\n[rig.sensors]\n",
+        repeat_rate.map(|r| format!("{r:.4}")).join(", ")
     );
     for c in Chamber::ALL {
         let ch = rig.sensors.channel(c);

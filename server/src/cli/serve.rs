@@ -95,7 +95,10 @@ pub fn run(config_files: &[PathBuf], args: ServeArgs) -> anyhow::Result<()> {
             .clone()
             .map(|s| s as std::sync::Arc<dyn crate::api::sim::Simulator>),
         link: robot.link.clone(),
-        curves: robot.curves.clone(),
+        observer_curves: Arc::new(crate::api::observer::ObserverCurvesState::new(
+            robot.curves.clone(),
+            &crate::config::data_dir(&config.server),
+        )),
         camera: robot.camera.clone(),
         servo: robot.servo.clone(),
         loop_watch: crate::api::watch::LoopWatch::new(robot.shared.clone(), config.control.period_s()),

@@ -67,6 +67,13 @@ pub struct ControlConfig {
     /// --identify-observer` does on a rig (on a simulated robot of the config's, on a virtual
     /// clock, cached in `server.data_dir` by the config's hash). Off: learn them in use.
     pub observer_identify_at_start: bool,
+    /// Each sensor's repeat rate at rest (backbone, sPAM 1-3): the chance that a run of
+    /// identical fresh readings goes on, as `softarm doctor --backend modbus --write-offsets`
+    /// measured it beside the offsets. The stuck rule starts from it, where it would otherwise
+    /// learn it over the first seconds at rest; above 0.5 (a sensor quieter than its converter's
+    /// step) the rule is off for that sensor. None: learned in use.
+    #[serde(default)]
+    pub sensor_repeat_rate: Option<[f64; 4]>,
     /// Capacity of the queue of samples to the recorder.
     pub sample_queue: usize,
 }
@@ -114,6 +121,14 @@ impl ControlConfig {
         softarm_hardware::config::non_negative("control.observer_lag_s", self.observer_lag_s)?;
         if self.observer_lag_s > 0.25 {
             return Err(ConfigError::new("control.observer_lag_s", "must be at most 0.25"));
+        }
+        if let Some(rates) = self.sensor_repeat_rate {
+            if !rates.iter().all(|r| r.is_finite() && (0.0..=1.0).contains(r)) {
+                return Err(ConfigError::new(
+                    "control.sensor_repeat_rate",
+                    "each of the four must lie in [0, 1]",
+                ));
+            }
         }
         if self.stuck_cycles == 0 || self.overrun_fault_after == 0 || self.sample_queue == 0 {
             return Err(ConfigError::new(

@@ -14,7 +14,7 @@ use super::observer::curves::{CurvesFileError, ObserverCurves, FORMAT};
 use super::observer::ChamberObserver;
 use super::ControlConfig;
 use serde::Serialize;
-use softarm_hardware::rig::{Chamber, Clock, Pneumatics, RigError, ValveCommand};
+use softarm_hardware::rig::{Chamber, Clock, Pneumatics, PressureReading, RigError, ValveCommand};
 
 /// The valve openings of the passes, one fill and one vent each.
 pub const OPENINGS: [f64; 4] = [1.0, 0.6, 0.35, 0.2];
@@ -73,6 +73,9 @@ pub enum IdentifyError {
     },
     #[error("a chamber was left out")]
     LeftOut,
+    /// Its watcher ended it: the e-stop was pressed, or the console is stopping.
+    #[error("stopped: the e-stop was pressed, or the console is stopping (the chambers are vented)")]
+    Stopped,
     #[error("the robot's model: {0}")]
     Model(#[from] softarm_hardware::model::ModelError),
 }
@@ -94,6 +97,9 @@ pub enum CurvesOrigin {
         /// What it added to the start, s.
         took_s: f64,
     },
+    /// Identified on this console's robot since its start, as the operator asked
+    /// (`POST /api/observer/identify`, the page's "Identify now"), and written to `path`.
+    IdentifiedNow { path: String, took_s: f64 },
     /// None: the observer learns the curves from the chambers' own moves, from nothing.
     Missing { why: String },
 }
@@ -131,6 +137,20 @@ pub fn run(
     limits_pa: [f64; 4],
     progress: &mut dyn FnMut(Chamber),
 ) -> Result<Identification, IdentifyError> {
+    run_watched(rig, clock, cfg, limits_pa, progress, &mut |_, _| true)
+}
+
+/// As [`run`], with `watch` shown each cycle's readings and the commands written on them; the
+/// run ends ([`IdentifyError::Stopped`], the rig vented) at the first cycle it answers false.
+/// The console's loop publishes its state through it, and stops at the e-stop.
+pub fn run_watched(
+    rig: &mut dyn Pneumatics,
+    clock: &dyn Clock,
+    cfg: &ControlConfig,
+    limits_pa: [f64; 4],
+    progress: &mut dyn FnMut(Chamber),
+    watch: &mut dyn FnMut(&[PressureReading; 4], &[ValveCommand; 4]) -> bool,
+) -> Result<Identification, IdentifyError> {
     let at_s = clock.now_s();
     let mut run = Run {
         rig,
@@ -141,6 +161,7 @@ pub fn run(
         last_time: [f64::NEG_INFINITY; 4],
         commands: [ValveCommand::VENT; 4],
         at_s,
+        watch,
     };
     let result = run.all(progress);
     let _ = run.rig.vent_all();
@@ -180,6 +201,7 @@ struct Run<'a> {
     commands: [ValveCommand; 4],
     /// When the last cycle began, s.
     at_s: f64,
+    watch: &'a mut dyn FnMut(&[PressureReading; 4], &[ValveCommand; 4]) -> bool,
 }
 
 /// Where a pass ends: a fill at a pressure, a vent at one.
@@ -373,6 +395,9 @@ impl Run<'_> {
                 doing: "writing the valves",
                 source,
             })?;
+        if !(self.watch)(&readings, &self.commands) {
+            return Err(IdentifyError::Stopped);
+        }
         // At the loop's own period: the observer's lags and windows are the loop's.
         self.clock.sleep_until(now + self.cfg.period_s());
         Ok(active.map_or((0.0, now), |(c, _)| {

@@ -14,7 +14,7 @@ pub mod pid;
 pub mod rt;
 pub mod setpoints;
 mod shared;
-pub use shared::{fault_list, ControlState, LoopHandle, LoopStats, Mode, ResetOutcome, Sample};
+pub use shared::{fault_list, ControlState, IdentifyAnswer, LoopHandle, LoopStats, Mode, ResetOutcome, Sample};
 pub mod stats;
 pub mod supervisor;
 
@@ -55,6 +55,8 @@ pub struct ControlLoop<R: Pneumatics + Gripper> {
     supply_open: Option<bool>,
     link: Option<LinkLimits>,
     last_time: Option<f64>,
+    /// The newest identification request the loop has taken.
+    identify_seen: u64,
 }
 
 impl<R: Pneumatics + Gripper> std::fmt::Debug for ControlLoop<R> {
@@ -104,6 +106,7 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
             supply_open: self.supply_open,
             link: self.link,
             last_time: self.last_time,
+            identify_seen: 0,
         }
     }
 
@@ -116,6 +119,10 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
         model: ArmParams,
         max_pa: [f64; 4],
     ) -> Self {
+        let mut supervisor = Supervisor::new(max_pa);
+        if let Some(rates) = cfg.sensor_repeat_rate {
+            supervisor.start_sensor_runs(rates);
+        }
         Self {
             rig,
             clock,
@@ -124,7 +131,7 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
             model,
             max_pa,
             pids: [PressurePid::default(); 4],
-            supervisor: Supervisor::new(max_pa),
+            supervisor,
             last_commands: [ValveCommand::HOLD; 4],
             last_readings: None,
             stats: LoopStats::default(),
@@ -135,6 +142,7 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
             supply_open: None,
             link: None,
             last_time: None,
+            identify_seen: 0,
         }
     }
 
@@ -338,6 +346,88 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
         self.last_commands = [ValveCommand::VENT; 4];
     }
 
+    /// Runs the identification asked for since the loop last looked ([`LoopHandle::request_identify`]),
+    /// if one was: between two cycles, [`Self::run`] calls it. True if it ran one.
+    pub fn serve_identify_request(&mut self) -> bool {
+        let asked = self.shared.identify_requested();
+        if asked == self.identify_seen {
+            return false;
+        }
+        self.identify_seen = asked;
+        self.identify(asked);
+        true
+    }
+
+    /// The observer's identification run, asked for by the operator (`POST
+    /// /api/observer/identify`): the loop hands its rig to [`identify::run_watched`], which drives
+    /// each chamber open loop through its range at the loop's own period, publishes the state
+    /// and the records of every cycle meanwhile, and stops at the e-stop or a stop. Then the loop
+    /// takes the rig back: vented, the setpoints at zero (what was asked meanwhile is not what
+    /// the operator wants now), the supervisor's checks started afresh, and the observer on the
+    /// new curves if the run learned them. The answer goes to `shared`.
+    fn identify(&mut self, request: u64) {
+        let started = self.clock.now_s();
+        let shared = Arc::clone(&self.shared);
+        shared.setpoints.set(Setpoints::default());
+        let Some(before) = shared.state.load() else {
+            shared.answer_identify(request, Err("the loop has not run a cycle yet".into()));
+            return;
+        };
+        let stats = &mut self.stats;
+        let mut watch = |readings: &[PressureReading; 4], commands: &[ValveCommand; 4]| {
+            let now = readings.iter().map(|r| r.time_s).fold(before.time_s, f64::max);
+            stats.cycles += 1;
+            stats.last_s = now;
+            let measured = readings.map(|r| r.pressure_pa);
+            let mut state = before;
+            state.time_s = now;
+            state.mode = Mode::Manual;
+            state.pressure_pa = measured;
+            state.valid = readings.map(|r| r.valid);
+            state.setpoint_pa = [0.0; 4];
+            state.valves = *commands;
+            state.cycles = stats.cycles;
+            shared.state.store(Some(state));
+            if stats.cycles % 25 == 0 {
+                shared.stats.store(*stats);
+            }
+            shared.record(Sample {
+                time_s: now,
+                measured_pa: measured,
+                setpoint_pa: [0.0; 4],
+                valves: *commands,
+            });
+            !(shared.estop_pressed() || shared.stopping())
+        };
+        let result = identify::run_watched(
+            &mut self.rig,
+            self.clock.as_ref(),
+            &self.cfg,
+            self.max_pa,
+            &mut |c| shared.set_identifying(Some(c)),
+            &mut watch,
+        );
+        // The run leaves the chambers vented and the supply shut (and the vacuum as it was: a
+        // held load is not dropped).
+        self.last_commands = [ValveCommand::VENT; 4];
+        self.supply_open = Some(false);
+        self.supervisor.resume();
+        let answer = result
+            .and_then(|id| {
+                let observers = id.curves.observers(&self.cfg, self.max_pa)?;
+                self.supervisor.start_observers(observers);
+                Ok((id.curves, self.clock.now_s() - started))
+            })
+            .map_err(|e| e.to_string());
+        for pid in &mut self.pids {
+            pid.reset(0.0);
+        }
+        shared.setpoints.set(Setpoints::default());
+        self.last_time = None;
+        self.heartbeat_at = self.clock.now_s();
+        shared.answer_identify(request, answer);
+    }
+
     /// Runs on the calling thread until `shared.stop`, sleeping to absolute deadlines.
     pub fn run(mut self) {
         let period = self.cfg.period_s();
@@ -351,6 +441,10 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
                 }
             } else {
                 self.clock.sleep_until(deadline);
+            }
+            if self.serve_identify_request() {
+                deadline = self.clock.now_s() + period;
+                continue;
             }
             let woke = self.clock.now_s();
             let start = std::time::Instant::now();

@@ -67,12 +67,26 @@ impl SensorRuns {
         if self.seen < LEARN {
             return None;
         }
-        // (Laplace's rule: a sensor that has not repeated twice yet is not taken as p = 0.)
-        let p = (self.repeated_again + 1.0) / (self.followed_repeat + 2.0);
-        if p > MAX_REPEAT {
-            return None;
+        stuck_after(self.repeat_rate())
+    }
+
+    /// The chance that a run of repeats goes on, as learned so far. (Laplace's rule: a sensor
+    /// that has not repeated twice yet is not taken as p = 0.)
+    pub fn repeat_rate(&self) -> f64 {
+        (self.repeated_again + 1.0) / (self.followed_repeat + 2.0)
+    }
+
+    /// Started from a repeat rate measured before (`softarm doctor`'s, at rest: the key
+    /// `control.sensor_repeat_rate`), as if [`LEARN`] readings had taught it: judged from the
+    /// first reading, and still learning.
+    pub fn with_prior(repeat: f64) -> Self {
+        let n = f64::from(LEARN);
+        Self {
+            followed_repeat: n,
+            repeated_again: repeat.clamp(0.0, 1.0) * n,
+            seen: LEARN,
+            ..Self::default()
         }
-        Some((FALSE_ALARM.ln() / p.ln()).ceil() as u32)
     }
 
     /// The run so far.
@@ -85,6 +99,63 @@ impl SensorRuns {
     pub fn restart(&mut self) {
         self.last = None;
         self.run = 0;
+    }
+}
+
+/// The run of repeats that calls a sensor stuck when a run goes on with chance `repeat` (none:
+/// too quiet to judge by its noise).
+pub fn stuck_after(repeat: f64) -> Option<u32> {
+    if !(repeat > 0.0 && repeat <= MAX_REPEAT) {
+        return None;
+    }
+    Some((FALSE_ALARM.ln() / repeat.ln()).ceil() as u32)
+}
+
+/// Fresh readings a noise measurement needs before it gives a repeat rule.
+pub const MIN_MEASURED: usize = 50;
+
+/// A sensor's noise, measured from its fresh readings at rest (`softarm doctor`): the spread,
+/// the converter's step where one shows, the noise in those steps, and the repeat rule it gives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Noise {
+    pub sigma_pa: f64,
+    /// The smallest change between two readings, Pa (none if none changed).
+    pub step_pa: Option<f64>,
+    pub repeat_rate: f64,
+    pub stuck_after: Option<u32>,
+}
+
+impl Noise {
+    pub fn measure(readings: &[f64]) -> Self {
+        let n = readings.len().max(1) as f64;
+        let mean = readings.iter().sum::<f64>() / n;
+        let sigma_pa = (readings.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
+        let step_pa = readings
+            .windows(2)
+            .map(|w| (w[1] - w[0]).abs())
+            .filter(|d| *d > 0.0)
+            .min_by(f64::total_cmp);
+        let mut runs = SensorRuns::default();
+        for (i, r) in readings.iter().enumerate() {
+            runs.observe(*r, i as f64, true);
+        }
+        // Too few to tell a rate by: not judged.
+        let repeat_rate = if readings.len() < MIN_MEASURED {
+            1.0
+        } else {
+            runs.repeat_rate()
+        };
+        Self {
+            sigma_pa,
+            step_pa,
+            repeat_rate,
+            stuck_after: stuck_after(repeat_rate),
+        }
+    }
+
+    /// The noise in converter steps (none where no step showed).
+    pub fn codes(&self) -> Option<f64> {
+        self.step_pa.map(|q| self.sigma_pa / q)
     }
 }
 
@@ -144,6 +215,37 @@ mod tests {
             s.observe(read(5000.0), f64::from(i) * 0.002, true);
         }
         assert_eq!(s.stuck_after(), None);
+    }
+
+    #[test]
+    fn the_noise_measured_at_rest_gives_the_rule_the_loop_learns() {
+        let mut read = reader(2.2);
+        let readings: Vec<f64> = (0..1000).map(|_| read(5000.0)).collect();
+        let noise = Noise::measure(&readings);
+        assert_eq!(noise.step_pa, Some(27.0));
+        let codes = noise.codes().unwrap();
+        assert!((1.8..2.6).contains(&codes), "{codes} codes");
+        let mut learned = SensorRuns::default();
+        for (i, r) in readings.iter().enumerate() {
+            learned.observe(*r, f64::from(i as u32) * 0.002, true);
+        }
+        assert_eq!(noise.stuck_after, learned.stuck_after());
+        // Started from it, the loop judges from the first reading, by the same run.
+        let started = SensorRuns::with_prior(noise.repeat_rate);
+        let k = started.stuck_after().unwrap();
+        assert!(
+            k.abs_diff(noise.stuck_after.unwrap()) <= 1,
+            "{k} against {:?}",
+            noise.stuck_after
+        );
+        // Under a code, the rule is off.
+        let mut quiet = reader(0.2);
+        let readings: Vec<f64> = (0..1000).map(|_| quiet(5000.0)).collect();
+        assert_eq!(Noise::measure(&readings).stuck_after, None);
+        assert_eq!(
+            SensorRuns::with_prior(Noise::measure(&readings).repeat_rate).stuck_after(),
+            None
+        );
     }
 
     #[test]

@@ -8,10 +8,11 @@ use super::stats::Histogram;
 use super::supervisor::{ActiveFault, FaultCode, MAX_FAULTS};
 use crossbeam_queue::ArrayQueue;
 use crossbeam_utils::atomic::AtomicCell;
+use softarm_hardware::rig::Chamber;
 use softarm_hardware::rig::ValveCommand;
 use softarm_hardware::seqlock::SeqLock;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
@@ -74,6 +75,10 @@ pub struct LoopStats {
     pub last_s: f64,
 }
 
+/// The answer to an identification request: the curves and what the run took, s, or why it
+/// failed or was stopped.
+pub type IdentifyAnswer = Result<(observer::curves::ObserverCurves, f64), String>;
+
 /// The answer to a reset request.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ResetOutcome {
@@ -102,6 +107,13 @@ pub struct LoopHandle {
     /// Whether a recorder drains `samples` (without one, the loop does not queue them).
     recording: AtomicBool,
     stop: AtomicBool,
+    /// Requests for the observer's identification run (numbered as resets are), where the run
+    /// is (0: none asked for; 1: asked for, or between chambers; else the chamber's index plus
+    /// two), and its answer. The answer is written once, after a run, off the cycle path: a
+    /// mutex is no hazard there.
+    identify_request: AtomicU64,
+    identifying: AtomicUsize,
+    identify_answer: Mutex<Option<(u64, IdentifyAnswer)>>,
 }
 
 impl LoopHandle {
@@ -120,6 +132,9 @@ impl LoopHandle {
             dropped_samples: AtomicU64::new(0),
             recording: AtomicBool::new(true),
             stop: AtomicBool::new(false),
+            identify_request: AtomicU64::new(0),
+            identifying: AtomicUsize::new(0),
+            identify_answer: Mutex::new(None),
         })
     }
 
@@ -138,6 +153,62 @@ impl LoopHandle {
     /// The loop's side of the e-stop: whether it was pressed since the loop last looked.
     pub(super) fn take_estop(&self) -> bool {
         self.estop.swap(false, Ordering::AcqRel)
+    }
+
+    /// Whether the e-stop is pressed and not yet taken by the loop (the identification run
+    /// stops on it; the loop's next cycle then latches it).
+    pub(super) fn estop_pressed(&self) -> bool {
+        self.estop.load(Ordering::Acquire)
+    }
+
+    /// Asks the loop to run the observer's identification (between two cycles: it hands the
+    /// rig to the run, and takes it back vented); the request's number, or none while a run is
+    /// asked for or under way already.
+    pub fn request_identify(&self) -> Option<u64> {
+        self.identifying
+            .compare_exchange(0, 1, Ordering::AcqRel, Ordering::Acquire)
+            .ok()?;
+        Some(self.identify_request.fetch_add(1, Ordering::AcqRel) + 1)
+    }
+
+    pub(super) fn identify_requested(&self) -> u64 {
+        self.identify_request.load(Ordering::Acquire)
+    }
+
+    /// The run is on `chamber` (none: between chambers, or resting before the first).
+    pub(super) fn set_identifying(&self, chamber: Option<Chamber>) {
+        self.identifying
+            .store(chamber.map_or(1, |c| c.index() + 2), Ordering::Release);
+    }
+
+    /// Whether an identification run is asked for or under way.
+    pub fn identify_running(&self) -> bool {
+        self.identifying.load(Ordering::Acquire) != 0
+    }
+
+    /// The chamber the identification run is on, while it is on one.
+    pub fn identifying_chamber(&self) -> Option<Chamber> {
+        let at = self.identifying.load(Ordering::Acquire);
+        at.checked_sub(2).and_then(|i| Chamber::ALL.get(i).copied())
+    }
+
+    /// The run's end: its answer, and no run under way.
+    pub(super) fn answer_identify(&self, request: u64, answer: IdentifyAnswer) {
+        *self.identify_answer.lock().unwrap_or_else(PoisonError::into_inner) = Some((request, answer));
+        self.identifying.store(0, Ordering::Release);
+    }
+
+    /// The answer to identification request `request`, once the run has ended (taken: it is
+    /// given once).
+    pub fn take_identify_answer(&self, request: u64) -> Option<IdentifyAnswer> {
+        let mut answer = self.identify_answer.lock().unwrap_or_else(PoisonError::into_inner);
+        match answer.take() {
+            Some((n, a)) if n == request => Some(a),
+            other => {
+                *answer = other;
+                None
+            }
+        }
     }
 
     /// Asks the loop to release its latches; returns the request's number, which its answer

@@ -473,6 +473,30 @@ impl Supervisor {
         self.observers = observers;
     }
 
+    /// The stuck rule starts from each sensor's repeat rate as measured at rest
+    /// (`control.sensor_repeat_rate`), rather than learning it first.
+    pub fn start_sensor_runs(&mut self, repeat_rates: [f64; 4]) {
+        self.runs = repeat_rates.map(SensorRuns::with_prior);
+    }
+
+    /// Takes the chambers back after a stretch in which something else drove them (the
+    /// observer's identification run): what each check remembered of the moments before is
+    /// forgotten, as at a start, while the latches, the e-stop, the observers' curves and each
+    /// sensor's learned noise stand.
+    pub fn resume(&mut self) {
+        let mut observers = self.observers;
+        for o in &mut observers {
+            o.restart();
+        }
+        *self = Self {
+            estop: self.estop,
+            faults: self.faults,
+            runs: self.runs,
+            observers,
+            ..Self::new(self.max_pa)
+        };
+    }
+
     /// Each chamber's flow model and residual, for the diagnostics.
     pub fn observer_models(&self, cfg: &ControlConfig) -> [ChamberModel; 4] {
         std::array::from_fn(|i| self.observers[i].model(cfg))

@@ -513,9 +513,28 @@ fn doctor_checks_the_rig_zeroes_the_sensors_and_fails_fast_against_a_dead_addres
             );
         }
     }
-    // The offsets file is an overlay the console loads.
+    // The plant's float32 volts carry no noise: a vented chamber reads the same at every sample,
+    // so the repeat rule is off for every sensor (the air balance alone catches a frozen one),
+    // and doctor says so.
+    for c in ["backbone", "spam1", "spam2", "spam3"] {
+        let line = out
+            .lines()
+            .find(|l| l.starts_with(&format!("ok    sensor {c}: ")))
+            .unwrap_or_else(|| panic!("sensor {c}: {out}"));
+        assert!(line.contains("the repeat rule is off for it"), "{line}");
+    }
+    // The offsets file is an overlay the console loads, with each sensor's repeat rate.
     let text = std::fs::read_to_string(&offsets).unwrap();
     assert!(text.contains("[rig.sensors]") && text.contains("offset ="), "{text}");
+    assert!(text.contains("[control]\nsensor_repeat_rate = ["), "{text}");
+    let loaded = softarm_server::config::load(&[
+        format!("{ROOT}/config/hardware.toml").into(),
+        rig.clone(),
+        offsets.clone(),
+    ])
+    .unwrap();
+    let rates = loaded.control.sensor_repeat_rate.unwrap();
+    assert!(rates.iter().all(|&r| r > 0.5), "noise-free sensors repeat: {rates:?}");
     let check = Command::new(env!("CARGO_BIN_EXE_softarm"))
         .args([
             "doctor",

@@ -157,6 +157,18 @@ fn doctor_passes_every_check_against_the_sim_rig() {
     ] {
         assert_doctor_ok(&out, name);
     }
+    // The sim rig's MPX5100s behind 12-bit converters are noisy at rest: doctor measures each
+    // one's noise in converter steps and the run of repeats that means frozen.
+    for c in ["backbone", "spam1", "spam2", "spam3"] {
+        let line = out
+            .lines()
+            .find(|l| l.starts_with(&format!("ok    sensor {c}: ")))
+            .unwrap_or_else(|| panic!("sensor {c}: {out}"));
+        assert!(
+            line.contains(" codes of ") && line.contains(" in a row mean frozen"),
+            "{line}"
+        );
+    }
     assert!(!out.lines().any(|l| l.starts_with("FAIL")), "{out}");
     drop(rig_child);
 }

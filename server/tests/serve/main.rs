@@ -580,5 +580,6 @@ fn wait_until(addr: &str, seconds: f64, done: impl Fn(&serde_json::Value) -> boo
     }
 }
 
+mod identify;
 mod recordings;
 mod servo;

@@ -263,6 +263,9 @@ pub struct Diagnostics {
     pub observer: std::collections::BTreeMap<String, ChamberObserver>,
     /// Where the observer's fill and vent curves came from.
     pub observer_curves: crate::control::identify::CurvesOrigin,
+    /// While an identification run (`POST /api/observer/identify`) is under way: the chamber it
+    /// is on (`backbone`, `spam1`..`spam3`, or `between chambers`); else `null`.
+    pub observer_identifying: Option<String>,
     /// The DAQ link: `null` on a backend without one (the simulator).
     pub rig: Option<RigLink>,
 }
@@ -393,6 +396,15 @@ pub struct GotoAnswer {
     pub backbone_pa: f64,
     pub spam_pa: [f64; 3],
     pub tip_m: [f64; 3],
+}
+
+/// `POST /api/observer/identify`: the run is announced and under way.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct IdentifyStarted {
+    /// How long it takes at most, s (a few minutes in practice).
+    pub longest_s: f64,
+    /// The announcement, as the events said it.
+    pub message: String,
 }
 
 /// The loop's mode after an e-stop or a reset.

@@ -5,7 +5,15 @@ use super::*;
 use crate::events::Level;
 
 /// Waits, at most 15 s, for the backbone to reach its setpoint, and then a settling time.
+/// Why a calibration does not run: the chambers are the identification run's.
+const IDENTIFYING: &str = "the observer's identification run has the chambers";
+
+/// Waits for the start-up calibration's moment: no identification run under way (one asked
+/// before it has the chambers first), then the backbone at its setpoint, then the settle time.
 pub(super) fn wait_for_backbone(ctx: &ServoContext) {
+    while ctx.control.identify_running() && !ctx.servo.stop.load(Ordering::Acquire) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
     let start = Instant::now();
     while !ctx.servo.stop.load(Ordering::Acquire) && start.elapsed() < Duration::from_secs(15) {
         if let Some(s) = ctx.control.state.load() {
@@ -33,6 +41,9 @@ pub(super) fn run_calibration(
 ) -> Result<Calibration, ServoError> {
     if ctx.halted() {
         return Err(ServoError::Halted);
+    }
+    if ctx.control.identify_running() {
+        return Err(ServoError::Interrupted(IDENTIFYING));
     }
     ctx.servo.update(|s| *s = s.calibrating());
     ctx.event(
@@ -92,6 +103,8 @@ impl LiveRig<'_> {
             self.interrupted = Some("the console is stopping");
         } else if self.ctx.halted() {
             self.interrupted = Some("e-stop or fault");
+        } else if self.ctx.control.identify_running() {
+            self.interrupted = Some(IDENTIFYING);
         } else if !self.ctx.control.setpoints.holds(self.claim) {
             self.interrupted = Some("a manual command took over");
         }

@@ -149,9 +149,18 @@ pub fn run(ctx: &ServoContext) {
         });
     }
     if ctx.calibrate_at_start {
-        wait_for_backbone(&ctx);
-        if !ctx.servo.stop.load(Ordering::Acquire) {
-            calibration = run_calibration(&ctx, &mut last_seq, rest_pose(&ctx.cfg)).ok();
+        loop {
+            wait_for_backbone(&ctx);
+            if ctx.servo.stop.load(Ordering::Acquire) {
+                break;
+            }
+            let result = run_calibration(&ctx, &mut last_seq, rest_pose(&ctx.cfg));
+            // An identification run asked for meanwhile took the chambers: calibrate after it.
+            if result.is_err() && ctx.control.identify_running() {
+                continue;
+            }
+            calibration = result.ok();
+            break;
         }
     }
     while !ctx.servo.stop.load(Ordering::Acquire) {
