@@ -55,6 +55,15 @@
   const identify = Object.assign(document.createElement("button"), { id: "identify-observer", type: "button", textContent: "Identify now" });
   curves.append(curvesText, " ", identify);
   host.after(curves);
+  // Each sensor's stuck rule: the run of identical readings that means frozen, learned from its
+  // noise at rest (or measured by doctor), or off for a sensor quieter than its converter.
+  const rules = Object.assign(document.createElement("div"), { id: "stuck-rules", className: "muted" });
+  curves.after(rules);
+  const describeRules = (observer) =>
+    "stuck rule: " +
+    Object.entries(observer || {})
+      .map(([name, o]) => `${name} ${o.stuck_rule === "on" ? `after ${o.stuck_after_repeats} repeats` : o.stuck_rule === "off" ? "off (quieter than its converter: the air balance alone)" : "learning"}`)
+      .join(" · ");
   const describeCurves = (c) => {
     if (!c) return "";
     if (c.origin === "loaded") return `observer curves: loaded from ${c.path}`;
@@ -87,6 +96,7 @@
     curvesText.textContent = running ? `observer curves: identifying (${running})…` : describeCurves(d.observer_curves);
     curves.dataset.origin = d.observer_curves ? d.observer_curves.origin : "";
     curves.dataset.identifying = running || "";
+    rules.textContent = describeRules(d.observer);
     identify.textContent = d.observer_curves && d.observer_curves.origin === "missing" ? "Identify now" : "Identify again";
     identify.hidden = Boolean(running);
     const t = performance.now() / 1000;

@@ -52,6 +52,13 @@ try {
   // And where the observer's curves came from: identified at start on the simulator.
   const curvesText = await page.textContent("#observer-curves");
   if (!/^observer curves: identified at start on the simulator/.test(curvesText || "")) fail(`the page does not say where the observer's curves came from: "${curvesText}"`);
+  // Each sensor's stuck rule, as the diagnostics sent it: the simulator's noisy sensors have
+  // learned theirs at rest by now.
+  const [rulesText, observer] = await page.evaluate(() => [document.querySelector("#stuck-rules").textContent, window.softarm.diagnostics.last.observer]);
+  for (const [name, o] of Object.entries(observer)) {
+    const said = o.stuck_rule === "on" ? `${name} after ${o.stuck_after_repeats} repeats` : `${name} ${o.stuck_rule}`;
+    if (!rulesText.includes(said)) fail(`the stuck rules read "${rulesText}", not "${said}"`);
+  }
   // It offers to identify them again, and asks first, saying what the run will do: declined,
   // nothing runs.
   if ((await page.textContent("#identify-observer")) !== "Identify again") fail(`the identify button reads "${await page.textContent("#identify-observer")}"`);

@@ -3,6 +3,7 @@
 
 use super::wire::{self, Quantiles};
 use super::{AppState, ErrorBody};
+use crate::control::noise::StuckRule;
 use crate::control::stats::Histogram;
 use crate::record::RecorderInputs;
 use axum::extract::State;
@@ -45,6 +46,16 @@ fn observer(
                     tolerance_pa: m.tolerance_pa,
                     ratio: m.ratio,
                     judged: m.judged,
+                    stuck_rule: match m.stuck_rule {
+                        StuckRule::Learning => "learning",
+                        StuckRule::Off => "off",
+                        StuckRule::After(_) => "on",
+                    }
+                    .to_string(),
+                    stuck_after_repeats: match m.stuck_rule {
+                        StuckRule::After(k) => Some(k),
+                        _ => None,
+                    },
                 },
             )
         })

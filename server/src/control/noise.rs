@@ -15,6 +15,17 @@ pub const MIN_RUN_S: f64 = 0.1;
 /// or a DAQ that samples slower than the loop reads) is too quiet to judge by its noise.
 pub const MAX_REPEAT: f64 = 0.5;
 
+/// Where a sensor's stuck rule stands: still learning its noise, off (the sensor repeats itself
+/// more than [`MAX_REPEAT`] of the time: quieter than its converter's step, or noise-free), or
+/// calling a run of this many identical fresh readings frozen.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum StuckRule {
+    #[default]
+    Learning,
+    Off,
+    After(u32),
+}
+
 /// One sensor's runs of identical fresh readings, and how often a run goes on.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct SensorRuns {
@@ -68,6 +79,14 @@ impl SensorRuns {
             return None;
         }
         stuck_after(self.repeat_rate())
+    }
+
+    /// Where the rule stands now.
+    pub fn rule(&self) -> StuckRule {
+        if self.seen < LEARN {
+            return StuckRule::Learning;
+        }
+        stuck_after(self.repeat_rate()).map_or(StuckRule::Off, StuckRule::After)
     }
 
     /// The chance that a run of repeats goes on, as learned so far. (Laplace's rule: a sensor
@@ -246,6 +265,23 @@ mod tests {
             SensorRuns::with_prior(Noise::measure(&readings).repeat_rate).stuck_after(),
             None
         );
+    }
+
+    #[test]
+    fn the_rule_is_learning_then_on_for_a_noisy_sensor_and_off_for_a_quiet_one() {
+        for (sigma, after) in [(2.2, true), (0.2, false)] {
+            let mut read = reader(sigma);
+            let mut s = SensorRuns::default();
+            for i in 0..LEARN {
+                assert_eq!(s.rule(), StuckRule::Learning);
+                s.observe(read(5000.0), f64::from(i) * 0.002, true);
+            }
+            match s.rule() {
+                StuckRule::After(k) => assert!(after && Some(k) == s.stuck_after(), "{sigma}: {k}"),
+                StuckRule::Off => assert!(!after && s.stuck_after().is_none(), "{sigma}"),
+                StuckRule::Learning => panic!("{sigma}: still learning after {LEARN} readings"),
+            }
+        }
     }
 
     #[test]

@@ -473,16 +473,13 @@ impl Supervisor {
         self.observers = observers;
     }
 
-    /// The stuck rule starts from each sensor's repeat rate as measured at rest
-    /// (`control.sensor_repeat_rate`), rather than learning it first.
+    /// The stuck rule starts from each sensor's repeat rate at rest (`control.sensor_repeat_rate`).
     pub fn start_sensor_runs(&mut self, repeat_rates: [f64; 4]) {
         self.runs = repeat_rates.map(SensorRuns::with_prior);
     }
 
-    /// Takes the chambers back after a stretch in which something else drove them (the
-    /// observer's identification run): what each check remembered of the moments before is
-    /// forgotten, as at a start, while the latches, the e-stop, the observers' curves and each
-    /// sensor's learned noise stand.
+    /// Takes the chambers back after something else drove them (the identification run): the
+    /// checks forget the moments before, as at a start; latches, e-stop, curves and noise stand.
     pub fn resume(&mut self) {
         let mut observers = self.observers;
         for o in &mut observers {
@@ -499,7 +496,11 @@ impl Supervisor {
 
     /// Each chamber's flow model and residual, for the diagnostics.
     pub fn observer_models(&self, cfg: &ControlConfig) -> [ChamberModel; 4] {
-        std::array::from_fn(|i| self.observers[i].model(cfg))
+        std::array::from_fn(|i| {
+            let mut model = self.observers[i].model(cfg);
+            model.stuck_rule = self.runs[i].rule();
+            model
+        })
     }
 }
 

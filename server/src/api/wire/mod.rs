@@ -339,6 +339,12 @@ pub struct ChamberObserver {
     pub tolerance_pa: f64,
     pub ratio: f64,
     pub judged: bool,
+    /// Its sensor's stuck rule: `learning` (its noise, over its first 2 s at rest), `on`, or
+    /// `off` (it repeats itself more than half the time: quieter than its converter's step, or
+    /// noise-free; then only the air balance catches it frozen).
+    pub stuck_rule: String,
+    /// With the rule on: the run of identical fresh readings it calls frozen.
+    pub stuck_after_repeats: Option<u32>,
 }
 
 /// The DAQ link's health and speed.

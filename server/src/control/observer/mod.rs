@@ -283,6 +283,8 @@ pub struct ChamberModel {
     pub ratio: f64,
     /// Whether the chamber is judged now (its pressure is where the model knows it).
     pub judged: bool,
+    /// Its sensor's stuck rule (the supervisor's, which keeps the sensor's runs).
+    pub stuck_rule: crate::control::noise::StuckRule,
 }
 
 /// A verdict of the observer on one chamber.
@@ -589,6 +591,7 @@ impl ChamberObserver {
             ratio: self.judgement.ratio,
             tolerance_pa: self.judgement.tolerance_pa,
             judged: self.balance.judging(self.lag_blocks(cfg)),
+            stuck_rule: crate::control::noise::StuckRule::Learning,
         }
     }
 }
