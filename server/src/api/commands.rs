@@ -17,6 +17,20 @@ pub(crate) fn check_limit(name: &str, value: f64, max: f64) -> Result<(), ApiErr
     }
 }
 
+/// Refuses a command the robot cannot take while e-stopped or faulted.
+pub(crate) fn check_not_halted(app: &AppState) -> Result<(), ApiError> {
+    if matches!(
+        app.shared.state.load().map(|s| s.mode),
+        Some(crate::control::Mode::Estop | crate::control::Mode::Fault)
+    ) {
+        return Err(ApiError::new(
+            ErrorCode::Halted,
+            "the robot is e-stopped or faulted: POST /api/reset first",
+        ));
+    }
+    Ok(())
+}
+
 /// Checks manual setpoints against the configured limits, and that no identification run has
 /// the chambers.
 pub fn check_limit_setpoints(

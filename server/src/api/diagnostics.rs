@@ -3,7 +3,6 @@
 
 use super::wire::{self, Quantiles};
 use super::{AppState, ErrorBody};
-use crate::control::noise::StuckRule;
 use crate::control::stats::Histogram;
 use crate::record::RecorderInputs;
 use axum::extract::State;
@@ -46,16 +45,8 @@ fn observer(
                     tolerance_pa: m.tolerance_pa,
                     ratio: m.ratio,
                     judged: m.judged,
-                    stuck_rule: match m.stuck_rule {
-                        StuckRule::Learning => "learning",
-                        StuckRule::Off => "off",
-                        StuckRule::After(_) => "on",
-                    }
-                    .to_string(),
-                    stuck_after_repeats: match m.stuck_rule {
-                        StuckRule::After(k) => Some(k),
-                        _ => None,
-                    },
+                    stuck_rule: m.stuck_rule.name().to_string(),
+                    stuck_after_repeats: m.stuck_rule.repeats(),
                 },
             )
         })

@@ -7,7 +7,6 @@
 use super::wire;
 use super::{ApiError, AppState, ErrorBody, ErrorCode};
 use crate::control::identify::{self, CurvesOrigin};
-use crate::control::Mode;
 use crate::events::Level;
 use axum::extract::State;
 use axum::http::StatusCode;
@@ -58,12 +57,7 @@ pub(crate) fn check_not_identifying(app: &AppState) -> Result<(), ApiError> {
 pub(super) async fn post_identify(
     State(app): State<AppState>,
 ) -> Result<(StatusCode, Json<wire::IdentifyStarted>), ApiError> {
-    if matches!(app.shared.state.load().map(|s| s.mode), Some(Mode::Estop | Mode::Fault)) {
-        return Err(ApiError::new(
-            ErrorCode::Halted,
-            "the robot is e-stopped or faulted: POST /api/reset first",
-        ));
-    }
+    super::commands::check_not_halted(&app)?;
     if app.servo.status().calibrating {
         return Err(ApiError::new(
             ErrorCode::Calibrating,
@@ -101,15 +95,10 @@ async fn await_answer(app: AppState, request: u64) {
     match answer {
         Ok((curves, took_s)) => {
             let path = app.observer_curves.path.clone();
+            // Durably: a temporary file, fsynced, renamed into place.
             let written = tokio::task::spawn_blocking({
                 let path = path.clone();
-                move || {
-                    let json = serde_json::to_string_pretty(&curves).map_err(|e| e.to_string())?;
-                    if let Some(dir) = path.parent() {
-                        std::fs::create_dir_all(dir).map_err(|e| e.to_string())?;
-                    }
-                    crate::durable::replace(&path, (json + "\n").as_bytes()).map_err(|e| e.to_string())
-                }
+                move || curves.write(&path).map_err(|e| e.to_string())
             })
             .await
             .map_err(|e| e.to_string())

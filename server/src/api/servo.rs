@@ -41,13 +41,7 @@ fn check_target(app: &AppState, u: f64, v: f64) -> Result<ImagePoint, ApiError> 
 
 /// Not halted, not calibrating, and calibrated: what a target and a jog need.
 fn check_ready(app: &AppState) -> Result<(), ApiError> {
-    let mode = app.shared.state.load().map(|s| s.mode);
-    if matches!(mode, Some(Mode::Estop | Mode::Fault)) {
-        return Err(ApiError::new(
-            ErrorCode::Halted,
-            "the robot is e-stopped or faulted: POST /api/reset first",
-        ));
-    }
+    super::commands::check_not_halted(app)?;
     super::observer::check_not_identifying(app)?;
     let status = app.servo.status();
     if status.calibrating {
@@ -190,12 +184,7 @@ pub(super) async fn post_calibrate(
             (None, None) => Around::Rest,
         }
     };
-    if matches!(app.shared.state.load().map(|s| s.mode), Some(Mode::Estop | Mode::Fault)) {
-        return Err(ApiError::new(
-            ErrorCode::Halted,
-            "the robot is e-stopped or faulted: POST /api/reset first",
-        ));
-    }
+    super::commands::check_not_halted(&app)?;
     super::observer::check_not_identifying(&app)?;
     // A calibration already running (the one at start): wait for its answer.
     let (tx, rx) = tokio::sync::oneshot::channel();

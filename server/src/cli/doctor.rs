@@ -494,9 +494,14 @@ fn identify_observer(
     let limits = softarm_hardware::model::RobotModel::new(&config.robot)
         .map_err(|e| e.to_string())?
         .max_pa();
-    let id = identify::run(rig, clock, &config.control, limits, &mut |c| {
-        spinner().set_message(format!("identifying {}", c.name()))
-    })
+    let id = identify::run(
+        rig,
+        clock,
+        &config.control,
+        limits,
+        &mut |c| spinner().set_message(format!("identifying {}", c.name())),
+        &mut |_, _| true,
+    )
     .map_err(|e| e.to_string())?;
     write_curves(path, &id)
 }

@@ -129,21 +129,12 @@ pub fn longest_s() -> f64 {
 }
 
 /// One open-loop run on `rig`: its chambers vented but the one under way, whose valves open by
-/// turns. `progress` is told each chamber as it starts. The rig is left vented, the supply shut.
+/// turns. `progress` is told each chamber as it starts, and `watch` is shown each cycle's
+/// readings and the commands written on them: the run ends ([`IdentifyError::Stopped`], the rig
+/// vented) at the first cycle it answers false (the console's loop publishes its state through
+/// it, and stops at the e-stop; `|_, _| true` watches nothing). The rig is left vented, the
+/// supply shut.
 pub fn run(
-    rig: &mut dyn Pneumatics,
-    clock: &dyn Clock,
-    cfg: &ControlConfig,
-    limits_pa: [f64; 4],
-    progress: &mut dyn FnMut(Chamber),
-) -> Result<Identification, IdentifyError> {
-    run_watched(rig, clock, cfg, limits_pa, progress, &mut |_, _| true)
-}
-
-/// As [`run`], with `watch` shown each cycle's readings and the commands written on them; the
-/// run ends ([`IdentifyError::Stopped`], the rig vented) at the first cycle it answers false.
-/// The console's loop publishes its state through it, and stops at the e-stop.
-pub fn run_watched(
     rig: &mut dyn Pneumatics,
     clock: &dyn Clock,
     cfg: &ControlConfig,

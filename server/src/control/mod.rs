@@ -359,7 +359,7 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
     }
 
     /// The observer's identification run, asked for by the operator (`POST
-    /// /api/observer/identify`): the loop hands its rig to [`identify::run_watched`], which drives
+    /// /api/observer/identify`): the loop hands its rig to [`identify::run`], which drives
     /// each chamber open loop through its range at the loop's own period, publishes the state
     /// and the records of every cycle meanwhile, and stops at the e-stop or a stop. Then the loop
     /// takes the rig back: vented, the setpoints at zero (what was asked meanwhile is not what
@@ -399,7 +399,7 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
             });
             !(shared.estop_pressed() || shared.stopping())
         };
-        let result = identify::run_watched(
+        let result = identify::run(
             &mut self.rig,
             self.clock.as_ref(),
             &self.cfg,

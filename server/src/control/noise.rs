@@ -26,6 +26,25 @@ pub enum StuckRule {
     After(u32),
 }
 
+impl StuckRule {
+    /// As the diagnostics say it: `learning`, `on` or `off`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            StuckRule::Learning => "learning",
+            StuckRule::Off => "off",
+            StuckRule::After(_) => "on",
+        }
+    }
+
+    /// With the rule on, the run it calls frozen.
+    pub fn repeats(&self) -> Option<u32> {
+        match self {
+            StuckRule::After(k) => Some(*k),
+            _ => None,
+        }
+    }
+}
+
 /// One sensor's runs of identical fresh readings, and how often a run goes on.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct SensorRuns {

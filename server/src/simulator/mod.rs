@@ -132,7 +132,14 @@ pub fn identify_observer(
     let model = softarm_hardware::model::RobotModel::new(&config.robot)?;
     let clock = softarm_hardware::rig::VirtualClock::new();
     let mut sim = SimHandle::new(&model, &config.sim, clock.clone());
-    crate::control::identify::run(&mut sim, clock.as_ref(), &config.control, model.max_pa(), &mut |_| {})
+    crate::control::identify::run(
+        &mut sim,
+        clock.as_ref(),
+        &config.control,
+        model.max_pa(),
+        &mut |_| {},
+        &mut |_, _| true,
+    )
 }
 
 /// The observer's curves for a start on the sim backend without `control.observer_curves`:

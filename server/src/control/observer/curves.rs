@@ -67,7 +67,7 @@ impl ObserverCurves {
     /// Writes them to `path` (JSON, as `read` reads them).
     pub fn write(&self, path: &std::path::Path) -> Result<(), CurvesFileError> {
         let json = serde_json::to_string_pretty(self).map_err(CurvesFileError::Encode)?;
-        std::fs::write(path, json + "\n").map_err(|source| CurvesFileError::Write {
+        crate::durable::replace(path, (json + "\n").as_bytes()).map_err(|source| CurvesFileError::Write {
             path: path.display().to_string(),
             source,
         })
