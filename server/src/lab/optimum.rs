@@ -127,6 +127,10 @@ const NULL_SHIFTS_PA: [f64; 6] = [0.0, -1500.0, 1500.0, 3000.0, 5000.0, 8000.0];
 /// null space, all of them (with the brakes) around the best.
 const DELTAS_S: [f64; 4] = [0.04, 0.016, 0.006, 0.002];
 
+/// A point along the null space is searched while its rollouts settle within this multiple of
+/// the best point's time so far.
+const PROMISING: f64 = 3.0;
+
 /// The best so far: the point, its switches, its brakes, its score and its shift along the
 /// null space (Pa).
 type Best = (Candidate, [f64; 3], [f64; 3], Score, f64);
@@ -202,7 +206,10 @@ pub fn search(start: &LockstepRobot, step: &Step, final_pa: [f64; 3]) -> anyhow:
             }
             c
         };
-        let beat = best.as_ref().map_or(f64::INFINITY, |b| b.3 .0);
+        // A point is searched while it is within reach of the best so far: a rollout cut short
+        // scores nothing, and a descent from nothing goes nowhere (a point whose first guess
+        // missed the best was never searched, and the servo beat that "optimum" by 0.3 s).
+        let beat = best.as_ref().map_or(f64::INFINITY, |b| PROMISING * b.3 .0);
         let fill = fill_times(start, step, c.toward, c.final_pa)?;
         let mut here = (fill, run(&c, fill, [0.0; 3], beat)?);
         if shift == 0.0 && pi_step < here.1 {
