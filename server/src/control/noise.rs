@@ -94,10 +94,7 @@ impl SensorRuns {
     /// goes on with the learned chance p, so n repeats in a row have p^n. None until learned,
     /// or for a sensor too quiet to judge so.
     pub fn stuck_after(&self) -> Option<u32> {
-        if self.seen < LEARN {
-            return None;
-        }
-        stuck_after(self.repeat_rate())
+        self.rule().repeats()
     }
 
     /// Where the rule stands now.
