@@ -425,6 +425,9 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
         shared.setpoints.set(Setpoints::default());
         self.last_time = None;
         self.heartbeat_at = self.clock.now_s();
+        // The diagnostics show the new curves before the answer says they are in use (the loop
+        // publishes its observers only every 25 cycles otherwise).
+        shared.observer.store(self.supervisor.observer_models(&self.cfg));
         shared.answer_identify(request, answer);
     }
 
