@@ -1,13 +1,16 @@
 //! The vacuum gripper on the simulated robot, on the virtual clock: the cup seals only square
-//! and close to a lid, a carried box and the cup stop at solids, and a soft backbone buckles.
+//! and close to a lid, a carried box and the cup stop at solids, and a soft backbone buckles
+//! (at the paper's formula on the arc, where a section collapses on the rod).
 #![allow(clippy::unwrap_used)]
 
 mod common;
 
-use common::{new_sim, only, run};
+use common::{default_sim, model, new_sim, only, run};
 use nalgebra::Vector3;
-use softarm_hardware::rig::{Chamber, Gripper, ValveCommand};
+use softarm_hardware::rig::{Chamber, Gripper, ValveCommand, VirtualClock};
+use softarm_hardware::sim::config::BodyTruth;
 use softarm_hardware::sim::SimHandle;
+use std::sync::Arc;
 
 /// Puts the arm at rest in a pose and the box's lid `gap` m under the vacuum cup. Returns the
 /// angle (deg) between the cup's axis and straight down.
@@ -41,7 +44,12 @@ fn cup_angle(sim: &SimHandle, pressures: [f64; 4]) -> f64 {
 /// stronger or weaker sPAM moves them), not fixed in pascals. `deg` 0: the pose nearest
 /// straight down. As sPAM 1 fills, the cup turns down from the straight arm's 90 degrees.
 fn pulling_to(backbone_pa: f64, deg: f64) -> [f64; 4] {
-    let (sim, _) = new_sim();
+    pulling_to_on(new_sim, backbone_pa, deg)
+}
+
+/// [`pulling_to`] on the simulator that `new` makes.
+fn pulling_to_on(new: fn() -> (SimHandle, Arc<VirtualClock>), backbone_pa: f64, deg: f64) -> [f64; 4] {
+    let (sim, _) = new();
     let at = |p: f64| [backbone_pa, p, 1_500.0, 1_500.0];
     let angle = |p: f64| cup_angle(&sim, at(p));
     let scan: Vec<(f64, f64)> = (0..=114)
@@ -176,4 +184,51 @@ fn a_soft_backbone_buckles_and_drops_its_load() {
     run(&mut sim, &clock, 2.0, only(Chamber::Backbone, ValveCommand::VENT));
     assert_eq!(sim.holding(), Some(false));
     assert!(sim.lock().events.iter().any(|e| e.message.contains("buckled")));
+}
+
+/// The simulator with the rod as its truth body (`sim.body.truth = "rod"`).
+fn rod_sim() -> (SimHandle, Arc<VirtualClock>) {
+    let mut config = default_sim();
+    config.body.truth = BodyTruth::Rod;
+    let clock = VirtualClock::new();
+    (SimHandle::new(&model(), &config, clock.clone()), clock)
+}
+
+#[test]
+fn with_the_rod_as_truth_the_load_drops_where_a_section_collapses() {
+    // At 20 kPa the rod holds the 50 g box with the cup straight down: its sections wrinkle,
+    // none collapses.
+    let (mut sim, clock) = rod_sim();
+    let angle = box_under_cup(&sim, pulling_to_on(rod_sim, 20_000.0, 0.0), 0.002);
+    assert!(angle < 5.0, "{angle} deg");
+    sim.set_vacuum(true).unwrap();
+    run(&mut sim, &clock, 0.5, [ValveCommand::HOLD; 4]);
+    let (events, pressures) = {
+        let w = sim.lock();
+        (w.events.clone(), w.true_pressures())
+    };
+    assert_eq!(sim.holding(), Some(true), "{events:?} {pressures:?}");
+    run(&mut sim, &clock, 0.5, [ValveCommand::HOLD; 4]);
+    assert_eq!(sim.holding(), Some(true), "{:?}", sim.lock().events);
+    // Soften the backbone: the sPAMs' pull takes the wall's tension, and a section collapses
+    // under the box well above the paper's formula (pi P R^3 / L, about 4.5 kPa for it).
+    let mut dropped_at = None;
+    for _ in 0..100 {
+        run(&mut sim, &clock, 0.02, only(Chamber::Backbone, ValveCommand::VENT));
+        if sim.holding() == Some(false) {
+            dropped_at = Some(sim.lock().true_pressures()[0]);
+            break;
+        }
+    }
+    let dropped_at = dropped_at.expect("the box stays held to a vented backbone");
+    // (15.4 kPa when written: to turn the cup down, sPAM 1 pulls hard, and its tension is most
+    // of what the wall's axial tension has to carry.)
+    assert!(dropped_at > 8_000.0, "dropped at {dropped_at:.0} Pa");
+    let events = sim.lock().events.clone();
+    assert!(
+        events
+            .iter()
+            .any(|e| e.message.contains("a section of the rod collapsed")),
+        "{events:?}"
+    );
 }

@@ -172,6 +172,25 @@ impl SimWorld {
         std::f64::consts::PI * p * self.buckling_radius_m.powi(3) / self.body.state.length_m.max(1e-3)
     }
 
+    /// Why the backbone gives way under a carried payload, if it does. With the rod as truth, a
+    /// section of the rod solved with the payload has collapsed: the moment at each section comes
+    /// from the load's place and the arm's pose, and the sPAMs' pull lowers what the wall carries
+    /// (#31). The arc has no sections, so it gives way at the paper's formula.
+    fn buckled_under(&self, payload_kg: f64) -> Option<String> {
+        if payload_kg <= 0.0 {
+            return None;
+        }
+        match &self.rod {
+            Some(rod) => rod
+                .collapsed_under(payload_kg)
+                .then(|| format!("{payload_kg:.3} kg: a section of the rod collapsed")),
+            None => {
+                let (weight, load) = (payload_kg * body::G, self.buckling_load_n());
+                (weight > load).then(|| format!("{weight:.2} N > {load:.2} N"))
+            }
+        }
+    }
+
     fn log(&mut self, message: String) {
         if self.events.len() >= MAX_EVENTS {
             self.events.remove(0);
@@ -217,13 +236,9 @@ impl SimWorld {
             self.log(format!("gripper sealed on {name} and holds it"));
         }
         let payload = self.scene.carried_mass_kg();
-        if payload > 0.0 && payload * body::G > self.buckling_load_n() {
+        if let Some(why) = self.buckled_under(payload) {
             if let Some(name) = self.scene.release() {
-                let load = self.buckling_load_n();
-                self.log(format!(
-                    "backbone buckled under {name} ({:.2} N > {load:.2} N): load dropped",
-                    payload * body::G
-                ));
+                self.log(format!("backbone buckled under {name} ({why}): load dropped"));
             }
         }
         self.scene.step(dt, &pose);

@@ -108,6 +108,12 @@ impl LiveRod {
         self.rest = Some(rest);
     }
 
+    /// Whether the last solve, made with this payload, found a section collapsed (or no
+    /// equilibrium). A solve with another payload says nothing about this one.
+    pub fn collapsed_under(&self, payload_kg: f64) -> bool {
+        self.collapsed && self.solved.is_some_and(|(_, payload)| payload == payload_kg)
+    }
+
     /// What the arc's generalised force lacks to rest where the rod does.
     pub fn correction(&self) -> Vector3<f64> {
         self.correction
