@@ -288,3 +288,71 @@ fn the_body_model_is_stable_for_a_stiff_body_and_frames_far_apart() {
     }
     assert!(most > 1.2, "the swing peaked at {most}");
 }
+
+#[test]
+fn under_the_planning_law_the_level_returns_only_while_the_error_is_well_inside_the_band() {
+    // Equal pressures are not J's null space, so the level's return to the floor moves the
+    // image; where the correction lagged, it pushed a settled target back out of its band. The
+    // level returns while the error is within `LEVEL_RETURN_WITHIN_BAND` of the band, and holds
+    // from there to the band's edge.
+    let j = Matrix2x3::new(0.02, -0.01, -0.004, 0.002, 0.0173, -0.0173);
+    let c = ServoConfig {
+        law: super::super::LawKind::Plan,
+        min_pressure_pa: 1500.0,
+        broyden_rate: 0.0,
+        ..cfg()
+    };
+    let start = [6000.0, 7000.0, 8000.0];
+    let body = BodyModel {
+        frequency_hz: 3.0,
+        damping: 0.7,
+        delay_s: 0.0,
+        fit_rms: 0.01,
+        frames: 100,
+    };
+    let loop_ = super::super::plan::PressureLoop {
+        kp_per_pa: 1e-3,
+        lag_s: 0.03,
+    };
+    let desired = Vector2::new(320.0, 240.0);
+    let mut law = ServoLaw::new(
+        ImageJacobian {
+            px_per_pa: j,
+            at_pa: start,
+        },
+        desired.into(),
+        start,
+        25_000.0,
+    )
+    .with_body(Some(body))
+    .with_planner(Default::default(), loop_);
+    law.set_frame_period(1.0 / 30.0);
+    // A 40 px step: its band is 2 px. The image is given, not made by a plant. The smallest
+    // pressure is the floor plus the level.
+    let mut frame = |error_px: f64| {
+        let s = desired + Vector2::new(error_px, 0.0);
+        let p = law.pressures_pa();
+        let step = law.step(&c, Some([s[0], s[1]]), Some(p));
+        (step.state, Vector3::from(law.pressures_pa()).min())
+    };
+    frame(40.0);
+    let mut state = ServoState::Tracking;
+    for _ in 0..c.settle_frames {
+        state = frame(0.3).0;
+    }
+    assert_eq!(state, ServoState::Settled);
+    let within = super::super::plan::LEVEL_RETURN_WITHIN_BAND * 2.0;
+    let (_, before) = frame(0.5 * within);
+    let (_, after) = frame(0.5 * within);
+    assert!(
+        (before - after - super::super::plan::LEVEL_RETURN_PA_PER_FRAME).abs() < 1.0,
+        "well inside the band the level returns: {before:.0} to {after:.0} Pa"
+    );
+    let (state, held) = frame(0.5 * (within + 2.0));
+    assert_eq!(state, ServoState::Settled);
+    let (_, still) = frame(0.5 * (within + 2.0));
+    assert!(
+        (held - still).abs() < 1e-6,
+        "near the band's edge the level holds: {held:.0} to {still:.0} Pa"
+    );
+}
