@@ -190,13 +190,6 @@ const MAX_IMAGE_PX_PER_FRAME: f64 = 10.0;
 /// handover instead, at 100 Pa a frame, doubled the median move between targets in `bench servo`
 /// (0.9 to 1.6 s), and 60 Pa a frame after the verdict left one of three unsettled.
 pub const LEVEL_RETURN_PA_PER_FRAME: f64 = 30.0;
-/// The level returns only while the image error, as seen and as predicted, is within this
-/// fraction of the settling band, and holds from there to the band's edge. Equal pressures are
-/// not J's null space, so the return moves the image, a few frames late; where the correction
-/// could not keep up, it pushed a settled target back out of its band (orange on the default
-/// robot: 1.97 s, 0.83 s with this rule; red on the rod: 1.63 s, 0.73 s). Over
-/// `benches/servo_sweep.py`'s 36 moves the mean settled went from 1.63 to 1.39 s.
-pub const LEVEL_RETURN_WITHIN_BAND: f64 = 0.4;
 
 /// How long a second-order body of this frequency (rad/s) and damping takes to stay within
 /// `BAND` of a step: the envelope of its slowest mode.

@@ -360,9 +360,7 @@ impl ServoLaw {
             p.add_scalar_mut(match (&self.planner, &mut self.level_pa) {
                 (None, _) => lift,
                 (Some(planner), Some(level)) if planner.handed_over() => {
-                    if state == ServoState::Settled
-                        && norm.max(predicted.norm()) <= super::plan::LEVEL_RETURN_WITHIN_BAND * band
-                    {
+                    if state == ServoState::Settled {
                         *level = (*level - super::plan::LEVEL_RETURN_PA_PER_FRAME).max(0.0);
                     }
                     lift + *level
