@@ -325,7 +325,7 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
         self.stats.last_s = now;
         if self.stats.cycles % 25 == 0 {
             self.shared.stats.store(self.stats);
-            self.shared.observer.store(self.supervisor.observer_models(&self.cfg));
+            self.shared.observer.store(self.observer_models());
         }
     }
 
@@ -427,7 +427,7 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
         self.heartbeat_at = self.clock.now_s();
         // The diagnostics show the new curves before the answer says they are in use (the loop
         // publishes its observers only every 25 cycles otherwise).
-        shared.observer.store(self.supervisor.observer_models(&self.cfg));
+        shared.observer.store(self.observer_models());
         shared.answer_identify(request, answer);
     }
 
