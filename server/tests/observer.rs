@@ -317,6 +317,47 @@ fn identified() -> ObserverCurves {
 }
 
 #[test]
+fn started_from_identified_curves_a_sensor_frozen_as_the_backbone_first_fills_is_seen_at_once() {
+    // The identification ends with each sensor's noise at rest, and the curves keep how often
+    // a reading repeats: the stuck rule is on from the console's first reading. Learned in use,
+    // it needs 2 s with the valves shut first, and a backbone filling at start has none.
+    let curves = identified();
+    let rates = curves.sensor_repeat_rate.unwrap();
+    // The simulator's MPX5100: 60 Pa of noise, about 2.2 steps of its 12-bit converter.
+    assert!(rates.iter().all(|r| (0.05..0.4).contains(r)), "{rates:?}");
+    let mut r = robot();
+    assert!(
+        r.control
+            .observer_models()
+            .iter()
+            .all(|m| m.stuck_rule == softarm_server::control::noise::StuckRule::Learning),
+        "no curves: every rule learning"
+    );
+    r.control.start_observer_from(&curves).unwrap();
+    let rules = r.control.observer_models().map(|m| m.stuck_rule.repeats());
+    assert!(
+        rules.iter().all(|k| k.is_some_and(|k| (8..=40).contains(&k))),
+        "{rules:?}"
+    );
+    let fill = Setpoints {
+        backbone_pa: 20000.0,
+        spam_pa: [1500.0; 3],
+    };
+    assert_eq!(hold(&mut r, fill, 0.5), None, "a false alarm as the backbone fills");
+    r.sim
+        .lock()
+        .inject(Fault::SensorStuck {
+            chamber: Chamber::Backbone,
+        })
+        .unwrap();
+    let (after, raised) = hold(&mut r, fill, 2.0).expect("the frozen sensor is not seen");
+    assert_eq!(raised, ["SensorStuck(Backbone)"]);
+    // The run must last 0.1 s (`control::noise::MIN_RUN_S`); the moving valves' own rule
+    // (`control.stuck_cycles`, 0.5 s) would come later.
+    assert!(after < 0.15, "seen after {after:.3} s");
+}
+
+#[test]
 fn started_from_identified_curves_the_first_faults_are_seen_within_their_budgets() {
     // No learning moves: the session's first holds are the cases' own.
     let mut r = robot();

@@ -523,11 +523,20 @@ fn write_curves(path: &Path, id: &identify::Identification) -> Result<String, St
             )
         })
         .collect();
+    let rules: Vec<String> = Chamber::ALL
+        .iter()
+        .zip(&id.noise)
+        .map(|(c, n)| match n.stuck_after {
+            Some(k) => format!("{} {k}", c.name()),
+            None => format!("{} off", c.name()),
+        })
+        .collect();
     Ok(format!(
-        "written to {} ({}; fill+vent bins of {})",
+        "written to {} ({}; fill+vent bins of {}; frozen after this many identical readings, from each sensor's noise at rest: {})",
         path.display(),
         each.join(", "),
-        crate::control::observer::BINS
+        crate::control::observer::BINS,
+        rules.join(", ")
     ))
 }
 

@@ -10,6 +10,7 @@
 //! passes each way, the last ones slow, so that the narrow bins at the bottom see several
 //! stretches, and more while the curves have gaps and the passes fill them.
 
+use super::noise::Noise;
 use super::observer::curves::{CurvesFileError, ObserverCurves, FORMAT};
 use super::observer::ChamberObserver;
 use super::ControlConfig;
@@ -43,6 +44,9 @@ const NO_FRESH_READING_S: f64 = 5.0;
 const PASS_TIMEOUT_S: f64 = 30.0;
 /// How long the chambers rest, vented, before the run and between chambers, s.
 const REST_S: f64 = 1.0;
+/// How long each sensor's noise is sampled at rest, at the end of the run, s (as `softarm
+/// doctor` samples it on a rig).
+const NOISE_S: f64 = 2.0;
 
 /// Why an identification run failed, or the curves file it reads or writes.
 #[derive(Debug, thiserror::Error)]
@@ -121,11 +125,14 @@ pub struct ChamberRun {
 pub struct Identification {
     pub curves: ObserverCurves,
     pub runs: [ChamberRun; 4],
+    /// Each sensor's noise at rest, measured at the end of the run (the curves keep its repeat
+    /// rate: the loop's stuck rule starts from it).
+    pub noise: [Noise; 4],
 }
 
 /// How long the run takes at most, s (for the announcement).
 pub fn longest_s() -> f64 {
-    REST_S + 4.0 * (REST_S + 2.0 * (OPENINGS.len() + EXTRA_OPENINGS.len()) as f64 * PASS_TIMEOUT_S)
+    REST_S + 4.0 * (REST_S + 2.0 * (OPENINGS.len() + EXTRA_OPENINGS.len()) as f64 * PASS_TIMEOUT_S) + NOISE_S
 }
 
 /// One open-loop run on `rig`: its chambers vented but the one under way, whose valves open by
@@ -150,6 +157,7 @@ pub fn run(
         limits_pa,
         observers: limits_pa.map(ChamberObserver::new),
         last_time: [f64::NEG_INFINITY; 4],
+        pressures_pa: [0.0; 4],
         commands: [ValveCommand::VENT; 4],
         at_s,
         watch,
@@ -157,7 +165,7 @@ pub fn run(
     let result = run.all(progress);
     let _ = run.rig.vent_all();
     let _ = run.rig.set_supply(false);
-    let runs = result?;
+    let (runs, noise) = result?;
     for o in &mut run.observers {
         o.settle();
     }
@@ -177,8 +185,10 @@ pub fn run(
             spam1,
             spam2,
             spam3,
+            sensor_repeat_rate: Some(noise.map(|n| n.repeat_rate)),
         },
         runs,
+        noise,
     })
 }
 
@@ -189,6 +199,8 @@ struct Run<'a> {
     limits_pa: [f64; 4],
     observers: [ChamberObserver; 4],
     last_time: [f64; 4],
+    /// Each chamber's newest fresh reading, Pa.
+    pressures_pa: [f64; 4],
     commands: [ValveCommand; 4],
     /// When the last cycle began, s.
     at_s: f64,
@@ -203,7 +215,7 @@ enum Until {
 }
 
 impl Run<'_> {
-    fn all(&mut self, progress: &mut dyn FnMut(Chamber)) -> Result<[ChamberRun; 4], IdentifyError> {
+    fn all(&mut self, progress: &mut dyn FnMut(Chamber)) -> Result<([ChamberRun; 4], [Noise; 4]), IdentifyError> {
         self.rig.set_supply(true).map_err(|source| IdentifyError::Rig {
             doing: "opening the supply",
             source,
@@ -239,7 +251,25 @@ impl Run<'_> {
             });
             self.rest(REST_S)?;
         }
-        runs.try_into().map_err(|_| IdentifyError::LeftOut)
+        let runs = runs.try_into().map_err(|_| IdentifyError::LeftOut)?;
+        Ok((runs, self.noise()?))
+    }
+
+    /// Every chamber vented for [`NOISE_S`], each sensor's fresh readings kept: its noise at
+    /// rest, as `softarm doctor` measures it on a rig.
+    fn noise(&mut self) -> Result<[Noise; 4], IdentifyError> {
+        let mut readings: [Vec<f64>; 4] = Default::default();
+        let end = self.clock.now_s() + NOISE_S;
+        while self.clock.now_s() < end {
+            let seen = self.last_time;
+            self.cycle(None)?;
+            for (i, r) in readings.iter_mut().enumerate() {
+                if self.last_time[i] != seen[i] {
+                    r.push(self.pressures_pa[i]);
+                }
+            }
+        }
+        Ok(readings.map(|r| Noise::measure(&r)))
     }
 
     /// How many bins of the less learned of chamber `c`'s two curves are learned, counting what
@@ -371,6 +401,7 @@ impl Run<'_> {
             self.observers[i].command(self.commands[i], dt);
             if r.time_s != self.last_time[i] {
                 self.last_time[i] = r.time_s;
+                self.pressures_pa[i] = r.pressure_pa;
                 // The lag as configured: a stall's measured delay, held for seconds, would leave a
                 // starved identification's short fills unlearned (its own stall rules hold it).
                 self.observers[i].observe(self.cfg, r.pressure_pa, true, 0.0);

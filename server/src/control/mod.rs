@@ -146,13 +146,18 @@ impl<R: Pneumatics + Gripper> ControlLoop<R> {
         }
     }
 
-    /// The observer starts from an identification run's curves (`control.observer_curves`).
+    /// The observer starts from an identification run's curves (`control.observer_curves`),
+    /// and the stuck rule from the sensors' repeat rates that run measured at rest, unless
+    /// `control.sensor_repeat_rate` gives them.
     pub fn start_observer_from(
         &mut self,
         curves: &observer::curves::ObserverCurves,
     ) -> Result<(), identify::IdentifyError> {
         self.supervisor
             .start_observers(curves.observers(&self.cfg, self.max_pa)?);
+        if let (None, Some(rates)) = (self.cfg.sensor_repeat_rate, curves.sensor_repeat_rate) {
+            self.supervisor.start_sensor_runs(rates);
+        }
         Ok(())
     }
 

@@ -482,6 +482,14 @@ fn doctor_identifies_the_observer_and_serve_starts_from_its_curves_or_names_what
         assert_eq!(v[c]["fill"].as_array().unwrap().len(), 32, "{c}");
         assert_eq!(v[c]["vent"].as_array().unwrap().len(), 32, "{c}");
     }
+    // Each sensor's noise at rest, measured at the run's end: how often a reading repeats.
+    let rates = v["sensor_repeat_rate"].as_array().unwrap();
+    assert_eq!(rates.len(), 4, "{rates:?}");
+    assert!(
+        rates.iter().all(|r| r.as_f64().is_some_and(|r| r > 0.0 && r < 0.5)),
+        "{rates:?}"
+    );
+    assert!(stdout.contains("frozen after this many identical readings"), "{stdout}");
     let overlay = |name: &str, body: &str| {
         let path = dir.join(name);
         std::fs::write(&path, body).unwrap();
@@ -508,6 +516,8 @@ fn doctor_identifies_the_observer_and_serve_starts_from_its_curves_or_names_what
         d = diagnostics();
     }
     for c in ["backbone", "spam1", "spam2", "spam3"] {
+        // The stuck rule starts from the measured noise, not learning.
+        assert_eq!(d["observer"][c]["stuck_rule"], "on", "{c}: {}", d["observer"][c]);
         let learned = |k: &str| {
             d["observer"][c][k]
                 .as_array()
@@ -532,6 +542,10 @@ fn doctor_identifies_the_observer_and_serve_starts_from_its_curves_or_names_what
     broken["spam2"]["vent"][5]["uu"] = Value::from(-1.0);
     let broken_path = dir.join("broken.json");
     std::fs::write(&broken_path, broken.to_string()).unwrap();
+    let mut chance: Value = v.clone();
+    chance["sensor_repeat_rate"][2] = Value::from(1.5);
+    let chance_path = dir.join("chance.json");
+    std::fs::write(&chance_path, chance.to_string()).unwrap();
     let cases = [
         overlay(
             "missing.toml",
@@ -558,6 +572,10 @@ fn doctor_identifies_the_observer_and_serve_starts_from_its_curves_or_names_what
         overlay(
             "broken.toml",
             &format!("[control]\nobserver_curves = \"{}\"\n", broken_path.display()),
+        ),
+        overlay(
+            "chance.toml",
+            &format!("[control]\nobserver_curves = \"{}\"\n", chance_path.display()),
         ),
     ];
     for config in &cases {

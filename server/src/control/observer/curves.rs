@@ -21,6 +21,11 @@ pub struct ObserverCurves {
     pub spam1: Curves,
     pub spam2: Curves,
     pub spam3: Curves,
+    /// How often each sensor's fresh reading repeated the one before, at rest in the run
+    /// (backbone, sPAM 1-3): the stuck rule starts from it (see `control::noise`), unless
+    /// `control.sensor_repeat_rate` says otherwise. Absent from files written before it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensor_repeat_rate: Option<[f64; 4]>,
 }
 
 /// The curves file's `format`.
@@ -39,6 +44,8 @@ pub enum CurvesFileError {
     Write { path: String, source: std::io::Error },
     #[error("cannot encode the curves: {0}")]
     Encode(serde_json::Error),
+    #[error("{path}: sensor_repeat_rate must be four chances within 0..=1 (found {found:?})")]
+    RepeatRate { path: String, found: [f64; 4] },
     /// A chamber's curves that no observer can start from.
     #[error("{chamber}: {reason}")]
     Curve { chamber: &'static str, reason: CurveError },
@@ -60,6 +67,14 @@ impl ObserverCurves {
                 path: name(),
                 found: curves.format,
             });
+        }
+        if let Some(rates) = curves.sensor_repeat_rate {
+            if !rates.iter().all(|r| (0.0..=1.0).contains(r)) {
+                return Err(CurvesFileError::RepeatRate {
+                    path: name(),
+                    found: rates,
+                });
+            }
         }
         Ok(curves)
     }
