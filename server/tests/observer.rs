@@ -358,6 +358,35 @@ fn started_from_identified_curves_a_sensor_frozen_as_the_backbone_first_fills_is
 }
 
 #[test]
+fn an_inlet_stuck_closed_on_a_film_still_unfolding_is_seen_by_the_air_balance() {
+    // The servo fills an sPAM from its 1.5 kPa floor, where the supply check does not judge (a
+    // film tube below `control.fill_check_from_pa` may not rise yet): the air balance, which
+    // leaves a wide-open inlet to that check above it, judges the chamber itself there.
+    let mut r = robot();
+    r.control.start_observer_from(&identified()).unwrap();
+    let floor = Setpoints {
+        backbone_pa: 10000.0,
+        spam_pa: [1500.0; 3],
+    };
+    assert_eq!(hold(&mut r, floor, 4.0), None, "a false alarm at the floor");
+    r.sim
+        .lock()
+        .inject(Fault::ValveStuck {
+            chamber: Chamber::Spam1,
+            valve: softarm_hardware::sim::faults::Valve::Inlet,
+            opening: 0.0,
+        })
+        .unwrap();
+    let fill = Setpoints {
+        spam_pa: [12000.0, 1500.0, 1500.0],
+        ..floor
+    };
+    let (after, raised) = hold(&mut r, fill, 3.0).expect("the closed inlet is not seen");
+    assert_eq!(raised, ["Leak(Spam1)"]);
+    assert!(after <= 1.0, "seen after {after:.3} s (budget 1 s)");
+}
+
+#[test]
 fn started_from_identified_curves_the_first_faults_are_seen_within_their_budgets() {
     // No learning moves: the session's first holds are the cases' own.
     let mut r = robot();

@@ -55,7 +55,8 @@
 //!
 //! Below `observer_floor_pa` a film tube is still flat and nothing is judged. While the inlet is
 //! open wide, and for `fill_check_s` after, a reading below the least is left to the supply
-//! check (`supply`), which tells a failed supply from a leak.
+//! check (`supply`), which tells a failed supply from a leak, where that check judges (from
+//! `fill_check_from_pa` up); below, on a film still unfolding, the balance judges alone.
 
 use super::ControlConfig;
 use balance::{Balance, Judgement, Step};
@@ -556,8 +557,12 @@ impl ChamberObserver {
         };
         self.judgement = j;
         // A chamber that does not rise while its inlet is open wide, or was just now, is the
-        // supply check's first: it tells a failed supply from a leak.
-        if j.low && self.wide_ago_s >= cfg.fill_check_s {
+        // supply check's first: it tells a failed supply from a leak. But that check does not
+        // judge a film tube still unfolding (below `fill_check_from_pa`), so there the balance
+        // does: an inlet stuck closed on a chamber the servo fills from its floor was seen by
+        // nothing.
+        let supply_judges = self.smooth_pa >= cfg.fill_check_from_pa;
+        if j.low && (self.wide_ago_s >= cfg.fill_check_s || !supply_judges) {
             Verdict::Low
         } else if j.high {
             Verdict::High

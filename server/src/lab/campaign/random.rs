@@ -77,7 +77,9 @@ const KINDS: [Kind; 12] = [
     },
     Kind {
         name: "stuck inlet (closed)",
-        codes: &["supply"],
+        // On a film tube still unfolding, which the supply check does not judge, the air
+        // balance sees the air that does not arrive, as it sees a leak.
+        codes: &["supply", "leak"],
         budget_s: 1.0,
         needs: Needs::Fill,
         fault: |chamber, _, _| Fault::ValveStuck {
