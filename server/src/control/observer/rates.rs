@@ -3,6 +3,27 @@
 
 use super::*;
 
+/// Above what is known of a vent's curve, the least air takes this many times the rate below,
+/// once that rate is from a film tube unfolded (past `RIGID_OVER_UNFOLDING` times
+/// `fill_check_from_pa`, where the supply check takes a tube to be unfolded). A vent grows with
+/// pressure, from an unfolded tube slowly (as the root of the pressure: by less than twice over
+/// a chamber's range), in the unfolding range fourfold within a kPa: there, nothing below
+/// bounds it.
+const BEYOND: f64 = 2.0;
+const RIGID_OVER_UNFOLDING: f64 = 2.0;
+/// How each side of the balance leans on the learned rates (the least air: fill, vent; the most:
+/// fill, vent), then past the unfolding range, where the curves are learned closer. There the
+/// least leans less: a regulator holding a chamber high flickers both valves, and a vent counted
+/// twice hid a sensor drifting low while the loop filled the chamber past its limit.
+const FILL_LEAST: f64 = 0.5;
+const VENT_LEAST: f64 = 2.0;
+const FILL_LEAST_RIGID: f64 = 0.8;
+const VENT_LEAST_RIGID: f64 = 1.25;
+const FILL_MOST: f64 = 3.0;
+const VENT_MOST: f64 = 0.25;
+const FILL_MOST_RIGID: f64 = 1.5;
+const VENT_MOST_RIGID: f64 = 0.5;
+
 impl ChamberObserver {
     /// A valve's rate at full opening in bin `k`, Pa/s, once learned.
     pub(super) fn bin_rate(&self, cfg: &ControlConfig, k: usize, valve: Valve) -> Option<f64> {
