@@ -122,16 +122,21 @@ fn every_fault_in_a_servo_move_is_seen_within_its_budget_recorded_and_shown() {
         serde_json::json!([]),
         "the pick and place after the faults raised a false alarm: {clean}"
     );
-    // The known miss (the campaign names why): a sensor drifting low as the servo lets sPAM 1
-    // down to its 1.5 kPa floor (#29). It is still held to no false alarm and no chamber past
-    // its limit; every other fault to its budget too. (A sensor stuck in a servo move was one
-    // until its rule became the sensor's own noise.)
+    // No known miss is left (#29): every fault is held to its budget. (A sensor stuck in a servo
+    // move was one until its rule became the sensor's own noise; a sensor drifting low as the
+    // servo lets sPAM 1 down to its 1.5 kPa floor, until the air balance judged a wide-open
+    // inlet below `control.fill_check_from_pa` itself.)
     let misses: Vec<String> = outcomes
         .iter()
         .filter(|o| !o["known_miss"].is_null())
         .map(|o| format!("{} ({})", o["kind"].as_str().unwrap(), o["during"].as_str().unwrap()))
         .collect();
-    assert_eq!(misses, ["sensor drift (-2 kPa/s) (servo move (sPAM 1 let down))"]);
+    assert_eq!(misses, Vec::<String>::new());
+    let let_down = outcomes
+        .iter()
+        .find(|o| o["during"] == "servo move (sPAM 1 let down)")
+        .unwrap();
+    assert_eq!(let_down["code"], "leak", "{let_down}");
 }
 
 #[test]

@@ -76,9 +76,6 @@ impl Scenario {
     }
 }
 
-/// The known misses: what the console does not yet see within the budget.
-const DRIFT_AT_THE_FLOOR: &str = "the pneumatic observer takes a chamber's rates where its sensor reads; the servo holds sPAM 1 at its 1.5 kPa floor, where a film tube fills a tenth as fast as at the pressure a drifting sensor hides, so the inlet's trickle explains too little air to be a fault within the budget (it is watched longer, to say how late it is seen)";
-
 pub(super) fn scenarios() -> Vec<Scenario> {
     let spam1 = "spam1";
     vec![
@@ -210,7 +207,7 @@ pub(super) fn scenarios() -> Vec<Scenario> {
             fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": -2000.0}),
             codes: &["leak"],
             budget_s: 3.0,
-            known_miss: Some(DRIFT_AT_THE_FLOOR),
+            known_miss: None,
         },
         // A sensor drifting high makes the loop vent a chamber that seems to rise meanwhile:
         // from pressures alone, that is also what an inlet stuck open looks like.
