@@ -48,6 +48,11 @@ fn recover(r: &mut LockstepRobot) {
     panic!("the console does not recover: {:?}", faults(r));
 }
 
+/// Injects `fault` into the simulated robot.
+fn inject(r: &mut LockstepRobot, fault: Fault) {
+    r.sim.lock().inject(fault).unwrap();
+}
+
 /// Holds `setpoints` for `seconds`; the first fault raised meanwhile, and when.
 fn hold(r: &mut LockstepRobot, setpoints: Setpoints, seconds: f64) -> Option<(f64, Vec<String>)> {
     r.shared.setpoints.set(setpoints);
@@ -344,12 +349,12 @@ fn started_from_identified_curves_a_sensor_frozen_as_the_backbone_first_fills_is
         spam_pa: [1500.0; 3],
     };
     assert_eq!(hold(&mut r, fill, 0.5), None, "a false alarm as the backbone fills");
-    r.sim
-        .lock()
-        .inject(Fault::SensorStuck {
+    inject(
+        &mut r,
+        Fault::SensorStuck {
             chamber: Chamber::Backbone,
-        })
-        .unwrap();
+        },
+    );
     let (after, raised) = hold(&mut r, fill, 2.0).expect("the frozen sensor is not seen");
     assert_eq!(raised, ["SensorStuck(Backbone)"]);
     // The run must last 0.1 s (`control::noise::MIN_RUN_S`); the moving valves' own rule
@@ -369,14 +374,14 @@ fn an_inlet_stuck_closed_on_a_film_still_unfolding_is_seen_by_the_air_balance() 
         spam_pa: [1500.0; 3],
     };
     assert_eq!(hold(&mut r, floor, 4.0), None, "a false alarm at the floor");
-    r.sim
-        .lock()
-        .inject(Fault::ValveStuck {
+    inject(
+        &mut r,
+        Fault::ValveStuck {
             chamber: Chamber::Spam1,
             valve: softarm_hardware::sim::faults::Valve::Inlet,
             opening: 0.0,
-        })
-        .unwrap();
+        },
+    );
     let fill = Setpoints {
         spam_pa: [12000.0, 1500.0, 1500.0],
         ..floor
