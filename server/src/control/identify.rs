@@ -35,6 +35,18 @@ const STALL_S: f64 = 1.0;
 /// A fill stops where this long more at its last rate would reach the top, s: a reading comes
 /// this late, or the console stalls this long, and the chamber still stays under its limit.
 const LOOKAHEAD_S: f64 = 0.015;
+/// A fill's inlet is halved whenever the console stalling this long, s, with it open at the
+/// fastest rate per unit opening the pass has seen, would carry the chamber past its limit plus
+/// the margin: a loaded machine stalls a process for tens of milliseconds, and a fast chamber
+/// read through a link fills a kilopascal in a few (CI: a peer's sPAM at 240 kPa/s passed it
+/// by 41 Pa after a 30 ms stall).
+const STALL_GUARD_S: f64 = 0.06;
+/// A fill's rate per unit opening is taken over this long at least, s (a rate from one
+/// reading to the next is mostly the sensor's noise).
+const RATE_WINDOW_S: f64 = 0.02;
+/// The guard halves an inlet no further than this (below, the observer counts it as quiet and
+/// learns nothing from it).
+const GUARDED_FLOOR: f64 = 0.12;
 /// A pass holds its chamber (valves shut) once no fresh reading has come for this long, s, and
 /// ends with no reading once none has for `NO_FRESH_READING_S`.
 const STALE_S: f64 = 0.2;
@@ -290,7 +302,8 @@ impl Run<'_> {
         Ok(())
     }
 
-    /// Holds `command` on chamber `c` until `until`, or until it stalls (a fill nearing the
+    /// Holds `command` on chamber `c` (a fill's inlet halved near the top as
+    /// [`STALL_GUARD_S`] says) until `until`, or until it stalls (a fill nearing the
     /// supply, a vent nearing the atmosphere: it moved less than `fill_min_rise_pa` in the last
     /// `STALL_S`, the film tube unfolded), for at most `PASS_TIMEOUT_S`; the reading at the end (the highest, for a fill).
     fn pass(&mut self, c: Chamber, command: ValveCommand, until: Until) -> Result<f64, IdentifyError> {
@@ -311,10 +324,15 @@ impl Run<'_> {
         // that gap at its last rate would reach the top (a peer that answers late now and then
         // will again).
         let mut gap_s: f64 = 0.0;
+        // The fill's inlet as the stall guard leaves it, and its rate per unit opening, Pa/s: the
+        // pass's peak over `RATE_WINDOW_S`, learned until the guard first halves it (past the
+        // film's unfolding a fill slows as it rises, so the peak errs toward a faster chamber).
+        let (mut open, mut per_unit, mut window) = (command, 0.0_f64, None);
+        let ceiling_pa = self.limits_pa[c.index()] + self.cfg.pressure_margin_pa;
         loop {
             let stale_s = self.clock.now_s() - fresh_at;
             let held = stale_s > STALE_S;
-            let (p, sampled_s) = self.cycle(Some((c, if held { ValveCommand::HOLD } else { command })))?;
+            let (p, sampled_s) = self.cycle(Some((c, if held { ValveCommand::HOLD } else { open })))?;
             let wall = self.clock.now_s();
             if sampled_s != sample_seen {
                 if sampled_s > sample_seen {
@@ -340,6 +358,18 @@ impl Run<'_> {
                 }
                 Some(_) => {}
                 None => last = Some((p, sampled_s)),
+            }
+            if let Until::Above(_) = until {
+                let (w_pa, w_s) = *window.get_or_insert((p, sampled_s));
+                if sampled_s - w_s >= RATE_WINDOW_S {
+                    if open == command {
+                        per_unit = per_unit.max((p - w_pa) / (sampled_s - w_s) / command.inlet);
+                    }
+                    window = Some((p, sampled_s));
+                }
+                while open.inlet > GUARDED_FLOOR && per_unit * open.inlet * STALL_GUARD_S > ceiling_pa - p {
+                    open.inlet = (0.5 * open.inlet).max(GUARDED_FLOOR);
+                }
             }
             let ahead = (2.0 * rise).max(rate * LOOKAHEAD_S.max(2.0 * gap_s));
             let from = *first.get_or_insert(p);
@@ -426,5 +456,92 @@ impl Run<'_> {
             let r = readings[c.index()];
             (r.pressure_pa, r.time_s)
         }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use softarm_hardware::rig::VirtualClock;
+    use std::sync::Arc;
+
+    /// The end-to-end tests' Modbus peer (`tests/peers/pneumatic_plant.py`) on a virtual clock:
+    /// each chamber fills from a 60 kPa supply as `dp/dt = 6 u_in (supply - p)` and vents as
+    /// `6 u_out p`, solved exactly. Every `stall_every`-th reading, the console stalls
+    /// `stall_s` between the reading and its write, the valves as they were.
+    struct StallingPeer {
+        clock: Arc<VirtualClock>,
+        at_s: f64,
+        pressures_pa: [f64; 4],
+        commands: [ValveCommand; 4],
+        reads: u64,
+        stall_every: u64,
+        stall_s: f64,
+    }
+
+    impl StallingPeer {
+        fn advance(&mut self) {
+            let dt = self.clock.now_s() - self.at_s;
+            self.at_s = self.clock.now_s();
+            for (p, c) in self.pressures_pa.iter_mut().zip(self.commands) {
+                let (a, b) = (6.0 * c.inlet, 6.0 * c.exhaust);
+                if a + b > 0.0 {
+                    let eq = a * 60e3 / (a + b);
+                    *p = eq + (*p - eq) * (-(a + b) * dt).exp();
+                }
+            }
+        }
+    }
+
+    impl Pneumatics for StallingPeer {
+        fn read_pressures(&mut self) -> Result<[PressureReading; 4], RigError> {
+            self.advance();
+            let time_s = self.at_s;
+            let readings = self.pressures_pa.map(|pressure_pa| PressureReading {
+                pressure_pa,
+                time_s,
+                valid: true,
+            });
+            self.reads += 1;
+            if self.reads.is_multiple_of(self.stall_every) {
+                self.clock.advance(self.stall_s);
+            }
+            Ok(readings)
+        }
+
+        fn write_valves(&mut self, commands: &[ValveCommand; 4]) -> Result<(), RigError> {
+            self.advance();
+            self.commands = *commands;
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_console_that_stalls_as_a_fast_chamber_fills_keeps_it_under_its_limit_plus_margin() {
+        let cfg = crate::config::load(&[]).unwrap().control;
+        let limits_pa = [30e3, 20e3, 20e3, 20e3];
+        // At 20 kPa the peer's sPAM fills at 240 kPa/s wide open: a 40 ms stall is 9.6 kPa. One
+        // comes every so many cycles, a different count each run, so that some fall where a
+        // fill stops (without the guard, two of these five runs pass 23 kPa).
+        for stall_every in [37, 43, 50, 61, 71] {
+            let clock = VirtualClock::new();
+            let mut peer = StallingPeer {
+                clock: clock.clone(),
+                at_s: 0.0,
+                pressures_pa: [0.0; 4],
+                commands: [ValveCommand::VENT; 4],
+                reads: 0,
+                stall_every,
+                stall_s: 0.04,
+            };
+            let id = run(&mut peer, clock.as_ref(), &cfg, limits_pa, &mut |_| {}, &mut |_, _| {
+                true
+            })
+            .unwrap_or_else(|e| panic!("a stall every {stall_every} cycles: {e}"));
+            for r in id.runs {
+                assert!(r.top_pa > 0.9 * limits_pa[r.chamber.index()], "{r:?}");
+                assert!(r.fill_bins > 0 && r.vent_bins > 0, "{r:?}");
+            }
+        }
     }
 }
