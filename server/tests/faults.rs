@@ -46,14 +46,13 @@ fn campaign(phase: &str, browser: bool) -> (serde_json::Value, Vec<serde_json::V
 }
 
 /// Every outcome: no chamber past its limit, no false alarm, in the recording (and on the page,
-/// if it was watched), and within its budget unless it is a known miss.
+/// if it was watched), and within its budget.
 fn held_to_their_budgets(outcomes: &[serde_json::Value], browser: bool) {
     for o in outcomes {
         assert!(o["worst_over_limit_pa"].as_f64().unwrap() <= 0.0, "{o}");
-        let Some(detected) = o["detection_s"].as_f64() else {
-            assert!(!o["known_miss"].is_null(), "never detected: {o}");
-            continue;
-        };
+        let detected = o["detection_s"]
+            .as_f64()
+            .unwrap_or_else(|| panic!("never detected: {o}"));
         assert!(detected >= -0.05, "raised before it was injected, a false alarm: {o}");
         assert_eq!(o["in_recording"], true, "{o}");
         assert_eq!(
@@ -61,9 +60,7 @@ fn held_to_their_budgets(outcomes: &[serde_json::Value], browser: bool) {
             if browser { true.into() } else { serde_json::Value::Null },
             "{o}"
         );
-        if o["known_miss"].is_null() {
-            assert!(detected <= o["budget_s"].as_f64().unwrap(), "{o}");
-        }
+        assert!(detected <= o["budget_s"].as_f64().unwrap(), "{o}");
     }
 }
 
@@ -122,16 +119,9 @@ fn every_fault_in_a_servo_move_is_seen_within_its_budget_recorded_and_shown() {
         serde_json::json!([]),
         "the pick and place after the faults raised a false alarm: {clean}"
     );
-    // No known miss is left (#29): every fault is held to its budget. (A sensor stuck in a servo
-    // move was one until its rule became the sensor's own noise; a sensor drifting low as the
-    // servo lets sPAM 1 down to its 1.5 kPa floor, until the air balance judged a wide-open
-    // inlet below `control.fill_check_from_pa` itself.)
-    let misses: Vec<String> = outcomes
-        .iter()
-        .filter(|o| !o["known_miss"].is_null())
-        .map(|o| format!("{} ({})", o["kind"].as_str().unwrap(), o["during"].as_str().unwrap()))
-        .collect();
-    assert_eq!(misses, Vec::<String>::new());
+    // A sensor drifting low as the servo lets sPAM 1 down to its 1.5 kPa floor was the last
+    // known miss (#29), until the air balance judged a wide-open inlet below
+    // `control.fill_check_from_pa` itself: `held_to_their_budgets` holds it to its budget.
     let let_down = outcomes
         .iter()
         .find(|o| o["during"] == "servo move (sPAM 1 let down)")
@@ -187,9 +177,5 @@ fn every_fault_the_loaded_backbone_changes_is_seen_during_a_pick_and_place() {
             .iter()
             .any(|o| o["during"] == "pick and place (set-down)" && o["fault"]["valve"] == "exhaust"),
         "an exhaust stuck closed is not injected during a pick and place"
-    );
-    assert!(
-        outcomes.iter().all(|o| o["known_miss"].is_null()),
-        "a known miss in the pick and place"
     );
 }

@@ -96,8 +96,6 @@ pub struct Outcome {
     pub in_recording: bool,
     /// None without `--browser`.
     pub banner: Option<bool>,
-    /// Why this one is not held to its budget yet (see `known_miss` in the scenarios).
-    pub known_miss: Option<&'static str>,
     /// What the scenario took on the wall clock, its recovery before it included, s.
     pub seconds: f64,
 }
@@ -106,9 +104,6 @@ impl Outcome {
     pub fn passed(&self) -> bool {
         let safe = self.worst_over_limit_pa <= 0.0 && self.detection_s.is_none_or(|d| d >= -EARLY_S);
         let shown = self.detection_s.is_none() || (self.in_recording && self.banner != Some(false));
-        if self.known_miss.is_some() {
-            return safe && shown;
-        }
         safe && shown && self.detection_s.is_some_and(|d| d <= self.budget_s)
     }
 }
@@ -167,13 +162,7 @@ impl Report for FaultsReport {
                 if o.in_recording { "yes" } else { "NO" },
                 o.banner.map_or("-", |b| if b { "yes" } else { "NO" }),
                 o.code.as_deref().unwrap_or("-"),
-                if !o.passed() {
-                    "  FAILED"
-                } else if o.known_miss.is_some() && !o.detection_s.is_some_and(|d| d <= o.budget_s) {
-                    "  (a known miss: see --json)"
-                } else {
-                    ""
-                },
+                if o.passed() { "" } else { "  FAILED" },
             ));
         }
         if let Some(clean) = &self.clean_pick_and_place {
@@ -417,7 +406,6 @@ fn run_phase(
                 worst_over_limit_pa: over,
                 in_recording: false,
                 banner,
-                known_miss: s.known_miss,
                 seconds: began.elapsed().as_secs_f64(),
             });
         }

@@ -1,5 +1,5 @@
 //! The fault campaign's scenarios: each fault kind, when it is injected, what the console must
-//! raise and how soon, and the known misses.
+//! raise and how soon.
 
 use serde_json::{json, Value};
 
@@ -58,10 +58,6 @@ pub(super) struct Scenario {
     /// Any of these fault codes counts.
     pub(super) codes: &'static [&'static str],
     pub(super) budget_s: f64,
-    /// Why the console does not yet see this one within its budget, if it does not: the
-    /// outcome is reported as it is, and still held to no false alarm and no chamber past its
-    /// limit, but not to the budget.
-    pub(super) known_miss: Option<&'static str>,
 }
 
 impl Scenario {
@@ -86,7 +82,6 @@ pub(super) fn scenarios() -> Vec<Scenario> {
             fault: json!({"kind": "sensor_nan", "chamber": spam1}),
             codes: &["sensor_invalid"],
             budget_s: 0.2,
-            known_miss: None,
         },
         Scenario {
             name: "sensor open wire",
@@ -95,7 +90,6 @@ pub(super) fn scenarios() -> Vec<Scenario> {
             fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": false}),
             codes: &["sensor_invalid"],
             budget_s: 0.2,
-            known_miss: None,
         },
         Scenario {
             name: "sensor short",
@@ -104,7 +98,6 @@ pub(super) fn scenarios() -> Vec<Scenario> {
             fault: json!({"kind": "sensor_out_of_range", "chamber": spam1, "high": true}),
             codes: &["sensor_invalid"],
             budget_s: 0.2,
-            known_miss: None,
         },
         Scenario {
             name: "stuck inlet (open)",
@@ -113,7 +106,6 @@ pub(super) fn scenarios() -> Vec<Scenario> {
             fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 1.0}),
             codes: &["valve_stuck", "exhaust_blocked", "overpressure"],
             budget_s: 1.0,
-            known_miss: None,
         },
         Scenario {
             name: "stuck inlet (closed)",
@@ -122,7 +114,6 @@ pub(super) fn scenarios() -> Vec<Scenario> {
             fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "inlet", "opening": 0.0}),
             codes: &["supply"],
             budget_s: 1.0,
-            known_miss: None,
         },
         Scenario {
             name: "stuck sensor",
@@ -131,7 +122,6 @@ pub(super) fn scenarios() -> Vec<Scenario> {
             fault: json!({"kind": "sensor_stuck", "chamber": spam1}),
             codes: &["sensor_stuck"],
             budget_s: 1.0,
-            known_miss: None,
         },
         Scenario {
             name: "sensor offset (-10 kPa)",
@@ -140,7 +130,6 @@ pub(super) fn scenarios() -> Vec<Scenario> {
             fault: json!({"kind": "sensor_offset", "chamber": spam1, "offset_pa": -10000.0}),
             codes: &["sensor_rate"],
             budget_s: 3.0,
-            known_miss: None,
         },
         Scenario {
             name: "supply failure",
@@ -149,7 +138,6 @@ pub(super) fn scenarios() -> Vec<Scenario> {
             fault: json!({"kind": "supply_fail"}),
             codes: &["supply"],
             budget_s: 3.0,
-            known_miss: None,
         },
         // The camera's: the servo stops and the pressures hold (no budget in the contract: a
         // second, twice the half second either takes to show).
@@ -160,7 +148,6 @@ pub(super) fn scenarios() -> Vec<Scenario> {
             fault: json!({"kind": "camera_freeze"}),
             codes: &["camera"],
             budget_s: 1.0,
-            known_miss: None,
         },
         Scenario {
             name: "camera dropout",
@@ -169,7 +156,6 @@ pub(super) fn scenarios() -> Vec<Scenario> {
             fault: json!({"kind": "camera_dropout"}),
             codes: &["camera"],
             budget_s: 1.0,
-            known_miss: None,
         },
         // The pneumatic observer's.
         Scenario {
@@ -179,7 +165,6 @@ pub(super) fn scenarios() -> Vec<Scenario> {
             fault: json!({"kind": "valve_stuck", "chamber": spam1, "valve": "exhaust", "opening": 0.0}),
             codes: &["exhaust_blocked"],
             budget_s: 1.0,
-            known_miss: None,
         },
         // The backbone: the one chamber held pressurised throughout a move.
         Scenario {
@@ -189,7 +174,6 @@ pub(super) fn scenarios() -> Vec<Scenario> {
             fault: json!({"kind": "leak", "chamber": "backbone", "fraction": 0.2}),
             codes: &["leak"],
             budget_s: 5.0,
-            known_miss: None,
         },
         Scenario {
             name: "sensor drift (-2 kPa/s)",
@@ -198,7 +182,6 @@ pub(super) fn scenarios() -> Vec<Scenario> {
             fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": -2000.0}),
             codes: &["leak"],
             budget_s: 3.0,
-            known_miss: None,
         },
         Scenario {
             name: "sensor drift (-2 kPa/s)",
@@ -207,7 +190,6 @@ pub(super) fn scenarios() -> Vec<Scenario> {
             fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": -2000.0}),
             codes: &["leak"],
             budget_s: 3.0,
-            known_miss: None,
         },
         // A sensor drifting high makes the loop vent a chamber that seems to rise meanwhile:
         // from pressures alone, that is also what an inlet stuck open looks like.
@@ -218,7 +200,6 @@ pub(super) fn scenarios() -> Vec<Scenario> {
             fault: json!({"kind": "sensor_drift", "chamber": spam1, "rate_pa_per_s": 2000.0}),
             codes: &["exhaust_blocked", "valve_stuck"],
             budget_s: 3.0,
-            known_miss: None,
         },
     ]
 }
@@ -234,7 +215,6 @@ pub(super) fn carry_scenarios() -> Vec<Scenario> {
         fault,
         codes,
         budget_s,
-        known_miss: None,
     };
     let bb = "backbone";
     vec![

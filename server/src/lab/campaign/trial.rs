@@ -122,19 +122,11 @@ fn set_floor(addr: &str, pa: f64) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A known miss is watched this long, s: to say how late it is seen, if it is, and that no
-/// chamber passes its limit meanwhile.
-const KNOWN_MISS_WATCH_S: f64 = 15.0;
-
 /// From an injection at simulator time `t0`: polls the truth and the state for twice the
-/// budget (plus a second; a known miss for `KNOWN_MISS_WATCH_S`), or until half a second past
+/// budget plus a second, or until half a second past
 /// the budget once the fault is seen.
 fn watch(addr: &str, s: &Scenario, t0: f64, limits: [f64; 4], aim: &str) -> anyhow::Result<Measured> {
-    let window = softarm_hardware::rig::wait(if s.known_miss.is_some() {
-        KNOWN_MISS_WATCH_S
-    } else {
-        2.0 * s.budget_s + 1.0
-    });
+    let window = softarm_hardware::rig::wait(2.0 * s.budget_s + 1.0);
     let started = Instant::now();
     let (mut code, mut detected, mut peak_over) = (None, None, f64::NEG_INFINITY);
     let mut peak = 0.0f64;
