@@ -105,6 +105,9 @@ pub enum BenchCommand {
     /// The fault campaign: each fault kind injected mid servo move; detection time, peak true
     /// pressure, the event in the recording and the page's banner, against the budgets.
     Faults(crate::lab::campaign::FaultsBenchArgs),
+    /// schemathesis (all of its checks) against a console on the simulator for a time budget:
+    /// no 5xx, every status documented, the loop at its rate throughout.
+    Api(crate::lab::api_fuzz::ApiBenchArgs),
     /// Long mixed use (viewers, a pick and place, servo moves, faults): RSS growth, overruns,
     /// recorder drops, viewer frame rates, and the recording verified.
     Soak(crate::lab::soak::SoakBenchArgs),
@@ -131,6 +134,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(BenchCommand::Servo(args)) => crate::lab::servo_bench::servo(&cli.config, &args),
         Command::Bench(BenchCommand::Viewers(args)) => crate::lab::viewers::viewers(&cli.config, &args),
         Command::Bench(BenchCommand::Faults(args)) => crate::lab::campaign::run(&cli.config, &args),
+        Command::Bench(BenchCommand::Api(args)) => crate::lab::api_fuzz::run(&cli.config, &args),
         Command::Bench(BenchCommand::Soak(args)) => crate::lab::soak::run(&cli.config, &args),
         Command::Bench(BenchCommand::Modbus(args)) => crate::lab::modbus::run(&cli.config, &args),
         Command::Bench(BenchCommand::Video(args)) => crate::lab::video::run(&cli.config, &args),

@@ -17,6 +17,7 @@
 //! - [`console`]: `softarm serve` as a child process, driven through its API.
 
 pub mod ablate;
+pub mod api_fuzz;
 pub mod calibration;
 pub mod campaign;
 pub mod console;
