@@ -167,6 +167,12 @@ pub trait Clock: Send + Sync {
     fn now_s(&self) -> f64;
     /// Blocks until `deadline_s` (a real clock) or jumps to it (a virtual clock).
     fn sleep_until(&self, deadline_s: f64);
+    /// Whether time can pass while the caller is not looking: a process on a busy machine is
+    /// stalled now and then, and the wall clock runs on meanwhile. A virtual clock moves only
+    /// when told, so its caller never stalls.
+    fn can_stall(&self) -> bool {
+        true
+    }
 }
 
 /// The monotonic wall clock.
@@ -230,6 +236,10 @@ impl Clock for VirtualClock {
     fn sleep_until(&self, deadline_s: f64) {
         let target = (deadline_s.max(0.0) * 1e9).round() as u64;
         self.nanos.fetch_max(target, Ordering::SeqCst);
+    }
+
+    fn can_stall(&self) -> bool {
+        false
     }
 }
 

@@ -35,18 +35,20 @@ const STALL_S: f64 = 1.0;
 /// A fill stops where this long more at its last rate would reach the top, s: a reading comes
 /// this late, or the console stalls this long, and the chamber still stays under its limit.
 const LOOKAHEAD_S: f64 = 0.015;
-/// A fill's inlet is halved whenever the console stalling this long, s, with it open at the
+/// On a clock that can stall (`Clock::can_stall`: the wall clock, not a virtual one), a fill's
+/// inlet is halved whenever the console stalling this long, s, with it open at the
 /// fastest rate per unit opening the pass has seen, would carry the chamber past its limit plus
-/// the margin: a loaded machine stalls a process for tens of milliseconds, and a fast chamber
-/// read through a link fills a kilopascal in a few (CI: a peer's sPAM at 240 kPa/s passed it
-/// by 41 Pa after a 30 ms stall).
-const STALL_GUARD_S: f64 = 0.06;
+/// the margin: a loaded machine stalls a process (the console, or a device's simulator) for tens
+/// of milliseconds and now and then for more, and a fast chamber read through a link fills a
+/// kilopascal in a few (CI: the Modbus peer's sPAM, at 240 kPa/s, passed it by 41 Pa after a
+/// stall of about 30 ms; with a 60 ms guard, by 63 Pa after one of about 80).
+const STALL_GUARD_S: f64 = 0.2;
 /// A fill's rate per unit opening is taken over this long at least, s (a rate from one
 /// reading to the next is mostly the sensor's noise).
 const RATE_WINDOW_S: f64 = 0.02;
-/// The guard halves an inlet no further than this (below, the observer counts it as quiet and
-/// learns nothing from it).
-const GUARDED_FLOOR: f64 = 0.12;
+/// The guard halves an inlet no further than this. (Below `observer::QUIET`, 0.1, the observer
+/// learns nothing from a stretch: the top of a fast chamber's curves is then learned in use.)
+const GUARDED_FLOOR: f64 = 0.06;
 /// A pass holds its chamber (valves shut) once no fresh reading has come for this long, s, and
 /// ends with no reading once none has for `NO_FRESH_READING_S`.
 const STALE_S: f64 = 0.2;
@@ -168,6 +170,7 @@ pub fn run(
         cfg,
         limits_pa,
         observers: limits_pa.map(ChamberObserver::new),
+        per_unit: [0.0; 4],
         last_time: [f64::NEG_INFINITY; 4],
         pressures_pa: [0.0; 4],
         commands: [ValveCommand::VENT; 4],
@@ -210,6 +213,8 @@ struct Run<'a> {
     cfg: &'a ControlConfig,
     limits_pa: [f64; 4],
     observers: [ChamberObserver; 4],
+    /// Each chamber's fastest fill per unit opening yet, Pa/s (see `pass`).
+    per_unit: [f64; 4],
     last_time: [f64; 4],
     /// Each chamber's newest fresh reading, Pa.
     pressures_pa: [f64; 4],
@@ -324,11 +329,13 @@ impl Run<'_> {
         // that gap at its last rate would reach the top (a peer that answers late now and then
         // will again).
         let mut gap_s: f64 = 0.0;
-        // The fill's inlet as the stall guard leaves it, and its rate per unit opening, Pa/s: the
-        // pass's peak over `RATE_WINDOW_S`, learned until the guard first halves it (past the
-        // film's unfolding a fill slows as it rises, so the peak errs toward a faster chamber).
-        let (mut open, mut per_unit, mut window) = (command, 0.0_f64, None);
+        // The fill's inlet as the stall guard leaves it, and the chamber's rate per unit opening,
+        // Pa/s: the peak over `RATE_WINDOW_S` of its passes so far, learned while a pass's inlet
+        // is as asked (past the film's unfolding a fill slows as it rises, so the peak errs
+        // toward a faster chamber).
+        let (mut open, mut window) = (command, None);
         let ceiling_pa = self.limits_pa[c.index()] + self.cfg.pressure_margin_pa;
+        let guard_s = if self.clock.can_stall() { STALL_GUARD_S } else { 0.0 };
         loop {
             let stale_s = self.clock.now_s() - fresh_at;
             let held = stale_s > STALE_S;
@@ -363,11 +370,13 @@ impl Run<'_> {
                 let (w_pa, w_s) = *window.get_or_insert((p, sampled_s));
                 if sampled_s - w_s >= RATE_WINDOW_S {
                     if open == command {
-                        per_unit = per_unit.max((p - w_pa) / (sampled_s - w_s) / command.inlet);
+                        let rate = (p - w_pa) / (sampled_s - w_s) / command.inlet;
+                        self.per_unit[c.index()] = self.per_unit[c.index()].max(rate);
                     }
                     window = Some((p, sampled_s));
                 }
-                while open.inlet > GUARDED_FLOOR && per_unit * open.inlet * STALL_GUARD_S > ceiling_pa - p {
+                let per_unit = self.per_unit[c.index()];
+                while guard_s > 0.0 && open.inlet > GUARDED_FLOOR && per_unit * open.inlet * guard_s > ceiling_pa - p {
                     open.inlet = (0.5 * open.inlet).max(GUARDED_FLOOR);
                 }
             }
@@ -493,6 +502,19 @@ mod tests {
         }
     }
 
+    /// The peer's virtual clock, as one that can stall (the peer stalls it).
+    struct StallingClock(Arc<VirtualClock>);
+
+    impl Clock for StallingClock {
+        fn now_s(&self) -> f64 {
+            self.0.now_s()
+        }
+
+        fn sleep_until(&self, deadline_s: f64) {
+            self.0.sleep_until(deadline_s);
+        }
+    }
+
     impl Pneumatics for StallingPeer {
         fn read_pressures(&mut self) -> Result<[PressureReading; 4], RigError> {
             self.advance();
@@ -522,8 +544,15 @@ mod tests {
         let limits_pa = [30e3, 20e3, 20e3, 20e3];
         // At 20 kPa the peer's sPAM fills at 240 kPa/s wide open: a 40 ms stall is 9.6 kPa. One
         // comes every so many cycles, a different count each run, so that some fall where a
-        // fill stops (without the guard, two of these five runs pass 23 kPa).
-        for stall_every in [37, 43, 50, 61, 71] {
+        // fill stops (without the guard, two of these five runs pass 23 kPa). Stalls of 120-150 ms
+        // leave the curves unlearned (a stretch must hold steady), but not the chamber past
+        // its limit plus margin.
+        for (stall_s, stall_every) in
+            [37, 43, 50, 61, 71]
+                .map(|n| (0.04, n))
+                .into_iter()
+                .chain([(0.12, 37), (0.15, 61), (0.15, 97)])
+        {
             let clock = VirtualClock::new();
             let mut peer = StallingPeer {
                 clock: clock.clone(),
@@ -532,15 +561,22 @@ mod tests {
                 commands: [ValveCommand::VENT; 4],
                 reads: 0,
                 stall_every,
-                stall_s: 0.04,
+                stall_s,
             };
-            let id = run(&mut peer, clock.as_ref(), &cfg, limits_pa, &mut |_| {}, &mut |_, _| {
-                true
-            })
-            .unwrap_or_else(|e| panic!("a stall every {stall_every} cycles: {e}"));
-            for r in id.runs {
-                assert!(r.top_pa > 0.9 * limits_pa[r.chamber.index()], "{r:?}");
-                assert!(r.fill_bins > 0 && r.vent_bins > 0, "{r:?}");
+            let id = run(
+                &mut peer,
+                &StallingClock(clock),
+                &cfg,
+                limits_pa,
+                &mut |_| {},
+                &mut |_, _| true,
+            )
+            .unwrap_or_else(|e| panic!("a {stall_s} s stall every {stall_every} cycles: {e}"));
+            if stall_s < 0.1 {
+                for r in id.runs {
+                    assert!(r.top_pa > 0.9 * limits_pa[r.chamber.index()], "{r:?}");
+                    assert!(r.fill_bins > 0 && r.vent_bins > 0, "{r:?}");
+                }
             }
         }
     }
