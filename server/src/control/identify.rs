@@ -46,9 +46,10 @@ const STALL_GUARD_S: f64 = 0.2;
 /// A fill's rate per unit opening is taken over this long at least, s (a rate from one
 /// reading to the next is mostly the sensor's noise).
 const RATE_WINDOW_S: f64 = 0.02;
-/// The guard halves an inlet no further than this. (Below `observer::QUIET`, 0.1, the observer
-/// learns nothing from a stretch: the top of a fast chamber's curves is then learned in use.)
-const GUARDED_FLOOR: f64 = 0.06;
+/// The guard halves an inlet no further than this: below `observer::QUIET` (0.1) the observer
+/// learns nothing from a stretch, and with 0.06 a loaded check's peer learned only 7.7 kPa of
+/// an sPAM's fill curve (its test asks for 8).
+const GUARDED_FLOOR: f64 = 0.12;
 /// A pass holds its chamber (valves shut) once no fresh reading has come for this long, s, and
 /// ends with no reading once none has for `NO_FRESH_READING_S`.
 const STALE_S: f64 = 0.2;
