@@ -367,7 +367,8 @@ impl Run<'_> {
                 Some(_) => {}
                 None => last = Some((p, sampled_s)),
             }
-            if let Until::Above(_) = until {
+            // (Only where the guard works: on a virtual clock the rate is not needed.)
+            if guard_s > 0.0 && matches!(until, Until::Above(_)) {
                 let (w_pa, w_s) = *window.get_or_insert((p, sampled_s));
                 if sampled_s - w_s >= RATE_WINDOW_S {
                     if open == command {
@@ -377,7 +378,7 @@ impl Run<'_> {
                     window = Some((p, sampled_s));
                 }
                 let per_unit = self.per_unit[c.index()];
-                while guard_s > 0.0 && open.inlet > GUARDED_FLOOR && per_unit * open.inlet * guard_s > ceiling_pa - p {
+                while open.inlet > GUARDED_FLOOR && per_unit * open.inlet * guard_s > ceiling_pa - p {
                     open.inlet = (0.5 * open.inlet).max(GUARDED_FLOOR);
                 }
             }
