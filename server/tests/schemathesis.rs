@@ -1,9 +1,10 @@
 //! schemathesis (PyPI, from the venv that scripts/setup.sh makes) against a running console on
-//! the simulator, with all of its checks and a bounded budget, through `softarm bench api`: the
+//! the simulator, with all of its checks, each phase once, through `softarm bench api --one-pass`: the
 //! OpenAPI must tell the truth (every status code documented, limits as schema maxima), no
 //! request may get a 5xx, the routes that take a recording's name are reached with one the
-//! console listed, and the 500 Hz loop runs on through it. The suite gives it 90 s; `softarm
-//! bench api` alone runs 240, which reaches every link between the routes.
+//! console listed, and the 500 Hz loop runs on through it. One pass is a fixed amount of work: a
+//! time budget tested less on a busy machine (in CI, 90 s went on four calibrations and 7 test
+//! cases). `softarm bench api` alone runs for 240 s, which reaches every link between the routes.
 #![allow(clippy::unwrap_used)]
 
 mod support;
@@ -13,7 +14,7 @@ use support::ROOT;
 #[test]
 fn schemathesis_finds_nothing_and_the_loop_runs_on() {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_softarm"))
-        .args(["bench", "api", "--seconds", "90", "--json"])
+        .args(["bench", "api", "--one-pass", "--json"])
         .current_dir(ROOT)
         .env("RUST_LOG", "off")
         .output()

@@ -3,8 +3,10 @@
 //! the truth (every status code documented, limits as schema maxima), no request may get a 5xx,
 //! and the 500 Hz loop must run on through it. Its fuzzing and stateful phases repeat until the
 //! budget is spent, so the budget is how deep it goes: 240 s reaches every link between the
-//! routes on this machine; the test suite runs 90 (`server/tests/schemathesis.rs`). Run from the
-//! repository root (schemathesis reads `schemathesis.toml` there).
+//! routes on this machine. `--one-pass` runs each phase once instead, a fixed amount of work
+//! whatever the machine's speed: the test suite's (`server/tests/schemathesis.rs`). Run from the
+//! repository root (schemathesis reads `schemathesis.toml` there, which also fixes the order of
+//! the operations: the spec's).
 
 use super::console::{get_json, start_console_recording};
 use serde::Serialize;
@@ -15,8 +17,13 @@ use std::time::Instant;
 pub struct ApiBenchArgs {
     /// schemathesis's time budget, s (at least 10): its fuzzing and stateful phases repeat
     /// until it is spent.
-    #[arg(long, default_value_t = 240.0, value_parser = crate::args::parse_finite)]
+    #[arg(long, default_value_t = 240.0, value_parser = crate::args::parse_finite, conflicts_with = "one_pass")]
     pub seconds: f64,
+    /// Each of schemathesis's phases once, with no time budget: the same work on a busy
+    /// machine as on an idle one (a budget that a busy machine spends on a few slow requests
+    /// tests less there).
+    #[arg(long)]
+    pub one_pass: bool,
     #[arg(long)]
     pub json: bool,
 }
@@ -31,7 +38,8 @@ const TOKEN: &str = "bench-api-0123456";
 
 #[derive(Debug, Serialize)]
 pub struct ApiReport {
-    pub seconds: f64,
+    /// The time budget, s; none for `--one-pass`.
+    pub seconds: Option<f64>,
     /// What schemathesis reported: its exit, the test cases it generated, and the links
     /// between routes its stateful phase covered, of those it found.
     pub schemathesis_ok: bool,
@@ -65,7 +73,7 @@ fn number_before(text: &str, word: &str) -> Option<u64> {
 
 pub fn run(config_files: &[PathBuf], args: &ApiBenchArgs) -> anyhow::Result<()> {
     anyhow::ensure!(
-        args.seconds >= 10.0,
+        args.one_pass || args.seconds >= 10.0,
         "--seconds must be at least 10 (schemathesis's phases need that much to start)"
     );
     let schemathesis = Path::new(".venv/bin/schemathesis");
@@ -92,7 +100,9 @@ pub fn run(config_files: &[PathBuf], args: &ApiBenchArgs) -> anyhow::Result<()> 
     let cycles = |d: &serde_json::Value| d["loop"]["cycles"].as_u64().unwrap_or(0);
     let before = get_json(&console.addr, "/api/diagnostics", TOKEN)?;
     let started = Instant::now();
-    let out = std::process::Command::new(schemathesis)
+    let budget = (!args.one_pass).then_some(args.seconds);
+    let mut command = std::process::Command::new(schemathesis);
+    command
         .args([
             "run",
             &format!("http://{}/api/openapi.json", console.addr),
@@ -102,13 +112,15 @@ pub fn run(config_files: &[PathBuf], args: &ApiBenchArgs) -> anyhow::Result<()> 
         .args(["--header", &format!("Authorization: Bearer {TOKEN}")])
         // A fixed number of examples per operation, one worker, a seed, and the budget.
         .args(["--max-examples", "20", "--workers", "1", "--seed", "1", "--no-color"])
-        .args(["--max-time", &format!("{:.0}", args.seconds)])
         // A calibration takes seconds (longer on a busy machine): it is the slowest legitimate request.
         .args(["--request-timeout", "120", "--max-response-time", "120"])
         .arg("--report-dir")
         .arg(scratch.0.join("report"))
-        .env("SCHEMATHESIS_TELEMETRY", "false")
-        .output()?;
+        .env("SCHEMATHESIS_TELEMETRY", "false");
+    if let Some(seconds) = budget {
+        command.args(["--max-time", &format!("{seconds:.0}")]);
+    }
+    let out = command.output()?;
     let took_s = started.elapsed().as_secs_f64();
     let text = format!(
         "{}{}",
@@ -124,7 +136,7 @@ pub fn run(config_files: &[PathBuf], args: &ApiBenchArgs) -> anyhow::Result<()> 
     let loop_rate_hz = after["loop"]["rate_hz"].as_f64().unwrap_or(0.0);
     let server_errors = text.contains("Server error");
     let mut report = ApiReport {
-        seconds: args.seconds,
+        seconds: budget,
         schemathesis_ok: out.status.success(),
         server_errors,
         test_cases: number_before(&text, "generated,"),
@@ -145,8 +157,8 @@ pub fn run(config_files: &[PathBuf], args: &ApiBenchArgs) -> anyhow::Result<()> 
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         println!(
-            "schemathesis, all checks, {:.0} s budget: {} test cases, {} of {} links covered, {}; the loop ran at {loop_rate_hz:.0} Hz",
-            args.seconds,
+            "schemathesis, all checks, {}: {} test cases, {} of {} links covered, {}; the loop ran at {loop_rate_hz:.0} Hz",
+            budget.map_or(format!("each phase once, {took_s:.0} s"), |s| format!("{s:.0} s budget")),
             report.test_cases.map_or("?".into(), |n| n.to_string()),
             report.links_covered.map_or("?".into(), |n| n.to_string()),
             report.links_total.map_or("?".into(), |n| n.to_string()),
