@@ -438,10 +438,9 @@ fn a_randomised_campaign_raises_no_false_alarm_and_sees_90_percent_in_budget() {
     use softarm_server::lab::Report as _;
     println!("{}", report.text());
     assert_eq!(report.false_alarms, 0, "seed {seed}");
-    // #29's goal is 95 %; it is not met on every seed (94 % on some: a backbone's exhaust stuck
-    // closed in a slow vent is seen in 1.8 s, a backbone's sensor stuck at rest in 1.1 s). The
-    // suite holds the campaign to 90 %, at most five of fifty late, so that a commit's seed
-    // fails only where detection got worse; `bench faults --random` reports the goal.
+    // #29's goal is 95 %; seeds 1-30 meet it (all 1,500 in budget). The suite holds a commit's
+    // seed to 90 %, at most five of fifty late, so that it fails only where detection got
+    // worse; `bench faults --random` reports the goal.
     assert!(report.seen_in_budget >= 0.90, "seed {seed}: {}", report.seen_in_budget);
     // Every scenario ran its fault: a detection or a watch to its end.
     assert_eq!(report.outcomes.len(), 50);

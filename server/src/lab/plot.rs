@@ -94,13 +94,23 @@ impl Chart {
     }
 }
 
+/// Draws into an RGB buffer and writes it to `path` as a PNG, with the `png` crate the rest of
+/// softarm uses (plotters' own encoder would build a second version of `image`).
+fn bitmap(
+    path: &Path,
+    (width, height): (u32, u32),
+    draw: impl FnOnce(DrawingArea<BitMapBackend<'_>, Shift>) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    let mut rgb = vec![0_u8; width as usize * height as usize * 3];
+    draw(BitMapBackend::with_buffer(&mut rgb, (width, height)).into_drawing_area())?;
+    crate::cli::sim::write_png(path, width, height, &rgb)
+}
+
 /// Renders a chart to DIR/STEM.png and DIR/STEM.svg.
 pub(super) fn render_chart(chart: &Chart, dir: &Path, stem: &str) -> anyhow::Result<Vec<PathBuf>> {
     let png = dir.join(format!("{stem}.png"));
     let svg = dir.join(format!("{stem}.svg"));
-    chart
-        .draw(&BitMapBackend::new(&png, (800, 560)).into_drawing_area())
-        .with_context(|| format!("drawing {}", png.display()))?;
+    bitmap(&png, (800, 560), |area| chart.draw(&area)).with_context(|| format!("drawing {}", png.display()))?;
     chart
         .draw(&SVGBackend::new(&svg, (800, 560)).into_drawing_area())
         .with_context(|| format!("drawing {}", svg.display()))?;
@@ -357,12 +367,7 @@ pub fn workspace(ws: &Workspace, backbone_pa: f64, soft: Option<&Workspace>, fil
     if svg {
         draw_workspace(SVGBackend::new(file, size).into_drawing_area(), ws, backbone_pa, soft)
     } else {
-        draw_workspace(
-            BitMapBackend::new(file, size).into_drawing_area(),
-            ws,
-            backbone_pa,
-            soft,
-        )
+        bitmap(file, size, |area| draw_workspace(area, ws, backbone_pa, soft))
     }
     .with_context(|| format!("drawing {}", file.display()))
 }

@@ -157,8 +157,14 @@ const KINDS: [Kind; 12] = [
 
 /// A move fills or vents the faulty chamber by at least this, Pa.
 const MOVE_MIN_PA: f64 = 5000.0;
-/// Settling before a scenario's moment, s.
+/// Settling before a scenario's moment, at least, s...
 const SETTLE_S: f64 = 5.0;
+/// ... and until every chamber is within [`SETTLED_PA`] of its first setpoint, up to this, s. A
+/// backbone filled from zero to 24 kPa takes longer than 5 s (a film tube fills slowly while it
+/// unfolds): a move "down" from there started below its target and filled to it, and a stuck
+/// exhaust, which the move was drawn to show, had nothing to let out.
+const SETTLE_MAX_S: f64 = 30.0;
+const SETTLED_PA: f64 = 500.0;
 /// A move's span, over which a moment is drawn, s.
 const MOVE_S: f64 = 1.0;
 /// Watched after the injection: three budgets, at least this, s.
@@ -366,8 +372,16 @@ fn run_scenario(
         }
     };
     set(&robot, before);
-    let settle_until = robot.clock_now() + SETTLE_S;
-    while robot.clock_now() < settle_until {
+    let began = robot.clock_now();
+    let there = |robot: &LockstepRobot| {
+        let truth = robot.sim.lock().true_pressures();
+        truth.iter().zip(before).all(|(p, b)| (p - b).abs() <= SETTLED_PA)
+    };
+    loop {
+        let waited = robot.clock_now() - began;
+        if waited >= SETTLE_MAX_S || (waited >= SETTLE_S && there(&robot)) {
+            break;
+        }
         step(&mut robot, &mut worst);
     }
     let mut false_alarm = first_fault(&robot).map(|(c, _)| c.code().to_string());
