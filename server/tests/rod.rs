@@ -8,12 +8,22 @@ use std::process::Command;
 const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
 const SOFTARM: &str = env!("CARGO_BIN_EXE_softarm");
 
-fn statics(args: &[&str]) -> std::process::Output {
+/// The default robot with the rod as its truth (`sim.body.truth = "rod"`).
+fn rod_config() -> String {
+    format!("{ROOT}/config/robots/rod.toml")
+}
+
+fn statics_on(config: &[&str], args: &[&str]) -> std::process::Output {
     Command::new(SOFTARM)
+        .args(config)
         .args(["sim", "statics"])
         .args(args)
         .output()
         .unwrap()
+}
+
+fn statics(args: &[&str]) -> std::process::Output {
+    statics_on(&["--config", &rod_config()], args)
 }
 
 fn json(args: &[&str]) -> serde_json::Value {
@@ -28,6 +38,7 @@ fn the_rod_matches_pyelastica_below_wrinkling_and_the_inflated_beam_law_above() 
     let out = Command::new(format!("{ROOT}/.venv/bin/python"))
         .arg(format!("{ROOT}/tests/peers/elastica_rod.py"))
         .arg(SOFTARM)
+        .args(["--config", &rod_config()])
         .env("NUMBA_CACHE_DIR", format!("{ROOT}/.venv/numba-cache"))
         .output()
         .expect("the peer needs .venv with pyelastica: run scripts/setup.sh");
@@ -64,6 +75,36 @@ fn the_loaded_spam_bends_the_arm_about_two_radians_at_16_kpa_and_the_antagonists
     assert_eq!(v["collapsed"], false, "{v}");
     let shape = v["shape_m"].as_array().unwrap();
     assert_eq!(shape.len(), 25, "24 segments by default: {v}");
+}
+
+#[test]
+fn on_the_default_robot_it_prints_the_arc_truth_which_models_no_wrinkling() {
+    // The default config's truth is the sagging arc: `sim statics` prints that body, not the
+    // rod, and says which.
+    let out = statics_on(&[], &["--pressures", "16000,0,0", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let arc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rod = json(&["--pressures", "16000,0,0"]);
+    assert_eq!(
+        (arc["truth"].as_str(), rod["truth"].as_str()),
+        (Some("arc"), Some("rod"))
+    );
+    assert_eq!(arc["converged"], true, "{arc}");
+    assert!(arc["wrinkled"].is_null() && arc["collapsed"].is_null(), "{arc}");
+    let bend = |v: &serde_json::Value| v["tip_axis"][2].as_f64().unwrap().clamp(-1.0, 1.0).acos();
+    // The rod's straps and tendons bend it further than the arc's one curvature (1.9 and 1.5 rad).
+    assert!((1.2..1.8).contains(&bend(&arc)), "arc bend {}: {arc}", bend(&arc));
+    assert!(
+        bend(&rod) > bend(&arc) + 0.1,
+        "rod {} against arc {}",
+        bend(&rod),
+        bend(&arc)
+    );
+    // Its shape runs from the base to its tip.
+    let shape = arc["shape_m"].as_array().unwrap();
+    assert!(shape.len() >= 2, "{arc}");
+    assert_eq!(shape[0], serde_json::json!([0.0, 0.0, 0.0]), "{arc}");
+    assert_eq!(shape[shape.len() - 1], arc["tip_m"], "{arc}");
 }
 
 #[test]

@@ -14,7 +14,9 @@ In the wrinkled regime, where PyElastica's linear material does not apply, it ch
 sections against the analytic moment-curvature law of an inflated membrane tube (Comer and
 Levy 1963), computed here with scipy from the wall's tension.
 
-Usage: elastica_rod.py SOFTARM_BINARY [--config FILE]...; exit 1 on any miss.
+Usage: elastica_rod.py SOFTARM_BINARY [--config FILE]...; exit 1 on any miss. The config must
+make the rod the truth (`--config config/robots/rod.toml`): on the default's arc, `sim statics`
+prints the arc, which has no `rod` to build.
 """
 
 import json

@@ -218,6 +218,28 @@ impl TruthModel {
     /// are taken on the shape itself, twice refined.
     pub fn shape(&self, params: &ArmParams, state: &BodyState, payload_kg: f64) -> TipShape {
         // Fixed-size scratch: the physics step (and so the control loop's read) allocates nothing.
+        let mut frames = [(Vector3::zeros(), Matrix3::identity()); MAX_SEGMENTS + 1];
+        let n = self.frames(params, state, payload_kg, &mut frames);
+        let (tip_m, robot_from_tip) = frames[n];
+        TipShape { tip_m, robot_from_tip }
+    }
+
+    /// The true shape's points under gravity, base first: the ends of its `sag_segments` arcs
+    /// (`sim statics` prints them).
+    pub fn shape_points(&self, params: &ArmParams, state: &BodyState, payload_kg: f64) -> Vec<Vector3<f64>> {
+        let mut frames = [(Vector3::zeros(), Matrix3::identity()); MAX_SEGMENTS + 1];
+        let n = self.frames(params, state, payload_kg, &mut frames);
+        frames[..=n].iter().map(|(p, _)| *p).collect()
+    }
+
+    /// [`Self::shape`]'s frames at the base and the end of each segment; returns the segments.
+    fn frames(
+        &self,
+        params: &ArmParams,
+        state: &BodyState,
+        payload_kg: f64,
+        frames: &mut [(Vector3<f64>, Matrix3<f64>); MAX_SEGMENTS + 1],
+    ) -> usize {
         let n = self.body.sag_segments.clamp(1, MAX_SEGMENTS);
         let l = state.length_m;
         let ei = params.backbone_bending_stiffness_nm_per_rad.max(1e-9) * l;
@@ -225,8 +247,7 @@ impl TruthModel {
         // Each segment's rotation vector in its own frame: the arc's share, then the sag's.
         let base = Vector3::new(-state.bend[1], state.bend[0], 0.0) / n as f64;
         let mut omega = [base; MAX_SEGMENTS];
-        let mut frames = [(Vector3::zeros(), Matrix3::identity()); MAX_SEGMENTS + 1];
-        integrate(&omega[..n], seg_l, &mut frames);
+        integrate(&omega[..n], seg_l, frames);
         let tip_load = self.body.tip_mass_kg + payload_kg;
         let per = self.body.arm_mass_kg / n as f64;
         if tip_load > 0.0 || per > 0.0 {
@@ -250,11 +271,10 @@ impl TruthModel {
                 for i in 0..n {
                     omega[i] = base + (moments[i] - mean) * seg_l / ei;
                 }
-                integrate(&omega[..n], seg_l, &mut frames);
+                integrate(&omega[..n], seg_l, frames);
             }
         }
-        let (tip_m, robot_from_tip) = frames[n];
-        TipShape { tip_m, robot_from_tip }
+        n
     }
 
     /// The inertias (bending, bending, axial) that give the configured mode frequencies at the

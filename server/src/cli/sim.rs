@@ -7,6 +7,7 @@ use softarm_hardware::model::RobotModel;
 use softarm_hardware::rig::{Camera, Clock, Frame, VirtualClock};
 use softarm_hardware::sim::body::TruthModel;
 use softarm_hardware::sim::camera::Fisheye;
+use softarm_hardware::sim::config::BodyTruth;
 use softarm_hardware::sim::rod::{self, Rod, RodLoad};
 use softarm_hardware::sim::SimHandle;
 use std::path::{Path, PathBuf};
@@ -18,8 +19,8 @@ pub enum SimCommand {
     /// The simulated robot as a device: a Modbus TCP server with the `[rig]` register map (that
     /// of config/hardware.toml unless --config gives one) and the tip camera as MJPEG over HTTP.
     Rig(RigArgs),
-    /// The true body's rest shape at these pressures and load, from the simulator's rod (#31):
-    /// for comparing with another solver.
+    /// The true body's rest shape at these pressures and load, as `sim.body.truth` makes it:
+    /// the rod (#31) or the sagging arc. For comparing with another solver.
     Statics(StaticsArgs),
 }
 
@@ -34,7 +35,8 @@ pub struct StaticsArgs {
     /// A payload at the tip, kg, besides what the tip always carries.
     #[arg(long, value_name = "M", default_value_t = 0.0, allow_hyphen_values = true, value_parser = parse_finite)]
     pub load_kg: f64,
-    /// The rod's segments of constant curvature.
+    /// The rod's segments of constant curvature (with `sim.body.truth = "rod"`; the arc's are
+    /// `sim.body.sag_segments`).
     #[arg(long, value_name = "N", default_value_t = softarm_hardware::sim::rod::DEFAULT_SEGMENTS)]
     pub segments: usize,
     /// Print JSON rather than a line.
@@ -128,6 +130,9 @@ fn statics(config_files: &[PathBuf], args: &StaticsArgs) -> anyhow::Result<()> {
         bail!("--segments must lie within 2..=256 (got {})", args.segments);
     }
     let truth = TruthModel::new(&model, &config.sim.body);
+    if config.sim.body.truth == BodyTruth::Arc {
+        return arc_statics(&truth, args, backbone);
+    }
     let mut rod = Rod::new(args.segments);
     let load = RodLoad {
         spam_pa: args.pressures,
@@ -145,6 +150,7 @@ fn statics(config_files: &[PathBuf], args: &StaticsArgs) -> anyhow::Result<()> {
         let (_, tip_frame) = rest.frames[rest.frames.len() - 1];
         let out = serde_json::json!({
             "frame": "robot base: z along the straight arm, x down (gravity along +x)",
+            "truth": "rod",
             "pressures_pa": args.pressures,
             "backbone_pa": backbone,
             "load_kg": args.load_kg,
@@ -184,6 +190,46 @@ fn statics(config_files: &[PathBuf], args: &StaticsArgs) -> anyhow::Result<()> {
         println!(
             "tip at ({:.4}, {:.4}, {:.4}) m (robot base, x down); tensions {:.2}, {:.2}, {:.2} N; {state}",
             tip[0], tip[1], tip[2], rest.tensions_n[0], rest.tensions_n[1], rest.tensions_n[2]
+        );
+    }
+    Ok(())
+}
+
+/// `sim statics` on the arc truth (`sim.body.truth = "arc"`): its equilibrium, one arc's
+/// coordinates, and the shape that gravity's varying moment bends out of it. The arc models no
+/// wrinkling: `wrinkled` and `collapsed` are null, not false.
+fn arc_statics(truth: &TruthModel, args: &StaticsArgs, backbone: f64) -> anyhow::Result<()> {
+    let params = truth.params(backbone);
+    let state = truth.equilibrium(args.pressures, backbone, args.load_kg);
+    let residual_n = truth.force(&params, args.pressures, args.load_kg, &state).norm();
+    let shape = truth.shape(&params, &state, args.load_kg);
+    let points = truth.shape_points(&params, &state, args.load_kg);
+    let tensions = truth.tensions(&params, args.pressures, state.bend, state.length_m, [0.0; 3]);
+    let v = |p: &nalgebra::Vector3<f64>| [p[0], p[1], p[2]];
+    let tip = shape.tip_m;
+    if args.json {
+        let out = serde_json::json!({
+            "frame": "robot base: z along the straight arm, x down (gravity along +x)",
+            "truth": "arc",
+            "pressures_pa": args.pressures,
+            "backbone_pa": backbone,
+            "load_kg": args.load_kg,
+            "tip_m": v(&tip),
+            "tip_axis": v(&shape.robot_from_tip.column(2).into_owned()),
+            "shape_m": points.iter().map(v).collect::<Vec<_>>(),
+            "tension_n": tensions,
+            "spam_length_m": params.spam_lengths(state.bend, state.length_m),
+            "bend": state.bend,
+            "length_m": state.length_m,
+            "wrinkled": serde_json::Value::Null,
+            "collapsed": serde_json::Value::Null,
+            "converged": residual_n < 1e-6,
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        println!(
+            "tip at ({:.4}, {:.4}, {:.4}) m (robot base, x down); tensions {:.2}, {:.2}, {:.2} N; the arc truth (no wrinkling modelled)",
+            tip[0], tip[1], tip[2], tensions[0], tensions[1], tensions[2]
         );
     }
     Ok(())
