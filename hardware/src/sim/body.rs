@@ -224,12 +224,18 @@ impl TruthModel {
         TipShape { tip_m, robot_from_tip }
     }
 
-    /// The true shape's points under gravity, base first: the ends of its `sag_segments` arcs
+    /// The true shape's frames under gravity, base first: the position and orientation at the
+    /// base and at the end of each of its `sag_segments` arcs, the last [`Self::shape`]'s tip
     /// (`sim statics` prints them).
-    pub fn shape_points(&self, params: &ArmParams, state: &BodyState, payload_kg: f64) -> Vec<Vector3<f64>> {
+    pub fn shape_frames(
+        &self,
+        params: &ArmParams,
+        state: &BodyState,
+        payload_kg: f64,
+    ) -> Vec<(Vector3<f64>, Matrix3<f64>)> {
         let mut frames = [(Vector3::zeros(), Matrix3::identity()); MAX_SEGMENTS + 1];
         let n = self.frames(params, state, payload_kg, &mut frames);
-        frames[..=n].iter().map(|(p, _)| *p).collect()
+        frames[..=n].to_vec()
     }
 
     /// [`Self::shape`]'s frames at the base and the end of each segment; returns the segments.

@@ -105,8 +105,8 @@ pub enum BenchCommand {
     /// The fault campaign: each fault kind injected mid servo move; detection time, peak true
     /// pressure, the event in the recording and the page's banner, against the budgets.
     Faults(crate::lab::campaign::FaultsBenchArgs),
-    /// schemathesis (all of its checks) against a console on the simulator for a time budget:
-    /// no 5xx, every status documented, the loop at its rate throughout.
+    /// schemathesis (all of its checks) against a console on the simulator, for a time budget
+    /// or each phase once: no 5xx, every status documented, the loop at its rate throughout.
     Api(crate::lab::api_fuzz::ApiBenchArgs),
     /// Long mixed use (viewers, a pick and place, servo moves, faults): RSS growth, overruns,
     /// recorder drops, viewer frame rates, and the recording verified.

@@ -1,7 +1,7 @@
 //! `softarm sim ...`: the simulated robot from the command line.
 
 use super::{parse_finite, parse_floats};
-use anyhow::{bail, Context};
+use anyhow::bail;
 use clap::{Args, Subcommand};
 use softarm_hardware::model::RobotModel;
 use softarm_hardware::rig::{Camera, Clock, Frame, VirtualClock};
@@ -10,7 +10,7 @@ use softarm_hardware::sim::camera::Fisheye;
 use softarm_hardware::sim::config::BodyTruth;
 use softarm_hardware::sim::rod::{self, Rod, RodLoad};
 use softarm_hardware::sim::SimHandle;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 #[derive(Debug, Subcommand)]
 pub enum SimCommand {
@@ -84,20 +84,6 @@ pub fn run(config_files: &[PathBuf], command: SimCommand) -> anyhow::Result<()> 
             crate::simulator::device::run(&config, args.modbus, args.camera_http)
         }
     }
-}
-
-/// Writes 8-bit RGB pixels as a PNG.
-pub fn write_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> anyhow::Result<()> {
-    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).with_context(|| format!("cannot create {}", parent.display()))?;
-    }
-    let file = std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?;
-    let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), width, height);
-    encoder.set_color(png::ColorType::Rgb);
-    encoder.set_depth(png::BitDepth::Eight);
-    let mut writer = encoder.write_header().context("png header")?;
-    writer.write_image_data(rgb).context("png data")?;
-    Ok(())
 }
 
 /// The backbone pressure (nominal unless given), after checking it and the sPAMs' against the
@@ -202,11 +188,10 @@ fn arc_statics(truth: &TruthModel, args: &StaticsArgs, backbone: f64) -> anyhow:
     let params = truth.params(backbone);
     let state = truth.equilibrium(args.pressures, backbone, args.load_kg);
     let residual_n = truth.force(&params, args.pressures, args.load_kg, &state).norm();
-    let shape = truth.shape(&params, &state, args.load_kg);
-    let points = truth.shape_points(&params, &state, args.load_kg);
+    let frames = truth.shape_frames(&params, &state, args.load_kg);
     let tensions = truth.tensions(&params, args.pressures, state.bend, state.length_m, [0.0; 3]);
     let v = |p: &nalgebra::Vector3<f64>| [p[0], p[1], p[2]];
-    let tip = shape.tip_m;
+    let (tip, robot_from_tip) = frames[frames.len() - 1];
     if args.json {
         let out = serde_json::json!({
             "frame": "robot base: z along the straight arm, x down (gravity along +x)",
@@ -215,8 +200,8 @@ fn arc_statics(truth: &TruthModel, args: &StaticsArgs, backbone: f64) -> anyhow:
             "backbone_pa": backbone,
             "load_kg": args.load_kg,
             "tip_m": v(&tip),
-            "tip_axis": v(&shape.robot_from_tip.column(2).into_owned()),
-            "shape_m": points.iter().map(v).collect::<Vec<_>>(),
+            "tip_axis": v(&robot_from_tip.column(2).into_owned()),
+            "shape_m": frames.iter().map(|(p, _)| v(p)).collect::<Vec<_>>(),
             "tension_n": tensions,
             "spam_length_m": params.spam_lengths(state.bend, state.length_m),
             "bend": state.bend,
@@ -256,7 +241,7 @@ fn snapshot(config_files: &[PathBuf], args: &SnapshotArgs) -> anyhow::Result<()>
         }
         clock.advance(0.001);
     }
-    write_png(&args.out, frame.width, frame.height, &frame.rgb)?;
+    crate::lab::plot::write_png(&args.out, frame.width, frame.height, &frame.rgb)?;
     let tip = pose.position_world;
     if args.json {
         let c = &config.sim.camera;

@@ -103,7 +103,21 @@ fn bitmap(
 ) -> anyhow::Result<()> {
     let mut rgb = vec![0_u8; width as usize * height as usize * 3];
     draw(BitMapBackend::with_buffer(&mut rgb, (width, height)).into_drawing_area())?;
-    crate::cli::sim::write_png(path, width, height, &rgb)
+    write_png(path, width, height, &rgb)
+}
+
+/// Writes 8-bit RGB pixels as a PNG.
+pub fn write_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> anyhow::Result<()> {
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).with_context(|| format!("cannot create {}", parent.display()))?;
+    }
+    let file = std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?;
+    let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), width, height);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    let mut writer = encoder.write_header().context("png header")?;
+    writer.write_image_data(rgb).context("png data")?;
+    Ok(())
 }
 
 /// Renders a chart to DIR/STEM.png and DIR/STEM.svg.

@@ -364,25 +364,25 @@ fn run_scenario(
     let mut robot = LockstepRobot::new(config)?;
     robot.control.start_observer_from(curves)?;
     let mut worst = f64::NEG_INFINITY;
+    // One cycle; the chambers' true pressures after it.
     let step = |robot: &mut LockstepRobot, worst: &mut f64| {
         robot.cycle_blind();
         let truth = robot.sim.lock().true_pressures();
         for (p, limit) in truth.iter().zip(bounds.limit) {
             *worst = worst.max(p - limit);
         }
+        truth
     };
     set(&robot, before);
     let began = robot.clock_now();
-    let there = |robot: &LockstepRobot| {
-        let truth = robot.sim.lock().true_pressures();
-        truth.iter().zip(before).all(|(p, b)| (p - b).abs() <= SETTLED_PA)
-    };
+    let mut truth = robot.sim.lock().true_pressures();
     loop {
+        let there = truth.iter().zip(before).all(|(p, b)| (p - b).abs() <= SETTLED_PA);
         let waited = robot.clock_now() - began;
-        if waited >= SETTLE_MAX_S || (waited >= SETTLE_S && there(&robot)) {
+        if waited >= SETTLE_MAX_S || (waited >= SETTLE_S && there) {
             break;
         }
-        step(&mut robot, &mut worst);
+        truth = step(&mut robot, &mut worst);
     }
     let mut false_alarm = first_fault(&robot).map(|(c, _)| c.code().to_string());
     // The move starts at `start`; the fault comes `at_s` after it (before it, if negative).
